@@ -1,0 +1,385 @@
+"""Shared pieces of the ``bbtool`` command line: the parser, argparse types, the common
+plant/maneuver options, option helpers and the helpers every handler uses.
+
+Each subcommand lives in a module of its own in this package (``plan``, ``rank``, ...)
+with two functions: ``add_parser(subparsers, parents)``, which adds its parser (passing
+``parents=parents`` so it gets the common options and ``--config``) and sets
+``handler=run``, and ``run(args) -> int``, which does the work and returns the exit
+status.  :data:`bbtool.cli.main.SUBCOMMANDS` lists them in help order.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import re
+import sys
+from collections.abc import Mapping, Sequence
+from typing import Any, NoReturn
+
+import numpy as np
+
+from ..config import OPTION_KEYS, Setup, default_values, resolve_parameters
+from ..errors import BBToolError
+from ..io import check_writable, save_figure, to_json
+
+PROG = "bbtool"
+
+#: Default number of output samples on [0, t_end] (0.01 s apart for t_end = 8 s).
+DEFAULT_SAMPLES = 801
+
+# argparse (3.11) takes "-1e-3", "-2+1j" or "-inf" for option names, so "--r-init -1e-3"
+# would fail with "expected one argument".  No bbtool option starts with "-<digit>", so
+# anything that looks like a number is a value.
+_NEGATIVE_NUMBER = re.compile(r"^-(\d|\.\d|inf|nan)", re.IGNORECASE)
+
+
+_STATE_ARITY = re.compile(r"^(argument --x0|argument --xhat0): expected 4 arguments$")
+
+
+class UsageError(BBToolError):
+    """The command line is malformed (reported by argparse or by bbtool itself)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser that raises UsageError instead of printing usage and exiting.
+
+    Option prefixes are not accepted (``allow_abbrev=False``): scripts must keep working
+    when new options are added.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
+
+    def error(self, message: str) -> NoReturn:
+        message = " ".join(message.split())
+        # the 4-number state options: say which four numbers are expected
+        message = _STATE_ARITY.sub(
+            r"\1: expected 4 numbers, r [m], r_dot [m/s], theta [rad], theta_dot [rad/s]",
+            message,
+        )
+        raise UsageError(message)
+
+
+# -- argparse types ------------------------------------------------------------------------
+def finite_float(text: str) -> float:
+    """argparse type: a finite real number (``nan`` and ``inf`` are refused)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
+#: Upper limit of ``--samples`` (a table of 10^6 rows already takes about 1.5 GB to build).
+MAX_SAMPLES = 1_000_000
+
+
+def sample_count(text: str) -> int:
+    """argparse type: an integer >= 2 (and at most :data:`MAX_SAMPLES`)."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 2, got {text!r}") from None
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 2, got {text!r}")
+    if value > MAX_SAMPLES:
+        raise argparse.ArgumentTypeError(
+            f"must be an integer from 2 to {MAX_SAMPLES}, got {text!r}"
+        )
+    return value
+
+
+# -- common options --------------------------------------------------------------------------
+#: (flag, dest = config key, metavar, help) of the options every subcommand takes; the
+#: dests are exactly bbtool.config.OPTION_KEYS.
+_COMMON_OPTIONS: tuple[tuple[str, str, str, str], ...] = (
+    ("--m", "m", "KG", "ball mass m [kg]"),
+    ("--R", "R", "M", "ball radius R [m]"),
+    ("--J", "J", "KG_M2", "beam moment of inertia J [kg m^2]"),
+    ("--JB", "JB", "KG_M2", "ball moment of inertia J_B [kg m^2]"),
+    ("--g", "g", "M_S2", "gravitational acceleration g [m/s^2]"),
+    ("--r-init", "r_init", "M", "initial ball position r_init [m]"),
+    ("--r-final", "r_final", "M", "final ball position r_final [m]"),
+    ("--t-i", "t_i", "S", "start of the maneuver t_i [s]"),
+    ("--t-f", "t_f", "S", "end of the maneuver t_f [s]"),
+    ("--t-end", "t_end", "S", "end of the output horizon [0, t_end] [s]"),
+)
+
+
+def _common_parser() -> argparse.ArgumentParser:
+    """Parent parser of every subcommand: plant/maneuver options and --config."""
+    parent = _Parser(add_help=False)
+    defaults = default_values()
+    group = parent.add_argument_group(
+        "plant and maneuver", "defaults are the paper's values (section 3.1) and t_end = 8 s"
+    )
+    for flag, dest, metavar, text in _COMMON_OPTIONS:
+        group.add_argument(
+            flag,
+            dest=dest,
+            type=finite_float,
+            default=None,
+            metavar=metavar,
+            help=f"{text} (default {defaults[dest]:g})",
+        )
+    group.add_argument(
+        "--config",
+        metavar="FILE.toml",
+        default=None,
+        help="read these values from the tables [plant] and [maneuver] of a TOML file "
+        "(keys named like the options, '_' for '-'); options given here win",
+    )
+    return parent
+
+
+def add_samples_option(parser: argparse.ArgumentParser, default: int = DEFAULT_SAMPLES) -> None:
+    """``--samples N``: number of output samples on [0, t_end]."""
+    parser.add_argument(
+        "--samples",
+        type=sample_count,
+        default=default,
+        metavar="N",
+        help=f"number of samples on [0, t_end] (integer >= 2; default {default})",
+    )
+
+
+def add_out_option(
+    parser: argparse.ArgumentParser, metavar: str = "F.csv", help: str = "write the table as CSV"
+) -> None:
+    """``--out PATH`` (dest ``out``)."""
+    parser.add_argument("--out", metavar=metavar, default=None, help=help)
+
+
+def add_json_option(parser: argparse.ArgumentParser, help: str = "print a JSON summary") -> None:
+    """``--json`` flag (dest ``json``): print a JSON object on stdout."""
+    parser.add_argument("--json", action="store_true", help=f"{help} on stdout")
+
+
+def add_plot_option(parser: argparse.ArgumentParser, help: str = "save a figure") -> None:
+    """``--plot F.png`` (dest ``plot``)."""
+    parser.add_argument(
+        "--plot", metavar="F.png", default=None, help=f"{help} (format from the extension)"
+    )
+
+
+# -- helpers for handlers --------------------------------------------------------------------
+def resolve_setup(args: argparse.Namespace) -> Setup:
+    """``Setup(plant, maneuver, t_end)`` from defaults, ``--config`` and the options."""
+    overrides = {key: getattr(args, key, None) for key in OPTION_KEYS}
+    return resolve_parameters(getattr(args, "config", None), overrides)
+
+
+def sample_times(t_end: float, samples: int) -> np.ndarray:
+    """The output grid: ``samples`` equally spaced times on [0, t_end] [s], both ends included."""
+    return np.linspace(0.0, float(t_end), int(samples))
+
+
+def check_outputs(*paths: str | os.PathLike | None) -> None:
+    """Fail early (OutputError) if an output path that was given cannot be written.
+
+    Two outputs naming the same regular file would silently overwrite one another: that
+    is a UsageError too (special files such as /dev/null may be shared).
+    """
+    seen: set[str] = set()
+    for path in paths:
+        if path is None:
+            continue
+        check_writable(path)
+        if os.path.exists(path) and not os.path.isfile(path):
+            continue
+        real = os.path.realpath(os.fspath(path))
+        if real in seen:
+            raise UsageError(
+                f"two outputs name the same file '{os.fspath(path)}'; give each output "
+                "(--out, --plot, ...) a file of its own"
+            )
+        seen.add(real)
+
+
+def ensure_finite(columns: Mapping[str, Any], what: str) -> None:
+    """Raise BBToolError if a column holds NaN or infinity (never write a silent NaN)."""
+    t = np.asarray(columns.get("t", []))
+    for name, values in columns.items():
+        values = np.asarray(values, dtype=float)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            index = int(np.argmax(bad))
+            when = f" at t = {t[index]:g} s" if t.shape == values.shape else ""
+            raise BBToolError(
+                f"{what}: {name} is not finite ({float(values[index])}){when}; the parameters "
+                f"are outside the range that double precision can represent"
+            )
+
+
+def print_json(obj: Any) -> None:
+    """Print ``obj`` as strict JSON on stdout (numpy values converted)."""
+    sys.stdout.write(to_json(obj))
+    sys.stdout.flush()
+
+
+def use_agg_backend() -> None:
+    """Select matplotlib's non-interactive Agg backend unless pyplot is already in use."""
+    if "matplotlib.pyplot" not in sys.modules:
+        import matplotlib
+
+        matplotlib.use("Agg")
+
+
+def save_figure_and_close(path: str | os.PathLike, fig: Any) -> None:
+    """Save ``fig`` atomically (:func:`bbtool.io.save_figure`) and release it."""
+    try:
+        save_figure(path, fig)
+    finally:
+        pyplot = sys.modules.get("matplotlib.pyplot")
+        if pyplot is not None:
+            pyplot.close(fig)
+
+
+def _import_from(module: str, name: str, needed_for: str) -> Any:
+    """``from bbtool.<module> import <name>``, as a clear error if the module is absent."""
+    import importlib
+
+    full = f"bbtool.{module}"
+    try:
+        loaded = importlib.import_module(full)
+    except ModuleNotFoundError as exc:
+        if exc.name != full:
+            raise
+        raise BBToolError(f"{needed_for} needs {full}, which is not available") from None
+    try:
+        return getattr(loaded, name)
+    except AttributeError:
+        raise BBToolError(f"{needed_for} needs {full}.{name}, which is not available") from None
+
+
+# -- poles and designs (shared by gains, simulate, sweep) ------------------------------------
+def add_design_options(parser: argparse.ArgumentParser, observer: bool = True) -> None:
+    """``--poles P P P P``, ``--observer-poles P P P P`` and ``--design paper|ltv``."""
+    from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+
+    parser.add_argument(
+        "--poles",
+        nargs="+",
+        metavar="P",
+        default=None,
+        help="4 closed-loop poles, real (-2) or complex in conjugate pairs (-2+1j -2-1j) "
+        f"(default {' '.join(f'{p:g}' for p in PAPER_POLES)}, the paper's)",
+    )
+    if observer:
+        parser.add_argument(
+            "--observer-poles",
+            nargs="+",
+            metavar="P",
+            default=None,
+            help="4 observer poles (default "
+            f"{' '.join(f'{p:g}' for p in DEFAULT_OBSERVER_POLES)})",
+        )
+    parser.add_argument(
+        "--design",
+        choices=("paper", "ltv"),
+        default="paper",
+        help="gain design: the paper's frozen-time closed forms, or exact LTV pole "
+        "placement (default paper)",
+    )
+
+
+def resolve_poles(values: Sequence[str] | None, default: Sequence[complex], what: str):
+    """Poles from the command line (validated later by the designs), or the default."""
+    from ..poles import characteristic_coefficients, parse_pole
+
+    if values is None:
+        return tuple(default)
+    try:
+        poles = tuple(parse_pole(v) for v in values)
+    except BBToolError as exc:  # say which option: --poles or --observer-poles
+        raise type(exc)(f"{what}: {exc}") from None
+    characteristic_coefficients(poles, 4, what)  # PoleError with a clear message
+    return tuple(p.real if p.imag == 0 else p for p in poles)
+
+
+# -- simulate --------------------------------------------------------------------------------
+#: Exit status of a run that was carried out but did not converge within the tolerance.
+EXIT_NOT_CONVERGED = 1
+
+#: Exit status of a run that diverged (as for bad input: "bbtool: error: ..." on stderr).
+EXIT_DIVERGED = 2
+
+_EXIT_STATUS_TEXT = (
+    "exit status: 0 if the run converged (tracking error at t_end within 5 mm and "
+    "0.01 rad); 1 if it ran but did not converge; 2 if it diverged, or for bad input; "
+    "one line on stderr says which, and the outputs are still written (a diverged run "
+    "up to the time it diverged); 3 for an internal error."
+)
+
+
+def add_state_option(parser: argparse.ArgumentParser, flag: str, help: str) -> None:
+    """A 4-number state option (``--x0 R RD TH THD``): finite floats in SI units."""
+    parser.add_argument(
+        flag,
+        nargs=4,
+        type=finite_float,
+        metavar=("R", "RD", "TH", "THD"),
+        default=None,
+        help=f"{help}: r [m], r_dot [m/s], theta [rad], theta_dot [rad/s]",
+    )
+
+
+#: The default initial states of bbtool.scenarios (DEFAULT_X0, DEFAULT_OUTPUT_X0), as the
+#: help text shows them; spelled out here so that building the parser imports nothing heavy
+#: (a test checks that they agree).
+def simulation_columns(resp) -> dict[str, np.ndarray]:
+    """CSV columns of ``bbtool simulate``: ``t`` and every output of the loop, in order."""
+    columns = {"t": np.asarray(resp.time, dtype=float)}
+    columns.update({name: np.asarray(resp.outputs[name]) for name in resp.output_labels})
+    return columns
+
+
+def scenario_from_args(args: argparse.Namespace, setup: Setup, controller: str):
+    """The :class:`bbtool.scenarios.Scenario` of the options (poles, design, x0, ...)."""
+    from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+    from ..scenarios import Scenario
+
+    poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
+    observer_poles = resolve_poles(
+        getattr(args, "observer_poles", None), DEFAULT_OBSERVER_POLES, "observer poles"
+    )
+    x0 = getattr(args, "x0", None)
+    xhat0 = getattr(args, "xhat0", None)
+    return Scenario(
+        controller=controller,
+        plant=setup.plant,
+        maneuver=setup.maneuver,
+        t_end=setup.t_end,
+        samples=getattr(args, "samples", None) or DEFAULT_SAMPLES,
+        poles=poles,
+        observer_poles=observer_poles,
+        design=args.design,
+        x0=None if x0 is None else tuple(x0),
+        xhat0=None if xhat0 is None else tuple(xhat0),
+    )
+
+
+def convergence_message(resp, summary: Mapping[str, Any]) -> str | None:
+    """The stderr line of a run that diverged or did not converge (None if it converged)."""
+    from ..scenarios import CONVERGENCE_TOLERANCE
+
+    if summary["converged"]:
+        return None
+    if resp.diverged:
+        return (
+            f"{PROG}: error: simulation {resp.divergence or 'diverged'} (try smaller initial "
+            f"deviations, other poles or a slower maneuver)"
+        )
+    error = summary["tracking_error_final"]
+    return (
+        f"{PROG}: simulation did not converge: at t = {float(resp.time[-1]):g} s, "
+        f"|r - r*| = {abs(error[0]):.4g} m and |theta - theta*| = {abs(error[2]):.4g} rad "
+        f"(tolerance {CONVERGENCE_TOLERANCE[0]:g} m and {CONVERGENCE_TOLERANCE[1]:g} rad)"
+    )
+

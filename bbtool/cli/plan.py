@@ -1,0 +1,111 @@
+"""``bbtool plan``: the nominal trajectory of section 3, eq. (5)-(7) (+ eq. (4))."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from ..config import Setup
+from ..io import write_csv
+from .common import (
+    _import_from,
+    add_json_option,
+    add_out_option,
+    add_plot_option,
+    add_samples_option,
+    check_outputs,
+    ensure_finite,
+    print_json,
+    resolve_setup,
+    sample_times,
+    save_figure_and_close,
+    use_agg_backend,
+)
+
+
+# -- plan ------------------------------------------------------------------------------------
+def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
+    parser = subparsers.add_parser(
+        "plan",
+        parents=parents,
+        help="nominal trajectory, eq. (5)-(7)",
+        description="Sample the nominal trajectory of section 3 (eq. (5)-(7)) on [0, t_end]; "
+        "with --exact also the exact angle planning of eq. (4).  CSV columns: t, r_ref, "
+        "r_ref_dot, r_ref_ddot, theta_ref, theta_ref_dot, theta_ref_ddot, tau_ref, "
+        "centripetal_force (+ theta_exact).",
+    )
+    parser.add_argument("--exact", action="store_true", help="also compute theta_exact of eq. (4)")
+    add_samples_option(parser)
+    add_out_option(parser)
+    add_json_option(
+        parser,
+        "print theta_ref_max_abs, tau_ref_min, tau_ref_max, centripetal_force_max "
+        "(+ theta_exact_max_abs_diff)",
+    )
+    add_plot_option(parser, "save Figure 3 (approximate vs exact angle)")
+    parser.set_defaults(handler=run)
+
+
+def _plan_summary(table: Mapping[str, np.ndarray]) -> dict[str, float]:
+    summary = {
+        "theta_ref_max_abs": float(np.max(np.abs(table["theta_ref"]))),
+        "tau_ref_min": float(np.min(table["tau_ref"])),
+        "tau_ref_max": float(np.max(table["tau_ref"])),
+        "centripetal_force_max": float(np.max(table["centripetal_force"])),
+    }
+    if "theta_exact" in table:
+        difference = np.abs(table["theta_exact"] - table["theta_ref"])
+        summary["theta_exact_max_abs_diff"] = float(np.max(difference))
+    return summary
+
+
+def _plan_text(setup: Setup, samples: int, summary: Mapping[str, float]) -> str:
+    mv = setup.maneuver
+    lines = [
+        f"nominal trajectory, eq. (5)-(7): r* from {mv.r_init:g} m to {mv.r_final:g} m "
+        f"during [{mv.t_i:g}, {mv.t_f:g}] s; {samples} samples on [0, {setup.t_end:g}] s",
+        f"  max |theta_ref|                {summary['theta_ref_max_abs']:.6g} rad",
+        f"  tau_ref                        {summary['tau_ref_min']:.6g} .. "
+        f"{summary['tau_ref_max']:.6g} N m",
+        f"  max centripetal force          {summary['centripetal_force_max']:.6g} N",
+    ]
+    if "theta_exact_max_abs_diff" in summary:
+        lines.append(
+            f"  max |theta_exact - theta_ref|  {summary['theta_exact_max_abs_diff']:.6g} rad"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..planning import NominalTrajectory
+
+    setup = resolve_setup(args)
+    check_outputs(args.out, args.plot)
+    nominal = NominalTrajectory(setup.plant, setup.maneuver)
+    t = sample_times(setup.t_end, args.samples)
+    table = nominal.table(t)
+    if args.exact:
+        exact_angle = _import_from("exact", "exact_angle", "--exact")
+        table["theta_exact"] = np.asarray(
+            exact_angle(setup.plant, setup.maneuver, t), dtype=float
+        ).reshape(t.shape)
+    ensure_finite(table, "plan")
+    summary = _plan_summary(table)
+
+    # The figure first: it is the output most likely to fail, and nothing is written yet.
+    if args.plot is not None:
+        use_agg_backend()  # before bbtool.figures can import pyplot
+        figure_3 = _import_from("figures", "figure_3", "--plot")
+        save_figure_and_close(args.plot, figure_3(nominal, t_end=setup.t_end))
+    if args.out is not None:
+        write_csv(args.out, table)
+    if args.json:
+        print_json(summary)
+    elif args.out is None:
+        sys.stdout.write(_plan_text(setup, args.samples, summary))
+    return 0
+

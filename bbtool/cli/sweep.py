@@ -1,0 +1,150 @@
+"""``bbtool sweep``: region of attraction over a grid of initial deviations."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ..io import write_csv
+from .common import (
+    PROG,
+    UsageError,
+    _import_from,
+    add_design_options,
+    add_json_option,
+    add_out_option,
+    add_plot_option,
+    check_outputs,
+    finite_float,
+    print_json,
+    resolve_setup,
+    save_figure_and_close,
+    scenario_from_args,
+    use_agg_backend,
+)
+
+
+# -- sweep -----------------------------------------------------------------------------------
+def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
+    from ..sweep import DEFAULT_GRIDS
+
+    def grid_help(axis: int, unit: str, what: str) -> str:
+        state, output = DEFAULT_GRIDS["state"][axis], DEFAULT_GRIDS["output"][axis]
+        return (
+            f"grid of deviations of {what} from the nominal x*(0) [{unit}]: N values from MIN "
+            f"to MAX (default {' '.join(f'{v:g}' for v in state)} for state feedback, "
+            f"{' '.join(f'{v:g}' for v in output)} for output feedback)"
+        )
+
+    parser = subparsers.add_parser(
+        "sweep",
+        parents=parents,
+        help="region of attraction over a grid of initial deviations",
+        description="Simulate the closed loop of section 4.1 (state) or 4.2 (output feedback) "
+        "from every point of a grid of initial deviations x(0) = x*(0) + (dr, 0, dtheta, 0), "
+        "all runs at once (bbtool.batch), and classify each at t_end: converged (not diverged, "
+        "|r - r*| <= 5 mm and |theta - theta*| <= 0.01 rad, the criterion of 'bbtool simulate'), "
+        "diverged (|theta| reached pi/2 or the state became non-finite) or not converged.  For "
+        "output feedback the observer starts on the nominal x*(0) unless --estimation-error "
+        "is given.  CSV (one row per run): t (t_end, or the divergence time), r0_deviation, "
+        "theta0_deviation, r0, theta0 (+ r_hat0, theta_hat0), converged, diverged, r_error, "
+        "theta_error (at t).",
+    )
+    parser.add_argument(
+        "--controller",
+        choices=("state", "output"),
+        default="state",
+        help="state feedback (section 4.1) or output feedback with observer (section 4.2)",
+    )
+    parser.add_argument(
+        "--r0", nargs=3, metavar=("MIN", "MAX", "N"), default=None, help=grid_help(0, "m", "r(0)")
+    )
+    parser.add_argument(
+        "--theta0",
+        nargs=3,
+        metavar=("MIN", "MAX", "N"),
+        default=None,
+        help=grid_help(1, "rad", "theta(0)"),
+    )
+    parser.add_argument(
+        "--estimation-error",
+        nargs=2,
+        type=finite_float,
+        metavar=("E_R", "E_THETA"),
+        default=None,
+        help="output feedback: start every observer at x_hat(0) = x(0) + (E_R, 0, E_THETA, 0) "
+        "[m, rad] instead of on the nominal x*(0)",
+    )
+    add_design_options(parser)
+    add_out_option(parser, help="write one row per run as CSV")
+    add_json_option(
+        parser,
+        "print grid, runs, fraction_converged, largest_converged_deviation (and the counts, "
+        "the criterion, converged_reach_on_axis)",
+    )
+    add_plot_option(parser, "save the heat map of outcomes and final errors")
+    parser.set_defaults(handler=run)
+
+
+def _sweep_grid(values: Sequence[str] | None, default, flag: str) -> np.ndarray:
+    from ..sweep import grid_axis
+
+    if values is None:
+        return grid_axis(*default, flag)
+    lo_text, hi_text, n_text = values
+    try:
+        lo, hi = finite_float(lo_text), finite_float(hi_text)
+    except argparse.ArgumentTypeError as exc:
+        raise UsageError(f"argument {flag}: MIN and MAX {exc}") from None
+    try:
+        n = int(n_text, 10)
+    except ValueError:
+        raise UsageError(f"argument {flag}: N must be an integer >= 1, got {n_text!r}") from None
+    return grid_axis(lo, hi, n, flag)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..sweep import DEFAULT_GRIDS, ProgressBar, run_sweep
+
+    setup = resolve_setup(args)
+    check_outputs(args.out, args.plot)
+    if args.estimation_error is not None and args.controller != "output":
+        raise UsageError("--estimation-error needs --controller output")
+    scenario = scenario_from_args(args, setup, args.controller)
+    r_default, theta_default = DEFAULT_GRIDS[args.controller]
+    r0 = _sweep_grid(args.r0, r_default, "--r0")
+    theta0 = _sweep_grid(args.theta0, theta_default, "--theta0")
+    progress = ProgressBar(f"{PROG} sweep: {r0.size * theta0.size} runs")
+    try:
+        result = run_sweep(
+            scenario, r0, theta0, estimation_error=args.estimation_error, progress=progress
+        )
+    finally:
+        progress.close()
+    summary = result.summary()
+    if args.plot is not None:
+        use_agg_backend()
+        figure_sweep = _import_from("sweep", "figure_sweep", "--plot")
+        save_figure_and_close(args.plot, figure_sweep(result))
+    if args.out is not None:
+        write_csv(args.out, result.table())
+    if args.json:
+        print_json(summary)
+    elif args.out is None:
+        reach = summary["largest_converged_deviation"]
+        shown = {k: "none" if v is None else f"{v:g}" for k, v in reach.items()}
+        sys.stdout.write(
+            f"sweep ({args.controller} feedback): {summary['runs']} runs, "
+            f"{r0.size} x {theta0.size} grid, classified at t = {setup.t_end:g} s\n"
+            f"  converged      {summary['converged']:6d}  "
+            f"({100 * summary['fraction_converged']:.1f}%)\n"
+            f"  not converged  {summary['not_converged']:6d}\n"
+            f"  diverged       {summary['diverged']:6d}\n"
+            f"  largest converged |deviation|: r0 {shown['r0']} m, theta0 {shown['theta0']} rad\n"
+        )
+    return 0
+
