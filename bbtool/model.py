@@ -16,11 +16,14 @@ with (the C entry printed ``m r r theta_dot`` in eq. (2) is ``m r r_dot``)
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
-import control as ct
 import numpy as np
 
 from .parameters import PlantParameters
+
+if TYPE_CHECKING:
+    import control as ct
 
 __all__ = [
     "STATE_NAMES",
@@ -128,6 +131,8 @@ def plant_system(
         if x.ndim > 1:  # a batch of states, one column per member
             return np.array(state_derivative(x, u[0], p))
         return np.array(state_derivative(x.tolist(), float(u[0]), p))
+
+    import control as ct  # here, not at the top: plan/rank/gains never build IO systems
 
     return ct.nlsys(
         updfcn,

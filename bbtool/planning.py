@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import math
 from functools import cached_property, lru_cache
+from typing import TYPE_CHECKING
 
-import control as ct
 import numpy as np
 from numpy.polynomial import Polynomial
 
@@ -27,6 +27,9 @@ from .errors import InfeasibleManeuverError
 from .parameters import Maneuver, PlantParameters
 from .schedule import Schedule
 from .taylor import Taylor
+
+if TYPE_CHECKING:
+    import control as ct
 
 __all__ = [
     "PAPER_PSI_GAMMAS",
@@ -331,5 +334,7 @@ def planner_system(
 
         def outfcn(t, x, u, params):
             return np.array(nominal.outputs(t))
+
+    import control as ct  # here, not at the top: plan/rank/gains never build IO systems
 
     return ct.nlsys(None, outfcn, inputs=0, outputs=list(NOMINAL_SIGNALS), name=name)

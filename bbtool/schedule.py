@@ -17,7 +17,6 @@ from collections.abc import Callable
 
 import numpy as np
 from numpy.polynomial import chebyshev
-from scipy.optimize import brentq
 
 from .errors import SingularDesignError
 from .parameters import Maneuver
@@ -160,6 +159,8 @@ def check_nonsingular(nominal, quantity: Callable, label: str, what: str, sample
     small = np.abs(v) <= 1e-9 * scale
     flips = np.nonzero(np.sign(v[1:-1]) * np.sign(v[2:]) < 0)[0] + 1
     if flips.size:
+        from scipy.optimize import brentq  # lazily: scipy.optimize costs 0.4 s to import
+
         a, b = t[flips[0]], t[flips[0] + 1]
         at = brentq(lambda s: float(quantity(np.array([s]))[0]), a, b, xtol=1e-12)
     elif small.any():

@@ -1,0 +1,80 @@
+"""Start-up benchmark: ``bbtool plan --exact`` and ``bbtool rank`` as new processes.
+
+Each case is a fresh ``python -m bbtool ...`` process (output to a throw-away CSV in a
+temporary folder), so the time includes the interpreter, the imports and the work.  The
+baseline, measured in the same run, is ``python -c "import numpy, scipy.integrate"``:
+the least any bbtool command can cost, since every one of them needs numpy and most need
+scipy.  The target for both commands is 0.8 s on the 2-core development machine, which
+they meet only if they do not import python-control (about 2.4 s, mostly scipy.signal
+and matplotlib.pyplot).
+
+Run ``python benchmarks/bench_startup.py [--repeats N]`` from the repository root (the
+``bbtool`` of this source tree is used, installed or not); ``run(repeats)`` returns the
+numbers as a dict.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TARGET_S = 0.8
+
+CASES = {
+    "baseline: python -c 'import numpy, scipy.integrate'": ["-c", "import numpy, scipy.integrate"],
+    "bbtool plan --exact": ["-m", "bbtool", "plan", "--exact", "--out", "{tmp}/plan.csv"],
+    "bbtool rank": ["-m", "bbtool", "rank", "--out", "{tmp}/rank.csv"],
+}
+
+
+def _environment() -> dict:
+    env = dict(os.environ, MPLBACKEND="Agg")
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    return env
+
+
+def _wall_times(argv: list[str], repeats: int, env: dict) -> list[float]:
+    out = []
+    for i in range(repeats + 1):  # the first run warms the file-system cache, untimed
+        start = time.perf_counter()
+        subprocess.run([sys.executable, *argv], env=env, check=True, stdout=subprocess.DEVNULL)
+        if i:
+            out.append(time.perf_counter() - start)
+    return out
+
+
+def run(repeats: int = 7) -> dict:
+    """Wall-clock times [s] of each case of :data:`CASES` as a new process."""
+    env = _environment()
+    rows = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, argv in CASES.items():
+            times = _wall_times([a.format(tmp=tmp) for a in argv], repeats, env)
+            rows[name] = {"median_s": statistics.median(times), "min_s": min(times),
+                          "max_s": max(times)}
+    baseline = next(iter(rows.values()))["median_s"]
+    for row in rows.values():
+        row["ratio_to_baseline"] = row["median_s"] / baseline
+    return {"repeats": repeats, "target_s": TARGET_S, "cases": rows}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=7, help="timed runs per case (7)")
+    result = run(parser.parse_args().repeats)
+    print(f"start-up, new processes, {result['repeats']} repeats, medians "
+          f"(target {result['target_s']} s for the bbtool commands)")
+    for name, row in result["cases"].items():
+        print(f"  {name:52s} {row['median_s']:6.3f} s  (min {row['min_s']:.3f} - max "
+              f"{row['max_s']:.3f})  ratio {row['ratio_to_baseline']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
