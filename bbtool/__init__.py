@@ -39,6 +39,7 @@ _EXPORTS = {
     "Scenario": "scenarios",
     "run_scenario": "scenarios",
     "run_summary": "scenarios",
+    "plot_tracking": "loop_figures",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -200,6 +200,11 @@ def simulate(
         With three extra attributes: ``diverged`` (bool), ``diverged_at`` (time [s] or
         None) and ``divergence`` (a sentence, or None).  A diverged run is cut at the
         divergence time; its data up to then are valid.
+        ``resp.plot()`` (python-control's ``time_response_plot``) draws every output
+        on its own axes (``plot_inputs`` is False: the loops have no inputs);
+        :func:`bbtool.plot_tracking` draws r, theta, tau over their nominals and the
+        tracking errors; ``resp.to_pandas()`` is a ``DataFrame`` with a ``time`` column
+        and one column per output and state (pandas needed).
     """
     timepts = np.asarray(timepts, dtype=float)
     if timepts.ndim != 1 or timepts.size < 2 or not np.all(np.diff(timepts) > 0):
@@ -224,6 +229,7 @@ def simulate(
         )
     except RuntimeError as error:  # solver failure or a NaN-caused "algebraic loop"
         raise SimulationError(f"simulation failed: {error}") from None
+    resp.plot_inputs = False  # the loops have no inputs: resp.plot() draws the outputs
     resp.diverged = detector.time is not None
     resp.diverged_at = detector.time
     resp.divergence = detector.reason()

@@ -20,7 +20,7 @@ import numpy as np
 from .errors import ParameterError
 from .ltv import BallBeamLTV, linearization_series
 from .planning import NominalTrajectory
-from .poles import PAPER_POLES, characteristic_coefficients, parse_pole
+from .poles import PAPER_POLES, characteristic_coefficients, format_pole, parse_pole
 from .schedule import Schedule, check_nonsingular
 from .silverman import controllability_columns, observability_rows
 
@@ -184,6 +184,13 @@ class GainSchedule:
                 f"LTV {self.design_label}",
             )
         self.schedule = Schedule.build(self.gains, nominal.maneuver)
+
+    def __repr__(self) -> str:
+        poles = ", ".join(format_pole(p) for p in self.poles)
+        return (
+            f"{type(self).__name__}(poles=({poles}), design={self.design!r}, "
+            f"nominal=<{self.nominal.description}>)"
+        )
 
     def gains(self, t) -> np.ndarray:
         """The four gains: shape (4,) for a scalar t, (N, 4) for an array of times."""

@@ -15,6 +15,8 @@ Every function returns a :class:`matplotlib.figure.Figure` built with the object
   (scaled smallest singular value and |det| of both matrices); ``bbtool rank --plot``.
 * :func:`figure_gains` -- k1..k4 (section 4.1) and h1..h4 (section 4.2) over t;
   ``bbtool gains --plot``.
+* :func:`plot_tracking` -- any closed loop's r, theta, tau over r*, theta_a*, tau*, and
+  the tracking errors r - r*, theta - theta_a* (``bbtool.plot_tracking``).
 
 A diverged run (``resp.diverged``, see :func:`bbtool.diagram.simulate`) is drawn only up
 to the time it diverged, with that time marked by a red line and stated in the title.
@@ -27,12 +29,15 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
+from .poles import format_pole
+
 __all__ = [
     "figure_4",
     "figure_5",
     "figure_6",
     "figure_rank",
     "figure_gains",
+    "plot_tracking",
     "maneuver_times",
     "estimation_errors",
     "format_pole",
@@ -62,14 +67,6 @@ def _finite(values) -> np.ndarray:
     values = np.array(values, dtype=float, copy=True)
     values[~np.isfinite(values)] = np.nan
     return values
-
-
-def format_pole(p) -> str:
-    """A pole as the command line writes it: ``-2`` or ``-2+1j``."""
-    z = complex(p)
-    if z.imag == 0:
-        return f"{z.real:g}"
-    return f"{z.real:g}{z.imag:+g}j"
 
 
 def maneuver_times(resp, maneuver=None) -> tuple[float, float] | None:
@@ -185,15 +182,43 @@ def _time_axis(ax, t, resp=None) -> None:
 
 
 # -- Figures 4 and 5 -------------------------------------------------------------------------
-def _loop_figure(resp, base_title: str, estimates: bool, scenario, maneuver) -> Figure:
+def _check_tracking_outputs(resp) -> None:
+    needed = [name for panel in _LOOP_PANELS for name in panel[:2]]
+    missing = [name for name in needed if name not in resp.output_labels]
+    if missing:
+        from .errors import ParameterError
+
+        raise ParameterError(
+            f"a tracking plot needs a closed-loop response with the outputs "
+            f"{', '.join(needed)} (e.g. from bbtool.simulate); this one lacks "
+            f"{', '.join(missing)}"
+        )
+
+
+def _error_panel(ax, t, out) -> None:
+    """r - r* [m] and theta - theta_a* [rad] on one axis, with its zero line."""
+    ax.axhline(0.0, color="0.6", linewidth=0.8)
+    ax.plot(t, _finite(np.asarray(out["r"]) - out["r_ref"]), color=_ACTUAL, linewidth=1.4,
+            label=r"$r - r^*$ [m]")
+    ax.plot(t, _finite(np.asarray(out["theta"]) - out["theta_ref"]), color="tab:green",
+            linewidth=1.4, label=r"$\theta - \theta_a^*$ [rad]")
+    ax.set_ylabel("tracking error")
+
+
+def _loop_figure(
+    resp, base_title: str, estimates: bool, scenario, maneuver, errors: bool = False
+) -> Figure:
+    _check_tracking_outputs(resp)
     t = np.asarray(resp.time, dtype=float)
     out = resp.outputs
     if maneuver is None and scenario is not None:
         maneuver = scenario.maneuver
     times = maneuver_times(resp, maneuver)
-    fig = Figure(figsize=(8.0, 7.0))
-    axes = fig.subplots(3, 1, sharex=True)
-    for i, (ax, (name, ref, label)) in enumerate(zip(axes, _LOOP_PANELS, strict=True)):
+    fig = Figure(figsize=(8.0, 8.5 if errors else 7.0))
+    axes = fig.subplots(4 if errors else 3, 1, sharex=True)
+    if errors:
+        _error_panel(axes[-1], t, out)
+    for i, (ax, (name, ref, label)) in enumerate(zip(axes, _LOOP_PANELS, strict=False)):
         ax.plot(
             t,
             _finite(out[ref]),
@@ -224,6 +249,12 @@ def _loop_figure(resp, base_title: str, estimates: bool, scenario, maneuver) -> 
         _mark_maneuver(ax, times, label=i == 0)
         _mark_divergence(ax, resp, label=i == 0)
         ax.legend(loc="best", fontsize=8)
+    if errors:
+        axes[-1].grid(True, alpha=0.3)
+        _time_axis(axes[-1], t, resp)
+        _mark_maneuver(axes[-1], times, label=False)
+        _mark_divergence(axes[-1], resp)
+        axes[-1].legend(loc="best", fontsize=8)
     axes[-1].set_xlabel("time t [s]")
     return _finish(fig, _title(base_title, resp), _scenario_note(scenario), _diverged(resp))
 
@@ -275,6 +306,53 @@ def figure_5(resp, *, scenario=None, maneuver=None, estimates: bool = True) -> F
         scenario=scenario,
         maneuver=maneuver,
     )
+
+
+def plot_tracking(resp, *, scenario=None, maneuver=None, estimates: bool = True) -> Figure:
+    """A closed loop against its nominal: r, theta, tau over r*, theta_a*, tau*, and the errors.
+
+    Four stacked axes sharing the time axis [s]: the ball position r [m], the beam angle
+    theta [rad] and the torque tau [N m] of the closed loop (solid) over the nominal of
+    eq. (5)-(7) (dashed), the observer's estimates dotted when the response has them,
+    and the tracking errors r - r* [m] and theta - theta_a* [rad]; t_i, t_f dashed.  The
+    bbtool counterpart of ``resp.plot()``, which draws each output on its own axes.
+
+    Parameters
+    ----------
+    resp : TimeResponseData
+        A run of :func:`bbtool.simulate` on a loop of :func:`bbtool.state_feedback_loop`
+        or :func:`bbtool.output_feedback_loop` (outputs ``r, theta, tau`` and
+        ``r_ref, theta_ref, tau_ref``).
+    scenario, maneuver : optional
+        As for :func:`figure_4`.
+    estimates : bool
+        Draw ``r_hat`` and ``theta_hat`` when the response has them (default True).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        A bare figure (no pyplot); in Jupyter it shows as the cell's value.
+
+    Raises
+    ------
+    ParameterError
+        If ``resp`` lacks one of the six signals.
+
+    Examples
+    --------
+    >>> import numpy as np, bbtool as bb
+    >>> nominal = bb.NominalTrajectory(bb.PlantParameters(), bb.Maneuver())
+    >>> loop = bb.state_feedback_loop(nominal, feedback=bb.StateFeedback(nominal))
+    >>> x0 = bb.initial_state(loop, nominal, x0=[0.9, 0, 0.1, 0])
+    >>> fig = bb.plot_tracking(bb.simulate(loop, np.linspace(0, 8, 81), x0))
+    >>> [ax.get_ylabel() for ax in fig.axes]  # doctest: +NORMALIZE_WHITESPACE
+    ['ball position $r$ [m]', 'beam angle $\\theta$ [rad]', 'torque $\\tau$ [N m]',
+     'tracking error']
+    """
+    title = "Closed loop against its nominal"
+    if getattr(resp, "sysname", None):
+        title += f": {resp.sysname}"
+    return _loop_figure(resp, title, estimates, scenario, maneuver, errors=True)
 
 
 # -- Figure 6 --------------------------------------------------------------------------------

@@ -126,6 +126,9 @@ class BallBeamLTV:
     def __init__(self, nominal: NominalTrajectory) -> None:
         self.nominal = nominal
 
+    def __repr__(self) -> str:
+        return f"BallBeamLTV(nominal=<{self.nominal.description}>)"
+
     def derivatives(self, t, order: int) -> tuple[np.ndarray, np.ndarray]:
         """(A stack, b stack) to ``order``, from one Taylor propagation."""
         shape = np.shape(t)

@@ -260,6 +260,15 @@ class NominalTrajectory:
             )
         self.peak_arcsin_argument = argument
 
+    def __repr__(self) -> str:
+        return f"NominalTrajectory(plant={self.plant!r}, maneuver={self.maneuver!r})"
+
+    @property
+    def description(self) -> str:
+        """The maneuver in a few words, e.g. ``r* 0.8 -> 0.3 m on [2, 5.5] s``."""
+        mv = self.maneuver
+        return f"r* {mv.r_init:g} -> {mv.r_final:g} m on [{mv.t_i:g}, {mv.t_f:g}] s"
+
     # -- Taylor series -------------------------------------------------------------
     def series(self, t, order: int = 0) -> tuple[Taylor, Taylor, Taylor]:
         """Taylor series (r*, theta_a*, tau*) at ``t``, each of the given order."""

@@ -57,12 +57,13 @@ def characteristic_coefficients(poles: Iterable, n: int = 4, what: str = "poles"
     for p in values:
         if not (math.isfinite(p.real) and math.isfinite(p.imag)):
             raise PoleError(
-                f"{what}: pole {_fmt(p)} is not finite (poles must be finite numbers "
+                f"{what}: pole {format_pole(p)} is not finite (poles must be finite numbers "
                 f"with real part < 0)"
             )
         if p.real >= 0.0:
             raise PoleError(
-                f"{what}: pole {_fmt(p)} is not strictly in the left half-plane (real part < 0)"
+                f"{what}: pole {format_pole(p)} is not strictly in the left half-plane "
+                f"(real part < 0)"
             )
     unmatched = list(values)
     while unmatched:
@@ -72,7 +73,8 @@ def characteristic_coefficients(poles: Iterable, n: int = 4, what: str = "poles"
         partner = min(unmatched, key=lambda q: abs(q - p.conjugate()), default=None)
         if partner is None or abs(partner - p.conjugate()) > 1e-9 * max(1.0, abs(p)):
             raise PoleError(
-                f"{what}: complex pole {_fmt(p)} needs its conjugate {_fmt(p.conjugate())}"
+                f"{what}: complex pole {format_pole(p)} needs its conjugate "
+                f"{format_pole(p.conjugate())}"
             )
         unmatched.remove(partner)
     with np.errstate(over="ignore", invalid="ignore"):
@@ -86,5 +88,13 @@ def characteristic_coefficients(poles: Iterable, n: int = 4, what: str = "poles"
     return np.ascontiguousarray(coefficients, dtype=float)
 
 
-def _fmt(p: complex) -> str:
+def format_pole(p) -> str:
+    """A pole as the command line writes it: ``-2`` or ``-2+1j``.
+
+    Examples
+    --------
+    >>> format_pole(-2.0), format_pole(complex(-2, 1)), format_pole(-2.5 - 0.5j)
+    ('-2', '-2+1j', '-2.5-0.5j')
+    """
+    p = complex(p)
     return f"{p.real:g}" if p.imag == 0 else f"{p.real:g}{p.imag:+g}j"

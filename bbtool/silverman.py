@@ -478,6 +478,13 @@ class RankReport:
     rtol: float
     scaling: str
 
+    def __repr__(self) -> str:
+        return (
+            f"RankReport(n={self.n}, samples={np.size(self.rank)}, min_rank={self.min_rank}, "
+            f"margin={self.margin:.4g}, max_cond={self.max_cond:.4g}, "
+            f"scaling={self.scaling!r}, rtol={self.rtol:g})"
+        )
+
     @property
     def n(self) -> int:
         return int(self.row_scale.shape[-1])
@@ -819,6 +826,10 @@ class SilvermanMeadowsResult(NamedTuple):
 
     matrix: np.ndarray
     report: RankReport
+
+    def __repr__(self) -> str:
+        shape = "x".join(str(k) for k in np.shape(self.matrix))
+        return f"SilvermanMeadowsResult(matrix=<{shape} array>, report={self.report!r})"
 
 
 def _model_n(model) -> int:

@@ -1,0 +1,146 @@
+"""python-control conventions: resp.plot(), plot_tracking, to_pandas, informative reprs.
+
+What is drawn is read back from the axes (lines, labels, data) and compared with the
+response's own arrays and with differences computed here.
+"""
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import control as ct  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import bbtool as bb  # noqa: E402
+from bbtool.errors import ParameterError  # noqa: E402
+from bbtool.silverman import controllability_report  # noqa: E402
+
+T = np.linspace(0.0, 8.0, 81)
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return bb.NominalTrajectory(bb.PlantParameters(), bb.Maneuver())
+
+
+@pytest.fixture(scope="module")
+def state_resp(nominal):
+    loop = bb.state_feedback_loop(nominal, feedback=bb.StateFeedback(nominal))
+    return bb.simulate(loop, T, bb.initial_state(loop, nominal, x0=[0.9, 0, 0.1, 0]))
+
+
+@pytest.fixture(scope="module")
+def output_resp(nominal):
+    loop = bb.output_feedback_loop(
+        nominal, feedback=bb.StateFeedback(nominal), observer=bb.ObserverGains(nominal)
+    )
+    return bb.simulate(loop, T, bb.initial_state(loop, nominal, x0=[0.85, 0, 0.05, 0]))
+
+
+@pytest.fixture(autouse=True)
+def _close_figures():
+    yield
+    plt.close("all")
+
+
+@pytest.mark.parametrize("which", ["state_resp", "output_resp"])
+def test_bare_resp_plot_draws_every_output(which, request):
+    resp = request.getfixturevalue(which)
+    for draw in (resp.plot, ct.time_response_plot):
+        plt.close("all")
+        plot = draw() if draw == resp.plot else draw(resp)
+        axes = plot.axes.ravel()
+        assert len(axes) == len(resp.output_labels)  # one axes per output, no input panel
+        for ax, name in zip(axes, resp.output_labels, strict=True):
+            assert ax.get_ylabel() == name
+            (line,) = ax.get_lines()
+            np.testing.assert_array_equal(line.get_xdata(), T)
+            np.testing.assert_array_equal(line.get_ydata(), resp.outputs[name])
+
+
+def _lines(ax):
+    """The labelled lines of an axes (legend entries), by label."""
+    return {ln.get_label(): ln for ln in ax.get_lines() if not ln.get_label().startswith("_")}
+
+
+def test_plot_tracking_overlays_each_signal_on_its_nominal(output_resp):
+    fig = bb.plot_tracking(output_resp)
+    assert len(fig.axes) == 4
+    r_ax, theta_ax, tau_ax, error_ax = fig.axes
+    for ax, name, ref in ((r_ax, "r", "r_ref"), (theta_ax, "theta", "theta_ref"),
+                          (tau_ax, "tau", "tau_ref")):
+        drawn = {label.split()[0]: line.get_ydata() for label, line in _lines(ax).items()}
+        np.testing.assert_array_equal(drawn["closed"], output_resp.outputs[name])
+        np.testing.assert_array_equal(drawn["nominal"], output_resp.outputs[ref])
+    # the observer's estimates are there for r and theta, not for tau
+    assert {k.split()[0] for k in _lines(r_ax)} == {"nominal", "closed", "estimate"}
+    np.testing.assert_array_equal(
+        [ln for k, ln in _lines(theta_ax).items() if k.startswith("estimate")][0].get_ydata(),
+        output_resp.outputs["theta_hat"],
+    )
+    assert {k.split()[0] for k in _lines(tau_ax)} == {"nominal", "closed"}
+    errors = [line.get_ydata() for line in _lines(error_ax).values()]
+    r, r_ref = output_resp.outputs["r"], output_resp.outputs["r_ref"]
+    th, th_ref = output_resp.outputs["theta"], output_resp.outputs["theta_ref"]
+    np.testing.assert_allclose(errors[0], [a - b for a, b in zip(r, r_ref, strict=True)])
+    np.testing.assert_allclose(errors[1], [a - b for a, b in zip(th, th_ref, strict=True)])
+    assert [ax.get_ylabel() for ax in fig.axes] == [
+        "ball position $r$ [m]", r"beam angle $\theta$ [rad]", r"torque $\tau$ [N m]",
+        "tracking error",
+    ]
+    assert fig.axes[-1].get_xlabel() == "time t [s]"
+    assert "output_feedback_loop" in fig._suptitle.get_text()
+
+
+def test_plot_tracking_without_estimates(state_resp, output_resp):
+    for fig in (bb.plot_tracking(state_resp), bb.plot_tracking(output_resp, estimates=False)):
+        assert not any(k.startswith("estimate") for ax in fig.axes for k in _lines(ax))
+
+
+def test_plot_tracking_refuses_a_response_without_the_nominal():
+    resp = ct.TimeResponseData(
+        T, np.zeros((2, T.size)), output_labels=["r", "theta"], issiso=False
+    )
+    with pytest.raises(ParameterError, match="this one lacks r_ref, theta_ref, tau, tau_ref$"):
+        bb.plot_tracking(resp)
+
+
+def test_to_pandas_has_time_outputs_and_states(state_resp):
+    frame = state_resp.to_pandas()
+    assert list(frame.columns[:11]) == ["time", *state_resp.output_labels]
+    np.testing.assert_array_equal(frame["time"], T)
+    np.testing.assert_array_equal(frame["tau_ref"], state_resp.outputs["tau_ref"])
+
+
+def test_reprs_say_what_the_object_is(nominal):
+    text = repr(nominal)
+    assert text.startswith("NominalTrajectory(plant=PlantParameters(m=0.11, ")
+    assert "Maneuver(r_init=0.8, r_final=0.3, t_i=2.0, t_f=5.5" in text
+    namespace = {"NominalTrajectory": bb.NominalTrajectory,
+                 "PlantParameters": bb.PlantParameters, "Maneuver": bb.Maneuver}
+    again = eval(text, namespace)
+    assert (again.plant, again.maneuver) == (nominal.plant, nominal.maneuver)
+    k = bb.StateFeedback(nominal, poles=[-2, -3, "-1+1j", "-1-1j"])
+    assert repr(k) == (
+        "StateFeedback(poles=(-2, -3, -1+1j, -1-1j), design='paper', "
+        "nominal=<r* 0.8 -> 0.3 m on [2, 5.5] s>)"
+    )
+    assert repr(bb.ObserverGains(nominal, design="ltv")).startswith(
+        "ObserverGains(poles=(-5, -5, -5, -5), design='ltv', "
+    )
+    assert repr(bb.BallBeamLTV(nominal)) == "BallBeamLTV(nominal=<r* 0.8 -> 0.3 m on [2, 5.5] s>)"
+    assert repr(bb.Scenario()).startswith("Scenario(controller='state', plant=PlantParameters(")
+
+
+def test_rank_report_repr_summarizes_instead_of_dumping_arrays(nominal):
+    result = controllability_report(bb.BallBeamLTV(nominal), np.linspace(0, 8, 50))
+    report = result.report
+    sigma_ratio = report.sigma_min.min() / report.sigma_max.max()
+    assert repr(report) == (
+        f"RankReport(n=4, samples=50, min_rank=4, margin={sigma_ratio:.4g}, "
+        f"max_cond={np.max(report.sigma_max / report.sigma_min):.4g}, scaling='grid', "
+        f"rtol={report.rtol:g})"
+    )
+    assert repr(result) == f"SilvermanMeadowsResult(matrix=<50x4x4 array>, report={report!r})"
