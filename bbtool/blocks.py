@@ -94,7 +94,7 @@ def linearization_schedule(nominal: NominalTrajectory) -> Schedule:
         e = linearization_entries(nominal, t)
         return np.stack([e[k] for k in ENTRY_NAMES], axis=-1)
 
-    return Schedule.build(entries, nominal.maneuver)
+    return Schedule.build(entries, nominal.reference)
 
 
 def observer_block(

@@ -167,6 +167,13 @@ def _check_times(t) -> np.ndarray:
 
 
 def _check_maneuver(plant: PlantParameters, maneuver: Maneuver) -> None:
+    if not isinstance(maneuver, Maneuver):
+        kind = getattr(maneuver, "name", type(maneuver).__name__)
+        raise InfeasibleManeuverError(
+            f"the exact angle planning of eq. (4) is carried out for the rest-to-rest "
+            f"maneuver of eq. (5) only (reference 'rest', or two waypoints), not for a "
+            f"'{kind}' reference"
+        )
     if maneuver.reaches_origin:
         raise InfeasibleManeuverError(
             f"eq. (4) divides by r*(t), and the maneuver from r_init = {maneuver.r_init:g} m "

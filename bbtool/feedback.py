@@ -183,7 +183,7 @@ class GainSchedule:
                 self.ltv_determinant_label,
                 f"LTV {self.design_label}",
             )
-        self.schedule = Schedule.build(self.gains, nominal.maneuver)
+        self.schedule = Schedule.build(self.gains, nominal.reference)
 
     def gains(self, t) -> np.ndarray:
         """The four gains: shape (4,) for a scalar t, (N, 4) for an array of times."""

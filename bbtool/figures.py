@@ -35,7 +35,7 @@ def _time_grid(t_end: float, samples: int) -> np.ndarray:
 
 def _mark_maneuver(ax, nominal: NominalTrajectory) -> None:
     """Dotted verticals at t_i and t_f."""
-    for t in (nominal.maneuver.t_i, nominal.maneuver.t_f):
+    for t in (nominal.reference.t_i, nominal.reference.t_f):
         ax.axvline(t, color="0.6", linestyle=":", linewidth=1.0)
 
 
@@ -55,7 +55,7 @@ def figure_2(nominal: NominalTrajectory, t_end: float = 8.0, samples: int = 801)
         Number of evenly spaced plotted times.
     """
     t = _time_grid(t_end, samples)
-    r = nominal.ball(t)
+    r = nominal.reference(t)
     theta = solve_exact_angle(nominal.plant, nominal.maneuver, t).theta
 
     fig = Figure(figsize=(7.0, 5.5), layout="constrained")

@@ -25,6 +25,7 @@ from numpy.polynomial import Polynomial
 
 from .errors import InfeasibleManeuverError
 from .parameters import Maneuver, PlantParameters
+from .references import Reference, as_reference
 from .schedule import Schedule
 from .taylor import Taylor
 
@@ -97,16 +98,19 @@ def _horner(coefficients: tuple[float, ...], s: float) -> float:
     return acc
 
 
-class RestToRest:
-    """The ball's nominal position r*(t) of section 3 (eq. (5)).
+class RestToRest(Reference):
+    """The ball's nominal position r*(t) of section 3 (eq. (5)): the ``rest`` reference.
 
     r*(t) = r_init for t < t_i, r_init + (r_final - r_init) psi((t - t_i)/(t_f - t_i)) on
     [t_i, t_f], and r_final for t > t_f [m].  At t = t_i and t = t_f the expansion of the
     polynomial piece is used (r* is C^4 there for eq. (5); higher derivatives jump).
     """
 
+    name = "rest"
+
     def __init__(self, maneuver: Maneuver = Maneuver()) -> None:
         self.maneuver = maneuver
+        self.t_i, self.t_f = maneuver.t_i, maneuver.t_f
         self.psi = psi_polynomial(maneuver.smoothness)
         # psi is evaluated about s = 0 on the first half of the window and, as
         # psi(1 + u) - 1, about s = 1 on the second: the large coefficients of eq. (5)
@@ -162,12 +166,17 @@ class RestToRest:
             out.append(np.where(inside, rate, 0.0))
         return out
 
-    def taylor(self, t, order: int) -> Taylor:
-        """Taylor series of r*(t + s) to the given order."""
-        return Taylor.from_derivatives(self.derivatives(t, order))
+    @property
+    def reaches_origin(self) -> bool:
+        return self.maneuver.reaches_origin
 
-    def __call__(self, t):
-        return self.derivatives(t, 0)[0]
+    def infeasibility_hint(self, plant: PlantParameters, argument: float) -> str:
+        mv = self.maneuver
+        shortest = shortest_feasible_duration(plant, mv)
+        return (
+            f"for a distance of {abs(mv.distance):g} m t_f - t_i must exceed "
+            f"{shortest:.4g} s (got {mv.duration:g} s)"
+        )
 
     @cached_property
     def max_abs_acceleration(self) -> tuple[float, float]:
@@ -229,31 +238,46 @@ def centripetal_force(plant: PlantParameters, r, theta_dot):
 class NominalTrajectory:
     """The approximate (flat) nominal of section 3.2: r*(t), theta_a*(t), tau*(t).
 
-    Construction checks feasibility: if |(1 + J_B/(m R^2)) r*''/g| reaches 1 the
-    arcsin of eq. (6) is undefined and :class:`InfeasibleManeuverError` is raised,
-    stating the shortest feasible duration for the requested distance.
+    Construction checks feasibility over the whole reference (not only its moving
+    window): if |(1 + J_B/(m R^2)) r*''/g| reaches 1 the arcsin of eq. (6) is undefined
+    and :class:`InfeasibleManeuverError` is raised, naming the time where it happens and
+    what would be feasible (for a rest-to-rest maneuver, the shortest feasible duration).
 
     Parameters
     ----------
     plant : PlantParameters
-    maneuver : Maneuver
+    maneuver : Maneuver or Reference
+        A :class:`~bbtool.parameters.Maneuver` (the paper's rest-to-rest move of eq. (5))
+        or any ball reference r*(t) of :mod:`bbtool.references` (waypoints, harmonic,
+        samples, optimal, or your own :class:`~bbtool.references.Reference`).
+
+    Attributes
+    ----------
+    reference : Reference
+        The ball reference r*(t) (a :class:`RestToRest` for a ``Maneuver``).
+    ball : Reference
+        The same object (the older name).
+    maneuver : Maneuver or None
+        The rest-to-rest maneuver when the reference is one (eq. (4) needs it), else None.
     """
 
     def __init__(
-        self, plant: PlantParameters = PlantParameters(), maneuver: Maneuver = Maneuver()
+        self,
+        plant: PlantParameters = PlantParameters(),
+        maneuver: Maneuver | Reference = Maneuver(),
     ) -> None:
         self.plant = plant
-        self.maneuver = maneuver
-        self.ball = RestToRest(maneuver)
-        peak, t_peak = self.ball.max_abs_acceleration
+        self.reference = self.ball = as_reference(maneuver)
+        self.maneuver = getattr(self.reference, "maneuver", None)
+        peak, t_peak = self.reference.max_abs_acceleration
         argument = plant.inertia_ratio * peak / plant.g
-        if argument >= 1.0:
-            shortest = shortest_feasible_duration(plant, maneuver)
+        if not argument < 1.0:
+            what = "maneuver" if isinstance(self.reference, RestToRest) else "reference"
             raise InfeasibleManeuverError(
-                f"maneuver infeasible: the arcsin argument of eq. (6), "
+                f"{what} infeasible: the arcsin argument of eq. (6), "
                 f"(1 + J_B/(m R^2)) r*''/g, reaches {argument:.4g} at t = {t_peak:.4g} s "
-                f"(it must stay below 1); for a distance of {abs(maneuver.distance):g} m "
-                f"t_f - t_i must exceed {shortest:.4g} s (got {maneuver.duration:g} s)"
+                f"(it must stay below 1); "
+                f"{self.reference.infeasibility_hint(plant, argument)}"
             )
         self.peak_arcsin_argument = argument
 
@@ -292,7 +316,7 @@ class NominalTrajectory:
     @cached_property
     def schedule(self) -> Schedule:
         """Verified table of :meth:`output_array` (error below 1e-11 of each signal's range)."""
-        return Schedule.build(self.output_array, self.maneuver)
+        return Schedule.build(self.output_array, self.reference)
 
     def table(self, t) -> dict[str, np.ndarray]:
         """The planning table of ``bbtool plan``: one array per column, ``t`` first."""

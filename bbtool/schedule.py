@@ -1,7 +1,9 @@
 """Verified tables of time-varying signals, and the singularity check of gain designs.
 
 Every time-varying quantity of the controller (the nominal x*(t), tau*(t), the gains
-k(t) and H(t)) is constant outside [t_i, t_f] and analytic inside.  A simulation
+k(t) and H(t)) follows the ball reference (:mod:`bbtool.references`): constant where the
+reference rests (for the paper's maneuver, outside [t_i, t_f]), periodic where it is
+periodic, and smooth in between.  A simulation
 evaluates them thousands of times at scalar t; evaluating the exact formulas there is
 needlessly slow.  :class:`Schedule` tabulates such a function once as a piecewise
 polynomial (Chebyshev interpolation on each piece, stored in local monomial form) and
@@ -12,6 +14,7 @@ times the rounding noise of the exact formulas) or the construction refines unti
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Callable
 
@@ -22,28 +25,66 @@ from scipy.optimize import brentq
 from .errors import SingularDesignError
 from .parameters import Maneuver
 
-__all__ = ["Schedule", "check_nonsingular"]
+__all__ = ["Schedule", "check_nonsingular", "tabulation_window"]
+
+
+def tabulation_window(window) -> tuple[tuple[float, ...], bool, bool, float | None]:
+    """(edges, rest_before, rest_after, period) of a Maneuver or a reference [s].
+
+    A :class:`~bbtool.parameters.Maneuver` rests outside [t_i, t_f]: edges (t_i, t_f).
+    A reference of :mod:`bbtool.references` moves during [t_i, t_f], with ``breakpoints``
+    where its higher derivatives jump (e.g. the waypoint times); it rests before t_i if
+    ``rest_before``, after t_f if ``rest_after``, and is otherwise periodic after t_f with
+    ``period`` (one more edge at t_f + period), or defined on [t_i, t_f] only.  The table
+    is smooth between consecutive edges.
+    """
+    rest_before = bool(getattr(window, "rest_before", True))
+    rest_after = bool(getattr(window, "rest_after", True))
+    period = None if rest_after else getattr(window, "period", None)
+    t_i, t_f = float(window.t_i), float(window.t_f)
+    inner = [float(b) for b in getattr(window, "breakpoints", ()) if t_i < b < t_f]
+    edges = [t_i, *sorted(set(inner)), t_f]
+    if period:
+        edges.append(t_f + float(period))
+    return tuple(edges), rest_before, rest_after, (float(period) if period else None)
 
 
 class Schedule:
-    """A vector function of time, constant outside [t_i, t_f], tabulated piecewise.
+    """A vector function of time, tabulated piecewise between edges, following its reference.
 
-    Use :meth:`build`; call the result with a float t to get a (m,) array, or use
-    :meth:`values` on an array of times.
+    Between consecutive edges (for the paper's maneuver: t_i and t_f) the table has
+    uniform pieces.  Outside the table it is constant where the reference rests
+    (``before``/``after``), periodic after the last edge (``period``), or, where the
+    reference is undefined, continued by the end piece.  Use :meth:`build`; call the
+    result with a float t to get a (m,) array, or use :meth:`values` on an array of times.
     """
 
-    def __init__(self, t_i, t_f, before, after, coefficients, max_error) -> None:
-        self.t_i, self.t_f = float(t_i), float(t_f)
-        self.before = np.asarray(before, dtype=float)
-        self.after = np.asarray(after, dtype=float)
+    def __init__(
+        self, edges, pieces, before, after, coefficients, max_error, *, period=None
+    ) -> None:
+        self.edges = np.asarray(edges, dtype=float)
+        self.t_i, self.t_f = float(self.edges[0]), float(self.edges[-1])
+        self.before = None if before is None else np.asarray(before, dtype=float)
+        self.after = None if after is None else np.asarray(after, dtype=float)
+        self.period = None if period is None else float(period)
         self.coefficients = np.ascontiguousarray(coefficients, dtype=float)  # (P, D+1, m)
         self.pieces, degree_plus_one, self.size = self.coefficients.shape
+        self._segment_pieces = np.asarray(pieces, dtype=int)
+        self._offsets = np.concatenate([[0], np.cumsum(self._segment_pieces)[:-1]])
+        self._scales = self._segment_pieces / np.diff(self.edges)
+        self._inner_edges = [float(e) for e in self.edges[1:-1]]
         self._powers = np.arange(degree_plus_one, dtype=float)
-        self._scale = self.pieces / (self.t_f - self.t_i)
+        self._scale = float(self._scales[0])
         self.max_error = max_error
-        self.before.setflags(write=False)
-        self.after.setflags(write=False)
+        for constant in (self.before, self.after):
+            if constant is not None:
+                constant.setflags(write=False)
         self._last_t, self._last_value = None, None
+
+    def _wrap(self, t):
+        """Map times after the table's end into its last period (periodic references)."""
+        start = self.t_f - self.period
+        return np.where(t > self.t_f, start + np.mod(t - start, self.period), t)
 
     @classmethod
     def build(
@@ -56,31 +97,52 @@ class Schedule:
         rtol: float = 1e-11,
         max_pieces: int = 4096,
     ) -> Schedule:
-        """Tabulate ``f`` (vectorized: times (N,) -> values (N, m)) over [t_i, t_f]."""
-        t_i, t_f = maneuver.t_i, maneuver.t_f
-        span = t_f - t_i
-        before = np.asarray(f(np.array([t_i - 1.0])))[0]
-        after = np.asarray(f(np.array([t_f + 1.0])))[0]
+        """Tabulate ``f`` (vectorized: times (N,) -> values (N, m)) over its reference.
+
+        ``maneuver`` is a :class:`~bbtool.parameters.Maneuver` or a reference of
+        :mod:`bbtool.references` (see :func:`tabulation_window`).  Each interval between
+        edges gets ``pieces`` pieces, doubled until the error between the interpolation
+        nodes is below ``rtol`` of each component's range (or ``max_pieces`` is reached).
+        """
+        edges, rest_before, rest_after, period = tabulation_window(maneuver)
+        before = np.asarray(f(np.array([edges[0] - 1.0])))[0] if rest_before else None
+        after = np.asarray(f(np.array([edges[-1] + 1.0])))[0] if rest_after else None
         nodes = np.cos(np.pi * (np.arange(degree + 1) + 0.5) / (degree + 1))  # in (-1, 1)
         checks = np.cos(np.pi * np.arange(degree + 2) / (degree + 1))  # between the nodes
         conversion = _chebyshev_to_unit_monomials(degree)
-        while True:
-            h = span / pieces
-            left = t_i + h * np.arange(pieces)
+        powers = (0.5 * (checks + 1.0))[:, None] ** np.arange(degree + 1)
+        survey = np.asarray(f(np.linspace(edges[0], edges[-1], 64 * len(edges) + 1)))
+        scale = np.abs(survey).max(axis=0)
+        for constant in (before, after):
+            if constant is not None:
+                scale = np.maximum(scale, np.abs(constant))
+        scale = np.maximum(scale, 1e-300)
+
+        def segment(a: float, b: float, count: int):
+            h = (b - a) / count
+            left = a + h * np.arange(count)
             t_nodes = (left[:, None] + 0.5 * h * (nodes[None, :] + 1.0)).ravel()
-            values = np.asarray(f(t_nodes)).reshape(pieces, degree + 1, -1)
-            cheb = np.stack([chebyshev.chebfit(nodes, values[p], degree) for p in range(pieces)])
+            values = np.asarray(f(t_nodes)).reshape(count, degree + 1, -1)
+            cheb = np.stack([chebyshev.chebfit(nodes, values[p], degree) for p in range(count)])
             local = np.einsum("dk,pkm->pdm", conversion, cheb)
             t_check = (left[:, None] + 0.5 * h * (checks[None, :] + 1.0)).ravel()
-            exact = np.asarray(f(t_check)).reshape(pieces, degree + 2, -1)
-            s = 0.5 * (checks + 1.0)
-            approx = np.einsum("kd,pdm->pkm", s[:, None] ** np.arange(degree + 1), local)
-            scale = np.maximum(np.abs(exact).max(axis=(0, 1)), np.abs(before))
-            scale = np.maximum(np.maximum(scale, np.abs(after)), 1e-300)
-            error = float((np.abs(approx - exact) / scale).max())
-            if error <= rtol or pieces >= max_pieces:
-                return cls(t_i, t_f, before, after, local, error)
-            pieces *= 2
+            exact = np.asarray(f(t_check)).reshape(count, degree + 2, -1)
+            approx = np.einsum("kd,pdm->pkm", powers, local)
+            return local, float((np.abs(approx - exact) / np.maximum(scale, np.abs(exact).max(
+                axis=(0, 1)))).max())
+
+        tables, counts, worst = [], [], 0.0
+        for a, b in zip(edges[:-1], edges[1:], strict=True):
+            count = pieces
+            while True:
+                local, error = segment(a, b, count)
+                if error <= rtol or count >= max_pieces:
+                    break
+                count *= 2
+            tables.append(local)
+            counts.append(count)
+            worst = max(worst, error)
+        return cls(edges, counts, before, after, np.concatenate(tables), worst, period=period)
 
     def __call__(self, t: float) -> np.ndarray:
         """Values at a scalar time [same units as the tabulated function] (read-only array).
@@ -95,12 +157,22 @@ class Schedule:
         return value
 
     def _evaluate(self, t: float) -> np.ndarray:
-        if t < self.t_i:
+        if t < self.t_i and self.before is not None:
             return self.before
         if t > self.t_f:
-            return self.after
+            if self.after is not None:
+                return self.after
+            if self.period is not None:
+                t = float(self._wrap(t))
+        if self._inner_edges:
+            k = bisect.bisect_right(self._inner_edges, t)
+            x = (t - self.edges[k]) * self._scales[k]
+            j = min(max(int(x), 0), self._segment_pieces[k] - 1)
+            value = ((x - j) ** self._powers) @ self.coefficients[self._offsets[k] + j]
+            value.setflags(write=False)
+            return value
         x = (t - self.t_i) * self._scale
-        j = min(int(x), self.pieces - 1)
+        j = min(max(int(x), 0), self.pieces - 1)
         value = ((x - j) ** self._powers) @ self.coefficients[j]
         value.setflags(write=False)
         return value
@@ -108,11 +180,18 @@ class Schedule:
     def values(self, t) -> np.ndarray:
         """Values at an array of times, shape (N, m)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        x = (t - self.t_i) * self._scale
-        j = np.clip(np.floor(x).astype(int), 0, self.pieces - 1)
-        out = np.einsum("nd,ndm->nm", (x - j)[:, None] ** self._powers, self.coefficients[j])
-        out[t < self.t_i] = self.before
-        out[t > self.t_f] = self.after
+        wrapped = self._wrap(t) if self.period is not None else t
+        k = np.searchsorted(self._inner_edges, wrapped, side="right")
+        x = (wrapped - self.edges[k]) * self._scales[k]
+        j = np.clip(np.floor(x).astype(int), 0, self._segment_pieces[k] - 1)
+        rows = self._offsets[k] + j
+        out = np.einsum(
+            "nd,ndm->nm", (x - j)[:, None] ** self._powers, self.coefficients[rows]
+        )
+        if self.before is not None:
+            out[t < self.t_i] = self.before
+        if self.after is not None:
+            out[t > self.t_f] = self.after
         return out
 
 
@@ -132,22 +211,25 @@ def check_nonsingular(nominal, quantity: Callable, label: str, what: str, sample
     """Raise :class:`SingularDesignError` if ``quantity(t)`` vanishes along the nominal.
 
     ``quantity`` maps an array of times to values.  It is evaluated on a fine grid over
-    [t_i, t_f] and outside it; a sign change is located by root finding, and a value
+    the whole reference (see below); a sign change is located by root finding, and a value
     below 1e-9 of the largest magnitude counts as vanishing too (a ratio that constant
     changes of units do not affect, since they multiply a determinant by a constant).
     """
-    mv = nominal.maneuver
+    edges, rest_before, _, _ = tabulation_window(nominal.reference)
+    t_i, b = edges[0], edges[-1]
+    t_f = float(nominal.reference.t_f)
     # Right after t_i and right before t_f the high derivatives of r* switch on: there a
     # quantity built from them can dip through zero and back within less than one step of
     # the uniform grid (seen for the LTV design of short maneuvers), so the grid also
-    # approaches both ends geometrically, down to 1e-10 of the duration.
-    approach = mv.duration * np.logspace(-10.0, -1.0, 361)
-    t = np.concatenate([
-        [mv.t_i - 1.0],
-        np.unique(np.concatenate([
-            np.linspace(mv.t_i, mv.t_f, samples), mv.t_i + approach, mv.t_f - approach,
-        ])),
-    ])
+    # approaches both ends (and every inner edge) geometrically, down to 1e-10 of the
+    # duration.  The grid covers the whole reference: at rest before t_i (one sample
+    # stands for all), the moving window, and one period after t_f if it is periodic.
+    approach = (t_f - t_i) * np.logspace(-10.0, -1.0, 361)
+    near = np.concatenate([np.concatenate([e - approach, e + approach]) for e in edges])
+    inside = [np.linspace(t_i, b, samples), near[(near >= t_i) & (near <= b)]]
+    t = np.unique(np.concatenate(inside))
+    if rest_before:
+        t = np.concatenate([[t_i - 1.0], t])
     v = np.asarray(quantity(t), dtype=float)
     finite = np.isfinite(v)
     if not finite.all():
@@ -158,7 +240,8 @@ def check_nonsingular(nominal, quantity: Callable, label: str, what: str, sample
         )
     scale = np.abs(v).max()
     small = np.abs(v) <= 1e-9 * scale
-    flips = np.nonzero(np.sign(v[1:-1]) * np.sign(v[2:]) < 0)[0] + 1
+    first = 1 if rest_before else 0  # the sample before t_i stands for all of t < t_i
+    flips = np.nonzero(np.sign(v[first:-1]) * np.sign(v[first + 1 :]) < 0)[0] + first
     if flips.size:
         a, b = t[flips[0]], t[flips[0] + 1]
         at = brentq(lambda s: float(quantity(np.array([s]))[0]), a, b, xtol=1e-12)
