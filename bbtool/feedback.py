@@ -183,7 +183,7 @@ class GainSchedule:
                 self.ltv_determinant_label,
                 f"LTV {self.design_label}",
             )
-        self.schedule = Schedule.build(self.gains, nominal.maneuver)
+        self.schedule = Schedule.build(self.gains, nominal.reference)
 
     def __repr__(self) -> str:
         poles = ", ".join(format_pole(p) for p in self.poles)
