@@ -28,6 +28,7 @@ from __future__ import annotations
 import difflib
 import math
 import os
+import sys
 import tomllib
 from collections.abc import Mapping
 from dataclasses import fields
@@ -35,6 +36,7 @@ from typing import Any, NamedTuple
 
 from .errors import ConfigError, ParameterError
 from .parameters import Maneuver, PlantParameters
+from .validate import real_number
 
 __all__ = [
     "DEFAULT_T_END",
@@ -101,10 +103,33 @@ def _number(where: str, key: str, value: Any) -> float:
         )
         shown = str(value).lower() if isinstance(value, bool) else repr(value)
         raise ConfigError(f"{where}: {key} must be a number, got {kind} ({shown})")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ConfigError(f"{where}: {key} must be a finite number, got {value!r}")
-    return number
+    return real_number(value, f"{where}: {key}", error=ConfigError)
+
+
+#: Largest configuration file read [bytes]; a real one is a few hundred bytes.
+MAX_CONFIG_BYTES = 1 << 20
+
+
+def _read_document(shown: str) -> dict:
+    """The TOML document of a file of at most MAX_CONFIG_BYTES (OSError passes through)."""
+    with open(shown, "rb") as handle:
+        data = handle.read(MAX_CONFIG_BYTES + 1)
+    if len(data) > MAX_CONFIG_BYTES:
+        raise ConfigError(
+            f"config file '{shown}' is larger than {MAX_CONFIG_BYTES // 1024} KiB; a "
+            "configuration holds only the tables [plant] and [maneuver]"
+        )
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"config file '{shown}' is not UTF-8 text: {exc.reason}") from None
+    try:
+        return tomllib.loads(text)
+    except ValueError as exc:  # TOMLDecodeError; also a 5000-digit integer ("Exceeds the limit")
+        detail = " ".join(str(exc).split())
+        if "integer string conversion" in detail:
+            detail = f"an integer has more than {sys.get_int_max_str_digits()} digits"
+        raise ConfigError(f"config file '{shown}' is not valid TOML: {detail}") from None
 
 
 def load_config(path: os.PathLike | str) -> dict[str, float]:
@@ -128,10 +153,16 @@ def load_config(path: os.PathLike | str) -> dict[str, float]:
         The file is missing or unreadable, is not valid TOML, has an unknown table or
         key, or a value that is not a finite number.
     """
-    shown = os.fspath(path)
     try:
-        with open(shown, "rb") as handle:
-            document = tomllib.load(handle)
+        shown = os.fspath(path)
+    except TypeError:
+        raise ConfigError(
+            f"config file must be a path (str or os.PathLike), got {path!r}"
+        ) from None
+    if isinstance(shown, bytes):
+        shown = os.fsdecode(shown)
+    try:
+        document = _read_document(shown)
     except FileNotFoundError:
         raise ConfigError(f"config file '{shown}' does not exist") from None
     except IsADirectoryError:
@@ -139,11 +170,6 @@ def load_config(path: os.PathLike | str) -> dict[str, float]:
     except OSError as exc:
         reason = exc.strerror.lower() if exc.strerror else str(exc)
         raise ConfigError(f"cannot read config file '{shown}': {reason}") from None
-    except tomllib.TOMLDecodeError as exc:
-        detail = " ".join(str(exc).split())
-        raise ConfigError(f"config file '{shown}' is not valid TOML: {detail}") from None
-    except UnicodeDecodeError as exc:  # tomllib decodes UTF-8 itself; keep this defensive
-        raise ConfigError(f"config file '{shown}' is not UTF-8 text: {exc.reason}") from None
 
     values: dict[str, float] = {}
     for table, content in document.items():

@@ -41,6 +41,7 @@ from .observer import ObserverGains
 from .parameters import PlantParameters
 from .planning import NominalTrajectory
 from .poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+from .validate import STATE_UNITS, choice, real_number, state_vector
 
 __all__ = [
     "STATE_LOOP_OUTPUTS",
@@ -123,20 +124,30 @@ def output_feedback_loop(
     return closed_loop(blocks, OUTPUT_LOOP_OUTPUTS, name="output_feedback_loop")
 
 
+#: Largest magnitude of an initial state entry [SI units]: far beyond any beam, and small
+#: enough that the products in eq. (2) (m r theta_dot^2, ...) stay finite.
+MAX_STATE_MAGNITUDE = 1e6
+
+#: The solve_ivp methods :func:`simulate` accepts.
+SOLVER_METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+
+
+def _check_magnitude(x: np.ndarray, name: str, labels: Sequence[str]) -> None:
+    big = np.abs(x) > MAX_STATE_MAGNITUDE
+    if big.any():
+        i = int(np.argmax(big))
+        raise ParameterError(
+            f"{name}: {labels[i]} = {x[i]:g} is beyond what the model can represent; "
+            f"initial state entries must be at most {MAX_STATE_MAGNITUDE:g} in magnitude "
+            "(SI units)"
+        )
+
+
 def _state_vector(value, name: str, default) -> np.ndarray:
     if value is None:
         return np.asarray(default, dtype=float)
-    try:
-        x = np.asarray(value, dtype=float).ravel()
-    except (TypeError, ValueError):
-        raise ParameterError(f"{name} must be 4 numbers (r, r_dot, theta, theta_dot)") from None
-    if x.shape != (4,):
-        raise ParameterError(
-            f"{name} must have 4 entries (r [m], r_dot [m/s], theta [rad], theta_dot [rad/s]), "
-            f"got {x.size}"
-        )
-    if not np.isfinite(x).all():
-        raise ParameterError(f"{name} must be finite, got {x.tolist()}")
+    x = state_vector(value, name, 4, STATE_UNITS)
+    _check_magnitude(x, name, STATE_NAMES)
     return x
 
 
@@ -201,6 +212,17 @@ def simulate(
         None) and ``divergence`` (a sentence, or None).  A diverged run is cut at the
         divergence time; its data up to then are valid.
     """
+    method = choice(method, "method", SOLVER_METHODS)
+    rtol = real_number(rtol, "rtol", positive=True)
+    atol = real_number(atol, "atol", positive=True)
+    labels = list(getattr(loop, "state_labels", None) or [])
+    size = getattr(loop, "nstates", None)
+    if not isinstance(size, int):
+        raise ParameterError(f"loop must be a control IO system with states, got {loop!r}")
+    initial_state = state_vector(
+        initial_state, "initial_state", size, f"{', '.join(labels)}; see initial_state()"
+    )
+    _check_magnitude(initial_state, "initial_state", labels or [str(i) for i in range(size)])
     timepts = np.asarray(timepts, dtype=float)
     if timepts.ndim != 1 or timepts.size < 2 or not np.all(np.diff(timepts) > 0):
         raise ParameterError("timepts must be at least 2 increasing times")

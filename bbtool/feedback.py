@@ -17,12 +17,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError
+from .errors import ParameterError, PoleError
 from .ltv import BallBeamLTV, linearization_series
 from .planning import NominalTrajectory
 from .poles import PAPER_POLES, characteristic_coefficients, parse_pole
 from .schedule import Schedule, check_nonsingular
 from .silverman import controllability_columns, observability_rows
+from .validate import finite_times
 
 __all__ = [
     "DESIGNS",
@@ -163,6 +164,10 @@ class GainSchedule:
     def __init__(self, nominal: NominalTrajectory, poles, design: str = "paper") -> None:
         if design not in DESIGNS:
             raise ParameterError(f"design must be one of {', '.join(DESIGNS)}, got {design!r}")
+        if not isinstance(nominal, NominalTrajectory):
+            raise ParameterError(f"nominal must be a bbtool NominalTrajectory, got {nominal!r}")
+        if isinstance(poles, str | bytes) or not hasattr(poles, "__iter__"):
+            raise PoleError(f"{self.pole_label} must be a sequence of 4 numbers, got {poles!r}")
         self.nominal = nominal
         poles = tuple(poles)  # validate first: complex(None) or complex("-1+ 1j") would raise
         self.coefficients = characteristic_coefficients(poles, 4, self.pole_label)
@@ -187,6 +192,7 @@ class GainSchedule:
 
     def gains(self, t) -> np.ndarray:
         """The four gains: shape (4,) for a scalar t, (N, 4) for an array of times."""
+        t = finite_times(t)
         scalar = np.ndim(t) == 0
         tt = np.atleast_1d(np.asarray(t, dtype=float))
         if self.design == "paper":

@@ -91,6 +91,8 @@ def state_derivative(x, tau, plant: PlantParameters = PlantParameters()) -> tupl
     r, r_dot, theta, theta_dot = x
     m, g = plant.m, plant.g
     if isinstance(theta, float | int):
+        if not math.isfinite(theta):  # an overflowed state: NaN, which the solver's
+            return r_dot, math.nan, theta_dot, math.nan  # divergence check reports
         sin_t, cos_t = math.sin(theta), math.cos(theta)
     else:
         sin_t, cos_t = np.sin(theta), np.cos(theta)

@@ -12,30 +12,17 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from .errors import ParameterError
+from .validate import real_number
 
 __all__ = ["PlantParameters", "Maneuver", "PAPER_PLANT", "PAPER_MANEUVER"]
 
 
 def _positive_finite(owner: str, name: str, value: Any) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(
-            f"{owner}.{name} must be a positive finite number, got {value!r}"
-        ) from None
-    if not math.isfinite(number) or number <= 0.0:
-        raise ParameterError(f"{owner}.{name} must be a positive finite number, got {value!r}")
-    return number
+    return real_number(value, f"{owner}.{name}", positive=True)
 
 
 def _finite(owner: str, name: str, value: Any) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(f"{owner}.{name} must be a finite number, got {value!r}") from None
-    if not math.isfinite(number):
-        raise ParameterError(f"{owner}.{name} must be a finite number, got {value!r}")
-    return number
+    return real_number(value, f"{owner}.{name}")
 
 
 @dataclass(frozen=True)

@@ -23,10 +23,11 @@ import control as ct
 import numpy as np
 from numpy.polynomial import Polynomial
 
-from .errors import InfeasibleManeuverError
+from .errors import InfeasibleManeuverError, ParameterError
 from .parameters import Maneuver, PlantParameters
 from .schedule import Schedule
 from .taylor import Taylor
+from .validate import count, finite_times
 
 __all__ = [
     "PAPER_PSI_GAMMAS",
@@ -242,6 +243,12 @@ class NominalTrajectory:
     def __init__(
         self, plant: PlantParameters = PlantParameters(), maneuver: Maneuver = Maneuver()
     ) -> None:
+        for name, value, kind in (
+            ("plant", plant, PlantParameters),
+            ("maneuver", maneuver, Maneuver),
+        ):
+            if not isinstance(value, kind):
+                raise ParameterError(f"{name} must be a bbtool {kind.__name__}, got {value!r}")
         self.plant = plant
         self.maneuver = maneuver
         self.ball = RestToRest(maneuver)
@@ -260,6 +267,8 @@ class NominalTrajectory:
     # -- Taylor series -------------------------------------------------------------
     def series(self, t, order: int = 0) -> tuple[Taylor, Taylor, Taylor]:
         """Taylor series (r*, theta_a*, tau*) at ``t``, each of the given order."""
+        t = finite_times(t)
+        order = count(order, "order (the highest derivative)")
         r = self.ball.taylor(t, order + 4)
         theta = approximate_angle(self.plant, r)
         tau = nominal_torque(self.plant, r, theta)

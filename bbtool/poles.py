@@ -15,13 +15,39 @@ import numpy as np
 
 from .errors import PoleError
 
-__all__ = ["PAPER_POLES", "DEFAULT_OBSERVER_POLES", "characteristic_coefficients", "parse_pole"]
+__all__ = [
+    "PAPER_POLES",
+    "DEFAULT_OBSERVER_POLES",
+    "MAX_SIMULATED_POLE",
+    "characteristic_coefficients",
+    "check_simulation_poles",
+    "parse_pole",
+]
 
 #: Section 4.1: "The constant closed loop poles were all set to be located at -2".
 PAPER_POLES = (-2.0, -2.0, -2.0, -2.0)
 
 #: The paper does not give the observer poles; these are bbtool's documented default.
 DEFAULT_OBSERVER_POLES = (-5.0, -5.0, -5.0, -5.0)
+
+
+#: Largest pole magnitude [1/s] of a simulated closed loop.  The explicit solvers (RK45 in
+#: bbtool.diagram and bbtool.batch) take steps of about 3/|p| once the loop is that fast,
+#: so the work grows in proportion to the fastest pole: measured on the default maneuver
+#: (8 s), poles at -1e3 add about 1 s of computing to a run, -1e4 about 10 s, and -1e6
+#: would take more than a quarter of an hour.
+MAX_SIMULATED_POLE = 1e4
+
+
+def check_simulation_poles(poles: Iterable, what: str = "poles") -> None:
+    """PoleError if a pole is too fast for the explicit solvers (|p| > MAX_SIMULATED_POLE)."""
+    for p in poles:
+        if abs(complex(p)) > MAX_SIMULATED_POLE:
+            raise PoleError(
+                f"{what}: pole {_fmt(complex(p))} is too fast to simulate: the closed loop "
+                f"becomes too stiff for the explicit solver (the run time grows with |p|); "
+                f"use poles of magnitude up to {MAX_SIMULATED_POLE:g} 1/s"
+            )
 
 
 def parse_pole(text: str) -> complex:

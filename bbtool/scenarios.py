@@ -27,7 +27,13 @@ import numpy as np
 
 from .errors import ParameterError
 from .parameters import Maneuver, PlantParameters
-from .poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+from .poles import (
+    DEFAULT_OBSERVER_POLES,
+    PAPER_POLES,
+    characteristic_coefficients,
+    check_simulation_poles,
+)
+from .validate import STATE_UNITS, choice, real_number, state_vector
 
 if TYPE_CHECKING:  # the numerical modules are imported on use (a light CLI start-up)
     from .planning import NominalTrajectory
@@ -43,6 +49,15 @@ __all__ = [
 ]
 
 CONTROLLERS = ("state", "output")
+
+
+
+def _iterable(value) -> bool:
+    try:
+        iter(value)
+    except TypeError:
+        return False
+    return not isinstance(value, str | bytes)
 
 #: Plant initial state of Figure 4 (state feedback) [m, m/s, rad, rad/s].
 DEFAULT_X0 = (0.9, 0.0, 0.1, 0.0)
@@ -74,17 +89,38 @@ class Scenario:
     xhat0: tuple | None = None
 
     def __post_init__(self) -> None:
-        if self.controller not in CONTROLLERS:
-            raise ParameterError(
-                f"controller must be 'state' or 'output', got {self.controller!r}"
-            )
-        if not (isinstance(self.samples, int) and self.samples >= 2):
+        choice(self.controller, "controller", CONTROLLERS)
+        for name, kind in (("plant", PlantParameters), ("maneuver", Maneuver)):
+            if not isinstance(getattr(self, name), kind):
+                raise ParameterError(
+                    f"{name} must be a bbtool {kind.__name__}, got {getattr(self, name)!r}"
+                )
+        if not (isinstance(self.samples, int) and not isinstance(self.samples, bool)) or (
+            self.samples < 2
+        ):
             raise ParameterError(f"samples must be an integer >= 2, got {self.samples!r}")
-        if not np.isfinite(self.t_end) or self.t_end <= self.maneuver.t_i:
+        message = f"t_end must be a finite time after t_i = {self.maneuver.t_i:g} s"
+        t_end = real_number(self.t_end, message)
+        if t_end <= self.maneuver.t_i:
             raise ParameterError(
                 f"t_end must be a finite time after t_i = {self.maneuver.t_i:g} s, "
                 f"got {self.t_end!r}"
             )
+        object.__setattr__(self, "t_end", t_end)
+        for name, label in (("poles", "controller poles"), ("observer_poles", "observer poles")):
+            poles = tuple(getattr(self, name)) if _iterable(getattr(self, name)) else None
+            if poles is None:
+                raise ParameterError(f"{name} must be 4 numbers, got {getattr(self, name)!r}")
+            characteristic_coefficients(poles, 4, label)  # PoleError for bad poles
+            check_simulation_poles(poles, label)
+        for name in ("x0", "xhat0"):
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(
+                    self,
+                    name,
+                    tuple(state_vector(value, name, 4, STATE_UNITS).tolist()),
+                )
 
     @property
     def plant_x0(self) -> tuple:

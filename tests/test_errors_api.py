@@ -406,7 +406,7 @@ def test_a_design_that_overflows_is_refused_with_the_reason():
         (0.9, "got 1"),
         ([0.9, 0.0, math.nan, 0.0], "x0 must be finite, got [0.9, 0.0, nan, 0.0]"),
         ([0.9, math.inf, 0.0, 0.0], "x0 must be finite"),
-        ([0.9, "fast", 0.0, 0.0], "x0 must be 4 numbers (r, r_dot, theta, theta_dot)"),
+        ([0.9, "fast", 0.0, 0.0], "x0 must be 4 numbers (r [m], r_dot [m/s], theta [rad]"),
         ([0.9, None, 0.0, 0.0], "x0 must be finite, got [0.9, nan, 0.0, 0.0]"),
         ([0.9, 0.0, 1.6, 0.0], "x0: |theta| must be below pi/2 rad, got 1.6"),
         ([0.9, 0.0, -math.pi / 2, 0.0], "x0: |theta| must be below pi/2 rad, got -1.5708"),
