@@ -14,13 +14,12 @@ temporary file is removed and an existing file of the same name is left unchange
 from __future__ import annotations
 
 import os
-import secrets
-from contextlib import suppress
 
 import numpy as np
 
 from .errors import OutputError, ParameterError
-from .io import check_writable
+from .io import OutputSet, check_writable
+from .style import styled
 
 __all__ = ["animate", "DEFAULT_FPS", "frame_times"]
 
@@ -47,6 +46,7 @@ def _check_path(path) -> str:
     return shown
 
 
+@styled
 def animate(
     resp,
     nominal,
@@ -55,6 +55,7 @@ def animate(
     fps: float = DEFAULT_FPS,
     dpi: int = 90,
     beam_length: float | None = None,
+    outputs: OutputSet | None = None,
 ) -> str:
     """Save the run ``resp`` as an animated GIF of the ball on the beam.
 
@@ -75,6 +76,9 @@ def animate(
         Resolution of the (4.8 x 2.8 inch) frames.
     beam_length : float, optional
         Half-length of the drawn beam [m] (default: a little beyond the largest |r|).
+    outputs : bbtool.io.OutputSet, optional
+        Stage the GIF in this set (moved into place when the set commits) instead of
+        writing it now.
 
     Returns
     -------
@@ -163,8 +167,8 @@ def animate(
             f"t = {frames[i]:5.2f} s   r = {r[i]:.3f} m   θ = {theta[i]:+.3f} rad\n{caption}"
         )
 
-    directory, base = os.path.split(os.path.realpath(shown))
-    tmp = os.path.join(directory, f".{base}.{secrets.token_hex(4)}.tmp.gif")
+    staged = outputs if outputs is not None else OutputSet()
+    tmp = staged.path(shown, suffix=".gif")  # PillowWriter takes the format from the name
     try:
         # The writer is driven directly rather than through Animation.save, whose
         # context manager would call finish() after an error and mask it.
@@ -174,14 +178,13 @@ def animate(
             draw(i)
             writer.grab_frame()
         writer.finish()
-        with suppress(FileNotFoundError):
-            os.chmod(tmp, os.stat(os.path.realpath(shown)).st_mode & 0o7777)
-        os.replace(tmp, os.path.realpath(shown))
     except BaseException as exc:
-        with suppress(OSError):
-            os.unlink(tmp)
+        if outputs is None:
+            staged.discard()
         if isinstance(exc, OSError):
             reason = exc.strerror.lower() if exc.strerror else str(exc)
             raise OutputError(f"cannot write '{shown}': {reason}") from exc
         raise
+    if outputs is None:
+        staged.commit()
     return shown

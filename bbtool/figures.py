@@ -18,6 +18,7 @@ from matplotlib.figure import Figure
 from .errors import ParameterError
 from .exact import solve_exact_angle
 from .planning import NominalTrajectory
+from .style import styled
 
 __all__ = ["figure_2", "figure_3"]
 
@@ -39,6 +40,7 @@ def _mark_maneuver(ax, nominal: NominalTrajectory) -> None:
         ax.axvline(t, color="0.6", linestyle=":", linewidth=1.0)
 
 
+@styled
 def figure_2(nominal: NominalTrajectory, t_end: float = 8.0, samples: int = 801) -> Figure:
     """Figure 2 of the paper, "Off line trajectory planning".
 
@@ -75,6 +77,7 @@ def figure_2(nominal: NominalTrajectory, t_end: float = 8.0, samples: int = 801)
     return fig
 
 
+@styled
 def figure_3(nominal: NominalTrajectory, t_end: float = 8.0, samples: int = 801) -> Figure:
     """Figure 3 of the paper, "Approximate off-line trajectory planning and centripetal
     force magnitude".

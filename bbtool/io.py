@@ -11,15 +11,23 @@ kept byte for byte.  A path that cannot be written raises :class:`OutputError` (
 * :func:`write_json` / :func:`to_json` -- numpy scalars and arrays converted; strict JSON.
 * :func:`save_figure` -- ``Figure.savefig`` (PNG unless the file name says otherwise).
 * :func:`check_writable` -- validate an output path before a long computation.
+* :class:`OutputSet` -- every output of one command staged, then committed together (or
+  not at all); :func:`write_stdout` -- standard output, with errors as OutputError.
+
+Output paths that are symbolic links (to a regular file or to nothing) and existing
+read-only files are refused rather than written through or silently replaced.
 """
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
 import secrets
 import stat
+import sys
+import tempfile
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager, suppress
 from typing import IO, Any
@@ -28,12 +36,27 @@ import numpy as np
 
 from .errors import OutputError
 
-__all__ = ["write_csv", "write_json", "to_json", "save_figure", "check_writable", "format_csv"]
+__all__ = [
+    "OutputSet",
+    "write_csv",
+    "write_json",
+    "write_stdout",
+    "to_json",
+    "save_figure",
+    "check_writable",
+    "format_csv",
+    "figure_style",
+    "figure_formats",
+]
 
 _FORBIDDEN_IN_NAMES = (",", '"', "\n", "\r")
 
 
 # -- paths -----------------------------------------------------------------------------------
+#: Longest file name (one path component) most file systems take [bytes].
+NAME_MAX = 255
+
+
 def _display(path: str) -> str:
     return f"'{path}'"
 
@@ -42,13 +65,29 @@ def _reason(exc: OSError) -> str:
     return exc.strerror.lower() if exc.strerror else str(exc)
 
 
+def _refuse_link(shown: str) -> None:
+    """OutputError for an output path that is a symbolic link (to a file or to nothing)."""
+    target = os.readlink(shown)
+    resolved = os.path.realpath(shown)
+    directory = os.path.dirname(resolved)
+    where = (
+        f"in directory {_display(directory)}"
+        if os.path.isdir(directory)
+        else f"in directory {_display(directory)}, which does not exist"
+    )
+    raise OutputError(
+        f"cannot write {_display(shown)}: it is a symbolic link to {_display(target)} ({where}); "
+        "bbtool does not write through symbolic links: remove the link or name the file itself"
+    )
+
+
 def _target(path: os.PathLike | str) -> tuple[str, str, bool]:
     """(name shown in messages, real path to write, whether it is a special file).
 
-    Symbolic links are followed, so writing through a link replaces the file it points
-    to (not the link).  An existing special file (``/dev/null``, ``/dev/stdout``, a named
-    pipe) cannot be replaced and is written straight through instead.  Raises
-    OutputError for names that cannot be written.
+    An existing special file (``/dev/null``, ``/dev/stdout``, a named pipe) cannot be
+    replaced and is written straight through instead, also when it is reached through a
+    symbolic link.  A symbolic link to a regular file or to nothing is refused, as is an
+    existing read-only file.  Raises OutputError for names that cannot be written.
     """
     try:
         shown = os.fspath(path)
@@ -68,6 +107,12 @@ def _target(path: os.PathLike | str) -> tuple[str, str, bool]:
         raise OutputError(f"cannot write {_display(shown)}: it is a directory")
     if mode is not None and not stat.S_ISREG(mode):
         return shown, shown, True
+    if os.path.islink(shown):
+        _refuse_link(shown)
+    if len(os.fsencode(os.path.basename(shown))) > NAME_MAX:
+        raise OutputError(
+            f"cannot write {_display(shown)}: the file name is longer than {NAME_MAX} bytes"
+        )
     real = os.path.realpath(shown)
     parent = os.path.dirname(real)
     shown_parent = os.path.dirname(shown) or "."
@@ -79,15 +124,21 @@ def _target(path: os.PathLike | str) -> tuple[str, str, bool]:
         raise OutputError(
             f"cannot write {_display(shown)}: {_display(shown_parent)} is not a directory"
         )
+    if mode is not None and (not mode & 0o222 or not os.access(real, os.W_OK)):
+        raise OutputError(
+            f"cannot write {_display(shown)}: the existing file is read-only; make it "
+            "writable or remove it to have it replaced"
+        )
     return shown, real, False
 
 
 def check_writable(path: os.PathLike | str) -> None:
     """Raise OutputError now if ``path`` clearly cannot be written later.
 
-    Checks that the directory exists, that ``path`` is not a directory and that the
-    directory is writable.  Call it for every output option before a long computation;
-    the writers still report any failure that only shows itself when writing.
+    Checks that the directory exists, that ``path`` is not a directory, a symbolic link
+    or a read-only file, and that the directory is writable.  Call it for every output
+    option before a long computation; the writers still report any failure that only
+    shows itself when writing.
     """
     shown, real, special = _target(path)
     if special:
@@ -107,54 +158,275 @@ def _open_handle(fd: int, binary: bool) -> IO:
     return os.fdopen(fd, "w", encoding="utf-8", newline="")
 
 
-@contextmanager
-def _atomic_open(path: os.PathLike | str, *, binary: bool) -> Iterator[IO]:
-    """Open a temporary file next to ``path``; on success move it over ``path``.
+def _temporary_name(directory: str, base: str, suffix: str = "") -> str:
+    """A hidden, random name next to ``base`` that fits in NAME_MAX bytes."""
+    token = secrets.token_hex(4)
+    room = NAME_MAX - len(f"..{token}.tmp{suffix}".encode())
+    prefix = os.fsencode(base)[:room].decode("utf-8", errors="ignore")
+    return os.path.join(directory, f".{prefix}.{token}.tmp{suffix}")
 
-    On any exception (including KeyboardInterrupt) the temporary file is removed and
-    ``path`` is untouched.  OSErrors become OutputError naming ``path``.
-    """
-    shown, real, special = _target(path)
-    if special:
-        try:
-            with _open_handle(os.open(real, os.O_WRONLY | getattr(os, "O_BINARY", 0)), binary) as h:
-                yield h
-        except BrokenPipeError:
-            raise  # the reader went away ("--out /dev/stdout | head"): not a path problem
-        except OSError as exc:
-            raise OutputError(f"cannot write {_display(shown)}: {_reason(exc)}") from exc
-        return
-    directory, base = os.path.split(real)
-    fd, tmp = -1, ""
+
+def _create_temporary(shown: str, directory: str, base: str, suffix: str = "") -> tuple[int, str]:
     for _ in range(100):
-        tmp = os.path.join(directory, f".{base}.{secrets.token_hex(4)}.tmp")
+        tmp = _temporary_name(directory, base, suffix)
         try:
             # 0o666 and the process umask give the permissions a plain open() would.
-            fd = os.open(
-                tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666
-            )
-            break
+            flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+            return os.open(tmp, flags, 0o666), tmp
         except FileExistsError:
             continue
         except OSError as exc:
             raise OutputError(f"cannot write {_display(shown)}: {_reason(exc)}") from exc
-    else:  # pragma: no cover - 100 collisions of a 32-bit random name
-        raise OutputError(f"cannot write {_display(shown)}: no free temporary file name")
+    raise OutputError(  # pragma: no cover - 100 collisions of a 32-bit random name
+        f"cannot write {_display(shown)}: no free temporary file name"
+    )
+
+
+def _discard(path: str) -> None:
+    with suppress(OSError):
+        os.unlink(path)
+
+
+# -- staged outputs ---------------------------------------------------------------------------
+class _Staged:
+    """One staged output: a complete temporary file, or the bytes for a special file."""
+
+    def __init__(self, shown: str, real: str, tmp: str = "", data: bytes | None = None) -> None:
+        self.shown, self.real, self.tmp, self.data = shown, real, tmp, data
+        self.marker = False
+
+
+class OutputSet:
+    """All the outputs of one command, committed together or not at all.
+
+    Each output is written completely to a temporary file in its destination's own
+    directory (:meth:`csv`, :meth:`json`, :meth:`figure`, :meth:`path`); text for standard
+    output is kept (:meth:`stdout`).  :meth:`commit` then writes special files
+    (``/dev/null``, pipes) and standard output, and moves every temporary file over its
+    destination with :func:`os.replace`.  Used as a context manager the set commits when
+    the block ends normally and :meth:`discard`-s every temporary file on any exception
+    (KeyboardInterrupt, the SIGTERM of ``bbtool``, a full disk), so a failing command
+    leaves no new or changed file behind::
+
+        outputs = OutputSet(inputs={"--config": args.config})
+        outputs.check(args.out, args.plot)      # before the long computation
+        ...
+        with outputs:
+            outputs.figure(args.plot, fig)
+            outputs.csv(args.out, table)
+            outputs.stdout(text)
+
+    A *marker* output (``json(..., marker=True)``, e.g. ``summary.json``) says that a set
+    of files is complete: an existing one is removed before the other files are replaced,
+    and the new one is moved into place last.
+
+    Parameters
+    ----------
+    inputs : mapping of str to path-like, optional
+        Files the command reads (``{"--config": path}``); naming one as an output is an
+        OutputError.  ``None`` values are ignored.
+    """
+
+    def __init__(self, inputs: Mapping[str, Any] | None = None) -> None:
+        self._inputs = {
+            os.path.realpath(os.fspath(path)): label
+            for label, path in (inputs or {}).items()
+            if path is not None
+        }
+        self._staged: list[_Staged] = []
+        self._stdout: list[str] = []
+
+    # -- checks ---------------------------------------------------------------------------
+    def _refuse_inputs_and_repeats(self, shown: str, real: str) -> None:
+        if real in self._inputs:
+            raise OutputError(
+                f"cannot write {_display(shown)}: it is the {self._inputs[real]} file this "
+                "command reads; name another output file"
+            )
+        if any(item.real == real for item in self._staged):
+            raise OutputError(f"cannot write {_display(shown)} twice in one command")
+
+    def check(self, *paths: os.PathLike | str | None) -> None:
+        """Raise OutputError now for an output path that cannot be written later.
+
+        ``None`` entries (options not given) are skipped; see :func:`check_writable`.
+        """
+        for path in paths:
+            if path is None:
+                continue
+            check_writable(path)
+            shown, real, _ = _target(path)
+            self._refuse_inputs_and_repeats(shown, real)
+
+    # -- staging --------------------------------------------------------------------------
+    @contextmanager
+    def _staging(self, path: os.PathLike | str, binary: bool) -> Iterator[IO]:
+        shown, real, special = _target(path)
+        self._refuse_inputs_and_repeats(shown, real)
+        if special:
+            buffer = io.BytesIO() if binary else io.StringIO(newline="")
+            yield buffer
+            data = buffer.getvalue()
+            self._staged.append(
+                _Staged(shown, real, data=data if binary else data.encode("utf-8"))
+            )
+            return
+        directory, base = os.path.split(real)
+        fd, tmp = _create_temporary(shown, directory, base)
+        try:
+            with _open_handle(fd, binary) as handle:
+                yield handle
+                handle.flush()
+                os.fsync(handle.fileno())
+            _keep_permissions(tmp, real)
+        except BaseException as exc:
+            _discard(tmp)
+            if isinstance(exc, OSError):
+                raise OutputError(f"cannot write {_display(shown)}: {_reason(exc)}") from exc
+            raise
+        self._staged.append(_Staged(shown, real, tmp=tmp))
+
+    def text(self, path: os.PathLike | str, text: str) -> None:
+        """Stage a UTF-8 text file."""
+        with self._staging(path, binary=False) as handle:
+            handle.write(text)
+
+    def csv(self, path: os.PathLike | str, columns: Mapping[str, Any]) -> None:
+        """Stage the CSV table of :func:`write_csv`."""
+        self.text(path, format_csv(columns))
+
+    def json(self, path: os.PathLike | str, obj: Any, *, marker: bool = False) -> None:
+        """Stage :func:`to_json` of ``obj``; ``marker=True`` makes it the completion marker."""
+        self.text(path, to_json(obj))
+        self._staged[-1].marker = marker
+
+    def figure(self, path: os.PathLike | str, fig: Any, **savefig_kwargs: Any) -> None:
+        """Stage ``fig.savefig`` in the format of the file extension (PNG without one)."""
+        fmt = _figure_format(_target(path)[0], fig)
+        with self._staging(path, binary=True) as handle, figure_style():
+            fig.savefig(handle, format=fmt, **savefig_kwargs)
+
+    def path(self, path: os.PathLike | str, suffix: str = "") -> str:
+        """Stage a file that the caller writes itself: returns the temporary name to use.
+
+        ``suffix`` ends the temporary name (e.g. ``.gif`` for writers that choose the
+        format from the name).  Writing the file completely is the caller's job.
+        """
+        shown, real, special = _target(path)
+        self._refuse_inputs_and_repeats(shown, real)
+        if special:
+            directory, base = tempfile.gettempdir(), "bbtool-output"
+        else:
+            directory, base = os.path.split(real)
+        fd, tmp = _create_temporary(shown, directory, base, suffix)
+        os.close(fd)
+        if not special:
+            _keep_permissions(tmp, real)
+        self._staged.append(_Staged(shown, real, tmp=tmp, data=b"" if special else None))
+        return tmp
+
+    def stdout(self, text: str) -> None:
+        """Keep ``text`` for standard output; it is printed by :meth:`commit`."""
+        self._stdout.append(text)
+
+    # -- commit ---------------------------------------------------------------------------
+    def commit(self) -> None:
+        """Write special files and standard output, then move every staged file into place.
+
+        Raises OutputError (and discards what is left) if any of it fails.
+        """
+        try:
+            for item in self._staged:
+                if item.data is not None:
+                    _write_special(item)
+            if self._stdout:
+                write_stdout("".join(self._stdout))
+                self._stdout.clear()
+            files = [item for item in self._staged if item.data is None]
+            markers = [item for item in files if item.marker]
+            for item in markers:
+                with suppress(FileNotFoundError):
+                    os.unlink(item.real)
+            for item in [i for i in files if not i.marker] + markers:
+                try:
+                    os.replace(item.tmp, item.real)
+                except OSError as exc:
+                    raise OutputError(
+                        f"cannot write {_display(item.shown)}: {_reason(exc)}"
+                    ) from exc
+                item.tmp = ""
+        finally:
+            self.discard()
+
+    def discard(self) -> None:
+        """Remove every temporary file not yet moved into place; forget the staged outputs."""
+        for item in self._staged:
+            if item.tmp:
+                _discard(item.tmp)
+        self._staged.clear()
+        self._stdout.clear()
+
+    def __enter__(self) -> OutputSet:
+        return self
+
+    def __exit__(self, exc_type, exc, traceback) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+
+def _keep_permissions(tmp: str, real: str) -> None:
+    with suppress(FileNotFoundError):
+        # Keep the permissions of a file being replaced.
+        os.chmod(tmp, stat.S_IMODE(os.stat(real).st_mode))
+
+
+def _write_special(item: _Staged) -> None:
+    """Write a staged special file (a device or pipe) straight through."""
+    data = item.data
+    if item.tmp:  # staged with OutputSet.path: the caller wrote a temporary file
+        with open(item.tmp, "rb") as handle:
+            data = handle.read()
     try:
-        with _open_handle(fd, binary) as handle:
-            yield handle
-            handle.flush()
-            os.fsync(handle.fileno())
-        with suppress(FileNotFoundError):
-            # Keep the permissions of a file being replaced.
-            os.chmod(tmp, stat.S_IMODE(os.stat(real).st_mode))
-        os.replace(tmp, real)
-    except BaseException as exc:
-        with suppress(OSError):
-            os.unlink(tmp)
-        if isinstance(exc, OSError):
-            raise OutputError(f"cannot write {_display(shown)}: {_reason(exc)}") from exc
+        with open(os.open(item.real, os.O_WRONLY | getattr(os, "O_BINARY", 0)), "wb") as h:
+            h.write(data)
+    except BrokenPipeError:
+        raise  # the reader went away ("--out /dev/stdout | head"): not a path problem
+    except OSError as exc:
+        raise OutputError(f"cannot write {_display(item.shown)}: {_reason(exc)}") from exc
+
+
+def write_stdout(text: str) -> None:
+    """Write ``text`` to standard output and flush it.
+
+    A closed standard output or one that cannot take the text (``> /dev/full``) raises
+    OutputError ``cannot write standard output: ...``; a reader that went away
+    (``| head``) raises BrokenPipeError as before.
+    """
+    stream = sys.stdout
+    if stream is None:
+        raise OutputError("cannot write standard output: it is closed")
+    try:
+        stream.write(text)
+        stream.flush()
+    except BrokenPipeError:
         raise
+    except (OSError, ValueError) as exc:  # ValueError: "I/O operation on closed file"
+        reason = _reason(exc) if isinstance(exc, OSError) else "it is closed"
+        raise OutputError(f"cannot write standard output: {reason}") from None
+
+
+@contextmanager
+def _atomic_open(path: os.PathLike | str, *, binary: bool) -> Iterator[IO]:
+    """Open a temporary file next to ``path``; on success move it over ``path``.
+
+    A one-file :class:`OutputSet`: on any exception (including KeyboardInterrupt) the
+    temporary file is removed and ``path`` is untouched.  OSErrors become OutputError
+    naming ``path``.
+    """
+    with OutputSet() as outputs, outputs._staging(path, binary) as handle:
+        yield handle
 
 
 # -- CSV -------------------------------------------------------------------------------------
@@ -267,25 +539,40 @@ def write_json(path: os.PathLike | str, obj: Any) -> None:
 
 # -- figures ---------------------------------------------------------------------------------
 def _figure_format(shown: str, fig: Any) -> str:
+    from .style import figure_formats
+
     extension = os.path.splitext(shown)[1].lower().lstrip(".")
     if not extension:
         return "png"
-    supported = fig.canvas.get_supported_filetypes()
+    supported = figure_formats(fig)
     if extension not in supported:
+        missing = " (it needs a TeX installation, not found here)" if extension == "pgf" else ""
         raise OutputError(
-            f"cannot write {_display(shown)}: unsupported figure format '.{extension}' "
+            f"cannot write {_display(shown)}: unsupported figure format '.{extension}'{missing} "
             f"(supported: {', '.join(sorted(supported))})"
         )
     return extension
 
 
+def figure_style():
+    """The fixed matplotlib style of every saved figure (see :mod:`bbtool.style`)."""
+    from .style import figure_style as style
+
+    return style()
+
+
+def figure_formats(fig: Any) -> dict[str, str]:
+    """The figure formats that can be saved on this machine (see :mod:`bbtool.style`)."""
+    from .style import figure_formats as formats
+
+    return formats(fig)
+
+
 def save_figure(path: os.PathLike | str, fig: Any, **savefig_kwargs: Any) -> None:
-    """Save a matplotlib Figure atomically with ``fig.savefig``.
+    """Save a matplotlib Figure atomically with ``fig.savefig``, in the fixed style.
 
     The format follows the file extension (``.png``, ``.pdf``, ``.svg``, ...); a name
     without an extension gets PNG.  Extra keyword arguments go to ``savefig``.
     """
-    shown = _target(path)[0]
-    fmt = _figure_format(shown, fig)
-    with _atomic_open(path, binary=True) as handle:
-        fig.savefig(handle, format=fmt, **savefig_kwargs)
+    with OutputSet() as outputs:
+        outputs.figure(path, fig, **savefig_kwargs)

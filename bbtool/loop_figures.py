@@ -27,6 +27,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
+from .style import styled
+
 __all__ = [
     "figure_4",
     "figure_5",
@@ -228,6 +230,7 @@ def _loop_figure(resp, base_title: str, estimates: bool, scenario, maneuver) -> 
     return _finish(fig, _title(base_title, resp), _scenario_note(scenario), _diverged(resp))
 
 
+@styled
 def figure_4(resp, *, scenario=None, maneuver=None) -> Figure:
     """Figure 4: the state-feedback loop of section 4.1 against its nominal.
 
@@ -258,6 +261,7 @@ def figure_4(resp, *, scenario=None, maneuver=None) -> Figure:
     )
 
 
+@styled
 def figure_5(resp, *, scenario=None, maneuver=None, estimates: bool = True) -> Figure:
     """Figure 5: the output-feedback loop of section 4.2 against its nominal.
 
@@ -304,6 +308,7 @@ def estimation_errors(resp) -> dict[str, np.ndarray]:
     return {f"{k}_error": np.asarray(out[h]) - np.asarray(out[k]) for k, h in _HATS.items()}
 
 
+@styled
 def figure_6(resp, *, scenario=None, maneuver=None) -> Figure:
     """Figure 6: the estimator-generated state tracking errors x_hat - x (section 4.2).
 
@@ -334,6 +339,7 @@ def figure_6(resp, *, scenario=None, maneuver=None) -> Figure:
 
 
 # -- analysis figures ------------------------------------------------------------------------
+@styled
 def figure_rank(t, ctrb_report, obsv_report, *, maneuver=None) -> Figure:
     """The Silverman-Meadows tests of section 4 along the nominal.
 
@@ -405,6 +411,7 @@ _GAIN_UNITS = {
 }
 
 
+@styled
 def figure_gains(
     columns: Mapping[str, Sequence[float]], design: str = "paper", *, maneuver=None
 ) -> Figure:

@@ -33,6 +33,7 @@ import numpy as np
 
 from .errors import ParameterError
 from .scenarios import CONVERGENCE_TOLERANCE, Scenario
+from .style import styled
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -60,6 +61,47 @@ DEFAULT_GRIDS = {
 CHUNK_SIZE = 2048
 
 
+#: Most runs of one sweep (a 500 x 500 grid); at about a millisecond of computing per run
+#: that is several minutes already.
+MAX_RUNS = 250_000
+
+#: Memory a run needs until its CSV row is written [bytes], a generous estimate: initial
+#: states, results and the formatted CSV row of about 10 numbers.
+BYTES_PER_RUN = 2048
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux MemAvailable), or None."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as handle:
+            for line in handle:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_sweep_size(n_r0: int, n_theta0: int) -> None:
+    """ParameterError, before anything is allocated, for a grid too large to run.
+
+    The product of the axis sizes must be at most :data:`MAX_RUNS`, and the memory it
+    needs (:data:`BYTES_PER_RUN` a run) must fit in the memory available.
+    """
+    runs = int(n_r0) * int(n_theta0)
+    if runs > MAX_RUNS:
+        raise ParameterError(
+            f"a grid of {n_r0} x {n_theta0} = {runs} runs is too large: at most {MAX_RUNS} "
+            "runs (e.g. 500 x 500) in one sweep"
+        )
+    need, free = runs * BYTES_PER_RUN, available_memory()
+    if free is not None and need > free:
+        raise ParameterError(
+            f"a grid of {runs} runs needs about {need / 2**20:.0f} MiB of memory, more than the "
+            f"{free / 2**20:.0f} MiB available; use a coarser grid"
+        )
+
+
 def grid_axis(lo: float, hi: float, n: int, name: str) -> np.ndarray:
     """``n`` equally spaced values on [lo, hi] (``n`` = 1 gives ``lo``, which must equal ``hi``)."""
     try:
@@ -68,8 +110,8 @@ def grid_axis(lo: float, hi: float, n: int, name: str) -> np.ndarray:
         raise ParameterError(f"{name}: MIN and MAX must be numbers, got {lo!r}, {hi!r}") from None
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ParameterError(f"{name}: MIN and MAX must be finite, got {lo!r}, {hi!r}")
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-        raise ParameterError(f"{name}: N must be an integer >= 1, got {n!r}")
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or not 1 <= n <= MAX_RUNS:
+        raise ParameterError(f"{name}: N must be an integer from 1 to {MAX_RUNS}, got {n!r}")
     if hi < lo:
         raise ParameterError(f"{name}: MAX must not be below MIN, got MIN {lo:g} and MAX {hi:g}")
     if n == 1 and hi != lo:
@@ -344,6 +386,7 @@ def run_sweep(
     """
     r0 = np.atleast_1d(np.asarray(r0, dtype=float))
     theta0 = np.atleast_1d(np.asarray(theta0, dtype=float))
+    check_sweep_size(r0.size, theta0.size)
     for name, axis in (("r0", r0), ("theta0", theta0)):
         if axis.ndim != 1 or axis.size == 0 or not np.isfinite(axis).all():
             raise ParameterError(f"{name}: the grid must be a non-empty list of finite numbers")
@@ -465,6 +508,7 @@ def _edges(values: np.ndarray) -> np.ndarray:
 _OUTCOME_COLORS = ("#c0392b", "#f0b429", "#2e8b57")  # diverged, not converged, converged
 
 
+@styled
 def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
     """Heat maps of a sweep: the outcome of each run, and its final tracking error.
 

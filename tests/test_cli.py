@@ -618,14 +618,25 @@ def test_permissions_new_and_replaced_files(tmp_path):
 
 
 @pytest.mark.skipif(not hasattr(os, "symlink"), reason="symlinks")
-def test_writing_through_a_symlink_replaces_its_target(tmp_path):
+def test_writing_through_a_symlink_is_refused(tmp_path):
+    """A link is never written through (nor its target replaced); the message names both."""
     target = tmp_path / "real.csv"
     target.write_text("old\n")
     link = tmp_path / "link.csv"
     link.symlink_to(target)
-    bbio.write_csv(link, {"t": [2.0]})
-    assert link.is_symlink()
-    assert target.read_text() == "t\n2.0\n"
+    with pytest.raises(OutputError, match=r"'.*link\.csv': it is a symbolic link to '.*real\.csv'"):
+        bbio.write_csv(link, {"t": [2.0]})
+    assert link.is_symlink() and target.read_text() == "old\n"
+    dangling = tmp_path / "dangling.csv"
+    dangling.symlink_to(tmp_path / "missing" / "x.csv")
+    with pytest.raises(OutputError, match=r"in directory '.*missing', which does not exist"):
+        bbio.write_csv(dangling, {"t": [2.0]})
+    assert not (tmp_path / "missing").exists()
+    # a link to a special file (like /dev/stdout -> /proc/self/fd/1) is written through
+    null = tmp_path / "null"
+    null.symlink_to(os.devnull)
+    bbio.write_csv(null, {"t": [2.0]})
+    assert sorted(listing(tmp_path)) == ["dangling.csv", "link.csv", "null", "real.csv"]
 
 
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="named pipes")

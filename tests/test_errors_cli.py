@@ -27,7 +27,7 @@ import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 import bbtool.io as bbio  # noqa: E402
-from bbtool.cli import MAX_SAMPLES, build_parser, main  # noqa: E402
+from bbtool.cli import MAX_SAMPLES, REPRODUCE_FILES, build_parser, main  # noqa: E402
 from bbtool.errors import SingularDesignError  # noqa: E402
 from bbtool.feedback import StateFeedback  # noqa: E402
 from bbtool.parameters import Maneuver, PlantParameters  # noqa: E402
@@ -456,17 +456,44 @@ def test_a_full_disk_keeps_the_existing_png_and_writes_no_csv(
     assert not (workdir / "new.csv").exists()
 
 
-def test_a_full_disk_during_reproduce_keeps_summary_json(capsys, workdir, monkeypatch):
-    """reproduce writes file by file: the one that fails keeps its old content."""
-    pytest.importorskip("bbtool.figures")
-    pytest.importorskip("bbtool.exact")
-    stand_in_for_the_exact_planner(monkeypatch, real_calls=0)
+def _old_reproduce_directory(workdir):
     figs = workdir / "figs"
     figs.mkdir()
     (figs / "summary.json").write_bytes(b'{"old": true}\n')
-    real_replace = os.replace
+    (figs / "figure2.csv").write_bytes(b"t,old\n0.0,1.0\n")
+    return figs
+
+
+def test_a_full_disk_during_reproduce_changes_nothing(capsys, workdir, monkeypatch):
+    """Every file is staged before any is replaced: a failure while staging keeps them all."""
+    pytest.importorskip("bbtool.figures")
+    stand_in_for_the_exact_planner(monkeypatch, real_calls=0)
+    figs = _old_reproduce_directory(workdir)
+    before = listing(figs)
+    real_fsync, calls = os.fsync, []
+
+    def fsync(fd):
+        calls.append(fd)
+        if len(calls) == 3:  # the third staged file finds the disk full
+            no_space()
+        real_fsync(fd)
+
+    monkeypatch.setattr(bbio.os, "fsync", fsync)
+    code = main(argv_for("reproduce"))
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "no space left on device" in err, err
+    assert listing(figs) == before  # byte for byte, no temporary file
+
+
+def test_reproduce_removes_a_stale_summary_first_and_writes_it_last(capsys, workdir, monkeypatch):
+    """A failure while moving the files into place leaves no summary.json: not complete."""
+    pytest.importorskip("bbtool.figures")
+    stand_in_for_the_exact_planner(monkeypatch, real_calls=0)
+    figs = _old_reproduce_directory(workdir)
+    real_replace, order = os.replace, []
 
     def replace(source, destination):
+        order.append(os.path.basename(destination))
         if os.fspath(destination).endswith("summary.json"):
             no_space()
         real_replace(source, destination)
@@ -476,7 +503,9 @@ def test_a_full_disk_during_reproduce_keeps_summary_json(capsys, workdir, monkey
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1, err
     assert "cannot write" in err and "summary.json" in err and "no space left" in err
-    assert (figs / "summary.json").read_bytes() == b'{"old": true}\n'
+    assert order[-1] == "summary.json" and len(order) == len(REPRODUCE_FILES)
+    assert not (figs / "summary.json").exists()
+    assert (figs / "figure2.csv").read_bytes().startswith(b"t,r_ref,theta_exact\n")
     assert not [n for n in os.listdir(figs) if n.endswith(".tmp")]
 
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..config import OPTION_KEYS, Setup, default_values, resolve_parameters
 from ..errors import BBToolError
-from ..io import check_writable, save_figure, to_json
+from ..io import OutputSet, check_writable, save_figure, to_json, write_stdout
 
 PROG = "bbtool"
 
@@ -202,6 +202,32 @@ def check_outputs(*paths: str | os.PathLike | None) -> None:
         seen.add(real)
 
 
+def start_outputs(args: argparse.Namespace, *paths: str | os.PathLike | None) -> OutputSet:
+    """The :class:`bbtool.io.OutputSet` of a handler; every output path is checked now.
+
+    Besides :func:`check_outputs`, an output naming the ``--config`` file is refused.
+    """
+    check_outputs(*paths)
+    outputs = OutputSet(inputs={"--config": getattr(args, "config", None)})
+    outputs.check(*paths)
+    return outputs
+
+
+def stage_figure(outputs: OutputSet, path: str | os.PathLike, fig: Any) -> None:
+    """Stage ``fig`` in ``outputs`` (saved in bbtool's fixed style) and release it."""
+    try:
+        outputs.figure(path, fig)
+    finally:
+        pyplot = sys.modules.get("matplotlib.pyplot")
+        if pyplot is not None:
+            pyplot.close(fig)
+
+
+def stage_json(outputs: OutputSet, obj: Any) -> None:
+    """Stage ``obj`` as strict JSON for standard output (printed when ``outputs`` commits)."""
+    outputs.stdout(to_json(obj))
+
+
 def ensure_finite(columns: Mapping[str, Any], what: str) -> None:
     """Raise BBToolError if a column holds NaN or infinity (never write a silent NaN)."""
     t = np.asarray(columns.get("t", []))
@@ -219,8 +245,7 @@ def ensure_finite(columns: Mapping[str, Any], what: str) -> None:
 
 def print_json(obj: Any) -> None:
     """Print ``obj`` as strict JSON on stdout (numpy values converted)."""
-    sys.stdout.write(to_json(obj))
-    sys.stdout.flush()
+    write_stdout(to_json(obj))
 
 
 def use_agg_backend() -> None:
@@ -312,9 +337,17 @@ EXIT_DIVERGED = 2
 
 _EXIT_STATUS_TEXT = (
     "exit status: 0 if the run converged (tracking error at t_end within 5 mm and "
-    "0.01 rad); 1 if it ran but did not converge; 2 if it diverged, or for bad input; "
-    "one line on stderr says which, and the outputs are still written (a diverged run "
-    "up to the time it diverged); 3 for an internal error."
+    "0.01 rad); 1 if it ran but did not converge; 2 if it diverged (the outputs are "
+    "still written, up to the time it diverged), or for bad input (nothing is written); "
+    "one line on stderr says which; 3 for an internal error; 130 on Ctrl-C and 143 on "
+    "SIGTERM (nothing is written)."
+)
+
+#: The exit statuses of a subcommand without closed loops (the ``epilog`` of its parser).
+EXIT_STATUS_TEXT = (
+    "exit status: 0 on success; 2 for bad input or an output that cannot be written (one "
+    "line on stderr, nothing is written); 3 for an internal error; 130 on Ctrl-C and 143 "
+    "on SIGTERM (nothing is written)."
 )
 
 

@@ -3,26 +3,25 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from ..io import write_csv
 from .common import (
+    EXIT_STATUS_TEXT,
     add_design_options,
     add_json_option,
     add_out_option,
     add_plot_option,
     add_samples_option,
-    check_outputs,
     ensure_finite,
-    print_json,
     resolve_poles,
     resolve_setup,
     sample_times,
-    save_figure_and_close,
+    stage_figure,
+    stage_json,
+    start_outputs,
     use_agg_backend,
 )
 
@@ -35,6 +34,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         help="state-feedback gains k(t) and observer gains H(t) along the nominal",
         description="The time-varying gains of section 4.1 (k1..k4) and 4.2 (h1..h4) on "
         "[0, t_end].  CSV columns: t, k1, k2, k3, k4, h1, h2, h3, h4.",
+        epilog=EXIT_STATUS_TEXT,
     )
     add_design_options(parser)
     add_samples_option(parser)
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 
     setup = resolve_setup(args)
-    check_outputs(args.out, args.plot)
+    outputs = start_outputs(args, args.out, args.plot)
     poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
     observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES, "observer poles")
     nominal = NominalTrajectory(setup.plant, setup.maneuver)
@@ -71,20 +71,24 @@ def run(args: argparse.Namespace) -> int:
     ensure_finite(columns, "gains")
     ranges = {name: [float(np.min(v)), float(np.max(v))] for name, v in columns.items()}
     del ranges["t"]
-    if args.plot is not None:
-        use_agg_backend()
-        from ..loop_figures import figure_gains
+    with outputs:  # all outputs or none
+        if args.plot is not None:
+            use_agg_backend()
+            from ..loop_figures import figure_gains
 
-        save_figure_and_close(
-            args.plot, figure_gains(columns, design=args.design, maneuver=setup.maneuver)
-        )
-    if args.out is not None:
-        write_csv(args.out, columns)
-    if args.json:
-        print_json({"design": args.design, "ranges": ranges})
-    elif args.out is None:
-        lines = [f"gains ({args.design} design), {args.samples} samples on [0, {setup.t_end:g}] s"]
-        lines += [f"  {name}  {lo:12.6g} .. {hi:12.6g}" for name, (lo, hi) in ranges.items()]
-        sys.stdout.write("\n".join(lines) + "\n")
+            stage_figure(
+                outputs,
+                args.plot,
+                figure_gains(columns, design=args.design, maneuver=setup.maneuver),
+            )
+        if args.out is not None:
+            outputs.csv(args.out, columns)
+        if args.json:
+            stage_json(outputs, {"design": args.design, "ranges": ranges})
+        elif args.out is None:
+            lines = [
+                f"gains ({args.design} design), {args.samples} samples on [0, {setup.t_end:g}] s"
+            ]
+            lines += [f"  {name}  {lo:12.6g} .. {hi:12.6g}" for name, (lo, hi) in ranges.items()]
+            outputs.stdout("\n".join(lines) + "\n")
     return 0
-

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
@@ -69,15 +71,44 @@ def _refuse_leading_common_option(argv: Sequence[str]) -> None:
             raise UsageError(f"{flag} goes after the command, e.g. '{PROG} plan {flag} ...'")
 
 
+#: Exit status after Ctrl-C (128 + SIGINT) and after SIGTERM (128 + SIGTERM).
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that it unwinds like Ctrl-C."""
+
+
+def _raise_terminated(signum: int, frame: Any) -> None:
+    raise _Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``bbtool`` with ``argv`` (default ``sys.argv[1:]``); return the exit status.
 
     0 on success; 1 when ``simulate`` or ``reproduce`` ran but a closed loop did not
     converge (:data:`EXIT_NOT_CONVERGED`); 2 after a one-line ``bbtool: error: ...`` on
-    stderr for bad input (any :class:`bbtool.errors.BBToolError` or usage error) and for a
-    closed loop that diverged (:data:`EXIT_DIVERGED`); 3 for an internal error; 130 on
-    Ctrl-C.
+    stderr for bad input (any :class:`bbtool.errors.BBToolError` or usage error, also an
+    output or standard output that cannot be written) and for a closed loop that diverged
+    (:data:`EXIT_DIVERGED`); 3 for an internal error; 130 on Ctrl-C and 143 on SIGTERM,
+    which are handled alike: the staged outputs are removed and nothing is written.
     """
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        return _main(argv)
+    except _Terminated:  # arrived outside _main's handlers (e.g. while they ran)
+        return EXIT_TERMINATED
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     try:
         parser = build_parser()
         argv = list(sys.argv[1:] if argv is None else argv)
@@ -100,8 +131,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stderr.write(f"{PROG}: error: {_one_line(exc)}\n")
         sys.stderr.flush()
         return 2
+    except _Terminated:
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:  # before Exception, of which it is a subclass
         # The reader of stdout went away (e.g. "| head"); silence the flush at exit.
         try:

@@ -3,26 +3,25 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from ..config import Setup
-from ..io import write_csv
 from .common import (
+    EXIT_STATUS_TEXT,
     _import_from,
     add_json_option,
     add_out_option,
     add_plot_option,
     add_samples_option,
-    check_outputs,
     ensure_finite,
-    print_json,
     resolve_setup,
     sample_times,
-    save_figure_and_close,
+    stage_figure,
+    stage_json,
+    start_outputs,
     use_agg_backend,
 )
 
@@ -37,6 +36,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "with --exact also the exact angle planning of eq. (4).  CSV columns: t, r_ref, "
         "r_ref_dot, r_ref_ddot, theta_ref, theta_ref_dot, theta_ref_ddot, tau_ref, "
         "centripetal_force (+ theta_exact).",
+        epilog=EXIT_STATUS_TEXT,
     )
     parser.add_argument("--exact", action="store_true", help="also compute theta_exact of eq. (4)")
     add_samples_option(parser)
@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     from ..planning import NominalTrajectory
 
     setup = resolve_setup(args)
-    check_outputs(args.out, args.plot)
+    outputs = start_outputs(args, args.out, args.plot)
     nominal = NominalTrajectory(setup.plant, setup.maneuver)
     t = sample_times(setup.t_end, args.samples)
     table = nominal.table(t)
@@ -96,16 +96,15 @@ def run(args: argparse.Namespace) -> int:
     ensure_finite(table, "plan")
     summary = _plan_summary(table)
 
-    # The figure first: it is the output most likely to fail, and nothing is written yet.
-    if args.plot is not None:
-        use_agg_backend()  # before bbtool.figures can import pyplot
-        figure_3 = _import_from("figures", "figure_3", "--plot")
-        save_figure_and_close(args.plot, figure_3(nominal, t_end=setup.t_end))
-    if args.out is not None:
-        write_csv(args.out, table)
-    if args.json:
-        print_json(summary)
-    elif args.out is None:
-        sys.stdout.write(_plan_text(setup, args.samples, summary))
+    with outputs:  # all outputs or none
+        if args.plot is not None:
+            use_agg_backend()  # before bbtool.figures can import pyplot
+            figure_3 = _import_from("figures", "figure_3", "--plot")
+            stage_figure(outputs, args.plot, figure_3(nominal, t_end=setup.t_end))
+        if args.out is not None:
+            outputs.csv(args.out, table)
+        if args.json:
+            stage_json(outputs, summary)
+        elif args.out is None:
+            outputs.stdout(_plan_text(setup, args.samples, summary))
     return 0
-

@@ -3,24 +3,23 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from ..io import write_csv
 from .common import (
+    EXIT_STATUS_TEXT,
     add_json_option,
     add_out_option,
     add_plot_option,
     add_samples_option,
-    check_outputs,
     ensure_finite,
-    print_json,
     resolve_setup,
     sample_times,
-    save_figure_and_close,
+    stage_figure,
+    stage_json,
+    start_outputs,
     use_agg_backend,
 )
 
@@ -38,6 +37,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "the linearization eq. (8) along the nominal, on [0, t_end].  CSV columns: t, "
         "ctrb_rank, obsv_rank, ctrb_det, obsv_det, ctrb_cond, obsv_cond (condition numbers "
         "after a unit-invariant scaling).",
+        epilog=EXIT_STATUS_TEXT,
     )
     add_samples_option(parser, default=1000)
     add_out_option(parser)
@@ -60,6 +60,12 @@ def rank_table(nominal, t: np.ndarray) -> tuple[dict[str, np.ndarray], Any, Any]
     model = BallBeamLTV(nominal)
     ctrb = controllability_report(model, t).report
     obsv = observability_report(model, t).report
+    # Overflow inside the matrices shows as infinite determinants (and wrong ranks); a
+    # condition number may be infinite only where the matrix is singular.
+    ensure_finite(
+        {"t": t, "ctrb_det": ctrb.det, "obsv_det": obsv.det},
+        "rank: the Silverman-Meadows matrices",
+    )
     columns = {
         "t": t,
         "ctrb_rank": ctrb.rank,
@@ -92,28 +98,28 @@ def run(args: argparse.Namespace) -> int:
     from ..planning import NominalTrajectory
 
     setup = resolve_setup(args)
-    check_outputs(args.out, args.plot)
+    outputs = start_outputs(args, args.out, args.plot)
     nominal = NominalTrajectory(setup.plant, setup.maneuver)
     t = sample_times(setup.t_end, args.samples)
     columns, ctrb, obsv = rank_table(nominal, t)
     summary = rank_summary(ctrb, obsv)
-    if args.plot is not None:
-        use_agg_backend()
-        from ..loop_figures import figure_rank
+    with outputs:  # all outputs or none
+        if args.plot is not None:
+            use_agg_backend()
+            from ..loop_figures import figure_rank
 
-        save_figure_and_close(args.plot, figure_rank(t, ctrb, obsv, maneuver=setup.maneuver))
-    if args.out is not None:
-        write_csv(args.out, columns)
-    if args.json:
-        print_json(summary)
-    elif args.out is None:
-        sys.stdout.write(
-            "Silverman-Meadows along the nominal, "
-            f"{args.samples} samples on [0, {setup.t_end:g}] s\n"
-            f"  controllable {summary['controllable']}  (min rank {ctrb.min_rank}, "
-            f"max cond {ctrb.max_cond:.4g}, min |det| {summary['ctrb_det_min_abs']:.4g})\n"
-            f"  observable   {summary['observable']}  (min rank {obsv.min_rank}, "
-            f"max cond {obsv.max_cond:.4g}, min |det| {summary['obsv_det_min_abs']:.4g})\n"
-        )
+            stage_figure(outputs, args.plot, figure_rank(t, ctrb, obsv, maneuver=setup.maneuver))
+        if args.out is not None:
+            outputs.csv(args.out, columns)
+        if args.json:
+            stage_json(outputs, summary)
+        elif args.out is None:
+            outputs.stdout(
+                "Silverman-Meadows along the nominal, "
+                f"{args.samples} samples on [0, {setup.t_end:g}] s\n"
+                f"  controllable {summary['controllable']}  (min rank {ctrb.min_rank}, "
+                f"max cond {ctrb.max_cond:.4g}, min |det| {summary['ctrb_det_min_abs']:.4g})\n"
+                f"  observable   {summary['observable']}  (min rank {obsv.min_rank}, "
+                f"max cond {obsv.max_cond:.4g}, min |det| {summary['obsv_det_min_abs']:.4g})\n"
+            )
     return 0
-

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ..io import write_csv, write_json
+from ..io import OutputSet
 from .common import (
     EXIT_DIVERGED,
     EXIT_NOT_CONVERGED,
@@ -21,9 +21,9 @@ from .common import (
     ensure_finite,
     resolve_setup,
     sample_times,
-    save_figure_and_close,
     scenario_from_args,
     simulation_columns,
+    stage_figure,
     use_agg_backend,
 )
 from .gains import gains_table
@@ -61,10 +61,13 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "gains.png/.csv, and summary.json (the scenario used and its key figures).  "
         "Figure 4 is 'bbtool simulate --controller state', Figures 5 and 6 'bbtool simulate "
         "--controller output', both with their default initial states.  Existing files of "
-        "these names are replaced; each file is written atomically.",
-        epilog="exit status: 0 if both closed loops converged; 1 if one of them diverged or "
-        "did not converge (one line on stderr each; all files are still written); 2 for bad "
-        "input; 3 for an internal error.",
+        "these names are replaced, all together once every one of them is complete: "
+        "summary.json is removed first and written last, so a directory without it holds "
+        "no complete set.",
+        epilog="exit status: 0 if both closed loops converged; 1 if one of them did not "
+        "converge; 2 if one of them diverged (one line on stderr each; all files are "
+        "still written in both cases), or for bad input (nothing is written); 3 for an "
+        "internal error; 130 on Ctrl-C and 143 on SIGTERM (nothing is written).",
     )
     parser.add_argument(
         "--out",
@@ -86,21 +89,38 @@ def _pole_json(p) -> float | str:
     return format_pole(z)
 
 
-def _prepare_directory(path: str) -> None:
-    """Create ``path`` (and parents) unless it is a directory; OutputError if impossible."""
+def _prepare_directory(path: str) -> list[str]:
+    """Create ``path`` (and parents) unless it is a directory; OutputError if impossible.
+
+    Returns the directories created, innermost first (for :func:`_remove_directories`).
+    """
     from ..errors import OutputError
 
     if os.path.isdir(path):
         if not os.access(path, os.W_OK | os.X_OK):
             raise OutputError(f"cannot write to '{path}': permission denied")
-        return
+        return []
     if os.path.exists(path):
         raise OutputError(f"cannot write to '{path}': it exists and is not a directory")
+    missing, probe = [], os.path.abspath(path)
+    while not os.path.exists(probe):
+        missing.append(probe)
+        probe = os.path.dirname(probe)
     try:
         os.makedirs(path, exist_ok=True)
     except OSError as exc:
         reason = exc.strerror.lower() if exc.strerror else str(exc)
         raise OutputError(f"cannot create directory '{path}': {reason}") from None
+    return missing
+
+
+def _remove_directories(created: Sequence[str]) -> None:
+    """Remove the (still empty) directories a failed run created."""
+    for directory in created:
+        try:
+            os.rmdir(directory)
+        except OSError:
+            return
 
 
 def _check_directory(path: str) -> None:
@@ -204,7 +224,6 @@ def run(args: argparse.Namespace) -> int:
         rank_summary(ctrb, obsv),
     )
 
-    _prepare_directory(directory)
     figures = {
         "figure2.png": lambda: figure_2(nominal, t_end=setup.t_end),
         "figure3.png": lambda: figure_3(nominal, t_end=setup.t_end),
@@ -216,14 +235,6 @@ def run(args: argparse.Namespace) -> int:
             tables["gains.csv"], design=state.design, maneuver=setup.maneuver
         ),
     }
-    for name in REPRODUCE_FILES:
-        path = os.path.join(directory, name)
-        if name in figures:
-            save_figure_and_close(path, figures[name]())
-        elif name in tables:
-            write_csv(path, tables[name])
-    write_json(os.path.join(directory, "summary.json"), summary)
-
     planning = summary["planning"]
     lines = [
         f"wrote {len(REPRODUCE_FILES)} files to {directory}/ "
@@ -238,12 +249,28 @@ def run(args: argparse.Namespace) -> int:
             f"{abs(error[2]):.3g} rad, max |tau| {s['max_abs_tau']:.4g} N m, "
             f"converged {str(s['converged']).lower()}"
         )
-    sys.stdout.write("\n".join(lines) + "\n")
+    created = _prepare_directory(directory)
+    outputs = OutputSet(inputs={"--config": args.config})
+    try:
+        # Every file is staged first; summary.json, the marker of a complete set, is
+        # removed before the others are moved into place and written last.
+        with outputs:
+            for name in REPRODUCE_FILES:
+                path = os.path.join(directory, name)
+                if name in figures:
+                    stage_figure(outputs, path, figures[name]())
+                elif name in tables:
+                    outputs.csv(path, tables[name])
+            outputs.json(os.path.join(directory, "summary.json"), summary, marker=True)
+            outputs.stdout("\n".join(lines) + "\n")
+    except BaseException:
+        _remove_directories(created)
+        raise
+
     status = 0
     for label, resp, s in (("Figure 4", resp4, summaries[0]), ("Figure 5", resp5, summaries[1])):
         message = convergence_message(resp, s)
         if message is not None:
-            sys.stdout.flush()
             sys.stderr.write(message.replace("simulation", f"{label} simulation", 1) + "\n")
             status = max(status, EXIT_DIVERGED if resp.diverged else EXIT_NOT_CONVERGED)
     sys.stderr.flush()

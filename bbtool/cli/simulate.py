@@ -8,7 +8,6 @@ import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from ..io import write_csv
 from .common import (
     _EXIT_STATUS_TEXT,
     EXIT_DIVERGED,
@@ -20,14 +19,14 @@ from .common import (
     add_plot_option,
     add_samples_option,
     add_state_option,
-    check_outputs,
     convergence_message,
     ensure_finite,
-    print_json,
     resolve_setup,
-    save_figure_and_close,
     scenario_from_args,
     simulation_columns,
+    stage_figure,
+    stage_json,
+    start_outputs,
     use_agg_backend,
 )
 
@@ -134,36 +133,34 @@ def run(args: argparse.Namespace) -> int:
                 raise UsageError(f"{flag} applies to --controller output only")
     setup = resolve_setup(args)
     _check_gif_path(args.animate)
-    check_outputs(args.out, args.plot, args.animate)
+    outputs = start_outputs(args, args.out, args.plot, args.animate)
     scenario = scenario_from_args(args, setup, args.controller)
     resp = run_scenario(scenario)
     columns = simulation_columns(resp)
     ensure_finite(columns, "simulate")
     summary = run_summary(resp)
 
-    # The figures first: they are the outputs most likely to fail, and nothing is written yet.
-    if args.plot is not None:
-        use_agg_backend()
-        from ..loop_figures import figure_4, figure_5
+    with outputs:  # all outputs or none
+        if args.plot is not None:
+            use_agg_backend()
+            from ..loop_figures import figure_4, figure_5
 
-        draw = figure_4 if scenario.controller == "state" else figure_5
-        save_figure_and_close(args.plot, draw(resp, scenario=scenario))
-    if args.animate is not None:
-        use_agg_backend()
-        from ..animation import animate
+            draw = figure_4 if scenario.controller == "state" else figure_5
+            stage_figure(outputs, args.plot, draw(resp, scenario=scenario))
+        if args.animate is not None:
+            use_agg_backend()
+            from ..animation import animate
 
-        animate(resp, None, args.animate)
-    if args.out is not None:
-        write_csv(args.out, columns)
-    if args.json:
-        print_json(summary)
-    elif args.out is None:
-        sys.stdout.write(_simulate_text(scenario, summary))
+            animate(resp, None, args.animate, outputs=outputs)
+        if args.out is not None:
+            outputs.csv(args.out, columns)
+        if args.json:
+            stage_json(outputs, summary)
+        elif args.out is None:
+            outputs.stdout(_simulate_text(scenario, summary))
     message = convergence_message(resp, summary)
     if message is not None:
-        sys.stdout.flush()
         sys.stderr.write(message + "\n")
         sys.stderr.flush()
         return EXIT_DIVERGED if resp.diverged else EXIT_NOT_CONVERGED
     return 0
-

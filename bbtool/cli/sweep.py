@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from ..io import write_csv
 from .common import (
+    EXIT_STATUS_TEXT,
     PROG,
     UsageError,
     _import_from,
@@ -18,12 +17,12 @@ from .common import (
     add_json_option,
     add_out_option,
     add_plot_option,
-    check_outputs,
     finite_float,
-    print_json,
     resolve_setup,
-    save_figure_and_close,
     scenario_from_args,
+    stage_figure,
+    stage_json,
+    start_outputs,
     use_agg_backend,
 )
 
@@ -53,6 +52,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "is given.  CSV (one row per run): t (t_end, or the divergence time), r0_deviation, "
         "theta0_deviation, r0, theta0 (+ r_hat0, theta_hat0), converged, diverged, r_error, "
         "theta_error (at t).",
+        epilog=EXIT_STATUS_TEXT,
     )
     parser.add_argument(
         "--controller",
@@ -100,24 +100,29 @@ def _sweep_grid(values: Sequence[str] | None, default, flag: str) -> np.ndarray:
         lo, hi = finite_float(lo_text), finite_float(hi_text)
     except argparse.ArgumentTypeError as exc:
         raise UsageError(f"argument {flag}: MIN and MAX {exc}") from None
+    from ..sweep import MAX_RUNS
+
     try:
         n = int(n_text, 10)
     except ValueError:
-        raise UsageError(f"argument {flag}: N must be an integer >= 1, got {n_text!r}") from None
+        raise UsageError(
+            f"argument {flag}: N must be an integer from 1 to {MAX_RUNS}, got {n_text!r}"
+        ) from None
     return grid_axis(lo, hi, n, flag)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..sweep import DEFAULT_GRIDS, ProgressBar, run_sweep
+    from ..sweep import DEFAULT_GRIDS, ProgressBar, check_sweep_size, run_sweep
 
     setup = resolve_setup(args)
-    check_outputs(args.out, args.plot)
+    outputs = start_outputs(args, args.out, args.plot)
     if args.estimation_error is not None and args.controller != "output":
         raise UsageError("--estimation-error needs --controller output")
     scenario = scenario_from_args(args, setup, args.controller)
     r_default, theta_default = DEFAULT_GRIDS[args.controller]
     r0 = _sweep_grid(args.r0, r_default, "--r0")
     theta0 = _sweep_grid(args.theta0, theta_default, "--theta0")
+    check_sweep_size(r0.size, theta0.size)
     progress = ProgressBar(f"{PROG} sweep: {r0.size * theta0.size} runs")
     try:
         result = run_sweep(
@@ -126,25 +131,26 @@ def run(args: argparse.Namespace) -> int:
     finally:
         progress.close()
     summary = result.summary()
-    if args.plot is not None:
-        use_agg_backend()
-        figure_sweep = _import_from("sweep", "figure_sweep", "--plot")
-        save_figure_and_close(args.plot, figure_sweep(result))
-    if args.out is not None:
-        write_csv(args.out, result.table())
-    if args.json:
-        print_json(summary)
-    elif args.out is None:
-        reach = summary["largest_converged_deviation"]
-        shown = {k: "none" if v is None else f"{v:g}" for k, v in reach.items()}
-        sys.stdout.write(
-            f"sweep ({args.controller} feedback): {summary['runs']} runs, "
-            f"{r0.size} x {theta0.size} grid, classified at t = {setup.t_end:g} s\n"
-            f"  converged      {summary['converged']:6d}  "
-            f"({100 * summary['fraction_converged']:.1f}%)\n"
-            f"  not converged  {summary['not_converged']:6d}\n"
-            f"  diverged       {summary['diverged']:6d}\n"
-            f"  largest converged |deviation|: r0 {shown['r0']} m, theta0 {shown['theta0']} rad\n"
-        )
+    with outputs:  # all outputs or none
+        if args.plot is not None:
+            use_agg_backend()
+            figure_sweep = _import_from("sweep", "figure_sweep", "--plot")
+            stage_figure(outputs, args.plot, figure_sweep(result))
+        if args.out is not None:
+            outputs.csv(args.out, result.table())
+        if args.json:
+            stage_json(outputs, summary)
+        elif args.out is None:
+            reach = summary["largest_converged_deviation"]
+            shown = {k: "none" if v is None else f"{v:g}" for k, v in reach.items()}
+            outputs.stdout(
+                f"sweep ({args.controller} feedback): {summary['runs']} runs, "
+                f"{r0.size} x {theta0.size} grid, classified at t = {setup.t_end:g} s\n"
+                f"  converged      {summary['converged']:6d}  "
+                f"({100 * summary['fraction_converged']:.1f}%)\n"
+                f"  not converged  {summary['not_converged']:6d}\n"
+                f"  diverged       {summary['diverged']:6d}\n"
+                f"  largest converged |deviation|: r0 {shown['r0']} m, "
+                f"theta0 {shown['theta0']} rad\n"
+            )
     return 0
-
