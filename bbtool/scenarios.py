@@ -20,6 +20,7 @@ error is within :data:`CONVERGENCE_TOLERANCE`: |r - r*| <= 5 mm and |theta - the
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -99,9 +100,11 @@ class Scenario:
             self.samples < 2
         ):
             raise ParameterError(f"samples must be an integer >= 2, got {self.samples!r}")
-        message = f"t_end must be a finite time after t_i = {self.maneuver.t_i:g} s"
-        t_end = real_number(self.t_end, message)
-        if t_end <= self.maneuver.t_i:
+        try:
+            t_end = real_number(self.t_end, "t_end")
+        except ParameterError:
+            t_end = math.nan
+        if not t_end > self.maneuver.t_i:
             raise ParameterError(
                 f"t_end must be a finite time after t_i = {self.maneuver.t_i:g} s, "
                 f"got {self.t_end!r}"
