@@ -23,11 +23,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.polynomial import Polynomial
 
-from .errors import InfeasibleManeuverError
+from .errors import InfeasibleManeuverError, ParameterError
 from .parameters import Maneuver, PlantParameters
 from .references import Reference, as_reference
 from .schedule import Schedule
 from .taylor import Taylor
+from .validate import count, finite_times
 
 if TYPE_CHECKING:
     import control as ct
@@ -269,6 +270,12 @@ class NominalTrajectory:
         plant: PlantParameters = PlantParameters(),
         maneuver: Maneuver | Reference = Maneuver(),
     ) -> None:
+        for name, value, kind in (
+            ("plant", plant, PlantParameters),
+            ("maneuver", maneuver, Maneuver),
+        ):
+            if not isinstance(value, kind):
+                raise ParameterError(f"{name} must be a bbtool {kind.__name__}, got {value!r}")
         self.plant = plant
         self.reference = self.ball = as_reference(maneuver)
         self.maneuver = getattr(self.reference, "maneuver", None)
@@ -296,6 +303,8 @@ class NominalTrajectory:
     # -- Taylor series -------------------------------------------------------------
     def series(self, t, order: int = 0) -> tuple[Taylor, Taylor, Taylor]:
         """Taylor series (r*, theta_a*, tau*) at ``t``, each of the given order."""
+        t = finite_times(t)
+        order = count(order, "order (the highest derivative)")
         r = self.ball.taylor(t, order + 4)
         theta = approximate_angle(self.plant, r)
         tau = nominal_torque(self.plant, r, theta)
