@@ -16,7 +16,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .errors import ParameterError
-from .exact import solve_exact_angle
+from .exact import rest_to_rest_maneuver, solve_exact_angle
 from .planning import NominalTrajectory
 
 __all__ = ["figure_2", "figure_3"]
@@ -56,7 +56,7 @@ def figure_2(nominal: NominalTrajectory, t_end: float = 8.0, samples: int = 801)
     """
     t = _time_grid(t_end, samples)
     r = nominal.reference(t)
-    theta = solve_exact_angle(nominal.plant, nominal.maneuver, t).theta
+    theta = solve_exact_angle(nominal.plant, rest_to_rest_maneuver(nominal), t).theta
 
     fig = Figure(figsize=(7.0, 5.5), layout="constrained")
     ax_r, ax_theta = fig.subplots(2, 1, sharex=True)
@@ -96,7 +96,7 @@ def figure_3(nominal: NominalTrajectory, t_end: float = 8.0, samples: int = 801)
     t = _time_grid(t_end, samples)
     table = nominal.table(t)
     theta_a = table["theta_ref"]
-    theta = solve_exact_angle(nominal.plant, nominal.maneuver, t).theta
+    theta = solve_exact_angle(nominal.plant, rest_to_rest_maneuver(nominal), t).theta
     force = table["centripetal_force"]
 
     fig = Figure(figsize=(7.0, 7.0), layout="constrained")

@@ -189,7 +189,7 @@ def _loop_figure(resp, base_title: str, estimates: bool, scenario, maneuver) -> 
     t = np.asarray(resp.time, dtype=float)
     out = resp.outputs
     if maneuver is None and scenario is not None:
-        maneuver = scenario.maneuver
+        maneuver = getattr(scenario, "window", scenario.maneuver)
     times = maneuver_times(resp, maneuver)
     fig = Figure(figsize=(8.0, 7.0))
     axes = fig.subplots(3, 1, sharex=True)
@@ -313,7 +313,7 @@ def figure_6(resp, *, scenario=None, maneuver=None) -> Figure:
     errors = estimation_errors(resp)
     t = np.asarray(resp.time, dtype=float)
     if maneuver is None and scenario is not None:
-        maneuver = scenario.maneuver
+        maneuver = getattr(scenario, "window", scenario.maneuver)
     times = maneuver_times(resp, maneuver)
     fig = Figure(figsize=(8.0, 7.5))
     axes = fig.subplots(4, 1, sharex=True)

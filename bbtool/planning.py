@@ -108,10 +108,12 @@ class RestToRest(Reference):
 
     name = "rest"
 
-    def __init__(self, maneuver: Maneuver = Maneuver()) -> None:
-        self.maneuver = maneuver
+    def __init__(self, maneuver: Maneuver = Maneuver(), psi: Polynomial | None = None) -> None:
+        # ``move`` is the window and the end points; ``maneuver`` (the same object) says
+        # that psi is eq. (5)'s family, which eq. (4) relies on (None for another psi)
+        self.move = self.maneuver = maneuver
         self.t_i, self.t_f = maneuver.t_i, maneuver.t_f
-        self.psi = psi_polynomial(maneuver.smoothness)
+        self.psi = psi_polynomial(maneuver.smoothness) if psi is None else psi
         # psi is evaluated about s = 0 on the first half of the window and, as
         # psi(1 + u) - 1, about s = 1 on the second: the large coefficients of eq. (5)
         # would otherwise cancel near t_f (r*'' off by ~1e-13 m/s^2 instead of ~1e-18).
@@ -139,7 +141,7 @@ class RestToRest(Reference):
 
     def derivatives(self, t, order: int) -> list:
         """[r*(t), r*'(t), ..., r*^(order)(t)] in [m], [m/s], ...; ``t`` a float or an array [s]."""
-        mv = self.maneuver
+        mv = self.move
         T, dr = mv.duration, mv.distance
         self._psi_derivative(order)
         if isinstance(t, float | int):
@@ -168,10 +170,10 @@ class RestToRest(Reference):
 
     @property
     def reaches_origin(self) -> bool:
-        return self.maneuver.reaches_origin
+        return self.move.reaches_origin
 
     def infeasibility_hint(self, plant: PlantParameters, argument: float) -> str:
-        mv = self.maneuver
+        mv = self.move
         shortest = shortest_feasible_duration(plant, mv)
         return (
             f"for a distance of {abs(mv.distance):g} m t_f - t_i must exceed "
@@ -184,7 +186,7 @@ class RestToRest(Reference):
 
         The extrema of psi'' are at the real roots of psi''' in [0, 1] or at the ends.
         """
-        mv = self.maneuver
+        mv = self.move
         psi2, psi3 = self._psi_derivative(2), self._psi_derivative(3)
         candidates = [0.0, 1.0] + [
             z.real for z in psi3.roots() if abs(z.imag) < 1e-9 and 0.0 <= z.real <= 1.0

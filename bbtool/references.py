@@ -362,8 +362,8 @@ class SampledReference(Reference):
 
     The spline (``scipy.interpolate.make_splrep``) is the smoothest one of its degree
     whose residual sum of squares is at most n sigma^2, sigma the noise level estimated
-    from the second differences of the samples (median |r_(k+1) - 2 r_k + r_(k-1)| /
-    (0.6745 sqrt(6)), the normal-noise estimate); its fit error
+    from the sixth differences of the samples (median |Delta^6 r| / (0.6745 sqrt(924)),
+    the estimate for normal noise, to which a smooth signal adds little); its fit error
     ``fit_error`` = max_k |r*(t_k) - r_k| [m] must not exceed ``max_fit_error``, else the
     samples are too rough for the derivatives the designs need and a
     :class:`ParameterError` says so.  The reference is defined on [t_1, t_n] only
@@ -419,7 +419,7 @@ class SampledReference(Reference):
             raise ParameterError(f"max_fit_error must be positive [m], got {max_fit_error:g}")
         self.source, self.degree = source, int(degree)
         self.samples_t, self.samples_r = t, r
-        noise = float(np.median(np.abs(np.diff(r, 2)))) / (0.6745 * math.sqrt(6.0))
+        noise = float(np.median(np.abs(np.diff(r, 6)))) / (0.6745 * math.sqrt(924.0))
         smoothing = t.size * noise**2
         self.spline = make_splrep(t, r, k=self.degree, s=smoothing)
         self._splines = [self.spline]

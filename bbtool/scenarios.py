@@ -21,7 +21,7 @@ error is within :data:`CONVERGENCE_TOLERANCE`: |r - r*| <= 5 mm and |theta - the
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -60,6 +60,8 @@ class Scenario:
 
     ``x0=None`` means the controller's default (:data:`DEFAULT_X0` or
     :data:`DEFAULT_OUTPUT_X0`); ``xhat0=None`` means the nominal initial state x*(0).
+    ``reference`` is any ball reference of :mod:`bbtool.references` to track instead of
+    the rest-to-rest ``maneuver`` (which then only supplies t_i for the checks).
     """
 
     controller: str = "state"
@@ -72,6 +74,7 @@ class Scenario:
     design: str = "paper"
     x0: tuple | None = None
     xhat0: tuple | None = None
+    reference: Any = None
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -99,7 +102,14 @@ class Scenario:
     def nominal(self) -> NominalTrajectory:
         from .planning import NominalTrajectory
 
-        return NominalTrajectory(self.plant, self.maneuver)
+        return NominalTrajectory(
+            self.plant, self.maneuver if self.reference is None else self.reference
+        )
+
+    @property
+    def window(self):
+        """What moves during [t_i, t_f]: the reference if one is given, else the maneuver."""
+        return self.maneuver if self.reference is None else self.reference
 
     def loop(self, nominal: NominalTrajectory | None = None):
         """The interconnected closed loop of this scenario."""

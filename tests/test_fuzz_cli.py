@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import os
 import random
 import sys
@@ -156,6 +157,14 @@ CONFIGS = {
     "binary.toml": "\x00\x01\x02",
 }
 EXISTING = {"existing.csv": b"t,x\n0.0,1.0\n", "existing.png": b"old picture"}
+#: Reference files of --reference samples: smooth samples over [0, 20] s, rough ones, junk.
+REFERENCE_FILES = {
+    "ref.csv": "t,r\n" + "".join(
+        f"{0.05 * k!r},{0.5 + 0.05 * math.sin(0.05 * k)!r}\n" for k in range(401)
+    ),
+    "rough.csv": "t,r\n" + "".join(f"{0.05 * k!r},{0.5 + 0.1 * (k % 2)!r}\n" for k in range(401)),
+    "junk.csv": "t,r\n0,abc\n",
+}
 
 
 def _setup_directory(directory) -> None:
@@ -163,6 +172,8 @@ def _setup_directory(directory) -> None:
         (directory / name).write_text(text, encoding="utf-8")
     for name, data in EXISTING.items():
         (directory / name).write_bytes(data)
+    for name, text in REFERENCE_FILES.items():
+        (directory / name).write_text(text, encoding="utf-8")
     (directory / "adir").mkdir()
     (directory / "adir.toml").mkdir()
     (directory / "afile").write_text("just a file\n")
@@ -329,6 +340,22 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
         if not bad:
             return [rng.choice(choices)]
         return [rng.choice(["", "bogus", choices[0].upper(), choices[0][:2]])]
+    if dest == "waypoints":  # T R pairs: mostly valid, slow moves
+        if not bad:
+            pairs = rng.choice([2, 2, 3])
+            times = np.cumsum([rng.uniform(0.0, 1.0)] + [rng.uniform(2.5, 4.0)] * (pairs - 1))
+            return [v for t in times for v in (repr(float(t)), repr(rng.uniform(0.2, 0.9)))]
+        return [rng.choice(["1", "0.5", "abc", "nan", "-1"]) for _ in range(rng.choice([1, 3, 4]))]
+    if dest in ("amplitude", "period", "theta_max", "theta_dot_max", "tau_max"):
+        good = {"amplitude": (-0.1, 0.1), "period": (2.0, 6.0), "theta_max": (0.05, 0.3),
+                "theta_dot_max": (0.2, 2.0), "tau_max": (1.2, 3.0)}[dest]
+        return [_number(rng, *good)] if not bad else [_bad_number(rng)]
+    if dest == "smoothness":
+        return [rng.choice(["1", "2", "4"])] if not bad else [rng.choice(["0", "-1", "2.5", "x"])]
+    if dest == "reference_file":
+        if not bad:
+            return ["ref.csv"]
+        return [rng.choice(["rough.csv", "junk.csv", "missing.csv", "adir", ""])]
     if dest == "config":
         if not bad:
             return [rng.choice(["good.toml", "fast.toml"])]
@@ -452,7 +479,11 @@ def _problems(subcommand, code, out, err, before, after) -> list[str]:
     if diverged:
         # a closed loop that diverged is an error (status 2) whose outputs are still
         # written, up to the divergence time; one 'bbtool: error:' line per loop
-        if not lines or not all(line.startswith("bbtool: error: ") for line in lines):
+        # (reproduce: the other loop may have run but not converged, a line of its own)
+        if not lines or not all(
+            line.startswith("bbtool: error: ") or "simulation did not converge" in line
+            for line in lines
+        ):
             problems.append("a diverged loop needs a 'bbtool: error:' line per loop")
         if len(lines) > 2:
             problems.append(f"a diverged run printed {len(lines)} stderr lines")

@@ -355,6 +355,7 @@ def scenario_from_args(args: argparse.Namespace, setup: Setup, controller: str):
         controller=controller,
         plant=setup.plant,
         maneuver=setup.maneuver,
+        reference=resolve_reference(args, setup),
         t_end=setup.t_end,
         samples=getattr(args, "samples", None) or DEFAULT_SAMPLES,
         poles=poles,
@@ -383,3 +384,197 @@ def convergence_message(resp, summary: Mapping[str, Any]) -> str | None:
         f"(tolerance {CONVERGENCE_TOLERANCE[0]:g} m and {CONVERGENCE_TOLERANCE[1]:g} rad)"
     )
 
+
+
+# -- references (every subcommand that plans) -------------------------------------------------
+#: The ``--reference`` choices (bbtool.references.REFERENCE_NAMES, spelled out so that
+#: building the parser imports nothing heavy; a test checks that they agree).
+REFERENCE_CHOICES = ("rest", "waypoints", "harmonic", "samples", "optimal")
+
+#: Defaults of ``--amplitude`` [m] and ``--period`` [s] of the harmonic reference.
+DEFAULT_AMPLITUDE, DEFAULT_PERIOD = 0.1, math.pi
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    value = finite_float(text)
+    if value <= 0.0:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return value
+
+
+def smoothness_value(text: str) -> int:
+    """argparse type: an integer >= 1 (the member of the psi family of eq. (5))."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if not 1 <= value <= 50:
+        raise argparse.ArgumentTypeError(f"must be an integer from 1 to 50, got {text!r}")
+    return value
+
+
+def add_reference_options(parser: argparse.ArgumentParser) -> None:
+    """The ball reference r*(t) options shared by every subcommand that plans.
+
+    ``--reference rest|waypoints|harmonic|samples|optimal`` (default ``rest``, the paper's
+    eq. (5)), ``--smoothness``, ``--waypoints``, ``--amplitude``, ``--period``,
+    ``--reference-file``, ``--theta-max``, ``--theta-dot-max``, ``--tau-max``.
+    """
+    group = parser.add_argument_group(
+        "reference",
+        "the ball reference r*(t) that is planned (default: the paper's rest-to-rest "
+        "move of eq. (5) from --r-init to --r-final during [--t-i, --t-f])",
+    )
+    group.add_argument(
+        "--reference",
+        choices=REFERENCE_CHOICES,
+        default="rest",
+        help="rest: eq. (5); waypoints: eq. (5) moves through --waypoints; harmonic: "
+        "r_init + A sin(2 pi (t - t_i)/P), blended in during [t_i, t_f]; samples: a "
+        "smoothing spline through --reference-file; optimal: the shortest rest-to-rest "
+        "move within --theta-max (and --theta-dot-max, --tau-max), t_f = t_i + duration "
+        "(default rest)",
+    )
+    group.add_argument(
+        "--smoothness",
+        type=smoothness_value,
+        default=None,
+        metavar="N",
+        help="psi of degree 2N+1 with derivatives 1..N vanishing at both ends, instead of "
+        "eq. (5) (rest, waypoints, harmonic)",
+    )
+    group.add_argument(
+        "--waypoints",
+        nargs="+",
+        type=finite_float,
+        default=None,
+        metavar="T R",
+        help="waypoints T1 R1 T2 R2 ... [s m], times increasing: rest at R1 until T1, "
+        "then eq. (5) moves to R2 at T2, ...; '--waypoints 2 0.8 5.5 0.3' is the paper's",
+    )
+    group.add_argument(
+        "--amplitude",
+        type=finite_float,
+        default=None,
+        metavar="M",
+        help=f"harmonic amplitude A [m] (default {DEFAULT_AMPLITUDE:g})",
+    )
+    group.add_argument(
+        "--period",
+        type=positive_float,
+        default=None,
+        metavar="S",
+        help=f"harmonic period P [s] (default pi = {DEFAULT_PERIOD:.4g})",
+    )
+    group.add_argument(
+        "--reference-file",
+        default=None,
+        metavar="F.csv",
+        help="samples of r*(t): a CSV file with a header row and columns t [s], r [m] "
+        "covering [0, t_end]",
+    )
+    group.add_argument(
+        "--theta-max",
+        type=positive_float,
+        default=None,
+        metavar="RAD",
+        help="optimal: limit on |theta*| [rad] (required, below pi/2)",
+    )
+    group.add_argument(
+        "--theta-dot-max",
+        type=positive_float,
+        default=None,
+        metavar="RAD_S",
+        help="optimal: limit on |theta*'| [rad/s]",
+    )
+    group.add_argument(
+        "--tau-max",
+        dest="tau_max",
+        type=positive_float,
+        default=None,
+        metavar="N_M",
+        help="actuator limit on |tau| [N m]; optimal keeps the planned torque within it, "
+        "|tau*(t)| <= tau_max",
+    )
+
+
+#: Options of each reference (besides the plant and maneuver options).
+_REFERENCE_OPTIONS = {
+    "rest": ("smoothness",),
+    "waypoints": ("smoothness", "waypoints"),
+    "harmonic": ("smoothness", "amplitude", "period"),
+    "samples": ("reference_file",),
+    "optimal": ("theta_max", "theta_dot_max", "tau_max"),
+}
+
+
+def resolve_reference(args: argparse.Namespace, setup: Setup):
+    """The ball reference of the options (:mod:`bbtool.references`), built and validated.
+
+    Subcommands without the reference options get the paper's rest-to-rest move of
+    ``setup.maneuver``.  An option that does not belong to the chosen reference is a
+    UsageError (``--tau-max`` excepted: it is also the actuator limit of a simulation).
+    """
+    cached = vars(args).get("_resolved_reference")
+    if cached is not None and cached[0] == setup:
+        return cached[1]
+    reference = _build_reference(args, setup)
+    vars(args)["_resolved_reference"] = (setup, reference)
+    return reference
+
+
+def _build_reference(args: argparse.Namespace, setup: Setup):
+    from ..references import Harmonic, SampledReference, Waypoints
+
+    name = getattr(args, "reference", None) or "rest"
+    given = {
+        key: getattr(args, key, None)
+        for key in ("smoothness", "waypoints", "amplitude", "period", "reference_file",
+                    "theta_max", "theta_dot_max")
+    }
+    for key, value in given.items():
+        if value is not None and key not in _REFERENCE_OPTIONS[name]:
+            users = [n for n, keys in _REFERENCE_OPTIONS.items() if key in keys]
+            raise UsageError(
+                f"--{key.replace('_', '-')} applies to --reference {' or '.join(users)}, "
+                f"not to --reference {name}"
+            )
+    mv = setup.maneuver
+    if given["smoothness"] is not None:
+        mv = mv.replace(smoothness=given["smoothness"])
+    if name == "rest":
+        from ..planning import RestToRest
+
+        return RestToRest(mv)
+    if name == "waypoints":
+        values = given["waypoints"]
+        if values is None or len(values) < 4 or len(values) % 2:
+            count = "none" if values is None else len(values)
+            raise UsageError(
+                "--reference waypoints needs --waypoints T1 R1 T2 R2 ... (pairs of a time "
+                f"[s] and a position [m], at least two pairs), got {count} numbers"
+            )
+        return Waypoints(list(zip(values[::2], values[1::2], strict=True)), mv.smoothness)
+    if name == "harmonic":
+        amplitude = DEFAULT_AMPLITUDE if given["amplitude"] is None else given["amplitude"]
+        period = DEFAULT_PERIOD if given["period"] is None else given["period"]
+        return Harmonic(mv.r_init, amplitude, period, mv.t_i, mv.t_f, mv.smoothness)
+    if name == "samples":
+        if given["reference_file"] is None:
+            raise UsageError("--reference samples needs --reference-file F.csv (columns t, r)")
+        reference = SampledReference.from_csv(given["reference_file"])
+        if reference.t_i > 0.0 or reference.t_f < setup.t_end:
+            raise UsageError(
+                f"{reference.source} covers [{reference.t_i:g}, {reference.t_f:g}] s, but "
+                f"the horizon is [0, {setup.t_end:g}] s; give samples over the whole "
+                "horizon or a shorter --t-end"
+            )
+        return reference
+    # optimal
+    from ..optimal import Limits, optimal_rest_to_rest
+
+    if given["theta_max"] is None:
+        raise UsageError("--reference optimal needs --theta-max RAD (the limit on |theta*|)")
+    limits = Limits(given["theta_max"], given["theta_dot_max"], getattr(args, "tau_max", None))
+    return optimal_rest_to_rest(setup.plant, mv.r_init, mv.r_final, mv.t_i, limits)

@@ -15,11 +15,13 @@ from .common import (
     add_json_option,
     add_out_option,
     add_plot_option,
+    add_reference_options,
     add_samples_option,
     check_outputs,
     ensure_finite,
     print_json,
     resolve_poles,
+    resolve_reference,
     resolve_setup,
     sample_times,
     save_figure_and_close,
@@ -41,6 +43,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_out_option(parser)
     add_json_option(parser, "print the range [min, max] of every gain")
     add_plot_option(parser, "save the figure of the gains")
+    add_reference_options(parser)
     parser.set_defaults(handler=run)
 
 
@@ -65,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
     check_outputs(args.out, args.plot)
     poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
     observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES, "observer poles")
-    nominal = NominalTrajectory(setup.plant, setup.maneuver)
+    reference = resolve_reference(args, setup)
+    nominal = NominalTrajectory(setup.plant, reference)
     t = sample_times(setup.t_end, args.samples)
     columns = gains_table(nominal, t, poles, observer_poles, args.design)
     ensure_finite(columns, "gains")
@@ -76,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         from ..loop_figures import figure_gains
 
         save_figure_and_close(
-            args.plot, figure_gains(columns, design=args.design, maneuver=setup.maneuver)
+            args.plot, figure_gains(columns, design=args.design, maneuver=reference)
         )
     if args.out is not None:
         write_csv(args.out, columns)

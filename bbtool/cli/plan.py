@@ -16,10 +16,12 @@ from .common import (
     add_json_option,
     add_out_option,
     add_plot_option,
+    add_reference_options,
     add_samples_option,
     check_outputs,
     ensure_finite,
     print_json,
+    resolve_reference,
     resolve_setup,
     sample_times,
     save_figure_and_close,
@@ -44,9 +46,11 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_json_option(
         parser,
         "print theta_ref_max_abs, tau_ref_min, tau_ref_max, centripetal_force_max "
-        "(+ theta_exact_max_abs_diff)",
+        "(+ theta_exact_max_abs_diff; + duration, paper_duration [s] for --reference "
+        "optimal; + fit_error [m] for --reference samples)",
     )
     add_plot_option(parser, "save Figure 3 (approximate vs exact angle)")
+    add_reference_options(parser)
     parser.set_defaults(handler=run)
 
 
@@ -63,11 +67,29 @@ def _plan_summary(table: Mapping[str, np.ndarray]) -> dict[str, float]:
     return summary
 
 
-def _plan_text(setup: Setup, samples: int, summary: Mapping[str, float]) -> str:
+def _reference_summary(reference) -> dict[str, float]:
+    """The reference-specific keys of ``plan --json``: optimal duration, samples fit error."""
+    summary = {}
+    if getattr(reference, "name", None) == "optimal":
+        summary["duration"] = float(reference.duration)
+        summary["paper_duration"] = float(reference.paper_duration)
+    if getattr(reference, "name", None) == "samples":
+        summary["fit_error"] = float(reference.fit_error)
+    return summary
+
+
+def _plan_text(
+    setup: Setup, samples: int, summary: Mapping[str, float], reference=None
+) -> str:
     mv = setup.maneuver
+    if reference is None or getattr(reference, "name", "rest") == "rest":
+        what = (
+            f"r* from {mv.r_init:g} m to {mv.r_final:g} m during [{mv.t_i:g}, {mv.t_f:g}] s"
+        )
+    else:
+        what = reference.describe()
     lines = [
-        f"nominal trajectory, eq. (5)-(7): r* from {mv.r_init:g} m to {mv.r_final:g} m "
-        f"during [{mv.t_i:g}, {mv.t_f:g}] s; {samples} samples on [0, {setup.t_end:g}] s",
+        f"nominal trajectory, eq. (5)-(7): {what}; {samples} samples on [0, {setup.t_end:g}] s",
         f"  max |theta_ref|                {summary['theta_ref_max_abs']:.6g} rad",
         f"  tau_ref                        {summary['tau_ref_min']:.6g} .. "
         f"{summary['tau_ref_max']:.6g} N m",
@@ -85,16 +107,19 @@ def run(args: argparse.Namespace) -> int:
 
     setup = resolve_setup(args)
     check_outputs(args.out, args.plot)
-    nominal = NominalTrajectory(setup.plant, setup.maneuver)
+    reference = resolve_reference(args, setup)
+    nominal = NominalTrajectory(setup.plant, reference)
     t = sample_times(setup.t_end, args.samples)
     table = nominal.table(t)
+    if args.exact or args.plot is not None:  # eq. (4): refuse other references now
+        maneuver = _import_from("exact", "rest_to_rest_maneuver", "--exact")(nominal)
     if args.exact:
         exact_angle = _import_from("exact", "exact_angle", "--exact")
         table["theta_exact"] = np.asarray(
-            exact_angle(setup.plant, setup.maneuver, t), dtype=float
+            exact_angle(setup.plant, maneuver, t), dtype=float
         ).reshape(t.shape)
     ensure_finite(table, "plan")
-    summary = _plan_summary(table)
+    summary = {**_plan_summary(table), **_reference_summary(reference)}
 
     # The figure first: it is the output most likely to fail, and nothing is written yet.
     if args.plot is not None:
@@ -106,6 +131,6 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(summary)
     elif args.out is None:
-        sys.stdout.write(_plan_text(setup, args.samples, summary))
+        sys.stdout.write(_plan_text(setup, args.samples, summary, reference))
     return 0
 

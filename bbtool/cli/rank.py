@@ -14,10 +14,12 @@ from .common import (
     add_json_option,
     add_out_option,
     add_plot_option,
+    add_reference_options,
     add_samples_option,
     check_outputs,
     ensure_finite,
     print_json,
+    resolve_reference,
     resolve_setup,
     sample_times,
     save_figure_and_close,
@@ -47,6 +49,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "|det|, the maxima of the condition numbers)",
     )
     add_plot_option(parser, "save the figure of the scaled smallest singular values")
+    add_reference_options(parser)
     parser.set_defaults(handler=run)
 
 
@@ -93,7 +96,8 @@ def run(args: argparse.Namespace) -> int:
 
     setup = resolve_setup(args)
     check_outputs(args.out, args.plot)
-    nominal = NominalTrajectory(setup.plant, setup.maneuver)
+    reference = resolve_reference(args, setup)
+    nominal = NominalTrajectory(setup.plant, reference)
     t = sample_times(setup.t_end, args.samples)
     columns, ctrb, obsv = rank_table(nominal, t)
     summary = rank_summary(ctrb, obsv)
@@ -101,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
         use_agg_backend()
         from ..loop_figures import figure_rank
 
-        save_figure_and_close(args.plot, figure_rank(t, ctrb, obsv, maneuver=setup.maneuver))
+        save_figure_and_close(args.plot, figure_rank(t, ctrb, obsv, maneuver=reference))
     if args.out is not None:
         write_csv(args.out, columns)
     if args.json:

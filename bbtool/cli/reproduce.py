@@ -16,6 +16,7 @@ from .common import (
     EXIT_NOT_CONVERGED,
     _import_from,
     add_design_options,
+    add_reference_options,
     add_samples_option,
     convergence_message,
     ensure_finite,
@@ -74,6 +75,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     )
     add_design_options(parser)
     add_samples_option(parser)
+    add_reference_options(parser)
     parser.set_defaults(handler=run)
 
 
@@ -121,7 +123,7 @@ def _check_directory(path: str) -> None:
 def reproduce_summary(scenarios, nominal, planning, state_summary, output_summary, sm_summary):
     """The document ``summary.json`` of ``bbtool reproduce``."""
     state, output = scenarios
-    plant, maneuver = state.plant, state.maneuver
+    plant, maneuver = state.plant, nominal.maneuver or state.maneuver
     maneuver_doc = {
         "r_init": maneuver.r_init,
         "r_final": maneuver.r_final,
@@ -163,6 +165,7 @@ def run(args: argparse.Namespace) -> int:
     figure_2 = _import_from("figures", "figure_2", "reproduce")
     figure_3 = _import_from("figures", "figure_3", "reproduce")
     exact_angle = _import_from("exact", "exact_angle", "reproduce")
+    rest_to_rest_maneuver = _import_from("exact", "rest_to_rest_maneuver", "reproduce")
     from ..loop_figures import (
         estimation_errors,
         figure_4,
@@ -174,10 +177,11 @@ def run(args: argparse.Namespace) -> int:
 
     # Everything is computed before anything is written.
     nominal = state.nominal()
+    maneuver = rest_to_rest_maneuver(nominal)  # Figures 2-3 need eq. (4)
     t = sample_times(setup.t_end, args.samples)
     table = nominal.table(t)
     table["theta_exact"] = np.asarray(
-        exact_angle(setup.plant, setup.maneuver, t), dtype=float
+        exact_angle(setup.plant, maneuver, t), dtype=float
     ).reshape(t.shape)
     resp4, resp5 = run_scenario(state), run_scenario(output)
     rank_columns, ctrb, obsv = rank_table(nominal, t)
@@ -211,9 +215,9 @@ def run(args: argparse.Namespace) -> int:
         "figure4.png": lambda: figure_4(resp4, scenario=state),
         "figure5.png": lambda: figure_5(resp5, scenario=output),
         "figure6.png": lambda: figure_6(resp5, scenario=output),
-        "rank.png": lambda: figure_rank(t, ctrb, obsv, maneuver=setup.maneuver),
+        "rank.png": lambda: figure_rank(t, ctrb, obsv, maneuver=maneuver),
         "gains.png": lambda: figure_gains(
-            tables["gains.csv"], design=state.design, maneuver=setup.maneuver
+            tables["gains.csv"], design=state.design, maneuver=maneuver
         ),
     }
     for name in REPRODUCE_FILES:

@@ -18,6 +18,7 @@ from .common import (
     add_json_option,
     add_out_option,
     add_plot_option,
+    add_reference_options,
     add_samples_option,
     add_state_option,
     check_outputs,
@@ -83,6 +84,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "print x_final, tracking_error_final, max_abs_theta, max_abs_tau, converged "
         "(+ estimation_error_final; + diverged_at when it diverged)",
     )
+    add_reference_options(parser)
     parser.set_defaults(handler=run)
 
 

@@ -18,6 +18,7 @@ from .common import (
     add_json_option,
     add_out_option,
     add_plot_option,
+    add_reference_options,
     check_outputs,
     finite_float,
     print_json,
@@ -87,6 +88,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "the criterion, converged_reach_on_axis)",
     )
     add_plot_option(parser, "save the heat map of outcomes and final errors")
+    add_reference_options(parser)
     parser.set_defaults(handler=run)
 
 
