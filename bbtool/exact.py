@@ -166,21 +166,6 @@ def _check_times(t) -> np.ndarray:
     return times
 
 
-def rest_to_rest_maneuver(nominal) -> Maneuver:
-    """The Maneuver of eq. (5) a nominal follows; InfeasibleManeuverError for other references.
-
-    eq. (4) is solved here for the rest-to-rest polynomial of eq. (5) (or its psi family)
-    only: reference ``rest``, or ``waypoints`` with two waypoints.
-    """
-    if nominal.maneuver is None:
-        raise InfeasibleManeuverError(
-            "the exact angle planning of eq. (4) is carried out for the rest-to-rest "
-            "maneuver of eq. (5) only (--reference rest, or two --waypoints), not for the "
-            f"'{nominal.reference.name}' reference"
-        )
-    return nominal.maneuver
-
-
 def _check_maneuver(plant: PlantParameters, maneuver: Maneuver) -> None:
     if not isinstance(maneuver, Maneuver):
         raise InfeasibleManeuverError(

@@ -16,8 +16,9 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .errors import ParameterError
-from .exact import rest_to_rest_maneuver, solve_exact_angle
+from .exact import solve_exact_angle
 from .planning import NominalTrajectory
+from .references import rest_to_rest_maneuver
 
 __all__ = ["figure_2", "figure_3"]
 

@@ -36,13 +36,14 @@ from functools import cached_property
 
 import numpy as np
 
-from .errors import ParameterError
+from .errors import InfeasibleManeuverError, ParameterError
 from .parameters import Maneuver, _finite
 from .taylor import Taylor
 
 __all__ = [
     "Reference",
     "as_reference",
+    "rest_to_rest_maneuver",
     "Waypoints",
     "Harmonic",
     "SampledReference",
@@ -115,6 +116,21 @@ class Reference:
     def describe(self) -> str:
         """One line saying what this reference is (for the command line's text output)."""
         return f"{self.name} reference, moving during [{self.t_i:g}, {self.t_f:g}] s"
+
+
+def rest_to_rest_maneuver(nominal) -> Maneuver:
+    """The Maneuver of eq. (5) a nominal follows; InfeasibleManeuverError for other references.
+
+    eq. (4) is solved here for the rest-to-rest polynomial of eq. (5) (or its psi family)
+    only: reference ``rest``, or ``waypoints`` with two waypoints.
+    """
+    if nominal.maneuver is None:
+        raise InfeasibleManeuverError(
+            "the exact angle planning of eq. (4) is carried out for the rest-to-rest "
+            "maneuver of eq. (5) only (--reference rest, or two --waypoints), not for the "
+            f"'{nominal.reference.name}' reference"
+        )
+    return nominal.maneuver
 
 
 def _peak(fun, a: float, b: float) -> tuple[float, float]:

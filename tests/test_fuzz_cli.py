@@ -335,6 +335,8 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
         if not bad:
             return [repr(rng.uniform(-0.05, 0.05)), repr(rng.uniform(-0.05, 0.05))]
         return [_bad_number(rng), rng.choice(["0.01", ""])][: rng.choice([2, 2, 1])]
+    if dest == "reference" and not bad:  # mostly the default: the others need more options
+        return [rng.choice(["rest", "rest", "rest", "waypoints", "harmonic", "samples", "optimal"])]
     if action.choices:
         choices = [str(c) for c in action.choices]
         if not bad:

@@ -104,6 +104,7 @@ def _plan_text(
 
 def run(args: argparse.Namespace) -> int:
     from ..planning import NominalTrajectory
+    from ..references import rest_to_rest_maneuver
 
     setup = resolve_setup(args)
     check_outputs(args.out, args.plot)
@@ -112,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
     t = sample_times(setup.t_end, args.samples)
     table = nominal.table(t)
     if args.exact or args.plot is not None:  # eq. (4): refuse other references now
-        maneuver = _import_from("exact", "rest_to_rest_maneuver", "--exact")(nominal)
+        maneuver = rest_to_rest_maneuver(nominal)
     if args.exact:
         exact_angle = _import_from("exact", "exact_angle", "--exact")
         table["theta_exact"] = np.asarray(

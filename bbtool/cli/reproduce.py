@@ -154,6 +154,7 @@ def reproduce_summary(scenarios, nominal, planning, state_summary, output_summar
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..references import rest_to_rest_maneuver
     from ..scenarios import run_scenario, run_summary
 
     setup = resolve_setup(args)
@@ -165,7 +166,6 @@ def run(args: argparse.Namespace) -> int:
     figure_2 = _import_from("figures", "figure_2", "reproduce")
     figure_3 = _import_from("figures", "figure_3", "reproduce")
     exact_angle = _import_from("exact", "exact_angle", "reproduce")
-    rest_to_rest_maneuver = _import_from("exact", "rest_to_rest_maneuver", "reproduce")
     from ..loop_figures import (
         estimation_errors,
         figure_4,
