@@ -168,11 +168,9 @@ def _check_times(t) -> np.ndarray:
 
 def _check_maneuver(plant: PlantParameters, maneuver: Maneuver) -> None:
     if not isinstance(maneuver, Maneuver):
-        kind = getattr(maneuver, "name", type(maneuver).__name__)
         raise InfeasibleManeuverError(
-            f"the exact angle planning of eq. (4) is carried out for the rest-to-rest "
-            f"maneuver of eq. (5) only (reference 'rest', or two waypoints), not for a "
-            f"'{kind}' reference"
+            "the exact angle planning of eq. (4) needs the Maneuver of eq. (5), got "
+            f"{type(maneuver).__name__}"
         )
     if maneuver.reaches_origin:
         raise InfeasibleManeuverError(

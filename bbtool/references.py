@@ -36,13 +36,14 @@ from functools import cached_property
 
 import numpy as np
 
-from .errors import ParameterError
+from .errors import InfeasibleManeuverError, ParameterError
 from .parameters import Maneuver, _finite
 from .taylor import Taylor
 
 __all__ = [
     "Reference",
     "as_reference",
+    "rest_to_rest_maneuver",
     "Waypoints",
     "Harmonic",
     "SampledReference",
@@ -115,6 +116,21 @@ class Reference:
     def describe(self) -> str:
         """One line saying what this reference is (for the command line's text output)."""
         return f"{self.name} reference, moving during [{self.t_i:g}, {self.t_f:g}] s"
+
+
+def rest_to_rest_maneuver(nominal) -> Maneuver:
+    """The Maneuver of eq. (5) a nominal follows; InfeasibleManeuverError for other references.
+
+    eq. (4) is solved here for the rest-to-rest polynomial of eq. (5) (or its psi family)
+    only: reference ``rest``, or ``waypoints`` with two waypoints.
+    """
+    if nominal.maneuver is None:
+        raise InfeasibleManeuverError(
+            "the exact angle planning of eq. (4) is carried out for the rest-to-rest "
+            "maneuver of eq. (5) only (--reference rest, or two --waypoints), not for the "
+            f"'{nominal.reference.name}' reference"
+        )
+    return nominal.maneuver
 
 
 def _peak(fun, a: float, b: float) -> tuple[float, float]:
@@ -362,8 +378,8 @@ class SampledReference(Reference):
 
     The spline (``scipy.interpolate.make_splrep``) is the smoothest one of its degree
     whose residual sum of squares is at most n sigma^2, sigma the noise level estimated
-    from the second differences of the samples (median |r_(k+1) - 2 r_k + r_(k-1)| /
-    (0.6745 sqrt(6)), the normal-noise estimate); its fit error
+    from the sixth differences of the samples (median |Delta^6 r| / (0.6745 sqrt(924)),
+    the estimate for normal noise, to which a smooth signal adds little); its fit error
     ``fit_error`` = max_k |r*(t_k) - r_k| [m] must not exceed ``max_fit_error``, else the
     samples are too rough for the derivatives the designs need and a
     :class:`ParameterError` says so.  The reference is defined on [t_1, t_n] only
@@ -419,7 +435,7 @@ class SampledReference(Reference):
             raise ParameterError(f"max_fit_error must be positive [m], got {max_fit_error:g}")
         self.source, self.degree = source, int(degree)
         self.samples_t, self.samples_r = t, r
-        noise = float(np.median(np.abs(np.diff(r, 2)))) / (0.6745 * math.sqrt(6.0))
+        noise = float(np.median(np.abs(np.diff(r, 6)))) / (0.6745 * math.sqrt(924.0))
         smoothing = t.size * noise**2
         self.spline = make_splrep(t, r, k=self.degree, s=smoothing)
         self._splines = [self.spline]

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -76,6 +76,8 @@ class Scenario:
 
     ``x0=None`` means the controller's default (:data:`DEFAULT_X0` or
     :data:`DEFAULT_OUTPUT_X0`); ``xhat0=None`` means the nominal initial state x*(0).
+    ``reference`` is any ball reference of :mod:`bbtool.references` to track instead of
+    the rest-to-rest ``maneuver`` (which then only supplies t_i for the checks).
     """
 
     controller: str = "state"
@@ -88,6 +90,7 @@ class Scenario:
     design: str = "paper"
     x0: tuple | None = None
     xhat0: tuple | None = None
+    reference: Any = None
 
     def __post_init__(self) -> None:
         choice(self.controller, "controller", CONTROLLERS)
@@ -138,7 +141,14 @@ class Scenario:
     def nominal(self) -> NominalTrajectory:
         from .planning import NominalTrajectory
 
-        return NominalTrajectory(self.plant, self.maneuver)
+        return NominalTrajectory(
+            self.plant, self.maneuver if self.reference is None else self.reference
+        )
+
+    @property
+    def window(self):
+        """What moves during [t_i, t_f]: the reference if one is given, else the maneuver."""
+        return self.maneuver if self.reference is None else self.reference
 
     def loop(self, nominal: NominalTrajectory | None = None):
         """The interconnected closed loop of this scenario."""

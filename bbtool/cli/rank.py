@@ -13,8 +13,10 @@ from .common import (
     add_json_option,
     add_out_option,
     add_plot_option,
+    add_reference_options,
     add_samples_option,
     ensure_finite,
+    resolve_reference,
     resolve_setup,
     sample_times,
     stage_figure,
@@ -47,6 +49,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "|det|, the maxima of the condition numbers)",
     )
     add_plot_option(parser, "save the figure of the scaled smallest singular values")
+    add_reference_options(parser)
     parser.set_defaults(handler=run)
 
 
@@ -99,7 +102,8 @@ def run(args: argparse.Namespace) -> int:
 
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
-    nominal = NominalTrajectory(setup.plant, setup.maneuver)
+    reference = resolve_reference(args, setup)
+    nominal = NominalTrajectory(setup.plant, reference)
     t = sample_times(setup.t_end, args.samples)
     columns, ctrb, obsv = rank_table(nominal, t)
     summary = rank_summary(ctrb, obsv)
@@ -108,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
             use_agg_backend()
             from ..loop_figures import figure_rank
 
-            stage_figure(outputs, args.plot, figure_rank(t, ctrb, obsv, maneuver=setup.maneuver))
+            stage_figure(outputs, args.plot, figure_rank(t, ctrb, obsv, maneuver=reference))
         if args.out is not None:
             outputs.csv(args.out, columns)
         if args.json:
