@@ -1,7 +1,10 @@
-"""The figures of the paper, one function per figure, each returning a matplotlib Figure.
+"""Figures 2 and 3 of the paper, drawn from the planning table, each a matplotlib Figure.
 
-Figures are built with the object API (:class:`matplotlib.figure.Figure`, no pyplot
-state), so they work headless; save them with ``fig.savefig("name.png")``.
+The figures take data, never compute it: their input is the table of ``bbtool plan
+--exact`` (:meth:`bbtool.planning.NominalTrajectory.table` plus the column
+``theta_exact`` of :func:`bbtool.exact.exact_angle`), so that a figure and its CSV are
+the same numbers.  Figures are built with the object API (:class:`matplotlib.figure.Figure`,
+no pyplot state), so they work headless; save them with ``fig.savefig("name.png")``.
 
 * :func:`figure_2` -- "Off line trajectory planning": theta* of eq. (4) and r* of eq. (5).
 * :func:`figure_3` -- "Approximate off-line trajectory planning and centripetal force
@@ -10,53 +13,83 @@ state), so they work headless; save them with ``fig.savefig("name.png")``.
 
 from __future__ import annotations
 
-import math
+from collections.abc import Mapping
 
 import numpy as np
 from matplotlib.figure import Figure
 
 from .errors import ParameterError
-from .exact import solve_exact_angle
-from .planning import NominalTrajectory
+from .parameters import Maneuver
 
-__all__ = ["figure_2", "figure_3"]
+__all__ = ["figure_2", "figure_3", "FIGURE_2_COLUMNS", "FIGURE_3_COLUMNS"]
+
+#: Columns of the planning table that Figure 2 draws (those of ``figure2.csv``).
+FIGURE_2_COLUMNS = ("t", "r_ref", "theta_exact")
+#: Columns of the planning table that Figure 3 draws (those of ``figure3.csv``).
+FIGURE_3_COLUMNS = ("t", "theta_ref", "theta_exact", "centripetal_force")
 
 _EXACT_STYLE = {"color": "C0", "linewidth": 1.8}
 _APPROXIMATE_STYLE = {"color": "C1", "linewidth": 1.4, "linestyle": "--"}
 
 
-def _time_grid(t_end: float, samples: int) -> np.ndarray:
-    if not (isinstance(t_end, float | int) and math.isfinite(t_end) and t_end > 0.0):
-        raise ParameterError(f"t_end must be a positive finite time in seconds, got {t_end!r}")
-    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 2:
-        raise ParameterError(f"samples must be an integer >= 2, got {samples!r}")
-    return np.linspace(0.0, float(t_end), samples)
+def _columns(table: Mapping, names: tuple[str, ...], figure: str) -> list[np.ndarray]:
+    """The named columns of ``table`` as 1-d float arrays on an increasing time axis."""
+    missing = [name for name in names if name not in table]
+    if missing:
+        raise ParameterError(
+            f"{figure} needs a planning table with the columns {', '.join(names)} (as from "
+            f"'bbtool plan --exact'); it lacks {', '.join(missing)}"
+        )
+    columns = [np.asarray(table[name], dtype=float) for name in names]
+    t = columns[0]
+    if t.ndim != 1 or t.size < 2 or not np.all(np.diff(t) > 0):
+        raise ParameterError(f"{figure}: the column t must hold at least 2 increasing times [s]")
+    for name, values in zip(names, columns, strict=True):
+        if values.shape != t.shape:
+            raise ParameterError(
+                f"{figure}: column {name} has shape {values.shape}, t has {t.shape}"
+            )
+    return columns
 
 
-def _mark_maneuver(ax, nominal: NominalTrajectory) -> None:
+def _mark_maneuver(ax, maneuver: Maneuver | None) -> None:
     """Dotted verticals at t_i and t_f."""
-    for t in (nominal.maneuver.t_i, nominal.maneuver.t_f):
-        ax.axvline(t, color="0.6", linestyle=":", linewidth=1.0)
+    if maneuver is not None:
+        for t in (maneuver.t_i, maneuver.t_f):
+            ax.axvline(t, color="0.6", linestyle=":", linewidth=1.0)
 
 
-def figure_2(nominal: NominalTrajectory, t_end: float = 8.0, samples: int = 801) -> Figure:
+def figure_2(table: Mapping, maneuver: Maneuver | None = None) -> Figure:
     """Figure 2 of the paper, "Off line trajectory planning".
 
     Top: the ball's nominal position r*(t) of eq. (5) [m].  Bottom: the beam angle
-    theta*(t) [rad] planned exactly with eq. (4) (:func:`bbtool.exact.solve_exact_angle`).
+    theta*(t) [rad] planned exactly with eq. (4).
 
     Parameters
     ----------
-    nominal : NominalTrajectory
-        Supplies the plant and the maneuver.
-    t_end : float
-        The time axis runs from 0 to ``t_end`` [s].
-    samples : int
-        Number of evenly spaced plotted times.
+    table : mapping of str to array
+        The planning table, with at least the columns of :data:`FIGURE_2_COLUMNS`:
+        ``t`` [s], ``r_ref`` [m] and ``theta_exact`` [rad].
+    maneuver : Maneuver, optional
+        When given, dotted vertical lines mark its t_i and t_f.
+
+    Raises
+    ------
+    ParameterError
+        A column is missing or does not match ``t``.
+
+    Examples
+    --------
+    >>> import numpy as np, bbtool as bb
+    >>> from bbtool.exact import exact_angle
+    >>> nominal = bb.NominalTrajectory(bb.PlantParameters(), bb.Maneuver())
+    >>> table = nominal.table(np.linspace(0, 8, 81))
+    >>> table["theta_exact"] = exact_angle(nominal.plant, nominal.maneuver, table["t"])
+    >>> fig = figure_2(table, nominal.maneuver)
+    >>> [ax.get_ylabel() for ax in fig.axes]
+    ['ball position r* [m]', 'beam angle θ* [rad]']
     """
-    t = _time_grid(t_end, samples)
-    r = nominal.ball(t)
-    theta = solve_exact_angle(nominal.plant, nominal.maneuver, t).theta
+    t, r, theta = _columns(table, FIGURE_2_COLUMNS, "Figure 2")
 
     fig = Figure(figsize=(7.0, 5.5), layout="constrained")
     ax_r, ax_theta = fig.subplots(2, 1, sharex=True)
@@ -67,7 +100,7 @@ def figure_2(nominal: NominalTrajectory, t_end: float = 8.0, samples: int = 801)
     ax_theta.set_ylabel("beam angle θ* [rad]")
     ax_theta.set_xlabel("time t [s]")
     for ax in (ax_r, ax_theta):
-        _mark_maneuver(ax, nominal)
+        _mark_maneuver(ax, maneuver)
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best")
     ax_theta.set_xlim(t[0], t[-1])
@@ -75,7 +108,7 @@ def figure_2(nominal: NominalTrajectory, t_end: float = 8.0, samples: int = 801)
     return fig
 
 
-def figure_3(nominal: NominalTrajectory, t_end: float = 8.0, samples: int = 801) -> Figure:
+def figure_3(table: Mapping, maneuver: Maneuver | None = None) -> Figure:
     """Figure 3 of the paper, "Approximate off-line trajectory planning and centripetal
     force magnitude".
 
@@ -86,18 +119,18 @@ def figure_3(nominal: NominalTrajectory, t_end: float = 8.0, samples: int = 801)
 
     Parameters
     ----------
-    nominal : NominalTrajectory
-        Supplies the plant, the maneuver and theta_a*.
-    t_end : float
-        The time axis runs from 0 to ``t_end`` [s].
-    samples : int
-        Number of evenly spaced plotted times.
+    table : mapping of str to array
+        The planning table, with at least the columns of :data:`FIGURE_3_COLUMNS`:
+        ``t`` [s], ``theta_ref`` and ``theta_exact`` [rad], ``centripetal_force`` [N].
+    maneuver : Maneuver, optional
+        When given, dotted vertical lines mark its t_i and t_f.
+
+    Raises
+    ------
+    ParameterError
+        A column is missing or does not match ``t``.
     """
-    t = _time_grid(t_end, samples)
-    table = nominal.table(t)
-    theta_a = table["theta_ref"]
-    theta = solve_exact_angle(nominal.plant, nominal.maneuver, t).theta
-    force = table["centripetal_force"]
+    t, theta_a, theta, force = _columns(table, FIGURE_3_COLUMNS, "Figure 3")
 
     fig = Figure(figsize=(7.0, 7.0), layout="constrained")
     ax_theta, ax_diff, ax_force = fig.subplots(3, 1, sharex=True)
@@ -111,7 +144,7 @@ def figure_3(nominal: NominalTrajectory, t_end: float = 8.0, samples: int = 801)
     ax_force.set_ylabel("centripetal force [N]")
     ax_force.set_xlabel("time t [s]")
     for ax in (ax_theta, ax_diff, ax_force):
-        _mark_maneuver(ax, nominal)
+        _mark_maneuver(ax, maneuver)
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best")
     ax_force.set_xlim(t[0], t[-1])

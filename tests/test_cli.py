@@ -295,10 +295,10 @@ def test_missing_exact_module_is_a_clear_error(capsys, monkeypatch):
 def fake_figures(monkeypatch):
     calls = []
 
-    def figure_3(nominal, t_end=8.0):
-        calls.append((nominal, t_end))
+    def figure_3(table, maneuver=None):
+        calls.append((table, maneuver))
         fig = Figure()
-        fig.add_subplot().plot([0, t_end], [0, 1])
+        fig.add_subplot().plot(table["t"], table["theta_exact"])
         return fig
 
     module = types.ModuleType("bbtool.figures")
@@ -309,11 +309,16 @@ def fake_figures(monkeypatch):
 
 def test_plot_saves_figure_3(tmp_path, capsys, fake_figures):
     png = tmp_path / "fig3.png"
-    code, stdout, err = run(capsys, "plan", "--plot", png, "--t-end", 9, "--json")
+    code, stdout, err = run(
+        capsys, "plan", "--plot", png, "--t-end", 9, "--samples", 19, "--json"
+    )
     assert code == 0, err
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    ((nominal, t_end),) = fake_figures
-    assert t_end == 9.0 and nominal.maneuver.t_f == T_F
+    ((table, maneuver),) = fake_figures
+    assert maneuver.t_f == T_F
+    # the figure gets the same samples as the CSV would, plus the exact angle of eq. (4)
+    np.testing.assert_array_equal(table["t"], np.linspace(0.0, 9.0, 19))
+    assert table["theta_exact"].shape == (19,) and np.all(table["theta_exact"][:5] == 0.0)
     assert listing(tmp_path) == ["fig3.png"]
 
 
@@ -336,7 +341,7 @@ def test_failing_figure_save_keeps_existing_files(tmp_path, capsys, monkeypatch)
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
     module = types.ModuleType("bbtool.figures")
-    module.figure_3 = lambda nominal, t_end=8.0: BrokenFigure()
+    module.figure_3 = lambda table, maneuver=None: BrokenFigure()
     monkeypatch.setitem(sys.modules, "bbtool.figures", module)
     png, out = tmp_path / "fig.png", tmp_path / "plan.csv"
     png.write_bytes(b"old picture")
@@ -355,7 +360,7 @@ def test_interrupt_while_saving_keeps_existing_file(tmp_path, capsys, monkeypatc
             raise KeyboardInterrupt
 
     module = types.ModuleType("bbtool.figures")
-    module.figure_3 = lambda nominal, t_end=8.0: InterruptedFigure()
+    module.figure_3 = lambda table, maneuver=None: InterruptedFigure()
     monkeypatch.setitem(sys.modules, "bbtool.figures", module)
     png = tmp_path / "fig.png"
     png.write_bytes(b"old picture")

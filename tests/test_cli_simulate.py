@@ -389,9 +389,9 @@ def _stand_ins():
     if importlib.util.find_spec("bbtool.figures") is None:
         figures = types.ModuleType("bbtool.figures")
 
-        def stand_in(nominal, t_end=8.0):
+        def stand_in(table, maneuver=None):
             fig = Figure()
-            fig.add_subplot().plot([0.0, t_end], [0.0, 1.0])
+            fig.add_subplot().plot(table["t"], table["theta_exact"])
             return fig
 
         figures.figure_2 = figures.figure_3 = stand_in

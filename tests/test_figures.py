@@ -1,4 +1,8 @@
-"""Figures 2 and 3 of the paper (bbtool.figures): content checked against the planners."""
+"""Figures 2 and 3 of the paper (bbtool.figures): they draw the planning table they are given.
+
+The table comes from the planners here (eq. (4)-(7)); its drawn content is checked against
+the planners and the centripetal force against its closed form m r* (theta_a*')^2.
+"""
 
 import io
 
@@ -13,6 +17,13 @@ from bbtool.parameters import Maneuver, PlantParameters
 from bbtool.planning import NominalTrajectory
 
 NOMINAL = NominalTrajectory(PlantParameters(), Maneuver())
+
+
+def planning_table(t_end=8.0, samples=401):
+    t = np.linspace(0.0, t_end, samples)
+    table = NOMINAL.table(t)
+    table["theta_exact"] = exact_angle(NOMINAL.plant, NOMINAL.maneuver, t)
+    return table
 
 
 def line(ax, fragment):
@@ -30,12 +41,12 @@ def png_size(fig):
 
 @pytest.fixture(scope="module")
 def fig2():
-    return figure_2(NOMINAL, samples=401)
+    return figure_2(planning_table(), NOMINAL.maneuver)
 
 
 @pytest.fixture(scope="module")
 def fig3():
-    return figure_3(NOMINAL, samples=401)
+    return figure_3(planning_table(), NOMINAL.maneuver)
 
 
 def test_figure_2_plots_r_and_the_exact_angle(fig2):
@@ -79,10 +90,31 @@ def test_figures_render_headless_to_png(fig2, fig3):
     assert png_size(fig3) == (350, 350)
 
 
-def test_t_end_and_samples_are_honoured_and_validated():
-    fig = figure_2(NOMINAL, t_end=6.0, samples=13)
-    t, _ = line(fig.axes[1], "eq. (4)")
-    np.testing.assert_allclose(t, np.linspace(0.0, 6.0, 13))
-    for bad in ({"t_end": 0.0}, {"t_end": float("nan")}, {"samples": 1}, {"samples": 2.5}):
-        with pytest.raises(ParameterError):
-            figure_3(NOMINAL, **bad)
+def test_the_figures_draw_exactly_the_table_they_are_given():
+    table = planning_table(t_end=6.0, samples=13)
+    table["theta_exact"] = table["theta_exact"] + 1e-3  # not what eq. (4) gives
+    fig2, fig3 = figure_2(table), figure_3(table)
+    t, theta = line(fig2.axes[1], "eq. (4)")
+    np.testing.assert_array_equal(t, np.linspace(0.0, 6.0, 13))
+    np.testing.assert_array_equal(theta, table["theta_exact"])
+    np.testing.assert_array_equal(line(fig3.axes[0], "eq. (4)")[1], table["theta_exact"])
+    np.testing.assert_array_equal(line(fig3.axes[2], "m r*")[1], table["centripetal_force"])
+    # without a maneuver there are no t_i, t_f lines; with one, both are marked
+    assert all(len(ax.get_lines()) <= 2 for ax in fig2.axes)
+    marks = {ln.get_xdata()[0] for ln in figure_2(table, NOMINAL.maneuver).axes[0].get_lines()
+             if ln.get_linestyle() == ":"}
+    assert marks == {NOMINAL.maneuver.t_i, NOMINAL.maneuver.t_f}
+
+
+def test_a_table_without_the_needed_columns_is_refused():
+    table = NOMINAL.table(np.linspace(0.0, 8.0, 11))  # no theta_exact: not 'plan --exact'
+    with pytest.raises(ParameterError, match="Figure 2 needs .* it lacks theta_exact$"):
+        figure_2(table)
+    with pytest.raises(ParameterError, match="columns t, theta_ref, theta_exact, centripetal"):
+        figure_3(table)
+    bad = {**planning_table(samples=11), "t": np.zeros(11)}
+    with pytest.raises(ParameterError, match="at least 2 increasing times"):
+        figure_3(bad)
+    short = {**planning_table(samples=11), "theta_exact": np.zeros(10)}
+    with pytest.raises(ParameterError, match=r"column theta_exact has shape \(10,\)"):
+        figure_2(short)

@@ -87,20 +87,23 @@ def run(args: argparse.Namespace) -> int:
     check_outputs(args.out, args.plot)
     nominal = NominalTrajectory(setup.plant, setup.maneuver)
     t = sample_times(setup.t_end, args.samples)
-    table = nominal.table(t)
-    if args.exact:
-        exact_angle = _import_from("exact", "exact_angle", "--exact")
-        table["theta_exact"] = np.asarray(
+    table = figure_table = nominal.table(t)
+    if args.exact or args.plot is not None:  # Figure 3 draws theta_exact too
+        exact_angle = _import_from("exact", "exact_angle", "--exact" if args.exact else "--plot")
+        theta_exact = np.asarray(
             exact_angle(setup.plant, setup.maneuver, t), dtype=float
         ).reshape(t.shape)
-    ensure_finite(table, "plan")
+        figure_table = {**table, "theta_exact": theta_exact}
+        if args.exact:
+            table = figure_table
+    ensure_finite(figure_table, "plan")
     summary = _plan_summary(table)
 
     # The figure first: it is the output most likely to fail, and nothing is written yet.
     if args.plot is not None:
         use_agg_backend()  # before bbtool.figures can import pyplot
         figure_3 = _import_from("figures", "figure_3", "--plot")
-        save_figure_and_close(args.plot, figure_3(nominal, t_end=setup.t_end))
+        save_figure_and_close(args.plot, figure_3(figure_table, maneuver=setup.maneuver))
     if args.out is not None:
         write_csv(args.out, table)
     if args.json:

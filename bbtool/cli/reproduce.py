@@ -206,8 +206,8 @@ def run(args: argparse.Namespace) -> int:
 
     _prepare_directory(directory)
     figures = {
-        "figure2.png": lambda: figure_2(nominal, t_end=setup.t_end),
-        "figure3.png": lambda: figure_3(nominal, t_end=setup.t_end),
+        "figure2.png": lambda: figure_2(tables["figure2.csv"], maneuver=setup.maneuver),
+        "figure3.png": lambda: figure_3(tables["figure3.csv"], maneuver=setup.maneuver),
         "figure4.png": lambda: figure_4(resp4, scenario=state),
         "figure5.png": lambda: figure_5(resp5, scenario=output),
         "figure6.png": lambda: figure_6(resp5, scenario=output),
