@@ -536,5 +536,17 @@ def exact_angle(
     rtol: float = DEFAULT_RTOL,
     atol: float = DEFAULT_ATOL,
 ) -> np.ndarray:
-    """theta*(t) of eq. (4) [rad] at the sorted times ``t`` [s]; see :func:`solve_exact_angle`."""
+    """theta*(t) of eq. (4) [rad] at the sorted times ``t`` [s]; see :func:`solve_exact_angle`.
+
+    Examples
+    --------
+    The paper's maneuver: the beam stays level before t_i = 2 s and after t_f = 5.5 s and
+    tilts by at most about 0.065 rad in between.
+
+    >>> import numpy as np
+    >>> from bbtool.parameters import Maneuver, PlantParameters
+    >>> theta = exact_angle(PlantParameters(), Maneuver(), np.linspace(0, 8, 161))
+    >>> float(theta[0]), float(np.round(np.abs(theta).max(), 3)), bool(abs(theta[-1]) < 1e-6)
+    (0.0, 0.065, True)
+    """
     return solve_exact_angle(plant, maneuver, t, rtol=rtol, atol=atol).theta

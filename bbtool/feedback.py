@@ -228,6 +228,23 @@ class StateFeedback(GainSchedule):
     ``gains(t)`` evaluates the exact formulas (vectorized); ``gamma`` holds gamma_1..gamma_4.
     ``schedule`` is a verified piecewise-polynomial table of the same k(t) (error below
     1e-11 of each gain's range, checked on construction) used by the simulation blocks.
+
+    Examples
+    --------
+    The gains place the frozen-time closed-loop poles: A(t) - b(t) k(t)^T has the
+    characteristic polynomial (lambda + 2)^4 at every t.
+
+    >>> import numpy as np
+    >>> from bbtool.ltv import input_vector, state_matrix
+    >>> from bbtool.parameters import Maneuver, PlantParameters
+    >>> from bbtool.planning import NominalTrajectory
+    >>> nominal = NominalTrajectory(PlantParameters(), Maneuver())
+    >>> k = StateFeedback(nominal, poles=(-2, -2, -2, -2))
+    >>> k
+    StateFeedback(poles=(-2, -2, -2, -2), design='paper', nominal=<r* 0.8 -> 0.3 m on [2, 5.5] s>)
+    >>> A, b = state_matrix(nominal, 3.0), input_vector(nominal, 3.0)
+    >>> np.round(np.poly(A - np.outer(b, k.gains(3.0))), 8).tolist()
+    [1.0, 8.0, 24.0, 32.0, 16.0]
     """
 
     pole_label = "controller poles"

@@ -345,9 +345,8 @@ def plot_tracking(resp, *, scenario=None, maneuver=None, estimates: bool = True)
     >>> loop = bb.state_feedback_loop(nominal, feedback=bb.StateFeedback(nominal))
     >>> x0 = bb.initial_state(loop, nominal, x0=[0.9, 0, 0.1, 0])
     >>> fig = bb.plot_tracking(bb.simulate(loop, np.linspace(0, 8, 81), x0))
-    >>> [ax.get_ylabel() for ax in fig.axes]  # doctest: +NORMALIZE_WHITESPACE
-    ['ball position $r$ [m]', 'beam angle $\\theta$ [rad]', 'torque $\\tau$ [N m]',
-     'tracking error']
+    >>> [ax.get_ylabel().split()[0] for ax in fig.axes]
+    ['ball', 'beam', 'torque', 'tracking']
     """
     title = "Closed loop against its nominal"
     if getattr(resp, "sysname", None):

@@ -1,7 +1,7 @@
 """Linearization along the nominal trajectory, section 4, eq. (8).
 
 The incremental state x_delta = x - x*(t) and input u_delta = tau - tau*(t) obey, to
-first order, x_delta' = A(t) x_delta + b(t) u_delta with
+first order, x_delta' = A(t) x_delta + b(t) u_delta with::
 
     A = [[0,   1,   0,   0  ],        b = (0, 0, 0, b4)
          [a21, 0,   a23, a24],
@@ -9,7 +9,7 @@ first order, x_delta' = A(t) x_delta + b(t) u_delta with
          [a41, a42, a43, a44]],
 
 the Jacobians of eq. (2) at (r*, r*', theta_a*, theta_a*', tau*).  With
-M = m + J_B/R^2 and D2 = m r*^2 + J + J_B:
+M = m + J_B/R^2 and D2 = m r*^2 + J + J_B::
 
     a21 = m (theta')^2 / M           a23 = -m g cos(theta) / M     a24 = 2 m r theta' / M
     a41 = -(2 m r' theta' + m g cos(theta)) / D2

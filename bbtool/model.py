@@ -90,6 +90,14 @@ def state_derivative(x, tau, plant: PlantParameters = PlantParameters()) -> tupl
     theta'' = (tau - 2 m r r_dot theta_dot - m g r cos theta) / (m r^2 + J + J_B)
 
     Works on floats (fast path) and on numpy arrays of states (vectorized).
+
+    Examples
+    --------
+    At rest on a level beam, the torque m g r holds the ball and the beam still:
+
+    >>> plant = PlantParameters()
+    >>> state_derivative([0.8, 0.0, 0.0, 0.0], plant.m * plant.g * 0.8, plant)
+    (0.0, 0.0, 0.0, 0.0)
     """
     r, r_dot, theta, theta_dot = x
     m, g = plant.m, plant.g

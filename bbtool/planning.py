@@ -64,6 +64,14 @@ def psi_polynomial(smoothness: int | None = None) -> Polynomial:
     the family, of degree 2n + 1, with derivatives 1..n vanishing at both ends:
 
         psi_n(s) = s^(n+1) sum_{j=0}^{n} (-1)^j C(n+j, j) C(2n+1, n-j) s^j.
+
+    Examples
+    --------
+    >>> psi = psi_polynomial()
+    >>> psi.degree(), float(psi(0.0)), float(psi(0.5)), float(psi(1.0))
+    (10, 0.0, 0.623046875, 1.0)
+    >>> psi_polynomial(smoothness=1).coef.tolist()  # 3 s^2 - 2 s^3
+    [0.0, 0.0, 3.0, -2.0]
     """
     if smoothness is None:
         coefficients = [0.0] * 5 + [(-1) ** j * g for j, g in enumerate(PAPER_PSI_GAMMAS)]
@@ -240,6 +248,21 @@ class NominalTrajectory:
     ----------
     plant : PlantParameters
     maneuver : Maneuver
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from bbtool.parameters import Maneuver, PlantParameters
+    >>> nominal = NominalTrajectory(PlantParameters(), Maneuver())
+    >>> nominal.description
+    'r* 0.8 -> 0.3 m on [2, 5.5] s'
+    >>> (r, r_dot, r_ddot), (theta, theta_dot, _), (tau, *_) = nominal.derivatives(1.0, 2)
+    >>> float(r), float(theta), round(float(tau), 6)  # at rest: tau* = m g r*
+    (0.8, 0.0, 0.86328)
+    >>> NominalTrajectory(PlantParameters(), Maneuver(t_f=2.5))
+    Traceback (most recent call last):
+    ...
+    bbtool.errors.InfeasibleManeuverError: maneuver infeasible: ...
     """
 
     def __init__(

@@ -15,7 +15,13 @@ import numpy as np
 
 from .errors import PoleError
 
-__all__ = ["PAPER_POLES", "DEFAULT_OBSERVER_POLES", "characteristic_coefficients", "parse_pole"]
+__all__ = [
+    "PAPER_POLES",
+    "DEFAULT_OBSERVER_POLES",
+    "characteristic_coefficients",
+    "parse_pole",
+    "format_pole",
+]
 
 #: Section 4.1: "The constant closed loop poles were all set to be located at -2".
 PAPER_POLES = (-2.0, -2.0, -2.0, -2.0)
@@ -25,7 +31,13 @@ DEFAULT_OBSERVER_POLES = (-5.0, -5.0, -5.0, -5.0)
 
 
 def parse_pole(text: str) -> complex:
-    """A pole from a string such as ``-2``, ``-2.5`` or ``-2+1j`` (Python's complex syntax)."""
+    """A pole from a string such as ``-2``, ``-2.5`` or ``-2+1j`` (Python's complex syntax).
+
+    Examples
+    --------
+    >>> parse_pole("-2"), parse_pole("-1 + 2j")
+    ((-2+0j), (-1+2j))
+    """
     try:
         return complex(text.replace(" ", ""))
     except ValueError:
@@ -45,6 +57,16 @@ def characteristic_coefficients(poles: Iterable, n: int = 4, what: str = "poles"
     PoleError
         Wrong number of poles, non-finite or not strictly stable poles, or a complex
         pole without its conjugate.
+
+    Examples
+    --------
+    The paper's poles, all at -2: (lambda + 2)^4 = lambda^4 + 8 lambda^3 + 24 lambda^2 +
+    32 lambda + 16.
+
+    >>> characteristic_coefficients([-2, -2, -2, -2]).tolist()
+    [16.0, 32.0, 24.0, 8.0]
+    >>> characteristic_coefficients(["-1+1j", "-1-1j"], n=2).tolist()
+    [2.0, 2.0]
     """
     try:
         values = [complex(p) if not isinstance(p, str) else parse_pole(p) for p in poles]

@@ -855,6 +855,19 @@ def controllability_report(
     -------
     SilvermanMeadowsResult
         ``(matrix, report)``; matrix of shape (N, n, n) (or (n, n) for a scalar t).
+
+    Examples
+    --------
+    The ball and beam along the paper's nominal is controllable at every sampled time:
+
+    >>> import numpy as np
+    >>> from bbtool.ltv import BallBeamLTV
+    >>> from bbtool.parameters import Maneuver, PlantParameters
+    >>> from bbtool.planning import NominalTrajectory
+    >>> model = BallBeamLTV(NominalTrajectory(PlantParameters(), Maneuver()))
+    >>> result = controllability_report(model, np.linspace(0, 8, 101))
+    >>> result.matrix.shape, result.report.min_rank, bool(result.report.full_rank.all())
+    ((101, 4, 4), 4, True)
     """
     n = _model_n(model)
     A_d = model.A_derivatives(t, max(n - 2, 0))

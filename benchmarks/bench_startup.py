@@ -6,7 +6,8 @@ baseline, measured in the same run, is ``python -c "import numpy, scipy.integrat
 the least any bbtool command can cost, since every one of them needs numpy and most need
 scipy.  The target for both commands is 0.8 s on the 2-core development machine, which
 they meet only if they do not import python-control (about 2.4 s, mostly scipy.signal
-and matplotlib.pyplot).
+and matplotlib.pyplot).  Wall-clock times depend on the machine's load; the CPU time
+(user + system) of each process is printed too.
 
 Run ``python benchmarks/bench_startup.py [--repeats N]`` from the repository root (the
 ``bbtool`` of this source tree is used, installed or not); ``run(repeats)`` returns the
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -40,14 +42,21 @@ def _environment() -> dict:
     return env
 
 
-def _wall_times(argv: list[str], repeats: int, env: dict) -> list[float]:
-    out = []
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _times(argv: list[str], repeats: int, env: dict) -> tuple[list[float], list[float]]:
+    """Wall-clock and CPU (user + system) times [s] of ``repeats`` new processes."""
+    wall, cpu = [], []
     for i in range(repeats + 1):  # the first run warms the file-system cache, untimed
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), _children_cpu()
         subprocess.run([sys.executable, *argv], env=env, check=True, stdout=subprocess.DEVNULL)
         if i:
-            out.append(time.perf_counter() - start)
-    return out
+            wall.append(time.perf_counter() - start)
+            cpu.append(_children_cpu() - start_cpu)
+    return wall, cpu
 
 
 def run(repeats: int = 7) -> dict:
@@ -56,12 +65,13 @@ def run(repeats: int = 7) -> dict:
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, argv in CASES.items():
-            times = _wall_times([a.format(tmp=tmp) for a in argv], repeats, env)
+            times, cpu = _times([a.format(tmp=tmp) for a in argv], repeats, env)
             rows[name] = {"median_s": statistics.median(times), "min_s": min(times),
-                          "max_s": max(times)}
-    baseline = next(iter(rows.values()))["median_s"]
+                          "max_s": max(times), "cpu_median_s": statistics.median(cpu)}
+    baseline = next(iter(rows.values()))
     for row in rows.values():
-        row["ratio_to_baseline"] = row["median_s"] / baseline
+        row["ratio_to_baseline"] = row["median_s"] / baseline["median_s"]
+        row["cpu_ratio_to_baseline"] = row["cpu_median_s"] / baseline["cpu_median_s"]
     return {"repeats": repeats, "target_s": TARGET_S, "cases": rows}
 
 
@@ -71,9 +81,11 @@ def main() -> None:
     result = run(parser.parse_args().repeats)
     print(f"start-up, new processes, {result['repeats']} repeats, medians "
           f"(target {result['target_s']} s for the bbtool commands)")
+    print("  (wall clock; CPU time = user + system of the process, less sensitive to load)")
     for name, row in result["cases"].items():
         print(f"  {name:52s} {row['median_s']:6.3f} s  (min {row['min_s']:.3f} - max "
-              f"{row['max_s']:.3f})  ratio {row['ratio_to_baseline']:.2f}")
+              f"{row['max_s']:.3f})  ratio {row['ratio_to_baseline']:.2f};  CPU "
+              f"{row['cpu_median_s']:.3f} s, ratio {row['cpu_ratio_to_baseline']:.2f}")
 
 
 if __name__ == "__main__":

@@ -1,4 +1,7 @@
-"""Build the closed loops of section 4 by hand from bbtool's blocks, then swap blocks.
+"""Block diagrams by hand, and swapping blocks
+===========================================
+
+Build the closed loops of section 4 by hand from bbtool's blocks, then swap blocks.
 
     python examples/block_diagram.py [OUT_DIR]
 
@@ -10,7 +13,7 @@ directory) receives ``block_diagram.png``.  Runs headless in a few seconds.
    blocks, by signal name, and checked against ``bbtool.state_feedback_loop`` /
    ``bbtool.output_feedback_loop``.
 2. The controller block is replaced by a *saturating* one that wraps the same
-   time-varying law, tau = sat(tau* - k(t)^T (x - x*)), with |tau - tau*| limited: with
+   time-varying law, tau = sat(tau* - k(t)^T (x - x*)), with ``|tau - tau*|`` limited: with
    0.06 N m the loop still converges, with 0.05 N m the ball runs off the beam.
 3. The planner (and the gains designed along it) is replaced by one built on the
    degree-9 member of the psi family (``Maneuver(smoothness=4)``) instead of eq. (5).
@@ -179,4 +182,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    status = main()
+    if status:  # exit only on failure: the docs gallery runs this file in-process
+        sys.exit(status)

@@ -1,4 +1,7 @@
-"""Silverman-Meadows controllability and observability checks (section 4 of the paper).
+"""Silverman-Meadows rank checks
+=============================
+
+Silverman-Meadows controllability and observability checks (section 4 of the paper).
 
     python examples/rank_checks.py [OUT_DIR]
 
@@ -135,4 +138,6 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    status = main()
+    if status:  # exit only on failure: the docs gallery runs this file in-process
+        sys.exit(status)

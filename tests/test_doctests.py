@@ -1,0 +1,35 @@
+"""The numpydoc Examples sections of the public modules run as doctests.
+
+Each module listed must have examples (so that a module losing them fails here), and every
+example must give the output its docstring shows.
+"""
+
+import doctest
+import importlib
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import pytest  # noqa: E402
+
+#: modules whose public functions and classes carry Examples sections
+MODULES = [
+    "bbtool.poles",
+    "bbtool.model",
+    "bbtool.planning",
+    "bbtool.exact",
+    "bbtool.feedback",
+    "bbtool.silverman",
+    "bbtool.figures",
+    "bbtool.loop_figures",
+]
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_examples_in_docstrings(name):
+    module = importlib.import_module(name)
+    flags = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
+    result = doctest.testmod(module, optionflags=flags, report=True, verbose=False)
+    assert result.attempted > 0, f"{name} has no Examples to run"
+    assert result.failed == 0, f"{result.failed} of {result.attempted} examples of {name} failed"
