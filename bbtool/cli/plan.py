@@ -111,22 +111,24 @@ def run(args: argparse.Namespace) -> int:
     reference = resolve_reference(args, setup)
     nominal = NominalTrajectory(setup.plant, reference)
     t = sample_times(setup.t_end, args.samples)
-    table = nominal.table(t)
-    if args.exact or args.plot is not None:  # eq. (4): refuse other references now
-        maneuver = rest_to_rest_maneuver(nominal)
-    if args.exact:
-        exact_angle = _import_from("exact", "exact_angle", "--exact")
-        table["theta_exact"] = np.asarray(
-            exact_angle(setup.plant, maneuver, t), dtype=float
-        ).reshape(t.shape)
-    ensure_finite(table, "plan")
+    table = figure_table = nominal.table(t)
+    if args.exact or args.plot is not None:  # eq. (4): Figure 3 draws theta_exact too
+        maneuver = rest_to_rest_maneuver(nominal)  # refuses other references
+        exact_angle = _import_from("exact", "exact_angle", "--exact" if args.exact else "--plot")
+        theta_exact = np.asarray(exact_angle(setup.plant, maneuver, t), dtype=float).reshape(
+            t.shape
+        )
+        figure_table = {**table, "theta_exact": theta_exact}
+        if args.exact:
+            table = figure_table
+    ensure_finite(figure_table, "plan")
     summary = {**_plan_summary(table), **_reference_summary(reference)}
 
     with outputs:  # all outputs or none
         if args.plot is not None:
             use_agg_backend()  # before bbtool.figures can import pyplot
             figure_3 = _import_from("figures", "figure_3", "--plot")
-            stage_figure(outputs, args.plot, figure_3(nominal, t_end=setup.t_end))
+            stage_figure(outputs, args.plot, figure_3(figure_table, maneuver=maneuver))
         if args.out is not None:
             outputs.csv(args.out, table)
         if args.json:
