@@ -295,14 +295,10 @@ class NominalTrajectory:
         plant: PlantParameters = PlantParameters(),
         maneuver: Maneuver | Reference = Maneuver(),
     ) -> None:
-        for name, value, kind in (
-            ("plant", plant, PlantParameters),
-            ("maneuver", maneuver, Maneuver),
-        ):
-            if not isinstance(value, kind):
-                raise ParameterError(f"{name} must be a bbtool {kind.__name__}, got {value!r}")
+        if not isinstance(plant, PlantParameters):
+            raise ParameterError(f"plant must be a bbtool PlantParameters, got {plant!r}")
         self.plant = plant
-        self.reference = self.ball = as_reference(maneuver)
+        self.reference = self.ball = as_reference(maneuver)  # ParameterError if neither
         self.maneuver = getattr(self.reference, "maneuver", None)
         peak, t_peak = self.reference.max_abs_acceleration
         argument = plant.inertia_ratio * peak / plant.g
@@ -317,12 +313,15 @@ class NominalTrajectory:
         self.peak_arcsin_argument = argument
 
     def __repr__(self) -> str:
-        return f"NominalTrajectory(plant={self.plant!r}, maneuver={self.maneuver!r})"
+        what = self.maneuver if self.maneuver is not None else self.reference
+        return f"NominalTrajectory(plant={self.plant!r}, maneuver={what!r})"
 
     @property
     def description(self) -> str:
-        """The maneuver in a few words, e.g. ``r* 0.8 -> 0.3 m on [2, 5.5] s``."""
+        """The reference in a few words, e.g. ``r* 0.8 -> 0.3 m on [2, 5.5] s``."""
         mv = self.maneuver
+        if mv is None:
+            return self.reference.describe()
         return f"r* {mv.r_init:g} -> {mv.r_final:g} m on [{mv.t_i:g}, {mv.t_f:g}] s"
 
     # -- Taylor series -------------------------------------------------------------
