@@ -16,8 +16,9 @@ one.  So each member meets the same local error test it would meet on its own, w
 steps that are never longer than its own would be; results agree with single runs of
 :func:`bbtool.diagram.simulate` to the integration tolerance.
 
-A member diverges when |theta| reaches ``theta_limit`` (default pi/2), |r| reaches the
-optional ``r_limit``, its state becomes non-finite, or the step size it needs collapses.
+A member diverges by the criterion of :mod:`bbtool.divergence` (the ball leaves the beam,
+|r| >= the loop's beam half-length; |theta| reaches ``theta_limit``, default pi/2; its
+state becomes non-finite), or when the step size it needs collapses.
 It is then removed from the batch (the others go on unaffected), its divergence time is
 located on the step's dense output as :func:`bbtool.diagram.simulate` locates it, and
 its samples after that time are NaN.
@@ -34,6 +35,13 @@ import numpy as np
 from scipy.integrate import RK45
 from scipy.optimize import brentq
 
+from .divergence import (
+    NON_FINITE,
+    STEP_COLLAPSE,
+    THETA_LIMIT,
+    DivergenceCriterion,
+    divergence_sentence,
+)
 from .errors import ParameterError
 from .fast import EvaluationPlan, fused
 
@@ -238,7 +246,8 @@ def simulate_batch(
     *,
     rtol: float = 1e-8,
     atol: float = 1e-10,
-    theta_limit: float = math.pi / 2,
+    theta_limit: float = THETA_LIMIT,
+    beam_length: float | None = None,
     r_limit: float | None = None,
     params: dict | None = None,
     max_step: float = math.inf,
@@ -258,8 +267,9 @@ def simulate_batch(
         One initial state per member (see :func:`batch_initial_states`).
     rtol, atol : float
         Tolerances of the error test, applied to each member as scipy applies them.
-    theta_limit, r_limit : float
-        Divergence criteria [rad], [m], as in :func:`bbtool.diagram.simulate`.
+    theta_limit, beam_length, r_limit : float
+        Divergence criteria [rad], [m], as in :func:`bbtool.diagram.simulate` (the beam
+        half-length defaults to the loop's; ``r_limit`` is its older name).
     params : dict, optional
         Parameter values for the blocks, as ``control.input_output_response`` takes them.
     max_step : float
@@ -271,6 +281,11 @@ def simulate_batch(
     -------
     BatchResponse
     """
+    from .diagram import beam_length_of
+
+    criterion = DivergenceCriterion(
+        beam_length_of(loop, r_limit if beam_length is None else beam_length), theta_limit
+    )
     plan, defaults = _plan_of(loop)
     if plan.ninputs:
         raise ParameterError(
@@ -316,16 +331,7 @@ def simulate_batch(
     final_time = np.full(nb, T[-1])
     final_states = np.full((nb, n), np.nan)
 
-    def margin(Y):
-        m = theta_limit - np.abs(Y[2])
-        if r_limit is not None:
-            m = np.minimum(m, r_limit - np.abs(Y[0]))
-        return m
-
-    def cause(y) -> str:
-        if r_limit is not None and abs(y[0]) >= r_limit:
-            return f"|r| reached the beam-end limit {r_limit:g} m"
-        return f"|theta| reached {theta_limit:.4g} rad"
+    margin, cause = criterion.margin, criterion.cause
 
     active = np.arange(nb)
     t0, t_end = float(T[0]), float(T[-1])
@@ -334,7 +340,7 @@ def simulate_batch(
     start_bad = ~(margin(Y) > 0)
     for j in np.flatnonzero(start_bad):
         diverged[j], diverged_at[j], final_time[j] = True, t0, t0
-        divergence[j] = f"diverged at t = {t0:.4g} s: {cause(Y[:, j])}"
+        divergence[j] = divergence_sentence(t0, cause(Y[:, j]))
         final_states[j] = Y[:, j]
         states[j, :, 0] = Y[:, j]
     keep = ~start_bad
@@ -388,13 +394,9 @@ def simulate_batch(
                 for i in np.flatnonzero(failing):
                     j = active[i]
                     nonfinite = not np.isfinite(Y_new[:, i]).all()
-                    what = (
-                        "the state became non-finite"
-                        if nonfinite
-                        else "the step size collapsed below the spacing of floating-point times"
-                    )
+                    what = NON_FINITE if nonfinite else STEP_COLLAPSE
                     diverged[j], diverged_at[j], final_time[j] = True, t, t
-                    divergence[j] = f"diverged at t = {t:.4g} s: {what}"
+                    divergence[j] = divergence_sentence(t, what)
                     final_states[j] = Y[:, i]
                 keep = ~failing
                 active, Y, F = active[keep], Y[:, keep], F[:, keep]
@@ -434,7 +436,7 @@ def simulate_batch(
                 j = active[i]
                 y = dense(np.array([root]), [i])[0, :, 0]
                 diverged[j], diverged_at[j], final_time[j] = True, root, root
-                divergence[j] = f"diverged at t = {root:.4g} s: {cause(Y_new[:, i])}"
+                divergence[j] = divergence_sentence(root, cause(Y_new[:, i]))
                 final_states[j] = y
             keep = np.ones(active.size, dtype=bool)
             keep[list(crossing)] = False

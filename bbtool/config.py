@@ -9,6 +9,7 @@ command-line options, with ``_`` for ``-``::
     J = 1e-2            # --J   beam moment of inertia [kg m^2]
     JB = 1e-5           # --JB  ball moment of inertia [kg m^2] (field J_B)
     g = 9.81            # --g   gravitational acceleration [m/s^2]
+    beam_length = 1.0   # --beam-length  half-length L of the beam [m]; |r| >= L diverges
 
     [maneuver]          # Maneuver, plus the horizon of the outputs
     r_init = 0.8        # --r-init   [m]
@@ -52,7 +53,14 @@ __all__ = [
 DEFAULT_T_END = 8.0
 
 #: Keys of [plant] (= dest names of the CLI options) -> PlantParameters field names.
-PLANT_KEYS: dict[str, str] = {"m": "m", "R": "R", "J": "J", "JB": "J_B", "g": "g"}
+PLANT_KEYS: dict[str, str] = {
+    "m": "m",
+    "R": "R",
+    "J": "J",
+    "JB": "J_B",
+    "g": "g",
+    "beam_length": "beam_length",
+}
 
 #: Keys of [maneuver] -> Maneuver field names (``t_end`` is not a Maneuver field).
 MANEUVER_KEYS: dict[str, str] = {

@@ -20,6 +20,7 @@ and tolerances, and stops a diverging run at the time it diverges.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 
@@ -35,6 +36,7 @@ from .blocks import (
     plant_system,
     state_feedback_block,
 )
+from .divergence import THETA_LIMIT, DivergenceCriterion, DivergenceEvent
 from .errors import ParameterError, SimulationError
 from .feedback import StateFeedback
 from .observer import ObserverGains
@@ -92,12 +94,9 @@ def state_feedback_loop(
     """
     nominal = nominal or NominalTrajectory()
     feedback = feedback or StateFeedback(nominal, poles, design)
-    blocks = [
-        plant_system(plant or nominal.plant),
-        planner_system(nominal),
-        state_feedback_block(feedback),
-    ]
-    return closed_loop(blocks, STATE_LOOP_OUTPUTS, name="state_feedback_loop")
+    plant = plant or nominal.plant
+    blocks = [plant_system(plant), planner_system(nominal), state_feedback_block(feedback)]
+    return _with_beam(closed_loop(blocks, STATE_LOOP_OUTPUTS, name="state_feedback_loop"), plant)
 
 
 def output_feedback_loop(
@@ -114,13 +113,30 @@ def output_feedback_loop(
     nominal = nominal or NominalTrajectory()
     feedback = feedback or StateFeedback(nominal, poles, design)
     observer = observer or ObserverGains(nominal, observer_poles, design)
+    plant = plant or nominal.plant
     blocks = [
-        plant_system(plant or nominal.plant),
+        plant_system(plant),
         planner_system(nominal),
         observer_block(observer),
         state_feedback_block(feedback, measured=HAT_SIGNALS),
     ]
-    return closed_loop(blocks, OUTPUT_LOOP_OUTPUTS, name="output_feedback_loop")
+    loop = closed_loop(blocks, OUTPUT_LOOP_OUTPUTS, name="output_feedback_loop")
+    return _with_beam(loop, plant)
+
+
+def _with_beam(loop, plant: PlantParameters):
+    """Attach the plant's beam half-length [m] to the loop (``loop.beam_length``), where
+    :func:`simulate` and :func:`bbtool.batch.simulate_batch` find their beam-end limit."""
+    loop.beam_length = plant.beam_length
+    return loop
+
+
+def beam_length_of(loop, beam_length: float | None = None) -> float:
+    """The beam half-length [m] of a run: ``beam_length`` if given, else the loop's own
+    (set by the loops of this module), else the default plant's."""
+    if beam_length is not None:
+        return beam_length
+    return getattr(loop, "beam_length", PlantParameters().beam_length)
 
 
 def _state_vector(value, name: str, default) -> np.ndarray:
@@ -151,6 +167,12 @@ def initial_state(loop, nominal: NominalTrajectory, x0=None, xhat0=None, t0: flo
     x = _state_vector(x0, "x0", nominal_x0)
     if math.isclose(abs(x[2]), math.pi / 2) or abs(x[2]) > math.pi / 2:
         raise ParameterError(f"x0: |theta| must be below pi/2 rad, got {x[2]:g}")
+    beam = beam_length_of(loop)
+    if abs(x[0]) >= beam:
+        raise ParameterError(
+            f"x0: the ball must start on the beam, |r| below the beam half-length "
+            f"{beam:g} m (--beam-length), got r = {x[0]:g} m"
+        )
     parts = [x]
     if loop.nstates > 4:
         parts.append(_state_vector(xhat0, "xhat0", nominal_x0) - nominal_x0)
@@ -165,7 +187,8 @@ def simulate(
     method: str = "RK45",
     rtol: float = 1e-8,
     atol: float = 1e-10,
-    theta_limit: float = math.pi / 2,
+    theta_limit: float = THETA_LIMIT,
+    beam_length: float | None = None,
     r_limit: float | None = None,
     params: dict | None = None,
     fast: bool = True,
@@ -185,9 +208,12 @@ def simulate(
     theta_limit : float
         A run whose beam angle reaches |theta| = theta_limit [rad] has diverged
         (default pi/2: the beam is vertical and the model meaningless).
+    beam_length : float, optional
+        Half-length L of the beam [m]: a run whose ball reaches |r| = L has left the
+        beam and diverged (:mod:`bbtool.divergence`).  Default: the loop's plant's
+        (``loop.beam_length``, set by the loops of this module), else 1 m.
     r_limit : float, optional
-        Opt-in beam-end limit [m]: a run with |r| reaching it has diverged (the paper's
-        L = 0.5 m is not enforced by default, its own maneuver starts at 0.8 m).
+        Older name of ``beam_length`` (used when ``beam_length`` is not given).
     fast : bool
         Simulate :func:`bbtool.fast.fuse` of an interconnected loop, the same system
         evaluated in one pass per right-hand side (about 2.5 times faster), when it
@@ -197,71 +223,78 @@ def simulate(
     Returns
     -------
     TimeResponseData
-        With three extra attributes: ``diverged`` (bool), ``diverged_at`` (time [s] or
-        None) and ``divergence`` (a sentence, or None).  A diverged run is cut at the
-        divergence time; its data up to then are valid.
+        At ``timepts``, with four extra attributes: ``diverged`` (bool), ``diverged_at``
+        (time [s] or None), ``divergence`` (a sentence, or None) and ``fine``, the same
+        run at :func:`summary_times` (for summaries that must not depend on
+        ``timepts``).  A diverged run is cut at the divergence time; its data up to then
+        are valid.
     """
     timepts = np.asarray(timepts, dtype=float)
     if timepts.ndim != 1 or timepts.size < 2 or not np.all(np.diff(timepts) > 0):
         raise ParameterError("timepts must be at least 2 increasing times")
     if not np.isfinite(timepts).all():
         raise ParameterError("timepts must be finite")
-    detector = _DivergenceDetector(theta_limit, r_limit)
+    criterion = DivergenceCriterion(
+        beam_length_of(loop, r_limit if beam_length is None else beam_length), theta_limit
+    )
+    start = np.asarray(initial_state, dtype=float).ravel()
+    if start.size >= 4 and not criterion.inside(start):
+        raise ParameterError(
+            f"initial_state is not a meaningful start: {criterion.cause(start)} "
+            f"(|r| must be below the beam half-length {criterion.beam_length:g} m and "
+            f"|theta| below {criterion.theta_limit:.4g} rad)"
+        )
+    detector = DivergenceEvent(criterion)
     if fast:
         from .fast import fast_system
 
         loop = fast_system(loop, timepts[0], initial_state, params)
+    internal = summary_times(timepts)
     try:
-        resp = ct.input_output_response(
+        fine = ct.input_output_response(
             loop,
-            timepts,
+            internal,
             0,
             initial_state,
             params=params or {},
-            evaluation_times=timepts,
+            evaluation_times=internal,
             solve_ivp_method=method,
             solve_ivp_kwargs={"rtol": rtol, "atol": atol, "events": [detector]},
         )
     except RuntimeError as error:  # solver failure or a NaN-caused "algebraic loop"
         raise SimulationError(f"simulation failed: {error}") from None
-    resp.diverged = detector.time is not None
-    resp.diverged_at = detector.time
-    resp.divergence = detector.reason()
+    requested = np.searchsorted(internal, timepts)
+    resp = _subset(fine, requested[requested < fine.t.size])
+    for run in (resp, fine):
+        run.diverged = detector.time is not None
+        run.diverged_at = detector.time
+        run.divergence = detector.reason()
+    resp.fine = fine
     return resp
 
 
-class _DivergenceDetector:
-    """Terminal solve_ivp event: |theta| reaches its limit, |r| its limit, or a non-finite state."""
+#: Spacing [s] of the internal grid on which :func:`simulate` also evaluates a run, for
+#: whole-horizon summaries (:func:`bbtool.scenarios.run_summary`), and its largest size.
+SUMMARY_SPACING, SUMMARY_POINTS = 0.01, 20001
 
-    terminal = True
-    direction = 0
 
-    def __init__(self, theta_limit: float, r_limit: float | None) -> None:
-        self.theta_limit = theta_limit
-        self.r_limit = r_limit
-        self.time: float | None = None
-        self.cause = ""
+def summary_times(timepts) -> np.ndarray:
+    """The times at which :func:`simulate` evaluates a run: the requested ones, a grid of
+    the horizon at most :data:`SUMMARY_SPACING` apart (up to :data:`SUMMARY_POINTS`
+    points), and the fine grid of the settling window
+    (:func:`bbtool.convergence.settling_times`).  The solver's steps do not depend on
+    them: the extra times are read off its dense output."""
+    from .convergence import settling_times
 
-    def __call__(self, t, x) -> float:
-        if not np.all(np.isfinite(x)):
-            return self._hit(t, "the state became non-finite")
-        margin = self.theta_limit - abs(x[2])
-        if self.r_limit is not None:
-            margin = min(margin, self.r_limit - abs(x[0]))
-        if margin <= 0.0:
-            if self.r_limit is not None and abs(x[0]) >= self.r_limit:
-                return self._hit(t, f"|r| reached the beam-end limit {self.r_limit:g} m")
-            return self._hit(t, f"|theta| reached {self.theta_limit:.4g} rad")
-        return margin
+    t0, t_end = float(timepts[0]), float(timepts[-1])
+    n = min(SUMMARY_POINTS, int(math.ceil((t_end - t0) / SUMMARY_SPACING)) + 1)
+    grids = (timepts, np.linspace(t0, t_end, max(n, 2)), settling_times(t0, t_end))
+    return np.unique(np.concatenate(grids))
 
-    def _hit(self, t, cause: str) -> float:
-        # the earliest time at which the event fires is the divergence time (the solver
-        # only evaluates beyond the crossing during its last step and root search)
-        if self.time is None or t < self.time:
-            self.time, self.cause = float(t), cause
-        return -1.0
 
-    def reason(self) -> str | None:
-        if self.time is None:
-            return None
-        return f"diverged at t = {self.time:.4g} s: {self.cause}"
+def _subset(resp: ct.TimeResponseData, index: np.ndarray) -> ct.TimeResponseData:
+    """The response at the samples ``index`` only."""
+    part = copy.copy(resp)
+    part.t = resp.t[index]
+    part.y, part.x, part.u = (a[..., index] for a in (resp.y, resp.x, resp.u))
+    return part

@@ -344,6 +344,8 @@ def fuse(loop, *, feedthrough=None, name: str | None = None) -> ct.NonlinearIOSy
         name=name or loop.name,
     )
     system.plan = plan
+    if hasattr(loop, "beam_length"):  # the beam-end limit of bbtool.diagram's loops
+        system.beam_length = loop.beam_length
     return system
 
 

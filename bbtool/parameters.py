@@ -54,6 +54,14 @@ class PlantParameters:
         Moment of inertia of the ball about its centre [kg m^2] (> 0).
     g : float
         Gravitational acceleration [m/s^2] (> 0).
+    beam_length : float
+        Half-length L of the beam [m] (> 0; default 1 m): the ball is on the beam while
+        |r| < L.  L enters no equation of the paper; it is where the model stops holding,
+        so a run whose ball reaches |r| = L has diverged (:mod:`bbtool.divergence`).  The
+        paper prints L = 0.5 m but starts its ball at r_init = 0.8 m; 1 m holds every
+        scenario of the paper.  It is a field of the plant, not of a simulation, because
+        it is a property of the physical beam: it travels with the plant through
+        configuration files (``beam_length`` in ``[plant]``), scenarios and loops.
     """
 
     m: float = 0.11
@@ -61,6 +69,7 @@ class PlantParameters:
     J: float = 1e-2
     J_B: float = 1e-5
     g: float = 9.81
+    beam_length: float = 1.0
 
     def __post_init__(self) -> None:
         for f in fields(self):

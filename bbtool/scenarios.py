@@ -5,17 +5,23 @@ initial deviations", "reasonable initial estimation errors").  bbtool's document
 defaults, every one of which can be changed:
 
 * Figure 4 (state feedback, poles all at -2): the ball starts 0.1 m beyond its nominal
-  r_init and the beam tilted by 0.1 rad, x(0) = (0.9, 0, 0.1, 0).
+  r*(0) and the beam tilted by 0.1 rad, x(0) = x*(0) + (0.1, 0, 0.1, 0)
+  (:data:`DEFAULT_DX0`), i.e. (0.9, 0, 0.1, 0) for the paper's maneuver.
 * Figures 5 and 6 (output feedback, controller poles -2, observer poles -5): the ball
-  starts at x(0) = (0.85, 0, 0.05, 0) while the observer starts on the nominal,
-  x_hat(0) = x*(0) = (0.8, 0, 0, 0): initial deviations and initial estimation errors
-  of 0.05 m and 0.05 rad.  (With 0.1 m and 0.1 rad of estimation error the output
-  feedback converges only for some observer pole choices, e.g. -8 but not -6 or -7:
-  its region of attraction is markedly smaller than that of the state feedback.)
+  starts at x(0) = x*(0) + (0.05, 0, 0.05, 0) (:data:`DEFAULT_OUTPUT_DX0`; (0.85, 0,
+  0.05, 0) for the paper's maneuver) while the observer starts on the nominal,
+  x_hat(0) = x*(0): initial deviations and initial estimation errors of 0.05 m and
+  0.05 rad.  (With 0.1 m and 0.1 rad of estimation error the output feedback converges
+  only for some observer pole choices, e.g. -8 but not -6 or -7: its region of
+  attraction is markedly smaller than that of the state feedback.)
 
-A run has *converged* when it did not diverge and, at the final time, the tracking
-error is within :data:`CONVERGENCE_TOLERANCE`: |r - r*| <= 5 mm and |theta - theta*| <=
-0.01 rad.
+The defaults are deviations from the nominal, so every maneuver starts the same distance
+from its own nominal; a :class:`Scenario` takes either absolute initial states (``x0``,
+``xhat0``) or deviations (``dx0``, ``dxhat0``).
+
+A run has *converged* when it did not diverge (:mod:`bbtool.divergence`) and its full
+tracking error stays within tolerance over the final settling window
+(:mod:`bbtool.convergence`).
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .convergence import TRACKING_TOLERANCE
 from .errors import ParameterError
 from .parameters import Maneuver, PlantParameters
 from .poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
@@ -36,6 +43,8 @@ __all__ = [
     "CONTROLLERS",
     "DEFAULT_X0",
     "DEFAULT_OUTPUT_X0",
+    "DEFAULT_DX0",
+    "DEFAULT_OUTPUT_DX0",
     "CONVERGENCE_TOLERANCE",
     "Scenario",
     "run_scenario",
@@ -44,22 +53,32 @@ __all__ = [
 
 CONTROLLERS = ("state", "output")
 
-#: Plant initial state of Figure 4 (state feedback) [m, m/s, rad, rad/s].
+#: Plant initial deviation x(0) - x*(0) of Figure 4 (state feedback) [m, m/s, rad, rad/s].
+DEFAULT_DX0 = (0.1, 0.0, 0.1, 0.0)
+
+#: Plant initial deviation of Figures 5-6 (output feedback); the estimate starts at x*(0).
+DEFAULT_OUTPUT_DX0 = (0.05, 0.0, 0.05, 0.0)
+
+#: Plant initial state of Figure 4 with the paper's maneuver (x*(0) = (0.8, 0, 0, 0)).
 DEFAULT_X0 = (0.9, 0.0, 0.1, 0.0)
 
-#: Plant initial state of Figures 5-6 (output feedback); the estimate starts at x*(0).
+#: Plant initial state of Figures 5-6 with the paper's maneuver.
 DEFAULT_OUTPUT_X0 = (0.85, 0.0, 0.05, 0.0)
 
-#: (|r - r*| [m], |theta - theta*| [rad]) at t_end below which a run has converged.
-CONVERGENCE_TOLERANCE = (5e-3, 1e-2)
+#: (|r - r*| [m], |theta - theta*| [rad]) tolerances of the convergence criterion (the
+#: velocity tolerances are in :data:`bbtool.convergence.TRACKING_TOLERANCE`).
+CONVERGENCE_TOLERANCE = (TRACKING_TOLERANCE["r"], TRACKING_TOLERANCE["theta"])
 
 
 @dataclass(frozen=True)
 class Scenario:
     """A complete closed-loop experiment: plant, maneuver, controller, initial conditions.
 
-    ``x0=None`` means the controller's default (:data:`DEFAULT_X0` or
-    :data:`DEFAULT_OUTPUT_X0`); ``xhat0=None`` means the nominal initial state x*(0).
+    The plant starts at ``x0`` (absolute state [m, m/s, rad, rad/s]) or at x*(0) +
+    ``dx0`` (a deviation from the nominal initial state), at most one of them; with
+    neither, at x*(0) + the controller's default deviation (:data:`DEFAULT_DX0` or
+    :data:`DEFAULT_OUTPUT_DX0`).  The observer's estimate likewise starts at ``xhat0`` or
+    x*(0) + ``dxhat0``; with neither, at x*(0).
     """
 
     controller: str = "state"
@@ -72,8 +91,16 @@ class Scenario:
     design: str = "paper"
     x0: tuple | None = None
     xhat0: tuple | None = None
+    dx0: tuple | None = None
+    dxhat0: tuple | None = None
 
     def __post_init__(self) -> None:
+        for absolute, deviation in (("x0", "dx0"), ("xhat0", "dxhat0")):
+            if getattr(self, absolute) is not None and getattr(self, deviation) is not None:
+                raise ParameterError(
+                    f"give either {absolute} (an absolute state) or {deviation} (a deviation "
+                    f"from the nominal x*(0)), not both"
+                )
         if self.controller not in CONTROLLERS:
             raise ParameterError(
                 f"controller must be 'state' or 'output', got {self.controller!r}"
@@ -87,10 +114,49 @@ class Scenario:
             )
 
     @property
-    def plant_x0(self) -> tuple:
+    def nominal_x0(self) -> tuple:
+        """x*(0), the nominal initial state [m, m/s, rad, rad/s]."""
+        return tuple(float(v) for v in self.nominal().state(0.0))
+
+    @property
+    def initial_deviation(self) -> tuple:
+        """x(0) - x*(0) of the plant."""
         if self.x0 is not None:
-            return tuple(self.x0)
-        return DEFAULT_X0 if self.controller == "state" else DEFAULT_OUTPUT_X0
+            return tuple(float(a - b) for a, b in zip(self.x0, self.nominal_x0, strict=True))
+        if self.dx0 is not None:
+            return tuple(float(v) for v in self.dx0)
+        return DEFAULT_DX0 if self.controller == "state" else DEFAULT_OUTPUT_DX0
+
+    @property
+    def estimate_deviation(self) -> tuple:
+        """x_hat(0) - x*(0) of the observer's estimate (zero unless given)."""
+        if self.xhat0 is not None:
+            return tuple(float(a - b) for a, b in zip(self.xhat0, self.nominal_x0, strict=True))
+        if self.dxhat0 is not None:
+            return tuple(float(v) for v in self.dxhat0)
+        return (0.0, 0.0, 0.0, 0.0)
+
+    @property
+    def starts_on_nominal(self) -> bool:
+        """True when the plant (and, for output feedback, the estimate) start at x*(0)."""
+        deviations = [self.initial_deviation]
+        if self.controller == "output":
+            deviations.append(self.estimate_deviation)
+        return not any(any(v != 0.0 for v in d) for d in deviations)
+
+    @property
+    def plant_x0(self) -> tuple:
+        """x(0) of the plant [m, m/s, rad, rad/s]."""
+        if self.x0 is not None:
+            return tuple(float(v) for v in self.x0)
+        return _shifted(self.nominal_x0, self.initial_deviation, "dx0")
+
+    @property
+    def observer_xhat0(self) -> tuple:
+        """x_hat(0), the observer's initial estimate [m, m/s, rad, rad/s]."""
+        if self.xhat0 is not None:
+            return tuple(float(v) for v in self.xhat0)
+        return _shifted(self.nominal_x0, self.estimate_deviation, "dxhat0")
 
     @property
     def timepts(self) -> np.ndarray:
@@ -115,32 +181,53 @@ class Scenario:
         return output_feedback_loop(nominal, feedback=feedback, observer=observer)
 
 
+def _shifted(nominal_x0, deviation, name: str) -> tuple:
+    from .diagram import _state_vector
+
+    return tuple(float(v) for v in np.asarray(nominal_x0) + _state_vector(deviation, name, None))
+
+
 def run_scenario(scenario: Scenario, **simulate_options):
     """Build and simulate a scenario; returns the ``TimeResponseData`` of :func:`simulate`."""
     from .diagram import initial_state, simulate
 
     nominal = scenario.nominal()
     loop = scenario.loop(nominal)
-    x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.xhat0)
+    x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.observer_xhat0)
     return simulate(loop, scenario.timepts, x0, **simulate_options)
 
 
 def run_summary(resp) -> dict:
-    """Figures of merit of a run (the keys of ``bbtool simulate --json``)."""
+    """Figures of merit of a run (the keys of ``bbtool simulate --json``).
+
+    Peaks (``max_abs_theta`` [rad], ``max_abs_tau`` [N m]) and the convergence verdict are
+    taken from the run on its fine internal grid (``resp.fine`` of
+    :func:`bbtool.diagram.simulate`, else the samples of ``resp``), not from the output
+    samples: :func:`bbtool.extrema.sampled_peak` and the settling-window criterion of
+    :mod:`bbtool.convergence` (``convergence``: which quantity failed, by how much).
+    """
+    from .convergence import convergence_report, settling_times, tracking_errors
+    from .extrema import sampled_peak
+
     out = resp.outputs
+    fine = getattr(resp, "fine", resp)
     names = ("r", "r_dot", "theta", "theta_dot")
     refs = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot")
     x_final = [float(out[k][-1]) for k in names]
     error_final = [float(out[k][-1] - out[r][-1]) for k, r in zip(names, refs, strict=True)]
-    within = abs(error_final[0]) <= CONVERGENCE_TOLERANCE[0] and (
-        abs(error_final[2]) <= CONVERGENCE_TOLERANCE[1]
-    )
+    window_start = settling_times(fine.time[0], fine.time[-1])[0]
+    in_window = fine.time >= window_start
+    errors = tracking_errors({k: fine.outputs[k][in_window] for k in (*names, *refs)})
+    convergence = convergence_report(fine.time[in_window], errors, resp.diverged)
+    if resp.diverged:
+        convergence["failed"] = []  # the window was never reached
     summary = {
         "x_final": x_final,
         "tracking_error_final": error_final,
-        "max_abs_theta": float(np.max(np.abs(out["theta"]))),
-        "max_abs_tau": float(np.max(np.abs(out["tau"]))),
-        "converged": bool(not resp.diverged and within),
+        "max_abs_theta": sampled_peak(fine.time, fine.outputs["theta"])[0],
+        "max_abs_tau": sampled_peak(fine.time, fine.outputs["tau"])[0],
+        "converged": convergence["converged"],
+        "convergence": convergence,
     }
     if "r_hat" in resp.output_labels:
         hats = ("r_hat", "r_dot_hat", "theta_hat", "theta_dot_hat")

@@ -7,12 +7,15 @@ For output feedback the observer starts on the nominal, x_hat(0) = x*(0), as in 
 default scenario of Figures 5-6, unless a fixed initial estimation error
 (e_r, e_theta) is given: then x_hat(0) = x(0) + (e_r, 0, e_theta, 0).
 
-A run is classified by the criterion of :func:`bbtool.scenarios.run_summary`:
+A run is classified by the criteria of single runs (:func:`bbtool.scenarios.run_summary`):
 
-* ``converged``: it did not diverge and at t_end |r - r*| <= 5 mm and |theta - theta*| <=
-  0.01 rad (:data:`bbtool.scenarios.CONVERGENCE_TOLERANCE`);
-* ``diverged``: |theta| reached pi/2 (or the state became non-finite) before t_end;
-* otherwise ``not converged``: it stayed bounded but is not within tolerance at t_end.
+* ``diverged`` (:mod:`bbtool.divergence`): the ball left the beam (|r| reached the
+  plant's beam half-length), |theta| reached pi/2, or the state became non-finite;
+* ``converged`` (:func:`bbtool.convergence.window_ratios`): it did not diverge and all
+  four tracking errors stayed within their tolerances (5 mm, 1 cm/s, 0.01 rad,
+  0.02 rad/s) over the final settling window [t_end - 1 s, t_end], sampled every 5 ms
+  on the batch integrator's dense output;
+* otherwise ``not converged``.
 
 :func:`run_sweep` returns a :class:`SweepResult` (table, JSON summary) and
 :func:`figure_sweep` draws it as a heat map.
@@ -31,8 +34,18 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .convergence import (
+    ERROR_QUANTITIES,
+    SETTLING_SPACING,
+    SETTLING_WINDOW,
+    TRACKING_TOLERANCE,
+    converged,
+    settling_times,
+    tracking_errors,
+    window_ratios,
+)
 from .errors import ParameterError
-from .scenarios import CONVERGENCE_TOLERANCE, Scenario
+from .scenarios import Scenario
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -51,9 +64,11 @@ __all__ = [
 OUTCOMES = {0: "diverged", 1: "not converged", 2: "converged"}
 
 #: Default (r0, theta0) grids of deviations [m], [rad] per controller: (min, max, n).
+#: With the paper's maneuver (r*(0) = 0.8 m) and the default 1 m beam they keep the ball
+#: on the beam at the start (r(0) from 0 to 0.95 m, and from 0.6 to 0.96 m).
 DEFAULT_GRIDS = {
-    "state": ((-0.8, 0.8, 33), (-1.2, 1.2, 41)),
-    "output": ((-0.2, 0.2, 25), (-0.2, 0.2, 25)),
+    "state": ((-0.8, 0.15, 20), (-1.2, 1.2, 41)),
+    "output": ((-0.2, 0.16, 19), (-0.2, 0.2, 21)),
 }
 
 #: Runs integrated together by one batch (bounded memory, progress between chunks).
@@ -102,10 +117,13 @@ class SweepResult:
         t_end, or the divergence time.
     r_error, theta_error : ndarray, shape (B,)
         r - r* [m] and theta - theta* [rad] at t_stop.
+    window_ratio : ndarray, shape (B, 4)
+        Largest |x - x*| over the settling window divided by its tolerance, for r, r_dot,
+        theta, theta_dot (:func:`bbtool.convergence.window_ratios`; inf if diverged).
     nominal_x0 : ndarray, shape (4,)
         x*(0), the nominal initial state the deviations are taken from.
     r_limit : float or None
-        The opt-in beam-end limit [m] used as a divergence criterion, if any.
+        The beam half-length [m] used as a divergence criterion.
     elapsed : float
         Wall-clock seconds of the simulations.
     """
@@ -122,6 +140,7 @@ class SweepResult:
     t_stop: np.ndarray
     r_error: np.ndarray
     theta_error: np.ndarray
+    window_ratio: np.ndarray | None = None
     nominal_x0: np.ndarray | None = None
     r_limit: float | None = None
     elapsed: float = 0.0
@@ -144,8 +163,11 @@ class SweepResult:
 
     @property
     def normalized_error(self) -> np.ndarray:
-        """max(|r - r*| / 5 mm, |theta - theta*| / 0.01 rad) at t_stop: <= 1 within tolerance."""
-        tol_r, tol_theta = CONVERGENCE_TOLERANCE
+        """Largest tracking error over the settling window relative to its tolerance, over
+        the four state entries: <= 1 for a converged run (inf for a diverged one)."""
+        if self.window_ratio is not None:
+            return np.max(self.window_ratio, axis=-1)
+        tol_r, tol_theta = TRACKING_TOLERANCE["r"], TRACKING_TOLERANCE["theta"]
         return np.maximum(np.abs(self.r_error) / tol_r, np.abs(self.theta_error) / tol_theta)
 
     def table(self) -> dict[str, np.ndarray]:
@@ -170,6 +192,8 @@ class SweepResult:
                 "theta_error": self.theta_error,
             }
         )
+        if self.window_ratio is not None:
+            columns["window_error_ratio"] = self.normalized_error
         return columns
 
     def _axis_reach(self, name: str) -> dict[str, float | None]:
@@ -215,9 +239,13 @@ class SweepResult:
             ),
             "t_end": self.t_end,
             "criterion": {
-                "r_tolerance": CONVERGENCE_TOLERANCE[0],
-                "theta_tolerance": CONVERGENCE_TOLERANCE[1],
+                "r_tolerance": TRACKING_TOLERANCE["r"],
+                "theta_tolerance": TRACKING_TOLERANCE["theta"],
+                "tolerance": dict(TRACKING_TOLERANCE),
+                "settling_window": SETTLING_WINDOW,
+                "settling_spacing": SETTLING_SPACING,
                 "theta_limit": math.pi / 2,
+                "beam_length": self.r_limit,
                 "r_limit": self.r_limit,
             },
             "runs": int(self.outcome.size),
@@ -330,8 +358,8 @@ def run_sweep(
     chunk_size : int
         Runs integrated together by one batch.
     r_limit : float, optional
-        Opt-in beam-end limit [m]: a run with |r| reaching it counts as diverged (as in
-        :func:`bbtool.diagram.simulate`; by default only |theta| = pi/2 is).
+        Beam half-length [m] (a run with |r| reaching it has diverged, as in
+        :func:`bbtool.diagram.simulate`); default the scenario plant's ``beam_length``.
     processes : int
         Worker processes (forked; each takes an equal share of the runs).  On two
         cores this pays only for large grids (see ``benchmarks/run.py``); default 1.
@@ -378,7 +406,9 @@ def run_sweep(
 
     X0 = batch_initial_states(loop, nominal, x0, xhat0)
     t_end = float(scenario.t_end)
-    timepts = np.array([0.0, t_end])
+    timepts = np.unique(np.concatenate([[0.0], settling_times(0.0, t_end)]))
+    if r_limit is None:
+        r_limit = scenario.plant.beam_length
 
     nb = X0.shape[0]
     begin = time.perf_counter()
@@ -435,16 +465,21 @@ def _classify(loop, X0, timepts, progress, r_limit=None) -> dict[str, np.ndarray
     """Simulate a batch and classify each run (the criterion of run_summary)."""
     from .batch import simulate_batch
 
-    res = simulate_batch(loop, timepts, X0, progress=progress, r_limit=r_limit)
+    res = simulate_batch(loop, timepts, X0, progress=progress, beam_length=r_limit)
     er = res.final_output("r") - res.final_output("r_ref")
     eth = res.final_output("theta") - res.final_output("theta_ref")
-    within = (np.abs(er) <= CONVERGENCE_TOLERANCE[0]) & (np.abs(eth) <= CONVERGENCE_TOLERANCE[1])
+    window = timepts >= settling_times(timepts[0], timepts[-1])[0]
+    signals = (*ERROR_QUANTITIES, *ERROR_QUANTITIES.values())
+    errors = tracking_errors({k: res.output(k)[:, window] for k in signals})
+    ratios = window_ratios(np.moveaxis(errors, 0, 1))  # (B, 4)
+    ratios[res.diverged] = np.inf
     return {
-        "outcome": np.where(res.diverged, 0, np.where(within, 2, 1)),
+        "outcome": np.where(res.diverged, 0, np.where(converged(ratios, res.diverged), 2, 1)),
         "diverged_at": res.diverged_at,
         "t_stop": res.final_time,
         "r_error": er,
         "theta_error": eth,
+        "window_ratio": ratios,
     }
 
 
@@ -469,8 +504,9 @@ def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
     """Heat maps of a sweep: the outcome of each run, and its final tracking error.
 
     Left: converged / not converged / diverged over the grid of initial deviations.
-    Right: log10 of max(|r - r*| / 5 mm, |theta - theta*| / 0.01 rad) at t_end (0 on
-    the convergence boundary, drawn as a black contour); diverged runs in grey.
+    Right: log10 of the largest tracking error over the settling window relative to its
+    tolerance (r, r_dot, theta, theta_dot; 0 on the convergence boundary, drawn as a
+    black contour); diverged runs in grey.
     The cross marks the nominal initial state (zero deviation), the star the default
     initial state of the paper's Figure 4 (state feedback) or Figures 5-6 (output
     feedback) when it lies on the plot.
@@ -517,8 +553,12 @@ def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
         grid_filled = result.grid(np.where(np.isfinite(error), error, vmax + 1.0))
         ax_error.contour(result.r0, result.theta0, grid_filled, levels=[0.0], colors="k")
     bar = fig.colorbar(mesh, ax=ax_error)
-    bar.set_label("log10 final error / tolerance  (< 0: within)")
-    ax_error.set_title("final tracking error (grey: diverged)", fontsize=10)
+    bar.set_label("log10 max window error / tolerance  (< 0: within)")
+    ax_error.set_title(
+        f"tracking error over [{max(0.0, result.t_end - SETTLING_WINDOW):g}, "
+        f"{result.t_end:g}] s (grey: diverged)",
+        fontsize=10,
+    )
 
     for ax in (ax_outcome, ax_error):
         ax.plot([0.0], [0.0], marker="+", color="k", markersize=12, mew=2)

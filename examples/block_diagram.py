@@ -133,12 +133,12 @@ def main() -> int:
         f"{np.max(np.abs(resp.outputs['tau'] - resp.outputs['tau_ref'])):.4f} N m)"
     )
 
-    # ... with too little authority the ball runs off the beam: the opt-in beam-end limit
-    # r_limit of simulate stops the run when |r| reaches 2 m
+    # ... with too little authority the ball runs off the beam: simulate stops the run
+    # when |r| reaches the beam half-length (the plant's, 1 m; here a 2 m beam)
     weak_loop = by_hand_state_loop(
         nominal, feedback, controller=saturating_controller(feedback, TOO_LITTLE)
     )
-    weak = bb.simulate(weak_loop, TIMES, bb.initial_state(weak_loop, nominal, X0), r_limit=2.0)
+    weak = bb.simulate(weak_loop, TIMES, bb.initial_state(weak_loop, nominal, X0), beam_length=2.0)
     print(f"saturating controller with limit {TOO_LITTLE} N m: {weak.divergence}")
 
     # 3. swap the planner (and the gains designed along it)

@@ -17,9 +17,11 @@ TIMES = np.linspace(0.0, 8.0, 161)
 
 @pytest.fixture(scope="module")
 def setup():
+    from bbtool.parameters import PlantParameters
     from bbtool.planning import NominalTrajectory
 
-    nominal = NominalTrajectory()
+    # a 5 m beam: the balls of these tests stay on it, only |theta| = pi/2 is reached
+    nominal = NominalTrajectory(PlantParameters(beam_length=5.0))
     feedback = StateFeedback(nominal)
     return (
         nominal,
@@ -89,7 +91,11 @@ def test_diverging_members_are_flagged_and_spare_the_others(setup):
             assert res.diverged_at[i] == pytest.approx(single.diverged_at, abs=1e-5)
             assert np.isnan(res.states[i][:, n:]).all()
             assert res.divergence[i].startswith(f"diverged at t = {res.diverged_at[i]:.4g} s")
-            assert abs(res.final_states[i, 2]) == pytest.approx(math.pi / 2, abs=1e-9)
+            # on a limit: the beam vertical, or the ball at the end of the 5 m beam
+            on_limit = min(
+                abs(abs(res.final_states[i, 2]) - math.pi / 2), abs(abs(res.final_states[i, 0]) - 5)
+            )
+            assert on_limit <= 1e-9, res.divergence[i]
             assert res.final_time[i] == res.diverged_at[i]
         else:
             assert np.isnan(res.diverged_at[i]) and res.divergence[i] is None
@@ -120,12 +126,17 @@ def test_closed_form_solutions_and_divergence_times():
             [1.0, 1.0, -1.0, 0.0],  # r blows up at t = 1 before theta reaches pi/2
         ]
     )
-    res = simulate_batch(loop, T, X0)
+    res = simulate_batch(loop, T, X0, beam_length=1e12)  # r blows up before it leaves
     assert list(res.diverged) == [True, False, True, True]
     assert res.diverged_at[0] == pytest.approx(math.pi / 2, abs=1e-10)
     assert res.diverged_at[2] == pytest.approx(math.pi / 2 - 0.5, abs=1e-10)
     assert res.diverged_at[3] == pytest.approx(1.0, abs=1e-6)
-    assert "non-finite" in res.divergence[3] or "step size" in res.divergence[3]
+    assert any(w in res.divergence[3] for w in ("non-finite", "step size", "left the beam"))
+    # on a 100 m beam the ball of the last member, r = 1 / (1 - t), leaves it at t = 0.99
+    beam = simulate_batch(loop, T, X0, beam_length=100.0)
+    assert beam.diverged_at[3] == pytest.approx(0.99, abs=1e-7)  # the integration error
+    assert "left the beam" in beam.divergence[3] and "100 m" in beam.divergence[3]
+    assert beam.final_states[3, 0] == pytest.approx(100.0, rel=1e-9)
     exact_r = 0.2 / (1.0 - 0.2 * T)
     assert np.allclose(res.states[1, 0], exact_r, rtol=1e-7)
     assert np.allclose(res.states[1, 1], 2.0 * np.exp(-T), rtol=1e-7, atol=1e-10)

@@ -155,13 +155,16 @@ def test_diverging_run_stops_at_the_divergence_time(paper_nominal):
     assert abs(sol.y[2, -1]) == pytest.approx(math.pi / 2, abs=1e-4)
 
 
-def test_beam_end_limit_is_opt_in(paper_nominal):
+def test_the_ball_must_start_on_the_beam(paper_nominal):
     loop = state_feedback_loop(paper_nominal)
+    assert loop.beam_length == paper_nominal.plant.beam_length == 1.0
     x0 = initial_state(loop, paper_nominal, [0.9, 0, 0.1, 0])
     assert not simulate(loop, TIMES, x0).diverged
-    limited = simulate(loop, TIMES, x0, r_limit=0.5)
-    assert limited.diverged and limited.diverged_at == pytest.approx(0.0, abs=1e-9)
-    assert "beam-end limit 0.5 m" in limited.divergence
+    for options in ({"beam_length": 0.5}, {"r_limit": 0.5}):  # r_limit: the older name
+        with pytest.raises(ParameterError, match=r"beam-end limit 0\.5 m"):
+            simulate(loop, TIMES, x0, **options)
+    with pytest.raises(ParameterError, match="must start on the beam"):
+        initial_state(loop, paper_nominal, [1.0, 0, 0.1, 0])
 
 
 @pytest.mark.parametrize(

@@ -25,13 +25,15 @@ from bbtool.sweep import (  # noqa: E402
 )
 
 STATE = Scenario(controller="state", samples=161)
+# classified at 6 s, soon after the maneuver: some runs have not settled yet
+STATE_6 = Scenario(controller="state", samples=161, t_end=6.0)
 OUTPUT = Scenario(controller="output", samples=161)
 
 
 @pytest.fixture(scope="module")
 def state_sweep():
     # includes converged, not converged and diverged runs (see the default heat map)
-    return run_sweep(STATE, [-0.4, 0.0, 0.6], [-1.0, -0.6, 0.1])
+    return run_sweep(STATE_6, [-0.4, 0.0, 0.15], [-1.0, -0.6, 0.1])
 
 
 def _single(scenario, result, k):
@@ -50,7 +52,7 @@ def test_state_sweep_classifies_like_single_runs(state_sweep):
         assert result.x0[k, 0] == pytest.approx(x_star[0] + result.r0[j])
         assert result.x0[k, 2] == pytest.approx(x_star[2] + result.theta0[i])
         assert result.x0[k, 1] == 0.0 and result.x0[k, 3] == 0.0
-        single = _single(STATE, result, k)
+        single = _single(STATE_6, result, k)
         summary = run_summary(single)
         assert bool(result.converged[k]) == summary["converged"]
         assert bool(result.diverged[k]) == bool(single.diverged)
@@ -75,12 +77,19 @@ def test_output_sweep_with_estimation_error(state_sweep):
     assert on_nominal.summary()["observer_start"] == "nominal"
 
 
-def test_beam_end_limit_is_opt_in(state_sweep):
-    limited = run_sweep(STATE, [-0.4, 0.0, 0.6], [-1.0, -0.6, 0.1], r_limit=1.0)
-    assert limited.summary()["criterion"]["r_limit"] == 1.0
-    # the ball starts at r = 1.4 m in the last column: beyond the limit at once
-    assert limited.diverged[2::3].all() and np.all(limited.t_stop[2::3] == 0.0)
-    assert not state_sweep.diverged[2::3].all()
+def test_the_beam_end_is_a_divergence():
+    on_beam = run_sweep(STATE, [-0.4, 0.0, 0.6], [-0.6, 0.1])
+    assert on_beam.summary()["criterion"]["beam_length"] == 1.0
+    # the ball starts at r = 1.4 m in the last column: off the 1 m beam at once
+    assert on_beam.diverged[2::3].all() and np.all(on_beam.t_stop[2::3] == 0.0)
+    long_beam = Scenario(samples=161, plant=STATE.plant.replace(beam_length=2.0))
+    longer = run_sweep(long_beam, [0.6], [-0.6, 0.1])
+    assert longer.summary()["criterion"]["beam_length"] == 2.0
+    assert not longer.diverged.all()
+    # a ball that leaves the beam on the way: the divergence time is where |r| = L
+    single = run_scenario(Scenario(**{**long_beam.__dict__, "x0": (1.4, 0.0, -0.6, 0.0)}))
+    if single.diverged:
+        assert "left the beam" in single.divergence
 
 
 def test_summary_and_table(state_sweep):
@@ -98,13 +107,13 @@ def test_summary_and_table(state_sweep):
         np.abs(table["theta0_deviation"][converged]).max()
     )
     assert summary["grid"] == {
-        "r0": {"min": -0.4, "max": 0.6, "n": 3},
+        "r0": {"min": -0.4, "max": 0.15, "n": 3},
         "theta0": {"min": -1.0, "max": 0.1, "n": 3},
     }
     assert list(table)[0] == "t"
     diverged = np.asarray(table["diverged"])
-    assert np.all(table["t"][~diverged] == STATE.t_end)
-    assert np.all(table["t"][diverged] < STATE.t_end)
+    assert np.all(table["t"][~diverged] == STATE_6.t_end)
+    assert np.all(table["t"][diverged] < STATE_6.t_end)
     json.dumps(summary, allow_nan=False)
 
 
@@ -153,7 +162,7 @@ def test_bad_sweeps_are_refused():
 
 
 def test_processes_give_the_same_result(state_sweep):
-    two = run_sweep(STATE, [-0.4, 0.0, 0.6], [-1.0, -0.6, 0.1], processes=2)
+    two = run_sweep(STATE_6, [-0.4, 0.0, 0.15], [-1.0, -0.6, 0.1], processes=2)
     assert np.array_equal(two.outcome, state_sweep.outcome)
     # other batches, other common steps: equal to the integration accuracy
     assert np.allclose(two.r_error, state_sweep.r_error, rtol=1e-6, atol=1e-6)

@@ -104,6 +104,13 @@ _COMMON_OPTIONS: tuple[tuple[str, str, str, str], ...] = (
     ("--J", "J", "KG_M2", "beam moment of inertia J [kg m^2]"),
     ("--JB", "JB", "KG_M2", "ball moment of inertia J_B [kg m^2]"),
     ("--g", "g", "M_S2", "gravitational acceleration g [m/s^2]"),
+    (
+        "--beam-length",
+        "beam_length",
+        "M",
+        "half-length L of the beam [m]: a ball reaching |r| = L has left the beam, a "
+        "divergence",
+    ),
     ("--r-init", "r_init", "M", "initial ball position r_init [m]"),
     ("--r-final", "r_final", "M", "final ball position r_final [m]"),
     ("--t-i", "t_i", "S", "start of the maneuver t_i [s]"),
