@@ -28,6 +28,7 @@ import numpy as np
 __all__ = [
     "ERROR_QUANTITIES",
     "TRACKING_TOLERANCE",
+    "UNITS",
     "SETTLING_WINDOW",
     "SETTLING_SPACING",
     "CRITERION_TEXT",
@@ -53,6 +54,9 @@ TRACKING_TOLERANCE: dict[str, float] = {
     "theta": 1e-2,
     "theta_dot": 2e-2,
 }
+
+#: SI unit of each tracked quantity.
+UNITS: dict[str, str] = {"r": "m", "r_dot": "m/s", "theta": "rad", "theta_dot": "rad/s"}
 
 #: Length W of the final settling window [s].
 SETTLING_WINDOW = 1.0

@@ -21,7 +21,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-__all__ = ["WINDOW_POINTS", "signal_range", "sampled_peak"]
+__all__ = ["WINDOW_POINTS", "signal_range", "sampled_peak", "planning_extrema"]
 
 #: Grid points on the maneuver window before the Brent refinement.
 WINDOW_POINTS = 4001
@@ -99,3 +99,35 @@ def sampled_peak(t, y) -> tuple[float, float]:
                 if value > best:
                     best, best_t = float(value), float(vertex)
     return best, best_t
+
+
+def planning_extrema(nominal, t_end: float) -> dict[str, float]:
+    """The extrema of the planned signals over [0, t_end] (``bbtool plan --json``).
+
+    ``theta_ref_max_abs`` [rad] is exact: theta_a* = -arcsin((1 + J_B/(m R^2)) r*''/g)
+    (eq. (6)) is monotone in r*'', whose extrema are at the roots of psi'''
+    (:attr:`bbtool.planning.RestToRest.max_abs_acceleration`), when that time lies in
+    the horizon.  ``tau_ref_min``, ``tau_ref_max`` [N m] (eq. (7)) and
+    ``centripetal_force_max`` [N] come from :func:`signal_range`.
+    """
+    mv = nominal.maneuver
+    window = (mv.t_i, mv.t_f)
+
+    def column(name):
+        return lambda t: nominal.table(np.asarray(t, dtype=float))[name]
+
+    _, t_peak = nominal.ball.max_abs_acceleration
+    theta = column("theta_ref")
+    if 0.0 <= t_peak <= t_end:
+        theta_max = float(np.max(np.abs(theta(np.array([t_peak])))))
+    else:
+        extremes = signal_range(theta, t_end, window)
+        theta_max = max(abs(extremes["max"][0]), abs(extremes["min"][0]))
+    tau = signal_range(column("tau_ref"), t_end, window)
+    force = signal_range(column("centripetal_force"), t_end, window)
+    return {
+        "theta_ref_max_abs": theta_max,
+        "tau_ref_min": tau["min"][0],
+        "tau_ref_max": tau["max"][0],
+        "centripetal_force_max": force["max"][0],
+    }

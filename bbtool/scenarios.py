@@ -215,12 +215,18 @@ def run_summary(resp) -> dict:
     refs = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot")
     x_final = [float(out[k][-1]) for k in names]
     error_final = [float(out[k][-1] - out[r][-1]) for k, r in zip(names, refs, strict=True)]
-    window_start = settling_times(fine.time[0], fine.time[-1])[0]
-    in_window = fine.time >= window_start
-    errors = tracking_errors({k: fine.outputs[k][in_window] for k in (*names, *refs)})
-    convergence = convergence_report(fine.time[in_window], errors, resp.diverged)
-    if resp.diverged:
-        convergence["failed"] = []  # the window was never reached
+    if resp.diverged:  # the settling window was never reached
+        convergence = {
+            "converged": False,
+            "window": None,
+            "max_abs_error": None,
+            "tolerance": dict(TRACKING_TOLERANCE),
+            "failed": [],
+        }
+    else:
+        in_window = fine.time >= settling_times(fine.time[0], fine.time[-1])[0]
+        errors = tracking_errors({k: fine.outputs[k][in_window] for k in (*names, *refs)})
+        convergence = convergence_report(fine.time[in_window], errors)
     summary = {
         "x_final": x_final,
         "tracking_error_final": error_final,

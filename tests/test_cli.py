@@ -49,6 +49,7 @@ COMMON_FLAGS = [
     "--J",
     "--JB",
     "--g",
+    "--beam-length",
     "--r-init",
     "--r-final",
     "--t-i",
@@ -168,10 +169,13 @@ def test_plan_json_equals_csv_columns(tmp_path, capsys):
     assert set(summary) == PLAN_JSON_KEYS
     _, table = read_csv(out)
     assert len(table["t"]) == 301
-    assert summary["theta_ref_max_abs"] == np.max(np.abs(table["theta_ref"]))
-    assert summary["tau_ref_min"] == np.min(table["tau_ref"])
-    assert summary["tau_ref_max"] == np.max(table["tau_ref"])
-    assert summary["centripetal_force_max"] == np.max(table["centripetal_force"])
+    # extrema of the trajectory: at least as far out as every sample, and barely farther
+    tiny = 1e-15
+    assert np.max(np.abs(table["theta_ref"])) <= summary["theta_ref_max_abs"] + tiny
+    assert summary["tau_ref_min"] <= np.min(table["tau_ref"]) + tiny
+    assert summary["tau_ref_max"] >= np.max(table["tau_ref"]) - tiny
+    assert summary["centripetal_force_max"] >= np.max(table["centripetal_force"]) - tiny
+    assert summary["theta_ref_max_abs"] == pytest.approx(np.max(np.abs(table["theta_ref"])), 1e-3)
     assert all(type(v) is float for v in summary.values())
 
 
@@ -181,9 +185,9 @@ def test_plan_json_only_writes_no_file(tmp_path, capsys, monkeypatch):
     assert code == 0 and err == ""
     summary = json.loads(stdout)
     k = (1.0 + JB / (M * RADIUS**2)) / G
-    t = np.linspace(0, 8, 801)
+    t = np.linspace(0, 8, 800001)  # 10 us apart: the extremum of the trajectory
     theta = -np.arcsin(k * closed_form(t, r_final=0.5)[2])
-    assert summary["theta_ref_max_abs"] == pytest.approx(np.max(np.abs(theta)), rel=1e-12)
+    assert summary["theta_ref_max_abs"] == pytest.approx(np.max(np.abs(theta)), rel=1e-9)
     assert listing(tmp_path) == []
 
 

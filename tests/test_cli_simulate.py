@@ -30,6 +30,8 @@ from bbtool.cli import REPRODUCE_FILES, SIMULATE_HELP_DEFAULTS, main  # noqa: E4
 from bbtool.planning import NominalTrajectory  # noqa: E402
 from bbtool.scenarios import (  # noqa: E402
     CONVERGENCE_TOLERANCE,
+    DEFAULT_DX0,
+    DEFAULT_OUTPUT_DX0,
     DEFAULT_OUTPUT_X0,
     DEFAULT_X0,
     Scenario,
@@ -53,7 +55,14 @@ OUTPUT_COLUMNS = STATE_COLUMNS + ["r_hat", "r_dot_hat", "theta_hat", "theta_dot_
 STATES = ("r", "r_dot", "theta", "theta_dot")
 REFS = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot")
 HATS = ("r_hat", "r_dot_hat", "theta_hat", "theta_dot_hat")
-JSON_KEYS = {"x_final", "tracking_error_final", "max_abs_theta", "max_abs_tau", "converged"}
+JSON_KEYS = {
+    "x_final",
+    "tracking_error_final",
+    "max_abs_theta",
+    "max_abs_tau",
+    "converged",
+    "convergence",
+}
 DIVERGING = ["--poles", -0.2, -0.2, -0.2, -0.2, "--x0", 0.8, 0, 1.2, 3.0]
 
 
@@ -94,8 +103,10 @@ def assert_json_matches_csv(summary, columns):
         rtol=1e-9,
         atol=1e-15,
     )
-    assert summary["max_abs_theta"] == pytest.approx(np.max(np.abs(columns["theta"])), 1e-12)
-    assert summary["max_abs_tau"] == pytest.approx(np.max(np.abs(columns["tau"])), 1e-12)
+    # peaks over the whole run: at least the largest sample, and close to it
+    for key, name in (("max_abs_theta", "theta"), ("max_abs_tau", "tau")):
+        sampled = np.max(np.abs(columns[name]))
+        assert sampled * (1 - 1e-12) <= summary[key] <= sampled * 1.1
     if "r_hat" in columns:
         np.testing.assert_allclose(
             summary["estimation_error_final"],
@@ -193,12 +204,13 @@ def test_text_summary_without_outputs(capsys):
 
 
 def test_help_defaults_are_the_scenario_defaults(capsys):
-    assert SIMULATE_HELP_DEFAULTS == {"state": DEFAULT_X0, "output": DEFAULT_OUTPUT_X0}
+    assert SIMULATE_HELP_DEFAULTS == {"state": DEFAULT_DX0, "output": DEFAULT_OUTPUT_DX0}
     code, out, _ = run(capsys, "simulate", "--help")
     assert code == 0
     text = " ".join(out.split())
     assert "exit status" in text and "1 if it ran but did not converge; 2 if it diverged" in text
-    assert "0.9 0 0.1 0" in out and "0.85 0 0.05 0" in out
+    assert "0.1 0 0.1 0" in text and "0.05 0 0.05 0" in text
+    assert "over the final settling window [t_end - 1 s, t_end]" in text
 
 
 # -- simulate: runs that do not converge -----------------------------------------------------
@@ -240,10 +252,12 @@ def test_run_that_does_not_converge_in_time_exits_1(capsys):
     assert code == 1
     summary = json.loads(out)
     assert summary["converged"] is False and "diverged_at" not in summary
-    assert (
-        err.startswith("bbtool: simulation did not converge: at t = 3 s") and err.count("\n") == 1
-    )
-    assert f"{abs(summary['tracking_error_final'][0]):.4g} m" in err
+    assert err.startswith("bbtool: simulation did not converge: over the settling window [2, 3] s")
+    assert err.count("\n") == 1
+    failed = summary["convergence"]["failed"]
+    assert failed and all(f["max_abs_error"] > f["tolerance"] for f in failed)
+    for f in failed:
+        assert f"max |{f['quantity']} - {f['quantity']}*| = {f['max_abs_error']:.4g}" in err
 
 
 def test_diverging_run_in_a_subprocess(tmp_path):
@@ -500,12 +514,17 @@ def test_reproduce_summary(reproduced):
         "files",
     }
     scenario = summary["scenario"]
-    assert scenario["plant"] == {"m": 0.11, "R": 0.015, "J": 0.01, "J_B": 1e-05, "g": 9.81}
+    assert scenario["plant"] == {
+        "m": 0.11, "R": 0.015, "J": 0.01, "J_B": 1e-05, "g": 9.81, "beam_length": 1.0
+    }  # fmt: skip
     assert scenario["maneuver"] == {"r_init": 0.8, "r_final": 0.3, "t_i": 2.0, "t_f": 5.5}
     assert scenario["t_end"] == 8.0 and scenario["design"] == "paper"
     assert scenario["poles"] == [-2.0] * 4 and scenario["observer_poles"] == [-5.0] * 4
-    assert scenario["state_feedback"]["x0"] == list(DEFAULT_X0)
-    assert scenario["output_feedback"]["x0"] == list(DEFAULT_OUTPUT_X0)
+    assert scenario["state_feedback"]["x0"] == pytest.approx(list(DEFAULT_X0), abs=1e-15)
+    assert scenario["output_feedback"]["x0"] == pytest.approx(list(DEFAULT_OUTPUT_X0), abs=1e-15)
+    assert scenario["state_feedback"]["dx0"] == list(DEFAULT_DX0)
+    assert scenario["output_feedback"]["dx0"] == list(DEFAULT_OUTPUT_DX0)
+    assert scenario["output_feedback"]["dxhat0"] == [0.0] * 4
     assert scenario["output_feedback"]["xhat0"] == [0.8, 0.0, 0.0, 0.0]
     assert summary["files"] == REPRODUCE_FILES
 

@@ -26,6 +26,7 @@ PAPER = {
     "J": 1e-2,
     "JB": 1e-5,
     "g": 9.81,
+    "beam_length": 1.0,
     "r_init": 0.8,
     "r_final": 0.3,
     "t_i": 2.0,
@@ -278,6 +279,7 @@ CHOICES = {
     "J": (1e-2, 2e-2, 3e-2),
     "JB": (1e-5, 2e-5, 3e-5),
     "g": (9.81, 9.0, 10.0),
+    "beam_length": (1.0, 1.5, 2.0),
     "r_init": (0.8, 0.7, 0.6),
     "r_final": (0.3, 0.2, 0.1),
     "t_i": (2.0, 1.0, 1.5),
@@ -294,7 +296,7 @@ CHOICES = {
 def test_precedence_property(in_file, on_cli):
     file_values = {key: CHOICES[key][1] for key in in_file}
     cli_values = {key: (CHOICES[key][2] if key in on_cli else None) for key in OPTION_KEYS}
-    plant_keys = ("m", "R", "J", "JB", "g")
+    plant_keys = ("m", "R", "J", "JB", "g", "beam_length")
     lines = ["[plant]"] + [f"{k} = {v!r}" for k, v in file_values.items() if k in plant_keys]
     lines += ["[maneuver]"] + [
         f"{k} = {v!r}" for k, v in file_values.items() if k not in plant_keys
@@ -309,6 +311,7 @@ def test_precedence_property(in_file, on_cli):
         "J": plant.J,
         "JB": plant.J_B,
         "g": plant.g,
+        "beam_length": plant.beam_length,
         "r_init": maneuver.r_init,
         "r_final": maneuver.r_final,
         "t_i": maneuver.t_i,

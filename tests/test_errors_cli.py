@@ -124,7 +124,8 @@ def number_after(text: str, prefix: str) -> float:
 # -- plant parameters -----------------------------------------------------------------------
 @pytest.mark.parametrize("subcommand", ALL)
 @pytest.mark.parametrize("flag, field", [("--m", "m"), ("--R", "R"), ("--J", "J"),
-                                         ("--JB", "J_B"), ("--g", "g")])
+                                         ("--JB", "J_B"), ("--g", "g"),
+                                         ("--beam-length", "beam_length")])
 def test_plant_parameter_zero_or_negative(fails, subcommand, flag, field):
     for value in ("0", "-0.5"):
         fails(argv_for(subcommand, flag, value),
@@ -134,7 +135,7 @@ def test_plant_parameter_zero_or_negative(fails, subcommand, flag, field):
 @pytest.mark.parametrize("subcommand", ALL)
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf", "1e400"])
 def test_plant_parameter_not_finite(fails, subcommand, value):
-    for flag in ("--m", "--R", "--J", "--JB", "--g"):
+    for flag in ("--m", "--R", "--J", "--JB", "--g", "--beam-length"):
         fails(argv_for(subcommand, flag, value),
               f"argument {flag}: must be a finite number, got '{value}'")
 
@@ -310,7 +311,7 @@ def test_singular_observer_designs(fails, subcommand):
 
 
 # -- initial states -------------------------------------------------------------------------
-@pytest.mark.parametrize("flag", ["--x0", "--xhat0"])
+@pytest.mark.parametrize("flag", ["--x0", "--xhat0", "--dx0", "--dxhat0"])
 def test_initial_state_of_the_wrong_length_or_not_finite(fails, flag):
     base = argv_for("simulate")
     base[base.index("state")] = "output"
@@ -328,11 +329,31 @@ def test_initial_state_of_the_wrong_length_or_not_finite(fails, flag):
 def test_initial_beam_angle_beyond_vertical(fails):
     fails([*argv_for("simulate"), "--x0", "0.9", "0", "1.6", "0"],
           "x0: |theta| must be below pi/2 rad, got 1.6")
+    fails([*argv_for("simulate"), "--dx0", "0.1", "0", "1.6", "0"],
+          "x0: |theta| must be below pi/2 rad, got 1.6")
+
+
+def test_initial_ball_off_the_beam(fails):
+    fails([*argv_for("simulate"), "--x0", "1.2", "0", "0", "0"],
+          "x0: the ball must start on the beam, |r| below the beam half-length 1 m "
+          "(--beam-length), got r = 1.2 m")
+    fails([*argv_for("simulate"), "--r-init", "0.95"], "got r = 1.05 m")
+
+
+def test_absolute_and_relative_initial_states_exclude_each_other(fails):
+    base = argv_for("simulate")
+    base[base.index("state")] = "output"
+    fails([*base, "--x0", "0.9", "0", "0", "0", "--dx0", "0", "0", "0", "0"],
+          "argument --dx0: not allowed with argument --x0")
+    fails([*base, "--xhat0", "0.9", "0", "0", "0", "--dxhat0", "0", "0", "0", "0"],
+          "argument --dxhat0: not allowed with argument --xhat0")
 
 
 def test_observer_options_need_the_output_controller(fails):
     fails([*argv_for("simulate"), "--xhat0", "0.8", "0", "0", "0"],
           "--xhat0 applies to --controller output only")
+    fails([*argv_for("simulate"), "--dxhat0", "0", "0", "0", "0"],
+          "--dxhat0 applies to --controller output only")
     fails([*argv_for("simulate"), "--observer-poles", "-5", "-5", "-5", "-5"],
           "--observer-poles applies to --controller output only")
 

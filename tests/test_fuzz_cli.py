@@ -65,6 +65,7 @@ PLANT_RANGES = {
     "J": (1e-3, 0.1),
     "JB": (1e-6, 1e-4),
     "g": (5.0, 15.0),
+    "beam_length": (1.0, 3.0),
 }
 EXTREME_NUMBERS = [
     "0",
@@ -298,10 +299,10 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
                     poles.append(f"{-rng.uniform(0.5, 8.0):.3g}")
             return poles
         return [rng.choice(POLE_TOKENS) for _ in range(rng.choice([0, 1, 3, 4, 4, 4, 5, 6]))]
-    if dest in ("x0", "xhat0"):
+    if dest in ("x0", "xhat0", "dx0", "dxhat0"):
         count = action.nargs if isinstance(action.nargs, int) else 4
         if not bad or rng.random() < 0.3:
-            r = float(context["maneuver"].get("r_init", "0.8"))
+            r = 0.0 if dest.startswith("d") else float(context["maneuver"].get("r_init", "0.8"))
             base = [r + rng.uniform(-0.05, 0.05), 0.0, rng.uniform(-0.05, 0.05), 0.0]
             return [repr(v) for v in base[:count]]
         values = [_number(rng, -1.0, 1.0) for _ in range(count)]

@@ -21,6 +21,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from ..config import OPTION_KEYS, Setup, default_values, resolve_parameters
+from ..convergence import CRITERION_TEXT, UNITS
 from ..errors import BBToolError
 from ..io import check_writable, save_figure, to_json
 
@@ -35,7 +36,9 @@ DEFAULT_SAMPLES = 801
 _NEGATIVE_NUMBER = re.compile(r"^-(\d|\.\d|inf|nan)", re.IGNORECASE)
 
 
-_STATE_ARITY = re.compile(r"^(argument --x0|argument --xhat0): expected 4 arguments$")
+_STATE_ARITY = re.compile(
+    r"^(argument --x0|argument --xhat0|argument --dx0|argument --dxhat0): expected 4 arguments$"
+)
 
 
 class UsageError(BBToolError):
@@ -318,22 +321,34 @@ EXIT_NOT_CONVERGED = 1
 EXIT_DIVERGED = 2
 
 _EXIT_STATUS_TEXT = (
-    "exit status: 0 if the run converged (tracking error at t_end within 5 mm and "
-    "0.01 rad); 1 if it ran but did not converge; 2 if it diverged, or for bad input; "
-    "one line on stderr says which, and the outputs are still written (a diverged run "
-    "up to the time it diverged); 3 for an internal error."
+    "exit status: 0 if the run converged; 1 if it ran but did not converge; 2 if it "
+    "diverged, or for bad input; one line on stderr says which, and the outputs are still "
+    "written (a diverged run up to the time it diverged); 3 for an internal error.  "
+    "Criteria: " + CRITERION_TEXT + "."
 )
 
 
-def add_state_option(parser: argparse.ArgumentParser, flag: str, help: str) -> None:
+def add_state_option(parser, flag: str, help: str, metavar=("R", "RD", "TH", "THD")) -> None:
     """A 4-number state option (``--x0 R RD TH THD``): finite floats in SI units."""
     parser.add_argument(
         flag,
         nargs=4,
         type=finite_float,
-        metavar=("R", "RD", "TH", "THD"),
+        metavar=metavar,
         default=None,
         help=f"{help}: r [m], r_dot [m/s], theta [rad], theta_dot [rad/s]",
+    )
+
+
+def add_initial_state_options(
+    parser: argparse.ArgumentParser, which: str, absolute_help: str, deviation_help: str
+) -> None:
+    """``--x0`` / ``--dx0`` (``which`` = "x0") or ``--xhat0`` / ``--dxhat0`` ("xhat0"): an
+    absolute state or a deviation from the nominal x*(0), mutually exclusive."""
+    group = parser.add_mutually_exclusive_group()
+    add_state_option(group, f"--{which}", absolute_help)
+    add_state_option(
+        group, f"--d{which}", deviation_help, metavar=("DR", "DRD", "DTH", "DTHD")
     )
 
 
@@ -356,8 +371,10 @@ def scenario_from_args(args: argparse.Namespace, setup: Setup, controller: str):
     observer_poles = resolve_poles(
         getattr(args, "observer_poles", None), DEFAULT_OBSERVER_POLES, "observer poles"
     )
-    x0 = getattr(args, "x0", None)
-    xhat0 = getattr(args, "xhat0", None)
+    def given(name):
+        value = getattr(args, name, None)
+        return None if value is None else tuple(value)
+
     return Scenario(
         controller=controller,
         plant=setup.plant,
@@ -367,26 +384,39 @@ def scenario_from_args(args: argparse.Namespace, setup: Setup, controller: str):
         poles=poles,
         observer_poles=observer_poles,
         design=args.design,
-        x0=None if x0 is None else tuple(x0),
-        xhat0=None if xhat0 is None else tuple(xhat0),
+        x0=given("x0"),
+        xhat0=given("xhat0"),
+        dx0=given("dx0"),
+        dxhat0=given("dxhat0"),
     )
 
 
-def convergence_message(resp, summary: Mapping[str, Any]) -> str | None:
-    """The stderr line of a run that diverged or did not converge (None if it converged)."""
-    from ..scenarios import CONVERGENCE_TOLERANCE
+def convergence_message(resp, summary: Mapping[str, Any], scenario=None) -> str | None:
+    """The stderr line of a run that diverged or did not converge (None if it converged).
 
+    The hint of a diverged run depends on how it started: smaller initial deviations can
+    only help a run that did not start on the nominal (``scenario.starts_on_nominal``).
+    """
     if summary["converged"]:
         return None
     if resp.diverged:
-        return (
-            f"{PROG}: error: simulation {resp.divergence or 'diverged'} (try smaller initial "
-            f"deviations, other poles or a slower maneuver)"
-        )
-    error = summary["tracking_error_final"]
-    return (
-        f"{PROG}: simulation did not converge: at t = {float(resp.time[-1]):g} s, "
-        f"|r - r*| = {abs(error[0]):.4g} m and |theta - theta*| = {abs(error[2]):.4g} rad "
-        f"(tolerance {CONVERGENCE_TOLERANCE[0]:g} m and {CONVERGENCE_TOLERANCE[1]:g} rad)"
+        if scenario is not None and scenario.starts_on_nominal:
+            other = "" if scenario.design == "paper" else " or the paper's design (--design paper)"
+            hint = (
+                "it started on the nominal, so the design itself does not hold the ball on it: "
+                f"try other poles, a longer maneuver{other}"
+            )
+        else:
+            hint = "try smaller initial deviations, other poles or a slower maneuver"
+        return f"{PROG}: error: simulation {resp.divergence or 'diverged'} ({hint})"
+    convergence = summary["convergence"]
+    t0, t1 = convergence["window"]
+    failed = "; ".join(
+        f"max |{f['quantity']} - {f['quantity']}*| = {f['max_abs_error']:.4g} "
+        f"{UNITS[f['quantity']]} at t = {f['t']:.4g} s (tolerance {f['tolerance']:g})"
+        for f in convergence["failed"]
     )
-
+    return (
+        f"{PROG}: simulation did not converge: over the settling window [{t0:g}, {t1:g}] s, "
+        f"{failed}"
+    )

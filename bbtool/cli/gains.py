@@ -39,7 +39,11 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_design_options(parser)
     add_samples_option(parser)
     add_out_option(parser)
-    add_json_option(parser, "print the range [min, max] of every gain")
+    add_json_option(
+        parser,
+        "print the range [min, max] of every gain over the whole horizon [0, t_end], "
+        "whatever --samples is",
+    )
     add_plot_option(parser, "save the figure of the gains")
     parser.set_defaults(handler=run)
 
@@ -57,6 +61,28 @@ def gains_table(nominal, t, poles, observer_poles, design: str) -> dict[str, np.
     return columns
 
 
+def gain_ranges(nominal, t_end: float, poles, observer_poles, design: str) -> dict:
+    """[min, max] of every gain over the whole horizon [0, t_end], from the gains themselves
+    (:func:`bbtool.extrema.signal_range`: they move only during the maneuver)."""
+    from ..extrema import signal_range
+    from ..feedback import StateFeedback
+    from ..observer import ObserverGains
+
+    designs = {
+        "k": StateFeedback(nominal, poles, design),
+        "h": ObserverGains(nominal, observer_poles, design),
+    }
+    window = (nominal.maneuver.t_i, nominal.maneuver.t_f)
+    ranges = {}
+    for letter, gains in designs.items():
+        for i in range(4):
+            extremes = signal_range(
+                lambda t, g=gains, i=i: g.gains(np.asarray(t, dtype=float))[:, i], t_end, window
+            )
+            ranges[f"{letter}{i + 1}"] = [extremes["min"][0], extremes["max"][0]]
+    return ranges
+
+
 def run(args: argparse.Namespace) -> int:
     from ..planning import NominalTrajectory
     from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
@@ -69,8 +95,7 @@ def run(args: argparse.Namespace) -> int:
     t = sample_times(setup.t_end, args.samples)
     columns = gains_table(nominal, t, poles, observer_poles, args.design)
     ensure_finite(columns, "gains")
-    ranges = {name: [float(np.min(v)), float(np.max(v))] for name, v in columns.items()}
-    del ranges["t"]
+    ranges = gain_ranges(nominal, setup.t_end, poles, observer_poles, args.design)
     if args.plot is not None:
         use_agg_backend()
         from ..loop_figures import figure_gains

@@ -43,20 +43,29 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_out_option(parser)
     add_json_option(
         parser,
-        "print theta_ref_max_abs, tau_ref_min, tau_ref_max, centripetal_force_max "
-        "(+ theta_exact_max_abs_diff)",
+        "print theta_ref_max_abs, tau_ref_min, tau_ref_max, centripetal_force_max (extrema "
+        "over the whole horizon [0, t_end], whatever --samples is) (+ "
+        "theta_exact_max_abs_diff, over the samples)",
     )
     add_plot_option(parser, "save Figure 3 (approximate vs exact angle)")
     parser.set_defaults(handler=run)
 
 
-def _plan_summary(table: Mapping[str, np.ndarray]) -> dict[str, float]:
-    summary = {
-        "theta_ref_max_abs": float(np.max(np.abs(table["theta_ref"]))),
-        "tau_ref_min": float(np.min(table["tau_ref"])),
-        "tau_ref_max": float(np.max(table["tau_ref"])),
-        "centripetal_force_max": float(np.max(table["centripetal_force"])),
-    }
+def _plan_summary(table: Mapping[str, np.ndarray], nominal=None, t_end=None) -> dict[str, float]:
+    """The JSON summary of ``bbtool plan``: extrema over the whole horizon [0, t_end] from
+    the trajectory (:func:`bbtool.extrema.planning_extrema`) when ``nominal`` is given,
+    else of the table's samples; ``theta_exact_max_abs_diff`` over the samples."""
+    if nominal is not None:
+        from ..extrema import planning_extrema
+
+        summary = planning_extrema(nominal, float(t_end))
+    else:
+        summary = {
+            "theta_ref_max_abs": float(np.max(np.abs(table["theta_ref"]))),
+            "tau_ref_min": float(np.min(table["tau_ref"])),
+            "tau_ref_max": float(np.max(table["tau_ref"])),
+            "centripetal_force_max": float(np.max(table["centripetal_force"])),
+        }
     if "theta_exact" in table:
         difference = np.abs(table["theta_exact"] - table["theta_ref"])
         summary["theta_exact_max_abs_diff"] = float(np.max(difference))
@@ -94,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
             exact_angle(setup.plant, setup.maneuver, t), dtype=float
         ).reshape(t.shape)
     ensure_finite(table, "plan")
-    summary = _plan_summary(table)
+    summary = _plan_summary(table, nominal, setup.t_end)
 
     # The figure first: it is the output most likely to fail, and nothing is written yet.
     if args.plot is not None:

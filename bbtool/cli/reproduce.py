@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from ..convergence import CRITERION_TEXT
 from ..io import write_csv, write_json
 from .common import (
     EXIT_DIVERGED,
@@ -62,9 +63,10 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "Figure 4 is 'bbtool simulate --controller state', Figures 5 and 6 'bbtool simulate "
         "--controller output', both with their default initial states.  Existing files of "
         "these names are replaced; each file is written atomically.",
-        epilog="exit status: 0 if both closed loops converged; 1 if one of them diverged or "
-        "did not converge (one line on stderr each; all files are still written); 2 for bad "
-        "input; 3 for an internal error.",
+        epilog="exit status: 0 if both closed loops converged; 1 if one of them did not "
+        "converge, 2 if one diverged (one line on stderr each; all files are still written, a "
+        "diverged run's data up to the time it diverged); 2 for bad input; 3 for an internal "
+        "error.  Criteria: " + CRITERION_TEXT + ".",
     )
     parser.add_argument(
         "--out",
@@ -130,18 +132,33 @@ def reproduce_summary(scenarios, nominal, planning, state_summary, output_summar
     }
     if maneuver.smoothness is not None:
         maneuver_doc["smoothness"] = maneuver.smoothness
-    xhat0 = output.xhat0 if output.xhat0 is not None else nominal.state(0.0)
+    xhat0 = output.observer_xhat0
     return {
         "scenario": {
-            "plant": {"m": plant.m, "R": plant.R, "J": plant.J, "J_B": plant.J_B, "g": plant.g},
+            "plant": {
+                "m": plant.m,
+                "R": plant.R,
+                "J": plant.J,
+                "J_B": plant.J_B,
+                "g": plant.g,
+                "beam_length": plant.beam_length,
+            },
             "maneuver": maneuver_doc,
             "t_end": state.t_end,
             "samples": state.samples,
             "poles": [_pole_json(p) for p in state.poles],
             "observer_poles": [_pole_json(p) for p in output.observer_poles],
             "design": state.design,
-            "state_feedback": {"x0": list(state.plant_x0)},
-            "output_feedback": {"x0": list(output.plant_x0), "xhat0": list(xhat0)},
+            "state_feedback": {
+                "x0": list(state.plant_x0),
+                "dx0": list(state.initial_deviation),
+            },
+            "output_feedback": {
+                "x0": list(output.plant_x0),
+                "xhat0": list(xhat0),
+                "dx0": list(output.initial_deviation),
+                "dxhat0": list(output.estimate_deviation),
+            },
         },
         "planning": dict(planning),
         "state_feedback": dict(state_summary),
@@ -199,7 +216,7 @@ def run(args: argparse.Namespace) -> int:
     summary = reproduce_summary(
         (state, output),
         nominal,
-        _plan_summary(table),
+        _plan_summary(table, nominal, setup.t_end),
         *summaries,
         rank_summary(ctrb, obsv),
     )
@@ -240,8 +257,11 @@ def run(args: argparse.Namespace) -> int:
         )
     sys.stdout.write("\n".join(lines) + "\n")
     status = 0
-    for label, resp, s in (("Figure 4", resp4, summaries[0]), ("Figure 5", resp5, summaries[1])):
-        message = convergence_message(resp, s)
+    for label, resp, s, scenario in (
+        ("Figure 4", resp4, summaries[0], state),
+        ("Figure 5", resp5, summaries[1], output),
+    ):
+        message = convergence_message(resp, s, scenario)
         if message is not None:
             sys.stdout.flush()
             sys.stderr.write(message.replace("simulation", f"{label} simulation", 1) + "\n")

@@ -8,6 +8,7 @@ import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from ..convergence import CRITERION_TEXT
 from ..io import write_csv
 from .common import (
     _EXIT_STATUS_TEXT,
@@ -15,11 +16,11 @@ from .common import (
     EXIT_NOT_CONVERGED,
     UsageError,
     add_design_options,
+    add_initial_state_options,
     add_json_option,
     add_out_option,
     add_plot_option,
     add_samples_option,
-    add_state_option,
     check_outputs,
     convergence_message,
     ensure_finite,
@@ -31,7 +32,10 @@ from .common import (
     use_agg_backend,
 )
 
-SIMULATE_HELP_DEFAULTS = {"state": (0.9, 0.0, 0.1, 0.0), "output": (0.85, 0.0, 0.05, 0.0)}
+#: The default initial deviations x(0) - x*(0) of bbtool.scenarios (DEFAULT_DX0,
+#: DEFAULT_OUTPUT_DX0), as the help text shows them; spelled out here so that building the
+#: parser imports nothing heavy (a test checks that they agree).
+SIMULATE_HELP_DEFAULTS = {"state": (0.1, 0.0, 0.1, 0.0), "output": (0.05, 0.0, 0.05, 0.0)}
 
 
 def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
@@ -44,7 +48,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "of a time-varying Luenberger observer that measures r) on [0, t_end].  CSV "
         "columns: t, r, r_dot, theta, theta_dot, tau, r_ref, r_ref_dot, theta_ref, "
         "theta_ref_dot, tau_ref (+ r_hat, r_dot_hat, theta_hat, theta_dot_hat for output "
-        "feedback).",
+        "feedback).  " + CRITERION_TEXT[0].upper() + CRITERION_TEXT[1:] + ".",
         epilog=_EXIT_STATUS_TEXT,
     )
     parser.add_argument(
@@ -54,19 +58,23 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         help="state feedback (section 4.1, Figure 4) or output feedback (section 4.2, "
         "Figures 5-6)",
     )
-    x0_state = " ".join(f"{v:g}" for v in SIMULATE_HELP_DEFAULTS["state"])
-    x0_output = " ".join(f"{v:g}" for v in SIMULATE_HELP_DEFAULTS["output"])
-    add_state_option(
+    dx0_state = " ".join(f"{v:g}" for v in SIMULATE_HELP_DEFAULTS["state"])
+    dx0_output = " ".join(f"{v:g}" for v in SIMULATE_HELP_DEFAULTS["output"])
+    add_initial_state_options(
         parser,
-        "--x0",
-        f"plant initial state (default {x0_state} for state, {x0_output} for output "
-        "feedback)",
+        "x0",
+        "plant initial state, absolute (default: x*(0) + the default --dx0)",
+        "plant initial state as a deviation x(0) - x*(0) from the nominal initial state, so "
+        f"that every maneuver starts as far from its own nominal (default {dx0_state} for "
+        f"state, {dx0_output} for output feedback; not with --x0)",
     )
-    add_state_option(
+    add_initial_state_options(
         parser,
-        "--xhat0",
-        "observer's initial estimate, output feedback only (default x*(0), the nominal "
-        "initial state)",
+        "xhat0",
+        "observer's initial estimate, absolute, output feedback only (default x*(0), the "
+        "nominal initial state)",
+        "observer's initial estimate as a deviation x_hat(0) - x*(0), output feedback only "
+        "(default 0 0 0 0; not with --xhat0)",
     )
     add_design_options(parser)
     add_samples_option(parser)
@@ -80,8 +88,10 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     )
     add_json_option(
         parser,
-        "print x_final, tracking_error_final, max_abs_theta, max_abs_tau, converged "
-        "(+ estimation_error_final; + diverged_at when it diverged)",
+        "print x_final, tracking_error_final, max_abs_theta, max_abs_tau (over the whole "
+        "run, not only the samples), converged, convergence (the settling window, the "
+        "largest errors in it and the quantities that failed) (+ estimation_error_final; + "
+        "diverged_at when it diverged)",
     )
     parser.set_defaults(handler=run)
 
@@ -129,7 +139,11 @@ def run(args: argparse.Namespace) -> int:
     from ..scenarios import run_scenario, run_summary
 
     if args.controller == "state":
-        for flag, value in (("--xhat0", args.xhat0), ("--observer-poles", args.observer_poles)):
+        for flag, value in (
+            ("--xhat0", args.xhat0),
+            ("--dxhat0", args.dxhat0),
+            ("--observer-poles", args.observer_poles),
+        ):
             if value is not None:
                 raise UsageError(f"{flag} applies to --controller output only")
     setup = resolve_setup(args)
@@ -159,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
         print_json(summary)
     elif args.out is None:
         sys.stdout.write(_simulate_text(scenario, summary))
-    message = convergence_message(resp, summary)
+    message = convergence_message(resp, summary, scenario)
     if message is not None:
         sys.stdout.flush()
         sys.stderr.write(message + "\n")

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from ..convergence import CRITERION_TEXT
 from ..io import write_csv
 from .common import (
     PROG,
@@ -46,13 +47,14 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         help="region of attraction over a grid of initial deviations",
         description="Simulate the closed loop of section 4.1 (state) or 4.2 (output feedback) "
         "from every point of a grid of initial deviations x(0) = x*(0) + (dr, 0, dtheta, 0), "
-        "all runs at once (bbtool.batch), and classify each at t_end: converged (not diverged, "
-        "|r - r*| <= 5 mm and |theta - theta*| <= 0.01 rad, the criterion of 'bbtool simulate'), "
-        "diverged (|theta| reached pi/2 or the state became non-finite) or not converged.  For "
+        "all runs at once (bbtool.batch), and classify each as 'bbtool simulate' does: "
+        + CRITERION_TEXT
+        + "; otherwise not converged.  A grid point off the beam diverges at t = 0.  For "
         "output feedback the observer starts on the nominal x*(0) unless --estimation-error "
         "is given.  CSV (one row per run): t (t_end, or the divergence time), r0_deviation, "
         "theta0_deviation, r0, theta0 (+ r_hat0, theta_hat0), converged, diverged, r_error, "
-        "theta_error (at t).",
+        "theta_error (at t), window_error_ratio (largest error over the settling window / "
+        "its tolerance, inf if diverged).",
     )
     parser.add_argument(
         "--controller",
