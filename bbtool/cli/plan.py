@@ -45,22 +45,31 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_out_option(parser)
     add_json_option(
         parser,
-        "print theta_ref_max_abs, tau_ref_min, tau_ref_max, centripetal_force_max "
-        "(+ theta_exact_max_abs_diff; + duration, paper_duration [s] for --reference "
-        "optimal; + fit_error [m] for --reference samples)",
+        "print theta_ref_max_abs, tau_ref_min, tau_ref_max, centripetal_force_max (extrema "
+        "over the whole horizon [0, t_end], whatever --samples is) (+ "
+        "theta_exact_max_abs_diff, over the samples; + duration, paper_duration [s] for "
+        "--reference optimal; + fit_error [m] for --reference samples)",
     )
     add_plot_option(parser, "save Figure 3 (approximate vs exact angle)")
     add_reference_options(parser)
     parser.set_defaults(handler=run)
 
 
-def _plan_summary(table: Mapping[str, np.ndarray]) -> dict[str, float]:
-    summary = {
-        "theta_ref_max_abs": float(np.max(np.abs(table["theta_ref"]))),
-        "tau_ref_min": float(np.min(table["tau_ref"])),
-        "tau_ref_max": float(np.max(table["tau_ref"])),
-        "centripetal_force_max": float(np.max(table["centripetal_force"])),
-    }
+def _plan_summary(table: Mapping[str, np.ndarray], nominal=None, t_end=None) -> dict[str, float]:
+    """The JSON summary of ``bbtool plan``: extrema over the whole horizon [0, t_end] from
+    the trajectory (:func:`bbtool.extrema.planning_extrema`) when ``nominal`` is given,
+    else of the table's samples; ``theta_exact_max_abs_diff`` over the samples."""
+    if nominal is not None:
+        from ..extrema import planning_extrema
+
+        summary = planning_extrema(nominal, float(t_end))
+    else:
+        summary = {
+            "theta_ref_max_abs": float(np.max(np.abs(table["theta_ref"]))),
+            "tau_ref_min": float(np.min(table["tau_ref"])),
+            "tau_ref_max": float(np.max(table["tau_ref"])),
+            "centripetal_force_max": float(np.max(table["centripetal_force"])),
+        }
     if "theta_exact" in table:
         difference = np.abs(table["theta_exact"] - table["theta_ref"])
         summary["theta_exact_max_abs_diff"] = float(np.max(difference))
@@ -122,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         if args.exact:
             table = figure_table
     ensure_finite(figure_table, "plan")
-    summary = {**_plan_summary(table), **_reference_summary(reference)}
+    summary = {**_plan_summary(table, nominal, setup.t_end), **_reference_summary(reference)}
 
     with outputs:  # all outputs or none
         if args.plot is not None:

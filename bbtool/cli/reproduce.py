@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from ..convergence import CRITERION_TEXT
 from ..io import OutputSet
 from .common import (
     EXIT_DIVERGED,
@@ -68,7 +69,8 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         epilog="exit status: 0 if both closed loops converged; 1 if one of them did not "
         "converge; 2 if one of them diverged (one line on stderr each, and all files are "
         "still written in both cases), or for bad input (nothing is written); 3 for an "
-        "internal error; 130 on Ctrl-C and 143 on SIGTERM (nothing is written).",
+        "internal error; 130 on Ctrl-C and 143 on SIGTERM (nothing is written).  "
+        "Criteria: " + CRITERION_TEXT + ".",
     )
     parser.add_argument(
         "--out",
@@ -152,18 +154,33 @@ def reproduce_summary(scenarios, nominal, planning, state_summary, output_summar
     }
     if maneuver.smoothness is not None:
         maneuver_doc["smoothness"] = maneuver.smoothness
-    xhat0 = output.xhat0 if output.xhat0 is not None else nominal.state(0.0)
+    xhat0 = output.observer_xhat0
     return {
         "scenario": {
-            "plant": {"m": plant.m, "R": plant.R, "J": plant.J, "J_B": plant.J_B, "g": plant.g},
+            "plant": {
+                "m": plant.m,
+                "R": plant.R,
+                "J": plant.J,
+                "J_B": plant.J_B,
+                "g": plant.g,
+                "beam_length": plant.beam_length,
+            },
             "maneuver": maneuver_doc,
             "t_end": state.t_end,
             "samples": state.samples,
             "poles": [_pole_json(p) for p in state.poles],
             "observer_poles": [_pole_json(p) for p in output.observer_poles],
             "design": state.design,
-            "state_feedback": {"x0": list(state.plant_x0)},
-            "output_feedback": {"x0": list(output.plant_x0), "xhat0": list(xhat0)},
+            "state_feedback": {
+                "x0": list(state.plant_x0),
+                "dx0": list(state.initial_deviation),
+            },
+            "output_feedback": {
+                "x0": list(output.plant_x0),
+                "xhat0": list(xhat0),
+                "dx0": list(output.initial_deviation),
+                "dxhat0": list(output.estimate_deviation),
+            },
         },
         "planning": dict(planning),
         "state_feedback": dict(state_summary),
@@ -223,7 +240,7 @@ def run(args: argparse.Namespace) -> int:
     summary = reproduce_summary(
         (state, output),
         nominal,
-        _plan_summary(table),
+        _plan_summary(table, nominal, setup.t_end),
         *summaries,
         rank_summary(ctrb, obsv),
     )
@@ -272,8 +289,11 @@ def run(args: argparse.Namespace) -> int:
         raise
 
     status = 0
-    for label, resp, s in (("Figure 4", resp4, summaries[0]), ("Figure 5", resp5, summaries[1])):
-        message = convergence_message(resp, s)
+    for label, resp, s, scenario in (
+        ("Figure 4", resp4, summaries[0], state),
+        ("Figure 5", resp5, summaries[1], output),
+    ):
+        message = convergence_message(resp, s, scenario)
         if message is not None:
             sys.stderr.write(message.replace("simulation", f"{label} simulation", 1) + "\n")
             status = max(status, EXIT_DIVERGED if resp.diverged else EXIT_NOT_CONVERGED)
