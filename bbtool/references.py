@@ -166,8 +166,8 @@ def as_reference(reference) -> Reference:
     if isinstance(reference, Maneuver):
         return RestToRest(reference)
     raise ParameterError(
-        "expected a bbtool.Maneuver or a bbtool.references.Reference (rest, waypoints, "
-        f"harmonic, samples, optimal or your own subclass), got {type(reference).__name__}"
+        "maneuver must be a bbtool Maneuver or a bbtool.references.Reference (rest, "
+        f"waypoints, harmonic, samples, optimal or your own subclass), got {reference!r}"
     )
 
 

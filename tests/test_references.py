@@ -47,7 +47,7 @@ def test_reference_names_agree_with_the_command_line():
 
 
 def test_nominal_refuses_what_is_not_a_reference():
-    with pytest.raises(ParameterError, match="expected a bbtool.Maneuver or a bbtool.references"):
+    with pytest.raises(ParameterError, match="must be a bbtool Maneuver or a bbtool.references"):
         NominalTrajectory(PLANT, object())
     assert isinstance(as_reference(Maneuver()), RestToRest)
 

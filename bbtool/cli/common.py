@@ -346,10 +346,11 @@ EXIT_NOT_CONVERGED = 1
 EXIT_DIVERGED = 2
 
 _EXIT_STATUS_TEXT = (
+    "Criteria: " + CRITERION_TEXT + ".  "
     "exit status: 0 if the run converged; 1 if it ran but did not converge; 2 if it "
     "diverged (the outputs are still written, up to the time it diverged), or for bad "
     "input (nothing is written); one line on stderr says which; 3 for an internal error; "
-    "130 on Ctrl-C and 143 on SIGTERM (nothing is written).  Criteria: " + CRITERION_TEXT + "."
+    "130 on Ctrl-C and 143 on SIGTERM (nothing is written)."
 )
 
 #: The exit statuses of a subcommand without closed loops (the ``epilog`` of its parser).

@@ -66,11 +66,11 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "these names are replaced, all together once every one of them is complete: "
         "summary.json is removed first and written last, so a directory without it holds "
         "no complete set.",
-        epilog="exit status: 0 if both closed loops converged; 1 if one of them did not "
+        epilog="Criteria: " + CRITERION_TEXT + ".  "
+        "exit status: 0 if both closed loops converged; 1 if one of them did not "
         "converge; 2 if one of them diverged (one line on stderr each, and all files are "
         "still written in both cases), or for bad input (nothing is written); 3 for an "
-        "internal error; 130 on Ctrl-C and 143 on SIGTERM (nothing is written).  "
-        "Criteria: " + CRITERION_TEXT + ".",
+        "internal error; 130 on Ctrl-C and 143 on SIGTERM (nothing is written).",
     )
     parser.add_argument(
         "--out",
