@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError
+from .errors import ParameterError, SingularDesignError
 from .ltv import BallBeamLTV, linearization_series
 from .planning import NominalTrajectory
 from .poles import PAPER_POLES, characteristic_coefficients, parse_pole
 from .schedule import Schedule, check_nonsingular
-from .silverman import controllability_columns, observability_rows
+from .silverman import controllability_columns, observability_rows, uniform_rank
 
 __all__ = [
     "DESIGNS",
@@ -31,6 +31,7 @@ __all__ = [
     "frozen_ackermann_gains",
     "controller_canonical_rows",
     "ltv_state_gains",
+    "require_uniform_rank",
     "GainSchedule",
     "StateFeedback",
 ]
@@ -147,6 +148,27 @@ def ltv_state_gains(model, t, gamma) -> np.ndarray:
     return rows[:, n, :] + sum(gamma[i] * rows[:, i, :] for i in range(n))
 
 
+def require_uniform_rank(model, kind: str, label: str, what: str) -> None:
+    """Raise :class:`SingularDesignError` where the LTV design's Silverman-Meadows matrix
+    loses rank: the LTV designs divide by its determinant.
+
+    The decision is :func:`bbtool.silverman.uniform_rank` on the whole time axis (the
+    matrices are constant outside [t_i - 1 s, t_f + 1 s]), the same function that decides
+    ``bbtool rank``: a maneuver that ``rank`` calls controllable (observable) has a
+    regular LTV state-feedback (observer) design, and conversely.
+    """
+    mv = model.nominal.maneuver
+    verdict = uniform_rank(model, mv.t_i - 1.0, mv.t_f + 1.0, kind)
+    if verdict.uniform:
+        return
+    times = ", ".join(f"{x:.6g}" for x in verdict.singular_times)
+    raise SingularDesignError(
+        f"{what} is singular: {label} vanishes at t = {verdict.singular_times[0]:.6g} s "
+        f"(rank loss at t = {times} s); it must stay away from zero along the whole "
+        f"nominal (try a slower maneuver, i.e. a larger t_f - t_i, or a shorter distance)"
+    )
+
+
 class GainSchedule:
     """What k(t) and H(t) share: validation, the singularity check and the table.
 
@@ -177,11 +199,8 @@ class GainSchedule:
                 self.design_label,
             )
         else:
-            check_nonsingular(
-                nominal,
-                self._ltv_determinant,
-                self.ltv_determinant_label,
-                f"LTV {self.design_label}",
+            require_uniform_rank(
+                self.model, self.sm_kind, self.ltv_determinant_label, f"LTV {self.design_label}"
             )
         self.schedule = Schedule.build(self.gains, nominal.maneuver)
 
@@ -229,6 +248,7 @@ class StateFeedback(GainSchedule):
         "(a23^2 - a21 a24^2) b4, the denominator of the paper's state-feedback gains"
     )
     ltv_determinant_label = "det of the Silverman-Meadows controllability matrix"
+    sm_kind = "controllability"
     _paper_gains = staticmethod(paper_state_gains)
     _paper_denominator = staticmethod(state_design_denominator)
     _ltv_gains = staticmethod(ltv_state_gains)
@@ -242,9 +262,3 @@ class StateFeedback(GainSchedule):
     def gamma(self) -> np.ndarray:
         """gamma_1..gamma_4 of p(lambda) (``gamma[i]`` the coefficient of lambda^i)."""
         return self.coefficients
-
-    def _ltv_determinant(self, t):
-        from .silverman import controllability_matrix
-
-        A_d, b_d = self.model.derivatives(t, 3)
-        return np.linalg.det(controllability_matrix(A_d, b_d))

@@ -334,7 +334,7 @@ def figure_6(resp, *, scenario=None, maneuver=None) -> Figure:
 
 
 # -- analysis figures ------------------------------------------------------------------------
-def figure_rank(t, ctrb_report, obsv_report, *, maneuver=None) -> Figure:
+def figure_rank(t, ctrb_report, obsv_report, *, maneuver=None, verdicts=None) -> Figure:
     """The Silverman-Meadows tests of section 4 along the nominal.
 
     Top: the smallest singular value of the scaled controllability matrix
@@ -351,6 +351,10 @@ def figure_rank(t, ctrb_report, obsv_report, *, maneuver=None) -> Figure:
         As returned by :func:`bbtool.cli.rank_table` (either may be None to omit it).
     maneuver : Maneuver, optional
         Draw t_i and t_f.
+    verdicts : (UniformRankVerdict, UniformRankVerdict), optional
+        The controllability and observability verdicts of
+        :func:`bbtool.silverman.uniform_rank`: their located rank losses are drawn as
+        vertical lines (and the verdicts stated in the title).
     """
     t = np.asarray(t, dtype=float)
     reports = [
@@ -370,7 +374,7 @@ def figure_rank(t, ctrb_report, obsv_report, *, maneuver=None) -> Figure:
             t,
             np.where(sigma > 0, sigma, np.nan),
             color=color,
-            label=f"{name}: " + r"$\sigma_{min}$" + f" (min rank {rep.min_rank})",
+            label=f"{name}: " + r"$\sigma_{min}$" + f" (min rank {rep.min_rank} at the samples)",
         )
         tol = _finite(np.broadcast_to(rep.rank_tol, t.shape))
         top.semilogy(
@@ -381,6 +385,15 @@ def figure_rank(t, ctrb_report, obsv_report, *, maneuver=None) -> Figure:
     top.set_ylabel(r"scaled $\sigma_{min}$")
     bottom.set_ylabel("|det| (unscaled)")
     bottom.set_xlabel("time t [s]")
+    verdict_text = "full rank at every t ⇔ uniformly controllable / observable"
+    if verdicts is not None:
+        _mark_rank_losses((top, bottom), verdicts)
+        words = [
+            f"{'' if v.uniform else 'not '}{label}"
+            + ("" if v.uniform else f" ({len(v.singular_times)} rank losses)")
+            for v, label in zip(verdicts, ("controllable", "observable"), strict=True)
+        ]
+        verdict_text = f"verdict on [0, {t[-1]:g}] s: " + ", ".join(words)
     for ax in (top, bottom):
         ax.grid(True, which="both", alpha=0.3)
         _time_axis(ax, t)
@@ -389,8 +402,24 @@ def figure_rank(t, ctrb_report, obsv_report, *, maneuver=None) -> Figure:
     return _finish(
         fig,
         "Silverman–Meadows rank tests along the nominal (section 4, linearization eq. (8))\n"
-        "full rank at every t ⇔ uniformly controllable / observable",
+        + verdict_text,
     )
+
+
+def _mark_rank_losses(axes, verdicts) -> None:
+    """Vertical lines at the located rank losses of C(t) (blue) and O(t) (green)."""
+    for verdict, color, name in zip(
+        verdicts, ("tab:blue", "tab:green"), ("C", "O"), strict=True
+    ):
+        for k, at in enumerate(verdict.singular_times):
+            for ax in axes:
+                ax.axvline(
+                    at,
+                    color=color,
+                    linestyle="--",
+                    linewidth=1.2,
+                    label=f"rank loss of {name}(t)" if (k == 0 and ax is axes[0]) else None,
+                )
 
 
 _GAIN_UNITS = {

@@ -126,6 +126,12 @@ class BallBeamLTV:
     def __init__(self, nominal: NominalTrajectory) -> None:
         self.nominal = nominal
 
+    @property
+    def breakpoints(self) -> tuple[float, float]:
+        """(t_i, t_f) [s]: A(t), b(t) and their derivatives jump there (r* is C^4 at t_i
+        and C^5 at t_f); they are continuous, up to the ends, on each piece between."""
+        return (float(self.nominal.maneuver.t_i), float(self.nominal.maneuver.t_f))
+
     def derivatives(self, t, order: int) -> tuple[np.ndarray, np.ndarray]:
         """(A stack, b stack) to ``order``, from one Taylor propagation."""
         shape = np.shape(t)

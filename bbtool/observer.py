@@ -19,7 +19,7 @@ import numpy as np
 from .feedback import GainSchedule, _inverse_derivatives
 from .planning import NominalTrajectory
 from .poles import DEFAULT_OBSERVER_POLES
-from .silverman import controllability_columns, observability_matrix, observability_rows
+from .silverman import controllability_columns, observability_rows
 
 __all__ = [
     "observer_design_denominator",
@@ -116,6 +116,7 @@ class ObserverGains(GainSchedule):
         "a23^2 + a24 (a23 a44 - a24 a43), the denominator of the paper's observer gains"
     )
     ltv_determinant_label = "det of the Silverman-Meadows observability matrix"
+    sm_kind = "observability"
     _paper_gains = staticmethod(paper_observer_gains)
     _paper_denominator = staticmethod(observer_design_denominator)
     _ltv_gains = staticmethod(ltv_observer_gains)
@@ -129,7 +130,3 @@ class ObserverGains(GainSchedule):
     def beta(self) -> np.ndarray:
         """beta_1..beta_4 of q(lambda) (``beta[i]`` the coefficient of lambda^i)."""
         return self.coefficients
-
-    def _ltv_determinant(self, t):
-        A_d = self.model.A_derivatives(t, 2)
-        return np.linalg.det(observability_matrix(A_d, self.model.c_derivatives(t, 3)))

@@ -33,6 +33,9 @@ Functions
   nor sufficient for time-varying controllability).
 * :func:`rank_report` -> :class:`RankReport` -- rank, determinant, condition number and
   smallest singular value along a grid, after a unit-invariant (Curtis-Reid) scaling.
+* :func:`uniform_rank` -> :class:`UniformRankVerdict` -- **the** verdict on uniform
+  controllability / observability over a horizon: adaptive scan, every rank loss located
+  to 1e-7 s, and a margin that depends on no grid, unit or horizon.
 * :class:`SympyLTV` / :func:`ltv_from_sympy` -- derivative stacks of sympy matrices in t.
 * :func:`controllability_report`, :func:`observability_report` -- both steps at once for any
   :class:`LTVModel`.
@@ -75,6 +78,9 @@ __all__ = [
     "controllability_report",
     "observability_report",
     "SCALINGS",
+    "continuous_pieces",
+    "UniformRankVerdict",
+    "uniform_rank",
 ]
 
 #: Accepted values of the ``scaling`` argument of :func:`rank_report`.
@@ -521,14 +527,16 @@ class RankReport:
         """Index (into the time axis) of the smallest scaled ``sigma_min``."""
         return np.unravel_index(np.argmin(self.sigma_min), self.sigma_min.shape)
 
-    def uniformly_full_rank(self, threshold: float) -> bool:
-        """Numerical verdict on *uniform* full rank over the grid.
+    def uniformly_full_rank(self, threshold: float = 0.0) -> bool:
+        """Grid diagnostic: full rank at every grid time **and** :attr:`margin` > ``threshold``.
 
-        True when the rank is n at every grid time **and** :attr:`margin` > ``threshold``.
-        A finite grid cannot prove uniformity (the matrix could dip between samples, and
-        "bounded away from zero" is a statement about an infimum): the grid has to be fine
-        compared with the time scale of the coefficients, and ``threshold`` is the caller's
-        choice of how close to singular is too close (e.g. 1e-6; it should exceed ``rtol``).
+        A finite grid cannot prove uniformity: the matrix can lose rank between samples
+        (near an isolated zero the nearest sample's ``sigma_min`` only scales with the grid
+        spacing, so no threshold on it can see the zero).  The verdict bbtool gives
+        (``bbtool rank``, the LTV designs) is :func:`uniform_rank`, which scans the horizon
+        adaptively and locates every rank loss; use this method to test a given grid only.
+        ``threshold`` (default 0) is the caller's choice of how close to singular is too
+        close.
 
         Raises
         ------
@@ -594,8 +602,8 @@ def rank_report(
     time-varying pole placement, which divide by ``det Q_c(t)``, bounded.  On a finite grid
     it can only be assessed, not proved: :attr:`RankReport.margin`
     (``min sigma_min / max sigma_max`` under the grid scaling) and
-    :attr:`RankReport.max_cond` quantify it, and :meth:`RankReport.uniformly_full_rank`
-    decides with a tolerance of the caller's choice.
+    :attr:`RankReport.max_cond` quantify it on the grid.  The verdict over a whole
+    horizon, with every rank loss located, is :func:`uniform_rank`.
 
     Parameters
     ----------
@@ -871,3 +879,324 @@ def observability_report(
     rows, mu = _rows(A_d, c_d, None, 0, magnitude=True)
     report = rank_report(rows[0], rtol=rtol, scaling=scaling, reference=mu[0])
     return SilvermanMeadowsResult(rows[0], report)
+
+
+# -- uniform rank over a horizon ------------------------------------------------------------
+#: Initial Chebyshev points per continuous piece of the scan of :func:`uniform_rank`, and
+#: points approaching each end geometrically (fixed: the verdict depends on no output grid).
+SCAN_POINTS = 65
+END_POINTS = 13
+
+#: An interval of the scan is resolved when the value at its midpoint is within this
+#: fraction of the smallest |s| of its ends and midpoint of the linear interpolation.
+RESOLUTION = 0.05
+
+#: Sub-points per interval and round when brackets and dips are zoomed in on.
+ZOOM_POINTS = 32
+
+#: Default accuracy [time unit of the model, s for the ball and beam] of located rank losses.
+SINGULAR_TIME_XTOL = 1e-7
+
+#: A local minimum of the scaled ``sigma_min / sigma_ref`` at or below this is a rank loss
+#: even without a sign change of the determinant (a zero of even multiplicity): double
+#: precision cannot tell such a matrix from a singular one (about ``sqrt(eps)``, the
+#: accuracy of a double root's value located to ``SINGULAR_TIME_XTOL``).
+TOUCH_RTOL = 1e-8
+
+SILVERMAN_MEADOWS_KINDS = ("controllability", "observability")
+
+
+def continuous_pieces(start: float, stop: float, breakpoints=()) -> tuple[tuple[float, float], ...]:
+    """Split ``[start, stop]`` at the ``breakpoints`` strictly inside it.
+
+    A model's coefficients may jump at its breakpoints (the ball and beam's nominal r* is
+    only C^4 at t_i and C^5 at t_f, so the Silverman-Meadows matrices, which need up to
+    r*^(7), jump there); on each piece they are continuous up to its ends.
+    """
+    inner = sorted({float(b) for b in breakpoints if start < float(b) < stop})
+    edges = [float(start), *inner, float(stop)]
+    return tuple((a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a)
+
+
+def _scan_grid(a: float, b: float) -> np.ndarray:
+    """Initial times inside ``[a, b]``: Chebyshev points, and geometric approach to the ends.
+
+    The ends themselves are replaced by ``a + 1e-12 (b - a)`` and ``b - 1e-12 (b - a)``:
+    a piece is evaluated one-sidedly, from its inside, never across a breakpoint.
+    """
+    s = 0.5 * (1.0 - np.cos(np.pi * np.arange(SCAN_POINTS) / (SCAN_POINTS - 1)))
+    approach = np.logspace(-12.0, -2.0, END_POINTS)
+    s = np.unique(np.concatenate([s[1:-1], approach, 1.0 - approach]))
+    return a + (b - a) * s
+
+
+def _sm_matrix(model, kind: str, t):
+    """(Q(t), entrywise magnitude bounds) of the Silverman-Meadows matrix of ``kind``."""
+    n = _model_n(model)
+    if kind == "controllability":
+        if hasattr(model, "derivatives"):  # A and b from one evaluation (BallBeamLTV)
+            A_d, b_d = model.derivatives(t, n - 1)
+        else:
+            A_d, b_d = model.A_derivatives(t, max(n - 2, 0)), model.b_derivatives(t, n - 1)
+        matrix, mu = _columns(A_d, b_d, None, 0, magnitude=True)
+    else:
+        A_d = model.A_derivatives(t, max(n - 2, 0))
+        matrix, mu = _rows(A_d, model.c_derivatives(t, n - 1), None, 0, magnitude=True)
+    return matrix[0], mu[0]
+
+
+class _SignedSigma:
+    """``s(t) = sign(det Q(t)) sigma_min(D_r Q(t) D_c) / sigma_ref``: continuous on a piece.
+
+    ``sigma_min`` is continuous; where it is positive, det Q has a constant sign, and at a
+    simple zero of det Q both vanish: the product is a continuous function whose zeros are
+    exactly the rank losses, with the scaled distance to singularity as its size.  Samples
+    where the matrix is numerically singular (the rank rule of :func:`rank_report`, with
+    the magnitude reference) are exact zeros.
+    """
+
+    def __init__(self, model, kind: str) -> None:
+        self.model, self.kind = model, kind
+        self.row_scale = self.col_scale = None
+        self.sigma_ref = 1.0
+
+    def calibrate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fix the scaling from the samples ``t``; return ``(Q, s)`` there."""
+        Q, mu = self._matrix(t)
+        self.row_scale, self.col_scale = _curtis_reid(_rms_over_grid(mu))
+        self.sigma_ref = 1.0
+        sv = self._singular_values(Q)
+        self.sigma_ref = float(sv[:, 0].max()) or 1.0
+        return Q, self(t, (Q, mu))
+
+    def _matrix(self, t):
+        Q, mu = _sm_matrix(self.model, self.kind, t)
+        bad = ~np.isfinite(Q).all(axis=(-1, -2))
+        if bad.any():
+            raise ParameterError(
+                f"the Silverman-Meadows {self.kind} matrix is not finite at "
+                f"t = {float(t[np.argmax(bad)]):.6g}"
+            )
+        return Q, mu
+
+    def _singular_values(self, M):
+        scaled = M * self.row_scale[:, None] * self.col_scale[None, :]
+        return np.linalg.svd(scaled, compute_uv=False) / self.sigma_ref
+
+    def __call__(self, t, evaluated=None) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        Q, mu = self._matrix(t) if evaluated is None else evaluated
+        sv = self._singular_values(Q)
+        level = np.maximum(sv[:, 0], self._singular_values(mu)[:, 0])
+        s = np.sign(np.linalg.det(Q)) * sv[:, -1]
+        s[sv[:, -1] <= default_rtol(Q.shape[-1]) * level] = 0.0
+        return s
+
+
+def _resolve(f, t, v, piece, xtol: float):
+    """Adaptive refinement: bisect, round by round, every interval not yet resolved.
+
+    ``piece`` numbers the continuous piece of each sample; intervals between pieces are
+    never refined.  An interval is resolved when its midpoint value is within
+    :data:`RESOLUTION` of the smallest ``|s|`` of its ends and midpoint from the linear
+    interpolation, or when it is narrower than ``xtol``: where ``s`` is small, it is
+    followed closely.  All pieces are refined together (one evaluation per round).
+    """
+    todo = piece[:-1] == piece[1:]
+    while todo.any():
+        i = np.nonzero(todo)[0]
+        mid = 0.5 * (t[i] + t[i + 1])
+        vm = f(mid)
+        local = np.minimum(np.minimum(np.abs(v[i]), np.abs(v[i + 1])), np.abs(vm))
+        off = np.abs(vm - 0.5 * (v[i] + v[i + 1])) > RESOLUTION * local
+        split = off & (t[i + 1] - t[i] > 2.0 * xtol)
+        order = np.argsort(np.concatenate([t, mid]), kind="stable")
+        t = np.concatenate([t, mid])[order]
+        v = np.concatenate([v, vm])[order]
+        piece = np.concatenate([piece, piece[i]])[order]
+        flags = np.zeros(todo.size, dtype=bool)
+        flags[i] = split
+        todo = np.repeat(flags, np.where(todo, 2, 1))
+    return t, v, piece
+
+
+def _zoom(f, intervals: list, xtol: float, touch: float) -> tuple[list, float, float | None]:
+    """Locate zeros in brackets and dips, all intervals at once, round by round.
+
+    ``intervals`` holds ``(lo, hi, kind)``: ``'bracket'`` (s changes sign between the
+    ends) or ``'dip'`` (a local minimum of |s| between them, same sign at both ends).
+    Each round evaluates :data:`ZOOM_POINTS` sub-points of every interval: a bracket
+    shrinks to a sub-interval with a sign change; a dip to the neighbourhood of its
+    smallest ``sign * s``, or splits into brackets where ``s`` takes the other sign (a
+    pair of zeros between samples).  A dip that ends within ``touch`` of zero is a zero
+    of even multiplicity.  Returns (zeros, smallest |s| seen in dips, where).
+    """
+    zeros: list[float] = []
+    smallest, worst = math.inf, None
+    u = np.linspace(0.0, 1.0, ZOOM_POINTS + 2)
+    while intervals:
+        lo = np.array([iv[0] for iv in intervals])
+        hi = np.array([iv[1] for iv in intervals])
+        T = lo[:, None] + (hi - lo)[:, None] * u[None, :]
+        V = f(T.ravel()).reshape(T.shape)
+        nxt = []
+        for (_, _, kind), tt, vv in zip(intervals, T, V, strict=True):
+            if kind == "dip" and vv[0] != 0.0:
+                sign = np.sign(vv[0])
+                if (sign * vv > 0.0).all():
+                    j = int(np.argmin(sign * vv))
+                    if abs(vv[j]) < smallest:
+                        smallest, worst = abs(float(vv[j])), float(tt[j])
+                    j = min(max(j, 1), len(tt) - 2)
+                    if tt[j + 1] - tt[j - 1] <= 2.0 * xtol:
+                        if abs(vv[j]) <= touch:
+                            zeros.append(float(tt[j]))
+                    else:
+                        nxt.append((tt[j - 1], tt[j + 1], "dip"))
+                    continue
+            zeros.extend(float(x) for x in tt[1:-1][vv[1:-1] == 0.0])
+            for k in np.nonzero(vv[:-1] * vv[1:] < 0.0)[0]:
+                if tt[k + 1] - tt[k] <= 2.0 * xtol:
+                    zeros.append(0.5 * float(tt[k] + tt[k + 1]))
+                else:
+                    nxt.append((tt[k], tt[k + 1], "bracket"))
+        intervals = nxt
+    return zeros, smallest, worst
+
+
+@dataclass(frozen=True, eq=False)
+class UniformRankVerdict:
+    """Whether a Silverman-Meadows matrix has full rank at every time of a horizon.
+
+    Attributes
+    ----------
+    kind : str
+        ``'controllability'`` (Q_c) or ``'observability'`` (Q_o).
+    uniform : bool
+        True when no rank loss was located: the system is uniformly controllable
+        (observable) on the horizon.
+    singular_times : tuple of float
+        The located rank losses, ascending, each to ``xtol`` (empty when ``uniform``).
+    margin : float
+        ``min_t sigma_min(t) / max_t sigma_max(t)`` of the scaled matrix over the horizon
+        (0 when a rank loss was found): the distance from singularity relative to the
+        matrix's size, in [0, 1].  One pair of constant diagonal (Curtis-Reid) scalings
+        is used for the whole horizon, computed from a fixed number of points per
+        continuous piece: the margin is the same in any units of state, input and time,
+        for any output grid, and for any horizon that contains the same pieces (for the
+        ball and beam: any t_end > t_f).
+    worst_time : float
+        Where the smallest ``sigma_min`` was found.
+    pieces : tuple of (float, float)
+        The continuous pieces that were scanned.
+    """
+
+    kind: str
+    uniform: bool
+    singular_times: tuple
+    margin: float
+    worst_time: float
+    pieces: tuple
+
+
+def uniform_rank(
+    model: LTVModel,
+    start: float,
+    stop: float,
+    kind: Literal["controllability", "observability"] = "controllability",
+    *,
+    breakpoints=None,
+    xtol: float = SINGULAR_TIME_XTOL,
+) -> UniformRankVerdict:
+    """Decide uniform full rank of ``Q_c`` or ``Q_o`` on ``[start, stop]``, and locate losses.
+
+    This is the one place where bbtool decides Silverman-Meadows controllability and
+    observability: ``bbtool rank``, the LTV designs' singularity check
+    (:func:`bbtool.feedback.ltv_state_gains` and :func:`bbtool.observer.ltv_observer_gains`
+    divide by ``det Q_c``, ``det Q_o``) and the atlas all call it.
+
+    Method.  The horizon is split at the model's ``breakpoints`` (default:
+    ``model.breakpoints`` if it has them) into pieces on which the matrix is continuous;
+    each piece is evaluated from its inside only (one-sidedly at its ends, where the
+    matrix may jump).  On each piece the continuous signed distance to singularity
+    ``s(t) = sign(det Q) sigma_min / sigma_ref`` (after one unit-invariant scaling for the
+    whole horizon) is scanned at :data:`SCAN_POINTS` Chebyshev-distributed times, denser
+    towards the ends (and geometrically close to them, where the high derivatives of the
+    coefficients switch on).  Every sign change is bracketed and located by Brent's method
+    to ``xtol``; every dip (local minimum of ``|s|``) is refined by bounded minimization,
+    which finds a pair of zeros between two samples (then located as well) or a zero of
+    even multiplicity (a minimum within :data:`TOUCH_RTOL` of zero).  Nothing depends on an
+    output grid.
+
+    Parameters
+    ----------
+    model : LTVModel
+    start, stop : float
+        The horizon [s].
+    kind : {'controllability', 'observability'}
+    breakpoints : sequence of float, optional
+        Times where the coefficients may jump.
+    xtol : float, optional
+        Accuracy of the located times (default 1e-7 s).
+
+    Returns
+    -------
+    UniformRankVerdict
+
+    Raises
+    ------
+    ParameterError
+        Bad horizon, kind or xtol, or a matrix that is not finite.
+    """
+    if kind not in SILVERMAN_MEADOWS_KINDS:
+        raise ParameterError(
+            f"kind must be one of {', '.join(SILVERMAN_MEADOWS_KINDS)}, got {kind!r}"
+        )
+    try:
+        start, stop, xtol = float(start), float(stop), float(xtol)
+    except (TypeError, ValueError):
+        raise ParameterError(
+            f"start, stop and xtol must be numbers, got {start!r}, {stop!r}, {xtol!r}"
+        ) from None
+    if not (math.isfinite(start) and math.isfinite(stop) and start < stop):
+        raise ParameterError(
+            f"the horizon [start, stop] must be finite with start < stop, got [{start}, {stop}]"
+        )
+    if not (math.isfinite(xtol) and xtol > 0.0):
+        raise ParameterError(f"xtol must be a positive number, got {xtol!r}")
+    if breakpoints is None:
+        breakpoints = getattr(model, "breakpoints", ())
+    pieces = continuous_pieces(start, stop, breakpoints)
+    grids = [_scan_grid(a, b) for a, b in pieces]
+    piece = np.concatenate([np.full(g.size, k) for k, g in enumerate(grids)])
+    f = _SignedSigma(model, kind)
+    t = np.concatenate(grids)
+    _, v = f.calibrate(t)
+    t, v, piece = _resolve(f, t, v, piece, xtol)
+    same = piece[:-1] == piece[1:]
+    singular = v == 0.0  # each run of numerically singular samples counts once
+    first = singular & ~np.concatenate([[False], singular[:-1] & same])
+    zeros = [float(x) for x in t[first]]
+    a = np.abs(v)
+    smallest, worst = float(a.min()), float(t[np.argmin(a)])
+    intervals = [(t[i], t[i + 1], "bracket") for i in np.nonzero(same & (v[:-1] * v[1:] < 0.0))[0]]
+    dips = (a[1:-1] <= a[:-2]) & (a[1:-1] <= a[2:]) & ((a[1:-1] < a[:-2]) | (a[1:-1] < a[2:]))
+    dips &= (v[:-2] * v[1:-1] > 0.0) & (v[1:-1] * v[2:] > 0.0) & same[:-1] & same[1:]
+    intervals += [(t[i - 1], t[i + 1], "dip") for i in np.nonzero(dips)[0] + 1]
+    found, dip_smallest, dip_worst = _zoom(f, intervals, xtol, TOUCH_RTOL)
+    zeros.extend(found)
+    if dip_smallest < smallest:
+        smallest, worst = dip_smallest, dip_worst
+    times = _merge(sorted(zeros), xtol)
+    if times:
+        smallest, worst = 0.0, times[0]
+    return UniformRankVerdict(kind, not times, tuple(times), float(smallest), worst, pieces)
+
+
+def _merge(times: list[float], xtol: float) -> list[float]:
+    """Drop located times within ``10 xtol`` of the previous one (the same zero twice)."""
+    out: list[float] = []
+    for x in times:
+        if not out or x - out[-1] > 10.0 * xtol:
+            out.append(float(x))
+    return out

@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 import sympy as sp  # noqa: E402
 
 import bbtool as bb  # noqa: E402
-from bbtool.cli import RANK_MARGIN, rank_table  # noqa: E402
+from bbtool.cli import rank_table, rank_verdicts  # noqa: E402
 from bbtool.loop_figures import figure_rank  # noqa: E402
 from bbtool.silverman import (  # noqa: E402
     SympyLTV,
@@ -43,9 +43,8 @@ from bbtool.silverman import (  # noqa: E402
     frozen_kalman_matrix,
     frozen_observability_matrix,
     observability_report,
+    uniform_rank,
 )
-
-MARGIN = RANK_MARGIN  # what bbtool rank calls "uniformly full rank"
 
 
 def output_directory() -> str:
@@ -68,15 +67,19 @@ def frozen_ranks(model, t, kind: str) -> np.ndarray:
 
 
 def compare(name: str, model, t) -> dict:
+    """Frozen-time Kalman ranks against the Silverman-Meadows verdicts on [t[0], t[-1]]
+    (the same function that decides ``bbtool rank``)."""
     ctrb = controllability_report(model, t).report
     obsv = observability_report(model, t).report
+    verdicts = [uniform_rank(model, t[0], t[-1], kind) for kind in ("controllability",
+                                                                      "observability")]
     result = {
         "frozen_ctrb": int(np.min(frozen_ranks(model, t, "ctrb"))),
         "sm_ctrb": ctrb.min_rank,
         "frozen_obsv": int(np.min(frozen_ranks(model, t, "obsv"))),
         "sm_obsv": obsv.min_rank,
-        "controllable": ctrb.uniformly_full_rank(MARGIN),
-        "observable": obsv.uniformly_full_rank(MARGIN),
+        "controllable": verdicts[0].uniform,
+        "observable": verdicts[1].uniform,
     }
     print(
         f"{name:34s} frozen Kalman rank ctrb {result['frozen_ctrb']} obsv "
@@ -127,7 +130,8 @@ def main() -> int:
     )
 
     _, ctrb, obsv = rank_table(nominal, t_grid)
-    fig = figure_rank(t_grid, ctrb, obsv, maneuver=nominal.maneuver)
+    fig = figure_rank(t_grid, ctrb, obsv, maneuver=nominal.maneuver,
+                      verdicts=rank_verdicts(nominal, t_grid[-1]))
     path = os.path.join(out, "rank_checks.png")
     fig.savefig(path)
     print(f"wrote {path}")

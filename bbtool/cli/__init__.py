@@ -58,7 +58,7 @@ from .common import (
 )
 from .gains import gains_table
 from .main import SUBCOMMANDS, build_parser, main
-from .rank import RANK_MARGIN, rank_summary, rank_table
+from .rank import rank_summary, rank_table, rank_verdicts
 from .reproduce import REPRODUCE_FILES
 from .simulate import SIMULATE_HELP_DEFAULTS
 
@@ -91,8 +91,8 @@ __all__ = [
     "EXIT_DIVERGED",
     "REPRODUCE_FILES",
     "SIMULATE_HELP_DEFAULTS",
-    "RANK_MARGIN",
     "rank_table",
+    "rank_verdicts",
     "rank_summary",
     "gains_table",
 ]

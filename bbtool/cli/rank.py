@@ -24,10 +24,6 @@ from .common import (
     use_agg_backend,
 )
 
-# -- rank ------------------------------------------------------------------------------------
-#: A grid verdict "uniformly full rank" needs this margin (min sigma_min / max sigma_max).
-RANK_MARGIN = 1e-6
-
 
 def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser(
@@ -37,16 +33,24 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         description="Silverman-Meadows matrices [b, (A - d/dt) b, ...] and [c; c A + c'; ...] of "
         "the linearization eq. (8) along the nominal, on [0, t_end].  CSV columns: t, "
         "ctrb_rank, obsv_rank, ctrb_det, obsv_det, ctrb_cond, obsv_cond (condition numbers "
-        "after a unit-invariant scaling).",
+        "after a unit-invariant scaling).  The verdicts controllable / observable do not "
+        "come from these samples: the horizon is scanned adaptively (one-sidedly at t_i and "
+        "t_f, where the matrices jump), every sign change or dip of the signed smallest "
+        "singular value is bracketed and every rank loss located to 1e-6 s; one located "
+        "rank loss makes the verdict false, whatever --samples is.",
     )
     add_samples_option(parser, default=1000)
     add_out_option(parser)
     add_json_option(
         parser,
-        "print controllable, observable, ctrb_rank_min, obsv_rank_min (and the minima of "
-        "|det|, the maxima of the condition numbers)",
+        "print controllable, observable, ctrb_singular_times, obsv_singular_times [s], "
+        "ctrb_rank_min, obsv_rank_min, ctrb_margin, obsv_margin (min sigma_min / max "
+        "sigma_max over the horizon, unit-, sample- and horizon-independent), and the "
+        "sampled minima of |det| and maxima of the condition numbers",
     )
-    add_plot_option(parser, "save the figure of the scaled smallest singular values")
+    add_plot_option(
+        parser, "save the figure of the scaled smallest singular values, rank losses marked"
+    )
     parser.set_defaults(handler=run)
 
 
@@ -72,19 +76,40 @@ def rank_table(nominal, t: np.ndarray) -> tuple[dict[str, np.ndarray], Any, Any]
     return columns, ctrb, obsv
 
 
-def rank_summary(ctrb, obsv) -> dict[str, Any]:
-    """The JSON of ``bbtool rank``."""
+def rank_verdicts(nominal, t_end: float):
+    """(controllability, observability) :class:`~bbtool.silverman.UniformRankVerdict` on
+    [0, t_end]: the verdicts of ``bbtool rank``, independent of any output grid."""
+    from ..ltv import BallBeamLTV
+    from ..silverman import uniform_rank
+
+    model = BallBeamLTV(nominal)
+    return tuple(
+        uniform_rank(model, 0.0, t_end, kind) for kind in ("controllability", "observability")
+    )
+
+
+def rank_summary(ctrb, obsv, ctrb_verdict, obsv_verdict) -> dict[str, Any]:
+    """The JSON of ``bbtool rank``: verdicts from :func:`rank_verdicts`, the rest sampled.
+
+    ``*_rank_min`` is the smallest sampled rank, and at most n - 1 when a rank loss was
+    located between the samples.
+    """
+    def rank_min(report, verdict):
+        return min(report.min_rank, report.n - (0 if verdict.uniform else 1))
+
     return {
-        "controllable": ctrb.uniformly_full_rank(RANK_MARGIN),
-        "observable": obsv.uniformly_full_rank(RANK_MARGIN),
-        "ctrb_rank_min": ctrb.min_rank,
-        "obsv_rank_min": obsv.min_rank,
+        "controllable": ctrb_verdict.uniform,
+        "observable": obsv_verdict.uniform,
+        "ctrb_singular_times": list(ctrb_verdict.singular_times),
+        "obsv_singular_times": list(obsv_verdict.singular_times),
+        "ctrb_rank_min": rank_min(ctrb, ctrb_verdict),
+        "obsv_rank_min": rank_min(obsv, obsv_verdict),
         "ctrb_det_min_abs": float(np.min(np.abs(ctrb.det))),
         "obsv_det_min_abs": float(np.min(np.abs(obsv.det))),
         "ctrb_cond_max": ctrb.max_cond,
         "obsv_cond_max": obsv.max_cond,
-        "ctrb_margin": ctrb.margin,
-        "obsv_margin": obsv.margin,
+        "ctrb_margin": ctrb_verdict.margin,
+        "obsv_margin": obsv_verdict.margin,
     }
 
 
@@ -96,12 +121,15 @@ def run(args: argparse.Namespace) -> int:
     nominal = NominalTrajectory(setup.plant, setup.maneuver)
     t = sample_times(setup.t_end, args.samples)
     columns, ctrb, obsv = rank_table(nominal, t)
-    summary = rank_summary(ctrb, obsv)
+    verdicts = rank_verdicts(nominal, setup.t_end)
+    summary = rank_summary(ctrb, obsv, *verdicts)
     if args.plot is not None:
         use_agg_backend()
         from ..loop_figures import figure_rank
 
-        save_figure_and_close(args.plot, figure_rank(t, ctrb, obsv, maneuver=setup.maneuver))
+        save_figure_and_close(
+            args.plot, figure_rank(t, ctrb, obsv, maneuver=setup.maneuver, verdicts=verdicts)
+        )
     if args.out is not None:
         write_csv(args.out, columns)
     if args.json:
@@ -110,10 +138,13 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.write(
             "Silverman-Meadows along the nominal, "
             f"{args.samples} samples on [0, {setup.t_end:g}] s\n"
-            f"  controllable {summary['controllable']}  (min rank {ctrb.min_rank}, "
-            f"max cond {ctrb.max_cond:.4g}, min |det| {summary['ctrb_det_min_abs']:.4g})\n"
-            f"  observable   {summary['observable']}  (min rank {obsv.min_rank}, "
-            f"max cond {obsv.max_cond:.4g}, min |det| {summary['obsv_det_min_abs']:.4g})\n"
+            f"  controllable {summary['controllable']}  (margin {summary['ctrb_margin']:.4g}, "
+            f"rank losses at t = {_times(summary['ctrb_singular_times'])} s)\n"
+            f"  observable   {summary['observable']}  (margin {summary['obsv_margin']:.4g}, "
+            f"rank losses at t = {_times(summary['obsv_singular_times'])} s)\n"
         )
     return 0
 
+
+def _times(times) -> str:
+    return ", ".join(f"{x:.6g}" for x in times) if times else "none"

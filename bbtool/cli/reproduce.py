@@ -28,7 +28,7 @@ from .common import (
 )
 from .gains import gains_table
 from .plan import _plan_summary
-from .rank import rank_summary, rank_table
+from .rank import rank_summary, rank_table, rank_verdicts
 
 # -- reproduce -------------------------------------------------------------------------------
 #: What ``bbtool reproduce`` writes, in order: file name -> what it holds.
@@ -181,6 +181,7 @@ def run(args: argparse.Namespace) -> int:
     ).reshape(t.shape)
     resp4, resp5 = run_scenario(state), run_scenario(output)
     rank_columns, ctrb, obsv = rank_table(nominal, t)
+    verdicts = rank_verdicts(nominal, setup.t_end)
     tables = {
         "figure2.csv": {k: table[k] for k in ("t", "r_ref", "theta_exact")},
         "figure3.csv": {
@@ -201,7 +202,7 @@ def run(args: argparse.Namespace) -> int:
         nominal,
         _plan_summary(table),
         *summaries,
-        rank_summary(ctrb, obsv),
+        rank_summary(ctrb, obsv, *verdicts),
     )
 
     _prepare_directory(directory)
@@ -211,7 +212,9 @@ def run(args: argparse.Namespace) -> int:
         "figure4.png": lambda: figure_4(resp4, scenario=state),
         "figure5.png": lambda: figure_5(resp5, scenario=output),
         "figure6.png": lambda: figure_6(resp5, scenario=output),
-        "rank.png": lambda: figure_rank(t, ctrb, obsv, maneuver=setup.maneuver),
+        "rank.png": lambda: figure_rank(
+            t, ctrb, obsv, maneuver=setup.maneuver, verdicts=verdicts
+        ),
         "gains.png": lambda: figure_gains(
             tables["gains.csv"], design=state.design, maneuver=setup.maneuver
         ),
