@@ -12,6 +12,7 @@ __all__ = [
     "ParameterError",
     "InfeasibleManeuverError",
     "SingularDesignError",
+    "GainBoundError",
     "PoleError",
     "ConfigError",
     "SimulationError",
@@ -33,6 +34,10 @@ class InfeasibleManeuverError(BBToolError):
 
 class SingularDesignError(BBToolError):
     """A gain or observer design divides by a quantity that vanishes along the nominal."""
+
+
+class GainBoundError(BBToolError):
+    """A gain design is regular but its gains along the nominal exceed the allowed bound."""
 
 
 class PoleError(BBToolError):

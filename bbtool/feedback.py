@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import ParameterError, SingularDesignError
+from .gain_bound import DEFAULT_MAX_GAIN, check_gain_bound, validate_max_gain
 from .ltv import BallBeamLTV, linearization_series
 from .planning import NominalTrajectory
 from .poles import PAPER_POLES, characteristic_coefficients, parse_pole
@@ -182,9 +183,14 @@ class GainSchedule:
     paper_denominator_label = ""
     ltv_determinant_label = ""
 
-    def __init__(self, nominal: NominalTrajectory, poles, design: str = "paper") -> None:
+    gain_names: tuple[str, ...] = ()
+
+    def __init__(
+        self, nominal: NominalTrajectory, poles, design: str = "paper", max_gain=None
+    ) -> None:
         if design not in DESIGNS:
             raise ParameterError(f"design must be one of {', '.join(DESIGNS)}, got {design!r}")
+        self.max_gain = validate_max_gain(DEFAULT_MAX_GAIN if max_gain is None else max_gain)
         self.nominal = nominal
         poles = tuple(poles)  # validate first: complex(None) or complex("-1+ 1j") would raise
         self.coefficients = characteristic_coefficients(poles, 4, self.pole_label)
@@ -203,6 +209,14 @@ class GainSchedule:
                 self.model, self.sm_kind, self.ltv_determinant_label, f"LTV {self.design_label}"
             )
         self.schedule = Schedule.build(self.gains, nominal.maneuver)
+        self.check_gain_bound(self.max_gain)
+
+    def check_gain_bound(self, max_gain: float) -> None:
+        """Refuse (GainBoundError) gains whose peak exceeds ``max_gain`` times their value at
+        rest (see :mod:`bbtool.gain_bound`); applies to the schedule of any design."""
+        name = "paper's" if self.design == "paper" else self.design.upper()
+        what = f"the {name} {self.design_label}"
+        check_gain_bound(self.schedule, self.gain_names, max_gain, what, self.design)
 
     def gains(self, t) -> np.ndarray:
         """The four gains: shape (4,) for a scalar t, (N, 4) for an array of times."""
@@ -226,6 +240,9 @@ class StateFeedback(GainSchedule):
         Desired closed-loop poles (default: all at -2, as in the paper).
     design : {"paper", "ltv"}
         Frozen-time closed forms of the paper, or exact LTV pole placement.
+    max_gain : float, optional
+        Largest allowed peak of a gain along the nominal relative to its value at rest
+        (:mod:`bbtool.gain_bound`; default 100, ``inf`` disables the check).
 
     Raises
     ------
@@ -234,6 +251,8 @@ class StateFeedback(GainSchedule):
     SingularDesignError
         The design divides by a quantity that vanishes along the nominal; the message
         names the time and the quantity.
+    GainBoundError
+        A gain peaks above ``max_gain`` times its value at rest.
 
     Notes
     -----
@@ -249,14 +268,16 @@ class StateFeedback(GainSchedule):
     )
     ltv_determinant_label = "det of the Silverman-Meadows controllability matrix"
     sm_kind = "controllability"
+    gain_names = ("k1", "k2", "k3", "k4")
     _paper_gains = staticmethod(paper_state_gains)
     _paper_denominator = staticmethod(state_design_denominator)
     _ltv_gains = staticmethod(ltv_state_gains)
 
     def __init__(
-        self, nominal: NominalTrajectory, poles=PAPER_POLES, design: str = "paper"
+        self, nominal: NominalTrajectory, poles=PAPER_POLES, design: str = "paper",
+        max_gain: float | None = None,
     ) -> None:
-        super().__init__(nominal, poles, design)
+        super().__init__(nominal, poles, design, max_gain)
 
     @property
     def gamma(self) -> np.ndarray:

@@ -100,10 +100,12 @@ class ObserverGains(GainSchedule):
     poles : sequence of 4 numbers
         Desired observer poles (the paper gives none; default all at -5).
     design : {"paper", "ltv"}
+    max_gain : float, optional
+        As for :class:`bbtool.feedback.StateFeedback`.
 
     Raises
     ------
-    PoleError, SingularDesignError
+    PoleError, SingularDesignError, GainBoundError
 
     Notes
     -----
@@ -117,14 +119,16 @@ class ObserverGains(GainSchedule):
     )
     ltv_determinant_label = "det of the Silverman-Meadows observability matrix"
     sm_kind = "observability"
+    gain_names = ("h1", "h2", "h3", "h4")
     _paper_gains = staticmethod(paper_observer_gains)
     _paper_denominator = staticmethod(observer_design_denominator)
     _ltv_gains = staticmethod(ltv_observer_gains)
 
     def __init__(
-        self, nominal: NominalTrajectory, poles=DEFAULT_OBSERVER_POLES, design: str = "paper"
+        self, nominal: NominalTrajectory, poles=DEFAULT_OBSERVER_POLES, design: str = "paper",
+        max_gain: float | None = None,
     ) -> None:
-        super().__init__(nominal, poles, design)
+        super().__init__(nominal, poles, design, max_gain)
 
     @property
     def beta(self) -> np.ndarray:

@@ -72,6 +72,7 @@ class Scenario:
     design: str = "paper"
     x0: tuple | None = None
     xhat0: tuple | None = None
+    max_gain: float | None = None  # None: bbtool.gain_bound.DEFAULT_MAX_GAIN
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -108,10 +109,10 @@ class Scenario:
         from .observer import ObserverGains
 
         nominal = nominal or self.nominal()
-        feedback = StateFeedback(nominal, self.poles, self.design)
+        feedback = StateFeedback(nominal, self.poles, self.design, self.max_gain)
         if self.controller == "state":
             return state_feedback_loop(nominal, feedback=feedback)
-        observer = ObserverGains(nominal, self.observer_poles, self.design)
+        observer = ObserverGains(nominal, self.observer_poles, self.design, self.max_gain)
         return output_feedback_loop(nominal, feedback=feedback, observer=observer)
 
 

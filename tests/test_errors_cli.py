@@ -270,6 +270,21 @@ def test_poles_option_without_values(fails, subcommand):
     fails(argv_for(subcommand, "--poles"), "argument --poles: expected at least one argument")
 
 
+@pytest.mark.parametrize("subcommand", DESIGNS)
+@pytest.mark.parametrize("value", ["1", "0.99", "-5", "nan", "ten", ""])
+def test_max_gain_must_exceed_one(fails, subcommand, value):
+    fails(argv_for(subcommand, "--max-gain", value), "argument --max-gain: ")
+
+
+@pytest.mark.parametrize("subcommand", DESIGNS)
+def test_gains_above_the_bound_are_refused(fails, subcommand):
+    """The paper's design peaks at 1.06 times its gains at rest (k2): a bound of 1.01
+    refuses it, naming the gain, its value and time."""
+    fails(argv_for(subcommand, "--max-gain", "1.01"),
+          "the paper's state-feedback design gives gains too large to use: k2 reaches ",
+          "times its value at rest", "above the bound max_gain = 1.01; try a longer maneuver")
+
+
 # -- singular designs -----------------------------------------------------------------------
 def paper_singular_time() -> float:
     with pytest.raises(SingularDesignError) as info:
@@ -304,7 +319,9 @@ def test_the_ltv_design_loses_silverman_meadows_controllability_for_t_f_4(fails,
 def test_singular_observer_designs(fails, subcommand):
     output = ["--controller", "output"] if subcommand == "simulate" else []
     base = [a for a in argv_for(subcommand) if a not in ("--controller", "state")]
-    fails([*base, *output, "--t-f", "3.6", "--design", "ltv"],
+    # the LTV state feedback of this maneuver peaks at 9e6 times its gains at rest: lift the
+    # gain bound to reach the observer's singularity
+    fails([*base, *output, "--t-f", "3.6", "--design", "ltv", "--max-gain", "inf"],
           "LTV observer design is singular: det of the Silverman-Meadows observability "
           "matrix vanishes at t = ")
 

@@ -95,6 +95,19 @@ def sample_count(text: str) -> int:
     return value
 
 
+def gain_ratio(text: str) -> float:
+    """argparse type of ``--max-gain``: a number > 1, or ``inf`` (no bound)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a number > 1 (or inf), got {text!r}"
+        ) from None
+    if math.isnan(value) or value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be a number > 1 (or inf), got {text!r}")
+    return value
+
+
 # -- common options --------------------------------------------------------------------------
 #: (flag, dest = config key, metavar, help) of the options every subcommand takes; the
 #: dests are exactly bbtool.config.OPTION_KEYS.
@@ -287,6 +300,23 @@ def add_design_options(parser: argparse.ArgumentParser, observer: bool = True) -
         help="gain design: the paper's frozen-time closed forms, or exact LTV pole "
         "placement (default paper)",
     )
+    add_max_gain_option(parser)
+
+
+def add_max_gain_option(parser: argparse.ArgumentParser) -> None:
+    """``--max-gain RATIO``: the bound of :mod:`bbtool.gain_bound` on every design."""
+    from ..gain_bound import DEFAULT_MAX_GAIN
+
+    parser.add_argument(
+        "--max-gain",
+        type=gain_ratio,
+        default=DEFAULT_MAX_GAIN,
+        metavar="RATIO",
+        help="refuse a design whose gain peaks along the nominal above RATIO times its "
+        "value at rest (a unit-free ratio; any design; inf: no bound).  Default "
+        f"{DEFAULT_MAX_GAIN:g}: the paper's design of the paper's maneuver peaks at 1.4, "
+        "the LTV design of r 0.3 -> 0.7 m in 2 s at 1130",
+    )
 
 
 def resolve_poles(values: Sequence[str] | None, default: Sequence[complex], what: str):
@@ -360,9 +390,21 @@ def scenario_from_args(args: argparse.Namespace, setup: Setup, controller: str):
         poles=poles,
         observer_poles=observer_poles,
         design=args.design,
+        max_gain=getattr(args, "max_gain", None),
         x0=None if x0 is None else tuple(x0),
         xhat0=None if xhat0 is None else tuple(xhat0),
     )
+
+
+def _starts_on_nominal(resp) -> bool:
+    """True if the plant (and any estimate) starts exactly on the nominal x*(0)."""
+    out = resp.outputs
+    pairs = [("r", "r_ref"), ("r_dot", "r_ref_dot"), ("theta", "theta_ref"),
+             ("theta_dot", "theta_ref_dot")]
+    hats = ("r_hat", "r_dot_hat", "theta_hat", "theta_dot_hat")
+    if "r_hat" in resp.output_labels:
+        pairs += [(h, ref) for h, (_, ref) in zip(hats, pairs, strict=True)]
+    return all(float(out[a][0]) == float(out[b][0]) for a, b in pairs)
 
 
 def convergence_message(resp, summary: Mapping[str, Any]) -> str | None:
@@ -372,10 +414,10 @@ def convergence_message(resp, summary: Mapping[str, Any]) -> str | None:
     if summary["converged"]:
         return None
     if resp.diverged:
-        return (
-            f"{PROG}: error: simulation {resp.divergence or 'diverged'} (try smaller initial "
-            f"deviations, other poles or a slower maneuver)"
-        )
+        advice = "other poles or a slower maneuver"
+        if not _starts_on_nominal(resp):
+            advice = "smaller initial deviations, " + advice
+        return f"{PROG}: error: simulation {resp.divergence or 'diverged'} (try {advice})"
     error = summary["tracking_error_final"]
     return (
         f"{PROG}: simulation did not converge: at t = {float(resp.time[-1]):g} s, "

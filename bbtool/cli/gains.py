@@ -44,13 +44,16 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     parser.set_defaults(handler=run)
 
 
-def gains_table(nominal, t, poles, observer_poles, design: str) -> dict[str, np.ndarray]:
-    """CSV columns of ``bbtool gains``."""
+def gains_table(
+    nominal, t, poles, observer_poles, design: str, max_gain: float | None = None
+) -> dict[str, np.ndarray]:
+    """CSV columns of ``bbtool gains`` (GainBoundError above ``max_gain``, see
+    :mod:`bbtool.gain_bound`)."""
     from ..feedback import StateFeedback
     from ..observer import ObserverGains
 
-    k = StateFeedback(nominal, poles, design).gains(t)
-    h = ObserverGains(nominal, observer_poles, design).gains(t)
+    k = StateFeedback(nominal, poles, design, max_gain).gains(t)
+    h = ObserverGains(nominal, observer_poles, design, max_gain).gains(t)
     columns = {"t": t}
     columns.update({f"k{i + 1}": k[:, i] for i in range(4)})
     columns.update({f"h{i + 1}": h[:, i] for i in range(4)})
@@ -67,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES, "observer poles")
     nominal = NominalTrajectory(setup.plant, setup.maneuver)
     t = sample_times(setup.t_end, args.samples)
-    columns = gains_table(nominal, t, poles, observer_poles, args.design)
+    columns = gains_table(nominal, t, poles, observer_poles, args.design, args.max_gain)
     ensure_finite(columns, "gains")
     ranges = {name: [float(np.min(v)), float(np.max(v))] for name, v in columns.items()}
     del ranges["t"]

@@ -191,7 +191,9 @@ def run(args: argparse.Namespace) -> int:
         "figure5.csv": simulation_columns(resp5),
         "figure6.csv": {"t": np.asarray(resp5.time, dtype=float), **estimation_errors(resp5)},
         "rank.csv": rank_columns,
-        "gains.csv": gains_table(nominal, t, state.poles, output.observer_poles, state.design),
+        "gains.csv": gains_table(
+            nominal, t, state.poles, output.observer_poles, state.design, state.max_gain
+        ),
     }
     for name, columns in tables.items():
         if name != "rank.csv":  # condition numbers may legitimately be infinite
