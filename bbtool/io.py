@@ -28,7 +28,8 @@ import numpy as np
 
 from .errors import OutputError
 
-__all__ = ["write_csv", "write_json", "to_json", "save_figure", "check_writable", "format_csv"]
+__all__ = ["write_csv", "write_json", "write_text", "to_json", "save_figure", "check_writable",
+           "format_csv"]
 
 _FORBIDDEN_IN_NAMES = (",", '"', "\n", "\r")
 
@@ -261,6 +262,12 @@ def to_json(obj: Any) -> str:
 def write_json(path: os.PathLike | str, obj: Any) -> None:
     """Write :func:`to_json` of ``obj`` to ``path`` atomically."""
     text = to_json(obj)
+    with _atomic_open(path, binary=False) as handle:
+        handle.write(text)
+
+
+def write_text(path: os.PathLike | str, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (OutputError if it cannot be written)."""
     with _atomic_open(path, binary=False) as handle:
         handle.write(text)
 

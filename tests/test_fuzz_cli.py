@@ -52,6 +52,7 @@ VECTORS = {
     "simulate": 200,
     "reproduce": 200,
     "sweep": 200,
+    "atlas": 80,
 }
 #: Subcommands the issue asks for; each test skips only while its subcommand is absent.
 SUBCOMMANDS = tuple(VECTORS)
@@ -320,6 +321,18 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
             ["0", "-1", "2.5", "1000000", "1e9"] + EXTREME_NUMBERS + WRONG_TYPES
         )
         return values[: rng.choice([3, 3, 3, 2, 4])]
+    if dest in ("r_final_grid", "duration"):  # atlas grids MIN MAX N, kept cheap
+        if not bad:
+            if dest == "duration":  # mostly too short to be feasible: no simulation
+                return rng.choice([["0.1", "0.3", "2"], ["0.2", "0.2", "1"], ["0.05", "0.4", "3"]])
+            r = float(context["maneuver"].get("r_init", "0.8"))
+            r_final = r - 0.5 if r > 0.55 else r + 0.5
+            return [repr(r_final), repr(r_final), "1"]
+        values = ["0.2", "0.4", "2"]
+        values[rng.randrange(3)] = rng.choice(
+            ["0", "-1", "2.5", "201", "1e9"] + EXTREME_NUMBERS + WRONG_TYPES
+        )
+        return values[: rng.choice([3, 3, 3, 2, 4])]
     if dest == "estimation_error":
         if not bad:
             return [repr(rng.uniform(-0.05, 0.05)), repr(rng.uniform(-0.05, 0.05))]
@@ -354,6 +367,11 @@ def _cheap(subcommand: str, argv: list[str], flags: set[str]) -> list[str]:
     for flag in ("--r0", "--theta0"):
         if flag in flags and flag not in argv:
             argv += [flag, "-0.02", "0.02", "2"]
+    if subcommand == "atlas":  # a default 10 x 10 atlas takes minutes
+        if "--duration" not in argv:
+            argv += ["--duration", "0.2", "0.3", "2"]
+        if "--r-final" not in argv:
+            argv += ["--r-final", "0.1", "0.2", "2"]
     return argv
 
 

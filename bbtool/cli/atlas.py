@@ -1,0 +1,136 @@
+"""``bbtool atlas``: which maneuvers from r_init the method can do (bbtool.atlas)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from ..io import write_text
+from .common import (
+    PROG,
+    UsageError,
+    add_design_options,
+    add_json_option,
+    add_out_option,
+    add_plot_option,
+    check_outputs,
+    finite_float,
+    print_json,
+    resolve_poles,
+    resolve_setup,
+    save_figure_and_close,
+    use_agg_backend,
+)
+
+
+def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
+    from ..atlas import DEFAULT_DURATION, DEFAULT_R_FINAL
+
+    def grid(values) -> str:
+        return " ".join(f"{v:g}" for v in values)
+
+    parser = subparsers.add_parser(
+        "atlas",
+        parents=parents,
+        conflict_handler="resolve",  # --r-final is a grid here
+        help="map of the maneuvers from r_init that the method can do",
+        description="Evaluate a grid of maneuvers r_init -> r_final in a duration t_f - t_i "
+        "(from t_i) and decide for each, in order: feasible (the arcsin of eq. (6) is "
+        "defined), design_regular (the gain design divides by nothing that vanishes), "
+        "controllable and observable (uniform Silverman-Meadows rank on [0, t_f + settle], "
+        "the verdict of 'bbtool rank'), gains_bounded (--max-gain), converged (the closed "
+        "loop from the default deviation of the paper's scenarios, x*(0) + (0.1 m, 0, "
+        "0.1 rad, 0) for state and x*(0) + (0.05 m, 0, 0.05 rad, 0) for output feedback, "
+        "classified like 'bbtool sweep').  A criterion that cannot be decided because an "
+        "earlier one failed is false; the closed loop is simulated only for a regular "
+        "design with bounded gains.  Each maneuver is followed for t_end - t_f after its "
+        "t_f (default 8 - 5.5 = 2.5 s).  CSV columns: r_final, duration, feasible, "
+        "design_regular, controllable, observable, gains_bounded, converged.",
+    )
+    parser.add_argument(
+        "--r-final", dest="r_final_grid", nargs=3, metavar=("MIN", "MAX", "N"), default=None,
+        help=f"grid of final positions [m] (default {grid(DEFAULT_R_FINAL)})",
+    )
+    parser.add_argument(
+        "--duration", nargs=3, metavar=("MIN", "MAX", "N"), default=None,
+        help=f"grid of durations t_f - t_i [s] (default {grid(DEFAULT_DURATION)})",
+    )
+    parser.add_argument(
+        "--controller", choices=("state", "output"), default="state",
+        help="state feedback (section 4.1) or output feedback with observer (section 4.2)",
+    )
+    add_design_options(parser)
+    add_out_option(parser, help="write one row per maneuver as CSV")
+    add_json_option(
+        parser,
+        "print the grid, the count of maneuvers passing each criterion, passes_all and, per "
+        "r_final, the shortest duration that passes everything",
+    )
+    add_plot_option(parser, "save the region map, the paper's maneuver marked")
+    parser.set_defaults(handler=run)
+
+
+def _grid(values: Sequence[str] | None, default, flag: str):
+    from ..sweep import grid_axis
+
+    if values is None:
+        return grid_axis(*default, flag)
+    lo_text, hi_text, n_text = values
+    try:
+        lo, hi = finite_float(lo_text), finite_float(hi_text)
+    except argparse.ArgumentTypeError as exc:
+        raise UsageError(f"argument {flag}: MIN and MAX {exc}") from None
+    try:
+        n = int(n_text, 10)
+    except ValueError:
+        raise UsageError(f"argument {flag}: N must be an integer >= 1, got {n_text!r}") from None
+    if n > 200:
+        raise UsageError(f"argument {flag}: N must be an integer from 1 to 200, got {n}")
+    return grid_axis(lo, hi, n, flag)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..atlas import DEFAULT_DURATION, DEFAULT_R_FINAL, figure_atlas, run_atlas
+    from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+    from ..sweep import ProgressBar
+
+    setup = resolve_setup(args)
+    check_outputs(args.out, args.plot)
+    r_final = _grid(args.r_final_grid, DEFAULT_R_FINAL, "--r-final")
+    duration = _grid(args.duration, DEFAULT_DURATION, "--duration")
+    if duration.min() <= 0.0:
+        raise UsageError(f"argument --duration: durations must be positive, got {duration.min():g}")
+    settle = setup.t_end - setup.maneuver.t_f
+    if settle <= 0.0:
+        raise UsageError(
+            f"--t-end ({setup.t_end:g} s) must come after --t-f ({setup.maneuver.t_f:g} s): "
+            "their difference is the time each maneuver is followed after its t_f"
+        )
+    poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
+    observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES, "observer poles")
+    progress = ProgressBar(f"{PROG} atlas: {r_final.size * duration.size} maneuvers")
+    try:
+        result = run_atlas(
+            setup.plant, setup.maneuver, r_final, duration, controller=args.controller,
+            design=args.design, poles=poles, observer_poles=observer_poles,
+            max_gain=args.max_gain, settle=settle, progress=progress,
+        )
+    finally:
+        progress.close()
+    summary = result.summary()
+    if args.plot is not None:
+        use_agg_backend()
+        save_figure_and_close(args.plot, figure_atlas(result))
+    if args.out is not None:
+        write_text(args.out, result.csv_text())
+    if args.json:
+        print_json(summary)
+    elif args.out is None:
+        lines = [f"atlas ({args.controller} feedback, {args.design} design): "
+                 f"{summary['maneuvers']} maneuvers from r_init = {setup.maneuver.r_init:g} m"]
+        lines += [f"  {name:15s} {count:5d}" for name, count in summary["counts"].items()]
+        lines.append(f"  {'passes all':15s} {summary['passes_all']:5d}")
+        sys.stdout.write("\n".join(lines) + "\n")
+    return 0

@@ -1,0 +1,129 @@
+"""The maneuver atlas (bbtool.atlas, ``bbtool atlas``).
+
+Expected verdicts come from independent facts: the feasibility bound of eq. (6) from
+a hand-written psi'' of eq. (5), the audited rank losses of the 1 s maneuver (see
+tests/test_uniform_rank.py), and the paper's own maneuver, whose closed loop of Figure 4
+converges.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+
+from bbtool.atlas import CRITERIA, AtlasResult, evaluate_maneuver, figure_atlas, run_atlas
+from bbtool.cli import main
+from bbtool.errors import ParameterError
+from bbtool.parameters import Maneuver, PlantParameters
+
+PLANT = PlantParameters()
+
+
+def shortest_feasible_duration(distance: float) -> float:
+    """|(1 + J_B/(m R^2)) r*''/g| < 1 with r*'' = distance psi''(s) / T^2: T above
+    sqrt((1 + J_B/(m R^2)) |distance| max|psi''| / g), psi of eq. (5) typed by hand."""
+    psi = np.polynomial.Polynomial([0, 0, 0, 0, 0, 252, -1050, 1800, -1575, 700, -126])
+    s = np.linspace(0.0, 1.0, 200001)
+    peak = np.abs(psi.deriv(2)(s)).max()
+    ratio = 1.0 + PLANT.J_B / (PLANT.m * PLANT.R**2)
+    return math.sqrt(ratio * abs(distance) * peak / PLANT.g)
+
+
+def test_infeasible_below_the_closed_form_bound_and_nothing_else_is_decided():
+    T = shortest_feasible_duration(0.5)
+    out = evaluate_maneuver(PLANT, Maneuver(t_f=2.0 + 0.98 * T))
+    assert out == dict.fromkeys(CRITERIA, False)
+    assert evaluate_maneuver(PLANT, Maneuver(t_f=2.0 + 1.02 * T))["feasible"]
+
+
+def test_one_second_maneuver_fails_the_rank_criteria():
+    """Audited: det C has two zeros and det O six for t_f - t_i = 1 s (r 0.8 -> 0.3)."""
+    out = evaluate_maneuver(PLANT, Maneuver(t_f=3.0))
+    assert out["feasible"] and not out["controllable"] and not out["observable"]
+    assert not out["converged"]
+
+
+def test_the_paper_maneuver_passes_everything_from_a_tiny_grid():
+    result = run_atlas(PLANT, Maneuver(), [0.3], [3.5])
+    assert all(bool(result.verdicts[c][0, 0]) for c in CRITERIA)
+    assert result.summary()["shortest_passing_duration"] == [
+        {"r_final": 0.3, "shortest_duration": 3.5}
+    ]
+
+
+def test_bad_grids_are_reported():
+    with pytest.raises(ParameterError, match="durations must be positive"):
+        run_atlas(PLANT, Maneuver(), [0.3], [0.0, 1.0])
+    with pytest.raises(ParameterError, match="controller must be 'state' or 'output'"):
+        run_atlas(PLANT, Maneuver(), [0.3], [1.0], controller="both")
+    with pytest.raises(ParameterError, match="max_gain must be a number > 1"):
+        run_atlas(PLANT, Maneuver(), [0.3], [1.0], max_gain=0.5)
+    with pytest.raises(ParameterError, match="r_final: the grid must be a non-empty list"):
+        run_atlas(PLANT, Maneuver(), [], [1.0])
+
+
+def test_cli_csv_json_and_map(tmp_path, capsys):
+    """Durations 0.3 s (infeasible: below the closed-form bound) and 3.5 s (the paper's)."""
+    assert shortest_feasible_duration(0.5) > 0.3
+    csv, png = tmp_path / "atlas.csv", tmp_path / "atlas.png"
+    argv = ["atlas", "--r-final", "0.3", "0.3", "1", "--duration", "0.3", "3.5", "2",
+            "--out", str(csv), "--plot", str(png), "--json"]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["maneuvers"] == 2 and summary["passes_all"] == 1
+    assert summary["counts"] == dict.fromkeys(CRITERIA, 1)
+    assert summary["shortest_passing_duration"] == [{"r_final": 0.3, "shortest_duration": 3.5}]
+    lines = csv.read_text().splitlines()
+    assert lines == [
+        "r_final,duration,feasible,design_regular,controllable,observable,gains_bounded,"
+        "converged",
+        "0.3,0.3,false,false,false,false,false,false",
+        "0.3,3.5,true,true,true,true,true,true",
+    ]
+    assert png.read_bytes().startswith(b"\x89PNG")
+
+
+def test_figure_marks_the_paper_maneuver():
+    """A hand-made 2 x 3 result: regions by first failure, the star at (3.5 s, 0.3 m)."""
+    verdicts = {c: np.ones((2, 3), dtype=bool) for c in CRITERIA}
+    verdicts["feasible"][:, 0] = False
+    verdicts["observable"][0, 1] = False
+    result = AtlasResult(np.array([0.2, 0.4]), np.array([1.0, 3.0, 5.0]), verdicts,
+                         "state", "paper", 100.0)
+    np.testing.assert_array_equal(result.first_failure, [[0, 2, 6], [0, 6, 6]])
+    fig = figure_atlas(result)
+    assert isinstance(fig, Figure)
+    stars = [line for line in fig.axes[0].lines if line.get_marker() == "*"]
+    assert len(stars) == 1 and (stars[0].get_xdata()[0], stars[0].get_ydata()[0]) == (3.5, 0.3)
+
+
+def one_line_error(capsys, argv) -> str:
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.count("\n") == 1
+    assert captured.err.startswith("bbtool: error: ")
+    return captured.err
+
+
+@pytest.mark.parametrize(("defect", "fragment"), [
+    (["--duration", "0", "1", "2"], "argument --duration: durations must be positive"),
+    (["--duration", "1", "0.5", "2"], "--duration: MAX must not be below MIN"),
+    (["--duration", "1", "2", "x"], "argument --duration: N must be an integer >= 1"),
+    (["--duration", "1", "2", "500"], "N must be an integer from 1 to 200"),
+    (["--r-final", "a", "1", "2"], "argument --r-final: MIN and MAX expected a number"),
+    (["--r-final", "0.3", "0.4", "1"], "--r-final: N = 1 needs MIN = MAX"),
+    (["--r-final", "0.3", "0.4"], "argument --r-final: expected 3 arguments"),
+    (["--t-end", "4", "--t-f", "5"], "--t-end (4 s) must come after --t-f (5 s)"),
+    (["--max-gain", "1"], "argument --max-gain: must be a number > 1"),
+    (["--controller", "both"], "argument --controller: invalid choice"),
+])
+def test_cli_bad_input(capsys, tmp_path, defect, fragment):
+    out = tmp_path / "a.csv"
+    argv = ["atlas", "--r-final", "0.3", "0.3", "1", "--duration", "0.3", "0.3", "1",
+            "--out", str(out), *defect]
+    assert fragment in one_line_error(capsys, argv)
+    assert not out.exists()
