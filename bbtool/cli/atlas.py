@@ -16,7 +16,6 @@ from .common import (
     add_out_option,
     add_plot_option,
     check_outputs,
-    finite_float,
     print_json,
     resolve_poles,
     resolve_setup,
@@ -73,22 +72,12 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
 
 
 def _grid(values: Sequence[str] | None, default, flag: str):
-    from ..sweep import grid_axis
+    """A grid option MIN MAX N, parsed like ``bbtool sweep``'s, N at most 200."""
+    from .sweep import _sweep_grid
 
-    if values is None:
-        return grid_axis(*default, flag)
-    lo_text, hi_text, n_text = values
-    try:
-        lo, hi = finite_float(lo_text), finite_float(hi_text)
-    except argparse.ArgumentTypeError as exc:
-        raise UsageError(f"argument {flag}: MIN and MAX {exc}") from None
-    try:
-        n = int(n_text, 10)
-    except ValueError:
-        raise UsageError(f"argument {flag}: N must be an integer >= 1, got {n_text!r}") from None
-    if n > 200:
-        raise UsageError(f"argument {flag}: N must be an integer from 1 to 200, got {n}")
-    return grid_axis(lo, hi, n, flag)
+    if values is not None and values[2].strip().isdigit() and int(values[2]) > 200:
+        raise UsageError(f"argument {flag}: N must be an integer from 1 to 200, got {values[2]}")
+    return _sweep_grid(values, default, flag)
 
 
 def run(args: argparse.Namespace) -> int:
