@@ -453,7 +453,8 @@ def _complete(data: bytes) -> bool:
         except ValueError:
             return False
         return True
-    return data.startswith(b"t,") and data.endswith(b"\n") and data.count(b"\n") >= 2
+    header = (b"t,", b"r_final,")  # bbtool atlas: one row per maneuver, no t column
+    return data.startswith(header) and data.endswith(b"\n") and data.count(b"\n") >= 2
 
 
 def _problems(subcommand, code, out, err, before, after) -> list[str]:
