@@ -17,12 +17,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError, PoleError
+from .errors import ParameterError, PoleError, SingularDesignError
+from .gain_bound import DEFAULT_MAX_GAIN, check_gain_bound, validate_max_gain
 from .ltv import BallBeamLTV, linearization_series
 from .planning import NominalTrajectory
 from .poles import PAPER_POLES, characteristic_coefficients, format_pole, parse_pole
 from .schedule import Schedule, check_nonsingular
-from .silverman import controllability_columns, observability_rows
+from .silverman import controllability_columns, observability_rows, uniform_rank
 from .validate import finite_times
 
 __all__ = [
@@ -32,6 +33,7 @@ __all__ = [
     "frozen_ackermann_gains",
     "controller_canonical_rows",
     "ltv_state_gains",
+    "require_uniform_rank",
     "GainSchedule",
     "StateFeedback",
 ]
@@ -148,6 +150,27 @@ def ltv_state_gains(model, t, gamma) -> np.ndarray:
     return rows[:, n, :] + sum(gamma[i] * rows[:, i, :] for i in range(n))
 
 
+def require_uniform_rank(model, kind: str, label: str, what: str) -> None:
+    """Raise :class:`SingularDesignError` where the LTV design's Silverman-Meadows matrix
+    loses rank: the LTV designs divide by its determinant.
+
+    The decision is :func:`bbtool.silverman.uniform_rank` on the whole time axis (the
+    matrices are constant outside [t_i - 1 s, t_f + 1 s]), the same function that decides
+    ``bbtool rank``: a maneuver that ``rank`` calls controllable (observable) has a
+    regular LTV state-feedback (observer) design, and conversely.
+    """
+    mv = model.nominal.maneuver
+    verdict = uniform_rank(model, mv.t_i - 1.0, mv.t_f + 1.0, kind)
+    if verdict.uniform:
+        return
+    times = ", ".join(f"{x:.6g}" for x in verdict.singular_times)
+    raise SingularDesignError(
+        f"{what} is singular: {label} vanishes at t = {verdict.singular_times[0]:.6g} s "
+        f"(rank loss at t = {times} s); it must stay away from zero along the whole "
+        f"nominal (try a slower maneuver, i.e. a larger t_f - t_i, or a shorter distance)"
+    )
+
+
 class GainSchedule:
     """What k(t) and H(t) share: validation, the singularity check and the table.
 
@@ -161,13 +184,18 @@ class GainSchedule:
     paper_denominator_label = ""
     ltv_determinant_label = ""
 
-    def __init__(self, nominal: NominalTrajectory, poles, design: str = "paper") -> None:
+    gain_names: tuple[str, ...] = ()
+
+    def __init__(
+        self, nominal: NominalTrajectory, poles, design: str = "paper", max_gain=None
+    ) -> None:
         if design not in DESIGNS:
             raise ParameterError(f"design must be one of {', '.join(DESIGNS)}, got {design!r}")
         if not isinstance(nominal, NominalTrajectory):
             raise ParameterError(f"nominal must be a bbtool NominalTrajectory, got {nominal!r}")
         if isinstance(poles, str | bytes) or not hasattr(poles, "__iter__"):
             raise PoleError(f"{self.pole_label} must be a sequence of 4 numbers, got {poles!r}")
+        self.max_gain = validate_max_gain(DEFAULT_MAX_GAIN if max_gain is None else max_gain)
         self.nominal = nominal
         poles = tuple(poles)  # validate first: complex(None) or complex("-1+ 1j") would raise
         self.coefficients = characteristic_coefficients(poles, 4, self.pole_label)
@@ -182,13 +210,11 @@ class GainSchedule:
                 self.design_label,
             )
         else:
-            check_nonsingular(
-                nominal,
-                self._ltv_determinant,
-                self.ltv_determinant_label,
-                f"LTV {self.design_label}",
+            require_uniform_rank(
+                self.model, self.sm_kind, self.ltv_determinant_label, f"LTV {self.design_label}"
             )
         self.schedule = Schedule.build(self.gains, nominal.reference)
+        self.check_gain_bound(self.max_gain)
 
     def __repr__(self) -> str:
         poles = ", ".join(format_pole(p) for p in self.poles)
@@ -196,6 +222,13 @@ class GainSchedule:
             f"{type(self).__name__}(poles=({poles}), design={self.design!r}, "
             f"nominal=<{self.nominal.description}>)"
         )
+
+    def check_gain_bound(self, max_gain: float) -> None:
+        """Refuse (GainBoundError) gains whose peak exceeds ``max_gain`` times their value at
+        rest (see :mod:`bbtool.gain_bound`); applies to the schedule of any design."""
+        name = "paper's" if self.design == "paper" else self.design.upper()
+        what = f"the {name} {self.design_label}"
+        check_gain_bound(self.schedule, self.gain_names, max_gain, what, self.design)
 
     def gains(self, t) -> np.ndarray:
         """The four gains: shape (4,) for a scalar t, (N, 4) for an array of times."""
@@ -220,6 +253,9 @@ class StateFeedback(GainSchedule):
         Desired closed-loop poles (default: all at -2, as in the paper).
     design : {"paper", "ltv"}
         Frozen-time closed forms of the paper, or exact LTV pole placement.
+    max_gain : float, optional
+        Largest allowed peak of a gain along the nominal relative to its value at rest
+        (:mod:`bbtool.gain_bound`; default 100, ``inf`` disables the check).
 
     Raises
     ------
@@ -228,6 +264,8 @@ class StateFeedback(GainSchedule):
     SingularDesignError
         The design divides by a quantity that vanishes along the nominal; the message
         names the time and the quantity.
+    GainBoundError
+        A gain peaks above ``max_gain`` times its value at rest.
 
     Notes
     -----
@@ -259,22 +297,19 @@ class StateFeedback(GainSchedule):
         "(a23^2 - a21 a24^2) b4, the denominator of the paper's state-feedback gains"
     )
     ltv_determinant_label = "det of the Silverman-Meadows controllability matrix"
+    sm_kind = "controllability"
+    gain_names = ("k1", "k2", "k3", "k4")
     _paper_gains = staticmethod(paper_state_gains)
     _paper_denominator = staticmethod(state_design_denominator)
     _ltv_gains = staticmethod(ltv_state_gains)
 
     def __init__(
-        self, nominal: NominalTrajectory, poles=PAPER_POLES, design: str = "paper"
+        self, nominal: NominalTrajectory, poles=PAPER_POLES, design: str = "paper",
+        max_gain: float | None = None,
     ) -> None:
-        super().__init__(nominal, poles, design)
+        super().__init__(nominal, poles, design, max_gain)
 
     @property
     def gamma(self) -> np.ndarray:
         """gamma_1..gamma_4 of p(lambda) (``gamma[i]`` the coefficient of lambda^i)."""
         return self.coefficients
-
-    def _ltv_determinant(self, t):
-        from .silverman import controllability_matrix
-
-        A_d, b_d = self.model.derivatives(t, 3)
-        return np.linalg.det(controllability_matrix(A_d, b_d))

@@ -41,6 +41,7 @@ __all__ = [
     "write_csv",
     "write_json",
     "write_stdout",
+    "write_text",
     "to_json",
     "save_figure",
     "check_writable",
@@ -533,6 +534,12 @@ def to_json(obj: Any) -> str:
 def write_json(path: os.PathLike | str, obj: Any) -> None:
     """Write :func:`to_json` of ``obj`` to ``path`` atomically."""
     text = to_json(obj)
+    with _atomic_open(path, binary=False) as handle:
+        handle.write(text)
+
+
+def write_text(path: os.PathLike | str, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (OutputError if it cannot be written)."""
     with _atomic_open(path, binary=False) as handle:
         handle.write(text)
 

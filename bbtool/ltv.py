@@ -129,6 +129,15 @@ class BallBeamLTV:
     def __repr__(self) -> str:
         return f"BallBeamLTV(nominal=<{self.nominal.description}>)"
 
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        """Times [s] where A(t), b(t) and their derivatives may jump: t_i, t_f and the
+        reference's inner breakpoints (for eq. (5), r* is C^4 at t_i and C^5 at t_f); they
+        are continuous, up to the ends, on each piece between."""
+        reference = self.nominal.reference
+        inner = [float(t) for t in getattr(reference, "breakpoints", ())]
+        return tuple(sorted({float(reference.t_i), float(reference.t_f), *inner}))
+
     def derivatives(self, t, order: int) -> tuple[np.ndarray, np.ndarray]:
         """(A stack, b stack) to ``order``, from one Taylor propagation."""
         shape = np.shape(t)

@@ -30,7 +30,7 @@ from .common import (
 )
 from .gains import gains_table
 from .plan import _plan_summary
-from .rank import rank_summary, rank_table
+from .rank import rank_summary, rank_table, rank_verdicts
 
 # -- reproduce -------------------------------------------------------------------------------
 #: What ``bbtool reproduce`` writes, in order: file name -> what it holds.
@@ -222,6 +222,7 @@ def run(args: argparse.Namespace) -> int:
     ).reshape(t.shape)
     resp4, resp5 = run_scenario(state), run_scenario(output)
     rank_columns, ctrb, obsv = rank_table(nominal, t)
+    verdicts = rank_verdicts(nominal, setup.t_end)
     tables = {
         "figure2.csv": {k: table[k] for k in ("t", "r_ref", "theta_exact")},
         "figure3.csv": {
@@ -231,7 +232,9 @@ def run(args: argparse.Namespace) -> int:
         "figure5.csv": simulation_columns(resp5),
         "figure6.csv": {"t": np.asarray(resp5.time, dtype=float), **estimation_errors(resp5)},
         "rank.csv": rank_columns,
-        "gains.csv": gains_table(nominal, t, state.poles, output.observer_poles, state.design),
+        "gains.csv": gains_table(
+            nominal, t, state.poles, output.observer_poles, state.design, state.max_gain
+        ),
     }
     for name, columns in tables.items():
         if name != "rank.csv":  # condition numbers may legitimately be infinite
@@ -242,7 +245,7 @@ def run(args: argparse.Namespace) -> int:
         nominal,
         _plan_summary(table, nominal, setup.t_end),
         *summaries,
-        rank_summary(ctrb, obsv),
+        rank_summary(ctrb, obsv, *verdicts),
     )
 
     figures = {
@@ -251,7 +254,7 @@ def run(args: argparse.Namespace) -> int:
         "figure4.png": lambda: figure_4(resp4, scenario=state),
         "figure5.png": lambda: figure_5(resp5, scenario=output),
         "figure6.png": lambda: figure_6(resp5, scenario=output),
-        "rank.png": lambda: figure_rank(t, ctrb, obsv, maneuver=maneuver),
+        "rank.png": lambda: figure_rank(t, ctrb, obsv, maneuver=maneuver, verdicts=verdicts),
         "gains.png": lambda: figure_gains(
             tables["gains.csv"], design=state.design, maneuver=maneuver
         ),
