@@ -47,9 +47,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
-    parents = [_common_parser()]
     for add_parser in SUBCOMMANDS:
-        add_parser(subparsers, parents)
+        # a parent of its own for every subcommand: a subcommand that redefines a common
+        # option (conflict_handler="resolve", as atlas does with --r-final) edits the
+        # parent's actions, which must not change the option in the other subcommands
+        add_parser(subparsers, [_common_parser()])
     return parser
 
 

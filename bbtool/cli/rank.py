@@ -53,7 +53,6 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_plot_option(
         parser, "save the figure of the scaled smallest singular values, rank losses marked"
     )
-    add_plot_option(parser, "save the figure of the scaled smallest singular values")
     add_reference_options(parser)
     parser.set_defaults(handler=run)
 
