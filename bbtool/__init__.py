@@ -40,6 +40,8 @@ _EXPORTS = {
     "run_scenario": "scenarios",
     "run_summary": "scenarios",
     "plot_tracking": "loop_figures",
+    "explore": "explorer",
+    "Exploration": "explorer",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -23,6 +23,7 @@ MODULES = [
     "bbtool.silverman",
     "bbtool.figures",
     "bbtool.loop_figures",
+    "bbtool.explorer",
 ]
 
 

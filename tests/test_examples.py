@@ -88,6 +88,24 @@ def test_every_script_has_a_test():
     assert {p.name for p in SCRIPTS} <= tested, "add a test for the new example script"
 
 
+#: Appended to explore.ipynb by the test (the notebook itself prints no harness output):
+#: calls the explorer's callback as the sliders would and reports the studies as JSON.
+EXPLORE_PROBE = """
+import json as _json
+_run = show_run(-3.0, 0.05, 0.0, 3.5, "paper", "state")
+show_run(-2.0, 0.1, 0.1, 0.5, "paper", "state")  # too fast a maneuver: refused, printed
+print("PROBE " + _json.dumps({
+    "durations": {str(k): v for k, v in by_duration.items()},
+    "poles": {str(k): v for k, v in by_pole.items()},
+    "run": {"poles": list(_run.scenario.poles), "x0": list(_run.scenario.x0),
+            "r0": float(_run.response.outputs["r"][0]),
+            "r_final": float(_run.response.outputs["r"][-1]),
+            "axes": len(_run.figure.axes)},
+    "sliders": [w.description for w in explorer.kwargs_widgets],
+}))
+"""
+
+
 @pytest.mark.parametrize("notebook", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
 def test_notebook_runs(notebook, tmp_path, monkeypatch):
     nbformat = pytest.importorskip("nbformat")
@@ -95,34 +113,44 @@ def test_notebook_runs(notebook, tmp_path, monkeypatch):
     monkeypatch.setenv("BBTOOL_EXAMPLES_OUT", str(tmp_path))
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = nbformat.read(notebook, as_version=4)
+    original = len(nb.cells)
+    if notebook.name == "explore.ipynb":
+        nb.cells.append(nbformat.v4.new_code_cell(EXPLORE_PROBE))
     client = nbclient.NotebookClient(
         nb, timeout=120, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
     )
     client.execute()
-    text = "".join(
-        output.get("text", "")
-        for cell in nb.cells
-        if cell.cell_type == "code"
+    outputs = [
+        output for cell in nb.cells[:original] if cell.cell_type == "code"
         for output in cell.get("outputs", [])
-        if output.get("output_type") == "stream"
-    )
-    errors = [
-        output
-        for cell in nb.cells
-        if cell.cell_type == "code"
-        for output in cell.get("outputs", [])
-        if output.get("output_type") == "error"
     ]
-    assert not errors
+    assert not [o for o in outputs if o.get("output_type") == "error"]
     if notebook.name == "explore.ipynb":
-        check_explore(text, tmp_path)
+        probe = "".join(o.get("text", "") for o in nb.cells[-1].outputs)
+        check_explore(probe, outputs, tmp_path)
 
 
-def check_explore(text, out_dir):
-    (line,) = [x for x in text.splitlines() if x.startswith("SUMMARY ")]
-    summary = json.loads(line[len("SUMMARY ") :])
-    assert Path(summary["figure"]) == out_dir / "explore.png"
-    assert (out_dir / "explore.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+def check_explore(probe, outputs, out_dir):
+    (line,) = [x for x in probe.splitlines() if x.startswith("PROBE ")]
+    summary = json.loads(line[len("PROBE ") :])
+    text = "".join(o.get("text", "") for o in outputs if o.get("output_type") == "stream")
+    assert "SUMMARY" not in text and "wrote" not in text  # no harness output, no files
+    assert list(out_dir.iterdir()) == []
+    # the figures are inline: the study's pyplot figure and the bare Figure of one run
+    images = [o for o in outputs if "image/png" in o.get("data", {})]
+    assert len(images) >= 2
+    widget_views = [o for o in outputs if "application/vnd.jupyter.widget-view+json"
+                    in o.get("data", {})]
+    assert len(widget_views) == 1
+    assert summary["sliders"] == ["poles [1/s]", "r(0) - r* [m]", "θ(0) - θ* [rad]",
+                                  "t_f - t_i [s]", "design", "controller"]
+    # the callback ran the run it was asked for: x(0) = x*(0) + (0.05, 0, 0, 0)
+    run = summary["run"]
+    assert run["poles"] == [-3.0] * 4 and run["axes"] == 4
+    assert run["x0"] == pytest.approx([0.85, 0.0, 0.0, 0.0], abs=1e-12)
+    assert run["r0"] == pytest.approx(0.85, abs=1e-12)
+    assert run["r_final"] == pytest.approx(0.3, abs=5e-3)
+    assert "not possible: maneuver infeasible" in probe
     durations = sorted(summary["durations"], key=float)  # slow maneuvers last
     rows = [summary["durations"][d] for d in durations]
     assert len(rows) >= 3 and all(row["converged"] for row in rows)
@@ -142,4 +170,3 @@ def check_explore(text, out_dir):
     errors = [row["peak_tracking_error"] for row in rows]
     torques = [row["peak_torque"] for row in rows]
     assert errors == sorted(errors) and torques == sorted(torques, reverse=True)
-    assert summary["seconds"] < 60
