@@ -123,12 +123,7 @@ def figure_3(table: Mapping, maneuver: Maneuver | None = None) -> Figure:
         The planning table, with at least the columns of :data:`FIGURE_3_COLUMNS`:
         ``t`` [s], ``theta_ref`` and ``theta_exact`` [rad], ``centripetal_force`` [N].
     maneuver : Maneuver, optional
-        When given, dotted vertical lines mark its t_i and t_f.
-
-    Raises
-    ------
-    ParameterError
-        A column is missing or does not match ``t``.
+        As for :func:`figure_2`, which also raises the same errors.
     """
     t, theta_a, theta, force = _columns(table, FIGURE_3_COLUMNS, "Figure 3")
 

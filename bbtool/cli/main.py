@@ -35,6 +35,14 @@ def _version() -> str:
         return "unknown"
 
 
+class _VersionAction(argparse._VersionAction):
+    """``--version``, looking the version up only when asked (importlib.metadata is slow)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        self.version = f"%(prog)s {_version()}"
+        super().__call__(parser, namespace, values, option_string)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``bbtool`` argument parser with every subcommand of :data:`SUBCOMMANDS`."""
     parser = _Parser(
@@ -42,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Ball-and-beam trajectory planning and time-varying control "
         "(H. Sira-Ramirez).  Run 'bbtool COMMAND --help' for a command's options.",
     )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    parser.add_argument("--version", action=_VersionAction)
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
     parents = [_common_parser()]
     for add_parser in SUBCOMMANDS:
