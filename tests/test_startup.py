@@ -58,9 +58,10 @@ def test_analysis_commands_do_not_import_python_control(argv, tmp_path):
     assert "matplotlib.pyplot" not in modules  # figures are bare Figures, saved with Agg
 
 
-def test_rank_needs_no_scipy_optimize(tmp_path):
-    # scipy.optimize alone costs about 0.4 s; it is only needed to locate a sign change.
-    assert "scipy.optimize" not in _loaded_modules(["rank"], tmp_path)
+def test_rank_needs_no_scipy(tmp_path):
+    # scipy.optimize alone costs about 0.4 s; it is only needed to locate a sign change of
+    # a design's denominator, which the paper's maneuver does not have.
+    assert not {m for m in _loaded_modules(["rank"], tmp_path) if m.startswith("scipy")}
 
 
 def test_the_child_would_see_python_control(tmp_path):
