@@ -69,14 +69,15 @@ def escape_absolute_values(app, what, name, obj, options, lines) -> None:
     a reference defined elsewhere is written as plain text ``[SM67]``.
     """
     defined = {m.group(1) for line in lines for m in re.finditer(r"^\s*\.\. \[([^\]]+)\]", line)}
-    literal_indent = None
+    literal_indent, in_doctest = None, False
     for i, line in enumerate(lines):
         indent = len(line) - len(line.lstrip())
         if literal_indent is not None:
             if not line.strip() or indent > literal_indent:
                 continue
             literal_indent = None
-        if line.lstrip().startswith((">>>", "...")):
+        in_doctest = line.lstrip().startswith(">>>") or (in_doctest and bool(line.strip()))
+        if in_doctest:  # examples and their expected output run as they are
             continue
         if line.rstrip().endswith("::"):
             literal_indent = indent
@@ -88,6 +89,7 @@ def escape_absolute_values(app, what, name, obj, options, lines) -> None:
 
 def setup(app) -> None:
     app.connect("autodoc-process-docstring", escape_absolute_values)
+
 
 # -- gallery: examples/*.py; only the scripts that run in seconds are executed -----------------
 sphinx_gallery_conf = {
