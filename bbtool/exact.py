@@ -146,6 +146,15 @@ class ExactAngle:
     segments: tuple[tuple[str, float, float], ...]
     manifold_error_bound: float
 
+    def __repr__(self) -> str:
+        peak = float(np.max(np.abs(self.theta))) if self.theta.size else 0.0
+        kinds = ", ".join(kind for kind, _, _ in self.segments) or "none"
+        return (
+            f"ExactAngle({self.t.size} times on [{self.t[0]:g}, {self.t[-1]:g}] s, "
+            f"max |theta*| {peak:.4g} rad, settle_time {self.settle_time:g} s, "
+            f"nfev {self.nfev}, segments {kinds})"
+        )
+
 
 # -- validation ------------------------------------------------------------------------
 def _check_times(t) -> np.ndarray:

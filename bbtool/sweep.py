@@ -126,6 +126,15 @@ class SweepResult:
     r_limit: float | None = None
     elapsed: float = 0.0
 
+    def __repr__(self) -> str:
+        counts = ", ".join(
+            f"{name} {int(np.sum(self.outcome == code))}" for code, name in OUTCOMES.items()
+        )
+        return (
+            f"SweepResult({self.scenario.controller} feedback, {self.theta0.size} x "
+            f"{self.r0.size} grid (theta0 x r0), at t = {self.t_end:g} s: {counts})"
+        )
+
     @property
     def shape(self) -> tuple[int, int]:
         return (self.theta0.size, self.r0.size)

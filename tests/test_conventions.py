@@ -144,3 +144,30 @@ def test_rank_report_repr_summarizes_instead_of_dumping_arrays(nominal):
         f"rtol={report.rtol:g})"
     )
     assert repr(result) == f"SilvermanMeadowsResult(matrix=<50x4x4 array>, report={report!r})"
+
+
+def test_exact_angle_repr_summarizes_the_solution():
+    from bbtool.exact import solve_exact_angle
+
+    t = np.linspace(0.0, 8.0, 81)
+    result = solve_exact_angle(bb.PlantParameters(), bb.Maneuver(), t)
+    text = repr(result)
+    assert text.startswith("ExactAngle(81 times on [0, 8] s, max |theta*| ")
+    assert f"{np.max(np.abs(result.theta)):.4g} rad" in text
+    assert f"settle_time 5.5 s, nfev {result.nfev}, segments manifold, lsoda" in text
+    assert "array" not in text
+
+
+def test_sweep_result_repr_counts_the_outcomes():
+    from bbtool.sweep import SweepResult
+
+    outcome = np.array([2, 2, 2, 1, 0, 0])  # 2 x 3 grid: 3 converged, 1 not, 2 diverged
+    nan = np.full(6, np.nan)
+    result = SweepResult(
+        bb.Scenario(controller="output"), np.linspace(-0.1, 0.1, 3), np.array([-0.1, 0.1]),
+        None, np.zeros((6, 4)), None, 8.0, outcome, nan, nan, nan, nan,
+    )
+    assert repr(result) == (
+        "SweepResult(output feedback, 2 x 3 grid (theta0 x r0), at t = 8 s: "
+        "diverged 2, not converged 1, converged 3)"
+    )
