@@ -33,6 +33,7 @@ __all__ = [
     "figure_6",
     "figure_rank",
     "figure_gains",
+    "figure_tracking",
     "maneuver_times",
     "estimation_errors",
     "format_pole",
@@ -440,3 +441,55 @@ def figure_gains(
         f"Time-varying gains along the nominal ({design} design)\n"
         r"$\det(\lambda I - A + b\,k^T) = p(\lambda)$, $\det(\lambda I - A + H c) = q(\lambda)$",
     )
+
+
+# -- tracking any reference ------------------------------------------------------------------
+def figure_tracking(resp, *, scenario=None, reference=None, title: str | None = None) -> Figure:
+    """A closed loop tracking a ball reference: reference, response and tracking error.
+
+    Three stacked axes: r against r*(t), theta against theta_a*(t), and the tracking
+    errors r - r* [m] and theta - theta_a* [rad] (on one axis), with dashed
+    vertical lines at the reference's t_i and t_f.
+
+    Parameters
+    ----------
+    resp : TimeResponseData
+        A run of a state- or output-feedback loop (outputs r, theta, r_ref, theta_ref).
+    scenario : Scenario, optional
+        Its poles and initial state are stated under the axes; its reference gives t_i, t_f.
+    reference : Reference, optional
+        The reference (default the scenario's); its :meth:`describe` line is the title.
+    title : str, optional
+        Instead of the reference's description.
+    """
+    t = np.asarray(resp.time, dtype=float)
+    out = resp.outputs
+    if reference is None and scenario is not None:
+        reference = getattr(scenario, "window", scenario.maneuver)
+    times = maneuver_times(resp, reference)
+    if title is None:
+        described = getattr(reference, "describe", None)
+        title = "tracking " + (described() if described is not None else "the nominal")
+    fig = Figure(figsize=(8.0, 7.0))
+    axes = fig.subplots(3, 1, sharex=True)
+    for ax, (name, ref, label) in zip(axes[:2], _LOOP_PANELS[:2], strict=True):
+        ax.plot(t, _finite(out[ref]), color=_NOMINAL, linestyle="--", linewidth=1.2,
+                label=f"reference {_NOMINAL_SYMBOLS[name]}")
+        ax.plot(t, _finite(out[name]), color=_ACTUAL, linewidth=1.6,
+                label=f"closed loop {_SYMBOLS[name]}")
+        ax.set_ylabel(label)
+    error = axes[2]
+    error.plot(t, _finite(out["r"] - out["r_ref"]), color=_ACTUAL, linewidth=1.4,
+               label="$r - r^*$ [m]")
+    error.plot(t, _finite(out["theta"] - out["theta_ref"]), color=_ESTIMATE, linewidth=1.4,
+               label=r"$\theta - \theta_a^*$ [rad]")
+    error.axhline(0.0, color="0.5", linewidth=0.8)
+    error.set_ylabel("tracking error")
+    for i, ax in enumerate(axes):
+        ax.grid(True, alpha=0.3)
+        _time_axis(ax, t, resp)
+        _mark_maneuver(ax, times, label=i == 0)
+        _mark_divergence(ax, resp, label=i == 0)
+        ax.legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("time t [s]")
+    return _finish(fig, _title(title, resp), _scenario_note(scenario), _diverged(resp))

@@ -143,3 +143,26 @@ def check_explore(text, out_dir):
     torques = [row["peak_torque"] for row in rows]
     assert errors == sorted(errors) and torques == sorted(torques, reverse=True)
     assert summary["seconds"] < 60
+
+
+def test_tracking(tmp_path):
+    out = run_script(EXAMPLES / "tracking.py", tmp_path)
+    assert len(re.findall(r"^  (?:state|output) feedback .*converged True", out, re.M)) == 2, out
+    for name in ("harmonic", "waypoints"):
+        png = tmp_path / f"tracking_{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    match = re.search(r"in (\S+) s \(max \|theta\*\| = (\S+) rad\); eq\. \(5\) needs (\S+) s", out)
+    assert match, out
+    duration, peak, paper = map(float, match.groups())
+    assert peak <= 0.1 and duration < 0.85 * paper
+
+
+def test_through_origin(tmp_path):
+    out = run_script(EXAMPLES / "through_origin.py", tmp_path)
+    assert "min rank ctrb 4, obsv 4" in out and "eq. (4) refuses it" in out
+    assert "state feedback, default x(0): converged True" in out
+    assert re.search(r"default \(t_end 8 s\), r_final -0.3 m: .*converged False", out)
+    assert re.search(r"t_end 10 s, r_final -0.3 m: .*converged True", out)
+    assert re.search(r"observer poles -8, r_final -0.3 m: .*converged True", out)
+    assert re.search(r"to rest at r = 0 .*converged True", out)
+    assert (tmp_path / "through_origin.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
