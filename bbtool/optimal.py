@@ -64,6 +64,10 @@ CONSTRAINT_MARGIN = 0.02
 #: Samples of the fine grid on which a planned move is checked against the limits.
 CHECK_SAMPLES = 2001
 
+#: Iterations of SLSQP per duration tried: a feasible duration converges in far fewer; an
+#: infeasible one would otherwise spend most of the search time failing.
+SLSQP_MAXITER = 30
+
 #: Relative precision of the duration search.
 DURATION_RTOL = 2e-3
 
@@ -318,6 +322,7 @@ def _plan(system, plant, r_init, r_final, duration, limits):
             basis=basis,
             trajectory_constraints=constraints,
             minimize_method="SLSQP",
+            minimize_options={"maxiter": SLSQP_MAXITER},
         )
     if not getattr(trajectory, "success", False):
         return None
@@ -364,13 +369,14 @@ def optimal_rest_to_rest(
         found[duration] = move
         return True
 
-    high = paper
-    if not feasible(high):
-        high = paper * 1.02  # the margin of the constraints may need a little more time
-        if not feasible(high):
+    # eq. (5) itself (in the span of the basis) is feasible at its own shortest duration,
+    # so the search starts below it; only if no shorter move is found is it checked
+    best = _bisect_duration(feasible, bang_bang, paper)
+    if best not in found:
+        best = paper * 1.02  # the margin of the constraints may need a little more time
+        if not feasible(best):
             raise InfeasibleManeuverError(
                 f"the flat-system planner found no move within the limits (up to the "
-                f"duration {high:.4g} s of eq. (5)); try looser limits"
+                f"duration {best:.4g} s of eq. (5)); try looser limits"
             )
-    best = _bisect_duration(feasible, bang_bang, high)
     return found[best]

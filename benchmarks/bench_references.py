@@ -1,0 +1,95 @@
+"""Building ball references and their nominals, and the optimal planner.
+
+Run from the repository root::
+
+    python benchmarks/bench_references.py [--repeats N]
+
+For each built-in reference: the median wall-clock time of building the reference and
+its :class:`bbtool.planning.NominalTrajectory` (with the feasibility check of eq. (6)
+over the whole reference), and of that plus the verified table of the planner block
+(``nominal.schedule``), with the ratio to the paper's rest-to-rest move measured in the
+same run (target: well under 0.1 s).  Then the optimal planner
+(``bbtool.optimal.optimal_rest_to_rest``, |theta| <= 0.1 rad; target < 2 s), with the
+durations it finds against the shortest feasible eq. (5) move under the same limits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+import bbtool as bb  # noqa: E402
+from bbtool.optimal import Limits, optimal_rest_to_rest  # noqa: E402
+from bbtool.planning import RestToRest  # noqa: E402
+from bbtool.references import Harmonic, SampledReference, Waypoints  # noqa: E402
+
+PLANT = bb.PlantParameters()
+_T = np.linspace(0.0, 10.0, 501)
+_R = 0.5 + 0.15 * np.tanh(_T - 5.0) + 2e-5 * np.random.default_rng(1).standard_normal(_T.size)
+
+BUILDERS = {
+    "rest (paper)": lambda: RestToRest(bb.Maneuver()),
+    "waypoints (4)": lambda: Waypoints([(1.0, 0.8), (3.5, 0.3), (6.0, 0.6), (8.5, 0.4)]),
+    "harmonic": lambda: Harmonic(0.5, 0.1, math.pi, 2.0, 5.5),
+    "samples (501)": lambda: SampledReference(_T, _R),
+}
+
+
+def median_time(fn, repeats: int) -> float:
+    fn()  # warm-up: imports and caches
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=7)
+    args = parser.parse_args()
+
+    rows = []
+    for name, build in BUILDERS.items():
+        nominal = median_time(lambda b=build: bb.NominalTrajectory(PLANT, b()), args.repeats)
+        table = median_time(
+            lambda b=build: bb.NominalTrajectory(PLANT, b()).schedule, args.repeats
+        )
+        rows.append((name, nominal, table))
+    base_nominal, base_table = rows[0][1], rows[0][2]
+    print(f"{'reference':16s} {'nominal':>10s} {'ratio':>7s} {'+ table':>10s} {'ratio':>7s}")
+    for name, nominal, table in rows:
+        print(
+            f"{name:16s} {1e3 * nominal:8.2f} ms {nominal / base_nominal:6.2f}x "
+            f"{1e3 * table:8.2f} ms {table / base_table:6.2f}x"
+        )
+
+    for limits in (Limits(0.1), Limits(0.1, theta_dot_max=0.35, tau_max=1.1)):
+        moves = []
+        elapsed = median_time(
+            lambda lim=limits, out=moves: out.append(
+                optimal_rest_to_rest(PLANT, 0.8, 0.3, 2.0, lim)
+            ),
+            max(3, args.repeats // 2),
+        )
+        move = moves[-1]
+        print(
+            f"optimal 0.8 -> 0.3 m, {limits}: {elapsed:.3f} s (target < 2 s, "
+            f"{elapsed / 2.0:.2f} of it); duration {move.duration:.4g} s vs eq. (5) "
+            f"{move.paper_duration:.4g} s ({move.duration / move.paper_duration:.3f})"
+        )
+
+
+if __name__ == "__main__":
+    main()
