@@ -17,6 +17,15 @@ command-line options, with ``_`` for ``-``::
     t_f = 5.5           # --t-f      [s]
     t_end = 8.0         # --t-end    [s], outputs are sampled on [0, t_end]
 
+An optional table ``[reference]`` chooses the ball reference (see
+:mod:`bbtool.references`; keys named like the reference options)::
+
+    [reference]
+    reference = "waypoints"          # --reference rest|waypoints|harmonic|samples|optimal
+    waypoints = [1, 0.8, 4, 0.3]     # --waypoints T1 R1 T2 R2 ... [s, m]
+    smoothness = 3                   # --smoothness; also amplitude, period [m, s],
+                                     # reference_file, theta_max [rad], theta_dot_max [rad/s]
+
 Values are resolved with the precedence ``command line > file > defaults`` (the
 defaults are the paper's values of section 3.1 and ``t_end = 8 s``) by
 :func:`resolve_parameters`.  Every problem with a file raises
@@ -42,6 +51,8 @@ __all__ = [
     "MANEUVER_KEYS",
     "OPTION_KEYS",
     "TABLES",
+    "REFERENCE_KEYS",
+    "reference_values",
     "Setup",
     "load_config",
     "default_values",
@@ -63,10 +74,23 @@ MANEUVER_KEYS: dict[str, str] = {
     "t_end": "t_end",
 }
 
+#: Keys of [reference] -> what their values must be (the dests of the reference options).
+REFERENCE_KEYS: dict[str, str] = {
+    "reference": "name",
+    "smoothness": "integer",
+    "waypoints": "numbers",
+    "amplitude": "number",
+    "period": "number",
+    "reference_file": "string",
+    "theta_max": "number",
+    "theta_dot_max": "number",
+}
+
 #: The tables a configuration file may contain, and their keys.
 TABLES: dict[str, tuple[str, ...]] = {
     "plant": tuple(PLANT_KEYS),
     "maneuver": tuple(MANEUVER_KEYS),
+    "reference": tuple(REFERENCE_KEYS),
 }
 
 #: All keys, in CLI order: the names a flat value mapping uses.
@@ -175,8 +199,45 @@ def load_config(path: os.PathLike | str) -> dict[str, float]:
                     f"config file '{shown}': unknown key '{key}' in [{table}]{hint}; "
                     f"valid keys are {', '.join(valid)}"
                 )
-            values[key] = _number(f"config file '{shown}', [{table}]", key, value)
+            where = f"config file '{shown}', [{table}]"
+            if table == "reference":
+                values[key] = _reference_value(where, key, value)
+            else:
+                values[key] = _number(where, key, value)
     return values
+
+
+def _reference_value(where: str, key: str, value: Any):
+    """A value of the [reference] table, checked for its kind (the planners check ranges)."""
+    from .references import REFERENCE_NAMES
+
+    kind = REFERENCE_KEYS[key]
+    if kind == "name":
+        if value not in REFERENCE_NAMES:
+            raise ConfigError(
+                f"{where}: reference must be one of {', '.join(REFERENCE_NAMES)}, got {value!r}"
+            )
+        return value
+    if kind == "string":
+        if not isinstance(value, str) or not value:
+            raise ConfigError(f"{where}: {key} must be a file name (a string), got {value!r}")
+        return value
+    if kind == "integer":
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ConfigError(f"{where}: {key} must be an integer >= 1, got {value!r}")
+        return value
+    if kind == "numbers":
+        if not isinstance(value, list):
+            raise ConfigError(f"{where}: {key} must be an array of numbers [T1, R1, ...]")
+        return [_number(where, key, v) for v in value]
+    return _number(where, key, value)
+
+
+def reference_values(config: os.PathLike | str | None) -> dict[str, Any]:
+    """The [reference] entries of a configuration file (empty without a file)."""
+    if config is None:
+        return {}
+    return {k: v for k, v in load_config(config).items() if k in REFERENCE_KEYS}
 
 
 def default_values() -> dict[str, float]:

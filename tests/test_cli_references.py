@@ -153,3 +153,23 @@ def test_simulate_tracks_a_harmonic(capsys):
     assert code == 0, err
     summary = json.loads(stdout)
     assert summary["converged"]
+
+
+def test_reference_table_of_the_config_file(tmp_path, capsys):
+    config = tmp_path / "c.toml"
+    config.write_text('[reference]\nreference = "waypoints"\nwaypoints = [1, 0.8, 4, 0.3]\n')
+    a, b, c = tmp_path / "a.csv", tmp_path / "b.csv", tmp_path / "c.csv"
+    assert run(capsys, "plan", "--config", config, "--out", a)[0] == 0
+    assert run(capsys, "plan", "--reference", "waypoints", "--waypoints", 1, 0.8, 4, 0.3,
+               "--out", b)[0] == 0
+    assert a.read_bytes() == b.read_bytes()
+    # the command line wins over the file
+    assert run(capsys, "plan", "--config", config, "--reference", "rest", "--out", c)[0] == 0
+    assert run(capsys, "plan", "--out", b)[0] == 0 and c.read_bytes() == b.read_bytes()
+    assert run(capsys, "plan", "--config", config, "--waypoints", 1, 0.8, 5, 0.3,
+               "--out", c)[0] == 0
+    assert read_csv(c)["r_ref"][-1] == 0.3 and not np.array_equal(read_csv(c)["r_ref"],
+                                                                  read_csv(a)["r_ref"])
+    config.write_text('[reference]\nsmoothness = "high"\n')
+    code, _, err = run(capsys, "plan", "--config", config)
+    assert code == 2 and "smoothness must be an integer >= 1" in err

@@ -429,12 +429,12 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--reference",
         choices=REFERENCE_CHOICES,
-        default="rest",
+        default=None,
         help="rest: eq. (5); waypoints: eq. (5) moves through --waypoints; harmonic: "
         "r_init + A sin(2 pi (t - t_i)/P), blended in during [t_i, t_f]; samples: a "
         "smoothing spline through --reference-file; optimal: the shortest rest-to-rest "
         "move within --theta-max (and --theta-dot-max, --tau-max), t_f = t_i + duration "
-        "(default rest)",
+        "(default rest; also the [reference] table of --config)",
     )
     group.add_argument(
         "--smoothness",
@@ -525,21 +525,24 @@ def resolve_reference(args: argparse.Namespace, setup: Setup):
 
 
 def _build_reference(args: argparse.Namespace, setup: Setup):
+    from ..config import reference_values
     from ..references import Harmonic, SampledReference, Waypoints
 
-    name = getattr(args, "reference", None) or "rest"
-    given = {
-        key: getattr(args, key, None)
-        for key in ("smoothness", "waypoints", "amplitude", "period", "reference_file",
-                    "theta_max", "theta_dot_max")
-    }
-    for key, value in given.items():
+    in_file = reference_values(getattr(args, "config", None))  # options win over the file
+    name = getattr(args, "reference", None) or in_file.get("reference") or "rest"
+    given = {}
+    for key in ("smoothness", "waypoints", "amplitude", "period", "reference_file",
+                "theta_max", "theta_dot_max"):
+        value = getattr(args, key, None)
         if value is not None and key not in _REFERENCE_OPTIONS[name]:
             users = [n for n, keys in _REFERENCE_OPTIONS.items() if key in keys]
             raise UsageError(
                 f"--{key.replace('_', '-')} applies to --reference {' or '.join(users)}, "
                 f"not to --reference {name}"
             )
+        # the file's entries for other references are left unused
+        from_file = in_file.get(key) if key in _REFERENCE_OPTIONS[name] else None
+        given[key] = from_file if value is None else value
     mv = setup.maneuver
     if given["smoothness"] is not None:
         mv = mv.replace(smoothness=given["smoothness"])
