@@ -104,6 +104,15 @@ class RestToRest(Reference):
     r*(t) = r_init for t < t_i, r_init + (r_final - r_init) psi((t - t_i)/(t_f - t_i)) on
     [t_i, t_f], and r_final for t > t_f [m].  At t = t_i and t = t_f the expansion of the
     polynomial piece is used (r* is C^4 there for eq. (5); higher derivatives jump).
+
+    Parameters
+    ----------
+    maneuver : Maneuver
+        End points, window and (``smoothness``) the member of the psi family of eq. (5).
+    psi : Polynomial, optional
+        Another psi in s (psi(0) = 0, psi(1) = 1), e.g. the optimized one of
+        :class:`bbtool.optimal.OptimalMove`; then ``maneuver`` attribute is set by the
+        subclass (eq. (4) is solved for eq. (5)'s family only).
     """
 
     name = "rest"
