@@ -11,6 +11,7 @@ from ..io import write_text
 from .common import (
     PROG,
     UsageError,
+    _common_parser,
     add_design_options,
     add_json_option,
     add_out_option,
@@ -30,10 +31,13 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     def grid(values) -> str:
         return " ".join(f"{v:g}" for v in values)
 
+    # --r-final is a grid here: "resolve" replaces the common option, in a parent of its
+    # own (resolving in the shared parent would strip --r-final from every subcommand)
+    del parents
     parser = subparsers.add_parser(
         "atlas",
-        parents=parents,
-        conflict_handler="resolve",  # --r-final is a grid here
+        parents=[_common_parser()],
+        conflict_handler="resolve",
         help="map of the maneuvers from r_init that the method can do",
         description="Evaluate a grid of maneuvers r_init -> r_final in a duration t_f - t_i "
         "(from t_i) and decide for each, in order: feasible (the arcsin of eq. (6) is "
