@@ -57,18 +57,21 @@ def real_number(
     return number
 
 
+def _float_array(value: Any, expected: str) -> np.ndarray:
+    """``value`` as a float array; None, strings and non-numbers raise ``expected, got ...``."""
+    if value is None or isinstance(value, str | bytes):
+        raise ParameterError(f"{expected}, got {value!r}")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError(f"{expected}, got {_shown(value)}") from None
+
+
 def finite_times(t: Any, what: str = "t") -> np.ndarray | float:
     """Times [s] as a float or float array, refusing None, strings and NaN/inf entries."""
     if type(t) is float and math.isfinite(t):  # the common scalar case, cheaply
         return t
-    if t is None or isinstance(t, str | bytes):
-        raise ParameterError(f"{what} must be a time in seconds or an array of times, got {t!r}")
-    try:
-        array = np.asarray(t, dtype=float)
-    except (TypeError, ValueError, OverflowError):
-        raise ParameterError(
-            f"{what} must be a time in seconds or an array of times, got {_shown(t)}"
-        ) from None
+    array = _float_array(t, f"{what} must be a time in seconds or an array of times")
     if not np.isfinite(array).all():
         raise ParameterError(f"{what} must be finite times in seconds, got {_shown(t)}")
     return float(array) if array.ndim == 0 else array
@@ -79,14 +82,7 @@ def state_vector(value: Any, what: str, size: int, names: str) -> np.ndarray:
 
     ``names`` lists the entries with their units, e.g. ``"r [m], r_dot [m/s], ..."``.
     """
-    if value is None or isinstance(value, str | bytes):
-        raise ParameterError(f"{what} must be {size} numbers ({names}), got {value!r}")
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError, OverflowError):
-        raise ParameterError(
-            f"{what} must be {size} numbers ({names}), got {_shown(value)}"
-        ) from None
+    array = _float_array(value, f"{what} must be {size} numbers ({names})")
     if array.ndim > 1 or array.size != size:
         got = f"an array of shape {array.shape}" if array.ndim > 1 else str(array.size)
         raise ParameterError(f"{what} must have {size} entries ({names}), got {got}")

@@ -135,7 +135,8 @@ def test_grid_axis_validation():
     assert np.allclose(grid_axis(0.2, 0.2, 1, "r0"), [0.2])
     for args, message in [
         ((1, 0, 3), "MAX must not be below MIN"),
-        ((0, 1, 0), "integer >= 1"),
+        ((0, 1, 0), "an integer from 1 to 250000"),
+        ((0, 1, 250_001), "an integer from 1 to 250000"),
         ((0, 1, 1), "N = 1 needs MIN = MAX"),
         ((0, math.inf, 3), "finite"),
     ]:
