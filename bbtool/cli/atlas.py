@@ -29,9 +29,8 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     def grid(values) -> str:
         return " ".join(f"{v:g}" for v in values)
 
-    # --r-final is a grid here: "resolve" replaces the common option, in a parent of its
-    # own (resolving in the shared parent would strip --r-final from every subcommand)
-    del parents
+    # --r-final is a grid here: "resolve" replaces the common option (in the parent of
+    # this subcommand alone, see bbtool.cli.main.build_parser)
     parser = subparsers.add_parser(
         "atlas",
         parents=parents,
