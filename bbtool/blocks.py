@@ -67,7 +67,16 @@ def state_feedback_block(
 
     def outfcn(t, x, u, params):
         if u.ndim > 1:  # a batch of inputs, one column per member
-            return (u[8] - gains(t) @ (u[0:4] - u[4:8]))[None]
+            # term by term (not a BLAS product): each member's value is then the same
+            # whatever the size of the batch it is in
+            k1, k2, k3, k4 = gains(t).tolist()
+            return (
+                u[8]
+                - k1 * (u[0] - u[4])
+                - k2 * (u[1] - u[5])
+                - k3 * (u[2] - u[6])
+                - k4 * (u[3] - u[7])
+            )[None]
         k1, k2, k3, k4 = gains(t).tolist()  # plain floats: much faster than numpy scalars
         r, r_dot, theta, theta_dot, r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = (
             u.tolist()
@@ -98,7 +107,11 @@ def linearization_schedule(nominal: NominalTrajectory) -> Schedule:
 
 
 def observer_block(
-    observer: ObserverGains, *, measured: str = "r", name: str = "observer"
+    observer: ObserverGains,
+    *,
+    measured: str = "r",
+    torque: str = "tau",
+    name: str = "observer",
 ) -> ct.NonlinearIOSystem:
     """The time-varying Luenberger observer of section 4.2 as an IO system.
 
@@ -109,7 +122,9 @@ def observer_block(
 
     Outputs the estimate of the full state, x_hat = x*(t) + x_hat_delta
     (:data:`HAT_SIGNALS`).  The initial state is the initial estimation offset
-    x_hat(0) - x*(0) (zero for an estimate that starts on the nominal).
+    x_hat(0) - x*(0) (zero for an estimate that starts on the nominal).  ``measured`` and
+    ``torque`` name the input signals of r and tau (e.g. a noisy ``r_measured`` and a
+    saturated ``tau_sat``, see :mod:`bbtool.rig`).
     """
     gains = observer.schedule
     entries = linearization_schedule(observer.nominal)
@@ -141,7 +156,7 @@ def observer_block(
     return ct.nlsys(
         updfcn,
         outfcn,
-        inputs=[measured, "tau", *NOMINAL_SIGNALS],
+        inputs=[measured, torque, *NOMINAL_SIGNALS],
         states=list(OBSERVER_STATES),
         outputs=list(HAT_SIGNALS),
         name=name,

@@ -44,6 +44,7 @@ __all__ = [
     "TABLES",
     "Setup",
     "load_config",
+    "resolve_actual_plant",
     "default_values",
     "resolve_parameters",
 ]
@@ -67,7 +68,11 @@ MANEUVER_KEYS: dict[str, str] = {
 TABLES: dict[str, tuple[str, ...]] = {
     "plant": tuple(PLANT_KEYS),
     "maneuver": tuple(MANEUVER_KEYS),
+    "actual": tuple(PLANT_KEYS),  # the simulated plant (bbtool.rig), keys as in [plant]
 }
+
+#: Prefix of the values of [actual] in the mapping load_config returns (``actual_m``, ...).
+ACTUAL_PREFIX = "actual_"
 
 #: All keys, in CLI order: the names a flat value mapping uses.
 OPTION_KEYS: tuple[str, ...] = tuple(PLANT_KEYS) + tuple(MANEUVER_KEYS)
@@ -175,7 +180,8 @@ def load_config(path: os.PathLike | str) -> dict[str, float]:
                     f"config file '{shown}': unknown key '{key}' in [{table}]{hint}; "
                     f"valid keys are {', '.join(valid)}"
                 )
-            values[key] = _number(f"config file '{shown}', [{table}]", key, value)
+            name = ACTUAL_PREFIX + key if table == "actual" else key
+            values[name] = _number(f"config file '{shown}', [{table}]", key, value)
     return values
 
 
@@ -248,3 +254,34 @@ def resolve_parameters(
             f"t_end must be positive (outputs are sampled on [0, t_end]), got t_end = {t_end:g} s"
         )
     return Setup(plant, maneuver, t_end)
+
+
+def resolve_actual_plant(
+    design: PlantParameters,
+    config: os.PathLike | str | Mapping[str, float] | None = None,
+    overrides: Mapping[str, float | None] | None = None,
+) -> PlantParameters | None:
+    """The simulated plant of ``[actual]`` and the ``--actual-*`` options, or None.
+
+    Each value defaults to the design plant's (``design``); ``overrides`` are keyed like
+    :data:`PLANT_KEYS` (``m, R, J, JB, g``) and win over the file.  None when neither
+    gives any value: the simulated plant is the design plant.
+    """
+    values = {}
+    if config is not None:
+        document = config if isinstance(config, Mapping) else load_config(config)
+        values = {
+            key[len(ACTUAL_PREFIX) :]: value
+            for key, value in document.items()
+            if key.startswith(ACTUAL_PREFIX)
+        }
+    values.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    if not values:
+        return None
+    unknown = set(values) - set(PLANT_KEYS)
+    if unknown:
+        raise TypeError(f"unknown plant keys {sorted(unknown)}; valid are {', '.join(PLANT_KEYS)}")
+    try:
+        return design.replace(**{PLANT_KEYS[k]: v for k, v in values.items()})
+    except ParameterError as exc:
+        raise ParameterError(f"actual plant: {exc}") from None

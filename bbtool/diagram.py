@@ -169,6 +169,8 @@ def simulate(
     r_limit: float | None = None,
     params: dict | None = None,
     fast: bool = True,
+    inputs=None,
+    input_times=None,
 ) -> ct.TimeResponseData:
     """Simulate a closed loop with ``control.input_output_response``.
 
@@ -193,6 +195,13 @@ def simulate(
         evaluated in one pass per right-hand side (about 2.5 times faster), when it
         agrees with the loop at the initial point; ``False`` simulates the
         interconnection itself.
+    inputs : array_like, optional
+        Values of the loop's external inputs (e.g. ``r_noise`` and ``tau_dist`` of a
+        :func:`bbtool.rig.rig_loop`), shape (ninputs, len(input_times)), linearly
+        interpolated in between as ``control.input_output_response`` does; default 0.
+    input_times : array_like, optional
+        The times [s] of the columns of ``inputs`` (default ``timepts``); they must span
+        ``timepts``.
 
     Returns
     -------
@@ -206,6 +215,7 @@ def simulate(
         raise ParameterError("timepts must be at least 2 increasing times")
     if not np.isfinite(timepts).all():
         raise ParameterError("timepts must be finite")
+    input_times, inputs = _external_inputs(loop, timepts, inputs, input_times)
     detector = _DivergenceDetector(theta_limit, r_limit)
     if fast:
         from .fast import fast_system
@@ -214,8 +224,8 @@ def simulate(
     try:
         resp = ct.input_output_response(
             loop,
-            timepts,
-            0,
+            input_times,
+            inputs,
             initial_state,
             params=params or {},
             evaluation_times=timepts,
@@ -228,6 +238,34 @@ def simulate(
     resp.diverged_at = detector.time
     resp.divergence = detector.reason()
     return resp
+
+
+def _external_inputs(loop, timepts: np.ndarray, inputs, input_times):
+    """(T, U) for ``input_output_response``: the checked input array, or 0 on ``timepts``."""
+    if inputs is None:
+        if input_times is not None:
+            raise ParameterError("input_times needs inputs")
+        return timepts, 0
+    times = timepts if input_times is None else np.asarray(input_times, dtype=float)
+    if times.ndim != 1 or times.size < 2 or not np.all(np.diff(times) > 0):
+        raise ParameterError("input_times must be at least 2 increasing times")
+    if times[0] > timepts[0] or times[-1] < timepts[-1]:
+        raise ParameterError(
+            f"input_times must span the simulation [{timepts[0]:g}, {timepts[-1]:g}] s, "
+            f"got [{times[0]:g}, {times[-1]:g}] s"
+        )
+    U = np.asarray(inputs, dtype=float)
+    if U.ndim == 1:
+        U = U[None, :]
+    if U.shape != (loop.ninputs, times.size):
+        raise ParameterError(
+            f"inputs must have shape (ninputs, len(input_times)) = ({loop.ninputs}, "
+            f"{times.size}) for the inputs {', '.join(loop.input_labels) or '(none)'}, "
+            f"got {U.shape}"
+        )
+    if not np.isfinite(U).all():
+        raise ParameterError("inputs must be finite")
+    return times, U
 
 
 class _DivergenceDetector:

@@ -231,8 +231,8 @@ class EvaluationPlan:
         g = b.gather
         if g is not None:
             return sig[g]
-        ext = b.external @ u
-        return b.rows @ sig + (ext[:, None] if sig.ndim == 2 else ext)
+        ext = b.external @ u  # u of shape (ninputs,) or, for a batch, (ninputs, B)
+        return b.rows @ sig + (ext[:, None] if sig.ndim > ext.ndim else ext)
 
     def signals(self, t, x, u, params: dict) -> np.ndarray:
         """All block outputs (the signal vector), each block evaluated once, in order.

@@ -31,6 +31,7 @@ __all__ = [
     "potential_energy",
     "total_energy",
     "state_derivative",
+    "PlantArrays",
     "plant_system",
 ]
 
@@ -105,6 +106,21 @@ def _plant_from_params(params: dict) -> PlantParameters:
     return PlantParameters(**{k: params[k] for k in ("m", "R", "J", "J_B", "g")})
 
 
+class PlantArrays:
+    """Plant parameters that differ per member of a batch: arrays of shape (B,) [SI units].
+
+    What :func:`state_derivative` reads of a :class:`PlantParameters` (m, g, J, J_B and
+    the translational inertia m + J_B/R^2), for a batch of plants (Monte Carlo runs).
+    The values are validated by whoever draws them (see :mod:`bbtool.montecarlo`).
+    """
+
+    __slots__ = ("m", "R", "J", "J_B", "g", "translational_inertia")
+
+    def __init__(self, m, R, J, J_B, g) -> None:
+        self.m, self.R, self.J, self.J_B, self.g = m, R, J, J_B, g
+        self.translational_inertia = m + J_B / (R * R)
+
+
 def plant_system(
     plant: PlantParameters = PlantParameters(), name: str = "plant"
 ) -> ct.NonlinearIOSystem:
@@ -122,6 +138,8 @@ def plant_system(
 
     def updfcn(t, x, u, params):
         key = tuple(params[k] for k in ("m", "R", "J", "J_B", "g"))
+        if isinstance(key[0], np.ndarray):  # one plant per member of a batch
+            return np.array(state_derivative(x, u[0], PlantArrays(*key)))
         p = cache.get(key)
         if p is None:
             p = cache.setdefault(key, _plant_from_params(params))

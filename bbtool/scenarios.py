@@ -28,6 +28,7 @@ import numpy as np
 from .errors import ParameterError
 from .parameters import Maneuver, PlantParameters
 from .poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+from .rig import Rig
 
 if TYPE_CHECKING:  # the numerical modules are imported on use (a light CLI start-up)
     from .planning import NominalTrajectory
@@ -72,6 +73,8 @@ class Scenario:
     design: str = "paper"
     x0: tuple | None = None
     xhat0: tuple | None = None
+    #: How the simulated rig differs from the design (:class:`bbtool.rig.Rig`); None: ideal.
+    rig: Rig | None = None
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -109,6 +112,13 @@ class Scenario:
 
         nominal = nominal or self.nominal()
         feedback = StateFeedback(nominal, self.poles, self.design)
+        if self.rig is not None and not self.rig.ideal:
+            from .rig import rig_loop
+
+            observer = None
+            if self.controller == "output":
+                observer = ObserverGains(nominal, self.observer_poles, self.design)
+            return rig_loop(nominal, self.rig, self.controller, feedback, observer)
         if self.controller == "state":
             return state_feedback_loop(nominal, feedback=feedback)
         observer = ObserverGains(nominal, self.observer_poles, self.design)
@@ -122,7 +132,17 @@ def run_scenario(scenario: Scenario, **simulate_options):
     nominal = scenario.nominal()
     loop = scenario.loop(nominal)
     x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.xhat0)
-    return simulate(loop, scenario.timepts, x0, **simulate_options)
+    rig = scenario.rig
+    if rig is None or not rig.has_inputs:
+        return simulate(loop, scenario.timepts, x0, **simulate_options)
+    from .rig import exogenous_inputs, simulate_rig_run
+
+    input_times, inputs = exogenous_inputs(rig, scenario.t_end)
+    if rig.noise_std > 0.0:  # white noise: step by step on the input grid
+        return simulate_rig_run(loop, scenario.timepts, x0, input_times, inputs)
+    return simulate(
+        loop, scenario.timepts, x0, inputs=inputs, input_times=input_times, **simulate_options
+    )
 
 
 def run_summary(resp) -> dict:
@@ -149,4 +169,6 @@ def run_summary(resp) -> dict:
         ]
     if resp.diverged:
         summary["diverged_at"] = resp.diverged_at
+    if "tau_applied" in resp.output_labels:  # a rig loop (bbtool.rig)
+        summary["max_abs_tau_applied"] = float(np.max(np.abs(out["tau_applied"])))
     return summary

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from collections.abc import Mapping, Sequence
@@ -30,6 +31,7 @@ from .common import (
     simulation_columns,
     use_agg_backend,
 )
+from .rig_options import add_rig_options, rig_from_args
 
 SIMULATE_HELP_DEFAULTS = {"state": (0.9, 0.0, 0.1, 0.0), "output": (0.85, 0.0, 0.05, 0.0)}
 
@@ -69,6 +71,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "initial state)",
     )
     add_design_options(parser)
+    add_rig_options(parser)
     add_samples_option(parser)
     add_out_option(parser)
     add_plot_option(parser, "save Figure 4 (state) or Figure 5 (output feedback)")
@@ -136,10 +139,18 @@ def run(args: argparse.Namespace) -> int:
     _check_gif_path(args.animate)
     check_outputs(args.out, args.plot, args.animate)
     scenario = scenario_from_args(args, setup, args.controller)
+    rig = rig_from_args(args, setup)
+    if not rig.ideal:
+        scenario = dataclasses.replace(scenario, rig=rig)
     resp = run_scenario(scenario)
     columns = simulation_columns(resp)
     ensure_finite(columns, "simulate")
     summary = run_summary(resp)
+    if not rig.ideal:  # the real rig: what was simulated, and how often tau saturated
+        from ..rig import saturated_fraction
+
+        summary["rig"] = rig.summary(setup.plant)
+        summary["saturated_fraction"] = saturated_fraction(resp.outputs["tau"], rig.tau_max)
 
     # The figures first: they are the outputs most likely to fail, and nothing is written yet.
     if args.plot is not None:

@@ -1,0 +1,128 @@
+"""``bbtool montecarlo``: the closed loop on many randomly drawn rigs (bbtool.montecarlo)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from ..io import write_csv
+from .common import (
+    PROG,
+    UsageError,
+    add_design_options,
+    add_json_option,
+    add_out_option,
+    add_plot_option,
+    add_samples_option,
+    add_state_option,
+    check_outputs,
+    print_json,
+    resolve_setup,
+    save_figure_and_close,
+    scenario_from_args,
+    use_agg_backend,
+)
+from .rig_options import add_rig_options, rig_from_args
+
+#: Upper limit of --runs (memory: r(t) of every run is kept for the band plot).
+MAX_RUNS = 1_000_000
+
+
+def run_count(text: str) -> int:
+    """argparse type: an integer from 1 to :data:`MAX_RUNS`."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if not 1 <= value <= MAX_RUNS:
+        raise argparse.ArgumentTypeError(f"must be an integer from 1 to {MAX_RUNS}, got {text!r}")
+    return value
+
+
+def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
+    parser = subparsers.add_parser(
+        "montecarlo",
+        parents=parents,
+        help="the closed loop on many rigs drawn at random (success fraction, band plot)",
+        description="Simulate the closed loop --runs times on plants drawn uniformly "
+        "within the --vary spreads around the actual plant, with the rig's noise, "
+        "disturbance and saturation; run i's draws depend on (--seed, i) only.  A run "
+        "succeeds when it converges (|r - r*| <= 5 mm and |theta - theta*| <= 0.01 rad at "
+        "t_end without diverging).  CSV: one row per run.",
+    )
+    parser.add_argument(
+        "--controller", choices=("state", "output"), default="state",
+        help="state feedback (section 4.1) or output feedback (section 4.2); default state",
+    )
+    parser.add_argument(
+        "--runs", type=run_count, default=100, metavar="N", help="number of runs (default 100)"
+    )
+    parser.add_argument(
+        "--vary", nargs="+", default=(), metavar="KEY=SPREAD",
+        help="uniform spreads of the actual plant: KEY one of m, R, J, JB, g; SPREAD a "
+        "percentage (m=10%%) or an amount in SI units (m=0.005)",
+    )
+    add_state_option(parser, "--x0", "plant initial state of every run (default as simulate)")
+    add_state_option(parser, "--xhat0", "observer's initial estimate, output feedback only")
+    add_design_options(parser)
+    add_rig_options(parser)
+    add_samples_option(parser)
+    add_out_option(parser, help="write one row per run (parameters and outcome) as CSV")
+    add_json_option(
+        parser,
+        "print success_fraction, success_ci95 (Wilson), percentiles of the final error and "
+        "of the peak torque, the worst run",
+    )
+    add_plot_option(parser, "save the band plot of r(t) and the histogram of final errors")
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..montecarlo import MonteCarlo, parse_spread, run_montecarlo
+    from ..sweep import ProgressBar
+
+    if args.controller == "state":
+        for flag, value in (("--xhat0", args.xhat0), ("--observer-poles", args.observer_poles)):
+            if value is not None:
+                raise UsageError(f"{flag} applies to --controller output only")
+    setup = resolve_setup(args)
+    check_outputs(args.out, args.plot)
+    scenario = scenario_from_args(args, setup, args.controller)
+    rig = rig_from_args(args, setup)
+    study = MonteCarlo(
+        dataclasses.replace(scenario, rig=rig),
+        runs=args.runs,
+        spreads=tuple(parse_spread(text) for text in args.vary),
+        seed=args.seed,
+    )
+    progress = ProgressBar(f"{PROG} montecarlo: {args.runs} runs")
+    try:
+        result = run_montecarlo(study, progress=progress)
+    finally:
+        progress.close()
+    summary = result.summary()
+    if args.plot is not None:
+        use_agg_backend()
+        from ..montecarlo import figure_montecarlo
+
+        save_figure_and_close(args.plot, figure_montecarlo(result))
+    if args.out is not None:
+        write_csv(args.out, result.table())
+    if args.json:
+        print_json(summary)
+    elif args.out is None:
+        low, high = summary["success_ci95"]
+        errors = summary["final_error_percentiles"] or {}
+        sys.stdout.write(
+            f"montecarlo ({args.controller} feedback, {args.design} design): "
+            f"{summary['runs']} runs, vary {' '.join(summary['vary']) or 'nothing'}\n"
+            f"  converged   {summary['converged']:6d}  ({100 * summary['success_fraction']:.1f}%, "
+            f"95% CI {100 * low:.1f}-{100 * high:.1f}%)\n"
+            f"  diverged    {summary['diverged']:6d}\n"
+            f"  final |r - r*|  median {errors.get('p50', float('nan')):.4g} m, "
+            f"95th percentile {errors.get('p95', float('nan')):.4g} m\n"
+        )
+    return 0

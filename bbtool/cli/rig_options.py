@@ -1,0 +1,89 @@
+"""Options of the real rig (:mod:`bbtool.rig`): the actual plant, saturation, noise and
+disturbance, shared by ``simulate`` and ``montecarlo``."""
+
+from __future__ import annotations
+
+import argparse
+
+from .common import finite_float
+
+#: (flag, dest, metavar, help) of the actual-plant options; dests are ``actual_<key>``.
+ACTUAL_OPTIONS = (
+    ("--actual-m", "actual_m", "KG", "ball mass m of the actual plant [kg]"),
+    ("--actual-R", "actual_R", "M", "ball radius R of the actual plant [m]"),
+    ("--actual-J", "actual_J", "KG_M2", "beam inertia J of the actual plant [kg m^2]"),
+    ("--actual-JB", "actual_JB", "KG_M2", "ball inertia J_B of the actual plant [kg m^2]"),
+    ("--actual-g", "actual_g", "M_S2", "gravity g of the actual plant [m/s^2]"),
+)
+
+
+def seed_value(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
+
+
+def add_rig_options(parser: argparse.ArgumentParser) -> None:
+    """``--actual-*``, ``--tau-max``, ``--noise-std``, ``--noise-dt``, ``--seed``,
+    ``--tau-dist``, ``--tau-dist-time``."""
+    from ..rig import DEFAULT_NOISE_DT
+
+    group = parser.add_argument_group(
+        "real rig",
+        "how the simulated loop differs from the design (defaults: not at all); the TOML "
+        "table [actual] takes the keys of [plant]",
+    )
+    for flag, dest, metavar, text in ACTUAL_OPTIONS:
+        group.add_argument(
+            flag, dest=dest, type=finite_float, default=None, metavar=metavar,
+            help=f"{text} (default: the design value)",
+        )
+    group.add_argument(
+        "--tau-max", type=finite_float, default=None, metavar="NM",
+        help="actuator limit: |tau| saturates at NM [N m] (> 0; default none)",
+    )
+    group.add_argument(
+        "--noise-std", type=finite_float, default=0.0, metavar="M",
+        help="standard deviation of white noise on the measured r [m] (>= 0; default 0)",
+    )
+    group.add_argument(
+        "--noise-dt", type=finite_float, default=DEFAULT_NOISE_DT, metavar="S",
+        help="spacing of the noise samples, joined linearly [s] (> 0; default "
+        f"{DEFAULT_NOISE_DT:g})",
+    )
+    group.add_argument(
+        "--seed", type=seed_value, default=0, metavar="N",
+        help="seed of the noise (and of the Monte Carlo draws); the same seed gives the "
+        "same outputs (default 0)",
+    )
+    group.add_argument(
+        "--tau-dist", type=finite_float, default=0.0, metavar="NM",
+        help="constant torque disturbance on the beam [N m] (default 0)",
+    )
+    group.add_argument(
+        "--tau-dist-time", type=finite_float, default=0.0, metavar="S",
+        help="time the disturbance starts [s] (>= 0; default 0)",
+    )
+
+
+def rig_from_args(args: argparse.Namespace, setup):
+    """The :class:`bbtool.rig.Rig` of the options and of ``[actual]`` in ``--config``."""
+    from ..config import PLANT_KEYS, resolve_actual_plant
+    from ..rig import Rig
+
+    overrides = {key: getattr(args, f"actual_{key}", None) for key in PLANT_KEYS}
+    actual = resolve_actual_plant(setup.plant, getattr(args, "config", None), overrides)
+    return Rig(
+        actual=actual,
+        tau_max=args.tau_max,
+        noise_std=args.noise_std,
+        noise_dt=args.noise_dt,
+        seed=args.seed,
+        tau_dist=args.tau_dist,
+        tau_dist_time=args.tau_dist_time,
+    )

@@ -1,0 +1,425 @@
+"""Monte Carlo studies: the closed loop on many rigs drawn at random around the actual plant.
+
+Each run ``i`` of a study simulates the scenario's closed loop (state or output
+feedback, any design) on a plant whose parameters are drawn uniformly within the
+spreads given (``m=10%`` is m_actual (1 + U(-0.1, 0.1)); ``m=0.005`` is m_actual +
+U(-0.005, 0.005) kg), with the rig's saturation, disturbance and measurement noise
+(:mod:`bbtool.rig`).  Everything random about run ``i`` derives from ``(seed, i)`` alone:
+its parameters from ``numpy.random.default_rng([seed, i, 1])``, its noise from
+``default_rng([seed, i])`` (:func:`bbtool.rig.noise_samples`, so a study without spreads
+has, in run 0, the noise of ``bbtool simulate --seed seed``).  The runs are integrated
+in batches by :func:`bbtool.stepping.simulate_on_grid` (RK4 on the noise grid, the same
+step for every member, whatever batch it is in), so the rows of a study do not depend
+on how it is cut into chunks or spread over processes.
+
+:func:`run_range` is the core: a pure, picklable function of (study, start, stop)
+returning the rows of those runs and their r(t); :func:`run_montecarlo` runs chunks of
+it and :class:`MonteCarloResult` summarizes (success fraction with its Wilson 95 %
+interval, percentiles of the final tracking error and of the peak torque, the worst
+run).  A run succeeds when it converged by the criterion of
+:func:`bbtool.scenarios.run_summary`.  Only r(t) of every run is kept (for the band
+plot): 8 bytes x samples per run.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .errors import ParameterError
+from .rig import Rig
+from .scenarios import CONVERGENCE_TOLERANCE, Scenario
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = [
+    "VARY_KEYS",
+    "Spread",
+    "parse_spread",
+    "MonteCarlo",
+    "run_range",
+    "run_montecarlo",
+    "MonteCarloResult",
+    "wilson_interval",
+    "figure_montecarlo",
+]
+
+#: ``--vary`` keys (named like the plant options) -> PlantParameters fields, with units.
+VARY_KEYS = {"m": ("m", "kg"), "R": ("R", "m"), "J": ("J", "kg m^2"), "JB": ("J_B", "kg m^2"),
+             "g": ("g", "m/s^2")}
+
+#: Runs integrated together by one batch.
+CHUNK_SIZE = 1000
+
+#: Outputs recorded during a run (r(t) is kept, the others reduced to per-run figures).
+_RECORDED = ("r", "r_ref", "theta", "theta_ref", "tau", "tau_applied")
+
+
+@dataclass(frozen=True)
+class Spread:
+    """A uniform spread of one plant parameter around the actual plant's value.
+
+    ``key`` is a :data:`VARY_KEYS` key; ``amount`` a fraction of the value (``relative``)
+    or an amount in the parameter's unit.
+    """
+
+    key: str
+    amount: float
+    relative: bool
+
+    def __post_init__(self) -> None:
+        if self.key not in VARY_KEYS:
+            raise ParameterError(
+                f"--vary: unknown parameter {self.key!r}; valid keys are "
+                f"{', '.join(VARY_KEYS)}"
+            )
+        if not (math.isfinite(self.amount) and self.amount >= 0.0):
+            raise ParameterError(
+                f"--vary {self.key}: the spread must be a finite number >= 0, got {self.amount!r}"
+            )
+
+    @property
+    def field(self) -> str:
+        return VARY_KEYS[self.key][0]
+
+    def half_width(self, value: float) -> float:
+        """Half-width of the interval around ``value`` [the parameter's unit]."""
+        return self.amount * value if self.relative else self.amount
+
+    def check(self, value: float) -> None:
+        """The interval must stay positive: ParameterError otherwise."""
+        low = value - self.half_width(value)
+        if not low > 0.0:
+            unit = VARY_KEYS[self.key][1]
+            shown = f"{100 * self.amount:g}%" if self.relative else f"{self.amount:g}"
+            raise ParameterError(
+                f"--vary {self.key}={shown} lets {self.key} reach {low:g} {unit} (from "
+                f"{value:g} {unit}); a spread must keep it positive (below "
+                + ("100%" if self.relative else f"{value:g}")
+                + ")"
+            )
+
+    def text(self) -> str:
+        if self.relative:
+            return f"{self.key}={100 * self.amount:g}%"
+        return f"{self.key}={self.amount:g}"
+
+
+def parse_spread(text: str) -> Spread:
+    """``KEY=P%`` (relative) or ``KEY=A`` (absolute, in the parameter's SI unit)."""
+    key, sep, value = str(text).partition("=")
+    key = key.strip()
+    if not sep:
+        raise ParameterError(
+            f"--vary: expected KEY=SPREAD such as m=10% or m=0.005, got {text!r}"
+        )
+    if key not in VARY_KEYS:
+        Spread(key, 0.0, True)  # the error naming the valid keys
+    value = value.strip()
+    relative = value.endswith("%")
+    number_text = value[:-1] if relative else value
+    try:
+        number = float(number_text)
+    except ValueError:
+        raise ParameterError(
+            f"--vary {key}: the spread must be a number or a percentage, got {value!r}"
+        ) from None
+    return Spread(key, number / 100.0 if relative else number, relative)
+
+
+@dataclass(frozen=True)
+class MonteCarlo:
+    """A study: the scenario (design, rig), the number of runs, the spreads and the seed.
+
+    ``scenario.rig`` is the base rig (its ``actual`` plant is the centre of the spreads,
+    its ``seed`` is ignored: the study's ``seed`` is used).
+    """
+
+    scenario: Scenario
+    runs: int
+    spreads: tuple = ()
+    seed: int = 0
+    chunk_size: int = CHUNK_SIZE
+
+    def __post_init__(self) -> None:
+        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
+            raise ParameterError(f"runs must be an integer >= 1, got {self.runs!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ParameterError(f"seed must be an integer >= 0, got {self.seed!r}")
+        keys = [s.key for s in self.spreads]
+        if len(set(keys)) != len(keys):
+            raise ParameterError(f"--vary: each parameter at most once, got {' '.join(keys)}")
+        centre = self.rig.plant(self.scenario.plant)
+        for spread in self.spreads:
+            spread.check(getattr(centre, spread.field))
+
+    @property
+    def rig(self) -> Rig:
+        rig = self.scenario.rig or Rig()
+        return replace(rig, seed=self.seed)
+
+    def plants(self, indices: np.ndarray) -> dict[str, np.ndarray]:
+        """The plant parameters of runs ``indices``: {field: array} [SI units]."""
+        centre = self.rig.plant(self.scenario.plant)
+        values = {f: np.full(indices.size, getattr(centre, f)) for f, _ in VARY_KEYS.values()}
+        order = list(VARY_KEYS)
+        for row, index in enumerate(indices):
+            u = np.random.default_rng([self.seed, int(index), 1]).uniform(-1.0, 1.0, len(order))
+            for spread in self.spreads:
+                base = getattr(centre, spread.field)
+                values[spread.field][row] = base + u[order.index(spread.key)] * (
+                    spread.half_width(base)
+                )
+        return values
+
+
+def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]:
+    """Runs ``start .. stop - 1`` of a study: one entry per column, one row per run.
+
+    Columns: ``run`` (index), the plant parameters ``m, R, J, J_B, g``, ``converged``,
+    ``diverged``, ``diverged_at`` [s], ``t_stop`` [s], ``r_error``, ``theta_error``
+    (at t_stop, [m], [rad]), ``peak_tau`` (max |tau_applied| [N m]),
+    ``saturated_fraction`` (of the samples, NaN without a limit); and ``r_trace``, r(t) at
+    the scenario's samples, shape (runs, samples), NaN after a divergence.
+    """
+    from .diagram import initial_state
+    from .rig import exogenous_inputs, noise_samples, rig_loop
+    from .stepping import simulate_on_grid
+
+    if not (0 <= start < stop <= study.runs):
+        raise ParameterError(f"run range must satisfy 0 <= start < stop <= {study.runs}")
+    scenario, rig = study.scenario, study.rig
+    nominal = scenario.nominal()
+    loop = rig_loop(nominal, rig, scenario.controller, *_designs(scenario, nominal))
+    x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.xhat0)
+    columns: dict[str, list] = {}
+    for lo in range(start, stop, study.chunk_size):
+        indices = np.arange(lo, min(lo + study.chunk_size, stop))
+        plants = study.plants(indices)
+        times, U = exogenous_inputs(replace(rig, noise_std=0.0), scenario.t_end)
+        inputs = np.repeat(U.T[:, :, None], indices.size, axis=2)  # (M, 2, B)
+        if rig.noise_std > 0.0:
+            for b, index in enumerate(indices):
+                inputs[:, 0, b] = noise_samples(rig.seed, index, times.size, rig.noise_std)
+        X0 = np.repeat(x0[None], indices.size, axis=0)
+        res = simulate_on_grid(
+            loop, scenario.timepts, X0, times, inputs, member_params=plants,
+            output_names=_RECORDED,
+        )
+        del inputs
+        part = _reduce(res, rig, indices, plants)
+        for key, value in part.items():
+            columns.setdefault(key, []).append(value)
+    return {key: np.concatenate(values) for key, values in columns.items()}
+
+
+def _designs(scenario: Scenario, nominal):
+    from .feedback import StateFeedback
+    from .observer import ObserverGains
+
+    feedback = StateFeedback(nominal, scenario.poles, scenario.design)
+    if scenario.controller == "state":
+        return feedback, None
+    return feedback, ObserverGains(nominal, scenario.observer_poles, scenario.design)
+
+
+def _reduce(res, rig: Rig, indices: np.ndarray, plants: dict) -> dict[str, np.ndarray]:
+    """Per-run figures of a batch: final errors, peak torque, saturation, r(t)."""
+    er = res.final_output("r") - res.final_output("r_ref")
+    eth = res.final_output("theta") - res.final_output("theta_ref")
+    within = (np.abs(er) <= CONVERGENCE_TOLERANCE[0]) & (np.abs(eth) <= CONVERGENCE_TOLERANCE[1])
+    tau_applied = res.output("tau_applied")
+    with np.errstate(invalid="ignore"):
+        peak = np.fmax(
+            np.nanmax(np.abs(tau_applied), axis=1), np.abs(res.final_output("tau_applied"))
+        )
+        if rig.tau_max is None:
+            saturated = np.full(indices.size, np.nan)
+        else:
+            tau = res.output("tau")
+            valid = np.isfinite(tau)
+            above = np.abs(np.where(valid, tau, 0.0)) > rig.tau_max
+            saturated = np.sum(above, axis=1) / np.maximum(valid.sum(axis=1), 1)
+    return {
+        "run": indices,
+        **{k: np.asarray(v, dtype=float) for k, v in plants.items()},
+        "converged": (~res.diverged) & within,
+        "diverged": res.diverged.copy(),
+        "diverged_at": res.diverged_at,
+        "t_stop": res.final_time,
+        "r_error": er,
+        "theta_error": eth,
+        "peak_tau": peak,
+        "saturated_fraction": saturated,
+        "r_trace": res.output("r").copy(),
+    }
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % for the default z)."""
+    if n <= 0:
+        raise ParameterError("the Wilson interval needs at least one run")
+    p = successes / n
+    denominator = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / denominator
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denominator
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+@dataclass
+class MonteCarloResult:
+    """The rows of a study (:func:`run_range` columns) and its summary."""
+
+    study: MonteCarlo
+    columns: dict
+    time: np.ndarray
+    r_ref: np.ndarray
+    elapsed: float = 0.0
+    _summary: dict | None = field(default=None, repr=False)
+
+    def table(self) -> dict[str, np.ndarray]:
+        """CSV columns, one row per run: ``t`` (t_end, or the divergence time), ``run``, the
+        plant parameters, ``converged``, ``diverged``, the errors at ``t``, ``peak_tau``
+        (+ ``saturated_fraction`` with a torque limit)."""
+        c = self.columns
+        keys = ["run", *(f for f, _ in VARY_KEYS.values()), "converged", "diverged",
+                "r_error", "theta_error", "peak_tau"]
+        if self.study.rig.tau_max is not None:
+            keys.append("saturated_fraction")
+        return {"t": c["t_stop"], **{k: c[k] for k in keys}}
+
+    def summary(self) -> dict:
+        """The ``bbtool montecarlo --json`` document."""
+        c, study = self.columns, self.study
+        n = int(c["run"].size)
+        ok = int(np.sum(c["converged"]))
+        low, high = wilson_interval(ok, n)
+        error = np.abs(c["r_error"])
+        finite_peak = c["peak_tau"][np.isfinite(c["peak_tau"])]
+
+        def percentiles(values):
+            values = values[np.isfinite(values)]
+            if not values.size:
+                return None
+            p = np.percentile(values, [5, 50, 95])
+            return {"p5": float(p[0]), "p50": float(p[1]), "p95": float(p[2]),
+                    "max": float(values.max())}
+
+        worst = int(_worst_run(c))
+        rig = study.rig
+        return {
+            "controller": study.scenario.controller,
+            "design": study.scenario.design,
+            "runs": n,
+            "seed": study.seed,
+            "vary": [s.text() for s in study.spreads],
+            "rig": rig.summary(study.scenario.plant),
+            "success_fraction": ok / n,
+            "success_ci95": [low, high],
+            "converged": ok,
+            "diverged": int(np.sum(c["diverged"])),
+            "final_error_percentiles": percentiles(error),
+            "peak_tau_percentiles": percentiles(finite_peak),
+            "saturated_fraction_mean": (
+                None if rig.tau_max is None else float(np.mean(c["saturated_fraction"]))
+            ),
+            "worst_run": {
+                "run": int(c["run"][worst]),
+                "plant": {f: float(c[f][worst]) for f, _ in VARY_KEYS.values()},
+                "diverged": bool(c["diverged"][worst]),
+                "r_error": float(c["r_error"][worst]),
+                "theta_error": float(c["theta_error"][worst]),
+                "t_stop": float(c["t_stop"][worst]),
+            },
+            "criterion": {
+                "r_tolerance": CONVERGENCE_TOLERANCE[0],
+                "theta_tolerance": CONVERGENCE_TOLERANCE[1],
+            },
+            "elapsed_s": self.elapsed,
+        }
+
+
+def _worst_run(c: dict) -> int:
+    """The earliest divergence, else the largest normalized final error."""
+    if np.any(c["diverged"]):
+        at = np.where(c["diverged"], c["diverged_at"], np.inf)
+        return int(np.argmin(at))
+    tol_r, tol_theta = CONVERGENCE_TOLERANCE
+    score = np.maximum(np.abs(c["r_error"]) / tol_r, np.abs(c["theta_error"]) / tol_theta)
+    return int(np.argmax(score))
+
+
+def run_montecarlo(
+    study: MonteCarlo, progress: Callable[[float], None] | None = None
+) -> MonteCarloResult:
+    """All runs of a study, chunk by chunk (see :func:`run_range`)."""
+    begin = time.perf_counter()
+    parts = []
+    starts = list(range(0, study.runs, study.chunk_size))
+    for k, start in enumerate(starts):
+        parts.append(run_range(study, start, min(start + study.chunk_size, study.runs)))
+        if progress is not None:
+            progress((k + 1) / len(starts))
+    columns = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    nominal = study.scenario.nominal()
+    T = study.scenario.timepts
+    return MonteCarloResult(
+        study=study,
+        columns=columns,
+        time=T,
+        r_ref=np.asarray(nominal.derivatives(T, order=0)[0][0], dtype=float),
+        elapsed=time.perf_counter() - begin,
+    )
+
+
+def figure_montecarlo(result: MonteCarloResult) -> Figure:
+    """Band plot of r(t) (median, 5-95 %) around r*(t), and a histogram of final r errors."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 4.2), layout="constrained")
+    band, hist = fig.subplots(1, 2, width_ratios=(3, 2))
+    traces = result.columns["r_trace"]
+    with np.errstate(invalid="ignore"), _quiet():
+        p5, p50, p95 = np.nanpercentile(traces, [5, 50, 95], axis=0)
+    band.fill_between(result.time, p5, p95, color="tab:blue", alpha=0.3, label="5-95 % of runs")
+    band.plot(result.time, p50, color="tab:blue", label="median r")
+    band.plot(result.time, result.r_ref, "k--", lw=1, label="r* (nominal)")
+    band.set_xlabel("t [s]")
+    band.set_ylabel("r [m]")
+    summary = result.summary()
+    band.set_title(
+        f"{summary['runs']} runs ({', '.join(summary['vary']) or 'no spread'}): "
+        f"{100 * summary['success_fraction']:.1f} % converged"
+    )
+    band.legend(loc="best")
+    errors = 1e3 * result.columns["r_error"]
+    finite = errors[np.isfinite(errors)]
+    tol = 1e3 * CONVERGENCE_TOLERANCE[0]
+    hist.hist(finite, bins=40, color="tab:gray")
+    hist.axvspan(-tol, tol, color="tab:green", alpha=0.2, label=f"|r - r*| <= {tol:g} mm")
+    hist.set_xlabel("final r - r* [mm]")
+    hist.set_ylabel("runs")
+    hist.set_title("final tracking error")
+    hist.legend(loc="best")
+    return fig
+
+
+class _quiet:
+    """Silence numpy's 'All-NaN slice' warnings (columns after every run diverged)."""
+
+    def __enter__(self):
+        import warnings
+
+        self._catch = warnings.catch_warnings()
+        self._catch.__enter__()
+        warnings.simplefilter("ignore", RuntimeWarning)
+
+    def __exit__(self, *exc):
+        return self._catch.__exit__(*exc)
+

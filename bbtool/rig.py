@@ -1,0 +1,304 @@
+"""The real rig: how the simulated plant and its surroundings differ from the design model.
+
+Every design of bbtool uses the model of section 2 with the parameters of ``[plant]``
+(:class:`bbtool.parameters.PlantParameters`).  A :class:`Rig` says how the *simulated*
+loop differs from that ideal:
+
+* ``actual``: the plant that is simulated (eq. (1)-(2) with other m, R, J, J_B, g);
+  the nominal and the gains stay those of the design plant;
+* ``tau_max``: the actuator saturates, |tau_sat| <= tau_max [N m];
+* ``noise_std``: the measured ball position is r + n(t) [m], n an exogenous input
+  ``r_noise``: independent Gaussian samples of standard deviation ``noise_std`` every
+  ``noise_dt`` seconds, joined linearly (the interpolation python-control applies to
+  the input array ``U`` of ``input_output_response``; a step-wise held noise would put
+  a discontinuity in the right-hand side every ``noise_dt`` seconds);
+* ``tau_dist``: a constant torque disturbance [N m] from ``tau_dist_time`` on, the
+  exogenous input ``tau_dist`` added to the actuator's output (sampled on the same
+  input grid, so its step is a ramp over one ``noise_dt`` interval).
+
+The loop of :func:`rig_loop` is an ordinary interconnection with the named inputs
+:data:`EXOGENOUS_INPUTS` and two blocks more than the ideal loop::
+
+    plant ──r──> sensor (r + r_noise) ──r_measured──> controller / observer
+    controller ──tau──> actuator (clip to ±tau_max, + tau_dist) ──tau_applied──> plant
+                           └──tau_sat──> observer (the torque the controller knows)
+
+Noise of run ``index`` comes from ``numpy.random.default_rng([seed, index])`` alone
+(:func:`noise_samples`), so a run is reproducible on its own, whatever else is run with
+it; a single ``bbtool simulate`` is run 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ParameterError
+from .parameters import PlantParameters
+
+__all__ = [
+    "EXOGENOUS_INPUTS",
+    "RIG_OUTPUTS",
+    "DEFAULT_NOISE_DT",
+    "Rig",
+    "noise_samples",
+    "input_grid",
+    "exogenous_inputs",
+    "sensor_block",
+    "actuator_block",
+    "rig_loop",
+    "saturated_fraction",
+    "simulate_rig_run",
+]
+
+#: Named exogenous inputs of a rig loop: measurement noise on r [m], torque disturbance [N m].
+EXOGENOUS_INPUTS = ("r_noise", "tau_dist")
+
+#: Extra outputs of a rig loop: the measured position [m], the torque on the beam [N m].
+RIG_OUTPUTS = ("r_measured", "tau_applied")
+
+#: Default spacing of the noise samples [s].
+DEFAULT_NOISE_DT = 1e-3
+
+
+def _nonnegative(name: str, value, unit: str) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a number >= 0 [{unit}], got {value!r}") from None
+    if not math.isfinite(number) or number < 0.0:
+        raise ParameterError(f"{name} must be a finite number >= 0 [{unit}], got {value!r}")
+    return number
+
+
+@dataclass(frozen=True)
+class Rig:
+    """How the simulated loop differs from the design (see the module docstring).
+
+    Parameters
+    ----------
+    actual : PlantParameters, optional
+        The simulated plant; None: the design plant.
+    tau_max : float, optional
+        Actuator limit on |tau| [N m] (> 0); None: no saturation.
+    noise_std : float
+        Standard deviation of the noise on the measured r [m] (>= 0).
+    noise_dt : float
+        Spacing of the noise samples [s] (> 0), also the grid of the input array.
+    seed : int
+        Seed of the noise (>= 0).
+    tau_dist : float
+        Constant torque disturbance [N m].
+    tau_dist_time : float
+        Time the disturbance starts [s] (>= 0).
+    """
+
+    actual: PlantParameters | None = None
+    tau_max: float | None = None
+    noise_std: float = 0.0
+    noise_dt: float = DEFAULT_NOISE_DT
+    seed: int = 0
+    tau_dist: float = 0.0
+    tau_dist_time: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.actual is not None and not isinstance(self.actual, PlantParameters):
+            raise ParameterError(
+                f"actual must be a PlantParameters, got {type(self.actual).__name__}"
+            )
+        if self.tau_max is not None:
+            tau_max = _nonnegative("tau_max", self.tau_max, "N m")
+            if tau_max == 0.0:
+                raise ParameterError("tau_max must be positive [N m], got 0")
+            object.__setattr__(self, "tau_max", tau_max)
+        object.__setattr__(self, "noise_std", _nonnegative("noise_std", self.noise_std, "m"))
+        noise_dt = _nonnegative("noise_dt", self.noise_dt, "s")
+        if noise_dt == 0.0:
+            raise ParameterError("noise_dt must be positive [s], got 0")
+        object.__setattr__(self, "noise_dt", noise_dt)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) or (
+            self.seed < 0
+        ):
+            raise ParameterError(f"seed must be an integer >= 0, got {self.seed!r}")
+        try:
+            dist = float(self.tau_dist)
+        except (TypeError, ValueError):
+            dist = math.nan
+        if not math.isfinite(dist):
+            raise ParameterError(f"tau_dist must be a finite number [N m], got {self.tau_dist!r}")
+        object.__setattr__(self, "tau_dist", dist)
+        object.__setattr__(
+            self, "tau_dist_time", _nonnegative("tau_dist_time", self.tau_dist_time, "s")
+        )
+
+    @property
+    def has_inputs(self) -> bool:
+        """Whether the exogenous inputs are not identically zero."""
+        return self.noise_std > 0.0 or self.tau_dist != 0.0
+
+    @property
+    def ideal(self) -> bool:
+        """No mismatch, saturation, noise or disturbance: the loop of :mod:`bbtool.diagram`."""
+        return self.actual is None and self.tau_max is None and not self.has_inputs
+
+    def plant(self, design: PlantParameters) -> PlantParameters:
+        """The simulated plant: ``actual``, or the design plant."""
+        return self.actual or design
+
+    def summary(self, design: PlantParameters) -> dict:
+        """The rig's settings for a JSON document (``actual_plant`` in SI units)."""
+        actual = self.plant(design)
+        return {
+            "actual_plant": {k: getattr(actual, k) for k in ("m", "R", "J", "J_B", "g")},
+            "tau_max": self.tau_max,
+            "noise_std": self.noise_std,
+            "noise_dt": self.noise_dt,
+            "seed": int(self.seed),
+            "tau_dist": self.tau_dist,
+            "tau_dist_time": self.tau_dist_time,
+        }
+
+
+def input_grid(t_end: float, noise_dt: float) -> np.ndarray:
+    """Times of the input samples [s]: 0, noise_dt, 2 noise_dt, ... up to and past t_end."""
+    count = int(math.ceil(float(t_end) / noise_dt - 1e-9)) + 1
+    return np.arange(count) * noise_dt
+
+
+def noise_samples(seed: int, index: int, count: int, std: float) -> np.ndarray:
+    """The ``count`` noise samples of run ``index`` [m]: N(0, std^2), from (seed, index) alone."""
+    if std == 0.0:
+        return np.zeros(count)
+    return std * np.random.default_rng([int(seed), int(index)]).standard_normal(count)
+
+
+def disturbance_samples(rig: Rig, times: np.ndarray) -> np.ndarray:
+    """The torque disturbance [N m] on the input grid: ``tau_dist`` from ``tau_dist_time`` on."""
+    return np.where(times >= rig.tau_dist_time, rig.tau_dist, 0.0)
+
+
+def exogenous_inputs(rig: Rig, t_end: float, index: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The input grid and the array U (rows :data:`EXOGENOUS_INPUTS`) of run ``index``."""
+    times = input_grid(t_end, rig.noise_dt)
+    U = np.stack(
+        [
+            noise_samples(rig.seed, index, times.size, rig.noise_std),
+            disturbance_samples(rig, times),
+        ]
+    )
+    return times, U
+
+
+def sensor_block(name: str = "sensor"):
+    """The measured ball position r_measured = r + r_noise [m], a static IO system."""
+    import control as ct
+
+    def outfcn(t, x, u, params):
+        return u[0:1] + u[1:2]
+
+    return ct.nlsys(
+        None, outfcn, inputs=["r", "r_noise"], outputs=["r_measured"], name=name
+    )
+
+
+def actuator_block(tau_max: float | None, name: str = "actuator"):
+    """The actuator: tau_sat = clip(tau, -tau_max, tau_max), tau_applied = tau_sat + tau_dist.
+
+    Inputs ``tau`` (the controller's command) and ``tau_dist`` [N m]; outputs ``tau_sat``
+    (what the controller knows it applied) and ``tau_applied`` (the torque on the beam).
+    """
+    import control as ct
+
+    limit = math.inf if tau_max is None else float(tau_max)
+
+    def outfcn(t, x, u, params):
+        tau_sat = np.clip(u[0], -limit, limit)
+        return np.stack([tau_sat, tau_sat + u[1]])
+
+    return ct.nlsys(
+        None,
+        outfcn,
+        inputs=["tau", "tau_dist"],
+        outputs=["tau_sat", "tau_applied"],
+        name=name,
+    )
+
+
+def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None):
+    """The closed loop of section 4.1 (``controller="state"``) or 4.2 on the rig.
+
+    The design (nominal, ``feedback`` k(t), ``observer`` H(t)) is that of the model; the
+    plant is ``rig.actual``, the controller and the observer read ``r_measured``, the
+    observer takes ``tau_sat`` and the plant ``tau_applied``.  Inputs
+    :data:`EXOGENOUS_INPUTS`; outputs those of the ideal loop, then :data:`RIG_OUTPUTS`.
+    """
+    import control as ct
+
+    from .blocks import HAT_SIGNALS, observer_block, planner_system, state_feedback_block
+    from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
+    from .model import plant_system
+
+    plant = plant_system(rig.plant(nominal.plant))
+    plant.set_inputs(["tau_applied"])
+    blocks = [
+        plant,
+        planner_system(nominal),
+        sensor_block(),
+        actuator_block(rig.tau_max),
+    ]
+    if controller == "state":
+        measured = ("r_measured", "r_dot", "theta", "theta_dot")
+        blocks.append(state_feedback_block(feedback, measured=measured))
+        outputs = (*STATE_LOOP_OUTPUTS, *RIG_OUTPUTS)
+        unused = ["actuator.tau_sat"]  # only an observer needs it
+    else:
+        blocks.append(observer_block(observer, measured="r_measured", torque="tau_sat"))
+        blocks.append(state_feedback_block(feedback, measured=HAT_SIGNALS))
+        outputs = (*OUTPUT_LOOP_OUTPUTS, *RIG_OUTPUTS)
+        unused = []
+    return ct.interconnect(
+        blocks,
+        inplist=list(EXOGENOUS_INPUTS),
+        inputs=list(EXOGENOUS_INPUTS),
+        outlist=list(outputs),
+        outputs=list(outputs),
+        ignore_outputs=unused,
+        name=f"{controller}_feedback_rig",
+    )
+
+
+def saturated_fraction(tau, tau_max: float | None) -> float | None:
+    """Fraction of the samples at which the command |tau| exceeds ``tau_max`` (None: no limit)."""
+    if tau_max is None:
+        return None
+    tau = np.asarray(tau, dtype=float)
+    return float(np.mean(np.abs(tau) > tau_max)) if tau.size else 0.0
+
+
+def simulate_rig_run(loop, timepts, initial_state, input_times, inputs):
+    """One run of a rig loop by :func:`bbtool.stepping.simulate_on_grid`, as a
+    ``TimeResponseData`` with ``diverged``, ``diverged_at`` and ``divergence`` like
+    :func:`bbtool.diagram.simulate` (a diverged run cut at its divergence time)."""
+    import control as ct
+
+    from .stepping import simulate_on_grid
+
+    res = simulate_on_grid(
+        loop, timepts, np.asarray(initial_state)[None], input_times, np.asarray(inputs).T
+    )
+    keep = res.time <= res.final_time[0]
+    resp = ct.TimeResponseData(
+        res.time[keep],
+        res.outputs[0][:, keep],
+        None,
+        None,
+        output_labels=list(res.output_names),
+        sysname=loop.name,
+        issiso=False,
+    )
+    resp.diverged = bool(res.diverged[0])
+    resp.diverged_at = float(res.diverged_at[0]) if resp.diverged else None
+    resp.divergence = res.divergence[0]
+    return resp

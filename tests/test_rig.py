@@ -1,0 +1,179 @@
+"""The rig: actual plant, saturation, measurement noise and torque disturbance (bbtool.rig).
+
+The reference is a hand-written closed loop (plant equations typed out here, gains
+from the exact formulas of StateFeedback.gains, noise interpolated with numpy.interp)
+integrated by solve_ivp at tight tolerances.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import bbtool as bb
+from bbtool.errors import ParameterError
+from bbtool.feedback import StateFeedback
+from bbtool.rig import (
+    EXOGENOUS_INPUTS,
+    Rig,
+    exogenous_inputs,
+    input_grid,
+    noise_samples,
+    rig_loop,
+    saturated_fraction,
+)
+from bbtool.stepping import simulate_on_grid
+
+T = np.linspace(0.0, 6.0, 301)
+X0 = np.array([0.9, 0.0, 0.1, 0.0])
+
+
+@pytest.fixture(scope="module")
+def design():
+    nominal = bb.NominalTrajectory()
+    return nominal, StateFeedback(nominal)
+
+
+def reference_run(nominal, feedback, actual, rig, input_times, U):
+    """tau = clip(tau* - k(t) (x_meas - x*), tau_max) + d on the actual plant, by hand."""
+    m, R, J, JB, g = actual.m, actual.R, actual.J, actual.J_B, actual.g
+    limit = math.inf if rig.tau_max is None else rig.tau_max
+
+    def rhs(t, x):
+        r, rd, th, thd = x
+        noise = np.interp(t, input_times, U[0])
+        dist = np.interp(t, input_times, U[1])
+        r_ref, rd_ref, th_ref, thd_ref, tau_ref = nominal.outputs(t)
+        k1, k2, k3, k4 = feedback.schedule(t).tolist()  # k(t), verified in test_gains
+        feedback_torque = (
+            k1 * (r + noise - r_ref) + k2 * (rd - rd_ref) + k3 * (th - th_ref)
+            + k4 * (thd - thd_ref)
+        )
+        tau = min(max(tau_ref - feedback_torque, -limit), limit) + dist
+        r_dd = (m * r * thd**2 - m * g * math.sin(th)) / (m + JB / R**2)
+        th_dd = (tau - 2 * m * r * rd * thd - m * g * r * math.cos(th)) / (m * r**2 + J + JB)
+        return [rd, r_dd, thd, th_dd]
+
+    sol = solve_ivp(
+        rhs, (0.0, T[-1]), X0, t_eval=T, rtol=1e-10, atol=1e-12, max_step=rig.noise_dt
+    )
+    return sol.y
+
+
+RIGS = {
+    "mismatch+saturation+disturbance": Rig(
+        actual=bb.PlantParameters(m=0.105, J=1.1e-2),
+        tau_max=0.88,
+        tau_dist=0.02,
+        tau_dist_time=3.0,
+        noise_dt=0.005,
+    ),
+    "noise+mismatch+saturation": Rig(
+        actual=bb.PlantParameters(m=0.108),
+        tau_max=0.9,
+        noise_std=2e-3,
+        noise_dt=0.005,
+        seed=7,
+    ),
+}
+
+
+@pytest.mark.parametrize("name", list(RIGS))
+def test_rig_loop_matches_a_hand_written_loop(design, name):
+    nominal, feedback = design
+    rig = RIGS[name]
+    loop = rig_loop(nominal, rig, "state", feedback)
+    assert list(loop.input_labels) == list(EXOGENOUS_INPUTS)
+    times, U = exogenous_inputs(rig, T[-1])
+    expected = reference_run(nominal, feedback, rig.actual, rig, times, U)
+    resp = bb.simulate(loop, T, X0, inputs=U, input_times=times)
+    assert not resp.diverged
+    assert np.max(np.abs(expected[0])) < 2.0  # bounded: a meaningful comparison
+    assert np.max(np.abs(resp.states[:4] - expected)) < 2e-6
+    grid = simulate_on_grid(loop, T, X0[None], times, U.T, output_names=("r", "theta"))
+    # RK4 with 5 ms steps; a saturation kink inside a step costs it some accuracy
+    assert np.max(np.abs(grid.outputs[0, 0] - expected[0])) < 1e-5
+    assert np.max(np.abs(grid.outputs[0, 1] - expected[2])) < 1e-5
+    # the saturation really acted in these cases: the command exceeded the limit
+    assert saturated_fraction(resp.outputs["tau"], rig.tau_max) > 0
+    assert np.max(np.abs(resp.outputs["tau_applied"] - U[1].max())) <= rig.tau_max + 1e-12
+
+
+def test_rig_without_mismatch_noise_or_disturbance_is_the_ideal_loop(design):
+    nominal, feedback = design
+    ideal = bb.simulate(bb.state_feedback_loop(nominal, feedback=feedback), T, X0)
+    rig = Rig(tau_max=1e6)  # a limit that never acts: the rig loop, with zero inputs
+    times, U = exogenous_inputs(rig, T[-1])
+    assert not U.any()
+    resp = bb.simulate(rig_loop(nominal, rig, "state", feedback), T, X0, inputs=U,
+                       input_times=times)
+    np.testing.assert_array_equal(resp.states, ideal.states)
+    np.testing.assert_array_equal(resp.outputs["tau_applied"], ideal.outputs["tau"])
+
+
+def test_mismatch_of_the_issue_leaves_a_steady_error(design):
+    """m = 0.105 kg instead of 0.11: tau* is wrong and the ball settles far from 0.3 m."""
+    rig = Rig(actual=bb.PlantParameters(m=0.105))
+    resp = bb.run_scenario(bb.Scenario(rig=rig))
+    assert not resp.diverged
+    assert abs(resp.outputs["r"][-1] - 0.3) > 0.1
+    assert not bb.run_summary(resp)["converged"]
+
+
+def test_noise_depends_on_seed_and_run_index_only():
+    a = noise_samples(3, 5, 100, 1e-3)
+    np.testing.assert_array_equal(a, noise_samples(3, 5, 100, 1e-3))
+    assert not np.array_equal(a, noise_samples(4, 5, 100, 1e-3))
+    assert not np.array_equal(a, noise_samples(3, 6, 100, 1e-3))
+    # a longer draw starts with the same samples: the grid length does not reseed
+    np.testing.assert_array_equal(noise_samples(3, 5, 200, 1e-3)[:100], a)
+    assert abs(np.std(noise_samples(1, 0, 100_000, 2e-3)) - 2e-3) < 5e-5
+
+
+def test_input_grid_spans_the_horizon():
+    grid = input_grid(8.0, 3e-3)
+    assert grid[0] == 0.0 and grid[-1] >= 8.0 and grid[-2] < 8.0
+    np.testing.assert_allclose(np.diff(grid), 3e-3)
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        ({"noise_std": -1e-3}, "noise_std"),
+        ({"noise_std": math.nan}, "noise_std"),
+        ({"noise_dt": 0.0}, "noise_dt"),
+        ({"tau_max": 0.0}, "tau_max"),
+        ({"tau_max": -1.0}, "tau_max"),
+        ({"seed": -1}, "seed"),
+        ({"tau_dist": math.inf}, "tau_dist"),
+        ({"tau_dist_time": -1.0}, "tau_dist_time"),
+    ],
+)
+def test_bad_rig_values_are_refused(kwargs, words):
+    with pytest.raises(ParameterError, match=words):
+        Rig(**kwargs)
+
+
+def test_simulate_refuses_inputs_of_the_wrong_shape(design):
+    nominal, feedback = design
+    loop = rig_loop(nominal, Rig(tau_max=1.0), "state", feedback)
+    with pytest.raises(ParameterError, match="shape"):
+        bb.simulate(loop, T, X0, inputs=np.zeros((3, T.size)))
+    with pytest.raises(ParameterError, match="span"):
+        bb.simulate(loop, T, X0, inputs=np.zeros((2, 2)), input_times=[0.0, 1.0])
+
+
+def test_divergence_is_detected_with_inputs(design):
+    """A huge disturbance tips the beam: both paths stop at the same time."""
+    nominal, feedback = design
+    rig = Rig(tau_dist=-3.0, tau_dist_time=1.0, noise_dt=0.01)
+    loop = rig_loop(nominal, rig, "state", feedback)
+    times, U = exogenous_inputs(rig, T[-1])
+    resp = bb.simulate(loop, T, X0, inputs=U, input_times=times)
+    grid = simulate_on_grid(loop, T, X0[None], times, U.T)
+    assert resp.diverged and grid.diverged[0]
+    assert resp.diverged_at == pytest.approx(grid.diverged_at[0], abs=1e-6)
+    assert 1.0 < resp.diverged_at < 3.0
