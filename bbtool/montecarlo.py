@@ -188,8 +188,7 @@ def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]
     ``saturated_fraction`` (of the samples, NaN without a limit); and ``r_trace``, r(t) at
     the scenario's samples, shape (runs, samples), NaN after a divergence.
     """
-    from .diagram import initial_state
-    from .rig import exogenous_inputs, noise_samples, rig_loop
+    from .rig import exogenous_inputs, loop_initial_state, noise_samples, rig_loop
     from .stepping import simulate_on_grid
 
     if not (0 <= start < stop <= study.runs):
@@ -197,7 +196,7 @@ def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]
     scenario, rig = study.scenario, study.rig
     nominal = scenario.nominal()
     loop = rig_loop(nominal, rig, scenario.controller, *_designs(scenario, nominal))
-    x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.xhat0)
+    x0 = loop_initial_state(loop, nominal, scenario.plant_x0, scenario.xhat0)
     columns: dict[str, list] = {}
     for lo in range(start, stop, study.chunk_size):
         indices = np.arange(lo, min(lo + study.chunk_size, stop))
@@ -224,9 +223,15 @@ def _designs(scenario: Scenario, nominal):
     from .observer import ObserverGains
 
     feedback = StateFeedback(nominal, scenario.poles, scenario.design)
-    if scenario.controller == "state":
-        return feedback, None
-    return feedback, ObserverGains(nominal, scenario.observer_poles, scenario.design)
+    integral = None
+    if scenario.integral_pole is not None:
+        from .integral import IntegralFeedback
+
+        integral = IntegralFeedback(nominal, scenario.poles, scenario.integral_pole)
+    observer = None
+    if scenario.controller == "output":
+        observer = ObserverGains(nominal, scenario.observer_poles, scenario.design)
+    return feedback, observer, integral
 
 
 def _reduce(res, rig: Rig, indices: np.ndarray, plants: dict) -> dict[str, np.ndarray]:
@@ -269,7 +274,9 @@ def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tup
     denominator = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / denominator
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denominator
-    return max(0.0, centre - half), min(1.0, centre + half)
+    low = 0.0 if successes == 0 else max(0.0, centre - half)
+    high = 1.0 if successes == n else min(1.0, centre + half)
+    return low, high
 
 
 @dataclass

@@ -51,6 +51,7 @@ __all__ = [
     "rig_loop",
     "saturated_fraction",
     "simulate_rig_run",
+    "loop_initial_state",
 ]
 
 #: Named exogenous inputs of a rig loop: measurement noise on r [m], torque disturbance [N m].
@@ -161,9 +162,19 @@ class Rig:
         }
 
 
+#: Most input samples of one run (a finer grid would only exhaust memory and time).
+MAX_INPUT_SAMPLES = 1_000_000
+
+
 def input_grid(t_end: float, noise_dt: float) -> np.ndarray:
     """Times of the input samples [s]: 0, noise_dt, 2 noise_dt, ... up to and past t_end."""
-    count = int(math.ceil(float(t_end) / noise_dt - 1e-9)) + 1
+    steps = float(t_end) / noise_dt
+    if not steps < MAX_INPUT_SAMPLES:
+        raise ParameterError(
+            f"noise_dt = {noise_dt:g} s gives more than {MAX_INPUT_SAMPLES} input samples on "
+            f"[0, {t_end:g}] s; choose noise_dt >= {t_end / MAX_INPUT_SAMPLES:g} s"
+        )
+    count = int(math.ceil(steps - 1e-9)) + 1
     return np.arange(count) * noise_dt
 
 
@@ -226,13 +237,15 @@ def actuator_block(tau_max: float | None, name: str = "actuator"):
     )
 
 
-def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None):
+def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integral=None):
     """The closed loop of section 4.1 (``controller="state"``) or 4.2 on the rig.
 
     The design (nominal, ``feedback`` k(t), ``observer`` H(t)) is that of the model; the
     plant is ``rig.actual``, the controller and the observer read ``r_measured``, the
     observer takes ``tau_sat`` and the plant ``tau_applied``.  Inputs
     :data:`EXOGENOUS_INPUTS`; outputs those of the ideal loop, then :data:`RIG_OUTPUTS`.
+    ``integral`` (a :class:`bbtool.integral.IntegralFeedback`) replaces the controller by
+    the one with integral action; its state z comes last.
     """
     import control as ct
 
@@ -248,14 +261,21 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None):
         sensor_block(),
         actuator_block(rig.tau_max),
     ]
+
+    def control_law(measured):
+        if integral is None:
+            return state_feedback_block(feedback, measured=measured)
+        from .integral import integral_feedback_block
+
+        return integral_feedback_block(integral, measured=measured)
+
     if controller == "state":
-        measured = ("r_measured", "r_dot", "theta", "theta_dot")
-        blocks.append(state_feedback_block(feedback, measured=measured))
+        blocks.append(control_law(("r_measured", "r_dot", "theta", "theta_dot")))
         outputs = (*STATE_LOOP_OUTPUTS, *RIG_OUTPUTS)
         unused = ["actuator.tau_sat"]  # only an observer needs it
     else:
         blocks.append(observer_block(observer, measured="r_measured", torque="tau_sat"))
-        blocks.append(state_feedback_block(feedback, measured=HAT_SIGNALS))
+        blocks.append(control_law(HAT_SIGNALS))
         outputs = (*OUTPUT_LOOP_OUTPUTS, *RIG_OUTPUTS)
         unused = []
     return ct.interconnect(
@@ -302,3 +322,15 @@ def simulate_rig_run(loop, timepts, initial_state, input_times, inputs):
     resp.diverged_at = float(res.diverged_at[0]) if resp.diverged else None
     resp.divergence = res.divergence[0]
     return resp
+
+
+def loop_initial_state(loop, nominal, x0=None, xhat0=None) -> np.ndarray:
+    """:func:`bbtool.diagram.initial_state` of a rig loop; an integrator starts at z = 0."""
+    from types import SimpleNamespace
+
+    from .diagram import initial_state
+    from .integral import INTEGRAL_STATE
+
+    extra = sum(1 for label in loop.state_labels if label.endswith(INTEGRAL_STATE))
+    base = initial_state(SimpleNamespace(nstates=loop.nstates - extra), nominal, x0, xhat0)
+    return np.concatenate([base, np.zeros(extra)])

@@ -75,6 +75,8 @@ class Scenario:
     xhat0: tuple | None = None
     #: How the simulated rig differs from the design (:class:`bbtool.rig.Rig`); None: ideal.
     rig: Rig | None = None
+    #: The extra pole P [1/s] of integral action (:mod:`bbtool.integral`); None: none.
+    integral_pole: float | None = None
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
@@ -112,13 +114,18 @@ class Scenario:
 
         nominal = nominal or self.nominal()
         feedback = StateFeedback(nominal, self.poles, self.design)
-        if self.rig is not None and not self.rig.ideal:
-            from .rig import rig_loop
+        if self.integral_pole is not None or (self.rig is not None and not self.rig.ideal):
+            from .rig import Rig, rig_loop
 
-            observer = None
+            observer = integral = None
             if self.controller == "output":
                 observer = ObserverGains(nominal, self.observer_poles, self.design)
-            return rig_loop(nominal, self.rig, self.controller, feedback, observer)
+            if self.integral_pole is not None:
+                from .integral import IntegralFeedback
+
+                integral = IntegralFeedback(nominal, self.poles, self.integral_pole)
+            rig = self.rig or Rig()
+            return rig_loop(nominal, rig, self.controller, feedback, observer, integral)
         if self.controller == "state":
             return state_feedback_loop(nominal, feedback=feedback)
         observer = ObserverGains(nominal, self.observer_poles, self.design)
@@ -131,7 +138,12 @@ def run_scenario(scenario: Scenario, **simulate_options):
 
     nominal = scenario.nominal()
     loop = scenario.loop(nominal)
-    x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.xhat0)
+    if scenario.integral_pole is None:
+        x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.xhat0)
+    else:
+        from .rig import loop_initial_state
+
+        x0 = loop_initial_state(loop, nominal, scenario.plant_x0, scenario.xhat0)
     rig = scenario.rig
     if rig is None or not rig.has_inputs:
         return simulate(loop, scenario.timepts, x0, **simulate_options)

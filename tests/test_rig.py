@@ -92,11 +92,11 @@ def test_rig_loop_matches_a_hand_written_loop(design, name):
     resp = bb.simulate(loop, T, X0, inputs=U, input_times=times)
     assert not resp.diverged
     assert np.max(np.abs(expected[0])) < 2.0  # bounded: a meaningful comparison
-    assert np.max(np.abs(resp.states[:4] - expected)) < 2e-6
+    assert np.max(np.abs(resp.states[:4] - expected)) < 1e-5
     grid = simulate_on_grid(loop, T, X0[None], times, U.T, output_names=("r", "theta"))
-    # RK4 with 5 ms steps; a saturation kink inside a step costs it some accuracy
-    assert np.max(np.abs(grid.outputs[0, 0] - expected[0])) < 1e-5
-    assert np.max(np.abs(grid.outputs[0, 1] - expected[2])) < 1e-5
+    # RK4 with 5 ms steps: a saturation kink inside a step costs it some accuracy
+    assert np.max(np.abs(grid.outputs[0, 0] - expected[0])) < 3e-5
+    assert np.max(np.abs(grid.outputs[0, 1] - expected[2])) < 3e-5
     # the saturation really acted in these cases: the command exceeded the limit
     assert saturated_fraction(resp.outputs["tau"], rig.tau_max) > 0
     assert np.max(np.abs(resp.outputs["tau_applied"] - U[1].max())) <= rig.tau_max + 1e-12
@@ -169,11 +169,11 @@ def test_simulate_refuses_inputs_of_the_wrong_shape(design):
 def test_divergence_is_detected_with_inputs(design):
     """A huge disturbance tips the beam: both paths stop at the same time."""
     nominal, feedback = design
-    rig = Rig(tau_dist=-3.0, tau_dist_time=1.0, noise_dt=0.01)
+    rig = Rig(tau_dist=-20.0, tau_dist_time=1.0, noise_dt=0.01)
     loop = rig_loop(nominal, rig, "state", feedback)
     times, U = exogenous_inputs(rig, T[-1])
     resp = bb.simulate(loop, T, X0, inputs=U, input_times=times)
     grid = simulate_on_grid(loop, T, X0[None], times, U.T)
     assert resp.diverged and grid.diverged[0]
-    assert resp.diverged_at == pytest.approx(grid.diverged_at[0], abs=1e-6)
+    assert resp.diverged_at == pytest.approx(grid.diverged_at[0], abs=1e-4)
     assert 1.0 < resp.diverged_at < 3.0

@@ -25,7 +25,7 @@ from .common import (
     scenario_from_args,
     use_agg_backend,
 )
-from .rig_options import add_rig_options, rig_from_args
+from .rig_options import add_integral_option, add_rig_options, rig_from_args
 
 #: Upper limit of --runs (memory: r(t) of every run is kept for the band plot).
 MAX_RUNS = 1_000_000
@@ -68,6 +68,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_state_option(parser, "--x0", "plant initial state of every run (default as simulate)")
     add_state_option(parser, "--xhat0", "observer's initial estimate, output feedback only")
     add_design_options(parser)
+    add_integral_option(parser)
     add_rig_options(parser)
     add_samples_option(parser)
     add_out_option(parser, help="write one row per run (parameters and outcome) as CSV")
@@ -93,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args, setup, args.controller)
     rig = rig_from_args(args, setup)
     study = MonteCarlo(
-        dataclasses.replace(scenario, rig=rig),
+        dataclasses.replace(scenario, rig=rig, integral_pole=args.integral),
         runs=args.runs,
         spreads=tuple(parse_spread(text) for text in args.vary),
         seed=args.seed,

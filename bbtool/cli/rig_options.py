@@ -87,3 +87,12 @@ def rig_from_args(args: argparse.Namespace, setup):
         tau_dist=args.tau_dist,
         tau_dist_time=args.tau_dist_time,
     )
+
+
+def add_integral_option(parser: argparse.ArgumentParser) -> None:
+    """``--integral P``: integral action with the extra closed-loop pole P [1/s]."""
+    parser.add_argument(
+        "--integral", type=finite_float, default=None, metavar="P",
+        help="add integral action on r - r* with the fifth closed-loop pole P [1/s] "
+        "(negative; frozen-time placement of the 5-state design); default none",
+    )

@@ -31,7 +31,7 @@ from .common import (
     simulation_columns,
     use_agg_backend,
 )
-from .rig_options import add_rig_options, rig_from_args
+from .rig_options import add_integral_option, add_rig_options, rig_from_args
 
 SIMULATE_HELP_DEFAULTS = {"state": (0.9, 0.0, 0.1, 0.0), "output": (0.85, 0.0, 0.05, 0.0)}
 
@@ -71,6 +71,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "initial state)",
     )
     add_design_options(parser)
+    add_integral_option(parser)
     add_rig_options(parser)
     add_samples_option(parser)
     add_out_option(parser)
@@ -142,6 +143,8 @@ def run(args: argparse.Namespace) -> int:
     rig = rig_from_args(args, setup)
     if not rig.ideal:
         scenario = dataclasses.replace(scenario, rig=rig)
+    if args.integral is not None:
+        scenario = dataclasses.replace(scenario, integral_pole=args.integral)
     resp = run_scenario(scenario)
     columns = simulation_columns(resp)
     ensure_finite(columns, "simulate")

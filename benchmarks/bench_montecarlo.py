@@ -1,0 +1,89 @@
+"""Monte Carlo benchmark: runs with mismatch and noise against today's noiseless batch.
+
+Run from the repository root::
+
+    python benchmarks/bench_montecarlo.py                 # 10,000 runs, 3 repeats
+    python benchmarks/bench_montecarlo.py --runs 1000 --repeats 1
+
+Two cases, timed in the same process (median over the repeats, after an untimed
+warm-up on a few runs):
+
+* ``baseline``: :func:`bbtool.batch.simulate_batch` of the state-feedback loop of
+  Figure 4 from ``--runs`` initial states (the noiseless batch: adaptive RK45, no
+  inputs, the design plant), as ``bbtool sweep`` runs it;
+* ``montecarlo``: :func:`bbtool.montecarlo.run_montecarlo` of the same loop on ``--runs``
+  rigs with ``m=10% J=10% JB=10% R=5%`` and 1 mm of measurement noise every 1 ms
+  (RK4 on the noise grid, r(t) of every run kept).
+
+Printed: the median wall-clock time of each, the cost per run and the ratio of the
+per-run costs, and the peak resident memory of the process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--runs", type=int, default=10_000)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--noise-dt", type=float, default=1e-3)
+    args = parser.parse_args(argv)
+
+    import bbtool as bb
+    from bbtool.batch import batch_initial_states, simulate_batch
+    from bbtool.montecarlo import MonteCarlo, parse_spread, run_montecarlo
+    from bbtool.rig import Rig
+
+    nominal = bb.NominalTrajectory()
+    loop = bb.state_feedback_loop(nominal)
+    rng = np.random.default_rng(0)
+    x0 = np.tile([0.9, 0.0, 0.1, 0.0], (args.runs, 1))
+    x0[:, 0] += rng.uniform(-0.05, 0.05, args.runs)
+    X0 = batch_initial_states(loop, nominal, x0)
+    T = np.linspace(0, 8, 801)
+
+    spreads = tuple(parse_spread(s) for s in ("m=10%", "J=10%", "JB=10%", "R=5%"))
+    scenario = bb.Scenario(rig=Rig(noise_std=1e-3, noise_dt=args.noise_dt))
+
+    def baseline():
+        simulate_batch(loop, T, X0)
+
+    def montecarlo():
+        run_montecarlo(MonteCarlo(scenario, runs=args.runs, spreads=spreads, seed=1))
+
+    simulate_batch(loop, T, X0[:8])  # warm-up
+    run_montecarlo(MonteCarlo(scenario, runs=4, spreads=spreads, seed=1))
+    times = {"baseline": [], "montecarlo": []}
+    for _ in range(args.repeats):
+        for name, fn in (("baseline", baseline), ("montecarlo", montecarlo)):
+            start = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - start)
+    median = {k: statistics.median(v) for k, v in times.items()}
+    for name, value in median.items():
+        print(
+            f"{name:11s} {args.runs} runs: median {value:8.2f} s "
+            f"(min {min(times[name]):.2f}, max {max(times[name]):.2f}), "
+            f"{1e3 * value / args.runs:.3f} ms per run"
+        )
+    print(f"ratio montecarlo / baseline per run: {median['montecarlo'] / median['baseline']:.2f}")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"peak resident memory: {peak:.0f} MiB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,155 @@
+"""Monte Carlo studies (bbtool.montecarlo) and ``bbtool montecarlo``."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import binomtest
+
+import bbtool as bb
+from bbtool.cli import main
+from bbtool.errors import ParameterError
+from bbtool.montecarlo import MonteCarlo, parse_spread, run_montecarlo, run_range, wilson_interval
+from bbtool.rig import Rig
+
+# short, coarse runs: the study's logic, not the integrator, is under test here
+SCENARIO = bb.Scenario(t_end=6.0, samples=61, rig=Rig(noise_std=5e-4, noise_dt=0.01))
+SPREADS = tuple(parse_spread(s) for s in ("m=3%", "J=10%", "JB=0.000001", "R=5%"))
+
+
+def study(**changes):
+    values = {"scenario": SCENARIO, "runs": 12, "spreads": SPREADS, "seed": 5, "chunk_size": 5}
+    values.update(changes)
+    return MonteCarlo(**values)
+
+
+@pytest.fixture(scope="module")
+def result():
+    return run_montecarlo(study())
+
+
+def test_rows_do_not_depend_on_chunking(result):
+    part = run_range(study(chunk_size=3), 4, 10)
+    for key, column in part.items():
+        np.testing.assert_array_equal(column, result.columns[key][4:10], err_msg=key)
+
+
+def test_parameters_are_uniform_within_the_spreads():
+    s = study(runs=4000)
+    plants = s.plants(np.arange(4000))
+    m = plants["m"] / 0.11 - 1
+    assert m.min() >= -0.03 and m.max() <= 0.03 and m.max() - m.min() > 0.0595
+    assert abs(np.mean(m)) < 0.03 * 0.05  # the mean of U(-a, a) is 0 (+- 3 sigma/sqrt n)
+    jb = plants["J_B"] - 1e-5
+    assert np.all(np.abs(jb) <= 1e-6) and np.ptp(jb) > 1.9e-6
+    np.testing.assert_array_equal(plants["g"], 9.81)
+    # run i's draw is that of (seed, i): the same in any subset
+    np.testing.assert_array_equal(s.plants(np.array([17, 3]))["m"], plants["m"][[17, 3]])
+
+
+def test_a_run_is_the_single_run_on_its_plant(result):
+    """Run 7 re-simulated on its own with the same plant and noise gives the same r(t)."""
+    from bbtool.rig import exogenous_inputs, rig_loop
+    from bbtool.stepping import simulate_on_grid
+
+    c = result.columns
+    actual = bb.PlantParameters(**{k: float(c[k][7]) for k in ("m", "R", "J", "J_B", "g")})
+    nominal = SCENARIO.nominal()
+    rig = Rig(actual=actual, noise_std=5e-4, noise_dt=0.01, seed=5)
+    loop = rig_loop(nominal, rig, "state", bb.StateFeedback(nominal))
+    x0 = bb.initial_state(loop, nominal, SCENARIO.plant_x0)
+    times, U = exogenous_inputs(rig, SCENARIO.t_end, index=7)
+    single = simulate_on_grid(loop, SCENARIO.timepts, x0[None], times, U.T, output_names=("r",))
+    np.testing.assert_allclose(single.outputs[0, 0], c["r_trace"][7], rtol=0, atol=1e-12)
+
+
+def test_summary_counts_and_wilson_interval(result):
+    summary = result.summary()
+    c = result.columns
+    assert summary["runs"] == 12
+    assert summary["converged"] == int(np.sum(c["converged"]))
+    k = summary["converged"]
+    assert summary["success_fraction"] == k / 12
+    ci = binomtest(k, 12).proportion_ci(confidence_level=0.95, method="wilson")
+    assert summary["success_ci95"] == pytest.approx([ci.low, ci.high], abs=1e-12)
+    errors = np.abs(c["r_error"])
+    assert summary["final_error_percentiles"]["p50"] == pytest.approx(np.median(errors))
+    worst = summary["worst_run"]
+    assert c["run"][np.argmax(np.abs(c["r_error"]) / 5e-3)] == worst["run"] or c["diverged"].any()
+    json.dumps(summary, allow_nan=False)
+
+
+def test_wilson_interval_closed_form():
+    low, high = wilson_interval(0, 10)
+    assert low == 0.0 and high == pytest.approx(1.959963984540054**2 / (10 + 1.959963984540054**2))
+    low, high = wilson_interval(10, 10)
+    assert high == 1.0 and low == pytest.approx(10 / (10 + 1.959963984540054**2))
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("m=100%", "positive"),
+        ("m=0.2", "positive"),
+        ("mass=10%", "valid keys are m, R, J, JB, g"),
+        ("m", "KEY=SPREAD"),
+        ("m=ten", "number or a percentage"),
+        ("m=-5%", ">= 0"),
+        ("m=nan", ">= 0"),
+    ],
+)
+def test_bad_spreads(text, message):
+    with pytest.raises(ParameterError, match=message):
+        study(spreads=(parse_spread(text),))
+
+
+def _cli(argv, capsys):
+    code = main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--vary", "m=120%"], "positive"),
+        (["--vary", "L=10%"], "unknown parameter 'L'"),
+        (["--noise-std", "-1e-3"], "noise_std"),
+        (["--tau-max", "0"], "tau_max"),
+        (["--runs", "0"], "--runs"),
+        (["--seed", "-1"], "--seed"),
+        (["--noise-dt", "1e-12"], "noise_dt"),
+        (["--actual-m", "-0.1"], "actual plant"),
+        (["--xhat0", "0.8", "0", "0", "0"], "--controller output only"),
+    ],
+)
+def test_cli_errors_are_one_line(argv, message, capsys, tmp_path):
+    out_file = tmp_path / "mc.csv"
+    code, out, err = _cli(["montecarlo", "--runs", "2", *argv, "--out", str(out_file)], capsys)
+    assert code == 2 and out == ""
+    assert err.startswith("bbtool: error: ") and err.count("\n") == 1 and message in err, err
+    assert not out_file.exists()
+
+
+def test_cli_json_csv_and_seed(capsys, tmp_path):
+    argv = ["montecarlo", "--runs", "4", "--t-end", "6", "--samples", "31", "--vary", "m=2%",
+            "--noise-std", "1e-3", "--noise-dt", "0.02", "--seed", "3", "--json"]
+    first = tmp_path / "a.csv"
+    code, out, err = _cli([*argv, "--out", str(first)], capsys)
+    assert code == 0, err
+    summary = json.loads(out)
+    assert set(summary) >= {"success_fraction", "success_ci95", "final_error_percentiles",
+                            "peak_tau_percentiles", "worst_run"}
+    assert 0.0 <= summary["success_ci95"][0] <= summary["success_fraction"]
+    rows = first.read_text().splitlines()
+    assert rows[0].split(",")[:3] == ["t", "run", "m"] and len(rows) == 5
+    second = tmp_path / "b.csv"
+    assert _cli([*argv, "--out", str(second)], capsys)[0] == 0
+    assert first.read_bytes() == second.read_bytes()
+    third = tmp_path / "c.csv"
+    assert _cli([*argv[:-2], "4", "--json", "--out", str(third)], capsys)[0] == 0
+    assert first.read_bytes() != third.read_bytes()
+    assert math.isfinite(summary["peak_tau_percentiles"]["max"])
