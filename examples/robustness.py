@@ -4,9 +4,9 @@
 
 OUT_DIR (or BBTOOL_EXAMPLES_OUT; default: a new temporary directory) receives
 ``integral_action.png``.  The paper's state feedback (poles all at -2) is designed for
-m = 0.11 kg and run on a ball of 0.105 kg (-5 %) and of 0.12 kg (+9 %), on [0, 12] s:
+m = 0.11 kg and run on a ball of 0.105 kg (-5 %) and of 0.12 kg (+9 %), on [0, 15] s:
 without integral action the wrong gravity compensation tau* = m g r* leaves the ball
-far from r_final = 0.3 m; with it (``integral_pole=-2``, the integral of r - r* as a
+far from r_final = 0.3 m; with it (``integral_pole=-3``, the integral of r - r* as a
 fifth state) both runs converge.
 """
 
@@ -31,13 +31,13 @@ def main(out_dir: str) -> None:
     axes = fig.subplots(1, 2, sharey=True)
     for ax, m in zip(axes, (0.105, 0.12), strict=True):
         rig = Rig(actual=bb.PlantParameters(m=m))
-        for pole, style in ((None, "tab:red"), (-2.0, "tab:blue")):
-            scenario = bb.Scenario(rig=rig, t_end=12.0, samples=1201, integral_pole=pole)
+        for pole, style in ((None, "tab:red"), (-3.0, "tab:blue")):
+            scenario = bb.Scenario(rig=rig, t_end=15.0, samples=1501, integral_pole=pole)
             resp = bb.run_scenario(scenario)
-            label = "without integral action" if pole is None else "integral action, P = -2"
+            label = "without integral action" if pole is None else "integral action, P = -3"
             ax.plot(resp.time, resp.outputs["r"], color=style, label=label)
             print(
-                f"actual m = {m:g} kg, {label}: r(12 s) = {resp.outputs['r'][-1]:.4f} m, "
+                f"actual m = {m:g} kg, {label}: r(15 s) = {resp.outputs['r'][-1]:.4f} m, "
                 f"converged {bb.run_summary(resp)['converged']}"
             )
         ax.plot(resp.time, resp.outputs["r_ref"], "k--", lw=1, label="r* (design)")

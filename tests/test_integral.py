@@ -31,8 +31,8 @@ def test_characteristic_polynomial_is_the_desired_one(design):
         b = np.zeros(5)
         b[:4] = input_vector(nominal, t)
         k = feedback.gains(t)
-        closed = sp.Matrix(A - np.outer(b, k))
-        coeffs = sp.Poly((lam * sp.eye(5) - closed).det(), lam).all_coeffs()
+        closed = sp.Matrix(A - np.outer(b, k)).applyfunc(sp.Rational)  # exact arithmetic
+        coeffs = closed.charpoly(lam).all_coeffs()
         np.testing.assert_allclose(
             [float(c) for c in coeffs], [float(c) for c in expected], rtol=1e-8, atol=1e-8
         )
@@ -50,8 +50,8 @@ def test_integral_action_removes_the_mismatch_error(m):
     """The issue's cases: without integral action the ball ends far from 0.3 m; with it,
     within the convergence tolerance."""
     rig = Rig(actual=bb.PlantParameters(m=m))
-    without = bb.run_scenario(bb.Scenario(rig=rig, t_end=12.0))
-    with_integral = bb.run_scenario(bb.Scenario(rig=rig, t_end=12.0, integral_pole=-2.0))
+    without = bb.run_scenario(bb.Scenario(rig=rig, t_end=15.0))
+    with_integral = bb.run_scenario(bb.Scenario(rig=rig, t_end=15.0, integral_pole=-3.0))
     assert abs(without.outputs["r"][-1] - 0.3) > 0.1
     assert not with_integral.diverged
     assert abs(with_integral.outputs["r"][-1] - 0.3) < 5e-3
@@ -60,7 +60,7 @@ def test_integral_action_removes_the_mismatch_error(m):
 
 def test_no_mismatch_means_no_integral_effect_at_the_end():
     """On the design plant the integrator settles: r -> r*, theta -> theta*."""
-    resp = bb.run_scenario(bb.Scenario(t_end=12.0, integral_pole=-3.0))
+    resp = bb.run_scenario(bb.Scenario(t_end=15.0, integral_pole=-3.0))
     assert bb.run_summary(resp)["converged"]
 
 

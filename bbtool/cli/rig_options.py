@@ -96,3 +96,13 @@ def add_integral_option(parser: argparse.ArgumentParser) -> None:
         help="add integral action on r - r* with the fifth closed-loop pole P [1/s] "
         "(negative; frozen-time placement of the 5-state design); default none",
     )
+
+
+def add_sample_time_option(parser: argparse.ArgumentParser) -> None:
+    """``--sample-time TS``: a sampled-data controller (bbtool.sampled)."""
+    parser.add_argument(
+        "--sample-time", type=finite_float, default=None, metavar="TS",
+        help="run the controller (and the observer, discretized by forward Euler) in "
+        "discrete time at period TS [s] with a zero-order hold on tau; the plant stays "
+        "continuous (0 < TS < t_end; default: continuous control)",
+    )

@@ -31,7 +31,12 @@ from .common import (
     simulation_columns,
     use_agg_backend,
 )
-from .rig_options import add_integral_option, add_rig_options, rig_from_args
+from .rig_options import (
+    add_integral_option,
+    add_rig_options,
+    add_sample_time_option,
+    rig_from_args,
+)
 
 SIMULATE_HELP_DEFAULTS = {"state": (0.9, 0.0, 0.1, 0.0), "output": (0.85, 0.0, 0.05, 0.0)}
 
@@ -72,6 +77,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     )
     add_design_options(parser)
     add_integral_option(parser)
+    add_sample_time_option(parser)
     add_rig_options(parser)
     add_samples_option(parser)
     add_out_option(parser)
@@ -145,10 +151,19 @@ def run(args: argparse.Namespace) -> int:
         scenario = dataclasses.replace(scenario, rig=rig)
     if args.integral is not None:
         scenario = dataclasses.replace(scenario, integral_pole=args.integral)
-    resp = run_scenario(scenario)
+    if args.sample_time is None:
+        resp = run_scenario(scenario)
+    else:
+        if args.integral is not None:
+            raise UsageError("--integral and --sample-time cannot be combined yet")
+        from ..sampled import simulate_sampled
+
+        resp = simulate_sampled(scenario, args.sample_time)
     columns = simulation_columns(resp)
     ensure_finite(columns, "simulate")
     summary = run_summary(resp)
+    if args.sample_time is not None:
+        summary["sample_time"] = args.sample_time
     if not rig.ideal:  # the real rig: what was simulated, and how often tau saturated
         from ..rig import saturated_fraction
 

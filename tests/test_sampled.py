@@ -1,0 +1,79 @@
+"""Sampled-data control (bbtool.sampled): ZOH torque, discrete controller and observer."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import bbtool as bb
+from bbtool.errors import ParameterError
+from bbtool.feedback import StateFeedback
+from bbtool.sampled import check_sample_time, simulate_sampled
+
+SCENARIO = bb.Scenario(t_end=6.0, samples=61)
+
+
+def test_state_feedback_against_a_step_by_step_reference():
+    """tau_k computed at t_k and held; the plant integrated finely by hand in between."""
+    ts = 0.05
+    resp = simulate_sampled(SCENARIO, ts)
+    nominal = SCENARIO.nominal()
+    k = StateFeedback(nominal)
+    p = SCENARIO.plant
+    m, g = p.m, p.g
+    x = np.array(SCENARIO.plant_x0, dtype=float)
+    n_fine = 200  # Euler-free: RK4 with 0.25 ms steps, independently of the 1 ms default
+    trace = {0.0: x.copy()}
+    for step in range(int(round(6.0 / ts))):
+        t = step * ts
+        x_ref = nominal.state(t)
+        tau = float(nominal.torque(t)) - float(k.gains(t) @ (x - x_ref))
+        h = ts / n_fine
+
+        def f(s, tau=tau):
+            r, rd, th, thd = s
+            return np.array([
+                rd,
+                (m * r * thd**2 - m * g * math.sin(th)) / (m + p.J_B / p.R**2),
+                thd,
+                (tau - 2 * m * r * rd * thd - m * g * r * math.cos(th)) / (m * r**2 + p.J + p.J_B),
+            ])
+
+        for _ in range(n_fine):
+            a = f(x)
+            b = f(x + 0.5 * h * a)
+            c = f(x + 0.5 * h * b)
+            d = f(x + h * c)
+            x = x + h / 6 * (a + 2 * b + 2 * c + d)
+        trace[round(t + ts, 10)] = x.copy()
+    for t, expected in trace.items():
+        i = int(round(t / 0.1))
+        if abs(i * 0.1 - t) < 1e-9:
+            assert resp.outputs["r"][i] == pytest.approx(expected[0], abs=1e-8)
+            assert resp.outputs["theta"][i] == pytest.approx(expected[2], abs=1e-8)
+
+
+@pytest.mark.parametrize("controller", ["state", "output"])
+def test_small_sample_times_tend_to_the_continuous_loop(controller):
+    scenario = bb.Scenario(controller=controller, t_end=6.0, samples=61)
+    continuous = bb.run_scenario(scenario).outputs["r"]
+    errors = [
+        np.max(np.abs(simulate_sampled(scenario, ts).outputs["r"] - continuous))
+        for ts in (0.02, 0.005)
+    ]
+    assert errors[1] < errors[0] / 2.5  # first order in Ts (ZOH, forward Euler)
+    assert errors[1] < (0.01 if controller == "state" else 0.1)
+
+
+@pytest.mark.parametrize("ts", [0.0, -0.1, 6.0, 7.0, math.nan, 1e-9])
+def test_bad_sample_times(ts):
+    with pytest.raises(ParameterError, match="sample time"):
+        check_sample_time(ts, 6.0)
+
+
+def test_too_slow_sampling_of_the_observer_diverges():
+    resp = simulate_sampled(bb.Scenario(controller="output", t_end=6.0, samples=61), 0.1)
+    assert resp.diverged and resp.diverged_at < 6.0
+    assert "diverged at t =" in resp.divergence
