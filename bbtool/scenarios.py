@@ -41,6 +41,7 @@ from .poles import (
     characteristic_coefficients,
     check_simulation_poles,
 )
+from .rig import Rig
 from .validate import STATE_UNITS, choice, real_number, state_vector
 
 if TYPE_CHECKING:  # the numerical modules are imported on use (a light CLI start-up)
@@ -113,6 +114,10 @@ class Scenario:
     dx0: tuple | None = None
     dxhat0: tuple | None = None
     max_gain: float | None = None  # None: bbtool.gain_bound.DEFAULT_MAX_GAIN
+    #: How the simulated rig differs from the design (:class:`bbtool.rig.Rig`); None: ideal.
+    rig: Rig | None = None
+    #: The extra pole P [1/s] of integral action (:mod:`bbtool.integral`); None: none.
+    integral_pole: float | None = None
 
     def __post_init__(self) -> None:
         choice(self.controller, "controller", CONTROLLERS)
@@ -225,6 +230,20 @@ class Scenario:
 
         nominal = nominal or self.nominal()
         feedback = StateFeedback(nominal, self.poles, self.design, self.max_gain)
+        if self.integral_pole is not None or (self.rig is not None and not self.rig.ideal):
+            from .rig import Rig, rig_loop
+
+            observer = integral = None
+            if self.controller == "output":
+                observer = ObserverGains(
+                    nominal, self.observer_poles, self.design, self.max_gain
+                )
+            if self.integral_pole is not None:
+                from .integral import IntegralFeedback
+
+                integral = IntegralFeedback(nominal, self.poles, self.integral_pole)
+            rig = self.rig or Rig()
+            return rig_loop(nominal, rig, self.controller, feedback, observer, integral)
         if self.controller == "state":
             return state_feedback_loop(nominal, feedback=feedback)
         observer = ObserverGains(nominal, self.observer_poles, self.design, self.max_gain)
@@ -243,8 +262,23 @@ def run_scenario(scenario: Scenario, **simulate_options):
 
     nominal = scenario.nominal()
     loop = scenario.loop(nominal)
-    x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.observer_xhat0)
-    return simulate(loop, scenario.timepts, x0, **simulate_options)
+    if scenario.integral_pole is None:
+        x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.observer_xhat0)
+    else:
+        from .rig import loop_initial_state
+
+        x0 = loop_initial_state(loop, nominal, scenario.plant_x0, scenario.observer_xhat0)
+    rig = scenario.rig
+    if rig is None or not rig.has_inputs:
+        return simulate(loop, scenario.timepts, x0, **simulate_options)
+    from .rig import exogenous_inputs, simulate_rig_run
+
+    input_times, inputs = exogenous_inputs(rig, scenario.t_end)
+    if rig.noise_std > 0.0:  # white noise: step by step on the input grid
+        return simulate_rig_run(loop, scenario.timepts, x0, input_times, inputs)
+    return simulate(
+        loop, scenario.timepts, x0, inputs=inputs, input_times=input_times, **simulate_options
+    )
 
 
 def run_summary(resp) -> dict:
@@ -292,4 +326,6 @@ def run_summary(resp) -> dict:
         ]
     if resp.diverged:
         summary["diverged_at"] = resp.diverged_at
+    if "tau_applied" in resp.output_labels:  # a rig loop (bbtool.rig)
+        summary["max_abs_tau_applied"] = float(np.max(np.abs(out["tau_applied"])))
     return summary

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from collections.abc import Mapping, Sequence
@@ -30,6 +31,12 @@ from .common import (
     stage_json,
     start_outputs,
     use_agg_backend,
+)
+from .rig_options import (
+    add_integral_option,
+    add_rig_options,
+    add_sample_time_option,
+    rig_from_args,
 )
 
 #: The default initial deviations x(0) - x*(0) of bbtool.scenarios (DEFAULT_DX0,
@@ -77,6 +84,9 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "(default 0 0 0 0; not with --xhat0)",
     )
     add_design_options(parser)
+    add_integral_option(parser)
+    add_sample_time_option(parser)
+    add_rig_options(parser)
     add_samples_option(parser)
     add_out_option(parser)
     add_plot_option(parser, "save Figure 4 (state) or Figure 5 (output feedback)")
@@ -151,10 +161,29 @@ def run(args: argparse.Namespace) -> int:
     _check_gif_path(args.animate)
     outputs = start_outputs(args, args.out, args.plot, args.animate)
     scenario = scenario_from_args(args, setup, args.controller)
-    resp = run_scenario(scenario)
+    rig = rig_from_args(args, setup)
+    if not rig.ideal:
+        scenario = dataclasses.replace(scenario, rig=rig)
+    if args.integral is not None:
+        scenario = dataclasses.replace(scenario, integral_pole=args.integral)
+    if args.sample_time is None:
+        resp = run_scenario(scenario)
+    else:
+        if args.integral is not None:
+            raise UsageError("--integral and --sample-time cannot be combined yet")
+        from ..sampled import simulate_sampled
+
+        resp = simulate_sampled(scenario, args.sample_time)
     columns = simulation_columns(resp)
     ensure_finite(columns, "simulate")
     summary = run_summary(resp)
+    if args.sample_time is not None:
+        summary["sample_time"] = args.sample_time
+    if not rig.ideal:  # the real rig: what was simulated, and how often tau saturated
+        from ..rig import saturated_fraction
+
+        summary["rig"] = rig.summary(setup.plant)
+        summary["saturated_fraction"] = saturated_fraction(resp.outputs["tau"], rig.tau_max)
 
     with outputs:  # all outputs or none
         if args.plot is not None:
