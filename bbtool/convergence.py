@@ -161,3 +161,21 @@ def convergence_report(times, errors, diverged: bool = False) -> dict:
                 }
             )
     return report
+
+
+def batch_window_ratios(res) -> np.ndarray:
+    """:func:`window_ratios` of every member of a batch result (shape (B, 4); inf for the
+    members that diverged), on the result's samples inside the settling window.
+
+    ``res`` is a result of :func:`bbtool.batch.simulate_batch` or
+    :func:`bbtool.stepping.simulate_on_grid`: ``time`` (T,), ``output(name)`` (B, T),
+    ``diverged`` (B,).  Sweeps and Monte Carlo studies classify with it, so batch runs and
+    single runs (:func:`convergence_report`) share one criterion.
+    """
+    time = np.asarray(res.time, dtype=float)
+    window = time >= settling_times(time[0], time[-1])[0]
+    signals = (*ERROR_QUANTITIES, *ERROR_QUANTITIES.values())
+    errors = tracking_errors({k: res.output(k)[:, window] for k in signals})
+    ratios = window_ratios(np.moveaxis(errors, 0, 1))
+    ratios[np.asarray(res.diverged, dtype=bool)] = np.inf
+    return ratios

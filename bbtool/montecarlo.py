@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .convergence import CRITERION_TEXT, batch_window_ratios, converged
 from .errors import ParameterError
 from .rig import Rig
 from .scenarios import CONVERGENCE_TOLERANCE, Scenario
@@ -58,7 +59,10 @@ VARY_KEYS = {"m": ("m", "kg"), "R": ("R", "m"), "J": ("J", "kg m^2"), "JB": ("J_
 CHUNK_SIZE = 1000
 
 #: Outputs recorded during a run (r(t) is kept, the others reduced to per-run figures).
-_RECORDED = ("r", "r_ref", "theta", "theta_ref", "tau", "tau_applied")
+_RECORDED = (
+    "r", "r_ref", "r_dot", "r_ref_dot", "theta", "theta_ref", "theta_dot", "theta_ref_dot",
+    "tau", "tau_applied",
+)
 
 
 @dataclass(frozen=True)
@@ -238,7 +242,7 @@ def _reduce(res, rig: Rig, indices: np.ndarray, plants: dict) -> dict[str, np.nd
     """Per-run figures of a batch: final errors, peak torque, saturation, r(t)."""
     er = res.final_output("r") - res.final_output("r_ref")
     eth = res.final_output("theta") - res.final_output("theta_ref")
-    within = (np.abs(er) <= CONVERGENCE_TOLERANCE[0]) & (np.abs(eth) <= CONVERGENCE_TOLERANCE[1])
+    ratios = batch_window_ratios(res)  # the criterion of single runs and sweeps
     tau_applied = res.output("tau_applied")
     with np.errstate(invalid="ignore"):
         peak = np.fmax(
@@ -254,7 +258,7 @@ def _reduce(res, rig: Rig, indices: np.ndarray, plants: dict) -> dict[str, np.nd
     return {
         "run": indices,
         **{k: np.asarray(v, dtype=float) for k, v in plants.items()},
-        "converged": (~res.diverged) & within,
+        "converged": converged(ratios, res.diverged),
         "diverged": res.diverged.copy(),
         "diverged_at": res.diverged_at,
         "t_stop": res.final_time,
@@ -344,10 +348,7 @@ class MonteCarloResult:
                 "theta_error": float(c["theta_error"][worst]),
                 "t_stop": float(c["t_stop"][worst]),
             },
-            "criterion": {
-                "r_tolerance": CONVERGENCE_TOLERANCE[0],
-                "theta_tolerance": CONVERGENCE_TOLERANCE[1],
-            },
+            "criterion": CRITERION_TEXT,
             "elapsed_s": self.elapsed,
         }
 

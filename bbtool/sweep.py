@@ -35,14 +35,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .convergence import (
-    ERROR_QUANTITIES,
     SETTLING_SPACING,
     SETTLING_WINDOW,
     TRACKING_TOLERANCE,
+    batch_window_ratios,
     converged,
     settling_times,
-    tracking_errors,
-    window_ratios,
 )
 from .errors import ParameterError
 from .scenarios import Scenario
@@ -520,11 +518,7 @@ def _classify(loop, X0, timepts, progress, r_limit=None) -> dict[str, np.ndarray
     res = simulate_batch(loop, timepts, X0, progress=progress, beam_length=r_limit)
     er = res.final_output("r") - res.final_output("r_ref")
     eth = res.final_output("theta") - res.final_output("theta_ref")
-    window = timepts >= settling_times(timepts[0], timepts[-1])[0]
-    signals = (*ERROR_QUANTITIES, *ERROR_QUANTITIES.values())
-    errors = tracking_errors({k: res.output(k)[:, window] for k in signals})
-    ratios = window_ratios(np.moveaxis(errors, 0, 1))  # (B, 4)
-    ratios[res.diverged] = np.inf
+    ratios = batch_window_ratios(res)  # (B, 4)
     return {
         "outcome": np.where(res.diverged, 0, np.where(converged(ratios, res.diverged), 2, 1)),
         "diverged_at": res.diverged_at,

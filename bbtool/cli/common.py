@@ -590,14 +590,26 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
         metavar="RAD_S",
         help="optimal: limit on |theta*'| [rad/s]",
     )
-    group.add_argument(
+    add_tau_max_option(parser, group)
+
+
+def add_tau_max_option(parser: argparse.ArgumentParser, group=None) -> None:
+    """``--tau-max N_M``: the one actuator limit on |tau| [N m] (dest ``tau_max``).
+
+    A simulated actuator saturates there (``simulate``, ``montecarlo``) and the optimal
+    reference keeps the planned torque within it, |tau*(t)| <= tau_max.  Added once per
+    parser, by whichever option group asks first.
+    """
+    if "--tau-max" in parser._option_string_actions:
+        return
+    (group or parser).add_argument(
         "--tau-max",
         dest="tau_max",
         type=positive_float,
         default=None,
         metavar="N_M",
-        help="actuator limit on |tau| [N m]; optimal keeps the planned torque within it, "
-        "|tau*(t)| <= tau_max",
+        help="actuator limit on |tau| [N m]: a simulated actuator saturates there, and "
+        "--reference optimal keeps the planned torque within it, |tau*(t)| <= tau_max",
     )
 
 

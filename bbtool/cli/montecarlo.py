@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
 from collections.abc import Sequence
 from typing import Any
 
-from ..io import write_csv
+from ..convergence import CRITERION_TEXT
 from .common import (
+    EXIT_STATUS_TEXT,
     PROG,
     UsageError,
     add_design_options,
@@ -18,11 +18,11 @@ from .common import (
     add_plot_option,
     add_samples_option,
     add_state_option,
-    check_outputs,
-    print_json,
     resolve_setup,
-    save_figure_and_close,
     scenario_from_args,
+    stage_figure,
+    stage_json,
+    start_outputs,
     use_agg_backend,
 )
 from .rig_options import add_integral_option, add_rig_options, rig_from_args
@@ -50,8 +50,9 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         description="Simulate the closed loop --runs times on plants drawn uniformly "
         "within the --vary spreads around the actual plant, with the rig's noise, "
         "disturbance and saturation; run i's draws depend on (--seed, i) only.  A run "
-        "succeeds when it converges (|r - r*| <= 5 mm and |theta - theta*| <= 0.01 rad at "
-        "t_end without diverging).  CSV: one row per run.",
+        "succeeds when it converges, by the criterion of 'bbtool simulate'.  CSV: one row "
+        "per run.  Criteria: " + CRITERION_TEXT + ".",
+        epilog=EXIT_STATUS_TEXT,
     )
     parser.add_argument(
         "--controller", choices=("state", "output"), default="state",
@@ -90,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
             if value is not None:
                 raise UsageError(f"{flag} applies to --controller output only")
     setup = resolve_setup(args)
-    check_outputs(args.out, args.plot)
+    outputs = start_outputs(args, args.out, args.plot)
     scenario = scenario_from_args(args, setup, args.controller)
     rig = rig_from_args(args, setup)
     study = MonteCarlo(
@@ -105,25 +106,27 @@ def run(args: argparse.Namespace) -> int:
     finally:
         progress.close()
     summary = result.summary()
-    if args.plot is not None:
-        use_agg_backend()
-        from ..montecarlo import figure_montecarlo
+    with outputs:  # all outputs or none
+        if args.plot is not None:
+            use_agg_backend()
+            from ..montecarlo import figure_montecarlo
 
-        save_figure_and_close(args.plot, figure_montecarlo(result))
-    if args.out is not None:
-        write_csv(args.out, result.table())
-    if args.json:
-        print_json(summary)
-    elif args.out is None:
-        low, high = summary["success_ci95"]
-        errors = summary["final_error_percentiles"] or {}
-        sys.stdout.write(
-            f"montecarlo ({args.controller} feedback, {args.design} design): "
-            f"{summary['runs']} runs, vary {' '.join(summary['vary']) or 'nothing'}\n"
-            f"  converged   {summary['converged']:6d}  ({100 * summary['success_fraction']:.1f}%, "
-            f"95% CI {100 * low:.1f}-{100 * high:.1f}%)\n"
-            f"  diverged    {summary['diverged']:6d}\n"
-            f"  final |r - r*|  median {errors.get('p50', float('nan')):.4g} m, "
-            f"95th percentile {errors.get('p95', float('nan')):.4g} m\n"
-        )
+            stage_figure(outputs, args.plot, figure_montecarlo(result))
+        if args.out is not None:
+            outputs.csv(args.out, result.table())
+        if args.json:
+            stage_json(outputs, summary)
+        elif args.out is None:
+            low, high = summary["success_ci95"]
+            errors = summary["final_error_percentiles"] or {}
+            outputs.stdout(
+                f"montecarlo ({args.controller} feedback, {args.design} design): "
+                f"{summary['runs']} runs, vary {' '.join(summary['vary']) or 'nothing'}\n"
+                f"  converged   {summary['converged']:6d}  "
+                f"({100 * summary['success_fraction']:.1f}%, "
+                f"95% CI {100 * low:.1f}-{100 * high:.1f}%)\n"
+                f"  diverged    {summary['diverged']:6d}\n"
+                f"  final |r - r*|  median {errors.get('p50', float('nan')):.4g} m, "
+                f"95th percentile {errors.get('p95', float('nan')):.4g} m\n"
+            )
     return 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import finite_float
+from .common import add_tau_max_option, finite_float
 
 #: (flag, dest, metavar, help) of the actual-plant options; dests are ``actual_<key>``.
 ACTUAL_OPTIONS = (
@@ -43,10 +43,7 @@ def add_rig_options(parser: argparse.ArgumentParser) -> None:
             flag, dest=dest, type=finite_float, default=None, metavar=metavar,
             help=f"{text} (default: the design value)",
         )
-    group.add_argument(
-        "--tau-max", type=finite_float, default=None, metavar="NM",
-        help="actuator limit: |tau| saturates at NM [N m] (> 0; default none)",
-    )
+    add_tau_max_option(parser, group)
     group.add_argument(
         "--noise-std", type=finite_float, default=0.0, metavar="M",
         help="standard deviation of white noise on the measured r [m] (>= 0; default 0)",
