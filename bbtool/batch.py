@@ -9,12 +9,18 @@ one pass by :class:`bbtool.fast.EvaluationPlan` on a batch of states (the plant'
 the batch; this is checked against one-at-a-time evaluation before integrating).
 
 The integrator is the Dormand-Prince 5(4) pair of ``scipy.integrate.RK45`` (its
-coefficients, error estimate, step-size controller and dense output), with one step
-size for the whole batch, accepted only when *every* member's error norm -- the RMS
-norm of that member's scaled error, as scipy computes it for a single run -- is below
-one.  So each member meets the same local error test it would meet on its own, with
-steps that are never longer than its own would be; results agree with single runs of
-:func:`bbtool.diagram.simulate` to the integration tolerance.
+coefficients, error estimate, step-size controller and dense output) applied to every
+member on its own: each member has its own time, step size, error norm (the RMS norm of
+its scaled error, as scipy computes it for a single run) and accept/reject decision.
+The members advance in lockstep of *attempts* -- one right-hand-side evaluation per
+stage for the whole batch, each member at its own time -- so the blocks must accept a
+time per member (t of shape (B,)); bbtool's blocks do, and for blocks that take a
+scalar t only, the batch is evaluated once per distinct time.  All the integrator's
+arithmetic is element by element (no matrix products, whose summation order a BLAS may
+choose by the batch size), so a member's result is a function of its own initial state
+only: bit for bit the same alone or in any batch, whatever its size or composition.
+Results agree with single runs of :func:`bbtool.diagram.simulate` to the integration
+tolerance.
 
 A member diverges when |theta| reaches ``theta_limit`` (default pi/2), |r| reaches the
 optional ``r_limit``, its state becomes non-finite, or the step size it needs collapses.
@@ -71,9 +77,12 @@ class BatchResponse:
         Where each run ended: the last evaluation time, or the divergence time [s].
     final_states, final_outputs : ndarray, shape (B, nstates) and (B, noutputs)
         States and outputs at ``final_time`` (for a diverged member: at the divergence).
-    nsteps, nrejected, nfev : int
-        Accepted and rejected steps of the common step size; right-hand-side evaluations
-        (each of them for the whole remaining batch).
+    nsteps, nrejected : ndarray of int, shape (B,)
+        Each member's accepted and rejected steps (those its own run would take).
+    nfev : int
+        Right-hand-side evaluations, each for the whole remaining batch.
+    attempts : int
+        Rounds of step attempts (members advance in lockstep of attempts).
     """
 
     time: np.ndarray
@@ -86,9 +95,10 @@ class BatchResponse:
     final_time: np.ndarray
     final_states: np.ndarray
     final_outputs: np.ndarray
-    nsteps: int = 0
-    nrejected: int = 0
+    nsteps: np.ndarray | None = None
+    nrejected: np.ndarray | None = None
     nfev: int = 0
+    attempts: int = 0
     sysname: str = field(default="batch")
     _evaluate_outputs: Callable | None = field(default=None, repr=False, compare=False)
     _outputs: np.ndarray | None = field(default=None, repr=False, compare=False)
@@ -196,39 +206,94 @@ def _check_broadcasting(plan: EvaluationPlan, t0: float, X: np.ndarray, params: 
             batch = np.asarray(evaluate(t0, columns, u, params), dtype=float)
         except Exception as exc:  # noqa: BLE001 - any failure means: not vectorizable
             raise ParameterError(f"{advice} ({type(exc).__name__}: {exc})") from None
-        if batch.shape != single.shape or not np.allclose(
-            batch, single, rtol=1e-12, atol=1e-12 * (1.0 + np.abs(single).max())
-        ):
+        if not _agree(batch, single):
             raise ParameterError(advice)
 
 
+def _agree(batch: np.ndarray, single: np.ndarray) -> bool:
+    return batch.shape == single.shape and bool(
+        np.allclose(batch, single, rtol=1e-12, atol=1e-12 * (1.0 + np.abs(single).max()))
+    )
+
+
+def _takes_member_times(plan: EvaluationPlan, t0: float, t1: float, X: np.ndarray, params):
+    """Whether the blocks accept one time per member (t of shape (B,)) and give, column by
+    column, what scalar times give (bbtool's blocks do; a user's block may not)."""
+    u = np.zeros(plan.ninputs)
+    columns = np.repeat(X[:, :1], 2, axis=1)
+    times = np.array([t0, t1])
+    for evaluate in (plan.rhs, plan.output):
+        single = np.stack([evaluate(float(s), columns[:, 0].copy(), u, params) for s in times], 1)
+        try:
+            with np.errstate(all="ignore"):
+                batch = np.asarray(evaluate(times, columns, u, params), dtype=float)
+        except Exception:  # noqa: BLE001 - any failure means: evaluate time by time
+            return False
+        if not _agree(batch, single):
+            return False
+    return True
+
+
+def _at_member_times(evaluate, u, params, vectorized: bool):
+    """``evaluate(t, Y)`` with one time per column of Y: in one call when the blocks take
+    a time per member, else once per distinct time (correct for any block, slower)."""
+    if vectorized:
+        return lambda t, Y: evaluate(t, Y, u, params)
+
+    def by_time(t, Y):
+        out = None
+        for value in np.unique(t):
+            cols = np.flatnonzero(t == value)
+            part = np.asarray(evaluate(float(value), Y[:, cols], u, params), dtype=float)
+            if out is None:
+                out = np.empty((part.shape[0], Y.shape[1]))
+            out[:, cols] = part
+        return out
+
+    return by_time
+
+
+# Everything below works member by member: sums of a fixed number of terms in a fixed
+# order, element by element, never a matrix product (whose summation order the BLAS may
+# choose by the batch size).  So a member's trajectory is the same bits whichever batch
+# it is integrated in.
 def _combine(weights: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """sum_s weights[s] K[s], by einsum's own loops rather than BLAS: on a loaded machine
-    OpenBLAS's threads made np.tensordot of large batches some 40 times slower."""
-    return np.einsum("s,snb->nb", weights, K)
+    """sum_s weights[s] K[s] (zero weights skipped), term by term."""
+    out = None
+    for w, k in zip(weights.tolist(), K, strict=True):
+        if w != 0.0:
+            out = w * k if out is None else out + w * k
+    return np.zeros(K.shape[1:]) if out is None else out
 
 
 def _rms(values: np.ndarray) -> np.ndarray:
-    """Per-member RMS norm (over axis 0), inf where not finite."""
+    """Per-member RMS norm (over axis 0, row by row), inf where not finite."""
     with np.errstate(over="ignore", invalid="ignore"):
-        e = np.sqrt(np.mean(values * values, axis=0))
+        total = values[0] * values[0]
+        for row in values[1:]:
+            total = total + row * row
+        e = np.sqrt(total / values.shape[0])
     e[~np.isfinite(e)] = np.inf
     return e
 
 
-class _Interpolant:
-    """scipy's RK45 dense output on one step, for the whole batch: y(t_old + x h)."""
+def _dense(t, t_old, h, y_old, Q) -> np.ndarray:
+    """scipy's RK45 dense output y(t_old + x h), x = (t - t_old)/h, member by member.
 
-    def __init__(self, t_old: float, h: float, y_old: np.ndarray, K: np.ndarray) -> None:
-        self.t_old, self.h, self.y_old = t_old, h, y_old
-        self.Q = np.einsum("sk,snb->knb", _P, K)  # (4, n, B)
+    ``t, t_old, h`` of shape (M,), ``y_old`` (n, M), ``Q`` (4, n, M); returns (n, M).
+    """
+    x = (t - t_old) / h
+    power = x
+    acc = Q[0] * power
+    for q in Q[1:]:
+        power = power * x
+        acc = acc + q * power
+    return y_old + h * acc
 
-    def __call__(self, t: np.ndarray, members=slice(None)) -> np.ndarray:
-        """States at times ``t`` (shape (M,)), shape (M, n, B')."""
-        x = (np.asarray(t, dtype=float) - self.t_old) / self.h
-        powers = np.cumprod(np.tile(x[:, None], (1, _P.shape[1])), axis=1)  # (M, 4)
-        y = self.h * np.einsum("mk,knb->mnb", powers, self.Q[:, :, members])
-        return y + self.y_old[None, :, members]
+
+def _dense_coefficients(K: np.ndarray) -> np.ndarray:
+    """Q[k] = sum_s P[s, k] K[s] of scipy's RK45 dense output: (4, n, B)."""
+    return np.stack([_combine(_P[:, k], K) for k in range(_P.shape[1])])
 
 
 def simulate_batch(
@@ -245,6 +310,11 @@ def simulate_batch(
     progress: Callable[[float], None] | None = None,
 ) -> BatchResponse:
     """Simulate a closed loop from many initial states at once.
+
+    Every member has its own step size, error test and accept/reject decision (scipy's
+    RK45 controller applied to it alone); the members advance in lockstep of attempts,
+    each from its own time.  A member's result is therefore a function of its own
+    initial state only -- bit for bit the same alone or in any batch.
 
     Parameters
     ----------
@@ -265,7 +335,8 @@ def simulate_batch(
     max_step : float
         Largest step [s].
     progress : callable, optional
-        Called after each accepted step with the fraction of the time span done.
+        Called after each round of steps with the fraction of the time span done by the
+        slowest member.
 
     Returns
     -------
@@ -302,11 +373,12 @@ def simulate_batch(
     current = {**defaults, **(params or {})}
     u = np.zeros(0)
     nb = X0.shape[0]
+    t0, t_end = float(T[0]), float(T[-1])
 
-    def fun(t, Y):
-        return plan.rhs(t, Y, u, current)
-
-    _check_broadcasting(plan, float(T[0]), X0.T.copy(), current)
+    _check_broadcasting(plan, t0, X0.T.copy(), current)
+    vectorized = _takes_member_times(plan, t0, 0.5 * (t0 + t_end), X0.T, current)
+    fun = _at_member_times(plan.rhs, u, current, vectorized)
+    output = _at_member_times(plan.output, u, current, vectorized)
 
     nt = T.size
     states = np.full((nb, n, nt), np.nan)
@@ -315,6 +387,8 @@ def simulate_batch(
     divergence: list[str | None] = [None] * nb
     final_time = np.full(nb, T[-1])
     final_states = np.full((nb, n), np.nan)
+    nsteps = np.zeros(nb, dtype=int)
+    nrejected = np.zeros(nb, dtype=int)
 
     def margin(Y):
         m = theta_limit - np.abs(Y[2])
@@ -327,37 +401,66 @@ def simulate_batch(
             return f"|r| reached the beam-end limit {r_limit:g} m"
         return f"|theta| reached {theta_limit:.4g} rad"
 
-    active = np.arange(nb)
-    t0, t_end = float(T[0]), float(T[-1])
+    def stop_member(j, when, what, y):
+        diverged[j], diverged_at[j], final_time[j] = True, when, when
+        divergence[j] = f"diverged at t = {when:.4g} s: {what}"
+        final_states[j] = y
+
     Y = X0.T.copy()
     # Members that start beyond a limit diverge at once, as the single-run event does.
     start_bad = ~(margin(Y) > 0)
     for j in np.flatnonzero(start_bad):
-        diverged[j], diverged_at[j], final_time[j] = True, t0, t0
-        divergence[j] = f"diverged at t = {t0:.4g} s: {cause(Y[:, j])}"
-        final_states[j] = Y[:, j]
+        stop_member(j, t0, cause(Y[:, j]), Y[:, j])
         states[j, :, 0] = Y[:, j]
-    keep = ~start_bad
-    active, Y = active[keep], Y[:, keep]
+    active = np.flatnonzero(~start_bad)
+    Y = Y[:, active]
     states[active, :, 0] = Y.T
-    next_sample = 1
-    nfev = nsteps = nrejected = 0
+    nfev = attempts = 0
 
-    F = fun(t0, Y) if active.size else Y
+    # Per-member integrator state: time, step size, derivative, whether the current step
+    # was already rejected once, and the next sample to fill.
+    t = np.full(active.size, t0)
+    next_sample = np.ones(active.size, dtype=int)
+    rejected = np.zeros(active.size, dtype=bool)
+    fresh = np.ones(active.size, dtype=bool)
+    F = fun(t, Y) if active.size else Y
     nfev += 1
-    h_abs = _initial_step(fun, t0, Y, F, t_end - t0, max_step, rtol, atol) if active.size else 0
+    h_abs = _initial_step(fun, t, Y, F, t_end, max_step, rtol, atol) if active.size else t
     nfev += 1
-    t = t0
     K = np.empty((_STAGES + 1, n, active.size))
-    while active.size and t < t_end:
-        min_step = 10.0 * abs(np.nextafter(t, math.inf) - t)
-        h_abs = min(max(h_abs, min_step), max_step)
-        h_first = h_abs
-        rejected = False
-        while True:
-            t_new = min(t + h_abs, t_end)
-            h = t_new - t
-            K[0] = F
+
+    def keep_only(keep):
+        nonlocal active, t, next_sample, rejected, fresh, Y, F, h_abs, K
+        active, t, next_sample = active[keep], t[keep], next_sample[keep]
+        rejected, fresh, h_abs = rejected[keep], fresh[keep], h_abs[keep]
+        Y, F = Y[:, keep], F[:, keep]
+        K = np.empty((_STAGES + 1, n, active.size))
+
+    while active.size:
+        # scipy's RK45._step_impl, for every member at once.
+        min_step = 10.0 * np.abs(np.nextafter(t, math.inf) - t)
+        h_abs = np.where(fresh, np.minimum(np.maximum(h_abs, min_step), max_step), h_abs)
+        collapsed = h_abs < min_step
+        if collapsed.any():
+            # The step size a member needs fell below the spacing of floating-point
+            # times: it cannot be integrated on and leaves the batch.
+            for i in np.flatnonzero(collapsed):
+                nonfinite = not np.isfinite(Y[:, i]).all() or not np.isfinite(F[:, i]).all()
+                what = (
+                    "the state became non-finite"
+                    if nonfinite
+                    else "the step size collapsed below the spacing of floating-point times"
+                )
+                stop_member(active[i], float(t[i]), what, Y[:, i])
+            keep_only(~collapsed)
+            if not active.size:
+                break
+            min_step = min_step[~collapsed]
+        attempts += 1
+        t_new = np.minimum(t + h_abs, t_end)
+        h = t_new - t
+        K[0] = F
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
             for s in range(1, _STAGES):
                 dy = _combine(_A[s, :s], K[:s]) * h
                 K[s] = fun(t + _C[s] * h, Y + dy)
@@ -365,92 +468,76 @@ def simulate_batch(
             F_new = fun(t_new, Y_new)
             K[_STAGES] = F_new
             nfev += _STAGES
-            with np.errstate(invalid="ignore", over="ignore"):
-                scale = atol + np.maximum(np.abs(Y), np.abs(Y_new)) * rtol
-                e = _rms(_combine(_E, K) * h / scale)
-            worst = float(e.max())
-            if worst < 1.0:
-                factor = (
-                    _MAX_FACTOR
-                    if worst == 0
-                    else min(_MAX_FACTOR, _SAFETY * worst**_ERROR_EXPONENT)
-                )
-                if rejected:
-                    factor = min(1.0, factor)
-                break
-            nrejected += 1
-            rejected = True
-            h_abs *= max(_MIN_FACTOR, _SAFETY * worst**_ERROR_EXPONENT)
-            if h_abs < min_step:
-                # The members that still fail the error test cannot be integrated on:
-                # they leave the batch, the others go on with the step they accept.
-                failing = e >= 1.0
-                for i in np.flatnonzero(failing):
-                    j = active[i]
-                    nonfinite = not np.isfinite(Y_new[:, i]).all()
-                    what = (
-                        "the state became non-finite"
-                        if nonfinite
-                        else "the step size collapsed below the spacing of floating-point times"
-                    )
-                    diverged[j], diverged_at[j], final_time[j] = True, t, t
-                    divergence[j] = f"diverged at t = {t:.4g} s: {what}"
-                    final_states[j] = Y[:, i]
-                keep = ~failing
-                active, Y, F = active[keep], Y[:, keep], F[:, keep]
-                K = np.empty((_STAGES + 1, n, active.size))
-                h_abs, rejected = h_first, False
-                if not active.size:
-                    break
-        if not active.size:
-            break
-        nsteps += 1
-        dense = _Interpolant(t, h, Y, K)
+            scale = atol + np.maximum(np.abs(Y), np.abs(Y_new)) * rtol
+            e = _rms(_combine(_E, K) * h / scale)
+            accepted = e < 1.0
+            grow = np.where(
+                e == 0, _MAX_FACTOR, np.minimum(_MAX_FACTOR, _SAFETY * e**_ERROR_EXPONENT)
+            )
+            grow = np.where(rejected, np.minimum(1.0, grow), grow)
+            shrink = np.maximum(_MIN_FACTOR, _SAFETY * e**_ERROR_EXPONENT)
+        h_abs = h * np.where(accepted, grow, shrink)
+        nrejected[active[~accepted]] += 1
+        rejected = ~accepted
+        fresh = accepted.copy()
+        acc = np.flatnonzero(accepted)
+        if not acc.size:
+            continue
+        nsteps[active[acc]] += 1
+        Q = _dense_coefficients(K[:, :, acc])
+        t_old, h_acc, y_old = t[acc], h[acc], Y[:, acc]
 
         # Members that crossed a limit during this step: locate the crossing on the
         # dense output (as solve_ivp locates the terminal event of a single run).
-        crossed = np.flatnonzero(~(margin(Y_new) > 0))
-        crossing = {}
-        for i in crossed:
+        last = t_new[acc].copy()
+        crossed = np.flatnonzero(~(margin(Y_new[:, acc]) > 0))
+        for c in crossed:
+            member = (t_old[c : c + 1], h_acc[c : c + 1], y_old[:, c : c + 1], Q[:, :, c : c + 1])
 
-            def g(s, i=i, dense=dense):
-                return float(margin(dense(np.array([s]), [i])[0])[0])
+            def g(s, member=member):
+                return float(margin(_dense(np.array([s]), *member))[0])
 
-            root = brentq(g, t, t_new, xtol=4 * _EPS, rtol=4 * _EPS) if g(t) > 0 else t
-            crossing[i] = root
+            last[c] = (
+                brentq(g, t_old[c], t_new[acc[c]], xtol=4 * _EPS, rtol=4 * _EPS)
+                if g(t_old[c]) > 0
+                else t_old[c]
+            )
 
-        # Samples in (t, t_new].
-        stop = int(np.searchsorted(T, t_new, side="right"))
-        if stop > next_sample:
-            ts = T[next_sample:stop]
-            values = dense(ts)  # (M, n, B)
-            for i, root in crossing.items():
-                values[ts > root, :, i] = np.nan
-            states[active, :, next_sample:stop] = values.transpose(2, 1, 0)
-            next_sample = stop
+        # Samples in (t, t_new] (up to the crossing for a member that crossed), all
+        # members' at once: one (member, sample) pair per sample to fill.
+        first = next_sample[acc]
+        stop = np.searchsorted(T, last, side="right")
+        counts = np.maximum(stop - first, 0)
+        if counts.any():
+            pair = np.repeat(np.arange(acc.size), counts)
+            offset = np.arange(pair.size) - np.repeat(np.cumsum(counts) - counts, counts)
+            k = first[pair] + offset
+            values = _dense(T[k], t_old[pair], h_acc[pair], y_old[:, pair], Q[:, :, pair])
+            states[active[acc[pair]], :, k] = values.T
+        next_sample[acc] = np.maximum(first, stop)
 
-        if crossing:
-            for i, root in crossing.items():
-                j = active[i]
-                y = dense(np.array([root]), [i])[0, :, 0]
-                diverged[j], diverged_at[j], final_time[j] = True, root, root
-                divergence[j] = f"diverged at t = {root:.4g} s: {cause(Y_new[:, i])}"
-                final_states[j] = y
-            keep = np.ones(active.size, dtype=bool)
-            keep[list(crossing)] = False
-            active, Y_new, F_new = active[keep], Y_new[:, keep], F_new[:, keep]
-            K = np.empty((_STAGES + 1, n, active.size))
-        t, Y, F = t_new, Y_new, F_new
-        h_abs *= factor
+        done = np.zeros(active.size, dtype=bool)
+        for c in crossed:
+            i = acc[c]
+            one = np.array([last[c]])
+            y = _dense(one, t_old[c : c + 1], h_acc[c : c + 1], y_old[:, c : c + 1],
+                       Q[:, :, c : c + 1])[:, 0]  # fmt: skip
+            stop_member(active[i], float(last[c]), cause(Y_new[:, i]), y)
+            done[i] = True
+        t = np.where(accepted, t_new, t)
+        Y = np.where(accepted, Y_new, Y)
+        F = np.where(accepted, F_new, F)
+        finished = accepted & (t >= t_end) & ~done
+        final_states[active[finished]] = Y[:, finished].T
+        done |= finished
+        if done.any():
+            keep_only(~done)
         if progress is not None:
-            progress((t - t0) / (t_end - t0))
-    final_states[active] = Y.T
+            progress(((t.min() if t.size else t_end) - t0) / (t_end - t0))
 
     final_outputs = np.full((nb, plan.loop.noutputs), np.nan)
     with np.errstate(invalid="ignore"):
-        for ft in np.unique(final_time):
-            members = np.flatnonzero(final_time == ft)
-            final_outputs[members] = plan.output(ft, final_states[members].T, u, current).T
+        final_outputs[:] = output(final_time, final_states.T).T
     return BatchResponse(
         time=T,
         states=states,
@@ -465,35 +552,40 @@ def simulate_batch(
         nsteps=nsteps,
         nrejected=nrejected,
         nfev=nfev,
+        attempts=attempts,
         sysname=plan.loop.name,
-        _evaluate_outputs=lambda time, states: _outputs(plan, u, current, time, states),
+        _evaluate_outputs=lambda time, states: _outputs(output, time, states),
     )
 
 
-def _outputs(plan, u, params, T, states) -> np.ndarray:
+def _outputs(output, T, states) -> np.ndarray:
     """The loop's outputs at every sample, for every member: (B, noutputs, N)."""
     nb, _, nt = states.shape
-    out = np.full((nb, plan.loop.noutputs, nt), np.nan)
+    out = None
     with np.errstate(invalid="ignore"):
         for k in range(nt):
             alive = np.flatnonzero(np.isfinite(states[:, 0, k]))
             if alive.size:
-                out[alive, :, k] = plan.output(float(T[k]), states[alive, :, k].T, u, params).T
+                values = output(np.full(alive.size, T[k]), states[alive, :, k].T).T
+                if out is None:
+                    out = np.full((nb, values.shape[1], nt), np.nan)
+                out[alive, :, k] = values
     return out
 
 
-def _initial_step(fun, t0, Y, F, span, max_step, rtol, atol) -> float:
-    """scipy's select_initial_step, with one step for the batch (the smallest member's)."""
+def _initial_step(fun, t0, Y, F, t_bound, max_step, rtol, atol) -> np.ndarray:
+    """scipy's select_initial_step, for each member (times ``t0`` of shape (B,))."""
+    span = t_bound - t0
     scale = atol + np.abs(Y) * rtol
     d0, d1 = _rms(Y / scale), _rms(F / scale)
     h0 = np.where((d0 < 1e-5) | (d1 < 1e-5), 1e-6, 0.01 * d0 / np.maximum(d1, 1e-300))
-    h0 = float(min(h0.min(), span))
+    h0 = np.minimum(h0, span)
     F1 = fun(t0 + h0, Y + h0 * F)
     d2 = _rms((F1 - F) / scale) / h0
     dmax = np.maximum(d1, d2)
     h1 = np.where(
         (d1 <= 1e-15) & (d2 <= 1e-15),
-        max(1e-6, h0 * 1e-3),
+        np.maximum(1e-6, h0 * 1e-3),
         (0.01 / np.maximum(dmax, 1e-300)) ** (1.0 / (RK45.error_estimator_order + 1)),
     )
-    return float(min(100 * h0, h1.min(), span, max_step))
+    return np.minimum(np.minimum(np.minimum(100 * h0, h1), span), max_step)

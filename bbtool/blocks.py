@@ -66,8 +66,11 @@ def state_feedback_block(
     gains = feedback.schedule
 
     def outfcn(t, x, u, params):
-        if u.ndim > 1:  # a batch of inputs, one column per member
-            return (u[8] - gains(t) @ (u[0:4] - u[4:8]))[None]
+        if u.ndim > 1:  # a batch of inputs, one column per member (t scalar or (B,))
+            k1, k2, k3, k4 = np.reshape(gains(t), (4, -1))
+            d = u[0:4] - u[4:8]
+            # element by element: each member's torque depends on its own column only
+            return (u[8] - (k1 * d[0] + k2 * d[1] + k3 * d[2] + k4 * d[3]))[None]
         k1, k2, k3, k4 = gains(t).tolist()  # plain floats: much faster than numpy scalars
         r, r_dot, theta, theta_dot, r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = (
             u.tolist()
@@ -115,8 +118,12 @@ def observer_block(
     entries = linearization_schedule(observer.nominal)
 
     def updfcn(t, x, u, params):
-        a21, a23, a24, a41, a42, a43, a44, b4 = entries(t).tolist()
-        h1, h2, h3, h4 = gains(t).tolist()
+        if np.ndim(t):  # one time per member of a batch: rows of shape (B,)
+            a21, a23, a24, a41, a42, a43, a44, b4 = entries(t)
+            h1, h2, h3, h4 = gains(t)
+        else:
+            a21, a23, a24, a41, a42, a43, a44, b4 = entries(t).tolist()
+            h1, h2, h3, h4 = gains(t).tolist()
         if x.ndim > 1:  # a batch of states, one column per member
             x0, x1, x2, x3 = x
             innovation = u[0] - u[2] - x0

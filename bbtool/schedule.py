@@ -86,8 +86,11 @@ class Schedule:
         """Values at a scalar time [same units as the tabulated function] (read-only array).
 
         The last evaluation is remembered: an interconnected system asks every block for
-        its outputs several times at the same t.
+        its outputs several times at the same t.  An array of times (one per member of a
+        batch, shape (B,)) gives shape (m, B), see :meth:`columns`.
         """
+        if isinstance(t, np.ndarray) and t.ndim:
+            return self.columns(t)
         if t == self._last_t:
             return self._last_value
         value = self._evaluate(t)
@@ -104,6 +107,35 @@ class Schedule:
         value = ((x - j) ** self._powers) @ self.coefficients[j]
         value.setflags(write=False)
         return value
+
+    def columns(self, t: np.ndarray) -> np.ndarray:
+        """Values at times ``t`` of shape (B,), as columns: shape (m, B).
+
+        Horner's rule element by element (no contraction whose summation order could
+        depend on B), so each column depends on its own time only.
+        """
+        t = np.asarray(t, dtype=float)
+        out = np.empty((self.size, t.size))
+        out[:, t < self.t_i] = self.before[:, None]
+        out[:, t > self.t_f] = self.after[:, None]
+        inside = np.flatnonzero((t >= self.t_i) & (t <= self.t_f))
+        if inside.size:
+            x = (t[inside] - self.t_i) * self._scale
+            j = np.minimum(x.astype(int), self.pieces - 1)
+            s = x - j
+            by_power = self._by_power()
+            value = np.take(by_power[-1], j, axis=1)
+            for c in by_power[-2::-1]:
+                value *= s
+                value += np.take(c, j, axis=1)
+            out[:, inside] = value
+        return out
+
+    def _by_power(self) -> np.ndarray:
+        """The coefficients as (D+1, m, P): one contiguous (m, P) table per power."""
+        if getattr(self, "_power_tables", None) is None:
+            self._power_tables = np.ascontiguousarray(self.coefficients.transpose(1, 2, 0))
+        return self._power_tables
 
     def values(self, t) -> np.ndarray:
         """Values at an array of times, shape (N, m)."""

@@ -311,7 +311,8 @@ def batch_cases(repeats: int, checks: dict, runs: int = 1000) -> list[Row]:
                 timed(lambda loop=loop, T=T, X0=X0: simulate_batch(loop, T, X0), repeats),
                 target=2.0 if controller == "state" else None,
                 note=f"801 samples, r0, theta0 +-{spread[0]:g} around x*(0); "
-                f"{res.nsteps} common steps",
+                f"{res.attempts} rounds of per-member steps (median member "
+                f"{int(np.median(res.nsteps))} steps)",
             )
         )
         if controller == "state":

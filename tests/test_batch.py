@@ -171,3 +171,48 @@ def test_bad_batch_inputs_are_refused(setup):
         simulate_batch(loop, [1.0, 0.0], [[0.8, 0.0, 0.0, 0.0]])
     with pytest.raises(ParameterError, match="interconnect"):
         simulate_batch(ct.nlsys(lambda t, x, u, p: -x, None, states=1, inputs=0), [0, 1], [[1]])
+
+
+@pytest.mark.parametrize("which", ["state", "output"])
+def test_a_members_result_does_not_depend_on_its_batch(setup, which):
+    """Per-member step control: bit for bit the same alone and in any batch."""
+    nominal, state_loop, output_loop = setup
+    loop = state_loop if which == "state" else output_loop
+    rng = np.random.default_rng(11)
+    dev = np.column_stack([rng.uniform(-0.3, 0.3, 24), rng.uniform(-0.3, 0.3, 24)])
+    dev[5] = (0.6, -0.85)  # diverges
+    if which == "output":
+        dev *= 0.2
+        dev[5] = (0.2, -0.2)
+    X0 = batch_initial_states(loop, nominal, _spread(nominal, dev))
+    T = np.linspace(0.0, 8.0, 41)
+    whole = simulate_batch(loop, T, X0)
+    if which == "state":
+        assert whole.diverged[5] and not whole.diverged[0]
+    for members in ([5], [0], [3, 5, 0], list(range(23, 1, -3)), [7, 7, 2]):
+        part = simulate_batch(loop, T, X0[members])
+        for a, i in enumerate(members):
+            assert np.array_equal(part.states[a], whole.states[i], equal_nan=True)
+            assert np.array_equal(part.final_states[a], whole.final_states[i])
+            assert np.array_equal(part.final_outputs[a], whole.final_outputs[i])
+            assert np.array_equal(part.diverged_at[a], whole.diverged_at[i], equal_nan=True)
+            assert part.nsteps[a] == whole.nsteps[i] and part.nrejected[a] == whole.nrejected[i]
+
+
+def test_each_member_takes_the_steps_of_its_own_scipy_run(setup):
+    """The step count of a member is that of solve_ivp's RK45 on its own (same controller)."""
+    from scipy.integrate import solve_ivp
+
+    from bbtool.fast import fused
+
+    nominal, loop, _ = setup
+    system = fused(loop)
+    X0 = batch_initial_states(loop, nominal, _spread(nominal, [(0.1, 0.1), (-0.2, 0.25)]))
+    res = simulate_batch(loop, TIMES, X0)
+    for i in range(2):
+        sol = solve_ivp(
+            lambda t, x: system.plan.rhs(t, x, np.zeros(0), system.params),
+            (0.0, 8.0), X0[i], method="RK45", rtol=1e-8, atol=1e-10,
+        )  # fmt: skip
+        assert abs(int(res.nsteps[i]) - (sol.t.size - 1)) <= 2
+        assert np.max(np.abs(res.final_states[i] - sol.y[:, -1])) <= 1e-8
