@@ -20,6 +20,7 @@ A run is classified by the criterion of :func:`bbtool.scenarios.run_summary`:
 
 from __future__ import annotations
 
+import functools
 import math
 import multiprocessing
 import sys
@@ -43,6 +44,8 @@ __all__ = [
     "grid_axis",
     "SweepResult",
     "run_sweep",
+    "SweepTask",
+    "sweep_chunk",
     "figure_sweep",
     "ProgressBar",
 ]
@@ -56,8 +59,6 @@ DEFAULT_GRIDS = {
     "output": ((-0.2, 0.2, 25), (-0.2, 0.2, 25)),
 }
 
-#: Runs integrated together by one batch (bounded memory, progress between chunks).
-CHUNK_SIZE = 2048
 
 
 def grid_axis(lo: float, hi: float, n: int, name: str) -> np.ndarray:
@@ -233,7 +234,6 @@ class SweepResult:
                 "r0": self._axis_reach("r0"),
                 "theta0": self._axis_reach("theta0"),
             },
-            "elapsed_s": self.elapsed,
         }
 
 
@@ -285,10 +285,13 @@ class ProgressBar:
             self.stream.flush()
 
 
-def _initial_conditions(scenario: Scenario, nominal, r0, theta0, estimation_error):
+def _initial_conditions(scenario: Scenario, nominal, r0, theta0, estimation_error, runs=None):
+    """x(0) (and x_hat(0)) of the grid runs ``runs`` (default all): run k starts at
+    x*(0) + (r0[k % n_r0], 0, theta0[k // n_r0], 0)."""
     x_star = np.asarray(nominal.state(0.0), dtype=float)
-    dr = np.tile(r0, theta0.size)
-    dtheta = np.repeat(theta0, r0.size)
+    k = np.arange(r0.size * theta0.size) if runs is None else np.asarray(runs)
+    dr = r0[k % r0.size]
+    dtheta = theta0[k // r0.size]
     x0 = np.tile(x_star, (dr.size, 1))
     x0[:, 0] += dr
     x0[:, 2] += dtheta
@@ -302,6 +305,56 @@ def _initial_conditions(scenario: Scenario, nominal, r0, theta0, estimation_erro
     return x0, xhat0
 
 
+@dataclass(frozen=True)
+class SweepTask:
+    """Everything a sweep's runs depend on (picklable): the argument of :func:`sweep_chunk`.
+
+    ``r0``, ``theta0`` are the grid axes [m], [rad] as tuples; run k has r0[k % n_r0],
+    theta0[k // n_r0].
+    """
+
+    scenario: Scenario
+    r0: tuple
+    theta0: tuple
+    estimation_error: tuple | None = None
+    r_limit: float | None = None
+
+    @property
+    def runs(self) -> int:
+        return len(self.r0) * len(self.theta0)
+
+    def study(self):
+        """This sweep as a :class:`bbtool.distributed.Study` of :func:`sweep_chunk`."""
+        from .distributed import Study, describe
+
+        return Study("sweep", self.runs, sweep_chunk, self, describe(self))
+
+
+@functools.lru_cache(maxsize=4)
+def _scenario_loop(scenario: Scenario):
+    """The nominal and closed loop of a scenario, built once per process."""
+    nominal = scenario.nominal()
+    return nominal, scenario.loop(nominal)
+
+
+def sweep_chunk(task: SweepTask, start: int, stop: int) -> dict[str, np.ndarray]:
+    """The chunk function of a sweep: classify runs ``start .. stop-1`` (one batch).
+
+    Each run's row depends on its own initial state only (bbtool.batch integrates every
+    member with its own step size), so any chunking gives the same bits.
+    """
+    from .batch import batch_initial_states
+
+    nominal, loop = _scenario_loop(task.scenario)
+    r0, theta0 = np.asarray(task.r0, dtype=float), np.asarray(task.theta0, dtype=float)
+    x0, xhat0 = _initial_conditions(
+        task.scenario, nominal, r0, theta0, task.estimation_error, np.arange(start, stop)
+    )
+    X0 = batch_initial_states(loop, nominal, x0, xhat0)
+    timepts = np.array([0.0, float(task.scenario.t_end)])
+    return _classify(loop, X0, timepts, None, task.r_limit)
+
+
 def run_sweep(
     scenario: Scenario,
     r0: Sequence[float],
@@ -309,9 +362,14 @@ def run_sweep(
     *,
     estimation_error: tuple[float, float] | None = None,
     progress: Callable[[float], None] | None = None,
-    chunk_size: int = CHUNK_SIZE,
+    chunk_size: int | None = None,
     processes: int = 1,
     r_limit: float | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    checkpoint: str | None = None,
+    resume: bool = False,
+    on_chunk: Callable | None = None,
 ) -> SweepResult:
     """Simulate the scenario's closed loop from every grid point of initial deviations.
 
@@ -327,20 +385,34 @@ def run_sweep(
         Default: the observer starts on the nominal, x_hat(0) = x*(0).
     progress : callable, optional
         Called with the fraction of the work done (e.g. a :class:`ProgressBar`).
-    chunk_size : int
-        Runs integrated together by one batch.
-    r_limit : float, optional
-        Opt-in beam-end limit [m]: a run with |r| reaching it counts as diverged (as in
-        :func:`bbtool.diagram.simulate`; by default only |theta| = pi/2 is).
+    chunk_size : int, optional
+        Runs integrated together by one batch, one task of the backend (default
+        :data:`bbtool.distributed.DEFAULT_CHUNK_SIZE`); the results do not depend on it.
     processes : int
         Worker processes (forked; each takes an equal share of the runs).  On two
         cores this pays only for large grids (see ``benchmarks/run.py``); default 1.
+    r_limit : float, optional
+        Opt-in beam-end limit [m]: a run with |r| reaching it counts as diverged (as in
+        :func:`bbtool.diagram.simulate`; by default only |theta| = pi/2 is).
+    workers : int, optional
+        Run the chunks on a dask ``LocalCluster`` of this many worker processes.
+    scheduler : str, optional
+        Run the chunks on the dask scheduler at this address (``tcp://HOST:PORT``).
+    checkpoint : path, optional
+        Directory where every finished chunk is written (:mod:`bbtool.distributed`).
+    resume : bool
+        Skip the chunks already in ``checkpoint`` (written for the same configuration).
+    on_chunk : callable, optional
+        Called with a :class:`bbtool.distributed.ChunkStatus` after each chunk (e.g. a
+        :class:`bbtool.distributed.ChunkProgress`).
 
     Raises
     ------
     ParameterError
         Bad grid, an estimation error for state feedback, or a grid point with
         |theta(0)| >= pi/2.
+    bbtool.distributed.ChunkError, CheckpointError, ClusterError
+        A chunk that raised (with its run indices), an unusable checkpoint, no cluster.
     """
     r0 = np.atleast_1d(np.asarray(r0, dtype=float))
     theta0 = np.atleast_1d(np.asarray(theta0, dtype=float))
@@ -372,21 +444,28 @@ def run_sweep(
                 f"{name}: the grid must keep |theta(0)| below pi/2 rad (theta*(0) = "
                 f"{x_star[2]:g} rad); got deviations from {theta0.min():g} to {theta0.max():g}"
             )
-    loop = scenario.loop(nominal)
     x0, xhat0 = _initial_conditions(scenario, nominal, r0, theta0, estimation_error)
-    from .batch import batch_initial_states
-
-    X0 = batch_initial_states(loop, nominal, x0, xhat0)
+    task = SweepTask(
+        scenario, tuple(r0.tolist()), tuple(theta0.tolist()), estimation_error, r_limit
+    )
     t_end = float(scenario.t_end)
-    timepts = np.array([0.0, t_end])
-
-    nb = X0.shape[0]
     begin = time.perf_counter()
-    workers = _worker_count(processes, nb)
-    if workers > 1:
-        parts = np.array_split(np.arange(nb), workers)
+    distributed = workers is not None or scheduler is not None
+    nprocesses = _worker_count(processes, task.runs)
+    if nprocesses > 1 and (distributed or checkpoint is not None):
+        raise ParameterError(
+            "processes > 1 is the fork-based pool; for several workers with checkpoints "
+            "use workers= (a dask LocalCluster) instead"
+        )
+    if nprocesses > 1:
+        from .batch import batch_initial_states
+
+        loop = scenario.loop(nominal)
+        X0 = batch_initial_states(loop, nominal, x0, xhat0)
+        timepts = np.array([0.0, t_end])
+        parts = np.array_split(np.arange(task.runs), nprocesses)
         with ProcessPoolExecutor(
-            max_workers=workers, mp_context=multiprocessing.get_context("fork")
+            max_workers=nprocesses, mp_context=multiprocessing.get_context("fork")
         ) as pool:
             futures = [pool.submit(_sweep_part, scenario, X0[p], timepts, r_limit) for p in parts]
             results = []
@@ -396,17 +475,22 @@ def run_sweep(
                     progress((k + 1) / len(futures))
         columns = {key: np.concatenate([r[key] for r in results]) for key in results[0]}
     else:
-        size = max(1, int(chunk_size))
-        starts = list(range(0, nb, size))
-        pieces = []
-        for c, start in enumerate(starts):
+        from .distributed import DaskExecutor, run_study
 
-            def report(fraction, c=c):
-                if progress is not None:
-                    progress((c + fraction) / len(starts))
+        def report(status):
+            if progress is not None:
+                progress(status.runs_done / status.runs_total)
+            if on_chunk is not None:
+                on_chunk(status)
 
-            pieces.append(_classify(loop, X0[start : start + size], timepts, report, r_limit))
-        columns = {key: np.concatenate([r[key] for r in pieces]) for key in pieces[0]}
+        columns = run_study(
+            task.study(),
+            chunk_size=chunk_size,
+            executor=DaskExecutor(workers, scheduler) if distributed else None,
+            checkpoint=checkpoint,
+            resume=resume,
+            progress=report,
+        )
     elapsed = time.perf_counter() - begin
     return SweepResult(
         scenario=scenario,

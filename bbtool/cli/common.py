@@ -383,3 +383,57 @@ def convergence_message(resp, summary: Mapping[str, Any]) -> str | None:
         f"(tolerance {CONVERGENCE_TOLERANCE[0]:g} m and {CONVERGENCE_TOLERANCE[1]:g} rad)"
     )
 
+
+# -- chunked runs on a cluster (sweep, montecarlo) ------------------------------------------
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def add_backend_options(parser: argparse.ArgumentParser) -> None:
+    """--workers, --scheduler, --chunk-size, --checkpoint, --resume (bbtool.distributed)."""
+    from ..distributed import DEFAULT_CHUNK_SIZE
+
+    group = parser.add_argument_group(
+        "running the runs in chunks (bbtool.distributed; same results whichever way)"
+    )
+    where = group.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers",
+        type=positive_int,
+        metavar="N",
+        help="run the chunks on a dask LocalCluster of N worker processes on this machine "
+        "(needs bbtool[distributed]); default: serially in this process",
+    )
+    where.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run the chunks on the running dask scheduler at ADDRESS (tcp://HOST:PORT; "
+        "needs bbtool[distributed])",
+    )
+    group.add_argument(
+        "--chunk-size",
+        type=positive_int,
+        metavar="N",
+        default=DEFAULT_CHUNK_SIZE,
+        help=f"runs per chunk, one batch integration and one task (default "
+        f"{DEFAULT_CHUNK_SIZE})",
+    )
+    group.add_argument(
+        "--checkpoint",
+        metavar="DIR",
+        help="write every finished chunk to DIR (new or empty; with a manifest of the "
+        "configuration)",
+    )
+    group.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the checkpoint in --checkpoint DIR: skip its finished chunks (refused "
+        "for a checkpoint of another configuration)",
+    )

@@ -14,6 +14,7 @@ from .common import (
     PROG,
     UsageError,
     _import_from,
+    add_backend_options,
     add_design_options,
     add_json_option,
     add_out_option,
@@ -87,6 +88,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "the criterion, converged_reach_on_axis)",
     )
     add_plot_option(parser, "save the heat map of outcomes and final errors")
+    add_backend_options(parser)
     parser.set_defaults(handler=run)
 
 
@@ -108,7 +110,8 @@ def _sweep_grid(values: Sequence[str] | None, default, flag: str) -> np.ndarray:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..sweep import DEFAULT_GRIDS, ProgressBar, run_sweep
+    from ..distributed import ChunkProgress, terminate_as_interrupt
+    from ..sweep import DEFAULT_GRIDS, run_sweep
 
     setup = resolve_setup(args)
     check_outputs(args.out, args.plot)
@@ -118,11 +121,23 @@ def run(args: argparse.Namespace) -> int:
     r_default, theta_default = DEFAULT_GRIDS[args.controller]
     r0 = _sweep_grid(args.r0, r_default, "--r0")
     theta0 = _sweep_grid(args.theta0, theta_default, "--theta0")
-    progress = ProgressBar(f"{PROG} sweep: {r0.size * theta0.size} runs")
+    if args.resume and args.checkpoint is None:
+        raise UsageError("--resume needs --checkpoint DIR (the checkpoint to continue)")
+    progress = ChunkProgress(f"{PROG} sweep")
     try:
-        result = run_sweep(
-            scenario, r0, theta0, estimation_error=args.estimation_error, progress=progress
-        )
+        with terminate_as_interrupt():
+            result = run_sweep(
+                scenario,
+                r0,
+                theta0,
+                estimation_error=args.estimation_error,
+                chunk_size=args.chunk_size,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                checkpoint=args.checkpoint,
+                resume=args.resume,
+                on_chunk=progress,
+            )
     finally:
         progress.close()
     summary = result.summary()
