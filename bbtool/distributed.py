@@ -287,6 +287,7 @@ class DaskExecutor:
         self.requested, self.scheduler = workers, scheduler
         self.connect_timeout = connect_timeout
         self.cluster = self.client = None
+        self._depth = 0  # re-entrant: "with executor:" around several studies keeps one cluster
 
     @property
     def workers(self) -> int:
@@ -296,6 +297,17 @@ class DaskExecutor:
         return max(1, sum(self.client.nthreads().values()))
 
     def __enter__(self) -> DaskExecutor:
+        self._depth += 1
+        if self.client is not None:
+            return self
+        try:
+            self._connect()
+        except BaseException:
+            self._depth -= 1
+            raise
+        return self
+
+    def _connect(self) -> None:
         try:
             import logging
 
@@ -320,16 +332,21 @@ class DaskExecutor:
             else:
                 self.client = Client(self.scheduler, timeout=self.connect_timeout)
         except (OSError, TimeoutError) as exc:
-            self.__exit__(None, None, None)
+            self._close()
             where = self.scheduler or "a local cluster"
             raise ClusterError(
                 f"cannot reach the dask scheduler at {where} within {self.connect_timeout:g} s "
                 f"({type(exc).__name__}); start one with 'dask scheduler --host 127.0.0.1' "
                 "and give its address, e.g. tcp://127.0.0.1:8786"
             ) from None
-        return self
 
     def __exit__(self, *exc) -> None:
+        self._depth -= 1
+        if self._depth <= 0:
+            self._depth = 0
+            self._close()
+
+    def _close(self) -> None:
         for part in (self.client, self.cluster):
             if part is not None:
                 try:
