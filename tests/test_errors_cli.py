@@ -546,3 +546,17 @@ def test_successful_runs_leave_stderr_empty(capsys, workdir):
     lines = (workdir / "old.csv").read_text().splitlines()
     assert lines[0].split(",")[0] == "t" and len(lines) == 4
     assert np.isfinite(np.array([line.split(",") for line in lines[1:]], dtype=float)).all()
+
+
+# -- chunked runs: workers, scheduler, checkpoints (bbtool.distributed) ----------------------
+@pytest.mark.parametrize("defect, fragments", [
+    (["--workers", "0"], ["--workers", "integer >= 1", "'0'"]),
+    (["--workers", "two"], ["--workers", "integer >= 1"]),
+    (["--chunk-size", "-1"], ["--chunk-size", "integer >= 1"]),
+    (["--scheduler", "127.0.0.1"], ["scheduler address must be HOST:PORT", "tcp://127.0.0.1:8786"]),
+    (["--resume"], ["--resume needs --checkpoint DIR"]),
+    (["--checkpoint", "afile"], ["checkpoint afile is a file, not a directory"]),
+    (["--checkpoint", "afile/sub"], ["cannot create checkpoint directory afile/sub"]),
+])  # fmt: skip
+def test_sweep_backend_options(fails, defect, fragments):
+    fails(argv_for("sweep", *defect), *fragments)
