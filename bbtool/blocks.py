@@ -29,11 +29,10 @@ import control as ct
 import numpy as np
 
 from .feedback import StateFeedback
-from .ltv import ENTRY_NAMES, linearization_entries
+from .ltv import linearization_schedule
 from .model import STATE_NAMES, plant_system
 from .observer import ObserverGains
-from .planning import NOMINAL_SIGNALS, NominalTrajectory, planner_system
-from .schedule import Schedule
+from .planning import NOMINAL_SIGNALS, planner_system
 
 __all__ = [
     "STATE_NAMES",
@@ -85,16 +84,6 @@ def state_feedback_block(
     return ct.nlsys(
         None, outfcn, inputs=[*measured, *NOMINAL_SIGNALS], outputs=["tau"], name=name
     )
-
-
-def linearization_schedule(nominal: NominalTrajectory) -> Schedule:
-    """A verified table of the entries a21 ... a44, b4 of eq. (8) (in :data:`ENTRY_NAMES` order)."""
-
-    def entries(t):
-        e = linearization_entries(nominal, t)
-        return np.stack([e[k] for k in ENTRY_NAMES], axis=-1)
-
-    return Schedule.build(entries, nominal.maneuver)
 
 
 def observer_block(

@@ -16,6 +16,7 @@ __all__ = [
     "ConfigError",
     "SimulationError",
     "OutputError",
+    "RiccatiError",
 ]
 
 
@@ -49,3 +50,8 @@ class SimulationError(BBToolError):
 
 class OutputError(BBToolError):
     """An output file cannot be written (missing directory, a directory, no permission, ...)."""
+
+
+class RiccatiError(BBToolError):
+    """A Riccati design (LQR, Kalman-Bucy) has no solution: undetectable weights, loss of
+    definiteness or a blow-up of the Riccati solution (the message names the time)."""

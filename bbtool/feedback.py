@@ -11,6 +11,7 @@ Two designs of k(t):
 ``"ltv"`` -- exact LTV pole placement (:func:`ltv_state_gains`): the LTV Ackermann
     formula built on the Silverman-Meadows controllability matrix, for which the closed
     loop is Lyapunov-equivalent to the companion matrix of p(lambda) (not only frozen-time).
+``"lqr"`` -- the time-varying LQR of :mod:`bbtool.lqr` (no poles: weights Q, R).
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ __all__ = [
     "StateFeedback",
 ]
 
-DESIGNS = ("paper", "ltv")
+DESIGNS = ("paper", "ltv", "lqr")
 
 
 def state_design_denominator(e: dict):
@@ -150,9 +151,11 @@ def ltv_state_gains(model, t, gamma) -> np.ndarray:
 class GainSchedule:
     """What k(t) and H(t) share: validation, the singularity check and the table.
 
-    Subclasses say which polynomial they place (``pole_label``), their two designs
-    (``_paper_gains``, ``_ltv_gains``) and the quantity each design divides by
-    (``_paper_denominator``, ``_ltv_determinant``, with their labels).
+    Subclasses say which polynomial they place (``pole_label``), their two
+    pole-placement designs (``_paper_gains``, ``_ltv_gains``), the quantity each divides
+    by (``_paper_denominator``, ``_ltv_determinant``, with their labels) and their
+    Riccati design (``_riccati_design(nominal, weights)``, for ``design="lqr"``; the
+    poles are then unused and ``riccati`` holds the solution).
     """
 
     pole_label = "poles"
@@ -160,15 +163,27 @@ class GainSchedule:
     paper_denominator_label = ""
     ltv_determinant_label = ""
 
-    def __init__(self, nominal: NominalTrajectory, poles, design: str = "paper") -> None:
+    def __init__(
+        self, nominal: NominalTrajectory, poles, design: str = "paper", weights=None
+    ) -> None:
         if design not in DESIGNS:
             raise ParameterError(f"design must be one of {', '.join(DESIGNS)}, got {design!r}")
+        if weights is not None and design != "lqr":
+            raise ParameterError(
+                f"weights are for design 'lqr' only (the {design} design places poles), "
+                f"got design {design!r}"
+            )
         self.nominal = nominal
         poles = tuple(poles)  # validate first: complex(None) or complex("-1+ 1j") would raise
         self.coefficients = characteristic_coefficients(poles, 4, self.pole_label)
         self.poles = tuple(parse_pole(p) if isinstance(p, str) else complex(p) for p in poles)
         self.design = design
         self.model = BallBeamLTV(nominal)
+        if design == "lqr":
+            self.riccati = self._riccati_design(nominal, weights)
+            self.weights = self.riccati.weights
+            self.schedule = self.riccati.schedule
+            return
         if design == "paper":
             check_nonsingular(
                 nominal,
@@ -189,6 +204,8 @@ class GainSchedule:
         """The four gains: shape (4,) for a scalar t, (N, 4) for an array of times."""
         scalar = np.ndim(t) == 0
         tt = np.atleast_1d(np.asarray(t, dtype=float))
+        if self.design == "lqr":
+            return self.riccati.gains(t)
         if self.design == "paper":
             entries = {k: v.value for k, v in linearization_series(self.nominal, tt, 0).items()}
             g = np.stack(self._paper_gains(entries, self.coefficients), axis=-1)
@@ -205,8 +222,11 @@ class StateFeedback(GainSchedule):
     nominal : NominalTrajectory
     poles : sequence of 4 numbers
         Desired closed-loop poles (default: all at -2, as in the paper).
-    design : {"paper", "ltv"}
-        Frozen-time closed forms of the paper, or exact LTV pole placement.
+    design : {"paper", "ltv", "lqr"}
+        Frozen-time closed forms of the paper, exact LTV pole placement, or the
+        time-varying LQR (:func:`bbtool.lqr.lqr_design`; ``poles`` unused).
+    weights : bbtool.lqr.LQRWeights, optional
+        Q and R of the LQR (``design="lqr"`` only; default :class:`LQRWeights`).
 
     Raises
     ------
@@ -215,6 +235,9 @@ class StateFeedback(GainSchedule):
     SingularDesignError
         The design divides by a quantity that vanishes along the nominal; the message
         names the time and the quantity.
+    RiccatiError
+        LQR: undetectable weights, or a Riccati solution that loses definiteness or
+        blows up (the message names the time).
 
     Notes
     -----
@@ -234,9 +257,15 @@ class StateFeedback(GainSchedule):
     _ltv_gains = staticmethod(ltv_state_gains)
 
     def __init__(
-        self, nominal: NominalTrajectory, poles=PAPER_POLES, design: str = "paper"
+        self, nominal: NominalTrajectory, poles=PAPER_POLES, design: str = "paper", weights=None
     ) -> None:
-        super().__init__(nominal, poles, design)
+        super().__init__(nominal, poles, design, weights)
+
+    @staticmethod
+    def _riccati_design(nominal, weights):
+        from .lqr import lqr_design
+
+        return lqr_design(nominal, weights)
 
     @property
     def gamma(self) -> np.ndarray:

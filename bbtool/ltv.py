@@ -27,12 +27,14 @@ from __future__ import annotations
 import numpy as np
 
 from .planning import NominalTrajectory
+from .schedule import Schedule
 from .taylor import Taylor
 
 __all__ = [
     "ENTRY_NAMES",
     "linearization_series",
     "linearization_entries",
+    "linearization_schedule",
     "state_matrix",
     "input_vector",
     "BallBeamLTV",
@@ -87,6 +89,16 @@ def linearization_series(nominal: NominalTrajectory, t, order: int = 0) -> dict[
 def linearization_entries(nominal: NominalTrajectory, t) -> dict[str, np.ndarray]:
     """Values of a21 ... a44, b4 of eq. (8) at ``t`` (no derivatives)."""
     return {k: v.value for k, v in linearization_series(nominal, t, 0).items()}
+
+
+def linearization_schedule(nominal: NominalTrajectory) -> Schedule:
+    """A verified table of the entries a21 ... a44, b4 of eq. (8) (in :data:`ENTRY_NAMES` order)."""
+
+    def entries(t):
+        e = linearization_entries(nominal, t)
+        return np.stack([e[k] for k in ENTRY_NAMES], axis=-1)
+
+    return Schedule.build(entries, nominal.maneuver)
 
 
 def _assemble(series: dict[str, Taylor], order: int, shape: tuple) -> tuple[np.ndarray, np.ndarray]:

@@ -10,6 +10,7 @@ Two designs of H(t), as for the state feedback:
     at every t (:func:`paper_observer_gains`; printed correctly in the paper).
 ``"ltv"`` -- exact LTV placement (:func:`ltv_observer_gains`), the dual of the LTV
     Ackermann formula, built on the Silverman-Meadows observability matrix.
+``"lqr"`` -- the time-varying Kalman-Bucy filter of :mod:`bbtool.lqr` (weights W, V).
 """
 
 from __future__ import annotations
@@ -99,11 +100,15 @@ class ObserverGains(GainSchedule):
     nominal : NominalTrajectory
     poles : sequence of 4 numbers
         Desired observer poles (the paper gives none; default all at -5).
-    design : {"paper", "ltv"}
+    design : {"paper", "ltv", "lqr"}
+        ``"lqr"``: the Kalman-Bucy filter (:func:`bbtool.lqr.kalman_design`; ``poles``
+        unused).
+    weights : bbtool.lqr.KalmanWeights, optional
+        W and V of the filter (``design="lqr"`` only; default :class:`KalmanWeights`).
 
     Raises
     ------
-    PoleError, SingularDesignError
+    PoleError, SingularDesignError, RiccatiError
 
     Notes
     -----
@@ -121,9 +126,19 @@ class ObserverGains(GainSchedule):
     _ltv_gains = staticmethod(ltv_observer_gains)
 
     def __init__(
-        self, nominal: NominalTrajectory, poles=DEFAULT_OBSERVER_POLES, design: str = "paper"
+        self,
+        nominal: NominalTrajectory,
+        poles=DEFAULT_OBSERVER_POLES,
+        design: str = "paper",
+        weights=None,
     ) -> None:
-        super().__init__(nominal, poles, design)
+        super().__init__(nominal, poles, design, weights)
+
+    @staticmethod
+    def _riccati_design(nominal, weights):
+        from .lqr import kalman_design
+
+        return kalman_design(nominal, weights)
 
     @property
     def beta(self) -> np.ndarray:

@@ -60,6 +60,9 @@ class Scenario:
 
     ``x0=None`` means the controller's default (:data:`DEFAULT_X0` or
     :data:`DEFAULT_OUTPUT_X0`); ``xhat0=None`` means the nominal initial state x*(0).
+    ``lqr_weights`` (:class:`bbtool.lqr.LQRWeights`) and ``kalman_weights``
+    (:class:`bbtool.lqr.KalmanWeights`) are for ``design="lqr"`` only; None means the
+    documented defaults.
     """
 
     controller: str = "state"
@@ -72,8 +75,16 @@ class Scenario:
     design: str = "paper"
     x0: tuple | None = None
     xhat0: tuple | None = None
+    lqr_weights: object | None = None
+    kalman_weights: object | None = None
 
     def __post_init__(self) -> None:
+        if self.design != "lqr" and (
+            self.lqr_weights is not None or self.kalman_weights is not None
+        ):
+            raise ParameterError(
+                f"LQR and Kalman weights need design 'lqr', got design {self.design!r}"
+            )
         if self.controller not in CONTROLLERS:
             raise ParameterError(
                 f"controller must be 'state' or 'output', got {self.controller!r}"
@@ -108,10 +119,10 @@ class Scenario:
         from .observer import ObserverGains
 
         nominal = nominal or self.nominal()
-        feedback = StateFeedback(nominal, self.poles, self.design)
+        feedback = StateFeedback(nominal, self.poles, self.design, self.lqr_weights)
         if self.controller == "state":
             return state_feedback_loop(nominal, feedback=feedback)
-        observer = ObserverGains(nominal, self.observer_poles, self.design)
+        observer = ObserverGains(nominal, self.observer_poles, self.design, self.kalman_weights)
         return output_feedback_loop(nominal, feedback=feedback, observer=observer)
 
 

@@ -260,7 +260,8 @@ def _import_from(module: str, name: str, needed_for: str) -> Any:
 
 # -- poles and designs (shared by gains, simulate, sweep) ------------------------------------
 def add_design_options(parser: argparse.ArgumentParser, observer: bool = True) -> None:
-    """``--poles P P P P``, ``--observer-poles P P P P`` and ``--design paper|ltv``."""
+    """``--poles P P P P``, ``--observer-poles P P P P``, ``--design paper|ltv|lqr`` and
+    the weights of ``--design lqr`` (:func:`add_weight_options`)."""
     from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 
     parser.add_argument(
@@ -282,11 +283,98 @@ def add_design_options(parser: argparse.ArgumentParser, observer: bool = True) -
         )
     parser.add_argument(
         "--design",
-        choices=("paper", "ltv"),
+        choices=DESIGN_CHOICES,
         default="paper",
-        help="gain design: the paper's frozen-time closed forms, or exact LTV pole "
-        "placement (default paper)",
+        help="gain design: the paper's frozen-time closed forms, exact LTV pole "
+        "placement, or the time-varying LQR and Kalman-Bucy filter (weights --lqr-q, "
+        "--lqr-r, --kalman-w, --kalman-v instead of poles) (default paper)",
     )
+    add_weight_options(parser, observer)
+
+
+#: The gain designs of --design (bbtool.feedback.DESIGNS, spelled out for a light start-up).
+DESIGN_CHOICES = ("paper", "ltv", "lqr")
+
+#: Default weights of --design lqr (bbtool.lqr's defaults, spelled out: a test checks them).
+LQR_DEFAULTS = {"lqr_q": (100.0, 10.0, 10.0, 1.0), "lqr_r": 10.0}
+KALMAN_DEFAULTS = {"kalman_w": (1.0, 1.0, 10.0, 10.0), "kalman_v": 3e-3}
+
+
+def add_weight_options(parser: argparse.ArgumentParser, observer: bool = True) -> None:
+    """``--lqr-q Q1..Q4 --lqr-r R`` (and ``--kalman-w W1..W4 --kalman-v V``) of --design lqr."""
+
+    def shown(values) -> str:
+        return " ".join(f"{v:g}" for v in np.atleast_1d(values))
+
+    group = parser.add_argument_group(
+        "weights of --design lqr", "diagonal weights in the units of (r, r_dot, theta, "
+        "theta_dot) = (m, m/s, rad, rad/s); entries >= 0, R and V > 0"
+    )
+    group.add_argument(
+        "--lqr-q", nargs=4, type=finite_float, metavar=("Q1", "Q2", "Q3", "Q4"), default=None,
+        help=f"diagonal of the LQR state weight Q (default {shown(LQR_DEFAULTS['lqr_q'])})",
+    )
+    group.add_argument(
+        "--lqr-r", type=finite_float, metavar="R", default=None,
+        help=f"LQR weight of tau - tau* [1/(N m)^2] (default {shown(LQR_DEFAULTS['lqr_r'])})",
+    )
+    if observer:
+        group.add_argument(
+            "--kalman-w", nargs=4, type=finite_float, metavar=("W1", "W2", "W3", "W4"),
+            default=None,
+            help="diagonal of the Kalman-Bucy process-noise intensity W (default "
+            f"{shown(KALMAN_DEFAULTS['kalman_w'])})",
+        )
+        group.add_argument(
+            "--kalman-v", type=finite_float, metavar="V", default=None,
+            help="Kalman-Bucy measurement-noise intensity of r [m^2 s] (default "
+            f"{shown(KALMAN_DEFAULTS['kalman_v'])})",
+        )
+
+
+def design_weights(args: argparse.Namespace):
+    """(LQRWeights, KalmanWeights) of ``--design lqr``, or (None, None) for the others.
+
+    The weights apply to --design lqr only, and poles do not apply to it: either mix is
+    a UsageError rather than an option silently ignored.  The Kalman weights need an
+    observer (--controller output where there is a --controller).
+    """
+    given = {
+        flag: getattr(args, dest, None)
+        for flag, dest in (
+            ("--lqr-q", "lqr_q"), ("--lqr-r", "lqr_r"), ("--kalman-w", "kalman_w"),
+            ("--kalman-v", "kalman_v"),
+        )
+    }
+    design = getattr(args, "design", "paper")
+    if design != "lqr":
+        for flag, value in given.items():
+            if value is not None:
+                raise UsageError(f"{flag} applies to --design lqr only (got --design {design})")
+        return None, None
+    for flag, dest in (("--poles", "poles"), ("--observer-poles", "observer_poles")):
+        if getattr(args, dest, None) is not None:
+            raise UsageError(
+                f"{flag} does not apply to --design lqr (it places no poles: set its "
+                "weights --lqr-q, --lqr-r, --kalman-w, --kalman-v instead)"
+            )
+    if getattr(args, "controller", "output") == "state":
+        for flag in ("--kalman-w", "--kalman-v"):
+            if given[flag] is not None:
+                raise UsageError(f"{flag} applies to --controller output only")
+    from ..lqr import KalmanWeights, LQRWeights
+
+    def value(flag, defaults, key):
+        return given[flag] if given[flag] is not None else defaults[key]
+
+    lqr = LQRWeights(
+        value("--lqr-q", LQR_DEFAULTS, "lqr_q"), value("--lqr-r", LQR_DEFAULTS, "lqr_r")
+    )
+    kalman = KalmanWeights(
+        value("--kalman-w", KALMAN_DEFAULTS, "kalman_w"),
+        value("--kalman-v", KALMAN_DEFAULTS, "kalman_v"),
+    )
+    return lqr, kalman
 
 
 def resolve_poles(values: Sequence[str] | None, default: Sequence[complex], what: str):
@@ -351,6 +439,7 @@ def scenario_from_args(args: argparse.Namespace, setup: Setup, controller: str):
     )
     x0 = getattr(args, "x0", None)
     xhat0 = getattr(args, "xhat0", None)
+    lqr_weights, kalman_weights = design_weights(args)
     return Scenario(
         controller=controller,
         plant=setup.plant,
@@ -362,6 +451,8 @@ def scenario_from_args(args: argparse.Namespace, setup: Setup, controller: str):
         design=args.design,
         x0=None if x0 is None else tuple(x0),
         xhat0=None if xhat0 is None else tuple(xhat0),
+        lqr_weights=lqr_weights,
+        kalman_weights=kalman_weights if controller == "output" else None,
     )
 
 

@@ -17,6 +17,7 @@ from .common import (
     add_plot_option,
     add_samples_option,
     check_outputs,
+    design_weights,
     ensure_finite,
     print_json,
     resolve_poles,
@@ -44,13 +45,15 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     parser.set_defaults(handler=run)
 
 
-def gains_table(nominal, t, poles, observer_poles, design: str) -> dict[str, np.ndarray]:
-    """CSV columns of ``bbtool gains``."""
+def gains_table(
+    nominal, t, poles, observer_poles, design: str, lqr_weights=None, kalman_weights=None
+) -> dict[str, np.ndarray]:
+    """CSV columns of ``bbtool gains`` (weights: ``design="lqr"`` only, None for defaults)."""
     from ..feedback import StateFeedback
     from ..observer import ObserverGains
 
-    k = StateFeedback(nominal, poles, design).gains(t)
-    h = ObserverGains(nominal, observer_poles, design).gains(t)
+    k = StateFeedback(nominal, poles, design, lqr_weights).gains(t)
+    h = ObserverGains(nominal, observer_poles, design, kalman_weights).gains(t)
     columns = {"t": t}
     columns.update({f"k{i + 1}": k[:, i] for i in range(4)})
     columns.update({f"h{i + 1}": h[:, i] for i in range(4)})
@@ -65,9 +68,12 @@ def run(args: argparse.Namespace) -> int:
     check_outputs(args.out, args.plot)
     poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
     observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES, "observer poles")
+    lqr_weights, kalman_weights = design_weights(args)
     nominal = NominalTrajectory(setup.plant, setup.maneuver)
     t = sample_times(setup.t_end, args.samples)
-    columns = gains_table(nominal, t, poles, observer_poles, args.design)
+    columns = gains_table(
+        nominal, t, poles, observer_poles, args.design, lqr_weights, kalman_weights
+    )
     ensure_finite(columns, "gains")
     ranges = {name: [float(np.min(v)), float(np.max(v))] for name, v in columns.items()}
     del ranges["t"]

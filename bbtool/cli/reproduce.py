@@ -118,6 +118,19 @@ def _check_directory(path: str) -> None:
         raise OutputError(f"cannot write to '{path}': permission denied ('{probe}')")
 
 
+def _weights_json(state, output) -> dict:
+    """The weights of --design lqr for summary.json (nothing for the other designs)."""
+    if state.design != "lqr":
+        return {}
+    from ..lqr import KalmanWeights, LQRWeights
+
+    lqr, kalman = state.lqr_weights or LQRWeights(), output.kalman_weights or KalmanWeights()
+    return {
+        "lqr_weights": {"q": list(lqr.q), "r": lqr.r},
+        "kalman_weights": {"w": list(kalman.w), "v": kalman.v},
+    }
+
+
 def reproduce_summary(scenarios, nominal, planning, state_summary, output_summary, sm_summary):
     """The document ``summary.json`` of ``bbtool reproduce``."""
     state, output = scenarios
@@ -140,6 +153,7 @@ def reproduce_summary(scenarios, nominal, planning, state_summary, output_summar
             "poles": [_pole_json(p) for p in state.poles],
             "observer_poles": [_pole_json(p) for p in output.observer_poles],
             "design": state.design,
+            **_weights_json(state, output),
             "state_feedback": {"x0": list(state.plant_x0)},
             "output_feedback": {"x0": list(output.plant_x0), "xhat0": list(xhat0)},
         },
@@ -190,7 +204,10 @@ def run(args: argparse.Namespace) -> int:
         "figure5.csv": simulation_columns(resp5),
         "figure6.csv": {"t": np.asarray(resp5.time, dtype=float), **estimation_errors(resp5)},
         "rank.csv": rank_columns,
-        "gains.csv": gains_table(nominal, t, state.poles, output.observer_poles, state.design),
+        "gains.csv": gains_table(
+            nominal, t, state.poles, output.observer_poles, state.design,
+            state.lqr_weights, output.kalman_weights,
+        ),
     }
     for name, columns in tables.items():
         if name != "rank.csv":  # condition numbers may legitimately be infinite

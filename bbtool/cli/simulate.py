@@ -100,14 +100,22 @@ def _simulate_text(scenario, summary: Mapping[str, Any]) -> str:
     kind = "state feedback (section 4.1)" if scenario.controller == "state" else (
         "output feedback (section 4.2)"
     )
-    lines = [
-        f"{kind}, {scenario.design} design, poles "
-        f"{' '.join(format_pole(p) for p in scenario.poles)}"
-        + (
+    if scenario.design == "lqr":
+        from ..lqr import KalmanWeights, LQRWeights
+
+        q = scenario.lqr_weights or LQRWeights()
+        w = scenario.kalman_weights or KalmanWeights()
+        setting = f"Q {vector(q.q)}, R {q.r:g}" + (
+            f", W {vector(w.w)}, V {w.v:g}" if scenario.controller == "output" else ""
+        )
+    else:
+        setting = f"poles {' '.join(format_pole(p) for p in scenario.poles)}" + (
             f", observer poles {' '.join(format_pole(p) for p in scenario.observer_poles)}"
             if scenario.controller == "output"
             else ""
         )
+    lines = [
+        f"{kind}, {scenario.design} design, {setting}"
         + f"; {scenario.samples} samples on [0, {scenario.t_end:g}] s",
         f"  x(0)                     {vector(scenario.plant_x0)}",
         f"  x final                  {vector(summary['x_final'])}",

@@ -1,0 +1,300 @@
+"""Optimal designs along the nominal: the time-varying LQR and the Kalman-Bucy filter.
+
+The third design of k(t) and H(t) (``design="lqr"`` of :class:`bbtool.StateFeedback`
+and :class:`bbtool.ObserverGains`), for the LTV system (A(t), b(t), c) of eq. (8):
+
+* **LQR** -- k(t) = R^-1 b(t)^T P(t) with
+
+      -dP/dt = A^T P + P A - P b R^-1 b^T P + Q,      P(t) = P_bar(t_f) for t >= t_f,
+
+  P_bar the stabilizing solution of the algebraic Riccati equation (ARE) of the
+  linearization at rest after the maneuver (for any t_end >= t_f this is the LQR with
+  P(t_end) = P_bar(t_end): the horizon does not matter).  It minimizes
+  integral (x_delta^T Q x_delta + R u_delta^2) dt for the linearized plant.
+* **Kalman-Bucy filter** -- H(t) = P(t) c^T V^-1 with
+
+      dP/dt = A P + P A^T + W - P c^T V^-1 c P,        P(t) = P_bar(t_i) for t <= t_i,
+
+  the stationary filter of the rest before the maneuver (for t_i >= 0 the filter with
+  P(0) = P_bar(0)).  W is the process-noise intensity, V that of the measurement of r.
+
+Both Riccati equations are integrated once, by :mod:`bbtool.riccati`, across the
+maneuver and on until P is back at the ARE solution of the other rest point; k(t) and
+H(t) are served by verified tables like the other designs' gains.
+
+Default weights (diagonal; units of (r, r_dot, theta, theta_dot) = (m, m/s, rad, rad/s)):
+see :data:`DEFAULT_LQR_Q`, :data:`DEFAULT_LQR_R`, :data:`DEFAULT_KALMAN_W`,
+:data:`DEFAULT_KALMAN_V` and :data:`WEIGHT_RATIONALE`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ParameterError
+from .ltv import OUTPUT_ROW, linearization_schedule
+from .planning import NominalTrajectory
+from .riccati import (
+    TABLE_RTOL,
+    RiccatiSolution,
+    integrate_riccati,
+    join_tables,
+    riccati_rate,
+    unpack,
+)
+from .schedule import Schedule
+
+__all__ = [
+    "DEFAULT_LQR_Q",
+    "DEFAULT_LQR_R",
+    "DEFAULT_KALMAN_W",
+    "DEFAULT_KALMAN_V",
+    "WEIGHT_RATIONALE",
+    "LQRWeights",
+    "KalmanWeights",
+    "RiccatiGains",
+    "lqr_design",
+    "kalman_design",
+    "lqr_residual",
+    "kalman_residual",
+]
+
+#: Diagonal of Q: weights of r [1/m^2], r_dot [s^2/m^2], theta [1/rad^2], theta_dot [s^2/rad^2].
+DEFAULT_LQR_Q = (100.0, 10.0, 10.0, 1.0)
+#: R: weight of u_delta = tau - tau* [1/(N m)^2].
+DEFAULT_LQR_R = 10.0
+#: Diagonal of W: process-noise intensities of (r, r_dot, theta, theta_dot) equations.
+DEFAULT_KALMAN_W = (1.0, 1.0, 10.0, 10.0)
+#: V: measurement-noise intensity of r [m^2 s].
+DEFAULT_KALMAN_V = 3e-3
+
+#: Why the defaults are what they are.
+WEIGHT_RATIONALE = """\
+LQR: Q = diag(100, 10, 10, 1), R = 10 (Bryson-like: 0.1 m of ball error costs what
+0.3 rad of beam angle or 1 N m of extra torque costs).  At rest the closed-loop poles are
+-2.19 +- 3.74j, -3.16, -4.89: as fast as the paper's -2 (slightly faster), with gains of
+the same size (|k| <= 6) and the Figure 4 scenario converging.
+Kalman-Bucy: W = diag(1, 1, 10, 10), V = 0.003.  The angle states are not measured and
+the linearization error (the neglected centripetal force, the nonlinear terms) enters
+the beam's equation, hence the larger intensity on theta, theta_dot.  At rest the
+observer poles are -18.3, -3.24 +- 3.40j, -1.03, with gains of the size of those of the
+paper's observer with poles at -5 (|h| <= 192 against 150); the Figure 5 scenario
+converges to within 1e-5.  Weaker filters (V = 0.01 converges only just; V >= 0.1, or
+noise on one equation only, diverge from the Figure 5 start).
+"""
+
+
+def _diagonal(values, name: str, flag: str) -> tuple:
+    try:
+        values = tuple(float(v) for v in values)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} ({flag}) must be 4 numbers, got {values!r}") from None
+    if len(values) != 4:
+        raise ParameterError(
+            f"{name} ({flag}) must be 4 numbers, one per state r, r_dot, theta, theta_dot; "
+            f"got {len(values)}"
+        )
+    for v in values:
+        if not (math.isfinite(v) and v >= 0.0):
+            raise ParameterError(
+                f"{name} ({flag}): every entry must be a finite number >= 0, got {v!r}"
+            )
+    return values
+
+
+def _positive(value, name: str, flag: str) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} ({flag}) must be a number, got {value!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise ParameterError(f"{name} ({flag}) must be a finite number > 0, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class LQRWeights:
+    """Weights of the LQR cost integral (x_delta^T diag(q) x_delta + r u_delta^2) dt.
+
+    ``q``: 4 entries >= 0 in the units of (r, r_dot, theta, theta_dot)^-2; ``r`` > 0
+    [1/(N m)^2].  A zero entry leaves a state unweighted (allowed when the rest points
+    stay detectable).
+    """
+
+    q: tuple = DEFAULT_LQR_Q
+    r: float = DEFAULT_LQR_R
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "q", _diagonal(self.q, "LQR state weight Q", "--lqr-q"))
+        object.__setattr__(self, "r", _positive(self.r, "LQR input weight R", "--lqr-r"))
+
+
+@dataclass(frozen=True)
+class KalmanWeights:
+    """Noise intensities of the Kalman-Bucy filter: W = diag(w) (process), V = v (of r).
+
+    ``w``: 4 entries >= 0, intensities of white noise entering the equations of
+    (r, r_dot, theta, theta_dot); ``v`` > 0 [m^2 s], the intensity of the noise on the
+    measured ball position.
+    """
+
+    w: tuple = DEFAULT_KALMAN_W
+    v: float = DEFAULT_KALMAN_V
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "w", _diagonal(self.w, "Kalman process noise W", "--kalman-w"))
+        object.__setattr__(
+            self, "v", _positive(self.v, "Kalman measurement noise V", "--kalman-v")
+        )
+
+
+def _weights(weights, kind):
+    if weights is None:
+        return kind()
+    if not isinstance(weights, kind):
+        raise ParameterError(f"weights must be a {kind.__name__}, got {type(weights).__name__}")
+    return weights
+
+
+def _coefficients(nominal: NominalTrajectory, form: str):
+    """``t -> (F, g)`` of (R) at a scalar t: (A^T, b) for the LQR, (A, c^T) for the filter."""
+    entries = linearization_schedule(nominal)
+    A = np.zeros((4, 4))
+    A[0, 1] = A[2, 3] = 1.0
+    b = np.zeros(4)
+    c = OUTPUT_ROW.copy()
+
+    def coefficients(t):
+        a21, a23, a24, a41, a42, a43, a44, b4 = entries(t)
+        M = A.copy()
+        M[1, 0], M[1, 2], M[1, 3] = a21, a23, a24
+        M[3, 0], M[3, 1], M[3, 2], M[3, 3] = a41, a42, a43, a44
+        if form == "filter":
+            return M, c
+        g = b.copy()
+        g[3] = b4
+        return M.T, g
+
+    return coefficients
+
+
+class RiccatiGains:
+    """k(t) or H(t) of a Riccati design: the solution P(t) and the verified gain table.
+
+    Attributes
+    ----------
+    weights : LQRWeights or KalmanWeights
+    riccati : RiccatiSolution
+        P(t) on the whole time axis (its table and the integration's steps).
+    schedule : Schedule
+        The gains (4 entries), verified against P(t) g(t) / s_w.
+    """
+
+    def __init__(self, nominal, weights, form: str, riccati: RiccatiSolution, s_w: float):
+        self.nominal, self.weights, self.form = nominal, weights, form
+        self.riccati, self.s_w = riccati, s_w
+        self._coefficients = _coefficients(nominal, form)
+        r = riccati
+        self.schedule = join_tables(self.gains, r.t_start, r.t_cross, r.t_settled, rtol=TABLE_RTOL)
+
+    def g(self, t) -> np.ndarray:
+        """b(t) (LQR) or c^T (filter) at an array of times, shape (N, 4)."""
+        return np.stack([self._coefficients(float(s))[1] for s in np.atleast_1d(t)])
+
+    def gains(self, t) -> np.ndarray:
+        """P(t) g(t) / s_w: shape (4,) for a scalar t, (N, 4) for an array of times."""
+        scalar = np.ndim(t) == 0
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        k = np.einsum("nij,nj->ni", self.riccati(tt), self.g(tt)) / self.s_w
+        return k[0] if scalar else k
+
+
+def lqr_design(nominal: NominalTrajectory, weights: LQRWeights | None = None) -> RiccatiGains:
+    """The time-varying LQR along the nominal (see the module docstring).
+
+    Raises
+    ------
+    RiccatiError
+        No stabilizing ARE solution at rest (undetectable weights), or the Riccati
+        solution loses definiteness or blows up (the message names the time).
+    """
+    weights = _weights(weights, LQRWeights)
+    mv = nominal.maneuver
+    coefficients = _coefficients(nominal, "lqr")
+    riccati = integrate_riccati(
+        coefficients,
+        weights.r,
+        np.diag(weights.q),
+        mv.t_f,
+        mv.t_i,
+        mv.t_i - 1.0,
+        direction=-1.0,
+        what="LQR design",
+        weight="Q (--lqr-q)",
+    )
+    return RiccatiGains(nominal, weights, "lqr", riccati, weights.r)
+
+
+def kalman_design(
+    nominal: NominalTrajectory, weights: KalmanWeights | None = None
+) -> RiccatiGains:
+    """The time-varying Kalman-Bucy filter gain along the nominal (module docstring)."""
+    weights = _weights(weights, KalmanWeights)
+    mv = nominal.maneuver
+    coefficients = _coefficients(nominal, "filter")
+    riccati = integrate_riccati(
+        coefficients,
+        weights.v,
+        np.diag(weights.w),
+        mv.t_i,
+        mv.t_f,
+        mv.t_f + 1.0,
+        direction=1.0,
+        what="Kalman-Bucy observer design",
+        weight="W (--kalman-w)",
+    )
+    return RiccatiGains(nominal, weights, "filter", riccati, weights.v)
+
+
+def _residual(design: RiccatiGains, t, sign: float, Q: np.ndarray) -> np.ndarray:
+    """sign dP/dt - (R) along the table, relative to max |Q| + max |P| at each time."""
+    tt = np.atleast_1d(np.asarray(t, dtype=float))
+    table = design.riccati.schedule
+    dP = _table_derivative(table, tt)
+    out = np.empty(tt.size)
+    for n, s in enumerate(tt):
+        F, g = design._coefficients(float(s))
+        P = design.riccati(float(s))
+        rhs = riccati_rate(P, F, g, design.s_w, Q)
+        out[n] = np.abs(sign * dP[n] - rhs).max() / (np.abs(Q).max() + np.abs(P).max())
+    return out
+
+
+def _table_derivative(table, t: np.ndarray) -> np.ndarray:
+    """d/dt of the packed P of a :class:`JoinedSchedule` at times t, as (N, 4, 4)."""
+    first = t <= table.t_join
+    return unpack(np.where(first[:, None], _slope(table.first, t), _slope(table.second, t)))
+
+
+def _slope(table: Schedule, t: np.ndarray) -> np.ndarray:
+    """d/dt of a :class:`Schedule`'s local polynomials at times t (zero outside it)."""
+    x = (t - table.t_i) * table._scale
+    j = np.clip(np.floor(x).astype(int), 0, table.pieces - 1)
+    powers = table._powers[1:]
+    local = (x - j)[:, None] ** (powers - 1.0) * powers
+    d = np.einsum("nd,ndm->nm", local, table.coefficients[j, 1:]) * table._scale
+    d[(t < table.t_i) | (t > table.t_f)] = 0.0
+    return d
+
+
+def lqr_residual(design: RiccatiGains, t) -> np.ndarray:
+    """Relative residual of -dP/dt = A^T P + P A - P b R^-1 b^T P + Q along the table."""
+    return _residual(design, t, -1.0, np.diag(design.weights.q))
+
+
+def kalman_residual(design: RiccatiGains, t) -> np.ndarray:
+    """Relative residual of dP/dt = A P + P A^T + W - P c^T V^-1 c P along the table."""
+    return _residual(design, t, 1.0, np.diag(design.weights.w))

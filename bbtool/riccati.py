@@ -1,0 +1,378 @@
+"""Riccati differential equations along the nominal: the common machinery of the
+time-varying LQR and the Kalman-Bucy filter (:mod:`bbtool.lqr`).
+
+Both designs solve, for the LTV system (A(t), b(t), c) of eq. (8), one equation of the form
+
+    dP/ds = F P + P F^T + Q - P g g^T P / s_w,                          (R)
+
+with the *filter* form F = A, g = c^T, s_w = V, Q = W forward in time t, and the
+*control* form F = A^T, g = b, s_w = R, Q = Q backward in time (with s = -t, (R) is
+-dP/dt = A^T P + P A - P b R^-1 b^T P + Q).  The two are dual: one function,
+:func:`riccati_rate`, serves both.
+
+Outside [t_i, t_f] the nominal is at rest, so A and b are constant there and the
+stabilizing solution P_bar of the algebraic Riccati equation (ARE) of the rest point is
+an equilibrium of (R).  The boundary value is the ARE solution of the rest point at the
+*start* of the integration (t_f for the control form, t_i for the filter form); (R) is
+integrated across the maneuver and on, into the next rest interval, until P is back at
+that rest point's ARE solution (relative distance below :data:`SETTLED`).  The solution
+is therefore defined on the whole time axis: constant before its first and after its
+last table time.  For t_end >= t_f this is exactly the LQR with P(t_end) = P_bar(t_end),
+and for t_i >= 0 the filter with P(0) = P_bar(0); the horizon does not matter.
+
+The integration is on the 10 unique entries of the symmetric P (symmetry exact by
+construction) with the stiff-capable implicit Radau IIA method of
+``scipy.integrate.solve_ivp`` and the exact Jacobian of (R).  Every accepted step is
+checked for positive definiteness and boundedness; the result is served by a verified
+:class:`bbtool.schedule.Schedule`.  No python-control here: the boundary values come from
+``scipy.linalg.solve_continuous_are``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.linalg import solve_continuous_are
+
+from .errors import RiccatiError
+from .schedule import Schedule
+
+__all__ = [
+    "SETTLED",
+    "UPPER",
+    "pack",
+    "unpack",
+    "riccati_rate",
+    "riccati_jacobian",
+    "stabilizing_are",
+    "Interval",
+    "RiccatiSolution",
+    "integrate_riccati",
+]
+
+#: Relative distance ||P - P_bar|| / ||P_bar|| below which a tail counts as settled.
+SETTLED = 1e-9
+
+#: Indices of the 10 unique (upper-triangle) entries of a symmetric 4x4 matrix.
+UPPER = np.triu_indices(4)
+
+#: Relative tolerance of the integration and of the table (the table reproduces the
+#: integrated solution to this fraction of each entry's range).
+RTOL = 1e-10
+
+#: Relative tolerance of the tables against the integrated solution (its dense output is
+#: piecewise polynomial, accurate to a little less than the steps).
+TABLE_RTOL = 1e-8
+
+#: The integrator: LSODA (Adams/BDF with automatic stiffness detection, a compiled core).
+METHOD = "LSODA"
+
+#: ||P|| beyond this multiple of the boundary value counts as a blow-up.
+BLOW_UP = 1e8
+
+# vec (column-major) of a symmetric 4x4 matrix from its packed entries, and back
+_DUPLICATION = np.zeros((16, 10))
+for _k, (_i, _j) in enumerate(zip(*UPPER, strict=True)):
+    _DUPLICATION[4 * _j + _i, _k] = 1.0
+    _DUPLICATION[4 * _i + _j, _k] = 1.0
+_ELIMINATION = np.zeros((10, 16))
+for _k, (_i, _j) in enumerate(zip(*UPPER, strict=True)):
+    _ELIMINATION[_k, 4 * _j + _i] = 1.0
+_EYE = np.eye(4)
+
+
+_FLAT_UPPER = 4 * UPPER[0] + UPPER[1]
+_UNPACK = np.zeros((4, 4), dtype=int)
+_UNPACK[UPPER] = np.arange(10)
+_UNPACK[UPPER[1], UPPER[0]] = np.arange(10)
+
+
+def pack(P: np.ndarray) -> np.ndarray:
+    """The 10 unique entries (upper triangle, row by row) of symmetric P (..., 4, 4)."""
+    P = np.asarray(P)
+    return P.reshape(*P.shape[:-2], 16)[..., _FLAT_UPPER]
+
+
+def unpack(p: np.ndarray) -> np.ndarray:
+    """The symmetric matrices (..., 4, 4) of packed entries p (..., 10)."""
+    return np.asarray(p, dtype=float)[..., _UNPACK]
+
+
+def riccati_rate(P, F, g, s_w: float, Q):
+    """Right-hand side of (R): F P + P F^T + Q - P g g^T P / s_w.
+
+    Parameters
+    ----------
+    P, F, Q : ndarray (4, 4)
+        P symmetric; Q the weight (LQR) or process-noise intensity (filter).
+    g : ndarray (4,)
+        b(t) (control form) or c^T (filter form).
+    s_w : float
+        R [1/(N m)^2 in the cost] or V [m^2 s] (the scalar weight of u or y).
+    """
+    Pg = P @ g
+    FP = F @ P
+    return FP + FP.T + Q - np.outer(Pg, Pg) / s_w
+
+
+def riccati_jacobian(P, F, g, s_w: float) -> np.ndarray:
+    """Jacobian (10, 10) of the packed (R) with respect to the packed P.
+
+    The derivative of (R) in the direction D is F_cl D + D F_cl^T with
+    F_cl = F - P g g^T / s_w.
+    """
+    F_cl = F - np.outer(P @ g, g) / s_w
+    return _ELIMINATION @ (np.kron(_EYE, F_cl) + np.kron(F_cl, _EYE)) @ _DUPLICATION
+
+
+def stabilizing_are(F, g, s_w: float, Q, what: str, weight: str = "Q") -> np.ndarray:
+    """The stabilizing solution P_bar of 0 = F P + P F^T + Q - P g g^T P / s_w.
+
+    Raises :class:`RiccatiError` (naming ``what`` and the ``weight``) when it does not
+    exist: a mode of F^T on or right of the imaginary axis that ``weight`` does not see
+    (PBH test on (Q^(1/2), F^T)), or no stabilizing solution for another reason.
+    """
+    F = np.asarray(F, dtype=float)
+    g = np.asarray(g, dtype=float).reshape(4, 1)
+    _check_detectable(F.T, Q, what, weight)
+    try:
+        with np.errstate(all="ignore"):
+            P = solve_continuous_are(F.T, g, Q, np.array([[s_w]]))
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise RiccatiError(
+            f"{what}: the algebraic Riccati equation has no stabilizing solution ({exc}); "
+            f"choose other weights"
+        ) from None
+    P = 0.5 * (P + P.T)
+    closed = F.T - g @ (g.T @ P) / s_w
+    if not np.isfinite(P).all() or np.linalg.eigvals(closed).real.max() >= 0.0:
+        raise RiccatiError(
+            f"{what}: the algebraic Riccati equation has no stabilizing solution; choose "
+            f"other weights"
+        )
+    return P
+
+
+def _check_detectable(a: np.ndarray, Q: np.ndarray, what: str, weight: str) -> None:
+    """PBH: every mode of ``a`` with Re >= 0 must show in Q^(1/2) (rank [a - l I; Q^(1/2)] = 4)."""
+    root = np.sqrt(np.clip(np.diag(Q), 0.0, None))
+    scale = max(float(np.abs(a).max()), float(root.max()), 1e-300)
+    for lam in np.linalg.eigvals(a):
+        if lam.real < -1e-9 * scale:
+            continue
+        pencil = np.vstack([a - lam * np.eye(4), np.diag(root)])
+        if np.linalg.svd(pencil, compute_uv=False)[-1] <= 1e-9 * scale:
+            raise RiccatiError(
+                f"{what}: the weight {weight} leaves the mode with eigenvalue {lam:.4g} of the "
+                f"linearization at rest invisible (not detectable), so no stabilizing "
+                f"Riccati solution exists; give the states that mode moves a positive weight"
+            )
+
+
+@dataclass(frozen=True)
+class Interval:
+    """[t_i, t_f] of a :class:`Schedule` that is constant outside it [s]."""
+
+    t_i: float
+    t_f: float
+
+
+class JoinedSchedule:
+    """Two verified tables side by side: ``first`` up to ``t_join``, ``second`` after.
+
+    The maneuver's table and the tail's table meet at an end of the maneuver, where the
+    nominal's high derivatives switch on: one polynomial per piece across it would not
+    converge.  Called like a :class:`Schedule` (scalar t) or through :meth:`values`.
+    """
+
+    def __init__(self, first: Schedule, second: Schedule, t_join: float) -> None:
+        self.first, self.second, self.t_join = first, second, float(t_join)
+        self.t_i, self.t_f = first.t_i, second.t_f
+        self.max_error = max(first.max_error, second.max_error)
+        self.pieces = first.pieces + second.pieces
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.first(t) if t <= self.t_join else self.second(t)
+
+    def values(self, t) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return np.where((t <= self.t_join)[:, None], self.first.values(t), self.second.values(t))
+
+    def tables(self):
+        """The two tables with their intervals, in time order."""
+        return (self.first, self.second)
+
+
+def join_tables(f, t_start: float, t_cross: float, t_end: float, *, rtol: float):
+    """Tabulate ``f`` on the maneuver [t_start, t_cross] and on the tail beyond t_cross.
+
+    Works for either direction (t_end before or after the maneuver); ``f`` is vectorized.
+    """
+    lo, hi = sorted((t_start, t_cross))
+    maneuver = Schedule.build(f, Interval(lo, hi), rtol=rtol)
+    a, b = sorted((t_cross, t_end))
+    tail = Schedule.build(f, Interval(a, b), rtol=rtol)
+    if t_end > t_cross:
+        return JoinedSchedule(maneuver, tail, hi)
+    return JoinedSchedule(tail, maneuver, b)
+
+
+@dataclass
+class RiccatiSolution:
+    """A solution P(t) of (R) on the whole time axis, and its verified table.
+
+    Attributes
+    ----------
+    schedule : JoinedSchedule
+        The 10 packed entries of P(t) (constant outside ``schedule.t_i .. t_f``).
+    t_start, t_cross, t_settled : float
+        Start of the integration (a rest point), the other end of the maneuver, and where
+        the tail settled on the other rest point's ARE solution [s].
+    t_steps, p_steps : ndarray
+        Accepted step times [s] and packed P there, as integrated.
+    boundary, settled : ndarray (4, 4)
+        The ARE solution the integration starts from and the one the tail settles to.
+    nfev, njev : int
+        Right-hand-side and Jacobian evaluations of the integration.
+    """
+
+    schedule: JoinedSchedule
+    t_start: float
+    t_cross: float
+    t_settled: float
+    t_steps: np.ndarray
+    p_steps: np.ndarray
+    boundary: np.ndarray
+    settled: np.ndarray
+    nfev: int
+    njev: int
+
+    def __call__(self, t) -> np.ndarray:
+        """P(t): (4, 4) for a scalar t, (N, 4, 4) for N times."""
+        if np.ndim(t) == 0:
+            return unpack(self.schedule.values(np.array([float(t)]))[0])
+        return unpack(self.schedule.values(t))
+
+
+def integrate_riccati(
+    coefficients,
+    s_w: float,
+    Q: np.ndarray,
+    t_start: float,
+    t_cross: float,
+    t_rest: float,
+    *,
+    direction: float,
+    what: str,
+    weight: str = "Q",
+    tail_limit: float = 200.0,
+) -> RiccatiSolution:
+    """Integrate (R) from the ARE solution at ``t_start`` across the maneuver and on.
+
+    Parameters
+    ----------
+    coefficients : callable
+        ``t -> (F, g)`` at a scalar time: (4, 4) and (4,) arrays.
+    s_w : float
+        The scalar weight of (R) (R or V).
+    Q : ndarray (4, 4)
+        Symmetric positive semidefinite weight.
+    t_start, t_cross : float
+        Where the integration starts (a rest point: t_f for the control form, t_i for the
+        filter form) and the other end of the maneuver [s].
+    t_rest : float
+        Any time in the rest interval after ``t_cross`` (its ARE solution is the target).
+    direction : {+1, -1}
+        +1: dP/dt is (R) (filter form); -1: -dP/dt is (R) (control form).
+    what, weight : str
+        Name the design and its weight Q in error messages.
+    tail_limit : float
+        Longest tail beyond ``t_cross`` [s] before giving up on settling.
+    """
+    F0, g0 = coefficients(t_start)
+    F1, g1 = coefficients(t_rest)
+    boundary = stabilizing_are(F0, g0, s_w, Q, f"{what} at t = {t_start:g} s", weight)
+    settled = stabilizing_are(F1, g1, s_w, Q, f"{what} at t = {t_rest:g} s", weight)
+    scale = float(np.abs(boundary).max())
+    settled_norm = float(np.linalg.norm(settled))
+    sign = float(direction)
+
+    def rate(t, p):
+        F, g = coefficients(t)
+        P = unpack(p)
+        return sign * pack(riccati_rate(P, F, g, s_w, Q))
+
+    def jacobian(t, p):
+        F, g = coefficients(t)
+        return sign * riccati_jacobian(unpack(p), F, g, s_w)
+
+    def at_rest(t, p):  # zero when P is within SETTLED of the final rest point's ARE
+        if sign * (t - t_cross) <= 0.0:
+            return 1.0
+        return float(np.linalg.norm(unpack(p) - settled)) / settled_norm - SETTLED
+
+    at_rest.terminal = True
+    at_rest.direction = -1.0
+
+    t_stop = t_cross + sign * tail_limit
+    with np.errstate(all="ignore"):
+        sol = solve_ivp(
+            rate,
+            (t_start, t_stop),
+            pack(boundary),
+            method=METHOD,
+            jac=jacobian,
+            rtol=RTOL,
+            atol=RTOL * scale,
+            dense_output=True,
+            events=at_rest,
+        )
+    t_steps, p_steps = sol.t, sol.y.T
+    _check_steps(t_steps, p_steps, scale, what)
+    if sol.status == -1:
+        raise RiccatiError(
+            f"{what}: the Riccati differential equation could not be integrated beyond "
+            f"t = {t_steps[-1]:.6g} s ({sol.message}); choose other weights"
+        )
+    if sol.status != 1:
+        raise RiccatiError(
+            f"{what}: the Riccati solution did not settle to the algebraic Riccati solution "
+            f"of the rest point within {tail_limit:g} s after the maneuver (the weights make "
+            f"the design too slow); choose larger weights on the states"
+        )
+    t_settled = float(sol.t_events[0][0])
+    lo, hi = sorted((t_start, t_settled))
+    dense = sol.sol
+
+    def entries(t):
+        return dense(np.clip(t, lo, hi)).T
+
+    schedule = join_tables(entries, t_start, t_cross, t_settled, rtol=TABLE_RTOL)
+    return RiccatiSolution(
+        schedule, t_start, t_cross, t_settled, t_steps, p_steps, boundary, settled,
+        sol.nfev, sol.njev,
+    )
+
+
+def _check_steps(t, p, scale: float, what: str) -> None:
+    """Positive definiteness and boundedness of P at every accepted step (name the time)."""
+    P = unpack(p)
+    finite = np.isfinite(p).all(axis=1)
+    big = np.abs(p).max(axis=1) > BLOW_UP * scale
+    if not finite.all() or big.any():
+        k = int(np.argmax(~finite | big))
+        raise RiccatiError(
+            f"{what}: the Riccati solution blows up at t = {t[k]:.6g} s (|P| exceeds "
+            f"{BLOW_UP:g} times its boundary value); choose other weights"
+        )
+    eig = np.linalg.eigvalsh(P)
+    lowest = eig[:, 0] / np.maximum(eig[:, -1], np.finfo(float).tiny)
+    bad = lowest <= 1e-13
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise RiccatiError(
+            f"{what}: the Riccati solution loses positive definiteness at t = {t[k]:.6g} s "
+            f"(smallest eigenvalue {eig[k, 0]:.3g}); give every state a positive weight"
+        )
