@@ -112,17 +112,27 @@ class Scenario:
 
         return NominalTrajectory(self.plant, self.maneuver)
 
-    def loop(self, nominal: NominalTrajectory | None = None):
-        """The interconnected closed loop of this scenario."""
-        from .diagram import output_feedback_loop, state_feedback_loop
+    def gain_schedules(self, nominal: NominalTrajectory | None = None):
+        """(StateFeedback, ObserverGains or None) of this scenario's design."""
         from .feedback import StateFeedback
         from .observer import ObserverGains
 
         nominal = nominal or self.nominal()
         feedback = StateFeedback(nominal, self.poles, self.design, self.lqr_weights)
         if self.controller == "state":
-            return state_feedback_loop(nominal, feedback=feedback)
+            return feedback, None
         observer = ObserverGains(nominal, self.observer_poles, self.design, self.kalman_weights)
+        return feedback, observer
+
+    def loop(self, nominal: NominalTrajectory | None = None, *, feedback=None, observer=None):
+        """The interconnected closed loop of this scenario (gains built unless given)."""
+        from .diagram import output_feedback_loop, state_feedback_loop
+
+        nominal = nominal or self.nominal()
+        if feedback is None or (observer is None and self.controller == "output"):
+            feedback, observer = self.gain_schedules(nominal)
+        if self.controller == "state":
+            return state_feedback_loop(nominal, feedback=feedback)
         return output_feedback_loop(nominal, feedback=feedback, observer=observer)
 
 

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import BBToolError
-from . import gains, plan, rank, reproduce, simulate, sweep
+from . import compare, gains, plan, rank, reproduce, simulate, sweep
 from .common import _COMMON_OPTIONS, PROG, UsageError, _common_parser, _Parser
 
 # -- registry and entry point ---------------------------------------------------------------
@@ -23,6 +23,7 @@ SUBCOMMANDS: tuple[Callable[[Any, Sequence[argparse.ArgumentParser]], None], ...
     simulate.add_parser,
     reproduce.add_parser,
     sweep.add_parser,
+    compare.add_parser,
 )
 
 

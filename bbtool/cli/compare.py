@@ -1,0 +1,125 @@
+"""``bbtool compare``: the designs paper, ltv and lqr on the same scenario, as a table."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from .common import (
+    UsageError,
+    add_json_option,
+    add_out_option,
+    add_plot_option,
+    add_state_option,
+    add_weight_options,
+    check_outputs,
+    print_json,
+    resolve_setup,
+    save_figure_and_close,
+    scenario_from_args,
+    use_agg_backend,
+)
+
+
+def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
+    parser = subparsers.add_parser(
+        "compare",
+        parents=parents,
+        help="the designs paper, ltv and lqr on the same scenario, side by side",
+        description="Run the closed loop of section 4.1 (state) or 4.2 (output feedback) "
+        "with each design -- the paper's frozen-time pole placement and exact LTV placement "
+        "(controller poles -2, observer poles -5) and the time-varying LQR / Kalman-Bucy "
+        "filter (--lqr-q, --lqr-r, --kalman-w, --kalman-v) -- from the same initial state, "
+        "and tabulate: converged, final tracking errors, integrals of the squared errors "
+        "and of (tau - tau*)^2, peak |tau - tau*|, peak gains, and the fraction of the "
+        "default 'bbtool sweep' grid that converges (batch-integrated).  CSV: one row per "
+        "design, columns design, converged, r_error_final, theta_error_final, ise_r, "
+        "ise_theta, peak_torque_correction, ise_torque, peak_gain_k, peak_gain_h, "
+        "fraction_converged.",
+    )
+    parser.add_argument(
+        "--controller",
+        choices=("state", "output"),
+        default="state",
+        help="state feedback (section 4.1) or output feedback with observer (section 4.2)",
+    )
+    parser.add_argument(
+        "--designs",
+        nargs="+",
+        choices=("paper", "ltv", "lqr"),
+        default=None,
+        metavar="DESIGN",
+        help="the designs to compare, among paper, ltv, lqr (default all three)",
+    )
+    add_state_option(parser, "--x0", "plant initial state (default that of Figure 4 or 5)")
+    parser.add_argument(
+        "--no-sweep",
+        action="store_true",
+        help="skip the region-of-attraction sweeps (fraction_converged left empty)",
+    )
+    add_weight_options(parser)
+    add_out_option(parser, help="write the table as CSV, one row per design")
+    add_json_option(parser, "print the table as a JSON list of rows")
+    add_plot_option(parser, "save the responses overlaid and the regions of attraction")
+    parser.set_defaults(handler=run, design="lqr", poles=None, observer_poles=None)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..compare import DESIGN_NAMES, compare_designs, figure_compare
+
+    designs = tuple(args.designs or DESIGN_NAMES)
+    if len(set(designs)) != len(designs):
+        raise UsageError(f"--designs: each design once, got {' '.join(designs)}")
+    setup = resolve_setup(args)
+    check_outputs(args.out, args.plot)
+    base = scenario_from_args(args, setup, args.controller)
+    from dataclasses import replace
+
+    comparison = compare_designs(
+        replace(base, design="paper", lqr_weights=None, kalman_weights=None),
+        designs,
+        lqr_weights=base.lqr_weights,
+        kalman_weights=base.kalman_weights,
+        sweep=not args.no_sweep,
+    )
+    if args.plot is not None:
+        use_agg_backend()
+        save_figure_and_close(args.plot, figure_compare(comparison))
+    if args.out is not None:
+        from ..io import _atomic_open
+
+        with _atomic_open(args.out, binary=False) as handle:
+            handle.write(comparison.csv_text())
+    if args.json:
+        print_json(comparison.rows)
+    elif args.out is None:
+        sys.stdout.write(_text(comparison))
+    return 0
+
+
+def _text(comparison) -> str:
+    def cell(value) -> str:
+        if value is None:
+            return "-"
+        if isinstance(value, bool):
+            return "yes" if value else "no"
+        if isinstance(value, float):
+            return f"{value:.4g}"
+        return str(value)
+
+    rows = comparison.rows
+    header = [
+        ("design", "design"), ("converged", "converged"), ("r_error_final", "r err [m]"),
+        ("theta_error_final", "th err [rad]"), ("ise_r", "ISE r"), ("ise_theta", "ISE th"),
+        ("peak_torque_correction", "max|dtau|"), ("ise_torque", "ISE dtau"),
+        ("peak_gain_k", "max|k|"), ("peak_gain_h", "max|h|"),
+        ("fraction_converged", "swept conv."),
+    ]
+    table = [[label for _, label in header]]
+    table += [[cell(row[key]) for key, _ in header] for row in rows]
+    widths = [max(len(line[i]) for line in table) for i in range(len(header))]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) for line in table]
+    lines.append("(last column: fraction of the default sweep grid that converges)")
+    return "\n".join(lines) + "\n"
