@@ -153,7 +153,7 @@ def compare_designs(
             out.sweeps[design] = result
             row["fraction_converged"] = float(result.converged.mean())
         out.scenarios[design], out.responses[design] = sc, resp
-        out.rows.append(row)
+        out.rows.append({name: row[name] for name in COLUMNS})
     return out
 
 

@@ -53,6 +53,7 @@ BASE = {
     "simulate": ["simulate", "--controller", "state", "--samples", "5"],
     "sweep": ["sweep", "--controller", "state", "--r0", "0", "0", "1", "--theta0", "0", "0", "1"],
     "reproduce": ["reproduce", "--out", "figs", "--samples", "5"],
+    "compare": ["compare", "--no-sweep", "--t-end", "2.5"],
 }
 ALL = tuple(BASE)
 DESIGNS = ("gains", "simulate", "sweep", "reproduce")  # subcommands with --poles
@@ -546,3 +547,60 @@ def test_successful_runs_leave_stderr_empty(capsys, workdir):
     lines = (workdir / "old.csv").read_text().splitlines()
     assert lines[0].split(",")[0] == "t" and len(lines) == 4
     assert np.isfinite(np.array([line.split(",") for line in lines[1:]], dtype=float)).all()
+
+
+# -- the weights of --design lqr ------------------------------------------------------------
+@pytest.mark.parametrize("subcommand", DESIGNS)
+def test_lqr_weights_need_the_lqr_design(fails, subcommand):
+    fails(argv_for(subcommand, "--lqr-q", "1", "1", "1", "1"),
+          "--lqr-q applies to --design lqr only (got --design paper)")
+    fails(argv_for(subcommand, "--design", "ltv", "--lqr-r", "2"),
+          "--lqr-r applies to --design lqr only (got --design ltv)")
+    fails(argv_for(subcommand, "--design", "lqr", "--poles", "-3", "-3", "-3", "-3"),
+          "--poles does not apply to --design lqr (it places no poles")
+
+
+@pytest.mark.parametrize("subcommand", (*DESIGNS, "compare"))
+@pytest.mark.parametrize("defect, fragment", [
+    (["--lqr-r", "0"], "LQR input weight R (--lqr-r) must be a finite number > 0, got 0.0"),
+    (["--lqr-r", "-1"], "LQR input weight R (--lqr-r) must be a finite number > 0, got -1.0"),
+    (["--lqr-q", "1", "-1", "1", "1"],
+     "LQR state weight Q (--lqr-q): every entry must be a finite number >= 0, got -1.0"),
+    (["--lqr-q", "1", "nan", "1", "1"], "argument --lqr-q: must be a finite number, got 'nan'"),
+    (["--lqr-q", "1", "1", "1"], "argument --lqr-q: expected 4 arguments"),
+    (["--lqr-q", "0", "0", "0", "0"],
+     "LQR design at t = 5.5 s: the weight Q (--lqr-q) leaves the mode with eigenvalue"),
+])
+def test_bad_lqr_weights(fails, subcommand, defect, fragment):
+    design = [] if subcommand == "compare" else ["--design", "lqr"]
+    fails(argv_for(subcommand, *design, *defect), fragment)
+
+
+@pytest.mark.parametrize("subcommand", ("gains", "simulate", "compare"))
+def test_bad_kalman_weights(fails, subcommand):
+    base = argv_for(subcommand)
+    if "state" in base:
+        base[base.index("state")] = "output"
+    elif subcommand == "compare":
+        base += ["--controller", "output"]
+    design = [] if subcommand == "compare" else ["--design", "lqr"]
+    fails([*base, *design, "--kalman-v", "0"],
+          "Kalman measurement noise V (--kalman-v) must be a finite number > 0, got 0.0")
+    fails([*base, *design, "--kalman-w", "0", "0", "0", "0"],
+          "Kalman-Bucy observer design at t = 2 s: the weight W (--kalman-w) leaves the mode")
+    fails([*base, *design, "--kalman-w", "1", "1", "1", "inf"],
+          "argument --kalman-w: must be a finite number, got 'inf'")
+
+
+def test_kalman_weights_need_an_observer(fails):
+    fails([*argv_for("simulate"), "--design", "lqr", "--kalman-v", "1"],
+          "--kalman-v applies to --controller output only")
+    fails([*argv_for("compare"), "--kalman-w", "1", "1", "1", "1"],
+          "--kalman-w applies to --controller output only")
+
+
+def test_compare_designs_option(fails):
+    fails([*argv_for("compare"), "--designs", "paper", "paper"],
+          "--designs: each design once, got paper paper")
+    fails([*argv_for("compare"), "--designs", "best"],
+          "argument --designs: invalid choice: 'best'")

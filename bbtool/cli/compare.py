@@ -12,6 +12,7 @@ from .common import (
     add_json_option,
     add_out_option,
     add_plot_option,
+    add_samples_option,
     add_state_option,
     add_weight_options,
     check_outputs,
@@ -60,6 +61,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         help="skip the region-of-attraction sweeps (fraction_converged left empty)",
     )
     add_weight_options(parser)
+    add_samples_option(parser)
     add_out_option(parser, help="write the table as CSV, one row per design")
     add_json_option(parser, "print the table as a JSON list of rows")
     add_plot_option(parser, "save the responses overlaid and the regions of attraction")

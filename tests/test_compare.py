@@ -1,0 +1,119 @@
+"""``bbtool compare`` and :func:`bbtool.compare.compare_designs`.
+
+Figures of merit are checked against runs made here with :func:`bbtool.run_scenario`
+and integrals summed by hand; the fraction converged against single-run simulations of
+every grid point (on a small grid patched in for speed).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import bbtool.sweep
+from bbtool.compare import COLUMNS, compare_designs
+from bbtool.diagram import initial_state, simulate
+from bbtool.errors import ParameterError
+from bbtool.lqr import LQRWeights
+from bbtool.scenarios import CONVERGENCE_TOLERANCE, Scenario, run_scenario
+
+SMALL_GRIDS = {"state": ((-0.3, 0.3, 3), (-0.6, 0.6, 2)), "output": ((-0.1, 0.1, 2), (0.0, 0.0, 1))}
+
+
+def by_hand_trapezoid(y, t):
+    return sum(0.5 * (y[i] + y[i + 1]) * (t[i + 1] - t[i]) for i in range(len(t) - 1))
+
+
+@pytest.fixture(scope="module")
+def state_comparison():
+    return compare_designs(Scenario(controller="state", samples=401), sweep=False)
+
+
+def test_rows_are_the_figures_of_merit_of_separate_runs(state_comparison):
+    assert [row["design"] for row in state_comparison.rows] == ["paper", "ltv", "lqr"]
+    for row in state_comparison.rows:
+        assert list(row) == list(COLUMNS)
+        resp = run_scenario(Scenario(controller="state", samples=401, design=row["design"]))
+        t, o = resp.time, resp.outputs
+        e_r, d_tau = o["r"] - o["r_ref"], o["tau"] - o["tau_ref"]
+        assert row["r_error_final"] == pytest.approx(e_r[-1], abs=1e-12)
+        assert row["ise_r"] == pytest.approx(by_hand_trapezoid(e_r**2, t), rel=1e-9)
+        assert row["ise_torque"] == pytest.approx(by_hand_trapezoid(d_tau**2, t), rel=1e-9)
+        assert row["peak_torque_correction"] == pytest.approx(np.abs(d_tau).max(), rel=1e-12)
+        assert row["converged"] == (abs(e_r[-1]) <= CONVERGENCE_TOLERANCE[0])
+        assert row["peak_gain_h"] is None and row["fraction_converged"] is None
+
+
+def test_the_lqr_tracks_the_paper_maneuver_better_with_less_effort(state_comparison):
+    paper, ltv, lqr = state_comparison.rows
+    assert lqr["ise_r"] < paper["ise_r"] < ltv["ise_r"]
+    assert lqr["ise_torque"] < paper["ise_torque"]
+    assert abs(lqr["r_error_final"]) < 1e-6
+
+
+def test_fraction_converged_counts_single_runs(monkeypatch):
+    monkeypatch.setattr(bbtool.sweep, "DEFAULT_GRIDS", SMALL_GRIDS)
+    scenario = Scenario(controller="state", samples=201)
+    result = compare_designs(scenario, ("paper", "lqr"))
+    r_grid, theta_grid = SMALL_GRIDS["state"]
+    for row in result.rows:
+        sc = result.scenarios[row["design"]]
+        nominal = sc.nominal()
+        loop = sc.loop(nominal)
+        x_star = np.asarray(nominal.state(0.0))
+        converged = []
+        for dtheta in np.linspace(*theta_grid):
+            for dr in np.linspace(*r_grid):
+                x0 = x_star + np.array([dr, 0.0, dtheta, 0.0])
+                resp = simulate(loop, np.array([0.0, sc.t_end]), initial_state(loop, nominal, x0))
+                e_r = resp.outputs["r"][-1] - resp.outputs["r_ref"][-1]
+                e_th = resp.outputs["theta"][-1] - resp.outputs["theta_ref"][-1]
+                converged.append(not resp.diverged and abs(e_r) <= CONVERGENCE_TOLERANCE[0]
+                                 and abs(e_th) <= CONVERGENCE_TOLERANCE[1])
+        assert row["fraction_converged"] == pytest.approx(np.mean(converged))
+
+
+def test_lqr_weights_reach_the_lqr_row_only():
+    heavy = LQRWeights(q=(1e3, 10.0, 10.0, 1.0))
+    plain = compare_designs(Scenario(samples=201), ("lqr",), sweep=False)
+    weighted = compare_designs(Scenario(samples=201), ("lqr", "paper"), lqr_weights=heavy,
+                               sweep=False)
+    assert weighted.scenarios["lqr"].lqr_weights == heavy
+    assert weighted.scenarios["paper"].lqr_weights is None
+    assert weighted.rows[0]["peak_gain_k"] > plain.rows[0]["peak_gain_k"]
+    with pytest.raises(ParameterError, match="designs must be distinct names among paper"):
+        compare_designs(Scenario(), ("paper", "best"))
+
+
+def run_cli(*args, cwd):
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    return subprocess.run([sys.executable, "-m", "bbtool", "compare", *args], capture_output=True,
+                          text=True, cwd=cwd, env=env, timeout=300)
+
+
+def test_cli_output_feedback_csv_json_and_plot(tmp_path, monkeypatch):
+    monkeypatch.setenv("PYTHONPATH", os.getcwd())
+    proc = run_cli("--controller", "output", "--no-sweep", "--samples", "401", "--out",
+                   "c.csv", "--plot", "c.png", cwd=tmp_path)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    rows = list(csv.DictReader(io.StringIO((tmp_path / "c.csv").read_text())))
+    assert [r["design"] for r in rows] == ["paper", "ltv", "lqr"]
+    assert list(rows[0]) == list(COLUMNS)
+    assert all(r["fraction_converged"] == "" for r in rows)
+    assert all(float(r["peak_gain_h"]) > 0 for r in rows)
+    assert (tmp_path / "c.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    proc = run_cli("--controller", "output", "--no-sweep", "--samples", "401", "--json",
+                   "--designs", "lqr", "paper", cwd=tmp_path)
+    data = json.loads(proc.stdout)
+    assert [d["design"] for d in data] == ["lqr", "paper"]
+    by_design = {r["design"]: r for r in rows}
+    for d in data:  # the same runs: the CSV holds the same numbers (repr round trip)
+        assert d["ise_r"] == float(by_design[d["design"]]["ise_r"])
+        assert d["converged"] == (by_design[d["design"]]["converged"] == "1")
