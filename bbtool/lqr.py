@@ -74,13 +74,14 @@ DEFAULT_KALMAN_V = 3e-3
 #: Why the defaults are what they are.
 WEIGHT_RATIONALE = """\
 LQR: Q = diag(100, 10, 10, 1), R = 10 (Bryson-like: 0.1 m of ball error costs what
-0.3 rad of beam angle or 1 N m of extra torque costs).  At rest the closed-loop poles are
--2.19 +- 3.74j, -3.16, -4.89: as fast as the paper's -2 (slightly faster), with gains of
-the same size (|k| <= 6) and the Figure 4 scenario converging.
+0.3 rad of beam angle or 1 N m of extra torque costs).  At the initial rest (r = 0.8 m)
+the closed-loop poles are -2.19 +- 3.74j, -3.16, -4.89 (at r = 0.3 m: -3.19 +- 3.58j,
+-3.24, -15.7): a little faster than the paper's -2, with gains |k| <= 6, and the
+Figure 4 scenario converging with a smaller tracking error than the paper's design.
 Kalman-Bucy: W = diag(1, 1, 10, 10), V = 0.003.  The angle states are not measured and
 the linearization error (the neglected centripetal force, the nonlinear terms) enters
-the beam's equation, hence the larger intensity on theta, theta_dot.  At rest the
-observer poles are -18.3, -3.24 +- 3.40j, -1.03, with gains of the size of those of the
+the beam's equation, hence the larger intensity on theta, theta_dot.  At the initial
+rest the observer poles are -18.3, -3.24 +- 3.40j, -1.03, with gains of the size of those of the
 paper's observer with poles at -5 (|h| <= 192 against 150); the Figure 5 scenario
 converges to within 1e-5.  Weaker filters (V = 0.01 converges only just; V >= 0.1, or
 noise on one equation only, diverge from the Figure 5 start).

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import lru_cache
 
 import numpy as np
 from numpy.polynomial import chebyshev
@@ -116,8 +117,12 @@ class Schedule:
         return out
 
 
+@lru_cache(maxsize=None)
 def _chebyshev_to_unit_monomials(degree: int) -> np.ndarray:
-    """Matrix taking Chebyshev coefficients in x in [-1, 1] to monomials in s = (x + 1)/2."""
+    """Matrix taking Chebyshev coefficients in x in [-1, 1] to monomials in s = (x + 1)/2.
+
+    Cached (read-only): every table of the same degree uses the same matrix.
+    """
     out = np.zeros((degree + 1, degree + 1))
     for n in range(degree + 1):
         in_x = chebyshev.cheb2poly(np.eye(degree + 1)[n])
@@ -125,6 +130,7 @@ def _chebyshev_to_unit_monomials(degree: int) -> np.ndarray:
             # x^k = (2 s - 1)^k = sum_j C(k, j) 2^j s^j (-1)^(k-j)
             for j in range(k + 1):
                 out[j, n] += a * math.comb(k, j) * 2.0**j * (-1.0) ** (k - j)
+    out.setflags(write=False)
     return out
 
 

@@ -83,8 +83,25 @@ def test_rank_checks(tmp_path):
     assert (tmp_path / "rank_checks.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_compare_designs(tmp_path):
+    out = run_script(EXAMPLES / "compare_designs.py", tmp_path)
+    match = re.search(r"vs control\.lqr: max \|difference\| = (\S+)", out)
+    assert match and float(match.group(1)) < 1e-8, out
+    rows = dict(re.findall(r"^  (paper|ltv|lqr) +converged (True|False)\s+ISE r", out, re.M))
+    assert rows == {"paper": "True", "ltv": "True", "lqr": "True"}, out
+    fractions = {
+        name: float(value)
+        for name, value in re.findall(r"^  (paper|ltv|lqr) .*fraction converged (\S+)", out, re.M)
+    }
+    assert set(fractions) == {"paper", "ltv", "lqr"}
+    assert all(0 <= f <= 1 for f in fractions.values())
+    best = max(fractions, key=fractions.get)
+    assert f"largest region of attraction (output feedback): {best}" in out
+    assert (tmp_path / "compare_designs.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_every_script_has_a_test():
-    tested = {"block_diagram.py", "rank_checks.py"}
+    tested = {"block_diagram.py", "rank_checks.py", "compare_designs.py"}
     assert {p.name for p in SCRIPTS} <= tested, "add a test for the new example script"
 
 
