@@ -253,3 +253,12 @@ def test_loss_of_definiteness_and_blow_up_name_the_time():
     steps[1, 0] = np.nan
     with pytest.raises(RiccatiError, match=r"blows up at t = 0\.5 s"):
         _check_steps(t, steps, 1.0, "LQR design")
+
+
+def test_the_cli_spells_out_the_default_weights_and_designs():
+    from bbtool.cli.common import DESIGN_CHOICES, KALMAN_DEFAULTS, LQR_DEFAULTS
+    from bbtool.feedback import DESIGNS
+
+    assert LQR_DEFAULTS == {"lqr_q": DEFAULT_LQR_Q, "lqr_r": DEFAULT_LQR_R}
+    assert KALMAN_DEFAULTS == {"kalman_w": DEFAULT_KALMAN_W, "kalman_v": DEFAULT_KALMAN_V}
+    assert DESIGN_CHOICES == DESIGNS
