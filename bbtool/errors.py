@@ -17,6 +17,7 @@ __all__ = [
     "ConfigError",
     "SimulationError",
     "OutputError",
+    "RiccatiError",
 ]
 
 
@@ -54,3 +55,8 @@ class SimulationError(BBToolError):
 
 class OutputError(BBToolError):
     """An output file cannot be written (missing directory, a directory, no permission, ...)."""
+
+
+class RiccatiError(BBToolError):
+    """A Riccati design (LQR, Kalman-Bucy) has no solution: undetectable weights, loss of
+    definiteness or a blow-up of the Riccati solution (the message names the time)."""

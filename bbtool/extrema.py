@@ -110,8 +110,7 @@ def planning_extrema(nominal, t_end: float) -> dict[str, float]:
     the horizon.  ``tau_ref_min``, ``tau_ref_max`` [N m] (eq. (7)) and
     ``centripetal_force_max`` [N] come from :func:`signal_range`.
     """
-    mv = nominal.maneuver
-    window = (mv.t_i, mv.t_f)
+    window = nominal.moving_window(0.0, t_end)
 
     def column(name):
         return lambda t: nominal.table(np.asarray(t, dtype=float))[name]

@@ -11,6 +11,7 @@ Two designs of k(t):
 ``"ltv"`` -- exact LTV pole placement (:func:`ltv_state_gains`): the LTV Ackermann
     formula built on the Silverman-Meadows controllability matrix, for which the closed
     loop is Lyapunov-equivalent to the companion matrix of p(lambda) (not only frozen-time).
+``"lqr"`` -- the time-varying LQR of :mod:`bbtool.lqr` (no poles: weights Q, R).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ __all__ = [
     "StateFeedback",
 ]
 
-DESIGNS = ("paper", "ltv")
+DESIGNS = ("paper", "ltv", "lqr")
 
 
 def state_design_denominator(e: dict):
@@ -155,12 +156,12 @@ def require_uniform_rank(model, kind: str, label: str, what: str) -> None:
     loses rank: the LTV designs divide by its determinant.
 
     The decision is :func:`bbtool.silverman.uniform_rank` on the whole time axis (the
-    matrices are constant outside [t_i - 1 s, t_f + 1 s]), the same function that decides
+    matrices are constant outside [t_i - 1 s, t_f + 1 s] for a reference at rest there;
+    :meth:`bbtool.planning.NominalTrajectory.analysis_window`), the same function that decides
     ``bbtool rank``: a maneuver that ``rank`` calls controllable (observable) has a
     regular LTV state-feedback (observer) design, and conversely.
     """
-    mv = model.nominal.maneuver
-    verdict = uniform_rank(model, mv.t_i - 1.0, mv.t_f + 1.0, kind)
+    verdict = uniform_rank(model, *model.nominal.analysis_window(), kind)
     if verdict.uniform:
         return
     times = ", ".join(f"{x:.6g}" for x in verdict.singular_times)
@@ -174,9 +175,11 @@ def require_uniform_rank(model, kind: str, label: str, what: str) -> None:
 class GainSchedule:
     """What k(t) and H(t) share: validation, the singularity check and the table.
 
-    Subclasses say which polynomial they place (``pole_label``), their two designs
-    (``_paper_gains``, ``_ltv_gains``) and the quantity each design divides by
-    (``_paper_denominator``, ``_ltv_determinant``, with their labels).
+    Subclasses say which polynomial they place (``pole_label``), their two
+    pole-placement designs (``_paper_gains``, ``_ltv_gains``), the quantity each divides
+    by (``_paper_denominator``, ``_ltv_determinant``, with their labels) and their
+    Riccati design (``_riccati_design(nominal, weights)``, for ``design="lqr"``; the
+    poles are then unused and ``riccati`` holds the solution).
     """
 
     pole_label = "poles"
@@ -187,10 +190,20 @@ class GainSchedule:
     gain_names: tuple[str, ...] = ()
 
     def __init__(
-        self, nominal: NominalTrajectory, poles, design: str = "paper", max_gain=None
+        self,
+        nominal: NominalTrajectory,
+        poles,
+        design: str = "paper",
+        max_gain=None,
+        weights=None,
     ) -> None:
         if design not in DESIGNS:
             raise ParameterError(f"design must be one of {', '.join(DESIGNS)}, got {design!r}")
+        if weights is not None and design != "lqr":
+            raise ParameterError(
+                f"weights are for design 'lqr' only (the {design} design places poles), "
+                f"got design {design!r}"
+            )
         if not isinstance(nominal, NominalTrajectory):
             raise ParameterError(f"nominal must be a bbtool NominalTrajectory, got {nominal!r}")
         if isinstance(poles, str | bytes) or not hasattr(poles, "__iter__"):
@@ -202,6 +215,12 @@ class GainSchedule:
         self.poles = tuple(parse_pole(p) if isinstance(p, str) else complex(p) for p in poles)
         self.design = design
         self.model = BallBeamLTV(nominal)
+        if design == "lqr":
+            self.riccati = self._riccati_design(nominal, weights)
+            self.weights = self.riccati.weights
+            self.schedule = self.riccati.schedule
+            self.check_gain_bound(self.max_gain)
+            return
         if design == "paper":
             check_nonsingular(
                 nominal,
@@ -235,6 +254,8 @@ class GainSchedule:
         t = finite_times(t)
         scalar = np.ndim(t) == 0
         tt = np.atleast_1d(np.asarray(t, dtype=float))
+        if self.design == "lqr":
+            return self.riccati.gains(t)
         if self.design == "paper":
             entries = {k: v.value for k, v in linearization_series(self.nominal, tt, 0).items()}
             g = np.stack(self._paper_gains(entries, self.coefficients), axis=-1)
@@ -251,8 +272,11 @@ class StateFeedback(GainSchedule):
     nominal : NominalTrajectory
     poles : sequence of 4 numbers
         Desired closed-loop poles (default: all at -2, as in the paper).
-    design : {"paper", "ltv"}
-        Frozen-time closed forms of the paper, or exact LTV pole placement.
+    design : {"paper", "ltv", "lqr"}
+        Frozen-time closed forms of the paper, exact LTV pole placement, or the
+        time-varying LQR (:func:`bbtool.lqr.lqr_design`; ``poles`` unused).
+    weights : bbtool.lqr.LQRWeights, optional
+        Q and R of the LQR (``design="lqr"`` only; default :class:`LQRWeights`).
     max_gain : float, optional
         Largest allowed peak of a gain along the nominal relative to its value at rest
         (:mod:`bbtool.gain_bound`; default 100, ``inf`` disables the check).
@@ -266,6 +290,9 @@ class StateFeedback(GainSchedule):
         names the time and the quantity.
     GainBoundError
         A gain peaks above ``max_gain`` times its value at rest.
+    RiccatiError
+        LQR: undetectable weights, or a Riccati solution that loses definiteness or
+        blows up (the message names the time).
 
     Notes
     -----
@@ -304,10 +331,20 @@ class StateFeedback(GainSchedule):
     _ltv_gains = staticmethod(ltv_state_gains)
 
     def __init__(
-        self, nominal: NominalTrajectory, poles=PAPER_POLES, design: str = "paper",
+        self,
+        nominal: NominalTrajectory,
+        poles=PAPER_POLES,
+        design: str = "paper",
         max_gain: float | None = None,
+        weights=None,
     ) -> None:
-        super().__init__(nominal, poles, design, max_gain)
+        super().__init__(nominal, poles, design, max_gain, weights)
+
+    @staticmethod
+    def _riccati_design(nominal, weights):
+        from .lqr import lqr_design
+
+        return lqr_design(nominal, weights)
 
     @property
     def gamma(self) -> np.ndarray:

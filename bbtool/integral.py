@@ -78,7 +78,7 @@ class IntegralFeedback:
         self.integral_pole = pole
         self.coefficients = characteristic_coefficients(self.poles, 5, "poles with integral")
         self.model = BallBeamLTV(nominal)
-        self.schedule = Schedule.build(self.gains, nominal.maneuver)
+        self.schedule = Schedule.build(self.gains, nominal.reference)
 
     def gains(self, t) -> np.ndarray:
         """(k1, k2, k3, k4, k_I): shape (5,) for a scalar t, (N, 5) for N times."""

@@ -223,18 +223,12 @@ def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]
 
 
 def _designs(scenario: Scenario, nominal):
-    from .feedback import StateFeedback
-    from .observer import ObserverGains
-
-    feedback = StateFeedback(nominal, scenario.poles, scenario.design)
+    feedback, observer = scenario.gain_schedules(nominal)  # any design, its gain bound
     integral = None
     if scenario.integral_pole is not None:
         from .integral import IntegralFeedback
 
         integral = IntegralFeedback(nominal, scenario.poles, scenario.integral_pole)
-    observer = None
-    if scenario.controller == "output":
-        observer = ObserverGains(nominal, scenario.observer_poles, scenario.design)
     return feedback, observer, integral
 
 

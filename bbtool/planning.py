@@ -333,6 +333,25 @@ class NominalTrajectory:
             return self.reference.describe()
         return f"r* {mv.r_init:g} -> {mv.r_final:g} m on [{mv.t_i:g}, {mv.t_f:g}] s"
 
+    def moving_window(self, t0: float = 0.0, t_end: float = math.inf) -> tuple[float, float]:
+        """The part of [t0, t_end] [s] where the nominal may change: [t_i, t_f] for a
+        reference at rest outside it, extended to t0 (t_end) where it does not rest."""
+        ref = self.reference
+        lo = float(ref.t_i) if ref.rest_before else float(t0)
+        hi = float(ref.t_f) if ref.rest_after else float(t_end)
+        return max(lo, float(t0)), min(hi, float(t_end))
+
+    def analysis_window(self, margin: float = 1.0) -> tuple[float, float]:
+        """A finite interval [s] outside which the nominal repeats what happens inside it:
+        [t_i - margin, t_f + margin] for a reference at rest outside [t_i, t_f], one more
+        period after t_f for a periodic one, and the reference's domain where it has one."""
+        ref = self.reference
+        lo, hi = float(ref.t_i) - margin, float(ref.t_f) + margin
+        if not ref.rest_after and getattr(ref, "period", None):
+            hi += float(ref.period)
+        domain = getattr(ref, "domain", (-math.inf, math.inf))
+        return max(lo, float(domain[0])), min(hi, float(domain[1]))
+
     # -- Taylor series -------------------------------------------------------------
     def series(self, t, order: int = 0) -> tuple[Taylor, Taylor, Taylor]:
         """Taylor series (r*, theta_a*, tau*) at ``t``, each of the given order."""

@@ -68,17 +68,16 @@ def simulate_sampled(scenario, sample_time: float, *, max_substep: float = 1e-3)
 
     from .blocks import linearization_schedule
     from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS, initial_state
-    from .feedback import StateFeedback
-    from .observer import ObserverGains
     from .rig import Rig, exogenous_inputs
 
     ts = check_sample_time(sample_time, scenario.t_end)
     rig = scenario.rig or Rig()
     nominal = scenario.nominal()
-    gains = StateFeedback(nominal, scenario.poles, scenario.design).schedule
+    feedback, observer = scenario.gain_schedules(nominal)
+    gains = feedback.schedule
     output = scenario.controller == "output"
     if output:
-        H = ObserverGains(nominal, scenario.observer_poles, scenario.design).schedule
+        H = observer.schedule
         entries = linearization_schedule(nominal)
     plant = rig.plant(scenario.plant)
     limit = math.inf if rig.tau_max is None else rig.tau_max

@@ -98,6 +98,9 @@ class Scenario:
     x*(0) + ``dxhat0``; with neither, at x*(0).
     ``reference`` is any ball reference of :mod:`bbtool.references` to track instead of
     the rest-to-rest ``maneuver`` (which then only supplies t_i for the checks).
+    ``lqr_weights`` (:class:`bbtool.lqr.LQRWeights`) and ``kalman_weights``
+    (:class:`bbtool.lqr.KalmanWeights`) are for ``design="lqr"`` only; None means the
+    documented defaults.
     """
 
     controller: str = "state"
@@ -119,7 +122,16 @@ class Scenario:
     #: The extra pole P [1/s] of integral action (:mod:`bbtool.integral`); None: none.
     integral_pole: float | None = None
 
+    lqr_weights: object | None = None
+    kalman_weights: object | None = None
+
     def __post_init__(self) -> None:
+        if self.design != "lqr" and (
+            self.lqr_weights is not None or self.kalman_weights is not None
+        ):
+            raise ParameterError(
+                f"LQR and Kalman weights need design 'lqr', got design {self.design!r}"
+            )
         choice(self.controller, "controller", CONTROLLERS)
         for name, kind in (("plant", PlantParameters), ("maneuver", Maneuver)):
             if not isinstance(getattr(self, name), kind):
@@ -222,22 +234,33 @@ class Scenario:
         """What moves during [t_i, t_f]: the reference if one is given, else the maneuver."""
         return self.maneuver if self.reference is None else self.reference
 
-    def loop(self, nominal: NominalTrajectory | None = None):
-        """The interconnected closed loop of this scenario."""
-        from .diagram import output_feedback_loop, state_feedback_loop
+    def gain_schedules(self, nominal: NominalTrajectory | None = None):
+        """(StateFeedback, ObserverGains or None) of this scenario's design."""
         from .feedback import StateFeedback
         from .observer import ObserverGains
 
         nominal = nominal or self.nominal()
-        feedback = StateFeedback(nominal, self.poles, self.design, self.max_gain)
+        feedback = StateFeedback(
+            nominal, self.poles, self.design, self.max_gain, self.lqr_weights
+        )
+        if self.controller == "state":
+            return feedback, None
+        observer = ObserverGains(
+            nominal, self.observer_poles, self.design, self.max_gain, self.kalman_weights
+        )
+        return feedback, observer
+
+    def loop(self, nominal: NominalTrajectory | None = None, *, feedback=None, observer=None):
+        """The interconnected closed loop of this scenario (gains built unless given)."""
+        from .diagram import output_feedback_loop, state_feedback_loop
+
+        nominal = nominal or self.nominal()
+        if feedback is None or (observer is None and self.controller == "output"):
+            feedback, observer = self.gain_schedules(nominal)
         if self.integral_pole is not None or (self.rig is not None and not self.rig.ideal):
             from .rig import Rig, rig_loop
 
-            observer = integral = None
-            if self.controller == "output":
-                observer = ObserverGains(
-                    nominal, self.observer_poles, self.design, self.max_gain
-                )
+            integral = None
             if self.integral_pole is not None:
                 from .integral import IntegralFeedback
 
@@ -246,7 +269,6 @@ class Scenario:
             return rig_loop(nominal, rig, self.controller, feedback, observer, integral)
         if self.controller == "state":
             return state_feedback_loop(nominal, feedback=feedback)
-        observer = ObserverGains(nominal, self.observer_poles, self.design, self.max_gain)
         return output_feedback_loop(nominal, feedback=feedback, observer=observer)
 
 

@@ -14,7 +14,7 @@ import sympy as sp  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 from bbtool.cli import main  # noqa: E402
-from bbtool.cli.gains import gain_ranges  # noqa: E402
+from bbtool.cli.gains import design_schedules, gain_ranges  # noqa: E402
 from bbtool.convergence import (  # noqa: E402
     SETTLING_SPACING,
     SETTLING_WINDOW,
@@ -219,7 +219,8 @@ def test_plan_summary_does_not_depend_on_the_samples(capsys):
 
 def test_gain_ranges_over_the_horizon():
     nominal = NominalTrajectory()
-    ranges = gain_ranges(nominal, 8.0, (-2,) * 4, (-5,) * 4, "paper")
+    schedules = design_schedules(nominal, (-2,) * 4, (-5,) * 4, "paper")
+    ranges = gain_ranges(schedules, nominal, 8.0)
     t = np.linspace(0.0, 8.0, 100001)
     dense = np.hstack(
         [StateFeedback(nominal).gains(t), ObserverGains(nominal, (-5,) * 4).gains(t)]

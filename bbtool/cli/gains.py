@@ -16,6 +16,7 @@ from .common import (
     add_plot_option,
     add_reference_options,
     add_samples_option,
+    design_weights,
     ensure_finite,
     resolve_poles,
     resolve_reference,
@@ -51,36 +52,58 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     parser.set_defaults(handler=run)
 
 
-def gains_table(
-    nominal, t, poles, observer_poles, design: str, max_gain: float | None = None
-) -> dict[str, np.ndarray]:
-    """CSV columns of ``bbtool gains`` (GainBoundError above ``max_gain``, see
-    :mod:`bbtool.gain_bound`)."""
+def design_schedules(
+    nominal,
+    poles,
+    observer_poles,
+    design: str,
+    max_gain: float | None = None,
+    lqr_weights=None,
+    kalman_weights=None,
+):
+    """(StateFeedback, ObserverGains) of a design (GainBoundError above ``max_gain``, see
+    :mod:`bbtool.gain_bound`; weights: ``design="lqr"`` only, None for defaults)."""
     from ..feedback import StateFeedback
     from ..observer import ObserverGains
 
-    k = StateFeedback(nominal, poles, design, max_gain).gains(t)
-    h = ObserverGains(nominal, observer_poles, design, max_gain).gains(t)
+    return (
+        StateFeedback(nominal, poles, design, max_gain, lqr_weights),
+        ObserverGains(nominal, observer_poles, design, max_gain, kalman_weights),
+    )
+
+
+def gains_table(
+    nominal,
+    t,
+    poles,
+    observer_poles,
+    design: str,
+    max_gain: float | None = None,
+    lqr_weights=None,
+    kalman_weights=None,
+    *,
+    schedules=None,
+) -> dict[str, np.ndarray]:
+    """CSV columns of ``bbtool gains``: k1..k4, h1..h4 at ``t`` (``schedules``: the
+    :func:`design_schedules` of these arguments, when already built)."""
+    feedback, observer = schedules or design_schedules(
+        nominal, poles, observer_poles, design, max_gain, lqr_weights, kalman_weights
+    )
+    k, h = feedback.gains(t), observer.gains(t)
     columns = {"t": t}
     columns.update({f"k{i + 1}": k[:, i] for i in range(4)})
     columns.update({f"h{i + 1}": h[:, i] for i in range(4)})
     return columns
 
 
-def gain_ranges(nominal, t_end: float, poles, observer_poles, design: str) -> dict:
+def gain_ranges(schedules, nominal, t_end: float) -> dict:
     """[min, max] of every gain over the whole horizon [0, t_end], from the gains themselves
-    (:func:`bbtool.extrema.signal_range`: they move only during the maneuver)."""
+    (:func:`bbtool.extrema.signal_range`: they move only where the nominal moves)."""
     from ..extrema import signal_range
-    from ..feedback import StateFeedback
-    from ..observer import ObserverGains
 
-    designs = {
-        "k": StateFeedback(nominal, poles, design),
-        "h": ObserverGains(nominal, observer_poles, design),
-    }
-    window = (nominal.maneuver.t_i, nominal.maneuver.t_f)
+    window = nominal.moving_window(0.0, t_end)
     ranges = {}
-    for letter, gains in designs.items():
+    for letter, gains in zip("kh", schedules, strict=True):
         for i in range(4):
             extremes = signal_range(
                 lambda t, g=gains, i=i: g.gains(np.asarray(t, dtype=float))[:, i], t_end, window
@@ -97,12 +120,17 @@ def run(args: argparse.Namespace) -> int:
     outputs = start_outputs(args, args.out, args.plot)
     poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
     observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES, "observer poles")
+    lqr_weights, kalman_weights = design_weights(args)
     reference = resolve_reference(args, setup)
     nominal = NominalTrajectory(setup.plant, reference)
     t = sample_times(setup.t_end, args.samples)
-    columns = gains_table(nominal, t, poles, observer_poles, args.design, args.max_gain)
+    schedules = design_schedules(
+        nominal, poles, observer_poles, args.design, args.max_gain, lqr_weights,
+        kalman_weights,
+    )
+    columns = gains_table(nominal, t, poles, observer_poles, args.design, schedules=schedules)
     ensure_finite(columns, "gains")
-    ranges = gain_ranges(nominal, setup.t_end, poles, observer_poles, args.design)
+    ranges = gain_ranges(schedules, nominal, setup.t_end)
     with outputs:  # all outputs or none
         if args.plot is not None:
             use_agg_backend()

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import BBToolError
-from . import atlas, gains, montecarlo, plan, rank, reproduce, simulate, sweep
+from . import atlas, compare, gains, montecarlo, plan, rank, reproduce, simulate, sweep
 from .common import _COMMON_OPTIONS, PROG, UsageError, _common_parser, _Parser
 
 # -- registry and entry point ---------------------------------------------------------------
@@ -27,6 +27,7 @@ SUBCOMMANDS: tuple[Callable[[Any, Sequence[argparse.ArgumentParser]], None], ...
     sweep.add_parser,
     atlas.add_parser,
     montecarlo.add_parser,
+    compare.add_parser,
 )
 
 
