@@ -91,11 +91,26 @@ def validate_max_gain(value) -> float:
     return bound
 
 
+def _end_values(schedule) -> np.ndarray:
+    """The gains before t_i and after t_f, shape (2, m): the equilibria at rest of a
+    rest-to-rest reference (the gains may jump at t_i and t_f); where the table has no
+    constant there (a reference that keeps moving, a design's joined tables), just outside
+    the ends of the table."""
+    ends = []
+    for constant, t in ((getattr(schedule, "before", None), schedule.t_i),
+                        (getattr(schedule, "after", None), schedule.t_f)):
+        if constant is None:
+            constant = schedule.values(np.array([t]))[0]
+        ends.append(np.asarray(constant, dtype=float))
+    return np.stack(ends)
+
+
 def gain_peaks(schedule, names) -> tuple[GainPeak, ...]:
-    """Peaks of the gains tabulated in a :class:`bbtool.schedule.Schedule`, by name."""
+    """Peaks of the gains tabulated in a :class:`bbtool.schedule.Schedule` (or any table
+    with ``t_i``, ``t_f`` and ``values``), by name."""
     t = np.linspace(schedule.t_i, schedule.t_f, PEAK_POINTS)
     values = schedule.values(t)
-    at_rest = np.maximum(np.abs(schedule.before), np.abs(schedule.after))
+    at_rest = np.max(np.abs(_end_values(schedule)), axis=0)
     peaks = []
     for j, name in enumerate(names):
         i = int(np.argmax(np.abs(values[:, j])))

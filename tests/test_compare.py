@@ -19,12 +19,16 @@ import pytest
 
 import bbtool.sweep
 from bbtool.compare import COLUMNS, compare_designs
+from bbtool.convergence import TRACKING_TOLERANCE
 from bbtool.diagram import initial_state, simulate
 from bbtool.errors import ParameterError
 from bbtool.lqr import LQRWeights
-from bbtool.scenarios import CONVERGENCE_TOLERANCE, Scenario, run_scenario
+from bbtool.scenarios import Scenario, run_scenario
 
-SMALL_GRIDS = {"state": ((-0.3, 0.3, 3), (-0.6, 0.6, 2)), "output": ((-0.1, 0.1, 2), (0.0, 0.0, 1))}
+SMALL_GRIDS = {
+    "state": ((-0.15, 0.15, 3), (-0.6, 0.6, 2)),
+    "output": ((-0.1, 0.1, 2), (0.0, 0.0, 1)),
+}
 
 
 def by_hand_trapezoid(y, t):
@@ -47,7 +51,14 @@ def test_rows_are_the_figures_of_merit_of_separate_runs(state_comparison):
         assert row["ise_r"] == pytest.approx(by_hand_trapezoid(e_r**2, t), rel=1e-9)
         assert row["ise_torque"] == pytest.approx(by_hand_trapezoid(d_tau**2, t), rel=1e-9)
         assert row["peak_torque_correction"] == pytest.approx(np.abs(d_tau).max(), rel=1e-12)
-        assert row["converged"] == (abs(e_r[-1]) <= CONVERGENCE_TOLERANCE[0])
+        # the settling-window criterion, by hand on the samples of the last second
+        window = t >= t[-1] - 1.0
+        within = all(
+            np.max(np.abs(o[x][window] - o[ref][window])) <= TRACKING_TOLERANCE[x]
+            for x, ref in (("r", "r_ref"), ("r_dot", "r_ref_dot"), ("theta", "theta_ref"),
+                           ("theta_dot", "theta_ref_dot"))
+        )
+        assert row["converged"] == within
         assert row["peak_gain_h"] is None and row["fraction_converged"] is None
 
 
@@ -72,11 +83,15 @@ def test_fraction_converged_counts_single_runs(monkeypatch):
         for dtheta in np.linspace(*theta_grid):
             for dr in np.linspace(*r_grid):
                 x0 = x_star + np.array([dr, 0.0, dtheta, 0.0])
-                resp = simulate(loop, np.array([0.0, sc.t_end]), initial_state(loop, nominal, x0))
-                e_r = resp.outputs["r"][-1] - resp.outputs["r_ref"][-1]
-                e_th = resp.outputs["theta"][-1] - resp.outputs["theta_ref"][-1]
-                converged.append(not resp.diverged and abs(e_r) <= CONVERGENCE_TOLERANCE[0]
-                                 and abs(e_th) <= CONVERGENCE_TOLERANCE[1])
+                window = np.linspace(sc.t_end - 1.0, sc.t_end, 201)  # the settling window
+                resp = simulate(loop, np.concatenate([[0.0], window]),
+                                initial_state(loop, nominal, x0))
+                o = resp.outputs
+                converged.append(not resp.diverged and all(
+                    np.max(np.abs(o[x][1:] - o[ref][1:])) <= TRACKING_TOLERANCE[x]
+                    for x, ref in (("r", "r_ref"), ("r_dot", "r_ref_dot"),
+                                   ("theta", "theta_ref"), ("theta_dot", "theta_ref_dot"))
+                ))
         assert row["fraction_converged"] == pytest.approx(np.mean(converged))
 
 

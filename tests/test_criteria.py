@@ -36,7 +36,11 @@ from bbtool.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
 #: The lightly damped loop of the issue: converged "at t_end = 8.83 s" by position and angle.
 SLOW_POLES = (-0.02 + 3j, -0.02 - 3j, -0.02 + 2j, -0.02 - 2j)
 #: The LTV design of the issue that throws the ball off the beam.
-FAST_LTV = dict(design="ltv", maneuver=Maneuver(r_init=0.3, r_final=0.7, t_f=4.0))
+# the issue's LTV run: its gains peak at 1130 times their value at rest, so the gain bound
+# (bbtool.gain_bound) refuses it unless lifted; here it is the divergence that is tested
+FAST_LTV = dict(
+    design="ltv", maneuver=Maneuver(r_init=0.3, r_final=0.7, t_f=4.0), max_gain=math.inf
+)
 
 
 def run(capsys, *argv):
@@ -49,7 +53,7 @@ def _by_hand(scenario, t_span, x_start, t_eval=None, events=None):
     """The state-feedback loop integrated without bbtool's loop: eq. (1)-(2) with
     tau = tau* - k^T (x - x*) (section 4.1)."""
     nominal = scenario.nominal()
-    feedback = StateFeedback(nominal, scenario.poles, scenario.design)
+    feedback = StateFeedback(nominal, scenario.poles, scenario.design, scenario.max_gain)
 
     def rhs(t, x):
         ref = np.array(nominal.outputs(t))
@@ -98,6 +102,7 @@ def test_the_issue_ltv_run_diverges_with_an_honest_hint(capsys):
     code, out, err = run(
         capsys, "simulate", "--controller", "state", "--design", "ltv", "--r-init", 0.3,
         "--r-final", 0.7, "--t-f", 4, "--dx0", 0, 0, 0, 0, "--samples", 201, "--json",
+        "--max-gain", "inf",
     )  # fmt: skip
     assert code == 2 and err.count("\n") == 1
     assert err.startswith("bbtool: error: simulation diverged at t = ")

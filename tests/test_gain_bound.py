@@ -106,17 +106,14 @@ class FakeResponse:
 
     diverged, divergence = True, "diverged at t = 3.2 s: |theta| reached 1.571 rad"
 
-    def __init__(self, r0: float) -> None:
-        self.outputs = {"r": [r0], "r_ref": [0.3], "r_dot": [0.0], "r_ref_dot": [0.0],
-                        "theta": [0.0], "theta_ref": [0.0], "theta_dot": [0.0],
-                        "theta_ref_dot": [0.0]}
-        self.output_labels = list(self.outputs)
 
-
-@pytest.mark.parametrize(("r0", "suggested"), [(0.3, False), (0.35, True)])
-def test_smaller_deviations_are_suggested_only_to_runs_that_start_off_nominal(r0, suggested):
+@pytest.mark.parametrize(("dx0", "suggested"), [((0.0, 0.0, 0.0, 0.0), False),
+                                                ((0.05, 0.0, 0.0, 0.0), True)])
+def test_smaller_deviations_are_suggested_only_to_runs_that_start_off_nominal(dx0, suggested):
     from bbtool.cli import convergence_message
+    from bbtool.scenarios import Scenario
 
-    message = convergence_message(FakeResponse(r0), {"converged": False})
+    scenario = Scenario(controller="state", dx0=dx0)
+    message = convergence_message(FakeResponse(), {"converged": False}, scenario)
     assert message.startswith("bbtool: error: simulation diverged at t = 3.2 s")
     assert ("smaller initial deviations" in message) is suggested
