@@ -118,23 +118,21 @@ class Scenario:
         """x*(0), the nominal initial state [m, m/s, rad, rad/s]."""
         return tuple(float(v) for v in self.nominal().state(0.0))
 
+    def _deviation(self, absolute, deviation, default) -> tuple:
+        if absolute is not None:
+            return tuple(float(a - b) for a, b in zip(absolute, self.nominal_x0, strict=True))
+        return tuple(float(v) for v in (default if deviation is None else deviation))
+
     @property
     def initial_deviation(self) -> tuple:
         """x(0) - x*(0) of the plant."""
-        if self.x0 is not None:
-            return tuple(float(a - b) for a, b in zip(self.x0, self.nominal_x0, strict=True))
-        if self.dx0 is not None:
-            return tuple(float(v) for v in self.dx0)
-        return DEFAULT_DX0 if self.controller == "state" else DEFAULT_OUTPUT_DX0
+        default = DEFAULT_DX0 if self.controller == "state" else DEFAULT_OUTPUT_DX0
+        return self._deviation(self.x0, self.dx0, default)
 
     @property
     def estimate_deviation(self) -> tuple:
         """x_hat(0) - x*(0) of the observer's estimate (zero unless given)."""
-        if self.xhat0 is not None:
-            return tuple(float(a - b) for a, b in zip(self.xhat0, self.nominal_x0, strict=True))
-        if self.dxhat0 is not None:
-            return tuple(float(v) for v in self.dxhat0)
-        return (0.0, 0.0, 0.0, 0.0)
+        return self._deviation(self.xhat0, self.dxhat0, (0.0, 0.0, 0.0, 0.0))
 
     @property
     def starts_on_nominal(self) -> bool:

@@ -95,18 +95,20 @@ def test_params_reach_the_blocks(loops):
     nominal, _, loop, _ = loops
     x0 = initial_state(loop, nominal, (0.9, 0.0, 0.1, 0.0))
     heavier = {"m": 0.13}
-    ref = simulate(loop, TIMES, x0, params=heavier, fast=False)
-    fast = simulate(loop, TIMES, x0, params=heavier)
-    plain = simulate(loop, TIMES, x0)
+    # the heavier ball runs off the 1 m beam (and a 5 m one): this test is about params
+    beam = {"beam_length": 1e6}
+    ref = simulate(loop, TIMES, x0, params=heavier, fast=False, **beam)
+    fast = simulate(loop, TIMES, x0, params=heavier, **beam)
+    plain = simulate(loop, TIMES, x0, **beam)
     assert np.max(np.abs(fast.states - ref.states)) <= 1e-9
     assert np.max(np.abs(plain.states - ref.states)) > 1e-4  # the parameter mattered
 
 
 def test_divergence_is_detected_the_same_way(loops):
     nominal, _, loop, _ = loops
-    x0 = initial_state(loop, nominal, (1.3, 0.0, -0.8, 0.0))
-    ref = simulate(loop, TIMES, x0, fast=False)
-    fast = simulate(loop, TIMES, x0)
+    x0 = np.array([1.3, 0.0, -0.8, 0.0])  # on a 5 m beam
+    ref = simulate(loop, TIMES, x0, fast=False, beam_length=5.0)
+    fast = simulate(loop, TIMES, x0, beam_length=5.0)
     assert ref.diverged and fast.diverged
     assert fast.diverged_at == pytest.approx(ref.diverged_at, abs=1e-12)
     assert fast.states.shape == ref.states.shape

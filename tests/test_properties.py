@@ -62,6 +62,7 @@ def plants(draw):
         J=draw(st.floats(2e-3, 5e-2)),
         J_B=0.4 * m * R**2 * draw(st.floats(0.5, 1.5)),  # about a solid sphere
         g=draw(st.floats(5.0, 15.0)),
+        beam_length=3.0,  # longer than every maneuver of cases() (|r| <= 1.8 m) needs
     )
 
 
@@ -367,7 +368,8 @@ def available(subcommand: str) -> bool:
 
 def options(plant: PlantParameters, mv: Maneuver) -> list[str]:
     values = {"--m": plant.m, "--R": plant.R, "--J": plant.J, "--JB": plant.J_B,
-              "--g": plant.g, "--r-init": mv.r_init, "--r-final": mv.r_final,
+              "--g": plant.g, "--beam-length": plant.beam_length,
+              "--r-init": mv.r_init, "--r-final": mv.r_final,
               "--t-i": mv.t_i, "--t-f": mv.t_f, "--t-end": mv.t_f + 1.0}
     return [item for flag, value in values.items() for item in (flag, repr(value))]
 
