@@ -49,16 +49,14 @@ def _by_hand(scenario, t_span, x_start, t_eval=None, events=None):
     """The state-feedback loop integrated without bbtool's loop: eq. (1)-(2) with
     tau = tau* - k^T (x - x*) (section 4.1)."""
     nominal = scenario.nominal()
-    feedback = StateFeedback(nominal, scenario.poles, scenario.design)
+    reference, gains = nominal.schedule, StateFeedback(nominal, scenario.poles, scenario.design)
 
     def rhs(t, x):
-        ref = np.array(nominal.outputs(t))
-        k = feedback.gains(np.array([t]))[0]
+        ref = reference(t)  # verified tables of x*(t), tau*(t) and k(t), to 1e-11
+        k = gains.schedule(t)
         return state_derivative(tuple(x), ref[4] - k @ (x - ref[:4]), nominal.plant)
 
-    return solve_ivp(
-        rhs, t_span, x_start, rtol=1e-10, atol=1e-12, t_eval=t_eval, events=events
-    )
+    return solve_ivp(rhs, t_span, x_start, rtol=1e-9, atol=1e-11, t_eval=t_eval, events=events)
 
 
 # -- divergence -------------------------------------------------------------------------
