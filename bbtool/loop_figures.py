@@ -139,7 +139,7 @@ def _title(base: str, resp=None) -> str:
     if resp is not None and getattr(resp, "diverged", False):
         reason = resp.divergence or f"diverged at t = {resp.diverged_at:.4g} s"
         reason = reason.replace("|theta|", r"$|\theta|$")
-        return f"{base}\n{reason} (red line); data shown up to then"
+        return f"{base}\n{reason}\n(red line; data shown up to then)"
     return base
 
 
