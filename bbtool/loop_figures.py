@@ -220,13 +220,18 @@ def _loop_figure(resp, base_title: str, estimates: bool, scenario, maneuver) -> 
                 label=f"estimate {_HAT_SYMBOLS[name]}",
             )
         ax.set_ylabel(label)
-        ax.grid(True, alpha=0.3)
-        _time_axis(ax, t, resp)
-        _mark_maneuver(ax, times, label=i == 0)
-        _mark_divergence(ax, resp, label=i == 0)
-        ax.legend(loc="best", fontsize=8)
+        _dress(ax, t, resp, times, first=i == 0)
     axes[-1].set_xlabel("time t [s]")
     return _finish(fig, _title(base_title, resp), _scenario_note(scenario), _diverged(resp))
+
+
+def _dress(ax, t, resp, times, first: bool) -> None:
+    """Grid, time axis, t_i/t_f and divergence marks (labelled on the ``first`` axes), legend."""
+    ax.grid(True, alpha=0.3)
+    _time_axis(ax, t, resp)
+    _mark_maneuver(ax, times, label=first)
+    _mark_divergence(ax, resp, label=first)
+    ax.legend(loc="best", fontsize=8)
 
 
 def figure_4(resp, *, scenario=None, maneuver=None) -> Figure:
@@ -486,10 +491,6 @@ def figure_tracking(resp, *, scenario=None, reference=None, title: str | None = 
     error.axhline(0.0, color="0.5", linewidth=0.8)
     error.set_ylabel("tracking error")
     for i, ax in enumerate(axes):
-        ax.grid(True, alpha=0.3)
-        _time_axis(ax, t, resp)
-        _mark_maneuver(ax, times, label=i == 0)
-        _mark_divergence(ax, resp, label=i == 0)
-        ax.legend(loc="best", fontsize=8)
+        _dress(ax, t, resp, times, first=i == 0)
     axes[-1].set_xlabel("time t [s]")
     return _finish(fig, _title(title, resp), _scenario_note(scenario), _diverged(resp))
