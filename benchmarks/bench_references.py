@@ -45,13 +45,20 @@ BUILDERS = {
 }
 
 
+#: Median CPU seconds of the last :func:`median_time` (the machine is shared: wall-clock
+#: times grow with its load, CPU time much less).
+LAST_CPU = [0.0]
+
+
 def median_time(fn, repeats: int) -> float:
     fn()  # warm-up: imports and caches
-    times = []
+    times, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn()
         times.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    LAST_CPU[0] = statistics.median(cpu)
     return statistics.median(times)
 
 
@@ -60,9 +67,13 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()
 
+    import os
+
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     rows = []
     for name, build in BUILDERS.items():
         nominal = median_time(lambda b=build: bb.NominalTrajectory(PLANT, b()), args.repeats)
+        print(f"  {name}: nominal CPU {1e3 * LAST_CPU[0]:.2f} ms")
         table = median_time(
             lambda b=build: bb.NominalTrajectory(PLANT, b()).schedule, args.repeats
         )
@@ -85,7 +96,8 @@ def main() -> None:
         )
         move = moves[-1]
         print(
-            f"optimal 0.8 -> 0.3 m, {limits}: {elapsed:.3f} s (target < 2 s, "
+            f"optimal 0.8 -> 0.3 m, {limits}: {elapsed:.3f} s, CPU {LAST_CPU[0]:.3f} s "
+            f"(target < 2 s, "
             f"{elapsed / 2.0:.2f} of it); duration {move.duration:.4g} s vs eq. (5) "
             f"{move.paper_duration:.4g} s ({move.duration / move.paper_duration:.3f})"
         )
