@@ -142,7 +142,7 @@ class AtlasResult:
         return {
             "controller": self.controller,
             "design": self.design,
-            "max_gain": self.max_gain,
+            "max_gain": None if math.isinf(self.max_gain) else self.max_gain,  # null: no bound
             "r_init": self.maneuver.r_init,
             "grid": {"r_final": [float(v) for v in self.r_final],
                      "duration": [float(v) for v in self.duration]},

@@ -55,6 +55,13 @@ def test_the_paper_maneuver_passes_everything_from_a_tiny_grid():
     ]
 
 
+def test_unbounded_gains_are_null_in_the_json(capsys):
+    argv = ["atlas", "--r-final", "0.3", "0.3", "1", "--duration", "0.3", "0.3", "1",
+            "--max-gain", "inf", "--json"]
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["max_gain"] is None
+
+
 def test_bad_grids_are_reported():
     with pytest.raises(ParameterError, match="durations must be positive"):
         run_atlas(PLANT, Maneuver(), [0.3], [0.0, 1.0])
