@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 
 import numpy as np
 import pytest
@@ -223,11 +224,12 @@ def test_rank_verdict_does_not_depend_on_samples(capsys, samples):
 
 def test_rank_and_ltv_designs_agree(capsys):
     """t_f = 3.5: rank says not observable, so the LTV observer is refused at the same
-    first time; the LTV state feedback (controllable) is accepted."""
+    first time; the LTV state feedback (controllable) is regular (its gains are large: the
+    gain bound is lifted, it is not what this test is about)."""
     out = rank_json(capsys, "--t-f", "3.5")
     nominal = NominalTrajectory(PlantParameters(), Maneuver(t_f=3.5))
-    StateFeedback(nominal, design="ltv")
+    StateFeedback(nominal, design="ltv", max_gain=math.inf)
     with pytest.raises(SingularDesignError, match="observability matrix vanishes at t = ") as e:
-        ObserverGains(nominal, design="ltv")
+        ObserverGains(nominal, design="ltv", max_gain=math.inf)
     at = float(str(e.value).split("vanishes at t = ")[1].split(" s")[0])
     assert at == pytest.approx(out["obsv_singular_times"][0], abs=1e-5)
