@@ -139,12 +139,14 @@ def run(args: argparse.Namespace) -> int:
             "Silverman-Meadows along the nominal, "
             f"{args.samples} samples on [0, {setup.t_end:g}] s\n"
             f"  controllable {summary['controllable']}  (margin {summary['ctrb_margin']:.4g}, "
-            f"rank losses at t = {_times(summary['ctrb_singular_times'])} s)\n"
+            f"{_losses(summary['ctrb_singular_times'])})\n"
             f"  observable   {summary['observable']}  (margin {summary['obsv_margin']:.4g}, "
-            f"rank losses at t = {_times(summary['obsv_singular_times'])} s)\n"
+            f"{_losses(summary['obsv_singular_times'])})\n"
         )
     return 0
 
 
-def _times(times) -> str:
-    return ", ".join(f"{x:.6g}" for x in times) if times else "none"
+def _losses(times) -> str:
+    if not times:
+        return "no rank loss"
+    return "rank losses at t = " + ", ".join(f"{x:.6g}" for x in times) + " s"
