@@ -98,9 +98,10 @@ def pole_sets(draw, low=-8.0, high=-0.5):
 
 
 def design(kind, nominal, poles, name):
-    """The design, or assume() it away when it is legitimately singular."""
+    """The design, or assume() it away when it is legitimately singular (the gain bound is
+    lifted: large gains still have their defining property)."""
     try:
-        return kind(nominal, poles, name)
+        return kind(nominal, poles, name, math.inf)
     except SingularDesignError:
         assume(False)
 
@@ -267,11 +268,13 @@ def test_ltv_observer_design_has_its_defining_property(case, poles, u):
 @settings(max_examples=20, deadline=None)
 @given(case=cases(slack=(1.2, 6.0)), name=st.sampled_from(["paper", "ltv"]))
 def test_accepted_designs_do_not_vanish_between_the_check_points(case, name):
-    """check_nonsingular samples 4001 points: a 20 times finer grid finds no zero it missed."""
+    """The singularity checks (check_nonsingular for the paper's design, uniform_rank for
+    the LTV design) miss no zero that an 80001-point grid sees.  The gain bound is lifted:
+    it is not what this test is about."""
     plant, mv = case
     nominal = NominalTrajectory(plant, mv)
     try:
-        StateFeedback(nominal, design=name)
+        StateFeedback(nominal, design=name, max_gain=math.inf)
     except SingularDesignError:
         assume(False)
     t = np.linspace(mv.t_i, mv.t_f, 80001)
@@ -375,7 +378,7 @@ def options(plant: PlantParameters, mv: Maneuver) -> list[str]:
 COMMANDS = {
     "plan": ["plan", "--samples", "41"],
     "rank": ["rank", "--samples", "41"],
-    "gains": ["gains", "--samples", "41", "--design", "ltv"],
+    "gains": ["gains", "--samples", "41", "--design", "ltv", "--max-gain", "inf"],
     "simulate": ["simulate", "--controller", "output", "--samples", "21"],
     "sweep": ["sweep", "--controller", "state", "--r0", "-0.02", "0.02", "2",
               "--theta0", "-0.02", "0.02", "2"],
