@@ -161,6 +161,32 @@ def _scenario_note(scenario) -> str:
         parts.insert(1, f"observer poles {poles(scenario.observer_poles)}")
         xhat0 = scenario.xhat0
         parts.append(r"$\hat{x}(0) = x^*(0)$" if xhat0 is None else r"$\hat{x}(0)$ = " + fmt(xhat0))
+    rig = _rig_note(scenario)
+    return "; ".join(parts) + (f"\n{rig}" if rig else "")
+
+
+def _rig_note(scenario) -> str:
+    """A second footer line for a run on a real rig (bbtool.rig) or with integral action."""
+    rig = getattr(scenario, "rig", None)
+    parts = []
+    if rig is not None and not rig.ideal:
+        if rig.actual is not None:
+            changed = [
+                f"{k} = {getattr(rig.actual, k):g}"
+                for k in ("m", "R", "J", "J_B", "g")
+                if getattr(rig.actual, k) != getattr(scenario.plant, k)
+            ]
+            parts.append("actual plant " + (", ".join(changed) or "= design"))
+        if rig.tau_max is not None:
+            parts.append(rf"$|\tau| \leq$ {rig.tau_max:g} N m")
+        if rig.noise_std > 0:
+            noise = f"noise on r {rig.noise_std:g} m every {rig.noise_dt:g} s"
+            parts.append(f"{noise} (seed {rig.seed})")
+        if rig.tau_dist != 0:
+            parts.append(f"torque disturbance {rig.tau_dist:g} N m from {rig.tau_dist_time:g} s")
+    pole = getattr(scenario, "integral_pole", None)
+    if pole is not None:
+        parts.append(f"integral action, pole {pole:g}")
     return "; ".join(parts)
 
 
@@ -170,7 +196,8 @@ def _finish(fig: Figure, title: str, note: str = "", diverged: bool = False) -> 
         fig.text(0.5, 0.005, note, ha="center", va="bottom", fontsize=7.5, color="0.3")
     fig.set_layout_engine("constrained")
     if note:
-        fig.get_layout_engine().set(rect=(0, 0.025, 1, 0.975))
+        bottom = 0.025 * (1 + note.count("\n"))  # room for every line of the note
+        fig.get_layout_engine().set(rect=(0, bottom, 1, 1 - bottom))
     return fig
 
 

@@ -143,3 +143,16 @@ def check_explore(text, out_dir):
     torques = [row["peak_torque"] for row in rows]
     assert errors == sorted(errors) and torques == sorted(torques, reverse=True)
     assert summary["seconds"] < 60
+
+
+def test_robustness(tmp_path):
+    out = run_script(EXAMPLES / "robustness.py", tmp_path)
+    rows = re.findall(r"actual m = (\S+) kg, (without|integral)[^:]*: r\(15 s\) = (\S+) m, "
+                      r"converged (True|False)", out)
+    assert {(m, kind): converged for m, kind, _, converged in rows} == {
+        ("0.105", "without"): "False",
+        ("0.105", "integral"): "True",
+        ("0.12", "without"): "False",
+        ("0.12", "integral"): "True",
+    }, out
+    assert (tmp_path / "integral_action.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
