@@ -39,6 +39,12 @@ _EXPORTS = {
     "Scenario": "scenarios",
     "run_scenario": "scenarios",
     "run_summary": "scenarios",
+    "Rig": "rig",
+    "rig_loop": "rig",
+    "IntegralFeedback": "integral",
+    "simulate_sampled": "sampled",
+    "MonteCarlo": "montecarlo",
+    "run_montecarlo": "montecarlo",
 }
 
 __all__ = sorted(_EXPORTS)

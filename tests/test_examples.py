@@ -156,3 +156,11 @@ def test_robustness(tmp_path):
         ("0.12", "integral"): "True",
     }, out
     assert (tmp_path / "integral_action.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_sampled_data(tmp_path):
+    out = run_script(EXAMPLES / "sampled_data.py", tmp_path)
+    # the state feedback still converges when sampled every 50 ms, not every 100 ms
+    assert "largest converging sample time, state feedback: 0.05 s" in out, out
+    assert "state feedback, Ts = 0.1 s: not converged" in out, out
+    assert "largest converging sample time, output feedback:" in out, out
