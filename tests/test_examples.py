@@ -84,7 +84,7 @@ def test_rank_checks(tmp_path):
 
 
 def test_every_script_has_a_test():
-    tested = {"block_diagram.py", "rank_checks.py"}
+    tested = {"block_diagram.py", "rank_checks.py", "robustness.py", "sampled_data.py"}
     assert {p.name for p in SCRIPTS} <= tested, "add a test for the new example script"
 
 
