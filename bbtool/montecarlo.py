@@ -241,8 +241,10 @@ def _reduce(res, rig: Rig, indices: np.ndarray, plants: dict) -> dict[str, np.nd
     within = (np.abs(er) <= CONVERGENCE_TOLERANCE[0]) & (np.abs(eth) <= CONVERGENCE_TOLERANCE[1])
     tau_applied = res.output("tau_applied")
     with np.errstate(invalid="ignore"):
+        magnitude = np.abs(tau_applied)
         peak = np.fmax(
-            np.nanmax(np.abs(tau_applied), axis=1), np.abs(res.final_output("tau_applied"))
+            np.where(np.isfinite(magnitude), magnitude, -np.inf).max(axis=1),
+            np.abs(res.final_output("tau_applied")),
         )
         if rig.tau_max is None:
             saturated = np.full(indices.size, np.nan)

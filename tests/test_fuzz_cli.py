@@ -52,6 +52,7 @@ VECTORS = {
     "simulate": 200,
     "reproduce": 200,
     "sweep": 200,
+    "montecarlo": 80,
 }
 #: Subcommands the issue asks for; each test skips only while its subcommand is absent.
 SUBCOMMANDS = tuple(VECTORS)
@@ -320,6 +321,15 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
             ["0", "-1", "2.5", "1000000", "1e9"] + EXTREME_NUMBERS + WRONG_TYPES
         )
         return values[: rng.choice([3, 3, 3, 2, 4])]
+    if dest == "runs":  # montecarlo
+        if not bad:
+            return [rng.choice(["1", "2", "3"])]
+        return [rng.choice(["0", "-1", "2.5", "abc", "", "1000001", "1e3"])]
+    if dest == "vary":  # montecarlo spreads KEY=SPREAD
+        if not bad:
+            keys = rng.sample(["m", "R", "J", "JB", "g"], k=rng.randint(1, 3))
+            return [f"{k}={rng.choice(['1%', '5%', '10%', '0'])}" for k in keys]
+        return [rng.choice(["mass=1%", "m=200%", "m", "m=-1%", "", "m=1e400", "J=0.5", "m=x"])]
     if dest == "estimation_error":
         if not bad:
             return [repr(rng.uniform(-0.05, 0.05)), repr(rng.uniform(-0.05, 0.05))]
@@ -354,12 +364,16 @@ def _cheap(subcommand: str, argv: list[str], flags: set[str]) -> list[str]:
     for flag in ("--r0", "--theta0"):
         if flag in flags and flag not in argv:
             argv += [flag, "-0.02", "0.02", "2"]
+    if subcommand == "montecarlo":  # few runs, a coarse noise grid
+        for flag, value in (("--runs", "2"), ("--noise-dt", "0.05")):
+            if not any(a.split("=")[0] == flag for a in argv):
+                argv += [flag, value]
     return argv
 
 
 def generate(subcommand: str, parser: argparse.ArgumentParser, rng: random.Random) -> list[str]:
     actions = _usage_options(parser)
-    heavy = subcommand in ("simulate", "reproduce", "sweep")
+    heavy = subcommand in ("simulate", "reproduce", "sweep", "montecarlo")
     context = {"maneuver": _maneuver_values(rng, cheap=heavy), "bad": 0.06 if heavy else 0.2}
     argv = [subcommand]
     required = [a for a in actions if a.required]
