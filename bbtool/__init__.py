@@ -46,6 +46,12 @@ _EXPORTS = {
     "plot_tracking": "loop_figures",
     "explore": "explorer",
     "Exploration": "explorer",
+    "Rig": "rig",
+    "rig_loop": "rig",
+    "IntegralFeedback": "integral",
+    "simulate_sampled": "sampled",
+    "MonteCarlo": "montecarlo",
+    "run_montecarlo": "montecarlo",
 }
 
 __all__ = sorted(_EXPORTS)

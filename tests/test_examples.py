@@ -101,7 +101,8 @@ def test_compare_designs(tmp_path):
 
 
 def test_every_script_has_a_test():
-    tested = {"block_diagram.py", "rank_checks.py", "compare_designs.py"}
+    tested = {"block_diagram.py", "rank_checks.py", "compare_designs.py", "robustness.py",
+              "sampled_data.py"}
     assert {p.name for p in SCRIPTS} <= tested, "add a test for the new example script"
 
 
@@ -210,3 +211,24 @@ def test_through_origin(tmp_path):
     assert re.search(r"observer poles -8, r_final -0.3 m: .*converged True", out)
     assert re.search(r"to rest at r = 0 .*converged True", out)
     assert (tmp_path / "through_origin.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_robustness(tmp_path):
+    out = run_script(EXAMPLES / "robustness.py", tmp_path)
+    rows = re.findall(r"actual m = (\S+) kg, (without|integral)[^:]*: r\(15 s\) = (\S+) m, "
+                      r"converged (True|False)", out)
+    assert {(m, kind): converged for m, kind, _, converged in rows} == {
+        ("0.105", "without"): "False",
+        ("0.105", "integral"): "True",
+        ("0.12", "without"): "False",
+        ("0.12", "integral"): "True",
+    }, out
+    assert (tmp_path / "integral_action.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_sampled_data(tmp_path):
+    out = run_script(EXAMPLES / "sampled_data.py", tmp_path)
+    # the state feedback still converges when sampled every 50 ms, not every 100 ms
+    assert "largest converging sample time, state feedback: 0.05 s" in out, out
+    assert "state feedback, Ts = 0.1 s: not converged" in out, out
+    assert "largest converging sample time, output feedback:" in out, out
