@@ -223,41 +223,47 @@ def lqr_design(nominal: NominalTrajectory, weights: LQRWeights | None = None) ->
         solution loses definiteness or blows up (the message names the time).
     """
     weights = _weights(weights, LQRWeights)
-    mv = nominal.maneuver
-    coefficients = _coefficients(nominal, "lqr")
-    riccati = integrate_riccati(
-        coefficients,
-        weights.r,
-        np.diag(weights.q),
-        mv.t_f,
-        mv.t_i,
-        mv.t_i - 1.0,
-        direction=-1.0,
-        what="LQR design",
-        weight="Q (--lqr-q)",
-    )
-    return RiccatiGains(nominal, weights, "lqr", riccati, weights.r)
+    return _riccati_gains(nominal, weights, "lqr", weights.r, weights.q)
 
 
 def kalman_design(
     nominal: NominalTrajectory, weights: KalmanWeights | None = None
 ) -> RiccatiGains:
-    """The time-varying Kalman-Bucy filter gain along the nominal (module docstring)."""
+    """The time-varying Kalman-Bucy filter gain along the nominal (module docstring).
+
+    Raises
+    ------
+    RiccatiError
+        As :func:`lqr_design`.
+    """
     weights = _weights(weights, KalmanWeights)
+    return _riccati_gains(nominal, weights, "filter", weights.v, weights.w)
+
+
+#: form -> (direction of (R) in t, design name, name of its weight Q in messages)
+_FORMS = {
+    "lqr": (-1.0, "LQR design", "Q (--lqr-q)"),
+    "filter": (1.0, "Kalman-Bucy observer design", "W (--kalman-w)"),
+}
+
+
+def _riccati_gains(nominal, weights, form: str, s_w: float, diagonal) -> RiccatiGains:
+    """Integrate (R) from the rest point where it starts: t_f backward (LQR), t_i forward."""
+    direction, what, weight = _FORMS[form]
     mv = nominal.maneuver
-    coefficients = _coefficients(nominal, "filter")
+    start, cross = (mv.t_f, mv.t_i) if direction < 0 else (mv.t_i, mv.t_f)
     riccati = integrate_riccati(
-        coefficients,
-        weights.v,
-        np.diag(weights.w),
-        mv.t_i,
-        mv.t_f,
-        mv.t_f + 1.0,
-        direction=1.0,
-        what="Kalman-Bucy observer design",
-        weight="W (--kalman-w)",
+        _coefficients(nominal, form),
+        s_w,
+        np.diag(diagonal),
+        start,
+        cross,
+        cross + direction,  # a time of the rest after the crossing
+        direction=direction,
+        what=what,
+        weight=weight,
     )
-    return RiccatiGains(nominal, weights, "filter", riccati, weights.v)
+    return RiccatiGains(nominal, weights, form, riccati, s_w)
 
 
 def _residual(design: RiccatiGains, t, sign: float, Q: np.ndarray) -> np.ndarray:

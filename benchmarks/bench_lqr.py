@@ -23,14 +23,16 @@ import os
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+HERE = Path(__file__).resolve().parent
+for _path in (str(ROOT), str(HERE)):
+    if _path not in sys.path:
+        sys.path.insert(0, _path)
 
 import numpy as np  # noqa: E402
+from run import timed  # noqa: E402  (benchmarks/run.py: warm-up, then the repeats)
 from scipy.integrate import solve_ivp  # noqa: E402
 from scipy.linalg import solve_continuous_are  # noqa: E402
 
@@ -43,16 +45,6 @@ from bbtool.lqr import (  # noqa: E402
 )
 from bbtool.planning import NominalTrajectory  # noqa: E402
 from bbtool.riccati import pack, riccati_rate, unpack  # noqa: E402
-
-
-def timed(fn, repeats: int) -> list[float]:
-    fn()
-    out = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - start)
-    return out
 
 
 def main(argv=None) -> int:
@@ -86,10 +78,12 @@ def main(argv=None) -> int:
     }
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
     command = [sys.executable, "-m", "bbtool", "compare"]
-    cases["bbtool compare (new process)"] = timed(
-        lambda: subprocess.run(command, check=True, capture_output=True, env=env),
-        args.compare_repeats,
-    )
+    if args.compare_repeats > 0:  # 0: skip the (long) compare case
+        cases["bbtool compare (new process)"] = timed(
+            lambda: subprocess.run(command, check=True, capture_output=True, env=env),
+            args.compare_repeats,
+            warmup=False,
+        )
     are_median = statistics.median(cases["baseline ARE"])
     ivp_median = statistics.median(cases["baseline solve_ivp"])
     print(f"{'case':32s} {'median':>10s} {'min-max':>21s} {'/ARE':>8s} {'/solve_ivp':>10s}")
