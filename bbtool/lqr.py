@@ -31,11 +31,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from .errors import ParameterError
-from .ltv import OUTPUT_ROW, linearization_schedule
+from .ltv import ENTRY_NAMES, OUTPUT_ROW, linearization_schedule
 from .planning import NominalTrajectory
 from .riccati import (
     TABLE_RTOL,
@@ -160,9 +161,18 @@ def _weights(weights, kind):
     return weights
 
 
+@lru_cache(maxsize=16)
+def _entries_table(plant, maneuver):
+    """The verified table of eq. (8)'s entries, shared by the designs of one nominal."""
+    return linearization_schedule(NominalTrajectory(plant, maneuver))
+
+
 def _coefficients(nominal: NominalTrajectory, form: str):
-    """``t -> (F, g)`` of (R) at a scalar t: (A^T, b) for the LQR, (A, c^T) for the filter."""
-    entries = linearization_schedule(nominal)
+    """``t -> (F, g)`` of (R) at a scalar t: (A^T, b) for the LQR, (A, c^T) for the filter.
+
+    The function's ``entries`` attribute is the table of a21 ... b4 it reads.
+    """
+    entries = _entries_table(nominal.plant, nominal.maneuver)
     A = np.zeros((4, 4))
     A[0, 1] = A[2, 3] = 1.0
     b = np.zeros(4)
@@ -179,6 +189,7 @@ def _coefficients(nominal: NominalTrajectory, form: str):
         g[3] = b4
         return M.T, g
 
+    coefficients.entries = entries
     return coefficients
 
 
@@ -194,16 +205,23 @@ class RiccatiGains:
         The gains (4 entries), verified against P(t) g(t) / s_w.
     """
 
-    def __init__(self, nominal, weights, form: str, riccati: RiccatiSolution, s_w: float):
+    def __init__(
+        self, nominal, weights, form: str, riccati: RiccatiSolution, s_w: float, coefficients
+    ):
         self.nominal, self.weights, self.form = nominal, weights, form
         self.riccati, self.s_w = riccati, s_w
-        self._coefficients = _coefficients(nominal, form)
+        self._coefficients = coefficients
         r = riccati
         self.schedule = join_tables(self.gains, r.t_start, r.t_cross, r.t_settled, rtol=TABLE_RTOL)
 
     def g(self, t) -> np.ndarray:
         """b(t) (LQR) or c^T (filter) at an array of times, shape (N, 4)."""
-        return np.stack([self._coefficients(float(s))[1] for s in np.atleast_1d(t)])
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if self.form == "filter":
+            return np.tile(OUTPUT_ROW, (t.size, 1))
+        g = np.zeros((t.size, 4))
+        g[:, 3] = self._coefficients.entries.values(t)[:, ENTRY_NAMES.index("b4")]
+        return g
 
     def gains(self, t) -> np.ndarray:
         """P(t) g(t) / s_w: shape (4,) for a scalar t, (N, 4) for an array of times."""
@@ -252,8 +270,9 @@ def _riccati_gains(nominal, weights, form: str, s_w: float, diagonal) -> Riccati
     direction, what, weight = _FORMS[form]
     mv = nominal.maneuver
     start, cross = (mv.t_f, mv.t_i) if direction < 0 else (mv.t_i, mv.t_f)
+    coefficients = _coefficients(nominal, form)
     riccati = integrate_riccati(
-        _coefficients(nominal, form),
+        coefficients,
         s_w,
         np.diag(diagonal),
         start,
@@ -263,7 +282,7 @@ def _riccati_gains(nominal, weights, form: str, s_w: float, diagonal) -> Riccati
         what=what,
         weight=weight,
     )
-    return RiccatiGains(nominal, weights, form, riccati, s_w)
+    return RiccatiGains(nominal, weights, form, riccati, s_w, coefficients)
 
 
 def _residual(design: RiccatiGains, t, sign: float, Q: np.ndarray) -> np.ndarray:
