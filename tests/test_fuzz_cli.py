@@ -52,6 +52,7 @@ VECTORS = {
     "simulate": 200,
     "reproduce": 200,
     "sweep": 200,
+    "compare": 40,
 }
 #: Subcommands the issue asks for; each test skips only while its subcommand is absent.
 SUBCOMMANDS = tuple(VECTORS)
@@ -354,12 +355,14 @@ def _cheap(subcommand: str, argv: list[str], flags: set[str]) -> list[str]:
     for flag in ("--r0", "--theta0"):
         if flag in flags and flag not in argv:
             argv += [flag, "-0.02", "0.02", "2"]
+    if subcommand == "compare" and "--no-sweep" not in argv:
+        argv.append("--no-sweep")  # three sweeps of the default grids per run otherwise
     return argv
 
 
 def generate(subcommand: str, parser: argparse.ArgumentParser, rng: random.Random) -> list[str]:
     actions = _usage_options(parser)
-    heavy = subcommand in ("simulate", "reproduce", "sweep")
+    heavy = subcommand in ("simulate", "reproduce", "sweep", "compare")
     context = {"maneuver": _maneuver_values(rng, cheap=heavy), "bad": 0.06 if heavy else 0.2}
     argv = [subcommand]
     required = [a for a in actions if a.required]
