@@ -155,10 +155,21 @@ def _scenario_note(scenario) -> str:
         text = [format_pole(p) for p in values]
         return f"all at {text[0]}" if len(set(text)) == 1 else ", ".join(text)
 
-    parts = [f"controller poles {poles(scenario.poles)}", f"design '{scenario.design}'"]
+    lqr = scenario.design == "lqr"
+    if lqr:  # no poles: the weights (None: bbtool.lqr's defaults)
+        from .lqr import KalmanWeights, LQRWeights
+
+        q = scenario.lqr_weights or LQRWeights()
+        parts = [f"LQR Q = diag{fmt(q.q)}, R = {q.r:g}", "design 'lqr'"]
+    else:
+        parts = [f"controller poles {poles(scenario.poles)}", f"design '{scenario.design}'"]
     parts.append(f"$x(0)$ = {fmt(scenario.plant_x0)}")
-    if scenario.controller == "output":
+    if scenario.controller == "output" and lqr:
+        w = scenario.kalman_weights or KalmanWeights()
+        parts.insert(1, f"Kalman W = diag{fmt(w.w)}, V = {w.v:g}")
+    elif scenario.controller == "output":
         parts.insert(1, f"observer poles {poles(scenario.observer_poles)}")
+    if scenario.controller == "output":
         xhat0 = scenario.xhat0
         parts.append(r"$\hat{x}(0) = x^*(0)$" if xhat0 is None else r"$\hat{x}(0)$ = " + fmt(xhat0))
     return "; ".join(parts)
@@ -438,5 +449,10 @@ def figure_gains(
     return _finish(
         fig,
         f"Time-varying gains along the nominal ({design} design)\n"
-        r"$\det(\lambda I - A + b\,k^T) = p(\lambda)$, $\det(\lambda I - A + H c) = q(\lambda)$",
+        + (
+            r"$k = R^{-1} b^T P_c(t)$, $H = P_f(t)\, c^T V^{-1}$ (Riccati equations)"
+            if design == "lqr"
+            else r"$\det(\lambda I - A + b\,k^T) = p(\lambda)$, "
+            r"$\det(\lambda I - A + H c) = q(\lambda)$"
+        ),
     )
