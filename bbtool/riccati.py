@@ -21,10 +21,12 @@ last table time.  For t_end >= t_f this is exactly the LQR with P(t_end) = P_bar
 and for t_i >= 0 the filter with P(0) = P_bar(0); the horizon does not matter.
 
 The integration is on the 10 unique entries of the symmetric P (symmetry exact by
-construction) with the stiff-capable implicit Radau IIA method of
-``scipy.integrate.solve_ivp`` and the exact Jacobian of (R).  Every accepted step is
-checked for positive definiteness and boundedness; the result is served by a verified
-:class:`bbtool.schedule.Schedule`.  No python-control here: the boundary values come from
+construction) with LSODA (``scipy.integrate.solve_ivp``: Adams, switching to BDF when
+the problem turns stiff, e.g. for very small R or V) at rtol 1e-10, with the exact
+Jacobian of (R).  Every accepted step is checked for positive definiteness and
+boundedness; the result is served by verified :class:`bbtool.schedule.Schedule` tables
+(one on the maneuver, one on the tail), which reproduce the integrated solution to
+:data:`TABLE_RTOL` of each entry's magnitude.  No python-control here: the boundary values come from
 ``scipy.linalg.solve_continuous_are``.
 """
 

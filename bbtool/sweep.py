@@ -533,10 +533,13 @@ def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
         if sc.controller == "state"
         else ("output feedback with observer (section 4.2)")
     )
+    lqr = sc.design == "lqr"  # no poles: the time-varying LQR and Kalman-Bucy filter
     poles = ", ".join(_pole_text(p) for p in sc.poles)
+    setting = "time-varying LQR" if lqr else f"poles {poles}"
     extra = ""
     if sc.controller == "output":
-        extra = f"; observer poles {', '.join(_pole_text(p) for p in sc.observer_poles)}; "
+        observer = ", ".join(_pole_text(p) for p in sc.observer_poles)
+        extra = "; Kalman-Bucy observer; " if lqr else f"; observer poles {observer}; "
         extra += (
             "observer starts on x*(0)"
             if result.estimation_error is None
@@ -545,7 +548,7 @@ def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
         )
     mv = sc.maneuver
     fig.suptitle(
-        f"Region of attraction, {what}: poles {poles}{extra}\n"
+        f"Region of attraction, {what}: {setting}{extra}\n"
         f"maneuver r* {mv.r_init:g} -> {mv.r_final:g} m on [{mv.t_i:g}, {mv.t_f:g}] s; "
         f"{result.outcome.size} runs",
         fontsize=10,
