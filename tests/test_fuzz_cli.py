@@ -55,6 +55,7 @@ VECTORS = {
     "sweep": 200,
     "atlas": 80,
     "montecarlo": 80,
+    "compare": 40,
 }
 #: Subcommands the issue asks for; each test skips only while its subcommand is absent.
 SUBCOMMANDS = tuple(VECTORS)
@@ -416,12 +417,14 @@ def _cheap(subcommand: str, argv: list[str], flags: set[str]) -> list[str]:
         for flag, value in (("--runs", "2"), ("--noise-dt", "0.05")):
             if not any(a.split("=")[0] == flag for a in argv):
                 argv += [flag, value]
+    if subcommand == "compare" and "--no-sweep" not in argv:
+        argv.append("--no-sweep")  # three sweeps of the default grids per run otherwise
     return argv
 
 
 def generate(subcommand: str, parser: argparse.ArgumentParser, rng: random.Random) -> list[str]:
     actions = _usage_options(parser)
-    heavy = subcommand in ("simulate", "reproduce", "sweep", "montecarlo")
+    heavy = subcommand in ("simulate", "reproduce", "sweep", "montecarlo", "compare")
     context = {"maneuver": _maneuver_values(rng, cheap=heavy), "bad": 0.06 if heavy else 0.2}
     argv = [subcommand]
     required = [a for a in actions if a.required]
