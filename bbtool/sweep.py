@@ -61,6 +61,12 @@ DEFAULT_GRIDS = {
 
 
 
+#: Longest horizon a sweep integrates to [s]: an explicit integrator needs steps of the
+#: order of the closed loop's time constant even at rest, so a horizon of 1e6 s is
+#: hours per batch; the runs of a sweep settle seconds after t_f.
+MAX_T_END = 1.0e4
+
+
 def grid_axis(lo: float, hi: float, n: int, name: str) -> np.ndarray:
     """``n`` equally spaced values on [lo, hi] (``n`` = 1 gives ``lo``, which must equal ``hi``)."""
     try:
@@ -414,6 +420,11 @@ def run_sweep(
     bbtool.distributed.ChunkError, CheckpointError, ClusterError
         A chunk that raised (with its run indices), an unusable checkpoint, no cluster.
     """
+    if not scenario.t_end <= MAX_T_END:
+        raise ParameterError(
+            f"t_end: a sweep integrates every run to t_end, which must be at most "
+            f"{MAX_T_END:g} s; got {scenario.t_end:g} s"
+        )
     r0 = np.atleast_1d(np.asarray(r0, dtype=float))
     theta0 = np.atleast_1d(np.asarray(theta0, dtype=float))
     for name, axis in (("r0", r0), ("theta0", theta0)):

@@ -324,6 +324,16 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
         if not bad:
             return [repr(rng.uniform(-0.05, 0.05)), repr(rng.uniform(-0.05, 0.05))]
         return [_bad_number(rng), rng.choice(["0.01", ""])][: rng.choice([2, 2, 1])]
+    if dest == "workers":  # starting a cluster takes seconds: refused values only here
+        return [rng.choice(["0", "-1", "abc", "1.5", "", "2x"])]
+    if dest == "scheduler":  # malformed addresses; a reachable one is tested elsewhere
+        return [rng.choice(["", "nowhere", "tcp://", "http://127.0.0.1:8786", "h:0", "h:99999"])]
+    if dest == "chunk_size":
+        if not bad:
+            return [rng.choice(["1", "2", "5", "256"])]
+        return [rng.choice(["0", "-3", "2.5", "abc", ""])]
+    if dest == "checkpoint":
+        return [rng.choice(["ck", "ck", "adir", "afile", "afile/sub", "", "nodir/ck"])]
     if action.choices:
         choices = [str(c) for c in action.choices]
         if not bad:
@@ -429,6 +439,8 @@ def _complete(data: bytes) -> bool:
         return data.rstrip().endswith(b"%%EOF")
     if data.lstrip().startswith(b"<?xml"):
         return data.rstrip().endswith(b"</svg>")
+    if data.startswith(b"PK\x03\x04"):  # a checkpoint chunk (.npz): ends with its directory
+        return data[-22:-18] == b"PK\x05\x06"
     if data.startswith((b"{", b"[")):
         try:
             json.loads(data)
