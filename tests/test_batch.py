@@ -216,3 +216,18 @@ def test_each_member_takes_the_steps_of_its_own_scipy_run(setup):
         )  # fmt: skip
         assert abs(int(res.nsteps[i]) - (sol.t.size - 1)) <= 2
         assert np.max(np.abs(res.final_states[i] - sol.y[:, -1])) <= 1e-8
+
+
+def test_schedule_columns_agree_with_scalar_times_and_ignore_the_other_columns(setup):
+    nominal = setup[0]
+    table = StateFeedback(nominal).schedule
+    t = np.array([0.0, 1.99, 2.0, 2.3, 3.7, 5.5, 5.6, 8.0, 4.123456789])
+    columns = table.columns(t)
+    assert columns.shape == (4, t.size)
+    for i, ti in enumerate(t):
+        scalar = table(float(ti))
+        assert np.allclose(columns[:, i], scalar, rtol=1e-13, atol=1e-13 * np.abs(scalar).max())
+        assert np.array_equal(table.columns(t[i : i + 1])[:, 0], columns[:, i])
+    assert np.array_equal(columns[:, 0], table.before)
+    assert np.array_equal(columns[:, 7], table.after)
+    assert np.array_equal(table(t), columns)
