@@ -19,7 +19,9 @@ __all__ = [
     "PAPER_POLES",
     "DEFAULT_OBSERVER_POLES",
     "MAX_SIMULATED_POLE",
+    "MAX_HORIZON_TIMES_POLE",
     "characteristic_coefficients",
+    "check_simulation_horizon",
     "check_simulation_poles",
     "parse_pole",
 ]
@@ -48,6 +50,24 @@ def check_simulation_poles(poles: Iterable, what: str = "poles") -> None:
                 f"becomes too stiff for the explicit solver (the run time grows with |p|); "
                 f"use poles of magnitude up to {MAX_SIMULATED_POLE:g} 1/s"
             )
+
+
+#: Largest product of the simulated horizon t_end [s] and the fastest pole [1/s] (at least
+#: 1 1/s): the explicit solvers need of the order of t_end |p| steps, so this bounds the
+#: work of a run to about that of the fastest pole over the default 8 s horizon.
+MAX_HORIZON_TIMES_POLE = 1e5
+
+
+def check_simulation_horizon(poles: Iterable, t_end: float) -> None:
+    """PoleError if the horizon [0, t_end] [s] is too long for the fastest of ``poles``."""
+    fastest = max([abs(complex(p)) for p in poles] + [1.0])
+    if t_end * fastest > MAX_HORIZON_TIMES_POLE:
+        raise PoleError(
+            f"t_end = {t_end:g} s is too long to simulate with poles up to {fastest:g} 1/s: "
+            f"the explicit solver needs about t_end |p| steps; keep t_end times the fastest "
+            f"pole (at least 1 1/s) at most {MAX_HORIZON_TIMES_POLE:g}, here t_end <= "
+            f"{MAX_HORIZON_TIMES_POLE / fastest:g} s"
+        )
 
 
 def parse_pole(text: str) -> complex:

@@ -32,6 +32,7 @@ from .poles import (
     DEFAULT_OBSERVER_POLES,
     PAPER_POLES,
     characteristic_coefficients,
+    check_simulation_horizon,
     check_simulation_poles,
 )
 from .validate import STATE_UNITS, choice, real_number, state_vector
@@ -116,6 +117,10 @@ class Scenario:
                 raise ParameterError(f"{name} must be 4 numbers, got {getattr(self, name)!r}")
             characteristic_coefficients(poles, 4, label)  # PoleError for bad poles
             check_simulation_poles(poles, label)
+        simulated = tuple(self.poles) + (
+            tuple(self.observer_poles) if self.controller == "output" else ()
+        )
+        check_simulation_horizon(tuple(simulated), t_end)
         for name in ("x0", "xhat0"):
             value = getattr(self, name)
             if value is not None:

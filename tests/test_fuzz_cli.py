@@ -154,8 +154,16 @@ CONFIGS = {
     "zero.toml": "[plant]\nR = 0.0\n",
     "nan.toml": "[plant]\ng = nan\n",
     "binary.toml": "\x00\x01\x02",
+    "huge_int.toml": "[maneuver]\nt_f = 1" + "0" * 400 + "\n",  # beyond a double
+    "digits.toml": "[plant]\nm = 1" + "0" * 5000 + "\n",  # beyond int() of a string
+    "oversize.toml": "# " + "x" * (1 << 20) + "\n",  # above the 1 MiB cap
 }
 EXISTING = {"existing.csv": b"t,x\n0.0,1.0\n", "existing.png": b"old picture"}
+#: Outputs that must never be written: links (to a file, to nothing), a read-only file,
+#: the configuration file itself; and a name too long for the file system.
+HOSTILE_OUTPUTS = ["link.csv", "dangling.csv", "readonly.csv", "good.toml", "y" * 256]
+#: A legal name of 251 characters (with its extension), whose temporary name must fit too.
+LONG_NAME = "x" * 247
 
 
 def _setup_directory(directory) -> None:
@@ -166,6 +174,11 @@ def _setup_directory(directory) -> None:
     (directory / "adir").mkdir()
     (directory / "adir.toml").mkdir()
     (directory / "afile").write_text("just a file\n")
+    if hasattr(os, "symlink"):
+        os.symlink("existing.csv", directory / "link.csv")
+        os.symlink("nodir/x.csv", directory / "dangling.csv")
+    (directory / "readonly.csv").write_bytes(b"t,x\n0.0,2.0\n")
+    os.chmod(directory / "readonly.csv", 0o444)
 
 
 def _snapshot(directory) -> dict[str, str]:
@@ -173,6 +186,9 @@ def _snapshot(directory) -> dict[str, str]:
     for root, _, files in os.walk(directory):
         for name in files:
             path = os.path.join(root, name)
+            if os.path.islink(path):  # never followed: a link must stay what it is
+                out[os.path.relpath(path, directory)] = f"-> {os.readlink(path)}"
+                continue
             with open(path, "rb") as handle:
                 out[os.path.relpath(path, directory)] = hashlib.sha1(handle.read()).hexdigest()
     return out
@@ -253,6 +269,8 @@ def _path_value(rng: random.Random, action: argparse.Action, heavy: bool) -> str
         return rng.choice(["outdir", "outdir/sub", "adir", "afile", "afile/sub", "", "adir/"])
     extension = os.path.splitext(metavar)[1] or ".csv"
     good = f"out{extension}"
+    if rng.random() < 0.12:
+        return rng.choice([*HOSTILE_OUTPUTS, f"{LONG_NAME}{extension}", "/dev/full"])
     return rng.choice(
         [
             good,
@@ -297,6 +315,8 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
                 else:
                     poles.append(f"{-rng.uniform(0.5, 8.0):.3g}")
             return poles
+        if rng.random() < 0.15:  # one pole too fast for the explicit solver
+            return [rng.choice(["-1e6", "-2e4", "-1e300", "-3e4+1j"]), "-2", "-2", "-2"]
         return [rng.choice(POLE_TOKENS) for _ in range(rng.choice([0, 1, 3, 4, 4, 4, 5, 6]))]
     if dest in ("x0", "xhat0"):
         count = action.nargs if isinstance(action.nargs, int) else 4
@@ -306,7 +326,9 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
             return [repr(v) for v in base[:count]]
         values = [_number(rng, -1.0, 1.0) for _ in range(count)]
         values[rng.randrange(count)] = rng.choice(
-            ["1.6", "-3.2", "1.5707963267948966"] + EXTREME_NUMBERS + WRONG_TYPES
+            ["1.6", "-3.2", "1.5707963267948966", "1e200", "-1e7"]
+            + EXTREME_NUMBERS
+            + WRONG_TYPES
         )
         return values[: rng.choice([count, count, count - 1, count + 1, 0])]
     if dest in ("r0", "theta0"):  # sweep grids MIN MAX N
@@ -317,7 +339,9 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
             return [repr(low), repr(high), str(n)]
         values = [repr(-0.05), repr(0.05), "2"]
         values[rng.randrange(3)] = rng.choice(
-            ["0", "-1", "2.5", "1000000", "1e9"] + EXTREME_NUMBERS + WRONG_TYPES
+            ["0", "-1", "2.5", "1000000", "1e9", "100000000"]
+            + EXTREME_NUMBERS
+            + WRONG_TYPES
         )
         return values[: rng.choice([3, 3, 3, 2, 4])]
     if dest == "estimation_error":
@@ -332,7 +356,7 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
     if dest == "config":
         if not bad:
             return [rng.choice(["good.toml", "fast.toml"])]
-        return [rng.choice(list(CONFIGS) + ["missing.toml", "adir.toml", ""])]
+        return [rng.choice(list(CONFIGS) + ["missing.toml", "adir.toml", "", "/dev/zero"])]
     if dest in ("out", "plot", "animate"):
         return [_path_value(rng, action, context["bad"] < 0.1)]
     # An option this generator has no model of (added after it was written).
@@ -355,6 +379,28 @@ def _cheap(subcommand: str, argv: list[str], flags: set[str]) -> list[str]:
         if flag in flags and flag not in argv:
             argv += [flag, "-0.02", "0.02", "2"]
     return argv
+
+
+def _config_as_output(argv: list[str]) -> list[str]:
+    """An output named good.toml must be the --config file too (and so be refused)."""
+    outputs = {
+        value
+        for flag, value in zip(argv, argv[1:], strict=False)
+        if flag in ("--out", "--plot", "--animate")
+    } | {a.split("=", 1)[1] for a in argv if a.startswith(("--out=", "--plot="))}
+    if "good.toml" not in outputs:
+        return argv
+    kept, skip = [], False
+    for token in argv:
+        if skip:
+            skip = False
+            continue
+        if token == "--config":
+            skip = True
+            continue
+        if not token.startswith("--config="):
+            kept.append(token)
+    return [*kept, "--config", "good.toml"]
 
 
 def generate(subcommand: str, parser: argparse.ArgumentParser, rng: random.Random) -> list[str]:
@@ -385,6 +431,7 @@ def generate(subcommand: str, parser: argparse.ArgumentParser, rng: random.Rando
         del argv[-1]  # a value goes missing
     if heavy or rng.random() < 0.95:
         argv = _cheap(subcommand, argv, {f for a in actions for f in a.option_strings})
+    argv = _config_as_output(argv)
     if subcommand == "reproduce" and rng.random() < 0.96:
         # reproduce draws seven figures per valid run: nearly always add a defect
         argv += rng.choice(REPRODUCE_DEFECTS)

@@ -378,6 +378,25 @@ def test_poles_too_fast_for_the_explicit_solver(refused, argv):
             f"up to {MAX_SIMULATED_POLE:g} 1/s")
 
 
+@pytest.mark.parametrize("argv", [
+    ["simulate", "--controller", "state", "--samples", "5", "--t-end", "1e154"],
+    ["sweep", "--r0", "0", "0", "1", "--theta0", "0", "0", "1", "--t-end", "1e154"],
+    ["reproduce", "--out", "figs", "--samples", "5", "--t-end", "6e4"],
+])
+def test_horizons_too_long_for_the_explicit_solver(refused, argv):
+    """'sweep --t-end 1e154' ran for ever (found by the fuzz generator)."""
+    refused(argv, "too long to simulate with poles up to 2 1/s", "t_end <= 50000 s")
+
+
+def test_the_horizon_bound_counts_the_fastest_simulated_pole():
+    Scenario(t_end=10.0, poles=(-MAX_SIMULATED_POLE, -2.0, -2.0, -2.0))  # 1e5: accepted
+    with pytest.raises(PoleError, match=r"t_end <= 10 s"):
+        Scenario(t_end=10.5, poles=(-MAX_SIMULATED_POLE, -2.0, -2.0, -2.0))
+    Scenario(t_end=1e4, observer_poles=(-20.0,) * 4)  # state feedback: no observer
+    with pytest.raises(PoleError, match=r"poles up to 20 1/s"):
+        Scenario(controller="output", t_end=1e4, observer_poles=(-20.0,) * 4)
+
+
 def test_the_fastest_allowed_pole_is_accepted():
     Scenario(poles=(-MAX_SIMULATED_POLE, -2.0, -2.0, -2.0))  # no PoleError
     with pytest.raises(PoleError, match="too fast"):
