@@ -39,6 +39,7 @@ from .poles import (
     DEFAULT_OBSERVER_POLES,
     PAPER_POLES,
     characteristic_coefficients,
+    check_simulation_horizon,
     check_simulation_poles,
 )
 from .rig import Rig
@@ -164,6 +165,10 @@ class Scenario:
                 raise ParameterError(f"{name} must be 4 numbers, got {getattr(self, name)!r}")
             characteristic_coefficients(poles, 4, label)  # PoleError for bad poles
             check_simulation_poles(poles, label)
+        simulated = tuple(self.poles) + (
+            tuple(self.observer_poles) if self.controller == "output" else ()
+        )
+        check_simulation_horizon(tuple(simulated), t_end)
         for name in ("x0", "xhat0", "dx0", "dxhat0"):
             value = getattr(self, name)
             if value is not None:
