@@ -60,6 +60,7 @@ from dataclasses import dataclass, fields, is_dataclass
 from typing import Any
 
 import numpy as np
+from numpy.polynomial import Polynomial
 
 from .errors import BBToolError
 
@@ -186,6 +187,13 @@ def describe(obj: Any) -> Any:
     if isinstance(obj, float | np.floating):
         value = float(obj)
         return value if math.isfinite(value) else repr(value)
+    if isinstance(obj, Polynomial):
+        return {"polynomial": describe(obj.coef), "domain": describe(obj.domain)}
+    from .references import Reference
+
+    if isinstance(obj, Reference):  # by its public attributes (caches start with "_")
+        public = {k: v for k, v in vars(obj).items() if not k.startswith("_")}
+        return {"reference": type(obj).__name__, **describe(public)}
     raise BBToolError(f"cannot describe a {type(obj).__name__} in a study's configuration")
 
 
