@@ -2,15 +2,17 @@
 
 u_delta = -k(t)^T x_delta, tau = tau*(t) - k(t)^T (x - x*(t)).
 
-Two designs of k(t):
+Three designs of k(t):
 
 ``"paper"`` -- the frozen-time design of the paper: k(t) makes the *instantaneous*
     characteristic polynomial det(lambda I - A(t) + b(t) k(t)^T) equal to the constant
     Hurwitz polynomial p(lambda) = lambda^4 + gamma_4 lambda^3 + gamma_3 lambda^2 +
     gamma_2 lambda + gamma_1 at every t (:func:`paper_state_gains`, closed forms).
+
 ``"ltv"`` -- exact LTV pole placement (:func:`ltv_state_gains`): the LTV Ackermann
     formula built on the Silverman-Meadows controllability matrix, for which the closed
     loop is Lyapunov-equivalent to the companion matrix of p(lambda) (not only frozen-time).
+
 ``"lqr"`` -- the time-varying LQR of :mod:`bbtool.lqr` (no poles: weights Q, R).
 """
 

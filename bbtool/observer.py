@@ -3,13 +3,15 @@
 x_hat_delta' = A(t) x_hat_delta + b(t) u_delta + H(t) (y_delta - c x_hat_delta),
 y_delta = r - r*(t), c = [1, 0, 0, 0].
 
-Two designs of H(t), as for the state feedback:
+Three designs of H(t), as for the state feedback:
 
 ``"paper"`` -- frozen-time closed forms h1..h4 (with m3, m4) making
     det(lambda I - A(t) + H(t) c) = q(lambda) = lambda^4 + beta_4 lambda^3 + ... + beta_1
     at every t (:func:`paper_observer_gains`; printed correctly in the paper).
+
 ``"ltv"`` -- exact LTV placement (:func:`ltv_observer_gains`), the dual of the LTV
     Ackermann formula, built on the Silverman-Meadows observability matrix.
+
 ``"lqr"`` -- the time-varying Kalman-Bucy filter of :mod:`bbtool.lqr` (weights W, V).
 """
 

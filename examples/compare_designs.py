@@ -1,4 +1,6 @@
 """Which design for the paper's maneuver?  Paper, exact LTV placement and the LQR compared.
+========================================================================================
+
 
     python examples/compare_designs.py [OUT_DIR]
 

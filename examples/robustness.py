@@ -1,4 +1,6 @@
 """Model mismatch with and without integral action (bbtool.rig, bbtool.integral).
+==============================================================================
+
 
     python examples/robustness.py [OUT_DIR]
 

@@ -1,4 +1,6 @@
 """The largest controller sample time that still converges (bbtool.sampled).
+=========================================================================
+
 
     python examples/sampled_data.py
 
@@ -6,7 +8,8 @@ Runs the scenarios of Figure 4 (state feedback) and Figure 5 (output feedback) w
 controller -- and the observer, discretized by forward Euler -- in discrete time at
 period Ts with a zero-order hold on tau, the plant in continuous time, for decreasing
 Ts, and reports for each controller the largest Ts of the list whose run converges
-(|r - r*| <= 5 mm and |theta - theta*| <= 0.01 rad at t_end = 8 s).
+(by the convergence criterion of ``bbtool simulate``: the tracking errors stay within
+tolerance over the last second).
 """
 
 from __future__ import annotations

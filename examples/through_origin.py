@@ -1,4 +1,6 @@
 """Maneuvers through the origin r = 0 (section 5 of the paper), end to end.
+========================================================================
+
 
     python examples/through_origin.py [OUT_DIR]
 

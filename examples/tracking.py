@@ -1,4 +1,6 @@
 """Tracking any ball reference (section 5 of the paper): a walkthrough.
+====================================================================
+
 
     python examples/tracking.py [OUT_DIR]
 
@@ -14,7 +16,7 @@ loops) takes any :class:`bbtool.references.Reference`:
 2. waypoints: 0.8 m -> 0.3 m -> 0.6 m -> 0.4 m, tracked by the output feedback of
    section 4.2 (only r measured);
 3. samples: a smoothing spline through noisy samples of a curve, with its fit error;
-4. optimal: the shortest rest-to-rest move 0.8 m -> 0.3 m with |theta*| <= 0.1 rad,
+4. optimal: the shortest rest-to-rest move 0.8 m -> 0.3 m with ``|theta*| <= 0.1 rad``,
    planned with control.flatsys, against the shortest eq. (5) move under that limit.
 """
 
