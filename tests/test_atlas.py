@@ -119,7 +119,7 @@ def one_line_error(capsys, argv) -> str:
 @pytest.mark.parametrize(("defect", "fragment"), [
     (["--duration", "0", "1", "2"], "argument --duration: durations must be positive"),
     (["--duration", "1", "0.5", "2"], "--duration: MAX must not be below MIN"),
-    (["--duration", "1", "2", "x"], "argument --duration: N must be an integer >= 1"),
+    (["--duration", "1", "2", "x"], "argument --duration: N must be an integer from 1 to"),
     (["--duration", "1", "2", "500"], "N must be an integer from 1 to 200"),
     (["--r-final", "a", "1", "2"], "argument --r-final: MIN and MAX expected a number"),
     (["--r-final", "0.3", "0.4", "1"], "--r-final: N = 1 needs MIN = MAX"),

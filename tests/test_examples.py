@@ -102,7 +102,7 @@ def test_compare_designs(tmp_path):
 
 def test_every_script_has_a_test():
     tested = {"block_diagram.py", "rank_checks.py", "compare_designs.py", "robustness.py",
-              "sampled_data.py"}
+              "sampled_data.py", "tracking.py", "through_origin.py"}
     assert {p.name for p in SCRIPTS} <= tested, "add a test for the new example script"
 
 

@@ -118,7 +118,7 @@ def _cli(argv, capsys):
         (["--vary", "m=120%"], "positive"),
         (["--vary", "L=10%"], "unknown parameter 'L'"),
         (["--noise-std", "-1e-3"], "noise_std"),
-        (["--tau-max", "0"], "tau_max"),
+        (["--tau-max", "0"], "argument --tau-max: must be a positive number"),
         (["--runs", "0"], "--runs"),
         (["--seed", "-1"], "--seed"),
         (["--noise-dt", "1e-12"], "noise_dt"),

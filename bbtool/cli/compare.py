@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Sequence
 from typing import Any
 
 from .common import (
+    EXIT_STATUS_TEXT,
     UsageError,
     add_json_option,
     add_out_option,
@@ -15,11 +15,11 @@ from .common import (
     add_samples_option,
     add_state_option,
     add_weight_options,
-    check_outputs,
-    print_json,
     resolve_setup,
-    save_figure_and_close,
     scenario_from_args,
+    stage_figure,
+    stage_json,
+    start_outputs,
     use_agg_backend,
 )
 
@@ -39,6 +39,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "design, columns design, converged, r_error_final, theta_error_final, ise_r, "
         "ise_theta, peak_torque_correction, ise_torque, peak_gain_k, peak_gain_h, "
         "fraction_converged.",
+        epilog=EXIT_STATUS_TEXT,
     )
     parser.add_argument(
         "--controller",
@@ -75,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     if len(set(designs)) != len(designs):
         raise UsageError(f"--designs: each design once, got {' '.join(designs)}")
     setup = resolve_setup(args)
-    check_outputs(args.out, args.plot)
+    outputs = start_outputs(args, args.out, args.plot)
     base = scenario_from_args(args, setup, args.controller)
     from dataclasses import replace
 
@@ -86,18 +87,16 @@ def run(args: argparse.Namespace) -> int:
         kalman_weights=base.kalman_weights,
         sweep=not args.no_sweep,
     )
-    if args.plot is not None:
-        use_agg_backend()
-        save_figure_and_close(args.plot, figure_compare(comparison))
-    if args.out is not None:
-        from ..io import _atomic_open
-
-        with _atomic_open(args.out, binary=False) as handle:
-            handle.write(comparison.csv_text())
-    if args.json:
-        print_json(comparison.rows)
-    elif args.out is None:
-        sys.stdout.write(_text(comparison))
+    with outputs:  # all outputs or none
+        if args.plot is not None:
+            use_agg_backend()
+            stage_figure(outputs, args.plot, figure_compare(comparison))
+        if args.out is not None:
+            outputs.text(args.out, comparison.csv_text())
+        if args.json:
+            stage_json(outputs, comparison.rows)
+        elif args.out is None:
+            outputs.stdout(_text(comparison))
     return 0
 
 
