@@ -78,8 +78,9 @@ def explore(
         theta(0) - theta*(0) [rad]; the velocities start on the nominal.
     duration : float
         t_f - t_i [s] (> 0; short maneuvers are infeasible or make a design singular).
-    design : {"paper", "ltv"}
-        The gain design (section 4.1, and 4.2 for the observer).
+    design : {"paper", "ltv", "lqr"}
+        The gain design (section 4.1, and 4.2 for the observer; ``"lqr"`` with the default
+        weights of :mod:`bbtool.lqr`).
     controller : {"state", "output"}
         State feedback (section 4.1), or output feedback with the observer (section 4.2),
         whose estimate starts on the nominal.

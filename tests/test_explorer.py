@@ -39,7 +39,9 @@ def test_the_run_starts_deviated_and_tracks_the_nominal(run):
     assert out["r"][0] == pytest.approx(0.75) and out["theta"][0] == pytest.approx(0.02)
     assert abs(out["r"][-1] - 0.3) < 5e-3 and abs(out["theta"][-1]) < 1e-2
     assert run.summary["converged"] is True
-    assert run.summary["max_abs_tau"] == pytest.approx(np.max(np.abs(out["tau"])))
+    # whole-horizon peak (bbtool.extrema): at least the sampled one, and close to it
+    sampled_peak = np.max(np.abs(out["tau"]))
+    assert sampled_peak - 1e-12 <= run.summary["max_abs_tau"] <= 1.1 * sampled_peak
 
 
 def test_the_figure_draws_the_run(run):
@@ -65,7 +67,7 @@ def test_output_feedback_uses_the_observer_poles():
         ({"pole": 1.0}, PoleError, "not strictly in the left half-plane"),
         ({"r_deviation": float("nan")}, ParameterError, "r_deviation must be a finite number"),
         ({"duration": "long"}, ParameterError, "duration must be a finite number, got 'long'"),
-        ({"design": "lqr"}, ParameterError, "design must be one of paper, ltv"),
+        ({"design": "pid"}, ParameterError, "design must be one of paper, ltv, lqr"),
     ],
 )
 def test_refused_settings_say_why(kwargs, error, fragment):

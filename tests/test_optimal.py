@@ -106,8 +106,10 @@ def test_optimal_move_feeds_the_pipeline(planned):
     _, move = planned
     nominal = NominalTrajectory(PLANT, move)
     assert nominal.maneuver is None  # eq. (4) is for eq. (5)'s polynomial
-    summary = run_summary(run_scenario(Scenario("state", reference=move, t_end=7.0,
-                                                samples=351, x0=(0.82, 0, 0.02, 0))))
+    # t_end 8 s: the settling window [7, 8] s of the convergence criterion comes 3 s
+    # after the move ends
+    summary = run_summary(run_scenario(Scenario("state", reference=move, t_end=8.0,
+                                                samples=401, x0=(0.82, 0, 0.02, 0))))
     assert summary["converged"]
 
 
