@@ -14,7 +14,7 @@ local error is of the order (dt/0.1 s)^5 / 120 ~ 1e-12 (the tests compare it wit
 Like :func:`bbtool.batch.simulate_batch` it integrates a batch of members at once,
 each with its own inputs and, optionally, its own plant parameters (arrays in
 ``member_params``), and applies the same divergence criteria: a member whose |theta|
-reaches ``theta_limit`` (or |r| the opt-in ``r_limit``), or whose state becomes
+reaches ``theta_limit``, whose ball leaves the beam, or whose state becomes
 non-finite, leaves the batch at the crossing, located on the step's cubic Hermite
 interpolant.  Outputs are sampled at ``timepts`` on that interpolant.
 """
@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
+from .divergence import THETA_LIMIT, DivergenceCriterion, divergence_sentence
 from .errors import ParameterError
 
 __all__ = ["GridResponse", "simulate_on_grid"]
@@ -97,7 +98,8 @@ def simulate_on_grid(
     *,
     member_params: dict | None = None,
     output_names=None,
-    theta_limit: float = math.pi / 2,
+    theta_limit: float = THETA_LIMIT,
+    beam_length: float | None = None,
     r_limit: float | None = None,
 ) -> GridResponse:
     """Integrate a batch of closed loops with RK4, one step per input interval.
@@ -119,9 +121,11 @@ def simulate_on_grid(
         Block parameters; a value that is an array of shape (B,) is per member.
     output_names : sequence of str, optional
         The outputs to sample (default all of the loop's).
-    theta_limit, r_limit : float
-        Divergence criteria [rad], [m], as in :func:`bbtool.diagram.simulate`.
+    theta_limit, beam_length, r_limit : float
+        The divergence criterion (:mod:`bbtool.divergence`), as in
+        :func:`bbtool.diagram.simulate`: beam half-length default the loop's plant's.
     """
+    from .diagram import beam_length_of
     from .fast import fused
 
     plan = fused(loop).plan
@@ -192,24 +196,20 @@ def simulate_on_grid(
     def out(t: float, Y: np.ndarray) -> np.ndarray:
         return plan.output(t, Y, u_at(t), current_params())[rows]
 
-    def margin(Y: np.ndarray) -> np.ndarray:
-        m = theta_limit - np.abs(Y[2])
-        if r_limit is not None:
-            m = np.minimum(m, r_limit - np.abs(Y[0]))
-        return np.where(np.isfinite(Y).all(axis=0), m, -np.inf)
+    criterion = DivergenceCriterion(
+        beam_length_of(loop, r_limit if beam_length is None else beam_length), theta_limit
+    )
 
-    def cause(y) -> str:
-        if not np.isfinite(y).all():
-            return "the state became non-finite"
-        if r_limit is not None and abs(y[0]) >= r_limit:
-            return f"|r| reached the beam-end limit {r_limit:g} m"
-        return f"|theta| reached {theta_limit:.4g} rad"
+    def margin(Y: np.ndarray) -> np.ndarray:
+        return np.where(np.isfinite(Y).all(axis=0), criterion.margin(Y), -np.inf)
+
+    cause = criterion.cause
 
     Y = X0.T.copy()
     bad = ~(margin(Y) > 0)
     for j in np.flatnonzero(bad):
         diverged[j], diverged_at[j], final_time[j] = True, T[0], T[0]
-        divergence[j] = f"diverged at t = {T[0]:.4g} s: {cause(Y[:, j])}"
+        divergence[j] = divergence_sentence(T[0], cause(Y[:, j]))
         final_states[j] = Y[:, j]
     active, Y = active[~bad], Y[:, ~bad]
     if active.size:
@@ -252,7 +252,7 @@ def simulate_on_grid(
                     j = active[i]
                     y = _hermite((root - t) / h, h, Y[:, i], F[:, i], Y_new[:, i], F_new[:, i])
                     diverged[j], diverged_at[j], final_time[j] = True, root, root
-                    divergence[j] = f"diverged at t = {root:.4g} s: {cause(Y_new[:, i])}"
+                    divergence[j] = divergence_sentence(root, cause(Y_new[:, i]))
                     final_states[j] = y
                 keep = np.ones(active.size, dtype=bool)
                 keep[list(crossing)] = False

@@ -245,8 +245,8 @@ def test_cli_bad_input_is_one_line_and_status_2(capsys, argv, message):
 def test_a_horizon_beyond_the_limit_is_refused_at_once(capsys):
     from bbtool.sweep import MAX_T_END
 
-    with pytest.raises(ParameterError, match="at most 10000 s; got 1e"):
-        run_sweep(Scenario(controller="state", t_end=1e154), [0.0], [0.0])
+    with pytest.raises(ParameterError, match="at most 10000 s; got 2"):
+        run_sweep(Scenario(controller="state", t_end=2e4), [0.0], [0.0])
     assert MAX_T_END == 1e4
     assert main(["sweep", "--t-end", "2e4", "--r0", "0", "0", "1", "--theta0", "0", "0", "1"]) == 2
     assert "t_end: a sweep integrates every run to t_end" in capsys.readouterr().err
