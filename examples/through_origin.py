@@ -18,7 +18,8 @@ ball reaches t_i = 2 s about 0.1 m off the nominal (the same for r_final = +0.3 
 move that ends on the same side shrinks that deviation during [t_i, t_f] (7 mm left at
 t_f for r_final = +0.3 m, as for a 1.4 m -> 0.3 m move of the same length); the move
 through the origin does not (0.10 m left at t_f), and with the poles at -2 the 2.5 s
-until t_end leave 3 cm.  Measured choices that work: ``--t-end 10`` (2 mm left), or
+until t_end leave 3 cm.  Measured choices that work: ``--t-end 11`` (settled over the
+last second; at 10 s 2 mm are left but the ball still moves), or
 faster observer poles ``--observer-poles -8 -8 -8 -8`` (the ball reaches t_i closer,
 1 mm left at 8 s): what is needed is to start the move close to the nominal.  The exact
 planner of eq. (4) divides by r* and keeps refusing such maneuvers.
@@ -79,7 +80,7 @@ def main() -> None:
     runs = {}
     for label, options in [
         ("default (t_end 8 s)", {}),
-        ("t_end 10 s", {"t_end": 10.0, "samples": 1001}),
+        ("t_end 11 s", {"t_end": 11.0, "samples": 1101}),
         ("observer poles -8", {"observer_poles": (-8.0, -8.0, -8.0, -8.0)}),
     ]:
         for r_final in (0.3, -0.3):

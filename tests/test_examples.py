@@ -88,7 +88,8 @@ def test_compare_designs(tmp_path):
     match = re.search(r"vs control\.lqr: max \|difference\| = (\S+)", out)
     assert match and float(match.group(1)) < 1e-8, out
     rows = dict(re.findall(r"^  (paper|ltv|lqr) +converged (True|False)\s+ISE r", out, re.M))
-    assert rows == {"paper": "True", "ltv": "True", "lqr": "True"}, out
+    # the LTV design ends 2.5 mm off but still moving: not settled over the last second
+    assert rows == {"paper": "True", "ltv": "False", "lqr": "True"}, out
     fractions = {
         name: float(value)
         for name, value in re.findall(r"^  (paper|ltv|lqr) .*fraction converged (\S+)", out, re.M)
@@ -207,7 +208,7 @@ def test_through_origin(tmp_path):
     assert "min rank ctrb 4, obsv 4" in out and "eq. (4) refuses it" in out
     assert "state feedback, default x(0): converged True" in out
     assert re.search(r"default \(t_end 8 s\), r_final -0.3 m: .*converged False", out)
-    assert re.search(r"t_end 10 s, r_final -0.3 m: .*converged True", out)
+    assert re.search(r"t_end 11 s, r_final -0.3 m: .*converged True", out)
     assert re.search(r"observer poles -8, r_final -0.3 m: .*converged True", out)
     assert re.search(r"to rest at r = 0 .*converged True", out)
     assert (tmp_path / "through_origin.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -228,7 +229,8 @@ def test_robustness(tmp_path):
 
 def test_sampled_data(tmp_path):
     out = run_script(EXAMPLES / "sampled_data.py", tmp_path)
-    # the state feedback still converges when sampled every 50 ms, not every 100 ms
-    assert "largest converging sample time, state feedback: 0.05 s" in out, out
-    assert "state feedback, Ts = 0.1 s: not converged" in out, out
+    # the state feedback settles (all four errors over the last second) when sampled
+    # every 10 ms, not every 20 ms
+    assert "largest converging sample time, state feedback: 0.01 s" in out, out
+    assert "state feedback, Ts = 0.02 s: not converged" in out, out
     assert "largest converging sample time, output feedback:" in out, out
