@@ -55,7 +55,7 @@ VECTORS = {
     "sweep": 200,
     "atlas": 80,
     "montecarlo": 80,
-    "compare": 40,
+    "compare": 60,
 }
 #: Subcommands the issue asks for; each test skips only while its subcommand is absent.
 SUBCOMMANDS = tuple(VECTORS)
