@@ -789,15 +789,24 @@ def _build_reference(args: argparse.Namespace, setup: Setup):
 
 
 # -- chunked runs on a cluster (sweep, montecarlo) ------------------------------------------
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    try:
-        value = int(text, 10)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
-    return value
+def integer_at_least(lower: int):
+    """An argparse type: an integer >= ``lower`` (decimal digits only)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text, 10)
+        except ValueError:
+            value = None
+        if value is None or value < lower:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {lower}, got {text!r}")
+        return value
+
+    parse.__name__ = f"integer >= {lower}"
+    return parse
+
+
+#: argparse type: an integer >= 1 (workers, chunk sizes).
+positive_int = integer_at_least(1)
 
 
 def add_backend_options(parser: argparse.ArgumentParser) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import add_tau_max_option, finite_float
+from .common import add_tau_max_option, finite_float, integer_at_least
 
 #: (flag, dest, metavar, help) of the actual-plant options; dests are ``actual_<key>``.
 ACTUAL_OPTIONS = (
@@ -17,15 +17,8 @@ ACTUAL_OPTIONS = (
 )
 
 
-def seed_value(text: str) -> int:
-    """argparse type: an integer >= 0."""
-    try:
-        value = int(text, 10)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
-    return value
+#: argparse type of ``--seed``: an integer >= 0.
+seed_value = integer_at_least(0)
 
 
 def add_rig_options(parser: argparse.ArgumentParser) -> None:
