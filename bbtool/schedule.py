@@ -183,24 +183,26 @@ class Schedule:
     def columns(self, t: np.ndarray) -> np.ndarray:
         """Values at times ``t`` of shape (B,), as columns: shape (m, B).
 
-        Horner's rule element by element (no contraction whose summation order could
-        depend on B), so each column depends on its own time only.
+        Every segment and the rest, periodic or extrapolated continuation outside the
+        table as in :meth:`values`, evaluated by Horner's rule element by element (no
+        contraction whose summation order could depend on B), so each column depends on
+        its own time only.
         """
         t = np.asarray(t, dtype=float)
-        out = np.empty((self.size, t.size))
-        out[:, t < self.t_i] = self.before[:, None]
-        out[:, t > self.t_f] = self.after[:, None]
-        inside = np.flatnonzero((t >= self.t_i) & (t <= self.t_f))
-        if inside.size:
-            x = (t[inside] - self.t_i) * self._scale
-            j = np.minimum(x.astype(int), self.pieces - 1)
-            s = x - j
-            by_power = self._by_power()
-            value = np.take(by_power[-1], j, axis=1)
-            for c in by_power[-2::-1]:
-                value *= s
-                value += np.take(c, j, axis=1)
-            out[:, inside] = value
+        wrapped = self._wrap(t) if self.period is not None else t
+        k = np.searchsorted(self._inner_edges, wrapped, side="right")
+        x = (wrapped - self.edges[k]) * self._scales[k]
+        j = np.clip(np.floor(x).astype(int), 0, self._segment_pieces[k] - 1)
+        rows, s = self._offsets[k] + j, x - j
+        by_power = self._by_power()
+        out = np.take(by_power[-1], rows, axis=1)
+        for c in by_power[-2::-1]:
+            out *= s
+            out += np.take(c, rows, axis=1)
+        if self.before is not None:
+            out[:, t < self.t_i] = self.before[:, None]
+        if self.after is not None:
+            out[:, t > self.t_f] = self.after[:, None]
         return out
 
     def _by_power(self) -> np.ndarray:

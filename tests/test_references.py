@@ -283,3 +283,20 @@ def test_samples_from_csv(tmp_path):
             SampledReference.from_csv(bad)
     with pytest.raises(ParameterError, match="cannot read"):
         SampledReference.from_csv(tmp_path / "missing.csv")
+
+
+@pytest.mark.parametrize("make", [
+    lambda: Waypoints([(1.0, 0.8), (3.5, 0.3), (6.0, 0.6), (8.5, 0.4)]),
+    lambda: Harmonic(0.5, 0.1, math.pi, 2.0, 5.5),
+])
+def test_batch_columns_follow_every_segment_and_the_period(make):
+    """The per-member evaluation of a table (batch runs) is the table itself: across the
+    inner edges of waypoints and in the periodic continuation of a harmonic reference."""
+    nominal = NominalTrajectory(PLANT, make())
+    table = nominal.schedule
+    t = np.concatenate([np.linspace(-1.0, 30.0, 2001), [1.0, 3.5, 5.5, 6.0, 8.5]])
+    columns = table.columns(t)
+    assert columns.shape == (table.size, t.size)
+    np.testing.assert_allclose(columns, table.values(t).T, rtol=0, atol=1e-12)
+    exact = np.vstack([nominal.state(t), nominal.torque(t)[None]])
+    np.testing.assert_allclose(columns, exact, rtol=0, atol=1e-9)
