@@ -360,17 +360,43 @@ def _worst_run(c: dict) -> int:
 
 
 def run_montecarlo(
-    study: MonteCarlo, progress: Callable[[float], None] | None = None
+    study: MonteCarlo,
+    progress: Callable[[float], None] | None = None,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    checkpoint: str | None = None,
+    resume: bool = False,
+    on_chunk: Callable | None = None,
 ) -> MonteCarloResult:
-    """All runs of a study, chunk by chunk (see :func:`run_range`)."""
+    """All runs of a study, in chunks of ``study.chunk_size`` runs (see :func:`run_range`).
+
+    The chunks run through :mod:`bbtool.distributed`: serially by default, on a dask
+    ``LocalCluster`` of ``workers`` processes or on the ``scheduler`` at an address, with
+    optional ``checkpoint`` directory and ``resume``; the rows are the same bits in every
+    case.  ``progress`` gets the fraction done, ``on_chunk`` each
+    :class:`bbtool.distributed.ChunkStatus`.
+    """
+    from .distributed import DaskExecutor, Study, describe, run_study
+
     begin = time.perf_counter()
-    parts = []
-    starts = list(range(0, study.runs, study.chunk_size))
-    for k, start in enumerate(starts):
-        parts.append(run_range(study, start, min(start + study.chunk_size, study.runs)))
+    config = describe(replace(study, chunk_size=1))  # chunking changes nothing
+
+    def report(status):
         if progress is not None:
-            progress((k + 1) / len(starts))
-    columns = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+            progress(status.runs_done / status.runs_total)
+        if on_chunk is not None:
+            on_chunk(status)
+
+    distributed = workers is not None or scheduler is not None
+    columns = run_study(
+        Study("montecarlo", study.runs, run_range, study, config),
+        chunk_size=study.chunk_size,
+        executor=DaskExecutor(workers, scheduler) if distributed else None,
+        checkpoint=checkpoint,
+        resume=resume,
+        progress=report,
+    )
     nominal = study.scenario.nominal()
     T = study.scenario.timepts
     return MonteCarloResult(

@@ -146,3 +146,35 @@ def test_a_killed_worker_costs_only_its_chunks(cluster, tmp_path):
     starts = [int(line.split()[0]) for line in executions]
     assert sorted(set(starts)) == list(range(0, 24, 2))
     assert len(starts) - 12 <= 6  # only the chunks the dead worker held are run again
+
+
+def test_montecarlo_rows_are_the_same_on_the_cluster_and_after_a_resume(cluster, tmp_path):
+    """A Monte Carlo study (noise, mismatch) on the scheduler, in other chunks, and resumed
+    from a partial checkpoint gives the serial rows bit for bit."""
+    from bbtool.montecarlo import MonteCarlo, parse_spread, run_montecarlo
+    from bbtool.rig import Rig
+
+    local, _ = cluster
+    scenario = Scenario(samples=81, t_end=4.0, rig=Rig(noise_std=1e-4, noise_dt=0.01))
+    spreads = (parse_spread("m=5%"), parse_spread("J=5%"))
+
+    def study(chunk):
+        return MonteCarlo(scenario, runs=6, spreads=spreads, seed=11, chunk_size=chunk)
+
+    serial = run_montecarlo(study(6)).columns
+    on_cluster = run_montecarlo(study(2), scheduler=local.scheduler_address).columns
+    checkpoint = tmp_path / "ck"
+    with pytest.raises(RuntimeError):  # stop after the first chunk of a checkpointed run
+        run_montecarlo(study(4), checkpoint=str(checkpoint), on_chunk=_stop_after_one())
+    resumed = run_montecarlo(study(3), checkpoint=str(checkpoint), resume=True).columns
+    for other in (on_cluster, resumed):
+        assert set(other) == set(serial)
+        for name in serial:
+            np.testing.assert_array_equal(other[name], serial[name], err_msg=name)
+
+
+def _stop_after_one():
+    def stop(status):
+        raise RuntimeError("interrupted")
+
+    return stop

@@ -12,6 +12,7 @@ from .common import (
     EXIT_STATUS_TEXT,
     PROG,
     UsageError,
+    add_backend_options,
     add_design_options,
     add_json_option,
     add_out_option,
@@ -79,12 +80,13 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "of the peak torque, the worst run",
     )
     add_plot_option(parser, "save the band plot of r(t) and the histogram of final errors")
+    add_backend_options(parser)
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..distributed import ChunkProgress, terminate_as_interrupt
     from ..montecarlo import MonteCarlo, parse_spread, run_montecarlo
-    from ..sweep import ProgressBar
 
     if args.controller == "state":
         for flag, value in (("--xhat0", args.xhat0), ("--observer-poles", args.observer_poles)):
@@ -99,10 +101,21 @@ def run(args: argparse.Namespace) -> int:
         runs=args.runs,
         spreads=tuple(parse_spread(text) for text in args.vary),
         seed=args.seed,
+        chunk_size=args.chunk_size,
     )
-    progress = ProgressBar(f"{PROG} montecarlo: {args.runs} runs")
+    if args.resume and args.checkpoint is None:
+        raise UsageError("--resume needs --checkpoint DIR (the checkpoint to continue)")
+    progress = ChunkProgress(f"{PROG} montecarlo")
     try:
-        result = run_montecarlo(study, progress=progress)
+        with terminate_as_interrupt():
+            result = run_montecarlo(
+                study,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                checkpoint=args.checkpoint,
+                resume=args.resume,
+                on_chunk=progress,
+            )
     finally:
         progress.close()
     summary = result.summary()
