@@ -15,7 +15,7 @@ import math
 import os
 import re
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, NoReturn
 
 import numpy as np
@@ -807,6 +807,29 @@ def integer_at_least(lower: int):
 
 #: argparse type: an integer >= 1 (workers, chunk sizes).
 positive_int = integer_at_least(1)
+
+
+def run_on_backend(args: argparse.Namespace, label: str, run: Callable, *positional):
+    """``run(*positional, workers=..., scheduler=..., checkpoint=..., resume=...,
+    on_chunk=progress)`` with the options of :func:`add_backend_options`, a progress line
+    on a terminal and SIGTERM treated like Ctrl-C (sweep, montecarlo)."""
+    from ..distributed import ChunkProgress, terminate_as_interrupt
+
+    if args.resume and args.checkpoint is None:
+        raise UsageError("--resume needs --checkpoint DIR (the checkpoint to continue)")
+    progress = ChunkProgress(f"{PROG} {label}")
+    try:
+        with terminate_as_interrupt():
+            return run(
+                *positional,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                checkpoint=args.checkpoint,
+                resume=args.resume,
+                on_chunk=progress,
+            )
+    finally:
+        progress.close()
 
 
 def add_backend_options(parser: argparse.ArgumentParser) -> None:

@@ -10,7 +10,6 @@ from typing import Any
 from ..convergence import CRITERION_TEXT
 from .common import (
     EXIT_STATUS_TEXT,
-    PROG,
     UsageError,
     add_backend_options,
     add_design_options,
@@ -20,6 +19,7 @@ from .common import (
     add_samples_option,
     add_state_option,
     resolve_setup,
+    run_on_backend,
     scenario_from_args,
     stage_figure,
     stage_json,
@@ -85,7 +85,6 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..distributed import ChunkProgress, terminate_as_interrupt
     from ..montecarlo import MonteCarlo, parse_spread, run_montecarlo
 
     if args.controller == "state":
@@ -103,21 +102,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         chunk_size=args.chunk_size,
     )
-    if args.resume and args.checkpoint is None:
-        raise UsageError("--resume needs --checkpoint DIR (the checkpoint to continue)")
-    progress = ChunkProgress(f"{PROG} montecarlo")
-    try:
-        with terminate_as_interrupt():
-            result = run_montecarlo(
-                study,
-                workers=args.workers,
-                scheduler=args.scheduler,
-                checkpoint=args.checkpoint,
-                resume=args.resume,
-                on_chunk=progress,
-            )
-    finally:
-        progress.close()
+    result = run_on_backend(args, "montecarlo", run_montecarlo, study)
     summary = result.summary()
     with outputs:  # all outputs or none
         if args.plot is not None:

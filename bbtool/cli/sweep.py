@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -11,7 +12,6 @@ import numpy as np
 from ..convergence import CRITERION_TEXT
 from .common import (
     EXIT_STATUS_TEXT,
-    PROG,
     UsageError,
     _import_from,
     add_backend_options,
@@ -22,6 +22,7 @@ from .common import (
     add_reference_options,
     finite_float,
     resolve_setup,
+    run_on_backend,
     scenario_from_args,
     stage_figure,
     stage_json,
@@ -118,7 +119,6 @@ def _sweep_grid(values: Sequence[str] | None, default, flag: str) -> np.ndarray:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..distributed import ChunkProgress, terminate_as_interrupt
     from ..sweep import DEFAULT_GRIDS, check_sweep_size, run_sweep
 
     setup = resolve_setup(args)
@@ -130,25 +130,18 @@ def run(args: argparse.Namespace) -> int:
     r0 = _sweep_grid(args.r0, r_default, "--r0")
     theta0 = _sweep_grid(args.theta0, theta_default, "--theta0")
     check_sweep_size(r0.size, theta0.size)
-    if args.resume and args.checkpoint is None:
-        raise UsageError("--resume needs --checkpoint DIR (the checkpoint to continue)")
-    progress = ChunkProgress(f"{PROG} sweep")
-    try:
-        with terminate_as_interrupt():
-            result = run_sweep(
-                scenario,
-                r0,
-                theta0,
-                estimation_error=args.estimation_error,
-                chunk_size=args.chunk_size,
-                workers=args.workers,
-                scheduler=args.scheduler,
-                checkpoint=args.checkpoint,
-                resume=args.resume,
-                on_chunk=progress,
-            )
-    finally:
-        progress.close()
+    result = run_on_backend(
+        args,
+        "sweep",
+        functools.partial(
+            run_sweep,
+            estimation_error=args.estimation_error,
+            chunk_size=args.chunk_size,
+        ),
+        scenario,
+        r0,
+        theta0,
+    )
     summary = result.summary()
     with outputs:  # all outputs or none
         if args.plot is not None:
