@@ -10,6 +10,7 @@ from .common import (
     EXIT_STATUS_TEXT,
     PROG,
     UsageError,
+    add_controller_option,
     add_design_options,
     add_json_option,
     add_out_option,
@@ -58,10 +59,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "--duration", nargs=3, metavar=("MIN", "MAX", "N"), default=None,
         help=f"grid of durations t_f - t_i [s] (default {grid(DEFAULT_DURATION)})",
     )
-    parser.add_argument(
-        "--controller", choices=("state", "output"), default="state",
-        help="state feedback (section 4.1) or output feedback with observer (section 4.2)",
-    )
+    add_controller_option(parser)
     add_design_options(parser)
     add_out_option(parser, help="write one row per maneuver as CSV")
     add_json_option(

@@ -307,6 +307,18 @@ def _import_from(module: str, name: str, needed_for: str) -> Any:
 
 
 # -- poles and designs (shared by gains, simulate, sweep) ------------------------------------
+def add_controller_option(parser: argparse.ArgumentParser, *, required: bool = False) -> None:
+    """``--controller state|output``: the loop of section 4.1 or 4.2 (default state)."""
+    parser.add_argument(
+        "--controller",
+        choices=("state", "output"),
+        required=required,
+        default=None if required else "state",
+        help="state feedback (section 4.1, Figure 4) or output feedback with the observer "
+        "(section 4.2, Figures 5-6)" + ("" if required else "; default state"),
+    )
+
+
 def add_design_options(parser: argparse.ArgumentParser, observer: bool = True) -> None:
     """``--poles P P P P``, ``--observer-poles P P P P``, ``--design paper|ltv|lqr`` and
     the weights of ``--design lqr`` (:func:`add_weight_options`)."""

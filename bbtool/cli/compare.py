@@ -9,6 +9,7 @@ from typing import Any
 from .common import (
     EXIT_STATUS_TEXT,
     UsageError,
+    add_controller_option,
     add_json_option,
     add_out_option,
     add_plot_option,
@@ -41,12 +42,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "fraction_converged.",
         epilog=EXIT_STATUS_TEXT,
     )
-    parser.add_argument(
-        "--controller",
-        choices=("state", "output"),
-        default="state",
-        help="state feedback (section 4.1) or output feedback with observer (section 4.2)",
-    )
+    add_controller_option(parser)
     parser.add_argument(
         "--designs",
         nargs="+",

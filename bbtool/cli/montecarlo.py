@@ -12,6 +12,7 @@ from .common import (
     EXIT_STATUS_TEXT,
     UsageError,
     add_backend_options,
+    add_controller_option,
     add_design_options,
     add_json_option,
     add_out_option,
@@ -55,10 +56,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "per run.  Criteria: " + CRITERION_TEXT + ".",
         epilog=EXIT_STATUS_TEXT,
     )
-    parser.add_argument(
-        "--controller", choices=("state", "output"), default="state",
-        help="state feedback (section 4.1) or output feedback (section 4.2); default state",
-    )
+    add_controller_option(parser)
     parser.add_argument(
         "--runs", type=run_count, default=100, metavar="N", help="number of runs (default 100)"
     )

@@ -15,6 +15,7 @@ from .common import (
     EXIT_DIVERGED,
     EXIT_NOT_CONVERGED,
     UsageError,
+    add_controller_option,
     add_design_options,
     add_initial_state_options,
     add_json_option,
@@ -58,13 +59,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "feedback).  " + CRITERION_TEXT[0].upper() + CRITERION_TEXT[1:] + ".",
         epilog=_EXIT_STATUS_TEXT,
     )
-    parser.add_argument(
-        "--controller",
-        choices=("state", "output"),
-        required=True,
-        help="state feedback (section 4.1, Figure 4) or output feedback (section 4.2, "
-        "Figures 5-6)",
-    )
+    add_controller_option(parser, required=True)
     dx0_state = " ".join(f"{v:g}" for v in SIMULATE_HELP_DEFAULTS["state"])
     dx0_output = " ".join(f"{v:g}" for v in SIMULATE_HELP_DEFAULTS["output"])
     add_initial_state_options(

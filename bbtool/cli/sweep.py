@@ -15,6 +15,7 @@ from .common import (
     UsageError,
     _import_from,
     add_backend_options,
+    add_controller_option,
     add_design_options,
     add_json_option,
     add_out_option,
@@ -59,12 +60,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "its tolerance, inf if diverged).",
         epilog=EXIT_STATUS_TEXT,
     )
-    parser.add_argument(
-        "--controller",
-        choices=("state", "output"),
-        default="state",
-        help="state feedback (section 4.1) or output feedback with observer (section 4.2)",
-    )
+    add_controller_option(parser)
     parser.add_argument(
         "--r0", nargs=3, metavar=("MIN", "MAX", "N"), default=None, help=grid_help(0, "m", "r(0)")
     )
