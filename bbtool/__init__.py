@@ -43,7 +43,7 @@ _EXPORTS = {
     "Scenario": "scenarios",
     "run_scenario": "scenarios",
     "run_summary": "scenarios",
-    "plot_tracking": "loop_figures",
+    "plot_tracking": "plots.closed_loop",
     "explore": "explorer",
     "Exploration": "explorer",
     "Rig": "rig",

@@ -1,6 +1,6 @@
 """When a closed-loop run has converged: the full state tracks the nominal over a settling window.
 
-A run that did not diverge (:mod:`bbtool.divergence`) has *converged* when each of the
+A run that did not diverge (:mod:`bbtool.sim.divergence`) has *converged* when each of the
 four tracking errors x - x*(t),
 
     r - r* [m],  r_dot - r*_dot [m/s],  theta - theta* [rad],  theta_dot - theta*_dot [rad/s],
@@ -167,8 +167,8 @@ def batch_window_ratios(res) -> np.ndarray:
     """:func:`window_ratios` of every member of a batch result (shape (B, 4); inf for the
     members that diverged), on the result's samples inside the settling window.
 
-    ``res`` is a result of :func:`bbtool.batch.simulate_batch` or
-    :func:`bbtool.stepping.simulate_on_grid`: ``time`` (T,), ``output(name)`` (B, T),
+    ``res`` is a result of :func:`bbtool.sim.batch.simulate_batch` or
+    :func:`bbtool.sim.fixed_step.simulate_on_grid`: ``time`` (T,), ``output(name)`` (B, T),
     ``diverged`` (B,).  Sweeps and Monte Carlo studies classify with it, so batch runs and
     single runs (:func:`convergence_report`) share one criterion.
     """

@@ -36,13 +36,13 @@ from .blocks import (
     plant_system,
     state_feedback_block,
 )
-from .divergence import THETA_LIMIT, DivergenceCriterion, DivergenceEvent
 from .errors import ParameterError, SimulationError
 from .feedback import StateFeedback
 from .observer import ObserverGains
 from .parameters import PlantParameters
 from .planning import NominalTrajectory
 from .poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+from .sim.divergence import THETA_LIMIT, DivergenceCriterion, DivergenceEvent
 from .validate import STATE_UNITS, choice, real_number, state_vector
 
 __all__ = [
@@ -127,7 +127,7 @@ def output_feedback_loop(
 
 def _with_beam(loop, plant: PlantParameters):
     """Attach the plant's beam half-length [m] to the loop (``loop.beam_length``), where
-    :func:`simulate` and :func:`bbtool.batch.simulate_batch` find their beam-end limit."""
+    :func:`simulate` and :func:`bbtool.sim.batch.simulate_batch` find their beam-end limit."""
     loop.beam_length = plant.beam_length
     return loop
 
@@ -223,12 +223,12 @@ def simulate(
         (default pi/2: the beam is vertical and the model meaningless).
     beam_length : float, optional
         Half-length L of the beam [m]: a run whose ball reaches |r| = L has left the
-        beam and diverged (:mod:`bbtool.divergence`).  Default: the loop's plant's
+        beam and diverged (:mod:`bbtool.sim.divergence`).  Default: the loop's plant's
         (``loop.beam_length``, set by the loops of this module), else 1 m.
     r_limit : float, optional
         Older name of ``beam_length`` (used when ``beam_length`` is not given).
     fast : bool
-        Simulate :func:`bbtool.fast.fuse` of an interconnected loop, the same system
+        Simulate :func:`bbtool.sim.fused.fuse` of an interconnected loop, the same system
         evaluated in one pass per right-hand side (about 2.5 times faster), when it
         agrees with the loop at the initial point; ``False`` simulates the
         interconnection itself.
@@ -283,7 +283,7 @@ def simulate(
     detector = DivergenceEvent(criterion)
     input_times, inputs = _external_inputs(loop, timepts, inputs, input_times)
     if fast:
-        from .fast import fast_system
+        from .sim.fused import fast_system
 
         loop = fast_system(loop, timepts[0], initial_state, params)
     internal = summary_times(timepts)

@@ -5,7 +5,7 @@ numbered 0 .. N-1, and a **chunk function**
 
     ``function(argument, start, stop) -> {column name: ndarray of length stop - start}``
 
-that computes the runs ``start .. stop-1`` (one batch of :mod:`bbtool.batch`, so a
+that computes the runs ``start .. stop-1`` (one batch of :mod:`bbtool.sim.batch`, so a
 chunk amortizes its start-up).  The chunk function must be
 
 * a module-level function (it is pickled to the workers) whose ``argument`` is a
@@ -14,7 +14,7 @@ chunk amortizes its start-up).  The chunk function must be
   runs share the chunk, on the chunk size or on the worker.  Per-run randomness comes
   from the seed and the run's index, e.g. ``numpy.random.default_rng([seed, k])`` for
   run ``k``; a batch integration is per-member deterministic
-  (:func:`bbtool.batch.simulate_batch`);
+  (:func:`bbtool.sim.batch.simulate_batch`);
 * returning the same column names and dtypes (float, int, bool) for every chunk.
 
 :class:`Study` bundles it with the study's name, its number of runs and ``config``, a

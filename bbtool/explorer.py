@@ -110,8 +110,8 @@ def explore(
                         ("duration", duration)):
         if not isinstance(value, int | float) or not math.isfinite(value):
             raise ParameterError(f"{name} must be a finite number, got {value!r}")
-    from .loop_figures import plot_tracking
     from .planning import NominalTrajectory
+    from .plots.closed_loop import plot_tracking
     from .scenarios import run_scenario, run_summary
 
     paper = Maneuver()

@@ -546,7 +546,7 @@ def write_text(path: os.PathLike | str, text: str) -> None:
 
 # -- figures ---------------------------------------------------------------------------------
 def _figure_format(shown: str, fig: Any) -> str:
-    from .style import figure_formats
+    from .plots.style import figure_formats
 
     extension = os.path.splitext(shown)[1].lower().lstrip(".")
     if not extension:
@@ -562,15 +562,15 @@ def _figure_format(shown: str, fig: Any) -> str:
 
 
 def figure_style():
-    """The fixed matplotlib style of every saved figure (see :mod:`bbtool.style`)."""
-    from .style import figure_style as style
+    """The fixed matplotlib style of every saved figure (see :mod:`bbtool.plots.style`)."""
+    from .plots.style import figure_style as style
 
     return style()
 
 
 def figure_formats(fig: Any) -> dict[str, str]:
-    """The figure formats that can be saved on this machine (see :mod:`bbtool.style`)."""
-    from .style import figure_formats as formats
+    """The figure formats that can be saved on this machine (see :mod:`bbtool.plots.style`)."""
+    from .plots.style import figure_formats as formats
 
     return formats(fig)
 

@@ -8,7 +8,7 @@ U(-0.005, 0.005) kg), with the rig's saturation, disturbance and measurement noi
 its parameters from ``numpy.random.default_rng([seed, i, 1])``, its noise from
 ``default_rng([seed, i])`` (:func:`bbtool.rig.noise_samples`, so a study without spreads
 has, in run 0, the noise of ``bbtool simulate --seed seed``).  The runs are integrated
-in batches by :func:`bbtool.stepping.simulate_on_grid` (RK4 on the noise grid, the same
+in batches by :func:`bbtool.sim.fixed_step.simulate_on_grid` (RK4 on the noise grid, the same
 step for every member, whatever batch it is in), so the rows of a study do not depend
 on how it is cut into chunks or spread over processes.
 
@@ -193,7 +193,7 @@ def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]
     the scenario's samples, shape (runs, samples), NaN after a divergence.
     """
     from .rig import exogenous_inputs, loop_initial_state, noise_samples, rig_loop
-    from .stepping import simulate_on_grid
+    from .sim.fixed_step import simulate_on_grid
 
     if not (0 <= start < stop <= study.runs):
         raise ParameterError(f"run range must satisfy 0 <= start < stop <= {study.runs}")

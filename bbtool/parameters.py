@@ -44,7 +44,7 @@ class PlantParameters:
     beam_length : float
         Half-length L of the beam [m] (> 0; default 1 m): the ball is on the beam while
         |r| < L.  L enters no equation of the paper; it is where the model stops holding,
-        so a run whose ball reaches |r| = L has diverged (:mod:`bbtool.divergence`).  The
+        so a run whose ball reaches |r| = L has diverged (:mod:`bbtool.sim.divergence`).  The
         paper prints L = 0.5 m but starts its ball at r_init = 0.8 m; 1 m holds every
         scenario of the paper.  It is a field of the plant, not of a simulation, because
         it is a property of the physical beam: it travels with the plant through

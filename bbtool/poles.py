@@ -35,7 +35,7 @@ DEFAULT_OBSERVER_POLES = (-5.0, -5.0, -5.0, -5.0)
 
 
 #: Largest pole magnitude [1/s] of a simulated closed loop.  The explicit solvers (RK45 in
-#: bbtool.diagram and bbtool.batch) take steps of about 3/|p| once the loop is that fast,
+#: bbtool.diagram and bbtool.sim.batch) take steps of about 3/|p| once the loop is that fast,
 #: so the work grows in proportion to the fastest pole: measured on the default maneuver
 #: (8 s), poles at -1e3 add about 1 s of computing to a run, -1e4 about 10 s, and -1e6
 #: would take more than a quarter of an hour.

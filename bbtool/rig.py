@@ -298,12 +298,12 @@ def saturated_fraction(tau, tau_max: float | None) -> float | None:
 
 
 def simulate_rig_run(loop, timepts, initial_state, input_times, inputs):
-    """One run of a rig loop by :func:`bbtool.stepping.simulate_on_grid`, as a
+    """One run of a rig loop by :func:`bbtool.sim.fixed_step.simulate_on_grid`, as a
     ``TimeResponseData`` with ``diverged``, ``diverged_at`` and ``divergence`` like
     :func:`bbtool.diagram.simulate` (a diverged run cut at its divergence time)."""
     import control as ct
 
-    from .stepping import simulate_on_grid
+    from .sim.fixed_step import simulate_on_grid
 
     res = simulate_on_grid(
         loop, timepts, np.asarray(initial_state)[None], input_times, np.asarray(inputs).T

@@ -19,7 +19,7 @@ The defaults are deviations from the nominal, so every maneuver starts the same 
 from its own nominal; a :class:`Scenario` takes either absolute initial states (``x0``,
 ``xhat0``) or deviations (``dx0``, ``dxhat0``).
 
-A run has *converged* when it did not diverge (:mod:`bbtool.divergence`) and its full
+A run has *converged* when it did not diverge (:mod:`bbtool.sim.divergence`) and its full
 tracking error stays within tolerance over the final settling window
 (:mod:`bbtool.convergence`).
 """

@@ -2,14 +2,14 @@
 
 Every run starts the plant at x(0) = x*(0) + (dr, 0, dtheta, 0), a deviation from the
 nominal initial state, and runs the closed loop of a :class:`bbtool.scenarios.Scenario`
-(state or output feedback) to t_end with the batch simulator :mod:`bbtool.batch`.
+(state or output feedback) to t_end with the batch simulator :mod:`bbtool.sim.batch`.
 For output feedback the observer starts on the nominal, x_hat(0) = x*(0), as in the
 default scenario of Figures 5-6, unless a fixed initial estimation error
 (e_r, e_theta) is given: then x_hat(0) = x(0) + (e_r, 0, e_theta, 0).
 
 A run is classified by the criteria of single runs (:func:`bbtool.scenarios.run_summary`):
 
-* ``diverged`` (:mod:`bbtool.divergence`): the ball left the beam (|r| reached the
+* ``diverged`` (:mod:`bbtool.sim.divergence`): the ball left the beam (|r| reached the
   plant's beam half-length), |theta| reached pi/2, or the state became non-finite;
 * ``converged`` (:func:`bbtool.convergence.window_ratios`): it did not diverge and all
   four tracking errors stayed within their tolerances (5 mm, 1 cm/s, 0.01 rad,
@@ -44,8 +44,8 @@ from .convergence import (
     settling_times,
 )
 from .errors import ParameterError
+from .plots.style import styled
 from .scenarios import Scenario
-from .style import styled
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -422,10 +422,10 @@ def _scenario_loop(scenario: Scenario):
 def sweep_chunk(task: SweepTask, start: int, stop: int) -> dict[str, np.ndarray]:
     """The chunk function of a sweep: classify runs ``start .. stop-1`` (one batch).
 
-    Each run's row depends on its own initial state only (bbtool.batch integrates every
+    Each run's row depends on its own initial state only (bbtool.sim.batch integrates every
     member with its own step size), so any chunking gives the same bits.
     """
-    from .batch import batch_initial_states
+    from .sim.batch import batch_initial_states
 
     nominal, loop = _scenario_loop(task.scenario)
     r0, theta0 = np.asarray(task.r0, dtype=float), np.asarray(task.theta0, dtype=float)
@@ -547,7 +547,7 @@ def run_sweep(
             "use workers= (a dask LocalCluster) instead"
         )
     if nprocesses > 1:
-        from .batch import batch_initial_states
+        from .sim.batch import batch_initial_states
 
         loop = scenario.loop(nominal)
         X0 = batch_initial_states(loop, nominal, x0, xhat0)
@@ -613,7 +613,7 @@ def _worker_count(processes: int | None, runs: int) -> int:
 
 def _classify(loop, X0, timepts, progress, r_limit=None) -> dict[str, np.ndarray]:
     """Simulate a batch and classify each run (the criterion of run_summary)."""
-    from .batch import simulate_batch
+    from .sim.batch import simulate_batch
 
     res = simulate_batch(loop, timepts, X0, progress=progress, beam_length=r_limit)
     er = res.final_output("r") - res.final_output("r_ref")

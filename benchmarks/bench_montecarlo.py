@@ -8,7 +8,7 @@ Run from the repository root::
 Two cases, timed in the same process (median over the repeats, after an untimed
 warm-up on a few runs):
 
-* ``baseline``: :func:`bbtool.batch.simulate_batch` of the state-feedback loop of
+* ``baseline``: :func:`bbtool.sim.batch.simulate_batch` of the state-feedback loop of
   Figure 4 from ``--runs`` initial states (the noiseless batch: adaptive RK45, no
   inputs, the design plant), as ``bbtool sweep`` runs it;
 * ``montecarlo``: :func:`bbtool.montecarlo.run_montecarlo` of the same loop on ``--runs``
@@ -43,9 +43,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     import bbtool as bb
-    from bbtool.batch import batch_initial_states, simulate_batch
     from bbtool.montecarlo import MonteCarlo, parse_spread, run_montecarlo
     from bbtool.rig import Rig
+    from bbtool.sim.batch import batch_initial_states, simulate_batch
 
     nominal = bb.NominalTrajectory()
     loop = bb.state_feedback_loop(nominal)

@@ -17,7 +17,7 @@ ratio to its baseline *measured in the same run*:
   output columns (tau, nominal) afterwards, vectorized.
 * ``interconnected``: the design's path, ``simulate(loop, fast=False)``: the
   ``control.interconnect`` loop through ``control.input_output_response``.
-* ``fused``: ``simulate(loop)``: :func:`bbtool.fast.fuse` of the same loop (one
+* ``fused``: ``simulate(loop)``: :func:`bbtool.sim.fused.fuse` of the same loop (one
   ``ct.nlsys``), through ``input_output_response``.
 * ``floor``: the baseline's own right-hand side wrapped as a ``ct.nlsys`` (outputs =
   states) through ``input_output_response``: the least any ``nlsys`` path can cost,
@@ -209,10 +209,10 @@ def floor_run(rhs, nstates, timepts, x0):
 def closed_loop_cases(controller: str, repeats: int, checks: dict) -> list[Row]:
     from bbtool.blocks import linearization_schedule
     from bbtool.diagram import initial_state, simulate
-    from bbtool.fast import fuse
     from bbtool.feedback import StateFeedback
     from bbtool.observer import ObserverGains
     from bbtool.scenarios import Scenario
+    from bbtool.sim.fused import fuse
 
     sc = Scenario(controller=controller)
     nominal = sc.nominal()
@@ -268,7 +268,7 @@ def closed_loop_cases(controller: str, repeats: int, checks: dict) -> list[Row]:
             times["fused"],
             baseline=base_name,
             target=1.3,
-            note="bbtool.fast.fuse + input_output_response",
+            note="bbtool.sim.fused.fuse + input_output_response",
         ),
         Row(
             f"{prefix}: floor nlsys",
@@ -280,10 +280,10 @@ def closed_loop_cases(controller: str, repeats: int, checks: dict) -> list[Row]:
 
 
 def batch_cases(repeats: int, checks: dict, runs: int = 1000) -> list[Row]:
-    from bbtool.batch import batch_initial_states, simulate_batch
     from bbtool.diagram import simulate
     from bbtool.feedback import StateFeedback
     from bbtool.scenarios import Scenario
+    from bbtool.sim.batch import batch_initial_states, simulate_batch
 
     rows = []
     for controller, spread in (("state", (0.3, 0.3)), ("output", (0.05, 0.05))):

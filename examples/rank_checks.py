@@ -39,7 +39,7 @@ import sympy as sp  # noqa: E402
 
 import bbtool as bb  # noqa: E402
 from bbtool.cli import rank_table, rank_verdicts  # noqa: E402
-from bbtool.loop_figures import figure_rank  # noqa: E402
+from bbtool.plots.closed_loop import figure_rank  # noqa: E402
 from bbtool.silverman import (  # noqa: E402
     SympyLTV,
     controllability_report,

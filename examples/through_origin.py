@@ -42,7 +42,7 @@ from bbtool.cli import rank_table  # noqa: E402
 from bbtool.errors import InfeasibleManeuverError  # noqa: E402
 from bbtool.exact import exact_angle  # noqa: E402
 from bbtool.io import save_figure  # noqa: E402
-from bbtool.loop_figures import figure_tracking  # noqa: E402
+from bbtool.plots.closed_loop import figure_tracking  # noqa: E402
 from bbtool.references import Waypoints  # noqa: E402
 from bbtool.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
 

@@ -35,8 +35,8 @@ import numpy as np  # noqa: E402
 
 import bbtool as bb  # noqa: E402
 from bbtool.io import save_figure  # noqa: E402
-from bbtool.loop_figures import figure_tracking  # noqa: E402
 from bbtool.optimal import Limits, optimal_rest_to_rest  # noqa: E402
+from bbtool.plots.closed_loop import figure_tracking  # noqa: E402
 from bbtool.references import Harmonic, SampledReference, Waypoints  # noqa: E402
 from bbtool.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
 

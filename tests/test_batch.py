@@ -1,4 +1,4 @@
-"""The batch simulator (bbtool.batch) against single runs and against closed-form solutions."""
+"""The batch simulator (bbtool.sim.batch) against single runs and against closed-form solutions."""
 
 import math
 
@@ -6,11 +6,11 @@ import control as ct
 import numpy as np
 import pytest
 
-from bbtool.batch import batch_initial_states, simulate_batch
 from bbtool.diagram import initial_state, output_feedback_loop, simulate, state_feedback_loop
 from bbtool.errors import ParameterError
 from bbtool.feedback import StateFeedback
 from bbtool.scenarios import run_summary
+from bbtool.sim.batch import batch_initial_states, simulate_batch
 
 TIMES = np.linspace(0.0, 8.0, 161)
 
@@ -214,7 +214,7 @@ def test_each_member_takes_the_steps_of_its_own_scipy_run(setup):
     """The step count of a member is that of solve_ivp's RK45 on its own (same controller)."""
     from scipy.integrate import solve_ivp
 
-    from bbtool.fast import fused
+    from bbtool.sim.fused import fused
 
     nominal, loop, _ = setup
     system = fused(loop)

@@ -305,9 +305,9 @@ def fake_figures(monkeypatch):
         fig.add_subplot().plot(table["t"], table["theta_exact"])
         return fig
 
-    module = types.ModuleType("bbtool.figures")
+    module = types.ModuleType("bbtool.plots.planning")
     module.figure_3 = figure_3
-    monkeypatch.setitem(sys.modules, "bbtool.figures", module)
+    monkeypatch.setitem(sys.modules, "bbtool.plots.planning", module)
     return calls
 
 
@@ -344,9 +344,9 @@ def test_failing_figure_save_keeps_existing_files(tmp_path, capsys, monkeypatch)
             fname.write(b"\x89PNG half a picture")
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-    module = types.ModuleType("bbtool.figures")
+    module = types.ModuleType("bbtool.plots.planning")
     module.figure_3 = lambda table, maneuver=None: BrokenFigure()
-    monkeypatch.setitem(sys.modules, "bbtool.figures", module)
+    monkeypatch.setitem(sys.modules, "bbtool.plots.planning", module)
     png, out = tmp_path / "fig.png", tmp_path / "plan.csv"
     png.write_bytes(b"old picture")
     out.write_bytes(b"old,table\n")
@@ -363,9 +363,9 @@ def test_interrupt_while_saving_keeps_existing_file(tmp_path, capsys, monkeypatc
             fname.write(b"partial")
             raise KeyboardInterrupt
 
-    module = types.ModuleType("bbtool.figures")
+    module = types.ModuleType("bbtool.plots.planning")
     module.figure_3 = lambda table, maneuver=None: InterruptedFigure()
-    monkeypatch.setitem(sys.modules, "bbtool.figures", module)
+    monkeypatch.setitem(sys.modules, "bbtool.plots.planning", module)
     png = tmp_path / "fig.png"
     png.write_bytes(b"old picture")
     code, _, err = run(capsys, "plan", "--plot", png)
@@ -404,7 +404,7 @@ def test_real_exact_planner_refuses_the_origin(capsys):
 
 
 def test_real_figure_3(tmp_path, capsys):
-    pytest.importorskip("bbtool.figures")
+    pytest.importorskip("bbtool.plots.planning")
     pytest.importorskip("bbtool.exact")
     png = tmp_path / "fig3.png"
     code, _, err = run(capsys, "plan", "--plot", png, "--json")

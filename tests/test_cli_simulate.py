@@ -2,7 +2,7 @@
 
 CSV files written by the command are compared with independent ``run_scenario`` runs of
 the same options; JSON summaries with the CSV they accompany.  ``reproduce`` runs once
-per module.  Where bbtool.figures / bbtool.exact (Figures 2-3, eq. (4)) are not available,
+per module.  Where bbtool.plots.planning / bbtool.exact (Figures 2-3, eq. (4)) are not available,
 stand-ins are installed for the reproduce tests, which then check everything else.
 """
 
@@ -24,10 +24,10 @@ import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from PIL import Image  # noqa: E402
 
-import bbtool.loop_figures as loop_figures  # noqa: E402
-from bbtool.animation import frame_times  # noqa: E402
+import bbtool.plots.closed_loop as loop_figures  # noqa: E402
 from bbtool.cli import REPRODUCE_FILES, SIMULATE_HELP_DEFAULTS, main  # noqa: E402
 from bbtool.planning import NominalTrajectory  # noqa: E402
+from bbtool.plots.animation import frame_times  # noqa: E402
 from bbtool.scenarios import (  # noqa: E402
     CONVERGENCE_TOLERANCE,
     DEFAULT_DX0,
@@ -389,7 +389,7 @@ def test_animate_writes_a_gif(tmp_path, capsys):
 
 # -- reproduce -------------------------------------------------------------------------------
 def _stand_ins():
-    """Fake bbtool.figures / bbtool.exact for whichever of them is not there yet."""
+    """Fake bbtool.plots.planning / bbtool.exact for whichever of them is not there yet."""
     modules = {}
     if importlib.util.find_spec("bbtool.exact") is None:
         exact = types.ModuleType("bbtool.exact")
@@ -400,8 +400,8 @@ def _stand_ins():
 
         exact.exact_angle = exact_angle
         modules["bbtool.exact"] = exact
-    if importlib.util.find_spec("bbtool.figures") is None:
-        figures = types.ModuleType("bbtool.figures")
+    if importlib.util.find_spec("bbtool.plots.planning") is None:
+        figures = types.ModuleType("bbtool.plots.planning")
 
         def stand_in(table, maneuver=None):
             fig = Figure()
@@ -409,7 +409,7 @@ def _stand_ins():
             return fig
 
         figures.figure_2 = figures.figure_3 = stand_in
-        modules["bbtool.figures"] = figures
+        modules["bbtool.plots.planning"] = figures
     return modules
 
 
@@ -560,9 +560,9 @@ def test_reproduce_into_a_file_is_refused(tmp_path, capsys, stand_ins):
 
 
 def test_reproduce_without_the_figures_module_writes_nothing(tmp_path, capsys, monkeypatch):
-    monkeypatch.setitem(sys.modules, "bbtool.figures", None)
+    monkeypatch.setitem(sys.modules, "bbtool.plots.planning", None)
     target = tmp_path / "figures"
-    assert_one_line_error(*run(capsys, "reproduce", "--out", target), "bbtool.figures")
+    assert_one_line_error(*run(capsys, "reproduce", "--out", target), "bbtool.plots.planning")
     assert not target.exists()
 
 

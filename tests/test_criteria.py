@@ -23,7 +23,6 @@ from bbtool.convergence import (  # noqa: E402
     settling_times,
     window_ratios,
 )
-from bbtool.divergence import DivergenceCriterion  # noqa: E402
 from bbtool.errors import ParameterError  # noqa: E402
 from bbtool.extrema import planning_extrema, sampled_peak, signal_range  # noqa: E402
 from bbtool.feedback import StateFeedback  # noqa: E402
@@ -32,6 +31,7 @@ from bbtool.observer import ObserverGains  # noqa: E402
 from bbtool.parameters import Maneuver, PlantParameters  # noqa: E402
 from bbtool.planning import NominalTrajectory  # noqa: E402
 from bbtool.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
+from bbtool.sim.divergence import DivergenceCriterion  # noqa: E402
 
 #: The lightly damped loop of the issue: converged "at t_end = 8.83 s" by position and angle.
 SLOW_POLES = (-0.02 + 3j, -0.02 - 3j, -0.02 + 2j, -0.02 - 2j)

@@ -49,8 +49,8 @@ def text(path: Path) -> str:
 def test_api_reference_documents_the_public_functions(site):
     api = text(site / "api.html")
     for name in ("bbtool.exact.exact_angle", "bbtool.diagram.simulate",
-                 "bbtool.planning.NominalTrajectory", "bbtool.loop_figures.plot_tracking",
-                 "bbtool.silverman.controllability_report", "bbtool.figures.figure_2"):
+                 "bbtool.planning.NominalTrajectory", "bbtool.plots.closed_loop.plot_tracking",
+                 "bbtool.silverman.controllability_report", "bbtool.plots.planning.figure_2"):
         assert f'id="{name}"' in api, name
     # numpydoc rendered the sections, and |theta| is an absolute value, not a substitution
     assert "Parameters" in api and "Returns" in api

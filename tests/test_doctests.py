@@ -21,8 +21,8 @@ MODULES = [
     "bbtool.exact",
     "bbtool.feedback",
     "bbtool.silverman",
-    "bbtool.figures",
-    "bbtool.loop_figures",
+    "bbtool.plots.planning",
+    "bbtool.plots.closed_loop",
     "bbtool.explorer",
 ]
 

@@ -228,7 +228,7 @@ def test_infeasible_maneuver_gives_the_shortest_duration(fails, subcommand):
 def test_exact_planner_through_the_origin(fails, subcommand, r_init, r_final):
     pytest.importorskip("bbtool.exact")
     if subcommand == "reproduce":
-        pytest.importorskip("bbtool.figures")
+        pytest.importorskip("bbtool.plots.planning")
     extra = ["--exact"] if subcommand == "plan" else []
     fails(argv_for(subcommand, *extra, "--r-init", r_init, "--r-final", r_final),
           "eq. (4) divides by r*(t)",
@@ -464,15 +464,15 @@ def test_a_full_disk_keeps_the_existing_csv(fails, monkeypatch, subcommand):
 
 @pytest.fixture
 def fake_figures(monkeypatch):
-    """bbtool.figures stand-in (figure functions draw a line) if the real one is absent.
+    """bbtool.plots.planning stand-in (figure functions draw a line) if the real one is absent.
 
     The real one solves eq. (4) for Figures 2 and 3 (seconds): a stand-in does it here.
     """
     stand_in_for_the_exact_planner(monkeypatch, real_calls=0)
     try:
-        import bbtool.figures  # noqa: F401
+        import bbtool.plots.planning  # noqa: F401
     except ImportError:
-        module = types.ModuleType("bbtool.figures")
+        module = types.ModuleType("bbtool.plots.planning")
 
         def figure(*args, **kwargs):
             fig = Figure()
@@ -481,7 +481,7 @@ def fake_figures(monkeypatch):
 
         for name in ("figure_2", "figure_3", "figure_rank", "figure_gains", "figure_sweep"):
             setattr(module, name, figure)
-        monkeypatch.setitem(sys.modules, "bbtool.figures", module)
+        monkeypatch.setitem(sys.modules, "bbtool.plots.planning", module)
 
 
 @pytest.mark.parametrize("subcommand", WITH_OUT_FILE)
@@ -505,7 +505,7 @@ def _old_reproduce_directory(workdir):
 
 def test_a_full_disk_during_reproduce_changes_nothing(capsys, workdir, monkeypatch):
     """Every file is staged before any is replaced: a failure while staging keeps them all."""
-    pytest.importorskip("bbtool.figures")
+    pytest.importorskip("bbtool.plots.planning")
     stand_in_for_the_exact_planner(monkeypatch, real_calls=0)
     figs = _old_reproduce_directory(workdir)
     before = listing(figs)
@@ -526,7 +526,7 @@ def test_a_full_disk_during_reproduce_changes_nothing(capsys, workdir, monkeypat
 
 def test_reproduce_removes_a_stale_summary_first_and_writes_it_last(capsys, workdir, monkeypatch):
     """A failure while moving the files into place leaves no summary.json: not complete."""
-    pytest.importorskip("bbtool.figures")
+    pytest.importorskip("bbtool.plots.planning")
     stand_in_for_the_exact_planner(monkeypatch, real_calls=0)
     figs = _old_reproduce_directory(workdir)
     real_replace, order = os.replace, []

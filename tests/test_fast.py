@@ -1,4 +1,4 @@
-"""The fused fast path (bbtool.fast) against python-control's interconnection and by hand."""
+"""The fused fast path (bbtool.sim.fused) against python-control's interconnection and by hand."""
 
 import math
 
@@ -12,9 +12,9 @@ from bbtool.diagram import (
     simulate,
     state_feedback_loop,
 )
-from bbtool.fast import AlgebraicLoopError, agrees, fast_system, fuse, fused
 from bbtool.feedback import StateFeedback
 from bbtool.model import state_derivative
+from bbtool.sim.fused import AlgebraicLoopError, agrees, fast_system, fuse, fused
 
 TIMES = np.linspace(0.0, 8.0, 201)
 

@@ -1,4 +1,4 @@
-"""Figures 2 and 3 of the paper (bbtool.figures): they draw the planning table they are given.
+"""Figures 2 and 3 of the paper (bbtool.plots.planning): they draw the table they are given.
 
 The table comes from the planners here (eq. (4)-(7)); its drawn content is checked against
 the planners and the centripetal force against its closed form m r* (theta_a*')^2.
@@ -12,9 +12,9 @@ from matplotlib.figure import Figure
 
 from bbtool.errors import ParameterError
 from bbtool.exact import exact_angle
-from bbtool.figures import figure_2, figure_3
 from bbtool.parameters import Maneuver, PlantParameters
 from bbtool.planning import NominalTrajectory
+from bbtool.plots.planning import figure_2, figure_3
 
 NOMINAL = NominalTrajectory(PlantParameters(), Maneuver())
 

@@ -237,7 +237,7 @@ def stand_in_for_the_exact_planner(monkeypatch, real_calls: int) -> None:
     monkeypatch.setattr(exact, "solve_exact_angle", solve)
     monkeypatch.setattr(exact, "exact_angle", lambda p, m, t, **kw: solve(p, m, t, **kw).theta)
     try:
-        import bbtool.figures as figures
+        import bbtool.plots.planning as figures
     except ImportError:
         return
     if hasattr(figures, "solve_exact_angle"):

@@ -44,9 +44,9 @@ from bbtool.feedback import StateFeedback  # noqa: E402
 from bbtool.model import state_derivative  # noqa: E402
 from bbtool.parameters import Maneuver, PlantParameters  # noqa: E402
 from bbtool.planning import NominalTrajectory  # noqa: E402
+from bbtool.plots.style import figure_formats  # noqa: E402
 from bbtool.poles import MAX_SIMULATED_POLE  # noqa: E402
 from bbtool.scenarios import Scenario  # noqa: E402
-from bbtool.style import figure_formats  # noqa: E402
 from bbtool.sweep import MAX_RUNS, check_sweep_size  # noqa: E402
 
 from .test_fuzz_cli import stand_in_for_the_exact_planner  # noqa: E402

@@ -1,5 +1,5 @@
-"""Figures 4-6, the rank and gains figures, and the GIF animation (bbtool.loop_figures,
-bbtool.animation).
+"""Figures 4-6, the rank and gains figures, and the GIF animation (bbtool.plots.closed_loop,
+bbtool.plots.animation).
 
 The drawn line data are compared with the response data they must show; the estimation
 errors of Figure 6 are recomputed here from the response outputs.
@@ -20,10 +20,10 @@ import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from bbtool.animation import animate, frame_times  # noqa: E402
 from bbtool.cli import gains_table, rank_table  # noqa: E402
 from bbtool.errors import OutputError, ParameterError  # noqa: E402
-from bbtool.loop_figures import (  # noqa: E402
+from bbtool.plots.animation import animate, frame_times  # noqa: E402
+from bbtool.plots.closed_loop import (  # noqa: E402
     figure_4,
     figure_5,
     figure_6,
@@ -159,7 +159,7 @@ def test_non_finite_samples_are_gaps_not_spikes(state_run):
     scenario, resp = state_run
     fig = figure_4(resp, scenario=scenario)
     assert np.isfinite(np.asarray(line_by_label(fig.get_axes()[0], "closed").get_ydata())).all()
-    from bbtool.loop_figures import _finite
+    from bbtool.plots.closed_loop import _finite
 
     values = _finite([1.0, np.inf, np.nan, -np.inf, 2.0])
     assert values[0] == 1.0 and values[-1] == 2.0 and np.isnan(values[1:4]).all()
@@ -245,7 +245,7 @@ def test_format_pole():
 
 def test_figures_do_not_use_pyplot():
     code = (
-        "import sys, bbtool.loop_figures, bbtool.animation\n"
+        "import sys, bbtool.plots.closed_loop, bbtool.plots.animation\n"
         "assert 'matplotlib.pyplot' not in sys.modules, 'pyplot imported'\n"
         "print('ok')"
     )

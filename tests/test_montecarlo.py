@@ -53,7 +53,7 @@ def test_parameters_are_uniform_within_the_spreads():
 def test_a_run_is_the_single_run_on_its_plant(result):
     """Run 7 re-simulated on its own with the same plant and noise gives the same r(t)."""
     from bbtool.rig import exogenous_inputs, rig_loop
-    from bbtool.stepping import simulate_on_grid
+    from bbtool.sim.fixed_step import simulate_on_grid
 
     c = result.columns
     actual = bb.PlantParameters(**{k: float(c[k][7]) for k in ("m", "R", "J", "J_B", "g")})

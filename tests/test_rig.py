@@ -25,7 +25,7 @@ from bbtool.rig import (
     rig_loop,
     saturated_fraction,
 )
-from bbtool.stepping import simulate_on_grid
+from bbtool.sim.fixed_step import simulate_on_grid
 
 T = np.linspace(0.0, 6.0, 301)
 X0 = np.array([0.9, 0.0, 0.1, 0.0])

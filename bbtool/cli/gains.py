@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
     with outputs:  # all outputs or none
         if args.plot is not None:
             use_agg_backend()
-            from ..loop_figures import figure_gains
+            from ..plots.closed_loop import figure_gains
 
             stage_figure(
                 outputs,

@@ -135,8 +135,8 @@ def run(args: argparse.Namespace) -> int:
 
     with outputs:  # all outputs or none
         if args.plot is not None:
-            use_agg_backend()  # before bbtool.figures can import pyplot
-            figure_3 = _import_from("figures", "figure_3", "--plot")
+            use_agg_backend()  # before bbtool.plots.planning can import pyplot
+            figure_3 = _import_from("plots.planning", "figure_3", "--plot")
             stage_figure(outputs, args.plot, figure_3(figure_table, maneuver=maneuver))
         if args.out is not None:
             outputs.csv(args.out, table)

@@ -88,7 +88,7 @@ def _pole_json(p) -> float | str:
     z = complex(p)
     if z.imag == 0:
         return float(z.real)
-    from ..loop_figures import format_pole
+    from ..plots.closed_loop import format_pole
 
     return format_pole(z)
 
@@ -213,11 +213,11 @@ def run(args: argparse.Namespace) -> int:
     _check_directory(directory)
     state = scenario_from_args(args, setup, "state")
     output = scenario_from_args(args, setup, "output")
-    use_agg_backend()  # before bbtool.figures can import pyplot
-    figure_2 = _import_from("figures", "figure_2", "reproduce")
-    figure_3 = _import_from("figures", "figure_3", "reproduce")
+    use_agg_backend()  # before bbtool.plots.planning can import pyplot
+    figure_2 = _import_from("plots.planning", "figure_2", "reproduce")
+    figure_3 = _import_from("plots.planning", "figure_3", "reproduce")
     exact_angle = _import_from("exact", "exact_angle", "reproduce")
-    from ..loop_figures import (
+    from ..plots.closed_loop import (
         estimation_errors,
         figure_4,
         figure_5,

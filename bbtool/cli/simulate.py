@@ -108,7 +108,7 @@ def _check_gif_path(path: str | None) -> None:
 
 
 def _simulate_text(scenario, summary: Mapping[str, Any]) -> str:
-    from ..loop_figures import format_pole
+    from ..plots.closed_loop import format_pole
 
     def vector(values):
         return "  ".join(f"{v:.6g}" for v in values)
@@ -191,13 +191,13 @@ def run(args: argparse.Namespace) -> int:
     with outputs:  # all outputs or none
         if args.plot is not None:
             use_agg_backend()
-            from ..loop_figures import figure_4, figure_5
+            from ..plots.closed_loop import figure_4, figure_5
 
             draw = figure_4 if scenario.controller == "state" else figure_5
             stage_figure(outputs, args.plot, draw(resp, scenario=scenario))
         if args.animate is not None:
             use_agg_backend()
-            from ..animation import animate
+            from ..plots.animation import animate
 
             animate(resp, None, args.animate, outputs=outputs)
         if args.out is not None:

@@ -50,7 +50,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         help="region of attraction over a grid of initial deviations",
         description="Simulate the closed loop of section 4.1 (state) or 4.2 (output feedback) "
         "from every point of a grid of initial deviations x(0) = x*(0) + (dr, 0, dtheta, 0), "
-        "all runs at once (bbtool.batch), and classify each as 'bbtool simulate' does: "
+        "all runs at once (bbtool.sim.batch), and classify each as 'bbtool simulate' does: "
         + CRITERION_TEXT
         + "; otherwise not converged.  A grid point off the beam diverges at t = 0.  For "
         "output feedback the observer starts on the nominal x*(0) unless --estimation-error "

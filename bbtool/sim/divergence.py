@@ -13,7 +13,7 @@ which
 :class:`DivergenceCriterion` holds the two limits and is the one place where the criterion
 and its messages live: the single runs of :func:`bbtool.diagram.simulate` (a terminal
 ``solve_ivp`` event, :class:`DivergenceEvent`) and the batch runs of
-:func:`bbtool.batch.simulate_batch` (a root search on the dense output of each step) both
+:func:`bbtool.sim.batch.simulate_batch` (a root search on the dense output of each step) both
 evaluate :meth:`DivergenceCriterion.margin` and word the outcome with
 :meth:`DivergenceCriterion.cause` and :func:`divergence_sentence`.
 """
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import ParameterError
+from ..errors import ParameterError
 
 __all__ = [
     "DEFAULT_BEAM_LENGTH",
@@ -47,7 +47,7 @@ THETA_LIMIT = math.pi / 2
 #: Cause of a divergence whose state became NaN or infinite.
 NON_FINITE = "the state became non-finite"
 
-#: Cause of a batch member whose step size collapsed (see :mod:`bbtool.batch`).
+#: Cause of a batch member whose step size collapsed (see :mod:`bbtool.sim.batch`).
 STEP_COLLAPSE = "the step size collapsed below the spacing of floating-point times"
 
 

@@ -13,7 +13,7 @@ are the same functions evaluated at the same arguments.
 
 The evaluation (:class:`EvaluationPlan`) also accepts a batch of states: ``x`` of shape
 (nstates, B) gives derivatives of shape (nstates, B), provided the blocks' functions
-broadcast over a trailing axis (bbtool's blocks do; :mod:`bbtool.batch` checks it).
+broadcast over a trailing axis (bbtool's blocks do; :mod:`bbtool.sim.batch` checks it).
 
 Direct feedthrough: a block without states always has it; a ``StateSpace`` block has
 it on the inputs with a nonzero column of D; a block with states and no output
@@ -37,7 +37,7 @@ from collections.abc import Iterable, Mapping
 import control as ct
 import numpy as np
 
-from .errors import BBToolError
+from ..errors import BBToolError
 
 __all__ = ["AlgebraicLoopError", "EvaluationPlan", "fuse", "fused", "agrees", "fast_system"]
 

@@ -17,8 +17,8 @@ import os
 
 import numpy as np
 
-from .errors import OutputError, ParameterError
-from .io import OutputSet, check_writable
+from ..errors import OutputError, ParameterError
+from ..io import OutputSet, check_writable
 from .style import styled
 
 __all__ = ["animate", "DEFAULT_FPS", "frame_times"]

@@ -18,8 +18,8 @@ from collections.abc import Mapping
 import numpy as np
 from matplotlib.figure import Figure
 
-from .errors import ParameterError
-from .parameters import Maneuver
+from ..errors import ParameterError
+from ..parameters import Maneuver
 from .style import styled
 
 __all__ = ["figure_2", "figure_3", "FIGURE_2_COLUMNS", "FIGURE_3_COLUMNS"]

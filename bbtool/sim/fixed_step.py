@@ -11,7 +11,7 @@ dt = 1 ms and the closed-loop time constants of bbtool's loops (0.1 s and slower
 local error is of the order (dt/0.1 s)^5 / 120 ~ 1e-12 (the tests compare it with
 ``solve_ivp`` at rtol 1e-10).
 
-Like :func:`bbtool.batch.simulate_batch` it integrates a batch of members at once,
+Like :func:`bbtool.sim.batch.simulate_batch` it integrates a batch of members at once,
 each with its own inputs and, optionally, its own plant parameters (arrays in
 ``member_params``), and applies the same divergence criteria: a member whose |theta|
 reaches ``theta_limit``, whose ball leaves the beam, or whose state becomes
@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
+from ..errors import ParameterError
 from .divergence import THETA_LIMIT, DivergenceCriterion, divergence_sentence
-from .errors import ParameterError
 
 __all__ = ["GridResponse", "simulate_on_grid"]
 
@@ -108,7 +108,7 @@ def simulate_on_grid(
     ----------
     loop : InterconnectedSystem
         A loop with external inputs (e.g. :func:`bbtool.rig.rig_loop`) whose first four
-        states are the plant's; evaluated by its :func:`bbtool.fast.fuse` plan.
+        states are the plant's; evaluated by its :func:`bbtool.sim.fused.fuse` plan.
     timepts : array_like, shape (N,)
         Sample times [s], increasing, within the input grid.
     initial_states : array_like, shape (B, nstates)
@@ -122,11 +122,11 @@ def simulate_on_grid(
     output_names : sequence of str, optional
         The outputs to sample (default all of the loop's).
     theta_limit, beam_length, r_limit : float
-        The divergence criterion (:mod:`bbtool.divergence`), as in
+        The divergence criterion (:mod:`bbtool.sim.divergence`), as in
         :func:`bbtool.diagram.simulate`: beam half-length default the loop's plant's.
     """
-    from .diagram import beam_length_of
-    from .fast import fused
+    from ..diagram import beam_length_of
+    from .fused import fused
 
     plan = fused(loop).plan
     T = np.asarray(timepts, dtype=float)

@@ -29,7 +29,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
-from .poles import format_pole
+from ..poles import format_pole
 from .style import styled
 
 __all__ = [
@@ -156,7 +156,7 @@ def _scenario_note(scenario) -> str:
 
     lqr = scenario.design == "lqr"
     if lqr:  # no poles: the weights (None: bbtool.lqr's defaults)
-        from .lqr import KalmanWeights, LQRWeights
+        from ..lqr import KalmanWeights, LQRWeights
 
         q = scenario.lqr_weights or LQRWeights()
         parts = [f"LQR Q = diag{fmt(q.q)}, R = {q.r:g}", "design 'lqr'"]
@@ -226,7 +226,7 @@ def _check_tracking_outputs(resp) -> None:
     needed = [name for panel in _LOOP_PANELS for name in panel[:2]]
     missing = [name for name in needed if name not in resp.output_labels]
     if missing:
-        from .errors import ParameterError
+        from ..errors import ParameterError
 
         raise ParameterError(
             f"a tracking plot needs a closed-loop response with the outputs "
@@ -415,7 +415,7 @@ def estimation_errors(resp) -> dict[str, np.ndarray]:
     out = resp.outputs
     missing = [h for h in _HATS.values() if h not in resp.output_labels]
     if missing:
-        from .errors import ParameterError
+        from ..errors import ParameterError
 
         raise ParameterError(
             f"Figure 6 needs an output-feedback run (outputs {', '.join(_HATS.values())}); "

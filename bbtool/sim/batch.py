@@ -4,7 +4,7 @@ The nominal trajectory and the gains depend on t alone, so a batch of closed loo
 differ only in their initial state can share one time axis: every right-hand-side
 evaluation computes the schedules once and the rest on arrays of shape (nstates, B).
 No equation is restated here: the right-hand side is the loop's own blocks, evaluated in
-one pass by :class:`bbtool.fast.EvaluationPlan` on a batch of states (the plant's
+one pass by :class:`bbtool.sim.fused.EvaluationPlan` on a batch of states (the plant's
 :func:`bbtool.model.state_derivative`, the controller and the observer broadcast over
 the batch; this is checked against one-at-a-time evaluation before integrating).
 
@@ -22,7 +22,7 @@ only: bit for bit the same alone or in any batch, whatever its size or compositi
 Results agree with single runs of :func:`bbtool.diagram.simulate` to the integration
 tolerance.
 
-A member diverges by the criterion of :mod:`bbtool.divergence` (the ball leaves the beam,
+A member diverges by the criterion of :mod:`bbtool.sim.divergence` (the ball leaves the beam,
 |r| >= the loop's beam half-length; |theta| reaches ``theta_limit``, default pi/2; its
 state becomes non-finite), or when the step size it needs collapses.
 It is then removed from the batch (the others go on unaffected), its divergence time is
@@ -41,6 +41,7 @@ import numpy as np
 from scipy.integrate import RK45
 from scipy.optimize import brentq
 
+from ..errors import ParameterError
 from .divergence import (
     NON_FINITE,
     STEP_COLLAPSE,
@@ -48,8 +49,7 @@ from .divergence import (
     DivergenceCriterion,
     divergence_sentence,
 )
-from .errors import ParameterError
-from .fast import EvaluationPlan, fused
+from .fused import EvaluationPlan, fused
 
 __all__ = ["BatchResponse", "simulate_batch", "batch_initial_states"]
 
@@ -194,7 +194,7 @@ def _plan_of(loop) -> tuple[EvaluationPlan, dict]:
         return system.plan, dict(system.params)
     raise ParameterError(
         "simulate_batch needs a loop built with control.interconnect (e.g. "
-        "bbtool.diagram.state_feedback_loop) or its bbtool.fast.fuse, got "
+        "bbtool.diagram.state_feedback_loop) or its bbtool.sim.fused.fuse, got "
         f"{type(loop).__name__}"
     )
 
@@ -328,7 +328,7 @@ def simulate_batch(
     Parameters
     ----------
     loop : InterconnectedSystem or fused system
-        A loop of :mod:`bbtool.diagram` (or its :func:`bbtool.fast.fuse`), without
+        A loop of :mod:`bbtool.diagram` (or its :func:`bbtool.sim.fused.fuse`), without
         external inputs, whose first four states are the plant's (r, r_dot, theta,
         theta_dot) -- as for :func:`bbtool.diagram.simulate`.
     timepts : array_like
@@ -352,7 +352,7 @@ def simulate_batch(
     -------
     BatchResponse
     """
-    from .diagram import beam_length_of
+    from ..diagram import beam_length_of
 
     criterion = DivergenceCriterion(
         beam_length_of(loop, r_limit if beam_length is None else beam_length), theta_limit

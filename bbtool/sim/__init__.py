@@ -1,0 +1,9 @@
+"""Simulation engines behind :func:`bbtool.diagram.simulate` and the batch studies.
+
+* :mod:`bbtool.sim.fused` -- the fused evaluator: a ``control.interconnect`` loop
+  evaluated in one pass, as one ``control.nlsys``.
+* :mod:`bbtool.sim.batch` -- many closed loops integrated at once (Dormand-Prince 5(4)).
+* :mod:`bbtool.sim.fixed_step` -- classical RK4 on the grid of sampled inputs (noise,
+  sampled-data control).
+* :mod:`bbtool.sim.divergence` -- the one divergence criterion every engine applies.
+"""
