@@ -11,7 +11,7 @@ first use, so that ``bbtool --help`` does not pay for importing python-control.
 
 from importlib import import_module
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 #: public name -> module that defines it
 _EXPORTS = {

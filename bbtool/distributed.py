@@ -139,7 +139,11 @@ class Study:
 
     @property
     def hash(self) -> str:
-        return config_hash({"study": self.name, "runs": self.runs, "config": self.config})
+        """Identifies the study's results: its name, runs, configuration and the bbtool
+        version that computes them (another version may integrate differently)."""
+        return config_hash(
+            {"study": self.name, "runs": self.runs, "config": self.config, "bbtool": _version()}
+        )
 
 
 @dataclass(frozen=True)
@@ -199,6 +203,12 @@ def describe(obj: Any) -> Any:
 
 def _canonical(config: Any) -> str:
     return json.dumps(config, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def _version() -> str:
+    from . import __version__
+
+    return __version__
 
 
 def config_hash(config: Any) -> str:
@@ -449,6 +459,7 @@ class Checkpoint:
             "study": study.name,
             "runs": study.runs,
             "config": study.config,
+            "bbtool_version": _version(),
             "config_hash": study.hash,
         }
         self.exists = bool(existing)
@@ -484,6 +495,12 @@ class Checkpoint:
             raise CheckpointError(f"cannot read the checkpoint manifest {path}: {exc}") from None
         if not isinstance(found, dict) or found.get("format") != _FORMAT:
             raise CheckpointError(f"{path} is not a bbtool checkpoint manifest ({_FORMAT})")
+        if found.get("bbtool_version") != _version():
+            raise CheckpointError(
+                f"checkpoint directory {self.directory} was written by bbtool "
+                f"{found.get('bbtool_version', 'before 0.2.0')}, this is bbtool {_version()}: "
+                "its chunks may differ from what this version computes; give another directory"
+            )
         if found.get("config_hash") != self.study.hash or found.get("study") != self.study.name:
             differ = _differences(found.get("config", {}), self.study.config)
             if found.get("runs") != self.study.runs:

@@ -7,6 +7,7 @@ import os
 import numpy as np
 import pytest
 
+import bbtool
 from bbtool.cli import main
 from bbtool.distributed import (
     Checkpoint,
@@ -91,7 +92,7 @@ def test_checkpoint_resume_gives_the_same_bits(tmp_path):
     manifest = json.loads((directory / "manifest.json").read_text())
     assert manifest["config"] == {"seed": 5} and manifest["runs"] == 23
     assert manifest["config_hash"] == config_hash(
-        {"study": "draws", "runs": 23, "config": {"seed": 5}}
+        {"study": "draws", "runs": 23, "config": {"seed": 5}, "bbtool": bbtool.__version__}
     )
     statuses = []
     resumed = run_study(
@@ -219,7 +220,14 @@ def test_cli_backend_errors_exit_2_with_one_line_and_write_nothing(
     (tmp_path / "afile").write_text("a file\n")
     (tmp_path / "ck").mkdir()
     (tmp_path / "ck" / "manifest.json").write_text(
-        json.dumps({"format": "bbtool-checkpoint-1", "study": "sweep", "config": {}})
+        json.dumps(
+            {
+                "format": "bbtool-checkpoint-1",
+                "study": "sweep",
+                "config": {},
+                "bbtool_version": bbtool.__version__,
+            }
+        )
     )
     before = sorted(p.name for p in tmp_path.rglob("*"))
     code = main(["sweep", "--r0", "0", "0", "1", "--theta0", "0", "0", "1", "--out", "o.csv"]
@@ -228,3 +236,15 @@ def test_cli_backend_errors_exit_2_with_one_line_and_write_nothing(
     assert code == 2
     assert err.count("\n") == 1 and err.startswith("bbtool: error: ") and message in err
     assert sorted(p.name for p in tmp_path.rglob("*")) == before
+
+
+def test_a_checkpoint_of_another_bbtool_version_is_refused(tmp_path, monkeypatch):
+    """Another version may integrate differently: its chunks must not be mixed in."""
+    directory = tmp_path / "ck"
+    run_study(study(), checkpoint=directory)
+    manifest = json.loads((directory / "manifest.json").read_text())
+    assert manifest["bbtool_version"] == bbtool.__version__
+    monkeypatch.setattr(bbtool, "__version__", "0.0.1")
+    assert study().hash != json.loads((directory / "manifest.json").read_text())["config_hash"]
+    with pytest.raises(CheckpointError, match=r"written by bbtool .*, this is bbtool 0\.0\.1"):
+        run_study(study(), checkpoint=directory, resume=True)
