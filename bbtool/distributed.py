@@ -393,7 +393,11 @@ class DaskExecutor:
             future.run_range = (start, stop)
             return future
 
-        queue = as_completed([submit() for _ in range(min(in_flight, len(pending)))])
+        # as_completed runs on the default client's event loop unless told otherwise: with
+        # several clients in one process (a notebook, the tests) that is another loop.
+        queue = as_completed(
+            [submit() for _ in range(min(in_flight, len(pending)))], loop=self.client.loop
+        )
         try:
             for future in queue:
                 start, stop = future.run_range
