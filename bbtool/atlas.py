@@ -25,7 +25,8 @@ with bounded gains.  Each maneuver is followed to ``t_f + settle`` (default 2.5 
 paper's 8 s - 5.5 s).
 
 :class:`AtlasResult` gives the CSV table, the JSON summary (counts and, per r_final, the
-shortest duration that passes everything) and :func:`figure_atlas` the region map.
+shortest duration that passes everything) and :func:`bbtool.plots.studies.figure_atlas`
+the region map.
 """
 
 from __future__ import annotations
@@ -33,7 +34,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -43,9 +43,6 @@ from .parameters import Maneuver, PlantParameters
 from .poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 from .scenarios import CONTROLLERS, DEFAULT_OUTPUT_X0, DEFAULT_X0
 
-if TYPE_CHECKING:
-    from matplotlib.figure import Figure
-
 __all__ = [
     "ATLAS_COLUMNS",
     "CRITERIA",
@@ -54,7 +51,6 @@ __all__ = [
     "DEFAULT_SETTLE",
     "AtlasResult",
     "run_atlas",
-    "figure_atlas",
 ]
 
 #: The criteria of a maneuver, in the order they are decided.
@@ -299,66 +295,3 @@ def run_atlas(
                 progress(done / total)
     return AtlasResult(r_final, duration, verdicts, controller, design, max_gain, maneuver,
                        time.perf_counter() - begin)
-
-
-#: Region colours: first failed criterion (infeasible, singular design, rank loss, gains
-#: too large, not converged) and "passes everything".
-_REGIONS = (
-    ("infeasible planning", "#bdbdbd"),
-    ("singular design", "#6a3d9a"),
-    ("rank loss (not uniformly ctrb./obsv.)", "#e31a1c"),
-    (None, None),  # observable: merged with controllable
-    ("gains above bound", "#ff7f00"),
-    ("does not converge", "#fdbf6f"),
-    ("passes everything", "#33a02c"),
-)
-
-
-def _edges(values: np.ndarray) -> np.ndarray:
-    if values.size == 1:
-        half = 0.05 * max(abs(values[0]), 1.0)
-        return np.array([values[0] - half, values[0] + half])
-    mid = 0.5 * (values[1:] + values[:-1])
-    return np.concatenate([[2 * values[0] - mid[0]], mid, [2 * values[-1] - mid[-1]]])
-
-
-def figure_atlas(result: AtlasResult, *, paper=(0.3, 3.5), figsize=(7.5, 5.8)) -> Figure:
-    """Region map of an atlas: each maneuver coloured by its first failed criterion.
-
-    x: duration t_f - t_i [s], y: r_final [m]; the star marks the paper's maneuver
-    (r 0.8 -> 0.3 m in 3.5 s) when it lies in the grid's range.
-    """
-    from matplotlib.colors import BoundaryNorm, ListedColormap
-    from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
-
-    fig = Figure(figsize=figsize, layout="constrained")
-    ax = fig.subplots()
-    codes = result.first_failure
-    colors = [c or "#ffffff" for _, c in _REGIONS]
-    cmap = ListedColormap(colors)
-    norm = BoundaryNorm(np.arange(len(colors) + 1) - 0.5, cmap.N)
-    ax.pcolormesh(_edges(result.duration), _edges(result.r_final), codes, cmap=cmap, norm=norm)
-    handles = [
-        Patch(color=color, label=f"{label} ({int(np.sum(codes == k))})")
-        for k, (label, color) in enumerate(_REGIONS)
-        if label is not None
-    ]
-    in_range = (result.duration.min() <= paper[1] <= result.duration.max()
-                and result.r_final.min() <= paper[0] <= result.r_final.max())
-    if in_range and result.maneuver.r_init == _PAPER_R_INIT:
-        ax.plot([paper[1]], [paper[0]], marker="*", color="w", mec="k", markersize=16)
-        handles.append(Line2D([], [], marker="*", color="w", mec="k", ls="", markersize=12,
-                              label="paper's maneuver (0.8 -> 0.3 m, 3.5 s)"))
-    ax.axhline(result.maneuver.r_init, color="k", linewidth=0.8, linestyle=":")
-    ax.set_xlabel("duration t_f - t_i [s]")
-    ax.set_ylabel("final position r_final [m]")
-    ax.set_title(
-        f"Maneuver atlas from r_init = {result.maneuver.r_init:g} m: {result.controller} "
-        f"feedback, {result.design} design, max_gain {result.max_gain:g}\n"
-        f"{int(result.passes.sum())} of {result.passes.size} maneuvers pass every criterion",
-        fontsize=10,
-    )
-    fig.legend(handles=handles, loc="outside lower center", ncol=3, fontsize=8)
-    return fig

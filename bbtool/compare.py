@@ -30,7 +30,7 @@ from scipy.integrate import trapezoid
 from .errors import ParameterError
 from .scenarios import Scenario, run_summary
 
-__all__ = ["DESIGN_NAMES", "COLUMNS", "DesignComparison", "compare_designs", "figure_compare"]
+__all__ = ["DESIGN_NAMES", "COLUMNS", "DesignComparison", "compare_designs"]
 
 #: The designs compared by default, in table order.
 DESIGN_NAMES = ("paper", "ltv", "lqr")
@@ -182,70 +182,3 @@ def _figures_of_merit(resp) -> dict:
         "peak_torque_correction": float(np.abs(d_tau).max()),
         "ise_torque": float(trapezoid(d_tau**2, t)),
     }
-
-
-_COLORS = {"paper": "C0", "ltv": "C1", "lqr": "C2"}
-
-
-def figure_compare(comparison: DesignComparison, *, figsize=None):
-    """Responses overlaid (r, theta, tau - tau* against t), and the regions of attraction.
-
-    Top row: r(t), theta(t) with the nominal dashed, and tau - tau*; one colour per
-    design.  Bottom row (when the comparison has sweeps): each design's region of
-    attraction on the default grid (green converged, amber not converged, red diverged).
-    """
-    from matplotlib.colors import BoundaryNorm, ListedColormap
-    from matplotlib.figure import Figure
-
-    from .sweep import _OUTCOME_COLORS, _edges
-
-    designs = [row["design"] for row in comparison.rows]
-    n = max(3, len(designs))
-    with_sweeps = bool(comparison.sweeps)
-    fig = Figure(figsize=figsize or (4.0 * n, 7.6 if with_sweeps else 3.8), layout="constrained")
-    grid = fig.add_gridspec(2 if with_sweeps else 1, n)
-    ax_r, ax_theta, ax_tau = (fig.add_subplot(grid[0, i]) for i in range(3))
-    first = comparison.responses[designs[0]]
-    t0 = np.asarray(first.time)
-    ax_r.plot(t0, first.outputs["r_ref"], "k--", lw=1, label="nominal")
-    ax_theta.plot(t0, first.outputs["theta_ref"], "k--", lw=1, label="nominal")
-    for design in designs:
-        resp = comparison.responses[design]
-        t, o = np.asarray(resp.time), resp.outputs
-        style = {"color": _COLORS.get(design), "lw": 1.4, "label": design}
-        ax_r.plot(t, o["r"], **style)
-        ax_theta.plot(t, o["theta"], **style)
-        ax_tau.plot(t, o["tau"] - o["tau_ref"], **style)
-    for ax, label in ((ax_r, "r [m]"), (ax_theta, "theta [rad]"), (ax_tau, "tau - tau* [N m]")):
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(label)
-        ax.grid(True, alpha=0.3)
-    ax_r.legend(fontsize=8)
-    if with_sweeps:
-        cmap = ListedColormap(_OUTCOME_COLORS)
-        norm = BoundaryNorm([-0.5, 0.5, 1.5, 2.5], cmap.N)
-        for i, design in enumerate(designs):
-            result = comparison.sweeps[design]
-            ax = fig.add_subplot(grid[1, i])
-            ax.pcolormesh(
-                _edges(result.r0), _edges(result.theta0), result.grid(result.outcome),
-                cmap=cmap, norm=norm,
-            )
-            ax.plot([0.0], [0.0], marker="+", color="k", markersize=10, mew=2)
-            ax.set_title(
-                f"{design}: {100 * result.converged.mean():.1f}% converged", fontsize=10
-            )
-            ax.set_xlabel("r(0) - r*(0) [m]")
-            if i == 0:
-                ax.set_ylabel("theta(0) - theta*(0) [rad]")
-    sc = comparison.scenarios[designs[0]]
-    mv = sc.maneuver
-    kind = "state feedback" if sc.controller == "state" else "output feedback"
-    fig.suptitle(
-        f"Designs compared, {kind}, x(0) = ({', '.join(f'{v:g}' for v in sc.plant_x0)}); "
-        f"r* {mv.r_init:g} -> {mv.r_final:g} m on [{mv.t_i:g}, {mv.t_f:g}] s"
-        + ("\nregions of attraction at t_end (green converged, amber not, red diverged)"
-           if with_sweeps else ""),
-        fontsize=10,
-    )
-    return fig

@@ -27,7 +27,6 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -35,9 +34,6 @@ from .convergence import CRITERION_TEXT, batch_window_ratios, converged
 from .errors import ParameterError
 from .rig import Rig
 from .scenarios import CONVERGENCE_TOLERANCE, Scenario
-
-if TYPE_CHECKING:
-    from matplotlib.figure import Figure
 
 __all__ = [
     "VARY_KEYS",
@@ -48,7 +44,6 @@ __all__ = [
     "run_montecarlo",
     "MonteCarloResult",
     "wilson_interval",
-    "figure_montecarlo",
 ]
 
 #: ``--vary`` keys (named like the plant options) -> PlantParameters fields, with units.
@@ -406,50 +401,3 @@ def run_montecarlo(
         r_ref=np.asarray(nominal.derivatives(T, order=0)[0][0], dtype=float),
         elapsed=time.perf_counter() - begin,
     )
-
-
-def figure_montecarlo(result: MonteCarloResult) -> Figure:
-    """Band plot of r(t) (median, 5-95 %) around r*(t), and a histogram of final r errors."""
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(11, 4.2), layout="constrained")
-    band, hist = fig.subplots(1, 2, width_ratios=(3, 2))
-    traces = result.columns["r_trace"]
-    with np.errstate(invalid="ignore"), _quiet():
-        p5, p50, p95 = np.nanpercentile(traces, [5, 50, 95], axis=0)
-    band.fill_between(result.time, p5, p95, color="tab:blue", alpha=0.3, label="5-95 % of runs")
-    band.plot(result.time, p50, color="tab:blue", label="median r")
-    band.plot(result.time, result.r_ref, "k--", lw=1, label="r* (nominal)")
-    band.set_xlabel("t [s]")
-    band.set_ylabel("r [m]")
-    summary = result.summary()
-    band.set_title(
-        f"{summary['runs']} runs ({', '.join(summary['vary']) or 'no spread'}): "
-        f"{100 * summary['success_fraction']:.1f} % converged"
-    )
-    band.legend(loc="best")
-    errors = 1e3 * result.columns["r_error"]
-    finite = errors[np.isfinite(errors)]
-    tol = 1e3 * CONVERGENCE_TOLERANCE[0]
-    hist.hist(finite, bins=40, color="tab:gray")
-    hist.axvspan(-tol, tol, color="tab:green", alpha=0.2, label=f"|r - r*| <= {tol:g} mm")
-    hist.set_xlabel("final r - r* [mm]")
-    hist.set_ylabel("runs")
-    hist.set_title("final tracking error")
-    hist.legend(loc="best")
-    return fig
-
-
-class _quiet:
-    """Silence numpy's 'All-NaN slice' warnings (columns after every run diverged)."""
-
-    def __enter__(self):
-        import warnings
-
-        self._catch = warnings.catch_warnings()
-        self._catch.__enter__()
-        warnings.simplefilter("ignore", RuntimeWarning)
-
-    def __exit__(self, *exc):
-        return self._catch.__exit__(*exc)
-

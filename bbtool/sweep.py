@@ -18,7 +18,7 @@ A run is classified by the criteria of single runs (:func:`bbtool.scenarios.run_
 * otherwise ``not converged``.
 
 :func:`run_sweep` returns a :class:`SweepResult` (table, JSON summary) and
-:func:`figure_sweep` draws it as a heat map.
+:func:`bbtool.plots.studies.figure_sweep` draws it as a heat map.
 """
 
 from __future__ import annotations
@@ -31,7 +31,6 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -44,11 +43,7 @@ from .convergence import (
     settling_times,
 )
 from .errors import ParameterError
-from .plots.style import styled
 from .scenarios import Scenario
-
-if TYPE_CHECKING:
-    from matplotlib.figure import Figure
 
 __all__ = [
     "OUTCOMES",
@@ -58,7 +53,6 @@ __all__ = [
     "run_sweep",
     "SweepTask",
     "sweep_chunk",
-    "figure_sweep",
     "ProgressBar",
 ]
 
@@ -632,127 +626,3 @@ def _classify(loop, X0, timepts, progress, r_limit=None) -> dict[str, np.ndarray
 def _sweep_part(scenario: Scenario, X0: np.ndarray, timepts: np.ndarray, r_limit):
     """Worker process: rebuild the scenario's loop, classify a part of the runs."""
     return _classify(scenario.loop(scenario.nominal()), X0, timepts, None, r_limit)
-
-
-def _edges(values: np.ndarray) -> np.ndarray:
-    """Cell edges for pcolormesh around grid values (unit width for a single value)."""
-    if values.size == 1:
-        half = 0.5 * max(abs(values[0]), 1.0) * 0.1
-        return np.array([values[0] - half, values[0] + half])
-    mid = 0.5 * (values[1:] + values[:-1])
-    return np.concatenate([[2 * values[0] - mid[0]], mid, [2 * values[-1] - mid[-1]]])
-
-
-_OUTCOME_COLORS = ("#c0392b", "#f0b429", "#2e8b57")  # diverged, not converged, converged
-
-
-@styled
-def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
-    """Heat maps of a sweep: the outcome of each run, and its final tracking error.
-
-    Left: converged / not converged / diverged over the grid of initial deviations.
-    Right: log10 of the largest tracking error over the settling window relative to its
-    tolerance (r, r_dot, theta, theta_dot; 0 on the convergence boundary, drawn as a
-    black contour); diverged runs in grey.
-    The cross marks the nominal initial state (zero deviation), the star the default
-    initial state of the paper's Figure 4 (state feedback) or Figures 5-6 (output
-    feedback) when it lies on the plot.
-    """
-    sc = result.scenario
-    from matplotlib.colors import BoundaryNorm, ListedColormap
-    from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
-
-    fig = Figure(figsize=figsize, layout="constrained")
-    ax_outcome, ax_error = fig.subplots(1, 2, sharey=True)
-    xe, ye = _edges(result.r0), _edges(result.theta0)
-    cmap = ListedColormap(_OUTCOME_COLORS)
-    norm = BoundaryNorm([-0.5, 0.5, 1.5, 2.5], cmap.N)
-    ax_outcome.pcolormesh(xe, ye, result.grid(result.outcome), cmap=cmap, norm=norm)
-    counts = {code: int(np.sum(result.outcome == code)) for code in OUTCOMES}
-    handles = [
-        Patch(color=_OUTCOME_COLORS[code], label=f"{OUTCOMES[code]} ({counts[code]})")
-        for code in (2, 1, 0)
-    ]
-    default = _default_deviation(result, xe, ye)
-    handles.append(Line2D([], [], marker="+", color="k", ls="", mew=2, label="nominal x*(0)"))
-    if default is not None:
-        label = "default x(0) of " + ("Fig. 4" if sc.controller == "state" else "Figs. 5-6")
-        handles.append(
-            Line2D([], [], marker="*", color="w", mec="k", ls="", markersize=11, label=label)
-        )
-    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=9)
-    ax_outcome.set_title(
-        f"outcome at t = {result.t_end:g} s: {100 * result.converged.mean():.1f}% converged",
-        fontsize=10,
-    )
-
-    error = np.log10(np.maximum(result.normalized_error, 1e-12))
-    error = np.where(result.diverged, np.nan, error)
-    grid_error = np.ma.masked_invalid(result.grid(error))
-    ax_error.set_facecolor("#9e9e9e")
-    finite = error[np.isfinite(error)]
-    vmax = max(1.0, float(np.ceil(finite.max()))) if finite.size else 1.0
-    vmin = min(-1.0, float(np.floor(finite.min()))) if finite.size else -1.0
-    mesh = ax_error.pcolormesh(xe, ye, grid_error, cmap="viridis", vmin=vmin, vmax=vmax)
-    if result.r0.size > 1 and result.theta0.size > 1 and finite.size:
-        grid_filled = result.grid(np.where(np.isfinite(error), error, vmax + 1.0))
-        ax_error.contour(result.r0, result.theta0, grid_filled, levels=[0.0], colors="k")
-    bar = fig.colorbar(mesh, ax=ax_error)
-    bar.set_label("log10 max window error / tolerance  (< 0: within)")
-    ax_error.set_title(
-        f"tracking error over [{max(0.0, result.t_end - SETTLING_WINDOW):g}, "
-        f"{result.t_end:g}] s (grey: diverged)",
-        fontsize=10,
-    )
-
-    for ax in (ax_outcome, ax_error):
-        ax.plot([0.0], [0.0], marker="+", color="k", markersize=12, mew=2)
-        if default is not None:
-            ax.plot([default[0]], [default[2]], marker="*", color="w", mec="k", markersize=13)
-        ax.set_xlabel("initial ball deviation r(0) - r*(0) [m]")
-        ax.set_xlim(xe[0], xe[-1])
-        ax.set_ylim(ye[0], ye[-1])
-    ax_outcome.set_ylabel("initial beam angle deviation theta(0) - theta*(0) [rad]")
-    what = (
-        "state feedback (section 4.1)"
-        if sc.controller == "state"
-        else ("output feedback with observer (section 4.2)")
-    )
-    lqr = sc.design == "lqr"  # no poles: the time-varying LQR and Kalman-Bucy filter
-    poles = ", ".join(_pole_text(p) for p in sc.poles)
-    setting = "time-varying LQR" if lqr else f"poles {poles}"
-    extra = ""
-    if sc.controller == "output":
-        observer = ", ".join(_pole_text(p) for p in sc.observer_poles)
-        extra = "; Kalman-Bucy observer; " if lqr else f"; observer poles {observer}; "
-        extra += (
-            "observer starts on x*(0)"
-            if result.estimation_error is None
-            else f"estimation error e_r = {result.estimation_error[0]:g} m, "
-            f"e_theta = {result.estimation_error[1]:g} rad"
-        )
-    mv = sc.maneuver
-    fig.suptitle(
-        f"Region of attraction, {what}: {setting}{extra}\n"
-        f"maneuver r* {mv.r_init:g} -> {mv.r_final:g} m on [{mv.t_i:g}, {mv.t_f:g}] s; "
-        f"{result.outcome.size} runs",
-        fontsize=10,
-    )
-    return fig
-
-
-def _default_deviation(result: SweepResult, xe, ye):
-    """Deviation of the scenario's default x(0) (Figure 4 or 5-6), if the plot shows it."""
-    sc = result.scenario
-    if result.nominal_x0 is None or sc.x0 is not None or result.estimation_error is not None:
-        return None
-    default = np.asarray(sc.plant_x0, dtype=float) - result.nominal_x0
-    inside = xe[0] <= default[0] <= xe[-1] and ye[0] <= default[2] <= ye[-1]
-    return default if inside else None
-
-
-def _pole_text(p) -> str:
-    p = complex(p)
-    return f"{p.real:g}" if p.imag == 0 else f"{p.real:g}{p.imag:+g}j"

@@ -29,8 +29,9 @@ import numpy as np  # noqa: E402
 
 import bbtool as bb  # noqa: E402
 import bbtool.sweep  # noqa: E402
-from bbtool.compare import compare_designs, figure_compare  # noqa: E402
+from bbtool.compare import compare_designs  # noqa: E402
 from bbtool.ltv import input_vector, state_matrix  # noqa: E402
+from bbtool.plots.studies import figure_compare  # noqa: E402
 
 
 def main(out_dir: str) -> None:

@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from bbtool.atlas import CRITERIA, AtlasResult, evaluate_maneuver, figure_atlas, run_atlas
+from bbtool.atlas import CRITERIA, AtlasResult, evaluate_maneuver, run_atlas
 from bbtool.cli import main
 from bbtool.errors import ParameterError
 from bbtool.parameters import Maneuver, PlantParameters
+from bbtool.plots.studies import figure_atlas
 
 PLANT = PlantParameters()
 

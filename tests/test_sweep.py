@@ -16,10 +16,10 @@ from matplotlib.figure import Figure  # noqa: E402
 from bbtool.cli import main  # noqa: E402
 from bbtool.errors import ParameterError  # noqa: E402
 from bbtool.io import save_figure  # noqa: E402
+from bbtool.plots.studies import figure_sweep  # noqa: E402
 from bbtool.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
 from bbtool.sweep import (  # noqa: E402
     ProgressBar,
-    figure_sweep,
     grid_axis,
     run_sweep,
 )

@@ -81,7 +81,7 @@ def _grid(values: Sequence[str] | None, default, flag: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..atlas import DEFAULT_DURATION, DEFAULT_R_FINAL, figure_atlas, run_atlas
+    from ..atlas import DEFAULT_DURATION, DEFAULT_R_FINAL, run_atlas
     from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
     from ..sweep import ProgressBar
 
@@ -112,6 +112,8 @@ def run(args: argparse.Namespace) -> int:
     with outputs:  # all outputs or none
         if args.plot is not None:
             use_agg_backend()
+            from ..plots.studies import figure_atlas
+
             stage_figure(outputs, args.plot, figure_atlas(result))
         if args.out is not None:
             outputs.text(args.out, result.csv_text())

@@ -66,7 +66,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..compare import DESIGN_NAMES, compare_designs, figure_compare
+    from ..compare import DESIGN_NAMES, compare_designs
 
     designs = tuple(args.designs or DESIGN_NAMES)
     if len(set(designs)) != len(designs):
@@ -86,6 +86,8 @@ def run(args: argparse.Namespace) -> int:
     with outputs:  # all outputs or none
         if args.plot is not None:
             use_agg_backend()
+            from ..plots.studies import figure_compare
+
             stage_figure(outputs, args.plot, figure_compare(comparison))
         if args.out is not None:
             outputs.text(args.out, comparison.csv_text())

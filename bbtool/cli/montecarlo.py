@@ -105,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
     with outputs:  # all outputs or none
         if args.plot is not None:
             use_agg_backend()
-            from ..montecarlo import figure_montecarlo
+            from ..plots.studies import figure_montecarlo
 
             stage_figure(outputs, args.plot, figure_montecarlo(result))
         if args.out is not None:

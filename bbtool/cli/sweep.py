@@ -142,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
     with outputs:  # all outputs or none
         if args.plot is not None:
             use_agg_backend()
-            figure_sweep = _import_from("sweep", "figure_sweep", "--plot")
+            figure_sweep = _import_from("plots.studies", "figure_sweep", "--plot")
             stage_figure(outputs, args.plot, figure_sweep(result))
         if args.out is not None:
             outputs.csv(args.out, result.table())

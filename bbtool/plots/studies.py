@@ -1,0 +1,323 @@
+"""Figures of the studies, drawn from their results: region of attraction, maneuver atlas,
+design comparison and Monte Carlo.
+
+Every function takes the result object of its study and returns a matplotlib ``Figure``
+(no pyplot, no simulation):
+
+* :func:`figure_sweep` -- a :class:`bbtool.sweep.SweepResult` (``bbtool sweep --plot``);
+* :func:`figure_atlas` -- a :class:`bbtool.atlas.AtlasResult` (``bbtool atlas --plot``);
+* :func:`figure_compare` -- a :class:`bbtool.compare.DesignComparison`
+  (``bbtool compare --plot``);
+* :func:`figure_montecarlo` -- a :class:`bbtool.montecarlo.MonteCarloResult`
+  (``bbtool montecarlo --plot``).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..convergence import SETTLING_WINDOW
+from ..parameters import Maneuver
+from ..poles import format_pole
+from ..scenarios import CONVERGENCE_TOLERANCE
+from ..sweep import OUTCOMES
+from .style import styled
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from ..atlas import AtlasResult
+    from ..compare import DesignComparison
+    from ..montecarlo import MonteCarloResult
+    from ..sweep import SweepResult
+
+__all__ = ["figure_sweep", "figure_atlas", "figure_compare", "figure_montecarlo"]
+
+_OUTCOME_COLORS = ("#c0392b", "#f0b429", "#2e8b57")  # diverged, not converged, converged
+
+
+def _edges(values: np.ndarray) -> np.ndarray:
+    """Cell edges for pcolormesh around grid values (unit width for a single value)."""
+    if values.size == 1:
+        half = 0.5 * max(abs(values[0]), 1.0) * 0.1
+        return np.array([values[0] - half, values[0] + half])
+    mid = 0.5 * (values[1:] + values[:-1])
+    return np.concatenate([[2 * values[0] - mid[0]], mid, [2 * values[-1] - mid[-1]]])
+
+
+@styled
+def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
+    """Heat maps of a sweep: the outcome of each run, and its final tracking error.
+
+    Left: converged / not converged / diverged over the grid of initial deviations.
+    Right: log10 of the largest tracking error over the settling window relative to its
+    tolerance (r, r_dot, theta, theta_dot; 0 on the convergence boundary, drawn as a
+    black contour); diverged runs in grey.
+    The cross marks the nominal initial state (zero deviation), the star the default
+    initial state of the paper's Figure 4 (state feedback) or Figures 5-6 (output
+    feedback) when it lies on the plot.
+    """
+    sc = result.scenario
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    ax_outcome, ax_error = fig.subplots(1, 2, sharey=True)
+    xe, ye = _edges(result.r0), _edges(result.theta0)
+    cmap = ListedColormap(_OUTCOME_COLORS)
+    norm = BoundaryNorm([-0.5, 0.5, 1.5, 2.5], cmap.N)
+    ax_outcome.pcolormesh(xe, ye, result.grid(result.outcome), cmap=cmap, norm=norm)
+    counts = {code: int(np.sum(result.outcome == code)) for code in OUTCOMES}
+    handles = [
+        Patch(color=_OUTCOME_COLORS[code], label=f"{OUTCOMES[code]} ({counts[code]})")
+        for code in (2, 1, 0)
+    ]
+    default = _default_deviation(result, xe, ye)
+    handles.append(Line2D([], [], marker="+", color="k", ls="", mew=2, label="nominal x*(0)"))
+    if default is not None:
+        label = "default x(0) of " + ("Fig. 4" if sc.controller == "state" else "Figs. 5-6")
+        handles.append(
+            Line2D([], [], marker="*", color="w", mec="k", ls="", markersize=11, label=label)
+        )
+    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=9)
+    ax_outcome.set_title(
+        f"outcome at t = {result.t_end:g} s: {100 * result.converged.mean():.1f}% converged",
+        fontsize=10,
+    )
+
+    error = np.log10(np.maximum(result.normalized_error, 1e-12))
+    error = np.where(result.diverged, np.nan, error)
+    grid_error = np.ma.masked_invalid(result.grid(error))
+    ax_error.set_facecolor("#9e9e9e")
+    finite = error[np.isfinite(error)]
+    vmax = max(1.0, float(np.ceil(finite.max()))) if finite.size else 1.0
+    vmin = min(-1.0, float(np.floor(finite.min()))) if finite.size else -1.0
+    mesh = ax_error.pcolormesh(xe, ye, grid_error, cmap="viridis", vmin=vmin, vmax=vmax)
+    if result.r0.size > 1 and result.theta0.size > 1 and finite.size:
+        grid_filled = result.grid(np.where(np.isfinite(error), error, vmax + 1.0))
+        ax_error.contour(result.r0, result.theta0, grid_filled, levels=[0.0], colors="k")
+    bar = fig.colorbar(mesh, ax=ax_error)
+    bar.set_label("log10 max window error / tolerance  (< 0: within)")
+    ax_error.set_title(
+        f"tracking error over [{max(0.0, result.t_end - SETTLING_WINDOW):g}, "
+        f"{result.t_end:g}] s (grey: diverged)",
+        fontsize=10,
+    )
+
+    for ax in (ax_outcome, ax_error):
+        ax.plot([0.0], [0.0], marker="+", color="k", markersize=12, mew=2)
+        if default is not None:
+            ax.plot([default[0]], [default[2]], marker="*", color="w", mec="k", markersize=13)
+        ax.set_xlabel("initial ball deviation r(0) - r*(0) [m]")
+        ax.set_xlim(xe[0], xe[-1])
+        ax.set_ylim(ye[0], ye[-1])
+    ax_outcome.set_ylabel("initial beam angle deviation theta(0) - theta*(0) [rad]")
+    what = (
+        "state feedback (section 4.1)"
+        if sc.controller == "state"
+        else ("output feedback with observer (section 4.2)")
+    )
+    lqr = sc.design == "lqr"  # no poles: the time-varying LQR and Kalman-Bucy filter
+    poles = ", ".join(format_pole(p) for p in sc.poles)
+    setting = "time-varying LQR" if lqr else f"poles {poles}"
+    extra = ""
+    if sc.controller == "output":
+        observer = ", ".join(format_pole(p) for p in sc.observer_poles)
+        extra = "; Kalman-Bucy observer; " if lqr else f"; observer poles {observer}; "
+        extra += (
+            "observer starts on x*(0)"
+            if result.estimation_error is None
+            else f"estimation error e_r = {result.estimation_error[0]:g} m, "
+            f"e_theta = {result.estimation_error[1]:g} rad"
+        )
+    mv = sc.maneuver
+    fig.suptitle(
+        f"Region of attraction, {what}: {setting}{extra}\n"
+        f"maneuver r* {mv.r_init:g} -> {mv.r_final:g} m on [{mv.t_i:g}, {mv.t_f:g}] s; "
+        f"{result.outcome.size} runs",
+        fontsize=10,
+    )
+    return fig
+
+
+def _default_deviation(result: SweepResult, xe, ye):
+    """Deviation of the scenario's default x(0) (Figure 4 or 5-6), if the plot shows it."""
+    sc = result.scenario
+    if result.nominal_x0 is None or sc.x0 is not None or result.estimation_error is not None:
+        return None
+    default = np.asarray(sc.plant_x0, dtype=float) - result.nominal_x0
+    inside = xe[0] <= default[0] <= xe[-1] and ye[0] <= default[2] <= ye[-1]
+    return default if inside else None
+
+
+#: Region colours: first failed criterion (infeasible, singular design, rank loss, gains
+#: too large, not converged) and "passes everything".
+_REGIONS = (
+    ("infeasible planning", "#bdbdbd"),
+    ("singular design", "#6a3d9a"),
+    ("rank loss (not uniformly ctrb./obsv.)", "#e31a1c"),
+    (None, None),  # observable: merged with controllable
+    ("gains above bound", "#ff7f00"),
+    ("does not converge", "#fdbf6f"),
+    ("passes everything", "#33a02c"),
+)
+
+
+@styled
+def figure_atlas(result: AtlasResult, *, paper=(0.3, 3.5), figsize=(7.5, 5.8)) -> Figure:
+    """Region map of an atlas: each maneuver coloured by its first failed criterion.
+
+    x: duration t_f - t_i [s], y: r_final [m]; the star marks the paper's maneuver
+    (r 0.8 -> 0.3 m in 3.5 s) when it lies in the grid's range.
+    """
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    ax = fig.subplots()
+    codes = result.first_failure
+    colors = [c or "#ffffff" for _, c in _REGIONS]
+    cmap = ListedColormap(colors)
+    norm = BoundaryNorm(np.arange(len(colors) + 1) - 0.5, cmap.N)
+    ax.pcolormesh(_edges(result.duration), _edges(result.r_final), codes, cmap=cmap, norm=norm)
+    handles = [
+        Patch(color=color, label=f"{label} ({int(np.sum(codes == k))})")
+        for k, (label, color) in enumerate(_REGIONS)
+        if label is not None
+    ]
+    in_range = (result.duration.min() <= paper[1] <= result.duration.max()
+                and result.r_final.min() <= paper[0] <= result.r_final.max())
+    if in_range and result.maneuver.r_init == Maneuver().r_init:
+        ax.plot([paper[1]], [paper[0]], marker="*", color="w", mec="k", markersize=16)
+        handles.append(Line2D([], [], marker="*", color="w", mec="k", ls="", markersize=12,
+                              label="paper's maneuver (0.8 -> 0.3 m, 3.5 s)"))
+    ax.axhline(result.maneuver.r_init, color="k", linewidth=0.8, linestyle=":")
+    ax.set_xlabel("duration t_f - t_i [s]")
+    ax.set_ylabel("final position r_final [m]")
+    ax.set_title(
+        f"Maneuver atlas from r_init = {result.maneuver.r_init:g} m: {result.controller} "
+        f"feedback, {result.design} design, max_gain {result.max_gain:g}\n"
+        f"{int(result.passes.sum())} of {result.passes.size} maneuvers pass every criterion",
+        fontsize=10,
+    )
+    fig.legend(handles=handles, loc="outside lower center", ncol=3, fontsize=8)
+    return fig
+
+
+_COLORS = {"paper": "C0", "ltv": "C1", "lqr": "C2"}
+
+
+@styled
+def figure_compare(comparison: DesignComparison, *, figsize=None):
+    """Responses overlaid (r, theta, tau - tau* against t), and the regions of attraction.
+
+    Top row: r(t), theta(t) with the nominal dashed, and tau - tau*; one colour per
+    design.  Bottom row (when the comparison has sweeps): each design's region of
+    attraction on the default grid (green converged, amber not converged, red diverged).
+    """
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.figure import Figure
+
+    designs = [row["design"] for row in comparison.rows]
+    n = max(3, len(designs))
+    with_sweeps = bool(comparison.sweeps)
+    fig = Figure(figsize=figsize or (4.0 * n, 7.6 if with_sweeps else 3.8), layout="constrained")
+    grid = fig.add_gridspec(2 if with_sweeps else 1, n)
+    ax_r, ax_theta, ax_tau = (fig.add_subplot(grid[0, i]) for i in range(3))
+    first = comparison.responses[designs[0]]
+    t0 = np.asarray(first.time)
+    ax_r.plot(t0, first.outputs["r_ref"], "k--", lw=1, label="nominal")
+    ax_theta.plot(t0, first.outputs["theta_ref"], "k--", lw=1, label="nominal")
+    for design in designs:
+        resp = comparison.responses[design]
+        t, o = np.asarray(resp.time), resp.outputs
+        style = {"color": _COLORS.get(design), "lw": 1.4, "label": design}
+        ax_r.plot(t, o["r"], **style)
+        ax_theta.plot(t, o["theta"], **style)
+        ax_tau.plot(t, o["tau"] - o["tau_ref"], **style)
+    for ax, label in ((ax_r, "r [m]"), (ax_theta, "theta [rad]"), (ax_tau, "tau - tau* [N m]")):
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    ax_r.legend(fontsize=8)
+    if with_sweeps:
+        cmap = ListedColormap(_OUTCOME_COLORS)
+        norm = BoundaryNorm([-0.5, 0.5, 1.5, 2.5], cmap.N)
+        for i, design in enumerate(designs):
+            result = comparison.sweeps[design]
+            ax = fig.add_subplot(grid[1, i])
+            ax.pcolormesh(
+                _edges(result.r0), _edges(result.theta0), result.grid(result.outcome),
+                cmap=cmap, norm=norm,
+            )
+            ax.plot([0.0], [0.0], marker="+", color="k", markersize=10, mew=2)
+            ax.set_title(
+                f"{design}: {100 * result.converged.mean():.1f}% converged", fontsize=10
+            )
+            ax.set_xlabel("r(0) - r*(0) [m]")
+            if i == 0:
+                ax.set_ylabel("theta(0) - theta*(0) [rad]")
+    sc = comparison.scenarios[designs[0]]
+    mv = sc.maneuver
+    kind = "state feedback" if sc.controller == "state" else "output feedback"
+    fig.suptitle(
+        f"Designs compared, {kind}, x(0) = ({', '.join(f'{v:g}' for v in sc.plant_x0)}); "
+        f"r* {mv.r_init:g} -> {mv.r_final:g} m on [{mv.t_i:g}, {mv.t_f:g}] s"
+        + ("\nregions of attraction at t_end (green converged, amber not, red diverged)"
+           if with_sweeps else ""),
+        fontsize=10,
+    )
+    return fig
+
+
+@styled
+def figure_montecarlo(result: MonteCarloResult) -> Figure:
+    """Band plot of r(t) (median, 5-95 %) around r*(t), and a histogram of final r errors."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 4.2), layout="constrained")
+    band, hist = fig.subplots(1, 2, width_ratios=(3, 2))
+    traces = result.columns["r_trace"]
+    with np.errstate(invalid="ignore"), _quiet():
+        p5, p50, p95 = np.nanpercentile(traces, [5, 50, 95], axis=0)
+    band.fill_between(result.time, p5, p95, color="tab:blue", alpha=0.3, label="5-95 % of runs")
+    band.plot(result.time, p50, color="tab:blue", label="median r")
+    band.plot(result.time, result.r_ref, "k--", lw=1, label="r* (nominal)")
+    band.set_xlabel("t [s]")
+    band.set_ylabel("r [m]")
+    summary = result.summary()
+    band.set_title(
+        f"{summary['runs']} runs ({', '.join(summary['vary']) or 'no spread'}): "
+        f"{100 * summary['success_fraction']:.1f} % converged"
+    )
+    band.legend(loc="best")
+    errors = 1e3 * result.columns["r_error"]
+    finite = errors[np.isfinite(errors)]
+    tol = 1e3 * CONVERGENCE_TOLERANCE[0]
+    hist.hist(finite, bins=40, color="tab:gray")
+    hist.axvspan(-tol, tol, color="tab:green", alpha=0.2, label=f"|r - r*| <= {tol:g} mm")
+    hist.set_xlabel("final r - r* [mm]")
+    hist.set_ylabel("runs")
+    hist.set_title("final tracking error")
+    hist.legend(loc="best")
+    return fig
+
+
+class _quiet:
+    """Silence numpy's 'All-NaN slice' warnings (columns after every run diverged)."""
+
+    def __enter__(self):
+        import warnings
+
+        self._catch = warnings.catch_warnings()
+        self._catch.__enter__()
+        warnings.simplefilter("ignore", RuntimeWarning)
+
+    def __exit__(self, *exc):
+        return self._catch.__exit__(*exc)
