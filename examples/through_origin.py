@@ -42,7 +42,7 @@ from bbtool.cli import rank_table  # noqa: E402
 from bbtool.errors import InfeasibleManeuverError  # noqa: E402
 from bbtool.exact import exact_angle  # noqa: E402
 from bbtool.io import save_figure  # noqa: E402
-from bbtool.plots.closed_loop import figure_tracking  # noqa: E402
+from bbtool.plots.closed_loop import plot_tracking  # noqa: E402
 from bbtool.references import Waypoints  # noqa: E402
 from bbtool.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
 
@@ -103,7 +103,7 @@ def main() -> None:
         f"{run_summary(resp)['converged']}, final |r| = {abs(resp.outputs['r'][-1]):.3g} m"
     )
     save_figure(
-        os.path.join(out_dir, "through_origin.png"), figure_tracking(resp, scenario=scenario)
+        os.path.join(out_dir, "through_origin.png"), plot_tracking(resp, scenario=scenario)
     )
 
 

@@ -36,7 +36,7 @@ import numpy as np  # noqa: E402
 import bbtool as bb  # noqa: E402
 from bbtool.io import save_figure  # noqa: E402
 from bbtool.optimal import Limits, optimal_rest_to_rest  # noqa: E402
-from bbtool.plots.closed_loop import figure_tracking  # noqa: E402
+from bbtool.plots.closed_loop import plot_tracking  # noqa: E402
 from bbtool.references import Harmonic, SampledReference, Waypoints  # noqa: E402
 from bbtool.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
 
@@ -66,7 +66,7 @@ def track(name, reference, controller, x0, t_end, out_dir):
         f"max |r - r*| over the last 2 s = {error[late].max():.3g} m"
     )
     path = os.path.join(out_dir, f"tracking_{name}.png")
-    save_figure(path, figure_tracking(resp, scenario=scenario))
+    save_figure(path, plot_tracking(resp, scenario=scenario))
     return summary
 
 

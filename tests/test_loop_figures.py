@@ -22,6 +22,7 @@ from PIL import Image  # noqa: E402
 
 from bbtool.cli import gains_table, rank_table  # noqa: E402
 from bbtool.errors import OutputError, ParameterError  # noqa: E402
+from bbtool.parameters import Maneuver  # noqa: E402
 from bbtool.plots.animation import animate, frame_times  # noqa: E402
 from bbtool.plots.closed_loop import (  # noqa: E402
     figure_4,
@@ -31,8 +32,10 @@ from bbtool.plots.closed_loop import (  # noqa: E402
     figure_rank,
     format_pole,
     maneuver_times,
+    plot_tracking,
 )
 from bbtool.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES  # noqa: E402
+from bbtool.references import Harmonic  # noqa: E402
 from bbtool.scenarios import Scenario, run_scenario  # noqa: E402
 
 SAMPLES = 201
@@ -137,6 +140,37 @@ def test_maneuver_times_without_the_maneuver(state_run):
     # and a figure built without scenario or maneuver draws them there
     xs = sorted(x for x, _ in vertical_lines(figure_4(resp).get_axes()[0]))
     assert xs == [t_i, t_f]
+
+
+def test_plot_tracking_of_a_reference_draws_it_and_its_window():
+    """One tracking figure for any reference: lines, errors, t_i/t_f and title from it."""
+    reference = Harmonic(r_init=0.5, amplitude=0.05, period=2.0, t_i=1.0, t_f=2.5)
+    scenario = Scenario(maneuver=Maneuver(r_init=0.5), reference=reference, t_end=4.0,
+                        samples=81, x0=(0.52, 0.0, 0.02, 0.0))
+    resp = run_scenario(scenario)
+    fig = plot_tracking(resp, scenario=scenario)
+    r_ax, theta_ax, tau_ax, error_ax = fig.get_axes()
+    out = resp.outputs
+    for ax, name in ((r_ax, "r"), (theta_ax, "theta"), (tau_ax, "tau")):
+        np.testing.assert_array_equal(line_by_label(ax, "closed loop").get_ydata(), out[name])
+        np.testing.assert_array_equal(line_by_label(ax, "nominal").get_ydata(),
+                                      out[f"{name}_ref"])
+    # the reference in closed form: at rest before t_i, the pure sinusoid after t_f
+    t, drawn = resp.time, line_by_label(r_ax, "nominal").get_ydata()
+    np.testing.assert_allclose(drawn[t <= 1.0], 0.5, atol=1e-9)
+    late = t >= 2.5
+    np.testing.assert_allclose(drawn[late], 0.5 + 0.05 * np.sin(np.pi * (t[late] - 1.0)),
+                               atol=1e-9)
+    np.testing.assert_allclose(line_by_label(error_ax, "r - r").get_ydata(),
+                               np.subtract(out["r"], out["r_ref"]))
+    np.testing.assert_allclose(line_by_label(error_ax, "theta").get_ydata(),
+                               np.subtract(out["theta"], out["theta_ref"]))
+    for ax in fig.get_axes():
+        assert sorted(x for x, _ in vertical_lines(ax)) == [1.0, 2.5]
+    title = fig._suptitle.get_text()
+    assert title.startswith("Closed loop against its nominal")
+    assert title.endswith("tracking " + reference.describe())
+    assert plot_tracking(resp, scenario=scenario, title="mine")._suptitle.get_text() == "mine"
 
 
 def test_diverged_run_is_drawn_up_to_the_divergence(diverged_run):

@@ -16,7 +16,7 @@ Every function returns a :class:`matplotlib.figure.Figure` built with the object
 * :func:`figure_gains` -- k1..k4 (section 4.1) and h1..h4 (section 4.2) over t;
   ``bbtool gains --plot``.
 * :func:`plot_tracking` -- any closed loop's r, theta, tau over r*, theta_a*, tau*, and
-  the tracking errors r - r*, theta - theta_a* (``bbtool.plot_tracking``).
+  the tracking errors r - r*, theta - theta_a*, for any reference (``bbtool.plot_tracking``).
 
 A diverged run (``resp.diverged``, see :func:`bbtool.diagram.simulate`) is drawn only up
 to the time it diverged, with that time marked by a red line and stated in the title.
@@ -38,7 +38,6 @@ __all__ = [
     "figure_6",
     "figure_rank",
     "figure_gains",
-    "figure_tracking",
     "plot_tracking",
     "maneuver_times",
     "estimation_errors",
@@ -351,7 +350,9 @@ def figure_5(resp, *, scenario=None, maneuver=None, estimates: bool = True) -> F
     )
 
 
-def plot_tracking(resp, *, scenario=None, maneuver=None, estimates: bool = True) -> Figure:
+def plot_tracking(
+    resp, *, scenario=None, maneuver=None, estimates: bool = True, title: str | None = None
+) -> Figure:
     """A closed loop against its nominal: r, theta, tau over r*, theta_a*, tau*, and the errors.
 
     Four stacked axes sharing the time axis [s]: the ball position r [m], the beam angle
@@ -366,10 +367,17 @@ def plot_tracking(resp, *, scenario=None, maneuver=None, estimates: bool = True)
         A run of :func:`bbtool.simulate` on a loop of :func:`bbtool.state_feedback_loop`
         or :func:`bbtool.output_feedback_loop` (outputs ``r, theta, tau`` and
         ``r_ref, theta_ref, tau_ref``).
-    scenario, maneuver : optional
-        As for :func:`figure_4`.
+    scenario : Scenario, optional
+        Its poles and initial state are stated under the axes; its maneuver or reference
+        gives t_i, t_f.
+    maneuver : Maneuver or Reference, optional
+        What moves during [t_i, t_f] [s], for the vertical lines (default: the scenario's
+        reference or maneuver, else read off the nominal velocity in ``resp``).  A
+        reference (:mod:`bbtool.references`) also says what it is in the title.
     estimates : bool
         Draw ``r_hat`` and ``theta_hat`` when the response has them (default True).
+    title : str, optional
+        Instead of "Closed loop against its nominal" and the reference's description.
 
     Returns
     -------
@@ -391,9 +399,15 @@ def plot_tracking(resp, *, scenario=None, maneuver=None, estimates: bool = True)
     >>> [ax.get_ylabel().split()[0] for ax in fig.axes]
     ['ball', 'beam', 'torque', 'tracking']
     """
-    title = "Closed loop against its nominal"
-    if getattr(resp, "sysname", None):
-        title += f": {resp.sysname}"
+    if maneuver is None and scenario is not None:
+        maneuver = getattr(scenario, "window", scenario.maneuver)
+    if title is None:
+        title = "Closed loop against its nominal"
+        if getattr(resp, "sysname", None):
+            title += f": {resp.sysname}"
+        describe = getattr(maneuver, "describe", None)
+        if describe is not None:
+            title += f"\ntracking {describe()}"
     return _loop_figure(resp, title, estimates, scenario, maneuver, errors=True)
 
 
@@ -597,51 +611,3 @@ def figure_gains(
             r"$\det(\lambda I - A + H c) = q(\lambda)$"
         ),
     )
-
-
-# -- tracking any reference ------------------------------------------------------------------
-def figure_tracking(resp, *, scenario=None, reference=None, title: str | None = None) -> Figure:
-    """A closed loop tracking a ball reference: reference, response and tracking error.
-
-    Three stacked axes: r against r*(t), theta against theta_a*(t), and the tracking
-    errors r - r* [m] and theta - theta_a* [rad] (on one axis), with dashed
-    vertical lines at the reference's t_i and t_f.
-
-    Parameters
-    ----------
-    resp : TimeResponseData
-        A run of a state- or output-feedback loop (outputs r, theta, r_ref, theta_ref).
-    scenario : Scenario, optional
-        Its poles and initial state are stated under the axes; its reference gives t_i, t_f.
-    reference : Reference, optional
-        The reference (default the scenario's); its :meth:`describe` line is the title.
-    title : str, optional
-        Instead of the reference's description.
-    """
-    t = np.asarray(resp.time, dtype=float)
-    out = resp.outputs
-    if reference is None and scenario is not None:
-        reference = getattr(scenario, "window", scenario.maneuver)
-    times = maneuver_times(resp, reference)
-    if title is None:
-        described = getattr(reference, "describe", None)
-        title = "tracking " + (described() if described is not None else "the nominal")
-    fig = Figure(figsize=(8.0, 7.0))
-    axes = fig.subplots(3, 1, sharex=True)
-    for ax, (name, ref, label) in zip(axes[:2], _LOOP_PANELS[:2], strict=True):
-        ax.plot(t, _finite(out[ref]), color=_NOMINAL, linestyle="--", linewidth=1.2,
-                label=f"reference {_NOMINAL_SYMBOLS[name]}")
-        ax.plot(t, _finite(out[name]), color=_ACTUAL, linewidth=1.6,
-                label=f"closed loop {_SYMBOLS[name]}")
-        ax.set_ylabel(label)
-    error = axes[2]
-    error.plot(t, _finite(out["r"] - out["r_ref"]), color=_ACTUAL, linewidth=1.4,
-               label="$r - r^*$ [m]")
-    error.plot(t, _finite(out["theta"] - out["theta_ref"]), color=_ESTIMATE, linewidth=1.4,
-               label=r"$\theta - \theta_a^*$ [rad]")
-    error.axhline(0.0, color="0.5", linewidth=0.8)
-    error.set_ylabel("tracking error")
-    for i, ax in enumerate(axes):
-        _dress(ax, t, resp, times, first=i == 0)
-    axes[-1].set_xlabel("time t [s]")
-    return _finish(fig, _title(title, resp), _scenario_note(scenario), _diverged(resp))
