@@ -14,7 +14,7 @@ their raw size would depend on the units.  bbtool compares each gain with itself
 the peak over the maneuver of the j-th gain relative to its value at the two end
 equilibria (where every design reduces to time-invariant pole placement).  The ratio is
 dimensionless, the same in any units, and the same for any design: it is computed from
-the schedule the design produces (:class:`bbtool.feedback.GainSchedule`), whatever
+the schedule the design produces (:class:`bbtool.gain_schedule.GainSchedule`), whatever
 formula made it.
 
 **The default bound** :data:`DEFAULT_MAX_GAIN` = 100.  The paper's design of the paper's

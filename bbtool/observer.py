@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .feedback import GainSchedule, _inverse_derivatives
+from .gain_schedule import GainSchedule, inverse_derivatives
 from .planning import NominalTrajectory
 from .poles import DEFAULT_OBSERVER_POLES
 from .silverman import controllability_columns, observability_rows
@@ -73,7 +73,7 @@ def observer_canonical_columns(model, t) -> np.ndarray:
     A_d = model.A_derivatives(t, 2 * n - 2)
     c_d = model.c_derivatives(t, 2 * n - 1)
     O_d = observability_rows(A_d, c_d, count=n, derivatives=n)
-    v0_d = _inverse_derivatives(O_d)[:, :, :, n - 1]
+    v0_d = inverse_derivatives(O_d)[:, :, :, n - 1]
     return controllability_columns(A_d[: n + 1], v0_d, count=n + 1)[0]
 
 
