@@ -39,7 +39,6 @@ import difflib
 import math
 import os
 import sys
-import tomllib
 from collections.abc import Mapping
 from dataclasses import fields
 from typing import Any, NamedTuple
@@ -160,6 +159,8 @@ def _read_document(shown: str) -> dict:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ConfigError(f"config file '{shown}' is not UTF-8 text: {exc.reason}") from None
+    import tomllib  # here: only --config needs the TOML parser (about 10 ms to import)
+
     try:
         return tomllib.loads(text)
     except ValueError as exc:  # TOMLDecodeError; also a 5000-digit integer ("Exceeds the limit")

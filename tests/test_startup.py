@@ -24,7 +24,8 @@ with contextlib.redirect_stdout(io.StringIO()):
     status = main(sys.argv[1:])
 print(json.dumps({"status": status,
                   "modules": sorted(m for m in sys.modules if m.split(".")[0] in
-                                    ("control", "matplotlib", "scipy"))}))
+                                    ("control", "matplotlib", "scipy", "bbtool", "tomllib",
+                                     "multiprocessing"))}))
 """
 
 COMMANDS = [
@@ -68,3 +69,40 @@ def test_the_child_would_see_python_control(tmp_path):
     # The check above can fail: simulate builds IO systems and so imports control.
     assert "control" in _loaded_modules(["simulate", "--controller", "state",
                                          "--samples", "41"], tmp_path)
+
+
+def test_a_command_builds_and_imports_its_own_subcommand_only(tmp_path):
+    # the parser of the other subcommands, and the modules behind their defaults (the
+    # sweep grids, the chunk size of bbtool.distributed, the rig, the atlas grids), are
+    # neither built nor imported; nor is the TOML parser without --config
+    modules = _loaded_modules(["plan", "--exact"], tmp_path)
+    assert {m for m in modules if m.startswith("bbtool.cli.")} == {
+        "bbtool.cli.common", "bbtool.cli.main", "bbtool.cli.plan"}
+    skipped = {"bbtool.sweep", "bbtool.atlas", "bbtool.distributed", "bbtool.rig",
+               "bbtool.scenarios", "bbtool.poles", "tomllib", "multiprocessing"}
+    assert not modules & skipped
+
+
+def test_the_toml_parser_is_imported_for_a_config_file(tmp_path):
+    # the check above can fail: --config needs tomllib
+    config = tmp_path / "c.toml"
+    config.write_text("[maneuver]\nr_final = 0.4\n", encoding="utf-8")
+    assert "tomllib" in _loaded_modules(["plan", "--config", str(config)], tmp_path)
+
+
+def test_one_subcommand_parser_or_all_of_them():
+    from bbtool.cli import SUBCOMMANDS, build_parser
+    from bbtool.cli.main import command_name
+
+    def commands(parser):
+        (action,) = [a for a in parser._actions if a.dest == "command"]
+        return list(action.choices)
+
+    names = [command_name(add) for add in SUBCOMMANDS]
+    assert names == ["plan", "rank", "gains", "simulate", "reproduce", "sweep", "atlas",
+                     "montecarlo", "compare"]
+    assert commands(build_parser()) == names
+    assert commands(build_parser("rank")) == ["rank"]
+    # the parser of one subcommand parses its arguments as the whole parser does
+    argv = ["rank", "--samples", "11", "--t-f", "4"]
+    assert vars(build_parser("rank").parse_args(argv)) == vars(build_parser().parse_args(argv))

@@ -56,11 +56,29 @@ from .common import (
     simulation_columns,
     use_agg_backend,
 )
-from .gains import gains_table
 from .main import SUBCOMMANDS, build_parser, main
-from .rank import rank_summary, rank_table, rank_verdicts
-from .reproduce import REPRODUCE_FILES
-from .simulate import SIMULATE_HELP_DEFAULTS
+
+#: name -> subcommand module defining it, imported on first use (see :func:`__getattr__`)
+_FROM_COMMANDS = {
+    "gains_table": "gains",
+    "rank_summary": "rank",
+    "rank_table": "rank",
+    "rank_verdicts": "rank",
+    "REPRODUCE_FILES": "reproduce",
+    "SIMULATE_HELP_DEFAULTS": "simulate",
+}
+
+
+def __getattr__(name: str):
+    """The names of the subcommand modules, imported only when asked for: running one
+    subcommand then compiles and imports its own module alone."""
+    if name in _FROM_COMMANDS:
+        from importlib import import_module
+
+        value = getattr(import_module(f"{__name__}.{_FROM_COMMANDS[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = [
     "main",

@@ -8,26 +8,35 @@ import signal
 import sys
 import threading
 from collections.abc import Callable, Iterable, Sequence
+from importlib import import_module
 from typing import Any
 
 import numpy as np
 
 from ..errors import BBToolError
-from . import atlas, compare, gains, montecarlo, plan, rank, reproduce, simulate, sweep
 from .common import _COMMON_OPTIONS, PROG, UsageError, _common_parser, _Parser
 
+
 # -- registry and entry point ---------------------------------------------------------------
+def _add_parser_of(command: str) -> Callable[[Any, Sequence[argparse.ArgumentParser]], None]:
+    """``add_parser`` of the module ``bbtool.cli.<command>``, imported when first called
+    (running one subcommand compiles and imports that one's module only)."""
+
+    def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
+        import_module(f"{__package__}.{command}").add_parser(subparsers, parents)
+
+    add_parser.command = command
+    add_parser.__qualname__ = f"{command}.add_parser"
+    return add_parser
+
+
 #: Functions ``(subparsers, parents) -> None`` adding one subcommand each, in help order.
-SUBCOMMANDS: tuple[Callable[[Any, Sequence[argparse.ArgumentParser]], None], ...] = (
-    plan.add_parser,
-    rank.add_parser,
-    gains.add_parser,
-    simulate.add_parser,
-    reproduce.add_parser,
-    sweep.add_parser,
-    atlas.add_parser,
-    montecarlo.add_parser,
-    compare.add_parser,
+SUBCOMMANDS: tuple[Callable[[Any, Sequence[argparse.ArgumentParser]], None], ...] = tuple(
+    _add_parser_of(command)
+    for command in (
+        "plan", "rank", "gains", "simulate", "reproduce", "sweep", "atlas", "montecarlo",
+        "compare",
+    )
 )
 
 
@@ -48,8 +57,19 @@ class _VersionAction(argparse._VersionAction):
         super().__call__(parser, namespace, values, option_string)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The ``bbtool`` argument parser with every subcommand of :data:`SUBCOMMANDS`."""
+def command_name(add_parser: Callable) -> str:
+    """The subcommand an entry of :data:`SUBCOMMANDS` adds (``plan``): its ``command``, or
+    the name of the module that defines it."""
+    return getattr(add_parser, "command", None) or add_parser.__module__.rsplit(".", 1)[-1]
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``bbtool`` argument parser with every subcommand of :data:`SUBCOMMANDS`.
+
+    With ``command`` (a subcommand's name) it has that subcommand alone: what :func:`main`
+    needs to run it, without building (and importing the modules behind the defaults of)
+    the others.
+    """
     parser = _Parser(
         prog=PROG,
         description="Ball-and-beam trajectory planning and time-varying control "
@@ -58,6 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action=_VersionAction)
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
     for add_parser in SUBCOMMANDS:
+        if command is not None and command_name(add_parser) != command:
+            continue
         # a parent of its own for every subcommand: a subcommand that redefines a common
         # option (conflict_handler="resolve", as atlas does with --r-final) edits the
         # parent's actions, which must not change the option in the other subcommands
@@ -123,9 +145,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _main(argv: Sequence[str] | None) -> int:
     try:
-        parser = build_parser()
         argv = list(sys.argv[1:] if argv is None else argv)
         _refuse_leading_common_option(argv)
+        # "bbtool plan ...": the parser of plan alone (anything else: the whole parser)
+        named = {command_name(add_parser) for add_parser in SUBCOMMANDS}
+        parser = build_parser(argv[0] if argv and argv[0] in named else None)
         try:
             args = parser.parse_args(argv)
         except SystemExit as exc:  # --help and --version
