@@ -9,9 +9,18 @@ they meet only if they do not import python-control (about 2.4 s, mostly scipy.s
 and matplotlib.pyplot).  Wall-clock times depend on the machine's load; the CPU time
 (user + system) of each process is printed too.
 
-Run ``python benchmarks/bench_startup.py [--repeats N]`` from the repository root (the
-``bbtool`` of this source tree is used, installed or not); ``run(repeats)`` returns the
-numbers as a dict.
+Python compiles every module it imports from source unless it finds its bytecode: an
+installed bbtool has it (pip compiles it), a source tree has it after its first run,
+except where ``PYTHONDONTWRITEBYTECODE`` is set, as on the development machine; there each
+command also pays for compiling the bbtool modules it imports.  By default the
+processes inherit the environment as it is (the header says which case it is);
+``--bytecode`` gives them a bytecode cache of their own (``PYTHONPYCACHEPREFIX`` in the
+temporary folder, written by the untimed first run), which is what an installed bbtool
+sees.
+
+Run ``python benchmarks/bench_startup.py [--repeats N] [--bytecode]`` from the repository
+root (the ``bbtool`` of this source tree is used, installed or not); ``run(repeats)``
+returns the numbers as a dict.
 """
 
 from __future__ import annotations
@@ -36,10 +45,18 @@ CASES = {
 }
 
 
-def _environment() -> dict:
+def _environment(bytecode_cache: str | None = None) -> dict:
     env = dict(os.environ, MPLBACKEND="Agg")
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    if bytecode_cache is not None:
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        env["PYTHONPYCACHEPREFIX"] = bytecode_cache
     return env
+
+
+def _compiles_from_source(env: dict) -> bool:
+    """Whether the processes find no bytecode of bbtool and compile it on every run."""
+    return bool(env.get("PYTHONDONTWRITEBYTECODE"))
 
 
 def _children_cpu() -> float:
@@ -59,11 +76,12 @@ def _times(argv: list[str], repeats: int, env: dict) -> tuple[list[float], list[
     return wall, cpu
 
 
-def run(repeats: int = 7) -> dict:
-    """Wall-clock times [s] of each case of :data:`CASES` as a new process."""
-    env = _environment()
+def run(repeats: int = 7, bytecode: bool = False) -> dict:
+    """Wall-clock times [s] of each case of :data:`CASES` as a new process (``bytecode``:
+    with a bytecode cache of their own, see the module docstring)."""
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
+        env = _environment(os.path.join(tmp, "pycache") if bytecode else None)
         for name, argv in CASES.items():
             times, cpu = _times([a.format(tmp=tmp) for a in argv], repeats, env)
             rows[name] = {"median_s": statistics.median(times), "min_s": min(times),
@@ -72,15 +90,21 @@ def run(repeats: int = 7) -> dict:
     for row in rows.values():
         row["ratio_to_baseline"] = row["median_s"] / baseline["median_s"]
         row["cpu_ratio_to_baseline"] = row["cpu_median_s"] / baseline["cpu_median_s"]
-    return {"repeats": repeats, "target_s": TARGET_S, "cases": rows}
+    return {"repeats": repeats, "target_s": TARGET_S, "cases": rows,
+            "compiled_from_source": _compiles_from_source(env)}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7, help="timed runs per case (7)")
-    result = run(parser.parse_args().repeats)
+    parser.add_argument("--bytecode", action="store_true",
+                        help="give the processes a bytecode cache, as an installed bbtool has")
+    options = parser.parse_args()
+    result = run(options.repeats, options.bytecode)
     print(f"start-up, new processes, {result['repeats']} repeats, medians "
           f"(target {result['target_s']} s for the bbtool commands)")
+    print("  (bbtool compiled from source in every process: PYTHONDONTWRITEBYTECODE is set)"
+          if result["compiled_from_source"] else "  (bbtool's bytecode cached, as installed)")
     print("  (wall clock; CPU time = user + system of the process, less sensitive to load)")
     for name, row in result["cases"].items():
         print(f"  {name:52s} {row['median_s']:6.3f} s  (min {row['min_s']:.3f} - max "
