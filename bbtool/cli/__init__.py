@@ -6,8 +6,9 @@ Structure
   ``simulate``, ``reproduce``, ``sweep``) with two functions: ``add_parser(subparsers,
   parents)``, which adds its parser (passing ``parents=parents`` so it gets the common
   plant/maneuver options and ``--config``) and sets ``handler=run``, and ``run(args) ->
-  int``, which does the work and returns the exit status.  List the former in
-  :data:`bbtool.cli.main.SUBCOMMANDS`; :func:`build_parser` does the rest.
+  int``, which does the work and returns the exit status.  Name the module in
+  :data:`bbtool.cli.main.SUBCOMMANDS` (it is imported when its parser is built; running
+  one subcommand builds and imports that one alone); :func:`build_parser` does the rest.
 * :mod:`bbtool.cli.common` holds the parser class, the argparse types, the common options
   and the helpers shared by the handlers.
 * Shared helpers for handlers: :func:`resolve_setup` (defaults < ``--config`` < options
