@@ -6,8 +6,9 @@ Structure
   ``simulate``, ``reproduce``, ``sweep``) with two functions: ``add_parser(subparsers,
   parents)``, which adds its parser (passing ``parents=parents`` so it gets the common
   plant/maneuver options and ``--config``) and sets ``handler=run``, and ``run(args) ->
-  int``, which does the work and returns the exit status.  List the former in
-  :data:`bbtool.cli.main.SUBCOMMANDS`; :func:`build_parser` does the rest.
+  int``, which does the work and returns the exit status.  Name the module in
+  :data:`bbtool.cli.main.SUBCOMMANDS` (it is imported when its parser is built; running
+  one subcommand builds and imports that one alone); :func:`build_parser` does the rest.
 * :mod:`bbtool.cli.common` holds the parser class, the argparse types, the common options
   and the helpers shared by the handlers.
 * Shared helpers for handlers: :func:`resolve_setup` (defaults < ``--config`` < options
@@ -56,11 +57,29 @@ from .common import (
     simulation_columns,
     use_agg_backend,
 )
-from .gains import gains_table
 from .main import SUBCOMMANDS, build_parser, main
-from .rank import rank_summary, rank_table, rank_verdicts
-from .reproduce import REPRODUCE_FILES
-from .simulate import SIMULATE_HELP_DEFAULTS
+
+#: name -> subcommand module defining it, imported on first use (see :func:`__getattr__`)
+_FROM_COMMANDS = {
+    "gains_table": "gains",
+    "rank_summary": "rank",
+    "rank_table": "rank",
+    "rank_verdicts": "rank",
+    "REPRODUCE_FILES": "reproduce",
+    "SIMULATE_HELP_DEFAULTS": "simulate",
+}
+
+
+def __getattr__(name: str):
+    """The names of the subcommand modules, imported only when asked for: running one
+    subcommand then compiles and imports its own module alone."""
+    if name in _FROM_COMMANDS:
+        from importlib import import_module
+
+        value = getattr(import_module(f"{__name__}.{_FROM_COMMANDS[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = [
     "main",
