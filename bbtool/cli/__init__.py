@@ -31,6 +31,9 @@ Ctrl-C exits with status 130.  Anything else is a bug: it is reported on one lin
 internal error, with exit status 3.
 """
 
+from ..experiments import gain_columns as gains_table  # the older names of
+from ..experiments import rank_columns as rank_table  # these experiments helpers
+from ..experiments import rank_summary, rank_verdicts
 from .common import (
     DEFAULT_SAMPLES,
     EXIT_DIVERGED,
@@ -56,9 +59,7 @@ from .common import (
     simulation_columns,
     use_agg_backend,
 )
-from .gains import gains_table
 from .main import SUBCOMMANDS, build_parser, main
-from .rank import rank_summary, rank_table, rank_verdicts
 from .reproduce import REPRODUCE_FILES
 from .simulate import SIMULATE_HELP_DEFAULTS
 

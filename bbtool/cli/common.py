@@ -23,6 +23,12 @@ import numpy as np
 from ..config import OPTION_KEYS, Setup, default_values, resolve_parameters
 from ..convergence import CRITERION_TEXT, UNITS
 from ..errors import BBToolError
+from ..experiments import (  # noqa: F401  (the handlers' helpers, defined with the experiments)
+    ensure_finite,
+    sample_times,
+    simulation_columns,
+    stage_figure,
+)
 from ..io import OutputSet, check_writable, save_figure, to_json, write_stdout
 
 PROG = "bbtool"
@@ -198,11 +204,6 @@ def resolve_setup(args: argparse.Namespace) -> Setup:
     return resolve_parameters(getattr(args, "config", None), overrides)
 
 
-def sample_times(t_end: float, samples: int) -> np.ndarray:
-    """The output grid: ``samples`` equally spaced times on [0, t_end] [s], both ends included."""
-    return np.linspace(0.0, float(t_end), int(samples))
-
-
 def check_outputs(*paths: str | os.PathLike | None) -> None:
     """Fail early (OutputError) if an output path that was given cannot be written.
 
@@ -236,34 +237,44 @@ def start_outputs(args: argparse.Namespace, *paths: str | os.PathLike | None) ->
     return outputs
 
 
-def stage_figure(outputs: OutputSet, path: str | os.PathLike, fig: Any) -> None:
-    """Stage ``fig`` in ``outputs`` (saved in bbtool's fixed style) and release it."""
-    try:
-        outputs.figure(path, fig)
-    finally:
-        pyplot = sys.modules.get("matplotlib.pyplot")
-        if pyplot is not None:
-            pyplot.close(fig)
-
-
 def stage_json(outputs: OutputSet, obj: Any) -> None:
     """Stage ``obj`` as strict JSON for standard output (printed when ``outputs`` commits)."""
     outputs.stdout(to_json(obj))
 
 
-def ensure_finite(columns: Mapping[str, Any], what: str) -> None:
-    """Raise BBToolError if a column holds NaN or infinity (never write a silent NaN)."""
-    t = np.asarray(columns.get("t", []))
-    for name, values in columns.items():
-        values = np.asarray(values, dtype=float)
-        bad = ~np.isfinite(values)
-        if bad.any():
-            index = int(np.argmax(bad))
-            when = f" at t = {t[index]:g} s" if t.shape == values.shape else ""
-            raise BBToolError(
-                f"{what}: {name} is not finite ({float(values[index])}){when}; the parameters "
-                f"are outside the range that double precision can represent"
-            )
+def write_outputs(
+    args: argparse.Namespace,
+    outputs: OutputSet,
+    *,
+    figure: Callable[[], Any],
+    table: Mapping[str, Any] | str,
+    summary: Any,
+    text: Callable[[], str],
+    extra: Callable[[OutputSet], None] | None = None,
+) -> None:
+    """The last step of a handler: its outputs, all of them or none.
+
+    ``--plot`` saves ``figure()`` (drawn only then, with the Agg backend), ``extra``
+    stages further files (``simulate --animate``), ``--out`` writes ``table`` (CSV
+    columns, or CSV text already formatted), and ``--json`` prints ``summary``; with
+    neither ``--json`` nor ``--out``, ``text()`` is printed instead.  Nothing is written
+    unless every output could be staged (:class:`bbtool.io.OutputSet`).
+    """
+    with outputs:
+        if getattr(args, "plot", None) is not None:
+            use_agg_backend()  # before bbtool.plots can import pyplot
+            stage_figure(outputs, args.plot, figure())
+        if extra is not None:
+            extra(outputs)
+        if args.out is not None:
+            if isinstance(table, str):
+                outputs.text(args.out, table)
+            else:
+                outputs.csv(args.out, table)
+        if args.json:
+            stage_json(outputs, summary)
+        elif args.out is None:
+            outputs.stdout(text())
 
 
 def print_json(obj: Any) -> None:
@@ -518,13 +529,6 @@ def add_initial_state_options(
 #: The default initial states of bbtool.scenarios (DEFAULT_X0, DEFAULT_OUTPUT_X0), as the
 #: help text shows them; spelled out here so that building the parser imports nothing heavy
 #: (a test checks that they agree).
-def simulation_columns(resp) -> dict[str, np.ndarray]:
-    """CSV columns of ``bbtool simulate``: ``t`` and every output of the loop, in order."""
-    columns = {"t": np.asarray(resp.time, dtype=float)}
-    columns.update({name: np.asarray(resp.outputs[name]) for name in resp.output_labels})
-    return columns
-
-
 def scenario_from_args(args: argparse.Namespace, setup: Setup, controller: str):
     """The :class:`bbtool.scenarios.Scenario` of the options (poles, design, x0, ...)."""
     from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES

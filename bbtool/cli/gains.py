@@ -6,8 +6,7 @@ import argparse
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
-
+from ..experiments import design_schedules, gain_ranges  # noqa: F401  (their older home)
 from .common import (
     EXIT_STATUS_TEXT,
     add_design_options,
@@ -17,15 +16,11 @@ from .common import (
     add_reference_options,
     add_samples_option,
     design_weights,
-    ensure_finite,
     resolve_poles,
     resolve_reference,
     resolve_setup,
-    sample_times,
-    stage_figure,
-    stage_json,
     start_outputs,
-    use_agg_backend,
+    write_outputs,
 )
 
 
@@ -52,68 +47,8 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     parser.set_defaults(handler=run)
 
 
-def design_schedules(
-    nominal,
-    poles,
-    observer_poles,
-    design: str,
-    max_gain: float | None = None,
-    lqr_weights=None,
-    kalman_weights=None,
-):
-    """(StateFeedback, ObserverGains) of a design (GainBoundError above ``max_gain``, see
-    :mod:`bbtool.gain_bound`; weights: ``design="lqr"`` only, None for defaults)."""
-    from ..feedback import StateFeedback
-    from ..observer import ObserverGains
-
-    return (
-        StateFeedback(nominal, poles, design, max_gain, lqr_weights),
-        ObserverGains(nominal, observer_poles, design, max_gain, kalman_weights),
-    )
-
-
-def gains_table(
-    nominal,
-    t,
-    poles,
-    observer_poles,
-    design: str,
-    max_gain: float | None = None,
-    lqr_weights=None,
-    kalman_weights=None,
-    *,
-    schedules=None,
-) -> dict[str, np.ndarray]:
-    """CSV columns of ``bbtool gains``: k1..k4, h1..h4 at ``t`` (``schedules``: the
-    :func:`design_schedules` of these arguments, when already built)."""
-    feedback, observer = schedules or design_schedules(
-        nominal, poles, observer_poles, design, max_gain, lqr_weights, kalman_weights
-    )
-    k, h = feedback.gains(t), observer.gains(t)
-    columns = {"t": t}
-    columns.update({f"k{i + 1}": k[:, i] for i in range(4)})
-    columns.update({f"h{i + 1}": h[:, i] for i in range(4)})
-    return columns
-
-
-def gain_ranges(schedules, nominal, t_end: float) -> dict:
-    """[min, max] of every gain over the whole horizon [0, t_end], from the gains themselves
-    (:func:`bbtool.extrema.signal_range`: they move only where the nominal moves)."""
-    from ..extrema import signal_range
-
-    window = nominal.moving_window(0.0, t_end)
-    ranges = {}
-    for letter, gains in zip("kh", schedules, strict=True):
-        for i in range(4):
-            extremes = signal_range(
-                lambda t, g=gains, i=i: g.gains(np.asarray(t, dtype=float))[:, i], t_end, window
-            )
-            ranges[f"{letter}{i + 1}"] = [extremes["min"][0], extremes["max"][0]]
-    return ranges
-
-
 def run(args: argparse.Namespace) -> int:
-    from ..planning import NominalTrajectory
+    from ..experiments import gains_table
     from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 
     setup = resolve_setup(args)
@@ -122,33 +57,25 @@ def run(args: argparse.Namespace) -> int:
     observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES, "observer poles")
     lqr_weights, kalman_weights = design_weights(args)
     reference = resolve_reference(args, setup)
-    nominal = NominalTrajectory(setup.plant, reference)
-    t = sample_times(setup.t_end, args.samples)
-    schedules = design_schedules(
-        nominal, poles, observer_poles, args.design, args.max_gain, lqr_weights,
-        kalman_weights,
+    gains = gains_table(
+        setup.plant, reference, poles=poles, observer_poles=observer_poles,
+        design=args.design, max_gain=args.max_gain, lqr_weights=lqr_weights,
+        kalman_weights=kalman_weights, t_end=setup.t_end, samples=args.samples,
     )
-    columns = gains_table(nominal, t, poles, observer_poles, args.design, schedules=schedules)
-    ensure_finite(columns, "gains")
-    ranges = gain_ranges(schedules, nominal, setup.t_end)
-    with outputs:  # all outputs or none
-        if args.plot is not None:
-            use_agg_backend()
-            from ..plots.closed_loop import figure_gains
-
-            stage_figure(
-                outputs,
-                args.plot,
-                figure_gains(columns, design=args.design, maneuver=reference),
-            )
-        if args.out is not None:
-            outputs.csv(args.out, columns)
-        if args.json:
-            stage_json(outputs, {"design": args.design, "ranges": ranges})
-        elif args.out is None:
-            lines = [
-                f"gains ({args.design} design), {args.samples} samples on [0, {setup.t_end:g}] s"
-            ]
-            lines += [f"  {name}  {lo:12.6g} .. {hi:12.6g}" for name, (lo, hi) in ranges.items()]
-            outputs.stdout("\n".join(lines) + "\n")
+    write_outputs(
+        args,
+        outputs,
+        figure=gains.figure,
+        table=gains.table,
+        summary=gains.summary,
+        text=lambda: _gains_text(setup, args.samples, gains.summary),
+    )
     return 0
+
+
+def _gains_text(setup, samples: int, summary) -> str:
+    lines = [f"gains ({summary['design']} design), {samples} samples on [0, {setup.t_end:g}] s"]
+    lines += [
+        f"  {name}  {lo:12.6g} .. {hi:12.6g}" for name, (lo, hi) in summary["ranges"].items()
+    ]
+    return "\n".join(lines) + "\n"

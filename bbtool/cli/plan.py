@@ -6,25 +6,18 @@ import argparse
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-import numpy as np
-
 from ..config import Setup
 from .common import (
     EXIT_STATUS_TEXT,
-    _import_from,
     add_json_option,
     add_out_option,
     add_plot_option,
     add_reference_options,
     add_samples_option,
-    ensure_finite,
     resolve_reference,
     resolve_setup,
-    sample_times,
-    stage_figure,
-    stage_json,
     start_outputs,
-    use_agg_backend,
+    write_outputs,
 )
 
 
@@ -55,38 +48,6 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     parser.set_defaults(handler=run)
 
 
-def _plan_summary(table: Mapping[str, np.ndarray], nominal=None, t_end=None) -> dict[str, float]:
-    """The JSON summary of ``bbtool plan``: extrema over the whole horizon [0, t_end] from
-    the trajectory (:func:`bbtool.extrema.planning_extrema`) when ``nominal`` is given,
-    else of the table's samples; ``theta_exact_max_abs_diff`` over the samples."""
-    if nominal is not None:
-        from ..extrema import planning_extrema
-
-        summary = planning_extrema(nominal, float(t_end))
-    else:
-        summary = {
-            "theta_ref_max_abs": float(np.max(np.abs(table["theta_ref"]))),
-            "tau_ref_min": float(np.min(table["tau_ref"])),
-            "tau_ref_max": float(np.max(table["tau_ref"])),
-            "centripetal_force_max": float(np.max(table["centripetal_force"])),
-        }
-    if "theta_exact" in table:
-        difference = np.abs(table["theta_exact"] - table["theta_ref"])
-        summary["theta_exact_max_abs_diff"] = float(np.max(difference))
-    return summary
-
-
-def _reference_summary(reference) -> dict[str, float]:
-    """The reference-specific keys of ``plan --json``: optimal duration, samples fit error."""
-    summary = {}
-    if getattr(reference, "name", None) == "optimal":
-        summary["duration"] = float(reference.duration)
-        summary["paper_duration"] = float(reference.paper_duration)
-    if getattr(reference, "name", None) == "samples":
-        summary["fit_error"] = float(reference.fit_error)
-    return summary
-
-
 def _plan_text(
     setup: Setup, samples: int, summary: Mapping[str, float], reference=None
 ) -> str:
@@ -112,36 +73,20 @@ def _plan_text(
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..planning import NominalTrajectory
-    from ..references import rest_to_rest_maneuver
+    from ..experiments import plan_table
 
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
     reference = resolve_reference(args, setup)
-    nominal = NominalTrajectory(setup.plant, reference)
-    t = sample_times(setup.t_end, args.samples)
-    table = figure_table = nominal.table(t)
-    if args.exact or args.plot is not None:  # eq. (4): Figure 3 draws theta_exact too
-        maneuver = rest_to_rest_maneuver(nominal)  # refuses other references
-        exact_angle = _import_from("exact", "exact_angle", "--exact" if args.exact else "--plot")
-        theta_exact = np.asarray(exact_angle(setup.plant, maneuver, t), dtype=float).reshape(
-            t.shape
-        )
-        figure_table = {**table, "theta_exact": theta_exact}
-        if args.exact:
-            table = figure_table
-    ensure_finite(figure_table, "plan")
-    summary = {**_plan_summary(table, nominal, setup.t_end), **_reference_summary(reference)}
-
-    with outputs:  # all outputs or none
-        if args.plot is not None:
-            use_agg_backend()  # before bbtool.plots.planning can import pyplot
-            figure_3 = _import_from("plots.planning", "figure_3", "--plot")
-            stage_figure(outputs, args.plot, figure_3(figure_table, maneuver=maneuver))
-        if args.out is not None:
-            outputs.csv(args.out, table)
-        if args.json:
-            stage_json(outputs, summary)
-        elif args.out is None:
-            outputs.stdout(_plan_text(setup, args.samples, summary, reference))
+    plan = plan_table(
+        setup.plant, reference, t_end=setup.t_end, samples=args.samples, exact=args.exact
+    )
+    write_outputs(
+        args,
+        outputs,
+        figure=plan.figure,
+        table=plan.table,
+        summary=plan.summary,
+        text=lambda: _plan_text(setup, args.samples, plan.summary, reference),
+    )
     return 0

@@ -24,14 +24,11 @@ from .common import (
     add_reference_options,
     add_samples_option,
     convergence_message,
-    ensure_finite,
     resolve_setup,
     scenario_from_args,
-    simulation_columns,
-    stage_figure,
-    stage_json,
     start_outputs,
     use_agg_backend,
+    write_outputs,
 )
 from .rig_options import (
     add_integral_option,
@@ -150,7 +147,7 @@ def _simulate_text(scenario, summary: Mapping[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..scenarios import run_scenario, run_summary
+    from ..experiments import simulate_table
 
     if args.controller == "state":
         for flag, value in (
@@ -169,46 +166,29 @@ def run(args: argparse.Namespace) -> int:
         scenario = dataclasses.replace(scenario, rig=rig)
     if args.integral is not None:
         scenario = dataclasses.replace(scenario, integral_pole=args.integral)
-    if args.sample_time is None:
-        resp = run_scenario(scenario)
-    else:
-        if args.integral is not None:
-            raise UsageError("--integral and --sample-time cannot be combined yet")
-        from ..sampled import simulate_sampled
-
-        resp = simulate_sampled(scenario, args.sample_time)
-    columns = simulation_columns(resp)
-    ensure_finite(columns, "simulate")
-    summary = run_summary(resp)
-    if args.sample_time is not None:
-        summary["sample_time"] = args.sample_time
-    if not rig.ideal:  # the real rig: what was simulated, and how often tau saturated
-        from ..rig import saturated_fraction
-
-        summary["rig"] = rig.summary(setup.plant)
-        summary["saturated_fraction"] = saturated_fraction(resp.outputs["tau"], rig.tau_max)
-
-    with outputs:  # all outputs or none
-        if args.plot is not None:
-            use_agg_backend()
-            from ..plots.closed_loop import figure_4, figure_5
-
-            draw = figure_4 if scenario.controller == "state" else figure_5
-            stage_figure(outputs, args.plot, draw(resp, scenario=scenario))
-        if args.animate is not None:
-            use_agg_backend()
-            from ..plots.animation import animate
-
-            animate(resp, None, args.animate, outputs=outputs)
-        if args.out is not None:
-            outputs.csv(args.out, columns)
-        if args.json:
-            stage_json(outputs, summary)
-        elif args.out is None:
-            outputs.stdout(_simulate_text(scenario, summary))
-    message = convergence_message(resp, summary, scenario)
+    if args.integral is not None and args.sample_time is not None:
+        raise UsageError("--integral and --sample-time cannot be combined yet")
+    run = simulate_table(scenario, sample_time=args.sample_time)
+    write_outputs(
+        args,
+        outputs,
+        figure=run.figure,
+        extra=None if args.animate is None else lambda staged: _animate(run, args, staged),
+        table=run.table,
+        summary=run.summary,
+        text=lambda: _simulate_text(scenario, run.summary),
+    )
+    message = convergence_message(run.response, run.summary, scenario)
     if message is not None:
         sys.stderr.write(message + "\n")
         sys.stderr.flush()
-        return EXIT_DIVERGED if resp.diverged else EXIT_NOT_CONVERGED
+        return EXIT_DIVERGED if run.response.diverged else EXIT_NOT_CONVERGED
     return 0
+
+
+def _animate(run, args: argparse.Namespace, outputs) -> None:
+    """Stage the GIF of ``--animate`` (the ball on the beam, nominal as a ghost)."""
+    use_agg_backend()
+    from ..plots.animation import animate
+
+    animate(run.response, None, args.animate, outputs=outputs)
