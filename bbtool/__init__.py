@@ -3,7 +3,8 @@
 One module per stage of the paper, data flowing one way::
 
     parameters -> model (sec. 2) -> planning, exact (sec. 3) -> ltv, silverman (sec. 4)
-        -> feedback (4.1), observer (4.2) -> blocks -> diagram -> scenarios, figures, cli
+        -> feedback (4.1), observer (4.2) -> blocks -> diagram -> scenarios
+        -> experiments (every CLI operation as a function) -> cli
 
 The names most scripts need are importable from the package itself; they are loaded on
 first use, so that ``bbtool --help`` does not pay for importing python-control.
@@ -52,6 +53,19 @@ _EXPORTS = {
     "simulate_sampled": "sampled",
     "MonteCarlo": "montecarlo",
     "run_montecarlo": "montecarlo",
+    # the experiments layer: every CLI operation as a function (bbtool.experiments)
+    "plan_table": "experiments",
+    "rank_table": "experiments",
+    "gains_table": "experiments",
+    "simulate_table": "experiments",
+    "reproduce": "experiments",
+    "PlanTable": "experiments",
+    "RankTable": "experiments",
+    "GainsTable": "experiments",
+    "SimulationTable": "experiments",
+    "Reproduction": "experiments",
+    "run_sweep": "experiments",
+    "run_atlas": "experiments",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -300,6 +300,16 @@ class Experiment:
         return paths
 
 
+@dataclass(frozen=True, repr=False)
+class _AlongNominal(Experiment):
+    """An experiment on the samples of a nominal over [0, t_end] (plan, rank, gains)."""
+
+    nominal: Any
+    t_end: float
+    table: dict = field(compare=False)
+    summary: dict = field(compare=False)
+
+
 # -- plan: eq. (5)-(7) and eq. (4) -----------------------------------------------------------
 def plan_summary(table: Mapping[str, np.ndarray], nominal=None, t_end=None) -> dict[str, float]:
     """The extrema of ``bbtool plan --json``: over the whole horizon [0, t_end] from the
@@ -345,7 +355,7 @@ def exact_angle_column(nominal, t: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True, repr=False)
-class PlanTable(Experiment):
+class PlanTable(_AlongNominal):
     """The nominal trajectory of ``bbtool plan`` (:func:`plan_table`).
 
     Attributes
@@ -362,11 +372,6 @@ class PlanTable(Experiment):
 
     name: ClassVar[str] = "plan"
     plot_name: ClassVar[str] = "figure3"
-
-    nominal: Any
-    t_end: float
-    table: dict = field(compare=False)
-    summary: dict = field(compare=False)
 
     @property
     def exact(self) -> bool:
@@ -510,7 +515,7 @@ def rank_summary(ctrb, obsv, ctrb_verdict, obsv_verdict) -> dict[str, Any]:
 
 
 @dataclass(frozen=True, repr=False)
-class RankTable(Experiment):
+class RankTable(_AlongNominal):
     """The Silverman-Meadows tests of ``bbtool rank`` (:func:`rank_table`).
 
     Attributes
@@ -532,12 +537,8 @@ class RankTable(Experiment):
     name: ClassVar[str] = "rank"
     plot_name: ClassVar[str] = "rank"
 
-    nominal: Any
-    t_end: float
-    table: dict = field(compare=False)
     reports: tuple = field(compare=False)
     verdicts: tuple = field(compare=False)
-    summary: dict = field(compare=False)
 
     def _drawers(self):
         return {"rank": self._figure_rank}
@@ -573,12 +574,8 @@ def rank_table(
 
     Parameters
     ----------
-    plant : PlantParameters, optional
-    reference : Maneuver or Reference, optional
-    t_end : float
-        End of the horizon [s].
-    samples : int
-        Number of samples of the table.
+    plant, reference, t_end, samples
+        As in :func:`plan_table` (default 1000 samples).
 
     Returns
     -------
@@ -598,7 +595,9 @@ def rank_table(
     columns, ctrb, obsv = rank_columns(nominal, t)
     verdicts = rank_verdicts(nominal, float(t_end))
     summary = rank_summary(ctrb, obsv, *verdicts)
-    return RankTable(nominal, float(t_end), columns, (ctrb, obsv), verdicts, summary)
+    return RankTable(
+        nominal, float(t_end), columns, summary, reports=(ctrb, obsv), verdicts=verdicts
+    )
 
 
 # -- gains: k(t) of section 4.1, H(t) of section 4.2 ---------------------------------------
@@ -663,7 +662,7 @@ def gain_ranges(schedules, nominal, t_end: float) -> dict:
 
 
 @dataclass(frozen=True, repr=False)
-class GainsTable(Experiment):
+class GainsTable(_AlongNominal):
     """The gains of ``bbtool gains`` (:func:`gains_table`).
 
     Attributes
@@ -684,11 +683,7 @@ class GainsTable(Experiment):
     name: ClassVar[str] = "gains"
     plot_name: ClassVar[str] = "gains"
 
-    nominal: Any
-    t_end: float
     schedules: tuple = field(compare=False)
-    table: dict = field(compare=False)
-    summary: dict = field(compare=False)
 
     @property
     def design(self) -> str:
@@ -727,8 +722,8 @@ def gains_table(
 
     Parameters
     ----------
-    plant : PlantParameters, optional
-    reference : Maneuver or Reference, optional
+    plant, reference, t_end, samples
+        As in :func:`plan_table`.
     poles, observer_poles : sequence of complex
         Closed-loop and observer poles [1/s] (not for ``design="lqr"``).
     design : {"paper", "ltv", "lqr"}
@@ -738,10 +733,6 @@ def gains_table(
     max_gain : float, optional
         Refuse a design whose gains peak above this ratio of their values at rest
         (:mod:`bbtool.gain_bound`; None: the default bound).
-    t_end : float
-        End of the horizon [s].
-    samples : int
-        Number of samples of the table.
 
     Returns
     -------
@@ -763,9 +754,8 @@ def gains_table(
     columns = gain_columns(nominal, t, poles, observer_poles, design, schedules=schedules)
     ensure_finite(columns, "gains")
     ranges = gain_ranges(schedules, nominal, float(t_end))
-    return GainsTable(
-        nominal, float(t_end), schedules, columns, {"design": design, "ranges": ranges}
-    )
+    summary = {"design": design, "ranges": ranges}
+    return GainsTable(nominal, float(t_end), columns, summary, schedules=schedules)
 
 
 # -- simulate: the closed loops of sections 4.1 and 4.2 -----------------------------------

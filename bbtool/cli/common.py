@@ -277,6 +277,21 @@ def write_outputs(
             outputs.stdout(text())
 
 
+def write_experiment(
+    args: argparse.Namespace,
+    outputs: OutputSet,
+    experiment: Any,
+    text: Callable[[], str],
+    extra: Callable[[OutputSet], None] | None = None,
+) -> None:
+    """:func:`write_outputs` of a :mod:`bbtool.experiments` result: ``--plot`` its
+    figure, ``--out`` its table, ``--json`` its summary (else ``text()``)."""
+    write_outputs(
+        args, outputs, figure=experiment.figure, table=experiment.table,
+        summary=experiment.summary, text=text, extra=extra,
+    )
+
+
 def print_json(obj: Any) -> None:
     """Print ``obj`` as strict JSON on stdout (numpy values converted)."""
     write_stdout(to_json(obj))

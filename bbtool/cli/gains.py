@@ -20,7 +20,7 @@ from .common import (
     resolve_reference,
     resolve_setup,
     start_outputs,
-    write_outputs,
+    write_experiment,
 )
 
 
@@ -62,13 +62,8 @@ def run(args: argparse.Namespace) -> int:
         design=args.design, max_gain=args.max_gain, lqr_weights=lqr_weights,
         kalman_weights=kalman_weights, t_end=setup.t_end, samples=args.samples,
     )
-    write_outputs(
-        args,
-        outputs,
-        figure=gains.figure,
-        table=gains.table,
-        summary=gains.summary,
-        text=lambda: _gains_text(setup, args.samples, gains.summary),
+    write_experiment(
+        args, outputs, gains, lambda: _gains_text(setup, args.samples, gains.summary)
     )
     return 0
 

@@ -17,7 +17,7 @@ from .common import (
     resolve_reference,
     resolve_setup,
     start_outputs,
-    write_outputs,
+    write_experiment,
 )
 
 
@@ -81,12 +81,7 @@ def run(args: argparse.Namespace) -> int:
     plan = plan_table(
         setup.plant, reference, t_end=setup.t_end, samples=args.samples, exact=args.exact
     )
-    write_outputs(
-        args,
-        outputs,
-        figure=plan.figure,
-        table=plan.table,
-        summary=plan.summary,
-        text=lambda: _plan_text(setup, args.samples, plan.summary, reference),
+    write_experiment(
+        args, outputs, plan, lambda: _plan_text(setup, args.samples, plan.summary, reference)
     )
     return 0

@@ -16,7 +16,7 @@ from .common import (
     resolve_reference,
     resolve_setup,
     start_outputs,
-    write_outputs,
+    write_experiment,
 )
 
 
@@ -58,13 +58,8 @@ def run(args: argparse.Namespace) -> int:
     outputs = start_outputs(args, args.out, args.plot)
     reference = resolve_reference(args, setup)
     ranks = rank_table(setup.plant, reference, t_end=setup.t_end, samples=args.samples)
-    write_outputs(
-        args,
-        outputs,
-        figure=ranks.figure,
-        table=ranks.table,
-        summary=ranks.summary,
-        text=lambda: _rank_text(setup, args.samples, ranks.summary),
+    write_experiment(
+        args, outputs, ranks, lambda: _rank_text(setup, args.samples, ranks.summary)
     )
     return 0
 

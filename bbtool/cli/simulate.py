@@ -28,7 +28,7 @@ from .common import (
     scenario_from_args,
     start_outputs,
     use_agg_backend,
-    write_outputs,
+    write_experiment,
 )
 from .rig_options import (
     add_integral_option,
@@ -169,14 +169,12 @@ def run(args: argparse.Namespace) -> int:
     if args.integral is not None and args.sample_time is not None:
         raise UsageError("--integral and --sample-time cannot be combined yet")
     run = simulate_table(scenario, sample_time=args.sample_time)
-    write_outputs(
+    write_experiment(
         args,
         outputs,
-        figure=run.figure,
+        run,
+        lambda: _simulate_text(scenario, run.summary),
         extra=None if args.animate is None else lambda staged: _animate(run, args, staged),
-        table=run.table,
-        summary=run.summary,
-        text=lambda: _simulate_text(scenario, run.summary),
     )
     message = convergence_message(run.response, run.summary, scenario)
     if message is not None:
