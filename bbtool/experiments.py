@@ -804,15 +804,13 @@ class SimulationTable(Experiment):
     def _drawers(self):
         from functools import partial
 
-        if self.scenario.controller == "state":
-            return {"figure4": partial(self._figure, "figure_4")}
-        return {"figure5": partial(self._figure, "figure_5"),
-                "figure6": partial(self._figure, "figure_6")}
+        from .plots.closed_loop import figure_4, figure_5, figure_6
 
-    def _figure(self, which: str):
-        from .plots import closed_loop
-
-        return getattr(closed_loop, which)(self.response, scenario=self.scenario)
+        draw = {"figure4": figure_4, "figure5": figure_5, "figure6": figure_6}
+        names = ("figure4",) if self.scenario.controller == "state" else ("figure5", "figure6")
+        return {
+            name: partial(draw[name], self.response, scenario=self.scenario) for name in names
+        }
 
     def __repr__(self) -> str:
         s = self.scenario
@@ -1014,22 +1012,23 @@ class Reproduction(Experiment):
         return self.summary["state_feedback"], self.summary["output_feedback"]
 
     def _drawers(self):
-        from .plots import closed_loop, planning
+        from .plots.closed_loop import figure_4, figure_5, figure_6, figure_gains, figure_rank
+        from .plots.planning import figure_2, figure_3
 
         state, output = self.scenarios
         resp4, resp5 = self.responses
         maneuver = self.nominal.maneuver
         return {
-            "figure2": lambda: planning.figure_2(self.data["figure2"], maneuver=state.maneuver),
-            "figure3": lambda: planning.figure_3(self.data["figure3"], maneuver=state.maneuver),
-            "figure4": lambda: closed_loop.figure_4(resp4, scenario=state),
-            "figure5": lambda: closed_loop.figure_5(resp5, scenario=output),
-            "figure6": lambda: closed_loop.figure_6(resp5, scenario=output),
-            "rank": lambda: closed_loop.figure_rank(
+            "figure2": lambda: figure_2(self.data["figure2"], maneuver=state.maneuver),
+            "figure3": lambda: figure_3(self.data["figure3"], maneuver=state.maneuver),
+            "figure4": lambda: figure_4(resp4, scenario=state),
+            "figure5": lambda: figure_5(resp5, scenario=output),
+            "figure6": lambda: figure_6(resp5, scenario=output),
+            "rank": lambda: figure_rank(
                 self.data["rank"]["t"], *self.reports, maneuver=maneuver,
                 verdicts=self.verdicts,
             ),
-            "gains": lambda: closed_loop.figure_gains(
+            "gains": lambda: figure_gains(
                 self.data["gains"], design=state.design, maneuver=maneuver
             ),
         }

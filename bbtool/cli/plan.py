@@ -9,6 +9,7 @@ from typing import Any
 from ..config import Setup
 from .common import (
     EXIT_STATUS_TEXT,
+    _import_from,
     add_json_option,
     add_out_option,
     add_plot_option,
@@ -17,6 +18,7 @@ from .common import (
     resolve_reference,
     resolve_setup,
     start_outputs,
+    use_agg_backend,
     write_experiment,
 )
 
@@ -78,6 +80,11 @@ def run(args: argparse.Namespace) -> int:
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
     reference = resolve_reference(args, setup)
+    if args.exact or args.plot is not None:  # eq. (4): Figure 3 draws theta_exact too
+        _import_from("exact", "exact_angle", "--exact" if args.exact else "--plot")
+    if args.plot is not None:
+        use_agg_backend()  # before bbtool.plots.planning can import pyplot
+        _import_from("plots.planning", "figure_3", "--plot")
     plan = plan_table(
         setup.plant, reference, t_end=setup.t_end, samples=args.samples, exact=args.exact
     )

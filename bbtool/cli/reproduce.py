@@ -14,6 +14,7 @@ from ..io import OutputSet
 from .common import (
     EXIT_DIVERGED,
     EXIT_NOT_CONVERGED,
+    _import_from,
     add_design_options,
     add_reference_options,
     add_samples_option,
@@ -64,6 +65,9 @@ def run(args: argparse.Namespace) -> int:
     state = scenario_from_args(args, setup, "state")
     output = scenario_from_args(args, setup, "output")
     use_agg_backend()  # before bbtool.plots can import pyplot
+    for module, name in (("plots.planning", "figure_2"), ("plots.planning", "figure_3"),
+                         ("exact", "exact_angle")):
+        _import_from(module, name, "reproduce")
     figures = reproduce(state, output)  # everything is computed before anything is written
     outputs = OutputSet(inputs={"--config": args.config})
     outputs.stdout(_reproduce_text(figures, directory))
