@@ -11,19 +11,19 @@ thin shell around these: it checks the options, calls the function, writes the o
 and prints the summary, so ``bbtool plan --json`` prints ``plan_table(...).summary`` and
 ``bbtool plan --out F.csv`` writes ``plan_table(...).table``.
 
-============================  ====================  ===================================
-function                      subcommand            result
-============================  ====================  ===================================
-:func:`plan_table`            ``bbtool plan``       :class:`PlanTable`
-:func:`rank_table`            ``bbtool rank``       :class:`RankTable`
-:func:`gains_table`           ``bbtool gains``      :class:`GainsTable`
-:func:`simulate_table`        ``bbtool simulate``   :class:`SimulationTable`
-:func:`reproduce`             ``bbtool reproduce``  :class:`Reproduction`
-``run_sweep``                 ``bbtool sweep``      :mod:`bbtool.sweep`
-``run_atlas``                 ``bbtool atlas``      :mod:`bbtool.atlas`
-``compare_designs``           ``bbtool compare``    :mod:`bbtool.compare`
-``run_montecarlo``            ``bbtool montecarlo`` :mod:`bbtool.montecarlo`
-============================  ====================  ===================================
+======================  =====================  ========================
+function                subcommand             result
+======================  =====================  ========================
+:func:`plan_table`      ``bbtool plan``        :class:`PlanTable`
+:func:`rank_table`      ``bbtool rank``        :class:`RankTable`
+:func:`gains_table`     ``bbtool gains``       :class:`GainsTable`
+:func:`simulate_table`  ``bbtool simulate``    :class:`SimulationTable`
+:func:`reproduce`       ``bbtool reproduce``   :class:`Reproduction`
+``run_sweep``           ``bbtool sweep``       :mod:`bbtool.sweep`
+``run_atlas``           ``bbtool atlas``       :mod:`bbtool.atlas`
+``compare_designs``     ``bbtool compare``     :mod:`bbtool.compare`
+``run_montecarlo``      ``bbtool montecarlo``  :mod:`bbtool.montecarlo`
+======================  =====================  ========================
 
 The last four are defined in their own modules and re-exported here (loaded on first
 use).  Only :func:`simulate_table` and :func:`reproduce` import python-control (they build
@@ -83,6 +83,9 @@ __all__ = [
     "gain_ranges",
     "simulation_columns",
     "reproduce_summary",
+    "exact_angle_column",
+    "check_directory",
+    "stage_figure",
 ]
 
 #: The API functions of the newer subcommands, defined in their own modules: name -> module.

@@ -24,6 +24,7 @@ MODULES = [
     "bbtool.plots.planning",
     "bbtool.plots.closed_loop",
     "bbtool.explorer",
+    "bbtool.experiments",
 ]
 
 

@@ -247,7 +247,7 @@ def write_outputs(
     outputs: OutputSet,
     *,
     figure: Callable[[], Any],
-    table: Mapping[str, Any] | str,
+    table: Mapping[str, Any] | str | Callable[[], Mapping[str, Any] | str],
     summary: Any,
     text: Callable[[], str],
     extra: Callable[[OutputSet], None] | None = None,
@@ -256,7 +256,8 @@ def write_outputs(
 
     ``--plot`` saves ``figure()`` (drawn only then, with the Agg backend), ``extra``
     stages further files (``simulate --animate``), ``--out`` writes ``table`` (CSV
-    columns, or CSV text already formatted), and ``--json`` prints ``summary``; with
+    columns, or CSV text already formatted, or a function returning either, called only
+    then), and ``--json`` prints ``summary``; with
     neither ``--json`` nor ``--out``, ``text()`` is printed instead.  Nothing is written
     unless every output could be staged (:class:`bbtool.io.OutputSet`).
     """
@@ -267,6 +268,7 @@ def write_outputs(
         if extra is not None:
             extra(outputs)
         if args.out is not None:
+            table = table() if callable(table) else table
             if isinstance(table, str):
                 outputs.text(args.out, table)
             else:

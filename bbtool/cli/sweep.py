@@ -25,10 +25,8 @@ from .common import (
     resolve_setup,
     run_on_backend,
     scenario_from_args,
-    stage_figure,
-    stage_json,
     start_outputs,
-    use_agg_backend,
+    write_outputs,
 )
 
 
@@ -139,26 +137,25 @@ def run(args: argparse.Namespace) -> int:
         theta0,
     )
     summary = result.summary()
-    with outputs:  # all outputs or none
-        if args.plot is not None:
-            use_agg_backend()
-            figure_sweep = _import_from("sweep", "figure_sweep", "--plot")
-            stage_figure(outputs, args.plot, figure_sweep(result))
-        if args.out is not None:
-            outputs.csv(args.out, result.table())
-        if args.json:
-            stage_json(outputs, summary)
-        elif args.out is None:
-            reach = summary["largest_converged_deviation"]
-            shown = {k: "none" if v is None else f"{v:g}" for k, v in reach.items()}
-            outputs.stdout(
-                f"sweep ({args.controller} feedback): {summary['runs']} runs, "
-                f"{r0.size} x {theta0.size} grid, classified at t = {setup.t_end:g} s\n"
-                f"  converged      {summary['converged']:6d}  "
-                f"({100 * summary['fraction_converged']:.1f}%)\n"
-                f"  not converged  {summary['not_converged']:6d}\n"
-                f"  diverged       {summary['diverged']:6d}\n"
-                f"  largest converged |deviation|: r0 {shown['r0']} m, "
-                f"theta0 {shown['theta0']} rad\n"
-            )
+
+    def figure():
+        return _import_from("sweep", "figure_sweep", "--plot")(result)
+
+    def text() -> str:
+        reach = summary["largest_converged_deviation"]
+        shown = {k: "none" if v is None else f"{v:g}" for k, v in reach.items()}
+        return (
+            f"sweep ({args.controller} feedback): {summary['runs']} runs, "
+            f"{r0.size} x {theta0.size} grid, classified at t = {setup.t_end:g} s\n"
+            f"  converged      {summary['converged']:6d}  "
+            f"({100 * summary['fraction_converged']:.1f}%)\n"
+            f"  not converged  {summary['not_converged']:6d}\n"
+            f"  diverged       {summary['diverged']:6d}\n"
+            f"  largest converged |deviation|: r0 {shown['r0']} m, "
+            f"theta0 {shown['theta0']} rad\n"
+        )
+
+    write_outputs(
+        args, outputs, figure=figure, table=result.table, summary=summary, text=text
+    )
     return 0
