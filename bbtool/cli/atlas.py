@@ -17,10 +17,8 @@ from .common import (
     add_plot_option,
     resolve_poles,
     resolve_setup,
-    stage_figure,
-    stage_json,
     start_outputs,
-    use_agg_backend,
+    write_outputs,
 )
 
 
@@ -109,19 +107,16 @@ def run(args: argparse.Namespace) -> int:
     finally:
         progress.close()
     summary = result.summary()
-    with outputs:  # all outputs or none
-        if args.plot is not None:
-            use_agg_backend()
-            stage_figure(outputs, args.plot, figure_atlas(result))
-        if args.out is not None:
-            outputs.text(args.out, result.csv_text())
-        if args.json:
-            stage_json(outputs, summary)
-        elif args.out is None:
-            lines = [f"atlas ({args.controller} feedback, {args.design} design): "
-                     f"{summary['maneuvers']} maneuvers from r_init = "
-                     f"{setup.maneuver.r_init:g} m"]
-            lines += [f"  {name:15s} {count:5d}" for name, count in summary["counts"].items()]
-            lines.append(f"  {'passes all':15s} {summary['passes_all']:5d}")
-            outputs.stdout("\n".join(lines) + "\n")
+    def text() -> str:
+        lines = [f"atlas ({args.controller} feedback, {args.design} design): "
+                 f"{summary['maneuvers']} maneuvers from r_init = "
+                 f"{setup.maneuver.r_init:g} m"]
+        lines += [f"  {name:15s} {count:5d}" for name, count in summary["counts"].items()]
+        lines.append(f"  {'passes all':15s} {summary['passes_all']:5d}")
+        return "\n".join(lines) + "\n"
+
+    write_outputs(
+        args, outputs, figure=lambda: figure_atlas(result), table=result.csv_text,
+        summary=summary, text=text,
+    )
     return 0

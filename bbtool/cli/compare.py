@@ -18,10 +18,8 @@ from .common import (
     add_weight_options,
     resolve_setup,
     scenario_from_args,
-    stage_figure,
-    stage_json,
     start_outputs,
-    use_agg_backend,
+    write_outputs,
 )
 
 
@@ -83,16 +81,10 @@ def run(args: argparse.Namespace) -> int:
         kalman_weights=base.kalman_weights,
         sweep=not args.no_sweep,
     )
-    with outputs:  # all outputs or none
-        if args.plot is not None:
-            use_agg_backend()
-            stage_figure(outputs, args.plot, figure_compare(comparison))
-        if args.out is not None:
-            outputs.text(args.out, comparison.csv_text())
-        if args.json:
-            stage_json(outputs, comparison.rows)
-        elif args.out is None:
-            outputs.stdout(_text(comparison))
+    write_outputs(
+        args, outputs, figure=lambda: figure_compare(comparison), table=comparison.csv_text,
+        summary=comparison.rows, text=lambda: _text(comparison),
+    )
     return 0
 
 

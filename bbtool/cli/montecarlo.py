@@ -22,10 +22,8 @@ from .common import (
     resolve_setup,
     run_on_backend,
     scenario_from_args,
-    stage_figure,
-    stage_json,
     start_outputs,
-    use_agg_backend,
+    write_outputs,
 )
 from .rig_options import add_integral_option, add_rig_options, rig_from_args
 
@@ -102,27 +100,26 @@ def run(args: argparse.Namespace) -> int:
     )
     result = run_on_backend(args, "montecarlo", run_montecarlo, study)
     summary = result.summary()
-    with outputs:  # all outputs or none
-        if args.plot is not None:
-            use_agg_backend()
-            from ..montecarlo import figure_montecarlo
+    def figure():
+        from ..montecarlo import figure_montecarlo
 
-            stage_figure(outputs, args.plot, figure_montecarlo(result))
-        if args.out is not None:
-            outputs.csv(args.out, result.table())
-        if args.json:
-            stage_json(outputs, summary)
-        elif args.out is None:
-            low, high = summary["success_ci95"]
-            errors = summary["final_error_percentiles"] or {}
-            outputs.stdout(
-                f"montecarlo ({args.controller} feedback, {args.design} design): "
-                f"{summary['runs']} runs, vary {' '.join(summary['vary']) or 'nothing'}\n"
-                f"  converged   {summary['converged']:6d}  "
-                f"({100 * summary['success_fraction']:.1f}%, "
-                f"95% CI {100 * low:.1f}-{100 * high:.1f}%)\n"
-                f"  diverged    {summary['diverged']:6d}\n"
-                f"  final |r - r*|  median {errors.get('p50', float('nan')):.4g} m, "
-                f"95th percentile {errors.get('p95', float('nan')):.4g} m\n"
-            )
+        return figure_montecarlo(result)
+
+    def text() -> str:
+        low, high = summary["success_ci95"]
+        errors = summary["final_error_percentiles"] or {}
+        return (
+            f"montecarlo ({args.controller} feedback, {args.design} design): "
+            f"{summary['runs']} runs, vary {' '.join(summary['vary']) or 'nothing'}\n"
+            f"  converged   {summary['converged']:6d}  "
+            f"({100 * summary['success_fraction']:.1f}%, "
+            f"95% CI {100 * low:.1f}-{100 * high:.1f}%)\n"
+            f"  diverged    {summary['diverged']:6d}\n"
+            f"  final |r - r*|  median {errors.get('p50', float('nan')):.4g} m, "
+            f"95th percentile {errors.get('p95', float('nan')):.4g} m\n"
+        )
+
+    write_outputs(
+        args, outputs, figure=figure, table=result.table, summary=summary, text=text
+    )
     return 0
