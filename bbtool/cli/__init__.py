@@ -59,24 +59,25 @@ from .common import (
 )
 from .main import SUBCOMMANDS, build_parser, main
 
-#: name -> subcommand module defining it, imported on first use (see :func:`__getattr__`)
-_FROM_COMMANDS = {
-    "gains_table": "gains",
-    "rank_summary": "rank",
-    "rank_table": "rank",
-    "rank_verdicts": "rank",
-    "REPRODUCE_FILES": "reproduce",
-    "SIMULATE_HELP_DEFAULTS": "simulate",
+#: name -> (module, name there), imported on first use (see :func:`__getattr__`)
+_LAZY = {
+    "gains_table": ("bbtool.experiments", "gain_columns"),
+    "rank_table": ("bbtool.experiments", "rank_columns"),
+    "rank_summary": ("bbtool.experiments", "rank_summary"),
+    "rank_verdicts": ("bbtool.experiments", "rank_verdicts"),
+    "REPRODUCE_FILES": (f"{__name__}.reproduce", "REPRODUCE_FILES"),
+    "SIMULATE_HELP_DEFAULTS": (f"{__name__}.simulate", "SIMULATE_HELP_DEFAULTS"),
 }
 
 
 def __getattr__(name: str):
-    """The names of the subcommand modules, imported only when asked for: running one
-    subcommand then compiles and imports its own module alone."""
-    if name in _FROM_COMMANDS:
+    """The names of the subcommand modules and experiments, imported only when asked for:
+    running one subcommand then compiles and imports its own module alone."""
+    if name in _LAZY:
         from importlib import import_module
 
-        value = getattr(import_module(f"{__name__}.{_FROM_COMMANDS[name]}"), name)
+        module, attribute = _LAZY[name]
+        value = getattr(import_module(module), attribute)
         globals()[name] = value
         return value
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -18,10 +18,9 @@ from .common import (
     add_weight_options,
     resolve_setup,
     scenario_from_args,
-    stage_figure,
-    stage_json,
     start_outputs,
-    use_agg_backend,
+    study_figure,
+    write_outputs,
 )
 
 
@@ -83,18 +82,10 @@ def run(args: argparse.Namespace) -> int:
         kalman_weights=base.kalman_weights,
         sweep=not args.no_sweep,
     )
-    with outputs:  # all outputs or none
-        if args.plot is not None:
-            use_agg_backend()
-            from ..plots.studies import figure_compare
-
-            stage_figure(outputs, args.plot, figure_compare(comparison))
-        if args.out is not None:
-            outputs.text(args.out, comparison.csv_text())
-        if args.json:
-            stage_json(outputs, comparison.rows)
-        elif args.out is None:
-            outputs.stdout(_text(comparison))
+    write_outputs(
+        args, outputs, figure=lambda: study_figure("figure_compare", comparison),
+        table=comparison.csv_text, summary=comparison.rows, text=lambda: _text(comparison),
+    )
     return 0
 
 
