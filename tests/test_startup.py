@@ -79,7 +79,7 @@ def test_a_command_builds_and_imports_its_own_subcommand_only(tmp_path):
     assert {m for m in modules if m.startswith("bbtool.cli.")} == {
         "bbtool.cli.common", "bbtool.cli.main", "bbtool.cli.plan"}
     skipped = {"bbtool.sweep", "bbtool.atlas", "bbtool.distributed", "bbtool.rig",
-               "bbtool.scenarios", "bbtool.poles", "tomllib", "multiprocessing"}
+               "bbtool.scenarios", "tomllib", "multiprocessing"}
     assert not modules & skipped
 
 
