@@ -36,7 +36,7 @@ from functools import lru_cache
 import numpy as np
 
 from .errors import ParameterError
-from .ltv import ENTRY_NAMES, OUTPUT_ROW, linearization_schedule
+from .ltv import _A_POSITIONS, ENTRY_NAMES, OUTPUT_ROW, linearization_schedule
 from .planning import NominalTrajectory
 from .riccati import (
     TABLE_RTOL,
@@ -170,26 +170,31 @@ def _entries_table(plant, maneuver):
 def _coefficients(nominal: NominalTrajectory, form: str):
     """``t -> (F, g)`` of (R) at a scalar t: (A^T, b) for the LQR, (A, c^T) for the filter.
 
-    The function's ``entries`` attribute is the table of a21 ... b4 it reads.
+    The function's ``entries`` attribute is the table of a21 ... b4 it reads; ``F0``,
+    ``F_entries``, ``column`` and ``gamma_entry`` describe F and g as affine in those
+    entries, for :class:`bbtool.riccati.PackedRate`: F = F0 + sum_k e_k F_k and
+    g = b4 u_4 (LQR) or u_1 (filter).
     """
     entries = _entries_table(nominal.plant, nominal.maneuver or nominal.reference)
-    A = np.zeros((4, 4))
-    A[0, 1] = A[2, 3] = 1.0
-    b = np.zeros(4)
-    c = OUTPUT_ROW.copy()
+    A0 = np.zeros((4, 4))
+    A0[0, 1] = A0[2, 3] = 1.0
+    unit = np.zeros((len(ENTRY_NAMES), 4, 4))  # dA / d(entry k); b4 is not in A
+    for k, name in enumerate(ENTRY_NAMES[:-1]):
+        unit[(k, *_A_POSITIONS[name])] = 1.0
+    if form == "filter":
+        F0, F_entries, column, gamma_entry = A0, unit, 0, None
+    else:
+        F0, F_entries = A0.T, unit.transpose(0, 2, 1)
+        column, gamma_entry = 3, ENTRY_NAMES.index("b4")
+    direction = np.eye(4)[column]
 
     def coefficients(t):
-        a21, a23, a24, a41, a42, a43, a44, b4 = entries(t)
-        M = A.copy()
-        M[1, 0], M[1, 2], M[1, 3] = a21, a23, a24
-        M[3, 0], M[3, 1], M[3, 2], M[3, 3] = a41, a42, a43, a44
-        if form == "filter":
-            return M, c
-        g = b.copy()
-        g[3] = b4
-        return M.T, g
+        e = entries(t)
+        gamma = 1.0 if gamma_entry is None else e[gamma_entry]
+        return F0 + np.tensordot(e, F_entries, axes=1), gamma * direction
 
-    coefficients.entries = entries
+    coefficients.entries, coefficients.F0, coefficients.F_entries = entries, F0, F_entries
+    coefficients.column, coefficients.gamma_entry = column, gamma_entry
     return coefficients
 
 
@@ -224,10 +229,11 @@ class RiccatiGains:
         return g
 
     def gains(self, t) -> np.ndarray:
-        """P(t) g(t) / s_w: shape (4,) for a scalar t, (N, 4) for an array of times."""
+        """P(t) g(t) / s_w, P from the integrator's dense output: shape (4,) for a scalar t,
+        (N, 4) for an array of times."""
         scalar = np.ndim(t) == 0
         tt = np.atleast_1d(np.asarray(t, dtype=float))
-        k = np.einsum("nij,nj->ni", self.riccati(tt), self.g(tt)) / self.s_w
+        k = np.einsum("nij,nj->ni", unpack(self.riccati.dense(tt)), self.g(tt)) / self.s_w
         return k[0] if scalar else k
 
 

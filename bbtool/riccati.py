@@ -26,17 +26,19 @@ the problem turns stiff, e.g. for very small R or V) at rtol 1e-10, with the exa
 Jacobian of (R).  Every accepted step is checked for positive definiteness and
 boundedness; the result is served by verified :class:`bbtool.schedule.Schedule` tables
 (one on the maneuver, one on the tail), which reproduce the integrated solution to
-:data:`TABLE_RTOL` of each entry's magnitude.  No python-control here: the boundary values come from
-``scipy.linalg.solve_continuous_are``.
+:data:`TABLE_RTOL` of each entry's magnitude.  No python-control here: the boundary values
+are the stable invariant subspaces of the Hamiltonian matrices, refined by Newton steps
+(:func:`stabilizing_are`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.integrate import solve_ivp
-from scipy.linalg import solve_continuous_are
 
 from .errors import RiccatiError
 from .schedule import Schedule
@@ -48,6 +50,8 @@ __all__ = [
     "unpack",
     "riccati_rate",
     "riccati_jacobian",
+    "lyapunov_operator",
+    "PackedRate",
     "stabilizing_are",
     "Interval",
     "RiccatiSolution",
@@ -119,14 +123,84 @@ def riccati_rate(P, F, g, s_w: float, Q):
     return FP + FP.T + Q - np.outer(Pg, Pg) / s_w
 
 
+def lyapunov_operator(F) -> np.ndarray:
+    """The (10, 10) matrix of D -> F D + D F^T on packed symmetric D (linear in F)."""
+    return _ELIMINATION @ (np.kron(_EYE, F) + np.kron(F, _EYE)) @ _DUPLICATION
+
+
 def riccati_jacobian(P, F, g, s_w: float) -> np.ndarray:
     """Jacobian (10, 10) of the packed (R) with respect to the packed P.
 
     The derivative of (R) in the direction D is F_cl D + D F_cl^T with
     F_cl = F - P g g^T / s_w.
     """
-    F_cl = F - np.outer(P @ g, g) / s_w
-    return _ELIMINATION @ (np.kron(_EYE, F_cl) + np.kron(F_cl, _EYE)) @ _DUPLICATION
+    return lyapunov_operator(F - np.outer(P @ g, g) / s_w)
+
+
+class PackedRate:
+    """(R) on the 10 packed entries of P, for coefficients read from a table.
+
+    Along the nominal of eq. (8) F(t) = F0 + sum_k e_k(t) F_k is affine in the table
+    entries e = (a21, a23, a24, a41, a42, a43, a44, b4), and g(t) = gamma(t) u_m is a
+    multiple of a unit vector (b4(t) u_4 for the LQR, c^T = u_1 for the filter).  So
+    the packed (R) is
+
+        dp/ds = (L_0 + sum_k e_k L_k) p + pack(Q) - gamma^2 / s_w * w_i w_j,
+
+    with L_k = :func:`lyapunov_operator` (F_k) precomputed and w = P u_m (the column m
+    of P): a handful of array operations per call instead of 4x4 matrix products.  It
+    equals ``pack(riccati_rate(...))`` (tested); ``sign`` = -1 gives -(R) for the
+    backward (control) form integrated in t.
+
+    Parameters
+    ----------
+    entries : callable
+        ``t -> e`` (8,) at a scalar t (a :class:`bbtool.schedule.Schedule`).
+    F0 : ndarray (4, 4)
+        The constant part of F.
+    F_entries : ndarray (8, 4, 4)
+        F_k: the derivative of F with respect to entry k.
+    column : int
+        m, the index of the unit vector g is a multiple of.
+    gamma_entry : int or None
+        The index k of gamma = e_k, or None for gamma = 1.
+    s_w : float
+        R or V of (R).
+    Q : ndarray (4, 4)
+    sign : float
+        +1 or -1.
+    """
+
+    def __init__(self, entries, F0, F_entries, column: int, gamma_entry, s_w, Q, sign):
+        self.entries, self.sign = entries, float(sign)
+        self.gamma_entry, self.s_w = gamma_entry, float(s_w)
+        self._L0 = sign * lyapunov_operator(np.asarray(F0, dtype=float))
+        self._Lk = sign * np.stack([lyapunov_operator(F) for F in F_entries])  # (8, 10, 10)
+        self._Lk_flat = self._Lk.reshape(len(F_entries), 100)
+        self._q = sign * pack(np.asarray(Q, dtype=float))
+        self._w = _UNPACK[:, column]  # packed indices of column m of P
+        self._wi, self._wj = self._w[UPPER[0]], self._w[UPPER[1]]
+        self._rows = np.arange(10)
+
+    def _factor(self, e) -> float:
+        gamma = 1.0 if self.gamma_entry is None else e[self.gamma_entry]
+        return self.sign * gamma * gamma / self.s_w
+
+    def linear(self, e) -> np.ndarray:
+        """sign (L_0 + sum_k e_k L_k): the (10, 10) linear part at table entries e."""
+        return self._L0 + (e @ self._Lk_flat).reshape(10, 10)
+
+    def __call__(self, t, p) -> np.ndarray:
+        e = self.entries(t)
+        return self.linear(e) @ p + self._q - self._factor(e) * (p[self._wi] * p[self._wj])
+
+    def jacobian(self, t, p) -> np.ndarray:
+        """d(rate)/dp (10, 10): the linear part minus that of the quadratic term."""
+        e = self.entries(t)
+        quadratic = np.zeros((10, 10))
+        np.add.at(quadratic, (self._rows, self._wi), p[self._wj])
+        np.add.at(quadratic, (self._rows, self._wj), p[self._wi])
+        return self.linear(e) - self._factor(e) * quadratic
 
 
 def stabilizing_are(F, g, s_w: float, Q, what: str, weight: str = "Q") -> np.ndarray:
@@ -141,7 +215,7 @@ def stabilizing_are(F, g, s_w: float, Q, what: str, weight: str = "Q") -> np.nda
     _check_detectable(F.T, Q, what, weight)
     try:
         with np.errstate(all="ignore"):
-            P = solve_continuous_are(F.T, g, Q, np.array([[s_w]]))
+            P = _stable_subspace_solution(F, g.ravel(), s_w, np.asarray(Q, dtype=float))
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise RiccatiError(
             f"{what}: the algebraic Riccati equation has no stabilizing solution ({exc}); "
@@ -154,6 +228,34 @@ def stabilizing_are(F, g, s_w: float, Q, what: str, weight: str = "Q") -> np.nda
             f"{what}: the algebraic Riccati equation has no stabilizing solution; choose "
             f"other weights"
         )
+    return P
+
+
+def _stable_subspace_solution(F, g, s_w: float, Q, newton_steps: int = 2) -> np.ndarray:
+    """P_bar = U_2 U_1^-1 from the stable invariant subspace [U_1; U_2] of the Hamiltonian
+    [[F^T, -g g^T / s_w], [-Q, -F]], refined by Newton (Kleinman) steps on (R).
+
+    The eigenvectors of the 8x8 Hamiltonian come from ``numpy.linalg.eig``; each Newton
+    step solves the packed Lyapunov equation of the Jacobian of (R) (10x10), so the
+    result satisfies the algebraic equation to rounding.  (Plain numpy: scipy's
+    ``solve_continuous_are`` costs up to tens of milliseconds on a loaded machine, when
+    its multithreaded triangular solve has to wake its threads.)
+    """
+    H = np.block([[F.T, -np.outer(g, g) / s_w], [-Q, -F]])
+    eigenvalues, vectors = np.linalg.eig(H)
+    stable = eigenvalues.real < 0.0
+    if int(stable.sum()) != 4:
+        raise np.linalg.LinAlgError(
+            "the Hamiltonian matrix has eigenvalues on the imaginary axis"
+        )
+    U = vectors[:, stable]
+    P = np.linalg.solve(U[:4].T, U[4:].T).T.real
+    P = 0.5 * (P + P.T)
+    for _ in range(newton_steps):
+        step = np.linalg.solve(
+            riccati_jacobian(P, F, g, s_w), -pack(riccati_rate(P, F, g, s_w, Q))
+        )
+        P = P + unpack(step)
     return P
 
 
@@ -186,7 +288,8 @@ class JoinedSchedule:
 
     The maneuver's table and the tail's table meet at an end of the maneuver, where the
     nominal's high derivatives switch on: one polynomial per piece across it would not
-    converge.  Called like a :class:`Schedule` (scalar t) or through :meth:`values`.
+    converge.  Called like a :class:`Schedule` (a scalar t, or one time per batch member)
+    or through :meth:`values`.
     """
 
     def __init__(self, first: Schedule, second: Schedule, t_join: float) -> None:
@@ -195,7 +298,10 @@ class JoinedSchedule:
         self.max_error = max(first.max_error, second.max_error)
         self.pieces = first.pieces + second.pieces
 
-    def __call__(self, t: float) -> np.ndarray:
+    def __call__(self, t) -> np.ndarray:
+        """Values at a scalar t (m,), or at one time per batch member t (B,) as (m, B)."""
+        if isinstance(t, np.ndarray) and t.ndim:
+            return np.where(t <= self.t_join, self.first.columns(t), self.second.columns(t))
         return self.first(t) if t <= self.t_join else self.second(t)
 
     def values(self, t) -> np.ndarray:
@@ -223,12 +329,10 @@ def join_tables(f, t_start: float, t_cross: float, t_end: float, *, rtol: float)
 
 @dataclass
 class RiccatiSolution:
-    """A solution P(t) of (R) on the whole time axis, and its verified table.
+    """A solution P(t) of (R) on the whole time axis: the integration and its table.
 
     Attributes
     ----------
-    schedule : JoinedSchedule
-        The 10 packed entries of P(t) (constant outside ``schedule.t_i .. t_f``).
     t_start, t_cross, t_settled : float
         Start of the integration (a rest point), the other end of the maneuver, and where
         the tail settled on the other rest point's ARE solution [s].
@@ -238,9 +342,11 @@ class RiccatiSolution:
         The ARE solution the integration starts from and the one the tail settles to.
     nfev, njev : int
         Right-hand-side and Jacobian evaluations of the integration.
+    legs : tuple of OdeSolution
+        The dense outputs of the two legs: across the maneuver (t_start to t_cross) and
+        the tail (t_cross to t_settled).
     """
 
-    schedule: JoinedSchedule
     t_start: float
     t_cross: float
     t_settled: float
@@ -250,9 +356,29 @@ class RiccatiSolution:
     settled: np.ndarray
     nfev: int
     njev: int
+    legs: tuple
+
+    def dense(self, t) -> np.ndarray:
+        """The packed P (N, 10) at times t (N,) from the integrator's dense output
+        (constant beyond t_start and t_settled)."""
+        lo, hi = sorted((self.t_start, self.t_settled))
+        t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), lo, hi)
+        on_tail = (t - self.t_cross) * np.sign(self.t_settled - self.t_cross) > 0.0
+        out = np.empty((t.size, 10))
+        for leg, where in zip(self.legs, (~on_tail, on_tail), strict=True):
+            if where.any():
+                out[where] = leg(t[where]).T
+        return out
+
+    @cached_property
+    def schedule(self) -> JoinedSchedule:
+        """The verified table of the 10 packed entries of P(t) (built on first use)."""
+        return join_tables(
+            self.dense, self.t_start, self.t_cross, self.t_settled, rtol=TABLE_RTOL
+        )
 
     def __call__(self, t) -> np.ndarray:
-        """P(t): (4, 4) for a scalar t, (N, 4, 4) for N times."""
+        """P(t) from :attr:`schedule`: (4, 4) for a scalar t, (N, 4, 4) for N times."""
         if np.ndim(t) == 0:
             return unpack(self.schedule.values(np.array([float(t)]))[0])
         return unpack(self.schedule.values(t))
@@ -273,10 +399,16 @@ def integrate_riccati(
 ) -> RiccatiSolution:
     """Integrate (R) from the ARE solution at ``t_start`` across the maneuver and on.
 
+    Two legs: across the maneuver to ``t_cross`` (where the nominal's high derivatives
+    switch off, a natural restart), then the tail with constant coefficients until P is
+    within :data:`SETTLED` of the ARE solution of the rest (a terminal event).
+
     Parameters
     ----------
     coefficients : callable
-        ``t -> (F, g)`` at a scalar time: (4, 4) and (4,) arrays.
+        ``t -> (F, g)`` at a scalar time: (4, 4) and (4,) arrays, with the attributes
+        ``entries``, ``F0``, ``F_entries``, ``column`` and ``gamma_entry`` of
+        :class:`PackedRate` (see :func:`bbtool.lqr._coefficients`).
     s_w : float
         The scalar weight of (R) (R or V).
     Q : ndarray (4, 4)
@@ -301,60 +433,49 @@ def integrate_riccati(
     settled_norm = float(np.linalg.norm(settled))
     sign = float(direction)
 
-    def rate(t, p):
-        F, g = coefficients(t)
-        P = unpack(p)
-        return sign * pack(riccati_rate(P, F, g, s_w, Q))
-
-    def jacobian(t, p):
-        F, g = coefficients(t)
-        return sign * riccati_jacobian(unpack(p), F, g, s_w)
+    rate = PackedRate(
+        coefficients.entries, coefficients.F0, coefficients.F_entries, coefficients.column,
+        coefficients.gamma_entry, s_w, Q, sign,
+    )
+    target = pack(settled)
+    # ||P - P_bar||_F^2 on packed entries: off-diagonal entries count twice
+    frobenius = np.where(UPPER[0] == UPPER[1], 1.0, 2.0) / settled_norm**2
 
     def at_rest(t, p):  # zero when P is within SETTLED of the final rest point's ARE
-        if sign * (t - t_cross) <= 0.0:
-            return 1.0
-        return float(np.linalg.norm(unpack(p) - settled)) / settled_norm - SETTLED
+        d = p - target
+        return math.sqrt(frobenius @ (d * d)) - SETTLED
 
     at_rest.terminal = True
     at_rest.direction = -1.0
 
-    t_stop = t_cross + sign * tail_limit
-    with np.errstate(all="ignore"):
-        sol = solve_ivp(
-            rate,
-            (t_start, t_stop),
-            pack(boundary),
-            method=METHOD,
-            jac=jacobian,
-            rtol=RTOL,
-            atol=RTOL * scale,
-            dense_output=True,
-            events=at_rest,
-        )
-    t_steps, p_steps = sol.t, sol.y.T
-    _check_steps(t_steps, p_steps, scale, what)
-    if sol.status == -1:
-        raise RiccatiError(
-            f"{what}: the Riccati differential equation could not be integrated beyond "
-            f"t = {t_steps[-1]:.6g} s ({sol.message}); choose other weights"
-        )
-    if sol.status != 1:
+    def leg(t0, t1, p0, events=None):
+        with np.errstate(all="ignore"):
+            sol = solve_ivp(
+                rate, (t0, t1), p0, method=METHOD, jac=rate.jacobian, rtol=RTOL,
+                atol=RTOL * scale, dense_output=True, events=events,
+            )
+        _check_steps(sol.t, sol.y.T, scale, what)
+        if sol.status == -1:
+            raise RiccatiError(
+                f"{what}: the Riccati differential equation could not be integrated beyond "
+                f"t = {sol.t[-1]:.6g} s ({sol.message}); choose other weights"
+            )
+        return sol
+
+    maneuver = leg(t_start, t_cross, pack(boundary))
+    tail = leg(t_cross, t_cross + sign * tail_limit, maneuver.y[:, -1], at_rest)
+    if tail.status != 1:
         raise RiccatiError(
             f"{what}: the Riccati solution did not settle to the algebraic Riccati solution "
             f"of the rest point within {tail_limit:g} s after the maneuver (the weights make "
             f"the design too slow); choose larger weights on the states"
         )
-    t_settled = float(sol.t_events[0][0])
-    lo, hi = sorted((t_start, t_settled))
-    dense = sol.sol
-
-    def entries(t):
-        return dense(np.clip(t, lo, hi)).T
-
-    schedule = join_tables(entries, t_start, t_cross, t_settled, rtol=TABLE_RTOL)
     return RiccatiSolution(
-        schedule, t_start, t_cross, t_settled, t_steps, p_steps, boundary, settled,
-        sol.nfev, sol.njev,
+        t_start, t_cross, float(tail.t_events[0][0]),
+        np.concatenate([maneuver.t, tail.t[1:]]),
+        np.concatenate([maneuver.y.T, tail.y.T[1:]]),
+        boundary, settled, maneuver.nfev + tail.nfev, maneuver.njev + tail.njev,
+        (maneuver.sol, tail.sol),
     )
 
 

@@ -17,6 +17,7 @@ import control as ct
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from scipy.linalg import solve_continuous_are
 
 from bbtool.errors import ParameterError, RiccatiError
 from bbtool.feedback import StateFeedback
@@ -27,6 +28,7 @@ from bbtool.lqr import (
     DEFAULT_LQR_R,
     KalmanWeights,
     LQRWeights,
+    _coefficients,
     kalman_design,
     kalman_residual,
     lqr_design,
@@ -35,7 +37,15 @@ from bbtool.lqr import (
 from bbtool.ltv import OUTPUT_ROW, input_vector, state_matrix
 from bbtool.observer import ObserverGains
 from bbtool.planning import NominalTrajectory
-from bbtool.riccati import _check_steps, pack, riccati_jacobian, riccati_rate, unpack
+from bbtool.riccati import (
+    PackedRate,
+    _check_steps,
+    pack,
+    riccati_jacobian,
+    riccati_rate,
+    stabilizing_are,
+    unpack,
+)
 from bbtool.scenarios import Scenario
 
 NOMINAL = NominalTrajectory()
@@ -124,6 +134,45 @@ def test_jacobian_of_the_packed_riccati_equation():
         for e in np.eye(10)
     ], axis=1)
     np.testing.assert_allclose(riccati_jacobian(P, F, g, 0.7), numeric, atol=1e-7)
+
+
+@pytest.mark.parametrize("form, sign", [("lqr", -1.0), ("filter", 1.0)])
+def test_the_packed_rate_is_the_matrix_riccati_equation(form, sign):
+    """PackedRate (the integrator's right-hand side) against (R) written with the exact
+    A(t), b(t) of eq. (8), and its Jacobian against riccati_jacobian."""
+    rng = np.random.default_rng(7)
+    coefficients = _coefficients(NOMINAL, form)
+    Q, s_w = np.diag([1.0, 2.0, 3.0, 4.0]), 0.7
+    rate = PackedRate(coefficients.entries, coefficients.F0, coefficients.F_entries,
+                      coefficients.column, coefficients.gamma_entry, s_w, Q, sign)
+    for t in (0.5, 2.4, 3.75, 5.1, 7.0):
+        A, b = state_matrix(NOMINAL, t), input_vector(NOMINAL, t)
+        F, g = (A.T, b) if form == "lqr" else (A, OUTPUT_ROW)
+        M = rng.normal(size=(4, 4))
+        P = M @ M.T + np.eye(4)
+        expected = sign * (F @ P + P @ F.T + Q - np.outer(P @ g, P @ g) / s_w)
+        np.testing.assert_allclose(unpack(rate(t, pack(P))), expected, rtol=1e-10,
+                                   atol=1e-10 * np.abs(expected).max())
+        np.testing.assert_allclose(rate.jacobian(t, pack(P)),
+                                   sign * riccati_jacobian(P, F, g, s_w), atol=1e-9)
+
+
+def test_the_stabilizing_are_solution_is_scipys():
+    A, b = rest(0.0)
+    Q, R = np.diag(DEFAULT_LQR_Q), DEFAULT_LQR_R
+    P = stabilizing_are(A.T, b, R, Q, "LQR design")
+    np.testing.assert_allclose(P, solve_continuous_are(A, b.reshape(4, 1), Q, [[R]]),
+                               rtol=1e-12)
+
+
+def test_the_joined_table_takes_one_time_per_batch_member(lqr):
+    t = np.array([-3.0, 0.4, 2.0, 3.1, 4.9, 5.5, 9.0])
+    columns = lqr.schedule(t)
+    assert columns.shape == (4, t.size)
+    for j, s in enumerate(t):  # (the scalar path sums in another order: rounding only)
+        np.testing.assert_allclose(columns[:, j], lqr.schedule(float(s)), rtol=1e-13)
+    # each member's column depends on its own time only (batch independence)
+    np.testing.assert_array_equal(lqr.schedule(t[::-1])[:, ::-1], columns)
 
 
 # -- an independent integration ------------------------------------------------------------
