@@ -11,26 +11,47 @@ with every design and reports, per design, figures of merit of the run:
 * ``peak_gain_k`` = max over t and i of |k_i(t)| (and ``peak_gain_h`` for output
   feedback), the size of the gains on [0, t_end];
 * ``fraction_converged``: the fraction of the default region-of-attraction grid of
-  :mod:`bbtool.sweep` (batch-integrated) from which the loop converges.
+  :mod:`bbtool.sweep` (batch-integrated, all grid points in one batch) from which the
+  loop converges;
+* ``fraction_converged_mismatch``: the fraction of :data:`MISMATCH_RUNS` actual plants
+  on which the scenario (same initial state, same design, made for the nominal plant)
+  converges -- a fixed Monte Carlo study of :mod:`bbtool.montecarlo`: seed
+  :data:`MISMATCH_SEED`, the spreads :data:`MISMATCH_SPREADS` (uniform: m, J and J_B
+  within +-10 %, R within +-5 % of the design plant), no noise, saturation or
+  disturbance, integrated in one batch by RK4 with steps of :data:`MISMATCH_STEP`.
 
 Integrals are trapezoidal on the scenario's output grid, over [0, t_end] (up to the
-divergence time for a run that diverged).  The fraction converged under parameter
-mismatch is not here yet (it needs the mismatched-plant machinery).
+divergence time for a run that diverged).  Each design's gains and loop are built once
+and serve its single run and its sweep.
 """
 
 from __future__ import annotations
 
 import csv
 import io
-from dataclasses import dataclass, replace
+import time
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.integrate import trapezoid
 
 from .errors import ParameterError
-from .scenarios import Scenario, run_summary
 
-__all__ = ["DESIGN_NAMES", "COLUMNS", "DesignComparison", "compare_designs", "figure_compare"]
+if TYPE_CHECKING:  # (imported lazily: the command-line parser reads this module's constants)
+    from .scenarios import Scenario
+
+__all__ = [
+    "DESIGN_NAMES",
+    "COLUMNS",
+    "MISMATCH_RUNS",
+    "MISMATCH_SEED",
+    "MISMATCH_SPREADS",
+    "MISMATCH_STEP",
+    "DesignComparison",
+    "compare_designs",
+    "mismatch_study",
+    "figure_compare",
+]
 
 #: The designs compared by default, in table order.
 DESIGN_NAMES = ("paper", "ltv", "lqr")
@@ -48,7 +69,21 @@ COLUMNS = (
     "peak_gain_k",
     "peak_gain_h",
     "fraction_converged",
+    "fraction_converged_mismatch",
 )
+
+#: Actual plants of the mismatch study (one Monte Carlo run each).
+MISMATCH_RUNS = 100
+
+#: Seed of the mismatch study: run i's plant is drawn from default_rng([seed, i, 1]).
+MISMATCH_SEED = 0
+
+#: Spreads of the mismatch study (``bbtool montecarlo --vary`` syntax), uniform around the
+#: design plant: m, J, J_B within +-10 %, the ball radius R within +-5 %.
+MISMATCH_SPREADS = ("m=10%", "J=10%", "JB=10%", "R=5%")
+
+#: RK4 step of the mismatch study [s] (the rig's input grid; no noise on it).
+MISMATCH_STEP = 0.01
 
 
 @dataclass
@@ -65,13 +100,22 @@ class DesignComparison:
         Design name -> its :class:`bbtool.sweep.SweepResult` (empty without sweeps).
     rows : list of dict
         One row per design, keys :data:`COLUMNS` (``peak_gain_h`` None for state
-        feedback, ``fraction_converged`` None without sweeps).
+        feedback, ``fraction_converged`` None without sweeps,
+        ``fraction_converged_mismatch`` None without the mismatch study).
+    mismatch : dict
+        Design name -> the columns of its mismatch study
+        (:func:`bbtool.montecarlo.run_range`; empty without it).
+    timings : dict
+        Design name -> wall-clock seconds of each phase (``gains``, ``run``, ``sweep``,
+        ``mismatch``).
     """
 
     scenarios: dict
     responses: dict
     sweeps: dict
     rows: list
+    mismatch: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
 
     def table(self) -> dict[str, list]:
         """The rows as columns (:data:`COLUMNS`)."""
@@ -104,6 +148,7 @@ def compare_designs(
     lqr_weights=None,
     kalman_weights=None,
     sweep: bool = True,
+    mismatch: bool = True,
 ) -> DesignComparison:
     """Run ``scenario`` with each design; figures of merit in :attr:`DesignComparison.rows`.
 
@@ -117,9 +162,9 @@ def compare_designs(
         Weights of the ``lqr`` design (default: :mod:`bbtool.lqr`'s).
     sweep : bool
         Also compute ``fraction_converged`` on the default sweep grid of the controller.
+    mismatch : bool
+        Also compute ``fraction_converged_mismatch`` (:func:`mismatch_study`).
     """
-    from .sweep import DEFAULT_GRIDS, grid_axis, run_sweep
-
     designs = tuple(designs)
     unknown = [d for d in designs if d not in DESIGN_NAMES]
     if not designs or unknown or len(set(designs)) != len(designs):
@@ -127,7 +172,6 @@ def compare_designs(
             f"designs must be distinct names among {', '.join(DESIGN_NAMES)}, got {designs!r}"
         )
     nominal = scenario.nominal()
-    r_grid, theta_grid = DEFAULT_GRIDS[scenario.controller]
     out = DesignComparison({}, {}, {}, [])
     for design in designs:
         lqr = design == "lqr"
@@ -137,36 +181,114 @@ def compare_designs(
             lqr_weights=lqr_weights if lqr else None,
             kalman_weights=kalman_weights if lqr and scenario.controller == "output" else None,
         )
+        clock = _Clock()
         feedback, observer = sc.gain_schedules(nominal)
-        resp = _run(sc, nominal, feedback, observer)
+        loop = sc.loop(nominal, feedback=feedback, observer=observer)
+        clock.lap("gains")
+        resp = _run(sc, nominal, loop)
+        clock.lap("run")
         row = {"design": design, **_figures_of_merit(resp)}
         t = sc.timepts
         row["peak_gain_k"] = float(np.abs(feedback.schedule.values(t)).max())
         row["peak_gain_h"] = (
             None if observer is None else float(np.abs(observer.schedule.values(t)).max())
         )
-        row["fraction_converged"] = None
+        row["fraction_converged"] = row["fraction_converged_mismatch"] = None
         if sweep:
-            result = run_sweep(
-                sc, grid_axis(*r_grid, "r0"), grid_axis(*theta_grid, "theta0")
-            )
+            result = _default_sweep(sc, nominal, loop)
             out.sweeps[design] = result
             row["fraction_converged"] = float(result.converged.mean())
+            clock.lap("sweep")
+        if mismatch:
+            from .montecarlo import run_range
+
+            study = mismatch_study(sc)
+            columns = run_range(study, 0, study.runs)
+            out.mismatch[design] = columns
+            row["fraction_converged_mismatch"] = float(np.mean(columns["converged"]))
+            clock.lap("mismatch")
         out.scenarios[design], out.responses[design] = sc, resp
         out.rows.append({name: row[name] for name in COLUMNS})
+        out.timings[design] = clock.laps
     return out
 
 
-def _run(scenario: Scenario, nominal, feedback, observer):
+class _Clock:
+    """Wall-clock seconds of consecutive phases."""
+
+    def __init__(self) -> None:
+        self.laps: dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = now - self._last
+        self._last = now
+
+
+def mismatch_study(scenario: Scenario):
+    """The fixed Monte Carlo study of ``fraction_converged_mismatch`` for ``scenario``.
+
+    :data:`MISMATCH_RUNS` runs of the scenario (its design, initial state and t_end) on
+    actual plants drawn uniformly within :data:`MISMATCH_SPREADS` of the design plant
+    (seed :data:`MISMATCH_SEED`), without noise, saturation or disturbance; the rig's
+    input grid, hence the RK4 step, is :data:`MISMATCH_STEP`.  One chunk: one batch.
+    """
+    from .montecarlo import MonteCarlo, parse_spread
+    from .rig import Rig
+
+    return MonteCarlo(
+        replace(scenario, rig=Rig(noise_dt=MISMATCH_STEP), integral_pole=None),
+        runs=MISMATCH_RUNS,
+        spreads=tuple(parse_spread(text) for text in MISMATCH_SPREADS),
+        seed=MISMATCH_SEED,
+        chunk_size=MISMATCH_RUNS,
+    )
+
+
+def _default_sweep(scenario: Scenario, nominal, loop):
+    """The default sweep grid of the controller (:data:`bbtool.sweep.DEFAULT_GRIDS`) on
+    ``loop``, classified as :func:`bbtool.sweep.run_sweep` does, in one batch."""
+    from .sim.batch import batch_initial_states
+    from .sweep import (
+        DEFAULT_GRIDS,
+        SweepResult,
+        _classify,
+        _initial_conditions,
+        classification_times,
+        grid_axis,
+    )
+
+    r_grid, theta_grid = DEFAULT_GRIDS[scenario.controller]
+    r0, theta0 = grid_axis(*r_grid, "r0"), grid_axis(*theta_grid, "theta0")
+    x0, xhat0 = _initial_conditions(scenario, nominal, r0, theta0, None)
+    r_limit = scenario.plant.beam_length
+    begin = time.perf_counter()
+    columns = _classify(
+        loop, batch_initial_states(loop, nominal, x0, xhat0),
+        classification_times(scenario.t_end), None, r_limit,
+    )
+    return SweepResult(
+        scenario=scenario, r0=r0, theta0=theta0, estimation_error=None, x0=x0,
+        xhat0=xhat0, t_end=float(scenario.t_end),
+        nominal_x0=np.asarray(nominal.state(0.0), dtype=float), r_limit=r_limit,
+        elapsed=time.perf_counter() - begin, **columns,
+    )
+
+
+def _run(scenario: Scenario, nominal, loop):
     from .diagram import initial_state, simulate
 
-    loop = scenario.loop(nominal, feedback=feedback, observer=observer)
     x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.xhat0)
     return simulate(loop, scenario.timepts, x0)
 
 
 def _figures_of_merit(resp) -> dict:
     """Final errors, integrals of squared errors and of the torque correction."""
+    from scipy.integrate import trapezoid
+
+    from .scenarios import run_summary
+
     out = resp.outputs
     t = np.asarray(resp.time, dtype=float)
     e_r = np.asarray(out["r"] - out["r_ref"], dtype=float)

@@ -42,8 +42,8 @@ from .riccati import (
     TABLE_RTOL,
     RiccatiSolution,
     integrate_riccati,
-    join_tables,
     riccati_rate,
+    riccati_table,
     unpack,
 )
 from .schedule import Schedule
@@ -217,7 +217,9 @@ class RiccatiGains:
         self.riccati, self.s_w = riccati, s_w
         self._coefficients = coefficients
         r = riccati
-        self.schedule = join_tables(self.gains, r.t_start, r.t_cross, r.t_settled, rtol=TABLE_RTOL)
+        self.schedule = riccati_table(
+            self.gains, r.t_start, r.t_cross, r.t_settled, rtol=TABLE_RTOL
+        )
 
     def g(self, t) -> np.ndarray:
         """b(t) (LQR) or c^T (filter) at an array of times, shape (N, 4)."""
@@ -319,21 +321,18 @@ def _residual(design: RiccatiGains, t, sign: float, Q: np.ndarray) -> np.ndarray
     return out
 
 
-def _table_derivative(table, t: np.ndarray) -> np.ndarray:
-    """d/dt of the packed P of a :class:`JoinedSchedule` at times t, as (N, 4, 4)."""
-    first = t <= table.t_join
-    return unpack(np.where(first[:, None], _slope(table.first, t), _slope(table.second, t)))
-
-
-def _slope(table: Schedule, t: np.ndarray) -> np.ndarray:
-    """d/dt of a :class:`Schedule`'s local polynomials at times t (zero outside it)."""
-    x = (t - table.t_i) * table._scale
-    j = np.clip(np.floor(x).astype(int), 0, table.pieces - 1)
+def _table_derivative(table: Schedule, t: np.ndarray) -> np.ndarray:
+    """d/dt of the packed P of a :class:`Schedule` at times t, as (N, 4, 4): the
+    derivatives of its local polynomials (zero outside the table, where it is constant)."""
+    k = np.searchsorted(table._inner_edges, t, side="right")
+    x = (t - table.edges[k]) * table._scales[k]
+    j = np.clip(np.floor(x).astype(int), 0, table._segment_pieces[k] - 1)
     powers = table._powers[1:]
     local = (x - j)[:, None] ** (powers - 1.0) * powers
-    d = np.einsum("nd,ndm->nm", local, table.coefficients[j, 1:]) * table._scale
+    rows = table._offsets[k] + j
+    d = np.einsum("nd,ndm->nm", local, table.coefficients[rows, 1:]) * table._scales[k][:, None]
     d[(t < table.t_i) | (t > table.t_f)] = 0.0
-    return d
+    return unpack(d)
 
 
 def lqr_residual(design: RiccatiGains, t) -> np.ndarray:

@@ -25,7 +25,7 @@ construction) with LSODA (``scipy.integrate.solve_ivp``: Adams, switching to BDF
 the problem turns stiff, e.g. for very small R or V) at rtol 1e-10, with the exact
 Jacobian of (R).  Every accepted step is checked for positive definiteness and
 boundedness; the result is served by verified :class:`bbtool.schedule.Schedule` tables
-(one on the maneuver, one on the tail), which reproduce the integrated solution to
+(with an edge between the maneuver and the tail), which reproduce the integrated solution to
 :data:`TABLE_RTOL` of each entry's magnitude.  No python-control here: the boundary values
 are the stable invariant subspaces of the Hamiltonian matrices, refined by Newton steps
 (:func:`stabilizing_are`).
@@ -277,54 +277,24 @@ def _check_detectable(a: np.ndarray, Q: np.ndarray, what: str, weight: str) -> N
 
 @dataclass(frozen=True)
 class Interval:
-    """[t_i, t_f] of a :class:`Schedule` that is constant outside it [s]."""
+    """[t_i, t_f] of a :class:`Schedule` that is constant outside it [s], with
+    ``breakpoints`` inside where the tabulated function is not smooth."""
 
     t_i: float
     t_f: float
+    breakpoints: tuple = ()
 
 
-class JoinedSchedule:
-    """Two verified tables side by side: ``first`` up to ``t_join``, ``second`` after.
+def riccati_table(f, t_start: float, t_cross: float, t_end: float, *, rtol: float) -> Schedule:
+    """Tabulate ``f`` from ``t_start`` across the maneuver to ``t_cross`` and on to ``t_end``.
 
-    The maneuver's table and the tail's table meet at an end of the maneuver, where the
-    nominal's high derivatives switch on: one polynomial per piece across it would not
-    converge.  Called like a :class:`Schedule` (a scalar t, or one time per batch member)
-    or through :meth:`values`.
+    One :class:`Schedule` with an edge at ``t_cross``: there the nominal's high
+    derivatives switch on, and one polynomial per piece across it would not converge.
+    Works for either direction (``t_end`` before or after the maneuver); ``f`` is
+    vectorized.  Constant outside [t_start, t_end]: f there is the rest's value.
     """
-
-    def __init__(self, first: Schedule, second: Schedule, t_join: float) -> None:
-        self.first, self.second, self.t_join = first, second, float(t_join)
-        self.t_i, self.t_f = first.t_i, second.t_f
-        self.max_error = max(first.max_error, second.max_error)
-        self.pieces = first.pieces + second.pieces
-
-    def __call__(self, t) -> np.ndarray:
-        """Values at a scalar t (m,), or at one time per batch member t (B,) as (m, B)."""
-        if isinstance(t, np.ndarray) and t.ndim:
-            return np.where(t <= self.t_join, self.first.columns(t), self.second.columns(t))
-        return self.first(t) if t <= self.t_join else self.second(t)
-
-    def values(self, t) -> np.ndarray:
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        return np.where((t <= self.t_join)[:, None], self.first.values(t), self.second.values(t))
-
-    def tables(self):
-        """The two tables with their intervals, in time order."""
-        return (self.first, self.second)
-
-
-def join_tables(f, t_start: float, t_cross: float, t_end: float, *, rtol: float):
-    """Tabulate ``f`` on the maneuver [t_start, t_cross] and on the tail beyond t_cross.
-
-    Works for either direction (t_end before or after the maneuver); ``f`` is vectorized.
-    """
-    lo, hi = sorted((t_start, t_cross))
-    maneuver = Schedule.build(f, Interval(lo, hi), rtol=rtol)
-    a, b = sorted((t_cross, t_end))
-    tail = Schedule.build(f, Interval(a, b), rtol=rtol)
-    if t_end > t_cross:
-        return JoinedSchedule(maneuver, tail, hi)
-    return JoinedSchedule(tail, maneuver, b)
+    lo, hi = sorted((t_start, t_end))
+    return Schedule.build(f, Interval(lo, hi, (float(t_cross),)), rtol=rtol)
 
 
 @dataclass
@@ -371,9 +341,9 @@ class RiccatiSolution:
         return out
 
     @cached_property
-    def schedule(self) -> JoinedSchedule:
+    def schedule(self) -> Schedule:
         """The verified table of the 10 packed entries of P(t) (built on first use)."""
-        return join_tables(
+        return riccati_table(
             self.dense, self.t_start, self.t_cross, self.t_settled, rtol=TABLE_RTOL
         )
 

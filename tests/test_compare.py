@@ -17,12 +17,15 @@ import sys
 import numpy as np
 import pytest
 
+import bbtool.compare
 import bbtool.sweep
-from bbtool.compare import COLUMNS, compare_designs
+from bbtool.compare import COLUMNS, MISMATCH_SEED, MISMATCH_SPREADS, compare_designs
 from bbtool.convergence import TRACKING_TOLERANCE
 from bbtool.diagram import initial_state, simulate
 from bbtool.errors import ParameterError
 from bbtool.lqr import LQRWeights
+from bbtool.parameters import PlantParameters
+from bbtool.rig import Rig
 from bbtool.scenarios import Scenario, run_scenario
 
 SMALL_GRIDS = {
@@ -37,7 +40,8 @@ def by_hand_trapezoid(y, t):
 
 @pytest.fixture(scope="module")
 def state_comparison():
-    return compare_designs(Scenario(controller="state", samples=401), sweep=False)
+    return compare_designs(Scenario(controller="state", samples=401), sweep=False,
+                           mismatch=False)
 
 
 def test_rows_are_the_figures_of_merit_of_separate_runs(state_comparison):
@@ -60,6 +64,7 @@ def test_rows_are_the_figures_of_merit_of_separate_runs(state_comparison):
         )
         assert row["converged"] == within
         assert row["peak_gain_h"] is None and row["fraction_converged"] is None
+        assert row["fraction_converged_mismatch"] is None
 
 
 def test_the_lqr_tracks_the_paper_maneuver_better_with_less_effort(state_comparison):
@@ -72,7 +77,7 @@ def test_the_lqr_tracks_the_paper_maneuver_better_with_less_effort(state_compari
 def test_fraction_converged_counts_single_runs(monkeypatch):
     monkeypatch.setattr(bbtool.sweep, "DEFAULT_GRIDS", SMALL_GRIDS)
     scenario = Scenario(controller="state", samples=201)
-    result = compare_designs(scenario, ("paper", "lqr"))
+    result = compare_designs(scenario, ("paper", "lqr"), mismatch=False)
     r_grid, theta_grid = SMALL_GRIDS["state"]
     for row in result.rows:
         sc = result.scenarios[row["design"]]
@@ -97,14 +102,53 @@ def test_fraction_converged_counts_single_runs(monkeypatch):
 
 def test_lqr_weights_reach_the_lqr_row_only():
     heavy = LQRWeights(q=(1e3, 10.0, 10.0, 1.0))
-    plain = compare_designs(Scenario(samples=201), ("lqr",), sweep=False)
+    plain = compare_designs(Scenario(samples=201), ("lqr",), sweep=False, mismatch=False)
     weighted = compare_designs(Scenario(samples=201), ("lqr", "paper"), lqr_weights=heavy,
-                               sweep=False)
+                               sweep=False, mismatch=False)
     assert weighted.scenarios["lqr"].lqr_weights == heavy
     assert weighted.scenarios["paper"].lqr_weights is None
     assert weighted.rows[0]["peak_gain_k"] > plain.rows[0]["peak_gain_k"]
     with pytest.raises(ParameterError, match="designs must be distinct names among paper"):
         compare_designs(Scenario(), ("paper", "best"))
+
+
+def drawn_plant(i: int) -> PlantParameters:
+    """Run i's actual plant, drawn here as documented: u = default_rng([seed, i, 1]) on
+    (m, R, J, JB, g), m, J, JB within +-10 % and R within +-5 % of the paper's values."""
+    u = np.random.default_rng([MISMATCH_SEED, i, 1]).uniform(-1.0, 1.0, 5)
+    return PlantParameters(m=0.11 * (1 + 0.1 * u[0]), R=0.015 * (1 + 0.05 * u[1]),
+                           J=1e-2 * (1 + 0.1 * u[2]), J_B=1e-5 * (1 + 0.1 * u[3]))
+
+
+def test_the_mismatch_column_counts_single_runs_on_the_drawn_plants(monkeypatch):
+    monkeypatch.setattr(bbtool.compare, "MISMATCH_RUNS", 4)
+    assert MISMATCH_SPREADS == ("m=10%", "J=10%", "JB=10%", "R=5%")
+    result = compare_designs(Scenario(controller="state"), ("paper", "lqr"), sweep=False)
+    for row in result.rows:
+        columns = result.mismatch[row["design"]]
+        converged = []
+        for i in range(4):
+            plant = drawn_plant(i)
+            assert columns["m"][i] == pytest.approx(plant.m, rel=1e-14)
+            assert columns["R"][i] == pytest.approx(plant.R, rel=1e-14)
+            # the adaptive single-run path: control.input_output_response on the rig loop
+            resp = run_scenario(Scenario(controller="state", design=row["design"],
+                                         rig=Rig(actual=plant)))
+            o = resp.outputs
+            window = resp.time >= resp.time[-1] - 1.0
+            converged.append(not resp.diverged and all(
+                np.max(np.abs(o[x][window] - o[ref][window])) <= TRACKING_TOLERANCE[x]
+                for x, ref in (("r", "r_ref"), ("r_dot", "r_ref_dot"),
+                               ("theta", "theta_ref"), ("theta_dot", "theta_ref_dot"))
+            ))
+            if not resp.diverged:  # RK4 with 10 ms steps against rtol 1e-8
+                assert columns["r_error"][i] == pytest.approx(
+                    o["r"][-1] - o["r_ref"][-1], abs=1e-7)
+        assert list(columns["converged"]) == converged
+        assert row["fraction_converged_mismatch"] == pytest.approx(np.mean(converged))
+    # the LQR copes with the mismatch better than the paper's design
+    paper, lqr = result.rows
+    assert lqr["fraction_converged_mismatch"] > paper["fraction_converged_mismatch"]
 
 
 def run_cli(*args, cwd):
@@ -115,19 +159,24 @@ def run_cli(*args, cwd):
 
 def test_cli_output_feedback_csv_json_and_plot(tmp_path, monkeypatch):
     monkeypatch.setenv("PYTHONPATH", os.getcwd())
-    proc = run_cli("--controller", "output", "--no-sweep", "--samples", "401", "--out",
-                   "c.csv", "--plot", "c.png", cwd=tmp_path)
+    proc = run_cli("--controller", "output", "--no-sweep", "--no-mismatch", "--samples", "401",
+                   "--out", "c.csv", "--plot", "c.png", cwd=tmp_path)
     assert proc.returncode == 0 and proc.stderr == "", proc.stderr
     rows = list(csv.DictReader(io.StringIO((tmp_path / "c.csv").read_text())))
     assert [r["design"] for r in rows] == ["paper", "ltv", "lqr"]
     assert list(rows[0]) == list(COLUMNS)
     assert all(r["fraction_converged"] == "" for r in rows)
+    assert all(r["fraction_converged_mismatch"] == "" for r in rows)
     assert all(float(r["peak_gain_h"]) > 0 for r in rows)
     assert (tmp_path / "c.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     proc = run_cli("--controller", "output", "--no-sweep", "--samples", "401", "--json",
                    "--designs", "lqr", "paper", cwd=tmp_path)
     data = json.loads(proc.stdout)
     assert [d["design"] for d in data] == ["lqr", "paper"]
+    for d in data:  # a fraction of the 100 plants of the mismatch study
+        assert 0.0 <= d["fraction_converged_mismatch"] <= 1.0
+        assert 100 * d["fraction_converged_mismatch"] == pytest.approx(
+            round(100 * d["fraction_converged_mismatch"]))
     by_design = {r["design"]: r for r in rows}
     for d in data:  # the same runs: the CSV holds the same numbers (repr round trip)
         assert d["ise_r"] == float(by_design[d["design"]]["ise_r"])

@@ -165,7 +165,7 @@ def test_the_stabilizing_are_solution_is_scipys():
                                rtol=1e-12)
 
 
-def test_the_joined_table_takes_one_time_per_batch_member(lqr):
+def test_the_gain_table_takes_one_time_per_batch_member(lqr):
     t = np.array([-3.0, 0.4, 2.0, 3.1, 4.9, 5.5, 9.0])
     columns = lqr.schedule(t)
     assert columns.shape == (4, t.size)

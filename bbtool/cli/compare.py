@@ -6,6 +6,7 @@ import argparse
 from collections.abc import Sequence
 from typing import Any
 
+from ..compare import MISMATCH_RUNS, MISMATCH_SEED, MISMATCH_SPREADS, MISMATCH_STEP
 from .common import (
     EXIT_STATUS_TEXT,
     UsageError,
@@ -35,11 +36,16 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "(controller poles -2, observer poles -5) and the time-varying LQR / Kalman-Bucy "
         "filter (--lqr-q, --lqr-r, --kalman-w, --kalman-v) -- from the same initial state, "
         "and tabulate: converged, final tracking errors, integrals of the squared errors "
-        "and of (tau - tau*)^2, peak |tau - tau*|, peak gains, and the fraction of the "
-        "default 'bbtool sweep' grid that converges (batch-integrated).  CSV: one row per "
+        "and of (tau - tau*)^2, peak |tau - tau*|, peak gains, the fraction of the "
+        "default 'bbtool sweep' grid that converges (batch-integrated), and the fraction "
+        f"converged under parameter mismatch: a fixed Monte Carlo study of {MISMATCH_RUNS} "
+        f"actual plants (seed {MISMATCH_SEED}; spreads {' '.join(MISMATCH_SPREADS)}, "
+        "uniform around the design plant; no noise; RK4 with "
+        f"{1e3 * MISMATCH_STEP:g} ms steps), each run from the same x0 with the gains "
+        "designed for the nominal plant.  CSV: one row per "
         "design, columns design, converged, r_error_final, theta_error_final, ise_r, "
         "ise_theta, peak_torque_correction, ise_torque, peak_gain_k, peak_gain_h, "
-        "fraction_converged.",
+        "fraction_converged, fraction_converged_mismatch.",
         epilog=EXIT_STATUS_TEXT,
     )
     add_controller_option(parser)
@@ -56,6 +62,12 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "--no-sweep",
         action="store_true",
         help="skip the region-of-attraction sweeps (fraction_converged left empty)",
+    )
+    parser.add_argument(
+        "--no-mismatch",
+        action="store_true",
+        help="skip the parameter-mismatch Monte Carlo study (fraction_converged_mismatch "
+        "left empty)",
     )
     add_weight_options(parser)
     add_samples_option(parser)
@@ -82,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
         lqr_weights=base.lqr_weights,
         kalman_weights=base.kalman_weights,
         sweep=not args.no_sweep,
+        mismatch=not args.no_mismatch,
     )
     with outputs:  # all outputs or none
         if args.plot is not None:
@@ -113,10 +126,14 @@ def _text(comparison) -> str:
         ("peak_torque_correction", "max|dtau|"), ("ise_torque", "ISE dtau"),
         ("peak_gain_k", "max|k|"), ("peak_gain_h", "max|h|"),
         ("fraction_converged", "swept conv."),
+        ("fraction_converged_mismatch", "mismatch conv."),
     ]
     table = [[label for _, label in header]]
     table += [[cell(row[key]) for key, _ in header] for row in rows]
     widths = [max(len(line[i]) for line in table) for i in range(len(header))]
     lines = ["  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) for line in table]
-    lines.append("(last column: fraction of the default sweep grid that converges)")
+    lines.append(
+        "(swept conv.: fraction of the default sweep grid that converges; mismatch conv.: "
+        f"fraction of {MISMATCH_RUNS} plants with {' '.join(MISMATCH_SPREADS)} that converge)"
+    )
     return "\n".join(lines) + "\n"
