@@ -171,20 +171,26 @@ def compare_designs(
         raise ParameterError(
             f"designs must be distinct names among {', '.join(DESIGN_NAMES)}, got {designs!r}"
         )
+    if sweep:
+        from .sweep import MAX_T_END
+
+        if not scenario.t_end <= MAX_T_END:
+            raise ParameterError(
+                f"t_end: the sweeps integrate every run to t_end, which must be at most "
+                f"{MAX_T_END:g} s; got {scenario.t_end:g} s (or skip them with --no-sweep)"
+            )
     nominal = scenario.nominal()
-    out = DesignComparison({}, {}, {}, [])
+    built = {}  # every design first: bad weights fail before anything is simulated
     for design in designs:
-        lqr = design == "lqr"
-        sc = replace(
-            scenario,
-            design=design,
-            lqr_weights=lqr_weights if lqr else None,
-            kalman_weights=kalman_weights if lqr and scenario.controller == "output" else None,
-        )
         clock = _Clock()
+        sc = _design_scenario(scenario, design, lqr_weights, kalman_weights)
         feedback, observer = sc.gain_schedules(nominal)
         loop = sc.loop(nominal, feedback=feedback, observer=observer)
         clock.lap("gains")
+        built[design] = sc, feedback, observer, loop, clock
+    out = DesignComparison({}, {}, {}, [])
+    for design, (sc, feedback, observer, loop, clock) in built.items():
+        clock.restart()
         resp = _run(sc, nominal, loop)
         clock.lap("run")
         row = {"design": design, **_figures_of_merit(resp)}
@@ -213,11 +219,26 @@ def compare_designs(
     return out
 
 
+def _design_scenario(scenario: Scenario, design: str, lqr_weights, kalman_weights):
+    """``scenario`` with ``design``; the weights only for the lqr design (the Kalman
+    weights only with an observer)."""
+    lqr = design == "lqr"
+    return replace(
+        scenario,
+        design=design,
+        lqr_weights=lqr_weights if lqr else None,
+        kalman_weights=kalman_weights if lqr and scenario.controller == "output" else None,
+    )
+
+
 class _Clock:
     """Wall-clock seconds of consecutive phases."""
 
     def __init__(self) -> None:
         self.laps: dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def restart(self) -> None:
         self._last = time.perf_counter()
 
     def lap(self, name: str) -> None:

@@ -72,6 +72,10 @@ RTOL = 1e-10
 #: piecewise polynomial, accurate to a little less than the steps).
 TABLE_RTOL = 1e-8
 
+#: Pieces per segment a table starts with (doubled until it verifies): 8 suffice for the
+#: default weights on the paper's maneuver (largest errors 2e-9 and 6e-9, below TABLE_RTOL).
+TABLE_PIECES = 8
+
 #: The integrator: LSODA (Adams/BDF with automatic stiffness detection, a compiled core).
 METHOD = "LSODA"
 
@@ -294,7 +298,7 @@ def riccati_table(f, t_start: float, t_cross: float, t_end: float, *, rtol: floa
     vectorized.  Constant outside [t_start, t_end]: f there is the rest's value.
     """
     lo, hi = sorted((t_start, t_end))
-    return Schedule.build(f, Interval(lo, hi, (float(t_cross),)), rtol=rtol)
+    return Schedule.build(f, Interval(lo, hi, (float(t_cross),)), rtol=rtol, pieces=TABLE_PIECES)
 
 
 @dataclass

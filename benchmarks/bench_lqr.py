@@ -13,7 +13,10 @@ the min-max, and the ratio to a baseline measured in the same run:
 * ``TVLQR synthesis``: :func:`bbtool.lqr.lqr_design` along the paper's nominal (target:
   50 ms), ``Kalman-Bucy synthesis``: :func:`bbtool.lqr.kalman_design`;
 * ``bbtool compare``: the command in a new process on the paper's maneuver (state
-  feedback, with the sweeps; target 15 s).
+  feedback, with the sweeps and the mismatch study; target 15 s).
+
+``--phases`` also prints where one in-process ``compare_designs`` spends its time, per
+design and phase (gains and loop, the single run, the sweep, the mismatch study).
 """
 
 from __future__ import annotations
@@ -51,6 +54,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--compare-repeats", type=int, default=1)
+    parser.add_argument("--phases", action="store_true",
+                        help="print the phases of one in-process compare_designs")
     args = parser.parse_args(argv)
     nominal = NominalTrajectory()
     design = lqr_design(nominal)
@@ -91,7 +96,26 @@ def main(argv=None) -> int:
         med = statistics.median(times)
         print(f"{name:32s} {1e3 * med:8.1f}ms {1e3 * min(times):9.1f}-{1e3 * max(times):7.1f}ms "
               f"{med / are_median:8.1f} {med / ivp_median:10.2f}")
+    if args.phases:
+        print_phases()
     return 0
+
+
+def print_phases() -> None:
+    """Seconds per design and phase of one ``compare_designs`` (state feedback)."""
+    import time
+
+    from bbtool.compare import compare_designs
+    from bbtool.scenarios import Scenario
+
+    begin = time.perf_counter()
+    comparison = compare_designs(Scenario())
+    total = time.perf_counter() - begin
+    phases = list(next(iter(comparison.timings.values())))
+    print(f"\n{'compare_designs phase':22s}" + "".join(f"{p:>10s}" for p in phases))
+    for design, laps in comparison.timings.items():
+        print(f"{design:22s}" + "".join(f"{laps[p]:9.2f}s" for p in phases))
+    print(f"{'total (in process)':22s}{total:9.2f}s")
 
 
 if __name__ == "__main__":

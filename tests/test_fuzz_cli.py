@@ -454,6 +454,8 @@ def _cheap(subcommand: str, argv: list[str], flags: set[str]) -> list[str]:
                 argv += [flag, value]
     if subcommand == "compare" and "--no-sweep" not in argv:
         argv.append("--no-sweep")  # three sweeps of the default grids per run otherwise
+    if subcommand == "compare" and "--no-mismatch" not in argv:
+        argv.append("--no-mismatch")  # and three Monte Carlo studies of 100 runs
     return argv
 
 
