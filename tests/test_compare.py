@@ -169,15 +169,24 @@ def test_cli_output_feedback_csv_json_and_plot(tmp_path, monkeypatch):
     assert all(r["fraction_converged_mismatch"] == "" for r in rows)
     assert all(float(r["peak_gain_h"]) > 0 for r in rows)
     assert (tmp_path / "c.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    proc = run_cli("--controller", "output", "--no-sweep", "--samples", "401", "--json",
-                   "--designs", "lqr", "paper", cwd=tmp_path)
+    proc = run_cli("--controller", "output", "--no-sweep", "--no-mismatch", "--samples", "401",
+                   "--json", "--designs", "lqr", "paper", cwd=tmp_path)
     data = json.loads(proc.stdout)
     assert [d["design"] for d in data] == ["lqr", "paper"]
-    for d in data:  # a fraction of the 100 plants of the mismatch study
-        assert 0.0 <= d["fraction_converged_mismatch"] <= 1.0
-        assert 100 * d["fraction_converged_mismatch"] == pytest.approx(
-            round(100 * d["fraction_converged_mismatch"]))
     by_design = {r["design"]: r for r in rows}
     for d in data:  # the same runs: the CSV holds the same numbers (repr round trip)
         assert d["ise_r"] == float(by_design[d["design"]]["ise_r"])
         assert d["converged"] == (by_design[d["design"]]["converged"] == "1")
+
+
+def test_cli_fills_the_mismatch_column(tmp_path, monkeypatch):
+    monkeypatch.setenv("PYTHONPATH", os.getcwd())
+    proc = run_cli("--no-sweep", "--designs", "lqr", "--samples", "201", "--json", cwd=tmp_path)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    (row,) = json.loads(proc.stdout)
+    # a fraction of the 100 plants of the study, and some of them converge (the LQR row)
+    assert 0.0 < row["fraction_converged_mismatch"] <= 1.0
+    assert 100 * row["fraction_converged_mismatch"] == pytest.approx(
+        round(100 * row["fraction_converged_mismatch"]), abs=1e-9)
+    text = run_cli("--no-sweep", "--designs", "lqr", "--samples", "201", cwd=tmp_path).stdout
+    assert "mismatch conv." in text and "100 plants with m=10% J=10% JB=10% R=5%" in text

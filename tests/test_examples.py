@@ -121,6 +121,7 @@ print("PROBE " + _json.dumps({
             "r_final": float(_run.response.outputs["r"][-1]),
             "axes": len(_run.figure.axes)},
     "sliders": [w.description for w in explorer.kwargs_widgets],
+    "compared": {r["design"]: r for r in comparison.rows},
 }))
 """
 
@@ -170,6 +171,12 @@ def check_explore(probe, outputs, out_dir):
     assert run["r0"] == pytest.approx(0.85, abs=1e-12)
     assert run["r_final"] == pytest.approx(0.3, abs=5e-3)
     assert "not possible: maneuver infeasible" in probe
+    # the designs compared: the table's rows, the LQR ahead under mismatch
+    compared = summary["compared"]
+    assert list(compared) == ["paper", "ltv", "lqr"]
+    assert all(row["fraction_converged"] is None for row in compared.values())
+    assert (compared["lqr"]["fraction_converged_mismatch"]
+            > compared["paper"]["fraction_converged_mismatch"])
     durations = sorted(summary["durations"], key=float)  # slow maneuvers last
     rows = [summary["durations"][d] for d in durations]
     assert len(rows) >= 3 and all(row["converged"] for row in rows)
