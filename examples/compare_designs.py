@@ -9,9 +9,10 @@ OUT_DIR (or BBTOOL_EXAMPLES_OUT; default: a new temporary directory) receives
 
 1. The time-varying LQR along the nominal: k(t) = R^-1 b(t)^T P(t) from the Riccati
    differential equation, at rest equal to ``control.lqr`` of the frozen linearization.
-2. The three designs on the state-feedback scenario of Figure 4 (no sweeps: quick), then
-   on the output-feedback scenario of Figures 5-6 with the regions of attraction of a
-   coarse grid, drawn side by side.
+2. The three designs on the state-feedback scenario of Figure 4 (no sweeps: quick; with
+   the fraction of 100 mismatched plants on which each converges), then on the
+   output-feedback scenario of Figures 5-6 with the regions of attraction of a coarse
+   grid, drawn side by side.
 """
 
 from __future__ import annotations
@@ -48,12 +49,13 @@ def main(out_dir: str) -> None:
     for row in state.rows:
         print(f"  {row['design']:6s} converged {row['converged']!s:5s} "
               f"ISE r {row['ise_r']:.4g} m^2 s  ISE dtau {row['ise_torque']:.4g}  "
-              f"max|k| {row['peak_gain_k']:.3g}")
+              f"max|k| {row['peak_gain_k']:.3g}  "
+              f"mismatch converged {row['fraction_converged_mismatch']:.2f}")
 
     bbtool.sweep.DEFAULT_GRIDS = {  # a coarse grid keeps the example quick
         **bbtool.sweep.DEFAULT_GRIDS, "output": ((-0.2, 0.2, 9), (-0.2, 0.2, 9)),
     }
-    output = compare_designs(bb.Scenario(controller="output"))
+    output = compare_designs(bb.Scenario(controller="output"), mismatch=False)
     print("output feedback (Figures 5-6 start), 9 x 9 grid:")
     for row in output.rows:
         print(f"  {row['design']:6s} converged {row['converged']!s:5s} "
