@@ -317,8 +317,8 @@ class RiccatiSolution:
     nfev, njev : int
         Right-hand-side and Jacobian evaluations of the integration.
     legs : tuple of OdeSolution
-        The dense outputs of the two legs: across the maneuver (t_start to t_cross) and
-        the tail (t_cross to t_settled).
+        The dense outputs of the legs: across the maneuver (t_start to t_cross) and the
+        tail (t_cross to t_settled; none when P is settled at t_cross already).
     """
 
     t_start: float
@@ -339,7 +339,7 @@ class RiccatiSolution:
         t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), lo, hi)
         on_tail = (t - self.t_cross) * np.sign(self.t_settled - self.t_cross) > 0.0
         out = np.empty((t.size, 10))
-        for leg, where in zip(self.legs, (~on_tail, on_tail), strict=True):
+        for leg, where in zip(self.legs, (~on_tail, on_tail), strict=False):
             if where.any():
                 out[where] = leg(t[where]).T
         return out
@@ -437,19 +437,23 @@ def integrate_riccati(
         return sol
 
     maneuver = leg(t_start, t_cross, pack(boundary))
-    tail = leg(t_cross, t_cross + sign * tail_limit, maneuver.y[:, -1], at_rest)
-    if tail.status != 1:
-        raise RiccatiError(
-            f"{what}: the Riccati solution did not settle to the algebraic Riccati solution "
-            f"of the rest point within {tail_limit:g} s after the maneuver (the weights make "
-            f"the design too slow); choose larger weights on the states"
-        )
+    t_steps, p_steps = maneuver.t, maneuver.y.T
+    nfev, njev, legs = maneuver.nfev, maneuver.njev, (maneuver.sol,)
+    t_settled = t_cross
+    if at_rest(t_cross, p_steps[-1]) > 0.0:  # else already settled (a maneuver that barely moves)
+        tail = leg(t_cross, t_cross + sign * tail_limit, p_steps[-1], at_rest)
+        if tail.status != 1:
+            raise RiccatiError(
+                f"{what}: the Riccati solution did not settle to the algebraic Riccati "
+                f"solution of the rest point within {tail_limit:g} s after the maneuver (the "
+                f"weights make the design too slow); choose larger weights on the states"
+            )
+        t_settled = float(tail.t_events[0][0])
+        t_steps = np.concatenate([t_steps, tail.t[1:]])
+        p_steps = np.concatenate([p_steps, tail.y.T[1:]])
+        nfev, njev, legs = nfev + tail.nfev, njev + tail.njev, (maneuver.sol, tail.sol)
     return RiccatiSolution(
-        t_start, t_cross, float(tail.t_events[0][0]),
-        np.concatenate([maneuver.t, tail.t[1:]]),
-        np.concatenate([maneuver.y.T, tail.y.T[1:]]),
-        boundary, settled, maneuver.nfev + tail.nfev, maneuver.njev + tail.njev,
-        (maneuver.sol, tail.sol),
+        t_start, t_cross, t_settled, t_steps, p_steps, boundary, settled, nfev, njev, legs
     )
 
 

@@ -13,6 +13,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import control as ct
 import numpy as np
 import pytest
@@ -81,6 +83,20 @@ def test_long_before_the_maneuver_the_lqr_gain_is_that_of_the_initial_rest(lqr):
     np.testing.assert_allclose(lqr.gains(-50.0), K.ravel(), rtol=1e-7)
     # ... while on [0, t_i] it already anticipates the maneuver
     assert np.abs(lqr.gains(MANEUVER.t_i) - K.ravel()).max() > 1e-3
+
+
+def test_a_maneuver_that_stays_put_has_the_gains_of_control_lqr_and_lqe_throughout():
+    """r_final = r_init: the nominal rests, P(t) is the ARE solution all along (nothing
+    is left to settle after the maneuver)."""
+    nominal = NominalTrajectory(NOMINAL.plant, replace(MANEUVER, r_final=MANEUVER.r_init))
+    A, b = state_matrix(nominal, 0.0), input_vector(nominal, 0.0)
+    K, _, _ = ct.lqr(A, b.reshape(4, 1), np.diag(DEFAULT_LQR_Q), DEFAULT_LQR_R)
+    L, _, _ = ct.lqe(A, np.eye(4), OUTPUT_ROW.reshape(1, 4), np.diag(DEFAULT_KALMAN_W),
+                     DEFAULT_KALMAN_V)
+    lqr, kalman = lqr_design(nominal), kalman_design(nominal)
+    for t in (-1.0, 2.0, 3.75, 5.5, 9.0):
+        np.testing.assert_allclose(lqr.schedule(t), K.ravel(), rtol=1e-8)
+        np.testing.assert_allclose(kalman.schedule(t), L.ravel(), rtol=1e-8)
 
 
 def test_before_the_maneuver_the_filter_gain_is_control_lqe(kalman):
