@@ -47,6 +47,7 @@ __all__ = [
     "MISMATCH_SEED",
     "MISMATCH_SPREADS",
     "MISMATCH_STEP",
+    "MISMATCH_MAX_T_END",
     "DesignComparison",
     "compare_designs",
     "mismatch_study",
@@ -84,6 +85,10 @@ MISMATCH_SPREADS = ("m=10%", "J=10%", "JB=10%", "R=5%")
 
 #: RK4 step of the mismatch study [s] (the rig's input grid; no noise on it).
 MISMATCH_STEP = 0.01
+
+#: Longest t_end of the mismatch study [s] (10,000 RK4 steps; a run settles seconds
+#: after t_f).
+MISMATCH_MAX_T_END = 100.0
 
 
 @dataclass
@@ -179,6 +184,13 @@ def compare_designs(
                 f"t_end: the sweeps integrate every run to t_end, which must be at most "
                 f"{MAX_T_END:g} s; got {scenario.t_end:g} s (or skip them with --no-sweep)"
             )
+    if mismatch and not scenario.t_end <= MISMATCH_MAX_T_END:
+        raise ParameterError(
+            f"t_end: the mismatch study integrates {MISMATCH_RUNS} runs with "
+            f"{1e3 * MISMATCH_STEP:g} ms steps to t_end, which must be at most "
+            f"{MISMATCH_MAX_T_END:g} s; got {scenario.t_end:g} s (or skip it with "
+            f"--no-mismatch)"
+        )
     nominal = scenario.nominal()
     built = {}  # every design first: bad weights fail before anything is simulated
     for design in designs:
