@@ -8,7 +8,8 @@ Both designs solve, for the LTV system (A(t), b(t), c) of eq. (8), one equation 
 with the *filter* form F = A, g = c^T, s_w = V, Q = W forward in time t, and the
 *control* form F = A^T, g = b, s_w = R, Q = Q backward in time (with s = -t, (R) is
 -dP/dt = A^T P + P A - P b R^-1 b^T P + Q).  The two are dual: one function,
-:func:`riccati_rate`, serves both.
+:func:`riccati_rate`, states both; the integrator uses its packed form
+:class:`PackedRate` (affine in the table entries of eq. (8), tested equal to it).
 
 Outside [t_i, t_f] the nominal is at rest, so A and b are constant there and the
 stabilizing solution P_bar of the algebraic Riccati equation (ARE) of the rest point is
@@ -23,7 +24,8 @@ and for t_i >= 0 the filter with P(0) = P_bar(0); the horizon does not matter.
 The integration is on the 10 unique entries of the symmetric P (symmetry exact by
 construction) with LSODA (``scipy.integrate.solve_ivp``: Adams, switching to BDF when
 the problem turns stiff, e.g. for very small R or V) at rtol 1e-10, with the exact
-Jacobian of (R).  Every accepted step is checked for positive definiteness and
+Jacobian of (R), in two legs: across the maneuver, then the tail with a terminal event
+where P has settled.  Every accepted step is checked for positive definiteness and
 boundedness; the result is served by verified :class:`bbtool.schedule.Schedule` tables
 (with an edge between the maneuver and the tail), which reproduce the integrated solution to
 :data:`TABLE_RTOL` of each entry's magnitude.  No python-control here: the boundary values
@@ -56,6 +58,7 @@ __all__ = [
     "Interval",
     "RiccatiSolution",
     "integrate_riccati",
+    "riccati_table",
 ]
 
 #: Relative distance ||P - P_bar|| / ||P_bar|| below which a tail counts as settled.
