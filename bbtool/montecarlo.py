@@ -45,6 +45,7 @@ __all__ = [
     "parse_spread",
     "MonteCarlo",
     "run_range",
+    "StudyRecord",
     "run_montecarlo",
     "MonteCarloResult",
     "wilson_interval",
@@ -191,8 +192,13 @@ def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]
     (at t_stop, [m], [rad]), ``peak_tau`` (max |tau_applied| [N m]),
     ``saturated_fraction`` (of the samples, NaN without a limit); and ``r_trace``, r(t) at
     the scenario's samples, shape (runs, samples), NaN after a divergence.
+
+    The runs of a chunk are integrated together and streamed: the noise is drawn block by
+    block as the integration needs it, and of the sampled outputs only r(t), the samples
+    in the settling window and the running peak and saturation counts are kept
+    (:class:`StudyRecord`).
     """
-    from .rig import exogenous_inputs, loop_initial_state, noise_samples, rig_loop
+    from .rig import loop_initial_state, rig_loop
     from .sim.fixed_step import simulate_on_grid
 
     if not (0 <= start < stop <= study.runs):
@@ -205,21 +211,79 @@ def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]
     for lo in range(start, stop, study.chunk_size):
         indices = np.arange(lo, min(lo + study.chunk_size, stop))
         plants = study.plants(indices)
-        times, U = exogenous_inputs(replace(rig, noise_std=0.0), scenario.t_end)
-        inputs = np.repeat(U.T[:, :, None], indices.size, axis=2)  # (M, 2, B)
-        if rig.noise_std > 0.0:
-            for b, index in enumerate(indices):
-                inputs[:, 0, b] = noise_samples(rig.seed, index, times.size, rig.noise_std)
-        X0 = np.repeat(x0[None], indices.size, axis=0)
+        times, inputs = _input_stream(rig, scenario.t_end, indices)
+        record = StudyRecord(indices.size, _RECORDED, scenario.timepts, rig.tau_max)
         res = simulate_on_grid(
-            loop, scenario.timepts, X0, times, inputs, member_params=plants,
-            output_names=_RECORDED,
+            loop, scenario.timepts, np.repeat(x0[None], indices.size, axis=0), times, inputs,
+            member_params=plants, output_names=_RECORDED, record=record,
         )
-        del inputs
-        part = _reduce(res, rig, indices, plants)
+        part = _reduce(res, record, indices, plants)
         for key, value in part.items():
             columns.setdefault(key, []).append(value)
     return {key: np.concatenate(values) for key, values in columns.items()}
+
+
+def _input_stream(rig: Rig, t_end: float, indices: np.ndarray):
+    """The input grid and a stream of the inputs (r_noise, tau_dist) of runs ``indices``:
+    ``rows(k0, k1)`` of shape (k1 - k0, 2, runs), the noise of :func:`bbtool.rig.noise_samples`."""
+    from .rig import NoiseStream, disturbance_samples, input_grid
+
+    times = input_grid(t_end, rig.noise_dt)
+    disturbance = disturbance_samples(rig, times)
+    noise = NoiseStream(rig.seed, indices, rig.noise_std) if rig.noise_std > 0.0 else None
+
+    def rows(k0: int, k1: int) -> np.ndarray:
+        block = np.empty((k1 - k0, 2, indices.size))
+        block[:, 0, :] = 0.0 if noise is None else noise.rows(k0, k1)
+        block[:, 1, :] = disturbance[k0:k1, None]
+        return block
+
+    return times, rows
+
+
+class StudyRecord:
+    """What a study keeps of a batch's samples (a record of
+    :func:`bbtool.sim.fixed_step.simulate_on_grid`): r(t) at every sample, the tracking
+    signals at the samples in the settling window (for the convergence criterion), the
+    peak |tau_applied| and, with a torque limit, how many samples saturated."""
+
+    def __init__(self, nb: int, names, timepts: np.ndarray, tau_max: float | None) -> None:
+        from .convergence import ERROR_QUANTITIES, settling_times
+
+        self.names = tuple(names)
+        self.time = np.asarray(timepts, dtype=float)
+        self.r = np.full((self.time.size, nb), np.nan)  # sample-major: one row per sample
+        window = np.flatnonzero(self.time >= settling_times(self.time[0], self.time[-1])[0])
+        self._window_row = {int(k): i for i, k in enumerate(window)}
+        self.window_signals = (*ERROR_QUANTITIES, *ERROR_QUANTITIES.values())
+        self._window_at = [self.names.index(name) for name in self.window_signals]
+        self.window = np.full((window.size, len(self.window_signals), nb), np.nan)
+        self.window_time = self.time[window]
+        self._r, self._tau = self.names.index("r"), self.names.index("tau")
+        self._tau_applied = self.names.index("tau_applied")
+        self.peak_tau = np.full(nb, -np.inf)
+        self.tau_max = tau_max
+        self.saturated = np.zeros(nb)
+        self.valid = np.zeros(nb)
+
+    def sample(self, k: int, members: np.ndarray, values: np.ndarray) -> None:
+        where = slice(None) if members.size == self.r.shape[1] else members
+        self.r[k, where] = values[self._r]
+        row = self._window_row.get(k)
+        if row is not None:
+            self.window[row][:, where] = values[self._window_at]
+        with np.errstate(invalid="ignore"):
+            magnitude = np.abs(values[self._tau_applied])
+            finite = np.where(np.isfinite(magnitude), magnitude, -np.inf)
+            self.peak_tau[where] = np.maximum(self.peak_tau[where], finite)
+            if self.tau_max is not None:
+                tau = values[self._tau]
+                self.saturated[where] += np.abs(tau) > self.tau_max
+                self.valid[where] += np.isfinite(tau)
+
+    def output(self, name: str) -> np.ndarray:
+        """A tracking signal at the samples in the settling window, shape (B, samples)."""
+        return self.window[:, self.window_signals.index(name), :].T
 
 
 def _designs(scenario: Scenario, nominal):
@@ -232,25 +296,20 @@ def _designs(scenario: Scenario, nominal):
     return feedback, observer, integral
 
 
-def _reduce(res, rig: Rig, indices: np.ndarray, plants: dict) -> dict[str, np.ndarray]:
+def _reduce(res, record: StudyRecord, indices: np.ndarray, plants: dict) -> dict[str, np.ndarray]:
     """Per-run figures of a batch: final errors, peak torque, saturation, r(t)."""
+    from types import SimpleNamespace
+
     er = res.final_output("r") - res.final_output("r_ref")
     eth = res.final_output("theta") - res.final_output("theta_ref")
-    ratios = batch_window_ratios(res)  # the criterion of single runs and sweeps
-    tau_applied = res.output("tau_applied")
+    window = SimpleNamespace(time=record.window_time, output=record.output, diverged=res.diverged)
+    ratios = batch_window_ratios(window)  # the criterion of single runs and sweeps
     with np.errstate(invalid="ignore"):
-        magnitude = np.abs(tau_applied)
-        peak = np.fmax(
-            np.where(np.isfinite(magnitude), magnitude, -np.inf).max(axis=1),
-            np.abs(res.final_output("tau_applied")),
-        )
-        if rig.tau_max is None:
+        peak = np.fmax(record.peak_tau, np.abs(res.final_output("tau_applied")))
+        if record.tau_max is None:
             saturated = np.full(indices.size, np.nan)
         else:
-            tau = res.output("tau")
-            valid = np.isfinite(tau)
-            above = np.abs(np.where(valid, tau, 0.0)) > rig.tau_max
-            saturated = np.sum(above, axis=1) / np.maximum(valid.sum(axis=1), 1)
+            saturated = record.saturated / np.maximum(record.valid, 1)
     return {
         "run": indices,
         **{k: np.asarray(v, dtype=float) for k, v in plants.items()},
@@ -262,7 +321,7 @@ def _reduce(res, rig: Rig, indices: np.ndarray, plants: dict) -> dict[str, np.nd
         "theta_error": eth,
         "peak_tau": peak,
         "saturated_fraction": saturated,
-        "r_trace": res.output("r").copy(),
+        "r_trace": np.ascontiguousarray(record.r.T),
     }
 
 

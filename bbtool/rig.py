@@ -44,10 +44,12 @@ __all__ = [
     "DEFAULT_NOISE_DT",
     "Rig",
     "noise_samples",
+    "NoiseStream",
     "input_grid",
     "exogenous_inputs",
     "sensor_block",
     "actuator_block",
+    "RigDesign",
     "rig_loop",
     "saturated_fraction",
     "simulate_rig_run",
@@ -185,6 +187,31 @@ def noise_samples(seed: int, index: int, count: int, std: float) -> np.ndarray:
     return std * np.random.default_rng([int(seed), int(index)]).standard_normal(count)
 
 
+class NoiseStream:
+    """The noise samples of runs ``indices``, generated block by block as they are needed.
+
+    ``rows(k0, k1)`` gives samples k0 .. k1 - 1 of every run, shape (k1 - k0, runs) [m],
+    asked for in order from k0 = 0: the same numbers as :func:`noise_samples` of each
+    run (one generator per run, drawn in pieces), without holding all of them.
+    """
+
+    def __init__(self, seed: int, indices, std: float) -> None:
+        self.std = float(std)
+        self._generators = [np.random.default_rng([int(seed), int(i)]) for i in indices]
+        self._next = 0
+
+    def rows(self, k0: int, k1: int) -> np.ndarray:
+        if k0 != self._next:
+            raise ParameterError(
+                f"noise rows are drawn in order: expected row {self._next}, got {k0}"
+            )
+        block = np.empty((len(self._generators), k1 - k0))
+        for generator, row in zip(self._generators, block, strict=True):
+            generator.standard_normal(out=row)
+        self._next = k1
+        return (self.std * block).T
+
+
 def disturbance_samples(rig: Rig, times: np.ndarray) -> np.ndarray:
     """The torque disturbance [N m] on the input grid: ``tau_dist`` from ``tau_dist_time`` on."""
     return np.where(times >= rig.tau_dist_time, rig.tau_dist, 0.0)
@@ -237,6 +264,19 @@ def actuator_block(tau_max: float | None, name: str = "actuator"):
     )
 
 
+@dataclass(frozen=True)
+class RigDesign:
+    """What a rig loop is built from: kept on the loop as ``loop.rig_design`` so that batch
+    integrators can evaluate it in place (:class:`bbtool.sim.rig_rhs.RigRHS`)."""
+
+    nominal: object
+    rig: Rig
+    controller: str
+    feedback: object
+    observer: object = None
+    integral: object = None
+
+
 def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integral=None):
     """The closed loop of section 4.1 (``controller="state"``) or 4.2 on the rig.
 
@@ -278,7 +318,7 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
         blocks.append(control_law(HAT_SIGNALS))
         outputs = (*OUTPUT_LOOP_OUTPUTS, *RIG_OUTPUTS)
         unused = []
-    return ct.interconnect(
+    loop = ct.interconnect(
         blocks,
         inplist=list(EXOGENOUS_INPUTS),
         inputs=list(EXOGENOUS_INPUTS),
@@ -287,6 +327,8 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
         ignore_outputs=unused,
         name=f"{controller}_feedback_rig",
     )
+    loop.rig_design = RigDesign(nominal, rig, controller, feedback, observer, integral)
+    return loop
 
 
 def saturated_fraction(tau, tau_max: float | None) -> float | None:

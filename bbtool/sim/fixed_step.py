@@ -30,7 +30,7 @@ from scipy.optimize import brentq
 from ..errors import ParameterError
 from .divergence import THETA_LIMIT, DivergenceCriterion, divergence_sentence
 
-__all__ = ["GridResponse", "simulate_on_grid"]
+__all__ = ["GridResponse", "OutputRecord", "simulate_on_grid"]
 
 
 @dataclass
@@ -89,6 +89,70 @@ def _hermite(s: np.ndarray | float, h: float, y0, f0, y1, f1):
     )
 
 
+class OutputRecord:
+    """What :func:`simulate_on_grid` keeps of the sampled outputs: all of them (the default).
+
+    A record receives every sample as it is computed, ``sample(k, members, values)`` with
+    ``values`` of shape (len(output_names), len(members)) for the members ``members`` (indices
+    into the batch) at ``timepts[k]``; pass another object with that method to keep less
+    (e.g. running maxima) and stream the rest.
+    """
+
+    def __init__(self, nb: int, nout: int, nsamples: int) -> None:
+        self.outputs = np.full((nb, nout, nsamples), np.nan)
+
+    def sample(self, k: int, members: np.ndarray, values: np.ndarray) -> None:
+        self.outputs[members, :, k] = values.T
+
+
+class _InputRows:
+    """The input samples in increasing order: an array (M, ninputs, B), or a stream.
+
+    A stream is a callable ``rows(k0, k1)`` giving the samples k0 .. k1 - 1, shape
+    (k1 - k0, ninputs, B); it is asked for consecutive blocks of at most ``block`` rows,
+    so that only one block is held at a time.
+    """
+
+    def __init__(self, inputs, count: int, ninputs: int, nb: int, block: int = 256) -> None:
+        self.count, self.shape, self.block = count, (ninputs, nb), block
+        if callable(inputs):
+            self._source, self._rows, self._start, self._end = inputs, None, 0, 0
+            return
+        U = np.asarray(inputs, dtype=float)
+        if U.ndim == 2:
+            U = np.broadcast_to(U[:, :, None], (*U.shape, nb))
+        if U.shape != (count, ninputs, nb):
+            raise ParameterError(
+                f"inputs must have shape ({count}, {ninputs}, {nb}), got {U.shape}"
+            )
+        self._source, self._rows, self._start, self._end = None, U, 0, count
+
+    def pair(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Samples k and k + 1, each of shape (ninputs, B)."""
+        while k + 1 >= self._end:
+            stop = min(self._end + self.block, self.count)
+            fresh = np.asarray(self._source(self._end, stop), dtype=float)
+            if fresh.shape != (stop - self._end, *self.shape):
+                raise ParameterError(
+                    f"the input stream gave shape {fresh.shape} for rows {self._end}..{stop - 1}, "
+                    f"expected {(stop - self._end, *self.shape)}"
+                )
+            kept = self._rows[-1:] if self._rows is not None else fresh[:0]
+            self._rows = np.concatenate([kept, fresh])
+            self._start, self._end = self._end - kept.shape[0], stop
+        return self._rows[k - self._start], self._rows[k + 1 - self._start]
+
+
+def _interpolate(lo: np.ndarray, hi: np.ndarray, w: float, out: np.ndarray) -> np.ndarray:
+    """lo + w (hi - lo): the input joined linearly between two samples (w in [0, 1])."""
+    if w == 0.0:
+        return lo
+    np.subtract(hi, lo, out=out)
+    out *= w
+    out += lo
+    return out
+
+
 def simulate_on_grid(
     loop,
     timepts,
@@ -101,6 +165,7 @@ def simulate_on_grid(
     theta_limit: float = THETA_LIMIT,
     beam_length: float | None = None,
     r_limit: float | None = None,
+    record=None,
 ) -> GridResponse:
     """Integrate a batch of closed loops with RK4, one step per input interval.
 
@@ -108,15 +173,18 @@ def simulate_on_grid(
     ----------
     loop : InterconnectedSystem
         A loop with external inputs (e.g. :func:`bbtool.rig.rig_loop`) whose first four
-        states are the plant's; evaluated by its :func:`bbtool.sim.fused.fuse` plan.
+        states are the plant's; evaluated by its :func:`bbtool.sim.fused.fuse` plan, or, for
+        a rig loop, by :class:`bbtool.sim.rig_rhs.RigRHS` where that agrees with the plan.
     timepts : array_like, shape (N,)
         Sample times [s], increasing, within the input grid.
     initial_states : array_like, shape (B, nstates)
     input_times : array_like, shape (M,)
         The input grid [s] (equally spaced or not), spanning ``timepts``; the steps.
-    inputs : array_like, shape (M, ninputs, B) or (M, ninputs)
-        Each member's input samples, time first (or one set for all members), linear
-        in between.
+    inputs : array_like or callable
+        Each member's input samples, time first, linear in between: shape
+        (M, ninputs, B), or (M, ninputs) for one set for all members; or a callable
+        ``rows(k0, k1)`` returning samples k0 .. k1 - 1 of shape (k1 - k0, ninputs, B),
+        asked for consecutive blocks (the inputs are then never all in memory).
     member_params : dict, optional
         Block parameters; a value that is an array of shape (B,) is per member.
     output_names : sequence of str, optional
@@ -124,6 +192,9 @@ def simulate_on_grid(
     theta_limit, beam_length, r_limit : float
         The divergence criterion (:mod:`bbtool.sim.divergence`), as in
         :func:`bbtool.diagram.simulate`: beam half-length default the loop's plant's.
+    record : object, optional
+        Receives the samples (see :class:`OutputRecord`, the default, whose array is the
+        result's ``outputs``); with another record ``outputs`` is None.
     """
     from ..diagram import beam_length_of
     from .fused import fused
@@ -141,60 +212,37 @@ def simulate_on_grid(
         raise ParameterError("input_times must be at least 2 increasing times")
     if grid[0] > T[0] or grid[-1] < T[-1]:
         raise ParameterError("input_times must span timepts")
-    U = np.asarray(inputs, dtype=float)
-    if U.ndim == 2:
-        U = np.broadcast_to(U[:, :, None], (*U.shape, nb))
-    if U.shape != (grid.size, plan.ninputs, nb):
-        raise ParameterError(
-            f"inputs must have shape ({grid.size}, {plan.ninputs}, {nb}), got {U.shape}"
-        )
+    rows_in = _InputRows(inputs, grid.size, plan.ninputs, nb)
     labels = list(plan.loop.output_labels)
     names = tuple(labels if output_names is None else output_names)
     rows = [labels.index(name) for name in names]
     params = {**plan.loop.params, **(member_params or {})}
     per_member = {k for k, v in params.items() if isinstance(v, np.ndarray)}
+    full_record = record is None
+    if full_record:
+        record = OutputRecord(nb, len(names), T.size)
 
-    # the steps: the input grid cut to [T[0], T[-1]]
+    # the steps: the input grid cut to [T[0], T[-1]]; step j lies in grid interval cell[j]
     inner = grid[(grid > T[0]) & (grid < T[-1])]
     steps = np.concatenate([[T[0]], inner, [T[-1]]])
+    cells = np.clip(np.searchsorted(grid, steps[:-1], side="right") - 1, 0, grid.size - 2)
 
-    outputs = np.full((nb, len(names), T.size), np.nan)
     diverged = np.zeros(nb, dtype=bool)
     diverged_at = np.full(nb, np.nan)
     divergence: list[str | None] = [None] * nb
     final_time = np.full(nb, T[-1])
     final_states = np.full((nb, n), np.nan)
+    final_outputs = np.full((nb, len(names)), np.nan)
 
-    active = np.arange(nb)
-    local = params
-    seen_size = -1
+    def params_of(members: np.ndarray) -> dict:
+        return {**params, **{k: params[k][members] for k in per_member}}
 
-    def current_params():
-        nonlocal local, seen_size
-        if active.size != seen_size:  # members only ever leave: the size identifies the set
-            local = {**params, **{k: params[k][active] for k in per_member}}
-            seen_size = active.size
-        return local
+    def outputs_at(t: float, Y: np.ndarray, u: np.ndarray, local: dict) -> np.ndarray:
+        with np.errstate(all="ignore"):
+            return plan.output(t, Y, u, local)[rows]
 
-    last_u: list = [None, -1, None]  # t, active.size, u
-
-    def u_at(t: float) -> np.ndarray:
-        if last_u[0] == t and last_u[1] == active.size:
-            return last_u[2]
-        k = min(max(int(np.searchsorted(grid, t, side="right")) - 1, 0), grid.size - 2)
-        w = (t - grid[k]) / (grid[k + 1] - grid[k])
-        lo, hi = U[k], U[k + 1]
-        if active.size < nb:
-            lo, hi = lo[:, active], hi[:, active]
-        u = lo + w * (hi - lo) if w else lo.copy()
-        last_u[:] = [t, active.size, u]
-        return u
-
-    def f(t: float, Y: np.ndarray) -> np.ndarray:
-        return plan.rhs(t, Y, u_at(t), current_params())
-
-    def out(t: float, Y: np.ndarray) -> np.ndarray:
-        return plan.output(t, Y, u_at(t), current_params())[rows]
+    def weight(t: float, k: int) -> float:
+        return float((t - grid[k]) / (grid[k + 1] - grid[k]))
 
     criterion = DivergenceCriterion(
         beam_length_of(loop, r_limit if beam_length is None else beam_length), theta_limit
@@ -205,27 +253,56 @@ def simulate_on_grid(
 
     cause = criterion.cause
 
+    active = np.arange(nb)
     Y = X0.T.copy()
+    lo, hi = rows_in.pair(int(cells[0]))
+    u0 = _interpolate(lo, hi, weight(T[0], int(cells[0])), np.empty(lo.shape))
     bad = ~(margin(Y) > 0)
-    for j in np.flatnonzero(bad):
-        diverged[j], diverged_at[j], final_time[j] = True, T[0], T[0]
-        divergence[j] = divergence_sentence(T[0], cause(Y[:, j]))
-        final_states[j] = Y[:, j]
-    active, Y = active[~bad], Y[:, ~bad]
+    if bad.any():
+        for j in np.flatnonzero(bad):
+            diverged[j], diverged_at[j], final_time[j] = True, T[0], T[0]
+            divergence[j] = divergence_sentence(T[0], cause(Y[:, j]))
+            final_states[j] = Y[:, j]
+        final_outputs[bad] = outputs_at(T[0], Y[:, bad], u0[:, bad], params_of(active[bad])).T
+        active, Y = active[~bad], Y[:, ~bad]
+    local = params_of(active) if per_member else params
+    f = _right_hand_side(plan, loop, local, T[0], Y)
     if active.size:
-        outputs[active, :, 0] = out(T[0], Y).T
-    F = f(T[0], Y) if active.size else Y
+        record.sample(0, active, outputs_at(T[0], Y, u0[:, active], local))
+    F = np.empty_like(Y)
+    buffers = [np.empty_like(Y) for _ in range(5)]
+    u_buffers = [np.empty((plan.ninputs, active.size)) for _ in range(3)]
+    if active.size:
+        f(T[0], Y, u0[:, active] if active.size < nb else u0, F)
     next_sample = 1
     with np.errstate(all="ignore"):
-        for t, t_new in zip(steps[:-1], steps[1:], strict=True):
+        for t, t_new, k in zip(steps[:-1], steps[1:], cells.tolist(), strict=True):
             if not active.size:
                 break
             h = t_new - t
-            k2 = f(t + 0.5 * h, Y + 0.5 * h * F)
-            k3 = f(t + 0.5 * h, Y + 0.5 * h * k2)
-            k4 = f(t_new, Y + h * k3)
-            Y_new = Y + (h / 6.0) * (F + 2.0 * (k2 + k3) + k4)
-            F_new = f(t_new, Y_new)
+            lo, hi = rows_in.pair(k)
+            if active.size < nb:
+                lo, hi = lo[:, active], hi[:, active]
+            u_mid = _interpolate(lo, hi, weight(t + 0.5 * h, k), u_buffers[0])
+            u_end = _interpolate(lo, hi, weight(t_new, k), u_buffers[1])
+            S, K2, K3, K4, Y_new = buffers
+            np.multiply(F, 0.5 * h, out=S)
+            S += Y
+            f(t + 0.5 * h, S, u_mid, K2)
+            np.multiply(K2, 0.5 * h, out=S)
+            S += Y
+            f(t + 0.5 * h, S, u_mid, K3)
+            np.multiply(K3, h, out=S)
+            S += Y
+            f(t_new, S, u_end, K4)
+            np.add(K2, K3, out=S)
+            S *= 2.0
+            S += F
+            S += K4
+            S *= h / 6.0
+            np.add(Y, S, out=Y_new)
+            F_new = K2  # free again: the derivative at the step's end
+            f(t_new, Y_new, u_end, F_new)
             crossing = {}
             for i in np.flatnonzero(~(margin(Y_new) > 0)):
 
@@ -239,13 +316,14 @@ def simulate_on_grid(
                 ok = math.isfinite(g(t_new))
                 crossing[i] = brentq(g, t, t_new, xtol=1e-12) if ok and g(t) > 0 else t_new
             stop = int(np.searchsorted(T, t_new, side="right"))
-            for k in range(next_sample, stop):
-                s = (T[k] - t) / h
-                values = out(T[k], _hermite(s, h, Y, F, Y_new, F_new))
+            for j in range(next_sample, stop):
+                s = (T[j] - t) / h
+                u_j = _interpolate(lo, hi, weight(T[j], k), u_buffers[2])
+                values = outputs_at(T[j], _hermite(s, h, Y, F, Y_new, F_new), u_j, local)
                 for i, root in crossing.items():
-                    if T[k] > root:
+                    if T[j] > root:
                         values[:, i] = np.nan
-                outputs[active, :, k] = values.T
+                record.sample(j, active, values)
             next_sample = max(next_sample, stop)
             if crossing:
                 for i, root in crossing.items():
@@ -254,20 +332,29 @@ def simulate_on_grid(
                     diverged[j], diverged_at[j], final_time[j] = True, root, root
                     divergence[j] = divergence_sentence(root, cause(Y_new[:, i]))
                     final_states[j] = y
+                    u_root = _interpolate(lo[:, i], hi[:, i], weight(root, k),
+                                          np.empty(plan.ninputs))
+                    final_outputs[j] = outputs_at(
+                        root, y[:, None], u_root[:, None], params_of(active[[i]])
+                    )[:, 0]
                 keep = np.ones(active.size, dtype=bool)
                 keep[list(crossing)] = False
                 active, Y_new, F_new = active[keep], Y_new[:, keep], F_new[:, keep]
-            Y, F = Y_new, F_new
-    final_states[active] = Y.T
-    final_outputs = np.full((nb, len(names)), np.nan)
-    with np.errstate(all="ignore"):
-        for ft in np.unique(final_time):
-            members = np.flatnonzero(final_time == ft)
-            active, seen_size, last_u[0] = members, -1, None
-            final_outputs[members] = out(float(ft), final_states[members].T).T
+                u_end = u_end[:, keep]
+                local = params_of(active) if per_member else params
+                f = f.select(keep, local)
+                buffers = [np.empty_like(Y_new) for _ in range(5)]
+                u_buffers = [np.empty((plan.ninputs, active.size)) for _ in range(3)]
+                Y, F = Y_new.copy(), F_new.copy()
+            else:
+                # rotate the buffers: the new state and derivative become the current ones
+                buffers[1], buffers[4], Y, F = F, Y, Y_new, F_new
+    if active.size:
+        final_states[active] = Y.T
+        final_outputs[active] = outputs_at(float(T[-1]), Y, u_end, local).T
     return GridResponse(
         time=T,
-        outputs=outputs,
+        outputs=record.outputs if full_record else None,
         output_names=names,
         diverged=diverged,
         diverged_at=diverged_at,
@@ -277,3 +364,46 @@ def simulate_on_grid(
         final_outputs=final_outputs,
         nsteps=steps.size - 1,
     )
+
+
+class _PlanRHS:
+    """The right-hand side from the loop's fused plan: ``f(t, Y, u, out)``."""
+
+    def __init__(self, plan, params: dict) -> None:
+        self.plan, self.params = plan, params
+
+    def __call__(self, t, Y, u, out):
+        out[...] = self.plan.rhs(t, Y, u, self.params)
+        return out
+
+    def select(self, keep, params: dict):
+        return _PlanRHS(self.plan, params)
+
+
+class _KernelRHS:
+    """:class:`bbtool.sim.rig_rhs.RigRHS` with the interface of :class:`_PlanRHS`."""
+
+    def __init__(self, kernel) -> None:
+        self.kernel = kernel
+
+    def __call__(self, t, Y, u, out):
+        return self.kernel(t, Y, u, out)
+
+    def select(self, keep, params: dict):
+        self.kernel.select(keep)
+        return self
+
+
+def _right_hand_side(plan, loop, params: dict, t0: float, Y: np.ndarray):
+    """The in-place evaluation of a rig loop where it agrees with the plan, else the plan."""
+    design = getattr(loop, "rig_design", None)
+    if design is not None and Y.shape[1] and plan.ninputs == 2:
+        from .rig_rhs import RigRHS
+
+        try:
+            kernel = RigRHS(design, params, Y.shape[1])
+            if kernel.nstates == plan.nstates and kernel.agrees(plan, params, t0, Y):
+                return _KernelRHS(kernel)
+        except (KeyError, AttributeError, ValueError):
+            pass
+    return _PlanRHS(plan, params)

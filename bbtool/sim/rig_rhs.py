@@ -1,0 +1,184 @@
+"""The right-hand side of a rig loop on a batch of members, in preallocated buffers.
+
+A Monte Carlo study integrates thousands of rig loops (:func:`bbtool.rig.rig_loop`)
+with RK4 on the 1 ms noise grid (:mod:`bbtool.sim.fixed_step`): 32,000 right-hand
+sides for 8 s.  Evaluated block by block through :class:`bbtool.sim.fused.EvaluationPlan`
+each one allocates a few dozen arrays of the batch's size, gathers the blocks' inputs
+by matrix products and stacks their outputs; here the same equations are evaluated
+with in-place ufuncs on buffers allocated once, the per-member constants of the plant
+computed once, and every schedule (nominal, gains, entries of A(t), b(t)) read once
+per stage at the stage's scalar time:
+
+* sensor: r_m = r + n (:func:`bbtool.rig.sensor_block`);
+* control law (:func:`bbtool.blocks.state_feedback_block`, or with integral action
+  :func:`bbtool.integral.integral_feedback_block`): tau = tau* - k^T (x - x*) [- k_I z],
+  x the state with r_m for r (state feedback) or the observer's estimate;
+* actuator (:func:`bbtool.rig.actuator_block`): tau_sat = clip(tau, +-tau_max),
+  tau_applied = tau_sat + d;
+* plant, eq. (2) (:func:`bbtool.model.state_derivative`) with the member's m, R, J, J_B, g:
+  r'' = (m r theta_dot^2 - m g sin theta) / (m + J_B/R^2),
+  theta'' = (tau_applied - 2 m r r_dot theta_dot - m g r cos theta) / (m r^2 + J + J_B);
+* observer of section 4.2 (:func:`bbtool.blocks.observer_block`) on r_m and tau_sat;
+* integrator z' = r_m - r*.
+
+It restates those blocks for speed only: :meth:`RigRHS.agrees` compares it with the
+loop's own blocks (the fused plan) at random states, inputs and times, and
+:func:`bbtool.sim.fixed_step.simulate_on_grid` uses it only when they agree to 1e-12.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["RigRHS"]
+
+_PLANT_KEYS = ("m", "R", "J", "J_B", "g")
+
+
+class RigRHS:
+    """dx/dt of a rig loop for a batch: ``rhs(t, Y, u, out)`` with Y, out (nstates, B).
+
+    Parameters
+    ----------
+    design : bbtool.rig.RigDesign
+        What the rig loop was built from (``loop.rig_design``).
+    params : dict
+        The loop's parameters: the plant's ``m, R, J, J_B, g`` [SI units], floats or
+        arrays of shape (B,) (one plant per member).
+    nb : int
+        Batch size B.
+    """
+
+    def __init__(self, design, params: dict, nb: int) -> None:
+        from ..ltv import linearization_schedule
+
+        self.design = design
+        self.output_feedback = design.controller == "output"
+        self.with_integral = design.integral is not None
+        self.nstates = 4 + (4 if self.output_feedback else 0) + (1 if self.with_integral else 0)
+        self.nominal_table = design.nominal.schedule
+        self.gains = (design.integral if self.with_integral else design.feedback).schedule
+        if self.output_feedback:
+            self.observer_gains = design.observer.schedule
+            self.entries = linearization_schedule(design.observer.nominal)
+        tau_max = design.rig.tau_max
+        self.limit = None if tau_max is None else float(tau_max)
+        self._plant = {k: params[k] for k in _PLANT_KEYS}
+        self._constants()
+        self._buffers(nb)
+
+    def _constants(self) -> None:
+        m, R, J, J_B, g = (self._plant[k] for k in _PLANT_KEYS)
+        translational_inertia = m + J_B / (R * R)
+        self.c_centripetal = m / translational_inertia  # r'' = c_c r theta_dot^2 - c_g sin
+        self.c_gravity = m * g / translational_inertia
+        self.two_m, self.mg, self.m, self.j_total = 2.0 * m, m * g, m, J + J_B
+
+    def _buffers(self, nb: int) -> None:
+        self.nb = nb
+        self._work = np.empty((6, nb))
+
+    def select(self, keep: np.ndarray) -> None:
+        """Keep only the members ``keep`` (a boolean mask or indices of the current batch)."""
+        self._plant = {
+            k: (v[keep] if isinstance(v, np.ndarray) else v) for k, v in self._plant.items()
+        }
+        self._constants()
+        self._buffers(int(np.count_nonzero(keep)) if keep.dtype == bool else keep.size)
+
+    def __call__(self, t: float, Y: np.ndarray, u: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Write dx/dt at time t [s] of the states Y with inputs u (r_noise, tau_dist rows)."""
+        r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = self.nominal_table(t).tolist()
+        gains = self.gains(t).tolist()
+        r, r_dot, theta, theta_dot = Y[0], Y[1], Y[2], Y[3]
+        acc, w, r_error, tau, s, c = self._work
+        # sensor: r_m - r* (the measured tracking error)
+        np.add(r, u[0], out=r_error)
+        r_error -= r_ref
+        # control law: acc = k^T (x - x*) [+ k_I z]
+        if self.output_feedback:
+            xd = Y[4:8]
+            np.multiply(xd[0], gains[0], out=acc)
+            for row, k in zip(xd[1:], gains[1:4], strict=True):
+                np.multiply(row, k, out=w)
+                acc += w
+        else:
+            np.multiply(r_error, gains[0], out=acc)
+            for x, x_ref, k in zip(
+                (r_dot, theta, theta_dot), (r_ref_dot, theta_ref, theta_ref_dot), gains[1:4],
+                strict=True,
+            ):
+                np.subtract(x, x_ref, out=w)
+                w *= k
+                acc += w
+        if self.with_integral:
+            np.multiply(Y[-1], gains[4], out=w)
+            acc += w
+            out[-1] = r_error  # z' = r_m - r*
+        np.subtract(tau_ref, acc, out=tau)
+        if self.limit is not None:
+            np.clip(tau, -self.limit, self.limit, out=tau)  # tau_sat
+        if self.output_feedback:
+            self._observer(t, Y[4:8], r_error, tau, tau_ref, out[4:8], acc, w)
+        np.add(tau, u[1], out=tau)  # tau_applied
+        # plant, eq. (2)
+        np.sin(theta, out=s)
+        np.cos(theta, out=c)
+        out[0] = r_dot
+        out[2] = theta_dot
+        r_ddot = out[1]
+        np.multiply(theta_dot, theta_dot, out=r_ddot)
+        r_ddot *= r
+        r_ddot *= self.c_centripetal
+        s *= self.c_gravity
+        r_ddot -= s
+        numerator = tau
+        np.multiply(r, r_dot, out=w)
+        w *= theta_dot
+        w *= self.two_m
+        numerator -= w
+        np.multiply(r, c, out=w)
+        w *= self.mg
+        numerator -= w
+        np.multiply(r, r, out=w)
+        w *= self.m
+        w += self.j_total
+        np.divide(numerator, w, out=out[3])
+        return out
+
+    def _observer(self, t, xd, r_error, tau_sat, tau_ref, out, innovation, w) -> None:
+        """x_hat_delta' = A x_hat_delta + b (tau_sat - tau*) + H (r_m - r* - x_hat_delta_1)."""
+        a21, a23, a24, a41, a42, a43, a44, b4 = self.entries(t).tolist()
+        h1, h2, h3, h4 = self.observer_gains(t).tolist()
+        np.subtract(r_error, xd[0], out=innovation)
+        np.multiply(innovation, h1, out=out[0])
+        out[0] += xd[1]
+        np.multiply(innovation, h3, out=out[2])
+        out[2] += xd[3]
+        np.multiply(xd[0], a21, out=out[1])
+        for row, a in ((xd[2], a23), (xd[3], a24), (innovation, h2)):
+            np.multiply(row, a, out=w)
+            out[1] += w
+        np.subtract(tau_sat, tau_ref, out=out[3])
+        out[3] *= b4
+        for row, a in ((xd[0], a41), (xd[1], a42), (xd[2], a43), (xd[3], a44), (innovation, h4)):
+            np.multiply(row, a, out=w)
+            out[3] += w
+
+    def agrees(self, plan, params: dict, t0: float, Y: np.ndarray, *, rtol: float = 1e-12,
+               seed: int = 0) -> bool:
+        """Whether this right-hand side is the plan's (the loop's blocks) near the states Y.
+
+        Compared at three times from t0 on and at Y perturbed at random (and random
+        inputs), member by member, relative to each derivative's scale.
+        """
+        rng = np.random.default_rng(seed)
+        for t in (t0, t0 + 2.5, t0 + 4.75):
+            X = Y + rng.normal(0.0, 0.02, Y.shape)
+            u = rng.normal(0.0, 1e-3, (2, Y.shape[1]))
+            expected = plan.rhs(t, X, u, params)
+            got = self(t, X, u, np.empty_like(X))
+            scale = 1.0 + np.abs(expected).max(axis=1, keepdims=True)
+            if not np.all(np.abs(got - expected) <= rtol * scale):
+                return False
+        return True
