@@ -117,6 +117,7 @@ class _InputRows:
         self.count, self.shape, self.block = count, (ninputs, nb), block
         if callable(inputs):
             self._source, self._rows, self._start, self._end = inputs, None, 0, 0
+            self._last = None
             return
         U = np.asarray(inputs, dtype=float)
         if U.ndim == 2:
@@ -128,7 +129,7 @@ class _InputRows:
         self._source, self._rows, self._start, self._end = None, U, 0, count
 
     def pair(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Samples k and k + 1, each of shape (ninputs, B)."""
+        """Samples k and k + 1, each of shape (ninputs, B); k never decreases."""
         while k + 1 >= self._end:
             stop = min(self._end + self.block, self.count)
             fresh = np.asarray(self._source(self._end, stop), dtype=float)
@@ -137,10 +138,14 @@ class _InputRows:
                     f"the input stream gave shape {fresh.shape} for rows {self._end}..{stop - 1}, "
                     f"expected {(stop - self._end, *self.shape)}"
                 )
-            kept = self._rows[-1:] if self._rows is not None else fresh[:0]
-            self._rows = np.concatenate([kept, fresh])
-            self._start, self._end = self._end - kept.shape[0], stop
-        return self._rows[k - self._start], self._rows[k + 1 - self._start]
+            self._last = None if self._rows is None else self._rows[-1]
+            self._rows, self._start, self._end = fresh, self._end, stop
+        return self._row(k), self._row(k + 1)
+
+    def _row(self, k: int) -> np.ndarray:
+        if k == self._start - 1 and self._source is not None:
+            return self._last  # the last row of the previous block
+        return self._rows[k - self._start]
 
 
 def _interpolate(lo: np.ndarray, hi: np.ndarray, w: float, out: np.ndarray) -> np.ndarray:
@@ -253,6 +258,9 @@ def simulate_on_grid(
 
     cause = criterion.cause
 
+    # Columns of the batch: member active[i]; a member that diverged stays in its column
+    # (alive False, its values ignored) until a quarter of the columns are such, then the
+    # batch is compacted.
     active = np.arange(nb)
     Y = X0.T.copy()
     lo, hi = rows_in.pair(int(cells[0]))
@@ -265,6 +273,7 @@ def simulate_on_grid(
             final_states[j] = Y[:, j]
         final_outputs[bad] = outputs_at(T[0], Y[:, bad], u0[:, bad], params_of(active[bad])).T
         active, Y = active[~bad], Y[:, ~bad]
+    alive = np.ones(active.size, dtype=bool)
     local = params_of(active) if per_member else params
     f = _right_hand_side(plan, loop, local, T[0], Y)
     if active.size:
@@ -272,12 +281,13 @@ def simulate_on_grid(
     F = np.empty_like(Y)
     buffers = [np.empty_like(Y) for _ in range(5)]
     u_buffers = [np.empty((plan.ninputs, active.size)) for _ in range(3)]
+    inside = _Inside(criterion, active.size)
     if active.size:
         f(T[0], Y, u0[:, active] if active.size < nb else u0, F)
     next_sample = 1
     with np.errstate(all="ignore"):
         for t, t_new, k in zip(steps[:-1], steps[1:], cells.tolist(), strict=True):
-            if not active.size:
+            if not alive.any():
                 break
             h = t_new - t
             lo, hi = rows_in.pair(k)
@@ -304,7 +314,9 @@ def simulate_on_grid(
             F_new = K2  # free again: the derivative at the step's end
             f(t_new, Y_new, u_end, F_new)
             crossing = {}
-            for i in np.flatnonzero(~(margin(Y_new) > 0)):
+            for i in inside.suspects(Y_new, alive):
+                if margin(Y_new[:, i : i + 1])[0] > 0:
+                    continue
 
                 ends = (t, h, Y[:, i], F[:, i], Y_new[:, i], F_new[:, i])
 
@@ -316,6 +328,7 @@ def simulate_on_grid(
                 ok = math.isfinite(g(t_new))
                 crossing[i] = brentq(g, t, t_new, xtol=1e-12) if ok and g(t) > 0 else t_new
             stop = int(np.searchsorted(T, t_new, side="right"))
+            everyone = alive.all()
             for j in range(next_sample, stop):
                 s = (T[j] - t) / h
                 u_j = _interpolate(lo, hi, weight(T[j], k), u_buffers[2])
@@ -323,35 +336,41 @@ def simulate_on_grid(
                 for i, root in crossing.items():
                     if T[j] > root:
                         values[:, i] = np.nan
-                record.sample(j, active, values)
+                if everyone:
+                    record.sample(j, active, values)
+                else:
+                    record.sample(j, active[alive], values[:, alive])
             next_sample = max(next_sample, stop)
-            if crossing:
-                for i, root in crossing.items():
-                    j = active[i]
-                    y = _hermite((root - t) / h, h, Y[:, i], F[:, i], Y_new[:, i], F_new[:, i])
-                    diverged[j], diverged_at[j], final_time[j] = True, root, root
-                    divergence[j] = divergence_sentence(root, cause(Y_new[:, i]))
-                    final_states[j] = y
-                    u_root = _interpolate(lo[:, i], hi[:, i], weight(root, k),
-                                          np.empty(plan.ninputs))
-                    final_outputs[j] = outputs_at(
-                        root, y[:, None], u_root[:, None], params_of(active[[i]])
-                    )[:, 0]
-                keep = np.ones(active.size, dtype=bool)
-                keep[list(crossing)] = False
-                active, Y_new, F_new = active[keep], Y_new[:, keep], F_new[:, keep]
-                u_end = u_end[:, keep]
+            # rotate the buffers: the new state and derivative become the current ones
+            buffers[1], buffers[4], Y, F = F, Y, Y_new, F_new
+            if not crossing:
+                continue
+            for i, root in crossing.items():
+                j = active[i]
+                y0, f0 = buffers[4][:, i], buffers[1][:, i]  # the state at the step's start
+                y = _hermite((root - t) / h, h, y0, f0, Y[:, i], F[:, i])
+                diverged[j], diverged_at[j], final_time[j] = True, root, root
+                divergence[j] = divergence_sentence(root, cause(Y[:, i]))
+                final_states[j] = y
+                u_root = _interpolate(lo[:, i], hi[:, i], weight(root, k), np.empty(plan.ninputs))
+                final_outputs[j] = outputs_at(
+                    root, y[:, None], u_root[:, None], params_of(active[[i]])
+                )[:, 0]
+                alive[i] = False
+            if np.count_nonzero(~alive) * 4 > alive.size:  # compact the batch
+                keep = alive
+                active, Y, F, u_end = active[keep], Y[:, keep], F[:, keep], u_end[:, keep]
                 local = params_of(active) if per_member else params
                 f = f.select(keep, local)
-                buffers = [np.empty_like(Y_new) for _ in range(5)]
+                buffers = [np.empty_like(Y) for _ in range(5)]
                 u_buffers = [np.empty((plan.ninputs, active.size)) for _ in range(3)]
-                Y, F = Y_new.copy(), F_new.copy()
-            else:
-                # rotate the buffers: the new state and derivative become the current ones
-                buffers[1], buffers[4], Y, F = F, Y, Y_new, F_new
-    if active.size:
-        final_states[active] = Y.T
-        final_outputs[active] = outputs_at(float(T[-1]), Y, u_end, local).T
+                inside = _Inside(criterion, active.size)
+                alive = np.ones(active.size, dtype=bool)
+    if alive.any():
+        final_states[active[alive]] = Y[:, alive].T
+        final_outputs[active[alive]] = outputs_at(
+            float(T[-1]), Y[:, alive], u_end[:, alive], params_of(active[alive])
+        ).T
     return GridResponse(
         time=T,
         outputs=record.outputs if full_record else None,
@@ -364,6 +383,28 @@ def simulate_on_grid(
         final_outputs=final_outputs,
         nsteps=steps.size - 1,
     )
+
+
+class _Inside:
+    """Which live columns may have left the domain of the divergence criterion: a cheap
+    test (|r| and |theta| within their limits, the column's sum of states finite) that
+    never misses one; :func:`simulate_on_grid` checks the suspects exactly."""
+
+    def __init__(self, criterion: DivergenceCriterion, size: int) -> None:
+        self.criterion = criterion
+        self._a, self._b = np.empty(size), np.empty(size)
+
+    def suspects(self, Y: np.ndarray, alive: np.ndarray) -> np.ndarray:
+        a, b = self._a, self._b
+        np.abs(Y[0], out=a)
+        np.subtract(self.criterion.beam_length, a, out=a)
+        np.abs(Y[2], out=b)
+        np.subtract(self.criterion.theta_limit, b, out=b)
+        np.minimum(a, b, out=a)
+        ok = a > 0
+        ok &= np.isfinite(Y.sum(axis=0))
+        ok |= ~alive
+        return np.flatnonzero(~ok)
 
 
 class _PlanRHS:
