@@ -56,8 +56,11 @@ __all__ = [
 VARY_KEYS = {"m": ("m", "kg"), "R": ("R", "m"), "J": ("J", "kg m^2"), "JB": ("J_B", "kg m^2"),
              "g": ("g", "m/s^2")}
 
-#: Runs integrated together by one batch.
-CHUNK_SIZE = 1000
+#: Runs integrated together by one batch: the fixed-step batch costs a few dozen ufunc
+#: calls per stage whatever its size, so thousands of members amortize that overhead
+#: (benchmarks/bench_montecarlo.py); memory is about 35 kB per member (r(t), the settling
+#: window, one block of noise), 175 MB for a chunk.
+CHUNK_SIZE = 5000
 
 #: Outputs recorded during a run (r(t) is kept, the others reduced to per-run figures).
 _RECORDED = (

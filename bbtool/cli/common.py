@@ -844,10 +844,12 @@ def run_on_backend(args: argparse.Namespace, label: str, run: Callable, *positio
         progress.close()
 
 
-def add_backend_options(parser: argparse.ArgumentParser) -> None:
-    """--workers, --scheduler, --chunk-size, --checkpoint, --resume (bbtool.distributed)."""
+def add_backend_options(parser: argparse.ArgumentParser, chunk_size: int | None = None) -> None:
+    """--workers, --scheduler, --chunk-size, --checkpoint, --resume (bbtool.distributed);
+    ``chunk_size`` is the default of --chunk-size (None: DEFAULT_CHUNK_SIZE)."""
     from ..distributed import DEFAULT_CHUNK_SIZE
 
+    chunk_size = DEFAULT_CHUNK_SIZE if chunk_size is None else chunk_size
     group = parser.add_argument_group(
         "running the runs in chunks (bbtool.distributed; same results whichever way)"
     )
@@ -869,9 +871,9 @@ def add_backend_options(parser: argparse.ArgumentParser) -> None:
         "--chunk-size",
         type=positive_int,
         metavar="N",
-        default=DEFAULT_CHUNK_SIZE,
+        default=chunk_size,
         help=f"runs per chunk, one batch integration and one task (default "
-        f"{DEFAULT_CHUNK_SIZE})",
+        f"{chunk_size})",
     )
     group.add_argument(
         "--checkpoint",

@@ -29,6 +29,10 @@ from .common import (
 )
 from .rig_options import add_integral_option, add_rig_options, rig_from_args
 
+#: Default --chunk-size, :data:`bbtool.montecarlo.CHUNK_SIZE` (not imported here, to keep
+#: building the parser light; a test checks they agree).
+CHUNK_SIZE = 5000
+
 #: Upper limit of --runs (memory: r(t) of every run is kept for the band plot).
 MAX_RUNS = 1_000_000
 
@@ -78,7 +82,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "of the peak torque, the worst run",
     )
     add_plot_option(parser, "save the band plot of r(t) and the histogram of final errors")
-    add_backend_options(parser)
+    add_backend_options(parser, chunk_size=CHUNK_SIZE)
     parser.set_defaults(handler=run)
 
 
