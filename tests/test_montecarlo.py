@@ -153,3 +153,23 @@ def test_cli_json_csv_and_seed(capsys, tmp_path):
     assert _cli([*argv[:-2], "4", "--json", "--out", str(third)], capsys)[0] == 0
     assert first.read_bytes() != third.read_bytes()
     assert math.isfinite(summary["peak_tau_percentiles"]["max"])
+
+
+def test_rows_with_divergences_do_not_depend_on_chunking():
+    """Runs that diverge at different times leave the batch (compacted later) without
+    touching the others: the rows are the same bits in one chunk of 16 or in chunks of 3."""
+    harsh = bb.Scenario(t_end=6.0, samples=61, rig=Rig(noise_std=1e-3, noise_dt=0.01, tau_max=0.95))
+    spreads = tuple(parse_spread(s) for s in ("m=15%", "J=10%"))
+    whole = run_range(MonteCarlo(harsh, runs=16, spreads=spreads, seed=2, chunk_size=16), 0, 16)
+    assert 5 <= whole["diverged"].sum() <= 13  # a mixed batch, compacted after the 5th
+    assert np.unique(whole["diverged_at"][whole["diverged"]]).size > 2
+    part = run_range(MonteCarlo(harsh, runs=16, spreads=spreads, seed=2, chunk_size=3), 0, 16)
+    for key, column in part.items():
+        np.testing.assert_array_equal(column, whole[key], err_msg=key)
+
+
+def test_cli_chunk_size_default_is_the_library_one():
+    from bbtool.cli.montecarlo import CHUNK_SIZE as CLI_CHUNK_SIZE
+    from bbtool.montecarlo import CHUNK_SIZE
+
+    assert CLI_CHUNK_SIZE == CHUNK_SIZE

@@ -177,3 +177,60 @@ def test_divergence_is_detected_with_inputs(design):
     assert resp.diverged and grid.diverged[0]
     assert resp.diverged_at == pytest.approx(grid.diverged_at[0], abs=1e-4)
     assert 1.0 < resp.diverged_at < 3.0
+
+
+@pytest.mark.parametrize("controller", ["state", "output"])
+@pytest.mark.parametrize("integral_pole", [None, -2.0])
+@pytest.mark.parametrize("tau_max", [None, 0.9])
+def test_in_place_right_hand_side_is_the_blocks(design, controller, integral_pole, tau_max):
+    """RigRHS (the fast path of the batch) against the loop's own blocks, per-member plants."""
+    from bbtool.integral import IntegralFeedback
+    from bbtool.sim.fixed_step import _KernelRHS, _right_hand_side
+    from bbtool.sim.fused import fused
+    from bbtool.sim.rig_rhs import RigRHS
+
+    nominal, feedback = design
+    observer = bb.ObserverGains(nominal) if controller == "output" else None
+    integral = None if integral_pole is None else IntegralFeedback(nominal, integral_pole=-2.0)
+    loop = rig_loop(nominal, Rig(tau_max=tau_max), controller, feedback, observer, integral)
+    plan = fused(loop).plan
+    rng = np.random.default_rng(3)
+    nb = 7
+    params = {**loop.params, "m": rng.uniform(0.1, 0.12, nb), "R": rng.uniform(0.014, 0.016, nb)}
+    Y = rng.normal(0.0, 0.05, (plan.nstates, nb))
+    Y[0] += 0.6
+    kernel = RigRHS(loop.rig_design, params, nb)
+    for t in (0.5, 3.1, 4.9, 7.0):
+        u = rng.normal(0.0, 0.01, (2, nb))
+        expected = plan.rhs(t, Y, u, params)
+        got = kernel(t, Y, u, np.empty_like(Y))
+        np.testing.assert_allclose(got, expected, rtol=1e-13, atol=1e-13)
+    assert isinstance(_right_hand_side(plan, loop, params, 0.0, Y), _KernelRHS)
+
+
+def test_streamed_inputs_are_the_array_inputs(design):
+    """Inputs given block by block (NoiseStream) give the same bits as the whole array."""
+    from bbtool.rig import NoiseStream
+
+    nominal, feedback = design
+    rig = Rig(actual=bb.PlantParameters(m=0.108), noise_std=2e-3, noise_dt=0.005, seed=4)
+    loop = rig_loop(nominal, rig, "state", feedback)
+    times = input_grid(T[-1], rig.noise_dt)
+    indices = np.array([3, 0, 11])
+    U = np.zeros((times.size, 2, 3))
+    for b, index in enumerate(indices):
+        U[:, 0, b] = noise_samples(rig.seed, index, times.size, rig.noise_std)
+    stream = NoiseStream(rig.seed, indices, rig.noise_std)
+
+    def rows(k0, k1):
+        block = np.zeros((k1 - k0, 2, 3))
+        block[:, 0, :] = stream.rows(k0, k1)
+        return block
+
+    X0s = np.repeat(X0[None], 3, axis=0)
+    whole = simulate_on_grid(loop, T, X0s, times, U)
+    streamed = simulate_on_grid(loop, T, X0s, times, rows)
+    np.testing.assert_array_equal(streamed.outputs, whole.outputs)
+    np.testing.assert_array_equal(streamed.final_outputs, whole.final_outputs)
+    with pytest.raises(ParameterError, match="in order"):
+        stream.rows(0, 5)

@@ -152,6 +152,12 @@ def _interpolate(lo: np.ndarray, hi: np.ndarray, w: float, out: np.ndarray) -> n
     """lo + w (hi - lo): the input joined linearly between two samples (w in [0, 1])."""
     if w == 0.0:
         return lo
+    if w == 1.0:
+        return hi
+    if w == 0.5:
+        np.add(lo, hi, out=out)
+        out *= 0.5
+        return out
     np.subtract(hi, lo, out=out)
     out *= w
     out += lo

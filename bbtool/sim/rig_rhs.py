@@ -70,9 +70,9 @@ class RigRHS:
     def _constants(self) -> None:
         m, R, J, J_B, g = (self._plant[k] for k in _PLANT_KEYS)
         translational_inertia = m + J_B / (R * R)
-        self.c_centripetal = m / translational_inertia  # r'' = c_c r theta_dot^2 - c_g sin
-        self.c_gravity = m * g / translational_inertia
-        self.two_m, self.mg, self.m, self.j_total = 2.0 * m, m * g, m, J + J_B
+        self.c_centripetal = m / translational_inertia
+        self.c_gravity_2 = 2.0 * m * g / translational_inertia  # times sin(theta) / 2
+        self.m, self.g, self.j_total = m, g, J + J_B
 
     def _buffers(self, nb: int) -> None:
         self.nb = nb
@@ -121,33 +121,35 @@ class RigRHS:
         if self.output_feedback:
             self._observer(t, Y[4:8], r_error, tau, tau_ref, out[4:8], acc, w)
         np.add(tau, u[1], out=tau)  # tau_applied
-        # plant, eq. (2)
-        self._sin_cos(theta, s, c, w)
+        # plant, eq. (2): r'' = c_c r theta_dot^2 - c_g sin theta,
+        # theta'' = (tau_applied - m r (2 r_dot theta_dot + g cos theta)) / (m r r + J + J_B)
+        half_sin = self._sin_cos(theta, s, c, w)
         out[0] = r_dot
         out[2] = theta_dot
         r_ddot = out[1]
         np.multiply(theta_dot, theta_dot, out=r_ddot)
         r_ddot *= r
         r_ddot *= self.c_centripetal
-        s *= self.c_gravity
-        r_ddot -= s
+        half_sin *= self.c_gravity_2
+        r_ddot -= half_sin
+        m_r = acc
+        np.multiply(r, self.m, out=m_r)
+        np.multiply(r_dot, theta_dot, out=w)
+        w *= 2.0
+        c *= self.g
+        w += c
+        w *= m_r
         numerator = tau
-        np.multiply(r, r_dot, out=w)
-        w *= theta_dot
-        w *= self.two_m
         numerator -= w
-        np.multiply(r, c, out=w)
-        w *= self.mg
-        numerator -= w
-        np.multiply(r, r, out=w)
-        w *= self.m
+        np.multiply(m_r, r, out=w)
         w += self.j_total
         np.divide(numerator, w, out=out[3])
         return out
 
     @staticmethod
-    def _sin_cos(theta, s, c, w) -> None:
-        """sin theta and cos theta from t = tan(theta/2): s = 2t/(1 + t^2), c = (1 - t^2)/(1 + t^2).
+    def _sin_cos(theta, s, c, w) -> np.ndarray:
+        """sin(theta) / 2 into ``s`` and cos(theta) into ``c``, from t = tan(theta/2):
+        sin = 2t/(1 + t^2), cos = (1 - t^2)/(1 + t^2).  Returns ``s``.
 
         One vectorized tangent instead of numpy's scalar-loop sine and cosine (about 6x
         cheaper here); a few ulp from np.sin and np.cos for |theta| < pi.
@@ -159,7 +161,7 @@ class RigRHS:
         np.subtract(1.0, c, out=c)
         c /= s
         np.divide(w, s, out=s)
-        s *= 2.0
+        return s
 
     def _observer(self, t, xd, r_error, tau_sat, tau_ref, out, innovation, w) -> None:
         """x_hat_delta' = A x_hat_delta + b (tau_sat - tau*) + H (r_m - r* - x_hat_delta_1)."""
