@@ -32,10 +32,39 @@ from .planning import NOMINAL_SIGNALS, NominalTrajectory
 from .poles import PAPER_POLES, characteristic_coefficients
 from .schedule import Schedule
 
-__all__ = ["INTEGRAL_STATE", "IntegralFeedback", "augmented_pair", "integral_feedback_block"]
+__all__ = [
+    "INTEGRAL_STATE",
+    "IntegralFeedback",
+    "augmented_pair",
+    "check_integral_design",
+    "integral_feedback_block",
+]
 
 #: Name of the integrator's state, the integral of r_measured - r* [m s].
 INTEGRAL_STATE = "r_error_integral"
+
+
+def check_integral_design(design: str) -> None:
+    """Integral action exists for the paper's design only: ParameterError for the others.
+
+    The five gains come from frozen-time placement of the augmented system, the
+    paper's route of section 4.1; with ``design="ltv"`` that would silently replace the
+    LTV placement of k1..k4 by frozen-time gains, and ``design="lqr"`` has no weight for
+    the integral state (its Riccati equation is that of the 4-state system), so both are
+    refused rather than answered with another design.
+    """
+    missing = {
+        "lqr": "the LQR has no weight for the integral state (its Riccati equation is the "
+        "4-state one)",
+        "ltv": "there is no LTV placement of the 5-state system",
+    }
+    if design != "paper":
+        raise ParameterError(
+            f"integral action (--integral) is designed by frozen-time pole placement of the "
+            f"5-state system, with design 'paper' only; for design {design!r} "
+            f"{missing.get(design, 'it has no integral counterpart')}: use --design paper "
+            f"with --integral"
+        )
 
 
 def augmented_pair(model: BallBeamLTV, t) -> tuple[np.ndarray, np.ndarray]:

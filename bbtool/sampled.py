@@ -10,6 +10,10 @@ here sample interval by sample interval.  At every tick t_k = k Ts:
   x_hat_k = x*(t_k) + x_hat_delta_k;
 * the torque is saturated (``tau_max``) and held constant on [t_k, t_k + Ts) (zero-order
   hold), plus the disturbance;
+* with integral action (``scenario.integral_pole``, :mod:`bbtool.integral`) the law is
+  tau_k = tau*(t_k) - k(t_k)^T (x_k - x*(t_k)) - k_I(t_k) z_k with the gains of the
+  5-state design, and the integral of r_k - r*(t_k) is discretized like the observer,
+  by forward Euler: z_{k+1} = z_k + Ts (r_k - r*(t_k)), z_0 = 0;
 * the observer of section 4.2 is discretized by the forward Euler method,
 
       x_hat_delta_{k+1} = x_hat_delta_k + Ts [A(t_k) x_hat_delta_k + b(t_k) (tau_k - tau*(t_k))
@@ -75,6 +79,12 @@ def simulate_sampled(scenario, sample_time: float, *, max_substep: float = 1e-3)
     nominal = scenario.nominal()
     feedback, observer = scenario.gain_schedules(nominal)
     gains = feedback.schedule
+    integral = scenario.integral_pole is not None
+    if integral:
+        from .integral import IntegralFeedback
+
+        gains = IntegralFeedback(nominal, scenario.poles, scenario.integral_pole).schedule
+    z = 0.0  # the integral of r_measured - r* [m s]
     output = scenario.controller == "output"
     if output:
         H = observer.schedule
@@ -105,7 +115,11 @@ def simulate_sampled(scenario, sample_time: float, *, max_substep: float = 1e-3)
             estimate = x_ref + xd
         else:
             estimate = np.array([r_meas, x[1], x[2], x[3]])
-        tau = min(max(tau_ref - float(gains(t) @ (estimate - x_ref)), -limit), limit)
+        k_t = gains(t)
+        correction = float(k_t[:4] @ (estimate - x_ref)) + (float(k_t[4]) * z if integral else 0.0)
+        tau = min(max(tau_ref - correction, -limit), limit)
+        if integral:
+            z += ts * (r_meas - r_ref)  # forward Euler, like the observer
         hats.append((t, xd.copy() if output else None))
         if output:
             a21, a23, a24, a41, a42, a43, a44, b4 = entries(t).tolist()

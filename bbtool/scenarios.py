@@ -134,6 +134,10 @@ class Scenario:
                 f"LQR and Kalman weights need design 'lqr', got design {self.design!r}"
             )
         choice(self.controller, "controller", CONTROLLERS)
+        if self.integral_pole is not None and self.design != "paper":
+            from .integral import check_integral_design
+
+            check_integral_design(self.design)
         for name, kind in (("plant", PlantParameters), ("maneuver", Maneuver)):
             if not isinstance(getattr(self, name), kind):
                 raise ParameterError(

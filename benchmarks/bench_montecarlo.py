@@ -12,11 +12,13 @@ warm-up on a few runs):
   Figure 4 from ``--runs`` initial states (the noiseless batch: adaptive RK45, no
   inputs, the design plant), as ``bbtool sweep`` runs it;
 * ``montecarlo``: :func:`bbtool.montecarlo.run_montecarlo` of the same loop on ``--runs``
-  rigs with ``m=10% J=10% JB=10% R=5%`` and 1 mm of measurement noise every 1 ms
-  (RK4 on the noise grid, r(t) of every run kept).
+  rigs with ``m=10% J=10% JB=10% R=5%`` and 1 mm of measurement noise every 1 ms, in
+  chunks of ``--chunk-size`` runs (RK4 on the noise grid, 8,000 steps of 4 stages, the
+  in-place rig right-hand side; the noise streamed, r(t) of every run kept).
 
-Printed: the median wall-clock time of each, the cost per run and the ratio of the
-per-run costs, and the peak resident memory of the process.
+Printed: the median wall-clock and CPU (process) time of each, the cost per run and the
+ratio of the per-run costs, and the peak resident memory of the process.  On a shared
+machine the CPU time is the steadier figure.
 """
 
 from __future__ import annotations
@@ -40,10 +42,11 @@ def main(argv=None) -> int:
     parser.add_argument("--runs", type=int, default=10_000)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--noise-dt", type=float, default=1e-3)
+    parser.add_argument("--chunk-size", type=int, default=None)
     args = parser.parse_args(argv)
 
     import bbtool as bb
-    from bbtool.montecarlo import MonteCarlo, parse_spread, run_montecarlo
+    from bbtool.montecarlo import CHUNK_SIZE, MonteCarlo, parse_spread, run_montecarlo
     from bbtool.rig import Rig
     from bbtool.sim.batch import batch_initial_states, simulate_batch
 
@@ -61,25 +64,37 @@ def main(argv=None) -> int:
     def baseline():
         simulate_batch(loop, T, X0)
 
+    chunk = args.chunk_size or CHUNK_SIZE
+
     def montecarlo():
-        run_montecarlo(MonteCarlo(scenario, runs=args.runs, spreads=spreads, seed=1))
+        run_montecarlo(
+            MonteCarlo(scenario, runs=args.runs, spreads=spreads, seed=1, chunk_size=chunk)
+        )
 
     simulate_batch(loop, T, X0[:8])  # warm-up
     run_montecarlo(MonteCarlo(scenario, runs=4, spreads=spreads, seed=1))
     times = {"baseline": [], "montecarlo": []}
+    cpu = {"baseline": [], "montecarlo": []}
     for _ in range(args.repeats):
         for name, fn in (("baseline", baseline), ("montecarlo", montecarlo)):
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             fn()
             times[name].append(time.perf_counter() - start)
+            cpu[name].append(time.process_time() - start_cpu)
     median = {k: statistics.median(v) for k, v in times.items()}
+    median_cpu = {k: statistics.median(v) for k, v in cpu.items()}
+    print(f"montecarlo chunks of {chunk} runs")
     for name, value in median.items():
         print(
-            f"{name:11s} {args.runs} runs: median {value:8.2f} s "
+            f"{name:11s} {args.runs} runs: median {value:8.2f} s wall "
             f"(min {min(times[name]):.2f}, max {max(times[name]):.2f}), "
-            f"{1e3 * value / args.runs:.3f} ms per run"
+            f"{median_cpu[name]:8.2f} s CPU; {1e3 * value / args.runs:.3f} ms per run wall, "
+            f"{1e3 * median_cpu[name] / args.runs:.3f} ms per run CPU"
         )
-    print(f"ratio montecarlo / baseline per run: {median['montecarlo'] / median['baseline']:.2f}")
+    print(
+        f"ratio montecarlo / baseline per run: {median['montecarlo'] / median['baseline']:.2f} "
+        f"wall, {median_cpu['montecarlo'] / median_cpu['baseline']:.2f} CPU"
+    )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory: {peak:.0f} MiB")
     return 0

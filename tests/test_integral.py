@@ -68,3 +68,24 @@ def test_no_mismatch_means_no_integral_effect_at_the_end():
 def test_bad_integral_pole(pole):
     with pytest.raises(ParameterError, match="integral pole"):
         IntegralFeedback(bb.NominalTrajectory(), integral_pole=pole)
+
+
+@pytest.mark.parametrize("design, words", [("lqr", "no weight for the integral state"),
+                                           ("ltv", "no LTV placement of the 5-state system")])
+def test_integral_action_needs_the_paper_design(design, words):
+    """--design lqr/ltv with --integral is refused, not silently answered with frozen-time
+    gains: exit 2 and one line (simulate and montecarlo), ParameterError from the API."""
+    from bbtool.cli import main
+
+    with pytest.raises(ParameterError, match=words):
+        bb.Scenario(design=design, integral_pole=-2.0)
+    for command in (["simulate", "--controller", "state"], ["montecarlo", "--runs", "2"]):
+        import contextlib
+        import io
+
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()) as out:
+            code = main([*command, "--design", design, "--integral", "-2", "--json"])
+        assert code == 2 and out.getvalue() == ""
+        line = err.getvalue()
+        assert line.startswith("bbtool: error: ") and line.count("\n") == 1 and words in line

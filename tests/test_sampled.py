@@ -77,3 +77,71 @@ def test_too_slow_sampling_of_the_observer_diverges():
     resp = simulate_sampled(bb.Scenario(controller="output", t_end=6.0, samples=61), 0.1)
     assert resp.diverged and resp.diverged_at < 6.0
     assert "diverged at t =" in resp.divergence
+
+
+def test_discrete_integral_action_against_a_step_by_step_reference():
+    """Mismatched plant (m = 0.105 kg): tau_k = tau* - k_a(t_k) (x_k - x*, z_k), held;
+    z_{k+1} = z_k + Ts (r_k - r*(t_k)); the plant by hand-written RK4 in between."""
+    from bbtool.integral import IntegralFeedback
+    from bbtool.rig import Rig
+
+    ts, t_end = 0.04, 4.0
+    actual = bb.PlantParameters(m=0.105)
+    scenario = bb.Scenario(t_end=t_end, samples=41, rig=Rig(actual=actual), integral_pole=-3.0)
+    resp = simulate_sampled(scenario, ts)
+    nominal = scenario.nominal()
+    k_a = IntegralFeedback(nominal, integral_pole=-3.0)
+    m, g, J, JB, R = actual.m, actual.g, actual.J, actual.J_B, actual.R
+    x, z = np.array(scenario.plant_x0, dtype=float), 0.0
+    trace = {}
+    for step in range(int(round(t_end / ts))):
+        t = step * ts
+        x_ref = nominal.state(t)
+        gains = k_a.gains(t)  # the exact formulas, not the table the controller reads
+        tau = float(nominal.torque(t)) - float(gains[:4] @ (x - x_ref)) - gains[4] * z
+        z += ts * (x[0] - x_ref[0])
+        h = ts / 100
+
+        def f(s, tau=tau):
+            r, rd, th, thd = s
+            return np.array([
+                rd,
+                (m * r * thd**2 - m * g * math.sin(th)) / (m + JB / R**2),
+                thd,
+                (tau - 2 * m * r * rd * thd - m * g * r * math.cos(th)) / (m * r**2 + J + JB),
+            ])
+
+        for _ in range(100):
+            a = f(x)
+            b = f(x + 0.5 * h * a)
+            c = f(x + 0.5 * h * b)
+            d = f(x + h * c)
+            x = x + h / 6 * (a + 2 * b + 2 * c + d)
+        trace[round(t + ts, 10)] = x.copy()
+    checked = 0
+    for t, expected in trace.items():
+        i = int(round(t / 0.1))
+        if abs(i * 0.1 - t) < 1e-9:
+            assert resp.outputs["r"][i] == pytest.approx(expected[0], abs=1e-7)
+            assert resp.outputs["theta"][i] == pytest.approx(expected[2], abs=1e-7)
+            checked += 1
+    assert checked >= 9
+
+
+def test_discrete_integral_action_removes_the_mismatch_error():
+    """The issue's mismatch, sampled at 20 ms: without integral action r ends far from 0.3 m,
+    with it within the convergence tolerance; and as Ts -> 0 it tends to the continuous loop."""
+    from bbtool.rig import Rig
+
+    rig = Rig(actual=bb.PlantParameters(m=0.105))
+    base = bb.Scenario(t_end=15.0, samples=151, rig=rig)
+    without = simulate_sampled(base, 0.02)
+    scenario = bb.Scenario(t_end=15.0, samples=151, rig=rig, integral_pole=-3.0)
+    with_integral = simulate_sampled(scenario, 0.02)
+    assert abs(without.outputs["r"][-1] - 0.3) > 0.1
+    assert not with_integral.diverged
+    assert bb.run_summary(with_integral)["converged"]
+    continuous = bb.run_scenario(scenario).outputs["r"]
+    errors = [np.max(np.abs(simulate_sampled(scenario, ts).outputs["r"] - continuous))
+              for ts in (0.02, 0.005)]
+    assert errors[1] < errors[0] / 2.5

@@ -84,7 +84,8 @@ def add_integral_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--integral", type=finite_float, default=None, metavar="P",
         help="add integral action on r - r* with the fifth closed-loop pole P [1/s] "
-        "(negative; frozen-time placement of the 5-state design); default none",
+        "(negative; frozen-time placement of the 5-state design, --design paper only); "
+        "default none",
     )
 
 

@@ -172,8 +172,6 @@ def run(args: argparse.Namespace) -> int:
     if args.sample_time is None:
         resp = run_scenario(scenario)
     else:
-        if args.integral is not None:
-            raise UsageError("--integral and --sample-time cannot be combined yet")
         from ..sampled import simulate_sampled
 
         resp = simulate_sampled(scenario, args.sample_time)
