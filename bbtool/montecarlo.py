@@ -18,7 +18,9 @@ it and :class:`MonteCarloResult` summarizes (success fraction with its Wilson 95
 interval, percentiles of the final tracking error and of the peak torque, the worst
 run).  A run succeeds when it converged by the criterion of
 :func:`bbtool.scenarios.run_summary`.  Only r(t) of every run is kept (for the band
-plot): 8 bytes x samples per run.
+plot): 8 bytes x samples per run; within a chunk the noise is drawn block by block and
+the samples are reduced as they come (:class:`StudyRecord`), so memory grows linearly
+with the runs, about 35 kB per run of a chunk.
 """
 
 from __future__ import annotations

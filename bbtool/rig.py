@@ -285,7 +285,8 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
     observer takes ``tau_sat`` and the plant ``tau_applied``.  Inputs
     :data:`EXOGENOUS_INPUTS`; outputs those of the ideal loop, then :data:`RIG_OUTPUTS`.
     ``integral`` (a :class:`bbtool.integral.IntegralFeedback`) replaces the controller by
-    the one with integral action; its state z comes last.
+    the one with integral action; its state z comes last.  The loop keeps its pieces as
+    ``loop.rig_design`` (:class:`RigDesign`) for the in-place batch right-hand side.
     """
     import control as ct
 

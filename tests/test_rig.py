@@ -234,3 +234,22 @@ def test_streamed_inputs_are_the_array_inputs(design):
     np.testing.assert_array_equal(streamed.final_outputs, whole.final_outputs)
     with pytest.raises(ParameterError, match="in order"):
         stream.rows(0, 5)
+
+
+def test_streamed_inputs_are_asked_for_in_small_consecutive_blocks(design):
+    """The batch never asks for (and so never holds) more than one block of input rows."""
+    nominal, feedback = design
+    rig = Rig(noise_std=1e-3, noise_dt=0.002)
+    loop = rig_loop(nominal, rig, "state", feedback)
+    times = input_grid(T[-1], rig.noise_dt)
+    asked = []
+
+    def rows(k0, k1):
+        asked.append((k0, k1))
+        return np.zeros((k1 - k0, 2, 2))
+
+    simulate_on_grid(loop, T, np.repeat(X0[None], 2, axis=0), times, rows)
+    starts, stops = np.array(asked).T
+    assert starts[0] == 0 and stops[-1] == times.size
+    np.testing.assert_array_equal(starts[1:], stops[:-1])  # consecutive, each row once
+    assert np.max(stops - starts) <= 256 < times.size

@@ -17,6 +17,15 @@ each with its own inputs and, optionally, its own plant parameters (arrays in
 reaches ``theta_limit``, whose ball leaves the beam, or whose state becomes
 non-finite, leaves the batch at the crossing, located on the step's cubic Hermite
 interpolant.  Outputs are sampled at ``timepts`` on that interpolant.
+
+A step costs a few dozen numpy calls whatever the batch size, so large batches
+(thousands of Monte Carlo runs) amortize that per-step overhead: the stages work in
+buffers allocated once, a rig loop's right-hand side is evaluated in place
+(:class:`bbtool.sim.rig_rhs.RigRHS`, where it agrees with the blocks), a diverged
+member stays in its column (ignored) until a quarter of the batch has left, and the
+inputs may be streamed (a callable giving blocks of samples) and the samples handed to
+a ``record`` that keeps only what its caller needs.  Every operation on the batch is
+element by element, so a member's result does not depend on the rest of its batch.
 """
 
 from __future__ import annotations
