@@ -209,7 +209,8 @@ class NoiseStream:
         for generator, row in zip(self._generators, block, strict=True):
             generator.standard_normal(out=row)
         self._next = k1
-        return (self.std * block).T
+        block *= self.std
+        return block.T
 
 
 def disturbance_samples(rig: Rig, times: np.ndarray) -> np.ndarray:

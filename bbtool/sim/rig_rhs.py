@@ -95,27 +95,23 @@ class RigRHS:
         # sensor: r_m - r* (the measured tracking error)
         np.add(r, u[0], out=r_error)
         r_error -= r_ref
-        # control law: acc = k^T (x - x*) [+ k_I z]
-        if self.output_feedback:
-            xd = Y[4:8]
-            np.multiply(xd[0], gains[0], out=acc)
-            for row, k in zip(xd[1:], gains[1:4], strict=True):
-                np.multiply(row, k, out=w)
-                acc += w
-        else:
+        # control law: tau = tau* - k^T (x - x*) [- k_I z], as tau*' - sum k_i x_i
+        if self.output_feedback:  # x - x* is the observer's x_hat_delta
+            rows, tau_offset = Y[4:8], tau_ref
+            np.multiply(rows[0], gains[0], out=acc)
+        else:  # the plant's state with r_m for r; k2..k4 times x* go into the offset
+            rows, tau_offset = Y[0:4], tau_ref + (
+                gains[1] * r_ref_dot + gains[2] * theta_ref + gains[3] * theta_ref_dot
+            )
             np.multiply(r_error, gains[0], out=acc)
-            for x, x_ref, k in zip(
-                (r_dot, theta, theta_dot), (r_ref_dot, theta_ref, theta_ref_dot), gains[1:4],
-                strict=True,
-            ):
-                np.subtract(x, x_ref, out=w)
-                w *= k
-                acc += w
+        for row, k in zip(rows[1:], gains[1:4], strict=True):
+            np.multiply(row, k, out=w)
+            acc += w
         if self.with_integral:
             np.multiply(Y[-1], gains[4], out=w)
             acc += w
             out[-1] = r_error  # z' = r_m - r*
-        np.subtract(tau_ref, acc, out=tau)
+        np.subtract(tau_offset, acc, out=tau)
         if self.limit is not None:
             np.clip(tau, -self.limit, self.limit, out=tau)  # tau_sat
         if self.output_feedback:
