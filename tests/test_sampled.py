@@ -15,14 +15,35 @@ from bbtool.sampled import check_sample_time, simulate_sampled
 SCENARIO = bb.Scenario(t_end=6.0, samples=61)
 
 
+def held_torque_interval(x, tau, plant, ts, n_fine):
+    """The plant (eq. (2) typed out) over one interval Ts under a held torque, RK4 by hand."""
+    m, g, J, JB, R = plant.m, plant.g, plant.J, plant.J_B, plant.R
+    h = ts / n_fine
+
+    def f(s):
+        r, rd, th, thd = s
+        return np.array([
+            rd,
+            (m * r * thd**2 - m * g * math.sin(th)) / (m + JB / R**2),
+            thd,
+            (tau - 2 * m * r * rd * thd - m * g * r * math.cos(th)) / (m * r**2 + J + JB),
+        ])
+
+    for _ in range(n_fine):
+        a = f(x)
+        b = f(x + 0.5 * h * a)
+        c = f(x + 0.5 * h * b)
+        d = f(x + h * c)
+        x = x + h / 6 * (a + 2 * b + 2 * c + d)
+    return x
+
+
 def test_state_feedback_against_a_step_by_step_reference():
     """tau_k computed at t_k and held; the plant integrated finely by hand in between."""
     ts = 0.05
     resp = simulate_sampled(SCENARIO, ts)
     nominal = SCENARIO.nominal()
     k = StateFeedback(nominal)
-    p = SCENARIO.plant
-    m, g = p.m, p.g
     x = np.array(SCENARIO.plant_x0, dtype=float)
     n_fine = 200  # Euler-free: RK4 with 0.25 ms steps, independently of the 1 ms default
     trace = {0.0: x.copy()}
@@ -30,23 +51,7 @@ def test_state_feedback_against_a_step_by_step_reference():
         t = step * ts
         x_ref = nominal.state(t)
         tau = float(nominal.torque(t)) - float(k.gains(t) @ (x - x_ref))
-        h = ts / n_fine
-
-        def f(s, tau=tau):
-            r, rd, th, thd = s
-            return np.array([
-                rd,
-                (m * r * thd**2 - m * g * math.sin(th)) / (m + p.J_B / p.R**2),
-                thd,
-                (tau - 2 * m * r * rd * thd - m * g * r * math.cos(th)) / (m * r**2 + p.J + p.J_B),
-            ])
-
-        for _ in range(n_fine):
-            a = f(x)
-            b = f(x + 0.5 * h * a)
-            c = f(x + 0.5 * h * b)
-            d = f(x + h * c)
-            x = x + h / 6 * (a + 2 * b + 2 * c + d)
+        x = held_torque_interval(x, tau, SCENARIO.plant, ts, n_fine)
         trace[round(t + ts, 10)] = x.copy()
     for t, expected in trace.items():
         i = int(round(t / 0.1))
@@ -91,7 +96,6 @@ def test_discrete_integral_action_against_a_step_by_step_reference():
     resp = simulate_sampled(scenario, ts)
     nominal = scenario.nominal()
     k_a = IntegralFeedback(nominal, integral_pole=-3.0)
-    m, g, J, JB, R = actual.m, actual.g, actual.J, actual.J_B, actual.R
     x, z = np.array(scenario.plant_x0, dtype=float), 0.0
     trace = {}
     for step in range(int(round(t_end / ts))):
@@ -100,23 +104,7 @@ def test_discrete_integral_action_against_a_step_by_step_reference():
         gains = k_a.gains(t)  # the exact formulas, not the table the controller reads
         tau = float(nominal.torque(t)) - float(gains[:4] @ (x - x_ref)) - gains[4] * z
         z += ts * (x[0] - x_ref[0])
-        h = ts / 100
-
-        def f(s, tau=tau):
-            r, rd, th, thd = s
-            return np.array([
-                rd,
-                (m * r * thd**2 - m * g * math.sin(th)) / (m + JB / R**2),
-                thd,
-                (tau - 2 * m * r * rd * thd - m * g * r * math.cos(th)) / (m * r**2 + J + JB),
-            ])
-
-        for _ in range(100):
-            a = f(x)
-            b = f(x + 0.5 * h * a)
-            c = f(x + 0.5 * h * b)
-            d = f(x + h * c)
-            x = x + h / 6 * (a + 2 * b + 2 * c + d)
+        x = held_torque_interval(x, tau, actual, ts, 100)
         trace[round(t + ts, 10)] = x.copy()
     checked = 0
     for t, expected in trace.items():
