@@ -166,8 +166,6 @@ def run(args: argparse.Namespace) -> int:
         scenario = dataclasses.replace(scenario, rig=rig)
     if args.integral is not None:
         scenario = dataclasses.replace(scenario, integral_pole=args.integral)
-    if args.integral is not None and args.sample_time is not None:
-        raise UsageError("--integral and --sample-time cannot be combined yet")
     run = simulate_table(scenario, sample_time=args.sample_time)
     write_experiment(
         args,

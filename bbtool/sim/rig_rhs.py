@@ -1,0 +1,197 @@
+"""The right-hand side of a rig loop on a batch of members, in preallocated buffers.
+
+A Monte Carlo study integrates thousands of rig loops (:func:`bbtool.rig.rig_loop`)
+with RK4 on the 1 ms noise grid (:mod:`bbtool.sim.fixed_step`): 32,000 right-hand
+sides for 8 s.  Evaluated block by block through :class:`bbtool.sim.fused.EvaluationPlan`
+each one allocates a few dozen arrays of the batch's size, gathers the blocks' inputs
+by matrix products and stacks their outputs; here the same equations are evaluated
+with in-place ufuncs on buffers allocated once, the per-member constants of the plant
+computed once, and every schedule (nominal, gains, entries of A(t), b(t)) read once
+per stage at the stage's scalar time:
+
+* sensor: r_m = r + n (:func:`bbtool.rig.sensor_block`);
+* control law (:func:`bbtool.blocks.state_feedback_block`, or with integral action
+  :func:`bbtool.integral.integral_feedback_block`): tau = tau* - k^T (x - x*) [- k_I z],
+  x the state with r_m for r (state feedback) or the observer's estimate;
+* actuator (:func:`bbtool.rig.actuator_block`): tau_sat = clip(tau, +-tau_max),
+  tau_applied = tau_sat + d;
+* plant, eq. (2) (:func:`bbtool.model.state_derivative`) with the member's m, R, J, J_B, g:
+  r'' = (m r theta_dot^2 - m g sin theta) / (m + J_B/R^2),
+  theta'' = (tau_applied - 2 m r r_dot theta_dot - m g r cos theta) / (m r^2 + J + J_B);
+* observer of section 4.2 (:func:`bbtool.blocks.observer_block`) on r_m and tau_sat;
+* integrator z' = r_m - r*.
+
+It restates those blocks for speed only: :meth:`RigRHS.agrees` compares it with the
+loop's own blocks (the fused plan) at random states, inputs and times, and
+:func:`bbtool.sim.fixed_step.simulate_on_grid` uses it only when they agree to 1e-12.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["RigRHS"]
+
+_PLANT_KEYS = ("m", "R", "J", "J_B", "g")
+
+
+class RigRHS:
+    """dx/dt of a rig loop for a batch: ``rhs(t, Y, u, out)`` with Y, out (nstates, B).
+
+    Parameters
+    ----------
+    design : bbtool.rig.RigDesign
+        What the rig loop was built from (``loop.rig_design``).
+    params : dict
+        The loop's parameters: the plant's ``m, R, J, J_B, g`` [SI units], floats or
+        arrays of shape (B,) (one plant per member).
+    nb : int
+        Batch size B.
+    """
+
+    def __init__(self, design, params: dict, nb: int) -> None:
+        from ..ltv import linearization_schedule
+
+        self.design = design
+        self.output_feedback = design.controller == "output"
+        self.with_integral = design.integral is not None
+        self.nstates = 4 + (4 if self.output_feedback else 0) + (1 if self.with_integral else 0)
+        self.nominal_table = design.nominal.schedule
+        self.gains = (design.integral if self.with_integral else design.feedback).schedule
+        if self.output_feedback:
+            self.observer_gains = design.observer.schedule
+            self.entries = linearization_schedule(design.observer.nominal)
+        tau_max = design.rig.tau_max
+        self.limit = None if tau_max is None else float(tau_max)
+        self._plant = {k: params[k] for k in _PLANT_KEYS}
+        self._constants()
+        self._buffers(nb)
+
+    def _constants(self) -> None:
+        m, R, J, J_B, g = (self._plant[k] for k in _PLANT_KEYS)
+        translational_inertia = m + J_B / (R * R)
+        self.c_centripetal = m / translational_inertia
+        self.c_gravity_2 = 2.0 * m * g / translational_inertia  # times sin(theta) / 2
+        self.m, self.g, self.j_total = m, g, J + J_B
+
+    def _buffers(self, nb: int) -> None:
+        self.nb = nb
+        self._work = np.empty((6, nb))
+
+    def select(self, keep: np.ndarray) -> None:
+        """Keep only the members ``keep`` (a boolean mask or indices of the current batch)."""
+        self._plant = {
+            k: (v[keep] if isinstance(v, np.ndarray) else v) for k, v in self._plant.items()
+        }
+        self._constants()
+        self._buffers(int(np.count_nonzero(keep)) if keep.dtype == bool else keep.size)
+
+    def __call__(self, t: float, Y: np.ndarray, u: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Write dx/dt at time t [s] of the states Y with inputs u (r_noise, tau_dist rows)."""
+        r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = self.nominal_table(t).tolist()
+        gains = self.gains(t).tolist()
+        r, r_dot, theta, theta_dot = Y[0], Y[1], Y[2], Y[3]
+        acc, w, r_error, tau, s, c = self._work
+        # sensor: r_m - r* (the measured tracking error)
+        np.add(r, u[0], out=r_error)
+        r_error -= r_ref
+        # control law: tau = tau* - k^T (x - x*) [- k_I z], as tau*' - sum k_i x_i
+        if self.output_feedback:  # x - x* is the observer's x_hat_delta
+            rows, tau_offset = Y[4:8], tau_ref
+            np.multiply(rows[0], gains[0], out=acc)
+        else:  # the plant's state with r_m for r; k2..k4 times x* go into the offset
+            rows, tau_offset = Y[0:4], tau_ref + (
+                gains[1] * r_ref_dot + gains[2] * theta_ref + gains[3] * theta_ref_dot
+            )
+            np.multiply(r_error, gains[0], out=acc)
+        for row, k in zip(rows[1:], gains[1:4], strict=True):
+            np.multiply(row, k, out=w)
+            acc += w
+        if self.with_integral:
+            np.multiply(Y[-1], gains[4], out=w)
+            acc += w
+            out[-1] = r_error  # z' = r_m - r*
+        np.subtract(tau_offset, acc, out=tau)
+        if self.limit is not None:
+            np.clip(tau, -self.limit, self.limit, out=tau)  # tau_sat
+        if self.output_feedback:
+            self._observer(t, Y[4:8], r_error, tau, tau_ref, out[4:8], acc, w)
+        np.add(tau, u[1], out=tau)  # tau_applied
+        # plant, eq. (2): r'' = c_c r theta_dot^2 - c_g sin theta,
+        # theta'' = (tau_applied - m r (2 r_dot theta_dot + g cos theta)) / (m r r + J + J_B)
+        half_sin = self._sin_cos(theta, s, c, w)
+        out[0] = r_dot
+        out[2] = theta_dot
+        r_ddot = out[1]
+        np.multiply(theta_dot, theta_dot, out=r_ddot)
+        r_ddot *= r
+        r_ddot *= self.c_centripetal
+        half_sin *= self.c_gravity_2
+        r_ddot -= half_sin
+        m_r = acc
+        np.multiply(r, self.m, out=m_r)
+        np.multiply(r_dot, theta_dot, out=w)
+        w *= 2.0
+        c *= self.g
+        w += c
+        w *= m_r
+        numerator = tau
+        numerator -= w
+        np.multiply(m_r, r, out=w)
+        w += self.j_total
+        np.divide(numerator, w, out=out[3])
+        return out
+
+    @staticmethod
+    def _sin_cos(theta, s, c, w) -> np.ndarray:
+        """sin(theta) / 2 into ``s`` and cos(theta) into ``c``, from t = tan(theta/2):
+        sin = 2t/(1 + t^2), cos = (1 - t^2)/(1 + t^2).  Returns ``s``.
+
+        One vectorized tangent instead of numpy's scalar-loop sine and cosine (about 6x
+        cheaper here); a few ulp from np.sin and np.cos for |theta| < pi.
+        """
+        np.multiply(theta, 0.5, out=w)
+        np.tan(w, out=w)  # t
+        np.multiply(w, w, out=c)  # t^2
+        np.add(c, 1.0, out=s)  # 1 + t^2
+        np.subtract(1.0, c, out=c)
+        c /= s
+        np.divide(w, s, out=s)
+        return s
+
+    def _observer(self, t, xd, r_error, tau_sat, tau_ref, out, innovation, w) -> None:
+        """x_hat_delta' = A x_hat_delta + b (tau_sat - tau*) + H (r_m - r* - x_hat_delta_1)."""
+        a21, a23, a24, a41, a42, a43, a44, b4 = self.entries(t).tolist()
+        h1, h2, h3, h4 = self.observer_gains(t).tolist()
+        np.subtract(r_error, xd[0], out=innovation)
+        np.multiply(innovation, h1, out=out[0])
+        out[0] += xd[1]
+        np.multiply(innovation, h3, out=out[2])
+        out[2] += xd[3]
+        np.multiply(xd[0], a21, out=out[1])
+        for row, a in ((xd[2], a23), (xd[3], a24), (innovation, h2)):
+            np.multiply(row, a, out=w)
+            out[1] += w
+        np.subtract(tau_sat, tau_ref, out=out[3])
+        out[3] *= b4
+        for row, a in ((xd[0], a41), (xd[1], a42), (xd[2], a43), (xd[3], a44), (innovation, h4)):
+            np.multiply(row, a, out=w)
+            out[3] += w
+
+    def agrees(self, plan, params: dict, t0: float, Y: np.ndarray, *, rtol: float = 1e-12,
+               seed: int = 0) -> bool:
+        """Whether this right-hand side is the plan's (the loop's blocks) near the states Y.
+
+        Compared at three times from t0 on and at Y perturbed at random (and random
+        inputs), member by member, relative to each derivative's scale.
+        """
+        rng = np.random.default_rng(seed)
+        for t in (t0, t0 + 2.5, t0 + 4.75):
+            X = Y + rng.normal(0.0, 0.02, Y.shape)
+            u = rng.normal(0.0, 1e-3, (2, Y.shape[1]))
+            expected = plan.rhs(t, X, u, params)
+            got = self(t, X, u, np.empty_like(X))
+            scale = 1.0 + np.abs(expected).max(axis=1, keepdims=True)
+            if not np.all(np.abs(got - expected) <= rtol * scale):
+                return False
+        return True
