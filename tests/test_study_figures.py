@@ -1,0 +1,91 @@
+"""The study figures of bbtool.plots.studies draw the results they are given.
+
+The drawn data are compared with the result objects (percentiles and differences
+recomputed here with numpy) and with the nominal in closed form (r* at rest outside
+[t_i, t_f]).
+"""
+
+import io
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from matplotlib.collections import PolyCollection  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from bbtool.compare import compare_designs  # noqa: E402
+from bbtool.montecarlo import MonteCarlo, parse_spread, run_montecarlo  # noqa: E402
+from bbtool.plots.studies import figure_compare, figure_montecarlo  # noqa: E402
+from bbtool.scenarios import Scenario  # noqa: E402
+
+
+def lines(ax):
+    return {ln.get_label(): ln for ln in ax.get_lines() if not ln.get_label().startswith("_")}
+
+
+def renders(fig):
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=40)
+    return buffer.getvalue()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def montecarlo_result():
+    # a spread of the beam's inertia: the runs differ, and all of them converge
+    study = MonteCarlo(Scenario(), runs=6, spreads=(parse_spread("J=20%"),), seed=3)
+    return run_montecarlo(study)
+
+
+def test_figure_montecarlo_draws_the_band_the_median_and_the_errors(montecarlo_result):
+    result = montecarlo_result
+    fig = figure_montecarlo(result)
+    assert isinstance(fig, Figure)
+    band, hist = fig.axes
+    traces = result.columns["r_trace"]
+    drawn = lines(band)
+    assert np.isfinite(traces).all()  # no run diverged: every trace is complete
+    np.testing.assert_allclose(drawn["median r"].get_ydata(), np.median(traces, axis=0))
+    # r* (nominal) in closed form: 0.8 m before t_i = 2 s, 0.3 m after t_f = 5.5 s
+    t, r_ref = np.asarray(drawn["r* (nominal)"].get_xdata()), drawn["r* (nominal)"].get_ydata()
+    np.testing.assert_allclose(r_ref[t <= 2.0], 0.8, atol=1e-12)
+    np.testing.assert_allclose(r_ref[t >= 5.5], 0.3, atol=1e-12)
+    # the shaded band spans the 5th to the 95th percentile of the runs at each time
+    (shade,) = [c for c in band.collections if isinstance(c, PolyCollection)]
+    y = shade.get_paths()[0].vertices[:, 1]
+    low, high = np.percentile(traces, [5, 95], axis=0)
+    assert y.min() == pytest.approx(low.min()) and y.max() == pytest.approx(high.max())
+    # one histogram count per run, over the final errors in mm
+    (bars,) = hist.containers
+    heights = [p.get_height() for p in bars]
+    assert sum(heights) == np.isfinite(result.columns["r_error"]).sum() == 6
+    lefts = [p.get_x() for p in bars]
+    assert min(lefts) == pytest.approx(1e3 * result.columns["r_error"].min())
+    converged = 100 * np.mean(result.columns["converged"])
+    assert band.get_title().startswith(f"6 runs (J=20%): {converged:.1f} % converged")
+    assert renders(fig)
+
+
+@pytest.fixture(scope="module")
+def comparison():
+    return compare_designs(Scenario(controller="state", samples=201), ("paper", "ltv"),
+                           sweep=False)
+
+
+def test_figure_compare_overlays_each_design_on_the_nominal(comparison):
+    fig = figure_compare(comparison)
+    ax_r, ax_theta, ax_tau = fig.axes
+    assert len(fig.axes) == 3  # no sweeps, no region-of-attraction row
+    for design in ("paper", "ltv"):
+        out = comparison.responses[design].outputs
+        np.testing.assert_array_equal(lines(ax_r)[design].get_ydata(), out["r"])
+        np.testing.assert_array_equal(lines(ax_theta)[design].get_ydata(), out["theta"])
+        np.testing.assert_allclose(lines(ax_tau)[design].get_ydata(),
+                                   np.subtract(out["tau"], out["tau_ref"]))
+    nominal = lines(ax_r)["nominal"]
+    t = np.asarray(nominal.get_xdata())
+    np.testing.assert_allclose(nominal.get_ydata()[t <= 2.0], 0.8, atol=1e-12)
+    assert "Designs compared, state feedback" in fig._suptitle.get_text()
+    assert renders(fig)
