@@ -795,7 +795,8 @@ class SimulationTable(Experiment):
     summary: dict = field(compare=False)
 
     @property
-    def plot_name(self) -> str:  # Figure 4 for state, Figure 5 for output feedback
+    def plot_name(self) -> str:
+        """The figure ``--plot`` saves: Figure 4 (state) or Figure 5 (output feedback)."""
         return self.figure_names[0]
 
     @property

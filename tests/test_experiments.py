@@ -294,3 +294,21 @@ def test_readme_experiments_tour_runs():
     exec(compile(code, "README.md", "exec"), namespace)
     assert namespace["plan"].summary["theta_ref_max_abs"] == pytest.approx(0.0646, abs=5e-4)
     assert namespace["ranks"].summary["controllable"] is True
+
+
+def test_plan_rank_gains_do_not_import_python_control():
+    import os
+    import subprocess
+    import sys
+
+    child = (
+        "import sys, bbtool as bb\n"
+        "bb.plan_table(samples=5, exact=True); bb.rank_table(samples=5)\n"
+        "bb.gains_table(samples=5, design='ltv').figure()\n"
+        "print('control' in sys.modules, 'matplotlib.pyplot' in sys.modules)\n"
+    )
+    env = dict(os.environ, MPLBACKEND="Agg")
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    done = subprocess.run([sys.executable, "-c", child], env=env, capture_output=True,
+                          text=True, timeout=120, check=True)
+    assert done.stdout.split() == ["False", "False"]

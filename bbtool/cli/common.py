@@ -6,6 +6,11 @@ with two functions: ``add_parser(subparsers, parents)``, which adds its parser (
 ``parents=parents`` so it gets the common options and ``--config``) and sets
 ``handler=run``, and ``run(args) -> int``, which does the work and returns the exit
 status.  :data:`bbtool.cli.main.SUBCOMMANDS` lists them in help order.
+
+A handler checks its options, calls the function of :mod:`bbtool.experiments` (or of the
+subcommand's own module) that computes everything, and hands the result to
+:func:`write_outputs` (:func:`write_experiment` for an experiments result), which writes
+``--plot``, ``--out`` and ``--json`` (or the text summary) all together or not at all.
 """
 
 from __future__ import annotations
