@@ -71,6 +71,8 @@ class Schedule:
         self.pieces, degree_plus_one, self.size = self.coefficients.shape
         self._segment_pieces = np.asarray(pieces, dtype=int)
         self._offsets = np.concatenate([[0], np.cumsum(self._segment_pieces)[:-1]])
+        self._first_piece = self._offsets.tolist()  # of each segment, for a float t
+        self._pieces = list(self.coefficients)  # (D+1, m) views: cheaper to pick than slices
         self._scales = self._segment_pieces / np.diff(self.edges)
         self._inner_edges = [float(e) for e in self.edges[1:-1]]
         self._powers = np.arange(degree_plus_one, dtype=float)
@@ -80,6 +82,7 @@ class Schedule:
             if constant is not None:
                 constant.setflags(write=False)
         self._last_t, self._last_value = None, None
+        self._at_t, self._at_list = None, None
 
     def _wrap(self, t):
         """Map times after the table's end into its last period (periodic references)."""
@@ -156,10 +159,12 @@ class Schedule:
         if t == self._last_t:
             return self._last_value
         value = self._evaluate(t)
+        value.setflags(write=False)  # shared by the callers at the same t
         self._last_t, self._last_value = t, value
         return value
 
     def _evaluate(self, t: float) -> np.ndarray:
+        """The table at a float time: the piece's local polynomial, one dot product."""
         if t < self.t_i and self.before is not None:
             return self.before
         if t > self.t_f:
@@ -171,14 +176,48 @@ class Schedule:
             k = bisect.bisect_right(self._inner_edges, t)
             x = (t - self.edges[k]) * self._scales[k]
             j = min(max(int(x), 0), self._segment_pieces[k] - 1)
-            value = ((x - j) ** self._powers) @ self.coefficients[self._offsets[k] + j]
-            value.setflags(write=False)
-            return value
+            return np.power(x - j, self._powers) @ self._pieces[self._first_piece[k] + j]
         x = (t - self.t_i) * self._scale
         j = min(max(int(x), 0), self.pieces - 1)
-        value = ((x - j) ** self._powers) @ self.coefficients[j]
-        value.setflags(write=False)
-        return value
+        return np.power(x - j, self._powers) @ self._pieces[j]
+
+    def at(self, t):
+        """The values at ``t`` as a sequence of ``m`` entries, bit for bit as :meth:`__call__`.
+
+        A float ``t`` gives a list of floats (for arithmetic on plain floats, much faster than
+        on numpy scalars); an array of times of shape (N,) gives an (m, N) array whose column
+        n is exactly ``self(t[n])`` (the same power and dot product per time, unlike the
+        Horner evaluation of :meth:`columns`): the samples of one run evaluated at once give
+        the values the run saw.
+        """
+        if isinstance(t, np.ndarray) and t.ndim:
+            return self._exact_columns(t)
+        if t == self._at_t:
+            return self._at_list
+        values = self._evaluate(t).tolist()
+        self._at_t, self._at_list = t, values
+        return values
+
+    def _exact_columns(self, t: np.ndarray) -> np.ndarray:
+        """:meth:`_evaluate` at every time of ``t`` (N,) at once: shape (m, N)."""
+        t = np.asarray(t, dtype=float)
+        wrapped = self._wrap(t) if self.period is not None else t
+        if self._inner_edges:
+            k = np.searchsorted(self._inner_edges, wrapped, side="right")
+            x = (wrapped - self.edges[k]) * self._scales[k]
+            last = self._segment_pieces[k] - 1
+        else:
+            k, x, last = 0, (wrapped - self.t_i) * self._scale, self.pieces - 1
+        j = np.clip(np.trunc(x), 0, last).astype(int)  # int() of _evaluate truncates too
+        rows = self._offsets[k] + j
+        # one (1, D+1) @ (D+1, m) product per time: numpy makes the call of _evaluate each
+        powers = (x - j)[:, None] ** self._powers
+        out = np.matmul(powers[:, None, :], self.coefficients[rows])[:, 0, :]
+        if self.before is not None:
+            out[t < self.t_i] = self.before
+        if self.after is not None:
+            out[t > self.t_f] = self.after
+        return out.T
 
     def columns(self, t: np.ndarray) -> np.ndarray:
         """Values at times ``t`` of shape (B,), as columns: shape (m, B).
