@@ -21,6 +21,10 @@ The blocks read the time-varying quantities (k(t), H(t), the entries of A(t), b(
 from verified tables (:class:`bbtool.schedule.Schedule`): one small dot product per
 call instead of re-running the exact formulas, which the tables reproduce to 1e-11 of
 each signal's range.
+
+Each block also carries its equations as a *kernel* (``block.kernel``, see
+:mod:`bbtool.sim.fused`): functions of plain floats that the block's own ``outfcn`` and
+``updfcn`` call, and that the fused evaluator calls directly, without small numpy arrays.
 """
 
 from __future__ import annotations
@@ -64,29 +68,31 @@ def state_feedback_block(
     """
     gains = feedback.schedule
 
+    def torque(t, x, u):
+        """tau = tau* - k^T (x - x*) from floats, or from rows of one run's samples."""
+        k1, k2, k3, k4 = gains.at(t)
+        r, r_dot, theta, theta_dot, r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = u
+        return (
+            tau_ref
+            - k1 * (r - r_ref)
+            - k2 * (r_dot - r_ref_dot)
+            - k3 * (theta - theta_ref)
+            - k4 * (theta_dot - theta_ref_dot),
+        )
+
     def outfcn(t, x, u, params):
         if u.ndim > 1:  # a batch of inputs, one column per member (t scalar or (B,))
             k1, k2, k3, k4 = np.reshape(gains(t), (4, -1))
             d = u[0:4] - u[4:8]
             # element by element: each member's torque depends on its own column only
             return (u[8] - (k1 * d[0] + k2 * d[1] + k3 * d[2] + k4 * d[3]))[None]
-        k1, k2, k3, k4 = gains(t).tolist()  # plain floats: much faster than numpy scalars
-        r, r_dot, theta, theta_dot, r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = (
-            u.tolist()
-        )
-        return np.array(
-            [
-                tau_ref
-                - k1 * (r - r_ref)
-                - k2 * (r_dot - r_ref_dot)
-                - k3 * (theta - theta_ref)
-                - k4 * (theta_dot - theta_ref_dot)
-            ]
-        )
+        return np.array(torque(t, x, u.tolist()))  # plain floats: faster than numpy scalars
 
-    return ct.nlsys(
+    block = ct.nlsys(
         None, outfcn, inputs=[*measured, *NOMINAL_SIGNALS], outputs=["tau"], name=name
     )
+    block.kernel = lambda params: (torque, None)
+    return block
 
 
 def observer_block(
@@ -112,35 +118,40 @@ def observer_block(
     gains = observer.schedule
     entries = linearization_schedule(observer.nominal)
 
-    def updfcn(t, x, u, params):
-        if np.ndim(t):  # one time per member of a batch: rows of shape (B,)
-            a21, a23, a24, a41, a42, a43, a44, b4 = entries(t)
-            h1, h2, h3, h4 = gains(t)
-        else:
-            a21, a23, a24, a41, a42, a43, a44, b4 = entries(t).tolist()
-            h1, h2, h3, h4 = gains(t).tolist()
-        if x.ndim > 1:  # a batch of states, one column per member
-            x0, x1, x2, x3 = x
-            innovation = u[0] - u[2] - x0
-            u_delta = u[1] - u[6]
-        else:
-            x0, x1, x2, x3 = x.tolist()
-            r, tau, r_ref, _, _, _, tau_ref = u.tolist()
-            innovation = r - r_ref - x0
-            u_delta = tau - tau_ref
-        return np.array(
-            [
-                x1 + h1 * innovation,
-                a21 * x0 + a23 * x2 + a24 * x3 + h2 * innovation,
-                x3 + h3 * innovation,
-                a41 * x0 + a42 * x1 + a43 * x2 + a44 * x3 + b4 * u_delta + h4 * innovation,
-            ]
+    def rate(a, h, x, innovation, u_delta):
+        """x_hat_delta' from A(t), b(t) entries ``a``, gains ``h`` and the estimate ``x``."""
+        a21, a23, a24, a41, a42, a43, a44, b4 = a
+        h1, h2, h3, h4 = h
+        x0, x1, x2, x3 = x
+        return (
+            x1 + h1 * innovation,
+            a21 * x0 + a23 * x2 + a24 * x3 + h2 * innovation,
+            x3 + h3 * innovation,
+            a41 * x0 + a42 * x1 + a43 * x2 + a44 * x3 + b4 * u_delta + h4 * innovation,
         )
 
-    def outfcn(t, x, u, params):
-        return np.array([u[2] + x[0], u[3] + x[1], u[4] + x[2], u[5] + x[3]])
+    def update(t, x, u):
+        """The observer's right-hand side on plain floats (the kernel)."""
+        r, tau, r_ref, _, _, _, tau_ref = u
+        return rate(entries.at(t), gains.at(t), x, r - r_ref - x[0], tau - tau_ref)
 
-    return ct.nlsys(
+    def updfcn(t, x, u, params):
+        if x.ndim == 1 and not np.ndim(t):
+            return np.array(update(t, x.tolist(), u.tolist()))
+        # a batch: one time per member (rows of shape (B,)) and/or one column per member
+        a, h = (entries(t), gains(t)) if np.ndim(t) else (entries.at(t), gains.at(t))
+        if x.ndim > 1:
+            return np.array(rate(a, h, x, u[0] - u[2] - x[0], u[1] - u[6]))
+        return np.array(rate(a, h, x.tolist(), u[0] - u[2] - x[0], u[1] - u[6]))
+
+    def estimate(t, x, u):
+        """x_hat = x* + x_hat_delta, from floats, numpy arrays or rows of samples."""
+        return (u[2] + x[0], u[3] + x[1], u[4] + x[2], u[5] + x[3])
+
+    def outfcn(t, x, u, params):
+        return np.array(estimate(t, x, u))
+
+    block = ct.nlsys(
         updfcn,
         outfcn,
         inputs=[measured, torque, *NOMINAL_SIGNALS],
@@ -148,3 +159,5 @@ def observer_block(
         outputs=list(HAT_SIGNALS),
         name=name,
     )
+    block.kernel = lambda params: (estimate, update)
+    return block

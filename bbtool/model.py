@@ -84,6 +84,9 @@ def total_energy(x, plant: PlantParameters = PlantParameters()):
     return kinetic + potential_energy((r, theta), plant)
 
 
+_PLAIN_NUMBERS = (float, int)
+
+
 def state_derivative(x, tau, plant: PlantParameters = PlantParameters()) -> tuple[float, ...]:
     """Right-hand side of eq. (2) in state form, x' = f(x, tau).
 
@@ -102,7 +105,7 @@ def state_derivative(x, tau, plant: PlantParameters = PlantParameters()) -> tupl
     """
     r, r_dot, theta, theta_dot = x
     m, g = plant.m, plant.g
-    if isinstance(theta, float | int):
+    if isinstance(theta, _PLAIN_NUMBERS):
         if not math.isfinite(theta):  # an overflowed state: NaN, which the solver's
             return r_dot, math.nan, theta_dot, math.nan  # divergence check reports
         sin_t, cos_t = math.sin(theta), math.cos(theta)
@@ -117,6 +120,17 @@ def state_derivative(x, tau, plant: PlantParameters = PlantParameters()) -> tupl
 
 def _plant_from_params(params: dict) -> PlantParameters:
     return PlantParameters(**{k: params[k] for k in ("m", "R", "J", "J_B", "g")})
+
+
+class _PlantConstants:
+    """What :func:`state_derivative` reads of a :class:`PlantParameters`, read once (its
+    property ``translational_inertia`` is not recomputed at every evaluation)."""
+
+    __slots__ = ("m", "g", "J", "J_B", "translational_inertia")
+
+    def __init__(self, plant: PlantParameters) -> None:
+        self.m, self.g, self.J, self.J_B = plant.m, plant.g, plant.J, plant.J_B
+        self.translational_inertia = plant.translational_inertia
 
 
 class PlantArrays:
@@ -149,20 +163,33 @@ def plant_system(
     defaults = {"m": plant.m, "R": plant.R, "J": plant.J, "J_B": plant.J_B, "g": plant.g}
     cache: dict = {}
 
-    def updfcn(t, x, u, params):
+    def parameters(params: dict) -> PlantParameters | PlantArrays:
+        """The plant of ``params``: validated once per distinct set of values."""
         key = tuple(params[k] for k in ("m", "R", "J", "J_B", "g"))
         if isinstance(key[0], np.ndarray):  # one plant per member of a batch
-            return np.array(state_derivative(x, u[0], PlantArrays(*key)))
+            return PlantArrays(*key)
         p = cache.get(key)
         if p is None:
             p = cache.setdefault(key, _plant_from_params(params))
-        if x.ndim > 1:  # a batch of states, one column per member
+        return p
+
+    def updfcn(t, x, u, params):
+        p = parameters(params)
+        if x.ndim > 1 or isinstance(p, PlantArrays):  # a batch, one column per member
             return np.array(state_derivative(x, u[0], p))
         return np.array(state_derivative(x.tolist(), float(u[0]), p))
 
+    def kernel(params: dict):
+        """eq. (2) on plain floats for the plant of ``params`` (None for a batch of plants)."""
+        p = parameters(params)
+        if isinstance(p, PlantArrays):
+            return None
+        constants = _PlantConstants(p)
+        return None, lambda t, x, u: state_derivative(x, u[0], constants)
+
     import control as ct  # here, not at the top: plan/rank/gains never build IO systems
 
-    return ct.nlsys(
+    system = ct.nlsys(
         updfcn,
         lambda t, x, u, params: x,
         inputs=["tau"],
@@ -171,3 +198,5 @@ def plant_system(
         params=defaults,
         name=name,
     )
+    system.kernel = kernel  # outputs: the states; see bbtool.sim.fused
+    return system

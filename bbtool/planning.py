@@ -431,4 +431,7 @@ def planner_system(
 
     import control as ct  # here, not at the top: plan/rank/gains never build IO systems
 
-    return ct.nlsys(None, outfcn, inputs=0, outputs=list(NOMINAL_SIGNALS), name=name)
+    system = ct.nlsys(None, outfcn, inputs=0, outputs=list(NOMINAL_SIGNALS), name=name)
+    if tabulated:  # the table on plain floats, for bbtool.sim.fused (see bbtool.blocks)
+        system.kernel = lambda params: (lambda t, x, u: table.at(t), None)
+    return system
