@@ -282,13 +282,15 @@ def simulate(
         )
     detector = DivergenceEvent(criterion)
     input_times, inputs = _external_inputs(loop, timepts, inputs, input_times)
-    if fast:
+    respond = ct.input_output_response
+    if fast:  # the fused system, its outputs evaluated at all samples at once
         from .sim.fused import fast_system
+        from .sim.fused import input_output_response as respond
 
         loop = fast_system(loop, timepts[0], initial_state, params)
     internal = summary_times(timepts)
     try:
-        fine = ct.input_output_response(
+        fine = respond(
             loop,
             internal if np.isscalar(inputs) else input_times,
             inputs,

@@ -25,12 +25,32 @@ dependence that shows only outside the probed range, so :func:`fast_system` (wha
 :func:`bbtool.diagram.simulate` uses) compares the fused system with the interconnection
 at the initial point and falls back to the interconnection if they differ.
 
-For the loop of Figure 4 one right-hand side costs about 12 us fused against 56 us
+Kernels.  A block may carry its equations on plain floats as ``block.kernel``: a function
+of the block's parameters (the dict its ``outfcn``/``updfcn`` receive) returning
+``(output, update)``, each a function ``f(t, x, u)`` of the time and sequences of the
+block's states and inputs that returns a sequence of its outputs or state derivatives
+(``output`` None: the outputs are the first states; ``update`` None: no states), bit for
+bit what ``outfcn``/``updfcn`` return; or None where it has no kernel for those
+parameters.  ``output`` also takes an array of times (N,) with rows of shape (N,) (the
+samples of one run) and then gives rows.  bbtool's blocks have kernels
+(:mod:`bbtool.blocks`, :func:`bbtool.model.plant_system`,
+:func:`bbtool.planning.planner_system`); when every block of a loop has one, the plan
+evaluates the kernels on Python lists instead of the blocks' numpy functions: no small
+arrays, slices or ``tolist`` per block, the parameters resolved once per run.
+
+Outputs.  ``control.input_output_response`` evaluates the outputs after integrating, one
+sample at a time.  :func:`input_output_response` (what :func:`bbtool.diagram.simulate`
+calls) integrates the loop's states with ``control.input_output_response`` and then
+evaluates the outputs at all samples at once (:meth:`EvaluationPlan.sample_outputs`), with
+the same values.
+
+For the loop of Figure 4 one right-hand side costs about 6 us fused against 56 us
 interconnected; see ``benchmarks/run.py`` for whole simulations.
 """
 
 from __future__ import annotations
 
+import operator
 import weakref
 from collections.abc import Iterable, Mapping
 
@@ -39,7 +59,15 @@ import numpy as np
 
 from ..errors import BBToolError
 
-__all__ = ["AlgebraicLoopError", "EvaluationPlan", "fuse", "fused", "agrees", "fast_system"]
+__all__ = [
+    "AlgebraicLoopError",
+    "EvaluationPlan",
+    "fuse",
+    "fused",
+    "agrees",
+    "fast_system",
+    "input_output_response",
+]
 
 
 class AlgebraicLoopError(BBToolError):
@@ -93,6 +121,20 @@ def _gather(rows: np.ndarray, external: np.ndarray):
     if np.all(np.diff(index) == 1):
         return slice(int(index[0]), int(index[-1]) + 1)
     return index
+
+
+def _list_getter(gather):
+    """The gather of :func:`_gather` (slice or indices) as a function of a list of signals."""
+    if isinstance(gather, slice):
+        return operator.itemgetter(gather)
+    if len(gather) == 1:
+        return operator.itemgetter(slice(int(gather[0]), int(gather[0]) + 1))
+    return operator.itemgetter(*(int(i) for i in gather))
+
+
+def _states_as_outputs(noutputs: int):
+    """The output kernel of a block whose outputs are its first ``noutputs`` states."""
+    return lambda t, x, u: x[:noutputs]
 
 
 class _Block:
@@ -200,6 +242,14 @@ class EvaluationPlan:
         self._updates = tuple(
             (b.updfcn, b.states, b.gather, k) for k, b in enumerate(order) if b.dynamic
         )
+        # The kernels (see the module docstring), bound to the parameters of a run.
+        self._kernel_ready = all(
+            b.gather is not None and getattr(b.sys, "kernel", None) is not None for b in order
+        )
+        self._output_get = None if out_gather is None else _list_getter(out_gather)
+        self._bound_params: dict | None = None
+        self._bound = None
+        self._states_only = None
 
     def _feedthrough(self, block: _Block, declared) -> np.ndarray:
         sys = block.sys
@@ -225,6 +275,50 @@ class EvaluationPlan:
             self._local = [{**b.sys.params, **params} for b in self.order]
             self._params_seen = params
         return self._local
+
+    def _bind(self, params: dict):
+        """The blocks' kernels for ``params``: (outputs, updates) in evaluation order, or None
+        (some block has no kernel for these parameters)."""
+        if params is self._bound_params:
+            return self._bound
+        bound = None
+        if self._kernel_ready:
+            local = self._locals(params)
+            outputs, updates = [], []
+            for k, b in enumerate(self.order):
+                pair = b.sys.kernel(local[k])
+                if pair is None or (b.dynamic and pair[1] is None):
+                    break
+                output, update = pair
+                get = _list_getter(b.gather)
+                output = output or _states_as_outputs(b.sys.noutputs)
+                outputs.append((output, b.states, get, b.outputs))
+                if b.dynamic:
+                    updates.append((update, b.states, get))
+            else:
+                bound = (tuple(outputs), tuple(updates))
+        self._bound_params, self._bound = params, bound
+        return bound
+
+    def _kernel_signals(self, t, xs: list, outputs) -> list:
+        """The signal list from the output kernels: floats (one evaluation) or rows."""
+        sig = [0.0] * self.nsignals
+        for output, states, get, where in outputs:
+            sig[where] = output(t, xs[states], get(sig))
+        if len(sig) != self.nsignals:
+            raise ValueError("a block kernel returned the wrong number of outputs")
+        return sig
+
+    def _kernel_rhs(self, t, x: np.ndarray, bound) -> np.ndarray:
+        outputs, updates = bound
+        xs = x.tolist()
+        sig = self._kernel_signals(t, xs, outputs)
+        xdot = [0.0] * self.nstates
+        for update, states, get in updates:
+            xdot[states] = update(t, xs[states], get(sig))
+        if len(xdot) != self.nstates:
+            raise ValueError("a block kernel returned the wrong number of derivatives")
+        return np.array(xdot)
 
     # -- evaluation -------------------------------------------------------------------
     def _inputs(self, b: _Block, sig: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -267,6 +361,13 @@ class EvaluationPlan:
 
     def rhs(self, t, x, u, params: dict) -> np.ndarray:
         """dx/dt of the whole loop, shape like ``x``."""
+        if x.ndim == 1 and self._kernel_ready:
+            bound = self._bound if params is self._bound_params else self._bind(params)
+            if bound is not None:
+                try:
+                    return self._kernel_rhs(t, x, bound)
+                except ValueError:  # a kernel returned an unusual shape: the general path
+                    pass
         if self._steps is not None and x.ndim == 1:
             local = self._local if params is self._params_seen else self._locals(params)
             try:
@@ -297,6 +398,14 @@ class EvaluationPlan:
 
     def output(self, t, x, u, params: dict) -> np.ndarray:
         """The loop's outputs, shape (noutputs,) or (noutputs, B)."""
+        if x.ndim == 1 and self._kernel_ready and self._output_get is not None:
+            bound = self._bound if params is self._bound_params else self._bind(params)
+            if bound is not None:
+                try:
+                    sig = self._kernel_signals(t, x.tolist(), bound[0])
+                    return np.array(self._output_get(sig), dtype=float)
+                except ValueError:
+                    pass
         g = self._output_gather
         if self._steps is not None and g is not None and x.ndim == 1:
             local = self._local if params is self._params_seen else self._locals(params)
@@ -310,6 +419,44 @@ class EvaluationPlan:
         blocks = sorted(self.order, key=lambda b: b.position)
         ulist = [self._inputs(b, sig, u) for b in blocks]
         return self.loop.output_map @ np.concatenate([sig, *ulist], axis=0)
+
+
+    def sample_outputs(self, t, x, u, params: dict) -> np.ndarray:
+        """The outputs at all N samples of one run at once, shape (noutputs, N).
+
+        ``t`` of shape (N,), ``x`` (nstates, N), ``u`` (ninputs, N).  Column n is bit for
+        bit ``output(t[n], x[:, n], u[:, n], params)``, what ``control.input_output_response``
+        computes sample by sample: the output kernels are evaluated on rows of samples, or,
+        for blocks without kernels, the samples are evaluated one at a time.
+        """
+        t = np.asarray(t, dtype=float)
+        x = np.asarray(x, dtype=float).reshape(self.nstates, t.size)
+        u = np.asarray(u, dtype=float).reshape(self.ninputs, t.size)
+        bound = self._bind(params) if self._output_get is not None else None
+        y = np.empty((self.loop.noutputs, t.size))
+        if bound is None:
+            for n in range(t.size):
+                y[:, n] = self.output(t[n], x[:, n], u[:, n], params)
+            return y
+        sig = self._kernel_signals(t, list(x), bound[0])
+        for i, row in enumerate(self._output_get(sig)):
+            y[i] = row
+        return y
+
+    def states_only(self) -> ct.NonlinearIOSystem:
+        """The loop's dynamics as a ``control`` system whose outputs are its states."""
+        if self._states_only is None:
+            loop = self.loop
+            self._states_only = ct.nlsys(
+                self.rhs,
+                None,
+                inputs=list(loop.input_labels),
+                states=list(loop.state_labels),
+                outputs=list(loop.state_labels),
+                params=dict(loop.params),
+                name=f"{loop.name}_states",
+            )
+        return self._states_only
 
 
 def fuse(loop, *, feedthrough=None, name: str | None = None) -> ct.NonlinearIOSystem:
@@ -389,3 +536,43 @@ def fast_system(loop, t0: float, x0, params: dict | None = None):
     except Exception:  # noqa: BLE001 - any trouble: the interconnection is the reference
         return loop
     return system if ok else loop
+
+
+def input_output_response(
+    system,
+    timepts,
+    inputs=0.0,
+    initial_state=0.0,
+    *,
+    params: dict | None = None,
+    transpose: bool = False,
+    return_states: bool = False,
+    squeeze=None,
+    **kwargs,
+) -> ct.TimeResponseData:
+    """``control.input_output_response``, with the outputs of a fused system vectorized.
+
+    For a system made by :func:`fuse`, the states are integrated by
+    ``control.input_output_response`` (same solver, same steps, same states) and the
+    outputs are then evaluated at all samples at once by
+    :meth:`EvaluationPlan.sample_outputs`: the same values as the sample-by-sample loop
+    of ``control.input_output_response``, bit for bit.  Any other system goes to
+    ``control.input_output_response`` unchanged.  Arguments as there.
+    """
+    plan = getattr(system, "plan", None)
+    if not isinstance(plan, EvaluationPlan) or not isinstance(system, ct.NonlinearIOSystem):
+        return ct.input_output_response(
+            system, timepts, inputs, initial_state, params=params, transpose=transpose,
+            return_states=return_states, squeeze=squeeze, **kwargs,
+        )  # fmt: skip
+    run = ct.input_output_response(
+        plan.states_only(), timepts, inputs, initial_state, params=params, **kwargs
+    )
+    outputs = plan.sample_outputs(run.t, run.x, run.u, {**system.params, **(params or {})})
+    return ct.TimeResponseData(
+        run.t, outputs, run.x, run.u, params=params, issiso=system.issiso(),
+        output_labels=system.output_labels, input_labels=system.input_labels,
+        state_labels=system.state_labels, sysname=system.name,
+        title="Input/output response for " + system.name, transpose=transpose,
+        return_x=return_states, squeeze=squeeze, success=run.success, message=run.message,
+    )  # fmt: skip
