@@ -136,6 +136,15 @@ class DivergenceEvent:
         self.cause = ""
 
     def __call__(self, t, x) -> float:
+        if isinstance(x, np.ndarray) and x.ndim == 1:  # the solver's state: plain floats
+            values = x.tolist()  # (the criterion's margin and inside, without small arrays)
+            if all(map(math.isfinite, values)):
+                margin = min(
+                    self.criterion.beam_length - abs(values[0]),
+                    self.criterion.theta_limit - abs(values[2]),
+                )
+                if margin > 0:
+                    return margin
         state = np.asarray(x, dtype=float)
         if self.criterion.inside(state):
             return float(self.criterion.margin(state))
