@@ -48,20 +48,24 @@ def test_fused_system_has_the_loops_signals(loops):
 
 
 @pytest.mark.parametrize("which", ["state", "output"])
-def test_fused_simulation_agrees_with_the_interconnection(loops, which):
+def test_fused_simulation_equals_the_interconnection_bit_for_bit(loops, which):
+    """The fused path (block kernels, outputs at all samples at once) evaluates the same
+    floating-point operations as python-control's interconnection: identical results."""
     nominal, _, state_loop, output_loop = loops
     loop = state_loop if which == "state" else output_loop
     x0 = initial_state(
-        loop, nominal, (0.9, 0.0, 0.1, 0.0) if which == "state" else (0.85, 0, 0.05, 0)
-    )
+        loop, nominal, *(((0.9, 0.0, 0.1, 0.0),) if which == "state"
+                         else ((0.85, 0, 0.05, 0), (0.82, 0.0, 0.01, 0.0)))
+    )  # fmt: skip
     ref = simulate(loop, TIMES, x0, fast=False)
-    fast = simulate(fuse(loop), TIMES, x0, fast=False)
+    fast = simulate(fuse(loop), TIMES, x0, fast=False)  # python-control's sample loop
     default = simulate(loop, TIMES, x0)  # the default path is the fused one
     for resp in (fast, default):
-        assert resp.outputs.shape == ref.outputs.shape
-        assert np.max(np.abs(resp.outputs - ref.outputs)) <= 1e-9
-        assert np.max(np.abs(resp.states - ref.states)) <= 1e-9
         assert resp.output_labels == ref.output_labels
+        for a, b in ((resp, ref), (resp.fine, ref.fine)):
+            assert np.array_equal(a.t, b.t)
+            assert np.array_equal(a.states, b.states)
+            assert np.array_equal(a.outputs, b.outputs)
 
 
 def test_fused_right_hand_side_against_the_control_law_by_hand(loops, rng):
@@ -192,3 +196,121 @@ def test_feedthrough_override_is_validated(loops):
         fuse(loop, feedthrough={"plant": ["nonesuch"]})
     with pytest.raises(TypeError):
         fuse(ct.nlsys(lambda t, x, u, p: -x, None, states=1, inputs=0))
+
+
+# -- the kernel path and the vectorized outputs: the same bits as before --------------------
+def _without_kernels(loop):
+    """The loop's blocks with their numpy functions only (no kernels)."""
+    blocks = [
+        ct.nlsys(b.updfcn, b.outfcn, inputs=b.input_labels, outputs=b.output_labels,
+                 states=b.state_labels or 0, params=b.params, name=b.name)
+        for b in loop.syslist
+    ]  # fmt: skip
+    return ct.interconnect(
+        blocks, inplist=[], outlist=list(loop.output_labels), outputs=list(loop.output_labels)
+    )
+
+
+@pytest.mark.parametrize("which", [2, 3])
+def test_kernels_give_the_blocks_values_bit_for_bit(loops, rng, which):
+    nominal, loop = loops[0], loops[which]
+    kernel_plan = fuse(loop).plan
+    plain = fuse(_without_kernels(loop))
+    assert kernel_plan._kernel_ready and not plain.plan._kernel_ready
+    params = dict(loop.params)
+    for _ in range(30):
+        t = float(rng.uniform(-1.0, 9.0))  # also at rest, before t_i and after t_f
+        z = np.concatenate([nominal.state(t), np.zeros(loop.nstates - 4)])
+        z = z + rng.normal(0.0, 0.05, loop.nstates)
+        for loop_fn, plan_fn in (("dynamics", "rhs"), ("output", "output")):
+            expected = getattr(loop, loop_fn)(t, z, [])  # python-control's passes
+            assert np.array_equal(getattr(plain, loop_fn)(t, z, []), expected)
+            got = getattr(kernel_plan, plan_fn)(t, z, np.zeros(0), params)
+            assert np.array_equal(got, expected)
+
+
+def test_vectorized_outputs_equal_python_controls_sample_loop(loops):
+    from bbtool.sim.fused import input_output_response
+
+    nominal, _, _, loop = loops
+    system = fuse(loop)
+    x0 = initial_state(loop, nominal, (0.85, 0.0, 0.05, 0.0), (0.8, 0.0, 0.02, 0.0))
+    T = np.linspace(0.0, 8.0, 161)
+    options = dict(params={"m": 0.115}, evaluation_times=T, solve_ivp_method="RK45",
+                   solve_ivp_kwargs={"rtol": 1e-8, "atol": 1e-10})  # fmt: skip
+    ours = input_output_response(system, T, 0, x0, **options)
+    theirs = ct.input_output_response(system, T, 0, x0, **options)
+    for name in ("t", "x", "y", "u"):
+        assert np.array_equal(getattr(ours, name), getattr(theirs, name)), name
+    for name in ("output_labels", "state_labels", "input_labels", "sysname", "title",
+                 "params", "success"):  # fmt: skip
+        assert getattr(ours, name) == getattr(theirs, name), name
+    # a system that is not fused goes to python-control unchanged
+    plain = input_output_response(loop, T, 0, x0, **options)
+    assert np.max(np.abs(plain.outputs - ours.outputs)) <= 1e-9
+
+
+def test_sample_outputs_without_kernels_loop_over_the_samples(rng):
+    loop = _generic_loop()
+    plan = fuse(loop).plan
+    t = np.sort(rng.uniform(0.0, 5.0, 7))
+    x, u = rng.normal(0.0, 1.0, (3, 7)), rng.normal(0.0, 1.0, (1, 7))
+    y = plan.sample_outputs(t, x, u, dict(loop.params))
+    for n in range(7):
+        assert np.array_equal(y[:, n], loop.output(t[n], x[:, n], u[:, n]))
+
+
+def test_a_kernel_that_misbehaves_falls_back_to_the_blocks_functions(loops, rng):
+    nominal, _, loop, _ = loops
+    system = fuse(loop)
+    controller = next(b for b in loop.syslist if b.name == "controller")
+    good = controller.kernel
+    try:
+        controller.kernel = lambda params: (lambda t, x, u: (1.0, 2.0), None)  # 2 outputs
+        bad = fuse(loop)
+        t, x = 3.0, nominal.state(3.0) + rng.normal(0.0, 0.05, 4)
+        assert np.array_equal(bad.dynamics(t, x, []), loop.dynamics(t, x, []))
+        controller.kernel = lambda params: None  # no kernel for these parameters
+        assert np.array_equal(fuse(loop).output(t, x, []), loop.output(t, x, []))
+    finally:
+        controller.kernel = good
+    assert system.plan._kernel_ready
+
+
+def test_schedule_at_is_the_scalar_evaluation_bit_for_bit(loops, rng):
+    from types import SimpleNamespace
+
+    from bbtool.ltv import linearization_schedule
+    from bbtool.schedule import Schedule
+
+    nominal, feedback, _, _ = loops
+    # a table with inner edges, a rest before and a periodic continuation after t_f
+    window = SimpleNamespace(t_i=1.0, t_f=3.0, breakpoints=(1.7, 2.2), rest_before=True,
+                             rest_after=False, period=0.8)  # fmt: skip
+    periodic = Schedule.build(
+        lambda t: np.stack([np.sin(3.0 * t), t * np.cos(t), (t - 1.0) ** 3], axis=1), window
+    )
+    tables = (nominal.schedule, feedback.schedule, linearization_schedule(nominal), periodic)
+    t = np.concatenate([rng.uniform(-1.0, 9.0, 400), [0.0, 1.0, 1.7, 2.2, 3.0, 3.8, 9.0]])
+    for table in tables:
+        columns = table.at(t)
+        assert columns.shape == (table.size, t.size)
+        for n, tn in enumerate(t.tolist()):
+            assert np.array_equal(columns[:, n], table(tn))
+            assert table.at(tn) == table(tn).tolist()
+        assert np.allclose(columns, table.values(t).T, rtol=1e-12, atol=1e-14)
+
+
+def test_divergence_event_margin_on_floats(rng):
+    from bbtool.sim.divergence import DivergenceCriterion, DivergenceEvent
+
+    criterion = DivergenceCriterion(beam_length=1.0)
+    event = DivergenceEvent(criterion)
+    for _ in range(50):
+        x = rng.normal(0.0, [0.4, 1.0, 0.6, 1.0, 0.1, 0.1, 0.1, 0.1])
+        if criterion.inside(x):
+            assert event(1.0, x) == float(criterion.margin(x))
+    assert event.time is None
+    assert event(2.0, np.array([0.2, 0.0, 1.6, 0.0])) == -1.0  # |theta| > pi/2
+    assert event(1.5, np.array([np.nan, 0.0, 0.0, 0.0])) == -1.0
+    assert event.time == 1.5 and "non-finite" in event.reason()

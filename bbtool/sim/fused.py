@@ -309,15 +309,18 @@ class EvaluationPlan:
             raise ValueError("a block kernel returned the wrong number of outputs")
         return sig
 
-    def _kernel_rhs(self, t, x: np.ndarray, bound) -> np.ndarray:
+    def _kernel_rhs(self, t, x: np.ndarray, bound) -> np.ndarray | None:
+        """dx/dt from the kernels (None if a kernel returned the wrong number of values)."""
         outputs, updates = bound
         xs = x.tolist()
-        sig = self._kernel_signals(t, xs, outputs)
+        sig = [0.0] * self.nsignals  # as in _kernel_signals, inlined: this is the hot path
+        for output, states, get, where in outputs:
+            sig[where] = output(t, xs[states], get(sig))
         xdot = [0.0] * self.nstates
         for update, states, get in updates:
             xdot[states] = update(t, xs[states], get(sig))
-        if len(xdot) != self.nstates:
-            raise ValueError("a block kernel returned the wrong number of derivatives")
+        if len(sig) != self.nsignals or len(xdot) != self.nstates:
+            return None
         return np.array(xdot)
 
     # -- evaluation -------------------------------------------------------------------
@@ -364,10 +367,9 @@ class EvaluationPlan:
         if x.ndim == 1 and self._kernel_ready:
             bound = self._bound if params is self._bound_params else self._bind(params)
             if bound is not None:
-                try:
-                    return self._kernel_rhs(t, x, bound)
-                except ValueError:  # a kernel returned an unusual shape: the general path
-                    pass
+                xdot = self._kernel_rhs(t, x, bound)
+                if xdot is not None:  # else a kernel misbehaved: the general path decides
+                    return xdot
         if self._steps is not None and x.ndim == 1:
             local = self._local if params is self._params_seen else self._locals(params)
             try:
