@@ -178,7 +178,11 @@ class Schedule:
             j = min(max(int(x), 0), self._segment_pieces[k] - 1)
             return np.power(x - j, self._powers) @ self._pieces[self._first_piece[k] + j]
         x = (t - self.t_i) * self._scale
-        j = min(max(int(x), 0), self.pieces - 1)
+        j = int(x)  # the piece, clamped to the table (cheaper than min/max)
+        if j < 0:
+            j = 0
+        elif j >= self.pieces:
+            j = self.pieces - 1
         return np.power(x - j, self._powers) @ self._pieces[j]
 
     def at(self, t):

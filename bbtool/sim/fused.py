@@ -132,9 +132,36 @@ def _list_getter(gather):
     return operator.itemgetter(*(int(i) for i in gather))
 
 
-def _states_as_outputs(noutputs: int):
-    """The output kernel of a block whose outputs are its first ``noutputs`` states."""
-    return lambda t, x, u: x[:noutputs]
+def _kernel_functions(copies, outputs, updates, nsignals: int, nstates: int):
+    """The evaluation by kernels as two functions, ``signals(t, xs)`` and ``derivatives(t, x)``.
+
+    ``copies``: (states, signals) of the blocks whose outputs are their first states (they
+    need no inputs, so they come first); ``outputs``: (kernel, states, gather, signals) of
+    the other blocks in evaluation order; ``updates``: (kernel, states, gather) of the blocks
+    with states.  ``signals`` gives the signal list (floats, or rows for the samples of a
+    run); ``derivatives`` dx/dt as an array, or None if a kernel returned the wrong number
+    of values (the caller then takes the general path).
+    """
+
+    def signals(t, xs: list) -> list:
+        sig = [0.0] * nsignals
+        for states, where in copies:
+            sig[where] = xs[states]
+        for output, states, get, where in outputs:
+            sig[where] = output(t, xs[states], get(sig))
+        return sig
+
+    def derivatives(t, x: np.ndarray) -> np.ndarray | None:
+        xs = x.tolist()
+        sig = signals(t, xs)
+        xdot = [0.0] * nstates
+        for update, states, get in updates:
+            xdot[states] = update(t, xs[states], get(sig))
+        if len(sig) != nsignals or len(xdot) != nstates:
+            return None
+        return np.array(xdot)
+
+    return signals, derivatives
 
 
 class _Block:
@@ -277,51 +304,33 @@ class EvaluationPlan:
         return self._local
 
     def _bind(self, params: dict):
-        """The blocks' kernels for ``params``: (outputs, updates) in evaluation order, or None
-        (some block has no kernel for these parameters)."""
+        """The blocks' kernels for ``params``, or None (some block has no kernel for these
+        parameters): ``(signals, derivatives)`` of :func:`_kernel_functions`."""
         if params is self._bound_params:
             return self._bound
         bound = None
         if self._kernel_ready:
             local = self._locals(params)
-            outputs, updates = [], []
+            copies, outputs, updates = [], [], []
             for k, b in enumerate(self.order):
                 pair = b.sys.kernel(local[k])
                 if pair is None or (b.dynamic and pair[1] is None):
                     break
                 output, update = pair
                 get = _list_getter(b.gather)
-                output = output or _states_as_outputs(b.sys.noutputs)
-                outputs.append((output, b.states, get, b.outputs))
+                if output is None:
+                    first = b.states.start
+                    copies.append((slice(first, first + b.sys.noutputs), b.outputs))
+                else:
+                    outputs.append((output, b.states, get, b.outputs))
                 if b.dynamic:
                     updates.append((update, b.states, get))
             else:
-                bound = (tuple(outputs), tuple(updates))
+                bound = _kernel_functions(
+                    tuple(copies), tuple(outputs), tuple(updates), self.nsignals, self.nstates
+                )
         self._bound_params, self._bound = params, bound
         return bound
-
-    def _kernel_signals(self, t, xs: list, outputs) -> list:
-        """The signal list from the output kernels: floats (one evaluation) or rows."""
-        sig = [0.0] * self.nsignals
-        for output, states, get, where in outputs:
-            sig[where] = output(t, xs[states], get(sig))
-        if len(sig) != self.nsignals:
-            raise ValueError("a block kernel returned the wrong number of outputs")
-        return sig
-
-    def _kernel_rhs(self, t, x: np.ndarray, bound) -> np.ndarray | None:
-        """dx/dt from the kernels (None if a kernel returned the wrong number of values)."""
-        outputs, updates = bound
-        xs = x.tolist()
-        sig = [0.0] * self.nsignals  # as in _kernel_signals, inlined: this is the hot path
-        for output, states, get, where in outputs:
-            sig[where] = output(t, xs[states], get(sig))
-        xdot = [0.0] * self.nstates
-        for update, states, get in updates:
-            xdot[states] = update(t, xs[states], get(sig))
-        if len(sig) != self.nsignals or len(xdot) != self.nstates:
-            return None
-        return np.array(xdot)
 
     # -- evaluation -------------------------------------------------------------------
     def _inputs(self, b: _Block, sig: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -367,7 +376,7 @@ class EvaluationPlan:
         if x.ndim == 1 and self._kernel_ready:
             bound = self._bound if params is self._bound_params else self._bind(params)
             if bound is not None:
-                xdot = self._kernel_rhs(t, x, bound)
+                xdot = bound[1](t, x)
                 if xdot is not None:  # else a kernel misbehaved: the general path decides
                     return xdot
         if self._steps is not None and x.ndim == 1:
@@ -403,11 +412,9 @@ class EvaluationPlan:
         if x.ndim == 1 and self._kernel_ready and self._output_get is not None:
             bound = self._bound if params is self._bound_params else self._bind(params)
             if bound is not None:
-                try:
-                    sig = self._kernel_signals(t, x.tolist(), bound[0])
+                sig = bound[0](t, x.tolist())
+                if len(sig) == self.nsignals:  # else a kernel misbehaved: the general path
                     return np.array(self._output_get(sig), dtype=float)
-                except ValueError:
-                    pass
         g = self._output_gather
         if self._steps is not None and g is not None and x.ndim == 1:
             local = self._local if params is self._params_seen else self._locals(params)
@@ -435,18 +442,19 @@ class EvaluationPlan:
         x = np.asarray(x, dtype=float).reshape(self.nstates, t.size)
         u = np.asarray(u, dtype=float).reshape(self.ninputs, t.size)
         bound = self._bind(params) if self._output_get is not None else None
+        sig = None if bound is None else bound[0](t, list(x))
         y = np.empty((self.loop.noutputs, t.size))
-        if bound is None:
+        if sig is None or len(sig) != self.nsignals:  # one sample at a time
             for n in range(t.size):
                 y[:, n] = self.output(t[n], x[:, n], u[:, n], params)
             return y
-        sig = self._kernel_signals(t, list(x), bound[0])
         for i, row in enumerate(self._output_get(sig)):
             y[i] = row
         return y
 
     def states_only(self) -> ct.NonlinearIOSystem:
-        """The loop's dynamics as a ``control`` system whose outputs are its states."""
+        """The loop's dynamics as a ``control`` system without outputs (its response holds
+        the states and inputs, for :meth:`sample_outputs`)."""
         if self._states_only is None:
             loop = self.loop
             self._states_only = ct.nlsys(
@@ -454,7 +462,7 @@ class EvaluationPlan:
                 None,
                 inputs=list(loop.input_labels),
                 states=list(loop.state_labels),
-                outputs=list(loop.state_labels),
+                outputs=0,
                 params=dict(loop.params),
                 name=f"{loop.name}_states",
             )
