@@ -21,7 +21,10 @@ ratio to its baseline *measured in the same run*:
   ``ct.nlsys``), through ``input_output_response``.
 * ``floor``: the baseline's own right-hand side wrapped as a ``ct.nlsys`` (outputs =
   states) through ``input_output_response``: the least any ``nlsys`` path can cost,
-  i.e. the price of ``input_output_response`` itself.
+  i.e. the price of ``input_output_response`` itself.  The row ``fused against floor``
+  is the fused row's ratio to it (target 1.15: bbtool's own overhead; note that
+  ``simulate`` also evaluates the run at its summary times, 916 samples against the
+  floor's 801, and checks the full divergence criterion).
 
 Cases with an absolute target (exact planner, Silverman-Meadows report, batch, reproduce)
 show the ratio to that target.  Targets are those of the performance issue, for a
@@ -275,6 +278,13 @@ def closed_loop_cases(controller: str, repeats: int, checks: dict) -> list[Row]:
             times["floor"],
             baseline=base_name,
             note="baseline RHS as ct.nlsys: input_output_response's own cost",
+        ),
+        Row(
+            f"{prefix}: fused against floor",
+            times["fused"],
+            baseline=f"{prefix}: floor nlsys",
+            target=1.15,
+            note="the fused row again: bbtool's own cost over input_output_response",
         ),
     ]
 
