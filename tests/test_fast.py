@@ -248,6 +248,14 @@ def test_vectorized_outputs_equal_python_controls_sample_loop(loops):
     # a system that is not fused goes to python-control unchanged
     plain = input_output_response(loop, T, 0, x0, **options)
     assert np.max(np.abs(plain.outputs - ours.outputs)) <= 1e-9
+    # the system's own parameters, changed after fusing, reach the states and the outputs
+    short = dict(options, params=None, evaluation_times=T[:41])
+    before = input_output_response(system, T[:41], 0, x0, **short)
+    system.params["J"] = 0.012
+    ours, theirs = (f(system, T[:41], 0, x0, **short)
+                    for f in (input_output_response, ct.input_output_response))  # fmt: skip
+    assert np.array_equal(ours.x, theirs.x) and np.array_equal(ours.y, theirs.y)
+    assert np.abs(ours.x - before.x).max() > 1e-6  # the change mattered
 
 
 def test_sample_outputs_without_kernels_loop_over_the_samples(rng):

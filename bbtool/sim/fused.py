@@ -429,7 +429,6 @@ class EvaluationPlan:
         ulist = [self._inputs(b, sig, u) for b in blocks]
         return self.loop.output_map @ np.concatenate([sig, *ulist], axis=0)
 
-
     def sample_outputs(self, t, x, u, params: dict) -> np.ndarray:
         """The outputs at all N samples of one run at once, shape (noutputs, N).
 
@@ -550,7 +549,7 @@ def fast_system(loop, t0: float, x0, params: dict | None = None):
 
 def input_output_response(
     system,
-    timepts,
+    timepts=None,
     inputs=0.0,
     initial_state=0.0,
     *,
@@ -575,10 +574,11 @@ def input_output_response(
             system, timepts, inputs, initial_state, params=params, transpose=transpose,
             return_states=return_states, squeeze=squeeze, **kwargs,
         )  # fmt: skip
+    merged = {**system.params, **(params or {})}  # what the system's own run would use
     run = ct.input_output_response(
-        plan.states_only(), timepts, inputs, initial_state, params=params, **kwargs
+        plan.states_only(), timepts, inputs, initial_state, params=merged, **kwargs
     )
-    outputs = plan.sample_outputs(run.t, run.x, run.u, {**system.params, **(params or {})})
+    outputs = plan.sample_outputs(run.t, run.x, run.u, merged)
     return ct.TimeResponseData(
         run.t, outputs, run.x, run.u, params=params, issiso=system.issiso(),
         output_labels=system.output_labels, input_labels=system.input_labels,
