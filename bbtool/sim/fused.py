@@ -44,8 +44,9 @@ calls) integrates the loop's states with ``control.input_output_response`` and t
 evaluates the outputs at all samples at once (:meth:`EvaluationPlan.sample_outputs`), with
 the same values.
 
-For the loop of Figure 4 one right-hand side costs about 6 us fused against 56 us
-interconnected; see ``benchmarks/run.py`` for whole simulations.
+For the loop of Figure 4 one right-hand side costs about 1.5 times a hand-written
+plain-float one (7 us against 4.6 us on the shared 2-core machine; 13 us before the
+kernels, about 56 us interconnected); see ``benchmarks/run.py`` for whole simulations.
 """
 
 from __future__ import annotations
