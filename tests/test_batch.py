@@ -67,12 +67,12 @@ def test_output_feedback_batch_agrees_with_single_runs(setup):
         assert np.max(np.abs(res.states[i] - single.states)) <= 1e-6
 
 
-def test_a_batch_of_one_is_scipys_rk45(setup):
+def test_a_batch_of_one_with_its_own_steps_is_scipys_rk45(setup):
     """Same tableau, error test, step control and dense output as solve_ivp's RK45."""
     nominal, loop, _ = setup
     x0 = initial_state(loop, nominal, (0.9, 0.0, 0.1, 0.0))
     single = simulate(loop, TIMES, x0)
-    res = simulate_batch(loop, TIMES, x0[None, :])
+    res = simulate_batch(loop, TIMES, x0[None, :], steps="member")
     assert np.max(np.abs(res.states[0] - single.states)) <= 1e-9
 
 
@@ -184,9 +184,10 @@ def test_bad_batch_inputs_are_refused(setup):
         simulate_batch(ct.nlsys(lambda t, x, u, p: -x, None, states=1, inputs=0), [0, 1], [[1]])
 
 
+@pytest.mark.parametrize("steps", ["grid", "member"])
 @pytest.mark.parametrize("which", ["state", "output"])
-def test_a_members_result_does_not_depend_on_its_batch(setup, which):
-    """Per-member step control: bit for bit the same alone and in any batch."""
+def test_a_members_result_does_not_depend_on_its_batch(setup, which, steps):
+    """Common grid or own step control: bit for bit the same alone and in any batch."""
     nominal, state_loop, output_loop = setup
     loop = state_loop if which == "state" else output_loop
     rng = np.random.default_rng(11)
@@ -197,11 +198,11 @@ def test_a_members_result_does_not_depend_on_its_batch(setup, which):
         dev[5] = (0.2, -0.2)
     X0 = batch_initial_states(loop, nominal, _spread(nominal, dev))
     T = np.linspace(0.0, 8.0, 41)
-    whole = simulate_batch(loop, T, X0)
+    whole = simulate_batch(loop, T, X0, steps=steps)
     if which == "state":
         assert whole.diverged[5] and not whole.diverged[0]
     for members in ([5], [0], [3, 5, 0], list(range(23, 1, -3)), [7, 7, 2]):
-        part = simulate_batch(loop, T, X0[members])
+        part = simulate_batch(loop, T, X0[members], steps=steps)
         for a, i in enumerate(members):
             assert np.array_equal(part.states[a], whole.states[i], equal_nan=True)
             assert np.array_equal(part.final_states[a], whole.final_states[i])
@@ -219,7 +220,7 @@ def test_each_member_takes_the_steps_of_its_own_scipy_run(setup):
     nominal, loop, _ = setup
     system = fused(loop)
     X0 = batch_initial_states(loop, nominal, _spread(nominal, [(0.1, 0.1), (-0.2, 0.25)]))
-    res = simulate_batch(loop, TIMES, X0)
+    res = simulate_batch(loop, TIMES, X0, steps="member")
     for i in range(2):
         sol = solve_ivp(
             lambda t, x: system.plan.rhs(t, x, np.zeros(0), system.params),

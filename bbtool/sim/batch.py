@@ -8,26 +8,32 @@ one pass by :class:`bbtool.sim.fused.EvaluationPlan` on a batch of states (the p
 :func:`bbtool.model.state_derivative`, the controller and the observer broadcast over
 the batch; this is checked against one-at-a-time evaluation before integrating).
 
-The integrator is the Dormand-Prince 5(4) pair of ``scipy.integrate.RK45`` (its
-coefficients, error estimate, step-size controller and dense output) applied to every
-member on its own: each member has its own time, step size, error norm (the RMS norm of
-its scaled error, as scipy computes it for a single run) and accept/reject decision.
-The members advance in lockstep of *attempts* -- one right-hand-side evaluation per
-stage for the whole batch, each member at its own time -- so the blocks must accept a
-time per member (t of shape (B,)); bbtool's blocks do, and for blocks that take a
-scalar t only, the batch is evaluated once per distinct time.  All the integrator's
-arithmetic is element by element (no matrix products, whose summation order a BLAS may
-choose by the batch size), so a member's result is a function of its own initial state
-only: bit for bit the same alone or in any batch, whatever its size or composition.
-Results agree with single runs of :func:`bbtool.diagram.simulate` to the integration
-tolerance.
+The integrator is the Dormand-Prince 5(4) pair of ``scipy.integrate.RK45``
+(:mod:`bbtool.sim.dopri`: its coefficients, error estimate, step-size controller and
+dense output).  Two ways to choose the steps (``steps=``):
 
-A member diverges by the criterion of :mod:`bbtool.sim.divergence` (the ball leaves the beam,
-|r| >= the loop's beam half-length; |theta| reaches ``theta_limit``, default pi/2; its
-state becomes non-finite), or when the step size it needs collapses.
-It is then removed from the batch (the others go on unaffected), its divergence time is
-located on the step's dense output as :func:`bbtool.diagram.simulate` locates it, and
-its samples after that time are NaN.
+* ``"grid"`` (default): the members advance together on a common, verified step grid
+  (:mod:`bbtool.sim.grid`): the steps scipy's controller accepts for a few fixed *pilot*
+  states, so every stage evaluates the schedules once at a scalar time.  Each member
+  checks its own error on every grid step with scipy's test; a member that fails it (or
+  crosses a divergence limit) leaves the grid at the start of that step and goes on with
+  its own step control.
+* ``"member"``: every member has its own step control from the start
+  (:mod:`bbtool.sim.members`: its own time, step size, error norm and accept/reject
+  decision, as scipy's RK45 takes them for a single run).
+
+Either way all arithmetic is element by element (no matrix products, whose summation
+order a BLAS may choose by the batch size), and the grid depends on the loop, the time
+span, the tolerances and the pilots only, so a member's result is a function of its own
+initial state only: bit for bit the same alone or in any batch, whatever its size or
+composition.  Results agree with single runs of :func:`bbtool.diagram.simulate` to the
+integration tolerance.
+
+A member diverges by the criterion of :mod:`bbtool.sim.divergence` (the ball leaves the
+beam, |r| >= the loop's beam half-length; |theta| reaches ``theta_limit``, default pi/2;
+its state becomes non-finite), or when the step size it needs collapses.  It then stops
+(the others go on unaffected), its divergence time is located on the step's dense output
+as :func:`bbtool.diagram.simulate` locates it, and its samples after that time are NaN.
 """
 
 from __future__ import annotations
@@ -38,28 +44,17 @@ from dataclasses import dataclass, field
 
 import control as ct
 import numpy as np
-from scipy.integrate import RK45
-from scipy.optimize import brentq
 
 from ..errors import ParameterError
-from .divergence import (
-    NON_FINITE,
-    STEP_COLLAPSE,
-    THETA_LIMIT,
-    DivergenceCriterion,
-    divergence_sentence,
-)
+from .divergence import THETA_LIMIT, DivergenceCriterion
 from .fused import EvaluationPlan, fused
+from .grid import cached_grid, on_grid
+from .members import Members, Progress, Runs, own_steps
 
-__all__ = ["BatchResponse", "simulate_batch", "batch_initial_states"]
+__all__ = ["BatchResponse", "STEP_MODES", "simulate_batch", "batch_initial_states", "step_grid"]
 
-# Dormand-Prince 5(4) as scipy.integrate.RK45 has it (same tableau, error estimate and
-# dense output), and the constants of scipy's step-size controller.
-_C, _A, _B, _E, _P = (np.asarray(getattr(RK45, k), dtype=float) for k in "CABEP")
-_STAGES = RK45.n_stages
-_ERROR_EXPONENT = -1.0 / (RK45.error_estimator_order + 1)
-_SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
-_EPS = np.finfo(float).eps
+#: The ways :func:`simulate_batch` chooses its steps.
+STEP_MODES = ("grid", "member")
 
 
 @dataclass
@@ -74,7 +69,8 @@ class BatchResponse:
         Each member's states at ``time``; NaN after a member diverged.
     outputs : ndarray, shape (B, noutputs, N)
         The loop's outputs likewise (computed from ``states`` on first access: for large
-        batches they are the bulk of the memory and of the post-processing).
+        batches they are the bulk of the memory and of the post-processing).  Both are
+        views of arrays stored sample by sample, (N, n, B).
     state_labels, output_labels : list of str
     diverged : ndarray of bool, shape (B,)
     diverged_at : ndarray, shape (B,)
@@ -86,11 +82,16 @@ class BatchResponse:
     final_states, final_outputs : ndarray, shape (B, nstates) and (B, noutputs)
         States and outputs at ``final_time`` (for a diverged member: at the divergence).
     nsteps, nrejected : ndarray of int, shape (B,)
-        Each member's accepted and rejected steps (those its own run would take).
+        Each member's accepted and rejected steps (grid steps and its own; a grid step
+        whose error test it failed counts as rejected).
     nfev : int
-        Right-hand-side evaluations, each for the whole remaining batch.
+        Right-hand-side evaluations, each for all members on the grid or on their own.
     attempts : int
-        Rounds of step attempts (members advance in lockstep of attempts).
+        Rounds of steps: grid steps plus rounds of the members' own attempts.
+    grid : ndarray or None
+        The common step grid [s] (``steps="grid"``), else None.
+    left_grid : ndarray of bool, shape (B,)
+        The members that left the grid and went on with their own step control.
     """
 
     time: np.ndarray
@@ -108,13 +109,15 @@ class BatchResponse:
     nfev: int = 0
     attempts: int = 0
     sysname: str = field(default="batch")
+    grid: np.ndarray | None = None
+    left_grid: np.ndarray | None = None
     _evaluate_outputs: Callable | None = field(default=None, repr=False, compare=False)
     _outputs: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def outputs(self) -> np.ndarray:
         if self._outputs is None:
-            self._outputs = self._evaluate_outputs(self.time, self.states)
+            self._outputs = self._evaluate_outputs()
         return self._outputs
 
     def __len__(self) -> int:
@@ -261,49 +264,6 @@ def _at_member_times(evaluate, u, params, vectorized: bool):
     return by_time
 
 
-# Everything below works member by member: sums of a fixed number of terms in a fixed
-# order, element by element, never a matrix product (whose summation order the BLAS may
-# choose by the batch size).  So a member's trajectory is the same bits whichever batch
-# it is integrated in.
-def _combine(weights: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """sum_s weights[s] K[s] (zero weights skipped), term by term."""
-    out = None
-    for w, k in zip(weights.tolist(), K, strict=True):
-        if w != 0.0:
-            out = w * k if out is None else out + w * k
-    return np.zeros(K.shape[1:]) if out is None else out
-
-
-def _rms(values: np.ndarray) -> np.ndarray:
-    """Per-member RMS norm (over axis 0, row by row), inf where not finite."""
-    with np.errstate(over="ignore", invalid="ignore"):
-        total = values[0] * values[0]
-        for row in values[1:]:
-            total = total + row * row
-        e = np.sqrt(total / values.shape[0])
-    e[~np.isfinite(e)] = np.inf
-    return e
-
-
-def _dense(t, t_old, h, y_old, Q) -> np.ndarray:
-    """scipy's RK45 dense output y(t_old + x h), x = (t - t_old)/h, member by member.
-
-    ``t, t_old, h`` of shape (M,), ``y_old`` (n, M), ``Q`` (4, n, M); returns (n, M).
-    """
-    x = (t - t_old) / h
-    power = x
-    acc = Q[0] * power
-    for q in Q[1:]:
-        power = power * x
-        acc = acc + q * power
-    return y_old + h * acc
-
-
-def _dense_coefficients(K: np.ndarray) -> np.ndarray:
-    """Q[k] = sum_s P[s, k] K[s] of scipy's RK45 dense output: (4, n, B)."""
-    return np.stack([_combine(_P[:, k], K) for k in range(_P.shape[1])])
-
-
 def simulate_batch(
     loop,
     timepts,
@@ -317,13 +277,13 @@ def simulate_batch(
     params: dict | None = None,
     max_step: float = math.inf,
     progress: Callable[[float], None] | None = None,
+    steps: str = "grid",
+    pilots=None,
 ) -> BatchResponse:
     """Simulate a closed loop from many initial states at once.
 
-    Every member has its own step size, error test and accept/reject decision (scipy's
-    RK45 controller applied to it alone); the members advance in lockstep of attempts,
-    each from its own time.  A member's result is therefore a function of its own
-    initial state only -- bit for bit the same alone or in any batch.
+    A member's result is a function of its own initial state only -- bit for bit the
+    same alone or in any batch (see the module's description of ``steps``).
 
     Parameters
     ----------
@@ -345,29 +305,143 @@ def simulate_batch(
     max_step : float
         Largest step [s].
     progress : callable, optional
-        Called after each round of steps with the fraction of the time span done by the
-        slowest member.
+        Called after each round of steps with the fraction of the work done: the mean
+        over members of the fraction of the time span they have integrated.
+    steps : {"grid", "member"}
+        ``"grid"``: a common verified step grid (:func:`step_grid`), members leaving it
+        only where their own error test fails; ``"member"``: each member's own step
+        control throughout (slower: the schedules are evaluated at B times per stage).
+    pilots : array_like, shape (P, nstates), optional
+        The states whose common step control makes the grid (default
+        :func:`bbtool.sim.grid.default_pilots`: x*(t0) and a few fixed deviations).  A
+        study may pass the corners of its grid of initial states; they must not be
+        chosen from the batch's members if results are to be independent of batching.
 
     Returns
     -------
     BatchResponse
     """
+    criterion = _criterion(loop, beam_length, r_limit, theta_limit)
+    plan, defaults = _plan_of(loop)
+    T, X0 = _checked_times(timepts), _checked_states(plan, initial_states)
+    _check_options(rtol, atol, max_step, steps)
+    current = {**defaults, **(params or {})}
+    t0, t_end = float(T[0]), float(T[-1])
+    _check_broadcasting(plan, t0, X0.T.copy(), current)
+    rhs = _Counted(plan.rhs, current)
+    runs, report = Runs(X0, T, criterion), Progress(progress, X0.shape[0], t0, t_end)
+    active = runs.start()
+    report.done(X0.shape[0] - active.size)
+    Y = np.ascontiguousarray(X0[active].T)
+    by_member = _MemberTimes(plan, current, X0, t0, t_end)
+    grid, attempts = None, 0
+    if steps == "grid" and active.size:
+        P = None if pilots is None else _checked_pilots(plan, pilots)
+        grid = cached_grid(plan, current, P, t0, t_end, rtol, atol, max_step, criterion)
+        tolerances = (rtol, atol, max_step)
+        going, attempts = on_grid(rhs, by_member.rhs, grid, runs, active, Y, tolerances, report)
+        attempts += grid.size - 1
+    else:
+        going = Members.starting(by_member.rhs, active, t0, Y, t_end, max_step, rtol, atol)
+    if going.size:
+        arrived, rounds = own_steps(by_member.rhs, going, runs, t_end, rtol, atol, max_step,
+                                    report)  # fmt: skip
+        runs.final_states[arrived.index] = arrived.Y.T
+        attempts += rounds
+    return _response(plan, current, runs, by_member, grid, rhs.calls + by_member.calls, attempts)
+
+
+def step_grid(
+    loop,
+    timepts,
+    pilots=None,
+    *,
+    rtol: float = 1e-8,
+    atol: float = 1e-10,
+    max_step: float = math.inf,
+    params: dict | None = None,
+    beam_length: float | None = None,
+    theta_limit: float = THETA_LIMIT,
+) -> np.ndarray:
+    """The common step grid [s] that :func:`simulate_batch` uses (``steps="grid"``).
+
+    The steps scipy's RK45 step control accepts for the ``pilots`` (P, nstates)
+    integrated together (default :func:`bbtool.sim.grid.default_pilots`), from the first
+    to the last of ``timepts``: a function of the loop, its parameters, the time span, the
+    tolerances and the pilots only.  Computed once and cached per loop.
+    """
+    criterion = _criterion(loop, beam_length, None, theta_limit)
+    plan, defaults = _plan_of(loop)
+    T = _checked_times(timepts)
+    _check_options(rtol, atol, max_step, "grid")
+    current = {**defaults, **(params or {})}
+    P = None if pilots is None else _checked_pilots(plan, pilots)
+    return cached_grid(plan, current, P, float(T[0]), float(T[-1]), rtol, atol, max_step,
+                       criterion)  # fmt: skip
+
+
+class _Counted:
+    """The loop's right-hand side at a scalar time for a batch of states, counting calls."""
+
+    def __init__(self, rhs, params: dict) -> None:
+        self.evaluate, self.params, self.calls = rhs, params, 0
+        self.u = np.zeros(0)
+
+    def __call__(self, t, Y):
+        self.calls += 1
+        return self.evaluate(t, Y, self.u, self.params)
+
+
+class _MemberTimes:
+    """The loop's right-hand side and outputs with one time per member, checked once
+    (on first use) to give what scalar times give."""
+
+    def __init__(self, plan: EvaluationPlan, params: dict, X0, t0: float, t_end: float):
+        self.plan, self.params, self.X0, self.span = plan, params, X0, (t0, t_end)
+        self.calls = 0
+        self._functions = None
+
+    def _get(self):
+        if self._functions is None:
+            plan, params, (t0, t_end) = self.plan, self.params, self.span
+            u = np.zeros(0)
+            vectorized = _takes_member_times(plan, t0, 0.5 * (t0 + t_end), self.X0.T, params)
+            self._functions = tuple(
+                _at_member_times(f, u, params, vectorized) for f in (plan.rhs, plan.output)
+            )
+        return self._functions
+
+    def rhs(self, t, Y):
+        self.calls += 1
+        return self._get()[0](t, Y)
+
+    def output(self, t, Y):
+        return self._get()[1](t, Y)
+
+
+def _criterion(loop, beam_length, r_limit, theta_limit) -> DivergenceCriterion:
     from ..diagram import beam_length_of
 
-    criterion = DivergenceCriterion(
+    return DivergenceCriterion(
         beam_length_of(loop, r_limit if beam_length is None else beam_length), theta_limit
     )
-    plan, defaults = _plan_of(loop)
-    if plan.ninputs:
-        raise ParameterError(
-            f"simulate_batch simulates closed loops without external inputs; this loop has "
-            f"{plan.ninputs}"
-        )
+
+
+def _checked_times(timepts) -> np.ndarray:
     T = np.asarray(timepts, dtype=float)
     if T.ndim != 1 or T.size < 2 or not np.all(np.diff(T) > 0):
         raise ParameterError("timepts must be at least 2 increasing times")
     if not np.isfinite(T).all():
         raise ParameterError("timepts must be finite")
+    return T
+
+
+def _checked_states(plan: EvaluationPlan, initial_states) -> np.ndarray:
+    if plan.ninputs:
+        raise ParameterError(
+            f"simulate_batch simulates closed loops without external inputs; this loop has "
+            f"{plan.ninputs}"
+        )
     X0 = np.array(initial_states, dtype=float, ndmin=2)
     n = plan.nstates
     if X0.ndim != 2 or X0.shape[1] != n:
@@ -381,213 +455,91 @@ def simulate_batch(
             f"simulate_batch needs a loop whose first four states are the plant's (r, r_dot, "
             f"theta, theta_dot); this one has {n} states"
         )
+    return X0
+
+
+def _checked_pilots(plan: EvaluationPlan, pilots) -> np.ndarray:
+    try:
+        P = np.array(pilots, dtype=float, ndmin=2)
+    except (TypeError, ValueError):
+        raise ParameterError(f"pilots must be an array of shape (P, {plan.nstates})") from None
+    if P.ndim != 2 or P.shape[1] != plan.nstates or P.shape[0] == 0:
+        raise ParameterError(
+            f"pilots must be an array of shape (P, {plan.nstates}) with P >= 1, got {P.shape}"
+        )
+    if not np.isfinite(P).all():
+        raise ParameterError("pilots must be finite")
+    return P
+
+
+def _check_options(rtol, atol, max_step, steps) -> None:
     if not (rtol > 0 and atol > 0):
         raise ParameterError(f"rtol and atol must be positive, got {rtol!r}, {atol!r}")
     if not max_step > 0:
         raise ParameterError(f"max_step must be positive, got {max_step!r}")
-    current = {**defaults, **(params or {})}
+    if steps not in STEP_MODES:
+        raise ParameterError(f"steps must be one of {', '.join(STEP_MODES)}, got {steps!r}")
+
+
+def _response(plan, params, runs: Runs, by_member, grid, nfev, attempts) -> BatchResponse:
     u = np.zeros(0)
-    nb = X0.shape[0]
-    t0, t_end = float(T[0]), float(T[-1])
 
-    _check_broadcasting(plan, t0, X0.T.copy(), current)
-    vectorized = _takes_member_times(plan, t0, 0.5 * (t0 + t_end), X0.T, current)
-    fun = _at_member_times(plan.rhs, u, current, vectorized)
-    output = _at_member_times(plan.output, u, current, vectorized)
+    def at_sample(t, Y):
+        return plan.output(float(t), Y, u, params)
 
-    nt = T.size
-    states = np.full((nb, n, nt), np.nan)
-    diverged = np.zeros(nb, dtype=bool)
-    diverged_at = np.full(nb, np.nan)
-    divergence: list[str | None] = [None] * nb
-    final_time = np.full(nb, T[-1])
-    final_states = np.full((nb, n), np.nan)
-    nsteps = np.zeros(nb, dtype=int)
-    nrejected = np.zeros(nb, dtype=int)
-
-    margin, cause = criterion.margin, criterion.cause
-
-    def stop_member(j, when, what, y):
-        diverged[j], diverged_at[j], final_time[j] = True, when, when
-        divergence[j] = divergence_sentence(when, what)
-        final_states[j] = y
-
-    Y = X0.T.copy()
-    # Members that start beyond a limit diverge at once, as the single-run event does.
-    start_bad = ~(margin(Y) > 0)
-    for j in np.flatnonzero(start_bad):
-        stop_member(j, t0, cause(Y[:, j]), Y[:, j])
-        states[j, :, 0] = Y[:, j]
-    active = np.flatnonzero(~start_bad)
-    Y = Y[:, active]
-    states[active, :, 0] = Y.T
-    nfev = attempts = 0
-
-    # Per-member integrator state: time, step size, derivative, whether the current step
-    # was already rejected once, and the next sample to fill.
-    t = np.full(active.size, t0)
-    next_sample = np.ones(active.size, dtype=int)
-    rejected = np.zeros(active.size, dtype=bool)
-    fresh = np.ones(active.size, dtype=bool)
-    F = fun(t, Y) if active.size else Y
-    nfev += 1
-    h_abs = _initial_step(fun, t, Y, F, t_end, max_step, rtol, atol) if active.size else t
-    nfev += 1
-    K = np.empty((_STAGES + 1, n, active.size))
-
-    def keep_only(keep):
-        nonlocal active, t, next_sample, rejected, fresh, Y, F, h_abs, K
-        active, t, next_sample = active[keep], t[keep], next_sample[keep]
-        rejected, fresh, h_abs = rejected[keep], fresh[keep], h_abs[keep]
-        Y, F = Y[:, keep], F[:, keep]
-        K = np.empty((_STAGES + 1, n, active.size))
-
-    while active.size:
-        # scipy's RK45._step_impl, for every member at once.
-        min_step = 10.0 * np.abs(np.nextafter(t, math.inf) - t)
-        h_abs = np.where(fresh, np.minimum(np.maximum(h_abs, min_step), max_step), h_abs)
-        collapsed = h_abs < min_step
-        if collapsed.any():
-            # The step size a member needs fell below the spacing of floating-point
-            # times: it cannot be integrated on and leaves the batch.
-            for i in np.flatnonzero(collapsed):
-                nonfinite = not np.isfinite(Y[:, i]).all() or not np.isfinite(F[:, i]).all()
-                what = NON_FINITE if nonfinite else STEP_COLLAPSE
-                stop_member(active[i], float(t[i]), what, Y[:, i])
-            keep_only(~collapsed)
-            if not active.size:
-                break
-            min_step = min_step[~collapsed]
-        attempts += 1
-        t_new = np.minimum(t + h_abs, t_end)
-        h = t_new - t
-        K[0] = F
-        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-            for s in range(1, _STAGES):
-                dy = _combine(_A[s, :s], K[:s]) * h
-                K[s] = fun(t + _C[s] * h, Y + dy)
-            Y_new = Y + h * _combine(_B, K[:_STAGES])
-            F_new = fun(t_new, Y_new)
-            K[_STAGES] = F_new
-            nfev += _STAGES
-            scale = atol + np.maximum(np.abs(Y), np.abs(Y_new)) * rtol
-            e = _rms(_combine(_E, K) * h / scale)
-            accepted = e < 1.0
-            grow = np.where(
-                e == 0, _MAX_FACTOR, np.minimum(_MAX_FACTOR, _SAFETY * e**_ERROR_EXPONENT)
-            )
-            grow = np.where(rejected, np.minimum(1.0, grow), grow)
-            shrink = np.maximum(_MIN_FACTOR, _SAFETY * e**_ERROR_EXPONENT)
-        h_abs = h * np.where(accepted, grow, shrink)
-        nrejected[active[~accepted]] += 1
-        rejected = ~accepted
-        fresh = accepted.copy()
-        acc = np.flatnonzero(accepted)
-        if not acc.size:
-            continue
-        nsteps[active[acc]] += 1
-        Q = _dense_coefficients(K[:, :, acc])
-        t_old, h_acc, y_old = t[acc], h[acc], Y[:, acc]
-
-        # Members that crossed a limit during this step: locate the crossing on the
-        # dense output (as solve_ivp locates the terminal event of a single run).
-        last = t_new[acc].copy()
-        crossed = np.flatnonzero(~(margin(Y_new[:, acc]) > 0))
-        for c in crossed:
-            member = (t_old[c : c + 1], h_acc[c : c + 1], y_old[:, c : c + 1], Q[:, :, c : c + 1])
-
-            def g(s, member=member):
-                return float(margin(_dense(np.array([s]), *member))[0])
-
-            last[c] = (
-                brentq(g, t_old[c], t_new[acc[c]], xtol=4 * _EPS, rtol=4 * _EPS)
-                if g(t_old[c]) > 0
-                else t_old[c]
-            )
-
-        # Samples in (t, t_new] (up to the crossing for a member that crossed), all
-        # members' at once: one (member, sample) pair per sample to fill.
-        first = next_sample[acc]
-        stop = np.searchsorted(T, last, side="right")
-        counts = np.maximum(stop - first, 0)
-        if counts.any():
-            pair = np.repeat(np.arange(acc.size), counts)
-            offset = np.arange(pair.size) - np.repeat(np.cumsum(counts) - counts, counts)
-            k = first[pair] + offset
-            values = _dense(T[k], t_old[pair], h_acc[pair], y_old[:, pair], Q[:, :, pair])
-            states[active[acc[pair]], :, k] = values.T
-        next_sample[acc] = np.maximum(first, stop)
-
-        done = np.zeros(active.size, dtype=bool)
-        for c in crossed:
-            i = acc[c]
-            one = np.array([last[c]])
-            y = _dense(one, t_old[c : c + 1], h_acc[c : c + 1], y_old[:, c : c + 1],
-                       Q[:, :, c : c + 1])[:, 0]  # fmt: skip
-            stop_member(active[i], float(last[c]), cause(Y_new[:, i]), y)
-            done[i] = True
-        t = np.where(accepted, t_new, t)
-        Y = np.where(accepted, Y_new, Y)
-        F = np.where(accepted, F_new, F)
-        finished = accepted & (t >= t_end) & ~done
-        final_states[active[finished]] = Y[:, finished].T
-        done |= finished
-        if done.any():
-            keep_only(~done)
-        if progress is not None:
-            progress(((t.min() if t.size else t_end) - t0) / (t_end - t0))
-
-    final_outputs = np.full((nb, plan.loop.noutputs), np.nan)
-    with np.errstate(invalid="ignore"):
-        final_outputs[:] = output(final_time, final_states.T).T
     return BatchResponse(
-        time=T,
-        states=states,
+        time=runs.time,
+        states=runs.states(),
         state_labels=list(plan.loop.state_labels),
         output_labels=list(plan.loop.output_labels),
-        diverged=diverged,
-        diverged_at=diverged_at,
-        divergence=divergence,
-        final_time=final_time,
-        final_states=final_states,
-        final_outputs=final_outputs,
-        nsteps=nsteps,
-        nrejected=nrejected,
+        diverged=runs.diverged,
+        diverged_at=runs.diverged_at,
+        divergence=runs.divergence,
+        final_time=runs.final_time,
+        final_states=runs.final_states,
+        final_outputs=_final_outputs(at_sample, by_member, runs),
+        nsteps=runs.nsteps,
+        nrejected=runs.nrejected,
         nfev=nfev,
         attempts=attempts,
         sysname=plan.loop.name,
-        _evaluate_outputs=lambda time, states: _outputs(output, time, states),
+        grid=grid,
+        left_grid=runs.left_grid,
+        _evaluate_outputs=lambda: _outputs(at_sample, runs.time, runs.samples),
     )
 
 
-def _outputs(output, T, states) -> np.ndarray:
-    """The loop's outputs at every sample, for every member: (B, noutputs, N)."""
-    nb, _, nt = states.shape
-    out = None
+def _final_outputs(at_sample, by_member, runs: Runs) -> np.ndarray:
+    """Outputs at each member's final time: at the last sample time for those that got
+    there (one evaluation), at their own times for the others."""
+    t_end = runs.time[-1]
+    arrived = runs.final_time == t_end
+    values = [None, None]
     with np.errstate(invalid="ignore"):
-        for k in range(nt):
-            alive = np.flatnonzero(np.isfinite(states[:, 0, k]))
-            if alive.size:
-                values = output(np.full(alive.size, T[k]), states[alive, :, k].T).T
-                if out is None:
-                    out = np.full((nb, values.shape[1], nt), np.nan)
-                out[alive, :, k] = values
+        if arrived.any():
+            values[0] = at_sample(t_end, runs.final_states[arrived].T).T
+        if not arrived.all():
+            others = runs.final_time[~arrived], runs.final_states[~arrived].T
+            values[1] = by_member.output(*others).T
+    width = next(v.shape[1] for v in values if v is not None)
+    out = np.full((runs.final_time.size, width), np.nan)
+    for where, v in zip((arrived, ~arrived), values, strict=True):
+        if v is not None:
+            out[where] = v
     return out
 
 
-def _initial_step(fun, t0, Y, F, t_bound, max_step, rtol, atol) -> np.ndarray:
-    """scipy's select_initial_step, for each member (times ``t0`` of shape (B,))."""
-    span = t_bound - t0
-    scale = atol + np.abs(Y) * rtol
-    d0, d1 = _rms(Y / scale), _rms(F / scale)
-    h0 = np.where((d0 < 1e-5) | (d1 < 1e-5), 1e-6, 0.01 * d0 / np.maximum(d1, 1e-300))
-    h0 = np.minimum(h0, span)
-    F1 = fun(t0 + h0, Y + h0 * F)
-    d2 = _rms((F1 - F) / scale) / h0
-    dmax = np.maximum(d1, d2)
-    h1 = np.where(
-        (d1 <= 1e-15) & (d2 <= 1e-15),
-        np.maximum(1e-6, h0 * 1e-3),
-        (0.01 / np.maximum(dmax, 1e-300)) ** (1.0 / (RK45.error_estimator_order + 1)),
-    )
-    return np.minimum(np.minimum(np.minimum(100 * h0, h1), span), max_step)
+def _outputs(at_sample, T, samples) -> np.ndarray:
+    """The loop's outputs at every sample, for every member: (B, noutputs, N), a view of
+    an array stored sample by sample (each sample evaluated once, at its scalar time)."""
+    nt, _, nb = samples.shape
+    out = None
+    with np.errstate(invalid="ignore"):
+        for k in range(nt):
+            alive = np.flatnonzero(np.isfinite(samples[k, 0]))
+            if alive.size:
+                values = at_sample(T[k], samples[k][:, alive])
+                if out is None:
+                    out = np.full((nt, values.shape[0], nb), np.nan)
+                out[k][:, alive] = values
+    return out.transpose(2, 1, 0)

@@ -1,0 +1,211 @@
+"""The Dormand-Prince 5(4) pair of ``scipy.integrate.RK45``, on a batch of states.
+
+The pieces of one explicit Runge-Kutta step as scipy's RK45 takes it -- the tableau
+(``C``, ``A``, ``B``, the error weights ``E`` and the dense-output matrix ``P``), the
+step, the embedded error estimate and its RMS norm, the step-size controller and the
+initial step -- applied to arrays of shape (n, M): one column per member of a batch.
+A step's time ``t`` and size ``h`` are scalars (all members on a common grid) or arrays
+of shape (M,) (one per member).
+
+All arithmetic is element by element: sums of a fixed number of terms in a fixed order,
+never a matrix product (a BLAS may choose its summation order, or its vector kernels,
+by the batch size).  So each column of a result is a function of its own column of the
+arguments only: a member gets the same bits alone or in any batch.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.integrate import RK45
+
+__all__ = [
+    "A",
+    "B",
+    "C",
+    "E",
+    "P",
+    "STAGES",
+    "Workspace",
+    "combine",
+    "step",
+    "error_norm",
+    "rms_norm",
+    "step_factor",
+    "dense_coefficients",
+    "dense",
+    "dense_weights",
+    "initial_step",
+]
+
+#: The tableau of scipy's RK45: nodes C (6,), coefficients A (6, 5), weights B (6,),
+#: error weights E (7,) (the last for the FSAL stage) and dense-output matrix P (7, 4).
+C, A, B, E, P = (np.asarray(getattr(RK45, k), dtype=float) for k in "CABEP")
+#: Stages of one step (the derivative at the step's end is one more, FSAL).
+STAGES = RK45.n_stages
+_C, _A, _B, _E, _P = (v.tolist() for v in (C, A, B, E, P))
+_ERROR_EXPONENT = -1.0 / (RK45.error_estimator_order + 1)
+# The constants of scipy's step-size controller (scipy.integrate._ivp.rk).
+SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0
+
+
+class Workspace:
+    """Preallocated arrays of one width (n, M) for :func:`step` and :func:`error_norm`.
+
+    ``K`` is the list of the STAGES + 1 stage derivatives (``K[0]`` the derivative at the
+    step's start, ``K[STAGES]`` the one at its end); the right-hand side may return new
+    arrays, which then take their slot.
+    """
+
+    __slots__ = ("K", "stage", "y_new", "tmp", "scale", "row", "width")
+
+    def __init__(self, n: int, width: int) -> None:
+        self.width = width
+        self.K = [np.empty((n, width)) for _ in range(STAGES + 1)]
+        self.stage, self.y_new, self.tmp, self.scale = (np.empty((n, width)) for _ in range(4))
+        self.row = np.empty(width)
+
+    def keep(self, columns: np.ndarray) -> None:
+        """Keep only ``columns`` (indices or a mask) of every array."""
+        self.K = [np.ascontiguousarray(k[:, columns]) for k in self.K]
+        n, width = self.K[0].shape
+        self.width = width
+        self.stage, self.y_new, self.tmp, self.scale = (np.empty((n, width)) for _ in range(4))
+        self.row = np.empty(width)
+
+
+def combine(weights, K, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
+    """``out = sum_s weights[s] K[s]``, term by term in the order of s (zero weights skipped).
+
+    ``weights`` are floats; ``K`` a sequence of arrays shaped like ``out``; ``tmp`` a
+    scratch array of that shape.
+    """
+    first = True
+    for w, k in zip(weights, K, strict=False):
+        if w == 0.0:
+            continue
+        if first:
+            np.multiply(k, w, out=out)
+            first = False
+        else:
+            np.multiply(k, w, out=tmp)
+            np.add(out, tmp, out=out)
+    if first:
+        out.fill(0.0)
+    return out
+
+
+def step(fun, t, h, Y: np.ndarray, ws: Workspace) -> np.ndarray:
+    """One Dormand-Prince step from (t, Y) of size h; ``ws.K[0]`` holds fun(t, Y).
+
+    Fills ``ws.K[1:]`` (the last is the derivative at the new point) and returns the
+    5th-order solution y(t + h) (the array ``ws.y_new``):
+
+        K_s = f(t + C_s h, Y + h sum_{j<s} A_sj K_j),  y_new = Y + h sum_s B_s K_s.
+    """
+    K, z = ws.K, ws.stage
+    for s in range(1, STAGES):
+        combine(_A[s][:s], K, z, ws.tmp)
+        np.multiply(z, h, out=z)
+        np.add(Y, z, out=z)
+        K[s] = fun(t + _C[s] * h, z)
+    y_new = ws.y_new
+    combine(_B, K, y_new, ws.tmp)
+    np.multiply(y_new, h, out=y_new)
+    np.add(Y, y_new, out=y_new)
+    K[STAGES] = fun(t + h, y_new)
+    return y_new
+
+
+def error_norm(h, Y: np.ndarray, y_new: np.ndarray, rtol: float, atol: float,
+               ws: Workspace) -> np.ndarray:  # fmt: skip
+    """The RMS norm of each member's scaled error estimate, shape (M,) (inf if not finite).
+
+    As scipy's RK45: err = h sum_s E_s K_s, scaled by atol + rtol max(|Y|, |y_new|); a
+    step passes the error test where the norm is below 1.
+    """
+    err, scale = ws.tmp, ws.scale
+    combine(_E, ws.K, err, ws.stage)
+    np.multiply(err, h, out=err)
+    np.abs(Y, out=scale)
+    np.abs(y_new, out=ws.stage)
+    np.maximum(scale, ws.stage, out=scale)
+    np.multiply(scale, rtol, out=scale)
+    np.add(scale, atol, out=scale)
+    np.divide(err, scale, out=err)
+    return rms_norm(err, ws.row)
+
+
+def rms_norm(values: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Per-member RMS norm over axis 0 (rows summed in order), inf where not finite."""
+    total = np.multiply(values[0], values[0], out=out)
+    for row in values[1:]:
+        total += row * row
+    total /= values.shape[0]
+    e = np.sqrt(total, out=total)
+    e[~np.isfinite(e)] = np.inf
+    return e
+
+
+def step_factor(e: np.ndarray, rejected: np.ndarray) -> np.ndarray:
+    """scipy's factor for the next step size after a step of error norm ``e``.
+
+    Accepted (e < 1): grow by min(10, 0.9 e^(-1/5)) (at most 1 right after a rejection);
+    rejected: shrink by max(0.2, 0.9 e^(-1/5)).
+    """
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        proposal = SAFETY * e**_ERROR_EXPONENT
+    grow = np.where(e == 0, MAX_FACTOR, np.minimum(MAX_FACTOR, proposal))
+    grow = np.where(rejected, np.minimum(1.0, grow), grow)
+    shrink = np.maximum(MIN_FACTOR, proposal)
+    return np.where(e < 1.0, grow, shrink)
+
+
+def dense_coefficients(K) -> np.ndarray:
+    """Q[k] = sum_s P[s, k] K[s] of scipy's RK45 dense output: shape (4, n, M)."""
+    Q = np.empty((P.shape[1], *K[0].shape))
+    tmp = np.empty(K[0].shape)
+    for k in range(P.shape[1]):
+        combine([row[k] for row in _P], K, Q[k], tmp)
+    return Q
+
+
+def dense(t, t_old, h, y_old: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """scipy's RK45 dense output y(t_old + x h), x = (t - t_old)/h, member by member.
+
+    ``t, t_old, h`` of shape (M,), ``y_old`` (n, M), ``Q`` (4, n, M); returns (n, M).
+    """
+    x = (t - t_old) / h
+    power = x
+    acc = Q[0] * power
+    for q in Q[1:]:
+        power = power * x
+        acc = acc + q * power
+    return y_old + h * acc
+
+
+def dense_weights(x: float, h: float) -> list[float]:
+    """Weights w_s of the dense output y(t_old + x h) = y_old + sum_s w_s K_s, for a step
+    common to all members: w_s = h sum_k P[s, k] x^(k+1) (the interpolant of
+    :func:`dense`, summed in the other order)."""
+    powers = [x ** (k + 1) for k in range(P.shape[1])]
+    return [h * math.fsum(p * q for p, q in zip(row, powers, strict=True)) for row in _P]
+
+
+def initial_step(fun, t0, Y, F, t_bound, max_step, rtol, atol) -> np.ndarray:
+    """scipy's select_initial_step, for each member (times ``t0`` scalar or of shape (M,))."""
+    span = t_bound - t0
+    scale = atol + np.abs(Y) * rtol
+    d0, d1 = rms_norm(Y / scale), rms_norm(F / scale)
+    h0 = np.where((d0 < 1e-5) | (d1 < 1e-5), 1e-6, 0.01 * d0 / np.maximum(d1, 1e-300))
+    h0 = np.minimum(h0, span)
+    F1 = fun(t0 + h0, Y + h0 * F)
+    d2 = rms_norm((F1 - F) / scale) / h0
+    dmax = np.maximum(d1, d2)
+    h1 = np.where(
+        (d1 <= 1e-15) & (d2 <= 1e-15),
+        np.maximum(1e-6, h0 * 1e-3),
+        (0.01 / np.maximum(dmax, 1e-300)) ** (1.0 / (RK45.error_estimator_order + 1)),
+    )
+    return np.minimum(np.minimum(np.minimum(100 * h0, h1), span), max_step)

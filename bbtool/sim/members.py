@@ -1,0 +1,259 @@
+"""Batch members with their own step control: scipy's RK45 applied to each member alone.
+
+:class:`Runs` collects what :func:`bbtool.sim.batch.simulate_batch` reports per member
+(samples, divergence, final state, step counts).  :class:`Members` is the integrator
+state of members that advance on their own (time, step size, derivative, rejection
+flag, next sample), and :func:`own_steps` advances them: every member has its own time,
+step size, error test and accept/reject decision (scipy's ``RK45._step_impl``); they
+move in lockstep of *attempts* -- one right-hand-side evaluation per stage for all of
+them, each at its own time, so the blocks get one time per member (t of shape (M,)).
+
+A member diverges by the criterion of :mod:`bbtool.sim.divergence`: its crossing of a
+limit is located on the dense output of the step that crossed it (as ``solve_ivp``
+locates the terminal event of a single run), or its step size collapses below the
+spacing of floating-point times.  Every operation is element by element
+(:mod:`bbtool.sim.dopri`), so a member's result depends on its own trajectory only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+from . import dopri
+from .divergence import NON_FINITE, STEP_COLLAPSE, DivergenceCriterion, divergence_sentence
+
+__all__ = ["Runs", "Members", "Progress", "own_steps"]
+
+_EPS = np.finfo(float).eps
+
+
+class Runs:
+    """The per-member results of a batch, filled in as the members advance.
+
+    ``samples[k]`` (shape (n, B)) holds every member's state at ``time[k]`` (NaN after a
+    divergence); :meth:`states` is the (B, n, N) view of the response.
+    """
+
+    def __init__(self, X0: np.ndarray, time: np.ndarray, criterion: DivergenceCriterion):
+        nb, n = X0.shape
+        self.time, self.criterion = time, criterion
+        self.samples = np.full((time.size, n, nb), np.nan)
+        self.samples[0] = X0.T
+        self.diverged = np.zeros(nb, dtype=bool)
+        self.diverged_at = np.full(nb, np.nan)
+        self.divergence: list[str | None] = [None] * nb
+        self.final_time = np.full(nb, time[-1])
+        self.final_states = np.full((nb, n), np.nan)
+        self.nsteps = np.zeros(nb, dtype=int)
+        self.nrejected = np.zeros(nb, dtype=int)
+        self.left_grid = np.zeros(nb, dtype=bool)
+
+    def states(self) -> np.ndarray:
+        """All samples as (B, n, N) (a view of :attr:`samples`)."""
+        return self.samples.transpose(2, 1, 0)
+
+    def stop(self, j: int, when: float, what: str, y: np.ndarray) -> None:
+        """Member ``j`` diverged at ``when`` [s] (cause ``what``) in the state ``y``."""
+        self.diverged[j], self.diverged_at[j], self.final_time[j] = True, when, when
+        self.divergence[j] = divergence_sentence(when, what)
+        self.final_states[j] = y
+
+    def start(self) -> np.ndarray:
+        """Stop the members that start beyond a limit (as the single-run event does);
+        the indices of the others."""
+        X0 = self.samples[0]
+        bad = ~(self.criterion.margin(X0) > 0)
+        for j in np.flatnonzero(bad):
+            self.stop(j, float(self.time[0]), self.criterion.cause(X0[:, j]), X0[:, j])
+        return np.flatnonzero(~bad)
+
+
+@dataclass
+class Members:
+    """Integrator state of members on their own: batch positions ``index`` (M,), times
+    ``t`` (M,) [s], states ``Y`` and derivatives ``F`` (n, M), next step sizes ``h_abs``
+    (M,) [s], whether the last attempt was rejected, whether the step is a new one (its
+    size still to be clamped), and the next sample to fill."""
+
+    index: np.ndarray
+    t: np.ndarray
+    Y: np.ndarray
+    F: np.ndarray
+    h_abs: np.ndarray
+    rejected: np.ndarray
+    fresh: np.ndarray
+    next_sample: np.ndarray
+
+    @property
+    def size(self) -> int:
+        return self.index.size
+
+    def keep(self, mask: np.ndarray) -> Members:
+        """The members where ``mask`` holds."""
+        return Members(*(v[..., mask] for v in self.__dict__.values()))
+
+    @classmethod
+    def concatenate(cls, parts: list[Members], n: int) -> Members:
+        if not parts:
+            empty = np.zeros(0)
+            return cls(empty.astype(int), empty, np.zeros((n, 0)), np.zeros((n, 0)), empty,
+                       empty.astype(bool), empty.astype(bool), empty.astype(int))  # fmt: skip
+        fields = zip(*(p.__dict__.values() for p in parts), strict=True)
+        return cls(*(np.concatenate(v, axis=-1) for v in fields))
+
+    @classmethod
+    def starting(cls, fun, index, t0, Y, t_end, max_step, rtol, atol) -> Members:
+        """Members at their initial states ``Y`` (n, M) at ``t0``, with scipy's initial step."""
+        t = np.full(index.size, float(t0))
+        F = fun(t, Y)
+        h_abs = dopri.initial_step(fun, t, Y, F, t_end, max_step, rtol, atol)
+        flags = np.zeros(index.size, dtype=bool)
+        return cls(index, t, Y, F, h_abs, flags, ~flags, np.ones(index.size, dtype=int))
+
+
+class Progress:
+    """Reports the mean over members of the fraction of the time span done (0 to 1)."""
+
+    def __init__(self, callback: Callable[[float], None] | None, runs: int, t0, t_end):
+        self.callback, self.runs, self.t0, self.span = callback, runs, t0, t_end - t0
+        self.finished = 0.0  # time spans done by members that stopped or arrived
+
+    def done(self, count: int) -> None:
+        """``count`` more members arrived at the end or stopped (diverged)."""
+        self.finished += count * self.span
+
+    def report(self, moving_total: float) -> None:
+        """``moving_total``: the sum over moving members of their time since t0 [s]."""
+        if self.callback is not None:
+            self.callback(min(1.0, (self.finished + moving_total) / (self.runs * self.span)))
+
+
+def own_steps(
+    fun,
+    members: Members,
+    runs: Runs,
+    t_bound: float,
+    rtol: float,
+    atol: float,
+    max_step: float,
+    progress: Progress | None = None,
+) -> tuple[Members, int]:
+    """Advance ``members`` with their own step control to ``t_bound`` [s] or their
+    divergence, filling their samples (and, for those that diverge, ``runs``).
+
+    Returns the members that arrived at ``t_bound`` (their states and derivatives there)
+    and the rounds of attempts taken.
+    """
+    attempts, arrived, n = 0, [], members.Y.shape[0]
+    ws = dopri.Workspace(n, members.size)
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        while members.size:
+            members, ws = _drop_collapsed(members, runs, max_step, ws, progress)
+            if not members.size:
+                break
+            attempts += 1
+            stopped, finished = _attempt(fun, members, runs, t_bound, rtol, atol, ws)
+            if finished.any():
+                arrived.append(members.keep(finished))
+            done = stopped | finished
+            if done.any():
+                members = members.keep(~done)
+                ws.keep(~done)
+            if progress is not None:
+                progress.done(int(done.sum()))
+                progress.report(float(np.sum(members.t - progress.t0)))
+    return Members.concatenate(arrived, n), attempts
+
+
+def _drop_collapsed(members: Members, runs: Runs, max_step: float, ws, progress):
+    """Clamp new steps to [min_step, max_step]; members whose step size fell below the
+    spacing of floating-point times cannot go on: they diverged."""
+    t = members.t
+    min_step = 10.0 * np.abs(np.nextafter(t, math.inf) - t)
+    members.h_abs = np.where(
+        members.fresh, np.minimum(np.maximum(members.h_abs, min_step), max_step), members.h_abs
+    )
+    collapsed = members.h_abs < min_step
+    if not collapsed.any():
+        return members, ws
+    for i in np.flatnonzero(collapsed):
+        Y, F = members.Y[:, i], members.F[:, i]
+        what = NON_FINITE if not (np.isfinite(Y).all() and np.isfinite(F).all()) else STEP_COLLAPSE
+        runs.stop(members.index[i], float(t[i]), what, Y)
+    if progress is not None:
+        progress.done(int(collapsed.sum()))
+    ws.keep(~collapsed)
+    return members.keep(~collapsed), ws
+
+
+def _attempt(fun, m: Members, runs: Runs, t_bound, rtol, atol, ws):
+    """One attempted step of every member (scipy's RK45._step_impl); which members
+    stopped (diverged) and which arrived at ``t_bound``."""
+    t_new = np.minimum(m.t + m.h_abs, t_bound)
+    h = t_new - m.t
+    ws.K[0] = m.F
+    Y_new = dopri.step(fun, m.t, h, m.Y, ws)
+    e = dopri.error_norm(h, m.Y, Y_new, rtol, atol, ws).copy()
+    accepted = e < 1.0
+    m.h_abs = h * dopri.step_factor(e, m.rejected)
+    runs.nrejected[m.index[~accepted]] += 1
+    m.rejected, m.fresh = ~accepted, accepted.copy()
+    done = np.zeros(m.size, dtype=bool)
+    acc = np.flatnonzero(accepted)
+    if not acc.size:
+        return done, done
+    runs.nsteps[m.index[acc]] += 1
+    step = (m.t[acc], h[acc], m.Y[:, acc], dopri.dense_coefficients([k[:, acc] for k in ws.K]))
+    last, crossed = _crossings(runs.criterion, step, Y_new[:, acc], t_new[acc])
+    _sample_steps(runs, m, acc, step, last)
+    for c in crossed:
+        member = tuple(v[..., c : c + 1] for v in step)
+        y = dopri.dense(np.array([last[c]]), *member)[:, 0]
+        runs.stop(m.index[acc[c]], float(last[c]), runs.criterion.cause(Y_new[:, acc[c]]), y)
+        done[acc[c]] = True
+    m.t = np.where(accepted, t_new, m.t)
+    m.Y = np.where(accepted, Y_new, m.Y)
+    m.F = np.where(accepted, ws.K[dopri.STAGES], m.F)
+    return done, accepted & (m.t >= t_bound) & ~done
+
+
+def _crossings(criterion: DivergenceCriterion, step, Y_new, t_new):
+    """Where each accepted step ends -- its end, or the time its member crossed a limit,
+    located on the step's dense output -- and which members crossed."""
+    t_old = step[0]
+    last = t_new.copy()
+    crossed = np.flatnonzero(~(criterion.margin(Y_new) > 0))
+    for c in crossed:
+        member = tuple(v[..., c : c + 1] for v in step)
+
+        def g(s, member=member):
+            return float(criterion.margin(dopri.dense(np.array([s]), *member))[0])
+
+        last[c] = (
+            brentq(g, t_old[c], t_new[c], xtol=4 * _EPS, rtol=4 * _EPS)
+            if g(t_old[c]) > 0
+            else t_old[c]
+        )
+    return last, crossed
+
+
+def _sample_steps(runs: Runs, m: Members, acc: np.ndarray, step, last: np.ndarray) -> None:
+    """The samples in (t, last] of every accepted step, all at once: one (member, sample)
+    pair per sample to fill."""
+    T = runs.time
+    first = m.next_sample[acc]
+    stop = np.searchsorted(T, last, side="right")
+    counts = np.maximum(stop - first, 0)
+    if counts.any():
+        pair = np.repeat(np.arange(acc.size), counts)
+        offset = np.arange(pair.size) - np.repeat(np.cumsum(counts) - counts, counts)
+        k = first[pair] + offset
+        t_old, h, y_old, Q = step
+        values = dopri.dense(T[k], t_old[pair], h[pair], y_old[:, pair], Q[:, :, pair])
+        runs.samples[k, :, m.index[acc[pair]]] = values.T
+    m.next_sample[acc] = np.maximum(first, stop)
