@@ -87,11 +87,12 @@ class BatchResponse:
     nfev : int
         Right-hand-side evaluations, each for all members on the grid or on their own.
     attempts : int
-        Rounds of steps: grid steps plus rounds of the members' own attempts.
+        Rounds of steps: grid steps, the finer steps of members that failed one, and
+        rounds of members' own attempts.
     grid : ndarray or None
         The common step grid [s] (``steps="grid"``), else None.
     left_grid : ndarray of bool, shape (B,)
-        The members that left the grid and went on with their own step control.
+        The members that failed at least one grid step (and crossed it in finer steps).
     """
 
     time: np.ndarray
@@ -339,7 +340,7 @@ def simulate_batch(
         P = None if pilots is None else _checked_pilots(plan, pilots)
         grid = cached_grid(plan, current, P, t0, t_end, rtol, atol, max_step, criterion)
         tolerances = (rtol, atol, max_step)
-        going, attempts = on_grid(rhs, by_member.rhs, grid, runs, active, Y, tolerances, report)
+        going, attempts = on_grid(rhs, grid, runs, active, Y, tolerances, report)
         attempts += grid.size - 1
     else:
         going = Members.starting(by_member.rhs, active, t0, Y, t_end, max_step, rtol, atol)

@@ -23,12 +23,13 @@ from __future__ import annotations
 
 import math
 import weakref
+from typing import NamedTuple
 
 import numpy as np
 
 from . import dopri
 from .divergence import DivergenceCriterion
-from .members import Members, Progress, Runs, own_steps
+from .members import Members, Progress, Runs, collapse_cause, finish_steps
 
 __all__ = ["PILOT_DEVIATIONS", "default_pilots", "common_steps", "on_grid", "cached_grid"]
 
@@ -145,89 +146,186 @@ def cached_grid(plan, params: dict, pilots, t0, t_end, rtol, atol, max_step,
     return grids[key]
 
 
-def on_grid(rhs, own_rhs, grid: np.ndarray, runs: Runs, index: np.ndarray, Y: np.ndarray,
+def on_grid(rhs, grid: np.ndarray, runs: Runs, index: np.ndarray, Y: np.ndarray,
             tolerances: tuple, progress: Progress) -> tuple[Members, int]:  # fmt: skip
     """Advance the members ``index`` (states ``Y`` (n, M) at ``grid[0]``) along the grid.
 
-    A member that fails a grid step takes its own steps (``own_rhs``: one time per
-    member) across that step and rejoins the grid at its end, unless it diverges there.
-    Fills ``runs``; returns the members still going if the grid ends before the last
-    sample time (else none), and the rounds of the members' own attempts.
+    A member that fails a grid step crosses it in halves, each halved again where it
+    fails (:func:`_refine`), and goes on with the grid at the step's end: every step is
+    taken at times common to a group of members, so the schedules are always evaluated
+    at scalar times.  A member whose step crossed a divergence limit is stopped there
+    (the crossing located on the step's dense output).  Fills ``runs``; returns the
+    members still going if the grid ends before the last sample time (else none), and
+    the number of finer steps taken.
     """
-    rtol, atol, max_step = tolerances
-    T = runs.time
-    ws = dopri.Workspace(Y.shape[0], index.size)
-    ws.K[0] = rhs(float(grid[0]), Y)
-    first = np.searchsorted(T, grid, side="right")  # the first sample after each grid time
-    direct = index.size == runs.samples.shape[2]  # write samples in place (no gather)
-    alive = np.ones(index.size, dtype=bool)
-    attempts, steps = 0, grid.size - 1
+    batch = _GridBatch(rhs, runs, index, Y, tolerances)
+    batch.ws.K[0] = rhs(float(grid[0]), batch.Y)
+    first = np.searchsorted(runs.time, grid, side="right")  # first sample after each time
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-        for j in range(steps):
-            t, h = float(grid[j]), float(grid[j + 1] - grid[j])
-            Y_new = dopri.step(rhs, t, h, Y, ws)
-            e = dopri.error_norm(h, Y, Y_new, rtol, atol, ws)
-            failed = alive & ~((e < 1.0) & (runs.criterion.margin(Y_new) > 0))
-            _sample_step(runs, index if not direct else None, t, h, Y, ws, first[j], first[j + 1])
-            if failed.any():
-                alone = _leave(runs, index, failed, t, h, Y, ws.K[0], e, first[j])
-                arrived, rounds = own_steps(own_rhs, alone, runs, float(grid[j + 1]), rtol,
-                                            atol, max_step)  # fmt: skip
-                attempts += rounds
-                _rejoin(runs, index, alive, failed, arrived, Y_new, ws, j)
-            Y, ws.y_new = Y_new, Y
-            ws.K[0] = ws.K[dopri.STAGES]
-            if (~alive).sum() > _COMPACT_FRACTION * alive.size:
-                index, Y, direct = index[alive], np.ascontiguousarray(Y[:, alive]), False
-                ws.keep(alive)
-                alive = np.ones(index.size, dtype=bool)
+        for j in range(grid.size - 1):
+            batch.step(float(grid[j]), float(grid[j + 1]), first[j], first[j + 1])
+            batch.advance()
             if progress.callback is not None:
-                progress.report(alive.sum() * (grid[j + 1] - grid[0]))
-    runs.nsteps[index[alive]] += steps
-    _forget_samples(runs)
-    if grid[-1] >= T[-1]:
-        runs.final_states[index[alive]] = Y[:, alive].T
-        progress.done(int(alive.sum()))
-        return Members.concatenate([], Y.shape[0]), attempts
-    e = np.zeros(index.size)  # the grid ended early: the rest go on on their own
-    return _leave(runs, index, alive, float(grid[-1]), h, Y, ws.K[0], e, first[-1]), attempts
+                progress.report(batch.alive.sum() * (grid[j + 1] - grid[0]))
+    return batch.finish(grid, first[-1], progress), batch.substeps
 
 
-def _leave(runs: Runs, index, leaving, t, h, Y, F, e, next_sample) -> Members:
-    """The members ``leaving`` the grid at the start of a step (time t, size h, error
-    norms e), as members on their own: after a failed error test with scipy's reduced
-    step, after a crossing with the same step."""
-    i = np.flatnonzero(leaving)
-    failed = e[i] >= 1.0
-    runs.nrejected[index[i[failed]]] += 1
-    runs.left_grid[index[i]] = True
-    h_abs = np.where(failed, h * dopri.step_factor(e[i], np.zeros(i.size, dtype=bool)), h)
-    return Members(index[i], np.full(i.size, t), Y[:, i], F[:, i], h_abs, failed, ~failed,
-                   np.full(i.size, next_sample))  # fmt: skip
+class _GridBatch:
+    """The members on the grid: their batch positions (``index``, increasing), states
+    ``Y`` at the current grid time, the stage workspace, which columns are still going
+    (``alive``) and how many grid steps each took (``taken``)."""
+
+    def __init__(self, rhs, runs: Runs, index: np.ndarray, Y: np.ndarray, tolerances):
+        self.rhs, self.runs, self.index, self.Y = rhs, runs, index, Y
+        self.rtol, self.atol, self.max_step = tolerances
+        self.ws = dopri.Workspace(Y.shape[0], index.size)
+        self.direct = index.size == runs.samples.shape[2]  # samples in place (no gather)
+        self.alive = np.ones(index.size, dtype=bool)
+        self.taken = np.zeros(index.size, dtype=int)
+        self.h, self.substeps = 0.0, 0
+
+    def step(self, t: float, t_next: float, k0: int, k1: int) -> None:
+        """Grid step from t to t_next (samples k0 .. k1-1) for every member; refine it for
+        the members that fail it, stop those that cross a divergence limit."""
+        h = self.h = t_next - t
+        ws, Y, runs = self.ws, self.Y, self.runs
+        self.Y_new = dopri.step(self.rhs, t, h, Y, ws)
+        e = dopri.error_norm(h, Y, self.Y_new, self.rtol, self.atol, ws)
+        ok = e < 1.0
+        inside = runs.criterion.margin(self.Y_new) > 0
+        _sample_step(runs, None if self.direct else self.index, t, h, Y, ws.K, k0, k1, ws)
+        self.taken += ok & self.alive  # (columns of members gone compute on, unread)
+        if not (ok & inside).all():
+            crossed = np.flatnonzero(self.alive & ok & ~inside)
+            if crossed.size:
+                _stop_crossed(runs, self.index[crossed], t, h, Y[:, crossed], ws.K, crossed,
+                              self.Y_new[:, crossed], k0)  # fmt: skip
+                self.alive[crossed] = False
+            failed = np.flatnonzero(self.alive & ~ok)
+            if failed.size:
+                self._refine(t, t_next, failed)
+
+    def _refine(self, t: float, t_next: float, failed: np.ndarray) -> None:
+        """The columns ``failed`` cross the step in halves; they take their places again
+        at its end, or stop (diverged)."""
+        group = _Group(self.index[failed], self.Y[:, failed], self.ws.K[0][:, failed])
+        self.runs.nrejected[group.index] += 1
+        self.runs.left_grid[group.index] = True
+        arrived = _refine(self, t, t_next, group)
+        columns = np.searchsorted(self.index, arrived.index)
+        self.Y_new[:, columns] = arrived.Y
+        self.ws.K[dopri.STAGES][:, columns] = arrived.F
+        stopped = np.setdiff1d(failed, columns, assume_unique=True)
+        self.alive[stopped] = False
+
+    def advance(self) -> None:
+        """To the end of the step; drop the columns of members gone when they are many."""
+        ws = self.ws
+        self.Y, ws.y_new = self.Y_new, self.Y
+        ws.K[0] = ws.K[dopri.STAGES]
+        alive = self.alive
+        if (~alive).sum() > _COMPACT_FRACTION * alive.size:
+            self.runs.nsteps[self.index[~alive]] += self.taken[~alive]
+            self.index, self.Y = self.index[alive], np.ascontiguousarray(self.Y[:, alive])
+            self.taken, self.direct = self.taken[alive], False
+            ws.keep(alive)
+            self.alive = np.ones(self.index.size, dtype=bool)
+
+    def finish(self, grid: np.ndarray, next_sample: int, progress: Progress) -> Members:
+        """Members that reached the end of the grid: done if it is the last sample time,
+        else going on on their own.  Blanks what the grid wrote after divergences."""
+        runs, alive, index = self.runs, self.alive, self.index
+        runs.nsteps[index] += self.taken
+        _forget_samples(runs)
+        i = np.flatnonzero(alive)
+        if grid[-1] >= runs.time[-1]:
+            runs.final_states[index[i]] = self.Y[:, i].T
+            progress.done(i.size)
+            return Members.concatenate([], self.Y.shape[0])
+        runs.left_grid[index[i]] = True  # the grid ended early: on their own from its end
+        flags = np.zeros(i.size, dtype=bool)
+        return Members(index[i], np.full(i.size, float(grid[-1])), self.Y[:, i],
+                       self.ws.K[0][:, i], np.full(i.size, self.h), flags, ~flags,
+                       np.full(i.size, next_sample))  # fmt: skip
 
 
-def _rejoin(runs: Runs, index, alive, failed, arrived: Members, Y_new, ws, j: int) -> None:
-    """Members that crossed grid step ``j`` on their own take their places again (state
-    and derivative at its end); the others diverged during it."""
-    columns = np.searchsorted(index, arrived.index)  # index is increasing
-    Y_new[:, columns] = arrived.Y
-    ws.K[dopri.STAGES][:, columns] = arrived.F
-    stopped = failed.copy()
-    stopped[columns] = False
-    runs.nsteps[index[stopped]] += j  # the grid steps they took before
-    alive &= ~stopped
-    runs.nsteps[index[columns]] -= 1  # the grid step they took on their own
+class _Group(NamedTuple):
+    """Members crossing a grid step in finer steps: batch positions, states, derivatives."""
+
+    index: np.ndarray
+    Y: np.ndarray
+    F: np.ndarray
+
+    def take(self, which) -> _Group:
+        return _Group(self.index[which], self.Y[:, which], self.F[:, which])
+
+    def join(self, other: _Group) -> _Group:
+        return _Group(*(np.concatenate(pair, axis=-1) for pair in zip(self, other, strict=True)))
 
 
-def _sample_step(runs: Runs, index, t: float, h: float, Y, ws, k0: int, k1: int) -> None:
-    """Samples k0 .. k1-1 (times in (t, t + h]) of a grid step, on its dense output, for
-    all members at once; ``index`` None means all members of the batch, in order."""
+def _refine(batch: _GridBatch, a: float, b: float, group: _Group) -> _Group:
+    """``group`` failed the step [a, b]: cross its halves in turn; returns the members
+    that arrive at b (states and derivatives there)."""
+    middle = 0.5 * (a + b)
+    if middle - a < 10.0 * abs(math.nextafter(a, math.inf) - a):  # the step collapsed
+        for c in range(group.index.size):
+            Y = group.Y[:, c]
+            batch.runs.stop(group.index[c], a, collapse_cause(Y, group.F[:, c]), Y)
+        return group.take(np.zeros(group.index.size, dtype=bool))
+    return _cross(batch, middle, b, _cross(batch, a, middle, group))
+
+
+def _cross(batch: _GridBatch, a: float, b: float, group: _Group) -> _Group:
+    """One step [a, b] for ``group`` (common times), refined where a member fails it;
+    returns the members that arrive at b."""
+    if not group.index.size:
+        return group
+    runs, h = batch.runs, b - a
+    batch.substeps += 1
+    ws = dopri.Workspace(group.Y.shape[0], group.index.size)
+    ws.K[0] = group.F
+    Y_new = dopri.step(batch.rhs, a, h, group.Y, ws)
+    ok = dopri.error_norm(h, group.Y, Y_new, batch.rtol, batch.atol, ws) < 1.0
+    inside = runs.criterion.margin(Y_new) > 0
+    runs.nsteps[group.index[ok]] += 1
+    runs.nrejected[group.index[~ok]] += 1
+    k0, k1 = np.searchsorted(runs.time, [a, b], side="right")
+    going = np.flatnonzero(ok & inside)
+    _sample_step(runs, group.index[going], a, h, group.Y[:, going],
+                 [k[:, going] for k in ws.K], k0, k1, None)  # fmt: skip
+    crossed = np.flatnonzero(ok & ~inside)
+    if crossed.size:
+        _stop_crossed(runs, group.index[crossed], a, h, group.Y[:, crossed], ws.K, crossed,
+                      Y_new[:, crossed], k0)  # fmt: skip
+    arrived = _Group(group.index[going], Y_new[:, going], ws.K[dopri.STAGES][:, going])
+    failed = ~ok
+    if failed.any():
+        arrived = arrived.join(_refine(batch, a, b, group.take(failed)))
+    return arrived
+
+
+def _stop_crossed(runs: Runs, index, t, h, y_old, K, columns, Y_new, next_sample) -> None:
+    """Members ``index`` whose step (t, h) from ``y_old`` (stage derivatives K, their
+    ``columns``) crossed a divergence limit: locate the crossing, sample up to it, stop."""
+    Q = dopri.dense_coefficients([k[:, columns] for k in K])
+    m = index.size
+    step = (np.full(m, t), np.full(m, h), y_old, Q)
+    finish_steps(runs, index, np.full(m, next_sample), step, Y_new, np.full(m, t + h))
+
+
+def _sample_step(runs: Runs, index, t: float, h: float, Y, K, k0: int, k1: int, ws) -> None:
+    """Samples k0 .. k1-1 (times in (t, t + h]) of a step common to the members
+    ``index``, on its dense output (stage derivatives K); ``index`` None means all
+    members of the batch, in order, written in place (``ws`` gives scratch arrays)."""
+    if k1 <= k0 or (index is not None and not index.size):
+        return
+    out, tmp = (ws.stage, ws.tmp) if ws is not None else (np.empty(Y.shape), np.empty(Y.shape))
     for k in range(k0, k1):
-        out = ws.stage if index is not None else runs.samples[k]
-        dopri.combine(dopri.dense_weights((runs.time[k] - t) / h, h), ws.K, out, ws.tmp)
-        np.add(out, Y, out=out)
+        target = runs.samples[k] if index is None else out
+        dopri.combine(dopri.dense_weights((runs.time[k] - t) / h, h), K, target, tmp)
+        np.add(target, Y, out=target)
         if index is not None:
-            runs.samples[k][:, index] = out
+            runs.samples[k][:, index] = target
 
 
 def _forget_samples(runs: Runs) -> None:

@@ -27,7 +27,7 @@ from scipy.optimize import brentq
 from . import dopri
 from .divergence import NON_FINITE, STEP_COLLAPSE, DivergenceCriterion, divergence_sentence
 
-__all__ = ["Runs", "Members", "Progress", "own_steps"]
+__all__ = ["Runs", "Members", "Progress", "own_steps", "finish_steps", "collapse_cause"]
 
 _EPS = np.finfo(float).eps
 
@@ -170,6 +170,11 @@ def own_steps(
     return Members.concatenate(arrived, n), attempts
 
 
+def collapse_cause(Y: np.ndarray, F: np.ndarray) -> str:
+    """Why a member's step size collapsed: its state (or derivative) is not finite, or not."""
+    return NON_FINITE if not (np.isfinite(Y).all() and np.isfinite(F).all()) else STEP_COLLAPSE
+
+
 def _drop_collapsed(members: Members, runs: Runs, max_step: float, ws, progress):
     """Clamp new steps to [min_step, max_step]; members whose step size fell below the
     spacing of floating-point times cannot go on: they diverged."""
@@ -182,9 +187,8 @@ def _drop_collapsed(members: Members, runs: Runs, max_step: float, ws, progress)
     if not collapsed.any():
         return members, ws
     for i in np.flatnonzero(collapsed):
-        Y, F = members.Y[:, i], members.F[:, i]
-        what = NON_FINITE if not (np.isfinite(Y).all() and np.isfinite(F).all()) else STEP_COLLAPSE
-        runs.stop(members.index[i], float(t[i]), what, Y)
+        Y = members.Y[:, i]
+        runs.stop(members.index[i], float(t[i]), collapse_cause(Y, members.F[:, i]), Y)
     if progress is not None:
         progress.done(int(collapsed.sum()))
     ws.keep(~collapsed)
@@ -209,13 +213,10 @@ def _attempt(fun, m: Members, runs: Runs, t_bound, rtol, atol, ws):
         return done, done
     runs.nsteps[m.index[acc]] += 1
     step = (m.t[acc], h[acc], m.Y[:, acc], dopri.dense_coefficients([k[:, acc] for k in ws.K]))
-    last, crossed = _crossings(runs.criterion, step, Y_new[:, acc], t_new[acc])
-    _sample_steps(runs, m, acc, step, last)
-    for c in crossed:
-        member = tuple(v[..., c : c + 1] for v in step)
-        y = dopri.dense(np.array([last[c]]), *member)[:, 0]
-        runs.stop(m.index[acc[c]], float(last[c]), runs.criterion.cause(Y_new[:, acc[c]]), y)
-        done[acc[c]] = True
+    m.next_sample[acc], crossed = finish_steps(
+        runs, m.index[acc], m.next_sample[acc], step, Y_new[:, acc], t_new[acc]
+    )
+    done[acc[crossed]] = True
     m.t = np.where(accepted, t_new, m.t)
     m.Y = np.where(accepted, Y_new, m.Y)
     m.F = np.where(accepted, ws.K[dopri.STAGES], m.F)
@@ -242,18 +243,31 @@ def _crossings(criterion: DivergenceCriterion, step, Y_new, t_new):
     return last, crossed
 
 
-def _sample_steps(runs: Runs, m: Members, acc: np.ndarray, step, last: np.ndarray) -> None:
-    """The samples in (t, last] of every accepted step, all at once: one (member, sample)
-    pair per sample to fill."""
+def finish_steps(runs: Runs, index, next_sample, step, Y_new, t_new):
+    """Accepted steps ``step`` = (t_old, h, y_old, Q) of the members ``index`` (one per
+    member, dense output coefficients Q), ending at ``t_new`` in ``Y_new``: fill their
+    samples, up to the crossing for members that crossed a divergence limit, and stop
+    those.  Returns the next samples to fill and the positions of the members stopped."""
+    last, crossed = _crossings(runs.criterion, step, Y_new, t_new)
+    next_sample = _sample_steps(runs, index, next_sample, step, last)
+    for c in crossed:
+        member = tuple(v[..., c : c + 1] for v in step)
+        y = dopri.dense(np.array([last[c]]), *member)[:, 0]
+        runs.stop(index[c], float(last[c]), runs.criterion.cause(Y_new[:, c]), y)
+    return next_sample, crossed
+
+
+def _sample_steps(runs: Runs, index, first, step, last: np.ndarray) -> np.ndarray:
+    """The samples in (t_old, last] of each member's step, all at once: one (member,
+    sample) pair per sample to fill, from ``first`` on; returns the next to fill."""
     T = runs.time
-    first = m.next_sample[acc]
     stop = np.searchsorted(T, last, side="right")
     counts = np.maximum(stop - first, 0)
     if counts.any():
-        pair = np.repeat(np.arange(acc.size), counts)
+        pair = np.repeat(np.arange(index.size), counts)
         offset = np.arange(pair.size) - np.repeat(np.cumsum(counts) - counts, counts)
         k = first[pair] + offset
         t_old, h, y_old, Q = step
         values = dopri.dense(T[k], t_old[pair], h[pair], y_old[:, pair], Q[:, :, pair])
-        runs.samples[k, :, m.index[acc[pair]]] = values.T
-    m.next_sample[acc] = np.maximum(first, stop)
+        runs.samples[k, :, index[pair]] = values.T
+    return np.maximum(first, stop)
