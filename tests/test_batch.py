@@ -243,3 +243,104 @@ def test_schedule_columns_agree_with_scalar_times_and_ignore_the_other_columns(s
     assert np.array_equal(columns[:, 0], table.before)
     assert np.array_equal(columns[:, 7], table.after)
     assert np.array_equal(table(t), columns)
+
+
+# -- the common step grid ------------------------------------------------------------
+
+
+def test_the_grid_of_one_pilot_is_scipys_step_sequence(setup):
+    """Common step control over one pilot is scipy's RK45 step control of that run."""
+    from scipy.integrate import solve_ivp
+
+    from bbtool.sim.batch import step_grid
+    from bbtool.sim.fused import fused
+
+    nominal, loop, _ = setup
+    x0 = initial_state(loop, nominal, (0.9, 0.0, 0.1, 0.0))
+    grid = step_grid(loop, [0.0, 8.0], pilots=x0[None])
+    system = fused(loop)
+    sol = solve_ivp(
+        lambda t, x: system.plan.rhs(t, x, np.zeros(0), system.params),
+        (0.0, 8.0), x0, method="RK45", rtol=1e-8, atol=1e-10,
+    )  # fmt: skip
+    assert abs(grid.size - sol.t.size) <= 2
+    assert grid[0] == 0.0 and grid[-1] == 8.0
+    assert grid[1] == pytest.approx(sol.t[1], rel=1e-12)  # scipy's initial step
+    assert np.allclose(grid[:10], sol.t[:10], rtol=1e-7, atol=0)
+    # the grid depends on the pilots, never on the batch
+    X0 = batch_initial_states(loop, nominal, _spread(nominal, [(0.3, -0.5), (0.0, 0.0)]))
+    res = simulate_batch(loop, TIMES, X0, pilots=x0[None])
+    assert np.array_equal(res.grid, grid)
+    assert np.array_equal(simulate_batch(loop, TIMES, X0[:1], pilots=x0[None]).grid, grid)
+
+
+def test_grid_runs_agree_with_single_runs_also_where_they_fail_grid_steps(setup):
+    """Members far from the pilots fail grid steps (crossed in finer steps): still accurate."""
+    nominal, loop, _ = setup
+    dev = [(0.0, 0.0), (0.05, 0.05), (0.45, -0.7), (-0.5, 0.9), (0.6, -0.85), (0.2, 0.6)]
+    X0 = batch_initial_states(loop, nominal, _spread(nominal, dev))
+    res = simulate_batch(loop, TIMES, X0)
+    assert res.grid is not None and res.attempts > res.grid.size - 1
+    assert list(res.left_grid) == [False, False, False, True, False, True]
+    assert list(res.diverged) == [False, False, True, False, True, False]  # on grid steps
+    for i in range(len(dev)):
+        single = simulate(loop, TIMES, X0[i])
+        n = single.states.shape[1]
+        assert bool(single.diverged) == bool(res.diverged[i])
+        assert np.max(np.abs(res.states[i][:, :n] - single.states)) <= 1e-6
+        if single.diverged:
+            assert res.diverged_at[i] == pytest.approx(single.diverged_at, abs=1e-6)
+            assert np.isnan(res.states[i][:, n:]).all()
+    member = simulate_batch(loop, TIMES, X0, steps="member")
+    assert np.nanmax(np.abs(member.states - res.states)) <= 1e-6
+    assert np.array_equal(member.diverged, res.diverged)
+
+
+def test_a_coarse_grid_is_refined_where_members_need_it(setup):
+    """With the nominal as the only pilot every deviating member fails grid steps; its
+    finer steps keep it within the tolerance of its own scipy run."""
+    nominal, loop, _ = setup
+    dev = [(0.2, 0.3), (-0.3, -0.4)]
+    X0 = batch_initial_states(loop, nominal, _spread(nominal, dev))
+    coarse = simulate_batch(loop, TIMES, X0, pilots=nominal.state(0.0)[None])
+    assert coarse.left_grid.all() and coarse.nrejected.min() > 0
+    for i in range(2):
+        single = simulate(loop, TIMES, X0[i])
+        assert np.max(np.abs(coarse.states[i] - single.states)) <= 1e-6
+
+
+@pytest.mark.parametrize("which", ["state", "output"])
+def test_a_member_is_bit_identical_alone_in_a_thousand_and_shuffled(setup, which):
+    nominal, state_loop, output_loop = setup
+    loop = state_loop if which == "state" else output_loop
+    rng = np.random.default_rng(5)
+    scale = (0.3, 0.6) if which == "state" else (0.05, 0.08)
+    dev = rng.uniform(-1.0, 1.0, (1000, 2)) * scale
+    dev[:3] = [(0.0, 0.0), (0.5, -0.8), (0.3, 0.5)] if which == "state" else [
+        (0.0, 0.0), (0.2, -0.2), (0.1, 0.12)]  # fmt: skip
+    X0 = batch_initial_states(loop, nominal, _spread(nominal, dev))
+    T = np.linspace(0.0, 8.0, 41)
+    whole = simulate_batch(loop, T, X0)
+    if which == "state":
+        assert whole.diverged[1] and whole.left_grid[2] and not whole.diverged[2]
+    order = rng.permutation(1000)
+    shuffled = simulate_batch(loop, T, X0[order])
+    where = np.argsort(order)  # member i of the batch is member where[i] of the shuffled one
+    for name in ("states", "final_states", "final_outputs", "diverged_at", "nsteps", "nrejected"):
+        assert np.array_equal(getattr(shuffled, name)[where], getattr(whole, name), equal_nan=True)
+    for i in range(3):
+        alone = simulate_batch(loop, T, X0[i : i + 1])
+        assert np.array_equal(alone.states[0], whole.states[i], equal_nan=True)
+        assert np.array_equal(alone.final_outputs[0], whole.final_outputs[i])
+        assert alone.nsteps[0] == whole.nsteps[i] and alone.nrejected[0] == whole.nrejected[i]
+
+
+def test_bad_grid_options_are_refused(setup):
+    _, loop, _ = setup
+    x = [[0.8, 0.0, 0.0, 0.0]]
+    with pytest.raises(ParameterError, match="steps must be one of grid, member"):
+        simulate_batch(loop, TIMES, x, steps="fixed")
+    with pytest.raises(ParameterError, match=r"pilots must be an array of shape \(P, 4\)"):
+        simulate_batch(loop, TIMES, x, pilots=[[0.8, 0.0]])
+    with pytest.raises(ParameterError, match="pilots must be finite"):
+        simulate_batch(loop, TIMES, x, pilots=[[0.8, 0.0, np.inf, 0.0]])

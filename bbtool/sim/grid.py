@@ -34,9 +34,15 @@ from .members import Members, Progress, Runs, collapse_cause, finish_steps
 __all__ = ["PILOT_DEVIATIONS", "default_pilots", "common_steps", "on_grid", "cached_grid"]
 
 #: Deviations (r - r*(t0) [m], theta - theta*(t0) [rad]) of the default pilots from the
-#: nominal initial state x*(t0) (the other states of the loop zero): the nominal itself
-#: and the corners of the deviations a study typically spreads over.
-PILOT_DEVIATIONS = ((0.0, 0.0), (0.1, 0.3), (0.1, -0.3), (-0.1, 0.3), (-0.1, -0.3))
+#: nominal initial state x*(t0) (the loop's other states zero): the nominal itself and
+#: the corners of two boxes of initial deviations.  Chosen by measurement (see the
+#: README): with them about 5 % or fewer of the runs of r0 +- 0.1 m, theta0 +- 0.3 rad
+#: (state feedback) or +- 0.05, +- 0.05 (output feedback) fail a grid step.
+PILOT_DEVIATIONS = (
+    (0.0, 0.0),
+    (0.1, 0.3), (0.1, -0.3), (-0.1, 0.3), (-0.1, -0.3),
+    (0.05, 0.1), (0.05, -0.1), (-0.05, 0.1), (-0.05, -0.1),
+)  # fmt: skip
 
 #: Nominal signals among a loop's outputs, in the order of the plant's states.
 _NOMINAL_OUTPUTS = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot")

@@ -1,0 +1,139 @@
+"""Batch benchmark: the common verified step grid against single runs and per-member steps.
+
+Run from the repository root::
+
+    python benchmarks/bench_batch.py                        # 1,000 and 10,000 runs
+    python benchmarks/bench_batch.py --runs 1000 --repeats 1
+    python benchmarks/bench_batch.py --controller output
+
+Cases, all timed in the same process (median over the repeats, after untimed warm-ups):
+
+* ``single``: :func:`bbtool.diagram.simulate` of one run of the scenario's closed loop
+  (the fused loop through ``control.input_output_response``), median over
+  ``--singles`` members -- the baseline: what a run costs without batching;
+* ``grid``: :func:`bbtool.sim.batch.simulate_batch` of ``--runs`` initial states
+  (default ``steps="grid"``: a common verified step grid);
+* ``member``: the same batch with ``steps="member"`` (each member's own step control,
+  the schedules evaluated at one time per member), ``--member-repeats`` times.
+
+The runs start at x*(0) + (dr, 0, dtheta, 0) with dr, dtheta uniform in +-``--spread``
+(inside the 1 m beam), 801 samples to t = 8 s (the scenario's).  Printed: median time,
+time per run, the ratios, how many members failed a grid step, and the peak memory
+traced by ``tracemalloc`` during one batch (per run, next to the 25.6 kB of the kept
+states of a run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+
+def timed(fn, repeats: int) -> list[float]:
+    out = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - start)
+    return out
+
+
+def peak_memory(fn) -> int:
+    """Peak bytes traced while ``fn`` runs (numpy reports its buffers to tracemalloc)."""
+    tracemalloc.start()
+    try:
+        fn()
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def initial_states(loop, nominal, runs: int, spread: tuple[float, float], seed: int):
+    from bbtool.sim.batch import batch_initial_states
+
+    rng = np.random.default_rng(seed)
+    x = np.tile(nominal.state(0.0), (runs, 1))
+    x[:, 0] += rng.uniform(-spread[0], spread[0], runs)
+    x[:, 2] += rng.uniform(-spread[1], spread[1], runs)
+    return batch_initial_states(loop, nominal, x)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--runs", type=int, nargs="+", default=[1000, 10_000])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--member-repeats", type=int, default=1)
+    parser.add_argument("--singles", type=int, default=7)
+    parser.add_argument("--controller", choices=("state", "output"), default="state")
+    parser.add_argument("--spread", type=float, nargs=2, default=None, metavar=("DR", "DTHETA"))
+    parser.add_argument("--seed", type=int, default=2024)
+    args = parser.parse_args(argv)
+    spread = tuple(args.spread or ((0.1, 0.1) if args.controller == "state" else (0.05, 0.05)))
+
+    from bbtool.diagram import simulate
+    from bbtool.scenarios import Scenario
+    from bbtool.sim.batch import simulate_batch
+
+    sc = Scenario(controller=args.controller)
+    nominal = sc.nominal()
+    loop = sc.loop(nominal)
+    T = sc.timepts
+    X0 = initial_states(loop, nominal, max(args.runs), spread, args.seed)
+
+    simulate(loop, T, X0[0])  # warm-ups: imports, tables, the fused loop, the step grid
+    simulate_batch(loop, T, X0[:8])
+    simulate_batch(loop, T, X0[:8], steps="member")
+    singles = [timed(lambda i=i: simulate(loop, T, X0[i]), 1)[0] for i in range(args.singles)]
+    single = statistics.median(singles)
+    print(
+        f"{args.controller}-feedback loop, {T.size} samples to t = {T[-1]:g} s, "
+        f"r0 +-{spread[0]:g} m, theta0 +-{spread[1]:g} rad around x*(0)"
+    )
+    print(f"single   1 run   : median {1e3 * single:8.2f} ms over {args.singles} runs")
+    for runs in args.runs:
+        X = X0[:runs]
+        grid = timed(lambda X=X: simulate_batch(loop, T, X), args.repeats)
+        member = timed(lambda X=X: simulate_batch(loop, T, X, steps="member"), args.member_repeats)
+        res = simulate_batch(loop, T, X)
+        worst = max(
+            float(np.nanmax(np.abs(simulate(loop, T, X[i]).states - res.states[i])))
+            for i in range(3)
+        )
+        peak = {
+            mode: peak_memory(lambda X=X, mode=mode: simulate_batch(loop, T, X, steps=mode))
+            for mode in ("grid", "member")
+        }
+        g, m = statistics.median(grid), statistics.median(member)
+        print(
+            f"grid   {runs:6d} runs: median {g:8.3f} s (min {min(grid):.3f}, max {max(grid):.3f})"
+            f", {1e3 * g / runs:.4f} ms per run = single / {single * runs / g:.0f}"
+        )
+        print(
+            f"member {runs:6d} runs: median {m:8.3f} s over {len(member)}, "
+            f"{1e3 * m / runs:.4f} ms per run; grid is {m / g:.2f}x faster"
+        )
+        print(
+            f"  grid of {res.grid.size - 1} steps; {int(res.left_grid.sum())} members "
+            f"({100 * res.left_grid.mean():.1f} %) failed a grid step, "
+            f"{int(res.diverged.sum())} diverged; max |batch - single| over 3 runs {worst:.1e}"
+        )
+        kept = res.states.nbytes / runs
+        print(
+            f"  peak traced memory per run: grid {peak['grid'] / runs / 1e3:.1f} kB, "
+            f"member {peak['member'] / runs / 1e3:.1f} kB (kept states {kept / 1e3:.1f} kB)"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
