@@ -286,7 +286,8 @@ def batch_cases(repeats: int, checks: dict, runs: int = 1000) -> list[Row]:
     from bbtool.sim.batch import batch_initial_states, simulate_batch
 
     rows = []
-    for controller, spread in (("state", (0.3, 0.3)), ("output", (0.05, 0.05))):
+    # deviations inside the 1 m beam (r*(0) = 0.8 m): r0 +-0.1 m, theta0 +-0.1 rad
+    for controller, spread in (("state", (0.1, 0.1)), ("output", (0.05, 0.05))):
         sc = Scenario(controller=controller)
         nominal = sc.nominal()
         loop = sc.loop(nominal)
@@ -304,15 +305,33 @@ def batch_cases(repeats: int, checks: dict, runs: int = 1000) -> list[Row]:
             worst = max(worst, float(np.nanmax(np.abs(single.states - res.states[i][:, :n]))))
         checks[f"batch {controller}: max |batch - single| over 5 members"] = worst
         checks[f"batch {controller}: diverged members"] = int(res.diverged.sum())
+        checks[f"batch {controller}: members that failed a grid step"] = int(res.left_grid.sum())
         name = f"batch {runs} {controller}-feedback runs"
+        times = interleaved(
+            {
+                "grid": lambda loop=loop, T=T, X0=X0: simulate_batch(loop, T, X0),
+                "member": lambda loop=loop, T=T, X0=X0: simulate_batch(
+                    loop, T, X0, steps="member"
+                ),
+            },
+            max(1, repeats // 2),
+        )
         rows.append(
             Row(
                 name,
-                timed(lambda loop=loop, T=T, X0=X0: simulate_batch(loop, T, X0), repeats),
+                times["grid"],
                 target=2.0 if controller == "state" else None,
-                note=f"801 samples, r0, theta0 +-{spread[0]:g} around x*(0); "
-                f"{res.attempts} rounds of per-member steps (median member "
-                f"{int(np.median(res.nsteps))} steps)",
+                note=f"801 samples, r0 +-{spread[0]:g} m, theta0 +-{spread[1]:g} rad around "
+                f"x*(0); common grid of {res.grid.size - 1} steps, "
+                f"{int(res.left_grid.sum())} members refined a grid step",
+            )
+        )
+        rows.append(
+            Row(
+                f"{name}, steps='member'",
+                times["member"],
+                baseline=name,
+                note=f"each member's own step control ({res.attempts} rounds on the grid)",
             )
         )
         if controller == "state":
@@ -329,7 +348,8 @@ def batch_cases(repeats: int, checks: dict, runs: int = 1000) -> list[Row]:
                     note=f"median of 10 single runs x {runs}",
                 )
             )
-            rows[-2].note += f"; {statistics.median(rows[-2].times) / est:.3f} x the estimate"
+            grid_row = rows[-3]
+            grid_row.note += f"; {statistics.median(grid_row.times) / est:.3f} x the estimate"
     return rows
 
 
