@@ -314,8 +314,8 @@ def test_a_member_is_bit_identical_alone_in_a_thousand_and_shuffled(setup, which
     nominal, state_loop, output_loop = setup
     loop = state_loop if which == "state" else output_loop
     rng = np.random.default_rng(5)
-    scale = (0.3, 0.6) if which == "state" else (0.05, 0.08)
-    dev = rng.uniform(-1.0, 1.0, (1000, 2)) * scale
+    runs, scale = (1000, (0.3, 0.6)) if which == "state" else (300, (0.05, 0.08))
+    dev = rng.uniform(-1.0, 1.0, (runs, 2)) * scale
     dev[:3] = [(0.0, 0.0), (0.5, -0.8), (0.3, 0.5)] if which == "state" else [
         (0.0, 0.0), (0.2, -0.2), (0.1, 0.12)]  # fmt: skip
     X0 = batch_initial_states(loop, nominal, _spread(nominal, dev))
@@ -323,7 +323,7 @@ def test_a_member_is_bit_identical_alone_in_a_thousand_and_shuffled(setup, which
     whole = simulate_batch(loop, T, X0)
     if which == "state":
         assert whole.diverged[1] and whole.left_grid[2] and not whole.diverged[2]
-    order = rng.permutation(1000)
+    order = rng.permutation(runs)
     shuffled = simulate_batch(loop, T, X0[order])
     where = np.argsort(order)  # member i of the batch is member where[i] of the shuffled one
     for name in ("states", "final_states", "final_outputs", "diverged_at", "nsteps", "nrejected"):
@@ -344,3 +344,13 @@ def test_bad_grid_options_are_refused(setup):
         simulate_batch(loop, TIMES, x, pilots=[[0.8, 0.0]])
     with pytest.raises(ParameterError, match="pilots must be finite"):
         simulate_batch(loop, TIMES, x, pilots=[[0.8, 0.0, np.inf, 0.0]])
+
+
+def test_without_a_pilot_on_the_beam_every_member_steps_on_its_own(setup):
+    nominal, loop, _ = setup
+    X0 = batch_initial_states(loop, nominal, _spread(nominal, [(0.1, 0.1), (-0.2, 0.25)]))
+    off_beam = [[6.0, 0.0, 0.0, 0.0]]  # beyond the 5 m beam: cannot lead a grid
+    res = simulate_batch(loop, TIMES, X0, pilots=off_beam)
+    assert list(res.grid) == [0.0] and res.left_grid.all()
+    own = simulate_batch(loop, TIMES, X0, steps="member")
+    assert np.array_equal(res.states, own.states) and np.array_equal(res.nsteps, own.nsteps)

@@ -15,9 +15,9 @@ dense output).  Two ways to choose the steps (``steps=``):
 * ``"grid"`` (default): the members advance together on a common, verified step grid
   (:mod:`bbtool.sim.grid`): the steps scipy's controller accepts for a few fixed *pilot*
   states, so every stage evaluates the schedules once at a scalar time.  Each member
-  checks its own error on every grid step with scipy's test; a member that fails it (or
-  crosses a divergence limit) leaves the grid at the start of that step and goes on with
-  its own step control.
+  checks its own error on every grid step with scipy's test; the members that fail a
+  step cross it in halves (halved again where they fail) at common times, and go on with
+  the grid at its end.
 * ``"member"``: every member has its own step control from the start
   (:mod:`bbtool.sim.members`: its own time, step size, error norm and accept/reject
   decision, as scipy's RK45 takes them for a single run).
@@ -339,11 +339,12 @@ def simulate_batch(
     if steps == "grid" and active.size:
         P = None if pilots is None else _checked_pilots(plan, pilots)
         grid = cached_grid(plan, current, P, t0, t_end, rtol, atol, max_step, criterion)
-        tolerances = (rtol, atol, max_step)
-        going, attempts = on_grid(rhs, grid, runs, active, Y, tolerances, report)
+    if grid is not None and grid.size > 1:
+        going, attempts = on_grid(rhs, grid, runs, active, Y, (rtol, atol), report)
         attempts += grid.size - 1
-    else:
+    else:  # each member on its own (also where no pilot could make a grid)
         going = Members.starting(by_member.rhs, active, t0, Y, t_end, max_step, rtol, atol)
+        runs.left_grid[active] = grid is not None
     if going.size:
         arrived, rounds = own_steps(by_member.rhs, going, runs, t_end, rtol, atol, max_step,
                                     report)  # fmt: skip

@@ -11,12 +11,13 @@ batch it is in.
 
 Every member still checks its own embedded Dormand-Prince error on every grid step
 with scipy's test (RMS norm of err / (atol + rtol max(|y|, |y_new|)) below 1,
-:func:`bbtool.sim.dopri.error_norm`).  A member that fails it, or that crosses a
-divergence limit during the step, *leaves the grid* at the start of that step and goes
-on with its own step control (:func:`bbtool.sim.members.own_steps`) from its own state
-and time: after a failed test with the step size scipy would retry with, after a
-crossing with the same step (on its own it locates the crossing on the step's dense
-output).  Either way its trajectory depends on its own initial state only.
+:func:`bbtool.sim.dopri.error_norm`).  A member that fails it crosses that step in two
+halves, at times common to all members that failed it, each half halved again where a
+member fails it (down to the spacing of floating-point times, where the member's step
+size has collapsed), and goes on with the grid at the step's end.  A member whose
+accepted step crosses a divergence limit stops there: the crossing is located on the
+step's dense output, as for a single run.  Either way its trajectory depends on its own
+initial state and the grid only.
 """
 
 from __future__ import annotations
@@ -80,6 +81,8 @@ def common_steps(rhs, t0: float, t_end: float, pilots: np.ndarray, rtol: float, 
     ... [s].
     """
     Y = np.ascontiguousarray(pilots.T, dtype=float)
+    if not Y.shape[1]:
+        return np.array([t0])
     ws = dopri.Workspace(Y.shape[0], Y.shape[1])
     F = rhs(t0, Y)
     h_abs = float(np.min(dopri.initial_step(rhs, t0, Y, F, t_end, max_step, rtol, atol)))
@@ -129,6 +132,7 @@ def cached_grid(plan, params: dict, pilots, t0, t_end, rtol, atol, max_step,
     computed once per plan, parameters, pilots, span, tolerances and criterion."""
     if pilots is None:
         pilots = default_pilots(plan, t0, params, criterion)
+    pilots = pilots[criterion.margin(pilots.T) > 0]  # pilots beyond a limit cannot lead
     try:
         key = (pilots.tobytes(), pilots.shape, t0, t_end, rtol, atol, max_step, criterion,
                tuple(sorted(params.items())))  # fmt: skip
@@ -183,7 +187,7 @@ class _GridBatch:
 
     def __init__(self, rhs, runs: Runs, index: np.ndarray, Y: np.ndarray, tolerances):
         self.rhs, self.runs, self.index, self.Y = rhs, runs, index, Y
-        self.rtol, self.atol, self.max_step = tolerances
+        self.rtol, self.atol = tolerances
         self.ws = dopri.Workspace(Y.shape[0], index.size)
         self.direct = index.size == runs.samples.shape[2]  # samples in place (no gather)
         self.alive = np.ones(index.size, dtype=bool)
