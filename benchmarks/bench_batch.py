@@ -38,14 +38,24 @@ if str(ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 
+CPU: dict[int, list[float]] = {}  # CPU seconds of each timed call, by id of its list
+
 
 def timed(fn, repeats: int) -> list[float]:
-    out = []
+    """Wall-clock seconds of ``repeats`` calls (their CPU seconds go to ``CPU[id(list)]``:
+    on a shared machine the CPU time is what carries over)."""
+    out, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn()
         out.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    CPU[id(out)] = cpu
     return out
+
+
+def cpu_median(times: list[float]) -> float:
+    return statistics.median(CPU[id(times)])
 
 
 def peak_memory(fn) -> int:
@@ -93,13 +103,17 @@ def main(argv=None) -> int:
     simulate(loop, T, X0[0])  # warm-ups: imports, tables, the fused loop, the step grid
     simulate_batch(loop, T, X0[:8])
     simulate_batch(loop, T, X0[:8], steps="member")
-    singles = [timed(lambda i=i: simulate(loop, T, X0[i]), 1)[0] for i in range(args.singles)]
-    single = statistics.median(singles)
+    singles = [timed(lambda i=i: simulate(loop, T, X0[i]), 1) for i in range(args.singles)]
+    single = statistics.median(t[0] for t in singles)
+    single_cpu = statistics.median(CPU[id(t)][0] for t in singles)
     print(
         f"{args.controller}-feedback loop, {T.size} samples to t = {T[-1]:g} s, "
         f"r0 +-{spread[0]:g} m, theta0 +-{spread[1]:g} rad around x*(0)"
     )
-    print(f"single   1 run   : median {1e3 * single:8.2f} ms over {args.singles} runs")
+    print(
+        f"single   1 run   : median {1e3 * single:8.2f} ms over {args.singles} runs "
+        f"(CPU {1e3 * single_cpu:.2f} ms)"
+    )
     for runs in args.runs:
         X = X0[:runs]
         grid = timed(lambda X=X: simulate_batch(loop, T, X), args.repeats)
@@ -114,6 +128,7 @@ def main(argv=None) -> int:
             for mode in ("grid", "member")
         }
         g, m = statistics.median(grid), statistics.median(member)
+        gc, mc = cpu_median(grid), cpu_median(member)
         print(
             f"grid   {runs:6d} runs: median {g:8.3f} s (min {min(grid):.3f}, max {max(grid):.3f})"
             f", {1e3 * g / runs:.4f} ms per run = single / {single * runs / g:.0f}"
@@ -121,6 +136,11 @@ def main(argv=None) -> int:
         print(
             f"member {runs:6d} runs: median {m:8.3f} s over {len(member)}, "
             f"{1e3 * m / runs:.4f} ms per run; grid is {m / g:.2f}x faster"
+        )
+        print(
+            f"  CPU per run: grid {1e3 * gc / runs:.4f} ms, member {1e3 * mc / runs:.4f} ms "
+            f"({mc / gc:.2f}x), single {1e3 * single_cpu:.2f} ms "
+            f"(single / {single_cpu * runs / gc:.0f})"
         )
         print(
             f"  grid of {res.grid.size - 1} steps; {int(res.left_grid.sum())} members "
