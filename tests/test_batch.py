@@ -354,3 +354,15 @@ def test_without_a_pilot_on_the_beam_every_member_steps_on_its_own(setup):
     assert list(res.grid) == [0.0] and res.left_grid.all()
     own = simulate_batch(loop, TIMES, X0, steps="member")
     assert np.array_equal(res.states, own.states) and np.array_equal(res.nsteps, own.nsteps)
+
+
+@pytest.mark.parametrize("steps", ["grid", "member"])
+def test_progress_is_the_mean_fraction_of_the_span_done(setup, steps):
+    nominal, loop, _ = setup
+    dev = [(0.1, 0.1), (0.6, -0.85), (-0.5, 0.9)]  # one diverges, one refines grid steps
+    X0 = batch_initial_states(loop, nominal, _spread(nominal, dev))
+    seen = []
+    res = simulate_batch(loop, np.linspace(0.0, 8.0, 41), X0, steps=steps, progress=seen.append)
+    assert res.diverged[1] and not res.diverged[2]
+    assert seen and np.all(np.diff(seen) >= 0) and seen[-1] == pytest.approx(1.0)
+    assert 0.0 <= seen[0] < 0.1

@@ -168,7 +168,7 @@ def on_grid(rhs, grid: np.ndarray, runs: Runs, index: np.ndarray, Y: np.ndarray,
     members still going if the grid ends before the last sample time (else none), and
     the number of finer steps taken.
     """
-    batch = _GridBatch(rhs, runs, index, Y, tolerances)
+    batch = _GridBatch(rhs, runs, index, Y, tolerances, progress)
     batch.ws.K[0] = rhs(float(grid[0]), batch.Y)
     first = np.searchsorted(runs.time, grid, side="right")  # first sample after each time
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
@@ -185,8 +185,8 @@ class _GridBatch:
     ``Y`` at the current grid time, the stage workspace, which columns are still going
     (``alive``) and how many grid steps each took (``taken``)."""
 
-    def __init__(self, rhs, runs: Runs, index: np.ndarray, Y: np.ndarray, tolerances):
-        self.rhs, self.runs, self.index, self.Y = rhs, runs, index, Y
+    def __init__(self, rhs, runs: Runs, index, Y: np.ndarray, tolerances, progress: Progress):
+        self.rhs, self.runs, self.index, self.Y, self.progress = rhs, runs, index, Y, progress
         self.rtol, self.atol = tolerances
         self.ws = dopri.Workspace(Y.shape[0], index.size)
         self.direct = index.size == runs.samples.shape[2]  # samples in place (no gather)
@@ -211,6 +211,7 @@ class _GridBatch:
                 _stop_crossed(runs, self.index[crossed], t, h, Y[:, crossed], ws.K, crossed,
                               self.Y_new[:, crossed], k0)  # fmt: skip
                 self.alive[crossed] = False
+                self.progress.done(crossed.size)
             failed = np.flatnonzero(self.alive & ~ok)
             if failed.size:
                 self._refine(t, t_next, failed)
@@ -227,6 +228,7 @@ class _GridBatch:
         self.ws.K[dopri.STAGES][:, columns] = arrived.F
         stopped = np.setdiff1d(failed, columns, assume_unique=True)
         self.alive[stopped] = False
+        self.progress.done(stopped.size)
 
     def advance(self) -> None:
         """To the end of the step; drop the columns of members gone when they are many."""
