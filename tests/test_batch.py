@@ -366,3 +366,21 @@ def test_progress_is_the_mean_fraction_of_the_span_done(setup, steps):
     assert res.diverged[1] and not res.diverged[2]
     assert seen and np.all(np.diff(seen) >= 0) and seen[-1] == pytest.approx(1.0)
     assert 0.0 <= seen[0] < 0.1
+
+
+def test_blocks_that_take_scalar_times_only_run_on_the_grid():
+    """On the grid every evaluation is at one time for all members (here a block that
+    refuses arrays of times, as a table joined at a time does): r' = -t r, r = r0 e^(-t^2/2)."""
+    names = ["r", "r_dot", "theta", "theta_dot"]
+
+    def updfcn(t, x, u, p):
+        if np.ndim(t):
+            raise ValueError("one time at a time")
+        return np.array([-t * x[0], 0.0 * x[1], 0.0 * x[2], 0.0 * x[3]])
+
+    block = ct.nlsys(updfcn, None, inputs=0, states=names, name="scalar_time")
+    loop = ct.interconnect([block], inplist=[], outlist=names, outputs=names)
+    T = np.linspace(0.0, 3.0, 31)
+    X0 = np.array([[0.5, 0.0, 0.0, 0.0], [-0.2, 0.0, 0.0, 0.0]])
+    res = simulate_batch(loop, T, X0, pilots=X0[:1])
+    assert np.allclose(res.states[:, 0], X0[:, :1] * np.exp(-0.5 * T**2), rtol=1e-7, atol=1e-10)

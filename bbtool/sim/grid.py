@@ -85,7 +85,8 @@ def common_steps(rhs, t0: float, t_end: float, pilots: np.ndarray, rtol: float, 
         return np.array([t0])
     ws = dopri.Workspace(Y.shape[0], Y.shape[1])
     F = rhs(t0, Y)
-    h_abs = float(np.min(dopri.initial_step(rhs, t0, Y, F, t_end, max_step, rtol, atol)))
+    h_abs = min(_initial_step(rhs, t0, Y[:, [i]], F[:, [i]], t_end, max_step, rtol, atol)
+                for i in range(Y.shape[1]))  # fmt: skip
     times, t, h, rejected = [t0], t0, h_abs, False
     e = np.zeros(Y.shape[1])  # the pilots' error norms of the last attempt
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
@@ -115,6 +116,16 @@ def common_steps(rhs, t0: float, t_end: float, pilots: np.ndarray, rtol: float, 
                 Y, ws.y_new = Y_new, Y
                 F = ws.K[dopri.STAGES]
     return np.asarray(times)
+
+
+def _initial_step(rhs, t0, y, f, t_end, max_step, rtol, atol) -> float:
+    """scipy's initial step of one pilot (y, f of shape (n, 1)), its blocks evaluated at a
+    scalar time (blocks need not take one time per member)."""
+
+    def at_scalar_time(t, Y):
+        return rhs(float(np.ravel(t)[0]), Y)
+
+    return float(dopri.initial_step(at_scalar_time, t0, y, f, t_end, max_step, rtol, atol)[0])
 
 
 def _drop(keep: np.ndarray, Y: np.ndarray, F: np.ndarray, ws: dopri.Workspace):
