@@ -331,7 +331,7 @@ def batch_cases(repeats: int, checks: dict, runs: int = 1000) -> list[Row]:
                 f"{name}, steps='member'",
                 times["member"],
                 baseline=name,
-                note=f"each member's own step control ({res.attempts} rounds on the grid)",
+                note=f"each member's own step control (the grid run: {res.attempts} rounds)",
             )
         )
         if controller == "state":
