@@ -67,12 +67,12 @@ def test_output_feedback_batch_agrees_with_single_runs(setup):
         assert np.max(np.abs(res.states[i] - single.states)) <= 1e-6
 
 
-def test_a_batch_of_one_is_scipys_rk45(setup):
+def test_a_batch_of_one_with_its_own_steps_is_scipys_rk45(setup):
     """Same tableau, error test, step control and dense output as solve_ivp's RK45."""
     nominal, loop, _ = setup
     x0 = initial_state(loop, nominal, (0.9, 0.0, 0.1, 0.0))
     single = simulate(loop, TIMES, x0)
-    res = simulate_batch(loop, TIMES, x0[None, :])
+    res = simulate_batch(loop, TIMES, x0[None, :], steps="member")
     assert np.max(np.abs(res.states[0] - single.states)) <= 1e-9
 
 
@@ -184,9 +184,10 @@ def test_bad_batch_inputs_are_refused(setup):
         simulate_batch(ct.nlsys(lambda t, x, u, p: -x, None, states=1, inputs=0), [0, 1], [[1]])
 
 
+@pytest.mark.parametrize("steps", ["grid", "member"])
 @pytest.mark.parametrize("which", ["state", "output"])
-def test_a_members_result_does_not_depend_on_its_batch(setup, which):
-    """Per-member step control: bit for bit the same alone and in any batch."""
+def test_a_members_result_does_not_depend_on_its_batch(setup, which, steps):
+    """Common grid or own step control: bit for bit the same alone and in any batch."""
     nominal, state_loop, output_loop = setup
     loop = state_loop if which == "state" else output_loop
     rng = np.random.default_rng(11)
@@ -197,11 +198,11 @@ def test_a_members_result_does_not_depend_on_its_batch(setup, which):
         dev[5] = (0.2, -0.2)
     X0 = batch_initial_states(loop, nominal, _spread(nominal, dev))
     T = np.linspace(0.0, 8.0, 41)
-    whole = simulate_batch(loop, T, X0)
+    whole = simulate_batch(loop, T, X0, steps=steps)
     if which == "state":
         assert whole.diverged[5] and not whole.diverged[0]
     for members in ([5], [0], [3, 5, 0], list(range(23, 1, -3)), [7, 7, 2]):
-        part = simulate_batch(loop, T, X0[members])
+        part = simulate_batch(loop, T, X0[members], steps=steps)
         for a, i in enumerate(members):
             assert np.array_equal(part.states[a], whole.states[i], equal_nan=True)
             assert np.array_equal(part.final_states[a], whole.final_states[i])
@@ -219,7 +220,7 @@ def test_each_member_takes_the_steps_of_its_own_scipy_run(setup):
     nominal, loop, _ = setup
     system = fused(loop)
     X0 = batch_initial_states(loop, nominal, _spread(nominal, [(0.1, 0.1), (-0.2, 0.25)]))
-    res = simulate_batch(loop, TIMES, X0)
+    res = simulate_batch(loop, TIMES, X0, steps="member")
     for i in range(2):
         sol = solve_ivp(
             lambda t, x: system.plan.rhs(t, x, np.zeros(0), system.params),
@@ -242,3 +243,144 @@ def test_schedule_columns_agree_with_scalar_times_and_ignore_the_other_columns(s
     assert np.array_equal(columns[:, 0], table.before)
     assert np.array_equal(columns[:, 7], table.after)
     assert np.array_equal(table(t), columns)
+
+
+# -- the common step grid ------------------------------------------------------------
+
+
+def test_the_grid_of_one_pilot_is_scipys_step_sequence(setup):
+    """Common step control over one pilot is scipy's RK45 step control of that run."""
+    from scipy.integrate import solve_ivp
+
+    from bbtool.sim.batch import step_grid
+    from bbtool.sim.fused import fused
+
+    nominal, loop, _ = setup
+    x0 = initial_state(loop, nominal, (0.9, 0.0, 0.1, 0.0))
+    grid = step_grid(loop, [0.0, 8.0], pilots=x0[None])
+    system = fused(loop)
+    sol = solve_ivp(
+        lambda t, x: system.plan.rhs(t, x, np.zeros(0), system.params),
+        (0.0, 8.0), x0, method="RK45", rtol=1e-8, atol=1e-10,
+    )  # fmt: skip
+    assert abs(grid.size - sol.t.size) <= 2
+    assert grid[0] == 0.0 and grid[-1] == 8.0
+    assert grid[1] == pytest.approx(sol.t[1], rel=1e-12)  # scipy's initial step
+    assert np.allclose(grid[:10], sol.t[:10], rtol=1e-7, atol=0)
+    # the grid depends on the pilots, never on the batch
+    X0 = batch_initial_states(loop, nominal, _spread(nominal, [(0.3, -0.5), (0.0, 0.0)]))
+    res = simulate_batch(loop, TIMES, X0, pilots=x0[None])
+    assert np.array_equal(res.grid, grid)
+    assert np.array_equal(simulate_batch(loop, TIMES, X0[:1], pilots=x0[None]).grid, grid)
+
+
+def test_grid_runs_agree_with_single_runs_also_where_they_fail_grid_steps(setup):
+    """Members far from the pilots fail grid steps (crossed in finer steps): still accurate."""
+    nominal, loop, _ = setup
+    dev = [(0.0, 0.0), (0.05, 0.05), (0.45, -0.7), (-0.5, 0.9), (0.6, -0.85), (0.2, 0.6)]
+    X0 = batch_initial_states(loop, nominal, _spread(nominal, dev))
+    res = simulate_batch(loop, TIMES, X0)
+    assert res.grid is not None and res.attempts > res.grid.size - 1
+    assert list(res.left_grid) == [False, False, False, True, False, True]
+    assert list(res.diverged) == [False, False, True, False, True, False]  # on grid steps
+    for i in range(len(dev)):
+        single = simulate(loop, TIMES, X0[i])
+        n = single.states.shape[1]
+        assert bool(single.diverged) == bool(res.diverged[i])
+        assert np.max(np.abs(res.states[i][:, :n] - single.states)) <= 1e-6
+        if single.diverged:
+            assert res.diverged_at[i] == pytest.approx(single.diverged_at, abs=1e-6)
+            assert np.isnan(res.states[i][:, n:]).all()
+    member = simulate_batch(loop, TIMES, X0, steps="member")
+    assert np.nanmax(np.abs(member.states - res.states)) <= 1e-6
+    assert np.array_equal(member.diverged, res.diverged)
+
+
+def test_a_coarse_grid_is_refined_where_members_need_it(setup):
+    """With the nominal as the only pilot every deviating member fails grid steps; its
+    finer steps keep it within the tolerance of its own scipy run."""
+    nominal, loop, _ = setup
+    dev = [(0.2, 0.3), (-0.3, -0.4)]
+    X0 = batch_initial_states(loop, nominal, _spread(nominal, dev))
+    coarse = simulate_batch(loop, TIMES, X0, pilots=nominal.state(0.0)[None])
+    assert coarse.left_grid.all() and coarse.nrejected.min() > 0
+    for i in range(2):
+        single = simulate(loop, TIMES, X0[i])
+        assert np.max(np.abs(coarse.states[i] - single.states)) <= 1e-6
+
+
+@pytest.mark.parametrize("which", ["state", "output"])
+def test_a_member_is_bit_identical_alone_in_a_thousand_and_shuffled(setup, which):
+    nominal, state_loop, output_loop = setup
+    loop = state_loop if which == "state" else output_loop
+    rng = np.random.default_rng(5)
+    runs, scale = (1000, (0.3, 0.6)) if which == "state" else (300, (0.05, 0.08))
+    dev = rng.uniform(-1.0, 1.0, (runs, 2)) * scale
+    dev[:3] = [(0.0, 0.0), (0.5, -0.8), (0.3, 0.5)] if which == "state" else [
+        (0.0, 0.0), (0.2, -0.2), (0.1, 0.12)]  # fmt: skip
+    X0 = batch_initial_states(loop, nominal, _spread(nominal, dev))
+    T = np.linspace(0.0, 8.0, 41)
+    whole = simulate_batch(loop, T, X0)
+    if which == "state":
+        assert whole.diverged[1] and whole.left_grid[2] and not whole.diverged[2]
+    order = rng.permutation(runs)
+    shuffled = simulate_batch(loop, T, X0[order])
+    where = np.argsort(order)  # member i of the batch is member where[i] of the shuffled one
+    for name in ("states", "final_states", "final_outputs", "diverged_at", "nsteps", "nrejected"):
+        assert np.array_equal(getattr(shuffled, name)[where], getattr(whole, name), equal_nan=True)
+    for i in range(3):
+        alone = simulate_batch(loop, T, X0[i : i + 1])
+        assert np.array_equal(alone.states[0], whole.states[i], equal_nan=True)
+        assert np.array_equal(alone.final_outputs[0], whole.final_outputs[i])
+        assert alone.nsteps[0] == whole.nsteps[i] and alone.nrejected[0] == whole.nrejected[i]
+
+
+def test_bad_grid_options_are_refused(setup):
+    _, loop, _ = setup
+    x = [[0.8, 0.0, 0.0, 0.0]]
+    with pytest.raises(ParameterError, match="steps must be one of grid, member"):
+        simulate_batch(loop, TIMES, x, steps="fixed")
+    with pytest.raises(ParameterError, match=r"pilots must be an array of shape \(P, 4\)"):
+        simulate_batch(loop, TIMES, x, pilots=[[0.8, 0.0]])
+    with pytest.raises(ParameterError, match="pilots must be finite"):
+        simulate_batch(loop, TIMES, x, pilots=[[0.8, 0.0, np.inf, 0.0]])
+
+
+def test_without_a_pilot_on_the_beam_every_member_steps_on_its_own(setup):
+    nominal, loop, _ = setup
+    X0 = batch_initial_states(loop, nominal, _spread(nominal, [(0.1, 0.1), (-0.2, 0.25)]))
+    off_beam = [[6.0, 0.0, 0.0, 0.0]]  # beyond the 5 m beam: cannot lead a grid
+    res = simulate_batch(loop, TIMES, X0, pilots=off_beam)
+    assert list(res.grid) == [0.0] and res.left_grid.all()
+    own = simulate_batch(loop, TIMES, X0, steps="member")
+    assert np.array_equal(res.states, own.states) and np.array_equal(res.nsteps, own.nsteps)
+
+
+@pytest.mark.parametrize("steps", ["grid", "member"])
+def test_progress_is_the_mean_fraction_of_the_span_done(setup, steps):
+    nominal, loop, _ = setup
+    dev = [(0.1, 0.1), (0.6, -0.85), (-0.5, 0.9)]  # one diverges, one refines grid steps
+    X0 = batch_initial_states(loop, nominal, _spread(nominal, dev))
+    seen = []
+    res = simulate_batch(loop, np.linspace(0.0, 8.0, 41), X0, steps=steps, progress=seen.append)
+    assert res.diverged[1] and not res.diverged[2]
+    assert seen and np.all(np.diff(seen) >= 0) and seen[-1] == pytest.approx(1.0)
+    assert 0.0 <= seen[0] < 0.1
+
+
+def test_blocks_that_take_scalar_times_only_run_on_the_grid():
+    """On the grid every evaluation is at one time for all members (here a block that
+    refuses arrays of times, as a table joined at a time does): r' = -t r, r = r0 e^(-t^2/2)."""
+    names = ["r", "r_dot", "theta", "theta_dot"]
+
+    def updfcn(t, x, u, p):
+        if np.ndim(t):
+            raise ValueError("one time at a time")
+        return np.array([-t * x[0], 0.0 * x[1], 0.0 * x[2], 0.0 * x[3]])
+
+    block = ct.nlsys(updfcn, None, inputs=0, states=names, name="scalar_time")
+    loop = ct.interconnect([block], inplist=[], outlist=names, outputs=names)
+    T = np.linspace(0.0, 3.0, 31)
+    X0 = np.array([[0.5, 0.0, 0.0, 0.0], [-0.2, 0.0, 0.0, 0.0]])
+    res = simulate_batch(loop, T, X0, pilots=X0[:1])
+    assert np.allclose(res.states[:, 0], X0[:, :1] * np.exp(-0.5 * T**2), rtol=1e-7, atol=1e-10)

@@ -1,0 +1,359 @@
+"""A common, verified step grid: the fast path of :func:`bbtool.sim.batch.simulate_batch`.
+
+The members of a batch share one sequence of times t_0 < t_1 < ... < t_K (the *step
+grid*), so every stage of a step evaluates the loop's schedules (nominal, gains) once, at
+a scalar time, and the blocks broadcast over the batch.  The grid is the sequence of
+steps that scipy's RK45 step control accepts for a few *pilot* states integrated
+together (:func:`common_steps`: the largest error norm of the pilots decides), so it is
+a function of the loop, its parameters, the time span, the tolerances and the pilots
+only -- never of the batch's members -- and a member's result does not depend on the
+batch it is in.
+
+Every member still checks its own embedded Dormand-Prince error on every grid step
+with scipy's test (RMS norm of err / (atol + rtol max(|y|, |y_new|)) below 1,
+:func:`bbtool.sim.dopri.error_norm`).  A member that fails it crosses that step in two
+halves, at times common to all members that failed it, each half halved again where a
+member fails it (down to the spacing of floating-point times, where the member's step
+size has collapsed), and goes on with the grid at the step's end.  A member whose
+accepted step crosses a divergence limit stops there: the crossing is located on the
+step's dense output, as for a single run.  Either way its trajectory depends on its own
+initial state and the grid only.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from typing import NamedTuple
+
+import numpy as np
+
+from . import dopri
+from .divergence import DivergenceCriterion
+from .members import Members, Progress, Runs, collapse_cause, finish_steps
+
+__all__ = ["PILOT_DEVIATIONS", "default_pilots", "common_steps", "on_grid", "cached_grid"]
+
+#: Deviations (r - r*(t0) [m], theta - theta*(t0) [rad]) of the default pilots from the
+#: nominal initial state x*(t0) (the loop's other states zero): the nominal itself and
+#: the corners of two boxes of initial deviations.  Chosen by measurement (see the
+#: README): with them about 5 % or fewer of the runs of r0 +- 0.1 m, theta0 +- 0.3 rad
+#: (state feedback) or +- 0.05, +- 0.05 (output feedback) fail a grid step.
+PILOT_DEVIATIONS = (
+    (0.0, 0.0),
+    (0.1, 0.3), (0.1, -0.3), (-0.1, 0.3), (-0.1, -0.3),
+    (0.05, 0.1), (0.05, -0.1), (-0.05, 0.1), (-0.05, -0.1),
+)  # fmt: skip
+
+#: Nominal signals among a loop's outputs, in the order of the plant's states.
+_NOMINAL_OUTPUTS = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot")
+
+# A batch compacts its arrays when this fraction of their columns has left the grid.
+_COMPACT_FRACTION = 0.125
+
+
+def default_pilots(plan, t0: float, params: dict, criterion: DivergenceCriterion) -> np.ndarray:
+    """Pilot states (P, nstates): x*(t0) plus :data:`PILOT_DEVIATIONS`, those on the beam.
+
+    x*(t0) is read from the loop's outputs ``r_ref, r_ref_dot, theta_ref, theta_ref_dot``
+    (bbtool's loops have them); a loop without them gets the zero state as its base.
+    """
+    n = plan.nstates
+    base = np.zeros(n)
+    labels = list(plan.loop.output_labels)
+    if all(name in labels for name in _NOMINAL_OUTPUTS):
+        y = np.asarray(plan.output(float(t0), np.zeros(n), np.zeros(plan.ninputs), params))
+        base[:4] = y[[labels.index(name) for name in _NOMINAL_OUTPUTS]]
+    pilots = np.tile(base, (len(PILOT_DEVIATIONS), 1))
+    pilots[:, [0, 2]] += np.asarray(PILOT_DEVIATIONS)
+    return pilots[criterion.margin(pilots.T) > 0]
+
+
+def common_steps(rhs, t0: float, t_end: float, pilots: np.ndarray, rtol: float, atol: float,
+                 max_step: float, criterion: DivergenceCriterion) -> np.ndarray:  # fmt: skip
+    """The step grid: the times of the steps scipy's RK45 accepts for all ``pilots`` at once.
+
+    One step size for the pilots (P, nstates), accepted when the largest of their error
+    norms is below 1 and adapted to it by scipy's controller (initial step: the smallest
+    of the pilots' own).  A pilot that crosses a divergence limit, or that alone forces
+    the step size below the spacing of floating-point times, is dropped; the grid ends
+    early (before ``t_end``) if no pilot is left.  Returns the times t_0 = ``t0`` < t_1 <
+    ... [s].
+    """
+    Y = np.ascontiguousarray(pilots.T, dtype=float)
+    if not Y.shape[1]:
+        return np.array([t0])
+    ws = dopri.Workspace(Y.shape[0], Y.shape[1])
+    F = rhs(t0, Y)
+    h_abs = min(_initial_step(rhs, t0, Y[:, [i]], F[:, [i]], t_end, max_step, rtol, atol)
+                for i in range(Y.shape[1]))  # fmt: skip
+    times, t, h, rejected = [t0], t0, h_abs, False
+    e = np.zeros(Y.shape[1])  # the pilots' error norms of the last attempt
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        while t < t_end and Y.shape[1]:
+            min_step = 10.0 * abs(math.nextafter(t, math.inf) - t)
+            if not rejected:
+                h_abs = min(max(h_abs, min_step), max_step)
+            elif h_abs < min_step:  # the pilots that failed collapse the step: drop them
+                Y, F = _drop(e < 1.0, Y, F, ws)
+                rejected, h_abs = False, h
+                continue
+            t_new = min(t + h_abs, t_end)
+            h = t_new - t
+            ws.K[0] = F
+            Y_new = dopri.step(rhs, t, h, Y, ws)
+            e = dopri.error_norm(h, Y, Y_new, rtol, atol, ws).copy()
+            crossed = (e < 1.0) & ~(criterion.margin(Y_new) > 0)
+            if crossed.any():  # a pilot that crossed a limit goes; the others retry
+                Y, F = _drop(~crossed, Y, F, ws)
+                continue
+            worst = np.array([e.max()])
+            h_abs = h * float(dopri.step_factor(worst, np.array([rejected]))[0])
+            rejected = not worst[0] < 1.0
+            if not rejected:
+                t = t_new
+                times.append(t)
+                Y, ws.y_new = Y_new, Y
+                F = ws.K[dopri.STAGES]
+    return np.asarray(times)
+
+
+def _initial_step(rhs, t0, y, f, t_end, max_step, rtol, atol) -> float:
+    """scipy's initial step of one pilot (y, f of shape (n, 1)), its blocks evaluated at a
+    scalar time (blocks need not take one time per member)."""
+
+    def at_scalar_time(t, Y):
+        return rhs(float(np.ravel(t)[0]), Y)
+
+    return float(dopri.initial_step(at_scalar_time, t0, y, f, t_end, max_step, rtol, atol)[0])
+
+
+def _drop(keep: np.ndarray, Y: np.ndarray, F: np.ndarray, ws: dopri.Workspace):
+    """The pilots where ``keep`` holds (states, derivatives, workspace)."""
+    ws.keep(keep)
+    return np.ascontiguousarray(Y[:, keep]), F[:, keep]
+
+
+_GRIDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def cached_grid(plan, params: dict, pilots, t0, t_end, rtol, atol, max_step,
+                criterion: DivergenceCriterion) -> np.ndarray:  # fmt: skip
+    """:func:`common_steps` of a loop's plan (pilots default: :func:`default_pilots`),
+    computed once per plan, parameters, pilots, span, tolerances and criterion."""
+    if pilots is None:
+        pilots = default_pilots(plan, t0, params, criterion)
+    pilots = pilots[criterion.margin(pilots.T) > 0]  # pilots beyond a limit cannot lead
+    try:
+        key = (pilots.tobytes(), pilots.shape, t0, t_end, rtol, atol, max_step, criterion,
+               tuple(sorted(params.items())))  # fmt: skip
+        hash(key)
+    except TypeError:  # parameters that are not hashable: no caching
+        key = None
+    grids = _GRIDS.setdefault(plan, {})
+    if key is None or key not in grids:
+        u = np.zeros(plan.ninputs)
+
+        def rhs(t, Y):
+            return plan.rhs(t, Y, u, params)
+
+        grid = common_steps(rhs, t0, t_end, pilots, rtol, atol, max_step, criterion)
+        grid.setflags(write=False)
+        if key is None:
+            return grid
+        if len(grids) >= 16:
+            grids.clear()
+        grids[key] = grid
+    return grids[key]
+
+
+def on_grid(rhs, grid: np.ndarray, runs: Runs, index: np.ndarray, Y: np.ndarray,
+            tolerances: tuple, progress: Progress) -> tuple[Members, int]:  # fmt: skip
+    """Advance the members ``index`` (states ``Y`` (n, M) at ``grid[0]``) along the grid.
+
+    A member that fails a grid step crosses it in halves, each halved again where it
+    fails (:func:`_refine`), and goes on with the grid at the step's end: every step is
+    taken at times common to a group of members, so the schedules are always evaluated
+    at scalar times.  A member whose step crossed a divergence limit is stopped there
+    (the crossing located on the step's dense output).  Fills ``runs``; returns the
+    members still going if the grid ends before the last sample time (else none), and
+    the number of finer steps taken.
+    """
+    batch = _GridBatch(rhs, runs, index, Y, tolerances, progress)
+    batch.ws.K[0] = rhs(float(grid[0]), batch.Y)
+    first = np.searchsorted(runs.time, grid, side="right")  # first sample after each time
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        for j in range(grid.size - 1):
+            batch.step(float(grid[j]), float(grid[j + 1]), first[j], first[j + 1])
+            batch.advance()
+            if progress.callback is not None:
+                progress.report(batch.alive.sum() * (grid[j + 1] - grid[0]))
+    return batch.finish(grid, first[-1], progress), batch.substeps
+
+
+class _GridBatch:
+    """The members on the grid: their batch positions (``index``, increasing), states
+    ``Y`` at the current grid time, the stage workspace, which columns are still going
+    (``alive``) and how many grid steps each took (``taken``)."""
+
+    def __init__(self, rhs, runs: Runs, index, Y: np.ndarray, tolerances, progress: Progress):
+        self.rhs, self.runs, self.index, self.Y, self.progress = rhs, runs, index, Y, progress
+        self.rtol, self.atol = tolerances
+        self.ws = dopri.Workspace(Y.shape[0], index.size)
+        self.direct = index.size == runs.samples.shape[2]  # samples in place (no gather)
+        self.alive = np.ones(index.size, dtype=bool)
+        self.taken = np.zeros(index.size, dtype=int)
+        self.h, self.substeps = 0.0, 0
+
+    def step(self, t: float, t_next: float, k0: int, k1: int) -> None:
+        """Grid step from t to t_next (samples k0 .. k1-1) for every member; refine it for
+        the members that fail it, stop those that cross a divergence limit."""
+        h = self.h = t_next - t
+        ws, Y, runs = self.ws, self.Y, self.runs
+        self.Y_new = dopri.step(self.rhs, t, h, Y, ws)
+        e = dopri.error_norm(h, Y, self.Y_new, self.rtol, self.atol, ws)
+        ok = e < 1.0
+        inside = runs.criterion.margin(self.Y_new) > 0
+        _sample_step(runs, None if self.direct else self.index, t, h, Y, ws.K, k0, k1, ws)
+        self.taken += ok & self.alive  # (columns of members gone compute on, unread)
+        if not (ok & inside).all():
+            crossed = np.flatnonzero(self.alive & ok & ~inside)
+            if crossed.size:
+                _stop_crossed(runs, self.index[crossed], t, h, Y[:, crossed], ws.K, crossed,
+                              self.Y_new[:, crossed], k0)  # fmt: skip
+                self.alive[crossed] = False
+                self.progress.done(crossed.size)
+            failed = np.flatnonzero(self.alive & ~ok)
+            if failed.size:
+                self._refine(t, t_next, failed)
+
+    def _refine(self, t: float, t_next: float, failed: np.ndarray) -> None:
+        """The columns ``failed`` cross the step in halves; they take their places again
+        at its end, or stop (diverged)."""
+        group = _Group(self.index[failed], self.Y[:, failed], self.ws.K[0][:, failed])
+        self.runs.nrejected[group.index] += 1
+        self.runs.left_grid[group.index] = True
+        arrived = _refine(self, t, t_next, group)
+        columns = np.searchsorted(self.index, arrived.index)
+        self.Y_new[:, columns] = arrived.Y
+        self.ws.K[dopri.STAGES][:, columns] = arrived.F
+        stopped = np.setdiff1d(failed, columns, assume_unique=True)
+        self.alive[stopped] = False
+        self.progress.done(stopped.size)
+
+    def advance(self) -> None:
+        """To the end of the step; drop the columns of members gone when they are many."""
+        ws = self.ws
+        self.Y, ws.y_new = self.Y_new, self.Y
+        ws.K[0] = ws.K[dopri.STAGES]
+        alive = self.alive
+        if (~alive).sum() > _COMPACT_FRACTION * alive.size:
+            self.runs.nsteps[self.index[~alive]] += self.taken[~alive]
+            self.index, self.Y = self.index[alive], np.ascontiguousarray(self.Y[:, alive])
+            self.taken, self.direct = self.taken[alive], False
+            ws.keep(alive)
+            self.alive = np.ones(self.index.size, dtype=bool)
+
+    def finish(self, grid: np.ndarray, next_sample: int, progress: Progress) -> Members:
+        """Members that reached the end of the grid: done if it is the last sample time,
+        else going on on their own.  Blanks what the grid wrote after divergences."""
+        runs, alive, index = self.runs, self.alive, self.index
+        runs.nsteps[index] += self.taken
+        _forget_samples(runs)
+        i = np.flatnonzero(alive)
+        if grid[-1] >= runs.time[-1]:
+            runs.final_states[index[i]] = self.Y[:, i].T
+            progress.done(i.size)
+            return Members.concatenate([], self.Y.shape[0])
+        runs.left_grid[index[i]] = True  # the grid ended early: on their own from its end
+        flags = np.zeros(i.size, dtype=bool)
+        return Members(index[i], np.full(i.size, float(grid[-1])), self.Y[:, i],
+                       self.ws.K[0][:, i], np.full(i.size, self.h), flags, ~flags,
+                       np.full(i.size, next_sample))  # fmt: skip
+
+
+class _Group(NamedTuple):
+    """Members crossing a grid step in finer steps: batch positions, states, derivatives."""
+
+    index: np.ndarray
+    Y: np.ndarray
+    F: np.ndarray
+
+    def take(self, which) -> _Group:
+        return _Group(self.index[which], self.Y[:, which], self.F[:, which])
+
+    def join(self, other: _Group) -> _Group:
+        return _Group(*(np.concatenate(pair, axis=-1) for pair in zip(self, other, strict=True)))
+
+
+def _refine(batch: _GridBatch, a: float, b: float, group: _Group) -> _Group:
+    """``group`` failed the step [a, b]: cross its halves in turn; returns the members
+    that arrive at b (states and derivatives there)."""
+    middle = 0.5 * (a + b)
+    if middle - a < 10.0 * abs(math.nextafter(a, math.inf) - a):  # the step collapsed
+        for c in range(group.index.size):
+            Y = group.Y[:, c]
+            batch.runs.stop(group.index[c], a, collapse_cause(Y, group.F[:, c]), Y)
+        return group.take(np.zeros(group.index.size, dtype=bool))
+    return _cross(batch, middle, b, _cross(batch, a, middle, group))
+
+
+def _cross(batch: _GridBatch, a: float, b: float, group: _Group) -> _Group:
+    """One step [a, b] for ``group`` (common times), refined where a member fails it;
+    returns the members that arrive at b."""
+    if not group.index.size:
+        return group
+    runs, h = batch.runs, b - a
+    batch.substeps += 1
+    ws = dopri.Workspace(group.Y.shape[0], group.index.size)
+    ws.K[0] = group.F
+    Y_new = dopri.step(batch.rhs, a, h, group.Y, ws)
+    ok = dopri.error_norm(h, group.Y, Y_new, batch.rtol, batch.atol, ws) < 1.0
+    inside = runs.criterion.margin(Y_new) > 0
+    runs.nsteps[group.index[ok]] += 1
+    runs.nrejected[group.index[~ok]] += 1
+    k0, k1 = np.searchsorted(runs.time, [a, b], side="right")
+    going = np.flatnonzero(ok & inside)
+    _sample_step(runs, group.index[going], a, h, group.Y[:, going],
+                 [k[:, going] for k in ws.K], k0, k1, None)  # fmt: skip
+    crossed = np.flatnonzero(ok & ~inside)
+    if crossed.size:
+        _stop_crossed(runs, group.index[crossed], a, h, group.Y[:, crossed], ws.K, crossed,
+                      Y_new[:, crossed], k0)  # fmt: skip
+    arrived = _Group(group.index[going], Y_new[:, going], ws.K[dopri.STAGES][:, going])
+    failed = ~ok
+    if failed.any():
+        arrived = arrived.join(_refine(batch, a, b, group.take(failed)))
+    return arrived
+
+
+def _stop_crossed(runs: Runs, index, t, h, y_old, K, columns, Y_new, next_sample) -> None:
+    """Members ``index`` whose step (t, h) from ``y_old`` (stage derivatives K, their
+    ``columns``) crossed a divergence limit: locate the crossing, sample up to it, stop."""
+    Q = dopri.dense_coefficients([k[:, columns] for k in K])
+    m = index.size
+    step = (np.full(m, t), np.full(m, h), y_old, Q)
+    finish_steps(runs, index, np.full(m, next_sample), step, Y_new, np.full(m, t + h))
+
+
+def _sample_step(runs: Runs, index, t: float, h: float, Y, K, k0: int, k1: int, ws) -> None:
+    """Samples k0 .. k1-1 (times in (t, t + h]) of a step common to the members
+    ``index``, on its dense output (stage derivatives K); ``index`` None means all
+    members of the batch, in order, written in place (``ws`` gives scratch arrays)."""
+    if k1 <= k0 or (index is not None and not index.size):
+        return
+    out, tmp = (ws.stage, ws.tmp) if ws is not None else (np.empty(Y.shape), np.empty(Y.shape))
+    for k in range(k0, k1):
+        target = runs.samples[k] if index is None else out
+        dopri.combine(dopri.dense_weights((runs.time[k] - t) / h, h), K, target, tmp)
+        np.add(target, Y, out=target)
+        if index is not None:
+            runs.samples[k][:, index] = target
+
+
+def _forget_samples(runs: Runs) -> None:
+    """Blank the samples after each divergence (the grid wrote on for every column)."""
+    stopped = np.flatnonzero(runs.diverged)
+    after = np.searchsorted(runs.time, runs.final_time[stopped], side="right")
+    for k in np.unique(after):
+        runs.samples[k:, :, stopped[after == k]] = np.nan
