@@ -53,6 +53,11 @@ __all__ = [
     "DEFAULT_DURATION",
     "DEFAULT_SETTLE",
     "AtlasResult",
+    "AtlasTask",
+    "atlas_chunk",
+    "converged_runs",
+    "convergence_times",
+    "evaluate_maneuver",
     "run_atlas",
     "figure_atlas",
 ]
@@ -171,44 +176,97 @@ def _bounded(schedules, max_gain: float) -> bool:
     )
 
 
-def _converges(plant, maneuver, t_end, controller, design, poles, observer_poles) -> bool:
-    from .scenarios import Scenario
-    from .sweep import run_sweep
-
-    scenario = Scenario(controller=controller, plant=plant, maneuver=maneuver, t_end=t_end,
-                        poles=poles, observer_poles=observer_poles, design=design,
-                        max_gain=math.inf)
+def _initial_state(nominal, controller) -> np.ndarray:
+    """x(0) = x*(0) + the default deviation of the paper's scenarios (Fig. 4, Figs. 5-6)."""
     dr, dtheta = DEFAULT_DEVIATIONS[controller]
-    return bool(run_sweep(scenario, [dr], [dtheta]).converged[0])
+    return np.asarray(nominal.state(0.0), dtype=float) + np.array([dr, 0.0, dtheta, 0.0])
+
+
+def _static_criteria(plant, maneuver, controller, design, poles, observer_poles, max_gain,
+                     settle):
+    """Criteria 1-4 of one maneuver, and the run of its closed loop if it is to be simulated.
+
+    Returns ``(verdicts, run)``: ``run`` is a :class:`bbtool.sim.maneuver_batch.ManeuverRun`
+    for a regular design with bounded gains, else None (``converged`` stays false).
+    """
+    from .ltv import BallBeamLTV
+    from .planning import NominalTrajectory
+    from .silverman import uniform_ranks
+    from .sim.maneuver_batch import ManeuverRun
+
+    out = dict.fromkeys(CRITERIA, False)
+    try:
+        nominal = NominalTrajectory(plant, maneuver)
+    except InfeasibleManeuverError:
+        return out, None
+    out["feasible"] = True
+    verdicts = uniform_ranks(BallBeamLTV(nominal), 0.0, maneuver.t_f + settle)
+    out["controllable"] = verdicts["controllability"].uniform
+    out["observable"] = verdicts["observability"].uniform
+    try:
+        schedules = _designs(nominal, controller, design, poles, observer_poles)
+    except SingularDesignError:
+        return out, None
+    out["design_regular"] = True
+    out["gains_bounded"] = _bounded(schedules, max_gain)
+    if not out["gains_bounded"]:
+        return out, None
+    observer = schedules[1] if controller == "output" else None
+    x0 = _initial_state(nominal, controller)
+    return out, ManeuverRun(nominal, schedules[0], observer, tuple(x0.tolist()))
+
+
+def convergence_times(t_ends) -> np.ndarray:
+    """Sample times [s] of one batch of maneuvers followed to different ``t_ends``: 0 and
+    every maneuver's settling window (:func:`bbtool.convergence.settling_times`)."""
+    from .convergence import settling_times
+
+    return np.unique(np.concatenate([[0.0], *(settling_times(0.0, t) for t in t_ends)]))
+
+
+def converged_runs(plant, runs, t_ends, timepts=None) -> np.ndarray:
+    """Whether each run's closed loop converges on [0, its t_end]: one batch for all.
+
+    Every run is integrated to the latest ``t_ends`` (:func:`simulate_maneuvers`) and
+    classified as a run to its own t_end would be (:func:`bbtool.sweep.run_sweep`): not
+    diverged by its t_end, and within tolerance over its own settling window
+    (:func:`bbtool.convergence.window_ratios`).  ``timepts`` (default
+    :func:`convergence_times` of ``t_ends``) must hold 0 and every settling window.
+    """
+    from types import SimpleNamespace
+
+    from .convergence import batch_window_ratios, converged, settling_times
+    from .sim.maneuver_batch import simulate_maneuvers
+
+    t_ends = np.asarray(t_ends, dtype=float)
+    if not runs:
+        return np.zeros(0, dtype=bool)
+    timepts = convergence_times(t_ends) if timepts is None else np.asarray(timepts)
+    batch = simulate_maneuvers(runs, plant, timepts)
+    res = batch.response
+    diverged = res.diverged & (res.diverged_at <= t_ends)
+    out = np.zeros(len(runs), dtype=bool)
+    for t_end in np.unique(t_ends):
+        members = np.flatnonzero(t_ends == t_end)
+        window = settling_times(0.0, t_end)
+        samples = np.searchsorted(timepts, window)
+        if not np.array_equal(timepts[samples], window):
+            raise ParameterError("timepts must hold the settling window of every t_end")
+        outputs = batch.outputs_at(members, samples)
+        view = SimpleNamespace(time=window, diverged=diverged[members],
+                               output=lambda name, o=outputs: o[res.output_labels.index(name)])
+        out[members] = converged(batch_window_ratios(view), diverged[members])
+    return out
 
 
 def evaluate_maneuver(plant, maneuver, *, controller="state", design="paper",
                       poles=PAPER_POLES, observer_poles=DEFAULT_OBSERVER_POLES,
                       max_gain=DEFAULT_MAX_GAIN, settle=DEFAULT_SETTLE) -> dict[str, bool]:
     """The six criteria of one maneuver (see the module docstring)."""
-    from .ltv import BallBeamLTV
-    from .planning import NominalTrajectory
-    from .silverman import uniform_rank
-
-    out = dict.fromkeys(CRITERIA, False)
-    try:
-        nominal = NominalTrajectory(plant, maneuver)
-    except InfeasibleManeuverError:
-        return out
-    out["feasible"] = True
-    t_end = maneuver.t_f + settle
-    model = BallBeamLTV(nominal)
-    out["controllable"] = uniform_rank(model, 0.0, t_end, "controllability").uniform
-    out["observable"] = uniform_rank(model, 0.0, t_end, "observability").uniform
-    try:
-        schedules = _designs(nominal, controller, design, poles, observer_poles)
-    except SingularDesignError:
-        return out
-    out["design_regular"] = True
-    out["gains_bounded"] = _bounded(schedules, max_gain)
-    if out["gains_bounded"]:
-        out["converged"] = _converges(plant, maneuver, t_end, controller, design, poles,
-                                      observer_poles)
+    out, run = _static_criteria(plant, maneuver, controller, design, poles, observer_poles,
+                                max_gain, settle)
+    if run is not None:
+        out["converged"] = bool(converged_runs(plant, [run], [maneuver.t_f + settle])[0])
     return out
 
 
@@ -219,6 +277,76 @@ def _check_axis(values, name: str, positive: bool) -> np.ndarray:
     if positive and np.any(values <= 0.0):
         raise ParameterError(f"{name}: durations must be positive [s], got {values.min():g}")
     return values
+
+
+@dataclass(frozen=True)
+class AtlasTask:
+    """Everything the atlas's rows depend on (picklable): the argument of :func:`atlas_chunk`.
+
+    Row k is the maneuver ``r_final[k // len(duration)]`` in ``duration[k % len(duration)]``.
+    """
+
+    plant: PlantParameters
+    maneuver: Maneuver
+    r_final: tuple
+    duration: tuple
+    controller: str = "state"
+    design: str = "paper"
+    poles: tuple = PAPER_POLES
+    observer_poles: tuple = DEFAULT_OBSERVER_POLES
+    max_gain: float = DEFAULT_MAX_GAIN
+    settle: float = DEFAULT_SETTLE
+
+    @property
+    def runs(self) -> int:
+        return len(self.r_final) * len(self.duration)
+
+    def maneuver_at(self, k: int) -> Maneuver:
+        """The maneuver of row k (ParameterError if the grid point is not one)."""
+        rf, T = self.r_final[k // len(self.duration)], self.duration[k % len(self.duration)]
+        try:
+            return self.maneuver.replace(r_final=float(rf), t_f=self.maneuver.t_i + float(T))
+        except BBToolError as exc:
+            raise ParameterError(f"r_final {rf:g} m, duration {T:g} s: {exc}") from None
+
+    def t_end(self, T: float) -> float:
+        """The end [s] of the run of a maneuver of duration T: t_f + settle."""
+        return self.maneuver.t_i + float(T) + self.settle
+
+    def study(self):
+        """The atlas as a :class:`bbtool.distributed.Study` of :func:`atlas_chunk`."""
+        from .distributed import Study, describe
+
+        return Study("atlas", self.runs, atlas_chunk, self, describe(self))
+
+
+def atlas_chunk(task: AtlasTask, start: int, stop: int) -> dict[str, np.ndarray]:
+    """The chunk function of the atlas: the criteria of rows ``start .. stop-1``.
+
+    Criteria 1-4 maneuver by maneuver, then one batch (:func:`converged_runs`) for the
+    closed loops of all maneuvers of the chunk that get that far.  The batch is sampled
+    at the settling windows of the whole grid, so a row does not depend on the chunk.
+    """
+    rows = {c: np.zeros(stop - start, dtype=bool) for c in CRITERIA}
+    runs, members, t_ends = [], [], []
+    for k in range(start, stop):
+        mv = task.maneuver_at(k)
+        verdicts, run = _static_criteria(task.plant, mv, task.controller, task.design,
+                                         task.poles, task.observer_poles, task.max_gain,
+                                         task.settle)
+        for c in CRITERIA:
+            rows[c][k - start] = verdicts[c]
+        if run is not None:
+            runs.append(run)
+            members.append(k - start)
+            t_ends.append(mv.t_f + task.settle)
+    timepts = convergence_times([task.t_end(T) for T in task.duration])
+    rows["converged"][members] = converged_runs(task.plant, runs, t_ends, timepts)
+    return rows
+
+
+#: Maneuvers per chunk of :func:`run_atlas` (one batch integration of their closed loops).
+ATLAS_CHUNK_SIZE = 100
 
 
 def run_atlas(
@@ -234,6 +362,12 @@ def run_atlas(
     max_gain: float = DEFAULT_MAX_GAIN,
     settle: float = DEFAULT_SETTLE,
     progress: Callable[[float], None] | None = None,
+    chunk_size: int | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    checkpoint: str | None = None,
+    resume: bool = False,
+    on_chunk: Callable | None = None,
 ) -> AtlasResult:
     """Evaluate the criteria on a grid of maneuvers ``r_init -> r_final`` in ``duration``.
 
@@ -255,7 +389,13 @@ def run_atlas(
     settle : float
         Time simulated after t_f [s] (t_end = t_f + settle).
     progress : callable, optional
-        Called with the fraction done after each maneuver.
+        Called with the fraction done after each chunk.
+    chunk_size : int, optional
+        Maneuvers per chunk (default :data:`ATLAS_CHUNK_SIZE`); the verdicts do not depend
+        on it.
+    workers, scheduler, checkpoint, resume, on_chunk
+        The chunked backend, as for :func:`bbtool.sweep.run_sweep`
+        (:mod:`bbtool.distributed`): ``workers=2`` uses both cores of a two-core machine.
 
     Returns
     -------
@@ -269,6 +409,8 @@ def run_atlas(
     """
     import time
 
+    from .distributed import DaskExecutor, run_study
+
     if controller not in CONTROLLERS:
         raise ParameterError(f"controller must be 'state' or 'output', got {controller!r}")
     max_gain = validate_max_gain(max_gain)
@@ -280,23 +422,30 @@ def run_atlas(
         duration = np.linspace(*DEFAULT_DURATION[:2], DEFAULT_DURATION[2])
     r_final = _check_axis(r_final, "r_final", positive=False)
     duration = _check_axis(duration, "duration", positive=True)
+    task = AtlasTask(plant, maneuver, tuple(r_final.tolist()), tuple(duration.tolist()),
+                     controller, design, tuple(poles), tuple(observer_poles), max_gain,
+                     float(settle))
+    for k in range(task.runs):
+        task.maneuver_at(k)  # every grid point must be a maneuver: say so before any work
     begin = time.perf_counter()
-    verdicts = {c: np.zeros((r_final.size, duration.size), dtype=bool) for c in CRITERIA}
-    total, done = r_final.size * duration.size, 0
-    for i, rf in enumerate(r_final):
-        for j, T in enumerate(duration):
-            try:
-                mv = maneuver.replace(r_final=float(rf), t_f=maneuver.t_i + float(T))
-            except BBToolError as exc:
-                raise ParameterError(f"r_final {rf:g} m, duration {T:g} s: {exc}") from None
-            row = evaluate_maneuver(plant, mv, controller=controller, design=design,
-                                    poles=poles, observer_poles=observer_poles,
-                                    max_gain=max_gain, settle=settle)
-            for c in CRITERIA:
-                verdicts[c][i, j] = row[c]
-            done += 1
-            if progress is not None:
-                progress(done / total)
+
+    def report(status):
+        if progress is not None:
+            progress(status.runs_done / status.runs_total)
+        if on_chunk is not None:
+            on_chunk(status)
+
+    distributed = workers is not None or scheduler is not None
+    columns = run_study(
+        task.study(),
+        chunk_size=ATLAS_CHUNK_SIZE if chunk_size is None else chunk_size,
+        executor=DaskExecutor(workers, scheduler) if distributed else None,
+        checkpoint=checkpoint,
+        resume=resume,
+        progress=report,
+    )
+    shape = (r_final.size, duration.size)
+    verdicts = {c: np.asarray(columns[c], dtype=bool).reshape(shape) for c in CRITERIA}
     return AtlasResult(r_final, duration, verdicts, controller, design, max_gain, maneuver,
                        time.perf_counter() - begin)
 

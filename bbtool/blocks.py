@@ -110,7 +110,7 @@ def observer_block(
     saturated ``tau_sat``, see :mod:`bbtool.rig`).
     """
     gains = observer.schedule
-    entries = linearization_schedule(observer.nominal)
+    entries = observer.linearization
 
     def updfcn(t, x, u, params):
         if np.ndim(t):  # one time per member of a batch: rows of shape (B,)

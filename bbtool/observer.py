@@ -17,6 +17,8 @@ Three designs of H(t), as for the state feedback:
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from .feedback import GainSchedule, _inverse_derivatives
@@ -146,6 +148,14 @@ class ObserverGains(GainSchedule):
         from .lqr import kalman_design
 
         return kalman_design(nominal, weights)
+
+    @cached_property
+    def linearization(self):
+        """Verified table of the entries a21 ... a44, b4 of eq. (8) along the nominal: the
+        model the observer integrates (:func:`bbtool.ltv.linearization_schedule`)."""
+        from .ltv import linearization_schedule
+
+        return linearization_schedule(self.nominal)
 
     @property
     def beta(self) -> np.ndarray:

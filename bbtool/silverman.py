@@ -81,6 +81,7 @@ __all__ = [
     "continuous_pieces",
     "UniformRankVerdict",
     "uniform_rank",
+    "uniform_ranks",
 ]
 
 #: Accepted values of the ``scaling`` argument of :func:`rank_report`.
@@ -1224,3 +1225,10 @@ def _merge(times: list[float], xtol: float) -> list[float]:
         if not out or x - out[-1] > 10.0 * xtol:
             out.append(float(x))
     return out
+
+
+def uniform_ranks(model: LTVModel, start: float, stop: float, *, breakpoints=None,
+                  xtol: float = SINGULAR_TIME_XTOL) -> dict[str, UniformRankVerdict]:
+    """Both verdicts of :func:`uniform_rank`, ``{'controllability': ..., 'observability': ...}``."""
+    return {kind: uniform_rank(model, start, stop, kind, breakpoints=breakpoints, xtol=xtol)
+            for kind in SILVERMAN_MEADOWS_KINDS}

@@ -1,0 +1,299 @@
+"""Closed loops of many different maneuvers, integrated as one batch.
+
+:func:`bbtool.sim.batch.simulate_batch` integrates many members of *one* loop: they share
+the nominal and the gains and differ in their initial state.  The maneuver atlas needs
+the opposite: one run per maneuver, each with its own nominal x*(t), tau*(t), gains k(t)
+(and H(t), A(t), b(t) for the observer).  Simulated one at a time, each run pays the
+integrator's per-step overhead alone; here they share it.
+
+How.  :func:`maneuver_loop` builds the loop of :mod:`bbtool.diagram` (the same blocks,
+the same equations) from *stacked* tables (:class:`StackedSchedule`): the verified tables
+of every maneuver, evaluated column by column with the table of that column's maneuver.
+Which maneuver a batch column belongs to travels with the column itself, as one extra
+state with zero derivative (:data:`INDEX_SCALE` times the maneuver index: so small that
+it adds nothing to the integrator's error norms, and exactly constant under any
+Runge-Kutta step).  The loop's own outputs are unchanged.
+
+Tolerances.  The integrator's error norm is the RMS over the states; the extra state
+contributes zero error, so :func:`simulate_maneuvers` scales ``rtol`` and ``atol`` by
+sqrt(n / (n + 1)) to make the norm exactly the loop's own: every member takes the steps
+its own run would take, and the results agree with one-at-a-time runs to rounding.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError
+
+__all__ = ["INDEX_SCALE", "StackedSchedule", "ManeuverRun", "ManeuverBatch", "maneuver_loop",
+           "simulate_maneuvers"]
+
+#: The index state of member j is ``INDEX_SCALE * maneuver(j)``: exact (a power of two),
+#: and negligible against any ``atol`` in the integrator's error norms.
+INDEX_SCALE = 2.0**-1000
+
+
+class _Members:
+    """The maneuver index of each column of the batch being evaluated (set per call)."""
+
+    __slots__ = ("index",)
+
+    def __init__(self) -> None:
+        self.index = np.zeros(0, dtype=np.intp)
+
+
+class StackedSchedule:
+    """Many verified tables (:class:`bbtool.schedule.Schedule`) evaluated as one.
+
+    Column j of an evaluation at times ``t`` (shape (B,)) is table ``members.index[j]`` at
+    ``t[j]``, computed with exactly the operations of :meth:`Schedule.columns` (same
+    bits).  The tables must be rest-to-rest tables of one smooth piece each ([t_i, t_f],
+    constant before and after: the maneuvers of :class:`bbtool.parameters.Maneuver`), of
+    the same degree and the same number of signals.
+    """
+
+    def __init__(self, schedules: Sequence, members: _Members) -> None:
+        if not schedules:
+            raise ParameterError("StackedSchedule needs at least one table")
+        shapes = {s.coefficients.shape[1:] for s in schedules}
+        if len(shapes) != 1:
+            raise ParameterError(f"the tables differ in degree or signals: {sorted(shapes)}")
+        for s in schedules:
+            if s.edges.size != 2 or s.before is None or s.after is None or s.period is not None:
+                raise ParameterError(
+                    "StackedSchedule takes rest-to-rest tables of one piece [t_i, t_f] "
+                    f"(constant outside), got edges {s.edges.tolist()}"
+                )
+        self.members = members
+        self.size = schedules[0].size
+        self.t_i = np.array([s.t_i for s in schedules])
+        self.t_f = np.array([s.t_f for s in schedules])
+        self.pieces = np.array([s.pieces for s in schedules])
+        # as Schedule computes its piece scale: pieces / (t_f - t_i)
+        self.scale = np.array([(s.pieces / np.diff(s.edges))[0] for s in schedules])
+        self.first_row = np.concatenate([[0], np.cumsum(self.pieces)[:-1]])
+        self.before = np.stack([s.before for s in schedules], axis=1)  # (m, Q)
+        self.after = np.stack([s.after for s in schedules], axis=1)
+        coefficients = np.concatenate([s.coefficients for s in schedules])  # (P, D+1, m)
+        self.by_power = np.ascontiguousarray(coefficients.transpose(1, 2, 0))  # (D+1, m, P)
+        self._last = None
+
+    def __call__(self, t) -> np.ndarray:
+        """Values, shape (m, B): column j from the table of maneuver ``members.index[j]``.
+
+        The last evaluation is remembered (read-only): the loop's outputs and its
+        right-hand side ask for the same times one after the other.
+        """
+        q = self.members.index
+        t = np.broadcast_to(np.asarray(t, dtype=float), q.shape)
+        last = self._last
+        if last is not None and np.array_equal(last[0], t) and np.array_equal(last[1], q):
+            return last[2]
+        out = self._evaluate(t, q)
+        out.setflags(write=False)
+        self._last = (t.copy(), q.copy(), out)
+        return out
+
+    def _evaluate(self, t: np.ndarray, q: np.ndarray) -> np.ndarray:
+        x = (t - self.t_i[q]) * self.scale[q]
+        j = np.clip(np.floor(x).astype(int), 0, self.pieces[q] - 1)
+        rows, s = self.first_row[q] + j, x - j
+        coefficients = self.by_power[:, :, rows]  # (D+1, m, B): one gather for all powers
+        out = coefficients[-1].copy()
+        for c in coefficients[-2::-1]:  # Horner's rule, as Schedule.columns
+            out *= s
+            out += c
+        early, late = t < self.t_i[q], t > self.t_f[q]
+        out[:, early] = self.before[:, q[early]]
+        out[:, late] = self.after[:, q[late]]
+        return out
+
+
+@dataclass(frozen=True)
+class ManeuverRun:
+    """One member of :func:`simulate_maneuvers`: a maneuver's designed loop and start.
+
+    Attributes
+    ----------
+    nominal : NominalTrajectory
+    feedback : StateFeedback
+        The gain schedule k(t) of section 4.1.
+    observer : ObserverGains or None
+        H(t) of section 4.2 for output feedback (None: state feedback).
+    x0 : array_like, shape (4,)
+        The plant's initial state [m, m/s, rad, rad/s].
+    xhat0 : array_like, shape (4,), optional
+        The observer's initial estimate (default x*(0)).
+    """
+
+    nominal: object
+    feedback: object
+    observer: object = None
+    x0: tuple = ()
+    xhat0: tuple | None = None
+
+
+class _Stand:
+    """What a block factory of :mod:`bbtool.blocks` reads of a nominal or a gain design."""
+
+    def __init__(self, **tables) -> None:
+        self.__dict__.update(tables)
+
+
+def maneuver_loop(runs: Sequence[ManeuverRun], plant, *, name: str = "maneuver_batch"):
+    """The closed loop of every run's maneuver as one system for :func:`simulate_batch`.
+
+    The loop of :func:`bbtool.diagram.state_feedback_loop` (or ``output_feedback_loop``
+    when the runs have observers), built from :class:`StackedSchedule` tables, and one
+    more state, ``maneuver``, carrying each column's maneuver index (see the module
+    docstring).  All runs share the ``plant`` (the actual plant, :class:`PlantParameters`).
+    """
+    import control as ct
+
+    from ..diagram import output_feedback_loop, state_feedback_loop
+    from .fused import EvaluationPlan
+
+    if not runs:
+        raise ParameterError("maneuver_loop needs at least one run")
+    output = runs[0].observer is not None
+    if any((r.observer is not None) != output for r in runs):
+        raise ParameterError("the runs of one batch must all have an observer, or none")
+    members = _Members()
+
+    def stack(tables):
+        return StackedSchedule(list(tables), members)
+
+    nominal = _Stand(schedule=stack(r.nominal.schedule for r in runs), plant=plant)
+    feedback = _Stand(schedule=stack(r.feedback.schedule for r in runs))
+    if output:
+        observer = _Stand(schedule=stack(r.observer.schedule for r in runs),
+                          linearization=stack(r.observer.linearization for r in runs),
+                          nominal=nominal)
+        inner = output_feedback_loop(nominal, plant=plant, feedback=feedback, observer=observer)
+    else:
+        inner = state_feedback_loop(nominal, plant=plant, feedback=feedback)
+    plan = EvaluationPlan(inner)
+    n = inner.nstates
+    count = len(runs)
+    u0 = np.zeros(0)
+
+    def columns(t, x):
+        x = np.asarray(x, dtype=float)
+        single = x.ndim == 1
+        X = x[:, None] if single else x
+        with np.errstate(invalid="ignore"):
+            index = np.rint(X[n] / INDEX_SCALE)
+        if not (np.isfinite(index).all() and (index >= 0).all() and (index < count).all()):
+            raise ParameterError(
+                f"the maneuver state of a batch column must be INDEX_SCALE times an index "
+                f"0 .. {count - 1}"
+            )
+        members.index = index.astype(np.intp)
+        times = np.broadcast_to(np.asarray(t, dtype=float), index.shape).copy()
+        return single, times, X[:n]
+
+    def updfcn(t, x, u, params):
+        single, times, X = columns(t, x)
+        xdot = plan.rhs(times, X, u0, params)
+        out = np.concatenate([xdot, np.zeros((1, X.shape[1]))])
+        return out[:, 0] if single else out
+
+    def outfcn(t, x, u, params):
+        single, times, X = columns(t, x)
+        y = plan.output(times, X, u0, params)
+        return y[:, 0] if single else y
+
+    def loop_outputs(t, x):
+        return outfcn(t, x, u0, inner.params)
+
+    block = ct.nlsys(updfcn, outfcn, inputs=0, states=[*inner.state_labels, "maneuver"],
+                     outputs=list(inner.output_labels), params=dict(inner.params), name=name)
+    loop = ct.interconnect([block], inplist=[], outlist=list(inner.output_labels),
+                           outputs=list(inner.output_labels), name=name)
+    loop.beam_length = plant.beam_length
+    loop.member_outputs = loop_outputs  # (t, states with the index) -> the loop's outputs
+    return loop
+
+
+def simulate_maneuvers(runs: Sequence[ManeuverRun], plant, timepts, *, rtol: float = 1e-8,
+                       atol: float = 1e-10, beam_length: float | None = None):
+    """Simulate every run's closed loop in one batch (:func:`simulate_batch`).
+
+    Parameters
+    ----------
+    runs : sequence of ManeuverRun
+        One member per run, each with its own maneuver, gains and initial state.
+    plant : PlantParameters
+        The plant of every run.
+    timepts : array_like
+        Evaluation times [s] shared by all members.
+    rtol, atol : float
+        The tolerances a single run of the loop would use (see the module docstring).
+    beam_length : float, optional
+        Beam half-length [m] (default the plant's).
+
+    Returns
+    -------
+    ManeuverBatch
+        Member j is ``runs[j]``.
+    """
+    from .batch import batch_initial_states, simulate_batch
+
+    loop = maneuver_loop(runs, plant)
+    n = loop.nstates - 1
+    rows = []
+    for k, run in enumerate(runs):
+        xhat0 = None if run.observer is None else [run.xhat0 if run.xhat0 is not None
+                                                   else run.nominal.state(0.0)]
+        x = batch_initial_states(_Width(n), run.nominal, [run.x0], xhat0)
+        rows.append(np.append(x[0], k * INDEX_SCALE))
+    shrink = math.sqrt(n / (n + 1))
+    response = simulate_batch(loop, timepts, np.array(rows), rtol=rtol * shrink,
+                              atol=atol * shrink,
+                              beam_length=plant.beam_length if beam_length is None
+                              else beam_length)
+    return ManeuverBatch(response, loop.member_outputs)
+
+
+@dataclass
+class ManeuverBatch:
+    """The result of :func:`simulate_maneuvers`.
+
+    Attributes
+    ----------
+    response : BatchResponse
+        Of :func:`bbtool.sim.batch.simulate_batch`; each member's states end with its
+        maneuver index state.
+    outputs : callable
+        ``outputs(t, states)``: the loop's outputs of states (with the index) at times t.
+    """
+
+    response: object
+    outputs: object
+
+    def outputs_at(self, members, samples) -> np.ndarray:
+        """The loop's outputs of the given members at the given sample indices, shape
+        (noutputs, len(members), len(samples)); NaN where a member had diverged."""
+        res = self.response
+        members, samples = np.asarray(members), np.asarray(samples)
+        X = res.states[members][:, :, samples]  # (B, n + 1, M)
+        B, width, M = X.shape
+        flat = np.moveaxis(X, 1, 0).reshape(width, B * M)
+        times = np.tile(res.time[samples], B)
+        out = np.full((len(res.output_labels), B * M), np.nan)
+        alive = np.isfinite(flat).all(axis=0)
+        if alive.any():
+            out[:, alive] = self.outputs(times[alive], flat[:, alive])
+        return out.reshape(-1, B, M)
+
+
+class _Width:
+    """The state count :func:`batch_initial_states` reads from a loop."""
+
+    def __init__(self, nstates: int) -> None:
+        self.nstates = nstates
