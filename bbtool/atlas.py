@@ -216,42 +216,81 @@ def _static_criteria(plant, maneuver, controller, design, poles, observer_poles,
     return out, ManeuverRun(nominal, schedules[0], observer, tuple(x0.tolist()))
 
 
-def convergence_times(t_ends) -> np.ndarray:
-    """Sample times [s] of one batch of maneuvers followed to different ``t_ends``: 0 and
-    every maneuver's settling window (:func:`bbtool.convergence.settling_times`)."""
+def convergence_times(t_ends, t_stop=None) -> np.ndarray:
+    """Sample times [s] of one batch of maneuvers followed to different ``t_ends``: 0,
+    every maneuver's settling window (:func:`bbtool.convergence.settling_times`) and the
+    end of the integration ``t_stop`` (default the latest t_end)."""
     from .convergence import settling_times
 
-    return np.unique(np.concatenate([[0.0], *(settling_times(0.0, t) for t in t_ends)]))
+    t_ends = np.asarray(t_ends, dtype=float)
+    t_stop = float(t_ends.max()) if t_stop is None else float(t_stop)
+    windows = [settling_times(0.0, t) for t in np.unique(t_ends)]
+    return np.unique(np.concatenate([[0.0, t_stop], *windows]))
 
 
-def converged_runs(plant, runs, t_ends, timepts=None) -> np.ndarray:
-    """Whether each run's closed loop converges on [0, its t_end]: one batch for all.
+#: Most (member, sample) pairs of one batch integration of :func:`converged_runs`: its
+#: states take (loop states + 1) * 8 bytes a pair (under 40 MB).
+MAX_BATCH_SAMPLES = 500_000
 
-    Every run is integrated to the latest ``t_ends`` (:func:`simulate_maneuvers`) and
-    classified as a run to its own t_end would be (:func:`bbtool.sweep.run_sweep`): not
-    diverged by its t_end, and within tolerance over its own settling window
-    (:func:`bbtool.convergence.window_ratios`).  ``timepts`` (default
-    :func:`convergence_times` of ``t_ends``) must hold 0 and every settling window.
+
+def _batches(t_ends: np.ndarray) -> list[np.ndarray]:
+    """Members (indices into ``t_ends``) grouped by t_end into batches of at most
+    :data:`MAX_BATCH_SAMPLES` (member, sample) pairs (at least one member each)."""
+    from .convergence import settling_times
+
+    window = settling_times(0.0, 10.0).size  # samples of one settling window
+    order = np.argsort(t_ends, kind="stable")
+    groups, current, ends = [], [], set()
+    for k in order:
+        grown = ends | {float(t_ends[k])}
+        if current and (len(current) + 1) * (window * len(grown) + 2) > MAX_BATCH_SAMPLES:
+            groups.append(np.array(current))
+            current, grown = [], {float(t_ends[k])}
+        current.append(int(k))
+        ends = grown
+    if current:
+        groups.append(np.array(current))
+    return groups
+
+
+def converged_runs(plant, runs, t_ends, t_stop=None) -> np.ndarray:
+    """Whether each run's closed loop converges on [0, its t_end], in few batches.
+
+    The runs are integrated together (:func:`simulate_maneuvers`, batches of at most
+    :data:`MAX_BATCH_SAMPLES` samples) to ``t_stop`` (default the latest t_end) and each
+    is classified as a run to its own t_end would be (:func:`bbtool.sweep.run_sweep`):
+    not diverged by its t_end, and within tolerance over its own settling window
+    (:func:`bbtool.convergence.window_ratios`).  Every member takes its own steps to the
+    common ``t_stop``, so its verdict does not depend on the other members of its batch.
     """
-    from types import SimpleNamespace
-
-    from .convergence import batch_window_ratios, converged, settling_times
     from .sim.maneuver_batch import simulate_maneuvers
 
     t_ends = np.asarray(t_ends, dtype=float)
-    if not runs:
-        return np.zeros(0, dtype=bool)
-    timepts = convergence_times(t_ends) if timepts is None else np.asarray(timepts)
-    batch = simulate_maneuvers(runs, plant, timepts)
-    res = batch.response
-    diverged = res.diverged & (res.diverged_at <= t_ends)
     out = np.zeros(len(runs), dtype=bool)
+    if not runs:
+        return out
+    t_stop = float(t_ends.max()) if t_stop is None else float(t_stop)
+    for members in _batches(t_ends):
+        timepts = convergence_times(t_ends[members], t_stop)
+        batch = simulate_maneuvers([runs[k] for k in members], plant, timepts)
+        out[members] = _classify(batch, t_ends[members])
+    return out
+
+
+def _classify(batch, t_ends: np.ndarray) -> np.ndarray:
+    """The verdict of :func:`bbtool.sweep.run_sweep` for members followed to ``t_ends``."""
+    from types import SimpleNamespace
+
+    from .convergence import batch_window_ratios, converged, settling_times
+
+    res = batch.response
+    timepts = res.time
+    diverged = res.diverged & (res.diverged_at <= t_ends)
+    out = np.zeros(t_ends.size, dtype=bool)
     for t_end in np.unique(t_ends):
         members = np.flatnonzero(t_ends == t_end)
         window = settling_times(0.0, t_end)
         samples = np.searchsorted(timepts, window)
-        if not np.array_equal(timepts[samples], window):
-            raise ParameterError("timepts must hold the settling window of every t_end")
         outputs = batch.outputs_at(members, samples)
         view = SimpleNamespace(time=window, diverged=diverged[members],
                                output=lambda name, o=outputs: o[res.output_labels.index(name)])
@@ -324,8 +363,8 @@ def atlas_chunk(task: AtlasTask, start: int, stop: int) -> dict[str, np.ndarray]
     """The chunk function of the atlas: the criteria of rows ``start .. stop-1``.
 
     Criteria 1-4 maneuver by maneuver, then one batch (:func:`converged_runs`) for the
-    closed loops of all maneuvers of the chunk that get that far.  The batch is sampled
-    at the settling windows of the whole grid, so a row does not depend on the chunk.
+    closed loops of all maneuvers of the chunk that get that far, integrated to the end of
+    the grid's longest maneuver: a row does not depend on the chunk.
     """
     rows = {c: np.zeros(stop - start, dtype=bool) for c in CRITERIA}
     runs, members, t_ends = [], [], []
@@ -340,13 +379,14 @@ def atlas_chunk(task: AtlasTask, start: int, stop: int) -> dict[str, np.ndarray]
             runs.append(run)
             members.append(k - start)
             t_ends.append(mv.t_f + task.settle)
-    timepts = convergence_times([task.t_end(T) for T in task.duration])
-    rows["converged"][members] = converged_runs(task.plant, runs, t_ends, timepts)
+    t_stop = max(task.t_end(T) for T in task.duration)
+    rows["converged"][members] = converged_runs(task.plant, runs, t_ends, t_stop)
     return rows
 
 
-#: Maneuvers per chunk of :func:`run_atlas` (one batch integration of their closed loops).
-ATLAS_CHUNK_SIZE = 100
+#: Maneuvers per chunk of :func:`run_atlas` (a task of the backend; their closed loops are
+#: integrated in as few batches as :data:`MAX_BATCH_SAMPLES` allows).
+ATLAS_CHUNK_SIZE = 256
 
 
 def run_atlas(

@@ -1012,10 +1012,28 @@ class _SignedSigma:
         t = np.asarray(t, dtype=float)
         Q, mu = self._matrix(t) if evaluated is None else evaluated
         sv = self._singular_values(Q)
-        level = np.maximum(sv[:, 0], self._singular_values(mu)[:, 0])
         s = np.sign(np.linalg.det(Q)) * sv[:, -1]
-        s[sv[:, -1] <= default_rtol(Q.shape[-1]) * level] = 0.0
+        s[self._numerically_singular(sv, mu)] = 0.0
         return s
+
+    def _numerically_singular(self, sv: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        """The rank rule of :func:`rank_report` with the magnitude reference:
+        ``sigma_min <= rtol * max(sigma_max, sigma_max(scaled mu))``.
+
+        ``sigma_max(scaled mu)`` is computed only where the rule can hold with its upper
+        bound, the Frobenius norm, in its place (rarely: near a rank loss); elsewhere the
+        rule is false either way.
+        """
+        rtol = default_rtol(sv.shape[-1])
+        scaled = mu * self.row_scale[:, None] * self.col_scale[None, :]
+        # (1 + 1e-10): a margin for the rounding of both norms (equal for a rank-one mu)
+        bound = np.sqrt(np.einsum("nij,nij->n", scaled, scaled)) * (1.0 + 1e-10) / self.sigma_ref
+        maybe = sv[:, -1] <= rtol * np.maximum(sv[:, 0], bound)
+        out = np.zeros(sv.shape[0], dtype=bool)
+        if maybe.any():
+            level = np.maximum(sv[maybe, 0], self._singular_values(mu[maybe])[:, 0])
+            out[maybe] = sv[maybe, -1] <= rtol * level
+        return out
 
 
 def _resolve(f, t, v, piece, xtol: float):
@@ -1227,8 +1245,52 @@ def _merge(times: list[float], xtol: float) -> list[float]:
     return out
 
 
+class _SharedDerivatives:
+    """A model whose derivative stacks are computed once per array of times.
+
+    The two scans of :func:`uniform_ranks` start from the same times (the initial grid and
+    its first midpoints); a model that gives A and b from one evaluation
+    (``derivatives(t, order)``, like :class:`bbtool.ltv.BallBeamLTV`) is asked once, at
+    the order both Silverman-Meadows matrices need, and the stacks are truncated per
+    request (a Taylor coefficient does not depend on the truncation order, so the values
+    are the model's own).
+    """
+
+    def __init__(self, model, order: int) -> None:
+        self.model, self.order = model, order
+        self.n = model.n
+        if hasattr(model, "breakpoints"):
+            self.breakpoints = model.breakpoints
+        self._cache: dict = {}
+
+    def derivatives(self, t, order: int):
+        if order > self.order or np.ndim(t) != 1:
+            return self.model.derivatives(t, order)
+        t = np.asarray(t, dtype=float)
+        key = t.tobytes()
+        stacks = self._cache.get(key)
+        if stacks is None:
+            stacks = self._cache[key] = self.model.derivatives(t, self.order)
+        return stacks[0][: order + 1], stacks[1][: order + 1]
+
+    def A_derivatives(self, t, order: int) -> np.ndarray:
+        return self.derivatives(t, order)[0]
+
+    def b_derivatives(self, t, order: int) -> np.ndarray:
+        return self.derivatives(t, order)[1]
+
+    def c_derivatives(self, t, order: int) -> np.ndarray:
+        return self.model.c_derivatives(t, order)
+
+
 def uniform_ranks(model: LTVModel, start: float, stop: float, *, breakpoints=None,
                   xtol: float = SINGULAR_TIME_XTOL) -> dict[str, UniformRankVerdict]:
-    """Both verdicts of :func:`uniform_rank`, ``{'controllability': ..., 'observability': ...}``."""
+    """Both verdicts of :func:`uniform_rank`, ``{'controllability': ..., 'observability': ...}``.
+
+    The same verdicts as two calls of :func:`uniform_rank`; a model with a joint
+    ``derivatives(t, order)`` is evaluated once for the times both scans visit.
+    """
+    if hasattr(model, "derivatives"):
+        model = _SharedDerivatives(model, _model_n(model) - 1)
     return {kind: uniform_rank(model, start, stop, kind, breakpoints=breakpoints, xtol=xtol)
             for kind in SILVERMAN_MEADOWS_KINDS}
