@@ -1049,6 +1049,7 @@ def _resolve(f, t, v, piece, xtol: float):
     while todo.any():
         i = np.nonzero(todo)[0]
         mid = 0.5 * (t[i] + t[i + 1])
+        yield mid
         vm = f(mid)
         local = np.minimum(np.minimum(np.abs(v[i]), np.abs(v[i + 1])), np.abs(vm))
         off = np.abs(vm - 0.5 * (v[i] + v[i + 1])) > RESOLUTION * local
@@ -1081,7 +1082,9 @@ def _zoom(f, intervals: list, xtol: float, touch: float) -> tuple[list, float, f
         lo = np.array([iv[0] for iv in intervals])
         hi = np.array([iv[1] for iv in intervals])
         T = lo[:, None] + (hi - lo)[:, None] * u[None, :]
-        V = f(T.ravel()).reshape(T.shape)
+        times = T.ravel()
+        yield times
+        V = f(times).reshape(T.shape)
         nxt = []
         for (_, _, kind), tt, vv in zip(intervals, T, V, strict=True):
             if kind == "dip" and vv[0] != 0.0:
@@ -1191,6 +1194,19 @@ def uniform_rank(
     ParameterError
         Bad horizon, kind or xtol, or a matrix that is not finite.
     """
+    start, stop, xtol = _scan_arguments(kind, start, stop, xtol)
+    if breakpoints is None:
+        breakpoints = getattr(model, "breakpoints", ())
+    steps = _uniform_rank_steps(model, start, stop, kind, breakpoints, xtol)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def _scan_arguments(kind, start, stop, xtol) -> tuple[float, float, float]:
+    """The checked arguments of :func:`uniform_rank` (ParameterError if bad)."""
     if kind not in SILVERMAN_MEADOWS_KINDS:
         raise ParameterError(
             f"kind must be one of {', '.join(SILVERMAN_MEADOWS_KINDS)}, got {kind!r}"
@@ -1207,15 +1223,21 @@ def uniform_rank(
         )
     if not (math.isfinite(xtol) and xtol > 0.0):
         raise ParameterError(f"xtol must be a positive number, got {xtol!r}")
-    if breakpoints is None:
-        breakpoints = getattr(model, "breakpoints", ())
+    return start, stop, xtol
+
+
+def _uniform_rank_steps(model, start: float, stop: float, kind: str, breakpoints, xtol: float):
+    """The scan of :func:`uniform_rank` (checked arguments) as a generator: it yields the
+    times it is about to evaluate (so that a driver can evaluate the model for several
+    scans at once, see :func:`uniform_ranks`) and returns the verdict."""
     pieces = continuous_pieces(start, stop, breakpoints)
     grids = [_scan_grid(a, b) for a, b in pieces]
     piece = np.concatenate([np.full(g.size, k) for k, g in enumerate(grids)])
     f = _SignedSigma(model, kind)
     t = np.concatenate(grids)
+    yield t
     _, v = f.calibrate(t)
-    t, v, piece = _resolve(f, t, v, piece, xtol)
+    t, v, piece = yield from _resolve(f, t, v, piece, xtol)
     same = piece[:-1] == piece[1:]
     singular = v == 0.0  # each run of numerically singular samples counts once
     first = singular & ~np.concatenate([[False], singular[:-1] & same])
@@ -1226,7 +1248,7 @@ def uniform_rank(
     dips = (a[1:-1] <= a[:-2]) & (a[1:-1] <= a[2:]) & ((a[1:-1] < a[:-2]) | (a[1:-1] < a[2:]))
     dips &= (v[:-2] * v[1:-1] > 0.0) & (v[1:-1] * v[2:] > 0.0) & same[:-1] & same[1:]
     intervals += [(t[i - 1], t[i + 1], "dip") for i in np.nonzero(dips)[0] + 1]
-    found, dip_smallest, dip_worst = _zoom(f, intervals, xtol, TOUCH_RTOL)
+    found, dip_smallest, dip_worst = yield from _zoom(f, intervals, xtol, TOUCH_RTOL)
     zeros.extend(found)
     if dip_smallest < smallest:
         smallest, worst = dip_smallest, dip_worst
@@ -1263,6 +1285,17 @@ class _SharedDerivatives:
             self.breakpoints = model.breakpoints
         self._cache: dict = {}
 
+    def prefetch(self, times: list) -> None:
+        """Evaluate the model once for all arrays in ``times`` not cached yet."""
+        todo = {t.tobytes(): t for t in times if t.tobytes() not in self._cache}
+        if len(todo) < 2:
+            return  # one array: evaluated on request, as is
+        joint = np.concatenate(list(todo.values()))
+        A_d, b_d = self.model.derivatives(joint, self.order)
+        edges = np.cumsum([0] + [t.size for t in todo.values()])
+        for key, a, b in zip(todo, edges[:-1], edges[1:], strict=True):
+            self._cache[key] = (A_d[:, a:b], b_d[:, a:b])
+
     def derivatives(self, t, order: int):
         if order > self.order or np.ndim(t) != 1:
             return self.model.derivatives(t, order)
@@ -1290,7 +1323,23 @@ def uniform_ranks(model: LTVModel, start: float, stop: float, *, breakpoints=Non
     The same verdicts as two calls of :func:`uniform_rank`; a model with a joint
     ``derivatives(t, order)`` is evaluated once for the times both scans visit.
     """
-    if hasattr(model, "derivatives"):
-        model = _SharedDerivatives(model, _model_n(model) - 1)
-    return {kind: uniform_rank(model, start, stop, kind, breakpoints=breakpoints, xtol=xtol)
-            for kind in SILVERMAN_MEADOWS_KINDS}
+    if not hasattr(model, "derivatives"):
+        return {kind: uniform_rank(model, start, stop, kind, breakpoints=breakpoints, xtol=xtol)
+                for kind in SILVERMAN_MEADOWS_KINDS}
+    start, stop, xtol = _scan_arguments(SILVERMAN_MEADOWS_KINDS[0], start, stop, xtol)
+    shared = _SharedDerivatives(model, _model_n(model) - 1)
+    if breakpoints is None:
+        breakpoints = getattr(model, "breakpoints", ())
+    scans = {kind: _uniform_rank_steps(shared, start, stop, kind, breakpoints, xtol)
+             for kind in SILVERMAN_MEADOWS_KINDS}
+    pending = {kind: next(scan) for kind, scan in scans.items()}
+    verdicts = {}
+    while pending:  # the scans in lockstep: one model evaluation per round of both
+        shared.prefetch(list(pending.values()))
+        for kind in list(pending):
+            try:
+                pending[kind] = next(scans[kind])
+            except StopIteration as done:
+                verdicts[kind] = done.value
+                del pending[kind]
+    return {kind: verdicts[kind] for kind in SILVERMAN_MEADOWS_KINDS}

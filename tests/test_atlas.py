@@ -134,3 +134,91 @@ def test_cli_bad_input(capsys, tmp_path, defect, fragment):
             "--out", str(out), *defect]
     assert fragment in one_line_error(capsys, argv)
     assert not out.exists()
+
+
+# -- the convergence column: all maneuvers' closed loops in one batch --------------------------
+def maneuver_run(r_final, duration, controller="state"):
+    from bbtool.atlas import _initial_state
+    from bbtool.feedback import StateFeedback
+    from bbtool.observer import ObserverGains
+    from bbtool.planning import NominalTrajectory
+    from bbtool.sim.maneuver_batch import ManeuverRun
+
+    nominal = NominalTrajectory(PLANT, Maneuver(r_final=r_final, t_f=2.0 + duration))
+    observer = ObserverGains(nominal, max_gain=math.inf) if controller == "output" else None
+    x0 = tuple(_initial_state(nominal, controller).tolist())
+    return ManeuverRun(nominal, StateFeedback(nominal, max_gain=math.inf), observer, x0)
+
+
+def test_stacked_tables_are_each_maneuvers_own_table_bit_for_bit():
+    from bbtool.sim.maneuver_batch import StackedSchedule, _Members
+
+    runs = [maneuver_run(0.3, 3.5), maneuver_run(0.6, 1.7), maneuver_run(0.1, 4.4)]
+    members = _Members()
+    for table in ("nominal", "feedback"):
+        schedules = [getattr(r, table).schedule for r in runs]
+        stacked = StackedSchedule(schedules, members)
+        t = np.concatenate([np.linspace(0.0, 8.0, 41), [2.0, 3.7, 5.5, 6.4]])
+        members.index = np.arange(t.size) % len(runs)
+        values = stacked(t)
+        for q, schedule in enumerate(schedules):
+            cols = members.index == q
+            np.testing.assert_array_equal(values[:, cols], schedule.columns(t[cols]))
+
+
+@pytest.mark.parametrize("controller", ["state", "output"])
+def test_one_batch_of_maneuvers_classifies_each_as_its_own_sweep_run(controller):
+    """Maneuvers of different durations (so different t_end) in one batch: each verdict is
+    what bbtool.sweep.run_sweep says for that maneuver alone, with its own loop and t_end:
+    converged, not converged (state feedback of a 1.7 s maneuver 0.8 -> 0.1 m misses the
+    window; output feedback diverges), and diverged (r_final = 1 m, the end of the 1 m
+    beam: the ball leaves it)."""
+    from bbtool.atlas import DEFAULT_DEVIATIONS, converged_runs
+    from bbtool.scenarios import Scenario
+    from bbtool.sweep import run_sweep
+
+    grid = [(0.3, 3.5), (0.1, 1.7)]
+    if controller == "state":
+        grid += [(0.55, 5.0), (1.0, 4.0)]
+    runs = [maneuver_run(rf, T, controller) for rf, T in grid]
+    got = converged_runs(PLANT, runs, [2.0 + T + 2.5 for _, T in grid])
+    expected, outcomes = [], []
+    for rf, T in grid:
+        mv = Maneuver(r_final=rf, t_f=2.0 + T)
+        scenario = Scenario(controller=controller, plant=PLANT, maneuver=mv, t_end=mv.t_f + 2.5,
+                            max_gain=math.inf)
+        sweep = run_sweep(scenario, [DEFAULT_DEVIATIONS[controller][0]],
+                          [DEFAULT_DEVIATIONS[controller][1]])
+        expected.append(bool(sweep.converged[0]))
+        outcomes.append(int(sweep.outcome[0]))
+    assert got.tolist() == expected
+    assert outcomes[0] == 2  # the paper's maneuver converges
+    # state feedback misses the window of the 1.7 s maneuver, output feedback diverges
+    assert outcomes[1] == (1 if controller == "state" else 0)
+    if controller == "state":
+        assert outcomes[-1] == 0  # leaves the beam
+
+
+def test_batch_member_follows_its_own_single_run():
+    """The states of a batch member equal those of its maneuver's own loop integrated
+    alone (bbtool.sim.batch, rtol 1e-8, atol 1e-10) to the integration tolerance."""
+    from bbtool.diagram import state_feedback_loop
+    from bbtool.sim.batch import batch_initial_states, simulate_batch
+    from bbtool.sim.maneuver_batch import simulate_maneuvers
+
+    runs = [maneuver_run(0.3, 3.5), maneuver_run(0.6, 2.0)]
+    timepts = np.linspace(0.0, 8.0, 81)
+    batch = simulate_maneuvers(runs, PLANT, timepts).response
+    for k, run in enumerate(runs):
+        loop = state_feedback_loop(run.nominal, feedback=run.feedback)
+        alone = simulate_batch(loop, timepts, batch_initial_states(loop, run.nominal, [run.x0]))
+        np.testing.assert_allclose(batch.states[k, :4], alone.states[0], rtol=0, atol=1e-7)
+
+
+def test_verdicts_do_not_depend_on_the_chunks():
+    grid = ([0.3, 0.6], [1.2, 3.5, 5.0])
+    whole = run_atlas(PLANT, Maneuver(), *grid)
+    chunked = run_atlas(PLANT, Maneuver(), *grid, chunk_size=2)
+    for c in CRITERIA:
+        np.testing.assert_array_equal(whole.verdicts[c], chunked.verdicts[c])
+    assert whole.verdicts["converged"].any() and not whole.verdicts["converged"].all()

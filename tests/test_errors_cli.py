@@ -626,8 +626,14 @@ def test_successful_runs_leave_stderr_empty(capsys, workdir):
     (["--checkpoint", "afile"], ["checkpoint afile is a file, not a directory"]),
     (["--checkpoint", "afile/sub"], ["cannot create checkpoint directory afile/sub"]),
 ])  # fmt: skip
-def test_sweep_backend_options(fails, defect, fragments):
-    fails(argv_for("sweep", *defect), *fragments)
+@pytest.mark.parametrize("subcommand", ["sweep", "atlas"])
+def test_sweep_backend_options(fails, subcommand, defect, fragments):
+    base = ATLAS_BASE if subcommand == "atlas" else argv_for("sweep")
+    fails([*base, *defect], *fragments)
+
+
+#: A cheap atlas (one maneuver, infeasible: decided at once) for its backend options.
+ATLAS_BASE = ["atlas", "--r-final", "0.3", "0.3", "1", "--duration", "0.3", "0.3", "1"]
 
 
 # -- the weights of --design lqr ------------------------------------------------------------

@@ -22,7 +22,7 @@ from bbtool.ltv import BallBeamLTV
 from bbtool.observer import ObserverGains
 from bbtool.parameters import Maneuver, PlantParameters
 from bbtool.planning import NominalTrajectory
-from bbtool.silverman import SympyLTV, uniform_rank
+from bbtool.silverman import SympyLTV, uniform_rank, uniform_ranks
 
 sympy = pytest.importorskip("sympy")
 mpmath = pytest.importorskip("mpmath")
@@ -233,3 +233,51 @@ def test_rank_and_ltv_designs_agree(capsys):
         ObserverGains(nominal, design="ltv", max_gain=math.inf)
     at = float(str(e.value).split("vanishes at t = ")[1].split(" s")[0])
     assert at == pytest.approx(out["obsv_singular_times"][0], abs=1e-5)
+
+
+# -- both verdicts at once (the atlas) --------------------------------------------------------
+@pytest.mark.parametrize("t_f", [3.0, 3.5, 5.5])
+def test_uniform_ranks_gives_the_verdicts_of_uniform_rank(t_f):
+    """The joint scan (shared derivative stacks, the scans in lockstep) changes no
+    verdict: the same located times, margins and worst times as two separate scans;
+    for t_f = 3 s still the audited 2 + 6 rank losses."""
+    model = BallBeamLTV(NominalTrajectory(PlantParameters(), Maneuver(t_f=t_f)))
+    joint = uniform_ranks(model, 0.0, t_f + 2.5)
+    for kind in ("controllability", "observability"):
+        alone = uniform_rank(model, 0.0, t_f + 2.5, kind)
+        got = joint[kind]
+        assert got.kind == kind and got.uniform == alone.uniform
+        np.testing.assert_allclose(got.singular_times, alone.singular_times, rtol=0, atol=1e-12)
+        assert got.margin == pytest.approx(alone.margin, rel=1e-12, abs=1e-300)
+        assert got.pieces == alone.pieces
+    if t_f == 3.0:
+        assert [len(joint[k].singular_times) for k in joint] == [2, 6]
+
+
+def test_uniform_ranks_of_a_model_without_joint_derivatives():
+    """A sympy model (no ``derivatives``): each scan on its own, the textbook zeros."""
+    verdicts = uniform_ranks(ramp_model(-sympy.cos(T)), 0.5, 10.0)
+    for verdict in verdicts.values():
+        np.testing.assert_allclose(verdict.singular_times, np.pi * np.arange(1, 4), atol=1e-6)
+    with pytest.raises(ParameterError, match="start < stop"):
+        uniform_ranks(ramp_model(T), 2.0, 1.0)
+
+
+def test_the_magnitude_bound_shortcut_keeps_the_rank_rule():
+    """sigma_max of the magnitude reference is computed only where sigma_min <= rtol times
+    its Frobenius bound: the flags equal the full rule of rank_report on matrices made
+    singular to rounding, nearly singular, and regular."""
+    from bbtool.silverman import _SignedSigma, default_rtol, rank_report
+
+    rng = np.random.default_rng(7)
+    Q = rng.normal(size=(60, 4, 4))
+    Q[:20, :, 3] = Q[:20, :, :3] @ rng.normal(size=3)  # singular up to rounding
+    Q[20:40, :, 3] = Q[20:40, :, :3] @ rng.normal(size=3) + 1e-9 * rng.normal(size=4)
+    mu = np.abs(Q) * rng.uniform(1.0, 1e3, size=Q.shape)  # magnitudes >= |Q|
+    sigma = _SignedSigma(None, "controllability")
+    sigma.row_scale, sigma.col_scale = np.ones(4), np.ones(4)
+    sv = np.linalg.svd(Q, compute_uv=False)
+    expected = rank_report(Q, scaling="none", reference=mu).rank < 4
+    np.testing.assert_array_equal(sigma._numerically_singular(sv, mu), expected)
+    assert expected[:20].all() and not expected[40:].any()
+    assert default_rtol(4) < 1e-9

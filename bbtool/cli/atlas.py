@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import functools
 from collections.abc import Sequence
 from typing import Any
 
 from .common import (
     EXIT_STATUS_TEXT,
-    PROG,
     UsageError,
+    add_backend_options,
     add_controller_option,
     add_design_options,
     add_json_option,
@@ -17,6 +18,7 @@ from .common import (
     add_plot_option,
     resolve_poles,
     resolve_setup,
+    run_on_backend,
     stage_figure,
     stage_json,
     start_outputs,
@@ -48,8 +50,10 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "classified like 'bbtool sweep').  A criterion that cannot be decided because an "
         "earlier one failed is false; the closed loop is simulated only for a regular "
         "design with bounded gains.  Each maneuver is followed for t_end - t_f after its "
-        "t_f (default 8 - 5.5 = 2.5 s).  CSV columns: r_final, duration, feasible, "
-        "design_regular, controllable, observable, gains_bounded, converged.",
+        "t_f (default 8 - 5.5 = 2.5 s).  The closed loops of a chunk of maneuvers are "
+        "integrated together in one batch; --workers 2 runs the chunks on both cores.  CSV "
+        "columns: r_final, duration, feasible, design_regular, controllable, observable, "
+        "gains_bounded, converged.",
     )
     parser.add_argument(
         "--r-final", dest="r_final_grid", nargs=3, metavar=("MIN", "MAX", "N"), default=None,
@@ -68,6 +72,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "r_final, the shortest duration that passes everything",
     )
     add_plot_option(parser, "save the region map, the paper's maneuver marked")
+    add_backend_options(parser)
     parser.set_defaults(handler=run)
 
 
@@ -83,7 +88,6 @@ def _grid(values: Sequence[str] | None, default, flag: str):
 def run(args: argparse.Namespace) -> int:
     from ..atlas import DEFAULT_DURATION, DEFAULT_R_FINAL, figure_atlas, run_atlas
     from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
-    from ..sweep import ProgressBar
 
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
@@ -99,15 +103,19 @@ def run(args: argparse.Namespace) -> int:
         )
     poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
     observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES, "observer poles")
-    progress = ProgressBar(f"{PROG} atlas: {r_final.size * duration.size} maneuvers")
-    try:
-        result = run_atlas(
-            setup.plant, setup.maneuver, r_final, duration, controller=args.controller,
-            design=args.design, poles=poles, observer_poles=observer_poles,
-            max_gain=args.max_gain, settle=settle, progress=progress,
-        )
-    finally:
-        progress.close()
+    result = run_on_backend(
+        args,
+        "atlas",
+        functools.partial(
+            run_atlas, controller=args.controller, design=args.design, poles=poles,
+            observer_poles=observer_poles, max_gain=args.max_gain, settle=settle,
+            chunk_size=args.chunk_size,
+        ),
+        setup.plant,
+        setup.maneuver,
+        r_final,
+        duration,
+    )
     summary = result.summary()
     with outputs:  # all outputs or none
         if args.plot is not None:

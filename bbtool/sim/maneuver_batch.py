@@ -16,8 +16,10 @@ Runge-Kutta step).  The loop's own outputs are unchanged.
 
 Tolerances.  The integrator's error norm is the RMS over the states; the extra state
 contributes zero error, so :func:`simulate_maneuvers` scales ``rtol`` and ``atol`` by
-sqrt(n / (n + 1)) to make the norm exactly the loop's own: every member takes the steps
-its own run would take, and the results agree with one-at-a-time runs to rounding.
+sqrt(n / (n + 1)) to make the norm the loop's own (to rounding): every member takes the
+steps its own run would take, and the results agree with one-at-a-time runs to the
+integration tolerance (bit for bit where no accept/reject decision is within rounding of
+its threshold).
 """
 
 from __future__ import annotations
