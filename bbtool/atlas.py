@@ -24,6 +24,13 @@ maneuver has no linearization, and the closed loop is simulated only for a regul
 with bounded gains.  Each maneuver is followed to ``t_f + settle`` (default 2.5 s, the
 paper's 8 s - 5.5 s).
 
+Speed.  The grid runs in chunks on the backend of :mod:`bbtool.distributed` (serially, or
+on dask workers): :func:`atlas_chunk` decides criteria 1-4 maneuver by maneuver (both rank
+verdicts from one lockstep scan, :func:`bbtool.silverman.uniform_ranks`) and then
+integrates the closed loops of all the chunk's maneuvers that get that far in one batch
+(:func:`converged_runs`, :mod:`bbtool.sim.maneuver_batch`), each classified on its own
+settling window and up to its own t_end.
+
 :class:`AtlasResult` gives the CSV table, the JSON summary (counts and, per r_final, the
 shortest duration that passes everything) and :func:`figure_atlas` the region map.
 """

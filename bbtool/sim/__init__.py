@@ -3,6 +3,8 @@
 * :mod:`bbtool.sim.fused` -- the fused evaluator: a ``control.interconnect`` loop
   evaluated in one pass, as one ``control.nlsys``.
 * :mod:`bbtool.sim.batch` -- many closed loops integrated at once (Dormand-Prince 5(4)).
+* :mod:`bbtool.sim.maneuver_batch` -- the closed loops of many maneuvers (each its own
+  nominal and gains) as one batch of :mod:`bbtool.sim.batch` (the maneuver atlas).
 * :mod:`bbtool.sim.fixed_step` -- classical RK4 on the grid of sampled inputs (noise,
   sampled-data control).
 * :mod:`bbtool.sim.divergence` -- the one divergence criterion every engine applies.
