@@ -25,6 +25,15 @@ def _is_scalar(x) -> bool:
     return isinstance(x, float | int)
 
 
+def _cauchy_term(a, b, k: int):
+    """sum_{j=0}^{k} a_j b_{k-j}, added in the order j = 0, 1, ..., k (as ``sum`` adds,
+    from 0: so an exact -0.0 sum is +0.0), without a generator's overhead."""
+    acc = 0.0 + a[0] * b[k]
+    for j in range(1, k + 1):
+        acc = acc + a[j] * b[k - j]
+    return acc
+
+
 class Taylor:
     """Truncated Taylor series ``sum_{k=0}^{K} c[k] s^k`` of a signal around a time t.
 
@@ -104,7 +113,7 @@ class Taylor:
         a, b = self._pair(other)
         if b is None:
             return Taylor([x * other for x in a])
-        return Taylor([sum(a[j] * b[k - j] for j in range(k + 1)) for k in range(len(a))])
+        return Taylor([_cauchy_term(a, b, k) for k in range(len(a))])
 
     __rmul__ = __mul__
 

@@ -4,7 +4,7 @@ Run from the repository root::
 
     python benchmarks/bench_atlas.py                    # parts, a 10 x 10 grid, projected
     python benchmarks/bench_atlas.py --grid 20          # the full 20 x 20 target
-    python benchmarks/bench_atlas.py --grid 20 --workers 2   # on both cores (dask)
+    python benchmarks/bench_atlas.py --grid 20 --workers 2 --chunk-size 200  # both cores
 
 Each part is timed ``--repeats`` times after one untimed warm-up (imports, caches) on the
 paper's maneuver (r 0.8 -> 0.3 m, t_f - t_i = 3.5 s); the table shows the median, the
@@ -64,6 +64,9 @@ def main(argv=None) -> int:
     parser.add_argument("--grid", type=int, default=10, help="N of the N x N grid (default 10)")
     parser.add_argument("--workers", type=int, default=None,
                         help="run the grid on a dask LocalCluster of this many workers")
+    parser.add_argument("--chunk-size", type=int, default=None,
+                        help="maneuvers per chunk (default bbtool.atlas.ATLAS_CHUNK_SIZE)")
+    parser.add_argument("--grid-only", action="store_true", help="skip the table of parts")
     args = parser.parse_args(argv)
 
     import bbtool as bb
@@ -95,6 +98,8 @@ def main(argv=None) -> int:
     }
     per_member = {f"convergence, per maneuver of a batch of {len(batch)}": len(batch)}
     rows = []
+    if args.grid_only:
+        cases = dict(list(cases.items())[:1])
     for name, fn in cases.items():
         times = [t / per_member.get(name, 1) for t in timed(fn, args.repeats)]
         rows.append((name, statistics.median(times), min(times), max(times)))
@@ -107,7 +112,7 @@ def main(argv=None) -> int:
     n = args.grid
     wall, cpu = time.perf_counter(), time.process_time()
     result = run_atlas(plant, mv, np.linspace(0.1, 1.0, n), np.linspace(0.5, 5.0, n),
-                       workers=args.workers)
+                       workers=args.workers, chunk_size=args.chunk_size)
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     feasible = int(result.verdicts["feasible"].sum())
     where = f"{args.workers} workers" if args.workers else "serial"
