@@ -222,3 +222,31 @@ def test_verdicts_do_not_depend_on_the_chunks():
     for c in CRITERIA:
         np.testing.assert_array_equal(whole.verdicts[c], chunked.verdicts[c])
     assert whole.verdicts["converged"].any() and not whole.verdicts["converged"].all()
+
+
+def test_lqr_tables_are_evaluated_table_by_table_with_the_same_verdicts():
+    """The LQR design's gains are joined tables (not one piece): the stacked evaluation
+    falls back to each maneuver's own table, and the verdicts are run_sweep's."""
+    from bbtool.atlas import DEFAULT_DEVIATIONS, _initial_state, converged_runs
+    from bbtool.feedback import StateFeedback
+    from bbtool.planning import NominalTrajectory
+    from bbtool.scenarios import Scenario
+    from bbtool.sim.maneuver_batch import ManeuverRun, StackedSchedule, _Members
+    from bbtool.sweep import run_sweep
+
+    grid = [(0.3, 3.5)]
+    runs, expected = [], []
+    for rf, T in grid:
+        mv = Maneuver(r_final=rf, t_f=2.0 + T)
+        nominal = NominalTrajectory(PLANT, mv)
+        feedback = StateFeedback(nominal, design="lqr", max_gain=math.inf)
+        runs.append(ManeuverRun(nominal, feedback, None,
+                                tuple(_initial_state(nominal, "state").tolist())))
+        scenario = Scenario(controller="state", plant=PLANT, maneuver=mv, t_end=mv.t_f + 2.5,
+                            design="lqr", max_gain=math.inf)
+        expected.append(bool(run_sweep(scenario, [DEFAULT_DEVIATIONS["state"][0]],
+                                       [DEFAULT_DEVIATIONS["state"][1]]).converged[0]))
+    assert not StackedSchedule([runs[0].feedback.schedule] * 2, _Members()).stacked
+    # the maneuver twice in one batch: both columns evaluate its joined tables
+    got = converged_runs(PLANT, runs * 2, [2.0 + T + 2.5 for _, T in grid] * 2)
+    assert got.tolist() == expected * 2 and expected[0]

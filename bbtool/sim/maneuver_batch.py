@@ -53,25 +53,22 @@ class StackedSchedule:
     """Many verified tables (:class:`bbtool.schedule.Schedule`) evaluated as one.
 
     Column j of an evaluation at times ``t`` (shape (B,)) is table ``members.index[j]`` at
-    ``t[j]``, computed with exactly the operations of :meth:`Schedule.columns` (same
-    bits).  The tables must be rest-to-rest tables of one smooth piece each ([t_i, t_f],
-    constant before and after: the maneuvers of :class:`bbtool.parameters.Maneuver`), of
-    the same degree and the same number of signals.
+    ``t[j]``.  Rest-to-rest tables of one smooth piece each ([t_i, t_f], constant before
+    and after: the maneuvers of :class:`bbtool.parameters.Maneuver`) of the same degree
+    are evaluated all at once, with exactly the operations of :meth:`Schedule.columns`
+    (same bits); other tables (the joined tables of the LQR design) one by one.
     """
 
     def __init__(self, schedules: Sequence, members: _Members) -> None:
         if not schedules:
             raise ParameterError("StackedSchedule needs at least one table")
-        shapes = {s.coefficients.shape[1:] for s in schedules}
-        if len(shapes) != 1:
-            raise ParameterError(f"the tables differ in degree or signals: {sorted(shapes)}")
-        for s in schedules:
-            if s.edges.size != 2 or s.before is None or s.after is None or s.period is not None:
-                raise ParameterError(
-                    "StackedSchedule takes rest-to-rest tables of one piece [t_i, t_f] "
-                    f"(constant outside), got edges {s.edges.tolist()}"
-                )
         self.members = members
+        self._last = None
+        self.tables = list(schedules)
+        self.stacked = all(_one_piece(s) for s in schedules) and len(
+            {s.coefficients.shape[1:] for s in schedules}) == 1
+        if not self.stacked:  # e.g. the joined tables of the LQR design: table by table
+            return
         self.size = schedules[0].size
         self.t_i = np.array([s.t_i for s in schedules])
         self.t_f = np.array([s.t_f for s in schedules])
@@ -83,7 +80,6 @@ class StackedSchedule:
         self.after = np.stack([s.after for s in schedules], axis=1)
         coefficients = np.concatenate([s.coefficients for s in schedules])  # (P, D+1, m)
         self.by_power = np.ascontiguousarray(coefficients.transpose(1, 2, 0))  # (D+1, m, P)
-        self._last = None
 
     def __call__(self, t) -> np.ndarray:
         """Values, shape (m, B): column j from the table of maneuver ``members.index[j]``.
@@ -102,6 +98,8 @@ class StackedSchedule:
         return out
 
     def _evaluate(self, t: np.ndarray, q: np.ndarray) -> np.ndarray:
+        if not self.stacked:
+            return self._table_by_table(t, q)
         x = (t - self.t_i[q]) * self.scale[q]
         j = np.clip(np.floor(x).astype(int), 0, self.pieces[q] - 1)
         rows, s = self.first_row[q] + j, x - j
@@ -114,6 +112,24 @@ class StackedSchedule:
         out[:, early] = self.before[:, q[early]]
         out[:, late] = self.after[:, q[late]]
         return out
+
+
+    def _table_by_table(self, t: np.ndarray, q: np.ndarray) -> np.ndarray:
+        out = None
+        for k in np.unique(q):
+            cols = np.flatnonzero(q == k)
+            table = self.tables[k]
+            part = table.columns(t[cols]) if hasattr(table, "columns") else table.values(t[cols]).T
+            if out is None:
+                out = np.empty((part.shape[0], t.size))
+            out[:, cols] = part
+        return out
+
+
+def _one_piece(s) -> bool:
+    """A rest-to-rest :class:`Schedule` of one piece [t_i, t_f], constant outside."""
+    return (getattr(s, "coefficients", None) is not None and s.edges.size == 2
+            and s.before is not None and s.after is not None and s.period is None)
 
 
 @dataclass(frozen=True)
