@@ -456,7 +456,7 @@ def run_atlas(
     """
     import time
 
-    from .distributed import DaskExecutor, run_study
+    from .distributed import run_study_on
 
     if controller not in CONTROLLERS:
         raise ParameterError(f"controller must be 'state' or 'output', got {controller!r}")
@@ -476,20 +476,15 @@ def run_atlas(
         task.maneuver_at(k)  # every grid point must be a maneuver: say so before any work
     begin = time.perf_counter()
 
-    def report(status):
-        if progress is not None:
-            progress(status.runs_done / status.runs_total)
-        if on_chunk is not None:
-            on_chunk(status)
-
-    distributed = workers is not None or scheduler is not None
-    columns = run_study(
+    columns = run_study_on(
         task.study(),
         chunk_size=ATLAS_CHUNK_SIZE if chunk_size is None else chunk_size,
-        executor=DaskExecutor(workers, scheduler) if distributed else None,
+        workers=workers,
+        scheduler=scheduler,
         checkpoint=checkpoint,
         resume=resume,
-        progress=report,
+        progress=progress,
+        on_chunk=on_chunk,
     )
     shape = (r_final.size, duration.size)
     verdicts = {c: np.asarray(columns[c], dtype=bool).reshape(shape) for c in CRITERIA}

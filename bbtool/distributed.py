@@ -80,6 +80,7 @@ __all__ = [
     "chunk_ranges",
     "iter_study",
     "run_study",
+    "run_study_on",
     "terminate_as_interrupt",
 ]
 
@@ -684,3 +685,35 @@ def run_study(study: Study, **options) -> dict[str, np.ndarray]:
     """The columns of all runs in index order (options as for :func:`iter_study`)."""
     pieces = [columns for _, _, columns in iter_study(study, **options)]
     return {name: np.concatenate([p[name] for p in pieces]) for name in pieces[0]}
+
+
+def run_study_on(
+    study: Study,
+    *,
+    chunk_size: int | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    checkpoint: os.PathLike | str | None = None,
+    resume: bool = False,
+    progress: Callable[[float], None] | None = None,
+    on_chunk: Callable[[ChunkStatus], None] | None = None,
+) -> dict[str, np.ndarray]:
+    """:func:`run_study` with the backend keywords of the studies' public functions:
+    ``workers`` or ``scheduler`` (a :class:`DaskExecutor`, else serial), ``progress``
+    called with the fraction of runs done and ``on_chunk`` with each :class:`ChunkStatus`."""
+
+    def report(status: ChunkStatus) -> None:
+        if progress is not None:
+            progress(status.runs_done / status.runs_total)
+        if on_chunk is not None:
+            on_chunk(status)
+
+    distributed = workers is not None or scheduler is not None
+    return run_study(
+        study,
+        chunk_size=chunk_size,
+        executor=DaskExecutor(workers, scheduler) if distributed else None,
+        checkpoint=checkpoint,
+        resume=resume,
+        progress=report,
+    )
