@@ -24,6 +24,13 @@ maneuver has no linearization, and the closed loop is simulated only for a regul
 with bounded gains.  Each maneuver is followed to ``t_f + settle`` (default 2.5 s, the
 paper's 8 s - 5.5 s).
 
+Speed.  The grid runs in chunks on the backend of :mod:`bbtool.distributed` (serially, or
+on dask workers): :func:`atlas_chunk` decides criteria 1-4 maneuver by maneuver (both rank
+verdicts from one lockstep scan, :func:`bbtool.silverman.uniform_ranks`) and then
+integrates the closed loops of all the chunk's maneuvers that get that far in one batch
+(:func:`converged_runs`, :mod:`bbtool.sim.maneuver_batch`), each classified on its own
+settling window and up to its own t_end.
+
 :class:`AtlasResult` gives the CSV table, the JSON summary (counts and, per r_final, the
 shortest duration that passes everything) and :func:`bbtool.plots.studies.figure_atlas`
 the region map.
@@ -50,6 +57,11 @@ __all__ = [
     "DEFAULT_DURATION",
     "DEFAULT_SETTLE",
     "AtlasResult",
+    "AtlasTask",
+    "atlas_chunk",
+    "converged_runs",
+    "convergence_times",
+    "evaluate_maneuver",
     "run_atlas",
 ]
 
@@ -167,44 +179,136 @@ def _bounded(schedules, max_gain: float) -> bool:
     )
 
 
-def _converges(plant, maneuver, t_end, controller, design, poles, observer_poles) -> bool:
-    from .scenarios import Scenario
-    from .sweep import run_sweep
-
-    scenario = Scenario(controller=controller, plant=plant, maneuver=maneuver, t_end=t_end,
-                        poles=poles, observer_poles=observer_poles, design=design,
-                        max_gain=math.inf)
+def _initial_state(nominal, controller) -> np.ndarray:
+    """x(0) = x*(0) + the default deviation of the paper's scenarios (Fig. 4, Figs. 5-6)."""
     dr, dtheta = DEFAULT_DEVIATIONS[controller]
-    return bool(run_sweep(scenario, [dr], [dtheta]).converged[0])
+    return np.asarray(nominal.state(0.0), dtype=float) + np.array([dr, 0.0, dtheta, 0.0])
+
+
+def _static_criteria(plant, maneuver, controller, design, poles, observer_poles, max_gain,
+                     settle):
+    """Criteria 1-4 of one maneuver, and the run of its closed loop if it is to be simulated.
+
+    Returns ``(verdicts, run)``: ``run`` is a :class:`bbtool.sim.maneuver_batch.ManeuverRun`
+    for a regular design with bounded gains, else None (``converged`` stays false).
+    """
+    from .ltv import BallBeamLTV
+    from .planning import NominalTrajectory
+    from .silverman import uniform_ranks
+    from .sim.maneuver_batch import ManeuverRun
+
+    out = dict.fromkeys(CRITERIA, False)
+    try:
+        nominal = NominalTrajectory(plant, maneuver)
+    except InfeasibleManeuverError:
+        return out, None
+    out["feasible"] = True
+    verdicts = uniform_ranks(BallBeamLTV(nominal), 0.0, maneuver.t_f + settle)
+    out["controllable"] = verdicts["controllability"].uniform
+    out["observable"] = verdicts["observability"].uniform
+    try:
+        schedules = _designs(nominal, controller, design, poles, observer_poles)
+    except SingularDesignError:
+        return out, None
+    out["design_regular"] = True
+    out["gains_bounded"] = _bounded(schedules, max_gain)
+    if not out["gains_bounded"]:
+        return out, None
+    observer = schedules[1] if controller == "output" else None
+    x0 = _initial_state(nominal, controller)
+    return out, ManeuverRun(nominal, schedules[0], observer, tuple(x0.tolist()))
+
+
+def convergence_times(t_ends, t_stop=None) -> np.ndarray:
+    """Sample times [s] of one batch of maneuvers followed to different ``t_ends``: 0,
+    every maneuver's settling window (:func:`bbtool.convergence.settling_times`) and the
+    end of the integration ``t_stop`` (default the latest t_end)."""
+    from .convergence import settling_times
+
+    t_ends = np.asarray(t_ends, dtype=float)
+    t_stop = float(t_ends.max()) if t_stop is None else float(t_stop)
+    windows = [settling_times(0.0, t) for t in np.unique(t_ends)]
+    return np.unique(np.concatenate([[0.0, t_stop], *windows]))
+
+
+#: Most (member, sample) pairs of one batch integration of :func:`converged_runs`: its
+#: states take (loop states + 1) * 8 bytes a pair (under 40 MB).
+MAX_BATCH_SAMPLES = 500_000
+
+
+def _batches(t_ends: np.ndarray) -> list[np.ndarray]:
+    """Members (indices into ``t_ends``) grouped by t_end into batches of at most
+    :data:`MAX_BATCH_SAMPLES` (member, sample) pairs (at least one member each)."""
+    from .convergence import settling_times
+
+    window = settling_times(0.0, 10.0).size  # samples of one settling window
+    order = np.argsort(t_ends, kind="stable")
+    groups, current, ends = [], [], set()
+    for k in order:
+        grown = ends | {float(t_ends[k])}
+        if current and (len(current) + 1) * (window * len(grown) + 2) > MAX_BATCH_SAMPLES:
+            groups.append(np.array(current))
+            current, grown = [], {float(t_ends[k])}
+        current.append(int(k))
+        ends = grown
+    if current:
+        groups.append(np.array(current))
+    return groups
+
+
+def converged_runs(plant, runs, t_ends, t_stop=None) -> np.ndarray:
+    """Whether each run's closed loop converges on [0, its t_end], in few batches.
+
+    The runs are integrated together (:func:`simulate_maneuvers`, batches of at most
+    :data:`MAX_BATCH_SAMPLES` samples) to ``t_stop`` (default the latest t_end) and each
+    is classified as a run to its own t_end would be (:func:`bbtool.sweep.run_sweep`):
+    not diverged by its t_end, and within tolerance over its own settling window
+    (:func:`bbtool.convergence.window_ratios`).  Every member takes its own steps to the
+    common ``t_stop``, so its verdict does not depend on the other members of its batch.
+    """
+    from .sim.maneuver_batch import simulate_maneuvers
+
+    t_ends = np.asarray(t_ends, dtype=float)
+    out = np.zeros(len(runs), dtype=bool)
+    if not runs:
+        return out
+    t_stop = float(t_ends.max()) if t_stop is None else float(t_stop)
+    for members in _batches(t_ends):
+        timepts = convergence_times(t_ends[members], t_stop)
+        batch = simulate_maneuvers([runs[k] for k in members], plant, timepts)
+        out[members] = _classify(batch, t_ends[members])
+    return out
+
+
+def _classify(batch, t_ends: np.ndarray) -> np.ndarray:
+    """The verdict of :func:`bbtool.sweep.run_sweep` for members followed to ``t_ends``."""
+    from types import SimpleNamespace
+
+    from .convergence import batch_window_ratios, converged, settling_times
+
+    res = batch.response
+    timepts = res.time
+    diverged = res.diverged & (res.diverged_at <= t_ends)
+    out = np.zeros(t_ends.size, dtype=bool)
+    for t_end in np.unique(t_ends):
+        members = np.flatnonzero(t_ends == t_end)
+        window = settling_times(0.0, t_end)
+        samples = np.searchsorted(timepts, window)
+        outputs = batch.outputs_at(members, samples)
+        view = SimpleNamespace(time=window, diverged=diverged[members],
+                               output=lambda name, o=outputs: o[res.output_labels.index(name)])
+        out[members] = converged(batch_window_ratios(view), diverged[members])
+    return out
 
 
 def evaluate_maneuver(plant, maneuver, *, controller="state", design="paper",
                       poles=PAPER_POLES, observer_poles=DEFAULT_OBSERVER_POLES,
                       max_gain=DEFAULT_MAX_GAIN, settle=DEFAULT_SETTLE) -> dict[str, bool]:
     """The six criteria of one maneuver (see the module docstring)."""
-    from .ltv import BallBeamLTV
-    from .planning import NominalTrajectory
-    from .silverman import uniform_rank
-
-    out = dict.fromkeys(CRITERIA, False)
-    try:
-        nominal = NominalTrajectory(plant, maneuver)
-    except InfeasibleManeuverError:
-        return out
-    out["feasible"] = True
-    t_end = maneuver.t_f + settle
-    model = BallBeamLTV(nominal)
-    out["controllable"] = uniform_rank(model, 0.0, t_end, "controllability").uniform
-    out["observable"] = uniform_rank(model, 0.0, t_end, "observability").uniform
-    try:
-        schedules = _designs(nominal, controller, design, poles, observer_poles)
-    except SingularDesignError:
-        return out
-    out["design_regular"] = True
-    out["gains_bounded"] = _bounded(schedules, max_gain)
-    if out["gains_bounded"]:
-        out["converged"] = _converges(plant, maneuver, t_end, controller, design, poles,
-                                      observer_poles)
+    out, run = _static_criteria(plant, maneuver, controller, design, poles, observer_poles,
+                                max_gain, settle)
+    if run is not None:
+        out["converged"] = bool(converged_runs(plant, [run], [maneuver.t_f + settle])[0])
     return out
 
 
@@ -215,6 +319,77 @@ def _check_axis(values, name: str, positive: bool) -> np.ndarray:
     if positive and np.any(values <= 0.0):
         raise ParameterError(f"{name}: durations must be positive [s], got {values.min():g}")
     return values
+
+
+@dataclass(frozen=True)
+class AtlasTask:
+    """Everything the atlas's rows depend on (picklable): the argument of :func:`atlas_chunk`.
+
+    Row k is the maneuver ``r_final[k // len(duration)]`` in ``duration[k % len(duration)]``.
+    """
+
+    plant: PlantParameters
+    maneuver: Maneuver
+    r_final: tuple
+    duration: tuple
+    controller: str = "state"
+    design: str = "paper"
+    poles: tuple = PAPER_POLES
+    observer_poles: tuple = DEFAULT_OBSERVER_POLES
+    max_gain: float = DEFAULT_MAX_GAIN
+    settle: float = DEFAULT_SETTLE
+
+    @property
+    def runs(self) -> int:
+        return len(self.r_final) * len(self.duration)
+
+    def maneuver_at(self, k: int) -> Maneuver:
+        """The maneuver of row k (ParameterError if the grid point is not one)."""
+        rf, T = self.r_final[k // len(self.duration)], self.duration[k % len(self.duration)]
+        try:
+            return self.maneuver.replace(r_final=float(rf), t_f=self.maneuver.t_i + float(T))
+        except BBToolError as exc:
+            raise ParameterError(f"r_final {rf:g} m, duration {T:g} s: {exc}") from None
+
+    def t_end(self, T: float) -> float:
+        """The end [s] of the run of a maneuver of duration T: t_f + settle."""
+        return self.maneuver.t_i + float(T) + self.settle
+
+    def study(self):
+        """The atlas as a :class:`bbtool.distributed.Study` of :func:`atlas_chunk`."""
+        from .distributed import Study, describe
+
+        return Study("atlas", self.runs, atlas_chunk, self, describe(self))
+
+
+def atlas_chunk(task: AtlasTask, start: int, stop: int) -> dict[str, np.ndarray]:
+    """The chunk function of the atlas: the criteria of rows ``start .. stop-1``.
+
+    Criteria 1-4 maneuver by maneuver, then one batch (:func:`converged_runs`) for the
+    closed loops of all maneuvers of the chunk that get that far, integrated to the end of
+    the grid's longest maneuver: a row does not depend on the chunk.
+    """
+    rows = {c: np.zeros(stop - start, dtype=bool) for c in CRITERIA}
+    runs, members, t_ends = [], [], []
+    for k in range(start, stop):
+        mv = task.maneuver_at(k)
+        verdicts, run = _static_criteria(task.plant, mv, task.controller, task.design,
+                                         task.poles, task.observer_poles, task.max_gain,
+                                         task.settle)
+        for c in CRITERIA:
+            rows[c][k - start] = verdicts[c]
+        if run is not None:
+            runs.append(run)
+            members.append(k - start)
+            t_ends.append(mv.t_f + task.settle)
+    t_stop = max(task.t_end(T) for T in task.duration)
+    rows["converged"][members] = converged_runs(task.plant, runs, t_ends, t_stop)
+    return rows
+
+
+#: Maneuvers per chunk of :func:`run_atlas` (a task of the backend; their closed loops are
+#: integrated in as few batches as :data:`MAX_BATCH_SAMPLES` allows).
+ATLAS_CHUNK_SIZE = 256
 
 
 def run_atlas(
@@ -230,6 +405,12 @@ def run_atlas(
     max_gain: float = DEFAULT_MAX_GAIN,
     settle: float = DEFAULT_SETTLE,
     progress: Callable[[float], None] | None = None,
+    chunk_size: int | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    checkpoint: str | None = None,
+    resume: bool = False,
+    on_chunk: Callable | None = None,
 ) -> AtlasResult:
     """Evaluate the criteria on a grid of maneuvers ``r_init -> r_final`` in ``duration``.
 
@@ -251,7 +432,13 @@ def run_atlas(
     settle : float
         Time simulated after t_f [s] (t_end = t_f + settle).
     progress : callable, optional
-        Called with the fraction done after each maneuver.
+        Called with the fraction done after each chunk.
+    chunk_size : int, optional
+        Maneuvers per chunk (default :data:`ATLAS_CHUNK_SIZE`); the verdicts do not depend
+        on it.
+    workers, scheduler, checkpoint, resume, on_chunk
+        The chunked backend, as for :func:`bbtool.sweep.run_sweep`
+        (:mod:`bbtool.distributed`): ``workers=2`` uses both cores of a two-core machine.
 
     Returns
     -------
@@ -265,6 +452,8 @@ def run_atlas(
     """
     import time
 
+    from .distributed import run_study_on
+
     if controller not in CONTROLLERS:
         raise ParameterError(f"controller must be 'state' or 'output', got {controller!r}")
     max_gain = validate_max_gain(max_gain)
@@ -276,22 +465,24 @@ def run_atlas(
         duration = np.linspace(*DEFAULT_DURATION[:2], DEFAULT_DURATION[2])
     r_final = _check_axis(r_final, "r_final", positive=False)
     duration = _check_axis(duration, "duration", positive=True)
+    task = AtlasTask(plant, maneuver, tuple(r_final.tolist()), tuple(duration.tolist()),
+                     controller, design, tuple(poles), tuple(observer_poles), max_gain,
+                     float(settle))
+    for k in range(task.runs):
+        task.maneuver_at(k)  # every grid point must be a maneuver: say so before any work
     begin = time.perf_counter()
-    verdicts = {c: np.zeros((r_final.size, duration.size), dtype=bool) for c in CRITERIA}
-    total, done = r_final.size * duration.size, 0
-    for i, rf in enumerate(r_final):
-        for j, T in enumerate(duration):
-            try:
-                mv = maneuver.replace(r_final=float(rf), t_f=maneuver.t_i + float(T))
-            except BBToolError as exc:
-                raise ParameterError(f"r_final {rf:g} m, duration {T:g} s: {exc}") from None
-            row = evaluate_maneuver(plant, mv, controller=controller, design=design,
-                                    poles=poles, observer_poles=observer_poles,
-                                    max_gain=max_gain, settle=settle)
-            for c in CRITERIA:
-                verdicts[c][i, j] = row[c]
-            done += 1
-            if progress is not None:
-                progress(done / total)
+
+    columns = run_study_on(
+        task.study(),
+        chunk_size=ATLAS_CHUNK_SIZE if chunk_size is None else chunk_size,
+        workers=workers,
+        scheduler=scheduler,
+        checkpoint=checkpoint,
+        resume=resume,
+        progress=progress,
+        on_chunk=on_chunk,
+    )
+    shape = (r_final.size, duration.size)
+    verdicts = {c: np.asarray(columns[c], dtype=bool).reshape(shape) for c in CRITERIA}
     return AtlasResult(r_final, duration, verdicts, controller, design, max_gain, maneuver,
                        time.perf_counter() - begin)

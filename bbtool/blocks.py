@@ -116,7 +116,7 @@ def observer_block(
     saturated ``tau_sat``, see :mod:`bbtool.rig`).
     """
     gains = observer.schedule
-    entries = linearization_schedule(observer.nominal)
+    entries = observer.linearization
 
     def rate(a, h, x, innovation, u_delta):
         """x_hat_delta' from A(t), b(t) entries ``a``, gains ``h`` and the estimate ``x``."""

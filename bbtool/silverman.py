@@ -81,6 +81,7 @@ __all__ = [
     "continuous_pieces",
     "UniformRankVerdict",
     "uniform_rank",
+    "uniform_ranks",
 ]
 
 #: Accepted values of the ``scaling`` argument of :func:`rank_report`.
@@ -1011,10 +1012,28 @@ class _SignedSigma:
         t = np.asarray(t, dtype=float)
         Q, mu = self._matrix(t) if evaluated is None else evaluated
         sv = self._singular_values(Q)
-        level = np.maximum(sv[:, 0], self._singular_values(mu)[:, 0])
         s = np.sign(np.linalg.det(Q)) * sv[:, -1]
-        s[sv[:, -1] <= default_rtol(Q.shape[-1]) * level] = 0.0
+        s[self._numerically_singular(sv, mu)] = 0.0
         return s
+
+    def _numerically_singular(self, sv: np.ndarray, mu: np.ndarray) -> np.ndarray:
+        """The rank rule of :func:`rank_report` with the magnitude reference:
+        ``sigma_min <= rtol * max(sigma_max, sigma_max(scaled mu))``.
+
+        ``sigma_max(scaled mu)`` is computed only where the rule can hold with its upper
+        bound, the Frobenius norm, in its place (rarely: near a rank loss); elsewhere the
+        rule is false either way.
+        """
+        rtol = default_rtol(sv.shape[-1])
+        scaled = mu * self.row_scale[:, None] * self.col_scale[None, :]
+        # (1 + 1e-10): a margin for the rounding of both norms (equal for a rank-one mu)
+        bound = np.sqrt(np.einsum("nij,nij->n", scaled, scaled)) * (1.0 + 1e-10) / self.sigma_ref
+        maybe = sv[:, -1] <= rtol * np.maximum(sv[:, 0], bound)
+        out = np.zeros(sv.shape[0], dtype=bool)
+        if maybe.any():
+            level = np.maximum(sv[maybe, 0], self._singular_values(mu[maybe])[:, 0])
+            out[maybe] = sv[maybe, -1] <= rtol * level
+        return out
 
 
 def _resolve(f, t, v, piece, xtol: float):
@@ -1030,6 +1049,7 @@ def _resolve(f, t, v, piece, xtol: float):
     while todo.any():
         i = np.nonzero(todo)[0]
         mid = 0.5 * (t[i] + t[i + 1])
+        yield mid
         vm = f(mid)
         local = np.minimum(np.minimum(np.abs(v[i]), np.abs(v[i + 1])), np.abs(vm))
         off = np.abs(vm - 0.5 * (v[i] + v[i + 1])) > RESOLUTION * local
@@ -1062,7 +1082,9 @@ def _zoom(f, intervals: list, xtol: float, touch: float) -> tuple[list, float, f
         lo = np.array([iv[0] for iv in intervals])
         hi = np.array([iv[1] for iv in intervals])
         T = lo[:, None] + (hi - lo)[:, None] * u[None, :]
-        V = f(T.ravel()).reshape(T.shape)
+        times = T.ravel()
+        yield times
+        V = f(times).reshape(T.shape)
         nxt = []
         for (_, _, kind), tt, vv in zip(intervals, T, V, strict=True):
             if kind == "dip" and vv[0] != 0.0:
@@ -1172,6 +1194,19 @@ def uniform_rank(
     ParameterError
         Bad horizon, kind or xtol, or a matrix that is not finite.
     """
+    start, stop, xtol = _scan_arguments(kind, start, stop, xtol)
+    if breakpoints is None:
+        breakpoints = getattr(model, "breakpoints", ())
+    steps = _uniform_rank_steps(model, start, stop, kind, breakpoints, xtol)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def _scan_arguments(kind, start, stop, xtol) -> tuple[float, float, float]:
+    """The checked arguments of :func:`uniform_rank` (ParameterError if bad)."""
     if kind not in SILVERMAN_MEADOWS_KINDS:
         raise ParameterError(
             f"kind must be one of {', '.join(SILVERMAN_MEADOWS_KINDS)}, got {kind!r}"
@@ -1188,15 +1223,21 @@ def uniform_rank(
         )
     if not (math.isfinite(xtol) and xtol > 0.0):
         raise ParameterError(f"xtol must be a positive number, got {xtol!r}")
-    if breakpoints is None:
-        breakpoints = getattr(model, "breakpoints", ())
+    return start, stop, xtol
+
+
+def _uniform_rank_steps(model, start: float, stop: float, kind: str, breakpoints, xtol: float):
+    """The scan of :func:`uniform_rank` (checked arguments) as a generator: it yields the
+    times it is about to evaluate (so that a driver can evaluate the model for several
+    scans at once, see :func:`uniform_ranks`) and returns the verdict."""
     pieces = continuous_pieces(start, stop, breakpoints)
     grids = [_scan_grid(a, b) for a, b in pieces]
     piece = np.concatenate([np.full(g.size, k) for k, g in enumerate(grids)])
     f = _SignedSigma(model, kind)
     t = np.concatenate(grids)
+    yield t
     _, v = f.calibrate(t)
-    t, v, piece = _resolve(f, t, v, piece, xtol)
+    t, v, piece = yield from _resolve(f, t, v, piece, xtol)
     same = piece[:-1] == piece[1:]
     singular = v == 0.0  # each run of numerically singular samples counts once
     first = singular & ~np.concatenate([[False], singular[:-1] & same])
@@ -1207,7 +1248,7 @@ def uniform_rank(
     dips = (a[1:-1] <= a[:-2]) & (a[1:-1] <= a[2:]) & ((a[1:-1] < a[:-2]) | (a[1:-1] < a[2:]))
     dips &= (v[:-2] * v[1:-1] > 0.0) & (v[1:-1] * v[2:] > 0.0) & same[:-1] & same[1:]
     intervals += [(t[i - 1], t[i + 1], "dip") for i in np.nonzero(dips)[0] + 1]
-    found, dip_smallest, dip_worst = _zoom(f, intervals, xtol, TOUCH_RTOL)
+    found, dip_smallest, dip_worst = yield from _zoom(f, intervals, xtol, TOUCH_RTOL)
     zeros.extend(found)
     if dip_smallest < smallest:
         smallest, worst = dip_smallest, dip_worst
@@ -1224,3 +1265,81 @@ def _merge(times: list[float], xtol: float) -> list[float]:
         if not out or x - out[-1] > 10.0 * xtol:
             out.append(float(x))
     return out
+
+
+class _SharedDerivatives:
+    """A model whose derivative stacks are computed once per array of times.
+
+    The two scans of :func:`uniform_ranks` start from the same times (the initial grid and
+    its first midpoints); a model that gives A and b from one evaluation
+    (``derivatives(t, order)``, like :class:`bbtool.ltv.BallBeamLTV`) is asked once, at
+    the order both Silverman-Meadows matrices need, and the stacks are truncated per
+    request (a Taylor coefficient does not depend on the truncation order, so the values
+    are the model's own).
+    """
+
+    def __init__(self, model, order: int) -> None:
+        self.model, self.order = model, order
+        self.n = model.n
+        if hasattr(model, "breakpoints"):
+            self.breakpoints = model.breakpoints
+        self._cache: dict = {}
+
+    def prefetch(self, times: list) -> None:
+        """Evaluate the model once for all arrays in ``times`` not cached yet."""
+        todo = {t.tobytes(): t for t in times if t.tobytes() not in self._cache}
+        if len(todo) < 2:
+            return  # one array: evaluated on request, as is
+        joint = np.concatenate(list(todo.values()))
+        A_d, b_d = self.model.derivatives(joint, self.order)
+        edges = np.cumsum([0] + [t.size for t in todo.values()])
+        for key, a, b in zip(todo, edges[:-1], edges[1:], strict=True):
+            self._cache[key] = (A_d[:, a:b], b_d[:, a:b])
+
+    def derivatives(self, t, order: int):
+        if order > self.order or np.ndim(t) != 1:
+            return self.model.derivatives(t, order)
+        t = np.asarray(t, dtype=float)
+        key = t.tobytes()
+        stacks = self._cache.get(key)
+        if stacks is None:
+            stacks = self._cache[key] = self.model.derivatives(t, self.order)
+        return stacks[0][: order + 1], stacks[1][: order + 1]
+
+    def A_derivatives(self, t, order: int) -> np.ndarray:
+        return self.derivatives(t, order)[0]
+
+    def b_derivatives(self, t, order: int) -> np.ndarray:
+        return self.derivatives(t, order)[1]
+
+    def c_derivatives(self, t, order: int) -> np.ndarray:
+        return self.model.c_derivatives(t, order)
+
+
+def uniform_ranks(model: LTVModel, start: float, stop: float, *, breakpoints=None,
+                  xtol: float = SINGULAR_TIME_XTOL) -> dict[str, UniformRankVerdict]:
+    """Both verdicts of :func:`uniform_rank`, ``{'controllability': ..., 'observability': ...}``.
+
+    The same verdicts as two calls of :func:`uniform_rank`; a model with a joint
+    ``derivatives(t, order)`` is evaluated once for the times both scans visit.
+    """
+    if not hasattr(model, "derivatives"):
+        return {kind: uniform_rank(model, start, stop, kind, breakpoints=breakpoints, xtol=xtol)
+                for kind in SILVERMAN_MEADOWS_KINDS}
+    start, stop, xtol = _scan_arguments(SILVERMAN_MEADOWS_KINDS[0], start, stop, xtol)
+    shared = _SharedDerivatives(model, _model_n(model) - 1)
+    if breakpoints is None:
+        breakpoints = getattr(model, "breakpoints", ())
+    scans = {kind: _uniform_rank_steps(shared, start, stop, kind, breakpoints, xtol)
+             for kind in SILVERMAN_MEADOWS_KINDS}
+    pending = {kind: next(scan) for kind, scan in scans.items()}
+    verdicts = {}
+    while pending:  # the scans in lockstep: one model evaluation per round of both
+        shared.prefetch(list(pending.values()))
+        for kind in list(pending):
+            try:
+                pending[kind] = next(scans[kind])
+            except StopIteration as done:
+                verdicts[kind] = done.value
+                del pending[kind]
+    return {kind: verdicts[kind] for kind in SILVERMAN_MEADOWS_KINDS}
