@@ -285,18 +285,18 @@ def _default_sweep(scenario: Scenario, nominal, loop):
     from .sweep import (
         DEFAULT_GRIDS,
         SweepResult,
-        _classify,
-        _initial_conditions,
         classification_times,
+        classify_runs,
         grid_axis,
+        initial_conditions,
     )
 
     r_grid, theta_grid = DEFAULT_GRIDS[scenario.controller]
     r0, theta0 = grid_axis(*r_grid, "r0"), grid_axis(*theta_grid, "theta0")
-    x0, xhat0 = _initial_conditions(scenario, nominal, r0, theta0, None)
+    x0, xhat0 = initial_conditions(scenario, nominal, r0, theta0, None)
     r_limit = scenario.plant.beam_length
     begin = time.perf_counter()
-    columns = _classify(
+    columns = classify_runs(
         loop, batch_initial_states(loop, nominal, x0, xhat0),
         classification_times(scenario.t_end), None, r_limit,
     )

@@ -51,6 +51,8 @@ __all__ = [
     "grid_axis",
     "SweepResult",
     "run_sweep",
+    "initial_conditions",
+    "classify_runs",
     "SweepTask",
     "sweep_chunk",
     "ProgressBar",
@@ -361,7 +363,7 @@ class ProgressBar:
             self.stream.flush()
 
 
-def _initial_conditions(scenario: Scenario, nominal, r0, theta0, estimation_error, runs=None):
+def initial_conditions(scenario: Scenario, nominal, r0, theta0, estimation_error, runs=None):
     """x(0) (and x_hat(0)) of the grid runs ``runs`` (default all): run k starts at
     x*(0) + (r0[k % n_r0], 0, theta0[k // n_r0], 0)."""
     x_star = np.asarray(nominal.state(0.0), dtype=float)
@@ -423,11 +425,11 @@ def sweep_chunk(task: SweepTask, start: int, stop: int) -> dict[str, np.ndarray]
 
     nominal, loop = _scenario_loop(task.scenario)
     r0, theta0 = np.asarray(task.r0, dtype=float), np.asarray(task.theta0, dtype=float)
-    x0, xhat0 = _initial_conditions(
+    x0, xhat0 = initial_conditions(
         task.scenario, nominal, r0, theta0, task.estimation_error, np.arange(start, stop)
     )
     X0 = batch_initial_states(loop, nominal, x0, xhat0)
-    return _classify(loop, X0, classification_times(task.scenario.t_end), None, task.r_limit)
+    return classify_runs(loop, X0, classification_times(task.scenario.t_end), None, task.r_limit)
 
 
 def run_sweep(
@@ -525,7 +527,7 @@ def run_sweep(
                 f"{name}: the grid must keep |theta(0)| below pi/2 rad (theta*(0) = "
                 f"{x_star[2]:g} rad); got deviations from {theta0.min():g} to {theta0.max():g}"
             )
-    x0, xhat0 = _initial_conditions(scenario, nominal, r0, theta0, estimation_error)
+    x0, xhat0 = initial_conditions(scenario, nominal, r0, theta0, estimation_error)
     if r_limit is None:
         r_limit = scenario.plant.beam_length
     task = SweepTask(
@@ -605,8 +607,11 @@ def _worker_count(processes: int | None, runs: int) -> int:
     return int(min(processes, runs))
 
 
-def _classify(loop, X0, timepts, progress, r_limit=None) -> dict[str, np.ndarray]:
-    """Simulate a batch and classify each run (the criterion of run_summary)."""
+def classify_runs(loop, X0, timepts, progress, r_limit=None) -> dict[str, np.ndarray]:
+    """Simulate a batch from the initial states ``X0`` (B, nstates) and classify each run
+    by the criterion of :func:`bbtool.scenarios.run_summary`: outcome 0 diverged, 1 not
+    converged, 2 converged; the divergence and stop times [s], the final errors in r [m]
+    and theta [rad] and the settling-window ratios (B, 4)."""
     from .sim.batch import simulate_batch
 
     res = simulate_batch(loop, timepts, X0, progress=progress, beam_length=r_limit)
@@ -625,4 +630,4 @@ def _classify(loop, X0, timepts, progress, r_limit=None) -> dict[str, np.ndarray
 
 def _sweep_part(scenario: Scenario, X0: np.ndarray, timepts: np.ndarray, r_limit):
     """Worker process: rebuild the scenario's loop, classify a part of the runs."""
-    return _classify(scenario.loop(scenario.nominal()), X0, timepts, None, r_limit)
+    return classify_runs(scenario.loop(scenario.nominal()), X0, timepts, None, r_limit)
