@@ -10,7 +10,7 @@ The names most scripts need are importable from the package itself; they are loa
 first use, so that ``bbtool --help`` does not pay for importing python-control.
 """
 
-from importlib import import_module
+from .lazy import lazy_getattr
 
 __version__ = "0.2.0"
 
@@ -71,13 +71,7 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'bbtool' has no attribute {name!r}")
-    value = getattr(import_module(f".{module}", __name__), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_getattr(__name__, globals(), _EXPORTS)
 
 
 def __dir__():

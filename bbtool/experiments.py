@@ -44,6 +44,7 @@ import numpy as np
 
 from .errors import BBToolError, OutputError, ParameterError
 from .io import OutputSet
+from .lazy import lazy_getattr
 from .parameters import Maneuver, PlantParameters
 from .poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 from .validate import count, real_number
@@ -97,15 +98,7 @@ _REEXPORTS = {
 }
 
 
-def __getattr__(name: str):
-    module = _REEXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'bbtool.experiments' has no attribute {name!r}")
-    from importlib import import_module
-
-    value = getattr(import_module(f".{module}", __package__), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_getattr(__name__, globals(), _REEXPORTS)
 
 
 #: Default number of output samples on [0, t_end] (0.01 s apart for t_end = 8 s).

@@ -25,6 +25,7 @@ MODULES = [
     "bbtool.plots.closed_loop",
     "bbtool.explorer",
     "bbtool.experiments",
+    "bbtool.lazy",
 ]
 
 

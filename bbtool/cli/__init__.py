@@ -32,6 +32,7 @@ Ctrl-C exits with status 130.  Anything else is a bug: it is reported on one lin
 internal error, with exit status 3.
 """
 
+from ..lazy import lazy_getattr
 from .common import (
     DEFAULT_SAMPLES,
     EXIT_DIVERGED,
@@ -59,28 +60,18 @@ from .common import (
 )
 from .main import SUBCOMMANDS, build_parser, main
 
-#: name -> (module, name there), imported on first use (see :func:`__getattr__`)
+#: The names of the subcommand modules and experiments, imported only when asked for:
+#: running one subcommand then compiles and imports its own module alone.
 _LAZY = {
-    "gains_table": ("bbtool.experiments", "gain_columns"),
-    "rank_table": ("bbtool.experiments", "rank_columns"),
-    "rank_summary": ("bbtool.experiments", "rank_summary"),
-    "rank_verdicts": ("bbtool.experiments", "rank_verdicts"),
-    "REPRODUCE_FILES": (f"{__name__}.reproduce", "REPRODUCE_FILES"),
-    "SIMULATE_HELP_DEFAULTS": (f"{__name__}.simulate", "SIMULATE_HELP_DEFAULTS"),
+    "gains_table": ("experiments", "gain_columns"),
+    "rank_table": ("experiments", "rank_columns"),
+    "rank_summary": ("experiments", "rank_summary"),
+    "rank_verdicts": ("experiments", "rank_verdicts"),
+    "REPRODUCE_FILES": ("cli.reproduce", "REPRODUCE_FILES"),
+    "SIMULATE_HELP_DEFAULTS": ("cli.simulate", "SIMULATE_HELP_DEFAULTS"),
 }
 
-
-def __getattr__(name: str):
-    """The names of the subcommand modules and experiments, imported only when asked for:
-    running one subcommand then compiles and imports its own module alone."""
-    if name in _LAZY:
-        from importlib import import_module
-
-        module, attribute = _LAZY[name]
-        value = getattr(import_module(module), attribute)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, globals(), _LAZY)
 
 __all__ = [
     "main",
