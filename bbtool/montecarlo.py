@@ -360,6 +360,16 @@ class MonteCarloResult:
             keys.append("saturated_fraction")
         return {"t": c["t_stop"], **{k: c[k] for k in keys}}
 
+    def r_band(self, percentiles=(5.0, 50.0, 95.0)) -> np.ndarray:
+        """Percentiles of r(t) [m] over the runs at each of ``time``: shape
+        (len(percentiles), N); runs that diverged count until they diverged, and a time
+        after every run diverged is NaN."""
+        import warnings
+
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # 'All-NaN slice'
+            return np.nanpercentile(self.columns["r_trace"], percentiles, axis=0)
+
     def summary(self) -> dict:
         """The ``bbtool montecarlo --json`` document."""
         c, study = self.columns, self.study

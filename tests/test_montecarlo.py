@@ -173,3 +173,18 @@ def test_cli_chunk_size_default_is_the_library_one():
     from bbtool.montecarlo import CHUNK_SIZE
 
     assert CLI_CHUNK_SIZE == CHUNK_SIZE
+
+
+def test_r_band_is_the_percentile_of_the_runs_that_have_not_diverged():
+    from bbtool.montecarlo import MonteCarloResult
+
+    traces = np.array([[0.1, 0.2, 0.3], [0.3, np.nan, np.nan], [0.5, 0.4, np.nan]])
+    result = MonteCarloResult(study=None, columns={"r_trace": traces},
+                              time=np.arange(3.0), r_ref=np.zeros(3))
+    low, median, high = result.r_band((0, 50, 100))
+    np.testing.assert_allclose(median[:2], [0.3, 0.3], rtol=1e-15)  # of (0.1, 0.3, 0.5), (0.2, 0.4)
+    np.testing.assert_array_equal(low, [0.1, 0.2, 0.3])  # the last: one run left
+    np.testing.assert_array_equal(high, [0.5, 0.4, 0.3])
+    every = MonteCarloResult(study=None, columns={"r_trace": np.full((2, 2), np.nan)},
+                             time=np.arange(2.0), r_ref=np.zeros(2))
+    assert np.isnan(every.r_band()).all()

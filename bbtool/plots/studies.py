@@ -283,9 +283,7 @@ def figure_montecarlo(result: MonteCarloResult) -> Figure:
 
     fig = Figure(figsize=(11, 4.2), layout="constrained")
     band, hist = fig.subplots(1, 2, width_ratios=(3, 2))
-    traces = result.columns["r_trace"]
-    with np.errstate(invalid="ignore"), _quiet():
-        p5, p50, p95 = np.nanpercentile(traces, [5, 50, 95], axis=0)
+    p5, p50, p95 = result.r_band((5, 50, 95))
     band.fill_between(result.time, p5, p95, color="tab:blue", alpha=0.3, label="5-95 % of runs")
     band.plot(result.time, p50, color="tab:blue", label="median r")
     band.plot(result.time, result.r_ref, "k--", lw=1, label="r* (nominal)")
@@ -307,17 +305,3 @@ def figure_montecarlo(result: MonteCarloResult) -> Figure:
     hist.set_title("final tracking error")
     hist.legend(loc="best")
     return fig
-
-
-class _quiet:
-    """Silence numpy's 'All-NaN slice' warnings (columns after every run diverged)."""
-
-    def __enter__(self):
-        import warnings
-
-        self._catch = warnings.catch_warnings()
-        self._catch.__enter__()
-        warnings.simplefilter("ignore", RuntimeWarning)
-
-    def __exit__(self, *exc):
-        return self._catch.__exit__(*exc)
