@@ -85,6 +85,7 @@ __all__ = [
     "simulation_columns",
     "reproduce_summary",
     "exact_angle_column",
+    "exact_angle_over_horizon",
     "check_directory",
     "stage_figure",
 ]
@@ -310,7 +311,7 @@ class _AlongNominal(Experiment):
 def plan_summary(table: Mapping[str, np.ndarray], nominal=None, t_end=None) -> dict[str, float]:
     """The extrema of ``bbtool plan --json``: over the whole horizon [0, t_end] from the
     trajectory (:func:`bbtool.extrema.planning_extrema`) when ``nominal`` is given, else of
-    the table's samples; ``theta_exact_max_abs_diff`` [rad] over the samples."""
+    the table's samples."""
     if nominal is not None:
         from .extrema import planning_extrema
 
@@ -322,9 +323,6 @@ def plan_summary(table: Mapping[str, np.ndarray], nominal=None, t_end=None) -> d
             "tau_ref_max": float(np.max(table["tau_ref"])),
             "centripetal_force_max": float(np.max(table["centripetal_force"])),
         }
-    if "theta_exact" in table:
-        difference = np.abs(table["theta_exact"] - table["theta_ref"])
-        summary["theta_exact_max_abs_diff"] = float(np.max(difference))
     return summary
 
 
@@ -343,11 +341,39 @@ def reference_summary(reference) -> dict[str, float]:
 def exact_angle_column(nominal, t: np.ndarray) -> np.ndarray:
     """theta*(t) of the exact planning eq. (4) [rad] at ``t`` (rest-to-rest nominals only,
     :func:`bbtool.references.rest_to_rest_maneuver`)."""
+    return exact_angle_over_horizon(nominal, t, None)[0]
+
+
+def exact_angle_over_horizon(nominal, t: np.ndarray, t_end: float | None):
+    """theta*(t) of eq. (4) [rad] at the samples ``t``, and max |theta* - theta_a*| [rad]
+    over the whole horizon [0, t_end] (``None`` when ``t_end`` is ``None``).
+
+    theta_a* (eq. (6)) is 0 outside the maneuver [t_i, t_f], and so is theta* before t_i;
+    after t_f, |theta*| decreases to 0 (:mod:`bbtool.exact`, release).  The largest
+    difference therefore lies in [t_i, t_f] (t_f included): eq. (4) is solved once, at
+    the samples and on :data:`bbtool.extrema.WINDOW_POINTS` points of that window, and the
+    largest grid value is refined by :func:`bbtool.extrema.sampled_peak`.
+    """
     from .exact import exact_angle
     from .references import rest_to_rest_maneuver
 
     maneuver = rest_to_rest_maneuver(nominal)  # refuses other references
-    return np.asarray(exact_angle(nominal.plant, maneuver, t), dtype=float).reshape(t.shape)
+    t = np.asarray(t, dtype=float)
+    times = t.ravel()
+    if t_end is not None:
+        from .extrema import WINDOW_POINTS
+
+        lo, hi = max(maneuver.t_i, 0.0), min(maneuver.t_f, float(t_end))
+        window = np.linspace(lo, hi, WINDOW_POINTS) if lo < hi else np.empty(0)
+        times = np.union1d(times, window)
+    theta = np.asarray(exact_angle(nominal.plant, maneuver, times), dtype=float)
+    column = theta[np.searchsorted(times, t.ravel())].reshape(t.shape)
+    if t_end is None:
+        return column, None
+    from .extrema import sampled_peak
+
+    difference = theta - nominal.table(times)["theta_ref"]
+    return column, sampled_peak(times, difference)[0]
 
 
 @dataclass(frozen=True, repr=False)
@@ -382,8 +408,9 @@ class PlanTable(_AlongNominal):
         from .references import rest_to_rest_maneuver
 
         maneuver, table = rest_to_rest_maneuver(self.nominal), self.table
-        if not self.exact:  # Figure 3 draws theta_exact: eq. (4) on the same samples
-            table = {**table, "theta_exact": exact_angle_column(self.nominal, table["t"])}
+        if not self.exact:  # Figure 3 draws theta_exact: eq. (4) as plan --exact solves it
+            theta_exact, _ = exact_angle_over_horizon(self.nominal, table["t"], self.t_end)
+            table = {**table, "theta_exact": theta_exact}
             ensure_finite(table, "plan")
         return figure_3(table, maneuver=maneuver)
 
@@ -436,10 +463,13 @@ def plan_table(
     nominal = _nominal(plant, reference)
     t = _grid(t_end, samples)
     table = nominal.table(t)
+    summary = plan_summary(table, nominal, t_end)
     if exact:
-        table["theta_exact"] = exact_angle_column(nominal, t)
+        table["theta_exact"], summary["theta_exact_max_abs_diff"] = exact_angle_over_horizon(
+            nominal, t, t_end
+        )
     ensure_finite(table, "plan")
-    summary = {**plan_summary(table, nominal, t_end), **reference_summary(nominal.reference)}
+    summary.update(reference_summary(nominal.reference))
     return PlanTable(nominal, float(t_end), table, summary)
 
 
@@ -1088,7 +1118,7 @@ def reproduce(state=None, output=None) -> Reproduction:
     rest_to_rest_maneuver(nominal)  # Figures 2-3 need eq. (4)
     t = sample_times(state.t_end, state.samples)
     table = nominal.table(t)
-    table["theta_exact"] = exact_angle_column(nominal, t)
+    table["theta_exact"], exact_difference = exact_angle_over_horizon(nominal, t, state.t_end)
     resp4, resp5 = run_scenario(state), run_scenario(output)
     rank_data, ctrb, obsv = rank_columns(nominal, t)
     verdicts = rank_verdicts(nominal, state.t_end)
@@ -1110,7 +1140,7 @@ def reproduce(state=None, output=None) -> Reproduction:
     summary = reproduce_summary(
         (state, output),
         nominal,
-        plan_summary(table, nominal, state.t_end),
+        {**plan_summary(table, nominal, state.t_end), "theta_exact_max_abs_diff": exact_difference},
         run_summary(resp4),
         run_summary(resp5),
         rank_summary(ctrb, obsv, *verdicts),

@@ -261,12 +261,12 @@ def test_exact_column_and_json_key(tmp_path, capsys, fake_exact):
     np.testing.assert_array_equal(table["theta_exact"], 0.01 * np.sin(table["t"]))
     summary = json.loads(stdout)
     assert set(summary) == PLAN_JSON_KEYS | {"theta_exact_max_abs_diff"}
-    assert summary["theta_exact_max_abs_diff"] == np.max(
-        np.abs(table["theta_exact"] - table["theta_ref"])
-    )
-    ((plant, maneuver, t),) = fake_exact
+    ((plant, maneuver, t),) = fake_exact  # eq. (4) solved once: samples and window grid
     assert plant.m == 0.2 and maneuver.r_init == R_INIT
-    np.testing.assert_array_equal(t, np.linspace(0, 8, 41))
+    assert np.all(np.isin(np.linspace(0, 8, 41), t))
+    assert t.min() == 0 and t.max() == 8 and np.count_nonzero((t >= T_I) & (t <= T_F)) > 4000
+    on_samples = np.max(np.abs(table["theta_exact"] - table["theta_ref"]))
+    assert on_samples <= summary["theta_exact_max_abs_diff"] <= on_samples + 1e-12 + 0.01
 
 
 def test_exact_infeasible_is_a_one_line_error(capsys, monkeypatch):
@@ -392,7 +392,7 @@ def test_real_exact_planner(tmp_path, capsys):
     _, table = read_csv(out)
     summary = json.loads(stdout)
     diff = np.abs(table["theta_exact"] - table["theta_ref"])
-    assert summary["theta_exact_max_abs_diff"] == np.max(diff)
+    assert summary["theta_exact_max_abs_diff"] >= np.max(diff)
     # Figure 3: for this slow maneuver the approximation (6) is "rather good".
     assert summary["theta_exact_max_abs_diff"] < 0.1 * summary["theta_ref_max_abs"]
     assert np.all(table["theta_exact"][table["t"] < T_I] == 0.0)

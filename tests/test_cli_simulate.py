@@ -538,8 +538,14 @@ def test_reproduce_summary(reproduced):
 
     _, fig3 = read_csv(directory / "figure3.csv")
     planning = summary["planning"]
+    from bbtool.experiments import plan_table
+
+    plan = plan_table(samples=11, exact=True)  # over the whole horizon, as in plan
     assert planning["theta_exact_max_abs_diff"] == pytest.approx(
-        np.max(np.abs(fig3["theta_exact"] - fig3["theta_ref"])), rel=1e-12
+        plan.summary["theta_exact_max_abs_diff"], rel=1e-12
+    )
+    assert planning["theta_exact_max_abs_diff"] >= np.max(
+        np.abs(fig3["theta_exact"] - fig3["theta_ref"])
     )
     assert planning["theta_ref_max_abs"] == pytest.approx(0.0646, abs=5e-4)  # NOTES.md
 

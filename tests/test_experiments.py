@@ -144,7 +144,23 @@ def test_plan_table_is_eq_5_and_eq_6(experiments):
     assert abs(plan.summary["tau_ref_min"] - 0.321) < 1e-3
     assert abs(plan.summary["tau_ref_max"] - 0.892) < 1e-3
     difference = np.max(np.abs(plan.table["theta_exact"] - plan.table["theta_ref"]))
-    assert plan.summary["theta_exact_max_abs_diff"] == difference > 0
+    assert plan.summary["theta_exact_max_abs_diff"] >= difference > 0
+
+
+def test_exact_difference_is_over_the_whole_horizon():
+    """11 samples miss the largest |theta* - theta_a*|; the summary does not: it matches
+    the maximum over 200,001 points of [t_i, t_f], with theta_a* from eq. (6) by hand."""
+    from bbtool.exact import exact_angle
+
+    plan = bb.plan_table(samples=11, exact=True)
+    on_samples = np.max(np.abs(plan.table["theta_exact"] - plan.table["theta_ref"]))
+    t = np.linspace(T_I, T_F, 200_001)
+    s = (t - T_I) / (T_F - T_I)
+    r_ddot = (R_FINAL - R_INIT) * psi(s).deriv(2)(s) / (T_F - T_I) ** 2
+    theta_ref = -np.arcsin((1 + JB / (M * R**2)) * r_ddot / G)
+    fine = np.max(np.abs(exact_angle(bb.PlantParameters(), bb.Maneuver(), t) - theta_ref))
+    assert on_samples < 0.9 * fine
+    assert plan.summary["theta_exact_max_abs_diff"] == pytest.approx(fine, rel=1e-6)
 
 
 def linearization_at_rest(r0):
