@@ -560,21 +560,17 @@ def run_sweep(
                     progress((k + 1) / len(futures))
         columns = {key: np.concatenate([r[key] for r in results]) for key in results[0]}
     else:
-        from .distributed import DaskExecutor, run_study
+        from .distributed import run_study_on
 
-        def report(status):
-            if progress is not None:
-                progress(status.runs_done / status.runs_total)
-            if on_chunk is not None:
-                on_chunk(status)
-
-        columns = run_study(
+        columns = run_study_on(
             task.study(),
             chunk_size=chunk_size,
-            executor=DaskExecutor(workers, scheduler) if distributed else None,
+            workers=workers,
+            scheduler=scheduler,
             checkpoint=checkpoint,
             resume=resume,
-            progress=report,
+            progress=progress,
+            on_chunk=on_chunk,
         )
     elapsed = time.perf_counter() - begin
     return SweepResult(
