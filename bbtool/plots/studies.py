@@ -269,11 +269,27 @@ def figure_compare(comparison: DesignComparison, *, figsize=None):
     fig.suptitle(
         f"Designs compared, {kind}, x(0) = ({', '.join(f'{v:g}' for v in sc.plant_x0)}); "
         f"r* {mv.r_init:g} -> {mv.r_final:g} m on [{mv.t_i:g}, {mv.t_f:g}] s"
+        + _mismatch_line(comparison.rows)
         + ("\nregions of attraction at t_end (green converged, amber not, red diverged)"
            if with_sweeps else ""),
         fontsize=10,
     )
     return fig
+
+
+def _mismatch_line(rows) -> str:
+    """The suptitle line with each design's ``fraction_converged_mismatch`` (empty when the
+    comparison ran without the mismatch study)."""
+    from ..compare import MISMATCH_RUNS, MISMATCH_SPREADS
+
+    fractions = [(row["design"], row.get("fraction_converged_mismatch")) for row in rows]
+    if all(f is None for _, f in fractions):
+        return ""
+    shown = ", ".join(f"{d} {100 * f:.0f} %" for d, f in fractions if f is not None)
+    return (
+        f"\nconverged on {MISMATCH_RUNS} mismatched plants ({' '.join(MISMATCH_SPREADS)}): "
+        f"{shown}"
+    )
 
 
 @styled
