@@ -43,6 +43,7 @@ from .parameters import PlantParameters
 from .planning import NominalTrajectory
 from .poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 from .sim.divergence import THETA_LIMIT, DivergenceCriterion, DivergenceEvent
+from .sim.rig_rhs import ideal_design
 from .validate import STATE_UNITS, choice, real_number, state_vector
 
 __all__ = [
@@ -97,7 +98,9 @@ def state_feedback_loop(
     feedback = feedback or StateFeedback(nominal, poles, design)
     plant = plant or nominal.plant
     blocks = [plant_system(plant), planner_system(nominal), state_feedback_block(feedback)]
-    return _with_beam(closed_loop(blocks, STATE_LOOP_OUTPUTS, name="state_feedback_loop"), plant)
+    loop = closed_loop(blocks, STATE_LOOP_OUTPUTS, name="state_feedback_loop")
+    loop.ideal_design = ideal_design(nominal, "state", feedback)  # for batch integrators
+    return _with_beam(loop, plant)
 
 
 def output_feedback_loop(
@@ -122,6 +125,7 @@ def output_feedback_loop(
         state_feedback_block(feedback, measured=HAT_SIGNALS),
     ]
     loop = closed_loop(blocks, OUTPUT_LOOP_OUTPUTS, name="output_feedback_loop")
+    loop.ideal_design = ideal_design(nominal, "output", feedback, observer)
     return _with_beam(loop, plant)
 
 

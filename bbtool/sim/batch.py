@@ -48,8 +48,9 @@ import numpy as np
 from ..errors import ParameterError
 from .divergence import THETA_LIMIT, DivergenceCriterion
 from .fused import EvaluationPlan, fused
-from .grid import cached_grid, on_grid
+from .grid import cached_grid, default_pilots, on_grid
 from .members import Members, Progress, Runs, own_steps
+from .rig_rhs import batch_rhs
 
 __all__ = ["BatchResponse", "STEP_MODES", "simulate_batch", "batch_initial_states", "step_grid"]
 
@@ -329,7 +330,7 @@ def simulate_batch(
     current = {**defaults, **(params or {})}
     t0, t_end = float(T[0]), float(T[-1])
     _check_broadcasting(plan, t0, X0.T.copy(), current)
-    rhs = _Counted(plan.rhs, current)
+    rhs = _Counted(_scalar_time_rhs(plan, current, t0, criterion))
     runs, report = Runs(X0, T, criterion), Progress(progress, X0.shape[0], t0, t_end)
     active = runs.start()
     report.done(X0.shape[0] - active.size)
@@ -382,16 +383,32 @@ def step_grid(
                        criterion)  # fmt: skip
 
 
+def _scalar_time_rhs(plan: EvaluationPlan, params: dict, t0: float, criterion):
+    """The loop's dx/dt at a scalar time for a batch of states, written in place
+    (``f(t, Y, out)``): the in-place right-hand side of an ideal loop
+    (:func:`bbtool.sim.rig_rhs.batch_rhs`, checked against the plan at the default
+    pilots, which do not depend on the batch), else the plan."""
+    pilots = default_pilots(plan, t0, params, criterion)
+    kernel = batch_rhs(plan, params, t0, np.ascontiguousarray(pilots.T))
+    if kernel is not None:
+        return kernel
+    u = np.zeros(0)
+
+    def evaluate(t, Y, out):
+        out[...] = plan.rhs(t, Y, u, params)
+
+    return evaluate
+
+
 class _Counted:
-    """The loop's right-hand side at a scalar time for a batch of states, counting calls."""
+    """A right-hand side ``f(t, Y, out)`` that counts its calls."""
 
-    def __init__(self, rhs, params: dict) -> None:
-        self.evaluate, self.params, self.calls = rhs, params, 0
-        self.u = np.zeros(0)
+    def __init__(self, evaluate) -> None:
+        self.evaluate, self.calls = evaluate, 0
 
-    def __call__(self, t, Y):
+    def __call__(self, t, Y, out):
         self.calls += 1
-        return self.evaluate(t, Y, self.u, self.params)
+        self.evaluate(t, Y, out)
 
 
 class _MemberTimes:

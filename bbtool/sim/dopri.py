@@ -29,6 +29,8 @@ __all__ = [
     "STAGES",
     "Workspace",
     "combine",
+    "increment",
+    "writing",
     "step",
     "error_norm",
     "rms_norm",
@@ -54,36 +56,46 @@ class Workspace:
     """Preallocated arrays of one width (n, M) for :func:`step` and :func:`error_norm`.
 
     ``K`` is the list of the STAGES + 1 stage derivatives (``K[0]`` the derivative at the
-    step's start, ``K[STAGES]`` the one at its end); the right-hand side may return new
-    arrays, which then take their slot.
+    step's start, ``K[STAGES]`` the one at its end), views of one (STAGES + 1, n, M)
+    buffer that the right-hand side writes in place; ``K[0]`` may be rebound to another
+    array of that shape (it is only read).  :meth:`advance` makes the end of a step the
+    start of the next without copying.
     """
 
     __slots__ = ("K", "stage", "y_new", "tmp", "scale", "row", "width")
 
     def __init__(self, n: int, width: int) -> None:
+        self._allocate(n, width)
+
+    def _allocate(self, n: int, width: int) -> None:
         self.width = width
-        self.K = [np.empty((n, width)) for _ in range(STAGES + 1)]
-        self.stage, self.y_new, self.tmp, self.scale = (np.empty((n, width)) for _ in range(4))
+        self.K = list(np.empty((STAGES + 1, n, width)))
+        self.stage, self.y_new, self.tmp, self.scale = np.empty((4, n, width))
         self.row = np.empty(width)
 
     def keep(self, columns: np.ndarray) -> None:
         """Keep only ``columns`` (indices or a mask) of every array."""
-        self.K = [np.ascontiguousarray(k[:, columns]) for k in self.K]
-        n, width = self.K[0].shape
-        self.width = width
-        self.stage, self.y_new, self.tmp, self.scale = (np.empty((n, width)) for _ in range(4))
-        self.row = np.empty(width)
+        kept = [k[:, columns] for k in self.K]
+        self._allocate(kept[0].shape[0], kept[0].shape[1])
+        for k, values in zip(self.K, kept, strict=True):
+            k[...] = values
+
+    def advance(self) -> None:
+        """The derivative at the step's end becomes the next step's first (a swap)."""
+        K = self.K
+        K[0], K[STAGES] = K[STAGES], K[0]
 
 
 def combine(weights, K, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
     """``out = sum_s weights[s] K[s]``, term by term in the order of s (zero weights skipped).
 
-    ``weights`` are floats; ``K`` a sequence of arrays shaped like ``out``; ``tmp`` a
-    scratch array of that shape.
+    ``weights`` are floats, or arrays of shape (M,) (one weight per member, none
+    skipped); ``K`` a sequence of arrays shaped like ``out``; ``tmp`` a scratch array of
+    that shape.
     """
     first = True
     for w, k in zip(weights, K, strict=False):
-        if w == 0.0:
+        if isinstance(w, float) and w == 0.0:
             continue
         if first:
             np.multiply(k, w, out=out)
@@ -96,25 +108,45 @@ def combine(weights, K, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
     return out
 
 
-def step(fun, t, h, Y: np.ndarray, ws: Workspace) -> np.ndarray:
-    """One Dormand-Prince step from (t, Y) of size h; ``ws.K[0]`` holds fun(t, Y).
+def writing(fun):
+    """A right-hand side ``fun(t, Y)`` that returns dx/dt as one that writes it,
+    ``f(t, Y, out)``: what :func:`step` calls."""
 
-    Fills ``ws.K[1:]`` (the last is the derivative at the new point) and returns the
-    5th-order solution y(t + h) (the array ``ws.y_new``):
+    def into(t, Y, out):
+        out[...] = fun(t, Y)
+
+    return into
+
+
+def increment(Y: np.ndarray, h, weights, K, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
+    """``out = sum_s (h weights[s]) K[s] + Y``, term by term (``h`` scalar or (M,))."""
+    combine(*_scaled(h, weights, K), out, tmp)
+    np.add(out, Y, out=out)
+    return out
+
+
+def _scaled(h, weights, K) -> tuple[list, list]:
+    """The nonzero ``weights`` times ``h`` and their stages."""
+    terms = [(h * w, k) for w, k in zip(weights, K, strict=False) if w != 0.0]
+    return [w for w, _ in terms], [k for _, k in terms]
+
+
+def step(fun, t, h, Y: np.ndarray, ws: Workspace) -> np.ndarray:
+    """One Dormand-Prince step from (t, Y) of size h; ``ws.K[0]`` holds dx/dt at (t, Y).
+
+    ``fun(t, Y, out)`` writes dx/dt into ``out`` (see :func:`writing`).  Fills
+    ``ws.K[1:]`` (the last is the derivative at the new point) and returns the 5th-order
+    solution y(t + h) (the array ``ws.y_new``):
 
         K_s = f(t + C_s h, Y + h sum_{j<s} A_sj K_j),  y_new = Y + h sum_s B_s K_s.
+
+    Every stage is written into the workspace: no array is allocated (for scalar h).
     """
     K, z = ws.K, ws.stage
     for s in range(1, STAGES):
-        combine(_A[s][:s], K, z, ws.tmp)
-        np.multiply(z, h, out=z)
-        np.add(Y, z, out=z)
-        K[s] = fun(t + _C[s] * h, z)
-    y_new = ws.y_new
-    combine(_B, K, y_new, ws.tmp)
-    np.multiply(y_new, h, out=y_new)
-    np.add(Y, y_new, out=y_new)
-    K[STAGES] = fun(t + h, y_new)
+        fun(t + _C[s] * h, increment(Y, h, _A[s][:s], K, z, ws.tmp), K[s])
+    y_new = increment(Y, h, _B, K, ws.y_new, ws.tmp)
+    fun(t + h, y_new, K[STAGES])
     return y_new
 
 
@@ -123,26 +155,33 @@ def error_norm(h, Y: np.ndarray, y_new: np.ndarray, rtol: float, atol: float,
     """The RMS norm of each member's scaled error estimate, shape (M,) (inf if not finite).
 
     As scipy's RK45: err = h sum_s E_s K_s, scaled by atol + rtol max(|Y|, |y_new|); a
-    step passes the error test where the norm is below 1.
+    step passes the error test where the norm is below 1.  Computed in the workspace
+    (``ws.row`` holds the result).
     """
-    err, scale = ws.tmp, ws.scale
-    combine(_E, ws.K, err, ws.stage)
-    np.multiply(err, h, out=err)
+    err, scale, other = ws.tmp, ws.scale, ws.stage
+    combine(*_scaled(h, _E, ws.K), err, other)
     np.abs(Y, out=scale)
-    np.abs(y_new, out=ws.stage)
-    np.maximum(scale, ws.stage, out=scale)
+    np.abs(y_new, out=other)
+    np.maximum(scale, other, out=scale)
     np.multiply(scale, rtol, out=scale)
     np.add(scale, atol, out=scale)
     np.divide(err, scale, out=err)
-    return rms_norm(err, ws.row)
+    return rms_norm(err, ws.row, squares=err)
 
 
-def rms_norm(values: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """Per-member RMS norm over axis 0 (rows summed in order), inf where not finite."""
-    total = np.multiply(values[0], values[0], out=out)
-    for row in values[1:]:
-        total += row * row
-    total /= values.shape[0]
+def rms_norm(values: np.ndarray, out: np.ndarray | None = None,
+             squares: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+    """Per-member RMS norm over axis 0 (rows summed in order), inf where not finite.
+
+    ``out`` (M,) receives the norms; ``squares``, shaped like ``values``, the squares (it
+    may be ``values`` itself, then overwritten); both new arrays by default.
+    """
+    squares = np.multiply(values, values, out=squares)
+    total = np.empty(values.shape[1:]) if out is None else out
+    total[...] = squares[0]
+    for row in squares[1:]:
+        np.add(total, row, out=total)
+    np.divide(total, values.shape[0], out=total)
     e = np.sqrt(total, out=total)
     e[~np.isfinite(e)] = np.inf
     return e

@@ -84,6 +84,7 @@ def common_steps(rhs, t0: float, t_end: float, pilots: np.ndarray, rtol: float, 
     if not Y.shape[1]:
         return np.array([t0])
     ws = dopri.Workspace(Y.shape[0], Y.shape[1])
+    into = dopri.writing(rhs)
     F = rhs(t0, Y)
     h_abs = min(_initial_step(rhs, t0, Y[:, [i]], F[:, [i]], t_end, max_step, rtol, atol)
                 for i in range(Y.shape[1]))  # fmt: skip
@@ -100,8 +101,8 @@ def common_steps(rhs, t0: float, t_end: float, pilots: np.ndarray, rtol: float, 
                 continue
             t_new = min(t + h_abs, t_end)
             h = t_new - t
-            ws.K[0] = F
-            Y_new = dopri.step(rhs, t, h, Y, ws)
+            ws.K[0][...] = F
+            Y_new = dopri.step(into, t, h, Y, ws)
             e = dopri.error_norm(h, Y, Y_new, rtol, atol, ws).copy()
             crossed = (e < 1.0) & ~(criterion.margin(Y_new) > 0)
             if crossed.any():  # a pilot that crossed a limit goes; the others retry
@@ -114,7 +115,7 @@ def common_steps(rhs, t0: float, t_end: float, pilots: np.ndarray, rtol: float, 
                 t = t_new
                 times.append(t)
                 Y, ws.y_new = Y_new, Y
-                F = ws.K[dopri.STAGES]
+                F = ws.K[dopri.STAGES].copy()
     return np.asarray(times)
 
 
@@ -171,16 +172,17 @@ def on_grid(rhs, grid: np.ndarray, runs: Runs, index: np.ndarray, Y: np.ndarray,
             tolerances: tuple, progress: Progress) -> tuple[Members, int]:  # fmt: skip
     """Advance the members ``index`` (states ``Y`` (n, M) at ``grid[0]``) along the grid.
 
-    A member that fails a grid step crosses it in halves, each halved again where it
-    fails (:func:`_refine`), and goes on with the grid at the step's end: every step is
-    taken at times common to a group of members, so the schedules are always evaluated
-    at scalar times.  A member whose step crossed a divergence limit is stopped there
-    (the crossing located on the step's dense output).  Fills ``runs``; returns the
-    members still going if the grid ends before the last sample time (else none), and
-    the number of finer steps taken.
+    ``rhs(t, Y, out)`` writes the loop's dx/dt at the scalar time t (the protocol of
+    :func:`bbtool.sim.dopri.step`).  A member that fails a grid step crosses it in
+    halves, each halved again where it fails (:func:`_refine`), and goes on with the grid
+    at the step's end: every step is taken at times common to a group of members, so the
+    schedules are always evaluated at scalar times.  A member whose step crossed a
+    divergence limit is stopped there (the crossing located on the step's dense output).
+    Fills ``runs``; returns the members still going if the grid ends before the last
+    sample time (else none), and the number of finer steps taken.
     """
     batch = _GridBatch(rhs, runs, index, Y, tolerances, progress)
-    batch.ws.K[0] = rhs(float(grid[0]), batch.Y)
+    rhs(float(grid[0]), batch.Y, batch.ws.K[0])
     first = np.searchsorted(runs.time, grid, side="right")  # first sample after each time
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         for j in range(grid.size - 1):
@@ -245,7 +247,7 @@ class _GridBatch:
         """To the end of the step; drop the columns of members gone when they are many."""
         ws = self.ws
         self.Y, ws.y_new = self.Y_new, self.Y
-        ws.K[0] = ws.K[dopri.STAGES]
+        ws.advance()
         alive = self.alive
         if (~alive).sum() > _COMPACT_FRACTION * alive.size:
             self.runs.nsteps[self.index[~alive]] += self.taken[~alive]
@@ -306,7 +308,7 @@ def _cross(batch: _GridBatch, a: float, b: float, group: _Group) -> _Group:
     runs, h = batch.runs, b - a
     batch.substeps += 1
     ws = dopri.Workspace(group.Y.shape[0], group.index.size)
-    ws.K[0] = group.F
+    ws.K[0][...] = group.F
     Y_new = dopri.step(batch.rhs, a, h, group.Y, ws)
     ok = dopri.error_norm(h, group.Y, Y_new, batch.rtol, batch.atol, ws) < 1.0
     inside = runs.criterion.margin(Y_new) > 0

@@ -200,8 +200,8 @@ def _attempt(fun, m: Members, runs: Runs, t_bound, rtol, atol, ws):
     stopped (diverged) and which arrived at ``t_bound``."""
     t_new = np.minimum(m.t + m.h_abs, t_bound)
     h = t_new - m.t
-    ws.K[0] = m.F
-    Y_new = dopri.step(fun, m.t, h, m.Y, ws)
+    ws.K[0][...] = m.F
+    Y_new = dopri.step(dopri.writing(fun), m.t, h, m.Y, ws)
     e = dopri.error_norm(h, m.Y, Y_new, rtol, atol, ws).copy()
     accepted = e < 1.0
     m.h_abs = h * dopri.step_factor(e, m.rejected)

@@ -1,4 +1,4 @@
-"""The right-hand side of a rig loop on a batch of members, in preallocated buffers.
+"""The right-hand side of a rig loop, or of an ideal loop, on a batch of members, in place.
 
 A Monte Carlo study integrates thousands of rig loops (:func:`bbtool.rig.rig_loop`)
 with RK4 on the 1 ms noise grid (:mod:`bbtool.sim.fixed_step`): 32,000 right-hand
@@ -21,16 +21,24 @@ per stage at the stage's scalar time:
 * observer of section 4.2 (:func:`bbtool.blocks.observer_block`) on r_m and tau_sat;
 * integrator z' = r_m - r*.
 
+The ideal loops of :mod:`bbtool.diagram` (state and output feedback, the design plant,
+no noise, no disturbance, no actuator limit) are the same equations without the sensor
+noise, the limit and the disturbance: their design is a :class:`bbtool.rig.RigDesign`
+without ``rig`` (``loop.ideal_design``, see :func:`ideal_design`), and
+:func:`batch_rhs` gives :func:`bbtool.sim.batch.simulate_batch` their in-place
+right-hand side.
+
 It restates those blocks for speed only: :meth:`RigRHS.agrees` compares it with the
 loop's own blocks (the fused plan) at random states, inputs and times, and
-:func:`bbtool.sim.fixed_step.simulate_on_grid` uses it only when they agree to 1e-12.
+:func:`bbtool.sim.fixed_step.simulate_on_grid` and :func:`batch_rhs` use it only when
+they agree to 1e-12.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["RigRHS"]
+__all__ = ["RigRHS", "ideal_design", "batch_rhs"]
 
 _PLANT_KEYS = ("m", "R", "J", "J_B", "g")
 
@@ -41,7 +49,8 @@ class RigRHS:
     Parameters
     ----------
     design : bbtool.rig.RigDesign
-        What the rig loop was built from (``loop.rig_design``).
+        What the rig loop was built from (``loop.rig_design``); with ``rig`` None, an
+        ideal loop (``loop.ideal_design``: no inputs, no actuator limit).
     params : dict
         The loop's parameters: the plant's ``m, R, J, J_B, g`` [SI units], floats or
         arrays of shape (B,) (one plant per member).
@@ -53,6 +62,7 @@ class RigRHS:
         from ..ltv import linearization_schedule
 
         self.design = design
+        self.exogenous = design.rig is not None  # the rig's inputs r_noise, tau_dist
         self.output_feedback = design.controller == "output"
         self.with_integral = design.integral is not None
         self.nstates = 4 + (4 if self.output_feedback else 0) + (1 if self.with_integral else 0)
@@ -61,7 +71,7 @@ class RigRHS:
         if self.output_feedback:
             self.observer_gains = design.observer.schedule
             self.entries = linearization_schedule(design.observer.nominal)
-        tau_max = design.rig.tau_max
+        tau_max = design.rig.tau_max if self.exogenous else None
         self.limit = None if tau_max is None else float(tau_max)
         self._plant = {k: params[k] for k in _PLANT_KEYS}
         self._constants()
@@ -78,6 +88,13 @@ class RigRHS:
         self.nb = nb
         self._work = np.empty((6, nb))
 
+    def _work_for(self, width: int) -> np.ndarray:
+        """Six scratch rows of ``width`` members (a batch of plants needs width nb)."""
+        work = self._work
+        if work.shape[1] < width:
+            self._work = work = np.empty((6, width))
+        return work if work.shape[1] == width else work[:, :width]
+
     def select(self, keep: np.ndarray) -> None:
         """Keep only the members ``keep`` (a boolean mask or indices of the current batch)."""
         self._plant = {
@@ -87,14 +104,18 @@ class RigRHS:
         self._buffers(int(np.count_nonzero(keep)) if keep.dtype == bool else keep.size)
 
     def __call__(self, t: float, Y: np.ndarray, u: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """Write dx/dt at time t [s] of the states Y with inputs u (r_noise, tau_dist rows)."""
+        """Write dx/dt at time t [s] of the states Y with inputs u (r_noise, tau_dist rows;
+        none for an ideal loop)."""
         r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = self.nominal_table(t).tolist()
         gains = self.gains(t).tolist()
         r, r_dot, theta, theta_dot = Y[0], Y[1], Y[2], Y[3]
-        acc, w, r_error, tau, s, c = self._work
-        # sensor: r_m - r* (the measured tracking error)
-        np.add(r, u[0], out=r_error)
-        r_error -= r_ref
+        acc, w, r_error, tau, s, c = self._work_for(Y.shape[1])
+        # sensor: r_m - r* (the measured tracking error; r_m = r + n on the rig)
+        if self.exogenous:
+            np.add(r, u[0], out=r_error)
+            r_error -= r_ref
+        else:
+            np.subtract(r, r_ref, out=r_error)
         # control law: tau = tau* - k^T (x - x*) [- k_I z], as tau*' - sum k_i x_i
         if self.output_feedback:  # x - x* is the observer's x_hat_delta
             rows, tau_offset = Y[4:8], tau_ref
@@ -116,7 +137,8 @@ class RigRHS:
             np.clip(tau, -self.limit, self.limit, out=tau)  # tau_sat
         if self.output_feedback:
             self._observer(t, Y[4:8], r_error, tau, tau_ref, out[4:8], acc, w)
-        np.add(tau, u[1], out=tau)  # tau_applied
+        if self.exogenous:
+            np.add(tau, u[1], out=tau)  # tau_applied
         # plant, eq. (2): r'' = c_c r theta_dot^2 - c_g sin theta,
         # theta'' = (tau_applied - m r (2 r_dot theta_dot + g cos theta)) / (m r r + J + J_B)
         half_sin = self._sin_cos(theta, s, c, w)
@@ -188,10 +210,48 @@ class RigRHS:
         rng = np.random.default_rng(seed)
         for t in (t0, t0 + 2.5, t0 + 4.75):
             X = Y + rng.normal(0.0, 0.02, Y.shape)
-            u = rng.normal(0.0, 1e-3, (2, Y.shape[1]))
+            u = rng.normal(0.0, 1e-3, (plan.ninputs, Y.shape[1]))
             expected = plan.rhs(t, X, u, params)
             got = self(t, X, u, np.empty_like(X))
             scale = 1.0 + np.abs(expected).max(axis=1, keepdims=True)
             if not np.all(np.abs(got - expected) <= rtol * scale):
                 return False
         return True
+
+
+def ideal_design(nominal, controller: str, feedback, observer=None):
+    """What an ideal loop of :mod:`bbtool.diagram` is built from (``loop.ideal_design``):
+    a :class:`bbtool.rig.RigDesign` without ``rig``, ``controller`` "state" or "output"."""
+    from ..rig import RigDesign
+
+    return RigDesign(nominal, None, controller, feedback, observer)
+
+
+def batch_rhs(plan, params: dict, t0: float, states: np.ndarray):
+    """The in-place right-hand side ``f(t, Y, out)`` of an ideal loop, any batch width; or None.
+
+    For a plan whose loop carries ``ideal_design`` (the loops of :mod:`bbtool.diagram`),
+    has no inputs and one plant for all members (scalar ``m, R, J, J_B, g``): a
+    :class:`RigRHS`, used only where it agrees with the plan near ``states`` (n, P) at
+    time ``t0`` [s] (:meth:`RigRHS.agrees`).  Pass states that do not depend on the batch
+    (e.g. the grid's pilots), so that neither does the choice.  None means: evaluate the
+    plan.
+    """
+    design = getattr(plan.loop, "ideal_design", None)
+    if design is None or plan.ninputs or not states.shape[1]:
+        return None
+    try:
+        if any(np.ndim(params[k]) for k in _PLANT_KEYS):
+            return None
+        kernel = RigRHS(design, params, states.shape[1])
+        if kernel.nstates != plan.nstates or not kernel.agrees(plan, params, t0, states):
+            return None
+    except (KeyError, AttributeError, TypeError, ValueError):
+        return None
+    u = np.zeros((0, 1))
+
+    def rhs(t, Y, out):
+        kernel(t, Y, u, out)
+
+    rhs.kernel = kernel
+    return rhs
