@@ -351,6 +351,7 @@ def simulate_batch(
                                     report)  # fmt: skip
         runs.final_states[arrived.index] = arrived.Y.T
         attempts += rounds
+    runs.blank_after_divergence()
     return _response(plan, current, runs, by_member, grid, rhs.calls + by_member.calls, attempts)
 
 

@@ -258,10 +258,9 @@ class _GridBatch:
 
     def finish(self, grid: np.ndarray, next_sample: int, progress: Progress) -> Members:
         """Members that reached the end of the grid: done if it is the last sample time,
-        else going on on their own.  Blanks what the grid wrote after divergences."""
+        else going on on their own."""
         runs, alive, index = self.runs, self.alive, self.index
         runs.nsteps[index] += self.taken
-        _forget_samples(runs)
         i = np.flatnonzero(alive)
         if grid[-1] >= runs.time[-1]:
             runs.final_states[index[i]] = self.Y[:, i].T
@@ -351,11 +350,3 @@ def _sample_step(runs: Runs, index, t: float, h: float, Y, K, k0: int, k1: int, 
         np.add(target, Y, out=target)
         if index is not None:
             runs.samples[k][:, index] = target
-
-
-def _forget_samples(runs: Runs) -> None:
-    """Blank the samples after each divergence (the grid wrote on for every column)."""
-    stopped = np.flatnonzero(runs.diverged)
-    after = np.searchsorted(runs.time, runs.final_time[stopped], side="right")
-    for k in np.unique(after):
-        runs.samples[k:, :, stopped[after == k]] = np.nan

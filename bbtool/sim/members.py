@@ -36,13 +36,14 @@ class Runs:
     """The per-member results of a batch, filled in as the members advance.
 
     ``samples[k]`` (shape (n, B)) holds every member's state at ``time[k]`` (NaN after a
-    divergence); :meth:`states` is the (B, n, N) view of the response.
+    divergence, once :meth:`blank_after_divergence` has run); :meth:`states` is the
+    (B, n, N) view of the response.
     """
 
     def __init__(self, X0: np.ndarray, time: np.ndarray, criterion: DivergenceCriterion):
         nb, n = X0.shape
         self.time, self.criterion = time, criterion
-        self.samples = np.full((time.size, n, nb), np.nan)
+        self.samples = np.empty((time.size, n, nb))  # each written once (or blanked)
         self.samples[0] = X0.T
         self.diverged = np.zeros(nb, dtype=bool)
         self.diverged_at = np.full(nb, np.nan)
@@ -52,6 +53,14 @@ class Runs:
         self.nsteps = np.zeros(nb, dtype=int)
         self.nrejected = np.zeros(nb, dtype=int)
         self.left_grid = np.zeros(nb, dtype=bool)
+
+    def blank_after_divergence(self) -> None:
+        """NaN in every sample after each diverged member's divergence time (which were
+        computed on, or never written); call once all members are done."""
+        stopped = np.flatnonzero(self.diverged)
+        after = np.searchsorted(self.time, self.final_time[stopped], side="right")
+        for k in np.unique(after):
+            self.samples[k:, :, stopped[after == k]] = np.nan
 
     def states(self) -> np.ndarray:
         """All samples as (B, n, N) (a view of :attr:`samples`)."""
@@ -230,17 +239,43 @@ def _crossings(criterion: DivergenceCriterion, step, Y_new, t_new):
     last = t_new.copy()
     crossed = np.flatnonzero(~(criterion.margin(Y_new) > 0))
     for c in crossed:
-        member = tuple(v[..., c : c + 1] for v in step)
-
-        def g(s, member=member):
-            return float(criterion.margin(dopri.dense(np.array([s]), *member))[0])
-
+        g = _margin_on_dense_output(criterion, step, c)
         last[c] = (
             brentq(g, t_old[c], t_new[c], xtol=4 * _EPS, rtol=4 * _EPS)
             if g(t_old[c]) > 0
             else t_old[c]
         )
     return last, crossed
+
+
+def _margin_on_dense_output(criterion: DivergenceCriterion, step, c: int):
+    """The criterion's margin along member ``c``'s dense output, a function of t [s]:
+    :meth:`DivergenceCriterion.margin` of :func:`bbtool.sim.dopri.dense`, the same
+    operations in the same order on plain floats, for r and theta only (the root finder
+    calls it a few dozen times per crossing)."""
+    t_old, h, y_old, Q = step
+    t0, hc = float(t_old[c]), float(h[c])
+    rows = [(float(y_old[i, c]), Q[:, i, c].tolist()) for i in (0, 2)]
+    beam_length, theta_limit = criterion.beam_length, criterion.theta_limit
+
+    def at(x: float, y0: float, q: list) -> float:
+        power = x
+        acc = q[0] * power
+        for qk in q[1:]:
+            power = power * x
+            acc = acc + qk * power
+        return y0 + hc * acc
+
+    def g(s: float) -> float:
+        x = (s - t0) / hc
+        (r0, qr), (theta0, qtheta) = rows
+        to_end = beam_length - abs(at(x, r0, qr))
+        to_limit = theta_limit - abs(at(x, theta0, qtheta))
+        if math.isnan(to_end) or math.isnan(to_limit):
+            return math.nan
+        return min(to_end, to_limit)
+
+    return g
 
 
 def finish_steps(runs: Runs, index, next_sample, step, Y_new, t_new):

@@ -81,8 +81,9 @@ class RigRHS:
         m, R, J, J_B, g = (self._plant[k] for k in _PLANT_KEYS)
         translational_inertia = m + J_B / (R * R)
         self.c_centripetal = m / translational_inertia
-        self.c_gravity_2 = 2.0 * m * g / translational_inertia  # times sin(theta) / 2
+        self.c_sin = 2.0 * self.c_centripetal  # times (g/2) sin(theta)
         self.m, self.g, self.j_total = m, g, J + J_B
+        self.two_m, self.half_g = 2.0 * m, 0.5 * g
 
     def _buffers(self, nb: int) -> None:
         self.nb = nb
@@ -108,7 +109,7 @@ class RigRHS:
         none for an ideal loop)."""
         r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = self.nominal_table(t).tolist()
         gains = self.gains(t).tolist()
-        r, r_dot, theta, theta_dot = Y[0], Y[1], Y[2], Y[3]
+        r = Y[0]
         acc, w, r_error, tau, s, c = self._work_for(Y.shape[1])
         # sensor: r_m - r* (the measured tracking error; r_m = r + n on the rig)
         if self.exogenous:
@@ -139,47 +140,52 @@ class RigRHS:
             self._observer(t, Y[4:8], r_error, tau, tau_ref, out[4:8], acc, w)
         if self.exogenous:
             np.add(tau, u[1], out=tau)  # tau_applied
-        # plant, eq. (2): r'' = c_c r theta_dot^2 - c_g sin theta,
-        # theta'' = (tau_applied - m r (2 r_dot theta_dot + g cos theta)) / (m r r + J + J_B)
-        half_sin = self._sin_cos(theta, s, c, w)
-        out[0] = r_dot
-        out[2] = theta_dot
+        self._plant_rates(Y, tau, out, acc, w, s, c)
+        return out
+
+    def _plant_rates(self, Y, tau_applied, out, two_m_r, w, s, c) -> None:
+        """Eq. (2) into ``out[:4]`` (``tau_applied`` is overwritten; the others are scratch):
+
+        r'' = c_c r theta_dot^2 - c_s (g/2) sin theta,
+        theta'' = (tau_applied - 2 m r (r_dot theta_dot + (g/2) cos theta)) / (m r r + J + J_B),
+
+        c_c = m / (m + J_B/R^2), c_s = 2 c_c, with (g/2) sin and (g/2) cos from one tangent.
+        """
+        r, r_dot, theta, theta_dot = Y[0], Y[1], Y[2], Y[3]
+        half_g_sin, half_g_cos = self._gravity_terms(theta, s, c, w)
+        out[0:4:2] = Y[1:4:2]  # r' = r_dot, theta' = theta_dot
         r_ddot = out[1]
         np.multiply(theta_dot, theta_dot, out=r_ddot)
         r_ddot *= r
         r_ddot *= self.c_centripetal
-        half_sin *= self.c_gravity_2
-        r_ddot -= half_sin
-        m_r = acc
-        np.multiply(r, self.m, out=m_r)
+        half_g_sin *= self.c_sin
+        r_ddot -= half_g_sin
+        np.multiply(r, self.two_m, out=two_m_r)
         np.multiply(r_dot, theta_dot, out=w)
-        w *= 2.0
-        c *= self.g
-        w += c
-        w *= m_r
-        numerator = tau
+        w += half_g_cos
+        w *= two_m_r
+        numerator = tau_applied
         numerator -= w
-        np.multiply(m_r, r, out=w)
+        np.multiply(r, r, out=w)
+        w *= self.m
         w += self.j_total
         np.divide(numerator, w, out=out[3])
-        return out
 
-    @staticmethod
-    def _sin_cos(theta, s, c, w) -> np.ndarray:
-        """sin(theta) / 2 into ``s`` and cos(theta) into ``c``, from t = tan(theta/2):
-        sin = 2t/(1 + t^2), cos = (1 - t^2)/(1 + t^2).  Returns ``s``.
+    def _gravity_terms(self, theta, s, c, w) -> tuple[np.ndarray, np.ndarray]:
+        """(g/2) sin(theta) into ``s`` and (g/2) cos(theta) into ``c``, from t = tan(theta/2)
+        and p = g / (1 + t^2): (g/2) sin = t p, (g/2) cos = p - g/2.  Returns (s, c).
 
         One vectorized tangent instead of numpy's scalar-loop sine and cosine (about 6x
         cheaper here); a few ulp from np.sin and np.cos for |theta| < pi.
         """
         np.multiply(theta, 0.5, out=w)
         np.tan(w, out=w)  # t
-        np.multiply(w, w, out=c)  # t^2
-        np.add(c, 1.0, out=s)  # 1 + t^2
-        np.subtract(1.0, c, out=c)
-        c /= s
-        np.divide(w, s, out=s)
-        return s
+        np.multiply(w, w, out=c)
+        c += 1.0
+        np.divide(self.g, c, out=c)  # p
+        np.multiply(w, c, out=s)
+        c -= self.half_g
+        return s, c
 
     def _observer(self, t, xd, r_error, tau_sat, tau_ref, out, innovation, w) -> None:
         """x_hat_delta' = A x_hat_delta + b (tau_sat - tau*) + H (r_m - r* - x_hat_delta_1)."""
