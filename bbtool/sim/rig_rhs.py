@@ -1,4 +1,4 @@
-"""The right-hand side of a rig loop on a batch of members, in preallocated buffers.
+"""The right-hand side of a rig loop, or of an ideal loop, on a batch of members, in place.
 
 A Monte Carlo study integrates thousands of rig loops (:func:`bbtool.rig.rig_loop`)
 with RK4 on the 1 ms noise grid (:mod:`bbtool.sim.fixed_step`): 32,000 right-hand
@@ -21,16 +21,24 @@ per stage at the stage's scalar time:
 * observer of section 4.2 (:func:`bbtool.blocks.observer_block`) on r_m and tau_sat;
 * integrator z' = r_m - r*.
 
+The ideal loops of :mod:`bbtool.diagram` (state and output feedback, the design plant,
+no noise, no disturbance, no actuator limit) are the same equations without the sensor
+noise, the limit and the disturbance: their design is a :class:`bbtool.rig.RigDesign`
+without ``rig`` (``loop.ideal_design``, see :func:`ideal_design`), and
+:func:`batch_rhs` gives :func:`bbtool.sim.batch.simulate_batch` their in-place
+right-hand side.
+
 It restates those blocks for speed only: :meth:`RigRHS.agrees` compares it with the
 loop's own blocks (the fused plan) at random states, inputs and times, and
-:func:`bbtool.sim.fixed_step.simulate_on_grid` uses it only when they agree to 1e-12.
+:func:`bbtool.sim.fixed_step.simulate_on_grid` and :func:`batch_rhs` use it only when
+they agree to 1e-12.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["RigRHS"]
+__all__ = ["RigRHS", "ideal_design", "batch_rhs"]
 
 _PLANT_KEYS = ("m", "R", "J", "J_B", "g")
 
@@ -41,7 +49,8 @@ class RigRHS:
     Parameters
     ----------
     design : bbtool.rig.RigDesign
-        What the rig loop was built from (``loop.rig_design``).
+        What the rig loop was built from (``loop.rig_design``); with ``rig`` None, an
+        ideal loop (``loop.ideal_design``: no inputs, no actuator limit).
     params : dict
         The loop's parameters: the plant's ``m, R, J, J_B, g`` [SI units], floats or
         arrays of shape (B,) (one plant per member).
@@ -53,6 +62,7 @@ class RigRHS:
         from ..ltv import linearization_schedule
 
         self.design = design
+        self.exogenous = design.rig is not None  # the rig's inputs r_noise, tau_dist
         self.output_feedback = design.controller == "output"
         self.with_integral = design.integral is not None
         self.nstates = 4 + (4 if self.output_feedback else 0) + (1 if self.with_integral else 0)
@@ -61,7 +71,7 @@ class RigRHS:
         if self.output_feedback:
             self.observer_gains = design.observer.schedule
             self.entries = linearization_schedule(design.observer.nominal)
-        tau_max = design.rig.tau_max
+        tau_max = design.rig.tau_max if self.exogenous else None
         self.limit = None if tau_max is None else float(tau_max)
         self._plant = {k: params[k] for k in _PLANT_KEYS}
         self._constants()
@@ -71,12 +81,20 @@ class RigRHS:
         m, R, J, J_B, g = (self._plant[k] for k in _PLANT_KEYS)
         translational_inertia = m + J_B / (R * R)
         self.c_centripetal = m / translational_inertia
-        self.c_gravity_2 = 2.0 * m * g / translational_inertia  # times sin(theta) / 2
+        self.c_sin = 2.0 * self.c_centripetal  # times (g/2) sin(theta)
         self.m, self.g, self.j_total = m, g, J + J_B
+        self.two_m, self.half_g = 2.0 * m, 0.5 * g
 
     def _buffers(self, nb: int) -> None:
         self.nb = nb
         self._work = np.empty((6, nb))
+
+    def _work_for(self, width: int) -> np.ndarray:
+        """Six scratch rows of ``width`` members (a batch of plants needs width nb)."""
+        work = self._work
+        if work.shape[1] < width:
+            self._work = work = np.empty((6, width))
+        return work if work.shape[1] == width else work[:, :width]
 
     def select(self, keep: np.ndarray) -> None:
         """Keep only the members ``keep`` (a boolean mask or indices of the current batch)."""
@@ -87,14 +105,18 @@ class RigRHS:
         self._buffers(int(np.count_nonzero(keep)) if keep.dtype == bool else keep.size)
 
     def __call__(self, t: float, Y: np.ndarray, u: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """Write dx/dt at time t [s] of the states Y with inputs u (r_noise, tau_dist rows)."""
+        """Write dx/dt at time t [s] of the states Y with inputs u (r_noise, tau_dist rows;
+        none for an ideal loop)."""
         r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = self.nominal_table(t).tolist()
         gains = self.gains(t).tolist()
-        r, r_dot, theta, theta_dot = Y[0], Y[1], Y[2], Y[3]
-        acc, w, r_error, tau, s, c = self._work
-        # sensor: r_m - r* (the measured tracking error)
-        np.add(r, u[0], out=r_error)
-        r_error -= r_ref
+        r = Y[0]
+        acc, w, r_error, tau, s, c = self._work_for(Y.shape[1])
+        # sensor: r_m - r* (the measured tracking error; r_m = r + n on the rig)
+        if self.exogenous:
+            np.add(r, u[0], out=r_error)
+            r_error -= r_ref
+        else:
+            np.subtract(r, r_ref, out=r_error)
         # control law: tau = tau* - k^T (x - x*) [- k_I z], as tau*' - sum k_i x_i
         if self.output_feedback:  # x - x* is the observer's x_hat_delta
             rows, tau_offset = Y[4:8], tau_ref
@@ -116,48 +138,54 @@ class RigRHS:
             np.clip(tau, -self.limit, self.limit, out=tau)  # tau_sat
         if self.output_feedback:
             self._observer(t, Y[4:8], r_error, tau, tau_ref, out[4:8], acc, w)
-        np.add(tau, u[1], out=tau)  # tau_applied
-        # plant, eq. (2): r'' = c_c r theta_dot^2 - c_g sin theta,
-        # theta'' = (tau_applied - m r (2 r_dot theta_dot + g cos theta)) / (m r r + J + J_B)
-        half_sin = self._sin_cos(theta, s, c, w)
-        out[0] = r_dot
-        out[2] = theta_dot
+        if self.exogenous:
+            np.add(tau, u[1], out=tau)  # tau_applied
+        self._plant_rates(Y, tau, out, acc, w, s, c)
+        return out
+
+    def _plant_rates(self, Y, tau_applied, out, two_m_r, w, s, c) -> None:
+        """Eq. (2) into ``out[:4]`` (``tau_applied`` is overwritten; the others are scratch):
+
+        r'' = c_c r theta_dot^2 - c_s (g/2) sin theta,
+        theta'' = (tau_applied - 2 m r (r_dot theta_dot + (g/2) cos theta)) / (m r r + J + J_B),
+
+        c_c = m / (m + J_B/R^2), c_s = 2 c_c, with (g/2) sin and (g/2) cos from one tangent.
+        """
+        r, r_dot, theta, theta_dot = Y[0], Y[1], Y[2], Y[3]
+        half_g_sin, half_g_cos = self._gravity_terms(theta, s, c, w)
+        out[0:4:2] = Y[1:4:2]  # r' = r_dot, theta' = theta_dot
         r_ddot = out[1]
         np.multiply(theta_dot, theta_dot, out=r_ddot)
         r_ddot *= r
         r_ddot *= self.c_centripetal
-        half_sin *= self.c_gravity_2
-        r_ddot -= half_sin
-        m_r = acc
-        np.multiply(r, self.m, out=m_r)
+        half_g_sin *= self.c_sin
+        r_ddot -= half_g_sin
+        np.multiply(r, self.two_m, out=two_m_r)
         np.multiply(r_dot, theta_dot, out=w)
-        w *= 2.0
-        c *= self.g
-        w += c
-        w *= m_r
-        numerator = tau
+        w += half_g_cos
+        w *= two_m_r
+        numerator = tau_applied
         numerator -= w
-        np.multiply(m_r, r, out=w)
+        np.multiply(r, r, out=w)
+        w *= self.m
         w += self.j_total
         np.divide(numerator, w, out=out[3])
-        return out
 
-    @staticmethod
-    def _sin_cos(theta, s, c, w) -> np.ndarray:
-        """sin(theta) / 2 into ``s`` and cos(theta) into ``c``, from t = tan(theta/2):
-        sin = 2t/(1 + t^2), cos = (1 - t^2)/(1 + t^2).  Returns ``s``.
+    def _gravity_terms(self, theta, s, c, w) -> tuple[np.ndarray, np.ndarray]:
+        """(g/2) sin(theta) into ``s`` and (g/2) cos(theta) into ``c``, from t = tan(theta/2)
+        and p = g / (1 + t^2): (g/2) sin = t p, (g/2) cos = p - g/2.  Returns (s, c).
 
         One vectorized tangent instead of numpy's scalar-loop sine and cosine (about 6x
         cheaper here); a few ulp from np.sin and np.cos for |theta| < pi.
         """
         np.multiply(theta, 0.5, out=w)
         np.tan(w, out=w)  # t
-        np.multiply(w, w, out=c)  # t^2
-        np.add(c, 1.0, out=s)  # 1 + t^2
-        np.subtract(1.0, c, out=c)
-        c /= s
-        np.divide(w, s, out=s)
-        return s
+        np.multiply(w, w, out=c)
+        c += 1.0
+        np.divide(self.g, c, out=c)  # p
+        np.multiply(w, c, out=s)
+        c -= self.half_g
+        return s, c
 
     def _observer(self, t, xd, r_error, tau_sat, tau_ref, out, innovation, w) -> None:
         """x_hat_delta' = A x_hat_delta + b (tau_sat - tau*) + H (r_m - r* - x_hat_delta_1)."""
@@ -188,10 +216,48 @@ class RigRHS:
         rng = np.random.default_rng(seed)
         for t in (t0, t0 + 2.5, t0 + 4.75):
             X = Y + rng.normal(0.0, 0.02, Y.shape)
-            u = rng.normal(0.0, 1e-3, (2, Y.shape[1]))
+            u = rng.normal(0.0, 1e-3, (plan.ninputs, Y.shape[1]))
             expected = plan.rhs(t, X, u, params)
             got = self(t, X, u, np.empty_like(X))
             scale = 1.0 + np.abs(expected).max(axis=1, keepdims=True)
             if not np.all(np.abs(got - expected) <= rtol * scale):
                 return False
         return True
+
+
+def ideal_design(nominal, controller: str, feedback, observer=None):
+    """What an ideal loop of :mod:`bbtool.diagram` is built from (``loop.ideal_design``):
+    a :class:`bbtool.rig.RigDesign` without ``rig``, ``controller`` "state" or "output"."""
+    from ..rig import RigDesign
+
+    return RigDesign(nominal, None, controller, feedback, observer)
+
+
+def batch_rhs(plan, params: dict, t0: float, states: np.ndarray):
+    """The in-place right-hand side ``f(t, Y, out)`` of an ideal loop, any batch width; or None.
+
+    For a plan whose loop carries ``ideal_design`` (the loops of :mod:`bbtool.diagram`),
+    has no inputs and one plant for all members (scalar ``m, R, J, J_B, g``): a
+    :class:`RigRHS`, used only where it agrees with the plan near ``states`` (n, P) at
+    time ``t0`` [s] (:meth:`RigRHS.agrees`).  Pass states that do not depend on the batch
+    (e.g. the grid's pilots), so that neither does the choice.  None means: evaluate the
+    plan.
+    """
+    design = getattr(plan.loop, "ideal_design", None)
+    if design is None or plan.ninputs or not states.shape[1]:
+        return None
+    try:
+        if any(np.ndim(params[k]) for k in _PLANT_KEYS):
+            return None
+        kernel = RigRHS(design, params, states.shape[1])
+        if kernel.nstates != plan.nstates or not kernel.agrees(plan, params, t0, states):
+            return None
+    except (KeyError, AttributeError, TypeError, ValueError):
+        return None
+    u = np.zeros((0, 1))
+
+    def rhs(t, Y, out):
+        kernel(t, Y, u, out)
+
+    rhs.kernel = kernel
+    return rhs
