@@ -151,6 +151,8 @@ class MonteCarlo:
     spreads: tuple = ()
     seed: int = 0
     chunk_size: int = CHUNK_SIZE
+    #: Period Ts [s] of a sampled-data controller (:mod:`bbtool.sampled`); None: continuous.
+    sample_time: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
@@ -163,6 +165,12 @@ class MonteCarlo:
         centre = self.rig.plant(self.scenario.plant)
         for spread in self.spreads:
             spread.check(getattr(centre, spread.field))
+        if self.sample_time is not None:
+            from .sampled import check_sample_time
+
+            object.__setattr__(
+                self, "sample_time", check_sample_time(self.sample_time, self.scenario.t_end)
+            )
 
     @property
     def rig(self) -> Rig:
@@ -198,29 +206,67 @@ def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]
     in the settling window and the running peak and saturation counts are kept
     (:class:`StudyRecord`).
     """
-    from .rig import loop_initial_state, rig_loop
-    from .sim.fixed_step import simulate_on_grid
-
     if not (0 <= start < stop <= study.runs):
         raise ParameterError(f"run range must satisfy 0 <= start < stop <= {study.runs}")
     scenario, rig = study.scenario, study.rig
-    nominal = scenario.nominal()
-    loop = rig_loop(nominal, rig, scenario.controller, *_designs(scenario, nominal))
-    x0 = loop_initial_state(loop, nominal, scenario.plant_x0, scenario.xhat0)
+    simulate = _batch_simulator(study)
     columns: dict[str, list] = {}
     for lo in range(start, stop, study.chunk_size):
         indices = np.arange(lo, min(lo + study.chunk_size, stop))
         plants = study.plants(indices)
         times, inputs = _input_stream(rig, scenario.t_end, indices)
         record = StudyRecord(indices.size, _RECORDED, scenario.timepts, rig.tau_max)
-        res = simulate_on_grid(
-            loop, scenario.timepts, np.repeat(x0[None], indices.size, axis=0), times, inputs,
-            member_params=plants, output_names=_RECORDED, record=record,
-        )
+        res = simulate(indices.size, plants, times, inputs, record)
         part = _reduce(res, record, indices, plants)
         for key, value in part.items():
             columns.setdefault(key, []).append(value)
     return {key: np.concatenate(values) for key, values in columns.items()}
+
+
+def _batch_simulator(study: MonteCarlo) -> Callable:
+    """``simulate(B, plants, input_times, inputs, record)``: a batch of the study's runs.
+
+    Continuous control: the rig loop (:func:`bbtool.rig.rig_loop`) by
+    :func:`bbtool.sim.fixed_step.simulate_on_grid`, RK4 on the noise grid.  With a
+    ``sample_time``: :func:`bbtool.sampled.simulate_sampled_batch`, the discrete controller
+    at the ticks and RK4 on at most 1 ms substeps of each sample interval (the noise is read
+    at the ticks only, so any Ts is accepted, a multiple of ``noise_dt`` or not).
+    """
+    scenario = replace(study.scenario, rig=study.rig)
+    nominal = scenario.nominal()
+    if study.sample_time is not None:
+        from .sampled import (
+            SampledLaw,
+            sampled_criterion,
+            sampled_initial_state,
+            simulate_sampled_batch,
+        )
+
+        law = SampledLaw(scenario, nominal)
+        x0 = sampled_initial_state(scenario, law)
+        criterion = sampled_criterion(scenario)
+
+        def sampled(nb, plants, times, inputs, record):
+            return simulate_sampled_batch(
+                law, study.sample_time, scenario.timepts, np.repeat(x0[None], nb, axis=0),
+                plants, times, inputs, criterion=criterion, output_names=_RECORDED,
+                record=record,
+            )
+
+        return sampled
+    from .rig import loop_initial_state, rig_loop
+    from .sim.fixed_step import simulate_on_grid
+
+    loop = rig_loop(nominal, study.rig, scenario.controller, *_designs(scenario, nominal))
+    x0 = loop_initial_state(loop, nominal, scenario.plant_x0, scenario.xhat0)
+
+    def continuous(nb, plants, times, inputs, record):
+        return simulate_on_grid(
+            loop, scenario.timepts, np.repeat(x0[None], nb, axis=0), times, inputs,
+            member_params=plants, output_names=_RECORDED, record=record,
+        )
+
+    return continuous
 
 
 def _input_stream(rig: Rig, t_end: float, indices: np.ndarray):
@@ -394,6 +440,7 @@ class MonteCarloResult:
             "design": study.scenario.design,
             "runs": n,
             "seed": study.seed,
+            "sample_time_s": study.sample_time,
             "vary": [s.text() for s in study.spreads],
             "rig": rig.summary(study.scenario.plant),
             "success_fraction": ok / n,

@@ -330,6 +330,7 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
         name=f"{controller}_feedback_rig",
     )
     loop.rig_design = RigDesign(nominal, rig, controller, feedback, observer, integral)
+    loop.beam_length = rig.plant(nominal.plant).beam_length  # the divergence criterion's
     return loop
 
 

@@ -22,10 +22,21 @@ here sample interval by sample interval.  At every tick t_k = k Ts:
   consistent with the continuous observer as Ts -> 0 (it needs Ts well below the
   observer's time constant to stay stable).
 
-The plant (eq. (1)-(2), the rig's actual parameters) is integrated by classical RK4 with
-at least ``substeps`` steps per interval and no step longer than 1 ms; outputs at the
-requested times are interpolated linearly between those steps.  A run diverges when
-|theta| reaches pi/2 or the state becomes non-finite (checked at every step).
+The plant (eq. (1)-(2), the rig's actual parameters) is integrated by classical RK4 on
+``ceil(Ts / 1 ms)`` equal steps per interval (:func:`substep_count`), the held torque plus
+the disturbance at each step's midpoint (the disturbance is sampled on the rig's input grid,
+:mod:`bbtool.rig`); outputs at the requested times are interpolated linearly between those
+steps (an error below h^2/8 max|r''| ~ 1e-7 m for h = 1 ms).  A run diverges at the end of
+the first step at which the criterion of :mod:`bbtool.sim.divergence` fails (|r| reaches
+the beam half-length, |theta| reaches pi/2, or the state is non-finite).
+
+:class:`SampledLaw` is the discrete controller, observer and integrator of one tick, the
+same code for one run (:func:`simulate_sampled`, a loop over plain floats) and for a batch
+of runs (:func:`simulate_sampled_batch`, each member with its own plant and noise: the
+Monte Carlo studies of :mod:`bbtool.montecarlo` with ``sample_time``).  The noise enters
+the loop only at the ticks, so the batch steps on the sample intervals' substeps, not on
+the noise grid: any Ts is accepted, the noise at a tick is the rig's noise joined linearly
+between its samples (its own sample when Ts is a multiple of ``noise_dt``).
 """
 
 from __future__ import annotations
@@ -38,7 +49,20 @@ import numpy as np
 from .errors import ParameterError
 from .model import state_derivative
 
-__all__ = ["check_sample_time", "simulate_sampled"]
+__all__ = [
+    "MAX_SUBSTEP",
+    "check_sample_time",
+    "substep_count",
+    "SampledLaw",
+    "held_torque_step",
+    "sampled_initial_state",
+    "sampled_criterion",
+    "simulate_sampled",
+    "simulate_sampled_batch",
+]
+
+#: Longest RK4 step of the plant between two ticks [s].
+MAX_SUBSTEP = 1e-3
 
 
 def check_sample_time(sample_time, t_end: float) -> float:
@@ -60,8 +84,150 @@ def check_sample_time(sample_time, t_end: float) -> float:
     return ts
 
 
-def simulate_sampled(scenario, sample_time: float, *, max_substep: float = 1e-3):
+def substep_count(ts: float, max_substep: float = MAX_SUBSTEP) -> int:
+    """RK4 steps of the plant per sample interval: ceil(Ts / max_substep), at least one."""
+    return max(1, int(math.ceil(ts / max_substep - 1e-9)))
+
+
+class SampledLaw:
+    """The discrete-time blocks of a sampled-data loop at one tick t_k (module docstring).
+
+    Built from a scenario's design (nominal, gains k(t) or the 5-state gains of integral
+    action, observer gains H(t) and the entries of A(t), b(t)) and the rig's torque limit.
+    :meth:`tick` works on one run (rows of floats) and on a batch (rows of arrays of shape
+    (B,)) alike, element by element.
+    """
+
+    def __init__(self, scenario, nominal=None) -> None:
+        from .rig import Rig
+
+        self.nominal = scenario.nominal() if nominal is None else nominal
+        feedback, observer = scenario.gain_schedules(self.nominal)
+        self.integral = scenario.integral_pole is not None
+        if self.integral:
+            from .integral import IntegralFeedback
+
+            self.gains = IntegralFeedback(
+                self.nominal, scenario.poles, scenario.integral_pole
+            ).schedule
+        else:
+            self.gains = feedback.schedule
+        self.output = scenario.controller == "output"
+        if self.output:
+            from .blocks import linearization_schedule
+
+            self.observer_gains = observer.schedule
+            self.entries = linearization_schedule(self.nominal)
+        rig = scenario.rig or Rig()
+        self.limit = math.inf if rig.tau_max is None else float(rig.tau_max)
+
+    @property
+    def nstates(self) -> int:
+        """Plant (4), observer's x_hat_delta (4, output feedback), integral z (1)."""
+        return 4 + (4 if self.output else 0) + (1 if self.integral else 0)
+
+    def tick(self, t: float, ts: float, x, xd, z, noise):
+        """The command at t_k [s] and the discrete states at t_k + Ts.
+
+        Parameters
+        ----------
+        t, ts : float
+            The tick t_k and the period Ts [s].
+        x : sequence of 4 rows
+            The plant state (r, r_dot, theta, theta_dot) at t_k [SI units].
+        xd : sequence of 4 rows or None
+            The observer's x_hat_delta_k (output feedback), else None.
+        z : row or None
+            The integral z_k [m s] (integral action), else None.
+        noise : row
+            The measurement noise n(t_k) [m].
+
+        Returns
+        -------
+        tau_command, tau_sat, xd_next, z_next
+            The command tau_k [N m], saturated (held on [t_k, t_k + Ts)), and
+            x_hat_delta_{k+1}, z_{k+1} (None where there is none).
+        """
+        r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = self.nominal.outputs(t)
+        k = self.gains(t).tolist()
+        r_error = x[0] + noise - r_ref  # r_k - r*(t_k), the measured tracking error
+        if self.output:
+            e = xd
+        else:
+            e = (r_error, x[1] - r_ref_dot, x[2] - theta_ref, x[3] - theta_ref_dot)
+        correction = k[0] * e[0] + k[1] * e[1] + k[2] * e[2] + k[3] * e[3]
+        if self.integral:
+            correction = correction + k[4] * z
+        tau_command = tau_ref - correction
+        tau_sat = np.clip(tau_command, -self.limit, self.limit)
+        z_next = z + ts * r_error if self.integral else None  # forward Euler
+        xd_next = (
+            self._observer_step(t, ts, xd, r_error, tau_sat - tau_ref) if self.output else None
+        )
+        return tau_command, tau_sat, xd_next, z_next
+
+    def _observer_step(self, t, ts, xd, r_error, du):
+        """Forward Euler: x_hat_delta + Ts [A x_hat_delta + b du + H (r_k - r* - x_hat_delta_1)]."""
+        a21, a23, a24, a41, a42, a43, a44, b4 = self.entries(t).tolist()
+        h1, h2, h3, h4 = self.observer_gains(t).tolist()
+        innovation = r_error - xd[0]
+        rates = (
+            xd[1] + h1 * innovation,
+            a21 * xd[0] + a23 * xd[2] + a24 * xd[3] + h2 * innovation,
+            xd[3] + h3 * innovation,
+            a41 * xd[0] + a42 * xd[1] + a43 * xd[2] + a44 * xd[3] + b4 * du + h4 * innovation,
+        )
+        return [row + ts * rate for row, rate in zip(xd, rates, strict=True)]
+
+
+def held_torque_step(x: np.ndarray, tau_applied, h: float, plant) -> np.ndarray:
+    """One classical RK4 step of the plant, eq. (2), under a constant torque [N m].
+
+    ``x`` is a state of shape (4,) (plain floats are used inside) or a batch of shape
+    (4, B) with ``plant`` a :class:`bbtool.model.PlantArrays` and ``tau_applied`` (B,).
+    """
+
+    if x.ndim == 1:
+        def f(state):
+            return np.array(state_derivative(state.tolist(), tau_applied, plant))
+    else:
+        def f(state):
+            return np.array(state_derivative(state, tau_applied, plant))
+
+    k1 = f(x)
+    k2 = f(x + 0.5 * h * k1)
+    k3 = f(x + 0.5 * h * k2)
+    k4 = f(x + h * k3)
+    return x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def sampled_initial_state(scenario, law: SampledLaw) -> np.ndarray:
+    """Plant state, observer's x_hat_delta (output feedback) and z = 0 (integral action) at
+    t = 0, as :func:`bbtool.diagram.initial_state` gives them for the continuous loop."""
+    from .diagram import initial_state
+
+    base = initial_state(
+        SimpleNamespace(nstates=8 if law.output else 4), law.nominal, scenario.plant_x0,
+        scenario.xhat0,
+    )
+    return np.concatenate([base, np.zeros(1 if law.integral else 0)])
+
+
+def sampled_criterion(scenario):
+    """The divergence criterion of a scenario's run: the simulated plant's beam half-length."""
+    from .rig import Rig
+    from .sim.divergence import DivergenceCriterion
+
+    return DivergenceCriterion((scenario.rig or Rig()).plant(scenario.plant).beam_length)
+
+
+def simulate_sampled(
+    scenario, sample_time: float, *, max_substep: float = MAX_SUBSTEP, index: int = 0
+):
     """Simulate a scenario with a sampled-data controller (and observer) at period Ts.
+
+    ``index`` is the run whose noise is used (:func:`bbtool.rig.noise_samples`; a single
+    ``bbtool simulate`` is run 0, a Monte Carlo study's run i is run i).
 
     Returns a ``control.TimeResponseData`` with the outputs of the continuous loop
     (``r, r_dot, theta, theta_dot, tau, r_ref, ...``, + ``r_hat, ...`` for output
@@ -70,88 +236,44 @@ def simulate_sampled(scenario, sample_time: float, *, max_substep: float = 1e-3)
     """
     import control as ct
 
-    from .blocks import linearization_schedule
-    from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS, initial_state
+    from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
     from .rig import Rig, exogenous_inputs
+    from .sim.divergence import divergence_sentence
 
     ts = check_sample_time(sample_time, scenario.t_end)
     rig = scenario.rig or Rig()
-    nominal = scenario.nominal()
-    feedback, observer = scenario.gain_schedules(nominal)
-    gains = feedback.schedule
-    integral = scenario.integral_pole is not None
-    if integral:
-        from .integral import IntegralFeedback
-
-        gains = IntegralFeedback(nominal, scenario.poles, scenario.integral_pole).schedule
-    z = 0.0  # the integral of r_measured - r* [m s]
-    output = scenario.controller == "output"
-    if output:
-        H = observer.schedule
-        entries = linearization_schedule(nominal)
+    law = SampledLaw(scenario)
+    nominal, output = law.nominal, law.output
     plant = rig.plant(scenario.plant)
-    limit = math.inf if rig.tau_max is None else rig.tau_max
-    input_times, U = exogenous_inputs(rig, scenario.t_end)
-    x0 = initial_state(
-        SimpleNamespace(nstates=8 if output else 4), nominal, scenario.plant_x0, scenario.xhat0
-    )
-    x, xd = x0[:4].copy(), (x0[4:].copy() if output else None)
+    criterion = sampled_criterion(scenario)
+    input_times, U = exogenous_inputs(rig, scenario.t_end, index)
+    x0 = sampled_initial_state(scenario, law)
+    x = x0[:4].copy()
+    xd = x0[4:8].tolist() if output else None
+    z = 0.0 if law.integral else None
 
-    substeps = max(1, int(math.ceil(ts / max_substep - 1e-9)))
+    substeps = substep_count(ts, max_substep)
     times, states, taus, hats = [0.0], [x.copy()], [], []
     diverged_at, cause = None, ""
     t, k = 0.0, 0
     t_end = float(scenario.t_end)
 
-    def f(state, tau_applied):
-        return np.array(state_derivative(state.tolist(), tau_applied, plant))
-
     while t < t_end - 1e-12 and diverged_at is None:
         t_next = min((k + 1) * ts, t_end)
-        r_ref, rd_ref, th_ref, thd_ref, tau_ref = nominal.outputs(t)
-        x_ref = np.array([r_ref, rd_ref, th_ref, thd_ref])
-        r_meas = x[0] + float(np.interp(t, input_times, U[0]))
-        if output:
-            estimate = x_ref + xd
-        else:
-            estimate = np.array([r_meas, x[1], x[2], x[3]])
-        k_t = gains(t)
-        correction = float(k_t[:4] @ (estimate - x_ref)) + (float(k_t[4]) * z if integral else 0.0)
-        tau = min(max(tau_ref - correction, -limit), limit)
-        if integral:
-            z += ts * (r_meas - r_ref)  # forward Euler, like the observer
-        hats.append((t, xd.copy() if output else None))
-        if output:
-            a21, a23, a24, a41, a42, a43, a44, b4 = entries(t).tolist()
-            h = H(t)
-            innovation = r_meas - r_ref - xd[0]
-            du = tau - tau_ref
-            xd = xd + ts * (
-                np.array([
-                    xd[1],
-                    a21 * xd[0] + a23 * xd[2] + a24 * xd[3],
-                    xd[3],
-                    a41 * xd[0] + a42 * xd[1] + a43 * xd[2] + a44 * xd[3] + b4 * du,
-                ])
-                + h * innovation
-            )
+        noise = float(np.interp(t, input_times, U[0]))
+        hats.append((t, list(xd) if output else None))
+        _, tau, xd, z = law.tick(t, ts, x.tolist(), xd, z, noise)
+        tau = float(tau)
         h_step = (t_next - t) / substeps
         for j in range(substeps):
             s = t + j * h_step
             d = float(np.interp(s + 0.5 * h_step, input_times, U[1]))  # torque disturbance
-            k1 = f(x, tau + d)
-            k2 = f(x + 0.5 * h_step * k1, tau + d)
-            k3 = f(x + 0.5 * h_step * k2, tau + d)
-            k4 = f(x + h_step * k3, tau + d)
-            x = x + (h_step / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+            x = held_torque_step(x, tau + d, h_step, plant)
             times.append(s + h_step)
             states.append(x.copy())
             taus.append(tau)
-            if not np.isfinite(x).all():
-                diverged_at, cause = s + h_step, "the state became non-finite"
-                break
-            if abs(x[2]) >= math.pi / 2:
-                diverged_at, cause = s + h_step, "|theta| reached 1.571 rad"
+            if not criterion.inside(x):
+                diverged_at, cause = s + h_step, criterion.cause(x)
                 break
         t, k = t_next, k + 1
 
@@ -183,8 +305,223 @@ def simulate_sampled(scenario, sample_time: float, *, max_substep: float = 1e-3)
     )
     resp.diverged = diverged_at is not None
     resp.diverged_at = diverged_at
-    resp.divergence = None if diverged_at is None else (
-        f"diverged at t = {diverged_at:.4g} s: {cause}"
-    )
+    resp.divergence = None if diverged_at is None else divergence_sentence(diverged_at, cause)
     resp.sample_time = ts
     return resp
+
+
+#: Outputs :func:`simulate_sampled_batch` can sample: the plant's state, the nominal, the
+#: held command before and after saturation, the torque on the beam, the observer's estimate.
+SAMPLED_OUTPUTS = (
+    "r", "r_dot", "theta", "theta_dot", "r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot",
+    "tau_ref", "tau", "tau_sat", "tau_applied", "r_hat", "r_dot_hat", "theta_hat",
+    "theta_dot_hat",
+)
+
+_REFERENCE = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot", "tau_ref")
+_HATS = ("r_hat", "r_dot_hat", "theta_hat", "theta_dot_hat")
+
+
+class _HeldSignals:
+    """The signals of a batch at one time: interpolated plant state, held command and
+    estimate, the nominal; ``values(names, columns)`` stacks the requested ones."""
+
+    def __init__(self, reference, x, tau_command, tau_sat, tau_applied, xd) -> None:
+        self.signals = {
+            **dict(zip(("r", "r_dot", "theta", "theta_dot"), x, strict=True)),
+            **dict(zip(_REFERENCE, reference, strict=True)),
+            "tau": tau_command, "tau_sat": tau_sat, "tau_applied": tau_applied,
+        }
+        if xd is not None:
+            self.signals.update(
+                {hat: reference[i] + xd[i] for i, hat in enumerate(_HATS)}
+            )
+
+    def values(self, names, columns) -> np.ndarray:
+        out = np.empty((len(names), columns.size))
+        for row, name in enumerate(names):
+            value = self.signals[name]
+            out[row] = value[columns] if np.ndim(value) else value
+        return out
+
+
+def simulate_sampled_batch(
+    law: SampledLaw,
+    sample_time: float,
+    timepts,
+    initial_states,
+    plants: dict,
+    input_times,
+    inputs,
+    *,
+    criterion=None,
+    output_names=SAMPLED_OUTPUTS[:12],
+    record=None,
+    max_substep: float = MAX_SUBSTEP,
+):
+    """A batch of sampled-data loops at period Ts, each member its own plant and inputs.
+
+    The semantics of :func:`simulate_sampled` (module docstring), member by member: at
+    each tick t_k = k Ts the discrete blocks (:meth:`SampledLaw.tick`) read r(t_k) plus
+    the member's noise at t_k (joined linearly between its samples); between ticks the
+    plant is integrated by RK4 on :func:`substep_count` equal steps under the held
+    torque plus the disturbance at each step's midpoint.  Every operation is element by
+    element, so a member's result does not depend on the rest of its batch.
+
+    Parameters
+    ----------
+    law : SampledLaw
+    sample_time : float
+        Ts [s] (:func:`check_sample_time` against the horizon ``timepts[-1]``).
+    timepts : array_like, shape (N,)
+        Sample times [s], increasing from 0; the last is the horizon.
+    initial_states : array_like, shape (B, law.nstates)
+        Plant state, observer's x_hat_delta, integral (:func:`sampled_initial_state`).
+    plants : dict
+        The members' plants: ``m, R, J, J_B, g`` [SI units], floats or arrays (B,).
+    input_times, inputs
+        The input grid [s] and the inputs (r_noise [m], tau_dist [N m]) as in
+        :func:`bbtool.sim.fixed_step.simulate_on_grid`: an array (M, 2, B) or a stream.
+    criterion : bbtool.sim.divergence.DivergenceCriterion, optional
+        Checked at the end of every step (default: a 1 m beam, pi/2).
+    output_names : sequence of str
+        Outputs to sample, from :data:`SAMPLED_OUTPUTS` (``tau`` the held command,
+        ``tau_applied`` the saturated command plus the disturbance of the step).
+    record : object, optional
+        Receives the samples (:class:`bbtool.sim.fixed_step.OutputRecord` by default).
+
+    Returns
+    -------
+    bbtool.sim.fixed_step.GridResponse
+        A member that diverged has NaN samples from its divergence time on (the end of
+        the step at which the criterion failed).
+    """
+    from .model import PlantArrays
+    from .sim.divergence import DivergenceCriterion, divergence_sentence
+    from .sim.fixed_step import GridResponse, OutputRecord, _InputRows, _interpolate
+
+    T = np.asarray(timepts, dtype=float)
+    if T.ndim != 1 or T.size < 2 or T[0] != 0.0 or not np.all(np.diff(T) > 0):
+        raise ParameterError("timepts must be at least 2 increasing times from 0")
+    t_end = float(T[-1])
+    ts = check_sample_time(sample_time, t_end)
+    grid = np.asarray(input_times, dtype=float)
+    if grid.ndim != 1 or grid.size < 2 or grid[0] > 0.0 or grid[-1] < t_end:
+        raise ParameterError("input_times must be at least 2 times spanning timepts")
+    X = np.array(initial_states, dtype=float, ndmin=2).T.copy()  # (nstates, B)
+    n, nb = X.shape
+    if n != law.nstates:
+        raise ParameterError(f"initial_states must have shape (B, {law.nstates}), got {X.T.shape}")
+    names = tuple(output_names)
+    unknown = [name for name in names if name not in SAMPLED_OUTPUTS]
+    if unknown or (not law.output and set(names) & set(_HATS)):
+        raise ParameterError(f"unknown outputs {unknown or names}; valid: {SAMPLED_OUTPUTS}")
+    criterion = criterion or DivergenceCriterion()
+    rows_in = _InputRows(inputs, grid.size, 2, nb)
+    full_record = record is None
+    if full_record:
+        record = OutputRecord(nb, len(names), T.size)
+    per_member = {k: np.broadcast_to(np.asarray(plants[k], dtype=float), (nb,)).copy()
+                  for k in ("m", "R", "J", "J_B", "g")}
+    reference = law.nominal.output_array(T).T  # (5, N)
+
+    diverged = np.zeros(nb, dtype=bool)
+    diverged_at = np.full(nb, np.nan)
+    divergence: list[str | None] = [None] * nb
+    final_time = np.full(nb, t_end)
+    final_states = np.full((nb, n), np.nan)
+    final_outputs = np.full((nb, len(names)), np.nan)
+
+    active = np.arange(nb)
+    alive = np.ones(nb, dtype=bool)
+    plant = PlantArrays(**per_member)
+
+    def inputs_at(t: float) -> np.ndarray:
+        """(r_noise, tau_dist) of the active members at t, joined linearly: (2, members)."""
+        cell = min(max(int(np.searchsorted(grid, t, side="right")) - 1, 0), grid.size - 2)
+        lo, hi = rows_in.pair(cell)
+        if active.size < nb:
+            lo, hi = lo[:, active], hi[:, active]
+        weight = float((t - grid[cell]) / (grid[cell + 1] - grid[cell]))
+        return _interpolate(lo, hi, weight, np.empty(lo.shape))
+
+    def leave(columns, t, held: _HeldSignals, x) -> None:
+        """Members ``columns`` (of the batch) diverged at t with plant state x."""
+        outputs = held.values(names, columns)
+        for c, i in enumerate(columns):
+            j = active[i]
+            diverged[j], diverged_at[j], final_time[j] = True, t, t
+            divergence[j] = divergence_sentence(t, criterion.cause(x[:, i]))
+            final_states[j] = np.concatenate([x[:, i], X[4:, i]])
+            final_outputs[j] = outputs[:, c]
+            alive[i] = False
+
+    substeps = substep_count(ts, max_substep)
+    next_sample, t, k = 0, 0.0, 0
+    with np.errstate(all="ignore"):
+        while t < t_end - 1e-12 and alive.any():
+            t_next = min((k + 1) * ts, t_end)
+            xd = X[4:8] if law.output else None
+            z = X[-1] if law.integral else None
+            tau_command, tau_sat, xd_next, z_next = law.tick(
+                t, ts, X[:4], xd, z, inputs_at(t)[0]
+            )
+            if k == 0:  # an initial state outside the criterion: diverged at 0
+                bad = np.flatnonzero(~criterion.inside(X[:4]))
+                if bad.size:
+                    ref0 = law.nominal.outputs(0.0)
+                    leave(bad, 0.0, _HeldSignals(ref0, X[:4], tau_command, tau_sat,
+                                                 tau_sat, xd), X[:4])
+            h = (t_next - t) / substeps
+            last_interval = t_next >= t_end - 1e-12
+            for j in range(substeps):
+                s = t + j * h
+                tau_applied = tau_sat + inputs_at(s + 0.5 * h)[1]
+                x = X[:4]
+                x_new = held_torque_step(x, tau_applied, h, plant)
+                s_new = s + h
+                side = "right" if last_interval and j == substeps - 1 else "left"
+                stop = int(np.searchsorted(T, s_new, side=side))
+                columns = np.flatnonzero(alive)
+                for sample in range(next_sample, stop):
+                    w = (T[sample] - s) / h
+                    held = _HeldSignals(reference[:, sample], x + w * (x_new - x),
+                                        tau_command, tau_sat, tau_applied, xd)
+                    record.sample(sample, active[columns], held.values(names, columns))
+                next_sample = max(next_sample, stop)
+                X[:4] = x_new
+                bad = np.flatnonzero(alive & ~criterion.inside(x_new))
+                if bad.size:
+                    held = _HeldSignals(law.nominal.outputs(s_new), x_new, tau_command,
+                                        tau_sat, tau_applied, xd)
+                    leave(bad, s_new, held, x_new)
+                    if not alive.any():
+                        break
+            if last_interval and alive.any():  # the members that reached t_end
+                held = _HeldSignals(reference[:, -1], X[:4], tau_command, tau_sat,
+                                    tau_applied, xd)
+                columns = np.flatnonzero(alive)
+                final_states[active[columns]] = X[:, columns].T
+                final_outputs[active[columns]] = held.values(names, columns).T
+            if law.output:
+                X[4:8] = np.array(xd_next)
+            if law.integral:
+                X[-1] = z_next
+            t, k = t_next, k + 1
+            if np.count_nonzero(~alive) * 4 > alive.size:  # compact the batch
+                active, X = active[alive], X[:, alive]
+                plant = PlantArrays(**{key: getattr(plant, key)[alive]
+                                       for key in ("m", "R", "J", "J_B", "g")})
+                alive = np.ones(active.size, dtype=bool)
+    return GridResponse(
+        time=T,
+        outputs=record.outputs if full_record else None,
+        output_names=names,
+        diverged=diverged,
+        diverged_at=diverged_at,
+        divergence=divergence,
+        final_time=final_time,
+        final_states=final_states,
+        final_outputs=final_outputs,
+        nsteps=k * substeps,
+    )

@@ -26,7 +26,12 @@ from .common import (
     study_figure,
     write_outputs,
 )
-from .rig_options import add_integral_option, add_rig_options, rig_from_args
+from .rig_options import (
+    add_integral_option,
+    add_rig_options,
+    add_sample_time_option,
+    rig_from_args,
+)
 
 #: Default --chunk-size, :data:`bbtool.montecarlo.CHUNK_SIZE` (not imported here, to keep
 #: building the parser light; a test checks they agree).
@@ -73,6 +78,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_design_options(parser)
     add_integral_option(parser)
     add_rig_options(parser)
+    add_sample_time_option(parser)
     add_samples_option(parser)
     add_out_option(parser, help="write one row per run (parameters and outcome) as CSV")
     add_json_option(
@@ -102,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
         spreads=tuple(parse_spread(text) for text in args.vary),
         seed=args.seed,
         chunk_size=args.chunk_size,
+        sample_time=args.sample_time,
     )
     result = run_on_backend(args, "montecarlo", run_montecarlo, study)
     summary = result.summary()
@@ -112,7 +119,9 @@ def run(args: argparse.Namespace) -> int:
         low, high = summary["success_ci95"]
         errors = summary["final_error_percentiles"] or {}
         return (
-            f"montecarlo ({args.controller} feedback, {args.design} design): "
+            f"montecarlo ({args.controller} feedback, {args.design} design"
+            + ("" if args.sample_time is None else f", sampled at {args.sample_time:g} s")
+            + "): "
             f"{summary['runs']} runs, vary {' '.join(summary['vary']) or 'nothing'}\n"
             f"  converged   {summary['converged']:6d}  "
             f"({100 * summary['success_fraction']:.1f}%, "
