@@ -148,9 +148,13 @@ def test_a_killed_worker_costs_only_its_chunks(cluster, tmp_path):
     assert len(starts) - 12 <= 6  # only the chunks the dead worker held are run again
 
 
-def test_montecarlo_rows_are_the_same_on_the_cluster_and_after_a_resume(cluster, tmp_path):
-    """A Monte Carlo study (noise, mismatch) on the scheduler, in other chunks, and resumed
-    from a partial checkpoint gives the serial rows bit for bit."""
+@pytest.mark.parametrize("sample_time", [None, 0.02])
+def test_montecarlo_rows_are_the_same_on_the_cluster_and_after_a_resume(
+    cluster, tmp_path, sample_time
+):
+    """A Monte Carlo study (noise, mismatch; continuous or sampled-data control) on the
+    scheduler, in other chunks, and resumed from a partial checkpoint gives the serial rows
+    bit for bit."""
     from bbtool.montecarlo import MonteCarlo, parse_spread, run_montecarlo
     from bbtool.rig import Rig
 
@@ -159,7 +163,8 @@ def test_montecarlo_rows_are_the_same_on_the_cluster_and_after_a_resume(cluster,
     spreads = (parse_spread("m=5%"), parse_spread("J=5%"))
 
     def study(chunk):
-        return MonteCarlo(scenario, runs=6, spreads=spreads, seed=11, chunk_size=chunk)
+        return MonteCarlo(scenario, runs=6, spreads=spreads, seed=11, chunk_size=chunk,
+                          sample_time=sample_time)
 
     serial = run_montecarlo(study(6)).columns
     on_cluster = run_montecarlo(study(2), scheduler=local.scheduler_address).columns

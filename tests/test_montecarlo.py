@@ -124,6 +124,9 @@ def _cli(argv, capsys):
         (["--noise-dt", "1e-12"], "noise_dt"),
         (["--actual-m", "-0.1"], "actual plant"),
         (["--xhat0", "0.8", "0", "0", "0"], "--controller output only"),
+        (["--sample-time", "0"], "sample time must be positive"),
+        (["--sample-time", "8"], "smaller than the horizon t_end = 8 s"),
+        (["--sample-time", "nan"], "--sample-time"),
     ],
 )
 def test_cli_errors_are_one_line(argv, message, capsys, tmp_path):
@@ -155,15 +158,23 @@ def test_cli_json_csv_and_seed(capsys, tmp_path):
     assert math.isfinite(summary["peak_tau_percentiles"]["max"])
 
 
-def test_rows_with_divergences_do_not_depend_on_chunking():
+@pytest.mark.parametrize("sample_time", [None, 0.02])
+def test_rows_with_divergences_do_not_depend_on_chunking(sample_time):
     """Runs that diverge at different times leave the batch (compacted later) without
-    touching the others: the rows are the same bits in one chunk of 16 or in chunks of 3."""
+    touching the others: the rows are the same bits in one chunk of 16 or in chunks of 3,
+    with a continuous or a sampled-data controller."""
     harsh = bb.Scenario(t_end=6.0, samples=61, rig=Rig(noise_std=1e-3, noise_dt=0.01, tau_max=0.95))
     spreads = tuple(parse_spread(s) for s in ("m=15%", "J=10%"))
-    whole = run_range(MonteCarlo(harsh, runs=16, spreads=spreads, seed=2, chunk_size=16), 0, 16)
+
+    def rows(chunk):
+        study = MonteCarlo(harsh, runs=16, spreads=spreads, seed=2, chunk_size=chunk,
+                           sample_time=sample_time)
+        return run_range(study, 0, 16)
+
+    whole = rows(16)
     assert 5 <= whole["diverged"].sum() <= 13  # a mixed batch, compacted after the 5th
     assert np.unique(whole["diverged_at"][whole["diverged"]]).size > 2
-    part = run_range(MonteCarlo(harsh, runs=16, spreads=spreads, seed=2, chunk_size=3), 0, 16)
+    part = rows(3)
     for key, column in part.items():
         np.testing.assert_array_equal(column, whole[key], err_msg=key)
 
@@ -188,3 +199,77 @@ def test_r_band_is_the_percentile_of_the_runs_that_have_not_diverged():
     every = MonteCarloResult(study=None, columns={"r_trace": np.full((2, 2), np.nan)},
                              time=np.arange(2.0), r_ref=np.zeros(2))
     assert np.isnan(every.r_band()).all()
+
+
+# -- sampled-data control (bbtool.sampled) --------------------------------------------------
+SAMPLED = bb.Scenario(
+    t_end=6.0, samples=61,
+    rig=Rig(noise_std=1e-3, noise_dt=0.01, tau_max=1.0, tau_dist=0.02, tau_dist_time=3.0),
+)
+
+
+@pytest.fixture(scope="module")
+def sampled_study():
+    spreads = tuple(parse_spread(s) for s in ("m=12%", "J=10%", "R=5%"))
+    return MonteCarlo(SAMPLED, runs=8, spreads=spreads, seed=4, chunk_size=8, sample_time=0.02)
+
+
+def test_each_sampled_run_is_the_single_sampled_run_on_its_plant(sampled_study):
+    """Every run of a batch against bbtool.sampled on its own plant and its own noise
+    (run index i), to 1e-12 m: the same discrete law and RK4 steps in the same order, the
+    batch differing only in rounding (np.sin on arrays vs math.sin, the noise joined by
+    lo + w (hi - lo) vs np.interp), a few ulp that the stable loop does not amplify;
+    a diverged run diverges at the same step end."""
+    from dataclasses import replace
+
+    from bbtool.sampled import simulate_sampled
+
+    c = run_range(sampled_study, 0, 8)
+    assert 1 <= c["diverged"].sum() <= 7  # both outcomes are compared
+    for i in range(8):
+        actual = bb.PlantParameters(**{k: float(c[k][i]) for k in ("m", "R", "J", "J_B", "g")})
+        rig = replace(SAMPLED.rig, actual=actual, seed=4)
+        single = simulate_sampled(replace(SAMPLED, rig=rig), 0.02, index=i)
+        assert bool(c["diverged"][i]) == single.diverged
+        n = single.time.size
+        if single.diverged:
+            assert c["diverged_at"][i] == pytest.approx(single.diverged_at, abs=1e-12)
+            n = int(np.sum(SAMPLED.timepts < single.diverged_at))  # the batch's samples
+        np.testing.assert_allclose(c["r_trace"][i][:n], single.outputs["r"][:n], rtol=0, atol=1e-12)
+        assert np.isnan(c["r_trace"][i][single.time.size:]).all()
+
+
+def test_sampled_study_tends_to_the_continuous_one_as_the_period_shrinks():
+    """Zero-order hold and forward Euler are first order in Ts: from Ts = 20 ms to 5 ms the
+    largest deviation from the continuous runs shrinks about 4 times (at least 3), to
+    within 1 cm."""
+    scenario = bb.Scenario(t_end=6.0, samples=61, rig=Rig(tau_dist=0.01, tau_dist_time=1.0))
+    spreads = (parse_spread("J=20%"), parse_spread("R=5%"))
+
+    def traces(sample_time):
+        study = MonteCarlo(scenario, runs=3, spreads=spreads, seed=9, sample_time=sample_time)
+        return run_range(study, 0, 3)["r_trace"]
+
+    continuous = traces(None)
+    errors = [np.max(np.abs(traces(ts) - continuous)) for ts in (0.02, 0.005)]
+    assert errors[1] < errors[0] / 3 and errors[1] < 1e-2, errors
+
+
+@pytest.mark.parametrize("ts, message", [
+    (0.0, "positive and smaller than the horizon"),
+    (6.0, "smaller than the horizon t_end = 6 s"),
+    (-0.01, "positive"),
+])
+def test_bad_sample_times_of_a_study(ts, message):
+    with pytest.raises(ParameterError, match=message):
+        MonteCarlo(SAMPLED, runs=2, sample_time=ts)
+
+
+def test_cli_sample_time_in_the_json(capsys):
+    argv = ["montecarlo", "--runs", "2", "--t-end", "6", "--samples", "31", "--noise-dt",
+            "0.02", "--json"]
+    code, out, err = _cli([*argv, "--sample-time", "0.02"], capsys)
+    assert code == 0, err
+    assert json.loads(out)["sample_time_s"] == 0.02
+    code, out, err = _cli(argv, capsys)
+    assert code == 0 and json.loads(out)["sample_time_s"] is None
