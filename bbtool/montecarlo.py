@@ -398,7 +398,12 @@ class MonteCarloResult:
     def table(self) -> dict[str, np.ndarray]:
         """CSV columns, one row per run: ``t`` (t_end, or the divergence time), ``run``, the
         plant parameters, ``converged``, ``diverged``, the errors at ``t``, ``peak_tau``
-        (+ ``saturated_fraction`` with a torque limit)."""
+        (+ ``saturated_fraction`` with a torque limit).
+
+        The errors of a diverged run are those at its divergence time (the ball at the
+        beam's end, the beam vertical), not final errors: the summary's
+        ``final_error_percentiles`` and the histogram of :func:`figure_montecarlo` leave
+        those runs out (see :meth:`final_errors`)."""
         c = self.columns
         keys = ["run", *(f for f, _ in VARY_KEYS.values()), "converged", "diverged",
                 "r_error", "theta_error", "peak_tau"]
@@ -416,13 +421,35 @@ class MonteCarloResult:
             warnings.simplefilter("ignore", RuntimeWarning)  # 'All-NaN slice'
             return np.nanpercentile(self.columns["r_trace"], percentiles, axis=0)
 
+    def final_errors(self) -> np.ndarray:
+        """r - r* at t_end [m] of the runs that did not diverge (in run order)."""
+        c = self.columns
+        return c["r_error"][~np.asarray(c["diverged"], dtype=bool)]
+
+    def outcome_counts(self) -> dict[str, int]:
+        """How many runs ``converged``, ``did_not_converge`` (reached t_end outside the
+        settling criterion) and ``diverged``."""
+        converged_ = np.asarray(self.columns["converged"], dtype=bool)
+        diverged = np.asarray(self.columns["diverged"], dtype=bool)
+        return {
+            "converged": int(np.sum(converged_)),
+            "did_not_converge": int(np.sum(~converged_ & ~diverged)),
+            "diverged": int(np.sum(diverged)),
+        }
+
     def summary(self) -> dict:
-        """The ``bbtool montecarlo --json`` document."""
+        """The ``bbtool montecarlo --json`` document.
+
+        ``final_error_percentiles`` are those of |r - r*| at t_end over the runs that did
+        not diverge (None if every run diverged; ``did_not_converge`` of them may be
+        outside the tolerance); ``peak_tau_percentiles`` over every run, up to its
+        divergence time for a diverged one.
+        """
         c, study = self.columns, self.study
         n = int(c["run"].size)
         ok = int(np.sum(c["converged"]))
         low, high = wilson_interval(ok, n)
-        error = np.abs(c["r_error"])
+        error = np.abs(self.final_errors())
         finite_peak = c["peak_tau"][np.isfinite(c["peak_tau"])]
 
         def percentiles(values):
@@ -445,8 +472,7 @@ class MonteCarloResult:
             "rig": rig.summary(study.scenario.plant),
             "success_fraction": ok / n,
             "success_ci95": [low, high],
-            "converged": ok,
-            "diverged": int(np.sum(c["diverged"])),
+            **self.outcome_counts(),
             "final_error_percentiles": percentiles(error),
             "peak_tau_percentiles": percentiles(finite_peak),
             "saturated_fraction_mean": (

@@ -75,8 +75,9 @@ def test_summary_counts_and_wilson_interval(result):
     assert summary["success_fraction"] == k / 12
     ci = binomtest(k, 12).proportion_ci(confidence_level=0.95, method="wilson")
     assert summary["success_ci95"] == pytest.approx([ci.low, ci.high], abs=1e-12)
-    errors = np.abs(c["r_error"])
+    errors = np.abs(c["r_error"][~c["diverged"]])  # the runs that reached t_end
     assert summary["final_error_percentiles"]["p50"] == pytest.approx(np.median(errors))
+    assert summary["diverged"] + summary["did_not_converge"] + k == 12
     worst = summary["worst_run"]
     assert c["run"][np.argmax(np.abs(c["r_error"]) / 5e-3)] == worst["run"] or c["diverged"].any()
     json.dumps(summary, allow_nan=False)

@@ -19,6 +19,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from bbtool.compare import compare_designs  # noqa: E402
 from bbtool.montecarlo import MonteCarlo, parse_spread, run_montecarlo  # noqa: E402
 from bbtool.plots.studies import figure_compare, figure_montecarlo  # noqa: E402
+from bbtool.rig import Rig  # noqa: E402
 from bbtool.scenarios import Scenario  # noqa: E402
 
 
@@ -57,15 +58,48 @@ def test_figure_montecarlo_draws_the_band_the_median_and_the_errors(montecarlo_r
     y = shade.get_paths()[0].vertices[:, 1]
     low, high = np.percentile(traces, [5, 95], axis=0)
     assert y.min() == pytest.approx(low.min()) and y.max() == pytest.approx(high.max())
-    # one histogram count per run, over the final errors in mm
-    (bars,) = hist.containers
-    heights = [p.get_height() for p in bars]
-    assert sum(heights) == np.isfinite(result.columns["r_error"]).sum() == 6
-    lefts = [p.get_x() for p in bars]
+    # one histogram count per run, over the final errors in mm (converged, then the others)
+    converged_bars, others = hist.containers
+    assert sum(p.get_height() for p in converged_bars) == 6
+    assert sum(p.get_height() for p in others) == 0
+    lefts = [p.get_x() for p in converged_bars]
     assert min(lefts) == pytest.approx(1e3 * result.columns["r_error"].min())
     converged = 100 * np.mean(result.columns["converged"])
     assert band.get_title().startswith(f"6 runs (J=20%): {converged:.1f} % converged")
     assert renders(fig)
+
+
+def test_the_histogram_leaves_the_diverged_runs_out_and_counts_them():
+    """A harsh study (saturation, noise, +-15 % mass): some runs diverge, with the ball at
+    the beam's end; the histogram holds the final errors of the others only, bin by bin
+    those of numpy's histogram of them, stacked converged / not converged, and the panel
+    and the JSON percentiles say the same."""
+    harsh = Scenario(t_end=6.0, samples=61, rig=Rig(noise_std=1e-3, noise_dt=0.01, tau_max=0.95))
+    study = MonteCarlo(harsh, runs=16, spreads=(parse_spread("m=15%"), parse_spread("J=10%")),
+                       seed=2)
+    result = run_montecarlo(study)
+    c = result.columns
+    diverged = np.asarray(c["diverged"], dtype=bool)
+    assert 0 < diverged.sum() < 16
+    kept = 1e3 * c["r_error"][~diverged]
+    good = np.asarray(c["converged"], dtype=bool)[~diverged]
+    _, hist = figure_montecarlo(result).axes
+    first, second = hist.containers
+    totals = np.array([a.get_height() + b.get_height() for a, b in zip(first, second, strict=True)])
+    expected, edges = np.histogram(kept, bins=40)
+    np.testing.assert_array_equal(totals, expected)
+    np.testing.assert_allclose([p.get_x() for p in first], edges[:-1])
+    assert sum(p.get_height() for p in first) == good.sum()
+    assert sum(p.get_height() for p in second) == (~good).sum()
+    text = " ".join(t.get_text() for t in hist.texts)
+    assert f"{(~diverged).sum()} runs that did not diverge" in text
+    assert f"{diverged.sum()} diverged (not drawn)" in text
+    summary = result.summary()
+    assert summary["diverged"] == diverged.sum()
+    assert summary["did_not_converge"] == (~good).sum()
+    p = np.percentile(np.abs(kept) / 1e3, [5, 50, 95])
+    got = summary["final_error_percentiles"]
+    np.testing.assert_allclose([got["p5"], got["p50"], got["p95"]], p, rtol=1e-12)
 
 
 @pytest.fixture(scope="module")

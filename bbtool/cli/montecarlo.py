@@ -123,12 +123,16 @@ def run(args: argparse.Namespace) -> int:
             + ("" if args.sample_time is None else f", sampled at {args.sample_time:g} s")
             + "): "
             f"{summary['runs']} runs, vary {' '.join(summary['vary']) or 'nothing'}\n"
-            f"  converged   {summary['converged']:6d}  "
+            f"  converged        {summary['converged']:6d}  "
             f"({100 * summary['success_fraction']:.1f}%, "
             f"95% CI {100 * low:.1f}-{100 * high:.1f}%)\n"
-            f"  diverged    {summary['diverged']:6d}\n"
-            f"  final |r - r*|  median {errors.get('p50', float('nan')):.4g} m, "
-            f"95th percentile {errors.get('p95', float('nan')):.4g} m\n"
+            f"  did not converge {summary['did_not_converge']:6d}\n"
+            f"  diverged         {summary['diverged']:6d}\n"
+            + (
+                f"  final |r - r*| of the runs that did not diverge: median "
+                f"{errors['p50']:.4g} m, 95th percentile {errors['p95']:.4g} m\n"
+                if errors else "  final |r - r*|: every run diverged\n"
+            )
         )
 
     write_outputs(

@@ -278,7 +278,13 @@ def figure_compare(comparison: DesignComparison, *, figsize=None):
 
 @styled
 def figure_montecarlo(result: MonteCarloResult) -> Figure:
-    """Band plot of r(t) (median, 5-95 %) around r*(t), and a histogram of final r errors."""
+    """Band plot of r(t) (median, 5-95 %) around r*(t), and a histogram of final r errors.
+
+    The histogram holds the runs that did not diverge (their r - r* at t_end, stacked:
+    converged, and did not converge), the final errors the JSON percentiles are taken
+    from; the panel says how many runs diverged and are not drawn (a diverged run's
+    error is that at its divergence time, see :meth:`MonteCarloResult.table`).
+    """
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(11, 4.2), layout="constrained")
@@ -295,13 +301,32 @@ def figure_montecarlo(result: MonteCarloResult) -> Figure:
         f"{100 * summary['success_fraction']:.1f} % converged"
     )
     band.legend(loc="best")
-    errors = 1e3 * result.columns["r_error"]
-    finite = errors[np.isfinite(errors)]
-    tol = 1e3 * CONVERGENCE_TOLERANCE[0]
-    hist.hist(finite, bins=40, color="tab:gray")
-    hist.axvspan(-tol, tol, color="tab:green", alpha=0.2, label=f"|r - r*| <= {tol:g} mm")
-    hist.set_xlabel("final r - r* [mm]")
-    hist.set_ylabel("runs")
-    hist.set_title("final tracking error")
-    hist.legend(loc="best")
+    _final_error_histogram(hist, result)
     return fig
+
+
+def _final_error_histogram(ax, result: MonteCarloResult) -> None:
+    """Final r - r* [mm] of the runs that did not diverge, converged and not, stacked."""
+    c = result.columns
+    kept = ~np.asarray(c["diverged"], dtype=bool)
+    errors = 1e3 * result.final_errors()
+    converged_ = np.asarray(c["converged"], dtype=bool)[kept]
+    counts = result.outcome_counts()
+    tol = 1e3 * CONVERGENCE_TOLERANCE[0]
+    if errors.size:
+        ax.hist(
+            [errors[converged_], errors[~converged_]], bins=40, stacked=True,
+            color=["tab:gray", "tab:orange"],
+            label=[f"converged ({counts['converged']})",
+                   f"did not converge ({counts['did_not_converge']})"],
+        )
+    ax.axvspan(-tol, tol, color="tab:green", alpha=0.2, label=f"|r - r*| <= {tol:g} mm")
+    ax.text(
+        0.02, 0.97,
+        f"{errors.size} runs that did not diverge\n{counts['diverged']} diverged (not drawn)",
+        transform=ax.transAxes, va="top", fontsize=9,
+    )
+    ax.set_xlabel("r - r* at t_end [mm]")
+    ax.set_ylabel("runs")
+    ax.set_title("final tracking error")
+    ax.legend(loc="upper right", fontsize=8)
