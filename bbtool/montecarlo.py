@@ -151,6 +151,8 @@ class MonteCarlo:
     spreads: tuple = ()
     seed: int = 0
     chunk_size: int = CHUNK_SIZE
+    #: Period Ts [s] of a sampled-data controller (:mod:`bbtool.sampled`); None: continuous.
+    sample_time: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
@@ -163,6 +165,12 @@ class MonteCarlo:
         centre = self.rig.plant(self.scenario.plant)
         for spread in self.spreads:
             spread.check(getattr(centre, spread.field))
+        if self.sample_time is not None:
+            from .sampled import check_sample_time
+
+            object.__setattr__(
+                self, "sample_time", check_sample_time(self.sample_time, self.scenario.t_end)
+            )
 
     @property
     def rig(self) -> Rig:
@@ -198,29 +206,67 @@ def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]
     in the settling window and the running peak and saturation counts are kept
     (:class:`StudyRecord`).
     """
-    from .rig import loop_initial_state, rig_loop
-    from .sim.fixed_step import simulate_on_grid
-
     if not (0 <= start < stop <= study.runs):
         raise ParameterError(f"run range must satisfy 0 <= start < stop <= {study.runs}")
     scenario, rig = study.scenario, study.rig
-    nominal = scenario.nominal()
-    loop = rig_loop(nominal, rig, scenario.controller, *_designs(scenario, nominal))
-    x0 = loop_initial_state(loop, nominal, scenario.plant_x0, scenario.xhat0)
+    simulate = _batch_simulator(study)
     columns: dict[str, list] = {}
     for lo in range(start, stop, study.chunk_size):
         indices = np.arange(lo, min(lo + study.chunk_size, stop))
         plants = study.plants(indices)
         times, inputs = _input_stream(rig, scenario.t_end, indices)
         record = StudyRecord(indices.size, _RECORDED, scenario.timepts, rig.tau_max)
-        res = simulate_on_grid(
-            loop, scenario.timepts, np.repeat(x0[None], indices.size, axis=0), times, inputs,
-            member_params=plants, output_names=_RECORDED, record=record,
-        )
+        res = simulate(indices.size, plants, times, inputs, record)
         part = _reduce(res, record, indices, plants)
         for key, value in part.items():
             columns.setdefault(key, []).append(value)
     return {key: np.concatenate(values) for key, values in columns.items()}
+
+
+def _batch_simulator(study: MonteCarlo) -> Callable:
+    """``simulate(B, plants, input_times, inputs, record)``: a batch of the study's runs.
+
+    Continuous control: the rig loop (:func:`bbtool.rig.rig_loop`) by
+    :func:`bbtool.sim.fixed_step.simulate_on_grid`, RK4 on the noise grid.  With a
+    ``sample_time``: :func:`bbtool.sampled.simulate_sampled_batch`, the discrete controller
+    at the ticks and RK4 on at most 1 ms substeps of each sample interval (the noise is read
+    at the ticks only, so any Ts is accepted, a multiple of ``noise_dt`` or not).
+    """
+    scenario = replace(study.scenario, rig=study.rig)
+    nominal = scenario.nominal()
+    if study.sample_time is not None:
+        from .sampled import (
+            SampledLaw,
+            sampled_criterion,
+            sampled_initial_state,
+            simulate_sampled_batch,
+        )
+
+        law = SampledLaw(scenario, nominal)
+        x0 = sampled_initial_state(scenario, law)
+        criterion = sampled_criterion(scenario)
+
+        def sampled(nb, plants, times, inputs, record):
+            return simulate_sampled_batch(
+                law, study.sample_time, scenario.timepts, np.repeat(x0[None], nb, axis=0),
+                plants, times, inputs, criterion=criterion, output_names=_RECORDED,
+                record=record,
+            )
+
+        return sampled
+    from .rig import loop_initial_state, rig_loop
+    from .sim.fixed_step import simulate_on_grid
+
+    loop = rig_loop(nominal, study.rig, scenario.controller, *_designs(scenario, nominal))
+    x0 = loop_initial_state(loop, nominal, scenario.plant_x0, scenario.xhat0)
+
+    def continuous(nb, plants, times, inputs, record):
+        return simulate_on_grid(
+            loop, scenario.timepts, np.repeat(x0[None], nb, axis=0), times, inputs,
+            member_params=plants, output_names=_RECORDED, record=record,
+        )
+
+    return continuous
 
 
 def _input_stream(rig: Rig, t_end: float, indices: np.ndarray):
@@ -352,7 +398,12 @@ class MonteCarloResult:
     def table(self) -> dict[str, np.ndarray]:
         """CSV columns, one row per run: ``t`` (t_end, or the divergence time), ``run``, the
         plant parameters, ``converged``, ``diverged``, the errors at ``t``, ``peak_tau``
-        (+ ``saturated_fraction`` with a torque limit)."""
+        (+ ``saturated_fraction`` with a torque limit).
+
+        The errors of a diverged run are those at its divergence time (the ball at the
+        beam's end, the beam vertical), not final errors: the summary's
+        ``final_error_percentiles`` and the histogram of :func:`figure_montecarlo` leave
+        those runs out (see :meth:`final_errors`)."""
         c = self.columns
         keys = ["run", *(f for f, _ in VARY_KEYS.values()), "converged", "diverged",
                 "r_error", "theta_error", "peak_tau"]
@@ -370,13 +421,35 @@ class MonteCarloResult:
             warnings.simplefilter("ignore", RuntimeWarning)  # 'All-NaN slice'
             return np.nanpercentile(self.columns["r_trace"], percentiles, axis=0)
 
+    def final_errors(self) -> np.ndarray:
+        """r - r* at t_end [m] of the runs that did not diverge (in run order)."""
+        c = self.columns
+        return c["r_error"][~np.asarray(c["diverged"], dtype=bool)]
+
+    def outcome_counts(self) -> dict[str, int]:
+        """How many runs ``converged``, ``did_not_converge`` (reached t_end outside the
+        settling criterion) and ``diverged``."""
+        converged_ = np.asarray(self.columns["converged"], dtype=bool)
+        diverged = np.asarray(self.columns["diverged"], dtype=bool)
+        return {
+            "converged": int(np.sum(converged_)),
+            "did_not_converge": int(np.sum(~converged_ & ~diverged)),
+            "diverged": int(np.sum(diverged)),
+        }
+
     def summary(self) -> dict:
-        """The ``bbtool montecarlo --json`` document."""
+        """The ``bbtool montecarlo --json`` document.
+
+        ``final_error_percentiles`` are those of |r - r*| at t_end over the runs that did
+        not diverge (None if every run diverged; ``did_not_converge`` of them may be
+        outside the tolerance); ``peak_tau_percentiles`` over every run, up to its
+        divergence time for a diverged one.
+        """
         c, study = self.columns, self.study
         n = int(c["run"].size)
         ok = int(np.sum(c["converged"]))
         low, high = wilson_interval(ok, n)
-        error = np.abs(c["r_error"])
+        error = np.abs(self.final_errors())
         finite_peak = c["peak_tau"][np.isfinite(c["peak_tau"])]
 
         def percentiles(values):
@@ -394,12 +467,12 @@ class MonteCarloResult:
             "design": study.scenario.design,
             "runs": n,
             "seed": study.seed,
+            "sample_time_s": study.sample_time,
             "vary": [s.text() for s in study.spreads],
             "rig": rig.summary(study.scenario.plant),
             "success_fraction": ok / n,
             "success_ci95": [low, high],
-            "converged": ok,
-            "diverged": int(np.sum(c["diverged"])),
+            **self.outcome_counts(),
             "final_error_percentiles": percentiles(error),
             "peak_tau_percentiles": percentiles(finite_peak),
             "saturated_fraction_mean": (
