@@ -44,6 +44,7 @@ DEFAULT_MAX_GAIN = 100.0
 GAIN_UNITS = {
     "k1": "N m/m", "k2": "N m s/m", "k3": "N m/rad", "k4": "N m s/rad",
     "h1": "1/s", "h2": "1/s^2", "h3": "rad/(m s)", "h4": "rad/(m s^2)",
+    "k_I": "N m/(m s)",  # integral action (bbtool.integral): z = integral of r - r* [m s]
 }
 
 #: Points of the grid on [t_i, t_f] on which the peaks are taken.

@@ -8,15 +8,27 @@ system of eq. (8),
     d/dt (dx, z) = A_a(t) (dx, z) + b_a(t) (tau - tau*),
     A_a = [[A(t), 0], [e_1^T, 0]],   b_a = [b(t); 0],
 
-and placing the five poles (p_1..p_4 of the design, and one more pole P) by frozen-time
-Ackermann (:func:`bbtool.feedback.frozen_ackermann_gains`, the route of the paper's
-closed forms in section 4.1 with n = 5) gives
+(:class:`AugmentedLTV`, n = 5) and designing the five gains k_a = (k1..k4, k_I) for it
+gives
 
     tau = tau*(t) - k(t)^T (x - x*(t)) - k_I(t) z,
 
-which removes constant errors of that kind: at rest, z' = 0 forces r = r*.  The gains
-are tabulated like k(t) (:class:`bbtool.schedule.Schedule`); the tests verify
-det(lambda I - A_a(t) + b_a(t) k_a(t)^T) = prod (lambda - p_i) along the nominal.
+which removes constant errors of that kind: at rest, z' = 0 forces r = r*.  The three
+designs of :data:`bbtool.feedback.DESIGNS`, each the 4-state one with n = 5:
+
+``"paper"`` -- frozen-time Ackermann (:func:`bbtool.feedback.frozen_ackermann_gains`, the
+    route of the paper's closed forms in section 4.1): det(lambda I - A_a(t) + b_a(t)
+    k_a(t)^T) = prod (lambda - p_i) over p_1..p_4 and the integral pole P at every t.
+``"ltv"`` -- exact LTV pole placement (:func:`bbtool.feedback.ltv_state_gains` on the
+    Silverman-Meadows matrix of (A_a, b_a)): the closed loop is Lyapunov-equivalent to the
+    companion matrix of the same polynomial.  Needs (A_a, b_a) uniformly controllable on
+    the whole horizon (:func:`bbtool.gain_schedule.require_uniform_rank`).
+``"lqr"`` -- the time-varying LQR of the augmented system
+    (:func:`bbtool.lqr.integral_lqr_design`) with the weight Q_I of z next to Q and R
+    (:class:`bbtool.lqr.LQRWeights` ``qi``); it places no poles, so P has no role.
+
+The gains are tabulated like k(t) (:class:`bbtool.schedule.Schedule`, columns
+k1, k2, k3, k4, k_I), the table every simulation path reads.
 """
 
 from __future__ import annotations
@@ -26,7 +38,9 @@ import math
 import numpy as np
 
 from .errors import ParameterError
-from .feedback import frozen_ackermann_gains
+from .feedback import DESIGNS, frozen_ackermann_gains, ltv_state_gains
+from .gain_bound import DEFAULT_MAX_GAIN, check_gain_bound, validate_max_gain
+from .gain_schedule import require_uniform_rank
 from .ltv import BallBeamLTV
 from .planning import NOMINAL_SIGNALS, NominalTrajectory
 from .poles import PAPER_POLES, characteristic_coefficients
@@ -34,8 +48,12 @@ from .schedule import Schedule
 
 __all__ = [
     "INTEGRAL_STATE",
+    "INTEGRAL_GAIN_NAMES",
+    "DEFAULT_INTEGRAL_POLE",
+    "AugmentedLTV",
     "IntegralFeedback",
     "augmented_pair",
+    "augmented_stacks",
     "check_integral_design",
     "integral_feedback_block",
 ]
@@ -43,40 +61,116 @@ __all__ = [
 #: Name of the integrator's state, the integral of r_measured - r* [m s].
 INTEGRAL_STATE = "r_error_integral"
 
+#: The five gains of the augmented design, in the order of the schedule's columns.
+INTEGRAL_GAIN_NAMES = ("k1", "k2", "k3", "k4", "k_I")
 
-def check_integral_design(design: str) -> None:
-    """Integral action exists for the paper's design only: ParameterError for the others.
+#: The integral pole P [1/s] of the pole-placement designs when none is given.
+DEFAULT_INTEGRAL_POLE = -2.0
 
-    The five gains come from frozen-time placement of the augmented system, the
-    paper's route of section 4.1; with ``design="ltv"`` that would silently replace the
-    LTV placement of k1..k4 by frozen-time gains, and ``design="lqr"`` has no weight for
-    the integral state (its Riccati equation is that of the 4-state system), so both are
-    refused rather than answered with another design.
+
+def check_integral_design(design: str, integral_pole=None, lqr_integral: bool = False) -> None:
+    """Say (ParameterError) when integral action is asked for in a way ``design`` cannot use.
+
+    The pole-placement designs ``paper`` and ``ltv`` take the fifth pole P
+    (``integral_pole``, ``--integral P``); the ``lqr`` design places no poles and weights
+    the integral state instead (``lqr_integral``: :class:`bbtool.lqr.LQRWeights` with
+    ``qi``, ``--lqr-qi Q_I``), so a pole given to it is refused rather than ignored.
     """
-    missing = {
-        "lqr": "the LQR has no weight for the integral state (its Riccati equation is the "
-        "4-state one)",
-        "ltv": "there is no LTV placement of the 5-state system",
-    }
-    if design != "paper":
+    if design not in DESIGNS:
+        raise ParameterError(f"design must be one of {', '.join(DESIGNS)}, got {design!r}")
+    if design == "lqr" and integral_pole is not None:
         raise ParameterError(
-            f"integral action (--integral) is designed by frozen-time pole placement of the "
-            f"5-state system, with design 'paper' only; for design {design!r} "
-            f"{missing.get(design, 'it has no integral counterpart')}: use --design paper "
-            f"with --integral"
+            "--integral P places a fifth pole, but the lqr design places no poles: for "
+            "integral action with --design lqr give the weight of the integral state, "
+            "--lqr-qi Q_I [1/(m^2 s^2)], instead of --integral"
+        )
+    if design != "lqr" and lqr_integral:
+        raise ParameterError(
+            f"the weight Q_I of the integral state (--lqr-qi) is for design 'lqr'; with "
+            f"design {design!r} integral action takes its pole, --integral P"
         )
 
 
-def augmented_pair(model: BallBeamLTV, t) -> tuple[np.ndarray, np.ndarray]:
-    """(A_a(t), b_a(t)) of the system augmented with z' = r - r*: shapes (..., 5, 5), (..., 5)."""
-    A, b = model.derivatives(t, 0)
-    A, b = A[0], b[0]
-    A_a = np.zeros((*A.shape[:-2], 5, 5))
-    A_a[..., :4, :4] = A
-    A_a[..., 4, 0] = 1.0
-    b_a = np.zeros((*b.shape[:-1], 5))
-    b_a[..., :4] = b
+def augmented_stacks(A_d: np.ndarray, b_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Derivative stacks of (A_a, b_a) from those of (A, b) of eq. (8).
+
+    ``A_d`` (K+1, ..., 4, 4) and ``b_d`` (K+1, ..., 4) -> (K+1, ..., 5, 5) and
+    (K+1, ..., 5): A_a = [[A, 0], [e_1^T, 0]] (the 1 is constant: it appears in the
+    value only, not in the derivatives), b_a = [b; 0].
+    """
+    A_a = np.zeros((*A_d.shape[:-2], 5, 5))
+    A_a[..., :4, :4] = A_d
+    A_a[0, ..., 4, 0] = 1.0
+    b_a = np.zeros((*b_d.shape[:-1], 5))
+    b_a[..., :4] = b_d
     return A_a, b_a
+
+
+class AugmentedLTV:
+    """The augmented LTV system (A_a(t), b_a(t), c_a) along a nominal, n = 5.
+
+    Implements the ``LTVModel`` protocol of :mod:`bbtool.silverman` like
+    :class:`bbtool.ltv.BallBeamLTV` (whose exact derivatives it extends), so the
+    Silverman-Meadows machinery, :func:`bbtool.silverman.uniform_rank` and the LTV
+    Ackermann formula apply unchanged; c_a = e_1^T (the measured ball position).
+    """
+
+    n = 5
+
+    def __init__(self, nominal: NominalTrajectory) -> None:
+        self.nominal = nominal
+        self.plant_model = BallBeamLTV(nominal)
+
+    def __repr__(self) -> str:
+        return f"AugmentedLTV(nominal=<{self.nominal.description}>)"
+
+    @property
+    def breakpoints(self) -> tuple[float, ...]:
+        """Those of eq. (8) (:attr:`bbtool.ltv.BallBeamLTV.breakpoints`) [s]."""
+        return self.plant_model.breakpoints
+
+    def derivatives(self, t, order: int) -> tuple[np.ndarray, np.ndarray]:
+        """(A_a stack, b_a stack) to ``order``, from one Taylor propagation of eq. (8)."""
+        return augmented_stacks(*self.plant_model.derivatives(t, order))
+
+    def A_derivatives(self, t, order: int) -> np.ndarray:
+        return self.derivatives(t, order)[0]
+
+    def b_derivatives(self, t, order: int) -> np.ndarray:
+        return self.derivatives(t, order)[1]
+
+    def c_derivatives(self, t, order: int) -> np.ndarray:
+        c = np.zeros((order + 1, *np.shape(t), 5))
+        c[0, ..., 0] = 1.0
+        return c
+
+
+def augmented_pair(model, t) -> tuple[np.ndarray, np.ndarray]:
+    """(A_a(t), b_a(t)) of the system augmented with z' = r - r*: shapes (..., 5, 5), (..., 5).
+
+    ``model`` is an :class:`AugmentedLTV` or the :class:`bbtool.ltv.BallBeamLTV` it extends.
+    """
+    if not isinstance(model, AugmentedLTV):
+        model = AugmentedLTV(model.nominal)
+    A, b = model.derivatives(t, 0)
+    return A[0], b[0]
+
+
+def _integral_pole(integral_pole) -> float:
+    """P as a float < 0 [1/s] (None: :data:`DEFAULT_INTEGRAL_POLE`); ParameterError otherwise."""
+    if integral_pole is None:
+        return DEFAULT_INTEGRAL_POLE
+    try:
+        pole = float(integral_pole)
+    except (TypeError, ValueError):
+        raise ParameterError(
+            f"the integral pole must be a negative real number, got {integral_pole!r}"
+        ) from None
+    if not (math.isfinite(pole) and pole < 0.0):
+        raise ParameterError(
+            f"the integral pole must be a negative real number [1/s], got {integral_pole!r}"
+        )
+    return pole
 
 
 class IntegralFeedback:
@@ -86,33 +180,93 @@ class IntegralFeedback:
     ----------
     nominal : NominalTrajectory
     poles : 4 numbers
-        The poles of the design without integral action (default all at -2).
-    integral_pole : float
-        The fifth closed-loop pole P [1/s] (real, negative).
+        The poles of the design without integral action (default all at -2; unused by
+        ``design="lqr"``).
+    integral_pole : float, optional
+        The fifth closed-loop pole P [1/s] (real, negative; default
+        :data:`DEFAULT_INTEGRAL_POLE`) of the designs ``paper`` and ``ltv``; must be
+        None for ``lqr``.
+    design : {"paper", "ltv", "lqr"}
+        Frozen-time placement, exact LTV placement or the LQR of the 5-state system
+        (module docstring).
+    weights : bbtool.lqr.LQRWeights, optional
+        Q, R and Q_I of ``design="lqr"`` (Q_I default :data:`bbtool.lqr.DEFAULT_LQR_QI`).
+    max_gain : float, optional
+        The bound of :mod:`bbtool.gain_bound` on every gain's peak relative to its value
+        at rest (default 100).
+
+    Raises
+    ------
+    ParameterError
+        A bad pole or design, or a pole given to ``lqr``.
+    SingularDesignError
+        ``ltv``: the Silverman-Meadows matrix of (A_a, b_a) loses rank on the horizon.
+    RiccatiError, GainBoundError
+        As for :class:`bbtool.feedback.StateFeedback`.
     """
 
-    def __init__(self, nominal: NominalTrajectory, poles=PAPER_POLES, integral_pole=-2.0):
-        try:
-            pole = float(integral_pole)
-        except (TypeError, ValueError):
+    def __init__(
+        self,
+        nominal: NominalTrajectory,
+        poles=PAPER_POLES,
+        integral_pole=None,
+        design: str = "paper",
+        weights=None,
+        max_gain=None,
+    ):
+        check_integral_design(design, integral_pole if design == "lqr" else None)
+        if weights is not None and design != "lqr":
             raise ParameterError(
-                f"the integral pole must be a negative real number, got {integral_pole!r}"
-            ) from None
-        if not (math.isfinite(pole) and pole < 0.0):
-            raise ParameterError(
-                f"the integral pole must be a negative real number [1/s], got {integral_pole!r}"
+                f"weights are for design 'lqr' only (the {design} design places poles), "
+                f"got design {design!r}"
             )
-        self.nominal = nominal
-        self.poles = (*tuple(complex(p) for p in poles), complex(pole))
-        self.integral_pole = pole
-        self.coefficients = characteristic_coefficients(self.poles, 5, "poles with integral")
-        self.model = BallBeamLTV(nominal)
-        self.schedule = Schedule.build(self.gains, nominal.reference)
+        self.nominal, self.design = nominal, design
+        self.max_gain = validate_max_gain(DEFAULT_MAX_GAIN if max_gain is None else max_gain)
+        self.model = AugmentedLTV(nominal)
+        if design == "lqr":
+            from .lqr import integral_lqr_design
+
+            self.integral_pole, self.poles, self.coefficients = None, None, None
+            self.riccati = integral_lqr_design(nominal, weights)
+            self.weights = self.riccati.weights
+            self.schedule = self.riccati.schedule
+        else:
+            pole = _integral_pole(integral_pole)
+            self.poles = (*tuple(complex(p) for p in poles), complex(pole))
+            self.integral_pole = pole
+            self.coefficients = characteristic_coefficients(self.poles, 5, "poles with integral")
+            if design == "ltv":
+                require_uniform_rank(
+                    self.model,
+                    "controllability",
+                    "det of the Silverman-Meadows controllability matrix of the augmented "
+                    "pair (A_a, b_a)",
+                    "LTV state-feedback design with integral action",
+                )
+            self.schedule = Schedule.build(self.gains, nominal.reference)
+        name = "paper's" if design == "paper" else design.upper()
+        check_gain_bound(
+            self.schedule, INTEGRAL_GAIN_NAMES, self.max_gain,
+            f"the {name} state-feedback design with integral action", design,
+        )
+
+    def __repr__(self) -> str:
+        pole = "" if self.integral_pole is None else f"integral_pole={self.integral_pole:g}, "
+        return (
+            f"IntegralFeedback({pole}design={self.design!r}, "
+            f"nominal=<{self.nominal.description}>)"
+        )
 
     def gains(self, t) -> np.ndarray:
         """(k1, k2, k3, k4, k_I): shape (5,) for a scalar t, (N, 5) for N times."""
-        A_a, b_a = augmented_pair(self.model, t)
-        return frozen_ackermann_gains(A_a, b_a, self.coefficients)
+        if self.design == "lqr":
+            return self.riccati.gains(t)
+        if self.design == "paper":
+            A_a, b_a = augmented_pair(self.model, t)
+            return frozen_ackermann_gains(A_a, b_a, self.coefficients)
+        g = ltv_state_gains(self.model, np.atleast_1d(np.asarray(t, dtype=float)),
+                            self.coefficients)
+        return g[0] if np.ndim(t) == 0 else g
 
 
 def integral_feedback_block(feedback: IntegralFeedback, *, measured, name: str = "controller"):

@@ -51,6 +51,7 @@ from .schedule import Schedule
 __all__ = [
     "DEFAULT_LQR_Q",
     "DEFAULT_LQR_R",
+    "DEFAULT_LQR_QI",
     "DEFAULT_KALMAN_W",
     "DEFAULT_KALMAN_V",
     "WEIGHT_RATIONALE",
@@ -58,6 +59,7 @@ __all__ = [
     "KalmanWeights",
     "RiccatiGains",
     "lqr_design",
+    "integral_lqr_design",
     "kalman_design",
     "lqr_residual",
     "kalman_residual",
@@ -67,6 +69,9 @@ __all__ = [
 DEFAULT_LQR_Q = (100.0, 10.0, 10.0, 1.0)
 #: R: weight of u_delta = tau - tau* [1/(N m)^2].
 DEFAULT_LQR_R = 10.0
+#: Q_I: weight of the integral z of r - r* [1/(m^2 s^2)] with integral action
+#: (:func:`integral_lqr_design`; see :data:`WEIGHT_RATIONALE`).
+DEFAULT_LQR_QI = 1000.0
 #: Diagonal of W: process-noise intensities of (r, r_dot, theta, theta_dot) equations.
 DEFAULT_KALMAN_W = (1.0, 1.0, 10.0, 10.0)
 #: V: measurement-noise intensity of r [m^2 s].
@@ -123,15 +128,27 @@ class LQRWeights:
 
     ``q``: 4 entries >= 0 in the units of (r, r_dot, theta, theta_dot)^-2; ``r`` > 0
     [1/(N m)^2].  A zero entry leaves a state unweighted (allowed when the rest points
-    stay detectable).
+    stay detectable).  ``qi`` > 0 [1/(m^2 s^2)] weights the integral z of r - r* and
+    asks for integral action (:func:`integral_lqr_design`, cost integral
+    (x_delta^T diag(q) x_delta + qi z^2 + r u_delta^2) dt); None (the default): none.
     """
 
     q: tuple = DEFAULT_LQR_Q
     r: float = DEFAULT_LQR_R
+    qi: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "q", _diagonal(self.q, "LQR state weight Q", "--lqr-q"))
         object.__setattr__(self, "r", _positive(self.r, "LQR input weight R", "--lqr-r"))
+        if self.qi is not None:
+            qi = _positive(self.qi, "LQR weight Q_I of the integral of r - r*", "--lqr-qi")
+            object.__setattr__(self, "qi", qi)
+
+    @property
+    def integral_diagonal(self) -> tuple:
+        """diag(Q, Q_I) of the 5-state LQR with integral action (Q_I default
+        :data:`DEFAULT_LQR_QI` when ``qi`` is None)."""
+        return (*self.q, DEFAULT_LQR_QI if self.qi is None else self.qi)
 
 
 @dataclass(frozen=True)
@@ -167,18 +184,23 @@ def _entries_table(plant, maneuver):
     return linearization_schedule(NominalTrajectory(plant, maneuver))
 
 
-def _coefficients(nominal: NominalTrajectory, form: str):
+def _coefficients(nominal: NominalTrajectory, form: str, integral: bool = False):
     """``t -> (F, g)`` of (R) at a scalar t: (A^T, b) for the LQR, (A, c^T) for the filter.
 
     The function's ``entries`` attribute is the table of a21 ... b4 it reads; ``F0``,
     ``F_entries``, ``column`` and ``gamma_entry`` describe F and g as affine in those
     entries, for :class:`bbtool.riccati.PackedRate`: F = F0 + sum_k e_k F_k and
-    g = b4 u_4 (LQR) or u_1 (filter).
+    g = b4 u_4 (LQR) or u_1 (filter).  With ``integral`` (LQR only) the pair is the
+    augmented (A_a, b_a) of :mod:`bbtool.integral`: A_a = [[A, 0], [e_1^T, 0]] (5 x 5),
+    b_a = [b; 0]; the entries of eq. (8) sit where they sit in A.
     """
     entries = _entries_table(nominal.plant, nominal.maneuver or nominal.reference)
-    A0 = np.zeros((4, 4))
+    n = 5 if integral else 4
+    A0 = np.zeros((n, n))
     A0[0, 1] = A0[2, 3] = 1.0
-    unit = np.zeros((len(ENTRY_NAMES), 4, 4))  # dA / d(entry k); b4 is not in A
+    if integral:
+        A0[4, 0] = 1.0  # z' = r - r*
+    unit = np.zeros((len(ENTRY_NAMES), n, n))  # dA / d(entry k); b4 is not in A
     for k, name in enumerate(ENTRY_NAMES[:-1]):
         unit[(k, *_A_POSITIONS[name])] = 1.0
     if form == "filter":
@@ -186,7 +208,7 @@ def _coefficients(nominal: NominalTrajectory, form: str):
     else:
         F0, F_entries = A0.T, unit.transpose(0, 2, 1)
         column, gamma_entry = 3, ENTRY_NAMES.index("b4")
-    direction = np.eye(4)[column]
+    direction = np.eye(n)[column]
 
     def coefficients(t):
         e = entries(t)
@@ -207,14 +229,20 @@ class RiccatiGains:
     riccati : RiccatiSolution
         P(t) on the whole time axis (its table and the integration's steps).
     schedule : Schedule
-        The gains (4 entries), verified against P(t) g(t) / s_w.
+        The gains (n entries: 4, or 5 with integral action), verified against
+        P(t) g(t) / s_w.
+    Q : ndarray (n, n)
+        The state weight (LQR) or process-noise intensity (filter) of (R).
     """
 
     def __init__(
-        self, nominal, weights, form: str, riccati: RiccatiSolution, s_w: float, coefficients
+        self, nominal, weights, form: str, riccati: RiccatiSolution, s_w: float, coefficients,
+        Q=None,
     ):
         self.nominal, self.weights, self.form = nominal, weights, form
         self.riccati, self.s_w = riccati, s_w
+        self.n = riccati.boundary.shape[0]
+        self.Q = np.diag(weights.q if form == "lqr" else weights.w) if Q is None else Q
         self._coefficients = coefficients
         r = riccati
         self.schedule = riccati_table(
@@ -222,17 +250,17 @@ class RiccatiGains:
         )
 
     def g(self, t) -> np.ndarray:
-        """b(t) (LQR) or c^T (filter) at an array of times, shape (N, 4)."""
+        """b(t) (LQR) or c^T (filter) at an array of times, shape (N, n)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         if self.form == "filter":
             return np.tile(OUTPUT_ROW, (t.size, 1))
-        g = np.zeros((t.size, 4))
+        g = np.zeros((t.size, self.n))
         g[:, 3] = self._coefficients.entries.values(t)[:, ENTRY_NAMES.index("b4")]
         return g
 
     def gains(self, t) -> np.ndarray:
-        """P(t) g(t) / s_w, P from the integrator's dense output: shape (4,) for a scalar t,
-        (N, 4) for an array of times."""
+        """P(t) g(t) / s_w, P from the integrator's dense output: shape (n,) for a scalar t,
+        (N, n) for an array of times."""
         scalar = np.ndim(t) == 0
         tt = np.atleast_1d(np.asarray(t, dtype=float))
         k = np.einsum("nij,nj->ni", unpack(self.riccati.dense(tt)), self.g(tt)) / self.s_w
@@ -250,6 +278,31 @@ def lqr_design(nominal: NominalTrajectory, weights: LQRWeights | None = None) ->
     """
     weights = _weights(weights, LQRWeights)
     return _riccati_gains(nominal, weights, "lqr", weights.r, weights.q)
+
+
+def integral_lqr_design(
+    nominal: NominalTrajectory, weights: LQRWeights | None = None
+) -> RiccatiGains:
+    """The time-varying LQR of the system augmented with z' = r - r* (n = 5).
+
+    For the pair (A_a(t), b_a(t)) of :func:`bbtool.integral.augmented_pair` and the
+    weights diag(Q, Q_I) (:attr:`LQRWeights.integral_diagonal`) and R,
+
+        -dP/dt = A_a^T P + P A_a - P b_a R^-1 b_a^T P + diag(Q, Q_I),
+
+    on the 15 packed entries of P, from the ARE solution of the augmented pair at rest
+    after the maneuver (as :func:`lqr_design`); the gains are
+    (k1, k2, k3, k4, k_I) = R^-1 b_a^T P, tau = tau* - k^T (x - x*) - k_I z.
+
+    Raises
+    ------
+    RiccatiError
+        As :func:`lqr_design`.
+    """
+    weights = _weights(weights, LQRWeights)
+    return _riccati_gains(
+        nominal, weights, "lqr", weights.r, weights.integral_diagonal, integral=True
+    )
 
 
 def _resting_window(nominal: NominalTrajectory):
@@ -287,16 +340,22 @@ _FORMS = {
 }
 
 
-def _riccati_gains(nominal, weights, form: str, s_w: float, diagonal) -> RiccatiGains:
-    """Integrate (R) from the rest point where it starts: t_f backward (LQR), t_i forward."""
+def _riccati_gains(
+    nominal, weights, form: str, s_w: float, diagonal, integral: bool = False
+) -> RiccatiGains:
+    """Integrate (R) from the rest point where it starts: t_f backward (LQR), t_i forward
+    (``integral``: the LQR of the augmented 5-state system)."""
     direction, what, weight = _FORMS[form]
+    if integral:
+        what, weight = "LQR design with integral action", "Q, Q_I (--lqr-q, --lqr-qi)"
     mv = _resting_window(nominal)
     start, cross = (mv.t_f, mv.t_i) if direction < 0 else (mv.t_i, mv.t_f)
-    coefficients = _coefficients(nominal, form)
+    coefficients = _coefficients(nominal, form, integral)
+    Q = np.diag(diagonal)
     riccati = integrate_riccati(
         coefficients,
         s_w,
-        np.diag(diagonal),
+        Q,
         start,
         cross,
         cross + direction,  # a time of the rest after the crossing
@@ -304,7 +363,7 @@ def _riccati_gains(nominal, weights, form: str, s_w: float, diagonal) -> Riccati
         what=what,
         weight=weight,
     )
-    return RiccatiGains(nominal, weights, form, riccati, s_w, coefficients)
+    return RiccatiGains(nominal, weights, form, riccati, s_w, coefficients, Q)
 
 
 def _residual(design: RiccatiGains, t, sign: float, Q: np.ndarray) -> np.ndarray:
@@ -336,10 +395,11 @@ def _table_derivative(table: Schedule, t: np.ndarray) -> np.ndarray:
 
 
 def lqr_residual(design: RiccatiGains, t) -> np.ndarray:
-    """Relative residual of -dP/dt = A^T P + P A - P b R^-1 b^T P + Q along the table."""
-    return _residual(design, t, -1.0, np.diag(design.weights.q))
+    """Relative residual of -dP/dt = A^T P + P A - P b R^-1 b^T P + Q along the table
+    (of the augmented pair and diag(Q, Q_I) for :func:`integral_lqr_design`)."""
+    return _residual(design, t, -1.0, design.Q)
 
 
 def kalman_residual(design: RiccatiGains, t) -> np.ndarray:
     """Relative residual of dP/dt = A P + P A^T + W - P c^T V^-1 c P along the table."""
-    return _residual(design, t, 1.0, np.diag(design.weights.w))
+    return _residual(design, t, 1.0, design.Q)

@@ -1,7 +1,9 @@
 """Riccati differential equations along the nominal: the common machinery of the
 time-varying LQR and the Kalman-Bucy filter (:mod:`bbtool.lqr`).
 
-Both designs solve, for the LTV system (A(t), b(t), c) of eq. (8), one equation of the form
+Both designs solve, for the LTV system (A(t), b(t), c) of eq. (8) (n = 4 states), or the
+LQR for the system augmented with the integral of r - r* (:mod:`bbtool.integral`, n = 5),
+one equation of the form
 
     dP/ds = F P + P F^T + Q - P g g^T P / s_w,                          (R)
 
@@ -21,8 +23,9 @@ is therefore defined on the whole time axis: constant before its first and after
 last table time.  For t_end >= t_f this is exactly the LQR with P(t_end) = P_bar(t_end),
 and for t_i >= 0 the filter with P(0) = P_bar(0); the horizon does not matter.
 
-The integration is on the 10 unique entries of the symmetric P (symmetry exact by
-construction) with LSODA (``scipy.integrate.solve_ivp``: Adams, switching to BDF when
+The integration is on the n (n + 1) / 2 unique entries of the symmetric P (10 for the
+4-state system of eq. (8), 15 with the integral state of :mod:`bbtool.integral`; symmetry
+exact by construction) with LSODA (``scipy.integrate.solve_ivp``: Adams, switching to BDF when
 the problem turns stiff, e.g. for very small R or V) at rtol 1e-10, with the exact
 Jacobian of (R), in two legs: across the maneuver, then the tail with a terminal event
 where P has settled.  Every accepted step is checked for positive definiteness and
@@ -37,7 +40,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
+from types import SimpleNamespace
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -48,6 +52,7 @@ from .schedule import Schedule
 __all__ = [
     "SETTLED",
     "UPPER",
+    "packing",
     "pack",
     "unpack",
     "riccati_rate",
@@ -64,7 +69,8 @@ __all__ = [
 #: Relative distance ||P - P_bar|| / ||P_bar|| below which a tail counts as settled.
 SETTLED = 1e-9
 
-#: Indices of the 10 unique (upper-triangle) entries of a symmetric 4x4 matrix.
+#: Indices of the 10 unique (upper-triangle) entries of a symmetric 4x4 matrix
+#: (:func:`packing` gives them for any n).
 UPPER = np.triu_indices(4)
 
 #: Relative tolerance of the integration and of the table (the table reproduces the
@@ -85,32 +91,51 @@ METHOD = "LSODA"
 #: ||P|| beyond this multiple of the boundary value counts as a blow-up.
 BLOW_UP = 1e8
 
-# vec (column-major) of a symmetric 4x4 matrix from its packed entries, and back
-_DUPLICATION = np.zeros((16, 10))
-for _k, (_i, _j) in enumerate(zip(*UPPER, strict=True)):
-    _DUPLICATION[4 * _j + _i, _k] = 1.0
-    _DUPLICATION[4 * _i + _j, _k] = 1.0
-_ELIMINATION = np.zeros((10, 16))
-for _k, (_i, _j) in enumerate(zip(*UPPER, strict=True)):
-    _ELIMINATION[_k, 4 * _j + _i] = 1.0
-_EYE = np.eye(4)
+@lru_cache(maxsize=None)
+def packing(n: int) -> SimpleNamespace:
+    """The index tables of the n (n + 1) / 2 packed entries of a symmetric n x n matrix.
+
+    ``upper`` (the row and column indices of the upper triangle, row by row), ``flat``
+    (their positions in the flattened matrix), ``unpack`` (n x n: the packed index of each
+    entry), ``duplication`` (n^2 x m: vec of the matrix from the packed entries, vec
+    column-major) and ``elimination`` (m x n^2: back), with m = n (n + 1) / 2 (10 for the
+    4-state system of eq. (8), 15 with integral action).
+    """
+    upper = np.triu_indices(n)
+    m = upper[0].size
+    duplication = np.zeros((n * n, m))
+    elimination = np.zeros((m, n * n))
+    for k, (i, j) in enumerate(zip(*upper, strict=True)):
+        duplication[n * j + i, k] = duplication[n * i + j, k] = 1.0
+        elimination[k, n * j + i] = 1.0
+    unpack_index = np.zeros((n, n), dtype=int)
+    unpack_index[upper] = np.arange(m)
+    unpack_index[upper[1], upper[0]] = np.arange(m)
+    return SimpleNamespace(
+        n=n, m=m, upper=upper, flat=n * upper[0] + upper[1], unpack=unpack_index,
+        duplication=duplication, elimination=elimination, eye=np.eye(n),
+    )
 
 
-_FLAT_UPPER = 4 * UPPER[0] + UPPER[1]
-_UNPACK = np.zeros((4, 4), dtype=int)
-_UNPACK[UPPER] = np.arange(10)
-_UNPACK[UPPER[1], UPPER[0]] = np.arange(10)
+def _order_of_packed(m: int) -> int:
+    """n with n (n + 1) / 2 = m (ParameterError-free: a bad size is a programming error)."""
+    n = int(round((math.sqrt(8 * m + 1) - 1) / 2))
+    if n * (n + 1) // 2 != m:
+        raise ValueError(f"{m} is not the number of packed entries of a symmetric matrix")
+    return n
 
 
 def pack(P: np.ndarray) -> np.ndarray:
-    """The 10 unique entries (upper triangle, row by row) of symmetric P (..., 4, 4)."""
+    """The n (n + 1) / 2 unique entries (upper triangle, row by row) of symmetric P (..., n, n)."""
     P = np.asarray(P)
-    return P.reshape(*P.shape[:-2], 16)[..., _FLAT_UPPER]
+    n = P.shape[-1]
+    return P.reshape(*P.shape[:-2], n * n)[..., packing(n).flat]
 
 
 def unpack(p: np.ndarray) -> np.ndarray:
-    """The symmetric matrices (..., 4, 4) of packed entries p (..., 10)."""
-    return np.asarray(p, dtype=float)[..., _UNPACK]
+    """The symmetric matrices (..., n, n) of packed entries p (..., n (n + 1) / 2)."""
+    p = np.asarray(p, dtype=float)
+    return p[..., packing(_order_of_packed(p.shape[-1])).unpack]
 
 
 def riccati_rate(P, F, g, s_w: float, Q):
@@ -118,9 +143,9 @@ def riccati_rate(P, F, g, s_w: float, Q):
 
     Parameters
     ----------
-    P, F, Q : ndarray (4, 4)
+    P, F, Q : ndarray (n, n)
         P symmetric; Q the weight (LQR) or process-noise intensity (filter).
-    g : ndarray (4,)
+    g : ndarray (n,)
         b(t) (control form) or c^T (filter form).
     s_w : float
         R [1/(N m)^2 in the cost] or V [m^2 s] (the scalar weight of u or y).
@@ -131,12 +156,14 @@ def riccati_rate(P, F, g, s_w: float, Q):
 
 
 def lyapunov_operator(F) -> np.ndarray:
-    """The (10, 10) matrix of D -> F D + D F^T on packed symmetric D (linear in F)."""
-    return _ELIMINATION @ (np.kron(_EYE, F) + np.kron(F, _EYE)) @ _DUPLICATION
+    """The (m, m) matrix of D -> F D + D F^T on packed symmetric D (linear in F), with
+    m = n (n + 1) / 2 for F of shape (n, n)."""
+    k = packing(np.shape(F)[-1])
+    return k.elimination @ (np.kron(k.eye, F) + np.kron(F, k.eye)) @ k.duplication
 
 
 def riccati_jacobian(P, F, g, s_w: float) -> np.ndarray:
-    """Jacobian (10, 10) of the packed (R) with respect to the packed P.
+    """Jacobian (m, m) of the packed (R) with respect to the packed P.
 
     The derivative of (R) in the direction D is F_cl D + D F_cl^T with
     F_cl = F - P g g^T / s_w.
@@ -145,7 +172,7 @@ def riccati_jacobian(P, F, g, s_w: float) -> np.ndarray:
 
 
 class PackedRate:
-    """(R) on the 10 packed entries of P, for coefficients read from a table.
+    """(R) on the n (n + 1) / 2 packed entries of P, for coefficients read from a table.
 
     Along the nominal of eq. (8) F(t) = F0 + sum_k e_k(t) F_k is affine in the table
     entries e = (a21, a23, a24, a41, a42, a43, a44, b4), and g(t) = gamma(t) u_m is a
@@ -163,7 +190,7 @@ class PackedRate:
     ----------
     entries : callable
         ``t -> e`` (8,) at a scalar t (a :class:`bbtool.schedule.Schedule`).
-    F0 : ndarray (4, 4)
+    F0 : ndarray (n, n)
         The constant part of F.
     F_entries : ndarray (8, 4, 4)
         F_k: the derivative of F with respect to entry k.
@@ -173,7 +200,7 @@ class PackedRate:
         The index k of gamma = e_k, or None for gamma = 1.
     s_w : float
         R or V of (R).
-    Q : ndarray (4, 4)
+    Q : ndarray (n, n)
     sign : float
         +1 or -1.
     """
@@ -182,20 +209,23 @@ class PackedRate:
         self.entries, self.sign = entries, float(sign)
         self.gamma_entry, self.s_w = gamma_entry, float(s_w)
         self._L0 = sign * lyapunov_operator(np.asarray(F0, dtype=float))
+        k = packing(np.shape(F0)[-1])
+        self._size = k.m  # packed entries: 10 for n = 4
         self._Lk = sign * np.stack([lyapunov_operator(F) for F in F_entries])  # (8, 10, 10)
-        self._Lk_flat = self._Lk.reshape(len(F_entries), 100)
+        self._Lk_flat = self._Lk.reshape(len(F_entries), k.m * k.m)
         self._q = sign * pack(np.asarray(Q, dtype=float))
-        self._w = _UNPACK[:, column]  # packed indices of column m of P
-        self._wi, self._wj = self._w[UPPER[0]], self._w[UPPER[1]]
-        self._rows = np.arange(10)
+        self._w = k.unpack[:, column]  # packed indices of column m of P
+        self._wi, self._wj = self._w[k.upper[0]], self._w[k.upper[1]]
+        self._rows = np.arange(k.m)
 
     def _factor(self, e) -> float:
         gamma = 1.0 if self.gamma_entry is None else e[self.gamma_entry]
         return self.sign * gamma * gamma / self.s_w
 
     def linear(self, e) -> np.ndarray:
-        """sign (L_0 + sum_k e_k L_k): the (10, 10) linear part at table entries e."""
-        return self._L0 + (e @ self._Lk_flat).reshape(10, 10)
+        """sign (L_0 + sum_k e_k L_k): the (10, 10) linear part at table entries e
+        ((15, 15) with integral action)."""
+        return self._L0 + (e @ self._Lk_flat).reshape(self._size, self._size)
 
     def __call__(self, t, p) -> np.ndarray:
         e = self.entries(t)
@@ -204,7 +234,7 @@ class PackedRate:
     def jacobian(self, t, p) -> np.ndarray:
         """d(rate)/dp (10, 10): the linear part minus that of the quadratic term."""
         e = self.entries(t)
-        quadratic = np.zeros((10, 10))
+        quadratic = np.zeros((self._size, self._size))
         np.add.at(quadratic, (self._rows, self._wi), p[self._wj])
         np.add.at(quadratic, (self._rows, self._wj), p[self._wi])
         return self.linear(e) - self._factor(e) * quadratic
@@ -218,7 +248,7 @@ def stabilizing_are(F, g, s_w: float, Q, what: str, weight: str = "Q") -> np.nda
     (PBH test on (Q^(1/2), F^T)), or no stabilizing solution for another reason.
     """
     F = np.asarray(F, dtype=float)
-    g = np.asarray(g, dtype=float).reshape(4, 1)
+    g = np.asarray(g, dtype=float).reshape(F.shape[0], 1)
     _check_detectable(F.T, Q, what, weight)
     try:
         with np.errstate(all="ignore"):
@@ -242,21 +272,22 @@ def _stable_subspace_solution(F, g, s_w: float, Q, newton_steps: int = 2) -> np.
     """P_bar = U_2 U_1^-1 from the stable invariant subspace [U_1; U_2] of the Hamiltonian
     [[F^T, -g g^T / s_w], [-Q, -F]], refined by Newton (Kleinman) steps on (R).
 
-    The eigenvectors of the 8x8 Hamiltonian come from ``numpy.linalg.eig``; each Newton
-    step solves the packed Lyapunov equation of the Jacobian of (R) (10x10), so the
+    The eigenvectors of the 2n x 2n Hamiltonian come from ``numpy.linalg.eig``; each Newton
+    step solves the packed Lyapunov equation of the Jacobian of (R) (10x10 for n = 4), so the
     result satisfies the algebraic equation to rounding.  (Plain numpy: scipy's
     ``solve_continuous_are`` costs up to tens of milliseconds on a loaded machine, when
     its multithreaded triangular solve has to wake its threads.)
     """
     H = np.block([[F.T, -np.outer(g, g) / s_w], [-Q, -F]])
     eigenvalues, vectors = np.linalg.eig(H)
+    n = F.shape[0]
     stable = eigenvalues.real < 0.0
-    if int(stable.sum()) != 4:
+    if int(stable.sum()) != n:
         raise np.linalg.LinAlgError(
             "the Hamiltonian matrix has eigenvalues on the imaginary axis"
         )
     U = vectors[:, stable]
-    P = np.linalg.solve(U[:4].T, U[4:].T).T.real
+    P = np.linalg.solve(U[:n].T, U[n:].T).T.real
     P = 0.5 * (P + P.T)
     for _ in range(newton_steps):
         step = np.linalg.solve(
@@ -267,13 +298,13 @@ def _stable_subspace_solution(F, g, s_w: float, Q, newton_steps: int = 2) -> np.
 
 
 def _check_detectable(a: np.ndarray, Q: np.ndarray, what: str, weight: str) -> None:
-    """PBH: every mode of ``a`` with Re >= 0 must show in Q^(1/2) (rank [a - l I; Q^(1/2)] = 4)."""
+    """PBH: every mode of ``a`` with Re >= 0 must show in Q^(1/2) (rank [a - l I; Q^(1/2)] = n)."""
     root = np.sqrt(np.clip(np.diag(Q), 0.0, None))
     scale = max(float(np.abs(a).max()), float(root.max()), 1e-300)
     for lam in np.linalg.eigvals(a):
         if lam.real < -1e-9 * scale:
             continue
-        pencil = np.vstack([a - lam * np.eye(4), np.diag(root)])
+        pencil = np.vstack([a - lam * np.eye(a.shape[0]), np.diag(root)])
         if np.linalg.svd(pencil, compute_uv=False)[-1] <= 1e-9 * scale:
             raise RiccatiError(
                 f"{what}: the weight {weight} leaves the mode with eigenvalue {lam:.4g} of the "
@@ -315,7 +346,7 @@ class RiccatiSolution:
         the tail settled on the other rest point's ARE solution [s].
     t_steps, p_steps : ndarray
         Accepted step times [s] and packed P there, as integrated.
-    boundary, settled : ndarray (4, 4)
+    boundary, settled : ndarray (n, n)
         The ARE solution the integration starts from and the one the tail settles to.
     nfev, njev : int
         Right-hand-side and Jacobian evaluations of the integration.
@@ -336,12 +367,13 @@ class RiccatiSolution:
     legs: tuple
 
     def dense(self, t) -> np.ndarray:
-        """The packed P (N, 10) at times t (N,) from the integrator's dense output
+        """The packed P (N, 10) (or (N, 15) with integral action) at times t (N,) from the
+        integrator's dense output
         (constant beyond t_start and t_settled)."""
         lo, hi = sorted((self.t_start, self.t_settled))
         t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), lo, hi)
         on_tail = (t - self.t_cross) * np.sign(self.t_settled - self.t_cross) > 0.0
-        out = np.empty((t.size, 10))
+        out = np.empty((t.size, self.p_steps.shape[1]))
         for leg, where in zip(self.legs, (~on_tail, on_tail), strict=False):
             if where.any():
                 out[where] = leg(t[where]).T
@@ -349,13 +381,13 @@ class RiccatiSolution:
 
     @cached_property
     def schedule(self) -> Schedule:
-        """The verified table of the 10 packed entries of P(t) (built on first use)."""
+        """The verified table of the packed entries of P(t) (built on first use)."""
         return riccati_table(
             self.dense, self.t_start, self.t_cross, self.t_settled, rtol=TABLE_RTOL
         )
 
     def __call__(self, t) -> np.ndarray:
-        """P(t) from :attr:`schedule`: (4, 4) for a scalar t, (N, 4, 4) for N times."""
+        """P(t) from :attr:`schedule`: (n, n) for a scalar t, (N, n, n) for N times."""
         if np.ndim(t) == 0:
             return unpack(self.schedule.values(np.array([float(t)]))[0])
         return unpack(self.schedule.values(t))
@@ -383,12 +415,13 @@ def integrate_riccati(
     Parameters
     ----------
     coefficients : callable
-        ``t -> (F, g)`` at a scalar time: (4, 4) and (4,) arrays, with the attributes
-        ``entries``, ``F0``, ``F_entries``, ``column`` and ``gamma_entry`` of
-        :class:`PackedRate` (see :func:`bbtool.lqr._coefficients`).
+        ``t -> (F, g)`` at a scalar time: (n, n) and (n,) arrays (n = 4, or 5 with
+        integral action), with the attributes ``entries``, ``F0``, ``F_entries``,
+        ``column`` and ``gamma_entry`` of :class:`PackedRate` (see
+        :func:`bbtool.lqr._coefficients`).
     s_w : float
         The scalar weight of (R) (R or V).
-    Q : ndarray (4, 4)
+    Q : ndarray (n, n)
         Symmetric positive semidefinite weight.
     t_start, t_cross : float
         Where the integration starts (a rest point: t_f for the control form, t_i for the
@@ -416,7 +449,8 @@ def integrate_riccati(
     )
     target = pack(settled)
     # ||P - P_bar||_F^2 on packed entries: off-diagonal entries count twice
-    frobenius = np.where(UPPER[0] == UPPER[1], 1.0, 2.0) / settled_norm**2
+    upper = packing(boundary.shape[0]).upper
+    frobenius = np.where(upper[0] == upper[1], 1.0, 2.0) / settled_norm**2
 
     def at_rest(t, p):  # zero when P is within SETTLED of the final rest point's ARE
         d = p - target

@@ -134,10 +134,10 @@ class Scenario:
                 f"LQR and Kalman weights need design 'lqr', got design {self.design!r}"
             )
         choice(self.controller, "controller", CONTROLLERS)
-        if self.integral_pole is not None and self.design != "paper":
+        if self.integral_pole is not None or self._lqr_integral:
             from .integral import check_integral_design
 
-            check_integral_design(self.design)
+            check_integral_design(self.design, self.integral_pole, self._lqr_integral)
         for name, kind in (("plant", PlantParameters), ("maneuver", Maneuver)):
             if not isinstance(getattr(self, name), kind):
                 raise ParameterError(
@@ -241,6 +241,29 @@ class Scenario:
         """What moves during [t_i, t_f]: the reference if one is given, else the maneuver."""
         return self.maneuver if self.reference is None else self.reference
 
+    @property
+    def _lqr_integral(self) -> bool:
+        """LQR weights with a weight Q_I of the integral state (``--lqr-qi``)."""
+        return getattr(self.lqr_weights, "qi", None) is not None
+
+    @property
+    def integral_action(self) -> bool:
+        """Whether the controller integrates r - r* (:mod:`bbtool.integral`): an
+        ``integral_pole`` (designs paper, ltv) or an LQR weight Q_I (design lqr)."""
+        return self.integral_pole is not None or (self.design == "lqr" and self._lqr_integral)
+
+    def integral_feedback(self, nominal: NominalTrajectory | None = None):
+        """The :class:`bbtool.integral.IntegralFeedback` of this scenario's design (five
+        gains k1..k4, k_I), or None without integral action."""
+        if not self.integral_action:
+            return None
+        from .integral import IntegralFeedback
+
+        return IntegralFeedback(
+            nominal or self.nominal(), self.poles, self.integral_pole, self.design,
+            self.lqr_weights if self.design == "lqr" else None, self.max_gain,
+        )
+
     def gain_schedules(self, nominal: NominalTrajectory | None = None):
         """(StateFeedback, ObserverGains or None) of this scenario's design."""
         from .feedback import StateFeedback
@@ -264,14 +287,10 @@ class Scenario:
         nominal = nominal or self.nominal()
         if feedback is None or (observer is None and self.controller == "output"):
             feedback, observer = self.gain_schedules(nominal)
-        if self.integral_pole is not None or (self.rig is not None and not self.rig.ideal):
+        if self.integral_action or (self.rig is not None and not self.rig.ideal):
             from .rig import Rig, rig_loop
 
-            integral = None
-            if self.integral_pole is not None:
-                from .integral import IntegralFeedback
-
-                integral = IntegralFeedback(nominal, self.poles, self.integral_pole)
+            integral = self.integral_feedback(nominal)
             rig = self.rig or Rig()
             return rig_loop(nominal, rig, self.controller, feedback, observer, integral)
         if self.controller == "state":
@@ -291,7 +310,7 @@ def run_scenario(scenario: Scenario, **simulate_options):
 
     nominal = scenario.nominal()
     loop = scenario.loop(nominal)
-    if scenario.integral_pole is None:
+    if not scenario.integral_action:
         x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.observer_xhat0)
     else:
         from .rig import loop_initial_state

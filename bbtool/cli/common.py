@@ -412,6 +412,8 @@ DESIGN_CHOICES = ("paper", "ltv", "lqr")
 
 #: Default weights of --design lqr (bbtool.lqr's defaults, spelled out: a test checks them).
 LQR_DEFAULTS = {"lqr_q": (100.0, 10.0, 10.0, 1.0), "lqr_r": 10.0}
+#: The suggested weight of the integral state (bbtool.lqr.DEFAULT_LQR_QI, spelled out).
+LQR_QI_DEFAULT = 1000.0
 KALMAN_DEFAULTS = {"kalman_w": (1.0, 1.0, 10.0, 10.0), "kalman_v": 3e-3}
 
 
@@ -447,6 +449,18 @@ def add_weight_options(parser: argparse.ArgumentParser, observer: bool = True) -
         )
 
 
+def add_lqr_integral_option(parser: argparse.ArgumentParser) -> None:
+    """``--lqr-qi Q_I``: integral action for --design lqr, with the weight of the integral
+    state (bbtool.integral, bbtool.lqr.integral_lqr_design)."""
+    parser.add_argument(
+        "--lqr-qi", type=finite_float, metavar="Q_I", default=None,
+        help="--design lqr with integral action: the LQR of the 5-state system augmented "
+        "with z' = r - r*, Q_I > 0 the weight of z [1/(m^2 s^2)] in the cost (the LQR "
+        f"places no poles, so it takes no --integral P; {LQR_QI_DEFAULT:g} is the "
+        "documented default of the API, bbtool.lqr.DEFAULT_LQR_QI); default none",
+    )
+
+
 def design_weights(args: argparse.Namespace):
     """(LQRWeights, KalmanWeights) of ``--design lqr``, or (None, None) for the others.
 
@@ -462,7 +476,13 @@ def design_weights(args: argparse.Namespace):
         )
     }
     design = getattr(args, "design", "paper")
+    qi = getattr(args, "lqr_qi", None)
     if design != "lqr":
+        if qi is not None:
+            raise UsageError(
+                f"--lqr-qi weights the integral state of --design lqr; with --design {design} "
+                "integral action takes its pole instead: --integral P"
+            )
         for flag, value in given.items():
             if value is not None:
                 raise UsageError(f"{flag} applies to --design lqr only (got --design {design})")
@@ -483,7 +503,7 @@ def design_weights(args: argparse.Namespace):
         return given[flag] if given[flag] is not None else defaults[key]
 
     lqr = LQRWeights(
-        value("--lqr-q", LQR_DEFAULTS, "lqr_q"), value("--lqr-r", LQR_DEFAULTS, "lqr_r")
+        value("--lqr-q", LQR_DEFAULTS, "lqr_q"), value("--lqr-r", LQR_DEFAULTS, "lqr_r"), qi
     )
     kalman = KalmanWeights(
         value("--kalman-w", KALMAN_DEFAULTS, "kalman_w"),

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import add_tau_max_option, finite_float, integer_at_least
+from .common import add_lqr_integral_option, add_tau_max_option, finite_float, integer_at_least
 
 #: (flag, dest, metavar, help) of the actual-plant options; dests are ``actual_<key>``.
 ACTUAL_OPTIONS = (
@@ -84,9 +84,10 @@ def add_integral_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--integral", type=finite_float, default=None, metavar="P",
         help="add integral action on r - r* with the fifth closed-loop pole P [1/s] "
-        "(negative; frozen-time placement of the 5-state design, --design paper only); "
-        "default none",
+        "(negative; the 5-state design: frozen-time placement for --design paper, exact "
+        "LTV placement for --design ltv; --design lqr takes --lqr-qi instead); default none",
     )
+    add_lqr_integral_option(parser)
 
 
 def add_sample_time_option(parser: argparse.ArgumentParser) -> None:
