@@ -70,22 +70,82 @@ def test_bad_integral_pole(pole):
         IntegralFeedback(bb.NominalTrajectory(), integral_pole=pole)
 
 
-@pytest.mark.parametrize("design, words", [("lqr", "no weight for the integral state"),
-                                           ("ltv", "no LTV placement of the 5-state system")])
-def test_integral_action_needs_the_paper_design(design, words):
-    """--design lqr/ltv with --integral is refused, not silently answered with frozen-time
-    gains: exit 2 and one line (simulate and montecarlo), ParameterError from the API."""
+def _cli(argv):
+    """(exit code, stdout, stderr) of ``bbtool ARGV`` in this process."""
+    import contextlib
+    import io
+
     from bbtool.cli import main
 
-    with pytest.raises(ParameterError, match=words):
-        bb.Scenario(design=design, integral_pole=-2.0)
-    for command in (["simulate", "--controller", "state"], ["montecarlo", "--runs", "2"]):
-        import contextlib
-        import io
+    err, out = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        code = main(argv)
+    return code, out.getvalue(), err.getvalue()
 
-        err = io.StringIO()
-        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()) as out:
-            code = main([*command, "--design", design, "--integral", "-2", "--json"])
-        assert code == 2 and out.getvalue() == ""
-        line = err.getvalue()
-        assert line.startswith("bbtool: error: ") and line.count("\n") == 1 and words in line
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["simulate", "--controller", "state", "--design", "lqr", "--integral", "-2"],
+         "the lqr design places no poles: for integral action with --design lqr give the "
+         "weight of the integral state, --lqr-qi Q_I"),
+        (["simulate", "--controller", "state", "--design", "paper", "--lqr-qi", "100"],
+         "--lqr-qi weights the integral state of --design lqr; with --design paper"),
+        (["simulate", "--controller", "state", "--design", "lqr", "--lqr-qi", "0"],
+         r"Q_I of the integral of r - r\* \(--lqr-qi\) must be a finite number > 0"),
+        (["simulate", "--controller", "state", "--design", "ltv", "--integral", "-2"],
+         "k_I reaches"),  # the paper's maneuver: the LTV gains jump at t_i (gain bound)
+        (["montecarlo", "--runs", "2", "--design", "ltv", "--integral", "-2"],
+         "montecarlo: integral action runs with --design paper only so far"),
+        (["montecarlo", "--runs", "2", "--design", "lqr", "--lqr-qi", "100"],
+         "montecarlo: integral action runs with --design paper only so far"),
+    ],
+)
+def test_misused_integral_options_say_what_is_valid(argv, words):
+    """Exit 2, one line on stderr, nothing on stdout; the same from the API."""
+    import re
+
+    code, out, err = _cli([*argv, "--json"])
+    assert code == 2 and out == ""
+    assert err.startswith("bbtool: error: ") and err.count("\n") == 1
+    assert re.search(words, err), err
+
+
+def test_the_api_refuses_a_pole_for_the_lqr_design_and_a_weight_for_the_others():
+    from bbtool.lqr import LQRWeights
+
+    with pytest.raises(ParameterError, match="the lqr design places no poles"):
+        bb.Scenario(design="lqr", integral_pole=-2.0)
+    with pytest.raises(ParameterError, match="LQR and Kalman weights need design 'lqr'"):
+        bb.Scenario(design="ltv", lqr_weights=LQRWeights(qi=10.0))
+    assert bb.Scenario(design="lqr", lqr_weights=LQRWeights(qi=10.0)).integral_action
+    assert not bb.Scenario(design="lqr").integral_action
+
+
+def _final_error(argv):
+    """(exit code, |r(t_end) - 0.3|, converged) of a simulate run on the CLI."""
+    import json
+
+    code, out, _ = _cli(["simulate", "--controller", "state", *argv, "--json"])
+    summary = json.loads(out)
+    return code, abs(summary["x_final"][0] - 0.3), summary["converged"]
+
+
+@pytest.mark.parametrize(
+    "design_options, integral_options",
+    [
+        (["--design", "lqr", "--t-end", "15"], ["--lqr-qi", "1000"]),
+        (["--design", "ltv", "--t-f", "7.5", "--t-end", "20"], ["--integral", "-3"]),
+    ],
+)
+def test_the_ltv_and_lqr_designs_with_integral_action_remove_the_mismatch(
+    design_options, integral_options
+):
+    """m = 0.12 kg on the rig (+9 %): without integral action the design does not converge
+    (the ltv design loses the ball, the lqr one settles 9 mm off); with it, the run
+    converges by the settling-window criterion (exit 0)."""
+    argv = [*design_options, "--actual-m", "0.12", "--samples", "201"]
+    code, error, converged = _final_error(argv)
+    assert code != 0 and not converged and error > 5e-3
+    code, error, converged = _final_error([*argv, *integral_options])
+    assert code == 0 and converged and error < 5e-3
