@@ -41,6 +41,7 @@ import numpy as np
 __all__ = ["RigRHS", "ideal_design", "batch_rhs"]
 
 _PLANT_KEYS = ("m", "R", "J", "J_B", "g")
+_WORK_ROWS = 10  # scratch rows of the batch's width
 
 
 class RigRHS:
@@ -83,17 +84,21 @@ class RigRHS:
         self.c_centripetal = m / translational_inertia
         self.c_sin = 2.0 * self.c_centripetal  # times (g/2) sin(theta)
         self.m, self.g, self.j_total = m, g, J + J_B
-        self.two_m, self.half_g = 2.0 * m, 0.5 * g
+        self.half_g = 0.5 * g
+        # the factors of the rows (r (r_dot theta_dot + (g/2) cos theta), r theta_dot^2)
+        self.row_factors = np.stack(np.broadcast_arrays(2.0 * m, self.c_centripetal))
+        if self.row_factors.ndim == 1:
+            self.row_factors = self.row_factors[:, None]
 
     def _buffers(self, nb: int) -> None:
         self.nb = nb
-        self._work = np.empty((6, nb))
+        self._work = np.empty((_WORK_ROWS, nb))
 
     def _work_for(self, width: int) -> np.ndarray:
-        """Six scratch rows of ``width`` members (a batch of plants needs width nb)."""
+        """The scratch rows for ``width`` members (a batch of plants needs width nb)."""
         work = self._work
         if work.shape[1] < width:
-            self._work = work = np.empty((6, width))
+            self._work = work = np.empty((_WORK_ROWS, width))
         return work if work.shape[1] == width else work[:, :width]
 
     def select(self, keep: np.ndarray) -> None:
@@ -108,29 +113,33 @@ class RigRHS:
         """Write dx/dt at time t [s] of the states Y with inputs u (r_noise, tau_dist rows;
         none for an ideal loop)."""
         r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = self.nominal_table(t).tolist()
-        gains = self.gains(t).tolist()
-        r = Y[0]
-        acc, w, r_error, tau, s, c = self._work_for(Y.shape[1])
-        # sensor: r_m - r* (the measured tracking error; r_m = r + n on the rig)
-        if self.exogenous:
-            np.add(r, u[0], out=r_error)
-            r_error -= r_ref
-        else:
-            np.subtract(r, r_ref, out=r_error)
-        # control law: tau = tau* - k^T (x - x*) [- k_I z], as tau*' - sum k_i x_i
-        if self.output_feedback:  # x - x* is the observer's x_hat_delta
+        gain_values = self.gains(t)
+        k = gain_values.tolist()
+        work = self._work_for(Y.shape[1])
+        products, (acc, w, tau, s, c, r_error) = work[0:4], work[4:10]
+        # control law: tau = tau* - k^T (x - x*) [- k_I z], as tau*' - sum k_i x_i, with
+        # x - x* the observer's x_hat_delta, or the plant's state with r_m = r + n for r
+        # (the k_i x*_i and k_1 n go into the offset tau*' and the sum)
+        if self.output_feedback:
             rows, tau_offset = Y[4:8], tau_ref
-            np.multiply(rows[0], gains[0], out=acc)
-        else:  # the plant's state with r_m for r; k2..k4 times x* go into the offset
-            rows, tau_offset = Y[0:4], tau_ref + (
-                gains[1] * r_ref_dot + gains[2] * theta_ref + gains[3] * theta_ref_dot
-            )
-            np.multiply(r_error, gains[0], out=acc)
-        for row, k in zip(rows[1:], gains[1:4], strict=True):
-            np.multiply(row, k, out=w)
+        else:
+            rows = Y[0:4]
+            tau_offset = tau_ref + (k[0] * r_ref + k[1] * r_ref_dot + k[2] * theta_ref
+                                    + k[3] * theta_ref_dot)  # fmt: skip
+        np.multiply(rows, gain_values[:4, None], out=products)
+        np.add(products[0], products[1], out=acc)
+        acc += products[2]
+        acc += products[3]
+        if self.exogenous and not self.output_feedback:
+            np.multiply(u[0], k[0], out=w)
             acc += w
+        if self.output_feedback or self.with_integral:
+            # sensor: r_m - r* (the measured tracking error; r_m = r + n on the rig)
+            np.subtract(Y[0], r_ref, out=r_error)
+            if self.exogenous:
+                r_error += u[0]
         if self.with_integral:
-            np.multiply(Y[-1], gains[4], out=w)
+            np.multiply(Y[-1], k[4], out=w)
             acc += w
             out[-1] = r_error  # z' = r_m - r*
         np.subtract(tau_offset, acc, out=tau)
@@ -140,36 +149,34 @@ class RigRHS:
             self._observer(t, Y[4:8], r_error, tau, tau_ref, out[4:8], acc, w)
         if self.exogenous:
             np.add(tau, u[1], out=tau)  # tau_applied
-        self._plant_rates(Y, tau, out, acc, w, s, c)
+        self._plant_rates(Y, tau, out, products[0:2], w, s, c)
         return out
 
-    def _plant_rates(self, Y, tau_applied, out, two_m_r, w, s, c) -> None:
-        """Eq. (2) into ``out[:4]`` (``tau_applied`` is overwritten; the others are scratch):
+    def _plant_rates(self, Y, tau_applied, out, pair, w, s, c) -> None:
+        """Eq. (2) into ``out[:4]`` (``tau_applied`` is overwritten; the others are scratch,
+        ``pair`` two rows):
 
         r'' = c_c r theta_dot^2 - c_s (g/2) sin theta,
         theta'' = (tau_applied - 2 m r (r_dot theta_dot + (g/2) cos theta)) / (m r r + J + J_B),
 
-        c_c = m / (m + J_B/R^2), c_s = 2 c_c, with (g/2) sin and (g/2) cos from one tangent.
+        c_c = m / (m + J_B/R^2), c_s = 2 c_c, with (g/2) sin and (g/2) cos from one tangent;
+        the two products with r are formed as one pair of rows.
         """
-        r, r_dot, theta, theta_dot = Y[0], Y[1], Y[2], Y[3]
+        r, theta, theta_dot = Y[0], Y[2], Y[3]
         half_g_sin, half_g_cos = self._gravity_terms(theta, s, c, w)
-        out[0:4:2] = Y[1:4:2]  # r' = r_dot, theta' = theta_dot
-        r_ddot = out[1]
-        np.multiply(theta_dot, theta_dot, out=r_ddot)
-        r_ddot *= r
-        r_ddot *= self.c_centripetal
+        np.multiply(Y[1:4:2], theta_dot, out=pair)  # r_dot theta_dot, theta_dot^2
+        pair[0] += half_g_cos
+        pair *= r
+        pair *= self.row_factors  # 2 m r (r_dot theta_dot + (g/2) cos), c_c r theta_dot^2
         half_g_sin *= self.c_sin
-        r_ddot -= half_g_sin
-        np.multiply(r, self.two_m, out=two_m_r)
-        np.multiply(r_dot, theta_dot, out=w)
-        w += half_g_cos
-        w *= two_m_r
+        np.subtract(pair[1], half_g_sin, out=out[1])
         numerator = tau_applied
-        numerator -= w
+        numerator -= pair[0]
         np.multiply(r, r, out=w)
         w *= self.m
         w += self.j_total
         np.divide(numerator, w, out=out[3])
+        out[0:4:2] = Y[1:4:2]  # r' = r_dot, theta' = theta_dot
 
     def _gravity_terms(self, theta, s, c, w) -> tuple[np.ndarray, np.ndarray]:
         """(g/2) sin(theta) into ``s`` and (g/2) cos(theta) into ``c``, from t = tan(theta/2)
