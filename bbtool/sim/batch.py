@@ -330,7 +330,7 @@ def simulate_batch(
     current = {**defaults, **(params or {})}
     t0, t_end = float(T[0]), float(T[-1])
     _check_broadcasting(plan, t0, X0.T.copy(), current)
-    rhs = _Counted(_scalar_time_rhs(plan, current, t0, criterion))
+    rhs = _Counted(None)
     runs, report = Runs(X0, T, criterion), Progress(progress, X0.shape[0], t0, t_end)
     active = runs.start()
     report.done(X0.shape[0] - active.size)
@@ -341,6 +341,7 @@ def simulate_batch(
         P = None if pilots is None else _checked_pilots(plan, pilots)
         grid = cached_grid(plan, current, P, t0, t_end, rtol, atol, max_step, criterion)
     if grid is not None and grid.size > 1:
+        rhs.evaluate = _scalar_time_rhs(plan, current, t0, criterion)
         going, attempts = on_grid(rhs, grid, runs, active, Y, (rtol, atol), report)
         attempts += grid.size - 1
     else:  # each member on its own (also where no pilot could make a grid)
@@ -389,10 +390,11 @@ def _scalar_time_rhs(plan: EvaluationPlan, params: dict, t0: float, criterion):
     (``f(t, Y, out)``): the in-place right-hand side of an ideal loop
     (:func:`bbtool.sim.rig_rhs.batch_rhs`, checked against the plan at the default
     pilots, which do not depend on the batch), else the plan."""
-    pilots = default_pilots(plan, t0, params, criterion)
-    kernel = batch_rhs(plan, params, t0, np.ascontiguousarray(pilots.T))
-    if kernel is not None:
-        return kernel
+    if getattr(plan.loop, "ideal_design", None) is not None:
+        pilots = default_pilots(plan, t0, params, criterion)
+        kernel = batch_rhs(plan, params, t0, np.ascontiguousarray(pilots.T))
+        if kernel is not None:
+            return kernel
     u = np.zeros(0)
 
     def evaluate(t, Y, out):
