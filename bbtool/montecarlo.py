@@ -181,14 +181,16 @@ class MonteCarlo:
         """The plant parameters of runs ``indices``: {field: array} [SI units]."""
         centre = self.rig.plant(self.scenario.plant)
         values = {f: np.full(indices.size, getattr(centre, f)) for f, _ in VARY_KEYS.values()}
+        if not self.spreads:
+            return values
         order = list(VARY_KEYS)
-        for row, index in enumerate(indices):
-            u = np.random.default_rng([self.seed, int(index), 1]).uniform(-1.0, 1.0, len(order))
-            for spread in self.spreads:
-                base = getattr(centre, spread.field)
-                values[spread.field][row] = base + u[order.index(spread.key)] * (
-                    spread.half_width(base)
-                )
+        u = np.array([
+            np.random.default_rng([self.seed, int(index), 1]).uniform(-1.0, 1.0, len(order))
+            for index in indices.tolist()
+        ]).reshape(indices.size, len(order))
+        for spread in self.spreads:
+            base = getattr(centre, spread.field)
+            values[spread.field] = base + u[:, order.index(spread.key)] * spread.half_width(base)
         return values
 
 
@@ -280,7 +282,10 @@ def _input_stream(rig: Rig, t_end: float, indices: np.ndarray):
 
     def rows(k0: int, k1: int) -> np.ndarray:
         block = np.empty((k1 - k0, 2, indices.size))
-        block[:, 0, :] = 0.0 if noise is None else noise.rows(k0, k1)
+        if noise is None:
+            block[:, 0, :] = 0.0
+        else:
+            noise.fill(k0, k1, block[:, 0, :])
         block[:, 1, :] = disturbance[k0:k1, None]
         return block
 

@@ -200,17 +200,29 @@ class NoiseStream:
         self._generators = [np.random.default_rng([int(seed), int(i)]) for i in indices]
         self._next = 0
 
+    #: Runs transposed at a time by :meth:`fill` (a block that stays in the cache).
+    TRANSPOSE_RUNS = 128
+
     def rows(self, k0: int, k1: int) -> np.ndarray:
+        """Samples k0 .. k1 - 1 of every run, shape (k1 - k0, runs) [m]."""
+        out = np.empty((k1 - k0, len(self._generators)))
+        self.fill(k0, k1, out)
+        return out
+
+    def fill(self, k0: int, k1: int, out: np.ndarray) -> None:
+        """:meth:`rows` written into ``out`` (shape (k1 - k0, runs), any strides)."""
         if k0 != self._next:
             raise ParameterError(
                 f"noise rows are drawn in order: expected row {self._next}, got {k0}"
             )
-        block = np.empty((len(self._generators), k1 - k0))
+        block = np.empty((len(self._generators), k1 - k0))  # one generator per row
         for generator, row in zip(self._generators, block, strict=True):
             generator.standard_normal(out=row)
         self._next = k1
         block *= self.std
-        return block.T
+        step = self.TRANSPOSE_RUNS
+        for i in range(0, block.shape[0], step):  # the transpose, piece by piece
+            out[:, i : i + step] = block[i : i + step].T
 
 
 def disturbance_samples(rig: Rig, times: np.ndarray) -> np.ndarray:

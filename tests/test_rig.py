@@ -253,3 +253,49 @@ def test_streamed_inputs_are_asked_for_in_small_consecutive_blocks(design):
     assert starts[0] == 0 and stops[-1] == times.size
     np.testing.assert_array_equal(starts[1:], stops[:-1])  # consecutive, each row once
     assert np.max(stops - starts) <= 256 < times.size
+
+
+def test_the_cheap_divergence_test_never_misses_a_column():
+    """bbtool.sim.fixed_step._Inside flags every column outside the criterion: on the
+    limits exactly, just beyond, with a non-finite state; and none well inside."""
+    from bbtool.sim.divergence import DivergenceCriterion
+    from bbtool.sim.fixed_step import _Inside
+
+    criterion = DivergenceCriterion(beam_length=0.7, theta_limit=1.2)
+    Y = np.zeros((5, 8))
+    Y[0] = [0.1, 0.7, -0.7, np.nextafter(0.7, 1), 0.1, 0.1, 0.1, 0.1]
+    Y[2] = [0.1, 0.0, 0.0, 0.0, 1.2, -np.nextafter(1.2, 2), 0.1, 0.1]
+    Y[4, 6], Y[3, 7] = np.nan, np.inf
+    with np.errstate(invalid="ignore"):  # as inside simulate_on_grid
+        flagged = _Inside(criterion, 8).suspects(Y, np.ones(8, dtype=bool), True)
+    exact = np.flatnonzero(~criterion.inside(Y))
+    np.testing.assert_array_equal(exact, [1, 2, 3, 4, 5, 6, 7])
+    assert set(exact) <= set(flagged.tolist()) and 0 not in flagged
+    dead = np.ones(8, dtype=bool)
+    dead[1] = False  # a column that left the batch is never a suspect
+    with np.errstate(invalid="ignore"):
+        assert 1 not in _Inside(criterion, 8).suspects(Y, dead, False)
+
+
+def test_the_root_search_margin_is_the_hermite_margin_bit_for_bit():
+    from bbtool.sim.divergence import DivergenceCriterion
+    from bbtool.sim.fixed_step import _hermite, _StepMargin
+
+    rng = np.random.default_rng(3)
+    criterion = DivergenceCriterion()
+    y0, f0, y1, f1 = rng.normal(0, 0.5, (4, 6))
+    g = _StepMargin(criterion, 1.25, 1e-3, y0, f0, y1, f1)
+    for t in 1.25 + 1e-3 * rng.uniform(0, 1, 50):
+        y = _hermite((t - 1.25) / 1e-3, 1e-3, y0, f0, y1, f1)
+        assert g(t) == float(criterion.margin(y))
+    f1[4] = np.inf  # a derivative beyond the step's end: no margin there
+    g = _StepMargin(criterion, 1.25, 1e-3, y0, f0, y1, f1)
+    assert g(1.25 + 1e-3) == -np.inf == float(margin_or_inf(criterion, y0, f0, y1, f1))
+
+
+def margin_or_inf(criterion, y0, f0, y1, f1):
+    from bbtool.sim.fixed_step import _hermite
+
+    with np.errstate(invalid="ignore"):
+        y = _hermite((1.25 + 1e-3 - 1.25) / 1e-3, 1e-3, y0, f0, y1, f1)
+    return criterion.margin(y) if np.isfinite(y).all() else -np.inf

@@ -119,14 +119,16 @@ class _InputRows:
 
     A stream is a callable ``rows(k0, k1)`` giving the samples k0 .. k1 - 1, shape
     (k1 - k0, ninputs, B); it is asked for consecutive blocks of at most ``block`` rows,
-    so that only one block is held at a time.
+    so that only one block is held at a time.  :meth:`select` keeps only some members'
+    columns, once per block rather than at every step.
     """
 
     def __init__(self, inputs, count: int, ninputs: int, nb: int, block: int = 256) -> None:
         self.count, self.shape, self.block = count, (ninputs, nb), block
+        self._columns = None  # the members kept (indices into the B columns), None: all
+        self._last = None  # the last row of the previous block of a stream
         if callable(inputs):
             self._source, self._rows, self._start, self._end = inputs, None, 0, 0
-            self._last = None
             return
         U = np.asarray(inputs, dtype=float)
         if U.ndim == 2:
@@ -137,8 +139,17 @@ class _InputRows:
             )
         self._source, self._rows, self._start, self._end = None, U, 0, count
 
+    def select(self, columns: np.ndarray) -> None:
+        """From now on give only the columns ``columns`` (indices into the B members)."""
+        if self._rows is not None:
+            keep = columns if self._columns is None else np.searchsorted(self._columns, columns)
+            self._rows = self._rows[:, :, keep]
+            if self._last is not None:
+                self._last = self._last[:, keep]
+        self._columns = np.asarray(columns)
+
     def pair(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Samples k and k + 1, each of shape (ninputs, B); k never decreases."""
+        """Samples k and k + 1, each of shape (ninputs, members); k never decreases."""
         while k + 1 >= self._end:
             stop = min(self._end + self.block, self.count)
             fresh = np.asarray(self._source(self._end, stop), dtype=float)
@@ -147,6 +158,8 @@ class _InputRows:
                     f"the input stream gave shape {fresh.shape} for rows {self._end}..{stop - 1}, "
                     f"expected {(stop - self._end, *self.shape)}"
                 )
+            if self._columns is not None:
+                fresh = fresh[:, :, self._columns]
             self._last = None if self._rows is None else self._rows[-1]
             self._rows, self._start, self._end = fresh, self._end, stop
         return self._row(k), self._row(k + 1)
@@ -288,7 +301,9 @@ def simulate_on_grid(
             final_states[j] = Y[:, j]
         final_outputs[bad] = outputs_at(T[0], Y[:, bad], u0[:, bad], params_of(active[bad])).T
         active, Y = active[~bad], Y[:, ~bad]
+        rows_in.select(active)
     alive = np.ones(active.size, dtype=bool)
+    n_alive = active.size
     local = params_of(active) if per_member else params
     f = _right_hand_side(plan, loop, local, T[0], Y)
     if active.size:
@@ -300,14 +315,15 @@ def simulate_on_grid(
     if active.size:
         f(T[0], Y, u0[:, active] if active.size < nb else u0, F)
     next_sample = 1
+    stops = np.searchsorted(T, steps[1:], side="right").tolist()  # samples up to each step
     with np.errstate(all="ignore"):
-        for t, t_new, k in zip(steps[:-1], steps[1:], cells.tolist(), strict=True):
-            if not alive.any():
+        for t, t_new, k, stop in zip(
+            steps[:-1].tolist(), steps[1:].tolist(), cells.tolist(), stops, strict=True
+        ):
+            if not n_alive:
                 break
             h = t_new - t
             lo, hi = rows_in.pair(k)
-            if active.size < nb:
-                lo, hi = lo[:, active], hi[:, active]
             u_mid = _interpolate(lo, hi, weight(t + 0.5 * h, k), u_buffers[0])
             u_end = _interpolate(lo, hi, weight(t_new, k), u_buffers[1])
             S, K2, K3, K4, Y_new = buffers
@@ -329,25 +345,20 @@ def simulate_on_grid(
             F_new = K2  # free again: the derivative at the step's end
             f(t_new, Y_new, u_end, F_new)
             crossing = {}
-            for i in inside.suspects(Y_new, alive):
+            for i in inside.suspects(Y_new, alive, n_alive == alive.size):
                 if margin(Y_new[:, i : i + 1])[0] > 0:
                     continue
 
-                ends = (t, h, Y[:, i], F[:, i], Y_new[:, i], F_new[:, i])
-
-                def g(s, ends=ends):
-                    t0, h0, y0, f0, y1, f1 = ends
-                    y = _hermite((s - t0) / h0, h0, y0, f0, y1, f1)
-                    return float(margin(y[:, None])[0])
-
+                g = _StepMargin(criterion, t, h, Y[:, i], F[:, i], Y_new[:, i], F_new[:, i])
                 ok = math.isfinite(g(t_new))
                 crossing[i] = brentq(g, t, t_new, xtol=1e-12) if ok and g(t) > 0 else t_new
-            stop = int(np.searchsorted(T, t_new, side="right"))
-            everyone = alive.all()
+            everyone = n_alive == alive.size
             for j in range(next_sample, stop):
                 s = (T[j] - t) / h
                 u_j = _interpolate(lo, hi, weight(T[j], k), u_buffers[2])
-                values = outputs_at(T[j], _hermite(s, h, Y, F, Y_new, F_new), u_j, local)
+                # at a step's end (s == 1, no crossing) the interpolant is the new state
+                state = Y_new if s == 1.0 and not crossing else _hermite(s, h, Y, F, Y_new, F_new)
+                values = outputs_at(T[j], state, u_j, local)
                 for i, root in crossing.items():
                     if T[j] > root:
                         values[:, i] = np.nan
@@ -372,16 +383,18 @@ def simulate_on_grid(
                     root, y[:, None], u_root[:, None], params_of(active[[i]])
                 )[:, 0]
                 alive[i] = False
-            if np.count_nonzero(~alive) * 4 > alive.size:  # compact the batch
+                n_alive -= 1
+            if (alive.size - n_alive) * 4 > alive.size:  # compact the batch
                 keep = alive
                 active, Y, F, u_end = active[keep], Y[:, keep], F[:, keep], u_end[:, keep]
+                rows_in.select(active)
                 local = params_of(active) if per_member else params
                 f = f.select(keep, local)
                 buffers = [np.empty_like(Y) for _ in range(5)]
                 u_buffers = [np.empty((plan.ninputs, active.size)) for _ in range(3)]
                 inside = _Inside(criterion, active.size)
                 alive = np.ones(active.size, dtype=bool)
-    if alive.any():
+    if n_alive:
         final_states[active[alive]] = Y[:, alive].T
         final_outputs[active[alive]] = outputs_at(
             float(T[-1]), Y[:, alive], u_end[:, alive], params_of(active[alive])
@@ -402,24 +415,60 @@ def simulate_on_grid(
 
 class _Inside:
     """Which live columns may have left the domain of the divergence criterion: a cheap
-    test (|r| and |theta| within their limits, the column's sum of states finite) that
-    never misses one; :func:`simulate_on_grid` checks the suspects exactly."""
+    test that never misses one (max(|r|, c |theta|) < L with c = L / theta_limit rounded
+    up, and the column's sum of states finite); :func:`simulate_on_grid` checks the
+    suspects exactly."""
 
     def __init__(self, criterion: DivergenceCriterion, size: int) -> None:
         self.criterion = criterion
+        self.beam_length = criterion.beam_length
+        # |theta| >= theta_limit must give c |theta| >= L after rounding
+        c = criterion.beam_length / criterion.theta_limit
+        while c * criterion.theta_limit < criterion.beam_length:
+            c = math.nextafter(c, math.inf)
+        self.scale = c
         self._a, self._b = np.empty(size), np.empty(size)
+        self._ok = np.empty(size, dtype=bool)
 
-    def suspects(self, Y: np.ndarray, alive: np.ndarray) -> np.ndarray:
-        a, b = self._a, self._b
+    def suspects(self, Y: np.ndarray, alive: np.ndarray, everyone: bool) -> np.ndarray:
+        a, b, ok = self._a, self._b, self._ok
         np.abs(Y[0], out=a)
-        np.subtract(self.criterion.beam_length, a, out=a)
         np.abs(Y[2], out=b)
-        np.subtract(self.criterion.theta_limit, b, out=b)
-        np.minimum(a, b, out=a)
-        ok = a > 0
-        ok &= np.isfinite(Y.sum(axis=0))
-        ok |= ~alive
-        return np.flatnonzero(~ok)
+        b *= self.scale
+        np.maximum(a, b, out=a)  # NaN if r or theta is NaN
+        np.sum(Y, axis=0, out=b)
+        b *= 0.0  # NaN where a state is not finite, else +-0
+        a += b
+        np.less(a, self.beam_length, out=ok)
+        if not everyone:
+            ok |= ~alive
+        np.logical_not(ok, out=ok)
+        return np.flatnonzero(ok)
+
+
+class _StepMargin:
+    """The criterion's margin on one member's cubic Hermite interpolant of a step, as a
+    function of time (for the root search): on plain floats, the same operations in the
+    same order as :func:`_hermite` and :meth:`DivergenceCriterion.margin`, -inf where a
+    state is not finite."""
+
+    def __init__(self, criterion, t0, h, y0, f0, y1, f1) -> None:
+        self.limits = criterion.beam_length, criterion.theta_limit
+        self.t0, self.h = t0, h
+        self.columns = list(zip(y0.tolist(), f0.tolist(), y1.tolist(), f1.tolist(), strict=True))
+
+    def __call__(self, t: float) -> float:
+        h = self.h
+        s = (t - self.t0) / h
+        s2 = s * s
+        s3 = s2 * s
+        c0, c1 = 2 * s3 - 3 * s2 + 1, (s3 - 2 * s2 + s) * h
+        c2, c3 = -2 * s3 + 3 * s2, (s3 - s2) * h
+        y = [c0 * y0 + c1 * f0 + c2 * y1 + c3 * f1 for y0, f0, y1, f1 in self.columns]
+        if not all(map(math.isfinite, y)):
+            return -math.inf
+        beam_length, theta_limit = self.limits
+        return min(beam_length - abs(y[0]), theta_limit - abs(y[2]))
 
 
 class _PlanRHS:
