@@ -691,3 +691,35 @@ def test_compare_designs_option(fails):
           "--designs: each design once, got paper paper")
     fails([*argv_for("compare"), "--designs", "best"],
           "argument --designs: invalid choice: 'best'")
+
+
+# -- integral action: --integral P (paper, ltv) and --lqr-qi Q_I (lqr) ------------------------
+MONTECARLO_BASE = ["montecarlo", "--runs", "2", "--samples", "5"]
+
+
+@pytest.mark.parametrize("base", [BASE["simulate"], MONTECARLO_BASE])
+@pytest.mark.parametrize("defect, fragment", [
+    (["--design", "lqr", "--integral", "-2"], "the lqr design places no poles"),
+    (["--design", "lqr", "--lqr-qi", "0"],
+     "LQR weight Q_I of the integral of r - r* (--lqr-qi) must be a finite number > 0, got 0.0"),
+    (["--design", "lqr", "--lqr-qi", "nan"], "argument --lqr-qi: must be a finite number"),
+    (["--design", "paper", "--lqr-qi", "10"],
+     "--lqr-qi weights the integral state of --design lqr; with --design paper integral "
+     "action takes its pole instead: --integral P"),
+    (["--integral", "0"], "the integral pole must be a negative real number [1/s], got 0.0"),
+])  # fmt: skip
+def test_bad_integral_action(fails, base, defect, fragment):
+    fails([*base, *defect], fragment)
+
+
+@pytest.mark.parametrize("design", [["--design", "ltv", "--integral", "-2"],
+                                    ["--design", "lqr", "--lqr-qi", "100"]])
+def test_montecarlo_integral_action_needs_the_paper_design_so_far(fails, design):
+    fails([*MONTECARLO_BASE, *design],
+          "montecarlo: integral action runs with --design paper only so far")
+
+
+def test_simulate_ltv_integral_on_the_paper_maneuver_is_refused_by_the_gain_bound(fails):
+    fails([*BASE["simulate"], "--design", "ltv", "--integral", "-3"],
+          "the LTV state-feedback design with integral action gives gains too large to use: "
+          "k_I reaches", "try a longer maneuver")

@@ -149,3 +149,39 @@ def test_the_ltv_and_lqr_designs_with_integral_action_remove_the_mismatch(
     assert code != 0 and not converged and error > 5e-3
     code, error, converged = _final_error([*argv, *integral_options])
     assert code == 0 and converged and error < 5e-3
+
+
+@pytest.mark.parametrize("design", ["ltv", "lqr"])
+def test_the_five_gain_schedules_plug_into_the_rig_right_hand_side(design):
+    """RigRHS (the batch's in-place right-hand side) reads the schedule of any design with
+    integral action like that of the paper's: it equals the loop's own blocks."""
+    from bbtool.lqr import LQRWeights
+    from bbtool.rig import rig_loop
+    from bbtool.sim.fused import fused
+    from bbtool.sim.rig_rhs import RigRHS
+
+    nominal = bb.NominalTrajectory(bb.PlantParameters(), bb.Maneuver(t_f=7.5))
+    scenario = bb.Scenario(
+        maneuver=nominal.maneuver, design=design, t_end=12.0,
+        integral_pole=-3.0 if design == "ltv" else None,
+        lqr_weights=LQRWeights(qi=1000.0) if design == "lqr" else None,
+    )
+    feedback, _ = scenario.gain_schedules(nominal)
+    integral = scenario.integral_feedback(nominal)
+    assert integral.design == design
+    for t in (0.5, 3.1, 6.0):  # the table the blocks read: (k1..k4, k_I) at a time
+        np.testing.assert_allclose(integral.schedule(t), integral.gains(t), rtol=1e-8,
+                                   atol=1e-9 * np.abs(integral.gains(t)).max())
+    loop = rig_loop(nominal, Rig(actual=bb.PlantParameters(m=0.12)), "state", feedback, None,
+                    integral)
+    plan = fused(loop).plan
+    rng = np.random.default_rng(8)
+    nb = 5
+    params = {**loop.params, "m": rng.uniform(0.1, 0.12, nb)}
+    Y = rng.normal(0.0, 0.05, (plan.nstates, nb))
+    Y[0] += 0.6
+    kernel = RigRHS(loop.rig_design, params, nb)
+    for t in (0.5, 3.1, 4.9, 7.0, 9.0):
+        u = rng.normal(0.0, 0.01, (2, nb))
+        np.testing.assert_allclose(kernel(t, Y, u, np.empty_like(Y)), plan.rhs(t, Y, u, params),
+                                   rtol=1e-13, atol=1e-13)

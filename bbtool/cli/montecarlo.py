@@ -92,17 +92,18 @@ def run(args: argparse.Namespace) -> int:
         for flag, value in (("--xhat0", args.xhat0), ("--observer-poles", args.observer_poles)):
             if value is not None:
                 raise UsageError(f"{flag} applies to --controller output only")
-    if args.design != "paper" and (args.integral is not None or args.lqr_qi is not None):
-        raise UsageError(  # the batch builds the frozen-time 5-state gains (bbtool.montecarlo)
-            f"montecarlo: integral action runs with --design paper only so far, got --design "
-            f"{args.design} (bbtool simulate takes --design {args.design} with integral action)"
-        )
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
     scenario = scenario_from_args(args, setup, args.controller)
     rig = rig_from_args(args, setup)
+    scenario = dataclasses.replace(scenario, rig=rig, integral_pole=args.integral)
+    if scenario.integral_action and scenario.design != "paper":
+        raise UsageError(  # the batch builds the frozen-time 5-state gains (bbtool.montecarlo)
+            f"montecarlo: integral action runs with --design paper only so far, got --design "
+            f"{args.design} (bbtool simulate takes --design {args.design} with integral action)"
+        )
     study = MonteCarlo(
-        dataclasses.replace(scenario, rig=rig, integral_pole=args.integral),
+        scenario,
         runs=args.runs,
         spreads=tuple(parse_spread(text) for text in args.vary),
         seed=args.seed,
