@@ -30,6 +30,7 @@ __all__ = [
     "Workspace",
     "combine",
     "increment",
+    "terms",
     "writing",
     "step",
     "error_norm",
@@ -119,16 +120,24 @@ def writing(fun):
 
 
 def increment(Y: np.ndarray, h, weights, K, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
-    """``out = sum_s (h weights[s]) K[s] + Y``, term by term (``h`` scalar or (M,))."""
-    combine(*_scaled(h, weights, K), out, tmp)
+    """``out = sum_s (h weights[s]) K[s] + Y``, term by term (``h`` scalar or (M,)).
+
+    ``weights`` are floats, or the pair (nonzero weights, their stages) of :func:`terms`.
+    """
+    nonzero, stages = weights if isinstance(weights, tuple) else terms(weights)
+    combine([h * w for w in nonzero], [K[s] for s in stages], out, tmp)
     np.add(out, Y, out=out)
     return out
 
 
-def _scaled(h, weights, K) -> tuple[list, list]:
-    """The nonzero ``weights`` times ``h`` and their stages."""
-    terms = [(h * w, k) for w, k in zip(weights, K, strict=False) if w != 0.0]
-    return [w for w, _ in terms], [k for _, k in terms]
+def terms(weights) -> tuple[list, list]:
+    """The nonzero ``weights`` and the indices of their stages."""
+    pairs = [(w, s) for s, w in enumerate(weights) if w != 0.0]
+    return [w for w, _ in pairs], [s for _, s in pairs]
+
+
+_A_TERMS = [terms(row[:s]) for s, row in enumerate(_A)]
+_B_TERMS, _E_TERMS = terms(_B), terms(_E)
 
 
 def step(fun, t, h, Y: np.ndarray, ws: Workspace) -> np.ndarray:
@@ -144,8 +153,8 @@ def step(fun, t, h, Y: np.ndarray, ws: Workspace) -> np.ndarray:
     """
     K, z = ws.K, ws.stage
     for s in range(1, STAGES):
-        fun(t + _C[s] * h, increment(Y, h, _A[s][:s], K, z, ws.tmp), K[s])
-    y_new = increment(Y, h, _B, K, ws.y_new, ws.tmp)
+        fun(t + _C[s] * h, increment(Y, h, _A_TERMS[s], K, z, ws.tmp), K[s])
+    y_new = increment(Y, h, _B_TERMS, K, ws.y_new, ws.tmp)
     fun(t + h, y_new, K[STAGES])
     return y_new
 
@@ -159,7 +168,8 @@ def error_norm(h, Y: np.ndarray, y_new: np.ndarray, rtol: float, atol: float,
     (``ws.row`` holds the result).
     """
     err, scale, other = ws.tmp, ws.scale, ws.stage
-    combine(*_scaled(h, _E, ws.K), err, other)
+    nonzero, stages = _E_TERMS
+    combine([h * e for e in nonzero], [ws.K[s] for s in stages], err, other)
     np.abs(Y, out=scale)
     np.abs(y_new, out=other)
     np.maximum(scale, other, out=scale)
@@ -228,8 +238,8 @@ def dense_weights(x: float, h: float) -> list[float]:
     """Weights w_s of the dense output y(t_old + x h) = y_old + sum_s w_s K_s, for a step
     common to all members: w_s = h sum_k P[s, k] x^(k+1) (the interpolant of
     :func:`dense`, summed in the other order)."""
-    powers = [x ** (k + 1) for k in range(P.shape[1])]
-    return [h * math.fsum(p * q for p, q in zip(row, powers, strict=True)) for row in _P]
+    p1, p2, p3, p4 = (x ** (k + 1) for k in range(P.shape[1]))
+    return [h * math.fsum((a * p1, b * p2, c * p3, d * p4)) for a, b, c, d in _P]
 
 
 def initial_step(fun, t0, Y, F, t_bound, max_step, rtol, atol) -> np.ndarray:
