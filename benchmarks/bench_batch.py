@@ -14,18 +14,23 @@ Cases, all timed in the same process (median over the repeats, after untimed war
 * ``grid``: :func:`bbtool.sim.batch.simulate_batch` of ``--runs`` initial states
   (default ``steps="grid"``: a common verified step grid);
 * ``member``: the same batch with ``steps="member"`` (each member's own step control,
-  the schedules evaluated at one time per member), ``--member-repeats`` times.
+  the schedules evaluated at one time per member), ``--member-repeats`` times;
+* ``blocks`` (with ``--blocks``): the grid path evaluating the loop's own blocks (the
+  fused plan) instead of the in-place right-hand side of :mod:`bbtool.sim.rig_rhs`,
+  timed alternately with ``grid`` -- the ratio of the two is what the in-place
+  right-hand side saves, measured under the same load.
 
 The runs start at x*(0) + (dr, 0, dtheta, 0) with dr, dtheta uniform in +-``--spread``
 (inside the 1 m beam), 801 samples to t = 8 s (the scenario's).  Printed: median time,
 time per run, the ratios, how many members failed a grid step, and the peak memory
 traced by ``tracemalloc`` during one batch (per run, next to the 25.6 kB of the kept
-states of a run).
+states of a run), and whether the grid meets the target of 0.1 ms per run.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import statistics
 import sys
 import time
@@ -37,6 +42,9 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
+
+#: The batch path's goal: 10,000 state-feedback runs at this wall time per run [ms].
+TARGET_MS_PER_RUN = 0.1
 
 CPU: dict[int, list[float]] = {}  # CPU seconds of each timed call, by id of its list
 
@@ -54,6 +62,20 @@ def timed(fn, repeats: int) -> list[float]:
     return out
 
 
+def alternately(cases: dict, repeats: int) -> dict[str, list[float]]:
+    """:func:`timed` of each case, ``repeats`` rounds of one call of each in turn."""
+    out = {name: [] for name in cases}
+    cpu = {name: [] for name in cases}
+    for _ in range(repeats):
+        for name, fn in cases.items():
+            one = timed(fn, 1)
+            out[name] += one
+            cpu[name] += CPU.pop(id(one))
+    for name, times in out.items():
+        CPU[id(times)] = cpu[name]
+    return out
+
+
 def cpu_median(times: list[float]) -> float:
     return statistics.median(CPU[id(times)])
 
@@ -66,6 +88,27 @@ def peak_memory(fn) -> int:
         return tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
+
+
+@contextlib.contextmanager
+def blocks_only():
+    """The batch's grid path with the loop's own blocks (no in-place right-hand side)."""
+    from bbtool.sim import batch
+
+    chosen = batch.batch_rhs
+    batch.batch_rhs = lambda *args: None
+    try:
+        yield
+    finally:
+        batch.batch_rhs = chosen
+
+
+def on_blocks(fn):
+    def run():
+        with blocks_only():
+            fn()
+
+    return run
 
 
 def initial_states(loop, nominal, runs: int, spread: tuple[float, float], seed: int):
@@ -87,6 +130,8 @@ def main(argv=None) -> int:
     parser.add_argument("--controller", choices=("state", "output"), default="state")
     parser.add_argument("--spread", type=float, nargs=2, default=None, metavar=("DR", "DTHETA"))
     parser.add_argument("--seed", type=int, default=2024)
+    parser.add_argument("--blocks", action="store_true",
+                        help="also time the grid path on the loop's blocks, alternately")
     args = parser.parse_args(argv)
     spread = tuple(args.spread or ((0.1, 0.1) if args.controller == "state" else (0.05, 0.05)))
 
@@ -116,7 +161,11 @@ def main(argv=None) -> int:
     )
     for runs in args.runs:
         X = X0[:runs]
-        grid = timed(lambda X=X: simulate_batch(loop, T, X), args.repeats)
+        cases = {"grid": lambda X=X: simulate_batch(loop, T, X)}
+        if args.blocks:
+            cases["blocks"] = on_blocks(cases["grid"])
+        times = alternately(cases, args.repeats)
+        grid = times["grid"]
         member = timed(lambda X=X: simulate_batch(loop, T, X, steps="member"), args.member_repeats)
         res = simulate_batch(loop, T, X)
         worst = max(
@@ -147,11 +196,20 @@ def main(argv=None) -> int:
             f"({100 * res.left_grid.mean():.1f} %) failed a grid step, "
             f"{int(res.diverged.sum())} diverged; max |batch - single| over 3 runs {worst:.1e}"
         )
+        if args.blocks:
+            b, bc = statistics.median(times["blocks"]), cpu_median(times["blocks"])
+            print(
+                f"  grid on the loop's blocks: median {b:.3f} s, {1e3 * b / runs:.4f} ms per run "
+                f"(CPU {1e3 * bc / runs:.4f} ms); in place is {b / g:.2f}x faster "
+                f"(CPU {bc / gc:.2f}x)"
+            )
         kept = res.states.nbytes / runs
         print(
             f"  peak traced memory per run: grid {peak['grid'] / runs / 1e3:.1f} kB, "
             f"member {peak['member'] / runs / 1e3:.1f} kB (kept states {kept / 1e3:.1f} kB)"
         )
+        verdict = "met" if 1e3 * g / runs <= TARGET_MS_PER_RUN else "not met"
+        print(f"  target {TARGET_MS_PER_RUN:g} ms per run on the grid: {verdict}")
     return 0
 
 
