@@ -6,7 +6,12 @@ evaluation computes the schedules once and the rest on arrays of shape (nstates,
 No equation is restated here: the right-hand side is the loop's own blocks, evaluated in
 one pass by :class:`bbtool.sim.fused.EvaluationPlan` on a batch of states (the plant's
 :func:`bbtool.model.state_derivative`, the controller and the observer broadcast over
-the batch; this is checked against one-at-a-time evaluation before integrating).
+the batch; this is checked against one-at-a-time evaluation before integrating).  On the
+common step grid, the ideal loops of :mod:`bbtool.diagram` (state and output feedback)
+are evaluated in place instead (:func:`bbtool.sim.rig_rhs.batch_rhs`: preallocated
+buffers, the stage derivatives written into the integrator's workspace), where that
+agrees with the blocks to 1e-12 at the default pilot states (which do not depend on the
+batch); any other loop, or one that does not agree, is evaluated by its blocks.
 
 The integrator is the Dormand-Prince 5(4) pair of ``scipy.integrate.RK45``
 (:mod:`bbtool.sim.dopri`: its coefficients, error estimate, step-size controller and

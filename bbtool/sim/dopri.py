@@ -7,6 +7,10 @@ initial step -- applied to arrays of shape (n, M): one column per member of a ba
 A step's time ``t`` and size ``h`` are scalars (all members on a common grid) or arrays
 of shape (M,) (one per member).
 
+The step writes every stage into a preallocated :class:`Workspace` (the right-hand side
+writes its derivative in place, ``f(t, Y, out)``): for a step common to all members, no
+array is allocated per step.
+
 All arithmetic is element by element: sums of a fixed number of terms in a fixed order,
 never a matrix product (a BLAS may choose its summation order, or its vector kernels,
 by the batch size).  So each column of a result is a function of its own column of the
@@ -58,9 +62,10 @@ class Workspace:
 
     ``K`` is the list of the STAGES + 1 stage derivatives (``K[0]`` the derivative at the
     step's start, ``K[STAGES]`` the one at its end), views of one (STAGES + 1, n, M)
-    buffer that the right-hand side writes in place; ``K[0]`` may be rebound to another
-    array of that shape (it is only read).  :meth:`advance` makes the end of a step the
-    start of the next without copying.
+    buffer that the right-hand side writes in place (write a new start into ``K[0]``,
+    do not rebind it: :meth:`advance` swaps it with ``K[STAGES]``, which the next step
+    overwrites).  :meth:`advance` makes the end of a step the start of the next without
+    copying.
     """
 
     __slots__ = ("K", "stage", "y_new", "tmp", "scale", "row", "width")
