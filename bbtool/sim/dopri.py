@@ -229,6 +229,7 @@ def dense(t, t_old, h, y_old: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """scipy's RK45 dense output y(t_old + x h), x = (t - t_old)/h, member by member.
 
     ``t, t_old, h`` of shape (M,), ``y_old`` (n, M), ``Q`` (4, n, M); returns (n, M).
+    Also on plain floats: one member's entry ``y_old`` and its four coefficients ``Q``.
     """
     x = (t - t_old) / h
     power = x

@@ -250,27 +250,17 @@ def _crossings(criterion: DivergenceCriterion, step, Y_new, t_new):
 
 def _margin_on_dense_output(criterion: DivergenceCriterion, step, c: int):
     """The criterion's margin along member ``c``'s dense output, a function of t [s]:
-    :meth:`DivergenceCriterion.margin` of :func:`bbtool.sim.dopri.dense`, the same
-    operations in the same order on plain floats, for r and theta only (the root finder
-    calls it a few dozen times per crossing)."""
+    :meth:`DivergenceCriterion.margin` of :func:`bbtool.sim.dopri.dense`, evaluated on
+    plain floats for r and theta only (the same operations in the same order; the root
+    finder calls it a few dozen times per crossing)."""
     t_old, h, y_old, Q = step
     t0, hc = float(t_old[c]), float(h[c])
-    rows = [(float(y_old[i, c]), Q[:, i, c].tolist()) for i in (0, 2)]
+    (r0, qr), (theta0, qtheta) = ((float(y_old[i, c]), Q[:, i, c].tolist()) for i in (0, 2))
     beam_length, theta_limit = criterion.beam_length, criterion.theta_limit
 
-    def at(x: float, y0: float, q: list) -> float:
-        power = x
-        acc = q[0] * power
-        for qk in q[1:]:
-            power = power * x
-            acc = acc + qk * power
-        return y0 + hc * acc
-
     def g(s: float) -> float:
-        x = (s - t0) / hc
-        (r0, qr), (theta0, qtheta) = rows
-        to_end = beam_length - abs(at(x, r0, qr))
-        to_limit = theta_limit - abs(at(x, theta0, qtheta))
+        to_end = beam_length - abs(dopri.dense(s, t0, hc, r0, qr))
+        to_limit = theta_limit - abs(dopri.dense(s, t0, hc, theta0, qtheta))
         if math.isnan(to_end) or math.isnan(to_limit):
             return math.nan
         return min(to_end, to_limit)
