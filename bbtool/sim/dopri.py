@@ -7,6 +7,10 @@ initial step -- applied to arrays of shape (n, M): one column per member of a ba
 A step's time ``t`` and size ``h`` are scalars (all members on a common grid) or arrays
 of shape (M,) (one per member).
 
+The step writes every stage into a preallocated :class:`Workspace` (the right-hand side
+writes its derivative in place, ``f(t, Y, out)``): for a step common to all members, no
+array is allocated per step.
+
 All arithmetic is element by element: sums of a fixed number of terms in a fixed order,
 never a matrix product (a BLAS may choose its summation order, or its vector kernels,
 by the batch size).  So each column of a result is a function of its own column of the
@@ -30,6 +34,7 @@ __all__ = [
     "Workspace",
     "combine",
     "increment",
+    "terms",
     "writing",
     "step",
     "error_norm",
@@ -57,9 +62,10 @@ class Workspace:
 
     ``K`` is the list of the STAGES + 1 stage derivatives (``K[0]`` the derivative at the
     step's start, ``K[STAGES]`` the one at its end), views of one (STAGES + 1, n, M)
-    buffer that the right-hand side writes in place; ``K[0]`` may be rebound to another
-    array of that shape (it is only read).  :meth:`advance` makes the end of a step the
-    start of the next without copying.
+    buffer that the right-hand side writes in place (write a new start into ``K[0]``,
+    do not rebind it: :meth:`advance` swaps it with ``K[STAGES]``, which the next step
+    overwrites).  :meth:`advance` makes the end of a step the start of the next without
+    copying.
     """
 
     __slots__ = ("K", "stage", "y_new", "tmp", "scale", "row", "width")
@@ -119,16 +125,24 @@ def writing(fun):
 
 
 def increment(Y: np.ndarray, h, weights, K, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
-    """``out = sum_s (h weights[s]) K[s] + Y``, term by term (``h`` scalar or (M,))."""
-    combine(*_scaled(h, weights, K), out, tmp)
+    """``out = sum_s (h weights[s]) K[s] + Y``, term by term (``h`` scalar or (M,)).
+
+    ``weights`` are floats, or the pair (nonzero weights, their stages) of :func:`terms`.
+    """
+    nonzero, stages = weights if isinstance(weights, tuple) else terms(weights)
+    combine([h * w for w in nonzero], [K[s] for s in stages], out, tmp)
     np.add(out, Y, out=out)
     return out
 
 
-def _scaled(h, weights, K) -> tuple[list, list]:
-    """The nonzero ``weights`` times ``h`` and their stages."""
-    terms = [(h * w, k) for w, k in zip(weights, K, strict=False) if w != 0.0]
-    return [w for w, _ in terms], [k for _, k in terms]
+def terms(weights) -> tuple[list, list]:
+    """The nonzero ``weights`` and the indices of their stages."""
+    pairs = [(w, s) for s, w in enumerate(weights) if w != 0.0]
+    return [w for w, _ in pairs], [s for _, s in pairs]
+
+
+_A_TERMS = [terms(row[:s]) for s, row in enumerate(_A)]
+_B_TERMS, _E_TERMS = terms(_B), terms(_E)
 
 
 def step(fun, t, h, Y: np.ndarray, ws: Workspace) -> np.ndarray:
@@ -144,8 +158,8 @@ def step(fun, t, h, Y: np.ndarray, ws: Workspace) -> np.ndarray:
     """
     K, z = ws.K, ws.stage
     for s in range(1, STAGES):
-        fun(t + _C[s] * h, increment(Y, h, _A[s][:s], K, z, ws.tmp), K[s])
-    y_new = increment(Y, h, _B, K, ws.y_new, ws.tmp)
+        fun(t + _C[s] * h, increment(Y, h, _A_TERMS[s], K, z, ws.tmp), K[s])
+    y_new = increment(Y, h, _B_TERMS, K, ws.y_new, ws.tmp)
     fun(t + h, y_new, K[STAGES])
     return y_new
 
@@ -159,7 +173,8 @@ def error_norm(h, Y: np.ndarray, y_new: np.ndarray, rtol: float, atol: float,
     (``ws.row`` holds the result).
     """
     err, scale, other = ws.tmp, ws.scale, ws.stage
-    combine(*_scaled(h, _E, ws.K), err, other)
+    nonzero, stages = _E_TERMS
+    combine([h * e for e in nonzero], [ws.K[s] for s in stages], err, other)
     np.abs(Y, out=scale)
     np.abs(y_new, out=other)
     np.maximum(scale, other, out=scale)
@@ -214,6 +229,7 @@ def dense(t, t_old, h, y_old: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """scipy's RK45 dense output y(t_old + x h), x = (t - t_old)/h, member by member.
 
     ``t, t_old, h`` of shape (M,), ``y_old`` (n, M), ``Q`` (4, n, M); returns (n, M).
+    Also on plain floats: one member's entry ``y_old`` and its four coefficients ``Q``.
     """
     x = (t - t_old) / h
     power = x
@@ -228,8 +244,8 @@ def dense_weights(x: float, h: float) -> list[float]:
     """Weights w_s of the dense output y(t_old + x h) = y_old + sum_s w_s K_s, for a step
     common to all members: w_s = h sum_k P[s, k] x^(k+1) (the interpolant of
     :func:`dense`, summed in the other order)."""
-    powers = [x ** (k + 1) for k in range(P.shape[1])]
-    return [h * math.fsum(p * q for p, q in zip(row, powers, strict=True)) for row in _P]
+    p1, p2, p3, p4 = (x ** (k + 1) for k in range(P.shape[1]))
+    return [h * math.fsum((a * p1, b * p2, c * p3, d * p4)) for a, b, c, d in _P]
 
 
 def initial_step(fun, t0, Y, F, t_bound, max_step, rtol, atol) -> np.ndarray:
