@@ -9,14 +9,17 @@ its parameters from ``numpy.random.default_rng([seed, i, 1])``, its noise from
 ``default_rng([seed, i])`` (:func:`bbtool.rig.noise_samples`, so a study without spreads
 has, in run 0, the noise of ``bbtool simulate --seed seed``).  The runs are integrated
 in batches by :func:`bbtool.sim.fixed_step.simulate_on_grid` (RK4 on the noise grid, the same
-step for every member, whatever batch it is in), so the rows of a study do not depend
-on how it is cut into chunks or spread over processes.
+step for every member, whatever batch it is in), or, with a ``sample_time``, by
+:func:`bbtool.sampled.simulate_sampled_batch` (the sampled-data controller of
+``bbtool simulate --sample-time``: each run is the single :func:`bbtool.sampled.simulate_sampled`
+run on its plant and noise), so the rows of a study do not depend on how it is cut into
+chunks or spread over processes.
 
 :func:`run_range` is the core: a pure, picklable function of (study, start, stop)
 returning the rows of those runs and their r(t); :func:`run_montecarlo` runs chunks of
 it and :class:`MonteCarloResult` summarizes (success fraction with its Wilson 95 %
-interval, percentiles of the final tracking error and of the peak torque, the worst
-run).  A run succeeds when it converged by the criterion of
+interval, percentiles of the final tracking error of the runs that did not diverge and
+of the peak torque, the worst run).  A run succeeds when it converged by the criterion of
 :func:`bbtool.scenarios.run_summary`.  Only r(t) of every run is kept (for the band
 plot): 8 bytes x samples per run; within a chunk the noise is drawn block by block and
 the samples are reduced as they come (:class:`StudyRecord`), so memory grows linearly
