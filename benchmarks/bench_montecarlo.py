@@ -14,7 +14,10 @@ warm-up on a few runs):
 * ``montecarlo``: :func:`bbtool.montecarlo.run_montecarlo` of the same loop on ``--runs``
   rigs with ``m=10% J=10% JB=10% R=5%`` and 1 mm of measurement noise every 1 ms, in
   chunks of ``--chunk-size`` runs (RK4 on the noise grid, 8,000 steps of 4 stages, the
-  in-place rig right-hand side; the noise streamed, r(t) of every run kept).
+  in-place rig right-hand side; the noise streamed, r(t) of every run kept);
+* ``sampled`` (with ``--sample-time TS``): the same study with the sampled-data
+  controller at period TS (:func:`bbtool.sampled.simulate_sampled_batch`: the discrete
+  law at the ticks, the plant by RK4 on 1 ms substeps).
 
 Printed: the median wall-clock and CPU (process) time of each, the cost per run and the
 ratio of the per-run costs, and the peak resident memory of the process.  On a shared
@@ -43,6 +46,7 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--noise-dt", type=float, default=1e-3)
     parser.add_argument("--chunk-size", type=int, default=None)
+    parser.add_argument("--sample-time", type=float, default=None)
     args = parser.parse_args(argv)
 
     import bbtool as bb
@@ -71,12 +75,21 @@ def main(argv=None) -> int:
             MonteCarlo(scenario, runs=args.runs, spreads=spreads, seed=1, chunk_size=chunk)
         )
 
+    def sampled():
+        run_montecarlo(
+            MonteCarlo(scenario, runs=args.runs, spreads=spreads, seed=1, chunk_size=chunk,
+                       sample_time=args.sample_time)
+        )
+
+    cases = [("baseline", baseline), ("montecarlo", montecarlo)]
+    if args.sample_time is not None:
+        cases.append(("sampled", sampled))
     simulate_batch(loop, T, X0[:8])  # warm-up
     run_montecarlo(MonteCarlo(scenario, runs=4, spreads=spreads, seed=1))
-    times = {"baseline": [], "montecarlo": []}
-    cpu = {"baseline": [], "montecarlo": []}
+    times = {name: [] for name, _ in cases}
+    cpu = {name: [] for name, _ in cases}
     for _ in range(args.repeats):
-        for name, fn in (("baseline", baseline), ("montecarlo", montecarlo)):
+        for name, fn in cases:
             start, start_cpu = time.perf_counter(), time.process_time()
             fn()
             times[name].append(time.perf_counter() - start)
@@ -91,10 +104,11 @@ def main(argv=None) -> int:
             f"{median_cpu[name]:8.2f} s CPU; {1e3 * value / args.runs:.3f} ms per run wall, "
             f"{1e3 * median_cpu[name] / args.runs:.3f} ms per run CPU"
         )
-    print(
-        f"ratio montecarlo / baseline per run: {median['montecarlo'] / median['baseline']:.2f} "
-        f"wall, {median_cpu['montecarlo'] / median_cpu['baseline']:.2f} CPU"
-    )
+    for name, _ in cases[1:]:
+        print(
+            f"ratio {name} / baseline per run: {median[name] / median['baseline']:.2f} "
+            f"wall, {median_cpu[name] / median_cpu['baseline']:.2f} CPU"
+        )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory: {peak:.0f} MiB")
     return 0
