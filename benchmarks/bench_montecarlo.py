@@ -17,7 +17,11 @@ warm-up on a few runs):
   in-place rig right-hand side; the noise streamed, r(t) of every run kept);
 * ``sampled`` (with ``--sample-time TS``): the same study with the sampled-data
   controller at period TS (:func:`bbtool.sampled.simulate_sampled_batch`: the discrete
-  law at the ticks, the plant by RK4 on 1 ms substeps).
+  law at the ticks, the plant by RK4 on 1 ms substeps);
+* ``rhs_floor`` (with ``--floor``): the rig loop's right-hand side alone
+  (:class:`bbtool.sim.rig_rhs.RigRHS`), evaluated 4 x (number of noise intervals) times on
+  batches of the chunk size, as many batches as the study has chunks: the cost no
+  integrator on the noise grid can go below.
 
 Printed: the median wall-clock and CPU (process) time of each, the cost per run and the
 ratio of the per-run costs, and the peak resident memory of the process.  On a shared
@@ -47,6 +51,7 @@ def main(argv=None) -> int:
     parser.add_argument("--noise-dt", type=float, default=1e-3)
     parser.add_argument("--chunk-size", type=int, default=None)
     parser.add_argument("--sample-time", type=float, default=None)
+    parser.add_argument("--floor", action="store_true")
     args = parser.parse_args(argv)
 
     import bbtool as bb
@@ -81,9 +86,32 @@ def main(argv=None) -> int:
                        sample_time=args.sample_time)
         )
 
+    def rhs_floor():
+        from bbtool.montecarlo import _designs
+        from bbtool.rig import loop_initial_state, rig_loop
+        from bbtool.sim.fused import fused
+        from bbtool.sim.rig_rhs import RigRHS
+
+        study = MonteCarlo(scenario, runs=args.runs, spreads=spreads, seed=1)
+        rig_nominal = scenario.nominal()
+        rig = rig_loop(rig_nominal, study.rig, "state", *_designs(scenario, rig_nominal))
+        params = fused(rig).plan.loop.params
+        state = loop_initial_state(rig, rig_nominal, scenario.plant_x0)
+        steps = int(round(8.0 / args.noise_dt))
+        for lo in range(0, args.runs, chunk):
+            size = min(chunk, args.runs - lo)
+            members = {**params, **study.plants(np.arange(lo, lo + size))}
+            rhs = RigRHS(rig.rig_design, members, size)
+            Y = np.repeat(state[:, None], size, axis=1)
+            out, u = np.empty_like(Y), np.zeros((2, size))
+            for i in range(4 * steps):
+                rhs(i * 0.25 * args.noise_dt, Y, u, out)
+
     cases = [("baseline", baseline), ("montecarlo", montecarlo)]
     if args.sample_time is not None:
         cases.append(("sampled", sampled))
+    if args.floor:
+        cases.append(("rhs_floor", rhs_floor))
     simulate_batch(loop, T, X0[:8])  # warm-up
     run_montecarlo(MonteCarlo(scenario, runs=4, spreads=spreads, seed=1))
     times = {name: [] for name, _ in cases}
