@@ -91,9 +91,9 @@ def test_the_histogram_leaves_the_diverged_runs_out_and_counts_them():
     np.testing.assert_allclose([p.get_x() for p in first], edges[:-1])
     assert sum(p.get_height() for p in first) == good.sum()
     assert sum(p.get_height() for p in second) == (~good).sum()
-    text = " ".join(t.get_text() for t in hist.texts)
-    assert f"{(~diverged).sum()} runs that did not diverge" in text
-    assert f"{diverged.sum()} diverged (not drawn)" in text
+    title = hist.get_title()
+    assert f"of the {(~diverged).sum()} runs that did not diverge" in title
+    assert f"({diverged.sum()} diverged, not drawn)" in title
     summary = result.summary()
     assert summary["diverged"] == diverged.sum()
     assert summary["did_not_converge"] == (~good).sum()

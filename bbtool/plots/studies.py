@@ -282,7 +282,7 @@ def figure_montecarlo(result: MonteCarloResult) -> Figure:
 
     The histogram holds the runs that did not diverge (their r - r* at t_end, stacked:
     converged, and did not converge), the final errors the JSON percentiles are taken
-    from; the panel says how many runs diverged and are not drawn (a diverged run's
+    from; the panel's title says how many runs diverged and are not drawn (a diverged run's
     error is that at its divergence time, see :meth:`MonteCarloResult.table`).
     """
     from matplotlib.figure import Figure
@@ -321,12 +321,10 @@ def _final_error_histogram(ax, result: MonteCarloResult) -> None:
                    f"did not converge ({counts['did_not_converge']})"],
         )
     ax.axvspan(-tol, tol, color="tab:green", alpha=0.2, label=f"|r - r*| <= {tol:g} mm")
-    ax.text(
-        0.02, 0.97,
-        f"{errors.size} runs that did not diverge\n{counts['diverged']} diverged (not drawn)",
-        transform=ax.transAxes, va="top", fontsize=9,
-    )
     ax.set_xlabel("r - r* at t_end [mm]")
     ax.set_ylabel("runs")
-    ax.set_title("final tracking error")
+    ax.set_title(
+        f"final tracking error of the {errors.size} runs that did not diverge\n"
+        f"({counts['diverged']} diverged, not drawn)", fontsize=10,
+    )
     ax.legend(loc="upper right", fontsize=8)
