@@ -425,12 +425,9 @@ def simulate_sampled_batch(
                   for k in ("m", "R", "J", "J_B", "g")}
     reference = law.nominal.output_array(T).T  # (5, N)
 
-    diverged = np.zeros(nb, dtype=bool)
-    diverged_at = np.full(nb, np.nan)
-    divergence: list[str | None] = [None] * nb
-    final_time = np.full(nb, t_end)
-    final_states = np.full((nb, n), np.nan)
-    final_outputs = np.full((nb, len(names)), np.nan)
+    res = GridResponse.unfinished(T, names, nb, n)
+    diverged, diverged_at, divergence = res.diverged, res.diverged_at, res.divergence
+    final_time, final_states, final_outputs = res.final_time, res.final_states, res.final_outputs
 
     active = np.arange(nb)
     alive = np.ones(nb, dtype=bool)
@@ -513,15 +510,6 @@ def simulate_sampled_batch(
                 plant = PlantArrays(**{key: getattr(plant, key)[alive]
                                        for key in ("m", "R", "J", "J_B", "g")})
                 alive = np.ones(active.size, dtype=bool)
-    return GridResponse(
-        time=T,
-        outputs=record.outputs if full_record else None,
-        output_names=names,
-        diverged=diverged,
-        diverged_at=diverged_at,
-        divergence=divergence,
-        final_time=final_time,
-        final_states=final_states,
-        final_outputs=final_outputs,
-        nsteps=k * substeps,
-    )
+    res.outputs = record.outputs if full_record else None
+    res.nsteps = k * substeps
+    return res

@@ -77,6 +77,22 @@ class GridResponse:
     final_outputs: np.ndarray
     nsteps: int = 0
 
+    @classmethod
+    def unfinished(cls, time: np.ndarray, output_names, nb: int, nstates: int) -> GridResponse:
+        """A batch before its integration: no member diverged, final time the last sample,
+        final states and outputs NaN, no outputs; the integrators fill it in."""
+        return cls(
+            time=time,
+            outputs=None,
+            output_names=tuple(output_names),
+            diverged=np.zeros(nb, dtype=bool),
+            diverged_at=np.full(nb, np.nan),
+            divergence=[None] * nb,
+            final_time=np.full(nb, float(time[-1])),
+            final_states=np.full((nb, nstates), np.nan),
+            final_outputs=np.full((nb, len(output_names)), np.nan),
+        )
+
     def output(self, name: str) -> np.ndarray:
         """One output for every member, shape (B, N)."""
         return self.outputs[:, self.output_names.index(name), :]
@@ -260,12 +276,9 @@ def simulate_on_grid(
     steps = np.concatenate([[T[0]], inner, [T[-1]]])
     cells = np.clip(np.searchsorted(grid, steps[:-1], side="right") - 1, 0, grid.size - 2)
 
-    diverged = np.zeros(nb, dtype=bool)
-    diverged_at = np.full(nb, np.nan)
-    divergence: list[str | None] = [None] * nb
-    final_time = np.full(nb, T[-1])
-    final_states = np.full((nb, n), np.nan)
-    final_outputs = np.full((nb, len(names)), np.nan)
+    res = GridResponse.unfinished(T, names, nb, n)
+    diverged, diverged_at, divergence = res.diverged, res.diverged_at, res.divergence
+    final_time, final_states, final_outputs = res.final_time, res.final_states, res.final_outputs
 
     def params_of(members: np.ndarray) -> dict:
         return {**params, **{k: params[k][members] for k in per_member}}
@@ -399,18 +412,9 @@ def simulate_on_grid(
         final_outputs[active[alive]] = outputs_at(
             float(T[-1]), Y[:, alive], u_end[:, alive], params_of(active[alive])
         ).T
-    return GridResponse(
-        time=T,
-        outputs=record.outputs if full_record else None,
-        output_names=names,
-        diverged=diverged,
-        diverged_at=diverged_at,
-        divergence=divergence,
-        final_time=final_time,
-        final_states=final_states,
-        final_outputs=final_outputs,
-        nsteps=steps.size - 1,
-    )
+    res.outputs = record.outputs if full_record else None
+    res.nsteps = steps.size - 1
+    return res
 
 
 class _Inside:
