@@ -209,13 +209,22 @@ SAMPLED = bb.Scenario(
 )
 
 
-@pytest.fixture(scope="module")
-def sampled_study():
-    spreads = tuple(parse_spread(s) for s in ("m=12%", "J=10%", "R=5%"))
-    return MonteCarlo(SAMPLED, runs=8, spreads=spreads, seed=4, chunk_size=8, sample_time=0.02)
+SAMPLED_CASES = {
+    # state feedback, Ts a multiple of noise_dt, runs that diverge and runs that do not
+    "state": (SAMPLED, ("m=12%", "J=10%", "R=5%"), 0.02, 8),
+    # output feedback (observer by forward Euler), Ts not a multiple of noise_dt
+    "output": (bb.Scenario(controller="output", t_end=6.0, samples=61,
+                           rig=Rig(noise_std=2e-4, noise_dt=0.01, tau_max=1.5)),
+               ("J=10%",), 0.015, 4),
+    # integral action (z by forward Euler) on mismatched plants
+    "integral": (bb.Scenario(t_end=6.0, samples=61, integral_pole=-3.0,
+                             rig=Rig(noise_std=5e-4, noise_dt=0.004)),
+                 ("m=8%",), 0.014, 4),
+}
 
 
-def test_each_sampled_run_is_the_single_sampled_run_on_its_plant(sampled_study):
+@pytest.mark.parametrize("case", SAMPLED_CASES)
+def test_each_sampled_run_is_the_single_sampled_run_on_its_plant(case):
     """Every run of a batch against bbtool.sampled on its own plant and its own noise
     (run index i), to 1e-12 m: the same discrete law and RK4 steps in the same order, the
     batch differing only in rounding (np.sin on arrays vs math.sin, the noise joined by
@@ -225,17 +234,26 @@ def test_each_sampled_run_is_the_single_sampled_run_on_its_plant(sampled_study):
 
     from bbtool.sampled import simulate_sampled
 
-    c = run_range(sampled_study, 0, 8)
-    assert 1 <= c["diverged"].sum() <= 7  # both outcomes are compared
-    for i in range(8):
+    scenario, spreads, ts, runs = SAMPLED_CASES[case]
+    study = MonteCarlo(scenario, runs=runs, spreads=tuple(map(parse_spread, spreads)), seed=4,
+                       sample_time=ts)
+    c = run_range(study, 0, runs)
+    if case == "state":
+        assert 1 <= c["diverged"].sum() <= 7  # both outcomes are compared
+    else:
+        assert not c["diverged"].any()
+    for i in range(runs):
         actual = bb.PlantParameters(**{k: float(c[k][i]) for k in ("m", "R", "J", "J_B", "g")})
-        rig = replace(SAMPLED.rig, actual=actual, seed=4)
-        single = simulate_sampled(replace(SAMPLED, rig=rig), 0.02, index=i)
+        rig = replace(scenario.rig, actual=actual, seed=4)
+        single = simulate_sampled(replace(scenario, rig=rig), ts, index=i)
         assert bool(c["diverged"][i]) == single.diverged
         n = single.time.size
         if single.diverged:
             assert c["diverged_at"][i] == pytest.approx(single.diverged_at, abs=1e-12)
-            n = int(np.sum(SAMPLED.timepts < single.diverged_at))  # the batch's samples
+            n = int(np.sum(scenario.timepts < single.diverged_at))  # the batch's samples
+        else:
+            assert c["theta_error"][i] == pytest.approx(
+                single.outputs["theta"][-1] - single.outputs["theta_ref"][-1], abs=1e-12)
         np.testing.assert_allclose(c["r_trace"][i][:n], single.outputs["r"][:n], rtol=0, atol=1e-12)
         assert np.isnan(c["r_trace"][i][single.time.size:]).all()
 
