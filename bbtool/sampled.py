@@ -398,7 +398,7 @@ def simulate_sampled_batch(
     """
     from .model import PlantArrays
     from .sim.divergence import DivergenceCriterion, divergence_sentence
-    from .sim.fixed_step import GridResponse, OutputRecord, _InputRows, _interpolate
+    from .sim.fixed_step import GridResponse, OutputRecord, _InputRows, _Inside, _interpolate
 
     T = np.asarray(timepts, dtype=float)
     if T.ndim != 1 or T.size < 2 or T[0] != 0.0 or not np.all(np.diff(T) > 0):
@@ -433,14 +433,12 @@ def simulate_sampled_batch(
     alive = np.ones(nb, dtype=bool)
     plant = PlantArrays(**per_member)
 
-    def inputs_at(t: float) -> np.ndarray:
-        """(r_noise, tau_dist) of the active members at t, joined linearly: (2, members)."""
+    def input_at(t: float, row: int) -> np.ndarray:
+        """Input ``row`` (0 r_noise, 1 tau_dist) of the batch at t, joined linearly."""
         cell = min(max(int(np.searchsorted(grid, t, side="right")) - 1, 0), grid.size - 2)
         lo, hi = rows_in.pair(cell)
-        if active.size < nb:
-            lo, hi = lo[:, active], hi[:, active]
         weight = float((t - grid[cell]) / (grid[cell + 1] - grid[cell]))
-        return _interpolate(lo, hi, weight, np.empty(lo.shape))
+        return _interpolate(lo[row], hi[row], weight, np.empty(lo.shape[1]))
 
     def leave(columns, t, held: _HeldSignals, x) -> None:
         """Members ``columns`` (of the batch) diverged at t with plant state x."""
@@ -452,16 +450,19 @@ def simulate_sampled_batch(
             final_states[j] = np.concatenate([x[:, i], X[4:, i]])
             final_outputs[j] = outputs[:, c]
             alive[i] = False
+        nonlocal n_alive
+        n_alive -= len(columns)
 
     substeps = substep_count(ts, max_substep)
+    inside, n_alive = _Inside(criterion, nb), nb
     next_sample, t, k = 0, 0.0, 0
     with np.errstate(all="ignore"):
-        while t < t_end - 1e-12 and alive.any():
+        while t < t_end - 1e-12 and n_alive:
             t_next = min((k + 1) * ts, t_end)
             xd = X[4:8] if law.output else None
             z = X[-1] if law.integral else None
             tau_command, tau_sat, xd_next, z_next = law.tick(
-                t, ts, X[:4], xd, z, inputs_at(t)[0]
+                t, ts, X[:4], xd, z, input_at(t, 0)
             )
             if k == 0:  # an initial state outside the criterion: diverged at 0
                 bad = np.flatnonzero(~criterion.inside(X[:4]))
@@ -473,13 +474,13 @@ def simulate_sampled_batch(
             last_interval = t_next >= t_end - 1e-12
             for j in range(substeps):
                 s = t + j * h
-                tau_applied = tau_sat + inputs_at(s + 0.5 * h)[1]
+                tau_applied = tau_sat + input_at(s + 0.5 * h, 1)
                 x = X[:4]
                 x_new = held_torque_step(x, tau_applied, h, plant)
                 s_new = s + h
                 side = "right" if last_interval and j == substeps - 1 else "left"
                 stop = int(np.searchsorted(T, s_new, side=side))
-                columns = np.flatnonzero(alive)
+                columns = np.flatnonzero(alive) if stop > next_sample else None
                 for sample in range(next_sample, stop):
                     w = (T[sample] - s) / h
                     held = _HeldSignals(reference[:, sample], x + w * (x_new - x),
@@ -487,14 +488,15 @@ def simulate_sampled_batch(
                     record.sample(sample, active[columns], held.values(names, columns))
                 next_sample = max(next_sample, stop)
                 X[:4] = x_new
-                bad = np.flatnonzero(alive & ~criterion.inside(x_new))
+                suspects = inside.suspects(x_new, alive, n_alive == alive.size)
+                bad = suspects[~criterion.inside(x_new[:, suspects])] if suspects.size else suspects
                 if bad.size:
                     held = _HeldSignals(law.nominal.outputs(s_new), x_new, tau_command,
                                         tau_sat, tau_applied, xd)
                     leave(bad, s_new, held, x_new)
-                    if not alive.any():
+                    if not n_alive:
                         break
-            if last_interval and alive.any():  # the members that reached t_end
+            if last_interval and n_alive:  # the members that reached t_end
                 held = _HeldSignals(reference[:, -1], X[:4], tau_command, tau_sat,
                                     tau_applied, xd)
                 columns = np.flatnonzero(alive)
@@ -505,11 +507,13 @@ def simulate_sampled_batch(
             if law.integral:
                 X[-1] = z_next
             t, k = t_next, k + 1
-            if np.count_nonzero(~alive) * 4 > alive.size:  # compact the batch
+            if (alive.size - n_alive) * 4 > alive.size:  # compact the batch
                 active, X = active[alive], X[:, alive]
+                rows_in.select(active)
                 plant = PlantArrays(**{key: getattr(plant, key)[alive]
                                        for key in ("m", "R", "J", "J_B", "g")})
                 alive = np.ones(active.size, dtype=bool)
+                inside = _Inside(criterion, active.size)
     res.outputs = record.outputs if full_record else None
     res.nsteps = k * substeps
     return res
