@@ -14,7 +14,14 @@ warm-up on a few runs):
 * ``montecarlo``: :func:`bbtool.montecarlo.run_montecarlo` of the same loop on ``--runs``
   rigs with ``m=10% J=10% JB=10% R=5%`` and 1 mm of measurement noise every 1 ms, in
   chunks of ``--chunk-size`` runs (RK4 on the noise grid, 8,000 steps of 4 stages, the
-  in-place rig right-hand side; the noise streamed, r(t) of every run kept).
+  in-place rig right-hand side; the noise streamed, r(t) of every run kept);
+* ``sampled`` (with ``--sample-time TS``): the same study with the sampled-data
+  controller at period TS (:func:`bbtool.sampled.simulate_sampled_batch`: the discrete
+  law at the ticks, the plant by RK4 on 1 ms substeps);
+* ``rhs_floor`` (with ``--floor``): the rig loop's right-hand side alone
+  (:class:`bbtool.sim.rig_rhs.RigRHS`), evaluated 4 x (number of noise intervals) times on
+  batches of the chunk size, as many batches as the study has chunks: the cost no
+  integrator on the noise grid can go below.
 
 Printed: the median wall-clock and CPU (process) time of each, the cost per run and the
 ratio of the per-run costs, and the peak resident memory of the process.  On a shared
@@ -43,6 +50,8 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--noise-dt", type=float, default=1e-3)
     parser.add_argument("--chunk-size", type=int, default=None)
+    parser.add_argument("--sample-time", type=float, default=None)
+    parser.add_argument("--floor", action="store_true")
     args = parser.parse_args(argv)
 
     import bbtool as bb
@@ -71,12 +80,44 @@ def main(argv=None) -> int:
             MonteCarlo(scenario, runs=args.runs, spreads=spreads, seed=1, chunk_size=chunk)
         )
 
+    def sampled():
+        run_montecarlo(
+            MonteCarlo(scenario, runs=args.runs, spreads=spreads, seed=1, chunk_size=chunk,
+                       sample_time=args.sample_time)
+        )
+
+    def rhs_floor():
+        from bbtool.montecarlo import _designs
+        from bbtool.rig import loop_initial_state, rig_loop
+        from bbtool.sim.fused import fused
+        from bbtool.sim.rig_rhs import RigRHS
+
+        study = MonteCarlo(scenario, runs=args.runs, spreads=spreads, seed=1)
+        rig_nominal = scenario.nominal()
+        rig = rig_loop(rig_nominal, study.rig, "state", *_designs(scenario, rig_nominal))
+        params = fused(rig).plan.loop.params
+        state = loop_initial_state(rig, rig_nominal, scenario.plant_x0)
+        steps = int(round(8.0 / args.noise_dt))
+        for lo in range(0, args.runs, chunk):
+            size = min(chunk, args.runs - lo)
+            members = {**params, **study.plants(np.arange(lo, lo + size))}
+            rhs = RigRHS(rig.rig_design, members, size)
+            Y = np.repeat(state[:, None], size, axis=1)
+            out, u = np.empty_like(Y), np.zeros((2, size))
+            for i in range(4 * steps):
+                rhs(i * 0.25 * args.noise_dt, Y, u, out)
+
+    cases = [("baseline", baseline), ("montecarlo", montecarlo)]
+    if args.sample_time is not None:
+        cases.append(("sampled", sampled))
+    if args.floor:
+        cases.append(("rhs_floor", rhs_floor))
     simulate_batch(loop, T, X0[:8])  # warm-up
     run_montecarlo(MonteCarlo(scenario, runs=4, spreads=spreads, seed=1))
-    times = {"baseline": [], "montecarlo": []}
-    cpu = {"baseline": [], "montecarlo": []}
+    times = {name: [] for name, _ in cases}
+    cpu = {name: [] for name, _ in cases}
     for _ in range(args.repeats):
-        for name, fn in (("baseline", baseline), ("montecarlo", montecarlo)):
+        for name, fn in cases:
             start, start_cpu = time.perf_counter(), time.process_time()
             fn()
             times[name].append(time.perf_counter() - start)
@@ -91,10 +132,11 @@ def main(argv=None) -> int:
             f"{median_cpu[name]:8.2f} s CPU; {1e3 * value / args.runs:.3f} ms per run wall, "
             f"{1e3 * median_cpu[name] / args.runs:.3f} ms per run CPU"
         )
-    print(
-        f"ratio montecarlo / baseline per run: {median['montecarlo'] / median['baseline']:.2f} "
-        f"wall, {median_cpu['montecarlo'] / median_cpu['baseline']:.2f} CPU"
-    )
+    for name, _ in cases[1:]:
+        print(
+            f"ratio {name} / baseline per run: {median[name] / median['baseline']:.2f} "
+            f"wall, {median_cpu[name] / median_cpu['baseline']:.2f} CPU"
+        )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory: {peak:.0f} MiB")
     return 0
