@@ -106,14 +106,19 @@ def controller_canonical_rows(model, t) -> np.ndarray:
     """Rows q_0, ..., q_n of the LTV controller canonical transformation, shape (N, n+1, n).
 
     q_0 = e_n^T C(t)^{-1} with C the Silverman-Meadows controllability matrix, and
-    q_{k+1} = q_k A + q_k'.  T(t) = [q_0; ...; q_{n-1}] takes x' = A x + b u to controller
-    canonical form z_k' = z_{k+1} (k < n-1), z_{n-1}' = q_n x + u.  Needs A to order
-    2n-2 and b to order 2n-1 (all derivatives exact).
+    q_{k+1} = q_k A + q_k' (any n: 4 for eq. (8), 5 for the system augmented with the
+    integral of r - r*, :class:`bbtool.integral.AugmentedLTV`).  T(t) = [q_0; ...;
+    q_{n-1}] takes x' = A x + b u to controller canonical form z_k' = z_{k+1} (k < n-1),
+    z_{n-1}' = q_n x + u.  Needs A to order 2n-2 and b to order 2n-1 (all derivatives
+    exact).
     """
     n = model.n
     t = np.atleast_1d(np.asarray(t, dtype=float))
-    A_d = model.A_derivatives(t, 2 * n - 2)
-    b_d = model.b_derivatives(t, 2 * n - 1)
+    if hasattr(model, "derivatives"):  # A and b from one evaluation (BallBeamLTV, AugmentedLTV)
+        A_d, b_d = model.derivatives(t, 2 * n - 1)
+        A_d = A_d[: 2 * n - 1]
+    else:
+        A_d, b_d = model.A_derivatives(t, 2 * n - 2), model.b_derivatives(t, 2 * n - 1)
     C_d = controllability_columns(A_d, b_d, count=n, derivatives=n)
     q0_d = inverse_derivatives(C_d)[:, :, n - 1, :]
     return observability_rows(A_d[: n + 1], q0_d, count=n + 1)[0]

@@ -106,38 +106,23 @@ def augmented_stacks(A_d: np.ndarray, b_d: np.ndarray) -> tuple[np.ndarray, np.n
     return A_a, b_a
 
 
-class AugmentedLTV:
+class AugmentedLTV(BallBeamLTV):
     """The augmented LTV system (A_a(t), b_a(t), c_a) along a nominal, n = 5.
 
     Implements the ``LTVModel`` protocol of :mod:`bbtool.silverman` like
-    :class:`bbtool.ltv.BallBeamLTV` (whose exact derivatives it extends), so the
-    Silverman-Meadows machinery, :func:`bbtool.silverman.uniform_rank` and the LTV
+    :class:`bbtool.ltv.BallBeamLTV`, whose exact derivatives (and breakpoints) it extends,
+    so the Silverman-Meadows machinery, :func:`bbtool.silverman.uniform_rank` and the LTV
     Ackermann formula apply unchanged; c_a = e_1^T (the measured ball position).
     """
 
     n = 5
 
-    def __init__(self, nominal: NominalTrajectory) -> None:
-        self.nominal = nominal
-        self.plant_model = BallBeamLTV(nominal)
-
     def __repr__(self) -> str:
         return f"AugmentedLTV(nominal=<{self.nominal.description}>)"
 
-    @property
-    def breakpoints(self) -> tuple[float, ...]:
-        """Those of eq. (8) (:attr:`bbtool.ltv.BallBeamLTV.breakpoints`) [s]."""
-        return self.plant_model.breakpoints
-
     def derivatives(self, t, order: int) -> tuple[np.ndarray, np.ndarray]:
         """(A_a stack, b_a stack) to ``order``, from one Taylor propagation of eq. (8)."""
-        return augmented_stacks(*self.plant_model.derivatives(t, order))
-
-    def A_derivatives(self, t, order: int) -> np.ndarray:
-        return self.derivatives(t, order)[0]
-
-    def b_derivatives(self, t, order: int) -> np.ndarray:
-        return self.derivatives(t, order)[1]
+        return augmented_stacks(*super().derivatives(t, order))
 
     def c_derivatives(self, t, order: int) -> np.ndarray:
         c = np.zeros((order + 1, *np.shape(t), 5))
