@@ -119,14 +119,16 @@ def _simulate_text(scenario, summary: Mapping[str, Any]) -> str:
         q = scenario.lqr_weights or LQRWeights()
         w = scenario.kalman_weights or KalmanWeights()
         setting = f"Q {vector(q.q)}, R {q.r:g}" + (
-            f", W {vector(w.w)}, V {w.v:g}" if scenario.controller == "output" else ""
-        )
+            f", Q_I {q.qi:g}" if q.qi is not None else ""  # integral action
+        ) + (f", W {vector(w.w)}, V {w.v:g}" if scenario.controller == "output" else "")
     else:
         setting = f"poles {' '.join(format_pole(p) for p in scenario.poles)}" + (
             f", observer poles {' '.join(format_pole(p) for p in scenario.observer_poles)}"
             if scenario.controller == "output"
             else ""
         )
+        if scenario.integral_pole is not None:
+            setting += f", integral pole {scenario.integral_pole:g}"
     lines = [
         f"{kind}, {scenario.design} design, {setting}"
         + f"; {scenario.samples} samples on [0, {scenario.t_end:g}] s",

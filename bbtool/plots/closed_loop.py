@@ -196,6 +196,9 @@ def _rig_note(scenario) -> str:
     pole = getattr(scenario, "integral_pole", None)
     if pole is not None:
         parts.append(f"integral action, pole {pole:g}")
+    qi = getattr(getattr(scenario, "lqr_weights", None), "qi", None)
+    if qi is not None:  # the lqr design with integral action (bbtool.lqr.integral_lqr_design)
+        parts.append(f"integral action, LQR weight Q_I {qi:g}")
     return "; ".join(parts)
 
 
