@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import sympy as sp
@@ -185,3 +187,26 @@ def test_the_five_gain_schedules_plug_into_the_rig_right_hand_side(design):
         u = rng.normal(0.0, 0.01, (2, nb))
         np.testing.assert_allclose(kernel(t, Y, u, np.empty_like(Y)), plan.rhs(t, Y, u, params),
                                    rtol=1e-13, atol=1e-13)
+
+
+def test_the_ltv_schedule_with_integral_action_plugs_into_the_sampled_controller(monkeypatch):
+    """bbtool.sampled reads (k1..k4, k_I) from the schedule it is given: with the ltv
+    design's schedule (handed in where it builds its IntegralFeedback today) a 2 ms
+    sampled controller follows the continuous loop of the same design."""
+    import bbtool.integral
+    from bbtool.sampled import simulate_sampled
+
+    scenario = bb.Scenario(
+        maneuver=bb.Maneuver(t_f=7.5), t_end=12.0, samples=121, design="ltv",
+        integral_pole=-3.0, rig=Rig(actual=bb.PlantParameters(m=0.105)),
+    )
+    built = scenario.integral_feedback()
+    assert built.design == "ltv"
+    continuous = bb.run_scenario(scenario)
+    paper = bb.run_scenario(dataclasses.replace(scenario, design="paper"))
+    monkeypatch.setattr(bbtool.integral, "IntegralFeedback", lambda *a, **k: built)
+    sampled = simulate_sampled(scenario, 2e-3)
+    assert not sampled.diverged
+    np.testing.assert_allclose(sampled.outputs["r"], continuous.outputs["r"], atol=2e-3)
+    # ... and not the frozen-time design's response, which differs by more
+    assert np.abs(paper.outputs["r"] - continuous.outputs["r"]).max() > 1e-2
