@@ -183,7 +183,8 @@ class RigRHS:
         and p = g / (1 + t^2): (g/2) sin = t p, (g/2) cos = p - g/2.  Returns (s, c).
 
         One vectorized tangent instead of numpy's scalar-loop sine and cosine (about 6x
-        cheaper here); a few ulp from np.sin and np.cos for |theta| < pi.
+        cheaper here); within a few ulp of g/2 of (g/2) np.sin and (g/2) np.cos for
+        |theta| < pi.
         """
         np.multiply(theta, 0.5, out=w)
         np.tan(w, out=w)  # t
