@@ -170,16 +170,16 @@ def error_norm(h, Y: np.ndarray, y_new: np.ndarray, rtol: float, atol: float,
 
     As scipy's RK45: err = h sum_s E_s K_s, scaled by atol + rtol max(|Y|, |y_new|); a
     step passes the error test where the norm is below 1.  Computed in the workspace
-    (``ws.row`` holds the result).
+    (``ws.row`` holds the result) as (sum_s (h E_s / rtol) K_s) / (max(|Y|, |y_new|) +
+    atol / rtol), the same ratio with one pass less.
     """
     err, scale, other = ws.tmp, ws.scale, ws.stage
     nonzero, stages = _E_TERMS
-    combine([h * e for e in nonzero], [ws.K[s] for s in stages], err, other)
+    combine([h * (e / rtol) for e in nonzero], [ws.K[s] for s in stages], err, other)
     np.abs(Y, out=scale)
     np.abs(y_new, out=other)
     np.maximum(scale, other, out=scale)
-    np.multiply(scale, rtol, out=scale)
-    np.add(scale, atol, out=scale)
+    np.add(scale, atol / rtol, out=scale)
     np.divide(err, scale, out=err)
     return rms_norm(err, ws.row, squares=err)
 
@@ -193,8 +193,11 @@ def rms_norm(values: np.ndarray, out: np.ndarray | None = None,
     """
     squares = np.multiply(values, values, out=squares)
     total = np.empty(values.shape[1:]) if out is None else out
-    total[...] = squares[0]
-    for row in squares[1:]:
+    if len(squares) > 1:
+        np.add(squares[0], squares[1], out=total)
+    else:
+        total[...] = squares[0]
+    for row in squares[2:]:
         np.add(total, row, out=total)
     np.divide(total, values.shape[0], out=total)
     e = np.sqrt(total, out=total)
