@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import statistics
 import sys
 import time
@@ -153,7 +154,8 @@ def main(argv=None) -> int:
     single_cpu = statistics.median(CPU[id(t)][0] for t in singles)
     print(
         f"{args.controller}-feedback loop, {T.size} samples to t = {T[-1]:g} s, "
-        f"r0 +-{spread[0]:g} m, theta0 +-{spread[1]:g} rad around x*(0)"
+        f"r0 +-{spread[0]:g} m, theta0 +-{spread[1]:g} rad around x*(0); load average "
+        f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs"
     )
     print(
         f"single   1 run   : median {1e3 * single:8.2f} ms over {args.singles} runs "
