@@ -149,3 +149,27 @@ def test_plant_parameters_given_to_the_batch_reach_the_in_place_rhs(design):
     assert np.max(np.abs(out - expected)) <= 1e-12 * (1.0 + np.abs(expected).max())
     default = plan.rhs(2.5, Y, np.zeros(0), dict(loop.params))
     assert np.max(np.abs(out - default)) > 1e-3  # the plant did change
+
+
+@pytest.mark.parametrize("steps", ["grid", "member"])
+def test_every_sample_is_a_state_or_nan_after_the_divergence(design, steps):
+    """The samples are allocated unfilled: each is written, or blanked after the member's
+    divergence -- also for members stopped at the start and after the batch compacts."""
+    nominal = design[0]
+    loop = _loop(design, "state")
+    rng = np.random.default_rng(8)
+    x = np.tile(nominal.state(0.0), (40, 1))
+    x[:, 0] += rng.uniform(-0.1, 0.1, 40)
+    x[:, 2] += rng.uniform(-0.2, 0.2, 40)
+    x[:20, 0] += 0.5  # like (0.5, -0.8): these diverge, and the grid batch compacts
+    x[:20, 2] += rng.uniform(-0.9, -0.7, 20)
+    x[0, 0] = 5.5  # beyond the 5 m beam from the start
+    X0 = batch_initial_states(loop, nominal, x)
+    res = simulate_batch(loop, TIMES, X0, steps=steps)
+    assert res.diverged[0] and res.diverged_at[0] == 0.0
+    assert 0.2 < res.diverged.mean() < 0.9
+    for i in range(40):
+        states = res.states[i]
+        kept = TIMES <= res.final_time[i]
+        assert np.isfinite(states[:, kept]).all()
+        assert np.isnan(states[:, ~kept]).all()
