@@ -90,7 +90,10 @@ def substep_count(ts: float, max_substep: float = MAX_SUBSTEP) -> int:
 
 
 class SampledLaw:
-    """The discrete-time blocks of a sampled-data loop at one tick t_k (module docstring).
+    """The discrete-time blocks of a sampled-data loop at one tick t_k (module docstring):
+    the state feedback of section 4.1 (or the observer-based one of section 4.2) evaluated
+    at t_k and held, the observer's eq. of section 4.2 and the integral of r - r* stepped by
+    forward Euler.
 
     Built from a scenario's design (nominal, gains k(t) or the 5-state gains of integral
     action, observer gains H(t) and the entries of A(t), b(t)) and the rig's torque limit.
