@@ -307,6 +307,8 @@ def figure_montecarlo(result: MonteCarloResult) -> Figure:
 
 def _final_error_histogram(ax, result: MonteCarloResult) -> None:
     """Final r - r* [mm] of the runs that did not diverge, converged and not, stacked."""
+    from matplotlib.ticker import MaxNLocator
+
     c = result.columns
     kept = ~np.asarray(c["diverged"], dtype=bool)
     errors = 1e3 * result.final_errors()
@@ -323,6 +325,7 @@ def _final_error_histogram(ax, result: MonteCarloResult) -> None:
     ax.axvspan(-tol, tol, color="tab:green", alpha=0.2, label=f"|r - r*| <= {tol:g} mm")
     ax.set_xlabel("r - r* at t_end [mm]")
     ax.set_ylabel("runs")
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))  # counts of runs
     ax.set_title(
         f"final tracking error of the {errors.size} runs that did not diverge\n"
         f"({counts['diverged']} diverged, not drawn)", fontsize=10,
