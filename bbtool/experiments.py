@@ -884,8 +884,6 @@ def simulate_table(scenario=None, *, sample_time: float | None = None) -> Simula
     if sample_time is None:
         resp = run_scenario(scenario)
     else:
-        if scenario.integral_action:
-            raise ParameterError("integral action and a sample time cannot be combined yet")
         from .sampled import simulate_sampled
 
         resp = simulate_sampled(scenario, sample_time)

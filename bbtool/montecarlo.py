@@ -342,12 +342,7 @@ class StudyRecord:
 
 def _designs(scenario: Scenario, nominal):
     feedback, observer = scenario.gain_schedules(nominal)  # any design, its gain bound
-    integral = None
-    if scenario.integral_pole is not None:
-        from .integral import IntegralFeedback
-
-        integral = IntegralFeedback(nominal, scenario.poles, scenario.integral_pole)
-    return feedback, observer, integral
+    return feedback, observer, scenario.integral_feedback(nominal)  # None without it
 
 
 def _reduce(res, record: StudyRecord, indices: np.ndarray, plants: dict) -> dict[str, np.ndarray]:

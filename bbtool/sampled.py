@@ -10,7 +10,7 @@ here sample interval by sample interval.  At every tick t_k = k Ts:
   x_hat_k = x*(t_k) + x_hat_delta_k;
 * the torque is saturated (``tau_max``) and held constant on [t_k, t_k + Ts) (zero-order
   hold), plus the disturbance;
-* with integral action (``scenario.integral_pole``, :mod:`bbtool.integral`) the law is
+* with integral action (``scenario.integral_action``, :mod:`bbtool.integral`) the law is
   tau_k = tau*(t_k) - k(t_k)^T (x_k - x*(t_k)) - k_I(t_k) z_k with the gains of the
   5-state design, and the integral of r_k - r*(t_k) is discretized like the observer,
   by forward Euler: z_{k+1} = z_k + Ts (r_k - r*(t_k)), z_0 = 0;
@@ -106,13 +106,9 @@ class SampledLaw:
 
         self.nominal = scenario.nominal() if nominal is None else nominal
         feedback, observer = scenario.gain_schedules(self.nominal)
-        self.integral = scenario.integral_pole is not None
-        if self.integral:
-            from .integral import IntegralFeedback
-
-            self.gains = IntegralFeedback(
-                self.nominal, scenario.poles, scenario.integral_pole
-            ).schedule
+        self.integral = scenario.integral_action
+        if self.integral:  # the 5-state gains of the scenario's design
+            self.gains = scenario.integral_feedback(self.nominal).schedule
         else:
             self.gains = feedback.schedule
         self.output = scenario.controller == "output"

@@ -712,13 +712,6 @@ def test_bad_integral_action(fails, base, defect, fragment):
     fails([*base, *defect], fragment)
 
 
-@pytest.mark.parametrize("design", [["--design", "ltv", "--integral", "-2"],
-                                    ["--design", "lqr", "--lqr-qi", "100"]])
-def test_montecarlo_integral_action_needs_the_paper_design_so_far(fails, design):
-    fails([*MONTECARLO_BASE, *design],
-          "montecarlo: integral action runs with --design paper only so far")
-
-
 def test_simulate_ltv_integral_on_the_paper_maneuver_is_refused_by_the_gain_bound(fails):
     fails([*BASE["simulate"], "--design", "ltv", "--integral", "-3"],
           "the LTV state-feedback design with integral action gives gains too large to use: "

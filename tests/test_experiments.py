@@ -265,8 +265,6 @@ def test_to_files_is_all_or_nothing(tmp_path):
         (lambda: bb.plan_table(samples=5).figure("figure2"),
          "no figure 'figure2'; this experiment draws 'figure3'"),
         (lambda: bb.simulate_table("state"), "scenario must be a bbtool Scenario"),
-        (lambda: bb.simulate_table(Scenario(integral_pole=-3.0), sample_time=0.01),
-         "integral action and a sample time cannot be combined"),
         (lambda: bb.reproduce(Scenario("output")),
          "reproduce needs a Scenario with controller 'state'"),
     ],

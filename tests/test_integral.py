@@ -98,9 +98,9 @@ def _cli(argv):
         (["simulate", "--controller", "state", "--design", "ltv", "--integral", "-2"],
          "k_I reaches"),  # the paper's maneuver: the LTV gains jump at t_i (gain bound)
         (["montecarlo", "--runs", "2", "--design", "ltv", "--integral", "-2"],
-         "montecarlo: integral action runs with --design paper only so far"),
-        (["montecarlo", "--runs", "2", "--design", "lqr", "--lqr-qi", "100"],
-         "montecarlo: integral action runs with --design paper only so far"),
+         "k_I reaches"),  # the same gain bound as simulate's
+        (["montecarlo", "--runs", "2", "--design", "lqr", "--integral", "-2"],
+         "the lqr design places no poles"),
     ],
 )
 def test_misused_integral_options_say_what_is_valid(argv, words):

@@ -66,6 +66,31 @@ def test_a_run_is_the_single_run_on_its_plant(result):
     np.testing.assert_allclose(single.outputs[0, 0], c["r_trace"][7], rtol=0, atol=1e-12)
 
 
+def test_a_run_with_lqr_integral_action_uses_that_design():
+    """--design lqr --lqr-qi: run 2 re-simulated alone, with the LQR design's own five gains
+    (bbtool.integral.integral_lqr_design, not the frozen-time gains of the paper's design),
+    on its plant and noise, gives the same r(t)."""
+    from bbtool.integral import IntegralFeedback
+    from bbtool.lqr import LQRWeights
+    from bbtool.rig import exogenous_inputs, rig_loop
+    from bbtool.sim.fixed_step import simulate_on_grid
+
+    scenario = bb.Scenario(design="lqr", lqr_weights=LQRWeights(qi=1000.0), samples=81,
+                           rig=Rig(noise_std=5e-4, noise_dt=0.01))
+    s = MonteCarlo(scenario, runs=3, spreads=(parse_spread("m=10%"),), seed=2)
+    c = run_range(s, 0, 3)
+    nominal = scenario.nominal()
+    actual = bb.PlantParameters(m=float(c["m"][2]))
+    rig = Rig(actual=actual, noise_std=5e-4, noise_dt=0.01, seed=2)
+    integral = IntegralFeedback(nominal, design="lqr", weights=scenario.lqr_weights)
+    loop = rig_loop(nominal, rig, "state", bb.StateFeedback(nominal, design="lqr"),
+                    integral=integral)
+    x0 = np.append(bb.initial_state(loop, nominal, scenario.plant_x0)[:4], 0.0)
+    times, U = exogenous_inputs(rig, scenario.t_end, index=2)
+    single = simulate_on_grid(loop, scenario.timepts, x0[None], times, U.T, output_names=("r",))
+    np.testing.assert_allclose(single.outputs[0, 0], c["r_trace"][2], rtol=0, atol=1e-12)
+
+
 def test_summary_counts_and_wilson_interval(result):
     summary = result.summary()
     c = result.columns

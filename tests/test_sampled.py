@@ -133,3 +133,23 @@ def test_discrete_integral_action_removes_the_mismatch_error():
     errors = [np.max(np.abs(simulate_sampled(scenario, ts).outputs["r"] - continuous))
               for ts in (0.02, 0.005)]
     assert errors[1] < errors[0] / 2.5
+
+
+def test_sampled_integral_action_uses_the_scenarios_design():
+    """The LQR with a weight of the integral state (--design lqr --lqr-qi): as Ts -> 0 the
+    sampled loop tends to the continuous loop of the same design, not to the frozen-time
+    design of the paper with integral action (which is a different controller)."""
+    from bbtool.lqr import LQRWeights
+    from bbtool.rig import Rig
+
+    rig = Rig(actual=bb.PlantParameters(m=0.12))
+    lqr = bb.Scenario(t_end=10.0, samples=101, rig=rig, design="lqr",
+                      lqr_weights=LQRWeights(qi=1000.0))
+    paper = bb.Scenario(t_end=10.0, samples=101, rig=rig, integral_pole=-3.0)
+    continuous = bb.run_scenario(lqr).outputs["r"]
+    other = bb.run_scenario(paper).outputs["r"]
+    sampled = simulate_sampled(lqr, 0.002).outputs["r"]
+    to_own = np.max(np.abs(sampled - continuous))
+    assert to_own < 0.1 * np.max(np.abs(other - continuous))
+    assert to_own < 5e-3
+    assert bb.simulate_table(lqr, sample_time=0.002).summary["sample_time"] == 0.002

@@ -103,11 +103,6 @@ def run(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args, setup, args.controller)
     rig = rig_from_args(args, setup)
     scenario = dataclasses.replace(scenario, rig=rig, integral_pole=args.integral)
-    if scenario.integral_action and scenario.design != "paper":
-        raise UsageError(  # the batch builds the frozen-time 5-state gains (bbtool.montecarlo)
-            f"montecarlo: integral action runs with --design paper only so far, got --design "
-            f"{args.design} (bbtool simulate takes --design {args.design} with integral action)"
-        )
     study = MonteCarlo(
         scenario,
         runs=args.runs,
