@@ -522,25 +522,19 @@ def run_montecarlo(
     case.  ``progress`` gets the fraction done, ``on_chunk`` each
     :class:`bbtool.distributed.ChunkStatus`.
     """
-    from .distributed import DaskExecutor, Study, describe, run_study
+    from .distributed import Study, describe, run_study_on
 
     begin = time.perf_counter()
     config = describe(replace(study, chunk_size=1))  # chunking changes nothing
-
-    def report(status):
-        if progress is not None:
-            progress(status.runs_done / status.runs_total)
-        if on_chunk is not None:
-            on_chunk(status)
-
-    distributed = workers is not None or scheduler is not None
-    columns = run_study(
+    columns = run_study_on(
         Study("montecarlo", study.runs, run_range, study, config),
         chunk_size=study.chunk_size,
-        executor=DaskExecutor(workers, scheduler) if distributed else None,
+        workers=workers,
+        scheduler=scheduler,
         checkpoint=checkpoint,
         resume=resume,
-        progress=report,
+        progress=progress,
+        on_chunk=on_chunk,
     )
     nominal = study.scenario.nominal()
     T = study.scenario.timepts
