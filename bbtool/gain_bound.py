@@ -125,18 +125,23 @@ def gain_peaks(schedule, names) -> tuple[GainPeak, ...]:
     return tuple(peaks)
 
 
-def check_gain_bound(schedule, names, max_gain: float, what: str, design: str) -> None:
+def check_gain_bound(
+    schedule, names, max_gain: float, what: str, design: str, *, smoother_helps: bool = True
+) -> None:
     """Raise :class:`GainBoundError` if a gain's peak ratio exceeds ``max_gain``.
 
     The message names the gain, its peak value and time, its value at rest, the ratio and
-    the bound, and says what helps.
+    the bound, and says what helps (a smoother psi only where ``smoother_helps``: the
+    5-state LTV placement needs more derivatives of r* than a smoother psi can make
+    continuous at t_i before the augmented pair loses its uniform controllability).
     """
     bound = validate_max_gain(max_gain)
     worst = max(gain_peaks(schedule, names), key=lambda p: p.ratio)
     if worst.ratio <= bound:
         return
     unit = GAIN_UNITS.get(worst.name, "")
-    advice = "a longer maneuver (larger t_f - t_i), a smoother psi, other poles"
+    smoother = ", a smoother psi" if smoother_helps else ""
+    advice = f"a longer maneuver (larger t_f - t_i){smoother}, other poles"
     advice += " or the paper's design (--design paper)" if design != "paper" else ""
     raise GainBoundError(
         f"{what} gives gains too large to use: {worst.name} reaches {worst.value:.6g} {unit} "

@@ -233,6 +233,7 @@ class IntegralFeedback:
         check_gain_bound(
             self.schedule, INTEGRAL_GAIN_NAMES, self.max_gain,
             f"the {name} state-feedback design with integral action", design,
+            smoother_helps=design != "ltv",
         )
 
     def __repr__(self) -> str:

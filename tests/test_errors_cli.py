@@ -284,7 +284,9 @@ def test_gains_above_the_bound_are_refused(fails, subcommand):
     refuses it, naming the gain, its value and time."""
     fails(argv_for(subcommand, "--max-gain", "1.01"),
           "the paper's state-feedback design gives gains too large to use: k2 reaches ",
-          "times its value at rest", "above the bound max_gain = 1.01; try a longer maneuver")
+          "times its value at rest",
+          "above the bound max_gain = 1.01; try a longer maneuver (larger t_f - t_i), "
+          "a smoother psi, other poles")
 
 
 # -- singular designs -----------------------------------------------------------------------
@@ -715,4 +717,5 @@ def test_bad_integral_action(fails, base, defect, fragment):
 def test_simulate_ltv_integral_on_the_paper_maneuver_is_refused_by_the_gain_bound(fails):
     fails([*BASE["simulate"], "--design", "ltv", "--integral", "-3"],
           "the LTV state-feedback design with integral action gives gains too large to use: "
-          "k_I reaches", "try a longer maneuver")
+          "k_I reaches", "try a longer maneuver (larger t_f - t_i), other poles or the "
+          "paper's design")  # no smoother psi: that loses the 5-state pair's rank
