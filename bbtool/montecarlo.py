@@ -424,6 +424,11 @@ class MonteCarloResult:
             warnings.simplefilter("ignore", RuntimeWarning)  # 'All-NaN slice'
             return np.nanpercentile(self.columns["r_trace"], percentiles, axis=0)
 
+    def fraction_on_beam(self) -> np.ndarray:
+        """The fraction of the runs that have not diverged by each of ``time``, shape (N,):
+        the population :meth:`r_band` takes its percentiles over."""
+        return np.mean(np.isfinite(self.columns["r_trace"]), axis=0)
+
     def final_errors(self) -> np.ndarray:
         """r - r* at t_end [m] of the runs that did not diverge (in run order)."""
         c = self.columns

@@ -83,7 +83,7 @@ def test_the_histogram_leaves_the_diverged_runs_out_and_counts_them():
     assert 0 < diverged.sum() < 16
     kept = 1e3 * c["r_error"][~diverged]
     good = np.asarray(c["converged"], dtype=bool)[~diverged]
-    _, hist = figure_montecarlo(result).axes
+    _, hist, _ = figure_montecarlo(result).axes  # band, histogram, share still on the beam
     first, second = hist.containers
     totals = np.array([a.get_height() + b.get_height() for a, b in zip(first, second, strict=True)])
     expected, edges = np.histogram(kept, bins=40)
@@ -100,6 +100,28 @@ def test_the_histogram_leaves_the_diverged_runs_out_and_counts_them():
     p = np.percentile(np.abs(kept) / 1e3, [5, 50, 95])
     got = summary["final_error_percentiles"]
     np.testing.assert_allclose([got["p5"], got["p50"], got["p95"]], p, rtol=1e-12)
+
+
+def test_figure_montecarlo_shows_the_band_population_when_runs_diverge():
+    """Heavier balls (m up to +14 %) diverge: the band is over the runs still on the beam,
+    and a right axis shows that share at every sample, counted here from the traces."""
+    study = MonteCarlo(Scenario(t_end=6.0, samples=61), runs=8,
+                       spreads=(parse_spread("m=14%"),), seed=4)
+    result = run_montecarlo(study)
+    diverged = np.asarray(result.columns["diverged"], dtype=bool)
+    assert 1 <= diverged.sum() <= 7
+    fig = figure_montecarlo(result)
+    band, hist, share = fig.axes
+    traces = result.columns["r_trace"]
+    (alive,) = share.get_lines()
+    expected = 100 * np.isfinite(traces).sum(axis=0) / traces.shape[0]
+    np.testing.assert_allclose(alive.get_ydata(), expected, rtol=0, atol=1e-12)
+    assert expected[0] == 100 and expected[-1] == 100 * (1 - diverged.mean())
+    (shade,) = [c for c in band.collections if isinstance(c, PolyCollection)]
+    assert shade.get_label() == "5-95 % of the runs not diverged yet"
+    median = lines(band)["median r"].get_ydata()
+    np.testing.assert_allclose(median[-1], np.median(traces[~diverged, -1]), rtol=1e-15)
+    assert renders(fig)
 
 
 @pytest.fixture(scope="module")

@@ -296,6 +296,11 @@ def _mismatch_line(rows) -> str:
 def figure_montecarlo(result: MonteCarloResult) -> Figure:
     """Band plot of r(t) (median, 5-95 %) around r*(t), and a histogram of final r errors.
 
+    The percentiles at each time are those of the runs that have not diverged by then
+    (:meth:`MonteCarloResult.r_band`); when some runs diverge, a dotted line on a right
+    axis shows that population (:meth:`MonteCarloResult.fraction_on_beam`), so that a jump
+    of the band where runs leave is read as what it is.
+
     The histogram holds the runs that did not diverge (their r - r* at t_end, stacked:
     converged, and did not converge), the final errors the JSON percentiles are taken
     from; the panel's title says how many runs diverged and are not drawn (a diverged run's
@@ -306,17 +311,27 @@ def figure_montecarlo(result: MonteCarloResult) -> Figure:
     fig = Figure(figsize=(11, 4.2), layout="constrained")
     band, hist = fig.subplots(1, 2, width_ratios=(3, 2))
     p5, p50, p95 = result.r_band((5, 50, 95))
-    band.fill_between(result.time, p5, p95, color="tab:blue", alpha=0.3, label="5-95 % of runs")
+    alive = 100 * result.fraction_on_beam()
+    some_diverged = bool(np.any(alive < 100))
+    who = "the runs not diverged yet" if some_diverged else "runs"
+    band.fill_between(result.time, p5, p95, color="tab:blue", alpha=0.3, label=f"5-95 % of {who}")
     band.plot(result.time, p50, color="tab:blue", label="median r")
     band.plot(result.time, result.r_ref, "k--", lw=1, label="r* (nominal)")
     band.set_xlabel("t [s]")
     band.set_ylabel("r [m]")
+    if some_diverged:  # the band's population shrinks: say by how much, on its own axis
+        share = band.twinx()
+        share.plot(result.time, alive, color="tab:red", lw=1, ls=":",
+                   label="runs not diverged yet [%]")
+        share.set_ylim(0, 105)
+        share.set_ylabel("runs not diverged yet [%]", color="tab:red")
+        share.tick_params(axis="y", colors="tab:red")
     summary = result.summary()
     band.set_title(
         f"{summary['runs']} runs ({', '.join(summary['vary']) or 'no spread'}): "
         f"{100 * summary['success_fraction']:.1f} % converged"
     )
-    band.legend(loc="best")
+    band.legend(loc="lower left", fontsize=8)
     _final_error_histogram(hist, result)
     return fig
 
@@ -344,6 +359,6 @@ def _final_error_histogram(ax, result: MonteCarloResult) -> None:
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))  # counts of runs
     ax.set_title(
         f"final tracking error of the {errors.size} runs that did not diverge\n"
-        f"({counts['diverged']} diverged, not drawn)", fontsize=10,
+        f"({counts['diverged']} diverged, not drawn)", fontsize=9,
     )
     ax.legend(loc="upper right", fontsize=8)
