@@ -125,12 +125,12 @@ def writing(fun):
 
 
 def increment(Y: np.ndarray, h, weights, K, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
-    """``out = sum_s (h weights[s]) K[s] + Y``, term by term (``h`` scalar or (M,)).
+    """``out = h sum_s weights[s] K[s] + Y`` (``h`` scalar or (M,)).
 
-    ``weights`` are floats, or the pair (nonzero weights, their stages) of :func:`terms`.
+    ``weights`` are floats, or a :class:`Chain` of them (``tmp`` is then not used).
     """
-    nonzero, stages = weights if isinstance(weights, tuple) else terms(weights)
-    combine([h * w for w in nonzero], [K[s] for s in stages], out, tmp)
+    chain = weights if isinstance(weights, Chain) else Chain(weights)
+    chain.sum(h, K, out)
     np.add(out, Y, out=out)
     return out
 
@@ -141,8 +141,42 @@ def terms(weights) -> tuple[list, list]:
     return [w for w, _ in pairs], [s for _, s in pairs]
 
 
-_A_TERMS = [terms(row[:s]) for s, row in enumerate(_A)]
-_B_TERMS, _E_TERMS = terms(_B), terms(_E)
+class Chain:
+    """A fixed weighted sum of stages, ``scale sum_s w_s K[s]``, in nested form.
+
+    With the nonzero weights w_0 .. w_p-1 (stages j_0 .. j_p-1) and the ratios
+    q_i = w_i / w_i+1, the sum is ``scale w_p-1 (K[j_p-1] + q_p-2 (K[j_p-2] + ... +
+    q_0 K[j_0]))``: every operation but the first is in place on the result (an in-place
+    ufunc on two arrays costs about half of one that writes a third array), one
+    multiplication and one addition per term as the plain sum has, and the same rounding
+    bound (each operation rounds a partial sum once).  The ratios of the fixed weights of
+    the tableau lie within a factor 50 of 1.
+    """
+
+    __slots__ = ("stages", "ratios", "last")
+
+    def __init__(self, weights) -> None:
+        nonzero, self.stages = terms(weights)
+        self.ratios = [a / b for a, b in zip(nonzero[:-1], nonzero[1:], strict=True)]
+        self.last = nonzero[-1]
+
+    def sum(self, scale, K, out: np.ndarray) -> np.ndarray:
+        """``out = scale sum_s w_s K[s]`` (``scale`` a float or an array of shape (M,))."""
+        stages, ratios = self.stages, self.ratios
+        if ratios:
+            np.multiply(K[stages[0]], ratios[0], out=out)
+            for j, q in zip(stages[1:-1], ratios[1:], strict=True):
+                np.add(out, K[j], out=out)
+                np.multiply(out, q, out=out)
+            np.add(out, K[stages[-1]], out=out)
+            np.multiply(out, scale * self.last, out=out)
+        else:
+            np.multiply(K[stages[0]], scale * self.last, out=out)
+        return out
+
+
+_A_CHAINS = [None] + [Chain(row[:s]) for s, row in enumerate(_A) if s]
+_B_CHAIN, _E_CHAIN = Chain(_B), Chain(_E)
 
 
 def step(fun, t, h, Y: np.ndarray, ws: Workspace) -> np.ndarray:
@@ -158,8 +192,8 @@ def step(fun, t, h, Y: np.ndarray, ws: Workspace) -> np.ndarray:
     """
     K, z = ws.K, ws.stage
     for s in range(1, STAGES):
-        fun(t + _C[s] * h, increment(Y, h, _A_TERMS[s], K, z, ws.tmp), K[s])
-    y_new = increment(Y, h, _B_TERMS, K, ws.y_new, ws.tmp)
+        fun(t + _C[s] * h, increment(Y, h, _A_CHAINS[s], K, z, ws.tmp), K[s])
+    y_new = increment(Y, h, _B_CHAIN, K, ws.y_new, ws.tmp)
     fun(t + h, y_new, K[STAGES])
     return y_new
 
@@ -174,8 +208,7 @@ def error_norm(h, Y: np.ndarray, y_new: np.ndarray, rtol: float, atol: float,
     atol / rtol), the same ratio with one pass less.
     """
     err, scale, other = ws.tmp, ws.scale, ws.stage
-    nonzero, stages = _E_TERMS
-    combine([h * (e / rtol) for e in nonzero], [ws.K[s] for s in stages], err, other)
+    _E_CHAIN.sum(h / rtol, ws.K, err)
     np.abs(Y, out=scale)
     np.abs(y_new, out=other)
     np.maximum(scale, other, out=scale)

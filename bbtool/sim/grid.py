@@ -345,8 +345,9 @@ def _sample_step(runs: Runs, index, t: float, h: float, Y, K, k0: int, k1: int, 
         return
     out, tmp = (ws.stage, ws.tmp) if ws is not None else (np.empty(Y.shape), np.empty(Y.shape))
     for k in range(k0, k1):
-        target = runs.samples[k] if index is None else out
-        dopri.combine(dopri.dense_weights((runs.time[k] - t) / h, h), K, target, tmp)
-        np.add(target, Y, out=target)
-        if index is not None:
-            runs.samples[k][:, index] = target
+        dopri.combine(dopri.dense_weights((runs.time[k] - t) / h, h), K, out, tmp)
+        np.add(out, Y, out=out)
+        if index is None:
+            runs.samples[k] = out
+        else:
+            runs.samples[k][:, index] = out

@@ -41,7 +41,7 @@ import numpy as np
 __all__ = ["RigRHS", "ideal_design", "batch_rhs"]
 
 _PLANT_KEYS = ("m", "R", "J", "J_B", "g")
-_WORK_ROWS = 10  # scratch rows of the batch's width
+_WORK_ROWS = 5  # scratch rows of the batch's width
 
 
 class RigRHS:
@@ -80,15 +80,8 @@ class RigRHS:
 
     def _constants(self) -> None:
         m, R, J, J_B, g = (self._plant[k] for k in _PLANT_KEYS)
-        translational_inertia = m + J_B / (R * R)
-        self.c_centripetal = m / translational_inertia
-        self.c_sin = 2.0 * self.c_centripetal  # times (g/2) sin(theta)
+        self.c_centripetal = m / (m + J_B / (R * R))  # c_c = m / (m + J_B/R^2)
         self.m, self.g, self.j_total = m, g, J + J_B
-        self.half_g = 0.5 * g
-        # the factors of the rows (r (r_dot theta_dot + (g/2) cos theta), r theta_dot^2)
-        self.row_factors = np.stack(np.broadcast_arrays(2.0 * m, self.c_centripetal))
-        if self.row_factors.ndim == 1:
-            self.row_factors = self.row_factors[:, None]
 
     def _buffers(self, nb: int) -> None:
         self.nb = nb
@@ -111,12 +104,15 @@ class RigRHS:
 
     def __call__(self, t: float, Y: np.ndarray, u: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Write dx/dt at time t [s] of the states Y with inputs u (r_noise, tau_dist rows;
-        none for an ideal loop)."""
+        none for an ideal loop).
+
+        Every operation on two rows writes into one of them where it can: an in-place
+        ufunc costs about half of one that writes a third array.
+        """
         r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = self.nominal_table(t).tolist()
-        gain_values = self.gains(t)
-        k = gain_values.tolist()
+        k = self.gains(t).tolist()
         work = self._work_for(Y.shape[1])
-        products, (acc, w, tau, s, c, r_error) = work[0:4], work[4:10]
+        tau, w, a, b, r_error = work[0], work[1], work[2], work[3], work[4]
         # control law: tau = tau* - k^T (x - x*) [- k_I z], as tau*' - sum k_i x_i, with
         # x - x* the observer's x_hat_delta, or the plant's state with r_m = r + n for r
         # (the k_i x*_i and k_1 n go into the offset tau*' and the sum)
@@ -126,73 +122,72 @@ class RigRHS:
             rows = Y[0:4]
             tau_offset = tau_ref + (k[0] * r_ref + k[1] * r_ref_dot + k[2] * theta_ref
                                     + k[3] * theta_ref_dot)  # fmt: skip
-        np.multiply(rows, gain_values[:4, None], out=products)
-        np.add(products[0], products[1], out=acc)
-        acc += products[2]
-        acc += products[3]
+        np.multiply(rows[0], k[0], out=tau)
+        for row, gain in zip(rows[1:4], k[1:4], strict=True):
+            np.multiply(row, gain, out=w)
+            np.add(tau, w, out=tau)
         if self.exogenous and not self.output_feedback:
             np.multiply(u[0], k[0], out=w)
-            acc += w
+            np.add(tau, w, out=tau)
         if self.output_feedback or self.with_integral:
             # sensor: r_m - r* (the measured tracking error; r_m = r + n on the rig)
             np.subtract(Y[0], r_ref, out=r_error)
             if self.exogenous:
-                r_error += u[0]
+                np.add(r_error, u[0], out=r_error)
         if self.with_integral:
             np.multiply(Y[-1], k[4], out=w)
-            acc += w
+            np.add(tau, w, out=tau)
             out[-1] = r_error  # z' = r_m - r*
-        np.subtract(tau_offset, acc, out=tau)
+        np.subtract(tau_offset, tau, out=tau)
         if self.limit is not None:
             np.clip(tau, -self.limit, self.limit, out=tau)  # tau_sat
         if self.output_feedback:
-            self._observer(t, Y[4:8], r_error, tau, tau_ref, out[4:8], acc, w)
+            self._observer(t, Y[4:8], r_error, tau, tau_ref, out[4:8], a, w)
         if self.exogenous:
             np.add(tau, u[1], out=tau)  # tau_applied
-        self._plant_rates(Y, tau, out, products[0:2], w, s, c)
+        self._plant_rates(Y, tau, out, w, a, b)
         return out
 
-    def _plant_rates(self, Y, tau_applied, out, pair, w, s, c) -> None:
-        """Eq. (2) into ``out[:4]`` (``tau_applied`` is overwritten; the others are scratch,
-        ``pair`` two rows):
+    def _plant_rates(self, Y, tau_applied, out, w, a, b) -> None:
+        """Eq. (2) into ``out[:4]`` (``tau_applied`` is overwritten; ``w, a, b`` scratch rows):
 
-        r'' = c_c r theta_dot^2 - c_s (g/2) sin theta,
-        theta'' = (tau_applied - 2 m r (r_dot theta_dot + (g/2) cos theta)) / (m r r + J + J_B),
+        r'' = c_c (r theta_dot^2 - g sin theta),
+        theta'' = (tau_applied - m r (2 r_dot theta_dot + g cos theta)) / (m r r + J + J_B),
 
-        c_c = m / (m + J_B/R^2), c_s = 2 c_c, with (g/2) sin and (g/2) cos from one tangent;
-        the two products with r are formed as one pair of rows.
+        c_c = m / (m + J_B/R^2), with g sin and g cos from one tangent.
         """
-        r, theta, theta_dot = Y[0], Y[2], Y[3]
-        half_g_sin, half_g_cos = self._gravity_terms(theta, s, c, w)
-        np.multiply(Y[1:4:2], theta_dot, out=pair)  # r_dot theta_dot, theta_dot^2
-        pair[0] += half_g_cos
-        pair *= r
-        pair *= self.row_factors  # 2 m r (r_dot theta_dot + (g/2) cos), c_c r theta_dot^2
-        half_g_sin *= self.c_sin
-        np.subtract(pair[1], half_g_sin, out=out[1])
-        numerator = tau_applied
-        numerator -= pair[0]
-        np.multiply(r, r, out=w)
-        w *= self.m
-        w += self.j_total
-        np.divide(numerator, w, out=out[3])
+        r, r_dot, theta, theta_dot = Y[0], Y[1], Y[2], Y[3]
+        g_sin, g_cos = self._gravity_terms(theta, w, a)
+        np.square(theta_dot, out=b)  # r'' = c_c (r theta_dot^2 - g sin)
+        np.multiply(b, r, out=b)
+        np.subtract(b, g_sin, out=b)
+        np.multiply(b, self.c_centripetal, out=out[1])
+        np.multiply(r_dot, 2.0, out=b)  # theta'': m r (2 r_dot theta_dot + g cos)
+        np.multiply(b, theta_dot, out=b)
+        np.add(b, g_cos, out=b)
+        np.multiply(b, r, out=b)
+        np.multiply(b, self.m, out=b)
+        np.subtract(tau_applied, b, out=tau_applied)
+        np.multiply(r, self.m, out=b)  # m r r + J + J_B
+        np.multiply(b, r, out=b)
+        np.add(b, self.j_total, out=b)
+        np.divide(tau_applied, b, out=out[3])
         out[0:4:2] = Y[1:4:2]  # r' = r_dot, theta' = theta_dot
 
-    def _gravity_terms(self, theta, s, c, w) -> tuple[np.ndarray, np.ndarray]:
-        """(g/2) sin(theta) into ``s`` and (g/2) cos(theta) into ``c``, from t = tan(theta/2)
-        and p = g / (1 + t^2): (g/2) sin = t p, (g/2) cos = p - g/2.  Returns (s, c).
+    def _gravity_terms(self, theta, s, c) -> tuple[np.ndarray, np.ndarray]:
+        """g sin(theta) into ``s`` and g cos(theta) into ``c``, from t = tan(theta/2) and
+        p = 2 g / (1 + t^2): g sin = t p, g cos = p - g.  Returns (s, c).
 
         One vectorized tangent instead of numpy's scalar-loop sine and cosine (about 6x
-        cheaper here); within a few ulp of g/2 of (g/2) np.sin and (g/2) np.cos for
-        |theta| < pi.
+        cheaper here); within a few ulp of g of g np.sin and g np.cos for |theta| < pi.
         """
-        np.multiply(theta, 0.5, out=w)
-        np.tan(w, out=w)  # t
-        np.multiply(w, w, out=c)
-        c += 1.0
-        np.divide(self.g, c, out=c)  # p
-        np.multiply(w, c, out=s)
-        c -= self.half_g
+        np.multiply(theta, 0.5, out=s)
+        np.tan(s, out=s)  # t
+        np.square(s, out=c)
+        np.add(c, 1.0, out=c)
+        np.divide(2.0 * self.g, c, out=c)  # p
+        np.multiply(s, c, out=s)
+        np.subtract(c, self.g, out=c)
         return s, c
 
     def _observer(self, t, xd, r_error, tau_sat, tau_ref, out, innovation, w) -> None:
