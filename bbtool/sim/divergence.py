@@ -97,6 +97,16 @@ class DivergenceCriterion:
         with np.errstate(invalid="ignore"):
             return np.minimum(self.beam_length - np.abs(x[0]), self.theta_limit - np.abs(x[2]))
 
+    def margin_into(self, x: np.ndarray, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
+        """:meth:`margin` of a batch of states ``x`` (n, M), written into ``out`` (M,)
+        (``tmp`` (M,) is scratch): the same values, without allocating."""
+        with np.errstate(invalid="ignore"):
+            np.abs(x[0], out=out)
+            np.subtract(self.beam_length, out, out=out)
+            np.abs(x[2], out=tmp)
+            np.subtract(self.theta_limit, tmp, out=tmp)
+            return np.minimum(out, tmp, out=out)
+
     def inside(self, x) -> bool | np.ndarray:
         """True where ``x`` is a meaningful state: finite and strictly within both limits."""
         x = np.asarray(x, dtype=float)

@@ -43,6 +43,7 @@ __all__ = [
     "dense_coefficients",
     "dense",
     "dense_weights",
+    "sample",
     "initial_step",
 ]
 
@@ -157,7 +158,8 @@ class Chain:
 
     def __init__(self, weights) -> None:
         nonzero, self.stages = terms(weights)
-        self.ratios = [a / b for a, b in zip(nonzero[:-1], nonzero[1:], strict=True)]
+        # (0-d arrays: a ufunc takes them faster than Python floats)
+        self.ratios = [np.asarray(a / b) for a, b in zip(nonzero[:-1], nonzero[1:], strict=True)]
         self.last = nonzero[-1]
 
     def sum(self, scale, K, out: np.ndarray) -> np.ndarray:
@@ -224,7 +226,7 @@ def rms_norm(values: np.ndarray, out: np.ndarray | None = None,
     ``out`` (M,) receives the norms; ``squares``, shaped like ``values``, the squares (it
     may be ``values`` itself, then overwritten); both new arrays by default.
     """
-    squares = np.multiply(values, values, out=squares)
+    squares = np.square(values, out=squares)
     total = np.empty(values.shape[1:]) if out is None else out
     if len(squares) > 1:
         np.add(squares[0], squares[1], out=total)
@@ -282,6 +284,22 @@ def dense_weights(x: float, h: float) -> list[float]:
     :func:`dense`, summed in the other order)."""
     p1, p2, p3, p4 = (x ** (k + 1) for k in range(P.shape[1]))
     return [h * math.fsum((a * p1, b * p2, c * p3, d * p4)) for a, b, c, d in _P]
+
+
+def sample(x: float, h: float, Y: np.ndarray, K, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
+    """The dense output y(t_old + x h) = Y + sum_s w_s K_s of a step common to all members
+    (:func:`dense_weights`), into ``out`` (``tmp`` a scratch array shaped like ``Y``).
+
+    The sum is taken in the nested form of :class:`Chain` when no nonzero weight is
+    below 1e-8 of the largest (the ratios then cannot overflow), else term by term.
+    """
+    weights = dense_weights(x, h)
+    sizes = [abs(w) for w in weights if w != 0.0]
+    if sizes and min(sizes) > 1e-8 * max(sizes):
+        Chain(weights).sum(1.0, K, out)
+    else:
+        combine(weights, K, out, tmp)
+    return np.add(out, Y, out=out)
 
 
 def initial_step(fun, t0, Y, F, t_bound, max_step, rtol, atol) -> np.ndarray:

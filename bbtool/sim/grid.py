@@ -215,7 +215,7 @@ class _GridBatch:
         self.Y_new = dopri.step(self.rhs, t, h, Y, ws)
         e = dopri.error_norm(h, Y, self.Y_new, self.rtol, self.atol, ws)
         ok = e < 1.0
-        inside = runs.criterion.margin(self.Y_new) > 0
+        inside = runs.criterion.margin_into(self.Y_new, ws.row, ws.stage[0]) > 0
         _sample_step(runs, None if self.direct else self.index, t, h, Y, ws.K, k0, k1, ws)
         self.taken += ok & self.alive  # (columns of members gone compute on, unread)
         if not (ok & inside).all():
@@ -345,9 +345,8 @@ def _sample_step(runs: Runs, index, t: float, h: float, Y, K, k0: int, k1: int, 
         return
     out, tmp = (ws.stage, ws.tmp) if ws is not None else (np.empty(Y.shape), np.empty(Y.shape))
     for k in range(k0, k1):
-        dopri.combine(dopri.dense_weights((runs.time[k] - t) / h, h), K, out, tmp)
-        np.add(out, Y, out=out)
+        value = dopri.sample((runs.time[k] - t) / h, h, Y, K, out, tmp)
         if index is None:
-            runs.samples[k] = out
+            runs.samples[k] = value  # (formed in cached scratch, then copied: faster)
         else:
-            runs.samples[k][:, index] = out
+            runs.samples[k][:, index] = value

@@ -42,6 +42,7 @@ __all__ = ["RigRHS", "ideal_design", "batch_rhs"]
 
 _PLANT_KEYS = ("m", "R", "J", "J_B", "g")
 _WORK_ROWS = 5  # scratch rows of the batch's width
+_HALF, _ONE, _TWO = np.asarray(0.5), np.asarray(1.0), np.asarray(2.0)
 
 
 class RigRHS:
@@ -80,8 +81,10 @@ class RigRHS:
 
     def _constants(self) -> None:
         m, R, J, J_B, g = (self._plant[k] for k in _PLANT_KEYS)
-        self.c_centripetal = m / (m + J_B / (R * R))  # c_c = m / (m + J_B/R^2)
-        self.m, self.g, self.j_total = m, g, J + J_B
+        # as arrays (0-d for one plant): a ufunc takes them faster than Python floats
+        self.c_centripetal = np.asarray(m / (m + J_B / (R * R)))  # m / (m + J_B/R^2)
+        self.m, self.g, self.two_g = np.asarray(m), np.asarray(g), np.asarray(2.0 * g)
+        self.j_total = np.asarray(J + J_B)
 
     def _buffers(self, nb: int) -> None:
         self.nb = nb
@@ -162,7 +165,7 @@ class RigRHS:
         np.multiply(b, r, out=b)
         np.subtract(b, g_sin, out=b)
         np.multiply(b, self.c_centripetal, out=out[1])
-        np.multiply(r_dot, 2.0, out=b)  # theta'': m r (2 r_dot theta_dot + g cos)
+        np.multiply(r_dot, _TWO, out=b)  # theta'': m r (2 r_dot theta_dot + g cos)
         np.multiply(b, theta_dot, out=b)
         np.add(b, g_cos, out=b)
         np.multiply(b, r, out=b)
@@ -181,11 +184,11 @@ class RigRHS:
         One vectorized tangent instead of numpy's scalar-loop sine and cosine (about 6x
         cheaper here); within a few ulp of g of g np.sin and g np.cos for |theta| < pi.
         """
-        np.multiply(theta, 0.5, out=s)
+        np.multiply(theta, _HALF, out=s)
         np.tan(s, out=s)  # t
         np.square(s, out=c)
-        np.add(c, 1.0, out=c)
-        np.divide(2.0 * self.g, c, out=c)  # p
+        np.add(c, _ONE, out=c)
+        np.divide(self.two_g, c, out=c)  # p
         np.multiply(s, c, out=s)
         np.subtract(c, self.g, out=c)
         return s, c
