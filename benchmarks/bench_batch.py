@@ -193,8 +193,12 @@ def main(argv=None) -> int:
             f"({mc / gc:.2f}x), single {1e3 * single_cpu:.2f} ms "
             f"(single / {single_cpu * runs / gc:.0f})"
         )
+        grids = ", ".join(
+            f"{np.count_nonzero(res.grid_index == k)} runs on {g.size - 1} steps"
+            for k, g in enumerate(res.grids)
+        )
         print(
-            f"  grid of {res.grid.size - 1} steps; {int(res.left_grid.sum())} members "
+            f"  grids: {grids}; {int(res.left_grid.sum())} members "
             f"({100 * res.left_grid.mean():.1f} %) failed a grid step, "
             f"{int(res.diverged.sum())} diverged; max |batch - single| over 3 runs {worst:.1e}"
         )

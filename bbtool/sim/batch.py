@@ -53,7 +53,7 @@ import numpy as np
 from ..errors import ParameterError
 from .divergence import THETA_LIMIT, DivergenceCriterion
 from .fused import EvaluationPlan, fused
-from .grid import cached_grid, default_pilots, on_grid
+from .grid import cached_grid, default_pilots, on_grid, pilot_classes
 from .members import Members, Progress, Runs, own_steps
 from .rig_rhs import batch_rhs
 
@@ -96,7 +96,15 @@ class BatchResponse:
         Rounds of steps: grid steps, the finer steps of members that failed one, and
         rounds of members' own attempts.
     grid : ndarray or None
-        The common step grid [s] (``steps="grid"``), else None.
+        The step grid [s] of the members that started outside the inner box
+        (:data:`bbtool.sim.grid.INNER_BOX`; with given ``pilots``: the one grid), the
+        last of ``grids`` (``steps="grid"``), else None.
+    grids : tuple of ndarray
+        Every step grid the members ran on: with the default pilots, the inner box's and
+        the default pilots' (those that some member used), in that order.
+    grid_index : ndarray of int, shape (B,)
+        Which of ``grids`` each member ran on (-1: none, its own steps throughout, or it
+        started beyond a limit).
     left_grid : ndarray of bool, shape (B,)
         The members that failed at least one grid step (and crossed it in finer steps).
     """
@@ -118,6 +126,8 @@ class BatchResponse:
     sysname: str = field(default="batch")
     grid: np.ndarray | None = None
     left_grid: np.ndarray | None = None
+    grids: tuple = ()
+    grid_index: np.ndarray | None = None
     _evaluate_outputs: Callable | None = field(default=None, repr=False, compare=False)
     _outputs: np.ndarray | None = field(default=None, repr=False, compare=False)
 
@@ -319,8 +329,11 @@ def simulate_batch(
         only where their own error test fails; ``"member"``: each member's own step
         control throughout (slower: the schedules are evaluated at B times per stage).
     pilots : array_like, shape (P, nstates), optional
-        The states whose common step control makes the grid (default
-        :func:`bbtool.sim.grid.default_pilots`: x*(t0) and a few fixed deviations).  A
+        The states whose common step control makes the grid, for all members.  By
+        default each member gets the grid of its class (:func:`bbtool.sim.grid.pilot_classes`):
+        members that start in :data:`bbtool.sim.grid.INNER_BOX` about x*(t0) that of
+        x*(t0) and the box's corners, the others that of
+        :func:`bbtool.sim.grid.default_pilots` (x*(t0) and a few fixed deviations).  A
         study may pass the corners of its grid of initial states; they must not be
         chosen from the batch's members if results are to be independent of batching.
 
@@ -335,30 +348,63 @@ def simulate_batch(
     current = {**defaults, **(params or {})}
     t0, t_end = float(T[0]), float(T[-1])
     _check_broadcasting(plan, t0, X0.T.copy(), current)
-    rhs = _Counted(None)
+    P = None if pilots is None else _checked_pilots(plan, pilots)
     runs, report = Runs(X0, T, criterion), Progress(progress, X0.shape[0], t0, t_end)
     active = runs.start()
     report.done(X0.shape[0] - active.size)
-    Y = np.ascontiguousarray(X0[active].T)
-    by_member = _MemberTimes(plan, current, X0, t0, t_end)
-    grid, attempts = None, 0
+    group = _Runner(plan, current, X0, runs, report, (t0, t_end), (rtol, atol, max_step))
+    grids, grid_index = [], np.full(X0.shape[0], -1)
     if steps == "grid" and active.size:
-        P = None if pilots is None else _checked_pilots(plan, pilots)
-        grid = cached_grid(plan, current, P, t0, t_end, rtol, atol, max_step, criterion)
-    if grid is not None and grid.size > 1:
-        rhs.evaluate = _scalar_time_rhs(plan, current, t0, criterion)
-        going, attempts = on_grid(rhs, grid, runs, active, Y, (rtol, atol), report)
-        attempts += grid.size - 1
-    else:  # each member on its own (also where no pilot could make a grid)
-        going = Members.starting(by_member.rhs, active, t0, Y, t_end, max_step, rtol, atol)
-        runs.left_grid[active] = grid is not None
-    if going.size:
-        arrived, rounds = own_steps(by_member.rhs, going, runs, t_end, rtol, atol, max_step,
-                                    report)  # fmt: skip
-        runs.final_states[arrived.index] = arrived.Y.T
-        attempts += rounds
+        classes = (
+            pilot_classes(plan, t0, current, criterion, X0, active) if P is None
+            else [(active, P)]
+        )  # fmt: skip
+        for members, class_pilots in classes:
+            grid = cached_grid(plan, current, class_pilots, t0, t_end, rtol, atol, max_step,
+                               criterion)  # fmt: skip
+            grid_index[members] = len(grids)
+            grids.append(grid)
+            group.run(members, grid)
+    elif active.size:
+        group.run(active, None)
     runs.blank_after_divergence()
-    return _response(plan, current, runs, by_member, grid, rhs.calls + by_member.calls, attempts)
+    return _response(plan, current, runs, group, grids, grid_index)
+
+
+class _Runner:
+    """Runs groups of members of one batch: on a step grid, then on their own where the
+    grid does not take them to the end."""
+
+    def __init__(self, plan, params, X0, runs: Runs, progress: Progress, span, tolerances):
+        self.plan, self.params, self.X0, self.runs, self.progress = plan, params, X0, runs, progress
+        self.span, self.tolerances = span, tolerances
+        self.rhs = _Counted(None)
+        self.by_member = _MemberTimes(plan, params, X0, *span)
+        self.attempts = 0
+
+    @property
+    def nfev(self) -> int:
+        return self.rhs.calls + self.by_member.calls
+
+    def run(self, members: np.ndarray, grid: np.ndarray | None) -> None:
+        """The members (increasing positions) on ``grid`` (None: each on its own)."""
+        (t0, t_end), (rtol, atol, max_step) = self.span, self.tolerances
+        runs, Y = self.runs, np.ascontiguousarray(self.X0[members].T)
+        if grid is not None and grid.size > 1:
+            if self.rhs.evaluate is None:
+                self.rhs.evaluate = _scalar_time_rhs(self.plan, self.params, t0, runs.criterion)
+            going, substeps = on_grid(self.rhs, grid, runs, members, Y, (rtol, atol),
+                                      self.progress)  # fmt: skip
+            self.attempts += substeps + grid.size - 1
+        else:  # each member on its own (also where no pilot could make a grid)
+            going = Members.starting(self.by_member.rhs, members, t0, Y, t_end, max_step, rtol,
+                                     atol)  # fmt: skip
+            runs.left_grid[members] = grid is not None
+        if going.size:
+            arrived, rounds = own_steps(self.by_member.rhs, going, runs, t_end, rtol, atol,
+                                        max_step, self.progress)  # fmt: skip
+            runs.final_states[arrived.index] = arrived.Y.T
+            self.attempts += rounds
 
 
 def step_grid(
@@ -376,9 +422,11 @@ def step_grid(
     """The common step grid [s] that :func:`simulate_batch` uses (``steps="grid"``).
 
     The steps scipy's RK45 step control accepts for the ``pilots`` (P, nstates)
-    integrated together (default :func:`bbtool.sim.grid.default_pilots`), from the first
-    to the last of ``timepts``: a function of the loop, its parameters, the time span, the
-    tolerances and the pilots only.  Computed once and cached per loop.
+    integrated together, from the first to the last of ``timepts``: a function of the
+    loop, its parameters, the time span, the tolerances and the pilots only.  Computed
+    once and cached per loop.  The default pilots (:func:`bbtool.sim.grid.default_pilots`)
+    give the grid of the members that start outside :data:`bbtool.sim.grid.INNER_BOX`;
+    ``BatchResponse.grids`` lists every grid a batch ran on.
     """
     criterion = _criterion(loop, beam_length, None, theta_limit)
     plan, defaults = _plan_of(loop)
@@ -508,7 +556,7 @@ def _check_options(rtol, atol, max_step, steps) -> None:
         raise ParameterError(f"steps must be one of {', '.join(STEP_MODES)}, got {steps!r}")
 
 
-def _response(plan, params, runs: Runs, by_member, grid, nfev, attempts) -> BatchResponse:
+def _response(plan, params, runs: Runs, group, grids, grid_index) -> BatchResponse:
     u = np.zeros(0)
 
     def at_sample(t, Y):
@@ -524,14 +572,16 @@ def _response(plan, params, runs: Runs, by_member, grid, nfev, attempts) -> Batc
         divergence=runs.divergence,
         final_time=runs.final_time,
         final_states=runs.final_states,
-        final_outputs=_final_outputs(at_sample, by_member, runs),
+        final_outputs=_final_outputs(at_sample, group.by_member, runs),
         nsteps=runs.nsteps,
         nrejected=runs.nrejected,
-        nfev=nfev,
-        attempts=attempts,
+        nfev=group.nfev,
+        attempts=group.attempts,
         sysname=plan.loop.name,
-        grid=grid,
+        grid=grids[-1] if grids else None,
         left_grid=runs.left_grid,
+        grids=tuple(grids),
+        grid_index=grid_index,
         _evaluate_outputs=lambda: _outputs(at_sample, runs.time, runs.samples),
     )
 

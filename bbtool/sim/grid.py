@@ -32,7 +32,17 @@ from . import dopri
 from .divergence import DivergenceCriterion
 from .members import Members, Progress, Runs, collapse_cause, finish_steps
 
-__all__ = ["PILOT_DEVIATIONS", "default_pilots", "common_steps", "on_grid", "cached_grid"]
+__all__ = [
+    "PILOT_DEVIATIONS",
+    "INNER_BOX",
+    "INNER_PILOT_DEVIATIONS",
+    "default_pilots",
+    "nominal_start",
+    "pilot_classes",
+    "common_steps",
+    "on_grid",
+    "cached_grid",
+]
 
 #: Deviations (r - r*(t0) [m], theta - theta*(t0) [rad]) of the default pilots from the
 #: nominal initial state x*(t0) (the loop's other states zero): the nominal itself and
@@ -45,6 +55,18 @@ PILOT_DEVIATIONS = (
     (0.05, 0.1), (0.05, -0.1), (-0.05, 0.1), (-0.05, -0.1),
 )  # fmt: skip
 
+#: The inner box of initial deviations (|r - r*(t0)| [m], |theta - theta*(t0)| [rad]):
+#: members that start in it run on the grid of :data:`INNER_PILOT_DEVIATIONS` (x*(t0)
+#: and the box's corners), the others on that of :data:`PILOT_DEVIATIONS`.  Runs close
+#: to the nominal need fewer steps: for r0 +- 0.1 m, theta0 +- 0.1 rad (state feedback)
+#: the inner grid has about 290 steps where the default pilots' has 355, and the members
+#: that fail one of its steps cross it in halves (see the README's measurements).
+INNER_BOX = (0.1, 0.1)
+INNER_PILOT_DEVIATIONS = (
+    (0.0, 0.0),
+    (0.1, 0.1), (0.1, -0.1), (-0.1, 0.1), (-0.1, -0.1),
+)  # fmt: skip
+
 #: Nominal signals among a loop's outputs, in the order of the plant's states.
 _NOMINAL_OUTPUTS = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot")
 
@@ -52,21 +74,51 @@ _NOMINAL_OUTPUTS = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot")
 _COMPACT_FRACTION = 0.125
 
 
-def default_pilots(plan, t0: float, params: dict, criterion: DivergenceCriterion) -> np.ndarray:
-    """Pilot states (P, nstates): x*(t0) plus :data:`PILOT_DEVIATIONS`, those on the beam.
+def default_pilots(plan, t0: float, params: dict, criterion: DivergenceCriterion,
+                   deviations=PILOT_DEVIATIONS) -> np.ndarray:  # fmt: skip
+    """Pilot states (P, nstates): x*(t0) plus ``deviations`` (default
+    :data:`PILOT_DEVIATIONS`), those on the beam.
 
     x*(t0) is read from the loop's outputs ``r_ref, r_ref_dot, theta_ref, theta_ref_dot``
     (bbtool's loops have them); a loop without them gets the zero state as its base.
     """
+    base = nominal_start(plan, t0, params)
+    pilots = np.tile(base, (len(deviations), 1))
+    pilots[:, [0, 2]] += np.asarray(deviations)
+    return pilots[criterion.margin(pilots.T) > 0]
+
+
+def nominal_start(plan, t0: float, params: dict) -> np.ndarray:
+    """x*(t0) from the loop's outputs (the loop's other states zero; all zero for a loop
+    without the outputs ``r_ref, r_ref_dot, theta_ref, theta_ref_dot``)."""
     n = plan.nstates
     base = np.zeros(n)
     labels = list(plan.loop.output_labels)
     if all(name in labels for name in _NOMINAL_OUTPUTS):
         y = np.asarray(plan.output(float(t0), np.zeros(n), np.zeros(plan.ninputs), params))
         base[:4] = y[[labels.index(name) for name in _NOMINAL_OUTPUTS]]
-    pilots = np.tile(base, (len(PILOT_DEVIATIONS), 1))
-    pilots[:, [0, 2]] += np.asarray(PILOT_DEVIATIONS)
-    return pilots[criterion.margin(pilots.T) > 0]
+    return base
+
+
+def pilot_classes(plan, t0: float, params: dict, criterion: DivergenceCriterion,
+                  X0: np.ndarray, members: np.ndarray) -> list:  # fmt: skip
+    """The default pilots of each member: ``[(members, pilots), ...]``, one entry per
+    class that has members (increasing positions in ``X0`` (B, nstates)).
+
+    A member whose initial state lies in :data:`INNER_BOX` about x*(t0) (in r and theta)
+    gets the pilots of :data:`INNER_PILOT_DEVIATIONS`; the others those of
+    :data:`PILOT_DEVIATIONS`.  The class is a function of the member's own initial state,
+    so its result still does not depend on the batch.
+    """
+    base = nominal_start(plan, t0, params)
+    deviation = np.abs(X0[members][:, [0, 2]] - base[[0, 2]])
+    inner = (deviation[:, 0] <= INNER_BOX[0]) & (deviation[:, 1] <= INNER_BOX[1])
+    classes = []
+    for where, deviations in ((inner, INNER_PILOT_DEVIATIONS), (~inner, PILOT_DEVIATIONS)):
+        if where.any():
+            pilots = default_pilots(plan, t0, params, criterion, deviations)
+            classes.append((members[where], pilots))
+    return classes
 
 
 def common_steps(rhs, t0: float, t_end: float, pilots: np.ndarray, rtol: float, atol: float,
