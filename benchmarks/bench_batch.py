@@ -18,7 +18,10 @@ Cases, all timed in the same process (median over the repeats, after untimed war
 * ``blocks`` (with ``--blocks``): the grid path evaluating the loop's own blocks (the
   fused plan) instead of the in-place right-hand side of :mod:`bbtool.sim.rig_rhs`,
   timed alternately with ``grid`` -- the ratio of the two is what the in-place
-  right-hand side saves, measured under the same load.
+  right-hand side saves, measured under the same load;
+* ``one grid`` (with ``--one-grid``): every member on the grid of the default pilots
+  (:data:`bbtool.sim.grid.PILOT_DEVIATIONS`, passed as ``pilots=``), as before members
+  near x*(t0) got the inner box's grid, timed alternately with ``grid``.
 
 The runs start at x*(0) + (dr, 0, dtheta, 0) with dr, dtheta uniform in +-``--spread``
 (inside the 1 m beam), 801 samples to t = 8 s (the scenario's).  Printed: median time,
@@ -112,6 +115,16 @@ def on_blocks(fn):
     return run
 
 
+def default_pilot_states(loop, nominal, T) -> np.ndarray:
+    """The default pilots' states (:data:`bbtool.sim.grid.PILOT_DEVIATIONS` about x*(t0))."""
+    from bbtool.sim.grid import PILOT_DEVIATIONS
+
+    P = np.zeros((len(PILOT_DEVIATIONS), loop.nstates))
+    P[:, :4] = nominal.state(float(T[0]))
+    P[:, [0, 2]] += np.asarray(PILOT_DEVIATIONS)
+    return P
+
+
 def initial_states(loop, nominal, runs: int, spread: tuple[float, float], seed: int):
     from bbtool.sim.batch import batch_initial_states
 
@@ -133,6 +146,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=2024)
     parser.add_argument("--blocks", action="store_true",
                         help="also time the grid path on the loop's blocks, alternately")
+    parser.add_argument("--one-grid", action="store_true",
+                        help="also time every member on the default pilots' grid, alternately")
     args = parser.parse_args(argv)
     spread = tuple(args.spread or ((0.1, 0.1) if args.controller == "state" else (0.05, 0.05)))
 
@@ -166,6 +181,9 @@ def main(argv=None) -> int:
         cases = {"grid": lambda X=X: simulate_batch(loop, T, X)}
         if args.blocks:
             cases["blocks"] = on_blocks(cases["grid"])
+        if args.one_grid:
+            P = default_pilot_states(loop, nominal, T)
+            cases["one grid"] = lambda X=X, P=P: simulate_batch(loop, T, X, pilots=P)
         times = alternately(cases, args.repeats)
         grid = times["grid"]
         member = timed(lambda X=X: simulate_batch(loop, T, X, steps="member"), args.member_repeats)
@@ -194,8 +212,8 @@ def main(argv=None) -> int:
             f"(single / {single_cpu * runs / gc:.0f})"
         )
         grids = ", ".join(
-            f"{np.count_nonzero(res.grid_index == k)} runs on {g.size - 1} steps"
-            for k, g in enumerate(res.grids)
+            f"{np.count_nonzero(res.grid_index == k)} runs on {steps.size - 1} steps"
+            for k, steps in enumerate(res.grids)
         )
         print(
             f"  grids: {grids}; {int(res.left_grid.sum())} members "
@@ -208,6 +226,13 @@ def main(argv=None) -> int:
                 f"  grid on the loop's blocks: median {b:.3f} s, {1e3 * b / runs:.4f} ms per run "
                 f"(CPU {1e3 * bc / runs:.4f} ms); in place is {b / g:.2f}x faster "
                 f"(CPU {bc / gc:.2f}x)"
+            )
+        if args.one_grid:
+            o, oc = statistics.median(times["one grid"]), cpu_median(times["one grid"])
+            print(
+                f"  every member on the default pilots' grid: median {o:.3f} s, "
+                f"{1e3 * o / runs:.4f} ms per run (CPU {1e3 * oc / runs:.4f} ms); the inner "
+                f"box's grid is {o / g:.2f}x faster (CPU {oc / gc:.2f}x)"
             )
         kept = res.states.nbytes / runs
         print(
