@@ -42,7 +42,7 @@ from .observer import ObserverGains
 from .parameters import PlantParameters
 from .planning import NominalTrajectory
 from .poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
-from .sim.divergence import THETA_LIMIT, DivergenceCriterion, DivergenceEvent
+from .sim.divergence import THETA_LIMIT, DivergenceCriterion, DivergenceEvent, watched_solver
 from .sim.rig_rhs import ideal_design
 from .validate import STATE_UNITS, choice, real_number, state_vector
 
@@ -301,7 +301,7 @@ def simulate(
             initial_state,
             params=params or {},
             evaluation_times=internal,
-            solve_ivp_method=method,
+            solve_ivp_method=watched_solver(method, detector),
             solve_ivp_kwargs={"rtol": rtol, "atol": atol, "events": [detector]},
         )
     except RuntimeError as error:  # solver failure or a NaN-caused "algebraic loop"

@@ -35,6 +35,9 @@ __all__ = [
     "DivergenceCriterion",
     "DivergenceEvent",
     "divergence_sentence",
+    "polynomial_exits",
+    "first_exit",
+    "polynomial_peak",
 ]
 
 #: Default half-length of the beam [m]: it holds every scenario of the paper (whose
@@ -115,11 +118,14 @@ class DivergenceCriterion:
             return finite & (self.margin(x) > 0)
 
     def cause(self, x) -> str:
-        """Why the state ``x`` (shape (n,)) is not :meth:`inside`, as a phrase."""
+        """Why the state ``x`` (shape (n,)) is not :meth:`inside`, as a phrase (for a state
+        on a limit, within rounding: the limit it is nearer to)."""
         x = np.asarray(x, dtype=float)
         if not np.all(np.isfinite(x)):
             return NON_FINITE
-        if abs(x[0]) >= self.beam_length:
+        to_end = 1.0 - abs(x[0]) / self.beam_length  # (relative: on a limit, the nearer)
+        to_limit = 1.0 - abs(x[2]) / self.theta_limit
+        if to_end <= 0 or (to_limit > 0 and to_end <= to_limit):
             return f"|r| reached the beam-end limit {self.beam_length:g} m (the ball left the beam)"
         return f"|theta| reached {self.theta_limit:.4g} rad"
 
@@ -144,8 +150,18 @@ class DivergenceEvent:
         self.criterion = criterion
         self.time: float | None = None
         self.cause = ""
+        self.exit_time: float | None = None
+
+    def exit_at(self, t: float, cause: str) -> None:
+        """The solver's dense output reached a limit first at ``t`` [s] (``cause``), perhaps
+        inside a step whose ends are both inside (:func:`watched_solver`): from now on the
+        event is ``t - time``, whose root the solver locates."""
+        if self.exit_time is None:
+            self.exit_time, self.time, self.cause = float(t), float(t), cause
 
     def __call__(self, t, x) -> float:
+        if self.exit_time is not None:
+            return self.exit_time - float(t)
         if isinstance(x, np.ndarray) and x.ndim == 1:  # the solver's state: plain floats
             values = x.tolist()  # (the criterion's margin and inside, without small arrays)
             if all(map(math.isfinite, values)):
@@ -168,3 +184,139 @@ class DivergenceEvent:
         if self.time is None:
             return None
         return divergence_sentence(self.time, self.cause)
+
+
+def polynomial_exits(coefficients: np.ndarray, limit: float) -> np.ndarray:
+    """Which polynomials reach |p| >= ``limit`` somewhere on [0, 1].
+
+    ``coefficients`` (d + 1, M): p(x) = sum_k coefficients[k] x^k, one polynomial per
+    column (a row of a step's dense output in the step's fraction x); ``limit`` a float
+    or one per column.  True where
+    max |p(x)| over 0 <= x <= 1 is at least ``limit``: the maximum is taken at the ends and
+    at the real roots of p' in (0, 1), so a trajectory that leaves the band and comes
+    back within one step is found as well as one that ends outside it.  Columns whose
+    bound |c_0| + sum |c_k| stays below ``limit`` are decided without roots.
+    """
+    c = np.asarray(coefficients, dtype=float)
+    limits = np.broadcast_to(np.asarray(limit, dtype=float), c.shape[1:])
+    with np.errstate(invalid="ignore", over="ignore"):
+        bound = np.abs(c).sum(axis=0)
+        out = ~(bound < limits)  # (NaN: not a number, outside)
+        for j in np.flatnonzero(out & np.isfinite(bound)):
+            out[j] = polynomial_peak(c[:, j]) >= limits[j]
+    return out
+
+
+def first_exit(coefficients: np.ndarray, limit: float) -> float:
+    """The first x in [0, 1] at which |p(x)| reaches ``limit`` for one polynomial
+    (``coefficients`` (d + 1,), as :func:`polynomial_exits`), or NaN if none: the first
+    critical point or end where |p| >= limit, bracketed by the one before it (|p| is
+    monotone in between)."""
+    c = np.asarray(coefficients, dtype=float)
+    points = _critical_points(c)
+    values = np.abs(np.polynomial.polynomial.polyval(points, c))
+    beyond = np.flatnonzero(values >= limit)
+    if not beyond.size:
+        return math.nan
+    k = int(beyond[0])
+    if k == 0:
+        return 0.0
+    from scipy.optimize import brentq
+
+    def g(x: float) -> float:
+        return limit - abs(float(np.polynomial.polynomial.polyval(x, c)))
+
+    return brentq(g, float(points[k - 1]), float(points[k]), xtol=4 * _EPS, rtol=4 * _EPS)
+
+
+_EPS = float(np.finfo(float).eps)
+
+
+def _critical_points(c: np.ndarray) -> np.ndarray:
+    """0, the real roots of p' in (0, 1) in increasing order, and 1."""
+    derivative = np.polynomial.polynomial.polyder(c)
+    inner = []
+    if np.any(derivative != 0.0):
+        roots = np.polynomial.polynomial.polyroots(np.trim_zeros(derivative, "b"))
+        scale = max(1.0, float(np.abs(roots).max())) if roots.size else 1.0
+        real = roots[np.abs(roots.imag) <= 1e-6 * scale].real  # (extra points are harmless)
+        inner = np.sort(real[(real > 0.0) & (real < 1.0)])
+    return np.concatenate(([0.0], inner, [1.0]))
+
+
+def polynomial_peak(c: np.ndarray) -> float:
+    """max |p(x)| over [0, 1] of one polynomial (coefficients (d + 1,), as
+    :func:`polynomial_exits`)."""
+    return float(np.abs(np.polynomial.polynomial.polyval(_critical_points(c), c)).max())
+
+
+#: Degree up to which :func:`watched_solver` recovers the dense output of one step of
+#: the solvers other than RK45, RK23 and Radau (DOP853: 7, BDF: at most 5, LSODA: at
+#: most 12) from as many Chebyshev points plus one.
+_FIT_DEGREE = 12
+
+
+def watched_solver(method: str, event: DivergenceEvent):
+    """The ``scipy.integrate`` solver ``method`` (its name), checking every step's dense
+    output for an exit from the limits of ``event``'s criterion.
+
+    ``solve_ivp`` evaluates an event at the ends of the steps only, so a run that leaves
+    the beam and comes back within one step would pass.  After each step this solver
+    finds the first time its dense output reaches |r| = L or |theta| = theta_limit
+    (:func:`polynomial_exits`, :func:`first_exit`; the polynomial in the step's fraction
+    is read off RK45's, RK23's and Radau's coefficients, or fitted exactly through
+    :data:`_FIT_DEGREE` + 1 points for the others) and tells ``event``
+    (:meth:`DivergenceEvent.exit_at`), which then ends the run there.
+    """
+    import scipy.integrate
+
+    base = getattr(scipy.integrate, method)
+    criterion = event.criterion
+    limits = np.array([criterion.beam_length, criterion.theta_limit])
+
+    class Watched(base):
+        _cached = None
+
+        def dense_output(self):
+            key = (self.t_old, self.t)
+            if self._cached is None or self._cached[0] != key:
+                self._cached = (key, super().dense_output())
+            return self._cached[1]
+
+        def step(self):
+            message = super().step()
+            if self.status != "failed" and event.exit_time is None and self.t_old != self.t:
+                self._check_step()
+            return message
+
+        def _check_step(self) -> None:
+            c = _step_polynomials(self.dense_output(), self.t_old, self.t)
+            exits = polynomial_exits(c, limits)
+            if not exits.any():
+                return
+            fractions = [first_exit(c[:, j], limits[j]) if exits[j] else math.nan for j in (0, 1)]
+            j = int(np.nanargmin(fractions)) if not all(map(math.isnan, fractions)) else 0
+            x = 0.0 if math.isnan(fractions[j]) else fractions[j]
+            on_limit = np.zeros(4)
+            on_limit[2 * j] = limits[j]  # (r = L, or theta = theta_limit: the cause's phrase)
+            event.exit_at(self.t_old + x * (self.t - self.t_old), criterion.cause(on_limit))
+
+    Watched.__name__ = Watched.__qualname__ = f"Watched{base.__name__}"
+    return Watched
+
+
+def _step_polynomials(dense, t_old: float, t: float) -> np.ndarray:
+    """Rows r and theta of one step's dense output as polynomials in the step's fraction
+    x = (t' - t_old) / (t - t_old): coefficients (d + 1, 2)."""
+    Q = getattr(dense, "Q", None)
+    y_old = getattr(dense, "y_old", None)
+    h = t - t_old
+    if Q is not None and y_old is not None and type(dense).__name__ in (
+        "RkDenseOutput", "RadauDenseOutput"
+    ):
+        rows = np.asarray(Q)[[0, 2]]  # y = y_old + h^? sum_k Q_k x^(k+1)
+        scale = h if type(dense).__name__ == "RkDenseOutput" else 1.0
+        return np.concatenate((np.asarray(y_old)[[0, 2]][None], scale * rows.T))
+    nodes = 0.5 - 0.5 * np.cos(np.pi * np.arange(_FIT_DEGREE + 1) / _FIT_DEGREE)
+    values = np.asarray(dense(t_old + nodes * h))[[0, 2]]
+    return np.polynomial.polynomial.polyfit(nodes, values.T, _FIT_DEGREE)

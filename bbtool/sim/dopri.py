@@ -44,6 +44,7 @@ __all__ = [
     "dense",
     "dense_weights",
     "sample",
+    "dense_weight_bounds",
     "initial_step",
 ]
 
@@ -63,20 +64,21 @@ class Workspace:
 
     ``K`` is the list of the STAGES + 1 stage derivatives (``K[0]`` the derivative at the
     step's start, ``K[STAGES]`` the one at its end), views of one (STAGES + 1, n, M)
-    buffer that the right-hand side writes in place (write a new start into ``K[0]``,
+    ``buffer`` (in some order) that the right-hand side writes in place (write a new start into ``K[0]``,
     do not rebind it: :meth:`advance` swaps it with ``K[STAGES]``, which the next step
     overwrites).  :meth:`advance` makes the end of a step the start of the next without
     copying.
     """
 
-    __slots__ = ("K", "stage", "y_new", "tmp", "scale", "row", "width")
+    __slots__ = ("K", "buffer", "stage", "y_new", "tmp", "scale", "row", "width")
 
     def __init__(self, n: int, width: int) -> None:
         self._allocate(n, width)
 
     def _allocate(self, n: int, width: int) -> None:
         self.width = width
-        self.K = list(np.empty((STAGES + 1, n, width)))
+        self.buffer = np.empty((STAGES + 1, n, width))  # the stage derivatives, K's rows
+        self.K = list(self.buffer)
         self.stage, self.y_new, self.tmp, self.scale = np.empty((4, n, width))
         self.row = np.empty(width)
 
@@ -284,6 +286,14 @@ def dense_weights(x: float, h: float) -> list[float]:
     :func:`dense`, summed in the other order)."""
     p1, p2, p3, p4 = (x ** (k + 1) for k in range(P.shape[1]))
     return [h * math.fsum((a * p1, b * p2, c * p3, d * p4)) for a, b, c, d in _P]
+
+
+def dense_weight_bounds() -> list[float]:
+    """W_s = max over 0 <= x <= 1 of |sum_k P[s, k] x^(k+1)|: the dense output of a step
+    stays within |y(t_old + x h) - y_old| <= h sum_s W_s |K_s| (row by row)."""
+    from .divergence import polynomial_peak
+
+    return [polynomial_peak(np.concatenate(([0.0], row))) for row in P]
 
 
 def sample(x: float, h: float, Y: np.ndarray, K, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:

@@ -30,7 +30,7 @@ import numpy as np
 
 from . import dopri
 from .divergence import DivergenceCriterion
-from .members import Members, Progress, Runs, collapse_cause, finish_steps
+from .members import Members, Progress, Runs, collapse_cause, dense_output_exits, finish_steps
 
 __all__ = [
     "PILOT_DEVIATIONS",
@@ -69,6 +69,9 @@ INNER_PILOT_DEVIATIONS = (
 
 #: Nominal signals among a loop's outputs, in the order of the plant's states.
 _NOMINAL_OUTPUTS = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot")
+
+# The dense output of a step stays within h * _DENSE_REACH * max_s |K_s| of its start.
+_DENSE_REACH = math.fsum(dopri.dense_weight_bounds())
 
 # A batch compacts its arrays when this fraction of their columns has left the grid.
 _COMPACT_FRACTION = 0.125
@@ -270,8 +273,11 @@ class _GridBatch:
         inside = runs.criterion.margin_into(self.Y_new, ws.row, ws.stage[0]) > 0
         _sample_step(runs, None if self.direct else self.index, t, h, Y, ws.K, k0, k1, ws)
         self.taken += ok & self.alive  # (columns of members gone compute on, unread)
-        if not (ok & inside).all():
+        grazing = self._exits_within(h, ok & inside)
+        if grazing.size or not (ok & inside).all():
             crossed = np.flatnonzero(self.alive & ok & ~inside)
+            if grazing.size:
+                crossed = np.union1d(crossed, grazing)
             if crossed.size:
                 _stop_crossed(runs, self.index[crossed], t, h, Y[:, crossed], ws.K, crossed,
                               self.Y_new[:, crossed], k0)  # fmt: skip
@@ -280,6 +286,54 @@ class _GridBatch:
             failed = np.flatnonzero(self.alive & ~ok)
             if failed.size:
                 self._refine(t, t_next, failed)
+            self._park_gone()
+
+    def _exits_within(self, h: float, ended_inside: np.ndarray) -> np.ndarray:
+        """Columns (alive, step accepted and ending inside the limits) whose dense output
+        reaches |r| >= L or |theta| >= theta_limit within the step: found exactly on the
+        step's polynomial (:func:`bbtool.sim.members.dense_output_exits`) for the
+        columns the bound |y(x) - Y| <= h sum_s W_s |K_s| cannot clear.
+
+        The bound uses the largest |K_s| of the batch, so which columns get the exact
+        test depends on the batch; the test itself, and so the result, does not.
+        """
+        criterion, ws, Y = self.runs.criterion, self.ws, self.Y
+        if not Y.shape[1]:
+            return np.zeros(0, dtype=int)
+        candidates = None
+        for row, limit in ((0, criterion.beam_length), (2, criterion.theta_limit)):
+            slab = ws.buffer[:, row]
+            with np.errstate(invalid="ignore"):
+                speed = max(float(np.fmax.reduce(slab, axis=None)),
+                            -float(np.fmin.reduce(slab, axis=None)))  # fmt: skip
+            reach = limit - h * _DENSE_REACH * speed * (1.0 + 1e-9) - 1e-12 * limit
+            if not math.isfinite(reach):  # a column beyond numbers: test every column
+                near = np.ones(Y.shape[1], dtype=bool)
+            elif float(np.max(Y[row])) < reach and float(np.min(Y[row])) > -reach:
+                continue
+            else:
+                near = np.abs(Y[row]) >= reach
+            candidates = near if candidates is None else candidates | near
+        if candidates is None:
+            return np.zeros(0, dtype=int)
+        columns = np.flatnonzero(candidates & ended_inside & self.alive)
+        if not columns.size:
+            return columns
+        step = (np.full(columns.size, 0.0), np.full(columns.size, h), Y[:, columns],
+                dopri.dense_coefficients([k[:, columns] for k in ws.K]))  # fmt: skip
+        return columns[dense_output_exits(criterion, step)]
+
+    def _park_gone(self) -> None:
+        """The columns of members gone compute on unread: give them a copy of a member
+        still going (its step end and derivative), so that they stay numbers and the
+        batch's largest |K_s| stays the going members' (see :meth:`_exits_within`)."""
+        alive = self.alive
+        if alive.all() or not alive.any():
+            return
+        source = int(np.argmax(alive))
+        gone = ~alive
+        self.Y_new[:, gone] = self.Y_new[:, source : source + 1]
+        self.ws.K[dopri.STAGES][:, gone] = self.ws.K[dopri.STAGES][:, source : source + 1]
 
     def _refine(self, t: float, t_next: float, failed: np.ndarray) -> None:
         """The columns ``failed`` cross the step in halves; they take their places again
@@ -366,6 +420,12 @@ def _cross(batch: _GridBatch, a: float, b: float, group: _Group) -> _Group:
     runs.nsteps[group.index[ok]] += 1
     runs.nrejected[group.index[~ok]] += 1
     k0, k1 = np.searchsorted(runs.time, [a, b], side="right")
+    ended_inside = np.flatnonzero(ok & inside)
+    step = (np.full(ended_inside.size, a), np.full(ended_inside.size, h), group.Y[:, ended_inside],
+            dopri.dense_coefficients([k[:, ended_inside] for k in ws.K]))  # fmt: skip
+    exits = np.zeros(ok.size, dtype=bool)
+    exits[ended_inside] = dense_output_exits(runs.criterion, step)
+    inside &= ~exits  # (a member whose dense output left the limits within the step)
     going = np.flatnonzero(ok & inside)
     _sample_step(runs, group.index[going], a, h, group.Y[:, going],
                  [k[:, going] for k in ws.K], k0, k1, None)  # fmt: skip

@@ -25,7 +25,14 @@ import numpy as np
 from scipy.optimize import brentq
 
 from . import dopri
-from .divergence import NON_FINITE, STEP_COLLAPSE, DivergenceCriterion, divergence_sentence
+from .divergence import (
+    NON_FINITE,
+    STEP_COLLAPSE,
+    DivergenceCriterion,
+    divergence_sentence,
+    first_exit,
+    polynomial_exits,
+)
 
 __all__ = ["Runs", "Members", "Progress", "own_steps", "finish_steps", "collapse_cause"]
 
@@ -233,19 +240,57 @@ def _attempt(fun, m: Members, runs: Runs, t_bound, rtol, atol, ws):
 
 
 def _crossings(criterion: DivergenceCriterion, step, Y_new, t_new):
-    """Where each accepted step ends -- its end, or the time its member crossed a limit,
-    located on the step's dense output -- and which members crossed."""
-    t_old = step[0]
+    """Where each accepted step ends -- its end, or the first time its member reached a
+    limit, located on the step's dense output -- and which members reached one.
+
+    Not only the ends count: a member whose dense output leaves the beam (or reaches the
+    angle limit) and comes back within the step has diverged too
+    (:func:`dense_output_exits`).
+    """
+    t_old, h = step[0], step[1]
     last = t_new.copy()
-    crossed = np.flatnonzero(~(criterion.margin(Y_new) > 0))
+    crossed = np.flatnonzero(~(criterion.margin(Y_new) > 0) | dense_output_exits(criterion, step))
     for c in crossed:
         g = _margin_on_dense_output(criterion, step, c)
-        last[c] = (
-            brentq(g, t_old[c], t_new[c], xtol=4 * _EPS, rtol=4 * _EPS)
-            if g(t_old[c]) > 0
-            else t_old[c]
-        )
+        if not g(t_old[c]) > 0:
+            last[c] = t_old[c]
+            continue
+        first = _first_exit_fraction(criterion, step, c)
+        end = t_new[c] if math.isnan(first) else min(t_old[c] + first * h[c], t_new[c])
+        if g(end) > 0:  # the root of the polynomial, a few ulp inside by rounding
+            end = t_new[c]
+        last[c] = brentq(g, t_old[c], end, xtol=4 * _EPS, rtol=4 * _EPS)
     return last, crossed
+
+
+def dense_output_coefficients(step, row: int) -> np.ndarray:
+    """The monomial coefficients (5, M) in the step's fraction x of row ``row`` of the
+    dense output of the steps ``step`` = (t_old, h, y_old, Q):
+    y_old + h (Q_0 x + Q_1 x^2 + Q_2 x^3 + Q_3 x^4)."""
+    _, h, y_old, Q = step
+    return np.concatenate((y_old[row][None], h * Q[:, row]))
+
+
+def dense_output_exits(criterion: DivergenceCriterion, step) -> np.ndarray:
+    """Which members' dense output reaches |r| >= L or |theta| >= theta_limit anywhere
+    in their step (the ends included), shape (M,)."""
+    rows = ((0, criterion.beam_length), (2, criterion.theta_limit))
+    out = np.zeros(np.shape(step[1]), dtype=bool)
+    for row, limit in rows:
+        out |= polynomial_exits(dense_output_coefficients(step, row), limit)
+    return out
+
+
+def _first_exit_fraction(criterion: DivergenceCriterion, step, c: int) -> float:
+    """The first fraction x of member ``c``'s step at which a limit is reached (NaN:
+    none on the dense output, e.g. a state that became non-finite)."""
+    member = tuple(np.asarray(v)[..., c : c + 1] for v in step)
+    fractions = [
+        first_exit(dense_output_coefficients(member, row)[:, 0], limit)
+        for row, limit in ((0, criterion.beam_length), (2, criterion.theta_limit))
+    ]
+    finite = [x for x in fractions if not math.isnan(x)]
+    return min(finite) if finite else math.nan
 
 
 def _margin_on_dense_output(criterion: DivergenceCriterion, step, c: int):
@@ -278,7 +323,8 @@ def finish_steps(runs: Runs, index, next_sample, step, Y_new, t_new):
     for c in crossed:
         member = tuple(v[..., c : c + 1] for v in step)
         y = dopri.dense(np.array([last[c]]), *member)[:, 0]
-        runs.stop(index[c], float(last[c]), runs.criterion.cause(Y_new[:, c]), y)
+        end = Y_new[:, c]  # (the state at the crossing says which limit, unless not finite)
+        runs.stop(index[c], float(last[c]), runs.criterion.cause(end if not np.isfinite(end).all() else y), y)
     return next_sample, crossed
 
 
