@@ -291,6 +291,9 @@ def watched_solver(method: str, event: DivergenceEvent):
 
         def _check_step(self) -> None:
             c = _step_polynomials(self.dense_output(), self.t_old, self.t)
+            r_bound, theta_bound = (sum(map(abs, column)) for column in c.T.tolist())
+            if r_bound < limits[0] and theta_bound < limits[1]:  # (the usual step: cheap)
+                return
             exits = polynomial_exits(c, limits)
             if not exits.any():
                 return
@@ -308,15 +311,15 @@ def watched_solver(method: str, event: DivergenceEvent):
 def _step_polynomials(dense, t_old: float, t: float) -> np.ndarray:
     """Rows r and theta of one step's dense output as polynomials in the step's fraction
     x = (t' - t_old) / (t - t_old): coefficients (d + 1, 2)."""
-    Q = getattr(dense, "Q", None)
-    y_old = getattr(dense, "y_old", None)
     h = t - t_old
-    if Q is not None and y_old is not None and type(dense).__name__ in (
-        "RkDenseOutput", "RadauDenseOutput"
-    ):
-        rows = np.asarray(Q)[[0, 2]]  # y = y_old + h^? sum_k Q_k x^(k+1)
-        scale = h if type(dense).__name__ == "RkDenseOutput" else 1.0
-        return np.concatenate((np.asarray(y_old)[[0, 2]][None], scale * rows.T))
+    kind = type(dense).__name__
+    if kind in ("RkDenseOutput", "RadauDenseOutput"):
+        # y = y_old + s sum_k Q_k x^(k+1), s = h (RK) or 1 (Radau)
+        rows = dense.Q[0:3:2]
+        c = np.empty((rows.shape[1] + 1, 2))
+        c[0] = dense.y_old[0:3:2]
+        np.multiply(rows.T, h if kind == "RkDenseOutput" else 1.0, out=c[1:])
+        return c
     nodes = 0.5 - 0.5 * np.cos(np.pi * np.arange(_FIT_DEGREE + 1) / _FIT_DEGREE)
     values = np.asarray(dense(t_old + nodes * h))[[0, 2]]
     return np.polynomial.polynomial.polyfit(nodes, values.T, _FIT_DEGREE)
