@@ -453,7 +453,7 @@ def simulate_sampled_batch(
         n_alive -= len(columns)
 
     substeps = substep_count(ts, max_substep)
-    inside, n_alive = _Inside(criterion, nb), nb
+    inside, n_alive = _Inside(criterion, X[:4]), nb
     next_sample, t, k = 0, 0.0, 0
     with np.errstate(all="ignore"):
         while t < t_end - 1e-12 and n_alive:
@@ -487,7 +487,8 @@ def simulate_sampled_batch(
                     record.sample(sample, active[columns], held.values(names, columns))
                 next_sample = max(next_sample, stop)
                 X[:4] = x_new
-                suspects = inside.suspects(x_new, alive, n_alive == alive.size)
+                # (h = 0: between substeps the run is the straight line of its samples)
+                suspects = inside.suspects(x_new, 0.0, alive, n_alive == alive.size)
                 bad = suspects[~criterion.inside(x_new[:, suspects])] if suspects.size else suspects
                 if bad.size:
                     held = _HeldSignals(law.nominal.outputs(s_new), x_new, tau_command,
@@ -512,7 +513,7 @@ def simulate_sampled_batch(
                 plant = PlantArrays(**{key: getattr(plant, key)[alive]
                                        for key in ("m", "R", "J", "J_B", "g")})
                 alive = np.ones(active.size, dtype=bool)
-                inside = _Inside(criterion, active.size)
+                inside = _Inside(criterion, X[:4])
     res.outputs = record.outputs if full_record else None
     res.nsteps = k * substeps
     return res

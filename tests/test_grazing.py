@@ -151,3 +151,32 @@ def test_polynomial_peaks_and_first_exits_agree_with_dense_evaluation():
 def test_a_non_finite_polynomial_counts_as_an_exit():
     c = np.array([[0.1, 0.1], [np.nan, 0.2], [0.0, 0.1]])
     assert list(polynomial_exits(c, 1.0)) == [True, False]
+
+
+def _oscillator_with_input():
+    """The oscillator with an input that it ignores (fixed-step runs take inputs)."""
+
+    def rhs(t, x, u, p):
+        return np.array(
+            [x[1], -OMEGA**2 * (x[0] - CENTRE) + 0.0 * u[0], x[3], -(OMEGA**2) * x[2]],
+            dtype=float,
+        )
+
+    block = ct.nlsys(rhs, None, inputs=["u"], states=["r", "r_dot", "theta", "theta_dot"],
+                     name="oscillator")  # fmt: skip
+    names = ["r", "r_dot", "theta", "theta_dot"]
+    return ct.interconnect([block], inplist=["u"], inputs=["u"], outlist=names, outputs=names)
+
+
+def test_fixed_step_runs_see_a_graze_inside_a_step():
+    """RK4 on a 10 ms grid: the cubic Hermite interpolant of the steps (on which the
+    samples between steps are taken) is checked too, not only the step ends."""
+    from bbtool.sim.fixed_step import simulate_on_grid
+
+    loop = _oscillator_with_input()
+    steps = np.linspace(0.0, 3.0, 301)
+    X0 = np.array([CASES[case][0] for case in CASES])
+    res = simulate_on_grid(loop, T, X0, steps, np.zeros((steps.size, 1)), beam_length=1.0,
+                           theta_limit=THETA_LIMIT)  # fmt: skip
+    for i, case in enumerate(CASES):
+        _check(res.diverged[i], res.diverged_at[i], res.divergence[i], case)

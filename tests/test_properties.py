@@ -406,6 +406,8 @@ def test_the_same_inputs_give_byte_identical_files(tmp_path, capsys, subcommand,
         err = capsys.readouterr().err
         if code == 2 and "design is singular" in err:  # legitimately singular
             assume(False)
+        if code == 2 and "simulation diverged" in err:  # a maneuver too hard for the loop
+            assume(False)
         assert code in (0, 1), err
         files.append(path.read_bytes())
         os.remove(path)

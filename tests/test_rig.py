@@ -266,15 +266,37 @@ def test_the_cheap_divergence_test_never_misses_a_column():
     Y[0] = [0.1, 0.7, -0.7, np.nextafter(0.7, 1), 0.1, 0.1, 0.1, 0.1]
     Y[2] = [0.1, 0.0, 0.0, 0.0, 1.2, -np.nextafter(1.2, 2), 0.1, 0.1]
     Y[4, 6], Y[3, 7] = np.nan, np.inf
+    start = np.zeros((5, 8))
     with np.errstate(invalid="ignore"):  # as inside simulate_on_grid
-        flagged = _Inside(criterion, 8).suspects(Y, np.ones(8, dtype=bool), True)
+        flagged = _Inside(criterion, start).suspects(Y, 1e-3, np.ones(8, dtype=bool), True)
     exact = np.flatnonzero(~criterion.inside(Y))
     np.testing.assert_array_equal(exact, [1, 2, 3, 4, 5, 6, 7])
     assert set(exact) <= set(flagged.tolist()) and 0 not in flagged
     dead = np.ones(8, dtype=bool)
     dead[1] = False  # a column that left the batch is never a suspect
     with np.errstate(invalid="ignore"):
-        assert 1 not in _Inside(criterion, 8).suspects(Y, dead, False)
+        assert 1 not in _Inside(criterion, start).suspects(Y, 1e-3, dead, False)
+
+
+def test_the_cheap_test_flags_a_step_whose_interpolant_may_leave():
+    """Both ends inside, but the cubic Hermite interpolant of a fast step can reach the
+    beam end: the bound max(|y0|, |y1|) + (8/27) h max|v| must flag it, and the exact
+    interpolant (sampled densely here) must stay within that bound."""
+    from bbtool.sim.divergence import DivergenceCriterion
+    from bbtool.sim.fixed_step import _hermite, _Inside
+
+    criterion = DivergenceCriterion(beam_length=1.0)
+    y0 = np.array([[0.99], [3.0], [0.0], [0.0]])  # r = 0.99 m, r_dot = 3 m/s
+    y1 = np.array([[0.99], [-3.0], [0.0], [0.0]])
+    h = 0.02
+    s = np.linspace(0.0, 1.0, 10001)
+    f0, f1 = np.array([3.0, 0.0, 0.0, 0.0]), np.array([-3.0, 0.0, 0.0, 0.0])  # r' = r_dot
+    peak = max(abs(_hermite(x, h, y0[:, 0], f0, y1[:, 0], f1)[0]) for x in s)
+    assert peak > 1.0  # it leaves the beam within the step
+    assert peak <= 0.99 + 8 / 27 * h * 3.0
+    alive = np.ones(1, dtype=bool)
+    assert _Inside(criterion, y0).suspects(y1, h, alive, True).tolist() == [0]
+    assert _Inside(criterion, y0).suspects(y1, 0.0, alive, True).tolist() == []
 
 
 def test_the_root_search_margin_is_the_hermite_margin_bit_for_bit():

@@ -37,7 +37,13 @@ import numpy as np
 from scipy.optimize import brentq
 
 from ..errors import ParameterError
-from .divergence import THETA_LIMIT, DivergenceCriterion, divergence_sentence
+from .divergence import (
+    THETA_LIMIT,
+    DivergenceCriterion,
+    divergence_sentence,
+    first_exit,
+    polynomial_exits,
+)
 
 __all__ = ["GridResponse", "OutputRecord", "simulate_on_grid"]
 
@@ -324,7 +330,7 @@ def simulate_on_grid(
     F = np.empty_like(Y)
     buffers = [np.empty_like(Y) for _ in range(5)]
     u_buffers = [np.empty((plan.ninputs, active.size)) for _ in range(3)]
-    inside = _Inside(criterion, active.size)
+    inside = _Inside(criterion, Y)
     if active.size:
         f(T[0], Y, u0[:, active] if active.size < nb else u0, F)
     next_sample = 1
@@ -358,13 +364,20 @@ def simulate_on_grid(
             F_new = K2  # free again: the derivative at the step's end
             f(t_new, Y_new, u_end, F_new)
             crossing = {}
-            for i in inside.suspects(Y_new, alive, n_alive == alive.size):
-                if margin(Y_new[:, i : i + 1])[0] > 0:
+            for i in inside.suspects(Y_new, h, alive, n_alive == alive.size):
+                # the first time the step's interpolant reaches a limit, within or at its end
+                ends_inside = margin(Y_new[:, i : i + 1])[0] > 0
+                x = _hermite_exit(criterion, h, Y[:, i], F[:, i], Y_new[:, i], F_new[:, i])
+                if ends_inside and math.isnan(x):
                     continue
-
+                end = t_new if math.isnan(x) else min(t + x * h, t_new)
                 g = _StepMargin(criterion, t, h, Y[:, i], F[:, i], Y_new[:, i], F_new[:, i])
-                ok = math.isfinite(g(t_new))
-                crossing[i] = brentq(g, t, t_new, xtol=1e-12) if ok and g(t) > 0 else t_new
+                if not (math.isfinite(g(end)) and g(t) > 0):
+                    crossing[i] = end
+                elif g(end) <= 0:
+                    crossing[i] = brentq(g, t, end, xtol=1e-12)
+                else:  # the polynomial's root, a few ulp inside by rounding
+                    crossing[i] = end
             everyone = n_alive == alive.size
             for j in range(next_sample, stop):
                 s = (T[j] - t) / h
@@ -389,7 +402,8 @@ def simulate_on_grid(
                 y0, f0 = buffers[4][:, i], buffers[1][:, i]  # the state at the step's start
                 y = _hermite((root - t) / h, h, y0, f0, Y[:, i], F[:, i])
                 diverged[j], diverged_at[j], final_time[j] = True, root, root
-                divergence[j] = divergence_sentence(root, cause(Y[:, i]))
+                at = Y[:, i] if not np.isfinite(Y[:, i]).all() else y  # (which limit)
+                divergence[j] = divergence_sentence(root, cause(at))
                 final_states[j] = y
                 u_root = _interpolate(lo[:, i], hi[:, i], weight(root, k), np.empty(plan.ninputs))
                 final_outputs[j] = outputs_at(
@@ -405,7 +419,7 @@ def simulate_on_grid(
                 f = f.select(keep, local)
                 buffers = [np.empty_like(Y) for _ in range(5)]
                 u_buffers = [np.empty((plan.ninputs, active.size)) for _ in range(3)]
-                inside = _Inside(criterion, active.size)
+                inside = _Inside(criterion, Y)
                 alive = np.ones(active.size, dtype=bool)
     if n_alive:
         final_states[active[alive]] = Y[:, alive].T
@@ -418,12 +432,19 @@ def simulate_on_grid(
 
 
 class _Inside:
-    """Which live columns may have left the domain of the divergence criterion: a cheap
-    test that never misses one (max(|r|, c |theta|) < L with c = L / theta_limit rounded
-    up, and the column's sum of states finite); :func:`simulate_on_grid` checks the
-    suspects exactly."""
+    """Which live columns may have left the domain of the divergence criterion during a
+    step: a cheap test that never misses one, whose suspects :func:`simulate_on_grid`
+    checks exactly.
 
-    def __init__(self, criterion: DivergenceCriterion, size: int) -> None:
+    On a step's cubic Hermite interpolant, |y(s)| <= max(|y_0|, |y_1|) + (4/27) h (|f_0| +
+    |f_1|) row by row (the weights of y_0, y_1 are nonnegative and sum to 1, those of h f_0
+    and h f_1 are at most 4/27 in size), and r' = r_dot, theta' = theta_dot.  So a column
+    with max(m_0, m_1) + (8/27) h max(w_0, w_1) < L stays inside over the whole step, where
+    m = max(|r|, c |theta|), w = max(|r_dot|, c |theta_dot|) at either end, c = L /
+    theta_limit rounded up (and the column's sum of states finite).
+    """
+
+    def __init__(self, criterion: DivergenceCriterion, Y: np.ndarray) -> None:
         self.criterion = criterion
         self.beam_length = criterion.beam_length
         # |theta| >= theta_limit must give c |theta| >= L after rounding
@@ -431,23 +452,60 @@ class _Inside:
         while c * criterion.theta_limit < criterion.beam_length:
             c = math.nextafter(c, math.inf)
         self.scale = c
-        self._a, self._b = np.empty(size), np.empty(size)
+        size = Y.shape[1]
+        self._m, self._w, self._m_new, self._w_new = np.empty((4, size))
+        self._b = np.empty(size)
         self._ok = np.empty(size, dtype=bool)
+        self._ends(Y, self._m, self._w)
 
-    def suspects(self, Y: np.ndarray, alive: np.ndarray, everyone: bool) -> np.ndarray:
-        a, b, ok = self._a, self._b, self._ok
-        np.abs(Y[0], out=a)
-        np.abs(Y[2], out=b)
-        b *= self.scale
-        np.maximum(a, b, out=a)  # NaN if r or theta is NaN
+    def _ends(self, Y: np.ndarray, m: np.ndarray, w: np.ndarray) -> None:
+        """m = max(|r|, c |theta|) and w = max(|r_dot|, c |theta_dot|) of the states Y."""
+        b = self._b
+        for out, (i, j) in ((m, (0, 2)), (w, (1, 3))):
+            np.abs(Y[i], out=out)
+            np.abs(Y[j], out=b)
+            b *= self.scale
+            np.maximum(out, b, out=out)
+
+    def suspects(self, Y: np.ndarray, h: float, alive: np.ndarray, everyone: bool) -> np.ndarray:
+        """The columns that may have left during the step of size ``h`` [s] that ends in
+        the states ``Y`` (the step's start: the previous call's end)."""
+        m, w, b, ok = self._m_new, self._w_new, self._b, self._ok
+        self._ends(Y, m, w)
+        np.maximum(w, self._w, out=self._w)
+        self._w *= _HERMITE_REACH * h
+        np.maximum(m, self._m, out=self._m)
+        self._m += self._w  # (the bound over the step)
         np.sum(Y, axis=0, out=b)
         b *= 0.0  # NaN where a state is not finite, else +-0
-        a += b
-        np.less(a, self.beam_length, out=ok)
+        self._m += b
+        np.less(self._m, self.beam_length, out=ok)
         if not everyone:
             ok |= ~alive
         np.logical_not(ok, out=ok)
+        self._m, self._w, self._m_new, self._w_new = m, w, self._m, self._w
         return np.flatnonzero(ok)
+
+
+#: 2 x 4/27, rounded up: the reach of the cubic Hermite interpolant beyond its ends, in
+#: units of h max(|f_0|, |f_1|) (see :class:`_Inside`).
+_HERMITE_REACH = math.nextafter(8.0 / 27.0, math.inf) * (1.0 + 1e-12)
+
+
+def _hermite_exit(criterion, h, y0, f0, y1, f1) -> float:
+    """The first fraction s of a step at which one member's cubic Hermite interpolant
+    reaches |r| = L or |theta| = theta_limit (NaN if it does not): exactly, on the
+    polynomial in s of rows r and theta."""
+    fractions = []
+    if not all(np.isfinite(v).all() for v in (y0, f0, y1, f1)):
+        return math.nan  # (a state beyond numbers: its crossing is the step's end)
+    for row, limit in ((0, criterion.beam_length), (2, criterion.theta_limit)):
+        a, b, c, d = y0[row], h * f0[row], y1[row], h * f1[row]
+        coefficients = np.array([a, b, -3 * a - 2 * b + 3 * c - d, 2 * a + b - 2 * c + d])
+        if polynomial_exits(coefficients[:, None], limit)[0]:
+            fractions.append(first_exit(coefficients, limit))
+    finite = [x for x in fractions if not math.isnan(x)]
+    return min(finite) if finite else math.nan
 
 
 class _StepMargin:
