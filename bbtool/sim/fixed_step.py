@@ -475,10 +475,11 @@ class _Inside:
         np.maximum(w, self._w, out=self._w)
         self._w *= _HERMITE_REACH * h
         np.maximum(m, self._m, out=self._m)
-        self._m += self._w  # (the bound over the step)
-        np.sum(Y, axis=0, out=b)
-        b *= 0.0  # NaN where a state is not finite, else +-0
-        self._m += b
+        self._m += self._w  # (the bound over the step; NaN where r .. theta_dot are not)
+        if Y.shape[0] > 4:  # the other states
+            np.sum(Y[4:], axis=0, out=b)
+            b *= 0.0  # NaN where a state is not finite, else +-0
+            self._m += b
         np.less(self._m, self.beam_length, out=ok)
         if not everyone:
             ok |= ~alive
