@@ -233,15 +233,59 @@ _EPS = float(np.finfo(float).eps)
 
 
 def _critical_points(c: np.ndarray) -> np.ndarray:
-    """0, the real roots of p' in (0, 1) in increasing order, and 1."""
-    derivative = np.polynomial.polynomial.polyder(c)
-    inner = []
-    if np.any(derivative != 0.0):
-        roots = np.polynomial.polynomial.polyroots(np.trim_zeros(derivative, "b"))
-        scale = max(1.0, float(np.abs(roots).max())) if roots.size else 1.0
-        real = roots[np.abs(roots.imag) <= 1e-6 * scale].real  # (extra points are harmless)
-        inner = np.sort(real[(real > 0.0) & (real < 1.0)])
-    return np.concatenate(([0.0], inner, [1.0]))
+    """0, the real roots of p' in (0, 1) in increasing order, and 1 (for a double root
+    computed as a complex pair, its real part: an extra point is harmless)."""
+    derivative = [k * float(c[k]) for k in range(1, len(c))]
+    while derivative and derivative[-1] == 0.0:
+        derivative.pop()
+    if len(derivative) <= 1:
+        roots = []
+    elif len(derivative) == 2:
+        roots = [-derivative[0] / derivative[1]]
+    elif len(derivative) == 3:  # a quadratic: its real roots, or its vertex
+        a0, a1, a2 = derivative
+        vertex = -a1 / (2.0 * a2)
+        discriminant = a1 * a1 - 4.0 * a2 * a0
+        if discriminant > 0.0:
+            half = math.sqrt(discriminant) / (2.0 * abs(a2))
+            roots = [vertex - half, vertex + half, vertex]
+        else:
+            roots = [vertex]
+    elif len(derivative) == 4:  # a cubic: one root at most between the roots of p''
+        roots = _cubic_roots_in_unit_interval(derivative)
+    else:
+        found = np.roots(derivative[::-1])
+        scale = max(1.0, float(np.abs(found).max()))
+        roots = found[np.abs(found.imag) <= 1e-6 * scale].real.tolist()
+    inner = sorted(x for x in roots if 0.0 < x < 1.0)
+    return np.array([0.0, *inner, 1.0])
+
+
+def _cubic_roots_in_unit_interval(d: list) -> list:
+    """The real roots in (0, 1) of d[0] + d[1] x + d[2] x^2 + d[3] x^3: between
+    consecutive roots of its derivative the cubic is monotone, so each piece of (0, 1) holds
+    at most one root, found by bracketing (plus the split points: harmless extras)."""
+    from scipy.optimize import brentq
+
+    a, b, c = d[1], 2.0 * d[2], 3.0 * d[3]  # the derivative a + b x + c x^2
+    splits = [-b / (2.0 * c)]
+    discriminant = b * b - 4.0 * a * c
+    if discriminant > 0.0:
+        half = math.sqrt(discriminant) / (2.0 * abs(c))
+        splits += [splits[0] - half, splits[0] + half]
+    points = [0.0, *sorted(x for x in splits if 0.0 < x < 1.0), 1.0]
+
+    def cubic(x: float) -> float:
+        return d[0] + x * (d[1] + x * (d[2] + x * d[3]))
+
+    roots = points[1:-1]
+    values = [cubic(x) for x in points]
+    for (x0, v0), (x1, v1) in zip(zip(points, values), zip(points[1:], values[1:])):
+        if v0 == 0.0:
+            roots.append(x0)
+        elif v0 * v1 < 0.0:
+            roots.append(brentq(cubic, x0, x1, xtol=4 * _EPS, rtol=4 * _EPS))
+    return roots
 
 
 def polynomial_peak(c: np.ndarray) -> float:

@@ -249,7 +249,12 @@ def _crossings(criterion: DivergenceCriterion, step, Y_new, t_new):
     """
     t_old, h = step[0], step[1]
     last = t_new.copy()
-    crossed = np.flatnonzero(~(criterion.margin(Y_new) > 0) | dense_output_exits(criterion, step))
+    reached = ~(criterion.margin(Y_new) > 0)
+    ends_inside = np.flatnonzero(~reached)
+    if ends_inside.size:  # (those that end inside: did they leave within the step?)
+        within = tuple(np.asarray(v)[..., ends_inside] for v in step)
+        reached[ends_inside] = dense_output_exits(criterion, within)
+    crossed = np.flatnonzero(reached)
     for c in crossed:
         g = _margin_on_dense_output(criterion, step, c)
         if not g(t_old[c]) > 0:
