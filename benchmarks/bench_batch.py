@@ -84,6 +84,16 @@ def cpu_median(times: list[float]) -> float:
     return statistics.median(CPU[id(times)])
 
 
+def print_variant(what: str, this: str, times: list[float], runs: int, g: float, gc: float):
+    """One alternately timed variant of the grid, against the grid's median ``g`` (wall)
+    and ``gc`` (CPU) [s]."""
+    v, vc = statistics.median(times), cpu_median(times)
+    print(
+        f"  {what}: median {v:.3f} s, {1e3 * v / runs:.4f} ms per run "
+        f"(CPU {1e3 * vc / runs:.4f} ms); {this} is {v / g:.2f}x faster (CPU {vc / gc:.2f}x)"
+    )
+
+
 def peak_memory(fn) -> int:
     """Peak bytes traced while ``fn`` runs (numpy reports its buffers to tracemalloc)."""
     tracemalloc.start()
@@ -220,20 +230,12 @@ def main(argv=None) -> int:
             f"({100 * res.left_grid.mean():.1f} %) failed a grid step, "
             f"{int(res.diverged.sum())} diverged; max |batch - single| over 3 runs {worst:.1e}"
         )
-        if args.blocks:
-            b, bc = statistics.median(times["blocks"]), cpu_median(times["blocks"])
-            print(
-                f"  grid on the loop's blocks: median {b:.3f} s, {1e3 * b / runs:.4f} ms per run "
-                f"(CPU {1e3 * bc / runs:.4f} ms); in place is {b / g:.2f}x faster "
-                f"(CPU {bc / gc:.2f}x)"
-            )
-        if args.one_grid:
-            o, oc = statistics.median(times["one grid"]), cpu_median(times["one grid"])
-            print(
-                f"  every member on the default pilots' grid: median {o:.3f} s, "
-                f"{1e3 * o / runs:.4f} ms per run (CPU {1e3 * oc / runs:.4f} ms); the inner "
-                f"box's grid is {o / g:.2f}x faster (CPU {oc / gc:.2f}x)"
-            )
+        variants = {"blocks": ("grid on the loop's blocks", "in place"),
+                    "one grid": ("every member on the default pilots' grid",
+                                 "the inner box's grid")}  # fmt: skip
+        for name, (what, this) in variants.items():
+            if name in times:
+                print_variant(what, this, times[name], runs, g, gc)
         kept = res.states.nbytes / runs
         print(
             f"  peak traced memory per run: grid {peak['grid'] / runs / 1e3:.1f} kB, "

@@ -280,7 +280,8 @@ def _cubic_roots_in_unit_interval(d: list) -> list:
 
     roots = points[1:-1]
     values = [cubic(x) for x in points]
-    for (x0, v0), (x1, v1) in zip(zip(points, values), zip(points[1:], values[1:])):
+    ends = list(zip(points, values, strict=True))
+    for (x0, v0), (x1, v1) in zip(ends[:-1], ends[1:], strict=True):
         if v0 == 0.0:
             roots.append(x0)
         elif v0 * v1 < 0.0:

@@ -64,10 +64,10 @@ class Workspace:
 
     ``K`` is the list of the STAGES + 1 stage derivatives (``K[0]`` the derivative at the
     step's start, ``K[STAGES]`` the one at its end), views of one (STAGES + 1, n, M)
-    ``buffer`` (in some order) that the right-hand side writes in place (write a new start into ``K[0]``,
-    do not rebind it: :meth:`advance` swaps it with ``K[STAGES]``, which the next step
-    overwrites).  :meth:`advance` makes the end of a step the start of the next without
-    copying.
+    ``buffer`` (in some order) that the right-hand side writes in place (write a new
+    start into ``K[0]``, do not rebind it: :meth:`advance` swaps it with ``K[STAGES]``,
+    which the next step overwrites).  :meth:`advance` makes the end of a step the start
+    of the next without copying.
     """
 
     __slots__ = ("K", "buffer", "stage", "y_new", "tmp", "scale", "row", "width")

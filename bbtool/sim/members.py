@@ -329,7 +329,8 @@ def finish_steps(runs: Runs, index, next_sample, step, Y_new, t_new):
         member = tuple(v[..., c : c + 1] for v in step)
         y = dopri.dense(np.array([last[c]]), *member)[:, 0]
         end = Y_new[:, c]  # (the state at the crossing says which limit, unless not finite)
-        runs.stop(index[c], float(last[c]), runs.criterion.cause(end if not np.isfinite(end).all() else y), y)
+        at = end if not np.isfinite(end).all() else y
+        runs.stop(index[c], float(last[c]), runs.criterion.cause(at), y)
     return next_sample, crossed
 
 
