@@ -180,3 +180,25 @@ def test_fixed_step_runs_see_a_graze_inside_a_step():
                            theta_limit=THETA_LIMIT)  # fmt: skip
     for i, case in enumerate(CASES):
         _check(res.diverged[i], res.diverged_at[i], res.divergence[i], case)
+
+
+def test_a_shallow_graze_is_located_whatever_the_rounding_at_its_root():
+    """p(x) = (1 - a) + 4 a x (1 - x) peaks at 1 (x = 1/2) and ends where it started: on a
+    beam just shorter than 1 the member crosses at the first root of p = L, which the
+    margin's root search must reach even where rounding leaves the margin a few ulp above
+    zero at the polynomial's root."""
+    from bbtool.sim.divergence import DivergenceCriterion
+    from bbtool.sim.members import _crossings
+
+    rng = np.random.default_rng(1)
+    h = np.array([0.05])
+    for _ in range(300):
+        L, a = 1.0 - rng.uniform(1e-9, 1e-6), rng.uniform(0.3, 0.5)
+        y_old = np.array([[1.0 - a], [0.0], [0.0], [0.0]])
+        Q = np.zeros((4, 4, 1))
+        Q[0, 0, 0], Q[1, 0, 0] = 4 * a / h[0], -4 * a / h[0]  # h Q: 4a x - 4a x^2
+        last, crossed = _crossings(DivergenceCriterion(beam_length=L), (np.zeros(1), h, y_old, Q),
+                                   y_old, h.copy())  # fmt: skip
+        x = 0.5 - math.sqrt((1.0 - L) / (4.0 * a))  # the first root of p = L
+        assert crossed.tolist() == [0]
+        assert last[0] == pytest.approx(x * h[0], abs=1e-9)

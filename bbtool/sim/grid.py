@@ -273,13 +273,13 @@ class _GridBatch:
         inside = runs.criterion.margin_into(self.Y_new, ws.row, ws.stage[0]) > 0
         _sample_step(runs, None if self.direct else self.index, t, h, Y, ws.K, k0, k1, ws)
         self.taken += ok & self.alive  # (columns of members gone compute on, unread)
-        grazing = self._exits_within(h, ok & inside)
+        grazing = self._exits_within(t, h, ok & inside)
         if grazing.size or not (ok & inside).all():
             crossed = np.flatnonzero(self.alive & ok & ~inside)
             if grazing.size:
                 crossed = np.union1d(crossed, grazing)
             if crossed.size:
-                _stop_crossed(runs, self.index[crossed], t, h, Y[:, crossed], ws.K, crossed,
+                _stop_crossed(runs, self.index[crossed], t, h, Y, ws.K, crossed,
                               self.Y_new[:, crossed], k0)  # fmt: skip
                 self.alive[crossed] = False
                 self.progress.done(crossed.size)
@@ -288,7 +288,7 @@ class _GridBatch:
                 self._refine(t, t_next, failed)
             self._park_gone()
 
-    def _exits_within(self, h: float, ended_inside: np.ndarray) -> np.ndarray:
+    def _exits_within(self, t: float, h: float, ended_inside: np.ndarray) -> np.ndarray:
         """Columns (alive, step accepted and ending inside the limits) whose dense output
         reaches |r| >= L or |theta| >= theta_limit within the step: found exactly on the
         step's polynomial (:func:`bbtool.sim.members.dense_output_exits`) for the
@@ -319,9 +319,7 @@ class _GridBatch:
         columns = np.flatnonzero(candidates & ended_inside & self.alive)
         if not columns.size:
             return columns
-        step = (np.full(columns.size, 0.0), np.full(columns.size, h), Y[:, columns],
-                dopri.dense_coefficients([k[:, columns] for k in ws.K]))  # fmt: skip
-        return columns[dense_output_exits(criterion, step)]
+        return columns[dense_output_exits(criterion, _dense_step(t, h, Y, ws.K, columns))]
 
     def _park_gone(self) -> None:
         """The columns of members gone compute on unread: give them a copy of a member
@@ -421,9 +419,8 @@ def _cross(batch: _GridBatch, a: float, b: float, group: _Group) -> _Group:
     runs.nrejected[group.index[~ok]] += 1
     k0, k1 = np.searchsorted(runs.time, [a, b], side="right")
     ended_inside = np.flatnonzero(ok & inside)
-    step = (np.full(ended_inside.size, a), np.full(ended_inside.size, h), group.Y[:, ended_inside],
-            dopri.dense_coefficients([k[:, ended_inside] for k in ws.K]))  # fmt: skip
     exits = np.zeros(ok.size, dtype=bool)
+    step = _dense_step(a, h, group.Y, ws.K, ended_inside)
     exits[ended_inside] = dense_output_exits(runs.criterion, step)
     inside &= ~exits  # (a member whose dense output left the limits within the step)
     going = np.flatnonzero(ok & inside)
@@ -431,7 +428,7 @@ def _cross(batch: _GridBatch, a: float, b: float, group: _Group) -> _Group:
                  [k[:, going] for k in ws.K], k0, k1, None)  # fmt: skip
     crossed = np.flatnonzero(ok & ~inside)
     if crossed.size:
-        _stop_crossed(runs, group.index[crossed], a, h, group.Y[:, crossed], ws.K, crossed,
+        _stop_crossed(runs, group.index[crossed], a, h, group.Y, ws.K, crossed,
                       Y_new[:, crossed], k0)  # fmt: skip
     arrived = _Group(group.index[going], Y_new[:, going], ws.K[dopri.STAGES][:, going])
     failed = ~ok
@@ -440,13 +437,22 @@ def _cross(batch: _GridBatch, a: float, b: float, group: _Group) -> _Group:
     return arrived
 
 
-def _stop_crossed(runs: Runs, index, t, h, y_old, K, columns, Y_new, next_sample) -> None:
-    """Members ``index`` whose step (t, h) from ``y_old`` (stage derivatives K, their
-    ``columns``) crossed a divergence limit: locate the crossing, sample up to it, stop."""
-    Q = dopri.dense_coefficients([k[:, columns] for k in K])
+def _stop_crossed(runs: Runs, index, t, h, Y, K, columns, Y_new, next_sample) -> None:
+    """Members ``index`` (the ``columns`` of the states ``Y`` and stage derivatives K)
+    whose step (t, h) crossed a divergence limit: locate the crossing, sample up to it,
+    stop."""
     m = index.size
-    step = (np.full(m, t), np.full(m, h), y_old, Q)
+    step = _dense_step(t, h, Y, K, columns)
     finish_steps(runs, index, np.full(m, next_sample), step, Y_new, np.full(m, t + h))
+
+
+def _dense_step(t: float, h: float, Y: np.ndarray, K, columns: np.ndarray) -> tuple:
+    """(t_old, h, y_old, Q) of a common step (t, h) for the ``columns`` of the states
+    ``Y`` at its start and of its stage derivatives K: what :func:`bbtool.sim.dopri.dense`
+    and :func:`bbtool.sim.members.finish_steps` take."""
+    m = columns.size
+    Q = dopri.dense_coefficients([k[:, columns] for k in K])
+    return np.full(m, t), np.full(m, h), Y[:, columns], Q
 
 
 def _sample_step(runs: Runs, index, t: float, h: float, Y, K, k0: int, k1: int, ws) -> None:

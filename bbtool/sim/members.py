@@ -261,10 +261,13 @@ def _crossings(criterion: DivergenceCriterion, step, Y_new, t_new):
             last[c] = t_old[c]
             continue
         first = _first_exit_fraction(criterion, step, c)
-        end = t_new[c] if math.isnan(first) else min(t_old[c] + first * h[c], t_new[c])
-        if g(end) > 0:  # the root of the polynomial, a few ulp inside by rounding
-            end = t_new[c]
-        last[c] = brentq(g, t_old[c], end, xtol=4 * _EPS, rtol=4 * _EPS)
+        if math.isnan(first):  # (no exit on the polynomial: a state beyond numbers)
+            last[c] = brentq(g, t_old[c], t_new[c], xtol=4 * _EPS, rtol=4 * _EPS)
+            continue
+        end = min(t_old[c] + first * h[c], t_new[c])
+        # the first exit brackets the root of the margin; where rounding leaves the margin
+        # a few ulp above 0 there, the polynomial's root is the crossing
+        last[c] = brentq(g, t_old[c], end, xtol=4 * _EPS, rtol=4 * _EPS) if g(end) <= 0 else end
     return last, crossed
 
 
