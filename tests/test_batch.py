@@ -352,6 +352,7 @@ def test_without_a_pilot_on_the_beam_every_member_steps_on_its_own(setup):
     off_beam = [[6.0, 0.0, 0.0, 0.0]]  # beyond the 5 m beam: cannot lead a grid
     res = simulate_batch(loop, TIMES, X0, pilots=off_beam)
     assert list(res.grid) == [0.0] and res.left_grid.all()
+    assert (res.grid_index == -1).all()  # no member ran on a grid
     own = simulate_batch(loop, TIMES, X0, steps="member")
     assert np.array_equal(res.states, own.states) and np.array_equal(res.nsteps, own.nsteps)
 
@@ -384,3 +385,19 @@ def test_blocks_that_take_scalar_times_only_run_on_the_grid():
     X0 = np.array([[0.5, 0.0, 0.0, 0.0], [-0.2, 0.0, 0.0, 0.0]])
     res = simulate_batch(loop, T, X0, pilots=X0[:1])
     assert np.allclose(res.states[:, 0], X0[:, :1] * np.exp(-0.5 * T**2), rtol=1e-7, atol=1e-10)
+
+
+def test_members_near_the_nominal_run_on_the_inner_boxs_grid(setup):
+    """The class of a member is its own initial deviation: inside the inner box the
+    grid of x*(t0) and the box's corners (fewer steps), outside the default pilots'."""
+    from bbtool.sim.grid import INNER_BOX
+
+    nominal, loop, _ = setup
+    inner, outer = (0.5 * INNER_BOX[0], 0.5 * INNER_BOX[1]), (0.05, 0.25)
+    X0 = batch_initial_states(loop, nominal, _spread(nominal, [inner, outer, inner]))
+    res = simulate_batch(loop, TIMES, X0)
+    assert len(res.grids) == 2 and list(res.grid_index) == [0, 1, 0]
+    assert res.grids[0].size < res.grids[1].size and res.grid is res.grids[1]
+    alone = simulate_batch(loop, TIMES, X0[:1])
+    assert len(alone.grids) == 1 and np.array_equal(alone.grids[0], res.grids[0])
+    assert np.array_equal(alone.states[0], res.states[0], equal_nan=True)

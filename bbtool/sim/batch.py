@@ -352,7 +352,7 @@ def simulate_batch(
     runs, report = Runs(X0, T, criterion), Progress(progress, X0.shape[0], t0, t_end)
     active = runs.start()
     report.done(X0.shape[0] - active.size)
-    group = _Runner(plan, current, X0, runs, report, (t0, t_end), (rtol, atol, max_step))
+    runner = _Runner(plan, current, X0, runs, report, (t0, t_end), (rtol, atol, max_step))
     grids, grid_index = [], np.full(X0.shape[0], -1)
     if steps == "grid" and active.size:
         classes = (
@@ -362,13 +362,14 @@ def simulate_batch(
         for members, class_pilots in classes:
             grid = cached_grid(plan, current, class_pilots, t0, t_end, rtol, atol, max_step,
                                criterion)  # fmt: skip
-            grid_index[members] = len(grids)
+            if grid.size > 1:  # (else each member on its own)
+                grid_index[members] = len(grids)
             grids.append(grid)
-            group.run(members, grid)
+            runner.run(members, grid)
     elif active.size:
-        group.run(active, None)
+        runner.run(active, None)
     runs.blank_after_divergence()
-    return _response(plan, current, runs, group, grids, grid_index)
+    return _response(plan, current, runs, runner, grids, grid_index)
 
 
 class _Runner:
@@ -556,7 +557,7 @@ def _check_options(rtol, atol, max_step, steps) -> None:
         raise ParameterError(f"steps must be one of {', '.join(STEP_MODES)}, got {steps!r}")
 
 
-def _response(plan, params, runs: Runs, group, grids, grid_index) -> BatchResponse:
+def _response(plan, params, runs: Runs, runner, grids, grid_index) -> BatchResponse:
     u = np.zeros(0)
 
     def at_sample(t, Y):
@@ -572,11 +573,11 @@ def _response(plan, params, runs: Runs, group, grids, grid_index) -> BatchRespon
         divergence=runs.divergence,
         final_time=runs.final_time,
         final_states=runs.final_states,
-        final_outputs=_final_outputs(at_sample, group.by_member, runs),
+        final_outputs=_final_outputs(at_sample, runner.by_member, runs),
         nsteps=runs.nsteps,
         nrejected=runs.nrejected,
-        nfev=group.nfev,
-        attempts=group.attempts,
+        nfev=runner.nfev,
+        attempts=runner.attempts,
         sysname=plan.loop.name,
         grid=grids[-1] if grids else None,
         left_grid=runs.left_grid,

@@ -37,6 +37,7 @@ __all__ = [
     "divergence_sentence",
     "polynomial_exits",
     "first_exit",
+    "first_exit_of_rows",
     "polynomial_peak",
 ]
 
@@ -229,6 +230,24 @@ def first_exit(coefficients: np.ndarray, limit: float) -> float:
     return brentq(g, float(points[k - 1]), float(points[k]), xtol=4 * _EPS, rtol=4 * _EPS)
 
 
+def first_exit_of_rows(coefficients: np.ndarray, limits) -> tuple[float, int]:
+    """The first fraction x in [0, 1] at which any column of ``coefficients`` (d + 1, K)
+    (one polynomial per column, as :func:`polynomial_exits`; for a step: rows r and theta)
+    reaches its limit in ``limits`` (K,), and that column: (NaN, -1) if none does, or if
+    the coefficients are not numbers."""
+    c = np.asarray(coefficients, dtype=float)
+    best, which = math.nan, -1
+    if not np.isfinite(c).all():
+        return best, which
+    for j, limit in enumerate(limits):
+        if np.abs(c[:, j]).sum() < limit:  # (cannot reach it: no roots needed)
+            continue
+        x = first_exit(c[:, j], limit)
+        if not math.isnan(x) and (which < 0 or x < best):
+            best, which = x, j
+    return best, which
+
+
 _EPS = float(np.finfo(float).eps)
 
 
@@ -339,12 +358,9 @@ def watched_solver(method: str, event: DivergenceEvent):
             r_bound, theta_bound = (sum(map(abs, column)) for column in c.T.tolist())
             if r_bound < limits[0] and theta_bound < limits[1]:  # (the usual step: cheap)
                 return
-            exits = polynomial_exits(c, limits)
-            if not exits.any():
+            x, j = first_exit_of_rows(c, limits)
+            if j < 0:  # (none; a state beyond numbers is the event's own test)
                 return
-            fractions = [first_exit(c[:, j], limits[j]) if exits[j] else math.nan for j in (0, 1)]
-            j = int(np.nanargmin(fractions)) if not all(map(math.isnan, fractions)) else 0
-            x = 0.0 if math.isnan(fractions[j]) else fractions[j]
             on_limit = np.zeros(4)
             on_limit[2 * j] = limits[j]  # (r = L, or theta = theta_limit: the cause's phrase)
             event.exit_at(self.t_old + x * (self.t - self.t_old), criterion.cause(on_limit))

@@ -41,8 +41,7 @@ from .divergence import (
     THETA_LIMIT,
     DivergenceCriterion,
     divergence_sentence,
-    first_exit,
-    polynomial_exits,
+    first_exit_of_rows,
 )
 
 __all__ = ["GridResponse", "OutputRecord", "simulate_on_grid"]
@@ -497,16 +496,10 @@ def _hermite_exit(criterion, h, y0, f0, y1, f1) -> float:
     """The first fraction s of a step at which one member's cubic Hermite interpolant
     reaches |r| = L or |theta| = theta_limit (NaN if it does not): exactly, on the
     polynomial in s of rows r and theta."""
-    fractions = []
-    if not all(np.isfinite(v).all() for v in (y0, f0, y1, f1)):
-        return math.nan  # (a state beyond numbers: its crossing is the step's end)
-    for row, limit in ((0, criterion.beam_length), (2, criterion.theta_limit)):
-        a, b, c, d = y0[row], h * f0[row], y1[row], h * f1[row]
-        coefficients = np.array([a, b, -3 * a - 2 * b + 3 * c - d, 2 * a + b - 2 * c + d])
-        if polynomial_exits(coefficients[:, None], limit)[0]:
-            fractions.append(first_exit(coefficients, limit))
-    finite = [x for x in fractions if not math.isnan(x)]
-    return min(finite) if finite else math.nan
+    a, b, c, d = y0[[0, 2]], h * f0[[0, 2]], y1[[0, 2]], h * f1[[0, 2]]
+    coefficients = np.array([a, b, -3 * a - 2 * b + 3 * c - d, 2 * a + b - 2 * c + d])
+    # (not numbers: NaN, the crossing is then the step's end)
+    return first_exit_of_rows(coefficients, (criterion.beam_length, criterion.theta_limit))[0]
 
 
 class _StepMargin:

@@ -30,7 +30,7 @@ from .divergence import (
     STEP_COLLAPSE,
     DivergenceCriterion,
     divergence_sentence,
-    first_exit,
+    first_exit_of_rows,
     polynomial_exits,
 )
 
@@ -293,12 +293,8 @@ def _first_exit_fraction(criterion: DivergenceCriterion, step, c: int) -> float:
     """The first fraction x of member ``c``'s step at which a limit is reached (NaN:
     none on the dense output, e.g. a state that became non-finite)."""
     member = tuple(np.asarray(v)[..., c : c + 1] for v in step)
-    fractions = [
-        first_exit(dense_output_coefficients(member, row)[:, 0], limit)
-        for row, limit in ((0, criterion.beam_length), (2, criterion.theta_limit))
-    ]
-    finite = [x for x in fractions if not math.isnan(x)]
-    return min(finite) if finite else math.nan
+    rows = np.hstack([dense_output_coefficients(member, row) for row in (0, 2)])
+    return first_exit_of_rows(rows, (criterion.beam_length, criterion.theta_limit))[0]
 
 
 def _margin_on_dense_output(criterion: DivergenceCriterion, step, c: int):
