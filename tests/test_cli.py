@@ -385,7 +385,6 @@ def test_keyboard_interrupt_exits_130(capsys, monkeypatch):
 
 
 def test_real_exact_planner(tmp_path, capsys):
-    pytest.importorskip("bbtool.exact")
     out = tmp_path / "a.csv"
     code, stdout, err = run(capsys, "plan", "--exact", "--out", out, "--json")
     assert code == 0, err
@@ -399,13 +398,10 @@ def test_real_exact_planner(tmp_path, capsys):
 
 
 def test_real_exact_planner_refuses_the_origin(capsys):
-    pytest.importorskip("bbtool.exact")
     assert_one_line_error(*run(capsys, "plan", "--exact", "--r-final", "-0.3"))
 
 
 def test_real_figure_3(tmp_path, capsys):
-    pytest.importorskip("bbtool.plots.planning")
-    pytest.importorskip("bbtool.exact")
     png = tmp_path / "fig3.png"
     code, _, err = run(capsys, "plan", "--plot", png, "--json")
     assert code == 0, err

@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pytest
 
-pytest.importorskip("distributed")
+pytest.importorskip("distributed", reason="needs the 'distributed' extra")
 
 from bbtool.cli import main  # noqa: E402
 from bbtool.distributed import DaskExecutor, Study, run_study  # noqa: E402

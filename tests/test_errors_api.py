@@ -260,7 +260,7 @@ def test_the_stated_shortest_duration_is_the_feasibility_boundary(
 # -- the exact planner on a maneuver through r = 0 ------------------------------------------
 @pytest.mark.parametrize("r_init, r_final", [(0.8, -0.3), (0.8, 0.0), (0.0, 0.3), (-0.4, 0.4)])
 def test_exact_planner_refuses_a_maneuver_through_the_origin(r_init, r_final):
-    exact = pytest.importorskip("bbtool.exact")
+    import bbtool.exact as exact
     mv = Maneuver(r_init=r_init, r_final=r_final)
     assert mv.reaches_origin
     with raises(

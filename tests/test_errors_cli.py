@@ -62,8 +62,7 @@ WITH_OUT_FILE = ("plan", "rank", "gains", "simulate", "sweep")
 
 
 def argv_for(subcommand: str, *defect: str) -> list[str]:
-    if subcommand not in AVAILABLE:
-        pytest.skip(f"bbtool {subcommand} does not exist yet")
+    assert subcommand in AVAILABLE, f"bbtool {subcommand} is not a subcommand"
     return [*BASE[subcommand], *map(str, defect)]
 
 
@@ -105,9 +104,6 @@ def fails(capsys, workdir):
         assert err.startswith(PREFIX) and err.endswith("\n") and err.count("\n") == 1, err
         assert "Traceback" not in err and "usage:" not in err and "internal error" not in err
         message = err[len(PREFIX):-1]
-        if re.fullmatch(r"reproduce needs bbtool\.(figures|exact), which is not available",
-                        message) and not any("needs" in f for f in fragments):
-            pytest.skip(message)  # reproduce cannot get past its imports yet
         for fragment in fragments:
             assert fragment in message, (fragment, message)
         assert listing(workdir) == before, "a failing run changed the output directory"
@@ -226,9 +222,6 @@ def test_infeasible_maneuver_gives_the_shortest_duration(fails, subcommand):
 @pytest.mark.parametrize("subcommand", ("plan", "reproduce"))
 @pytest.mark.parametrize("r_init, r_final", [("0.8", "-0.3"), ("0.8", "0"), ("0", "0.3")])
 def test_exact_planner_through_the_origin(fails, subcommand, r_init, r_final):
-    pytest.importorskip("bbtool.exact")
-    if subcommand == "reproduce":
-        pytest.importorskip("bbtool.plots.planning")
     extra = ["--exact"] if subcommand == "plan" else []
     fails(argv_for(subcommand, *extra, "--r-init", r_init, "--r-final", r_final),
           "eq. (4) divides by r*(t)",
@@ -507,7 +500,6 @@ def _old_reproduce_directory(workdir):
 
 def test_a_full_disk_during_reproduce_changes_nothing(capsys, workdir, monkeypatch):
     """Every file is staged before any is replaced: a failure while staging keeps them all."""
-    pytest.importorskip("bbtool.plots.planning")
     stand_in_for_the_exact_planner(monkeypatch, real_calls=0)
     figs = _old_reproduce_directory(workdir)
     before = listing(figs)
@@ -528,7 +520,6 @@ def test_a_full_disk_during_reproduce_changes_nothing(capsys, workdir, monkeypat
 
 def test_reproduce_removes_a_stale_summary_first_and_writes_it_last(capsys, workdir, monkeypatch):
     """A failure while moving the files into place leaves no summary.json: not complete."""
-    pytest.importorskip("bbtool.plots.planning")
     stand_in_for_the_exact_planner(monkeypatch, real_calls=0)
     figs = _old_reproduce_directory(workdir)
     real_replace, order = os.replace, []

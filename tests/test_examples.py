@@ -128,8 +128,8 @@ print("PROBE " + _json.dumps({
 
 @pytest.mark.parametrize("notebook", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
 def test_notebook_runs(notebook, tmp_path, monkeypatch):
-    nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
+    nbformat = pytest.importorskip("nbformat", reason="needs the 'test' extra")
+    nbclient = pytest.importorskip("nbclient", reason="needs the 'test' extra")
     monkeypatch.setenv("BBTOOL_EXAMPLES_OUT", str(tmp_path))
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = nbformat.read(notebook, as_version=4)

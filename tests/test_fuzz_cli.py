@@ -628,8 +628,7 @@ def _problems(subcommand, code, out, err, before, after) -> list[str]:
 @pytest.mark.parametrize("subcommand", SUBCOMMANDS)
 def test_random_argument_vectors(subcommand, tmp_path, monkeypatch, capsys):
     parsers = _subparsers()
-    if subcommand not in parsers:
-        pytest.skip(f"bbtool {subcommand} does not exist yet")
+    assert subcommand in parsers, f"bbtool {subcommand} is not a subcommand"
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("MPLBACKEND", "Agg")
     stand_in_for_the_exact_planner(monkeypatch, real_calls=1 if subcommand == "plan" else 0)

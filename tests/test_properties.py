@@ -392,8 +392,7 @@ COMMANDS = {
 @given(case=cases(slack=(2.0, 5.0)))
 @pytest.mark.parametrize("subcommand", sorted(COMMANDS))
 def test_the_same_inputs_give_byte_identical_files(tmp_path, capsys, subcommand, case):
-    if not available(subcommand):
-        pytest.skip(f"bbtool {subcommand} does not exist yet")
+    assert available(subcommand), f"bbtool {subcommand} is not a subcommand"
     plant, mv = case
     argv = [*COMMANDS[subcommand], *options(plant, mv)]
     if subcommand == "simulate":  # start near the nominal so that the run converges

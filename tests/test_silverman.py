@@ -32,7 +32,7 @@ from bbtool.silverman import (
     rank_report,
 )
 
-sympy = pytest.importorskip("sympy")
+sympy = pytest.importorskip("sympy", reason="needs the 'test' extra")
 
 J = np.array([[0.0, -1.0], [1.0, 0.0]])  # generator of rotations: P(t) = exp(J t)
 

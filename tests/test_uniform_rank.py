@@ -24,8 +24,8 @@ from bbtool.parameters import Maneuver, PlantParameters
 from bbtool.planning import NominalTrajectory
 from bbtool.silverman import SympyLTV, uniform_rank, uniform_ranks
 
-sympy = pytest.importorskip("sympy")
-mpmath = pytest.importorskip("mpmath")
+sympy = pytest.importorskip("sympy", reason="needs the 'test' extra")
+mpmath = pytest.importorskip("mpmath", reason="needs the 'test' extra")
 
 T = sympy.symbols("t", real=True)
 
