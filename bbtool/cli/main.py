@@ -35,7 +35,7 @@ SUBCOMMANDS: tuple[Callable[[Any, Sequence[argparse.ArgumentParser]], None], ...
     _add_parser_of(command)
     for command in (
         "plan", "rank", "gains", "simulate", "reproduce", "sweep", "atlas", "montecarlo",
-        "compare",
+        "compare", "export",
     )
 )
 

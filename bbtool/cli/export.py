@@ -1,0 +1,170 @@
+"""``bbtool export``: the sampled-data controller of ``simulate --sample-time`` as C99 or JSON."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+from collections.abc import Sequence
+from typing import Any
+
+from .common import (
+    UsageError,
+    add_controller_option,
+    add_design_options,
+    add_initial_state_options,
+    add_json_option,
+    add_reference_options,
+    add_samples_option,
+    resolve_setup,
+    scenario_from_args,
+    stage_json,
+)
+from .rig_options import (
+    add_integral_option,
+    add_rig_options,
+    add_sample_time_option,
+    rig_from_args,
+)
+
+
+def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
+    parser = subparsers.add_parser(
+        "export",
+        parents=parents,
+        help="write the sampled-data controller as C99 source (or JSON tables) for a rig",
+        description="Write the sampled-data controller of 'bbtool simulate --sample-time "
+        "TS' (the nominal, the gains, the observer and the integral state at period TS, "
+        "saturation included) as a C99 pair bbtool_controller.h / bbtool_controller.c "
+        "into the directory --out (created if missing), or with --format json as "
+        "bbtool_controller.json.  The C code needs no dynamic memory, no header beyond "
+        "<stddef.h> and has no mutable global; bb_step(c, y) takes the state (r, r_dot, "
+        "theta, theta_dot) for --controller state, the measured r for output, and returns "
+        "the torque command of the sample.  Prints the table bytes, the piecewise-"
+        "polynomial alternative and the operations of one step.",
+    )
+    parser.add_argument("--out", metavar="DIR", required=True,
+                        help="directory of the exported files (created if missing)")
+    parser.add_argument("--format", choices=("c", "json"), default="c",
+                        help="C99 source or JSON tables (default c)")
+    parser.add_argument("--float32", action="store_true",
+                        help="single precision (float) instead of double; reports the "
+                        "largest torque difference against double over the maneuver and "
+                        "its effect on the closed loop")
+    add_controller_option(parser)
+    add_initial_state_options(
+        parser, "x0",
+        "plant initial state of the closed-loop run behind the reported figures and the "
+        "JSON check (default: as simulate)",
+        "the same as a deviation x(0) - x*(0) (not with --x0)",
+    )
+    add_initial_state_options(
+        parser, "xhat0",
+        "observer's initial estimate, absolute, output feedback only (default x*(0)); "
+        "bb_init starts the observer there",
+        "the same as a deviation x_hat(0) - x*(0) (not with --xhat0)",
+    )
+    add_design_options(parser)
+    add_integral_option(parser)
+    add_sample_time_option(parser)
+    add_rig_options(parser)
+    add_samples_option(parser)
+    add_json_option(parser, "print the reported figures as JSON")
+    add_reference_options(parser)
+    parser.set_defaults(handler=run)
+
+
+def _output_directory(path: str) -> tuple[str, bool]:
+    """The directory of --out and whether it must be created; refuse a file."""
+    from ..export import ExportError
+
+    if os.path.lexists(path) and not os.path.isdir(path):
+        raise ExportError(
+            f"--out: '{path}' exists and is not a directory; give a directory for the "
+            f"exported files (it is created if missing)"
+        )
+    if os.path.isdir(path):
+        return path, False
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise ExportError(f"--out: cannot create '{path}': directory '{parent}' does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ExportError(f"--out: cannot create '{path}': '{parent}' is not writable")
+    return path, True
+
+
+def _text(summary: dict, files: Sequence[str], fmt: str) -> str:
+    single = summary["precision"] == "float32"
+    kind = "C99" if fmt == "c" else "JSON"
+    lines = [
+        f"exported {summary['description']}",
+        f"  wrote                {', '.join(files)} ({kind}, "
+        f"{'float' if single else 'double'})",
+        f"  samples              {summary['samples']} at Ts = {summary['sample_time_s']:g} s,"
+        " then the final rest point",
+        f"  y                    {' '.join(summary['measured'])}",
+        f"  tables at Ts         {summary['table_bytes']} bytes ({summary['table_rows']} "
+        f"moving rows + initial + rest, {summary['table_columns']} columns; the values of "
+        "simulate --sample-time)",
+        f"  as polynomials       {summary['polynomial_bytes']} bytes, torque off by up to "
+        f"{summary['polynomial_max_abs_tau_difference']:.3g} N m (r by "
+        f"{summary['polynomial_max_abs_r_difference']:.3g} m) over the maneuver",
+        f"  one bb_step          {summary['flops_per_step']} floating-point operations, "
+        f"{summary['comparisons_per_step']} comparisons (worst case)",
+    ]
+    if single:
+        effect = summary["float32"]
+        lines += [
+            f"  float32 vs double    torque off by up to "
+            f"{effect['max_abs_tau_difference']:.3g} N m, r by up to "
+            f"{effect['max_abs_r_difference']:.3g} m over the maneuver",
+            f"  final r - r*         {effect['final_r_error_single']:.3g} m in float32, "
+            f"{effect['final_r_error_double']:.3g} m in double",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..export import controller_export, export_files, export_summary
+    from ..io import OutputSet
+
+    if args.controller == "state":
+        for flag, value in (("--xhat0", args.xhat0), ("--dxhat0", args.dxhat0),
+                            ("--observer-poles", args.observer_poles)):
+            if value is not None:
+                raise UsageError(f"{flag} applies to --controller output only")
+    if args.sample_time is None:
+        raise UsageError("--sample-time TS is required: the period of the exported controller")
+    directory, create = _output_directory(args.out)
+    setup = resolve_setup(args)
+    scenario = scenario_from_args(args, setup, args.controller)
+    rig = rig_from_args(args, setup)
+    if not rig.ideal:
+        scenario = dataclasses.replace(scenario, rig=rig)
+    if args.integral is not None:
+        scenario = dataclasses.replace(scenario, integral_pole=args.integral)
+    export = controller_export(scenario, args.sample_time)
+    files = export_files(scenario, export, fmt=args.format, single=args.float32)
+    summary = export_summary(scenario, export, single=args.float32)
+    paths = [os.path.join(directory, name) for name in files]
+    summary["files"] = paths
+    if create:
+        os.mkdir(directory)
+    try:
+        outputs = OutputSet(inputs={"--config": getattr(args, "config", None)})
+        outputs.check(*paths)
+        with outputs:
+            for path, text in zip(paths, files.values(), strict=True):
+                outputs.text(path, text)
+            if args.json:
+                stage_json(outputs, summary)
+            else:
+                outputs.stdout(_text(summary, paths, args.format))
+    except BaseException:
+        if create:
+            try:
+                os.rmdir(directory)
+            except OSError:
+                pass
+        raise
+    return 0

@@ -1,0 +1,998 @@
+"""Export the sampled-data controller of :mod:`bbtool.sampled` as C99 source or JSON tables.
+
+``bbtool simulate --sample-time Ts`` runs the controller of section 4.1 (state feedback)
+or 4.2 (output feedback through the time-varying observer) in discrete time: at every
+tick t_k = k Ts it reads the measurement y_k, evaluates the law at t_k, saturates the
+command and holds it (zero-order hold), and steps the observer and the integral of
+r - r* by forward Euler (:class:`bbtool.sampled.SampledLaw`).  This module writes that
+same controller for a rig:
+
+* :func:`controller_export` builds the :class:`ControllerExport`: one row of numbers per
+  tick (the nominal r*, r*', theta*, theta*', tau* of eq. (5)-(7) that the law reads, the
+  gains k1..k4 of section 4.1 (+ k_I of integral action), the observer gains h1..h4 of
+  section 4.2 and the entries a21..a44, b4 of A(t), b(t) of eq. (8)), evaluated by the
+  very functions the Python sampled controller calls at that tick, and the *rest row*
+  (the same quantities at the final rest point) that holds the final position after the
+  last sample.  The rows before the reference starts to move are equal to the first row
+  and those at the end equal to the rest row: only the moving part is stored.
+* :func:`step_program` writes one tick of the law as a short list of assignments, in the
+  order of the operations of :meth:`bbtool.sampled.SampledLaw.tick`; :func:`c_source`
+  renders it as C99 (no dynamic memory, no header beyond ``<stddef.h>``, no mutable
+  global) and :class:`ReferenceController` interprets it in numpy, in double precision
+  (bit for bit the Python sampled controller) or in single precision (bit for bit the
+  ``--float32`` C code on an IEEE-754 target that does not fuse multiply-adds).
+* :func:`export_json` gives the same tables and constants for other languages, with the
+  measurements and commands of one closed-loop run to check a port against.
+
+Tables at Ts versus piecewise polynomials: the gains of bbtool are themselves verified
+piecewise polynomials (:class:`bbtool.schedule.Schedule`), but the nominal is evaluated
+from its exact formulas, which a polynomial table reproduces to about 1e-11 of each
+signal's range only.  :func:`polynomial_alternative` measures that form (bytes, and how
+far its commands are from the exact ones in the closed loop); the export stores tables
+at Ts, the only form that reproduces ``simulate --sample-time`` to 1e-12.
+
+Units are SI throughout: t and Ts [s], r [m], theta [rad], tau [N m].
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import BBToolError
+
+__all__ = [
+    "ExportError",
+    "STATE_SIGNALS",
+    "NOMINAL_COLUMNS",
+    "C_HEADER",
+    "C_SOURCE",
+    "JSON_FILE",
+    "ControllerExport",
+    "controller_export",
+    "tick_times",
+    "check_sample_time_holds",
+    "step_program",
+    "step_flops",
+    "c_source",
+    "export_json",
+    "ReferenceController",
+    "closed_loop",
+    "float32_effect",
+    "polynomial_alternative",
+]
+
+#: The plant state, in the order of y for ``--controller state``.
+STATE_SIGNALS = ("r", "r_dot", "theta", "theta_dot")
+
+#: The nominal quantities of eq. (5)-(7), in the order of NominalTrajectory.outputs.
+NOMINAL_COLUMNS = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot", "tau_ref")
+
+#: The nominal column of each state signal.
+REFERENCE_OF = dict(zip(STATE_SIGNALS, NOMINAL_COLUMNS[:4], strict=True))
+
+#: The entries of A(t) and b(t), eq. (8) (bbtool.ltv.ENTRY_NAMES).
+ENTRY_COLUMNS = ("a21", "a23", "a24", "a41", "a42", "a43", "a44", "b4")
+
+C_HEADER = "bbtool_controller.h"
+C_SOURCE = "bbtool_controller.c"
+JSON_FILE = "bbtool_controller.json"
+
+#: Format tag and version of the JSON export.
+JSON_FORMAT = "bbtool-controller"
+JSON_VERSION = 1
+
+
+class ExportError(BBToolError):
+    """A controller that cannot be exported: a sample time the design cannot hold, a
+    design without a sampled form, an output path that cannot take the files."""
+
+
+# -- the tables ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ControllerExport:
+    """The tables and constants of a sampled-data controller at period Ts.
+
+    Tick k (t_k = k Ts, k = 0 .. ``ticks`` - 1 on the horizon [0, t_end)) reads
+    ``row(k)``: ``initial_row`` for k < ``first``, ``table[k - first]`` while it lasts,
+    then ``rest_row`` (the final rest point, also after the last sample).
+
+    Attributes
+    ----------
+    controller : {"state", "output"}
+    sample_time : float
+        Ts [s].
+    ticks : int
+        The samples of the maneuver's horizon.
+    measured : tuple of str
+        What y holds, in order: the state (r, r_dot, theta, theta_dot) for state feedback,
+        the measured outputs for output feedback (today ("r",)).
+    delay : int
+        Samples of delay (0: none).
+    integral : bool
+        Integral action on r - r* (z_{k+1} = z_k + Ts (r_k - r*_k)).
+    tau_max : float or None
+        Saturation |tau| <= tau_max [N m]; None: none.
+    columns : tuple of str
+        Names of a row's entries.
+    first : int
+    initial_row, rest_row : ndarray (m,)
+    table : ndarray (rows, m)
+    initial_estimate : ndarray (4,) or (0,)
+        x_hat_delta_0, the observer's initial estimate minus x*(0) (output feedback; the
+        estimate starts on the nominal unless the scenario says otherwise).
+    description : str
+        The design in a few words (for the file's comment).
+    """
+
+    controller: str
+    sample_time: float
+    ticks: int
+    measured: tuple
+    delay: int
+    integral: bool
+    tau_max: float | None
+    columns: tuple
+    first: int
+    initial_row: np.ndarray = field(repr=False)
+    table: np.ndarray = field(repr=False)
+    rest_row: np.ndarray = field(repr=False)
+    initial_estimate: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+    description: str = ""
+
+    @property
+    def output(self) -> bool:
+        return self.controller == "output"
+
+    @property
+    def observer_states(self) -> int:
+        return 4 if self.output else 0
+
+    def row(self, k: int) -> np.ndarray:
+        """The row that tick k reads (rest row after the table)."""
+        if k < self.first:
+            return self.initial_row
+        if k < self.first + self.table.shape[0]:
+            return self.table[k - self.first]
+        return self.rest_row
+
+    def table_bytes(self, real_size: int = 8) -> int:
+        """Bytes of the constant tables (initial, moving and rest rows)."""
+        return (self.table.shape[0] + 2) * len(self.columns) * real_size
+
+    def index(self, name: str) -> int:
+        return self.columns.index(name)
+
+
+def tick_times(sample_time: float, t_end: float) -> np.ndarray:
+    """The ticks t_k [s] of :func:`bbtool.sampled.simulate_sampled` on [0, t_end):
+    t_0 = 0, t_{k+1} = min((k + 1) Ts, t_end), while t_k < t_end - 1e-12."""
+    times, t, k = [], 0.0, 0
+    while t < t_end - 1e-12:
+        times.append(t)
+        t = min((k + 1) * sample_time, t_end)
+        k += 1
+    return np.array(times)
+
+
+def _gain_columns(law, measured) -> tuple:
+    names = ["k1", "k2", "k3", "k4"] + (["k_I"] if law.integral else [])
+    if law.output:
+        for name in measured:
+            suffix = "" if len(measured) == 1 else f"_{name}"
+            names += [f"h{i}{suffix}" for i in range(1, 5)]
+        names += list(ENTRY_COLUMNS)
+    return tuple(names)
+
+
+def _nominal_columns(output: bool, measured) -> tuple:
+    if not output:
+        return NOMINAL_COLUMNS
+    return tuple(REFERENCE_OF[name] for name in measured) + ("tau_ref",)
+
+
+def _law_row(law, t: float, nominal_indices) -> list:
+    """The numbers the sampled law reads at t, by the functions it calls (SampledLaw.tick)."""
+    nominal = law.nominal.outputs(t)
+    row = [float(nominal[i]) for i in nominal_indices]
+    row += law.gains(t).tolist()
+    if law.output:
+        row += law.observer_gains(t).tolist()
+        row += law.entries(t).tolist()
+    return row
+
+
+def _check_measured(controller: str, measured, integral: bool) -> tuple:
+    if controller == "state":
+        if measured is not None and tuple(measured) != STATE_SIGNALS:
+            raise ExportError(
+                f"state feedback measures the whole state {' '.join(STATE_SIGNALS)}, "
+                f"got {' '.join(measured)}"
+            )
+        return STATE_SIGNALS
+    measured = ("r",) if measured is None else tuple(measured)
+    if measured != ("r",):
+        # The observer of section 4.2 measures r; other outputs need their H(t) design.
+        raise ExportError(
+            f"output feedback measures r only (section 4.2), got {' '.join(measured) or 'nothing'}"
+        )
+    if integral and "r" not in measured:
+        raise ExportError("integral action integrates r - r*: r must be measured")
+    return measured
+
+
+def controller_export(
+    scenario, sample_time, *, measured: Sequence[str] | None = None, delay: int = 0,
+    check_holds: bool = True,
+) -> ControllerExport:
+    """The tables of the sampled-data controller of a scenario at period Ts.
+
+    Parameters
+    ----------
+    scenario : bbtool.scenarios.Scenario
+        Plant, reference, controller, design, integral action and rig (its ``tau_max``
+        is the controller's saturation; the rest of the rig is the plant's business).
+    sample_time : float
+        Ts [s], 0 < Ts < t_end.
+    measured : sequence of str, optional
+        The order of y: the state for state feedback; the measured outputs for output
+        feedback (default and today the only choice: ("r",)).
+    delay : int
+        Samples of delay of the loop; only 0 (none) exists today.
+    check_holds : bool
+        Refuse a Ts the design cannot hold (:func:`check_sample_time_holds`).
+
+    Raises
+    ------
+    ExportError
+        A reference that does not come to rest (no rest point to hold after the last
+        sample), a Ts the design cannot hold, an unknown measurement or a delay.
+    ParameterError
+        A Ts that is not a positive number below the horizon (check_sample_time).
+    """
+    from .rig import Rig
+    from .sampled import SampledLaw, check_sample_time, sampled_initial_state
+
+    ts = check_sample_time(sample_time, scenario.t_end)
+    if isinstance(delay, bool) or not isinstance(delay, int) or delay != 0:
+        raise ExportError(
+            f"delay must be 0 samples: the sampled controller has no delay line yet, got {delay!r}"
+        )
+    reference = scenario.window if scenario.reference is not None else None
+    if reference is not None and not getattr(reference, "rest_after", True):
+        raise ExportError(
+            "this reference has no sampled form to export: it does not come to rest after "
+            "t_f, so there is no rest point for the controller to hold after the last sample "
+            "(use a reference at rest after t_f: rest, waypoints, samples or optimal)"
+        )
+    law = SampledLaw(scenario)
+    measured = _check_measured(scenario.controller, measured, law.integral)
+    nominal_columns = _nominal_columns(law.output, measured)
+    nominal_indices = [NOMINAL_COLUMNS.index(c) for c in nominal_columns]
+    columns = nominal_columns + _gain_columns(law, measured)
+    times = tick_times(ts, scenario.t_end)
+    rows = np.array([_law_row(law, float(t), nominal_indices) for t in times])
+    t_rest = max(float(scenario.t_end), float(scenario.window.t_f)) + 1.0
+    rest = np.array(_law_row(law, t_rest, nominal_indices))
+    later = np.array(_law_row(law, t_rest + 100.0, nominal_indices))
+    if not np.array_equal(rest, later):
+        raise ExportError(
+            "this design has no sampled form to export: its nominal or gains keep changing "
+            "after the maneuver, so there are no rest-point gains to hold the final position"
+        )
+    same_as_first = np.all(rows == rows[0], axis=1)
+    first = int(np.argmin(same_as_first)) if not same_as_first.all() else rows.shape[0]
+    same_as_rest = np.all(rows == rest, axis=1)
+    last = rows.shape[0]
+    while last > first and same_as_rest[last - 1]:
+        last -= 1
+    rig = scenario.rig or Rig()
+    estimate = sampled_initial_state(scenario, law)[4:8] if law.output else np.zeros(0)
+    export = ControllerExport(
+        controller=scenario.controller,
+        sample_time=ts,
+        ticks=int(times.size),
+        measured=measured,
+        delay=delay,
+        integral=law.integral,
+        tau_max=None if rig.tau_max is None else float(rig.tau_max),
+        columns=columns,
+        first=first,
+        initial_row=rows[0].copy(),
+        table=rows[first:last].copy(),
+        rest_row=rest,
+        initial_estimate=np.asarray(estimate, dtype=float),
+        description=_describe(scenario, ts),
+    )
+    if check_holds:
+        from .ltv import linearization_schedule
+
+        entries = law.entries if law.output else linearization_schedule(law.nominal)
+        at = [0.0, *times[first:last].tolist(), t_rest]
+        check_sample_time_holds(export, np.array([entries(float(t)) for t in at]))
+    return export
+
+
+def _describe(scenario, ts: float) -> str:
+    kind = {"state": "state feedback (section 4.1)", "output": "output feedback (section 4.2)"}
+    text = f"{kind[scenario.controller]}, {scenario.design} design"
+    if scenario.integral_action:
+        text += ", integral action"
+    return f"{text}, {scenario.nominal().description}, Ts = {ts:g} s"
+
+
+# -- can the design hold this sample time? -------------------------------------------------
+#: (row, column) in A of eq. (8) of the entries a21 .. a44.
+_A_POSITIONS = {"a21": (1, 0), "a23": (1, 2), "a24": (1, 3), "a41": (3, 0), "a42": (3, 1),
+                "a43": (3, 2), "a44": (3, 3)}
+
+
+def frozen_loops(export: ControllerExport, rows: np.ndarray, entries: np.ndarray) -> np.ndarray:
+    """The frozen-time discrete closed loops of rows of an export, shape (n_rows, n, n).
+
+    Each is the linearization of eq. (8) at the row's nominal (``entries``: a21 .. b4,
+    shape (n_rows, 8)) sampled with a zero-order hold (exact, by the matrix exponential),
+    closed by the row's law tau_delta = -k^T x_delta (- k_I z), with the forward-Euler
+    observer x_hat_delta + Ts (A x_hat_delta + b tau_delta + H (r_delta - r_hat_delta))
+    and integrator z + Ts r_delta; states (x_delta, [x_hat_delta], [z]).
+    """
+    from scipy.linalg import expm
+
+    count, ts = rows.shape[0], export.sample_time
+    A = np.zeros((count, 4, 4))
+    A[:, 0, 1] = A[:, 2, 3] = 1.0
+    for name, (i, j) in _A_POSITIONS.items():
+        A[:, i, j] = entries[:, ENTRY_COLUMNS.index(name)]
+    b = np.zeros((count, 4))
+    b[:, 3] = entries[:, ENTRY_COLUMNS.index("b4")]
+    block = np.zeros((count, 5, 5))
+    block[:, :4, :4], block[:, :4, 4] = A * ts, b * ts
+    zoh = expm(block)
+    phi, gamma = zoh[:, :4, :4], zoh[:, :4, 4]
+    k = rows[:, [export.index(c) for c in ("k1", "k2", "k3", "k4")]]
+    n = 4 + export.observer_states + (1 if export.integral else 0)
+    M = np.zeros((count, n, n))
+    c = np.array([1.0, 0.0, 0.0, 0.0])
+    if not export.output:
+        M[:, :4, :4] = phi - gamma[:, :, None] * k[:, None, :]
+    else:
+        h = rows[:, [export.index(c) for c in ("h1", "h2", "h3", "h4")]]
+        hc = h[:, :, None] * c[None, None, :]
+        M[:, :4, :4] = phi
+        M[:, :4, 4:8] = -gamma[:, :, None] * k[:, None, :]
+        M[:, 4:8, :4] = ts * hc
+        M[:, 4:8, 4:8] = np.eye(4) + ts * (A - b[:, :, None] * k[:, None, :] - hc)
+    if export.integral:
+        k_i = rows[:, export.index("k_I")]
+        M[:, :4, -1] = -gamma * k_i[:, None]
+        if export.output:
+            M[:, 4:8, -1] = -ts * b * k_i[:, None]
+        M[:, -1, :4] = ts * c
+        M[:, -1, -1] = 1.0
+    return M
+
+
+def check_sample_time_holds(export: ControllerExport, entries: np.ndarray) -> float:
+    """Refuse (ExportError) a Ts at which the frozen-time discrete loop is unstable.
+
+    At every distinct row (the initial rest point, each sample of the moving table, the
+    final rest point) the loop of :func:`frozen_loops` must have all its eigenvalues
+    inside the unit circle.  ``entries`` holds a21 .. b4 of A(t), b(t) of those rows,
+    shape (rows + 2, 8).  Returns the largest spectral radius.
+    """
+    rows = np.vstack([export.initial_row[None], export.table, export.rest_row[None]])
+    M = frozen_loops(export, rows, entries)
+    radius = np.full(rows.shape[0], math.inf)
+    finite = np.all(np.isfinite(M), axis=(1, 2))
+    if finite.any():
+        radius[finite] = np.max(np.abs(np.linalg.eigvals(M[finite])), axis=1)
+    worst_at = int(np.argmax(radius))
+    worst = float(radius[worst_at])
+    if worst >= 1.0:
+        if worst_at == 0:
+            where = "at the initial rest point"
+        elif worst_at == rows.shape[0] - 1:
+            where = "at the final rest point"
+        else:
+            where = f"at t = {(export.first + worst_at - 1) * export.sample_time:.6g} s"
+        raise ExportError(
+            f"sample time {export.sample_time:g} s is too long for this design: the sampled "
+            f"loop (zero-order hold, forward-Euler observer and integral) has a frozen-time "
+            f"eigenvalue of modulus {worst:.4g} {where} (all must stay inside the unit "
+            f"circle); choose a shorter --sample-time"
+        )
+    return worst
+
+
+# -- one tick as a program -----------------------------------------------------------------
+# An expression is a leaf ("row", column), ("y", i), ("var", name), ("const", name) or a
+# binary operation (op, left, right) with op in "+-*"; a statement is (target, expression)
+# where the target is a local "name" or a state "xd0".."xd3", "z" (assigned at the end, in
+# the order given, from the values before the tick), or ("clamp", name).
+
+def _sum(terms):
+    expr = terms[0]
+    for term in terms[1:]:
+        expr = ("+", expr, term)
+    return expr
+
+
+def _mul(a, b):
+    return ("*", a, b)
+
+
+def step_program(export: ControllerExport) -> tuple[list, list]:
+    """One tick of the law as (statements, state updates), in SampledLaw.tick's order.
+
+    Returns
+    -------
+    statements : list of (name, expression) or ("clamp", name)
+        Locals, the last one ``tau`` (the saturated command).
+    updates : list of (state, expression)
+        The next discrete states (``z``, ``xd0``..``xd3``), from this tick's values.
+    """
+    col = {name: ("row", name) for name in export.columns}
+    statements: list = []
+    updates: list = []
+    if not export.output:
+        errors = []
+        for i, name in enumerate(STATE_SIGNALS):
+            statements.append((f"e{i}", ("-", ("y", i), col[REFERENCE_OF[name]])))
+            errors.append(("var", f"e{i}"))
+        r_error = ("var", "e0")
+    else:
+        innovations = []
+        for i, name in enumerate(export.measured):
+            j = STATE_SIGNALS.index(name)
+            statements.append((f"y_error{i}", ("-", ("y", i), col[REFERENCE_OF[name]])))
+            statements.append((f"innovation{i}", ("-", ("var", f"y_error{i}"),
+                                                  ("var", f"xd{j}"))))
+            innovations.append(("var", f"innovation{i}"))
+        r_error = ("var", f"y_error{export.measured.index('r')}") if (
+            "r" in export.measured) else None
+        errors = [("var", f"xd{j}") for j in range(4)]
+    terms = [_mul(col[f"k{i + 1}"], errors[i]) for i in range(4)]
+    if export.integral:
+        terms.append(_mul(col["k_I"], ("var", "z")))
+    statements.append(("correction", _sum(terms)))
+    statements.append(("tau", ("-", col["tau_ref"], ("var", "correction"))))
+    if export.tau_max is not None:
+        statements.append(("clamp", "tau"))
+    if export.integral:
+        updates.append(("z", ("+", ("var", "z"), _mul(("const", "TS"), r_error))))
+    if export.output:
+        statements.append(("du", ("-", ("var", "tau"), col["tau_ref"])))
+        suffixes = [""] if len(export.measured) == 1 else [f"_{m}" for m in export.measured]
+
+        def gain_terms(i):
+            return [_mul(col[f"h{i}{s}"], innov) for s, innov in
+                    zip(suffixes, innovations, strict=True)]
+
+        xd = [("var", f"xd{j}") for j in range(4)]
+        rates = [
+            [xd[1], *gain_terms(1)],
+            [_mul(col["a21"], xd[0]), _mul(col["a23"], xd[2]), _mul(col["a24"], xd[3]),
+             *gain_terms(2)],
+            [xd[3], *gain_terms(3)],
+            [_mul(col["a41"], xd[0]), _mul(col["a42"], xd[1]), _mul(col["a43"], xd[2]),
+             _mul(col["a44"], xd[3]), _mul(col["b4"], ("var", "du")), *gain_terms(4)],
+        ]
+        for j, terms in enumerate(rates):
+            statements.append((f"rate{j}", _sum(terms)))
+        for j in range(4):
+            updates.append((f"xd{j}", ("+", xd[j], _mul(("const", "TS"), ("var", f"rate{j}")))))
+    return statements, updates
+
+
+def _count(expr) -> int:
+    if expr[0] in "+-*":
+        return 1 + _count(expr[1]) + _count(expr[2])
+    return 0
+
+
+def step_flops(export: ControllerExport) -> tuple[int, int]:
+    """(floating-point operations, comparisons) of one ``bb_step`` in the worst case."""
+    statements, updates = step_program(export)
+    flops = sum(_count(e) for target, e in statements + updates if target != "clamp")
+    comparisons = 2 if export.tau_max is not None else 0
+    return flops, comparisons
+
+
+# -- C -----------------------------------------------------------------------------------
+def _literal(value: float, single: bool) -> str:
+    if not math.isfinite(float(value)):
+        raise ExportError(f"a table entry is not finite ({value!r}); nothing to export")
+    if single:
+        text = f"{float(np.float32(value)):.9g}"
+    else:
+        text = repr(float(value))
+    if not any(c in text for c in ".eE"):
+        text += ".0"
+    return text + ("f" if single else "")
+
+
+def _render(expr, export: ControllerExport, parent: str = "", right: bool = False) -> str:
+    kind = expr[0]
+    if kind == "row":
+        return f"row[BB_{expr[1].upper()}]"
+    if kind == "y":
+        return f"y[{expr[1]}]"
+    if kind == "var":
+        name = expr[1]
+        if name.startswith("xd") or name == "z":
+            return f"s->{name[:2]}[{name[2]}]" if name.startswith("xd") else "s->z"
+        return name
+    if kind == "const":
+        return f"BB_{expr[1]}"
+    text = (f"{_render(expr[1], export, kind)} {kind} "
+            f"{_render(expr[2], export, kind, right=True)}")
+    needs = (kind in "+-" and parent == "*") or (kind in "+-" and parent in "+-" and right)
+    return f"({text})" if needs else text
+
+
+def c_source(export: ControllerExport, *, single: bool = False) -> tuple[str, str]:
+    """The C99 pair (header, source) of an export; ``single``: float instead of double."""
+    real = "float" if single else "double"
+    precision = "single (float)" if single else "double"
+    flops, comparisons = step_flops(export)
+    m = len(export.columns)
+    rows = max(export.table.shape[0], 1)
+    table = export.table if export.table.shape[0] else export.rest_row[None]
+    words = 1 + export.observer_states + (1 if export.integral else 0)
+    y_text = ", ".join(export.measured)
+    header = f"""/* {C_HEADER}: the sampled-data controller of bbtool, exported by 'bbtool export'.
+ *
+ * {export.description}
+ * Precision: {precision}.  Call bb_step once per sample, at t_k = k Ts from k = 0.
+ */
+#ifndef BBTOOL_CONTROLLER_H
+#define BBTOOL_CONTROLLER_H
+
+#include <stddef.h>
+
+/* Sample time Ts [s] and samples of the maneuver (after them: the final rest point). */
+#define BB_SAMPLE_TIME {_literal(export.sample_time, False)}
+#define BB_SAMPLES {export.ticks}UL
+/* Entries of y, in this order: {y_text} [SI units: m, m/s, rad, rad/s]. */
+#define BB_MEASUREMENTS {len(export.measured)}
+/* A context fits in BB_CONTEXT_DOUBLES doubles (a static buffer of that many doubles is
+ * suitably aligned); bb_controller_size() gives its exact size in bytes. */
+#define BB_CONTEXT_DOUBLES {words + 1}
+
+typedef {real} bb_real;
+
+/* Size [bytes] of a controller context. */
+size_t bb_controller_size(void);
+/* Start a controller at sample 0 (the observer's initial estimate, integral 0). */
+void bb_init(void *c);
+/* One sample: y = the measurements of this sample; returns the torque command [N m],
+ * saturated, to hold until the next sample. */
+bb_real bb_step(void *c, const bb_real *y);
+
+#endif
+"""
+    lines = [
+        f"/* {C_SOURCE}: tables and law of the controller of {C_HEADER} (C99, no dynamic",
+        " * memory, no mutable global).  Generated by 'bbtool export'; do not edit. */",
+        f'#include "{C_HEADER}"',
+        "",
+        f"#define BB_TS {_literal(export.sample_time, single)}",
+    ]
+    if export.tau_max is not None:
+        lines.append(f"#define BB_TAU_MAX {_literal(export.tau_max, single)}")
+    lines += [
+        f"#define BB_COLUMNS {m}",
+        f"#define BB_FIRST {export.first}UL  /* samples that read bb_initial */",
+        f"#define BB_ROWS {rows}UL  /* then one row of bb_table each */",
+        "",
+        "/* The columns of a row. */",
+        "enum {",
+        *[f"    BB_{name.upper()} = {i}," for i, name in enumerate(export.columns)],
+        "    BB_COLUMN_COUNT",
+        "};",
+        "",
+        "struct bb_controller {",
+        "    unsigned long k;  /* the sample, up to BB_FIRST + BB_ROWS */",
+    ]
+    if export.output:
+        lines.append("    bb_real xd[4];  /* observer estimate minus the nominal */")
+    if export.integral:
+        lines.append("    bb_real z;  /* integral of r - r* [m s] */")
+    lines += [
+        "};",
+        "",
+        "typedef char bb_context_fits[(sizeof(struct bb_controller) <= "
+        "BB_CONTEXT_DOUBLES * sizeof(double)) ? 1 : -1];",
+        "",
+        "static const bb_real bb_initial[BB_COLUMNS] = "
+        f"{{{_row_text(export.initial_row, single)}}};",
+        f"static const bb_real bb_rest[BB_COLUMNS] = {{{_row_text(export.rest_row, single)}}};",
+        "static const bb_real bb_table[BB_ROWS][BB_COLUMNS] = {",
+        *[f"    {{{_row_text(r, single)}}}," for r in table],
+        "};",
+        "",
+        "static const bb_real *bb_row(unsigned long k)",
+        "{",
+        "    if (k < BB_FIRST) {",
+        "        return bb_initial;",
+        "    }",
+        "    if (k - BB_FIRST < BB_ROWS) {" if export.table.shape[0] else "    if (0) {",
+        "        return bb_table[k - BB_FIRST];",
+        "    }",
+        "    return bb_rest;",
+        "}",
+        "",
+        "size_t bb_controller_size(void)",
+        "{",
+        "    return sizeof(struct bb_controller);",
+        "}",
+        "",
+        "void bb_init(void *c)",
+        "{",
+        "    struct bb_controller *s = (struct bb_controller *)c;",
+        "    s->k = 0UL;",
+    ]
+    if export.output:
+        lines += [f"    s->xd[{j}] = {_literal(v, single)};"
+                  for j, v in enumerate(export.initial_estimate)]
+    if export.integral:
+        lines.append(f"    s->z = {_literal(0.0, single)};")
+    statements, updates = step_program(export)
+    lines += [
+        "}",
+        "",
+        f"/* {flops} floating-point operations and {comparisons} comparisons per call. */",
+        "bb_real bb_step(void *c, const bb_real *y)",
+        "{",
+        "    struct bb_controller *s = (struct bb_controller *)c;",
+        "    const bb_real *row = bb_row(s->k);",
+    ]
+    for target, expr in statements:
+        if target == "clamp":
+            lines += [
+                f"    if ({expr} > BB_TAU_MAX) {{",
+                f"        {expr} = BB_TAU_MAX;",
+                f"    }} else if ({expr} < -BB_TAU_MAX) {{",
+                f"        {expr} = -BB_TAU_MAX;",
+                "    }",
+            ]
+        else:
+            lines.append(f"    bb_real {target} = {_render(expr, export)};")
+    # the next states, from this sample's values: compute all, then store
+    for target, expr in updates:
+        lines.append(f"    bb_real next_{target} = {_render(expr, export)};")
+    for target, _ in updates:
+        lhs = "s->z" if target == "z" else f"s->xd[{target[2]}]"
+        lines.append(f"    {lhs} = next_{target};")
+    lines += [
+        "    if (s->k < BB_FIRST + BB_ROWS) {",
+        "        s->k++;",
+        "    }",
+        "    return tau;",
+        "}",
+        "",
+    ]
+    return header, "\n".join(lines)
+
+
+def _row_text(row, single: bool) -> str:
+    return ", ".join(_literal(v, single) for v in row)
+
+
+# -- the Python reference of the exported code ------------------------------------------------
+class ReferenceController:
+    """The exported controller interpreted in numpy: :func:`step_program` on the tables.
+
+    ``dtype`` float64 gives the Python sampled controller bit for bit; float32 gives the
+    ``--float32`` C code (every operation rounded to single precision, as C does on an
+    IEEE-754 target without fused multiply-adds).  :meth:`step` is ``bb_step``.
+    """
+
+    def __init__(self, export: ControllerExport, dtype=np.float64) -> None:
+        self.export = export
+        self.dtype = np.dtype(dtype).type
+        self.single = self.dtype is np.float32
+        cast = self.dtype if self.single else float
+        self._cast = cast
+        self._initial = [cast(v) for v in export.initial_row]
+        self._rest = [cast(v) for v in export.rest_row]
+        self._table = [[cast(v) for v in r] for r in export.table]
+        self._index = {name: i for i, name in enumerate(export.columns)}
+        self._ts = cast(export.sample_time)
+        self._limit = None if export.tau_max is None else cast(export.tau_max)
+        self.statements, self.updates = step_program(export)
+        self.reset()
+
+    def reset(self) -> None:
+        """``bb_init``."""
+        self.k = 0
+        self.state = {f"xd{j}": self._cast(v) for j, v in enumerate(self.export.initial_estimate)}
+        if self.export.integral:
+            self.state["z"] = self._cast(0.0)
+
+    def _row(self):
+        e = self.export
+        if self.k < e.first:
+            return self._initial
+        if self.k - e.first < len(self._table):
+            return self._table[self.k - e.first]
+        return self._rest
+
+    def step(self, y) -> float:
+        """``bb_step``: the saturated command [N m] for the measurements y."""
+        row = self._row()
+        y = [self._cast(v) for v in y]
+        local = dict(self.state)
+
+        def value(expr):
+            kind = expr[0]
+            if kind == "row":
+                return row[self._index[expr[1]]]
+            if kind == "y":
+                return y[expr[1]]
+            if kind == "var":
+                return local[expr[1]]
+            if kind == "const":
+                return self._ts
+            a, b = value(expr[1]), value(expr[2])
+            return a + b if kind == "+" else a - b if kind == "-" else a * b
+
+        for target, expr in self.statements:
+            if target == "clamp":
+                tau = local[expr]
+                if tau > self._limit:
+                    local[expr] = self._limit
+                elif tau < -self._limit:
+                    local[expr] = -self._limit
+            else:
+                local[target] = value(expr)
+        nxt = {target: value(expr) for target, expr in self.updates}
+        self.state.update(nxt)
+        if self.k < self.export.first + len(self._table):
+            self.k += 1
+        return local["tau"]
+
+
+# -- the closed loop on bbtool's plant ------------------------------------------------------
+def measurement(export: ControllerExport, x, noise: float) -> list:
+    """y of a sample: the plant state x (r + noise) in the order of ``export.measured``."""
+    values = {"r": float(x[0]) + noise, "r_dot": float(x[1]), "theta": float(x[2]),
+              "theta_dot": float(x[3])}
+    return [values[name] for name in export.measured]
+
+
+def closed_loop(scenario, export: ControllerExport, controller, *, extra_samples: int = 0):
+    """Run ``controller`` (``reset()``, ``step(y)``) on the plant of a scenario's rig, as
+    :func:`bbtool.sampled.simulate_sampled` runs the Python sampled controller: RK4 on
+    1 ms substeps under the held command plus the rig's disturbance, r measured with the
+    rig's noise.
+
+    Returns a dict: ``t`` the samples [s], ``y`` the measurements, ``tau`` the commands
+    [N m], ``x`` the plant state at the samples (shape (samples, 4)), ``x_end`` the state
+    at t_end, ``diverged`` (bool).  ``extra_samples`` more samples after t_end (every Ts)
+    exercise the rest row.
+    """
+    from .rig import Rig, exogenous_inputs
+    from .sampled import held_torque_step, sampled_criterion, substep_count
+
+    rig = scenario.rig or Rig()
+    plant = rig.plant(scenario.plant)
+    criterion = sampled_criterion(scenario)
+    input_times, U = exogenous_inputs(rig, scenario.t_end, 0)
+    ts, t_end = export.sample_time, float(scenario.t_end)
+    times = tick_times(ts, t_end).tolist()
+    times += [t_end + j * ts for j in range(extra_samples + 1)]  # + the horizon's end
+    x = np.array(scenario.plant_x0, dtype=float)
+    substeps = substep_count(ts)
+    controller.reset()
+    out = {"t": [], "y": [], "tau": [], "x": []}
+    diverged, x_end = False, None
+    for k in range(len(times) - 1):
+        t, t_next = times[k], times[k + 1]
+        noise = float(np.interp(t, input_times, U[0]))
+        y = measurement(export, x, noise)
+        tau = float(controller.step(y))
+        out["t"].append(t)
+        out["y"].append(y)
+        out["tau"].append(tau)
+        out["x"].append(x.copy())
+        h = (t_next - t) / substeps
+        for j in range(substeps):
+            d = float(np.interp(t + j * h + 0.5 * h, input_times, U[1]))
+            x = held_torque_step(x, tau + d, h, plant)
+            if not criterion.inside(x):
+                diverged = True
+                break
+        if diverged:
+            break
+        if k == export.ticks - 1:
+            x_end = x.copy()
+    result = {key: np.array(value) for key, value in out.items()}
+    result["x_end"], result["diverged"] = x_end, diverged
+    return result
+
+
+def float32_effect(scenario, export: ControllerExport) -> dict:
+    """What single precision changes on the closed loop of the scenario: the largest
+    torque difference [N m] between the float32 and double controllers over the
+    maneuver, the largest |r32 - r64| [m] and the final tracking error of each [m]."""
+    runs = {}
+    for name, dtype in (("double", np.float64), ("single", np.float32)):
+        runs[name] = closed_loop(scenario, export, ReferenceController(export, dtype))
+    n = min(runs["double"]["tau"].size, runs["single"]["tau"].size)
+    r_final = float(scenario.nominal().outputs(float(scenario.t_end))[0])
+    return {
+        "max_abs_tau_difference": float(np.max(np.abs(
+            runs["single"]["tau"][:n] - runs["double"]["tau"][:n]))),
+        "max_abs_r_difference": float(np.max(np.abs(
+            runs["single"]["x"][:n, 0] - runs["double"]["x"][:n, 0]))),
+        "final_r_error_double": _final_error(runs["double"], r_final),
+        "final_r_error_single": _final_error(runs["single"], r_final),
+        "diverged_single": bool(runs["single"]["diverged"]),
+    }
+
+
+def _final_error(run, r_final: float) -> float:
+    if run["x_end"] is None:
+        return math.nan
+    return float(run["x_end"][0] - r_final)
+
+
+def polynomial_alternative(scenario, export: ControllerExport) -> dict:
+    """The piecewise-polynomial form measured against the tables at Ts.
+
+    The gains of bbtool are verified piecewise polynomials (the same numbers in either
+    form); the nominal as its polynomial table (:attr:`NominalTrajectory.schedule`)
+    differs from the exact formulas the sampled controller evaluates.  Returns ``bytes``
+    (the coefficients in double precision), ``max_abs_tau_difference`` [N m] and
+    ``max_abs_r_difference`` [m] of the closed loop run with the polynomial nominal.
+    """
+    from .sampled import SampledLaw
+
+    law = SampledLaw(scenario)
+    schedules = [law.nominal.schedule, law.gains]
+    if law.output:
+        schedules += [law.observer_gains, law.entries]
+    size = 0
+    for s in schedules:
+        size += s.coefficients.size + s.edges.size + s._segment_pieces.size
+        size += sum(v.size for v in (s.before, s.after) if v is not None)
+    nominal_columns = [c for c in export.columns if c in NOMINAL_COLUMNS]
+    indices = [NOMINAL_COLUMNS.index(c) for c in nominal_columns]
+    times = tick_times(export.sample_time, scenario.t_end)
+    approx = np.array([np.asarray(law.nominal.schedule(float(t)))[indices] for t in times])
+    rows = np.vstack([np.tile(export.initial_row, (export.first, 1)), export.table])
+    rows = np.vstack([rows, np.tile(export.rest_row, (times.size - rows.shape[0], 1))])
+    rows[:, :len(indices)] = approx
+    poly = ControllerExport(
+        controller=export.controller, sample_time=export.sample_time, ticks=export.ticks,
+        measured=export.measured, delay=export.delay, integral=export.integral,
+        tau_max=export.tau_max, columns=export.columns, first=0, initial_row=rows[0],
+        table=rows, rest_row=export.rest_row,
+    )
+    exact = closed_loop(scenario, export, ReferenceController(export))
+    approximate = closed_loop(scenario, poly, ReferenceController(poly))
+    n = min(exact["tau"].size, approximate["tau"].size)
+    return {
+        "bytes": int(size * 8),
+        "max_abs_tau_difference": float(np.max(np.abs(
+            approximate["tau"][:n] - exact["tau"][:n]))),
+        "max_abs_r_difference": float(np.max(np.abs(
+            approximate["x"][:n, 0] - exact["x"][:n, 0]))),
+    }
+
+
+# -- JSON --------------------------------------------------------------------------------
+def export_json(scenario, export: ControllerExport, *, single: bool = False,
+                check_samples: int = 20) -> dict:
+    """The JSON export: the tables, the constants, the step's equations in words and the
+    measurements and commands of the scenario's closed loop (``check``: run ``bb_init``,
+    then ``bb_step`` on each ``y`` and compare with ``tau``; ``check_samples`` more
+    samples after the last one exercise the rest row)."""
+    dtype = np.float32 if single else np.float64
+
+    def values(array):
+        return [float(dtype(v)) for v in np.ravel(array)]
+
+    run = closed_loop(scenario, export, ReferenceController(export, dtype),
+                      extra_samples=check_samples)
+    flops, comparisons = step_flops(export)
+    return {
+        "format": JSON_FORMAT,
+        "version": JSON_VERSION,
+        "description": export.description,
+        "precision": "float32" if single else "float64",
+        "controller": export.controller,
+        "sample_time_s": export.sample_time,
+        "samples": export.ticks,
+        "measured": list(export.measured),
+        "delay_samples": export.delay,
+        "integral": export.integral,
+        "tau_max_Nm": export.tau_max,
+        "columns": list(export.columns),
+        "first": export.first,
+        "initial_row": values(export.initial_row),
+        "table": [values(r) for r in export.table],
+        "rest_row": values(export.rest_row),
+        "row_rule": "sample k reads initial_row for k < first, table[k - first] while it "
+        "lasts, then rest_row (also after the last sample)",
+        "step": _step_text(export),
+        "flops_per_step": flops,
+        "comparisons_per_step": comparisons,
+        "check": {"y": [values(v) for v in run["y"]], "tau": values(run["tau"])},
+    }
+
+
+def _step_text(export: ControllerExport) -> list:
+    """The step program in words (C syntax on named columns), for a port."""
+    statements, updates = step_program(export)
+
+    def text(expr):
+        kind = expr[0]
+        if kind == "row":
+            return expr[1]
+        if kind == "y":
+            return f"y[{expr[1]}]"
+        if kind in ("var", "const"):
+            return expr[1]
+        right = text(expr[2])
+        if expr[2][0] in "+-" and kind in "+-*" or (expr[2][0] == "*" and False):
+            right = f"({right})"
+        left = text(expr[1])
+        if kind == "*" and expr[1][0] in "+-":
+            left = f"({left})"
+        return f"{left} {kind} {right}"
+
+    lines = []
+    for target, expr in statements:
+        if target == "clamp":
+            lines.append(f"{expr} = min(max({expr}, -tau_max_Nm), tau_max_Nm)")
+        else:
+            lines.append(f"{target} = {text(expr)}")
+    lines += [f"next {target} = {text(expr)}" for target, expr in updates]
+    lines.append("return tau")
+    return lines
+
+
+# -- what the command writes -------------------------------------------------------------
+def export_files(scenario, export: ControllerExport, *, fmt: str = "c",
+                 single: bool = False) -> dict:
+    """The files of ``bbtool export``: {file name: text} for ``fmt`` "c" (the header and
+    the source) or "json"."""
+    if fmt == "c":
+        header, source = c_source(export, single=single)
+        return {C_HEADER: header, C_SOURCE: source}
+    if fmt == "json":
+        from .io import to_json
+
+        return {JSON_FILE: to_json(export_json(scenario, export, single=single))}
+    raise ExportError(f"format must be c or json, got {fmt!r}")
+
+
+def export_summary(scenario, export: ControllerExport, *, single: bool = False) -> dict:
+    """The figures ``bbtool export`` prints: the table bytes against the piecewise
+    polynomials (:func:`polynomial_alternative`), the worst-case operations of one step
+    and, with ``single``, :func:`float32_effect`."""
+    flops, comparisons = step_flops(export)
+    poly = polynomial_alternative(scenario, export)
+    summary = {
+        "description": export.description,
+        "precision": "float32" if single else "float64",
+        "sample_time_s": export.sample_time,
+        "samples": export.ticks,
+        "measured": list(export.measured),
+        "table_rows": int(export.table.shape[0]),
+        "table_columns": len(export.columns),
+        "table_bytes": export.table_bytes(4 if single else 8),
+        "polynomial_bytes": poly["bytes"] // (2 if single else 1),
+        "polynomial_max_abs_tau_difference": poly["max_abs_tau_difference"],
+        "polynomial_max_abs_r_difference": poly["max_abs_r_difference"],
+        "flops_per_step": flops,
+        "comparisons_per_step": comparisons,
+    }
+    if single:
+        summary["float32"] = float32_effect(scenario, export)
+    return summary
