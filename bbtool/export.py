@@ -753,7 +753,7 @@ class ReferenceController:
         self.state.update(nxt)
         if self.k < self.export.first + len(self._table):
             self.k += 1
-        return local["tau"]
+        return float(local["tau"])
 
 
 # -- the closed loop on bbtool's plant ------------------------------------------------------

@@ -1,0 +1,364 @@
+"""The exported controller (bbtool.export, ``bbtool export``) against the Python sampled path.
+
+The C code is compiled with the system compiler (``cc -std=c99 -O2 -Wall -Wextra -Werror
+-pedantic``), loaded with ctypes and run in a closed loop on bbtool's plant, written here
+(RK4 on 1 ms substeps under the held command, as bbtool.sampled documents it); its
+commands tau_k and the ball position r(t_k) must equal those of
+:func:`bbtool.sampled.simulate_sampled` (``bbtool simulate --sample-time``) to 1e-12.
+Without a C compiler the compiling tests are skipped, saying so.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import math
+import re
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from bbtool.cli.main import main
+from bbtool.export import (
+    C_HEADER,
+    C_SOURCE,
+    ExportError,
+    ReferenceController,
+    c_source,
+    controller_export,
+    export_json,
+    step_flops,
+)
+from bbtool.lqr import LQRWeights
+from bbtool.parameters import PlantParameters
+from bbtool.rig import Rig, exogenous_inputs
+from bbtool.sampled import held_torque_step, simulate_sampled
+from bbtool.scenarios import Scenario
+
+CC = shutil.which("cc")
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler ('cc') on this machine")
+CFLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-pedantic"]
+TS = 0.01
+
+#: The closed loops of the issue: the paper's maneuver, LQR, output feedback, integral
+#: action (with saturation that engages, noise and a disturbance).
+SCENARIOS = {
+    "paper": Scenario("state"),
+    "lqr": Scenario("state", design="lqr", lqr_weights=LQRWeights()),
+    "output": Scenario("output"),
+    "integral": Scenario("state", integral_pole=-3.0),
+    "integral_saturated_rig": Scenario(
+        "state", integral_pole=-3.0,
+        rig=Rig(tau_max=0.95, noise_std=1e-4, tau_dist=0.01, tau_dist_time=3.0),
+    ),
+    "output_integral": Scenario("output", integral_pole=-3.0, rig=Rig(tau_dist=0.005)),
+}
+
+
+@pytest.fixture(scope="module")
+def exports():
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            cache[name] = controller_export(SCENARIOS[name], TS)
+        return cache[name]
+
+    return get
+
+
+class CompiledController:
+    """The exported C pair as a shared object: ``reset()`` (bb_init), ``step(y)`` (bb_step)."""
+
+    def __init__(self, export, directory, single=False, name="controller"):
+        header, source = c_source(export, single=single)
+        (directory / C_HEADER).write_text(header)
+        (directory / f"{name}.c").write_text(source)
+        library = directory / f"lib{name}.so"
+        subprocess.run(
+            [CC, *CFLAGS, "-shared", "-fPIC", "-o", str(library), str(directory / f"{name}.c")],
+            check=True, capture_output=True, text=True,
+        )
+        self.lib = ctypes.CDLL(str(library))
+        self.real = ctypes.c_float if single else ctypes.c_double
+        self.lib.bb_step.restype = self.real
+        self.lib.bb_controller_size.restype = ctypes.c_size_t
+        self.n = len(export.measured)
+
+    def reset(self):
+        self.context = ctypes.create_string_buffer(self.lib.bb_controller_size())
+        self.lib.bb_init(self.context)
+
+    def step(self, y):
+        return float(self.lib.bb_step(self.context, (self.real * self.n)(*y)))
+
+
+def plant_loop(scenario, controller, ticks, ts=TS):
+    """The sampled loop on bbtool's plant (written here): at t_k = k Ts the controller reads
+    the state (r plus the rig's noise) or r alone, its command is held on [t_k, t_k+1)
+    plus the rig's disturbance, RK4 on ceil(Ts / 1 ms) steps.  Returns (tau_k, r(t_k))."""
+    rig = scenario.rig or Rig()
+    plant = rig.plant(scenario.plant)
+    grid, U = exogenous_inputs(rig, scenario.t_end)
+    x = np.array(scenario.plant_x0)
+    substeps = math.ceil(ts / 1e-3 - 1e-9)
+    controller.reset()
+    taus, rs = [], []
+    for k in range(ticks):
+        t = k * ts
+        r_measured = x[0] + float(np.interp(t, grid, U[0]))
+        y = [r_measured] if scenario.controller == "output" else [r_measured, *x[1:]]
+        tau = float(controller.step(y))
+        taus.append(tau)
+        rs.append(x[0])
+        h = ts / substeps
+        for j in range(substeps):
+            d = float(np.interp(t + (j + 0.5) * h, grid, U[1]))
+            x = held_torque_step(x, tau + d, h, plant)
+    return np.array(taus), np.array(rs)
+
+
+def python_sampled(scenario, ticks):
+    """tau_k and r(t_k) of simulate_sampled: samples at the ticks and between them (the
+    held command is read mid-interval)."""
+    import dataclasses
+
+    fine = dataclasses.replace(scenario, samples=2 * ticks + 1)
+    resp = simulate_sampled(fine, TS)
+    assert not resp.diverged
+    return resp.outputs["tau"][1::2][:ticks], resp.outputs["r"][0::2][:ticks]
+
+
+@needs_cc
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_compiled_controller_reproduces_simulate_sample_time(name, exports, tmp_path):
+    scenario, export = SCENARIOS[name], exports(name)
+    compiled = CompiledController(export, tmp_path)
+    tau_c, r_c = plant_loop(scenario, compiled, export.ticks)
+    tau_py, r_py = python_sampled(scenario, export.ticks)
+    np.testing.assert_allclose(tau_c, tau_py, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(r_c, r_py, rtol=1e-12, atol=1e-15)
+    if name == "integral_saturated_rig":  # the saturation did engage
+        assert np.sum(tau_c == 0.95) > 10 and np.all(tau_c <= 0.95)
+
+
+@needs_cc
+def test_float32_code_is_the_single_precision_reference(exports, tmp_path):
+    """The float code does every operation in single precision: it equals the numpy float32
+    interpretation of the same program, and differs from double by float32 rounding."""
+    scenario, export = SCENARIOS["output_integral"], exports("output_integral")
+    single = CompiledController(export, tmp_path, single=True)
+    tau_c, r_c = plant_loop(scenario, single, export.ticks)
+    tau_ref, r_ref = plant_loop(scenario, ReferenceController(export, np.float32), export.ticks)
+    np.testing.assert_array_equal(tau_c, tau_ref)
+    tau_double, _ = plant_loop(scenario, ReferenceController(export), export.ticks)
+    difference = np.max(np.abs(tau_c - tau_double))
+    assert 0.0 < difference < 1e-4  # a few float32 ulps of ~1 N m, amplified by the gains
+    assert not re.search(r"\bdouble\s+\w", "".join(c_source(export, single=True)))
+
+
+HARNESS = r"""
+#include <math.h>
+#include <stdio.h>
+#include "bbtool_controller.h"
+#define M {m!r}
+#define RB {R!r}
+#define JJ {J!r}
+#define JB {J_B!r}
+#define G {g!r}
+static void f(const double x[4], double tau, double dx[4])
+{{
+    dx[0] = x[1];
+    dx[1] = (M * x[0] * x[3] * x[3] - M * G * sin(x[2])) / (M + JB / (RB * RB));
+    dx[2] = x[3];
+    dx[3] = (tau - 2.0 * M * x[0] * x[1] * x[3] - M * G * x[0] * cos(x[2]))
+            / (M * x[0] * x[0] + JJ + JB);
+}}
+int main(void)
+{{
+    double ctx[BB_CONTEXT_DOUBLES], x[4] = {{0.9, 0.0, 0.1, 0.0}}, h = BB_SAMPLE_TIME / 10;
+    unsigned long k;
+    int i, j, n;
+    bb_init(ctx);
+    for (k = 0; k < BB_SAMPLES; k++) {{
+        double tau = bb_step(ctx, x), k1[4], k2[4], k3[4], k4[4], s[4];
+        printf("%.17g %.17g\n", x[0], tau);
+        for (n = 0; n < 10; n++) {{
+            f(x, tau, k1);
+            for (i = 0; i < 4; i++) s[i] = x[i] + 0.5 * h * k1[i];
+            f(s, tau, k2);
+            for (i = 0; i < 4; i++) s[i] = x[i] + 0.5 * h * k2[i];
+            f(s, tau, k3);
+            for (i = 0; i < 4; i++) s[i] = x[i] + h * k3[i];
+            f(s, tau, k4);
+            for (j = 0; j < 4; j++) x[j] += h / 6.0 * (k1[j] + 2 * k2[j] + 2 * k3[j] + k4[j]);
+        }}
+    }}
+    return 0;
+}}
+"""
+
+
+@needs_cc
+def test_a_forty_line_harness_reproduces_simulate_state_feedback(tmp_path, capsys):
+    """The "done when": bbtool export --out ctrl --sample-time 0.01 and a C main() with the
+    plant of eq. (2) reproduce bbtool simulate --controller state --sample-time 0.01."""
+    ctrl = tmp_path / "ctrl"
+    assert main(["export", "--out", str(ctrl), "--sample-time", "0.01"]) == 0
+    capsys.readouterr()
+    plant = PlantParameters()
+    harness = HARNESS.format(m=plant.m, R=plant.R, J=plant.J, J_B=plant.J_B, g=plant.g)
+    assert len(harness.strip().splitlines()) <= 45
+    (ctrl / "main.c").write_text(harness)
+    program = tmp_path / "harness"
+    subprocess.run(
+        [CC, *CFLAGS, "-I", str(ctrl), "-o", str(program), str(ctrl / "main.c"),
+         str(ctrl / C_SOURCE), "-lm"], check=True, capture_output=True, text=True,
+    )
+    lines = subprocess.run([str(program)], check=True, capture_output=True, text=True).stdout
+    r_c, tau_c = np.loadtxt(lines.splitlines()).T
+    csv = tmp_path / "sim.csv"
+    code = main(["simulate", "--controller", "state", "--sample-time", "0.01", "--samples",
+                 "1601", "--out", str(csv)])
+    assert code == 0
+    table = np.genfromtxt(csv, delimiter=",", names=True)
+    assert r_c.size == 800
+    np.testing.assert_allclose(r_c, table["r"][0:1600:2], rtol=1e-12)
+    np.testing.assert_allclose(tau_c, table["tau"][1::2], rtol=1e-12)
+
+
+def _rest_gains(plant, r):
+    """k of the paper's poles (all at -2) for the linearization at rest at r, by
+    Ackermann's formula on the physics of eq. (2) (written here)."""
+    m, g = plant.m, plant.g
+    inertia = m * r * r + plant.J + plant.J_B
+    A = np.zeros((4, 4))
+    A[0, 1] = A[2, 3] = 1.0
+    A[1, 2] = -m * g / (m + plant.J_B / plant.R**2)
+    A[3, 0] = -m * g / inertia
+    b = np.array([0.0, 0.0, 0.0, 1.0 / inertia])
+    ctrb = np.column_stack([np.linalg.matrix_power(A, i) @ b for i in range(4)])
+    shifted = A + 2.0 * np.eye(4)
+    p_of_a = np.linalg.matrix_power(shifted, 4)  # (lambda + 2)^4 at A
+    return np.linalg.solve(ctrb.T, np.eye(4)[3]) @ p_of_a, A, b
+
+
+def test_after_the_last_sample_the_rest_point_law_holds_the_final_position(exports):
+    export = exports("paper")
+    plant = PlantParameters()
+    k_rest, _, _ = _rest_gains(plant, 0.3)
+    controller = ReferenceController(export)
+    controller.k = export.ticks + 1000  # long after the maneuver
+    dx = np.array([0.01, -0.02, 0.003, 0.004])
+    tau = controller.step([0.3 + dx[0], *dx[1:]])
+    assert tau == pytest.approx(plant.m * plant.g * 0.3 - k_rest @ dx, rel=1e-10)
+    assert controller.step([0.3, 0.0, 0.0, 0.0]) == pytest.approx(plant.m * plant.g * 0.3)
+
+
+def test_a_sample_time_the_design_cannot_hold_is_refused_with_the_modulus(exports):
+    """At Ts = 0.2 s the sampled rest-point loop of the paper's gains is unstable: the
+    modulus in the message is the ZOH-sampled loop's (computed here)."""
+    with pytest.raises(ExportError, match="too long for this design") as info:
+        controller_export(Scenario("state"), 0.2)
+    k_rest, A, b = _rest_gains(PlantParameters(), 0.3)
+    zoh = expm(np.block([[A, b[:, None]], [np.zeros((1, 5))]]) * 0.2)
+    loop = zoh[:4, :4] - np.outer(zoh[:4, 4], k_rest)
+    modulus = np.max(np.abs(np.linalg.eigvals(loop)))
+    assert modulus > 1.0
+    assert f"modulus {modulus:.4g} at the final rest point" in str(info.value)
+    assert controller_export(Scenario("state"), 0.1).sample_time == 0.1
+
+
+def test_flops_are_those_of_the_law(exports):
+    """State feedback: 4 errors, 4 products, 3 sums, tau* - correction = 12; integral
+    action adds k_I z (2) and z + Ts e (2)."""
+    assert step_flops(exports("paper")) == (12, 0)
+    assert step_flops(exports("integral")) == (16, 0)
+    assert step_flops(exports("integral_saturated_rig")) == (16, 2)
+
+
+def test_the_source_needs_only_stddef_and_has_no_mutable_global(exports):
+    for name in ("paper", "output_integral", "integral_saturated_rig"):
+        for single in (False, True):
+            header, source = c_source(exports(name), single=single)
+            text = header + source
+            assert sorted(set(re.findall(r"#include\s+(\S+)", text))) == [
+                '"bbtool_controller.h"', "<stddef.h>"]
+            assert not re.search(r"\b(malloc|calloc|realloc|free)\s*\(", text)
+            for line in source.splitlines():  # every file-scope object is const
+                if re.match(r"^(static\s+)?[a-z_ ]+\b\w+\s*(\[[^]]*\])+\s*=", line):
+                    assert " const " in f" {line}", line
+                if line.startswith("static "):  # a constant or a function
+                    assert line.startswith("static const ") or "(" in line, line
+
+
+@needs_cc
+def test_json_check_vectors_validate_a_port(exports, tmp_path):
+    """A port (here the compiled C) fed the JSON's check measurements returns its check
+    commands, including samples after the last one (the rest row)."""
+    scenario, export = SCENARIOS["output_integral"], exports("output_integral")
+    data = json.loads(json.dumps(export_json(scenario, export, check_samples=5)))
+    assert data["format"] == "bbtool-controller" and data["measured"] == ["r"]
+    assert len(data["check"]["tau"]) == export.ticks + 5
+    assert data["columns"][:2] == ["r_ref", "tau_ref"]
+    compiled = CompiledController(export, tmp_path)
+    compiled.reset()
+    commands = [compiled.step(y) for y in data["check"]["y"]]
+    np.testing.assert_array_equal(commands, data["check"]["tau"])
+    table = np.array(data["table"])
+    assert table.shape == (export.table.shape[0], len(data["columns"]))
+    np.testing.assert_array_equal(table, export.table)
+
+
+def run_cli(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["--sample-time", "0.3"], "too long for this design"),
+        (["--sample-time", "9"], "smaller than the horizon"),
+        (["--sample-time", "0.01", "--reference", "harmonic"], "no sampled form"),
+        ([], "--sample-time TS is required"),
+        (["--sample-time", "0.01", "--controller", "state", "--dxhat0", "0", "0", "0", "0"],
+         "output only"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path, capsys, argv, fragment):
+    out = tmp_path / "ctrl"
+    code, stdout, err = run_cli(capsys, "export", "--out", str(out), *argv)
+    assert code == 2 and stdout == ""
+    assert err.count("\n") == 1 and err.startswith("bbtool: error:") and fragment in err
+    assert not out.exists()
+
+
+def test_an_out_path_that_is_a_file_is_refused_and_left_alone(tmp_path, capsys):
+    path = tmp_path / "ctrl"
+    path.write_text("keep me")
+    code, stdout, err = run_cli(capsys, "export", "--out", str(path), "--sample-time", "0.01")
+    assert code == 2 and stdout == "" and "is not a directory" in err
+    assert err.count("\n") == 1
+    assert path.read_text() == "keep me"
+
+
+def test_cli_reports_bytes_flops_and_float32_effect(tmp_path, capsys):
+    out = tmp_path / "ctrl"
+    code, stdout, _ = run_cli(capsys, "export", "--out", str(out), "--sample-time", "0.02",
+                              "--format", "json", "--float32", "--json")
+    assert code == 0
+    summary = json.loads(stdout)
+    data = json.loads((out / "bbtool_controller.json").read_text())
+    assert data["precision"] == "float32"
+    assert all(np.float32(v) == v for v in data["rest_row"])
+    rows = summary["table_rows"] + 2
+    assert summary["table_bytes"] == rows * summary["table_columns"] * 4
+    assert summary["flops_per_step"] == 12
+    effect = summary["float32"]
+    assert 0.0 < effect["max_abs_tau_difference"] < 1e-3
+    assert abs(effect["final_r_error_single"] - effect["final_r_error_double"]) < 1e-5
