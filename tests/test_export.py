@@ -338,6 +338,12 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path, capsys, argv
     assert not out.exists()
 
 
+def test_out_is_required(capsys):
+    code, stdout, err = run_cli(capsys, "export", "--sample-time", "0.01")
+    assert code == 2 and stdout == "" and err == (
+        "bbtool: error: --out DIR is required: the directory of the exported files\n")
+
+
 def test_an_out_path_that_is_a_file_is_refused_and_left_alone(tmp_path, capsys):
     path = tmp_path / "ctrl"
     path.write_text("keep me")

@@ -100,7 +100,7 @@ def test_one_subcommand_parser_or_all_of_them():
 
     names = [command_name(add) for add in SUBCOMMANDS]
     assert names == ["plan", "rank", "gains", "simulate", "reproduce", "sweep", "atlas",
-                     "montecarlo", "compare"]
+                     "montecarlo", "compare", "export"]
     assert commands(build_parser()) == names
     assert commands(build_parser("rank")) == ["rank"]
     # the parser of one subcommand parses its arguments as the whole parser does

@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from .common import (
+    EXIT_STATUS_TEXT,
     UsageError,
     add_controller_option,
     add_design_options,
@@ -42,9 +43,10 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "theta, theta_dot) for --controller state, the measured r for output, and returns "
         "the torque command of the sample.  Prints the table bytes, the piecewise-"
         "polynomial alternative and the operations of one step.",
+        epilog=EXIT_STATUS_TEXT,
     )
-    parser.add_argument("--out", metavar="DIR", required=True,
-                        help="directory of the exported files (created if missing)")
+    parser.add_argument("--out", metavar="DIR", default=None,
+                        help="directory of the exported files (created if missing; required)")
     parser.add_argument("--format", choices=("c", "json"), default="c",
                         help="C99 source or JSON tables (default c)")
     parser.add_argument("--float32", action="store_true",
@@ -133,6 +135,8 @@ def run(args: argparse.Namespace) -> int:
                             ("--observer-poles", args.observer_poles)):
             if value is not None:
                 raise UsageError(f"{flag} applies to --controller output only")
+    if args.out is None:
+        raise UsageError("--out DIR is required: the directory of the exported files")
     if args.sample_time is None:
         raise UsageError("--sample-time TS is required: the period of the exported controller")
     directory, create = _output_directory(args.out)
