@@ -1,0 +1,125 @@
+"""Benchmark of one step of the exported C controller against the Python sampled controller.
+
+    python benchmarks/bench_export.py [--repeats N] [--maneuvers M]
+
+For each design the export (``bbtool export``) is compiled with ``cc -O2`` into a small
+timing program that runs the whole maneuver (every sample of the tables, then the rest
+row) ``--maneuvers`` times and prints its time per ``bb_step`` [ns]; the baseline,
+measured in the same run, is the Python sampled controller's step
+(:meth:`bbtool.sampled.SampledLaw.tick` on plain floats, the step of ``bbtool simulate
+--sample-time``) over the same samples.  Each is the median of ``--repeats`` runs, taken
+round-robin so that the load of the shared cores affects both alike.  Needs a C compiler.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from bbtool.export import C_HEADER, c_source, controller_export, tick_times  # noqa: E402
+from bbtool.sampled import SampledLaw  # noqa: E402
+from bbtool.scenarios import Scenario  # noqa: E402
+
+TS = 0.01
+
+TIMER = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "bbtool_controller.h"
+int main(int argc, char **argv)
+{
+    long maneuvers = atol(argv[1]), m;
+    unsigned long k, steps = BB_SAMPLES + 100;
+    double ctx[BB_CONTEXT_DOUBLES];
+    bb_real y[4] = {0.81, 0.01, 0.02, 0.0}, sum = 0;
+    struct timespec a, b;
+    (void)argc;
+    clock_gettime(CLOCK_MONOTONIC, &a);
+    for (m = 0; m < maneuvers; m++) {
+        bb_init(ctx);
+        for (k = 0; k < steps; k++) {
+            y[0] += (bb_real)1e-9;  /* the input changes: nothing to hoist */
+            sum += bb_step(ctx, y);
+        }
+    }
+    clock_gettime(CLOCK_MONOTONIC, &b);
+    printf("%.3f %g\n", ((b.tv_sec - a.tv_sec) * 1e9 + (b.tv_nsec - a.tv_nsec))
+           / ((double)maneuvers * steps), (double)sum);
+    return 0;
+}
+"""
+
+CASES = {
+    "state, paper": Scenario("state"),
+    "state, lqr": Scenario("state", design="lqr"),
+    "output + integral": Scenario("output", integral_pole=-3.0),
+}
+
+
+def python_step_ns(scenario, law: SampledLaw, times) -> float:
+    """ns per SampledLaw.tick over the samples (plain floats, as simulate_sampled)."""
+    x = list(scenario.plant_x0)
+    xd = [0.0, 0.0, 0.0, 0.0] if law.output else None
+    z = 0.0 if law.integral else None
+    start = time.perf_counter()
+    for t in times:
+        law.tick(t, TS, x, xd, z, 0.0)
+    return (time.perf_counter() - start) / len(times) * 1e9
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--maneuvers", type=int, default=2000)
+    args = parser.parse_args(argv)
+    cc = shutil.which("cc")
+    if cc is None:
+        print("no C compiler ('cc'): nothing to time")
+        return 0
+    print(f"{'design':20s} {'bb_step':>10s} {'float bb_step':>14s} {'Python tick':>12s} "
+          f"{'ratio':>7s}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, scenario in CASES.items():
+            export = controller_export(scenario, TS)
+            programs = {}
+            for single in (False, True):
+                directory = Path(tmp) / f"{len(programs)}_{name.replace(' ', '_')}_{single}"
+                directory.mkdir()
+                header, source = c_source(export, single=single)
+                (directory / C_HEADER).write_text(header)
+                (directory / "bbtool_controller.c").write_text(source)
+                (directory / "timer.c").write_text(TIMER)
+                program = directory / "timer"
+                subprocess.run([cc, "-std=c99", "-O2", "-o", str(program),
+                                str(directory / "timer.c"),
+                                str(directory / "bbtool_controller.c")], check=True)
+                programs[single] = program
+            law = SampledLaw(scenario)
+            times = tick_times(TS, scenario.t_end).tolist()
+            c_ns, f_ns, py_ns = [], [], []
+            python_step_ns(scenario, law, times)  # warm-up (the tables' caches)
+            for _ in range(args.repeats):
+                for single, out in ((False, c_ns), (True, f_ns)):
+                    run = subprocess.run([str(programs[single]), str(args.maneuvers)],
+                                         check=True, capture_output=True, text=True)
+                    out.append(float(run.stdout.split()[0]))
+                py_ns.append(python_step_ns(scenario, law, times))
+            c, f, py = (statistics.median(v) for v in (c_ns, f_ns, py_ns))
+            print(f"{name:20s} {c:8.1f}ns {f:12.1f}ns {py / 1e3:10.1f}us {py / c:7.0f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
