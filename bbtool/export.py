@@ -36,6 +36,7 @@ Units are SI throughout: t and Ts [s], r [m], theta [rad], tau [N m].
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -867,12 +868,7 @@ def polynomial_alternative(scenario, export: ControllerExport) -> dict:
     rows = np.vstack([np.tile(export.initial_row, (export.first, 1)), export.table])
     rows = np.vstack([rows, np.tile(export.rest_row, (times.size - rows.shape[0], 1))])
     rows[:, :len(indices)] = approx
-    poly = ControllerExport(
-        controller=export.controller, sample_time=export.sample_time, ticks=export.ticks,
-        measured=export.measured, delay=export.delay, integral=export.integral,
-        tau_max=export.tau_max, columns=export.columns, first=0, initial_row=rows[0],
-        table=rows, rest_row=export.rest_row,
-    )
+    poly = dataclasses.replace(export, first=0, initial_row=rows[0], table=rows)
     exact = closed_loop(scenario, export, ReferenceController(export))
     approximate = closed_loop(scenario, poly, ReferenceController(poly))
     n = min(exact["tau"].size, approximate["tau"].size)
