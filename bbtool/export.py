@@ -64,6 +64,11 @@ __all__ = [
     "closed_loop",
     "float32_effect",
     "polynomial_alternative",
+    "choose_form",
+    "PolynomialTable",
+    "POLYNOMIAL_TOLERANCE",
+    "export_files",
+    "export_summary",
 ]
 
 #: The plant state, in the order of y for ``--controller state``.
@@ -127,6 +132,10 @@ class ControllerExport:
         estimate starts on the nominal unless the scenario says otherwise).
     description : str
         The design in a few words (for the file's comment).
+    form : {"table", "polynomial"}
+        How the code computes a sample's row: read the tables at Ts, or evaluate the
+        piecewise polynomials ``polynomials`` (:class:`PolynomialTable`) at t_k = k Ts
+        (the rest row after the last sample in both forms).
     """
 
     controller: str
@@ -143,6 +152,8 @@ class ControllerExport:
     rest_row: np.ndarray = field(repr=False)
     initial_estimate: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
     description: str = ""
+    form: str = "table"
+    polynomials: tuple = field(repr=False, default=())
 
     @property
     def output(self) -> bool:
@@ -164,8 +175,99 @@ class ControllerExport:
         """Bytes of the constant tables (initial, moving and rest rows)."""
         return (self.table.shape[0] + 2) * len(self.columns) * real_size
 
+    def polynomial_bytes(self, real_size: int = 8) -> int:
+        """Bytes of the polynomial form: coefficients, edges, scales, constants, rest row
+        (real numbers), piece counts and column indices (4-byte integers)."""
+        reals = len(self.columns) + sum(p.real_count for p in self.polynomials)
+        integers = sum(2 * p.pieces.size + len(p.columns) for p in self.polynomials)
+        return reals * real_size + integers * 4
+
+    def bytes(self, real_size: int = 8) -> int:
+        """Bytes of the constants of this export's form."""
+        if self.form == "polynomial":
+            return self.polynomial_bytes(real_size)
+        return self.table_bytes(real_size)
+
     def index(self, name: str) -> int:
         return self.columns.index(name)
+
+
+@dataclass(frozen=True)
+class PolynomialTable:
+    """Some columns of the rows as a piecewise polynomial of t (a
+    :class:`bbtool.schedule.Schedule`): between ``edges[s]`` and ``edges[s + 1]``,
+    ``pieces[s]`` pieces; at t in segment s, x = (t - edges[s]) scales[s], piece j =
+    trunc(x) clamped to [0, pieces[s] - 1], u = x - j, and the column c is
+    sum_d coefficients[first[s] + j, d, c] u^d (Horner's rule); ``before`` below
+    edges[0], ``after`` above edges[-1] (constants of the rest points).
+    """
+
+    columns: tuple
+    edges: np.ndarray
+    scales: np.ndarray
+    pieces: np.ndarray
+    coefficients: np.ndarray
+    before: np.ndarray | None
+    after: np.ndarray
+
+    @classmethod
+    def of(cls, schedule, indices, columns) -> PolynomialTable:
+        """The columns ``indices`` of a Schedule, named ``columns`` in the rows."""
+        if schedule.period is not None or schedule.after is None:
+            raise ExportError("a schedule that does not come to rest has no polynomial form")
+        indices = list(indices)
+        return cls(
+            columns=tuple(columns),
+            edges=schedule.edges.copy(),
+            scales=np.asarray(schedule._scales, dtype=float).copy(),
+            pieces=np.asarray(schedule._segment_pieces, dtype=int).copy(),
+            coefficients=schedule.coefficients[:, :, indices].copy(),
+            before=None if schedule.before is None else schedule.before[indices].copy(),
+            after=schedule.after[indices].copy(),
+        )
+
+    @property
+    def first(self) -> np.ndarray:
+        return np.concatenate([[0], np.cumsum(self.pieces)[:-1]]).astype(int)
+
+    @property
+    def degree(self) -> int:
+        return self.coefficients.shape[1] - 1
+
+    @property
+    def real_count(self) -> int:
+        m = len(self.columns)
+        return int(self.coefficients.size + self.edges.size + self.scales.size
+                   + m * (1 if self.before is None else 2))
+
+    def evaluate(self, t, cast) -> list:
+        """The columns at t, every operation in the precision of ``cast`` (as the C code)."""
+        values = self._values(t, cast)
+        return list(values)
+
+    def _values(self, t, cast):
+        edges = [cast(e) for e in self.edges]
+        if self.before is not None and t < edges[0]:
+            return [cast(v) for v in self.before]
+        if t > edges[-1]:
+            return [cast(v) for v in self.after]
+        segment = 0
+        while segment < len(self.pieces) - 1 and edges[segment + 1] <= t:
+            segment += 1
+        x = (t - edges[segment]) * cast(self.scales[segment])
+        j = min(max(int(x), 0), int(self.pieces[segment]) - 1)
+        u = x - cast(j)
+        piece = self._cast_coefficients(cast)[int(self.first[segment]) + j]
+        value = piece[self.degree]
+        for d in range(self.degree - 1, -1, -1):
+            value = value * u + piece[d]
+        return value.tolist() if cast is float else list(value)
+
+    def _cast_coefficients(self, cast):
+        cache = self.__dict__.setdefault("_cache", {})
+        if cast not in cache:
+            cache[cast] = self.coefficients.astype(np.float64 if cast is float else cast)
+        return cache[cast]
 
 
 def tick_times(sample_time: float, t_end: float) -> np.ndarray:
@@ -307,6 +409,7 @@ def controller_export(
         rest_row=rest,
         initial_estimate=np.asarray(estimate, dtype=float),
         description=_describe(scenario, ts),
+        polynomials=_polynomials(law, nominal_indices, columns),
     )
     if check_holds:
         from .ltv import linearization_schedule
@@ -315,6 +418,20 @@ def controller_export(
         at = [0.0, *times[first:last].tolist(), t_rest]
         check_sample_time_holds(export, np.array([entries(float(t)) for t in at]))
     return export
+
+
+def _polynomials(law, nominal_indices, columns) -> tuple:
+    """The schedules behind the rows (the nominal's verified table, the gains, the observer
+    gains and the entries of A, b) as :class:`PolynomialTable` of the export's columns."""
+    n_nominal = len(nominal_indices)
+    parts = [(law.nominal.schedule, nominal_indices, columns[:n_nominal])]
+    start = n_nominal
+    schedules = [law.gains] + ([law.observer_gains, law.entries] if law.output else [])
+    for schedule in schedules:
+        m = schedule.size
+        parts.append((schedule, range(m), columns[start:start + m]))
+        start += m
+    return tuple(PolynomialTable.of(*part) for part in parts)
 
 
 def _describe(scenario, ts: float) -> str:
@@ -495,10 +612,18 @@ def _count(expr) -> int:
 
 
 def step_flops(export: ControllerExport) -> tuple[int, int]:
-    """(floating-point operations, comparisons) of one ``bb_step`` in the worst case."""
+    """(floating-point operations, floating-point comparisons) of one ``bb_step`` in the
+    worst case: the law, the saturation and, in the polynomial form, the evaluation of
+    the row (t = k Ts; per table x, u and Horner's rule on each column; the comparisons
+    with its edges)."""
     statements, updates = step_program(export)
     flops = sum(_count(e) for target, e in statements + updates if target != "clamp")
     comparisons = 2 if export.tau_max is not None else 0
+    if export.form == "polynomial":
+        flops += 1
+        for table in export.polynomials:
+            flops += 3 + 2 * table.degree * len(table.columns)
+            comparisons += (1 if table.before is not None else 0) + table.edges.size - 1
     return flops, comparisons
 
 
@@ -538,10 +663,10 @@ def c_source(export: ControllerExport, *, single: bool = False) -> tuple[str, st
     """The C99 pair (header, source) of an export; ``single``: float instead of double."""
     real = "float" if single else "double"
     precision = "single (float)" if single else "double"
+    polynomial = export.form == "polynomial"
     flops, comparisons = step_flops(export)
     m = len(export.columns)
     rows = max(export.table.shape[0], 1)
-    table = export.table if export.table.shape[0] else export.rest_row[None]
     words = 1 + export.observer_states + (1 if export.integral else 0)
     y_text = ", ".join(export.measured)
     header = f"""/* {C_HEADER}: the sampled-data controller of bbtool, exported by 'bbtool export'.
@@ -584,10 +709,13 @@ bb_real bb_step(void *c, const bb_real *y);
     ]
     if export.tau_max is not None:
         lines.append(f"#define BB_TAU_MAX {_literal(export.tau_max, single)}")
+    lines.append(f"#define BB_COLUMNS {m}")
+    if not polynomial:
+        lines += [
+            f"#define BB_FIRST {export.first}UL  /* samples that read bb_initial */",
+            f"#define BB_ROWS {rows}UL  /* then one row of bb_table each */",
+        ]
     lines += [
-        f"#define BB_COLUMNS {m}",
-        f"#define BB_FIRST {export.first}UL  /* samples that read bb_initial */",
-        f"#define BB_ROWS {rows}UL  /* then one row of bb_table each */",
         "",
         "/* The columns of a row. */",
         "enum {",
@@ -596,7 +724,7 @@ bb_real bb_step(void *c, const bb_real *y);
         "};",
         "",
         "struct bb_controller {",
-        "    unsigned long k;  /* the sample, up to BB_FIRST + BB_ROWS */",
+        "    unsigned long k;  /* the sample (counted up to the rest row) */",
     ]
     if export.output:
         lines.append("    bb_real xd[4];  /* observer estimate minus the nominal */")
@@ -608,24 +736,9 @@ bb_real bb_step(void *c, const bb_real *y);
         "typedef char bb_context_fits[(sizeof(struct bb_controller) <= "
         "BB_CONTEXT_DOUBLES * sizeof(double)) ? 1 : -1];",
         "",
-        "static const bb_real bb_initial[BB_COLUMNS] = "
-        f"{{{_row_text(export.initial_row, single)}}};",
         f"static const bb_real bb_rest[BB_COLUMNS] = {{{_row_text(export.rest_row, single)}}};",
-        "static const bb_real bb_table[BB_ROWS][BB_COLUMNS] = {",
-        *[f"    {{{_row_text(r, single)}}}," for r in table],
-        "};",
         "",
-        "static const bb_real *bb_row(unsigned long k)",
-        "{",
-        "    if (k < BB_FIRST) {",
-        "        return bb_initial;",
-        "    }",
-        "    if (k - BB_FIRST < BB_ROWS) {" if export.table.shape[0] else "    if (0) {",
-        "        return bb_table[k - BB_FIRST];",
-        "    }",
-        "    return bb_rest;",
-        "}",
-        "",
+        *_row_lookup(export, single),
         "size_t bb_controller_size(void)",
         "{",
         "    return sizeof(struct bb_controller);",
@@ -649,7 +762,8 @@ bb_real bb_step(void *c, const bb_real *y);
         "bb_real bb_step(void *c, const bb_real *y)",
         "{",
         "    struct bb_controller *s = (struct bb_controller *)c;",
-        "    const bb_real *row = bb_row(s->k);",
+        *(["    bb_real buffer[BB_COLUMNS];", "    const bb_real *row = bb_row(s->k, buffer);"]
+          if polynomial else ["    const bb_real *row = bb_row(s->k);"]),
     ]
     for target, expr in statements:
         if target == "clamp":
@@ -669,7 +783,7 @@ bb_real bb_step(void *c, const bb_real *y);
         lhs = "s->z" if target == "z" else f"s->xd[{target[2]}]"
         lines.append(f"    {lhs} = next_{target};")
     lines += [
-        "    if (s->k < BB_FIRST + BB_ROWS) {",
+        f"    if (s->k < {'BB_SAMPLES' if polynomial else 'BB_FIRST + BB_ROWS'}) {{",
         "        s->k++;",
         "    }",
         "    return tau;",
@@ -677,6 +791,125 @@ bb_real bb_step(void *c, const bb_real *y);
         "",
     ]
     return header, "\n".join(lines)
+
+
+def _row_lookup(export: ControllerExport, single: bool) -> list:
+    """The constants of the rows and ``bb_row``: tables at Ts or piecewise polynomials."""
+    if export.form == "polynomial":
+        lines = []
+        for number, table in enumerate(export.polynomials):
+            lines += _polynomial_c(table, number, export, single)
+        return lines + [
+            "static const bb_real *bb_row(unsigned long k, bb_real *buffer)",
+            "{",
+            "    bb_real t;",
+            "    if (k >= BB_SAMPLES) {",
+            "        return bb_rest;",
+            "    }",
+            "    t = (bb_real)k * BB_TS;",
+            *[f"    bb_polynomial{n}(t, buffer);" for n in range(len(export.polynomials))],
+            "    return buffer;",
+            "}",
+            "",
+        ]
+    table = export.table if export.table.shape[0] else export.rest_row[None]
+    return [
+        "static const bb_real bb_initial[BB_COLUMNS] = "
+        f"{{{_row_text(export.initial_row, single)}}};",
+        "static const bb_real bb_table[BB_ROWS][BB_COLUMNS] = {",
+        *[f"    {{{_row_text(r, single)}}}," for r in table],
+        "};",
+        "",
+        "static const bb_real *bb_row(unsigned long k)",
+        "{",
+        "    if (k < BB_FIRST) {",
+        "        return bb_initial;",
+        "    }",
+        "    if (k - BB_FIRST < BB_ROWS) {" if export.table.shape[0] else "    if (0) {",
+        "        return bb_table[k - BB_FIRST];",
+        "    }",
+        "    return bb_rest;",
+        "}",
+        "",
+    ]
+
+
+def _polynomial_c(table: PolynomialTable, number: int, export: ControllerExport,
+                  single: bool) -> list:
+    """A C function ``bb_polynomial<number>(t, row)`` filling the table's columns."""
+    def reals(values):
+        return ", ".join(_literal(v, single) for v in values)
+
+    m, segments = len(table.columns), table.pieces.size
+    pieces = table.coefficients
+    lines = [
+        f"/* {', '.join(table.columns)}: {pieces.shape[0]} pieces of degree {table.degree} */",
+        f"static const bb_real bb_coefficients{number}[{pieces.shape[0]}]"
+        f"[{table.degree + 1}][{m}] = {{",
+    ]
+    for piece in pieces:
+        lines.append("    {" + ", ".join("{" + reals(d) + "}" for d in piece) + "},")
+    lines += [
+        "};",
+        f"static const bb_real bb_edges{number}[{table.edges.size}] = {{{reals(table.edges)}}};",
+        f"static const bb_real bb_scales{number}[{segments}] = {{{reals(table.scales)}}};",
+        f"static const int bb_pieces{number}[{segments}] = "
+        f"{{{', '.join(str(int(v)) for v in table.pieces)}}};",
+        f"static const int bb_first{number}[{segments}] = "
+        f"{{{', '.join(str(int(v)) for v in table.first)}}};",
+        f"static const bb_real bb_after{number}[{m}] = {{{reals(table.after)}}};",
+    ]
+    if table.before is not None:
+        lines.append(f"static const bb_real bb_before{number}[{m}] = {{{reals(table.before)}}};")
+    index = ", ".join(f"BB_{c.upper()}" for c in table.columns)
+    lines += [
+        f"static const int bb_columns{number}[{m}] = {{{index}}};",
+        "",
+        f"static void bb_polynomial{number}(bb_real t, bb_real *row)",
+        "{",
+        "    const bb_real (*piece)[" + str(m) + "];",
+        "    const bb_real *constant = 0;",
+        "    long segment = 0, j;",
+        "    bb_real x, u;",
+        "    int i, d;",
+    ]
+    if table.before is not None:
+        lines += [f"    if (t < bb_edges{number}[0]) {{",
+                  f"        constant = bb_before{number};",
+                  "    } else"]
+    lines += [
+        f"    if (t > bb_edges{number}[{table.edges.size - 1}]) {{",
+        f"        constant = bb_after{number};",
+        "    }",
+        "    if (constant) {",
+        f"        for (i = 0; i < {m}; i++) {{",
+        f"            row[bb_columns{number}[i]] = constant[i];",
+        "        }",
+        "        return;",
+        "    }",
+        f"    while (segment < {segments - 1} && bb_edges{number}[segment + 1] <= t) {{",
+        "        segment++;",
+        "    }",
+        f"    x = (t - bb_edges{number}[segment]) * bb_scales{number}[segment];",
+        "    j = (long)x;",
+        "    if (j < 0) {",
+        "        j = 0;",
+        f"    }} else if (j > bb_pieces{number}[segment] - 1) {{",
+        f"        j = bb_pieces{number}[segment] - 1;",
+        "    }",
+        "    u = x - (bb_real)j;",
+        f"    piece = bb_coefficients{number}[bb_first{number}[segment] + j];",
+        f"    for (i = 0; i < {m}; i++) {{",
+        f"        bb_real value = piece[{table.degree}][i];",
+        f"        for (d = {table.degree - 1}; d >= 0; d--) {{",
+        "            value = value * u + piece[d][i];",
+        "        }",
+        f"        row[bb_columns{number}[i]] = value;",
+        "    }",
+        "}",
+        "",
+    ]
+    return lines
 
 
 def _row_text(row, single: bool) -> str:
@@ -716,6 +949,14 @@ class ReferenceController:
 
     def _row(self):
         e = self.export
+        if e.form == "polynomial":
+            if self.k >= e.ticks:
+                return self._rest
+            t = self._cast(self.k) * self._ts
+            row = {}
+            for table in e.polynomials:
+                row.update(zip(table.columns, table.evaluate(t, self._cast), strict=True))
+            return [row[name] for name in e.columns]
         if self.k < e.first:
             return self._initial
         if self.k - e.first < len(self._table):
@@ -752,7 +993,9 @@ class ReferenceController:
                 local[target] = value(expr)
         nxt = {target: value(expr) for target, expr in self.updates}
         self.state.update(nxt)
-        if self.k < self.export.first + len(self._table):
+        last = self.export.ticks if self.export.form == "polynomial" else (
+            self.export.first + len(self._table))
+        if self.k < last:
             self.k += 1
         return float(local["tau"])
 
@@ -842,43 +1085,54 @@ def _final_error(run, r_final: float) -> float:
     return float(run["x_end"][0] - r_final)
 
 
+#: The largest torque difference, relative to max |tau|, that the polynomial form may
+#: have from the tables (the exact law) over the closed loop for ``form="auto"``.
+POLYNOMIAL_TOLERANCE = 1e-12
+
+FORMS = ("auto", "table", "polynomial")
+
+
 def polynomial_alternative(scenario, export: ControllerExport) -> dict:
-    """The piecewise-polynomial form measured against the tables at Ts.
+    """The two forms measured on the scenario's closed loop (:func:`closed_loop`).
 
-    The gains of bbtool are verified piecewise polynomials (the same numbers in either
-    form); the nominal as its polynomial table (:attr:`NominalTrajectory.schedule`)
-    differs from the exact formulas the sampled controller evaluates.  Returns ``bytes``
-    (the coefficients in double precision), ``max_abs_tau_difference`` [N m] and
-    ``max_abs_r_difference`` [m] of the closed loop run with the polynomial nominal.
+    The tables hold the values of the Python sampled controller; the polynomial form
+    evaluates the gains' own piecewise polynomials (the same numbers up to rounding) and
+    the nominal's verified table (:attr:`NominalTrajectory.schedule`, within 1e-11 of each
+    signal's range of the exact formulas the controller evaluates).  Returns
+    ``table_bytes``, ``polynomial_bytes`` (double precision), ``max_abs_tau_difference``
+    [N m], ``relative_tau_difference`` (to max |tau|) and ``max_abs_r_difference`` [m] of
+    the polynomial form's run from the tables' run.
     """
-    from .sampled import SampledLaw
-
-    law = SampledLaw(scenario)
-    schedules = [law.nominal.schedule, law.gains]
-    if law.output:
-        schedules += [law.observer_gains, law.entries]
-    size = 0
-    for s in schedules:
-        size += s.coefficients.size + s.edges.size + s._segment_pieces.size
-        size += sum(v.size for v in (s.before, s.after) if v is not None)
-    nominal_columns = [c for c in export.columns if c in NOMINAL_COLUMNS]
-    indices = [NOMINAL_COLUMNS.index(c) for c in nominal_columns]
-    times = tick_times(export.sample_time, scenario.t_end)
-    approx = np.array([np.asarray(law.nominal.schedule(float(t)))[indices] for t in times])
-    rows = np.vstack([np.tile(export.initial_row, (export.first, 1)), export.table])
-    rows = np.vstack([rows, np.tile(export.rest_row, (times.size - rows.shape[0], 1))])
-    rows[:, :len(indices)] = approx
-    poly = dataclasses.replace(export, first=0, initial_row=rows[0], table=rows)
-    exact = closed_loop(scenario, export, ReferenceController(export))
+    table = dataclasses.replace(export, form="table")
+    poly = dataclasses.replace(export, form="polynomial")
+    exact = closed_loop(scenario, table, ReferenceController(table))
     approximate = closed_loop(scenario, poly, ReferenceController(poly))
     n = min(exact["tau"].size, approximate["tau"].size)
+    difference = float(np.max(np.abs(approximate["tau"][:n] - exact["tau"][:n])))
     return {
-        "bytes": int(size * 8),
-        "max_abs_tau_difference": float(np.max(np.abs(
-            approximate["tau"][:n] - exact["tau"][:n]))),
+        "table_bytes": table.table_bytes(),
+        "polynomial_bytes": poly.polynomial_bytes(),
+        "max_abs_tau_difference": difference,
+        "relative_tau_difference": difference / max(float(np.max(np.abs(exact["tau"]))), 1e-300),
         "max_abs_r_difference": float(np.max(np.abs(
             approximate["x"][:n, 0] - exact["x"][:n, 0]))),
     }
+
+
+def choose_form(scenario, export: ControllerExport, form: str = "auto",
+                measured: dict | None = None) -> ControllerExport:
+    """The export in ``form``; "auto" takes the piecewise polynomials when they take fewer
+    bytes and their torque stays within :data:`POLYNOMIAL_TOLERANCE` (relative) of the
+    tables' over the scenario's closed loop (``measured``: :func:`polynomial_alternative`),
+    else the tables at Ts."""
+    if form not in FORMS:
+        raise ExportError(f"form must be one of {', '.join(FORMS)}, got {form!r}")
+    if form == "auto":
+        measured = measured or polynomial_alternative(scenario, export)
+        smaller = measured["polynomial_bytes"] < measured["table_bytes"]
+        accurate = measured["relative_tau_difference"] <= POLYNOMIAL_TOLERANCE
+        form = "polynomial" if smaller and accurate else "table"
+    return dataclasses.replace(export, form=form)
 
 
 # -- JSON --------------------------------------------------------------------------------
@@ -913,12 +1167,40 @@ def export_json(scenario, export: ControllerExport, *, single: bool = False,
         "initial_row": values(export.initial_row),
         "table": [values(r) for r in export.table],
         "rest_row": values(export.rest_row),
-        "row_rule": "sample k reads initial_row for k < first, table[k - first] while it "
-        "lasts, then rest_row (also after the last sample)",
+        "form": export.form,
+        "row_rule": _row_rule(export),
         "step": _step_text(export),
         "flops_per_step": flops,
         "comparisons_per_step": comparisons,
         "check": {"y": [values(v) for v in run["y"]], "tau": values(run["tau"])},
+        **({"polynomials": [_polynomial_json(p, values) for p in export.polynomials]}
+           if export.form == "polynomial" else {}),
+    }
+
+
+def _row_rule(export: ControllerExport) -> str:
+    if export.form == "polynomial":
+        return ("sample k < samples reads, at t = k * sample_time_s, the columns of each "
+                "entry of polynomials (see its rule); sample k >= samples reads rest_row")
+    return ("sample k reads initial_row for k < first, table[k - first] while it lasts, "
+            "then rest_row (also after the last sample)")
+
+
+def _polynomial_json(table: PolynomialTable, values) -> dict:
+    return {
+        "columns": list(table.columns),
+        "rule": "before if t < edges[0] (when given), after if t > edges[-1]; else the "
+        "segment s (the last with edges[s] <= t), x = (t - edges[s]) * scales[s], "
+        "j = trunc(x) clamped to [0, pieces[s] - 1], u = x - j, and column c = "
+        "sum_d coefficients[first[s] + j][d][c] u^d by Horner's rule",
+        "edges": values(table.edges),
+        "scales": values(table.scales),
+        "pieces": [int(v) for v in table.pieces],
+        "first": [int(v) for v in table.first],
+        "degree": table.degree,
+        "coefficients": [[values(d) for d in piece] for piece in table.coefficients],
+        "before": None if table.before is None else values(table.before),
+        "after": values(table.after),
     }
 
 
@@ -968,24 +1250,29 @@ def export_files(scenario, export: ControllerExport, *, fmt: str = "c",
     raise ExportError(f"format must be c or json, got {fmt!r}")
 
 
-def export_summary(scenario, export: ControllerExport, *, single: bool = False) -> dict:
-    """The figures ``bbtool export`` prints: the table bytes against the piecewise
-    polynomials (:func:`polynomial_alternative`), the worst-case operations of one step
-    and, with ``single``, :func:`float32_effect`."""
+def export_summary(scenario, export: ControllerExport, measured: dict, *,
+                   single: bool = False) -> dict:
+    """The figures ``bbtool export`` prints: the form, the bytes of both forms and how
+    far the polynomials' torque is from the tables' (``measured``:
+    :func:`polynomial_alternative`), the worst-case operations of one step and, with
+    ``single``, :func:`float32_effect`."""
     flops, comparisons = step_flops(export)
-    poly = polynomial_alternative(scenario, export)
+    real = 4 if single else 8
+    table = dataclasses.replace(export, form="table")
     summary = {
         "description": export.description,
         "precision": "float32" if single else "float64",
+        "form": export.form,
         "sample_time_s": export.sample_time,
         "samples": export.ticks,
         "measured": list(export.measured),
         "table_rows": int(export.table.shape[0]),
         "table_columns": len(export.columns),
-        "table_bytes": export.table_bytes(4 if single else 8),
-        "polynomial_bytes": poly["bytes"] // (2 if single else 1),
-        "polynomial_max_abs_tau_difference": poly["max_abs_tau_difference"],
-        "polynomial_max_abs_r_difference": poly["max_abs_r_difference"],
+        "table_bytes": table.table_bytes(real),
+        "polynomial_bytes": table.polynomial_bytes(real),
+        "polynomial_max_abs_tau_difference": measured["max_abs_tau_difference"],
+        "polynomial_relative_tau_difference": measured["relative_tau_difference"],
+        "polynomial_max_abs_r_difference": measured["max_abs_r_difference"],
         "flops_per_step": flops,
         "comparisons_per_step": comparisons,
     }

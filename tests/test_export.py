@@ -11,6 +11,7 @@ Without a C compiler the compiling tests are skipped, saying so.
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import json
 import math
 import re
@@ -25,17 +26,20 @@ from bbtool.cli.main import main
 from bbtool.export import (
     C_HEADER,
     C_SOURCE,
+    POLYNOMIAL_TOLERANCE,
     ExportError,
     ReferenceController,
     c_source,
+    choose_form,
     controller_export,
     export_json,
+    polynomial_alternative,
     step_flops,
 )
 from bbtool.lqr import LQRWeights
 from bbtool.parameters import PlantParameters
 from bbtool.rig import Rig, exogenous_inputs
-from bbtool.sampled import held_torque_step, simulate_sampled
+from bbtool.sampled import SampledLaw, held_torque_step, simulate_sampled
 from bbtool.scenarios import Scenario
 
 CC = shutil.which("cc")
@@ -62,10 +66,10 @@ SCENARIOS = {
 def exports():
     cache = {}
 
-    def get(name):
+    def get(name, form="table"):
         if name not in cache:
             cache[name] = controller_export(SCENARIOS[name], TS)
-        return cache[name]
+        return dataclasses.replace(cache[name], form=form)
 
     return get
 
@@ -124,8 +128,6 @@ def plant_loop(scenario, controller, ticks, ts=TS):
 def python_sampled(scenario, ticks):
     """tau_k and r(t_k) of simulate_sampled: samples at the ticks and between them (the
     held command is read mid-interval)."""
-    import dataclasses
-
     fine = dataclasses.replace(scenario, samples=2 * ticks + 1)
     resp = simulate_sampled(fine, TS)
     assert not resp.diverged
@@ -143,6 +145,57 @@ def test_compiled_controller_reproduces_simulate_sample_time(name, exports, tmp_
     np.testing.assert_allclose(r_c, r_py, rtol=1e-12, atol=1e-15)
     if name == "integral_saturated_rig":  # the saturation did engage
         assert np.sum(tau_c == 0.95) > 10 and np.all(tau_c <= 0.95)
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["paper", "lqr", "output_integral", "integral_saturated_rig"])
+def test_polynomial_form_reproduces_simulate_sample_time(name, exports, tmp_path):
+    """The piecewise polynomials (the gains' own, the nominal's verified table) give the
+    commands of simulate --sample-time to 1e-12 relative too, in fewer bytes at Ts = 10 ms."""
+    scenario, export = SCENARIOS[name], exports(name, "polynomial")
+    compiled = CompiledController(export, tmp_path)
+    tau_c, r_c = plant_loop(scenario, compiled, export.ticks)
+    tau_py, r_py = python_sampled(scenario, export.ticks)
+    np.testing.assert_allclose(tau_c, tau_py, rtol=1e-12)
+    np.testing.assert_allclose(r_c, r_py, rtol=1e-12)
+    assert export.polynomial_bytes() < export.table_bytes()
+    single = CompiledController(export, tmp_path, single=True, name="single")
+    tau_single, _ = plant_loop(scenario, single, export.ticks)
+    tau_ref, _ = plant_loop(scenario, ReferenceController(export, np.float32), export.ticks)
+    np.testing.assert_array_equal(tau_single, tau_ref)
+
+
+def _literal_count(source, kind):
+    """Numbers in the initializers of the file-scope ``static const <kind>`` arrays."""
+    count = 0
+    for block in re.findall(rf"static const {kind} \w+(?:\[\w+\])+ = (\{{.*?\}});", source,
+                            re.S):
+        count += len(re.findall(r"[-+]?(?:\d+\.?\d*(?:e[-+]?\d+)?f?|BB_\w+)", block))
+    return count
+
+
+def test_bytes_are_those_of_the_generated_arrays(exports):
+    for name in ("paper", "output_integral"):
+        for form in ("table", "polynomial"):
+            export = exports(name, form)
+            _, source = c_source(export)
+            reals, integers = _literal_count(source, "bb_real"), _literal_count(source, "int")
+            assert export.bytes() == 8 * reals + 4 * integers, (name, form)
+
+
+def test_auto_takes_the_polynomials_when_smaller_and_within_tolerance(exports):
+    scenario, export = SCENARIOS["paper"], exports("paper")
+    measured = polynomial_alternative(scenario, export)
+    assert 0.0 < measured["relative_tau_difference"] < POLYNOMIAL_TOLERANCE
+    assert choose_form(scenario, export, "auto", measured).form == "polynomial"
+    inaccurate = dict(measured, relative_tau_difference=2 * POLYNOMIAL_TOLERANCE)
+    assert choose_form(scenario, export, "auto", inaccurate).form == "table"
+    larger = dict(measured, polynomial_bytes=measured["table_bytes"])
+    assert choose_form(scenario, export, "auto", larger).form == "table"
+    long_ts = controller_export(scenario, 0.1)  # 36 moving samples: the tables are smaller
+    assert choose_form(scenario, long_ts).form == "table"
+    with pytest.raises(ExportError, match="form must be one of auto, table, polynomial"):
+        choose_form(scenario, export, "spline")
 
 
 @needs_cc
@@ -278,12 +331,16 @@ def test_flops_are_those_of_the_law(exports):
     assert step_flops(exports("paper")) == (12, 0)
     assert step_flops(exports("integral")) == (16, 0)
     assert step_flops(exports("integral_saturated_rig")) == (16, 2)
+    # + t = k Ts, and per table x, u (3) and 12 multiply-adds per column; the edges
+    poly = exports("paper", "polynomial")
+    assert step_flops(poly) == (12 + 1 + 2 * 3 + 2 * 12 * 9, 2 * (1 + 1))
 
 
 def test_the_source_needs_only_stddef_and_has_no_mutable_global(exports):
-    for name in ("paper", "output_integral", "integral_saturated_rig"):
+    for name, form in (("paper", "table"), ("output_integral", "polynomial"),
+                       ("integral_saturated_rig", "table")):
         for single in (False, True):
-            header, source = c_source(exports(name), single=single)
+            header, source = c_source(exports(name, form), single=single)
             text = header + source
             assert sorted(set(re.findall(r"#include\s+(\S+)", text))) == [
                 '"bbtool_controller.h"', "<stddef.h>"]
@@ -296,10 +353,11 @@ def test_the_source_needs_only_stddef_and_has_no_mutable_global(exports):
 
 
 @needs_cc
-def test_json_check_vectors_validate_a_port(exports, tmp_path):
+@pytest.mark.parametrize("form", ["table", "polynomial"])
+def test_json_check_vectors_validate_a_port(exports, tmp_path, form):
     """A port (here the compiled C) fed the JSON's check measurements returns its check
     commands, including samples after the last one (the rest row)."""
-    scenario, export = SCENARIOS["output_integral"], exports("output_integral")
+    scenario, export = SCENARIOS["output_integral"], exports("output_integral", form)
     data = json.loads(json.dumps(export_json(scenario, export, check_samples=5)))
     assert data["format"] == "bbtool-controller" and data["measured"] == ["r"]
     assert len(data["check"]["tau"]) == export.ticks + 5
@@ -311,6 +369,17 @@ def test_json_check_vectors_validate_a_port(exports, tmp_path):
     table = np.array(data["table"])
     assert table.shape == (export.table.shape[0], len(data["columns"]))
     np.testing.assert_array_equal(table, export.table)
+    assert data["form"] == form and ("polynomials" in data) == (form == "polynomial")
+    if form == "polynomial":  # the rule in the JSON, applied here to the gains at t = 3 s
+        (gains,) = [p for p in data["polynomials"] if p["columns"][0] == "k1"]
+        edges, coefficients = np.array(gains["edges"]), np.array(gains["coefficients"])
+        s = int(np.searchsorted(edges, 3.0, side="right")) - 1
+        x = (3.0 - edges[s]) * gains["scales"][s]
+        j = min(max(int(x), 0), gains["pieces"][s] - 1)
+        u = x - j
+        k = sum(coefficients[gains["first"][s] + j][d] * u**d for d in range(gains["degree"] + 1))
+        law = SampledLaw(scenario)
+        np.testing.assert_allclose(k, law.gains(3.0), rtol=1e-13)
 
 
 def run_cli(capsys, *argv):
@@ -356,7 +425,7 @@ def test_an_out_path_that_is_a_file_is_refused_and_left_alone(tmp_path, capsys):
 def test_cli_reports_bytes_flops_and_float32_effect(tmp_path, capsys):
     out = tmp_path / "ctrl"
     code, stdout, _ = run_cli(capsys, "export", "--out", str(out), "--sample-time", "0.02",
-                              "--format", "json", "--float32", "--json")
+                              "--format", "json", "--float32", "--json", "--form", "table")
     assert code == 0
     summary = json.loads(stdout)
     data = json.loads((out / "bbtool_controller.json").read_text())

@@ -49,6 +49,13 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
                         help="directory of the exported files (created if missing; required)")
     parser.add_argument("--format", choices=("c", "json"), default="c",
                         help="C99 source or JSON tables (default c)")
+    parser.add_argument("--form", choices=("auto", "table", "polynomial"), default="auto",
+                        help="how the code holds the nominal and the gains: tables at TS (the "
+                        "values of simulate --sample-time), piecewise polynomials of t (a "
+                        "size independent of TS; the nominal within 1e-11 of its range), "
+                        "or auto: the polynomials if they take fewer bytes and their torque "
+                        "stays within 1e-12 (relative) of the tables' over the maneuver "
+                        "(default auto)")
     parser.add_argument("--float32", action="store_true",
                         help="single precision (float) instead of double; reports the "
                         "largest torque difference against double over the maneuver and "
@@ -106,11 +113,13 @@ def _text(summary: dict, files: Sequence[str], fmt: str) -> str:
         " then the final rest point",
         f"  y                    {' '.join(summary['measured'])}",
         f"  tables at Ts         {summary['table_bytes']} bytes ({summary['table_rows']} "
-        f"moving rows + initial + rest, {summary['table_columns']} columns; the values of "
-        "simulate --sample-time)",
-        f"  as polynomials       {summary['polynomial_bytes']} bytes, torque off by up to "
-        f"{summary['polynomial_max_abs_tau_difference']:.3g} N m (r by "
-        f"{summary['polynomial_max_abs_r_difference']:.3g} m) over the maneuver",
+        f"moving rows + initial + rest, {summary['table_columns']} columns): the values of "
+        "simulate --sample-time" + (" <- written" if summary["form"] == "table" else ""),
+        f"  as polynomials       {summary['polynomial_bytes']} bytes: torque off by up to "
+        f"{summary['polynomial_max_abs_tau_difference']:.3g} N m "
+        f"({summary['polynomial_relative_tau_difference']:.2g} of max |tau|), r by "
+        f"{summary['polynomial_max_abs_r_difference']:.3g} m over the maneuver"
+        + (" <- written" if summary["form"] == "polynomial" else ""),
         f"  one bb_step          {summary['flops_per_step']} floating-point operations, "
         f"{summary['comparisons_per_step']} comparisons (worst case)",
     ]
@@ -127,7 +136,13 @@ def _text(summary: dict, files: Sequence[str], fmt: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..export import controller_export, export_files, export_summary
+    from ..export import (
+        choose_form,
+        controller_export,
+        export_files,
+        export_summary,
+        polynomial_alternative,
+    )
     from ..io import OutputSet
 
     if args.controller == "state":
@@ -148,8 +163,10 @@ def run(args: argparse.Namespace) -> int:
     if args.integral is not None:
         scenario = dataclasses.replace(scenario, integral_pole=args.integral)
     export = controller_export(scenario, args.sample_time)
+    measured = polynomial_alternative(scenario, export)
+    export = choose_form(scenario, export, args.form, measured)
     files = export_files(scenario, export, fmt=args.format, single=args.float32)
-    summary = export_summary(scenario, export, single=args.float32)
+    summary = export_summary(scenario, export, measured, single=args.float32)
     paths = [os.path.join(directory, name) for name in files]
     summary["files"] = paths
     if create:
