@@ -2,18 +2,21 @@
 
     python benchmarks/bench_export.py [--repeats N] [--maneuvers M]
 
-For each design the export (``bbtool export``) is compiled with ``cc -O2`` into a small
-timing program that runs the whole maneuver (every sample of the tables, then the rest
+For each design the export (``bbtool export``) in both forms, tables at Ts and piecewise
+polynomials, in double and in single precision, is compiled with ``cc -O2`` into a small
+timing program that runs the whole maneuver (every sample, then 100 samples of the rest
 row) ``--maneuvers`` times and prints its time per ``bb_step`` [ns]; the baseline,
 measured in the same run, is the Python sampled controller's step
 (:meth:`bbtool.sampled.SampledLaw.tick` on plain floats, the step of ``bbtool simulate
 --sample-time``) over the same samples.  Each is the median of ``--repeats`` runs, taken
-round-robin so that the load of the shared cores affects both alike.  Needs a C compiler.
+round-robin so that the load of the shared cores affects all alike; ``ratio`` is the
+Python step's time over the double-precision tables' ``bb_step``.  Needs a C compiler.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import shutil
 import statistics
 import subprocess
@@ -88,14 +91,17 @@ def main(argv=None) -> int:
     if cc is None:
         print("no C compiler ('cc'): nothing to time")
         return 0
-    print(f"{'design':20s} {'bb_step':>10s} {'float bb_step':>14s} {'Python tick':>12s} "
-          f"{'ratio':>7s}")
+    variants = [(form, single) for form in ("table", "polynomial") for single in (False, True)]
+    print(f"{'design':18s} " + " ".join(f"{f[:5] + (' f32' if s else ' f64'):>10s}"
+                                        for f, s in variants)
+          + f" {'Python tick':>12s} {'ratio':>6s}")
     with tempfile.TemporaryDirectory() as tmp:
         for name, scenario in CASES.items():
-            export = controller_export(scenario, TS)
+            base = controller_export(scenario, TS)
             programs = {}
-            for single in (False, True):
-                directory = Path(tmp) / f"{len(programs)}_{name.replace(' ', '_')}_{single}"
+            for form, single in variants:
+                export = dataclasses.replace(base, form=form)
+                directory = Path(tmp) / f"{len(programs)}_{name.replace(' ', '_')}"
                 directory.mkdir()
                 header, source = c_source(export, single=single)
                 (directory / C_HEADER).write_text(header)
@@ -105,19 +111,22 @@ def main(argv=None) -> int:
                 subprocess.run([cc, "-std=c99", "-O2", "-o", str(program),
                                 str(directory / "timer.c"),
                                 str(directory / "bbtool_controller.c")], check=True)
-                programs[single] = program
+                programs[form, single] = program
             law = SampledLaw(scenario)
             times = tick_times(TS, scenario.t_end).tolist()
-            c_ns, f_ns, py_ns = [], [], []
+            c_ns = {variant: [] for variant in variants}
+            py_ns = []
             python_step_ns(scenario, law, times)  # warm-up (the tables' caches)
             for _ in range(args.repeats):
-                for single, out in ((False, c_ns), (True, f_ns)):
-                    run = subprocess.run([str(programs[single]), str(args.maneuvers)],
+                for variant in variants:
+                    run = subprocess.run([str(programs[variant]), str(args.maneuvers)],
                                          check=True, capture_output=True, text=True)
-                    out.append(float(run.stdout.split()[0]))
+                    c_ns[variant].append(float(run.stdout.split()[0]))
                 py_ns.append(python_step_ns(scenario, law, times))
-            c, f, py = (statistics.median(v) for v in (c_ns, f_ns, py_ns))
-            print(f"{name:20s} {c:8.1f}ns {f:12.1f}ns {py / 1e3:10.1f}us {py / c:7.0f}")
+            medians = [statistics.median(c_ns[variant]) for variant in variants]
+            py = statistics.median(py_ns)
+            print(f"{name:18s} " + " ".join(f"{m:8.1f}ns" for m in medians)
+                  + f" {py / 1e3:10.1f}us {py / medians[0]:6.0f}")
     return 0
 
 
