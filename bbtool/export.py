@@ -24,12 +24,15 @@ same controller for a rig:
 * :func:`export_json` gives the same tables and constants for other languages, with the
   measurements and commands of one closed-loop run to check a port against.
 
-Tables at Ts versus piecewise polynomials: the gains of bbtool are themselves verified
-piecewise polynomials (:class:`bbtool.schedule.Schedule`), but the nominal is evaluated
-from its exact formulas, which a polynomial table reproduces to about 1e-11 of each
-signal's range only.  :func:`polynomial_alternative` measures that form (bytes, and how
-far its commands are from the exact ones in the closed loop); the export stores tables
-at Ts, the only form that reproduces ``simulate --sample-time`` to 1e-12.
+Two forms hold the rows.  Tables at Ts are the numbers themselves (bit for bit the
+Python sampled controller's), their size grows as 1/Ts.  Piecewise polynomials of t
+(:class:`PolynomialTable`) are the gains' own verified tables
+(:class:`bbtool.schedule.Schedule`: the same numbers up to the rounding of Horner's
+rule) and the nominal's verified table (within 1e-11 of each signal's range of the exact
+formulas the Python controller evaluates); their size does not depend on Ts.
+:func:`polynomial_alternative` measures both on the scenario's closed loop and
+:func:`choose_form` takes the polynomials when they are smaller and their torque stays
+within :data:`POLYNOMIAL_TOLERANCE` of the tables'.
 
 Units are SI throughout: t and Ts [s], r [m], theta [rad], tau [N m].
 """
@@ -241,11 +244,8 @@ class PolynomialTable:
                    + m * (1 if self.before is None else 2))
 
     def evaluate(self, t, cast) -> list:
-        """The columns at t, every operation in the precision of ``cast`` (as the C code)."""
-        values = self._values(t, cast)
-        return list(values)
-
-    def _values(self, t, cast):
+        """The columns at t, every operation in the precision of ``cast`` (float or
+        numpy.float32), in the order of the C code."""
         edges = [cast(e) for e in self.edges]
         if self.before is not None and t < edges[0]:
             return [cast(v) for v in self.before]
@@ -1165,6 +1165,7 @@ def export_json(scenario, export: ControllerExport, *, single: bool = False,
         "columns": list(export.columns),
         "first": export.first,
         "initial_row": values(export.initial_row),
+        "initial_estimate": values(export.initial_estimate),
         "table": [values(r) for r in export.table],
         "rest_row": values(export.rest_row),
         "form": export.form,
@@ -1214,13 +1215,14 @@ def _step_text(export: ControllerExport) -> list:
             return expr[1]
         if kind == "y":
             return f"y[{expr[1]}]"
-        if kind in ("var", "const"):
+        if kind == "const":
+            return "sample_time_s"
+        if kind == "var":
             return expr[1]
-        right = text(expr[2])
-        if expr[2][0] in "+-" and kind in "+-*" or (expr[2][0] == "*" and False):
+        left, right = text(expr[1]), text(expr[2])
+        if expr[2][0] in ("+", "-"):
             right = f"({right})"
-        left = text(expr[1])
-        if kind == "*" and expr[1][0] in "+-":
+        if kind == "*" and expr[1][0] in ("+", "-"):
             left = f"({left})"
         return f"{left} {kind} {right}"
 
@@ -1232,7 +1234,10 @@ def _step_text(export: ControllerExport) -> list:
             lines.append(f"{target} = {text(expr)}")
     lines += [f"next {target} = {text(expr)}" for target, expr in updates]
     lines.append("return tau")
-    return lines
+    state = (["xd0..xd3: the observer's estimate minus the nominal, from initial_estimate"]
+             if export.output else []) + (
+        ["z: the integral of r - r* [m s], from 0"] if export.integral else [])
+    return state + ["row: the columns of this sample's row"] + lines
 
 
 # -- what the command writes -------------------------------------------------------------

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import functools
 import json
 import math
 import re
@@ -125,10 +126,11 @@ def plant_loop(scenario, controller, ticks, ts=TS):
     return np.array(taus), np.array(rs)
 
 
-def python_sampled(scenario, ticks):
-    """tau_k and r(t_k) of simulate_sampled: samples at the ticks and between them (the
-    held command is read mid-interval)."""
-    fine = dataclasses.replace(scenario, samples=2 * ticks + 1)
+@functools.lru_cache(maxsize=None)
+def python_sampled(name, ticks):
+    """tau_k and r(t_k) of simulate_sampled on SCENARIOS[name]: samples at the ticks and
+    between them (the held command is read mid-interval)."""
+    fine = dataclasses.replace(SCENARIOS[name], samples=2 * ticks + 1)
     resp = simulate_sampled(fine, TS)
     assert not resp.diverged
     return resp.outputs["tau"][1::2][:ticks], resp.outputs["r"][0::2][:ticks]
@@ -140,7 +142,7 @@ def test_compiled_controller_reproduces_simulate_sample_time(name, exports, tmp_
     scenario, export = SCENARIOS[name], exports(name)
     compiled = CompiledController(export, tmp_path)
     tau_c, r_c = plant_loop(scenario, compiled, export.ticks)
-    tau_py, r_py = python_sampled(scenario, export.ticks)
+    tau_py, r_py = python_sampled(name, export.ticks)
     np.testing.assert_allclose(tau_c, tau_py, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(r_c, r_py, rtol=1e-12, atol=1e-15)
     if name == "integral_saturated_rig":  # the saturation did engage
@@ -155,7 +157,7 @@ def test_polynomial_form_reproduces_simulate_sample_time(name, exports, tmp_path
     scenario, export = SCENARIOS[name], exports(name, "polynomial")
     compiled = CompiledController(export, tmp_path)
     tau_c, r_c = plant_loop(scenario, compiled, export.ticks)
-    tau_py, r_py = python_sampled(scenario, export.ticks)
+    tau_py, r_py = python_sampled(name, export.ticks)
     np.testing.assert_allclose(tau_c, tau_py, rtol=1e-12)
     np.testing.assert_allclose(r_c, r_py, rtol=1e-12)
     assert export.polynomial_bytes() < export.table_bytes()
