@@ -59,6 +59,8 @@ __all__ = [
     "controller_export",
     "tick_times",
     "check_sample_time_holds",
+    "frozen_loops",
+    "ENTRY_COLUMNS",
     "step_program",
     "step_flops",
     "c_source",
@@ -454,8 +456,9 @@ def frozen_loops(export: ControllerExport, rows: np.ndarray, entries: np.ndarray
     Each is the linearization of eq. (8) at the row's nominal (``entries``: a21 .. b4,
     shape (n_rows, 8)) sampled with a zero-order hold (exact, by the matrix exponential),
     closed by the row's law tau_delta = -k^T x_delta (- k_I z), with the forward-Euler
-    observer x_hat_delta + Ts (A x_hat_delta + b tau_delta + H (r_delta - r_hat_delta))
-    and integrator z + Ts r_delta; states (x_delta, [x_hat_delta], [z]).
+    observer x_hat_delta + Ts (A x_hat_delta + b tau_delta + H C (x_delta - x_hat_delta))
+    (C: the rows of the measured signals, H: one column h1..h4 per measured signal) and
+    integrator z + Ts r_delta; states (x_delta, [x_hat_delta], [z]).
     """
     from scipy.linalg import expm
 
@@ -473,22 +476,26 @@ def frozen_loops(export: ControllerExport, rows: np.ndarray, entries: np.ndarray
     k = rows[:, [export.index(c) for c in ("k1", "k2", "k3", "k4")]]
     n = 4 + export.observer_states + (1 if export.integral else 0)
     M = np.zeros((count, n, n))
-    c = np.array([1.0, 0.0, 0.0, 0.0])
+    r_row = np.array([1.0, 0.0, 0.0, 0.0])  # the integral's r
     if not export.output:
         M[:, :4, :4] = phi - gamma[:, :, None] * k[:, None, :]
     else:
-        h = rows[:, [export.index(c) for c in ("h1", "h2", "h3", "h4")]]
-        hc = h[:, :, None] * c[None, None, :]
+        # the measured outputs y = C x (rows of the identity, in the order of y) and H
+        C = np.eye(4)[[STATE_SIGNALS.index(name) for name in export.measured]]
+        suffixes = [""] if len(export.measured) == 1 else [f"_{m}" for m in export.measured]
+        H = np.stack([rows[:, [export.index(f"h{i}{sfx}") for i in range(1, 5)]]
+                      for sfx in suffixes], axis=-1)  # (count, 4, p)
+        HC = H @ C
         M[:, :4, :4] = phi
         M[:, :4, 4:8] = -gamma[:, :, None] * k[:, None, :]
-        M[:, 4:8, :4] = ts * hc
-        M[:, 4:8, 4:8] = np.eye(4) + ts * (A - b[:, :, None] * k[:, None, :] - hc)
+        M[:, 4:8, :4] = ts * HC
+        M[:, 4:8, 4:8] = np.eye(4) + ts * (A - b[:, :, None] * k[:, None, :] - HC)
     if export.integral:
         k_i = rows[:, export.index("k_I")]
         M[:, :4, -1] = -gamma * k_i[:, None]
         if export.output:
             M[:, 4:8, -1] = -ts * b * k_i[:, None]
-        M[:, -1, :4] = ts * c
+        M[:, -1, :4] = ts * r_row
         M[:, -1, -1] = 1.0
     return M
 

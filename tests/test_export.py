@@ -27,6 +27,7 @@ from bbtool.cli.main import main
 from bbtool.export import (
     C_HEADER,
     C_SOURCE,
+    ENTRY_COLUMNS,
     POLYNOMIAL_TOLERANCE,
     ExportError,
     ReferenceController,
@@ -34,6 +35,7 @@ from bbtool.export import (
     choose_form,
     controller_export,
     export_json,
+    frozen_loops,
     polynomial_alternative,
     step_flops,
 )
@@ -439,3 +441,66 @@ def test_cli_reports_bytes_flops_and_float32_effect(tmp_path, capsys):
     effect = summary["float32"]
     assert 0.0 < effect["max_abs_tau_difference"] < 1e-3
     assert abs(effect["final_r_error_single"] - effect["final_r_error_double"]) < 1e-5
+
+
+def entries_of(export):
+    return [export.index(c) for c in ENTRY_COLUMNS]
+
+
+def _two_outputs(export, h_theta_scale):
+    """The output-feedback export as if the observer also measured theta (y = (r, theta)),
+    with H_theta = h_theta_scale * H_r: the generator's measurement vector as a parameter."""
+    old = list(export.columns)
+    columns = (["r_ref", "theta_ref", "tau_ref"] + [c for c in old if c.startswith("k")]
+               + [f"h{i}_r" for i in range(1, 5)] + [f"h{i}_theta" for i in range(1, 5)]
+               + old[old.index("a21"):])
+
+    def convert(row):
+        value = dict(zip(old, row, strict=True))
+        value["theta_ref"] = 0.0
+        for i in range(1, 5):
+            value[f"h{i}_r"] = value[f"h{i}"]
+            value[f"h{i}_theta"] = h_theta_scale * value[f"h{i}"]
+        return np.array([value[c] for c in columns])
+
+    return dataclasses.replace(
+        export, measured=("r", "theta"), columns=tuple(columns),
+        initial_row=convert(export.initial_row), rest_row=convert(export.rest_row),
+        table=np.array([convert(r) for r in export.table]).reshape(-1, len(columns)),
+    )
+
+
+@needs_cc
+def test_the_measurement_vector_is_a_parameter_of_the_generator(exports, tmp_path):
+    """Today output feedback measures r; the generated code takes y of any length and
+    order.  With H_theta = 0 a (r, theta) controller gives the r-only commands bit for bit;
+    with H_theta != 0 the compiled code is its own numpy interpretation, and theta moves it."""
+    base = exports("output_integral")
+    rng = np.random.default_rng(1)
+    ys = [(0.8 + 0.01 * rng.standard_normal(), 0.02 * rng.standard_normal())
+          for _ in range(base.ticks + 3)]
+    single = ReferenceController(base)
+    single.reset()
+    expected = [single.step([r]) for r, _ in ys]
+    for scale, directory in ((0.0, tmp_path / "zero"), (0.3, tmp_path / "some")):
+        directory.mkdir()
+        two = _two_outputs(base, scale)
+        compiled = CompiledController(two, directory)
+        compiled.reset()
+        got = [compiled.step(y) for y in ys]
+        reference = ReferenceController(two)
+        reference.reset()
+        assert got == [reference.step(list(y)) for y in ys]
+        # the frozen-time loop of the stability check takes the measurement vector too
+        entries = [two.index(c) for c in ENTRY_COLUMNS]
+        loops = frozen_loops(two, two.table, two.table[:, entries])
+        if scale == 0.0:
+            assert got == expected
+            np.testing.assert_array_equal(
+                loops, frozen_loops(base, base.table, base.table[:, entries_of(base)]))
+        else:
+            assert np.max(np.abs(np.array(got) - expected)) > 1e-6
+    with pytest.raises(ExportError, match="measures r only"):
+        controller_export(SCENARIOS["output"], TS, measured=("r", "theta"))
+    with pytest.raises(ExportError, match="delay must be 0 samples"):
+        controller_export(SCENARIOS["output"], TS, delay=2)
