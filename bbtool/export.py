@@ -103,7 +103,7 @@ class ExportError(BBToolError):
 
 
 # -- the tables ---------------------------------------------------------------------------
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ControllerExport:
     """The tables and constants of a sampled-data controller at period Ts.
 
@@ -197,7 +197,7 @@ class ControllerExport:
         return self.columns.index(name)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PolynomialTable:
     """Some columns of the rows as a piecewise polynomial of t (a
     :class:`bbtool.schedule.Schedule`): between ``edges[s]`` and ``edges[s + 1]``,
@@ -671,6 +671,7 @@ def c_source(export: ControllerExport, *, single: bool = False) -> tuple[str, st
     real = "float" if single else "double"
     precision = "single (float)" if single else "double"
     polynomial = export.form == "polynomial"
+    form_text = "piecewise polynomials of t" if polynomial else "tables at Ts"
     flops, comparisons = step_flops(export)
     m = len(export.columns)
     rows = max(export.table.shape[0], 1)
@@ -679,7 +680,8 @@ def c_source(export: ControllerExport, *, single: bool = False) -> tuple[str, st
     header = f"""/* {C_HEADER}: the sampled-data controller of bbtool, exported by 'bbtool export'.
  *
  * {export.description}
- * Precision: {precision}.  Call bb_step once per sample, at t_k = k Ts from k = 0.
+ * Precision: {precision}; nominal and gains as {form_text}.
+ * Call bb_step once per sample, at t_k = k Ts from k = 0.
  */
 #ifndef BBTOOL_CONTROLLER_H
 #define BBTOOL_CONTROLLER_H
