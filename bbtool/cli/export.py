@@ -76,6 +76,10 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_design_options(parser)
     add_integral_option(parser)
     add_sample_time_option(parser)
+    for action in parser._actions:  # the same option as simulate's, required here
+        if action.dest == "sample_time":
+            action.help = ("period TS [s] of the exported controller, as in simulate "
+                           "--sample-time (required; 0 < TS < t_end)")
     add_rig_options(parser)
     add_samples_option(parser)
     add_json_option(parser, "print the reported figures as JSON")
