@@ -1071,7 +1071,8 @@ def closed_loop(scenario, export: ControllerExport, controller, *, extra_samples
 def float32_effect(scenario, export: ControllerExport) -> dict:
     """What single precision changes on the closed loop of the scenario: the largest
     torque difference [N m] between the float32 and double controllers over the
-    maneuver, the largest |r32 - r64| [m] and the final tracking error of each [m]."""
+    maneuver, the largest |r32 - r64| [m] and the final tracking error of each [m] (None
+    for a run that diverged)."""
     runs = {}
     for name, dtype in (("double", np.float64), ("single", np.float32)):
         runs[name] = closed_loop(scenario, export, ReferenceController(export, dtype))
@@ -1088,9 +1089,10 @@ def float32_effect(scenario, export: ControllerExport) -> dict:
     }
 
 
-def _final_error(run, r_final: float) -> float:
+def _final_error(run, r_final: float) -> float | None:
+    """r(t_end) - r* [m], None for a run that diverged."""
     if run["x_end"] is None:
-        return math.nan
+        return None
     return float(run["x_end"][0] - r_final)
 
 
@@ -1110,7 +1112,7 @@ def polynomial_alternative(scenario, export: ControllerExport) -> dict:
     signal's range of the exact formulas the controller evaluates).  Returns
     ``table_bytes``, ``polynomial_bytes`` (double precision), ``max_abs_tau_difference``
     [N m], ``relative_tau_difference`` (to max |tau|) and ``max_abs_r_difference`` [m] of
-    the polynomial form's run from the tables' run.
+    the polynomial form's run from the tables' run, and whether that run ``diverged``.
     """
     table = dataclasses.replace(export, form="table")
     poly = dataclasses.replace(export, form="polynomial")
@@ -1125,6 +1127,7 @@ def polynomial_alternative(scenario, export: ControllerExport) -> dict:
         "relative_tau_difference": difference / max(float(np.max(np.abs(exact["tau"]))), 1e-300),
         "max_abs_r_difference": float(np.max(np.abs(
             approximate["x"][:n, 0] - exact["x"][:n, 0]))),
+        "diverged": bool(exact["diverged"]),
     }
 
 
@@ -1289,6 +1292,7 @@ def export_summary(scenario, export: ControllerExport, measured: dict, *,
         "polynomial_max_abs_r_difference": measured["max_abs_r_difference"],
         "flops_per_step": flops,
         "comparisons_per_step": comparisons,
+        "closed_loop_diverged": measured["diverged"],
     }
     if single:
         summary["float32"] = float32_effect(scenario, export)

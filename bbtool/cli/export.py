@@ -106,6 +106,10 @@ def _output_directory(path: str) -> tuple[str, bool]:
     return path, True
 
 
+def _metres(value) -> str:
+    return "diverged" if value is None else f"{value:.3g} m"
+
+
 def _text(summary: dict, files: Sequence[str], fmt: str) -> str:
     single = summary["precision"] == "float32"
     kind = "C99" if fmt == "c" else "JSON"
@@ -127,14 +131,17 @@ def _text(summary: dict, files: Sequence[str], fmt: str) -> str:
         f"  one bb_step          {summary['flops_per_step']} floating-point operations, "
         f"{summary['comparisons_per_step']} comparisons (worst case)",
     ]
+    if summary["closed_loop_diverged"]:
+        lines.append("  note                 the closed loop of these options diverged (the "
+                     "figures cover the run up to then; see simulate --sample-time)")
     if single:
         effect = summary["float32"]
         lines += [
             f"  float32 vs double    torque off by up to "
             f"{effect['max_abs_tau_difference']:.3g} N m, r by up to "
             f"{effect['max_abs_r_difference']:.3g} m over the maneuver",
-            f"  final r - r*         {effect['final_r_error_single']:.3g} m in float32, "
-            f"{effect['final_r_error_double']:.3g} m in double",
+            f"  final r - r*         {_metres(effect['final_r_error_single'])} in float32, "
+            f"{_metres(effect['final_r_error_double'])} in double",
         ]
     return "\n".join(lines) + "\n"
 
