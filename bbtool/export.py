@@ -88,8 +88,11 @@ REFERENCE_OF = dict(zip(STATE_SIGNALS, NOMINAL_COLUMNS[:4], strict=True))
 #: The entries of A(t) and b(t), eq. (8) (bbtool.ltv.ENTRY_NAMES).
 ENTRY_COLUMNS = ("a21", "a23", "a24", "a41", "a42", "a43", "a44", "b4")
 
+#: The C header (the API).
 C_HEADER = "bbtool_controller.h"
+#: The C source (tables and law).
 C_SOURCE = "bbtool_controller.c"
+#: The JSON export (``--format json``).
 JSON_FILE = "bbtool_controller.json"
 
 #: Format tag and version of the JSON export.
