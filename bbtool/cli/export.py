@@ -148,6 +148,7 @@ def _text(summary: dict, files: Sequence[str], fmt: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from ..export import (
+        ExportError,
         choose_form,
         controller_export,
         export_files,
@@ -181,7 +182,10 @@ def run(args: argparse.Namespace) -> int:
     paths = [os.path.join(directory, name) for name in files]
     summary["files"] = paths
     if create:
-        os.mkdir(directory)
+        try:
+            os.mkdir(directory)
+        except OSError as exc:
+            raise ExportError(f"--out: cannot create '{directory}': {exc.strerror}") from None
     try:
         outputs = OutputSet(inputs={"--config": getattr(args, "config", None)})
         outputs.check(*paths)
