@@ -202,9 +202,16 @@ def test_plan_without_outputs_prints_a_summary(tmp_path, capsys, monkeypatch):
     assert listing(tmp_path) == []
 
 
-def test_plan_out_only_is_silent(tmp_path, capsys):
+def test_plan_out_prints_the_summary_and_quiet_silences_it(tmp_path, capsys):
+    # --out writes the table and still prints the summary; --quiet alone silences it
+    code, plain, err = run(capsys, "plan")
+    assert code == 0 and err == ""
     code, stdout, err = run(capsys, "plan", "--out", tmp_path / "a.csv")
+    assert (code, stdout, err) == (0, plain, "")
+    assert (tmp_path / "a.csv").exists()
+    code, stdout, err = run(capsys, "plan", "--out", tmp_path / "b.csv", "--quiet")
     assert (code, stdout, err) == (0, "", "")
+    assert (tmp_path / "b.csv").exists()
 
 
 def test_samples_and_t_end(tmp_path, capsys):

@@ -309,12 +309,9 @@ def test_bad_input_is_a_one_line_error_and_writes_nothing(tmp_path, capsys, argv
     assert os.listdir(tmp_path) == []
 
 
-@pytest.mark.parametrize(
-    "argv, fragment",
-    [([], "--controller"), (["--controller", "both"], "invalid choice")],
-)
-def test_controller_is_required(capsys, argv, fragment):
-    assert_one_line_error(*run(capsys, "simulate", *argv), fragment)
+def test_controller_is_state_or_output(capsys):
+    # --controller defaults to state (tests/test_cli_consistency.py); other values are refused
+    assert_one_line_error(*run(capsys, "simulate", "--controller", "both"), "invalid choice")
 
 
 def test_unwritable_outputs_are_refused_before_simulating(tmp_path, capsys):

@@ -378,9 +378,8 @@ def test_observer_options_need_the_output_controller(fails):
           "--observer-poles applies to --controller output only")
 
 
-def test_simulate_needs_a_controller(fails):
+def test_simulate_controller_is_state_or_output(fails):
     argv = argv_for("simulate")
-    fails(argv[:1], "the following arguments are required: --controller")
     fails([argv[0], "--controller", "full"],
           "argument --controller: invalid choice: 'full' (choose from 'state', 'output')")
 
@@ -610,7 +609,7 @@ def test_no_or_unknown_command(fails):
 
 def test_successful_runs_leave_stderr_empty(capsys, workdir):
     """The counterpart: a valid run is silent on stderr and writes a complete file."""
-    code = main(["gains", "--samples", "3", "--out", "old.csv"])
+    code = main(["gains", "--samples", "3", "--out", "old.csv", "--quiet"])
     captured = capsys.readouterr()
     assert code == 0 and captured.err == "" and captured.out == ""
     lines = (workdir / "old.csv").read_text().splitlines()

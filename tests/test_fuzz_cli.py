@@ -54,7 +54,7 @@ VECTORS = {
     "reproduce": 200,
     "sweep": 200,
     "atlas": 80,
-    "montecarlo": 80,
+    "montecarlo": 160,
     "compare": 60,
 }
 #: Subcommands the issue asks for; each test skips only while its subcommand is absent.
@@ -562,7 +562,8 @@ def _complete(data: bytes) -> bool:
         except ValueError:
             return False
         return True
-    header = (b"t,", b"r_final,")  # bbtool atlas: one row per maneuver, no t column
+    # bbtool atlas: one row per maneuver, compare: one per design (no t column)
+    header = (b"t,", b"r_final,", b"design,")
     return data.startswith(header) and data.endswith(b"\n") and data.count(b"\n") >= 2
 
 

@@ -25,11 +25,10 @@ def test_common_options_are_options_in_every_subcommand(name):
     optionals = {s for a in parser._actions for s in a.option_strings}
     for flag, *_ in _COMMON_OPTIONS:
         assert flag in optionals, (name, flag)
-    required = ["--controller", "state"] if name == "simulate" else []
-    args = parser.parse_args(["--r-final", "0.5", *required])
+    args = parser.parse_args(["--r-final", "0.5"])
     assert args.r_final == 0.5
     with pytest.raises(Exception, match="unrecognized arguments: --samp 5"):
-        parser.parse_args(["--samp", "5", *required])
+        parser.parse_args(["--samp", "5"])
 
 
 def test_atlas_reads_r_final_as_a_grid():

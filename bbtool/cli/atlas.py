@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from .common import (
+    CRITERIA_EPILOG,
     EXIT_STATUS_TEXT,
     UsageError,
     add_backend_options,
@@ -37,11 +38,12 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "atlas",
         parents=parents,
         conflict_handler="resolve",  # --r-final is a grid here
-        epilog=EXIT_STATUS_TEXT,
+        epilog=CRITERIA_EPILOG + "  " + EXIT_STATUS_TEXT,
         help="map of the maneuvers from r_init that the method can do",
-        description="Evaluate a grid of maneuvers r_init -> r_final in a duration t_f - t_i "
-        "(from t_i) and decide for each, in order: feasible (the arcsin of eq. (6) is "
-        "defined), design_regular (the gain design divides by nothing that vanishes), "
+        description="Which maneuvers r_init -> r_final in a duration t_f - t_i the method "
+        "can do.  For each maneuver of the grid (from t_i) it decides, in order: feasible "
+        "(the arcsin of eq. (6) is defined), design_regular (the gain design divides by "
+        "nothing that vanishes), "
         "controllable and observable (uniform Silverman-Meadows rank on [0, t_f + settle], "
         "the verdict of 'bbtool rank'), gains_bounded (--max-gain), converged (the closed "
         "loop from the default deviation of the paper's scenarios, x*(0) + (0.1 m, 0, "
@@ -67,10 +69,10 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_out_option(parser, help="write one row per maneuver as CSV")
     add_json_option(
         parser,
-        "print the grid, the count of maneuvers passing each criterion, passes_all and, per "
+        "the grid, the count of maneuvers passing each criterion, passes_all and, per "
         "r_final, the shortest duration that passes everything",
     )
-    add_plot_option(parser, "save the region map, the paper's maneuver marked")
+    add_plot_option(parser, "save the region map (the paper's maneuver marked)")
     add_backend_options(parser)
     parser.set_defaults(handler=run)
 

@@ -10,7 +10,8 @@ status.  :data:`bbtool.cli.main.SUBCOMMANDS` lists them in help order.
 A handler checks its options, calls the function of :mod:`bbtool.experiments` (or of the
 subcommand's own module) that computes everything, and hands the result to
 :func:`write_outputs` (:func:`write_experiment` for an experiments result), which writes
-``--plot``, ``--out`` and ``--json`` (or the text summary) all together or not at all.
+``--plot``, ``--out`` and ``--json`` (or the text summary, unless ``--quiet``) all together or not
+at all.
 """
 
 from __future__ import annotations
@@ -56,17 +57,63 @@ class UsageError(BBToolError):
     """The command line is malformed (reported by argparse or by bbtool itself)."""
 
 
+def first_sentence(text: str | None, stop: str = ".") -> str | None:
+    """The first sentence of a help text: up to its first ``".  "`` (a full stop and two
+    spaces, how bbtool's help texts end a sentence), or all of it; ended by ``stop``."""
+    if not text:
+        return text
+    end = text.find(".  ")
+    return text if end < 0 else text[:end] + stop
+
+
+#: A subcommand with more options than this shows its usage as ``[OPTION ...]``.
+_FULL_USAGE_OPTIONS = 12
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """``--help`` on one screen: every option's help cut to its first sentence.
+
+    The help texts stay whole in the parsers: the CLI page of the documentation, generated
+    from them, gives the details that a terminal's ``--help`` leaves out.
+    """
+
+    def __init__(self, prog: str, indent_increment: int = 2, max_help_position: int = 26,
+                 width: int | None = None) -> None:
+        super().__init__(prog, indent_increment, max_help_position, width)
+
+    def _expand_help(self, action: argparse.Action) -> str:
+        return first_sentence(super()._expand_help(action), stop="")
+
+
 class _Parser(argparse.ArgumentParser):
     """ArgumentParser that raises UsageError instead of printing usage and exiting.
 
     Option prefixes are not accepted (``allow_abbrev=False``): scripts must keep working
-    when new options are added.
+    when new options are added.  ``--help`` shows the first sentence of the description
+    and of each option's help (:class:`HelpFormatter`), the groups' titles (not their
+    descriptions) and the epilog whole.
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("allow_abbrev", False)
+        kwargs.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kwargs)
         self._negative_number_matcher = _NEGATIVE_NUMBER
+
+    def format_help(self) -> str:
+        # argparse's format_help, with the descriptions cut and a short usage line
+        formatter = self._get_formatter()
+        usage = self.usage
+        if usage is None and len(self._actions) > _FULL_USAGE_OPTIONS:
+            usage = "%(prog)s [OPTION ...]"
+        formatter.add_usage(usage, self._actions, self._mutually_exclusive_groups)
+        formatter.add_text(first_sentence(self.description))
+        for group in self._action_groups:
+            formatter.start_section(group.title)
+            formatter.add_arguments(group._group_actions)
+            formatter.end_section()
+        formatter.add_text(self.epilog)
+        return formatter.format_help()
 
     def error(self, message: str) -> NoReturn:
         message = " ".join(message.split())
@@ -135,8 +182,7 @@ _COMMON_OPTIONS: tuple[tuple[str, str, str, str], ...] = (
         "--beam-length",
         "beam_length",
         "M",
-        "half-length L of the beam [m]: a ball reaching |r| = L has left the beam, a "
-        "divergence",
+        "half-length L of the beam [m]",
     ),
     ("--r-init", "r_init", "M", "initial ball position r_init [m]"),
     ("--r-final", "r_final", "M", "final ball position r_final [m]"),
@@ -151,7 +197,8 @@ def _common_parser() -> argparse.ArgumentParser:
     parent = _Parser(add_help=False)
     defaults = default_values()
     group = parent.add_argument_group(
-        "plant and maneuver", "defaults are the paper's values (section 3.1) and t_end = 8 s"
+        "plant and maneuver (the paper's by default, section 3.1)",
+        "defaults are the paper's values (section 3.1) and t_end = 8 s",
     )
     for flag, dest, metavar, text in _COMMON_OPTIONS:
         group.add_argument(
@@ -166,8 +213,9 @@ def _common_parser() -> argparse.ArgumentParser:
         "--config",
         metavar="FILE.toml",
         default=None,
-        help="read these values from the tables [plant] and [maneuver] of a TOML file "
-        "(keys named like the options, '_' for '-'); options given here win",
+        help="TOML file of [plant] and [maneuver] (options win).  Its keys are "
+        "named like the options, '_' for '-'; options given on the command line win over "
+        "the file",
     )
     return parent
 
@@ -179,7 +227,8 @@ def add_samples_option(parser: argparse.ArgumentParser, default: int = DEFAULT_S
         type=sample_count,
         default=default,
         metavar="N",
-        help=f"number of samples on [0, t_end] (integer >= 2; default {default})",
+        help="output samples on [0, t_end] (default %(default)s).  An integer "
+        f">= 2 (at most {MAX_SAMPLES})",
     )
 
 
@@ -190,15 +239,31 @@ def add_out_option(
     parser.add_argument("--out", metavar=metavar, default=None, help=help)
 
 
-def add_json_option(parser: argparse.ArgumentParser, help: str = "print a JSON summary") -> None:
-    """``--json`` flag (dest ``json``): print a JSON object on stdout."""
-    parser.add_argument("--json", action="store_true", help=f"{help} on stdout")
+def add_json_option(parser: argparse.ArgumentParser, help: str = "the key figures") -> None:
+    """``--json`` flag (dest ``json``): print a JSON object on stdout instead of the text
+    summary; with ``--quiet`` (:func:`add_quiet_option`), mutually exclusive with it."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument(
+        "--json", action="store_true", help=f"print a JSON summary on stdout.  It has {help}"
+    )
+    add_quiet_option(group)
+
+
+def add_quiet_option(parser: argparse.ArgumentParser) -> None:
+    """``--quiet`` flag (dest ``quiet``): no text summary on stdout."""
+    parser.add_argument(
+        "--quiet",
+        action="store_true",
+        help="print no summary on stdout.  Without it the text summary is printed, whether "
+        "or not --out writes a file",
+    )
 
 
 def add_plot_option(parser: argparse.ArgumentParser, help: str = "save a figure") -> None:
     """``--plot F.png`` (dest ``plot``)."""
     parser.add_argument(
-        "--plot", metavar="F.png", default=None, help=f"{help} (format from the extension)"
+        "--plot", metavar="F.png", default=None,
+        help=f"{help}.  The format follows the extension (.png, .pdf, .svg, ...)"
     )
 
 
@@ -262,8 +327,8 @@ def write_outputs(
     ``--plot`` saves ``figure()`` (drawn only then, with the Agg backend), ``extra``
     stages further files (``simulate --animate``), ``--out`` writes ``table`` (CSV
     columns, or CSV text already formatted, or a function returning either, called only
-    then), and ``--json`` prints ``summary``; with
-    neither ``--json`` nor ``--out``, ``text()`` is printed instead.  Nothing is written
+    then), and ``--json`` prints ``summary``; without ``--json``, ``text()`` is printed
+    instead (whether or not ``--out`` is given), unless ``--quiet``.  Nothing is written
     unless every output could be staged (:class:`bbtool.io.OutputSet`).
     """
     with outputs:
@@ -280,7 +345,7 @@ def write_outputs(
                 outputs.csv(args.out, table)
         if args.json:
             stage_json(outputs, summary)
-        elif args.out is None:
+        elif not getattr(args, "quiet", False):
             outputs.stdout(text())
 
 
@@ -292,7 +357,8 @@ def write_experiment(
     extra: Callable[[OutputSet], None] | None = None,
 ) -> None:
     """:func:`write_outputs` of a :mod:`bbtool.experiments` result: ``--plot`` its
-    figure, ``--out`` its table, ``--json`` its summary (else ``text()``)."""
+    figure, ``--out`` its table, ``--json`` its summary (else ``text()``, unless
+    ``--quiet``)."""
     write_outputs(
         args, outputs, figure=experiment.figure, table=experiment.table,
         summary=experiment.summary, text=text, extra=extra,
@@ -345,15 +411,16 @@ def study_figure(name: str, result: Any) -> Any:
 
 
 # -- poles and designs (shared by gains, simulate, sweep) ------------------------------------
-def add_controller_option(parser: argparse.ArgumentParser, *, required: bool = False) -> None:
+def add_controller_option(parser: argparse.ArgumentParser) -> None:
     """``--controller state|output``: the loop of section 4.1 or 4.2 (default state)."""
     parser.add_argument(
         "--controller",
         choices=("state", "output"),
-        required=required,
-        default=None if required else "state",
-        help="state feedback (section 4.1, Figure 4) or output feedback with the observer "
-        "(section 4.2, Figures 5-6)" + ("" if required else "; default state"),
+        default="state",
+        metavar="NAME",
+        help="state (default)|output: the loop of 4.1 or 4.2.  state: the "
+        "state-feedback loop of section 4.1 (Figure 4); output: the same law on the estimate "
+        "of the time-varying observer of section 4.2, which measures r (Figures 5-6)",
     )
 
 
@@ -367,8 +434,8 @@ def add_design_options(parser: argparse.ArgumentParser, observer: bool = True) -
         nargs="+",
         metavar="P",
         default=None,
-        help="4 closed-loop poles, real (-2) or complex in conjugate pairs (-2+1j -2-1j) "
-        f"(default {' '.join(f'{p:g}' for p in PAPER_POLES)}, the paper's)",
+        help=f"4 controller poles (default {' '.join(f'{p:g}' for p in PAPER_POLES)}).  "
+        "Real (-2) or complex in conjugate pairs (-2+1j -2-1j); the default is the paper's",
     )
     if observer:
         parser.add_argument(
@@ -377,15 +444,16 @@ def add_design_options(parser: argparse.ArgumentParser, observer: bool = True) -
             metavar="P",
             default=None,
             help="4 observer poles (default "
-            f"{' '.join(f'{p:g}' for p in DEFAULT_OBSERVER_POLES)})",
+            f"{' '.join(f'{p:g}' for p in DEFAULT_OBSERVER_POLES)}).  Written like --poles",
         )
     parser.add_argument(
         "--design",
         choices=DESIGN_CHOICES,
         default="paper",
-        help="gain design: the paper's frozen-time closed forms, exact LTV pole "
-        "placement, or the time-varying LQR and Kalman-Bucy filter (weights --lqr-q, "
-        "--lqr-r, --kalman-w, --kalman-v instead of poles) (default paper)",
+        metavar="NAME",
+        help="paper (default)|ltv|lqr: the gain design.  paper: the paper's frozen-time "
+        "closed forms; ltv: exact LTV pole placement; lqr: the time-varying LQR and "
+        "Kalman-Bucy filter (weights --lqr-q, --lqr-r, --kalman-w, --kalman-v instead of poles)",
     )
     add_max_gain_option(parser)
     add_weight_options(parser, observer)
@@ -400,10 +468,10 @@ def add_max_gain_option(parser: argparse.ArgumentParser) -> None:
         type=gain_ratio,
         default=DEFAULT_MAX_GAIN,
         metavar="RATIO",
-        help="refuse a design whose gain peaks along the nominal above RATIO times its "
-        "value at rest (a unit-free ratio; any design; inf: no bound).  Default "
-        f"{DEFAULT_MAX_GAIN:g}: the paper's design of the paper's maneuver peaks at 1.4, "
-        "the LTV design of r 0.3 -> 0.7 m in 2 s at 1130",
+        help="refuse gains above RATIO x at rest (default %(default)g).  "
+        "A unit-free ratio, for any design, peaks along the nominal; inf: no bound.  The "
+        "paper's design of the paper's maneuver peaks at 1.4, the LTV design of r 0.3 -> 0.7 "
+        "m in 2 s at 1130",
     )
 
 
@@ -424,28 +492,31 @@ def add_weight_options(parser: argparse.ArgumentParser, observer: bool = True) -
         return " ".join(f"{v:g}" for v in np.atleast_1d(values))
 
     group = parser.add_argument_group(
-        "weights of --design lqr", "diagonal weights in the units of (r, r_dot, theta, "
-        "theta_dot) = (m, m/s, rad, rad/s); entries >= 0, R and V > 0"
+        "weights of --design lqr (units of r, r_dot, theta, theta_dot, tau)",
+        "diagonal weights in the units of (r, r_dot, theta, theta_dot) = (m, m/s, rad, "
+        "rad/s) and tau (N m); entries >= 0, R and V > 0",
     )
     group.add_argument(
         "--lqr-q", nargs=4, type=finite_float, metavar=("Q1", "Q2", "Q3", "Q4"), default=None,
-        help=f"diagonal of the LQR state weight Q (default {shown(LQR_DEFAULTS['lqr_q'])})",
+        help=f"diagonal of Q (default {shown(LQR_DEFAULTS['lqr_q'])}).  The LQR state "
+        "weight",
     )
     group.add_argument(
         "--lqr-r", type=finite_float, metavar="R", default=None,
-        help=f"LQR weight of tau - tau* [1/(N m)^2] (default {shown(LQR_DEFAULTS['lqr_r'])})",
+        help=f"weight of tau - tau* (default {shown(LQR_DEFAULTS['lqr_r'])}).  The LQR "
+        "input weight, in 1/(N m)^2",
     )
     if observer:
         group.add_argument(
             "--kalman-w", nargs=4, type=finite_float, metavar=("W1", "W2", "W3", "W4"),
             default=None,
-            help="diagonal of the Kalman-Bucy process-noise intensity W (default "
-            f"{shown(KALMAN_DEFAULTS['kalman_w'])})",
+            help=f"diagonal of W (default {shown(KALMAN_DEFAULTS['kalman_w'])}).  The "
+            "Kalman-Bucy process-noise intensity",
         )
         group.add_argument(
             "--kalman-v", type=finite_float, metavar="V", default=None,
-            help="Kalman-Bucy measurement-noise intensity of r [m^2 s] (default "
-            f"{shown(KALMAN_DEFAULTS['kalman_v'])})",
+            help=f"noise intensity V of r (default {shown(KALMAN_DEFAULTS['kalman_v'])}).  The "
+            "Kalman-Bucy measurement-noise intensity of r, in m^2 s",
         )
 
 
@@ -454,10 +525,11 @@ def add_lqr_integral_option(parser: argparse.ArgumentParser) -> None:
     state (bbtool.integral, bbtool.lqr.integral_lqr_design)."""
     parser.add_argument(
         "--lqr-qi", type=finite_float, metavar="Q_I", default=None,
-        help="--design lqr with integral action: the LQR of the 5-state system augmented "
-        "with z' = r - r*, Q_I > 0 the weight of z [1/(m^2 s^2)] in the cost (the LQR "
-        f"places no poles, so it takes no --integral P; {LQR_QI_DEFAULT:g} is the "
-        "documented default of the API, bbtool.lqr.DEFAULT_LQR_QI); default none",
+        help="lqr integral action: weight Q_I (default none).  The LQR of "
+        "the 5-state system augmented with z' = r - r*, Q_I > 0 the weight of z "
+        "[1/(m^2 s^2)] in the cost (the LQR places no poles, so it takes no --integral P; "
+        f"{LQR_QI_DEFAULT:g} is the documented default of the API, "
+        "bbtool.lqr.DEFAULT_LQR_QI)",
     )
 
 
@@ -536,16 +608,18 @@ EXIT_DIVERGED = 2
 _EXIT_STATUS_TEXT = (
     "Criteria: " + CRITERION_TEXT + ".  "
     "exit status: 0 if the run converged; 1 if it ran but did not converge; 2 if it "
-    "diverged (the outputs are still written, up to the time it diverged), or for bad "
-    "input (nothing is written); one line on stderr says which; 3 for an internal error; "
-    "130 on Ctrl-C and 143 on SIGTERM (nothing is written)."
+    "diverged (outputs written) or for bad input (nothing written); 3 for an internal "
+    "error; 130 on Ctrl-C and 143 on SIGTERM."
 )
+
+#: The criteria of a subcommand classifying closed loops, stated once (its ``epilog``).
+CRITERIA_EPILOG = "Criteria: " + CRITERION_TEXT + "."
 
 #: The exit statuses of a subcommand without closed loops (the ``epilog`` of its parser).
 EXIT_STATUS_TEXT = (
     "exit status: 0 on success; 2 for bad input or an output that cannot be written (one "
-    "line on stderr, nothing is written); 3 for an internal error; 130 on Ctrl-C and 143 "
-    "on SIGTERM (nothing is written)."
+    "line on stderr, nothing written); 3 for an internal error; 130 on Ctrl-C and 143 on "
+    "SIGTERM (nothing written)."
 )
 
 
@@ -557,7 +631,7 @@ def add_state_option(parser, flag: str, help: str, metavar=("R", "RD", "TH", "TH
         type=finite_float,
         metavar=metavar,
         default=None,
-        help=f"{help}: r [m], r_dot [m/s], theta [rad], theta_dot [rad/s]",
+        help=f"{help}.  Four numbers: r [m], r_dot [m/s], theta [rad], theta_dot [rad/s]",
     )
 
 
@@ -573,9 +647,36 @@ def add_initial_state_options(
     )
 
 
-#: The default initial states of bbtool.scenarios (DEFAULT_X0, DEFAULT_OUTPUT_X0), as the
-#: help text shows them; spelled out here so that building the parser imports nothing heavy
-#: (a test checks that they agree).
+#: The default initial deviations x(0) - x*(0) of bbtool.scenarios (DEFAULT_DX0,
+#: DEFAULT_OUTPUT_DX0), as the help text shows them; spelled out here so that building the
+#: parser imports nothing heavy (a test checks that they agree).
+SIMULATE_HELP_DEFAULTS = {"state": (0.1, 0.0, 0.1, 0.0), "output": (0.05, 0.0, 0.05, 0.0)}
+
+
+def add_initial_states(parser: argparse.ArgumentParser, observer: bool = True) -> None:
+    """``--x0`` | ``--dx0`` and (``observer``) ``--xhat0`` | ``--dxhat0``, with the same
+    help in every subcommand that simulates closed loops from one initial state."""
+    dx0_state = " ".join(f"{v:g}" for v in SIMULATE_HELP_DEFAULTS["state"])
+    dx0_output = " ".join(f"{v:g}" for v in SIMULATE_HELP_DEFAULTS["output"])
+    add_initial_state_options(
+        parser,
+        "x0",
+        "plant initial state x(0) (default x*(0) + --dx0)",
+        f"x(0) - x*(0) (default {dx0_state}; output {dx0_output}).  The plant's initial "
+        "state as a deviation from the nominal initial state x*(0), so that every "
+        "maneuver starts as far from its own nominal; not with --x0",
+    )
+    if observer:
+        add_initial_state_options(
+            parser,
+            "xhat0",
+            "observer's initial estimate (default x*(0)).  Output feedback only; the "
+            "default is the nominal initial state",
+            "x_hat(0) - x*(0) (default 0 0 0 0).  The observer's initial estimate as a "
+            "deviation from the nominal initial state; output feedback only; not with --xhat0",
+        )
+
+
 def scenario_from_args(args: argparse.Namespace, setup: Setup, controller: str):
     """The :class:`bbtool.scenarios.Scenario` of the options (poles, design, x0, ...)."""
     from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
@@ -678,27 +779,29 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
     ``--reference-file``, ``--theta-max``, ``--theta-dot-max``, ``--tau-max``.
     """
     group = parser.add_argument_group(
-        "reference",
-        "the ball reference r*(t) that is planned (default: the paper's rest-to-rest "
-        "move of eq. (5) from --r-init to --r-final during [--t-i, --t-f])",
+        "reference r*(t) (default: eq. (5) from --r-init to --r-final)",
+        "the ball reference r*(t) that is planned; by default the paper's rest-to-rest "
+        "move of eq. (5) from --r-init to --r-final during [--t-i, --t-f].",
     )
     group.add_argument(
         "--reference",
         choices=REFERENCE_CHOICES,
         default=None,
-        help="rest: eq. (5); waypoints: eq. (5) moves through --waypoints; harmonic: "
+        metavar="NAME",
+        help="rest (default)|waypoints|harmonic|samples|optimal.  "
+        "rest: eq. (5); waypoints: eq. (5) moves through --waypoints; harmonic: "
         "r_init + A sin(2 pi (t - t_i)/P), blended in during [t_i, t_f]; samples: a "
         "smoothing spline through --reference-file; optimal: the shortest rest-to-rest "
         "move within --theta-max (and --theta-dot-max, --tau-max), t_f = t_i + duration "
-        "(default rest; also the [reference] table of --config)",
+        "(also the [reference] table of --config)",
     )
     group.add_argument(
         "--smoothness",
         type=smoothness_value,
         default=None,
         metavar="N",
-        help="psi of degree 2N+1 with derivatives 1..N vanishing at both ends, instead of "
-        "eq. (5) (rest, waypoints, harmonic)",
+        help="psi of degree 2N+1 instead of eq. (5).  Its derivatives 1..N vanish at both "
+        "ends (rest, waypoints, harmonic)",
     )
     group.add_argument(
         "--waypoints",
@@ -706,7 +809,7 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
         type=finite_float,
         default=None,
         metavar="T R",
-        help="waypoints T1 R1 T2 R2 ... [s m], times increasing: rest at R1 until T1, "
+        help="waypoints T1 R1 T2 R2 ... [s m], times increasing.  Rest at R1 until T1, "
         "then eq. (5) moves to R2 at T2, ...; '--waypoints 2 0.8 5.5 0.3' is the paper's",
     )
     group.add_argument(
@@ -727,7 +830,7 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
         "--reference-file",
         default=None,
         metavar="F.csv",
-        help="samples of r*(t): a CSV file with a header row and columns t [s], r [m] "
+        help="samples of r*(t), CSV columns t [s], r [m].  A header row, and samples "
         "covering [0, t_end]",
     )
     group.add_argument(
@@ -735,7 +838,7 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
         type=positive_float,
         default=None,
         metavar="RAD",
-        help="optimal: limit on |theta*| [rad] (required, below pi/2)",
+        help="optimal: limit on |theta*| [rad] (required).  Below pi/2",
     )
     group.add_argument(
         "--theta-dot-max",
@@ -762,8 +865,9 @@ def add_tau_max_option(parser: argparse.ArgumentParser, group=None) -> None:
         type=positive_float,
         default=None,
         metavar="N_M",
-        help="actuator limit on |tau| [N m]: a simulated actuator saturates there, and "
-        "--reference optimal keeps the planned torque within it, |tau*(t)| <= tau_max",
+        help="actuator limit on |tau| [N m] (default none).  A simulated actuator "
+        "saturates there, and --reference optimal keeps the planned torque within it, "
+        "|tau*(t)| <= tau_max",
     )
 
 
@@ -909,32 +1013,32 @@ def add_backend_options(parser: argparse.ArgumentParser, chunk_size: int | None 
         "--workers",
         type=positive_int,
         metavar="N",
-        help="run the chunks on a dask LocalCluster of N worker processes on this machine "
-        "(needs bbtool[distributed]); default: serially in this process",
+        help="N local dask workers (default: serially here).  A dask LocalCluster of N "
+        "worker processes on this machine (needs bbtool[distributed])",
     )
     where.add_argument(
         "--scheduler",
         metavar="ADDRESS",
-        help="run the chunks on the running dask scheduler at ADDRESS (tcp://HOST:PORT; "
-        "needs bbtool[distributed])",
+        help="the dask scheduler at tcp://HOST:PORT.  Runs the chunks on that running "
+        "scheduler (needs bbtool[distributed])",
     )
     group.add_argument(
         "--chunk-size",
         type=positive_int,
         metavar="N",
         default=chunk_size,
-        help=f"runs per chunk, one batch integration and one task (default "
-        f"{chunk_size})",
+        help="runs per chunk (default %(default)s).  One chunk is one batch integration "
+        "and one task",
     )
     group.add_argument(
         "--checkpoint",
         metavar="DIR",
-        help="write every finished chunk to DIR (new or empty; with a manifest of the "
-        "configuration)",
+        help="write every finished chunk to DIR.  DIR is new or empty; a manifest of the "
+        "configuration is written with the chunks",
     )
     group.add_argument(
         "--resume",
         action="store_true",
-        help="continue the checkpoint in --checkpoint DIR: skip its finished chunks (refused "
-        "for a checkpoint of another configuration)",
+        help="continue the --checkpoint DIR, skipping its chunks.  Refused for a checkpoint "
+        "of another configuration",
     )

@@ -8,14 +8,15 @@ from typing import Any
 
 from ..compare import MISMATCH_RUNS, MISMATCH_SEED, MISMATCH_SPREADS, MISMATCH_STEP
 from .common import (
+    CRITERIA_EPILOG,
     EXIT_STATUS_TEXT,
     UsageError,
     add_controller_option,
+    add_initial_states,
     add_json_option,
     add_out_option,
     add_plot_option,
     add_samples_option,
-    add_state_option,
     add_weight_options,
     resolve_setup,
     scenario_from_args,
@@ -30,11 +31,12 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "compare",
         parents=parents,
         help="the designs paper, ltv and lqr on the same scenario, side by side",
-        description="Run the closed loop of section 4.1 (state) or 4.2 (output feedback) "
+        description="The designs paper, ltv and lqr on one scenario, as a table.  "
+        "The closed loop of section 4.1 (state) or 4.2 (output feedback) is run "
         "with each design -- the paper's frozen-time pole placement and exact LTV placement "
         "(controller poles -2, observer poles -5) and the time-varying LQR / Kalman-Bucy "
         "filter (--lqr-q, --lqr-r, --kalman-w, --kalman-v) -- from the same initial state, "
-        "and tabulate: converged, final tracking errors, integrals of the squared errors "
+        "and tabulated: converged, final tracking errors, integrals of the squared errors "
         "and of (tau - tau*)^2, peak |tau - tau*|, peak gains, the fraction of the "
         "default 'bbtool sweep' grid that converges (batch-integrated), and the fraction "
         f"converged under parameter mismatch: a fixed Monte Carlo study of {MISMATCH_RUNS} "
@@ -46,7 +48,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "design, columns design, converged, r_error_final, theta_error_final, ise_r, "
         "ise_theta, peak_torque_correction, ise_torque, peak_gain_k, peak_gain_h, "
         "fraction_converged, fraction_converged_mismatch.",
-        epilog=EXIT_STATUS_TEXT,
+        epilog=CRITERIA_EPILOG + "  " + EXIT_STATUS_TEXT,
     )
     add_controller_option(parser)
     parser.add_argument(
@@ -55,25 +57,25 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         choices=("paper", "ltv", "lqr"),
         default=None,
         metavar="DESIGN",
-        help="the designs to compare, among paper, ltv, lqr (default all three)",
+        help="among paper, ltv, lqr (default all three).  The designs to compare",
     )
-    add_state_option(parser, "--x0", "plant initial state (default that of Figure 4 or 5)")
+    add_initial_states(parser, observer=False)
     parser.add_argument(
         "--no-sweep",
         action="store_true",
-        help="skip the region-of-attraction sweeps (fraction_converged left empty)",
+        help="skip the region-of-attraction sweeps.  fraction_converged is left empty",
     )
     parser.add_argument(
         "--no-mismatch",
         action="store_true",
-        help="skip the parameter-mismatch Monte Carlo study (fraction_converged_mismatch "
-        "left empty)",
+        help="skip the parameter-mismatch Monte Carlo study.  fraction_converged_mismatch "
+        "is left empty",
     )
     add_weight_options(parser)
     add_samples_option(parser)
-    add_out_option(parser, help="write the table as CSV, one row per design")
-    add_json_option(parser, "print the table as a JSON list of rows")
-    add_plot_option(parser, "save the responses overlaid and the regions of attraction")
+    add_out_option(parser, help="write the table as CSV.  One row per design")
+    add_json_option(parser, "the rows of the table as a JSON list")
+    add_plot_option(parser, "save the responses and the regions of attraction")
     parser.set_defaults(handler=run, design="lqr", poles=None, observer_poles=None)
 
 

@@ -39,7 +39,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_out_option(parser)
     add_json_option(
         parser,
-        "print the range [min, max] of every gain over the whole horizon [0, t_end], "
+        "the range [min, max] of every gain over the whole horizon [0, t_end], "
         "whatever --samples is",
     )
     add_plot_option(parser, "save the figure of the gains")

@@ -7,18 +7,18 @@ import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
-from ..convergence import CRITERION_TEXT
 from .common import (
+    CRITERIA_EPILOG,
     EXIT_STATUS_TEXT,
     UsageError,
     add_backend_options,
     add_controller_option,
     add_design_options,
+    add_initial_states,
     add_json_option,
     add_out_option,
     add_plot_option,
     add_samples_option,
-    add_state_option,
     resolve_setup,
     run_on_backend,
     scenario_from_args,
@@ -57,12 +57,12 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "montecarlo",
         parents=parents,
         help="the closed loop on many rigs drawn at random (success fraction, band plot)",
-        description="Simulate the closed loop --runs times on plants drawn uniformly "
-        "within the --vary spreads around the actual plant, with the rig's noise, "
-        "disturbance and saturation; run i's draws depend on (--seed, i) only.  A run "
-        "succeeds when it converges, by the criterion of 'bbtool simulate'.  CSV: one row "
-        "per run.  Criteria: " + CRITERION_TEXT + ".",
-        epilog=EXIT_STATUS_TEXT,
+        description="Simulate the closed loop --runs times on plants drawn at random.  "
+        "The plants are drawn uniformly within the --vary spreads around the actual plant, "
+        "with the rig's noise, disturbance and saturation; run i's draws depend on (--seed, "
+        "i) only.  A run succeeds when it converges, by the criterion of 'bbtool simulate'.  "
+        "CSV: one row per run.",
+        epilog=CRITERIA_EPILOG + "  " + EXIT_STATUS_TEXT,
     )
     add_controller_option(parser)
     parser.add_argument(
@@ -70,23 +70,23 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     )
     parser.add_argument(
         "--vary", nargs="+", default=(), metavar="KEY=SPREAD",
-        help="uniform spreads of the actual plant: KEY one of m, R, J, JB, g; SPREAD a "
-        "percentage (m=10%%) or an amount in SI units (m=0.005)",
+        help="uniform spreads, e.g. m=10%% J=0.002 (default none).  Spreads of the actual "
+        "plant: KEY one of m, R, J, JB, g; SPREAD a percentage (m=10%%) or an amount in SI "
+        "units (m=0.005)",
     )
-    add_state_option(parser, "--x0", "plant initial state of every run (default as simulate)")
-    add_state_option(parser, "--xhat0", "observer's initial estimate, output feedback only")
+    add_initial_states(parser)
     add_design_options(parser)
     add_integral_option(parser)
     add_rig_options(parser)
     add_sample_time_option(parser)
     add_samples_option(parser)
-    add_out_option(parser, help="write one row per run (parameters and outcome) as CSV")
+    add_out_option(parser, help="write one row per run as CSV.  Its parameters and outcome")
     add_json_option(
         parser,
-        "print success_fraction, success_ci95 (Wilson), percentiles of the final error and "
+        "success_fraction, success_ci95 (Wilson), percentiles of the final error and "
         "of the peak torque, the worst run",
     )
-    add_plot_option(parser, "save the band plot of r(t) and the histogram of final errors")
+    add_plot_option(parser, "save the band of r(t) and a histogram of errors")
     add_backend_options(parser, chunk_size=CHUNK_SIZE)
     parser.set_defaults(handler=run)
 
@@ -95,7 +95,11 @@ def run(args: argparse.Namespace) -> int:
     from ..montecarlo import MonteCarlo, parse_spread, run_montecarlo
 
     if args.controller == "state":
-        for flag, value in (("--xhat0", args.xhat0), ("--observer-poles", args.observer_poles)):
+        for flag, value in (
+            ("--xhat0", args.xhat0),
+            ("--dxhat0", args.dxhat0),
+            ("--observer-poles", args.observer_poles),
+        ):
             if value is not None:
                 raise UsageError(f"{flag} applies to --controller output only")
     setup = resolve_setup(args)

@@ -40,7 +40,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_out_option(parser)
     add_json_option(
         parser,
-        "print theta_ref_max_abs, tau_ref_min, tau_ref_max, centripetal_force_max (extrema "
+        "theta_ref_max_abs, tau_ref_min, tau_ref_max, centripetal_force_max (extrema "
         "over the whole horizon [0, t_end], whatever --samples is) (+ "
         "theta_exact_max_abs_diff, over the whole horizon; + duration, paper_duration [s] for "
         "--reference optimal; + fit_error [m] for --reference samples)",

@@ -39,7 +39,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_out_option(parser)
     add_json_option(
         parser,
-        "print controllable, observable, ctrb_singular_times, obsv_singular_times [s], "
+        "controllable, observable, ctrb_singular_times, obsv_singular_times [s], "
         "ctrb_rank_min, obsv_rank_min, ctrb_margin, obsv_margin (min sigma_min / max "
         "sigma_max over the horizon, unit-, sample- and horizon-independent), and the "
         "sampled minima of |det| and maxima of the condition numbers",

@@ -16,6 +16,7 @@ from .common import (
     EXIT_NOT_CONVERGED,
     _import_from,
     add_design_options,
+    add_quiet_option,
     add_reference_options,
     add_samples_option,
     convergence_message,
@@ -52,6 +53,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     )
     add_design_options(parser)
     add_samples_option(parser)
+    add_quiet_option(parser)
     add_reference_options(parser)
     parser.set_defaults(handler=run)
 
@@ -70,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
         _import_from(module, name, "reproduce")
     figures = reproduce(state, output)  # everything is computed before anything is written
     outputs = OutputSet(inputs={"--config": args.config})
-    outputs.stdout(_reproduce_text(figures, directory))
+    if not args.quiet:
+        outputs.stdout(_reproduce_text(figures, directory))
     figures.to_files(directory, outputs=outputs)
 
     status = 0

@@ -27,37 +27,38 @@ def add_rig_options(parser: argparse.ArgumentParser) -> None:
     from ..rig import DEFAULT_NOISE_DT
 
     group = parser.add_argument_group(
-        "real rig",
-        "how the simulated loop differs from the design (defaults: not at all); the TOML "
-        "table [actual] takes the keys of [plant]",
+        "real rig (by default as designed: --actual-* are the design values)",
+        "how the simulated loop differs from the design (by default not at all).  The "
+        "TOML table [actual] takes the keys of [plant]",
     )
     for flag, dest, metavar, text in ACTUAL_OPTIONS:
         group.add_argument(
             flag, dest=dest, type=finite_float, default=None, metavar=metavar,
-            help=f"{text} (default: the design value)",
+            help=text,
         )
     add_tau_max_option(parser, group)
     group.add_argument(
         "--noise-std", type=finite_float, default=0.0, metavar="M",
-        help="standard deviation of white noise on the measured r [m] (>= 0; default 0)",
+        help="std of the noise on the measured r [m] (default 0).  White noise, std >= 0",
     )
     group.add_argument(
         "--noise-dt", type=finite_float, default=DEFAULT_NOISE_DT, metavar="S",
-        help="spacing of the noise samples, joined linearly [s] (> 0; default "
-        f"{DEFAULT_NOISE_DT:g})",
+        help=f"spacing of the noise samples [s] (default {DEFAULT_NOISE_DT:g}).  Positive; the "
+        "samples are joined linearly",
     )
     group.add_argument(
         "--seed", type=seed_value, default=0, metavar="N",
-        help="seed of the noise (and of the Monte Carlo draws); the same seed gives the "
-        "same outputs (default 0)",
+        help="seed of the noise and Monte Carlo draws (default 0).  The same seed gives "
+        "the same outputs",
     )
     group.add_argument(
-        "--tau-dist", type=finite_float, default=0.0, metavar="NM",
-        help="constant torque disturbance on the beam [N m] (default 0)",
+        "--tau-dist", type=finite_float, default=0.0, metavar="N_M",
+        help="torque disturbance on the beam [N m] (default 0).  Constant, from "
+        "--tau-dist-time on",
     )
     group.add_argument(
         "--tau-dist-time", type=finite_float, default=0.0, metavar="S",
-        help="time the disturbance starts [s] (>= 0; default 0)",
+        help="time the disturbance starts [s] (default 0).  At least 0",
     )
 
 
@@ -83,9 +84,9 @@ def add_integral_option(parser: argparse.ArgumentParser) -> None:
     """``--integral P``: integral action with the extra closed-loop pole P [1/s]."""
     parser.add_argument(
         "--integral", type=finite_float, default=None, metavar="P",
-        help="add integral action on r - r* with the fifth closed-loop pole P [1/s] "
-        "(negative; the 5-state design: frozen-time placement for --design paper, exact "
-        "LTV placement for --design ltv; --design lqr takes --lqr-qi instead); default none",
+        help="integral action, 5th pole P [1/s] (default none).  On r - r*, P < 0; the "
+        "5-state design: frozen-time placement for --design paper, exact LTV placement for "
+        "--design ltv; --design lqr takes --lqr-qi instead",
     )
     add_lqr_integral_option(parser)
 
@@ -93,8 +94,8 @@ def add_integral_option(parser: argparse.ArgumentParser) -> None:
 def add_sample_time_option(parser: argparse.ArgumentParser) -> None:
     """``--sample-time TS``: a sampled-data controller (bbtool.sampled)."""
     parser.add_argument(
-        "--sample-time", type=finite_float, default=None, metavar="TS",
-        help="run the controller (and the observer, discretized by forward Euler) in "
-        "discrete time at period TS [s] with a zero-order hold on tau; the plant stays "
-        "continuous (0 < TS < t_end; default: continuous control)",
+        "--sample-time", type=finite_float, default=None, metavar="S",
+        help="sampled-data period [s] (default: continuous).  The "
+        "controller (and the observer, discretized by forward Euler) runs in discrete time "
+        "with a zero-order hold on tau; the plant stays continuous; 0 < period < t_end",
     )

@@ -9,15 +9,15 @@ import sys
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from ..convergence import CRITERION_TEXT
 from .common import (
     _EXIT_STATUS_TEXT,
     EXIT_DIVERGED,
     EXIT_NOT_CONVERGED,
+    SIMULATE_HELP_DEFAULTS,  # noqa: F401  (its older home)
     UsageError,
     add_controller_option,
     add_design_options,
-    add_initial_state_options,
+    add_initial_states,
     add_json_option,
     add_out_option,
     add_plot_option,
@@ -37,44 +37,22 @@ from .rig_options import (
     rig_from_args,
 )
 
-#: The default initial deviations x(0) - x*(0) of bbtool.scenarios (DEFAULT_DX0,
-#: DEFAULT_OUTPUT_DX0), as the help text shows them; spelled out here so that building the
-#: parser imports nothing heavy (a test checks that they agree).
-SIMULATE_HELP_DEFAULTS = {"state": (0.1, 0.0, 0.1, 0.0), "output": (0.05, 0.0, 0.05, 0.0)}
-
 
 def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser(
         "simulate",
         parents=parents,
         help="closed loop of section 4.1 (state feedback) or 4.2 (output feedback)",
-        description="Simulate the closed loop of section 4.1 (--controller state: tau = "
-        "tau* - k^T (x - x*)) or 4.2 (--controller output: the same law on the estimate "
-        "of a time-varying Luenberger observer that measures r) on [0, t_end].  CSV "
+        description="Simulate the closed loop of section 4.1 or 4.2 on [0, t_end].  "
+        "--controller state: tau = tau* - k^T (x - x*); --controller output: the same law "
+        "on the estimate of a time-varying Luenberger observer that measures r.  CSV "
         "columns: t, r, r_dot, theta, theta_dot, tau, r_ref, r_ref_dot, theta_ref, "
         "theta_ref_dot, tau_ref (+ r_hat, r_dot_hat, theta_hat, theta_dot_hat for output "
-        "feedback).  " + CRITERION_TEXT[0].upper() + CRITERION_TEXT[1:] + ".",
+        "feedback).",
         epilog=_EXIT_STATUS_TEXT,
     )
-    add_controller_option(parser, required=True)
-    dx0_state = " ".join(f"{v:g}" for v in SIMULATE_HELP_DEFAULTS["state"])
-    dx0_output = " ".join(f"{v:g}" for v in SIMULATE_HELP_DEFAULTS["output"])
-    add_initial_state_options(
-        parser,
-        "x0",
-        "plant initial state, absolute (default: x*(0) + the default --dx0)",
-        "plant initial state as a deviation x(0) - x*(0) from the nominal initial state, so "
-        f"that every maneuver starts as far from its own nominal (default {dx0_state} for "
-        f"state, {dx0_output} for output feedback; not with --x0)",
-    )
-    add_initial_state_options(
-        parser,
-        "xhat0",
-        "observer's initial estimate, absolute, output feedback only (default x*(0), the "
-        "nominal initial state)",
-        "observer's initial estimate as a deviation x_hat(0) - x*(0), output feedback only "
-        "(default 0 0 0 0; not with --xhat0)",
-    )
+    add_controller_option(parser)
+    add_initial_states(parser)
     add_design_options(parser)
     add_integral_option(parser)
     add_sample_time_option(parser)
@@ -86,11 +64,11 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "--animate",
         metavar="F.gif",
         default=None,
-        help="save an animated GIF of the ball on the beam, nominal as a ghost",
+        help="save an animated GIF of the ball on the beam.  The nominal is drawn as a ghost",
     )
     add_json_option(
         parser,
-        "print x_final, tracking_error_final, max_abs_theta, max_abs_tau (over the whole "
+        "x_final, tracking_error_final, max_abs_theta, max_abs_tau (over the whole "
         "run, not only the samples), converged, convergence (the settling window, the "
         "largest errors in it and the quantities that failed) (+ estimation_error_final; + "
         "diverged_at when it diverged)",

@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from ..convergence import CRITERION_TEXT
 from .common import (
+    CRITERIA_EPILOG,
     EXIT_STATUS_TEXT,
     UsageError,
     add_backend_options,
@@ -37,26 +37,28 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     def grid_help(axis: int, unit: str, what: str) -> str:
         state, output = DEFAULT_GRIDS["state"][axis], DEFAULT_GRIDS["output"][axis]
         return (
-            f"grid of deviations of {what} from the nominal x*(0) [{unit}]: N values from MIN "
-            f"to MAX (default {' '.join(f'{v:g}' for v in state)} for state feedback, "
-            f"{' '.join(f'{v:g}' for v in output)} for output feedback)"
+            f"grid of {what} - {what.replace('(0)', '*(0)')} [{unit}] (default "
+            f"{' '.join(f'{v:g}' for v in state)}; output {' '.join(f'{v:g}' for v in output)})."
+            "  N values from MIN to MAX of the deviation from the nominal x*(0); the second "
+            "default is that of output feedback"
         )
 
     parser = subparsers.add_parser(
         "sweep",
         parents=parents,
         help="region of attraction over a grid of initial deviations",
-        description="Simulate the closed loop of section 4.1 (state) or 4.2 (output feedback) "
+        description="Region of attraction: the closed loop from a grid of initial states.  "
+        "The closed loop of section 4.1 (state) or 4.2 (output feedback) is simulated "
         "from every point of a grid of initial deviations x(0) = x*(0) + (dr, 0, dtheta, 0), "
-        "all runs at once (bbtool.sim.batch), and classify each as 'bbtool simulate' does: "
-        + CRITERION_TEXT
-        + "; otherwise not converged.  A grid point off the beam diverges at t = 0.  For "
+        "all runs at once (bbtool.sim.batch), and each is classified as 'bbtool simulate' "
+        "does (the criteria below; otherwise not converged).  A grid point off the beam "
+        "diverges at t = 0.  For "
         "output feedback the observer starts on the nominal x*(0) unless --estimation-error "
         "is given.  CSV (one row per run): t (t_end, or the divergence time), r0_deviation, "
         "theta0_deviation, r0, theta0 (+ r_hat0, theta_hat0), converged, diverged, r_error, "
         "theta_error (at t), window_error_ratio (largest error over the settling window / "
         "its tolerance, inf if diverged).",
-        epilog=EXIT_STATUS_TEXT,
+        epilog=CRITERIA_EPILOG + "  " + EXIT_STATUS_TEXT,
     )
     add_controller_option(parser)
     parser.add_argument(
@@ -75,17 +77,17 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         type=finite_float,
         metavar=("E_R", "E_THETA"),
         default=None,
-        help="output feedback: start every observer at x_hat(0) = x(0) + (E_R, 0, E_THETA, 0) "
-        "[m, rad] instead of on the nominal x*(0)",
+        help="observers start at x(0) + (E_R, 0, E_THETA, 0) [m, rad].  Output feedback "
+        "only: every observer starts there instead of on the nominal x*(0)",
     )
     add_design_options(parser)
     add_out_option(parser, help="write one row per run as CSV")
     add_json_option(
         parser,
-        "print grid, runs, fraction_converged, largest_converged_deviation (and the counts, "
+        "grid, runs, fraction_converged, largest_converged_deviation (and the counts, "
         "the criterion, converged_reach_on_axis)",
     )
-    add_plot_option(parser, "save the heat map of outcomes and final errors")
+    add_plot_option(parser, "save the heat maps of outcomes and final errors")
     add_reference_options(parser)
     add_backend_options(parser)
     parser.set_defaults(handler=run)
