@@ -42,6 +42,7 @@ from .observer import ObserverGains
 from .parameters import PlantParameters
 from .planning import NominalTrajectory
 from .poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+from .response import LoopResponse, loop_response, reference_of
 from .sim.divergence import THETA_LIMIT, DivergenceCriterion, DivergenceEvent, watched_solver
 from .sim.rig_rhs import ideal_design
 from .validate import STATE_UNITS, choice, real_number, state_vector
@@ -209,7 +210,7 @@ def simulate(
     fast: bool = True,
     inputs=None,
     input_times=None,
-) -> ct.TimeResponseData:
+) -> LoopResponse:
     """Simulate a closed loop with ``control.input_output_response``.
 
     Parameters
@@ -246,17 +247,18 @@ def simulate(
 
     Returns
     -------
-    TimeResponseData
-        At ``timepts``, with four extra attributes: ``diverged`` (bool), ``diverged_at``
-        (time [s] or None), ``divergence`` (a sentence, or None) and ``fine``, the same
+    LoopResponse
+        A ``TimeResponseData`` at ``timepts`` (:class:`bbtool.response.LoopResponse`)
+        with ``diverged`` (bool), ``diverged_at`` (time [s] or None), ``divergence`` (a
+        sentence, or None), ``reference`` (the r*(t) tracked) and ``fine``, the same
         run at :func:`summary_times` (for summaries that must not depend on
         ``timepts``).  A diverged run is cut at the divergence time; its data up to then
         are valid.
         ``resp.plot()`` (python-control's ``time_response_plot``) draws every output
-        on its own axes (``plot_inputs`` is False: the loops have no inputs);
-        :func:`bbtool.plot_tracking` draws r, theta, tau over their nominals and the
-        tracking errors; ``resp.to_pandas()`` is a ``DataFrame`` with a ``time`` column
-        and one column per output and state (pandas needed).
+        on its own axes, on a figure sized to them (``plot_inputs`` is False);
+        ``resp.plot_tracking()`` (:func:`bbtool.plot_tracking`) draws r, theta, tau over
+        their nominals and the tracking errors; ``resp.to_pandas()`` is a ``DataFrame``
+        with a ``time`` column and one column per output and state (pandas needed).
     """
     method = choice(method, "method", SOLVER_METHODS)
     rtol = real_number(rtol, "rtol", positive=True)
@@ -285,6 +287,7 @@ def simulate(
             f"|theta| below {criterion.theta_limit:.4g} rad)"
         )
     detector = DivergenceEvent(criterion)
+    reference = reference_of(loop)
     input_times, inputs = _external_inputs(loop, timepts, inputs, input_times)
     respond = ct.input_output_response
     if fast:  # the fused system, its outputs evaluated at all samples at once
@@ -307,14 +310,14 @@ def simulate(
     except RuntimeError as error:  # solver failure or a NaN-caused "algebraic loop"
         raise SimulationError(f"simulation failed: {error}") from None
     requested = np.searchsorted(internal, timepts)
-    resp = _subset(fine, requested[requested < fine.t.size])
-    for run in (resp, fine):
-        run.plot_inputs = False  # the loops have no inputs: resp.plot() draws the outputs
-        run.diverged = detector.time is not None
-        run.diverged_at = detector.time
-        run.divergence = detector.reason()
-    resp.fine = fine
-    return resp
+    status = {
+        "diverged": detector.time is not None,
+        "diverged_at": detector.time,
+        "divergence": detector.reason(),
+        "reference": reference,
+    }
+    fine = loop_response(fine, **status)
+    return loop_response(_subset(fine, requested[requested < fine.t.size]), fine=fine, **status)
 
 
 #: Spacing [s] of the internal grid on which :func:`simulate` also evaluates a run, for

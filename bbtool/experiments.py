@@ -515,6 +515,16 @@ def rank_verdicts(nominal, t_end: float):
     )
 
 
+def verdict_curves(nominal, verdicts, t) -> tuple[np.ndarray, np.ndarray]:
+    """The functions s(t) the (controllability, observability) verdicts scanned, at ``t``
+    [s] (:func:`bbtool.silverman.verdict_curve`): what ``rank.png`` draws."""
+    from .ltv import BallBeamLTV
+    from .silverman import verdict_curve
+
+    model = BallBeamLTV(nominal)
+    return tuple(verdict_curve(model, verdict, t) for verdict in verdicts)
+
+
 def rank_summary(ctrb, obsv, ctrb_verdict, obsv_verdict) -> dict[str, Any]:
     """The JSON of ``bbtool rank``: verdicts from :func:`rank_verdicts`, the rest sampled.
 
@@ -574,7 +584,8 @@ class RankTable(_AlongNominal):
 
         return figure_rank(
             self.table["t"], *self.reports, maneuver=self.nominal.reference,
-            verdicts=self.verdicts,
+            verdicts=self.verdicts, curves=verdict_curves(self.nominal, self.verdicts,
+                                                          self.table["t"]),
         )
 
     def __repr__(self) -> str:
@@ -1052,6 +1063,7 @@ class Reproduction(Experiment):
             "rank": lambda: figure_rank(
                 self.data["rank"]["t"], *self.reports, maneuver=maneuver,
                 verdicts=self.verdicts,
+                curves=verdict_curves(self.nominal, self.verdicts, self.data["rank"]["t"]),
             ),
             "gains": lambda: figure_gains(
                 self.data["gains"], design=state.design, maneuver=maneuver

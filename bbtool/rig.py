@@ -366,6 +366,8 @@ def simulate_rig_run(loop, timepts, initial_state, input_times, inputs):
         loop, timepts, np.asarray(initial_state)[None], input_times, np.asarray(inputs).T
     )
     keep = res.time <= res.final_time[0]
+    from .response import loop_response, reference_of
+
     resp = ct.TimeResponseData(
         res.time[keep],
         res.outputs[0][:, keep],
@@ -375,10 +377,14 @@ def simulate_rig_run(loop, timepts, initial_state, input_times, inputs):
         sysname=loop.name,
         issiso=False,
     )
-    resp.diverged = bool(res.diverged[0])
-    resp.diverged_at = float(res.diverged_at[0]) if resp.diverged else None
-    resp.divergence = res.divergence[0]
-    return resp
+    diverged = bool(res.diverged[0])
+    return loop_response(
+        resp,
+        diverged=diverged,
+        diverged_at=float(res.diverged_at[0]) if diverged else None,
+        divergence=res.divergence[0],
+        reference=reference_of(loop),
+    )
 
 
 def loop_initial_state(loop, nominal, x0=None, xhat0=None) -> np.ndarray:

@@ -302,11 +302,16 @@ def simulate_sampled(
         T, np.array([columns[n] for n in labels]), None, None,
         output_labels=labels, sysname=f"sampled_{scenario.controller}_feedback", issiso=False,
     )
-    resp.diverged = diverged_at is not None
-    resp.diverged_at = diverged_at
-    resp.divergence = None if diverged_at is None else divergence_sentence(diverged_at, cause)
-    resp.sample_time = ts
-    return resp
+    from .response import loop_response
+
+    return loop_response(
+        resp,
+        diverged=diverged_at is not None,
+        diverged_at=diverged_at,
+        divergence=None if diverged_at is None else divergence_sentence(diverged_at, cause),
+        sample_time=ts,
+        reference=getattr(nominal, "reference", None),
+    )
 
 
 #: Outputs :func:`simulate_sampled_batch` can sample: the plant's state, the nominal, the

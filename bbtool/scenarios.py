@@ -342,7 +342,8 @@ def run_summary(resp) -> dict:
     from .extrema import sampled_peak
 
     out = resp.outputs
-    fine = getattr(resp, "fine", resp)
+    fine = getattr(resp, "fine", None)
+    fine = resp if fine is None else fine  # None: the simulator has no finer grid
     names = ("r", "r_dot", "theta", "theta_dot")
     refs = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot")
     x_final = [float(out[k][-1]) for k in names]

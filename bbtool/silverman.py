@@ -82,6 +82,7 @@ __all__ = [
     "UniformRankVerdict",
     "uniform_rank",
     "uniform_ranks",
+    "verdict_curve",
 ]
 
 #: Accepted values of the ``scaling`` argument of :func:`rank_report`.
@@ -1256,6 +1257,29 @@ def _uniform_rank_steps(model, start: float, stop: float, kind: str, breakpoints
     if times:
         smallest, worst = 0.0, times[0]
     return UniformRankVerdict(kind, not times, tuple(times), float(smallest), worst, pieces)
+
+
+def verdict_curve(model: LTVModel, verdict: UniformRankVerdict, t) -> np.ndarray:
+    """The function a verdict of :func:`uniform_rank` scanned, at the times ``t`` [s].
+
+    ``s(t) = sign(det Q(t)) sigma_min(D_r Q(t) D_c) / sigma_ref`` with the verdict's own
+    constant scaling (calibrated on the same scan grid of its ``pieces``): unit-free, zero
+    exactly at the rank losses (numerically singular samples are exact zeros), and
+    ``verdict.margin`` is the smallest ``|s|`` the scan found.  For drawing the verdict
+    (:func:`bbtool.plots.closed_loop.figure_rank`).
+
+    Parameters
+    ----------
+    model : LTVModel
+        The model the verdict is of (e.g. :class:`bbtool.ltv.BallBeamLTV`).
+    verdict : UniformRankVerdict
+        Its ``kind`` and ``pieces`` fix the matrix and the scaling.
+    t : array_like
+        Times [s] inside the verdict's horizon.
+    """
+    f = _SignedSigma(model, verdict.kind)
+    f.calibrate(np.concatenate([_scan_grid(a, b) for a, b in verdict.pieces]))
+    return f(np.atleast_1d(np.asarray(t, dtype=float)))
 
 
 def _merge(times: list[float], xtol: float) -> list[float]:

@@ -67,8 +67,8 @@ def _lines(ax):
 
 def test_plot_tracking_overlays_each_signal_on_its_nominal(output_resp):
     fig = bb.plot_tracking(output_resp)
-    assert len(fig.axes) == 4
-    r_ax, theta_ax, tau_ax, error_ax = fig.axes
+    assert len(fig.axes) == 5  # r, theta, tau, and the two errors: one unit per axes
+    r_ax, theta_ax, tau_ax, r_error_ax, theta_error_ax = fig.axes
     for ax, name, ref in ((r_ax, "r", "r_ref"), (theta_ax, "theta", "theta_ref"),
                           (tau_ax, "tau", "tau_ref")):
         drawn = {label.split()[0]: line.get_ydata() for label, line in _lines(ax).items()}
@@ -81,14 +81,16 @@ def test_plot_tracking_overlays_each_signal_on_its_nominal(output_resp):
         output_resp.outputs["theta_hat"],
     )
     assert {k.split()[0] for k in _lines(tau_ax)} == {"nominal", "closed"}
-    errors = [line.get_ydata() for line in _lines(error_ax).values()]
+    errors = [line.get_ydata() for ax in (r_error_ax, theta_error_ax)
+              for line in _lines(ax).values()]
+    assert len(errors) == 2
     r, r_ref = output_resp.outputs["r"], output_resp.outputs["r_ref"]
     th, th_ref = output_resp.outputs["theta"], output_resp.outputs["theta_ref"]
     np.testing.assert_allclose(errors[0], [a - b for a, b in zip(r, r_ref, strict=True)])
     np.testing.assert_allclose(errors[1], [a - b for a, b in zip(th, th_ref, strict=True)])
     assert [ax.get_ylabel() for ax in fig.axes] == [
         "ball position $r$ [m]", r"beam angle $\theta$ [rad]", r"torque $\tau$ [N m]",
-        "tracking error",
+        "error $r - r^*$ [m]", r"error $\theta - \theta_a^*$ [rad]",
     ]
     assert fig.axes[-1].get_xlabel() == "time t [s]"
     assert "output_feedback_loop" in fig._suptitle.get_text()

@@ -149,7 +149,7 @@ def test_plot_tracking_of_a_reference_draws_it_and_its_window():
                         samples=81, x0=(0.52, 0.0, 0.02, 0.0))
     resp = run_scenario(scenario)
     fig = plot_tracking(resp, scenario=scenario)
-    r_ax, theta_ax, tau_ax, error_ax = fig.get_axes()
+    r_ax, theta_ax, tau_ax, r_error_ax, theta_error_ax = fig.get_axes()
     out = resp.outputs
     for ax, name in ((r_ax, "r"), (theta_ax, "theta"), (tau_ax, "tau")):
         np.testing.assert_array_equal(line_by_label(ax, "closed loop").get_ydata(), out[name])
@@ -161,9 +161,9 @@ def test_plot_tracking_of_a_reference_draws_it_and_its_window():
     late = t >= 2.5
     np.testing.assert_allclose(drawn[late], 0.5 + 0.05 * np.sin(np.pi * (t[late] - 1.0)),
                                atol=1e-9)
-    np.testing.assert_allclose(line_by_label(error_ax, "r - r").get_ydata(),
+    np.testing.assert_allclose(line_by_label(r_error_ax, "r - r").get_ydata(),
                                np.subtract(out["r"], out["r_ref"]))
-    np.testing.assert_allclose(line_by_label(error_ax, "theta").get_ydata(),
+    np.testing.assert_allclose(line_by_label(theta_error_ax, "theta").get_ydata(),
                                np.subtract(out["theta"], out["theta_ref"]))
     for ax in fig.get_axes():
         assert sorted(x for x, _ in vertical_lines(ax)) == [1.0, 2.5]
@@ -229,27 +229,22 @@ def test_figure_6_refuses_a_state_feedback_run(state_run):
 
 # -- rank and gains figures ------------------------------------------------------------------
 def test_figure_rank_draws_the_reports(paper_nominal):
+    """Without verdicts: C and O on their own axes, s(t) of each report (computed here)."""
     t = np.linspace(0.0, 8.0, 300)
     _, ctrb, obsv = rank_table(paper_nominal, t)
     fig = figure_rank(t, ctrb, obsv, maneuver=paper_nominal.maneuver)
     top, bottom = fig.get_axes()
-    assert top.get_yscale() == "log" and bottom.get_yscale() == "log"
-    np.testing.assert_array_equal(
-        line_by_label(top, "controllability C(t): $").get_ydata(), ctrb.sigma_min
-    )
-    np.testing.assert_array_equal(
-        line_by_label(top, "observability O(t): $").get_ydata(), obsv.sigma_min
-    )
-    np.testing.assert_array_equal(
-        line_by_label(bottom, "controllability").get_ydata(), np.abs(ctrb.det)
-    )
-    np.testing.assert_array_equal(
-        line_by_label(bottom, "observability").get_ydata(), np.abs(obsv.det)
-    )
+    assert top.get_yscale() == "linear" and bottom.get_yscale() == "linear"
+    for ax, report in ((top, ctrb), (bottom, obsv)):
+        expected = np.sign(report.det) * report.sigma_min / np.max(report.sigma_max)
+        np.testing.assert_allclose(line_by_label(ax, "s(t)").get_ydata(), expected,
+                                   rtol=1e-15)
+        assert "report's scaling" in line_by_label(ax, "s(t)").get_label()
     assert "Silverman" in fig._suptitle.get_text() and "eq. (8)" in fig._suptitle.get_text()
     render(fig)
-    # one report alone
-    assert len(figure_rank(t, ctrb, None).get_axes()[0].get_lines()) == 2
+    # one report alone: one axes, with its zero line and its curve
+    alone = figure_rank(t, ctrb, None).get_axes()
+    assert len(alone) == 1 and len(alone[0].get_lines()) == 2
 
 
 def test_figure_gains_draws_every_gain(paper_nominal):

@@ -144,11 +144,12 @@ def test_figure_compare_overlays_each_design_on_the_nominal(comparison):
     t = np.asarray(nominal.get_xdata())
     np.testing.assert_allclose(nominal.get_ydata()[t <= 2.0], 0.8, atol=1e-12)
     title = fig._suptitle.get_text()
-    assert "Designs compared, state feedback" in title
+    assert "Designs paper, ltv compared, state feedback" in title
+    assert "ideal plant (no mismatch, no noise)" in title.splitlines()[0]
     fractions = {row["design"]: row["fraction_converged_mismatch"] for row in comparison.rows}
     assert all(0.0 <= f <= 1.0 for f in fractions.values())
     assert title.splitlines()[1] == (
-        "converged on 100 mismatched plants (m=10% J=10% JB=10% R=5%): "
+        "converged on 100 mismatched plants (m=10% J=10% JB=10% R=5%, no noise): "
         f"paper {100 * fractions['paper']:.0f} %, ltv {100 * fractions['ltv']:.0f} %"
     )
     assert renders(fig)

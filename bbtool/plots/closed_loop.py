@@ -37,6 +37,8 @@ __all__ = [
     "figure_5",
     "figure_6",
     "figure_rank",
+    "rank_margin_curve",
+    "rank_verdict_text",
     "figure_gains",
     "plot_tracking",
     "maneuver_times",
@@ -73,10 +75,15 @@ def _finite(values) -> np.ndarray:
 def maneuver_times(resp, maneuver=None) -> tuple[float, float] | None:
     """(t_i, t_f) [s] of the maneuver a response follows.
 
-    From ``maneuver`` (a :class:`bbtool.parameters.Maneuver`) when given; otherwise read
-    off the nominal velocity ``r_ref_dot`` of the response, which vanishes outside
-    [t_i, t_f] (accurate to one sample).  None if the run ended before the maneuver began.
+    From ``maneuver`` (a :class:`bbtool.parameters.Maneuver` or a reference of
+    :mod:`bbtool.references`) when given, else from the reference the run tracked
+    (``resp.reference`` of a :class:`bbtool.response.LoopResponse`): exact either way.
+    Only for a response that carries neither are they read off the nominal velocity
+    ``r_ref_dot``, which vanishes outside [t_i, t_f] (to within about one sample: r*' is
+    tiny near t_i and t_f).  None if the run ended before the maneuver began.
     """
+    if maneuver is None:
+        maneuver = getattr(resp, "reference", None)
     if maneuver is not None:
         return float(maneuver.t_i), float(maneuver.t_f)
     t = np.asarray(resp.time, dtype=float)
@@ -237,14 +244,20 @@ def _check_tracking_outputs(resp) -> None:
         )
 
 
-def _error_panel(ax, t, out) -> None:
-    """r - r* [m] and theta - theta_a* [rad] on one axis, with its zero line."""
+#: (signal, nominal, colour, axis label) of the tracking-error panels, one unit per axis.
+_ERROR_AXES = (
+    ("r", "r_ref", _ACTUAL, r"error $r - r^*$ [m]"),
+    ("theta", "theta_ref", "tab:green", r"error $\theta - \theta_a^*$ [rad]"),
+)
+
+
+def _error_panel(ax, t, out, name: str, ref: str, color: str, label: str) -> None:
+    """One tracking error (r - r* [m] or theta - theta_a* [rad]) with its zero line."""
     ax.axhline(0.0, color="0.6", linewidth=0.8)
-    ax.plot(t, _finite(np.asarray(out["r"]) - out["r_ref"]), color=_ACTUAL, linewidth=1.4,
-            label=r"$r - r^*$ [m]")
-    ax.plot(t, _finite(np.asarray(out["theta"]) - out["theta_ref"]), color="tab:green",
-            linewidth=1.4, label=r"$\theta - \theta_a^*$ [rad]")
-    ax.set_ylabel("tracking error")
+    symbol = label.split(" ", 1)[1].rsplit(" ", 1)[0]
+    ax.plot(t, _finite(np.asarray(out[name]) - out[ref]), color=color, linewidth=1.4,
+            label=symbol)
+    ax.set_ylabel(label)
 
 
 def _loop_figure(
@@ -256,10 +269,12 @@ def _loop_figure(
     if maneuver is None and scenario is not None:
         maneuver = getattr(scenario, "window", scenario.maneuver)
     times = maneuver_times(resp, maneuver)
-    fig = Figure(figsize=(8.0, 8.5 if errors else 7.0))
-    axes = fig.subplots(4 if errors else 3, 1, sharex=True)
+    panels = len(_LOOP_PANELS) + (len(_ERROR_AXES) if errors else 0)
+    fig = Figure(figsize=(8.0, 10.0 if errors else 7.0))
+    axes = fig.subplots(panels, 1, sharex=True)
     if errors:
-        _error_panel(axes[-1], t, out)
+        for ax, spec in zip(axes[len(_LOOP_PANELS):], _ERROR_AXES, strict=True):
+            _error_panel(ax, t, out, *spec)
     for i, (ax, (name, ref, label)) in enumerate(zip(axes, _LOOP_PANELS, strict=False)):
         ax.plot(
             t,
@@ -287,8 +302,8 @@ def _loop_figure(
             )
         ax.set_ylabel(label)
         _dress(ax, t, resp, times, first=i == 0)
-    if errors:
-        _dress(axes[-1], t, resp, times, first=False)
+    for ax in axes[len(_LOOP_PANELS):]:
+        _dress(ax, t, resp, times, first=False)
     axes[-1].set_xlabel("time t [s]")
     return _finish(fig, _title(base_title, resp), _scenario_note(scenario), _diverged(resp))
 
@@ -358,11 +373,13 @@ def plot_tracking(
 ) -> Figure:
     """A closed loop against its nominal: r, theta, tau over r*, theta_a*, tau*, and the errors.
 
-    Four stacked axes sharing the time axis [s]: the ball position r [m], the beam angle
+    Five stacked axes sharing the time axis [s]: the ball position r [m], the beam angle
     theta [rad] and the torque tau [N m] of the closed loop (solid) over the nominal of
     eq. (5)-(7) (dashed), the observer's estimates dotted when the response has them,
-    and the tracking errors r - r* [m] and theta - theta_a* [rad]; t_i, t_f dashed.  The
-    bbtool counterpart of ``resp.plot()``, which draws each output on its own axes.
+    and the tracking errors r - r* [m] and theta - theta_a* [rad], each on its own axes
+    (one unit per axis); t_i, t_f dashed, taken from the reference (not from the
+    samples).  The bbtool counterpart of ``resp.plot()``, which draws each output on its
+    own axes (``resp.plot_tracking()`` is this function).
 
     Parameters
     ----------
@@ -375,8 +392,9 @@ def plot_tracking(
         gives t_i, t_f.
     maneuver : Maneuver or Reference, optional
         What moves during [t_i, t_f] [s], for the vertical lines (default: the scenario's
-        reference or maneuver, else read off the nominal velocity in ``resp``).  A
-        reference (:mod:`bbtool.references`) also says what it is in the title.
+        reference or maneuver, else the reference the run tracked, ``resp.reference``,
+        else read off the nominal velocity in ``resp``).  A reference
+        (:mod:`bbtool.references`) also says what it is in the title.
     estimates : bool
         Draw ``r_hat`` and ``theta_hat`` when the response has them (default True).
     title : str, optional
@@ -399,11 +417,13 @@ def plot_tracking(
     >>> loop = bb.state_feedback_loop(nominal, feedback=bb.StateFeedback(nominal))
     >>> x0 = bb.initial_state(loop, nominal, x0=[0.9, 0, 0.1, 0])
     >>> fig = bb.plot_tracking(bb.simulate(loop, np.linspace(0, 8, 81), x0))
-    >>> [ax.get_ylabel().split()[0] for ax in fig.axes]
-    ['ball', 'beam', 'torque', 'tracking']
+    >>> [ax.get_ylabel().split(" [")[-1] for ax in fig.axes]
+    ['m]', 'rad]', 'N m]', 'm]', 'rad]']
     """
     if maneuver is None and scenario is not None:
         maneuver = getattr(scenario, "window", scenario.maneuver)
+    if maneuver is None:
+        maneuver = getattr(resp, "reference", None)
     if title is None:
         title = "Closed loop against its nominal"
         if getattr(resp, "sysname", None):
@@ -472,15 +492,49 @@ def figure_6(resp, *, scenario=None, maneuver=None) -> Figure:
 
 
 # -- analysis figures ------------------------------------------------------------------------
-@styled
-def figure_rank(t, ctrb_report, obsv_report, *, maneuver=None, verdicts=None) -> Figure:
-    """The Silverman-Meadows tests of section 4 along the nominal.
+def rank_margin_curve(report, t) -> np.ndarray:
+    """s(t) = sign(det M(t)) sigma_min(t) / max_t sigma_max(t) of a sampled rank report.
 
-    Top: the smallest singular value of the scaled controllability matrix
-    C = [b, (A - d/dt) b, ..., (A - d/dt)^3 b] and observability matrix O of eq. (8)
-    (log scale; a fixed unit-invariant scaling over the grid, see
-    :func:`bbtool.silverman.rank_report`), with each report's rank tolerance dotted.
-    Bottom: |det C(t)| and |det O(t)| of the unscaled matrices (log scale).
+    The sampled counterpart of the quantity :func:`bbtool.silverman.uniform_rank` scans:
+    unit-free, in [-1, 1], zero exactly where M(t) loses rank (its sign changes there,
+    for a simple zero of det M).  NaN where the report is not finite.
+    """
+    shape = np.shape(t)
+    sigma = _finite(np.broadcast_to(report.sigma_min, shape))
+    scale = np.nanmax(_finite(np.broadcast_to(report.sigma_max, shape)), initial=0.0)
+    sign = np.sign(_finite(np.broadcast_to(report.det, shape)))
+    sign = np.where(sign == 0, 1.0, sign)
+    return sign * sigma / scale if scale > 0 else np.full(shape, np.nan)
+
+
+def rank_verdict_text(verdict, label: str) -> str:
+    """"controllable (margin 0.0243)" or "not observable: rank lost at t = 2.027, 2.17 s"."""
+    if verdict.uniform:
+        return f"{label} (margin {verdict.margin:.3g})"
+    times = ", ".join(f"{x:.4g}" for x in verdict.singular_times)
+    return f"not {label}: rank lost at t = {times} s"
+
+
+#: (matrix, label in the verdict, colour) of the two axes of :func:`figure_rank`.
+_RANK_AXES = (("C", "controllable", "tab:blue"), ("O", "observable", "tab:green"))
+
+
+@styled
+def figure_rank(
+    t, ctrb_report, obsv_report, *, maneuver=None, verdicts=None, curves=None
+) -> Figure:
+    """The Silverman-Meadows tests of section 4 along the nominal, C and O on their own axes.
+
+    Top: the controllability matrix C = [b, (A - d/dt) b, ..., (A - d/dt)^3 b] of the
+    linearization eq. (8); bottom: the observability matrix O.  Each axes draws, at the
+    samples, the signed scaled smallest singular value s(t) (unit-free, zero where the
+    rank is lost) on a linear axis around zero: the function the verdict scanned
+    (``curves``, :func:`bbtool.silverman.verdict_curve`), whose smallest |s| is the
+    verdict's margin, else sign(det) sigma_min / max sigma_max of the report
+    (:func:`rank_margin_curve`).  The rank losses located by
+    :func:`bbtool.silverman.uniform_rank` (``verdicts``) are dashed lines with a marker on
+    the zero line, where they are.  The title states each verdict with its margin or its
+    rank-loss times [s], as the legend does.
 
     Parameters
     ----------
@@ -488,77 +542,70 @@ def figure_rank(t, ctrb_report, obsv_report, *, maneuver=None, verdicts=None) ->
         The times [s] of the reports.
     ctrb_report, obsv_report : RankReport
         As returned by :func:`bbtool.cli.rank_table` (either may be None to omit it).
-    maneuver : Maneuver, optional
+    maneuver : Maneuver or Reference, optional
         Draw t_i and t_f.
     verdicts : (UniformRankVerdict, UniformRankVerdict), optional
         The controllability and observability verdicts of
-        :func:`bbtool.silverman.uniform_rank`: their located rank losses are drawn as
-        vertical lines (and the verdicts stated in the title).
+        :func:`bbtool.silverman.uniform_rank`.
+    curves : (array, array), optional
+        s(t) of C and of O at ``t`` as the verdicts define it
+        (:func:`bbtool.experiments.verdict_curves`).
     """
     t = np.asarray(t, dtype=float)
-    reports = [
-        (rep, name, color)
-        for rep, name, color in (
-            (ctrb_report, "controllability C(t)", "tab:blue"),
-            (obsv_report, "observability O(t)", "tab:green"),
-        )
-        if rep is not None
-    ]
     times = None if maneuver is None else (float(maneuver.t_i), float(maneuver.t_f))
-    fig = Figure(figsize=(7.0, 6.0))
-    top, bottom = fig.subplots(2, 1, sharex=True)
-    for rep, name, color in reports:
-        sigma = _finite(np.broadcast_to(rep.sigma_min, t.shape))
-        top.semilogy(
-            t,
-            np.where(sigma > 0, sigma, np.nan),
-            color=color,
-            label=f"{name}: " + r"$\sigma_{min}$" + f" (min rank {rep.min_rank} at the samples)",
+    shown = [
+        (report, spec, None if verdicts is None else verdicts[k],
+         None if curves is None else _finite(curves[k]))
+        for k, (report, spec) in enumerate(zip((ctrb_report, obsv_report), _RANK_AXES,
+                                               strict=True))
+        if report is not None
+    ]
+    fig = Figure(figsize=(7.5, 3.0 + 2.4 * len(shown)))
+    axes = np.atleast_1d(fig.subplots(max(len(shown), 1), 1, sharex=True, squeeze=False)[:, 0])
+    words = []
+    for ax, (report, (name, label, color), verdict, s) in zip(axes, shown, strict=False):
+        what = "the verdict's scaling" if s is not None else "the report's scaling"
+        if s is None:
+            s = rank_margin_curve(report, t)
+        ax.axhline(0.0, color="0.5", linewidth=0.9)
+        ax.plot(t, s, color=color, linewidth=1.5,
+                label=rf"s(t) = sign(det {name}) $\sigma_{{min}}$ / $\sigma_{{ref}}$ ({what})")
+        if verdict is not None:
+            words.append(rank_verdict_text(verdict, label))
+            if verdict.uniform:  # where the scan found the smallest |s|: the margin
+                near = s[np.argmin(np.abs(t - verdict.worst_time))]
+                ax.plot([verdict.worst_time], [np.copysign(verdict.margin, near)], marker="v",
+                        color="k", markersize=6, ls="",
+                        label=f"margin {verdict.margin:.3g} (smallest |s|) at t = "
+                        f"{verdict.worst_time:.4g} s")
+            for k, at in enumerate(verdict.singular_times):
+                ax.axvline(at, color=_DIVERGED, linestyle="--", linewidth=1.1, zorder=1)
+                ax.plot([at], [0.0], marker="o", color=_DIVERGED, markersize=5, ls="",
+                        label=(f"rank loss located ({len(verdict.singular_times)}: t = "
+                               + ", ".join(f"{x:.4g}" for x in verdict.singular_times)
+                               + " s)") if k == 0 else None)
+        finite = s[np.isfinite(s)]
+        top = max(float(np.max(np.abs(finite), initial=0.0)), 1e-12)
+        ax.set_ylim(min(-0.08 * top, 1.08 * float(np.min(finite, initial=0.0))), 1.08 * top)
+        ax.set_ylabel(f"s(t) of {name}  [unit-free]")
+        ax.set_title(
+            f"{'controllability' if name == 'C' else 'observability'} matrix {name}(t)",
+            fontsize=9.5, loc="left",
         )
-        tol = _finite(np.broadcast_to(rep.rank_tol, t.shape))
-        top.semilogy(
-            t, tol, color=color, linestyle=":", linewidth=1.0, label=f"{name}: rank tolerance"
-        )
-        det = np.abs(_finite(np.broadcast_to(rep.det, t.shape)))
-        bottom.semilogy(t, np.where(det > 0, det, np.nan), color=color, label=f"|det {name}|")
-    top.set_ylabel(r"scaled $\sigma_{min}$")
-    bottom.set_ylabel("|det| (unscaled)")
-    bottom.set_xlabel("time t [s]")
-    verdict_text = "full rank at every t ⇔ uniformly controllable / observable"
-    if verdicts is not None:
-        _mark_rank_losses((top, bottom), verdicts)
-        words = [
-            f"{'' if v.uniform else 'not '}{label}"
-            + ("" if v.uniform else f" ({len(v.singular_times)} rank losses)")
-            for v, label in zip(verdicts, ("controllable", "observable"), strict=True)
-        ]
-        verdict_text = f"verdict on [0, {t[-1]:g}] s: " + ", ".join(words)
-    for ax in (top, bottom):
-        ax.grid(True, which="both", alpha=0.3)
+        ax.grid(True, alpha=0.3)
         _time_axis(ax, t)
-        _mark_maneuver(ax, times, label=ax is top)
+        _mark_maneuver(ax, times, label=ax is axes[0])
         ax.legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("time t [s]")
+    verdict_text = (
+        "full rank at every t <=> uniformly controllable / observable"
+        if not words else f"verdict on [0, {t[-1]:g}] s: " + "\n".join(words)
+    )
     return _finish(
         fig,
         "Silverman–Meadows rank tests along the nominal (section 4, linearization eq. (8))\n"
         + verdict_text,
     )
-
-
-def _mark_rank_losses(axes, verdicts) -> None:
-    """Vertical lines at the located rank losses of C(t) (blue) and O(t) (green)."""
-    for verdict, color, name in zip(
-        verdicts, ("tab:blue", "tab:green"), ("C", "O"), strict=True
-    ):
-        for k, at in enumerate(verdict.singular_times):
-            for ax in axes:
-                ax.axvline(
-                    at,
-                    color=color,
-                    linestyle="--",
-                    linewidth=1.2,
-                    label=f"rank loss of {name}(t)" if (k == 0 and ax is axes[0]) else None,
-                )
 
 
 _GAIN_UNITS = {

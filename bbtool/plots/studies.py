@@ -23,7 +23,8 @@ from ..parameters import Maneuver
 from ..poles import format_pole
 from ..scenarios import CONVERGENCE_TOLERANCE
 from ..sweep import OUTCOMES
-from .style import styled
+from .closed_loop import _rig_note
+from .style import NEUTRAL_GREY, OKABE_ITO, styled
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -35,7 +36,39 @@ if TYPE_CHECKING:
 
 __all__ = ["figure_sweep", "figure_atlas", "figure_compare", "figure_montecarlo"]
 
-_OUTCOME_COLORS = ("#c0392b", "#f0b429", "#2e8b57")  # diverged, not converged, converged
+#: Colours of the outcomes diverged, not converged, converged (Okabe-Ito).
+_OUTCOME_COLORS = (OKABE_ITO["vermillion"], OKABE_ITO["yellow"], OKABE_ITO["bluish green"])
+
+
+def _outcome_handles(counts=None) -> list:
+    """Legend patches of the three outcomes (converged first), with counts if given."""
+    from matplotlib.patches import Patch
+
+    return [
+        Patch(color=_OUTCOME_COLORS[code], label=OUTCOMES[code]
+              + ("" if counts is None else f" ({counts[code]})"))
+        for code in (2, 1, 0)
+    ]
+
+
+def conditions(scenario, spreads=()) -> str:
+    """How the simulated plant differs from the design: the rig (actual plant, noise,
+    saturation, disturbance), integral action and Monte Carlo spreads; or "ideal plant
+    (no mismatch, no noise)".  For the titles of the study figures."""
+    rig = _rig_note(scenario)
+    vary = f"mismatch: plants drawn within {' '.join(spreads)}" if spreads else ""
+    noise = getattr(getattr(scenario, "rig", None), "noise_std", 0.0) or 0.0
+    parts = [p for p in (vary, rig) if p]
+    if not parts:
+        return "ideal plant (no mismatch, no noise)"
+    if noise == 0.0:
+        parts.append("no noise")
+    return "; ".join(parts)
+
+
+def _design_text(scenario) -> str:
+    """ "state feedback, paper design" (the controller and the gain design)."""
+    return f"{scenario.controller} feedback, {scenario.design} design"
 
 
 def _edges(values: np.ndarray) -> np.ndarray:
@@ -63,7 +96,6 @@ def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
 
     fig = Figure(figsize=figsize, layout="constrained")
     ax_outcome, ax_error = fig.subplots(1, 2, sharey=True)
@@ -72,10 +104,7 @@ def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
     norm = BoundaryNorm([-0.5, 0.5, 1.5, 2.5], cmap.N)
     ax_outcome.pcolormesh(xe, ye, result.grid(result.outcome), cmap=cmap, norm=norm)
     counts = {code: int(np.sum(result.outcome == code)) for code in OUTCOMES}
-    handles = [
-        Patch(color=_OUTCOME_COLORS[code], label=f"{OUTCOMES[code]} ({counts[code]})")
-        for code in (2, 1, 0)
-    ]
+    handles = _outcome_handles(counts)
     default = _default_deviation(result, xe, ye)
     handles.append(Line2D([], [], marker="+", color="k", ls="", mew=2, label="nominal x*(0)"))
     if default is not None:
@@ -83,7 +112,7 @@ def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
         handles.append(
             Line2D([], [], marker="*", color="w", mec="k", ls="", markersize=11, label=label)
         )
-    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=9)
+    contour = False
     ax_outcome.set_title(
         f"outcome at t = {result.t_end:g} s: {100 * result.converged.mean():.1f}% converged",
         fontsize=10,
@@ -99,9 +128,16 @@ def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
     mesh = ax_error.pcolormesh(xe, ye, grid_error, cmap="viridis", vmin=vmin, vmax=vmax)
     if result.r0.size > 1 and result.theta0.size > 1 and finite.size:
         grid_filled = result.grid(np.where(np.isfinite(error), error, vmax + 1.0))
-        ax_error.contour(result.r0, result.theta0, grid_filled, levels=[0.0], colors="k")
+        lines = ax_error.contour(result.r0, result.theta0, grid_filled, levels=[0.0],
+                                 colors="k")
+        contour = bool(lines.allsegs and any(len(seg) for seg in lines.allsegs[0]))
+    if contour:
+        handles.append(Line2D([], [], color="k", label="error = tolerance (right; inside: "
+                              "within the tolerance)"))
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 3),
+               fontsize=9)
     bar = fig.colorbar(mesh, ax=ax_error)
-    bar.set_label("log10 max window error / tolerance  (< 0: within)")
+    bar.set_label("log10 (max window error / tolerance)  [< 0: within]")
     ax_error.set_title(
         f"tracking error over [{max(0.0, result.t_end - SETTLING_WINDOW):g}, "
         f"{result.t_end:g}] s (grey: diverged)",
@@ -123,7 +159,7 @@ def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
     )
     lqr = sc.design == "lqr"  # no poles: the time-varying LQR and Kalman-Bucy filter
     poles = ", ".join(format_pole(p) for p in sc.poles)
-    setting = "time-varying LQR" if lqr else f"poles {poles}"
+    setting = f"{sc.design} design, " + ("time-varying LQR" if lqr else f"poles {poles}")
     extra = ""
     if sc.controller == "output":
         observer = ", ".join(format_pole(p) for p in sc.observer_poles)
@@ -138,7 +174,7 @@ def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
     fig.suptitle(
         f"Region of attraction, {what}: {setting}{extra}\n"
         f"maneuver r* {mv.r_init:g} -> {mv.r_final:g} m on [{mv.t_i:g}, {mv.t_f:g}] s; "
-        f"{result.outcome.size} runs",
+        f"{result.outcome.size} runs; {conditions(sc)}",
         fontsize=10,
     )
     return fig
@@ -157,13 +193,13 @@ def _default_deviation(result: SweepResult, xe, ye):
 #: Region colours: first failed criterion (infeasible, singular design, rank loss, gains
 #: too large, not converged) and "passes everything".
 _REGIONS = (
-    ("infeasible planning", "#bdbdbd"),
-    ("singular design", "#6a3d9a"),
-    ("rank loss (not uniformly ctrb./obsv.)", "#e31a1c"),
+    ("infeasible planning", NEUTRAL_GREY),
+    ("singular design", OKABE_ITO["sky blue"]),
+    ("rank loss (not uniformly ctrb./obsv.)", OKABE_ITO["vermillion"]),
     (None, None),  # observable: merged with controllable
-    ("gains above bound", "#ff7f00"),
-    ("does not converge", "#fdbf6f"),
-    ("passes everything", "#33a02c"),
+    ("gains above bound", OKABE_ITO["blue"]),
+    ("does not converge", OKABE_ITO["yellow"]),
+    ("passes everything", OKABE_ITO["bluish green"]),
 )
 
 
@@ -203,14 +239,17 @@ def figure_atlas(result: AtlasResult, *, paper=(0.3, 3.5), figsize=(7.5, 5.8)) -
     ax.set_title(
         f"Maneuver atlas from r_init = {result.maneuver.r_init:g} m: {result.controller} "
         f"feedback, {result.design} design, max_gain {result.max_gain:g}\n"
-        f"{int(result.passes.sum())} of {result.passes.size} maneuvers pass every criterion",
+        f"{int(result.passes.sum())} of {result.passes.size} maneuvers pass every criterion; "
+        "ideal plant (no mismatch, no noise)",
         fontsize=10,
     )
     fig.legend(handles=handles, loc="outside lower center", ncol=3, fontsize=8)
     return fig
 
 
-_COLORS = {"paper": "C0", "ltv": "C1", "lqr": "C2"}
+_COLORS = {
+    "paper": OKABE_ITO["blue"], "ltv": OKABE_ITO["orange"], "lqr": OKABE_ITO["reddish purple"]
+}
 
 
 @styled
@@ -263,14 +302,17 @@ def figure_compare(comparison: DesignComparison, *, figsize=None):
             ax.set_xlabel("r(0) - r*(0) [m]")
             if i == 0:
                 ax.set_ylabel("theta(0) - theta*(0) [rad]")
+        fig.legend(handles=_outcome_handles(), loc="outside lower center", ncol=3, fontsize=9)
     sc = comparison.scenarios[designs[0]]
     mv = sc.maneuver
     kind = "state feedback" if sc.controller == "state" else "output feedback"
     fig.suptitle(
-        f"Designs compared, {kind}, x(0) = ({', '.join(f'{v:g}' for v in sc.plant_x0)}); "
-        f"r* {mv.r_init:g} -> {mv.r_final:g} m on [{mv.t_i:g}, {mv.t_f:g}] s"
+        f"Designs {', '.join(designs)} compared, {kind}, x(0) = "
+        f"({', '.join(f'{v:g}' for v in sc.plant_x0)}); "
+        f"r* {mv.r_init:g} -> {mv.r_final:g} m on [{mv.t_i:g}, {mv.t_f:g}] s; "
+        f"responses: {conditions(sc)}"
         + _mismatch_line(comparison.rows)
-        + ("\nregions of attraction at t_end (green converged, amber not, red diverged)"
+        + ("\nregions of attraction at t_end on the ideal plant (colours: legend below)"
            if with_sweeps else ""),
         fontsize=10,
     )
@@ -287,8 +329,8 @@ def _mismatch_line(rows) -> str:
         return ""
     shown = ", ".join(f"{d} {100 * f:.0f} %" for d, f in fractions if f is not None)
     return (
-        f"\nconverged on {MISMATCH_RUNS} mismatched plants ({' '.join(MISMATCH_SPREADS)}): "
-        f"{shown}"
+        f"\nconverged on {MISMATCH_RUNS} mismatched plants ({' '.join(MISMATCH_SPREADS)}, "
+        f"no noise): {shown}"
     )
 
 
@@ -333,6 +375,14 @@ def figure_montecarlo(result: MonteCarloResult) -> Figure:
     )
     band.legend(loc="lower left", fontsize=8)
     _final_error_histogram(hist, result)
+    study = result.study
+    sc = study.scenario
+    sampled = "" if study.sample_time is None else f", sampled at {study.sample_time:g} s"
+    fig.suptitle(
+        f"Monte Carlo: {_design_text(sc)}{sampled}; seed {study.seed}\n"
+        f"{conditions(sc, tuple(summary['vary']))}",
+        fontsize=10,
+    )
     return fig
 
 

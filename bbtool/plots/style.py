@@ -20,7 +20,22 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any, TypeVar
 
-__all__ = ["figure_style", "styled", "figure_formats"]
+__all__ = ["figure_style", "styled", "figure_formats", "OKABE_ITO", "NEUTRAL_GREY"]
+
+#: The colour-blind-safe palette of Okabe and Ito ("Color Universal Design", 2008), by name:
+#: the colours of categories (outcomes, atlas regions) in bbtool's figures.
+OKABE_ITO = {
+    "orange": "#E69F00",
+    "sky blue": "#56B4E9",
+    "bluish green": "#009E73",
+    "yellow": "#F0E442",
+    "blue": "#0072B2",
+    "vermillion": "#D55E00",
+    "reddish purple": "#CC79A7",
+    "black": "#000000",
+}
+#: A light grey for "nothing to show" (infeasible maneuvers), apart from every colour above.
+NEUTRAL_GREY = "#DDDDDD"
 
 #: rcParams that describe the session rather than the figure (matplotlib's style blacklist).
 _SESSION_KEYS = frozenset(

@@ -46,11 +46,13 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import control as ct
 import numpy as np
 
 from ..errors import ParameterError
+from ..response import LoopResponse, loop_response, reference_of
 from .divergence import THETA_LIMIT, DivergenceCriterion
 from .fused import EvaluationPlan, fused
 from .grid import cached_grid, default_pilots, on_grid, pilot_classes
@@ -124,6 +126,9 @@ class BatchResponse:
     nfev: int = 0
     attempts: int = 0
     sysname: str = field(default="batch")
+    #: The ball reference the members track (:func:`bbtool.response.reference_of` the
+    #: loop), or None.
+    reference: Any = field(default=None)
     grid: np.ndarray | None = None
     left_grid: np.ndarray | None = None
     grids: tuple = ()
@@ -148,7 +153,7 @@ class BatchResponse:
         """One output at each member's ``final_time``, shape (B,)."""
         return self.final_outputs[:, self.output_labels.index(name)]
 
-    def response(self, i: int) -> ct.TimeResponseData:
+    def response(self, i: int) -> LoopResponse:
         """Member ``i`` as :func:`bbtool.diagram.simulate` returns a single run.
 
         A diverged member is cut at its divergence time (samples up to it are kept), and
@@ -166,10 +171,13 @@ class BatchResponse:
             issiso=False,
             title=f"Batch member {i} of {self.sysname}",
         )
-        resp.diverged = bool(self.diverged[i])
-        resp.diverged_at = float(self.diverged_at[i]) if self.diverged[i] else None
-        resp.divergence = self.divergence[i]
-        return resp
+        return loop_response(
+            resp,
+            diverged=bool(self.diverged[i]),
+            diverged_at=float(self.diverged_at[i]) if self.diverged[i] else None,
+            divergence=self.divergence[i],
+            reference=self.reference,
+        )
 
 
 def batch_initial_states(loop, nominal, x0, xhat0=None, t0: float = 0.0) -> np.ndarray:
@@ -579,6 +587,7 @@ def _response(plan, params, runs: Runs, runner, grids, grid_index) -> BatchRespo
         nfev=runner.nfev,
         attempts=runner.attempts,
         sysname=plan.loop.name,
+        reference=reference_of(plan.loop),
         grid=grids[-1] if grids else None,
         left_grid=runs.left_grid,
         grids=tuple(grids),
