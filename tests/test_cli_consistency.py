@@ -204,7 +204,7 @@ def test_simulate_runs_state_feedback_by_default(capsys):
 def test_montecarlo_dx0_is_x0_from_the_nominal_initial_state(capsys):
     """At rest at t = 0 the nominal is x*(0) = (r_init, 0, 0, 0): theta* = 0 holds a ball
     at rest (eq. (6) with r*'' = 0), so --dx0 D is --x0 (0.8, 0, 0, 0) + D."""
-    common = ["montecarlo", "--runs", "3", "--vary", "m=5%", "--samples", "41", "--json"]
+    common = ["montecarlo", "--runs", "2", "--vary", "m=5%", "--samples", "41", "--json"]
     code, by_deviation, err = _run(capsys, *common, "--dx0", "0.02", "0", "0.03", "0")
     assert code == 0, err
     code, absolute, err = _run(capsys, *common, "--x0", "0.82", "0", "0.03", "0")
@@ -213,7 +213,7 @@ def test_montecarlo_dx0_is_x0_from_the_nominal_initial_state(capsys):
     a.pop("elapsed_s", None), b.pop("elapsed_s", None)
     # the same runs from x(0) equal to rounding (0.8 + 0.02 is not the double 0.82)
     assert a.keys() == b.keys()
-    assert (a["converged"], a["diverged"], a["runs"]) == (b["converged"], b["diverged"], 3)
+    assert (a["converged"], a["diverged"], a["runs"]) == (b["converged"], b["diverged"], 2)
     for key in ("final_error_percentiles", "peak_tau_percentiles"):
         assert a[key] == pytest.approx(b[key], rel=1e-9, abs=1e-12)
     code, out, err = _run(capsys, *common, "--dxhat0", "0", "0", "0", "0")

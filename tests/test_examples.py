@@ -166,7 +166,8 @@ def check_explore(probe, outputs, out_dir):
                                   "t_f - t_i [s]", "design", "controller"]
     # the callback ran the run it was asked for: x(0) = x*(0) + (0.05, 0, 0, 0)
     run = summary["run"]
-    assert run["poles"] == [-3.0] * 4 and run["axes"] == 4
+    # plot_tracking: r, theta, tau and the two tracking errors, each on its own axes
+    assert run["poles"] == [-3.0] * 4 and run["axes"] == 5
     assert run["x0"] == pytest.approx([0.85, 0.0, 0.0, 0.0], abs=1e-12)
     assert run["r0"] == pytest.approx(0.85, abs=1e-12)
     assert run["r_final"] == pytest.approx(0.3, abs=5e-3)

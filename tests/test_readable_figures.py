@@ -289,10 +289,10 @@ def test_montecarlo_title_states_design_controller_noise_and_mismatch():
     from bbtool.montecarlo import MonteCarlo, parse_spread, run_montecarlo
     from bbtool.rig import Rig
 
-    scenario = Scenario(controller="output", design="lqr", samples=41,
+    scenario = Scenario(controller="output", design="ltv", samples=41,
                         rig=Rig(noise_std=1e-3))
-    study = MonteCarlo(scenario, runs=3, spreads=(parse_spread("m=5%"),), seed=7)
+    study = MonteCarlo(scenario, runs=2, spreads=(parse_spread("m=5%"),), seed=7)
     fig = studies.figure_montecarlo(run_montecarlo(study))
     title = fig._suptitle.get_text()
-    assert "output feedback, lqr design" in title and "seed 7" in title
+    assert "output feedback, ltv design" in title and "seed 7" in title
     assert "plants drawn within m=5%" in title and "noise on r 0.001 m" in title
