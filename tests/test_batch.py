@@ -259,14 +259,23 @@ def test_the_grid_of_one_pilot_is_scipys_step_sequence(setup):
     x0 = initial_state(loop, nominal, (0.9, 0.0, 0.1, 0.0))
     grid = step_grid(loop, [0.0, 8.0], pilots=x0[None])
     system = fused(loop)
-    sol = solve_ivp(
-        lambda t, x: system.plan.rhs(t, x, np.zeros(0), system.params),
-        (0.0, 8.0), x0, method="RK45", rtol=1e-8, atol=1e-10,
-    )  # fmt: skip
-    assert abs(grid.size - sol.t.size) <= 2
+    def scipy_steps(scale=1.0):
+        return solve_ivp(
+            lambda t, x: scale * system.plan.rhs(t, x, np.zeros(0), system.params),
+            (0.0, 8.0), x0, method="RK45", rtol=1e-8, atol=1e-10,
+        ).t  # fmt: skip
+
+    steps = scipy_steps()
+    assert abs(grid.size - steps.size) <= 2
     assert grid[0] == 0.0 and grid[-1] == 8.0
-    assert grid[1] == pytest.approx(sol.t[1], rel=1e-12)  # scipy's initial step
-    assert np.allclose(grid[:10], sol.t[:10], rtol=1e-7, atol=0)
+    assert grid[1] == pytest.approx(steps[1], rel=1e-12)  # scipy's initial step
+    # The error estimate is a difference of nearly equal sums, so the step times move with
+    # the rounding of the right-hand side: scipy's own sequence, with the right-hand side
+    # scaled by 1 + 2 ulp, moves by about 1e-7 relative.  bbtool's stage sums round
+    # differently from scipy's np.dot; its grid must stay within that sensitivity.
+    n = 40
+    sensitivity = np.max(np.abs(scipy_steps(1.0 + 4.5e-16)[1:n] / steps[1:n] - 1.0))
+    assert np.max(np.abs(grid[1:n] / steps[1:n] - 1.0)) <= 10.0 * sensitivity + 1e-12
     # the grid depends on the pilots, never on the batch
     X0 = batch_initial_states(loop, nominal, _spread(nominal, [(0.3, -0.5), (0.0, 0.0)]))
     res = simulate_batch(loop, TIMES, X0, pilots=x0[None])
