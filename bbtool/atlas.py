@@ -363,7 +363,7 @@ class AtlasTask:
 
 
 def atlas_chunk(task: AtlasTask, start: int, stop: int) -> dict[str, np.ndarray]:
-    """The chunk function of the atlas: the criteria of rows ``start .. stop-1``.
+    """The chunk function of the atlas: the criteria of rows ``start`` to ``stop - 1``.
 
     Criteria 1-4 maneuver by maneuver, then one batch (:func:`converged_runs`) for the
     closed loops of all maneuvers of the chunk that get that far, integrated to the end of

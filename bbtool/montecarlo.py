@@ -198,7 +198,7 @@ class MonteCarlo:
 
 
 def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]:
-    """Runs ``start .. stop - 1`` of a study: one entry per column, one row per run.
+    """Runs ``start`` to ``stop - 1`` of a study: one entry per column, one row per run.
 
     Columns: ``run`` (index), the plant parameters ``m, R, J, J_B, g``, ``converged``,
     ``diverged``, ``diverged_at`` [s], ``t_stop`` [s], ``r_error``, ``theta_error``

@@ -416,7 +416,7 @@ def _scenario_loop(scenario: Scenario):
 
 
 def sweep_chunk(task: SweepTask, start: int, stop: int) -> dict[str, np.ndarray]:
-    """The chunk function of a sweep: classify runs ``start .. stop-1`` (one batch).
+    """The chunk function of a sweep: classify runs ``start`` to ``stop - 1`` (one batch).
 
     Each run's row depends on its own initial state only (bbtool.sim.batch integrates every
     member with its own step size), so any chunking gives the same bits.

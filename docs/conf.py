@@ -1,9 +1,19 @@
 """Sphinx configuration of the bbtool documentation site.
 
 Build from the repository root with ``python -m sphinx -W -b html docs docs/_build/html``
-(``pip install '.[docs]'`` first).  The API reference is autodoc + numpydoc, the gallery is
-sphinx-gallery over ``examples/`` (only the fast scripts are executed), and the notebook
-``examples/explore.ipynb`` is rendered by myst-nb with its stored outputs (not re-executed).
+(``pip install '.[docs]'`` first; it takes about two minutes on one core, most of it
+executing the gallery's examples and the notebook).
+
+* theme: pydata-sphinx-theme;
+* API reference: one page per module, written at build by ``_ext/bbtool_api.py``
+  (autosummary tables, autodoc, numpydoc), with intersphinx links to python, numpy,
+  scipy, matplotlib and python-control through the inventories shipped in
+  ``_inventories/`` (the build never needs the network);
+* CLI reference: sphinx-argparse on ``bbtool.cli.main.build_parser``;
+* gallery: sphinx-gallery executes every script of ``examples/`` and captures the bare
+  matplotlib ``Figure`` objects bbtool draws (``_ext/bbtool_gallery.py``);
+* notebook: ``examples/explore.ipynb`` is executed by myst-nb at every build (it is stored
+  without outputs), with ``dollarmath`` for its ``$...$`` math.
 """
 
 from __future__ import annotations
@@ -21,6 +31,10 @@ matplotlib.use("Agg")
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(HERE / "_ext"))
+
+import bbtool_api  # noqa: E402
+import bbtool_gallery  # noqa: E402
 
 import bbtool  # noqa: E402
 
@@ -31,25 +45,81 @@ release = version = bbtool.__version__
 
 extensions = [
     "sphinx.ext.autodoc",
+    "sphinx.ext.autosummary",
+    "sphinx.ext.intersphinx",
     "sphinx.ext.mathjax",
     "numpydoc",
     "sphinx_gallery.gen_gallery",
     "myst_nb",
+    "sphinxarg.ext",
 ]
 
-source_suffix = {".rst": "restructuredtext", ".ipynb": "myst-nb"}
-exclude_patterns = ["_build", "auto_examples/*.ipynb", "auto_examples/*.py",
-                    "auto_examples/*.zip", "**.ipynb_checkpoints"]
+source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-nb"}
+exclude_patterns = ["_build", "_ext", "_inventories", "auto_examples/*.ipynb",
+                    "auto_examples/*.py", "auto_examples/*.zip", "**.ipynb_checkpoints"]
 master_doc = "index"
-html_theme = "alabaster"
-html_static_path: list[str] = []
 
-# -- API reference ----------------------------------------------------------------------------
-autodoc_default_options = {"members": True, "member-order": "bysource"}
+# -- theme -------------------------------------------------------------------------------------
+html_theme = "pydata_sphinx_theme"
+html_title = f"bbtool {release}"
+html_static_path: list[str] = []
+html_theme_options = {
+    "navigation_depth": 2,
+    "show_toc_level": 2,
+    "navbar_align": "left",
+    "header_links_before_dropdown": 7,
+    "secondary_sidebar_items": ["page-toc"],
+    "footer_start": ["copyright"],
+    "footer_end": [],
+}
+html_sidebars = {"index": [], "install": [], "quickstart": []}
+html_show_sourcelink = False
+
+# -- MyST (the guides are Markdown, the notebook too) ------------------------------------------
+myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence"]
+myst_heading_anchors = 3
+
+# -- API reference -----------------------------------------------------------------------------
+API_MODULES = bbtool_api.write_api_pages(HERE)
+autosummary_generate = False
+autodoc_default_options = {"member-order": "bysource"}
 autodoc_typehints = "none"  # the numpydoc "Parameters" sections say the types
 numpydoc_show_class_members = False
-numpydoc_xref_param_type = False
+numpydoc_xref_param_type = True  # the types of Parameters / Returns link ...
+numpydoc_xref_ignore = "all"  # ... when they are one of these (or a builtin type)
+numpydoc_xref_aliases = {
+    "TimeResponseData": "control.TimeResponseData",
+    "NonlinearIOSystem": "control.NonlinearIOSystem",
+    "InterconnectedSystem": "control.InterconnectedSystem",
+    "Figure": "matplotlib.figure.Figure",
+    "Axes": "matplotlib.axes.Axes",
+    "ndarray": "numpy.ndarray",
+    "Generator": "numpy.random.Generator",
+    "Path": "pathlib.Path",
+    "PlantParameters": "bbtool.parameters.PlantParameters",
+    "Maneuver": "bbtool.parameters.Maneuver",
+    "NominalTrajectory": "bbtool.planning.NominalTrajectory",
+    "BallBeamLTV": "bbtool.ltv.BallBeamLTV",
+    "StateFeedback": "bbtool.feedback.StateFeedback",
+    "ObserverGains": "bbtool.observer.ObserverGains",
+    "Scenario": "bbtool.scenarios.Scenario",
+    "Rig": "bbtool.rig.Rig",
+    "LQRWeights": "bbtool.lqr.LQRWeights",
+    "KalmanWeights": "bbtool.lqr.KalmanWeights",
+}
 numpydoc_validation_checks: set[str] = set()
+
+# -- intersphinx, offline: the inventories in _inventories/ (see its README) --------------------
+_INV = HERE / "_inventories"
+intersphinx_mapping = {
+    "python": ("https://docs.python.org/3", str(_INV / "python.inv")),
+    "numpy": ("https://numpy.org/doc/stable", str(_INV / "numpy.inv")),
+    "scipy": ("https://docs.scipy.org/doc/scipy", str(_INV / "scipy.inv")),
+    "matplotlib": ("https://matplotlib.org/stable", str(_INV / "matplotlib.inv")),
+    "control": ("https://python-control.readthedocs.io/en/0.10.2", str(_INV / "control.inv")),
+}
+intersphinx_timeout = 1
+intersphinx_disabled_reftypes = ["std:doc"]
 
 _LITERAL = re.compile(r"(``.*?``)")
 _CITATION = re.compile(r"\[([A-Za-z0-9_.-]+)\]_")
@@ -91,19 +161,36 @@ def setup(app) -> None:
     app.connect("autodoc-process-docstring", escape_absolute_values)
 
 
-# -- gallery: examples/*.py; only the scripts that run in seconds are executed -----------------
+# -- gallery: every script of examples/ is executed; bbtool's bare Figures are captured --------
+bbtool_gallery.track_figures()
 sphinx_gallery_conf = {
     "examples_dirs": str(ROOT / "examples"),
     "gallery_dirs": "auto_examples",
-    "filename_pattern": r"block_diagram\.py$",
+    "filename_pattern": r"\.py$",  # execute them all (about a minute on one core)
     "ignore_pattern": r"__init__\.py",
+    "image_scrapers": ("bbtool_gallery.figure_scraper",),
+    "reset_modules": ("bbtool_gallery.reset_figures",),
+    "reset_argv": "bbtool_gallery.output_argv",
     "download_all_examples": False,
     "remove_config_comments": True,
     "within_subsection_order": "FileNameSortKey",
+    "abort_on_example_error": True,
+    "show_memory": False,
+    "write_computation_times": False,
 }
 
-# -- the notebook, rendered with its stored outputs -------------------------------------------
-nb_execution_mode = "off"
+# -- the notebook, executed at every build ------------------------------------------------------
+nb_execution_mode = "force"
+#: BBTOOL_DOCS_FAST=1 skips executing the gallery and the notebook (for editing the prose
+#: only; the published build and the tests execute both)
+FAST = os.environ.get("BBTOOL_DOCS_FAST") == "1"
+if FAST:
+    nb_execution_mode = "off"
+    sphinx_gallery_conf["filename_pattern"] = r"^$"
+nb_execution_timeout = 300
+nb_execution_raise_on_error = True
+nb_execution_show_tb = True
+nb_merge_streams = True
 _NOTEBOOKS = HERE / "notebooks"
 _NOTEBOOKS.mkdir(exist_ok=True)
 shutil.copyfile(ROOT / "examples" / "explore.ipynb", _NOTEBOOKS / "explore.ipynb")

@@ -1,12 +1,13 @@
 """The documentation site builds with warnings as errors, and says what it should.
 
-``sphinx-build -W`` runs in a subprocess on a copy of ``docs/`` and ``examples/`` in a
-temporary directory (the gallery and the notebook copy are generated into the source
-tree, which must stay clean).  The assertions read the HTML: the API reference documents
-the public functions, the paper pages link equations to them, the gallery and the
-notebook are there.
+``sphinx -W`` runs once per test session, in a subprocess, on a copy of ``docs/`` and
+``examples/`` in a temporary directory (the API pages, the gallery and the notebook copy
+are generated into the source tree, which must stay clean).  The build executes every
+example and the notebook (about a minute and a half on one core).  The assertions read
+the HTML.
 """
 
+import importlib.util
 import os
 import re
 import shutil
@@ -17,44 +18,107 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-GENERATED = ("_build", "auto_examples", "notebooks", "sg_execution_times.rst")
+GENERATED = ("_build", "auto_examples", "notebooks", "sg_execution_times.rst", "api")
 
-pytest.importorskip("sphinx")
-pytest.importorskip("numpydoc")
-pytest.importorskip("sphinx_gallery")
-pytest.importorskip("myst_nb")
+for module in ("sphinx", "numpydoc", "sphinx_gallery", "myst_nb", "sphinxarg",
+               "pydata_sphinx_theme"):
+    pytest.importorskip(module)
 
 
-@pytest.fixture(scope="module")
-def site(tmp_path_factory):
+@pytest.fixture(scope="session")
+def build(tmp_path_factory):
+    """``(html directory, temporary source tree)`` of one build of the site."""
     work = tmp_path_factory.mktemp("docs")
     shutil.copytree(ROOT / "docs", work / "docs", ignore=shutil.ignore_patterns(*GENERATED))
     shutil.copytree(ROOT / "examples", work / "examples")
     env = dict(os.environ, MPLBACKEND="Agg")
+    env.pop("BBTOOL_DOCS_FAST", None)
+    env.pop("BBTOOL_EXAMPLES_OUT", None)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
     html = work / "html"
     done = subprocess.run(
         [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
          str(work / "docs"), str(html)],
-        env=env, capture_output=True, text=True, timeout=300,
+        env=env, capture_output=True, text=True, timeout=600,
     )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    return html
+    return html, work
+
+
+@pytest.fixture(scope="session")
+def site(build):
+    return build[0]
 
 
 def text(path: Path) -> str:
     return path.read_text(encoding="utf-8")
 
 
-def test_api_reference_documents_the_public_functions(site):
-    api = text(site / "api.html")
+def visible(html: str) -> str:
+    """The text of a page without its tags, scripts and styles."""
+    html = re.sub(r"<(script|style)\b.*?</\1>", "", html, flags=re.S)
+    return re.sub(r"<[^>]+>", "", html)
+
+
+def images(html: str) -> list[str]:
+    return re.findall(r'<img[^>]*\ssrc="([^"]+)"', html)
+
+
+def api_generator():
+    """``docs/_ext/bbtool_api.py``, the generator of the API pages."""
+    spec = importlib.util.spec_from_file_location("bbtool_api", ROOT / "docs" / "_ext" /
+                                                  "bbtool_api.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_api_has_one_page_per_module_with_its_table(site):
+    modules = api_generator().all_modules()
+    assert "bbtool.diagram" in modules and "bbtool.sim.batch" in modules
+    for name in modules:
+        page = site / "api" / f"{name}.html"
+        assert page.exists(), name
+    sweep = text(site / "api" / "bbtool.sweep.html")
+    assert 'class="autosummary' in sweep  # the table of contents of the module
+    assert re.search(r'<a class="reference internal" href="#bbtool\.sweep\.run_sweep"', sweep)
     for name in ("bbtool.exact.exact_angle", "bbtool.diagram.simulate",
                  "bbtool.planning.NominalTrajectory", "bbtool.plots.closed_loop.plot_tracking",
                  "bbtool.silverman.controllability_report", "bbtool.plots.planning.figure_2"):
-        assert f'id="{name}"' in api, name
-    # numpydoc rendered the sections, and |theta| is an absolute value, not a substitution
-    assert "Parameters" in api and "Returns" in api
-    assert "|theta|" in re.sub(r"<[^>]+>", "", api)
+        module = name.rsplit(".", 1)[0]
+        assert f'id="{name}"' in text(site / "api" / f"{module}.html"), name
+
+
+def test_api_documents_every_name_once(site):
+    ids: dict[str, str] = {}
+    for page in sorted((site / "api").glob("*.html")):
+        for name in re.findall(r'<dt class="sig sig-object py" id="([^"]+)"', text(page)):
+            assert name not in ids, f"{name} documented in {ids.get(name)} and {page.name}"
+            ids[name] = page.name
+    assert len(ids) > 300
+    # the package page lists what it re-exports, linking to where it is documented
+    package = text(site / "api" / "bbtool.html")
+    assert 'href="bbtool.diagram.html#bbtool.diagram.simulate"' in package
+    assert "id=\"bbtool.simulate\"" not in package
+
+
+def test_api_pages_render_numpydoc_and_no_literal_options(site):
+    for page in sorted((site / "api").glob("*.html")):
+        shown = visible(text(page))
+        for option in ("no-members:", ":members:", ":show-inheritance:", ".. auto",
+                       ":undoc-members:"):
+            assert option not in shown, (page.name, option)
+    diagram = text(site / "api" / "bbtool.diagram.html")
+    assert "Parameters" in diagram and "Returns" in diagram
+    assert "|theta|" in visible(diagram)  # |theta| is an absolute value, not a substitution
+
+
+def test_api_links_to_python_control_numpy_and_matplotlib(site):
+    pages = "".join(text(p) for p in (site / "api").glob("*.html"))
+    for target in ("https://python-control.readthedocs.io/en/0.10.2/generated/control.",
+                   "https://matplotlib.org/stable/api/_as_gen/matplotlib.figure.Figure.html",
+                   "https://numpy.org/doc/stable/reference/generated/numpy.ndarray.html"):
+        assert f'href="{target}' in pages, target
 
 
 @pytest.mark.parametrize(
@@ -72,12 +136,76 @@ def test_each_paper_section_links_its_equations_to_functions(site, page, targets
     html = text(site / "paper" / f"{page}.html")
     assert re.search(r"eq\. \(\d\)", html)
     for target in targets:
-        assert f'href="../api.html#{target}"' in html, target
+        module = target.rsplit(".", 1)[0]
+        assert f'href="../api/{module}.html#{target}"' in html, target
 
 
-def test_gallery_and_notebook_are_rendered(site):
+def test_every_gallery_page_has_a_figure_and_a_real_thumbnail(site):
+    examples = sorted(p.stem for p in (ROOT / "examples").glob("*.py"))
     gallery = text(site / "auto_examples" / "index.html")
-    assert "block_diagram" in gallery and "rank_checks" in gallery
+    for name in examples:
+        page = text(site / "auto_examples" / f"{name}.html")
+        figures = [src for src in images(page) if f"sphx_glr_{name}_" in src]
+        assert figures, f"the gallery page of {name} shows no figure"
+        for src in figures:
+            assert (site / "auto_examples" / src).resolve().stat().st_size > 10_000, src
+        thumbnail = site / "_images" / f"sphx_glr_{name}_thumb.png"
+        assert f"sphx_glr_{name}_thumb.png" in gallery and thumbnail.exists(), name
+    # thumbnails are the examples' figures, not sphinx-gallery's placeholder
+    assert "no_image" not in gallery
     executed = text(site / "auto_examples" / "block_diagram.html")
     assert "saturating controller: max |tau - tau*|" in executed  # its printed output
-    assert (site / "notebooks" / "explore.html").exists()
+
+
+def test_notebook_page_is_executed_with_math_and_images(site):
+    page = text(site / "notebooks" / "explore.html")
+    # the $...$ of the markdown cells are math, not literal dollars
+    assert page.count('class="math notranslate nohighlight"') >= 10
+    assert "$t_f - t_i$" not in visible(page)
+    assert "mathjax" in page.lower()
+    sections = re.split(r'<section id="', page)[1:]
+    named = {s.split('"', 1)[0]: s for s in sections}
+    assert {"maneuver-duration", "pole-locations", "designs-compared", "explore"} <= set(named)
+    # every section shows what its code cells computed (the build executed the notebook)
+    assert "converged" in visible(named["maneuver-duration"])
+    assert re.search(r"paper\s+True", visible(named["designs-compared"]))
+    assert images(named["designs-compared"]), "the design comparison's figure"
+    assert images(named["explore"]), "the explorer's static fallback"
+    assert len(images(page)) >= 4
+    for src in images(page):
+        assert (site / "notebooks" / src).resolve().exists(), src
+
+
+def test_no_page_contains_a_path_of_the_build_machine(build):
+    site, work = build
+    machine = [str(work), str(ROOT), str(Path.home()), str(Path(sys.executable).parent)]
+    for page in site.rglob("*.html"):
+        html = text(page)
+        for path in machine:
+            assert path not in html, (page.relative_to(site), path)
+        assert not re.search(r"(?<![\w.])/(?:tmp|home|root|work)/\w", visible(html)), page
+
+
+def test_cli_page_lists_every_subcommand_and_option(site):
+    from bbtool.cli.main import SUBCOMMANDS, build_parser, command_name
+
+    page = text(site / "cli.html")
+    names = [command_name(add) for add in SUBCOMMANDS]
+    assert len(names) >= 9
+    for name in names:
+        assert f'<section id="bbtool-{name}"' in page, name
+    simulate = page.split('<section id="bbtool-simulate"', 1)[1].split(
+        '<section id="bbtool-reproduce"', 1)[0]
+    parser = build_parser("simulate")
+    sub = next(a for a in parser._actions if a.dest == "command").choices["simulate"]
+    for action in sub._actions:
+        for option in action.option_strings:
+            if option.startswith("--"):
+                assert option in visible(simulate), option
+
+
+def test_guides_are_collected_by_glob(site):
+    index = text(site / "index.html")
+    for guide in sorted((ROOT / "docs" / "guides").iterdir()):
+        if guide.suffix in (".md", ".rst"):
+            assert f'href="guides/{guide.stem}.html"' in index, guide.name

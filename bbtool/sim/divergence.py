@@ -56,7 +56,7 @@ STEP_COLLAPSE = "the step size collapsed below the spacing of floating-point tim
 
 
 def divergence_sentence(t: float, cause: str) -> str:
-    """``"diverged at t = ... s: <cause>"``, the sentence of ``resp.divergence``."""
+    """``"diverged at t = <time> s: <cause>"``, the sentence of ``resp.divergence``."""
     return f"diverged at t = {t:.4g} s: {cause}"
 
 

@@ -1,0 +1,185 @@
+"""The API reference of the bbtool documentation, one page per module, written at build.
+
+Every module of :mod:`bbtool` (found by walking the package, so a new module gets its page
+without editing the docs; the command line :mod:`bbtool.cli` has its own page, generated
+from the argparse parsers) gets ``api/<module>.rst``: the module docstring, an autosummary
+table of its public names, then each of them once.  A name a module re-exports from
+another module (``bbtool.simulate`` is :func:`bbtool.diagram.simulate`) is listed in a
+table that links to the module that defines it and is not documented again, so no object
+is documented twice.  ``api/index.rst`` lists the modules by layer.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import pkgutil
+from pathlib import Path
+
+#: The layers of the package (see the architecture page), in reading order; modules found
+#: in none of them are listed under "Other modules".
+LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("The package", ("bbtool",)),
+    ("The paper's stages", (
+        "bbtool.parameters", "bbtool.model", "bbtool.taylor", "bbtool.planning",
+        "bbtool.references", "bbtool.optimal", "bbtool.exact", "bbtool.ltv",
+        "bbtool.silverman", "bbtool.poles", "bbtool.gain_schedule", "bbtool.feedback",
+        "bbtool.observer", "bbtool.riccati", "bbtool.lqr", "bbtool.gain_bound",
+        "bbtool.schedule", "bbtool.extrema",
+    )),
+    ("Block diagrams, scenarios and the real rig", (
+        "bbtool.blocks", "bbtool.diagram", "bbtool.scenarios", "bbtool.convergence",
+        "bbtool.integral", "bbtool.rig", "bbtool.sampled", "bbtool.explorer",
+    )),
+    ("Simulation engines", (
+        "bbtool.sim", "bbtool.sim.fused", "bbtool.sim.batch", "bbtool.sim.dopri",
+        "bbtool.sim.grid", "bbtool.sim.members", "bbtool.sim.maneuver_batch",
+        "bbtool.sim.fixed_step", "bbtool.sim.rig_rhs", "bbtool.sim.divergence",
+    )),
+    ("Studies", (
+        "bbtool.sweep", "bbtool.atlas", "bbtool.compare", "bbtool.montecarlo",
+        "bbtool.distributed",
+    )),
+    ("Experiments: the command line as functions", ("bbtool.experiments",)),
+    ("Figures", (
+        "bbtool.plots", "bbtool.plots.planning", "bbtool.plots.closed_loop",
+        "bbtool.plots.studies", "bbtool.plots.animation", "bbtool.plots.style",
+    )),
+    ("Input, output and errors", (
+        "bbtool.config", "bbtool.io", "bbtool.validate", "bbtool.lazy", "bbtool.errors",
+    )),
+)
+
+#: Not in the API reference: the command line (its page is generated from the parsers).
+EXCLUDED_PREFIXES = ("bbtool.cli", "bbtool.__main__")
+
+
+def all_modules() -> list[str]:
+    """Every importable module of bbtool outside :data:`EXCLUDED_PREFIXES`, sorted."""
+    import bbtool
+
+    names = ["bbtool"]
+    for info in pkgutil.walk_packages(bbtool.__path__, "bbtool."):
+        if info.name.startswith(EXCLUDED_PREFIXES) or info.name.rsplit(".", 1)[-1][0] == "_":
+            continue
+        names.append(info.name)
+    return sorted(names)
+
+
+def _public_names(module) -> list[str]:
+    names = getattr(module, "__all__", None)
+    if names is None:
+        names = [n for n in vars(module) if not n.startswith("_")]
+    return list(names)
+
+
+def _documented_data(modname: str) -> set[str]:
+    """Module-level names with a ``#:`` doc comment (what ``automodule :members:`` shows)."""
+    from sphinx.pycode import ModuleAnalyzer
+
+    try:
+        docs = ModuleAnalyzer.for_module(modname).find_attr_docs()
+    except Exception:  # a module without source
+        return set()
+    return {name for (scope, name) in docs if scope == ""}
+
+
+def classify(modname: str) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
+    """``(own, reexported)`` of a module: ``(name, directive)`` of the names it defines,
+    in source order, and ``(name, qualified name of the definition)`` of the names it only
+    re-exports."""
+    module = importlib.import_module(modname)
+    data_docs = _documented_data(modname)
+    own: list[tuple[str, str]] = []
+    reexported: list[tuple[str, str]] = []
+    for name in _public_names(module):
+        try:
+            obj = getattr(module, name)
+        except AttributeError:
+            continue
+        if inspect.ismodule(obj):
+            continue
+        if inspect.isclass(obj) or inspect.isfunction(obj) or inspect.isbuiltin(obj):
+            home = getattr(obj, "__module__", modname)
+            if home != modname:
+                if home.startswith("bbtool"):
+                    reexported.append((name, f"{home}.{obj.__qualname__}"))
+                continue
+            if inspect.isclass(obj):
+                directive = "autoexception" if issubclass(obj, BaseException) else "autoclass"
+            else:
+                directive = "autofunction"
+            own.append((name, directive))
+        elif name in data_docs:
+            own.append((name, "autodata"))
+    order = {name: i for i, name in enumerate(vars(module))}
+    if getattr(module, "__file__", None):
+        try:
+            source = inspect.getsource(module)
+        except OSError:
+            source = ""
+        order = {name: source.find(f"\n{kw}{name}") for name, _ in own
+                 for kw in ("def ", "class ", "") if source.find(f"\n{kw}{name}") >= 0}
+    own.sort(key=lambda item: order.get(item[0], 1 << 30))
+    return own, reexported
+
+
+def module_page(modname: str) -> str:
+    """The reST of ``api/<modname>.rst``."""
+    own, reexported = classify(modname)
+    title = f"``{modname}``"
+    lines = [f".. _api-{modname}:", "", title, "=" * len(title), "",
+             f".. automodule:: {modname}", "", f".. currentmodule:: {modname}", ""]
+    if own:
+        lines += [".. rubric:: Contents", "", ".. autosummary::", ""]
+        lines += [f"   {name}" for name, _ in own]
+        lines.append("")
+    if reexported:  # full names, outside the module (autosummary wants no module prefix)
+        lines += [".. currentmodule:: None", "",
+                  ".. rubric:: Re-exported here, documented where they are defined", "",
+                  ".. autosummary::", ""]
+        lines += [f"   ~{target}" for _, target in reexported]
+        lines += ["", f".. currentmodule:: {modname}", ""]
+    for name, directive in own:
+        lines += [f".. {directive}:: {name}"]
+        if directive in ("autoclass", "autoexception"):
+            lines += ["   :members:", "   :show-inheritance:"]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def index_page(modules: list[str]) -> str:
+    lines = ["API reference", "=============", "",
+             "One page per module, layer by layer (see :doc:`../architecture`); each page",
+             "opens with a table of its public names.  The names most scripts need are also",
+             "importable from ``bbtool`` itself (:doc:`bbtool`).  The command line has its",
+             "own page, :doc:`../cli`.", ""]
+    placed = set()
+    for caption, names in LAYERS:
+        present = [n for n in names if n in modules]
+        placed.update(present)
+        lines += [".. toctree::", "   :maxdepth: 1", f"   :caption: {caption}", ""]
+        lines += [f"   {n}" for n in present] + [""]
+    rest = [n for n in modules if n not in placed]
+    if rest:
+        lines += [".. toctree::", "   :maxdepth: 1", "   :caption: Other modules", ""]
+        lines += [f"   {n}" for n in rest] + [""]
+    return "\n".join(lines)
+
+
+def write_api_pages(docs: Path) -> list[str]:
+    """Write ``docs/api/*.rst`` (only files whose text changed, so rebuilds stay incremental)
+    and return the module names."""
+    target = docs / "api"
+    target.mkdir(exist_ok=True)
+    modules = all_modules()
+    pages = {f"{m}.rst": module_page(m) for m in modules}
+    pages["index.rst"] = index_page(modules)
+    for stale in target.glob("*.rst"):
+        if stale.name not in pages:
+            stale.unlink()
+    for name, text in pages.items():
+        path = target / name
+        if not path.exists() or path.read_text(encoding="utf-8") != text:
+            path.write_text(text, encoding="utf-8")
+    return modules
