@@ -66,8 +66,33 @@ OUTPUT_LOOP_OUTPUTS = (*STATE_LOOP_OUTPUTS, *HAT_SIGNALS)
 def closed_loop(blocks: Sequence, outputs: Sequence[str], name: str = "closed_loop"):
     """Join IO systems by signal name into a closed loop without external inputs.
 
-    ``blocks`` are any ``control`` IO systems whose input and output names match
-    (e.g. bbtool's plant, planner, controller and observer, or replacements of them).
+    Parameters
+    ----------
+    blocks : sequence of NonlinearIOSystem
+        Any ``control`` IO systems whose input and output names match (e.g. bbtool's
+        plant, planner, controller and observer of :mod:`bbtool.blocks`, or replacements
+        of them); every input must be some block's output.
+    outputs : sequence of str
+        The signals the loop outputs, in order (e.g. ``r``, ``r_dot``, ``theta``, ...).
+    name : str
+        The name of the interconnected system.
+
+    Returns
+    -------
+    InterconnectedSystem
+        ``control.interconnect(blocks, inplist=[], outlist=outputs)``: no inputs, the
+        states of the blocks in their order.
+
+    Examples
+    --------
+    >>> import bbtool as bb
+    >>> from bbtool.blocks import planner_system, plant_system, state_feedback_block
+    >>> nominal = bb.NominalTrajectory()
+    >>> blocks = [plant_system(nominal.plant), planner_system(nominal),
+    ...           state_feedback_block(bb.StateFeedback(nominal))]
+    >>> loop = bb.closed_loop(blocks, ["r", "theta", "tau"], name="by_hand")
+    >>> loop.nstates, loop.ninputs, loop.output_labels
+    (4, 0, ['r', 'theta', 'tau'])
     """
     return ct.interconnect(
         list(blocks), inplist=[], outlist=list(outputs), outputs=list(outputs), name=name
@@ -91,8 +116,33 @@ def state_feedback_loop(
     plant : PlantParameters, optional
         The *actual* plant, if it differs from the one the nominal was planned for
         (robustness studies); default ``nominal.plant``.
-    poles, design
-        Passed to :class:`StateFeedback` unless ``feedback`` is given.
+    poles : sequence of 4 float
+        Closed-loop poles [1/s], passed to :class:`StateFeedback` unless ``feedback``
+        is given (default: all at -2, as in the paper).
+    design : {"paper", "ltv", "lqr"}
+        The gain design, passed to :class:`StateFeedback` unless ``feedback`` is given.
+    feedback : StateFeedback, optional
+        The gains k(t) to use (then ``poles`` and ``design`` are not used).
+
+    Returns
+    -------
+    InterconnectedSystem
+        Plant, planner and controller joined by signal name (:func:`closed_loop`): 4
+        states (r, r_dot, theta, theta_dot), no inputs, the outputs r, r_dot, theta,
+        theta_dot, tau and the nominal r_ref ... tau_ref; ``loop.beam_length`` [m] is
+        the plant's.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import bbtool as bb
+    >>> nominal = bb.NominalTrajectory()
+    >>> loop = bb.state_feedback_loop(nominal)
+    >>> loop.nstates, loop.output_labels[:5]
+    (4, ['r', 'r_dot', 'theta', 'theta_dot', 'tau'])
+    >>> resp = bb.simulate(loop, np.linspace(0, 8, 801), [0.9, 0, 0.1, 0])   # Figure 4
+    >>> resp.diverged, round(float(resp.outputs["r"][-1]), 3)
+    (False, 0.3)
     """
     nominal = nominal or NominalTrajectory()
     feedback = feedback or StateFeedback(nominal, poles, design)
@@ -113,7 +163,45 @@ def output_feedback_loop(
     feedback: StateFeedback | None = None,
     observer: ObserverGains | None = None,
 ):
-    """The closed loop of section 4.2: observer from r, tau = tau* - k^T x_hat_delta."""
+    """The closed loop of section 4.2: observer from r, tau = tau* - k^T x_hat_delta.
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory, optional
+        The planned maneuver (default: the paper's plant and maneuver).
+    plant : PlantParameters, optional
+        The *actual* plant, if it differs from the one the nominal was planned for;
+        default ``nominal.plant``.  The observer runs on the design model.
+    poles, observer_poles : sequence of 4 float
+        Controller and observer poles [1/s] (defaults -2 and -5), used unless
+        ``feedback`` / ``observer`` are given.
+    design : {"paper", "ltv", "lqr"}
+        The design of both gains, unless they are given.
+    feedback : StateFeedback, optional
+        The controller gains k(t).
+    observer : ObserverGains, optional
+        The observer gains H(t).
+
+    Returns
+    -------
+    InterconnectedSystem
+        Plant, planner, observer (measuring r and tau) and controller (fed with the
+        estimate): 8 states, the plant's then the observer's incremental estimate, no
+        inputs; the outputs of :func:`state_feedback_loop` and r_hat ... theta_dot_hat.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import bbtool as bb
+    >>> nominal = bb.NominalTrajectory()
+    >>> loop = bb.output_feedback_loop(nominal)
+    >>> loop.nstates, loop.output_labels[-4:]
+    (8, ['r_hat', 'r_dot_hat', 'theta_hat', 'theta_dot_hat'])
+    >>> x0 = bb.initial_state(loop, nominal, x0=[0.85, 0, 0.05, 0])   # Figure 5
+    >>> resp = bb.simulate(loop, np.linspace(0, 8, 401), x0)
+    >>> resp.diverged, abs(float(resp.outputs["r"][-1]) - 0.3) < 5e-3
+    (False, True)
+    """
     nominal = nominal or NominalTrajectory()
     feedback = feedback or StateFeedback(nominal, poles, design)
     observer = observer or ObserverGains(nominal, observer_poles, design)
@@ -174,9 +262,34 @@ def _state_vector(value, name: str, default) -> np.ndarray:
 def initial_state(loop, nominal: NominalTrajectory, x0=None, xhat0=None, t0: float = 0.0):
     """The initial state vector of a loop built by this module.
 
-    ``x0`` is the plant's initial state (default: the nominal state x*(t0)); ``xhat0`` the
-    observer's initial estimate of the full state (default x*(t0), a zero incremental
-    estimate), used only when the loop has an observer.
+    Parameters
+    ----------
+    loop : InterconnectedSystem
+        A loop of :func:`state_feedback_loop` or :func:`output_feedback_loop`.
+    nominal : NominalTrajectory
+        The nominal the loop was built on.
+    x0 : sequence of 4 float, optional
+        The plant's initial state (r [m], r_dot [m/s], theta [rad], theta_dot [rad/s]);
+        default the nominal state x*(t0).
+    xhat0 : sequence of 4 float, optional
+        The observer's initial estimate of the full state (default x*(t0), a zero
+        incremental estimate), used only when the loop has an observer.
+    t0 : float
+        The initial time [s].
+
+    Returns
+    -------
+    ndarray
+        The loop's initial state: x0, then (for output feedback) the observer's
+        incremental estimate xhat0 - x*(t0).
+
+    Examples
+    --------
+    >>> import bbtool as bb
+    >>> nominal = bb.NominalTrajectory()
+    >>> loop = bb.output_feedback_loop(nominal)
+    >>> bb.initial_state(loop, nominal, x0=[0.85, 0, 0.05, 0]).tolist()
+    [0.85, 0.0, 0.05, 0.0, 0.0, 0.0, 0.0, 0.0]
     """
     nominal_x0 = nominal.state(float(t0))
     x = _state_vector(x0, "x0", nominal_x0)
@@ -257,6 +370,24 @@ def simulate(
         :func:`bbtool.plot_tracking` draws r, theta, tau over their nominals and the
         tracking errors; ``resp.to_pandas()`` is a ``DataFrame`` with a ``time`` column
         and one column per output and state (pandas needed).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import bbtool as bb
+    >>> nominal = bb.NominalTrajectory()
+    >>> loop = bb.state_feedback_loop(nominal)
+    >>> resp = bb.simulate(loop, np.linspace(0, 8, 801), [0.9, 0, 0.1, 0])
+    >>> resp.outputs["r"].shape, resp.diverged, resp.diverged_at
+    ((801,), False, None)
+
+    A beam that starts tilted 1.2 rad the wrong way throws the ball off the 1 m beam:
+
+    >>> far = bb.simulate(loop, np.linspace(0, 8, 801), [0.2, 0, -1.2, 0])
+    >>> far.diverged, round(far.diverged_at, 3)
+    (True, 0.518)
+    >>> far.divergence
+    'diverged at t = 0.5178 s: |r| reached the beam-end limit 1 m (the ball left the beam)'
     """
     method = choice(method, "method", SOLVER_METHODS)
     rtol = real_number(rtol, "rtol", positive=True)

@@ -102,6 +102,48 @@ class Scenario:
     ``lqr_weights`` (:class:`bbtool.lqr.LQRWeights`) and ``kalman_weights``
     (:class:`bbtool.lqr.KalmanWeights`) are for ``design="lqr"`` only; None means the
     documented defaults.
+
+    Parameters
+    ----------
+    controller : {"state", "output"}
+        State feedback (section 4.1) or output feedback with the observer (section 4.2).
+    plant : PlantParameters
+        The design plant (SI units; default the paper's).
+    maneuver : Maneuver
+        The rest-to-rest maneuver of eq. (5) (default the paper's, 0.8 m to 0.3 m during
+        [2, 5.5] s).
+    t_end : float
+        The horizon [s].
+    samples : int
+        Number of output times on [0, t_end].
+    poles, observer_poles : tuple of 4 float
+        Controller and observer poles [1/s] (defaults -2 and -5).
+    design : {"paper", "ltv", "lqr"}
+        The gain design.
+    x0, dx0 : tuple of 4 float, optional
+        The plant's initial state, absolute or as a deviation from x*(0).
+    xhat0, dxhat0 : tuple of 4 float, optional
+        The observer's initial estimate, absolute or as a deviation from x*(0).
+    reference : Reference, optional
+        A ball reference of :mod:`bbtool.references` tracked instead of ``maneuver``.
+    max_gain : float, optional
+        The gain bound of :mod:`bbtool.gain_bound` (default 100).
+    rig : Rig, optional
+        How the simulated rig differs from the design plant.
+    integral_pole : float, optional
+        The extra pole [1/s] of integral action.
+    lqr_weights : LQRWeights, optional
+    kalman_weights : KalmanWeights, optional
+        Weights of ``design="lqr"``.
+
+    Examples
+    --------
+    >>> from bbtool.scenarios import Scenario, run_scenario, run_summary
+    >>> scenario = Scenario("output", samples=201)     # the scenario of Figures 5-6
+    >>> scenario.plant_x0, scenario.observer_xhat0      # x*(0) + (0.05, 0, 0.05, 0), x*(0)
+    ((0.85..., 0.0, 0.05, 0.0), (0.8, 0.0, 0.0, 0.0))
+    >>> Scenario(dx0=(0, 0, 0, 0)).starts_on_nominal
+    True
     """
 
     controller: str = "state"
@@ -305,7 +347,29 @@ def _shifted(nominal_x0, deviation, name: str) -> tuple:
 
 
 def run_scenario(scenario: Scenario, **simulate_options):
-    """Build and simulate a scenario; returns the ``TimeResponseData`` of :func:`simulate`."""
+    """Build and simulate a scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What to run: its loop (:meth:`Scenario.loop`), on its rig if it has one, from its
+        initial states, at its ``samples`` times on [0, t_end].
+    **simulate_options
+        Passed to :func:`bbtool.diagram.simulate` (e.g. ``rtol``, ``fast``).
+
+    Returns
+    -------
+    TimeResponseData
+        The run of :func:`bbtool.diagram.simulate`, with ``diverged``, ``diverged_at``
+        and ``divergence``.
+
+    Examples
+    --------
+    >>> from bbtool.scenarios import Scenario, run_scenario
+    >>> resp = run_scenario(Scenario("output", samples=201))
+    >>> resp.outputs["r"].shape, resp.diverged
+    ((201,), False)
+    """
     from .diagram import initial_state, simulate
 
     nominal = scenario.nominal()
@@ -337,6 +401,26 @@ def run_summary(resp) -> dict:
     :func:`bbtool.diagram.simulate`, else the samples of ``resp``), not from the output
     samples: :func:`bbtool.extrema.sampled_peak` and the settling-window criterion of
     :mod:`bbtool.convergence` (``convergence``: which quantity failed, by how much).
+
+    Parameters
+    ----------
+    resp : TimeResponseData
+        A run of :func:`run_scenario` or :func:`bbtool.diagram.simulate` of a bbtool loop.
+
+    Returns
+    -------
+    dict
+        ``x_final``, ``tracking_error_final`` (4 entries each, SI units),
+        ``max_abs_theta`` [rad], ``max_abs_tau`` [N m], ``converged`` (bool) and
+        ``convergence`` (the settling-window report), and ``diverged_at`` [s] for a
+        diverged run.
+
+    Examples
+    --------
+    >>> from bbtool.scenarios import Scenario, run_scenario, run_summary
+    >>> summary = run_summary(run_scenario(Scenario("output", samples=201)))
+    >>> summary["converged"], round(summary["max_abs_tau"], 2)
+    (True, 1.23)
     """
     from .convergence import convergence_report, settling_times, tracking_errors
     from .extrema import sampled_peak

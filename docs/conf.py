@@ -58,6 +58,7 @@ source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-n
 exclude_patterns = ["_build", "_ext", "_inventories", "auto_examples/*.ipynb",
                     "auto_examples/*.py", "auto_examples/*.zip", "**.ipynb_checkpoints"]
 master_doc = "index"
+smartquotes = False  # "--controller" is an option, not an en dash and a word
 
 # -- theme -------------------------------------------------------------------------------------
 html_theme = "pydata_sphinx_theme"

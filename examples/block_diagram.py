@@ -62,6 +62,13 @@ def output_directory() -> str:
     return path
 
 
+# %%
+# The loops by hand
+# -----------------
+# The plant, the planner and the controller (and the observer) are joined by signal
+# name with ``control.interconnect``, without ``bbtool.diagram``.
+
+
 def by_hand_state_loop(nominal, feedback, controller=None):
     """plant + planner + controller, joined by signal name (no bbtool.diagram involved)."""
     blocks = [
@@ -83,6 +90,13 @@ def by_hand_output_loop(nominal, feedback, observer):
     return ct.interconnect(blocks, inplist=[], outlist=outputs, outputs=outputs)
 
 
+# %%
+# Swapping the controller
+# -----------------------
+# A controller block of our own: the same time-varying law with its correction
+# ``|tau - tau*|`` clipped.
+
+
 def saturating_controller(feedback, limit):
     """The state-feedback block with its correction tau - tau* clipped to [-limit, limit]."""
     law = state_feedback_block(feedback)
@@ -100,6 +114,13 @@ def saturating_controller(feedback, limit):
 def summary(resp):
     s = bb.run_summary(resp)
     return s["tracking_error_final"][0], s["max_abs_tau"], s["converged"]
+
+
+# %%
+# Run everything
+# --------------
+# Compare the hand-built loops with bbtool's, run the saturating controllers and the
+# degree-9 planner, and draw the responses.
 
 
 def main() -> int:
@@ -180,6 +201,10 @@ def main() -> int:
     print(f"wrote {path}")
     return 0
 
+
+# %%
+# Run the example
+# ---------------
 
 if __name__ == "__main__":
     status = main()

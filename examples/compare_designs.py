@@ -34,6 +34,12 @@ from bbtool.compare import compare_designs  # noqa: E402
 from bbtool.ltv import input_vector, state_matrix  # noqa: E402
 from bbtool.plots.studies import figure_compare  # noqa: E402
 
+# %%
+# The three designs
+# -----------------
+# The LQR against ``control.lqr`` at rest, then ``bbtool.compare.compare_designs`` on the
+# state-feedback and the output-feedback scenarios.
+
 
 def main(out_dir: str) -> None:
     nominal = bb.NominalTrajectory()
@@ -68,6 +74,10 @@ def main(out_dir: str) -> None:
     figure_compare(output).savefig(path, dpi=90)
     print(f"figure: {path}")
 
+
+# %%
+# Run the example
+# ---------------
 
 if __name__ == "__main__":
     target = sys.argv[1] if len(sys.argv) > 1 else os.environ.get("BBTOOL_EXAMPLES_OUT")

@@ -59,6 +59,13 @@ def output_directory() -> str:
     return path
 
 
+# %%
+# The two tests
+# -------------
+# The frozen-time Kalman rank (``control.ctrb`` / ``control.obsv`` of the pair at each t)
+# against the Silverman-Meadows rank of section 4.
+
+
 def frozen_ranks(model, t, kind: str) -> np.ndarray:
     """Rank of the frozen-time Kalman matrix at each time (what control.ctrb/obsv give)."""
     A = model.A_derivatives(t, 0)[0]
@@ -91,6 +98,12 @@ def compare(name: str, model, t) -> dict:
         f"{result['observable']}"
     )
     return result
+
+
+# %%
+# The ball and beam and the two textbook systems
+# ----------------------------------------------
+# Every system is checked by both tests; the figure draws the ranks over time.
 
 
 def main() -> int:
@@ -140,6 +153,10 @@ def main() -> int:
     print(f"wrote {path}")
     return 0 if all(disagree) and ball_beam["controllable"] and ball_beam["observable"] else 1
 
+
+# %%
+# Run the example
+# ---------------
 
 if __name__ == "__main__":
     status = main()

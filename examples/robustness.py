@@ -27,6 +27,12 @@ from matplotlib.figure import Figure  # noqa: E402
 import bbtool as bb  # noqa: E402
 from bbtool.rig import Rig  # noqa: E402
 
+# %%
+# Designed for 0.11 kg, run on other balls
+# ----------------------------------------
+# The rig loop of ``bbtool.rig`` runs the design on the actual plant, with and without
+# the integral state.
+
 
 def main(out_dir: str) -> None:
     fig = Figure(figsize=(10, 4), layout="constrained")
@@ -52,6 +58,10 @@ def main(out_dir: str) -> None:
     fig.savefig(path, dpi=100)
     print(f"wrote {path}")
 
+
+# %%
+# Run the example
+# ---------------
 
 if __name__ == "__main__":
     target = (

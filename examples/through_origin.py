@@ -53,6 +53,12 @@ def output_directory() -> str:
     return os.environ.get("BBTOOL_EXAMPLES_OUT") or tempfile.mkdtemp(prefix="bbtool-")
 
 
+# %%
+# Helpers and the runs
+# --------------------
+# The tracking error at a time, then every variant of the move through r = 0.
+
+
 def error_at(resp, t: float) -> float:
     k = int(np.searchsorted(resp.time, t))
     return float(abs(resp.outputs["r"][k] - resp.outputs["r_ref"][k]))
@@ -106,6 +112,10 @@ def main() -> None:
         os.path.join(out_dir, "through_origin.png"), plot_tracking(resp, scenario=scenario)
     )
 
+
+# %%
+# Run the example
+# ---------------
 
 if __name__ == "__main__":
     main()

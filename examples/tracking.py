@@ -47,6 +47,13 @@ def output_directory() -> str:
     return os.environ.get("BBTOOL_EXAMPLES_OUT") or tempfile.mkdtemp(prefix="bbtool-")
 
 
+# %%
+# One reference, one closed loop
+# ------------------------------
+# The nominal along the reference, the loop, the run and its tracking figure
+# (``bbtool.plot_tracking``).
+
+
 def track(name, reference, controller, x0, t_end, out_dir):
     scenario = Scenario(
         controller=controller,
@@ -68,6 +75,12 @@ def track(name, reference, controller, x0, t_end, out_dir):
     path = os.path.join(out_dir, f"tracking_{name}.png")
     save_figure(path, plot_tracking(resp, scenario=scenario))
     return summary
+
+
+# %%
+# The five references
+# -------------------
+# Harmonic, waypoints, samples and the optimal move, each planned and tracked.
 
 
 def main() -> None:
@@ -107,6 +120,10 @@ def main() -> None:
     )
     print(f"figures in {out_dir}")
 
+
+# %%
+# Run the example
+# ---------------
 
 if __name__ == "__main__":
     main()

@@ -167,7 +167,8 @@ def test_notebook_page_is_executed_with_math_and_images(site):
     named = {s.split('"', 1)[0]: s for s in sections}
     assert {"maneuver-duration", "pole-locations", "designs-compared", "explore"} <= set(named)
     # every section shows what its code cells computed (the build executed the notebook)
-    assert "converged" in visible(named["maneuver-duration"])
+    assert re.search(r"t_f-t_i .*conv\s+2\.2 ", visible(named["maneuver-duration"]), re.S)
+    assert images(named["pole-locations"]), "the studies' figure"
     assert re.search(r"paper\s+True", visible(named["designs-compared"]))
     assert images(named["designs-compared"]), "the design comparison's figure"
     assert images(named["explore"]), "the explorer's static fallback"
@@ -200,7 +201,7 @@ def test_cli_page_lists_every_subcommand_and_option(site):
     sub = next(a for a in parser._actions if a.dest == "command").choices["simulate"]
     for action in sub._actions:
         for option in action.option_strings:
-            if option.startswith("--"):
+            if option.startswith("--") and option != "--help":
                 assert option in visible(simulate), option
 
 

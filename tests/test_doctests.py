@@ -26,6 +26,8 @@ MODULES = [
     "bbtool.explorer",
     "bbtool.experiments",
     "bbtool.lazy",
+    "bbtool.diagram",
+    "bbtool.scenarios",
 ]
 
 

@@ -99,11 +99,12 @@ def classify(modname: str) -> tuple[list[tuple[str, str]], list[tuple[str, str]]
             continue
         if inspect.ismodule(obj):
             continue
-        if inspect.isclass(obj) or inspect.isfunction(obj) or inspect.isbuiltin(obj):
+        routine = inspect.isroutine(obj) or hasattr(obj, "__wrapped__")  # lru_cache'd too
+        if inspect.isclass(obj) or (callable(obj) and routine):
             home = getattr(obj, "__module__", modname)
             if home != modname:
                 if home.startswith("bbtool"):
-                    reexported.append((name, f"{home}.{obj.__qualname__}"))
+                    reexported.append((name, f"{home}.{getattr(obj, '__qualname__', name)}"))
                 continue
             if inspect.isclass(obj):
                 directive = "autoexception" if issubclass(obj, BaseException) else "autoclass"
