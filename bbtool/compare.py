@@ -168,6 +168,15 @@ def compare_designs(
         Also compute ``fraction_converged`` on the default sweep grid of the controller.
     mismatch : bool
         Also compute ``fraction_converged_mismatch`` (:func:`mismatch_study`).
+
+    Returns
+    -------
+    DesignComparison
+        ``rows``: one dict per design (the columns of ``bbtool compare --out``:
+        ``converged``, ``ise_r`` [m^2 s], ``peak_torque_correction`` [N m], ``ise_torque``,
+        the peak gains, ``fraction_converged`` and ``fraction_converged_mismatch``, None
+        where skipped), ``responses`` (each design's run) and ``sweeps``, what
+        :func:`bbtool.plots.studies.figure_compare` draws.
     """
     designs = tuple(designs)
     unknown = [d for d in designs if d not in DESIGN_NAMES]

@@ -270,11 +270,34 @@ class RiccatiGains:
 def lqr_design(nominal: NominalTrajectory, weights: LQRWeights | None = None) -> RiccatiGains:
     """The time-varying LQR along the nominal (see the module docstring).
 
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The planned maneuver along which eq. (8) is linearized.
+    weights : LQRWeights, optional
+        Q (diagonal, units of (r, r_dot, theta, theta_dot)^-2) and R; default
+        ``LQRWeights()``, the documented defaults.
+
+    Returns
+    -------
+    RiccatiGains
+        ``gains(t)``, the gains k(t) = R^-1 b(t)^T P(t) at the times t [s] (one row of 4
+        per time), ``schedule`` (their verified table) and ``riccati`` (P(t)).
+
     Raises
     ------
     RiccatiError
         No stabilizing ARE solution at rest (undetectable weights), or the Riccati
         solution loses definiteness or blows up (the message names the time).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import bbtool as bb
+    >>> from bbtool.lqr import lqr_design
+    >>> gains = lqr_design(bb.NominalTrajectory())
+    >>> np.round(gains.gains(np.array([8.0])), 2)     # at rest at r = 0.3 m
+    array([[-4.42, -2.17,  3.88,  0.5 ]])
     """
     weights = _weights(weights, LQRWeights)
     return _riccati_gains(nominal, weights, "lqr", weights.r, weights.q)
@@ -324,10 +347,33 @@ def kalman_design(
 ) -> RiccatiGains:
     """The time-varying Kalman-Bucy filter gain along the nominal (module docstring).
 
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The planned maneuver along which eq. (8) is linearized.
+    weights : KalmanWeights, optional
+        W (diagonal process-noise intensity) and V (noise intensity of the measured r);
+        default ``KalmanWeights()``.
+
+    Returns
+    -------
+    RiccatiGains
+        ``gains(t)``, the observer gains H(t) = P(t) c^T V^-1 at the times t [s], and
+        their table.
+
     Raises
     ------
     RiccatiError
         As :func:`lqr_design`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import bbtool as bb
+    >>> from bbtool.lqr import kalman_design
+    >>> gains = kalman_design(bb.NominalTrajectory())
+    >>> gains.gains(np.array([0.0])).shape
+    (1, 4)
     """
     weights = _weights(weights, KalmanWeights)
     return _riccati_gains(nominal, weights, "filter", weights.v, weights.w)

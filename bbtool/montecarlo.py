@@ -526,6 +526,30 @@ def run_montecarlo(
     optional ``checkpoint`` directory and ``resume``; the rows are the same bits in every
     case.  ``progress`` gets the fraction done, ``on_chunk`` each
     :class:`bbtool.distributed.ChunkStatus`.
+
+    Parameters
+    ----------
+    study : MonteCarlo
+        The scenario (design, rig), the number of runs, the spreads and the seed.
+    progress : callable, optional
+        Called with the fraction of runs done (between 0 and 1).
+    workers : int, optional
+        Run the chunks on a dask ``LocalCluster`` of this many worker processes.
+    scheduler : str, optional
+        Run the chunks on the dask scheduler at this address.
+    checkpoint : str, optional
+        Directory where every finished chunk is written.
+    resume : bool
+        Skip the chunks already in ``checkpoint``.
+    on_chunk : callable, optional
+        Called with a :class:`bbtool.distributed.ChunkStatus` after each chunk.
+
+    Returns
+    -------
+    MonteCarloResult
+        ``table()`` (one row per run, the CSV of ``bbtool montecarlo``), ``summary()`` (its
+        JSON: ``success_fraction``, ``success_ci95``, the counts, percentiles), and the
+        band ``r_band`` and ``fraction_on_beam`` the figure draws.
     """
     from .distributed import Study, describe, run_study_on
 

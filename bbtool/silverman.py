@@ -897,6 +897,33 @@ def observability_report(
 
     Asks the model for ``A`` up to ``A^(n-2)`` and ``c`` up to ``c^(n-1)``; see
     :func:`controllability_report` for the magnitude reference.
+
+    Parameters
+    ----------
+    model : LTVModel
+        The linear time-varying system (e.g. :class:`bbtool.ltv.BallBeamLTV`).
+    t : array_like
+        The times [s] at which the matrix is formed and ranked.
+    rtol : float, optional
+        Relative tolerance of the numerical rank (default: see :func:`rank_report`).
+    scaling : {"grid", "pointwise", "none"}
+        The row and column scaling before the rank is taken (as in
+        :func:`controllability_report`).
+
+    Returns
+    -------
+    SilvermanMeadowsResult
+        ``matrix`` (the matrices Q_o(t)) and ``report`` (ranks, determinants and
+        condition numbers at the times ``t``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import bbtool as bb
+    >>> from bbtool.silverman import observability_report
+    >>> model = bb.BallBeamLTV(bb.NominalTrajectory())
+    >>> observability_report(model, np.linspace(0, 8, 101)).report.min_rank
+    4
     """
     n = _model_n(model)
     A_d = model.A_derivatives(t, max(n - 2, 0))

@@ -483,6 +483,14 @@ def run_sweep(
         Called with a :class:`bbtool.distributed.ChunkStatus` after each chunk (e.g. a
         :class:`bbtool.distributed.ChunkProgress`).
 
+    Returns
+    -------
+    SweepResult
+        One run per grid point (r0 outer, theta0 inner): ``outcome`` (0 diverged, 1 not
+        converged, 2 converged), ``diverged_at`` [s], the final errors, ``table()`` (the
+        CSV columns of ``bbtool sweep``) and ``summary()`` (what ``bbtool sweep --json``
+        prints: the counts, ``fraction_converged``, the largest converged deviation).
+
     Raises
     ------
     ParameterError
@@ -490,6 +498,15 @@ def run_sweep(
         |theta(0)| >= pi/2.
     bbtool.distributed.ChunkError, CheckpointError, ClusterError
         A chunk that raised (with its run indices), an unusable checkpoint, no cluster.
+
+    Examples
+    --------
+    >>> from bbtool.scenarios import Scenario
+    >>> from bbtool.sweep import run_sweep
+    >>> result = run_sweep(Scenario(), r0=[-0.1, 0.0, 0.1], theta0=[-0.1, 0.1])
+    >>> summary = result.summary()
+    >>> summary["runs"], summary["converged"] + summary["not_converged"] + summary["diverged"]
+    (6, 6)
     """
     if not scenario.t_end <= MAX_T_END:
         raise ParameterError(

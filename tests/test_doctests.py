@@ -28,6 +28,8 @@ MODULES = [
     "bbtool.lazy",
     "bbtool.diagram",
     "bbtool.scenarios",
+    "bbtool.lqr",
+    "bbtool.sweep",
 ]
 
 

@@ -241,3 +241,12 @@ def test_sampled_data(tmp_path):
     assert "largest converging sample time, state feedback: 0.01 s" in out, out
     assert "state feedback, Ts = 0.02 s: not converged" in out, out
     assert "largest converging sample time, output feedback:" in out, out
+
+
+def test_notebooks_are_stored_without_outputs():
+    """The documentation build executes the notebook; stored outputs would only go stale."""
+    for notebook in NOTEBOOKS:
+        cells = json.loads(notebook.read_text(encoding="utf-8"))["cells"]
+        code = [cell for cell in cells if cell["cell_type"] == "code"]
+        assert code and all(cell["outputs"] == [] for cell in code), notebook.name
+        assert all(cell["execution_count"] is None for cell in code), notebook.name
