@@ -206,7 +206,7 @@ def test_cli_page_lists_every_subcommand_and_option(site):
 
 
 def test_guides_are_collected_by_glob(site):
-    index = text(site / "index.html")
+    guides = text(site / "guides.html")
     for guide in sorted((ROOT / "docs" / "guides").iterdir()):
         if guide.suffix in (".md", ".rst"):
-            assert f'href="guides/{guide.stem}.html"' in index, guide.name
+            assert f'href="guides/{guide.stem}.html"' in guides, guide.name
