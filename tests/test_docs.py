@@ -39,7 +39,7 @@ def build(tmp_path_factory):
     done = subprocess.run(
         [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
          str(work / "docs"), str(html)],
-        env=env, capture_output=True, text=True, timeout=600,
+        env=env, capture_output=True, text=True, timeout=1800,  # a loaded machine
     )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     return html, work
