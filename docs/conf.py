@@ -110,7 +110,7 @@ numpydoc_xref_aliases = {
 }
 numpydoc_validation_checks: set[str] = set()
 
-# -- intersphinx, offline: the inventories in _inventories/ (see its README) --------------------
+# -- intersphinx, offline: the inventories written by _inventories/generate.py ------------
 _INV = HERE / "_inventories"
 intersphinx_mapping = {
     "python": ("https://docs.python.org/3", str(_INV / "python.inv")),
