@@ -7,6 +7,7 @@ example and the notebook (about a minute and a half on one core).  The assertion
 the HTML.
 """
 
+import argparse
 import importlib.util
 import os
 import re
@@ -200,6 +201,8 @@ def test_cli_page_lists_every_subcommand_and_option(site):
     parser = build_parser("simulate")
     sub = next(a for a in parser._actions if a.dest == "command").choices["simulate"]
     for action in sub._actions:
+        if action.help == argparse.SUPPRESS:  # hidden options are not documented
+            continue
         for option in action.option_strings:
             if option.startswith("--") and option != "--help":
                 assert option in visible(simulate), option
