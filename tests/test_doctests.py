@@ -26,6 +26,10 @@ MODULES = [
     "bbtool.explorer",
     "bbtool.experiments",
     "bbtool.lazy",
+    "bbtool.diagram",
+    "bbtool.scenarios",
+    "bbtool.lqr",
+    "bbtool.sweep",
 ]
 
 
