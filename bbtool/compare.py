@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import ParameterError
+from .poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 
 if TYPE_CHECKING:  # (imported lazily: the command-line parser reads this module's constants)
     from .scenarios import Scenario
@@ -169,7 +170,16 @@ def compare_designs(
     mismatch : bool
         Also compute ``fraction_converged_mismatch`` (:func:`mismatch_study`).
     """
+    from .scenarios import Scenario
+    from .validate import instance_of
+
+    instance_of(scenario, "scenario", Scenario, "a bbtool Scenario")
     designs = tuple(designs)
+    if "lqr" not in designs and (lqr_weights is not None or kalman_weights is not None):
+        raise ParameterError(
+            f"lqr_weights and kalman_weights weight the lqr design, which designs={designs!r} "
+            "does not run"
+        )
     unknown = [d for d in designs if d not in DESIGN_NAMES]
     if not designs or unknown or len(set(designs)) != len(designs):
         raise ParameterError(
@@ -234,9 +244,11 @@ def _design_scenario(scenario: Scenario, design: str, lqr_weights, kalman_weight
     """``scenario`` with ``design``; the weights only for the lqr design (the Kalman
     weights only with an observer)."""
     lqr = design == "lqr"
+    poles = {"poles": PAPER_POLES, "observer_poles": DEFAULT_OBSERVER_POLES} if lqr else {}
     return replace(
         scenario,
         design=design,
+        **poles,  # the LQR places none
         lqr_weights=lqr_weights if lqr else None,
         kalman_weights=kalman_weights if lqr and scenario.controller == "output" else None,
     )

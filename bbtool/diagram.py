@@ -44,7 +44,7 @@ from .planning import NominalTrajectory
 from .poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 from .sim.divergence import THETA_LIMIT, DivergenceCriterion, DivergenceEvent, watched_solver
 from .sim.rig_rhs import ideal_design
-from .validate import STATE_UNITS, choice, real_number, state_vector
+from .validate import STATE_UNITS, choice, instance_of, real_number, state_vector
 
 __all__ = [
     "STATE_LOOP_OUTPUTS",
@@ -69,6 +69,18 @@ def closed_loop(blocks: Sequence, outputs: Sequence[str], name: str = "closed_lo
     ``blocks`` are any ``control`` IO systems whose input and output names match
     (e.g. bbtool's plant, planner, controller and observer, or replacements of them).
     """
+    try:
+        blocks = list(blocks)
+    except TypeError:
+        blocks = None
+    if not blocks or not all(isinstance(b, ct.InputOutputSystem) for b in blocks):
+        raise ParameterError("blocks must be a non-empty sequence of control IO systems")
+    if (
+        isinstance(outputs, str)
+        or not isinstance(outputs, Sequence)
+        or not all(isinstance(o, str) for o in outputs)
+    ):
+        raise ParameterError(f"outputs must be a sequence of signal names, got {outputs!r}")
     return ct.interconnect(
         list(blocks), inplist=[], outlist=list(outputs), outputs=list(outputs), name=name
     )
@@ -178,6 +190,8 @@ def initial_state(loop, nominal: NominalTrajectory, x0=None, xhat0=None, t0: flo
     observer's initial estimate of the full state (default x*(t0), a zero incremental
     estimate), used only when the loop has an observer.
     """
+    instance_of(loop, "loop", ct.InputOutputSystem, "a closed loop of bbtool (an IO system)")
+    instance_of(nominal, "nominal", NominalTrajectory, "a bbtool NominalTrajectory")
     nominal_x0 = nominal.state(float(t0))
     x = _state_vector(x0, "x0", nominal_x0)
     if math.isclose(abs(x[2]), math.pi / 2) or abs(x[2]) > math.pi / 2:

@@ -284,6 +284,10 @@ class Experiment:
         :class:`bbtool.io.OutputSet` to stage into (it may already hold other outputs);
         it is committed here.  Returns the list of paths written.
         """
+        if not isinstance(directory, str | os.PathLike):
+            raise OutputError(
+                f"directory must be a path (str or os.PathLike), got {type(directory).__name__}"
+            )
         directory = os.fspath(directory)
         check_directory(directory)
         created = _prepare_directory(directory)
@@ -772,6 +776,9 @@ def gains_table(
     >>> list(gains.table) == ["t", "k1", "k2", "k3", "k4", "h1", "h2", "h3", "h4"]
     True
     """
+    from .poles import refuse_poles_of_lqr
+
+    refuse_poles_of_lqr(design, poles, observer_poles)
     nominal = _nominal(plant, reference)
     t = _grid(t_end, samples)
     schedules = design_schedules(
@@ -1096,6 +1103,12 @@ def reproduce(state=None, output=None) -> Reproduction:
     >>> figures.figure_names
     ('figure2', 'figure3', 'figure4', 'figure5', 'figure6', 'rank', 'gains')
     """
+    from .scenarios import Scenario
+    from .validate import instance_of
+
+    for name, given in (("state", state), ("output", output)):
+        if given is not None:
+            instance_of(given, name, Scenario, "a bbtool Scenario (or None for the paper's)")
     from dataclasses import replace
 
     from .plots.closed_loop import estimation_errors

@@ -45,6 +45,7 @@ from .ltv import BallBeamLTV
 from .planning import NOMINAL_SIGNALS, NominalTrajectory
 from .poles import PAPER_POLES, characteristic_coefficients
 from .schedule import Schedule
+from .validate import instance_of
 
 __all__ = [
     "INTEGRAL_STATE",
@@ -200,6 +201,7 @@ class IntegralFeedback:
         max_gain=None,
     ):
         check_integral_design(design, integral_pole if design == "lqr" else None)
+        instance_of(nominal, "nominal", NominalTrajectory, "a bbtool NominalTrajectory")
         if weights is not None and design != "lqr":
             raise ParameterError(
                 f"weights are for design 'lqr' only (the {design} design places poles), "

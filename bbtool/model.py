@@ -160,6 +160,9 @@ def plant_system(
 
         ct.input_output_response(sys, T, U, X0, params={"m": 0.2})
     """
+    from .validate import instance_of
+
+    instance_of(plant, "plant", PlantParameters, "a bbtool PlantParameters")
     defaults = {"m": plant.m, "R": plant.R, "J": plant.J, "J_B": plant.J_B, "g": plant.g}
     cache: dict = {}
 

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -39,6 +39,7 @@ from .convergence import CRITERION_TEXT, batch_window_ratios, converged
 from .errors import ParameterError
 from .rig import Rig
 from .scenarios import CONVERGENCE_TOLERANCE, Scenario
+from .validate import count, instance_of, parse_float, real_number
 
 __all__ = [
     "VARY_KEYS",
@@ -82,12 +83,15 @@ class Spread:
     relative: bool
 
     def __post_init__(self) -> None:
-        if self.key not in VARY_KEYS:
+        if not isinstance(self.key, str) or self.key not in VARY_KEYS:
             raise ParameterError(
                 f"--vary: unknown parameter {self.key!r}; valid keys are "
                 f"{', '.join(VARY_KEYS)}"
             )
-        if not (math.isfinite(self.amount) and self.amount >= 0.0):
+        amount = real_number(self.amount, f"--vary {self.key}: the spread")
+        object.__setattr__(self, "amount", amount)
+        object.__setattr__(self, "relative", bool(self.relative))
+        if not amount >= 0.0:
             raise ParameterError(
                 f"--vary {self.key}: the spread must be a finite number >= 0, got {self.amount!r}"
             )
@@ -133,7 +137,7 @@ def parse_spread(text: str) -> Spread:
     relative = value.endswith("%")
     number_text = value[:-1] if relative else value
     try:
-        number = float(number_text)
+        number = parse_float(number_text)
     except ValueError:
         raise ParameterError(
             f"--vary {key}: the spread must be a number or a percentage, got {value!r}"
@@ -158,10 +162,30 @@ class MonteCarlo:
     sample_time: float | None = None
 
     def __post_init__(self) -> None:
-        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
-            raise ParameterError(f"runs must be an integer >= 1, got {self.runs!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ParameterError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if not isinstance(self.scenario, Scenario):
+            raise ParameterError(
+                f"MonteCarlo.scenario must be a bbtool.scenarios.Scenario, got "
+                f"{type(self.scenario).__name__}"
+            )
+        object.__setattr__(self, "runs", count(self.runs, "runs", 1))
+        object.__setattr__(self, "seed", count(self.seed, "seed", 0))
+        object.__setattr__(self, "chunk_size", count(self.chunk_size, "chunk_size", 1))
+        if isinstance(self.spreads, str | Spread) or not isinstance(self.spreads, Iterable):
+            raise ParameterError(
+                "MonteCarlo.spreads must be a sequence of spreads ('m=10%' or Spread), got "
+                f"{self.spreads!r}"
+            )
+        spreads = []
+        for spread in self.spreads:
+            if isinstance(spread, str):
+                spread = parse_spread(spread)
+            elif not isinstance(spread, Spread):
+                raise ParameterError(
+                    "each spread must be a text such as 'm=10%' or a Spread, got "
+                    f"{type(spread).__name__} ({spread!r})"
+                )
+            spreads.append(spread)
+        object.__setattr__(self, "spreads", tuple(spreads))
         keys = [s.key for s in self.spreads]
         if len(set(keys)) != len(keys):
             raise ParameterError(f"--vary: each parameter at most once, got {' '.join(keys)}")
@@ -495,7 +519,6 @@ class MonteCarloResult:
                 "t_stop": float(c["t_stop"][worst]),
             },
             "criterion": CRITERION_TEXT,
-            "elapsed_s": self.elapsed,
         }
 
 
@@ -527,6 +550,7 @@ def run_montecarlo(
     case.  ``progress`` gets the fraction done, ``on_chunk`` each
     :class:`bbtool.distributed.ChunkStatus`.
     """
+    instance_of(study, "study", MonteCarlo, "a bbtool MonteCarlo study")
     from .distributed import Study, describe, run_study_on
 
     begin = time.perf_counter()

@@ -28,7 +28,7 @@ from .parameters import Maneuver, PlantParameters
 from .references import Reference, as_reference
 from .schedule import Schedule
 from .taylor import Taylor
-from .validate import count, finite_times
+from .validate import count, finite_times, instance_of
 
 if TYPE_CHECKING:
     import control as ct
@@ -418,6 +418,7 @@ def planner_system(
     read from the verified table :attr:`NominalTrajectory.schedule`; with ``False`` the
     exact formulas are evaluated at every call (slower, same values to 1e-11).
     """
+    instance_of(nominal, "nominal", NominalTrajectory, "a bbtool NominalTrajectory")
     if tabulated:
         table = nominal.schedule
 

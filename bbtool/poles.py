@@ -18,6 +18,7 @@ from .errors import PoleError
 __all__ = [
     "PAPER_POLES",
     "DEFAULT_OBSERVER_POLES",
+    "refuse_poles_of_lqr",
     "MAX_SIMULATED_POLE",
     "MAX_HORIZON_TIMES_POLE",
     "characteristic_coefficients",
@@ -32,6 +33,25 @@ PAPER_POLES = (-2.0, -2.0, -2.0, -2.0)
 
 #: The paper does not give the observer poles; these are bbtool's documented default.
 DEFAULT_OBSERVER_POLES = (-5.0, -5.0, -5.0, -5.0)
+
+
+def refuse_poles_of_lqr(design, poles, observer_poles=DEFAULT_OBSERVER_POLES) -> None:
+    """The LQR design places no poles: poles other than the defaults given with
+    ``design="lqr"`` cannot take effect, a :class:`PoleError` rather than ignored."""
+    if design != "lqr":
+        return
+    for name, given, default in (
+        ("poles", poles, PAPER_POLES), ("observer_poles", observer_poles, DEFAULT_OBSERVER_POLES)
+    ):
+        try:
+            same = tuple(complex(p) for p in given) == tuple(complex(p) for p in default)
+        except TypeError:
+            same = False
+        if not same:
+            raise PoleError(
+                f"{name} do not apply to design 'lqr' (it places no poles: give its weights, "
+                f"bbtool.lqr.LQRWeights and KalmanWeights, instead), got {given!r}"
+            )
 
 
 #: Largest pole magnitude [1/s] of a simulated closed loop.  The explicit solvers (RK45 in

@@ -235,10 +235,15 @@ class Waypoints(Reference):
         t = np.asarray(t, dtype=float)
         index = np.clip(np.searchsorted(self._starts, t, side="right") - 1, 0, None)
         index = np.minimum(index, len(self.segments) - 1)
-        per_segment = [seg.derivatives(t, order) for seg in self.segments]
-        return [
-            np.choose(index, [d[k] for d in per_segment]) for k in range(order + 1)
-        ]
+        # each move evaluated where it applies (np.choose takes at most 64 moves)
+        out = [np.empty(t.shape) for _ in range(order + 1)]
+        for j, seg in enumerate(self.segments):
+            where = index == j
+            if np.any(where):
+                part = seg.derivatives(t[where], order)
+                for k in range(order + 1):
+                    out[k][where] = part[k]
+        return out
 
     @cached_property
     def max_abs_acceleration(self) -> tuple[float, float]:
@@ -269,6 +274,12 @@ class Waypoints(Reference):
 
 
 # -- harmonic ------------------------------------------------------------------------------
+#: Shortest harmonic period [s]: omega^k of the derivatives stays finite, and a ball on a
+#: real beam cannot follow anything faster (|r*''| = A omega^2 meets eq. (6) only for
+#: A below a micrometre at this period).
+HARMONIC_MIN_PERIOD = 1e-3
+
+
 class Harmonic(Reference):
     """r*(t) = r_init + A psi(s) sin(2 pi (t - t_i)/P), s = (t - t_i)/(t_f - t_i) clipped to [0, 1].
 
@@ -308,8 +319,12 @@ class Harmonic(Reference):
         self.r_init = _finite("Harmonic", "r_init", r_init)
         self.amplitude = _finite("Harmonic", "amplitude", amplitude)
         period = _finite("Harmonic", "period", period)
-        if period <= 0.0:
-            raise ParameterError(f"Harmonic.period must be a positive time [s], got {period:g}")
+        if not period >= HARMONIC_MIN_PERIOD:
+            raise ParameterError(
+                f"Harmonic.period must be a time of at least {HARMONIC_MIN_PERIOD:g} s, got "
+                f"{period:g} s (the derivatives of a shorter period overflow, and no ball "
+                "follows it)"
+            )
         self.period = period
         self.omega = 2.0 * math.pi / period
         # psi and its derivatives in t, at rest outside the window: a unit move 0 -> 1

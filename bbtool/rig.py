@@ -301,6 +301,11 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
     the one with integral action; its state z comes last.  The loop keeps its pieces as
     ``loop.rig_design`` (:class:`RigDesign`) for the in-place batch right-hand side.
     """
+    from .planning import NominalTrajectory
+    from .validate import instance_of
+
+    instance_of(nominal, "nominal", NominalTrajectory, "a bbtool NominalTrajectory")
+    instance_of(rig, "rig", Rig, "a bbtool Rig")
     import control as ct
 
     from .blocks import HAT_SIGNALS, observer_block, planner_system, state_feedback_block

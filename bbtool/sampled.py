@@ -233,6 +233,10 @@ def simulate_sampled(
     feedback) and ``diverged``, ``diverged_at``, ``divergence`` like
     :func:`bbtool.diagram.simulate`.  ``tau`` is the held, saturated command.
     """
+    from .scenarios import Scenario
+    from .validate import instance_of
+
+    instance_of(scenario, "scenario", Scenario, "a bbtool Scenario")
     import control as ct
 
     from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS

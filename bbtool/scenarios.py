@@ -41,9 +41,10 @@ from .poles import (
     characteristic_coefficients,
     check_simulation_horizon,
     check_simulation_poles,
+    refuse_poles_of_lqr,
 )
 from .rig import Rig
-from .validate import STATE_UNITS, choice, real_number, state_vector
+from .validate import STATE_UNITS, choice, count, instance_of, real_number, state_vector
 
 if TYPE_CHECKING:  # the numerical modules are imported on use (a light CLI start-up)
     from .planning import NominalTrajectory
@@ -149,10 +150,7 @@ class Scenario:
                     f"give either {absolute} (an absolute state) or {deviation} (a deviation "
                     f"from the nominal x*(0)), not both"
                 )
-        if not (isinstance(self.samples, int) and not isinstance(self.samples, bool)) or (
-            self.samples < 2
-        ):
-            raise ParameterError(f"samples must be an integer >= 2, got {self.samples!r}")
+        object.__setattr__(self, "samples", count(self.samples, "samples", 2))
         try:
             t_end = real_number(self.t_end, "t_end")
         except ParameterError:
@@ -169,6 +167,7 @@ class Scenario:
                 raise ParameterError(f"{name} must be 4 numbers, got {getattr(self, name)!r}")
             characteristic_coefficients(poles, 4, label)  # PoleError for bad poles
             check_simulation_poles(poles, label)
+        refuse_poles_of_lqr(self.design, self.poles, self.observer_poles)
         simulated = tuple(self.poles) + (
             tuple(self.observer_poles) if self.controller == "output" else ()
         )
@@ -306,6 +305,7 @@ def _shifted(nominal_x0, deviation, name: str) -> tuple:
 
 def run_scenario(scenario: Scenario, **simulate_options):
     """Build and simulate a scenario; returns the ``TimeResponseData`` of :func:`simulate`."""
+    instance_of(scenario, "scenario", Scenario, "a bbtool Scenario")
     from .diagram import initial_state, simulate
 
     nominal = scenario.nominal()
@@ -338,6 +338,9 @@ def run_summary(resp) -> dict:
     samples: :func:`bbtool.extrema.sampled_peak` and the settling-window criterion of
     :mod:`bbtool.convergence` (``convergence``: which quantity failed, by how much).
     """
+    from .validate import time_response
+
+    time_response(resp)
     from .convergence import convergence_report, settling_times, tracking_errors
     from .extrema import sampled_peak
 

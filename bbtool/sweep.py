@@ -44,6 +44,7 @@ from .convergence import (
 )
 from .errors import ParameterError
 from .scenarios import Scenario
+from .validate import instance_of
 
 __all__ = [
     "OUTCOMES",
@@ -491,6 +492,7 @@ def run_sweep(
     bbtool.distributed.ChunkError, CheckpointError, ClusterError
         A chunk that raised (with its run indices), an unusable checkpoint, no cluster.
     """
+    instance_of(scenario, "scenario", Scenario, "a bbtool Scenario")
     if not scenario.t_end <= MAX_T_END:
         raise ParameterError(
             f"t_end: a sweep integrates every run to t_end, which must be at most "

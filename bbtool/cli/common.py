@@ -35,6 +35,7 @@ from ..experiments import (  # noqa: F401  (the handlers' helpers, defined with 
     stage_figure,
 )
 from ..io import OutputSet, check_writable, save_figure, to_json, write_stdout
+from ..validate import parse_float, parse_int
 
 PROG = "bbtool"
 
@@ -82,7 +83,7 @@ class _Parser(argparse.ArgumentParser):
 def finite_float(text: str) -> float:
     """argparse type: a finite real number (``nan`` and ``inf`` are refused)."""
     try:
-        value = float(text)
+        value = parse_float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
     if not math.isfinite(value):
@@ -97,7 +98,7 @@ MAX_SAMPLES = 1_000_000
 def sample_count(text: str) -> int:
     """argparse type: an integer >= 2 (and at most :data:`MAX_SAMPLES`)."""
     try:
-        value = int(text, 10)
+        value = parse_int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be an integer >= 2, got {text!r}") from None
     if value < 2:
@@ -112,7 +113,7 @@ def sample_count(text: str) -> int:
 def gain_ratio(text: str) -> float:
     """argparse type of ``--max-gain``: a number > 1, or ``inf`` (no bound)."""
     try:
-        value = float(text)
+        value = parse_float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"expected a number > 1 (or inf), got {text!r}"
@@ -662,7 +663,7 @@ def positive_float(text: str) -> float:
 def smoothness_value(text: str) -> int:
     """argparse type: an integer >= 1 (the member of the psi family of eq. (5))."""
     try:
-        value = int(text, 10)
+        value = parse_int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
     if not 1 <= value <= 50:
@@ -857,7 +858,7 @@ def integer_at_least(lower: int):
 
     def parse(text: str) -> int:
         try:
-            value = int(text, 10)
+            value = parse_int(text)
         except ValueError:
             value = None
         if value is None or value < lower:

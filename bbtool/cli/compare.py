@@ -83,6 +83,13 @@ def run(args: argparse.Namespace) -> int:
     designs = tuple(args.designs or DESIGN_NAMES)
     if len(set(designs)) != len(designs):
         raise UsageError(f"--designs: each design once, got {' '.join(designs)}")
+    if "lqr" not in designs:
+        for flag in ("--lqr-q", "--lqr-r", "--kalman-w", "--kalman-v"):
+            if getattr(args, flag[2:].replace("-", "_"), None) is not None:
+                raise UsageError(
+                    f"{flag} weights the lqr design, which --designs {' '.join(designs)} "
+                    "does not run; add lqr to --designs or drop the weights"
+                )
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
     base = scenario_from_args(args, setup, args.controller)
@@ -91,8 +98,8 @@ def run(args: argparse.Namespace) -> int:
     comparison = compare_designs(
         replace(base, design="paper", lqr_weights=None, kalman_weights=None),
         designs,
-        lqr_weights=base.lqr_weights,
-        kalman_weights=base.kalman_weights,
+        lqr_weights=base.lqr_weights if "lqr" in designs else None,
+        kalman_weights=base.kalman_weights if "lqr" in designs else None,
         sweep=not args.no_sweep,
         mismatch=not args.no_mismatch,
     )

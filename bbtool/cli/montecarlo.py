@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from ..convergence import CRITERION_TEXT
+from ..validate import parse_int
 from .common import (
     EXIT_STATUS_TEXT,
     UsageError,
@@ -44,7 +45,7 @@ MAX_RUNS = 1_000_000
 def run_count(text: str) -> int:
     """argparse type: an integer from 1 to :data:`MAX_RUNS`."""
     try:
-        value = int(text, 10)
+        value = parse_int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
     if not 1 <= value <= MAX_RUNS:

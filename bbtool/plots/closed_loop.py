@@ -402,6 +402,9 @@ def plot_tracking(
     >>> [ax.get_ylabel().split()[0] for ax in fig.axes]
     ['ball', 'beam', 'torque', 'tracking']
     """
+    from ..validate import time_response
+
+    time_response(resp)
     if maneuver is None and scenario is not None:
         maneuver = getattr(scenario, "window", scenario.maneuver)
     if title is None:
