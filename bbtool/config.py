@@ -159,6 +159,11 @@ def _read_document(shown: str) -> dict:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ConfigError(f"config file '{shown}' is not UTF-8 text: {exc.reason}") from None
+    if text.startswith("\ufeff"):
+        raise ConfigError(
+            f"config file '{shown}' starts with a byte-order mark (BOM), which TOML does not "
+            "allow; save it as UTF-8 without BOM"
+        )
     import tomllib  # here: only --config needs the TOML parser (about 10 ms to import)
 
     try:

@@ -190,8 +190,11 @@ def initial_state(loop, nominal: NominalTrajectory, x0=None, xhat0=None, t0: flo
     observer's initial estimate of the full state (default x*(t0), a zero incremental
     estimate), used only when the loop has an observer.
     """
-    instance_of(loop, "loop", ct.InputOutputSystem, "a closed loop of bbtool (an IO system)")
     instance_of(nominal, "nominal", NominalTrajectory, "a bbtool NominalTrajectory")
+    if not isinstance(getattr(loop, "nstates", None), int):
+        raise ParameterError(
+            f"loop must be a closed loop of bbtool (an IO system), got {type(loop).__name__}"
+        )
     nominal_x0 = nominal.state(float(t0))
     x = _state_vector(x0, "x0", nominal_x0)
     if math.isclose(abs(x[2]), math.pi / 2) or abs(x[2]) > math.pi / 2:

@@ -593,6 +593,13 @@ class ChunkProgress:
         )
         self.stream.flush()
 
+    def abandon(self) -> None:
+        """End the progress line of a study that stopped (an error, Ctrl-C): no
+        throughput line, which would read like a normal finish."""
+        if self.enabled and self.status is not None:
+            self.stream.write("\n")
+            self.stream.flush()
+
     def close(self) -> None:
         status = self.status
         if not self.enabled or status is None:
@@ -608,15 +615,22 @@ class ChunkProgress:
 @contextmanager
 def terminate_as_interrupt() -> Iterator[None]:
     """Within the block, SIGTERM raises KeyboardInterrupt (in the main thread), so a
-    terminated study closes its cluster and leaves a checkpoint that resumes cleanly."""
+    terminated study closes its cluster and leaves a checkpoint that resumes cleanly.
+
+    A Python handler of SIGTERM installed before (the command line's, which raises a
+    KeyboardInterrupt of its own kind so that the exit status is 143, not Ctrl-C's 130)
+    is called instead."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def interrupt(signum, frame):
+        if callable(previous):  # e.g. bbtool's own, which exits with status 143
+            previous(signum, frame)
         raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGTERM, interrupt)
+    previous = signal.getsignal(signal.SIGTERM)
+    signal.signal(signal.SIGTERM, interrupt)
     try:
         yield
     finally:

@@ -39,6 +39,7 @@ import numpy as np
 from .errors import InfeasibleManeuverError, ParameterError
 from .parameters import Maneuver, _finite
 from .taylor import Taylor
+from .validate import parse_float
 
 __all__ = [
     "Reference",
@@ -384,6 +385,12 @@ class Harmonic(Reference):
 #: enough for the LTV designs (which differentiate r* up to about 10 times).
 SAMPLES_DEGREE = 11
 
+#: Largest reference file read [bytes] (a million samples of a few dozen bytes each).
+MAX_REFERENCE_BYTES = 64 << 20
+
+#: Most samples read from a reference file (a 1 ms sampling of 1000 s).
+MAX_REFERENCE_ROWS = 1_000_000
+
 #: Default bound on the fit error max |r_spline(t_k) - r_k| [m].
 SAMPLES_MAX_FIT_ERROR = 1e-3
 
@@ -466,21 +473,54 @@ class SampledReference(Reference):
 
     @classmethod
     def from_csv(cls, path: str | os.PathLike, **options) -> SampledReference:
-        """Read samples from a CSV file with a header row naming the columns ``t`` and ``r``."""
+        """Read samples from a CSV file with a header row naming the columns ``t`` and ``r``.
+
+        The file is UTF-8 text (a leading byte-order mark, as spreadsheets write it, is
+        skipped) of at most :data:`MAX_REFERENCE_BYTES` bytes and
+        :data:`MAX_REFERENCE_ROWS` rows; a file that never ends (``/dev/zero``) is refused
+        once past that size.  Cells hold numbers written plainly (:func:`bbtool.validate.
+        parse_float`; spaces around a cell are allowed, ``1_000`` and non-ASCII digits are
+        not).  Errors name the file and the line, never its contents (it may be any file).
+        """
         name = os.fspath(path)
         try:
-            with open(name, newline="", encoding="utf-8") as handle:
-                rows = list(csv.reader(handle))
-        except (OSError, UnicodeDecodeError) as exc:
-            reason = getattr(exc, "strerror", None) or type(exc).__name__
+            with open(name, "rb") as handle:
+                data = handle.read(MAX_REFERENCE_BYTES + 1)
+        except OSError as exc:
+            reason = exc.strerror or type(exc).__name__
             raise ParameterError(f"cannot read the reference file '{name}': {reason}") from None
+        if len(data) > MAX_REFERENCE_BYTES:
+            raise ParameterError(
+                f"reference file '{name}' is larger than {MAX_REFERENCE_BYTES >> 20} MiB; a "
+                f"reference holds at most {MAX_REFERENCE_ROWS} samples t, r"
+            )
+        try:
+            text = data.decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise ParameterError(
+                f"reference file '{name}' is not UTF-8 text (byte {exc.start}); expected a CSV "
+                "file with columns t, r"
+            ) from None
+        lines = text.splitlines()
+        if len(lines) > MAX_REFERENCE_ROWS + 1:
+            raise ParameterError(
+                f"reference file '{name}' has {len(lines)} lines; at most {MAX_REFERENCE_ROWS} "
+                "samples (and a header row) are read"
+            )
+        try:
+            rows = list(csv.reader(lines))
+        except csv.Error:
+            raise ParameterError(
+                f"reference file '{name}' is not a CSV table of columns t, r (a field is "
+                "malformed or longer than the csv module reads)"
+            ) from None
         if not rows:
             raise ParameterError(f"reference file '{name}' is empty; expected columns t, r")
         header = [h.strip() for h in rows[0]]
         if "t" not in header or "r" not in header:
             raise ParameterError(
-                f"reference file '{name}' must have a header row naming columns 't' and 'r', "
-                f"got {', '.join(header) or 'nothing'}"
+                f"reference file '{name}' must have a header row naming columns 't' and 'r' "
+                f"(its first line has {len(header)} field(s), not those two)"
             )
         it, ir = header.index("t"), header.index("r")
         t, r = [], []
@@ -488,8 +528,8 @@ class SampledReference(Reference):
             if not any(cell.strip() for cell in row):
                 continue
             try:
-                t.append(float(row[it]))
-                r.append(float(row[ir]))
+                t.append(parse_float(row[it].strip()))
+                r.append(parse_float(row[ir].strip()))
             except (IndexError, ValueError):
                 raise ParameterError(
                     f"reference file '{name}', line {line}: expected numbers in columns t and r"

@@ -96,7 +96,7 @@ def test_cli_outputs_are_byte_identical_serial_scheduler_workers_and_after_a_kil
         time.sleep(0.02)
     process.send_signal(signal.SIGTERM)
     _, err = process.communicate(timeout=60)
-    assert process.returncode in (130, -signal.SIGTERM), err
+    assert process.returncode == 143, err
     written = [n for n in os.listdir(directory) if n.endswith(".npz")]
     assert 1 <= len(written) < 18 and not out.exists()
     # ... and resumed with --workers 1: the same bytes as the serial run

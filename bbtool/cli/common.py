@@ -884,7 +884,7 @@ def run_on_backend(args: argparse.Namespace, label: str, run: Callable, *positio
     progress = ChunkProgress(f"{PROG} {label}")
     try:
         with terminate_as_interrupt():
-            return run(
+            result = run(
                 *positional,
                 workers=args.workers,
                 scheduler=args.scheduler,
@@ -892,8 +892,11 @@ def run_on_backend(args: argparse.Namespace, label: str, run: Callable, *positio
                 resume=args.resume,
                 on_chunk=progress,
             )
-    finally:
-        progress.close()
+    except BaseException:
+        progress.abandon()
+        raise
+    progress.close()
+    return result
 
 
 def add_backend_options(parser: argparse.ArgumentParser, chunk_size: int | None = None) -> None:

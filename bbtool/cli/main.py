@@ -132,15 +132,49 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    backend = _agg_backend_environment()
     try:
         return _main(argv)
     except _Terminated:  # arrived outside _main's handlers (e.g. while they ran)
         return EXIT_TERMINATED
     except KeyboardInterrupt:
+        _interrupted_line()
         return EXIT_INTERRUPTED
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        backend()
+
+
+def _agg_backend_environment() -> Callable[[], None]:
+    """Set ``MPLBACKEND=Agg`` for this run (and the dask workers it starts) unless
+    matplotlib is already imported; return the function that restores the environment.
+
+    The command line only writes figure files, never opens a window, so the user's
+    ``MPLBACKEND`` (perhaps an interactive or a misspelt backend, which matplotlib
+    refuses as soon as it is imported, even by a run that draws nothing) does not apply.
+    """
+    if "matplotlib" in sys.modules:
+        return lambda: None
+    saved = os.environ.get("MPLBACKEND")
+    os.environ["MPLBACKEND"] = "Agg"
+
+    def restore() -> None:
+        if saved is None:
+            os.environ.pop("MPLBACKEND", None)
+        else:
+            os.environ["MPLBACKEND"] = saved
+
+    return restore
+
+
+def _interrupted_line() -> None:
+    """The one line of a run stopped by Ctrl-C (SIGTERM is silent, as for other tools)."""
+    try:
+        sys.stderr.write(f"{PROG}: interrupted\n")
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
 
 
 def _main(argv: Sequence[str] | None) -> int:
@@ -171,6 +205,7 @@ def _main(argv: Sequence[str] | None) -> int:
     except _Terminated:
         return EXIT_TERMINATED
     except KeyboardInterrupt:
+        _interrupted_line()
         return EXIT_INTERRUPTED
     except BrokenPipeError:  # before Exception, of which it is a subclass
         # The reader of stdout went away (e.g. "| head"); silence the flush at exit.
