@@ -92,6 +92,13 @@ DEFAULT_CHUNK_SIZE = 256
 #: Seconds to wait for a dask scheduler before giving up.
 CONNECT_TIMEOUT = 3.0
 
+#: Seconds to wait for a first worker to join a scheduler that has none.
+WORKER_TIMEOUT = 10.0
+
+#: Largest number of local worker processes (``workers=N``; each is a Python process of
+#: about 100 MB: more than the cores of any machine this runs on).
+MAX_WORKERS = 64
+
 _MANIFEST = "manifest.json"
 _FORMAT = "bbtool-checkpoint-1"
 _ADDRESS = re.compile(r"(?:(tcp|tls|ucx|ws|wss)://)?([^\s/:]+|\[[0-9a-fA-F:]+\]):(\d+)")
@@ -298,9 +305,15 @@ class DaskExecutor:
         if (workers is None) == (scheduler is None):
             raise ClusterError("give either a number of workers or a scheduler address")
         if workers is not None and (
-            isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
+            isinstance(workers, bool)
+            or not isinstance(workers, int | np.integer)
+            or not 1 <= workers <= MAX_WORKERS
         ):
-            raise ClusterError(f"the number of workers must be an integer >= 1, got {workers!r}")
+            raise ClusterError(
+                f"the number of workers must be an integer from 1 to {MAX_WORKERS}, got "
+                f"{workers!r}"
+            )
+        workers = None if workers is None else int(workers)
         if scheduler is not None:
             scheduler = _scheduler_address(scheduler)
         self.requested, self.scheduler = workers, scheduler
@@ -337,6 +350,16 @@ class DaskExecutor:
                 "pip install 'bbtool[distributed]'"
             ) from None
         logging.getLogger("distributed").setLevel(logging.ERROR)
+        if self.scheduler is None:
+            try:
+                os.getcwd()
+            except OSError:  # the worker processes would fail to start, with tracebacks
+                raise ClusterError(
+                    "the working directory no longer exists, so no worker process can start "
+                    "in it; cd to a directory that exists"
+                ) from None
+        else:
+            _probe_scheduler(self.scheduler, self.connect_timeout)
         try:
             if self.scheduler is None:
                 self.cluster = LocalCluster(
@@ -358,6 +381,16 @@ class DaskExecutor:
                 f"({type(exc).__name__}); start one with 'dask scheduler --host 127.0.0.1' "
                 "and give its address, e.g. tcp://127.0.0.1:8786"
             ) from None
+        if self.scheduler is not None and not self.client.nthreads():
+            try:
+                self.client.wait_for_workers(1, timeout=WORKER_TIMEOUT)
+            except (OSError, TimeoutError):
+                self._close()
+                raise ClusterError(
+                    f"the dask scheduler at {self.scheduler} has no workers (none joined "
+                    f"within {WORKER_TIMEOUT:g} s); start one with 'dask worker "
+                    f"{self.scheduler}'"
+                ) from None
 
     def __exit__(self, *exc) -> None:
         self._depth -= 1
@@ -424,14 +457,66 @@ class DaskExecutor:
 
 
 def _scheduler_address(address: str) -> str:
-    text = str(address).strip()
+    if not isinstance(address, str):
+        raise ClusterError(f"scheduler address must be a text HOST:PORT, got {address!r}")
+    text = address.strip()
     match = _ADDRESS.fullmatch(text)
     if not match or not 0 < int(match.group(3)) < 65536:
         raise ClusterError(
             f"scheduler address must be HOST:PORT or tcp://HOST:PORT, e.g. "
             f"tcp://127.0.0.1:8786; got {address!r}"
         )
+    if match.group(1) not in (None, "tcp"):
+        raise ClusterError(
+            f"scheduler address {text}: only tcp:// schedulers are supported ({match.group(1)}:// "
+            "needs security or transport settings that bbtool does not pass)"
+        )
     return text if match.group(1) else f"tcp://{text}"
+
+
+def _probe_scheduler(address: str, timeout: float) -> None:
+    """Refuse, within ``timeout`` seconds, an address where no dask scheduler answers.
+
+    A dask server sends its handshake (a frame header: two little-endian uint64, the
+    message length and the number of frames) as soon as a connection opens; an HTTP
+    server or a socket that never answers sends nothing, and dask's own connect would
+    then wait for ever.
+    """
+    import socket
+
+    match = _ADDRESS.fullmatch(address)
+    host, port = match.group(2).strip("[]"), int(match.group(3))
+    deadline = time.monotonic() + timeout
+    hint = (
+        "start one with 'dask scheduler --host 127.0.0.1' and give its address, e.g. "
+        "tcp://127.0.0.1:8786"
+    )
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            header = b""
+            while len(header) < 16:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError
+                sock.settimeout(left)
+                part = sock.recv(16 - len(header))
+                if not part:
+                    break
+                header += part
+    except TimeoutError:
+        raise ClusterError(
+            f"no dask scheduler answers at {address}: something listens there but sent no "
+            f"dask handshake within {timeout:g} s; {hint}"
+        ) from None
+    except OSError as exc:
+        raise ClusterError(
+            f"cannot reach the dask scheduler at {address} within {timeout:g} s "
+            f"({exc.strerror or type(exc).__name__}); {hint}"
+        ) from None
+    length = int.from_bytes(header[:8], "little") if len(header) == 16 else 0
+    frames = int.from_bytes(header[8:16], "little") if len(header) == 16 else 0
+    if not (0 < length < 1 << 24 and 0 < frames < 64):
+        raise ClusterError(f"what listens at {address} is not a dask scheduler; {hint}")
 
 
 # -- checkpoints ------------------------------------------------------------------------------

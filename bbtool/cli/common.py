@@ -873,6 +873,21 @@ def integer_at_least(lower: int):
 positive_int = integer_at_least(1)
 
 
+def worker_count(text: str) -> int:
+    """argparse type of ``--workers``: an integer from 1 to
+    :data:`bbtool.distributed.MAX_WORKERS` (64, spelled out: a test checks they agree)."""
+    value = positive_int(text)
+    if value > MAX_WORKERS:
+        raise argparse.ArgumentTypeError(
+            f"must be an integer from 1 to {MAX_WORKERS}, got {text!r}"
+        )
+    return value
+
+
+#: bbtool.distributed.MAX_WORKERS, spelled out so that building the parser stays light.
+MAX_WORKERS = 64
+
+
 def run_on_backend(args: argparse.Namespace, label: str, run: Callable, *positional):
     """``run(*positional, workers=..., scheduler=..., checkpoint=..., resume=...,
     on_chunk=progress)`` with the options of :func:`add_backend_options`, a progress line
@@ -911,10 +926,10 @@ def add_backend_options(parser: argparse.ArgumentParser, chunk_size: int | None 
     where = group.add_mutually_exclusive_group()
     where.add_argument(
         "--workers",
-        type=positive_int,
+        type=worker_count,
         metavar="N",
         help="run the chunks on a dask LocalCluster of N worker processes on this machine "
-        "(needs bbtool[distributed]); default: serially in this process",
+        f"(1 to {MAX_WORKERS}; needs bbtool[distributed]); default: serially in this process",
     )
     where.add_argument(
         "--scheduler",
