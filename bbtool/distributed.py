@@ -102,6 +102,10 @@ MAX_WORKERS = 64
 _MANIFEST = "manifest.json"
 _FORMAT = "bbtool-checkpoint-1"
 _ADDRESS = re.compile(r"(?:(tcp|tls|ucx|ws|wss)://)?([^\s/:]+|\[[0-9a-fA-F:]+\]):(\d+)")
+#: The entry of a chunk file that names its runs [start, stop].
+_RUNS_KEY = "__runs__"
+#: The entry of a chunk file that holds the configuration hash of its study.
+_HASH_KEY = "__config_hash__"
 _CHUNK_FILE = re.compile(r"^runs-(\d{12})-(\d{12})\.npz$")
 
 
@@ -628,15 +632,46 @@ class Checkpoint:
         from .io import _atomic_open
 
         with _atomic_open(self._path(start, stop), binary=True) as handle:
-            np.savez(handle, **columns)
+            marks = {
+                _RUNS_KEY: np.array([start, stop], dtype=np.int64),
+                _HASH_KEY: np.array(self.study.hash),
+            }
+            np.savez(handle, **marks, **columns)
 
     def read(self, start: int, stop: int) -> dict[str, np.ndarray]:
+        """The columns of one chunk, checked: a readable archive that names the runs of its
+        file name and holds ``stop - start`` rows in every column, else CheckpointError
+        (a truncated, corrupt, renamed or foreign file is refused, never merged)."""
         path = self._path(start, stop)
         try:
             with np.load(path, allow_pickle=False) as data:
-                return {name: data[name] for name in data.files}
-        except (OSError, ValueError) as exc:
-            raise CheckpointError(f"cannot read checkpoint chunk {path}: {exc}") from None
+                columns = {name: data[name] for name in data.files}
+        except Exception as exc:  # noqa: BLE001 - BadZipFile, EOFError, zlib.error, ...
+            reason = " ".join(str(exc).split()) or type(exc).__name__
+            raise CheckpointError(
+                f"cannot read checkpoint chunk {path} ({type(exc).__name__}: {reason[:120]}); "
+                "delete that file to compute its runs again"
+            ) from None
+        runs = columns.pop(_RUNS_KEY, None)
+        study = columns.pop(_HASH_KEY, None)
+        if study is None or study.shape != () or str(study) != self.study.hash:
+            raise CheckpointError(
+                f"checkpoint chunk {path} was not written for this checkpoint's configuration "
+                "(another study's chunk?); delete that file to compute its runs again"
+            )
+        if runs is None or runs.shape != (2,) or runs.tolist() != [start, stop]:
+            found = "no run range" if runs is None else f"runs {runs.ravel().tolist()[:2]}"
+            raise CheckpointError(
+                f"checkpoint chunk {path} holds {found}, not runs {start}..{stop - 1} as its "
+                "name says; delete that file to compute its runs again"
+            )
+        for name, values in columns.items():
+            if values.shape[:1] != (stop - start,):
+                raise CheckpointError(
+                    f"checkpoint chunk {path}: column {name!r} has {values.shape[:1]} rows, "
+                    f"not {stop - start}; delete that file to compute its runs again"
+                )
+        return columns
 
 
 def _differences(a: Any, b: Any, prefix: str = "") -> list[str]:
@@ -757,6 +792,8 @@ def iter_study(
         raise CheckpointError("--resume needs --checkpoint DIR (the checkpoint to continue)")
     store = None if checkpoint is None else Checkpoint(checkpoint, study, resume=resume)
     done = store.finished() if store is not None else []
+    for start, stop in done:  # every chunk on disk checked before any run is computed
+        store.read(start, stop)
     todo = chunk_ranges(study.runs, size, done)
     resumed = sum(stop - start for start, stop in done)
     total_chunks = len(done) + len(todo)
@@ -776,13 +813,24 @@ def iter_study(
     for start, stop in done:
         held[start] = (stop, None)  # on disk
 
+    names: list = []  # the column names of the first chunk: every chunk has the same
+
     def ready():
         nonlocal position
         while position < len(order) and order[position][0] in held:
             start = order[position][0]
             stop, columns = held.pop(start)
             position += 1
-            yield start, stop, columns if columns is not None else store.read(start, stop)
+            columns = columns if columns is not None else store.read(start, stop)
+            if not names:
+                names.extend(sorted(columns))
+            elif sorted(columns) != names:
+                raise CheckpointError(
+                    f"the chunk of runs {start}..{stop - 1} has the columns "
+                    f"{', '.join(sorted(columns)) or 'none'}, the others {', '.join(names)}: "
+                    "the checkpoint holds a chunk of another study; give a new directory"
+                )
+            yield start, stop, columns
 
     with executor or SerialExecutor() as running:
         if store is not None:

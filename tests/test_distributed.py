@@ -129,7 +129,7 @@ def test_checkpoints_refuse_what_they_cannot_continue(tmp_path):
 
 
 def test_bad_cluster_requests_are_refused_before_anything_starts():
-    with pytest.raises(BBToolError, match="integer >= 1"):
+    with pytest.raises(BBToolError, match="integer from 1 to 64"):
         DaskExecutor(workers=0)
     with pytest.raises(BBToolError, match="either a number of workers or a scheduler"):
         DaskExecutor(workers=2, scheduler="tcp://127.0.0.1:8786")
