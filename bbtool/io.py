@@ -226,12 +226,24 @@ class OutputSet:
     inputs : mapping of str to path-like, optional
         Files the command reads (``{"--config": path}``); naming one as an output is an
         OutputError.  ``None`` values are ignored.
+    input_directories : mapping of str to path-like, optional
+        Directories the command reads (``{"--checkpoint": path}``): naming the directory
+        or any file inside it as an output is an OutputError.
     """
 
-    def __init__(self, inputs: Mapping[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        inputs: Mapping[str, Any] | None = None,
+        input_directories: Mapping[str, Any] | None = None,
+    ) -> None:
         self._inputs = {
             os.path.realpath(os.fspath(path)): label
             for label, path in (inputs or {}).items()
+            if path is not None
+        }
+        self._input_directories = {
+            os.path.realpath(os.fspath(path)): label
+            for label, path in (input_directories or {}).items()
             if path is not None
         }
         self._staged: list[_Staged] = []
@@ -244,6 +256,13 @@ class OutputSet:
                 f"cannot write {_display(shown)}: it is the {self._inputs[real]} file this "
                 "command reads; name another output file"
             )
+        for directory, label in self._input_directories.items():
+            if real == directory or real.startswith(directory.rstrip(os.sep) + os.sep):
+                raise OutputError(
+                    f"cannot write {_display(shown)}: it is inside the {label} directory "
+                    f"{_display(directory)} this command reads and writes; name a file "
+                    "outside it"
+                )
         if any(item.real == real for item in self._staged):
             raise OutputError(f"cannot write {_display(shown)} twice in one command")
 

@@ -235,12 +235,29 @@ def check_outputs(*paths: str | os.PathLike | None) -> None:
 def start_outputs(args: argparse.Namespace, *paths: str | os.PathLike | None) -> OutputSet:
     """The :class:`bbtool.io.OutputSet` of a handler; every output path is checked now.
 
-    Besides :func:`check_outputs`, an output naming the ``--config`` file is refused.
+    Besides :func:`check_outputs`, an output naming a file the command reads is refused:
+    the ``--config`` file, the ``--reference-file`` (also when the [reference] table of
+    the configuration names it) and anything inside the ``--checkpoint`` directory.
     """
     check_outputs(*paths)
-    outputs = OutputSet(inputs={"--config": getattr(args, "config", None)})
+    checkpoint = getattr(args, "checkpoint", None)
+    outputs = OutputSet(
+        inputs=command_inputs(args), input_directories={"--checkpoint": checkpoint}
+    )
     outputs.check(*paths)
     return outputs
+
+
+def command_inputs(args: argparse.Namespace) -> dict[str, Any]:
+    """The files a command reads, by the option that names them: ``--config`` and the
+    reference file (given as ``--reference-file`` or in the configuration's [reference])."""
+    from ..config import reference_values
+
+    config = getattr(args, "config", None)
+    reference_file = getattr(args, "reference_file", None)
+    if reference_file is None and config is not None:
+        reference_file = reference_values(config).get("reference_file")
+    return {"--config": config, "--reference-file": reference_file}
 
 
 def stage_json(outputs: OutputSet, obj: Any) -> None:

@@ -18,6 +18,7 @@ from .common import (
     add_design_options,
     add_reference_options,
     add_samples_option,
+    command_inputs,
     convergence_message,
     resolve_setup,
     scenario_from_args,
@@ -69,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
                          ("exact", "exact_angle")):
         _import_from(module, name, "reproduce")
     figures = reproduce(state, output)  # everything is computed before anything is written
-    outputs = OutputSet(inputs={"--config": args.config})
+    outputs = OutputSet(inputs=command_inputs(args))
     outputs.stdout(_reproduce_text(figures, directory))
     figures.to_files(directory, outputs=outputs)
 
