@@ -4,7 +4,8 @@ For a grid of maneuvers from a common r_init and t_i -- final positions r_final 
 durations T = t_f - t_i [s] -- :func:`run_atlas` answers, in order, for each maneuver:
 
 1. ``feasible``: the approximate planning of eq. (6) is defined, |(1 + J_B/(m R^2))
-   r*''/g| < 1 (:class:`bbtool.planning.NominalTrajectory`);
+   r*''/g| < 1, and the reference stays on the beam, |r*| < L (the plant's
+   ``beam_length``; :class:`bbtool.planning.NominalTrajectory`);
 2. ``design_regular``: the gain design (state feedback, and the observer for
    ``controller='output'``) divides by nothing that vanishes along the nominal
    (:class:`bbtool.feedback.StateFeedback`, :class:`bbtool.observer.ObserverGains`);
@@ -463,6 +464,12 @@ def run_atlas(
         r_final = np.linspace(*DEFAULT_R_FINAL[:2], DEFAULT_R_FINAL[2])
     if duration is None:
         duration = np.linspace(*DEFAULT_DURATION[:2], DEFAULT_DURATION[2])
+    if not abs(maneuver.r_init) < plant.beam_length:  # as simulate, plan, montecarlo do
+        raise InfeasibleManeuverError(
+            f"every maneuver of the atlas starts off the beam: r_init = {maneuver.r_init:g} m, "
+            f"but the ball is on the beam only while |r| is below its half-length L = "
+            f"{plant.beam_length:g} m (--beam-length)"
+        )
     r_final = _check_axis(r_final, "r_final", positive=False)
     duration = _check_axis(duration, "duration", positive=True)
     task = AtlasTask(plant, maneuver, tuple(r_final.tolist()), tuple(duration.tolist()),

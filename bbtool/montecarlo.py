@@ -554,6 +554,7 @@ def run_montecarlo(
     from .distributed import Study, describe, run_study_on
 
     begin = time.perf_counter()
+    nominal = study.scenario.nominal()  # an infeasible reference: refused before any chunk
     config = describe(replace(study, chunk_size=1))  # chunking changes nothing
     columns = run_study_on(
         Study("montecarlo", study.runs, run_range, study, config),
@@ -565,7 +566,6 @@ def run_montecarlo(
         progress=progress,
         on_chunk=on_chunk,
     )
-    nominal = study.scenario.nominal()
     T = study.scenario.timepts
     return MonteCarloResult(
         study=study,

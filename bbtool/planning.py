@@ -144,6 +144,17 @@ class RestToRest(Reference):
         self._scalar_coeffs: list[tuple[float, ...]] = [tuple(map(float, self.psi.coef))]
         self._end_coeffs: list[tuple[float, ...]] = [tuple(map(float, about_one.coef))]
 
+    @cached_property
+    def max_abs_position(self) -> tuple[float, float]:
+        """Exact for eq. (5)'s family, whose psi is monotone: the farther end point (at t_i
+        or t_f); searched for another psi."""
+        if self.psi is not psi_polynomial(self.move.smoothness):
+            return super().max_abs_position
+        mv = self.move
+        if abs(mv.r_final) >= abs(mv.r_init):
+            return abs(mv.r_final), mv.t_f
+        return abs(mv.r_init), mv.t_i
+
     def _psi_derivative(self, k: int) -> Polynomial:
         while len(self._derivative_polys) <= k:
             self._derivative_polys.append(self._derivative_polys[-1].deriv())
@@ -320,6 +331,17 @@ class NominalTrajectory:
                 f"{self.reference.infeasibility_hint(plant, argument)}"
             )
         self.peak_arcsin_argument = argument
+        farthest, t_far = self.reference.max_abs_position
+        #: L - max |r*| [m]: how far the reference stays from the beam's ends (> 0).
+        self.beam_margin = plant.beam_length - farthest
+        if not self.beam_margin > 0.0:
+            what = "maneuver" if isinstance(self.reference, RestToRest) else "reference"
+            raise InfeasibleManeuverError(
+                f"{what} infeasible: it leaves the beam, |r*| reaches {farthest:.4g} m at "
+                f"t = {t_far:.4g} s, but the ball is on the beam only while |r| is below its "
+                f"half-length L = {plant.beam_length:g} m (--beam-length; margin "
+                f"{self.beam_margin:.4g} m)"
+            )
 
     def __repr__(self) -> str:
         what = self.maneuver if self.maneuver is not None else self.reference
@@ -418,7 +440,8 @@ def planner_system(
     read from the verified table :attr:`NominalTrajectory.schedule`; with ``False`` the
     exact formulas are evaluated at every call (slower, same values to 1e-11).
     """
-    instance_of(nominal, "nominal", NominalTrajectory, "a bbtool NominalTrajectory")
+    if not hasattr(nominal, "schedule" if tabulated else "outputs"):  # duck-typed stacks too
+        instance_of(nominal, "nominal", NominalTrajectory, "a bbtool NominalTrajectory")
     if tabulated:
         table = nominal.schedule
 

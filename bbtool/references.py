@@ -100,6 +100,17 @@ class Reference:
         a, b = self.table_interval
         return _peak(lambda t: self.derivatives(t, 2)[2], a, b)
 
+    @cached_property
+    def max_abs_position(self) -> tuple[float, float]:
+        """(max |r*| [m], time of the maximum [s]) over the whole time axis: what must stay
+        on the beam, below its half-length L (:class:`bbtool.planning.NominalTrajectory`).
+
+        Searched like :attr:`max_abs_acceleration`; the built-ins know theirs exactly (or
+        by a bound that is reached).
+        """
+        a, b = self.table_interval
+        return _peak(lambda t: self.derivatives(t, 0)[0], a, b)
+
     @property
     def reaches_origin(self) -> bool:
         """True when r*(t) = 0 somewhere on :attr:`table_interval` (grid search)."""
@@ -251,6 +262,11 @@ class Waypoints(Reference):
         """Exact: the largest of the moves' peaks (eq. (5) on each)."""
         return max((seg.max_abs_acceleration for seg in self.segments), key=lambda p: p[0])
 
+    @cached_property
+    def max_abs_position(self) -> tuple[float, float]:
+        """Exact: the farthest waypoint (each move of eq. (5) is monotone)."""
+        return max((seg.max_abs_position for seg in self.segments), key=lambda p: p[0])
+
     @property
     def reaches_origin(self) -> bool:
         return any(seg.reaches_origin for seg in self.segments)
@@ -361,6 +377,17 @@ class Harmonic(Reference):
         to_peak = ((math.pi / 2.0 - phase) % math.pi) / self.omega
         after = (abs(self.amplitude) * self.omega**2, self.t_f + to_peak)
         return max(during, after, key=lambda p: p[0])
+
+    @cached_property
+    def max_abs_position(self) -> tuple[float, float]:
+        """|r_init| + |A|, reached after t_f where |sin| = 1 with the sign of r_init (the
+        envelope psi stays within [0, 1], so nothing before t_f goes farther)."""
+        # first t >= t_f with A sin(omega (t - t_i)) = +|A| sign(r_init)
+        outward = (self.amplitude >= 0.0) == (self.r_init >= 0.0)
+        target = math.pi / 2.0 if outward else -math.pi / 2.0
+        phase = self.omega * (self.t_f - self.t_i)
+        to_peak = ((target - phase) % (2.0 * math.pi)) / self.omega
+        return abs(self.r_init) + abs(self.amplitude), self.t_f + to_peak
 
     @property
     def reaches_origin(self) -> bool:
