@@ -302,6 +302,7 @@ def simulate(
             f"|theta| below {criterion.theta_limit:.4g} rad)"
         )
     detector = DivergenceEvent(criterion)
+    watched_loop = loop
     input_times, inputs = _external_inputs(loop, timepts, inputs, input_times)
     respond = ct.input_output_response
     if fast:  # the fused system, its outputs evaluated at all samples at once
@@ -330,8 +331,28 @@ def simulate(
         run.diverged = detector.time is not None
         run.diverged_at = detector.time
         run.divergence = detector.reason()
+        run.diverged_outputs = _outputs_at_divergence(watched_loop, detector, params, fine)
     resp.fine = fine
     return resp
+
+
+def _outputs_at_divergence(loop, detector, params, fine) -> dict[str, float] | None:
+    """The loop's outputs at the divergence time (its state there, where the criterion was
+    crossed), by name; None without a divergence, or for a loop with inputs or whose
+    output function cannot be evaluated alone."""
+    if detector.time is None or detector.state is None or loop.ninputs:
+        return None
+    try:
+        values = np.asarray(
+            loop.output(detector.time, detector.state, np.zeros(0), params=params or {}),
+            dtype=float,
+        )
+    except Exception:  # noqa: BLE001 - a loop of the user's; the samples still say enough
+        return None
+    labels = list(fine.output_labels)
+    if values.shape != (len(labels),):
+        return None
+    return dict(zip(labels, values.tolist(), strict=True))
 
 
 #: Spacing [s] of the internal grid on which :func:`simulate` also evaluates a run, for

@@ -310,6 +310,8 @@ def simulate_sampled(
     resp.diverged_at = diverged_at
     resp.divergence = None if diverged_at is None else divergence_sentence(diverged_at, cause)
     resp.sample_time = ts
+    # tau is held: its peak is the largest command applied, not a curve through samples
+    resp.held_peaks = {"tau": float(np.max(np.abs(taus)))}
     return resp
 
 

@@ -332,7 +332,12 @@ def run_scenario(scenario: Scenario, **simulate_options):
 def run_summary(resp) -> dict:
     """Figures of merit of a run (the keys of ``bbtool simulate --json``).
 
-    Peaks (``max_abs_theta`` [rad], ``max_abs_tau`` [N m]) and the convergence verdict are
+    ``x_final``, ``tracking_error_final`` (and ``estimation_error_final``) are taken at
+    t_end or, for a diverged run, at its divergence time ``diverged_at`` (the state where it
+    crossed the limit, ``resp.diverged_outputs`` of :func:`bbtool.diagram.simulate`; the
+    last sample if a loop cannot say).  Peaks (``max_abs_theta`` [rad], ``max_abs_tau``
+    [N m]) include that point; a held signal's peak (``resp.held_peaks`` of a sampled-data
+    run) is the largest of its held values.  They and the convergence verdict are
     taken from the run on its fine internal grid (``resp.fine`` of
     :func:`bbtool.diagram.simulate`, else the samples of ``resp``), not from the output
     samples: :func:`bbtool.extrema.sampled_peak` and the settling-window criterion of
@@ -348,8 +353,12 @@ def run_summary(resp) -> dict:
     fine = getattr(resp, "fine", resp)
     names = ("r", "r_dot", "theta", "theta_dot")
     refs = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot")
-    x_final = [float(out[k][-1]) for k in names]
-    error_final = [float(out[k][-1] - out[r][-1]) for k, r in zip(names, refs, strict=True)]
+    # a diverged run: its end is the divergence time, where the limit was crossed
+    end = getattr(resp, "diverged_outputs", None) if resp.diverged else None
+    if end is None:
+        end = {k: float(out[k][-1]) for k in resp.output_labels}
+    x_final = [end[k] for k in names]
+    error_final = [end[k] - end[r] for k, r in zip(names, refs, strict=True)]
     if resp.diverged:  # the settling window was never reached
         convergence = {
             "converged": False,
@@ -362,21 +371,30 @@ def run_summary(resp) -> dict:
         in_window = fine.time >= settling_times(fine.time[0], fine.time[-1])[0]
         errors = tracking_errors({k: fine.outputs[k][in_window] for k in (*names, *refs)})
         convergence = convergence_report(fine.time[in_window], errors)
+    held = getattr(resp, "held_peaks", {})  # a sampled-data run: the held values' maximum
+
+    def peak(name: str) -> float:
+        if name in held:
+            return float(held[name])
+        return max(sampled_peak(fine.time, fine.outputs[name])[0], abs(end[name]))
+
     summary = {
         "x_final": x_final,
         "tracking_error_final": error_final,
-        "max_abs_theta": sampled_peak(fine.time, fine.outputs["theta"])[0],
-        "max_abs_tau": sampled_peak(fine.time, fine.outputs["tau"])[0],
+        "max_abs_theta": peak("theta"),
+        "max_abs_tau": peak("tau"),
         "converged": convergence["converged"],
         "convergence": convergence,
     }
     if "r_hat" in resp.output_labels:
         hats = ("r_hat", "r_dot_hat", "theta_hat", "theta_dot_hat")
         summary["estimation_error_final"] = [
-            float(out[h][-1] - out[k][-1]) for h, k in zip(hats, names, strict=True)
+            end[h] - end[k] for h, k in zip(hats, names, strict=True)
         ]
     if resp.diverged:
         summary["diverged_at"] = resp.diverged_at
     if "tau_applied" in resp.output_labels:  # a rig loop (bbtool.rig)
-        summary["max_abs_tau_applied"] = float(np.max(np.abs(out["tau_applied"])))
+        summary["max_abs_tau_applied"] = max(
+            float(np.max(np.abs(out["tau_applied"]))), abs(end["tau_applied"])
+        )
     return summary

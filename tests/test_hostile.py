@@ -156,7 +156,8 @@ def test_the_model_turns_an_overflowed_angle_into_nan_not_an_exception():
 @pytest.mark.parametrize("argv, fragment", [
     (["rank", "--g", "1e300"], "rank: the Silverman-Meadows matrices: ctrb_det is not finite"),
     (["gains", "--g", "1e300"], "is not finite at t = 1 s"),
-    (["plan", "--r-init", "1e300", "--r-final", "1e300"], "plan: tau_ref is not finite"),
+    (["plan", "--r-init", "1e300", "--r-final", "1e300", "--beam-length", "1e301"],
+     "plan: tau_ref is not finite"),
 ])
 def test_non_finite_results_are_refused_before_anything_is_written(refused, argv, fragment):
     """rank --g 1e300 wrote 'inf' determinants with status 0 (and ranks 0 and 2)."""

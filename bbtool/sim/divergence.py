@@ -152,13 +152,18 @@ class DivergenceEvent:
         self.time: float | None = None
         self.cause = ""
         self.exit_time: float | None = None
+        #: The loop's state at :attr:`time` (the dense output there, or the state at the
+        #: earliest time the event found outside), None before a divergence.
+        self.state: np.ndarray | None = None
 
-    def exit_at(self, t: float, cause: str) -> None:
-        """The solver's dense output reached a limit first at ``t`` [s] (``cause``), perhaps
-        inside a step whose ends are both inside (:func:`watched_solver`): from now on the
-        event is ``t - time``, whose root the solver locates."""
+    def exit_at(self, t: float, cause: str, state=None) -> None:
+        """The solver's dense output reached a limit first at ``t`` [s] (``cause``; the loop
+        ``state`` there), perhaps inside a step whose ends are both inside
+        (:func:`watched_solver`): from now on the event is ``t - time``, whose root the
+        solver locates."""
         if self.exit_time is None:
             self.exit_time, self.time, self.cause = float(t), float(t), cause
+            self.state = None if state is None else np.array(state, dtype=float)
 
     def __call__(self, t, x) -> float:
         if self.exit_time is not None:
@@ -179,6 +184,7 @@ class DivergenceEvent:
         # only evaluates beyond the crossing during its last step and root search)
         if self.time is None or t < self.time:
             self.time, self.cause = float(t), self.criterion.cause(state)
+            self.state = np.array(state, dtype=float)
         return -1.0
 
     def reason(self) -> str | None:
@@ -363,7 +369,8 @@ def watched_solver(method: str, event: DivergenceEvent):
                 return
             on_limit = np.zeros(4)
             on_limit[2 * j] = limits[j]  # (r = L, or theta = theta_limit: the cause's phrase)
-            event.exit_at(self.t_old + x * (self.t - self.t_old), criterion.cause(on_limit))
+            t_exit = self.t_old + x * (self.t - self.t_old)
+            event.exit_at(t_exit, criterion.cause(on_limit), self.dense_output()(t_exit))
 
     Watched.__name__ = Watched.__qualname__ = f"Watched{base.__name__}"
     return Watched
