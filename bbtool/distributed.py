@@ -208,7 +208,10 @@ def describe(obj: Any) -> Any:
     from .references import Reference
 
     if isinstance(obj, Reference):  # by its public attributes (caches start with "_")
-        public = {k: v for k, v in vars(obj).items() if not k.startswith("_")}
+        derived = getattr(obj, "derived_attributes", ())  # computed from the others
+        public = {
+            k: v for k, v in vars(obj).items() if not k.startswith("_") and k not in derived
+        }
         return {"reference": type(obj).__name__, **describe(public)}
     raise BBToolError(f"cannot describe a {type(obj).__name__} in a study's configuration")
 

@@ -45,6 +45,7 @@ __all__ = [
     "to_json",
     "save_figure",
     "check_writable",
+    "is_special_file",
     "format_csv",
     "figure_style",
     "figure_formats",
@@ -131,6 +132,16 @@ def _target(path: os.PathLike | str) -> tuple[str, str, bool]:
             "writable or remove it to have it replaced"
         )
     return shown, real, False
+
+
+def is_special_file(path: os.PathLike | str) -> bool:
+    """Whether ``path`` is an existing special file (``/dev/null``, a named pipe, a
+    terminal; also through a symbolic link), which outputs write straight through."""
+    try:
+        mode = os.stat(path).st_mode
+    except (OSError, TypeError, ValueError):
+        return False
+    return not stat.S_ISREG(mode) and not stat.S_ISDIR(mode)
 
 
 def check_writable(path: os.PathLike | str) -> None:

@@ -449,6 +449,9 @@ class SampledReference(Reference):
     name = "samples"
     rest_before = False
     rest_after = False
+    #: Attributes computed from the samples and options (a study's configuration, which
+    #: :func:`bbtool.distributed.describe` writes, leaves them out).
+    derived_attributes = ("spline",)
 
     def __init__(
         self,

@@ -100,7 +100,11 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
 
 
 def _check_gif_path(path: str | None) -> None:
-    if path is not None and os.path.splitext(os.fspath(path))[1].lower() != ".gif":
+    from ..io import is_special_file
+
+    if path is None or is_special_file(path):  # /dev/null, a pipe: written through
+        return
+    if os.path.splitext(os.fspath(path))[1].lower() != ".gif":
         raise UsageError(f"--animate: an animation must be a .gif file, got '{path}'")
 
 

@@ -18,7 +18,7 @@ import os
 import numpy as np
 
 from ..errors import OutputError, ParameterError
-from ..io import OutputSet, check_writable
+from ..io import OutputSet, check_writable, is_special_file
 from .style import styled
 
 __all__ = ["animate", "DEFAULT_FPS", "frame_times"]
@@ -38,11 +38,11 @@ def _check_path(path) -> str:
     shown = os.fspath(path)
     if isinstance(shown, bytes):
         shown = os.fsdecode(shown)
+    check_writable(shown)
+    if is_special_file(shown):  # /dev/null, a named pipe (or a link to one): written through
+        return shown
     if os.path.splitext(shown)[1].lower() != ".gif":
         raise OutputError(f"cannot write '{shown}': an animation must be a .gif file")
-    check_writable(shown)
-    if os.path.exists(shown) and not os.path.isfile(shown):
-        raise OutputError(f"cannot write '{shown}': not a regular file")
     return shown
 
 
