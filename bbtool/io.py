@@ -364,14 +364,20 @@ class OutputSet:
     def commit(self) -> None:
         """Write special files and standard output, then move every staged file into place.
 
+        A reader that goes away early (``--out /dev/stdout | head -1``) is not a failure:
+        what it did not read is dropped, every other output is still written, and standard
+        output is silenced for the rest of the run (:func:`_reader_may_leave`).
+
         Raises OutputError (and discards what is left) if any of it fails.
         """
         try:
             for item in self._staged:
                 if item.data is not None:
-                    _write_special(item)
+                    with _reader_may_leave():
+                        _write_special(item)
             if self._stdout:
-                write_stdout("".join(self._stdout))
+                with _reader_may_leave():
+                    write_stdout("".join(self._stdout))
                 self._stdout.clear()
             files = [item for item in self._staged if item.data is None]
             markers = [item for item in files if item.marker]
@@ -411,6 +417,27 @@ def _keep_permissions(tmp: str, real: str) -> None:
     with suppress(FileNotFoundError):
         # Keep the permissions of a file being replaced.
         os.chmod(tmp, stat.S_IMODE(os.stat(real).st_mode))
+
+
+@contextmanager
+def _reader_may_leave() -> Iterator[None]:
+    """Within the block, a BrokenPipeError (the reader of a pipe or of standard output
+    went away, e.g. ``| head``) ends the write quietly; standard output then points to
+    the null device, so that no later write or the flush at exit fails."""
+    try:
+        yield
+    except BrokenPipeError:
+        silence_stdout()
+
+
+def silence_stdout() -> None:
+    """Point standard output at the null device (after its reader went away)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
 
 
 def _write_special(item: _Staged) -> None:

@@ -88,7 +88,10 @@ class Spread:
                 f"--vary: unknown parameter {self.key!r}; valid keys are "
                 f"{', '.join(VARY_KEYS)}"
             )
-        amount = real_number(self.amount, f"--vary {self.key}: the spread")
+        try:
+            amount = real_number(self.amount, f"--vary {self.key}: the spread")
+        except ParameterError:
+            amount = math.nan
         object.__setattr__(self, "amount", amount)
         object.__setattr__(self, "relative", bool(self.relative))
         if not amount >= 0.0:

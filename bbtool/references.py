@@ -338,7 +338,7 @@ class Harmonic(Reference):
         period = _finite("Harmonic", "period", period)
         if not period >= HARMONIC_MIN_PERIOD:
             raise ParameterError(
-                f"Harmonic.period must be a time of at least {HARMONIC_MIN_PERIOD:g} s, got "
+                f"Harmonic.period must be a positive time of at least {HARMONIC_MIN_PERIOD:g} s, got "
                 f"{period:g} s (the derivatives of a shorter period overflow, and no ball "
                 "follows it)"
             )

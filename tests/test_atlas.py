@@ -172,15 +172,15 @@ def test_one_batch_of_maneuvers_classifies_each_as_its_own_sweep_run(controller)
     """Maneuvers of different durations (so different t_end) in one batch: each verdict is
     what bbtool.sweep.run_sweep says for that maneuver alone, with its own loop and t_end:
     converged, not converged (state feedback of a 1.7 s maneuver 0.8 -> 0.1 m misses the
-    window; output feedback diverges), and diverged (r_final = 1 m, the end of the 1 m
-    beam: the ball leaves it)."""
+    window; output feedback diverges), and diverged (r_final = 0.99 m in 2 s, 1 cm from the end
+    of the 1 m beam: the ball leaves it; r_final = 1 m itself is infeasible)."""
     from bbtool.atlas import DEFAULT_DEVIATIONS, converged_runs
     from bbtool.scenarios import Scenario
     from bbtool.sweep import run_sweep
 
     grid = [(0.3, 3.5), (0.1, 1.7)]
     if controller == "state":
-        grid += [(0.55, 5.0), (1.0, 4.0)]
+        grid += [(0.55, 5.0), (0.99, 2.0)]
     runs = [maneuver_run(rf, T, controller) for rf, T in grid]
     got = converged_runs(PLANT, runs, [2.0 + T + 2.5 for _, T in grid])
     expected, outcomes = [], []

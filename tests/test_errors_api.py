@@ -240,6 +240,7 @@ def test_the_stated_shortest_duration_is_the_feasibility_boundary(
     plant, r_init, distance, t_i, factor
 ):
     """Below the stated duration: refused, with that duration; above it: accepted."""
+    plant = plant.replace(beam_length=3.0)  # every generated move stays on the beam
     mv = Maneuver(r_init=r_init, r_final=r_init + distance, t_i=t_i, t_f=t_i + 1.0)
     shortest = shortest_feasible_duration(plant, mv)
     assume(abs(factor - 1.0) > 1e-6)
@@ -380,7 +381,8 @@ def test_a_singularity_right_after_t_i_is_found():
     """The SM determinant of this short maneuver dips below 0 between 1.3e-5 s and 6e-5 s
     after t_i, inside the first step of a uniform 4001-point grid (regression: once missed,
     the design was accepted and its gains reached 1e7)."""
-    plant = PlantParameters(m=0.5, R=0.03125, J=0.03125, J_B=0.0001953125, g=5.0)
+    plant = PlantParameters(m=0.5, R=0.03125, J=0.03125, J_B=0.0001953125, g=5.0,
+                            beam_length=2.0)
     nominal = NominalTrajectory(plant, Maneuver(r_init=1.0, r_final=1.01, t_i=0.0,
                                                 t_f=0.2639430831654492))
     with raises(SingularDesignError, "det of the Silverman-Meadows controllability matrix") as e:

@@ -554,10 +554,12 @@ def test_reproduce_removes_a_stale_summary_first_and_writes_it_last(capsys, work
 @pytest.mark.parametrize("argv, fragment", [
     (["gains", "--g", "1e300"], "state-feedback design cannot be carried out: (a23^2 - a21 "
      "a24^2) b4, the denominator of the paper's state-feedback gains is not finite at t = 1 s"),
-    (["rank", "--r-init", "1e200", "--r-final", "1e200"], "rank: the linearization eq. (8): "
+    (["rank", "--r-init", "1e200", "--r-final", "1e200", "--beam-length", "1e201"],
+     "rank: the linearization eq. (8): "
      "a41 is not finite (nan) at t = 0 s; the parameters are outside the range that double "
      "precision can represent"),
-    (["plan", "--r-init", "1e300", "--r-final", "1e300"], "plan: tau_ref is not finite"),
+    (["plan", "--r-init", "1e300", "--r-final", "1e300", "--beam-length", "1e301"],
+     "plan: tau_ref is not finite"),
     (["plan", "--t-i", "-1e308", "--t-f", "1e308", "--t-end", "1"],
      "the duration t_f - t_i must be a finite number of seconds"),
 ])

@@ -69,6 +69,21 @@ class _Parser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
         self._negative_number_matcher = _NEGATIVE_NUMBER
 
+    def _print_message(self, message: str, file: Any = None) -> None:
+        # argparse ignores a failed write (so "--help > /dev/full" would exit 0); a help or
+        # version text that cannot be written is an error like any other output
+        if not message:
+            return
+        file = file or sys.stderr
+        try:
+            file.write(message)
+            file.flush()
+        except BrokenPipeError:  # "--help | head": the reader has what it wanted
+            return
+        except (OSError, ValueError) as exc:
+            reason = exc.strerror.lower() if getattr(exc, "strerror", None) else "it is closed"
+            raise UsageError(f"cannot write the help text: {reason}") from None
+
     def error(self, message: str) -> NoReturn:
         message = " ".join(message.split())
         # the 4-number state options: say which four numbers are expected

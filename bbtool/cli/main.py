@@ -111,6 +111,26 @@ EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
 
 
+#: Exit status when the reader of standard output went away before the command could
+#: finish writing it (128 + SIGPIPE).
+EXIT_BROKEN_PIPE = 141
+
+
+def _flush_help() -> None:
+    """Flush what --help or --version printed: a standard output that cannot take it
+    (``> /dev/full``) is an error, one line and status 2, not a silent status 0."""
+    from ..io import silence_stdout
+
+    try:
+        sys.stdout.flush()
+    except BrokenPipeError:
+        silence_stdout()
+    except (OSError, ValueError) as exc:
+        silence_stdout()  # (the text still buffered is dropped)
+        reason = exc.strerror.lower() if getattr(exc, "strerror", None) else "it is closed"
+        raise UsageError(f"cannot write standard output: {reason}") from None
+
+
 class _Terminated(KeyboardInterrupt):
     """SIGTERM, raised in the main thread so that it unwinds like Ctrl-C."""
 
@@ -187,6 +207,7 @@ def _main(argv: Sequence[str] | None) -> int:
         try:
             args = parser.parse_args(argv)
         except SystemExit as exc:  # --help and --version
+            _flush_help()
             return exc.code if isinstance(exc.code, int) else 0
         if args.command is None:
             raise UsageError(
@@ -208,13 +229,13 @@ def _main(argv: Sequence[str] | None) -> int:
         _interrupted_line()
         return EXIT_INTERRUPTED
     except BrokenPipeError:  # before Exception, of which it is a subclass
-        # The reader of stdout went away (e.g. "| head"); silence the flush at exit.
-        try:
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, sys.stdout.fileno())
-        except (OSError, ValueError, AttributeError):
-            pass
-        return 1
+        # The reader of stdout went away (e.g. "| head") outside the outputs' commit, which
+        # handles it itself: silence the flush at exit; 141 = 128 + SIGPIPE, as for a
+        # command killed by it (never 1, which means "did not converge").
+        from ..io import silence_stdout
+
+        silence_stdout()
+        return EXIT_BROKEN_PIPE
     except Exception as exc:  # a bug: still one line, never a bare traceback
         sys.stderr.write(
             f"{PROG}: internal error (please report it): {type(exc).__name__}: {_one_line(exc)}\n"
