@@ -338,8 +338,8 @@ class Harmonic(Reference):
         period = _finite("Harmonic", "period", period)
         if not period >= HARMONIC_MIN_PERIOD:
             raise ParameterError(
-                f"Harmonic.period must be a positive time of at least {HARMONIC_MIN_PERIOD:g} s, got "
-                f"{period:g} s (the derivatives of a shorter period overflow, and no ball "
+                f"Harmonic.period must be a positive time of at least {HARMONIC_MIN_PERIOD:g} "
+                f"s, got {period:g} s (the derivatives of a shorter period overflow, and no ball "
                 "follows it)"
             )
         self.period = period
