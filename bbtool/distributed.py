@@ -243,6 +243,11 @@ def chunk_ranges(runs: int, chunk_size: int, done: Iterable[tuple[int, int]] = (
     return ranges
 
 
+def _check_study(study: Any) -> None:
+    if not isinstance(study, Study):
+        raise BBToolError(f"study must be a bbtool.distributed.Study, got {type(study).__name__}")
+
+
 def _check_chunk_size(chunk_size: int) -> int:
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int | np.integer):
         raise BBToolError(f"chunk size must be an integer >= 1, got {chunk_size!r}")
@@ -531,7 +536,13 @@ class Checkpoint:
     """A directory of finished chunks and the manifest of the study that wrote them."""
 
     def __init__(self, directory: os.PathLike | str, study: Study, *, resume: bool) -> None:
-        self.directory = os.fspath(directory)
+        _check_study(study)
+        try:
+            self.directory = os.fspath(directory)
+        except TypeError:
+            raise CheckpointError(
+                f"checkpoint must be a directory name, got {directory!r}"
+            ) from None
         self.study = study
         shown = self.directory
         if os.path.exists(self.directory) and not os.path.isdir(self.directory):
@@ -790,6 +801,7 @@ def iter_study(
     ------
     ChunkError, CheckpointError, ClusterError
     """
+    _check_study(study)
     size = _check_chunk_size(DEFAULT_CHUNK_SIZE if chunk_size is None else chunk_size)
     if resume and checkpoint is None:
         raise CheckpointError("--resume needs --checkpoint DIR (the checkpoint to continue)")
