@@ -374,14 +374,23 @@ class DaskExecutor:
             _probe_scheduler(self.scheduler, self.connect_timeout)
         try:
             if self.scheduler is None:
-                self.cluster = LocalCluster(
-                    n_workers=self.requested,
-                    threads_per_worker=1,
-                    processes=True,
-                    host="127.0.0.1",
-                    dashboard_address="127.0.0.1:0",  # loopback only, any free port
-                    silence_logs=logging.ERROR,
-                )
+                import tempfile
+
+                # the workers' scratch space (and its lock files) in a directory of this
+                # run's own, removed on close, not left behind in the temporary directory
+                self._scratch = tempfile.mkdtemp(prefix="bbtool-dask-")
+                import dask
+
+                with dask.config.set({"temporary-directory": self._scratch}):
+                    self.cluster = LocalCluster(
+                        local_directory=self._scratch,
+                        n_workers=self.requested,
+                        threads_per_worker=1,
+                        processes=True,
+                        host="127.0.0.1",
+                        dashboard_address="127.0.0.1:0",  # loopback only, any free port
+                        silence_logs=logging.ERROR,
+                    )
                 self.client = Client(self.cluster)
             else:
                 self.client = Client(self.scheduler, timeout=self.connect_timeout)
@@ -418,6 +427,11 @@ class DaskExecutor:
                 except Exception:  # noqa: BLE001 - closing after a failure: best effort
                     pass
         self.client = self.cluster = None
+        scratch, self._scratch = getattr(self, "_scratch", None), None
+        if scratch is not None:
+            import shutil
+
+            shutil.rmtree(scratch, ignore_errors=True)
 
     def map_unordered(self, study: Study, ranges) -> Iterator[tuple[int, int, dict]]:
         """Submit the chunks (a few per worker in flight, so memory stays bounded) and
@@ -721,10 +735,15 @@ class ChunkProgress:
             return
         self.last = now
         eta = "--" if math.isinf(status.eta) else f"{status.eta:.0f} s"
-        self.stream.write(
-            f"\r{self.label}: chunk {status.chunks_done}/{status.chunks_total}, "
-            f"{status.runs_done}/{status.runs_total} runs, {status.rate:.0f} runs/s, ETA {eta}  "
+        line = (
+            f"{self.label}: chunk {status.chunks_done}/{status.chunks_total}, "
+            f"{status.runs_done}/{status.runs_total} runs, {status.rate:.0f} runs/s, ETA {eta}"
         )
+        # one terminal line, never wrapped (a wrapped line would not be overwritten)
+        import shutil
+
+        width = max(10, shutil.get_terminal_size((80, 24)).columns - 1)
+        self.stream.write(f"\r{line[:width].ljust(min(width, len(line) + 2))}")
         self.stream.flush()
 
     def abandon(self) -> None:

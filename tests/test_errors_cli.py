@@ -577,8 +577,9 @@ def test_extremely_slow_maneuvers_succeed(capsys, workdir, argv):
 
 
 def test_a_closed_stdout_is_not_an_internal_error(monkeypatch, capsys):
-    """'bbtool plan | head -1': BrokenPipeError is exit status 1, silently (it was caught
-    as an internal error, status 3, because the handler came after 'except Exception')."""
+    """'bbtool plan | head -1': a reader that went away is not an error; the status is the
+    run's own, 0 here, silently (it was once an internal error, status 3, and then status
+    1, which for simulate means "did not converge")."""
 
     class ClosedPipe:
         def write(self, text):
@@ -590,7 +591,7 @@ def test_a_closed_stdout_is_not_an_internal_error(monkeypatch, capsys):
     monkeypatch.setattr(sys, "stdout", ClosedPipe())
     code = main(["plan", "--samples", "3"])
     monkeypatch.undo()
-    assert code == 1
+    assert code == 0
     assert capsys.readouterr().err == ""
 
 
