@@ -582,3 +582,15 @@ def test_an_output_error_names_a_bad_directory_argument(tmp_path):
 
     with pytest.raises(OutputError, match="directory must be a path"):
         plan_table().to_files(3)
+
+
+def test_a_diverged_run_still_writes_its_table_up_to_the_divergence(capsys, here):
+    """The rule for exit 2 after a run (not bad input): the outputs are written."""
+    code = main(["simulate", "--controller", "state", "--dx0", "-0.5", "0", "1.2", "0",
+                 "--samples", "81", "--out", "d.csv"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("bbtool: error: simulation diverged") and err.count(
+        "\n") == 1
+    with open(here / "d.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert 0.0 < float(rows[-1]["t"]) < 8.0 and abs(float(rows[-1]["r"])) < 1.0
