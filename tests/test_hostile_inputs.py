@@ -594,3 +594,16 @@ def test_a_diverged_run_still_writes_its_table_up_to_the_divergence(capsys, here
     with open(here / "d.csv") as handle:
         rows = list(csv.DictReader(handle))
     assert 0.0 < float(rows[-1]["t"]) < 8.0 and abs(float(rows[-1]["r"])) < 1.0
+
+
+def test_reproduce_checks_its_files_before_computing(refused, here, monkeypatch):
+    import bbtool.experiments
+
+    def never(*args, **kwargs):
+        raise AssertionError("computed before the outputs were checked")
+
+    monkeypatch.setattr(bbtool.experiments, "reproduce", never)
+    (here / "out").mkdir()
+    (here / "out" / "summary.json").write_text("[plant]\nm = 0.11\n")
+    refused(["reproduce", "--out", "out", "--config", "out/summary.json"],
+            "it is the --config file this command reads")

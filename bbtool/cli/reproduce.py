@@ -63,6 +63,9 @@ def run(args: argparse.Namespace) -> int:
     setup = resolve_setup(args)
     directory = os.fspath(args.out)
     check_directory(directory)
+    outputs = OutputSet(inputs=command_inputs(args))
+    if os.path.isdir(directory):  # every file it will replace, checked before computing
+        outputs.check(*(os.path.join(directory, name) for name in REPRODUCE_FILES))
     state = scenario_from_args(args, setup, "state")
     output = scenario_from_args(args, setup, "output")
     use_agg_backend()  # before bbtool.plots can import pyplot
@@ -70,7 +73,6 @@ def run(args: argparse.Namespace) -> int:
                          ("exact", "exact_angle")):
         _import_from(module, name, "reproduce")
     figures = reproduce(state, output)  # everything is computed before anything is written
-    outputs = OutputSet(inputs=command_inputs(args))
     outputs.stdout(_reproduce_text(figures, directory))
     figures.to_files(directory, outputs=outputs)
 
