@@ -116,21 +116,6 @@ EXIT_TERMINATED = 143
 EXIT_BROKEN_PIPE = 141
 
 
-def _flush_help() -> None:
-    """Flush what --help or --version printed: a standard output that cannot take it
-    (``> /dev/full``) is an error, one line and status 2, not a silent status 0."""
-    from ..io import silence_stdout
-
-    try:
-        sys.stdout.flush()
-    except BrokenPipeError:
-        silence_stdout()
-    except (OSError, ValueError) as exc:
-        silence_stdout()  # (the text still buffered is dropped)
-        reason = exc.strerror.lower() if getattr(exc, "strerror", None) else "it is closed"
-        raise UsageError(f"cannot write standard output: {reason}") from None
-
-
 class _Terminated(KeyboardInterrupt):
     """SIGTERM, raised in the main thread so that it unwinds like Ctrl-C."""
 
@@ -146,8 +131,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     converge (:data:`EXIT_NOT_CONVERGED`); 2 after a one-line ``bbtool: error: ...`` on
     stderr for bad input (any :class:`bbtool.errors.BBToolError` or usage error, also an
     output or standard output that cannot be written) and for a closed loop that diverged
-    (:data:`EXIT_DIVERGED`); 3 for an internal error; 130 on Ctrl-C and 143 on SIGTERM,
-    which are handled alike: the staged outputs are removed and nothing is written.
+    (:data:`EXIT_DIVERGED`); 3 for an internal error; 130 on Ctrl-C (with the one line
+    ``bbtool: interrupted``) and 143 on SIGTERM, which are handled alike: the staged
+    outputs are removed and nothing is written.  A reader of standard output that goes
+    away while the outputs are written costs nothing else (the status is the run's own);
+    elsewhere it gives 141 (128 + SIGPIPE), silently.
     """
     previous = None
     if threading.current_thread() is threading.main_thread():
@@ -207,7 +195,6 @@ def _main(argv: Sequence[str] | None) -> int:
         try:
             args = parser.parse_args(argv)
         except SystemExit as exc:  # --help and --version
-            _flush_help()
             return exc.code if isinstance(exc.code, int) else 0
         if args.command is None:
             raise UsageError(
