@@ -241,7 +241,15 @@ def test_diverging_run_exits_2_with_one_stderr_line(tmp_path, capsys):
     assert t[-1] <= summary["diverged_at"] < t[-1] + 0.01
     assert f"{summary['diverged_at']:.4g}" in err
     assert 0.05 < summary["diverged_at"] < 1.0
-    assert_json_matches_csv(summary, columns)
+    # the summary is taken at the divergence time, where the state reached a limit (the
+    # samples stop before it): |theta| = pi/2 or |r| = L there, within 1e-9
+    x = summary["x_final"]
+    assert max(abs(x[0]) / 1.0, abs(x[2]) / (math.pi / 2)) == pytest.approx(1.0, abs=1e-9)
+    last = [columns[k][-1] for k in STATES]
+    np.testing.assert_allclose(x, last, atol=0.05)  # 0.01 s after the last sample
+    for key, name in (("max_abs_theta", "theta"), ("max_abs_tau", "tau")):
+        assert summary[key] >= np.max(np.abs(columns[name]))
+    assert summary["max_abs_theta"] >= abs(x[2])
     assert np.max(np.abs(columns["theta"])) < math.pi / 2
 
 

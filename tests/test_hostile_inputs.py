@@ -607,3 +607,19 @@ def test_reproduce_checks_its_files_before_computing(refused, here, monkeypatch)
     (here / "out" / "summary.json").write_text("[plant]\nm = 0.11\n")
     refused(["reproduce", "--out", "out", "--config", "out/summary.json"],
             "it is the --config file this command reads")
+
+
+def test_a_horizon_may_cut_a_move_and_the_plan_still_covers_all_of_it(capsys, here):
+    """The rule for moves not finished at t_end (or started before 0): accepted, since a
+    short horizon is a way to look at a move's start; feasibility and the beam are judged
+    over the whole move, beyond t_end too."""
+    assert main(["plan", "--t-f", "22", "--t-end", "8", "--samples", "5", "--out", "p.csv"]) == 0
+    with open(here / "p.csv") as handle:
+        r_end = float(list(csv.DictReader(handle))[-1]["r_ref"])
+    assert 0.3 < r_end < 0.8  # still on the way at t_end
+    capsys.readouterr()
+    assert main(["plan", "--t-i", "-1", "--samples", "5", "--json"]) == 0
+    capsys.readouterr()
+    # ... but a move that leaves the beam after t_end is refused all the same
+    assert main(["plan", "--r-final", "1.2", "--t-f", "22", "--t-end", "8"]) == 2
+    assert "leaves the beam" in capsys.readouterr().err

@@ -821,25 +821,8 @@ def resolve_reference(args: argparse.Namespace, setup: Setup):
     if cached is not None and cached[0] == setup:
         return cached[1]
     reference = _build_reference(args, setup)
-    _check_reference_window(reference, setup.t_end)
     vars(args)["_resolved_reference"] = (setup, reference)
     return reference
-
-
-def _check_reference_window(reference, t_end: float) -> None:
-    """A reference that starts moving before t = 0, or (at rest after its window) is still
-    moving at t_end, is not what the horizon [0, t_end] shows: a UsageError naming both."""
-    t_i, t_f = float(reference.t_i), float(reference.t_f)
-    if getattr(reference, "rest_before", True) and t_i < 0.0:
-        raise UsageError(
-            f"the reference starts moving at t = {t_i:g} s, before the horizon [0, "
-            f"{t_end:g}] s begins; start it at t >= 0 (--t-i, --waypoints)"
-        )
-    if getattr(reference, "rest_after", True) and t_f > t_end:
-        raise UsageError(
-            f"the reference is still moving at t_end = {t_end:g} s (it ends at t = {t_f:.6g} s); "
-            "give a --t-end of at least its end, or a shorter move"
-        )
 
 
 def _build_reference(args: argparse.Namespace, setup: Setup):
