@@ -45,7 +45,7 @@ from .poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 from .response import LoopResponse, loop_response, reference_of
 from .sim.divergence import THETA_LIMIT, DivergenceCriterion, DivergenceEvent, watched_solver
 from .sim.rig_rhs import ideal_design
-from .validate import STATE_UNITS, choice, real_number, state_vector
+from .validate import STATE_UNITS, choice, instance_of, real_number, state_vector
 
 __all__ = [
     "STATE_LOOP_OUTPUTS",
@@ -95,6 +95,18 @@ def closed_loop(blocks: Sequence, outputs: Sequence[str], name: str = "closed_lo
     >>> loop.nstates, loop.ninputs, loop.output_labels
     (4, 0, ['r', 'theta', 'tau'])
     """
+    try:
+        blocks = list(blocks)
+    except TypeError:
+        blocks = None
+    if not blocks or not all(isinstance(b, ct.InputOutputSystem) for b in blocks):
+        raise ParameterError("blocks must be a non-empty sequence of control IO systems")
+    if (
+        isinstance(outputs, str)
+        or not isinstance(outputs, Sequence)
+        or not all(isinstance(o, str) for o in outputs)
+    ):
+        raise ParameterError(f"outputs must be a sequence of signal names, got {outputs!r}")
     return ct.interconnect(
         list(blocks), inplist=[], outlist=list(outputs), outputs=list(outputs), name=name
     )
@@ -292,6 +304,11 @@ def initial_state(loop, nominal: NominalTrajectory, x0=None, xhat0=None, t0: flo
     >>> bb.initial_state(loop, nominal, x0=[0.85, 0, 0.05, 0]).tolist()
     [0.85, 0.0, 0.05, 0.0, 0.0, 0.0, 0.0, 0.0]
     """
+    instance_of(nominal, "nominal", NominalTrajectory, "a bbtool NominalTrajectory")
+    if not isinstance(getattr(loop, "nstates", None), int):
+        raise ParameterError(
+            f"loop must be a closed loop of bbtool (an IO system), got {type(loop).__name__}"
+        )
     nominal_x0 = nominal.state(float(t0))
     x = _state_vector(x0, "x0", nominal_x0)
     if math.isclose(abs(x[2]), math.pi / 2) or abs(x[2]) > math.pi / 2:
@@ -446,9 +463,29 @@ def simulate(
         "diverged_at": detector.time,
         "divergence": detector.reason(),
         "reference": reference,
+        "diverged_outputs": _outputs_at_divergence(loop, detector, params, fine),
     }
     fine = loop_response(fine, **status)
     return loop_response(_subset(fine, requested[requested < fine.t.size]), fine=fine, **status)
+
+
+def _outputs_at_divergence(loop, detector, params, fine) -> dict[str, float] | None:
+    """The loop's outputs at the divergence time (its state there, where the criterion was
+    crossed), by name; None without a divergence, or for a loop with inputs or whose
+    output function cannot be evaluated alone."""
+    if detector.time is None or detector.state is None or loop.ninputs:
+        return None
+    try:
+        values = np.asarray(
+            loop.output(detector.time, detector.state, np.zeros(0), params=params or {}),
+            dtype=float,
+        )
+    except Exception:  # noqa: BLE001 - a loop of the user's; the samples still say enough
+        return None
+    labels = list(fine.output_labels)
+    if values.shape != (len(labels),):
+        return None
+    return dict(zip(labels, values.tolist(), strict=True))
 
 
 #: Spacing [s] of the internal grid on which :func:`simulate` also evaluates a run, for

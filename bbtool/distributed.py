@@ -92,9 +92,20 @@ DEFAULT_CHUNK_SIZE = 256
 #: Seconds to wait for a dask scheduler before giving up.
 CONNECT_TIMEOUT = 3.0
 
+#: Seconds to wait for a first worker to join a scheduler that has none.
+WORKER_TIMEOUT = 10.0
+
+#: Largest number of local worker processes (``workers=N``; each is a Python process of
+#: about 100 MB: more than the cores of any machine this runs on).
+MAX_WORKERS = 64
+
 _MANIFEST = "manifest.json"
 _FORMAT = "bbtool-checkpoint-1"
 _ADDRESS = re.compile(r"(?:(tcp|tls|ucx|ws|wss)://)?([^\s/:]+|\[[0-9a-fA-F:]+\]):(\d+)")
+#: The entry of a chunk file that names its runs [start, stop].
+_RUNS_KEY = "__runs__"
+#: The entry of a chunk file that holds the configuration hash of its study.
+_HASH_KEY = "__config_hash__"
 _CHUNK_FILE = re.compile(r"^runs-(\d{12})-(\d{12})\.npz$")
 
 
@@ -197,7 +208,10 @@ def describe(obj: Any) -> Any:
     from .references import Reference
 
     if isinstance(obj, Reference):  # by its public attributes (caches start with "_")
-        public = {k: v for k, v in vars(obj).items() if not k.startswith("_")}
+        derived = getattr(obj, "derived_attributes", ())  # computed from the others
+        public = {
+            k: v for k, v in vars(obj).items() if not k.startswith("_") and k not in derived
+        }
         return {"reference": type(obj).__name__, **describe(public)}
     raise BBToolError(f"cannot describe a {type(obj).__name__} in a study's configuration")
 
@@ -227,6 +241,11 @@ def chunk_ranges(runs: int, chunk_size: int, done: Iterable[tuple[int, int]] = (
             position = ranges[-1][1]
         position = max(position, stop)
     return ranges
+
+
+def _check_study(study: Any) -> None:
+    if not isinstance(study, Study):
+        raise BBToolError(f"study must be a bbtool.distributed.Study, got {type(study).__name__}")
 
 
 def _check_chunk_size(chunk_size: int) -> int:
@@ -298,9 +317,15 @@ class DaskExecutor:
         if (workers is None) == (scheduler is None):
             raise ClusterError("give either a number of workers or a scheduler address")
         if workers is not None and (
-            isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
+            isinstance(workers, bool)
+            or not isinstance(workers, int | np.integer)
+            or not 1 <= workers <= MAX_WORKERS
         ):
-            raise ClusterError(f"the number of workers must be an integer >= 1, got {workers!r}")
+            raise ClusterError(
+                f"the number of workers must be an integer from 1 to {MAX_WORKERS}, got "
+                f"{workers!r}"
+            )
+        workers = None if workers is None else int(workers)
         if scheduler is not None:
             scheduler = _scheduler_address(scheduler)
         self.requested, self.scheduler = workers, scheduler
@@ -337,16 +362,35 @@ class DaskExecutor:
                 "pip install 'bbtool[distributed]'"
             ) from None
         logging.getLogger("distributed").setLevel(logging.ERROR)
+        if self.scheduler is None:
+            try:
+                os.getcwd()
+            except OSError:  # the worker processes would fail to start, with tracebacks
+                raise ClusterError(
+                    "the working directory no longer exists, so no worker process can start "
+                    "in it; cd to a directory that exists"
+                ) from None
+        else:
+            _probe_scheduler(self.scheduler, self.connect_timeout)
         try:
             if self.scheduler is None:
-                self.cluster = LocalCluster(
-                    n_workers=self.requested,
-                    threads_per_worker=1,
-                    processes=True,
-                    host="127.0.0.1",
-                    dashboard_address="127.0.0.1:0",  # loopback only, any free port
-                    silence_logs=logging.ERROR,
-                )
+                import tempfile
+
+                # the workers' scratch space (and its lock files) in a directory of this
+                # run's own, removed on close, not left behind in the temporary directory
+                self._scratch = tempfile.mkdtemp(prefix="bbtool-dask-")
+                import dask
+
+                with dask.config.set({"temporary-directory": self._scratch}):
+                    self.cluster = LocalCluster(
+                        local_directory=self._scratch,
+                        n_workers=self.requested,
+                        threads_per_worker=1,
+                        processes=True,
+                        host="127.0.0.1",
+                        dashboard_address="127.0.0.1:0",  # loopback only, any free port
+                        silence_logs=logging.ERROR,
+                    )
                 self.client = Client(self.cluster)
             else:
                 self.client = Client(self.scheduler, timeout=self.connect_timeout)
@@ -358,6 +402,16 @@ class DaskExecutor:
                 f"({type(exc).__name__}); start one with 'dask scheduler --host 127.0.0.1' "
                 "and give its address, e.g. tcp://127.0.0.1:8786"
             ) from None
+        if self.scheduler is not None and not self.client.nthreads():
+            try:
+                self.client.wait_for_workers(1, timeout=WORKER_TIMEOUT)
+            except (OSError, TimeoutError):
+                self._close()
+                raise ClusterError(
+                    f"the dask scheduler at {self.scheduler} has no workers (none joined "
+                    f"within {WORKER_TIMEOUT:g} s); start one with 'dask worker "
+                    f"{self.scheduler}'"
+                ) from None
 
     def __exit__(self, *exc) -> None:
         self._depth -= 1
@@ -373,6 +427,11 @@ class DaskExecutor:
                 except Exception:  # noqa: BLE001 - closing after a failure: best effort
                     pass
         self.client = self.cluster = None
+        scratch, self._scratch = getattr(self, "_scratch", None), None
+        if scratch is not None:
+            import shutil
+
+            shutil.rmtree(scratch, ignore_errors=True)
 
     def map_unordered(self, study: Study, ranges) -> Iterator[tuple[int, int, dict]]:
         """Submit the chunks (a few per worker in flight, so memory stays bounded) and
@@ -424,14 +483,66 @@ class DaskExecutor:
 
 
 def _scheduler_address(address: str) -> str:
-    text = str(address).strip()
+    if not isinstance(address, str):
+        raise ClusterError(f"scheduler address must be a text HOST:PORT, got {address!r}")
+    text = address.strip()
     match = _ADDRESS.fullmatch(text)
     if not match or not 0 < int(match.group(3)) < 65536:
         raise ClusterError(
             f"scheduler address must be HOST:PORT or tcp://HOST:PORT, e.g. "
             f"tcp://127.0.0.1:8786; got {address!r}"
         )
+    if match.group(1) not in (None, "tcp"):
+        raise ClusterError(
+            f"scheduler address {text}: only tcp:// schedulers are supported ({match.group(1)}:// "
+            "needs security or transport settings that bbtool does not pass)"
+        )
     return text if match.group(1) else f"tcp://{text}"
+
+
+def _probe_scheduler(address: str, timeout: float) -> None:
+    """Refuse, within ``timeout`` seconds, an address where no dask scheduler answers.
+
+    A dask server sends its handshake (a frame header: two little-endian uint64, the
+    message length and the number of frames) as soon as a connection opens; an HTTP
+    server or a socket that never answers sends nothing, and dask's own connect would
+    then wait for ever.
+    """
+    import socket
+
+    match = _ADDRESS.fullmatch(address)
+    host, port = match.group(2).strip("[]"), int(match.group(3))
+    deadline = time.monotonic() + timeout
+    hint = (
+        "start one with 'dask scheduler --host 127.0.0.1' and give its address, e.g. "
+        "tcp://127.0.0.1:8786"
+    )
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as sock:
+            header = b""
+            while len(header) < 16:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError
+                sock.settimeout(left)
+                part = sock.recv(16 - len(header))
+                if not part:
+                    break
+                header += part
+    except TimeoutError:
+        raise ClusterError(
+            f"no dask scheduler answers at {address}: something listens there but sent no "
+            f"dask handshake within {timeout:g} s; {hint}"
+        ) from None
+    except OSError as exc:
+        raise ClusterError(
+            f"cannot reach the dask scheduler at {address} within {timeout:g} s "
+            f"({exc.strerror or type(exc).__name__}); {hint}"
+        ) from None
+    length = int.from_bytes(header[:8], "little") if len(header) == 16 else 0
+    frames = int.from_bytes(header[8:16], "little") if len(header) == 16 else 0
+    if not (0 < length < 1 << 24 and 0 < frames < 64):
+        raise ClusterError(f"what listens at {address} is not a dask scheduler; {hint}")
 
 
 # -- checkpoints ------------------------------------------------------------------------------
@@ -439,7 +550,13 @@ class Checkpoint:
     """A directory of finished chunks and the manifest of the study that wrote them."""
 
     def __init__(self, directory: os.PathLike | str, study: Study, *, resume: bool) -> None:
-        self.directory = os.fspath(directory)
+        _check_study(study)
+        try:
+            self.directory = os.fspath(directory)
+        except TypeError:
+            raise CheckpointError(
+                f"checkpoint must be a directory name, got {directory!r}"
+            ) from None
         self.study = study
         shown = self.directory
         if os.path.exists(self.directory) and not os.path.isdir(self.directory):
@@ -543,15 +660,46 @@ class Checkpoint:
         from .io import _atomic_open
 
         with _atomic_open(self._path(start, stop), binary=True) as handle:
-            np.savez(handle, **columns)
+            marks = {
+                _RUNS_KEY: np.array([start, stop], dtype=np.int64),
+                _HASH_KEY: np.array(self.study.hash),
+            }
+            np.savez(handle, **marks, **columns)
 
     def read(self, start: int, stop: int) -> dict[str, np.ndarray]:
+        """The columns of one chunk, checked: a readable archive that names the runs of its
+        file name and holds ``stop - start`` rows in every column, else CheckpointError
+        (a truncated, corrupt, renamed or foreign file is refused, never merged)."""
         path = self._path(start, stop)
         try:
             with np.load(path, allow_pickle=False) as data:
-                return {name: data[name] for name in data.files}
-        except (OSError, ValueError) as exc:
-            raise CheckpointError(f"cannot read checkpoint chunk {path}: {exc}") from None
+                columns = {name: data[name] for name in data.files}
+        except Exception as exc:  # noqa: BLE001 - BadZipFile, EOFError, zlib.error, ...
+            reason = " ".join(str(exc).split()) or type(exc).__name__
+            raise CheckpointError(
+                f"cannot read checkpoint chunk {path} ({type(exc).__name__}: {reason[:120]}); "
+                "delete that file to compute its runs again"
+            ) from None
+        runs = columns.pop(_RUNS_KEY, None)
+        study = columns.pop(_HASH_KEY, None)
+        if study is None or study.shape != () or str(study) != self.study.hash:
+            raise CheckpointError(
+                f"checkpoint chunk {path} was not written for this checkpoint's configuration "
+                "(another study's chunk?); delete that file to compute its runs again"
+            )
+        if runs is None or runs.shape != (2,) or runs.tolist() != [start, stop]:
+            found = "no run range" if runs is None else f"runs {runs.ravel().tolist()[:2]}"
+            raise CheckpointError(
+                f"checkpoint chunk {path} holds {found}, not runs {start}..{stop - 1} as its "
+                "name says; delete that file to compute its runs again"
+            )
+        for name, values in columns.items():
+            if values.shape[:1] != (stop - start,):
+                raise CheckpointError(
+                    f"checkpoint chunk {path}: column {name!r} has {values.shape[:1]} rows, "
+                    f"not {stop - start}; delete that file to compute its runs again"
+                )
+        return columns
 
 
 def _differences(a: Any, b: Any, prefix: str = "") -> list[str]:
@@ -587,11 +735,23 @@ class ChunkProgress:
             return
         self.last = now
         eta = "--" if math.isinf(status.eta) else f"{status.eta:.0f} s"
-        self.stream.write(
-            f"\r{self.label}: chunk {status.chunks_done}/{status.chunks_total}, "
-            f"{status.runs_done}/{status.runs_total} runs, {status.rate:.0f} runs/s, ETA {eta}  "
+        line = (
+            f"{self.label}: chunk {status.chunks_done}/{status.chunks_total}, "
+            f"{status.runs_done}/{status.runs_total} runs, {status.rate:.0f} runs/s, ETA {eta}"
         )
+        # one terminal line, never wrapped (a wrapped line would not be overwritten)
+        import shutil
+
+        width = max(10, shutil.get_terminal_size((80, 24)).columns - 1)
+        self.stream.write(f"\r{line[:width].ljust(min(width, len(line) + 2))}")
         self.stream.flush()
+
+    def abandon(self) -> None:
+        """End the progress line of a study that stopped (an error, Ctrl-C): no
+        throughput line, which would read like a normal finish."""
+        if self.enabled and self.status is not None:
+            self.stream.write("\n")
+            self.stream.flush()
 
     def close(self) -> None:
         status = self.status
@@ -608,15 +768,22 @@ class ChunkProgress:
 @contextmanager
 def terminate_as_interrupt() -> Iterator[None]:
     """Within the block, SIGTERM raises KeyboardInterrupt (in the main thread), so a
-    terminated study closes its cluster and leaves a checkpoint that resumes cleanly."""
+    terminated study closes its cluster and leaves a checkpoint that resumes cleanly.
+
+    A Python handler of SIGTERM installed before (the command line's, which raises a
+    KeyboardInterrupt of its own kind so that the exit status is 143, not Ctrl-C's 130)
+    is called instead."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def interrupt(signum, frame):
+        if callable(previous):  # e.g. bbtool's own, which exits with status 143
+            previous(signum, frame)
         raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGTERM, interrupt)
+    previous = signal.getsignal(signal.SIGTERM)
+    signal.signal(signal.SIGTERM, interrupt)
     try:
         yield
     finally:
@@ -653,11 +820,14 @@ def iter_study(
     ------
     ChunkError, CheckpointError, ClusterError
     """
+    _check_study(study)
     size = _check_chunk_size(DEFAULT_CHUNK_SIZE if chunk_size is None else chunk_size)
     if resume and checkpoint is None:
         raise CheckpointError("--resume needs --checkpoint DIR (the checkpoint to continue)")
     store = None if checkpoint is None else Checkpoint(checkpoint, study, resume=resume)
     done = store.finished() if store is not None else []
+    for start, stop in done:  # every chunk on disk checked before any run is computed
+        store.read(start, stop)
     todo = chunk_ranges(study.runs, size, done)
     resumed = sum(stop - start for start, stop in done)
     total_chunks = len(done) + len(todo)
@@ -677,13 +847,24 @@ def iter_study(
     for start, stop in done:
         held[start] = (stop, None)  # on disk
 
+    names: list = []  # the column names of the first chunk: every chunk has the same
+
     def ready():
         nonlocal position
         while position < len(order) and order[position][0] in held:
             start = order[position][0]
             stop, columns = held.pop(start)
             position += 1
-            yield start, stop, columns if columns is not None else store.read(start, stop)
+            columns = columns if columns is not None else store.read(start, stop)
+            if not names:
+                names.extend(sorted(columns))
+            elif sorted(columns) != names:
+                raise CheckpointError(
+                    f"the chunk of runs {start}..{stop - 1} has the columns "
+                    f"{', '.join(sorted(columns)) or 'none'}, the others {', '.join(names)}: "
+                    "the checkpoint holds a chunk of another study; give a new directory"
+                )
+            yield start, stop, columns
 
     with executor or SerialExecutor() as running:
         if store is not None:

@@ -45,6 +45,7 @@ __all__ = [
     "to_json",
     "save_figure",
     "check_writable",
+    "is_special_file",
     "format_csv",
     "figure_style",
     "figure_formats",
@@ -131,6 +132,16 @@ def _target(path: os.PathLike | str) -> tuple[str, str, bool]:
             "writable or remove it to have it replaced"
         )
     return shown, real, False
+
+
+def is_special_file(path: os.PathLike | str) -> bool:
+    """Whether ``path`` is an existing special file (``/dev/null``, a named pipe, a
+    terminal; also through a symbolic link), which outputs write straight through."""
+    try:
+        mode = os.stat(path).st_mode
+    except (OSError, TypeError, ValueError):
+        return False
+    return not stat.S_ISREG(mode) and not stat.S_ISDIR(mode)
 
 
 def check_writable(path: os.PathLike | str) -> None:
@@ -226,12 +237,24 @@ class OutputSet:
     inputs : mapping of str to path-like, optional
         Files the command reads (``{"--config": path}``); naming one as an output is an
         OutputError.  ``None`` values are ignored.
+    input_directories : mapping of str to path-like, optional
+        Directories the command reads (``{"--checkpoint": path}``): naming the directory
+        or any file inside it as an output is an OutputError.
     """
 
-    def __init__(self, inputs: Mapping[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        inputs: Mapping[str, Any] | None = None,
+        input_directories: Mapping[str, Any] | None = None,
+    ) -> None:
         self._inputs = {
             os.path.realpath(os.fspath(path)): label
             for label, path in (inputs or {}).items()
+            if path is not None
+        }
+        self._input_directories = {
+            os.path.realpath(os.fspath(path)): label
+            for label, path in (input_directories or {}).items()
             if path is not None
         }
         self._staged: list[_Staged] = []
@@ -244,6 +267,13 @@ class OutputSet:
                 f"cannot write {_display(shown)}: it is the {self._inputs[real]} file this "
                 "command reads; name another output file"
             )
+        for directory, label in self._input_directories.items():
+            if real == directory or real.startswith(directory.rstrip(os.sep) + os.sep):
+                raise OutputError(
+                    f"cannot write {_display(shown)}: it is inside the {label} directory "
+                    f"{_display(directory)} this command reads and writes; name a file "
+                    "outside it"
+                )
         if any(item.real == real for item in self._staged):
             raise OutputError(f"cannot write {_display(shown)} twice in one command")
 
@@ -334,14 +364,20 @@ class OutputSet:
     def commit(self) -> None:
         """Write special files and standard output, then move every staged file into place.
 
+        A reader that goes away early (``--out /dev/stdout | head -1``) is not a failure:
+        what it did not read is dropped, every other output is still written, and standard
+        output is silenced for the rest of the run (:func:`_reader_may_leave`).
+
         Raises OutputError (and discards what is left) if any of it fails.
         """
         try:
             for item in self._staged:
                 if item.data is not None:
-                    _write_special(item)
+                    with _reader_may_leave():
+                        _write_special(item)
             if self._stdout:
-                write_stdout("".join(self._stdout))
+                with _reader_may_leave():
+                    write_stdout("".join(self._stdout))
                 self._stdout.clear()
             files = [item for item in self._staged if item.data is None]
             markers = [item for item in files if item.marker]
@@ -381,6 +417,27 @@ def _keep_permissions(tmp: str, real: str) -> None:
     with suppress(FileNotFoundError):
         # Keep the permissions of a file being replaced.
         os.chmod(tmp, stat.S_IMODE(os.stat(real).st_mode))
+
+
+@contextmanager
+def _reader_may_leave() -> Iterator[None]:
+    """Within the block, a BrokenPipeError (the reader of a pipe or of standard output
+    went away, e.g. ``| head``) ends the write quietly; standard output then points to
+    the null device, so that no later write or the flush at exit fails."""
+    try:
+        yield
+    except BrokenPipeError:
+        silence_stdout()
+
+
+def silence_stdout() -> None:
+    """Point standard output at the null device (after its reader went away)."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
 
 
 def _write_special(item: _Staged) -> None:

@@ -39,6 +39,7 @@ import numpy as np
 from .errors import InfeasibleManeuverError, ParameterError
 from .parameters import Maneuver, _finite
 from .taylor import Taylor
+from .validate import parse_float
 
 __all__ = [
     "Reference",
@@ -98,6 +99,17 @@ class Reference:
         """
         a, b = self.table_interval
         return _peak(lambda t: self.derivatives(t, 2)[2], a, b)
+
+    @cached_property
+    def max_abs_position(self) -> tuple[float, float]:
+        """(max |r*| [m], time of the maximum [s]) over the whole time axis: what must stay
+        on the beam, below its half-length L (:class:`bbtool.planning.NominalTrajectory`).
+
+        Searched like :attr:`max_abs_acceleration`; the built-ins know theirs exactly (or
+        by a bound that is reached).
+        """
+        a, b = self.table_interval
+        return _peak(lambda t: self.derivatives(t, 0)[0], a, b)
 
     @property
     def reaches_origin(self) -> bool:
@@ -235,15 +247,25 @@ class Waypoints(Reference):
         t = np.asarray(t, dtype=float)
         index = np.clip(np.searchsorted(self._starts, t, side="right") - 1, 0, None)
         index = np.minimum(index, len(self.segments) - 1)
-        per_segment = [seg.derivatives(t, order) for seg in self.segments]
-        return [
-            np.choose(index, [d[k] for d in per_segment]) for k in range(order + 1)
-        ]
+        # each move evaluated where it applies (np.choose takes at most 64 moves)
+        out = [np.empty(t.shape) for _ in range(order + 1)]
+        for j, seg in enumerate(self.segments):
+            where = index == j
+            if np.any(where):
+                part = seg.derivatives(t[where], order)
+                for k in range(order + 1):
+                    out[k][where] = part[k]
+        return out
 
     @cached_property
     def max_abs_acceleration(self) -> tuple[float, float]:
         """Exact: the largest of the moves' peaks (eq. (5) on each)."""
         return max((seg.max_abs_acceleration for seg in self.segments), key=lambda p: p[0])
+
+    @cached_property
+    def max_abs_position(self) -> tuple[float, float]:
+        """Exact: the farthest waypoint (each move of eq. (5) is monotone)."""
+        return max((seg.max_abs_position for seg in self.segments), key=lambda p: p[0])
 
     @property
     def reaches_origin(self) -> bool:
@@ -269,6 +291,12 @@ class Waypoints(Reference):
 
 
 # -- harmonic ------------------------------------------------------------------------------
+#: Shortest harmonic period [s]: omega^k of the derivatives stays finite, and a ball on a
+#: real beam cannot follow anything faster (|r*''| = A omega^2 meets eq. (6) only for
+#: A below a micrometre at this period).
+HARMONIC_MIN_PERIOD = 1e-3
+
+
 class Harmonic(Reference):
     """r*(t) = r_init + A psi(s) sin(2 pi (t - t_i)/P), s = (t - t_i)/(t_f - t_i) clipped to [0, 1].
 
@@ -308,8 +336,12 @@ class Harmonic(Reference):
         self.r_init = _finite("Harmonic", "r_init", r_init)
         self.amplitude = _finite("Harmonic", "amplitude", amplitude)
         period = _finite("Harmonic", "period", period)
-        if period <= 0.0:
-            raise ParameterError(f"Harmonic.period must be a positive time [s], got {period:g}")
+        if not period >= HARMONIC_MIN_PERIOD:
+            raise ParameterError(
+                f"Harmonic.period must be a positive time of at least {HARMONIC_MIN_PERIOD:g} "
+                f"s, got {period:g} s (the derivatives of a shorter period overflow, and no ball "
+                "follows it)"
+            )
         self.period = period
         self.omega = 2.0 * math.pi / period
         # psi and its derivatives in t, at rest outside the window: a unit move 0 -> 1
@@ -346,6 +378,17 @@ class Harmonic(Reference):
         after = (abs(self.amplitude) * self.omega**2, self.t_f + to_peak)
         return max(during, after, key=lambda p: p[0])
 
+    @cached_property
+    def max_abs_position(self) -> tuple[float, float]:
+        """|r_init| + |A|, reached after t_f where |sin| = 1 with the sign of r_init (the
+        envelope psi stays within [0, 1], so nothing before t_f goes farther)."""
+        # first t >= t_f with A sin(omega (t - t_i)) = +|A| sign(r_init)
+        outward = (self.amplitude >= 0.0) == (self.r_init >= 0.0)
+        target = math.pi / 2.0 if outward else -math.pi / 2.0
+        phase = self.omega * (self.t_f - self.t_i)
+        to_peak = ((target - phase) % (2.0 * math.pi)) / self.omega
+        return abs(self.r_init) + abs(self.amplitude), self.t_f + to_peak
+
     @property
     def reaches_origin(self) -> bool:
         return self.r_init - abs(self.amplitude) <= 0.0 <= self.r_init + abs(self.amplitude)
@@ -368,6 +411,12 @@ class Harmonic(Reference):
 #: Spline degree of :class:`SampledReference`: derivatives 0..DEGREE-1 are continuous,
 #: enough for the LTV designs (which differentiate r* up to about 10 times).
 SAMPLES_DEGREE = 11
+
+#: Largest reference file read [bytes] (a million samples of a few dozen bytes each).
+MAX_REFERENCE_BYTES = 64 << 20
+
+#: Most samples read from a reference file (a 1 ms sampling of 1000 s).
+MAX_REFERENCE_ROWS = 1_000_000
 
 #: Default bound on the fit error max |r_spline(t_k) - r_k| [m].
 SAMPLES_MAX_FIT_ERROR = 1e-3
@@ -400,6 +449,9 @@ class SampledReference(Reference):
     name = "samples"
     rest_before = False
     rest_after = False
+    #: Attributes computed from the samples and options (a study's configuration, which
+    #: :func:`bbtool.distributed.describe` writes, leaves them out).
+    derived_attributes = ("spline",)
 
     def __init__(
         self,
@@ -451,21 +503,54 @@ class SampledReference(Reference):
 
     @classmethod
     def from_csv(cls, path: str | os.PathLike, **options) -> SampledReference:
-        """Read samples from a CSV file with a header row naming the columns ``t`` and ``r``."""
+        """Read samples from a CSV file with a header row naming the columns ``t`` and ``r``.
+
+        The file is UTF-8 text (a leading byte-order mark, as spreadsheets write it, is
+        skipped) of at most :data:`MAX_REFERENCE_BYTES` bytes and
+        :data:`MAX_REFERENCE_ROWS` rows; a file that never ends (``/dev/zero``) is refused
+        once past that size.  Cells hold numbers written plainly (:func:`bbtool.validate.
+        parse_float`; spaces around a cell are allowed, ``1_000`` and non-ASCII digits are
+        not).  Errors name the file and the line, never its contents (it may be any file).
+        """
         name = os.fspath(path)
         try:
-            with open(name, newline="", encoding="utf-8") as handle:
-                rows = list(csv.reader(handle))
-        except (OSError, UnicodeDecodeError) as exc:
-            reason = getattr(exc, "strerror", None) or type(exc).__name__
+            with open(name, "rb") as handle:
+                data = handle.read(MAX_REFERENCE_BYTES + 1)
+        except OSError as exc:
+            reason = exc.strerror or type(exc).__name__
             raise ParameterError(f"cannot read the reference file '{name}': {reason}") from None
+        if len(data) > MAX_REFERENCE_BYTES:
+            raise ParameterError(
+                f"reference file '{name}' is larger than {MAX_REFERENCE_BYTES >> 20} MiB; a "
+                f"reference holds at most {MAX_REFERENCE_ROWS} samples t, r"
+            )
+        try:
+            text = data.decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise ParameterError(
+                f"reference file '{name}' is not UTF-8 text (byte {exc.start}); expected a CSV "
+                "file with columns t, r"
+            ) from None
+        lines = text.splitlines()
+        if len(lines) > MAX_REFERENCE_ROWS + 1:
+            raise ParameterError(
+                f"reference file '{name}' has {len(lines)} lines; at most {MAX_REFERENCE_ROWS} "
+                "samples (and a header row) are read"
+            )
+        try:
+            rows = list(csv.reader(lines))
+        except csv.Error:
+            raise ParameterError(
+                f"reference file '{name}' is not a CSV table of columns t, r (a field is "
+                "malformed or longer than the csv module reads)"
+            ) from None
         if not rows:
             raise ParameterError(f"reference file '{name}' is empty; expected columns t, r")
         header = [h.strip() for h in rows[0]]
         if "t" not in header or "r" not in header:
             raise ParameterError(
-                f"reference file '{name}' must have a header row naming columns 't' and 'r', "
-                f"got {', '.join(header) or 'nothing'}"
+                f"reference file '{name}' must have a header row naming columns 't' and 'r' "
+                f"(its first line has {len(header)} field(s), not those two)"
             )
         it, ir = header.index("t"), header.index("r")
         t, r = [], []
@@ -473,8 +558,8 @@ class SampledReference(Reference):
             if not any(cell.strip() for cell in row):
                 continue
             try:
-                t.append(float(row[it]))
-                r.append(float(row[ir]))
+                t.append(parse_float(row[it].strip()))
+                r.append(parse_float(row[ir].strip()))
             except (IndexError, ValueError):
                 raise ParameterError(
                     f"reference file '{name}', line {line}: expected numbers in columns t and r"

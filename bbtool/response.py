@@ -52,6 +52,12 @@ class LoopResponse(ct.TimeResponseData):
     reference : Reference or None
         The ball reference r*(t) of the nominal the loop tracks
         (:mod:`bbtool.references`); its ``t_i``, ``t_f`` [s] are where it moves.
+    diverged_outputs : dict or None
+        A diverged run's outputs at the divergence time (the state where it crossed the
+        limit), by name; None for a run that did not diverge or whose loop cannot say.
+    held_peaks : dict or None
+        The peaks of held (zero-order-hold) signals, by name: the largest held value,
+        not a curve through samples (``tau`` of a sampled-data run); None otherwise.
     """
 
     diverged: bool = False
@@ -60,6 +66,8 @@ class LoopResponse(ct.TimeResponseData):
     fine: LoopResponse | None = None
     sample_time: float | None = None
     reference: Any = None
+    diverged_outputs: dict[str, float] | None = None
+    held_peaks: dict[str, float] | None = None
 
     def plot(self, *args: Any, **kwargs: Any):
         """python-control's ``time_response_plot`` of this run, sized to its axes.
@@ -107,6 +115,8 @@ def loop_response(
     fine: LoopResponse | None = None,
     sample_time: float | None = None,
     reference: Any = None,
+    diverged_outputs: dict[str, float] | None = None,
+    held_peaks: dict[str, float] | None = None,
 ) -> LoopResponse:
     """``resp`` as a :class:`LoopResponse` with these attributes (``resp`` is not changed).
 
@@ -114,7 +124,8 @@ def loop_response(
     ----------
     resp : control.TimeResponseData
         A response of python-control (``input_output_response``) or built from arrays.
-    diverged, diverged_at, divergence, fine, sample_time, reference
+    diverged, diverged_at, divergence, fine, sample_time, reference, diverged_outputs, \
+held_peaks
         See :class:`LoopResponse`; ``diverged_at`` and ``sample_time`` in seconds.
     """
     run = LoopResponse.__new__(LoopResponse)
@@ -126,6 +137,8 @@ def loop_response(
     run.fine = fine
     run.sample_time = sample_time
     run.reference = reference
+    run.diverged_outputs = diverged_outputs
+    run.held_peaks = held_peaks
     return run
 
 

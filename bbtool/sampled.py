@@ -233,6 +233,10 @@ def simulate_sampled(
     feedback) and ``diverged``, ``diverged_at``, ``divergence`` like
     :func:`bbtool.diagram.simulate`.  ``tau`` is the held, saturated command.
     """
+    from .scenarios import Scenario
+    from .validate import instance_of
+
+    instance_of(scenario, "scenario", Scenario, "a bbtool Scenario")
     import control as ct
 
     from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
@@ -311,6 +315,8 @@ def simulate_sampled(
         divergence=None if diverged_at is None else divergence_sentence(diverged_at, cause),
         sample_time=ts,
         reference=getattr(nominal, "reference", None),
+        # tau is held: its peak is the largest command applied, not a curve through samples
+        held_peaks={"tau": float(np.max(np.abs(taus)))},
     )
 
 

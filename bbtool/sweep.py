@@ -44,6 +44,7 @@ from .convergence import (
 )
 from .errors import ParameterError
 from .scenarios import Scenario
+from .validate import instance_of
 
 __all__ = [
     "OUTCOMES",
@@ -508,6 +509,7 @@ def run_sweep(
     >>> summary["runs"], summary["converged"] + summary["not_converged"] + summary["diverged"]
     (6, 6)
     """
+    instance_of(scenario, "scenario", Scenario, "a bbtool Scenario")
     if not scenario.t_end <= MAX_T_END:
         raise ParameterError(
             f"t_end: a sweep integrates every run to t_end, which must be at most "

@@ -544,10 +544,12 @@ def test_reproduce_removes_a_stale_summary_first_and_writes_it_last(capsys, work
 @pytest.mark.parametrize("argv, fragment", [
     (["gains", "--g", "1e300"], "state-feedback design cannot be carried out: (a23^2 - a21 "
      "a24^2) b4, the denominator of the paper's state-feedback gains is not finite at t = 1 s"),
-    (["rank", "--r-init", "1e200", "--r-final", "1e200"], "rank: the linearization eq. (8): "
+    (["rank", "--r-init", "1e200", "--r-final", "1e200", "--beam-length", "1e201"],
+     "rank: the linearization eq. (8): "
      "a41 is not finite (nan) at t = 0 s; the parameters are outside the range that double "
      "precision can represent"),
-    (["plan", "--r-init", "1e300", "--r-final", "1e300"], "plan: tau_ref is not finite"),
+    (["plan", "--r-init", "1e300", "--r-final", "1e300", "--beam-length", "1e301"],
+     "plan: tau_ref is not finite"),
     (["plan", "--t-i", "-1e308", "--t-f", "1e308", "--t-end", "1"],
      "the duration t_f - t_i must be a finite number of seconds"),
 ])
@@ -565,8 +567,9 @@ def test_extremely_slow_maneuvers_succeed(capsys, workdir, argv):
 
 
 def test_a_closed_stdout_is_not_an_internal_error(monkeypatch, capsys):
-    """'bbtool plan | head -1': BrokenPipeError is exit status 1, silently (it was caught
-    as an internal error, status 3, because the handler came after 'except Exception')."""
+    """'bbtool plan | head -1': a reader that went away is not an error; the status is the
+    run's own, 0 here, silently (it was once an internal error, status 3, and then status
+    1, which for simulate means "did not converge")."""
 
     class ClosedPipe:
         def write(self, text):
@@ -578,7 +581,7 @@ def test_a_closed_stdout_is_not_an_internal_error(monkeypatch, capsys):
     monkeypatch.setattr(sys, "stdout", ClosedPipe())
     code = main(["plan", "--samples", "3"])
     monkeypatch.undo()
-    assert code == 1
+    assert code == 0
     assert capsys.readouterr().err == ""
 
 

@@ -36,6 +36,7 @@ from ..experiments import (  # noqa: F401  (the handlers' helpers, defined with 
     stage_figure,
 )
 from ..io import OutputSet, check_writable, save_figure, to_json, write_stdout
+from ..validate import parse_float, parse_int
 
 PROG = "bbtool"
 
@@ -115,6 +116,21 @@ class _Parser(argparse.ArgumentParser):
         formatter.add_text(self.epilog)
         return formatter.format_help()
 
+    def _print_message(self, message: str, file: Any = None) -> None:
+        # argparse ignores a failed write (so "--help > /dev/full" would exit 0); a help or
+        # version text that cannot be written is an error like any other output
+        if not message:
+            return
+        file = file or sys.stderr
+        try:
+            file.write(message)
+            file.flush()
+        except BrokenPipeError:  # "--help | head": the reader has what it wanted
+            return
+        except (OSError, ValueError) as exc:
+            reason = exc.strerror.lower() if getattr(exc, "strerror", None) else "it is closed"
+            raise UsageError(f"cannot write the help text: {reason}") from None
+
     def error(self, message: str) -> NoReturn:
         message = " ".join(message.split())
         # the 4-number state options: say which four numbers are expected
@@ -129,7 +145,7 @@ class _Parser(argparse.ArgumentParser):
 def finite_float(text: str) -> float:
     """argparse type: a finite real number (``nan`` and ``inf`` are refused)."""
     try:
-        value = float(text)
+        value = parse_float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
     if not math.isfinite(value):
@@ -144,7 +160,7 @@ MAX_SAMPLES = 1_000_000
 def sample_count(text: str) -> int:
     """argparse type: an integer >= 2 (and at most :data:`MAX_SAMPLES`)."""
     try:
-        value = int(text, 10)
+        value = parse_int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be an integer >= 2, got {text!r}") from None
     if value < 2:
@@ -159,7 +175,7 @@ def sample_count(text: str) -> int:
 def gain_ratio(text: str) -> float:
     """argparse type of ``--max-gain``: a number > 1, or ``inf`` (no bound)."""
     try:
-        value = float(text)
+        value = parse_float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"expected a number > 1 (or inf), got {text!r}"
@@ -299,12 +315,29 @@ def check_outputs(*paths: str | os.PathLike | None) -> None:
 def start_outputs(args: argparse.Namespace, *paths: str | os.PathLike | None) -> OutputSet:
     """The :class:`bbtool.io.OutputSet` of a handler; every output path is checked now.
 
-    Besides :func:`check_outputs`, an output naming the ``--config`` file is refused.
+    Besides :func:`check_outputs`, an output naming a file the command reads is refused:
+    the ``--config`` file, the ``--reference-file`` (also when the [reference] table of
+    the configuration names it) and anything inside the ``--checkpoint`` directory.
     """
     check_outputs(*paths)
-    outputs = OutputSet(inputs={"--config": getattr(args, "config", None)})
+    checkpoint = getattr(args, "checkpoint", None)
+    outputs = OutputSet(
+        inputs=command_inputs(args), input_directories={"--checkpoint": checkpoint}
+    )
     outputs.check(*paths)
     return outputs
+
+
+def command_inputs(args: argparse.Namespace) -> dict[str, Any]:
+    """The files a command reads, by the option that names them: ``--config`` and the
+    reference file (given as ``--reference-file`` or in the configuration's [reference])."""
+    from ..config import reference_values
+
+    config = getattr(args, "config", None)
+    reference_file = getattr(args, "reference_file", None)
+    if reference_file is None and config is not None:
+        reference_file = reference_values(config).get("reference_file")
+    return {"--config": config, "--reference-file": reference_file}
 
 
 def stage_json(outputs: OutputSet, obj: Any) -> None:
@@ -763,7 +796,7 @@ def positive_float(text: str) -> float:
 def smoothness_value(text: str) -> int:
     """argparse type: an integer >= 1 (the member of the psi family of eq. (5))."""
     try:
-        value = int(text, 10)
+        value = parse_int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
     if not 1 <= value <= 50:
@@ -961,7 +994,7 @@ def integer_at_least(lower: int):
 
     def parse(text: str) -> int:
         try:
-            value = int(text, 10)
+            value = parse_int(text)
         except ValueError:
             value = None
         if value is None or value < lower:
@@ -976,6 +1009,21 @@ def integer_at_least(lower: int):
 positive_int = integer_at_least(1)
 
 
+def worker_count(text: str) -> int:
+    """argparse type of ``--workers``: an integer from 1 to
+    :data:`bbtool.distributed.MAX_WORKERS` (64, spelled out: a test checks they agree)."""
+    value = positive_int(text)
+    if value > MAX_WORKERS:
+        raise argparse.ArgumentTypeError(
+            f"must be an integer from 1 to {MAX_WORKERS}, got {text!r}"
+        )
+    return value
+
+
+#: bbtool.distributed.MAX_WORKERS, spelled out so that building the parser stays light.
+MAX_WORKERS = 64
+
+
 def run_on_backend(args: argparse.Namespace, label: str, run: Callable, *positional):
     """``run(*positional, workers=..., scheduler=..., checkpoint=..., resume=...,
     on_chunk=progress)`` with the options of :func:`add_backend_options`, a progress line
@@ -987,7 +1035,7 @@ def run_on_backend(args: argparse.Namespace, label: str, run: Callable, *positio
     progress = ChunkProgress(f"{PROG} {label}")
     try:
         with terminate_as_interrupt():
-            return run(
+            result = run(
                 *positional,
                 workers=args.workers,
                 scheduler=args.scheduler,
@@ -995,8 +1043,11 @@ def run_on_backend(args: argparse.Namespace, label: str, run: Callable, *positio
                 resume=args.resume,
                 on_chunk=progress,
             )
-    finally:
-        progress.close()
+    except BaseException:
+        progress.abandon()
+        raise
+    progress.close()
+    return result
 
 
 def add_backend_options(parser: argparse.ArgumentParser, chunk_size: int | None = None) -> None:
@@ -1011,10 +1062,10 @@ def add_backend_options(parser: argparse.ArgumentParser, chunk_size: int | None 
     where = group.add_mutually_exclusive_group()
     where.add_argument(
         "--workers",
-        type=positive_int,
+        type=worker_count,
         metavar="N",
-        help="N local dask workers (default: serially here).  A dask LocalCluster of N "
-        "worker processes on this machine (needs bbtool[distributed])",
+        help=f"N local dask workers, 1 to {MAX_WORKERS} (default: serially here).  A dask "
+        "LocalCluster of N worker processes on this machine (needs bbtool[distributed])",
     )
     where.add_argument(
         "--scheduler",

@@ -111,6 +111,11 @@ EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
 
 
+#: Exit status when the reader of standard output went away before the command could
+#: finish writing it (128 + SIGPIPE).
+EXIT_BROKEN_PIPE = 141
+
+
 class _Terminated(KeyboardInterrupt):
     """SIGTERM, raised in the main thread so that it unwinds like Ctrl-C."""
 
@@ -126,21 +131,58 @@ def main(argv: Sequence[str] | None = None) -> int:
     converge (:data:`EXIT_NOT_CONVERGED`); 2 after a one-line ``bbtool: error: ...`` on
     stderr for bad input (any :class:`bbtool.errors.BBToolError` or usage error, also an
     output or standard output that cannot be written) and for a closed loop that diverged
-    (:data:`EXIT_DIVERGED`); 3 for an internal error; 130 on Ctrl-C and 143 on SIGTERM,
-    which are handled alike: the staged outputs are removed and nothing is written.
+    (:data:`EXIT_DIVERGED`); 3 for an internal error; 130 on Ctrl-C (with the one line
+    ``bbtool: interrupted``) and 143 on SIGTERM, which are handled alike: the staged
+    outputs are removed and nothing is written.  A reader of standard output that goes
+    away while the outputs are written costs nothing else (the status is the run's own);
+    elsewhere it gives 141 (128 + SIGPIPE), silently.
     """
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    backend = _agg_backend_environment()
     try:
         return _main(argv)
     except _Terminated:  # arrived outside _main's handlers (e.g. while they ran)
         return EXIT_TERMINATED
     except KeyboardInterrupt:
+        _interrupted_line()
         return EXIT_INTERRUPTED
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        backend()
+
+
+def _agg_backend_environment() -> Callable[[], None]:
+    """Set ``MPLBACKEND=Agg`` for this run (and the dask workers it starts) unless
+    matplotlib is already imported; return the function that restores the environment.
+
+    The command line only writes figure files, never opens a window, so the user's
+    ``MPLBACKEND`` (perhaps an interactive or a misspelt backend, which matplotlib
+    refuses as soon as it is imported, even by a run that draws nothing) does not apply.
+    """
+    if "matplotlib" in sys.modules:
+        return lambda: None
+    saved = os.environ.get("MPLBACKEND")
+    os.environ["MPLBACKEND"] = "Agg"
+
+    def restore() -> None:
+        if saved is None:
+            os.environ.pop("MPLBACKEND", None)
+        else:
+            os.environ["MPLBACKEND"] = saved
+
+    return restore
+
+
+def _interrupted_line() -> None:
+    """The one line of a run stopped by Ctrl-C (SIGTERM is silent, as for other tools)."""
+    try:
+        sys.stderr.write(f"{PROG}: interrupted\n")
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        pass
 
 
 def _main(argv: Sequence[str] | None) -> int:
@@ -171,15 +213,16 @@ def _main(argv: Sequence[str] | None) -> int:
     except _Terminated:
         return EXIT_TERMINATED
     except KeyboardInterrupt:
+        _interrupted_line()
         return EXIT_INTERRUPTED
     except BrokenPipeError:  # before Exception, of which it is a subclass
-        # The reader of stdout went away (e.g. "| head"); silence the flush at exit.
-        try:
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, sys.stdout.fileno())
-        except (OSError, ValueError, AttributeError):
-            pass
-        return 1
+        # The reader of stdout went away (e.g. "| head") outside the outputs' commit, which
+        # handles it itself: silence the flush at exit; 141 = 128 + SIGPIPE, as for a
+        # command killed by it (never 1, which means "did not converge").
+        from ..io import silence_stdout
+
+        silence_stdout()
+        return EXIT_BROKEN_PIPE
     except Exception as exc:  # a bug: still one line, never a bare traceback
         sys.stderr.write(
             f"{PROG}: internal error (please report it): {type(exc).__name__}: {_one_line(exc)}\n"

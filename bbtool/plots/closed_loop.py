@@ -420,6 +420,9 @@ def plot_tracking(
     >>> [ax.get_ylabel().split(" [")[-1] for ax in fig.axes]
     ['m]', 'rad]', 'N m]', 'm]', 'rad]']
     """
+    from ..validate import time_response
+
+    time_response(resp)
     if maneuver is None and scenario is not None:
         maneuver = getattr(scenario, "window", scenario.maneuver)
     if maneuver is None:
