@@ -162,12 +162,47 @@ class KalmanWeights:
 
     w: tuple = DEFAULT_KALMAN_W
     v: float = DEFAULT_KALMAN_V
+    #: Intensity w_d of the disturbance's random walk [(N m)^2 / s] of the extended-state
+    #: observer (:mod:`bbtool.rig_observer`; None: its default).
+    wd: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "w", _diagonal(self.w, "Kalman process noise W", "--kalman-w"))
-        object.__setattr__(
-            self, "v", _positive(self.v, "Kalman measurement noise V", "--kalman-v")
-        )
+        if np.ndim(self.v) == 0:
+            v = _positive(self.v, "Kalman measurement noise V", "--kalman-v")
+        else:  # one intensity per measured signal (r [m^2 s], theta [rad^2 s])
+            v = tuple(_positive(x, "Kalman measurement noise V", "--kalman-v") for x in self.v)
+            if len(v) not in (1, 2):
+                raise ParameterError(
+                    f"--kalman-v takes one value per measured signal (r, or r theta), got "
+                    f"{len(v)}"
+                )
+            v = v[0] if len(v) == 1 else v
+        object.__setattr__(self, "v", v)
+        if self.wd is not None:
+            object.__setattr__(self, "wd", _positive(
+                self.wd, "Kalman disturbance intensity w_d", "--kalman-wd"))
+
+    def channels(self, p: int) -> tuple:
+        """V's diagonal for ``p`` measured signals: (v_r,) or (v_r, v_theta) (v_theta
+        defaults to :data:`bbtool.rig_observer.DEFAULT_KALMAN_V_THETA`)."""
+        from .rig_observer import DEFAULT_KALMAN_V_THETA
+
+        v = (self.v,) if np.ndim(self.v) == 0 else tuple(self.v)
+        if p == 1:
+            if len(v) != 1:
+                raise ParameterError(
+                    f"--kalman-v: {len(v)} values for 1 measured signal (--measure r)"
+                )
+            return v
+        return v if len(v) == 2 else (v[0], DEFAULT_KALMAN_V_THETA)
+
+    @property
+    def disturbance_intensity(self) -> float:
+        """w_d, or its default :data:`bbtool.rig_observer.DEFAULT_KALMAN_WD`."""
+        from .rig_observer import DEFAULT_KALMAN_WD
+
+        return DEFAULT_KALMAN_WD if self.wd is None else self.wd
 
 
 def _weights(weights, kind):
@@ -330,6 +365,10 @@ def kalman_design(
         As :func:`lqr_design`.
     """
     weights = _weights(weights, KalmanWeights)
+    if np.ndim(weights.v) != 0:
+        raise ParameterError(
+            "--kalman-v: two values (r and theta) need the two-output observer, --measure r theta"
+        )
     return _riccati_gains(nominal, weights, "filter", weights.v, weights.w)
 
 

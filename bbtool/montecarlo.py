@@ -359,9 +359,28 @@ def _reduce(res, record: StudyRecord, indices: np.ndarray, plants: dict) -> dict
             saturated = np.full(indices.size, np.nan)
         else:
             saturated = record.saturated / np.maximum(record.valid, 1)
+    from .convergence import ERROR_QUANTITIES, TRACKING_TOLERANCE
+
+    from .verdicts import classify, half_window_ratios
+
+    window_columns = {}
+    for q, name in enumerate(ERROR_QUANTITIES):  # the settling window's max |error|, ratio
+        ratio = np.where(res.diverged, np.nan, ratios[:, q])
+        window_columns[f"window_{name}"] = ratio * TRACKING_TOLERANCE[name]
+        window_columns[f"ratio_{name}"] = ratio
+    errors = np.stack([record.output(x) - record.output(ref)
+                       for x, ref in ERROR_QUANTITIES.items()], axis=1)
+    first, second = half_window_ratios(
+        record.window_time, errors, [TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
+    first = np.where(res.diverged, np.nan, first)
+    second = np.where(res.diverged, np.nan, second)
+    window_columns["ratio_first_half"], window_columns["ratio_second_half"] = first, second
+    window_columns["cause"] = classify(
+        converged(ratios, res.diverged), res.diverged, res.divergence, first, second)
     return {
         "run": indices,
         **{k: np.asarray(v, dtype=float) for k, v in plants.items()},
+        **window_columns,
         "converged": converged(ratios, res.diverged),
         "diverged": res.diverged.copy(),
         "diverged_at": res.diverged_at,
@@ -385,6 +404,17 @@ def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tup
     low = 0.0 if successes == 0 else max(0.0, centre - half)
     high = 1.0 if successes == n else min(1.0, centre + half)
     return low, high
+
+
+#: The CSV's settling-window columns: max |error| over the window of r [m], r_dot [m/s],
+#: theta [rad], theta_dot [rad/s], the ratios to the tolerances (a run converged when it
+#: did not diverge and every ratio is <= 1), the largest ratio of each half of the window,
+#: and the cause code of :data:`bbtool.verdicts.CAUSES` (NaN ratios for a diverged run).
+WINDOW_COLUMNS = (
+    "window_r", "window_r_dot", "window_theta", "window_theta_dot", "ratio_r",
+    "ratio_r_dot", "ratio_theta", "ratio_theta_dot", "ratio_first_half",
+    "ratio_second_half", "cause",
+)
 
 
 @dataclass
@@ -412,6 +442,7 @@ class MonteCarloResult:
                 "r_error", "theta_error", "peak_tau"]
         if self.study.rig.tau_max is not None:
             keys.append("saturated_fraction")
+        keys += [k for k in WINDOW_COLUMNS if k in c]
         return {"t": c["t_stop"], **{k: c[k] for k in keys}}
 
     def r_band(self, percentiles=(5.0, 50.0, 95.0)) -> np.ndarray:
@@ -494,9 +525,34 @@ class MonteCarloResult:
                 "theta_error": float(c["theta_error"][worst]),
                 "t_stop": float(c["t_stop"][worst]),
             },
+            **self.verdicts(),
             "criterion": CRITERION_TEXT,
             "elapsed_s": self.elapsed,
         }
+
+    def verdicts(self) -> dict:
+        """``causes`` (counts per cause, :mod:`bbtool.verdicts`), and when most runs that
+        did not converge are still settling, ``settling_note`` and ``settling_horizon_s``
+        (the horizon by which 95 % of those would settle)."""
+        from .verdicts import cause_counts, settling_horizon
+
+        c = self.columns
+        if "cause" not in c:
+            return {}
+        counts = cause_counts(c["cause"])
+        failed = int(c["run"].size) - counts["converged"]
+        out = {"causes": counts}
+        if failed and counts["still_settling"] * 2 > failed:
+            t_end = float(self.study.scenario.t_end)
+            horizon = settling_horizon(t_end, c["cause"], c["ratio_first_half"],
+                                       c["ratio_second_half"])
+            out["settling_horizon_s"] = horizon
+            out["settling_note"] = (
+                f"{counts['still_settling']} of the {failed} runs that did not converge are "
+                f"still settling at t_end = {t_end:g} s (errors decaying over the window); "
+                f"t_end of about {horizon:.3g} s would let 95% of them settle"
+            )
+        return out
 
 
 def _worst_run(c: dict) -> int:

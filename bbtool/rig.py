@@ -65,6 +65,13 @@ RIG_OUTPUTS = ("r_measured", "tau_applied")
 #: Default spacing of the noise samples [s].
 DEFAULT_NOISE_DT = 1e-3
 
+#: Longest measurement delay of the sampled loop [samples].
+MAX_DELAY = 1000
+
+#: Key of the angle noise's generator: ``default_rng([seed, index, ANGLE_NOISE_STREAM])``
+#: (the r noise has ``[seed, index]``, a Monte Carlo run's parameters ``[seed, index, 1]``).
+ANGLE_NOISE_STREAM = 2
+
 
 def _nonnegative(name: str, value, unit: str) -> float:
     try:
@@ -105,6 +112,14 @@ class Rig:
     seed: int = 0
     tau_dist: float = 0.0
     tau_dist_time: float = 0.0
+    #: Standard deviation of white noise on the measured beam angle [rad] (>= 0; sampled loop).
+    angle_noise_std: float = 0.0
+    #: Resolution of the angle encoder [rad] (>= 0, 0: none; e.g. 2 pi / 4096; sampled loop).
+    angle_resolution: float = 0.0
+    #: Resolution of the actuator's command [N m] (>= 0, 0: none; sampled loop).
+    tau_resolution: float = 0.0
+    #: Samples N between a measurement and the torque computed from it (>= 0; sampled loop).
+    delay: int = 0
 
     def __post_init__(self) -> None:
         if self.actual is not None and not isinstance(self.actual, PlantParameters):
@@ -135,6 +150,24 @@ class Rig:
         object.__setattr__(
             self, "tau_dist_time", _nonnegative("tau_dist_time", self.tau_dist_time, "s")
         )
+        for name, unit in (("angle_noise_std", "rad"), ("angle_resolution", "rad"),
+                           ("tau_resolution", "N m")):
+            object.__setattr__(self, name, _nonnegative(name, getattr(self, name), unit))
+        if isinstance(self.delay, bool) or not isinstance(self.delay, int | np.integer) or not (
+            0 <= self.delay <= MAX_DELAY
+        ):
+            raise ParameterError(
+                f"delay must be an integer number of samples from 0 to {MAX_DELAY}, got "
+                f"{self.delay!r}"
+            )
+        object.__setattr__(self, "delay", int(self.delay))
+
+    @property
+    def firmware(self) -> bool:
+        """Whether a setting of the sampled loop only is used: angle noise or resolution,
+        torque resolution, delay (:mod:`bbtool.sampled`)."""
+        return bool(self.angle_noise_std or self.angle_resolution or self.tau_resolution
+                    or self.delay)
 
     @property
     def has_inputs(self) -> bool:
@@ -144,7 +177,8 @@ class Rig:
     @property
     def ideal(self) -> bool:
         """No mismatch, saturation, noise or disturbance: the loop of :mod:`bbtool.diagram`."""
-        return self.actual is None and self.tau_max is None and not self.has_inputs
+        return (self.actual is None and self.tau_max is None and not self.has_inputs
+                and not self.firmware)
 
     def plant(self, design: PlantParameters) -> PlantParameters:
         """The simulated plant: ``actual``, or the design plant."""
@@ -161,6 +195,10 @@ class Rig:
             "seed": int(self.seed),
             "tau_dist": self.tau_dist,
             "tau_dist_time": self.tau_dist_time,
+            **({"angle_noise_std": self.angle_noise_std,
+                "angle_resolution": self.angle_resolution,
+                "tau_resolution": self.tau_resolution,
+                "delay_samples": self.delay} if self.firmware else {}),
         }
 
 
@@ -180,11 +218,13 @@ def input_grid(t_end: float, noise_dt: float) -> np.ndarray:
     return np.arange(count) * noise_dt
 
 
-def noise_samples(seed: int, index: int, count: int, std: float) -> np.ndarray:
-    """The ``count`` noise samples of run ``index`` [m]: N(0, std^2), from (seed, index) alone."""
+def noise_samples(seed: int, index: int, count: int, std: float, stream=()) -> np.ndarray:
+    """The ``count`` noise samples of run ``index`` [m]: N(0, std^2), from (seed, index) alone
+    (``stream=(ANGLE_NOISE_STREAM,)``: the angle's noise [rad], from (seed, index, 2))."""
     if std == 0.0:
         return np.zeros(count)
-    return std * np.random.default_rng([int(seed), int(index)]).standard_normal(count)
+    key = [int(seed), int(index), *stream]
+    return std * np.random.default_rng(key).standard_normal(count)
 
 
 class NoiseStream:
@@ -195,9 +235,10 @@ class NoiseStream:
     run (one generator per run, drawn in pieces), without holding all of them.
     """
 
-    def __init__(self, seed: int, indices, std: float) -> None:
+    def __init__(self, seed: int, indices, std: float, stream=()) -> None:
         self.std = float(std)
-        self._generators = [np.random.default_rng([int(seed), int(i)]) for i in indices]
+        self._generators = [np.random.default_rng([int(seed), int(i), *stream])
+                            for i in indices]
         self._next = 0
 
     #: Runs transposed at a time by :meth:`fill` (a block that stays in the cache).

@@ -105,25 +105,139 @@ class SampledLaw:
         from .rig import Rig
 
         self.nominal = scenario.nominal() if nominal is None else nominal
-        feedback, observer = scenario.gain_schedules(self.nominal)
+        rig = scenario.rig or Rig()
+        self.scenario = scenario
+        self.measure = tuple(scenario.measure)
+        self.disturbance = bool(scenario.disturbance_observer)
+        #: The firmware and observer of a real rig (:meth:`step`) rather than the paper's
+        #: loop (:meth:`tick`): two outputs, a disturbance observer, delay or quantization.
+        self.extended = scenario.firmware
         self.integral = scenario.integral_action
+        self.output = scenario.controller == "output"
+        if self.extended:  # the observer is that of bbtool.rig_observer
+            from .feedback import StateFeedback
+
+            feedback = StateFeedback(
+                self.nominal, scenario.poles, scenario.design, scenario.max_gain,
+                scenario.lqr_weights,
+            )
+        else:
+            feedback, observer = scenario.gain_schedules(self.nominal)
         if self.integral:  # the 5-state gains of the scenario's design
             self.gains = scenario.integral_feedback(self.nominal).schedule
         else:
             self.gains = feedback.schedule
-        self.output = scenario.controller == "output"
-        if self.output:
+        if self.output and not self.extended:
             from .blocks import linearization_schedule
 
             self.observer_gains = observer.schedule
             self.entries = linearization_schedule(self.nominal)
-        rig = scenario.rig or Rig()
         self.limit = math.inf if rig.tau_max is None else float(rig.tau_max)
+        if self.extended:
+            self._extend(rig)
+
+    def _extend(self, rig) -> None:
+        from .ltv import linearization_schedule
+        from .rig_observer import MEASURED_SIGNALS, check_observer_observability
+
+        self.delay = rig.delay
+        self.angle_noise_std = rig.angle_noise_std
+        self.angle_resolution = rig.angle_resolution
+        self.tau_resolution = rig.tau_resolution
+        self.observing = self.output or self.disturbance
+        self.n_observer = (5 if self.disturbance else 4) if self.observing else 0
+        self.measured_rows = [MEASURED_SIGNALS[name] for name in self.measure]
+        self.width = 4 + (len(self.measure) if self.observing else 0)
+        if self.observing:
+            self.entries = linearization_schedule(self.nominal)
+            if self.disturbance:
+                check_observer_observability(self.scenario, self.nominal)
+        self._tables: dict = {}
 
     @property
     def nstates(self) -> int:
-        """Plant (4), observer's x_hat_delta (4, output feedback), integral z (1)."""
-        return 4 + (4 if self.output else 0) + (1 if self.integral else 0)
+        """Plant (4), observer's x_hat_delta (4, output feedback; 5 with the disturbance
+        estimate d_hat), integral z (1), and the delay buffer (``delay`` x ``width``)."""
+        if not self.extended:
+            return 4 + (4 if self.output else 0) + (1 if self.integral else 0)
+        return 4 + self.n_observer + (1 if self.integral else 0) + self.delay * self.width
+
+    def observer_table(self, ts: float, t_end: float) -> np.ndarray:
+        """H(t_k) at the ticks t_k = k Ts < t_end, shape (K, n, p)
+        (:func:`bbtool.rig_observer.rig_observer_gains`; computed once per Ts)."""
+        key = (float(ts), float(t_end))
+        if key not in self._tables:
+            from .rig_observer import rig_observer_gains
+
+            count = int(math.ceil(t_end / ts - 1e-9))
+            ticks = np.arange(count) * ts
+            self._tables[key] = rig_observer_gains(self.scenario, self.nominal, ticks)
+        return self._tables[key]
+
+    def step(self, k: int, t: float, ts: float, X, noise, angle_noise, H=None):
+        """One tick of the rig's firmware (class docstring), on X of shape (nstates, B).
+
+        Returns (tau_command, tau_sat, discrete, measured): the command and the saturated,
+        quantized torque held on [t_k, t_k + Ts), the discrete states at t_k + Ts (the rows
+        X[4:] of the next tick) and the measured (r_k, theta_k).
+        """
+        from .rig_observer import quantize
+
+        r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = self.nominal.outputs(t)
+        gains = self.gains(t).tolist()
+        r_measured = X[0] + noise
+        theta_measured = quantize(X[2] + angle_noise, self.angle_resolution)
+        current = [r_measured - r_ref, X[1] - r_ref_dot, theta_measured - theta_ref,
+                   X[3] - theta_ref_dot]
+        o, n_o = 4, self.n_observer
+        xd = X[o:o + n_o]
+        if self.observing:
+            current += [xd[row] for row in self.measured_rows]
+        z_row = o + n_o
+        buffer_start = z_row + (1 if self.integral else 0)
+        buffer_next = None
+        if self.delay:
+            buffer = X[buffer_start:].reshape(self.delay, self.width, -1)
+            if k == 0:  # before the first measurement reaches the law: that measurement
+                buffer = np.broadcast_to(np.array(current), buffer.shape)
+            delayed = list(buffer[0])
+            buffer_next = np.concatenate([buffer[1:], np.array(current)[None]])
+        else:
+            delayed = current
+        error = xd[:4] if self.output else delayed[:4]
+        correction = (gains[0] * error[0] + gains[1] * error[1] + gains[2] * error[2]
+                      + gains[3] * error[3])
+        if self.integral:
+            correction = correction + gains[4] * X[z_row]
+        if self.disturbance:
+            correction = correction + xd[4]  # the estimated disturbance, fed forward
+        tau_command = tau_ref - correction
+        tau_sat = np.clip(quantize(tau_command, self.tau_resolution), -self.limit, self.limit)
+        rows = []
+        if self.observing:
+            a21, a23, a24, a41, a42, a43, a44, b4 = self.entries(t).tolist()
+            innovation = [delayed[row] - delayed[4 + j]
+                          for j, row in enumerate(self.measured_rows)]
+            du = tau_sat - tau_ref
+            if self.disturbance:
+                du = du + xd[4]
+            rates = [
+                xd[1],
+                a21 * xd[0] + a23 * xd[2] + a24 * xd[3],
+                xd[3],
+                a41 * xd[0] + a42 * xd[1] + a43 * xd[2] + a44 * xd[3] + b4 * du,
+            ] + ([0.0 * xd[4]] if self.disturbance else [])
+            for i in range(n_o):
+                for j, nu in enumerate(innovation):
+                    rates[i] = rates[i] + H[i, j] * nu
+            rows += [xd[i] + ts * rates[i] for i in range(n_o)]
+        if self.integral:
+            rows.append(X[z_row] + ts * delayed[0])  # forward Euler on r_k-N - r*(t_k-N)
+        width = np.shape(X)[1]
+        discrete = np.array(rows).reshape(len(rows), width) if rows else np.empty((0, width))
+        if buffer_next is not None:
+            discrete = np.concatenate([discrete, buffer_next.reshape(-1, discrete.shape[1])])
+        return tau_command, tau_sat, discrete, (r_measured, theta_measured)
 
     def tick(self, t: float, ts: float, x, xd, z, noise):
         """The command at t_k [s] and the discrete states at t_k + Ts.
@@ -205,6 +319,12 @@ def sampled_initial_state(scenario, law: SampledLaw) -> np.ndarray:
     t = 0, as :func:`bbtool.diagram.initial_state` gives them for the continuous loop."""
     from .diagram import initial_state
 
+    if law.extended:  # x, x_hat_delta (and d_hat = 0), z = 0, an empty delay buffer
+        base = initial_state(
+            SimpleNamespace(nstates=8 if law.observing else 4), law.nominal,
+            scenario.plant_x0, scenario.observer_xhat0,
+        )
+        return np.concatenate([base, np.zeros(law.nstates - base.size)])
     base = initial_state(
         SimpleNamespace(nstates=8 if law.output else 4), law.nominal, scenario.plant_x0,
         scenario.xhat0,
@@ -242,6 +362,8 @@ def simulate_sampled(
     ts = check_sample_time(sample_time, scenario.t_end)
     rig = scenario.rig or Rig()
     law = SampledLaw(scenario)
+    if law.extended:
+        return _simulate_firmware(scenario, law, ts, max_substep, index)
     nominal, output = law.nominal, law.output
     plant = rig.plant(scenario.plant)
     criterion = sampled_criterion(scenario)
@@ -309,16 +431,80 @@ def simulate_sampled(
     return resp
 
 
+def sampled_inputs(rig, t_end: float, index: int = 0):
+    """The input grid and the array U of run ``index`` for the sampled loop: the rows
+    (r_noise [m], tau_dist [N m]) of :func:`bbtool.rig.exogenous_inputs`, and theta_noise
+    [rad] (from ``default_rng([seed, index, 2])``) when the rig has angle noise."""
+    from .rig import ANGLE_NOISE_STREAM, exogenous_inputs, noise_samples
+
+    times, U = exogenous_inputs(rig, t_end, index)
+    if rig.angle_noise_std > 0.0:
+        angle = noise_samples(rig.seed, index, times.size, rig.angle_noise_std,
+                              (ANGLE_NOISE_STREAM,))
+        U = np.vstack([U, angle[None]])
+    return times, U
+
+
+def _simulate_firmware(scenario, law: SampledLaw, ts: float, max_substep: float, index: int):
+    """:func:`simulate_sampled` of the firmware loop: a batch of one run
+    (:func:`simulate_sampled_batch`), cut at its divergence time; ``tau`` is the held,
+    saturated command (``tau_sat`` of the batch)."""
+    import control as ct
+
+    from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
+    from .rig import Rig
+
+    rig = scenario.rig or Rig()
+    times, U = sampled_inputs(rig, scenario.t_end, index)
+    labels = list(OUTPUT_LOOP_OUTPUTS if law.output else STATE_LOOP_OUTPUTS)
+    labels += ["tau_applied", "r_measured", "theta_measured"]
+    if law.disturbance:
+        labels.append("d_hat")
+    names = ["tau_sat" if name == "tau" else name for name in labels]
+    x0 = sampled_initial_state(scenario, law)
+    res = simulate_sampled_batch(
+        law, ts, scenario.timepts, x0[None], _plant_dict(rig, scenario), times,
+        U.T[:, :, None], criterion=sampled_criterion(scenario), output_names=names,
+        max_substep=max_substep,
+    )
+    keep = res.time <= res.final_time[0]
+    resp = ct.TimeResponseData(
+        res.time[keep], res.outputs[0][:, keep], None, None, output_labels=labels,
+        sysname=f"sampled_{scenario.controller}_feedback", issiso=False,
+    )
+    resp.diverged = bool(res.diverged[0])
+    resp.diverged_at = float(res.diverged_at[0]) if resp.diverged else None
+    resp.divergence = res.divergence[0]
+    resp.sample_time = ts
+    return resp
+
+
+def _plant_dict(rig, scenario) -> dict:
+    plant = rig.plant(scenario.plant)
+    return {key: getattr(plant, key) for key in ("m", "R", "J", "J_B", "g")}
+
+
 #: Outputs :func:`simulate_sampled_batch` can sample: the plant's state, the nominal, the
 #: held command before and after saturation, the torque on the beam, the observer's estimate.
 SAMPLED_OUTPUTS = (
     "r", "r_dot", "theta", "theta_dot", "r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot",
     "tau_ref", "tau", "tau_sat", "tau_applied", "r_hat", "r_dot_hat", "theta_hat",
-    "theta_dot_hat",
+    "theta_dot_hat", "r_measured", "theta_measured", "d_hat",
 )
 
 _REFERENCE = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot", "tau_ref")
 _HATS = ("r_hat", "r_dot_hat", "theta_hat", "theta_dot_hat")
+
+#: Outputs of the firmware loop only (:attr:`SampledLaw.extended`): the measured ball
+#: position [m] and beam angle [rad] at the last tick, and the disturbance estimate [N m].
+_EXTENDED = ("r_measured", "theta_measured", "d_hat")
+
+
+class _Extra:
+    """The estimate rows (or None) with the firmware loop's signals at one tick."""
+
+    def __init__(self, estimate, signals: dict) -> None:
+        self.estimate, self.signals = estimate, signals
 
 
 class _HeldSignals:
@@ -331,6 +517,9 @@ class _HeldSignals:
             **dict(zip(_REFERENCE, reference, strict=True)),
             "tau": tau_command, "tau_sat": tau_sat, "tau_applied": tau_applied,
         }
+        if isinstance(xd, _Extra):  # the firmware loop's measured signals and d_hat
+            self.signals.update(xd.signals)
+            xd = xd.estimate
         if xd is not None:
             self.signals.update(
                 {hat: reference[i] + xd[i] for i, hat in enumerate(_HATS)}
@@ -416,7 +605,17 @@ def simulate_sampled_batch(
     if unknown or (not law.output and set(names) & set(_HATS)):
         raise ParameterError(f"unknown outputs {unknown or names}; valid: {SAMPLED_OUTPUTS}")
     criterion = criterion or DivergenceCriterion()
-    rows_in = _InputRows(inputs, grid.size, 2, nb)
+    extended = law.extended
+    angle_noise = extended and law.angle_noise_std > 0.0
+    rows_in = _InputRows(inputs, grid.size, 3 if angle_noise else 2, nb)
+    if extended:
+        H_table = law.observer_table(ts, t_end) if law.observing else None
+        extras = [name for name in names if name in _EXTENDED]
+        if "d_hat" in extras and not law.disturbance:
+            raise ParameterError("output d_hat needs the disturbance observer")
+    elif set(names) & set(_EXTENDED):
+        raise ParameterError(f"outputs {sorted(set(names) & set(_EXTENDED))} need the rig's "
+                             "firmware loop (a measured angle, delay or disturbance observer)")
     full_record = record is None
     if full_record:
         record = OutputRecord(nb, len(names), T.size)
@@ -459,10 +658,20 @@ def simulate_sampled_batch(
         while t < t_end - 1e-12 and n_alive:
             t_next = min((k + 1) * ts, t_end)
             xd = X[4:8] if law.output else None
-            z = X[-1] if law.integral else None
-            tau_command, tau_sat, xd_next, z_next = law.tick(
-                t, ts, X[:4], xd, z, input_at(t, 0)
-            )
+            if extended:
+                tau_command, tau_sat, discrete, measured = law.step(
+                    k, t, ts, X, input_at(t, 0), input_at(t, 2) if angle_noise else 0.0,
+                    None if H_table is None else H_table[k],
+                )
+                signals = {"r_measured": measured[0], "theta_measured": measured[1]}
+                if law.disturbance:
+                    signals["d_hat"] = X[8]
+                xd = _Extra(xd, signals)
+            else:
+                z = X[-1] if law.integral else None
+                tau_command, tau_sat, xd_next, z_next = law.tick(
+                    t, ts, X[:4], xd, z, input_at(t, 0)
+                )
             if k == 0:  # an initial state outside the criterion: diverged at 0
                 bad = np.flatnonzero(~criterion.inside(X[:4]))
                 if bad.size:
@@ -502,10 +711,13 @@ def simulate_sampled_batch(
                 columns = np.flatnonzero(alive)
                 final_states[active[columns]] = X[:, columns].T
                 final_outputs[active[columns]] = held.values(names, columns).T
-            if law.output:
-                X[4:8] = np.array(xd_next)
-            if law.integral:
-                X[-1] = z_next
+            if extended:
+                X[4:] = discrete
+            else:
+                if law.output:
+                    X[4:8] = np.array(xd_next)
+                if law.integral:
+                    X[-1] = z_next
             t, k = t_next, k + 1
             if (alive.size - n_alive) * 4 > alive.size:  # compact the batch
                 active, X = active[alive], X[:, alive]

@@ -125,6 +125,14 @@ class Scenario:
 
     lqr_weights: object | None = None
     kalman_weights: object | None = None
+    #: The signals the observer reads (:mod:`bbtool.rig_observer`): ("r",), the paper,
+    #: or ("r", "theta"), the ball position and the beam angle.
+    measure: tuple = ("r",)
+    #: Estimate a constant torque disturbance as a fifth observer state and feed it
+    #: forward (:mod:`bbtool.rig_observer`; the sampled-data loop).
+    disturbance_observer: bool = False
+    #: The fifth observer pole, of the disturbance state [1/s] (designs paper, ltv).
+    disturbance_pole: float = -3.0
 
     def __post_init__(self) -> None:
         if self.design != "lqr" and (
@@ -134,6 +142,26 @@ class Scenario:
                 f"LQR and Kalman weights need design 'lqr', got design {self.design!r}"
             )
         choice(self.controller, "controller", CONTROLLERS)
+        from .rig_observer import check_measure
+
+        object.__setattr__(self, "measure", check_measure(self.measure))
+        if not isinstance(self.disturbance_observer, bool):
+            raise ParameterError(
+                f"disturbance_observer must be True or False, got {self.disturbance_observer!r}"
+            )
+        if self.measure != ("r",) and self.controller == "state" and not (
+            self.disturbance_observer
+        ):
+            raise ParameterError(
+                "measure r theta sets what the observer reads: it applies to output feedback "
+                "or to the disturbance observer (state feedback reads the whole state)"
+            )
+        pole = real_number(self.disturbance_pole, "disturbance_pole")
+        if not pole < 0.0:
+            raise ParameterError(
+                f"the disturbance observer's pole must be negative [1/s], got {pole!r}"
+            )
+        object.__setattr__(self, "disturbance_pole", pole)
         if self.integral_pole is not None or self._lqr_integral:
             from .integral import check_integral_design
 
@@ -280,9 +308,27 @@ class Scenario:
         )
         return feedback, observer
 
+    @property
+    def firmware(self) -> bool:
+        """Whether the scenario needs the sampled-data firmware loop (:mod:`bbtool.sampled`):
+        a measured angle, a disturbance observer, delay, angle noise or quantization."""
+        return (self.measure != ("r",) or self.disturbance_observer
+                or (self.rig is not None and self.rig.firmware))
+
+    def require_sampled(self, sample_time) -> None:
+        """ParameterError when the scenario needs the sampled-data loop but has no Ts."""
+        if sample_time is None and self.firmware:
+            raise ParameterError(
+                "measure r theta, the disturbance observer, delay, angle noise and "
+                "quantization are settings of the sampled-data controller: give a sample "
+                "time (--sample-time TS)"
+            )
+
     def loop(self, nominal: NominalTrajectory | None = None, *, feedback=None, observer=None):
         """The interconnected closed loop of this scenario (gains built unless given)."""
         from .diagram import output_feedback_loop, state_feedback_loop
+
+        self.require_sampled(None)
 
         nominal = nominal or self.nominal()
         if feedback is None or (observer is None and self.controller == "output"):

@@ -443,9 +443,10 @@ def add_weight_options(parser: argparse.ArgumentParser, observer: bool = True) -
             f"{shown(KALMAN_DEFAULTS['kalman_w'])})",
         )
         group.add_argument(
-            "--kalman-v", type=finite_float, metavar="V", default=None,
+            "--kalman-v", type=finite_float, nargs="+", metavar="V", default=None,
             help="Kalman-Bucy measurement-noise intensity of r [m^2 s] (default "
-            f"{shown(KALMAN_DEFAULTS['kalman_v'])})",
+            f"{shown(KALMAN_DEFAULTS['kalman_v'])}); with --measure r theta one value per "
+            "signal, V_R V_THETA [m^2 s, rad^2 s] (default V_THETA 0.01)",
         )
 
 
@@ -508,6 +509,7 @@ def design_weights(args: argparse.Namespace):
     kalman = KalmanWeights(
         value("--kalman-w", KALMAN_DEFAULTS, "kalman_w"),
         value("--kalman-v", KALMAN_DEFAULTS, "kalman_v"),
+        getattr(args, "kalman_wd", None),
     )
     return lqr, kalman
 

@@ -27,9 +27,11 @@ from .common import (
     write_outputs,
 )
 from .rig_options import (
+    add_firmware_options,
     add_integral_option,
     add_rig_options,
     add_sample_time_option,
+    firmware_fields,
     rig_from_args,
 )
 
@@ -79,6 +81,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_integral_option(parser)
     add_rig_options(parser)
     add_sample_time_option(parser)
+    add_firmware_options(parser)
     add_samples_option(parser)
     add_out_option(parser, help="write one row per run (parameters and outcome) as CSV")
     add_json_option(
@@ -102,7 +105,9 @@ def run(args: argparse.Namespace) -> int:
     outputs = start_outputs(args, args.out, args.plot)
     scenario = scenario_from_args(args, setup, args.controller)
     rig = rig_from_args(args, setup)
-    scenario = dataclasses.replace(scenario, rig=rig, integral_pole=args.integral)
+    scenario = dataclasses.replace(scenario, rig=rig, integral_pole=args.integral,
+                                   **firmware_fields(args))
+    scenario.require_sampled(args.sample_time)
     study = MonteCarlo(
         scenario,
         runs=args.runs,
@@ -129,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
             f"95% CI {100 * low:.1f}-{100 * high:.1f}%)\n"
             f"  did not converge {summary['did_not_converge']:6d}\n"
             f"  diverged         {summary['diverged']:6d}\n"
+            + _causes_text(summary)
             + (
                 f"  final |r - r*| of the runs that did not diverge: median "
                 f"{errors['p50']:.4g} m, 95th percentile {errors['p95']:.4g} m\n"
@@ -140,3 +146,16 @@ def run(args: argparse.Namespace) -> int:
         args, outputs, figure=figure, table=result.table, summary=summary, text=text
     )
     return 0
+
+
+def _causes_text(summary) -> str:
+    """The counts per cause (bbtool.verdicts) and the settling note, as text lines."""
+    causes = summary.get("causes")
+    if not causes:
+        return ""
+    shown = ", ".join(f"{name.replace('_', ' ')} {count}" for name, count in causes.items()
+                      if count and name != "converged")
+    lines = f"  causes: {shown}\n" if shown else ""
+    if "settling_note" in summary:
+        lines += f"  {summary['settling_note']}\n"
+    return lines

@@ -76,7 +76,73 @@ def rig_from_args(args: argparse.Namespace, setup):
         seed=args.seed,
         tau_dist=args.tau_dist,
         tau_dist_time=args.tau_dist_time,
+        angle_noise_std=getattr(args, "angle_noise_std", 0.0),
+        angle_resolution=getattr(args, "angle_resolution", 0.0),
+        tau_resolution=getattr(args, "tau_resolution", 0.0),
+        delay=getattr(args, "delay", 0),
     )
+
+
+def add_firmware_options(parser: argparse.ArgumentParser) -> None:
+    """The sampled-data firmware of a real rig (bbtool.sampled, bbtool.rig_observer):
+    ``--measure``, ``--disturbance-observer``, ``--disturbance-pole``, ``--kalman-wd``,
+    ``--angle-noise-std``, ``--angle-resolution``, ``--tau-resolution``, ``--delay``."""
+    group = parser.add_argument_group(
+        "rig firmware (with --sample-time)",
+        "what the sampled-data controller measures and estimates, and its delay and "
+        "quantization (defaults: the paper's loop)",
+    )
+    group.add_argument(
+        "--measure", nargs="+", choices=("r", "theta"), default=None, metavar="SIGNAL",
+        help="the signals the observer reads: r (the paper; default) or r theta (the ball "
+        "position and the beam angle of an encoder)",
+    )
+    group.add_argument(
+        "--disturbance-observer", action="store_true",
+        help="estimate a constant torque disturbance (or model error) as a fifth observer "
+        "state and feed it forward (observer-based integral action); any design, either "
+        "--measure",
+    )
+    group.add_argument(
+        "--disturbance-pole", type=finite_float, default=None, metavar="P",
+        help="the disturbance state's observer pole [1/s] (negative; --design paper, ltv; "
+        "default -3)",
+    )
+    group.add_argument(
+        "--kalman-wd", type=finite_float, default=None, metavar="WD",
+        help="--design lqr: intensity of the disturbance's random walk in the Kalman-Bucy "
+        "filter [(N m)^2/s] (> 0; default 1)",
+    )
+    group.add_argument(
+        "--angle-noise-std", type=finite_float, default=0.0, metavar="RAD",
+        help="standard deviation of white noise on the measured beam angle [rad] (default 0)",
+    )
+    group.add_argument(
+        "--angle-resolution", type=finite_float, default=0.0, metavar="RAD",
+        help="resolution of the angle encoder [rad], e.g. 0.0015339808 = 2 pi / 4096 "
+        "(default 0: none)",
+    )
+    group.add_argument(
+        "--tau-resolution", type=finite_float, default=0.0, metavar="NM",
+        help="resolution of the actuator's torque command [N m] (default 0: none)",
+    )
+    group.add_argument(
+        "--delay", type=integer_at_least(0), default=0, metavar="N",
+        help="tau_k is computed from the measurement of sample k - N (default 0)",
+    )
+
+
+def firmware_fields(args: argparse.Namespace) -> dict:
+    """The Scenario fields of the firmware options (measure, disturbance observer)."""
+    from ..scenarios import Scenario
+
+    fields = {
+        "measure": tuple(args.measure) if getattr(args, "measure", None) else ("r",),
+        "disturbance_observer": bool(getattr(args, "disturbance_observer", False)),
+    }
+    pole = getattr(args, "disturbance_pole", None)
+    fields["disturbance_pole"] = Scenario.disturbance_pole if pole is None else pole
+    return fields
 
 
 def add_integral_option(parser: argparse.ArgumentParser) -> None:

@@ -31,9 +31,11 @@ from .common import (
     write_experiment,
 )
 from .rig_options import (
+    add_firmware_options,
     add_integral_option,
     add_rig_options,
     add_sample_time_option,
+    firmware_fields,
     rig_from_args,
 )
 
@@ -79,6 +81,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_integral_option(parser)
     add_sample_time_option(parser)
     add_rig_options(parser)
+    add_firmware_options(parser)
     add_samples_option(parser)
     add_out_option(parser)
     add_plot_option(parser, "save Figure 4 (state) or Figure 5 (output feedback)")
@@ -120,7 +123,8 @@ def _simulate_text(scenario, summary: Mapping[str, Any]) -> str:
         w = scenario.kalman_weights or KalmanWeights()
         setting = f"Q {vector(q.q)}, R {q.r:g}" + (
             f", Q_I {q.qi:g}" if q.qi is not None else ""  # integral action
-        ) + (f", W {vector(w.w)}, V {w.v:g}" if scenario.controller == "output" else "")
+        ) + (f", W {vector(w.w)}, V {vector(w.v if isinstance(w.v, tuple) else (w.v,))}"
+             if scenario.controller == "output" else "")
     else:
         setting = f"poles {' '.join(format_pole(p) for p in scenario.poles)}" + (
             f", observer poles {' '.join(format_pole(p) for p in scenario.observer_poles)}"
@@ -168,6 +172,10 @@ def run(args: argparse.Namespace) -> int:
         scenario = dataclasses.replace(scenario, rig=rig)
     if args.integral is not None:
         scenario = dataclasses.replace(scenario, integral_pole=args.integral)
+    fields = firmware_fields(args)
+    if fields != firmware_fields(argparse.Namespace()):
+        scenario = dataclasses.replace(scenario, **fields)
+    scenario.require_sampled(args.sample_time)
     run = simulate_table(scenario, sample_time=args.sample_time)
     write_experiment(
         args,
