@@ -75,7 +75,7 @@ DEFAULT_DISTURBANCE_POLE = -3.0
 DEFAULT_KALMAN_WD = 1.0
 
 #: Kalman-Bucy measurement-noise intensity of the angle, v_theta [rad^2 s].
-DEFAULT_KALMAN_V_THETA = 1e-2
+DEFAULT_KALMAN_V_THETA = 3e-2
 
 
 def check_measure(measure) -> tuple:

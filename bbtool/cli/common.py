@@ -446,7 +446,7 @@ def add_weight_options(parser: argparse.ArgumentParser, observer: bool = True) -
             "--kalman-v", type=finite_float, nargs="+", metavar="V", default=None,
             help="Kalman-Bucy measurement-noise intensity of r [m^2 s] (default "
             f"{shown(KALMAN_DEFAULTS['kalman_v'])}); with --measure r theta one value per "
-            "signal, V_R V_THETA [m^2 s, rad^2 s] (default V_THETA 0.01)",
+            "signal, V_R V_THETA [m^2 s, rad^2 s] (default V_THETA 0.03)",
         )
 
 
