@@ -360,7 +360,6 @@ def _reduce(res, record: StudyRecord, indices: np.ndarray, plants: dict) -> dict
         else:
             saturated = record.saturated / np.maximum(record.valid, 1)
     from .convergence import ERROR_QUANTITIES, TRACKING_TOLERANCE
-
     from .verdicts import classify, half_window_ratios
 
     window_columns = {}

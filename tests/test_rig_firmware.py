@@ -25,7 +25,6 @@ from bbtool.rig_observer import (
     kalman_observer_gains,
     output_matrix,
     rig_observer_gains,
-    theta_column,
 )
 from bbtool.sampled import SampledLaw, simulate_sampled
 
@@ -98,7 +97,9 @@ def test_two_output_placement_at_frozen_times(design, disturbance):
         A = model.A_derivatives(float(t), 0)[0]
         np.testing.assert_allclose(characteristic(A - H[k] @ C), np.real(np.poly(poles)),
                                    rtol=1e-8, atol=1e-8)
-    np.testing.assert_array_equal(H[:, :, 1], np.broadcast_to(theta_column(POLES, n), H[:, :, 1].shape))
+    theta = np.zeros(n)
+    theta[2], theta[3] = 13.0, 42.0  # -(p3 + p4), p3 p4 of the poles -6, -7
+    np.testing.assert_array_equal(H[:, :, 1], np.broadcast_to(theta, H[:, :, 1].shape))
 
 
 def test_two_output_ltv_placement_makes_the_error_the_companion_system():
@@ -108,7 +109,7 @@ def test_two_output_ltv_placement_makes_the_error_the_companion_system():
                            disturbance_observer=True, disturbance_pole=-4.0)
     poles = POLES + (-4.0,)
     n = 5
-    model = ObserverLTV(NOMINAL, True, theta_column(POLES, n))
+    model = ObserverLTV(NOMINAL, True, np.array([0.0, 0.0, 13.0, 42.0, 0.0]))
     C = output_matrix(TWO, n)
     full = ObserverLTV(NOMINAL, True)
 
