@@ -60,6 +60,7 @@ DESIGN_NAMES = ("paper", "ltv", "lqr")
 COLUMNS = (
     "design",
     "converged",
+    "diverged",
     "r_error_final",
     "theta_error_final",
     "ise_r",
@@ -70,6 +71,9 @@ COLUMNS = (
     "peak_gain_h",
     "fraction_converged",
     "fraction_converged_mismatch",
+    "mismatch_still_settling",
+    "mismatch_steady_offset",
+    "mismatch_diverged",
 )
 
 #: Actual plants of the mismatch study (one Monte Carlo run each).
@@ -153,6 +157,7 @@ def compare_designs(
     kalman_weights=None,
     sweep: bool = True,
     mismatch: bool = True,
+    sample_time: float | None = None,
 ) -> DesignComparison:
     """Run ``scenario`` with each design; figures of merit in :attr:`DesignComparison.rows`.
 
@@ -167,7 +172,17 @@ def compare_designs(
     sweep : bool
         Also compute ``fraction_converged`` on the default sweep grid of the controller.
     mismatch : bool
-        Also compute ``fraction_converged_mismatch`` (:func:`mismatch_study`).
+        Also compute ``fraction_converged_mismatch`` (:func:`mismatch_study`) and the
+        counts per cause of the runs that did not converge (:mod:`bbtool.verdicts`:
+        ``mismatch_still_settling``, ``mismatch_steady_offset``, ``mismatch_diverged``).
+    sample_time : float, optional
+        Run the sampled-data controller at this period [s] (:mod:`bbtool.sampled`), the
+        single runs and the mismatch study alike.
+
+    A scenario on a rig (``scenario.rig``), with integral action or with a sample time runs
+    as ``bbtool simulate`` runs it; its mismatch study keeps the rig (noise, saturation,
+    firmware) and the integral action, and the region-of-attraction sweep (of the ideal
+    continuous loop) is skipped (``fraction_converged`` None).
     """
     designs = tuple(designs)
     unknown = [d for d in designs if d not in DESIGN_NAMES]
@@ -191,38 +206,74 @@ def compare_designs(
             f"--no-mismatch)"
         )
     nominal = scenario.nominal()
+    rigged = sample_time is not None or scenario.integral_action or scenario.firmware or (
+        scenario.rig is not None and not scenario.rig.ideal
+    )
+    scenario.require_sampled(sample_time)
     built = {}  # every design first: bad weights fail before anything is simulated
     for design in designs:
         clock = _Clock()
         sc = _design_scenario(scenario, design, lqr_weights, kalman_weights)
-        feedback, observer = sc.gain_schedules(nominal)
-        loop = sc.loop(nominal, feedback=feedback, observer=observer)
+        if sample_time is not None:
+            from .sampled import SampledLaw, check_sample_time
+
+            law = SampledLaw(sc, nominal)
+            ts = check_sample_time(sample_time, sc.t_end)
+            feedback, loop = law.gains, None
+            if law.extended and law.observing:
+                observer = np.abs(law.observer_table(ts, sc.t_end)).max()
+            elif law.output:
+                observer = np.abs(law.observer_gains.values(sc.timepts)).max()
+            else:
+                observer = None
+        else:
+            feedback, observer = sc.gain_schedules(nominal)
+            loop = sc.loop(nominal, feedback=feedback, observer=observer)
+            if sc.integral_action:
+                feedback = sc.integral_feedback(nominal)
+            feedback = feedback.schedule
+            observer = None if observer is None else np.abs(
+                observer.schedule.values(sc.timepts)).max()
         clock.lap("gains")
         built[design] = sc, feedback, observer, loop, clock
     out = DesignComparison({}, {}, {}, [])
     for design, (sc, feedback, observer, loop, clock) in built.items():
         clock.restart()
-        resp = _run(sc, nominal, loop)
+        if sample_time is not None:
+            from .sampled import simulate_sampled
+
+            resp = simulate_sampled(sc, sample_time)
+        elif rigged:
+            from .scenarios import run_scenario
+
+            resp = run_scenario(sc)
+        else:
+            resp = _run(sc, nominal, loop)
         clock.lap("run")
         row = {"design": design, **_figures_of_merit(resp)}
         t = sc.timepts
-        row["peak_gain_k"] = float(np.abs(feedback.schedule.values(t)).max())
-        row["peak_gain_h"] = (
-            None if observer is None else float(np.abs(observer.schedule.values(t)).max())
-        )
+        row["peak_gain_k"] = float(np.abs(feedback.values(t)[:, :4]).max())
+        row["peak_gain_h"] = None if observer is None else float(observer)
         row["fraction_converged"] = row["fraction_converged_mismatch"] = None
-        if sweep:
+        for key in ("mismatch_still_settling", "mismatch_steady_offset", "mismatch_diverged"):
+            row[key] = None
+        if sweep and not rigged:
             result = _default_sweep(sc, nominal, loop)
             out.sweeps[design] = result
             row["fraction_converged"] = float(result.converged.mean())
             clock.lap("sweep")
         if mismatch:
             from .montecarlo import run_range
+            from .verdicts import cause_counts
 
-            study = mismatch_study(sc)
+            study = mismatch_study(sc, sample_time, keep_rig=rigged)
             columns = run_range(study, 0, study.runs)
             out.mismatch[design] = columns
             row["fraction_converged_mismatch"] = float(np.mean(columns["converged"]))
+            counts = cause_counts(columns["cause"])
+            row["mismatch_still_settling"] = counts["still_settling"]
+            row["mismatch_steady_offset"] = counts["steady_offset"]
+            row["mismatch_diverged"] = int(np.sum(columns["diverged"]))
             clock.lap("mismatch")
         out.scenarios[design], out.responses[design] = sc, resp
         out.rows.append({name: row[name] for name in COLUMNS})
@@ -258,17 +309,27 @@ class _Clock:
         self._last = now
 
 
-def mismatch_study(scenario: Scenario):
+def mismatch_study(scenario: Scenario, sample_time: float | None = None,
+                   keep_rig: bool = False):
     """The fixed Monte Carlo study of ``fraction_converged_mismatch`` for ``scenario``.
 
     :data:`MISMATCH_RUNS` runs of the scenario (its design, initial state and t_end) on
     actual plants drawn uniformly within :data:`MISMATCH_SPREADS` of the design plant
     (seed :data:`MISMATCH_SEED`), without noise, saturation or disturbance; the rig's
     input grid, hence the RK4 step, is :data:`MISMATCH_STEP`.  One chunk: one batch.
+    With ``keep_rig`` the scenario's rig (centred on the design plant), integral action
+    and ``sample_time`` are kept.
     """
     from .montecarlo import MonteCarlo, parse_spread
     from .rig import Rig
 
+    if keep_rig:
+        rig = replace(scenario.rig or Rig(), actual=None)
+        return MonteCarlo(
+            replace(scenario, rig=rig), runs=MISMATCH_RUNS,
+            spreads=tuple(parse_spread(text) for text in MISMATCH_SPREADS),
+            seed=MISMATCH_SEED, chunk_size=MISMATCH_RUNS, sample_time=sample_time,
+        )
     return MonteCarlo(
         replace(scenario, rig=Rig(noise_dt=MISMATCH_STEP), integral_pole=None),
         runs=MISMATCH_RUNS,
@@ -329,6 +390,7 @@ def _figures_of_merit(resp) -> dict:
     summary = run_summary(resp)
     return {
         "converged": bool(summary["converged"]),
+        "diverged": bool(resp.diverged),
         "r_error_final": float(e_r[-1]),
         "theta_error_final": float(e_theta[-1]),
         "ise_r": float(trapezoid(e_r**2, t)),

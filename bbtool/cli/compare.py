@@ -11,17 +11,26 @@ from .common import (
     EXIT_STATUS_TEXT,
     UsageError,
     add_controller_option,
+    add_initial_state_options,
     add_json_option,
     add_out_option,
     add_plot_option,
     add_samples_option,
-    add_state_option,
     add_weight_options,
+    resolve_poles,
     resolve_setup,
     scenario_from_args,
     start_outputs,
     study_figure,
     write_outputs,
+)
+from .rig_options import (
+    add_firmware_options,
+    add_integral_option,
+    add_rig_options,
+    add_sample_time_option,
+    firmware_fields,
+    rig_from_args,
 )
 
 
@@ -43,9 +52,13 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "+-5 % of the design plant; no noise; RK4 with "
         f"{1e3 * MISMATCH_STEP:g} ms steps), each run from the same x0 with the gains "
         "designed for the nominal plant.  CSV: one row per "
-        "design, columns design, converged, r_error_final, theta_error_final, ise_r, "
-        "ise_theta, peak_torque_correction, ise_torque, peak_gain_k, peak_gain_h, "
-        "fraction_converged, fraction_converged_mismatch.",
+        "design, columns design, converged, diverged, r_error_final, theta_error_final, "
+        "ise_r, ise_theta, peak_torque_correction, ise_torque, peak_gain_k, peak_gain_h, "
+        "fraction_converged, fraction_converged_mismatch, and the mismatch runs that did "
+        "not converge by cause: mismatch_still_settling, mismatch_steady_offset, "
+        "mismatch_diverged.  The options of 'bbtool simulate' apply to every design (the "
+        "poles to paper and ltv); on a rig, with --integral or --sample-time the mismatch "
+        "study keeps them and the sweep is skipped.",
         epilog=EXIT_STATUS_TEXT,
     )
     add_controller_option(parser)
@@ -57,7 +70,18 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         metavar="DESIGN",
         help="the designs to compare, among paper, ltv, lqr (default all three)",
     )
-    add_state_option(parser, "--x0", "plant initial state (default that of Figure 4 or 5)")
+    add_initial_state_options(
+        parser, "x0", "plant initial state (default that of Figure 4 or 5)",
+        "plant initial state as a deviation x(0) - x*(0) from the nominal initial state",
+    )
+    parser.add_argument(
+        "--poles", nargs="+", metavar="P", default=None,
+        help="4 closed-loop poles of the designs paper and ltv (default -2 -2 -2 -2)",
+    )
+    parser.add_argument(
+        "--observer-poles", nargs="+", metavar="P", default=None,
+        help="4 observer poles of the designs paper and ltv (default -5 -5 -5 -5)",
+    )
     parser.add_argument(
         "--no-sweep",
         action="store_true",
@@ -70,11 +94,15 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "left empty)",
     )
     add_weight_options(parser)
+    add_integral_option(parser)
+    add_rig_options(parser)
+    add_sample_time_option(parser)
+    add_firmware_options(parser)
     add_samples_option(parser)
     add_out_option(parser, help="write the table as CSV, one row per design")
     add_json_option(parser, "print the table as a JSON list of rows")
     add_plot_option(parser, "save the responses overlaid and the regions of attraction")
-    parser.set_defaults(handler=run, design="lqr", poles=None, observer_poles=None)
+    parser.set_defaults(handler=run, design="lqr")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -83,11 +111,23 @@ def run(args: argparse.Namespace) -> int:
     designs = tuple(args.designs or DESIGN_NAMES)
     if len(set(designs)) != len(designs):
         raise UsageError(f"--designs: each design once, got {' '.join(designs)}")
+    from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+
+    if args.controller == "state" and args.observer_poles is not None:
+        raise UsageError("--observer-poles applies to --controller output only")
+    poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
+    observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES,
+                                   "observer poles")
+    args.poles = args.observer_poles = None  # (the weights of the lqr design are read next)
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
     base = scenario_from_args(args, setup, args.controller)
     from dataclasses import replace
 
+    rig = rig_from_args(args, setup)
+    base = replace(base, poles=poles, observer_poles=observer_poles,
+                   rig=None if rig.ideal else rig, integral_pole=args.integral,
+                   **firmware_fields(args))
     comparison = compare_designs(
         replace(base, design="paper", lqr_weights=None, kalman_weights=None),
         designs,
@@ -95,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
         kalman_weights=base.kalman_weights,
         sweep=not args.no_sweep,
         mismatch=not args.no_mismatch,
+        sample_time=args.sample_time,
     )
     write_outputs(
         args, outputs, figure=lambda: study_figure("figure_compare", comparison),
@@ -115,12 +156,15 @@ def _text(comparison) -> str:
 
     rows = comparison.rows
     header = [
-        ("design", "design"), ("converged", "converged"), ("r_error_final", "r err [m]"),
+        ("design", "design"), ("converged", "converged"), ("diverged", "diverged"),
+        ("r_error_final", "r err [m]"),
         ("theta_error_final", "th err [rad]"), ("ise_r", "ISE r"), ("ise_theta", "ISE th"),
         ("peak_torque_correction", "max|dtau|"), ("ise_torque", "ISE dtau"),
         ("peak_gain_k", "max|k|"), ("peak_gain_h", "max|h|"),
         ("fraction_converged", "swept conv."),
         ("fraction_converged_mismatch", "mismatch conv."),
+        ("mismatch_still_settling", "settling"), ("mismatch_steady_offset", "offset"),
+        ("mismatch_diverged", "diverged"),
     ]
     table = [[label for _, label in header]]
     table += [[cell(row[key]) for key, _ in header] for row in rows]
@@ -128,6 +172,7 @@ def _text(comparison) -> str:
     lines = ["  ".join(c.rjust(w) for c, w in zip(line, widths, strict=True)) for line in table]
     lines.append(
         "(swept conv.: fraction of the default sweep grid that converges; mismatch conv.: "
-        f"fraction of {MISMATCH_RUNS} plants with {' '.join(MISMATCH_SPREADS)} that converge)"
+        f"fraction of {MISMATCH_RUNS} plants with {' '.join(MISMATCH_SPREADS)} that converge; "
+        "of the others: still settling at t_end, steady offset, diverged)"
     )
     return "\n".join(lines) + "\n"
