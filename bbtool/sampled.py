@@ -99,6 +99,35 @@ class SampledLaw:
     action, observer gains H(t) and the entries of A(t), b(t)) and the rig's torque limit.
     :meth:`tick` works on one run (rows of floats) and on a batch (rows of arrays of shape
     (B,)) alike, element by element.
+
+    **The firmware loop** (:attr:`extended`: ``scenario.measure == ("r", "theta")``,
+    ``scenario.disturbance_observer``, or a rig with ``delay``, ``tau_resolution``,
+    ``angle_resolution`` or ``angle_noise_std``; :meth:`step`).  This is the controller a
+    code generator must reproduce.  At tick k, t_k = k Ts, in this order:
+
+    1. *Sample.*  r_k = r(t_k) + n_r(t_k) [m] and
+       theta_k = q(theta(t_k) + n_theta(t_k), angle_resolution) [rad], q(v, s) = s round(v / s)
+       (``numpy.round``: ties to even; q(v, 0) = v).  The measured deviation is
+       v_k = (r_k - r*(t_k), r_dot(t_k) - r_dot*(t_k), theta_k - theta*(t_k),
+       theta_dot(t_k) - theta_dot*(t_k)) (state feedback reads the velocities exactly),
+       and, with an observer, the predicted outputs c_k = C x_hat_delta_k: the rows of the
+       measured signals in the order (r, theta), y_delta = (v_1) or (v_1, v_3).
+    2. *Delay.*  The law uses the pair (v, c) of tick k - N (N = ``delay``); a FIFO of the
+       last N pairs, filled with the pair of tick 0 at tick 0 (before the first
+       measurement arrives the law sees that measurement).  N = 0: the pair of tick k.
+    3. *Command.*  u_k = tau*(t_k) - k(t_k)^T e - k_I(t_k) z_k - d_hat_k, with e =
+       x_hat_delta_k (output feedback) or v_{k-N} (state feedback); k_I z with integral
+       action, d_hat (the fifth observer state) with the disturbance observer.
+    4. *Actuator.*  tau_k = clip(q(u_k, tau_resolution), -tau_max, tau_max) [N m], held on
+       [t_k, t_k + Ts) (plus the rig's torque disturbance).
+    5. *Update* (forward Euler), with the innovation nu = y_delta_{k-N} - c_{k-N}:
+       x_hat_delta_{k+1} = x_hat_delta_k + Ts [A_o(t_k) x_hat_delta_k + b_o(t_k)
+       (tau_k - tau*(t_k)) + H(t_k) nu] (A_o, b_o, H of :mod:`bbtool.rig_observer`; the
+       model's torque is tau_k + d_hat_k), z_{k+1} = z_k + Ts v_{1,k-N}.
+
+    The discrete states are stored after the plant's, in the order x_hat_delta (4, or 5
+    with d_hat), z, then the FIFO (oldest first, each entry v (4) then c (p)).  With N = 0,
+    no quantization and one output this is :meth:`tick` (the same numbers).
     """
 
     def __init__(self, scenario, nominal=None) -> None:

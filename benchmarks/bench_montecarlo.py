@@ -18,6 +18,11 @@ warm-up on a few runs):
 * ``sampled`` (with ``--sample-time TS``): the same study with the sampled-data
   controller at period TS (:func:`bbtool.sampled.simulate_sampled_batch`: the discrete
   law at the ticks, the plant by RK4 on 1 ms substeps);
+* ``output_sampled`` and ``rig_output`` (with ``--rig``): the output-feedback study of
+  today (paper design, r measured, sampled at ``--sample-time``, default 10 ms) and the
+  rig's firmware (:mod:`bbtool.rig_observer`: design lqr, r and theta measured, the
+  disturbance observer, a delay of one sample, a 4096-count encoder), the same spreads
+  and noise, t_end 12 s; their per-run ratio is printed too;
 * ``rhs_floor`` (with ``--floor``): the rig loop's right-hand side alone
   (:class:`bbtool.sim.rig_rhs.RigRHS`), evaluated 4 x (number of noise intervals) times on
   batches of the chunk size, as many batches as the study has chunks: the cost no
@@ -52,6 +57,7 @@ def main(argv=None) -> int:
     parser.add_argument("--chunk-size", type=int, default=None)
     parser.add_argument("--sample-time", type=float, default=None)
     parser.add_argument("--floor", action="store_true")
+    parser.add_argument("--rig", action="store_true")
     args = parser.parse_args(argv)
 
     import bbtool as bb
@@ -107,7 +113,29 @@ def main(argv=None) -> int:
             for i in range(4 * steps):
                 rhs(i * 0.25 * args.noise_dt, Y, u, out)
 
+    from bbtool.lqr import KalmanWeights
+
+    rig_ts = args.sample_time or 0.01
+    output_scenario = bb.Scenario(controller="output", t_end=12.0,
+                                  rig=Rig(noise_std=1e-3, noise_dt=args.noise_dt))
+    firmware_scenario = bb.Scenario(
+        controller="output", design="lqr", measure=("r", "theta"), disturbance_observer=True,
+        kalman_weights=KalmanWeights(v=(0.1, 0.03)), t_end=12.0,
+        rig=Rig(noise_std=1e-3, noise_dt=args.noise_dt, delay=1,
+                angle_resolution=0.0015339808),
+    )
+
+    def output_sampled():
+        run_montecarlo(MonteCarlo(output_scenario, runs=args.runs, spreads=spreads, seed=1,
+                                  chunk_size=chunk, sample_time=rig_ts))
+
+    def rig_output():
+        run_montecarlo(MonteCarlo(firmware_scenario, runs=args.runs, spreads=spreads, seed=1,
+                                  chunk_size=chunk, sample_time=rig_ts))
+
     cases = [("baseline", baseline), ("montecarlo", montecarlo)]
+    if args.rig:
+        cases += [("output_sampled", output_sampled), ("rig_output", rig_output)]
     if args.sample_time is not None:
         cases.append(("sampled", sampled))
     if args.floor:
@@ -136,6 +164,12 @@ def main(argv=None) -> int:
         print(
             f"ratio {name} / baseline per run: {median[name] / median['baseline']:.2f} "
             f"wall, {median_cpu[name] / median_cpu['baseline']:.2f} CPU"
+        )
+    if args.rig:
+        print(
+            "ratio rig_output / output_sampled per run: "
+            f"{median['rig_output'] / median['output_sampled']:.2f} wall, "
+            f"{median_cpu['rig_output'] / median_cpu['output_sampled']:.2f} CPU"
         )
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak resident memory: {peak:.0f} MiB")
