@@ -360,7 +360,7 @@ def _reduce(res, record: StudyRecord, indices: np.ndarray, plants: dict) -> dict
         else:
             saturated = record.saturated / np.maximum(record.valid, 1)
     from .convergence import ERROR_QUANTITIES, TRACKING_TOLERANCE
-    from .verdicts import classify, half_window_ratios
+    from .verdicts import classify, decay_rates, half_window_ratios
 
     window_columns = {}
     for q, name in enumerate(ERROR_QUANTITIES):  # the settling window's max |error|, ratio
@@ -374,6 +374,9 @@ def _reduce(res, record: StudyRecord, indices: np.ndarray, plants: dict) -> dict
     first = np.where(res.diverged, np.nan, first)
     second = np.where(res.diverged, np.nan, second)
     window_columns["ratio_first_half"], window_columns["ratio_second_half"] = first, second
+    rate = decay_rates(record.window_time, errors,
+                       [TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
+    window_columns["decay_rate"] = np.where(res.diverged, np.nan, rate)
     window_columns["cause"] = classify(
         converged(ratios, res.diverged), res.diverged, res.divergence, first, second)
     return {
@@ -408,11 +411,12 @@ def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tup
 #: The CSV's settling-window columns: max |error| over the window of r [m], r_dot [m/s],
 #: theta [rad], theta_dot [rad/s], the ratios to the tolerances (a run converged when it
 #: did not diverge and every ratio is <= 1), the largest ratio of each half of the window,
+#: the decay rate of the error envelope [1/s] (:func:`bbtool.verdicts.decay_rates`),
 #: and the cause code of :data:`bbtool.verdicts.CAUSES` (NaN ratios for a diverged run).
 WINDOW_COLUMNS = (
     "window_r", "window_r_dot", "window_theta", "window_theta_dot", "ratio_r",
     "ratio_r_dot", "ratio_theta", "ratio_theta_dot", "ratio_first_half",
-    "ratio_second_half", "cause",
+    "ratio_second_half", "decay_rate", "cause",
 )
 
 
@@ -543,8 +547,8 @@ class MonteCarloResult:
         out = {"causes": counts}
         if failed and counts["still_settling"] * 2 > failed:
             t_end = float(self.study.scenario.t_end)
-            horizon = settling_horizon(t_end, c["cause"], c["ratio_first_half"],
-                                       c["ratio_second_half"])
+            peak = np.fmax(c["ratio_first_half"], c["ratio_second_half"])
+            horizon = settling_horizon(t_end, c["cause"], peak, c["decay_rate"])
             out["settling_horizon_s"] = horizon
             out["settling_note"] = (
                 f"{counts['still_settling']} of the {failed} runs that did not converge are "

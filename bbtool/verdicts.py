@@ -14,20 +14,18 @@ did not converge this module says which of four things happened (:data:`CAUSES`)
   tolerance;
 * ``converged``.
 
-From the decay of the still-settling runs, f = second / first per half window W/2,
-a run's error ratio reaches 1 after n = ln(second) / -ln(f) more half windows, so its
-window would lie within tolerance from the horizon t_end + W/2 (1 + n)
-(:func:`settling_horizon`; exponential decay assumed).
+From the decay of the still-settling runs' error envelopes over the window (rate lambda,
+:func:`decay_rates`), a run whose window starts at the error ratio E would have its
+window within tolerance from the horizon t_end + ln(E) / lambda (:func:`settling_horizon`;
+exponential decay of the envelope assumed).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .convergence import SETTLING_WINDOW
-
-__all__ = ["CAUSES", "CAUSE_CODES", "DECAYING", "half_window_ratios", "classify",
-           "cause_counts", "settling_horizon"]
+__all__ = ["CAUSES", "CAUSE_CODES", "DECAYING", "half_window_ratios", "decay_rates",
+           "classify", "cause_counts", "settling_horizon"]
 
 #: The causes of a verdict, and their codes in a study's CSV column ``cause``.
 CAUSES = (
@@ -56,6 +54,25 @@ def half_window_ratios(time, errors, tolerances) -> tuple[np.ndarray, np.ndarray
     first, second = time <= middle, time >= middle
     with np.errstate(invalid="ignore"):
         return ratio[:, :, first].max(axis=(1, 2)), ratio[:, :, second].max(axis=(1, 2))
+
+
+def decay_rates(time, errors, tolerances) -> np.ndarray:
+    """Decay rate [1/s] of each run's error envelope over the settling window, shape (B,).
+
+    The envelope is E(t) = max over s >= t in the window of the largest |error| / tolerance
+    (a suffix maximum, so an oscillating error is judged by its peaks); the rate is minus
+    the least-squares slope of ln E(t).  NaN where the errors are not finite.
+    """
+    time = np.asarray(time, dtype=float)
+    ratio = np.abs(np.asarray(errors, dtype=float)) / np.asarray(
+        tolerances, dtype=float)[None, :, None]
+    worst = ratio.max(axis=1)  # (B, M)
+    envelope = np.maximum.accumulate(worst[:, ::-1], axis=1)[:, ::-1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        log_e = np.log(envelope)
+        centred = time - time.mean()
+        slope = (log_e - log_e.mean(axis=1, keepdims=True)) @ centred / (centred @ centred)
+    return np.where(np.isfinite(slope), -slope, np.nan)
 
 
 def _divergence_code(sentence) -> int:
@@ -91,15 +108,18 @@ def cause_counts(codes) -> dict[str, int]:
     return {name: int(np.sum(codes == code)) for code, name in enumerate(CAUSES)}
 
 
-def settling_horizon(t_end: float, codes, first, second, quantile: float = 95.0):
-    """The horizon [s] by which ``quantile`` % of the still-settling runs would have settled
-    (module docstring), or None when there is no such run."""
+def settling_horizon(t_end: float, codes, peak, rate, quantile: float = 95.0):
+    """The horizon [s] by which ``quantile`` % of the still-settling runs would have settled,
+    or None when there is no such run.
+
+    A run whose window starts with the error ratio ``peak`` (the window's largest) and whose
+    envelope decays at ``rate`` [1/s] (:func:`decay_rates`) is within tolerance over a
+    window starting ln(peak) / rate later: the horizon t_end + ln(peak) / rate.
+    """
     codes = np.asarray(codes, dtype=int)
-    settling = codes == CAUSE_CODES["still_settling"]
+    settling = (codes == CAUSE_CODES["still_settling"]) & (np.asarray(rate) > 0.0)
     if not np.any(settling):
         return None
-    f = np.asarray(second, dtype=float)[settling] / np.asarray(first, dtype=float)[settling]
-    n = np.log(np.asarray(second, dtype=float)[settling]) / -np.log(f)
-    half = 0.5 * min(SETTLING_WINDOW, float(t_end))
-    horizons = float(t_end) + half * (1.0 + np.maximum(n, 0.0))
+    peak = np.asarray(peak, dtype=float)[settling]
+    horizons = float(t_end) + np.log(np.maximum(peak, 1.0)) / np.asarray(rate)[settling]
     return float(np.percentile(horizons, quantile))

@@ -329,3 +329,48 @@ def test_csv_window_columns_recompute_every_verdict(tmp_path):
     assert sum(counts.values()) == 24
     assert counts["converged"] == sum(row["converged"] == "1" for row in rows)
     assert len(causes) >= 2  # the study mixes verdicts
+
+
+def test_most_failures_still_settling_are_said_so_with_a_horizon():
+    """State feedback with integral action at the default horizon: the runs that fail are
+    still settling (the issue's 41 % study), and the horizon estimate lets them settle."""
+    from bbtool.montecarlo import MonteCarlo, parse_spread, run_montecarlo
+
+    scenario = bb.Scenario(integral_pole=-3.0, rig=Rig(noise_std=1e-3))
+    study = MonteCarlo(scenario, runs=24, spreads=(parse_spread("m=10%"),), seed=1)
+    summary = run_montecarlo(study).summary()
+    causes = summary["causes"]
+    failed = 24 - causes["converged"]
+    assert failed and causes["still_settling"] * 2 > failed
+    horizon = summary["settling_horizon_s"]
+    assert "still settling" in summary["settling_note"] and 8.0 < horizon < 16.0
+    longer = MonteCarlo(bb.Scenario(integral_pole=-3.0, rig=Rig(noise_std=1e-3),
+                                    t_end=math.ceil(horizon)),
+                        runs=24, spreads=(parse_spread("m=10%"),), seed=1)
+    # an estimate (exponential envelopes, a noise floor): most of them settle by then
+    settled = run_montecarlo(longer).summary()["converged"] - causes["converged"]
+    assert settled >= 0.75 * causes["still_settling"]
+
+
+def test_compare_with_the_rig_firmware(monkeypatch):
+    import bbtool.compare
+    from bbtool.compare import COLUMNS, compare_designs
+
+    monkeypatch.setattr(bbtool.compare, "MISMATCH_RUNS", 8)
+    scenario = bb.Scenario(controller="output", measure=TWO, disturbance_observer=True,
+                           t_end=12.0, samples=121,
+                           rig=Rig(noise_std=1e-3, delay=1, angle_resolution=0.0015339808))
+    result = compare_designs(scenario, ("lqr",), sweep=True, sample_time=0.01,
+                             kalman_weights=KalmanWeights(v=(0.1, 0.03)))
+    rows = {row["design"]: row for row in result.rows}
+    assert list(rows["lqr"]) == list(COLUMNS)
+    for row in rows.values():
+        assert row["fraction_converged"] is None  # no sweep of the ideal loop on a rig
+        others = row["mismatch_still_settling"] + row["mismatch_steady_offset"] + row[
+            "mismatch_diverged"]
+        assert others == round(8 * (1 - row["fraction_converged_mismatch"]))
+        resp = result.responses[row["design"]]
+        assert row["diverged"] == resp.diverged
+        assert not (row["converged"] and row["diverged"])
+    assert rows["lqr"]["converged"] and rows["lqr"]["fraction_converged_mismatch"] == 1.0
+    assert "d_hat" in result.responses["lqr"].output_labels
