@@ -164,7 +164,8 @@ def _scenario_note(scenario) -> str:
     parts.append(f"$x(0)$ = {fmt(scenario.plant_x0)}")
     if scenario.controller == "output" and lqr:
         w = scenario.kalman_weights or KalmanWeights()
-        parts.insert(1, f"Kalman W = diag{fmt(w.w)}, V = {w.v:g}")
+        v = f"diag{fmt(w.v)}" if isinstance(w.v, tuple) else f"{w.v:g}"
+        parts.insert(1, f"Kalman W = diag{fmt(w.w)}, V = {v}")
     elif scenario.controller == "output":
         parts.insert(1, f"observer poles {poles(scenario.observer_poles)}")
     if scenario.controller == "output":
@@ -193,6 +194,15 @@ def _rig_note(scenario) -> str:
             parts.append(f"{noise} (seed {rig.seed})")
         if rig.tau_dist != 0:
             parts.append(f"torque disturbance {rig.tau_dist:g} N m from {rig.tau_dist_time:g} s")
+        if rig.firmware:
+            firmware = [f"delay {rig.delay} samples"] if rig.delay else []
+            if rig.angle_resolution:
+                firmware.append(f"encoder {rig.angle_resolution:.3g} rad")
+            if rig.angle_noise_std:
+                firmware.append(f"angle noise {rig.angle_noise_std:g} rad")
+            if rig.tau_resolution:
+                firmware.append(f"torque resolution {rig.tau_resolution:g} N m")
+            parts.append(", ".join(firmware))
     pole = getattr(scenario, "integral_pole", None)
     if pole is not None:
         parts.append(f"integral action, pole {pole:g}")
@@ -341,12 +351,17 @@ def figure_5(resp, *, scenario=None, maneuver=None, estimates: bool = True) -> F
     theta_hat are drawn dotted.  ``resp`` must have the outputs of
     :data:`bbtool.diagram.OUTPUT_LOOP_OUTPUTS` for the estimates.
     """
+    measured = "only $r$ measured"
+    if scenario is not None and tuple(getattr(scenario, "measure", ("r",))) != ("r",):
+        measured = r"$r$ and $\theta$ measured"
+    if scenario is not None and getattr(scenario, "disturbance_observer", False):
+        measured += r", $\hat{d}$ fed forward"
     return _loop_figure(
         resp,
         "Figure 5. Closed loop performance of output feedback controller based on "
         "approximate linearization\n"
         r"$\tau = \tau^*(t) - k^T(t)\,\hat{x}_\delta$ with the Luenberger observer "
-        "of section 4.2 (only $r$ measured)",
+        f"of section 4.2 ({measured})",
         estimates=estimates,
         scenario=scenario,
         maneuver=maneuver,
