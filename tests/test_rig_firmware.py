@@ -374,3 +374,20 @@ def test_compare_with_the_rig_firmware(monkeypatch):
         assert not (row["converged"] and row["diverged"])
     assert rows["lqr"]["converged"] and rows["lqr"]["fraction_converged_mismatch"] == 1.0
     assert "d_hat" in result.responses["lqr"].output_labels
+
+
+def test_angle_noise_is_its_own_stream_read_at_the_ticks():
+    """Half-way through interval k the held measurements are those of tick k: the state
+    at t_k (the sample at t_k) plus the noise samples at t_k (every 1 ms, Ts = 10 ms)."""
+    from bbtool.rig import ANGLE_NOISE_STREAM, noise_samples
+
+    rig = Rig(noise_std=1e-3, angle_noise_std=2e-3, seed=4)
+    scenario = bb.Scenario(controller="output", design="lqr", measure=TWO, t_end=3.0,
+                           samples=601, rig=rig)
+    out = simulate_sampled(scenario, 0.01).outputs
+    angle = noise_samples(4, 0, 3001, 2e-3, (ANGLE_NOISE_STREAM,))[:-1:10]
+    position = noise_samples(4, 0, 3001, 1e-3)[:-1:10]
+    assert not np.allclose(angle / 2e-3, position / 1e-3)  # another stream
+    np.testing.assert_allclose(out["theta_measured"][1::2] - out["theta"][:-1:2], angle,
+                               atol=1e-12)
+    np.testing.assert_allclose(out["r_measured"][1::2] - out["r"][:-1:2], position, atol=1e-12)
