@@ -562,7 +562,8 @@ def _complete(data: bytes) -> bool:
         except ValueError:
             return False
         return True
-    header = (b"t,", b"r_final,")  # bbtool atlas: one row per maneuver, no t column
+    # bbtool atlas: one row per maneuver, compare: one per design; no t column
+    header = (b"t,", b"r_final,", b"design,")
     return data.startswith(header) and data.endswith(b"\n") and data.count(b"\n") >= 2
 
 

@@ -391,3 +391,23 @@ def test_angle_noise_is_its_own_stream_read_at_the_ticks():
     np.testing.assert_allclose(out["theta_measured"][1::2] - out["theta"][:-1:2], angle,
                                atol=1e-12)
     np.testing.assert_allclose(out["r_measured"][1::2] - out["r"][:-1:2], position, atol=1e-12)
+
+
+def test_augmented_pair_is_observable_along_the_paper_maneuver_and_losses_are_named(
+        monkeypatch):
+    from bbtool import silverman
+    from bbtool.errors import SingularDesignError
+    from bbtool.rig_observer import check_observer_observability
+
+    verdict = silverman.uniform_rank(ObserverLTV(NOMINAL, True), 0.0, 8.0, "observability")
+    assert verdict.uniform and verdict.margin > 0.0
+    scenario = bb.Scenario(controller="output", disturbance_observer=True)
+    check_observer_observability(scenario, NOMINAL)  # no error
+
+    lost = silverman.UniformRankVerdict("observability", False, (3.25,), 0.0, 3.25, ())
+    monkeypatch.setattr(silverman, "uniform_rank", lambda *args, **kwargs: lost)
+    with pytest.raises(SingularDesignError, match=r"rank loss at t = 3\.25 s"):
+        check_observer_observability(scenario, NOMINAL)
+    # with the angle measured too, the stacked rows keep the rank there
+    check_observer_observability(bb.Scenario(controller="output", measure=TWO,
+                                             disturbance_observer=True), NOMINAL)
