@@ -19,8 +19,10 @@ chunks or spread over processes.
 returning the rows of those runs and their r(t); :func:`run_montecarlo` runs chunks of
 it and :class:`MonteCarloResult` summarizes (success fraction with its Wilson 95 %
 interval, percentiles of the final tracking error of the runs that did not diverge and
-of the peak torque, the worst run).  A run succeeds when it converged by the criterion of
-:func:`bbtool.scenarios.run_summary`.  Only r(t) of every run is kept (for the band
+of the peak torque, the worst run, the counts per cause of :mod:`bbtool.verdicts`).  A run
+succeeds when it converged by the criterion of :func:`bbtool.scenarios.run_summary`; the
+per-run CSV carries the settling window's errors (:data:`WINDOW_COLUMNS`), from which every
+verdict can be recomputed.  Only r(t) of every run is kept (for the band
 plot): 8 bytes x samples per run; within a chunk the noise is drawn block by block and
 the samples are reduced as they come (:class:`StudyRecord`), so memory grows linearly
 with the runs, about 35 kB per run of a chunk.

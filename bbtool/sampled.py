@@ -22,6 +22,11 @@ here sample interval by sample interval.  At every tick t_k = k Ts:
   consistent with the continuous observer as Ts -> 0 (it needs Ts well below the
   observer's time constant to stay stable).
 
+A real rig's firmware (:class:`SampledLaw`, "the firmware loop"): the beam angle measured
+too (``scenario.measure``), the extended-state disturbance observer
+(``scenario.disturbance_observer``, :mod:`bbtool.rig_observer`), a measurement delay of
+N samples, encoder and actuator quantization and angle noise (:class:`bbtool.rig.Rig`).
+
 The plant (eq. (1)-(2), the rig's actual parameters) is integrated by classical RK4 on
 ``ceil(Ts / 1 ms)`` equal steps per interval (:func:`substep_count`), the held torque plus
 the disturbance at each step's midpoint (the disturbance is sampled on the rig's input grid,
