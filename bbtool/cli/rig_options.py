@@ -5,7 +5,13 @@ from __future__ import annotations
 
 import argparse
 
-from .common import add_lqr_integral_option, add_tau_max_option, finite_float, integer_at_least
+from .common import (
+    UsageError,
+    add_lqr_integral_option,
+    add_tau_max_option,
+    finite_float,
+    integer_at_least,
+)
 
 #: (flag, dest, metavar, help) of the actual-plant options; dests are ``actual_<key>``.
 ACTUAL_OPTIONS = (
@@ -141,6 +147,13 @@ def firmware_fields(args: argparse.Namespace) -> dict:
         "disturbance_observer": bool(getattr(args, "disturbance_observer", False)),
     }
     pole = getattr(args, "disturbance_pole", None)
+    for flag, value in (("--disturbance-pole", pole),
+                        ("--kalman-wd", getattr(args, "kalman_wd", None))):
+        if value is not None and not fields["disturbance_observer"]:
+            raise UsageError(f"{flag} tunes the disturbance observer: add --disturbance-observer")
+    if getattr(args, "kalman_wd", None) is not None and getattr(args, "design", "lqr") != "lqr":
+        raise UsageError("--kalman-wd applies to --design lqr only (the others take "
+                         "--disturbance-pole)")
     fields["disturbance_pole"] = Scenario.disturbance_pole if pole is None else pole
     return fields
 
