@@ -387,6 +387,13 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
     if dest == "reference" and not bad:  # mostly the default: the others need more options
         return [rng.choice(["rest", "rest", "rest", "waypoints", "harmonic", "samples", "optimal"])]
 
+    if dest in FIRMWARE_VALUES:  # the sampled-data firmware (bbtool.rig_observer)
+        good, wrong = FIRMWARE_VALUES[dest]
+        return [rng.choice(good)] if not bad else [rng.choice(wrong)]
+    if dest == "measure":
+        if not bad:
+            return rng.choice([["r"], ["r", "theta"], ["r", "theta"]])
+        return rng.choice([["theta"], ["theta", "r"], ["r", "r"], [], ["angle"]])
     if dest == "workers":  # starting a cluster takes seconds: refused values only here
         return [rng.choice(["0", "-1", "abc", "1.5", "", "2x"])]
     if dest == "scheduler":  # malformed addresses; a reachable one is tested elsewhere
@@ -432,6 +439,22 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
     ]
 
 
+#: Values of the firmware options: (valid, refused).
+FIRMWARE_VALUES = {
+    "delay": (["0", "1", "2"], ["-1", "1.5", "x", "", "1001"]),
+    "angle_resolution": (["0", "0.0015339808", "0.01"], ["-0.1", "nan", "inf", "x"]),
+    "angle_noise_std": (["0", "1e-3"], ["-1e-3", "nan", "x"]),
+    "tau_resolution": (["0", "0.001", "0.01"], ["-0.1", "inf", "x"]),
+    "disturbance_pole": (["-3", "-1.5", "-6"], ["0", "1", "nan", "-1e6", "x"]),
+    "kalman_wd": (["1", "0.3"], ["0", "-1", "nan", "x"]),
+}
+
+#: Options of the sampled-data controller only: a valid vector with one of them needs
+#: --sample-time (added by :func:`_cheap`).
+FIRMWARE_FLAGS = ("--measure", "--disturbance-observer", "--disturbance-pole", "--kalman-wd",
+                  "--delay", "--angle-resolution", "--angle-noise-std", "--tau-resolution")
+
+
 def _usage_options(parser: argparse.ArgumentParser) -> list[argparse.Action]:
     return [a for a in parser._actions if a.option_strings and a.dest != "help"]
 
@@ -452,6 +475,10 @@ def _cheap(subcommand: str, argv: list[str], flags: set[str]) -> list[str]:
         for flag, value in (("--runs", "2"), ("--noise-dt", "0.05")):
             if not any(a.split("=")[0] == flag for a in argv):
                 argv += [flag, value]
+    if "--sample-time" in flags and not any(a.split("=")[0] == "--sample-time" for a in argv) and (
+        any(a.split("=")[0] in FIRMWARE_FLAGS for a in argv)
+    ):
+        argv += ["--sample-time", "0.05"]  # the firmware options are those of a sampled loop
     if subcommand == "compare" and "--no-sweep" not in argv:
         argv.append("--no-sweep")  # three sweeps of the default grids per run otherwise
     if subcommand == "compare" and "--no-mismatch" not in argv:
