@@ -67,11 +67,13 @@ def decay_rates(time, errors, tolerances) -> np.ndarray:
     ratio = np.abs(np.asarray(errors, dtype=float)) / np.asarray(
         tolerances, dtype=float)[None, :, None]
     worst = ratio.max(axis=1)  # (B, M)
-    envelope = np.maximum.accumulate(worst[:, ::-1], axis=1)[:, ::-1]
+    envelope = np.ascontiguousarray(np.maximum.accumulate(worst[:, ::-1], axis=1)[:, ::-1])
     with np.errstate(divide="ignore", invalid="ignore"):
         log_e = np.log(envelope)
         centred = time - time.mean()
-        slope = (log_e - log_e.mean(axis=1, keepdims=True)) @ centred / (centred @ centred)
+        # row by row (no matrix product), so a run's rate does not depend on its batch
+        deviation = log_e - np.mean(log_e, axis=1, keepdims=True)
+        slope = np.sum(deviation * centred, axis=1) / np.sum(centred * centred)
     return np.where(np.isfinite(slope), -slope, np.nan)
 
 
