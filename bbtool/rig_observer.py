@@ -42,8 +42,6 @@ observability along the nominal is checked by the Silverman-Meadows test
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from .errors import ParameterError, SingularDesignError
@@ -63,6 +61,7 @@ __all__ = [
     "kalman_observer_gains",
     "rig_observer_gains",
     "check_observer_observability",
+    "quantize",
 ]
 
 #: The signals a rig can measure, and their rows of the state (r, r_dot, theta, theta_dot).
@@ -354,12 +353,3 @@ def quantize(value, resolution: float):
         return value
     return resolution * np.round(np.asarray(value) / resolution)
 
-
-def _finite(value, name: str) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        number = math.nan
-    if not math.isfinite(number):
-        raise ParameterError(f"{name} must be a finite number, got {value!r}")
-    return number
