@@ -457,9 +457,8 @@ def add_controller_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def add_design_options(parser: argparse.ArgumentParser, observer: bool = True) -> None:
-    """``--poles P P P P``, ``--observer-poles P P P P``, ``--design paper|ltv|lqr`` and
-    the weights of ``--design lqr`` (:func:`add_weight_options`)."""
+def add_pole_options(parser: argparse.ArgumentParser, observer: bool = True) -> None:
+    """``--poles P P P P`` and (with ``observer``) ``--observer-poles P P P P``."""
     from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 
     parser.add_argument(
@@ -479,6 +478,12 @@ def add_design_options(parser: argparse.ArgumentParser, observer: bool = True) -
             help="4 observer poles (default "
             f"{' '.join(f'{p:g}' for p in DEFAULT_OBSERVER_POLES)}).  Written like --poles",
         )
+
+
+def add_design_options(parser: argparse.ArgumentParser, observer: bool = True) -> None:
+    """``--poles P P P P``, ``--observer-poles P P P P``, ``--design paper|ltv|lqr`` and
+    the weights of ``--design lqr`` (:func:`add_weight_options`)."""
+    add_pole_options(parser, observer)
     parser.add_argument(
         "--design",
         choices=DESIGN_CHOICES,
@@ -547,9 +552,10 @@ def add_weight_options(parser: argparse.ArgumentParser, observer: bool = True) -
             "Kalman-Bucy process-noise intensity",
         )
         group.add_argument(
-            "--kalman-v", type=finite_float, metavar="V", default=None,
+            "--kalman-v", type=finite_float, nargs="+", metavar="V", default=None,
             help=f"noise intensity V of r (default {shown(KALMAN_DEFAULTS['kalman_v'])}).  The "
-            "Kalman-Bucy measurement-noise intensity of r, in m^2 s",
+            "Kalman-Bucy measurement-noise intensity of r, in m^2 s; with --measure r theta one "
+            "value per signal, V_R V_THETA (m^2 s, rad^2 s; default V_THETA 0.03)",
         )
 
 
@@ -613,6 +619,7 @@ def design_weights(args: argparse.Namespace):
     kalman = KalmanWeights(
         value("--kalman-w", KALMAN_DEFAULTS, "kalman_w"),
         value("--kalman-v", KALMAN_DEFAULTS, "kalman_v"),
+        getattr(args, "kalman_wd", None),
     )
     return lqr, kalman
 
