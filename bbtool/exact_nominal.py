@@ -1,0 +1,516 @@
+"""The exact nominal of any reference: theta*(t) with (r*, theta*) a true solution of eq. (2).
+
+The approximate planning eq. (6)-(7) neglects the centripetal term m r* theta'^2, so its
+nominal is not a trajectory of the plant.  Here the beam angle is planned *exactly* for
+any ball reference r*(t) of :mod:`bbtool.references` that provides exact derivatives
+(rest, waypoints, harmonic, samples, optimal, or your own).  Angles [rad], times [s].
+
+The problem
+-----------
+With r*(t) given, the first equation of (2),
+
+    (m + J_B/R^2) r*'' - m r* theta'^2 + m g sin(theta) = 0,                       (2a)
+
+is a first-order implicit differential equation for theta.  Write k = 1 + J_B/(m R^2)
+and sin(theta_a*) = -k r*''/g (theta_a* the approximate angle of eq. (6)); for r* > 0,
+
+    sin(theta) = sin(theta_a*) + (r*/g) theta'^2,   i.e.  theta' = sigma sqrt(F),
+    F = g (sin(theta) - sin(theta_a*)) / r*  >= 0,                                  (eq. (3))
+
+with a sign sigma = +-1 of our choice.  So theta* >= theta_a* always (the centripetal
+term only pushes the ball outwards, the beam must lean further), and theta*' can change
+sign only where theta* = theta_a*.  Then the second equation of (2) gives the torque,
+
+    tau* = (m r*^2 + J + J_B) theta*'' + 2 m r* r*' theta*' + m g r* cos(theta*).   (2b)
+
+Which solution
+--------------
+The exact nominal is the solution that continues theta_a* (it tends to theta_a* as the
+centripetal term vanishes): sign(theta*') = sign(theta_a*') everywhere.  On each
+*monotone piece* of theta_a* (between consecutive extrema t_k, roots of r*''') that
+fixes sigma, and
+
+* where theta_a* increases (sigma = +1) eq. (3) repels forward in time and attracts
+  backward: it is solved backward from the piece's upper end;
+* where theta_a* decreases (sigma = -1) it attracts forward: solved forward from the
+  piece's upper end.
+
+The boundary condition sits at the upper end of every piece (where theta_a* is largest):
+theta*(t_k) = theta_a*(t_k).  At a maximum of theta_a* it is forced (a solution above
+theta_a* there runs away: theta' keeps its sign while theta - theta_a* grows); at a
+minimum nothing is imposed, all solutions of both neighbouring pieces merge there onto
+theta_a* (the contraction rate g cos(theta)/(2 r* |theta'|) is unbounded as theta' -> 0).
+So the conditions fit each reference without further choices:
+
+* rest-like references (rest, waypoints, optimal, your own at rest outside [t_i, t_f]):
+  theta* = 0 outside [t_i, t_f] and the pieces join it at rest at both ends;
+* a harmonic reference (periodic after its blend-in): the solution is periodic from the
+  first maximum t_p of theta_a* at or after t_f on, theta*(t + P) = theta*(t), which is
+  the periodic steady state (the pieces after t_p depend on r* after t_p only);
+* samples (defined on [t_1, t_n] only): an end that is the upper end of its piece gets
+  theta* = theta_a* (as at rest), the other end is where the stable solution arrives.
+
+Existence limits (the errors raised)
+------------------------------------
+* |k r*''/g| < 1 (eq. (6) defined) -- checked by :class:`~bbtool.planning.NominalTrajectory`;
+* r* must not reach 0 (eq. (3) divides by it; for r* < 0 the mirror image
+  theta*(r*) = -theta*(-r*) is used, eq. (2) being symmetric under (r, theta) -> -(r, theta));
+* at every minimum t_m of theta_a* (for r* > 0), the exact solution passes through
+  theta_a* as theta - theta_a* = beta^2 (t - t_m)^2 with 2 beta^2 - sqrt(c) beta + a = 0,
+  a = theta_a*''(t_m), c = g cos(theta_a*)/r*: a real beta exists only if
+  **theta_a*''(t_m) <= g cos(theta_a*(t_m)) / (8 r*(t_m))**.  A reference that turns
+  the beam around faster has no exact nominal (theta*' cannot reverse in time);
+* sin(theta*) = sin(theta_a*) + r* theta*'^2/g must stay below 1 (the beam not vertical).
+
+Method and error bound
+----------------------
+Each monotone piece is cut into sub-intervals of at most :data:`SUBINTERVAL` seconds,
+solved one after the other away from the piece's upper end; on each, eq. (2a) is
+collocated at Chebyshev points (degree raised from 24 up to 160 until the Chebyshev
+coefficients have decayed to rounding) and solved by Newton's method from the slow
+manifold arcsin(sin(theta_a*) + r* theta_a*'^2/g), with the boundary condition at the
+sub-interval's upstream end.  The result is a piecewise polynomial: theta* and all its
+derivatives are those of the polynomials (exact differentiation, no finite differences).
+Every solve is checked *densely*: the residual of (2a), computed from the polynomial
+theta* and its derivative (not from the collocation equations), is at most
+:data:`RESIDUAL_BOUND` (1e-9 N) on 24 points per sub-interval between the nodes;
+otherwise :class:`~bbtool.errors.SimulationError` says where it fails.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from numpy.polynomial import Chebyshev
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+from .errors import InfeasibleManeuverError, ParameterError, SimulationError
+from .parameters import Maneuver, PlantParameters
+from .planning import NominalTrajectory, nominal_torque
+from .references import Reference
+from .taylor import Taylor
+from .validate import count, finite_times
+
+__all__ = [
+    "RESIDUAL_BOUND",
+    "SUBINTERVAL",
+    "ExactNominal",
+    "Piece",
+    "eq2_residuals",
+]
+
+#: Bound [N] on |(m + J_B/R^2) r*'' - m r* theta*'^2 + m g sin(theta*)| checked densely.
+RESIDUAL_BOUND = 1e-9
+#: Longest sub-interval [s] of one Chebyshev polynomial.
+SUBINTERVAL = 0.25
+#: Chebyshev degrees tried on a sub-interval.
+_DEGREES = (24, 32, 48, 64, 96, 128, 160)
+#: Samples of the grid on which the extrema of theta_a* (roots of r*''') are searched, per s.
+_ROOT_GRID_PER_SECOND = 2000
+#: Dense residual check points per sub-interval.
+_CHECKS_PER_SUBINTERVAL = 24
+
+
+@dataclass(frozen=True)
+class Piece:
+    """theta* on [a, b] [s] as a Chebyshev polynomial (``poly``), for r* of sign ``mirror``.
+
+    ``sigma`` is the sign of theta*' (that of theta_a*'), ``degree`` the polynomial degree.
+    """
+
+    a: float
+    b: float
+    poly: Chebyshev
+    sigma: float
+    degree: int
+
+
+class _MirroredReference:
+    """r*(t) times ``sign`` (so that it is positive), with its derivatives."""
+
+    def __init__(self, reference: Reference, sign: float) -> None:
+        self.reference, self.sign = reference, sign
+
+    def derivatives(self, t: np.ndarray, order: int) -> list[np.ndarray]:
+        return [self.sign * np.asarray(d, dtype=float) + 0.0 * t
+                for d in self.reference.derivatives(t, order)]
+
+
+def _chebyshev_matrix(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Chebyshev points x_j = cos(pi j/n) (from +1 to -1) and the differentiation matrix."""
+    x = np.cos(np.pi * np.arange(n + 1) / n)
+    c = np.ones(n + 1)
+    c[0] = c[-1] = 2.0
+    c *= (-1.0) ** np.arange(n + 1)
+    dx = x[:, None] - x[None, :] + np.eye(n + 1)
+    d = np.outer(c, 1.0 / c) / dx
+    d -= np.diag(d.sum(axis=1))
+    return x, d
+
+
+class ExactNominal(NominalTrajectory):
+    """The exact nominal of section 3 for any reference: eq. (2) holds along (r*, theta*, tau*).
+
+    A drop-in :class:`~bbtool.planning.NominalTrajectory`: :meth:`series` (and so the
+    linearization eq. (8), the Silverman-Meadows checks, every gain design, observer
+    and simulation) uses theta* of eq. (3) solved as described in the module docstring
+    instead of theta_a* of eq. (6), and tau* of eq. (2b) instead of eq. (7).
+
+    Parameters
+    ----------
+    plant : PlantParameters
+    maneuver : Maneuver or Reference
+        Any ball reference with exact derivatives (see :mod:`bbtool.references`).
+
+    Raises
+    ------
+    InfeasibleManeuverError
+        Where no exact nominal exists (see the module docstring): eq. (6) undefined, r*
+        reaching 0, theta_a* turning around too fast at a minimum, or the beam vertical.
+    SimulationError
+        If the collocation does not meet :data:`RESIDUAL_BOUND` (says where).
+    """
+
+    exact = True
+
+    def __init__(
+        self,
+        plant: PlantParameters = PlantParameters(),
+        maneuver: Maneuver | Reference = Maneuver(),
+    ) -> None:
+        super().__init__(plant, maneuver)
+        ref = self.reference
+        if ref.reaches_origin:
+            raise InfeasibleManeuverError(
+                "eq. (2) along r*(t) divides by r* (the centripetal term m r* theta'^2), "
+                "and this reference makes r*(t) reach 0, the singular origin; keep r* "
+                "non-zero and of one sign for the exact nominal"
+            )
+        start = float(ref.t_i) if ref.rest_before else float(ref.domain[0])
+        start = start if math.isfinite(start) else float(ref.t_i)
+        self.sign = 1.0 if float(ref.derivatives(np.array([start]), 0)[0][0]) > 0 else -1.0
+        self._ball = _MirroredReference(ref, self.sign)
+        self.pieces = self._solve()
+        self._starts = np.array([p.a for p in self.pieces])
+        self.max_residual = self._check_residual()
+
+    # -- the time window and its extrema -------------------------------------------------
+    @cached_property
+    def periodic_from(self) -> float | None:
+        """t_p [s]: theta* is periodic with the reference's period from here on (or None)."""
+        ref = self.reference
+        period = getattr(ref, "period", None)
+        if ref.rest_after or not period:
+            return None
+        P = float(period)
+        extrema = self._extrema(float(ref.t_f), float(ref.t_f) + 1.5 * P)
+        upper = [t for t, kind in extrema if kind == "max"]
+        return upper[0] if upper else float(ref.t_f)
+
+    @cached_property
+    def window(self) -> tuple[float, float]:
+        """[a, b] [s] on which theta* is computed; outside it is at rest or periodic."""
+        ref = self.reference
+        lo = float(ref.t_i) if ref.rest_before else float(ref.domain[0])
+        if ref.rest_after:
+            hi = float(ref.t_f)
+        elif getattr(ref, "period", None):
+            hi = self.periodic_from + float(ref.period)
+        else:
+            hi = float(ref.domain[1])
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise ParameterError(
+                f"the exact nominal needs a reference at rest before t_i (or defined from a "
+                f"first time on) and at rest, periodic or ending after t_f; "
+                f"'{ref.name}' is none of these"
+            )
+        return lo, hi
+
+    def _sin_approximate(self, t: np.ndarray):
+        """(sin theta_a*, its first and second derivatives) for the mirrored r* > 0."""
+        k, g = self.plant.inertia_ratio, self.plant.g
+        d = self._ball.derivatives(t, 4)
+        return -k * d[2] / g, -k * d[3] / g, -k * d[4] / g
+
+    def _extrema(self, a: float, b: float) -> list[tuple[float, str]]:
+        """Extrema (t [s], 'max' or 'min') of theta_a* inside (a, b): sign changes of r*'''."""
+        n = max(int(_ROOT_GRID_PER_SECOND * (b - a)), 200)
+        t = np.linspace(a, b, n + 1)
+        slope = self._sin_approximate(t)[1]
+        scale = float(np.abs(slope).max())
+        if scale == 0.0:
+            return []
+        sign = np.where(np.abs(slope) <= 1e-13 * scale, 0.0, np.sign(slope))
+        found, last, last_t = [], 0.0, a
+        for j in range(1, n + 1):
+            if sign[j] == 0.0:
+                continue
+            if last != 0.0 and sign[j] != last:
+                lo, hi = last_t, t[j]
+                f = lambda s: float(self._sin_approximate(np.array([s]))[1][0])  # noqa: E731
+                if f(lo) * f(hi) < 0:
+                    root = brentq(f, lo, hi, xtol=1e-14, rtol=1e-15)
+                else:
+                    root = 0.5 * (lo + hi)
+                found.append((root, "max" if last > 0 else "min"))
+            last, last_t = sign[j], t[j]
+        return found
+
+    # -- solving --------------------------------------------------------------------------
+    def _solve(self) -> tuple[Piece, ...]:
+        a, b = self.window
+        cuts = [a]
+        inner = sorted({float(x) for x in getattr(self.reference, "breakpoints", ()) if a < x < b})
+        extrema = self._extrema(a, b)
+        self.extrema = tuple(extrema)
+        for t_m, kind in extrema:
+            if kind == "min":
+                self._check_turnaround(t_m)
+        cuts += sorted({t for t, _ in extrema} | set(inner))
+        cuts.append(b)
+        pieces: list[Piece] = []
+        for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
+            if hi - lo <= 1e-12 * max(1.0, abs(hi)):
+                continue
+            pieces.extend(self._solve_monotone(lo, hi))
+        pieces.sort(key=lambda p: p.a)
+        return tuple(pieces)
+
+    def _check_turnaround(self, t_m: float) -> None:
+        """Refuse a minimum of theta_a* sharper than g cos(theta_a*)/(8 r*) (no exact theta*)."""
+        t = np.array([t_m])
+        s, s1, s2 = (float(v[0]) for v in self._sin_approximate(t))
+        cos_a = math.sqrt(max(1.0 - s * s, 0.0))
+        # theta_a'' = (s'' + theta_a'^2 s) / cos = s''/cos at theta_a' = 0
+        curvature = s2 / cos_a
+        r = float(self._ball.derivatives(t, 0)[0][0])
+        limit = self.plant.g * cos_a / (8.0 * r)
+        if curvature > limit:
+            raise InfeasibleManeuverError(
+                f"no exact nominal: at t = {t_m:.4g} s the approximate angle theta_a* turns "
+                f"around with |theta_a*''| = {curvature:.4g} rad/s^2, above the "
+                f"g cos(theta_a*)/(8 |r*|) = {limit:.4g} rad/s^2 for which theta*' can change "
+                "sign while the ball follows r*; the reference is too fast for the beam "
+                "(move more slowly or less far)"
+            )
+
+    def _solve_monotone(self, lo: float, hi: float) -> list[Piece]:
+        mid = np.array([0.5 * (lo + hi)])
+        s_lo, s_hi = (float(self._sin_approximate(np.array([x]))[0][0]) for x in (lo, hi))
+        slope = float(self._sin_approximate(mid)[1][0])
+        if s_hi > s_lo or (s_hi == s_lo and slope > 0):
+            sigma = 1.0
+        elif s_hi < s_lo or slope < 0:
+            sigma = -1.0
+        else:  # theta_a* constant (at rest, or constant acceleration): theta* = theta_a*
+            theta = math.asin(s_lo)
+            return [Piece(lo, hi, Chebyshev([theta], domain=[lo, hi]), 0.0, 0)]
+        count_ = max(1, math.ceil((hi - lo) / SUBINTERVAL - 1e-9))
+        edges = np.linspace(lo, hi, count_ + 1)
+        spans = list(zip(edges[:-1], edges[1:], strict=True))
+        if sigma > 0:  # backward from the upper end hi
+            spans.reverse()
+        upstream = math.asin(s_hi if sigma > 0 else s_lo)
+        marched = []
+
+        def march(t):  # computed only where the slow manifold is not a good enough guess
+            if not marched:
+                marched.append(self._march(lo, hi, sigma, math.asin(s_hi if sigma > 0 else s_lo)))
+            return marched[0](t)
+
+        pieces = []
+        for a, b in spans:
+            try:
+                piece = self._collocate(a, b, sigma, upstream, self._manifold)
+            except SimulationError:
+                piece = self._collocate(a, b, sigma, upstream, march)
+            pieces.append(piece)
+            upstream = float(piece.poly(a if sigma > 0 else b))
+        return pieces
+
+    def _manifold(self, t: np.ndarray) -> np.ndarray:
+        """The slow manifold arcsin(sin theta_a* + r* theta_a*'^2/g): the first guess."""
+        k, g = self.plant.inertia_ratio, self.plant.g
+        r = self._ball.derivatives(t, 3)
+        s_a, ds_a = -k * r[2] / g, -k * r[3] / g
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cos_a = np.sqrt(np.maximum(1.0 - s_a * s_a, 1e-300))
+            return np.arcsin(np.clip(s_a + r[0] * (ds_a / cos_a) ** 2 / g, -1.0, 1.0))
+
+    def _march(self, lo: float, hi: float, sigma: float, start: float):
+        """theta' = sigma sqrt(F) integrated in its stable direction over [lo, hi] (LSODA,
+        dense output): the starting guess of the collocation."""
+        g, k = self.plant.g, self.plant.inertia_ratio
+        ball = self._ball
+
+        def rhs(t, y):
+            r = ball.derivatives(np.array([t]), 2)
+            f = (g * math.sin(y[0]) + k * float(r[2][0])) / float(r[0][0])
+            return [sigma * math.sqrt(max(f, 0.0))]
+
+        span = (hi, lo) if sigma > 0 else (lo, hi)
+        sol = solve_ivp(rhs, span, [start], method="LSODA", rtol=1e-6, atol=1e-9,
+                        dense_output=True)
+        if sol.status != 0:
+            raise SimulationError(
+                f"the exact nominal: the integration of eq. (3) over [{lo:.6g}, {hi:.6g}] s "
+                f"failed ({sol.message})"
+            )
+        return lambda t: sol.sol(t)[0]
+
+    def _collocate(self, a: float, b: float, sigma: float, boundary: float, guess) -> Piece:
+        """Newton on eq. (2a) at Chebyshev points of [a, b], theta fixed at the upstream end."""
+        g = self.plant.g
+        k = self.plant.inertia_ratio
+        last_error = math.inf
+        for n in _DEGREES:
+            x, d = _chebyshev_matrix(n)
+            t = a + 0.5 * (x + 1.0) * (b - a)
+            d = d * (2.0 / (b - a))
+            r = self._ball.derivatives(t, 2)
+            fixed = 0 if sigma > 0 else n  # x_0 = +1 is b, x_n = -1 is a
+            theta = np.asarray(guess(t), dtype=float)
+            theta = theta + (boundary - theta[fixed])  # a guess that meets the condition
+            theta[fixed] = boundary
+            converged = False
+            for _ in range(60):
+                rate = d @ theta
+                residual = k * r[2] - r[0] * rate**2 + g * np.sin(theta)
+                jac = np.diag(g * np.cos(theta)) - 2.0 * (r[0] * rate)[:, None] * d
+                residual[fixed] = theta[fixed] - boundary
+                jac[fixed] = 0.0
+                jac[fixed, fixed] = 1.0
+                try:
+                    step = np.linalg.solve(jac, residual)
+                except np.linalg.LinAlgError:
+                    break
+                theta = theta - step
+                if np.max(np.abs(theta)) >= 0.5 * math.pi or not np.all(np.isfinite(theta)):
+                    break
+                if np.max(np.abs(step)) <= 1e-15 * max(1.0, float(np.max(np.abs(theta)))):
+                    converged = True
+                    break
+            if not converged or np.any(sigma * (d @ theta) < -1e-9):
+                continue  # no convergence, or the other branch sign(theta') = -sigma
+            poly = _interpolant(x, theta, a, b)
+            error = self._piece_residual(poly, a, b)
+            tail = float(np.max(np.abs(poly.coef[-4:])))
+            if error <= 0.1 * RESIDUAL_BOUND and tail <= 1e-14:
+                return Piece(a, b, poly, sigma, n)
+            last_error = min(last_error, error)
+            if error <= RESIDUAL_BOUND and n == _DEGREES[-1]:
+                return Piece(a, b, poly, sigma, n)
+        raise SimulationError(
+            f"the exact nominal could not be resolved on [{a:.6g}, {b:.6g}] s: the residual "
+            f"of eq. (2) stays at {last_error:.3g} N (bound {RESIDUAL_BOUND:g} N); the "
+            "reference may be too fast or too rough for the beam there"
+        )
+
+    def _piece_residual(self, poly: Chebyshev, a: float, b: float) -> float:
+        t = np.linspace(a, b, _CHECKS_PER_SUBINTERVAL + 1)
+        t = 0.5 * (t[1:] + t[:-1])
+        theta, rate = poly(t), poly.deriv(1)(t)
+        r = self._ball.derivatives(t, 2)
+        p = self.plant
+        res = p.translational_inertia * r[2] - p.m * r[0] * rate**2 + p.m * p.g * np.sin(theta)
+        bad = np.abs(np.sin(theta)) >= 1.0
+        if np.any(bad):
+            raise InfeasibleManeuverError(
+                f"no exact nominal: the beam would reach vertical near t = {t[bad][0]:.4g} s "
+                "(sin(theta*) = sin(theta_a*) + r* theta*'^2/g reaches 1); slow the reference down"
+            )
+        return float(np.max(np.abs(res)))
+
+    def _check_residual(self) -> float:
+        a, b = self.window
+        t = np.linspace(a, b, max(20001, 40 * len(self.pieces) + 1))
+        _, residual = eq2_residuals(self, t)
+        worst = float(np.max(np.abs(residual)))
+        if not worst <= RESIDUAL_BOUND:
+            at = float(t[np.argmax(np.abs(residual))])
+            raise SimulationError(
+                f"the exact nominal misses eq. (2) by {worst:.3g} N at t = {at:.6g} s "
+                f"(bound {RESIDUAL_BOUND:g} N)"
+            )
+        return worst
+
+    # -- evaluation -------------------------------------------------------------------------
+    def _fold(self, t: np.ndarray) -> np.ndarray:
+        """Times mapped into the computed window (periodic continuation after t_p)."""
+        if self.periodic_from is None:
+            return t
+        tp, P = self.periodic_from, float(self.reference.period)
+        late = t > tp + P
+        return np.where(late, tp + np.mod(t - tp, P), t)
+
+    def angle_derivatives(self, t, order: int) -> list[np.ndarray]:
+        """[theta*, theta*', ..., theta*^(order)] [rad, rad/s, ...] at the array ``t`` [s]."""
+        t = np.asarray(t, dtype=float)
+        shape = t.shape
+        tt = self._fold(t.ravel())
+        out = [np.zeros_like(tt) for _ in range(order + 1)]
+        a, b = self.window
+        inside = (tt >= a) & (tt <= b)
+        if not np.all(inside):
+            # at rest outside: theta* = theta_a* (constant); samples raise in derivatives
+            rest = ~inside
+            out[0][rest] = np.arcsin(self._sin_approximate(tt[rest])[0])
+        index = np.clip(np.searchsorted(self._starts, tt, side="right") - 1, 0, len(self.pieces) - 1)
+        for j in np.unique(index[inside]):
+            mask = inside & (index == j)
+            poly = self.pieces[j].poly
+            for q in range(order + 1):
+                out[q][mask] = poly(tt[mask]) if q == 0 else poly.deriv(q)(tt[mask])
+        return [self.sign * v.reshape(shape) + 0.0 for v in out]
+
+    def series(self, t, order: int = 0) -> tuple[Taylor, Taylor, Taylor]:
+        """Taylor series (r*, theta*, tau*) at ``t``, each of the given order (eq. (2b))."""
+        t = finite_times(t)
+        order = count(order, "order (the highest derivative)")
+        scalar = isinstance(t, float | int)
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        r = self.ball.taylor(tt, order + 2)
+        theta = Taylor.from_derivatives(self.angle_derivatives(tt, order + 2))
+        tau = nominal_torque(self.plant, r, theta)
+        r, theta = r.truncate(order), theta.truncate(order)
+        if scalar:
+            r, theta, tau = (Taylor([float(c[0]) for c in s.c]) for s in (r, theta, tau))
+        return r, theta, tau
+
+    def __repr__(self) -> str:
+        return f"ExactNominal(plant={self.plant!r}, reference={self.reference.describe()!r})"
+
+
+def _interpolant(x: np.ndarray, values: np.ndarray, a: float, b: float) -> Chebyshev:
+    """The Chebyshev series through ``values`` at the points x_j = cos(pi j/n) of [a, b]."""
+    n = x.size - 1
+    # discrete cosine transform of type I
+    j = np.arange(n + 1)
+    weights = np.ones(n + 1)
+    weights[0] = weights[-1] = 0.5
+    basis = np.cos(np.pi * np.outer(j, j) / n)
+    coef = (2.0 / n) * basis @ (weights * values)
+    coef[0] *= 0.5
+    coef[-1] *= 0.5
+    return Chebyshev(coef, domain=[a, b])
+
+
+def eq2_residuals(nominal, t) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals of the two rows of eq. (2) along a nominal at the times ``t`` [s].
+
+    Returns ((m + J_B/R^2) r*'' - m r* theta*'^2 + m g sin theta* [N],
+    (m r*^2 + J + J_B) theta*'' + 2 m r* r*' theta*' + m g r* cos theta* - tau* [N m]),
+    from the nominal's own derivatives (works for the approximate nominal too: its first
+    residual is minus the neglected centripetal force).
+    """
+    p = nominal.plant
+    (r, r1, r2), (th, th1, th2), (tau, *_) = nominal.derivatives(np.asarray(t, dtype=float), 2)
+    first = p.translational_inertia * r2 - p.m * r * th1**2 + p.m * p.g * np.sin(th)
+    second = (p.m * r * r + p.J + p.J_B) * th2 + 2 * p.m * r * r1 * th1 + p.m * p.g * r * np.cos(
+        th
+    ) - tau
+    return first, second
