@@ -108,7 +108,7 @@ RESIDUAL_BOUND = 1e-9
 #: Longest sub-interval [s] of one Chebyshev polynomial.
 SUBINTERVAL = 0.25
 #: Chebyshev degrees tried on a sub-interval.
-_DEGREES = (24, 32, 48, 64, 96, 128, 160)
+_DEGREES = (24, 32, 48, 64)
 #: Samples of the grid on which the extrema of theta_a* (roots of r*''') are searched, per s.
 _ROOT_GRID_PER_SECOND = 2000
 #: Dense residual check points per sub-interval.
@@ -263,22 +263,49 @@ class ExactNominal(NominalTrajectory):
     # -- solving --------------------------------------------------------------------------
     def _solve(self) -> tuple[Piece, ...]:
         a, b = self.window
-        cuts = [a]
         inner = sorted({float(x) for x in getattr(self.reference, "breakpoints", ()) if a < x < b})
         extrema = self._extrema(a, b)
-        self.extrema = tuple(extrema)
-        for t_m, kind in extrema:
+        cuts = sorted({a, b} | {t for t, _ in extrema} | set(inner))
+        spans = [(lo, hi) for lo, hi in zip(cuts[:-1], cuts[1:], strict=True) if hi > lo]
+        # quiet pieces (theta_a* all but constant: rounding ripples of a reference at rest)
+        # are merged; there theta* = theta_a* misses eq. (2) by m r* theta_a*'^2 only
+        quiet = [self._is_quiet(lo, hi) for lo, hi in spans]
+        merged: list[tuple[float, float, bool]] = []
+        for (lo, hi), calm in zip(spans, quiet, strict=True):
+            if merged and calm and merged[-1][2]:
+                merged[-1] = (merged[-1][0], hi, True)
+            else:
+                merged.append((lo, hi, calm))
+        kept = {lo for lo, _, _ in merged} | {hi for _, hi, _ in merged}
+        self.extrema = tuple((t, kind) for t, kind in extrema if t in kept)
+        for t_m, kind in self.extrema:
             if kind == "min":
                 self._check_turnaround(t_m)
-        cuts += sorted({t for t, _ in extrema} | set(inner))
-        cuts.append(b)
         pieces: list[Piece] = []
-        for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
-            if hi - lo <= 1e-12 * max(1.0, abs(hi)):
-                continue
-            pieces.extend(self._solve_monotone(lo, hi))
+        for lo, hi, calm in merged:
+            pieces.extend(self._follow_approximate(lo, hi) if calm else self._solve_monotone(lo, hi))
         pieces.sort(key=lambda p: p.a)
         return tuple(pieces)
+
+    def _is_quiet(self, lo: float, hi: float) -> bool:
+        """Whether m r* theta_a*'^2 stays below 1e-4 of the bound on [lo, hi]."""
+        t = np.linspace(lo, hi, 65)
+        s, s1, _ = self._sin_approximate(t)
+        rate = s1 / np.sqrt(np.maximum(1.0 - s * s, 1e-300))
+        r = self._ball.derivatives(t, 0)[0]
+        return bool(np.max(self.plant.m * r * rate**2) <= 1e-4 * RESIDUAL_BOUND)
+
+    def _follow_approximate(self, lo: float, hi: float) -> list[Piece]:
+        """theta* = theta_a* (interpolated) on a quiet stretch [lo, hi]."""
+        count_ = max(1, math.ceil((hi - lo) / SUBINTERVAL - 1e-9))
+        edges = np.linspace(lo, hi, count_ + 1)
+        pieces = []
+        for a, b in zip(edges[:-1], edges[1:], strict=True):
+            x, _ = _chebyshev_matrix(32)
+            t = a + 0.5 * (x + 1.0) * (b - a)
+            poly = _interpolant(x, np.arcsin(self._sin_approximate(t)[0]), a, b)
+            pieces.append(Piece(a, b, poly, 0.0, 32))
+        return pieces
 
     def _check_turnaround(self, t_m: float) -> None:
         """Refuse a minimum of theta_a* sharper than g cos(theta_a*)/(8 r*) (no exact theta*)."""
@@ -322,15 +349,31 @@ class ExactNominal(NominalTrajectory):
                 marched.append(self._march(lo, hi, sigma, math.asin(s_hi if sigma > 0 else s_lo)))
             return marched[0](t)
 
-        pieces = []
+        pieces: list[Piece] = []
         for a, b in spans:
-            try:
-                piece = self._collocate(a, b, sigma, upstream, self._manifold)
-            except SimulationError:
-                piece = self._collocate(a, b, sigma, upstream, march)
-            pieces.append(piece)
-            upstream = float(piece.poly(a if sigma > 0 else b))
+            upstream = self._solve_span(a, b, sigma, upstream, march, pieces, 0)
         return pieces
+
+    def _solve_span(self, a, b, sigma, upstream, march, pieces, depth) -> float:
+        """Collocate [a, b] (bisected where unresolved); returns theta at its downstream end."""
+        for guess in (self._manifold, march):
+            try:
+                piece = self._collocate(a, b, sigma, upstream, guess, final=depth >= 30)
+            except SimulationError:
+                continue
+            pieces.append(piece)
+            return float(piece.poly(a if sigma > 0 else b))
+        if depth >= 30:
+            raise SimulationError(
+                f"the exact nominal could not be resolved near t = {a:.6g} s to the bound "
+                f"{RESIDUAL_BOUND:g} N on eq. (2); the reference may be too fast or too rough "
+                "for the beam there"
+            )
+        mid = 0.5 * (a + b)
+        halves = [(mid, b), (a, mid)] if sigma > 0 else [(a, mid), (mid, b)]
+        for lo, hi in halves:
+            upstream = self._solve_span(lo, hi, sigma, upstream, march, pieces, depth + 1)
+        return upstream
 
     def _manifold(self, t: np.ndarray) -> np.ndarray:
         """The slow manifold arcsin(sin theta_a* + r* theta_a*'^2/g): the first guess."""
@@ -362,7 +405,9 @@ class ExactNominal(NominalTrajectory):
             )
         return lambda t: sol.sol(t)[0]
 
-    def _collocate(self, a: float, b: float, sigma: float, boundary: float, guess) -> Piece:
+    def _collocate(
+        self, a: float, b: float, sigma: float, boundary: float, guess, final: bool = False
+    ) -> Piece:
         """Newton on eq. (2a) at Chebyshev points of [a, b], theta fixed at the upstream end."""
         g = self.plant.g
         k = self.plant.inertia_ratio
@@ -402,7 +447,7 @@ class ExactNominal(NominalTrajectory):
             if error <= 0.1 * RESIDUAL_BOUND and tail <= 1e-14:
                 return Piece(a, b, poly, sigma, n)
             last_error = min(last_error, error)
-            if error <= RESIDUAL_BOUND and n == _DEGREES[-1]:
+            if error <= RESIDUAL_BOUND and final:
                 return Piece(a, b, poly, sigma, n)
         raise SimulationError(
             f"the exact nominal could not be resolved on [{a:.6g}, {b:.6g}] s: the residual "
@@ -411,8 +456,7 @@ class ExactNominal(NominalTrajectory):
         )
 
     def _piece_residual(self, poly: Chebyshev, a: float, b: float) -> float:
-        t = np.linspace(a, b, _CHECKS_PER_SUBINTERVAL + 1)
-        t = 0.5 * (t[1:] + t[:-1])
+        t = np.linspace(a, b, 2 * _CHECKS_PER_SUBINTERVAL + 1)  # ends, nodes' gaps
         theta, rate = poly(t), poly.deriv(1)(t)
         r = self._ball.derivatives(t, 2)
         p = self.plant
