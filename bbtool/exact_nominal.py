@@ -81,7 +81,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numpy.polynomial import Chebyshev
@@ -101,6 +101,7 @@ __all__ = [
     "ExactNominal",
     "Piece",
     "eq2_residuals",
+    "exact_nominal",
 ]
 
 #: Bound [N] on |(m + J_B/R^2) r*'' - m r* theta*'^2 + m g sin(theta*)| checked densely.
@@ -558,3 +559,9 @@ def eq2_residuals(nominal, t) -> tuple[np.ndarray, np.ndarray]:
         th
     ) - tau
     return first, second
+
+
+@lru_cache(maxsize=32)
+def exact_nominal(plant: PlantParameters, reference) -> ExactNominal:
+    """:class:`ExactNominal` of ``plant`` and ``reference``, built once per pair (cached)."""
+    return ExactNominal(plant, reference)

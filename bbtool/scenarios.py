@@ -125,6 +125,9 @@ class Scenario:
 
     lqr_weights: object | None = None
     kalman_weights: object | None = None
+    #: Track the exact nominal of eq. (2) (:mod:`bbtool.exact_nominal`) instead of the
+    #: approximate one of eq. (6)-(7).
+    exact: bool = False
 
     def __post_init__(self) -> None:
         if self.design != "lqr" and (
@@ -230,11 +233,14 @@ class Scenario:
         return np.linspace(0.0, self.t_end, self.samples)
 
     def nominal(self) -> NominalTrajectory:
+        reference = self.maneuver if self.reference is None else self.reference
+        if self.exact:
+            from .exact_nominal import exact_nominal
+
+            return exact_nominal(self.plant, reference)
         from .planning import NominalTrajectory
 
-        return NominalTrajectory(
-            self.plant, self.maneuver if self.reference is None else self.reference
-        )
+        return NominalTrajectory(self.plant, reference)
 
     @property
     def window(self):
