@@ -284,7 +284,8 @@ class ExactNominal(NominalTrajectory):
                 self._check_turnaround(t_m)
         pieces: list[Piece] = []
         for lo, hi, calm in merged:
-            pieces.extend(self._follow_approximate(lo, hi) if calm else self._solve_monotone(lo, hi))
+            solve = self._follow_approximate if calm else self._solve_monotone
+            pieces.extend(solve(lo, hi))
         pieces.sort(key=lambda p: p.a)
         return tuple(pieces)
 
@@ -493,24 +494,90 @@ class ExactNominal(NominalTrajectory):
         return np.where(late, tp + np.mod(t - tp, P), t)
 
     def angle_derivatives(self, t, order: int) -> list[np.ndarray]:
-        """[theta*, theta*', ..., theta*^(order)] [rad, rad/s, ...] at the array ``t`` [s]."""
+        """[theta*, theta*', ..., theta*^(order)] [rad, rad/s, ...] at the array ``t`` [s].
+
+        theta* and theta*' are read from the piecewise polynomial; the higher derivatives
+        from eq. (2a) itself (:meth:`_ode_series`), since differentiating a polynomial
+        many times amplifies its rounding; on quiet stretches and at rest they are those
+        of theta_a* (eq. (6), exact Taylor series).
+        """
         t = np.asarray(t, dtype=float)
         shape = t.shape
         tt = self._fold(t.ravel())
-        out = [np.zeros_like(tt) for _ in range(order + 1)]
         a, b = self.window
         inside = (tt >= a) & (tt <= b)
-        if not np.all(inside):
-            # at rest outside: theta* = theta_a* (constant); samples raise in derivatives
-            rest = ~inside
-            out[0][rest] = np.arcsin(self._sin_approximate(tt[rest])[0])
-        index = np.clip(np.searchsorted(self._starts, tt, side="right") - 1, 0, len(self.pieces) - 1)
-        for j in np.unique(index[inside]):
-            mask = inside & (index == j)
+        index = np.searchsorted(self._starts, tt, side="right") - 1
+        index = np.clip(index, 0, len(self.pieces) - 1)
+        sigma = np.array([p.sigma for p in self.pieces])[index]
+        solved = inside & (sigma != 0.0)
+        out = [np.zeros_like(tt) for _ in range(order + 1)]
+        if np.any(~solved):  # theta* = theta_a*: at rest outside the window, quiet stretches
+            from .planning import approximate_angle
+
+            r = Taylor.from_derivatives(self._ball.derivatives(tt[~solved], order + 2))
+            for q, value in enumerate(approximate_angle(self.plant, r).derivative_values()):
+                out[q][~solved] = value
+        low = [np.zeros(int(np.count_nonzero(solved))) for _ in range(min(order, 2) + 1)]
+        positions = np.flatnonzero(solved)
+        for j in np.unique(index[solved]):
+            here = index[positions] == j
             poly = self.pieces[j].poly
-            for q in range(order + 1):
-                out[q][mask] = poly(tt[mask]) if q == 0 else poly.deriv(q)(tt[mask])
+            for q in range(len(low)):
+                low[q][here] = (poly if q == 0 else poly.deriv(q))(tt[positions[here]])
+        for q in range(len(low)):
+            out[q][solved] = low[q]
+        if order >= 2 and positions.size:
+            high = self._ode_series(tt[solved], low, order)
+            for q in range(2, order + 1):
+                out[q][solved] = high[q]
         return [self.sign * v.reshape(shape) + 0.0 for v in out]
+
+    def _ode_series(self, t: np.ndarray, low: list[np.ndarray], order: int) -> list[np.ndarray]:
+        """Derivatives 0..order of theta* at ``t`` from the Taylor expansion of eq. (2a).
+
+        The coefficients c_1..c_K (K = order + 2) of theta*(t + s) = sum c_j s^j solve the
+        series identity k r*'' - r* theta'^2 + g sin(theta) = 0 to order K - 1, with c_0 the
+        polynomial's value: Newton's method on that (lower-Hessenberg) system from the
+        polynomial's c_1, c_2, in least squares with a weak pull of c_K towards its start,
+        which decides it where theta*' = 0 leaves the top coefficient free.  c_K and
+        c_(K-1) are discarded.  Coefficients are scaled by the time scale h^j.
+        """
+        k, g = self.plant.inertia_ratio, self.plant.g
+        K = order + 2
+        h = 0.1
+        n_t = t.size
+        r = Taylor.from_derivatives(self._ball.derivatives(t, K + 1))
+        r_ddot = r.derivative().derivative()  # order K - 1
+        r = r.truncate(K - 1)
+        c = np.zeros((K + 1, n_t))
+        for q, value in enumerate(low):
+            c[q] = value / math.factorial(q)
+        start_top = c[K].copy()
+        scale = h ** np.arange(K + 1)
+        for _ in range(6):
+            theta = Taylor(list(c))
+            rate = theta.derivative()  # order K - 1
+            sin_t, cos_t = theta.truncate(K - 1).sin_cos()
+            residual = r_ddot * k - r * rate * rate + sin_t * g  # coefficients 0..K-1
+            lift = r * rate * (-2.0)  # d residual / d c_j = lift * j s^(j-1) + g cos s^j
+            jac = np.zeros((n_t, K + 1, K))
+            for n in range(K):
+                for j in range(1, K + 1):
+                    value = j * lift.c[n - j + 1] if 0 <= n - j + 1 < K else 0.0
+                    if n - j >= 0:
+                        value = value + g * cos_t.c[n - j]
+                    jac[:, n, j - 1] = value * scale[j] ** -1 * scale[n]
+            jac[:, K, K - 1] = 1e-6
+            rhs = np.concatenate(
+                [np.stack(residual.c, axis=-1) * scale[:K],
+                 (1e-6 * (c[K] - start_top) * scale[K])[:, None]], axis=1
+            )
+            normal = np.einsum("tij,tik->tjk", jac, jac)
+            step = np.linalg.solve(normal, np.einsum("tij,ti->tj", jac, rhs)[..., None])[..., 0]
+            c[1:] -= (step / scale[1:]).T
+            if np.max(np.abs(step)) <= 1e-15:
+                break
+        return [c[q] * math.factorial(q) for q in range(order + 1)]
 
     def series(self, t, order: int = 0) -> tuple[Taylor, Taylor, Taylor]:
         """Taylor series (r*, theta*, tau*) at ``t``, each of the given order (eq. (2b))."""

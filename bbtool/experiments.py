@@ -138,14 +138,50 @@ def ensure_finite(columns: Mapping[str, Any], what: str) -> None:
             )
 
 
-def _nominal(plant, reference):
-    """NominalTrajectory(plant, reference), the paper's values for None."""
+def _nominal(plant, reference, exact: bool = False):
+    """NominalTrajectory(plant, reference), the paper's values for None; with ``exact``
+    the exact nominal of eq. (2) (:class:`bbtool.exact_nominal.ExactNominal`)."""
+    plant = PlantParameters() if plant is None else plant
+    reference = Maneuver() if reference is None else reference
+    if exact:
+        from .exact_nominal import exact_nominal
+
+        return exact_nominal(plant, reference)
     from .planning import NominalTrajectory
 
-    return NominalTrajectory(
-        PlantParameters() if plant is None else plant,
-        Maneuver() if reference is None else reference,
-    )
+    return NominalTrajectory(plant, reference)
+
+
+def exact_nominal_columns(nominal, t: np.ndarray, t_end: float):
+    """Columns and summary keys of the exact nominal of eq. (2) for ``plan --exact``.
+
+    Columns ``theta_exact_nominal`` [rad], ``theta_dot_exact_nominal`` [rad/s],
+    ``tau_exact_nominal`` [N m] (:class:`bbtool.exact_nominal.ExactNominal`, any
+    reference); keys ``exact_nominal_theta_max_abs_diff`` (max |theta* - theta_a*|
+    [rad]), ``exact_nominal_tau_min``, ``exact_nominal_tau_max`` [N m] and
+    ``exact_nominal_residual_max`` (the largest residual of eq. (2) [N], checked densely)
+    over the whole horizon [0, t_end].
+    """
+    from .exact_nominal import eq2_residuals, exact_nominal
+
+    exact = exact_nominal(nominal.plant, nominal.reference)
+    _, (theta, theta_dot, _), (tau, *_) = exact.derivatives(t, 2)
+    dense = np.linspace(0.0, float(t_end), max(20001, t.size))
+    _, (theta_d, *_), (tau_d, *_) = exact.derivatives(dense, 0)
+    approximate = nominal.derivatives(dense, 0)[1][0]
+    first, _ = eq2_residuals(exact, dense)
+    columns = {
+        "theta_exact_nominal": theta,
+        "theta_dot_exact_nominal": theta_dot,
+        "tau_exact_nominal": tau,
+    }
+    summary = {
+        "exact_nominal_theta_max_abs_diff": float(np.max(np.abs(theta_d - approximate))),
+        "exact_nominal_tau_min": float(min(np.min(tau_d), np.min(tau))),
+        "exact_nominal_tau_max": float(max(np.max(tau_d), np.max(tau))),
+        "exact_nominal_residual_max": float(np.max(np.abs(first))),
+    }
+    return columns, summary
 
 
 def stage_figure(outputs: OutputSet, path: str | os.PathLike, fig: Any) -> None:
@@ -442,8 +478,11 @@ def plan_table(
     samples : int
         Number of equally spaced samples on [0, t_end], both ends included.
     exact : bool
-        Also solve the exact planning eq. (4): column ``theta_exact`` [rad] and the summary
-        key ``theta_exact_max_abs_diff`` (rest-to-rest references only).
+        Also plan the exact nominal of eq. (2) for any reference (columns
+        ``theta_exact_nominal``, ``theta_dot_exact_nominal``, ``tau_exact_nominal`` and the
+        keys of :func:`exact_nominal_columns`) and, for the rest-to-rest move of eq. (5),
+        eq. (4) as printed: column ``theta_exact`` [rad] and the summary key
+        ``theta_exact_max_abs_diff``.
 
     Returns
     -------
@@ -465,9 +504,13 @@ def plan_table(
     table = nominal.table(t)
     summary = plan_summary(table, nominal, t_end)
     if exact:
-        table["theta_exact"], summary["theta_exact_max_abs_diff"] = exact_angle_over_horizon(
-            nominal, t, t_end
-        )
+        if nominal.maneuver is not None:  # eq. (4) as printed: the rest-to-rest move only
+            table["theta_exact"], summary["theta_exact_max_abs_diff"] = (
+                exact_angle_over_horizon(nominal, t, t_end)
+            )
+        columns, keys = exact_nominal_columns(nominal, t, t_end)
+        table.update(columns)
+        summary.update(keys)
     ensure_finite(table, "plan")
     summary.update(reference_summary(nominal.reference))
     return PlanTable(nominal, float(t_end), table, summary)
@@ -591,6 +634,7 @@ def rank_table(
     *,
     t_end: float = DEFAULT_T_END,
     samples: int = 1000,
+    exact: bool = False,
 ) -> RankTable:
     """Silverman-Meadows controllability and observability along the nominal: ``bbtool rank``.
 
@@ -602,6 +646,9 @@ def rank_table(
     ----------
     plant, reference, t_end, samples
         As in :func:`plan_table` (default 1000 samples).
+    exact : bool
+        Along the exact nominal of eq. (2) (:mod:`bbtool.exact_nominal`) instead of the
+        approximate one of eq. (6)-(7).
 
     Returns
     -------
@@ -616,7 +663,7 @@ def rank_table(
     >>> int(ranks.table["ctrb_rank"].min()), ranks.summary["ctrb_singular_times"]
     (4, [])
     """
-    nominal = _nominal(plant, reference)
+    nominal = _nominal(plant, reference, exact)
     t = _grid(t_end, samples)
     columns, ctrb, obsv = rank_columns(nominal, t)
     verdicts = rank_verdicts(nominal, float(t_end))
@@ -743,6 +790,7 @@ def gains_table(
     kalman_weights=None,
     t_end: float = DEFAULT_T_END,
     samples: int = DEFAULT_SAMPLES,
+    exact: bool = False,
 ) -> GainsTable:
     """The time-varying gains k(t) (section 4.1) and H(t) (section 4.2): ``bbtool gains``.
 
@@ -759,6 +807,8 @@ def gains_table(
     max_gain : float, optional
         Refuse a design whose gains peak above this ratio of their values at rest
         (:mod:`bbtool.gain_bound`; None: the default bound).
+    exact : bool
+        Along the exact nominal of eq. (2) (:mod:`bbtool.exact_nominal`).
 
     Returns
     -------
@@ -772,7 +822,7 @@ def gains_table(
     >>> list(gains.table) == ["t", "k1", "k2", "k3", "k4", "h1", "h2", "h3", "h4"]
     True
     """
-    nominal = _nominal(plant, reference)
+    nominal = _nominal(plant, reference, exact)
     t = _grid(t_end, samples)
     schedules = design_schedules(
         nominal, poles, observer_poles, design, max_gain, lqr_weights, kalman_weights

@@ -607,6 +607,7 @@ def scenario_from_args(args: argparse.Namespace, setup: Setup, controller: str):
         dxhat0=given("dxhat0"),
         lqr_weights=lqr_weights,
         kalman_weights=kalman_weights if controller == "output" else None,
+        exact=bool(getattr(args, "exact", False)),
     )
 
 
@@ -745,6 +746,20 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
         help="optimal: limit on |theta*'| [rad/s]",
     )
     add_tau_max_option(parser, group)
+    add_exact_option(parser, group)
+
+
+def add_exact_option(parser: argparse.ArgumentParser, group=None) -> None:
+    """``--exact``: along the exact nominal of eq. (2) (dest ``exact``; once per parser)."""
+    if "--exact" in parser._option_string_actions:
+        return
+    (group or parser).add_argument(
+        "--exact",
+        action="store_true",
+        help="plan, linearize, design and simulate along the exact nominal of eq. (2) "
+        "(theta* with the centripetal term, tau* from the second row; any reference) "
+        "instead of the approximate one of eq. (6)-(7)",
+    )
 
 
 def add_tau_max_option(parser: argparse.ArgumentParser, group=None) -> None:

@@ -11,6 +11,7 @@ from .common import (
     EXIT_STATUS_TEXT,
     UsageError,
     add_controller_option,
+    add_exact_option,
     add_json_option,
     add_out_option,
     add_plot_option,
@@ -70,6 +71,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "left empty)",
     )
     add_weight_options(parser)
+    add_exact_option(parser)
     add_samples_option(parser)
     add_out_option(parser, help="write the table as CSV, one row per design")
     add_json_option(parser, "print the table as a JSON list of rows")

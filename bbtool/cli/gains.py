@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
         setup.plant, reference, poles=poles, observer_poles=observer_poles,
         design=args.design, max_gain=args.max_gain, lqr_weights=lqr_weights,
         kalman_weights=kalman_weights, t_end=setup.t_end, samples=args.samples,
+        exact=args.exact,
     )
     write_experiment(
         args, outputs, gains, lambda: _gains_text(setup, args.samples, gains.summary)

@@ -14,6 +14,7 @@ from .common import (
     add_backend_options,
     add_controller_option,
     add_design_options,
+    add_exact_option,
     add_json_option,
     add_out_option,
     add_plot_option,
@@ -76,6 +77,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_state_option(parser, "--x0", "plant initial state of every run (default as simulate)")
     add_state_option(parser, "--xhat0", "observer's initial estimate, output feedback only")
     add_design_options(parser)
+    add_exact_option(parser)
     add_integral_option(parser)
     add_rig_options(parser)
     add_sample_time_option(parser)

@@ -35,7 +35,13 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "centripetal_force (+ theta_exact).",
         epilog=EXIT_STATUS_TEXT,
     )
-    parser.add_argument("--exact", action="store_true", help="also compute theta_exact of eq. (4)")
+    parser.add_argument(
+        "--exact",
+        action="store_true",
+        help="also plan the exact nominal of eq. (2) for any reference (columns "
+        "theta_exact_nominal, theta_dot_exact_nominal, tau_exact_nominal) and, for the "
+        "rest-to-rest move, theta_exact of eq. (4) as printed",
+    )
     add_samples_option(parser)
     add_out_option(parser)
     add_json_option(
@@ -71,6 +77,13 @@ def _plan_text(
         lines.append(
             f"  max |theta_exact - theta_ref|  {summary['theta_exact_max_abs_diff']:.6g} rad"
         )
+    if "exact_nominal_theta_max_abs_diff" in summary:
+        lines += [
+            f"  exact nominal of eq. (2): max |theta* - theta_ref| "
+            f"{summary['exact_nominal_theta_max_abs_diff']:.6g} rad, tau* "
+            f"{summary['exact_nominal_tau_min']:.6g} .. {summary['exact_nominal_tau_max']:.6g}"
+            f" N m, residual <= {summary['exact_nominal_residual_max']:.2g} N",
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -80,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
     reference = resolve_reference(args, setup)
-    if args.exact or args.plot is not None:  # eq. (4): Figure 3 draws theta_exact too
+    rest_to_rest = getattr(reference, "maneuver", None) is not None
+    if (args.exact and rest_to_rest) or args.plot is not None:  # Figure 3 draws eq. (4)
         _import_from("exact", "exact_angle", "--exact" if args.exact else "--plot")
     if args.plot is not None:
         use_agg_backend()  # before bbtool.plots.planning can import pyplot

@@ -57,7 +57,9 @@ def run(args: argparse.Namespace) -> int:
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
     reference = resolve_reference(args, setup)
-    ranks = rank_table(setup.plant, reference, t_end=setup.t_end, samples=args.samples)
+    ranks = rank_table(
+        setup.plant, reference, t_end=setup.t_end, samples=args.samples, exact=args.exact
+    )
     write_experiment(
         args, outputs, ranks, lambda: _rank_text(setup, args.samples, ranks.summary)
     )
