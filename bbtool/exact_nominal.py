@@ -502,6 +502,17 @@ class ExactNominal(NominalTrajectory):
         of theta_a* (eq. (6), exact Taylor series).
         """
         t = np.asarray(t, dtype=float)
+        key = (t.tobytes(), t.shape, order)
+        cache = self.__dict__.setdefault("_angle_cache", {})
+        if key in cache:  # the linearization asks twice (A and b) at the same times
+            return [v.copy() for v in cache[key]]
+        result = self._angle_derivatives(t, order)
+        if len(cache) >= 8:
+            cache.pop(next(iter(cache)))
+        cache[key] = result
+        return [v.copy() for v in result]
+
+    def _angle_derivatives(self, t: np.ndarray, order: int) -> list[np.ndarray]:
         shape = t.shape
         tt = self._fold(t.ravel())
         a, b = self.window
@@ -544,7 +555,7 @@ class ExactNominal(NominalTrajectory):
         """
         k, g = self.plant.inertia_ratio, self.plant.g
         K = order + 2
-        h = 0.1
+        h = 0.5
         n_t = t.size
         r = Taylor.from_derivatives(self._ball.derivatives(t, K + 1))
         r_ddot = r.derivative().derivative()  # order K - 1
@@ -554,28 +565,33 @@ class ExactNominal(NominalTrajectory):
             c[q] = value / math.factorial(q)
         start_top = c[K].copy()
         scale = h ** np.arange(K + 1)
-        for _ in range(6):
+        rows, cols = np.meshgrid(np.arange(K), np.arange(1, K + 1), indexing="ij")
+        first_index = np.where((rows - cols + 1 >= 0) & (rows - cols + 1 < K), rows - cols + 1, K)
+        second_index = np.where(rows - cols >= 0, rows - cols, K)
+        columns = cols.astype(float)
+        weights = scale[rows] / scale[cols]
+        for _ in range(5):
             theta = Taylor(list(c))
             rate = theta.derivative()  # order K - 1
             sin_t, cos_t = theta.truncate(K - 1).sin_cos()
             residual = r_ddot * k - r * rate * rate + sin_t * g  # coefficients 0..K-1
             lift = r * rate * (-2.0)  # d residual / d c_j = lift * j s^(j-1) + g cos s^j
+            # jac[n, j - 1] = j lift_(n-j+1) + g cos_(n-j), zero where an index is outside
+            padded_lift = np.concatenate([np.stack(lift.c), np.zeros((1, n_t))])
+            padded_cos = np.concatenate([np.stack(cos_t.c) * g, np.zeros((1, n_t))])
             jac = np.zeros((n_t, K + 1, K))
-            for n in range(K):
-                for j in range(1, K + 1):
-                    value = j * lift.c[n - j + 1] if 0 <= n - j + 1 < K else 0.0
-                    if n - j >= 0:
-                        value = value + g * cos_t.c[n - j]
-                    jac[:, n, j - 1] = value * scale[j] ** -1 * scale[n]
+            jac[:, :K, :] = (
+                padded_lift[first_index] * columns[:, :, None] + padded_cos[second_index]
+            ).transpose(2, 0, 1) * weights
             jac[:, K, K - 1] = 1e-6
             rhs = np.concatenate(
                 [np.stack(residual.c, axis=-1) * scale[:K],
                  (1e-6 * (c[K] - start_top) * scale[K])[:, None]], axis=1
             )
-            normal = np.einsum("tij,tik->tjk", jac, jac)
-            step = np.linalg.solve(normal, np.einsum("tij,ti->tj", jac, rhs)[..., None])[..., 0]
+            transposed = jac.transpose(0, 2, 1)
+            step = np.linalg.solve(transposed @ jac, transposed @ rhs[..., None])[..., 0]
             c[1:] -= (step / scale[1:]).T
-            if np.max(np.abs(step)) <= 1e-15:
+            if np.max(np.abs(step)) <= 1e-14 * max(1.0, float(np.max(np.abs(c[1:].T * scale[1:])))):
                 break
         return [c[q] * math.factorial(q) for q in range(order + 1)]
 

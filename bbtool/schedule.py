@@ -112,6 +112,11 @@ class Schedule:
         after = np.asarray(f(np.array([edges[-1] + 1.0])))[0] if rest_after else None
         nodes = np.cos(np.pi * (np.arange(degree + 1) + 0.5) / (degree + 1))  # in (-1, 1)
         checks = np.cos(np.pi * np.arange(degree + 2) / (degree + 1))  # between the nodes
+        # ... and just inside the ends: at an edge the signal may jump (the harmonic
+        # reference's envelope is C^5 at t_f only, so the LTV gains, which need ~10
+        # derivatives of r*, jump there), and the reference evaluates an edge from one
+        # side only; checking a segment against the other side's limit never converges
+        checks[0], checks[-1] = 1.0 - 1e-9, -1.0 + 1e-9
         conversion = _chebyshev_to_unit_monomials(degree)
         powers = (0.5 * (checks + 1.0))[:, None] ** np.arange(degree + 1)
         survey = np.asarray(f(np.linspace(edges[0], edges[-1], 64 * len(edges) + 1)))
