@@ -141,6 +141,45 @@ class _MirroredReference:
                 for d in self.reference.derivatives(t, order)]
 
 
+class _ExactWindow(Reference):
+    """The reference r*(t) itself, seen through the window of its exact nominal.
+
+    Same r*(t) and attributes, but ``breakpoints`` at the joints of theta*'s pieces and,
+    for a periodic reference, ``t_f`` at t_p (theta* is periodic from there on).
+    """
+
+    def __init__(self, reference: Reference, t_f: float, joints: tuple[float, ...]) -> None:
+        self.source = reference
+        self.name = reference.name
+        self.t_i, self.t_f = reference.t_i, t_f
+        self.rest_before, self.rest_after = reference.rest_before, reference.rest_after
+        self.period, self.domain = reference.period, reference.domain
+        own = tuple(float(b) for b in getattr(reference, "breakpoints", ()))
+        self.breakpoints = tuple(sorted(set(own) | set(joints)))
+
+    def derivatives(self, t, order: int) -> list:
+        return self.source.derivatives(t, order)
+
+    @property
+    def max_abs_acceleration(self) -> tuple[float, float]:
+        return self.source.max_abs_acceleration
+
+    @property
+    def reaches_origin(self) -> bool:
+        return self.source.reaches_origin
+
+    def infeasibility_hint(self, plant, argument: float) -> str:
+        return self.source.infeasibility_hint(plant, argument)
+
+    def describe(self) -> str:
+        return self.source.describe()
+
+    def __getattr__(self, name: str):  # maneuver, amplitude, samples, ... of the reference
+        if name == "source":
+            raise AttributeError(name)
+        return getattr(self.source, name)
+
+
 def _chebyshev_matrix(n: int) -> tuple[np.ndarray, np.ndarray]:
     """Chebyshev points x_j = cos(pi j/n) (from +1 to -1) and the differentiation matrix."""
     x = np.cos(np.pi * np.arange(n + 1) / n)
@@ -198,6 +237,12 @@ class ExactNominal(NominalTrajectory):
         self.pieces = self._solve()
         self._starts = np.array([p.a for p in self.pieces])
         self.max_residual = self._check_residual()
+        # tables of the nominal and of the gains (bbtool.schedule) follow theta*: edges at
+        # the joints of its pieces, periodic from t_p on
+        self.source_reference = ref
+        joints = tuple(p.a for p in self.pieces[1:])
+        t_f = ref.t_f if self.periodic_from is None else self.periodic_from
+        self.reference = self.ball = _ExactWindow(ref, float(t_f), joints)
 
     # -- the time window and its extrema -------------------------------------------------
     @cached_property
@@ -537,21 +582,21 @@ class ExactNominal(NominalTrajectory):
                 low[q][here] = (poly if q == 0 else poly.deriv(q))(tt[positions[here]])
         for q in range(len(low)):
             out[q][solved] = low[q]
-        if order >= 2 and positions.size:
+        if order >= 3 and positions.size:
             high = self._ode_series(tt[solved], low, order)
-            for q in range(2, order + 1):
+            for q in range(3, order + 1):
                 out[q][solved] = high[q]
         return [self.sign * v.reshape(shape) + 0.0 for v in out]
 
     def _ode_series(self, t: np.ndarray, low: list[np.ndarray], order: int) -> list[np.ndarray]:
         """Derivatives 0..order of theta* at ``t`` from the Taylor expansion of eq. (2a).
 
-        The coefficients c_1..c_K (K = order + 2) of theta*(t + s) = sum c_j s^j solve the
-        series identity k r*'' - r* theta'^2 + g sin(theta) = 0 to order K - 1, with c_0 the
-        polynomial's value: Newton's method on that (lower-Hessenberg) system from the
-        polynomial's c_1, c_2, in least squares with a weak pull of c_K towards its start,
-        which decides it where theta*' = 0 leaves the top coefficient free.  c_K and
-        c_(K-1) are discarded.  Coefficients are scaled by the time scale h^j.
+        The coefficients c_3..c_K (K = order + 2) of theta*(t + s) = sum c_j s^j solve the
+        series identity k r*'' - r* theta'^2 + g sin(theta) = 0 at orders 2..K - 1, with
+        c_0, c_1, c_2 the polynomial's: Newton's method on that (lower-Hessenberg) system,
+        in least squares with a weak pull of c_K towards its start, which decides it where
+        theta*' = 0 leaves the top coefficient free; c_K and c_(K-1) are discarded.
+        Coefficients are scaled by the time scale h^j.
         """
         k, g = self.plant.inertia_ratio, self.plant.g
         K = order + 2
@@ -588,10 +633,15 @@ class ExactNominal(NominalTrajectory):
                 [np.stack(residual.c, axis=-1) * scale[:K],
                  (1e-6 * (c[K] - start_top) * scale[K])[:, None]], axis=1
             )
+            # c_0, c_1, c_2 stay those of the polynomial (accurate; and at a turning point
+            # c_2 picks the root of the quadratic G_2 = 0 that is theta*'s): unknowns
+            # c_3..c_K from the rows G_2..G_(K-1) and the pull on c_K
+            jac, rhs = jac[:, 2:, 2:], rhs[:, 2:]
             transposed = jac.transpose(0, 2, 1)
             step = np.linalg.solve(transposed @ jac, transposed @ rhs[..., None])[..., 0]
-            c[1:] -= (step / scale[1:]).T
-            if np.max(np.abs(step)) <= 1e-14 * max(1.0, float(np.max(np.abs(c[1:].T * scale[1:])))):
+            c[3:] -= (step / scale[3:]).T
+            size = max(1.0, float(np.max(np.abs(c[3:].T * scale[3:]))))
+            if np.max(np.abs(step)) <= 1e-14 * size:
                 break
         return [c[q] * math.factorial(q) for q in range(order + 1)]
 

@@ -35,7 +35,8 @@ def tabulation_window(window) -> tuple[tuple[float, ...], bool, bool, float | No
     A reference of :mod:`bbtool.references` moves during [t_i, t_f], with ``breakpoints``
     where its higher derivatives jump (e.g. the waypoint times); it rests before t_i if
     ``rest_before``, after t_f if ``rest_after``, and is otherwise periodic after t_f with
-    ``period`` (one more edge at t_f + period), or defined on [t_i, t_f] only.  The table
+    ``period`` (one more edge at t_f + period, and the breakpoints before it), or defined
+    on [t_i, t_f] only.  The table
     is smooth between consecutive edges.
     """
     rest_before = bool(getattr(window, "rest_before", True))
@@ -45,7 +46,9 @@ def tabulation_window(window) -> tuple[tuple[float, ...], bool, bool, float | No
     inner = [float(b) for b in getattr(window, "breakpoints", ()) if t_i < b < t_f]
     edges = [t_i, *sorted(set(inner)), t_f]
     if period:
-        edges.append(t_f + float(period))
+        later = [float(b) for b in getattr(window, "breakpoints", ())
+                 if t_f < b < t_f + float(period)]
+        edges += [*sorted(set(later)), t_f + float(period)]
     return tuple(edges), rest_before, rest_after, (float(period) if period else None)
 
 
