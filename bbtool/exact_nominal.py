@@ -240,7 +240,7 @@ class ExactNominal(NominalTrajectory):
         # tables of the nominal and of the gains (bbtool.schedule) follow theta*: edges at
         # the joints of its pieces, periodic from t_p on
         self.source_reference = ref
-        joints = tuple(p.a for p in self.pieces[1:])
+        joints = tuple(p.a for p in self.pieces[1:]) + (float(ref.t_f),)
         t_f = ref.t_f if self.periodic_from is None else self.periodic_from
         self.reference = self.ball = _ExactWindow(ref, float(t_f), joints)
 

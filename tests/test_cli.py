@@ -43,6 +43,10 @@ PLAN_COLUMNS = [
     "centripetal_force",
 ]
 PLAN_JSON_KEYS = {"theta_ref_max_abs", "tau_ref_min", "tau_ref_max", "centripetal_force_max"}
+#: What plan --exact adds for any reference: the exact nominal of eq. (2).
+EXACT_NOMINAL_COLUMNS = ["theta_exact_nominal", "theta_dot_exact_nominal", "tau_exact_nominal"]
+EXACT_NOMINAL_KEYS = {"exact_nominal_theta_max_abs_diff", "exact_nominal_tau_min",
+                      "exact_nominal_tau_max", "exact_nominal_residual_max"}
 COMMON_FLAGS = [
     "--m",
     "--R",
@@ -257,10 +261,10 @@ def test_exact_column_and_json_key(tmp_path, capsys, fake_exact):
     )
     assert code == 0, err
     header, table = read_csv(out)
-    assert header == PLAN_COLUMNS + ["theta_exact"]
+    assert header == PLAN_COLUMNS + ["theta_exact"] + EXACT_NOMINAL_COLUMNS
     np.testing.assert_array_equal(table["theta_exact"], 0.01 * np.sin(table["t"]))
     summary = json.loads(stdout)
-    assert set(summary) == PLAN_JSON_KEYS | {"theta_exact_max_abs_diff"}
+    assert set(summary) == PLAN_JSON_KEYS | {"theta_exact_max_abs_diff"} | EXACT_NOMINAL_KEYS
     ((plant, maneuver, t),) = fake_exact  # eq. (4) solved once: samples and window grid
     assert plant.m == 0.2 and maneuver.r_init == R_INIT
     assert np.all(np.isin(np.linspace(0, 8, 41), t))

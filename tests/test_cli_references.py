@@ -131,7 +131,10 @@ def test_rank_and_gains_along_a_harmonic(capsys):
         (["--smoothness", 0], "integer from 1"),
         (["--period", 0], "positive"),
         (["--reference", "bogus"], "invalid choice"),
-        (["--reference", "harmonic", "--exact"], "eq. (4)"),
+        (["--reference", "harmonic", "--exact", "--r-init", 0.5, "--amplitude", 0.01,
+          "--period", 0.785], "no exact nominal"),
+        (["--reference", "harmonic", "--exact", "--amplitude", 1, "--r-init", 0.5],
+         "reach 0"),
     ],
 )
 def test_bad_reference_options(tmp_path, capsys, monkeypatch, argv, text):
