@@ -200,10 +200,8 @@ def test_tracking_from_the_nominal_start_and_from_the_default_deviation(name, de
     start = Scenario("state", reference=reference, design=design, dx0=(0.0, 0.0, 0.0, 0.0),
                      exact=True, samples=201)
     assert _settling_error(run_scenario(start)) <= 1e-4  # 0.1 mm
-    if name != "samples":  # (the samples start at t = 0, where the default is the same)
-        default = Scenario("state", reference=reference, design=design, exact=True,
-                           samples=201)
-        assert run_summary(run_scenario(default))["converged"]
+    default = Scenario("state", reference=reference, design=design, exact=True, samples=201)
+    assert run_summary(run_scenario(default))["converged"]
 
 
 def test_approximate_nominal_leaves_a_harmonic_tracking_error():
