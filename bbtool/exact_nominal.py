@@ -111,7 +111,7 @@ SUBINTERVAL = 0.25
 #: Chebyshev degrees tried on a sub-interval.
 _DEGREES = (24, 32, 48, 64)
 #: Samples of the grid on which the extrema of theta_a* (roots of r*''') are searched, per s.
-_ROOT_GRID_PER_SECOND = 2000
+_ROOT_GRID_PER_SECOND = 500
 #: Dense residual check points per sub-interval.
 _CHECKS_PER_SUBINTERVAL = 24
 
@@ -282,6 +282,10 @@ class ExactNominal(NominalTrajectory):
         d = self._ball.derivatives(t, 4)
         return -k * d[2] / g, -k * d[3] / g, -k * d[4] / g
 
+    def _slope_at(self, t: float) -> float:
+        """-sign(r*) r*^(3)(t) at a float time: its roots are the extrema of theta_a*."""
+        return -self._ball.sign * float(self._ball.reference.derivatives(float(t), 3)[3])
+
     def _extrema(self, a: float, b: float) -> list[tuple[float, str]]:
         """Extrema (t [s], 'max' or 'min') of theta_a* inside (a, b): sign changes of r*'''."""
         n = max(int(_ROOT_GRID_PER_SECOND * (b - a)), 200)
@@ -291,19 +295,24 @@ class ExactNominal(NominalTrajectory):
         if scale == 0.0:
             return []
         sign = np.where(np.abs(slope) <= 1e-13 * scale, 0.0, np.sign(slope))
-        found, last, last_t = [], 0.0, a
+        s = self._sin_approximate(t)[0]
+        rate = slope / np.sqrt(np.maximum(1.0 - s * s, 1e-300))  # theta_a*' [rad/s]
+        # m r* theta_a*'^2 [N] on the grid, for _is_quiet
+        self._grid = (t, self.plant.m * self._ball.derivatives(t, 0)[0] * rate**2)
+        found, last, last_t, last_j = [], 0.0, a, 0
         for j in range(1, n + 1):
             if sign[j] == 0.0:
                 continue
             if last != 0.0 and sign[j] != last:
                 lo, hi = last_t, t[j]
-                f = lambda s: float(self._sin_approximate(np.array([s]))[1][0])  # noqa: E731
-                if f(lo) * f(hi) < 0:
+                f = self._slope_at
+                ripple = max(abs(slope[last_j]), abs(slope[j])) <= 1e-6 * scale
+                if not ripple and f(lo) * f(hi) < 0:
                     root = brentq(f, lo, hi, xtol=1e-14, rtol=1e-15)
                 else:
                     root = 0.5 * (lo + hi)
                 found.append((root, "max" if last > 0 else "min"))
-            last, last_t = sign[j], t[j]
+            last, last_t, last_j = sign[j], t[j], j
         return found
 
     # -- solving --------------------------------------------------------------------------
@@ -336,7 +345,11 @@ class ExactNominal(NominalTrajectory):
 
     def _is_quiet(self, lo: float, hi: float) -> bool:
         """Whether m r* theta_a*'^2 stays below 1e-4 of the bound on [lo, hi]."""
-        t = np.linspace(lo, hi, 65)
+        grid_t, force = self._grid
+        inside = (grid_t >= lo) & (grid_t <= hi)
+        if np.count_nonzero(inside) >= 16:
+            return bool(np.max(force[inside]) <= 1e-4 * RESIDUAL_BOUND)
+        t = np.linspace(lo, hi, 17)
         s, s1, _ = self._sin_approximate(t)
         rate = s1 / np.sqrt(np.maximum(1.0 - s * s, 1e-300))
         r = self._ball.derivatives(t, 0)[0]
@@ -519,7 +532,12 @@ class ExactNominal(NominalTrajectory):
     def _check_residual(self) -> float:
         a, b = self.window
         t = np.linspace(a, b, max(20001, 40 * len(self.pieces) + 1))
-        _, residual = eq2_residuals(self, t)
+        theta, rate = self.angle_derivatives(t, 1)  # the polynomial theta* and its derivative
+        r = self.source_reference.derivatives(t, 2) if hasattr(self, "source_reference") \
+            else self.reference.derivatives(t, 2)
+        p = self.plant
+        residual = (p.translational_inertia * r[2] - p.m * r[0] * rate**2
+                    + p.m * p.g * np.sin(theta))
         worst = float(np.max(np.abs(residual)))
         if not worst <= RESIDUAL_BOUND:
             at = float(t[np.argmax(np.abs(residual))])

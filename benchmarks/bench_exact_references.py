@@ -1,0 +1,88 @@
+"""Benchmark of the exact nominal of eq. (2) per reference (bbtool.exact_nominal).
+
+For each built-in reference (the README's: rest, waypoints, harmonic, samples, optimal)
+it times the construction of the exact nominal (finding the extrema of theta_a*, the
+collocation of every piece, the dense eq. (2) check) plus its table on a 1001-point grid
+over [0, 8] s.  The baseline, measured in the same run on the same grid, is the
+approximate planning of eq. (6)-(7): ``NominalTrajectory(plant, reference).table(t)``.
+The target is 0.5 s per reference.  The references are built once, outside the timing
+(the optimal move's own optimization is not part of the planning of theta*).
+
+Run ``python benchmarks/bench_exact_references.py [repeats]``; ``run(repeats)`` returns
+the numbers as a dict.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from bbtool.exact_nominal import ExactNominal
+from bbtool.optimal import Limits, optimal_rest_to_rest
+from bbtool.parameters import Maneuver, PlantParameters
+from bbtool.planning import NominalTrajectory, RestToRest
+from bbtool.references import Harmonic, SampledReference, Waypoints
+
+GRID = np.linspace(0.0, 8.0, 1001)
+TARGET_S = 0.5
+
+
+def references(plant: PlantParameters) -> dict:
+    """The README's references (samples: 401 samples of the paper's move on [0, 8] s)."""
+    t = np.linspace(0.0, 8.0, 401)
+    return {
+        "rest": RestToRest(Maneuver()),
+        "waypoints": Waypoints([(1.0, 0.8), (4.0, 0.3), (7.0, 0.6)]),
+        "harmonic": Harmonic(),
+        "samples": SampledReference(t, RestToRest(Maneuver())(t)),
+        "optimal": optimal_rest_to_rest(plant, 0.8, 0.3, 2.0, Limits(0.1)),
+    }
+
+
+def _times(fn, repeats: int) -> list[float]:
+    fn()  # warm-up: imports, caches
+    out = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - start)
+    return out
+
+
+def run(repeats: int = 5) -> dict:
+    """Median times [s] of the exact and approximate planning per reference, and ratios."""
+    plant = PlantParameters()
+    rows = {}
+    for name, reference in references(plant).items():
+        exact = _times(lambda r=reference: ExactNominal(plant, r).table(GRID), repeats)
+        base = _times(lambda r=reference: NominalTrajectory(plant, r).table(GRID), repeats)
+        nominal = ExactNominal(plant, reference)
+        rows[name] = {
+            "exact_median_s": statistics.median(exact),
+            "exact_max_s": max(exact),
+            "approximate_median_s": statistics.median(base),
+            "ratio": statistics.median(exact) / statistics.median(base),
+            "pieces": len(nominal.pieces),
+            "max_residual_N": nominal.max_residual,
+        }
+    return {"repeats": repeats, "grid": GRID.size, "target_s": TARGET_S, "references": rows}
+
+
+def main() -> None:
+    repeats = int(sys.argv[1]) if len(sys.argv) > 1 else 5
+    result = run(repeats)
+    print(f"exact nominal of eq. (2) vs approximate eq. (6)-(7), table on {result['grid']} "
+          f"points of [0, 8] s, median of {repeats} (target {TARGET_S:g} s)")
+    for name, row in result["references"].items():
+        verdict = "ok" if row["exact_median_s"] <= TARGET_S else "ABOVE TARGET"
+        print(f"  {name:10s} exact {row['exact_median_s']:.3f} s (max {row['exact_max_s']:.3f})"
+              f"  approximate {row['approximate_median_s']:.4f} s  ratio {row['ratio']:6.1f}"
+              f"  pieces {row['pieces']:3d}  eq. (2) residual {row['max_residual_N']:.1e} N"
+              f"  {verdict}")
+
+
+if __name__ == "__main__":
+    main()
