@@ -66,14 +66,17 @@ Method and error bound
 ----------------------
 Each monotone piece is cut into sub-intervals of at most :data:`SUBINTERVAL` seconds,
 solved one after the other away from the piece's upper end; on each, eq. (2a) is
-collocated at Chebyshev points (degree raised from 24 up to 160 until the Chebyshev
-coefficients have decayed to rounding) and solved by Newton's method from the slow
-manifold arcsin(sin(theta_a*) + r* theta_a*'^2/g), with the boundary condition at the
-sub-interval's upstream end.  The result is a piecewise polynomial: theta* and all its
-derivatives are those of the polynomials (exact differentiation, no finite differences).
-Every solve is checked *densely*: the residual of (2a), computed from the polynomial
-theta* and its derivative (not from the collocation equations), is at most
-:data:`RESIDUAL_BOUND` (1e-9 N) on 24 points per sub-interval between the nodes;
+collocated at Chebyshev points (degree 24 to 64, the sub-interval bisected where that
+does not resolve the solution) and solved by Newton's method from the slow manifold
+arcsin(sin(theta_a*) + r* theta_a*'^2/g) (or from a coarse LSODA march of eq. (3) in
+its stable direction), with the boundary condition at the sub-interval's upstream end.
+Stretches where m r* theta_a*'^2 stays below 1e-4 of the bound (a reference at rest,
+rounding ripples of a spline) keep theta* = theta_a*.  theta* is a piecewise polynomial;
+theta*, theta*' and theta*'' are the polynomials', the higher derivatives come from the
+Taylor expansion of eq. (2a) about each time (:meth:`ExactNominal._ode_series`).
+Every sub-interval, and then the whole window on at least 20 001 points, is checked
+*densely*: the residual of (2a), computed from the polynomial theta* and its derivative
+(not from the collocation equations), is at most :data:`RESIDUAL_BOUND` (1e-9 N);
 otherwise :class:`~bbtool.errors.SimulationError` says where it fails.
 """
 
@@ -118,9 +121,10 @@ _CHECKS_PER_SUBINTERVAL = 24
 
 @dataclass(frozen=True)
 class Piece:
-    """theta* on [a, b] [s] as a Chebyshev polynomial (``poly``), for r* of sign ``mirror``.
+    """theta* on [a, b] [s] as a Chebyshev polynomial (``poly``), for the mirrored r* > 0.
 
-    ``sigma`` is the sign of theta*' (that of theta_a*'), ``degree`` the polynomial degree.
+    ``sigma`` is the sign of theta*' (that of theta_a*'; 0 where theta* = theta_a* is kept),
+    ``degree`` the polynomial degree.
     """
 
     a: float
