@@ -152,6 +152,10 @@ class _ExactWindow(Reference):
     for a periodic reference, ``t_f`` at t_p (theta* is periodic from there on).
     """
 
+    #: Relative accuracy of the tables along theta* (bbtool.schedule): the derivatives of
+    #: high order that the LTV designs use carry ~1e-10 of rounding noise here.
+    table_rtol = 1e-9
+
     def __init__(self, reference: Reference, t_f: float, joints: tuple[float, ...]) -> None:
         self.source = reference
         self.name = reference.name

@@ -100,7 +100,7 @@ class Schedule:
         *,
         degree: int = 12,
         pieces: int = 16,
-        rtol: float = 1e-11,
+        rtol: float | None = None,
         max_pieces: int = 4096,
     ) -> Schedule:
         """Tabulate ``f`` (vectorized: times (N,) -> values (N, m)) over its reference.
@@ -110,6 +110,8 @@ class Schedule:
         edges gets ``pieces`` pieces, doubled until the error between the interpolation
         nodes is below ``rtol`` of each component's range (or ``max_pieces`` is reached).
         """
+        if rtol is None:  # a reference may say how accurate its signals are (table_rtol)
+            rtol = float(getattr(maneuver, "table_rtol", 1e-11))
         edges, rest_before, rest_after, period = tabulation_window(maneuver)
         before = np.asarray(f(np.array([edges[0] - 1.0])))[0] if rest_before else None
         after = np.asarray(f(np.array([edges[-1] + 1.0])))[0] if rest_after else None
