@@ -176,6 +176,9 @@ class Scenario:
     disturbance_observer: bool = False
     #: The fifth observer pole, of the disturbance state [1/s] (designs paper, ltv).
     disturbance_pole: float = -3.0
+    #: Track the exact nominal of eq. (2) (:mod:`bbtool.exact_nominal`) instead of the
+    #: approximate one of eq. (6)-(7).
+    exact: bool = False
 
     def __post_init__(self) -> None:
         if self.design != "lqr" and (
@@ -299,11 +302,14 @@ class Scenario:
         return np.linspace(0.0, self.t_end, self.samples)
 
     def nominal(self) -> NominalTrajectory:
+        reference = self.maneuver if self.reference is None else self.reference
+        if self.exact:
+            from .exact_nominal import exact_nominal
+
+            return exact_nominal(self.plant, reference)
         from .planning import NominalTrajectory
 
-        return NominalTrajectory(
-            self.plant, self.maneuver if self.reference is None else self.reference
-        )
+        return NominalTrajectory(self.plant, reference)
 
     @property
     def window(self):

@@ -35,7 +35,8 @@ def tabulation_window(window) -> tuple[tuple[float, ...], bool, bool, float | No
     A reference of :mod:`bbtool.references` moves during [t_i, t_f], with ``breakpoints``
     where its higher derivatives jump (e.g. the waypoint times); it rests before t_i if
     ``rest_before``, after t_f if ``rest_after``, and is otherwise periodic after t_f with
-    ``period`` (one more edge at t_f + period), or defined on [t_i, t_f] only.  The table
+    ``period`` (one more edge at t_f + period, and the breakpoints before it), or defined
+    on [t_i, t_f] only.  The table
     is smooth between consecutive edges.
     """
     rest_before = bool(getattr(window, "rest_before", True))
@@ -45,7 +46,9 @@ def tabulation_window(window) -> tuple[tuple[float, ...], bool, bool, float | No
     inner = [float(b) for b in getattr(window, "breakpoints", ()) if t_i < b < t_f]
     edges = [t_i, *sorted(set(inner)), t_f]
     if period:
-        edges.append(t_f + float(period))
+        later = [float(b) for b in getattr(window, "breakpoints", ())
+                 if t_f < b < t_f + float(period)]
+        edges += [*sorted(set(later)), t_f + float(period)]
     return tuple(edges), rest_before, rest_after, (float(period) if period else None)
 
 
@@ -97,7 +100,7 @@ class Schedule:
         *,
         degree: int = 12,
         pieces: int = 16,
-        rtol: float = 1e-11,
+        rtol: float | None = None,
         max_pieces: int = 4096,
     ) -> Schedule:
         """Tabulate ``f`` (vectorized: times (N,) -> values (N, m)) over its reference.
@@ -107,11 +110,18 @@ class Schedule:
         edges gets ``pieces`` pieces, doubled until the error between the interpolation
         nodes is below ``rtol`` of each component's range (or ``max_pieces`` is reached).
         """
+        if rtol is None:  # a reference may say how accurate its signals are (table_rtol)
+            rtol = float(getattr(maneuver, "table_rtol", 1e-11))
         edges, rest_before, rest_after, period = tabulation_window(maneuver)
         before = np.asarray(f(np.array([edges[0] - 1.0])))[0] if rest_before else None
         after = np.asarray(f(np.array([edges[-1] + 1.0])))[0] if rest_after else None
         nodes = np.cos(np.pi * (np.arange(degree + 1) + 0.5) / (degree + 1))  # in (-1, 1)
         checks = np.cos(np.pi * np.arange(degree + 2) / (degree + 1))  # between the nodes
+        # ... and just inside the ends: at an edge the signal may jump (the harmonic
+        # reference's envelope is C^5 at t_f only, so the LTV gains, which need ~10
+        # derivatives of r*, jump there), and the reference evaluates an edge from one
+        # side only; checking a segment against the other side's limit never converges
+        checks[0], checks[-1] = 1.0 - 1e-9, -1.0 + 1e-9
         conversion = _chebyshev_to_unit_monomials(degree)
         powers = (0.5 * (checks + 1.0))[:, None] ** np.arange(degree + 1)
         survey = np.asarray(f(np.linspace(edges[0], edges[-1], 64 * len(edges) + 1)))

@@ -12,6 +12,7 @@ from .common import (
     EXIT_STATUS_TEXT,
     UsageError,
     add_controller_option,
+    add_exact_option,
     add_initial_states,
     add_json_option,
     add_out_option,
@@ -91,6 +92,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_rig_options(parser)
     add_sample_time_option(parser)
     add_firmware_options(parser)
+    add_exact_option(parser)
     add_samples_option(parser)
     add_out_option(parser, help="write the table as CSV.  One row per design")
     add_json_option(parser, "the rows of the table as a JSON list")

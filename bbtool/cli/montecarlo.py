@@ -15,6 +15,7 @@ from .common import (
     add_backend_options,
     add_controller_option,
     add_design_options,
+    add_exact_option,
     add_initial_states,
     add_json_option,
     add_out_option,
@@ -79,6 +80,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     )
     add_initial_states(parser)
     add_design_options(parser)
+    add_exact_option(parser)
     add_integral_option(parser)
     add_rig_options(parser)
     add_sample_time_option(parser)
