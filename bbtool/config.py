@@ -22,7 +22,7 @@ An optional table ``[reference]`` chooses the ball reference (see
 :mod:`bbtool.references`; keys named like the reference options)::
 
     [reference]
-    reference = "waypoints"          # --reference rest|waypoints|harmonic|samples|optimal
+    reference = "waypoints"          # --reference rest|waypoints|harmonic|samples|min-time
     waypoints = [1, 0.8, 4, 0.3]     # --waypoints T1 R1 T2 R2 ... [s, m]
     smoothness = 3                   # --smoothness; also amplitude, period [m, s],
                                      # reference_file, theta_max [rad], theta_dot_max [rad/s]
@@ -94,6 +94,8 @@ REFERENCE_KEYS: dict[str, str] = {
     "reference_file": "string",
     "theta_max": "number",
     "theta_dot_max": "number",
+    "r_dot_max": "number",
+    "objective": "objective",
 }
 
 #: The tables a configuration file may contain, and their keys.
@@ -254,9 +256,22 @@ def _reference_value(where: str, key: str, value: Any):
 
     kind = REFERENCE_KEYS[key]
     if kind == "name":
+        if value == "optimal":
+            raise ConfigError(
+                f"{where}: reference 'optimal' is now 'min-time' (the shortest move under "
+                "the limits; also min-peak-angle and min-effort objectives)"
+            )
         if value not in REFERENCE_NAMES:
             raise ConfigError(
                 f"{where}: reference must be one of {', '.join(REFERENCE_NAMES)}, got {value!r}"
+            )
+        return value
+    if kind == "objective":
+        from .min_time import OBJECTIVES
+
+        if value not in OBJECTIVES:
+            raise ConfigError(
+                f"{where}: objective must be one of {', '.join(OBJECTIVES)}, got {value!r}"
             )
         return value
     if kind == "string":

@@ -328,11 +328,14 @@ def plan_summary(table: Mapping[str, np.ndarray], nominal=None, t_end=None) -> d
 
 def reference_summary(reference) -> dict[str, float]:
     """The reference-specific keys of ``plan --json``: ``duration``, ``paper_duration``
-    [s] of an optimal move, ``fit_error`` [m] of a sampled reference."""
+    [s] of a min-time move (with ``objective``, ``limits``, ``maxima``, ``active_limits``,
+    ``continuity`` and ``solver``, see :func:`bbtool.min_time.move_summary`), ``fit_error``
+    [m] of a sampled reference."""
     summary = {}
-    if getattr(reference, "name", None) == "optimal":
-        summary["duration"] = float(reference.duration)
-        summary["paper_duration"] = float(reference.paper_duration)
+    if getattr(reference, "name", None) == "min-time":
+        from .min_time import move_summary
+
+        summary.update(move_summary(reference))
     if getattr(reference, "name", None) == "samples":
         summary["fit_error"] = float(reference.fit_error)
     return summary

@@ -123,7 +123,7 @@ class RestToRest(Reference):
         End points, window and (``smoothness``) the member of the psi family of eq. (5).
     psi : Polynomial, optional
         Another psi in s (psi(0) = 0, psi(1) = 1), e.g. the optimized one of
-        :class:`bbtool.optimal.OptimalMove`; then ``maneuver`` attribute is set by the
+        :class:`bbtool.min_time.MinTimeMove`; then ``maneuver`` attribute is set by the
         subclass (eq. (4) is solved for eq. (5)'s family only).
     """
 
@@ -272,7 +272,7 @@ class NominalTrajectory:
     maneuver : Maneuver or Reference
         A :class:`~bbtool.parameters.Maneuver` (the paper's rest-to-rest move of eq. (5))
         or any ball reference r*(t) of :mod:`bbtool.references` (waypoints, harmonic,
-        samples, optimal, or your own :class:`~bbtool.references.Reference`).
+        samples, min-time, or your own :class:`~bbtool.references.Reference`).
 
     Attributes
     ----------

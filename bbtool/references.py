@@ -19,8 +19,9 @@ Built-ins (the ``--reference`` choices of the command line):
 * ``waypoints`` -- :class:`Waypoints`, rest-to-rest moves of eq. (5) chained;
 * ``harmonic`` -- :class:`Harmonic`, a sinusoid entered through the envelope psi;
 * ``samples`` -- :class:`SampledReference`, a smoothing spline through measured samples;
-* ``optimal`` -- :func:`bbtool.optimal.optimal_rest_to_rest`, the shortest rest-to-rest
-  move under limits on theta, theta' and tau (``control.flatsys``).
+* ``min-time`` -- :func:`bbtool.min_time.plan_move`, the shortest rest-to-rest move under
+  limits on theta, theta', tau and r' (or one of a given duration with the least peak
+  angle or torque effort).
 
 Write your own by subclassing :class:`Reference` and implementing :meth:`derivatives`.
 """
@@ -51,7 +52,8 @@ __all__ = [
 ]
 
 #: The built-in references, by their command-line name.
-REFERENCE_NAMES = ("rest", "waypoints", "harmonic", "samples", "optimal")
+#: (``optimal`` was the name of ``min-time`` and is refused with a pointer to it.)
+REFERENCE_NAMES = ("rest", "waypoints", "harmonic", "samples", "min-time")
 
 #: Samples of the grid on which a general reference's peak acceleration is searched.
 _PEAK_SEARCH_SAMPLES = 4001
@@ -167,7 +169,7 @@ def as_reference(reference) -> Reference:
         return RestToRest(reference)
     raise ParameterError(
         "maneuver must be a bbtool Maneuver or a bbtool.references.Reference (rest, "
-        f"waypoints, harmonic, samples, optimal or your own subclass), got {reference!r}"
+        f"waypoints, harmonic, samples, min-time or your own subclass), got {reference!r}"
     )
 
 

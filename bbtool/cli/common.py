@@ -645,7 +645,10 @@ def convergence_message(resp, summary: Mapping[str, Any], scenario=None) -> str 
 # -- references (every subcommand that plans) -------------------------------------------------
 #: The ``--reference`` choices (bbtool.references.REFERENCE_NAMES, spelled out so that
 #: building the parser imports nothing heavy; a test checks that they agree).
-REFERENCE_CHOICES = ("rest", "waypoints", "harmonic", "samples", "optimal")
+REFERENCE_CHOICES = ("rest", "waypoints", "harmonic", "samples", "min-time")
+
+#: ``--objective`` choices of ``--reference min-time`` (bbtool.min_time.OBJECTIVES).
+OBJECTIVE_CHOICES = ("min-time", "min-peak-angle", "min-effort")
 
 #: Defaults of ``--amplitude`` [m] and ``--period`` [s] of the harmonic reference.
 DEFAULT_AMPLITUDE, DEFAULT_PERIOD = 0.1, math.pi
@@ -670,12 +673,23 @@ def smoothness_value(text: str) -> int:
     return value
 
 
+def reference_name(text: str) -> str:
+    """argparse type of ``--reference``: the retired name ``optimal`` gets a pointer."""
+    if text == "optimal":
+        raise argparse.ArgumentTypeError(
+            "'optimal' is now 'min-time' (--reference min-time: the shortest move under "
+            "the limits; --objective min-peak-angle|min-effort for a given --t-f)"
+        )
+    return text
+
+
 def add_reference_options(parser: argparse.ArgumentParser) -> None:
     """The ball reference r*(t) options shared by every subcommand that plans.
 
-    ``--reference rest|waypoints|harmonic|samples|optimal`` (default ``rest``, the paper's
+    ``--reference rest|waypoints|harmonic|samples|min-time`` (default ``rest``, the paper's
     eq. (5)), ``--smoothness``, ``--waypoints``, ``--amplitude``, ``--period``,
-    ``--reference-file``, ``--theta-max``, ``--theta-dot-max``, ``--tau-max``.
+    ``--reference-file``, ``--theta-max``, ``--theta-dot-max``, ``--tau-max``,
+    ``--r-dot-max``, ``--objective``.
     """
     group = parser.add_argument_group(
         "reference",
@@ -684,12 +698,14 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument(
         "--reference",
+        type=reference_name,
         choices=REFERENCE_CHOICES,
         default=None,
         help="rest: eq. (5); waypoints: eq. (5) moves through --waypoints; harmonic: "
         "r_init + A sin(2 pi (t - t_i)/P), blended in during [t_i, t_f]; samples: a "
-        "smoothing spline through --reference-file; optimal: the shortest rest-to-rest "
-        "move within --theta-max (and --theta-dot-max, --tau-max), t_f = t_i + duration "
+        "smoothing spline through --reference-file; min-time: the shortest rest-to-rest "
+        "move within --theta-max, --theta-dot-max, --tau-max, --r-dot-max (t_f = t_i + "
+        "duration), or with --objective the best move of duration --t-f - --t-i "
         "(default rest; also the [reference] table of --config)",
     )
     group.add_argument(
@@ -735,14 +751,29 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
         type=positive_float,
         default=None,
         metavar="RAD",
-        help="optimal: limit on |theta*| [rad] (required, below pi/2)",
+        help="min-time: limit on |theta*| [rad] (below pi/2)",
     )
     group.add_argument(
         "--theta-dot-max",
         type=positive_float,
         default=None,
         metavar="RAD_S",
-        help="optimal: limit on |theta*'| [rad/s]",
+        help="min-time: limit on |theta*'| [rad/s]",
+    )
+    group.add_argument(
+        "--r-dot-max",
+        type=positive_float,
+        default=None,
+        metavar="M_S",
+        help="min-time: limit on the ball's speed |r*'| [m/s]",
+    )
+    group.add_argument(
+        "--objective",
+        choices=OBJECTIVE_CHOICES,
+        default=None,
+        help="min-time: min-time (default; the duration is planned, --t-f refused), "
+        "min-peak-angle (least max |theta*|) or min-effort (least integral of (tau* - m g "
+        "r*)^2) over the duration --t-f - --t-i, within the limits",
     )
     add_tau_max_option(parser, group)
 
@@ -750,7 +781,7 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
 def add_tau_max_option(parser: argparse.ArgumentParser, group=None) -> None:
     """``--tau-max N_M``: the one actuator limit on |tau| [N m] (dest ``tau_max``).
 
-    A simulated actuator saturates there (``simulate``, ``montecarlo``) and the optimal
+    A simulated actuator saturates there (``simulate``, ``montecarlo``) and the min-time
     reference keeps the planned torque within it, |tau*(t)| <= tau_max.  Added once per
     parser, by whichever option group asks first.
     """
@@ -763,7 +794,7 @@ def add_tau_max_option(parser: argparse.ArgumentParser, group=None) -> None:
         default=None,
         metavar="N_M",
         help="actuator limit on |tau| [N m]: a simulated actuator saturates there, and "
-        "--reference optimal keeps the planned torque within it, |tau*(t)| <= tau_max",
+        "--reference min-time keeps the planned torque within it, |tau*(t)| <= tau_max",
     )
 
 
@@ -773,7 +804,7 @@ _REFERENCE_OPTIONS = {
     "waypoints": ("smoothness", "waypoints"),
     "harmonic": ("smoothness", "amplitude", "period"),
     "samples": ("reference_file",),
-    "optimal": ("theta_max", "theta_dot_max", "tau_max"),
+    "min-time": ("theta_max", "theta_dot_max", "tau_max", "r_dot_max", "objective"),
 }
 
 
@@ -800,7 +831,7 @@ def _build_reference(args: argparse.Namespace, setup: Setup):
     name = getattr(args, "reference", None) or in_file.get("reference") or "rest"
     given = {}
     for key in ("smoothness", "waypoints", "amplitude", "period", "reference_file",
-                "theta_max", "theta_dot_max"):
+                "theta_max", "theta_dot_max", "r_dot_max", "objective"):
         value = getattr(args, key, None)
         if value is not None and key not in _REFERENCE_OPTIONS[name]:
             users = [n for n, keys in _REFERENCE_OPTIONS.items() if key in keys]
@@ -842,13 +873,21 @@ def _build_reference(args: argparse.Namespace, setup: Setup):
                 "horizon or a shorter --t-end"
             )
         return reference
-    # optimal
-    from ..optimal import Limits, optimal_rest_to_rest
+    # min-time
+    from ..min_time import Limits, plan_move
 
-    if given["theta_max"] is None:
-        raise UsageError("--reference optimal needs --theta-max RAD (the limit on |theta*|)")
-    limits = Limits(given["theta_max"], given["theta_dot_max"], getattr(args, "tau_max", None))
-    return optimal_rest_to_rest(setup.plant, mv.r_init, mv.r_final, mv.t_i, limits)
+    objective = given["objective"] or "min-time"
+    t_f_given = getattr(args, "t_f", None) is not None
+    if objective == "min-time" and t_f_given:
+        raise UsageError(
+            "--t-f does not apply to --reference min-time with the min-time objective (it "
+            "plans the duration); drop --t-f, or give --objective min-peak-angle or "
+            "min-effort for a move of duration --t-f - --t-i"
+        )
+    limits = Limits(given["theta_max"], given["theta_dot_max"], getattr(args, "tau_max", None),
+                    given["r_dot_max"])
+    duration = None if objective == "min-time" else mv.duration
+    return plan_move(setup.plant, mv.r_init, mv.r_final, mv.t_i, limits, objective, duration)
 
 
 # -- chunked runs on a cluster (sweep, montecarlo) ------------------------------------------

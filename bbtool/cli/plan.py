@@ -43,7 +43,9 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "print theta_ref_max_abs, tau_ref_min, tau_ref_max, centripetal_force_max (extrema "
         "over the whole horizon [0, t_end], whatever --samples is) (+ "
         "theta_exact_max_abs_diff, over the whole horizon; + duration, paper_duration [s] for "
-        "--reference optimal; + fit_error [m] for --reference samples)",
+        "--reference min-time, with limits: the achieved maxima on the checked samples, the "
+        "active limits, objective and solver figures; + fit_error [m] for --reference "
+        "samples)",
     )
     add_plot_option(parser, "save Figure 3 (approximate vs exact angle)")
     add_reference_options(parser)
