@@ -1,4 +1,4 @@
-"""Building ball references and their nominals, and the optimal planner.
+"""Building ball references and their nominals (the min-time planner: bench_min_time.py).
 
 Run from the repository root::
 
@@ -8,9 +8,7 @@ For each built-in reference: the median wall-clock time of building the referenc
 its :class:`bbtool.planning.NominalTrajectory` (with the feasibility check of eq. (6)
 over the whole reference), and of that plus the verified table of the planner block
 (``nominal.schedule``), with the ratio to the paper's rest-to-rest move measured in the
-same run (target: well under 0.1 s).  Then the optimal planner
-(``bbtool.optimal.optimal_rest_to_rest``, |theta| <= 0.1 rad; target < 2 s), with the
-durations it finds against the shortest feasible eq. (5) move under the same limits.
+same run (target: well under 0.1 s).
 """
 
 from __future__ import annotations
@@ -29,7 +27,6 @@ if str(ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 
 import bbtool as bb  # noqa: E402
-from bbtool.optimal import Limits, optimal_rest_to_rest  # noqa: E402
 from bbtool.planning import RestToRest  # noqa: E402
 from bbtool.references import Harmonic, SampledReference, Waypoints  # noqa: E402
 
@@ -86,21 +83,6 @@ def main() -> None:
             f"{1e3 * table:8.2f} ms {table / base_table:6.2f}x"
         )
 
-    for limits in (Limits(0.1), Limits(0.1, theta_dot_max=0.35, tau_max=1.1)):
-        moves = []
-        elapsed = median_time(
-            lambda lim=limits, out=moves: out.append(
-                optimal_rest_to_rest(PLANT, 0.8, 0.3, 2.0, lim)
-            ),
-            max(3, args.repeats // 2),
-        )
-        move = moves[-1]
-        print(
-            f"optimal 0.8 -> 0.3 m, {limits}: {elapsed:.3f} s, CPU {LAST_CPU[0]:.3f} s "
-            f"(target < 2 s, "
-            f"{elapsed / 2.0:.2f} of it); duration {move.duration:.4g} s vs eq. (5) "
-            f"{move.paper_duration:.4g} s ({move.duration / move.paper_duration:.3f})"
-        )
 
 
 if __name__ == "__main__":

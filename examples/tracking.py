@@ -16,8 +16,9 @@ loops) takes any :class:`bbtool.references.Reference`:
 2. waypoints: 0.8 m -> 0.3 m -> 0.6 m -> 0.4 m, tracked by the output feedback of
    section 4.2 (only r measured);
 3. samples: a smoothing spline through noisy samples of a curve, with its fit error;
-4. optimal: the shortest rest-to-rest move 0.8 m -> 0.3 m with ``|theta*| <= 0.1 rad``,
-   planned with control.flatsys, against the shortest eq. (5) move under that limit.
+4. min-time: the shortest rest-to-rest move 0.8 m -> 0.3 m with ``|theta*| <= 0.1 rad``,
+   ``|theta*'| <= 0.35 rad/s`` and ``|tau*| <= 1.1 N m`` (bbtool.min_time), against the
+   shortest eq. (5) move under those limits.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ import numpy as np  # noqa: E402
 
 import bbtool as bb  # noqa: E402
 from bbtool.io import save_figure  # noqa: E402
-from bbtool.optimal import Limits, optimal_rest_to_rest  # noqa: E402
+from bbtool.min_time import Limits, min_time_move  # noqa: E402
 from bbtool.plots.closed_loop import plot_tracking  # noqa: E402
 from bbtool.references import Harmonic, SampledReference, Waypoints  # noqa: E402
 from bbtool.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
@@ -94,15 +95,16 @@ def main() -> None:
         f"{nominal.peak_arcsin_argument:.3g}"
     )
 
-    # 4. minimum time under a limit on the beam angle, with control.flatsys
-    limits = Limits(theta_max=0.1)
-    move = optimal_rest_to_rest(plant, 0.8, 0.3, 2.0, limits)
+    # 4. minimum time under limits on the beam angle, its rate and the torque
+    limits = Limits(theta_max=0.1, theta_dot_max=0.35, tau_max=1.1)
+    move = min_time_move(plant, 0.8, 0.3, 2.0, limits)
     peak = np.max(np.abs(bb.NominalTrajectory(plant, move).state(
         np.linspace(move.t_i, move.t_f, 2001))[2]))
     print(
-        f"optimal: 0.8 m -> 0.3 m with |theta*| <= {limits.theta_max:g} rad in "
+        f"min-time: 0.8 m -> 0.3 m with |theta*| <= {limits.theta_max:g} rad (and "
+        f"|theta*'| <= {limits.theta_dot_max:g} rad/s, |tau*| <= {limits.tau_max:g} N m) in "
         f"{move.duration:.4g} s (max |theta*| = {peak:.4g} rad); eq. (5) needs "
-        f"{move.paper_duration:.4g} s under the same limit "
+        f"{move.paper_duration:.4g} s under the same limits "
         f"({100 * (1 - move.duration / move.paper_duration):.0f}% shorter)"
     )
     print(f"figures in {out_dir}")

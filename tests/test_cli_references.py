@@ -74,14 +74,17 @@ def test_harmonic_plan_is_the_sinusoid_after_t_f(tmp_path, capsys):
     np.testing.assert_array_equal(table["r_ref"][before], 0.5)
 
 
-def test_optimal_plan_reports_its_duration(tmp_path, capsys):
+def test_min_time_plan_reports_its_duration_and_limits(tmp_path, capsys):
     out = tmp_path / "o.csv"
-    code, stdout, err = run(capsys, "plan", "--reference", "optimal", "--theta-max", 0.1,
-                            "--json", "--out", out, "--samples", 4001)
+    code, stdout, err = run(capsys, "plan", "--reference", "min-time", "--theta-max", 0.1,
+                            "--tau-max", 1.0, "--json", "--out", out, "--samples", 4001)
     assert code == 0, err
     summary = json.loads(stdout)
     assert summary["duration"] < 0.9 * summary["paper_duration"]
-    assert summary["theta_ref_max_abs"] <= 0.1
+    assert summary["theta_ref_max_abs"] <= 0.1 * (1 + 1e-9)
+    assert summary["tau_ref_max"] <= 1.0 * (1 + 1e-9)
+    assert summary["limits_met"] and set(summary["active_limits"]) <= {"theta", "tau"}
+    assert summary["solver"]["pieces"] >= 16 and summary["continuity"] == 4
     table = read_csv(out)
     moving = table["t"][np.abs(table["r_ref_dot"]) > 1e-9]
     assert moving.min() >= 2.0 and moving.max() <= 2.0 + summary["duration"]
@@ -123,11 +126,15 @@ def test_rank_and_gains_along_a_harmonic(capsys):
         (["--reference", "samples", "--reference-file", "missing.csv"], "cannot read"),
         (["--reference", "samples", "--reference-file", "rough.csv"], "too rough"),
         (["--reference", "samples", "--reference-file", "short.csv"], "covers [0, 5] s"),
-        (["--reference", "optimal"], "needs --theta-max"),
-        (["--reference", "optimal", "--theta-max", 2], "theta_max must be an angle"),
-        (["--reference", "optimal", "--theta-max", 0.1, "--tau-max", 0.5], "no move satisfies"),
+        (["--reference", "optimal"], "'optimal' is now 'min-time'"),
+        (["--reference", "min-time", "--theta-max", 0.1], "infimum 1.6933 s"),
+        (["--reference", "min-time", "--theta-max", 2], "theta_max must be an angle"),
+        (["--reference", "min-time", "--theta-max", 0.1, "--tau-max", 0.5], "no move satisfies"),
+        (["--reference", "min-time", "--theta-max", 0.1, "--tau-max", 1.1, "--t-f", 4],
+         "--t-f does not apply"),
+        (["--objective", "min-effort"], "--objective applies to --reference min-time"),
         (["--amplitude", 0.1], "--amplitude applies to --reference harmonic"),
-        (["--reference", "harmonic", "--theta-max", 0.1], "applies to --reference optimal"),
+        (["--reference", "harmonic", "--theta-max", 0.1], "applies to --reference min-time"),
         (["--smoothness", 0], "integer from 1"),
         (["--period", 0], "positive"),
         (["--reference", "bogus"], "invalid choice"),

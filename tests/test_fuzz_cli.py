@@ -385,7 +385,8 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
             return [repr(rng.uniform(-0.05, 0.05)), repr(rng.uniform(-0.05, 0.05))]
         return [_bad_number(rng), rng.choice(["0.01", ""])][: rng.choice([2, 2, 1])]
     if dest == "reference" and not bad:  # mostly the default: the others need more options
-        return [rng.choice(["rest", "rest", "rest", "waypoints", "harmonic", "samples", "optimal"])]
+        names = ["rest", "rest", "rest", "waypoints", "harmonic", "samples", "min-time"]
+        return [rng.choice(names)]
 
     if dest == "workers":  # starting a cluster takes seconds: refused values only here
         return [rng.choice(["0", "-1", "abc", "1.5", "", "2x"])]
