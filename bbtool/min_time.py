@@ -92,17 +92,20 @@ FIRST_PIECES = 16
 #: SPLIT_FRACTION of the pieces over which the fourth derivative of r* (tau*) changes most.
 MAX_ROUNDS = 6
 
+#: Refinement rounds at least (a round whose solve stalls would otherwise end it early).
+MIN_ROUNDS = 4
+
 #: Fraction of the pieces split in each refinement round.
 SPLIT_FRACTION = 0.25
 
 #: SLSQP iterations per solve.
-SLSQP_MAXITER = 100
+SLSQP_MAXITER = 60
 
 #: The refinement stops when the duration changes by less than this fraction.
 DURATION_RTOL = 1e-3
 
 #: Points per polynomial piece at which the limits are imposed (ends included).
-POINTS_PER_PIECE = 3
+POINTS_PER_PIECE = 4
 
 #: Samples of the moving window on which the planned move is checked (and slowed down).
 CHECK_SAMPLES = 20001
@@ -831,7 +834,7 @@ def min_time_move(plant: PlantParameters, r_init: float, r_final: float, t_i: fl
                 c, duration, last = c_new, d_new, result
                 best = (program, c, duration)
                 durations.append(duration)
-                if (len(durations) > 1
+                if (len(durations) >= MIN_ROUNDS
                         and abs(durations[-2] - durations[-1]) < DURATION_RTOL * duration):
                     break
             elif best is not None:
@@ -902,64 +905,78 @@ def fixed_duration_move(plant: PlantParameters, r_init: float, r_final: float, t
     _check_possible(plant, r_init, r_final, limits)
     from .planning import psi_polynomial
 
-    pieces = 2 * FIRST_PIECES
-    program = _Program(plant, r_init, r_final, limits, pieces)
+    program = _Program(plant, r_init, r_final, limits, np.linspace(0.0, 1.0, FIRST_PIECES + 1))
     c0 = program.fit(psi_polynomial())
     mv = Maneuver(r_init, r_final, t_i, t_i + duration)
-    margin, result, maxima = 0.0, None, None
-    for _attempt in range(4):
-        if objective == "min-peak-angle":
-            x0 = np.concatenate([c0, [1.0]])
-            scale = float(np.max(np.abs(program.flag(c0, duration)[2]))) or 1.0
+    best, solves, iterations = None, 0, 0
+    for _round in range(MIN_ROUNDS):
+        margin, result, maxima = 0.0, None, None
+        for _attempt in range(4):
+            if objective == "min-peak-angle":
+                x0 = np.concatenate([c0, [1.0]])
+                scale = float(np.max(np.abs(program.flag(c0, duration)[2]))) or 1.0
 
-            def fun(x):
-                grad = np.zeros_like(x)
-                grad[-1] = 1.0
-                return x[-1], grad
+                def fun(x):
+                    grad = np.zeros_like(x)
+                    grad[-1] = 1.0
+                    return x[-1], grad
 
-            def cons(x, m=margin, sc=scale):
-                acc = program.flag(x[:-1], duration)[2] / sc
-                peak = np.concatenate([x[-1] - acc, x[-1] + acc])
-                return np.concatenate([peak, program.constraints(x[:-1], duration) - m])
+                def cons(x, m=margin, sc=scale, program=program):
+                    acc = program.flag(x[:-1], duration)[2] / sc
+                    peak = np.concatenate([x[-1] - acc, x[-1] + acc])
+                    return np.concatenate([peak, program.constraints(x[:-1], duration) - m])
 
-            def jac(x, sc=scale):
-                dacc = program.d * program.basis[2] / duration**2 / sc
-                ones = np.ones((dacc.shape[0], 1))
-                peak = np.vstack([np.hstack([-dacc, ones]), np.hstack([dacc, ones])])
-                limits_rows = program.jacobian(x[:-1], duration, False)
-                limits_rows = np.hstack([limits_rows, np.zeros((limits_rows.shape[0], 1))])
-                return np.vstack([peak, limits_rows])
+                def jac(x, sc=scale, program=program):
+                    dacc = program.d * program.basis[2] / duration**2 / sc
+                    ones = np.ones((dacc.shape[0], 1))
+                    peak = np.vstack([np.hstack([-dacc, ones]), np.hstack([dacc, ones])])
+                    limits_rows = program.jacobian(x[:-1], duration, False)
+                    limits_rows = np.hstack([limits_rows, np.zeros((limits_rows.shape[0], 1))])
+                    return np.vstack([peak, limits_rows])
 
+            else:
+                x0 = c0.copy()
+                reference_effort = max(program.effort(c0, duration)[0], 1e-12)
+
+                def fun(x, e=reference_effort, program=program):
+                    value, grad = program.effort(x, duration)
+                    return value / e, grad / e
+
+                def cons(x, m=margin, program=program):
+                    return program.constraints(x, duration) - m
+
+                def jac(x, program=program):
+                    return program.jacobian(x, duration, False)
+
+            with _one_blas_thread():
+                result = _slsqp(fun, x0, [{"type": "ineq", "fun": cons, "jac": jac}],
+                                maxiter=4 * SLSQP_MAXITER)
+            c = result.x[:-1] if objective == "min-peak-angle" else result.x
+            phi = program.spline(c)
+            move = MinTimeMove(mv, phi, limits, objective)
+            try:
+                maxima = limit_maxima(plant, move)
+            except InfeasibleManeuverError:
+                maxima = None
+            worst = math.inf if maxima is None else _worst_ratio(maxima, limits)
+            if result.success and worst <= 1.0 + LIMIT_RTOL:
+                break
+            if not result.success and np.min(cons(result.x)) < -1e-6:
+                break  # the limits cannot be met at all: no point in tightening
+            margin = margin + 1.5 * max(worst - 1.0, 1e-7) if math.isfinite(worst) else margin
         else:
-            x0 = c0.copy()
-            reference_effort = max(program.effort(c0, duration)[0], 1e-12)
-
-            def fun(x, e=reference_effort):
-                value, grad = program.effort(x, duration)
-                return value / e, grad / e
-
-            def cons(x, m=margin):
-                return program.constraints(x, duration) - m
-
-            def jac(x):
-                return program.jacobian(x, duration, False)
-
-        result = _slsqp(fun, x0, [{"type": "ineq", "fun": cons, "jac": jac}])
-        c = result.x[:-1] if objective == "min-peak-angle" else result.x
-        phi = program.spline(c)
-        move = MinTimeMove(mv, phi, limits, objective)
-        try:
-            maxima = limit_maxima(plant, move)
-        except InfeasibleManeuverError:
-            maxima = None
-        worst = math.inf if maxima is None else _worst_ratio(maxima, limits)
-        if result.success and worst <= 1.0 + LIMIT_RTOL:
+            worst = math.inf
+        solves += _attempt + 1
+        iterations += int(result.nit)
+        if maxima is None or not result.success or worst > 1.0 + LIMIT_RTOL:
             break
-        if not result.success and np.min(cons(result.x)) < -1e-6:
-            break  # the limits cannot be met at all: no point in tightening
-        margin = margin + 1.5 * max(worst - 1.0, 1e-7) if math.isfinite(worst) else margin
-    else:
-        worst = math.inf
+        best = (program, phi, maxima, result)
+        if _round + 1 < MIN_ROUNDS:  # finer where tau* changes fast, and at the ends
+            finer = _Program(plant, r_init, r_final, limits, _refined(program.breakpoints, phi))
+            c0, program = finer.fit(phi), finer
+    if best is not None:
+        program, phi, maxima, result = best
+        worst = _worst_ratio(maxima, limits)
     if maxima is None or not result.success or worst > 1.0 + LIMIT_RTOL:
         try:
             shortest = min_time_move(plant, r_init, r_final, t_i, limits).duration
@@ -974,9 +991,9 @@ def fixed_duration_move(plant: PlantParameters, r_init: float, r_final: float, t
         solver=f"scipy SLSQP (B-spline of r*, degree {SPLINE_DEGREE}, limits at "
         f"{POINTS_PER_PIECE} points per piece)",
         objective=objective,
-        pieces=pieces,
-        iterations=int(result.nit),
-        solves=_attempt + 1,
+        pieces=program.pieces,
+        iterations=iterations,
+        solves=solves,
         converged=bool(result.success),
         message=str(result.message),
         seconds=time.perf_counter() - start,
