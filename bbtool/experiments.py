@@ -481,7 +481,10 @@ def rank_columns(nominal, t: np.ndarray) -> tuple[dict[str, np.ndarray], Any, An
     """(CSV columns of ``bbtool rank``, controllability report, observability report) of the
     Silverman-Meadows matrices of eq. (8) along a nominal, at the times ``t`` [s]."""
     from .ltv import BallBeamLTV, linearization_entries
+    from .references import require_continuity
     from .silverman import controllability_report, observability_report
+
+    require_continuity(nominal.reference, "the Silverman-Meadows rank test of eq. (8)")
 
     # extreme parameters can overflow A(t), b(t): say so in their terms, not the matrices'
     ensure_finite({"t": t, **linearization_entries(nominal, t)}, "rank: the linearization eq. (8)")

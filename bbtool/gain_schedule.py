@@ -103,6 +103,9 @@ class GainSchedule:
             )
         if not isinstance(nominal, NominalTrajectory):
             raise ParameterError(f"nominal must be a bbtool NominalTrajectory, got {nominal!r}")
+        from .references import require_continuity
+
+        require_continuity(nominal.reference, f"the {design} {self.design_label}")
         if isinstance(poles, str | bytes) or not hasattr(poles, "__iter__"):
             raise PoleError(f"{self.pole_label} must be a sequence of 4 numbers, got {poles!r}")
         self.max_gain = validate_max_gain(DEFAULT_MAX_GAIN if max_gain is None else max_gain)

@@ -134,6 +134,9 @@ class RestToRest(Reference):
         # that psi is eq. (5)'s family, which eq. (4) relies on (None for another psi)
         self.move = self.maneuver = maneuver
         self.t_i, self.t_f = maneuver.t_i, maneuver.t_f
+        # eq. (5): psi^(1..4)(0) = 0 (C^4 at t_i); the family member n: C^n at both ends
+        if psi is None:
+            self.continuity = 4 if maneuver.smoothness is None else int(maneuver.smoothness)
         self.psi = psi_polynomial(maneuver.smoothness) if psi is None else psi
         # psi is evaluated about s = 0 on the first half of the window and, as
         # psi(1 + u) - 1, about s = 1 on the second: the large coefficients of eq. (5)

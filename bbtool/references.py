@@ -49,11 +49,21 @@ __all__ = [
     "Harmonic",
     "SampledReference",
     "REFERENCE_NAMES",
+    "TRACKING_CONTINUITY",
+    "require_continuity",
 ]
 
 #: The built-in references, by their command-line name.
 #: (``optimal`` was the name of ``min-time`` and is refused with a pointer to it.)
 REFERENCE_NAMES = ("rest", "waypoints", "harmonic", "samples", "min-time")
+
+#: The continuity class every analysis and design of a nominal needs: r* in C^4, so that
+#: theta* (from r*''), theta*' (from r*''') and tau* (from r*'''', eq. (7)) -- the state
+#: x*(t) a controller tracks, its feed-forward torque and the entries of A(t), b(t) of
+#: eq. (8) -- are continuous.  Higher derivatives, which the Silverman-Meadows recursion
+#: and the exact LTV designs also evaluate, are taken on each polynomial piece (see the
+#: guide docs/guides/min_time_planning.rst).
+TRACKING_CONTINUITY = 4
 
 #: Samples of the grid on which a general reference's peak acceleration is searched.
 _PEAK_SEARCH_SAMPLES = 4001
@@ -68,6 +78,8 @@ class Reference:
     """
 
     name = "reference"
+    #: r* is C^continuity on the whole time axis (None: not stated, not checked).
+    continuity: int | None = None
     t_i: float
     t_f: float
     rest_before: bool = True
@@ -118,6 +130,28 @@ class Reference:
     def describe(self) -> str:
         """One line saying what this reference is (for the command line's text output)."""
         return f"{self.name} reference, moving during [{self.t_i:g}, {self.t_f:g}] s"
+
+
+def require_continuity(reference, analysis: str, order: int = TRACKING_CONTINUITY) -> None:
+    """Refuse a reference that is not of class C^order: a ParameterError naming the order.
+
+    ``analysis`` names what needs it (e.g. "the paper state-feedback design").  A
+    reference whose ``continuity`` is None (a subclass that does not say) is accepted.
+    """
+    continuity = getattr(reference, "continuity", None)
+    if continuity is None or continuity >= order:
+        return
+    broken = {
+        1: "theta* = -arcsin(rho r*''/g) jumps",
+        2: "theta*' (from r*''') jumps",
+        3: "tau* of eq. (7) (from r*'''') jumps",
+    }.get(continuity, "a derivative it needs jumps")
+    raise ParameterError(
+        f"{analysis} needs a reference r* of class C^{order} (theta*, theta*' and tau* "
+        f"continuous), but this {getattr(reference, 'name', 'given')} reference is only "
+        f"C^{continuity}: {broken}; use a smoothness of at least {order} (--smoothness "
+        f"{order}) or eq. (5) itself"
+    )
 
 
 def rest_to_rest_maneuver(nominal) -> Maneuver:
@@ -220,6 +254,7 @@ class Waypoints(Reference):
             for (t0, r0), (t1, r1) in zip(pairs[:-1], pairs[1:], strict=True)
         )
         self._starts = [seg.t_i for seg in self.segments]
+        self.continuity = self.segments[0].continuity
         self.t_i, self.t_f = pairs[0][0], pairs[-1][0]
         self.breakpoints = tuple(t for t, _ in pairs)
 
@@ -317,6 +352,9 @@ class Harmonic(Reference):
         # psi and its derivatives in t, at rest outside the window: a unit move 0 -> 1
         self.envelope = RestToRest(Maneuver(0.0, 1.0, t_i, t_f, smoothness))
         self.smoothness = smoothness
+        # eq. (5)'s envelope is C^4 at t_i and C^5 at t_f; times sin (0 at t_i) the move is
+        # C^5; a member n of the family gives C^n (at t_f)
+        self.continuity = 5 if smoothness is None else int(smoothness)
         self.t_i, self.t_f = self.envelope.t_i, self.envelope.t_f
 
     def _sine_derivative(self, tau, k: int):
@@ -450,6 +488,7 @@ class SampledReference(Reference):
             )
         self.t_i, self.t_f = float(t[0]), float(t[-1])
         self.domain = (self.t_i, self.t_f)
+        self.continuity = self.degree - 1
 
     @classmethod
     def from_csv(cls, path: str | os.PathLike, **options) -> SampledReference:

@@ -414,7 +414,7 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
                 "theta_dot_max": (0.2, 2.0), "tau_max": (1.2, 3.0)}[dest]
         return [_number(rng, *good)] if not bad else [_bad_number(rng)]
     if dest == "smoothness":
-        return [rng.choice(["1", "2", "4"])] if not bad else [rng.choice(["0", "-1", "2.5", "x"])]
+        return [rng.choice(["4", "5", "8"])] if not bad else [rng.choice(["0", "-1", "2.5", "x"])]
     if dest == "reference_file":
         if not bad:
             return ["ref.csv"]

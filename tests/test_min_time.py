@@ -322,3 +322,42 @@ def test_plan_move_refuses_a_duration_with_min_time_and_bad_input():
             Limits(bad)
     with pytest.raises(ParameterError, match="positive"):
         Limits(0.1, theta_dot_max=-1.0)
+
+
+# -- smoothness: what each analysis needs, and the refusals --------------------------------
+@pytest.mark.parametrize("smoothness", [1, 2, 3])
+def test_designs_and_rank_refuse_a_reference_below_c4(smoothness):
+    from bbtool.experiments import rank_table
+    from bbtool.feedback import StateFeedback
+    from bbtool.observer import ObserverGains
+    from bbtool.parameters import Maneuver
+    from bbtool.planning import NominalTrajectory
+    from bbtool.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+
+    nominal = NominalTrajectory(PLANT, Maneuver(smoothness=smoothness))
+    assert nominal.reference.continuity == smoothness
+    for design in ("paper", "ltv", "lqr"):
+        with pytest.raises(ParameterError, match=f"needs a reference r\\* of class C\\^4.*only "
+                                                 f"C\\^{smoothness}"):
+            StateFeedback(nominal, PAPER_POLES, design)
+        with pytest.raises(ParameterError, match="class C\\^4"):
+            ObserverGains(nominal, DEFAULT_OBSERVER_POLES, design)
+    with pytest.raises(ParameterError, match="Silverman-Meadows rank test .* C\\^4"):
+        rank_table(PLANT, Maneuver(smoothness=smoothness), t_end=8.0, samples=11)
+
+
+def test_c4_references_feed_the_designs(planned):
+    from bbtool.feedback import StateFeedback
+    from bbtool.parameters import Maneuver
+    from bbtool.planning import NominalTrajectory
+    from bbtool.poles import PAPER_POLES
+    from bbtool.scenarios import Scenario, run_scenario, run_summary
+
+    # eq. (5) is C^4 at t_i (psi^(1..4)(0) = 0, psi^(5)(0) != 0); so is the min-time move
+    paper = NominalTrajectory(PLANT, Maneuver())
+    assert paper.reference.continuity == 4
+    StateFeedback(NominalTrajectory(PLANT, Maneuver(smoothness=4)), PAPER_POLES, "ltv")
+    move = planned["inward"]
+    summary = run_summary(run_scenario(Scenario("state", reference=move, t_end=8.0,
+                                                samples=401, x0=(0.82, 0, 0.02, 0))))
+    assert summary["converged"]
