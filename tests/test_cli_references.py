@@ -180,3 +180,26 @@ def test_reference_table_of_the_config_file(tmp_path, capsys):
     config.write_text('[reference]\nsmoothness = "high"\n')
     code, _, err = run(capsys, "plan", "--config", config)
     assert code == 2 and "smoothness must be an integer >= 1" in err
+
+
+@pytest.mark.parametrize("study", ["sweep", "atlas", "montecarlo", "compare"])
+def test_every_study_takes_the_reference_options(capsys, study):
+    argv = [study, "--controller", "state"]
+    code, _, err = run(capsys, *argv, "--reference", "optimal")
+    assert code == 2 and "'optimal' is now 'min-time'" in err
+    code, _, err = run(capsys, *argv, "--reference", "samples")
+    if study == "atlas":  # the atlas varies a rest-to-rest move: other references refused
+        assert code == 2 and "--reference rest (with --smoothness) only" in err
+    else:
+        assert code == 2 and "needs --reference-file" in err
+    code, _, err = run(capsys, *argv, "--smoothness", 2)
+    assert code == 2 and "class C^4" in err and "only C^2" in err
+
+
+def test_compare_follows_the_users_reference(tmp_path, capsys):
+    config = tmp_path / "c.toml"
+    config.write_text('[reference]\nreference = "harmonic"\n')
+    # the LQR design refuses a reference that keeps moving: compare used the harmonic one
+    for extra in (["--reference", "harmonic"], ["--config", config]):
+        code, _, err = run(capsys, "compare", "--controller", "state", "--r-init", 0.5, *extra)
+        assert code == 2 and "keeps moving" in err

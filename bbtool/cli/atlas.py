@@ -16,7 +16,9 @@ from .common import (
     add_json_option,
     add_out_option,
     add_plot_option,
+    add_reference_options,
     resolve_poles,
+    resolve_reference,
     resolve_setup,
     run_on_backend,
     start_outputs,
@@ -71,6 +73,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "r_final, the shortest duration that passes everything",
     )
     add_plot_option(parser, "save the region map, the paper's maneuver marked")
+    add_reference_options(parser)
     add_backend_options(parser)
     parser.set_defaults(handler=run)
 
@@ -82,6 +85,24 @@ def _grid(values: Sequence[str] | None, default, flag: str):
     if values is not None and values[2].strip().isdigit() and int(values[2]) > 200:
         raise UsageError(f"argument {flag}: N must be an integer from 1 to 200, got {values[2]}")
     return _sweep_grid(values, default, flag)
+
+
+def _atlas_maneuver(args: argparse.Namespace, setup):
+    """The maneuver whose r_final and duration the atlas varies: the rest-to-rest move of
+    the reference options (eq. (5), or the member --smoothness of its family)."""
+    from ..config import reference_values
+    from ..references import require_continuity
+
+    name = args.reference or reference_values(args.config).get("reference") or "rest"
+    if name != "rest":
+        raise UsageError(
+            f"the atlas maps rest-to-rest moves of eq. (5) over a grid of r_final and "
+            f"durations: --reference rest (with --smoothness) only, not {name!r}; run "
+            "simulate or sweep on that reference"
+        )
+    reference = resolve_reference(args, setup)
+    require_continuity(reference, "the atlas (its designs)")
+    return reference.move
 
 
 def run(args: argparse.Namespace) -> int:
@@ -102,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
         )
     poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
     observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES, "observer poles")
+    maneuver = _atlas_maneuver(args, setup)
     result = run_on_backend(
         args,
         "atlas",
@@ -111,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
             chunk_size=args.chunk_size,
         ),
         setup.plant,
-        setup.maneuver,
+        maneuver,
         r_final,
         duration,
     )

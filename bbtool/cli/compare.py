@@ -14,6 +14,7 @@ from .common import (
     add_json_option,
     add_out_option,
     add_plot_option,
+    add_reference_options,
     add_samples_option,
     add_state_option,
     add_weight_options,
@@ -74,6 +75,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_out_option(parser, help="write the table as CSV, one row per design")
     add_json_option(parser, "print the table as a JSON list of rows")
     add_plot_option(parser, "save the responses overlaid and the regions of attraction")
+    add_reference_options(parser)
     parser.set_defaults(handler=run, design="lqr", poles=None, observer_poles=None)
 
 

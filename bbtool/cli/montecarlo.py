@@ -17,6 +17,7 @@ from .common import (
     add_json_option,
     add_out_option,
     add_plot_option,
+    add_reference_options,
     add_samples_option,
     add_state_option,
     resolve_setup,
@@ -87,6 +88,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "of the peak torque, the worst run",
     )
     add_plot_option(parser, "save the band plot of r(t) and the histogram of final errors")
+    add_reference_options(parser)
     add_backend_options(parser, chunk_size=CHUNK_SIZE)
     parser.set_defaults(handler=run)
 
