@@ -404,7 +404,34 @@ class PlanTable(_AlongNominal):
         return "theta_exact" in self.table
 
     def _drawers(self):
+        if getattr(self.nominal.reference, "name", None) == "min-time":
+            return {"min_time": self._min_time_figure}
         return {"figure3": self._figure_3}
+
+    def figure(self, name: str | None = None):
+        """The figure ``--plot`` saves: Figure 3, or for a min-time move ``min_time``."""
+        if name is None and "min_time" in self._drawers():
+            name = "min_time"
+        return super().figure(name)
+
+    def _min_time_figure(self):
+        """The planned move beside eq. (5) at its shortest duration under the same limits."""
+        from .parameters import Maneuver
+        from .planning import NominalTrajectory
+        from .plots.min_time import min_time_figure
+
+        move, plant = self.nominal.reference, self.nominal.plant
+        paper = NominalTrajectory(plant, Maneuver(move.move.r_init, move.move.r_final,
+                                                  move.t_i, move.t_i + move.paper_duration))
+        tables = []
+        for nominal, duration in ((self.nominal, move.duration), (paper, move.paper_duration)):
+            t = np.linspace(move.t_i, move.t_i + duration, 4001)
+            table = nominal.table(t)
+            table["t"] = t - move.t_i
+            tables.append(table)
+        labels = (f"{move.objective} ({move.duration:.4g} s)",
+                  f"eq. (5) ({move.paper_duration:.4g} s)")
+        return min_time_figure(tables[0], tables[1], move.limits.given(), labels)
 
     def _figure_3(self):
         from .plots.planning import figure_3

@@ -361,3 +361,21 @@ def test_c4_references_feed_the_designs(planned):
     summary = run_summary(run_scenario(Scenario("state", reference=move, t_end=8.0,
                                                 samples=401, x0=(0.82, 0, 0.02, 0))))
     assert summary["converged"]
+
+
+def test_plan_plot_draws_the_min_time_move_beside_eq_5(planned):
+    from bbtool.experiments import plan_table
+
+    move = planned["inward"]
+    fig = plan_table(PLANT, move, t_end=6.0, samples=101).figure()
+    axes = fig.get_axes()
+    assert len(axes) == 4
+    theta_axis = axes[1]
+    lines = {line.get_label(): line for line in theta_axis.get_lines()}
+    t = np.asarray(lines[next(k for k in lines if k.startswith("min-time"))].get_xdata())
+    assert t[-1] == pytest.approx(move.duration, rel=1e-9)
+    paper = lines[next(k for k in lines if k.startswith("eq. (5)"))]
+    assert np.asarray(paper.get_xdata())[-1] == pytest.approx(move.paper_duration, rel=1e-9)
+    active = np.asarray(lines["active limit"].get_ydata(), dtype=float)
+    assert np.nanmax(np.abs(active)) == pytest.approx(0.1, rel=1e-3)  # on the limit
+    assert theta_axis.get_ylim()[1] > 0.1  # the band beyond the limit is shown

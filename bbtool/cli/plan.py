@@ -47,7 +47,9 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "active limits, objective and solver figures; + fit_error [m] for --reference "
         "samples)",
     )
-    add_plot_option(parser, "save Figure 3 (approximate vs exact angle)")
+    add_plot_option(parser, "save Figure 3 (approximate vs exact angle); for --reference "
+                    "min-time: r*, theta*, theta*', tau* beside eq. (5) under the same "
+                    "limits, limits as bands, active arcs marked")
     add_reference_options(parser)
     parser.set_defaults(handler=run)
 
@@ -82,11 +84,15 @@ def run(args: argparse.Namespace) -> int:
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
     reference = resolve_reference(args, setup)
-    if args.exact or args.plot is not None:  # eq. (4): Figure 3 draws theta_exact too
+    planned_move = getattr(reference, "name", None) == "min-time"
+    if args.exact or (args.plot is not None and not planned_move):  # Figure 3 draws eq. (4)
         _import_from("exact", "exact_angle", "--exact" if args.exact else "--plot")
     if args.plot is not None:
         use_agg_backend()  # before bbtool.plots.planning can import pyplot
-        _import_from("plots.planning", "figure_3", "--plot")
+        if planned_move:  # the min-time move beside eq. (5), instead of Figure 3
+            _import_from("plots.min_time", "min_time_figure", "--plot")
+        else:
+            _import_from("plots.planning", "figure_3", "--plot")
     plan = plan_table(
         setup.plant, reference, t_end=setup.t_end, samples=args.samples, exact=args.exact
     )
