@@ -101,6 +101,9 @@ SPLIT_FRACTION = 0.25
 #: SLSQP iterations per solve.
 SLSQP_MAXITER = 60
 
+#: SLSQP's tolerance on the objective (the duration relative to its start value).
+SLSQP_FTOL = 1e-11
+
 #: The refinement stops when the duration changes by less than this fraction.
 DURATION_RTOL = 1e-3
 
@@ -627,7 +630,7 @@ def _slsqp(fun, x0, constraints, bounds=None, maxiter=SLSQP_MAXITER):
     with warnings.catch_warnings(), np.errstate(invalid="ignore"):
         warnings.simplefilter("ignore")
         return minimize(fun, x0, jac=True, method="SLSQP", constraints=constraints,
-                        bounds=bounds, options={"maxiter": maxiter, "ftol": 1e-12})
+                        bounds=bounds, options={"maxiter": maxiter, "ftol": SLSQP_FTOL})
 
 
 def _solve_min_time(program: _Program, c0, duration0):

@@ -196,10 +196,11 @@ def test_every_study_takes_the_reference_options(capsys, study):
     assert code == 2 and "class C^4" in err and "only C^2" in err
 
 
-def test_compare_follows_the_users_reference(tmp_path, capsys):
+def test_the_studies_follow_the_users_reference(tmp_path, capsys):
     config = tmp_path / "c.toml"
     config.write_text('[reference]\nreference = "harmonic"\n')
-    # the LQR design refuses a reference that keeps moving: compare used the harmonic one
-    for extra in (["--reference", "harmonic"], ["--config", config]):
-        code, _, err = run(capsys, "compare", "--controller", "state", "--r-init", 0.5, *extra)
+    # the LQR design refuses a reference that keeps moving: the study used the harmonic one
+    for argv in (["compare", "--reference", "harmonic"],
+                 ["montecarlo", "--design", "lqr", "--config", config]):
+        code, _, err = run(capsys, *argv, "--controller", "state", "--r-init", 0.5)
         assert code == 2 and "keeps moving" in err
