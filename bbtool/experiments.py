@@ -368,11 +368,14 @@ def plan_summary(table: Mapping[str, np.ndarray], nominal=None, t_end=None) -> d
 
 def reference_summary(reference) -> dict[str, float]:
     """The reference-specific keys of ``plan --json``: ``duration``, ``paper_duration``
-    [s] of an optimal move, ``fit_error`` [m] of a sampled reference."""
+    [s] of a min-time move (with ``objective``, ``limits``, ``maxima``, ``active_limits``,
+    ``continuity`` and ``solver``, see :func:`bbtool.min_time.move_summary`), ``fit_error``
+    [m] of a sampled reference."""
     summary = {}
-    if getattr(reference, "name", None) == "optimal":
-        summary["duration"] = float(reference.duration)
-        summary["paper_duration"] = float(reference.paper_duration)
+    if getattr(reference, "name", None) == "min-time":
+        from .min_time import move_summary
+
+        summary.update(move_summary(reference))
     if getattr(reference, "name", None) == "samples":
         summary["fit_error"] = float(reference.fit_error)
     return summary
@@ -441,7 +444,34 @@ class PlanTable(_AlongNominal):
         return "theta_exact" in self.table
 
     def _drawers(self):
+        if getattr(self.nominal.reference, "name", None) == "min-time":
+            return {"min_time": self._min_time_figure}
         return {"figure3": self._figure_3}
+
+    def figure(self, name: str | None = None):
+        """The figure ``--plot`` saves: Figure 3, or for a min-time move ``min_time``."""
+        if name is None and "min_time" in self._drawers():
+            name = "min_time"
+        return super().figure(name)
+
+    def _min_time_figure(self):
+        """The planned move beside eq. (5) at its shortest duration under the same limits."""
+        from .parameters import Maneuver
+        from .planning import NominalTrajectory
+        from .plots.min_time import min_time_figure
+
+        move, plant = self.nominal.reference, self.nominal.plant
+        paper = NominalTrajectory(plant, Maneuver(move.move.r_init, move.move.r_final,
+                                                  move.t_i, move.t_i + move.paper_duration))
+        tables = []
+        for nominal, duration in ((self.nominal, move.duration), (paper, move.paper_duration)):
+            t = np.linspace(move.t_i, move.t_i + duration, 4001)
+            table = nominal.table(t)
+            table["t"] = t - move.t_i
+            tables.append(table)
+        labels = (f"{move.objective} ({move.duration:.4g} s)",
+                  f"eq. (5) ({move.paper_duration:.4g} s)")
+        return min_time_figure(tables[0], tables[1], move.limits.given(), labels)
 
     def _figure_3(self):
         from .plots.planning import figure_3
@@ -525,7 +555,10 @@ def rank_columns(nominal, t: np.ndarray) -> tuple[dict[str, np.ndarray], Any, An
     """(CSV columns of ``bbtool rank``, controllability report, observability report) of the
     Silverman-Meadows matrices of eq. (8) along a nominal, at the times ``t`` [s]."""
     from .ltv import BallBeamLTV, linearization_entries
+    from .references import require_continuity
     from .silverman import controllability_report, observability_report
+
+    require_continuity(nominal.reference, "the Silverman-Meadows rank test of eq. (8)")
 
     # extreme parameters can overflow A(t), b(t): say so in their terms, not the matrices'
     ensure_finite({"t": t, **linearization_entries(nominal, t)}, "rank: the linearization eq. (8)")

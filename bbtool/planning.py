@@ -123,7 +123,7 @@ class RestToRest(Reference):
         End points, window and (``smoothness``) the member of the psi family of eq. (5).
     psi : Polynomial, optional
         Another psi in s (psi(0) = 0, psi(1) = 1), e.g. the optimized one of
-        :class:`bbtool.optimal.OptimalMove`; then ``maneuver`` attribute is set by the
+        :class:`bbtool.min_time.MinTimeMove`; then ``maneuver`` attribute is set by the
         subclass (eq. (4) is solved for eq. (5)'s family only).
     """
 
@@ -134,6 +134,9 @@ class RestToRest(Reference):
         # that psi is eq. (5)'s family, which eq. (4) relies on (None for another psi)
         self.move = self.maneuver = maneuver
         self.t_i, self.t_f = maneuver.t_i, maneuver.t_f
+        # eq. (5): psi^(1..4)(0) = 0 (C^4 at t_i); the family member n: C^n at both ends
+        if psi is None:
+            self.continuity = 4 if maneuver.smoothness is None else int(maneuver.smoothness)
         self.psi = psi_polynomial(maneuver.smoothness) if psi is None else psi
         # psi is evaluated about s = 0 on the first half of the window and, as
         # psi(1 + u) - 1, about s = 1 on the second: the large coefficients of eq. (5)
@@ -283,7 +286,7 @@ class NominalTrajectory:
     maneuver : Maneuver or Reference
         A :class:`~bbtool.parameters.Maneuver` (the paper's rest-to-rest move of eq. (5))
         or any ball reference r*(t) of :mod:`bbtool.references` (waypoints, harmonic,
-        samples, optimal, or your own :class:`~bbtool.references.Reference`).
+        samples, min-time, or your own :class:`~bbtool.references.Reference`).
 
     Attributes
     ----------

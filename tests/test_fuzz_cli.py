@@ -385,7 +385,8 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
             return [repr(rng.uniform(-0.05, 0.05)), repr(rng.uniform(-0.05, 0.05))]
         return [_bad_number(rng), rng.choice(["0.01", ""])][: rng.choice([2, 2, 1])]
     if dest == "reference" and not bad:  # mostly the default: the others need more options
-        return [rng.choice(["rest", "rest", "rest", "waypoints", "harmonic", "samples", "optimal"])]
+        names = ["rest", "rest", "rest", "waypoints", "harmonic", "samples", "min-time"]
+        return [rng.choice(names)]
 
     if dest in FIRMWARE_VALUES:  # the sampled-data firmware (bbtool.rig_observer)
         good, wrong = FIRMWARE_VALUES[dest]
@@ -420,7 +421,7 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
                 "theta_dot_max": (0.2, 2.0), "tau_max": (1.2, 3.0)}[dest]
         return [_number(rng, *good)] if not bad else [_bad_number(rng)]
     if dest == "smoothness":
-        return [rng.choice(["1", "2", "4"])] if not bad else [rng.choice(["0", "-1", "2.5", "x"])]
+        return [rng.choice(["4", "5", "8"])] if not bad else [rng.choice(["0", "-1", "2.5", "x"])]
     if dest == "reference_file":
         if not bad:
             return ["ref.csv"]

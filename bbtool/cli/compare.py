@@ -18,6 +18,7 @@ from .common import (
     add_out_option,
     add_plot_option,
     add_pole_options,
+    add_reference_options,
     add_samples_option,
     add_weight_options,
     resolve_poles,
@@ -97,6 +98,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_out_option(parser, help="write the table as CSV.  One row per design")
     add_json_option(parser, "the rows of the table as a JSON list")
     add_plot_option(parser, "save the responses and the regions of attraction")
+    add_reference_options(parser)
     parser.set_defaults(handler=run, design="lqr")
 
 

@@ -20,6 +20,7 @@ from .common import (
     add_json_option,
     add_out_option,
     add_plot_option,
+    add_reference_options,
     add_samples_option,
     resolve_setup,
     run_on_backend,
@@ -93,6 +94,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "of the peak torque, the worst run",
     )
     add_plot_option(parser, "save the band of r(t) and a histogram of errors")
+    add_reference_options(parser)
     add_backend_options(parser, chunk_size=CHUNK_SIZE)
     parser.set_defaults(handler=run)
 
