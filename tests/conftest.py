@@ -6,14 +6,22 @@ derivatives of the polynomial r*(t) only at the end.  They share no code with bb
 Taylor-series propagation, and they are fast.
 """
 
+import os
 from functools import lru_cache
 
 import numpy as np
 import pytest
 import sympy as sp
+from hypothesis import settings
 
 from bbtool.parameters import Maneuver, PlantParameters
 from bbtool.planning import NominalTrajectory
+
+# Property tests draw the same examples on every run (so the suite's time and verdict do not
+# depend on the run); HYPOTHESIS_PROFILE=explore draws fresh random examples instead.
+settings.register_profile("derandomized", derandomize=True, database=None)
+settings.register_profile("explore")
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "derandomized"))
 
 T_SYM = sp.symbols("t", real=True)
 _R, _U, _TH, _TAU = (sp.Function(name)(T_SYM) for name in ("R", "U", "Theta", "Tau"))
