@@ -37,8 +37,9 @@ def design():
     return nominal, StateFeedback(nominal)
 
 
-def reference_run(nominal, feedback, actual, rig, input_times, U):
-    """tau = clip(tau* - k(t) (x_meas - x*), tau_max) + d on the actual plant, by hand."""
+def reference_run(nominal, feedback, actual, rig, input_times, U, samples):
+    """tau = clip(tau* - k(t) (x_meas - x*), tau_max) + d on the actual plant, by hand,
+    sampled at the times ``samples`` [s]."""
     m, R, J, JB, g = actual.m, actual.R, actual.J, actual.J_B, actual.g
     limit = math.inf if rig.tau_max is None else rig.tau_max
 
@@ -58,10 +59,17 @@ def reference_run(nominal, feedback, actual, rig, input_times, U):
         return [rd, r_dd, thd, th_dd]
 
     sol = solve_ivp(
-        rhs, (0.0, T[-1]), X0, t_eval=T, rtol=1e-10, atol=1e-12, max_step=rig.noise_dt
+        rhs, (0.0, samples[-1]), X0, t_eval=samples, rtol=1e-10, atol=1e-12, max_step=rig.noise_dt
     )
     return sol.y
 
+
+# Every 5 ms knot of the interpolated noise is a kink that the adaptive integrators (the
+# reference's and bb.simulate's) cross in rejected steps, so a noisy run costs far more per
+# second than a smooth one.  Its comparison runs over the first 3 s: the saturation acts
+# before 1 s and the largest deviation from the reference is reached before 2.5 s, so the
+# maxima checked below are those of the full 6 s run.
+HORIZONS = {"noise+mismatch+saturation": 3.0}
 
 RIGS = {
     "mismatch+saturation+disturbance": Rig(
@@ -85,15 +93,16 @@ RIGS = {
 def test_rig_loop_matches_a_hand_written_loop(design, name):
     nominal, feedback = design
     rig = RIGS[name]
+    samples = T[T <= HORIZONS.get(name, T[-1])]
     loop = rig_loop(nominal, rig, "state", feedback)
     assert list(loop.input_labels) == list(EXOGENOUS_INPUTS)
-    times, U = exogenous_inputs(rig, T[-1])
-    expected = reference_run(nominal, feedback, rig.actual, rig, times, U)
-    resp = bb.simulate(loop, T, X0, inputs=U, input_times=times)
+    times, U = exogenous_inputs(rig, samples[-1])
+    expected = reference_run(nominal, feedback, rig.actual, rig, times, U, samples)
+    resp = bb.simulate(loop, samples, X0, inputs=U, input_times=times)
     assert not resp.diverged
     assert np.max(np.abs(expected[0])) < 2.0  # bounded: a meaningful comparison
     assert np.max(np.abs(resp.states[:4] - expected)) < 1e-5
-    grid = simulate_on_grid(loop, T, X0[None], times, U.T, output_names=("r", "theta"))
+    grid = simulate_on_grid(loop, samples, X0[None], times, U.T, output_names=("r", "theta"))
     # RK4 with 5 ms steps: a saturation kink inside a step costs it some accuracy
     assert np.max(np.abs(grid.outputs[0, 0] - expected[0])) < 3e-5
     assert np.max(np.abs(grid.outputs[0, 1] - expected[2])) < 3e-5
