@@ -201,7 +201,10 @@ def test_a_members_result_does_not_depend_on_its_batch(setup, which, steps):
     whole = simulate_batch(loop, T, X0, steps=steps)
     if which == "state":
         assert whole.diverged[5] and not whole.diverged[0]
-    for members in ([5], [0], [3, 5, 0], list(range(23, 1, -3)), [7, 7, 2]):
+    # alone: the diverging member and a converging one; then one shuffled batch of half the
+    # size holding the diverging member between two others, members in reverse order and a
+    # member twice (each call costs as much as the whole batch: the steps, not the members)
+    for members in ([5], [0], [23, 20, 17, 14, 11, 8, 3, 5, 0, 7, 7, 2]):
         part = simulate_batch(loop, T, X0[members], steps=steps)
         for a, i in enumerate(members):
             assert np.array_equal(part.states[a], whole.states[i], equal_nan=True)
