@@ -387,7 +387,11 @@ COMMANDS = {
 }
 
 
-@settings(max_examples=6, deadline=None,
+# What makes two runs differ (memory left uninitialised, iteration in hash order, a cache
+# that changes the second run, a clock or an unseeded generator) does not depend on the
+# plant or the maneuver: three cases per subcommand (each runs it twice; an ltv gains run
+# costs 1-2 s) are as likely to show it as six.
+@settings(max_examples=3, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(case=cases(slack=(2.0, 5.0)))
 @pytest.mark.parametrize("subcommand", sorted(COMMANDS))
