@@ -19,9 +19,11 @@ from bbtool.convergence import CRITERION_TEXT
 CRITERION_MARK = "|r - r*| <= 5 mm"
 
 #: Options whose text says what *this* subcommand writes or prints (the same spelling,
-#: different contents), and atlas's --r-final, which is a grid of final positions there.
+#: different contents), atlas's --r-final, which is a grid of final positions there, and
+#: plan's --exact, which adds the exact columns to the plan rather than planning along it,
+#: and export's --sample-time, required there.
 PER_COMMAND = {"--out", "--json", "--plot", "-h"}
-REDEFINED = {("atlas", "--r-final")}
+REDEFINED = {("atlas", "--r-final"), ("plan", "--exact"), ("export", "--sample-time")}
 
 #: The closed-loop subcommands, whose help states the convergence criterion (once).
 CLOSED_LOOP = {"simulate", "reproduce", "sweep", "atlas", "montecarlo", "compare"}
@@ -80,7 +82,8 @@ def test_the_per_command_options_share_their_spelling():
     for flag, metavars in (("--json", {None}), ("--plot", {"F.png"}), ("--out", {"F.csv"})):
         for name, parser in SUBPARSERS.items():
             action = _options(parser).get(flag)
-            if action is None or (name, flag) == ("reproduce", "--out"):  # a directory
+            if action is None or (name, flag) in {("reproduce", "--out"), ("export", "--out")}:
+                # a directory
                 continue
             assert action.metavar in metavars, (name, flag, action.metavar)
             assert action.help and action.help[0].islower(), (name, flag)
@@ -225,3 +228,20 @@ def test_compare_takes_dx0_and_refuses_it_with_x0(capsys):
                           "0", "0")
     assert code == 2 and out == ""
     assert re.search(r"argument --dx0: not allowed with argument --x0", err), err
+
+
+@pytest.mark.parametrize("name", sorted(SUBPARSERS))
+def test_help_names_every_option_and_help_all_gives_every_text(name, monkeypatch):
+    """A group that --help lists by name alone loses no option; --help-all has every text."""
+    monkeypatch.setenv("COLUMNS", "80")
+    parser = SUBPARSERS[name]
+    short, full = parser.format_help(), parser.format_full_help()
+    for action in parser._actions:
+        if action.help in (None, argparse.SUPPRESS):
+            continue
+        flag = max(action.option_strings, key=len) if action.option_strings else action.dest
+        assert flag in short, (name, flag)
+        # argparse wraps the help (also after a hyphen): compare without the white space
+        expanded = action.help % {"default": action.default, "prog": parser.prog}
+        assert "".join(expanded.split()) in "".join(full.split()), (name, flag)
+    assert max(len(line) for line in short.splitlines()) <= 80

@@ -86,6 +86,50 @@ class HelpFormatter(argparse.HelpFormatter):
         return first_sentence(super()._expand_help(action), stop="")
 
 
+#: ``--help`` fits on a screen of this many lines.
+HELP_LINES = 80
+#: The option groups that ``--help`` lists by name alone when the whole text would not fit
+#: (title prefixes, the first listed first): the plant's and the rig's parameters keep the
+#: paper's values unless asked, the LQR weights and the firmware serve one design or loop.
+COMPACT_GROUPS = ("plant and maneuver", "real rig", "weights of", "rig firmware", "reference")
+
+
+def _option_usage(action: argparse.Action) -> str:
+    """An option as it is written, e.g. ``--m KG`` or ``--waypoints T R ...``."""
+    flag = max(action.option_strings, key=len)
+    if action.nargs == 0:
+        return flag
+    metavar = action.metavar or action.dest.upper()
+    if isinstance(metavar, tuple):
+        return " ".join((flag, *metavar))
+    if action.nargs in ("+", "*"):
+        return f"{flag} {metavar} ..."
+    return f"{flag} {metavar}"
+
+
+def _names_block(names: Sequence[str], width: int) -> str:
+    """``names`` two spaces apart in lines of at most ``width`` columns, indented by 2."""
+    lines: list[str] = []
+    for name in names:
+        if lines and len(lines[-1]) + 2 + len(name) <= width:
+            lines[-1] += "  " + name
+        else:
+            lines.append("  " + name)
+    return "\n".join(lines) + "\n"
+
+
+class _HelpAll(argparse.Action):
+    """``--help-all``: the help with every option's text whole, then exit."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS,
+                 help=None):  # noqa: A002 - argparse's keyword
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser._print_message(parser.format_full_help(), sys.stdout)
+        parser.exit()
+
+
 class _Parser(argparse.ArgumentParser):
     """ArgumentParser that raises UsageError instead of printing usage and exiting.
 
@@ -100,9 +144,37 @@ class _Parser(argparse.ArgumentParser):
         kwargs.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kwargs)
         self._negative_number_matcher = _NEGATIVE_NUMBER
+        if self.add_help:
+            self.add_argument("--help-all", action=_HelpAll,
+                              help="show the help with every option's text whole, and exit")
 
     def format_help(self) -> str:
-        # argparse's format_help, with the descriptions cut and a short usage line
+        """argparse's help with the descriptions cut and a short usage line, on one screen.
+
+        Where the whole text would run past :data:`HELP_LINES` lines, the option groups of
+        :data:`COMPACT_GROUPS` (in that order, as many as needed) list their options'
+        names alone; ``--help-all`` prints every text (:meth:`format_full_help`).
+        """
+        compact: list[str] = []
+        text = self._help_text(compact)
+        present = [g.title for g in self._action_groups if g.title and g._group_actions]
+        for prefix in COMPACT_GROUPS:
+            if text.count("\n") <= HELP_LINES:
+                break
+            compact += [title for title in present if title.startswith(prefix)]
+            text = self._help_text(compact)
+        return text
+
+    def format_full_help(self) -> str:
+        """Every option's help text whole (``--help-all``): argparse's own formatter."""
+        formatter_class = self.formatter_class
+        self.formatter_class = argparse.HelpFormatter
+        try:
+            return super().format_help()
+        finally:
+            self.formatter_class = formatter_class
+
+    def _help_text(self, compact: Sequence[str]) -> str:
         formatter = self._get_formatter()
         usage = self.usage
         if usage is None and len(self._actions) > _FULL_USAGE_OPTIONS:
@@ -111,8 +183,15 @@ class _Parser(argparse.ArgumentParser):
         formatter.add_text(first_sentence(self.description))
         for group in self._action_groups:
             formatter.start_section(group.title)
-            formatter.add_arguments(group._group_actions)
+            if group.title in compact:  # the options' names, never broken across lines
+                names = [_option_usage(a) for a in group._group_actions]
+                formatter._add_item(_names_block, [names, formatter._width - 2])
+            else:
+                formatter.add_arguments(group._group_actions)
             formatter.end_section()
+        if compact:
+            formatter.add_text(f"(Groups listed by name alone: '{self.prog} --help-all' "
+                               "gives every option's text.)")
         formatter.add_text(self.epilog)
         return formatter.format_help()
 
@@ -916,7 +995,7 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
         choices=OBJECTIVE_CHOICES,
         default=None,
         metavar="NAME",
-        help="min-time (default)|min-peak-angle|min-effort, for --reference min-time.  "
+        help="min-time (default)|min-peak-angle|min-effort.  For --reference min-time; "
         "min-time: the duration is planned (--t-f refused); min-peak-angle: least max "
         "|theta*|, min-effort: least integral of (tau* - m g r*)^2, over the duration "
         "--t-f - --t-i, within the limits",
@@ -932,9 +1011,9 @@ def add_exact_option(parser: argparse.ArgumentParser, group=None) -> None:
     (group or parser).add_argument(
         "--exact",
         action="store_true",
-        help="plan, linearize, design and simulate along the exact nominal of eq. (2) "
-        "(theta* with the centripetal term, tau* from the second row; any reference) "
-        "instead of the approximate one of eq. (6)-(7)",
+        help="along the exact nominal of eq. (2).  Plan, linearize, design and simulate "
+        "along it (theta* with the centripetal term, tau* from the second row; any "
+        "reference) instead of the approximate one of eq. (6)-(7)",
     )
 
 

@@ -13,7 +13,7 @@ from .common import (
     UsageError,
     add_controller_option,
     add_design_options,
-    add_initial_state_options,
+    add_initial_states,
     add_json_option,
     add_reference_options,
     add_samples_option,
@@ -61,25 +61,14 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
                         "largest torque difference against double over the maneuver and "
                         "its effect on the closed loop")
     add_controller_option(parser)
-    add_initial_state_options(
-        parser, "x0",
-        "plant initial state of the closed-loop run behind the reported figures and the "
-        "JSON check (default: as simulate)",
-        "the same as a deviation x(0) - x*(0) (not with --x0)",
-    )
-    add_initial_state_options(
-        parser, "xhat0",
-        "observer's initial estimate, absolute, output feedback only (default x*(0)); "
-        "bb_init starts the observer there",
-        "the same as a deviation x_hat(0) - x*(0) (not with --xhat0)",
-    )
+    add_initial_states(parser)  # the closed-loop run behind the figures and the JSON check
     add_design_options(parser)
     add_integral_option(parser)
     add_sample_time_option(parser)
     for action in parser._actions:  # the same option as simulate's, required here
         if action.dest == "sample_time":
-            action.help = ("period TS [s] of the exported controller, as in simulate "
-                           "--sample-time (required; 0 < TS < t_end)")
+            action.help = ("period [s] of the exported controller (required).  As in "
+                           "simulate --sample-time; 0 < period < t_end")
     add_rig_options(parser)
     add_samples_option(parser)
     add_json_option(parser, "print the reported figures as JSON")

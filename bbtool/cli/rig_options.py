@@ -27,6 +27,10 @@ ACTUAL_OPTIONS = (
 seed_value = integer_at_least(0)
 
 
+#: argparse type of ``--delay``: a whole number of samples, 0 or more (one for every parser).
+_SAMPLE_COUNT = integer_at_least(0)
+
+
 def add_rig_options(parser: argparse.ArgumentParser) -> None:
     """``--actual-*``, ``--tau-max``, ``--noise-std``, ``--noise-dt``, ``--seed``,
     ``--tau-dist``, ``--tau-dist-time``."""
@@ -101,41 +105,44 @@ def add_firmware_options(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument(
         "--measure", nargs="+", choices=("r", "theta"), default=None, metavar="SIGNAL",
-        help="the signals the observer reads: r (the paper; default) or r theta (the ball "
-        "position and the beam angle of an encoder)",
+        help="r (default)|r theta: what the observer reads.  r: the ball position (the "
+        "paper); r theta: also the beam angle of an encoder",
     )
     group.add_argument(
         "--disturbance-observer", action="store_true",
-        help="estimate a constant torque disturbance (or model error) as a fifth observer "
-        "state and feed it forward (observer-based integral action); any design, either "
-        "--measure",
+        help="estimate and cancel a constant torque disturbance.  It (or a model error) is "
+        "a fifth observer state, fed forward (observer-based integral action); any design, "
+        "either --measure",
     )
     group.add_argument(
         "--disturbance-pole", type=finite_float, default=None, metavar="P",
-        help="the disturbance state's observer pole [1/s] (negative; --design paper, ltv; "
-        "default -3)",
+        help="disturbance state's observer pole [1/s] (default -3).  Negative; --design "
+        "paper, ltv",
     )
     group.add_argument(
         "--kalman-wd", type=finite_float, default=None, metavar="WD",
-        help="--design lqr: intensity of the disturbance's random walk in the Kalman-Bucy "
-        "filter [(N m)^2/s] (> 0; default 1)",
+        help="lqr: disturbance random-walk intensity (default 1).  In the Kalman-Bucy "
+        "filter of --design lqr, in (N m)^2/s, > 0",
     )
     group.add_argument(
         "--angle-noise-std", type=finite_float, default=0.0, metavar="RAD",
-        help="standard deviation of white noise on the measured beam angle [rad] (default 0)",
+        help="std of the noise on the measured theta [rad] (default 0).  White noise on "
+        "the beam angle the encoder reads",
     )
     group.add_argument(
         "--angle-resolution", type=finite_float, default=0.0, metavar="RAD",
-        help="resolution of the angle encoder [rad], e.g. 0.0015339808 = 2 pi / 4096 "
-        "(default 0: none)",
+        help="angle encoder resolution [rad] (default 0: none).  E.g. 0.0015339808 = "
+        "2 pi / 4096",
     )
     group.add_argument(
-        "--tau-resolution", type=finite_float, default=0.0, metavar="NM",
-        help="resolution of the actuator's torque command [N m] (default 0: none)",
+        "--tau-resolution", type=finite_float, default=0.0, metavar="N_M",
+        help="torque command resolution [N m] (default 0: none).  The actuator's "
+        "quantization",
     )
     group.add_argument(
-        "--delay", type=integer_at_least(0), default=0, metavar="N",
-        help="tau_k is computed from the measurement of sample k - N (default 0)",
+        "--delay", type=_SAMPLE_COUNT, default=0, metavar="N",
+        help="samples of delay (default 0).  tau_k is computed from the measurement of "
+        "sample k - N",
     )
 
 
