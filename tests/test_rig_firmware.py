@@ -28,6 +28,8 @@ from bbtool.rig_observer import (
 )
 from bbtool.sampled import SampledLaw, simulate_sampled
 
+from .test_sampled import held_torque_interval
+
 NOMINAL = bb.Scenario().nominal()
 P = NOMINAL.plant
 TWO = ("r", "theta")
@@ -160,27 +162,7 @@ def test_disturbance_estimate_converges_to_a_constant_torque(design, measure, ts
 
 
 # -- delay and quantization against a loop written out here -------------------------------
-def plant_interval(x, tau, plant, ts, substeps):
-    """Eq. (2) over one sample interval under a held torque, RK4 typed out."""
-    m, g, J, JB, R = plant.m, plant.g, plant.J, plant.J_B, plant.R
-    h = ts / substeps
-
-    def f(s):
-        r, rd, th, thd = s
-        return np.array([
-            rd,
-            (m * r * thd**2 - m * g * math.sin(th)) / (m + JB / R**2),
-            thd,
-            (tau - 2 * m * r * rd * thd - m * g * r * math.cos(th)) / (m * r**2 + J + JB),
-        ])
-
-    for _ in range(substeps):
-        a = f(x)
-        b = f(x + 0.5 * h * a)
-        c = f(x + 0.5 * h * b)
-        d = f(x + h * c)
-        x = x + h / 6 * (a + 2 * b + 2 * c + d)
-    return x
+plant_interval = held_torque_interval  # eq. (2) over one held interval, RK4 by hand
 
 
 def quantized(value, step):
