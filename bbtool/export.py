@@ -144,6 +144,17 @@ class ControllerExport:
         How the code computes a sample's row: read the tables at Ts, or evaluate the
         piecewise polynomials ``polynomials`` (:class:`PolynomialTable`) at t_k = k Ts
         (the rest row after the last sample in both forms).
+    firmware : bool
+        The rig's firmware loop (:meth:`bbtool.sampled.SampledLaw.step`): the observer of
+        :mod:`bbtool.rig_observer` (its H(t_k) a table at the ticks, so no polynomial
+        form), a delay line of ``delay`` samples, the actuator's quantization.
+    observed : tuple of str
+        The outputs the firmware's observer reads, in the order (r, theta) (empty: no
+        observer); columns h<i>_<name>, i = 1 .. observer_states.
+    disturbance : bool
+        The extended-state disturbance observer: a fifth estimate d_hat [N m], fed forward.
+    tau_resolution : float
+        The actuator's resolution [N m] the command is rounded to (0: none).
     """
 
     controller: str
@@ -162,6 +173,10 @@ class ControllerExport:
     description: str = ""
     form: str = "table"
     polynomials: tuple = field(repr=False, default=())
+    firmware: bool = False
+    observed: tuple = ()
+    disturbance: bool = False
+    tau_resolution: float = 0.0
 
     @property
     def output(self) -> bool:
@@ -169,7 +184,17 @@ class ControllerExport:
 
     @property
     def observer_states(self) -> int:
+        if self.firmware:
+            return (5 if self.disturbance else 4) if self.observed else 0
         return 4 if self.output else 0
+
+    @property
+    def delay_width(self) -> int:
+        """Entries of one slot of the delay line: the measured deviations the law reads
+        (the state's four for state feedback, the measured outputs' for output feedback)
+        and the observer's predicted outputs C x_hat_delta."""
+        signals = len(STATE_SIGNALS) if not self.output else len(self.measured)
+        return signals + len(self.observed)
 
     def row(self, k: int) -> np.ndarray:
         """The row that tick k reads (rest row after the table)."""
@@ -325,7 +350,8 @@ def _check_measured(controller: str, measured, integral: bool) -> tuple:
     if measured != ("r",):
         # The observer of section 4.2 measures r; other outputs need their H(t) design.
         raise ExportError(
-            f"output feedback measures r only (section 4.2), got {' '.join(measured) or 'nothing'}"
+            f"the observer of section 4.2 measures r only, got {' '.join(measured) or 'nothing'}"
+            " (for the angle too, export a scenario with measure r theta: --measure r theta)"
         )
     if integral and "r" not in measured:
         raise ExportError("integral action integrates r - r*: r must be measured")
@@ -333,7 +359,7 @@ def _check_measured(controller: str, measured, integral: bool) -> tuple:
 
 
 def controller_export(
-    scenario, sample_time, *, measured: Sequence[str] | None = None, delay: int = 0,
+    scenario, sample_time, *, measured: Sequence[str] | None = None, delay: int | None = None,
     check_holds: bool = True,
 ) -> ControllerExport:
     """The tables of the sampled-data controller of a scenario at period Ts.
@@ -347,11 +373,17 @@ def controller_export(
         Ts [s], 0 < Ts < t_end.
     measured : sequence of str, optional
         The order of y: the state for state feedback; the measured outputs for output
-        feedback (default and today the only choice: ("r",)).
-    delay : int
-        Samples of delay of the loop; only 0 (none) exists today.
+        feedback (default: ``scenario.measure``, ("r",) or ("r", "theta")).
+    delay : int, optional
+        Samples of delay of the loop; must be the rig's (``scenario.rig.delay``, default).
     check_holds : bool
-        Refuse a Ts the design cannot hold (:func:`check_sample_time_holds`).
+        Refuse a Ts the design cannot hold (:func:`check_sample_time_holds`; the paper's
+        loop only: the firmware loop's delay line and disturbance state are not in the
+        frozen-time check).
+
+    A scenario of the rig's firmware (``scenario.firmware``: two outputs, the disturbance
+    observer, delay or quantization) gives the export of
+    :meth:`bbtool.sampled.SampledLaw.step` (:func:`_firmware_export`).
 
     Raises
     ------
@@ -365,10 +397,13 @@ def controller_export(
     from .sampled import SampledLaw, check_sample_time, sampled_initial_state
 
     ts = check_sample_time(sample_time, scenario.t_end)
-    if isinstance(delay, bool) or not isinstance(delay, int) or delay != 0:
+    rig_delay = (scenario.rig or Rig()).delay
+    if delay is not None and (isinstance(delay, bool) or not isinstance(delay, int)
+                              or delay != rig_delay):
         raise ExportError(
-            f"delay must be 0 samples: the sampled controller has no delay line yet, got {delay!r}"
+            f"delay must be the rig's delay of {rig_delay} samples (--delay), got {delay!r}"
         )
+    delay = rig_delay
     reference = scenario.window if scenario.reference is not None else None
     if reference is not None and not getattr(reference, "rest_after", True):
         raise ExportError(
@@ -377,6 +412,8 @@ def controller_export(
             "(use a reference at rest after t_f: rest, waypoints, samples or optimal)"
         )
     law = SampledLaw(scenario)
+    if law.extended:
+        return _firmware_export(scenario, law, ts, measured)
     measured = _check_measured(scenario.controller, measured, law.integral)
     nominal_columns = _nominal_columns(law.output, measured)
     nominal_indices = [NOMINAL_COLUMNS.index(c) for c in nominal_columns]
@@ -425,6 +462,123 @@ def controller_export(
     return export
 
 
+def _firmware_columns(law) -> tuple:
+    """The columns of a firmware row: the nominal the law reads, the gains, H(t_k) (one
+    column h<i>_<name> per observer state i and measured output) and A(t), b(t)."""
+    if law.output:
+        nominal = tuple(REFERENCE_OF[name] for name in law.measure) + ("tau_ref",)
+    else:
+        nominal = NOMINAL_COLUMNS
+    names = ["k1", "k2", "k3", "k4"] + (["k_I"] if law.integral else [])
+    if law.observing:
+        for name in law.measure:
+            names += [f"h{i}_{name}" for i in range(1, law.n_observer + 1)]
+        names += list(ENTRY_COLUMNS)
+    return nominal, tuple(names)
+
+
+def _rest_observer_gains(scenario, law, t_rest: float) -> np.ndarray:
+    """H (n, p) of the firmware's observer at the final rest point: the frozen-time
+    placement there (designs paper, ltv) or the stationary Kalman-Bucy filter of the rest
+    (lqr: H = P C_o^T V^{-1}, P of the algebraic Riccati equation with A_o at rest)."""
+    from .rig_observer import observer_pair, output_matrix, rig_observer_gains
+
+    if scenario.design != "lqr":
+        return rig_observer_gains(scenario, law.nominal, np.array([t_rest]))[0]
+    from scipy.linalg import solve_continuous_are
+
+    from .lqr import KalmanWeights
+
+    weights = scenario.kalman_weights or KalmanWeights()
+    p = len(law.measure)
+    w = tuple(weights.w) + ((weights.disturbance_intensity,) if law.disturbance else ())
+    v = np.asarray(weights.channels(p), dtype=float)
+    A = observer_pair(law.entries(t_rest), law.disturbance)[0][0]
+    C = output_matrix(law.measure, law.n_observer)
+    try:
+        P = solve_continuous_are(A.T, C.T, np.diag(w), np.diag(v))
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ExportError(f"the observer has no stationary Kalman-Bucy filter at the final "
+                          f"rest point ({exc}); choose other --kalman-w/--kalman-v") from None
+    return P @ C.T @ np.diag(1.0 / v)
+
+
+def _firmware_row(law, t: float, nominal_indices, H) -> list:
+    """The numbers SampledLaw.step reads at t (H: the observer gains of that tick)."""
+    nominal = law.nominal.outputs(t)
+    row = [float(nominal[i]) for i in nominal_indices]
+    row += law.gains(t).tolist()
+    if law.observing:
+        row += np.asarray(H, dtype=float).T.ravel().tolist()  # column by column
+        row += law.entries(t).tolist()
+    return row
+
+
+def _firmware_export(scenario, law, ts: float, measured) -> ControllerExport:
+    """The export of the rig's firmware loop (:meth:`bbtool.sampled.SampledLaw.step`):
+    y = the state (state feedback) or the measured outputs in the order of
+    ``scenario.measure`` (output feedback), the delay line, the observer of
+    :mod:`bbtool.rig_observer` (its gains at the ticks, the very table the Python loop
+    reads), the disturbance estimate and the actuator's quantization.  The encoder's
+    quantization and the angle noise belong to the sensor: they are in y already."""
+    from .rig import Rig
+    from .sampled import sampled_initial_state
+
+    y_order = STATE_SIGNALS if not law.output else tuple(law.measure)
+    if measured is not None and tuple(measured) != y_order:
+        raise ExportError(f"y of this controller is {' '.join(y_order)} (--measure), "
+                          f"got {' '.join(measured) or 'nothing'}")
+    nominal_columns, gain_columns = _firmware_columns(law)
+    nominal_indices = [NOMINAL_COLUMNS.index(c) for c in nominal_columns]
+    columns = nominal_columns + gain_columns
+    times = tick_times(ts, scenario.t_end)
+    table_h = law.observer_table(ts, scenario.t_end) if law.observing else None
+    if table_h is not None and table_h.shape[0] != times.size:
+        raise ExportError("the observer's gain table does not cover the ticks")  # pragma: no cover
+    rows = np.array([_firmware_row(law, float(t), nominal_indices,
+                                   None if table_h is None else table_h[k])
+                     for k, t in enumerate(times)])
+    t_rest = max(float(scenario.t_end), float(scenario.window.t_f)) + 1.0
+    h_rest = _rest_observer_gains(scenario, law, t_rest) if law.observing else None
+    rest = np.array(_firmware_row(law, t_rest, nominal_indices, h_rest))
+    later = np.array(_firmware_row(law, t_rest + 100.0, nominal_indices, h_rest))
+    if not np.array_equal(rest, later):
+        raise ExportError(
+            "this design has no sampled form to export: its nominal or gains keep changing "
+            "after the maneuver, so there are no rest-point gains to hold the final position"
+        )
+    same_as_first = np.all(rows == rows[0], axis=1)
+    first = int(np.argmin(same_as_first)) if not same_as_first.all() else rows.shape[0]
+    same_as_rest = np.all(rows == rest, axis=1)
+    last = rows.shape[0]
+    while last > first and same_as_rest[last - 1]:
+        last -= 1
+    rig = scenario.rig or Rig()
+    estimate = sampled_initial_state(scenario, law)[4:4 + law.n_observer]
+    return ControllerExport(
+        controller=scenario.controller,
+        sample_time=ts,
+        ticks=int(times.size),
+        measured=y_order,
+        delay=int(law.delay),
+        integral=law.integral,
+        tau_max=None if rig.tau_max is None else float(rig.tau_max),
+        columns=columns,
+        first=first,
+        initial_row=rows[0].copy(),
+        table=rows[first:last].copy(),
+        rest_row=rest,
+        initial_estimate=np.asarray(estimate, dtype=float),
+        description=_describe(scenario, ts),
+        # the gains' and nominal's schedules; an observer's H(t_k) is a table at the ticks
+        polynomials=() if law.observing else _polynomials(law, nominal_indices, columns),
+        firmware=True,
+        observed=tuple(law.measure) if law.observing else (),
+        disturbance=law.disturbance,
+        tau_resolution=float(law.tau_resolution),
+    )
+
+
 def _polynomials(law, nominal_indices, columns) -> tuple:
     """The schedules behind the rows (the nominal's verified table, the gains, the observer
     gains and the entries of A, b) as :class:`PolynomialTable` of the export's columns."""
@@ -444,6 +598,13 @@ def _describe(scenario, ts: float) -> str:
     text = f"{kind[scenario.controller]}, {scenario.design} design"
     if scenario.integral_action:
         text += ", integral action"
+    if scenario.firmware:
+        rig = scenario.rig
+        text += f", measuring {' '.join(scenario.measure)}"
+        if scenario.disturbance_observer:
+            text += ", disturbance observer"
+        if rig is not None and rig.delay:
+            text += f", a delay of {rig.delay} sample{'s' if rig.delay != 1 else ''}"
     return f"{text}, {scenario.nominal().description}, Ts = {ts:g} s"
 
 
@@ -562,6 +723,8 @@ def step_program(export: ControllerExport) -> tuple[list, list]:
     updates : list of (state, expression)
         The next discrete states (``z``, ``xd0``..``xd3``), from this tick's values.
     """
+    if export.firmware:
+        return _firmware_program(export)
     col = {name: ("row", name) for name in export.columns}
     statements: list = []
     updates: list = []
@@ -615,6 +778,86 @@ def step_program(export: ControllerExport) -> tuple[list, list]:
     return statements, updates
 
 
+def _firmware_program(export: ControllerExport) -> tuple[list, list]:
+    """One tick of :meth:`bbtool.sampled.SampledLaw.step` as (statements, updates).
+
+    Besides the statements of :func:`step_program`: ``("fill", None)`` fills every slot
+    of the delay line with this sample's entries at the first call (before the first
+    measurement reaches the law it sees that measurement), ``("quantize", "tau")`` rounds
+    the command to the actuator's resolution (ties to even).  The delay line's slots are
+    the states ``dl<slot>_<entry>`` (oldest first); the law reads slot 0 and the line
+    shifts by one at each sample.
+    """
+    from .rig_observer import MEASURED_SIGNALS
+
+    col = {name: ("row", name) for name in export.columns}
+    statements: list = []
+    updates: list = []
+    signals = STATE_SIGNALS if not export.output else export.measured
+    current = []  # this sample's entries, in the order of a delay slot
+    for i, name in enumerate(signals):
+        statements.append((f"v{i}", ("-", ("y", i), col[REFERENCE_OF[name]])))
+        current.append(("var", f"v{i}"))
+    current += [("var", f"xd{MEASURED_SIGNALS[name]}") for name in export.observed]
+    width, n = len(current), export.delay
+    if n:
+        statements.append(("fill", None))
+        delayed = [("var", f"dl0_{j}") for j in range(width)]
+    else:
+        delayed = current
+    deviation = {name: delayed[i] for i, name in enumerate(signals)}
+    if export.output:
+        errors = [("var", f"xd{j}") for j in range(4)]
+    else:
+        errors = [deviation[name] for name in STATE_SIGNALS]
+    terms = [_mul(col[f"k{i + 1}"], errors[i]) for i in range(4)]
+    if export.integral:
+        terms.append(_mul(col["k_I"], ("var", "z")))
+    if export.disturbance:
+        terms.append(("var", "xd4"))  # the estimated disturbance, fed forward
+    statements.append(("correction", _sum(terms)))
+    statements.append(("tau", ("-", col["tau_ref"], ("var", "correction"))))
+    if export.tau_resolution > 0.0:
+        statements.append(("quantize", "tau"))
+    if export.tau_max is not None:
+        statements.append(("clamp", "tau"))
+    if export.observed:
+        innovations = []
+        for j, name in enumerate(export.observed):
+            statements.append((f"innovation{j}", ("-", deviation[name],
+                                                  delayed[len(signals) + j])))
+            innovations.append(("var", f"innovation{j}"))
+        du = ("-", ("var", "tau"), col["tau_ref"])
+        statements.append(("du", ("+", du, ("var", "xd4")) if export.disturbance else du))
+
+        def gain_terms(i):
+            return [_mul(col[f"h{i}_{name}"], nu)
+                    for name, nu in zip(export.observed, innovations, strict=True)]
+
+        xd = [("var", f"xd{j}") for j in range(export.observer_states)]
+        rates = [
+            [xd[1], *gain_terms(1)],
+            [_mul(col["a21"], xd[0]), _mul(col["a23"], xd[2]), _mul(col["a24"], xd[3]),
+             *gain_terms(2)],
+            [xd[3], *gain_terms(3)],
+            [_mul(col["a41"], xd[0]), _mul(col["a42"], xd[1]), _mul(col["a43"], xd[2]),
+             _mul(col["a44"], xd[3]), _mul(col["b4"], ("var", "du")), *gain_terms(4)],
+        ]
+        if export.disturbance:
+            rates.append(gain_terms(5))  # d' = 0 plus the correction
+        for j, terms in enumerate(rates):
+            statements.append((f"rate{j}", _sum(terms)))
+        for j in range(len(rates)):
+            updates.append((f"xd{j}", ("+", xd[j], _mul(("const", "TS"), ("var", f"rate{j}")))))
+    if export.integral:  # forward Euler on r_{k-N} - r*(t_{k-N})
+        updates.append(("z", ("+", ("var", "z"), _mul(("const", "TS"), deviation["r"]))))
+    for slot in range(n):
+        for j in range(width):
+            source = ("var", f"dl{slot + 1}_{j}") if slot + 1 < n else current[j]
+            updates.append((f"dl{slot}_{j}", source))
+    return statements, updates
+
+
 def _count(expr) -> int:
     if expr[0] in "+-*":
         return 1 + _count(expr[1]) + _count(expr[2])
@@ -627,8 +870,11 @@ def step_flops(export: ControllerExport) -> tuple[int, int]:
     the row (t = k Ts; per table x, u and Horner's rule on each column; the comparisons
     with its edges)."""
     statements, updates = step_program(export)
-    flops = sum(_count(e) for target, e in statements + updates if target != "clamp")
+    flops = sum(_count(e) for target, e in statements + updates
+                if target not in ("clamp", "fill", "quantize"))
     comparisons = 2 if export.tau_max is not None else 0
+    if any(target == "quantize" for target, _ in statements):
+        flops += 3  # a division, a rounding to an integer, a product
     if export.form == "polynomial":
         flops += 1
         for table in export.polynomials:
@@ -660,6 +906,9 @@ def _render(expr, export: ControllerExport, parent: str = "", right: bool = Fals
         name = expr[1]
         if name.startswith("xd") or name == "z":
             return f"s->{name[:2]}[{name[2]}]" if name.startswith("xd") else "s->z"
+        if name.startswith("dl"):  # a slot of the delay line
+            slot, entry = name[2:].split("_")
+            return f"s->line[{slot}][{entry}]"
         return name
     if kind == "const":
         return f"BB_{expr[1]}"
@@ -679,7 +928,11 @@ def c_source(export: ControllerExport, *, single: bool = False) -> tuple[str, st
     m = len(export.columns)
     rows = max(export.table.shape[0], 1)
     words = 1 + export.observer_states + (1 if export.integral else 0)
+    words += export.delay * export.delay_width + (1 if export.firmware else 0)
     y_text = ", ".join(export.measured)
+    statements, updates = step_program(export)
+    quantizes = any(target == "quantize" for target, _ in statements)
+    firmware_text = _firmware_header_text(export)
     header = f"""/* {C_HEADER}: the sampled-data controller of bbtool, exported by 'bbtool export'.
  *
  * {export.description}
@@ -696,8 +949,8 @@ def c_source(export: ControllerExport, *, single: bool = False) -> tuple[str, st
 #define BB_SAMPLES {export.ticks}UL
 /* Entries of y, in this order: {y_text} [SI units: m, m/s, rad, rad/s]. */
 #define BB_MEASUREMENTS {len(export.measured)}
-/* A context fits in BB_CONTEXT_DOUBLES doubles (a static buffer of that many doubles is
- * suitably aligned); bb_controller_size() gives its exact size in bytes. */
+{firmware_text}/* A context fits in BB_CONTEXT_DOUBLES doubles (a static buffer of that many
+ * doubles is suitably aligned); bb_controller_size() gives its exact size in bytes. */
 #define BB_CONTEXT_DOUBLES {words + 1}
 
 typedef {real} bb_real;
@@ -716,9 +969,12 @@ bb_real bb_step(void *c, const bb_real *y);
         f"/* {C_SOURCE}: tables and law of the controller of {C_HEADER} (C99, no dynamic",
         " * memory, no mutable global).  Generated by 'bbtool export'; do not edit. */",
         f'#include "{C_HEADER}"',
+        *(["#include <math.h>"] if quantizes else []),
         "",
         f"#define BB_TS {_literal(export.sample_time, single)}",
     ]
+    if quantizes:
+        lines.append(f"#define BB_TAU_RESOLUTION {_literal(export.tau_resolution, single)}")
     if export.tau_max is not None:
         lines.append(f"#define BB_TAU_MAX {_literal(export.tau_max, single)}")
     lines.append(f"#define BB_COLUMNS {m}")
@@ -738,10 +994,17 @@ bb_real bb_step(void *c, const bb_real *y);
         "struct bb_controller {",
         "    unsigned long k;  /* the sample (counted up to the rest row) */",
     ]
-    if export.output:
-        lines.append("    bb_real xd[4];  /* observer estimate minus the nominal */")
+    if export.observer_states:
+        lines.append(f"    bb_real xd[{export.observer_states}];  /* observer estimate minus "
+                     "the nominal" + (", then d_hat [N m]" if export.disturbance else "")
+                     + " */")
     if export.integral:
         lines.append("    bb_real z;  /* integral of r - r* [m s] */")
+    if export.delay:
+        lines.append(f"    bb_real line[{export.delay}][{export.delay_width}];  /* delay line, "
+                     "oldest first: y - y*, then C xd, of the last samples */")
+    if export.firmware:
+        lines.append("    int primed;  /* the delay line holds measurements */")
     lines += [
         "};",
         "",
@@ -761,12 +1024,16 @@ bb_real bb_step(void *c, const bb_real *y);
         "    struct bb_controller *s = (struct bb_controller *)c;",
         "    s->k = 0UL;",
     ]
-    if export.output:
+    if export.observer_states:
         lines += [f"    s->xd[{j}] = {_literal(v, single)};"
                   for j, v in enumerate(export.initial_estimate)]
     if export.integral:
         lines.append(f"    s->z = {_literal(0.0, single)};")
-    statements, updates = step_program(export)
+    if export.delay:
+        lines += [f"    s->line[{i}][{j}] = {_literal(0.0, single)};"
+                  for i in range(export.delay) for j in range(export.delay_width)]
+    if export.firmware:
+        lines.append("    s->primed = 0;")
     lines += [
         "}",
         "",
@@ -778,7 +1045,18 @@ bb_real bb_step(void *c, const bb_real *y);
           if polynomial else ["    const bb_real *row = bb_row(s->k);"]),
     ]
     for target, expr in statements:
-        if target == "clamp":
+        if target == "fill":
+            lines += ["    if (!s->primed) {  /* the first sample: the law sees it N times */",
+                      "        int slot;",
+                      f"        for (slot = 0; slot < {export.delay}; slot++) {{"]
+            for j, entry in enumerate(_delay_entries(export, _Names())):
+                lines.append(f"            s->line[slot][{j}] = {_render(entry, export)};")
+            lines += ["        }", "        s->primed = 1;", "    }"]
+        elif target == "quantize":
+            rint = "rintf" if single else "rint"
+            lines.append(f"    {expr} = BB_TAU_RESOLUTION * {rint}({expr} / BB_TAU_RESOLUTION);"
+                         "  /* ties to even */")
+        elif target == "clamp":
             lines += [
                 f"    if ({expr} > BB_TAU_MAX) {{",
                 f"        {expr} = BB_TAU_MAX;",
@@ -792,8 +1070,7 @@ bb_real bb_step(void *c, const bb_real *y);
     for target, expr in updates:
         lines.append(f"    bb_real next_{target} = {_render(expr, export)};")
     for target, _ in updates:
-        lhs = "s->z" if target == "z" else f"s->xd[{target[2]}]"
-        lines.append(f"    {lhs} = next_{target};")
+        lines.append(f"    {_render(('var', target), export)} = next_{target};")
     lines += [
         f"    if (s->k < {'BB_SAMPLES' if polynomial else 'BB_FIRST + BB_ROWS'}) {{",
         "        s->k++;",
@@ -803,6 +1080,28 @@ bb_real bb_step(void *c, const bb_real *y);
         "",
     ]
     return header, "\n".join(lines)
+
+
+class _Names(dict):
+    """The variables of a step by name (``_delay_entries`` on expressions)."""
+
+    def __missing__(self, name):
+        return ("var", name)
+
+
+def _firmware_header_text(export: ControllerExport) -> str:
+    """The header's lines on the firmware loop: the delay, the actuator's quantization
+    and what the sensor code must do before bb_step."""
+    if not export.firmware:
+        return ""
+    lines = [f"/* Delay: the command of sample k is computed from the y of sample k - "
+             f"{export.delay} (held at the first). */",
+             f"#define BB_DELAY {export.delay}"]
+    if export.tau_resolution > 0.0:
+        lines.append("/* The command is rounded to the actuator's resolution here. */")
+    lines.append("/* y holds the sensor's values as read: the encoder's quantization of theta "
+                 "is the\n * sensor's, not applied here. */")
+    return "\n".join(lines) + "\n"
 
 
 def _row_lookup(export: ControllerExport, single: bool) -> list:
@@ -958,6 +1257,11 @@ class ReferenceController:
         self.state = {f"xd{j}": self._cast(v) for j, v in enumerate(self.export.initial_estimate)}
         if self.export.integral:
             self.state["z"] = self._cast(0.0)
+        self.primed = False  # the delay line holds measurements
+        if self.export.firmware:
+            self._resolution = self._cast(self.export.tau_resolution)
+            self.state.update({f"dl{i}_{j}": self._cast(0.0) for i in range(self.export.delay)
+                               for j in range(self.export.delay_width)})
 
     def _row(self):
         e = self.export
@@ -995,7 +1299,17 @@ class ReferenceController:
             return a + b if kind == "+" else a - b if kind == "-" else a * b
 
         for target, expr in self.statements:
-            if target == "clamp":
+            if target == "fill":
+                if not self.primed:
+                    entries = _delay_entries(self.export, local)
+                    for i in range(self.export.delay):
+                        for j, v in enumerate(entries):
+                            local[f"dl{i}_{j}"] = v
+                    self.primed = True
+            elif target == "quantize":
+                local[expr] = self._resolution * self.dtype(np.round(local[expr]
+                                                                    / self._resolution))
+            elif target == "clamp":
                 tau = local[expr]
                 if tau > self._limit:
                     local[expr] = self._limit
@@ -1012,10 +1326,25 @@ class ReferenceController:
         return float(local["tau"])
 
 
+def _delay_entries(export: ControllerExport, local: dict) -> list:
+    """This sample's entries of a delay slot (the deviations v, then C x_hat_delta)."""
+    from .rig_observer import MEASURED_SIGNALS
+
+    signals = len(STATE_SIGNALS) if not export.output else len(export.measured)
+    return ([local[f"v{i}"] for i in range(signals)]
+            + [local[f"xd{MEASURED_SIGNALS[name]}"] for name in export.observed])
+
+
 # -- the closed loop on bbtool's plant ------------------------------------------------------
-def measurement(export: ControllerExport, x, noise: float) -> list:
-    """y of a sample: the plant state x (r + noise) in the order of ``export.measured``."""
-    values = {"r": float(x[0]) + noise, "r_dot": float(x[1]), "theta": float(x[2]),
+def measurement(export: ControllerExport, x, noise: float, angle_noise: float = 0.0,
+                angle_resolution: float = 0.0) -> list:
+    """y of a sample: the plant state x (r + noise; theta + angle noise, rounded to the
+    encoder's ``angle_resolution`` [rad] as the rig's sensor does) in the order of
+    ``export.measured``."""
+    from .rig_observer import quantize
+
+    theta = float(quantize(float(x[2]) + angle_noise, angle_resolution))
+    values = {"r": float(x[0]) + noise, "r_dot": float(x[1]), "theta": theta,
               "theta_dot": float(x[3])}
     return [values[name] for name in export.measured]
 
@@ -1031,13 +1360,13 @@ def closed_loop(scenario, export: ControllerExport, controller, *, extra_samples
     at t_end, ``diverged`` (bool).  ``extra_samples`` more samples after t_end (every Ts)
     exercise the rest row.
     """
-    from .rig import Rig, exogenous_inputs
-    from .sampled import held_torque_step, sampled_criterion, substep_count
+    from .rig import Rig
+    from .sampled import held_torque_step, sampled_criterion, sampled_inputs, substep_count
 
     rig = scenario.rig or Rig()
     plant = rig.plant(scenario.plant)
     criterion = sampled_criterion(scenario)
-    input_times, U = exogenous_inputs(rig, scenario.t_end, 0)
+    input_times, U = sampled_inputs(rig, scenario.t_end, 0)  # r noise, tau_dist[, theta noise]
     ts, t_end = export.sample_time, float(scenario.t_end)
     times = tick_times(ts, t_end).tolist()
     times += [t_end + j * ts for j in range(extra_samples + 1)]  # + the horizon's end
@@ -1049,7 +1378,8 @@ def closed_loop(scenario, export: ControllerExport, controller, *, extra_samples
     for k in range(len(times) - 1):
         t, t_next = times[k], times[k + 1]
         noise = float(np.interp(t, input_times, U[0]))
-        y = measurement(export, x, noise)
+        angle_noise = float(np.interp(t, input_times, U[2])) if U.shape[0] > 2 else 0.0
+        y = measurement(export, x, noise, angle_noise, rig.angle_resolution)
         tau = float(controller.step(y))
         out["t"].append(t)
         out["y"].append(y)
@@ -1118,8 +1448,12 @@ def polynomial_alternative(scenario, export: ControllerExport) -> dict:
     the polynomial form's run from the tables' run, and whether that run ``diverged``.
     """
     table = dataclasses.replace(export, form="table")
-    poly = dataclasses.replace(export, form="polynomial")
     exact = closed_loop(scenario, table, ReferenceController(table))
+    if not export.polynomials:  # the firmware's observer gains exist at the ticks only
+        return {"table_bytes": table.table_bytes(), "polynomial_bytes": None,
+                "max_abs_tau_difference": None, "relative_tau_difference": None,
+                "max_abs_r_difference": None, "diverged": bool(exact["diverged"])}
+    poly = dataclasses.replace(export, form="polynomial")
     approximate = closed_loop(scenario, poly, ReferenceController(poly))
     n = min(exact["tau"].size, approximate["tau"].size)
     difference = float(np.max(np.abs(approximate["tau"][:n] - exact["tau"][:n])))
@@ -1142,6 +1476,13 @@ def choose_form(scenario, export: ControllerExport, form: str = "auto",
     else the tables at Ts."""
     if form not in FORMS:
         raise ExportError(f"form must be one of {', '.join(FORMS)}, got {form!r}")
+    if not export.polynomials:
+        if form == "polynomial":
+            raise ExportError(
+                "this controller has no polynomial form: the observer gains of the rig's "
+                "firmware exist at the ticks only; use --form table (or auto)"
+            )
+        form = "table"
     if form == "auto":
         measured = measured or polynomial_alternative(scenario, export)
         smaller = measured["polynomial_bytes"] < measured["table_bytes"]
@@ -1175,6 +1516,9 @@ def export_json(scenario, export: ControllerExport, *, single: bool = False,
         "samples": export.ticks,
         "measured": list(export.measured),
         "delay_samples": export.delay,
+        "tau_resolution_Nm": export.tau_resolution,
+        "disturbance_observer": export.disturbance,
+        "observed": list(export.observed),
         "integral": export.integral,
         "tau_max_Nm": export.tau_max,
         "columns": list(export.columns),
@@ -1243,15 +1587,25 @@ def _step_text(export: ControllerExport) -> list:
 
     lines = []
     for target, expr in statements:
-        if target == "clamp":
+        if target == "fill":
+            lines.append("at the first sample only: every slot of the delay line = "
+                         "this sample's (v..., C xd...)")
+        elif target == "quantize":
+            lines.append(f"{expr} = tau_resolution_Nm * round_half_even({expr} / "
+                         "tau_resolution_Nm)")
+        elif target == "clamp":
             lines.append(f"{expr} = min(max({expr}, -tau_max_Nm), tau_max_Nm)")
         else:
             lines.append(f"{target} = {text(expr)}")
     lines += [f"next {target} = {text(expr)}" for target, expr in updates]
     lines.append("return tau")
-    state = (["xd0..xd3: the observer's estimate minus the nominal, from initial_estimate"]
-             if export.output else []) + (
-        ["z: the integral of r - r* [m s], from 0"] if export.integral else [])
+    n = export.observer_states
+    state = ([f"xd0..xd{n - 1}: the observer's estimate minus the nominal"
+              + (" (xd4: d_hat [N m])" if export.disturbance else "") + ", from initial_estimate"]
+             if n else []) + (
+        ["z: the integral of r - r* [m s], from 0"] if export.integral else []) + (
+        [f"dl<slot>_<entry>: the delay line, {export.delay} slots of {export.delay_width} "
+         "entries (oldest first)"] if export.delay else [])
     return state + ["row: the columns of this sample's row"] + lines
 
 
@@ -1289,7 +1643,7 @@ def export_summary(scenario, export: ControllerExport, measured: dict, *,
         "table_rows": int(export.table.shape[0]),
         "table_columns": len(export.columns),
         "table_bytes": table.table_bytes(real),
-        "polynomial_bytes": table.polynomial_bytes(real),
+        "polynomial_bytes": table.polynomial_bytes(real) if export.polynomials else None,
         "polynomial_max_abs_tau_difference": measured["max_abs_tau_difference"],
         "polynomial_relative_tau_difference": measured["relative_tau_difference"],
         "polynomial_max_abs_r_difference": measured["max_abs_r_difference"],

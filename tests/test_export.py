@@ -39,10 +39,10 @@ from bbtool.export import (
     polynomial_alternative,
     step_flops,
 )
-from bbtool.lqr import LQRWeights
+from bbtool.lqr import KalmanWeights, LQRWeights
 from bbtool.parameters import PlantParameters
 from bbtool.rig import Rig, exogenous_inputs
-from bbtool.sampled import SampledLaw, held_torque_step, simulate_sampled
+from bbtool.sampled import SampledLaw, held_torque_step, sampled_inputs, simulate_sampled
 from bbtool.scenarios import Scenario
 
 CC = shutil.which("cc")
@@ -502,5 +502,252 @@ def test_the_measurement_vector_is_a_parameter_of_the_generator(exports, tmp_pat
             assert np.max(np.abs(np.array(got) - expected)) > 1e-6
     with pytest.raises(ExportError, match="measures r only"):
         controller_export(SCENARIOS["output"], TS, measured=("r", "theta"))
-    with pytest.raises(ExportError, match="delay must be 0 samples"):
+    with pytest.raises(ExportError, match="the rig's delay of 0 samples"):
         controller_export(SCENARIOS["output"], TS, delay=2)
+
+
+# -- the rig's firmware: two outputs, delay, disturbance observer, quantization -------------
+#: The encoder of the rig guide: 4096 counts per turn [rad].
+ENCODER = 2 * math.pi / 4096
+
+
+def _goal(rig):
+    """The goal configuration of the rig guide (--controller output --design lqr --measure r
+    theta --disturbance-observer --kalman-v 0.1 0.03 --sample-time 0.01 --delay 1)."""
+    return Scenario("output", design="lqr", lqr_weights=LQRWeights(), measure=("r", "theta"),
+                    disturbance_observer=True, kalman_weights=KalmanWeights(v=(0.1, 0.03)),
+                    rig=rig)
+
+
+FIRMWARE = {
+    "goal": _goal(Rig(delay=1)),
+    # a heavier ball, a lighter beam, noise on r and theta, the encoder, a torque step, the
+    # actuator's resolution and limit
+    "goal_mismatched": _goal(Rig(
+        actual=PlantParameters(m=0.121, J=0.009, R=0.0155), noise_std=1e-3,
+        angle_noise_std=2e-3, angle_resolution=ENCODER, tau_dist=0.01, tau_dist_time=3.0,
+        tau_resolution=1e-3, tau_max=1.2, delay=1, seed=3,
+    )),
+    "paper_delay2": Scenario("state", rig=Rig(delay=2)),
+    "paper_output_integral_delay2": Scenario("output", integral_pole=-3.0,
+                                             rig=Rig(delay=2, tau_dist=0.005)),
+}
+
+
+@pytest.fixture(scope="module")
+def firmware_exports():
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            cache[name] = controller_export(FIRMWARE[name], TS)
+        return cache[name]
+
+    return get
+
+
+def joined(grid, values, t):
+    """An input at t joined linearly between its samples, as bbtool.sampled documents it:
+    lo + w (hi - lo), w = (t - t_c) / (t_c+1 - t_c) (lo at w = 0, hi at w = 1, their mean
+    at w = 1/2).  The actuator's rounding turns a last-bit difference of an input into a
+    whole resolution step, so the harness forms the inputs in the same operations."""
+    cell = min(max(int(np.searchsorted(grid, t, side="right")) - 1, 0), grid.size - 2)
+    lo, hi = float(values[cell]), float(values[cell + 1])
+    w = float((t - grid[cell]) / (grid[cell + 1] - grid[cell]))
+    if w in (0.0, 1.0):
+        return lo if w == 0.0 else hi
+    return (lo + hi) * 0.5 if w == 0.5 else (hi - lo) * w + lo
+
+
+def firmware_loop(scenario, controller, ticks, ts=TS):
+    """The rig's sampled loop on bbtool's plant (written here): at t_k the sensor reads
+    r + n_r and theta + n_theta rounded to the encoder's resolution (ties to even), y is
+    (r, theta) in the order of --measure (output feedback) or the state with those
+    (state feedback); the command is held on [t_k, t_k+1) plus the rig's disturbance at
+    each step's midpoint, RK4 on 1 ms steps.  Returns (tau_k, r(t_k), y_k)."""
+    rig = scenario.rig
+    plant = rig.plant(scenario.plant)
+    grid, U = sampled_inputs(rig, scenario.t_end)
+    x = np.array(scenario.plant_x0)
+    substeps = math.ceil(ts / 1e-3 - 1e-9)
+    controller.reset()
+    taus, rs, ys = [], [], []
+    for k in range(ticks):
+        t = k * ts
+        r = x[0] + joined(grid, U[0], t)
+        theta = x[2] + (joined(grid, U[2], t) if U.shape[0] > 2 else 0.0)
+        if rig.angle_resolution:
+            theta = rig.angle_resolution * np.round(theta / rig.angle_resolution)
+        measured = {"r": r, "theta": float(theta)}
+        if scenario.controller == "output":
+            y = [measured[name] for name in scenario.measure]
+        else:
+            y = [r, x[1], float(theta), x[3]]
+        tau = float(controller.step(y))
+        taus.append(tau)
+        rs.append(x[0])
+        ys.append(y)
+        h = ((k + 1) * ts - t) / substeps
+        for j in range(substeps):
+            d = joined(grid, U[1], t + j * h + 0.5 * h)
+            x = held_torque_step(x, tau + d, h, plant)
+    return np.array(taus), np.array(rs), ys
+
+
+@functools.lru_cache(maxsize=None)
+def firmware_sampled(name, ticks):
+    """tau_k and r(t_k) of simulate_sampled (the firmware loop) on FIRMWARE[name]."""
+    fine = dataclasses.replace(FIRMWARE[name], samples=2 * ticks + 1)
+    resp = simulate_sampled(fine, TS)
+    assert not resp.diverged
+    return resp.outputs["tau"][1::2][:ticks], resp.outputs["r"][0::2][:ticks]
+
+
+@needs_cc
+@pytest.mark.parametrize("name", list(FIRMWARE))
+def test_compiled_firmware_reproduces_simulate_sample_time(name, firmware_exports, tmp_path):
+    """The exported firmware (y in the order of --measure, the delay line, the disturbance
+    estimate fed forward, the actuator's rounding) gives the commands tau_k and r(t_k) of
+    simulate --sample-time to 1e-12 relative, and the Python copy of bb_step is the C code
+    bit for bit."""
+    scenario, export = FIRMWARE[name], firmware_exports(name)
+    compiled = CompiledController(export, tmp_path)
+    tau_c, r_c, ys = firmware_loop(scenario, compiled, export.ticks)
+    tau_py, r_py = firmware_sampled(name, export.ticks)
+    np.testing.assert_allclose(tau_c, tau_py, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(r_c, r_py, rtol=1e-12, atol=1e-15)
+    reference = ReferenceController(export)
+    reference.reset()
+    assert [reference.step(y) for y in ys] == tau_c.tolist()
+    rig = scenario.rig
+    if rig.tau_resolution:  # every command a multiple of the actuator's resolution
+        np.testing.assert_allclose(tau_c / rig.tau_resolution,
+                                   np.round(tau_c / rig.tau_resolution), rtol=0, atol=1e-9)
+
+
+@needs_cc
+def test_the_delay_line_is_what_the_law_sees(firmware_exports, tmp_path):
+    """With delay N the command of sample k depends on y of samples 0 .. k - N only: a
+    change of y_k moves tau_{k+N} first (the same command before), and at the first N
+    samples the law sees y_0.  Checked on the compiled code with N = 2."""
+    export = firmware_exports("paper_delay2")
+    compiled = CompiledController(export, tmp_path)
+    rng = np.random.default_rng(7)
+    ys = [[0.8 + 1e-3 * rng.standard_normal(), 1e-3 * rng.standard_normal(),
+           1e-3 * rng.standard_normal(), 1e-3 * rng.standard_normal()] for _ in range(30)]
+
+    def run(ys):
+        compiled.reset()
+        return [compiled.step(y) for y in ys]
+
+    base = run(ys)
+    changed = [list(y) for y in ys]
+    changed[10][0] += 1e-3
+    moved = run(changed)
+    assert moved[:12] == base[:12] and moved[12] != base[12]
+    # the first samples: the law reads y_0 until y_1 arrives at sample N + 1 = 3
+    first = [list(ys[0])] + [list(y) for y in ys[1:]]
+    first[1][0] += 1e-3
+    first[2][0] += 1e-3
+    assert run(first)[:3] == base[:3]
+    # state feedback: tau_k = tau*(t_k) - k(t_k)^T (y_{k-2} - x*(t_{k-2})), by hand
+    law = SampledLaw(FIRMWARE["paper_delay2"])
+    for k in (0, 1, 2, 25):
+        j = max(k - 2, 0)
+        x_ref = np.array(law.nominal.outputs(j * TS)[:4])
+        tau_ref = law.nominal.outputs(k * TS)[4]
+        expected = tau_ref - law.gains(k * TS) @ (np.array(ys[j]) - x_ref)
+        assert base[k] == pytest.approx(expected, rel=1e-12, abs=1e-15)
+
+
+def test_the_encoder_is_the_sensor_s_and_the_actuator_the_controller_s(firmware_exports):
+    """The angle encoder's resolution and noise happen before y reaches bb_step: they are
+    not in the code (the same source with or without them); the actuator's resolution is."""
+    base = controller_export(_goal(Rig(delay=1, tau_resolution=1e-3)), TS)
+    sensor = controller_export(_goal(Rig(delay=1, tau_resolution=1e-3,
+                                         angle_resolution=ENCODER, angle_noise_std=1e-3)), TS)
+    assert c_source(base) == c_source(sensor)
+    for single in (False, True):
+        _, source = c_source(base, single=single)
+        assert "#include <math.h>" in source
+        assert re.search(r"tau = BB_TAU_RESOLUTION \* rintf?\(tau / BB_TAU_RESOLUTION\)",
+                         source)
+    _, plain = c_source(firmware_exports("goal"))
+    assert "math.h" not in plain and "RESOLUTION" not in plain
+
+
+def test_firmware_columns_hold_the_observer_of_the_rig(firmware_exports):
+    """The rows hold H(t_k) of bbtool.rig_observer column by column (5 states, r then
+    theta), and after the maneuver the stationary Kalman-Bucy filter of the final rest."""
+    from scipy.linalg import solve_continuous_are
+
+    scenario, export = FIRMWARE["goal"], firmware_exports("goal")
+    assert export.measured == ("r", "theta") and export.delay == 1 and export.disturbance
+    assert export.observer_states == 5 and export.delay_width == 4
+    law = SampledLaw(scenario)
+    H = law.observer_table(TS, scenario.t_end)
+    k = export.first + 100
+    row = export.row(k)
+    for j, name in enumerate(("r", "theta")):
+        for i in range(5):
+            assert row[export.index(f"h{i + 1}_{name}")] == H[k, i, j]
+    # the rest: A_o at the final rest point, W = diag(w, w_d), V = diag(0.1, 0.03)
+    rest = export.rest_row
+    a = {c: rest[export.index(c)] for c in ENTRY_COLUMNS}
+    A = np.zeros((5, 5))
+    A[0, 1] = A[2, 3] = 1.0
+    A[1, 0], A[1, 2], A[1, 3] = a["a21"], a["a23"], a["a24"]
+    A[3, :4] = a["a41"], a["a42"], a["a43"], a["a44"]
+    A[3, 4] = a["b4"]
+    C = np.zeros((2, 5))
+    C[0, 0] = C[1, 2] = 1.0
+    weights = KalmanWeights(v=(0.1, 0.03))
+    W = np.diag([*weights.w, weights.disturbance_intensity])
+    P = solve_continuous_are(A.T, C.T, W, np.diag([0.1, 0.03]))
+    h_rest = P @ C.T / np.array([0.1, 0.03])
+    got = np.array([[rest[export.index(f"h{i + 1}_{n}")] for n in ("r", "theta")]
+                    for i in range(5)])
+    np.testing.assert_allclose(got, h_rest, rtol=1e-9)
+    # the held position after the maneuver: the estimation error decays there
+    assert np.all(np.linalg.eigvals(A - h_rest @ C).real < 0)
+
+
+@needs_cc
+def test_firmware_float32_and_json_check_a_port(firmware_exports, tmp_path):
+    """--float32 of the firmware is its single-precision Python copy bit for bit, and the
+    JSON's check vectors (delay, two outputs) validate the compiled double code."""
+    scenario, export = FIRMWARE["goal_mismatched"], firmware_exports("goal_mismatched")
+    single = CompiledController(export, tmp_path, single=True, name="single")
+    tau_single, _, ys = firmware_loop(scenario, single, 300)
+    reference = ReferenceController(export, np.float32)
+    reference.reset()
+    assert [float(reference.step(y)) for y in ys] == tau_single.tolist()
+    data = json.loads(json.dumps(export_json(scenario, export, check_samples=3)))
+    assert data["measured"] == ["r", "theta"] and data["delay_samples"] == 1
+    assert data["tau_resolution_Nm"] == 1e-3 and data["disturbance_observer"]
+    compiled = CompiledController(export, tmp_path)
+    compiled.reset()
+    assert [compiled.step(y) for y in data["check"]["y"]] == data["check"]["tau"]
+
+
+def test_firmware_bad_input(firmware_exports):
+    scenario = FIRMWARE["goal"]
+    with pytest.raises(ExportError, match="no polynomial form"):
+        choose_form(scenario, firmware_exports("goal"), "polynomial")
+    assert choose_form(scenario, firmware_exports("goal"), "auto").form == "table"
+    with pytest.raises(ExportError, match="y of this controller is r theta"):
+        controller_export(scenario, TS, measured=("theta", "r"))
+    with pytest.raises(ExportError, match="the rig's delay of 1 samples"):
+        controller_export(scenario, TS, delay=0)
+
+
+def test_cli_exports_the_goal_configuration(tmp_path, capsys):
+    out = tmp_path / "ctrl"
+    code, stdout, err = run_cli(
+        capsys, "export", "--out", str(out), "--sample-time", "0.02", "--controller",
+        "output", "--design", "lqr", "--measure", "r", "theta", "--disturbance-observer",
+        "--kalman-v", "0.1", "0.03", "--delay", "1", "--t-end", "6")
+    assert code == 0, err
+    assert "y                    r theta" in stdout and "a delay of 1 sample," in stdout
+    header = (out / C_HEADER).read_text()
+    assert "#define BB_MEASUREMENTS 2" in header and "#define BB_DELAY 1" in header

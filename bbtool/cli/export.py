@@ -22,9 +22,11 @@ from .common import (
     stage_json,
 )
 from .rig_options import (
+    add_firmware_options,
     add_integral_option,
     add_rig_options,
     add_sample_time_option,
+    firmware_fields,
     rig_from_args,
 )
 
@@ -39,10 +41,13 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "saturation included) as a C99 pair bbtool_controller.h / bbtool_controller.c "
         "into the directory --out (created if missing), or with --format json as "
         "bbtool_controller.json.  The C code needs no dynamic memory, no header beyond "
-        "<stddef.h> and has no mutable global; bb_step(c, y) takes the state (r, r_dot, "
-        "theta, theta_dot) for --controller state, the measured r for output, and returns "
-        "the torque command of the sample.  Prints the table bytes, the piecewise-"
-        "polynomial alternative and the operations of one step.",
+        "<stddef.h> (and <math.h> with --tau-resolution) and has no mutable global; "
+        "bb_step(c, y) takes the state (r, r_dot, theta, theta_dot) for --controller state, "
+        "the measured outputs in the order of --measure for output (r, or r theta), and "
+        "returns the torque command of the sample (--delay, --disturbance-observer and "
+        "--tau-resolution as in simulate; the encoder's --angle-resolution is the "
+        "sensor's).  Prints the table bytes, the piecewise-polynomial alternative and "
+        "the operations of one step.",
         epilog=EXIT_STATUS_TEXT,
     )
     parser.add_argument("--out", metavar="DIR", default=None,
@@ -81,6 +86,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
             action.help = ("period TS [s] of the exported controller, as in simulate "
                            "--sample-time (required; 0 < TS < t_end)")
     add_rig_options(parser)
+    add_firmware_options(parser)
     add_samples_option(parser)
     add_json_option(parser, "print the reported figures as JSON")
     add_reference_options(parser)
@@ -123,11 +129,13 @@ def _text(summary: dict, files: Sequence[str], fmt: str) -> str:
         f"  tables at Ts         {summary['table_bytes']} bytes ({summary['table_rows']} "
         f"moving rows + initial + rest, {summary['table_columns']} columns): the values of "
         "simulate --sample-time" + (" <- written" if summary["form"] == "table" else ""),
-        f"  as polynomials       {summary['polynomial_bytes']} bytes: torque off by up to "
-        f"{summary['polynomial_max_abs_tau_difference']:.3g} N m "
-        f"({summary['polynomial_relative_tau_difference']:.2g} of max |tau|), r by "
-        f"{summary['polynomial_max_abs_r_difference']:.3g} m over the maneuver"
-        + (" <- written" if summary["form"] == "polynomial" else ""),
+        (f"  as polynomials       {summary['polynomial_bytes']} bytes: torque off by up to "
+         f"{summary['polynomial_max_abs_tau_difference']:.3g} N m "
+         f"({summary['polynomial_relative_tau_difference']:.2g} of max |tau|), r by "
+         f"{summary['polynomial_max_abs_r_difference']:.3g} m over the maneuver"
+         + (" <- written" if summary["form"] == "polynomial" else ""))
+        if summary["polynomial_bytes"] is not None else
+        "  as polynomials       none: the firmware observer's gains exist at the ticks only",
         f"  one bb_step          {summary['flops_per_step']} floating-point operations, "
         f"{summary['comparisons_per_step']} comparisons (worst case)",
     ]
@@ -174,6 +182,9 @@ def run(args: argparse.Namespace) -> int:
         scenario = dataclasses.replace(scenario, rig=rig)
     if args.integral is not None:
         scenario = dataclasses.replace(scenario, integral_pole=args.integral)
+    fields = firmware_fields(args)
+    if fields != firmware_fields(argparse.Namespace()):
+        scenario = dataclasses.replace(scenario, **fields)
     export = controller_export(scenario, args.sample_time)
     measured = polynomial_alternative(scenario, export)
     export = choose_form(scenario, export, args.form, measured)
