@@ -1098,7 +1098,8 @@ def _firmware_header_text(export: ControllerExport) -> str:
              f"{export.delay} (held at the first). */",
              f"#define BB_DELAY {export.delay}"]
     if export.tau_resolution > 0.0:
-        lines.append("/* The command is rounded to the actuator's resolution here. */")
+        lines.append("/* bb_step rounds the command to the actuator's resolution (ties to "
+                     "even) before\n * the saturation, as the observer assumes. */")
     lines.append("/* y holds the sensor's values as read: the encoder's quantization of theta "
                  "is the\n * sensor's, not applied here. */")
     return "\n".join(lines) + "\n"
