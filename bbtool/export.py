@@ -377,9 +377,8 @@ def controller_export(
     delay : int, optional
         Samples of delay of the loop; must be the rig's (``scenario.rig.delay``, default).
     check_holds : bool
-        Refuse a Ts the design cannot hold (:func:`check_sample_time_holds`; the paper's
-        loop only: the firmware loop's delay line and disturbance state are not in the
-        frozen-time check).
+        Refuse a Ts the design cannot hold (:func:`check_sample_time_holds`; for the
+        firmware loop with its delay line and disturbance state, without the rounding).
 
     A scenario of the rig's firmware (``scenario.firmware``: two outputs, the disturbance
     observer, delay or quantization) gives the export of
@@ -413,7 +412,7 @@ def controller_export(
         )
     law = SampledLaw(scenario)
     if law.extended:
-        return _firmware_export(scenario, law, ts, measured)
+        return _firmware_export(scenario, law, ts, measured, check_holds)
     measured = _check_measured(scenario.controller, measured, law.integral)
     nominal_columns = _nominal_columns(law.output, measured)
     nominal_indices = [NOMINAL_COLUMNS.index(c) for c in nominal_columns]
@@ -514,7 +513,8 @@ def _firmware_row(law, t: float, nominal_indices, H) -> list:
     return row
 
 
-def _firmware_export(scenario, law, ts: float, measured) -> ControllerExport:
+def _firmware_export(scenario, law, ts: float, measured,
+                     check_holds: bool = True) -> ControllerExport:
     """The export of the rig's firmware loop (:meth:`bbtool.sampled.SampledLaw.step`):
     y = the state (state feedback) or the measured outputs in the order of
     ``scenario.measure`` (output feedback), the delay line, the observer of
@@ -555,7 +555,7 @@ def _firmware_export(scenario, law, ts: float, measured) -> ControllerExport:
         last -= 1
     rig = scenario.rig or Rig()
     estimate = sampled_initial_state(scenario, law)[4:4 + law.n_observer]
-    return ControllerExport(
+    export = ControllerExport(
         controller=scenario.controller,
         sample_time=ts,
         ticks=int(times.size),
@@ -577,6 +577,13 @@ def _firmware_export(scenario, law, ts: float, measured) -> ControllerExport:
         disturbance=law.disturbance,
         tau_resolution=float(law.tau_resolution),
     )
+    if check_holds:
+        from .ltv import linearization_schedule
+
+        entries = law.entries if law.observing else linearization_schedule(law.nominal)
+        at = [0.0, *times[first:last].tolist(), t_rest]
+        check_sample_time_holds(export, np.array([entries(float(t)) for t in at]))
+    return export
 
 
 def _polynomials(law, nominal_indices, columns) -> tuple:
@@ -626,6 +633,8 @@ def frozen_loops(export: ControllerExport, rows: np.ndarray, entries: np.ndarray
     """
     from scipy.linalg import expm
 
+    if export.firmware:
+        return _firmware_frozen_loops(export, rows, entries)
     count, ts = rows.shape[0], export.sample_time
     A = np.zeros((count, 4, 4))
     A[:, 0, 1] = A[:, 2, 3] = 1.0
@@ -664,6 +673,82 @@ def frozen_loops(export: ControllerExport, rows: np.ndarray, entries: np.ndarray
     return M
 
 
+def _zoh(entries: np.ndarray, ts: float) -> tuple:
+    """A(t), b(t) of eq. (8) from the entries (n_rows, 8) and their zero-order-hold
+    samples (Phi, Gamma) at Ts (by the matrix exponential)."""
+    from scipy.linalg import expm
+
+    count = entries.shape[0]
+    A = np.zeros((count, 4, 4))
+    A[:, 0, 1] = A[:, 2, 3] = 1.0
+    for name, (i, j) in _A_POSITIONS.items():
+        A[:, i, j] = entries[:, ENTRY_COLUMNS.index(name)]
+    b = np.zeros((count, 4))
+    b[:, 3] = entries[:, ENTRY_COLUMNS.index("b4")]
+    block = np.zeros((count, 5, 5))
+    block[:, :4, :4], block[:, :4, 4] = A * ts, b * ts
+    zoh = expm(block)
+    return A, b, zoh[:, :4, :4], zoh[:, :4, 4]
+
+
+def _firmware_frozen_loops(export: ControllerExport, rows: np.ndarray,
+                           entries: np.ndarray) -> np.ndarray:
+    """The frozen-time loops of the firmware (:func:`frozen_loops`): states (x_delta,
+    x_hat_delta [5 with d_hat], [z], the delay line's slots oldest first), the law on the
+    measurement of N samples before, without rounding and saturation (d = 0)."""
+    from .rig_observer import MEASURED_SIGNALS
+
+    count, ts = rows.shape[0], export.sample_time
+    A, b, phi, gamma = _zoh(entries, ts)
+    n_o, N, W = export.observer_states, export.delay, export.delay_width
+    o, zi = 4, 4 + n_o
+    first_slot = zi + (1 if export.integral else 0)
+    n = first_slot + N * W
+    signals = STATE_SIGNALS if not export.output else export.measured
+    # this sample's slot entries as rows over the state: v = x_delta rows, c = C x_hat_delta
+    current = np.zeros((W, n))
+    for i, name in enumerate(signals):
+        current[i, STATE_SIGNALS.index(name)] = 1.0
+    for j, name in enumerate(export.observed):
+        current[len(signals) + j, o + MEASURED_SIGNALS[name]] = 1.0
+    delayed = current if N == 0 else np.eye(n)[first_slot:first_slot + W]
+    deviation = {name: delayed[i] for i, name in enumerate(signals)}
+    k = rows[:, [export.index(c) for c in ("k1", "k2", "k3", "k4")]]
+    # u_delta = -(k^T e + k_I z + d_hat) as a row over the state, per row
+    law = np.zeros((count, n))
+    if export.output:
+        law[:, o:o + 4] = -k
+    else:
+        law -= k @ np.array([deviation[name] for name in STATE_SIGNALS])
+    if export.integral:
+        law[:, zi] -= rows[:, export.index("k_I")]
+    if export.disturbance:
+        law[:, o + 4] -= 1.0
+    M = np.zeros((count, n, n))
+    M[:, :4, :4] = phi
+    M[:, :4, :] += gamma[:, :, None] * law[:, None, :]
+    if n_o:
+        innovation = np.array([deviation[name] - delayed[len(signals) + j]
+                               for j, name in enumerate(export.observed)])  # (p, n)
+        H = np.stack([rows[:, [export.index(f"h{i}_{name}") for i in range(1, n_o + 1)]]
+                      for name in export.observed], axis=-1)  # (count, n_o, p)
+        rate = np.zeros((count, n_o, n))
+        rate[:, :4, o:o + 4] = A
+        du = law.copy()
+        if export.disturbance:
+            du[:, o + 4] += 1.0  # the model's torque: the command plus d_hat
+        rate[:, :4, :] += b[:, :, None] * du[:, None, :]
+        rate += H @ innovation
+        M[:, o:o + n_o, :] = np.eye(n)[o:o + n_o] + ts * rate
+    if export.integral:
+        M[:, zi, :] = np.eye(n)[zi] + ts * deviation["r"]
+    for slot in range(N):
+        start = first_slot + slot * W
+        source = np.eye(n)[start + W:start + 2 * W] if slot + 1 < N else current
+        M[:, start:start + W, :] = source
+    return M
+
+
 def check_sample_time_holds(export: ControllerExport, entries: np.ndarray) -> float:
     """Refuse (ExportError) a Ts at which the frozen-time discrete loop is unstable.
 
@@ -689,7 +774,8 @@ def check_sample_time_holds(export: ControllerExport, entries: np.ndarray) -> fl
             where = f"at t = {(export.first + worst_at - 1) * export.sample_time:.6g} s"
         raise ExportError(
             f"sample time {export.sample_time:g} s is too long for this design: the sampled "
-            f"loop (zero-order hold, forward-Euler observer and integral) has a frozen-time "
+            f"loop (zero-order hold, forward-Euler observer and integral"
+            f"{', delay' if export.delay else ''}) has a frozen-time "
             f"eigenvalue of modulus {worst:.4g} {where} (all must stay inside the unit "
             f"circle); choose a shorter --sample-time"
         )

@@ -751,3 +751,64 @@ def test_cli_exports_the_goal_configuration(tmp_path, capsys):
     assert "y                    r theta" in stdout and "a delay of 1 sample," in stdout
     header = (out / C_HEADER).read_text()
     assert "#define BB_MEASUREMENTS 2" in header and "#define BB_DELAY 1" in header
+
+
+@pytest.mark.parametrize("name", ["goal", "paper_delay2", "paper_output_integral_delay2"])
+def test_firmware_frozen_loop_is_the_controller_on_the_frozen_plant(name, firmware_exports):
+    """The frozen-time loop of the Ts check (delay line, disturbance state, two outputs)
+    is the exported controller itself, run on the linearization of eq. (8) at one row
+    sampled with a zero-order hold (written here): the same x_delta, sample by sample."""
+    export = firmware_exports(name)
+    row = export.row(export.first + 40)
+    frozen = dataclasses.replace(export, first=0, initial_row=row, table=row[None],
+                                 rest_row=row)
+    if export.observer_states:
+        a = {c: row[export.index(c)] for c in ENTRY_COLUMNS}
+    else:  # state feedback: the entries of A, b at the row's time, from the law
+        from bbtool.ltv import linearization_schedule
+
+        entries = linearization_schedule(SampledLaw(FIRMWARE[name]).nominal)
+        a = dict(zip(ENTRY_COLUMNS, entries((export.first + 40) * TS), strict=True))
+    A = np.zeros((4, 4))
+    A[0, 1] = A[2, 3] = 1.0
+    A[1, 0], A[1, 2], A[1, 3] = a["a21"], a["a23"], a["a24"]
+    A[3, :] = a["a41"], a["a42"], a["a43"], a["a44"]
+    block = np.zeros((5, 5))
+    block[:4, :4], block[3, 4] = A * TS, a["b4"] * TS
+    zoh = expm(block)
+    phi, gamma = zoh[:4, :4], zoh[:4, 4]
+    reference = {"r": "r_ref", "theta": "theta_ref"}
+    controller = ReferenceController(frozen)
+    controller.reset()
+    M = frozen_loops(frozen, row[None], np.array([[a[c] for c in ENTRY_COLUMNS]]))[0]
+    x = np.array([0.02, -0.01, 0.005, 0.01])
+    state = None
+    for _ in range(12):
+        if export.output:
+            y = [x[STATE_SIGNALS_INDEX[n]] + row[export.index(reference[n])]
+                 for n in export.measured]
+        else:
+            y = list(x + row[[export.index(c) for c in
+                              ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot")]])
+        tau = controller.step(y)
+        if state is None:  # the delay line starts full of the first sample
+            n_line = export.delay * export.delay_width
+            state = np.concatenate([x, frozen.initial_estimate,
+                                    [0.0] * (1 if export.integral else 0), [0.0] * n_line])
+            if n_line:
+                slot = [controller.state[f"dl0_{j}"] for j in range(export.delay_width)]
+                state[-n_line:] = np.tile(slot, export.delay)
+        x = phi @ x + gamma * (tau - row[export.index("tau_ref")])
+        state = M @ state
+        np.testing.assert_allclose(state[:4], x, rtol=1e-9, atol=1e-14)
+
+
+STATE_SIGNALS_INDEX = {"r": 0, "theta": 2}
+
+
+def test_a_sample_time_the_firmware_cannot_hold_is_refused(firmware_exports):
+    """The delay the firmware adds is in the frozen-time check: delay 2 with the paper's
+    design holds Ts = 10 ms but not 0.1 s (that holds without the delay)."""
+    assert controller_export(Scenario("state"), 0.1).sample_time == 0.1
+    with pytest.raises(ExportError, match=r"too long for this design.*delay\).*modulus"):
+        controller_export(FIRMWARE["paper_delay2"], 0.1)
