@@ -30,7 +30,9 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from bbtool.export import C_HEADER, c_source, controller_export, tick_times  # noqa: E402
-from bbtool.sampled import SampledLaw  # noqa: E402
+from bbtool.lqr import KalmanWeights  # noqa: E402
+from bbtool.rig import Rig  # noqa: E402
+from bbtool.sampled import SampledLaw, sampled_initial_state  # noqa: E402
 from bbtool.scenarios import Scenario  # noqa: E402
 
 TS = 0.01
@@ -68,11 +70,25 @@ CASES = {
     "state, paper": Scenario("state"),
     "state, lqr": Scenario("state", design="lqr"),
     "output + integral": Scenario("output", integral_pole=-3.0),
+    # the rig guide's goal firmware (r and theta, disturbance observer, delay 1) with the
+    # actuator's rounding: tables only (its observer gains exist at the ticks)
+    "firmware, lqr": Scenario(
+        "output", design="lqr", measure=("r", "theta"), disturbance_observer=True,
+        kalman_weights=KalmanWeights(v=(0.1, 0.03)), rig=Rig(delay=1, tau_resolution=1e-3),
+    ),
 }
 
 
 def python_step_ns(scenario, law: SampledLaw, times) -> float:
-    """ns per SampledLaw.tick over the samples (plain floats, as simulate_sampled)."""
+    """ns per SampledLaw.tick over the samples (plain floats, as simulate_sampled); the
+    firmware loop: SampledLaw.step on a batch of one (as simulate_sampled runs it)."""
+    if law.extended:
+        X = sampled_initial_state(scenario, law)[:, None]
+        table = law.observer_table(TS, scenario.t_end) if law.observing else None
+        start = time.perf_counter()
+        for k, t in enumerate(times):
+            law.step(k, t, TS, X, 0.0, 0.0, None if table is None else table[k])
+        return (time.perf_counter() - start) / len(times) * 1e9
     x = list(scenario.plant_x0)
     xd = [0.0, 0.0, 0.0, 0.0] if law.output else None
     z = 0.0 if law.integral else None
@@ -100,6 +116,8 @@ def main(argv=None) -> int:
             base = controller_export(scenario, TS)
             programs = {}
             for form, single in variants:
+                if form == "polynomial" and not base.polynomials:
+                    continue  # no polynomial form (the firmware's observer)
                 export = dataclasses.replace(base, form=form)
                 directory = Path(tmp) / f"{len(programs)}_{name.replace(' ', '_')}"
                 directory.mkdir()
@@ -110,22 +128,24 @@ def main(argv=None) -> int:
                 program = directory / "timer"
                 subprocess.run([cc, "-std=c99", "-O2", "-o", str(program),
                                 str(directory / "timer.c"),
-                                str(directory / "bbtool_controller.c")], check=True)
+                                str(directory / "bbtool_controller.c"), "-lm"], check=True)
                 programs[form, single] = program
             law = SampledLaw(scenario)
             times = tick_times(TS, scenario.t_end).tolist()
-            c_ns = {variant: [] for variant in variants}
+            c_ns = {variant: [] for variant in programs}
             py_ns = []
             python_step_ns(scenario, law, times)  # warm-up (the tables' caches)
             for _ in range(args.repeats):
-                for variant in variants:
+                for variant in programs:
                     run = subprocess.run([str(programs[variant]), str(args.maneuvers)],
                                          check=True, capture_output=True, text=True)
                     c_ns[variant].append(float(run.stdout.split()[0]))
                 py_ns.append(python_step_ns(scenario, law, times))
-            medians = [statistics.median(c_ns[variant]) for variant in variants]
+            medians = [statistics.median(c_ns[variant]) if variant in programs else None
+                       for variant in variants]
             py = statistics.median(py_ns)
-            print(f"{name:18s} " + " ".join(f"{m:8.1f}ns" for m in medians)
+            print(f"{name:18s} " + " ".join(f"{m:8.1f}ns" if m is not None else f"{'-':>10s}"
+                                            for m in medians)
                   + f" {py / 1e3:10.1f}us {py / medians[0]:6.0f}")
     return 0
 
