@@ -23,6 +23,14 @@ same controller for a rig:
   ``--float32`` C code on an IEEE-754 target that does not fuse multiply-adds).
 * :func:`export_json` gives the same tables and constants for other languages, with the
   measurements and commands of one closed-loop run to check a port against.
+* The rig's firmware loop (``scenario.firmware``: ``measure`` r theta, the disturbance
+  observer, a delay of N samples, the actuator's resolution;
+  :meth:`bbtool.sampled.SampledLaw.step`) is exported the same way
+  (:func:`_firmware_export`, :func:`_firmware_program`): y holds the measured outputs in
+  the order of ``measure`` (or the state), the context a delay line of N slots, the
+  observer a fifth state d_hat fed forward, and ``bb_step`` rounds the command to the
+  actuator's resolution.  The angle encoder's resolution and noise are the sensor's: they
+  are in y before ``bb_step`` reads it, not in the code.
 
 Two forms hold the rows.  Tables at Ts are the numbers themselves (bit for bit the
 Python sampled controller's), their size grows as 1/Ts.  Piecewise polynomials of t
@@ -123,7 +131,8 @@ class ControllerExport:
         The samples of the maneuver's horizon.
     measured : tuple of str
         What y holds, in order: the state (r, r_dot, theta, theta_dot) for state feedback,
-        the measured outputs for output feedback (today ("r",)).
+        the measured outputs for output feedback (("r",), or ("r", "theta") in the
+        firmware loop).
     delay : int
         Samples of delay (0: none).
     integral : bool
