@@ -1473,8 +1473,8 @@ def closed_loop(scenario, export: ControllerExport, controller, *, extra_samples
     diverged, x_end = False, None
     for k in range(len(times) - 1):
         t, t_next = times[k], times[k + 1]
-        noise = float(np.interp(t, input_times, U[0]))
-        angle_noise = float(np.interp(t, input_times, U[2])) if U.shape[0] > 2 else 0.0
+        noise = _joined(input_times, U[0], t)
+        angle_noise = _joined(input_times, U[2], t) if U.shape[0] > 2 else 0.0
         y = measurement(export, x, noise, angle_noise, rig.angle_resolution)
         tau = float(controller.step(y))
         out["t"].append(t)
@@ -1483,7 +1483,7 @@ def closed_loop(scenario, export: ControllerExport, controller, *, extra_samples
         out["x"].append(x.copy())
         h = (t_next - t) / substeps
         for j in range(substeps):
-            d = float(np.interp(t + j * h + 0.5 * h, input_times, U[1]))
+            d = _joined(input_times, U[1], t + j * h + 0.5 * h)
             x = held_torque_step(x, tau + d, h, plant)
             if not criterion.inside(x):
                 diverged = True
@@ -1495,6 +1495,21 @@ def closed_loop(scenario, export: ControllerExport, controller, *, extra_samples
     result = {key: np.array(value) for key, value in out.items()}
     result["x_end"], result["diverged"] = x_end, diverged
     return result
+
+
+def _joined(grid: np.ndarray, values: np.ndarray, t: float) -> float:
+    """An input at t joined linearly between its samples in the operations of
+    :func:`bbtool.sampled.simulate_sampled_batch` (lo + w (hi - lo); lo, hi or their mean
+    at w = 0, 1, 1/2), so that a run with the actuator's or the encoder's rounding takes
+    the same rounding steps as ``simulate --sample-time``."""
+    cell = min(max(int(np.searchsorted(grid, t, side="right")) - 1, 0), grid.size - 2)
+    lo, hi = float(values[cell]), float(values[cell + 1])
+    w = float((t - grid[cell]) / (grid[cell + 1] - grid[cell]))
+    if w == 0.0:
+        return lo
+    if w == 1.0:
+        return hi
+    return (lo + hi) * 0.5 if w == 0.5 else (hi - lo) * w + lo
 
 
 def float32_effect(scenario, export: ControllerExport) -> dict:

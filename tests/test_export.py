@@ -725,6 +725,9 @@ def test_firmware_float32_and_json_check_a_port(firmware_exports, tmp_path):
     data = json.loads(json.dumps(export_json(scenario, export, check_samples=3)))
     assert data["measured"] == ["r", "theta"] and data["delay_samples"] == 1
     assert data["tau_resolution_Nm"] == 1e-3 and data["disturbance_observer"]
+    # the check run is that of simulate --sample-time, rounding steps included
+    tau_py, _ = firmware_sampled("goal_mismatched", export.ticks)
+    np.testing.assert_array_equal(data["check"]["tau"][:export.ticks], tau_py)
     compiled = CompiledController(export, tmp_path)
     compiled.reset()
     assert [compiled.step(y) for y in data["check"]["y"]] == data["check"]["tau"]
