@@ -140,8 +140,8 @@ def test_rank_and_gains_along_a_harmonic(capsys):
         (["--reference", "bogus"], "invalid choice"),
         (["--reference", "harmonic", "--exact", "--r-init", 0.5, "--amplitude", 0.01,
           "--period", 0.785], "no exact nominal"),
-        (["--reference", "harmonic", "--exact", "--amplitude", 1, "--r-init", 0.5],
-         "reach 0"),
+        (["--reference", "harmonic", "--exact", "--amplitude", 1, "--r-init", 0.5,
+          "--beam-length", 5], "reach 0"),  # on a beam long enough for the swing
     ],
 )
 def test_bad_reference_options(tmp_path, capsys, monkeypatch, argv, text):

@@ -300,12 +300,12 @@ def test_newer_subcommands_are_reexported():
     assert experiments.run_montecarlo is montecarlo.run_montecarlo
 
 
-def test_readme_experiments_tour_runs():
-    readme = (ROOT / "README.md").read_text()
-    section = readme.split("### The experiments layer", 1)[1].split("\n#", 1)[0]
+def test_the_guides_experiments_tour_runs():
+    guide = (ROOT / "docs" / "guides" / "experiments.md").read_text()
+    section = guide.split("## The experiments layer", 1)[1].split("\n#", 1)[0]
     code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     namespace: dict = {}
-    exec(compile(code, "README.md", "exec"), namespace)
+    exec(compile(code, "docs/guides/experiments.md", "exec"), namespace)
     assert namespace["plan"].summary["theta_ref_max_abs"] == pytest.approx(0.0646, abs=5e-4)
     assert namespace["ranks"].summary["controllable"] is True
 

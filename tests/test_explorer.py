@@ -48,7 +48,7 @@ def test_the_figure_draws_the_run(run):
     r_axes = run.figure.axes[0]
     drawn = {line.get_label(): line.get_ydata() for line in r_axes.get_lines()}
     np.testing.assert_array_equal(drawn["closed loop $r$"], run.response.outputs["r"])
-    assert len(run.figure.axes) == 4
+    assert len(run.figure.axes) == 5  # r, theta, tau, and the two tracking errors
     assert "converged True" in repr(run) and "poles (-3.0, -3.0, -3.0, -3.0)" in repr(run)
 
 
