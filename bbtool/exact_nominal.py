@@ -3,7 +3,7 @@
 The approximate planning eq. (6)-(7) neglects the centripetal term m r* theta'^2, so its
 nominal is not a trajectory of the plant.  Here the beam angle is planned *exactly* for
 any ball reference r*(t) of :mod:`bbtool.references` that provides exact derivatives
-(rest, waypoints, harmonic, samples, optimal, or your own).  Angles [rad], times [s].
+(rest, waypoints, harmonic, samples, min-time, or your own).  Angles [rad], times [s].
 
 The problem
 -----------
@@ -42,7 +42,7 @@ minimum nothing is imposed, all solutions of both neighbouring pieces merge ther
 theta_a* (the contraction rate g cos(theta)/(2 r* |theta'|) is unbounded as theta' -> 0).
 So the conditions fit each reference without further choices:
 
-* rest-like references (rest, waypoints, optimal, your own at rest outside [t_i, t_f]):
+* rest-like references (rest, waypoints, min-time, your own at rest outside [t_i, t_f]):
   theta* = 0 outside [t_i, t_f] and the pieces join it at rest at both ends;
 * a harmonic reference (periodic after its blend-in): the solution is periodic from the
   first maximum t_p of theta_a* at or after t_f on, theta*(t + P) = theta*(t), which is

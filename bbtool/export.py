@@ -417,7 +417,7 @@ def controller_export(
         raise ExportError(
             "this reference has no sampled form to export: it does not come to rest after "
             "t_f, so there is no rest point for the controller to hold after the last sample "
-            "(use a reference at rest after t_f: rest, waypoints, samples or optimal)"
+            "(use a reference at rest after t_f: rest, waypoints, samples or min-time)"
         )
     law = SampledLaw(scenario)
     if law.extended:

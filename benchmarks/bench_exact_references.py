@@ -1,12 +1,12 @@
 """Benchmark of the exact nominal of eq. (2) per reference (bbtool.exact_nominal).
 
-For each built-in reference (the README's: rest, waypoints, harmonic, samples, optimal)
+For each built-in reference (rest, waypoints, harmonic, samples, min-time)
 it times the construction of the exact nominal (finding the extrema of theta_a*, the
 collocation of every piece, the dense eq. (2) check) plus its table on a 1001-point grid
 over [0, 8] s.  The baseline, measured in the same run on the same grid, is the
 approximate planning of eq. (6)-(7): ``NominalTrajectory(plant, reference).table(t)``.
 The target is 0.5 s per reference.  The references are built once, outside the timing
-(the optimal move's own optimization is not part of the planning of theta*).
+(the min-time move's own optimization is not part of the planning of theta*).
 
 Run ``python benchmarks/bench_exact_references.py [repeats]``; ``run(repeats)`` returns
 the numbers as a dict.
@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from bbtool.exact_nominal import ExactNominal
-from bbtool.optimal import Limits, optimal_rest_to_rest
+from bbtool.min_time import Limits, min_time_move
 from bbtool.parameters import Maneuver, PlantParameters
 from bbtool.planning import NominalTrajectory, RestToRest
 from bbtool.references import Harmonic, SampledReference, Waypoints
@@ -38,7 +38,7 @@ def references(plant: PlantParameters) -> dict:
         "waypoints": Waypoints([(1.0, 0.8), (4.0, 0.3), (7.0, 0.6)]),
         "harmonic": Harmonic(),
         "samples": SampledReference(t, RestToRest(Maneuver())(t)),
-        "optimal": optimal_rest_to_rest(plant, 0.8, 0.3, 2.0, Limits(0.1)),
+        "min-time": min_time_move(plant, 0.8, 0.3, 2.0, Limits(0.1, 0.35, 1.1)),
     }
 
 

@@ -81,7 +81,7 @@ def track(name, reference, controller, x0, t_end, out_dir):
 # %%
 # The five references
 # -------------------
-# Harmonic, waypoints, samples and the optimal move, each planned and tracked.
+# Harmonic, waypoints, samples and the min-time move, each planned and tracked.
 
 
 def main() -> None:

@@ -15,7 +15,7 @@ from bbtool.errors import BBToolError, InfeasibleManeuverError
 from bbtool.exact import solve_exact_angle
 from bbtool.exact_nominal import ExactNominal, exact_nominal
 from bbtool.feedback import StateFeedback
-from bbtool.optimal import Limits, optimal_rest_to_rest
+from bbtool.min_time import Limits, min_time_move
 from bbtool.parameters import Maneuver, PlantParameters
 from bbtool.planning import NominalTrajectory, RestToRest
 from bbtool.poles import PAPER_POLES
@@ -36,7 +36,7 @@ REFERENCES = {
     "waypoints": lambda: Waypoints([(2.0, 0.8), (4.0, 0.5), (6.0, 0.3)]),
     "harmonic": lambda: Harmonic(),
     "samples": _sampled_rest_move,
-    "optimal": lambda: optimal_rest_to_rest(
+    "min-time": lambda: min_time_move(
         PLANT, 0.8, 0.3, 2.0, Limits(theta_max=0.1, theta_dot_max=0.35, tau_max=1.1)
     ),
 }
@@ -99,7 +99,7 @@ def test_branch_continues_the_approximate_angle(case):
 
 
 def test_rest_like_references_rest_at_both_ends():
-    for name in ("rest", "waypoints", "optimal"):
+    for name in ("rest", "waypoints", "min-time"):
         reference = REFERENCES[name]()
         nominal = exact_nominal(PLANT, reference)
         a, b = nominal.window
