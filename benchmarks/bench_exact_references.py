@@ -1,6 +1,6 @@
 """Benchmark of the exact nominal of eq. (2) per reference (bbtool.exact_nominal).
 
-For each built-in reference (rest, waypoints, harmonic, samples, min-time)
+For each built-in reference (rest, waypoints, harmonic, samples, a min-effort move under limits)
 it times the construction of the exact nominal (finding the extrema of theta_a*, the
 collocation of every piece, the dense eq. (2) check) plus its table on a 1001-point grid
 over [0, 8] s.  The baseline, measured in the same run on the same grid, is the
@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from bbtool.exact_nominal import ExactNominal
-from bbtool.min_time import Limits, min_time_move
+from bbtool.min_time import Limits, plan_move
 from bbtool.parameters import Maneuver, PlantParameters
 from bbtool.planning import NominalTrajectory, RestToRest
 from bbtool.references import Harmonic, SampledReference, Waypoints
@@ -38,7 +38,9 @@ def references(plant: PlantParameters) -> dict:
         "waypoints": Waypoints([(1.0, 0.8), (4.0, 0.3), (7.0, 0.6)]),
         "harmonic": Harmonic(),
         "samples": SampledReference(t, RestToRest(Maneuver())(t)),
-        "min-time": min_time_move(plant, 0.8, 0.3, 2.0, Limits(0.1, 0.35, 1.1)),
+        # a planned move under limits (the shortest one has no exact nominal)
+        "min-effort": plan_move(plant, 0.8, 0.3, 2.0, Limits(0.1, 0.35, 1.1),
+                                objective="min-effort", duration=3.0),
     }
 
 

@@ -15,7 +15,7 @@ from bbtool.errors import BBToolError, InfeasibleManeuverError
 from bbtool.exact import solve_exact_angle
 from bbtool.exact_nominal import ExactNominal, exact_nominal
 from bbtool.feedback import StateFeedback
-from bbtool.min_time import Limits, min_time_move
+from bbtool.min_time import Limits, min_time_move, plan_move
 from bbtool.parameters import Maneuver, PlantParameters
 from bbtool.planning import NominalTrajectory, RestToRest
 from bbtool.poles import PAPER_POLES
@@ -36,8 +36,10 @@ REFERENCES = {
     "waypoints": lambda: Waypoints([(2.0, 0.8), (4.0, 0.5), (6.0, 0.3)]),
     "harmonic": lambda: Harmonic(),
     "samples": _sampled_rest_move,
-    "min-time": lambda: min_time_move(
-        PLANT, 0.8, 0.3, 2.0, Limits(theta_max=0.1, theta_dot_max=0.35, tau_max=1.1)
+    # a move of the min-time planner; its shortest move has no exact nominal (see below)
+    "planned": lambda: plan_move(
+        PLANT, 0.8, 0.3, 2.0, Limits(theta_max=0.1, theta_dot_max=0.35, tau_max=1.1),
+        objective="min-effort", duration=3.0,
     ),
 }
 
@@ -99,7 +101,7 @@ def test_branch_continues_the_approximate_angle(case):
 
 
 def test_rest_like_references_rest_at_both_ends():
-    for name in ("rest", "waypoints", "min-time"):
+    for name in ("rest", "waypoints", "planned"):
         reference = REFERENCES[name]()
         nominal = exact_nominal(PLANT, reference)
         a, b = nominal.window
@@ -232,3 +234,12 @@ def test_cli_plans_and_checks_ranks_along_the_exact_nominal(tmp_path, capsys):
     assert code == 0, captured.err
     summary = json.loads(captured.out)
     assert summary["controllable"] and summary["observable"]
+
+
+def test_the_shortest_move_under_limits_is_too_fast_for_an_exact_nominal():
+    """The min-time move of the planning model turns theta_a* around faster than
+    g cos(theta_a*) / (8 |r*|) at its arc ends, where no exact theta* follows r*."""
+    move = min_time_move(PLANT, 0.8, 0.3, 2.0,
+                         Limits(theta_max=0.1, theta_dot_max=0.35, tau_max=1.1))
+    with pytest.raises(InfeasibleManeuverError, match="too fast for the beam"):
+        ExactNominal(PLANT, move)
