@@ -55,9 +55,10 @@ VECTORS = {
     "sweep": 200,
     "atlas": 80,
     "montecarlo": 160,
-    "compare": 60,
+    "compare": 120,
 }
-#: Subcommands the issue asks for; each test skips only while its subcommand is absent.
+#: The subcommands fuzzed here (export is left out: each of its runs compiles nothing but
+#: costs seconds of planning and checking).
 SUBCOMMANDS = tuple(VECTORS)
 #: Exit status 1 ("ran, but a closed loop did not converge"), and status 2 for a loop that
 #: diverged (with its outputs written), are valid here.
