@@ -393,7 +393,7 @@ def _default_sweep(scenario: Scenario, nominal, loop):
 def _run(scenario: Scenario, nominal, loop):
     from .diagram import initial_state, simulate
 
-    x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.xhat0)
+    x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.observer_xhat0)
     return simulate(loop, scenario.timepts, x0)
 
 

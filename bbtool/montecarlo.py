@@ -292,7 +292,7 @@ def _batch_simulator(study: MonteCarlo) -> Callable:
     from .sim.fixed_step import simulate_on_grid
 
     loop = rig_loop(nominal, study.rig, scenario.controller, *_designs(scenario, nominal))
-    x0 = loop_initial_state(loop, nominal, scenario.plant_x0, scenario.xhat0)
+    x0 = loop_initial_state(loop, nominal, scenario.plant_x0, scenario.observer_xhat0)
 
     def continuous(nb, plants, times, inputs, record):
         return simulate_on_grid(

@@ -361,7 +361,7 @@ def sampled_initial_state(scenario, law: SampledLaw) -> np.ndarray:
         return np.concatenate([base, np.zeros(law.nstates - base.size)])
     base = initial_state(
         SimpleNamespace(nstates=8 if law.output else 4), law.nominal, scenario.plant_x0,
-        scenario.xhat0,
+        scenario.observer_xhat0,
     )
     return np.concatenate([base, np.zeros(1 if law.integral else 0)])
 

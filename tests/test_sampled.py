@@ -153,3 +153,28 @@ def test_sampled_integral_action_uses_the_scenarios_design():
     assert to_own < 0.1 * np.max(np.abs(other - continuous))
     assert to_own < 5e-3
     assert bb.simulate_table(lqr, sample_time=0.002).summary["sample_time"] == 0.002
+
+
+def test_an_estimate_given_as_a_deviation_is_the_absolute_one_shifted():
+    """--dxhat0 reaches the sampled-data observer (and the Monte Carlo's continuous and
+    sampled runs) as x*(0) + dxhat0, exactly like the same estimate given absolutely."""
+    from bbtool.montecarlo import MonteCarlo, run_montecarlo
+
+    base = bb.Scenario(controller="output", t_end=3.0, samples=31)
+    d = (0.02, 0.0, -0.01, 0.0)
+    absolute = tuple(a + b for a, b in zip(base.nominal_x0, d, strict=True))
+    by_deviation = bb.Scenario(controller="output", t_end=3.0, samples=31, dxhat0=d)
+    by_value = bb.Scenario(controller="output", t_end=3.0, samples=31, xhat0=absolute)
+
+    runs = [simulate_sampled(s, 0.01).outputs["r_hat"] for s in (by_deviation, by_value, base)]
+    assert runs[0][0] == pytest.approx(absolute[0], abs=1e-15)  # the estimate starts there
+    assert np.array_equal(runs[0], runs[1])
+    assert abs(runs[0][0] - runs[2][0]) == pytest.approx(0.02, abs=1e-12)
+    for ts in (None, 0.01):
+        tables = [run_montecarlo(MonteCarlo(scenario=s, runs=2, spreads=("m=5%",), seed=3,
+                                            sample_time=ts)).table()
+                  for s in (by_deviation, by_value, base)]
+        def same(a, b):  # NaN: the window columns of a run that diverged
+            return all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
+
+        assert same(tables[0], tables[1]) and not same(tables[0], tables[2]), ts

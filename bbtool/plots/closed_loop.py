@@ -176,8 +176,9 @@ def _scenario_note(scenario) -> str:
     elif scenario.controller == "output":
         parts.insert(1, f"observer poles {poles(scenario.observer_poles)}")
     if scenario.controller == "output":
-        xhat0 = scenario.xhat0
-        parts.append(r"$\hat{x}(0) = x^*(0)$" if xhat0 is None else r"$\hat{x}(0)$ = " + fmt(xhat0))
+        at_nominal = scenario.xhat0 is None and scenario.dxhat0 is None
+        parts.append(r"$\hat{x}(0) = x^*(0)$" if at_nominal
+                     else r"$\hat{x}(0)$ = " + fmt(scenario.observer_xhat0))
     rig = _rig_note(scenario)
     return "; ".join(parts) + (f"\n{rig}" if rig else "")
 
