@@ -178,3 +178,14 @@ def test_an_estimate_given_as_a_deviation_is_the_absolute_one_shifted():
             return all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
 
         assert same(tables[0], tables[1]) and not same(tables[0], tables[2]), ts
+
+
+def test_the_figure_note_states_the_estimate_the_loop_starts_from():
+    from bbtool.plots.closed_loop import _scenario_note
+
+    base = bb.Scenario(controller="output")
+    assert r"$\hat{x}(0) = x^*(0)$" in _scenario_note(base)
+    shifted = bb.Scenario(controller="output", dxhat0=(0.02, 0.0, -0.01, 0.0))
+    r_hat0 = base.nominal_x0[0] + 0.02
+    note = _scenario_note(shifted)
+    assert r"$\hat{x}(0) = x^*(0)$" not in note and f"{r_hat0:g}" in note
