@@ -367,6 +367,24 @@ def _check_measured(controller: str, measured, integral: bool) -> tuple:
     return measured
 
 
+def _moving_rows(rows: np.ndarray, rest: np.ndarray, later: np.ndarray) -> tuple[int, int]:
+    """The rows [first, last) of the table that differ from the first row and from the rest
+    row ``rest`` (the law's row after the maneuver, which must equal ``later``, the row 100 s
+    after it: the rest-point gains hold the final position for ever)."""
+    if not np.array_equal(rest, later):
+        raise ExportError(
+            "this design has no sampled form to export: its nominal or gains keep changing "
+            "after the maneuver, so there are no rest-point gains to hold the final position"
+        )
+    same_as_first = np.all(rows == rows[0], axis=1)
+    first = int(np.argmin(same_as_first)) if not same_as_first.all() else rows.shape[0]
+    same_as_rest = np.all(rows == rest, axis=1)
+    last = rows.shape[0]
+    while last > first and same_as_rest[last - 1]:
+        last -= 1
+    return first, last
+
+
 def controller_export(
     scenario, sample_time, *, measured: Sequence[str] | None = None, delay: int | None = None,
     check_holds: bool = True,
@@ -431,17 +449,7 @@ def controller_export(
     t_rest = max(float(scenario.t_end), float(scenario.window.t_f)) + 1.0
     rest = np.array(_law_row(law, t_rest, nominal_indices))
     later = np.array(_law_row(law, t_rest + 100.0, nominal_indices))
-    if not np.array_equal(rest, later):
-        raise ExportError(
-            "this design has no sampled form to export: its nominal or gains keep changing "
-            "after the maneuver, so there are no rest-point gains to hold the final position"
-        )
-    same_as_first = np.all(rows == rows[0], axis=1)
-    first = int(np.argmin(same_as_first)) if not same_as_first.all() else rows.shape[0]
-    same_as_rest = np.all(rows == rest, axis=1)
-    last = rows.shape[0]
-    while last > first and same_as_rest[last - 1]:
-        last -= 1
+    first, last = _moving_rows(rows, rest, later)
     rig = scenario.rig or Rig()
     estimate = sampled_initial_state(scenario, law)[4:8] if law.output else np.zeros(0)
     export = ControllerExport(
@@ -551,17 +559,7 @@ def _firmware_export(scenario, law, ts: float, measured,
     h_rest = _rest_observer_gains(scenario, law, t_rest) if law.observing else None
     rest = np.array(_firmware_row(law, t_rest, nominal_indices, h_rest))
     later = np.array(_firmware_row(law, t_rest + 100.0, nominal_indices, h_rest))
-    if not np.array_equal(rest, later):
-        raise ExportError(
-            "this design has no sampled form to export: its nominal or gains keep changing "
-            "after the maneuver, so there are no rest-point gains to hold the final position"
-        )
-    same_as_first = np.all(rows == rows[0], axis=1)
-    first = int(np.argmin(same_as_first)) if not same_as_first.all() else rows.shape[0]
-    same_as_rest = np.all(rows == rest, axis=1)
-    last = rows.shape[0]
-    while last > first and same_as_rest[last - 1]:
-        last -= 1
+    first, last = _moving_rows(rows, rest, later)
     rig = scenario.rig or Rig()
     estimate = sampled_initial_state(scenario, law)[4:4 + law.n_observer]
     export = ControllerExport(
