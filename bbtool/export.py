@@ -367,6 +367,30 @@ def _check_measured(controller: str, measured, integral: bool) -> tuple:
     return measured
 
 
+def _table_export(scenario, ts: float, times: np.ndarray, rows: np.ndarray,
+                  rest: np.ndarray, first: int, last: int, columns, estimate,
+                  **fields) -> ControllerExport:
+    """The :class:`ControllerExport` of a scenario's rows at the ticks ``times`` (moving in
+    [first, last), then ``rest``), with the fields that differ between the two laws."""
+    from .rig import Rig
+
+    rig = scenario.rig or Rig()
+    return ControllerExport(
+        controller=scenario.controller,
+        sample_time=ts,
+        ticks=int(times.size),
+        tau_max=None if rig.tau_max is None else float(rig.tau_max),
+        columns=columns,
+        first=first,
+        initial_row=rows[0].copy(),
+        table=rows[first:last].copy(),
+        rest_row=rest,
+        initial_estimate=np.asarray(estimate, dtype=float),
+        description=_describe(scenario, ts),
+        **fields,
+    )
+
+
 def _moving_rows(rows: np.ndarray, rest: np.ndarray, later: np.ndarray) -> tuple[int, int]:
     """The rows [first, last) of the table that differ from the first row and from the rest
     row ``rest`` (the law's row after the maneuver, which must equal ``later``, the row 100 s
@@ -450,23 +474,10 @@ def controller_export(
     rest = np.array(_law_row(law, t_rest, nominal_indices))
     later = np.array(_law_row(law, t_rest + 100.0, nominal_indices))
     first, last = _moving_rows(rows, rest, later)
-    rig = scenario.rig or Rig()
     estimate = sampled_initial_state(scenario, law)[4:8] if law.output else np.zeros(0)
-    export = ControllerExport(
-        controller=scenario.controller,
-        sample_time=ts,
-        ticks=int(times.size),
-        measured=measured,
-        delay=delay,
-        integral=law.integral,
-        tau_max=None if rig.tau_max is None else float(rig.tau_max),
-        columns=columns,
-        first=first,
-        initial_row=rows[0].copy(),
-        table=rows[first:last].copy(),
-        rest_row=rest,
-        initial_estimate=np.asarray(estimate, dtype=float),
-        description=_describe(scenario, ts),
+    export = _table_export(
+        scenario, ts, times, rows, rest, first, last, columns, estimate,
+        measured=measured, delay=delay, integral=law.integral,
         polynomials=_polynomials(law, nominal_indices, columns),
     )
     if check_holds:
@@ -538,7 +549,6 @@ def _firmware_export(scenario, law, ts: float, measured,
     :mod:`bbtool.rig_observer` (its gains at the ticks, the very table the Python loop
     reads), the disturbance estimate and the actuator's quantization.  The encoder's
     quantization and the angle noise belong to the sensor: they are in y already."""
-    from .rig import Rig
     from .sampled import sampled_initial_state
 
     y_order = STATE_SIGNALS if not law.output else tuple(law.measure)
@@ -560,23 +570,10 @@ def _firmware_export(scenario, law, ts: float, measured,
     rest = np.array(_firmware_row(law, t_rest, nominal_indices, h_rest))
     later = np.array(_firmware_row(law, t_rest + 100.0, nominal_indices, h_rest))
     first, last = _moving_rows(rows, rest, later)
-    rig = scenario.rig or Rig()
     estimate = sampled_initial_state(scenario, law)[4:4 + law.n_observer]
-    export = ControllerExport(
-        controller=scenario.controller,
-        sample_time=ts,
-        ticks=int(times.size),
-        measured=y_order,
-        delay=int(law.delay),
-        integral=law.integral,
-        tau_max=None if rig.tau_max is None else float(rig.tau_max),
-        columns=columns,
-        first=first,
-        initial_row=rows[0].copy(),
-        table=rows[first:last].copy(),
-        rest_row=rest,
-        initial_estimate=np.asarray(estimate, dtype=float),
-        description=_describe(scenario, ts),
+    export = _table_export(
+        scenario, ts, times, rows, rest, first, last, columns, estimate,
+        measured=y_order, delay=int(law.delay), integral=law.integral,
         # the gains' and nominal's schedules; an observer's H(t_k) is a table at the ticks
         polynomials=() if law.observing else _polynomials(law, nominal_indices, columns),
         firmware=True,
