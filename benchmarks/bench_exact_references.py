@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import statistics
 import sys
-import time
 
 import numpy as np
+from bench_exact import GRID, _times  # the same grid and timer
 
 from bbtool.exact_nominal import ExactNominal
 from bbtool.min_time import Limits, plan_move
@@ -26,7 +26,6 @@ from bbtool.parameters import Maneuver, PlantParameters
 from bbtool.planning import NominalTrajectory, RestToRest
 from bbtool.references import Harmonic, SampledReference, Waypoints
 
-GRID = np.linspace(0.0, 8.0, 1001)
 TARGET_S = 0.5
 
 
@@ -43,15 +42,6 @@ def references(plant: PlantParameters) -> dict:
                                 objective="min-effort", duration=3.0),
     }
 
-
-def _times(fn, repeats: int) -> list[float]:
-    fn()  # warm-up: imports, caches
-    out = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - start)
-    return out
 
 
 def run(repeats: int = 5) -> dict:
