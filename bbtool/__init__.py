@@ -1,71 +1,95 @@
 """bbtool: the ball and beam of Sira-Ramirez, on python-control.
 
-One module per stage of the paper, data flowing one way::
+The package is built in layers; each is a subpackage, and a layer imports only from the
+layers below it (:data:`LAYERS`, bottom to top)::
 
-    parameters -> model (sec. 2) -> planning, exact (sec. 3) -> ltv, silverman (sec. 4)
-        -> feedback (4.1), observer (4.2) -> blocks -> diagram -> scenarios
-        -> experiments (every CLI operation as a function) -> cli
+    base     errors, validation, parameters, tables of signals, poles, criteria
+    paper    the paper's mathematics: the model (sec. 2), references and planning (sec. 3,
+             sec. 5), the linearization and the Silverman-Meadows ranks (sec. 4)
+    design   gains: state feedback (4.1), observers (4.2), LQR / Kalman-Bucy, integral action
+    sim      simulation engines: integrators, batches, divergence, the response type
+    loops    the closed loops as python-control IO systems (plant, planner, feedback,
+             observer joined by control.interconnect), the real rig, sampled-data control
+    plots    figures, as matplotlib Figures
+    files    configuration files, staged outputs, the C export
+    studies  scenarios, sweeps, the atlas, design comparison, Monte Carlo, the tables of
+             the command line's operations
+    cli      the ``bbtool`` command
 
 The names most scripts need are importable from the package itself; they are loaded on
 first use, so that ``bbtool --help`` does not pay for importing python-control.
 """
 
-from .lazy import lazy_getattr
+from .base.lazy import lazy_getattr
+
+#: The layers of the package, bottom to top: (subpackage, title).  A module imports only
+#: from its own layer and the layers below it (``tests/test_layers.py`` checks it).
+LAYERS: tuple[tuple[str, str], ...] = (
+    ("base", "Foundations: errors, validation, parameters, tables, criteria"),
+    ("paper", "The paper: model, references, planning, linearization, ranks"),
+    ("design", "Designs: state feedback, observers, LQR and Kalman-Bucy, integral action"),
+    ("sim", "Simulation engines"),
+    ("loops", "Closed loops as python-control systems"),
+    ("plots", "Figures"),
+    ("files", "Files in and out: configuration, outputs, the C export"),
+    ("studies", "Studies and the command line's operations as functions"),
+    ("cli", "The command line"),
+)
 
 __version__ = "0.2.0"
 
 #: public name -> module that defines it
 _EXPORTS = {
-    "BBToolError": "errors",
-    "ConfigError": "errors",
-    "InfeasibleManeuverError": "errors",
-    "OutputError": "errors",
-    "ParameterError": "errors",
-    "PoleError": "errors",
-    "SimulationError": "errors",
-    "SingularDesignError": "errors",
-    "PlantParameters": "parameters",
-    "Maneuver": "parameters",
-    "plant_system": "model",
-    "NominalTrajectory": "planning",
-    "planner_system": "planning",
-    "BallBeamLTV": "ltv",
-    "StateFeedback": "feedback",
-    "ObserverGains": "observer",
-    "LQRWeights": "lqr",
-    "KalmanWeights": "lqr",
-    "RiccatiError": "errors",
-    "compare_designs": "compare",
-    "closed_loop": "diagram",
-    "initial_state": "diagram",
-    "output_feedback_loop": "diagram",
-    "simulate": "diagram",
-    "state_feedback_loop": "diagram",
-    "Scenario": "scenarios",
-    "run_scenario": "scenarios",
-    "run_summary": "scenarios",
+    "BBToolError": "base.errors",
+    "ConfigError": "base.errors",
+    "InfeasibleManeuverError": "base.errors",
+    "OutputError": "base.errors",
+    "ParameterError": "base.errors",
+    "PoleError": "base.errors",
+    "SimulationError": "base.errors",
+    "SingularDesignError": "base.errors",
+    "PlantParameters": "base.parameters",
+    "Maneuver": "base.parameters",
+    "plant_system": "paper.model",
+    "NominalTrajectory": "paper.planning",
+    "planner_system": "paper.planning",
+    "BallBeamLTV": "paper.ltv",
+    "StateFeedback": "design.feedback",
+    "ObserverGains": "design.observer",
+    "LQRWeights": "design.lqr",
+    "KalmanWeights": "design.lqr",
+    "RiccatiError": "base.errors",
+    "compare_designs": "studies.compare",
+    "closed_loop": "loops.diagram",
+    "initial_state": "loops.diagram",
+    "output_feedback_loop": "loops.diagram",
+    "simulate": "loops.diagram",
+    "state_feedback_loop": "loops.diagram",
+    "Scenario": "studies.scenarios",
+    "run_scenario": "studies.scenarios",
+    "run_summary": "studies.scenarios",
     "plot_tracking": "plots.closed_loop",
-    "explore": "explorer",
-    "Exploration": "explorer",
-    "Rig": "rig",
-    "rig_loop": "rig",
-    "IntegralFeedback": "integral",
-    "simulate_sampled": "sampled",
-    "MonteCarlo": "montecarlo",
-    "run_montecarlo": "montecarlo",
-    # the experiments layer: every CLI operation as a function (bbtool.experiments)
-    "plan_table": "experiments",
-    "rank_table": "experiments",
-    "gains_table": "experiments",
-    "simulate_table": "experiments",
-    "reproduce": "experiments",
-    "PlanTable": "experiments",
-    "RankTable": "experiments",
-    "GainsTable": "experiments",
-    "SimulationTable": "experiments",
-    "Reproduction": "experiments",
-    "run_sweep": "experiments",
-    "run_atlas": "experiments",
+    "explore": "studies.explorer",
+    "Exploration": "studies.explorer",
+    "Rig": "loops.rig",
+    "rig_loop": "loops.rig",
+    "IntegralFeedback": "design.integral",
+    "simulate_sampled": "loops.sampled",
+    "MonteCarlo": "studies.montecarlo",
+    "run_montecarlo": "studies.montecarlo",
+    # the experiments layer: every CLI operation as a function (bbtool.studies.tables)
+    "plan_table": "studies.tables",
+    "rank_table": "studies.tables",
+    "gains_table": "studies.tables",
+    "simulate_table": "studies.tables",
+    "reproduce": "studies.tables",
+    "PlanTable": "studies.tables",
+    "RankTable": "studies.tables",
+    "GainsTable": "studies.tables",
+    "SimulationTable": "studies.tables",
+    "Reproduction": "studies.tables",
+    "run_sweep": "studies.sweep",
+    "run_atlas": "studies.atlas",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -12,7 +12,7 @@ min-max and the ratio to the baseline measured in the same run: one closed loop 
 Figure 4 (``bbtool.run_scenario``, the fused single-run path).  The convergence column is
 timed twice: one maneuver's closed loop alone, and per maneuver in one batch of 20.
 
-The grid row is one run of :func:`bbtool.atlas.run_atlas` over r_final in [0.1, 1.0] m and
+The grid row is one run of :func:`bbtool.studies.atlas.run_atlas` over r_final in [0.1, 1.0] m and
 durations in [0.5, 5] s (N x N; the default atlas axes), its wall-clock and CPU time
 (this process; with ``--workers`` the work is in the worker processes), the baseline
 ratio, and for N < 20 its projection to 400 maneuvers at the same mix (the time per
@@ -44,7 +44,7 @@ TARGET = 60.0
 
 def _batch_of(plant, maneuver, count: int):
     """``count`` maneuvers of the default grid's mix, ready for the convergence batch."""
-    from bbtool.atlas import _static_criteria
+    from bbtool.studies.atlas import _static_criteria
 
     runs, t_ends = [], []
     for rf in np.linspace(0.1, 0.7, 5):
@@ -65,15 +65,15 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=None,
                         help="run the grid on a dask LocalCluster of this many workers")
     parser.add_argument("--chunk-size", type=int, default=None,
-                        help="maneuvers per chunk (default bbtool.atlas.ATLAS_CHUNK_SIZE)")
+                        help="maneuvers per chunk (default bbtool.studies.atlas.ATLAS_CHUNK_SIZE)")
     parser.add_argument("--grid-only", action="store_true", help="skip the table of parts")
     args = parser.parse_args(argv)
 
     import bbtool as bb
-    from bbtool.atlas import _designs, converged_runs, evaluate_maneuver, run_atlas
-    from bbtool.ltv import BallBeamLTV
-    from bbtool.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
-    from bbtool.silverman import uniform_ranks
+    from bbtool.base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+    from bbtool.paper.ltv import BallBeamLTV
+    from bbtool.paper.silverman import uniform_ranks
+    from bbtool.studies.atlas import _designs, converged_runs, evaluate_maneuver, run_atlas
 
     plant, mv = bb.PlantParameters(), bb.Maneuver()
     nominal = bb.NominalTrajectory(plant, mv)

@@ -8,7 +8,7 @@ Run from the repository root::
 
 Cases, all timed in the same process (median over the repeats, after untimed warm-ups):
 
-* ``single``: :func:`bbtool.diagram.simulate` of one run of the scenario's closed loop
+* ``single``: :func:`bbtool.loops.diagram.simulate` of one run of the scenario's closed loop
   (the fused loop through ``control.input_output_response``), median over
   ``--singles`` members -- the baseline: what a run costs without batching;
 * ``grid``: :func:`bbtool.sim.batch.simulate_batch` of ``--runs`` initial states
@@ -161,9 +161,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     spread = tuple(args.spread or ((0.1, 0.1) if args.controller == "state" else (0.05, 0.05)))
 
-    from bbtool.diagram import simulate
-    from bbtool.scenarios import Scenario
+    from bbtool.loops.diagram import simulate
     from bbtool.sim.batch import simulate_batch
+    from bbtool.studies.scenarios import Scenario
 
     sc = Scenario(controller=args.controller)
     nominal = sc.nominal()

@@ -1,4 +1,4 @@
-"""Throughput of the chunked study backend (bbtool.distributed) on one machine.
+"""Throughput of the chunked study backend (bbtool.studies.distributed) on one machine.
 
 Run from the repository root::
 
@@ -55,9 +55,9 @@ def main(argv=None) -> int:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
 
-    from bbtool.distributed import DEFAULT_CHUNK_SIZE, DaskExecutor, Study, run_study
-    from bbtool.scenarios import Scenario
-    from bbtool.sweep import SweepTask, sweep_chunk
+    from bbtool.studies.distributed import DEFAULT_CHUNK_SIZE, DaskExecutor, Study, run_study
+    from bbtool.studies.scenarios import Scenario
+    from bbtool.studies.sweep import SweepTask, sweep_chunk
 
     chunk = args.chunk_size or DEFAULT_CHUNK_SIZE
     scenario = Scenario(controller="state")
@@ -124,7 +124,8 @@ def main(argv=None) -> int:
         json.dump(report, sys.stdout, indent=2)
         sys.stdout.write("\n")
         return 0
-    print(f"bbtool.distributed: {runs} state-feedback sweep runs (t_end 8 s), chunks of {chunk}, "
+    print(f"bbtool.studies.distributed: {runs} state-feedback sweep runs (t_end 8 s), "
+          f"chunks of {chunk}, "
           f"{args.repeats} repeats, median")  # fmt: skip
     print(f"{'case':<12} {'median':>10} {'runs/s':>10} {'ratio':>7}")
     for name, row in report["rows"].items():

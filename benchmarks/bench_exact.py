@@ -1,4 +1,4 @@
-"""Benchmark of the exact angle planning of eq. (4), :func:`bbtool.exact.exact_angle`.
+"""Benchmark of the exact angle planning of eq. (4), :func:`bbtool.paper.exact.exact_angle`.
 
 Times ``exact_angle`` for the paper's maneuver (section 3.1 defaults) on a 1001-point grid
 over [0, 8] s, default tolerances, several repeats.  The baseline, measured in the same
@@ -17,9 +17,9 @@ import time
 
 import numpy as np
 
-from bbtool.exact import DEFAULT_ATOL, DEFAULT_RTOL, exact_angle, solve_exact_angle
-from bbtool.parameters import Maneuver, PlantParameters
-from bbtool.planning import NominalTrajectory
+from bbtool.base.parameters import Maneuver, PlantParameters
+from bbtool.paper.exact import DEFAULT_ATOL, DEFAULT_RTOL, exact_angle, solve_exact_angle
+from bbtool.paper.planning import NominalTrajectory
 
 GRID = np.linspace(0.0, 8.0, 1001)
 

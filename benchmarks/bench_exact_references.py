@@ -1,4 +1,4 @@
-"""Benchmark of the exact nominal of eq. (2) per reference (bbtool.exact_nominal).
+"""Benchmark of the exact nominal of eq. (2) per reference (bbtool.paper.exact_nominal).
 
 For each built-in reference (rest, waypoints, harmonic, samples, a min-effort move under limits)
 it times the construction of the exact nominal (finding the extrema of theta_a*, the
@@ -20,11 +20,11 @@ import sys
 import numpy as np
 from bench_exact import GRID, _times  # the same grid and timer
 
-from bbtool.exact_nominal import ExactNominal
-from bbtool.min_time import Limits, plan_move
-from bbtool.parameters import Maneuver, PlantParameters
-from bbtool.planning import NominalTrajectory, RestToRest
-from bbtool.references import Harmonic, SampledReference, Waypoints
+from bbtool.base.parameters import Maneuver, PlantParameters
+from bbtool.paper.exact_nominal import ExactNominal
+from bbtool.paper.min_time import Limits, plan_move
+from bbtool.paper.planning import NominalTrajectory, RestToRest
+from bbtool.paper.references import Harmonic, SampledReference, Waypoints
 
 TARGET_S = 0.5
 

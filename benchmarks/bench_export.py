@@ -7,7 +7,7 @@ polynomials, in double and in single precision, is compiled with ``cc -O2`` into
 timing program that runs the whole maneuver (every sample, then 100 samples of the rest
 row) ``--maneuvers`` times and prints its time per ``bb_step`` [ns]; the baseline,
 measured in the same run, is the Python sampled controller's step
-(:meth:`bbtool.sampled.SampledLaw.tick` on plain floats, the step of ``bbtool simulate
+(:meth:`bbtool.loops.sampled.SampledLaw.tick` on plain floats, the step of ``bbtool simulate
 --sample-time``) over the same samples.  Each is the median of ``--repeats`` runs, taken
 round-robin so that the load of the shared cores affects all alike; ``ratio`` is the
 Python step's time over the double-precision tables' ``bb_step``.  Needs a C compiler.
@@ -29,11 +29,11 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from bbtool.export import C_HEADER, c_source, controller_export, tick_times  # noqa: E402
-from bbtool.lqr import KalmanWeights  # noqa: E402
-from bbtool.rig import Rig  # noqa: E402
-from bbtool.sampled import SampledLaw, sampled_initial_state  # noqa: E402
-from bbtool.scenarios import Scenario  # noqa: E402
+from bbtool.design.lqr import KalmanWeights  # noqa: E402
+from bbtool.files.export import C_HEADER, c_source, controller_export, tick_times  # noqa: E402
+from bbtool.loops.rig import Rig  # noqa: E402
+from bbtool.loops.sampled import SampledLaw, sampled_initial_state  # noqa: E402
+from bbtool.studies.scenarios import Scenario  # noqa: E402
 
 TS = 0.01
 

@@ -4,7 +4,7 @@
 
 Each pair is timed round-robin (one untimed warm-up each, :func:`run.interleaved`), so a
 changing load on the shared cores affects both alike; the table shows the median, the
-min-max and the ratio of the 5-state design (:class:`bbtool.integral.IntegralFeedback`)
+min-max and the ratio of the 5-state design (:class:`bbtool.design.integral.IntegralFeedback`)
 to its 4-state baseline (:class:`bbtool.StateFeedback`) measured in the same run:
 
 * ``paper``: frozen-time placement on the paper's maneuver;
@@ -29,11 +29,11 @@ for _path in (str(ROOT), str(HERE)):
 
 from run import interleaved  # noqa: E402  (benchmarks/run.py: round-robin timing)
 
-from bbtool.feedback import StateFeedback  # noqa: E402
-from bbtool.integral import IntegralFeedback  # noqa: E402
-from bbtool.lqr import LQRWeights  # noqa: E402
-from bbtool.parameters import Maneuver, PlantParameters  # noqa: E402
-from bbtool.planning import NominalTrajectory  # noqa: E402
+from bbtool.base.parameters import Maneuver, PlantParameters  # noqa: E402
+from bbtool.design.feedback import StateFeedback  # noqa: E402
+from bbtool.design.integral import IntegralFeedback  # noqa: E402
+from bbtool.design.lqr import LQRWeights  # noqa: E402
+from bbtool.paper.planning import NominalTrajectory  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -10,8 +10,8 @@ the min-max, and the ratio to a baseline measured in the same run:
 * ``baseline solve_ivp``: a plain ``solve_ivp`` (LSODA, rtol 1e-10) of the same Riccati
   equation on its 10 unique entries over the same interval, with the same A(t) table and
   no checks, events, Jacobian or tables: what the integration alone costs.
-* ``TVLQR synthesis``: :func:`bbtool.lqr.lqr_design` along the paper's nominal (target:
-  50 ms), ``Kalman-Bucy synthesis``: :func:`bbtool.lqr.kalman_design`;
+* ``TVLQR synthesis``: :func:`bbtool.design.lqr.lqr_design` along the paper's nominal (target:
+  50 ms), ``Kalman-Bucy synthesis``: :func:`bbtool.design.lqr.kalman_design`;
 * ``bbtool compare``: the command in a new process on the paper's maneuver (state
   feedback, with the sweeps and the mismatch study; target 15 s).
 
@@ -39,15 +39,15 @@ from run import timed  # noqa: E402  (benchmarks/run.py: warm-up, then the repea
 from scipy.integrate import solve_ivp  # noqa: E402
 from scipy.linalg import solve_continuous_are  # noqa: E402
 
-from bbtool.lqr import (  # noqa: E402
+from bbtool.design.lqr import (  # noqa: E402
     DEFAULT_LQR_Q,
     DEFAULT_LQR_R,
     _coefficients,
     kalman_design,
     lqr_design,
 )
-from bbtool.planning import NominalTrajectory  # noqa: E402
-from bbtool.riccati import pack, riccati_rate, unpack  # noqa: E402
+from bbtool.design.riccati import pack, riccati_rate, unpack  # noqa: E402
+from bbtool.paper.planning import NominalTrajectory  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -105,8 +105,8 @@ def print_phases() -> None:
     """Seconds per design and phase of one ``compare_designs`` (state feedback)."""
     import time
 
-    from bbtool.compare import compare_designs
-    from bbtool.scenarios import Scenario
+    from bbtool.studies.compare import compare_designs
+    from bbtool.studies.scenarios import Scenario
 
     begin = time.perf_counter()
     comparison = compare_designs(Scenario())

@@ -1,18 +1,18 @@
-"""Benchmark of the min-time planner (bbtool.min_time) against planning eq. (5).
+"""Benchmark of the min-time planner (bbtool.paper.min_time) against planning eq. (5).
 
     python benchmarks/bench_min_time.py [--repeats N]
 
 Prints, for each move, the median wall-clock time over N runs (after one untimed warm-up),
 the min-max, and the ratio to a baseline measured in the same run:
 
-* ``baseline eq. (5)``: :func:`bbtool.min_time.paper_duration` -- the shortest eq. (5)
+* ``baseline eq. (5)``: :func:`bbtool.paper.min_time.paper_duration` -- the shortest eq. (5)
   move under the same limits (closed form, checked on the dense samples), the planning
   that eq. (5) needs;
-* ``min-time``: :func:`bbtool.min_time.min_time_move` (the paper's move 0.8 -> 0.3 m
+* ``min-time``: :func:`bbtool.paper.min_time.min_time_move` (the paper's move 0.8 -> 0.3 m
   with |theta| <= 0.1 rad, |theta'| <= 0.35 rad/s, |tau| <= 1.1 N m: target <= 2 s), with
   the duration found, the optimum 2.062 s of the planning model (multiple shooting with 400
   intervals) and the solver's figures (pieces, SLSQP iterations, time stretch);
-* ``min-effort``: :func:`bbtool.min_time.fixed_duration_move` over 2.6 s.
+* ``min-effort``: :func:`bbtool.paper.min_time.fixed_duration_move` over 2.6 s.
 """
 
 from __future__ import annotations
@@ -30,13 +30,13 @@ for _path in (str(ROOT), str(HERE)):
 
 from run import timed  # noqa: E402  (benchmarks/run.py: warm-up, then the repeats)
 
-from bbtool.min_time import (  # noqa: E402
+from bbtool.base.parameters import PlantParameters  # noqa: E402
+from bbtool.paper.min_time import (  # noqa: E402
     Limits,
     fixed_duration_move,
     min_time_move,
     paper_duration,
 )
-from bbtool.parameters import PlantParameters  # noqa: E402
 
 PLANT = PlantParameters()
 THREE = Limits(theta_max=0.1, theta_dot_max=0.35, tau_max=1.1)

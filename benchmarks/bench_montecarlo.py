@@ -11,16 +11,16 @@ warm-up on a few runs):
 * ``baseline``: :func:`bbtool.sim.batch.simulate_batch` of the state-feedback loop of
   Figure 4 from ``--runs`` initial states (the noiseless batch: adaptive RK45, no
   inputs, the design plant), as ``bbtool sweep`` runs it;
-* ``montecarlo``: :func:`bbtool.montecarlo.run_montecarlo` of the same loop on ``--runs``
+* ``montecarlo``: :func:`bbtool.studies.montecarlo.run_montecarlo` of the same loop on ``--runs``
   rigs with ``m=10% J=10% JB=10% R=5%`` and 1 mm of measurement noise every 1 ms, in
   chunks of ``--chunk-size`` runs (RK4 on the noise grid, 8,000 steps of 4 stages, the
   in-place rig right-hand side; the noise streamed, r(t) of every run kept);
 * ``sampled`` (with ``--sample-time TS``): the same study with the sampled-data
-  controller at period TS (:func:`bbtool.sampled.simulate_sampled_batch`: the discrete
+  controller at period TS (:func:`bbtool.loops.sampled.simulate_sampled_batch`: the discrete
   law at the ticks, the plant by RK4 on 1 ms substeps);
 * ``output_sampled`` and ``rig_output`` (with ``--rig``): the output-feedback study of
   today (paper design, r measured, sampled at ``--sample-time``, default 10 ms) and the
-  rig's firmware (:mod:`bbtool.rig_observer`: design lqr, r and theta measured, the
+  rig's firmware (:mod:`bbtool.design.rig_observer`: design lqr, r and theta measured, the
   disturbance observer, a delay of one sample, a 4096-count encoder), the same spreads
   and noise, t_end 12 s; their per-run ratio is printed too;
 * ``rhs_floor`` (with ``--floor``): the rig loop's right-hand side alone
@@ -61,9 +61,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     import bbtool as bb
-    from bbtool.montecarlo import CHUNK_SIZE, MonteCarlo, parse_spread, run_montecarlo
-    from bbtool.rig import Rig
+    from bbtool.loops.rig import Rig
     from bbtool.sim.batch import batch_initial_states, simulate_batch
+    from bbtool.studies.montecarlo import CHUNK_SIZE, MonteCarlo, parse_spread, run_montecarlo
 
     nominal = bb.NominalTrajectory()
     loop = bb.state_feedback_loop(nominal)
@@ -93,10 +93,10 @@ def main(argv=None) -> int:
         )
 
     def rhs_floor():
-        from bbtool.montecarlo import _designs
-        from bbtool.rig import loop_initial_state, rig_loop
+        from bbtool.loops.rig import loop_initial_state, rig_loop
         from bbtool.sim.fused import fused
         from bbtool.sim.rig_rhs import RigRHS
+        from bbtool.studies.montecarlo import _designs
 
         study = MonteCarlo(scenario, runs=args.runs, spreads=spreads, seed=1)
         rig_nominal = scenario.nominal()
@@ -113,7 +113,7 @@ def main(argv=None) -> int:
             for i in range(4 * steps):
                 rhs(i * 0.25 * args.noise_dt, Y, u, out)
 
-    from bbtool.lqr import KalmanWeights
+    from bbtool.design.lqr import KalmanWeights
 
     rig_ts = args.sample_time or 0.01
     output_scenario = bb.Scenario(controller="output", t_end=12.0,

@@ -5,7 +5,7 @@ Run from the repository root::
     python benchmarks/bench_references.py [--repeats N]
 
 For each built-in reference: the median wall-clock time of building the reference and
-its :class:`bbtool.planning.NominalTrajectory` (with the feasibility check of eq. (6)
+its :class:`bbtool.paper.planning.NominalTrajectory` (with the feasibility check of eq. (6)
 over the whole reference), and of that plus the verified table of the planner block
 (``nominal.schedule``), with the ratio to the paper's rest-to-rest move measured in the
 same run (target: well under 0.1 s).
@@ -27,8 +27,8 @@ if str(ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 
 import bbtool as bb  # noqa: E402
-from bbtool.planning import RestToRest  # noqa: E402
-from bbtool.references import Harmonic, SampledReference, Waypoints  # noqa: E402
+from bbtool.paper.planning import RestToRest  # noqa: E402
+from bbtool.paper.references import Harmonic, SampledReference, Waypoints  # noqa: E402
 
 PLANT = bb.PlantParameters()
 _T = np.linspace(0.0, 10.0, 501)

@@ -210,12 +210,12 @@ def floor_run(rhs, nstates, timepts, x0):
 
 # -- cases --------------------------------------------------------------------------------
 def closed_loop_cases(controller: str, repeats: int, checks: dict) -> list[Row]:
-    from bbtool.blocks import linearization_schedule
-    from bbtool.diagram import initial_state, simulate
-    from bbtool.feedback import StateFeedback
-    from bbtool.observer import ObserverGains
-    from bbtool.scenarios import Scenario
+    from bbtool.design.feedback import StateFeedback
+    from bbtool.design.observer import ObserverGains
+    from bbtool.loops.blocks import linearization_schedule
+    from bbtool.loops.diagram import initial_state, simulate
     from bbtool.sim.fused import fuse
+    from bbtool.studies.scenarios import Scenario
 
     sc = Scenario(controller=controller)
     nominal = sc.nominal()
@@ -290,10 +290,10 @@ def closed_loop_cases(controller: str, repeats: int, checks: dict) -> list[Row]:
 
 
 def batch_cases(repeats: int, checks: dict, runs: int = 1000) -> list[Row]:
-    from bbtool.diagram import simulate
-    from bbtool.feedback import StateFeedback
-    from bbtool.scenarios import Scenario
+    from bbtool.design.feedback import StateFeedback
+    from bbtool.loops.diagram import simulate
     from bbtool.sim.batch import batch_initial_states, simulate_batch
+    from bbtool.studies.scenarios import Scenario
 
     rows = []
     # deviations inside the 1 m beam (r*(0) = 0.8 m): r0 +-0.1 m, theta0 +-0.1 rad
@@ -364,8 +364,8 @@ def batch_cases(repeats: int, checks: dict, runs: int = 1000) -> list[Row]:
 
 
 def sweep_cases(repeats: int, checks: dict) -> list[Row]:
-    from bbtool.scenarios import Scenario
-    from bbtool.sweep import grid_axis, run_sweep
+    from bbtool.studies.scenarios import Scenario
+    from bbtool.studies.sweep import grid_axis, run_sweep
 
     rows = []
     sc = Scenario()
@@ -392,9 +392,9 @@ def sweep_cases(repeats: int, checks: dict) -> list[Row]:
 
 
 def silverman_case(repeats: int) -> list[Row]:
-    from bbtool.ltv import BallBeamLTV
-    from bbtool.planning import NominalTrajectory
-    from bbtool.silverman import controllability_report, observability_report
+    from bbtool.paper.ltv import BallBeamLTV
+    from bbtool.paper.planning import NominalTrajectory
+    from bbtool.paper.silverman import controllability_report, observability_report
 
     model = BallBeamLTV(NominalTrajectory())
     t = np.linspace(0.0, 8.0, 1000)
@@ -415,8 +415,10 @@ def silverman_case(repeats: int) -> list[Row]:
 
 def exact_case(repeats: int) -> list[Row]:
     name = "exact planner eq. (4)"
-    if importlib.util.find_spec("bbtool.exact") is None or not (HERE / "bench_exact.py").exists():
-        return [Row(name, skipped="bbtool/exact.py or benchmarks/bench_exact.py not available")]
+    if (importlib.util.find_spec("bbtool.paper.exact") is None
+            or not (HERE / "bench_exact.py").exists()):
+        return [Row(name,
+                    skipped="bbtool/paper/exact.py or benchmarks/bench_exact.py not available")]
     try:
         bench_exact = importlib.import_module("bench_exact")
         result = bench_exact.run(repeats=repeats)

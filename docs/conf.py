@@ -97,16 +97,16 @@ numpydoc_xref_aliases = {
     "ndarray": "numpy.ndarray",
     "Generator": "numpy.random.Generator",
     "Path": "pathlib.Path",
-    "PlantParameters": "bbtool.parameters.PlantParameters",
-    "Maneuver": "bbtool.parameters.Maneuver",
-    "NominalTrajectory": "bbtool.planning.NominalTrajectory",
-    "BallBeamLTV": "bbtool.ltv.BallBeamLTV",
-    "StateFeedback": "bbtool.feedback.StateFeedback",
-    "ObserverGains": "bbtool.observer.ObserverGains",
-    "Scenario": "bbtool.scenarios.Scenario",
-    "Rig": "bbtool.rig.Rig",
-    "LQRWeights": "bbtool.lqr.LQRWeights",
-    "KalmanWeights": "bbtool.lqr.KalmanWeights",
+    "PlantParameters": "bbtool.base.parameters.PlantParameters",
+    "Maneuver": "bbtool.base.parameters.Maneuver",
+    "NominalTrajectory": "bbtool.paper.planning.NominalTrajectory",
+    "BallBeamLTV": "bbtool.paper.ltv.BallBeamLTV",
+    "StateFeedback": "bbtool.design.feedback.StateFeedback",
+    "ObserverGains": "bbtool.design.observer.ObserverGains",
+    "Scenario": "bbtool.studies.scenarios.Scenario",
+    "Rig": "bbtool.loops.rig.Rig",
+    "LQRWeights": "bbtool.design.lqr.LQRWeights",
+    "KalmanWeights": "bbtool.design.lqr.KalmanWeights",
 }
 numpydoc_validation_checks: set[str] = set()
 
@@ -195,7 +195,7 @@ nb_merge_streams = True
 _NOTEBOOKS = HERE / "notebooks"
 _NOTEBOOKS.mkdir(exist_ok=True)
 shutil.copyfile(ROOT / "examples" / "explore.ipynb", _NOTEBOOKS / "explore.ipynb")
-# the module-level References of bbtool.silverman list works its functions cite
+# the module-level References of bbtool.paper.silverman list works its functions cite
 suppress_warnings = ["mystnb.unknown_mime_type", "ref.citation"]
 
 os.environ.setdefault("BBTOOL_EXAMPLES_OUT", str(HERE / "_build" / "examples_out"))

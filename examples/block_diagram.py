@@ -34,7 +34,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 import bbtool as bb  # noqa: E402
-from bbtool.blocks import (  # noqa: E402
+from bbtool.loops.blocks import (  # noqa: E402
     HAT_SIGNALS,
     NOMINAL_SIGNALS,
     STATE_NAMES,
@@ -66,11 +66,11 @@ def output_directory() -> str:
 # The loops by hand
 # -----------------
 # The plant, the planner and the controller (and the observer) are joined by signal
-# name with ``control.interconnect``, without ``bbtool.diagram``.
+# name with ``control.interconnect``, without ``bbtool.loops.diagram``.
 
 
 def by_hand_state_loop(nominal, feedback, controller=None):
-    """plant + planner + controller, joined by signal name (no bbtool.diagram involved)."""
+    """plant + planner + controller, joined by signal name (no bbtool.loops.diagram involved)."""
     blocks = [
         plant_system(nominal.plant),
         planner_system(nominal),

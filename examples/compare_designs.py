@@ -29,15 +29,15 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 
 import bbtool as bb  # noqa: E402
-import bbtool.sweep  # noqa: E402
-from bbtool.compare import compare_designs  # noqa: E402
-from bbtool.ltv import input_vector, state_matrix  # noqa: E402
+import bbtool.studies.sweep  # noqa: E402
+from bbtool.paper.ltv import input_vector, state_matrix  # noqa: E402
 from bbtool.plots.studies import figure_compare  # noqa: E402
+from bbtool.studies.compare import compare_designs  # noqa: E402
 
 # %%
 # The three designs
 # -----------------
-# The LQR against ``control.lqr`` at rest, then ``bbtool.compare.compare_designs`` on the
+# The LQR against ``control.lqr`` at rest, then ``bbtool.studies.compare.compare_designs`` on the
 # state-feedback and the output-feedback scenarios.
 
 
@@ -59,8 +59,8 @@ def main(out_dir: str) -> None:
               f"max|k| {row['peak_gain_k']:.3g}  "
               f"mismatch converged {row['fraction_converged_mismatch']:.2f}")
 
-    bbtool.sweep.DEFAULT_GRIDS = {  # a coarse grid keeps the example quick
-        **bbtool.sweep.DEFAULT_GRIDS, "output": ((-0.2, 0.2, 9), (-0.2, 0.2, 9)),
+    bbtool.studies.sweep.DEFAULT_GRIDS = {  # a coarse grid keeps the example quick
+        **bbtool.studies.sweep.DEFAULT_GRIDS, "output": ((-0.2, 0.2, 9), (-0.2, 0.2, 9)),
     }
     output = compare_designs(bb.Scenario(controller="output"), mismatch=False)
     print("output feedback (Figures 5-6 start), 9 x 9 grid:")

@@ -39,8 +39,7 @@ import sympy as sp  # noqa: E402
 
 import bbtool as bb  # noqa: E402
 from bbtool.cli import rank_table, rank_verdicts  # noqa: E402
-from bbtool.plots.closed_loop import figure_rank  # noqa: E402
-from bbtool.silverman import (  # noqa: E402
+from bbtool.paper.silverman import (  # noqa: E402
     SympyLTV,
     controllability_report,
     frozen_kalman_matrix,
@@ -48,6 +47,7 @@ from bbtool.silverman import (  # noqa: E402
     observability_report,
     uniform_rank,
 )
+from bbtool.plots.closed_loop import figure_rank  # noqa: E402
 
 
 def output_directory() -> str:

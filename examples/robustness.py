@@ -1,4 +1,4 @@
-"""Model mismatch with and without integral action (bbtool.rig, bbtool.integral).
+"""Model mismatch with and without integral action (bbtool.loops.rig, bbtool.design.integral).
 ==============================================================================
 
 
@@ -25,12 +25,12 @@ matplotlib.use("Agg")
 from matplotlib.figure import Figure  # noqa: E402
 
 import bbtool as bb  # noqa: E402
-from bbtool.rig import Rig  # noqa: E402
+from bbtool.loops.rig import Rig  # noqa: E402
 
 # %%
 # Designed for 0.11 kg, run on other balls
 # ----------------------------------------
-# The rig loop of ``bbtool.rig`` runs the design on the actual plant, with and without
+# The rig loop of ``bbtool.loops.rig`` runs the design on the actual plant, with and without
 # the integral state.
 
 

@@ -1,4 +1,4 @@
-"""The largest controller sample time that still converges (bbtool.sampled).
+"""The largest controller sample time that still converges (bbtool.loops.sampled).
 =========================================================================
 
 
@@ -26,7 +26,7 @@ matplotlib.use("Agg")
 from matplotlib.figure import Figure  # noqa: E402
 
 import bbtool as bb  # noqa: E402
-from bbtool.sampled import simulate_sampled  # noqa: E402
+from bbtool.loops.sampled import simulate_sampled  # noqa: E402
 
 SAMPLE_TIMES = (0.2, 0.1, 0.05, 0.02, 0.01, 0.005)
 

@@ -38,13 +38,13 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 
 import bbtool as bb  # noqa: E402
+from bbtool.base.errors import InfeasibleManeuverError  # noqa: E402
 from bbtool.cli import rank_table  # noqa: E402
-from bbtool.errors import InfeasibleManeuverError  # noqa: E402
-from bbtool.exact import exact_angle  # noqa: E402
-from bbtool.io import save_figure  # noqa: E402
+from bbtool.files.io import save_figure  # noqa: E402
+from bbtool.paper.exact import exact_angle  # noqa: E402
+from bbtool.paper.references import Waypoints  # noqa: E402
 from bbtool.plots.closed_loop import plot_tracking  # noqa: E402
-from bbtool.references import Waypoints  # noqa: E402
-from bbtool.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
+from bbtool.studies.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
 
 
 def output_directory() -> str:

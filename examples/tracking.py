@@ -9,7 +9,7 @@ OUT_DIR (or BBTOOL_EXAMPLES_OUT; default: a new temporary directory) receives
 
 The planning of section 3 needs nothing but a smooth r*(t) with its derivatives, so
 every stage after it (linearization, Silverman-Meadows checks, gains, observer, closed
-loops) takes any :class:`bbtool.references.Reference`:
+loops) takes any :class:`bbtool.paper.references.Reference`:
 
 1. harmonic: r* = 0.5 + 0.1 sin(2 (t - 2)) m, blended in during [2, 5.5] s with the
    paper's psi, tracked by the state feedback of section 4.1;
@@ -17,7 +17,7 @@ loops) takes any :class:`bbtool.references.Reference`:
    section 4.2 (only r measured);
 3. samples: a smoothing spline through noisy samples of a curve, with its fit error;
 4. min-time: the shortest rest-to-rest move 0.8 m -> 0.3 m with ``|theta*| <= 0.1 rad``,
-   ``|theta*'| <= 0.35 rad/s`` and ``|tau*| <= 1.1 N m`` (bbtool.min_time), against the
+   ``|theta*'| <= 0.35 rad/s`` and ``|tau*| <= 1.1 N m`` (bbtool.paper.min_time), against the
    shortest eq. (5) move under those limits.
 """
 
@@ -35,11 +35,11 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 
 import bbtool as bb  # noqa: E402
-from bbtool.io import save_figure  # noqa: E402
-from bbtool.min_time import Limits, min_time_move  # noqa: E402
+from bbtool.files.io import save_figure  # noqa: E402
+from bbtool.paper.min_time import Limits, min_time_move  # noqa: E402
+from bbtool.paper.references import Harmonic, SampledReference, Waypoints  # noqa: E402
 from bbtool.plots.closed_loop import plot_tracking  # noqa: E402
-from bbtool.references import Harmonic, SampledReference, Waypoints  # noqa: E402
-from bbtool.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
+from bbtool.studies.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
 
 
 def output_directory() -> str:

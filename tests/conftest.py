@@ -14,8 +14,8 @@ import pytest
 import sympy as sp
 from hypothesis import settings
 
-from bbtool.parameters import Maneuver, PlantParameters
-from bbtool.planning import NominalTrajectory
+from bbtool.base.parameters import Maneuver, PlantParameters
+from bbtool.paper.planning import NominalTrajectory
 
 # Property tests draw the same examples on every run (so the suite's time and verdict do not
 # depend on the run); HYPOTHESIS_PROFILE=explore draws fresh random examples instead.

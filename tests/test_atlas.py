@@ -1,4 +1,4 @@
-"""The maneuver atlas (bbtool.atlas, ``bbtool atlas``).
+"""The maneuver atlas (bbtool.studies.atlas, ``bbtool atlas``).
 
 Expected verdicts come from independent facts: the feasibility bound of eq. (6) from
 a hand-written psi'' of eq. (5), the audited rank losses of the 1 s maneuver (see
@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from bbtool.atlas import CRITERIA, AtlasResult, evaluate_maneuver, run_atlas
+from bbtool.base.errors import ParameterError
+from bbtool.base.parameters import Maneuver, PlantParameters
 from bbtool.cli import main
-from bbtool.errors import ParameterError
-from bbtool.parameters import Maneuver, PlantParameters
 from bbtool.plots.studies import figure_atlas
+from bbtool.studies.atlas import CRITERIA, AtlasResult, evaluate_maneuver, run_atlas
 
 PLANT = PlantParameters()
 
@@ -139,11 +139,11 @@ def test_cli_bad_input(capsys, tmp_path, defect, fragment):
 
 # -- the convergence column: all maneuvers' closed loops in one batch --------------------------
 def maneuver_run(r_final, duration, controller="state"):
-    from bbtool.atlas import _initial_state
-    from bbtool.feedback import StateFeedback
-    from bbtool.observer import ObserverGains
-    from bbtool.planning import NominalTrajectory
+    from bbtool.design.feedback import StateFeedback
+    from bbtool.design.observer import ObserverGains
+    from bbtool.paper.planning import NominalTrajectory
     from bbtool.sim.maneuver_batch import ManeuverRun
+    from bbtool.studies.atlas import _initial_state
 
     nominal = NominalTrajectory(PLANT, Maneuver(r_final=r_final, t_f=2.0 + duration))
     observer = ObserverGains(nominal, max_gain=math.inf) if controller == "output" else None
@@ -170,13 +170,13 @@ def test_stacked_tables_are_each_maneuvers_own_table_bit_for_bit():
 @pytest.mark.parametrize("controller", ["state", "output"])
 def test_one_batch_of_maneuvers_classifies_each_as_its_own_sweep_run(controller):
     """Maneuvers of different durations (so different t_end) in one batch: each verdict is
-    what bbtool.sweep.run_sweep says for that maneuver alone, with its own loop and t_end:
+    what bbtool.studies.sweep.run_sweep says for that maneuver alone, with its own loop and t_end:
     converged, not converged (state feedback of a 1.7 s maneuver 0.8 -> 0.1 m misses the
     window; output feedback diverges), and diverged (r_final = 0.99 m in 2 s, 1 cm from the end
     of the 1 m beam: the ball leaves it; r_final = 1 m itself is infeasible)."""
-    from bbtool.atlas import DEFAULT_DEVIATIONS, converged_runs
-    from bbtool.scenarios import Scenario
-    from bbtool.sweep import run_sweep
+    from bbtool.studies.atlas import DEFAULT_DEVIATIONS, converged_runs
+    from bbtool.studies.scenarios import Scenario
+    from bbtool.studies.sweep import run_sweep
 
     grid = [(0.3, 3.5), (0.1, 1.7)]
     if controller == "state":
@@ -203,7 +203,7 @@ def test_one_batch_of_maneuvers_classifies_each_as_its_own_sweep_run(controller)
 def test_batch_member_follows_its_own_single_run():
     """The states of a batch member equal those of its maneuver's own loop integrated
     alone (bbtool.sim.batch, rtol 1e-8, atol 1e-10) to the integration tolerance."""
-    from bbtool.diagram import state_feedback_loop
+    from bbtool.loops.diagram import state_feedback_loop
     from bbtool.sim.batch import batch_initial_states, simulate_batch
     from bbtool.sim.maneuver_batch import simulate_maneuvers
 
@@ -228,12 +228,12 @@ def test_verdicts_do_not_depend_on_the_chunks():
 def test_lqr_tables_are_evaluated_table_by_table_with_the_same_verdicts():
     """The LQR design's gains are joined tables (not one piece): the stacked evaluation
     falls back to each maneuver's own table, and the verdicts are run_sweep's."""
-    from bbtool.atlas import DEFAULT_DEVIATIONS, _initial_state, converged_runs
-    from bbtool.feedback import StateFeedback
-    from bbtool.planning import NominalTrajectory
-    from bbtool.scenarios import Scenario
+    from bbtool.design.feedback import StateFeedback
+    from bbtool.paper.planning import NominalTrajectory
     from bbtool.sim.maneuver_batch import ManeuverRun, StackedSchedule, _Members
-    from bbtool.sweep import run_sweep
+    from bbtool.studies.atlas import DEFAULT_DEVIATIONS, _initial_state, converged_runs
+    from bbtool.studies.scenarios import Scenario
+    from bbtool.studies.sweep import run_sweep
 
     grid = [(0.3, 3.5)]
     runs, expected = [], []
@@ -256,7 +256,7 @@ def test_lqr_tables_are_evaluated_table_by_table_with_the_same_verdicts():
 def test_batches_cover_every_member_once_within_the_sample_budget():
     """Members grouped by t_end: each batch holds at most MAX_BATCH_SAMPLES (member,
     settling-window sample) pairs, counted by hand: 201 samples per distinct t_end + 2."""
-    from bbtool.atlas import MAX_BATCH_SAMPLES, _batches
+    from bbtool.studies.atlas import MAX_BATCH_SAMPLES, _batches
 
     t_ends = np.repeat(np.linspace(3.0, 9.5, 40), 30)[::-1]  # 1200 members, 40 horizons
     groups = _batches(t_ends)

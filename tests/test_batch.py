@@ -6,19 +6,19 @@ import control as ct
 import numpy as np
 import pytest
 
-from bbtool.diagram import initial_state, output_feedback_loop, simulate, state_feedback_loop
-from bbtool.errors import ParameterError
-from bbtool.feedback import StateFeedback
-from bbtool.scenarios import run_summary
+from bbtool.base.errors import ParameterError
+from bbtool.design.feedback import StateFeedback
+from bbtool.loops.diagram import initial_state, output_feedback_loop, simulate, state_feedback_loop
 from bbtool.sim.batch import batch_initial_states, simulate_batch
+from bbtool.studies.scenarios import run_summary
 
 TIMES = np.linspace(0.0, 8.0, 161)
 
 
 @pytest.fixture(scope="module")
 def setup():
-    from bbtool.parameters import PlantParameters
-    from bbtool.planning import NominalTrajectory
+    from bbtool.base.parameters import PlantParameters
+    from bbtool.paper.planning import NominalTrajectory
 
     # a 5 m beam: the balls of these tests stay on it, only |theta| = pi/2 is reached
     nominal = NominalTrajectory(PlantParameters(beam_length=5.0))

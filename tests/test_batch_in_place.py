@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from bbtool.diagram import closed_loop, output_feedback_loop, simulate, state_feedback_loop
-from bbtool.feedback import StateFeedback
-from bbtool.model import state_derivative
-from bbtool.observer import ObserverGains
-from bbtool.parameters import PlantParameters
-from bbtool.planning import NominalTrajectory
+from bbtool.base.parameters import PlantParameters
+from bbtool.design.feedback import StateFeedback
+from bbtool.design.observer import ObserverGains
+from bbtool.loops.diagram import closed_loop, output_feedback_loop, simulate, state_feedback_loop
+from bbtool.paper.model import state_derivative
+from bbtool.paper.planning import NominalTrajectory
 from bbtool.sim import batch as batch_module
 from bbtool.sim.batch import batch_initial_states, simulate_batch
 from bbtool.sim.fused import fused

@@ -1,4 +1,4 @@
-"""The command line (bbtool.cli) and its atomic output files (bbtool.io).
+"""The command line (bbtool.cli) and its atomic output files (bbtool.files.io).
 
 Most tests run ``main([...])`` in-process with capsys; one runs the installed command in a
 subprocess.  CSV contents are checked against closed forms computed here from the
@@ -27,9 +27,9 @@ from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-import bbtool.io as bbio  # noqa: E402
+import bbtool.files.io as bbio  # noqa: E402
+from bbtool.base.errors import BBToolError, InfeasibleManeuverError, OutputError  # noqa: E402
 from bbtool.cli import build_parser, main  # noqa: E402
-from bbtool.errors import BBToolError, InfeasibleManeuverError, OutputError  # noqa: E402
 
 PLAN_COLUMNS = [
     "t",
@@ -255,9 +255,9 @@ def fake_exact(monkeypatch):
         calls.append((plant, maneuver, np.array(t)))
         return 0.01 * np.sin(np.asarray(t))
 
-    module = types.ModuleType("bbtool.exact")
+    module = types.ModuleType("bbtool.paper.exact")
     module.exact_angle = exact_angle
-    monkeypatch.setitem(sys.modules, "bbtool.exact", module)
+    monkeypatch.setitem(sys.modules, "bbtool.paper.exact", module)
     return calls
 
 
@@ -284,16 +284,16 @@ def test_exact_infeasible_is_a_one_line_error(capsys, monkeypatch):
     def exact_angle(plant, maneuver, t):
         raise InfeasibleManeuverError("r* reaches 0 at t = 3 s")
 
-    module = types.ModuleType("bbtool.exact")
+    module = types.ModuleType("bbtool.paper.exact")
     module.exact_angle = exact_angle
-    monkeypatch.setitem(sys.modules, "bbtool.exact", module)
+    monkeypatch.setitem(sys.modules, "bbtool.paper.exact", module)
     assert_one_line_error(*run(capsys, "plan", "--exact"), "r* reaches 0")
 
 
 def test_exact_nan_is_refused_not_written(tmp_path, capsys, monkeypatch):
-    module = types.ModuleType("bbtool.exact")
+    module = types.ModuleType("bbtool.paper.exact")
     module.exact_angle = lambda plant, maneuver, t: np.where(np.asarray(t) > 4, np.nan, 0.0)
-    monkeypatch.setitem(sys.modules, "bbtool.exact", module)
+    monkeypatch.setitem(sys.modules, "bbtool.paper.exact", module)
     out = tmp_path / "a.csv"
     assert_one_line_error(
         *run(capsys, "plan", "--exact", "--out", out), "theta_exact", "not finite"
@@ -302,8 +302,8 @@ def test_exact_nan_is_refused_not_written(tmp_path, capsys, monkeypatch):
 
 
 def test_missing_exact_module_is_a_clear_error(capsys, monkeypatch):
-    monkeypatch.setitem(sys.modules, "bbtool.exact", None)  # import fails as if absent
-    assert_one_line_error(*run(capsys, "plan", "--exact"), "--exact needs bbtool.exact")
+    monkeypatch.setitem(sys.modules, "bbtool.paper.exact", None)  # import fails as if absent
+    assert_one_line_error(*run(capsys, "plan", "--exact"), "--exact needs bbtool.paper.exact")
 
 
 @pytest.fixture
@@ -386,12 +386,12 @@ def test_interrupt_while_saving_keeps_existing_file(tmp_path, capsys, monkeypatc
 
 
 def test_keyboard_interrupt_exits_130(capsys, monkeypatch):
-    import bbtool.planning
+    import bbtool.paper.planning
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(bbtool.planning, "NominalTrajectory", interrupted)
+    monkeypatch.setattr(bbtool.paper.planning, "NominalTrajectory", interrupted)
     assert run(capsys, "plan")[0] == 130
 
 
@@ -492,7 +492,7 @@ def test_help_exits_0(capsys):
 
 
 def test_common_flags_are_the_config_keys():
-    from bbtool.config import OPTION_KEYS
+    from bbtool.files.config import OPTION_KEYS
 
     flags = [flag[2:].replace("-", "_") for flag in COMMON_FLAGS if flag != "--config"]
     assert flags == list(OPTION_KEYS)
@@ -535,7 +535,7 @@ def test_console_script_error_in_a_subprocess(tmp_path):
             assert "Traceback" not in proc.stderr
 
 
-# -- bbtool.io -------------------------------------------------------------------------------
+# -- bbtool.files.io -------------------------------------------------------------------------------
 def test_csv_puts_t_first_and_keeps_integers(tmp_path):
     path = tmp_path / "t.csv"
     bbio.write_csv(path, {"rank": np.array([4, 3]), "t": [0.0, 0.5], "ok": np.array([True, False])})

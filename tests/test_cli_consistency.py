@@ -12,8 +12,8 @@ import re
 
 import pytest
 
+from bbtool.base.convergence import CRITERION_TEXT
 from bbtool.cli import build_parser, main
-from bbtool.convergence import CRITERION_TEXT
 
 #: A piece of the convergence criterion that only its statement contains.
 CRITERION_MARK = "|r - r*| <= 5 mm"

@@ -2,8 +2,8 @@
 
 CSV files written by the command are compared with independent ``run_scenario`` runs of
 the same options; JSON summaries with the CSV they accompany.  ``reproduce`` runs once
-per module.  Where bbtool.plots.planning / bbtool.exact (Figures 2-3, eq. (4)) are not available,
-stand-ins are installed for the reproduce tests, which then check everything else.
+per module.  Where bbtool.plots.planning / bbtool.paper.exact (Figures 2-3, eq. (4)) are not
+available, stand-ins are installed for the reproduce tests, which then check everything else.
 """
 
 import csv
@@ -26,9 +26,9 @@ from PIL import Image  # noqa: E402
 
 import bbtool.plots.closed_loop as loop_figures  # noqa: E402
 from bbtool.cli import REPRODUCE_FILES, SIMULATE_HELP_DEFAULTS, main  # noqa: E402
-from bbtool.planning import NominalTrajectory  # noqa: E402
+from bbtool.paper.planning import NominalTrajectory  # noqa: E402
 from bbtool.plots.animation import frame_times  # noqa: E402
-from bbtool.scenarios import (  # noqa: E402
+from bbtool.studies.scenarios import (  # noqa: E402
     CONVERGENCE_TOLERANCE,
     DEFAULT_DX0,
     DEFAULT_OUTPUT_DX0,
@@ -394,17 +394,17 @@ def test_animate_writes_a_gif(tmp_path, capsys):
 
 # -- reproduce -------------------------------------------------------------------------------
 def _stand_ins():
-    """Fake bbtool.plots.planning / bbtool.exact for whichever of them is not there yet."""
+    """Fake bbtool.plots.planning / bbtool.paper.exact for whichever of them is not there yet."""
     modules = {}
-    if importlib.util.find_spec("bbtool.exact") is None:
-        exact = types.ModuleType("bbtool.exact")
+    if importlib.util.find_spec("bbtool.paper.exact") is None:
+        exact = types.ModuleType("bbtool.paper.exact")
 
         def exact_angle(plant, maneuver, t):
             theta = NominalTrajectory(plant, maneuver).state(np.asarray(t, dtype=float))[2]
             return theta + 1e-4 * np.sin(np.asarray(t))
 
         exact.exact_angle = exact_angle
-        modules["bbtool.exact"] = exact
+        modules["bbtool.paper.exact"] = exact
     if importlib.util.find_spec("bbtool.plots.planning") is None:
         figures = types.ModuleType("bbtool.plots.planning")
 
@@ -501,7 +501,7 @@ def test_reproduce_planning_csvs(reproduced):
     np.testing.assert_allclose(fig3["theta_ref"], table["theta_ref"], rtol=1e-14, atol=1e-17)
     np.testing.assert_allclose(fig3["centripetal_force"], table["centripetal_force"], rtol=1e-13)
     np.testing.assert_array_equal(fig2["theta_exact"], fig3["theta_exact"])
-    exact_angle = sys.modules.get("bbtool.exact")
+    exact_angle = sys.modules.get("bbtool.paper.exact")
     if exact_angle is not None and hasattr(exact_angle, "exact_angle"):
         # the real planner: eq. (4) stays close to eq. (6) for this slow maneuver (Figure 3)
         assert np.max(np.abs(fig3["theta_exact"] - fig3["theta_ref"])) < 0.01
@@ -543,7 +543,7 @@ def test_reproduce_summary(reproduced):
 
     _, fig3 = read_csv(directory / "figure3.csv")
     planning = summary["planning"]
-    from bbtool.experiments import plan_table
+    from bbtool.studies.tables import plan_table
 
     plan = plan_table(samples=11, exact=True)  # over the whole horizon, as in plan
     assert planning["theta_exact_max_abs_diff"] == pytest.approx(

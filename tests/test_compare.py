@@ -1,4 +1,4 @@
-"""``bbtool compare`` and :func:`bbtool.compare.compare_designs`.
+"""``bbtool compare`` and :func:`bbtool.studies.compare.compare_designs`.
 
 Figures of merit are checked against runs made here with :func:`bbtool.run_scenario`
 and integrals summed by hand; the fraction converged against single-run simulations of
@@ -17,16 +17,16 @@ import sys
 import numpy as np
 import pytest
 
-import bbtool.compare
-import bbtool.sweep
-from bbtool.compare import COLUMNS, MISMATCH_SEED, MISMATCH_SPREADS, compare_designs
-from bbtool.convergence import TRACKING_TOLERANCE
-from bbtool.diagram import initial_state, simulate
-from bbtool.errors import ParameterError
-from bbtool.lqr import LQRWeights
-from bbtool.parameters import PlantParameters
-from bbtool.rig import Rig
-from bbtool.scenarios import Scenario, run_scenario
+import bbtool.studies.compare
+import bbtool.studies.sweep
+from bbtool.base.convergence import TRACKING_TOLERANCE
+from bbtool.base.errors import ParameterError
+from bbtool.base.parameters import PlantParameters
+from bbtool.design.lqr import LQRWeights
+from bbtool.loops.diagram import initial_state, simulate
+from bbtool.loops.rig import Rig
+from bbtool.studies.compare import COLUMNS, MISMATCH_SEED, MISMATCH_SPREADS, compare_designs
+from bbtool.studies.scenarios import Scenario, run_scenario
 
 SMALL_GRIDS = {
     "state": ((-0.15, 0.15, 3), (-0.6, 0.6, 2)),
@@ -75,7 +75,7 @@ def test_the_lqr_tracks_the_paper_maneuver_better_with_less_effort(state_compari
 
 
 def test_fraction_converged_counts_single_runs(monkeypatch):
-    monkeypatch.setattr(bbtool.sweep, "DEFAULT_GRIDS", SMALL_GRIDS)
+    monkeypatch.setattr(bbtool.studies.sweep, "DEFAULT_GRIDS", SMALL_GRIDS)
     scenario = Scenario(controller="state", samples=201)
     result = compare_designs(scenario, ("paper", "lqr"), mismatch=False)
     r_grid, theta_grid = SMALL_GRIDS["state"]
@@ -131,7 +131,7 @@ def drawn_plant(i: int) -> PlantParameters:
 
 
 def test_the_mismatch_column_counts_single_runs_on_the_drawn_plants(monkeypatch):
-    monkeypatch.setattr(bbtool.compare, "MISMATCH_RUNS", 4)
+    monkeypatch.setattr(bbtool.studies.compare, "MISMATCH_RUNS", 4)
     assert MISMATCH_SPREADS == ("m=10%", "J=10%", "JB=10%", "R=5%")
     result = compare_designs(Scenario(controller="state"), ("paper", "lqr"), sweep=False)
     for row in result.rows:

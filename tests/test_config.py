@@ -1,4 +1,4 @@
-"""Configuration files (bbtool.config) and the precedence command line > file > defaults."""
+"""Configuration files (bbtool.files.config) and the precedence command line > file > defaults."""
 
 import csv
 import math
@@ -9,8 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bbtool.base.errors import BBToolError, ConfigError, ParameterError
 from bbtool.cli import main
-from bbtool.config import (
+from bbtool.files.config import (
     DEFAULT_T_END,
     OPTION_KEYS,
     Setup,
@@ -18,7 +19,6 @@ from bbtool.config import (
     load_config,
     resolve_parameters,
 )
-from bbtool.errors import BBToolError, ConfigError, ParameterError
 
 PAPER = {
     "m": 0.11,

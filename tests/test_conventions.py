@@ -14,8 +14,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import bbtool as bb  # noqa: E402
-from bbtool.errors import ParameterError  # noqa: E402
-from bbtool.silverman import controllability_report  # noqa: E402
+from bbtool.base.errors import ParameterError  # noqa: E402
+from bbtool.paper.silverman import controllability_report  # noqa: E402
 
 T = np.linspace(0.0, 8.0, 81)
 
@@ -149,7 +149,7 @@ def test_rank_report_repr_summarizes_instead_of_dumping_arrays(nominal):
 
 
 def test_exact_angle_repr_summarizes_the_solution():
-    from bbtool.exact import solve_exact_angle
+    from bbtool.paper.exact import solve_exact_angle
 
     t = np.linspace(0.0, 8.0, 81)
     result = solve_exact_angle(bb.PlantParameters(), bb.Maneuver(), t)
@@ -161,7 +161,7 @@ def test_exact_angle_repr_summarizes_the_solution():
 
 
 def test_sweep_result_repr_counts_the_outcomes():
-    from bbtool.sweep import SweepResult
+    from bbtool.studies.sweep import SweepResult
 
     outcome = np.array([2, 2, 2, 1, 0, 0])  # 2 x 3 grid: 3 converged, 1 not, 2 diverged
     nan = np.full(6, np.nan)

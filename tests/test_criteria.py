@@ -13,9 +13,7 @@ import pytest  # noqa: E402
 import sympy as sp  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
-from bbtool.cli import main  # noqa: E402
-from bbtool.cli.gains import design_schedules, gain_ranges  # noqa: E402
-from bbtool.convergence import (  # noqa: E402
+from bbtool.base.convergence import (  # noqa: E402
     SETTLING_SPACING,
     SETTLING_WINDOW,
     TRACKING_TOLERANCE,
@@ -23,21 +21,23 @@ from bbtool.convergence import (  # noqa: E402
     settling_times,
     window_ratios,
 )
-from bbtool.errors import ParameterError  # noqa: E402
-from bbtool.extrema import planning_extrema, sampled_peak, signal_range  # noqa: E402
-from bbtool.feedback import StateFeedback  # noqa: E402
-from bbtool.model import state_derivative  # noqa: E402
-from bbtool.observer import ObserverGains  # noqa: E402
-from bbtool.parameters import Maneuver, PlantParameters  # noqa: E402
-from bbtool.planning import NominalTrajectory  # noqa: E402
-from bbtool.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
+from bbtool.base.errors import ParameterError  # noqa: E402
+from bbtool.base.extrema import planning_extrema, sampled_peak, signal_range  # noqa: E402
+from bbtool.base.parameters import Maneuver, PlantParameters  # noqa: E402
+from bbtool.cli import main  # noqa: E402
+from bbtool.cli.gains import design_schedules, gain_ranges  # noqa: E402
+from bbtool.design.feedback import StateFeedback  # noqa: E402
+from bbtool.design.observer import ObserverGains  # noqa: E402
+from bbtool.paper.model import state_derivative  # noqa: E402
+from bbtool.paper.planning import NominalTrajectory  # noqa: E402
 from bbtool.sim.divergence import DivergenceCriterion  # noqa: E402
+from bbtool.studies.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
 
 #: The lightly damped loop of the issue: converged "at t_end = 8.83 s" by position and angle.
 SLOW_POLES = (-0.02 + 3j, -0.02 - 3j, -0.02 + 2j, -0.02 - 2j)
 #: The LTV design of the issue that throws the ball off the beam.
 # the issue's LTV run: its gains peak at 1130 times their value at rest, so the gain bound
-# (bbtool.gain_bound) refuses it unless lifted; here it is the divergence that is tested
+# (bbtool.design.gain_bound) refuses it unless lifted; here it is the divergence that is tested
 FAST_LTV = dict(
     design="ltv", maneuver=Maneuver(r_init=0.3, r_final=0.7, t_f=4.0), max_gain=math.inf
 )

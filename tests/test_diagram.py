@@ -7,8 +7,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from bbtool.blocks import state_feedback_block
-from bbtool.diagram import (
+from bbtool.base.errors import ParameterError
+from bbtool.design.feedback import StateFeedback
+from bbtool.design.observer import ObserverGains
+from bbtool.loops.blocks import state_feedback_block
+from bbtool.loops.diagram import (
     OUTPUT_LOOP_OUTPUTS,
     STATE_LOOP_OUTPUTS,
     closed_loop,
@@ -17,12 +20,9 @@ from bbtool.diagram import (
     simulate,
     state_feedback_loop,
 )
-from bbtool.errors import ParameterError
-from bbtool.feedback import StateFeedback
-from bbtool.ltv import linearization_entries
-from bbtool.model import plant_system, state_derivative
-from bbtool.observer import ObserverGains
-from bbtool.planning import planner_system
+from bbtool.paper.ltv import linearization_entries
+from bbtool.paper.model import plant_system, state_derivative
+from bbtool.paper.planning import planner_system
 
 TIMES = np.linspace(0.0, 8.0, 161)
 

@@ -1,4 +1,4 @@
-"""The chunked backend (bbtool.distributed) in the base install: no dask needed here."""
+"""The chunked backend (bbtool.studies.distributed) in the base install: no dask needed here."""
 
 import io
 import json
@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 import bbtool
+from bbtool.base.errors import BBToolError
 from bbtool.cli import main
-from bbtool.distributed import (
+from bbtool.studies.distributed import (
     Checkpoint,
     CheckpointError,
     ChunkError,
@@ -23,9 +24,8 @@ from bbtool.distributed import (
     iter_study,
     run_study,
 )
-from bbtool.errors import BBToolError
-from bbtool.scenarios import Scenario
-from bbtool.sweep import SweepTask, run_sweep
+from bbtool.studies.scenarios import Scenario
+from bbtool.studies.sweep import SweepTask, run_sweep
 
 
 def draws(argument, start, stop):

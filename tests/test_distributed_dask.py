@@ -1,4 +1,4 @@
-"""bbtool.distributed on a real dask LocalCluster (2 worker processes, 127.0.0.1).
+"""bbtool.studies.distributed on a real dask LocalCluster (2 worker processes, 127.0.0.1).
 
 Skipped when dask.distributed is not installed (the base install does not need it).
 """
@@ -16,9 +16,9 @@ import pytest
 pytest.importorskip("distributed", reason="needs the 'distributed' extra")
 
 from bbtool.cli import main  # noqa: E402
-from bbtool.distributed import DaskExecutor, Study, run_study  # noqa: E402
-from bbtool.scenarios import Scenario  # noqa: E402
-from bbtool.sweep import run_sweep  # noqa: E402
+from bbtool.studies.distributed import DaskExecutor, Study, run_study  # noqa: E402
+from bbtool.studies.scenarios import Scenario  # noqa: E402
+from bbtool.studies.sweep import run_sweep  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GRID = ["--t-end", "6", "--r0", "-0.3", "0.45", "6", "--theta0", "-0.9", "0.2", "6"]
@@ -155,8 +155,8 @@ def test_montecarlo_rows_are_the_same_on_the_cluster_and_after_a_resume(
     """A Monte Carlo study (noise, mismatch; continuous or sampled-data control) on the
     scheduler, in other chunks, and resumed from a partial checkpoint gives the serial rows
     bit for bit."""
-    from bbtool.montecarlo import MonteCarlo, parse_spread, run_montecarlo
-    from bbtool.rig import Rig
+    from bbtool.loops.rig import Rig
+    from bbtool.studies.montecarlo import MonteCarlo, parse_spread, run_montecarlo
 
     local, _ = cluster
     scenario = Scenario(samples=81, t_end=4.0, rig=Rig(noise_std=1e-4, noise_dt=0.01))

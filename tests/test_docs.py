@@ -76,16 +76,18 @@ def api_generator():
 
 def test_api_has_one_page_per_module_with_its_table(site):
     modules = api_generator().all_modules()
-    assert "bbtool.diagram" in modules and "bbtool.sim.batch" in modules
+    assert "bbtool.loops.diagram" in modules and "bbtool.sim.batch" in modules
     for name in modules:
         page = site / "api" / f"{name}.html"
         assert page.exists(), name
-    sweep = text(site / "api" / "bbtool.sweep.html")
+    sweep = text(site / "api" / "bbtool.studies.sweep.html")
     assert 'class="autosummary' in sweep  # the table of contents of the module
     assert re.search(r'<a class="reference internal" href="#bbtool\.sweep\.run_sweep"', sweep)
-    for name in ("bbtool.exact.exact_angle", "bbtool.diagram.simulate",
-                 "bbtool.planning.NominalTrajectory", "bbtool.plots.closed_loop.plot_tracking",
-                 "bbtool.silverman.controllability_report", "bbtool.plots.planning.figure_2"):
+    for name in ("bbtool.paper.exact.exact_angle", "bbtool.loops.diagram.simulate",
+                 "bbtool.paper.planning.NominalTrajectory",
+                 "bbtool.plots.closed_loop.plot_tracking",
+                 "bbtool.paper.silverman.controllability_report",
+                 "bbtool.plots.planning.figure_2"):
         module = name.rsplit(".", 1)[0]
         assert f'id="{name}"' in text(site / "api" / f"{module}.html"), name
 
@@ -99,7 +101,7 @@ def test_api_documents_every_name_once(site):
     assert len(ids) > 300
     # the package page lists what it re-exports, linking to where it is documented
     package = text(site / "api" / "bbtool.html")
-    assert 'href="bbtool.diagram.html#bbtool.diagram.simulate"' in package
+    assert 'href="bbtool.loops.diagram.html#bbtool.loops.diagram.simulate"' in package
     assert "id=\"bbtool.simulate\"" not in package
 
 
@@ -109,7 +111,7 @@ def test_api_pages_render_numpydoc_and_no_literal_options(site):
         for option in ("no-members:", ":members:", ":show-inheritance:", ".. auto",
                        ":undoc-members:"):
             assert option not in shown, (page.name, option)
-    diagram = text(site / "api" / "bbtool.diagram.html")
+    diagram = text(site / "api" / "bbtool.loops.diagram.html")
     assert "Parameters" in diagram and "Returns" in diagram
     assert "|theta|" in visible(diagram)  # |theta| is an absolute value, not a substitution
 
@@ -125,12 +127,17 @@ def test_api_links_to_python_control_numpy_and_matplotlib(site):
 @pytest.mark.parametrize(
     ("page", "targets"),
     [
-        ("model", ["bbtool.model.state_derivative", "bbtool.model.plant_system"]),
-        ("planning", ["bbtool.planning.psi_polynomial", "bbtool.exact.exact_angle",
-                      "bbtool.planning.approximate_angle", "bbtool.planning.nominal_torque"]),
-        ("linearization", ["bbtool.ltv.BallBeamLTV", "bbtool.silverman.controllability_matrix"]),
-        ("feedback", ["bbtool.feedback.paper_state_gains", "bbtool.feedback.StateFeedback"]),
-        ("observer", ["bbtool.observer.paper_observer_gains", "bbtool.observer.ObserverGains"]),
+        ("model", ["bbtool.paper.model.state_derivative", "bbtool.paper.model.plant_system"]),
+        ("planning", ["bbtool.paper.planning.psi_polynomial",
+                      "bbtool.paper.exact.exact_angle",
+                      "bbtool.paper.planning.approximate_angle",
+                      "bbtool.paper.planning.nominal_torque"]),
+        ("linearization", ["bbtool.paper.ltv.BallBeamLTV",
+                           "bbtool.paper.silverman.controllability_matrix"]),
+        ("feedback", ["bbtool.design.feedback.paper_state_gains",
+                      "bbtool.design.feedback.StateFeedback"]),
+        ("observer", ["bbtool.design.observer.paper_observer_gains",
+                      "bbtool.design.observer.ObserverGains"]),
     ],
 )
 def test_each_paper_section_links_its_equations_to_functions(site, page, targets):

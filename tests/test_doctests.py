@@ -15,21 +15,21 @@ import pytest  # noqa: E402
 
 #: modules whose public functions and classes carry Examples sections
 MODULES = [
-    "bbtool.poles",
-    "bbtool.model",
-    "bbtool.planning",
-    "bbtool.exact",
-    "bbtool.feedback",
-    "bbtool.silverman",
+    "bbtool.base.poles",
+    "bbtool.paper.model",
+    "bbtool.paper.planning",
+    "bbtool.paper.exact",
+    "bbtool.design.feedback",
+    "bbtool.paper.silverman",
     "bbtool.plots.planning",
     "bbtool.plots.closed_loop",
-    "bbtool.explorer",
-    "bbtool.experiments",
-    "bbtool.lazy",
-    "bbtool.diagram",
-    "bbtool.scenarios",
-    "bbtool.lqr",
-    "bbtool.sweep",
+    "bbtool.studies.explorer",
+    "bbtool.studies.tables",
+    "bbtool.base.lazy",
+    "bbtool.loops.diagram",
+    "bbtool.studies.scenarios",
+    "bbtool.design.lqr",
+    "bbtool.studies.sweep",
 ]
 
 

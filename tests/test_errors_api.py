@@ -3,7 +3,7 @@
 Each test names the case of the reliability issue it covers.  Messages are checked for
 their content -- what was wrong (the value, the time, the quantity) and what would be
 valid (the range, the shortest feasible duration, the valid keys) -- not only for the
-exception type.  Every error is a :class:`bbtool.errors.BBToolError`, hence a
+exception type.  Every error is a :class:`bbtool.base.errors.BBToolError`, hence a
 :class:`ValueError`.
 """
 
@@ -25,15 +25,8 @@ from hypothesis import assume, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-import bbtool.io as bbio  # noqa: E402
-from bbtool.config import TABLES, load_config, resolve_parameters  # noqa: E402
-from bbtool.diagram import (  # noqa: E402
-    initial_state,
-    output_feedback_loop,
-    simulate,
-    state_feedback_loop,
-)
-from bbtool.errors import (  # noqa: E402
+import bbtool.files.io as bbio  # noqa: E402
+from bbtool.base.errors import (  # noqa: E402
     BBToolError,
     ConfigError,
     InfeasibleManeuverError,
@@ -42,14 +35,21 @@ from bbtool.errors import (  # noqa: E402
     PoleError,
     SingularDesignError,
 )
-from bbtool.feedback import StateFeedback, state_design_denominator  # noqa: E402
-from bbtool.ltv import BallBeamLTV, linearization_entries  # noqa: E402
-from bbtool.observer import ObserverGains, observer_design_denominator  # noqa: E402
-from bbtool.parameters import Maneuver, PlantParameters  # noqa: E402
-from bbtool.planning import NominalTrajectory, shortest_feasible_duration  # noqa: E402
-from bbtool.poles import characteristic_coefficients  # noqa: E402
-from bbtool.scenarios import Scenario  # noqa: E402
-from bbtool.silverman import controllability_matrix, observability_matrix  # noqa: E402
+from bbtool.base.parameters import Maneuver, PlantParameters  # noqa: E402
+from bbtool.base.poles import characteristic_coefficients  # noqa: E402
+from bbtool.design.feedback import StateFeedback, state_design_denominator  # noqa: E402
+from bbtool.design.observer import ObserverGains, observer_design_denominator  # noqa: E402
+from bbtool.files.config import TABLES, load_config, resolve_parameters  # noqa: E402
+from bbtool.loops.diagram import (  # noqa: E402
+    initial_state,
+    output_feedback_loop,
+    simulate,
+    state_feedback_loop,
+)
+from bbtool.paper.ltv import BallBeamLTV, linearization_entries  # noqa: E402
+from bbtool.paper.planning import NominalTrajectory, shortest_feasible_duration  # noqa: E402
+from bbtool.paper.silverman import controllability_matrix, observability_matrix  # noqa: E402
+from bbtool.studies.scenarios import Scenario  # noqa: E402
 
 PLANT = PlantParameters()
 FIELDS = ("m", "R", "J", "J_B", "g")
@@ -261,7 +261,7 @@ def test_the_stated_shortest_duration_is_the_feasibility_boundary(
 # -- the exact planner on a maneuver through r = 0 ------------------------------------------
 @pytest.mark.parametrize("r_init, r_final", [(0.8, -0.3), (0.8, 0.0), (0.0, 0.3), (-0.4, 0.4)])
 def test_exact_planner_refuses_a_maneuver_through_the_origin(r_init, r_final):
-    import bbtool.exact as exact
+    import bbtool.paper.exact as exact
     mv = Maneuver(r_init=r_init, r_final=r_final)
     assert mv.reaches_origin
     with raises(
@@ -436,7 +436,7 @@ def test_bad_observer_initial_state(paper_nominal, xhat0, message):
 
 
 def test_scenarios_check_their_initial_states():
-    from bbtool.scenarios import run_scenario
+    from bbtool.studies.scenarios import run_scenario
 
     with raises(ParameterError, "x0 must have 4 entries"):
         run_scenario(Scenario(x0=(0.9, 0.0), samples=5))

@@ -26,12 +26,12 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-import bbtool.io as bbio  # noqa: E402
+import bbtool.files.io as bbio  # noqa: E402
+from bbtool.base.errors import SingularDesignError  # noqa: E402
+from bbtool.base.parameters import Maneuver, PlantParameters  # noqa: E402
 from bbtool.cli import MAX_SAMPLES, REPRODUCE_FILES, build_parser, main  # noqa: E402
-from bbtool.errors import SingularDesignError  # noqa: E402
-from bbtool.feedback import StateFeedback  # noqa: E402
-from bbtool.parameters import Maneuver, PlantParameters  # noqa: E402
-from bbtool.planning import NominalTrajectory, shortest_feasible_duration  # noqa: E402
+from bbtool.design.feedback import StateFeedback  # noqa: E402
+from bbtool.paper.planning import NominalTrajectory, shortest_feasible_duration  # noqa: E402
 
 from .test_fuzz_cli import stand_in_for_the_exact_planner  # noqa: E402
 
@@ -611,7 +611,7 @@ def test_successful_runs_leave_stderr_empty(capsys, workdir):
     assert np.isfinite(np.array([line.split(",") for line in lines[1:]], dtype=float)).all()
 
 
-# -- chunked runs: workers, scheduler, checkpoints (bbtool.distributed) ----------------------
+# -- chunked runs: workers, scheduler, checkpoints (bbtool.studies.distributed) --------------
 @pytest.mark.parametrize("defect, fragments", [
     (["--workers", "0"], ["--workers", "integer >= 1", "'0'"]),
     (["--workers", "two"], ["--workers", "integer >= 1"]),

@@ -1,6 +1,6 @@
-"""Exact angle planning of eq. (3)-(4), bbtool.exact.
+"""Exact angle planning of eq. (3)-(4), bbtool.paper.exact.
 
-The references here share no code with bbtool.exact: r*(t) is rebuilt from the printed
+The references here share no code with bbtool.paper.exact: r*(t) is rebuilt from the printed
 gammas of eq. (5), the right-hand side of eq. (4) from the plant's fields, and the
 reference solution is a fixed-step RK4 integration of eq. (4) from t_i.
 """
@@ -12,10 +12,10 @@ import pytest
 from numpy.polynomial import Polynomial
 from scipy.integrate import cumulative_trapezoid, quad
 
-from bbtool.errors import InfeasibleManeuverError, ParameterError
-from bbtool.exact import exact_angle, exact_angle_rate, solve_exact_angle
-from bbtool.parameters import Maneuver, PlantParameters
-from bbtool.planning import NominalTrajectory
+from bbtool.base.errors import InfeasibleManeuverError, ParameterError
+from bbtool.base.parameters import Maneuver, PlantParameters
+from bbtool.paper.exact import exact_angle, exact_angle_rate, solve_exact_angle
+from bbtool.paper.planning import NominalTrajectory
 
 PLANT = PlantParameters()
 PAPER = Maneuver()

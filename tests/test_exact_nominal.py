@@ -1,4 +1,4 @@
-"""The exact nominal of eq. (2) for every reference (bbtool.exact_nominal).
+"""The exact nominal of eq. (2) for every reference (bbtool.paper.exact_nominal).
 
 The checks are computed here from the model equations, not from the module's own
 residual function: eq. (2) from the nominal's theta*, theta*' and the reference's r*'',
@@ -11,16 +11,16 @@ import math
 import numpy as np
 import pytest
 
-from bbtool.errors import BBToolError, InfeasibleManeuverError
-from bbtool.exact import solve_exact_angle
-from bbtool.exact_nominal import ExactNominal, exact_nominal
-from bbtool.feedback import StateFeedback
-from bbtool.min_time import Limits, min_time_move, plan_move
-from bbtool.parameters import Maneuver, PlantParameters
-from bbtool.planning import NominalTrajectory, RestToRest
-from bbtool.poles import PAPER_POLES
-from bbtool.references import Harmonic, SampledReference, Waypoints
-from bbtool.scenarios import Scenario, run_scenario, run_summary
+from bbtool.base.errors import BBToolError, InfeasibleManeuverError
+from bbtool.base.parameters import Maneuver, PlantParameters
+from bbtool.base.poles import PAPER_POLES
+from bbtool.design.feedback import StateFeedback
+from bbtool.paper.exact import solve_exact_angle
+from bbtool.paper.exact_nominal import ExactNominal, exact_nominal
+from bbtool.paper.min_time import Limits, min_time_move, plan_move
+from bbtool.paper.planning import NominalTrajectory, RestToRest
+from bbtool.paper.references import Harmonic, SampledReference, Waypoints
+from bbtool.studies.scenarios import Scenario, run_scenario, run_summary
 
 PLANT = PlantParameters()
 M_TRANS = PLANT.m + PLANT.J_B / PLANT.R**2  # m + J_B/R^2 [kg]

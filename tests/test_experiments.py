@@ -1,4 +1,4 @@
-"""The experiments layer (bbtool.experiments): the same numbers as the command line, and
+"""The experiments layer (bbtool.studies.tables): the same numbers as the command line, and
 the right numbers.
 
 * the CLI's ``--json`` equals the experiment's ``summary`` and its ``--out`` CSV equals the
@@ -27,9 +27,9 @@ from matplotlib.figure import Figure  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 import bbtool as bb  # noqa: E402
+from bbtool.base.errors import OutputError, ParameterError  # noqa: E402
 from bbtool.cli import REPRODUCE_FILES, main  # noqa: E402
-from bbtool.errors import OutputError, ParameterError  # noqa: E402
-from bbtool.scenarios import Scenario  # noqa: E402
+from bbtool.studies.scenarios import Scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -150,7 +150,7 @@ def test_plan_table_is_eq_5_and_eq_6(experiments):
 def test_exact_difference_is_over_the_whole_horizon():
     """11 samples miss the largest |theta* - theta_a*|; the summary does not: it matches
     the maximum over 200,001 points of [t_i, t_f], with theta_a* from eq. (6) by hand."""
-    from bbtool.exact import exact_angle
+    from bbtool.paper.exact import exact_angle
 
     plan = bb.plan_table(samples=11, exact=True)
     on_samples = np.max(np.abs(plan.table["theta_exact"] - plan.table["theta_ref"]))
@@ -215,7 +215,7 @@ def test_state_feedback_before_t_i_is_a_hand_written_loop():
         return [r_dot, r_ddot, theta_dot, theta_ddot]
 
     t = run.table["t"][run.table["t"] <= 1.5]
-    x0 = [R_INIT + 0.1, 0.0, 0.1, 0.0]  # the default deviation of bbtool.scenarios
+    x0 = [R_INIT + 0.1, 0.0, 0.1, 0.0]  # the default deviation of bbtool.studies.scenarios
     hand = solve_ivp(rhs, (0.0, 1.5), x0, t_eval=t, rtol=1e-10, atol=1e-12)
     for i, name in enumerate(("r", "r_dot", "theta", "theta_dot")):
         np.testing.assert_allclose(run.table[name][: t.size], hand.y[i], rtol=0, atol=2e-6)
@@ -292,7 +292,8 @@ def test_reprs_say_what_was_computed(experiments):
 
 
 def test_newer_subcommands_are_reexported():
-    from bbtool import atlas, compare, experiments, montecarlo, sweep
+    from bbtool.studies import atlas, compare, montecarlo, sweep
+    from bbtool.studies import tables as experiments
 
     assert experiments.run_sweep is sweep.run_sweep is bb.run_sweep
     assert experiments.run_atlas is atlas.run_atlas is bb.run_atlas

@@ -13,8 +13,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import bbtool as bb  # noqa: E402
-from bbtool.errors import InfeasibleManeuverError, ParameterError, PoleError  # noqa: E402
-from bbtool.explorer import EXPLORE_SETTLING_TIME  # noqa: E402
+from bbtool.base.errors import InfeasibleManeuverError, ParameterError, PoleError  # noqa: E402
+from bbtool.studies.explorer import EXPLORE_SETTLING_TIME  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +39,7 @@ def test_the_run_starts_deviated_and_tracks_the_nominal(run):
     assert out["r"][0] == pytest.approx(0.75) and out["theta"][0] == pytest.approx(0.02)
     assert abs(out["r"][-1] - 0.3) < 5e-3 and abs(out["theta"][-1]) < 1e-2
     assert run.summary["converged"] is True
-    # whole-horizon peak (bbtool.extrema): at least the sampled one, and close to it
+    # whole-horizon peak (bbtool.base.extrema): at least the sampled one, and close to it
     sampled_peak = np.max(np.abs(out["tau"]))
     assert sampled_peak - 1e-12 <= run.summary["max_abs_tau"] <= 1.1 * sampled_peak
 

@@ -1,10 +1,10 @@
-"""The exported controller (bbtool.export, ``bbtool export``) against the Python sampled path.
+"""The exported controller (bbtool.files.export, ``bbtool export``) against the Python sampled path.
 
 The C code is compiled with the system compiler (``cc -std=c99 -O2 -Wall -Wextra -Werror
 -pedantic``), loaded with ctypes and run in a closed loop on bbtool's plant, written here
-(RK4 on 1 ms substeps under the held command, as bbtool.sampled documents it); its
+(RK4 on 1 ms substeps under the held command, as bbtool.loops.sampled documents it); its
 commands tau_k and the ball position r(t_k) must equal those of
-:func:`bbtool.sampled.simulate_sampled` (``bbtool simulate --sample-time``) to 1e-12.
+:func:`bbtool.loops.sampled.simulate_sampled` (``bbtool simulate --sample-time``) to 1e-12.
 Without a C compiler the compiling tests are skipped, saying so.
 """
 
@@ -23,8 +23,10 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from bbtool.base.parameters import PlantParameters
 from bbtool.cli.main import main
-from bbtool.export import (
+from bbtool.design.lqr import KalmanWeights, LQRWeights
+from bbtool.files.export import (
     C_HEADER,
     C_SOURCE,
     ENTRY_COLUMNS,
@@ -39,11 +41,9 @@ from bbtool.export import (
     polynomial_alternative,
     step_flops,
 )
-from bbtool.lqr import KalmanWeights, LQRWeights
-from bbtool.parameters import PlantParameters
-from bbtool.rig import Rig, exogenous_inputs
-from bbtool.sampled import SampledLaw, held_torque_step, sampled_inputs, simulate_sampled
-from bbtool.scenarios import Scenario
+from bbtool.loops.rig import Rig, exogenous_inputs
+from bbtool.loops.sampled import SampledLaw, held_torque_step, sampled_inputs, simulate_sampled
+from bbtool.studies.scenarios import Scenario
 
 CC = shutil.which("cc")
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler ('cc') on this machine")
@@ -547,7 +547,7 @@ def firmware_exports():
 
 
 def joined(grid, values, t):
-    """An input at t joined linearly between its samples, as bbtool.sampled documents it:
+    """An input at t joined linearly between its samples, as bbtool.loops.sampled documents it:
     lo + w (hi - lo), w = (t - t_c) / (t_c+1 - t_c) (lo at w = 0, hi at w = 1, their mean
     at w = 1/2).  The actuator's rounding turns a last-bit difference of an input into a
     whole resolution step, so the harness forms the inputs in the same operations."""
@@ -677,7 +677,7 @@ def test_the_encoder_is_the_sensor_s_and_the_actuator_the_controller_s(firmware_
 
 
 def test_firmware_columns_hold_the_observer_of_the_rig(firmware_exports):
-    """The rows hold H(t_k) of bbtool.rig_observer column by column (5 states, r then
+    """The rows hold H(t_k) of bbtool.design.rig_observer column by column (5 states, r then
     theta), and after the maneuver the stationary Kalman-Bucy filter of the final rest."""
     from scipy.linalg import solve_continuous_are
 
@@ -768,7 +768,7 @@ def test_firmware_frozen_loop_is_the_controller_on_the_frozen_plant(name, firmwa
     if export.observer_states:
         a = {c: row[export.index(c)] for c in ENTRY_COLUMNS}
     else:  # state feedback: the entries of A, b at the row's time, from the law
-        from bbtool.ltv import linearization_schedule
+        from bbtool.paper.ltv import linearization_schedule
 
         entries = linearization_schedule(SampledLaw(FIRMWARE[name]).nominal)
         a = dict(zip(ENTRY_COLUMNS, entries((export.first + 40) * TS), strict=True))

@@ -6,14 +6,14 @@ import control as ct
 import numpy as np
 import pytest
 
-from bbtool.diagram import (
+from bbtool.design.feedback import StateFeedback
+from bbtool.loops.diagram import (
     initial_state,
     output_feedback_loop,
     simulate,
     state_feedback_loop,
 )
-from bbtool.feedback import StateFeedback
-from bbtool.model import state_derivative
+from bbtool.paper.model import state_derivative
 from bbtool.sim.fused import AlgebraicLoopError, agrees, fast_system, fuse, fused
 
 TIMES = np.linspace(0.0, 8.0, 201)
@@ -21,7 +21,7 @@ TIMES = np.linspace(0.0, 8.0, 201)
 
 @pytest.fixture(scope="module")
 def loops():
-    from bbtool.planning import NominalTrajectory
+    from bbtool.paper.planning import NominalTrajectory
 
     nominal = NominalTrajectory()
     feedback = StateFeedback(nominal)
@@ -288,8 +288,8 @@ def test_a_kernel_that_misbehaves_falls_back_to_the_blocks_functions(loops, rng)
 def test_schedule_at_is_the_scalar_evaluation_bit_for_bit(loops, rng):
     from types import SimpleNamespace
 
-    from bbtool.ltv import linearization_schedule
-    from bbtool.schedule import Schedule
+    from bbtool.base.schedule import Schedule
+    from bbtool.paper.ltv import linearization_schedule
 
     nominal, feedback, _, _ = loops
     # a table with inner edges, a rest before and a periodic continuation after t_f

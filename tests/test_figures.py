@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from bbtool.errors import ParameterError
-from bbtool.exact import exact_angle
-from bbtool.parameters import Maneuver, PlantParameters
-from bbtool.planning import NominalTrajectory
+from bbtool.base.errors import ParameterError
+from bbtool.base.parameters import Maneuver, PlantParameters
+from bbtool.paper.exact import exact_angle
+from bbtool.paper.planning import NominalTrajectory
 from bbtool.plots.planning import figure_2, figure_3
 
 NOMINAL = NominalTrajectory(PlantParameters(), Maneuver())

@@ -42,7 +42,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from bbtool.cli import build_parser, main  # noqa: E402
-from bbtool.planning import NominalTrajectory  # noqa: E402
+from bbtool.paper.planning import NominalTrajectory  # noqa: E402
 
 #: The seed of the generator (one stream per subcommand) and the vectors per subcommand.
 SEED = 20240613
@@ -218,7 +218,7 @@ def stand_in_for_the_exact_planner(monkeypatch, real_calls: int) -> None:
     around it is what the fuzzing exercises.
     """
     try:
-        import bbtool.exact as exact
+        import bbtool.paper.exact as exact
     except ImportError:
         return
     real = exact.solve_exact_angle
@@ -389,7 +389,7 @@ def _values(rng: random.Random, action: argparse.Action, context: dict) -> list[
         names = ["rest", "rest", "rest", "waypoints", "harmonic", "samples", "min-time"]
         return [rng.choice(names)]
 
-    if dest in FIRMWARE_VALUES:  # the sampled-data firmware (bbtool.rig_observer)
+    if dest in FIRMWARE_VALUES:  # the sampled-data firmware (bbtool.design.rig_observer)
         good, wrong = FIRMWARE_VALUES[dest]
         return [rng.choice(good)] if not bad else [rng.choice(wrong)]
     if dest == "measure":

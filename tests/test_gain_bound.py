@@ -1,4 +1,4 @@
-"""The gain bound (bbtool.gain_bound): peaks along the nominal relative to the gains at
+"""The gain bound (bbtool.design.gain_bound): peaks along the nominal relative to the gains at
 rest, checked against independent routes (frozen-time Ackermann for the paper's closed
 forms, python-control's place at the end equilibria for the gains at rest)."""
 
@@ -10,15 +10,15 @@ import control as ct
 import numpy as np
 import pytest
 
+from bbtool.base.errors import GainBoundError, ParameterError
+from bbtool.base.parameters import Maneuver, PlantParameters
+from bbtool.base.poles import PAPER_POLES, characteristic_coefficients
 from bbtool.cli import main
-from bbtool.errors import GainBoundError, ParameterError
-from bbtool.feedback import StateFeedback, frozen_ackermann_gains
-from bbtool.gain_bound import DEFAULT_MAX_GAIN, gain_peaks
-from bbtool.ltv import input_vector, state_matrix
-from bbtool.observer import ObserverGains
-from bbtool.parameters import Maneuver, PlantParameters
-from bbtool.planning import NominalTrajectory
-from bbtool.poles import PAPER_POLES, characteristic_coefficients
+from bbtool.design.feedback import StateFeedback, frozen_ackermann_gains
+from bbtool.design.gain_bound import DEFAULT_MAX_GAIN, gain_peaks
+from bbtool.design.observer import ObserverGains
+from bbtool.paper.ltv import input_vector, state_matrix
+from bbtool.paper.planning import NominalTrajectory
 
 ISSUE_MANEUVER = Maneuver(r_init=0.3, r_final=0.7, t_f=4.0)
 
@@ -111,7 +111,7 @@ class FakeResponse:
                                                 ((0.05, 0.0, 0.0, 0.0), True)])
 def test_smaller_deviations_are_suggested_only_to_runs_that_start_off_nominal(dx0, suggested):
     from bbtool.cli import convergence_message
-    from bbtool.scenarios import Scenario
+    from bbtool.studies.scenarios import Scenario
 
     scenario = Scenario(controller="state", dx0=dx0)
     message = convergence_message(FakeResponse(), {"converged": False}, scenario)

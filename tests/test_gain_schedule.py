@@ -1,4 +1,4 @@
-"""The base module of the gain designs (bbtool.gain_schedule), shared by k(t) and H(t)."""
+"""The base module of the gain designs (bbtool.design.gain_schedule), shared by k(t) and H(t)."""
 
 import subprocess
 import sys
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from bbtool import feedback, gain_schedule, observer
-from bbtool.errors import ParameterError
-from bbtool.gain_schedule import DESIGNS, GainSchedule, inverse_derivatives
+from bbtool.base.errors import ParameterError
+from bbtool.design import feedback, gain_schedule, observer
+from bbtool.design.gain_schedule import DESIGNS, GainSchedule, inverse_derivatives
 
 t = sp.symbols("t")
 #: A 3x3 matrix of t, invertible near t = 0.4, with entries of several kinds.
@@ -52,7 +52,7 @@ def test_inverse_derivatives_broadcast_over_leading_axes():
 def test_both_gain_designs_share_the_base_module():
     assert issubclass(feedback.StateFeedback, GainSchedule)
     assert issubclass(observer.ObserverGains, GainSchedule)
-    # the documented names of bbtool.feedback are the base module's, not copies
+    # the documented names of bbtool.design.feedback are the base module's, not copies
     assert feedback.GainSchedule is GainSchedule
     assert feedback.DESIGNS is DESIGNS == ("paper", "ltv", "lqr")
     assert feedback.require_uniform_rank is gain_schedule.require_uniform_rank
@@ -60,8 +60,9 @@ def test_both_gain_designs_share_the_base_module():
 
 def test_the_observer_does_not_import_the_state_feedback():
     code = (
-        "import sys, bbtool.observer; "
-        "print('bbtool.feedback' in sys.modules, 'bbtool.gain_schedule' in sys.modules)"
+        "import sys, bbtool.design.observer; "
+        "print('bbtool.design.feedback' in sys.modules, "
+        "'bbtool.design.gain_schedule' in sys.modules)"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           check=True)

@@ -6,8 +6,10 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from bbtool.errors import PoleError, SingularDesignError
-from bbtool.feedback import (
+from bbtool.base.errors import PoleError, SingularDesignError
+from bbtool.base.parameters import Maneuver, PlantParameters
+from bbtool.base.poles import characteristic_coefficients
+from bbtool.design.feedback import (
     StateFeedback,
     controller_canonical_rows,
     frozen_ackermann_gains,
@@ -15,16 +17,20 @@ from bbtool.feedback import (
     paper_state_gains,
     state_design_denominator,
 )
-from bbtool.ltv import OUTPUT_ROW, BallBeamLTV, input_vector, linearization_entries, state_matrix
-from bbtool.observer import (
+from bbtool.design.observer import (
     ObserverGains,
     ltv_observer_gains,
     observer_canonical_columns,
     observer_design_denominator,
 )
-from bbtool.parameters import Maneuver, PlantParameters
-from bbtool.planning import NominalTrajectory
-from bbtool.poles import characteristic_coefficients
+from bbtool.paper.ltv import (
+    OUTPUT_ROW,
+    BallBeamLTV,
+    input_vector,
+    linearization_entries,
+    state_matrix,
+)
+from bbtool.paper.planning import NominalTrajectory
 
 TIMES = np.concatenate([[0.0, 1.0], np.linspace(2.0, 5.5, 71), [6.0, 8.0]])
 POLE_SETS = [(-2, -2, -2, -2), (-1 + 2j, -1 - 2j, -3, -4.5), (-0.5, -6, -2 + 0.1j, -2 - 0.1j)]

@@ -15,7 +15,7 @@ import control as ct
 import numpy as np
 import pytest
 
-from bbtool.diagram import simulate
+from bbtool.loops.diagram import simulate
 from bbtool.sim.batch import simulate_batch
 from bbtool.sim.divergence import first_exit, polynomial_exits, polynomial_peak
 

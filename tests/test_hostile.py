@@ -29,25 +29,25 @@ import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 import bbtool  # noqa: E402
-import bbtool.io as bbio  # noqa: E402
-from bbtool.cli import build_parser, main  # noqa: E402
-from bbtool.cli.common import EXIT_DIVERGED, EXIT_NOT_CONVERGED  # noqa: E402
-from bbtool.cli.main import EXIT_INTERRUPTED, EXIT_TERMINATED  # noqa: E402
-from bbtool.config import MAX_CONFIG_BYTES, load_config  # noqa: E402
-from bbtool.errors import (  # noqa: E402
+import bbtool.files.io as bbio  # noqa: E402
+from bbtool.base.errors import (  # noqa: E402
     BBToolError,
     ConfigError,
     ParameterError,
     PoleError,
 )
-from bbtool.feedback import StateFeedback  # noqa: E402
-from bbtool.model import state_derivative  # noqa: E402
-from bbtool.parameters import Maneuver, PlantParameters  # noqa: E402
-from bbtool.planning import NominalTrajectory  # noqa: E402
+from bbtool.base.parameters import Maneuver, PlantParameters  # noqa: E402
+from bbtool.base.poles import MAX_SIMULATED_POLE  # noqa: E402
+from bbtool.cli import build_parser, main  # noqa: E402
+from bbtool.cli.common import EXIT_DIVERGED, EXIT_NOT_CONVERGED  # noqa: E402
+from bbtool.cli.main import EXIT_INTERRUPTED, EXIT_TERMINATED  # noqa: E402
+from bbtool.design.feedback import StateFeedback  # noqa: E402
+from bbtool.files.config import MAX_CONFIG_BYTES, load_config  # noqa: E402
+from bbtool.paper.model import state_derivative  # noqa: E402
+from bbtool.paper.planning import NominalTrajectory  # noqa: E402
 from bbtool.plots.style import figure_formats  # noqa: E402
-from bbtool.poles import MAX_SIMULATED_POLE  # noqa: E402
-from bbtool.scenarios import Scenario  # noqa: E402
-from bbtool.sweep import MAX_RUNS, check_sweep_size  # noqa: E402
+from bbtool.studies.scenarios import Scenario  # noqa: E402
+from bbtool.studies.sweep import MAX_RUNS, check_sweep_size  # noqa: E402
 
 from .test_fuzz_cli import stand_in_for_the_exact_planner  # noqa: E402
 
@@ -204,14 +204,14 @@ def test_sigterm_while_staging_cleans_up_and_exits_143(tmp_path):
     script = textwrap.dedent(
         """
         import sys, time
-        import bbtool.io
+        import bbtool.files.io
         from bbtool.cli import main
-        stage = bbtool.io.OutputSet.csv
+        stage = bbtool.files.io.OutputSet.csv
         def slow(self, path, columns):
             stage(self, path, columns)
             print("staged", flush=True)
             time.sleep(60)
-        bbtool.io.OutputSet.csv = slow
+        bbtool.files.io.OutputSet.csv = slow
         sys.exit(main(["plan", "--samples", "5", "--out", "a.csv", "--json"]))
         """
     )
@@ -409,7 +409,7 @@ def test_sweep_grids_are_capped_before_allocating(refused, monkeypatch):
              "100000000"], f"--r0: N must be an integer from 1 to {MAX_RUNS}")
     refused(["sweep", "--r0", "-0.1", "0.1", "1000", "--theta0", "-0.1", "0.1", "1000"],
             "1000 x 1000 = 1000000 runs is too large")
-    monkeypatch.setattr("bbtool.sweep.available_memory", lambda: 10 * 2**20)
+    monkeypatch.setattr("bbtool.studies.sweep.available_memory", lambda: 10 * 2**20)
     with pytest.raises(ParameterError, match=r"needs about 20 MiB of memory, more than the 10"):
         check_sweep_size(100, 100)
     check_sweep_size(10, 10)  # 200 KiB fits

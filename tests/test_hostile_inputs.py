@@ -5,7 +5,7 @@ waits, signals, outputs over inputs, reproducible results, verdicts (the beam, d
 runs, held signals), documented features, standard output, arguments that cannot take
 effect, and number parsing.  Through the command line a failure is one line
 ``bbtool: error: ...`` with status 2 that leaves the directory as it was; through the
-API it is a :class:`bbtool.errors.BBToolError`.
+API it is a :class:`bbtool.base.errors.BBToolError`.
 """
 
 from __future__ import annotations
@@ -28,19 +28,10 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-import bbtool.distributed as distributed  # noqa: E402
-import bbtool.references as references  # noqa: E402
-import bbtool.sweep as sweep_module  # noqa: E402
-from bbtool.cli import main  # noqa: E402
-from bbtool.distributed import (  # noqa: E402
-    Checkpoint,
-    CheckpointError,
-    ClusterError,
-    DaskExecutor,
-    Study,
-    run_study,
-)
-from bbtool.errors import (  # noqa: E402
+import bbtool.paper.references as references  # noqa: E402
+import bbtool.studies.distributed as distributed  # noqa: E402
+import bbtool.studies.sweep as sweep_module  # noqa: E402
+from bbtool.base.errors import (  # noqa: E402
     BBToolError,
     ConfigError,
     InfeasibleManeuverError,
@@ -48,11 +39,20 @@ from bbtool.errors import (  # noqa: E402
     ParameterError,
     PoleError,
 )
-from bbtool.parameters import Maneuver, PlantParameters  # noqa: E402
-from bbtool.planning import NominalTrajectory, RestToRest  # noqa: E402
-from bbtool.references import Harmonic, SampledReference, Waypoints  # noqa: E402
-from bbtool.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
-from bbtool.validate import parse_float, real_number, state_vector  # noqa: E402
+from bbtool.base.parameters import Maneuver, PlantParameters  # noqa: E402
+from bbtool.base.validate import parse_float, real_number, state_vector  # noqa: E402
+from bbtool.cli import main  # noqa: E402
+from bbtool.paper.planning import NominalTrajectory, RestToRest  # noqa: E402
+from bbtool.paper.references import Harmonic, SampledReference, Waypoints  # noqa: E402
+from bbtool.studies.distributed import (  # noqa: E402
+    Checkpoint,
+    CheckpointError,
+    ClusterError,
+    DaskExecutor,
+    Study,
+    run_study,
+)
+from bbtool.studies.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
 
 from .test_hostile import snapshot  # noqa: E402
 
@@ -223,9 +223,9 @@ def test_damaged_checkpoint_chunks_are_refused_before_any_run(tmp_path, damage, 
 
 
 def test_wrong_types_in_the_api_are_bbtool_errors(tmp_path):
-    from bbtool.experiments import simulate_table
-    from bbtool.montecarlo import MonteCarlo, run_montecarlo
     from bbtool.plots.closed_loop import plot_tracking
+    from bbtool.studies.montecarlo import MonteCarlo, run_montecarlo
+    from bbtool.studies.tables import simulate_table
 
     run = simulate_table(Scenario(samples=5))
     for call in (
@@ -244,7 +244,7 @@ def test_wrong_types_in_the_api_are_bbtool_errors(tmp_path):
 
 
 def test_monte_carlo_spreads_may_be_written_as_text():
-    from bbtool.montecarlo import MonteCarlo, Spread
+    from bbtool.studies.montecarlo import MonteCarlo, Spread
 
     study = MonteCarlo(Scenario(), 2, spreads=("m=10%", Spread("J", 0.001, False)))
     assert study.spreads == (Spread("m", 0.1, True), Spread("J", 0.001, False))
@@ -358,7 +358,7 @@ def test_no_output_goes_into_the_checkpoint(capsys, refused, here):
 
 # -- 5. reproducible outputs -----------------------------------------------------------------
 def test_the_monte_carlo_summary_holds_no_wall_clock_time():
-    from bbtool.montecarlo import MonteCarlo, run_montecarlo
+    from bbtool.studies.montecarlo import MonteCarlo, run_montecarlo
 
     study = MonteCarlo(Scenario(samples=81), 2, spreads=("m=5%",), seed=1)
     first, second = (json.dumps(run_montecarlo(study).summary()) for _ in range(2))
@@ -386,7 +386,7 @@ def test_a_harmonic_reference_is_judged_by_the_farthest_point_it_reaches():
 
 
 def test_the_atlas_marks_the_end_of_the_beam_infeasible_and_refuses_a_start_off_it():
-    from bbtool.atlas import run_atlas
+    from bbtool.studies.atlas import run_atlas
 
     result = run_atlas(PlantParameters(), Maneuver(), r_final=[1.0], duration=[3.0])
     assert not result.verdicts["feasible"].any()
@@ -414,7 +414,7 @@ def test_a_diverged_run_is_summarized_at_its_divergence():
 
 
 def test_a_held_torque_peaks_at_its_largest_held_value():
-    from bbtool.sampled import simulate_sampled
+    from bbtool.loops.sampled import simulate_sampled
 
     resp = simulate_sampled(Scenario(samples=801), 0.02)
     summary = run_summary(resp)
@@ -467,12 +467,12 @@ def test_special_animation_targets_pass_the_early_check(here, target):
 
 
 def test_an_animation_target_is_refused_before_the_simulation(refused, here, monkeypatch):
-    import bbtool.scenarios
+    import bbtool.studies.scenarios
 
     def never(*args, **kwargs):
         raise AssertionError("simulated before the output was checked")
 
-    monkeypatch.setattr(bbtool.scenarios, "run_scenario", never)
+    monkeypatch.setattr(bbtool.studies.scenarios, "run_scenario", never)
     (here / "d.gif").mkdir()
     refused(["simulate", "--controller", "state", "--animate", "d.gif"], "is a directory")
     refused(["simulate", "--controller", "state", "--animate", "a.png"], ".gif")
@@ -515,8 +515,8 @@ def test_complex_numbers_are_not_silently_made_real():
 
 
 def test_poles_do_not_apply_to_the_lqr_design(refused):
-    from bbtool.experiments import gains_table
-    from bbtool.explorer import explore
+    from bbtool.studies.explorer import explore
+    from bbtool.studies.tables import gains_table
 
     with pytest.raises(PoleError, match="do not apply to design 'lqr'"):
         Scenario(design="lqr", poles=(-3.0,) * 4)
@@ -560,13 +560,13 @@ def test_a_byte_order_mark_is_skipped_in_a_reference_and_named_in_a_config(refus
     (here / "bom.toml").write_bytes(b"\xef\xbb\xbf[plant]\nm = 0.11\n")
     refused(["plan", "--config", "bom.toml"], "byte-order mark (BOM)", "without BOM")
     with pytest.raises(ConfigError, match="BOM"):
-        from bbtool.config import load_config
+        from bbtool.files.config import load_config
 
         load_config(here / "bom.toml")
 
 
 def test_numpy_integers_are_accepted_and_bools_refused_alike():
-    from bbtool.montecarlo import MonteCarlo
+    from bbtool.studies.montecarlo import MonteCarlo
 
     assert Scenario(samples=np.int64(81)).samples == 81
     study = MonteCarlo(Scenario(samples=81), np.int32(2), seed=np.int64(3))
@@ -578,7 +578,7 @@ def test_numpy_integers_are_accepted_and_bools_refused_alike():
 
 
 def test_an_output_error_names_a_bad_directory_argument(tmp_path):
-    from bbtool.experiments import plan_table
+    from bbtool.studies.tables import plan_table
 
     with pytest.raises(OutputError, match="directory must be a path"):
         plan_table().to_files(3)
@@ -597,12 +597,12 @@ def test_a_diverged_run_still_writes_its_table_up_to_the_divergence(capsys, here
 
 
 def test_reproduce_checks_its_files_before_computing(refused, here, monkeypatch):
-    import bbtool.experiments
+    import bbtool.studies.tables
 
     def never(*args, **kwargs):
         raise AssertionError("computed before the outputs were checked")
 
-    monkeypatch.setattr(bbtool.experiments, "reproduce", never)
+    monkeypatch.setattr(bbtool.studies.tables, "reproduce", never)
     (here / "out").mkdir()
     (here / "out" / "summary.json").write_text("[plant]\nm = 0.11\n")
     refused(["reproduce", "--out", "out", "--config", "out/summary.json"],

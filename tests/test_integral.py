@@ -1,4 +1,4 @@
-"""Integral action (bbtool.integral): the augmented design and the mismatch it removes."""
+"""Integral action (bbtool.design.integral): the augmented design and the mismatch it removes."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import pytest
 import sympy as sp
 
 import bbtool as bb
-from bbtool.errors import ParameterError
-from bbtool.integral import IntegralFeedback, augmented_pair
-from bbtool.ltv import input_vector, state_matrix
-from bbtool.rig import Rig
+from bbtool.base.errors import ParameterError
+from bbtool.design.integral import IntegralFeedback, augmented_pair
+from bbtool.loops.rig import Rig
+from bbtool.paper.ltv import input_vector, state_matrix
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +114,7 @@ def test_misused_integral_options_say_what_is_valid(argv, words):
 
 
 def test_the_api_refuses_a_pole_for_the_lqr_design_and_a_weight_for_the_others():
-    from bbtool.lqr import LQRWeights
+    from bbtool.design.lqr import LQRWeights
 
     with pytest.raises(ParameterError, match="the lqr design places no poles"):
         bb.Scenario(design="lqr", integral_pole=-2.0)
@@ -157,8 +157,8 @@ def test_the_ltv_and_lqr_designs_with_integral_action_remove_the_mismatch(
 def test_the_five_gain_schedules_plug_into_the_rig_right_hand_side(design):
     """RigRHS (the batch's in-place right-hand side) reads the schedule of any design with
     integral action like that of the paper's: it equals the loop's own blocks."""
-    from bbtool.lqr import LQRWeights
-    from bbtool.rig import rig_loop
+    from bbtool.design.lqr import LQRWeights
+    from bbtool.loops.rig import rig_loop
     from bbtool.sim.fused import fused
     from bbtool.sim.rig_rhs import RigRHS
 
@@ -190,11 +190,11 @@ def test_the_five_gain_schedules_plug_into_the_rig_right_hand_side(design):
 
 
 def test_the_ltv_schedule_with_integral_action_plugs_into_the_sampled_controller(monkeypatch):
-    """bbtool.sampled reads (k1..k4, k_I) from the schedule it is given: with the ltv
+    """bbtool.loops.sampled reads (k1..k4, k_I) from the schedule it is given: with the ltv
     design's schedule (handed in where it builds its IntegralFeedback today) a 2 ms
     sampled controller follows the continuous loop of the same design."""
-    import bbtool.integral
-    from bbtool.sampled import simulate_sampled
+    import bbtool.design.integral
+    from bbtool.loops.sampled import simulate_sampled
 
     scenario = bb.Scenario(
         maneuver=bb.Maneuver(t_f=7.5), t_end=12.0, samples=121, design="ltv",
@@ -204,7 +204,7 @@ def test_the_ltv_schedule_with_integral_action_plugs_into_the_sampled_controller
     assert built.design == "ltv"
     continuous = bb.run_scenario(scenario)
     paper = bb.run_scenario(dataclasses.replace(scenario, design="paper"))
-    monkeypatch.setattr(bbtool.integral, "IntegralFeedback", lambda *a, **k: built)
+    monkeypatch.setattr(bbtool.design.integral, "IntegralFeedback", lambda *a, **k: built)
     sampled = simulate_sampled(scenario, 2e-3)
     assert not sampled.diverged
     np.testing.assert_allclose(sampled.outputs["r"], continuous.outputs["r"], atol=2e-3)

@@ -21,12 +21,12 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 import bbtool as bb
-from bbtool.errors import GainBoundError, SingularDesignError
-from bbtool.integral import AugmentedLTV, IntegralFeedback
-from bbtool.ltv import input_vector, state_matrix
-from bbtool.parameters import Maneuver, PlantParameters
-from bbtool.planning import NominalTrajectory
-from bbtool.silverman import uniform_rank
+from bbtool.base.errors import GainBoundError, SingularDesignError
+from bbtool.base.parameters import Maneuver, PlantParameters
+from bbtool.design.integral import AugmentedLTV, IntegralFeedback
+from bbtool.paper.ltv import input_vector, state_matrix
+from bbtool.paper.planning import NominalTrajectory
+from bbtool.paper.silverman import uniform_rank
 
 from .conftest import T_SYM, paper_r_polynomial
 

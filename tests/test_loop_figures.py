@@ -20,9 +20,11 @@ import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from PIL import Image  # noqa: E402
 
+from bbtool.base.errors import OutputError, ParameterError  # noqa: E402
+from bbtool.base.parameters import Maneuver  # noqa: E402
+from bbtool.base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES  # noqa: E402
 from bbtool.cli import gains_table, rank_table  # noqa: E402
-from bbtool.errors import OutputError, ParameterError  # noqa: E402
-from bbtool.parameters import Maneuver  # noqa: E402
+from bbtool.paper.references import Harmonic  # noqa: E402
 from bbtool.plots.animation import animate, frame_times  # noqa: E402
 from bbtool.plots.closed_loop import (  # noqa: E402
     figure_4,
@@ -34,9 +36,7 @@ from bbtool.plots.closed_loop import (  # noqa: E402
     maneuver_times,
     plot_tracking,
 )
-from bbtool.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES  # noqa: E402
-from bbtool.references import Harmonic  # noqa: E402
-from bbtool.scenarios import Scenario, run_scenario  # noqa: E402
+from bbtool.studies.scenarios import Scenario, run_scenario  # noqa: E402
 
 SAMPLES = 201
 STATES = ("r", "r_dot", "theta", "theta_dot")

@@ -21,9 +21,9 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import solve_continuous_are
 
-from bbtool.errors import ParameterError, RiccatiError
-from bbtool.feedback import StateFeedback
-from bbtool.lqr import (
+from bbtool.base.errors import ParameterError, RiccatiError
+from bbtool.design.feedback import StateFeedback
+from bbtool.design.lqr import (
     DEFAULT_KALMAN_V,
     DEFAULT_KALMAN_W,
     DEFAULT_LQR_Q,
@@ -36,10 +36,8 @@ from bbtool.lqr import (
     lqr_design,
     lqr_residual,
 )
-from bbtool.ltv import OUTPUT_ROW, input_vector, state_matrix
-from bbtool.observer import ObserverGains
-from bbtool.planning import NominalTrajectory
-from bbtool.riccati import (
+from bbtool.design.observer import ObserverGains
+from bbtool.design.riccati import (
     PackedRate,
     _check_steps,
     pack,
@@ -48,7 +46,9 @@ from bbtool.riccati import (
     stabilizing_are,
     unpack,
 )
-from bbtool.scenarios import Scenario
+from bbtool.paper.ltv import OUTPUT_ROW, input_vector, state_matrix
+from bbtool.paper.planning import NominalTrajectory
+from bbtool.studies.scenarios import Scenario
 
 NOMINAL = NominalTrajectory()
 MANEUVER = NOMINAL.maneuver
@@ -322,7 +322,7 @@ def test_loss_of_definiteness_and_blow_up_name_the_time():
 
 def test_the_cli_spells_out_the_default_weights_and_designs():
     from bbtool.cli.common import DESIGN_CHOICES, KALMAN_DEFAULTS, LQR_DEFAULTS
-    from bbtool.feedback import DESIGNS
+    from bbtool.design.feedback import DESIGNS
 
     assert LQR_DEFAULTS == {"lqr_q": DEFAULT_LQR_Q, "lqr_r": DEFAULT_LQR_R}
     assert KALMAN_DEFAULTS == {"kalman_w": DEFAULT_KALMAN_W, "kalman_v": DEFAULT_KALMAN_V}

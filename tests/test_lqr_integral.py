@@ -1,4 +1,4 @@
-"""The LQR with integral action (bbtool.lqr.integral_lqr_design) against its definition.
+"""The LQR with integral action (bbtool.design.lqr.integral_lqr_design) against its definition.
 
 The 5-state system augmented with z' = r - r* (A_a = [[A, 0], [e_1^T, 0]], b_a = [b; 0])
 is built here by hand from eq. (8); the references are python-control's ``lqr`` of the
@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from bbtool.errors import ParameterError, RiccatiError
-from bbtool.integral import IntegralFeedback
-from bbtool.lqr import (
+from bbtool.base.errors import ParameterError, RiccatiError
+from bbtool.design.integral import IntegralFeedback
+from bbtool.design.lqr import (
     DEFAULT_LQR_Q,
     DEFAULT_LQR_QI,
     DEFAULT_LQR_R,
@@ -24,9 +24,9 @@ from bbtool.lqr import (
     integral_lqr_design,
     lqr_residual,
 )
-from bbtool.ltv import input_vector, state_matrix
-from bbtool.planning import NominalTrajectory
-from bbtool.riccati import PackedRate, pack, riccati_jacobian, unpack
+from bbtool.design.riccati import PackedRate, pack, riccati_jacobian, unpack
+from bbtool.paper.ltv import input_vector, state_matrix
+from bbtool.paper.planning import NominalTrajectory
 
 NOMINAL = NominalTrajectory()
 MANEUVER = NOMINAL.maneuver

@@ -4,11 +4,11 @@ import control as ct
 import numpy as np
 import pytest
 
-from bbtool.ltv import BallBeamLTV, input_vector, linearization_entries, state_matrix
-from bbtool.model import plant_system, state_derivative
-from bbtool.parameters import Maneuver, PlantParameters
-from bbtool.planning import NominalTrajectory
-from bbtool.silverman import (
+from bbtool.base.parameters import Maneuver, PlantParameters
+from bbtool.paper.ltv import BallBeamLTV, input_vector, linearization_entries, state_matrix
+from bbtool.paper.model import plant_system, state_derivative
+from bbtool.paper.planning import NominalTrajectory
+from bbtool.paper.silverman import (
     controllability_matrix,
     controllability_report,
     frozen_kalman_matrix,

@@ -12,8 +12,9 @@ import sympy as sp
 from scipy.integrate import solve_ivp
 from scipy.optimize import minimize
 
-from bbtool.errors import InfeasibleManeuverError, ParameterError
-from bbtool.min_time import (
+from bbtool.base.errors import InfeasibleManeuverError, ParameterError
+from bbtool.base.parameters import PlantParameters
+from bbtool.paper.min_time import (
     Limits,
     NoMinimumError,
     _one_blas_thread,
@@ -22,7 +23,6 @@ from bbtool.min_time import (
     paper_duration,
     plan_move,
 )
-from bbtool.parameters import PlantParameters
 
 PLANT = PlantParameters()
 M, J, JB, G = PLANT.m, PLANT.J, PLANT.J_B, PLANT.g
@@ -227,8 +227,8 @@ def test_paper_duration_is_the_closed_form_when_it_meets_every_limit():
 
 
 def test_paper_duration_bisects_a_torque_limit_to_1e_6():
-    from bbtool.parameters import Maneuver
-    from bbtool.planning import RestToRest
+    from bbtool.base.parameters import Maneuver
+    from bbtool.paper.planning import RestToRest
 
     limits = Limits(theta_max=0.1, tau_max=0.87)
     duration = paper_duration(PLANT, 0.8, 0.3, limits)
@@ -271,8 +271,8 @@ def _effort(move, samples=20001):
 
 
 def test_fixed_duration_objectives():
-    from bbtool.parameters import Maneuver
-    from bbtool.planning import RestToRest
+    from bbtool.base.parameters import Maneuver
+    from bbtool.paper.planning import RestToRest
 
     limits = Limits(theta_max=0.15, theta_dot_max=0.5, tau_max=1.1)
     D = 2.6
@@ -326,12 +326,12 @@ def test_plan_move_refuses_a_duration_with_min_time_and_bad_input():
 # -- smoothness: what each analysis needs, and the refusals --------------------------------
 @pytest.mark.parametrize("smoothness", [1, 2, 3])
 def test_designs_and_rank_refuse_a_reference_below_c4(smoothness):
-    from bbtool.experiments import rank_table
-    from bbtool.feedback import StateFeedback
-    from bbtool.observer import ObserverGains
-    from bbtool.parameters import Maneuver
-    from bbtool.planning import NominalTrajectory
-    from bbtool.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+    from bbtool.base.parameters import Maneuver
+    from bbtool.base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+    from bbtool.design.feedback import StateFeedback
+    from bbtool.design.observer import ObserverGains
+    from bbtool.paper.planning import NominalTrajectory
+    from bbtool.studies.tables import rank_table
 
     nominal = NominalTrajectory(PLANT, Maneuver(smoothness=smoothness))
     assert nominal.reference.continuity == smoothness
@@ -346,11 +346,11 @@ def test_designs_and_rank_refuse_a_reference_below_c4(smoothness):
 
 
 def test_c4_references_feed_the_designs(planned):
-    from bbtool.feedback import StateFeedback
-    from bbtool.parameters import Maneuver
-    from bbtool.planning import NominalTrajectory
-    from bbtool.poles import PAPER_POLES
-    from bbtool.scenarios import Scenario, run_scenario, run_summary
+    from bbtool.base.parameters import Maneuver
+    from bbtool.base.poles import PAPER_POLES
+    from bbtool.design.feedback import StateFeedback
+    from bbtool.paper.planning import NominalTrajectory
+    from bbtool.studies.scenarios import Scenario, run_scenario, run_summary
 
     # eq. (5) is C^4 at t_i (psi^(1..4)(0) = 0, psi^(5)(0) != 0); so is the min-time move
     paper = NominalTrajectory(PLANT, Maneuver())
@@ -363,7 +363,7 @@ def test_c4_references_feed_the_designs(planned):
 
 
 def test_plan_plot_draws_the_min_time_move_beside_eq_5(planned):
-    from bbtool.experiments import plan_table
+    from bbtool.studies.tables import plan_table
 
     move = planned["inward"]
     fig = plan_table(PLANT, move, t_end=6.0, samples=101).figure()

@@ -7,7 +7,8 @@ import pytest
 import sympy as sp
 from scipy.integrate import solve_ivp
 
-from bbtool.model import (
+from bbtool.base.parameters import PlantParameters
+from bbtool.paper.model import (
     coriolis_matrix,
     inertia_matrix,
     inertia_matrix_rate,
@@ -15,7 +16,6 @@ from bbtool.model import (
     state_derivative,
     total_energy,
 )
-from bbtool.parameters import PlantParameters
 
 PLANT = PlantParameters()
 
@@ -116,7 +116,7 @@ def test_plant_system_signals_and_params():
 
 
 def test_invalid_plant_parameters_are_refused():
-    from bbtool.errors import ParameterError
+    from bbtool.base.errors import ParameterError
 
     bad = [("m", 0.0), ("R", -1.0), ("J", float("nan")), ("g", float("inf")), ("J_B", "x")]
     for field, value in bad:

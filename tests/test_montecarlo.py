@@ -1,4 +1,4 @@
-"""Monte Carlo studies (bbtool.montecarlo) and ``bbtool montecarlo``."""
+"""Monte Carlo studies (bbtool.studies.montecarlo) and ``bbtool montecarlo``."""
 
 from __future__ import annotations
 
@@ -10,10 +10,16 @@ import pytest
 from scipy.stats import binomtest
 
 import bbtool as bb
+from bbtool.base.errors import ParameterError
 from bbtool.cli import main
-from bbtool.errors import ParameterError
-from bbtool.montecarlo import MonteCarlo, parse_spread, run_montecarlo, run_range, wilson_interval
-from bbtool.rig import Rig
+from bbtool.loops.rig import Rig
+from bbtool.studies.montecarlo import (
+    MonteCarlo,
+    parse_spread,
+    run_montecarlo,
+    run_range,
+    wilson_interval,
+)
 
 # short, coarse runs: the study's logic, not the integrator, is under test here
 SCENARIO = bb.Scenario(t_end=6.0, samples=61, rig=Rig(noise_std=5e-4, noise_dt=0.01))
@@ -52,7 +58,7 @@ def test_parameters_are_uniform_within_the_spreads():
 
 def test_a_run_is_the_single_run_on_its_plant(result):
     """Run 7 re-simulated on its own with the same plant and noise gives the same r(t)."""
-    from bbtool.rig import exogenous_inputs, rig_loop
+    from bbtool.loops.rig import exogenous_inputs, rig_loop
     from bbtool.sim.fixed_step import simulate_on_grid
 
     c = result.columns
@@ -68,11 +74,11 @@ def test_a_run_is_the_single_run_on_its_plant(result):
 
 def test_a_run_with_lqr_integral_action_uses_that_design():
     """--design lqr --lqr-qi: run 2 re-simulated alone, with the LQR design's own five gains
-    (bbtool.integral.integral_lqr_design, not the frozen-time gains of the paper's design),
+    (bbtool.design.integral.integral_lqr_design, not the frozen-time gains of the paper's design),
     on its plant and noise, gives the same r(t)."""
-    from bbtool.integral import IntegralFeedback
-    from bbtool.lqr import LQRWeights
-    from bbtool.rig import exogenous_inputs, rig_loop
+    from bbtool.design.integral import IntegralFeedback
+    from bbtool.design.lqr import LQRWeights
+    from bbtool.loops.rig import exogenous_inputs, rig_loop
     from bbtool.sim.fixed_step import simulate_on_grid
 
     scenario = bb.Scenario(design="lqr", lqr_weights=LQRWeights(qi=1000.0), samples=81,
@@ -207,13 +213,13 @@ def test_rows_with_divergences_do_not_depend_on_chunking(sample_time):
 
 def test_cli_chunk_size_default_is_the_library_one():
     from bbtool.cli.montecarlo import CHUNK_SIZE as CLI_CHUNK_SIZE
-    from bbtool.montecarlo import CHUNK_SIZE
+    from bbtool.studies.montecarlo import CHUNK_SIZE
 
     assert CLI_CHUNK_SIZE == CHUNK_SIZE
 
 
 def test_r_band_is_the_percentile_of_the_runs_that_have_not_diverged():
-    from bbtool.montecarlo import MonteCarloResult
+    from bbtool.studies.montecarlo import MonteCarloResult
 
     traces = np.array([[0.1, 0.2, 0.3], [0.3, np.nan, np.nan], [0.5, 0.4, np.nan]])
     result = MonteCarloResult(study=None, columns={"r_trace": traces},
@@ -227,7 +233,7 @@ def test_r_band_is_the_percentile_of_the_runs_that_have_not_diverged():
     assert np.isnan(every.r_band()).all()
 
 
-# -- sampled-data control (bbtool.sampled) --------------------------------------------------
+# -- sampled-data control (bbtool.loops.sampled) --------------------------------------------------
 SAMPLED = bb.Scenario(
     t_end=6.0, samples=61,
     rig=Rig(noise_std=1e-3, noise_dt=0.01, tau_max=1.0, tau_dist=0.02, tau_dist_time=3.0),
@@ -250,14 +256,14 @@ SAMPLED_CASES = {
 
 @pytest.mark.parametrize("case", SAMPLED_CASES)
 def test_each_sampled_run_is_the_single_sampled_run_on_its_plant(case):
-    """Every run of a batch against bbtool.sampled on its own plant and its own noise
+    """Every run of a batch against bbtool.loops.sampled on its own plant and its own noise
     (run index i), to 1e-12 m: the same discrete law and RK4 steps in the same order, the
     batch differing only in rounding (np.sin on arrays vs math.sin, the noise joined by
     lo + w (hi - lo) vs np.interp), a few ulp that the stable loop does not amplify;
     a diverged run diverges at the same step end."""
     from dataclasses import replace
 
-    from bbtool.sampled import simulate_sampled
+    from bbtool.loops.sampled import simulate_sampled
 
     scenario, spreads, ts, runs = SAMPLED_CASES[case]
     study = MonteCarlo(scenario, runs=runs, spreads=tuple(map(parse_spread, spreads)), seed=4,

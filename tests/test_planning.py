@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from bbtool.errors import InfeasibleManeuverError
-from bbtool.parameters import Maneuver, PlantParameters
-from bbtool.planning import (
+from bbtool.base.errors import InfeasibleManeuverError
+from bbtool.base.parameters import Maneuver, PlantParameters
+from bbtool.base.taylor import Taylor
+from bbtool.paper.planning import (
     NOMINAL_SIGNALS,
     NominalTrajectory,
     RestToRest,
@@ -17,7 +18,6 @@ from bbtool.planning import (
     psi_polynomial,
     shortest_feasible_duration,
 )
-from bbtool.taylor import Taylor
 
 from .conftest import T_SYM, paper_r_polynomial, reference_nominal
 

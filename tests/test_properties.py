@@ -2,7 +2,7 @@
 
 Random plants (ball mass, radius, beam and ball inertia, gravity) and random rest-to-rest
 maneuvers inside the feasible region: the duration is drawn as a multiple ("slack") of
-:func:`bbtool.planning.shortest_feasible_duration`, r_init and r_final have one sign.
+:func:`bbtool.paper.planning.shortest_feasible_duration`, r_init and r_final have one sign.
 For each such case:
 
 * r*(t) meets its boundary conditions and is continuous with its derivatives (C^4 at
@@ -34,17 +34,17 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
+from bbtool.base.errors import SingularDesignError
+from bbtool.base.parameters import Maneuver, PlantParameters
+from bbtool.base.schedule import Schedule
 from bbtool.cli import build_parser, main
-from bbtool.errors import SingularDesignError
-from bbtool.feedback import StateFeedback, controller_canonical_rows
-from bbtool.ltv import OUTPUT_ROW, BallBeamLTV, input_vector, state_matrix
-from bbtool.model import state_derivative, total_energy
-from bbtool.observer import ObserverGains, observer_canonical_columns
-from bbtool.parameters import Maneuver, PlantParameters
-from bbtool.planning import NominalTrajectory, shortest_feasible_duration
-from bbtool.scenarios import Scenario, run_scenario
-from bbtool.schedule import Schedule
-from bbtool.silverman import controllability_matrix, observability_matrix
+from bbtool.design.feedback import StateFeedback, controller_canonical_rows
+from bbtool.design.observer import ObserverGains, observer_canonical_columns
+from bbtool.paper.ltv import OUTPUT_ROW, BallBeamLTV, input_vector, state_matrix
+from bbtool.paper.model import state_derivative, total_energy
+from bbtool.paper.planning import NominalTrajectory, shortest_feasible_duration
+from bbtool.paper.silverman import controllability_matrix, observability_matrix
+from bbtool.studies.scenarios import Scenario, run_scenario
 
 SETTINGS = settings(
     max_examples=25, deadline=None, suppress_health_check=[HealthCheck.filter_too_much]
@@ -280,8 +280,8 @@ def test_accepted_designs_do_not_vanish_between_the_check_points(case, name):
         assume(False)
     t = np.linspace(mv.t_i, mv.t_f, 80001)
     if name == "paper":
-        from bbtool.feedback import state_design_denominator
-        from bbtool.ltv import linearization_entries
+        from bbtool.design.feedback import state_design_denominator
+        from bbtool.paper.ltv import linearization_entries
 
         values = state_design_denominator(linearization_entries(nominal, t))
     else:

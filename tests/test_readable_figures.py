@@ -23,15 +23,15 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import bbtool as bb  # noqa: E402
-from bbtool.atlas import CRITERIA, AtlasResult  # noqa: E402
-from bbtool.experiments import rank_table  # noqa: E402
-from bbtool.parameters import Maneuver  # noqa: E402
+from bbtool.base.parameters import Maneuver  # noqa: E402
+from bbtool.paper.silverman import verdict_curve  # noqa: E402
 from bbtool.plots import studies  # noqa: E402
 from bbtool.plots.closed_loop import plot_tracking  # noqa: E402
-from bbtool.response import LoopResponse  # noqa: E402
-from bbtool.scenarios import Scenario  # noqa: E402
-from bbtool.silverman import verdict_curve  # noqa: E402
-from bbtool.sweep import run_sweep  # noqa: E402
+from bbtool.sim.response import LoopResponse  # noqa: E402
+from bbtool.studies.atlas import CRITERIA, AtlasResult  # noqa: E402
+from bbtool.studies.scenarios import Scenario  # noqa: E402
+from bbtool.studies.sweep import run_sweep  # noqa: E402
+from bbtool.studies.tables import rank_table  # noqa: E402
 
 T = np.linspace(0.0, 8.0, 801)  # 0.01 s apart: r*' is below 1e-9 of its peak at 5.49 s
 
@@ -286,8 +286,8 @@ def test_sweep_title_states_design_controller_noise_and_mismatch(small_sweep):
 
 
 def test_montecarlo_title_states_design_controller_noise_and_mismatch():
-    from bbtool.montecarlo import MonteCarlo, parse_spread, run_montecarlo
-    from bbtool.rig import Rig
+    from bbtool.loops.rig import Rig
+    from bbtool.studies.montecarlo import MonteCarlo, parse_spread, run_montecarlo
 
     scenario = Scenario(controller="output", design="ltv", samples=41,
                         rig=Rig(noise_std=1e-3))

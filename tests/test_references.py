@@ -1,4 +1,4 @@
-"""Ball references of bbtool.references against their definitions (sympy, closed forms)."""
+"""Ball references of bbtool.paper.references against their definitions (sympy, closed forms)."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from bbtool.errors import BBToolError, InfeasibleManeuverError, ParameterError
-from bbtool.parameters import Maneuver, PlantParameters
-from bbtool.planning import NominalTrajectory, RestToRest
-from bbtool.references import (
+from bbtool.base.errors import BBToolError, InfeasibleManeuverError, ParameterError
+from bbtool.base.parameters import Maneuver, PlantParameters
+from bbtool.paper.planning import NominalTrajectory, RestToRest
+from bbtool.paper.references import (
     REFERENCE_NAMES,
     Harmonic,
     Reference,
@@ -47,7 +47,8 @@ def test_reference_names_agree_with_the_command_line():
 
 
 def test_nominal_refuses_what_is_not_a_reference():
-    with pytest.raises(ParameterError, match="must be a bbtool Maneuver or a bbtool.references"):
+    with pytest.raises(ParameterError,
+                       match="must be a bbtool Maneuver or a bbtool.paper.references"):
         NominalTrajectory(PLANT, object())
     assert isinstance(as_reference(Maneuver()), RestToRest)
 

@@ -1,4 +1,4 @@
-"""The rig: actual plant, saturation, measurement noise and torque disturbance (bbtool.rig).
+"""The rig: actual plant, saturation, measurement noise and torque disturbance (bbtool.loops.rig).
 
 The reference is a hand-written closed loop (plant equations typed out here, gains
 from the exact formulas of StateFeedback.gains, noise interpolated with numpy.interp)
@@ -14,9 +14,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import bbtool as bb
-from bbtool.errors import ParameterError
-from bbtool.feedback import StateFeedback
-from bbtool.rig import (
+from bbtool.base.errors import ParameterError
+from bbtool.design.feedback import StateFeedback
+from bbtool.loops.rig import (
     EXOGENOUS_INPUTS,
     Rig,
     exogenous_inputs,
@@ -193,7 +193,7 @@ def test_divergence_is_detected_with_inputs(design):
 @pytest.mark.parametrize("tau_max", [None, 0.9])
 def test_in_place_right_hand_side_is_the_blocks(design, controller, integral_pole, tau_max):
     """RigRHS (the fast path of the batch) against the loop's own blocks, per-member plants."""
-    from bbtool.integral import IntegralFeedback
+    from bbtool.design.integral import IntegralFeedback
     from bbtool.sim.fixed_step import _KernelRHS, _right_hand_side
     from bbtool.sim.fused import fused
     from bbtool.sim.rig_rhs import RigRHS
@@ -219,7 +219,7 @@ def test_in_place_right_hand_side_is_the_blocks(design, controller, integral_pol
 
 def test_streamed_inputs_are_the_array_inputs(design):
     """Inputs given block by block (NoiseStream) give the same bits as the whole array."""
-    from bbtool.rig import NoiseStream
+    from bbtool.loops.rig import NoiseStream
 
     nominal, feedback = design
     rig = Rig(actual=bb.PlantParameters(m=0.108), noise_std=2e-3, noise_dt=0.005, seed=4)

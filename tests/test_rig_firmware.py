@@ -1,6 +1,6 @@
 """The rig's firmware in the sampled loop: two measured outputs, the extended-state
-disturbance observer, delay and quantization (bbtool.rig_observer, bbtool.sampled), and
-the verdicts of a Monte Carlo study recomputed from its CSV (bbtool.verdicts)."""
+disturbance observer, delay and quantization (bbtool.design.rig_observer, bbtool.loops.sampled), and
+the verdicts of a Monte Carlo study recomputed from its CSV (bbtool.base.verdicts)."""
 
 from __future__ import annotations
 
@@ -15,18 +15,18 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 import bbtool as bb
-from bbtool.errors import ParameterError
-from bbtool.lqr import KalmanWeights
-from bbtool.observer import observer_canonical_columns
-from bbtool.parameters import PlantParameters
-from bbtool.rig import Rig
-from bbtool.rig_observer import (
+from bbtool.base.errors import ParameterError
+from bbtool.base.parameters import PlantParameters
+from bbtool.design.lqr import KalmanWeights
+from bbtool.design.observer import observer_canonical_columns
+from bbtool.design.rig_observer import (
     ObserverLTV,
     kalman_observer_gains,
     output_matrix,
     rig_observer_gains,
 )
-from bbtool.sampled import SampledLaw, simulate_sampled
+from bbtool.loops.rig import Rig
+from bbtool.loops.sampled import SampledLaw, simulate_sampled
 
 from .test_sampled import held_torque_interval
 
@@ -65,7 +65,7 @@ def test_two_output_kalman_at_rest_is_control_lqe(disturbance):
 
 
 def test_one_output_kalman_equals_the_paper_observers_filter():
-    """The rig's filter with c = e_1^T is the filter of bbtool.lqr (another integrator)."""
+    """The rig's filter with c = e_1^T is the filter of bbtool.design.lqr (another integrator)."""
     weights = KalmanWeights()
     times = np.linspace(0.0, 8.0, 33)
     H = kalman_observer_gains(NOMINAL, times, ("r",), False, weights.w, (weights.v,))
@@ -316,7 +316,7 @@ def test_csv_window_columns_recompute_every_verdict(tmp_path):
 def test_most_failures_still_settling_are_said_so_with_a_horizon():
     """State feedback with integral action at the default horizon: the runs that fail are
     still settling (the issue's 41 % study), and the horizon estimate lets them settle."""
-    from bbtool.montecarlo import MonteCarlo, parse_spread, run_montecarlo
+    from bbtool.studies.montecarlo import MonteCarlo, parse_spread, run_montecarlo
 
     scenario = bb.Scenario(integral_pole=-3.0, rig=Rig(noise_std=1e-3))
     study = MonteCarlo(scenario, runs=24, spreads=(parse_spread("m=10%"),), seed=1)
@@ -335,10 +335,10 @@ def test_most_failures_still_settling_are_said_so_with_a_horizon():
 
 
 def test_compare_with_the_rig_firmware(monkeypatch):
-    import bbtool.compare
-    from bbtool.compare import COLUMNS, compare_designs
+    import bbtool.studies.compare
+    from bbtool.studies.compare import COLUMNS, compare_designs
 
-    monkeypatch.setattr(bbtool.compare, "MISMATCH_RUNS", 8)
+    monkeypatch.setattr(bbtool.studies.compare, "MISMATCH_RUNS", 8)
     scenario = bb.Scenario(controller="output", measure=TWO, disturbance_observer=True,
                            t_end=12.0, samples=121,
                            rig=Rig(noise_std=1e-3, delay=1, angle_resolution=0.0015339808))
@@ -361,7 +361,7 @@ def test_compare_with_the_rig_firmware(monkeypatch):
 def test_angle_noise_is_its_own_stream_read_at_the_ticks():
     """Half-way through interval k the held measurements are those of tick k: the state
     at t_k (the sample at t_k) plus the noise samples at t_k (every 1 ms, Ts = 10 ms)."""
-    from bbtool.rig import ANGLE_NOISE_STREAM, noise_samples
+    from bbtool.loops.rig import ANGLE_NOISE_STREAM, noise_samples
 
     rig = Rig(noise_std=1e-3, angle_noise_std=2e-3, seed=4)
     scenario = bb.Scenario(controller="output", design="lqr", measure=TWO, t_end=3.0,
@@ -377,9 +377,9 @@ def test_angle_noise_is_its_own_stream_read_at_the_ticks():
 
 def test_augmented_pair_is_observable_along_the_paper_maneuver_and_losses_are_named(
         monkeypatch):
-    from bbtool import silverman
-    from bbtool.errors import SingularDesignError
-    from bbtool.rig_observer import check_observer_observability
+    from bbtool.base.errors import SingularDesignError
+    from bbtool.design.rig_observer import check_observer_observability
+    from bbtool.paper import silverman
 
     verdict = silverman.uniform_rank(ObserverLTV(NOMINAL, True), 0.0, 8.0, "observability")
     assert verdict.uniform and verdict.margin > 0.0

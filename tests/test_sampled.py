@@ -1,4 +1,4 @@
-"""Sampled-data control (bbtool.sampled): ZOH torque, discrete controller and observer."""
+"""Sampled-data control (bbtool.loops.sampled): ZOH torque, discrete controller and observer."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import bbtool as bb
-from bbtool.errors import ParameterError
-from bbtool.feedback import StateFeedback
-from bbtool.sampled import check_sample_time, simulate_sampled
+from bbtool.base.errors import ParameterError
+from bbtool.design.feedback import StateFeedback
+from bbtool.loops.sampled import check_sample_time, simulate_sampled
 
 SCENARIO = bb.Scenario(t_end=6.0, samples=61)
 
@@ -87,8 +87,8 @@ def test_too_slow_sampling_of_the_observer_diverges():
 def test_discrete_integral_action_against_a_step_by_step_reference():
     """Mismatched plant (m = 0.105 kg): tau_k = tau* - k_a(t_k) (x_k - x*, z_k), held;
     z_{k+1} = z_k + Ts (r_k - r*(t_k)); the plant by hand-written RK4 in between."""
-    from bbtool.integral import IntegralFeedback
-    from bbtool.rig import Rig
+    from bbtool.design.integral import IntegralFeedback
+    from bbtool.loops.rig import Rig
 
     ts, t_end = 0.04, 4.0
     actual = bb.PlantParameters(m=0.105)
@@ -119,7 +119,7 @@ def test_discrete_integral_action_against_a_step_by_step_reference():
 def test_discrete_integral_action_removes_the_mismatch_error():
     """The issue's mismatch, sampled at 20 ms: without integral action r ends far from 0.3 m,
     with it within the convergence tolerance; and as Ts -> 0 it tends to the continuous loop."""
-    from bbtool.rig import Rig
+    from bbtool.loops.rig import Rig
 
     rig = Rig(actual=bb.PlantParameters(m=0.105))
     base = bb.Scenario(t_end=15.0, samples=151, rig=rig)
@@ -139,8 +139,8 @@ def test_sampled_integral_action_uses_the_scenarios_design():
     """The LQR with a weight of the integral state (--design lqr --lqr-qi): as Ts -> 0 the
     sampled loop tends to the continuous loop of the same design, not to the frozen-time
     design of the paper with integral action (which is a different controller)."""
-    from bbtool.lqr import LQRWeights
-    from bbtool.rig import Rig
+    from bbtool.design.lqr import LQRWeights
+    from bbtool.loops.rig import Rig
 
     rig = Rig(actual=bb.PlantParameters(m=0.12))
     lqr = bb.Scenario(t_end=10.0, samples=101, rig=rig, design="lqr",
@@ -158,7 +158,7 @@ def test_sampled_integral_action_uses_the_scenarios_design():
 def test_an_estimate_given_as_a_deviation_is_the_absolute_one_shifted():
     """--dxhat0 reaches the sampled-data observer (and the Monte Carlo's continuous and
     sampled runs) as x*(0) + dxhat0, exactly like the same estimate given absolutely."""
-    from bbtool.montecarlo import MonteCarlo, run_montecarlo
+    from bbtool.studies.montecarlo import MonteCarlo, run_montecarlo
 
     base = bb.Scenario(controller="output", t_end=3.0, samples=31)
     d = (0.02, 0.0, -0.01, 0.0)

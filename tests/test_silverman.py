@@ -1,4 +1,4 @@
-"""Tests of the general LTV Silverman-Meadows machinery (bbtool.silverman).
+"""Tests of the general LTV Silverman-Meadows machinery (bbtool.paper.silverman).
 
 Every expected value is derived by hand in the test's docstring or computed independently
 (python-control for constant systems, sympy for the derivative propagation).
@@ -15,8 +15,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bbtool.errors import ParameterError
-from bbtool.silverman import (
+from bbtool.base.errors import ParameterError
+from bbtool.paper.silverman import (
     LTVModel,
     SympyLTV,
     controllability_columns,

@@ -73,13 +73,14 @@ def test_the_child_would_see_python_control(tmp_path):
 
 def test_a_command_builds_and_imports_its_own_subcommand_only(tmp_path):
     # the parser of the other subcommands, and the modules behind their defaults (the
-    # sweep grids, the chunk size of bbtool.distributed, the rig, the atlas grids), are
+    # sweep grids, the chunk size of bbtool.studies.distributed, the rig, the atlas grids), are
     # neither built nor imported; nor is the TOML parser without --config
     modules = _loaded_modules(["plan", "--exact"], tmp_path)
     assert {m for m in modules if m.startswith("bbtool.cli.")} == {
         "bbtool.cli.common", "bbtool.cli.main", "bbtool.cli.plan"}
-    skipped = {"bbtool.sweep", "bbtool.atlas", "bbtool.distributed", "bbtool.rig",
-               "bbtool.scenarios", "tomllib", "multiprocessing"}
+    skipped = {"bbtool.studies.sweep", "bbtool.studies.atlas", "bbtool.studies.distributed",
+               "bbtool.loops.rig",
+               "bbtool.studies.scenarios", "tomllib", "multiprocessing"}
     assert not modules & skipped
 
 

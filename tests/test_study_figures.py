@@ -16,11 +16,11 @@ import pytest  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from bbtool.compare import compare_designs  # noqa: E402
-from bbtool.montecarlo import MonteCarlo, parse_spread, run_montecarlo  # noqa: E402
+from bbtool.loops.rig import Rig  # noqa: E402
 from bbtool.plots.studies import figure_compare, figure_montecarlo  # noqa: E402
-from bbtool.rig import Rig  # noqa: E402
-from bbtool.scenarios import Scenario  # noqa: E402
+from bbtool.studies.compare import compare_designs  # noqa: E402
+from bbtool.studies.montecarlo import MonteCarlo, parse_spread, run_montecarlo  # noqa: E402
+from bbtool.studies.scenarios import Scenario  # noqa: E402
 
 
 def lines(ax):

@@ -1,4 +1,4 @@
-"""Region-of-attraction sweeps (bbtool.sweep) against single runs, and ``bbtool sweep``."""
+"""Region-of-attraction sweeps (bbtool.studies.sweep) against single runs, and ``bbtool sweep``."""
 
 import csv
 import io
@@ -13,12 +13,12 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from bbtool.base.errors import ParameterError  # noqa: E402
 from bbtool.cli import main  # noqa: E402
-from bbtool.errors import ParameterError  # noqa: E402
-from bbtool.io import save_figure  # noqa: E402
+from bbtool.files.io import save_figure  # noqa: E402
 from bbtool.plots.studies import figure_sweep  # noqa: E402
-from bbtool.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
-from bbtool.sweep import (  # noqa: E402
+from bbtool.studies.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
+from bbtool.studies.sweep import (  # noqa: E402
     ProgressBar,
     grid_axis,
     run_sweep,
@@ -243,7 +243,7 @@ def test_cli_bad_input_is_one_line_and_status_2(capsys, argv, message):
 
 
 def test_a_horizon_beyond_the_limit_is_refused_at_once(capsys):
-    from bbtool.sweep import MAX_T_END
+    from bbtool.studies.sweep import MAX_T_END
 
     with pytest.raises(ParameterError, match="at most 10000 s; got 2"):
         run_sweep(Scenario(controller="state", t_end=2e4), [0.0], [0.0])

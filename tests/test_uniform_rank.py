@@ -1,4 +1,4 @@
-"""Tests of the uniform rank verdict (bbtool.silverman.uniform_rank) and its users.
+"""Tests of the uniform rank verdict (bbtool.paper.silverman.uniform_rank) and its users.
 
 Textbook systems with determinants known in closed form (zeros where the hand computation
 in each docstring puts them), and the ball and beam, where an independent 40-digit
@@ -15,14 +15,14 @@ import math
 import numpy as np
 import pytest
 
+from bbtool.base.errors import ParameterError, SingularDesignError
+from bbtool.base.parameters import Maneuver, PlantParameters
 from bbtool.cli import main
-from bbtool.errors import ParameterError, SingularDesignError
-from bbtool.feedback import StateFeedback
-from bbtool.ltv import BallBeamLTV
-from bbtool.observer import ObserverGains
-from bbtool.parameters import Maneuver, PlantParameters
-from bbtool.planning import NominalTrajectory
-from bbtool.silverman import SympyLTV, uniform_rank, uniform_ranks
+from bbtool.design.feedback import StateFeedback
+from bbtool.design.observer import ObserverGains
+from bbtool.paper.ltv import BallBeamLTV
+from bbtool.paper.planning import NominalTrajectory
+from bbtool.paper.silverman import SympyLTV, uniform_rank, uniform_ranks
 
 sympy = pytest.importorskip("sympy", reason="needs the 'test' extra")
 mpmath = pytest.importorskip("mpmath", reason="needs the 'test' extra")
@@ -267,7 +267,7 @@ def test_the_magnitude_bound_shortcut_keeps_the_rank_rule():
     """sigma_max of the magnitude reference is computed only where sigma_min <= rtol times
     its Frobenius bound: the flags equal the full rule of rank_report on matrices made
     singular to rounding, nearly singular, and regular."""
-    from bbtool.silverman import _SignedSigma, default_rtol, rank_report
+    from bbtool.paper.silverman import _SignedSigma, default_rtol, rank_report
 
     rng = np.random.default_rng(7)
     Q = rng.normal(size=(60, 4, 4))

@@ -14,7 +14,7 @@ Structure
 * Shared helpers for handlers: :func:`resolve_setup` (defaults < ``--config`` < options
   -> ``Setup(plant, maneuver, t_end)``), :func:`sample_times`, :func:`check_outputs`,
   :func:`print_json`, :func:`save_figure_and_close`, :func:`ensure_finite`, and
-  :func:`bbtool.io.write_csv` / :func:`bbtool.io.write_json`.  Option helpers:
+  :func:`bbtool.files.io.write_csv` / :func:`bbtool.files.io.write_json`.  Option helpers:
   :func:`add_samples_option`, :func:`add_out_option`, :func:`add_json_option`,
   :func:`add_plot_option`; argparse types :func:`finite_float`, :func:`sample_count`.
 * Handlers import the numerical modules lazily, so ``bbtool --help`` stays fast and a
@@ -26,13 +26,13 @@ loop is an error like bad input, status 2 with a ``bbtool: error:`` line (``simu
 
 Errors
 ------
-Any :class:`bbtool.errors.BBToolError`, and every usage error argparse finds, is
+Any :class:`bbtool.base.errors.BBToolError`, and every usage error argparse finds, is
 printed as the single line ``bbtool: error: <message>`` on stderr with exit status 2;
 Ctrl-C exits with status 130.  Anything else is a bug: it is reported on one line as an
 internal error, with exit status 3.
 """
 
-from ..lazy import lazy_getattr
+from ..base.lazy import lazy_getattr
 from .common import (
     DEFAULT_SAMPLES,
     EXIT_DIVERGED,
@@ -63,10 +63,10 @@ from .main import SUBCOMMANDS, build_parser, main
 #: The names of the subcommand modules and experiments, imported only when asked for:
 #: running one subcommand then compiles and imports its own module alone.
 _LAZY = {
-    "gains_table": ("experiments", "gain_columns"),
-    "rank_table": ("experiments", "rank_columns"),
-    "rank_summary": ("experiments", "rank_summary"),
-    "rank_verdicts": ("experiments", "rank_verdicts"),
+    "gains_table": ("studies.tables", "gain_columns"),
+    "rank_table": ("studies.tables", "rank_columns"),
+    "rank_summary": ("studies.tables", "rank_summary"),
+    "rank_verdicts": ("studies.tables", "rank_verdicts"),
     "REPRODUCE_FILES": ("cli.reproduce", "REPRODUCE_FILES"),
     "SIMULATE_HELP_DEFAULTS": ("cli.simulate", "SIMULATE_HELP_DEFAULTS"),
 }

@@ -1,4 +1,4 @@
-"""``bbtool atlas``: which maneuvers from r_init the method can do (bbtool.atlas)."""
+"""``bbtool atlas``: which maneuvers from r_init the method can do (bbtool.studies.atlas)."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ from .common import (
 
 
 def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
-    from ..atlas import DEFAULT_DURATION, DEFAULT_R_FINAL
+    from ..studies.atlas import DEFAULT_DURATION, DEFAULT_R_FINAL
 
     def grid(values) -> str:
         return " ".join(f"{v:g}" for v in values)
@@ -92,8 +92,8 @@ def _grid(values: Sequence[str] | None, default, flag: str):
 def _atlas_maneuver(args: argparse.Namespace, setup):
     """The maneuver whose r_final and duration the atlas varies: the rest-to-rest move of
     the reference options (eq. (5), or the member --smoothness of its family)."""
-    from ..config import reference_values
-    from ..references import require_continuity
+    from ..files.config import reference_values
+    from ..paper.references import require_continuity
 
     name = args.reference or reference_values(args.config).get("reference") or "rest"
     if name != "rest":
@@ -108,8 +108,8 @@ def _atlas_maneuver(args: argparse.Namespace, setup):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..atlas import DEFAULT_DURATION, DEFAULT_R_FINAL, run_atlas
-    from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+    from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+    from ..studies.atlas import DEFAULT_DURATION, DEFAULT_R_FINAL, run_atlas
 
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)

@@ -7,7 +7,7 @@ with two functions: ``add_parser(subparsers, parents)``, which adds its parser (
 ``handler=run``, and ``run(args) -> int``, which does the work and returns the exit
 status.  :data:`bbtool.cli.main.SUBCOMMANDS` lists them in help order.
 
-A handler checks its options, calls the function of :mod:`bbtool.experiments` (or of the
+A handler checks its options, calls the function of :mod:`bbtool.studies.tables` (or of the
 subcommand's own module) that computes everything, and hands the result to
 :func:`write_outputs` (:func:`write_experiment` for an experiments result), which writes
 ``--plot``, ``--out`` and ``--json`` (or the text summary, unless ``--quiet``) all together or not
@@ -26,17 +26,17 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from ..config import OPTION_KEYS, Setup, default_values, resolve_parameters
-from ..convergence import CRITERION_TEXT, UNITS
-from ..errors import BBToolError
-from ..experiments import (  # noqa: F401  (the handlers' helpers, defined with the experiments)
+from ..base.convergence import CRITERION_TEXT, UNITS
+from ..base.errors import BBToolError
+from ..base.validate import parse_float, parse_int
+from ..files.config import OPTION_KEYS, Setup, default_values, resolve_parameters
+from ..files.io import OutputSet, check_writable, save_figure, to_json, write_stdout
+from ..studies.tables import (  # noqa: F401  (the handlers' helpers, defined with the experiments)
     ensure_finite,
     sample_times,
     simulation_columns,
     stage_figure,
 )
-from ..io import OutputSet, check_writable, save_figure, to_json, write_stdout
-from ..validate import parse_float, parse_int
 
 PROG = "bbtool"
 
@@ -266,7 +266,7 @@ def gain_ratio(text: str) -> float:
 
 # -- common options --------------------------------------------------------------------------
 #: (flag, dest = config key, metavar, help) of the options every subcommand takes; the
-#: dests are exactly bbtool.config.OPTION_KEYS.
+#: dests are exactly bbtool.files.config.OPTION_KEYS.
 _COMMON_OPTIONS: tuple[tuple[str, str, str, str], ...] = (
     ("--m", "m", "KG", "ball mass m [kg]"),
     ("--R", "R", "M", "ball radius R [m]"),
@@ -392,7 +392,7 @@ def check_outputs(*paths: str | os.PathLike | None) -> None:
 
 
 def start_outputs(args: argparse.Namespace, *paths: str | os.PathLike | None) -> OutputSet:
-    """The :class:`bbtool.io.OutputSet` of a handler; every output path is checked now.
+    """The :class:`bbtool.files.io.OutputSet` of a handler; every output path is checked now.
 
     Besides :func:`check_outputs`, an output naming a file the command reads is refused:
     the ``--config`` file, the ``--reference-file`` (also when the [reference] table of
@@ -410,7 +410,7 @@ def start_outputs(args: argparse.Namespace, *paths: str | os.PathLike | None) ->
 def command_inputs(args: argparse.Namespace) -> dict[str, Any]:
     """The files a command reads, by the option that names them: ``--config`` and the
     reference file (given as ``--reference-file`` or in the configuration's [reference])."""
-    from ..config import reference_values
+    from ..files.config import reference_values
 
     config = getattr(args, "config", None)
     reference_file = getattr(args, "reference_file", None)
@@ -441,7 +441,7 @@ def write_outputs(
     columns, or CSV text already formatted, or a function returning either, called only
     then), and ``--json`` prints ``summary``; without ``--json``, ``text()`` is printed
     instead (whether or not ``--out`` is given), unless ``--quiet``.  Nothing is written
-    unless every output could be staged (:class:`bbtool.io.OutputSet`).
+    unless every output could be staged (:class:`bbtool.files.io.OutputSet`).
     """
     with outputs:
         if getattr(args, "plot", None) is not None:
@@ -468,7 +468,7 @@ def write_experiment(
     text: Callable[[], str],
     extra: Callable[[OutputSet], None] | None = None,
 ) -> None:
-    """:func:`write_outputs` of a :mod:`bbtool.experiments` result: ``--plot`` its
+    """:func:`write_outputs` of a :mod:`bbtool.studies.tables` result: ``--plot`` its
     figure, ``--out`` its table, ``--json`` its summary (else ``text()``, unless
     ``--quiet``)."""
     write_outputs(
@@ -491,7 +491,7 @@ def use_agg_backend() -> None:
 
 
 def save_figure_and_close(path: str | os.PathLike, fig: Any) -> None:
-    """Save ``fig`` atomically (:func:`bbtool.io.save_figure`) and release it."""
+    """Save ``fig`` atomically (:func:`bbtool.files.io.save_figure`) and release it."""
     try:
         save_figure(path, fig)
     finally:
@@ -538,7 +538,7 @@ def add_controller_option(parser: argparse.ArgumentParser) -> None:
 
 def add_pole_options(parser: argparse.ArgumentParser, observer: bool = True) -> None:
     """``--poles P P P P`` and (with ``observer``) ``--observer-poles P P P P``."""
-    from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+    from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 
     parser.add_argument(
         "--poles",
@@ -577,8 +577,8 @@ def add_design_options(parser: argparse.ArgumentParser, observer: bool = True) -
 
 
 def add_max_gain_option(parser: argparse.ArgumentParser) -> None:
-    """``--max-gain RATIO``: the bound of :mod:`bbtool.gain_bound` on every design."""
-    from ..gain_bound import DEFAULT_MAX_GAIN
+    """``--max-gain RATIO``: the bound of :mod:`bbtool.design.gain_bound` on every design."""
+    from ..design.gain_bound import DEFAULT_MAX_GAIN
 
     parser.add_argument(
         "--max-gain",
@@ -592,12 +592,12 @@ def add_max_gain_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
-#: The gain designs of --design (bbtool.feedback.DESIGNS, spelled out for a light start-up).
+#: The gain designs of --design (bbtool.design.feedback.DESIGNS, spelled out for a light start-up).
 DESIGN_CHOICES = ("paper", "ltv", "lqr")
 
-#: Default weights of --design lqr (bbtool.lqr's defaults, spelled out: a test checks them).
+#: Default weights of --design lqr (bbtool.design.lqr's defaults, spelled out: a test checks them).
 LQR_DEFAULTS = {"lqr_q": (100.0, 10.0, 10.0, 1.0), "lqr_r": 10.0}
-#: The suggested weight of the integral state (bbtool.lqr.DEFAULT_LQR_QI, spelled out).
+#: The suggested weight of the integral state (bbtool.design.lqr.DEFAULT_LQR_QI, spelled out).
 LQR_QI_DEFAULT = 1000.0
 KALMAN_DEFAULTS = {"kalman_w": (1.0, 1.0, 10.0, 10.0), "kalman_v": 3e-3}
 
@@ -640,14 +640,14 @@ def add_weight_options(parser: argparse.ArgumentParser, observer: bool = True) -
 
 def add_lqr_integral_option(parser: argparse.ArgumentParser) -> None:
     """``--lqr-qi Q_I``: integral action for --design lqr, with the weight of the integral
-    state (bbtool.integral, bbtool.lqr.integral_lqr_design)."""
+    state (bbtool.design.integral, bbtool.design.lqr.integral_lqr_design)."""
     parser.add_argument(
         "--lqr-qi", type=finite_float, metavar="Q_I", default=None,
         help="lqr integral action: weight Q_I (default none).  The LQR of "
         "the 5-state system augmented with z' = r - r*, Q_I > 0 the weight of z "
         "[1/(m^2 s^2)] in the cost (the LQR places no poles, so it takes no --integral P; "
         f"{LQR_QI_DEFAULT:g} is the documented default of the API, "
-        "bbtool.lqr.DEFAULT_LQR_QI)",
+        "bbtool.design.lqr.DEFAULT_LQR_QI)",
     )
 
 
@@ -687,7 +687,7 @@ def design_weights(args: argparse.Namespace):
         for flag in ("--kalman-w", "--kalman-v"):
             if given[flag] is not None:
                 raise UsageError(f"{flag} applies to --controller output only")
-    from ..lqr import KalmanWeights, LQRWeights
+    from ..design.lqr import KalmanWeights, LQRWeights
 
     def value(flag, defaults, key):
         return given[flag] if given[flag] is not None else defaults[key]
@@ -705,7 +705,7 @@ def design_weights(args: argparse.Namespace):
 
 def resolve_poles(values: Sequence[str] | None, default: Sequence[complex], what: str):
     """Poles from the command line (validated later by the designs), or the default."""
-    from ..poles import characteristic_coefficients, parse_pole
+    from ..base.poles import characteristic_coefficients, parse_pole
 
     if values is None:
         return tuple(default)
@@ -766,7 +766,7 @@ def add_initial_state_options(
     )
 
 
-#: The default initial deviations x(0) - x*(0) of bbtool.scenarios (DEFAULT_DX0,
+#: The default initial deviations x(0) - x*(0) of bbtool.studies.scenarios (DEFAULT_DX0,
 #: DEFAULT_OUTPUT_DX0), as the help text shows them; spelled out here so that building the
 #: parser imports nothing heavy (a test checks that they agree).
 SIMULATE_HELP_DEFAULTS = {"state": (0.1, 0.0, 0.1, 0.0), "output": (0.05, 0.0, 0.05, 0.0)}
@@ -797,9 +797,9 @@ def add_initial_states(parser: argparse.ArgumentParser, observer: bool = True) -
 
 
 def scenario_from_args(args: argparse.Namespace, setup: Setup, controller: str):
-    """The :class:`bbtool.scenarios.Scenario` of the options (poles, design, x0, ...)."""
-    from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
-    from ..scenarios import Scenario
+    """The :class:`bbtool.studies.scenarios.Scenario` of the options (poles, design, x0, ...)."""
+    from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+    from ..studies.scenarios import Scenario
 
     poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
     observer_poles = resolve_poles(
@@ -864,11 +864,11 @@ def convergence_message(resp, summary: Mapping[str, Any], scenario=None) -> str 
 
 
 # -- references (every subcommand that plans) -------------------------------------------------
-#: The ``--reference`` choices (bbtool.references.REFERENCE_NAMES, spelled out so that
+#: The ``--reference`` choices (bbtool.paper.references.REFERENCE_NAMES, spelled out so that
 #: building the parser imports nothing heavy; a test checks that they agree).
 REFERENCE_CHOICES = ("rest", "waypoints", "harmonic", "samples", "min-time")
 
-#: ``--objective`` choices of ``--reference min-time`` (bbtool.min_time.OBJECTIVES).
+#: ``--objective`` choices of ``--reference min-time`` (bbtool.paper.min_time.OBJECTIVES).
 OBJECTIVE_CHOICES = ("min-time", "min-peak-angle", "min-effort")
 
 #: Defaults of ``--amplitude`` [m] and ``--period`` [s] of the harmonic reference.
@@ -1049,7 +1049,7 @@ _REFERENCE_OPTIONS = {
 
 
 def resolve_reference(args: argparse.Namespace, setup: Setup):
-    """The ball reference of the options (:mod:`bbtool.references`), built and validated.
+    """The ball reference of the options (:mod:`bbtool.paper.references`), built and validated.
 
     Subcommands without the reference options get the paper's rest-to-rest move of
     ``setup.maneuver``.  An option that does not belong to the chosen reference is a
@@ -1064,8 +1064,8 @@ def resolve_reference(args: argparse.Namespace, setup: Setup):
 
 
 def _build_reference(args: argparse.Namespace, setup: Setup):
-    from ..config import reference_values
-    from ..references import Harmonic, SampledReference, Waypoints
+    from ..files.config import reference_values
+    from ..paper.references import Harmonic, SampledReference, Waypoints
 
     in_file = reference_values(getattr(args, "config", None))  # options win over the file
     name = getattr(args, "reference", None) or in_file.get("reference") or "rest"
@@ -1086,7 +1086,7 @@ def _build_reference(args: argparse.Namespace, setup: Setup):
     if given["smoothness"] is not None:
         mv = mv.replace(smoothness=given["smoothness"])
     if name == "rest":
-        from ..planning import RestToRest
+        from ..paper.planning import RestToRest
 
         return RestToRest(mv)
     if name == "waypoints":
@@ -1114,7 +1114,7 @@ def _build_reference(args: argparse.Namespace, setup: Setup):
             )
         return reference
     # min-time
-    from ..min_time import Limits, plan_move
+    from ..paper.min_time import Limits, plan_move
 
     objective = given["objective"] or "min-time"
     t_f_given = getattr(args, "t_f", None) is not None
@@ -1153,7 +1153,7 @@ positive_int = integer_at_least(1)
 
 def worker_count(text: str) -> int:
     """argparse type of ``--workers``: an integer from 1 to
-    :data:`bbtool.distributed.MAX_WORKERS` (64, spelled out: a test checks they agree)."""
+    :data:`bbtool.studies.distributed.MAX_WORKERS` (64, spelled out: a test checks they agree)."""
     value = positive_int(text)
     if value > MAX_WORKERS:
         raise argparse.ArgumentTypeError(
@@ -1162,7 +1162,7 @@ def worker_count(text: str) -> int:
     return value
 
 
-#: bbtool.distributed.MAX_WORKERS, spelled out so that building the parser stays light.
+#: bbtool.studies.distributed.MAX_WORKERS, spelled out so that building the parser stays light.
 MAX_WORKERS = 64
 
 
@@ -1170,7 +1170,7 @@ def run_on_backend(args: argparse.Namespace, label: str, run: Callable, *positio
     """``run(*positional, workers=..., scheduler=..., checkpoint=..., resume=...,
     on_chunk=progress)`` with the options of :func:`add_backend_options`, a progress line
     on a terminal and SIGTERM treated like Ctrl-C (sweep, montecarlo)."""
-    from ..distributed import ChunkProgress, terminate_as_interrupt
+    from ..studies.distributed import ChunkProgress, terminate_as_interrupt
 
     if args.resume and args.checkpoint is None:
         raise UsageError("--resume needs --checkpoint DIR (the checkpoint to continue)")
@@ -1193,13 +1193,13 @@ def run_on_backend(args: argparse.Namespace, label: str, run: Callable, *positio
 
 
 def add_backend_options(parser: argparse.ArgumentParser, chunk_size: int | None = None) -> None:
-    """--workers, --scheduler, --chunk-size, --checkpoint, --resume (bbtool.distributed);
+    """--workers, --scheduler, --chunk-size, --checkpoint, --resume (bbtool.studies.distributed);
     ``chunk_size`` is the default of --chunk-size (None: DEFAULT_CHUNK_SIZE)."""
-    from ..distributed import DEFAULT_CHUNK_SIZE
+    from ..studies.distributed import DEFAULT_CHUNK_SIZE
 
     chunk_size = DEFAULT_CHUNK_SIZE if chunk_size is None else chunk_size
     group = parser.add_argument_group(
-        "running the runs in chunks (bbtool.distributed; same results whichever way)"
+        "running the runs in chunks (bbtool.studies.distributed; same results whichever way)"
     )
     where = group.add_mutually_exclusive_group()
     where.add_argument(

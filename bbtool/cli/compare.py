@@ -6,7 +6,7 @@ import argparse
 from collections.abc import Sequence
 from typing import Any
 
-from ..compare import MISMATCH_RUNS, MISMATCH_SEED, MISMATCH_SPREADS, MISMATCH_STEP
+from ..studies.compare import MISMATCH_RUNS, MISMATCH_SEED, MISMATCH_SPREADS, MISMATCH_STEP
 from .common import (
     CRITERIA_EPILOG,
     EXIT_STATUS_TEXT,
@@ -103,7 +103,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..compare import DESIGN_NAMES, compare_designs
+    from ..studies.compare import DESIGN_NAMES, compare_designs
 
     designs = tuple(args.designs or DESIGN_NAMES)
     if len(set(designs)) != len(designs):
@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
                     f"{flag} weights the lqr design, which --designs {' '.join(designs)} "
                     "does not run; add lqr to --designs or drop the weights"
                 )
-    from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+    from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 
     if args.controller == "state" and args.observer_poles is not None:
         raise UsageError("--observer-poles applies to --controller output only")

@@ -84,7 +84,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
 
 def _output_directory(path: str) -> tuple[str, bool]:
     """The directory of --out and whether it must be created; refuse a file."""
-    from ..export import ExportError
+    from ..files.export import ExportError
 
     if os.path.lexists(path) and not os.path.isdir(path):
         raise ExportError(
@@ -144,7 +144,7 @@ def _text(summary: dict, files: Sequence[str], fmt: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..export import (
+    from ..files.export import (
         ExportError,
         choose_form,
         controller_export,
@@ -152,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
         export_summary,
         polynomial_alternative,
     )
-    from ..io import OutputSet
+    from ..files.io import OutputSet
 
     if args.controller == "state":
         for flag, value in (("--xhat0", args.xhat0), ("--dxhat0", args.dxhat0),

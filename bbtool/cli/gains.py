@@ -6,7 +6,7 @@ import argparse
 from collections.abc import Sequence
 from typing import Any
 
-from ..experiments import design_schedules, gain_ranges  # noqa: F401  (their older home)
+from ..studies.tables import design_schedules, gain_ranges  # noqa: F401  (their older home)
 from .common import (
     EXIT_STATUS_TEXT,
     add_design_options,
@@ -48,8 +48,8 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..experiments import gains_table
-    from ..poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+    from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+    from ..studies.tables import gains_table
 
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import BBToolError
+from ..base.errors import BBToolError
 from .common import _COMMON_OPTIONS, PROG, UsageError, _common_parser, _Parser
 
 
@@ -129,7 +129,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     0 on success; 1 when ``simulate`` or ``reproduce`` ran but a closed loop did not
     converge (:data:`EXIT_NOT_CONVERGED`); 2 after a one-line ``bbtool: error: ...`` on
-    stderr for bad input (any :class:`bbtool.errors.BBToolError` or usage error, also an
+    stderr for bad input (any :class:`bbtool.base.errors.BBToolError` or usage error, also an
     output or standard output that cannot be written) and for a closed loop that diverged
     (:data:`EXIT_DIVERGED`); 3 for an internal error; 130 on Ctrl-C (with the one line
     ``bbtool: interrupted``) and 143 on SIGTERM, which are handled alike: the staged
@@ -219,7 +219,7 @@ def _main(argv: Sequence[str] | None) -> int:
         # The reader of stdout went away (e.g. "| head") outside the outputs' commit, which
         # handles it itself: silence the flush at exit; 141 = 128 + SIGPIPE, as for a
         # command killed by it (never 1, which means "did not converge").
-        from ..io import silence_stdout
+        from ..files.io import silence_stdout
 
         silence_stdout()
         return EXIT_BROKEN_PIPE

@@ -1,4 +1,4 @@
-"""``bbtool montecarlo``: the closed loop on many randomly drawn rigs (bbtool.montecarlo)."""
+"""``bbtool montecarlo``: the closed loop on many randomly drawn rigs (studies.montecarlo)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
-from ..validate import parse_int
+from ..base.validate import parse_int
 from .common import (
     CRITERIA_EPILOG,
     EXIT_STATUS_TEXT,
@@ -38,7 +38,7 @@ from .rig_options import (
     rig_from_args,
 )
 
-#: Default --chunk-size, :data:`bbtool.montecarlo.CHUNK_SIZE` (not imported here, to keep
+#: Default --chunk-size, :data:`bbtool.studies.montecarlo.CHUNK_SIZE` (not imported here, to keep
 #: building the parser light; a test checks they agree).
 CHUNK_SIZE = 5000
 
@@ -100,7 +100,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..montecarlo import MonteCarlo, parse_spread, run_montecarlo
+    from ..studies.montecarlo import MonteCarlo, parse_spread, run_montecarlo
 
     if args.controller == "state":
         for flag, value in (
@@ -158,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _causes_text(summary) -> str:
-    """The counts per cause (bbtool.verdicts) and the settling note, as text lines."""
+    """The counts per cause (bbtool.base.verdicts) and the settling note, as text lines."""
     causes = summary.get("causes")
     if not causes:
         return ""

@@ -6,7 +6,7 @@ import argparse
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from ..config import Setup
+from ..files.config import Setup
 from .common import (
     EXIT_STATUS_TEXT,
     _import_from,
@@ -92,7 +92,7 @@ def _plan_text(
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..experiments import plan_table
+    from ..studies.tables import plan_table
 
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     rest_to_rest = getattr(reference, "maneuver", None) is not None
     planned_move = getattr(reference, "name", None) == "min-time"
     if (args.exact and rest_to_rest) or (args.plot is not None and not planned_move):
-        _import_from("exact", "exact_angle", "--exact" if args.exact else "--plot")
+        _import_from("paper.exact", "exact_angle", "--exact" if args.exact else "--plot")
     if args.plot is not None:
         use_agg_backend()  # before bbtool.plots.planning can import pyplot
         if planned_move:  # the min-time move beside eq. (5), instead of Figure 3

@@ -52,7 +52,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..experiments import rank_table
+    from ..studies.tables import rank_table
 
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)

@@ -8,9 +8,9 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from ..convergence import CRITERION_TEXT
-from ..experiments import REPRODUCE_FILES
-from ..io import OutputSet
+from ..base.convergence import CRITERION_TEXT
+from ..files.io import OutputSet
+from ..studies.tables import REPRODUCE_FILES
 from .common import (
     EXIT_DIVERGED,
     EXIT_NOT_CONVERGED,
@@ -60,7 +60,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..experiments import check_directory, reproduce
+    from ..studies.tables import check_directory, reproduce
 
     setup = resolve_setup(args)
     directory = os.fspath(args.out)
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     output = scenario_from_args(args, setup, "output")
     use_agg_backend()  # before bbtool.plots can import pyplot
     for module, name in (("plots.planning", "figure_2"), ("plots.planning", "figure_3"),
-                         ("exact", "exact_angle")):
+                         ("paper.exact", "exact_angle")):
         _import_from(module, name, "reproduce")
     figures = reproduce(state, output)  # everything is computed before anything is written
     if not args.quiet:

@@ -1,4 +1,4 @@
-"""Options of the real rig (:mod:`bbtool.rig`): the actual plant, saturation, noise and
+"""Options of the real rig (:mod:`bbtool.loops.rig`): the actual plant, saturation, noise and
 disturbance, shared by ``simulate`` and ``montecarlo``."""
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ _SAMPLE_COUNT = integer_at_least(0)
 def add_rig_options(parser: argparse.ArgumentParser) -> None:
     """``--actual-*``, ``--tau-max``, ``--noise-std``, ``--noise-dt``, ``--seed``,
     ``--tau-dist``, ``--tau-dist-time``."""
-    from ..rig import DEFAULT_NOISE_DT
+    from ..loops.rig import DEFAULT_NOISE_DT
 
     group = parser.add_argument_group(
         "real rig (by default as designed: --actual-* are the design values)",
@@ -73,9 +73,9 @@ def add_rig_options(parser: argparse.ArgumentParser) -> None:
 
 
 def rig_from_args(args: argparse.Namespace, setup):
-    """The :class:`bbtool.rig.Rig` of the options and of ``[actual]`` in ``--config``."""
-    from ..config import PLANT_KEYS, resolve_actual_plant
-    from ..rig import Rig
+    """The :class:`bbtool.loops.rig.Rig` of the options and of ``[actual]`` in ``--config``."""
+    from ..files.config import PLANT_KEYS, resolve_actual_plant
+    from ..loops.rig import Rig
 
     overrides = {key: getattr(args, f"actual_{key}", None) for key in PLANT_KEYS}
     actual = resolve_actual_plant(setup.plant, getattr(args, "config", None), overrides)
@@ -95,7 +95,7 @@ def rig_from_args(args: argparse.Namespace, setup):
 
 
 def add_firmware_options(parser: argparse.ArgumentParser) -> None:
-    """The sampled-data firmware of a real rig (bbtool.sampled, bbtool.rig_observer):
+    """The sampled-data firmware of a real rig (bbtool.loops.sampled, bbtool.design.rig_observer):
     ``--measure``, ``--disturbance-observer``, ``--disturbance-pole``, ``--kalman-wd``,
     ``--angle-noise-std``, ``--angle-resolution``, ``--tau-resolution``, ``--delay``."""
     group = parser.add_argument_group(
@@ -148,7 +148,7 @@ def add_firmware_options(parser: argparse.ArgumentParser) -> None:
 
 def firmware_fields(args: argparse.Namespace) -> dict:
     """The Scenario fields of the firmware options (measure, disturbance observer)."""
-    from ..scenarios import Scenario
+    from ..studies.scenarios import Scenario
 
     fields = {
         "measure": tuple(args.measure) if getattr(args, "measure", None) else ("r",),
@@ -178,7 +178,7 @@ def add_integral_option(parser: argparse.ArgumentParser) -> None:
 
 
 def add_sample_time_option(parser: argparse.ArgumentParser) -> None:
-    """``--sample-time TS``: a sampled-data controller (bbtool.sampled)."""
+    """``--sample-time TS``: a sampled-data controller (bbtool.loops.sampled)."""
     parser.add_argument(
         "--sample-time", type=finite_float, default=None, metavar="S",
         help="sampled-data period [s] (default: continuous).  The "

@@ -81,7 +81,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
 
 
 def _check_gif_path(path: str | None) -> None:
-    from ..io import is_special_file
+    from ..files.io import is_special_file
 
     if path is None or is_special_file(path):  # /dev/null, a pipe: written through
         return
@@ -99,7 +99,7 @@ def _simulate_text(scenario, summary: Mapping[str, Any]) -> str:
         "output feedback (section 4.2)"
     )
     if scenario.design == "lqr":
-        from ..lqr import KalmanWeights, LQRWeights
+        from ..design.lqr import KalmanWeights, LQRWeights
 
         q = scenario.lqr_weights or LQRWeights()
         w = scenario.kalman_weights or KalmanWeights()
@@ -135,7 +135,7 @@ def _simulate_text(scenario, summary: Mapping[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..experiments import simulate_table
+    from ..studies.tables import simulate_table
 
     if args.controller == "state":
         for flag, value in (

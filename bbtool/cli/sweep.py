@@ -32,7 +32,7 @@ from .common import (
 
 # -- sweep -----------------------------------------------------------------------------------
 def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
-    from ..sweep import DEFAULT_GRIDS
+    from ..studies.sweep import DEFAULT_GRIDS
 
     def grid_help(axis: int, unit: str, what: str) -> str:
         state, output = DEFAULT_GRIDS["state"][axis], DEFAULT_GRIDS["output"][axis]
@@ -94,7 +94,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
 
 
 def _sweep_grid(values: Sequence[str] | None, default, flag: str) -> np.ndarray:
-    from ..sweep import grid_axis
+    from ..studies.sweep import grid_axis
 
     if values is None:
         return grid_axis(*default, flag)
@@ -103,7 +103,7 @@ def _sweep_grid(values: Sequence[str] | None, default, flag: str) -> np.ndarray:
         lo, hi = finite_float(lo_text), finite_float(hi_text)
     except argparse.ArgumentTypeError as exc:
         raise UsageError(f"argument {flag}: MIN and MAX {exc}") from None
-    from ..sweep import MAX_RUNS
+    from ..studies.sweep import MAX_RUNS
 
     try:
         n = int(n_text, 10)
@@ -115,7 +115,7 @@ def _sweep_grid(values: Sequence[str] | None, default, flag: str) -> np.ndarray:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..sweep import DEFAULT_GRIDS, check_sweep_size, run_sweep
+    from ..studies.sweep import DEFAULT_GRIDS, check_sweep_size, run_sweep
 
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)

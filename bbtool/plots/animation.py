@@ -17,8 +17,8 @@ import os
 
 import numpy as np
 
-from ..errors import OutputError, ParameterError
-from ..io import OutputSet, check_writable, is_special_file
+from ..base.errors import OutputError, ParameterError
+from ..files.io import OutputSet, check_writable, is_special_file
 from .style import styled
 
 __all__ = ["animate", "DEFAULT_FPS", "frame_times"]
@@ -62,7 +62,7 @@ def animate(
     Parameters
     ----------
     resp : TimeResponseData
-        A run of :func:`bbtool.diagram.simulate` (outputs ``r``, ``theta`` and, for the
+        A run of :func:`bbtool.loops.diagram.simulate` (outputs ``r``, ``theta`` and, for the
         ghost, ``r_ref``, ``theta_ref``; a diverged run is animated up to its end).
     nominal : NominalTrajectory, optional
         Draws the ghost from the exact nominal instead of the ``r_ref``/``theta_ref``
@@ -76,7 +76,7 @@ def animate(
         Resolution of the (4.8 x 2.8 inch) frames.
     beam_length : float, optional
         Half-length of the drawn beam [m] (default: a little beyond the largest |r|).
-    outputs : bbtool.io.OutputSet, optional
+    outputs : bbtool.files.io.OutputSet, optional
         Stage the GIF in this set (moved into place when the set commits) instead of
         writing it now.
 

@@ -2,7 +2,7 @@
 
 Every function returns a :class:`matplotlib.figure.Figure` built with the object API
 (no pyplot, no global state), so it works headless; save it with
-:func:`bbtool.io.save_figure` or ``fig.savefig``.
+:func:`bbtool.files.io.save_figure` or ``fig.savefig``.
 
 * :func:`figure_4` -- Figure 4, "Closed loop performance of feedback controller based on
   approximate linearization": r, theta, tau of the state-feedback loop (section 4.1)
@@ -18,7 +18,7 @@ Every function returns a :class:`matplotlib.figure.Figure` built with the object
 * :func:`plot_tracking` -- any closed loop's r, theta, tau over r*, theta_a*, tau*, and
   the tracking errors r - r*, theta - theta_a*, for any reference (``bbtool.plot_tracking``).
 
-A diverged run (``resp.diverged``, see :func:`bbtool.diagram.simulate`) is drawn only up
+A diverged run (``resp.diverged``, see :func:`bbtool.loops.diagram.simulate`) is drawn only up
 to the time it diverged, with that time marked by a red line and stated in the title.
 """
 
@@ -29,7 +29,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..poles import format_pole
+from ..base.poles import format_pole
 from .style import styled
 
 __all__ = [
@@ -75,9 +75,9 @@ def _finite(values) -> np.ndarray:
 def maneuver_times(resp, maneuver=None) -> tuple[float, float] | None:
     """(t_i, t_f) [s] of the maneuver a response follows.
 
-    From ``maneuver`` (a :class:`bbtool.parameters.Maneuver` or a reference of
-    :mod:`bbtool.references`) when given, else from the reference the run tracked
-    (``resp.reference`` of a :class:`bbtool.response.LoopResponse`): exact either way.
+    From ``maneuver`` (a :class:`bbtool.base.parameters.Maneuver` or a reference of
+    :mod:`bbtool.paper.references`) when given, else from the reference the run tracked
+    (``resp.reference`` of a :class:`bbtool.sim.response.LoopResponse`): exact either way.
     Only for a response that carries neither are they read off the nominal velocity
     ``r_ref_dot``, which vanishes outside [t_i, t_f] (to within about one sample: r*' is
     tiny near t_i and t_f).  None if the run ended before the maneuver began.
@@ -161,8 +161,8 @@ def _scenario_note(scenario) -> str:
         return f"all at {text[0]}" if len(set(text)) == 1 else ", ".join(text)
 
     lqr = scenario.design == "lqr"
-    if lqr:  # no poles: the weights (None: bbtool.lqr's defaults)
-        from ..lqr import KalmanWeights, LQRWeights
+    if lqr:  # no poles: the weights (None: bbtool.design.lqr's defaults)
+        from ..design.lqr import KalmanWeights, LQRWeights
 
         q = scenario.lqr_weights or LQRWeights()
         parts = [f"LQR Q = diag{fmt(q.q)}, R = {q.r:g}", "design 'lqr'"]
@@ -184,7 +184,7 @@ def _scenario_note(scenario) -> str:
 
 
 def _rig_note(scenario) -> str:
-    """A second footer line for a run on a real rig (bbtool.rig) or with integral action."""
+    """A second footer line for a run on a real rig (bbtool.loops.rig) or with integral action."""
     rig = getattr(scenario, "rig", None)
     parts = []
     if rig is not None and not rig.ideal:
@@ -215,7 +215,7 @@ def _rig_note(scenario) -> str:
     if pole is not None:
         parts.append(f"integral action, pole {pole:g}")
     qi = getattr(getattr(scenario, "lqr_weights", None), "qi", None)
-    if qi is not None:  # the lqr design with integral action (bbtool.lqr.integral_lqr_design)
+    if qi is not None:  # the lqr design with integral action (lqr.integral_lqr_design)
         parts.append(f"integral action, LQR weight Q_I {qi:g}")
     return "; ".join(parts)
 
@@ -246,7 +246,7 @@ def _check_tracking_outputs(resp) -> None:
     needed = [name for panel in _LOOP_PANELS for name in panel[:2]]
     missing = [name for name in needed if name not in resp.output_labels]
     if missing:
-        from ..errors import ParameterError
+        from ..base.errors import ParameterError
 
         raise ParameterError(
             f"a tracking plot needs a closed-loop response with the outputs "
@@ -339,8 +339,8 @@ def figure_4(resp, *, scenario=None, maneuver=None) -> Figure:
     Parameters
     ----------
     resp : TimeResponseData
-        A run of :func:`bbtool.diagram.simulate` on a loop with the outputs of
-        :data:`bbtool.diagram.STATE_LOOP_OUTPUTS` (e.g. :func:`bbtool.run_scenario`).
+        A run of :func:`bbtool.loops.diagram.simulate` on a loop with the outputs of
+        :data:`bbtool.loops.diagram.STATE_LOOP_OUTPUTS` (e.g. :func:`bbtool.run_scenario`).
     scenario : Scenario, optional
         Its poles and initial state are stated under the axes; its maneuver gives t_i, t_f.
     maneuver : Maneuver, optional
@@ -365,7 +365,7 @@ def figure_5(resp, *, scenario=None, maneuver=None, estimates: bool = True) -> F
 
     As :func:`figure_4`; with ``estimates=True`` the observer's estimates r_hat and
     theta_hat are drawn dotted.  ``resp`` must have the outputs of
-    :data:`bbtool.diagram.OUTPUT_LOOP_OUTPUTS` for the estimates.
+    :data:`bbtool.loops.diagram.OUTPUT_LOOP_OUTPUTS` for the estimates.
     """
     measured = "only $r$ measured"
     if scenario is not None and tuple(getattr(scenario, "measure", ("r",))) != ("r",):
@@ -410,7 +410,7 @@ def plot_tracking(
         What moves during [t_i, t_f] [s], for the vertical lines (default: the scenario's
         reference or maneuver, else the reference the run tracked, ``resp.reference``,
         else read off the nominal velocity in ``resp``).  A reference
-        (:mod:`bbtool.references`) also says what it is in the title.
+        (:mod:`bbtool.paper.references`) also says what it is in the title.
     estimates : bool
         Draw ``r_hat`` and ``theta_hat`` when the response has them (default True).
     title : str, optional
@@ -436,7 +436,7 @@ def plot_tracking(
     >>> [ax.get_ylabel().split(" [")[-1] for ax in fig.axes]
     ['m]', 'rad]', 'N m]', 'm]', 'rad]']
     """
-    from ..validate import time_response
+    from ..base.validate import time_response
 
     time_response(resp)
     if maneuver is None and scenario is not None:
@@ -471,7 +471,7 @@ def estimation_errors(resp) -> dict[str, np.ndarray]:
     out = resp.outputs
     missing = [h for h in _HATS.values() if h not in resp.output_labels]
     if missing:
-        from ..errors import ParameterError
+        from ..base.errors import ParameterError
 
         raise ParameterError(
             f"Figure 6 needs an output-feedback run (outputs {', '.join(_HATS.values())}); "
@@ -514,7 +514,7 @@ def figure_6(resp, *, scenario=None, maneuver=None) -> Figure:
 def rank_margin_curve(report, t) -> np.ndarray:
     """s(t) = sign(det M(t)) sigma_min(t) / max_t sigma_max(t) of a sampled rank report.
 
-    The sampled counterpart of the quantity :func:`bbtool.silverman.uniform_rank` scans:
+    The sampled counterpart of the quantity :func:`bbtool.paper.silverman.uniform_rank` scans:
     unit-free, in [-1, 1], zero exactly where M(t) loses rank (its sign changes there,
     for a simple zero of det M).  NaN where the report is not finite.
     """
@@ -548,10 +548,10 @@ def figure_rank(
     linearization eq. (8); bottom: the observability matrix O.  Each axes draws, at the
     samples, the signed scaled smallest singular value s(t) (unit-free, zero where the
     rank is lost) on a linear axis around zero: the function the verdict scanned
-    (``curves``, :func:`bbtool.silverman.verdict_curve`), whose smallest |s| is the
+    (``curves``, :func:`bbtool.paper.silverman.verdict_curve`), whose smallest |s| is the
     verdict's margin, else sign(det) sigma_min / max sigma_max of the report
     (:func:`rank_margin_curve`).  The rank losses located by
-    :func:`bbtool.silverman.uniform_rank` (``verdicts``) are dashed lines with a marker on
+    :func:`bbtool.paper.silverman.uniform_rank` (``verdicts``) are dashed lines with a marker on
     the zero line, where they are.  The title states each verdict with its margin or its
     rank-loss times [s], as the legend does.
 
@@ -565,10 +565,10 @@ def figure_rank(
         Draw t_i and t_f.
     verdicts : (UniformRankVerdict, UniformRankVerdict), optional
         The controllability and observability verdicts of
-        :func:`bbtool.silverman.uniform_rank`.
+        :func:`bbtool.paper.silverman.uniform_rank`.
     curves : (array, array), optional
         s(t) of C and of O at ``t`` as the verdicts define it
-        (:func:`bbtool.experiments.verdict_curves`).
+        (:func:`bbtool.studies.tables.verdict_curves`).
     """
     t = np.asarray(t, dtype=float)
     times = None if maneuver is None else (float(maneuver.t_i), float(maneuver.t_f))

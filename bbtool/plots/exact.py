@@ -2,7 +2,7 @@
 
 :func:`figure_exact_tracking` draws, for one reference (default: the harmonic one),
 
-* top: theta_a* of eq. (6) and theta* of the exact nominal (:mod:`bbtool.exact_nominal`);
+* top: theta_a* of eq. (6) and theta* of the exact nominal (:mod:`bbtool.paper.exact_nominal`);
 * second: tau* of eq. (7) and tau* of the second row of eq. (2) along theta*;
 * third: their differences theta* - theta_a* [rad] and tau* - tau_a* [N m];
 * bottom: |r - r*| [m] (log scale) of the state-feedback loop started on its nominal,
@@ -32,7 +32,7 @@ def figure_exact_tracking(
     plant : PlantParameters, optional
         The paper's values by default.
     reference : Reference, optional
-        Default :class:`bbtool.references.Harmonic` ``()``.
+        Default :class:`bbtool.paper.references.Harmonic` ``()``.
     design : str
         Gain design of both loops (``paper``, ``ltv`` or ``lqr``).
     t_end : float
@@ -42,11 +42,11 @@ def figure_exact_tracking(
     """
     import matplotlib.pyplot as plt
 
-    from ..exact_nominal import exact_nominal
-    from ..parameters import PlantParameters
-    from ..planning import NominalTrajectory
-    from ..references import Harmonic
-    from ..scenarios import Scenario, run_scenario
+    from ..base.parameters import PlantParameters
+    from ..paper.exact_nominal import exact_nominal
+    from ..paper.planning import NominalTrajectory
+    from ..paper.references import Harmonic
+    from ..studies.scenarios import Scenario, run_scenario
 
     plant = PlantParameters() if plant is None else plant
     reference = Harmonic() if reference is None else reference

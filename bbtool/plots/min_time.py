@@ -1,12 +1,12 @@
 """The min-time move beside eq. (5) under the same limits, as a matplotlib Figure.
 
 :func:`min_time_figure` draws r*, theta*, theta*' and tau* of a planned move
-(:mod:`bbtool.min_time`) and of the paper's eq. (5) at its own shortest duration under
+(:mod:`bbtool.paper.min_time`) and of the paper's eq. (5) at its own shortest duration under
 the same limits, on a common time axis from t_i.  The limits are shaded bands (the
 forbidden region beyond each limit) and the arcs where the planned move rides a limit
 (within :data:`ACTIVE_FRACTION` of it) are drawn thick: the active arcs.  The function
 takes the two planning tables (columns ``t, r_ref, theta_ref, theta_ref_dot, tau_ref``,
-as :meth:`bbtool.planning.NominalTrajectory.table` gives them) and the limits; it
+as :meth:`bbtool.paper.planning.NominalTrajectory.table` gives them) and the limits; it
 computes nothing else.
 """
 

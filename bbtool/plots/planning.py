@@ -1,8 +1,8 @@
 """Figures 2 and 3 of the paper, drawn from the planning table, each a matplotlib Figure.
 
 The figures take data, never compute it: their input is the table of ``bbtool plan
---exact`` (:meth:`bbtool.planning.NominalTrajectory.table` plus the column
-``theta_exact`` of :func:`bbtool.exact.exact_angle`), so that a figure and its CSV are
+--exact`` (:meth:`bbtool.paper.planning.NominalTrajectory.table` plus the column
+``theta_exact`` of :func:`bbtool.paper.exact.exact_angle`), so that a figure and its CSV are
 the same numbers.  Figures are built with the object API (:class:`matplotlib.figure.Figure`,
 no pyplot state), so they work headless; save them with ``fig.savefig("name.png")``.
 
@@ -18,8 +18,8 @@ from collections.abc import Mapping
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..errors import ParameterError
-from ..parameters import Maneuver
+from ..base.errors import ParameterError
+from ..base.parameters import Maneuver
 from .style import styled
 
 __all__ = ["figure_2", "figure_3", "FIGURE_2_COLUMNS", "FIGURE_3_COLUMNS"]
@@ -83,7 +83,7 @@ def figure_2(table: Mapping, maneuver: Maneuver | None = None) -> Figure:
     Examples
     --------
     >>> import numpy as np, bbtool as bb
-    >>> from bbtool.exact import exact_angle
+    >>> from bbtool.paper.exact import exact_angle
     >>> nominal = bb.NominalTrajectory(bb.PlantParameters(), bb.Maneuver())
     >>> table = nominal.table(np.linspace(0, 8, 81))
     >>> table["theta_exact"] = exact_angle(nominal.plant, nominal.maneuver, table["t"])
@@ -118,7 +118,7 @@ def figure_3(table: Mapping, maneuver: Maneuver | None = None) -> Figure:
     Top: theta_a*(t) of eq. (6) overlaid on the exact theta*(t) of eq. (4) [rad].
     Middle: their difference theta* - theta_a* [mrad] (the curves above nearly coincide).
     Bottom: the centripetal force magnitude m r* (theta_a*')^2 [N] that eq. (6) neglects
-    (:func:`bbtool.planning.centripetal_force`).
+    (:func:`bbtool.paper.planning.centripetal_force`).
 
     Parameters
     ----------

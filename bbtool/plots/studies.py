@@ -4,11 +4,11 @@ design comparison and Monte Carlo.
 Every function takes the result object of its study and returns a matplotlib ``Figure``
 (no pyplot, no simulation):
 
-* :func:`figure_sweep` -- a :class:`bbtool.sweep.SweepResult` (``bbtool sweep --plot``);
-* :func:`figure_atlas` -- a :class:`bbtool.atlas.AtlasResult` (``bbtool atlas --plot``);
-* :func:`figure_compare` -- a :class:`bbtool.compare.DesignComparison`
+* :func:`figure_sweep` -- a :class:`bbtool.studies.sweep.SweepResult` (``bbtool sweep --plot``);
+* :func:`figure_atlas` -- a :class:`bbtool.studies.atlas.AtlasResult` (``bbtool atlas --plot``);
+* :func:`figure_compare` -- a :class:`bbtool.studies.compare.DesignComparison`
   (``bbtool compare --plot``);
-* :func:`figure_montecarlo` -- a :class:`bbtool.montecarlo.MonteCarloResult`
+* :func:`figure_montecarlo` -- a :class:`bbtool.studies.montecarlo.MonteCarloResult`
   (``bbtool montecarlo --plot``).
 """
 
@@ -18,21 +18,21 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..convergence import SETTLING_WINDOW
-from ..parameters import Maneuver
-from ..poles import format_pole
-from ..scenarios import CONVERGENCE_TOLERANCE
-from ..sweep import OUTCOMES
+from ..base.convergence import SETTLING_WINDOW
+from ..base.parameters import Maneuver
+from ..base.poles import format_pole
+from ..studies.scenarios import CONVERGENCE_TOLERANCE
+from ..studies.sweep import OUTCOMES
 from .closed_loop import _rig_note
 from .style import NEUTRAL_GREY, OKABE_ITO, styled
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-    from ..atlas import AtlasResult
-    from ..compare import DesignComparison
-    from ..montecarlo import MonteCarloResult
-    from ..sweep import SweepResult
+    from ..studies.atlas import AtlasResult
+    from ..studies.compare import DesignComparison
+    from ..studies.montecarlo import MonteCarloResult
+    from ..studies.sweep import SweepResult
 
 __all__ = ["figure_sweep", "figure_atlas", "figure_compare", "figure_montecarlo"]
 
@@ -322,7 +322,7 @@ def figure_compare(comparison: DesignComparison, *, figsize=None):
 def _mismatch_line(rows) -> str:
     """The suptitle line with each design's ``fraction_converged_mismatch`` (empty when the
     comparison ran without the mismatch study)."""
-    from ..compare import MISMATCH_RUNS, MISMATCH_SPREADS
+    from ..studies.compare import MISMATCH_RUNS, MISMATCH_SPREADS
 
     fractions = [(row["design"], row.get("fraction_converged_mismatch")) for row in rows]
     if all(f is None for _, f in fractions):

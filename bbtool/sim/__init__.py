@@ -1,4 +1,4 @@
-"""Simulation engines behind :func:`bbtool.diagram.simulate` and the batch studies.
+"""Simulation engines behind :func:`bbtool.loops.diagram.simulate` and the batch studies.
 
 * :mod:`bbtool.sim.fused` -- the fused evaluator: a ``control.interconnect`` loop
   evaluated in one pass, as one ``control.nlsys``.

@@ -5,9 +5,9 @@ differ only in their initial state can share one time axis: every right-hand-sid
 evaluation computes the schedules once and the rest on arrays of shape (nstates, B).
 No equation is restated here: the right-hand side is the loop's own blocks, evaluated in
 one pass by :class:`bbtool.sim.fused.EvaluationPlan` on a batch of states (the plant's
-:func:`bbtool.model.state_derivative`, the controller and the observer broadcast over
+:func:`bbtool.paper.model.state_derivative`, the controller and the observer broadcast over
 the batch; this is checked against one-at-a-time evaluation before integrating).  On the
-common step grid, the ideal loops of :mod:`bbtool.diagram` (state and output feedback)
+common step grid, the ideal loops of :mod:`bbtool.loops.diagram` (state and output feedback)
 are evaluated in place instead (:func:`bbtool.sim.rig_rhs.batch_rhs`: preallocated
 buffers, the stage derivatives written into the integrator's workspace), where that
 agrees with the blocks to 1e-12 at the default pilot states (which do not depend on the
@@ -31,14 +31,14 @@ Either way all arithmetic is element by element (no matrix products, whose summa
 order a BLAS may choose by the batch size), and the grid depends on the loop, the time
 span, the tolerances and the pilots only, so a member's result is a function of its own
 initial state only: bit for bit the same alone or in any batch, whatever its size or
-composition.  Results agree with single runs of :func:`bbtool.diagram.simulate` to the
+composition.  Results agree with single runs of :func:`bbtool.loops.diagram.simulate` to the
 integration tolerance.
 
 A member diverges by the criterion of :mod:`bbtool.sim.divergence` (the ball leaves the
 beam, |r| >= the loop's beam half-length; |theta| reaches ``theta_limit``, default pi/2;
 its state becomes non-finite), or when the step size it needs collapses.  It then stops
 (the others go on unaffected), its divergence time is located on the step's dense output
-as :func:`bbtool.diagram.simulate` locates it, and its samples after that time are NaN.
+as :func:`bbtool.loops.diagram.simulate` locates it, and its samples after that time are NaN.
 """
 
 from __future__ import annotations
@@ -51,12 +51,12 @@ from typing import Any
 import control as ct
 import numpy as np
 
-from ..errors import ParameterError
-from ..response import LoopResponse, loop_response, reference_of
+from ..base.errors import ParameterError
 from .divergence import THETA_LIMIT, DivergenceCriterion
 from .fused import EvaluationPlan, fused
 from .grid import cached_grid, default_pilots, on_grid, pilot_classes
 from .members import Members, Progress, Runs, own_steps
+from .response import LoopResponse, loop_response, reference_of
 from .rig_rhs import batch_rhs
 
 __all__ = ["BatchResponse", "STEP_MODES", "simulate_batch", "batch_initial_states", "step_grid"]
@@ -84,7 +84,7 @@ class BatchResponse:
     diverged_at : ndarray, shape (B,)
         Divergence time [s], NaN for members that did not diverge.
     divergence : list of (str or None)
-        The sentence :func:`bbtool.diagram.simulate` would give, or None.
+        The sentence :func:`bbtool.loops.diagram.simulate` would give, or None.
     final_time : ndarray, shape (B,)
         Where each run ended: the last evaluation time, or the divergence time [s].
     final_states, final_outputs : ndarray, shape (B, nstates) and (B, noutputs)
@@ -126,7 +126,7 @@ class BatchResponse:
     nfev: int = 0
     attempts: int = 0
     sysname: str = field(default="batch")
-    #: The ball reference the members track (:func:`bbtool.response.reference_of` the
+    #: The ball reference the members track (:func:`bbtool.sim.response.reference_of` the
     #: loop), or None.
     reference: Any = field(default=None)
     grid: np.ndarray | None = None
@@ -154,7 +154,7 @@ class BatchResponse:
         return self.final_outputs[:, self.output_labels.index(name)]
 
     def response(self, i: int) -> LoopResponse:
-        """Member ``i`` as :func:`bbtool.diagram.simulate` returns a single run.
+        """Member ``i`` as :func:`bbtool.loops.diagram.simulate` returns a single run.
 
         A diverged member is cut at its divergence time (samples up to it are kept), and
         carries ``diverged``, ``diverged_at`` and ``divergence`` like a single run.
@@ -181,7 +181,8 @@ class BatchResponse:
 
 
 def batch_initial_states(loop, nominal, x0, xhat0=None, t0: float = 0.0) -> np.ndarray:
-    """Initial states of a batch, shape (B, nstates): :func:`bbtool.diagram.initial_state` row-wise.
+    """Initial states of a batch, shape (B, nstates):
+    :func:`bbtool.loops.diagram.initial_state` row-wise.
 
     ``x0`` of shape (B, 4): plant initial states; ``xhat0`` of shape (B, 4) or None: the
     observer's initial estimates (default x*(t0)), used when the loop has an observer.
@@ -222,7 +223,7 @@ def _plan_of(loop) -> tuple[EvaluationPlan, dict]:
         return system.plan, dict(system.params)
     raise ParameterError(
         "simulate_batch needs a loop built with control.interconnect (e.g. "
-        "bbtool.diagram.state_feedback_loop) or its bbtool.sim.fused.fuse, got "
+        "bbtool.loops.diagram.state_feedback_loop) or its bbtool.sim.fused.fuse, got "
         f"{type(loop).__name__}"
     )
 
@@ -234,7 +235,7 @@ def _check_broadcasting(plan: EvaluationPlan, t0: float, X: np.ndarray, params: 
     advice = (
         "the loop's blocks do not broadcast over a batch of states (their functions must "
         "work elementwise on arrays of shape (n, B)); simulate the runs one at a time with "
-        "bbtool.diagram.simulate"
+        "bbtool.loops.diagram.simulate"
     )
     for evaluate in (plan.rhs, plan.output):
         single = np.stack([evaluate(t0, c.copy(), u, params) for c in columns.T], axis=1)
@@ -313,9 +314,9 @@ def simulate_batch(
     Parameters
     ----------
     loop : InterconnectedSystem or fused system
-        A loop of :mod:`bbtool.diagram` (or its :func:`bbtool.sim.fused.fuse`), without
+        A loop of :mod:`bbtool.loops.diagram` (or its :func:`bbtool.sim.fused.fuse`), without
         external inputs, whose first four states are the plant's (r, r_dot, theta,
-        theta_dot) -- as for :func:`bbtool.diagram.simulate`.
+        theta_dot) -- as for :func:`bbtool.loops.diagram.simulate`.
     timepts : array_like
         Evaluation times [s], increasing; integration runs from the first to the last.
     initial_states : array_like, shape (B, nstates)
@@ -323,7 +324,7 @@ def simulate_batch(
     rtol, atol : float
         Tolerances of the error test, applied to each member as scipy applies them.
     theta_limit, beam_length, r_limit : float
-        Divergence criteria [rad], [m], as in :func:`bbtool.diagram.simulate` (the beam
+        Divergence criteria [rad], [m], as in :func:`bbtool.loops.diagram.simulate` (the beam
         half-length defaults to the loop's; ``r_limit`` is its older name).
     params : dict, optional
         Parameter values for the blocks, as ``control.input_output_response`` takes them.
@@ -504,7 +505,7 @@ class _MemberTimes:
 
 
 def _criterion(loop, beam_length, r_limit, theta_limit) -> DivergenceCriterion:
-    from ..diagram import beam_length_of
+    from ..loops.diagram import beam_length_of
 
     return DivergenceCriterion(
         beam_length_of(loop, r_limit if beam_length is None else beam_length), theta_limit

@@ -2,7 +2,7 @@
 the state stopped being a number.
 
 The model of eq. (1)-(2) describes a ball rolling on a beam of half-length L (the beam
-extends from -L to L about the pivot, :attr:`bbtool.parameters.PlantParameters.beam_length`,
+extends from -L to L about the pivot, :attr:`bbtool.base.parameters.PlantParameters.beam_length`,
 default :data:`DEFAULT_BEAM_LENGTH` = 1 m).  A run has *diverged* at the first time t at
 which
 
@@ -11,7 +11,7 @@ which
 * the state is not finite (or the integrator's step size collapses).
 
 :class:`DivergenceCriterion` holds the two limits and is the one place where the criterion
-and its messages live: the single runs of :func:`bbtool.diagram.simulate` (a terminal
+and its messages live: the single runs of :func:`bbtool.loops.diagram.simulate` (a terminal
 ``solve_ivp`` event, :class:`DivergenceEvent`) and the batch runs of
 :func:`bbtool.sim.batch.simulate_batch` (a root search on the dense output of each step) both
 evaluate :meth:`DivergenceCriterion.margin` and word the outcome with
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..base.errors import ParameterError
 
 __all__ = [
     "DEFAULT_BEAM_LENGTH",
@@ -136,7 +136,7 @@ class DivergenceCriterion:
 
 
 class DivergenceEvent:
-    """Terminal ``solve_ivp`` event of :func:`bbtool.diagram.simulate`: the criterion's
+    """Terminal ``solve_ivp`` event of :func:`bbtool.loops.diagram.simulate`: the criterion's
     margin on the loop's state (r and theta are its first and third entries; every entry
     must be finite).
 

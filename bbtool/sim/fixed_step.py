@@ -1,7 +1,7 @@
 """Closed loops driven by sampled exogenous inputs, integrated step by step on the input grid.
 
 An input given by samples every ``dt`` seconds and joined linearly (measurement noise,
-see :mod:`bbtool.rig`) puts a kink into the right-hand side at every sample: an
+see :mod:`bbtool.loops.rig`) puts a kink into the right-hand side at every sample: an
 adaptive solver with tight tolerances then shortens its steps around each of them (a
 single noisy run of Figure 4 takes half a minute through ``input_output_response`` at
 rtol 1e-8).  Between two samples the right-hand side is smooth, so this module
@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from ..errors import ParameterError
+from ..base.errors import ParameterError
 from .divergence import (
     THETA_LIMIT,
     DivergenceCriterion,
@@ -62,7 +62,7 @@ class GridResponse:
     diverged_at : ndarray, shape (B,)
         Divergence time [s], NaN if the member did not diverge.
     divergence : list of (str or None)
-        A sentence like that of :func:`bbtool.diagram.simulate`.
+        A sentence like that of :func:`bbtool.loops.diagram.simulate`.
     final_time : ndarray, shape (B,)
         The last sample time, or the divergence time [s].
     final_states : ndarray, shape (B, nstates)
@@ -226,7 +226,7 @@ def simulate_on_grid(
     Parameters
     ----------
     loop : InterconnectedSystem
-        A loop with external inputs (e.g. :func:`bbtool.rig.rig_loop`) whose first four
+        A loop with external inputs (e.g. :func:`bbtool.loops.rig.rig_loop`) whose first four
         states are the plant's; evaluated by its :func:`bbtool.sim.fused.fuse` plan, or, for
         a rig loop, by :class:`bbtool.sim.rig_rhs.RigRHS` where that agrees with the plan.
     timepts : array_like, shape (N,)
@@ -245,12 +245,12 @@ def simulate_on_grid(
         The outputs to sample (default all of the loop's).
     theta_limit, beam_length, r_limit : float
         The divergence criterion (:mod:`bbtool.sim.divergence`), as in
-        :func:`bbtool.diagram.simulate`: beam half-length default the loop's plant's.
+        :func:`bbtool.loops.diagram.simulate`: beam half-length default the loop's plant's.
     record : object, optional
         Receives the samples (see :class:`OutputRecord`, the default, whose array is the
         result's ``outputs``); with another record ``outputs`` is None.
     """
-    from ..diagram import beam_length_of
+    from ..loops.diagram import beam_length_of
     from .fused import fused
 
     plan = fused(loop).plan

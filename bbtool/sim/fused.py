@@ -2,7 +2,7 @@
 
 ``control.interconnect`` resolves the signals of every right-hand-side evaluation by
 repeated passes over all blocks until the block inputs stop changing (one pass per
-level of direct feedthrough, plus one): for the loops of :mod:`bbtool.diagram` every
+level of direct feedthrough, plus one): for the loops of :mod:`bbtool.loops.diagram` every
 output function runs three times per evaluation.  :func:`fuse` reads the interconnect's
 connection map once, orders the blocks so that each block's inputs are computed before
 it is evaluated (a topological order of the direct-feedthrough graph), and returns ONE
@@ -22,7 +22,7 @@ function (perturbing one input at a time at two pseudo-random points).  A probe 
 fails or gives non-finite values counts as feedthrough on every input (the safe side).
 Pass ``feedthrough={block_name: inputs}`` to state it instead.  A probe can miss a
 dependence that shows only outside the probed range, so :func:`fast_system` (what
-:func:`bbtool.diagram.simulate` uses) compares the fused system with the interconnection
+:func:`bbtool.loops.diagram.simulate` uses) compares the fused system with the interconnection
 at the initial point and falls back to the interconnection if they differ.
 
 Kernels.  A block may carry its equations on plain floats as ``block.kernel``: a function
@@ -33,13 +33,13 @@ block's states and inputs that returns a sequence of its outputs or state deriva
 bit what ``outfcn``/``updfcn`` return; or None where it has no kernel for those
 parameters.  ``output`` also takes an array of times (N,) with rows of shape (N,) (the
 samples of one run) and then gives rows.  bbtool's blocks have kernels
-(:mod:`bbtool.blocks`, :func:`bbtool.model.plant_system`,
-:func:`bbtool.planning.planner_system`); when every block of a loop has one, the plan
+(:mod:`bbtool.loops.blocks`, :func:`bbtool.paper.model.plant_system`,
+:func:`bbtool.paper.planning.planner_system`); when every block of a loop has one, the plan
 evaluates the kernels on Python lists instead of the blocks' numpy functions: no small
 arrays, slices or ``tolist`` per block, the parameters resolved once per run.
 
 Outputs.  ``control.input_output_response`` evaluates the outputs after integrating, one
-sample at a time.  :func:`input_output_response` (what :func:`bbtool.diagram.simulate`
+sample at a time.  :func:`input_output_response` (what :func:`bbtool.loops.diagram.simulate`
 calls) integrates the loop's states with ``control.input_output_response`` and then
 evaluates the outputs at all samples at once (:meth:`EvaluationPlan.sample_outputs`), with
 the same values.
@@ -58,7 +58,7 @@ from collections.abc import Iterable, Mapping
 import control as ct
 import numpy as np
 
-from ..errors import BBToolError
+from ..base.errors import BBToolError
 
 __all__ = [
     "AlgebraicLoopError",
@@ -475,7 +475,7 @@ def fuse(loop, *, feedthrough=None, name: str | None = None) -> ct.NonlinearIOSy
     Parameters
     ----------
     loop : control.InterconnectedSystem
-        E.g. :func:`bbtool.diagram.state_feedback_loop`; any interconnection of IO
+        E.g. :func:`bbtool.loops.diagram.state_feedback_loop`; any interconnection of IO
         systems without algebraic loops.
     feedthrough : mapping, optional
         See :class:`EvaluationPlan`.
@@ -501,7 +501,7 @@ def fuse(loop, *, feedthrough=None, name: str | None = None) -> ct.NonlinearIOSy
         name=name or loop.name,
     )
     system.plan = plan
-    if hasattr(loop, "beam_length"):  # the beam-end limit of bbtool.diagram's loops
+    if hasattr(loop, "beam_length"):  # the beam-end limit of bbtool.loops.diagram's loops
         system.beam_length = loop.beam_length
     return system
 

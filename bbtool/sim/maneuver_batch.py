@@ -6,7 +6,7 @@ the opposite: one run per maneuver, each with its own nominal x*(t), tau*(t), ga
 (and H(t), A(t), b(t) for the observer).  Simulated one at a time, each run pays the
 integrator's per-step overhead alone; here they share it.
 
-How.  :func:`maneuver_loop` builds the loop of :mod:`bbtool.diagram` (the same blocks,
+How.  :func:`maneuver_loop` builds the loop of :mod:`bbtool.loops.diagram` (the same blocks,
 the same equations) from *stacked* tables (:class:`StackedSchedule`): the verified tables
 of every maneuver, evaluated column by column with the table of that column's maneuver.
 Which maneuver a batch column belongs to travels with the column itself, as one extra
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..base.errors import ParameterError
 
 __all__ = ["INDEX_SCALE", "StackedSchedule", "ManeuverRun", "ManeuverBatch", "maneuver_loop",
            "simulate_maneuvers"]
@@ -50,11 +50,11 @@ class _Members:
 
 
 class StackedSchedule:
-    """Many verified tables (:class:`bbtool.schedule.Schedule`) evaluated as one.
+    """Many verified tables (:class:`bbtool.base.schedule.Schedule`) evaluated as one.
 
     Column j of an evaluation at times ``t`` (shape (B,)) is table ``members.index[j]`` at
     ``t[j]``.  Rest-to-rest tables of one smooth piece each ([t_i, t_f], constant before
-    and after: the maneuvers of :class:`bbtool.parameters.Maneuver`) of the same degree
+    and after: the maneuvers of :class:`bbtool.base.parameters.Maneuver`) of the same degree
     are evaluated all at once, with exactly the operations of :meth:`Schedule.columns`
     (same bits); other tables (the joined tables of the LQR design) one by one.
     """
@@ -157,7 +157,7 @@ class ManeuverRun:
 
 
 class _Stand:
-    """What a block factory of :mod:`bbtool.blocks` reads of a nominal or a gain design."""
+    """What a block factory of :mod:`bbtool.loops.blocks` reads of a nominal or a gain design."""
 
     def __init__(self, **tables) -> None:
         self.__dict__.update(tables)
@@ -166,14 +166,14 @@ class _Stand:
 def maneuver_loop(runs: Sequence[ManeuverRun], plant, *, name: str = "maneuver_batch"):
     """The closed loop of every run's maneuver as one system for :func:`simulate_batch`.
 
-    The loop of :func:`bbtool.diagram.state_feedback_loop` (or ``output_feedback_loop``
+    The loop of :func:`bbtool.loops.diagram.state_feedback_loop` (or ``output_feedback_loop``
     when the runs have observers), built from :class:`StackedSchedule` tables, and one
     more state, ``maneuver``, carrying each column's maneuver index (see the module
     docstring).  All runs share the ``plant`` (the actual plant, :class:`PlantParameters`).
     """
     import control as ct
 
-    from ..diagram import output_feedback_loop, state_feedback_loop
+    from ..loops.diagram import output_feedback_loop, state_feedback_loop
     from .fused import EvaluationPlan
 
     if not runs:

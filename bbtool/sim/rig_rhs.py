@@ -1,6 +1,6 @@
 """The right-hand side of a rig loop, or of an ideal loop, on a batch of members, in place.
 
-A Monte Carlo study integrates thousands of rig loops (:func:`bbtool.rig.rig_loop`)
+A Monte Carlo study integrates thousands of rig loops (:func:`bbtool.loops.rig.rig_loop`)
 with RK4 on the 1 ms noise grid (:mod:`bbtool.sim.fixed_step`): 32,000 right-hand
 sides for 8 s.  Evaluated block by block through :class:`bbtool.sim.fused.EvaluationPlan`
 each one allocates a few dozen arrays of the batch's size, gathers the blocks' inputs
@@ -9,21 +9,21 @@ with in-place ufuncs on buffers allocated once, the per-member constants of the 
 computed once, and every schedule (nominal, gains, entries of A(t), b(t)) read once
 per stage at the stage's scalar time:
 
-* sensor: r_m = r + n (:func:`bbtool.rig.sensor_block`);
-* control law (:func:`bbtool.blocks.state_feedback_block`, or with integral action
-  :func:`bbtool.integral.integral_feedback_block`): tau = tau* - k^T (x - x*) [- k_I z],
+* sensor: r_m = r + n (:func:`bbtool.loops.rig.sensor_block`);
+* control law (:func:`bbtool.loops.blocks.state_feedback_block`, or with integral action
+  :func:`bbtool.design.integral.integral_feedback_block`): tau = tau* - k^T (x - x*) [- k_I z],
   x the state with r_m for r (state feedback) or the observer's estimate;
-* actuator (:func:`bbtool.rig.actuator_block`): tau_sat = clip(tau, +-tau_max),
+* actuator (:func:`bbtool.loops.rig.actuator_block`): tau_sat = clip(tau, +-tau_max),
   tau_applied = tau_sat + d;
-* plant, eq. (2) (:func:`bbtool.model.state_derivative`) with the member's m, R, J, J_B, g:
+* plant, eq. (2) (:func:`bbtool.paper.model.state_derivative`) with the member's m, R, J, J_B, g:
   r'' = (m r theta_dot^2 - m g sin theta) / (m + J_B/R^2),
   theta'' = (tau_applied - 2 m r r_dot theta_dot - m g r cos theta) / (m r^2 + J + J_B);
-* observer of section 4.2 (:func:`bbtool.blocks.observer_block`) on r_m and tau_sat;
+* observer of section 4.2 (:func:`bbtool.loops.blocks.observer_block`) on r_m and tau_sat;
 * integrator z' = r_m - r*.
 
-The ideal loops of :mod:`bbtool.diagram` (state and output feedback, the design plant,
+The ideal loops of :mod:`bbtool.loops.diagram` (state and output feedback, the design plant,
 no noise, no disturbance, no actuator limit) are the same equations without the sensor
-noise, the limit and the disturbance: their design is a :class:`bbtool.rig.RigDesign`
+noise, the limit and the disturbance: their design is a :class:`bbtool.loops.rig.RigDesign`
 without ``rig`` (``loop.ideal_design``, see :func:`ideal_design`), and
 :func:`batch_rhs` gives :func:`bbtool.sim.batch.simulate_batch` their in-place
 right-hand side.
@@ -50,7 +50,7 @@ class RigRHS:
 
     Parameters
     ----------
-    design : bbtool.rig.RigDesign
+    design : bbtool.loops.rig.RigDesign
         What the rig loop was built from (``loop.rig_design``); with ``rig`` None, an
         ideal loop (``loop.ideal_design``: no inputs, no actuator limit).
     params : dict
@@ -61,7 +61,7 @@ class RigRHS:
     """
 
     def __init__(self, design, params: dict, nb: int) -> None:
-        from ..ltv import linearization_schedule
+        from ..paper.ltv import linearization_schedule
 
         self.design = design
         self.exogenous = design.rig is not None  # the rig's inputs r_noise, tau_dist
@@ -232,9 +232,9 @@ class RigRHS:
 
 
 def ideal_design(nominal, controller: str, feedback, observer=None):
-    """What an ideal loop of :mod:`bbtool.diagram` is built from (``loop.ideal_design``):
-    a :class:`bbtool.rig.RigDesign` without ``rig``, ``controller`` "state" or "output"."""
-    from ..rig import RigDesign
+    """What an ideal loop of :mod:`bbtool.loops.diagram` is built from (``loop.ideal_design``):
+    a :class:`bbtool.loops.rig.RigDesign` without ``rig``, ``controller`` "state" or "output"."""
+    from ..loops.rig import RigDesign
 
     return RigDesign(nominal, None, controller, feedback, observer)
 
@@ -242,7 +242,7 @@ def ideal_design(nominal, controller: str, feedback, observer=None):
 def batch_rhs(plan, params: dict, t0: float, states: np.ndarray):
     """The in-place right-hand side ``f(t, Y, out)`` of an ideal loop, any batch width; or None.
 
-    For a plan whose loop carries ``ideal_design`` (the loops of :mod:`bbtool.diagram`),
+    For a plan whose loop carries ``ideal_design`` (the loops of :mod:`bbtool.loops.diagram`),
     has no inputs and one plant for all members (scalar ``m, R, J, J_B, g``): a
     :class:`RigRHS`, used only where it agrees with the plan near ``states`` (n, P) at
     time ``t0`` [s] (:meth:`RigRHS.agrees`).  Pass states that do not depend on the batch

@@ -4,7 +4,7 @@ Every module of :mod:`bbtool` (found by walking the package, so a new module get
 without editing the docs; the command line :mod:`bbtool.cli` has its own page, generated
 from the argparse parsers) gets ``api/<module>.rst``: the module docstring, an autosummary
 table of its public names, then each of them once.  A name a module re-exports from
-another module (``bbtool.simulate`` is :func:`bbtool.diagram.simulate`) is listed in a
+another module (``bbtool.simulate`` is :func:`bbtool.loops.diagram.simulate`) is listed in a
 table that links to the module that defines it and is not documented again, so no object
 is documented twice.  ``api/index.rst`` lists the modules by layer.
 """
@@ -16,39 +16,18 @@ import inspect
 import pkgutil
 from pathlib import Path
 
-#: The layers of the package (see the architecture page), in reading order; modules found
-#: in none of them are listed under "Other modules".
-LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("The package", ("bbtool",)),
-    ("The paper's stages", (
-        "bbtool.parameters", "bbtool.model", "bbtool.taylor", "bbtool.planning",
-        "bbtool.references", "bbtool.optimal", "bbtool.exact", "bbtool.ltv",
-        "bbtool.silverman", "bbtool.poles", "bbtool.gain_schedule", "bbtool.feedback",
-        "bbtool.observer", "bbtool.riccati", "bbtool.lqr", "bbtool.gain_bound",
-        "bbtool.schedule", "bbtool.extrema",
-    )),
-    ("Block diagrams, scenarios and the real rig", (
-        "bbtool.blocks", "bbtool.diagram", "bbtool.scenarios", "bbtool.convergence",
-        "bbtool.integral", "bbtool.rig", "bbtool.sampled", "bbtool.explorer",
-    )),
-    ("Simulation engines", (
-        "bbtool.sim", "bbtool.sim.fused", "bbtool.sim.batch", "bbtool.sim.dopri",
-        "bbtool.sim.grid", "bbtool.sim.members", "bbtool.sim.maneuver_batch",
-        "bbtool.sim.fixed_step", "bbtool.sim.rig_rhs", "bbtool.sim.divergence",
-    )),
-    ("Studies", (
-        "bbtool.sweep", "bbtool.atlas", "bbtool.compare", "bbtool.montecarlo",
-        "bbtool.distributed",
-    )),
-    ("Experiments: the command line as functions", ("bbtool.experiments",)),
-    ("Figures", (
-        "bbtool.plots", "bbtool.plots.planning", "bbtool.plots.closed_loop",
-        "bbtool.plots.studies", "bbtool.plots.animation", "bbtool.plots.style",
-    )),
-    ("Input, output and errors", (
-        "bbtool.config", "bbtool.io", "bbtool.validate", "bbtool.lazy", "bbtool.errors",
-    )),
-)
+
+def layers() -> tuple[tuple[str, tuple[str, ...]], ...]:
+    """The package's layers, bottom to top (:data:`bbtool.LAYERS`): (title, modules)."""
+    import bbtool
+
+    modules = all_modules()
+    out = [("The package", ("bbtool",))]
+    for package, title in bbtool.LAYERS:
+        prefix = f"bbtool.{package}"
+        out.append((title, tuple(m for m in modules if m == prefix or m.startswith(prefix + "."))))
+    return tuple(out)
+
 
 #: Not in the API reference: the command line (its page is generated from the parsers).
 EXCLUDED_PREFIXES = ("bbtool.cli", "bbtool.__main__")
@@ -156,7 +135,7 @@ def index_page(modules: list[str]) -> str:
              "importable from ``bbtool`` itself (:doc:`bbtool`).  The command line has its",
              "own page, :doc:`../cli`.", ""]
     placed = set()
-    for caption, names in LAYERS:
+    for caption, names in layers():
         present = [n for n in names if n in modules]
         placed.update(present)
         lines += [".. toctree::", "   :maxdepth: 1", f"   :caption: {caption}", ""]

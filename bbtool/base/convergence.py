@@ -1,0 +1,182 @@
+"""When a closed-loop run has converged: the full state tracks the nominal over a settling window.
+
+A run that did not diverge (:mod:`bbtool.sim.divergence`) has *converged* when each of the
+four tracking errors x - x*(t),
+
+    r - r* [m],  r_dot - r*_dot [m/s],  theta - theta* [rad],  theta_dot - theta*_dot [rad/s],
+
+stays within its tolerance (:data:`TRACKING_TOLERANCE`: 5 mm, 1 cm/s, 0.01 rad, 0.02 rad/s)
+at every instant of the final settling window [t_end - W, t_end], W =
+:data:`SETTLING_WINDOW` = 1 s (the whole run when it is shorter).  One instant is not
+enough: a lightly damped loop passes through small position and angle errors while its
+velocities are large, and drifts off again.  The errors are checked on a fine grid of
+the window (:func:`settling_times`, :data:`SETTLING_SPACING` = 5 ms apart), from the
+solver's dense output, whatever the output samples of the run are.
+
+:func:`window_ratios` is the one test, for single runs
+(:func:`bbtool.studies.scenarios.run_summary`) and for batches
+(:func:`bbtool.studies.sweep.run_sweep`); :func:`convergence_report` words its
+outcome for the JSON summaries: which quantity failed, by how much and when.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+__all__ = [
+    "ERROR_QUANTITIES",
+    "TRACKING_TOLERANCE",
+    "UNITS",
+    "SETTLING_WINDOW",
+    "SETTLING_SPACING",
+    "CRITERION_TEXT",
+    "settling_times",
+    "tracking_errors",
+    "window_ratios",
+    "convergence_report",
+]
+
+#: The tracked state entries, and the loop outputs of their nominal values.
+ERROR_QUANTITIES: dict[str, str] = {
+    "r": "r_ref",
+    "r_dot": "r_ref_dot",
+    "theta": "theta_ref",
+    "theta_dot": "theta_ref_dot",
+}
+
+#: Largest |x - x*| over the settling window of a converged run, per state entry
+#: [m, m/s, rad, rad/s].
+TRACKING_TOLERANCE: dict[str, float] = {
+    "r": 5e-3,
+    "r_dot": 1e-2,
+    "theta": 1e-2,
+    "theta_dot": 2e-2,
+}
+
+#: SI unit of each tracked quantity.
+UNITS: dict[str, str] = {"r": "m", "r_dot": "m/s", "theta": "rad", "theta_dot": "rad/s"}
+
+#: Length W of the final settling window [s].
+SETTLING_WINDOW = 1.0
+
+#: Largest spacing of the grid on which the window is checked [s].
+SETTLING_SPACING = 5e-3
+
+#: The criterion in words (``--help`` texts and the README say the same).
+CRITERION_TEXT = (
+    "converged: not diverged, and over the final settling window [t_end - 1 s, t_end] "
+    "(checked every 5 ms) |r - r*| <= 5 mm, |r_dot - r*_dot| <= 1 cm/s, |theta - theta*| "
+    "<= 0.01 rad and |theta_dot - theta*_dot| <= 0.02 rad/s; diverged: the ball left the "
+    "beam (|r| >= --beam-length), |theta| reached pi/2, or the state became non-finite"
+)
+
+
+def settling_times(t0: float, t_end: float) -> np.ndarray:
+    """The fine grid of the settling window: equally spaced times on [max(t0, t_end - W), t_end]
+    [s], at most :data:`SETTLING_SPACING` apart, both ends included."""
+    start = max(float(t0), float(t_end) - SETTLING_WINDOW)
+    n = max(2, int(math.ceil((float(t_end) - start) / SETTLING_SPACING - 1e-9)) + 1)
+    return np.linspace(start, float(t_end), n)
+
+
+def tracking_errors(outputs: Mapping[str, np.ndarray]) -> np.ndarray:
+    """x - x*(t) from loop outputs keyed by signal name: shape (4, ...) in the order of
+    :data:`ERROR_QUANTITIES` (the trailing shape is that of the outputs)."""
+    return np.stack(
+        [np.asarray(outputs[x]) - np.asarray(outputs[ref]) for x, ref in ERROR_QUANTITIES.items()]
+    )
+
+
+def _tolerances() -> np.ndarray:
+    return np.array([TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
+
+
+def window_ratios(errors) -> np.ndarray:
+    """max over the window of |error| / tolerance, per quantity: shape (..., 4).
+
+    ``errors`` has shape (..., 4, M): the four tracking errors of :func:`tracking_errors`
+    at the M times of :func:`settling_times` (leading axes: batch members).  A run has
+    converged (if it did not diverge) when every ratio is <= 1; a non-finite error gives
+    an infinite ratio.
+    """
+    errors = np.asarray(errors, dtype=float)
+    with np.errstate(invalid="ignore"):
+        worst = np.max(np.abs(errors), axis=-1)
+    worst = np.where(np.isfinite(worst), worst, np.inf)
+    return worst / _tolerances()
+
+
+def converged(ratios, diverged=False) -> np.ndarray | bool:
+    """The verdict from :func:`window_ratios`: not diverged and every ratio <= 1."""
+    within = np.all(np.asarray(ratios) <= 1.0, axis=-1)
+    result = within & ~np.asarray(diverged, dtype=bool)
+    return bool(result) if np.ndim(result) == 0 else result
+
+
+def convergence_report(times, errors, diverged: bool = False) -> dict:
+    """The convergence verdict of one run, as JSON reports it.
+
+    Parameters
+    ----------
+    times : array_like, shape (M,)
+        The settling-window grid [s] (:func:`settling_times`).
+    errors : array_like, shape (4, M)
+        The tracking errors there (:func:`tracking_errors`).
+    diverged : bool
+        Whether the run diverged (then it has not converged, whatever the errors).
+
+    Returns
+    -------
+    dict
+        ``converged``; ``window`` [t_start, t_end] [s]; ``max_abs_error`` and
+        ``tolerance`` per quantity; ``failed``: the quantities beyond tolerance, each with
+        its largest |error|, the ratio to its tolerance and the time [s] of that error.
+    """
+    times = np.asarray(times, dtype=float)
+    errors = np.asarray(errors, dtype=float)
+    ratios = window_ratios(errors)
+    report = {
+        "converged": converged(ratios, diverged),
+        "window": [float(times[0]), float(times[-1])],
+        "max_abs_error": {},
+        "tolerance": dict(TRACKING_TOLERANCE),
+        "failed": [],
+    }
+    for k, name in enumerate(ERROR_QUANTITIES):
+        magnitude = np.abs(errors[k])
+        finite = np.isfinite(magnitude)
+        index = int(np.argmax(np.where(finite, magnitude, np.inf)))
+        value = float(magnitude[index]) if finite.all() else math.inf
+        report["max_abs_error"][name] = value
+        if ratios[k] > 1.0:
+            report["failed"].append(
+                {
+                    "quantity": name,
+                    "max_abs_error": value,
+                    "tolerance": TRACKING_TOLERANCE[name],
+                    "ratio": float(ratios[k]),
+                    "t": float(times[index]),
+                }
+            )
+    return report
+
+
+def batch_window_ratios(res) -> np.ndarray:
+    """:func:`window_ratios` of every member of a batch result (shape (B, 4); inf for the
+    members that diverged), on the result's samples inside the settling window.
+
+    ``res`` is a result of :func:`bbtool.sim.batch.simulate_batch` or
+    :func:`bbtool.sim.fixed_step.simulate_on_grid`: ``time`` (T,), ``output(name)`` (B, T),
+    ``diverged`` (B,).  Sweeps and Monte Carlo studies classify with it, so batch runs and
+    single runs (:func:`convergence_report`) share one criterion.
+    """
+    time = np.asarray(res.time, dtype=float)
+    window = time >= settling_times(time[0], time[-1])[0]
+    signals = (*ERROR_QUANTITIES, *ERROR_QUANTITIES.values())
+    errors = tracking_errors({k: res.output(k)[:, window] for k in signals})
+    ratios = window_ratios(np.moveaxis(errors, 0, 1))
+    ratios[np.asarray(res.diverged, dtype=bool)] = np.inf
+    return ratios

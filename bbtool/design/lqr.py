@@ -1,0 +1,490 @@
+"""Optimal designs along the nominal: the time-varying LQR and the Kalman-Bucy filter.
+
+The third design of k(t) and H(t) (``design="lqr"`` of :class:`bbtool.StateFeedback`
+and :class:`bbtool.ObserverGains`), for the LTV system (A(t), b(t), c) of eq. (8):
+
+* **LQR** -- k(t) = R^-1 b(t)^T P(t) with
+
+      -dP/dt = A^T P + P A - P b R^-1 b^T P + Q,      P(t) = P_bar(t_f) for t >= t_f,
+
+  P_bar the stabilizing solution of the algebraic Riccati equation (ARE) of the
+  linearization at rest after the maneuver (for any t_end >= t_f this is the LQR with
+  P(t_end) = P_bar(t_end): the horizon does not matter).  It minimizes
+  integral (x_delta^T Q x_delta + R u_delta^2) dt for the linearized plant.
+* **Kalman-Bucy filter** -- H(t) = P(t) c^T V^-1 with
+
+      dP/dt = A P + P A^T + W - P c^T V^-1 c P,        P(t) = P_bar(t_i) for t <= t_i,
+
+  the stationary filter of the rest before the maneuver (for t_i >= 0 the filter with
+  P(0) = P_bar(0)).  W is the process-noise intensity, V that of the measurement of r.
+
+Both Riccati equations are integrated once, by :mod:`bbtool.design.riccati`, across the
+maneuver and on until P is back at the ARE solution of the other rest point; k(t) and
+H(t) are served by verified tables like the other designs' gains.
+
+Default weights (diagonal; units of (r, r_dot, theta, theta_dot) = (m, m/s, rad, rad/s)):
+see :data:`DEFAULT_LQR_Q`, :data:`DEFAULT_LQR_R`, :data:`DEFAULT_KALMAN_W`,
+:data:`DEFAULT_KALMAN_V` and :data:`WEIGHT_RATIONALE`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from ..base.errors import ParameterError
+from ..base.schedule import Schedule
+from ..paper.ltv import _A_POSITIONS, ENTRY_NAMES, OUTPUT_ROW, linearization_schedule
+from ..paper.planning import NominalTrajectory
+from .riccati import (
+    TABLE_RTOL,
+    RiccatiSolution,
+    integrate_riccati,
+    riccati_rate,
+    riccati_table,
+    unpack,
+)
+
+__all__ = [
+    "DEFAULT_LQR_Q",
+    "DEFAULT_LQR_R",
+    "DEFAULT_LQR_QI",
+    "DEFAULT_KALMAN_W",
+    "DEFAULT_KALMAN_V",
+    "WEIGHT_RATIONALE",
+    "LQRWeights",
+    "KalmanWeights",
+    "RiccatiGains",
+    "lqr_design",
+    "integral_lqr_design",
+    "kalman_design",
+    "lqr_residual",
+    "kalman_residual",
+]
+
+#: Diagonal of Q: weights of r [1/m^2], r_dot [s^2/m^2], theta [1/rad^2], theta_dot [s^2/rad^2].
+DEFAULT_LQR_Q = (100.0, 10.0, 10.0, 1.0)
+#: R: weight of u_delta = tau - tau* [1/(N m)^2].
+DEFAULT_LQR_R = 10.0
+#: Q_I: weight of the integral z of r - r* [1/(m^2 s^2)] with integral action
+#: (:func:`integral_lqr_design`; see :data:`WEIGHT_RATIONALE`).
+DEFAULT_LQR_QI = 1000.0
+#: Diagonal of W: process-noise intensities of (r, r_dot, theta, theta_dot) equations.
+DEFAULT_KALMAN_W = (1.0, 1.0, 10.0, 10.0)
+#: V: measurement-noise intensity of r [m^2 s].
+DEFAULT_KALMAN_V = 3e-3
+
+#: Why the defaults are what they are.
+WEIGHT_RATIONALE = """\
+LQR: Q = diag(100, 10, 10, 1), R = 10 (Bryson-like: 0.1 m of ball error costs what
+0.3 rad of beam angle or 1 N m of extra torque costs).  At the initial rest (r = 0.8 m)
+the closed-loop poles are -2.19 +- 3.74j, -3.16, -4.89 (at r = 0.3 m: -3.19 +- 3.58j,
+-3.24, -15.7): a little faster than the paper's -2, with gains |k| <= 6, and the
+Figure 4 scenario converging with a smaller tracking error than the paper's design.
+Kalman-Bucy: W = diag(1, 1, 10, 10), V = 0.003.  The angle states are not measured and
+the linearization error (the neglected centripetal force, the nonlinear terms) enters
+the beam's equation, hence the larger intensity on theta, theta_dot.  At the initial
+rest the observer poles are -18.3, -3.24 +- 3.40j, -1.03, with gains of the size of those of the
+paper's observer with poles at -5 (|h| <= 192 against 150); the Figure 5 scenario
+converges to within 1e-5.  Weaker filters (V = 0.01 converges only just; V >= 0.1, or
+noise on one equation only, diverge from the Figure 5 start).
+"""
+
+
+def _diagonal(values, name: str, flag: str) -> tuple:
+    try:
+        values = tuple(float(v) for v in values)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} ({flag}) must be 4 numbers, got {values!r}") from None
+    if len(values) != 4:
+        raise ParameterError(
+            f"{name} ({flag}) must be 4 numbers, one per state r, r_dot, theta, theta_dot; "
+            f"got {len(values)}"
+        )
+    for v in values:
+        if not (math.isfinite(v) and v >= 0.0):
+            raise ParameterError(
+                f"{name} ({flag}): every entry must be a finite number >= 0, got {v!r}"
+            )
+    return values
+
+
+def _positive(value, name: str, flag: str) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} ({flag}) must be a number, got {value!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise ParameterError(f"{name} ({flag}) must be a finite number > 0, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class LQRWeights:
+    """Weights of the LQR cost integral (x_delta^T diag(q) x_delta + r u_delta^2) dt.
+
+    ``q``: 4 entries >= 0 in the units of (r, r_dot, theta, theta_dot)^-2; ``r`` > 0
+    [1/(N m)^2].  A zero entry leaves a state unweighted (allowed when the rest points
+    stay detectable).  ``qi`` > 0 [1/(m^2 s^2)] weights the integral z of r - r* and
+    asks for integral action (:func:`integral_lqr_design`, cost integral
+    (x_delta^T diag(q) x_delta + qi z^2 + r u_delta^2) dt); None (the default): none.
+    """
+
+    q: tuple = DEFAULT_LQR_Q
+    r: float = DEFAULT_LQR_R
+    qi: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "q", _diagonal(self.q, "LQR state weight Q", "--lqr-q"))
+        object.__setattr__(self, "r", _positive(self.r, "LQR input weight R", "--lqr-r"))
+        if self.qi is not None:
+            qi = _positive(self.qi, "LQR weight Q_I of the integral of r - r*", "--lqr-qi")
+            object.__setattr__(self, "qi", qi)
+
+    @property
+    def integral_diagonal(self) -> tuple:
+        """diag(Q, Q_I) of the 5-state LQR with integral action (Q_I default
+        :data:`DEFAULT_LQR_QI` when ``qi`` is None)."""
+        return (*self.q, DEFAULT_LQR_QI if self.qi is None else self.qi)
+
+
+@dataclass(frozen=True)
+class KalmanWeights:
+    """Noise intensities of the Kalman-Bucy filter: W = diag(w) (process), V = v (of r).
+
+    ``w``: 4 entries >= 0, intensities of white noise entering the equations of
+    (r, r_dot, theta, theta_dot); ``v`` > 0 [m^2 s], the intensity of the noise on the
+    measured ball position.
+    """
+
+    w: tuple = DEFAULT_KALMAN_W
+    v: float = DEFAULT_KALMAN_V
+    #: Intensity w_d of the disturbance's random walk [(N m)^2 / s] of the extended-state
+    #: observer (:mod:`bbtool.design.rig_observer`; None: its default).
+    wd: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "w", _diagonal(self.w, "Kalman process noise W", "--kalman-w"))
+        if np.ndim(self.v) == 0:
+            v = _positive(self.v, "Kalman measurement noise V", "--kalman-v")
+        else:  # one intensity per measured signal (r [m^2 s], theta [rad^2 s])
+            v = tuple(_positive(x, "Kalman measurement noise V", "--kalman-v") for x in self.v)
+            if len(v) not in (1, 2):
+                raise ParameterError(
+                    f"--kalman-v takes one value per measured signal (r, or r theta), got "
+                    f"{len(v)}"
+                )
+            v = v[0] if len(v) == 1 else v
+        object.__setattr__(self, "v", v)
+        if self.wd is not None:
+            object.__setattr__(self, "wd", _positive(
+                self.wd, "Kalman disturbance intensity w_d", "--kalman-wd"))
+
+    def channels(self, p: int) -> tuple:
+        """V's diagonal for ``p`` measured signals: (v_r,) or (v_r, v_theta) (v_theta
+        defaults to :data:`bbtool.design.rig_observer.DEFAULT_KALMAN_V_THETA`)."""
+        from .rig_observer import DEFAULT_KALMAN_V_THETA
+
+        v = (self.v,) if np.ndim(self.v) == 0 else tuple(self.v)
+        if p == 1:
+            if len(v) != 1:
+                raise ParameterError(
+                    f"--kalman-v: {len(v)} values for 1 measured signal (--measure r)"
+                )
+            return v
+        return v if len(v) == 2 else (v[0], DEFAULT_KALMAN_V_THETA)
+
+    @property
+    def disturbance_intensity(self) -> float:
+        """w_d, or its default :data:`bbtool.design.rig_observer.DEFAULT_KALMAN_WD`."""
+        from .rig_observer import DEFAULT_KALMAN_WD
+
+        return DEFAULT_KALMAN_WD if self.wd is None else self.wd
+
+
+def _weights(weights, kind):
+    if weights is None:
+        return kind()
+    if not isinstance(weights, kind):
+        raise ParameterError(f"weights must be a {kind.__name__}, got {type(weights).__name__}")
+    return weights
+
+
+@lru_cache(maxsize=16)
+def _entries_table(plant, maneuver):
+    """The verified table of eq. (8)'s entries, shared by the designs of one nominal."""
+    return linearization_schedule(NominalTrajectory(plant, maneuver))
+
+
+def _coefficients(nominal: NominalTrajectory, form: str, integral: bool = False):
+    """``t -> (F, g)`` of (R) at a scalar t: (A^T, b) for the LQR, (A, c^T) for the filter.
+
+    The function's ``entries`` attribute is the table of a21 ... b4 it reads; ``F0``,
+    ``F_entries``, ``column`` and ``gamma_entry`` describe F and g as affine in those
+    entries, for :class:`bbtool.design.riccati.PackedRate`: F = F0 + sum_k e_k F_k and
+    g = b4 u_4 (LQR) or u_1 (filter).  With ``integral`` (LQR only) the pair is the
+    augmented (A_a, b_a) of :mod:`bbtool.design.integral`: A_a = [[A, 0], [e_1^T, 0]] (5 x 5),
+    b_a = [b; 0]; the entries of eq. (8) sit where they sit in A.
+    """
+    entries = _entries_table(nominal.plant, nominal.maneuver or nominal.reference)
+    n = 5 if integral else 4
+    A0 = np.zeros((n, n))
+    A0[0, 1] = A0[2, 3] = 1.0
+    if integral:
+        A0[4, 0] = 1.0  # z' = r - r*
+    unit = np.zeros((len(ENTRY_NAMES), n, n))  # dA / d(entry k); b4 is not in A
+    for k, name in enumerate(ENTRY_NAMES[:-1]):
+        unit[(k, *_A_POSITIONS[name])] = 1.0
+    if form == "filter":
+        F0, F_entries, column, gamma_entry = A0, unit, 0, None
+    else:
+        F0, F_entries = A0.T, unit.transpose(0, 2, 1)
+        column, gamma_entry = 3, ENTRY_NAMES.index("b4")
+    direction = np.eye(n)[column]
+
+    def coefficients(t):
+        e = entries(t)
+        gamma = 1.0 if gamma_entry is None else e[gamma_entry]
+        return F0 + np.tensordot(e, F_entries, axes=1), gamma * direction
+
+    coefficients.entries, coefficients.F0, coefficients.F_entries = entries, F0, F_entries
+    coefficients.column, coefficients.gamma_entry = column, gamma_entry
+    return coefficients
+
+
+class RiccatiGains:
+    """k(t) or H(t) of a Riccati design: the solution P(t) and the verified gain table.
+
+    Attributes
+    ----------
+    weights : LQRWeights or KalmanWeights
+    riccati : RiccatiSolution
+        P(t) on the whole time axis (its table and the integration's steps).
+    schedule : Schedule
+        The gains (n entries: 4, or 5 with integral action), verified against
+        P(t) g(t) / s_w.
+    Q : ndarray (n, n)
+        The state weight (LQR) or process-noise intensity (filter) of (R).
+    """
+
+    def __init__(
+        self, nominal, weights, form: str, riccati: RiccatiSolution, s_w: float, coefficients,
+        Q=None,
+    ):
+        self.nominal, self.weights, self.form = nominal, weights, form
+        self.riccati, self.s_w = riccati, s_w
+        self.n = riccati.boundary.shape[0]
+        self.Q = np.diag(weights.q if form == "lqr" else weights.w) if Q is None else Q
+        self._coefficients = coefficients
+        r = riccati
+        self.schedule = riccati_table(
+            self.gains, r.t_start, r.t_cross, r.t_settled, rtol=TABLE_RTOL
+        )
+
+    def g(self, t) -> np.ndarray:
+        """b(t) (LQR) or c^T (filter) at an array of times, shape (N, n)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if self.form == "filter":
+            return np.tile(OUTPUT_ROW, (t.size, 1))
+        g = np.zeros((t.size, self.n))
+        g[:, 3] = self._coefficients.entries.values(t)[:, ENTRY_NAMES.index("b4")]
+        return g
+
+    def gains(self, t) -> np.ndarray:
+        """P(t) g(t) / s_w, P from the integrator's dense output: shape (n,) for a scalar t,
+        (N, n) for an array of times."""
+        scalar = np.ndim(t) == 0
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        k = np.einsum("nij,nj->ni", unpack(self.riccati.dense(tt)), self.g(tt)) / self.s_w
+        return k[0] if scalar else k
+
+
+def lqr_design(nominal: NominalTrajectory, weights: LQRWeights | None = None) -> RiccatiGains:
+    """The time-varying LQR along the nominal (see the module docstring).
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The planned maneuver along which eq. (8) is linearized.
+    weights : LQRWeights, optional
+        Q (diagonal, units of (r, r_dot, theta, theta_dot)^-2) and R; default
+        ``LQRWeights()``, the documented defaults.
+
+    Returns
+    -------
+    RiccatiGains
+        ``gains(t)``, the gains k(t) = R^-1 b(t)^T P(t) at the times t [s] (one row of 4
+        per time), ``schedule`` (their verified table) and ``riccati`` (P(t)).
+
+    Raises
+    ------
+    RiccatiError
+        No stabilizing ARE solution at rest (undetectable weights), or the Riccati
+        solution loses definiteness or blows up (the message names the time).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import bbtool as bb
+    >>> from bbtool.design.lqr import lqr_design
+    >>> gains = lqr_design(bb.NominalTrajectory())
+    >>> np.round(gains.gains(np.array([8.0])), 2)     # at rest at r = 0.3 m
+    array([[-4.42, -2.17,  3.88,  0.5 ]])
+    """
+    weights = _weights(weights, LQRWeights)
+    return _riccati_gains(nominal, weights, "lqr", weights.r, weights.q)
+
+
+def integral_lqr_design(
+    nominal: NominalTrajectory, weights: LQRWeights | None = None
+) -> RiccatiGains:
+    """The time-varying LQR of the system augmented with z' = r - r* (n = 5).
+
+    For the pair (A_a(t), b_a(t)) of :func:`bbtool.design.integral.augmented_pair` and the
+    weights diag(Q, Q_I) (:attr:`LQRWeights.integral_diagonal`) and R,
+
+        -dP/dt = A_a^T P + P A_a - P b_a R^-1 b_a^T P + diag(Q, Q_I),
+
+    on the 15 packed entries of P, from the ARE solution of the augmented pair at rest
+    after the maneuver (as :func:`lqr_design`); the gains are
+    (k1, k2, k3, k4, k_I) = R^-1 b_a^T P, tau = tau* - k^T (x - x*) - k_I z.
+
+    Raises
+    ------
+    RiccatiError
+        As :func:`lqr_design`.
+    """
+    weights = _weights(weights, LQRWeights)
+    return _riccati_gains(
+        nominal, weights, "lqr", weights.r, weights.integral_diagonal, integral=True
+    )
+
+
+def _resting_window(nominal: NominalTrajectory):
+    """The reference of ``nominal``, which must rest before t_i and after t_f: the Riccati
+    equations are integrated over the moving window only, with the algebraic solutions of
+    the (constant) linearization at rest outside it."""
+    reference = nominal.reference
+    if not (reference.rest_before and reference.rest_after):
+        raise ParameterError(
+            "the lqr design needs a reference at rest before t_i and after t_f (it uses the "
+            "algebraic Riccati solutions at rest outside [t_i, t_f]); this one keeps moving "
+            "(use --design paper or ltv for it)"
+        )
+    return reference
+
+
+def kalman_design(
+    nominal: NominalTrajectory, weights: KalmanWeights | None = None
+) -> RiccatiGains:
+    """The time-varying Kalman-Bucy filter gain along the nominal (module docstring).
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The planned maneuver along which eq. (8) is linearized.
+    weights : KalmanWeights, optional
+        W (diagonal process-noise intensity) and V (noise intensity of the measured r);
+        default ``KalmanWeights()``.
+
+    Returns
+    -------
+    RiccatiGains
+        ``gains(t)``, the observer gains H(t) = P(t) c^T V^-1 at the times t [s], and
+        their table.
+
+    Raises
+    ------
+    RiccatiError
+        As :func:`lqr_design`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import bbtool as bb
+    >>> from bbtool.design.lqr import kalman_design
+    >>> gains = kalman_design(bb.NominalTrajectory())
+    >>> gains.gains(np.array([0.0])).shape
+    (1, 4)
+    """
+    weights = _weights(weights, KalmanWeights)
+    if np.ndim(weights.v) != 0:
+        raise ParameterError(
+            "--kalman-v: two values (r and theta) need the two-output observer, --measure r theta"
+        )
+    return _riccati_gains(nominal, weights, "filter", weights.v, weights.w)
+
+
+#: form -> (direction of (R) in t, design name, name of its weight Q in messages)
+_FORMS = {
+    "lqr": (-1.0, "LQR design", "Q (--lqr-q)"),
+    "filter": (1.0, "Kalman-Bucy observer design", "W (--kalman-w)"),
+}
+
+
+def _riccati_gains(
+    nominal, weights, form: str, s_w: float, diagonal, integral: bool = False
+) -> RiccatiGains:
+    """Integrate (R) from the rest point where it starts: t_f backward (LQR), t_i forward
+    (``integral``: the LQR of the augmented 5-state system)."""
+    direction, what, weight = _FORMS[form]
+    if integral:
+        what, weight = "LQR design with integral action", "Q, Q_I (--lqr-q, --lqr-qi)"
+    mv = _resting_window(nominal)
+    start, cross = (mv.t_f, mv.t_i) if direction < 0 else (mv.t_i, mv.t_f)
+    coefficients = _coefficients(nominal, form, integral)
+    Q = np.diag(diagonal)
+    riccati = integrate_riccati(
+        coefficients,
+        s_w,
+        Q,
+        start,
+        cross,
+        cross + direction,  # a time of the rest after the crossing
+        direction=direction,
+        what=what,
+        weight=weight,
+    )
+    return RiccatiGains(nominal, weights, form, riccati, s_w, coefficients, Q)
+
+
+def _residual(design: RiccatiGains, t, sign: float, Q: np.ndarray) -> np.ndarray:
+    """sign dP/dt - (R) along the table, relative to max |Q| + max |P| at each time."""
+    tt = np.atleast_1d(np.asarray(t, dtype=float))
+    table = design.riccati.schedule
+    dP = _table_derivative(table, tt)
+    out = np.empty(tt.size)
+    for n, s in enumerate(tt):
+        F, g = design._coefficients(float(s))
+        P = design.riccati(float(s))
+        rhs = riccati_rate(P, F, g, design.s_w, Q)
+        out[n] = np.abs(sign * dP[n] - rhs).max() / (np.abs(Q).max() + np.abs(P).max())
+    return out
+
+
+def _table_derivative(table: Schedule, t: np.ndarray) -> np.ndarray:
+    """d/dt of the packed P of a :class:`Schedule` at times t, as (N, 4, 4): the
+    derivatives of its local polynomials (zero outside the table, where it is constant)."""
+    k = np.searchsorted(table._inner_edges, t, side="right")
+    x = (t - table.edges[k]) * table._scales[k]
+    j = np.clip(np.floor(x).astype(int), 0, table._segment_pieces[k] - 1)
+    powers = table._powers[1:]
+    local = (x - j)[:, None] ** (powers - 1.0) * powers
+    rows = table._offsets[k] + j
+    d = np.einsum("nd,ndm->nm", local, table.coefficients[rows, 1:]) * table._scales[k][:, None]
+    d[(t < table.t_i) | (t > table.t_f)] = 0.0
+    return unpack(d)
+
+
+def lqr_residual(design: RiccatiGains, t) -> np.ndarray:
+    """Relative residual of -dP/dt = A^T P + P A - P b R^-1 b^T P + Q along the table
+    (of the augmented pair and diag(Q, Q_I) for :func:`integral_lqr_design`)."""
+    return _residual(design, t, -1.0, design.Q)
+
+
+def kalman_residual(design: RiccatiGains, t) -> np.ndarray:
+    """Relative residual of dP/dt = A P + P A^T + W - P c^T V^-1 c P along the table."""
+    return _residual(design, t, 1.0, design.Q)

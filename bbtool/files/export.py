@@ -1,0 +1,1762 @@
+"""Export the sampled-data controller of :mod:`bbtool.loops.sampled` as C99 source or JSON tables.
+
+``bbtool simulate --sample-time Ts`` runs the controller of section 4.1 (state feedback)
+or 4.2 (output feedback through the time-varying observer) in discrete time: at every
+tick t_k = k Ts it reads the measurement y_k, evaluates the law at t_k, saturates the
+command and holds it (zero-order hold), and steps the observer and the integral of
+r - r* by forward Euler (:class:`bbtool.loops.sampled.SampledLaw`).  This module writes that
+same controller for a rig:
+
+* :func:`controller_export` builds the :class:`ControllerExport`: one row of numbers per
+  tick (the nominal r*, r*', theta*, theta*', tau* of eq. (5)-(7) that the law reads, the
+  gains k1..k4 of section 4.1 (+ k_I of integral action), the observer gains h1..h4 of
+  section 4.2 and the entries a21..a44, b4 of A(t), b(t) of eq. (8)), evaluated by the
+  very functions the Python sampled controller calls at that tick, and the *rest row*
+  (the same quantities at the final rest point) that holds the final position after the
+  last sample.  The rows before the reference starts to move are equal to the first row
+  and those at the end equal to the rest row: only the moving part is stored.
+* :func:`step_program` writes one tick of the law as a short list of assignments, in the
+  order of the operations of :meth:`bbtool.loops.sampled.SampledLaw.tick`; :func:`c_source`
+  renders it as C99 (no dynamic memory, no header beyond ``<stddef.h>``, no mutable
+  global) and :class:`ReferenceController` interprets it in numpy, in double precision
+  (bit for bit the Python sampled controller) or in single precision (bit for bit the
+  ``--float32`` C code on an IEEE-754 target that does not fuse multiply-adds).
+* :func:`export_json` gives the same tables and constants for other languages, with the
+  measurements and commands of one closed-loop run to check a port against.
+* The rig's firmware loop (``scenario.firmware``: ``measure`` r theta, the disturbance
+  observer, a delay of N samples, the actuator's resolution;
+  :meth:`bbtool.loops.sampled.SampledLaw.step`) is exported the same way
+  (:func:`_firmware_export`, :func:`_firmware_program`): y holds the measured outputs in
+  the order of ``measure`` (or the state), the context a delay line of N slots, the
+  observer a fifth state d_hat fed forward, and ``bb_step`` rounds the command to the
+  actuator's resolution.  The angle encoder's resolution and noise are the sensor's: they
+  are in y before ``bb_step`` reads it, not in the code.
+
+Two forms hold the rows.  Tables at Ts are the numbers themselves (bit for bit the
+Python sampled controller's), their size grows as 1/Ts.  Piecewise polynomials of t
+(:class:`PolynomialTable`) are the gains' own verified tables
+(:class:`bbtool.base.schedule.Schedule`: the same numbers up to the rounding of Horner's
+rule) and the nominal's verified table (within 1e-11 of each signal's range of the exact
+formulas the Python controller evaluates); their size does not depend on Ts.
+:func:`polynomial_alternative` measures both on the scenario's closed loop and
+:func:`choose_form` takes the polynomials when they are smaller and their torque stays
+within :data:`POLYNOMIAL_TOLERANCE` of the tables'.
+
+Units are SI throughout: t and Ts [s], r [m], theta [rad], tau [N m].
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..base.errors import BBToolError
+
+__all__ = [
+    "ExportError",
+    "STATE_SIGNALS",
+    "NOMINAL_COLUMNS",
+    "C_HEADER",
+    "C_SOURCE",
+    "JSON_FILE",
+    "ControllerExport",
+    "controller_export",
+    "tick_times",
+    "check_sample_time_holds",
+    "frozen_loops",
+    "ENTRY_COLUMNS",
+    "step_program",
+    "step_flops",
+    "c_source",
+    "export_json",
+    "ReferenceController",
+    "closed_loop",
+    "float32_effect",
+    "polynomial_alternative",
+    "choose_form",
+    "PolynomialTable",
+    "POLYNOMIAL_TOLERANCE",
+    "export_files",
+    "export_summary",
+]
+
+#: The plant state, in the order of y for ``--controller state``.
+STATE_SIGNALS = ("r", "r_dot", "theta", "theta_dot")
+
+#: The nominal quantities of eq. (5)-(7), in the order of NominalTrajectory.outputs.
+NOMINAL_COLUMNS = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot", "tau_ref")
+
+#: The nominal column of each state signal.
+REFERENCE_OF = dict(zip(STATE_SIGNALS, NOMINAL_COLUMNS[:4], strict=True))
+
+#: The entries of A(t) and b(t), eq. (8) (bbtool.paper.ltv.ENTRY_NAMES).
+ENTRY_COLUMNS = ("a21", "a23", "a24", "a41", "a42", "a43", "a44", "b4")
+
+#: The C header (the API).
+C_HEADER = "bbtool_controller.h"
+#: The C source (tables and law).
+C_SOURCE = "bbtool_controller.c"
+#: The JSON export (``--format json``).
+JSON_FILE = "bbtool_controller.json"
+
+#: Format tag and version of the JSON export.
+JSON_FORMAT = "bbtool-controller"
+JSON_VERSION = 1
+
+
+class ExportError(BBToolError):
+    """A controller that cannot be exported: a sample time the design cannot hold, a
+    design without a sampled form, an output path that cannot take the files."""
+
+
+# -- the tables ---------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class ControllerExport:
+    """The tables and constants of a sampled-data controller at period Ts.
+
+    Tick k (t_k = k Ts, k = 0 .. ``ticks`` - 1 on the horizon [0, t_end)) reads
+    ``row(k)``: ``initial_row`` for k < ``first``, ``table[k - first]`` while it lasts,
+    then ``rest_row`` (the final rest point, also after the last sample).
+
+    Attributes
+    ----------
+    controller : {"state", "output"}
+    sample_time : float
+        Ts [s].
+    ticks : int
+        The samples of the maneuver's horizon.
+    measured : tuple of str
+        What y holds, in order: the state (r, r_dot, theta, theta_dot) for state feedback,
+        the measured outputs for output feedback (("r",), or ("r", "theta") in the
+        firmware loop).
+    delay : int
+        Samples of delay (0: none).
+    integral : bool
+        Integral action on r - r* (z_{k+1} = z_k + Ts (r_k - r*_k)).
+    tau_max : float or None
+        Saturation |tau| <= tau_max [N m]; None: none.
+    columns : tuple of str
+        Names of a row's entries.
+    first : int
+    initial_row, rest_row : ndarray (m,)
+    table : ndarray (rows, m)
+    initial_estimate : ndarray (4,) or (0,)
+        x_hat_delta_0, the observer's initial estimate minus x*(0) (output feedback; the
+        estimate starts on the nominal unless the scenario says otherwise).
+    description : str
+        The design in a few words (for the file's comment).
+    form : {"table", "polynomial"}
+        How the code computes a sample's row: read the tables at Ts, or evaluate the
+        piecewise polynomials ``polynomials`` (:class:`PolynomialTable`) at t_k = k Ts
+        (the rest row after the last sample in both forms).
+    firmware : bool
+        The rig's firmware loop (:meth:`bbtool.loops.sampled.SampledLaw.step`): the observer of
+        :mod:`bbtool.design.rig_observer` (its H(t_k) a table at the ticks, so no polynomial
+        form), a delay line of ``delay`` samples, the actuator's quantization.
+    observed : tuple of str
+        The outputs the firmware's observer reads, in the order (r, theta) (empty: no
+        observer); columns h<i>_<name>, i = 1 .. observer_states.
+    disturbance : bool
+        The extended-state disturbance observer: a fifth estimate d_hat [N m], fed forward.
+    tau_resolution : float
+        The actuator's resolution [N m] the command is rounded to (0: none).
+    """
+
+    controller: str
+    sample_time: float
+    ticks: int
+    measured: tuple
+    delay: int
+    integral: bool
+    tau_max: float | None
+    columns: tuple
+    first: int
+    initial_row: np.ndarray = field(repr=False)
+    table: np.ndarray = field(repr=False)
+    rest_row: np.ndarray = field(repr=False)
+    initial_estimate: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
+    description: str = ""
+    form: str = "table"
+    polynomials: tuple = field(repr=False, default=())
+    firmware: bool = False
+    observed: tuple = ()
+    disturbance: bool = False
+    tau_resolution: float = 0.0
+
+    @property
+    def output(self) -> bool:
+        return self.controller == "output"
+
+    @property
+    def observer_states(self) -> int:
+        if self.firmware:
+            return (5 if self.disturbance else 4) if self.observed else 0
+        return 4 if self.output else 0
+
+    @property
+    def delay_width(self) -> int:
+        """Entries of one slot of the delay line: the measured deviations the law reads
+        (the state's four for state feedback, the measured outputs' for output feedback)
+        and the observer's predicted outputs C x_hat_delta."""
+        signals = len(STATE_SIGNALS) if not self.output else len(self.measured)
+        return signals + len(self.observed)
+
+    def row(self, k: int) -> np.ndarray:
+        """The row that tick k reads (rest row after the table)."""
+        if k < self.first:
+            return self.initial_row
+        if k < self.first + self.table.shape[0]:
+            return self.table[k - self.first]
+        return self.rest_row
+
+    def table_bytes(self, real_size: int = 8) -> int:
+        """Bytes of the constant tables (initial, moving and rest rows)."""
+        return (self.table.shape[0] + 2) * len(self.columns) * real_size
+
+    def polynomial_bytes(self, real_size: int = 8) -> int:
+        """Bytes of the polynomial form: coefficients, edges, scales, constants, rest row
+        (real numbers), piece counts and column indices (4-byte integers)."""
+        reals = len(self.columns) + sum(p.real_count for p in self.polynomials)
+        integers = sum(2 * p.pieces.size + len(p.columns) for p in self.polynomials)
+        return reals * real_size + integers * 4
+
+    def bytes(self, real_size: int = 8) -> int:
+        """Bytes of the constants of this export's form."""
+        if self.form == "polynomial":
+            return self.polynomial_bytes(real_size)
+        return self.table_bytes(real_size)
+
+    def index(self, name: str) -> int:
+        return self.columns.index(name)
+
+
+@dataclass(frozen=True, eq=False)
+class PolynomialTable:
+    """Some columns of the rows as a piecewise polynomial of t (a
+    :class:`bbtool.base.schedule.Schedule`): between ``edges[s]`` and ``edges[s + 1]``,
+    ``pieces[s]`` pieces; at t in segment s, x = (t - edges[s]) scales[s], piece j =
+    trunc(x) clamped to [0, pieces[s] - 1], u = x - j, and the column c is
+    sum_d coefficients[first[s] + j, d, c] u^d (Horner's rule); ``before`` below
+    edges[0], ``after`` above edges[-1] (constants of the rest points).
+    """
+
+    columns: tuple
+    edges: np.ndarray
+    scales: np.ndarray
+    pieces: np.ndarray
+    coefficients: np.ndarray
+    before: np.ndarray | None
+    after: np.ndarray
+
+    @classmethod
+    def of(cls, schedule, indices, columns) -> PolynomialTable:
+        """The columns ``indices`` of a Schedule, named ``columns`` in the rows."""
+        if schedule.period is not None or schedule.after is None:
+            raise ExportError("a schedule that does not come to rest has no polynomial form")
+        indices = list(indices)
+        return cls(
+            columns=tuple(columns),
+            edges=schedule.edges.copy(),
+            scales=np.asarray(schedule._scales, dtype=float).copy(),
+            pieces=np.asarray(schedule._segment_pieces, dtype=int).copy(),
+            coefficients=schedule.coefficients[:, :, indices].copy(),
+            before=None if schedule.before is None else schedule.before[indices].copy(),
+            after=schedule.after[indices].copy(),
+        )
+
+    @property
+    def first(self) -> np.ndarray:
+        return np.concatenate([[0], np.cumsum(self.pieces)[:-1]]).astype(int)
+
+    @property
+    def degree(self) -> int:
+        return self.coefficients.shape[1] - 1
+
+    @property
+    def real_count(self) -> int:
+        m = len(self.columns)
+        return int(self.coefficients.size + self.edges.size + self.scales.size
+                   + m * (1 if self.before is None else 2))
+
+    def evaluate(self, t, cast) -> list:
+        """The columns at t, every operation in the precision of ``cast`` (float or
+        numpy.float32), in the order of the C code."""
+        edges = [cast(e) for e in self.edges]
+        if self.before is not None and t < edges[0]:
+            return [cast(v) for v in self.before]
+        if t > edges[-1]:
+            return [cast(v) for v in self.after]
+        segment = 0
+        while segment < len(self.pieces) - 1 and edges[segment + 1] <= t:
+            segment += 1
+        x = (t - edges[segment]) * cast(self.scales[segment])
+        j = min(max(int(x), 0), int(self.pieces[segment]) - 1)
+        u = x - cast(j)
+        piece = self._cast_coefficients(cast)[int(self.first[segment]) + j]
+        value = piece[self.degree]
+        for d in range(self.degree - 1, -1, -1):
+            value = value * u + piece[d]
+        return value.tolist() if cast is float else list(value)
+
+    def _cast_coefficients(self, cast):
+        cache = self.__dict__.setdefault("_cache", {})
+        if cast not in cache:
+            cache[cast] = self.coefficients.astype(np.float64 if cast is float else cast)
+        return cache[cast]
+
+
+def tick_times(sample_time: float, t_end: float) -> np.ndarray:
+    """The ticks t_k [s] of :func:`bbtool.loops.sampled.simulate_sampled` on [0, t_end):
+    t_0 = 0, t_{k+1} = min((k + 1) Ts, t_end), while t_k < t_end - 1e-12."""
+    times, t, k = [], 0.0, 0
+    while t < t_end - 1e-12:
+        times.append(t)
+        t = min((k + 1) * sample_time, t_end)
+        k += 1
+    return np.array(times)
+
+
+def _gain_columns(law, measured) -> tuple:
+    names = ["k1", "k2", "k3", "k4"] + (["k_I"] if law.integral else [])
+    if law.output:
+        for name in measured:
+            suffix = "" if len(measured) == 1 else f"_{name}"
+            names += [f"h{i}{suffix}" for i in range(1, 5)]
+        names += list(ENTRY_COLUMNS)
+    return tuple(names)
+
+
+def _nominal_columns(output: bool, measured) -> tuple:
+    if not output:
+        return NOMINAL_COLUMNS
+    return tuple(REFERENCE_OF[name] for name in measured) + ("tau_ref",)
+
+
+def _law_row(law, t: float, nominal_indices) -> list:
+    """The numbers the sampled law reads at t, by the functions it calls (SampledLaw.tick)."""
+    nominal = law.nominal.outputs(t)
+    row = [float(nominal[i]) for i in nominal_indices]
+    row += law.gains(t).tolist()
+    if law.output:
+        row += law.observer_gains(t).tolist()
+        row += law.entries(t).tolist()
+    return row
+
+
+def _check_measured(controller: str, measured, integral: bool) -> tuple:
+    if controller == "state":
+        if measured is not None and tuple(measured) != STATE_SIGNALS:
+            raise ExportError(
+                f"state feedback measures the whole state {' '.join(STATE_SIGNALS)}, "
+                f"got {' '.join(measured)}"
+            )
+        return STATE_SIGNALS
+    measured = ("r",) if measured is None else tuple(measured)
+    if measured != ("r",):
+        # The observer of section 4.2 measures r; other outputs need their H(t) design.
+        raise ExportError(
+            f"the observer of section 4.2 measures r only, got {' '.join(measured) or 'nothing'}"
+            " (for the angle too, export a scenario with measure r theta: --measure r theta)"
+        )
+    if integral and "r" not in measured:
+        raise ExportError("integral action integrates r - r*: r must be measured")
+    return measured
+
+
+def _table_export(scenario, ts: float, times: np.ndarray, rows: np.ndarray,
+                  rest: np.ndarray, first: int, last: int, columns, estimate,
+                  **fields) -> ControllerExport:
+    """The :class:`ControllerExport` of a scenario's rows at the ticks ``times`` (moving in
+    [first, last), then ``rest``), with the fields that differ between the two laws."""
+    from ..loops.rig import Rig
+
+    rig = scenario.rig or Rig()
+    return ControllerExport(
+        controller=scenario.controller,
+        sample_time=ts,
+        ticks=int(times.size),
+        tau_max=None if rig.tau_max is None else float(rig.tau_max),
+        columns=columns,
+        first=first,
+        initial_row=rows[0].copy(),
+        table=rows[first:last].copy(),
+        rest_row=rest,
+        initial_estimate=np.asarray(estimate, dtype=float),
+        description=_describe(scenario, ts),
+        **fields,
+    )
+
+
+def _moving_rows(rows: np.ndarray, rest: np.ndarray, later: np.ndarray) -> tuple[int, int]:
+    """The rows [first, last) of the table that differ from the first row and from the rest
+    row ``rest`` (the law's row after the maneuver, which must equal ``later``, the row 100 s
+    after it: the rest-point gains hold the final position for ever)."""
+    if not np.array_equal(rest, later):
+        raise ExportError(
+            "this design has no sampled form to export: its nominal or gains keep changing "
+            "after the maneuver, so there are no rest-point gains to hold the final position"
+        )
+    same_as_first = np.all(rows == rows[0], axis=1)
+    first = int(np.argmin(same_as_first)) if not same_as_first.all() else rows.shape[0]
+    same_as_rest = np.all(rows == rest, axis=1)
+    last = rows.shape[0]
+    while last > first and same_as_rest[last - 1]:
+        last -= 1
+    return first, last
+
+
+def controller_export(
+    scenario, sample_time, *, measured: Sequence[str] | None = None, delay: int | None = None,
+    check_holds: bool = True,
+) -> ControllerExport:
+    """The tables of the sampled-data controller of a scenario at period Ts.
+
+    Parameters
+    ----------
+    scenario : bbtool.studies.scenarios.Scenario
+        Plant, reference, controller, design, integral action and rig (its ``tau_max``
+        is the controller's saturation; the rest of the rig is the plant's business).
+    sample_time : float
+        Ts [s], 0 < Ts < t_end.
+    measured : sequence of str, optional
+        The order of y: the state for state feedback; the measured outputs for output
+        feedback (default: ``scenario.measure``, ("r",) or ("r", "theta")).
+    delay : int, optional
+        Samples of delay of the loop; must be the rig's (``scenario.rig.delay``, default).
+    check_holds : bool
+        Refuse a Ts the design cannot hold (:func:`check_sample_time_holds`; for the
+        firmware loop with its delay line and disturbance state, without the rounding).
+
+    A scenario of the rig's firmware (``scenario.firmware``: two outputs, the disturbance
+    observer, delay or quantization) gives the export of
+    :meth:`bbtool.loops.sampled.SampledLaw.step` (:func:`_firmware_export`).
+
+    Raises
+    ------
+    ExportError
+        A reference that does not come to rest (no rest point to hold after the last
+        sample), a Ts the design cannot hold, an unknown measurement or a delay.
+    ParameterError
+        A Ts that is not a positive number below the horizon (check_sample_time).
+    """
+    from ..loops.rig import Rig
+    from ..loops.sampled import SampledLaw, check_sample_time, sampled_initial_state
+
+    ts = check_sample_time(sample_time, scenario.t_end)
+    rig_delay = (scenario.rig or Rig()).delay
+    if delay is not None and (isinstance(delay, bool) or not isinstance(delay, int)
+                              or delay != rig_delay):
+        raise ExportError(
+            f"delay must be the rig's delay of {rig_delay} samples (--delay), got {delay!r}"
+        )
+    delay = rig_delay
+    reference = scenario.window if scenario.reference is not None else None
+    if reference is not None and not getattr(reference, "rest_after", True):
+        raise ExportError(
+            "this reference has no sampled form to export: it does not come to rest after "
+            "t_f, so there is no rest point for the controller to hold after the last sample "
+            "(use a reference at rest after t_f: rest, waypoints, samples or min-time)"
+        )
+    law = SampledLaw(scenario)
+    if law.extended:
+        return _firmware_export(scenario, law, ts, measured, check_holds)
+    measured = _check_measured(scenario.controller, measured, law.integral)
+    nominal_columns = _nominal_columns(law.output, measured)
+    nominal_indices = [NOMINAL_COLUMNS.index(c) for c in nominal_columns]
+    columns = nominal_columns + _gain_columns(law, measured)
+    times = tick_times(ts, scenario.t_end)
+    rows = np.array([_law_row(law, float(t), nominal_indices) for t in times])
+    t_rest = max(float(scenario.t_end), float(scenario.window.t_f)) + 1.0
+    rest = np.array(_law_row(law, t_rest, nominal_indices))
+    later = np.array(_law_row(law, t_rest + 100.0, nominal_indices))
+    first, last = _moving_rows(rows, rest, later)
+    estimate = sampled_initial_state(scenario, law)[4:8] if law.output else np.zeros(0)
+    export = _table_export(
+        scenario, ts, times, rows, rest, first, last, columns, estimate,
+        measured=measured, delay=delay, integral=law.integral,
+        polynomials=_polynomials(law, nominal_indices, columns),
+    )
+    if check_holds:
+        from ..paper.ltv import linearization_schedule
+
+        entries = law.entries if law.output else linearization_schedule(law.nominal)
+        at = [0.0, *times[first:last].tolist(), t_rest]
+        check_sample_time_holds(export, np.array([entries(float(t)) for t in at]))
+    return export
+
+
+def _firmware_columns(law) -> tuple:
+    """The columns of a firmware row: the nominal the law reads, the gains, H(t_k) (one
+    column h<i>_<name> per observer state i and measured output) and A(t), b(t)."""
+    if law.output:
+        nominal = tuple(REFERENCE_OF[name] for name in law.measure) + ("tau_ref",)
+    else:
+        nominal = NOMINAL_COLUMNS
+    names = ["k1", "k2", "k3", "k4"] + (["k_I"] if law.integral else [])
+    if law.observing:
+        for name in law.measure:
+            names += [f"h{i}_{name}" for i in range(1, law.n_observer + 1)]
+        names += list(ENTRY_COLUMNS)
+    return nominal, tuple(names)
+
+
+def _rest_observer_gains(scenario, law, t_rest: float) -> np.ndarray:
+    """H (n, p) of the firmware's observer at the final rest point: the frozen-time
+    placement there (designs paper, ltv) or the stationary Kalman-Bucy filter of the rest
+    (lqr: H = P C_o^T V^{-1}, P of the algebraic Riccati equation with A_o at rest)."""
+    from ..design.rig_observer import observer_pair, output_matrix, rig_observer_gains
+
+    if scenario.design != "lqr":
+        return rig_observer_gains(scenario, law.nominal, np.array([t_rest]))[0]
+    from scipy.linalg import solve_continuous_are
+
+    from ..design.lqr import KalmanWeights
+
+    weights = scenario.kalman_weights or KalmanWeights()
+    p = len(law.measure)
+    w = tuple(weights.w) + ((weights.disturbance_intensity,) if law.disturbance else ())
+    v = np.asarray(weights.channels(p), dtype=float)
+    A = observer_pair(law.entries(t_rest), law.disturbance)[0][0]
+    C = output_matrix(law.measure, law.n_observer)
+    try:
+        P = solve_continuous_are(A.T, C.T, np.diag(w), np.diag(v))
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ExportError(f"the observer has no stationary Kalman-Bucy filter at the final "
+                          f"rest point ({exc}); choose other --kalman-w/--kalman-v") from None
+    return P @ C.T @ np.diag(1.0 / v)
+
+
+def _firmware_row(law, t: float, nominal_indices, H) -> list:
+    """The numbers SampledLaw.step reads at t (H: the observer gains of that tick)."""
+    nominal = law.nominal.outputs(t)
+    row = [float(nominal[i]) for i in nominal_indices]
+    row += law.gains(t).tolist()
+    if law.observing:
+        row += np.asarray(H, dtype=float).T.ravel().tolist()  # column by column
+        row += law.entries(t).tolist()
+    return row
+
+
+def _firmware_export(scenario, law, ts: float, measured,
+                     check_holds: bool = True) -> ControllerExport:
+    """The export of the rig's firmware loop (:meth:`bbtool.loops.sampled.SampledLaw.step`):
+    y = the state (state feedback) or the measured outputs in the order of
+    ``scenario.measure`` (output feedback), the delay line, the observer of
+    :mod:`bbtool.design.rig_observer` (its gains at the ticks, the very table the Python loop
+    reads), the disturbance estimate and the actuator's quantization.  The encoder's
+    quantization and the angle noise belong to the sensor: they are in y already."""
+    from ..loops.sampled import sampled_initial_state
+
+    y_order = STATE_SIGNALS if not law.output else tuple(law.measure)
+    if measured is not None and tuple(measured) != y_order:
+        raise ExportError(f"y of this controller is {' '.join(y_order)} (--measure), "
+                          f"got {' '.join(measured) or 'nothing'}")
+    nominal_columns, gain_columns = _firmware_columns(law)
+    nominal_indices = [NOMINAL_COLUMNS.index(c) for c in nominal_columns]
+    columns = nominal_columns + gain_columns
+    times = tick_times(ts, scenario.t_end)
+    table_h = law.observer_table(ts, scenario.t_end) if law.observing else None
+    if table_h is not None and table_h.shape[0] != times.size:
+        raise ExportError("the observer's gain table does not cover the ticks")  # pragma: no cover
+    rows = np.array([_firmware_row(law, float(t), nominal_indices,
+                                   None if table_h is None else table_h[k])
+                     for k, t in enumerate(times)])
+    t_rest = max(float(scenario.t_end), float(scenario.window.t_f)) + 1.0
+    h_rest = _rest_observer_gains(scenario, law, t_rest) if law.observing else None
+    rest = np.array(_firmware_row(law, t_rest, nominal_indices, h_rest))
+    later = np.array(_firmware_row(law, t_rest + 100.0, nominal_indices, h_rest))
+    first, last = _moving_rows(rows, rest, later)
+    estimate = sampled_initial_state(scenario, law)[4:4 + law.n_observer]
+    export = _table_export(
+        scenario, ts, times, rows, rest, first, last, columns, estimate,
+        measured=y_order, delay=int(law.delay), integral=law.integral,
+        # the gains' and nominal's schedules; an observer's H(t_k) is a table at the ticks
+        polynomials=() if law.observing else _polynomials(law, nominal_indices, columns),
+        firmware=True,
+        observed=tuple(law.measure) if law.observing else (),
+        disturbance=law.disturbance,
+        tau_resolution=float(law.tau_resolution),
+    )
+    if check_holds:
+        from ..paper.ltv import linearization_schedule
+
+        entries = law.entries if law.observing else linearization_schedule(law.nominal)
+        at = [0.0, *times[first:last].tolist(), t_rest]
+        check_sample_time_holds(export, np.array([entries(float(t)) for t in at]))
+    return export
+
+
+def _polynomials(law, nominal_indices, columns) -> tuple:
+    """The schedules behind the rows (the nominal's verified table, the gains, the observer
+    gains and the entries of A, b) as :class:`PolynomialTable` of the export's columns."""
+    n_nominal = len(nominal_indices)
+    parts = [(law.nominal.schedule, nominal_indices, columns[:n_nominal])]
+    start = n_nominal
+    schedules = [law.gains] + ([law.observer_gains, law.entries] if law.output else [])
+    for schedule in schedules:
+        m = schedule.size
+        parts.append((schedule, range(m), columns[start:start + m]))
+        start += m
+    return tuple(PolynomialTable.of(*part) for part in parts)
+
+
+def _describe(scenario, ts: float) -> str:
+    kind = {"state": "state feedback (section 4.1)", "output": "output feedback (section 4.2)"}
+    text = f"{kind[scenario.controller]}, {scenario.design} design"
+    if scenario.integral_action:
+        text += ", integral action"
+    if scenario.firmware:
+        rig = scenario.rig
+        text += f", measuring {' '.join(scenario.measure)}"
+        if scenario.disturbance_observer:
+            text += ", disturbance observer"
+        if rig is not None and rig.delay:
+            text += f", a delay of {rig.delay} sample{'s' if rig.delay != 1 else ''}"
+    return f"{text}, {scenario.nominal().description}, Ts = {ts:g} s"
+
+
+# -- can the design hold this sample time? -------------------------------------------------
+#: (row, column) in A of eq. (8) of the entries a21 .. a44.
+_A_POSITIONS = {"a21": (1, 0), "a23": (1, 2), "a24": (1, 3), "a41": (3, 0), "a42": (3, 1),
+                "a43": (3, 2), "a44": (3, 3)}
+
+
+def frozen_loops(export: ControllerExport, rows: np.ndarray, entries: np.ndarray) -> np.ndarray:
+    """The frozen-time discrete closed loops of rows of an export, shape (n_rows, n, n).
+
+    Each is the linearization of eq. (8) at the row's nominal (``entries``: a21 .. b4,
+    shape (n_rows, 8)) sampled with a zero-order hold (exact, by the matrix exponential),
+    closed by the row's law tau_delta = -k^T x_delta (- k_I z), with the forward-Euler
+    observer x_hat_delta + Ts (A x_hat_delta + b tau_delta + H C (x_delta - x_hat_delta))
+    (C: the rows of the measured signals, H: one column h1..h4 per measured signal) and
+    integrator z + Ts r_delta; states (x_delta, [x_hat_delta], [z]).
+    """
+    from scipy.linalg import expm
+
+    if export.firmware:
+        return _firmware_frozen_loops(export, rows, entries)
+    count, ts = rows.shape[0], export.sample_time
+    A = np.zeros((count, 4, 4))
+    A[:, 0, 1] = A[:, 2, 3] = 1.0
+    for name, (i, j) in _A_POSITIONS.items():
+        A[:, i, j] = entries[:, ENTRY_COLUMNS.index(name)]
+    b = np.zeros((count, 4))
+    b[:, 3] = entries[:, ENTRY_COLUMNS.index("b4")]
+    block = np.zeros((count, 5, 5))
+    block[:, :4, :4], block[:, :4, 4] = A * ts, b * ts
+    zoh = expm(block)
+    phi, gamma = zoh[:, :4, :4], zoh[:, :4, 4]
+    k = rows[:, [export.index(c) for c in ("k1", "k2", "k3", "k4")]]
+    n = 4 + export.observer_states + (1 if export.integral else 0)
+    M = np.zeros((count, n, n))
+    r_row = np.array([1.0, 0.0, 0.0, 0.0])  # the integral's r
+    if not export.output:
+        M[:, :4, :4] = phi - gamma[:, :, None] * k[:, None, :]
+    else:
+        # the measured outputs y = C x (rows of the identity, in the order of y) and H
+        C = np.eye(4)[[STATE_SIGNALS.index(name) for name in export.measured]]
+        suffixes = [""] if len(export.measured) == 1 else [f"_{m}" for m in export.measured]
+        H = np.stack([rows[:, [export.index(f"h{i}{sfx}") for i in range(1, 5)]]
+                      for sfx in suffixes], axis=-1)  # (count, 4, p)
+        HC = H @ C
+        M[:, :4, :4] = phi
+        M[:, :4, 4:8] = -gamma[:, :, None] * k[:, None, :]
+        M[:, 4:8, :4] = ts * HC
+        M[:, 4:8, 4:8] = np.eye(4) + ts * (A - b[:, :, None] * k[:, None, :] - HC)
+    if export.integral:
+        k_i = rows[:, export.index("k_I")]
+        M[:, :4, -1] = -gamma * k_i[:, None]
+        if export.output:
+            M[:, 4:8, -1] = -ts * b * k_i[:, None]
+        M[:, -1, :4] = ts * r_row
+        M[:, -1, -1] = 1.0
+    return M
+
+
+def _zoh(entries: np.ndarray, ts: float) -> tuple:
+    """A(t), b(t) of eq. (8) from the entries (n_rows, 8) and their zero-order-hold
+    samples (Phi, Gamma) at Ts (by the matrix exponential)."""
+    from scipy.linalg import expm
+
+    count = entries.shape[0]
+    A = np.zeros((count, 4, 4))
+    A[:, 0, 1] = A[:, 2, 3] = 1.0
+    for name, (i, j) in _A_POSITIONS.items():
+        A[:, i, j] = entries[:, ENTRY_COLUMNS.index(name)]
+    b = np.zeros((count, 4))
+    b[:, 3] = entries[:, ENTRY_COLUMNS.index("b4")]
+    block = np.zeros((count, 5, 5))
+    block[:, :4, :4], block[:, :4, 4] = A * ts, b * ts
+    zoh = expm(block)
+    return A, b, zoh[:, :4, :4], zoh[:, :4, 4]
+
+
+def _firmware_frozen_loops(export: ControllerExport, rows: np.ndarray,
+                           entries: np.ndarray) -> np.ndarray:
+    """The frozen-time loops of the firmware (:func:`frozen_loops`): states (x_delta,
+    x_hat_delta [5 with d_hat], [z], the delay line's slots oldest first), the law on the
+    measurement of N samples before, without rounding and saturation (d = 0)."""
+    from ..design.rig_observer import MEASURED_SIGNALS
+
+    count, ts = rows.shape[0], export.sample_time
+    A, b, phi, gamma = _zoh(entries, ts)
+    n_o, N, W = export.observer_states, export.delay, export.delay_width
+    o, zi = 4, 4 + n_o
+    first_slot = zi + (1 if export.integral else 0)
+    n = first_slot + N * W
+    signals = STATE_SIGNALS if not export.output else export.measured
+    # this sample's slot entries as rows over the state: v = x_delta rows, c = C x_hat_delta
+    current = np.zeros((W, n))
+    for i, name in enumerate(signals):
+        current[i, STATE_SIGNALS.index(name)] = 1.0
+    for j, name in enumerate(export.observed):
+        current[len(signals) + j, o + MEASURED_SIGNALS[name]] = 1.0
+    delayed = current if N == 0 else np.eye(n)[first_slot:first_slot + W]
+    deviation = {name: delayed[i] for i, name in enumerate(signals)}
+    k = rows[:, [export.index(c) for c in ("k1", "k2", "k3", "k4")]]
+    # u_delta = -(k^T e + k_I z + d_hat) as a row over the state, per row
+    law = np.zeros((count, n))
+    if export.output:
+        law[:, o:o + 4] = -k
+    else:
+        law -= k @ np.array([deviation[name] for name in STATE_SIGNALS])
+    if export.integral:
+        law[:, zi] -= rows[:, export.index("k_I")]
+    if export.disturbance:
+        law[:, o + 4] -= 1.0
+    M = np.zeros((count, n, n))
+    M[:, :4, :4] = phi
+    M[:, :4, :] += gamma[:, :, None] * law[:, None, :]
+    if n_o:
+        innovation = np.array([deviation[name] - delayed[len(signals) + j]
+                               for j, name in enumerate(export.observed)])  # (p, n)
+        H = np.stack([rows[:, [export.index(f"h{i}_{name}") for i in range(1, n_o + 1)]]
+                      for name in export.observed], axis=-1)  # (count, n_o, p)
+        rate = np.zeros((count, n_o, n))
+        rate[:, :4, o:o + 4] = A
+        du = law.copy()
+        if export.disturbance:
+            du[:, o + 4] += 1.0  # the model's torque: the command plus d_hat
+        rate[:, :4, :] += b[:, :, None] * du[:, None, :]
+        rate += H @ innovation
+        M[:, o:o + n_o, :] = np.eye(n)[o:o + n_o] + ts * rate
+    if export.integral:
+        M[:, zi, :] = np.eye(n)[zi] + ts * deviation["r"]
+    for slot in range(N):
+        start = first_slot + slot * W
+        source = np.eye(n)[start + W:start + 2 * W] if slot + 1 < N else current
+        M[:, start:start + W, :] = source
+    return M
+
+
+def check_sample_time_holds(export: ControllerExport, entries: np.ndarray) -> float:
+    """Refuse (ExportError) a Ts at which the frozen-time discrete loop is unstable.
+
+    At every distinct row (the initial rest point, each sample of the moving table, the
+    final rest point) the loop of :func:`frozen_loops` must have all its eigenvalues
+    inside the unit circle.  ``entries`` holds a21 .. b4 of A(t), b(t) of those rows,
+    shape (rows + 2, 8).  Returns the largest spectral radius.
+    """
+    rows = np.vstack([export.initial_row[None], export.table, export.rest_row[None]])
+    M = frozen_loops(export, rows, entries)
+    radius = np.full(rows.shape[0], math.inf)
+    finite = np.all(np.isfinite(M), axis=(1, 2))
+    if finite.any():
+        radius[finite] = np.max(np.abs(np.linalg.eigvals(M[finite])), axis=1)
+    worst_at = int(np.argmax(radius))
+    worst = float(radius[worst_at])
+    if worst >= 1.0:
+        if worst_at == 0:
+            where = "at the initial rest point"
+        elif worst_at == rows.shape[0] - 1:
+            where = "at the final rest point"
+        else:
+            where = f"at t = {(export.first + worst_at - 1) * export.sample_time:.6g} s"
+        raise ExportError(
+            f"sample time {export.sample_time:g} s is too long for this design: the sampled "
+            f"loop (zero-order hold, forward-Euler observer and integral"
+            f"{', delay' if export.delay else ''}) has a frozen-time "
+            f"eigenvalue of modulus {worst:.4g} {where} (all must stay inside the unit "
+            f"circle); choose a shorter --sample-time"
+        )
+    return worst
+
+
+# -- one tick as a program -----------------------------------------------------------------
+# An expression is a leaf ("row", column), ("y", i), ("var", name), ("const", name) or a
+# binary operation (op, left, right) with op in "+-*"; a statement is (target, expression)
+# where the target is a local "name" or a state "xd0".."xd3", "z" (assigned at the end, in
+# the order given, from the values before the tick), or ("clamp", name).
+
+def _sum(terms):
+    expr = terms[0]
+    for term in terms[1:]:
+        expr = ("+", expr, term)
+    return expr
+
+
+def _mul(a, b):
+    return ("*", a, b)
+
+
+def step_program(export: ControllerExport) -> tuple[list, list]:
+    """One tick of the law as (statements, state updates), in SampledLaw.tick's order.
+
+    Returns
+    -------
+    statements : list of (name, expression) or ("clamp", name)
+        Locals, the last one ``tau`` (the saturated command).
+    updates : list of (state, expression)
+        The next discrete states (``z``, ``xd0``..``xd3``), from this tick's values.
+    """
+    if export.firmware:
+        return _firmware_program(export)
+    col = {name: ("row", name) for name in export.columns}
+    statements: list = []
+    updates: list = []
+    if not export.output:
+        errors = []
+        for i, name in enumerate(STATE_SIGNALS):
+            statements.append((f"e{i}", ("-", ("y", i), col[REFERENCE_OF[name]])))
+            errors.append(("var", f"e{i}"))
+        r_error = ("var", "e0")
+    else:
+        innovations = []
+        for i, name in enumerate(export.measured):
+            j = STATE_SIGNALS.index(name)
+            statements.append((f"y_error{i}", ("-", ("y", i), col[REFERENCE_OF[name]])))
+            statements.append((f"innovation{i}", ("-", ("var", f"y_error{i}"),
+                                                  ("var", f"xd{j}"))))
+            innovations.append(("var", f"innovation{i}"))
+        r_error = ("var", f"y_error{export.measured.index('r')}") if (
+            "r" in export.measured) else None
+        errors = [("var", f"xd{j}") for j in range(4)]
+    terms = [_mul(col[f"k{i + 1}"], errors[i]) for i in range(4)]
+    if export.integral:
+        terms.append(_mul(col["k_I"], ("var", "z")))
+    statements.append(("correction", _sum(terms)))
+    statements.append(("tau", ("-", col["tau_ref"], ("var", "correction"))))
+    if export.tau_max is not None:
+        statements.append(("clamp", "tau"))
+    if export.integral:
+        updates.append(("z", ("+", ("var", "z"), _mul(("const", "TS"), r_error))))
+    if export.output:
+        statements.append(("du", ("-", ("var", "tau"), col["tau_ref"])))
+        suffixes = [""] if len(export.measured) == 1 else [f"_{m}" for m in export.measured]
+
+        def gain_terms(i):
+            return [_mul(col[f"h{i}{s}"], innov) for s, innov in
+                    zip(suffixes, innovations, strict=True)]
+
+        xd = [("var", f"xd{j}") for j in range(4)]
+        rates = [
+            [xd[1], *gain_terms(1)],
+            [_mul(col["a21"], xd[0]), _mul(col["a23"], xd[2]), _mul(col["a24"], xd[3]),
+             *gain_terms(2)],
+            [xd[3], *gain_terms(3)],
+            [_mul(col["a41"], xd[0]), _mul(col["a42"], xd[1]), _mul(col["a43"], xd[2]),
+             _mul(col["a44"], xd[3]), _mul(col["b4"], ("var", "du")), *gain_terms(4)],
+        ]
+        for j, terms in enumerate(rates):
+            statements.append((f"rate{j}", _sum(terms)))
+        for j in range(4):
+            updates.append((f"xd{j}", ("+", xd[j], _mul(("const", "TS"), ("var", f"rate{j}")))))
+    return statements, updates
+
+
+def _firmware_program(export: ControllerExport) -> tuple[list, list]:
+    """One tick of :meth:`bbtool.loops.sampled.SampledLaw.step` as (statements, updates).
+
+    Besides the statements of :func:`step_program`: ``("fill", None)`` fills every slot
+    of the delay line with this sample's entries at the first call (before the first
+    measurement reaches the law it sees that measurement), ``("quantize", "tau")`` rounds
+    the command to the actuator's resolution (ties to even).  The delay line's slots are
+    the states ``dl<slot>_<entry>`` (oldest first); the law reads slot 0 and the line
+    shifts by one at each sample.
+    """
+    from ..design.rig_observer import MEASURED_SIGNALS
+
+    col = {name: ("row", name) for name in export.columns}
+    statements: list = []
+    updates: list = []
+    signals = STATE_SIGNALS if not export.output else export.measured
+    current = []  # this sample's entries, in the order of a delay slot
+    for i, name in enumerate(signals):
+        statements.append((f"v{i}", ("-", ("y", i), col[REFERENCE_OF[name]])))
+        current.append(("var", f"v{i}"))
+    current += [("var", f"xd{MEASURED_SIGNALS[name]}") for name in export.observed]
+    width, n = len(current), export.delay
+    if n:
+        statements.append(("fill", None))
+        delayed = [("var", f"dl0_{j}") for j in range(width)]
+    else:
+        delayed = current
+    deviation = {name: delayed[i] for i, name in enumerate(signals)}
+    if export.output:
+        errors = [("var", f"xd{j}") for j in range(4)]
+    else:
+        errors = [deviation[name] for name in STATE_SIGNALS]
+    terms = [_mul(col[f"k{i + 1}"], errors[i]) for i in range(4)]
+    if export.integral:
+        terms.append(_mul(col["k_I"], ("var", "z")))
+    if export.disturbance:
+        terms.append(("var", "xd4"))  # the estimated disturbance, fed forward
+    statements.append(("correction", _sum(terms)))
+    statements.append(("tau", ("-", col["tau_ref"], ("var", "correction"))))
+    if export.tau_resolution > 0.0:
+        statements.append(("quantize", "tau"))
+    if export.tau_max is not None:
+        statements.append(("clamp", "tau"))
+    if export.observed:
+        innovations = []
+        for j, name in enumerate(export.observed):
+            statements.append((f"innovation{j}", ("-", deviation[name],
+                                                  delayed[len(signals) + j])))
+            innovations.append(("var", f"innovation{j}"))
+        du = ("-", ("var", "tau"), col["tau_ref"])
+        statements.append(("du", ("+", du, ("var", "xd4")) if export.disturbance else du))
+
+        def gain_terms(i):
+            return [_mul(col[f"h{i}_{name}"], nu)
+                    for name, nu in zip(export.observed, innovations, strict=True)]
+
+        xd = [("var", f"xd{j}") for j in range(export.observer_states)]
+        rates = [
+            [xd[1], *gain_terms(1)],
+            [_mul(col["a21"], xd[0]), _mul(col["a23"], xd[2]), _mul(col["a24"], xd[3]),
+             *gain_terms(2)],
+            [xd[3], *gain_terms(3)],
+            [_mul(col["a41"], xd[0]), _mul(col["a42"], xd[1]), _mul(col["a43"], xd[2]),
+             _mul(col["a44"], xd[3]), _mul(col["b4"], ("var", "du")), *gain_terms(4)],
+        ]
+        if export.disturbance:
+            rates.append(gain_terms(5))  # d' = 0 plus the correction
+        for j, terms in enumerate(rates):
+            statements.append((f"rate{j}", _sum(terms)))
+        for j in range(len(rates)):
+            updates.append((f"xd{j}", ("+", xd[j], _mul(("const", "TS"), ("var", f"rate{j}")))))
+    if export.integral:  # forward Euler on r_{k-N} - r*(t_{k-N})
+        updates.append(("z", ("+", ("var", "z"), _mul(("const", "TS"), deviation["r"]))))
+    for slot in range(n):
+        for j in range(width):
+            source = ("var", f"dl{slot + 1}_{j}") if slot + 1 < n else current[j]
+            updates.append((f"dl{slot}_{j}", source))
+    return statements, updates
+
+
+def _count(expr) -> int:
+    if expr[0] in "+-*":
+        return 1 + _count(expr[1]) + _count(expr[2])
+    return 0
+
+
+def step_flops(export: ControllerExport) -> tuple[int, int]:
+    """(floating-point operations, floating-point comparisons) of one ``bb_step`` in the
+    worst case: the law, the saturation and, in the polynomial form, the evaluation of
+    the row (t = k Ts; per table x, u and Horner's rule on each column; the comparisons
+    with its edges)."""
+    statements, updates = step_program(export)
+    flops = sum(_count(e) for target, e in statements + updates
+                if target not in ("clamp", "fill", "quantize"))
+    comparisons = 2 if export.tau_max is not None else 0
+    if any(target == "quantize" for target, _ in statements):
+        flops += 3  # a division, a rounding to an integer, a product
+    if export.form == "polynomial":
+        flops += 1
+        for table in export.polynomials:
+            flops += 3 + 2 * table.degree * len(table.columns)
+            comparisons += (1 if table.before is not None else 0) + table.edges.size - 1
+    return flops, comparisons
+
+
+# -- C -----------------------------------------------------------------------------------
+def _literal(value: float, single: bool) -> str:
+    if not math.isfinite(float(value)):
+        raise ExportError(f"a table entry is not finite ({value!r}); nothing to export")
+    if single:
+        text = f"{float(np.float32(value)):.9g}"
+    else:
+        text = repr(float(value))
+    if not any(c in text for c in ".eE"):
+        text += ".0"
+    return text + ("f" if single else "")
+
+
+def _render(expr, export: ControllerExport, parent: str = "", right: bool = False) -> str:
+    kind = expr[0]
+    if kind == "row":
+        return f"row[BB_{expr[1].upper()}]"
+    if kind == "y":
+        return f"y[{expr[1]}]"
+    if kind == "var":
+        name = expr[1]
+        if name.startswith("xd") or name == "z":
+            return f"s->{name[:2]}[{name[2]}]" if name.startswith("xd") else "s->z"
+        if name.startswith("dl"):  # a slot of the delay line
+            slot, entry = name[2:].split("_")
+            return f"s->line[{slot}][{entry}]"
+        return name
+    if kind == "const":
+        return f"BB_{expr[1]}"
+    text = (f"{_render(expr[1], export, kind)} {kind} "
+            f"{_render(expr[2], export, kind, right=True)}")
+    needs = (kind in "+-" and parent == "*") or (kind in "+-" and parent in "+-" and right)
+    return f"({text})" if needs else text
+
+
+def c_source(export: ControllerExport, *, single: bool = False) -> tuple[str, str]:
+    """The C99 pair (header, source) of an export; ``single``: float instead of double."""
+    real = "float" if single else "double"
+    precision = "single (float)" if single else "double"
+    polynomial = export.form == "polynomial"
+    form_text = "piecewise polynomials of t" if polynomial else "tables at Ts"
+    flops, comparisons = step_flops(export)
+    m = len(export.columns)
+    rows = max(export.table.shape[0], 1)
+    words = 1 + export.observer_states + (1 if export.integral else 0)
+    words += export.delay * export.delay_width + (1 if export.firmware else 0)
+    y_text = ", ".join(export.measured)
+    statements, updates = step_program(export)
+    quantizes = any(target == "quantize" for target, _ in statements)
+    firmware_text = _firmware_header_text(export)
+    header = f"""/* {C_HEADER}: the sampled-data controller of bbtool, exported by 'bbtool export'.
+ *
+ * {export.description}
+ * Precision: {precision}; nominal and gains as {form_text}.
+ * Call bb_step once per sample, at t_k = k Ts from k = 0.
+ */
+#ifndef BBTOOL_CONTROLLER_H
+#define BBTOOL_CONTROLLER_H
+
+#include <stddef.h>
+
+/* Sample time Ts [s] and samples of the maneuver (after them: the final rest point). */
+#define BB_SAMPLE_TIME {_literal(export.sample_time, False)}
+#define BB_SAMPLES {export.ticks}UL
+/* Entries of y, in this order: {y_text} [SI units: m, m/s, rad, rad/s]. */
+#define BB_MEASUREMENTS {len(export.measured)}
+{firmware_text}/* A context fits in BB_CONTEXT_DOUBLES doubles (a static buffer of that many
+ * doubles is suitably aligned); bb_controller_size() gives its exact size in bytes. */
+#define BB_CONTEXT_DOUBLES {words + 1}
+
+typedef {real} bb_real;
+
+/* Size [bytes] of a controller context. */
+size_t bb_controller_size(void);
+/* Start a controller at sample 0 (the observer's initial estimate, integral 0). */
+void bb_init(void *c);
+/* One sample: y = the measurements of this sample; returns the torque command [N m],
+ * saturated, to hold until the next sample. */
+bb_real bb_step(void *c, const bb_real *y);
+
+#endif
+"""
+    lines = [
+        f"/* {C_SOURCE}: tables and law of the controller of {C_HEADER} (C99, no dynamic",
+        " * memory, no mutable global).  Generated by 'bbtool export'; do not edit. */",
+        f'#include "{C_HEADER}"',
+        *(["#include <math.h>"] if quantizes else []),
+        "",
+        f"#define BB_TS {_literal(export.sample_time, single)}",
+    ]
+    if quantizes:
+        lines.append(f"#define BB_TAU_RESOLUTION {_literal(export.tau_resolution, single)}")
+    if export.tau_max is not None:
+        lines.append(f"#define BB_TAU_MAX {_literal(export.tau_max, single)}")
+    lines.append(f"#define BB_COLUMNS {m}")
+    if not polynomial:
+        lines += [
+            f"#define BB_FIRST {export.first}UL  /* samples that read bb_initial */",
+            f"#define BB_ROWS {rows}UL  /* then one row of bb_table each */",
+        ]
+    lines += [
+        "",
+        "/* The columns of a row. */",
+        "enum {",
+        *[f"    BB_{name.upper()} = {i}," for i, name in enumerate(export.columns)],
+        "    BB_COLUMN_COUNT",
+        "};",
+        "",
+        "struct bb_controller {",
+        "    unsigned long k;  /* the sample (counted up to the rest row) */",
+    ]
+    if export.observer_states:
+        lines.append(f"    bb_real xd[{export.observer_states}];  /* observer estimate minus "
+                     "the nominal" + (", then d_hat [N m]" if export.disturbance else "")
+                     + " */")
+    if export.integral:
+        lines.append("    bb_real z;  /* integral of r - r* [m s] */")
+    if export.delay:
+        lines.append(f"    bb_real line[{export.delay}][{export.delay_width}];  /* delay line, "
+                     "oldest first: y - y*, then C xd, of the last samples */")
+    if export.firmware:
+        lines.append("    int primed;  /* the delay line holds measurements */")
+    lines += [
+        "};",
+        "",
+        "typedef char bb_context_fits[(sizeof(struct bb_controller) <= "
+        "BB_CONTEXT_DOUBLES * sizeof(double)) ? 1 : -1];",
+        "",
+        f"static const bb_real bb_rest[BB_COLUMNS] = {{{_row_text(export.rest_row, single)}}};",
+        "",
+        *_row_lookup(export, single),
+        "size_t bb_controller_size(void)",
+        "{",
+        "    return sizeof(struct bb_controller);",
+        "}",
+        "",
+        "void bb_init(void *c)",
+        "{",
+        "    struct bb_controller *s = (struct bb_controller *)c;",
+        "    s->k = 0UL;",
+    ]
+    if export.observer_states:
+        lines += [f"    s->xd[{j}] = {_literal(v, single)};"
+                  for j, v in enumerate(export.initial_estimate)]
+    if export.integral:
+        lines.append(f"    s->z = {_literal(0.0, single)};")
+    if export.delay:
+        lines += [f"    s->line[{i}][{j}] = {_literal(0.0, single)};"
+                  for i in range(export.delay) for j in range(export.delay_width)]
+    if export.firmware:
+        lines.append("    s->primed = 0;")
+    lines += [
+        "}",
+        "",
+        f"/* {flops} floating-point operations and {comparisons} comparisons per call. */",
+        "bb_real bb_step(void *c, const bb_real *y)",
+        "{",
+        "    struct bb_controller *s = (struct bb_controller *)c;",
+        *(["    bb_real buffer[BB_COLUMNS];", "    const bb_real *row = bb_row(s->k, buffer);"]
+          if polynomial else ["    const bb_real *row = bb_row(s->k);"]),
+    ]
+    for target, expr in statements:
+        if target == "fill":
+            lines += ["    if (!s->primed) {  /* the first sample: the law sees it N times */",
+                      "        int slot;",
+                      f"        for (slot = 0; slot < {export.delay}; slot++) {{"]
+            for j, entry in enumerate(_delay_entries(export, _Names())):
+                lines.append(f"            s->line[slot][{j}] = {_render(entry, export)};")
+            lines += ["        }", "        s->primed = 1;", "    }"]
+        elif target == "quantize":
+            rint = "rintf" if single else "rint"
+            lines.append(f"    {expr} = BB_TAU_RESOLUTION * {rint}({expr} / BB_TAU_RESOLUTION);"
+                         "  /* ties to even */")
+        elif target == "clamp":
+            lines += [
+                f"    if ({expr} > BB_TAU_MAX) {{",
+                f"        {expr} = BB_TAU_MAX;",
+                f"    }} else if ({expr} < -BB_TAU_MAX) {{",
+                f"        {expr} = -BB_TAU_MAX;",
+                "    }",
+            ]
+        else:
+            lines.append(f"    bb_real {target} = {_render(expr, export)};")
+    # the next states, from this sample's values: compute all, then store
+    for target, expr in updates:
+        lines.append(f"    bb_real next_{target} = {_render(expr, export)};")
+    for target, _ in updates:
+        lines.append(f"    {_render(('var', target), export)} = next_{target};")
+    lines += [
+        f"    if (s->k < {'BB_SAMPLES' if polynomial else 'BB_FIRST + BB_ROWS'}) {{",
+        "        s->k++;",
+        "    }",
+        "    return tau;",
+        "}",
+        "",
+    ]
+    return header, "\n".join(lines)
+
+
+class _Names(dict):
+    """The variables of a step by name (``_delay_entries`` on expressions)."""
+
+    def __missing__(self, name):
+        return ("var", name)
+
+
+def _firmware_header_text(export: ControllerExport) -> str:
+    """The header's lines on the firmware loop: the delay, the actuator's quantization
+    and what the sensor code must do before bb_step."""
+    if not export.firmware:
+        return ""
+    lines = [f"/* Delay: the command of sample k is computed from the y of sample k - "
+             f"{export.delay} (held at the first). */",
+             f"#define BB_DELAY {export.delay}"]
+    if export.tau_resolution > 0.0:
+        lines.append("/* bb_step rounds the command to the actuator's resolution (ties to "
+                     "even) before\n * the saturation, as the observer assumes. */")
+    lines.append("/* y holds the sensor's values as read: the encoder's quantization of theta "
+                 "is the\n * sensor's, not applied here. */")
+    return "\n".join(lines) + "\n"
+
+
+def _row_lookup(export: ControllerExport, single: bool) -> list:
+    """The constants of the rows and ``bb_row``: tables at Ts or piecewise polynomials."""
+    if export.form == "polynomial":
+        lines = []
+        for number, table in enumerate(export.polynomials):
+            lines += _polynomial_c(table, number, export, single)
+        return lines + [
+            "static const bb_real *bb_row(unsigned long k, bb_real *buffer)",
+            "{",
+            "    bb_real t;",
+            "    if (k >= BB_SAMPLES) {",
+            "        return bb_rest;",
+            "    }",
+            "    t = (bb_real)k * BB_TS;",
+            *[f"    bb_polynomial{n}(t, buffer);" for n in range(len(export.polynomials))],
+            "    return buffer;",
+            "}",
+            "",
+        ]
+    table = export.table if export.table.shape[0] else export.rest_row[None]
+    return [
+        "static const bb_real bb_initial[BB_COLUMNS] = "
+        f"{{{_row_text(export.initial_row, single)}}};",
+        "static const bb_real bb_table[BB_ROWS][BB_COLUMNS] = {",
+        *[f"    {{{_row_text(r, single)}}}," for r in table],
+        "};",
+        "",
+        "static const bb_real *bb_row(unsigned long k)",
+        "{",
+        "    if (k < BB_FIRST) {",
+        "        return bb_initial;",
+        "    }",
+        "    if (k - BB_FIRST < BB_ROWS) {" if export.table.shape[0] else "    if (0) {",
+        "        return bb_table[k - BB_FIRST];",
+        "    }",
+        "    return bb_rest;",
+        "}",
+        "",
+    ]
+
+
+def _polynomial_c(table: PolynomialTable, number: int, export: ControllerExport,
+                  single: bool) -> list:
+    """A C function ``bb_polynomial<number>(t, row)`` filling the table's columns."""
+    def reals(values):
+        return ", ".join(_literal(v, single) for v in values)
+
+    m, segments = len(table.columns), table.pieces.size
+    pieces = table.coefficients
+    lines = [
+        f"/* {', '.join(table.columns)}: {pieces.shape[0]} pieces of degree {table.degree} */",
+        f"static const bb_real bb_coefficients{number}[{pieces.shape[0]}]"
+        f"[{table.degree + 1}][{m}] = {{",
+    ]
+    for piece in pieces:
+        lines.append("    {" + ", ".join("{" + reals(d) + "}" for d in piece) + "},")
+    lines += [
+        "};",
+        f"static const bb_real bb_edges{number}[{table.edges.size}] = {{{reals(table.edges)}}};",
+        f"static const bb_real bb_scales{number}[{segments}] = {{{reals(table.scales)}}};",
+        f"static const int bb_pieces{number}[{segments}] = "
+        f"{{{', '.join(str(int(v)) for v in table.pieces)}}};",
+        f"static const int bb_first{number}[{segments}] = "
+        f"{{{', '.join(str(int(v)) for v in table.first)}}};",
+        f"static const bb_real bb_after{number}[{m}] = {{{reals(table.after)}}};",
+    ]
+    if table.before is not None:
+        lines.append(f"static const bb_real bb_before{number}[{m}] = {{{reals(table.before)}}};")
+    index = ", ".join(f"BB_{c.upper()}" for c in table.columns)
+    lines += [
+        f"static const int bb_columns{number}[{m}] = {{{index}}};",
+        "",
+        f"static void bb_polynomial{number}(bb_real t, bb_real *row)",
+        "{",
+        "    const bb_real (*piece)[" + str(m) + "];",
+        "    const bb_real *constant = 0;",
+        "    long segment = 0, j;",
+        "    bb_real x, u;",
+        "    int i, d;",
+    ]
+    if table.before is not None:
+        lines += [f"    if (t < bb_edges{number}[0]) {{",
+                  f"        constant = bb_before{number};",
+                  "    } else"]
+    lines += [
+        f"    if (t > bb_edges{number}[{table.edges.size - 1}]) {{",
+        f"        constant = bb_after{number};",
+        "    }",
+        "    if (constant) {",
+        f"        for (i = 0; i < {m}; i++) {{",
+        f"            row[bb_columns{number}[i]] = constant[i];",
+        "        }",
+        "        return;",
+        "    }",
+        f"    while (segment < {segments - 1} && bb_edges{number}[segment + 1] <= t) {{",
+        "        segment++;",
+        "    }",
+        f"    x = (t - bb_edges{number}[segment]) * bb_scales{number}[segment];",
+        "    j = (long)x;",
+        "    if (j < 0) {",
+        "        j = 0;",
+        f"    }} else if (j > bb_pieces{number}[segment] - 1) {{",
+        f"        j = bb_pieces{number}[segment] - 1;",
+        "    }",
+        "    u = x - (bb_real)j;",
+        f"    piece = bb_coefficients{number}[bb_first{number}[segment] + j];",
+        f"    for (i = 0; i < {m}; i++) {{",
+        f"        bb_real value = piece[{table.degree}][i];",
+        f"        for (d = {table.degree - 1}; d >= 0; d--) {{",
+        "            value = value * u + piece[d][i];",
+        "        }",
+        f"        row[bb_columns{number}[i]] = value;",
+        "    }",
+        "}",
+        "",
+    ]
+    return lines
+
+
+def _row_text(row, single: bool) -> str:
+    return ", ".join(_literal(v, single) for v in row)
+
+
+# -- the Python reference of the exported code ------------------------------------------------
+class ReferenceController:
+    """The exported controller interpreted in numpy: :func:`step_program` on the tables.
+
+    ``dtype`` float64 gives the Python sampled controller bit for bit; float32 gives the
+    ``--float32`` C code (every operation rounded to single precision, as C does on an
+    IEEE-754 target without fused multiply-adds).  :meth:`step` is ``bb_step``.
+    """
+
+    def __init__(self, export: ControllerExport, dtype=np.float64) -> None:
+        self.export = export
+        self.dtype = np.dtype(dtype).type
+        self.single = self.dtype is np.float32
+        cast = self.dtype if self.single else float
+        self._cast = cast
+        self._initial = [cast(v) for v in export.initial_row]
+        self._rest = [cast(v) for v in export.rest_row]
+        self._table = [[cast(v) for v in r] for r in export.table]
+        self._index = {name: i for i, name in enumerate(export.columns)}
+        self._ts = cast(export.sample_time)
+        self._limit = None if export.tau_max is None else cast(export.tau_max)
+        self.statements, self.updates = step_program(export)
+        self.reset()
+
+    def reset(self) -> None:
+        """``bb_init``."""
+        self.k = 0
+        self.state = {f"xd{j}": self._cast(v) for j, v in enumerate(self.export.initial_estimate)}
+        if self.export.integral:
+            self.state["z"] = self._cast(0.0)
+        self.primed = False  # the delay line holds measurements
+        if self.export.firmware:
+            self._resolution = self._cast(self.export.tau_resolution)
+            self.state.update({f"dl{i}_{j}": self._cast(0.0) for i in range(self.export.delay)
+                               for j in range(self.export.delay_width)})
+
+    def _row(self):
+        e = self.export
+        if e.form == "polynomial":
+            if self.k >= e.ticks:
+                return self._rest
+            t = self._cast(self.k) * self._ts
+            row = {}
+            for table in e.polynomials:
+                row.update(zip(table.columns, table.evaluate(t, self._cast), strict=True))
+            return [row[name] for name in e.columns]
+        if self.k < e.first:
+            return self._initial
+        if self.k - e.first < len(self._table):
+            return self._table[self.k - e.first]
+        return self._rest
+
+    def step(self, y) -> float:
+        """``bb_step``: the saturated command [N m] for the measurements y."""
+        row = self._row()
+        y = [self._cast(v) for v in y]
+        local = dict(self.state)
+
+        def value(expr):
+            kind = expr[0]
+            if kind == "row":
+                return row[self._index[expr[1]]]
+            if kind == "y":
+                return y[expr[1]]
+            if kind == "var":
+                return local[expr[1]]
+            if kind == "const":
+                return self._ts
+            a, b = value(expr[1]), value(expr[2])
+            return a + b if kind == "+" else a - b if kind == "-" else a * b
+
+        for target, expr in self.statements:
+            if target == "fill":
+                if not self.primed:
+                    entries = _delay_entries(self.export, local)
+                    for i in range(self.export.delay):
+                        for j, v in enumerate(entries):
+                            local[f"dl{i}_{j}"] = v
+                    self.primed = True
+            elif target == "quantize":
+                local[expr] = self._resolution * self.dtype(np.round(local[expr]
+                                                                    / self._resolution))
+            elif target == "clamp":
+                tau = local[expr]
+                if tau > self._limit:
+                    local[expr] = self._limit
+                elif tau < -self._limit:
+                    local[expr] = -self._limit
+            else:
+                local[target] = value(expr)
+        nxt = {target: value(expr) for target, expr in self.updates}
+        self.state.update(nxt)
+        last = self.export.ticks if self.export.form == "polynomial" else (
+            self.export.first + len(self._table))
+        if self.k < last:
+            self.k += 1
+        return float(local["tau"])
+
+
+def _delay_entries(export: ControllerExport, local: dict) -> list:
+    """This sample's entries of a delay slot (the deviations v, then C x_hat_delta)."""
+    from ..design.rig_observer import MEASURED_SIGNALS
+
+    signals = len(STATE_SIGNALS) if not export.output else len(export.measured)
+    return ([local[f"v{i}"] for i in range(signals)]
+            + [local[f"xd{MEASURED_SIGNALS[name]}"] for name in export.observed])
+
+
+# -- the closed loop on bbtool's plant ------------------------------------------------------
+def measurement(export: ControllerExport, x, noise: float, angle_noise: float = 0.0,
+                angle_resolution: float = 0.0) -> list:
+    """y of a sample: the plant state x (r + noise; theta + angle noise, rounded to the
+    encoder's ``angle_resolution`` [rad] as the rig's sensor does) in the order of
+    ``export.measured``."""
+    from ..design.rig_observer import quantize
+
+    theta = float(quantize(float(x[2]) + angle_noise, angle_resolution))
+    values = {"r": float(x[0]) + noise, "r_dot": float(x[1]), "theta": theta,
+              "theta_dot": float(x[3])}
+    return [values[name] for name in export.measured]
+
+
+def closed_loop(scenario, export: ControllerExport, controller, *, extra_samples: int = 0):
+    """Run ``controller`` (``reset()``, ``step(y)``) on the plant of a scenario's rig, as
+    :func:`bbtool.loops.sampled.simulate_sampled` runs the Python sampled controller: RK4 on
+    1 ms substeps under the held command plus the rig's disturbance, r measured with the
+    rig's noise.
+
+    Returns a dict: ``t`` the samples [s], ``y`` the measurements, ``tau`` the commands
+    [N m], ``x`` the plant state at the samples (shape (samples, 4)), ``x_end`` the state
+    at t_end, ``diverged`` (bool).  ``extra_samples`` more samples after t_end (every Ts)
+    exercise the rest row.
+    """
+    from ..loops.rig import Rig
+    from ..loops.sampled import held_torque_step, sampled_criterion, sampled_inputs, substep_count
+
+    rig = scenario.rig or Rig()
+    plant = rig.plant(scenario.plant)
+    criterion = sampled_criterion(scenario)
+    input_times, U = sampled_inputs(rig, scenario.t_end, 0)  # r noise, tau_dist[, theta noise]
+    ts, t_end = export.sample_time, float(scenario.t_end)
+    times = tick_times(ts, t_end).tolist()
+    times += [t_end + j * ts for j in range(extra_samples + 1)]  # + the horizon's end
+    x = np.array(scenario.plant_x0, dtype=float)
+    substeps = substep_count(ts)
+    controller.reset()
+    out = {"t": [], "y": [], "tau": [], "x": []}
+    diverged, x_end = False, None
+    for k in range(len(times) - 1):
+        t, t_next = times[k], times[k + 1]
+        noise = _joined(input_times, U[0], t)
+        angle_noise = _joined(input_times, U[2], t) if U.shape[0] > 2 else 0.0
+        y = measurement(export, x, noise, angle_noise, rig.angle_resolution)
+        tau = float(controller.step(y))
+        out["t"].append(t)
+        out["y"].append(y)
+        out["tau"].append(tau)
+        out["x"].append(x.copy())
+        h = (t_next - t) / substeps
+        for j in range(substeps):
+            d = _joined(input_times, U[1], t + j * h + 0.5 * h)
+            x = held_torque_step(x, tau + d, h, plant)
+            if not criterion.inside(x):
+                diverged = True
+                break
+        if diverged:
+            break
+        if k == export.ticks - 1:
+            x_end = x.copy()
+    result = {key: np.array(value) for key, value in out.items()}
+    result["x_end"], result["diverged"] = x_end, diverged
+    return result
+
+
+def _joined(grid: np.ndarray, values: np.ndarray, t: float) -> float:
+    """An input at t joined linearly between its samples in the operations of
+    :func:`bbtool.loops.sampled.simulate_sampled_batch` (lo + w (hi - lo); lo, hi or their mean
+    at w = 0, 1, 1/2), so that a run with the actuator's or the encoder's rounding takes
+    the same rounding steps as ``simulate --sample-time``."""
+    cell = min(max(int(np.searchsorted(grid, t, side="right")) - 1, 0), grid.size - 2)
+    lo, hi = float(values[cell]), float(values[cell + 1])
+    w = float((t - grid[cell]) / (grid[cell + 1] - grid[cell]))
+    if w == 0.0:
+        return lo
+    if w == 1.0:
+        return hi
+    return (lo + hi) * 0.5 if w == 0.5 else (hi - lo) * w + lo
+
+
+def float32_effect(scenario, export: ControllerExport) -> dict:
+    """What single precision changes on the closed loop of the scenario: the largest
+    torque difference [N m] between the float32 and double controllers over the
+    maneuver, the largest |r32 - r64| [m] and the final tracking error of each [m] (None
+    for a run that diverged)."""
+    runs = {}
+    for name, dtype in (("double", np.float64), ("single", np.float32)):
+        runs[name] = closed_loop(scenario, export, ReferenceController(export, dtype))
+    n = min(runs["double"]["tau"].size, runs["single"]["tau"].size)
+    r_final = float(scenario.nominal().outputs(float(scenario.t_end))[0])
+    return {
+        "max_abs_tau_difference": float(np.max(np.abs(
+            runs["single"]["tau"][:n] - runs["double"]["tau"][:n]))),
+        "max_abs_r_difference": float(np.max(np.abs(
+            runs["single"]["x"][:n, 0] - runs["double"]["x"][:n, 0]))),
+        "final_r_error_double": _final_error(runs["double"], r_final),
+        "final_r_error_single": _final_error(runs["single"], r_final),
+        "diverged_single": bool(runs["single"]["diverged"]),
+    }
+
+
+def _final_error(run, r_final: float) -> float | None:
+    """r(t_end) - r* [m], None for a run that diverged."""
+    if run["x_end"] is None:
+        return None
+    return float(run["x_end"][0] - r_final)
+
+
+#: The largest torque difference, relative to max |tau|, that the polynomial form may
+#: have from the tables (the exact law) over the closed loop for ``form="auto"``.
+POLYNOMIAL_TOLERANCE = 1e-12
+
+FORMS = ("auto", "table", "polynomial")
+
+
+def polynomial_alternative(scenario, export: ControllerExport) -> dict:
+    """The two forms measured on the scenario's closed loop (:func:`closed_loop`).
+
+    The tables hold the values of the Python sampled controller; the polynomial form
+    evaluates the gains' own piecewise polynomials (the same numbers up to rounding) and
+    the nominal's verified table (:attr:`NominalTrajectory.schedule`, within 1e-11 of each
+    signal's range of the exact formulas the controller evaluates).  Returns
+    ``table_bytes``, ``polynomial_bytes`` (double precision), ``max_abs_tau_difference``
+    [N m], ``relative_tau_difference`` (to max |tau|) and ``max_abs_r_difference`` [m] of
+    the polynomial form's run from the tables' run, and whether that run ``diverged``.
+    """
+    table = dataclasses.replace(export, form="table")
+    exact = closed_loop(scenario, table, ReferenceController(table))
+    if not export.polynomials:  # the firmware's observer gains exist at the ticks only
+        return {"table_bytes": table.table_bytes(), "polynomial_bytes": None,
+                "max_abs_tau_difference": None, "relative_tau_difference": None,
+                "max_abs_r_difference": None, "diverged": bool(exact["diverged"])}
+    poly = dataclasses.replace(export, form="polynomial")
+    approximate = closed_loop(scenario, poly, ReferenceController(poly))
+    n = min(exact["tau"].size, approximate["tau"].size)
+    difference = float(np.max(np.abs(approximate["tau"][:n] - exact["tau"][:n])))
+    return {
+        "table_bytes": table.table_bytes(),
+        "polynomial_bytes": poly.polynomial_bytes(),
+        "max_abs_tau_difference": difference,
+        "relative_tau_difference": difference / max(float(np.max(np.abs(exact["tau"]))), 1e-300),
+        "max_abs_r_difference": float(np.max(np.abs(
+            approximate["x"][:n, 0] - exact["x"][:n, 0]))),
+        "diverged": bool(exact["diverged"]),
+    }
+
+
+def choose_form(scenario, export: ControllerExport, form: str = "auto",
+                measured: dict | None = None) -> ControllerExport:
+    """The export in ``form``; "auto" takes the piecewise polynomials when they take fewer
+    bytes and their torque stays within :data:`POLYNOMIAL_TOLERANCE` (relative) of the
+    tables' over the scenario's closed loop (``measured``: :func:`polynomial_alternative`),
+    else the tables at Ts."""
+    if form not in FORMS:
+        raise ExportError(f"form must be one of {', '.join(FORMS)}, got {form!r}")
+    if not export.polynomials:
+        if form == "polynomial":
+            raise ExportError(
+                "this controller has no polynomial form: the observer gains of the rig's "
+                "firmware exist at the ticks only; use --form table (or auto)"
+            )
+        form = "table"
+    if form == "auto":
+        measured = measured or polynomial_alternative(scenario, export)
+        smaller = measured["polynomial_bytes"] < measured["table_bytes"]
+        accurate = measured["relative_tau_difference"] <= POLYNOMIAL_TOLERANCE
+        form = "polynomial" if smaller and accurate else "table"
+    return dataclasses.replace(export, form=form)
+
+
+# -- JSON --------------------------------------------------------------------------------
+def export_json(scenario, export: ControllerExport, *, single: bool = False,
+                check_samples: int = 20) -> dict:
+    """The JSON export: the tables, the constants, the step's equations in words and the
+    measurements and commands of the scenario's closed loop (``check``: run ``bb_init``,
+    then ``bb_step`` on each ``y`` and compare with ``tau``; ``check_samples`` more
+    samples after the last one exercise the rest row)."""
+    dtype = np.float32 if single else np.float64
+
+    def values(array):
+        return [float(dtype(v)) for v in np.ravel(array)]
+
+    run = closed_loop(scenario, export, ReferenceController(export, dtype),
+                      extra_samples=check_samples)
+    flops, comparisons = step_flops(export)
+    return {
+        "format": JSON_FORMAT,
+        "version": JSON_VERSION,
+        "description": export.description,
+        "precision": "float32" if single else "float64",
+        "controller": export.controller,
+        "sample_time_s": export.sample_time,
+        "samples": export.ticks,
+        "measured": list(export.measured),
+        "delay_samples": export.delay,
+        "tau_resolution_Nm": export.tau_resolution,
+        "disturbance_observer": export.disturbance,
+        "observed": list(export.observed),
+        "integral": export.integral,
+        "tau_max_Nm": export.tau_max,
+        "columns": list(export.columns),
+        "first": export.first,
+        "initial_row": values(export.initial_row),
+        "initial_estimate": values(export.initial_estimate),
+        "table": [values(r) for r in export.table],
+        "rest_row": values(export.rest_row),
+        "form": export.form,
+        "row_rule": _row_rule(export),
+        "step": _step_text(export),
+        "flops_per_step": flops,
+        "comparisons_per_step": comparisons,
+        "check": {"y": [values(v) for v in run["y"]], "tau": values(run["tau"])},
+        **({"polynomials": [_polynomial_json(p, values) for p in export.polynomials]}
+           if export.form == "polynomial" else {}),
+    }
+
+
+def _row_rule(export: ControllerExport) -> str:
+    if export.form == "polynomial":
+        return ("sample k < samples reads, at t = k * sample_time_s, the columns of each "
+                "entry of polynomials (see its rule); sample k >= samples reads rest_row")
+    return ("sample k reads initial_row for k < first, table[k - first] while it lasts, "
+            "then rest_row (also after the last sample)")
+
+
+def _polynomial_json(table: PolynomialTable, values) -> dict:
+    return {
+        "columns": list(table.columns),
+        "rule": "before if t < edges[0] (when given), after if t > edges[-1]; else the "
+        "segment s (the last with edges[s] <= t), x = (t - edges[s]) * scales[s], "
+        "j = trunc(x) clamped to [0, pieces[s] - 1], u = x - j, and column c = "
+        "sum_d coefficients[first[s] + j][d][c] u^d by Horner's rule",
+        "edges": values(table.edges),
+        "scales": values(table.scales),
+        "pieces": [int(v) for v in table.pieces],
+        "first": [int(v) for v in table.first],
+        "degree": table.degree,
+        "coefficients": [[values(d) for d in piece] for piece in table.coefficients],
+        "before": None if table.before is None else values(table.before),
+        "after": values(table.after),
+    }
+
+
+def _step_text(export: ControllerExport) -> list:
+    """The step program in words (C syntax on named columns), for a port."""
+    statements, updates = step_program(export)
+
+    def text(expr):
+        kind = expr[0]
+        if kind == "row":
+            return expr[1]
+        if kind == "y":
+            return f"y[{expr[1]}]"
+        if kind == "const":
+            return "sample_time_s"
+        if kind == "var":
+            return expr[1]
+        left, right = text(expr[1]), text(expr[2])
+        if expr[2][0] in ("+", "-"):
+            right = f"({right})"
+        if kind == "*" and expr[1][0] in ("+", "-"):
+            left = f"({left})"
+        return f"{left} {kind} {right}"
+
+    lines = []
+    for target, expr in statements:
+        if target == "fill":
+            lines.append("at the first sample only: every slot of the delay line = "
+                         "this sample's (v..., C xd...)")
+        elif target == "quantize":
+            lines.append(f"{expr} = tau_resolution_Nm * round_half_even({expr} / "
+                         "tau_resolution_Nm)")
+        elif target == "clamp":
+            lines.append(f"{expr} = min(max({expr}, -tau_max_Nm), tau_max_Nm)")
+        else:
+            lines.append(f"{target} = {text(expr)}")
+    lines += [f"next {target} = {text(expr)}" for target, expr in updates]
+    lines.append("return tau")
+    n = export.observer_states
+    state = ([f"xd0..xd{n - 1}: the observer's estimate minus the nominal"
+              + (" (xd4: d_hat [N m])" if export.disturbance else "") + ", from initial_estimate"]
+             if n else []) + (
+        ["z: the integral of r - r* [m s], from 0"] if export.integral else []) + (
+        [f"dl<slot>_<entry>: the delay line, {export.delay} slots of {export.delay_width} "
+         "entries (oldest first)"] if export.delay else [])
+    return state + ["row: the columns of this sample's row"] + lines
+
+
+# -- what the command writes -------------------------------------------------------------
+def export_files(scenario, export: ControllerExport, *, fmt: str = "c",
+                 single: bool = False) -> dict:
+    """The files of ``bbtool export``: {file name: text} for ``fmt`` "c" (the header and
+    the source) or "json"."""
+    if fmt == "c":
+        header, source = c_source(export, single=single)
+        return {C_HEADER: header, C_SOURCE: source}
+    if fmt == "json":
+        from .io import to_json
+
+        return {JSON_FILE: to_json(export_json(scenario, export, single=single))}
+    raise ExportError(f"format must be c or json, got {fmt!r}")
+
+
+def export_summary(scenario, export: ControllerExport, measured: dict, *,
+                   single: bool = False) -> dict:
+    """The figures ``bbtool export`` prints: the form, the bytes of both forms and how
+    far the polynomials' torque is from the tables' (``measured``:
+    :func:`polynomial_alternative`), the worst-case operations of one step and, with
+    ``single``, :func:`float32_effect`."""
+    flops, comparisons = step_flops(export)
+    real = 4 if single else 8
+    table = dataclasses.replace(export, form="table")
+    summary = {
+        "description": export.description,
+        "precision": "float32" if single else "float64",
+        "form": export.form,
+        "sample_time_s": export.sample_time,
+        "samples": export.ticks,
+        "measured": list(export.measured),
+        "table_rows": int(export.table.shape[0]),
+        "table_columns": len(export.columns),
+        "table_bytes": table.table_bytes(real),
+        "polynomial_bytes": table.polynomial_bytes(real) if export.polynomials else None,
+        "polynomial_max_abs_tau_difference": measured["max_abs_tau_difference"],
+        "polynomial_relative_tau_difference": measured["relative_tau_difference"],
+        "polynomial_max_abs_r_difference": measured["max_abs_r_difference"],
+        "flops_per_step": flops,
+        "comparisons_per_step": comparisons,
+        "closed_loop_diverged": measured["diverged"],
+    }
+    if single:
+        summary["float32"] = float32_effect(scenario, export)
+    return summary

@@ -1,0 +1,446 @@
+"""The real rig: how the simulated plant and its surroundings differ from the design model.
+
+Every design of bbtool uses the model of section 2 with the parameters of ``[plant]``
+(:class:`bbtool.base.parameters.PlantParameters`).  A :class:`Rig` says how the *simulated*
+loop differs from that ideal:
+
+* ``actual``: the plant that is simulated (eq. (1)-(2) with other m, R, J, J_B, g);
+  the nominal and the gains stay those of the design plant;
+* ``tau_max``: the actuator saturates, |tau_sat| <= tau_max [N m];
+* ``noise_std``: the measured ball position is r + n(t) [m], n an exogenous input
+  ``r_noise``: independent Gaussian samples of standard deviation ``noise_std`` every
+  ``noise_dt`` seconds, joined linearly (the interpolation python-control applies to
+  the input array ``U`` of ``input_output_response``; a step-wise held noise would put
+  a discontinuity in the right-hand side every ``noise_dt`` seconds);
+* ``tau_dist``: a constant torque disturbance [N m] from ``tau_dist_time`` on, the
+  exogenous input ``tau_dist`` added to the actuator's output (sampled on the same
+  input grid, so its step is a ramp over one ``noise_dt`` interval).
+
+The loop of :func:`rig_loop` is an ordinary interconnection with the named inputs
+:data:`EXOGENOUS_INPUTS` and two blocks more than the ideal loop::
+
+    plant ──r──> sensor (r + r_noise) ──r_measured──> controller / observer
+    controller ──tau──> actuator (clip to ±tau_max, + tau_dist) ──tau_applied──> plant
+                           └──tau_sat──> observer (the torque the controller knows)
+
+Noise of run ``index`` comes from ``numpy.random.default_rng([seed, index])`` alone
+(:func:`noise_samples`), so a run is reproducible on its own, whatever else is run with
+it; a single ``bbtool simulate`` is run 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..base.errors import ParameterError
+from ..base.parameters import PlantParameters
+
+__all__ = [
+    "EXOGENOUS_INPUTS",
+    "RIG_OUTPUTS",
+    "DEFAULT_NOISE_DT",
+    "Rig",
+    "noise_samples",
+    "NoiseStream",
+    "input_grid",
+    "exogenous_inputs",
+    "sensor_block",
+    "actuator_block",
+    "RigDesign",
+    "rig_loop",
+    "saturated_fraction",
+    "simulate_rig_run",
+    "loop_initial_state",
+]
+
+#: Named exogenous inputs of a rig loop: measurement noise on r [m], torque disturbance [N m].
+EXOGENOUS_INPUTS = ("r_noise", "tau_dist")
+
+#: Extra outputs of a rig loop: the measured position [m], the torque on the beam [N m].
+RIG_OUTPUTS = ("r_measured", "tau_applied")
+
+#: Default spacing of the noise samples [s].
+DEFAULT_NOISE_DT = 1e-3
+
+#: Longest measurement delay of the sampled loop [samples].
+MAX_DELAY = 1000
+
+#: Key of the angle noise's generator: ``default_rng([seed, index, ANGLE_NOISE_STREAM])``
+#: (the r noise has ``[seed, index]``, a Monte Carlo run's parameters ``[seed, index, 1]``).
+ANGLE_NOISE_STREAM = 2
+
+
+def _nonnegative(name: str, value, unit: str) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} must be a number >= 0 [{unit}], got {value!r}") from None
+    if not math.isfinite(number) or number < 0.0:
+        raise ParameterError(f"{name} must be a finite number >= 0 [{unit}], got {value!r}")
+    return number
+
+
+@dataclass(frozen=True)
+class Rig:
+    """How the simulated loop differs from the design (see the module docstring).
+
+    Parameters
+    ----------
+    actual : PlantParameters, optional
+        The simulated plant; None: the design plant.
+    tau_max : float, optional
+        Actuator limit on |tau| [N m] (> 0); None: no saturation.
+    noise_std : float
+        Standard deviation of the noise on the measured r [m] (>= 0).
+    noise_dt : float
+        Spacing of the noise samples [s] (> 0), also the grid of the input array.
+    seed : int
+        Seed of the noise (>= 0).
+    tau_dist : float
+        Constant torque disturbance [N m].
+    tau_dist_time : float
+        Time the disturbance starts [s] (>= 0).
+    """
+
+    actual: PlantParameters | None = None
+    tau_max: float | None = None
+    noise_std: float = 0.0
+    noise_dt: float = DEFAULT_NOISE_DT
+    seed: int = 0
+    tau_dist: float = 0.0
+    tau_dist_time: float = 0.0
+    #: Standard deviation of white noise on the measured beam angle [rad] (>= 0; sampled loop).
+    angle_noise_std: float = 0.0
+    #: Resolution of the angle encoder [rad] (>= 0, 0: none; e.g. 2 pi / 4096; sampled loop).
+    angle_resolution: float = 0.0
+    #: Resolution of the actuator's command [N m] (>= 0, 0: none; sampled loop).
+    tau_resolution: float = 0.0
+    #: Samples N between a measurement and the torque computed from it (>= 0; sampled loop).
+    delay: int = 0
+
+    def __post_init__(self) -> None:
+        if self.actual is not None and not isinstance(self.actual, PlantParameters):
+            raise ParameterError(
+                f"actual must be a PlantParameters, got {type(self.actual).__name__}"
+            )
+        if self.tau_max is not None:
+            tau_max = _nonnegative("tau_max", self.tau_max, "N m")
+            if tau_max == 0.0:
+                raise ParameterError("tau_max must be positive [N m], got 0")
+            object.__setattr__(self, "tau_max", tau_max)
+        object.__setattr__(self, "noise_std", _nonnegative("noise_std", self.noise_std, "m"))
+        noise_dt = _nonnegative("noise_dt", self.noise_dt, "s")
+        if noise_dt == 0.0:
+            raise ParameterError("noise_dt must be positive [s], got 0")
+        object.__setattr__(self, "noise_dt", noise_dt)
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer) or (
+            self.seed < 0
+        ):
+            raise ParameterError(f"seed must be an integer >= 0, got {self.seed!r}")
+        try:
+            dist = float(self.tau_dist)
+        except (TypeError, ValueError):
+            dist = math.nan
+        if not math.isfinite(dist):
+            raise ParameterError(f"tau_dist must be a finite number [N m], got {self.tau_dist!r}")
+        object.__setattr__(self, "tau_dist", dist)
+        object.__setattr__(
+            self, "tau_dist_time", _nonnegative("tau_dist_time", self.tau_dist_time, "s")
+        )
+        for name, unit in (("angle_noise_std", "rad"), ("angle_resolution", "rad"),
+                           ("tau_resolution", "N m")):
+            object.__setattr__(self, name, _nonnegative(name, getattr(self, name), unit))
+        if isinstance(self.delay, bool) or not isinstance(self.delay, int | np.integer) or not (
+            0 <= self.delay <= MAX_DELAY
+        ):
+            raise ParameterError(
+                f"delay must be an integer number of samples from 0 to {MAX_DELAY}, got "
+                f"{self.delay!r}"
+            )
+        object.__setattr__(self, "delay", int(self.delay))
+
+    @property
+    def firmware(self) -> bool:
+        """Whether a setting of the sampled loop only is used: angle noise or resolution,
+        torque resolution, delay (:mod:`bbtool.loops.sampled`)."""
+        return bool(self.angle_noise_std or self.angle_resolution or self.tau_resolution
+                    or self.delay)
+
+    @property
+    def has_inputs(self) -> bool:
+        """Whether the exogenous inputs are not identically zero."""
+        return self.noise_std > 0.0 or self.tau_dist != 0.0
+
+    @property
+    def ideal(self) -> bool:
+        """No mismatch, saturation, noise or disturbance: the loop of
+        :mod:`bbtool.loops.diagram`."""
+        return (self.actual is None and self.tau_max is None and not self.has_inputs
+                and not self.firmware)
+
+    def plant(self, design: PlantParameters) -> PlantParameters:
+        """The simulated plant: ``actual``, or the design plant."""
+        return self.actual or design
+
+    def summary(self, design: PlantParameters) -> dict:
+        """The rig's settings for a JSON document (``actual_plant`` in SI units)."""
+        actual = self.plant(design)
+        return {
+            "actual_plant": {k: getattr(actual, k) for k in ("m", "R", "J", "J_B", "g")},
+            "tau_max": self.tau_max,
+            "noise_std": self.noise_std,
+            "noise_dt": self.noise_dt,
+            "seed": int(self.seed),
+            "tau_dist": self.tau_dist,
+            "tau_dist_time": self.tau_dist_time,
+            **({"angle_noise_std": self.angle_noise_std,
+                "angle_resolution": self.angle_resolution,
+                "tau_resolution": self.tau_resolution,
+                "delay_samples": self.delay} if self.firmware else {}),
+        }
+
+
+#: Most input samples of one run (a finer grid would only exhaust memory and time).
+MAX_INPUT_SAMPLES = 1_000_000
+
+
+def input_grid(t_end: float, noise_dt: float) -> np.ndarray:
+    """Times of the input samples [s]: 0, noise_dt, 2 noise_dt, ... up to and past t_end."""
+    steps = float(t_end) / noise_dt
+    if not steps < MAX_INPUT_SAMPLES:
+        raise ParameterError(
+            f"noise_dt = {noise_dt:g} s gives more than {MAX_INPUT_SAMPLES} input samples on "
+            f"[0, {t_end:g}] s; choose noise_dt >= {t_end / MAX_INPUT_SAMPLES:g} s"
+        )
+    count = int(math.ceil(steps - 1e-9)) + 1
+    return np.arange(count) * noise_dt
+
+
+def noise_samples(seed: int, index: int, count: int, std: float, stream=()) -> np.ndarray:
+    """The ``count`` noise samples of run ``index`` [m]: N(0, std^2), from (seed, index) alone
+    (``stream=(ANGLE_NOISE_STREAM,)``: the angle's noise [rad], from (seed, index, 2))."""
+    if std == 0.0:
+        return np.zeros(count)
+    key = [int(seed), int(index), *stream]
+    return std * np.random.default_rng(key).standard_normal(count)
+
+
+class NoiseStream:
+    """The noise samples of runs ``indices``, generated block by block as they are needed.
+
+    ``rows(k0, k1)`` gives samples k0 .. k1 - 1 of every run, shape (k1 - k0, runs) [m],
+    asked for in order from k0 = 0: the same numbers as :func:`noise_samples` of each
+    run (one generator per run, drawn in pieces), without holding all of them.
+    """
+
+    def __init__(self, seed: int, indices, std: float, stream=()) -> None:
+        self.std = float(std)
+        self._generators = [np.random.default_rng([int(seed), int(i), *stream])
+                            for i in indices]
+        self._next = 0
+
+    #: Runs transposed at a time by :meth:`fill` (a block that stays in the cache).
+    TRANSPOSE_RUNS = 128
+
+    def rows(self, k0: int, k1: int) -> np.ndarray:
+        """Samples k0 .. k1 - 1 of every run, shape (k1 - k0, runs) [m]."""
+        out = np.empty((k1 - k0, len(self._generators)))
+        self.fill(k0, k1, out)
+        return out
+
+    def fill(self, k0: int, k1: int, out: np.ndarray) -> None:
+        """:meth:`rows` written into ``out`` (shape (k1 - k0, runs), any strides)."""
+        if k0 != self._next:
+            raise ParameterError(
+                f"noise rows are drawn in order: expected row {self._next}, got {k0}"
+            )
+        block = np.empty((len(self._generators), k1 - k0))  # one generator per row
+        for generator, row in zip(self._generators, block, strict=True):
+            generator.standard_normal(out=row)
+        self._next = k1
+        block *= self.std
+        step = self.TRANSPOSE_RUNS
+        for i in range(0, block.shape[0], step):  # the transpose, piece by piece
+            out[:, i : i + step] = block[i : i + step].T
+
+
+def disturbance_samples(rig: Rig, times: np.ndarray) -> np.ndarray:
+    """The torque disturbance [N m] on the input grid: ``tau_dist`` from ``tau_dist_time`` on."""
+    return np.where(times >= rig.tau_dist_time, rig.tau_dist, 0.0)
+
+
+def exogenous_inputs(rig: Rig, t_end: float, index: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The input grid and the array U (rows :data:`EXOGENOUS_INPUTS`) of run ``index``."""
+    times = input_grid(t_end, rig.noise_dt)
+    U = np.stack(
+        [
+            noise_samples(rig.seed, index, times.size, rig.noise_std),
+            disturbance_samples(rig, times),
+        ]
+    )
+    return times, U
+
+
+def sensor_block(name: str = "sensor"):
+    """The measured ball position r_measured = r + r_noise [m], a static IO system."""
+    import control as ct
+
+    def outfcn(t, x, u, params):
+        return u[0:1] + u[1:2]
+
+    return ct.nlsys(
+        None, outfcn, inputs=["r", "r_noise"], outputs=["r_measured"], name=name
+    )
+
+
+def actuator_block(tau_max: float | None, name: str = "actuator"):
+    """The actuator: tau_sat = clip(tau, -tau_max, tau_max), tau_applied = tau_sat + tau_dist.
+
+    Inputs ``tau`` (the controller's command) and ``tau_dist`` [N m]; outputs ``tau_sat``
+    (what the controller knows it applied) and ``tau_applied`` (the torque on the beam).
+    """
+    import control as ct
+
+    limit = math.inf if tau_max is None else float(tau_max)
+
+    def outfcn(t, x, u, params):
+        tau_sat = np.clip(u[0], -limit, limit)
+        return np.stack([tau_sat, tau_sat + u[1]])
+
+    return ct.nlsys(
+        None,
+        outfcn,
+        inputs=["tau", "tau_dist"],
+        outputs=["tau_sat", "tau_applied"],
+        name=name,
+    )
+
+
+@dataclass(frozen=True)
+class RigDesign:
+    """What a rig loop is built from: kept on the loop as ``loop.rig_design`` so that batch
+    integrators can evaluate it in place (:class:`bbtool.sim.rig_rhs.RigRHS`)."""
+
+    nominal: object
+    rig: Rig
+    controller: str
+    feedback: object
+    observer: object = None
+    integral: object = None
+
+
+def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integral=None):
+    """The closed loop of section 4.1 (``controller="state"``) or 4.2 on the rig.
+
+    The design (nominal, ``feedback`` k(t), ``observer`` H(t)) is that of the model; the
+    plant is ``rig.actual``, the controller and the observer read ``r_measured``, the
+    observer takes ``tau_sat`` and the plant ``tau_applied``.  Inputs
+    :data:`EXOGENOUS_INPUTS`; outputs those of the ideal loop, then :data:`RIG_OUTPUTS`.
+    ``integral`` (a :class:`bbtool.design.integral.IntegralFeedback`) replaces the controller by
+    the one with integral action; its state z comes last.  The loop keeps its pieces as
+    ``loop.rig_design`` (:class:`RigDesign`) for the in-place batch right-hand side.
+    """
+    from ..base.validate import instance_of
+    from ..paper.planning import NominalTrajectory
+
+    instance_of(nominal, "nominal", NominalTrajectory, "a bbtool NominalTrajectory")
+    instance_of(rig, "rig", Rig, "a bbtool Rig")
+    import control as ct
+
+    from ..paper.model import plant_system
+    from .blocks import HAT_SIGNALS, observer_block, planner_system, state_feedback_block
+    from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
+
+    plant = plant_system(rig.plant(nominal.plant))
+    plant.set_inputs(["tau_applied"])
+    blocks = [
+        plant,
+        planner_system(nominal),
+        sensor_block(),
+        actuator_block(rig.tau_max),
+    ]
+
+    def control_law(measured):
+        if integral is None:
+            return state_feedback_block(feedback, measured=measured)
+        from ..design.integral import integral_feedback_block
+
+        return integral_feedback_block(integral, measured=measured)
+
+    if controller == "state":
+        blocks.append(control_law(("r_measured", "r_dot", "theta", "theta_dot")))
+        outputs = (*STATE_LOOP_OUTPUTS, *RIG_OUTPUTS)
+        unused = ["actuator.tau_sat"]  # only an observer needs it
+    else:
+        blocks.append(observer_block(observer, measured="r_measured", torque="tau_sat"))
+        blocks.append(control_law(HAT_SIGNALS))
+        outputs = (*OUTPUT_LOOP_OUTPUTS, *RIG_OUTPUTS)
+        unused = []
+    loop = ct.interconnect(
+        blocks,
+        inplist=list(EXOGENOUS_INPUTS),
+        inputs=list(EXOGENOUS_INPUTS),
+        outlist=list(outputs),
+        outputs=list(outputs),
+        ignore_outputs=unused,
+        name=f"{controller}_feedback_rig",
+    )
+    loop.rig_design = RigDesign(nominal, rig, controller, feedback, observer, integral)
+    loop.beam_length = rig.plant(nominal.plant).beam_length  # the divergence criterion's
+    return loop
+
+
+def saturated_fraction(tau, tau_max: float | None) -> float | None:
+    """Fraction of the samples at which the command |tau| exceeds ``tau_max`` (None: no limit)."""
+    if tau_max is None:
+        return None
+    tau = np.asarray(tau, dtype=float)
+    return float(np.mean(np.abs(tau) > tau_max)) if tau.size else 0.0
+
+
+def simulate_rig_run(loop, timepts, initial_state, input_times, inputs):
+    """One run of a rig loop by :func:`bbtool.sim.fixed_step.simulate_on_grid`, as a
+    ``TimeResponseData`` with ``diverged``, ``diverged_at`` and ``divergence`` like
+    :func:`bbtool.loops.diagram.simulate` (a diverged run cut at its divergence time)."""
+    import control as ct
+
+    from ..sim.fixed_step import simulate_on_grid
+
+    res = simulate_on_grid(
+        loop, timepts, np.asarray(initial_state)[None], input_times, np.asarray(inputs).T
+    )
+    keep = res.time <= res.final_time[0]
+    from ..sim.response import loop_response, reference_of
+
+    resp = ct.TimeResponseData(
+        res.time[keep],
+        res.outputs[0][:, keep],
+        None,
+        None,
+        output_labels=list(res.output_names),
+        sysname=loop.name,
+        issiso=False,
+    )
+    diverged = bool(res.diverged[0])
+    return loop_response(
+        resp,
+        diverged=diverged,
+        diverged_at=float(res.diverged_at[0]) if diverged else None,
+        divergence=res.divergence[0],
+        reference=reference_of(loop),
+    )
+
+
+def loop_initial_state(loop, nominal, x0=None, xhat0=None) -> np.ndarray:
+    """:func:`bbtool.loops.diagram.initial_state` of a rig loop; an integrator starts at z = 0."""
+    from types import SimpleNamespace
+
+    from ..design.integral import INTEGRAL_STATE
+    from .diagram import initial_state
+
+    extra = sum(1 for label in loop.state_labels if label.endswith(INTEGRAL_STATE))
+    base = initial_state(SimpleNamespace(nstates=loop.nstates - extra), nominal, x0, xhat0)
+    return np.concatenate([base, np.zeros(extra)])

@@ -1,0 +1,776 @@
+"""Sampled-data control: the controller and observer in discrete time, the plant continuous.
+
+python-control cannot sample a nonlinear system (``ct.sample_system`` takes no
+``nlsys``) nor interconnect blocks with different time bases, so the loop is simulated
+here sample interval by sample interval.  At every tick t_k = k Ts:
+
+* the sensor reads r_k = r(t_k) + n(t_k) (the rig's noise, :mod:`bbtool.loops.rig`);
+* state feedback: tau_k = tau*(t_k) - k(t_k)^T (x_k - x*(t_k)), with x_k the plant state
+  and r_k in place of r; output feedback: the same law on the estimate
+  x_hat_k = x*(t_k) + x_hat_delta_k;
+* the torque is saturated (``tau_max``) and held constant on [t_k, t_k + Ts) (zero-order
+  hold), plus the disturbance;
+* with integral action (``scenario.integral_action``, :mod:`bbtool.design.integral`) the law is
+  tau_k = tau*(t_k) - k(t_k)^T (x_k - x*(t_k)) - k_I(t_k) z_k with the gains of the
+  5-state design, and the integral of r_k - r*(t_k) is discretized like the observer,
+  by forward Euler: z_{k+1} = z_k + Ts (r_k - r*(t_k)), z_0 = 0;
+* the observer of section 4.2 is discretized by the forward Euler method,
+
+      x_hat_delta_{k+1} = x_hat_delta_k + Ts [A(t_k) x_hat_delta_k + b(t_k) (tau_k - tau*(t_k))
+                                             + H(t_k) (r_k - r*(t_k) - x_hat_delta_{1,k})],
+
+  consistent with the continuous observer as Ts -> 0 (it needs Ts well below the
+  observer's time constant to stay stable).
+
+A real rig's firmware (:class:`SampledLaw`, "the firmware loop"): the beam angle measured
+too (``scenario.measure``), the extended-state disturbance observer
+(``scenario.disturbance_observer``, :mod:`bbtool.design.rig_observer`), a measurement delay of
+N samples, encoder and actuator quantization and angle noise (:class:`bbtool.loops.rig.Rig`).
+
+The plant (eq. (1)-(2), the rig's actual parameters) is integrated by classical RK4 on
+``ceil(Ts / 1 ms)`` equal steps per interval (:func:`substep_count`), the held torque plus
+the disturbance at each step's midpoint (the disturbance is sampled on the rig's input grid,
+:mod:`bbtool.loops.rig`); outputs at the requested times are interpolated linearly between those
+steps (an error below h^2/8 max|r''| ~ 1e-7 m for h = 1 ms).  A run diverges at the end of
+the first step at which the criterion of :mod:`bbtool.sim.divergence` fails (|r| reaches
+the beam half-length, |theta| reaches pi/2, or the state is non-finite).
+
+:class:`SampledLaw` is the discrete controller, observer and integrator of one tick, the
+same code for one run (:func:`simulate_sampled`, a loop over plain floats) and for a batch
+of runs (:func:`simulate_sampled_batch`, each member with its own plant and noise: the
+Monte Carlo studies of :mod:`bbtool.studies.montecarlo` with ``sample_time``).  The noise enters
+the loop only at the ticks, so the batch steps on the sample intervals' substeps, not on
+the noise grid: any Ts is accepted, the noise at a tick is the rig's noise joined linearly
+between its samples (its own sample when Ts is a multiple of ``noise_dt``).
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+
+from ..base.errors import ParameterError
+from ..paper.model import state_derivative
+
+__all__ = [
+    "MAX_SUBSTEP",
+    "check_sample_time",
+    "substep_count",
+    "SampledLaw",
+    "held_torque_step",
+    "sampled_initial_state",
+    "sampled_criterion",
+    "simulate_sampled",
+    "simulate_sampled_batch",
+]
+
+#: Longest RK4 step of the plant between two ticks [s].
+MAX_SUBSTEP = 1e-3
+
+
+def check_sample_time(sample_time, t_end: float) -> float:
+    """Ts [s] must be positive, finite and smaller than the horizon t_end."""
+    try:
+        ts = float(sample_time)
+    except (TypeError, ValueError):
+        raise ParameterError(f"sample time must be a number [s], got {sample_time!r}") from None
+    if not (math.isfinite(ts) and 0.0 < ts < t_end):
+        raise ParameterError(
+            f"sample time must be positive and smaller than the horizon t_end = {t_end:g} s, "
+            f"got {sample_time!r}"
+        )
+    if t_end / ts > 1e6:
+        raise ParameterError(
+            f"sample time {ts:g} s gives more than 10^6 samples on [0, {t_end:g}] s; "
+            f"choose Ts >= {t_end / 1e6:g} s"
+        )
+    return ts
+
+
+def substep_count(ts: float, max_substep: float = MAX_SUBSTEP) -> int:
+    """RK4 steps of the plant per sample interval: ceil(Ts / max_substep), at least one."""
+    return max(1, int(math.ceil(ts / max_substep - 1e-9)))
+
+
+class SampledLaw:
+    """The discrete-time blocks of a sampled-data loop at one tick t_k (module docstring):
+    the state feedback of section 4.1 (or the observer-based one of section 4.2) evaluated
+    at t_k and held, the observer's eq. of section 4.2 and the integral of r - r* stepped by
+    forward Euler.
+
+    Built from a scenario's design (nominal, gains k(t) or the 5-state gains of integral
+    action, observer gains H(t) and the entries of A(t), b(t)) and the rig's torque limit.
+    :meth:`tick` works on one run (rows of floats) and on a batch (rows of arrays of shape
+    (B,)) alike, element by element.
+
+    **The firmware loop** (:attr:`extended`: ``scenario.measure == ("r", "theta")``,
+    ``scenario.disturbance_observer``, or a rig with ``delay``, ``tau_resolution``,
+    ``angle_resolution`` or ``angle_noise_std``; :meth:`step`).  This is the controller a
+    code generator must reproduce.  At tick k, t_k = k Ts, in this order:
+
+    1. *Sample.*  r_k = r(t_k) + n_r(t_k) [m] and
+       theta_k = q(theta(t_k) + n_theta(t_k), angle_resolution) [rad], q(v, s) = s round(v / s)
+       (``numpy.round``: ties to even; q(v, 0) = v).  The measured deviation is
+       v_k = (r_k - r*(t_k), r_dot(t_k) - r_dot*(t_k), theta_k - theta*(t_k),
+       theta_dot(t_k) - theta_dot*(t_k)) (state feedback reads the velocities exactly),
+       and, with an observer, the predicted outputs c_k = C x_hat_delta_k: the rows of the
+       measured signals in the order (r, theta), y_delta = (v_1) or (v_1, v_3).
+    2. *Delay.*  The law uses the pair (v, c) of tick k - N (N = ``delay``); a FIFO of the
+       last N pairs, filled with the pair of tick 0 at tick 0 (before the first
+       measurement arrives the law sees that measurement).  N = 0: the pair of tick k.
+    3. *Command.*  u_k = tau*(t_k) - k(t_k)^T e - k_I(t_k) z_k - d_hat_k, with e =
+       x_hat_delta_k (output feedback) or v_{k-N} (state feedback); k_I z with integral
+       action, d_hat (the fifth observer state) with the disturbance observer.
+    4. *Actuator.*  tau_k = clip(q(u_k, tau_resolution), -tau_max, tau_max) [N m], held on
+       [t_k, t_k + Ts) (plus the rig's torque disturbance).
+    5. *Update* (forward Euler), with the innovation nu = y_delta_{k-N} - c_{k-N}:
+       x_hat_delta_{k+1} = x_hat_delta_k + Ts [A_o(t_k) x_hat_delta_k + b_o(t_k)
+       (tau_k - tau*(t_k)) + H(t_k) nu] (A_o, b_o, H of :mod:`bbtool.design.rig_observer`; the
+       model's torque is tau_k + d_hat_k), z_{k+1} = z_k + Ts v_{1,k-N}.
+
+    The discrete states are stored after the plant's, in the order x_hat_delta (4, or 5
+    with d_hat), z, then the FIFO (oldest first, each entry v (4) then c (p)).  With N = 0,
+    no quantization and one output this is :meth:`tick` (the same numbers).
+    """
+
+    def __init__(self, scenario, nominal=None) -> None:
+        from .rig import Rig
+
+        self.nominal = scenario.nominal() if nominal is None else nominal
+        rig = scenario.rig or Rig()
+        self.scenario = scenario
+        self.measure = tuple(scenario.measure)
+        self.disturbance = bool(scenario.disturbance_observer)
+        #: The firmware and observer of a real rig (:meth:`step`) rather than the paper's
+        #: loop (:meth:`tick`): two outputs, a disturbance observer, delay or quantization.
+        self.extended = scenario.firmware
+        self.integral = scenario.integral_action
+        self.output = scenario.controller == "output"
+        if self.extended:  # the observer is that of bbtool.design.rig_observer
+            from ..design.feedback import StateFeedback
+
+            feedback = StateFeedback(
+                self.nominal, scenario.poles, scenario.design, scenario.max_gain,
+                scenario.lqr_weights,
+            )
+        else:
+            feedback, observer = scenario.gain_schedules(self.nominal)
+        if self.integral:  # the 5-state gains of the scenario's design
+            self.gains = scenario.integral_feedback(self.nominal).schedule
+        else:
+            self.gains = feedback.schedule
+        if self.output and not self.extended:
+            from .blocks import linearization_schedule
+
+            self.observer_gains = observer.schedule
+            self.entries = linearization_schedule(self.nominal)
+        self.limit = math.inf if rig.tau_max is None else float(rig.tau_max)
+        if self.extended:
+            self._extend(rig)
+
+    def _extend(self, rig) -> None:
+        from ..design.rig_observer import MEASURED_SIGNALS, check_observer_observability
+        from ..paper.ltv import linearization_schedule
+
+        self.delay = rig.delay
+        self.angle_noise_std = rig.angle_noise_std
+        self.angle_resolution = rig.angle_resolution
+        self.tau_resolution = rig.tau_resolution
+        self.observing = self.output or self.disturbance
+        self.n_observer = (5 if self.disturbance else 4) if self.observing else 0
+        self.measured_rows = [MEASURED_SIGNALS[name] for name in self.measure]
+        self.width = 4 + (len(self.measure) if self.observing else 0)
+        if self.observing:
+            self.entries = linearization_schedule(self.nominal)
+            if self.disturbance:
+                check_observer_observability(self.scenario, self.nominal)
+        self._tables: dict = {}
+
+    @property
+    def nstates(self) -> int:
+        """Plant (4), observer's x_hat_delta (4, output feedback; 5 with the disturbance
+        estimate d_hat), integral z (1), and the delay buffer (``delay`` x ``width``)."""
+        if not self.extended:
+            return 4 + (4 if self.output else 0) + (1 if self.integral else 0)
+        return 4 + self.n_observer + (1 if self.integral else 0) + self.delay * self.width
+
+    def observer_table(self, ts: float, t_end: float) -> np.ndarray:
+        """H(t_k) at the ticks t_k = k Ts < t_end, shape (K, n, p)
+        (:func:`bbtool.design.rig_observer.rig_observer_gains`; computed once per Ts)."""
+        key = (float(ts), float(t_end))
+        if key not in self._tables:
+            from ..design.rig_observer import rig_observer_gains
+
+            count = int(math.ceil(t_end / ts - 1e-9))
+            ticks = np.arange(count) * ts
+            self._tables[key] = rig_observer_gains(self.scenario, self.nominal, ticks)
+        return self._tables[key]
+
+    def step(self, k: int, t: float, ts: float, X, noise, angle_noise, H=None):
+        """One tick of the rig's firmware (class docstring), on X of shape (nstates, B).
+
+        Returns (tau_command, tau_sat, discrete, measured): the command and the saturated,
+        quantized torque held on [t_k, t_k + Ts), the discrete states at t_k + Ts (the rows
+        X[4:] of the next tick) and the measured (r_k, theta_k).
+        """
+        from ..design.rig_observer import quantize
+
+        r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = self.nominal.outputs(t)
+        gains = self.gains(t).tolist()
+        r_measured = X[0] + noise
+        theta_measured = quantize(X[2] + angle_noise, self.angle_resolution)
+        current = [r_measured - r_ref, X[1] - r_ref_dot, theta_measured - theta_ref,
+                   X[3] - theta_ref_dot]
+        o, n_o = 4, self.n_observer
+        xd = X[o:o + n_o]
+        if self.observing:
+            current += [xd[row] for row in self.measured_rows]
+        z_row = o + n_o
+        buffer_start = z_row + (1 if self.integral else 0)
+        buffer_next = None
+        if self.delay:
+            buffer = X[buffer_start:].reshape(self.delay, self.width, -1)
+            if k == 0:  # before the first measurement reaches the law: that measurement
+                buffer = np.broadcast_to(np.array(current), buffer.shape)
+            delayed = list(buffer[0])
+            buffer_next = np.concatenate([buffer[1:], np.array(current)[None]])
+        else:
+            delayed = current
+        error = xd[:4] if self.output else delayed[:4]
+        correction = (gains[0] * error[0] + gains[1] * error[1] + gains[2] * error[2]
+                      + gains[3] * error[3])
+        if self.integral:
+            correction = correction + gains[4] * X[z_row]
+        if self.disturbance:
+            correction = correction + xd[4]  # the estimated disturbance, fed forward
+        tau_command = tau_ref - correction
+        tau_sat = np.clip(quantize(tau_command, self.tau_resolution), -self.limit, self.limit)
+        rows = []
+        if self.observing:
+            a21, a23, a24, a41, a42, a43, a44, b4 = self.entries(t).tolist()
+            innovation = [delayed[row] - delayed[4 + j]
+                          for j, row in enumerate(self.measured_rows)]
+            du = tau_sat - tau_ref
+            if self.disturbance:
+                du = du + xd[4]
+            rates = [
+                xd[1],
+                a21 * xd[0] + a23 * xd[2] + a24 * xd[3],
+                xd[3],
+                a41 * xd[0] + a42 * xd[1] + a43 * xd[2] + a44 * xd[3] + b4 * du,
+            ] + ([0.0 * xd[4]] if self.disturbance else [])
+            for i in range(n_o):
+                for j, nu in enumerate(innovation):
+                    rates[i] = rates[i] + H[i, j] * nu
+            rows += [xd[i] + ts * rates[i] for i in range(n_o)]
+        if self.integral:
+            rows.append(X[z_row] + ts * delayed[0])  # forward Euler on r_k-N - r*(t_k-N)
+        width = np.shape(X)[1]
+        discrete = np.array(rows).reshape(len(rows), width) if rows else np.empty((0, width))
+        if buffer_next is not None:
+            discrete = np.concatenate([discrete, buffer_next.reshape(-1, discrete.shape[1])])
+        return tau_command, tau_sat, discrete, (r_measured, theta_measured)
+
+    def tick(self, t: float, ts: float, x, xd, z, noise):
+        """The command at t_k [s] and the discrete states at t_k + Ts.
+
+        Parameters
+        ----------
+        t, ts : float
+            The tick t_k and the period Ts [s].
+        x : sequence of 4 rows
+            The plant state (r, r_dot, theta, theta_dot) at t_k [SI units].
+        xd : sequence of 4 rows or None
+            The observer's x_hat_delta_k (output feedback), else None.
+        z : row or None
+            The integral z_k [m s] (integral action), else None.
+        noise : row
+            The measurement noise n(t_k) [m].
+
+        Returns
+        -------
+        tau_command, tau_sat, xd_next, z_next
+            The command tau_k [N m], saturated (held on [t_k, t_k + Ts)), and
+            x_hat_delta_{k+1}, z_{k+1} (None where there is none).
+        """
+        r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = self.nominal.outputs(t)
+        k = self.gains(t).tolist()
+        r_error = x[0] + noise - r_ref  # r_k - r*(t_k), the measured tracking error
+        if self.output:
+            e = xd
+        else:
+            e = (r_error, x[1] - r_ref_dot, x[2] - theta_ref, x[3] - theta_ref_dot)
+        correction = k[0] * e[0] + k[1] * e[1] + k[2] * e[2] + k[3] * e[3]
+        if self.integral:
+            correction = correction + k[4] * z
+        tau_command = tau_ref - correction
+        tau_sat = np.clip(tau_command, -self.limit, self.limit)
+        z_next = z + ts * r_error if self.integral else None  # forward Euler
+        xd_next = (
+            self._observer_step(t, ts, xd, r_error, tau_sat - tau_ref) if self.output else None
+        )
+        return tau_command, tau_sat, xd_next, z_next
+
+    def _observer_step(self, t, ts, xd, r_error, du):
+        """Forward Euler: x_hat_delta + Ts [A x_hat_delta + b du + H (r_k - r* - x_hat_delta_1)]."""
+        a21, a23, a24, a41, a42, a43, a44, b4 = self.entries(t).tolist()
+        h1, h2, h3, h4 = self.observer_gains(t).tolist()
+        innovation = r_error - xd[0]
+        rates = (
+            xd[1] + h1 * innovation,
+            a21 * xd[0] + a23 * xd[2] + a24 * xd[3] + h2 * innovation,
+            xd[3] + h3 * innovation,
+            a41 * xd[0] + a42 * xd[1] + a43 * xd[2] + a44 * xd[3] + b4 * du + h4 * innovation,
+        )
+        return [row + ts * rate for row, rate in zip(xd, rates, strict=True)]
+
+
+def held_torque_step(x: np.ndarray, tau_applied, h: float, plant) -> np.ndarray:
+    """One classical RK4 step of the plant, eq. (2), under a constant torque [N m].
+
+    ``x`` is a state of shape (4,) (plain floats are used inside) or a batch of shape
+    (4, B) with ``plant`` a :class:`bbtool.paper.model.PlantArrays` and ``tau_applied`` (B,).
+    """
+
+    if x.ndim == 1:
+        def f(state):
+            return np.array(state_derivative(state.tolist(), tau_applied, plant))
+    else:
+        def f(state):
+            return np.array(state_derivative(state, tau_applied, plant))
+
+    k1 = f(x)
+    k2 = f(x + 0.5 * h * k1)
+    k3 = f(x + 0.5 * h * k2)
+    k4 = f(x + h * k3)
+    return x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def sampled_initial_state(scenario, law: SampledLaw) -> np.ndarray:
+    """Plant state, observer's x_hat_delta (output feedback) and z = 0 (integral action) at
+    t = 0, as :func:`bbtool.loops.diagram.initial_state` gives them for the continuous loop."""
+    from .diagram import initial_state
+
+    if law.extended:  # x, x_hat_delta (and d_hat = 0), z = 0, an empty delay buffer
+        base = initial_state(
+            SimpleNamespace(nstates=8 if law.observing else 4), law.nominal,
+            scenario.plant_x0, scenario.observer_xhat0,
+        )
+        return np.concatenate([base, np.zeros(law.nstates - base.size)])
+    base = initial_state(
+        SimpleNamespace(nstates=8 if law.output else 4), law.nominal, scenario.plant_x0,
+        scenario.observer_xhat0,
+    )
+    return np.concatenate([base, np.zeros(1 if law.integral else 0)])
+
+
+def sampled_criterion(scenario):
+    """The divergence criterion of a scenario's run: the simulated plant's beam half-length."""
+    from ..sim.divergence import DivergenceCriterion
+    from .rig import Rig
+
+    return DivergenceCriterion((scenario.rig or Rig()).plant(scenario.plant).beam_length)
+
+
+def simulate_sampled(
+    scenario, sample_time: float, *, max_substep: float = MAX_SUBSTEP, index: int = 0
+):
+    """Simulate a scenario with a sampled-data controller (and observer) at period Ts.
+
+    ``index`` is the run whose noise is used (:func:`bbtool.loops.rig.noise_samples`; a single
+    ``bbtool simulate`` is run 0, a Monte Carlo study's run i is run i).
+
+    Returns a ``control.TimeResponseData`` with the outputs of the continuous loop
+    (``r, r_dot, theta, theta_dot, tau, r_ref, ...``, + ``r_hat, ...`` for output
+    feedback) and ``diverged``, ``diverged_at``, ``divergence`` like
+    :func:`bbtool.loops.diagram.simulate`.  ``tau`` is the held, saturated command.
+    """
+    from ..base.validate import instance_of
+    from ..studies.scenarios import Scenario
+
+    instance_of(scenario, "scenario", Scenario, "a bbtool Scenario")
+    import control as ct
+
+    from ..sim.divergence import divergence_sentence
+    from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
+    from .rig import Rig, exogenous_inputs
+
+    ts = check_sample_time(sample_time, scenario.t_end)
+    rig = scenario.rig or Rig()
+    law = SampledLaw(scenario)
+    if law.extended:
+        return _simulate_firmware(scenario, law, ts, max_substep, index)
+    nominal, output = law.nominal, law.output
+    plant = rig.plant(scenario.plant)
+    criterion = sampled_criterion(scenario)
+    input_times, U = exogenous_inputs(rig, scenario.t_end, index)
+    x0 = sampled_initial_state(scenario, law)
+    x = x0[:4].copy()
+    xd = x0[4:8].tolist() if output else None
+    z = 0.0 if law.integral else None
+
+    substeps = substep_count(ts, max_substep)
+    times, states, taus, hats = [0.0], [x.copy()], [], []
+    diverged_at, cause = None, ""
+    t, k = 0.0, 0
+    t_end = float(scenario.t_end)
+
+    while t < t_end - 1e-12 and diverged_at is None:
+        t_next = min((k + 1) * ts, t_end)
+        noise = float(np.interp(t, input_times, U[0]))
+        hats.append((t, list(xd) if output else None))
+        _, tau, xd, z = law.tick(t, ts, x.tolist(), xd, z, noise)
+        tau = float(tau)
+        h_step = (t_next - t) / substeps
+        for j in range(substeps):
+            s = t + j * h_step
+            d = float(np.interp(s + 0.5 * h_step, input_times, U[1]))  # torque disturbance
+            x = held_torque_step(x, tau + d, h_step, plant)
+            times.append(s + h_step)
+            states.append(x.copy())
+            taus.append(tau)
+            if not criterion.inside(x):
+                diverged_at, cause = s + h_step, criterion.cause(x)
+                break
+        t, k = t_next, k + 1
+
+    times = np.array(times)
+    states = np.array(states).T
+    taus = np.array([taus[0], *taus]) if taus else np.zeros(1)
+    T = scenario.timepts
+    if diverged_at is not None:
+        T = T[T <= diverged_at]
+    columns = {name: np.interp(T, times, states[i]) for i, name in enumerate(
+        ("r", "r_dot", "theta", "theta_dot"))}
+    # the held command: the value of the interval each time falls in
+    index = np.clip(np.searchsorted(times, T, side="right") - 1, 0, taus.size - 1)
+    columns["tau"] = taus[np.minimum(index + 1, taus.size - 1)]
+    ref = np.array([nominal.outputs(float(s)) for s in T]).T
+    for i, name in enumerate(("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot", "tau_ref")):
+        columns[name] = ref[i]
+    labels = list(STATE_LOOP_OUTPUTS)
+    if output:
+        tick = np.array([h[0] for h in hats])
+        deltas = np.array([h[1] for h in hats]).T
+        held = np.clip(np.searchsorted(tick, T, side="right") - 1, 0, tick.size - 1)
+        for i, name in enumerate(("r_hat", "r_dot_hat", "theta_hat", "theta_dot_hat")):
+            columns[name] = ref[i] + deltas[i][held]
+        labels = list(OUTPUT_LOOP_OUTPUTS)
+    resp = ct.TimeResponseData(
+        T, np.array([columns[n] for n in labels]), None, None,
+        output_labels=labels, sysname=f"sampled_{scenario.controller}_feedback", issiso=False,
+    )
+    from ..sim.response import loop_response
+
+    return loop_response(
+        resp,
+        diverged=diverged_at is not None,
+        diverged_at=diverged_at,
+        divergence=None if diverged_at is None else divergence_sentence(diverged_at, cause),
+        sample_time=ts,
+        reference=getattr(nominal, "reference", None),
+        # tau is held: its peak is the largest command applied, not a curve through samples
+        held_peaks={"tau": float(np.max(np.abs(taus)))},
+    )
+
+
+def sampled_inputs(rig, t_end: float, index: int = 0):
+    """The input grid and the array U of run ``index`` for the sampled loop: the rows
+    (r_noise [m], tau_dist [N m]) of :func:`bbtool.loops.rig.exogenous_inputs`, and theta_noise
+    [rad] (from ``default_rng([seed, index, 2])``) when the rig has angle noise."""
+    from .rig import ANGLE_NOISE_STREAM, exogenous_inputs, noise_samples
+
+    times, U = exogenous_inputs(rig, t_end, index)
+    if rig.angle_noise_std > 0.0:
+        angle = noise_samples(rig.seed, index, times.size, rig.angle_noise_std,
+                              (ANGLE_NOISE_STREAM,))
+        U = np.vstack([U, angle[None]])
+    return times, U
+
+
+def _simulate_firmware(scenario, law: SampledLaw, ts: float, max_substep: float, index: int):
+    """:func:`simulate_sampled` of the firmware loop: a batch of one run
+    (:func:`simulate_sampled_batch`), cut at its divergence time; ``tau`` is the held,
+    saturated command (``tau_sat`` of the batch)."""
+    import control as ct
+
+    from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
+    from .rig import Rig
+
+    rig = scenario.rig or Rig()
+    times, U = sampled_inputs(rig, scenario.t_end, index)
+    labels = list(OUTPUT_LOOP_OUTPUTS if law.output else STATE_LOOP_OUTPUTS)
+    labels += ["tau_applied", "r_measured", "theta_measured"]
+    if law.disturbance:
+        labels.append("d_hat")
+    names = ["tau_sat" if name == "tau" else name for name in labels]
+    x0 = sampled_initial_state(scenario, law)
+    res = simulate_sampled_batch(
+        law, ts, scenario.timepts, x0[None], _plant_dict(rig, scenario), times,
+        U.T[:, :, None], criterion=sampled_criterion(scenario), output_names=names,
+        max_substep=max_substep,
+    )
+    keep = res.time <= res.final_time[0]
+    resp = ct.TimeResponseData(
+        res.time[keep], res.outputs[0][:, keep], None, None, output_labels=labels,
+        sysname=f"sampled_{scenario.controller}_feedback", issiso=False,
+    )
+    resp.diverged = bool(res.diverged[0])
+    resp.diverged_at = float(res.diverged_at[0]) if resp.diverged else None
+    resp.divergence = res.divergence[0]
+    resp.sample_time = ts
+    return resp
+
+
+def _plant_dict(rig, scenario) -> dict:
+    plant = rig.plant(scenario.plant)
+    return {key: getattr(plant, key) for key in ("m", "R", "J", "J_B", "g")}
+
+
+#: Outputs :func:`simulate_sampled_batch` can sample: the plant's state, the nominal, the
+#: held command before and after saturation, the torque on the beam, the observer's estimate.
+SAMPLED_OUTPUTS = (
+    "r", "r_dot", "theta", "theta_dot", "r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot",
+    "tau_ref", "tau", "tau_sat", "tau_applied", "r_hat", "r_dot_hat", "theta_hat",
+    "theta_dot_hat", "r_measured", "theta_measured", "d_hat",
+)
+
+_REFERENCE = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot", "tau_ref")
+_HATS = ("r_hat", "r_dot_hat", "theta_hat", "theta_dot_hat")
+
+#: Outputs of the firmware loop only (:attr:`SampledLaw.extended`): the measured ball
+#: position [m] and beam angle [rad] at the last tick, and the disturbance estimate [N m].
+_EXTENDED = ("r_measured", "theta_measured", "d_hat")
+
+
+class _Extra:
+    """The estimate rows (or None) with the firmware loop's signals at one tick."""
+
+    def __init__(self, estimate, signals: dict) -> None:
+        self.estimate, self.signals = estimate, signals
+
+
+class _HeldSignals:
+    """The signals of a batch at one time: interpolated plant state, held command and
+    estimate, the nominal; ``values(names, columns)`` stacks the requested ones."""
+
+    def __init__(self, reference, x, tau_command, tau_sat, tau_applied, xd) -> None:
+        self.signals = {
+            **dict(zip(("r", "r_dot", "theta", "theta_dot"), x, strict=True)),
+            **dict(zip(_REFERENCE, reference, strict=True)),
+            "tau": tau_command, "tau_sat": tau_sat, "tau_applied": tau_applied,
+        }
+        if isinstance(xd, _Extra):  # the firmware loop's measured signals and d_hat
+            self.signals.update(xd.signals)
+            xd = xd.estimate
+        if xd is not None:
+            self.signals.update(
+                {hat: reference[i] + xd[i] for i, hat in enumerate(_HATS)}
+            )
+
+    def values(self, names, columns) -> np.ndarray:
+        out = np.empty((len(names), columns.size))
+        for row, name in enumerate(names):
+            value = self.signals[name]
+            out[row] = value[columns] if np.ndim(value) else value
+        return out
+
+
+def simulate_sampled_batch(
+    law: SampledLaw,
+    sample_time: float,
+    timepts,
+    initial_states,
+    plants: dict,
+    input_times,
+    inputs,
+    *,
+    criterion=None,
+    output_names=SAMPLED_OUTPUTS[:12],
+    record=None,
+    max_substep: float = MAX_SUBSTEP,
+):
+    """A batch of sampled-data loops at period Ts, each member its own plant and inputs.
+
+    The semantics of :func:`simulate_sampled` (module docstring), member by member: at
+    each tick t_k = k Ts the discrete blocks (:meth:`SampledLaw.tick`) read r(t_k) plus
+    the member's noise at t_k (joined linearly between its samples); between ticks the
+    plant is integrated by RK4 on :func:`substep_count` equal steps under the held
+    torque plus the disturbance at each step's midpoint.  Every operation is element by
+    element, so a member's result does not depend on the rest of its batch.
+
+    Parameters
+    ----------
+    law : SampledLaw
+    sample_time : float
+        Ts [s] (:func:`check_sample_time` against the horizon ``timepts[-1]``).
+    timepts : array_like, shape (N,)
+        Sample times [s], increasing from 0; the last is the horizon.
+    initial_states : array_like, shape (B, law.nstates)
+        Plant state, observer's x_hat_delta, integral (:func:`sampled_initial_state`).
+    plants : dict
+        The members' plants: ``m, R, J, J_B, g`` [SI units], floats or arrays (B,).
+    input_times, inputs
+        The input grid [s] and the inputs (r_noise [m], tau_dist [N m]) as in
+        :func:`bbtool.sim.fixed_step.simulate_on_grid`: an array (M, 2, B) or a stream.
+    criterion : bbtool.sim.divergence.DivergenceCriterion, optional
+        Checked at the end of every step (default: a 1 m beam, pi/2).
+    output_names : sequence of str
+        Outputs to sample, from :data:`SAMPLED_OUTPUTS` (``tau`` the held command,
+        ``tau_applied`` the saturated command plus the disturbance of the step).
+    record : object, optional
+        Receives the samples (:class:`bbtool.sim.fixed_step.OutputRecord` by default).
+
+    Returns
+    -------
+    bbtool.sim.fixed_step.GridResponse
+        A member that diverged has NaN samples from its divergence time on (the end of
+        the step at which the criterion failed).
+    """
+    from ..paper.model import PlantArrays
+    from ..sim.divergence import DivergenceCriterion, divergence_sentence
+    from ..sim.fixed_step import GridResponse, OutputRecord, _InputRows, _Inside, _interpolate
+
+    T = np.asarray(timepts, dtype=float)
+    if T.ndim != 1 or T.size < 2 or T[0] != 0.0 or not np.all(np.diff(T) > 0):
+        raise ParameterError("timepts must be at least 2 increasing times from 0")
+    t_end = float(T[-1])
+    ts = check_sample_time(sample_time, t_end)
+    grid = np.asarray(input_times, dtype=float)
+    if grid.ndim != 1 or grid.size < 2 or grid[0] > 0.0 or grid[-1] < t_end:
+        raise ParameterError("input_times must be at least 2 times spanning timepts")
+    X = np.array(initial_states, dtype=float, ndmin=2).T.copy()  # (nstates, B)
+    n, nb = X.shape
+    if n != law.nstates:
+        raise ParameterError(f"initial_states must have shape (B, {law.nstates}), got {X.T.shape}")
+    names = tuple(output_names)
+    unknown = [name for name in names if name not in SAMPLED_OUTPUTS]
+    if unknown or (not law.output and set(names) & set(_HATS)):
+        raise ParameterError(f"unknown outputs {unknown or names}; valid: {SAMPLED_OUTPUTS}")
+    criterion = criterion or DivergenceCriterion()
+    extended = law.extended
+    angle_noise = extended and law.angle_noise_std > 0.0
+    rows_in = _InputRows(inputs, grid.size, 3 if angle_noise else 2, nb)
+    if extended:
+        H_table = law.observer_table(ts, t_end) if law.observing else None
+        extras = [name for name in names if name in _EXTENDED]
+        if "d_hat" in extras and not law.disturbance:
+            raise ParameterError("output d_hat needs the disturbance observer")
+    elif set(names) & set(_EXTENDED):
+        raise ParameterError(f"outputs {sorted(set(names) & set(_EXTENDED))} need the rig's "
+                             "firmware loop (a measured angle, delay or disturbance observer)")
+    full_record = record is None
+    if full_record:
+        record = OutputRecord(nb, len(names), T.size)
+    per_member = {k: np.broadcast_to(np.asarray(plants[k], dtype=float), (nb,)).copy()
+                  for k in ("m", "R", "J", "J_B", "g")}
+    reference = law.nominal.output_array(T).T  # (5, N)
+
+    res = GridResponse.unfinished(T, names, nb, n)
+    diverged, diverged_at, divergence = res.diverged, res.diverged_at, res.divergence
+    final_time, final_states, final_outputs = res.final_time, res.final_states, res.final_outputs
+
+    active = np.arange(nb)
+    alive = np.ones(nb, dtype=bool)
+    plant = PlantArrays(**per_member)
+
+    def input_at(t: float, row: int) -> np.ndarray:
+        """Input ``row`` (0 r_noise, 1 tau_dist) of the batch at t, joined linearly."""
+        cell = min(max(int(np.searchsorted(grid, t, side="right")) - 1, 0), grid.size - 2)
+        lo, hi = rows_in.pair(cell)
+        weight = float((t - grid[cell]) / (grid[cell + 1] - grid[cell]))
+        return _interpolate(lo[row], hi[row], weight, np.empty(lo.shape[1]))
+
+    def leave(columns, t, held: _HeldSignals, x) -> None:
+        """Members ``columns`` (of the batch) diverged at t with plant state x."""
+        outputs = held.values(names, columns)
+        for c, i in enumerate(columns):
+            j = active[i]
+            diverged[j], diverged_at[j], final_time[j] = True, t, t
+            divergence[j] = divergence_sentence(t, criterion.cause(x[:, i]))
+            final_states[j] = np.concatenate([x[:, i], X[4:, i]])
+            final_outputs[j] = outputs[:, c]
+            alive[i] = False
+        nonlocal n_alive
+        n_alive -= len(columns)
+
+    substeps = substep_count(ts, max_substep)
+    inside, n_alive = _Inside(criterion, X[:4]), nb
+    next_sample, t, k = 0, 0.0, 0
+    with np.errstate(all="ignore"):
+        while t < t_end - 1e-12 and n_alive:
+            t_next = min((k + 1) * ts, t_end)
+            xd = X[4:8] if law.output else None
+            if extended:
+                tau_command, tau_sat, discrete, measured = law.step(
+                    k, t, ts, X, input_at(t, 0), input_at(t, 2) if angle_noise else 0.0,
+                    None if H_table is None else H_table[k],
+                )
+                signals = {"r_measured": measured[0], "theta_measured": measured[1]}
+                if law.disturbance:
+                    signals["d_hat"] = X[8]
+                xd = _Extra(xd, signals)
+            else:
+                z = X[-1] if law.integral else None
+                tau_command, tau_sat, xd_next, z_next = law.tick(
+                    t, ts, X[:4], xd, z, input_at(t, 0)
+                )
+            if k == 0:  # an initial state outside the criterion: diverged at 0
+                bad = np.flatnonzero(~criterion.inside(X[:4]))
+                if bad.size:
+                    ref0 = law.nominal.outputs(0.0)
+                    leave(bad, 0.0, _HeldSignals(ref0, X[:4], tau_command, tau_sat,
+                                                 tau_sat, xd), X[:4])
+            h = (t_next - t) / substeps
+            last_interval = t_next >= t_end - 1e-12
+            for j in range(substeps):
+                s = t + j * h
+                tau_applied = tau_sat + input_at(s + 0.5 * h, 1)
+                x = X[:4]
+                x_new = held_torque_step(x, tau_applied, h, plant)
+                s_new = s + h
+                side = "right" if last_interval and j == substeps - 1 else "left"
+                stop = int(np.searchsorted(T, s_new, side=side))
+                columns = np.flatnonzero(alive) if stop > next_sample else None
+                for sample in range(next_sample, stop):
+                    w = (T[sample] - s) / h
+                    held = _HeldSignals(reference[:, sample], x + w * (x_new - x),
+                                        tau_command, tau_sat, tau_applied, xd)
+                    record.sample(sample, active[columns], held.values(names, columns))
+                next_sample = max(next_sample, stop)
+                X[:4] = x_new
+                # (h = 0: between substeps the run is the straight line of its samples)
+                suspects = inside.suspects(x_new, 0.0, alive, n_alive == alive.size)
+                bad = suspects[~criterion.inside(x_new[:, suspects])] if suspects.size else suspects
+                if bad.size:
+                    held = _HeldSignals(law.nominal.outputs(s_new), x_new, tau_command,
+                                        tau_sat, tau_applied, xd)
+                    leave(bad, s_new, held, x_new)
+                    if not n_alive:
+                        break
+            if last_interval and n_alive:  # the members that reached t_end
+                held = _HeldSignals(reference[:, -1], X[:4], tau_command, tau_sat,
+                                    tau_applied, xd)
+                columns = np.flatnonzero(alive)
+                final_states[active[columns]] = X[:, columns].T
+                final_outputs[active[columns]] = held.values(names, columns).T
+            if extended:
+                X[4:] = discrete
+            else:
+                if law.output:
+                    X[4:8] = np.array(xd_next)
+                if law.integral:
+                    X[-1] = z_next
+            t, k = t_next, k + 1
+            if (alive.size - n_alive) * 4 > alive.size:  # compact the batch
+                active, X = active[alive], X[:, alive]
+                rows_in.select(active)
+                plant = PlantArrays(**{key: getattr(plant, key)[alive]
+                                       for key in ("m", "R", "J", "J_B", "g")})
+                alive = np.ones(active.size, dtype=bool)
+                inside = _Inside(criterion, X[:4])
+    res.outputs = record.outputs if full_record else None
+    res.nsteps = k * substeps
+    return res

@@ -1,0 +1,495 @@
+"""The maneuver atlas: which rest-to-rest maneuvers the paper's method can do.
+
+For a grid of maneuvers from a common r_init and t_i -- final positions r_final [m] and
+durations T = t_f - t_i [s] -- :func:`run_atlas` answers, in order, for each maneuver:
+
+1. ``feasible``: the approximate planning of eq. (6) is defined, |(1 + J_B/(m R^2))
+   r*''/g| < 1, and the reference stays on the beam, |r*| < L (the plant's
+   ``beam_length``; :class:`bbtool.paper.planning.NominalTrajectory`);
+2. ``design_regular``: the gain design (state feedback, and the observer for
+   ``controller='output'``) divides by nothing that vanishes along the nominal
+   (:class:`bbtool.design.feedback.StateFeedback`, :class:`bbtool.design.observer.ObserverGains`);
+3. ``controllable``, ``observable``: the linearization eq. (8) is uniformly controllable
+   and observable on [0, t_end] (:func:`bbtool.paper.silverman.uniform_rank`, the verdict of
+   ``bbtool rank``);
+4. ``gains_bounded``: no gain peaks above ``max_gain`` times its value at rest
+   (:mod:`bbtool.design.gain_bound`);
+5. ``converged``: the closed loop, started at the default deviation of the paper's
+   scenarios from the maneuver's own nominal, x(0) = x*(0) + (0.1 m, 0, 0.1 rad, 0) for
+   state feedback (Figure 4) and (0.05 m, 0, 0.05 rad, 0) with the observer on the
+   nominal for output feedback (Figures 5-6), is classified converged by the
+   region-of-attraction machinery (:func:`bbtool.studies.sweep.run_sweep`, batch-integrated).
+
+A column that cannot be evaluated because an earlier one failed is false: an infeasible
+maneuver has no linearization, and the closed loop is simulated only for a regular design
+with bounded gains.  Each maneuver is followed to ``t_f + settle`` (default 2.5 s, the
+paper's 8 s - 5.5 s).
+
+Speed.  The grid runs in chunks on the backend of :mod:`bbtool.studies.distributed` (serially, or
+on dask workers): :func:`atlas_chunk` decides criteria 1-4 maneuver by maneuver (both rank
+verdicts from one lockstep scan, :func:`bbtool.paper.silverman.uniform_ranks`) and then
+integrates the closed loops of all the chunk's maneuvers that get that far in one batch
+(:func:`converged_runs`, :mod:`bbtool.sim.maneuver_batch`), each classified on its own
+settling window and up to its own t_end.
+
+:class:`AtlasResult` gives the CSV table, the JSON summary (counts and, per r_final, the
+shortest duration that passes everything) and :func:`bbtool.plots.studies.figure_atlas`
+the region map.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..base.errors import BBToolError, InfeasibleManeuverError, ParameterError, SingularDesignError
+from ..base.parameters import Maneuver, PlantParameters
+from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+from ..design.gain_bound import DEFAULT_MAX_GAIN, gain_peaks, validate_max_gain
+from .scenarios import CONTROLLERS, DEFAULT_OUTPUT_X0, DEFAULT_X0
+
+__all__ = [
+    "ATLAS_COLUMNS",
+    "CRITERIA",
+    "DEFAULT_R_FINAL",
+    "DEFAULT_DURATION",
+    "DEFAULT_SETTLE",
+    "AtlasResult",
+    "AtlasTask",
+    "atlas_chunk",
+    "converged_runs",
+    "convergence_times",
+    "evaluate_maneuver",
+    "run_atlas",
+]
+
+#: The criteria of a maneuver, in the order they are decided.
+CRITERIA = ("feasible", "design_regular", "controllable", "observable", "gains_bounded",
+            "converged")
+
+#: CSV columns of ``bbtool atlas``.
+ATLAS_COLUMNS = ("r_final", "duration") + CRITERIA
+
+#: Default grids (MIN, MAX, N): final positions [m] and durations t_f - t_i [s].
+DEFAULT_R_FINAL = (0.1, 1.0, 10)
+DEFAULT_DURATION = (0.5, 5.0, 10)
+
+#: Time [s] simulated after t_f (the paper's figures: t_end - t_f = 8 - 5.5 s).
+DEFAULT_SETTLE = 2.5
+
+#: Deviations x(0) - x*(0) of the paper's scenarios (r_init = 0.8 m): Figure 4, Figs. 5-6.
+_PAPER_R_INIT = 0.8
+DEFAULT_DEVIATIONS = {
+    "state": (DEFAULT_X0[0] - _PAPER_R_INIT, DEFAULT_X0[2]),
+    "output": (DEFAULT_OUTPUT_X0[0] - _PAPER_R_INIT, DEFAULT_OUTPUT_X0[2]),
+}
+
+
+@dataclass
+class AtlasResult:
+    """The verdicts of an atlas; every criterion is a bool array of shape (n_r_final,
+    n_duration)."""
+
+    r_final: np.ndarray
+    duration: np.ndarray
+    verdicts: dict[str, np.ndarray]
+    controller: str
+    design: str
+    max_gain: float
+    maneuver: Maneuver = field(default_factory=Maneuver)
+    elapsed: float = 0.0
+
+    @property
+    def passes(self) -> np.ndarray:
+        """All criteria true."""
+        return np.logical_and.reduce([self.verdicts[c] for c in CRITERIA])
+
+    @property
+    def first_failure(self) -> np.ndarray:
+        """Index into :data:`CRITERIA` of the first failed criterion, len(CRITERIA) if none
+        (controllable and observable count as one region)."""
+        out = np.full(self.passes.shape, len(CRITERIA))
+        for k in reversed(range(len(CRITERIA))):
+            out = np.where(~self.verdicts[CRITERIA[k]], k, out)
+        return np.where(out == CRITERIA.index("observable"), CRITERIA.index("controllable"), out)
+
+    def table(self) -> dict[str, np.ndarray]:
+        """CSV columns: one row per grid point, r_final outer, duration inner."""
+        rf, du = np.meshgrid(self.r_final, self.duration, indexing="ij")
+        columns = {"r_final": rf.ravel(), "duration": du.ravel()}
+        columns.update({c: self.verdicts[c].ravel() for c in CRITERIA})
+        return columns
+
+    def csv_text(self) -> str:
+        """The CSV of ``bbtool atlas``: header row, numbers with ``repr``, booleans as
+        ``true``/``false``."""
+        columns = self.table()
+        lines = [",".join(columns)]
+        for row in zip(*columns.values(), strict=True):
+            lines.append(",".join(
+                ("true" if v else "false") if isinstance(v, np.bool_ | bool) else repr(float(v))
+                for v in row
+            ))
+        return "\n".join(lines) + "\n"
+
+    def shortest_passing_duration(self) -> list[dict]:
+        """Per r_final, the shortest duration of the grid that passes everything (or None)."""
+        out = []
+        for i, rf in enumerate(self.r_final):
+            ok = np.nonzero(self.passes[i])[0]
+            out.append({
+                "r_final": float(rf),
+                "shortest_duration": float(self.duration[ok[0]]) if ok.size else None,
+            })
+        return out
+
+    def summary(self) -> dict:
+        """The JSON of ``bbtool atlas``."""
+        return {
+            "controller": self.controller,
+            "design": self.design,
+            "max_gain": None if math.isinf(self.max_gain) else self.max_gain,  # null: no bound
+            "r_init": self.maneuver.r_init,
+            "grid": {"r_final": [float(v) for v in self.r_final],
+                     "duration": [float(v) for v in self.duration]},
+            "maneuvers": int(self.passes.size),
+            "counts": {c: int(np.sum(self.verdicts[c])) for c in CRITERIA},
+            "passes_all": int(np.sum(self.passes)),
+            "shortest_passing_duration": self.shortest_passing_duration(),
+        }
+
+
+def _designs(nominal, controller, design, poles, observer_poles):
+    """The gain schedules of the controller (no gain bound: that is its own column)."""
+    from ..design.feedback import StateFeedback
+    from ..design.observer import ObserverGains
+
+    schedules = [StateFeedback(nominal, poles, design, max_gain=math.inf)]
+    if controller == "output":
+        schedules.append(ObserverGains(nominal, observer_poles, design, max_gain=math.inf))
+    return schedules
+
+
+def _bounded(schedules, max_gain: float) -> bool:
+    return all(
+        max(p.ratio for p in gain_peaks(s.schedule, s.gain_names)) <= max_gain
+        for s in schedules
+    )
+
+
+def _initial_state(nominal, controller) -> np.ndarray:
+    """x(0) = x*(0) + the default deviation of the paper's scenarios (Fig. 4, Figs. 5-6)."""
+    dr, dtheta = DEFAULT_DEVIATIONS[controller]
+    return np.asarray(nominal.state(0.0), dtype=float) + np.array([dr, 0.0, dtheta, 0.0])
+
+
+def _static_criteria(plant, maneuver, controller, design, poles, observer_poles, max_gain,
+                     settle):
+    """Criteria 1-4 of one maneuver, and the run of its closed loop if it is to be simulated.
+
+    Returns ``(verdicts, run)``: ``run`` is a :class:`bbtool.sim.maneuver_batch.ManeuverRun`
+    for a regular design with bounded gains, else None (``converged`` stays false).
+    """
+    from ..paper.ltv import BallBeamLTV
+    from ..paper.planning import NominalTrajectory
+    from ..paper.silverman import uniform_ranks
+    from ..sim.maneuver_batch import ManeuverRun
+
+    out = dict.fromkeys(CRITERIA, False)
+    try:
+        nominal = NominalTrajectory(plant, maneuver)
+    except InfeasibleManeuverError:
+        return out, None
+    out["feasible"] = True
+    verdicts = uniform_ranks(BallBeamLTV(nominal), 0.0, maneuver.t_f + settle)
+    out["controllable"] = verdicts["controllability"].uniform
+    out["observable"] = verdicts["observability"].uniform
+    try:
+        schedules = _designs(nominal, controller, design, poles, observer_poles)
+    except SingularDesignError:
+        return out, None
+    out["design_regular"] = True
+    out["gains_bounded"] = _bounded(schedules, max_gain)
+    if not out["gains_bounded"]:
+        return out, None
+    observer = schedules[1] if controller == "output" else None
+    x0 = _initial_state(nominal, controller)
+    return out, ManeuverRun(nominal, schedules[0], observer, tuple(x0.tolist()))
+
+
+def convergence_times(t_ends, t_stop=None) -> np.ndarray:
+    """Sample times [s] of one batch of maneuvers followed to different ``t_ends``: 0,
+    every maneuver's settling window (:func:`bbtool.base.convergence.settling_times`) and the
+    end of the integration ``t_stop`` (default the latest t_end)."""
+    from ..base.convergence import settling_times
+
+    t_ends = np.asarray(t_ends, dtype=float)
+    t_stop = float(t_ends.max()) if t_stop is None else float(t_stop)
+    windows = [settling_times(0.0, t) for t in np.unique(t_ends)]
+    return np.unique(np.concatenate([[0.0, t_stop], *windows]))
+
+
+#: Most (member, sample) pairs of one batch integration of :func:`converged_runs`: its
+#: states take (loop states + 1) * 8 bytes a pair (under 40 MB).
+MAX_BATCH_SAMPLES = 500_000
+
+
+def _batches(t_ends: np.ndarray) -> list[np.ndarray]:
+    """Members (indices into ``t_ends``) grouped by t_end into batches of at most
+    :data:`MAX_BATCH_SAMPLES` (member, sample) pairs (at least one member each)."""
+    from ..base.convergence import settling_times
+
+    window = settling_times(0.0, 10.0).size  # samples of one settling window
+    order = np.argsort(t_ends, kind="stable")
+    groups, current, ends = [], [], set()
+    for k in order:
+        grown = ends | {float(t_ends[k])}
+        if current and (len(current) + 1) * (window * len(grown) + 2) > MAX_BATCH_SAMPLES:
+            groups.append(np.array(current))
+            current, grown = [], {float(t_ends[k])}
+        current.append(int(k))
+        ends = grown
+    if current:
+        groups.append(np.array(current))
+    return groups
+
+
+def converged_runs(plant, runs, t_ends, t_stop=None) -> np.ndarray:
+    """Whether each run's closed loop converges on [0, its t_end], in few batches.
+
+    The runs are integrated together (:func:`simulate_maneuvers`, batches of at most
+    :data:`MAX_BATCH_SAMPLES` samples) to ``t_stop`` (default the latest t_end) and each
+    is classified as a run to its own t_end would be (:func:`bbtool.studies.sweep.run_sweep`):
+    not diverged by its t_end, and within tolerance over its own settling window
+    (:func:`bbtool.base.convergence.window_ratios`).  Every member takes its own steps to the
+    common ``t_stop``, so its verdict does not depend on the other members of its batch.
+    """
+    from ..sim.maneuver_batch import simulate_maneuvers
+
+    t_ends = np.asarray(t_ends, dtype=float)
+    out = np.zeros(len(runs), dtype=bool)
+    if not runs:
+        return out
+    t_stop = float(t_ends.max()) if t_stop is None else float(t_stop)
+    for members in _batches(t_ends):
+        timepts = convergence_times(t_ends[members], t_stop)
+        batch = simulate_maneuvers([runs[k] for k in members], plant, timepts)
+        out[members] = _classify(batch, t_ends[members])
+    return out
+
+
+def _classify(batch, t_ends: np.ndarray) -> np.ndarray:
+    """The verdict of :func:`bbtool.studies.sweep.run_sweep` for members followed to ``t_ends``."""
+    from types import SimpleNamespace
+
+    from ..base.convergence import batch_window_ratios, converged, settling_times
+
+    res = batch.response
+    timepts = res.time
+    diverged = res.diverged & (res.diverged_at <= t_ends)
+    out = np.zeros(t_ends.size, dtype=bool)
+    for t_end in np.unique(t_ends):
+        members = np.flatnonzero(t_ends == t_end)
+        window = settling_times(0.0, t_end)
+        samples = np.searchsorted(timepts, window)
+        outputs = batch.outputs_at(members, samples)
+        view = SimpleNamespace(time=window, diverged=diverged[members],
+                               output=lambda name, o=outputs: o[res.output_labels.index(name)])
+        out[members] = converged(batch_window_ratios(view), diverged[members])
+    return out
+
+
+def evaluate_maneuver(plant, maneuver, *, controller="state", design="paper",
+                      poles=PAPER_POLES, observer_poles=DEFAULT_OBSERVER_POLES,
+                      max_gain=DEFAULT_MAX_GAIN, settle=DEFAULT_SETTLE) -> dict[str, bool]:
+    """The six criteria of one maneuver (see the module docstring)."""
+    out, run = _static_criteria(plant, maneuver, controller, design, poles, observer_poles,
+                                max_gain, settle)
+    if run is not None:
+        out["converged"] = bool(converged_runs(plant, [run], [maneuver.t_f + settle])[0])
+    return out
+
+
+def _check_axis(values, name: str, positive: bool) -> np.ndarray:
+    values = np.atleast_1d(np.asarray(values, dtype=float))
+    if values.ndim != 1 or values.size == 0 or not np.isfinite(values).all():
+        raise ParameterError(f"{name}: the grid must be a non-empty list of finite numbers")
+    if positive and np.any(values <= 0.0):
+        raise ParameterError(f"{name}: durations must be positive [s], got {values.min():g}")
+    return values
+
+
+@dataclass(frozen=True)
+class AtlasTask:
+    """Everything the atlas's rows depend on (picklable): the argument of :func:`atlas_chunk`.
+
+    Row k is the maneuver ``r_final[k // len(duration)]`` in ``duration[k % len(duration)]``.
+    """
+
+    plant: PlantParameters
+    maneuver: Maneuver
+    r_final: tuple
+    duration: tuple
+    controller: str = "state"
+    design: str = "paper"
+    poles: tuple = PAPER_POLES
+    observer_poles: tuple = DEFAULT_OBSERVER_POLES
+    max_gain: float = DEFAULT_MAX_GAIN
+    settle: float = DEFAULT_SETTLE
+
+    @property
+    def runs(self) -> int:
+        return len(self.r_final) * len(self.duration)
+
+    def maneuver_at(self, k: int) -> Maneuver:
+        """The maneuver of row k (ParameterError if the grid point is not one)."""
+        rf, T = self.r_final[k // len(self.duration)], self.duration[k % len(self.duration)]
+        try:
+            return self.maneuver.replace(r_final=float(rf), t_f=self.maneuver.t_i + float(T))
+        except BBToolError as exc:
+            raise ParameterError(f"r_final {rf:g} m, duration {T:g} s: {exc}") from None
+
+    def t_end(self, T: float) -> float:
+        """The end [s] of the run of a maneuver of duration T: t_f + settle."""
+        return self.maneuver.t_i + float(T) + self.settle
+
+    def study(self):
+        """The atlas as a :class:`bbtool.studies.distributed.Study` of :func:`atlas_chunk`."""
+        from .distributed import Study, describe
+
+        return Study("atlas", self.runs, atlas_chunk, self, describe(self))
+
+
+def atlas_chunk(task: AtlasTask, start: int, stop: int) -> dict[str, np.ndarray]:
+    """The chunk function of the atlas: the criteria of rows ``start`` to ``stop - 1``.
+
+    Criteria 1-4 maneuver by maneuver, then one batch (:func:`converged_runs`) for the
+    closed loops of all maneuvers of the chunk that get that far, integrated to the end of
+    the grid's longest maneuver: a row does not depend on the chunk.
+    """
+    rows = {c: np.zeros(stop - start, dtype=bool) for c in CRITERIA}
+    runs, members, t_ends = [], [], []
+    for k in range(start, stop):
+        mv = task.maneuver_at(k)
+        verdicts, run = _static_criteria(task.plant, mv, task.controller, task.design,
+                                         task.poles, task.observer_poles, task.max_gain,
+                                         task.settle)
+        for c in CRITERIA:
+            rows[c][k - start] = verdicts[c]
+        if run is not None:
+            runs.append(run)
+            members.append(k - start)
+            t_ends.append(mv.t_f + task.settle)
+    t_stop = max(task.t_end(T) for T in task.duration)
+    rows["converged"][members] = converged_runs(task.plant, runs, t_ends, t_stop)
+    return rows
+
+
+#: Maneuvers per chunk of :func:`run_atlas` (a task of the backend; their closed loops are
+#: integrated in as few batches as :data:`MAX_BATCH_SAMPLES` allows).
+ATLAS_CHUNK_SIZE = 256
+
+
+def run_atlas(
+    plant: PlantParameters = PlantParameters(),
+    maneuver: Maneuver = Maneuver(),
+    r_final=None,
+    duration=None,
+    *,
+    controller: str = "state",
+    design: str = "paper",
+    poles=PAPER_POLES,
+    observer_poles=DEFAULT_OBSERVER_POLES,
+    max_gain: float = DEFAULT_MAX_GAIN,
+    settle: float = DEFAULT_SETTLE,
+    progress: Callable[[float], None] | None = None,
+    chunk_size: int | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    checkpoint: str | None = None,
+    resume: bool = False,
+    on_chunk: Callable | None = None,
+) -> AtlasResult:
+    """Evaluate the criteria on a grid of maneuvers ``r_init -> r_final`` in ``duration``.
+
+    Parameters
+    ----------
+    plant : PlantParameters
+    maneuver : Maneuver
+        Gives r_init [m], t_i [s] and psi; its r_final and t_f are replaced by the grid's.
+    r_final : sequence of float, optional
+        Final positions [m] (default :data:`DEFAULT_R_FINAL`).
+    duration : sequence of float, optional
+        t_f - t_i [s], positive (default :data:`DEFAULT_DURATION`).
+    controller : {'state', 'output'}
+    design, poles, observer_poles
+        As for :class:`bbtool.design.feedback.StateFeedback` and
+        :class:`bbtool.design.observer.ObserverGains`.
+    max_gain : float
+        The gain bound (:mod:`bbtool.design.gain_bound`).
+    settle : float
+        Time simulated after t_f [s] (t_end = t_f + settle).
+    progress : callable, optional
+        Called with the fraction done after each chunk.
+    chunk_size : int, optional
+        Maneuvers per chunk (default :data:`ATLAS_CHUNK_SIZE`); the verdicts do not depend
+        on it.
+    workers, scheduler, checkpoint, resume, on_chunk
+        The chunked backend, as for :func:`bbtool.studies.sweep.run_sweep`
+        (:mod:`bbtool.studies.distributed`): ``workers=2`` uses both cores of a two-core machine.
+
+    Returns
+    -------
+    AtlasResult
+
+    Raises
+    ------
+    ParameterError
+        Bad grids, controller, bound or settle time; a grid point that is not a maneuver
+        (r_final = r_init, or r_final <= 0).
+    """
+    import time
+
+    from .distributed import run_study_on
+
+    if controller not in CONTROLLERS:
+        raise ParameterError(f"controller must be 'state' or 'output', got {controller!r}")
+    max_gain = validate_max_gain(max_gain)
+    if not (math.isfinite(settle) and settle > 0.0):
+        raise ParameterError(f"settle must be a positive time [s], got {settle!r}")
+    if r_final is None:
+        r_final = np.linspace(*DEFAULT_R_FINAL[:2], DEFAULT_R_FINAL[2])
+    if duration is None:
+        duration = np.linspace(*DEFAULT_DURATION[:2], DEFAULT_DURATION[2])
+    if not abs(maneuver.r_init) < plant.beam_length:  # as simulate, plan, montecarlo do
+        raise InfeasibleManeuverError(
+            f"every maneuver of the atlas starts off the beam: r_init = {maneuver.r_init:g} m, "
+            f"but the ball is on the beam only while |r| is below its half-length L = "
+            f"{plant.beam_length:g} m (--beam-length)"
+        )
+    r_final = _check_axis(r_final, "r_final", positive=False)
+    duration = _check_axis(duration, "duration", positive=True)
+    task = AtlasTask(plant, maneuver, tuple(r_final.tolist()), tuple(duration.tolist()),
+                     controller, design, tuple(poles), tuple(observer_poles), max_gain,
+                     float(settle))
+    for k in range(task.runs):
+        task.maneuver_at(k)  # every grid point must be a maneuver: say so before any work
+    begin = time.perf_counter()
+
+    columns = run_study_on(
+        task.study(),
+        chunk_size=ATLAS_CHUNK_SIZE if chunk_size is None else chunk_size,
+        workers=workers,
+        scheduler=scheduler,
+        checkpoint=checkpoint,
+        resume=resume,
+        progress=progress,
+        on_chunk=on_chunk,
+    )
+    shape = (r_final.size, duration.size)
+    verdicts = {c: np.asarray(columns[c], dtype=bool).reshape(shape) for c in CRITERIA}
+    return AtlasResult(r_final, duration, verdicts, controller, design, max_gain, maneuver,
+                       time.perf_counter() - begin)

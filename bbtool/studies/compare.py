@@ -1,0 +1,421 @@
+"""Designs side by side: the paper's frozen-time placement, exact LTV placement, the LQR.
+
+:func:`compare_designs` runs one scenario (plant, maneuver, controller, initial state)
+with every design and reports, per design, figures of merit of the run:
+
+* ``converged`` (the criterion of :func:`bbtool.studies.scenarios.run_summary`) and the final
+  tracking errors ``r_error_final`` [m], ``theta_error_final`` [rad];
+* ``ise_r`` = integral (r - r*)^2 dt [m^2 s] and ``ise_theta`` [rad^2 s];
+* ``peak_torque_correction`` = max |tau - tau*| [N m] and ``ise_torque`` =
+  integral (tau - tau*)^2 dt [N^2 m^2 s] (the control effort beyond the nominal);
+* ``peak_gain_k`` = max over t and i of |k_i(t)| (and ``peak_gain_h`` for output
+  feedback), the size of the gains on [0, t_end];
+* ``fraction_converged``: the fraction of the default region-of-attraction grid of
+  :mod:`bbtool.studies.sweep` (batch-integrated, all grid points in one batch) from which the
+  loop converges;
+* ``fraction_converged_mismatch``: the fraction of :data:`MISMATCH_RUNS` actual plants
+  on which the scenario (same initial state, same design, made for the nominal plant)
+  converges -- a fixed Monte Carlo study of :mod:`bbtool.studies.montecarlo`: seed
+  :data:`MISMATCH_SEED`, the spreads :data:`MISMATCH_SPREADS` (uniform: m, J and J_B
+  within +-10 %, R within +-5 % of the design plant), no noise, saturation or
+  disturbance, integrated in one batch by RK4 with steps of :data:`MISMATCH_STEP`.
+
+Integrals are trapezoidal on the scenario's output grid, over [0, t_end] (up to the
+divergence time for a run that diverged).  Each design's gains and loop are built once
+and serve its single run and its sweep.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..base.errors import ParameterError
+from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+
+if TYPE_CHECKING:  # (imported lazily: the command-line parser reads this module's constants)
+    from .scenarios import Scenario
+
+__all__ = [
+    "DESIGN_NAMES",
+    "COLUMNS",
+    "MISMATCH_RUNS",
+    "MISMATCH_SEED",
+    "MISMATCH_SPREADS",
+    "MISMATCH_STEP",
+    "MISMATCH_MAX_T_END",
+    "DesignComparison",
+    "compare_designs",
+    "mismatch_study",
+]
+
+#: The designs compared by default, in table order.
+DESIGN_NAMES = ("paper", "ltv", "lqr")
+
+#: Columns of the comparison table (``bbtool compare --out``), ``design`` first.
+COLUMNS = (
+    "design",
+    "converged",
+    "diverged",
+    "r_error_final",
+    "theta_error_final",
+    "ise_r",
+    "ise_theta",
+    "peak_torque_correction",
+    "ise_torque",
+    "peak_gain_k",
+    "peak_gain_h",
+    "fraction_converged",
+    "fraction_converged_mismatch",
+    "mismatch_still_settling",
+    "mismatch_steady_offset",
+    "mismatch_diverged",
+)
+
+#: Actual plants of the mismatch study (one Monte Carlo run each).
+MISMATCH_RUNS = 100
+
+#: Seed of the mismatch study: run i's plant is drawn from default_rng([seed, i, 1]).
+MISMATCH_SEED = 0
+
+#: Spreads of the mismatch study (``bbtool montecarlo --vary`` syntax), uniform around the
+#: design plant: m, J, J_B within +-10 %, the ball radius R within +-5 %.
+MISMATCH_SPREADS = ("m=10%", "J=10%", "JB=10%", "R=5%")
+
+#: RK4 step of the mismatch study [s] (the rig's input grid; no noise on it).
+MISMATCH_STEP = 0.01
+
+#: Longest t_end of the mismatch study [s] (10,000 RK4 steps; a run settles seconds
+#: after t_f).
+MISMATCH_MAX_T_END = 100.0
+
+
+@dataclass
+class DesignComparison:
+    """The result of :func:`compare_designs`.
+
+    Attributes
+    ----------
+    scenarios : dict
+        Design name -> the :class:`Scenario` run.
+    responses : dict
+        Design name -> its ``TimeResponseData`` (:func:`bbtool.loops.diagram.simulate`).
+    sweeps : dict
+        Design name -> its :class:`bbtool.studies.sweep.SweepResult` (empty without sweeps).
+    rows : list of dict
+        One row per design, keys :data:`COLUMNS` (``peak_gain_h`` None for state
+        feedback, ``fraction_converged`` None without sweeps,
+        ``fraction_converged_mismatch`` None without the mismatch study).
+    mismatch : dict
+        Design name -> the columns of its mismatch study
+        (:func:`bbtool.studies.montecarlo.run_range`; empty without it).
+    timings : dict
+        Design name -> wall-clock seconds of each phase (``gains``, ``run``, ``sweep``,
+        ``mismatch``).
+    """
+
+    scenarios: dict
+    responses: dict
+    sweeps: dict
+    rows: list
+    mismatch: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+
+    def table(self) -> dict[str, list]:
+        """The rows as columns (:data:`COLUMNS`)."""
+        return {name: [row[name] for row in self.rows] for name in COLUMNS}
+
+    def csv_text(self) -> str:
+        """The table as CSV: one header row, one row per design (empty cell for None)."""
+        out = io.StringIO()
+        writer = csv.writer(out, lineterminator="\n")
+        writer.writerow(COLUMNS)
+        for row in self.rows:
+            writer.writerow([_csv_cell(row[name]) for name in COLUMNS])
+        return out.getvalue()
+
+
+def _csv_cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def compare_designs(
+    scenario: Scenario,
+    designs=DESIGN_NAMES,
+    *,
+    lqr_weights=None,
+    kalman_weights=None,
+    sweep: bool = True,
+    mismatch: bool = True,
+    sample_time: float | None = None,
+) -> DesignComparison:
+    """Run ``scenario`` with each design; figures of merit in :attr:`DesignComparison.rows`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Everything but the design (its ``design`` and weights are replaced).
+    designs : sequence of str
+        Names among :data:`DESIGN_NAMES` (default all three).
+    lqr_weights, kalman_weights : LQRWeights, KalmanWeights, optional
+        Weights of the ``lqr`` design (default: :mod:`bbtool.design.lqr`'s).
+    sweep : bool
+        Also compute ``fraction_converged`` on the default sweep grid of the controller.
+    mismatch : bool
+        Also compute ``fraction_converged_mismatch`` (:func:`mismatch_study`) and the
+        counts per cause of the runs that did not converge (:mod:`bbtool.base.verdicts`:
+        ``mismatch_still_settling``, ``mismatch_steady_offset``, ``mismatch_diverged``).
+    sample_time : float, optional
+        Run the sampled-data controller at this period [s] (:mod:`bbtool.loops.sampled`), the
+        single runs and the mismatch study alike.
+
+    A scenario on a rig (``scenario.rig``), with integral action or with a sample time runs
+    as ``bbtool simulate`` runs it; its mismatch study keeps the rig (noise, saturation,
+    firmware) and the integral action, and the region-of-attraction sweep (of the ideal
+    continuous loop) is skipped (``fraction_converged`` None).
+
+    Returns
+    -------
+    DesignComparison
+        ``rows``: one dict per design (the columns of ``bbtool compare --out``:
+        ``converged``, ``ise_r`` [m^2 s], ``peak_torque_correction`` [N m], ``ise_torque``,
+        the peak gains, ``fraction_converged`` and ``fraction_converged_mismatch``, None
+        where skipped), ``responses`` (each design's run) and ``sweeps``, what
+        :func:`bbtool.plots.studies.figure_compare` draws.
+    """
+    from ..base.validate import instance_of
+    from .scenarios import Scenario
+
+    instance_of(scenario, "scenario", Scenario, "a bbtool Scenario")
+    designs = tuple(designs)
+    if "lqr" not in designs and (lqr_weights is not None or kalman_weights is not None):
+        raise ParameterError(
+            f"lqr_weights and kalman_weights weight the lqr design, which designs={designs!r} "
+            "does not run"
+        )
+    unknown = [d for d in designs if d not in DESIGN_NAMES]
+    if not designs or unknown or len(set(designs)) != len(designs):
+        raise ParameterError(
+            f"designs must be distinct names among {', '.join(DESIGN_NAMES)}, got {designs!r}"
+        )
+    if sweep:
+        from .sweep import MAX_T_END
+
+        if not scenario.t_end <= MAX_T_END:
+            raise ParameterError(
+                f"t_end: the sweeps integrate every run to t_end, which must be at most "
+                f"{MAX_T_END:g} s; got {scenario.t_end:g} s (or skip them with --no-sweep)"
+            )
+    if mismatch and not scenario.t_end <= MISMATCH_MAX_T_END:
+        raise ParameterError(
+            f"t_end: the mismatch study integrates {MISMATCH_RUNS} runs with "
+            f"{1e3 * MISMATCH_STEP:g} ms steps to t_end, which must be at most "
+            f"{MISMATCH_MAX_T_END:g} s; got {scenario.t_end:g} s (or skip it with "
+            f"--no-mismatch)"
+        )
+    nominal = scenario.nominal()
+    rigged = sample_time is not None or scenario.integral_action or scenario.firmware or (
+        scenario.rig is not None and not scenario.rig.ideal
+    )
+    scenario.require_sampled(sample_time)
+    built = {}  # every design first: bad weights fail before anything is simulated
+    for design in designs:
+        clock = _Clock()
+        sc = _design_scenario(scenario, design, lqr_weights, kalman_weights)
+        if sample_time is not None:
+            from ..loops.sampled import SampledLaw, check_sample_time
+
+            law = SampledLaw(sc, nominal)
+            ts = check_sample_time(sample_time, sc.t_end)
+            feedback, loop = law.gains, None
+            if law.extended and law.observing:
+                observer = np.abs(law.observer_table(ts, sc.t_end)).max()
+            elif law.output:
+                observer = np.abs(law.observer_gains.values(sc.timepts)).max()
+            else:
+                observer = None
+        else:
+            feedback, observer = sc.gain_schedules(nominal)
+            loop = sc.loop(nominal, feedback=feedback, observer=observer)
+            if sc.integral_action:
+                feedback = sc.integral_feedback(nominal)
+            feedback = feedback.schedule
+            observer = None if observer is None else np.abs(
+                observer.schedule.values(sc.timepts)).max()
+        clock.lap("gains")
+        built[design] = sc, feedback, observer, loop, clock
+    out = DesignComparison({}, {}, {}, [])
+    for design, (sc, feedback, observer, loop, clock) in built.items():
+        clock.restart()
+        if sample_time is not None:
+            from ..loops.sampled import simulate_sampled
+
+            resp = simulate_sampled(sc, sample_time)
+        elif rigged:
+            from .scenarios import run_scenario
+
+            resp = run_scenario(sc)
+        else:
+            resp = _run(sc, nominal, loop)
+        clock.lap("run")
+        row = {"design": design, **_figures_of_merit(resp)}
+        t = sc.timepts
+        row["peak_gain_k"] = float(np.abs(feedback.values(t)[:, :4]).max())
+        row["peak_gain_h"] = None if observer is None else float(observer)
+        row["fraction_converged"] = row["fraction_converged_mismatch"] = None
+        for key in ("mismatch_still_settling", "mismatch_steady_offset", "mismatch_diverged"):
+            row[key] = None
+        if sweep and not rigged:
+            result = _default_sweep(sc, nominal, loop)
+            out.sweeps[design] = result
+            row["fraction_converged"] = float(result.converged.mean())
+            clock.lap("sweep")
+        if mismatch:
+            from ..base.verdicts import cause_counts
+            from .montecarlo import run_range
+
+            study = mismatch_study(sc, sample_time, keep_rig=rigged)
+            columns = run_range(study, 0, study.runs)
+            out.mismatch[design] = columns
+            row["fraction_converged_mismatch"] = float(np.mean(columns["converged"]))
+            counts = cause_counts(columns["cause"])
+            row["mismatch_still_settling"] = counts["still_settling"]
+            row["mismatch_steady_offset"] = counts["steady_offset"]
+            row["mismatch_diverged"] = int(np.sum(columns["diverged"]))
+            clock.lap("mismatch")
+        out.scenarios[design], out.responses[design] = sc, resp
+        out.rows.append({name: row[name] for name in COLUMNS})
+        out.timings[design] = clock.laps
+    return out
+
+
+def _design_scenario(scenario: Scenario, design: str, lqr_weights, kalman_weights):
+    """``scenario`` with ``design``; the weights only for the lqr design (the Kalman
+    weights only with an observer)."""
+    lqr = design == "lqr"
+    poles = {"poles": PAPER_POLES, "observer_poles": DEFAULT_OBSERVER_POLES} if lqr else {}
+    return replace(
+        scenario,
+        design=design,
+        **poles,  # the LQR places none
+        lqr_weights=lqr_weights if lqr else None,
+        kalman_weights=kalman_weights if lqr and scenario.controller == "output" else None,
+    )
+
+
+class _Clock:
+    """Wall-clock seconds of consecutive phases."""
+
+    def __init__(self) -> None:
+        self.laps: dict[str, float] = {}
+        self._last = time.perf_counter()
+
+    def restart(self) -> None:
+        self._last = time.perf_counter()
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = now - self._last
+        self._last = now
+
+
+def mismatch_study(scenario: Scenario, sample_time: float | None = None,
+                   keep_rig: bool = False):
+    """The fixed Monte Carlo study of ``fraction_converged_mismatch`` for ``scenario``.
+
+    :data:`MISMATCH_RUNS` runs of the scenario (its design, initial state and t_end) on
+    actual plants drawn uniformly within :data:`MISMATCH_SPREADS` of the design plant
+    (seed :data:`MISMATCH_SEED`), without noise, saturation or disturbance; the rig's
+    input grid, hence the RK4 step, is :data:`MISMATCH_STEP`.  One chunk: one batch.
+    With ``keep_rig`` the scenario's rig (centred on the design plant), integral action
+    and ``sample_time`` are kept.
+    """
+    from ..loops.rig import Rig
+    from .montecarlo import MonteCarlo, parse_spread
+
+    if keep_rig:
+        rig = replace(scenario.rig or Rig(), actual=None)
+        return MonteCarlo(
+            replace(scenario, rig=rig), runs=MISMATCH_RUNS,
+            spreads=tuple(parse_spread(text) for text in MISMATCH_SPREADS),
+            seed=MISMATCH_SEED, chunk_size=MISMATCH_RUNS, sample_time=sample_time,
+        )
+    return MonteCarlo(
+        replace(scenario, rig=Rig(noise_dt=MISMATCH_STEP), integral_pole=None),
+        runs=MISMATCH_RUNS,
+        spreads=tuple(parse_spread(text) for text in MISMATCH_SPREADS),
+        seed=MISMATCH_SEED,
+        chunk_size=MISMATCH_RUNS,
+    )
+
+
+def _default_sweep(scenario: Scenario, nominal, loop):
+    """The default sweep grid of the controller (:data:`bbtool.studies.sweep.DEFAULT_GRIDS`) on
+    ``loop``, classified as :func:`bbtool.studies.sweep.run_sweep` does, in one batch."""
+    from ..sim.batch import batch_initial_states
+    from .sweep import (
+        DEFAULT_GRIDS,
+        SweepResult,
+        classification_times,
+        classify_runs,
+        grid_axis,
+        initial_conditions,
+    )
+
+    r_grid, theta_grid = DEFAULT_GRIDS[scenario.controller]
+    r0, theta0 = grid_axis(*r_grid, "r0"), grid_axis(*theta_grid, "theta0")
+    x0, xhat0 = initial_conditions(scenario, nominal, r0, theta0, None)
+    r_limit = scenario.plant.beam_length
+    begin = time.perf_counter()
+    columns = classify_runs(
+        loop, batch_initial_states(loop, nominal, x0, xhat0),
+        classification_times(scenario.t_end), None, r_limit,
+    )
+    return SweepResult(
+        scenario=scenario, r0=r0, theta0=theta0, estimation_error=None, x0=x0,
+        xhat0=xhat0, t_end=float(scenario.t_end),
+        nominal_x0=np.asarray(nominal.state(0.0), dtype=float), r_limit=r_limit,
+        elapsed=time.perf_counter() - begin, **columns,
+    )
+
+
+def _run(scenario: Scenario, nominal, loop):
+    from ..loops.diagram import initial_state, simulate
+
+    x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.observer_xhat0)
+    return simulate(loop, scenario.timepts, x0)
+
+
+def _figures_of_merit(resp) -> dict:
+    """Final errors, integrals of squared errors and of the torque correction."""
+    from scipy.integrate import trapezoid
+
+    from .scenarios import run_summary
+
+    out = resp.outputs
+    t = np.asarray(resp.time, dtype=float)
+    e_r = np.asarray(out["r"] - out["r_ref"], dtype=float)
+    e_theta = np.asarray(out["theta"] - out["theta_ref"], dtype=float)
+    d_tau = np.asarray(out["tau"] - out["tau_ref"], dtype=float)
+    summary = run_summary(resp)
+    return {
+        "converged": bool(summary["converged"]),
+        "diverged": bool(resp.diverged),
+        "r_error_final": float(e_r[-1]),
+        "theta_error_final": float(e_theta[-1]),
+        "ise_r": float(trapezoid(e_r**2, t)),
+        "ise_theta": float(trapezoid(e_theta**2, t)),
+        "peak_torque_correction": float(np.abs(d_tau).max()),
+        "ise_torque": float(trapezoid(d_tau**2, t)),
+    }
