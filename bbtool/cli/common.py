@@ -1199,7 +1199,7 @@ def add_backend_options(parser: argparse.ArgumentParser, chunk_size: int | None 
 
     chunk_size = DEFAULT_CHUNK_SIZE if chunk_size is None else chunk_size
     group = parser.add_argument_group(
-        "running the runs in chunks (bbtool.studies.distributed; same results whichever way)"
+        "running the runs in chunks (the same results whichever way)"
     )
     where = group.add_mutually_exclusive_group()
     where.add_argument(
