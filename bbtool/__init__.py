@@ -10,8 +10,10 @@ layers below it (:data:`LAYERS`, bottom to top)::
     sim      simulation engines: integrators, batches, divergence, the response type
     loops    the closed loops as python-control IO systems (plant, planner, feedback,
              observer joined by control.interconnect), the real rig, sampled-data control
-    plots    figures, as matplotlib Figures
-    files    configuration files, staged outputs, the C export
+    files    configuration files, staged outputs and the style every figure is saved in,
+             the C export
+    plots    figures, as matplotlib Figures (drawn in the style of files; the animation
+             writes its GIF through the staged outputs)
     studies  scenarios, sweeps, the atlas, design comparison, Monte Carlo, the tables of
              the command line's operations
     cli      the ``bbtool`` command
@@ -30,8 +32,11 @@ LAYERS: tuple[tuple[str, str], ...] = (
     ("design", "Designs: state feedback, observers, LQR and Kalman-Bucy, integral action"),
     ("sim", "Simulation engines"),
     ("loops", "Closed loops as python-control systems"),
+    # files below plots: the atomic writers know how a figure is saved (its style and the
+    # formats this machine can write) but draw nothing; the figures draw, and the animation
+    # stages its GIF with the writers, so plots import files and never the other way.
+    ("files", "Files in and out: configuration, outputs, the figure style, the C export"),
     ("plots", "Figures"),
-    ("files", "Files in and out: configuration, outputs, the C export"),
     ("studies", "Studies and the command line's operations as functions"),
     ("cli", "The command line"),
 )

@@ -9,7 +9,9 @@ kept byte for byte.  A path that cannot be written raises :class:`OutputError` (
 
 * :func:`write_csv` -- one header row, ``t`` first, one column per named signal.
 * :func:`write_json` / :func:`to_json` -- numpy scalars and arrays converted; strict JSON.
-* :func:`save_figure` -- ``Figure.savefig`` (PNG unless the file name says otherwise).
+* :func:`save_figure` -- ``Figure.savefig`` (PNG unless the file name says otherwise), in
+  the fixed style of :func:`figure_style`; :func:`figure_formats` -- the formats that can
+  be saved on this machine.
 * :func:`check_writable` -- validate an output path before a long computation.
 * :class:`OutputSet` -- every output of one command staged, then committed together (or
   not at all); :func:`write_stdout` -- standard output, with errors as OutputError.
@@ -22,9 +24,11 @@ from __future__ import annotations
 
 import io
 import json
+import logging
 import math
 import os
 import secrets
+import shutil
 import stat
 import sys
 import tempfile
@@ -602,9 +606,76 @@ def write_text(path: os.PathLike | str, text: str) -> None:
 
 
 # -- figures ---------------------------------------------------------------------------------
-def _figure_format(shown: str, fig: Any) -> str:
-    from ..plots.style import figure_formats
+#: rcParams that describe the session rather than the figure (matplotlib's style blacklist).
+_SESSION_KEYS = frozenset(
+    {
+        "backend",
+        "backend_fallback",
+        "date.epoch",
+        "docstring.hardcopy",
+        "figure.max_open_warning",
+        "figure.raise_window",
+        "interactive",
+        "savefig.directory",
+        "timezone",
+        "tk.window_focus",
+        "toolbar",
+        "webagg.address",
+        "webagg.open_in_browser",
+        "webagg.port",
+        "webagg.port_retries",
+    }
+)
 
+#: Loggers whose warnings about a successful save are noise on stderr (PostScript cannot
+#: do transparency; the shading is drawn opaque, which is what the figures want).
+_QUIET_LOGGERS = ("matplotlib.backends.backend_ps",)
+
+
+@contextmanager
+def figure_style() -> Iterator[None]:
+    """matplotlib's default style (whatever the caller's matplotlibrc says) in a block.
+
+    matplotlib reads a ``matplotlibrc`` from the working directory, ``MATPLOTLIBRC`` and
+    the user's configuration directory; any of them would change a figure's size,
+    resolution, fonts and colours.  Inside the block matplotlib's own defaults hold (those
+    of :func:`matplotlib.rcdefaults`; the backend and other session settings are left
+    alone).  Every figure is drawn (:func:`bbtool.plots.style.styled`) and saved
+    (:meth:`OutputSet.figure`) in it.
+    """
+    import matplotlib
+
+    defaults = {
+        key: value
+        for key, value in matplotlib.rcParamsDefault.items()
+        if key not in _SESSION_KEYS
+    }
+    loggers = [logging.getLogger(name) for name in _QUIET_LOGGERS]
+    levels = [logger.level for logger in loggers]
+    try:
+        for logger in loggers:
+            logger.setLevel(logging.ERROR)
+        with matplotlib.rc_context(defaults):
+            yield
+    finally:
+        for logger, level in zip(loggers, levels, strict=True):
+            logger.setLevel(level)
+
+
+def figure_formats(fig: Any) -> dict[str, str]:
+    """{extension: description} of the formats ``fig`` can be saved in on this machine.
+
+    ``pgf`` needs a TeX installation (``xelatex`` by default), which many machines lack.
+    """
+    import matplotlib
+
+    supported = dict(fig.canvas.get_supported_filetypes())
+    if "pgf" in supported and shutil.which(str(matplotlib.rcParams["pgf.texsystem"])) is None:
+        del supported["pgf"]
+    return supported
+
+
+def _figure_format(shown: str, fig: Any) -> str:
     extension = os.path.splitext(shown)[1].lower().lstrip(".")
     if not extension:
         return "png"
@@ -616,20 +687,6 @@ def _figure_format(shown: str, fig: Any) -> str:
             f"(supported: {', '.join(sorted(supported))})"
         )
     return extension
-
-
-def figure_style():
-    """The fixed matplotlib style of every saved figure (see :mod:`bbtool.plots.style`)."""
-    from ..plots.style import figure_style as style
-
-    return style()
-
-
-def figure_formats(fig: Any) -> dict[str, str]:
-    """The figure formats that can be saved on this machine (see :mod:`bbtool.plots.style`)."""
-    from ..plots.style import figure_formats as formats
-
-    return formats(fig)
 
 
 def save_figure(path: os.PathLike | str, fig: Any, **savefig_kwargs: Any) -> None:
