@@ -21,9 +21,6 @@ ORDER = {name: rank for rank, (name, _title) in enumerate(bbtool.LAYERS)}
 #: test fails when one of them disappears, so that the list stays the list of what is left.
 KNOWN_UPWARD: dict[tuple[str, str], str] = {
     ("bbtool.loops.sampled", "bbtool.studies.scenarios"): "the sampled run takes a Scenario",
-    ("bbtool.plots.studies", "bbtool.studies.compare"): "constants of the study",
-    ("bbtool.plots.studies", "bbtool.studies.scenarios"): "the convergence tolerance",
-    ("bbtool.plots.studies", "bbtool.studies.sweep"): "the sweep's outcome names",
     ("bbtool.sim.batch", "bbtool.loops.diagram"): "the engines read the loop's IO systems",
     ("bbtool.sim.fixed_step", "bbtool.loops.diagram"): "the engines read the loop's IO systems",
     ("bbtool.sim.maneuver_batch", "bbtool.loops.diagram"): "it builds the loops it stacks",

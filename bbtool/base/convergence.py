@@ -29,6 +29,8 @@ import numpy as np
 __all__ = [
     "ERROR_QUANTITIES",
     "TRACKING_TOLERANCE",
+    "CONVERGENCE_TOLERANCE",
+    "OUTCOMES",
     "UNITS",
     "SETTLING_WINDOW",
     "SETTLING_SPACING",
@@ -55,6 +57,14 @@ TRACKING_TOLERANCE: dict[str, float] = {
     "theta": 1e-2,
     "theta_dot": 2e-2,
 }
+
+#: (|r - r*| [m], |theta - theta*| [rad]) tolerances of the criterion, the two that the
+#: figures and summaries of a study state (the velocities' are in :data:`TRACKING_TOLERANCE`).
+CONVERGENCE_TOLERANCE = (TRACKING_TOLERANCE["r"], TRACKING_TOLERANCE["theta"])
+
+#: The outcome of a run under the criterion, by code (the ``outcome`` of a sweep's runs):
+#: diverged, not diverged but not converged, converged.
+OUTCOMES = {0: "diverged", 1: "not converged", 2: "converged"}
 
 #: SI unit of each tracked quantity.
 UNITS: dict[str, str] = {"r": "m", "r_dot": "m/s", "theta": "rad", "theta_dot": "rad/s"}

@@ -18,11 +18,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..base.convergence import SETTLING_WINDOW
+from ..base.convergence import CONVERGENCE_TOLERANCE, OUTCOMES, SETTLING_WINDOW
+from ..base.mismatch import MISMATCH_RUNS, MISMATCH_SPREADS
 from ..base.parameters import Maneuver
 from ..base.poles import format_pole
-from ..studies.scenarios import CONVERGENCE_TOLERANCE
-from ..studies.sweep import OUTCOMES
 from .closed_loop import _rig_note
 from .style import NEUTRAL_GREY, OKABE_ITO, styled
 
@@ -322,8 +321,6 @@ def figure_compare(comparison: DesignComparison, *, figsize=None):
 def _mismatch_line(rows) -> str:
     """The suptitle line with each design's ``fraction_converged_mismatch`` (empty when the
     comparison ran without the mismatch study)."""
-    from ..studies.compare import MISMATCH_RUNS, MISMATCH_SPREADS
-
     fractions = [(row["design"], row.get("fraction_converged_mismatch")) for row in rows]
     if all(f is None for _, f in fractions):
         return ""

@@ -13,12 +13,12 @@ with every design and reports, per design, figures of merit of the run:
 * ``fraction_converged``: the fraction of the default region-of-attraction grid of
   :mod:`bbtool.studies.sweep` (batch-integrated, all grid points in one batch) from which the
   loop converges;
-* ``fraction_converged_mismatch``: the fraction of :data:`MISMATCH_RUNS` actual plants
-  on which the scenario (same initial state, same design, made for the nominal plant)
-  converges -- a fixed Monte Carlo study of :mod:`bbtool.studies.montecarlo`: seed
-  :data:`MISMATCH_SEED`, the spreads :data:`MISMATCH_SPREADS` (uniform: m, J and J_B
-  within +-10 %, R within +-5 % of the design plant), no noise, saturation or
-  disturbance, integrated in one batch by RK4 with steps of :data:`MISMATCH_STEP`.
+* ``fraction_converged_mismatch``: the fraction of the actual plants of the mismatch
+  criterion (:mod:`bbtool.base.mismatch`: 100 plants, m, J and J_B within +-10 %, R within
+  +-5 % of the design plant, a fixed seed) on which the scenario (same initial state, same
+  design, made for the nominal plant) converges -- a fixed Monte Carlo study of
+  :mod:`bbtool.studies.montecarlo`, no noise, saturation or disturbance, integrated in one
+  batch by RK4.
 
 Integrals are trapezoidal on the scenario's output grid, over [0, t_end] (up to the
 divergence time for a run that diverged).  Each design's gains and loop are built once
@@ -36,6 +36,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..base.errors import ParameterError
+from ..base.mismatch import (
+    MISMATCH_MAX_T_END,
+    MISMATCH_RUNS,
+    MISMATCH_SEED,
+    MISMATCH_SPREADS,
+    MISMATCH_STEP,
+)
 from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 
 if TYPE_CHECKING:  # (imported lazily: the command-line parser reads this module's constants)
@@ -76,24 +83,6 @@ COLUMNS = (
     "mismatch_steady_offset",
     "mismatch_diverged",
 )
-
-#: Actual plants of the mismatch study (one Monte Carlo run each).
-MISMATCH_RUNS = 100
-
-#: Seed of the mismatch study: run i's plant is drawn from default_rng([seed, i, 1]).
-MISMATCH_SEED = 0
-
-#: Spreads of the mismatch study (``bbtool montecarlo --vary`` syntax), uniform around the
-#: design plant: m, J, J_B within +-10 %, the ball radius R within +-5 %.
-MISMATCH_SPREADS = ("m=10%", "J=10%", "JB=10%", "R=5%")
-
-#: RK4 step of the mismatch study [s] (the rig's input grid; no noise on it).
-MISMATCH_STEP = 0.01
-
-#: Longest t_end of the mismatch study [s] (10,000 RK4 steps; a run settles seconds
-#: after t_f).
-MISMATCH_MAX_T_END = 100.0
-
 
 @dataclass
 class DesignComparison:
@@ -334,10 +323,10 @@ def mismatch_study(scenario: Scenario, sample_time: float | None = None,
                    keep_rig: bool = False):
     """The fixed Monte Carlo study of ``fraction_converged_mismatch`` for ``scenario``.
 
-    :data:`MISMATCH_RUNS` runs of the scenario (its design, initial state and t_end) on
-    actual plants drawn uniformly within :data:`MISMATCH_SPREADS` of the design plant
-    (seed :data:`MISMATCH_SEED`), without noise, saturation or disturbance; the rig's
-    input grid, hence the RK4 step, is :data:`MISMATCH_STEP`.  One chunk: one batch.
+    The runs of the scenario (its design, initial state and t_end) on the actual plants
+    of :mod:`bbtool.base.mismatch` (count, spreads around the design plant, seed),
+    without noise, saturation or disturbance; the rig's input grid, hence the RK4 step,
+    is its ``MISMATCH_STEP``.  One chunk: one batch.
     With ``keep_rig`` the scenario's rig (centred on the design plant), integral action
     and ``sample_time`` are kept.
     """

@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..base.convergence import TRACKING_TOLERANCE
+from ..base.convergence import CONVERGENCE_TOLERANCE, TRACKING_TOLERANCE
 from ..base.errors import ParameterError
 from ..base.parameters import Maneuver, PlantParameters
 from ..base.poles import (
@@ -83,11 +83,6 @@ DEFAULT_X0 = (0.9, 0.0, 0.1, 0.0)
 
 #: Plant initial state of Figures 5-6 with the paper's maneuver.
 DEFAULT_OUTPUT_X0 = (0.85, 0.0, 0.05, 0.0)
-
-#: (|r - r*| [m], |theta - theta*| [rad]) tolerances of the convergence criterion (the
-#: velocity tolerances are in :data:`bbtool.base.convergence.TRACKING_TOLERANCE`).
-CONVERGENCE_TOLERANCE = (TRACKING_TOLERANCE["r"], TRACKING_TOLERANCE["theta"])
-
 
 @dataclass(frozen=True)
 class Scenario:

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..base.convergence import (
+    OUTCOMES,
     SETTLING_SPACING,
     SETTLING_WINDOW,
     TRACKING_TOLERANCE,
@@ -58,9 +59,6 @@ __all__ = [
     "sweep_chunk",
     "ProgressBar",
 ]
-
-#: Outcome codes of a run, in :attr:`SweepResult.outcome`.
-OUTCOMES = {0: "diverged", 1: "not converged", 2: "converged"}
 
 #: Default (r0, theta0) grids of deviations [m], [rad] per controller: (min, max, n).
 #: With the paper's maneuver (r*(0) = 0.8 m) and the default 1 m beam they keep the ball
@@ -153,7 +151,7 @@ class SweepResult:
     t_end : float
         Classification time [s].
     outcome : ndarray of int, shape (B,)
-        :data:`OUTCOMES` codes.
+        :data:`bbtool.base.convergence.OUTCOMES` codes.
     diverged_at : ndarray, shape (B,)
         Divergence time [s] (NaN when the run did not diverge).
     t_stop : ndarray, shape (B,)
