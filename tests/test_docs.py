@@ -128,7 +128,7 @@ def test_api_links_to_python_control_numpy_and_matplotlib(site):
     ("page", "targets"),
     [
         ("model", ["bbtool.paper.model.state_derivative", "bbtool.paper.model.plant_system"]),
-        ("planning", ["bbtool.paper.planning.psi_polynomial",
+        ("planning", ["bbtool.paper.references.psi_polynomial",
                       "bbtool.paper.exact.exact_angle",
                       "bbtool.paper.planning.approximate_angle",
                       "bbtool.paper.planning.nominal_torque"]),

@@ -18,6 +18,7 @@ MODULES = [
     "bbtool.base.poles",
     "bbtool.paper.model",
     "bbtool.paper.planning",
+    "bbtool.paper.references",
     "bbtool.paper.exact",
     "bbtool.design.feedback",
     "bbtool.paper.silverman",

@@ -30,8 +30,6 @@ KNOWN_UPWARD: dict[tuple[str, str], str] = {
 
 #: Circles that remain (sets of modules), each with the reason.
 KNOWN_CIRCLES: dict[frozenset[str], str] = {
-    frozenset({"bbtool.paper.planning", "bbtool.paper.references"}):
-        "RestToRest lives in planning, which takes Reference back",
     frozenset({"bbtool.loops.diagram", "bbtool.loops.rig", "bbtool.sim.fixed_step",
                "bbtool.sim.rig_rhs"}): "the engines import the loops back",
     frozenset({"bbtool.design.lqr", "bbtool.design.observer", "bbtool.design.rig_observer"}):

@@ -2,7 +2,7 @@
 
 Random plants (ball mass, radius, beam and ball inertia, gravity) and random rest-to-rest
 maneuvers inside the feasible region: the duration is drawn as a multiple ("slack") of
-:func:`bbtool.paper.planning.shortest_feasible_duration`, r_init and r_final have one sign.
+:func:`bbtool.paper.references.shortest_feasible_duration`, r_init and r_final have one sign.
 For each such case:
 
 * r*(t) meets its boundary conditions and is continuous with its derivatives (C^4 at

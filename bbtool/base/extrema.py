@@ -106,7 +106,7 @@ def planning_extrema(nominal, t_end: float) -> dict[str, float]:
 
     ``theta_ref_max_abs`` [rad] is exact: theta_a* = -arcsin((1 + J_B/(m R^2)) r*''/g)
     (eq. (6)) is monotone in r*'', whose extrema are at the roots of psi'''
-    (:attr:`bbtool.paper.planning.RestToRest.max_abs_acceleration`), when that time lies in
+    (:attr:`bbtool.paper.references.RestToRest.max_abs_acceleration`), when that time lies in
     the horizon.  ``tau_ref_min``, ``tau_ref_max`` [N m] (eq. (7)) and
     ``centripetal_force_max`` [N] come from :func:`signal_range`.
     """

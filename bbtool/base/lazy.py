@@ -28,12 +28,12 @@ def lazy_getattr(
         That module's ``globals()``: a name, once imported, is stored there.
     exports : mapping
         name -> module (the name is the same there) or (module, name there); a module
-        is absolute (``"bbtool.studies.tables"``) or relative to ``bbtool`` (``"errors"``).
+        is absolute (``"bbtool.studies.tables"``) or relative to ``bbtool`` (``"base.errors"``).
 
     Examples
     --------
     >>> namespace = {}
-    >>> getter = lazy_getattr("demo", namespace, {"PlantParameters": "parameters"})
+    >>> getter = lazy_getattr("demo", namespace, {"PlantParameters": "base.parameters"})
     >>> getter("PlantParameters").__name__, "PlantParameters" in namespace
     ('PlantParameters', True)
     >>> getter("nothing")

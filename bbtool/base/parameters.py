@@ -116,7 +116,7 @@ class Maneuver:
     smoothness : int or None
         Which spline psi interpolates the maneuver.  ``None`` (default) is eq. (5)
         exactly; an integer n >= 1 is the symmetric polynomial of degree 2n + 1 whose
-        derivatives 1..n vanish at both ends (see :func:`bbtool.paper.planning.psi_polynomial`).
+        derivatives 1..n vanish at both ends (see :func:`bbtool.paper.references.psi_polynomial`).
     """
 
     r_init: float = 0.8

@@ -195,7 +195,7 @@ def _check_maneuver(plant: PlantParameters, maneuver: Maneuver) -> None:
 class _Spline:
     """Derivatives of r*(t) of eq. (5) with full accuracy on the whole of [t_i, t_f].
 
-    :class:`bbtool.paper.planning.RestToRest` evaluates psi(s) about s = 0, where the large
+    :class:`bbtool.paper.references.RestToRest` evaluates psi(s) about s = 0, where the large
     coefficients of psi'' (up to ~8e4 for eq. (5)) cancel near s = 1: there r*'' comes
     out as ~1e-13 m/s^2 instead of O((1 - s)^4), which is noise in theta_a* and its
     derivatives and, through the square root of eq. (4), ~1e-6 rad/s of noise in theta*'.

@@ -15,7 +15,7 @@ trajectory tracking problems".  A :class:`Reference` supplies
 
 Built-ins (the ``--reference`` choices of the command line):
 
-* ``rest`` -- :class:`bbtool.paper.planning.RestToRest`, the paper's eq. (5);
+* ``rest`` -- :class:`RestToRest`, the paper's eq. (5) (spline :func:`psi_polynomial`);
 * ``waypoints`` -- :class:`Waypoints`, rest-to-rest moves of eq. (5) chained;
 * ``harmonic`` -- :class:`Harmonic`, a sinusoid entered through the envelope psi;
 * ``samples`` -- :class:`SampledReference`, a smoothing spline through measured samples;
@@ -33,18 +33,23 @@ import csv
 import math
 import os
 from collections.abc import Sequence
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
+from numpy.polynomial import Polynomial
 
 from ..base.errors import InfeasibleManeuverError, ParameterError
-from ..base.parameters import Maneuver, _finite
+from ..base.parameters import Maneuver, PlantParameters, _finite
 from ..base.taylor import Taylor
 from ..base.validate import parse_float
 
 __all__ = [
     "Reference",
     "as_reference",
+    "PAPER_PSI_GAMMAS",
+    "psi_polynomial",
+    "RestToRest",
+    "shortest_feasible_duration",
     "rest_to_rest_maneuver",
     "Waypoints",
     "Harmonic",
@@ -207,7 +212,6 @@ def _peak(fun, a: float, b: float) -> tuple[float, float]:
 
 def as_reference(reference) -> Reference:
     """A :class:`Reference` from a Reference or a :class:`~bbtool.base.parameters.Maneuver`."""
-    from .planning import RestToRest
 
     if isinstance(reference, Reference):
         return reference
@@ -217,6 +221,200 @@ def as_reference(reference) -> Reference:
         "maneuver must be a bbtool Maneuver or a bbtool.paper.references.Reference (rest, "
         f"waypoints, harmonic, samples, min-time or your own subclass), got {reference!r}"
     )
+
+
+# -- rest to rest, eq. (5) ----------------------------------------------------------------
+#: gamma_1..gamma_6 of eq. (5) (unrelated to the gamma_i of section 4.1).
+PAPER_PSI_GAMMAS = (252.0, 1050.0, 1800.0, 1575.0, 700.0, 126.0)
+
+
+@lru_cache(maxsize=None)
+def psi_polynomial(smoothness: int | None = None) -> Polynomial:
+    """The spline psi(s) of eq. (5) as a polynomial in normalized time s = (t - t_i)/(t_f - t_i).
+
+    ``smoothness=None`` gives eq. (5) exactly,
+
+        psi(s) = s^5 (252 - 1050 s + 1800 s^2 - 1575 s^3 + 700 s^4 - 126 s^5),
+
+    a degree-10 polynomial with psi(0) = 0, psi(1) = 1, derivatives 1..4 vanishing at
+    s = 0 and 1..5 vanishing at s = 1.  An integer n >= 1 gives the symmetric member of
+    the family, of degree 2n + 1, with derivatives 1..n vanishing at both ends:
+
+        psi_n(s) = s^(n+1) sum_{j=0}^{n} (-1)^j C(n+j, j) C(2n+1, n-j) s^j.
+
+    Examples
+    --------
+    >>> psi = psi_polynomial()
+    >>> psi.degree(), float(psi(0.0)), float(psi(0.5)), float(psi(1.0))
+    (10, 0.0, 0.623046875, 1.0)
+    >>> psi_polynomial(smoothness=1).coef.tolist()  # 3 s^2 - 2 s^3
+    [0.0, 0.0, 3.0, -2.0]
+    """
+    if smoothness is None:
+        coefficients = [0.0] * 5 + [(-1) ** j * g for j, g in enumerate(PAPER_PSI_GAMMAS)]
+    else:
+        n = int(smoothness)
+        coefficients = [0.0] * (n + 1) + [
+            float((-1) ** j * math.comb(n + j, j) * math.comb(2 * n + 1, n - j))
+            for j in range(n + 1)
+        ]
+    return Polynomial(coefficients)
+
+
+def _over_power(x, T: float, k: int):
+    """x / T**k, also when T**k overflows or underflows (extreme durations T [s]).
+
+    ``T**k`` on floats raises OverflowError for T above about 1e154 (k = 2); dividing k
+    times by T then gives the correctly rounded-to-zero (or infinite) result instead.
+    """
+    try:
+        power = T**k
+    except OverflowError:
+        power = math.inf
+    if 0.0 < power < math.inf:
+        return x / power
+    for _ in range(k):
+        x = x / T
+    return x
+
+
+def _horner(coefficients: tuple[float, ...], s: float) -> float:
+    acc = 0.0
+    for c in reversed(coefficients):
+        acc = acc * s + c
+    return acc
+
+
+class RestToRest(Reference):
+    """The ball's nominal position r*(t) of section 3 (eq. (5)): the ``rest`` reference.
+
+    r*(t) = r_init for t < t_i, r_init + (r_final - r_init) psi((t - t_i)/(t_f - t_i)) on
+    [t_i, t_f], and r_final for t > t_f [m].  At t = t_i and t = t_f the expansion of the
+    polynomial piece is used (r* is C^4 there for eq. (5); higher derivatives jump).
+
+    Parameters
+    ----------
+    maneuver : Maneuver
+        End points, window and (``smoothness``) the member of the psi family of eq. (5).
+    psi : Polynomial, optional
+        Another psi in s (psi(0) = 0, psi(1) = 1), e.g. the optimized one of
+        :class:`bbtool.paper.min_time.MinTimeMove`; then ``maneuver`` attribute is set by the
+        subclass (eq. (4) is solved for eq. (5)'s family only).
+    """
+
+    name = "rest"
+
+    def __init__(self, maneuver: Maneuver = Maneuver(), psi: Polynomial | None = None) -> None:
+        # ``move`` is the window and the end points; ``maneuver`` (the same object) says
+        # that psi is eq. (5)'s family, which eq. (4) relies on (None for another psi)
+        self.move = self.maneuver = maneuver
+        self.t_i, self.t_f = maneuver.t_i, maneuver.t_f
+        # eq. (5): psi^(1..4)(0) = 0 (C^4 at t_i); the family member n: C^n at both ends
+        if psi is None:
+            self.continuity = 4 if maneuver.smoothness is None else int(maneuver.smoothness)
+        self.psi = psi_polynomial(maneuver.smoothness) if psi is None else psi
+        # psi is evaluated about s = 0 on the first half of the window and, as
+        # psi(1 + u) - 1, about s = 1 on the second: the large coefficients of eq. (5)
+        # would otherwise cancel near t_f (r*'' off by ~1e-13 m/s^2 instead of ~1e-18).
+        about_one = self.psi(Polynomial([1.0, 1.0])) - 1.0
+        self._derivative_polys = [self.psi]
+        self._end_polys = [about_one]
+        self._scalar_coeffs: list[tuple[float, ...]] = [tuple(map(float, self.psi.coef))]
+        self._end_coeffs: list[tuple[float, ...]] = [tuple(map(float, about_one.coef))]
+
+    @cached_property
+    def max_abs_position(self) -> tuple[float, float]:
+        """Exact for eq. (5)'s family, whose psi is monotone: the farther end point (at t_i
+        or t_f); searched for another psi."""
+        if self.psi is not psi_polynomial(self.move.smoothness):
+            return super().max_abs_position
+        mv = self.move
+        if abs(mv.r_final) >= abs(mv.r_init):
+            return abs(mv.r_final), mv.t_f
+        return abs(mv.r_init), mv.t_i
+
+    def _psi_derivative(self, k: int) -> Polynomial:
+        while len(self._derivative_polys) <= k:
+            self._derivative_polys.append(self._derivative_polys[-1].deriv())
+            self._end_polys.append(self._end_polys[-1].deriv())
+            self._scalar_coeffs.append(tuple(map(float, self._derivative_polys[-1].coef)))
+            self._end_coeffs.append(tuple(map(float, self._end_polys[-1].coef)))
+        return self._derivative_polys[k]
+
+    def _psi_values(self, s, k: int):
+        """psi^(k)(s) (for k = 0: psi(s) - 1 where s > 1/2), exact about the nearer end."""
+        if isinstance(s, float):
+            if s <= 0.5:
+                return _horner(self._scalar_coeffs[k], s)
+            return _horner(self._end_coeffs[k], s - 1.0)
+        return np.where(s <= 0.5, self._derivative_polys[k](s), self._end_polys[k](s - 1.0))
+
+    def derivatives(self, t, order: int) -> list:
+        """[r*(t), r*'(t), ..., r*^(order)(t)] in [m], [m/s], ...; ``t`` a float or an array [s]."""
+        mv = self.move
+        T, dr = mv.duration, mv.distance
+        self._psi_derivative(order)
+        if isinstance(t, float | int):
+            inside = mv.t_i <= t <= mv.t_f
+            s = min(max((float(t) - mv.t_i) / T, 0.0), 1.0)
+            if t > mv.t_f:
+                value = mv.r_final
+            elif s <= 0.5:
+                value = mv.r_init + dr * self._psi_values(s, 0)
+            else:
+                value = mv.r_final + dr * self._psi_values(s, 0)
+            out = [value]
+            for k in range(1, order + 1):
+                rate = _over_power(dr * self._psi_values(s, k), T, k) + 0.0  # no -0.0
+                out.append(rate if inside else 0.0)
+            return out
+        t = np.asarray(t, dtype=float)
+        inside = (t >= mv.t_i) & (t <= mv.t_f)
+        s = np.clip((t - mv.t_i) / T, 0.0, 1.0)
+        start = np.where(s <= 0.5, mv.r_init, mv.r_final)
+        out = [np.where(t > mv.t_f, mv.r_final, start + dr * self._psi_values(s, 0))]
+        for k in range(1, order + 1):
+            rate = _over_power(dr * self._psi_values(s, k), T, k) + 0.0  # no -0.0
+            out.append(np.where(inside, rate, 0.0))
+        return out
+
+    @property
+    def reaches_origin(self) -> bool:
+        return self.move.reaches_origin
+
+    def infeasibility_hint(self, plant: PlantParameters, argument: float) -> str:
+        mv = self.move
+        shortest = shortest_feasible_duration(plant, mv)
+        return (
+            f"for a distance of {abs(mv.distance):g} m t_f - t_i must exceed "
+            f"{shortest:.4g} s (got {mv.duration:g} s)"
+        )
+
+    @cached_property
+    def max_abs_acceleration(self) -> tuple[float, float]:
+        """(max |r*''| [m/s^2], time of the maximum [s]) over the whole time axis, exactly.
+
+        The extrema of psi'' are at the real roots of psi''' in [0, 1] or at the ends.
+        """
+        mv = self.move
+        psi2, psi3 = self._psi_derivative(2), self._psi_derivative(3)
+        candidates = [0.0, 1.0] + [
+            z.real for z in psi3.roots() if abs(z.imag) < 1e-9 and 0.0 <= z.real <= 1.0
+        ]
+        s_star = max(candidates, key=lambda s: abs(psi2(s)))
+        value = _over_power(abs(mv.distance * float(psi2(s_star))), mv.duration, 2)
+        return float(value), float(mv.t_i + s_star * mv.duration)
+
+
+def shortest_feasible_duration(plant: PlantParameters, maneuver: Maneuver) -> float:
+    """Infimum of t_f - t_i [s] for which eq. (6) is defined: |(1 + J_B/(m R^2)) r*''/g| < 1.
+
+    r*'' scales as (r_final - r_init)/(t_f - t_i)^2, so the bound is
+    sqrt((1 + J_B/(m R^2)) |r_final - r_init| max|psi''| / g).
+    """
+    unit = RestToRest(maneuver.replace(t_i=0.0, t_f=1.0))
+    return math.sqrt(plant.inertia_ratio * unit.max_abs_acceleration[0] / plant.g)
+
 
 
 # -- waypoints -----------------------------------------------------------------------------
@@ -232,13 +430,12 @@ class Waypoints(Reference):
     points : sequence of (T [s], R [m])
         At least two waypoints with strictly increasing times.
     smoothness : int or None
-        The psi of every move (see :func:`bbtool.paper.planning.psi_polynomial`).
+        The psi of every move (see :func:`psi_polynomial`).
     """
 
     name = "waypoints"
 
     def __init__(self, points: Sequence[Sequence[float]], smoothness: int | None = None) -> None:
-        from .planning import RestToRest
 
         try:
             pairs = [(float(t), float(r)) for t, r in points]
@@ -309,7 +506,6 @@ class Waypoints(Reference):
         return any(seg.reaches_origin for seg in self.segments)
 
     def infeasibility_hint(self, plant, argument: float) -> str:
-        from .planning import shortest_feasible_duration
 
         worst = max(
             range(len(self.segments)), key=lambda k: self.segments[k].max_abs_acceleration[0]
@@ -353,7 +549,7 @@ class Harmonic(Reference):
     t_i, t_f : float
         The blending window [s] (t_f > t_i).
     smoothness : int or None
-        The envelope psi (see :func:`bbtool.paper.planning.psi_polynomial`).
+        The envelope psi (see :func:`psi_polynomial`).
     """
 
     name = "harmonic"
@@ -368,7 +564,6 @@ class Harmonic(Reference):
         t_f: float = 5.5,
         smoothness: int | None = None,
     ) -> None:
-        from .planning import RestToRest
 
         self.r_init = _finite("Harmonic", "r_init", r_init)
         self.amplitude = _finite("Harmonic", "amplitude", amplitude)
