@@ -9,8 +9,8 @@ stays within its tolerance (:data:`TRACKING_TOLERANCE`: 5 mm, 1 cm/s, 0.01 rad, 
 at every instant of the final settling window [t_end - W, t_end], W =
 :data:`SETTLING_WINDOW` = 1 s (the whole run when it is shorter).  One instant is not
 enough: a lightly damped loop passes through small position and angle errors while its
-velocities are large, and drifts off again.  The errors are checked on a fine grid of
-the window (:func:`settling_times`, :data:`SETTLING_SPACING` = 5 ms apart), from the
+velocities are large, and drifts off again.  The errors are checked at equally spaced
+times of the window (:func:`settling_times`, :data:`SETTLING_SPACING` = 5 ms apart), from the
 solver's dense output, whatever the output samples of the run are.
 
 :func:`window_ratios` is the one test, for single runs
@@ -72,7 +72,7 @@ UNITS: dict[str, str] = {"r": "m", "r_dot": "m/s", "theta": "rad", "theta_dot": 
 #: Length W of the final settling window [s].
 SETTLING_WINDOW = 1.0
 
-#: Largest spacing of the grid on which the window is checked [s].
+#: Largest spacing of the times at which the window is checked [s].
 SETTLING_SPACING = 5e-3
 
 #: The criterion in words (``--help`` texts and the README say the same).
@@ -85,7 +85,7 @@ CRITERION_TEXT = (
 
 
 def settling_times(t0: float, t_end: float) -> np.ndarray:
-    """The fine grid of the settling window: equally spaced times on [max(t0, t_end - W), t_end]
+    """The check times of the settling window: equally spaced on [max(t0, t_end - W), t_end]
     [s], at most :data:`SETTLING_SPACING` apart, both ends included."""
     start = max(float(t0), float(t_end) - SETTLING_WINDOW)
     n = max(2, int(math.ceil((float(t_end) - start) / SETTLING_SPACING - 1e-9)) + 1)
@@ -132,7 +132,7 @@ def convergence_report(times, errors, diverged: bool = False) -> dict:
     Parameters
     ----------
     times : array_like, shape (M,)
-        The settling-window grid [s] (:func:`settling_times`).
+        The settling window's check times [s] (:func:`settling_times`).
     errors : array_like, shape (4, M)
         The tracking errors there (:func:`tracking_errors`).
     diverged : bool

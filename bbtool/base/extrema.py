@@ -4,14 +4,14 @@ Summaries (``bbtool plan``, ``gains``, ``simulate``, ``reproduce``) report maxim
 minima over [0, t_end].  A planned signal (eq. (5)-(7)) or a gain moves only during the
 maneuver [t_i, t_f]: before and after it the nominal is an equilibrium and the signal
 constant.  :func:`signal_range` therefore evaluates the signal at the ends of the
-horizon and of the maneuver and on a fine grid of the maneuver window
-(:data:`WINDOW_POINTS` points), then refines the best grid point of each extremum with a
+horizon and of the maneuver and at :data:`WINDOW_POINTS` equally spaced times of the
+maneuver window, then refines the best of these samples for each extremum with a
 bounded Brent search between its neighbours (scipy's ``minimize_scalar``, ``xatol``
 1e-12 s), so the result does not depend on any output sampling.
 
-:func:`sampled_peak` is for signals known only on a grid (a simulated run on the fine
-internal grid of :func:`bbtool.loops.diagram.simulate`): the largest |y| sample, refined by the
-vertex of the parabola through it and its two neighbours.
+:func:`sampled_peak` is for signals known only at sample times (a simulated run at the
+fine internal sample times of :func:`bbtool.loops.diagram.simulate`): the largest |y|
+sample, refined by the vertex of the parabola through it and its two neighbours.
 """
 
 from __future__ import annotations
@@ -23,12 +23,12 @@ from scipy.optimize import minimize_scalar
 
 __all__ = ["WINDOW_POINTS", "signal_range", "sampled_peak", "planning_extrema"]
 
-#: Grid points on the maneuver window before the Brent refinement.
+#: Samples of the maneuver window before the Brent refinement.
 WINDOW_POINTS = 4001
 
 
 def _refine(f: Callable, t: np.ndarray, values: np.ndarray, k: int, sign: float):
-    """Refine the extremum at grid index ``k`` (sign +1: maximum, -1: minimum)."""
+    """Refine the extremum at sample index ``k`` (sign +1: maximum, -1: minimum)."""
     best_t, best = float(t[k]), float(values[k])
     if 0 < k < t.size - 1:
         result = minimize_scalar(

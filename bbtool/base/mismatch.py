@@ -29,7 +29,7 @@ MISMATCH_SEED = 0
 #: design plant: m, J, J_B within +-10 %, the ball radius R within +-5 %.
 MISMATCH_SPREADS = ("m=10%", "J=10%", "JB=10%", "R=5%")
 
-#: RK4 step of the mismatch study [s] (the rig's input grid; no noise on it).
+#: RK4 step of the mismatch study [s] (the spacing of the rig's input samples; no noise on them).
 MISMATCH_STEP = 0.01
 
 #: Longest t_end of the mismatch study [s] (10,000 RK4 steps; a run settles seconds

@@ -302,7 +302,7 @@ def _chebyshev_to_unit_monomials(degree: int) -> np.ndarray:
 def check_nonsingular(nominal, quantity: Callable, label: str, what: str, samples: int = 4001):
     """Raise :class:`SingularDesignError` if ``quantity(t)`` vanishes along the nominal.
 
-    ``quantity`` maps an array of times to values.  It is evaluated on a fine grid over
+    ``quantity`` maps an array of times to values.  It is evaluated at fine sample times over
     the whole reference (see below); a sign change is located by root finding, and a value
     below 1e-9 of the largest magnitude counts as vanishing too (a ratio that constant
     changes of units do not affect, since they multiply a determinant by a constant).
@@ -312,9 +312,9 @@ def check_nonsingular(nominal, quantity: Callable, label: str, what: str, sample
     t_f = float(nominal.reference.t_f)
     # Right after t_i and right before t_f the high derivatives of r* switch on: there a
     # quantity built from them can dip through zero and back within less than one step of
-    # the uniform grid (seen for the LTV design of short maneuvers), so the grid also
+    # the uniform samples (seen for the LTV design of short maneuvers), so the samples also
     # approaches both ends (and every inner edge) geometrically, down to 1e-10 of the
-    # duration.  The grid covers the whole reference: at rest before t_i (one sample
+    # duration.  The samples cover the whole reference: at rest before t_i (one sample
     # stands for all), the moving window, and one period after t_f if it is periodic.
     approach = (t_f - t_i) * np.logspace(-10.0, -1.0, 361)
     near = np.concatenate([np.concatenate([e - approach, e + approach]) for e in edges])

@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot is not None:
         use_agg_backend()  # before bbtool.plots.planning can import pyplot
         if planned_move:  # the min-time move beside eq. (5), instead of Figure 3
-            _import_from("plots.min_time", "min_time_figure", "--plot")
+            _import_from("plots.min_time", "figure_min_time", "--plot")
         else:
             _import_from("plots.planning", "figure_3", "--plot")
     plan = plan_table(

@@ -71,7 +71,7 @@ REFERENCE_NAMES = ("rest", "waypoints", "harmonic", "samples", "min-time")
 #: guide docs/guides/min_time_planning.rst).
 TRACKING_CONTINUITY = 4
 
-#: Samples of the grid on which a general reference's peak acceleration is searched.
+#: Equally spaced samples over which a general reference's peak acceleration is searched.
 _PEAK_SEARCH_SAMPLES = 4001
 
 
@@ -113,7 +113,7 @@ class Reference:
     def max_abs_acceleration(self) -> tuple[float, float]:
         """(max |r*''| [m/s^2], time of the maximum [s]) over the whole time axis.
 
-        Searched on a fine grid over :attr:`table_interval` and refined by a bounded
+        Searched over fine samples of :attr:`table_interval` and refined by a bounded
         scalar search around the best sample (a reference at rest has r*'' = 0 outside).
         """
         a, b = self.table_interval
@@ -132,7 +132,7 @@ class Reference:
 
     @property
     def reaches_origin(self) -> bool:
-        """True when r*(t) = 0 somewhere on :attr:`table_interval` (grid search)."""
+        """True when r*(t) = 0 somewhere on :attr:`table_interval` (a search over samples)."""
         a, b = self.table_interval
         r = np.asarray(self.derivatives(np.linspace(a, b, _PEAK_SEARCH_SAMPLES), 0)[0])
         return bool(r.min() <= 0.0 <= r.max())
@@ -187,7 +187,8 @@ def rest_to_rest_maneuver(nominal) -> Maneuver:
 
 
 def _peak(fun, a: float, b: float) -> tuple[float, float]:
-    """(max |fun| on [a, b], where): grid search, then a bounded search about the best sample."""
+    """(max |fun| on [a, b], where): a search over samples, then a bounded search about the
+    best one."""
     from scipy.optimize import minimize_scalar
 
     t = np.linspace(a, b, _PEAK_SEARCH_SAMPLES)

@@ -1,6 +1,6 @@
 """The min-time move beside eq. (5) under the same limits, as a matplotlib Figure.
 
-:func:`min_time_figure` draws r*, theta*, theta*' and tau* of a planned move
+:func:`figure_min_time` draws r*, theta*, theta*' and tau* of a planned move
 (:mod:`bbtool.paper.min_time`) and of the paper's eq. (5) at its own shortest duration under
 the same limits, on a common time axis from t_i.  The limits are shaded bands (the
 forbidden region beyond each limit) and the arcs where the planned move rides a limit
@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 
 from .style import styled
 
-__all__ = ["min_time_figure", "ACTIVE_FRACTION", "MIN_TIME_COLUMNS"]
+__all__ = ["figure_min_time", "ACTIVE_FRACTION", "MIN_TIME_COLUMNS"]
 
 #: Columns of each planning table that the figure draws.
 MIN_TIME_COLUMNS = ("t", "r_ref", "theta_ref", "theta_ref_dot", "tau_ref")
@@ -36,7 +36,7 @@ _PANELS = (
 
 
 @styled
-def min_time_figure(planned: Mapping, paper: Mapping, limits: Mapping[str, float],
+def figure_min_time(planned: Mapping, paper: Mapping, limits: Mapping[str, float],
                     labels: tuple[str, str] = ("min-time", "eq. (5)")) -> Figure:
     """r*, theta*, theta*', tau* of the planned move and of eq. (5) [SI units].
 

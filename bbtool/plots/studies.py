@@ -50,7 +50,7 @@ def _outcome_handles(counts=None) -> list:
     ]
 
 
-def conditions(scenario, spreads=()) -> str:
+def _conditions(scenario, spreads=()) -> str:
     """How the simulated plant differs from the design: the rig (actual plant, noise,
     saturation, disturbance), integral action and Monte Carlo spreads; or "ideal plant
     (no mismatch, no noise)".  For the titles of the study figures."""
@@ -119,15 +119,15 @@ def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
 
     error = np.log10(np.maximum(result.normalized_error, 1e-12))
     error = np.where(result.diverged, np.nan, error)
-    grid_error = np.ma.masked_invalid(result.grid(error))
+    error_map = np.ma.masked_invalid(result.grid(error))
     ax_error.set_facecolor("#9e9e9e")
     finite = error[np.isfinite(error)]
     vmax = max(1.0, float(np.ceil(finite.max()))) if finite.size else 1.0
     vmin = min(-1.0, float(np.floor(finite.min()))) if finite.size else -1.0
-    mesh = ax_error.pcolormesh(xe, ye, grid_error, cmap="viridis", vmin=vmin, vmax=vmax)
+    mesh = ax_error.pcolormesh(xe, ye, error_map, cmap="viridis", vmin=vmin, vmax=vmax)
     if result.r0.size > 1 and result.theta0.size > 1 and finite.size:
-        grid_filled = result.grid(np.where(np.isfinite(error), error, vmax + 1.0))
-        lines = ax_error.contour(result.r0, result.theta0, grid_filled, levels=[0.0],
+        filled_map = result.grid(np.where(np.isfinite(error), error, vmax + 1.0))
+        lines = ax_error.contour(result.r0, result.theta0, filled_map, levels=[0.0],
                                  colors="k")
         contour = bool(lines.allsegs and any(len(seg) for seg in lines.allsegs[0]))
     if contour:
@@ -173,7 +173,7 @@ def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
     fig.suptitle(
         f"Region of attraction, {what}: {setting}{extra}\n"
         f"maneuver r* {mv.r_init:g} -> {mv.r_final:g} m on [{mv.t_i:g}, {mv.t_f:g}] s; "
-        f"{result.outcome.size} runs; {conditions(sc)}",
+        f"{result.outcome.size} runs; {_conditions(sc)}",
         fontsize=10,
     )
     return fig
@@ -246,7 +246,7 @@ def figure_atlas(result: AtlasResult, *, paper=(0.3, 3.5), figsize=(7.5, 5.8)) -
     return fig
 
 
-_COLORS = {
+_DESIGN_COLORS = {
     "paper": OKABE_ITO["blue"], "ltv": OKABE_ITO["orange"], "lqr": OKABE_ITO["reddish purple"]
 }
 
@@ -266,8 +266,8 @@ def figure_compare(comparison: DesignComparison, *, figsize=None):
     n = max(3, len(designs))
     with_sweeps = bool(comparison.sweeps)
     fig = Figure(figsize=figsize or (4.0 * n, 7.6 if with_sweeps else 3.8), layout="constrained")
-    grid = fig.add_gridspec(2 if with_sweeps else 1, n)
-    ax_r, ax_theta, ax_tau = (fig.add_subplot(grid[0, i]) for i in range(3))
+    panels = fig.add_gridspec(2 if with_sweeps else 1, n)
+    ax_r, ax_theta, ax_tau = (fig.add_subplot(panels[0, i]) for i in range(3))
     first = comparison.responses[designs[0]]
     t0 = np.asarray(first.time)
     ax_r.plot(t0, first.outputs["r_ref"], "k--", lw=1, label="nominal")
@@ -275,7 +275,7 @@ def figure_compare(comparison: DesignComparison, *, figsize=None):
     for design in designs:
         resp = comparison.responses[design]
         t, o = np.asarray(resp.time), resp.outputs
-        style = {"color": _COLORS.get(design), "lw": 1.4, "label": design}
+        style = {"color": _DESIGN_COLORS.get(design), "lw": 1.4, "label": design}
         ax_r.plot(t, o["r"], **style)
         ax_theta.plot(t, o["theta"], **style)
         ax_tau.plot(t, o["tau"] - o["tau_ref"], **style)
@@ -289,7 +289,7 @@ def figure_compare(comparison: DesignComparison, *, figsize=None):
         norm = BoundaryNorm([-0.5, 0.5, 1.5, 2.5], cmap.N)
         for i, design in enumerate(designs):
             result = comparison.sweeps[design]
-            ax = fig.add_subplot(grid[1, i])
+            ax = fig.add_subplot(panels[1, i])
             ax.pcolormesh(
                 _edges(result.r0), _edges(result.theta0), result.grid(result.outcome),
                 cmap=cmap, norm=norm,
@@ -309,7 +309,7 @@ def figure_compare(comparison: DesignComparison, *, figsize=None):
         f"Designs {', '.join(designs)} compared, {kind}, x(0) = "
         f"({', '.join(f'{v:g}' for v in sc.plant_x0)}); "
         f"r* {mv.r_init:g} -> {mv.r_final:g} m on [{mv.t_i:g}, {mv.t_f:g}] s; "
-        f"responses: {conditions(sc)}"
+        f"responses: {_conditions(sc)}"
         + _mismatch_line(comparison.rows)
         + ("\nregions of attraction at t_end on the ideal plant (colours: legend below)"
            if with_sweeps else ""),
@@ -377,7 +377,7 @@ def figure_montecarlo(result: MonteCarloResult) -> Figure:
     sampled = "" if study.sample_time is None else f", sampled at {study.sample_time:g} s"
     fig.suptitle(
         f"Monte Carlo: {_design_text(sc)}{sampled}; seed {study.seed}\n"
-        f"{conditions(sc, tuple(summary['vary']))}",
+        f"{_conditions(sc, tuple(summary['vary']))}",
         fontsize=10,
     )
     return fig

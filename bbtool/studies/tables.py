@@ -458,7 +458,7 @@ class PlanTable(_AlongNominal):
         """The planned move beside eq. (5) at its shortest duration under the same limits."""
         from ..base.parameters import Maneuver
         from ..paper.planning import NominalTrajectory
-        from ..plots.min_time import min_time_figure
+        from ..plots.min_time import figure_min_time
 
         move, plant = self.nominal.reference, self.nominal.plant
         paper = NominalTrajectory(plant, Maneuver(move.move.r_init, move.move.r_final,
@@ -471,7 +471,7 @@ class PlanTable(_AlongNominal):
             tables.append(table)
         labels = (f"{move.objective} ({move.duration:.4g} s)",
                   f"eq. (5) ({move.paper_duration:.4g} s)")
-        return min_time_figure(tables[0], tables[1], move.limits.given(), labels)
+        return figure_min_time(tables[0], tables[1], move.limits.given(), labels)
 
     def _figure_3(self):
         from ..paper.references import rest_to_rest_maneuver
