@@ -31,6 +31,13 @@ MODULES = [
     "bbtool.studies.scenarios",
     "bbtool.design.lqr",
     "bbtool.studies.sweep",
+    # the package docstrings that show their layer's workflow
+    "bbtool.base",
+    "bbtool.paper",
+    "bbtool.loops",
+    "bbtool.sim",
+    "bbtool.plots",
+    "bbtool.files",
 ]
 
 

@@ -10,7 +10,11 @@ on some path counts as well as one at the top of a module; only the imports unde
 from __future__ import annotations
 
 import ast
+import importlib
+import re
 from pathlib import Path
+
+import pytest
 
 import bbtool
 
@@ -161,3 +165,50 @@ def test_the_checks_see_an_upward_import_and_a_circle():
     assert node.level == 2 and node.module == "loops"
     assert ("bbtool.loops.diagram" in GRAPH["bbtool.studies.scenarios"])
     assert layer_of("bbtool.sim.batch") == "sim" and layer_of("bbtool") is None
+
+
+# -- the package docstrings: each layer teaches its workflow and names all of its modules ------
+ROLE = re.compile(r":(?:mod|func|class|meth|data|attr|exc):`~?([\w.]+)`")
+DOCUMENTED_LAYERS = [name for name, _title in bbtool.LAYERS if name != "cli"]
+
+
+def _resolves(target: str) -> bool:
+    """Whether ``bbtool.x.y.name`` (or ``.attr`` of it) names a module or an object."""
+    parts = target.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        for attribute in parts[cut:]:
+            if not hasattr(obj, attribute):
+                return False
+            obj = getattr(obj, attribute)
+        return True
+    return False
+
+
+@pytest.mark.parametrize("layer", DOCUMENTED_LAYERS)
+def test_the_package_docstring_names_every_module_of_its_layer(layer):
+    package = importlib.import_module(f"bbtool.{layer}")
+    doc = package.__doc__ or ""
+    named = set(ROLE.findall(doc))
+    modules = sorted(m for m in MODULES if layer_of(m) == layer and m != f"bbtool.{layer}"
+                     and not m.rsplit(".", 1)[-1].startswith("_"))
+    missing = [m for m in modules if not any(t == m or t.startswith(m + ".") for t in named)]
+    assert missing == [], f"bbtool.{layer}'s docstring does not name {missing}"
+
+
+@pytest.mark.parametrize("layer", DOCUMENTED_LAYERS)
+def test_the_package_docstring_cross_references_resolve(layer):
+    doc = importlib.import_module(f"bbtool.{layer}").__doc__ or ""
+    targets = ROLE.findall(doc)
+    assert targets, f"bbtool.{layer}'s docstring refers to nothing"
+    broken = [t for t in targets if not (t.startswith("bbtool.") and _resolves(t))]
+    assert broken == [], f"bbtool.{layer}'s docstring refers to what does not exist: {broken}"
+
+
+def test_the_reference_check_sees_a_broken_target():
+    assert _resolves("bbtool.sim.batch.simulate_batch") and _resolves("bbtool.files.io")
+    assert not _resolves("bbtool.sim.no_such_module")
+    assert not _resolves("bbtool.files.io.no_such_function")

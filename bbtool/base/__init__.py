@@ -14,6 +14,18 @@ numpy, scipy and other modules of this layer.
   exact derivatives, piecewise-polynomial tables, extrema over a horizon;
 * :mod:`~bbtool.base.poles` -- desired poles and characteristic coefficients;
 * :mod:`~bbtool.base.convergence`, :mod:`~bbtool.base.verdicts` -- when a run has
-  converged, and how verdicts are worded;
+  converged (and the outcome codes of a study), and why it did not;
+* :mod:`~bbtool.base.mismatch` -- the fixed set of mismatched plants on which a design's
+  robustness is counted;
 * :mod:`~bbtool.base.lazy` -- names imported on first use.
+
+The criteria live here, below everything that applies them: a single run
+(:mod:`bbtool.loops`), a batch (:mod:`bbtool.sim`), a study (:mod:`bbtool.studies`) and
+its figure (:mod:`bbtool.plots`) read the same tolerances.
+
+>>> from bbtool.base.convergence import OUTCOMES, TRACKING_TOLERANCE, window_ratios
+>>> TRACKING_TOLERANCE["r"], OUTCOMES[2]
+(0.005, 'converged')
+>>> window_ratios([[0.004, -0.005], [0.0, 0.0], [0.02, 0.0], [0.0, 0.0]]).tolist()
+[1.0, 0.0, 2.0, 0.0]
 """
