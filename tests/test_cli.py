@@ -246,7 +246,7 @@ def test_negative_numbers_are_option_values(tmp_path, capsys):
     assert read_csv(out)[1]["r_ref"][0] == pytest.approx(closed_form(0.0, t_i=-1, t_f=3)[0])
 
 
-# -- plan --exact and --plot, against stand-ins and (when present) the real modules --------
+# -- plan --exact and --plot, against stand-ins and the real modules -----------------------
 @pytest.fixture
 def fake_exact(monkeypatch):
     calls = []
@@ -607,7 +607,8 @@ def test_unwritable_directory(tmp_path, monkeypatch):
         bbio.write_csv(tmp_path / "x.csv", {"t": [0.0]})
 
 
-@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="needs POSIX, not root")
+@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0,
+                    reason="needs POSIX permissions that bind the user (not root)")
 def test_unwritable_directory_for_real(tmp_path, capsys):
     locked = tmp_path / "locked"
     locked.mkdir()
@@ -618,7 +619,7 @@ def test_unwritable_directory_for_real(tmp_path, capsys):
         locked.chmod(0o755)
 
 
-@pytest.mark.skipif(os.name != "posix", reason="POSIX permissions")
+@pytest.mark.skipif(os.name != "posix", reason="needs POSIX file modes")
 def test_permissions_new_and_replaced_files(tmp_path):
     umask = os.umask(0o022)
     try:
@@ -633,7 +634,7 @@ def test_permissions_new_and_replaced_files(tmp_path):
         os.umask(umask)
 
 
-@pytest.mark.skipif(not hasattr(os, "symlink"), reason="symlinks")
+@pytest.mark.skipif(not hasattr(os, "symlink"), reason="needs os.symlink on this platform")
 def test_writing_through_a_symlink_is_refused(tmp_path):
     """A link is never written through (nor its target replaced); the message names both."""
     target = tmp_path / "real.csv"
@@ -655,7 +656,7 @@ def test_writing_through_a_symlink_is_refused(tmp_path):
     assert sorted(listing(tmp_path)) == ["dangling.csv", "link.csv", "null", "real.csv"]
 
 
-@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="named pipes")
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs os.mkfifo on this platform")
 def test_special_files_are_written_through_not_replaced(tmp_path):
     """A named pipe (like /dev/stdout or /dev/null) is written to, not replaced by a file."""
     import threading

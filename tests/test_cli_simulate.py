@@ -7,13 +7,11 @@ available, stand-ins are installed for the reproduce tests, which then check eve
 """
 
 import csv
-import importlib.util
 import json
 import math
 import os
 import subprocess
 import sys
-import types
 
 import matplotlib
 
@@ -21,7 +19,6 @@ matplotlib.use("Agg")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
 from PIL import Image  # noqa: E402
 
 import bbtool.plots.closed_loop as loop_figures  # noqa: E402
@@ -393,49 +390,15 @@ def test_animate_writes_a_gif(tmp_path, capsys):
 
 
 # -- reproduce -------------------------------------------------------------------------------
-def _stand_ins():
-    """Fake bbtool.plots.planning / bbtool.paper.exact for whichever of them is not there yet."""
-    modules = {}
-    if importlib.util.find_spec("bbtool.paper.exact") is None:
-        exact = types.ModuleType("bbtool.paper.exact")
-
-        def exact_angle(plant, maneuver, t):
-            theta = NominalTrajectory(plant, maneuver).state(np.asarray(t, dtype=float))[2]
-            return theta + 1e-4 * np.sin(np.asarray(t))
-
-        exact.exact_angle = exact_angle
-        modules["bbtool.paper.exact"] = exact
-    if importlib.util.find_spec("bbtool.plots.planning") is None:
-        figures = types.ModuleType("bbtool.plots.planning")
-
-        def stand_in(table, maneuver=None):
-            fig = Figure()
-            fig.add_subplot().plot(table["t"], table["theta_exact"])
-            return fig
-
-        figures.figure_2 = figures.figure_3 = stand_in
-        modules["bbtool.plots.planning"] = figures
-    return modules
-
-
-@pytest.fixture
-def stand_ins(monkeypatch):
-    for name, module in _stand_ins().items():
-        monkeypatch.setitem(sys.modules, name, module)
-
-
 @pytest.fixture(scope="module")
 def reproduced(tmp_path_factory):
     directory = tmp_path_factory.mktemp("repro") / "figures"  # created by reproduce
-    with pytest.MonkeyPatch.context() as mp:
-        for name, module in _stand_ins().items():
-            mp.setitem(sys.modules, name, module)
-        import io
-        from contextlib import redirect_stderr, redirect_stdout
+    import io
+    from contextlib import redirect_stderr, redirect_stdout
 
-        out, err = io.StringIO(), io.StringIO()
-        with redirect_stdout(out), redirect_stderr(err):
-            code = main(["reproduce", "--out", str(directory)])
+    out, err = io.StringIO(), io.StringIO()
+    with redirect_stdout(out), redirect_stderr(err):
+        code = main(["reproduce", "--out", str(directory)])
     return directory, code, out.getvalue(), err.getvalue()
 
 
@@ -501,10 +464,8 @@ def test_reproduce_planning_csvs(reproduced):
     np.testing.assert_allclose(fig3["theta_ref"], table["theta_ref"], rtol=1e-14, atol=1e-17)
     np.testing.assert_allclose(fig3["centripetal_force"], table["centripetal_force"], rtol=1e-13)
     np.testing.assert_array_equal(fig2["theta_exact"], fig3["theta_exact"])
-    exact_angle = sys.modules.get("bbtool.paper.exact")
-    if exact_angle is not None and hasattr(exact_angle, "exact_angle"):
-        # the real planner: eq. (4) stays close to eq. (6) for this slow maneuver (Figure 3)
-        assert np.max(np.abs(fig3["theta_exact"] - fig3["theta_ref"])) < 0.01
+    # eq. (4) stays close to eq. (6) for this slow maneuver (Figure 3)
+    assert np.max(np.abs(fig3["theta_exact"] - fig3["theta_ref"])) < 0.01
 
 
 def test_reproduce_summary(reproduced):
@@ -563,7 +524,7 @@ def test_reproduce_summary(reproduced):
     assert sm["obsv_det_min_abs"] == pytest.approx(np.min(np.abs(rank["obsv_det"])), rel=1e-12)
 
 
-def test_reproduce_into_a_file_is_refused(tmp_path, capsys, stand_ins):
+def test_reproduce_into_a_file_is_refused(tmp_path, capsys):
     target = tmp_path / "figures"
     target.write_text("keep")
     assert_one_line_error(*run(capsys, "reproduce", "--out", target), "not a directory")
@@ -577,7 +538,7 @@ def test_reproduce_without_the_figures_module_writes_nothing(tmp_path, capsys, m
     assert not target.exists()
 
 
-def test_reproduce_exits_1_when_a_loop_does_not_converge(tmp_path, capsys, stand_ins):
+def test_reproduce_exits_1_when_a_loop_does_not_converge(tmp_path, capsys):
     target = tmp_path / "short"
     code, out, err = run(capsys, "reproduce", "--out", target, "--t-end", 3, "--samples", 31)
     assert code == 1

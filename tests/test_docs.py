@@ -23,7 +23,7 @@ GENERATED = ("_build", "auto_examples", "notebooks", "sg_execution_times.rst", "
 
 for module in ("sphinx", "numpydoc", "sphinx_gallery", "myst_nb", "sphinxarg",
                "pydata_sphinx_theme"):
-    pytest.importorskip(module)
+    pytest.importorskip(module, reason="needs the 'docs' extra")
 
 
 @pytest.fixture(scope="session")

@@ -1,7 +1,7 @@
 """Bad input through the command line: status 2 and ONE line that says what is valid.
 
 Every case of the reliability issue, run in-process through :func:`bbtool.cli.main` for
-every subcommand that takes the option (subcommands not there yet are skipped).  Each
+every subcommand that takes the option (a subcommand that is missing fails).  Each
 failing run must exit with status 2, print nothing on stdout, print exactly one line
 ``bbtool: error: <message>`` on stderr (no traceback, no usage text, no warning), and
 leave the output directory as it was: no new file, no temporary file, every existing
@@ -15,7 +15,6 @@ import errno
 import os
 import re
 import sys
-import types
 import warnings
 
 import matplotlib
@@ -24,7 +23,6 @@ matplotlib.use("Agg")
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
 
 import bbtool.files.io as bbio  # noqa: E402
 from bbtool.base.errors import SingularDesignError  # noqa: E402
@@ -428,7 +426,7 @@ def test_two_outputs_naming_one_file(fails, subcommand):
 
 
 @pytest.mark.parametrize("subcommand", ("plan", "rank", "gains", "sweep"))
-def test_unsupported_figure_format(fails, fake_figures, subcommand):
+def test_unsupported_figure_format(fails, quick_exact_planner, subcommand):
     fails(argv_for(subcommand, "--plot", "f.xyz"), "unsupported figure format '.xyz'", "png")
 
 
@@ -457,30 +455,18 @@ def test_a_full_disk_keeps_the_existing_csv(fails, monkeypatch, subcommand):
 
 
 @pytest.fixture
-def fake_figures(monkeypatch):
-    """bbtool.plots.planning stand-in (figure functions draw a line) if the real one is absent.
+def quick_exact_planner(monkeypatch):
+    """The real figures over a stand-in of the exact planner.
 
-    The real one solves eq. (4) for Figures 2 and 3 (seconds): a stand-in does it here.
+    Figures 2 and 3 solve eq. (4) (seconds): a stand-in does it here; the figure functions
+    are bbtool's own (an import error of them fails the test).
     """
     stand_in_for_the_exact_planner(monkeypatch, real_calls=0)
-    try:
-        import bbtool.plots.planning  # noqa: F401
-    except ImportError:
-        module = types.ModuleType("bbtool.plots.planning")
-
-        def figure(*args, **kwargs):
-            fig = Figure()
-            fig.add_subplot().plot([0, 1], [0, 1])
-            return fig
-
-        for name in ("figure_2", "figure_3", "figure_rank", "figure_gains", "figure_sweep"):
-            setattr(module, name, figure)
-        monkeypatch.setitem(sys.modules, "bbtool.plots.planning", module)
 
 
 @pytest.mark.parametrize("subcommand", WITH_OUT_FILE)
 def test_a_full_disk_keeps_the_existing_png_and_writes_no_csv(
-    fails, workdir, monkeypatch, fake_figures, subcommand
+    fails, workdir, monkeypatch, quick_exact_planner, subcommand
 ):
     """The figure is saved first; when it fails, the CSV is not written either."""
     monkeypatch.setattr(bbio.os, "fsync", no_space)

@@ -217,10 +217,8 @@ def stand_in_for_the_exact_planner(monkeypatch, real_calls: int) -> None:
     infeasible arcsin) and returns the approximate angle of eq. (6): the command line
     around it is what the fuzzing exercises.
     """
-    try:
-        import bbtool.paper.exact as exact
-    except ImportError:
-        return
+    import bbtool.paper.exact as exact
+
     real = exact.solve_exact_angle
     budget = [real_calls]
 
@@ -228,21 +226,13 @@ def stand_in_for_the_exact_planner(monkeypatch, real_calls: int) -> None:
         if budget[0] > 0:
             budget[0] -= 1
             return real(plant, maneuver, t, **kwargs)
-        check = getattr(exact, "_check_maneuver", None)
-        if check is not None:
-            check(plant, maneuver)
+        exact._check_maneuver(plant, maneuver)
         times = np.atleast_1d(np.asarray(t, dtype=float))
         state = NominalTrajectory(plant, maneuver).state(times)
         return types.SimpleNamespace(t=times, theta=state[2], theta_dot=state[3])
 
     monkeypatch.setattr(exact, "solve_exact_angle", solve)
     monkeypatch.setattr(exact, "exact_angle", lambda p, m, t, **kw: solve(p, m, t, **kw).theta)
-    try:
-        import bbtool.plots.planning as figures
-    except ImportError:
-        return
-    if hasattr(figures, "solve_exact_angle"):
-        monkeypatch.setattr(figures, "solve_exact_angle", solve)
 
 
 # -- the generator ---------------------------------------------------------------------------

@@ -169,7 +169,7 @@ def test_non_finite_results_are_refused_before_anything_is_written(refused, argv
 def test_a_failing_output_keeps_the_others_from_being_written(refused):
     """'plan --plot ok.png --out /dev/full' exited 2 but wrote ok.png."""
     if not os.path.exists("/dev/full"):
-        pytest.skip("no /dev/full")
+        pytest.skip("needs /dev/full (Linux)")
     refused(["plan", "--samples", "5", "--plot", "ok.png", "--out", "/dev/full"],
             "cannot write '/dev/full': no space left on device")
 
@@ -186,7 +186,7 @@ def test_standard_output_that_cannot_be_written(refused, monkeypatch, stream):
             "cannot write standard output: ")
 
 
-@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full")
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full (Linux)")
 def test_standard_output_errors_from_a_shell(tmp_path):
     env = dict(os.environ, PYTHONPATH=ROOT, MPLBACKEND="Agg")
     for redirect, reason in (("> /dev/full", "no space left on device"), (">&-", "it is closed")):
@@ -285,7 +285,7 @@ def test_a_name_longer_than_the_limit_is_one_clear_line(refused):
 
 
 # -- paths that must not be written ----------------------------------------------------------
-@pytest.mark.skipif(not hasattr(os, "symlink"), reason="symlinks")
+@pytest.mark.skipif(not hasattr(os, "symlink"), reason="needs os.symlink on this platform")
 def test_symbolic_links_are_not_written_through(refused, here):
     (here / "victim.csv").write_text("precious\n")
     os.symlink("victim.csv", here / "link.csv")

@@ -155,7 +155,7 @@ def test_a_bogus_mplbackend_does_not_break_the_command_line(tmp_path):
 
 
 def test_a_deleted_working_directory_is_one_line_for_local_workers(tmp_path):
-    pytest.importorskip("distributed")
+    pytest.importorskip("distributed", reason="needs the 'distributed' extra")
     gone = tmp_path / "gone"
     gone.mkdir()
     script = (
@@ -276,7 +276,7 @@ def test_the_number_of_local_workers_is_capped(refused):
 
 
 def test_a_listener_that_is_no_dask_scheduler_is_refused_within_the_timeout():
-    pytest.importorskip("distributed")
+    pytest.importorskip("distributed", reason="needs the 'distributed' extra")
     with socket.socket() as server:
         server.bind(("127.0.0.1", 0))
         server.listen(4)
@@ -293,7 +293,7 @@ def test_a_listener_that_is_no_dask_scheduler_is_refused_within_the_timeout():
 
 
 def test_a_scheduler_without_workers_says_so(monkeypatch):
-    pytest.importorskip("distributed")
+    pytest.importorskip("distributed", reason="needs the 'distributed' extra")
     monkeypatch.setattr(distributed, "WORKER_TIMEOUT", 0.5)
     scheduler = subprocess.Popen(
         [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
@@ -493,7 +493,7 @@ def test_a_reader_that_leaves_early_costs_no_figure_and_no_status(tmp_path):
     assert (tmp_path / "p.png").read_bytes().startswith(b"\x89PNG")
 
 
-@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full (Linux)")
 @pytest.mark.parametrize("argv", [["--help"], ["plan", "--help"], ["--version"]])
 def test_help_that_cannot_be_written_is_an_error(argv):
     with open("/dev/full", "w") as full:
