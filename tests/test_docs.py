@@ -23,7 +23,7 @@ GENERATED = ("_build", "auto_examples", "notebooks", "sg_execution_times.rst", "
 
 for module in ("sphinx", "numpydoc", "sphinx_gallery", "myst_nb", "sphinxarg",
                "pydata_sphinx_theme"):
-    pytest.importorskip(module)
+    pytest.importorskip(module, reason="needs the 'docs' extra")
 
 
 @pytest.fixture(scope="session")
@@ -128,7 +128,7 @@ def test_api_links_to_python_control_numpy_and_matplotlib(site):
     ("page", "targets"),
     [
         ("model", ["bbtool.paper.model.state_derivative", "bbtool.paper.model.plant_system"]),
-        ("planning", ["bbtool.paper.planning.psi_polynomial",
+        ("planning", ["bbtool.paper.references.psi_polynomial",
                       "bbtool.paper.exact.exact_angle",
                       "bbtool.paper.planning.approximate_angle",
                       "bbtool.paper.planning.nominal_torque"]),

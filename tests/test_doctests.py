@@ -18,6 +18,7 @@ MODULES = [
     "bbtool.base.poles",
     "bbtool.paper.model",
     "bbtool.paper.planning",
+    "bbtool.paper.references",
     "bbtool.paper.exact",
     "bbtool.design.feedback",
     "bbtool.paper.silverman",
@@ -30,6 +31,13 @@ MODULES = [
     "bbtool.studies.scenarios",
     "bbtool.design.lqr",
     "bbtool.studies.sweep",
+    # the package docstrings that show their layer's workflow
+    "bbtool.base",
+    "bbtool.paper",
+    "bbtool.loops",
+    "bbtool.sim",
+    "bbtool.plots",
+    "bbtool.files",
 ]
 
 
