@@ -202,8 +202,10 @@ def test_every_study_takes_the_reference_options(capsys, study):
 def test_the_studies_follow_the_users_reference(tmp_path, capsys):
     config = tmp_path / "c.toml"
     config.write_text('[reference]\nreference = "harmonic"\n')
-    # the LQR design refuses a reference that keeps moving: the study used the harmonic one
+    # a harmonic too fast for eq. (6) is refused with the harmonic's own hint: the study
+    # used the harmonic reference
     for argv in (["compare", "--reference", "harmonic"],
                  ["montecarlo", "--design", "lqr", "--config", config]):
-        code, _, err = run(capsys, *argv, "--controller", "state", "--r-init", 0.5)
-        assert code == 2 and "keeps moving" in err
+        code, _, err = run(capsys, *argv, "--controller", "state", "--r-init", 0.5,
+                           "--amplitude", 0.2, "--period", 0.5)
+        assert code == 2 and "for a period of 0.5 s the amplitude must be below" in err

@@ -18,9 +18,18 @@ and :class:`bbtool.ObserverGains`), for the LTV system (A(t), b(t), c) of eq. (8
   the stationary filter of the rest before the maneuver (for t_i >= 0 the filter with
   P(0) = P_bar(0)).  W is the process-noise intensity, V that of the measurement of r.
 
-Both Riccati equations are integrated once, by :mod:`bbtool.design.riccati`, across the
-maneuver and on until P is back at the ARE solution of the other rest point; k(t) and
-H(t) are served by verified tables like the other designs' gains.
+References that keep moving (:func:`_ends`):
+
+* *periodic after t_f* (harmonic; t_f of the exact nominal is t_p, where theta* turns
+  periodic): the LQR's terminal condition is the periodic solution P_per(t) = P_per(t + T)
+  of the Riccati equation for t >= t_f, the LQR of an infinite horizon, found by
+  integrating backward over one period T until the value repeats to 1e-9 (the bound on
+  its error is stated in :func:`bbtool.design.riccati.integrate_riccati`).  The filter
+  runs forward from the rest before t_i period after period until P repeats to 1e-9 and is
+  periodic from there on.
+* *ending at t_1 and t_n* (samples that do not rest there): P = the ARE solution of the
+  linearization frozen at t_n for the LQR, at t_1 for the filter (the stationary design
+  of the end, which the horizon-free gains join), and the gains are constant beyond.
 
 Default weights (diagonal; units of (r, r_dot, theta, theta_dot) = (m, m/s, rad, rad/s)):
 see :data:`DEFAULT_LQR_Q`, :data:`DEFAULT_LQR_R`, :data:`DEFAULT_KALMAN_W`,
@@ -214,9 +223,23 @@ def _weights(weights, kind):
 
 
 @lru_cache(maxsize=16)
-def _entries_table(plant, maneuver):
-    """The verified table of eq. (8)'s entries, shared by the designs of one nominal."""
+def _approximate_entries(plant, maneuver):
+    """The verified table of eq. (8)'s entries along the approximate nominal eq. (6)-(7),
+    shared by the designs of one maneuver or reference."""
     return linearization_schedule(NominalTrajectory(plant, maneuver))
+
+
+@lru_cache(maxsize=16)
+def _nominal_entries(nominal):
+    """The same along any other nominal (the exact one of eq. (2)), shared by its designs."""
+    return linearization_schedule(nominal)
+
+
+def _entries_table(nominal):
+    """The verified table of eq. (8)'s entries along ``nominal`` itself."""
+    if getattr(nominal, "exact", False):
+        return _nominal_entries(nominal)
+    return _approximate_entries(nominal.plant, nominal.maneuver or nominal.reference)
 
 
 def _coefficients(nominal: NominalTrajectory, form: str, integral: bool = False):
@@ -229,7 +252,7 @@ def _coefficients(nominal: NominalTrajectory, form: str, integral: bool = False)
     augmented (A_a, b_a) of :mod:`bbtool.design.integral`: A_a = [[A, 0], [e_1^T, 0]] (5 x 5),
     b_a = [b; 0]; the entries of eq. (8) sit where they sit in A.
     """
-    entries = _entries_table(nominal.plant, nominal.maneuver or nominal.reference)
+    entries = _entries_table(nominal)
     n = 5 if integral else 4
     A0 = np.zeros((n, n))
     A0[0, 1] = A0[2, 3] = 1.0
@@ -280,9 +303,7 @@ class RiccatiGains:
         self.Q = np.diag(weights.q if form == "lqr" else weights.w) if Q is None else Q
         self._coefficients = coefficients
         r = riccati
-        self.schedule = riccati_table(
-            self.gains, r.t_start, r.t_cross, r.t_settled, rtol=TABLE_RTOL
-        )
+        self.schedule = riccati_table(self.gains, r.edges, rtol=TABLE_RTOL, period=r.period)
 
     def g(self, t) -> np.ndarray:
         """b(t) (LQR) or c^T (filter) at an array of times, shape (N, n)."""
@@ -363,18 +384,34 @@ def integral_lqr_design(
     )
 
 
-def _resting_window(nominal: NominalTrajectory):
-    """The reference of ``nominal``, which must rest before t_i and after t_f: the Riccati
-    equations are integrated over the moving window only, with the algebraic solutions of
-    the (constant) linearization at rest outside it."""
-    reference = nominal.reference
-    if not (reference.rest_before and reference.rest_after):
+def _ends(nominal: NominalTrajectory, direction: float) -> dict:
+    """Where and how (R) starts and finishes for the reference of ``nominal``.
+
+    The integration starts at the end of the moving window where the reference is at
+    rest, periodic or ends -- after it for the LQR (``direction`` -1), before it for the
+    filter (+1) -- and finishes at the other end: the keyword arguments ``t_start``,
+    ``t_cross``, ``t_rest``, ``start``, ``finish`` and ``period`` of
+    :func:`bbtool.design.riccati.integrate_riccati`.
+    """
+    ref = nominal.reference
+    period = None if ref.rest_after else getattr(ref, "period", None)
+    domain = getattr(ref, "domain", (-math.inf, math.inf))
+    early = float(ref.t_i) if ref.rest_before else float(domain[0])
+    late = float(ref.t_f) if (ref.rest_after or period) else float(domain[1])
+    if not (math.isfinite(early) and math.isfinite(late)):
         raise ParameterError(
-            "the lqr design needs a reference at rest before t_i and after t_f (it uses the "
-            "algebraic Riccati solutions at rest outside [t_i, t_f]); this one keeps moving "
-            "(use --design paper or ltv for it)"
+            f"the lqr design needs a reference at rest or ending before t_i and at rest, "
+            f"periodic or ending after t_f; '{ref.name}' is none of these (use --design paper "
+            f"or ltv for it)"
         )
-    return reference
+    if direction < 0:  # the LQR: backward from the late end
+        start = "periodic" if period else "rest"
+        finish = "rest" if ref.rest_before else "end"
+        return dict(t_start=late, t_cross=early, t_rest=early - 1.0, start=start,
+                    finish=finish, period=period)
+    finish = "rest" if ref.rest_after else ("periodic" if period else "end")
+    return dict(t_start=early, t_cross=late, t_rest=late + 1.0, start="rest", finish=finish,
+                period=period)
 
 
 def kalman_design(
@@ -433,20 +470,11 @@ def _riccati_gains(
     direction, what, weight = _FORMS[form]
     if integral:
         what, weight = "LQR design with integral action", "Q, Q_I (--lqr-q, --lqr-qi)"
-    mv = _resting_window(nominal)
-    start, cross = (mv.t_f, mv.t_i) if direction < 0 else (mv.t_i, mv.t_f)
+    ends = _ends(nominal, direction)
     coefficients = _coefficients(nominal, form, integral)
     Q = np.diag(diagonal)
     riccati = integrate_riccati(
-        coefficients,
-        s_w,
-        Q,
-        start,
-        cross,
-        cross + direction,  # a time of the rest after the crossing
-        direction=direction,
-        what=what,
-        weight=weight,
+        coefficients, s_w, Q, direction=direction, what=what, weight=weight, **ends
     )
     return RiccatiGains(nominal, weights, form, riccati, s_w, coefficients, Q)
 
@@ -467,7 +495,11 @@ def _residual(design: RiccatiGains, t, sign: float, Q: np.ndarray) -> np.ndarray
 
 def _table_derivative(table: Schedule, t: np.ndarray) -> np.ndarray:
     """d/dt of the packed P of a :class:`Schedule` at times t, as (N, 4, 4): the
-    derivatives of its local polynomials (zero outside the table, where it is constant)."""
+    derivatives of its local polynomials (zero where it is constant outside the table;
+    after a periodic table those of its last period)."""
+    outside = (t < table.t_i) | ((t > table.t_f) & (table.period is None))
+    if table.period is not None:
+        t = table._wrap(t)
     k = np.searchsorted(table._inner_edges, t, side="right")
     x = (t - table.edges[k]) * table._scales[k]
     j = np.clip(np.floor(x).astype(int), 0, table._segment_pieces[k] - 1)
@@ -475,7 +507,7 @@ def _table_derivative(table: Schedule, t: np.ndarray) -> np.ndarray:
     local = (x - j)[:, None] ** (powers - 1.0) * powers
     rows = table._offsets[k] + j
     d = np.einsum("nd,ndm->nm", local, table.coefficients[rows, 1:]) * table._scales[k][:, None]
-    d[(t < table.t_i) | (t > table.t_f)] = 0.0
+    d[outside] = 0.0
     return unpack(d)
 
 

@@ -13,24 +13,37 @@ with the *filter* form F = A, g = c^T, s_w = V, Q = W forward in time t, and the
 :func:`riccati_rate`, states both; the integrator uses its packed form
 :class:`PackedRate` (affine in the table entries of eq. (8), tested equal to it).
 
-Outside [t_i, t_f] the nominal is at rest, so A and b are constant there and the
-stabilizing solution P_bar of the algebraic Riccati equation (ARE) of the rest point is
-an equilibrium of (R).  The boundary value is the ARE solution of the rest point at the
-*start* of the integration (t_f for the control form, t_i for the filter form); (R) is
-integrated across the maneuver and on, into the next rest interval, until P is back at
-that rest point's ARE solution (relative distance below :data:`SETTLED`).  The solution
-is therefore defined on the whole time axis: constant before its first and after its
-last table time.  For t_end >= t_f this is exactly the LQR with P(t_end) = P_bar(t_end),
-and for t_i >= 0 the filter with P(0) = P_bar(0); the horizon does not matter.
+Where the nominal is at rest (for the paper's maneuver, outside [t_i, t_f]), A and b are
+constant and the stabilizing solution P_bar of the algebraic Riccati equation (ARE) of
+the rest point is an equilibrium of (R).  The integration starts at the end of the moving
+window where the reference is at rest, periodic or ends (t_f for the control form, t_i for
+the filter form), from
+
+* the ARE solution of the rest point there (or, for a reference that ends there, of its
+  linearization frozen at the end: the stationary design the gains join);
+* for a reference periodic after t_f (the control form), the *periodic* solution of (R)
+  over one period, the limit of an infinite horizon: (R) is integrated over that period
+  again and again until its end value repeats to :data:`PERIODIC` (the error bound is
+  stated in :func:`integrate_riccati`),
+
+across the maneuver, and on: into the next rest interval until P is back at that rest
+point's ARE solution (relative distance below :data:`SETTLED`), or period after period of
+a periodic reference until P repeats (the filter form), or to the end of a reference that
+ends.  The solution is therefore defined on the whole time axis: constant before its
+first table time and constant or periodic after its last.  For t_end >= t_f this is
+exactly the LQR with P(t_end) = P_bar(t_end), for a periodic reference the LQR of an
+infinite horizon (to 1e-9), and for t_i >= 0 the filter with P(0) = P_bar(0); the horizon
+does not matter.
 
 The integration is on the n (n + 1) / 2 unique entries of the symmetric P (10 for the
 4-state system of eq. (8), 15 with the integral state of :mod:`bbtool.design.integral`; symmetry
 exact by construction) with LSODA (``scipy.integrate.solve_ivp``: Adams, switching to BDF when
 the problem turns stiff, e.g. for very small R or V) at rtol 1e-10, with the exact
-Jacobian of (R), in two legs: across the maneuver, then the tail with a terminal event
-where P has settled.  Every accepted step is checked for positive definiteness and
+Jacobian of (R), in legs: the periods of a periodic start, across the maneuver, then the
+tail with a terminal event where P has settled (or the periods of a periodic finish).
+Every accepted step is checked for positive definiteness and
 boundedness; the result is served by verified :class:`bbtool.base.schedule.Schedule` tables
-(with an edge between the maneuver and the tail), which reproduce the integrated solution to
+(with an edge between consecutive legs), which reproduce the integrated solution to
 :data:`TABLE_RTOL` of each entry's magnitude.  No python-control here: the boundary values
 are the stable invariant subspaces of the Hamiltonian matrices, refined by Newton steps
 (:func:`stabilizing_are`).
@@ -51,6 +64,7 @@ from ..base.schedule import Schedule
 
 __all__ = [
     "SETTLED",
+    "PERIODIC",
     "UPPER",
     "packing",
     "pack",
@@ -90,6 +104,10 @@ METHOD = "LSODA"
 
 #: ||P|| beyond this multiple of the boundary value counts as a blow-up.
 BLOW_UP = 1e8
+
+#: Relative change ||P(t + T) - P(t)|| / ||P|| over one period T below which a periodic
+#: Riccati solution counts as found (:func:`integrate_riccati`).
+PERIODIC = 1e-9
 
 @lru_cache(maxsize=None)
 def packing(n: int) -> SimpleNamespace:
@@ -315,24 +333,33 @@ def _check_detectable(a: np.ndarray, Q: np.ndarray, what: str, weight: str) -> N
 
 @dataclass(frozen=True)
 class Interval:
-    """[t_i, t_f] of a :class:`Schedule` that is constant outside it [s], with
-    ``breakpoints`` inside where the tabulated function is not smooth."""
+    """[t_i, t_f] of a :class:`Schedule` [s], with ``breakpoints`` inside where the
+    tabulated function is not smooth: constant before t_i, and after t_f constant or,
+    with a ``period`` [s], periodic (tabulated one period further, to t_f + period)."""
 
     t_i: float
     t_f: float
     breakpoints: tuple = ()
+    period: float | None = None
+
+    @property
+    def rest_after(self) -> bool:
+        return self.period is None
 
 
-def riccati_table(f, t_start: float, t_cross: float, t_end: float, *, rtol: float) -> Schedule:
-    """Tabulate ``f`` from ``t_start`` across the maneuver to ``t_cross`` and on to ``t_end``.
+def riccati_table(f, edges, *, rtol: float, period: float | None = None) -> Schedule:
+    """Tabulate ``f`` between the sorted ``edges`` [s] of a :class:`RiccatiSolution`.
 
-    One :class:`Schedule` with an edge at ``t_cross``: there the nominal's high
-    derivatives switch on, and one polynomial per piece across it would not converge.
-    Works for either direction (``t_end`` before or after the maneuver); ``f`` is
-    vectorized.  Constant outside [t_start, t_end]: f there is the rest's value.
+    One :class:`Schedule` with a segment between consecutive edges: the ends of the
+    maneuver (there the nominal's high derivatives switch on, and one polynomial per piece
+    across them would not converge) and the ends of the periods integrated.  ``f`` is
+    vectorized.  Constant before the first edge; after the last constant, or periodic with
+    ``period`` (the last segment is then that period).
     """
-    lo, hi = sorted((t_start, t_end))
-    return Schedule.build(f, Interval(lo, hi, (float(t_cross),)), rtol=rtol, pieces=TABLE_PIECES)
+    edges = tuple(float(e) for e in edges)
+    t_f = edges[-1] - (period or 0.0)
+    window = Interval(edges[0], t_f, edges[1:-1], period)
+    return Schedule.build(f, window, rtol=rtol, pieces=TABLE_PIECES)
 
 
 @dataclass
@@ -342,17 +369,25 @@ class RiccatiSolution:
     Attributes
     ----------
     t_start, t_cross, t_settled : float
-        Start of the integration (a rest point), the other end of the maneuver, and where
-        the tail settled on the other rest point's ARE solution [s].
+        Start of the integration (a rest point, the end of a reference that ends there,
+        or the start of its periodic part), the other end of the maneuver, and where the
+        integration stopped: the tail settled on the other rest point's ARE solution, the
+        reference ends, or the periodic solution repeated [s].
     t_steps, p_steps : ndarray
         Accepted step times [s] and packed P there, as integrated.
     boundary, settled : ndarray (n, n)
-        The ARE solution the integration starts from and the one the tail settles to.
+        P where the integration starts (an ARE solution, or the periodic solution there)
+        and where it stops.
     nfev, njev : int
         Right-hand-side and Jacobian evaluations of the integration.
-    legs : tuple of OdeSolution
-        The dense outputs of the legs: across the maneuver (t_start to t_cross) and the
-        tail (t_cross to t_settled; none when P is settled at t_cross already).
+    legs : tuple of (a, b, OdeSolution)
+        The dense outputs of the legs, on [a, b] (a < b): across the maneuver, the tail, and
+        the periods integrated for a periodic reference.
+    period : float or None
+        P(t) is periodic with this period [s] after the last edge (None: constant there).
+    periodic_gap : float
+        The relative change ||P(t + T) - P(t)|| / ||P|| over the last period integrated
+        (0 without a period): the jump of the periodic table where it starts over.
     """
 
     t_start: float
@@ -365,16 +400,27 @@ class RiccatiSolution:
     nfev: int
     njev: int
     legs: tuple
+    period: float | None = None
+    periodic_gap: float = 0.0
+
+    @property
+    def edges(self) -> tuple:
+        """The sorted ends of the legs [s]: the segments of the table."""
+        return tuple(sorted({float(x) for a, b, _ in self.legs for x in (a, b)}))
 
     def dense(self, t) -> np.ndarray:
         """The packed P (N, 10) (or (N, 15) with integral action) at times t (N,) from the
-        integrator's dense output
-        (constant beyond t_start and t_settled)."""
-        lo, hi = sorted((self.t_start, self.t_settled))
-        t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), lo, hi)
-        on_tail = (t - self.t_cross) * np.sign(self.t_settled - self.t_cross) > 0.0
+        integrator's dense output (constant before the first edge, and after the last one
+        constant or periodic)."""
+        edges = self.edges
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if self.period is not None:
+            start = edges[-1] - self.period
+            t = np.where(t > edges[-1], start + np.mod(t - start, self.period), t)
+        t = np.clip(t, edges[0], edges[-1])
         out = np.empty((t.size, self.p_steps.shape[1]))
-        for leg, where in zip(self.legs, (~on_tail, on_tail), strict=False):
+        for a, b, leg in self.legs:
+            where = (t >= a) & (t <= b)
             if where.any():
                 out[where] = leg(t[where]).T
         return out
@@ -382,9 +428,7 @@ class RiccatiSolution:
     @cached_property
     def schedule(self) -> Schedule:
         """The verified table of the packed entries of P(t) (built on first use)."""
-        return riccati_table(
-            self.dense, self.t_start, self.t_cross, self.t_settled, rtol=TABLE_RTOL
-        )
+        return riccati_table(self.dense, self.edges, rtol=TABLE_RTOL, period=self.period)
 
     def __call__(self, t) -> np.ndarray:
         """P(t) from :attr:`schedule`: (n, n) for a scalar t, (N, n, n) for N times."""
@@ -393,24 +437,55 @@ class RiccatiSolution:
         return unpack(self.schedule.values(t))
 
 
+#: How (R) is continued beyond the ends of the maneuver (``start`` and ``finish`` of
+#: :func:`integrate_riccati`).
+STARTS = ("rest", "periodic")
+FINISHES = ("rest", "end", "periodic")
+
+
 def integrate_riccati(
     coefficients,
     s_w: float,
     Q: np.ndarray,
     t_start: float,
     t_cross: float,
-    t_rest: float,
+    t_rest: float | None = None,
     *,
     direction: float,
     what: str,
     weight: str = "Q",
     tail_limit: float = 200.0,
+    start: str = "rest",
+    finish: str = "rest",
+    period: float | None = None,
 ) -> RiccatiSolution:
-    """Integrate (R) from the ARE solution at ``t_start`` across the maneuver and on.
+    """Integrate (R) from its condition at ``t_start`` across the maneuver and on.
 
-    Two legs: across the maneuver to ``t_cross`` (where the nominal's high derivatives
-    switch off, a natural restart), then the tail with constant coefficients until P is
-    within :data:`SETTLED` of the ARE solution of the rest (a terminal event).
+    The condition where the integration starts (``start``):
+
+    * ``"rest"`` -- P(t_start) = the stabilizing ARE solution of the linearization frozen
+      at t_start: exact at a rest point (an equilibrium of (R)), and for a reference that
+      ends at t_start (samples) the stationary design of its last linearization.
+    * ``"periodic"`` -- the coefficients are periodic with ``period`` T on the side of
+      t_start away from the maneuver (the control form: for t >= t_start), and P is the
+      periodic solution there, the limit of the horizon going to infinity.  It is found by
+      integrating (R) over that one period again and again, each time from the value the
+      last one ended with (from the frozen ARE solution first), until the end value
+      repeats: relative change d_k <= :data:`PERIODIC` over a period.  Near the periodic
+      solution this map is a contraction with the factor rho = d_k / d_(k-1) (the closed
+      loop is exponentially stable), so the distance of the result to the periodic
+      solution is at most d_k rho / (1 - rho); at least two periods are integrated and
+      rho < 1/2 is required, so it is below d_k <= 1e-9.
+
+    Then across the maneuver to ``t_cross`` (where the nominal's high derivatives switch
+    off, a natural restart), and beyond it (``finish``):
+
+    * ``"rest"`` -- the tail with constant coefficients until P is within :data:`SETTLED`
+      of the ARE solution of the rest at ``t_rest`` (a terminal event); constant after.
+    * ``"end"`` -- nothing: the reference ends at ``t_cross``; constant after.
+    * ``"periodic"`` -- the coefficients are periodic with ``period`` after t_cross:
+      period after period until the change over one is below :data:`PERIODIC` (with the
+      contraction check above); periodic after, with the last period's values.
 
     Parameters
     ----------
@@ -424,40 +499,39 @@ def integrate_riccati(
     Q : ndarray (n, n)
         Symmetric positive semidefinite weight.
     t_start, t_cross : float
-        Where the integration starts (a rest point: t_f for the control form, t_i for the
-        filter form) and the other end of the maneuver [s].
+        Where the integration starts and the other end of the maneuver [s].
     t_rest : float
-        Any time in the rest interval after ``t_cross`` (its ARE solution is the target).
+        Any time in the rest interval after ``t_cross`` (its ARE solution is the target of
+        ``finish="rest"``).
     direction : {+1, -1}
         +1: dP/dt is (R) (filter form); -1: -dP/dt is (R) (control form).
     what, weight : str
         Name the design and its weight Q in error messages.
     tail_limit : float
-        Longest tail beyond ``t_cross`` [s] before giving up on settling.
+        Longest tail (or run of periods) beyond ``t_cross`` [s] before giving up.
+    start, finish : str
+        See above (:data:`STARTS`, :data:`FINISHES`).
+    period : float, optional
+        T [s] of a ``"periodic"`` start or finish.
     """
-    F0, g0 = coefficients(t_start)
-    F1, g1 = coefficients(t_rest)
-    boundary = stabilizing_are(F0, g0, s_w, Q, f"{what} at t = {t_start:g} s", weight)
-    settled = stabilizing_are(F1, g1, s_w, Q, f"{what} at t = {t_rest:g} s", weight)
-    scale = float(np.abs(boundary).max())
-    settled_norm = float(np.linalg.norm(settled))
+    if start not in STARTS or finish not in FINISHES:
+        raise ValueError(f"start must be one of {STARTS}, finish one of {FINISHES}")
+    if "periodic" in (start, finish) and not (period and period > 0.0):
+        raise ValueError("a periodic start or finish needs a period > 0")
     sign = float(direction)
-
+    F0, g0 = coefficients(t_start)
+    boundary = stabilizing_are(F0, g0, s_w, Q, f"{what} at t = {t_start:g} s", weight)
+    scale = float(np.abs(boundary).max())
     rate = PackedRate(
         coefficients.entries, coefficients.F0, coefficients.F_entries, coefficients.column,
         coefficients.gamma_entry, s_w, Q, sign,
     )
-    target = pack(settled)
-    # ||P - P_bar||_F^2 on packed entries: off-diagonal entries count twice
     upper = packing(boundary.shape[0]).upper
-    frobenius = np.where(upper[0] == upper[1], 1.0, 2.0) / settled_norm**2
+    twice = np.where(upper[0] == upper[1], 1.0, 2.0)  # off-diagonal entries count twice
 
-    def at_rest(t, p):  # zero when P is within SETTLED of the final rest point's ARE
-        d = p - target
-        return math.sqrt(frobenius @ (d * d)) - SETTLED
-
-    at_rest.terminal = True
-    at_rest.direction = -1.0
+    def distance(p, q):  # ||P - Q||_F / ||Q||_F on packed entries
+        d = p - q
+        return math.sqrt((twice @ (d * d)) / (twice @ (q * q)))
 
     def leg(t0, t1, p0, events=None):
         with np.errstate(all="ignore"):
@@ -473,24 +547,74 @@ def integrate_riccati(
             )
         return sol
 
-    maneuver = leg(t_start, t_cross, pack(boundary))
-    t_steps, p_steps = maneuver.t, maneuver.y.T
-    nfev, njev, legs = maneuver.nfev, maneuver.njev, (maneuver.sol,)
-    t_settled = t_cross
-    if at_rest(t_cross, p_steps[-1]) > 0.0:  # else already settled (a maneuver that barely moves)
-        tail = leg(t_cross, t_cross + sign * tail_limit, p_steps[-1], at_rest)
-        if tail.status != 1:
-            raise RiccatiError(
-                f"{what}: the Riccati solution did not settle to the algebraic Riccati "
-                f"solution of the rest point within {tail_limit:g} s after the maneuver (the "
-                f"weights make the design too slow); choose larger weights on the states"
-            )
-        t_settled = float(tail.t_events[0][0])
-        t_steps = np.concatenate([t_steps, tail.t[1:]])
-        p_steps = np.concatenate([p_steps, tail.y.T[1:]])
-        nfev, njev, legs = nfev + tail.nfev, njev + tail.njev, (maneuver.sol, tail.sol)
+    kept = SimpleNamespace(legs=[], t=[], p=[], nfev=0, njev=0)
+
+    def keep(sol):
+        first = 1 if kept.t else 0  # the first step of a leg repeats the last one's end
+        kept.legs.append((min(sol.t[0], sol.t[-1]), max(sol.t[0], sol.t[-1]), sol.sol))
+        kept.t.append(sol.t[first:])
+        kept.p.append(sol.y.T[first:])
+        kept.nfev, kept.njev = kept.nfev + sol.nfev, kept.njev + sol.njev
+        return sol.y[:, -1]
+
+    def repeat(periods, p, keep_all):
+        """Integrate the periods (t0, t1) given by ``periods(k)`` until P repeats."""
+        gaps = []
+        for k in range(max(2, int(tail_limit / period))):
+            sol = leg(*periods(k), p)
+            end = sol.y[:, -1]
+            gaps.append(distance(end, p))
+            if keep_all:
+                keep(sol)
+            p = end
+            if k >= 1 and gaps[-1] <= PERIODIC and gaps[-1] < 0.5 * gaps[-2]:
+                return sol, p, gaps[-1]
+        raise RiccatiError(
+            f"{what}: the Riccati solution does not become periodic within "
+            f"{len(gaps)} periods of {period:g} s (last change {gaps[-1]:.3g} over a "
+            f"period); choose larger weights on the states"
+        )
+
+    p = pack(boundary)
+    gap = 0.0
+    if start == "periodic":
+        far = t_start - sign * period
+        sol, p, gap = repeat(lambda k: (far, t_start), p, keep_all=False)
+        keep(sol)
+        boundary = unpack(p)
+    p = keep(leg(t_start, t_cross, p))
+    t_settled, settled = t_cross, unpack(p)
+    if finish == "rest":
+        F1, g1 = coefficients(t_rest)
+        settled = stabilizing_are(F1, g1, s_w, Q, f"{what} at t = {t_rest:g} s", weight)
+        target = pack(settled)
+
+        def at_rest(t, p):  # zero when P is within SETTLED of the final rest point's ARE
+            return distance(p, target) - SETTLED
+
+        at_rest.terminal = True
+        at_rest.direction = -1.0
+        if at_rest(t_cross, p) > 0.0:  # else already settled (a maneuver that barely moves)
+            tail = leg(t_cross, t_cross + sign * tail_limit, p, at_rest)
+            if tail.status != 1:
+                raise RiccatiError(
+                    f"{what}: the Riccati solution did not settle to the algebraic Riccati "
+                    f"solution of the rest point within {tail_limit:g} s after the maneuver "
+                    f"(the weights make the design too slow); choose larger weights on the "
+                    f"states"
+                )
+            keep(tail)
+            t_settled = float(tail.t_events[0][0])
+    elif finish == "periodic":
+        def periods(k):
+            return t_cross + sign * k * period, t_cross + sign * (k + 1) * period
+
+        sol, p, gap = repeat(periods, p, keep_all=True)
+        t_settled, settled = float(sol.t[-1]), unpack(p)
     return RiccatiSolution(
-        t_start, t_cross, t_settled, t_steps, p_steps, boundary, settled, nfev, njev, legs
+        t_start, t_cross, t_settled, np.concatenate(kept.t), np.concatenate(kept.p),
+        boundary, settled, kept.nfev, kept.njev, tuple(kept.legs),
+        period if "periodic" in (start, finish) else None, gap,
     )
 
 
