@@ -195,7 +195,8 @@ def _settling_error(resp):
 
 @pytest.mark.parametrize(
     "name, design",
-    [("harmonic", "paper"), ("waypoints", "lqr"), ("samples", "paper")],
+    [("harmonic", "paper"), ("harmonic", "lqr"), ("waypoints", "lqr"), ("samples", "paper"),
+     ("samples", "lqr")],
 )
 def test_tracking_from_the_nominal_start_and_from_the_default_deviation(name, design):
     reference = REFERENCES[name]()
