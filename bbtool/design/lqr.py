@@ -63,6 +63,8 @@ __all__ = [
     "DEFAULT_LQR_QI",
     "DEFAULT_KALMAN_W",
     "DEFAULT_KALMAN_V",
+    "DEFAULT_KALMAN_V_THETA",
+    "DEFAULT_KALMAN_WD",
     "WEIGHT_RATIONALE",
     "LQRWeights",
     "KalmanWeights",
@@ -85,6 +87,12 @@ DEFAULT_LQR_QI = 1000.0
 DEFAULT_KALMAN_W = (1.0, 1.0, 10.0, 10.0)
 #: V: measurement-noise intensity of r [m^2 s].
 DEFAULT_KALMAN_V = 3e-3
+#: Measurement-noise intensity of the angle, v_theta [rad^2 s], of the rig observer that
+#: also reads the beam's encoder (:mod:`bbtool.design.rig_observer`).
+DEFAULT_KALMAN_V_THETA = 3e-2
+#: Intensity of the disturbance's random walk, w_d [(N m)^2 / s], of the rig's
+#: extended-state observer (:mod:`bbtool.design.rig_observer`).
+DEFAULT_KALMAN_WD = 1.0
 
 #: Why the defaults are what they are.
 WEIGHT_RATIONALE = """\
@@ -172,7 +180,7 @@ class KalmanWeights:
     w: tuple = DEFAULT_KALMAN_W
     v: float = DEFAULT_KALMAN_V
     #: Intensity w_d of the disturbance's random walk [(N m)^2 / s] of the extended-state
-    #: observer (:mod:`bbtool.design.rig_observer`; None: its default).
+    #: observer (:mod:`bbtool.design.rig_observer`; None: :data:`DEFAULT_KALMAN_WD`).
     wd: float | None = None
 
     def __post_init__(self) -> None:
@@ -194,9 +202,7 @@ class KalmanWeights:
 
     def channels(self, p: int) -> tuple:
         """V's diagonal for ``p`` measured signals: (v_r,) or (v_r, v_theta) (v_theta
-        defaults to :data:`bbtool.design.rig_observer.DEFAULT_KALMAN_V_THETA`)."""
-        from .rig_observer import DEFAULT_KALMAN_V_THETA
-
+        defaults to :data:`DEFAULT_KALMAN_V_THETA`)."""
         v = (self.v,) if np.ndim(self.v) == 0 else tuple(self.v)
         if p == 1:
             if len(v) != 1:
@@ -208,9 +214,7 @@ class KalmanWeights:
 
     @property
     def disturbance_intensity(self) -> float:
-        """w_d, or its default :data:`bbtool.design.rig_observer.DEFAULT_KALMAN_WD`."""
-        from .rig_observer import DEFAULT_KALMAN_WD
-
+        """w_d, or its default :data:`DEFAULT_KALMAN_WD`."""
         return DEFAULT_KALMAN_WD if self.wd is None else self.wd
 
 

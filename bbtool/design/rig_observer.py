@@ -46,6 +46,7 @@ import numpy as np
 
 from ..base.errors import ParameterError, SingularDesignError
 from ..paper.ltv import BallBeamLTV
+from .lqr import DEFAULT_KALMAN_V_THETA, DEFAULT_KALMAN_WD, KalmanWeights
 
 __all__ = [
     "MEASURED_SIGNALS",
@@ -70,11 +71,6 @@ MEASURED_SIGNALS = {"r": 0, "theta": 2}
 #: The fifth observer pole, of the disturbance state (designs paper and ltv) [1/s].
 DEFAULT_DISTURBANCE_POLE = -3.0
 
-#: Kalman-Bucy intensity of the disturbance's random walk, w_d [(N m)^2 / s].
-DEFAULT_KALMAN_WD = 1.0
-
-#: Kalman-Bucy measurement-noise intensity of the angle, v_theta [rad^2 s].
-DEFAULT_KALMAN_V_THETA = 3e-2
 
 
 def check_measure(measure) -> tuple:
@@ -273,8 +269,6 @@ def rig_observer_gains(scenario, nominal, times) -> np.ndarray:
     disturbance = bool(scenario.disturbance_observer)
     n, p = (5 if disturbance else 4), len(measure)
     if scenario.design == "lqr":
-        from .lqr import KalmanWeights
-
         weights = scenario.kalman_weights or KalmanWeights()
         w = tuple(weights.w) + ((weights.disturbance_intensity,) if disturbance else ())
         v = weights.channels(p)
