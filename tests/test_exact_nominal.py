@@ -31,11 +31,20 @@ def _sampled_rest_move():
     return SampledReference(t, RestToRest(Maneuver())(t))
 
 
+def _sampled_moving():
+    # samples that neither start nor end at rest (a little noise: the smoothing spline
+    # estimates its level from the samples)
+    t = np.linspace(0.0, 8.0, 801)
+    noise = 1e-7 * np.random.default_rng(11).standard_normal(t.size)
+    return SampledReference(t, 0.5 + 0.1 * np.sin(0.8 * t) + noise)
+
+
 REFERENCES = {
     "rest": lambda: Maneuver(),
     "waypoints": lambda: Waypoints([(2.0, 0.8), (4.0, 0.5), (6.0, 0.3)]),
     "harmonic": lambda: Harmonic(),
     "samples": _sampled_rest_move,
+    "samples_moving": _sampled_moving,
     # a move of the min-time planner; its shortest move has no exact nominal (see below)
     "planned": lambda: plan_move(
         PLANT, 0.8, 0.3, 2.0, Limits(theta_max=0.1, theta_dot_max=0.35, tau_max=1.1),
@@ -68,6 +77,26 @@ def test_eq2_holds_densely_for_every_reference(case):
         approx[0]
     )
     assert np.max(np.abs(neglected)) > 1e-5
+
+
+def _horizon(nominal):
+    """Dense times [s] over a simulation horizon: from 0 (or the first sample) to 20 s (or
+    the last), through the rest or the periodic continuation outside the window."""
+    lo, hi = nominal.reference.domain
+    lo, hi = max(lo, 0.0), min(hi, 20.0)
+    return np.linspace(lo, hi, 40001)
+
+
+def test_the_nominal_tables_satisfy_eq2_densely_over_the_horizon(case):
+    """The verified table the simulations read (x*, tau*), not the exact formulas: the
+    first row of eq. (2) with r*'' from the reference itself."""
+    name, reference, nominal = case
+    t = _horizon(nominal)
+    r, r_dot, theta, theta_dot, tau = nominal.schedule.values(t).T
+    r_ddot = nominal.reference.derivatives(t, 2)[2]  # r* itself (theta-free)
+    first = M_TRANS * r_ddot - PLANT.m * r * theta_dot**2 + PLANT.m * PLANT.g * np.sin(theta)
+    assert np.max(np.abs(first)) <= 1e-9, name
+    np.testing.assert_allclose(r, nominal.reference.derivatives(t, 0)[0], rtol=0, atol=1e-9)
 
 
 def test_rate_and_torque_are_consistent_with_theta(case):
@@ -242,5 +271,17 @@ def test_the_shortest_move_under_limits_is_too_fast_for_an_exact_nominal():
     g cos(theta_a*) / (8 |r*|) at its arc ends, where no exact theta* follows r*."""
     move = min_time_move(PLANT, 0.8, 0.3, 2.0,
                          Limits(theta_max=0.1, theta_dot_max=0.35, tau_max=1.1))
-    with pytest.raises(InfeasibleManeuverError, match="too fast for the beam"):
+    with pytest.raises(InfeasibleManeuverError,
+                       match=r"\|theta_a\*''\| = .* above the g cos\(theta_a\*\)/\(8 \|r\*\|\)"
+                             r".*too fast for the beam"):
         ExactNominal(PLANT, move)
+
+
+def test_the_cli_refuses_the_shortest_move_in_one_line_naming_the_quantity(capsys):
+    from bbtool.cli import main
+
+    code = main(["plan", "--reference", "min-time", "--theta-max", "0.1", "--theta-dot-max",
+                 "0.35", "--tau-max", "1.1", "--exact"])
+    _, err = capsys.readouterr()
+    assert code == 2 and err.count("\n") == 1
+    assert "no exact nominal" in err and "g cos(theta_a*)/(8 |r*|)" in err
