@@ -8,6 +8,11 @@ approximate planning of eq. (6)-(7): ``NominalTrajectory(plant, reference).table
 The target is 0.5 s per reference.  The references are built once, outside the timing
 (the min-time move's own optimization is not part of the planning of theta*).
 
+Along each nominal it also times the LQR and Kalman-Bucy designs (``design="lqr"``,
+:mod:`bbtool.design.lqr`: the table of eq. (8)'s entries, both Riccati integrations and
+their gain tables; for the harmonic reference with the periodic terminal condition),
+against the same designs along the approximate nominal.
+
 Run ``python benchmarks/bench_exact_references.py [repeats]``; ``run(repeats)`` returns
 the numbers as a dict.
 """
@@ -21,6 +26,7 @@ import numpy as np
 from bench_exact import GRID, _times  # the same grid and timer
 
 from bbtool.base.parameters import Maneuver, PlantParameters
+from bbtool.design import lqr
 from bbtool.paper.exact_nominal import ExactNominal
 from bbtool.paper.min_time import Limits, plan_move
 from bbtool.paper.planning import NominalTrajectory, RestToRest
@@ -44,6 +50,14 @@ def references(plant: PlantParameters) -> dict:
 
 
 
+def _designs(nominal) -> None:
+    """The LQR and the Kalman-Bucy filter along ``nominal``, linearization included."""
+    lqr._nominal_entries.cache_clear()
+    lqr._approximate_entries.cache_clear()
+    lqr.lqr_design(nominal)
+    lqr.kalman_design(nominal)
+
+
 def run(repeats: int = 5) -> dict:
     """Median times [s] of the exact and approximate planning per reference, and ratios."""
     plant = PlantParameters()
@@ -52,7 +66,12 @@ def run(repeats: int = 5) -> dict:
         exact = _times(lambda r=reference: ExactNominal(plant, r).table(GRID), repeats)
         base = _times(lambda r=reference: NominalTrajectory(plant, r).table(GRID), repeats)
         nominal = ExactNominal(plant, reference)
+        designs = _times(lambda n=nominal: _designs(n), repeats)
+        approximate = NominalTrajectory(plant, reference)
+        designs_base = _times(lambda n=approximate: _designs(n), repeats)
         rows[name] = {
+            "lqr_kalman_exact_median_s": statistics.median(designs),
+            "lqr_kalman_approximate_median_s": statistics.median(designs_base),
             "exact_median_s": statistics.median(exact),
             "exact_max_s": max(exact),
             "approximate_median_s": statistics.median(base),
@@ -74,6 +93,8 @@ def main() -> None:
               f"  approximate {row['approximate_median_s']:.4f} s  ratio {row['ratio']:6.1f}"
               f"  pieces {row['pieces']:3d}  eq. (2) residual {row['max_residual_N']:.1e} N"
               f"  {verdict}")
+        print(f"  {'':10s} lqr + kalman along it {row['lqr_kalman_exact_median_s']:.3f} s"
+              f"  along the approximate {row['lqr_kalman_approximate_median_s']:.3f} s")
 
 
 if __name__ == "__main__":
