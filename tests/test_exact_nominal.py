@@ -129,6 +129,19 @@ def test_branch_continues_the_approximate_angle(case):
     assert 0.0 < np.max(np.abs(exact[0] - approx[0])) < 0.2 * np.max(np.abs(approx[0]))
 
 
+def test_the_torque_stays_bounded_up_to_the_ends(case):
+    # theta* = theta_a* at an end of samples that keep moving would give theta*' = 0
+    # against theta_a*' != 0 there: theta*'' ~ t^(-1/2) and an unbounded tau* (-870 N m)
+    name, _, nominal = case
+    a, b = nominal.window
+    inner = np.linspace(a + 0.05, b - 0.05, 4001)
+    ends = np.concatenate([a + np.geomspace(1e-9, 0.05, 40), b - np.geomspace(1e-9, 0.05, 40)])
+    tau_inner = nominal.derivatives(inner, 2)[2][0]
+    tau_ends = nominal.derivatives(ends, 2)[2][0]
+    # (the spline's own end effects move tau* by ~20 % there; eq. (6)-(7) by ~100 %)
+    assert np.max(np.abs(tau_ends)) <= 2.0 * np.max(np.abs(tau_inner)), name
+
+
 def test_rest_like_references_rest_at_both_ends():
     for name in ("rest", "waypoints", "planned"):
         reference = REFERENCES[name]()
@@ -225,7 +238,7 @@ def _settling_error(resp):
 @pytest.mark.parametrize(
     "name, design",
     [("harmonic", "paper"), ("harmonic", "lqr"), ("waypoints", "lqr"), ("samples", "paper"),
-     ("samples", "lqr")],
+     ("samples", "lqr"), ("samples_moving", "lqr"), ("samples_moving", "paper")],
 )
 def test_tracking_from_the_nominal_start_and_from_the_default_deviation(name, design):
     reference = REFERENCES[name]()

@@ -36,7 +36,10 @@ fixes sigma, and
   piece's upper end.
 
 The boundary condition sits at the upper end of every piece (where theta_a* is largest):
-theta*(t_k) = theta_a*(t_k).  At a maximum of theta_a* it is forced (a solution above
+theta*(t_k) = theta_a*(t_k) at a maximum or a rest (in general the slow manifold
+arcsin(sin theta_a* + r* theta_a*'^2/g) at t_k, which is theta_a* where theta_a*' = 0, and
+at an end of samples that keep moving gives theta*' = theta_a*' there, so that tau* stays
+bounded).  At a maximum of theta_a* it is forced (a solution above
 theta_a* there runs away: theta' keeps its sign while theta - theta_a* grows); at a
 minimum nothing is imposed, all solutions of both neighbouring pieces merge there onto
 theta_a* (the contraction rate g cos(theta)/(2 r* |theta'|) is unbounded as theta' -> 0).
@@ -48,7 +51,8 @@ So the conditions fit each reference without further choices:
   first maximum t_p of theta_a* at or after t_f on, theta*(t + P) = theta*(t), which is
   the periodic steady state (the pieces after t_p depend on r* after t_p only);
 * samples (defined on [t_1, t_n] only): an end that is the upper end of its piece gets
-  theta* = theta_a* (as at rest), the other end is where the stable solution arrives.
+  the slow manifold's value (theta* = theta_a* if it rests there), the other end is
+  where the stable solution arrives.
 
 Existence limits (the errors raised)
 ------------------------------------
@@ -409,18 +413,29 @@ class ExactNominal(NominalTrajectory):
         spans = list(zip(edges[:-1], edges[1:], strict=True))
         if sigma > 0:  # backward from the upper end hi
             spans.reverse()
-        upstream = math.asin(s_hi if sigma > 0 else s_lo)
+        upstream = self._upper_end_value(hi if sigma > 0 else lo)
         marched = []
 
         def march(t):  # computed only where the slow manifold is not a good enough guess
             if not marched:
-                marched.append(self._march(lo, hi, sigma, math.asin(s_hi if sigma > 0 else s_lo)))
+                marched.append(self._march(lo, hi, sigma, upstream))
             return marched[0](t)
 
         pieces: list[Piece] = []
         for a, b in spans:
             upstream = self._solve_span(a, b, sigma, upstream, march, pieces, 0)
         return pieces
+
+    def _upper_end_value(self, t: float) -> float:
+        """theta*(t_k) at the upper end t_k of a monotone piece: the slow manifold there.
+
+        That is theta_a*(t_k) where theta_a*' = 0 (an extremum, a rest); at an end of a
+        reference that does not rest there (samples) it is the value with theta*' =
+        theta_a*' (F = theta_a*'^2 in eq. (3)): theta* = theta_a* would give theta*' = 0
+        there against theta_a*' != 0, a boundary layer with theta*'' ~ (t - t_k)^(-1/2)
+        and an unbounded tau*.  Downstream (the stable direction) any value is allowed.
+        """
+        return float(self._manifold(np.array([float(t)]))[0])
 
     def _solve_span(self, a, b, sigma, upstream, march, pieces, depth) -> float:
         """Collocate [a, b] (bisected where unresolved); returns theta at its downstream end."""
