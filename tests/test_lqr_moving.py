@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from bbtool.base.errors import ParameterError
 from bbtool.base.parameters import PlantParameters
 from bbtool.cli import main
 from bbtool.design.lqr import (
@@ -27,6 +28,7 @@ from bbtool.design.lqr import (
     DEFAULT_KALMAN_W,
     DEFAULT_LQR_Q,
     DEFAULT_LQR_R,
+    integral_lqr_design,
     kalman_design,
     kalman_residual,
     lqr_design,
@@ -173,3 +175,22 @@ def test_the_harmonic_reference_tracked_with_the_lqr_along_the_exact_nominal(cap
     approximate = _simulate(capsys, *common, "--dx0", "0", "0", "0", "0")
     assert approximate["max_abs_error"]["r"] > 1e-3
     assert _simulate(capsys, *common, "--exact")["converged"]
+
+
+def test_integral_action_on_the_harmonic_reference_is_periodic_too(harmonic):
+    design = integral_lqr_design(harmonic)
+    T = harmonic.reference.period
+    t = np.linspace(harmonic.reference.t_f, harmonic.reference.t_f + T, 41)
+    np.testing.assert_allclose(design.gains(t + 2 * T), design.gains(t), rtol=0,
+                               atol=2e-9 * np.abs(design.gains(t)).max())
+    assert lqr_residual(design, np.linspace(-1.0, 20.0, 401)).max() < 1e-6
+
+
+class _MovingSinceEver(Harmonic):
+    rest_before = False  # and defined on the whole time axis: no end to start from
+
+
+def test_a_reference_without_an_end_to_start_from_is_refused():
+    nominal = NominalTrajectory(PLANT, _MovingSinceEver())
+    with pytest.raises(ParameterError, match="at rest or ending before t_i"):
+        lqr_design(nominal)
