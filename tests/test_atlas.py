@@ -20,6 +20,7 @@ from bbtool.base.parameters import Maneuver, PlantParameters
 from bbtool.cli import main
 from bbtool.plots.studies import figure_atlas
 from bbtool.studies.atlas import CRITERIA, AtlasResult, evaluate_maneuver, run_atlas
+from bbtool.studies.distributed import RunOptions
 
 PLANT = PlantParameters()
 
@@ -219,7 +220,7 @@ def test_batch_member_follows_its_own_single_run():
 def test_verdicts_do_not_depend_on_the_chunks():
     grid = ([0.3, 0.6], [1.2, 3.5, 5.0])
     whole = run_atlas(PLANT, Maneuver(), *grid)
-    chunked = run_atlas(PLANT, Maneuver(), *grid, chunk_size=2)
+    chunked = run_atlas(PLANT, Maneuver(), *grid, options=RunOptions(chunk_size=2))
     for c in CRITERIA:
         np.testing.assert_array_equal(whole.verdicts[c], chunked.verdicts[c])
     assert whole.verdicts["converged"].any() and not whole.verdicts["converged"].all()

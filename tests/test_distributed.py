@@ -17,6 +17,7 @@ from bbtool.studies.distributed import (
     ChunkProgress,
     ChunkStatus,
     DaskExecutor,
+    RunOptions,
     Study,
     chunk_ranges,
     config_hash,
@@ -60,7 +61,7 @@ def test_chunk_ranges_cover_the_gaps_between_finished_chunks():
 
 @pytest.mark.parametrize("chunk_size", [1, 4, 7, 23, 1000])
 def test_rows_are_the_same_for_every_chunk_size(chunk_size):
-    columns = run_study(study(), chunk_size=chunk_size)
+    columns = run_study(study(), RunOptions(chunk_size=chunk_size))
     assert np.array_equal(columns["run"], np.arange(23))
     assert np.array_equal(columns["value"], expected_values(23, 5))
     assert columns["positive"].dtype == bool
@@ -68,7 +69,7 @@ def test_rows_are_the_same_for_every_chunk_size(chunk_size):
 
 def test_iter_study_yields_chunks_in_index_order_with_progress():
     seen = []
-    chunks = list(iter_study(study(), chunk_size=5, progress=seen.append))
+    chunks = list(iter_study(study(), RunOptions(chunk_size=5, on_chunk=seen.append)))
     assert [(a, b) for a, b, _ in chunks] == [(0, 5), (5, 10), (10, 15), (15, 20), (20, 23)]
     assert [s.chunks_done for s in seen] == [0, 1, 2, 3, 4, 5]
     assert seen[-1].runs_done == 23 and seen[-1].chunks_total == 5
@@ -76,14 +77,14 @@ def test_iter_study_yields_chunks_in_index_order_with_progress():
 
 def test_a_chunk_that_raises_is_reported_with_its_run_indices():
     with pytest.raises(ChunkError, match=r"runs 10\.\.14 failed: FloatingPointError: overflow"):
-        run_study(study(function=failing_at, bad=12), chunk_size=5)
+        run_study(study(function=failing_at, bad=12), RunOptions(chunk_size=5))
 
 
 def test_checkpoint_resume_gives_the_same_bits(tmp_path):
     directory = tmp_path / "ck"
-    whole = run_study(study(), chunk_size=4)
+    whole = run_study(study(), RunOptions(chunk_size=4))
     # stop after three chunks, as a killed run would
-    partial = iter_study(study(), chunk_size=4, checkpoint=directory)
+    partial = iter_study(study(), RunOptions(chunk_size=4, checkpoint=directory))
     for _ in range(3):
         next(partial)
     partial.close()
@@ -96,34 +97,35 @@ def test_checkpoint_resume_gives_the_same_bits(tmp_path):
     )
     statuses = []
     resumed = run_study(
-        study(), chunk_size=6, checkpoint=directory, resume=True, progress=statuses.append
+        study(), RunOptions(chunk_size=6, checkpoint=directory, resume=True,
+                            on_chunk=statuses.append)
     )
     for name in whole:
         assert np.array_equal(resumed[name], whole[name])
     assert statuses[0].runs_resumed == 12 and statuses[-1].runs_done == 23
     # a second resume computes nothing and reads everything back
-    again = run_study(study(), checkpoint=directory, resume=True)
+    again = run_study(study(), RunOptions(checkpoint=directory, resume=True))
     assert np.array_equal(again["value"], whole["value"])
 
 
 def test_checkpoints_refuse_what_they_cannot_continue(tmp_path):
     directory = tmp_path / "ck"
-    run_study(study(), checkpoint=directory)
+    run_study(study(), RunOptions(checkpoint=directory))
     with pytest.raises(CheckpointError, match="another configuration .differs in seed"):
-        run_study(study(seed=6), checkpoint=directory, resume=True)
+        run_study(study(seed=6), RunOptions(checkpoint=directory, resume=True))
     with pytest.raises(CheckpointError, match="already holds a checkpoint; pass --resume"):
-        run_study(study(), checkpoint=directory)
+        run_study(study(), RunOptions(checkpoint=directory))
     afile = tmp_path / "afile"
     afile.write_text("x")
     with pytest.raises(CheckpointError, match="is a file, not a directory"):
-        run_study(study(), checkpoint=afile)
+        run_study(study(), RunOptions(checkpoint=afile))
     other = tmp_path / "other"
     other.mkdir()
     (other / "notes.txt").write_text("mine")
     with pytest.raises(CheckpointError, match="not empty and holds no bbtool checkpoint"):
-        run_study(study(), checkpoint=other)
+        run_study(study(), RunOptions(checkpoint=other))
     with pytest.raises(CheckpointError, match="--resume needs --checkpoint"):
-        run_study(study(), resume=True)
+        run_study(study(), RunOptions(resume=True))
     assert Checkpoint(tmp_path / "new", study(), resume=False).exists is False
     assert not (tmp_path / "new").exists()  # nothing is written before the study starts
 
@@ -136,7 +138,7 @@ def test_bad_cluster_requests_are_refused_before_anything_starts():
     with pytest.raises(BBToolError, match="HOST:PORT"):
         DaskExecutor(scheduler="localhost")
     with pytest.raises(BBToolError, match="chunk size must be an integer >= 1"):
-        run_study(study(), chunk_size=0)
+        run_study(study(), RunOptions(chunk_size=0))
 
 
 def test_describe_is_exact_json():
@@ -169,10 +171,10 @@ R0, THETA0 = [-0.3, 0.0, 0.45], [-0.9, 0.2]
 
 
 def test_sweep_rows_do_not_depend_on_the_chunking():
-    whole = run_sweep(SMALL, R0, THETA0, chunk_size=6)
+    whole = run_sweep(SMALL, R0, THETA0, options=RunOptions(chunk_size=6))
     assert set(whole.outcome.tolist()) >= {0, 2}  # diverged and converged runs both
     for size in (1, 4):
-        other = run_sweep(SMALL, R0, THETA0, chunk_size=size)
+        other = run_sweep(SMALL, R0, THETA0, options=RunOptions(chunk_size=size))
         for name in ("outcome", "diverged_at", "t_stop", "r_error", "theta_error"):
             assert np.array_equal(getattr(other, name), getattr(whole, name), equal_nan=True)
     task = SweepTask(SMALL, tuple(R0), tuple(THETA0))
@@ -241,10 +243,10 @@ def test_cli_backend_errors_exit_2_with_one_line_and_write_nothing(
 def test_a_checkpoint_of_another_bbtool_version_is_refused(tmp_path, monkeypatch):
     """Another version may integrate differently: its chunks must not be mixed in."""
     directory = tmp_path / "ck"
-    run_study(study(), checkpoint=directory)
+    run_study(study(), RunOptions(checkpoint=directory))
     manifest = json.loads((directory / "manifest.json").read_text())
     assert manifest["bbtool_version"] == bbtool.__version__
     monkeypatch.setattr(bbtool, "__version__", "0.0.1")
     assert study().hash != json.loads((directory / "manifest.json").read_text())["config_hash"]
     with pytest.raises(CheckpointError, match=r"written by bbtool .*, this is bbtool 0\.0\.1"):
-        run_study(study(), checkpoint=directory, resume=True)
+        run_study(study(), RunOptions(checkpoint=directory, resume=True))

@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("distributed", reason="needs the 'distributed' extra")
 
 from bbtool.cli import main  # noqa: E402
-from bbtool.studies.distributed import DaskExecutor, Study, run_study  # noqa: E402
+from bbtool.studies.distributed import DaskExecutor, RunOptions, Study, run_study  # noqa: E402
 from bbtool.studies.scenarios import Scenario  # noqa: E402
 from bbtool.studies.sweep import run_sweep  # noqa: E402
 
@@ -55,15 +55,16 @@ def _env():
 
 def test_scheduler_address_gives_the_serial_rows(cluster, tmp_path):
     local, _ = cluster
-    serial = run_study(draws_study(tmp_path), chunk_size=30)
+    serial = run_study(draws_study(tmp_path), RunOptions(chunk_size=30))
     executor = DaskExecutor(scheduler=local.scheduler_address)
-    on_cluster = run_study(draws_study(tmp_path), chunk_size=4, executor=executor)
+    on_cluster = run_study(draws_study(tmp_path), RunOptions(chunk_size=4, executor=executor))
     for name in serial:
         assert np.array_equal(on_cluster[name], serial[name])
     sc = Scenario(controller="state", t_end=6.0)
-    one = run_sweep(sc, [-0.3, 0.0, 0.45], [-0.9, 0.2], chunk_size=6)
-    two = run_sweep(sc, [-0.3, 0.0, 0.45], [-0.9, 0.2], chunk_size=1,
-                    scheduler=local.scheduler_address)  # fmt: skip
+    one = run_sweep(sc, [-0.3, 0.0, 0.45], [-0.9, 0.2], options=RunOptions(chunk_size=6))
+    executor = DaskExecutor(scheduler=local.scheduler_address)
+    on_scheduler = RunOptions(chunk_size=1, executor=executor)
+    two = run_sweep(sc, [-0.3, 0.0, 0.45], [-0.9, 0.2], options=on_scheduler)
     for name in ("outcome", "diverged_at", "t_stop", "r_error", "theta_error"):
         assert np.array_equal(getattr(one, name), getattr(two, name), equal_nan=True)
 
@@ -124,7 +125,7 @@ def test_unreachable_scheduler_is_a_quick_one_line_error(tmp_path, capsys):
 def test_a_killed_worker_costs_only_its_chunks(cluster, tmp_path):
     local, client = cluster
     study = draws_study(tmp_path, runs=24, sleep=0.25)
-    serial = run_study(draws_study(tmp_path, runs=24), chunk_size=24)
+    serial = run_study(draws_study(tmp_path, runs=24), RunOptions(chunk_size=24))
     (tmp_path / "executions.log").unlink()
     pids = client.run(os.getpid)
     victim = sorted(pids.values())[0]
@@ -135,10 +136,10 @@ def test_a_killed_worker_costs_only_its_chunks(cluster, tmp_path):
             os.kill(victim, signal.SIGKILL)
             killed.append(victim)
 
-    columns = run_study(
-        study, chunk_size=2, executor=DaskExecutor(scheduler=local.scheduler_address),
-        progress=kill_one_worker,
-    )  # fmt: skip
+    columns = run_study(study, RunOptions(
+        chunk_size=2, executor=DaskExecutor(scheduler=local.scheduler_address),
+        on_chunk=kill_one_worker,
+    ))  # fmt: skip
     assert killed
     for name in serial:
         assert np.array_equal(columns[name], serial[name])
@@ -167,11 +168,12 @@ def test_montecarlo_rows_are_the_same_on_the_cluster_and_after_a_resume(
                           sample_time=sample_time)
 
     serial = run_montecarlo(study(6)).columns
-    on_cluster = run_montecarlo(study(2), scheduler=local.scheduler_address).columns
+    on_cluster = run_montecarlo(
+        study(2), RunOptions(executor=DaskExecutor(scheduler=local.scheduler_address))).columns
     checkpoint = tmp_path / "ck"
     with pytest.raises(RuntimeError):  # stop after the first chunk of a checkpointed run
-        run_montecarlo(study(4), checkpoint=str(checkpoint), on_chunk=_stop_after_one())
-    resumed = run_montecarlo(study(3), checkpoint=str(checkpoint), resume=True).columns
+        run_montecarlo(study(4), RunOptions(checkpoint=str(checkpoint), on_chunk=_stop_after_one()))
+    resumed = run_montecarlo(study(3), RunOptions(checkpoint=str(checkpoint), resume=True)).columns
     for other in (on_cluster, resumed):
         assert set(other) == set(serial)
         for name in serial:

@@ -49,6 +49,7 @@ from bbtool.studies.distributed import (  # noqa: E402
     CheckpointError,
     ClusterError,
     DaskExecutor,
+    RunOptions,
     Study,
     run_study,
 )
@@ -180,7 +181,7 @@ def _checkpoint(tmp_path, runs=6):
 
     study = Study("draws", runs, draws, {"seed": 3}, {"seed": 3})
     directory = tmp_path / "ck"
-    run_study(study, chunk_size=2, checkpoint=directory)
+    run_study(study, RunOptions(chunk_size=2, checkpoint=directory))
     return study, directory
 
 
@@ -207,7 +208,7 @@ def test_damaged_checkpoint_chunks_are_refused_before_any_run(tmp_path, damage, 
         target.write_bytes(_chunk(directory, 4, 6).read_bytes())
     else:  # the same runs of another configuration
         other = Study("draws", 6, draws, {"seed": 4}, {"seed": 4})
-        run_study(other, chunk_size=2, checkpoint=tmp_path / "other")
+        run_study(other, RunOptions(chunk_size=2, checkpoint=tmp_path / "other"))
         target.write_bytes(_chunk(tmp_path / "other", 2, 4).read_bytes())
     os.remove(_chunk(directory, 0, 2))  # a chunk to compute: none may run before the check
     calls = []
@@ -218,7 +219,7 @@ def test_damaged_checkpoint_chunks_are_refused_before_any_run(tmp_path, damage, 
 
     counted = Study("draws", 6, counting, {"seed": 3}, {"seed": 3})
     with pytest.raises(CheckpointError, match=message.replace("[", r"\[").replace("]", r"\]")):
-        run_study(counted, chunk_size=2, checkpoint=directory, resume=True)
+        run_study(counted, RunOptions(chunk_size=2, checkpoint=directory, resume=True))
     assert calls == [] and study.hash == counted.hash
 
 

@@ -162,11 +162,17 @@ def test_bad_sweeps_are_refused():
         run_sweep(STATE, [np.nan], [0.0])
 
 
-def test_processes_give_the_same_result(state_sweep):
-    two = run_sweep(STATE_6, [-0.4, 0.0, 0.15], [-1.0, -0.6, 0.1], processes=2)
-    assert np.array_equal(two.outcome, state_sweep.outcome)
-    # other batches, other common steps: equal to the integration accuracy
-    assert np.allclose(two.r_error, state_sweep.r_error, rtol=1e-6, atol=1e-6)
+def test_a_process_pool_gives_the_same_bits(state_sweep):
+    from concurrent.futures import ProcessPoolExecutor
+
+    from bbtool.studies.distributed import RunOptions
+
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        options = RunOptions(chunk_size=2, executor=pool)
+        two = run_sweep(STATE_6, [-0.4, 0.0, 0.15], [-1.0, -0.6, 0.1], options=options)
+    for name in ("outcome", "diverged_at", "t_stop", "r_error", "theta_error", "window_ratio"):
+        assert np.array_equal(getattr(two, name), getattr(state_sweep, name), equal_nan=True)
+    assert len(set(two.outcome.tolist())) > 1  # a grid that tells outcomes apart
 
 
 def test_progress_bar_is_quiet_for_quick_runs_and_off_a_terminal():

@@ -132,7 +132,6 @@ def run(args: argparse.Namespace) -> int:
         functools.partial(
             run_atlas, controller=args.controller, design=args.design, poles=poles,
             observer_poles=observer_poles, max_gain=args.max_gain, settle=settle,
-            chunk_size=args.chunk_size,
         ),
         setup.plant,
         maneuver,

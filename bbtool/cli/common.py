@@ -1167,24 +1167,30 @@ MAX_WORKERS = 64
 
 
 def run_on_backend(args: argparse.Namespace, label: str, run: Callable, *positional):
-    """``run(*positional, workers=..., scheduler=..., checkpoint=..., resume=...,
-    on_chunk=progress)`` with the options of :func:`add_backend_options`, a progress line
-    on a terminal and SIGTERM treated like Ctrl-C (sweep, montecarlo)."""
-    from ..studies.distributed import ChunkProgress, terminate_as_interrupt
+    """``run(*positional, options=RunOptions(...))`` with the options of
+    :func:`add_backend_options`, a progress line on a terminal and SIGTERM treated like
+    Ctrl-C (sweep, atlas, montecarlo)."""
+    from ..studies.distributed import (
+        ChunkProgress,
+        DaskExecutor,
+        RunOptions,
+        terminate_as_interrupt,
+    )
 
     if args.resume and args.checkpoint is None:
         raise UsageError("--resume needs --checkpoint DIR (the checkpoint to continue)")
+    distributed = args.workers is not None or args.scheduler is not None
     progress = ChunkProgress(f"{PROG} {label}")
+    options = RunOptions(
+        chunk_size=args.chunk_size,
+        executor=DaskExecutor(args.workers, args.scheduler) if distributed else None,
+        checkpoint=args.checkpoint,
+        resume=args.resume,
+        on_chunk=progress,
+    )
     try:
         with terminate_as_interrupt():
-            result = run(
-                *positional,
-                workers=args.workers,
-                scheduler=args.scheduler,
-                checkpoint=args.checkpoint,
-                resume=args.resume,
-                on_chunk=progress,
-            )
+            result = run(*positional, options=options)
     except BaseException:
         progress.abandon()
         raise

@@ -129,11 +129,7 @@ def run(args: argparse.Namespace) -> int:
     result = run_on_backend(
         args,
         "sweep",
-        functools.partial(
-            run_sweep,
-            estimation_error=args.estimation_error,
-            chunk_size=args.chunk_size,
-        ),
+        functools.partial(run_sweep, estimation_error=args.estimation_error),
         scenario,
         r0,
         theta0,

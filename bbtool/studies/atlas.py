@@ -40,8 +40,8 @@ the region map.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -50,6 +50,9 @@ from ..base.parameters import Maneuver, PlantParameters
 from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 from ..design.gain_bound import DEFAULT_MAX_GAIN, gain_peaks, validate_max_gain
 from .scenarios import CONTROLLERS, DEFAULT_OUTPUT_X0, DEFAULT_X0
+
+if TYPE_CHECKING:
+    from .distributed import RunOptions
 
 __all__ = [
     "ATLAS_COLUMNS",
@@ -171,6 +174,18 @@ def _designs(nominal, controller, design, poles, observer_poles):
     if controller == "output":
         schedules.append(ObserverGains(nominal, observer_poles, design, max_gain=math.inf))
     return schedules
+
+
+def _check_design(controller: str, design: str, poles, observer_poles) -> None:
+    """The design's name and poles, checked before any maneuver is evaluated."""
+    from ..base.poles import characteristic_coefficients
+    from ..design.gain_schedule import DESIGNS
+
+    if design not in DESIGNS:
+        raise ParameterError(f"design must be one of {', '.join(DESIGNS)}, got {design!r}")
+    characteristic_coefficients(poles, what="controller poles")
+    if controller == "output":
+        characteristic_coefficients(observer_poles, what="observer poles")
 
 
 def _bounded(schedules, max_gain: float) -> bool:
@@ -360,7 +375,7 @@ class AtlasTask:
         """The atlas as a :class:`bbtool.studies.distributed.Study` of :func:`atlas_chunk`."""
         from .distributed import Study, describe
 
-        return Study("atlas", self.runs, atlas_chunk, self, describe(self))
+        return Study("atlas", self.runs, atlas_chunk, self, describe(self), ATLAS_CHUNK_SIZE)
 
 
 def atlas_chunk(task: AtlasTask, start: int, stop: int) -> dict[str, np.ndarray]:
@@ -405,13 +420,7 @@ def run_atlas(
     observer_poles=DEFAULT_OBSERVER_POLES,
     max_gain: float = DEFAULT_MAX_GAIN,
     settle: float = DEFAULT_SETTLE,
-    progress: Callable[[float], None] | None = None,
-    chunk_size: int | None = None,
-    workers: int | None = None,
-    scheduler: str | None = None,
-    checkpoint: str | None = None,
-    resume: bool = False,
-    on_chunk: Callable | None = None,
+    options: RunOptions | None = None,
 ) -> AtlasResult:
     """Evaluate the criteria on a grid of maneuvers ``r_init -> r_final`` in ``duration``.
 
@@ -432,14 +441,10 @@ def run_atlas(
         The gain bound (:mod:`bbtool.design.gain_bound`).
     settle : float
         Time simulated after t_f [s] (t_end = t_f + settle).
-    progress : callable, optional
-        Called with the fraction done after each chunk.
-    chunk_size : int, optional
-        Maneuvers per chunk (default :data:`ATLAS_CHUNK_SIZE`); the verdicts do not depend
-        on it.
-    workers, scheduler, checkpoint, resume, on_chunk
-        The chunked backend, as for :func:`bbtool.studies.sweep.run_sweep`
-        (:mod:`bbtool.studies.distributed`): ``workers=2`` uses both cores of a two-core machine.
+    options : bbtool.studies.distributed.RunOptions, optional
+        Chunks (default :data:`ATLAS_CHUNK_SIZE` maneuvers), executor, checkpoint, resume
+        and progress; the verdicts do not depend on them (``RunOptions(executor=
+        DaskExecutor(workers=2))`` uses both cores of a two-core machine).
 
     Returns
     -------
@@ -453,11 +458,13 @@ def run_atlas(
     """
     import time
 
-    from .distributed import run_study_on
+    from .distributed import _options, run_study
 
+    options = _options(options)
     if controller not in CONTROLLERS:
         raise ParameterError(f"controller must be 'state' or 'output', got {controller!r}")
     max_gain = validate_max_gain(max_gain)
+    _check_design(controller, design, poles, observer_poles)
     if not (math.isfinite(settle) and settle > 0.0):
         raise ParameterError(f"settle must be a positive time [s], got {settle!r}")
     if r_final is None:
@@ -479,16 +486,7 @@ def run_atlas(
         task.maneuver_at(k)  # every grid point must be a maneuver: say so before any work
     begin = time.perf_counter()
 
-    columns = run_study_on(
-        task.study(),
-        chunk_size=ATLAS_CHUNK_SIZE if chunk_size is None else chunk_size,
-        workers=workers,
-        scheduler=scheduler,
-        checkpoint=checkpoint,
-        resume=resume,
-        progress=progress,
-        on_chunk=on_chunk,
-    )
+    columns = run_study(task.study(), options)
     shape = (r_final.size, duration.size)
     verdicts = {c: np.asarray(columns[c], dtype=bool).reshape(shape) for c in CRITERIA}
     return AtlasResult(r_final, duration, verdicts, controller, design, max_gain, maneuver,

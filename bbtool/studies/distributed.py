@@ -55,7 +55,8 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
-from contextlib import contextmanager
+from concurrent.futures import FIRST_COMPLETED, CancelledError, Executor, Future, wait
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, fields, is_dataclass
 from typing import Any
 
@@ -67,6 +68,7 @@ from ..base.errors import BBToolError
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
     "Study",
+    "RunOptions",
     "ChunkStatus",
     "ChunkError",
     "CheckpointError",
@@ -80,7 +82,6 @@ __all__ = [
     "chunk_ranges",
     "iter_study",
     "run_study",
-    "run_study_on",
     "terminate_as_interrupt",
 ]
 
@@ -137,6 +138,8 @@ class Study:
         Passed to ``function``; picklable.
     config : mapping
         JSON-able full configuration; its hash identifies the study's checkpoints.
+    chunk_size : int
+        Runs per chunk unless :attr:`RunOptions.chunk_size` says otherwise.
     """
 
     name: str
@@ -144,10 +147,12 @@ class Study:
     function: Callable[[Any, int, int], Mapping[str, np.ndarray]]
     argument: Any
     config: Mapping[str, Any]
+    chunk_size: int = DEFAULT_CHUNK_SIZE
 
     def __post_init__(self) -> None:
         if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
             raise BBToolError(f"a study needs an integer number of runs >= 1, got {self.runs!r}")
+        object.__setattr__(self, "chunk_size", _check_chunk_size(self.chunk_size))
 
     @property
     def hash(self) -> str:
@@ -180,6 +185,68 @@ class ChunkStatus:
         """Seconds left at the current rate (inf before the first computed chunk)."""
         rate = self.rate
         return (self.runs_total - self.runs_done) / rate if rate > 0 else math.inf
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How a study's runs are executed: the one ``options`` argument of every study
+    (:func:`bbtool.studies.sweep.run_sweep`, :func:`bbtool.studies.atlas.run_atlas`,
+    :func:`bbtool.studies.montecarlo.run_montecarlo`,
+    :func:`bbtool.studies.compare.compare_designs`).  None of it changes a result bit.
+
+    Attributes
+    ----------
+    chunk_size : int, optional
+        Runs per chunk, one batch integration and one task (default: the study's own).
+    executor : concurrent.futures.Executor, optional
+        Where the chunks run: None (serially, in this process), a
+        ``concurrent.futures.ProcessPoolExecutor``, a :class:`DaskExecutor` (a dask
+        ``LocalCluster`` or a running scheduler, entered here if it is not yet), or any
+        executor whose workers can unpickle the chunk function.  An executor passed in is
+        not shut down here, except a :class:`DaskExecutor` that this call connected.
+    checkpoint : path, optional
+        Directory of finished chunks (:class:`Checkpoint`).
+    resume : bool
+        Continue ``checkpoint``: skip its finished runs.
+    progress : callable, optional
+        Called with the fraction of the runs done, from 0 to 1, after each chunk.
+    on_chunk : callable, optional
+        Called with a :class:`ChunkStatus` after each chunk (e.g. a :class:`ChunkProgress`).
+    """
+
+    chunk_size: int | None = None
+    executor: Executor | None = None
+    checkpoint: os.PathLike | str | None = None
+    resume: bool = False
+    progress: Callable[[float], None] | None = None
+    on_chunk: Callable[[ChunkStatus], None] | None = None
+
+    def __post_init__(self) -> None:
+        if self.chunk_size is not None:
+            object.__setattr__(self, "chunk_size", _check_chunk_size(self.chunk_size))
+        if self.executor is not None and not isinstance(self.executor, Executor):
+            raise BBToolError(
+                "executor must be a concurrent.futures.Executor (e.g. a DaskExecutor or a "
+                f"ProcessPoolExecutor), got {type(self.executor).__name__}"
+            )
+        if not isinstance(self.resume, bool | np.bool_):
+            raise BBToolError(f"resume must be True or False, got {self.resume!r}")
+        if self.resume and self.checkpoint is None:
+            raise CheckpointError("--resume needs --checkpoint DIR (the checkpoint to continue)")
+        for name in ("progress", "on_chunk"):
+            if getattr(self, name) is not None and not callable(getattr(self, name)):
+                raise BBToolError(f"{name} must be callable, got {getattr(self, name)!r}")
+
+
+def _options(options: RunOptions | None) -> RunOptions:
+    if options is None:
+        return RunOptions()
+    if not isinstance(options, RunOptions):
+        raise BBToolError(
+            f"options must be a bbtool.studies.distributed.RunOptions, got "
+            f"{type(options).__name__}"
+        )
+    return options
 
 
 # -- configuration ---------------------------------------------------------------------------
@@ -278,24 +345,26 @@ def _chunk_failure(start: int, stop: int, exc: BaseException) -> str:
     return f"the chunk of runs {start}..{stop - 1} failed: {type(exc).__name__}: {text}"
 
 
-class SerialExecutor:
-    """Run the chunks one after the other in this process (the default)."""
+class SerialExecutor(Executor):
+    """A ``concurrent.futures.Executor`` that runs each call at once, in this process, when
+    it is submitted (the default executor of a study)."""
 
-    workers = 1
-
-    def __enter__(self) -> SerialExecutor:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        return None
-
-    def map_unordered(self, study: Study, ranges) -> Iterator[tuple[int, int, dict]]:
-        for start, stop in ranges:
-            yield start, stop, run_chunk(study.function, study.argument, start, stop)
+    def submit(self, fn, /, *args, **kwargs) -> Future:
+        future: Future = Future()
+        try:
+            future.set_result(fn(*args, **kwargs))
+        except Exception as exc:  # noqa: BLE001 - handed over in the future, as any executor
+            future.set_exception(exc)
+        return future
 
 
-class DaskExecutor:
-    """Run the chunks on a dask.distributed cluster (extra ``bbtool[distributed]``).
+class DaskExecutor(Executor):
+    """A ``concurrent.futures.Executor`` on a dask.distributed cluster: dask's
+    ``Client.get_executor()`` (extra ``bbtool[distributed]``, imported only on connecting).
+
+    The cluster is connected on entering (``with DaskExecutor(workers=2) as executor:``,
+    re-entrant: several studies inside share one cluster) and closed on leaving it or on
+    :meth:`shutdown`; a study given one that is not connected connects it for its run.
 
     Parameters
     ----------
@@ -331,7 +400,7 @@ class DaskExecutor:
             scheduler = _scheduler_address(scheduler)
         self.requested, self.scheduler = workers, scheduler
         self.connect_timeout = connect_timeout
-        self.cluster = self.client = None
+        self.cluster = self.client = self._executor = None
         self._depth = 0  # re-entrant: "with executor:" around several studies keeps one cluster
 
     @property
@@ -351,6 +420,15 @@ class DaskExecutor:
             self._depth -= 1
             raise
         return self
+
+    def submit(self, fn, /, *args, **kwargs) -> Future:
+        if self._executor is None:
+            raise ClusterError("a DaskExecutor runs tasks once connected: use it in a with block")
+        return self._executor.submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._depth = 0
+        self._close()
 
     def _connect(self) -> None:
         try:
@@ -395,6 +473,7 @@ class DaskExecutor:
                 self.client = Client(self.cluster)
             else:
                 self.client = Client(self.scheduler, timeout=self.connect_timeout)
+            self._executor = self.client.get_executor(pure=False)
         except (OSError, TimeoutError) as exc:
             self._close()
             where = self.scheduler or "a local cluster"
@@ -427,60 +506,12 @@ class DaskExecutor:
                     part.close()
                 except Exception:  # noqa: BLE001 - closing after a failure: best effort
                     pass
-        self.client = self.cluster = None
+        self.client = self.cluster = self._executor = None
         scratch, self._scratch = getattr(self, "_scratch", None), None
         if scratch is not None:
             import shutil
 
             shutil.rmtree(scratch, ignore_errors=True)
-
-    def map_unordered(self, study: Study, ranges) -> Iterator[tuple[int, int, dict]]:
-        """Submit the chunks (a few per worker in flight, so memory stays bounded) and
-        yield them as they finish."""
-        from distributed import as_completed
-        from distributed.client import FutureCancelledError
-        from distributed.scheduler import KilledWorker
-
-        pending = list(reversed(ranges))
-        in_flight = 2 * self.workers + 2
-        tag = study.hash[:12]
-
-        def submit():
-            start, stop = pending.pop()
-            future = self.client.submit(
-                run_chunk, study.function, study.argument, start, stop,
-                key=f"{study.name}-{tag}-{start}-{stop}", pure=False,
-            )  # fmt: skip
-            future.run_range = (start, stop)
-            return future
-
-        # as_completed runs on the default client's event loop unless told otherwise: with
-        # several clients in one process (a notebook, the tests) that is another loop.
-        queue = as_completed(
-            [submit() for _ in range(min(in_flight, len(pending)))], loop=self.client.loop
-        )
-        try:
-            for future in queue:
-                start, stop = future.run_range
-                try:
-                    columns = future.result()
-                except KilledWorker as exc:
-                    raise ChunkError(
-                        f"the chunk of runs {start}..{stop - 1} killed every worker that ran "
-                        f"it ({exc})"
-                    ) from None
-                except FutureCancelledError:
-                    raise ClusterError(
-                        f"the dask cluster cancelled the chunk of runs {start}..{stop - 1} "
-                        "(scheduler gone?)"
-                    ) from None
-                future.release()
-                if pending:
-                    queue.add(submit())
-                yield start, stop, columns
-        finally:
-            for future in list(queue.futures):
-                future.cancel()
 
 
 def _scheduler_address(address: str) -> str:
@@ -792,62 +823,123 @@ def terminate_as_interrupt() -> Iterator[None]:
 
 
 # -- the driver -------------------------------------------------------------------------------
+def _parallelism(executor: Executor) -> int:
+    """How many chunks the executor runs at once (1 for the serial one)."""
+    if isinstance(executor, SerialExecutor):
+        return 1
+    if isinstance(executor, DaskExecutor):
+        return executor.workers
+    return int(getattr(executor, "_max_workers", None) or os.cpu_count() or 1)
+
+
+def _outcome(future: Future, start: int, stop: int) -> dict[str, np.ndarray]:
+    """The columns of a finished chunk; a lost worker or a cancelled task as bbtool errors."""
+    try:
+        return future.result()
+    except (ChunkError, KeyboardInterrupt):
+        raise
+    except CancelledError:
+        raise ClusterError(
+            f"the cluster cancelled the chunk of runs {start}..{stop - 1} (scheduler gone?)"
+        ) from None
+    except Exception as exc:  # noqa: BLE001 - the executor's own failure (a dead worker, ...)
+        if type(exc).__name__ == "KilledWorker":  # dask: every worker that ran it died
+            raise ChunkError(
+                f"the chunk of runs {start}..{stop - 1} killed every worker that ran it ({exc})"
+            ) from None
+        raise ChunkError(_chunk_failure(start, stop, exc)) from exc
+
+
+def _dispatch(executor: Executor, study: Study, ranges) -> Iterator[tuple[int, int, dict]]:
+    """Submit the chunks (a few per worker in flight, so memory stays bounded) and yield
+    ``(start, stop, columns)`` as they finish."""
+    pending = list(reversed(ranges))
+    workers = _parallelism(executor)
+    in_flight = 1 if workers == 1 and isinstance(executor, SerialExecutor) else 2 * workers + 2
+    running: dict[Future, tuple[int, int]] = {}
+
+    def submit() -> None:
+        start, stop = pending.pop()
+        future = executor.submit(run_chunk, study.function, study.argument, start, stop)
+        running[future] = (start, stop)
+
+    try:
+        while pending or running:
+            while pending and len(running) < in_flight:
+                submit()
+            finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+            for future in sorted(finished, key=running.get):
+                start, stop = running.pop(future)
+                yield start, stop, _outcome(future, start, stop)
+    finally:
+        for future in running:
+            future.cancel()
+
+
+def _session(executor: Executor | None):
+    """A context that gives the executor to run on: a serial one by default; a
+    :class:`DaskExecutor` is entered (connected) for the run, any other is used as is."""
+    if executor is None:
+        return nullcontext(SerialExecutor())
+    if isinstance(executor, DaskExecutor):
+        return executor
+    return nullcontext(executor)
+
+
+class _Tally:
+    """Chunks and runs done, reported to ``options.progress`` and ``options.on_chunk``."""
+
+    def __init__(self, study: Study, options: RunOptions, done, todo) -> None:
+        self.options, self.runs = options, study.runs
+        self.resumed = sum(stop - start for start, stop in done)
+        self.total = len(done) + len(todo)
+        self.chunks, self.runs_done = len(done), self.resumed
+        self.begin = time.monotonic()
+
+    def add(self, start: int, stop: int) -> None:
+        self.chunks += 1
+        self.runs_done += stop - start
+        self.report()
+
+    def report(self) -> None:
+        status = ChunkStatus(self.chunks, self.total, self.runs_done, self.runs, self.resumed,
+                             time.monotonic() - self.begin)  # fmt: skip
+        if self.options.progress is not None:
+            self.options.progress(status.runs_done / status.runs_total)
+        if self.options.on_chunk is not None:
+            self.options.on_chunk(status)
+
+
 def iter_study(
-    study: Study,
-    *,
-    chunk_size: int | None = None,
-    executor=None,
-    checkpoint: os.PathLike | str | None = None,
-    resume: bool = False,
-    progress: Callable[[ChunkStatus], None] | None = None,
+    study: Study, options: RunOptions | None = None
 ) -> Iterator[tuple[int, int, dict[str, np.ndarray]]]:
     """Yield ``(start, stop, columns)`` for every chunk, in run-index order.
 
     Parameters
     ----------
     study : Study
-    chunk_size : int, optional
-        Runs per chunk (default :data:`DEFAULT_CHUNK_SIZE`); the results do not depend on it.
-    executor : SerialExecutor or DaskExecutor, optional
-        Entered and exited here (default: serial).
-    checkpoint : path, optional
-        Directory of finished chunks (see :class:`Checkpoint`).
-    resume : bool
-        Continue the checkpoint: skip its finished runs.
-    progress : callable, optional
-        Called with a :class:`ChunkStatus` after each chunk.
+    options : RunOptions, optional
+        Chunk size, executor, checkpoint and resume, progress callbacks (default: the
+        study's chunk size, serially, no checkpoint).
 
     Raises
     ------
     ChunkError, CheckpointError, ClusterError
     """
     _check_study(study)
-    size = _check_chunk_size(DEFAULT_CHUNK_SIZE if chunk_size is None else chunk_size)
-    if resume and checkpoint is None:
-        raise CheckpointError("--resume needs --checkpoint DIR (the checkpoint to continue)")
-    store = None if checkpoint is None else Checkpoint(checkpoint, study, resume=resume)
+    options = _options(options)
+    size = study.chunk_size if options.chunk_size is None else options.chunk_size
+    store = None
+    if options.checkpoint is not None:
+        store = Checkpoint(options.checkpoint, study, resume=options.resume)
     done = store.finished() if store is not None else []
     for start, stop in done:  # every chunk on disk checked before any run is computed
         store.read(start, stop)
     todo = chunk_ranges(study.runs, size, done)
-    resumed = sum(stop - start for start, stop in done)
-    total_chunks = len(done) + len(todo)
-    begin = time.monotonic()
-    counts = {"chunks": len(done), "runs": resumed}
-
-    def report():
-        if progress is not None:
-            progress(
-                ChunkStatus(counts["chunks"], total_chunks, counts["runs"], study.runs, resumed,
-                            time.monotonic() - begin)
-            )  # fmt: skip
-
+    tally = _Tally(study, options, done, todo)
     order = sorted(done + todo)
     position = 0
-    held: dict[int, tuple[int, dict | None]] = {}
-    for start, stop in done:
-        held[start] = (stop, None)  # on disk
-
+    held: dict[int, tuple[int, dict | None]] = {start: (stop, None) for start, stop in done}
     names: list = []  # the column names of the first chunk: every chunk has the same
 
     def ready():
@@ -867,56 +959,22 @@ def iter_study(
                 )
             yield start, stop, columns
 
-    with executor or SerialExecutor() as running:
+    with _session(options.executor) as executor:
         if store is not None:
             store.create()
-        report()
+        tally.report()
         yield from ready()
-        for start, stop, columns in running.map_unordered(study, todo):
+        for start, stop, columns in _dispatch(executor, study, todo):
             if store is not None:
                 store.write(start, stop, columns)
                 columns = None  # streamed to disk: read back when its turn comes
             held[start] = (stop, columns)
-            counts["chunks"] += 1
-            counts["runs"] += stop - start
-            report()
+            tally.add(start, stop)
             yield from ready()
     yield from ready()
 
 
-def run_study(study: Study, **options) -> dict[str, np.ndarray]:
-    """The columns of all runs in index order (options as for :func:`iter_study`)."""
-    pieces = [columns for _, _, columns in iter_study(study, **options)]
+def run_study(study: Study, options: RunOptions | None = None) -> dict[str, np.ndarray]:
+    """The columns of all runs in index order (see :func:`iter_study`)."""
+    pieces = [columns for _, _, columns in iter_study(study, options)]
     return {name: np.concatenate([p[name] for p in pieces]) for name in pieces[0]}
-
-
-def run_study_on(
-    study: Study,
-    *,
-    chunk_size: int | None = None,
-    workers: int | None = None,
-    scheduler: str | None = None,
-    checkpoint: os.PathLike | str | None = None,
-    resume: bool = False,
-    progress: Callable[[float], None] | None = None,
-    on_chunk: Callable[[ChunkStatus], None] | None = None,
-) -> dict[str, np.ndarray]:
-    """:func:`run_study` with the backend keywords of the studies' public functions:
-    ``workers`` or ``scheduler`` (a :class:`DaskExecutor`, else serial), ``progress``
-    called with the fraction of runs done and ``on_chunk`` with each :class:`ChunkStatus`."""
-
-    def report(status: ChunkStatus) -> None:
-        if progress is not None:
-            progress(status.runs_done / status.runs_total)
-        if on_chunk is not None:
-            on_chunk(status)
-
-    distributed = workers is not None or scheduler is not None
-    return run_study(
-        study,
-        chunk_size=chunk_size,
-        executor=DaskExecutor(workers, scheduler) if distributed else None,
-        checkpoint=checkpoint,
-        resume=resume,
-        progress=report,
-    )

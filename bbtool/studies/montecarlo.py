@@ -31,10 +31,12 @@ with the runs, about 35 kB per run of a chunk.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -43,6 +45,9 @@ from ..base.errors import ParameterError
 from ..base.validate import count, instance_of, parse_float, real_number
 from ..loops.rig import Rig
 from .scenarios import CONVERGENCE_TOLERANCE, Scenario
+
+if TYPE_CHECKING:
+    from .distributed import RunOptions
 
 __all__ = [
     "VARY_KEYS",
@@ -244,7 +249,7 @@ def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]
     if not (0 <= start < stop <= study.runs):
         raise ParameterError(f"run range must satisfy 0 <= start < stop <= {study.runs}")
     scenario, rig = study.scenario, study.rig
-    simulate = _batch_simulator(study)
+    simulate = _simulator_of(study)
     columns: dict[str, list] = {}
     for lo in range(start, stop, study.chunk_size):
         indices = np.arange(lo, min(lo + study.chunk_size, stop))
@@ -259,7 +264,8 @@ def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]
 
 
 def _batch_simulator(study: MonteCarlo) -> Callable:
-    """``simulate(B, plants, input_times, inputs, record)``: a batch of the study's runs.
+    """``simulate(B, plants, input_times, inputs, record)``: a batch of the study's runs,
+    built once per process for the runs of every chunk (:func:`_simulator_of`).
 
     Continuous control: the rig loop (:func:`bbtool.loops.rig.rig_loop`) by
     :func:`bbtool.sim.fixed_step.simulate_on_grid`, RK4 on the noise grid.  With a
@@ -302,6 +308,17 @@ def _batch_simulator(study: MonteCarlo) -> Callable:
         )
 
     return continuous
+
+
+def _simulator_of(study: MonteCarlo) -> Callable:
+    """:func:`_batch_simulator` of the study, cached: its design, loop and initial state
+    depend neither on the number of runs nor on the chunk."""
+    return _cached_simulator(replace(study, runs=1, chunk_size=1))
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_simulator(study: MonteCarlo) -> Callable:
+    return _batch_simulator(study)
 
 
 def _input_stream(rig: Rig, t_end: float, indices: np.ndarray):
@@ -598,40 +615,17 @@ def _worst_run(c: dict) -> int:
     return int(np.argmax(score))
 
 
-def run_montecarlo(
-    study: MonteCarlo,
-    progress: Callable[[float], None] | None = None,
-    *,
-    workers: int | None = None,
-    scheduler: str | None = None,
-    checkpoint: str | None = None,
-    resume: bool = False,
-    on_chunk: Callable | None = None,
-) -> MonteCarloResult:
-    """All runs of a study, in chunks of ``study.chunk_size`` runs (see :func:`run_range`).
-
-    The chunks run through :mod:`bbtool.studies.distributed`: serially by default, on a dask
-    ``LocalCluster`` of ``workers`` processes or on the ``scheduler`` at an address, with
-    optional ``checkpoint`` directory and ``resume``; the rows are the same bits in every
-    case.  ``progress`` gets the fraction done, ``on_chunk`` each
-    :class:`bbtool.studies.distributed.ChunkStatus`.
+def run_montecarlo(study: MonteCarlo, options: RunOptions | None = None) -> MonteCarloResult:
+    """All runs of a study, in chunks (see :func:`run_range`): the rows are the same bits
+    however they are chunked and wherever they run.
 
     Parameters
     ----------
     study : MonteCarlo
-        The scenario (design, rig), the number of runs, the spreads and the seed.
-    progress : callable, optional
-        Called with the fraction of runs done (between 0 and 1).
-    workers : int, optional
-        Run the chunks on a dask ``LocalCluster`` of this many worker processes.
-    scheduler : str, optional
-        Run the chunks on the dask scheduler at this address.
-    checkpoint : str, optional
-        Directory where every finished chunk is written.
-    resume : bool
-        Skip the chunks already in ``checkpoint``.
-    on_chunk : callable, optional
-        Called with a :class:`bbtool.studies.distributed.ChunkStatus` after each chunk.
+        The scenario (design, rig), the number of runs, the spreads and the seed; its
+        ``chunk_size`` is the default chunk.
+    options : bbtool.studies.distributed.RunOptions, optional
+        Chunks, executor, checkpoint, resume and progress.
 
     Returns
     -------
@@ -639,22 +633,23 @@ def run_montecarlo(
         ``table()`` (one row per run, the CSV of ``bbtool montecarlo``), ``summary()`` (its
         JSON: ``success_fraction``, ``success_ci95``, the counts, percentiles), and the
         band ``r_band`` and ``fraction_on_beam`` the figure draws.
+
+    Raises
+    ------
+    ParameterError
+        An infeasible reference or a design that cannot be made (before any run).
+    bbtool.studies.distributed.ChunkError, CheckpointError, ClusterError
     """
     instance_of(study, "study", MonteCarlo, "a bbtool MonteCarlo study")
-    from .distributed import Study, describe, run_study_on
+    from .distributed import Study, _options, describe, run_study
 
+    options = _options(options)
     begin = time.perf_counter()
     nominal = study.scenario.nominal()  # an infeasible reference: refused before any chunk
+    _simulator_of(study)  # as a design that cannot be made
     config = describe(replace(study, chunk_size=1))  # chunking changes nothing
-    columns = run_study_on(
-        Study("montecarlo", study.runs, run_range, study, config),
-        chunk_size=study.chunk_size,
-        workers=workers,
-        scheduler=scheduler,
-        checkpoint=checkpoint,
-        resume=resume,
-        progress=progress,
-        on_chunk=on_chunk,
+    columns = run_study(
+        Study("montecarlo", study.runs, run_range, study, config, study.chunk_size), options
     )
     T = study.scenario.timepts
     return MonteCarloResult(

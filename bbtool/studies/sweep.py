@@ -25,12 +25,11 @@ from __future__ import annotations
 
 import functools
 import math
-import multiprocessing
 import sys
 import time
-from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -46,12 +45,16 @@ from ..base.errors import ParameterError
 from ..base.validate import instance_of
 from .scenarios import Scenario
 
+if TYPE_CHECKING:
+    from .distributed import RunOptions
+
 __all__ = [
     "OUTCOMES",
     "DEFAULT_GRIDS",
     "grid_axis",
     "SweepResult",
     "run_sweep",
+    "sweep_task",
     "initial_conditions",
     "classify_runs",
     "SweepTask",
@@ -439,15 +442,8 @@ def run_sweep(
     theta0: Sequence[float],
     *,
     estimation_error: tuple[float, float] | None = None,
-    progress: Callable[[float], None] | None = None,
-    chunk_size: int | None = None,
-    processes: int = 1,
     r_limit: float | None = None,
-    workers: int | None = None,
-    scheduler: str | None = None,
-    checkpoint: str | None = None,
-    resume: bool = False,
-    on_chunk: Callable | None = None,
+    options: RunOptions | None = None,
 ) -> SweepResult:
     """Simulate the scenario's closed loop from every grid point of initial deviations.
 
@@ -461,28 +457,13 @@ def run_sweep(
     estimation_error : (float, float), optional
         Output feedback only: x_hat(0) - x(0) in r [m] and theta [rad] for every run.
         Default: the observer starts on the nominal, x_hat(0) = x*(0).
-    progress : callable, optional
-        Called with the fraction of the work done (e.g. a :class:`ProgressBar`).
-    chunk_size : int, optional
-        Runs integrated together by one batch, one task of the backend (default
-        :data:`bbtool.studies.distributed.DEFAULT_CHUNK_SIZE`); the results do not depend on it.
     r_limit : float, optional
         Beam half-length [m] (a run with |r| reaching it has diverged, as in
         :func:`bbtool.loops.diagram.simulate`); default the scenario plant's ``beam_length``.
-    processes : int
-        Worker processes (forked; each takes an equal share of the runs).  On two
-        cores this pays only for large grids (see ``benchmarks/run.py``); default 1.
-    workers : int, optional
-        Run the chunks on a dask ``LocalCluster`` of this many worker processes.
-    scheduler : str, optional
-        Run the chunks on the dask scheduler at this address (``tcp://HOST:PORT``).
-    checkpoint : path, optional
-        Directory where every finished chunk is written (:mod:`bbtool.studies.distributed`).
-    resume : bool
-        Skip the chunks already in ``checkpoint`` (written for the same configuration).
-    on_chunk : callable, optional
-        Called with a :class:`bbtool.studies.distributed.ChunkStatus` after each chunk (e.g. a
-        :class:`bbtool.studies.distributed.ChunkProgress`).
+    options : bbtool.studies.distributed.RunOptions, optional
+        Chunks (default :data:`bbtool.studies.distributed.DEFAULT_CHUNK_SIZE` runs, one
+        batch each), executor, checkpoint, resume and progress; the rows do not depend on
+        them.
 
     Returns
     -------
@@ -496,7 +477,7 @@ def run_sweep(
     ------
     ParameterError
         Bad grid, an estimation error for state feedback, or a grid point with
-        |theta(0)| >= pi/2.
+        |theta(0)| >= pi/2; a design that cannot be made (before any run).
     bbtool.studies.distributed.ChunkError, CheckpointError, ClusterError
         A chunk that raised (with its run indices), an unusable checkpoint, no cluster.
 
@@ -509,6 +490,33 @@ def run_sweep(
     >>> summary["runs"], summary["converged"] + summary["not_converged"] + summary["diverged"]
     (6, 6)
     """
+    from .distributed import _options, run_study
+
+    options = _options(options)
+    task = sweep_task(scenario, r0, theta0, estimation_error, r_limit)
+    nominal, _ = _scenario_loop(scenario)  # the design is made (or refused) before any chunk
+    r0, theta0 = np.asarray(task.r0, dtype=float), np.asarray(task.theta0, dtype=float)
+    x0, xhat0 = initial_conditions(scenario, nominal, r0, theta0, task.estimation_error)
+    begin = time.perf_counter()
+    columns = run_study(task.study(), options)
+    return SweepResult(
+        scenario=scenario,
+        r0=r0,
+        theta0=theta0,
+        estimation_error=task.estimation_error,
+        x0=x0,
+        xhat0=xhat0,
+        t_end=float(scenario.t_end),
+        nominal_x0=np.asarray(nominal.state(0.0), dtype=float),
+        r_limit=task.r_limit,
+        elapsed=time.perf_counter() - begin,
+        **columns,
+    )
+
+
+def sweep_task(scenario: Scenario, r0, theta0, estimation_error=None, r_limit=None) -> SweepTask:
+    """The checked :class:`SweepTask` of :func:`run_sweep`'s arguments (ParameterError for
+    a bad grid, estimation error or horizon)."""
     instance_of(scenario, "scenario", Scenario, "a bbtool Scenario")
     if not scenario.t_end <= MAX_T_END:
         raise ParameterError(
@@ -522,19 +530,33 @@ def run_sweep(
         if axis.ndim != 1 or axis.size == 0 or not np.isfinite(axis).all():
             raise ParameterError(f"{name}: the grid must be a non-empty list of finite numbers")
     if estimation_error is not None:
-        if scenario.controller != "output":
-            raise ParameterError(
-                "an initial estimation error needs the output-feedback controller "
-                "(--controller output)"
-            )
-        estimation_error = tuple(float(v) for v in estimation_error)
-        if len(estimation_error) != 2 or not all(map(math.isfinite, estimation_error)):
-            raise ParameterError(
-                f"estimation_error must be two finite numbers (e_r [m], e_theta [rad]), "
-                f"got {estimation_error!r}"
-            )
-    nominal = scenario.nominal()
-    x_star = np.asarray(nominal.state(0.0), dtype=float)
+        estimation_error = _estimation_error(scenario, estimation_error)
+    _check_angles(scenario, theta0, estimation_error)
+    if r_limit is None:
+        r_limit = scenario.plant.beam_length
+    return SweepTask(
+        scenario, tuple(r0.tolist()), tuple(theta0.tolist()), estimation_error, r_limit
+    )
+
+
+def _estimation_error(scenario: Scenario, estimation_error) -> tuple[float, float]:
+    if scenario.controller != "output":
+        raise ParameterError(
+            "an initial estimation error needs the output-feedback controller "
+            "(--controller output)"
+        )
+    estimation_error = tuple(float(v) for v in estimation_error)
+    if len(estimation_error) != 2 or not all(map(math.isfinite, estimation_error)):
+        raise ParameterError(
+            f"estimation_error must be two finite numbers (e_r [m], e_theta [rad]), "
+            f"got {estimation_error!r}"
+        )
+    return estimation_error
+
+
+def _check_angles(scenario: Scenario, theta0: np.ndarray, estimation_error) -> None:
+    """Every grid point (and its observer's estimate) must start with |theta(0)| < pi/2."""
+    x_star = np.asarray(scenario.nominal().state(0.0), dtype=float)
     angles = {"theta0": x_star[2] + theta0}
     if estimation_error is not None:
         angles["theta0 + e_theta (the observer's initial estimate)"] = (
@@ -546,65 +568,6 @@ def run_sweep(
                 f"{name}: the grid must keep |theta(0)| below pi/2 rad (theta*(0) = "
                 f"{x_star[2]:g} rad); got deviations from {theta0.min():g} to {theta0.max():g}"
             )
-    x0, xhat0 = initial_conditions(scenario, nominal, r0, theta0, estimation_error)
-    if r_limit is None:
-        r_limit = scenario.plant.beam_length
-    task = SweepTask(
-        scenario, tuple(r0.tolist()), tuple(theta0.tolist()), estimation_error, r_limit
-    )
-    t_end = float(scenario.t_end)
-    begin = time.perf_counter()
-    distributed = workers is not None or scheduler is not None
-    nprocesses = _worker_count(processes, task.runs)
-    if nprocesses > 1 and (distributed or checkpoint is not None):
-        raise ParameterError(
-            "processes > 1 is the fork-based pool; for several workers with checkpoints "
-            "use workers= (a dask LocalCluster) instead"
-        )
-    if nprocesses > 1:
-        from ..sim.batch import batch_initial_states
-
-        loop = scenario.loop(nominal)
-        X0 = batch_initial_states(loop, nominal, x0, xhat0)
-        timepts = classification_times(t_end)
-        parts = np.array_split(np.arange(task.runs), nprocesses)
-        with ProcessPoolExecutor(
-            max_workers=nprocesses, mp_context=multiprocessing.get_context("fork")
-        ) as pool:
-            futures = [pool.submit(_sweep_part, scenario, X0[p], timepts, r_limit) for p in parts]
-            results = []
-            for k, future in enumerate(futures):
-                results.append(future.result())
-                if progress is not None:
-                    progress((k + 1) / len(futures))
-        columns = {key: np.concatenate([r[key] for r in results]) for key in results[0]}
-    else:
-        from .distributed import run_study_on
-
-        columns = run_study_on(
-            task.study(),
-            chunk_size=chunk_size,
-            workers=workers,
-            scheduler=scheduler,
-            checkpoint=checkpoint,
-            resume=resume,
-            progress=progress,
-            on_chunk=on_chunk,
-        )
-    elapsed = time.perf_counter() - begin
-    return SweepResult(
-        scenario=scenario,
-        r0=r0,
-        theta0=theta0,
-        estimation_error=estimation_error,
-        x0=x0,
-        xhat0=xhat0,
-        t_end=t_end,
-        nominal_x0=x_star,
-        r_limit=r_limit,
-        elapsed=elapsed,
-        **columns,
-    )
 
 
 def classification_times(t_end: float) -> np.ndarray:
@@ -612,14 +575,6 @@ def classification_times(t_end: float) -> np.ndarray:
     of the convergence criterion (:func:`bbtool.base.convergence.settling_times`)."""
     t_end = float(t_end)
     return np.unique(np.concatenate([[0.0], settling_times(0.0, t_end)]))
-
-
-def _worker_count(processes: int | None, runs: int) -> int:
-    if processes is None or processes <= 1 or runs < 2:
-        return 1
-    if "fork" not in multiprocessing.get_all_start_methods():
-        return 1  # a spawned worker re-imports everything: never worth it here
-    return int(min(processes, runs))
 
 
 def classify_runs(loop, X0, timepts, progress, r_limit=None) -> dict[str, np.ndarray]:
@@ -641,8 +596,3 @@ def classify_runs(loop, X0, timepts, progress, r_limit=None) -> dict[str, np.nda
         "theta_error": eth,
         "window_ratio": ratios,
     }
-
-
-def _sweep_part(scenario: Scenario, X0: np.ndarray, timepts: np.ndarray, r_limit):
-    """Worker process: rebuild the scenario's loop, classify a part of the runs."""
-    return classify_runs(scenario.loop(scenario.nominal()), X0, timepts, None, r_limit)
