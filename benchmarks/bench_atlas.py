@@ -111,8 +111,12 @@ def main(argv=None) -> int:
 
     n = args.grid
     wall, cpu = time.perf_counter(), time.process_time()
+    from bbtool.studies.distributed import DaskExecutor, RunOptions
+
+    executor = DaskExecutor(workers=args.workers) if args.workers else None
+    options = RunOptions(chunk_size=args.chunk_size, executor=executor)
     result = run_atlas(plant, mv, np.linspace(0.1, 1.0, n), np.linspace(0.5, 5.0, n),
-                       workers=args.workers, chunk_size=args.chunk_size)
+                       options=options)
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     feasible = int(result.verdicts["feasible"].sum())
     where = f"{args.workers} workers" if args.workers else "serial"

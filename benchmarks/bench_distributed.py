@@ -55,7 +55,13 @@ def main(argv=None) -> int:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
 
-    from bbtool.studies.distributed import DEFAULT_CHUNK_SIZE, DaskExecutor, Study, run_study
+    from bbtool.studies.distributed import (
+        DEFAULT_CHUNK_SIZE,
+        DaskExecutor,
+        RunOptions,
+        Study,
+        run_study,
+    )
     from bbtool.studies.scenarios import Scenario
     from bbtool.studies.sweep import SweepTask, sweep_chunk
 
@@ -69,7 +75,7 @@ def main(argv=None) -> int:
     rows, results = {}, {}
 
     def serial():
-        results["serial"] = run_study(study, chunk_size=chunk)
+        results["serial"] = run_study(study, RunOptions(chunk_size=chunk))
 
     rows["serial"] = _timed(serial, args.repeats)
 
@@ -83,10 +89,12 @@ def main(argv=None) -> int:
         begin = time.perf_counter()
         with DaskExecutor(workers=workers) as executor:  # re-entrant: one cluster for all
             startup[workers] = time.perf_counter() - begin
-            run_study(study, chunk_size=chunk, executor=executor)  # warm-up on the workers
+            run_study(study, RunOptions(chunk_size=chunk, executor=executor))  # warm-up
 
             def on_cluster(executor=executor, workers=workers):
-                results[workers] = run_study(study, chunk_size=chunk, executor=executor)
+                results[workers] = run_study(
+                    study, RunOptions(chunk_size=chunk, executor=executor)
+                )
 
             rows[f"{workers} worker{'s' if workers > 1 else ''}"] = _timed(
                 on_cluster, args.repeats
@@ -94,7 +102,7 @@ def main(argv=None) -> int:
             if workers == 2:
                 trivial = Study("trivial", 2000, trivial_chunk, None, {})
                 def dispatch(e=executor, s=trivial):
-                    run_study(s, chunk_size=10, executor=e)
+                    run_study(s, RunOptions(chunk_size=10, executor=e))
 
                 times = _timed(dispatch, args.repeats)
                 overhead["dask task overhead [s]"] = statistics.median(times) / 200 * workers

@@ -363,6 +363,18 @@ def batch_cases(repeats: int, checks: dict, runs: int = 1000) -> list[Row]:
     return rows
 
 
+def _sweep_on_two_processes(scenario, r0, theta0):
+    """The sweep on a pool of two worker processes (chunks of half the grid each)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from bbtool.studies.distributed import RunOptions
+    from bbtool.studies.sweep import run_sweep
+
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        half = -(-(r0.size * theta0.size) // 2)
+        return run_sweep(scenario, r0, theta0, options=RunOptions(chunk_size=half, executor=pool))
+
+
 def sweep_cases(repeats: int, checks: dict) -> list[Row]:
     from bbtool.studies.scenarios import Scenario
     from bbtool.studies.sweep import grid_axis, run_sweep
@@ -374,7 +386,7 @@ def sweep_cases(repeats: int, checks: dict) -> list[Row]:
         times = interleaved(
             {
                 "one": lambda r0=r0, th0=th0: run_sweep(sc, r0, th0),
-                "two": lambda r0=r0, th0=th0: run_sweep(sc, r0, th0, processes=2),
+                "two": lambda r0=r0, th0=th0: _sweep_on_two_processes(sc, r0, th0),
             },
             max(1, repeats // 2),
         )
