@@ -624,3 +624,82 @@ def test_a_horizon_may_cut_a_move_and_the_plan_still_covers_all_of_it(capsys, he
     # ... but a move that leaves the beam after t_end is refused all the same
     assert main(["plan", "--r-final", "1.2", "--t-f", "22", "--t-end", "8"]) == 2
     assert "leaves the beam" in capsys.readouterr().err
+
+
+# -- hazard: checks that run late ------------------------------------------------------------
+#: Weights whose LQR design has no stabilizing Riccati solution (no state is weighted).
+UNDETECTABLE = ["--design", "lqr", "--lqr-q", "0", "0", "0", "0"]
+
+
+@pytest.fixture
+def no_chunk_runs(monkeypatch):
+    """Every study's chunk function replaced by one that fails the test if it runs."""
+    import bbtool.studies.atlas as atlas_module
+    import bbtool.studies.montecarlo as montecarlo_module
+
+    def never(*args, **kwargs):
+        raise AssertionError("a chunk ran before the inputs were checked")
+
+    monkeypatch.setattr(sweep_module, "sweep_chunk", never)
+    monkeypatch.setattr(atlas_module, "atlas_chunk", never)
+    monkeypatch.setattr(montecarlo_module, "run_range", never)
+
+
+@pytest.mark.parametrize("argv", [
+    ["sweep", "--r0", "0", "0", "1", "--theta0", "0", "0", "1", *UNDETECTABLE],
+    ["montecarlo", "--runs", "2", *UNDETECTABLE],
+])
+def test_a_design_that_cannot_be_made_is_its_own_error_not_a_chunks(refused, no_chunk_runs,
+                                                                    argv):
+    err = refused(argv + ["--out", "o.csv"], "LQR design", "(--lqr-q)", "not detectable")
+    assert "chunk" not in err
+
+
+def test_the_api_makes_each_study_s_design_before_any_chunk(no_chunk_runs):
+    from bbtool.base.errors import RiccatiError
+    from bbtool.design.lqr import LQRWeights
+    from bbtool.studies.atlas import run_atlas
+    from bbtool.studies.compare import compare_designs
+    from bbtool.studies.montecarlo import MonteCarlo, run_montecarlo
+    from bbtool.studies.sweep import run_sweep
+
+    undetectable = Scenario(design="lqr", lqr_weights=LQRWeights(q=(0.0, 0.0, 0.0, 0.0)))
+    with pytest.raises(RiccatiError, match="not detectable"):
+        run_sweep(undetectable, [0.0], [0.0])
+    with pytest.raises(RiccatiError, match="not detectable"):
+        run_montecarlo(MonteCarlo(undetectable, runs=2))
+    with pytest.raises(RiccatiError, match="not detectable"):
+        compare_designs(Scenario(), ("lqr",), lqr_weights=undetectable.lqr_weights)
+    with pytest.raises(PoleError, match="controller poles: pole 1 is not strictly"):
+        run_atlas(r_final=[0.3], duration=[3.0], poles=(1.0, -2.0, -2.0, -2.0))
+    with pytest.raises(PoleError, match="observer poles: exactly 4 poles"):
+        run_atlas(r_final=[0.3], duration=[3.0], controller="output", observer_poles=(-2.0,))
+    with pytest.raises(ParameterError, match="design must be one of paper, ltv, lqr"):
+        run_atlas(r_final=[0.3], duration=[3.0], design="bogus")
+
+
+@pytest.mark.parametrize("argv", [
+    ["sweep", "--r0", "0", "0", "1", "--theta0", "0", "0", "1"],
+    ["montecarlo", "--runs", "2"],
+    ["atlas", "--r-final", "0.3", "0.3", "1", "--duration", "3", "3", "1"],
+])
+def test_output_targets_are_checked_before_any_chunk(refused, no_chunk_runs, here, argv):
+    (here / "taken").mkdir()
+    refused(argv + ["--out", "taken"], "taken")
+    refused(argv + ["--plot", "missing/p.png"], "missing")
+
+
+def test_bad_run_options_are_refused_before_anything_runs(no_chunk_runs, tmp_path):
+    from bbtool.studies.sweep import run_sweep
+
+    for options, message in [
+        (dict(chunk_size=0), "chunk size must be an integer >= 1"),
+        (dict(executor="dask"), "executor must be a concurrent.futures.Executor"),
+        (dict(resume=True), "--resume needs --checkpoint DIR"),
+        (dict(resume="yes", checkpoint=tmp_path), "resume must be True or False"),
+        (dict(on_chunk=3), "on_chunk must be callable"),
+    ]:
+        with pytest.raises(BBToolError, match=message):
+            RunOptions(**options)
+    with pytest.raises(BBToolError, match="options must be a bbtool.studies.distributed.Run"):
+        run_sweep(Scenario(), [0.0], [0.0], options={"chunk_size": 2})

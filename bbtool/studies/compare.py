@@ -11,8 +11,8 @@ with every design and reports, per design, figures of merit of the run:
 * ``peak_gain_k`` = max over t and i of |k_i(t)| (and ``peak_gain_h`` for output
   feedback), the size of the gains on [0, t_end];
 * ``fraction_converged``: the fraction of the default region-of-attraction grid of
-  :mod:`bbtool.studies.sweep` (batch-integrated, all grid points in one batch) from which the
-  loop converges;
+  :mod:`bbtool.studies.sweep` (:func:`bbtool.studies.sweep.run_sweep`) from which the loop
+  converges;
 * ``fraction_converged_mismatch``: the fraction of :data:`MISMATCH_RUNS` actual plants
   on which the scenario (same initial state, same design, made for the nominal plant)
   converges -- a fixed Monte Carlo study of :mod:`bbtool.studies.montecarlo`: seed
@@ -21,8 +21,9 @@ with every design and reports, per design, figures of merit of the run:
   disturbance, integrated in one batch by RK4 with steps of :data:`MISMATCH_STEP`.
 
 Integrals are trapezoidal on the scenario's output grid, over [0, t_end] (up to the
-divergence time for a run that diverged).  Each design's gains and loop are built once
-and serve its single run and its sweep.
+divergence time for a run that diverged).  The sweeps and the mismatch studies run as
+every study does (:class:`bbtool.studies.distributed.RunOptions`: serially by default, on
+any executor, with checkpoints).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from ..base.errors import ParameterError
 from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 
 if TYPE_CHECKING:  # (imported lazily: the command-line parser reads this module's constants)
+    from .distributed import RunOptions
     from .scenarios import Scenario
 
 __all__ = [
@@ -159,6 +161,7 @@ def compare_designs(
     sweep: bool = True,
     mismatch: bool = True,
     sample_time: float | None = None,
+    options: RunOptions | None = None,
 ) -> DesignComparison:
     """Run ``scenario`` with each design; figures of merit in :attr:`DesignComparison.rows`.
 
@@ -179,6 +182,9 @@ def compare_designs(
     sample_time : float, optional
         Run the sampled-data controller at this period [s] (:mod:`bbtool.loops.sampled`), the
         single runs and the mismatch study alike.
+    options : bbtool.studies.distributed.RunOptions, optional
+        How the sweeps and mismatch studies run (executor, chunks, progress); with a
+        checkpoint, each study has its subdirectory ``sweep-DESIGN``, ``mismatch-DESIGN``.
 
     A scenario on a rig (``scenario.rig``), with integral action or with a sample time runs
     as ``bbtool simulate`` runs it; its mismatch study keeps the rig (noise, saturation,
@@ -195,9 +201,11 @@ def compare_designs(
         :func:`bbtool.plots.studies.figure_compare` draws.
     """
     from ..base.validate import instance_of
+    from .distributed import _options
     from .scenarios import Scenario
 
     instance_of(scenario, "scenario", Scenario, "a bbtool Scenario")
+    options = _options(options)
     designs = tuple(designs)
     if "lqr" not in designs and (lqr_weights is not None or kalman_weights is not None):
         raise ParameterError(
@@ -277,16 +285,16 @@ def compare_designs(
         for key in ("mismatch_still_settling", "mismatch_steady_offset", "mismatch_diverged"):
             row[key] = None
         if sweep and not rigged:
-            result = _default_sweep(sc, nominal, loop)
+            result = _default_sweep(sc, options.part(f"sweep-{design}"))
             out.sweeps[design] = result
             row["fraction_converged"] = float(result.converged.mean())
             clock.lap("sweep")
         if mismatch:
             from ..base.verdicts import cause_counts
-            from .montecarlo import run_range
+            from .distributed import run_study
 
             study = mismatch_study(sc, sample_time, keep_rig=rigged)
-            columns = run_range(study, 0, study.runs)
+            columns = run_study(study.study(), options.part(f"mismatch-{design}"))
             out.mismatch[design] = columns
             row["fraction_converged_mismatch"] = float(np.mean(columns["converged"]))
             counts = cause_counts(columns["cause"])
@@ -360,34 +368,14 @@ def mismatch_study(scenario: Scenario, sample_time: float | None = None,
     )
 
 
-def _default_sweep(scenario: Scenario, nominal, loop):
-    """The default sweep grid of the controller (:data:`bbtool.studies.sweep.DEFAULT_GRIDS`) on
-    ``loop``, classified as :func:`bbtool.studies.sweep.run_sweep` does, in one batch."""
-    from ..sim.batch import batch_initial_states
-    from .sweep import (
-        DEFAULT_GRIDS,
-        SweepResult,
-        classification_times,
-        classify_runs,
-        grid_axis,
-        initial_conditions,
-    )
+def _default_sweep(scenario: Scenario, options: RunOptions):
+    """:func:`bbtool.studies.sweep.run_sweep` on the default grid of the controller
+    (:data:`bbtool.studies.sweep.DEFAULT_GRIDS`)."""
+    from .sweep import DEFAULT_GRIDS, grid_axis, run_sweep
 
     r_grid, theta_grid = DEFAULT_GRIDS[scenario.controller]
     r0, theta0 = grid_axis(*r_grid, "r0"), grid_axis(*theta_grid, "theta0")
-    x0, xhat0 = initial_conditions(scenario, nominal, r0, theta0, None)
-    r_limit = scenario.plant.beam_length
-    begin = time.perf_counter()
-    columns = classify_runs(
-        loop, batch_initial_states(loop, nominal, x0, xhat0),
-        classification_times(scenario.t_end), None, r_limit,
-    )
-    return SweepResult(
-        scenario=scenario, r0=r0, theta0=theta0, estimation_error=None, x0=x0,
-        xhat0=xhat0, t_end=float(scenario.t_end),
-        nominal_x0=np.asarray(nominal.state(0.0), dtype=float), r_limit=r_limit,
-        elapsed=time.perf_counter() - begin, **columns,
-    )
+    return run_sweep(scenario, r0, theta0, options=options)
 
 
 def _run(scenario: Scenario, nominal, loop):

@@ -238,6 +238,24 @@ class RunOptions:
                 raise BBToolError(f"{name} must be callable, got {getattr(self, name)!r}")
 
 
+    def part(self, name: str) -> RunOptions:
+        """These options for the study ``name`` of a command that runs several: its
+        checkpoint is the subdirectory ``name`` of :attr:`checkpoint` (created now, with
+        the directory, if missing)."""
+        if self.checkpoint is None:
+            return self
+        try:
+            parent = os.fspath(self.checkpoint)
+        except TypeError:
+            raise CheckpointError(
+                f"checkpoint must be a directory name, got {self.checkpoint!r}"
+            ) from None
+        if not os.path.exists(parent) and os.path.isdir(os.path.dirname(os.path.abspath(parent))):
+            os.mkdir(parent)
+        return RunOptions(self.chunk_size, self.executor, os.path.join(parent, name),
+                          self.resume, self.progress, self.on_chunk)  # fmt: skip
+
+
 def _options(options: RunOptions | None) -> RunOptions:
     if options is None:
         return RunOptions()

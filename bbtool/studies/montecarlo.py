@@ -66,10 +66,11 @@ VARY_KEYS = {"m": ("m", "kg"), "R": ("R", "m"), "J": ("J", "kg m^2"), "JB": ("J_
              "g": ("g", "m/s^2")}
 
 #: Runs integrated together by one batch: the fixed-step batch costs a few dozen ufunc
-#: calls per stage whatever its size, so thousands of members amortize that overhead
-#: (benchmarks/bench_montecarlo.py); memory is about 35 kB per member (r(t), the settling
-#: window, one block of noise), 175 MB for a chunk.
-CHUNK_SIZE = 5000
+#: calls per stage whatever its size (about 3 s for the 32,000 stages of 8 s of 1 ms
+#: steps), so thousands of members amortize that overhead, and a study of 10,000 runs pays
+#: it once (benchmarks/bench_montecarlo.py); memory is about 35 kB per member (r(t), the
+#: settling window, one block of noise), 350 MB for a chunk.
+CHUNK_SIZE = 10_000
 
 #: Outputs recorded during a run (r(t) is kept, the others reduced to per-run figures).
 _RECORDED = (
@@ -214,6 +215,15 @@ class MonteCarlo:
     def rig(self) -> Rig:
         rig = self.scenario.rig or Rig()
         return replace(rig, seed=self.seed)
+
+    def study(self):
+        """This study as a :class:`bbtool.studies.distributed.Study` of :func:`run_range`
+        (chunks of ``chunk_size`` runs by default; its configuration leaves the chunking out,
+        which changes nothing)."""
+        from .distributed import Study, describe
+
+        config = describe(replace(self, chunk_size=1))
+        return Study("montecarlo", self.runs, run_range, self, config, self.chunk_size)
 
     def plants(self, indices: np.ndarray) -> dict[str, np.ndarray]:
         """The plant parameters of runs ``indices``: {field: array} [SI units]."""
@@ -641,16 +651,13 @@ def run_montecarlo(study: MonteCarlo, options: RunOptions | None = None) -> Mont
     bbtool.studies.distributed.ChunkError, CheckpointError, ClusterError
     """
     instance_of(study, "study", MonteCarlo, "a bbtool MonteCarlo study")
-    from .distributed import Study, _options, describe, run_study
+    from .distributed import _options, run_study
 
     options = _options(options)
     begin = time.perf_counter()
     nominal = study.scenario.nominal()  # an infeasible reference: refused before any chunk
     _simulator_of(study)  # as a design that cannot be made
-    config = describe(replace(study, chunk_size=1))  # chunking changes nothing
-    columns = run_study(
-        Study("montecarlo", study.runs, run_range, study, config, study.chunk_size), options
-    )
+    columns = run_study(study.study(), options)
     T = study.scenario.timepts
     return MonteCarloResult(
         study=study,
