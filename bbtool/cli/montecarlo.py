@@ -40,7 +40,7 @@ from .rig_options import (
 
 #: Default --chunk-size, :data:`bbtool.studies.montecarlo.CHUNK_SIZE` (not imported here, to keep
 #: building the parser light; a test checks they agree).
-CHUNK_SIZE = 10_000
+CHUNK_SIZE = 5000
 
 #: Upper limit of --runs (memory: r(t) of every run is kept for the band plot).
 MAX_RUNS = 1_000_000

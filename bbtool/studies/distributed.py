@@ -1,6 +1,7 @@
 """Many independent runs in chunks: serially, or on a dask.distributed cluster.
 
-A *study* (``bbtool sweep`` today, ``bbtool montecarlo`` next) is N independent runs,
+A *study* (``bbtool sweep``, ``atlas``, ``montecarlo``, the studies of ``compare``) is N
+independent runs,
 numbered 0 .. N-1, and a **chunk function**
 
     ``function(argument, start, stop) -> {column name: ndarray of length stop - start}``
@@ -17,22 +18,26 @@ chunk amortizes its start-up).  The chunk function must be
   (:func:`bbtool.sim.batch.simulate_batch`);
 * returning the same column names and dtypes (float, int, bool) for every chunk.
 
-:class:`Study` bundles it with the study's name, its number of runs and ``config``, a
-JSON-able *full* configuration (everything the rows depend on): checkpoints are
-identified by its hash.  :func:`run_study` splits the runs into chunks of
-``chunk_size`` (:data:`DEFAULT_CHUNK_SIZE`), runs them with an executor and returns the
-columns of all runs in index order; :func:`iter_study` yields them chunk by chunk in
-index order, for reductions that never hold all runs.
+:class:`Study` bundles it with the study's name, its number of runs, ``config``, a
+JSON-able *full* configuration (everything the rows depend on; checkpoints are
+identified by its hash) and its default chunk size.  :func:`run_study` splits the runs
+into chunks, runs them on an executor and returns the columns of all runs in index
+order; :func:`iter_study` yields them chunk by chunk in index order, for reductions
+that never hold all runs.  How is one frozen :class:`RunOptions` (chunk size, executor,
+checkpoint, resume, progress callbacks), the ``options`` argument of every study.
 
-Executors: :class:`SerialExecutor` (the default, in this process, base install) and
-:class:`DaskExecutor` (``workers=N``: a ``LocalCluster`` of N worker processes on
+Executors are ``concurrent.futures.Executor`` objects, all used through ``submit``:
+:class:`SerialExecutor` (the default: each chunk at once, in this process, base
+install), a ``concurrent.futures.ProcessPoolExecutor``, and :class:`DaskExecutor` (dask's
+``Client.get_executor()``; ``workers=N``: a ``LocalCluster`` of N worker processes on
 127.0.0.1; ``scheduler=ADDRESS``: a running ``dask scheduler``; needs the extra
-``bbtool[distributed]``, imported only then).  Because the rows are pure functions of
-the run indices, the results are bit for bit the same for every executor and chunk size
-(on machines with the same numpy build and CPU features).
+``bbtool[distributed]``, imported only then).  A few chunks per worker are in flight at
+a time, so memory stays bounded.  Because the rows are pure functions of the run
+indices, the results are bit for bit the same for every executor and chunk size (on
+machines with the same numpy build and CPU features).
 
-Checkpoints (``checkpoint=DIR``): ``DIR/manifest.json`` holds the study's name, runs,
-full configuration and its SHA-256; every finished chunk is written atomically as
+Checkpoints (``RunOptions(checkpoint=DIR)``): ``DIR/manifest.json`` holds the study's
+name, runs, full configuration and its SHA-256; every finished chunk is written atomically as
 ``DIR/runs-<start>-<stop>.npz`` as soon as it arrives (nothing else is kept in memory).
 ``resume=True`` skips the runs of the chunks found there (whatever chunk size wrote
 them) and refuses a directory written for another configuration.  A study killed
@@ -40,7 +45,8 @@ mid-way (SIGTERM, Ctrl-C, a dead worker) and resumed gives the same bits.
 
 Faults: a worker that dies costs only its chunks, which the dask scheduler runs again
 elsewhere; a chunk function that raises is reported as :class:`ChunkError` with the run
-indices of the chunk.
+indices of the chunk.  A study checks its inputs (grids, spreads, the design) before
+any chunk is dispatched, so a chunk fails only for what a run itself meets.
 """
 
 from __future__ import annotations
@@ -368,6 +374,7 @@ class SerialExecutor(Executor):
     it is submitted (the default executor of a study)."""
 
     def submit(self, fn, /, *args, **kwargs) -> Future:
+        """Call ``fn`` with the arguments now; a finished Future of its result or error."""
         future: Future = Future()
         try:
             future.set_result(fn(*args, **kwargs))
@@ -440,11 +447,13 @@ class DaskExecutor(Executor):
         return self
 
     def submit(self, fn, /, *args, **kwargs) -> Future:
+        """Run ``fn`` with the arguments on the cluster (connected: inside ``with``)."""
         if self._executor is None:
             raise ClusterError("a DaskExecutor runs tasks once connected: use it in a with block")
         return self._executor.submit(fn, *args, **kwargs)
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        """Close the client and the local cluster (the tasks still running are lost)."""
         self._depth = 0
         self._close()
 

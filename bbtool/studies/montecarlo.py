@@ -66,11 +66,11 @@ VARY_KEYS = {"m": ("m", "kg"), "R": ("R", "m"), "J": ("J", "kg m^2"), "JB": ("J_
              "g": ("g", "m/s^2")}
 
 #: Runs integrated together by one batch: the fixed-step batch costs a few dozen ufunc
-#: calls per stage whatever its size (about 3 s for the 32,000 stages of 8 s of 1 ms
-#: steps), so thousands of members amortize that overhead, and a study of 10,000 runs pays
-#: it once (benchmarks/bench_montecarlo.py); memory is about 35 kB per member (r(t), the
-#: settling window, one block of noise), 350 MB for a chunk.
-CHUNK_SIZE = 10_000
+#: calls per stage whatever its size, so thousands of members amortize that overhead
+#: (benchmarks/bench_montecarlo.py; 10,000 runs in one chunk cost as much CPU time as in
+#: two); memory is about 35 kB per member (r(t), the settling window, one block of
+#: noise), 175 MB for a chunk.
+CHUNK_SIZE = 5000
 
 #: Outputs recorded during a run (r(t) is kept, the others reduced to per-run figures).
 _RECORDED = (
