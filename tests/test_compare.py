@@ -200,3 +200,30 @@ def test_cli_fills_the_mismatch_column(tmp_path, monkeypatch):
         round(100 * row["fraction_converged_mismatch"]), abs=1e-9)
     text = run_cli("--no-sweep", "--designs", "lqr", "--samples", "201", cwd=tmp_path).stdout
     assert "mismatch conv." in text and "100 plants with m=10% J=10% JB=10% R=5%" in text
+
+
+def test_the_studies_run_on_any_executor_with_checkpoints_and_the_same_rows(monkeypatch,
+                                                                           tmp_path):
+    from concurrent.futures import ProcessPoolExecutor
+
+    from bbtool.studies.distributed import CheckpointError, ChunkStatus, RunOptions
+
+    monkeypatch.setattr(bbtool.studies.sweep, "DEFAULT_GRIDS", SMALL_GRIDS)
+    monkeypatch.setattr(bbtool.studies.compare, "MISMATCH_RUNS", 6)
+    scenario = Scenario(controller="state", samples=201, t_end=6.0)
+    plain = compare_designs(scenario, ("paper",))
+    seen = []
+    directory = tmp_path / "ck"
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        options = RunOptions(chunk_size=2, executor=pool, checkpoint=directory,
+                             on_chunk=seen.append)
+        pooled = compare_designs(scenario, ("paper",), options=options)
+    assert pooled.rows == plain.rows
+    assert sorted(os.listdir(directory)) == ["mismatch-paper", "sweep-paper"]
+    assert all(isinstance(s, ChunkStatus) for s in seen)
+    assert {s.runs_total for s in seen} == {6} and len(seen) == 2 * (1 + 3)
+    with pytest.raises(CheckpointError, match="already holds a checkpoint; pass --resume"):
+        compare_designs(scenario, ("paper",), options=RunOptions(checkpoint=directory))
+    resumed = compare_designs(
+        scenario, ("paper",), options=RunOptions(checkpoint=directory, resume=True))
+    assert resumed.rows == plain.rows
