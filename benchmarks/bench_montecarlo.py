@@ -107,7 +107,7 @@ def main(argv=None) -> int:
         for lo in range(0, args.runs, chunk):
             size = min(chunk, args.runs - lo)
             members = {**params, **study.plants(np.arange(lo, lo + size))}
-            rhs = RigRHS(rig.rig_design, members, size)
+            rhs = RigRHS(rig.design, members, size)
             Y = np.repeat(state[:, None], size, axis=1)
             out, u = np.empty_like(Y), np.zeros((2, size))
             for i in range(4 * steps):

@@ -8,14 +8,16 @@ import pytest
 
 from bbtool.base.parameters import PlantParameters
 from bbtool.design.feedback import StateFeedback
+from bbtool.design.loop import LoopDesign
 from bbtool.design.observer import ObserverGains
 from bbtool.loops.diagram import closed_loop, output_feedback_loop, simulate, state_feedback_loop
 from bbtool.paper.model import state_derivative
 from bbtool.paper.planning import NominalTrajectory
+from bbtool.paper.systems import ClosedLoop
 from bbtool.sim import batch as batch_module
 from bbtool.sim.batch import batch_initial_states, simulate_batch
 from bbtool.sim.fused import fused
-from bbtool.sim.rig_rhs import batch_rhs, ideal_design
+from bbtool.sim.rig_rhs import batch_rhs
 
 TIMES = np.linspace(0.0, 8.0, 81)
 
@@ -84,8 +86,8 @@ def test_loops_without_their_design_or_with_a_wrong_one_fall_back_to_the_blocks(
     nominal, feedback, _ = design
     loop = _loop(design, "state")
     bare = closed_loop(list(loop.syslist), loop.output_labels)  # same blocks, no design
-    lying = state_feedback_loop(nominal, feedback=feedback)
-    lying.ideal_design = ideal_design(nominal, "state", StateFeedback(nominal, poles=(-3,) * 4))
+    wrong = LoopDesign(nominal, None, "state", StateFeedback(nominal, poles=(-3,) * 4))
+    lying = ClosedLoop(loop, design=wrong, beam_length=loop.beam_length)
     Y = _states(nominal, 4, 5, seed=3)
     for other in (bare, lying):
         plan = fused(other).plan

@@ -182,7 +182,7 @@ def test_the_five_gain_schedules_plug_into_the_rig_right_hand_side(design):
     params = {**loop.params, "m": rng.uniform(0.1, 0.12, nb)}
     Y = rng.normal(0.0, 0.05, (plan.nstates, nb))
     Y[0] += 0.6
-    kernel = RigRHS(loop.rig_design, params, nb)
+    kernel = RigRHS(loop.design, params, nb)
     for t in (0.5, 3.1, 4.9, 7.0, 9.0):
         u = rng.normal(0.0, 0.01, (2, nb))
         np.testing.assert_allclose(kernel(t, Y, u, np.empty_like(Y)), plan.rhs(t, Y, u, params),

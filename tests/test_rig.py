@@ -208,7 +208,7 @@ def test_in_place_right_hand_side_is_the_blocks(design, controller, integral_pol
     params = {**loop.params, "m": rng.uniform(0.1, 0.12, nb), "R": rng.uniform(0.014, 0.016, nb)}
     Y = rng.normal(0.0, 0.05, (plan.nstates, nb))
     Y[0] += 0.6
-    kernel = RigRHS(loop.rig_design, params, nb)
+    kernel = RigRHS(loop.design, params, nb)
     for t in (0.5, 3.1, 4.9, 7.0):
         u = rng.normal(0.0, 0.01, (2, nb))
         expected = plan.rhs(t, Y, u, params)

@@ -22,14 +22,14 @@ from verified tables (:class:`bbtool.base.schedule.Schedule`): one small dot pro
 call instead of re-running the exact formulas, which the tables reproduce to 1e-11 of
 each signal's range.
 
-Each block also carries its equations as a *kernel* (``block.kernel``, see
-:mod:`bbtool.sim.fused`): functions of plain floats that the block's own ``outfcn`` and
-``updfcn`` call, and that the fused evaluator calls directly, without small numpy arrays.
+Each block is a :class:`bbtool.paper.systems.KernelSystem`: it also carries its equations
+as a *kernel* (``block.kernel``, see :mod:`bbtool.sim.fused`): functions of plain floats
+that the block's own ``outfcn`` and ``updfcn`` call, and that the fused evaluator calls
+directly, without small numpy arrays.
 """
 
 from __future__ import annotations
 
-import control as ct
 import numpy as np
 
 from ..design.feedback import StateFeedback
@@ -37,6 +37,7 @@ from ..design.observer import ObserverGains
 from ..paper.ltv import linearization_schedule
 from ..paper.model import STATE_NAMES, plant_system
 from ..paper.planning import NOMINAL_SIGNALS, planner_system
+from ..paper.systems import KernelSystem
 
 __all__ = [
     "STATE_NAMES",
@@ -59,7 +60,7 @@ OBSERVER_STATES = ("r_delta_hat", "r_dot_delta_hat", "theta_delta_hat", "theta_d
 
 def state_feedback_block(
     feedback: StateFeedback, *, measured=STATE_NAMES, name: str = "controller"
-) -> ct.NonlinearIOSystem:
+) -> KernelSystem:
     """The time-varying state feedback of section 4.1 as a static IO system.
 
     tau = tau*(t) - k(t)^T (x - x*(t)), with x read from the signals ``measured`` (the
@@ -88,11 +89,10 @@ def state_feedback_block(
             return (u[8] - (k1 * d[0] + k2 * d[1] + k3 * d[2] + k4 * d[3]))[None]
         return np.array(torque(t, x, u.tolist()))  # plain floats: faster than numpy scalars
 
-    block = ct.nlsys(
-        None, outfcn, inputs=[*measured, *NOMINAL_SIGNALS], outputs=["tau"], name=name
-    )
-    block.kernel = lambda params: (torque, None)
-    return block
+    return KernelSystem(
+        None, outfcn, kernel=lambda params: (torque, None), feedthrough=True,
+        inputs=[*measured, *NOMINAL_SIGNALS], outputs=["tau"], name=name,
+    )  # fmt: skip
 
 
 def observer_block(
@@ -101,7 +101,7 @@ def observer_block(
     measured: str = "r",
     torque: str = "tau",
     name: str = "observer",
-) -> ct.NonlinearIOSystem:
+) -> KernelSystem:
     """The time-varying Luenberger observer of section 4.2 as an IO system.
 
     States x_hat_delta (:data:`OBSERVER_STATES`), driven by the measured ball position
@@ -151,13 +151,13 @@ def observer_block(
     def outfcn(t, x, u, params):
         return np.array(estimate(t, x, u))
 
-    block = ct.nlsys(
+    return KernelSystem(
         updfcn,
         outfcn,
+        kernel=lambda params: (estimate, update),
+        feedthrough=True,  # the estimate x* + x_hat_delta reads the nominal
         inputs=[measured, torque, *NOMINAL_SIGNALS],
         states=list(OBSERVER_STATES),
         outputs=list(HAT_SIGNALS),
         name=name,
     )
-    block.kernel = lambda params: (estimate, update)
-    return block

@@ -32,11 +32,12 @@ from ..base.parameters import PlantParameters
 from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 from ..base.validate import STATE_UNITS, choice, instance_of, real_number, state_vector
 from ..design.feedback import StateFeedback
+from ..design.loop import LoopDesign, beam_length_of
 from ..design.observer import ObserverGains
 from ..paper.planning import NominalTrajectory
+from ..paper.systems import ClosedLoop
 from ..sim.divergence import THETA_LIMIT, DivergenceCriterion, DivergenceEvent, watched_solver
 from ..sim.response import LoopResponse, loop_response, reference_of
-from ..sim.rig_rhs import ideal_design
 from .blocks import (
     HAT_SIGNALS,
     NOMINAL_SIGNALS,
@@ -139,11 +140,12 @@ def state_feedback_loop(
 
     Returns
     -------
-    InterconnectedSystem
-        Plant, planner and controller joined by signal name (:func:`closed_loop`): 4
-        states (r, r_dot, theta, theta_dot), no inputs, the outputs r, r_dot, theta,
-        theta_dot, tau and the nominal r_ref ... tau_ref; ``loop.beam_length`` [m] is
-        the plant's.
+    ClosedLoop
+        Plant, planner and controller joined by signal name (:func:`closed_loop`), a
+        :class:`bbtool.paper.systems.ClosedLoop`: 4 states (r, r_dot, theta, theta_dot),
+        no inputs, the outputs r, r_dot, theta, theta_dot, tau and the nominal r_ref ...
+        tau_ref; ``loop.design`` is its :class:`bbtool.design.loop.LoopDesign`,
+        ``loop.beam_length`` [m] the plant's.
 
     Examples
     --------
@@ -162,8 +164,8 @@ def state_feedback_loop(
     plant = plant or nominal.plant
     blocks = [plant_system(plant), planner_system(nominal), state_feedback_block(feedback)]
     loop = closed_loop(blocks, STATE_LOOP_OUTPUTS, name="state_feedback_loop")
-    loop.ideal_design = ideal_design(nominal, "state", feedback)  # for batch integrators
-    return _with_beam(loop, plant)
+    design = LoopDesign(nominal, None, "state", feedback)
+    return ClosedLoop(loop, design=design, beam_length=plant.beam_length)
 
 
 def output_feedback_loop(
@@ -197,10 +199,11 @@ def output_feedback_loop(
 
     Returns
     -------
-    InterconnectedSystem
+    ClosedLoop
         Plant, planner, observer (measuring r and tau) and controller (fed with the
-        estimate): 8 states, the plant's then the observer's incremental estimate, no
-        inputs; the outputs of :func:`state_feedback_loop` and r_hat ... theta_dot_hat.
+        estimate), a :class:`bbtool.paper.systems.ClosedLoop`: 8 states, the plant's then
+        the observer's incremental estimate, no inputs; the outputs of
+        :func:`state_feedback_loop` and r_hat ... theta_dot_hat.
 
     Examples
     --------
@@ -226,23 +229,8 @@ def output_feedback_loop(
         state_feedback_block(feedback, measured=HAT_SIGNALS),
     ]
     loop = closed_loop(blocks, OUTPUT_LOOP_OUTPUTS, name="output_feedback_loop")
-    loop.ideal_design = ideal_design(nominal, "output", feedback, observer)
-    return _with_beam(loop, plant)
-
-
-def _with_beam(loop, plant: PlantParameters):
-    """Attach the plant's beam half-length [m] to the loop (``loop.beam_length``), where
-    :func:`simulate` and :func:`bbtool.sim.batch.simulate_batch` find their beam-end limit."""
-    loop.beam_length = plant.beam_length
-    return loop
-
-
-def beam_length_of(loop, beam_length: float | None = None) -> float:
-    """The beam half-length [m] of a run: ``beam_length`` if given, else the loop's own
-    (set by the loops of this module), else the default plant's."""
-    if beam_length is not None:
-        return beam_length
-    return getattr(loop, "beam_length", PlantParameters().beam_length)
+    design = LoopDesign(nominal, None, "output", feedback, observer)
+    return ClosedLoop(loop, design=design, beam_length=plant.beam_length)
 
 
 #: Largest magnitude of an initial state entry [SI units]: far beyond any beam, and small
@@ -359,7 +347,7 @@ def simulate(
     beam_length : float, optional
         Half-length L of the beam [m]: a run whose ball reaches |r| = L has left the
         beam and diverged (:mod:`bbtool.sim.divergence`).  Default: the loop's plant's
-        (``loop.beam_length``, set by the loops of this module), else 1 m.
+        (``loop.beam_length`` of a :class:`bbtool.paper.systems.ClosedLoop`), else 1 m.
     r_limit : float, optional
         Older name of ``beam_length`` (used when ``beam_length`` is not given).
     fast : bool

@@ -49,7 +49,6 @@ __all__ = [
     "exogenous_inputs",
     "sensor_block",
     "actuator_block",
-    "RigDesign",
     "rig_loop",
     "saturated_fraction",
     "simulate_rig_run",
@@ -319,19 +318,6 @@ def actuator_block(tau_max: float | None, name: str = "actuator"):
     )
 
 
-@dataclass(frozen=True)
-class RigDesign:
-    """What a rig loop is built from: kept on the loop as ``loop.rig_design`` so that batch
-    integrators can evaluate it in place (:class:`bbtool.sim.rig_rhs.RigRHS`)."""
-
-    nominal: object
-    rig: Rig
-    controller: str
-    feedback: object
-    observer: object = None
-    integral: object = None
-
-
 def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integral=None):
     """The closed loop of section 4.1 (``controller="state"``) or 4.2 on the rig.
 
@@ -340,8 +326,9 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
     observer takes ``tau_sat`` and the plant ``tau_applied``.  Inputs
     :data:`EXOGENOUS_INPUTS`; outputs those of the ideal loop, then :data:`RIG_OUTPUTS`.
     ``integral`` (a :class:`bbtool.design.integral.IntegralFeedback`) replaces the controller by
-    the one with integral action; its state z comes last.  The loop keeps its pieces as
-    ``loop.rig_design`` (:class:`RigDesign`) for the in-place batch right-hand side.
+    the one with integral action; its state z comes last.  Returns a
+    :class:`bbtool.paper.systems.ClosedLoop` whose ``design``
+    (:class:`bbtool.design.loop.LoopDesign`) the batch right-hand side evaluates.
     """
     from ..base.validate import instance_of
     from ..paper.planning import NominalTrajectory
@@ -350,7 +337,9 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
     instance_of(rig, "rig", Rig, "a bbtool Rig")
     import control as ct
 
+    from ..design.loop import LoopDesign
     from ..paper.model import plant_system
+    from ..paper.systems import ClosedLoop
     from .blocks import HAT_SIGNALS, observer_block, planner_system, state_feedback_block
     from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
 
@@ -388,9 +377,9 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
         ignore_outputs=unused,
         name=f"{controller}_feedback_rig",
     )
-    loop.rig_design = RigDesign(nominal, rig, controller, feedback, observer, integral)
-    loop.beam_length = rig.plant(nominal.plant).beam_length  # the divergence criterion's
-    return loop
+    design = LoopDesign(nominal, rig, controller, feedback, observer, integral)
+    beam_length = rig.plant(nominal.plant).beam_length  # the divergence criterion's
+    return ClosedLoop(loop, design=design, beam_length=beam_length)
 
 
 def saturated_fraction(tau, tau_max: float | None) -> float | None:

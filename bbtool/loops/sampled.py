@@ -496,6 +496,7 @@ def _simulate_firmware(scenario, law: SampledLaw, ts: float, max_substep: float,
     saturated command (``tau_sat`` of the batch)."""
     import control as ct
 
+    from ..sim.response import loop_response
     from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
     from .rig import Rig
 
@@ -517,11 +518,11 @@ def _simulate_firmware(scenario, law: SampledLaw, ts: float, max_substep: float,
         res.time[keep], res.outputs[0][:, keep], None, None, output_labels=labels,
         sysname=f"sampled_{scenario.controller}_feedback", issiso=False,
     )
-    resp.diverged = bool(res.diverged[0])
-    resp.diverged_at = float(res.diverged_at[0]) if resp.diverged else None
-    resp.divergence = res.divergence[0]
-    resp.sample_time = ts
-    return resp
+    diverged = bool(res.diverged[0])
+    return loop_response(
+        resp, diverged=diverged, diverged_at=float(res.diverged_at[0]) if diverged else None,
+        divergence=res.divergence[0], sample_time=ts,
+    )  # fmt: skip
 
 
 def _plant_dict(rig, scenario) -> dict:

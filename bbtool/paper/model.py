@@ -23,7 +23,7 @@ import numpy as np
 from ..base.parameters import PlantParameters
 
 if TYPE_CHECKING:
-    import control as ct
+    from .systems import KernelSystem
 
 __all__ = [
     "STATE_NAMES",
@@ -150,7 +150,7 @@ class PlantArrays:
 
 def plant_system(
     plant: PlantParameters = PlantParameters(), name: str = "plant"
-) -> ct.NonlinearIOSystem:
+) -> KernelSystem:
     """The ball and beam as a ``control.NonlinearIOSystem``.
 
     States and outputs ``r, r_dot, theta, theta_dot`` (the full state is measured;
@@ -190,16 +190,16 @@ def plant_system(
         constants = _PlantConstants(p)
         return None, lambda t, x, u: state_derivative(x, u[0], constants)
 
-    import control as ct  # here, not at the top: plan/rank/gains never build IO systems
+    from .systems import KernelSystem  # not at the top: plan/rank/gains never build IO systems
 
-    system = ct.nlsys(
+    return KernelSystem(
         updfcn,
         lambda t, x, u, params: x,
+        kernel=kernel,  # outputs: the states; see bbtool.sim.fused
+        feedthrough=False,
         inputs=["tau"],
         outputs=list(STATE_NAMES),
         states=list(STATE_NAMES),
         params=defaults,
         name=name,
     )
-    system.kernel = kernel  # outputs: the states; see bbtool.sim.fused
-    return system

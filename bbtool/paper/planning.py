@@ -458,7 +458,12 @@ def planner_system(
 
     import control as ct  # here, not at the top: plan/rank/gains never build IO systems
 
-    system = ct.nlsys(None, outfcn, inputs=0, outputs=list(NOMINAL_SIGNALS), name=name)
-    if tabulated:  # the table on plain floats, for bbtool.sim.fused (see bbtool.loops.blocks)
-        system.kernel = lambda params: (lambda t, x, u: table.at(t), None)
-    return system
+    signals = {"inputs": 0, "outputs": list(NOMINAL_SIGNALS), "name": name}
+    if not tabulated:
+        return ct.nlsys(None, outfcn, **signals)
+    from .systems import KernelSystem
+
+    # the table on plain floats, for bbtool.sim.fused (see bbtool.loops.blocks)
+    return KernelSystem(
+        None, outfcn, kernel=lambda params: (lambda t, x, u: table.at(t), None), **signals
+    )

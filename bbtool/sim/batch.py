@@ -453,7 +453,7 @@ def _scalar_time_rhs(plan: EvaluationPlan, params: dict, t0: float, criterion):
     (``f(t, Y, out)``): the in-place right-hand side of an ideal loop
     (:func:`bbtool.sim.rig_rhs.batch_rhs`, checked against the plan at the default
     pilots, which do not depend on the batch), else the plan."""
-    if getattr(plan.loop, "ideal_design", None) is not None:
+    if getattr(plan.loop, "design", None) is not None:
         pilots = default_pilots(plan, t0, params, criterion)
         kernel = batch_rhs(plan, params, t0, np.ascontiguousarray(pilots.T))
         if kernel is not None:
@@ -505,7 +505,7 @@ class _MemberTimes:
 
 
 def _criterion(loop, beam_length, r_limit, theta_limit) -> DivergenceCriterion:
-    from ..loops.diagram import beam_length_of
+    from ..design.loop import beam_length_of
 
     return DivergenceCriterion(
         beam_length_of(loop, r_limit if beam_length is None else beam_length), theta_limit

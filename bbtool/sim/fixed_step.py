@@ -250,7 +250,7 @@ def simulate_on_grid(
         Receives the samples (see :class:`OutputRecord`, the default, whose array is the
         result's ``outputs``); with another record ``outputs`` is None.
     """
-    from ..loops.diagram import beam_length_of
+    from ..design.loop import beam_length_of
     from .fused import fused
 
     plan = fused(loop).plan
@@ -557,8 +557,8 @@ class _KernelRHS:
 
 def _right_hand_side(plan, loop, params: dict, t0: float, Y: np.ndarray):
     """The in-place evaluation of a rig loop where it agrees with the plan, else the plan."""
-    design = getattr(loop, "rig_design", None)
-    if design is not None and Y.shape[1] and plan.ninputs == 2:
+    design = getattr(loop, "design", None)
+    if design is not None and design.rig is not None and Y.shape[1] and plan.ninputs == 2:
         from .rig_rhs import RigRHS
 
         try:

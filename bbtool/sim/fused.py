@@ -63,6 +63,7 @@ from ..base.errors import BBToolError
 __all__ = [
     "AlgebraicLoopError",
     "EvaluationPlan",
+    "FusedSystem",
     "fuse",
     "fused",
     "agrees",
@@ -469,7 +470,38 @@ class EvaluationPlan:
         return self._states_only
 
 
-def fuse(loop, *, feedthrough=None, name: str | None = None) -> ct.NonlinearIOSystem:
+class FusedSystem(ct.NonlinearIOSystem):
+    """The ``control.NonlinearIOSystem`` of an :class:`EvaluationPlan`: its right-hand side
+    and outputs are the plan's; same signals, states and ``params`` as the plan's loop.
+
+    Attributes
+    ----------
+    plan : EvaluationPlan
+        How the loop's blocks are evaluated (``plan.order_names``: in which order).
+    beam_length : float or None
+        The loop's beam half-length [m] (of a :class:`bbtool.paper.systems.ClosedLoop`),
+        else None.
+    """
+
+    plan: EvaluationPlan
+    beam_length: float | None
+
+    def __init__(self, plan: EvaluationPlan, *, name: str) -> None:
+        loop = plan.loop
+        super().__init__(
+            plan.rhs,
+            plan.output,
+            inputs=list(loop.input_labels),
+            outputs=list(loop.output_labels),
+            states=list(loop.state_labels),
+            params=dict(loop.params),
+            name=name,
+        )
+        self.plan = plan
+        self.beam_length = getattr(loop, "beam_length", None)
+
+
+def fuse(loop, *, feedthrough=None, name: str | None = None) -> FusedSystem:
     """One ``control.NonlinearIOSystem`` equivalent to an interconnection, evaluated in one pass.
 
     Parameters
@@ -484,26 +516,14 @@ def fuse(loop, *, feedthrough=None, name: str | None = None) -> ct.NonlinearIOSy
 
     Returns
     -------
-    control.NonlinearIOSystem
-        Same state, input and output names and the same ``params`` as ``loop``; simulate
-        it with ``control.input_output_response`` like the loop itself.  Its
-        :class:`EvaluationPlan` is the attribute ``plan`` (``plan.order_names`` shows the
-        evaluation order).
+    FusedSystem
+        A ``control.NonlinearIOSystem`` with the same state, input and output names and
+        the same ``params`` as ``loop``; simulate it with
+        ``control.input_output_response`` like the loop itself.  Its
+        :class:`EvaluationPlan` is ``plan`` (``plan.order_names`` shows the evaluation
+        order).
     """
-    plan = EvaluationPlan(loop, feedthrough)
-    system = ct.nlsys(
-        plan.rhs,
-        plan.output,
-        inputs=list(loop.input_labels),
-        outputs=list(loop.output_labels),
-        states=list(loop.state_labels),
-        params=dict(loop.params),
-        name=name or loop.name,
-    )
-    system.plan = plan
-    if hasattr(loop, "beam_length"):  # the beam-end limit of bbtool.loops.diagram's loops
-        system.beam_length = loop.beam_length
-    return system
+    return FusedSystem(EvaluationPlan(loop, feedthrough), name=name or loop.name)
 
 
 _CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -569,12 +589,12 @@ def input_output_response(
     of ``control.input_output_response``, bit for bit.  Any other system goes to
     ``control.input_output_response`` unchanged.  Arguments as there.
     """
-    plan = getattr(system, "plan", None)
-    if not isinstance(plan, EvaluationPlan) or not isinstance(system, ct.NonlinearIOSystem):
+    if not isinstance(system, FusedSystem):
         return ct.input_output_response(
             system, timepts, inputs, initial_state, params=params, transpose=transpose,
             return_states=return_states, squeeze=squeeze, **kwargs,
         )  # fmt: skip
+    plan = system.plan
     merged = {**system.params, **(params or {})}  # what the system's own run would use
     run = ct.input_output_response(
         plan.states_only(), timepts, inputs, initial_state, params=merged, **kwargs

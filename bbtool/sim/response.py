@@ -144,6 +144,6 @@ held_peaks
 
 def reference_of(loop: Any) -> Any:
     """The ball reference a loop of bbtool tracks (from its design), or None."""
-    design = getattr(loop, "ideal_design", None) or getattr(loop, "rig_design", None)
+    design = getattr(loop, "design", None)
     nominal = getattr(design, "nominal", None)
     return getattr(nominal, "reference", None)

@@ -23,8 +23,8 @@ per stage at the stage's scalar time:
 
 The ideal loops of :mod:`bbtool.loops.diagram` (state and output feedback, the design plant,
 no noise, no disturbance, no actuator limit) are the same equations without the sensor
-noise, the limit and the disturbance: their design is a :class:`bbtool.loops.rig.RigDesign`
-without ``rig`` (``loop.ideal_design``, see :func:`ideal_design`), and
+noise, the limit and the disturbance: their design is a :class:`bbtool.design.loop.LoopDesign`
+without ``rig`` (``loop.design``), and
 :func:`batch_rhs` gives :func:`bbtool.sim.batch.simulate_batch` their in-place
 right-hand side.
 
@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["RigRHS", "ideal_design", "batch_rhs"]
+__all__ = ["RigRHS", "batch_rhs"]
 
 _PLANT_KEYS = ("m", "R", "J", "J_B", "g")
 _WORK_ROWS = 5  # scratch rows of the batch's width
@@ -50,9 +50,9 @@ class RigRHS:
 
     Parameters
     ----------
-    design : bbtool.loops.rig.RigDesign
-        What the rig loop was built from (``loop.rig_design``); with ``rig`` None, an
-        ideal loop (``loop.ideal_design``: no inputs, no actuator limit).
+    design : bbtool.design.loop.LoopDesign
+        What the loop was built from (``loop.design``); with ``rig`` None, an ideal loop
+        (no inputs, no actuator limit).
     params : dict
         The loop's parameters: the plant's ``m, R, J, J_B, g`` [SI units], floats or
         arrays of shape (B,) (one plant per member).
@@ -231,26 +231,18 @@ class RigRHS:
         return True
 
 
-def ideal_design(nominal, controller: str, feedback, observer=None):
-    """What an ideal loop of :mod:`bbtool.loops.diagram` is built from (``loop.ideal_design``):
-    a :class:`bbtool.loops.rig.RigDesign` without ``rig``, ``controller`` "state" or "output"."""
-    from ..loops.rig import RigDesign
-
-    return RigDesign(nominal, None, controller, feedback, observer)
-
-
 def batch_rhs(plan, params: dict, t0: float, states: np.ndarray):
     """The in-place right-hand side ``f(t, Y, out)`` of an ideal loop, any batch width; or None.
 
-    For a plan whose loop carries ``ideal_design`` (the loops of :mod:`bbtool.loops.diagram`),
+    For a plan whose loop's ``design`` has no rig (the loops of :mod:`bbtool.loops.diagram`),
     has no inputs and one plant for all members (scalar ``m, R, J, J_B, g``): a
     :class:`RigRHS`, used only where it agrees with the plan near ``states`` (n, P) at
     time ``t0`` [s] (:meth:`RigRHS.agrees`).  Pass states that do not depend on the batch
     (e.g. the grid's pilots), so that neither does the choice.  None means: evaluate the
     plan.
     """
-    design = getattr(plan.loop, "ideal_design", None)
-    if design is None or plan.ninputs or not states.shape[1]:
+    design = getattr(plan.loop, "design", None)
+    if design is None or design.rig is not None or plan.ninputs or not states.shape[1]:
         return None
     try:
         if any(np.ndim(params[k]) for k in _PLANT_KEYS):
