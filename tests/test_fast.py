@@ -230,7 +230,7 @@ def test_kernels_give_the_blocks_values_bit_for_bit(loops, rng, which):
 
 
 def test_vectorized_outputs_equal_python_controls_sample_loop(loops):
-    from bbtool.sim.fused import input_output_response
+    from bbtool.sim.fused import simulate_fused
 
     nominal, _, _, loop = loops
     system = fuse(loop)
@@ -238,7 +238,7 @@ def test_vectorized_outputs_equal_python_controls_sample_loop(loops):
     T = np.linspace(0.0, 8.0, 161)
     options = dict(params={"m": 0.115}, evaluation_times=T, solve_ivp_method="RK45",
                    solve_ivp_kwargs={"rtol": 1e-8, "atol": 1e-10})  # fmt: skip
-    ours = input_output_response(system, T, 0, x0, **options)
+    ours = simulate_fused(system, T, 0, x0, **options)
     theirs = ct.input_output_response(system, T, 0, x0, **options)
     for name in ("t", "x", "y", "u"):
         assert np.array_equal(getattr(ours, name), getattr(theirs, name)), name
@@ -246,14 +246,14 @@ def test_vectorized_outputs_equal_python_controls_sample_loop(loops):
                  "params", "success"):  # fmt: skip
         assert getattr(ours, name) == getattr(theirs, name), name
     # a system that is not fused goes to python-control unchanged
-    plain = input_output_response(loop, T, 0, x0, **options)
+    plain = simulate_fused(loop, T, 0, x0, **options)
     assert np.max(np.abs(plain.outputs - ours.outputs)) <= 1e-9
     # the system's own parameters, changed after fusing, reach the states and the outputs
     short = dict(options, params=None, evaluation_times=T[:41])
-    before = input_output_response(system, T[:41], 0, x0, **short)
+    before = simulate_fused(system, T[:41], 0, x0, **short)
     system.params["J"] = 0.012
     ours, theirs = (f(system, T[:41], 0, x0, **short)
-                    for f in (input_output_response, ct.input_output_response))  # fmt: skip
+                    for f in (simulate_fused, ct.input_output_response))  # fmt: skip
     assert np.array_equal(ours.x, theirs.x) and np.array_equal(ours.y, theirs.y)
     assert np.abs(ours.x - before.x).max() > 1e-6  # the change mattered
 

@@ -428,7 +428,7 @@ def simulate(
     respond = ct.input_output_response
     if fast:  # the fused system, its outputs evaluated at all samples at once
         from ..sim.fused import fast_system
-        from ..sim.fused import input_output_response as respond
+        from ..sim.fused import simulate_fused as respond
 
         loop = fast_system(loop, timepts[0], initial_state, params)
     internal = summary_times(timepts)

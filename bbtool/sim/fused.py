@@ -39,7 +39,7 @@ evaluates the kernels on Python lists instead of the blocks' numpy functions: no
 arrays, slices or ``tolist`` per block, the parameters resolved once per run.
 
 Outputs.  ``control.input_output_response`` evaluates the outputs after integrating, one
-sample at a time.  :func:`input_output_response` (what :func:`bbtool.loops.diagram.simulate`
+sample at a time.  :func:`simulate_fused` (what :func:`bbtool.loops.diagram.simulate`
 calls) integrates the loop's states with ``control.input_output_response`` and then
 evaluates the outputs at all samples at once (:meth:`EvaluationPlan.sample_outputs`), with
 the same values.
@@ -68,7 +68,7 @@ __all__ = [
     "fused",
     "agrees",
     "fast_system",
-    "input_output_response",
+    "simulate_fused",
 ]
 
 
@@ -568,7 +568,7 @@ def fast_system(loop, t0: float, x0, params: dict | None = None):
     return system if ok else loop
 
 
-def input_output_response(
+def simulate_fused(
     system,
     timepts=None,
     inputs=0.0,
