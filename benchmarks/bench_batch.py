@@ -16,7 +16,7 @@ Cases, all timed in the same process (median over the repeats, after untimed war
 * ``member``: the same batch with ``steps="member"`` (each member's own step control,
   the schedules evaluated at one time per member), ``--member-repeats`` times;
 * ``blocks`` (with ``--blocks``): the grid path evaluating the loop's own blocks (the
-  fused plan) instead of the in-place right-hand side of :mod:`bbtool.sim.rig_rhs`,
+  fused plan) instead of the in-place right-hand side of :mod:`bbtool.sim.inplace`,
   timed alternately with ``grid`` -- the ratio of the two is what the in-place
   right-hand side saves, measured under the same load;
 * ``one grid`` (with ``--one-grid``): every member on the grid of the default pilots

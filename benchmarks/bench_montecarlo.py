@@ -24,7 +24,7 @@ warm-up on a few runs):
   disturbance observer, a delay of one sample, a 4096-count encoder), the same spreads
   and noise, t_end 12 s; their per-run ratio is printed too;
 * ``rhs_floor`` (with ``--floor``): the rig loop's right-hand side alone
-  (:class:`bbtool.sim.rig_rhs.RigRHS`), evaluated 4 x (number of noise intervals) times on
+  (:class:`bbtool.sim.inplace.InPlaceRHS`), evaluated 4 x (number of noise intervals) times on
   batches of the chunk size, as many batches as the study has chunks: the cost no
   integrator on the noise grid can go below.
 
@@ -95,19 +95,20 @@ def main(argv=None) -> int:
     def rhs_floor():
         from bbtool.loops.rig import loop_initial_state, rig_loop
         from bbtool.sim.fused import fused
-        from bbtool.sim.rig_rhs import RigRHS
+        from bbtool.sim.inplace import in_place_rhs
         from bbtool.studies.montecarlo import _designs
 
         study = MonteCarlo(scenario, runs=args.runs, spreads=spreads, seed=1)
         rig_nominal = scenario.nominal()
         rig = rig_loop(rig_nominal, study.rig, "state", *_designs(scenario, rig_nominal))
-        params = fused(rig).plan.loop.params
+        plan = fused(rig).plan
+        params = plan.loop.params
         state = loop_initial_state(rig, rig_nominal, scenario.plant_x0)
         steps = int(round(8.0 / args.noise_dt))
         for lo in range(0, args.runs, chunk):
             size = min(chunk, args.runs - lo)
             members = {**params, **study.plants(np.arange(lo, lo + size))}
-            rhs = RigRHS(rig.design, members, size)
+            rhs = in_place_rhs(plan, members, size)
             Y = np.repeat(state[:, None], size, axis=1)
             out, u = np.empty_like(Y), np.zeros((2, size))
             for i in range(4 * steps):

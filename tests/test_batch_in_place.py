@@ -1,14 +1,14 @@
-"""The in-place right-hand side of the ideal loops (bbtool.sim.rig_rhs.batch_rhs) on the batch
+"""The in-place right-hand side of the ideal loops (bbtool.sim.inplace.batch_rhs) on the batch
 grid path: against the loop's own blocks, against eq. (2) written out, and its fallback."""
 
 import math
 
+import control as ct
 import numpy as np
 import pytest
 
 from bbtool.base.parameters import PlantParameters
 from bbtool.design.feedback import StateFeedback
-from bbtool.design.loop import LoopDesign
 from bbtool.design.observer import ObserverGains
 from bbtool.loops.diagram import closed_loop, output_feedback_loop, simulate, state_feedback_loop
 from bbtool.paper.model import state_derivative
@@ -17,7 +17,7 @@ from bbtool.paper.systems import ClosedLoop
 from bbtool.sim import batch as batch_module
 from bbtool.sim.batch import batch_initial_states, simulate_batch
 from bbtool.sim.fused import fused
-from bbtool.sim.rig_rhs import batch_rhs
+from bbtool.sim.inplace import batch_rhs
 
 TIMES = np.linspace(0.0, 8.0, 81)
 
@@ -49,7 +49,7 @@ def test_in_place_rhs_is_the_loops_blocks(design, which):
     loop = _loop(design, which)
     plan, params = fused(loop).plan, dict(loop.params)
     Y = _states(design[0], plan.nstates, 50, seed=1)
-    rhs = batch_rhs(plan, params, 0.0, Y[:, :5].copy())
+    rhs = batch_rhs(plan, params)
     assert rhs is not None
     for t in (0.0, 1.7, 2.9, 4.4, 5.5, 7.9):
         expected = plan.rhs(t, Y, np.zeros(0), params)
@@ -67,7 +67,7 @@ def test_in_place_rhs_is_eq_2_with_the_state_feedback_law(design):
     loop = _loop(design, "state")
     plan, params = fused(loop).plan, dict(loop.params)
     Y = _states(nominal, 4, 12, seed=2)
-    rhs = batch_rhs(plan, params, 0.0, Y[:, :5].copy())
+    rhs = batch_rhs(plan, params)
     for t in (1.0, 3.3, 5.0):
         out = np.empty_like(Y)
         rhs(t, Y, out)
@@ -82,26 +82,27 @@ def test_in_place_rhs_is_eq_2_with_the_state_feedback_law(design):
     assert math.isclose(out[0, 0], Y[1, 0]) and math.isclose(out[2, 3], Y[3, 3])
 
 
-def test_loops_without_their_design_or_with_a_wrong_one_fall_back_to_the_blocks(design):
+def test_loops_with_a_block_without_kernel_fall_back_to_the_blocks(design):
     nominal, feedback, _ = design
     loop = _loop(design, "state")
     bare = closed_loop(list(loop.syslist), loop.output_labels)  # same blocks, no design
-    wrong = LoopDesign(nominal, None, "state", StateFeedback(nominal, poles=(-3,) * 4))
-    lying = ClosedLoop(loop, design=wrong, beam_length=loop.beam_length)
-    Y = _states(nominal, 4, 5, seed=3)
-    for other in (bare, lying):
-        plan = fused(other).plan
-        assert batch_rhs(plan, dict(other.params), 0.0, Y) is None
+    assert batch_rhs(fused(bare).plan, dict(bare.params)) is not None  # the blocks suffice
+    controller = next(b for b in loop.syslist if b.name == "controller")
+    plain = ct.nlsys(None, controller.outfcn, inputs=controller.input_labels,
+                     outputs=["tau"], name="controller")  # fmt: skip
+    blocks = [plain if b is controller else b for b in loop.syslist]
+    other = ClosedLoop(closed_loop(blocks, loop.output_labels), beam_length=loop.beam_length)
+    assert batch_rhs(fused(other).plan, dict(other.params)) is None
     plan = fused(loop).plan
     per_member = {**loop.params, "m": np.full(5, 0.11)}  # a batch of plants: not on this path
-    assert batch_rhs(plan, per_member, 0.0, Y) is None
-    assert batch_rhs(plan, dict(loop.params), 0.0, Y) is not None
+    assert batch_rhs(plan, per_member) is None
+    assert batch_rhs(plan, dict(loop.params)) is not None
 
     x = np.tile(nominal.state(0.0), (6, 1))
     x[:, 0] += np.linspace(-0.1, 0.1, 6)
     x[:, 2] += np.linspace(0.2, -0.2, 6)
     X0 = batch_initial_states(loop, nominal, x)
-    fallback = simulate_batch(lying, TIMES, X0)
+    fallback = simulate_batch(other, TIMES, X0)
     for i in (0, 5):  # the blocks' own right-hand side: single runs to the tolerance
         single = simulate(loop, TIMES, X0[i])
         assert np.max(np.abs(fallback.states[i] - single.states)) <= 1e-6
@@ -143,7 +144,7 @@ def test_plant_parameters_given_to_the_batch_reach_the_in_place_rhs(design):
     plan = fused(loop).plan
     params = {**loop.params, "m": 0.13, "J": 0.012}
     Y = _states(nominal, 4, 9, seed=4)
-    rhs = batch_rhs(plan, params, 0.0, Y)
+    rhs = batch_rhs(plan, params)
     assert rhs is not None
     out = np.empty_like(Y)
     rhs(2.5, Y, out)

@@ -274,11 +274,11 @@ def test_a_kernel_that_misbehaves_falls_back_to_the_blocks_functions(loops, rng)
     controller = next(b for b in loop.syslist if b.name == "controller")
     good = controller.kernel
     try:
-        controller.kernel = lambda params: (lambda t, x, u: (1.0, 2.0), None)  # 2 outputs
+        controller.kernel = lambda params, tables: (lambda t, x, u: (1.0, 2.0), None)  # 2 outputs
         bad = fuse(loop)
         t, x = 3.0, nominal.state(3.0) + rng.normal(0.0, 0.05, 4)
         assert np.array_equal(bad.dynamics(t, x, []), loop.dynamics(t, x, []))
-        controller.kernel = lambda params: None  # no kernel for these parameters
+        controller.kernel = lambda params, tables: None  # no kernel for these parameters
         assert np.array_equal(fuse(loop).output(t, x, []), loop.output(t, x, []))
     finally:
         controller.kernel = good

@@ -155,12 +155,12 @@ def test_the_ltv_and_lqr_designs_with_integral_action_remove_the_mismatch(
 
 @pytest.mark.parametrize("design", ["ltv", "lqr"])
 def test_the_five_gain_schedules_plug_into_the_rig_right_hand_side(design):
-    """RigRHS (the batch's in-place right-hand side) reads the schedule of any design with
-    integral action like that of the paper's: it equals the loop's own blocks."""
+    """The batch's in-place right-hand side reads the schedule of any design with integral
+    action like that of the paper's: it equals the loop's own blocks."""
     from bbtool.design.lqr import LQRWeights
     from bbtool.loops.rig import rig_loop
     from bbtool.sim.fused import fused
-    from bbtool.sim.rig_rhs import RigRHS
+    from bbtool.sim.inplace import in_place_rhs
 
     nominal = bb.NominalTrajectory(bb.PlantParameters(), bb.Maneuver(t_f=7.5))
     scenario = bb.Scenario(
@@ -182,7 +182,7 @@ def test_the_five_gain_schedules_plug_into_the_rig_right_hand_side(design):
     params = {**loop.params, "m": rng.uniform(0.1, 0.12, nb)}
     Y = rng.normal(0.0, 0.05, (plan.nstates, nb))
     Y[0] += 0.6
-    kernel = RigRHS(loop.design, params, nb)
+    kernel = in_place_rhs(plan, params, nb)
     for t in (0.5, 3.1, 4.9, 7.0, 9.0):
         u = rng.normal(0.0, 0.01, (2, nb))
         np.testing.assert_allclose(kernel(t, Y, u, np.empty_like(Y)), plan.rhs(t, Y, u, params),

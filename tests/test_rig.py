@@ -192,11 +192,12 @@ def test_divergence_is_detected_with_inputs(design):
 @pytest.mark.parametrize("integral_pole", [None, -2.0])
 @pytest.mark.parametrize("tau_max", [None, 0.9])
 def test_in_place_right_hand_side_is_the_blocks(design, controller, integral_pole, tau_max):
-    """RigRHS (the fast path of the batch) against the loop's own blocks, per-member plants."""
+    """The in-place right-hand side (the fast path of the batch) against the loop's own
+    blocks evaluated by numpy, per-member plants."""
     from bbtool.design.integral import IntegralFeedback
     from bbtool.sim.fixed_step import _KernelRHS, _right_hand_side
     from bbtool.sim.fused import fused
-    from bbtool.sim.rig_rhs import RigRHS
+    from bbtool.sim.inplace import in_place_rhs
 
     nominal, feedback = design
     observer = bb.ObserverGains(nominal) if controller == "output" else None
@@ -208,7 +209,7 @@ def test_in_place_right_hand_side_is_the_blocks(design, controller, integral_pol
     params = {**loop.params, "m": rng.uniform(0.1, 0.12, nb), "R": rng.uniform(0.014, 0.016, nb)}
     Y = rng.normal(0.0, 0.05, (plan.nstates, nb))
     Y[0] += 0.6
-    kernel = RigRHS(loop.design, params, nb)
+    kernel = in_place_rhs(plan, params, nb)
     for t in (0.5, 3.1, 4.9, 7.0):
         u = rng.normal(0.0, 0.01, (2, nb))
         expected = plan.rhs(t, Y, u, params)

@@ -264,31 +264,35 @@ def integral_feedback_block(feedback: IntegralFeedback, *, measured, name: str =
     estimate), the nominal :data:`NOMINAL_SIGNALS` and ``r_measured``; z' = r_measured
     - r*, output tau = tau* - k^T (x - x*) - k_I z [N m].
     """
-    import control as ct
+    from ..paper.systems import KernelSystem
+    from .loop import feedback_torque, integral_rate
 
     gains = feedback.schedule
     measured = tuple(measured)
     extra = [] if "r_measured" in measured else ["r_measured"]
     i = measured.index("r_measured") if not extra else 9
 
+    def kernel(params, tables):
+        (k,) = tables
+        return (
+            lambda t, x, u: (feedback_torque(k.at(t), u, x[0]),),
+            lambda t, x, u: (integral_rate(u[i], u[4]),),
+        )
+
     def updfcn(t, x, u, params):
-        return u[i : i + 1] - u[4:5]
+        return integral_rate(u[i : i + 1], u[4:5])
 
     def outfcn(t, x, u, params):
-        k1, k2, k3, k4, k_i = gains(t).tolist()
-        tau = (
-            u[8]
-            - k1 * (u[0] - u[4])
-            - k2 * (u[1] - u[5])
-            - k3 * (u[2] - u[6])
-            - k4 * (u[3] - u[7])
-            - k_i * x[0]
-        )
+        k = gains(t).tolist() if np.ndim(t) == 0 else np.reshape(gains(t), (5, -1))
+        tau = feedback_torque(k, u, x[0])
         return np.asarray(tau, dtype=float).reshape(1, *np.shape(tau))
 
-    return ct.nlsys(
+    return KernelSystem(
         updfcn,
         outfcn,
+        kernel=kernel,
+        tables=(gains,),
+        feedthrough=True,
         inputs=[*measured, *NOMINAL_SIGNALS, *extra],
         outputs=["tau"],
         states=[INTEGRAL_STATE],

@@ -1,4 +1,4 @@
-"""What a closed loop is built from: the design of one loop of section 4, as data.
+"""What a closed loop is built from, and its equations, each written once.
 
 A :class:`LoopDesign` names the pieces of a closed loop -- the nominal, the control law
 (state feedback k(t) of sec. 4.1, with or without integral action), the observer H(t) of
@@ -7,6 +7,20 @@ limit, disturbance, plant mismatch) -- so that every simulator reads the same
 description of the loop it runs: the python-control loops of :mod:`bbtool.loops` carry
 it (:class:`bbtool.paper.systems.ClosedLoop`), and the batch right-hand sides of
 :mod:`bbtool.sim` evaluate it.
+
+The equations of the loop's blocks, beside the plant's eq. (2)
+(:func:`bbtool.paper.model.state_derivative`) and the nominal (the planner's table), as
+plain functions of the values the block reads at time t (gains, entries of A(t), b(t))
+and of its inputs ``u`` in the block's order.  They are arithmetic only, so they take
+floats (one run), rows of samples (the outputs of one run) or the traced rows of a batch
+(:mod:`bbtool.sim.inplace`) alike; the blocks of :mod:`bbtool.loops` are these functions:
+
+* :func:`feedback_torque` -- the control law of sec. 4.1, tau = tau* - k^T (x - x*);
+* :func:`integral_rate` -- the integrator z' = r_m - r*, and :func:`feedback_torque` with
+  ``z`` the law with integral action, tau = tau* - k^T (x - x*) - k_I z;
+* :func:`observer_rate`, :func:`observer_estimate` -- the Luenberger observer of sec. 4.2;
+* :func:`measured_position`, :func:`saturated_torque`, :func:`applied_torque` -- the rig's
+  sensor (r + n), actuator limit (clip to +-tau_max) and disturbance (tau_sat + d).
 """
 
 from __future__ import annotations
@@ -14,9 +28,22 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from ..base.parameters import PlantParameters
 
-__all__ = ["CONTROLLERS", "LoopDesign", "beam_length_of"]
+__all__ = [
+    "CONTROLLERS",
+    "LoopDesign",
+    "beam_length_of",
+    "feedback_torque",
+    "integral_rate",
+    "observer_rate",
+    "observer_estimate",
+    "measured_position",
+    "saturated_torque",
+    "applied_torque",
+]
 
 #: The control laws: state feedback (sec. 4.1) or output feedback through the observer.
 CONTROLLERS = ("state", "output")
@@ -59,3 +86,69 @@ def beam_length_of(loop, beam_length: float | None = None) -> float:
     if beam_length is None:
         beam_length = getattr(loop, "beam_length", None)
     return PlantParameters().beam_length if beam_length is None else beam_length
+
+
+def feedback_torque(k, u, z=None):
+    """tau = tau*(t) - k(t)^T (x - x*(t)) [- k_I(t) z] [N m], the law of sec. 4.1.
+
+    ``k``: (k1, k2, k3, k4[, k_I]) at t; ``u``: the fed-back state x (r, r_dot, theta,
+    theta_dot: the plant's, the measured or the estimate), then the nominal (r_ref,
+    r_ref_dot, theta_ref, theta_ref_dot, tau_ref); ``z``: the integrator's state [m s]
+    (integral action, :mod:`bbtool.design.integral`), or None.
+    """
+    tau = (
+        u[8]
+        - k[0] * (u[0] - u[4])
+        - k[1] * (u[1] - u[5])
+        - k[2] * (u[2] - u[6])
+        - k[3] * (u[3] - u[7])
+    )
+    return tau if z is None else tau - k[4] * z
+
+
+def integral_rate(r_measured, r_ref):
+    """z' = r_m - r*(t) [m]: the integral of the measured tracking error."""
+    return r_measured - r_ref
+
+
+def observer_rate(a, h, x, u):
+    """x_hat_delta' of the observer of sec. 4.2 (eq. (8) with the output injection):
+
+        x_hat_delta' = A(t) x_hat_delta + b(t) (tau - tau*) + H(t) (r - r* - x_hat_delta_1),
+
+    ``a``: the entries (a21, a23, a24, a41, a42, a43, a44, b4) of A(t), b(t); ``h``: H(t);
+    ``x``: x_hat_delta; ``u``: the measured r [m], the torque tau [N m] the controller
+    applied, then the nominal (r_ref ... tau_ref).
+    """
+    a21, a23, a24, a41, a42, a43, a44, b4 = a
+    h1, h2, h3, h4 = h
+    x0, x1, x2, x3 = x
+    innovation = u[0] - u[2] - x0
+    u_delta = u[1] - u[6]
+    return (
+        x1 + h1 * innovation,
+        a21 * x0 + a23 * x2 + a24 * x3 + h2 * innovation,
+        x3 + h3 * innovation,
+        a41 * x0 + a42 * x1 + a43 * x2 + a44 * x3 + b4 * u_delta + h4 * innovation,
+    )
+
+
+def observer_estimate(x, u):
+    """x_hat = x*(t) + x_hat_delta: the observer's estimate of the full state (``u`` as for
+    :func:`observer_rate`)."""
+    return (u[2] + x[0], u[3] + x[1], u[4] + x[2], u[5] + x[3])
+
+
+def measured_position(r, noise):
+    """r_m = r + n [m]: the ball position the sensor reports."""
+    return r + noise
+
+
+def saturated_torque(tau, tau_max):
+    """tau_sat = clip(tau, -tau_max, tau_max) [N m] (``tau_max`` None: no limit)."""
+    return tau if tau_max is None else np.clip(tau, -tau_max, tau_max)
+
+
+def applied_torque(tau_sat, disturbance):
+    """tau_applied = tau_sat + d [N m]: the torque on the beam."""
+    return tau_sat + disturbance

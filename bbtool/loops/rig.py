@@ -284,38 +284,46 @@ def exogenous_inputs(rig: Rig, t_end: float, index: int = 0) -> tuple[np.ndarray
 
 
 def sensor_block(name: str = "sensor"):
-    """The measured ball position r_measured = r + r_noise [m], a static IO system."""
-    import control as ct
+    """The measured ball position r_measured = r + r_noise [m], a static IO system
+    (:func:`bbtool.design.loop.measured_position`)."""
+    from ..design.loop import measured_position
+    from ..paper.systems import KernelSystem
+
+    def measured(t, x, u):
+        return (measured_position(u[0], u[1]),)
 
     def outfcn(t, x, u, params):
-        return u[0:1] + u[1:2]
+        return np.array(measured(t, x, u))
 
-    return ct.nlsys(
-        None, outfcn, inputs=["r", "r_noise"], outputs=["r_measured"], name=name
-    )
+    return KernelSystem(
+        None, outfcn, kernel=lambda params, tables: (measured, None), feedthrough=True,
+        inputs=["r", "r_noise"], outputs=["r_measured"], name=name,
+    )  # fmt: skip
 
 
 def actuator_block(tau_max: float | None, name: str = "actuator"):
-    """The actuator: tau_sat = clip(tau, -tau_max, tau_max), tau_applied = tau_sat + tau_dist.
+    """The actuator: tau_sat = clip(tau, -tau_max, tau_max), tau_applied = tau_sat + tau_dist
+    (:func:`bbtool.design.loop.saturated_torque`, :func:`~bbtool.design.loop.applied_torque`).
 
     Inputs ``tau`` (the controller's command) and ``tau_dist`` [N m]; outputs ``tau_sat``
     (what the controller knows it applied) and ``tau_applied`` (the torque on the beam).
     """
-    import control as ct
+    from ..design.loop import applied_torque, saturated_torque
+    from ..paper.systems import KernelSystem
 
-    limit = math.inf if tau_max is None else float(tau_max)
+    limit = None if tau_max is None else float(tau_max)
+
+    def torques(t, x, u):
+        tau_sat = saturated_torque(u[0], limit)
+        return (tau_sat, applied_torque(tau_sat, u[1]))
 
     def outfcn(t, x, u, params):
-        tau_sat = np.clip(u[0], -limit, limit)
-        return np.stack([tau_sat, tau_sat + u[1]])
+        return np.stack(torques(t, x, u))
 
-    return ct.nlsys(
-        None,
-        outfcn,
-        inputs=["tau", "tau_dist"],
-        outputs=["tau_sat", "tau_applied"],
-        name=name,
-    )
+    return KernelSystem(
+        None, outfcn, kernel=lambda params, tables: (torques, None), feedthrough=True,
+        inputs=["tau", "tau_dist"], outputs=["tau_sat", "tau_applied"], name=name,
+    )  # fmt: skip
 
 
 def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integral=None):

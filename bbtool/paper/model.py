@@ -182,12 +182,10 @@ def plant_system(
             return np.array(state_derivative(x, u[0], p))
         return np.array(state_derivative(x.tolist(), float(u[0]), p))
 
-    def kernel(params: dict):
-        """eq. (2) on plain floats for the plant of ``params`` (None for a batch of plants)."""
+    def kernel(params: dict, tables=()):
+        """eq. (2) for the plant of ``params`` (one plant, or one per member of a batch)."""
         p = parameters(params)
-        if isinstance(p, PlantArrays):
-            return None
-        constants = _PlantConstants(p)
+        constants = p if isinstance(p, PlantArrays) else _PlantConstants(p)
         return None, lambda t, x, u: state_derivative(x, u[0], constants)
 
     from .systems import KernelSystem  # not at the top: plan/rank/gains never build IO systems

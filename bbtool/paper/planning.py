@@ -464,6 +464,8 @@ def planner_system(
     from .systems import KernelSystem
 
     # the table on plain floats, for bbtool.sim.fused (see bbtool.loops.blocks)
-    return KernelSystem(
-        None, outfcn, kernel=lambda params: (lambda t, x, u: table.at(t), None), **signals
-    )
+    def kernel(params, tables):
+        (nominal_table,) = tables
+        return (lambda t, x, u: nominal_table.at(t)), None
+
+    return KernelSystem(None, outfcn, kernel=kernel, tables=(table,), **signals)

@@ -24,8 +24,8 @@ import control as ct
 
 __all__ = ["KernelSystem", "ClosedLoop"]
 
-#: A block's kernel: its parameters -> (output, update) on plain floats, or None.
-Kernel = Callable[[dict], Any]
+#: A block's kernel: (its parameters, its tables) -> (output, update), or None.
+Kernel = Callable[[dict, tuple], Any]
 
 
 class KernelSystem(ct.NonlinearIOSystem):
@@ -36,10 +36,17 @@ class KernelSystem(ct.NonlinearIOSystem):
     updfcn, outfcn
         As for ``control.nlsys``.
     kernel : callable
-        ``kernel(params)`` -> ``(output, update)`` or None: functions ``f(t, x, u)`` of the
-        time and sequences of the block's states and inputs, bit for bit ``outfcn`` and
-        ``updfcn`` (``output`` None: the outputs are the first states; ``update`` None: no
-        states); None where the block has no kernel for those parameters.
+        ``kernel(params, tables)`` -> ``(output, update)`` or None: the block's equations
+        as functions ``f(t, x, u)`` of the time and sequences of the block's states and
+        inputs, bit for bit ``outfcn`` and ``updfcn`` (``output`` None: the outputs are the
+        first states; ``update`` None: no states); None where the block has no kernel for
+        those parameters.  They read the time-varying quantities only as
+        ``tables[i].at(t)`` (a list of floats), so that a simulator may pass other tables
+        (:mod:`bbtool.sim.inplace` records the lookups to evaluate a batch in place).
+        Plain arithmetic (``+ - * /``, ``numpy.sin``, ``numpy.cos``, ``numpy.clip``) on
+        the values, so that they broadcast.
+    tables : tuple
+        The tables the kernel reads (:class:`bbtool.base.schedule.Schedule`), in order.
     feedthrough : bool, optional
         Whether the outputs depend on the inputs directly (None: unknown, found by
         probing, :mod:`bbtool.sim.fused`).
@@ -48,12 +55,14 @@ class KernelSystem(ct.NonlinearIOSystem):
     """
 
     kernel: Kernel
+    tables: tuple
     feedthrough: bool | None
 
-    def __init__(self, updfcn, outfcn, *, kernel: Kernel, feedthrough: bool | None = None,
-                 **kwargs) -> None:
+    def __init__(self, updfcn, outfcn, *, kernel: Kernel, tables: tuple = (),
+                 feedthrough: bool | None = None, **kwargs) -> None:
         super().__init__(updfcn, outfcn, **kwargs)
         self.kernel = kernel
+        self.tables = tuple(tables)
         self.feedthrough = feedthrough
 
 

@@ -8,10 +8,9 @@ one pass by :class:`bbtool.sim.fused.EvaluationPlan` on a batch of states (the p
 :func:`bbtool.paper.model.state_derivative`, the controller and the observer broadcast over
 the batch; this is checked against one-at-a-time evaluation before integrating).  On the
 common step grid, the ideal loops of :mod:`bbtool.loops.diagram` (state and output feedback)
-are evaluated in place instead (:func:`bbtool.sim.rig_rhs.batch_rhs`: preallocated
-buffers, the stage derivatives written into the integrator's workspace), where that
-agrees with the blocks to 1e-12 at the default pilot states (which do not depend on the
-batch); any other loop, or one that does not agree, is evaluated by its blocks.
+are evaluated in place instead (:func:`bbtool.sim.inplace.batch_rhs`: code generated from
+the blocks' kernels, preallocated buffers, the stage derivatives written into the
+integrator's workspace); a loop with a block without kernel is evaluated by its blocks.
 
 The integrator is the Dormand-Prince 5(4) pair of ``scipy.integrate.RK45``
 (:mod:`bbtool.sim.dopri`: its coefficients, error estimate, step-size controller and
@@ -54,10 +53,10 @@ import numpy as np
 from ..base.errors import ParameterError
 from .divergence import THETA_LIMIT, DivergenceCriterion
 from .fused import EvaluationPlan, fused
-from .grid import cached_grid, default_pilots, on_grid, pilot_classes
+from .grid import cached_grid, on_grid, pilot_classes
+from .inplace import batch_rhs
 from .members import Members, Progress, Runs, own_steps
 from .response import LoopResponse, loop_response, reference_of
-from .rig_rhs import batch_rhs
 
 __all__ = ["BatchResponse", "STEP_MODES", "simulate_batch", "batch_initial_states", "step_grid"]
 
@@ -451,13 +450,11 @@ def step_grid(
 def _scalar_time_rhs(plan: EvaluationPlan, params: dict, t0: float, criterion):
     """The loop's dx/dt at a scalar time for a batch of states, written in place
     (``f(t, Y, out)``): the in-place right-hand side of an ideal loop
-    (:func:`bbtool.sim.rig_rhs.batch_rhs`, checked against the plan at the default
-    pilots, which do not depend on the batch), else the plan."""
-    if getattr(plan.loop, "design", None) is not None:
-        pilots = default_pilots(plan, t0, params, criterion)
-        kernel = batch_rhs(plan, params, t0, np.ascontiguousarray(pilots.T))
-        if kernel is not None:
-            return kernel
+    (:func:`bbtool.sim.inplace.batch_rhs`, generated from the loop's blocks), else the
+    plan."""
+    kernel = batch_rhs(plan, params)
+    if kernel is not None:
+        return kernel
     u = np.zeros(0)
 
     def evaluate(t, Y, out):

@@ -21,7 +21,7 @@ interpolant.  Outputs are sampled at ``timepts`` on that interpolant.
 A step costs a few dozen numpy calls whatever the batch size, so large batches
 (thousands of Monte Carlo runs) amortize that per-step overhead: the stages work in
 buffers allocated once, a rig loop's right-hand side is evaluated in place
-(:class:`bbtool.sim.rig_rhs.RigRHS`, where it agrees with the blocks), a diverged
+(:class:`bbtool.sim.inplace.InPlaceRHS`, generated from the blocks), a diverged
 member stays in its column (ignored) until a quarter of the batch has left, and the
 inputs may be streamed (a callable giving blocks of samples) and the samples handed to
 a ``record`` that keeps only what its caller needs.  Every operation on the batch is
@@ -228,7 +228,7 @@ def simulate_on_grid(
     loop : InterconnectedSystem
         A loop with external inputs (e.g. :func:`bbtool.loops.rig.rig_loop`) whose first four
         states are the plant's; evaluated by its :func:`bbtool.sim.fused.fuse` plan, or, for
-        a rig loop, by :class:`bbtool.sim.rig_rhs.RigRHS` where that agrees with the plan.
+        a loop whose blocks have kernels, by :class:`bbtool.sim.inplace.InPlaceRHS`.
     timepts : array_like, shape (N,)
         Sample times [s], increasing, within the input grid.
     initial_states : array_like, shape (B, nstates)
@@ -542,7 +542,7 @@ class _PlanRHS:
 
 
 class _KernelRHS:
-    """:class:`bbtool.sim.rig_rhs.RigRHS` with the interface of :class:`_PlanRHS`."""
+    """:class:`bbtool.sim.inplace.InPlaceRHS` with the interface of :class:`_PlanRHS`."""
 
     def __init__(self, kernel) -> None:
         self.kernel = kernel
@@ -556,15 +556,8 @@ class _KernelRHS:
 
 
 def _right_hand_side(plan, loop, params: dict, t0: float, Y: np.ndarray):
-    """The in-place evaluation of a rig loop where it agrees with the plan, else the plan."""
-    design = getattr(loop, "design", None)
-    if design is not None and design.rig is not None and Y.shape[1] and plan.ninputs == 2:
-        from .rig_rhs import RigRHS
+    """The in-place evaluation generated from the loop's blocks, else the plan."""
+    from .inplace import in_place_rhs
 
-        try:
-            kernel = RigRHS(design, params, Y.shape[1])
-            if kernel.nstates == plan.nstates and kernel.agrees(plan, params, t0, Y):
-                return _KernelRHS(kernel)
-        except (KeyError, AttributeError, ValueError):
-            pass
-    return _PlanRHS(plan, params)
+    kernel = in_place_rhs(plan, params, Y.shape[1]) if Y.shape[1] else None
+    return _PlanRHS(plan, params) if kernel is None else _KernelRHS(kernel)

@@ -59,6 +59,7 @@ import control as ct
 import numpy as np
 
 from ..base.errors import BBToolError
+from ..paper.systems import KernelSystem
 
 __all__ = [
     "AlgebraicLoopError",
@@ -134,36 +135,47 @@ def _list_getter(gather):
     return operator.itemgetter(*(int(i) for i in gather))
 
 
-def _kernel_functions(copies, outputs, updates, nsignals: int, nstates: int):
-    """The evaluation by kernels as two functions, ``signals(t, xs)`` and ``derivatives(t, x)``.
+class KernelPieces:
+    """The evaluation of a loop by its blocks' kernels, on lists of values.
 
     ``copies``: (states, signals) of the blocks whose outputs are their first states (they
     need no inputs, so they come first); ``outputs``: (kernel, states, gather, signals) of
     the other blocks in evaluation order; ``updates``: (kernel, states, gather) of the blocks
-    with states.  ``signals`` gives the signal list (floats, or rows for the samples of a
-    run); ``derivatives`` dx/dt as an array, or None if a kernel returned the wrong number
-    of values (the caller then takes the general path).
+    with states.  A gather reads the list of the signals followed by the loop's external
+    inputs.  The values may be floats (one state), rows of samples of one run, or the
+    traced rows of :mod:`bbtool.sim.inplace` (a batch): the kernels are plain arithmetic.
     """
 
-    def signals(t, xs: list) -> list:
-        sig = [0.0] * nsignals
-        for states, where in copies:
+    __slots__ = ("copies", "outputs", "updates", "nsignals", "nstates")
+
+    def __init__(self, copies, outputs, updates, nsignals: int, nstates: int) -> None:
+        self.copies, self.outputs, self.updates = copies, outputs, updates
+        self.nsignals, self.nstates = nsignals, nstates
+
+    def signals(self, t, xs: list, us: list) -> list:
+        """The signal list (then the inputs ``us``) for the states ``xs``."""
+        sig = [0.0] * self.nsignals + us
+        for states, where in self.copies:
             sig[where] = xs[states]
-        for output, states, get, where in outputs:
+        for output, states, get, where in self.outputs:
             sig[where] = output(t, xs[states], get(sig))
         return sig
 
-    def derivatives(t, x: np.ndarray) -> np.ndarray | None:
-        xs = x.tolist()
-        sig = signals(t, xs)
-        xdot = [0.0] * nstates
-        for update, states, get in updates:
+    def rates(self, t, xs: list, us: list) -> tuple[list, list]:
+        """(signals, dx/dt) as lists for the states ``xs`` and inputs ``us``."""
+        sig = self.signals(t, xs, us)
+        xdot = [0.0] * self.nstates
+        for update, states, get in self.updates:
             xdot[states] = update(t, xs[states], get(sig))
-        if len(sig) != nsignals or len(xdot) != nstates:
+        return sig, xdot
+
+    def derivatives(self, t, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
+        """dx/dt as an array, or None if a kernel returned the wrong number of values (the
+        caller then takes the general path)."""
+        sig, xdot = self.rates(t, x.tolist(), u.tolist() if u.size else [])
+        if len(sig) != self.nsignals + u.size or len(xdot) != self.nstates:
             return None
         return np.array(xdot)
-
-    return signals, derivatives
 
 
 class _Block:
@@ -179,6 +191,7 @@ class _Block:
         "rows",
         "external",
         "gather",
+        "kernel_gather",
         "dynamic",
         "outfcn",
         "updfcn",
@@ -197,6 +210,9 @@ class _Block:
         self.rows = loop.connect_map[self.inputs]
         self.external = loop.input_map[self.inputs]
         self.gather = _gather(self.rows, self.external)
+        # the kernels read the list of the signals followed by the external inputs
+        both = np.hstack([self.rows, self.external])
+        self.kernel_gather = _gather(both, np.zeros((both.shape[0], 1)))
         self.dynamic = sys.nstates > 0
         self.outfcn = sys.outfcn
         self.updfcn = sys.updfcn
@@ -273,7 +289,7 @@ class EvaluationPlan:
         )
         # The kernels (see the module docstring), bound to the parameters of a run.
         self._kernel_ready = all(
-            b.gather is not None and getattr(b.sys, "kernel", None) is not None for b in order
+            b.kernel_gather is not None and isinstance(b.sys, KernelSystem) for b in order
         )
         self._output_get = None if out_gather is None else _list_getter(out_gather)
         self._bound_params: dict | None = None
@@ -305,32 +321,37 @@ class EvaluationPlan:
             self._params_seen = params
         return self._local
 
-    def _bind(self, params: dict):
-        """The blocks' kernels for ``params``, or None (some block has no kernel for these
-        parameters): ``(signals, derivatives)`` of :func:`_kernel_functions`."""
+    def kernel_pieces(self, params: dict, tables=None) -> KernelPieces | None:
+        """The blocks' kernels for ``params`` (:class:`KernelPieces`), or None: some block has
+        no kernel (for these parameters).  ``tables(block)`` gives the tables a block's
+        kernel reads (default: its own, ``block.tables``)."""
+        if not self._kernel_ready:
+            return None
+        local = self._locals(params)
+        copies, outputs, updates = [], [], []
+        for k, b in enumerate(self.order):
+            pair = b.sys.kernel(local[k], b.sys.tables if tables is None else tables(b.sys))
+            if pair is None or (b.dynamic and pair[1] is None):
+                return None
+            output, update = pair
+            get = _list_getter(b.kernel_gather)
+            if output is None:
+                first = b.states.start
+                copies.append((slice(first, first + b.sys.noutputs), b.outputs))
+            else:
+                outputs.append((output, b.states, get, b.outputs))
+            if b.dynamic:
+                updates.append((update, b.states, get))
+        return KernelPieces(
+            tuple(copies), tuple(outputs), tuple(updates), self.nsignals, self.nstates
+        )
+
+    def _bind(self, params: dict) -> KernelPieces | None:
+        """:meth:`kernel_pieces` for the floats of one run (None for per-member parameters)."""
         if params is self._bound_params:
             return self._bound
-        bound = None
-        if self._kernel_ready:
-            local = self._locals(params)
-            copies, outputs, updates = [], [], []
-            for k, b in enumerate(self.order):
-                pair = b.sys.kernel(local[k])
-                if pair is None or (b.dynamic and pair[1] is None):
-                    break
-                output, update = pair
-                get = _list_getter(b.gather)
-                if output is None:
-                    first = b.states.start
-                    copies.append((slice(first, first + b.sys.noutputs), b.outputs))
-                else:
-                    outputs.append((output, b.states, get, b.outputs))
-                if b.dynamic:
-                    updates.append((update, b.states, get))
-            else:
-                bound = _kernel_functions(
-                    tuple(copies), tuple(outputs), tuple(updates), self.nsignals, self.nstates
-                )
+        per_member = any(isinstance(v, np.ndarray) and v.ndim for v in params.values())
+        bound = None if per_member else self.kernel_pieces(params)
         self._bound_params, self._bound = params, bound
         return bound
 
@@ -378,7 +399,7 @@ class EvaluationPlan:
         if x.ndim == 1 and self._kernel_ready:
             bound = self._bound if params is self._bound_params else self._bind(params)
             if bound is not None:
-                xdot = bound[1](t, x)
+                xdot = bound.derivatives(t, x, u)
                 if xdot is not None:  # else a kernel misbehaved: the general path decides
                     return xdot
         if self._steps is not None and x.ndim == 1:
@@ -414,8 +435,8 @@ class EvaluationPlan:
         if x.ndim == 1 and self._kernel_ready and self._output_get is not None:
             bound = self._bound if params is self._bound_params else self._bind(params)
             if bound is not None:
-                sig = bound[0](t, x.tolist())
-                if len(sig) == self.nsignals:  # else a kernel misbehaved: the general path
+                sig = bound.signals(t, x.tolist(), u.tolist() if self.ninputs else [])
+                if len(sig) == self.nsignals + self.ninputs:  # else a kernel misbehaved
                     return np.array(self._output_get(sig), dtype=float)
         g = self._output_gather
         if self._steps is not None and g is not None and x.ndim == 1:
@@ -443,9 +464,9 @@ class EvaluationPlan:
         x = np.asarray(x, dtype=float).reshape(self.nstates, t.size)
         u = np.asarray(u, dtype=float).reshape(self.ninputs, t.size)
         bound = self._bind(params) if self._output_get is not None else None
-        sig = None if bound is None else bound[0](t, list(x))
+        sig = None if bound is None else bound.signals(t, list(x), list(u))
         y = np.empty((self.loop.noutputs, t.size))
-        if sig is None or len(sig) != self.nsignals:  # one sample at a time
+        if sig is None or len(sig) != self.nsignals + self.ninputs:  # one sample at a time
             for n in range(t.size):
                 y[:, n] = self.output(t[n], x[:, n], u[:, n], params)
             return y
