@@ -14,7 +14,8 @@ from bbtool.loops.diagram import (
     state_feedback_loop,
 )
 from bbtool.paper.model import state_derivative
-from bbtool.sim.fused import AlgebraicLoopError, agrees, fast_system, fuse, fused
+from bbtool.paper.planning import NOMINAL_SIGNALS
+from bbtool.sim.fused import AlgebraicLoopError, fast_system, fuse, fused
 
 TIMES = np.linspace(0.0, 8.0, 201)
 
@@ -161,8 +162,10 @@ def test_an_algebraic_loop_is_refused():
         fuse(loop)
 
 
-def test_a_block_that_fools_the_probe_is_caught_by_the_agreement_check():
-    """An output that depends on its input only beyond the probing range."""
+def test_a_dynamic_block_of_unknown_feedthrough_counts_as_feedthrough():
+    """An output that depends on its input only beyond some range: no probe could see it, so
+    a block with states that does not declare its feedthrough is evaluated after its
+    inputs; a declared one (KernelSystem, or ``feedthrough=``) as declared."""
     source = ct.nlsys(None, lambda t, x, u, p: np.array([20.0]), inputs=0, outputs="c",
                       name="source")  # fmt: skip
     sneaky = ct.nlsys(lambda t, x, u, p: -x, lambda t, x, u, p: x + (u > 10) * u,
@@ -172,12 +175,23 @@ def test_a_block_that_fools_the_probe_is_caught_by_the_agreement_check():
     loop = ct.interconnect(
         [sink, sneaky, source], inplist=[], outlist=["y", "q"], outputs=["y", "q"]
     )
-    wrong = fuse(loop)  # the probe sees no feedthrough: sneaky is evaluated before source
-    x0 = np.array([0.0, 1.0])
-    assert not agrees(loop, wrong, 0.0, x0)
-    assert fast_system(loop, 0.0, x0) is loop  # so simulate falls back to the loop
-    right = fuse(loop, feedthrough={"sneaky": ["c"]})
-    assert agrees(loop, right, 0.0, x0)
+    x0, u = np.array([0.0, 1.0]), np.zeros(0)
+    expected = (loop.dynamics(0.0, x0, u), loop.output(0.0, x0, u))
+    for system in (fuse(loop), fast_system(loop, 0.0, x0)):
+        order = system.plan.order_names
+        assert order.index("source") < order.index("sneaky")
+        assert np.array_equal(system.dynamics(0.0, x0, u), expected[0])
+        assert np.array_equal(system.output(0.0, x0, u), expected[1])
+    assert expected[1][0] == 21.0  # y = z + c: sneaky passed the 20 on
+    wrong = fuse(loop, feedthrough={"sneaky": False})  # a wrong declaration is believed
+    assert not np.array_equal(wrong.output(0.0, x0, u), expected[1])
+    two_way = ct.interconnect([  # a cycle only through blocks of unknown feedthrough
+        ct.nlsys(lambda t, x, u, p: -x, lambda t, x, u, p: x + 0 * u, inputs="b", outputs="a",
+                 states="p", name="P"),
+        ct.nlsys(lambda t, x, u, p: -x, lambda t, x, u, p: x + 0 * u, inputs="a", outputs="b",
+                 states="q", name="Q"),
+    ], inplist=[], outlist=["a"], outputs=["a"])  # fmt: skip
+    assert fast_system(two_way, 0.0, [1.0, 1.0]) is two_way  # simulate runs the loop itself
 
 
 def test_fused_is_cached_per_loop(loops):
@@ -215,7 +229,10 @@ def _without_kernels(loop):
 def test_kernels_give_the_blocks_values_bit_for_bit(loops, rng, which):
     nominal, loop = loops[0], loops[which]
     kernel_plan = fuse(loop).plan
-    plain = fuse(_without_kernels(loop))
+    declared = {"plant": False}  # plain nlsys blocks say nothing of their feedthrough
+    if which == 3:
+        declared["observer"] = list(NOMINAL_SIGNALS)
+    plain = fuse(_without_kernels(loop), feedthrough=declared)
     assert kernel_plan._kernel_ready and not plain.plan._kernel_ready
     params = dict(loop.params)
     for _ in range(30):

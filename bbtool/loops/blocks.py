@@ -135,7 +135,7 @@ def observer_block(
         outfcn,
         kernel=kernel,
         tables=tables,
-        feedthrough=True,  # the estimate x* + x_hat_delta reads the nominal
+        feedthrough=NOMINAL_SIGNALS,  # the estimate x* + x_hat_delta reads the nominal
         inputs=[measured, torque, *NOMINAL_SIGNALS],
         states=list(OBSERVER_STATES),
         outputs=list(HAT_SIGNALS),

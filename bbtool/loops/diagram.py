@@ -351,9 +351,9 @@ def simulate(
     r_limit : float, optional
         Older name of ``beam_length`` (used when ``beam_length`` is not given).
     fast : bool
-        Simulate :func:`bbtool.sim.fused.fuse` of an interconnected loop, the same system
-        evaluated in one pass per right-hand side (about 2.5 times faster), when it
-        agrees with the loop at the initial point; ``False`` simulates the
+        Simulate :func:`bbtool.sim.fused.fuse` of an interconnected loop, the same blocks
+        evaluated in one pass per right-hand side (about 2.5 times faster), unless they
+        cannot be ordered (:func:`bbtool.sim.fused.fast_system`); ``False`` simulates the
         interconnection itself.
     inputs : array_like, optional
         Values of the loop's external inputs (e.g. ``r_noise`` and ``tau_dist`` of a

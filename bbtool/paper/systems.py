@@ -17,7 +17,7 @@ imports ``control``: import it where IO systems are built.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import control as ct
@@ -47,23 +47,26 @@ class KernelSystem(ct.NonlinearIOSystem):
         the values, so that they broadcast.
     tables : tuple
         The tables the kernel reads (:class:`bbtool.base.schedule.Schedule`), in order.
-    feedthrough : bool, optional
-        Whether the outputs depend on the inputs directly (None: unknown, found by
-        probing, :mod:`bbtool.sim.fused`).
+    feedthrough : bool or sequence of str, optional
+        Whether the outputs depend on the inputs directly, or on which inputs (names);
+        None: unknown (then all, to be safe; see :mod:`bbtool.sim.fused`).
     **kwargs
         As for ``control.nlsys`` (``inputs``, ``outputs``, ``states``, ``params``, ``name``).
     """
 
     kernel: Kernel
     tables: tuple
-    feedthrough: bool | None
+    feedthrough: bool | tuple[str, ...] | None
 
     def __init__(self, updfcn, outfcn, *, kernel: Kernel, tables: tuple = (),
-                 feedthrough: bool | None = None, **kwargs) -> None:
+                 feedthrough: bool | Sequence[str] | None = None, **kwargs) -> None:
         super().__init__(updfcn, outfcn, **kwargs)
         self.kernel = kernel
         self.tables = tuple(tables)
-        self.feedthrough = feedthrough
+        self.feedthrough = (
+            feedthrough if feedthrough is None or isinstance(feedthrough, bool)
+            else tuple(feedthrough)
+        )
 
 
 class ClosedLoop(ct.InterconnectedSystem):

@@ -17,26 +17,25 @@ broadcast over a trailing axis (bbtool's blocks do; :mod:`bbtool.sim.batch` chec
 
 Direct feedthrough: a block without states always has it; a ``StateSpace`` block has
 it on the inputs with a nonzero column of D; a block with states and no output
-function has none; for other blocks with states it is found by probing the output
-function (perturbing one input at a time at two pseudo-random points).  A probe that
-fails or gives non-finite values counts as feedthrough on every input (the safe side).
-Pass ``feedthrough={block_name: inputs}`` to state it instead.  A probe can miss a
-dependence that shows only outside the probed range, so :func:`fast_system` (what
-:func:`bbtool.loops.diagram.simulate` uses) compares the fused system with the interconnection
-at the initial point and falls back to the interconnection if they differ.
+function has none; a :class:`bbtool.paper.systems.KernelSystem` (every block of bbtool)
+declares it; any other block with states counts as feedthrough on every input (the safe
+side: it can only make an order impossible, never wrong).  Pass
+``feedthrough={block_name: inputs}`` to state it instead.  :func:`fast_system` (what
+:func:`bbtool.loops.diagram.simulate` uses) falls back to the interconnection when the
+blocks cannot be ordered.
 
-Kernels.  A block may carry its equations on plain floats as ``block.kernel``: a function
-of the block's parameters (the dict its ``outfcn``/``updfcn`` receive) returning
-``(output, update)``, each a function ``f(t, x, u)`` of the time and sequences of the
-block's states and inputs that returns a sequence of its outputs or state derivatives
-(``output`` None: the outputs are the first states; ``update`` None: no states), bit for
-bit what ``outfcn``/``updfcn`` return; or None where it has no kernel for those
-parameters.  ``output`` also takes an array of times (N,) with rows of shape (N,) (the
-samples of one run) and then gives rows.  bbtool's blocks have kernels
-(:mod:`bbtool.loops.blocks`, :func:`bbtool.paper.model.plant_system`,
-:func:`bbtool.paper.planning.planner_system`); when every block of a loop has one, the plan
-evaluates the kernels on Python lists instead of the blocks' numpy functions: no small
-arrays, slices or ``tolist`` per block, the parameters resolved once per run.
+Kernels.  A :class:`bbtool.paper.systems.KernelSystem` carries its equations as
+``block.kernel``: a function of the block's parameters (the dict its
+``outfcn``/``updfcn`` receive) and its tables returning ``(output, update)``, each a
+function ``f(t, x, u)`` of the time and sequences of the block's states and inputs that
+returns a sequence of its outputs or state derivatives (``output`` None: the outputs are
+the first states; ``update`` None: no states), bit for bit what ``outfcn``/``updfcn``
+return; or None where it has no kernel for those parameters.  ``output`` also takes an
+array of times (N,) with rows of shape (N,) (the samples of one run) and then gives rows.
+When every block of a loop has one, the plan evaluates the kernels on Python lists
+(:class:`KernelPieces`) instead of the blocks' numpy functions: no small arrays, slices
+or ``tolist`` per block, the parameters resolved once per run; and the batch
+right-hand side of :mod:`bbtool.sim.inplace` is generated from the same kernels.
 
 Outputs.  ``control.input_output_response`` evaluates the outputs after integrating, one
 sample at a time.  :func:`simulate_fused` (what :func:`bbtool.loops.diagram.simulate`
@@ -67,7 +66,6 @@ __all__ = [
     "FusedSystem",
     "fuse",
     "fused",
-    "agrees",
     "fast_system",
     "simulate_fused",
 ]
@@ -77,33 +75,23 @@ class AlgebraicLoopError(BBToolError):
     """The blocks cannot be ordered: their direct feedthrough forms a cycle."""
 
 
-def _probe_feedthrough(sys, params: dict, seed: int) -> np.ndarray:
-    """Which inputs of a block with states reach its outputs directly (bool per input)."""
+def _known_feedthrough(sys, dynamic: bool) -> np.ndarray:
+    """Which inputs of a block reach its outputs directly (bool per input), as far as its
+    kind says: all for a static block, none without an output function, the nonzero
+    columns of D for a ``StateSpace``, as declared by a
+    :class:`bbtool.paper.systems.KernelSystem`; all for any other block (the safe side)."""
     n_in = sys.ninputs
-    if sys.outfcn is None:
+    if n_in == 0 or (dynamic and sys.outfcn is None):
         return np.zeros(n_in, dtype=bool)
+    if not dynamic:
+        return np.ones(n_in, dtype=bool)
+    if isinstance(sys, KernelSystem) and sys.feedthrough is not None:
+        if isinstance(sys.feedthrough, bool):
+            return np.full(n_in, sys.feedthrough)
+        return np.array([label in sys.feedthrough for label in sys.input_labels])
     if isinstance(sys, ct.StateSpace) and not isinstance(sys, ct.InterconnectedSystem):
         return np.any(np.asarray(sys.D) != 0, axis=0)
-    rng = np.random.default_rng(seed)
-    depends = np.zeros(n_in, dtype=bool)
-    try:
-        for _ in range(2):
-            t = float(rng.uniform(0.0, 10.0))
-            x = rng.normal(0.0, 0.5, sys.nstates)
-            u = rng.normal(0.0, 0.5, n_in)
-            y0 = np.asarray(sys.outfcn(t, x, u, params), dtype=float).ravel()
-            if not np.isfinite(y0).all():
-                return np.ones(n_in, dtype=bool)
-            for j in range(n_in):
-                v = u.copy()
-                v[j] += 0.25 * (1.0 + abs(v[j]))
-                y1 = np.asarray(sys.outfcn(t, x, v, params), dtype=float).ravel()
-                if not np.isfinite(y1).all():
-                    return np.ones(n_in, dtype=bool)
-                depends[j] |= bool(np.any(y1 != y0))
-    except Exception:  # noqa: BLE001 - any failure: assume the worst (feedthrough)
-        return np.ones(n_in, dtype=bool)
-    return depends
+    return np.ones(n_in, dtype=bool)
 
 
 def _gather(rows: np.ndarray, external: np.ndarray):
@@ -144,38 +132,39 @@ class KernelPieces:
     with states.  A gather reads the list of the signals followed by the loop's external
     inputs.  The values may be floats (one state), rows of samples of one run, or the
     traced rows of :mod:`bbtool.sim.inplace` (a batch): the kernels are plain arithmetic.
+
+    ``signals(t, xs, us)`` gives the signal list (then the inputs ``us``) for the states
+    ``xs``; ``rates(t, xs, us)`` (signals, dx/dt) as lists; ``derivatives(t, x, u)`` dx/dt
+    as an array, or None if a kernel returned the wrong number of values (the caller then
+    takes the general path).  They are closures: the evaluation of one run calls them at
+    every step.
     """
 
-    __slots__ = ("copies", "outputs", "updates", "nsignals", "nstates")
+    __slots__ = ("signals", "rates", "derivatives")
 
     def __init__(self, copies, outputs, updates, nsignals: int, nstates: int) -> None:
-        self.copies, self.outputs, self.updates = copies, outputs, updates
-        self.nsignals, self.nstates = nsignals, nstates
+        def signals(t, xs: list, us: list) -> list:
+            sig = [0.0] * nsignals + us
+            for states, where in copies:
+                sig[where] = xs[states]
+            for output, states, get, where in outputs:
+                sig[where] = output(t, xs[states], get(sig))
+            return sig
 
-    def signals(self, t, xs: list, us: list) -> list:
-        """The signal list (then the inputs ``us``) for the states ``xs``."""
-        sig = [0.0] * self.nsignals + us
-        for states, where in self.copies:
-            sig[where] = xs[states]
-        for output, states, get, where in self.outputs:
-            sig[where] = output(t, xs[states], get(sig))
-        return sig
+        def rates(t, xs: list, us: list) -> tuple[list, list]:
+            sig = signals(t, xs, us)
+            xdot = [0.0] * nstates
+            for update, states, get in updates:
+                xdot[states] = update(t, xs[states], get(sig))
+            return sig, xdot
 
-    def rates(self, t, xs: list, us: list) -> tuple[list, list]:
-        """(signals, dx/dt) as lists for the states ``xs`` and inputs ``us``."""
-        sig = self.signals(t, xs, us)
-        xdot = [0.0] * self.nstates
-        for update, states, get in self.updates:
-            xdot[states] = update(t, xs[states], get(sig))
-        return sig, xdot
+        def derivatives(t, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
+            sig, xdot = rates(t, x.tolist(), u.tolist() if u.size else [])
+            if len(sig) != nsignals + u.size or len(xdot) != nstates:
+                return None
+            return np.array(xdot)
 
-    def derivatives(self, t, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
-        """dx/dt as an array, or None if a kernel returned the wrong number of values (the
-        caller then takes the general path)."""
-        sig, xdot = self.rates(t, x.tolist(), u.tolist() if u.size else [])
-        if len(sig) != self.nsignals + u.size or len(xdot) != self.nstates:
-            return None
-        return np.array(xdot)
+        self.signals, self.rates, self.derivatives = signals, rates, derivatives
 
 
 class _Block:
@@ -306,12 +295,7 @@ class EvaluationPlan:
             if unknown:
                 raise ValueError(f"block {block.name!r} has no inputs {sorted(unknown)}")
             return np.array([label in names for label in sys.input_labels], dtype=bool)
-        if sys.ninputs == 0:
-            return np.zeros(0, dtype=bool)
-        if not block.dynamic:
-            return np.ones(sys.ninputs, dtype=bool)
-        local = {**sys.params, **self.loop.params}
-        return _probe_feedthrough(sys, local, seed=block.position)
+        return _known_feedthrough(sys, block.dynamic)
 
     # -- parameters -------------------------------------------------------------------
     def _locals(self, params: dict) -> list[dict]:
@@ -558,35 +542,20 @@ def fused(loop) -> ct.NonlinearIOSystem:
     return system
 
 
-def agrees(loop, system, t: float, x, params: dict | None = None, rtol: float = 1e-12) -> bool:
-    """Whether ``system`` gives the right-hand side and outputs of ``loop`` at (t, x)."""
-    u = np.zeros(loop.ninputs)
-    x = np.asarray(x, dtype=float)
-    values = [
-        (sys.dynamics(t, x, u, params), sys.output(t, x, u, params)) for sys in (loop, system)
-    ]
-    return all(
-        a.shape == b.shape and np.allclose(a, b, rtol=rtol, atol=rtol * (1.0 + np.abs(a).max()))
-        for a, b in zip(values[0], values[1], strict=True)
-    )
-
-
 def fast_system(loop, t0: float, x0, params: dict | None = None):
     """The fastest system equivalent to ``loop`` at the start of a simulation.
 
-    The cached :func:`fuse` of an interconnection if it agrees with the interconnection
-    at (t0, x0) (right-hand side and outputs, relative 1e-12); otherwise -- a loop that
-    cannot be fused or ordered, or whose blocks fooled the feedthrough detection --
-    ``loop`` itself.
+    The cached :func:`fuse` of an interconnection; ``loop`` itself if it is no
+    interconnection or its blocks cannot be ordered (an algebraic loop, or one that only
+    the blocks of unknown feedthrough make).  ``t0``, ``x0`` and ``params`` are not used
+    (the fused system is the loop's own blocks: there is nothing to check).
     """
     if not isinstance(loop, ct.InterconnectedSystem):
         return loop
     try:
-        system = fused(loop)
-        ok = agrees(loop, system, float(t0), x0, params)
-    except Exception:  # noqa: BLE001 - any trouble: the interconnection is the reference
+        return fused(loop)
+    except AlgebraicLoopError:
         return loop
-    return system if ok else loop
 
 
 def simulate_fused(
