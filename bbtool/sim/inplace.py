@@ -28,7 +28,6 @@ restated, so there is nothing to check at run time (``InPlaceRHS.source`` shows 
 
 from __future__ import annotations
 
-import math
 import operator
 
 import numpy as np
@@ -202,6 +201,7 @@ def _ufunc_name(ufunc) -> str:
     return "clip" if ufunc is np.clip else ufunc.__name__
 
 
+
 def _generate(tape: _Tape, xs, us, xdot):
     """The source of ``rhs(t, Y, U, out, work)`` and the number of scratch rows it needs."""
     ops = _needed(tape, xdot)
@@ -226,11 +226,14 @@ def _generate(tape: _Tape, xs, us, xdot):
     count = 0
     produced = set(out_of)
 
-    def ref(v):
-        return v if isinstance(v, str) else names[v.name]
+    def ref(v, kind="scalar"):
+        if not isinstance(v, str):
+            return names[v.name]
+        # a ufunc takes a number faster as a 0-d array than as a Python float
+        return f"{v}_array" if kind == "row" and not np.ndim(tape.constants[v]) else v
 
     for i, (kind, ufunc, result, operands) in enumerate(ops):
-        args = [ref(v) for v in operands]
+        args = [ref(v, kind) for v in operands]
         if kind == "scalar":
             names[result.name] = f"s_{result.name}"
             if ufunc is np.negative:
@@ -252,7 +255,7 @@ def _generate(tape: _Tape, xs, us, xdot):
         names[result.name] = target
         if last_use.get(result.name) is None and result.name not in out_of:
             free.append(target)  # never read (a kernel's unused value)
-        lines.append(f"np.{_ufunc_name(ufunc)}({', '.join(args)}, out={target})")
+        lines.append(f"{_ufunc_name(ufunc)}({', '.join(args)}, {target})")
     for i, v in enumerate(xdot):
         target = f"out{i}"
         if isinstance(v, _Traced) and names.get(v.name) == target:
@@ -280,7 +283,10 @@ class InPlaceRHS:
     def __init__(self, tape: _Tape, xs, us, xdot, width: int) -> None:
         self.nstates, self.ninputs = len(xs), len(us)
         self.source, self._rows = _generate(tape, xs, us, xdot)
-        self._namespace = {"np": np, "math": math, **tape.constants}
+        self._namespace = {"np": np, **tape.constants}
+        self._namespace.update({_ufunc_name(op[1]): op[1] for op in tape.ops})  # by name
+        self._namespace.update({f"{name}_array": np.asarray(value)
+                                for name, value in tape.constants.items() if not np.ndim(value)})
         self._namespace.update({name: table for name, table, _ in tape.tables})
         self._member_constants = [k for k, v in tape.constants.items() if np.ndim(v)]
         exec(compile(self.source, "<bbtool.sim.inplace>", "exec"), self._namespace)  # noqa: S102
