@@ -45,11 +45,12 @@ _PYTHON = {np.add: operator.add, np.subtract: operator.sub, np.multiply: operato
 class _Traced:
     """A value of the trace: a row of the batch (``row``) or a float known at call time."""
 
-    __slots__ = ("tape", "name", "row")
+    __slots__ = ("tape", "name", "row", "lazy")
     __array_priority__ = 1000
 
-    def __init__(self, tape: _Tape, name: str, row: bool) -> None:
+    def __init__(self, tape: _Tape, name: str, row: bool, lazy=None) -> None:
         self.tape, self.name, self.row = tape, name, row
+        self.lazy = lazy  # (sign, base row, offset): a row sign * base + offset not yet formed
 
     def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
         if method != "__call__" or kwargs:
@@ -109,6 +110,7 @@ class _Tape:
         self.tables: list = []  # (name, table, values)
         self.ops: list = []  # (kind, ufunc, result, operands); kind "row" or "scalar"
         self._sines: dict[str, tuple] = {}
+        self._formed: dict[str, _Traced] = {}
 
     def _new(self, row: bool) -> _Traced:
         self.names += 1
@@ -136,11 +138,91 @@ class _Tape:
         return values
 
     def apply(self, ufunc, inputs):
-        if not all(isinstance(v, _Traced) for v in inputs):
-            if not any(isinstance(v, _Traced) for v in inputs):
-                return NotImplemented
+        if not any(isinstance(v, _Traced) for v in inputs):
+            return NotImplemented
         if ufunc in (np.sin, np.cos) and inputs[0].row:
-            return self._sine(inputs[0])[ufunc is np.cos]
+            return self._sine(self.formed(inputs[0]))[ufunc is np.cos]
+        affine = self._affine(ufunc, inputs)
+        if affine is not None:
+            return affine
+        return self._record(ufunc, [self.formed(v) for v in inputs])
+
+    # -- affine forms: a row's scalar offset and sign wait until the row is needed -------
+    def _affine(self, ufunc, inputs):
+        """``ufunc`` of rows kept as sign * base + offset (offsets and signs are floats, known
+        at call time: a sum of rows, a row times or over a float, minus a float), or None."""
+        if any(isinstance(v, np.ndarray) and v.ndim for v in inputs):
+            return None  # a row of the members: formed as it is
+        rows = [isinstance(v, _Traced) and v.row for v in inputs]
+        if ufunc in (np.add, np.subtract):
+            return self._sum(inputs[0], inputs[1], 1 if ufunc is np.add else -1)
+        if ufunc is np.negative:
+            sign, base, offset = self._form(inputs[0])
+            return self._lazy(-sign, base, self._negated(offset))
+        if ufunc is np.multiply and rows.count(True) == 1:
+            row, k = inputs if rows[0] else inputs[::-1]
+            sign, base, offset = self._form(row)
+            scaled = self._record(np.multiply, [base, k if sign == 1 else self._negated(k)])
+            return self._lazy(1, scaled, self._scalar(np.multiply, k, offset))
+        if ufunc is np.true_divide and rows == [True, False]:
+            sign, base, offset = self._form(inputs[0])
+            quotient = self._record(np.true_divide, [base, inputs[1]])
+            return self._lazy(sign, quotient, self._scalar(np.true_divide, offset, inputs[1]))
+        return None
+
+    def _sum(self, a, b, sign_b: int):
+        """a + sign_b * b, at least one of them a row."""
+        sa, ra, oa = self._form(a)
+        sb, rb, ob = self._form(b)
+        sb *= sign_b
+        offset = self._scalar(np.add, oa, ob if sign_b == 1 else self._negated(ob))
+        if ra is None or rb is None:
+            return self._lazy(sa, ra, offset) if rb is None else self._lazy(sb, rb, offset)
+        if sa == sb:
+            return self._lazy(sa, self._record(np.add, [ra, rb]), offset)
+        plus, minus = (ra, rb) if sa == 1 else (rb, ra)
+        return self._lazy(1, self._record(np.subtract, [plus, minus]), offset)
+
+    def _form(self, value):
+        """(sign, base row or None, offset or None) of a value."""
+        if isinstance(value, _Traced) and value.row:
+            return value.lazy or (1, value, None)
+        return 0, None, value
+
+    def _lazy(self, sign: int, base, offset):
+        if sign == 1 and offset is None:
+            return base
+        return _Traced(self, self._new(True).name, True, (sign, base, offset))
+
+    def formed(self, value):
+        """A row with its sign and offset applied (recorded once), or ``value`` itself."""
+        if not isinstance(value, _Traced) or value.lazy is None:
+            return value
+        if value.name not in self._formed:
+            sign, base, offset = value.lazy
+            if offset is None:
+                formed = self._record(np.negative, [base])
+            elif sign == 1:
+                formed = self._record(np.add, [base, offset])
+            else:
+                formed = self._record(np.subtract, [offset, base])
+            self._formed[value.name] = formed
+        return self._formed[value.name]
+
+    def _scalar(self, ufunc, x, y):
+        """x ufunc y of floats known at call time (None: no offset, for the sums)."""
+        if x is None or y is None:
+            return (y if x is None else x) if ufunc is np.add else None
+        if isinstance(x, _Traced) or isinstance(y, _Traced):
+            return self._record(ufunc, [x, y])
+        return _PYTHON[ufunc](float(x), float(y))
+
+    def _negated(self, x):
+        if x is None or not isinstance(x, _Traced):
+            return None if x is None else -float(x)
+        return self._record(np.negative, [x])
+
+    def _record(self, ufunc, inputs):
         operands = [self.operand(v) for v in inputs]
         row = any(isinstance(v, _Traced) and v.row for v in operands) or any(
             isinstance(v, str) and np.ndim(self.constants[v]) for v in operands
@@ -153,7 +235,8 @@ class _Tape:
 
     def clip(self, value, low, high):
         result = self._new(True)
-        self.ops.append(("row", np.clip, result, [value, self.operand(low), self.operand(high)]))
+        operands = [self.formed(value), self.operand(low), self.operand(high)]
+        self.ops.append(("row", np.clip, result, operands))
         return result
 
     def _sine(self, theta: _Traced) -> tuple[_Traced, _Traced]:
@@ -183,7 +266,8 @@ def _trace(plan, params: dict):
         return None
     if len(xdot) != plan.nstates:
         return None
-    return tape, xs, us, [v if isinstance(v, _Traced) else tape.operand(v) for v in xdot]
+    return tape, xs, us, [tape.formed(v) if isinstance(v, _Traced) else tape.operand(v)
+                          for v in xdot]  # fmt: skip
 
 
 def _needed(tape: _Tape, results) -> list:
