@@ -159,7 +159,11 @@ class KernelPieces:
             return sig, xdot
 
         def derivatives(t, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
-            sig, xdot = rates(t, x.tolist(), u.tolist() if u.size else [])
+            xs = x.tolist()
+            sig = signals(t, xs, u.tolist() if u.size else [])
+            xdot = [0.0] * nstates  # rates(), without a call more: once per solver stage
+            for update, states, get in updates:
+                xdot[states] = update(t, xs[states], get(sig))
             if len(sig) != nsignals + u.size or len(xdot) != nstates:
                 return None
             return np.array(xdot)
