@@ -13,6 +13,9 @@
 * :mod:`~bbtool.design.integral` -- integral action (the augmented five-state system);
 * :mod:`~bbtool.design.rig_observer` -- the observer of a real rig: angle measurement,
   a disturbance state.
+* :mod:`~bbtool.design.loop` -- what a closed loop is built from
+  (:class:`~bbtool.design.loop.LoopDesign`) and the equations of its blocks (the law, the
+  observer, the integrator, the rig's sensor and actuator), each written once.
 
 A design reads the nominal (:mod:`bbtool.paper`) and returns tables; it builds no
 python-control system.

@@ -3,7 +3,9 @@
 The workflow of the paper, in the order of its sections:
 
 1. :mod:`~bbtool.paper.model` -- the Euler-Lagrange plant, eq. (1)-(2), and
-   :func:`~bbtool.paper.model.plant_system` (a ``control.NonlinearIOSystem``);
+   :func:`~bbtool.paper.model.plant_system` (a ``control.NonlinearIOSystem``, a
+   :class:`~bbtool.paper.systems.KernelSystem`: the python-control classes of bbtool,
+   :mod:`~bbtool.paper.systems`, carry their data as declared fields);
 2. :mod:`~bbtool.paper.references` -- what the ball should do: the rest-to-rest move of
    eq. (5), waypoints, harmonic and sampled references (sec. 5), and
    :mod:`~bbtool.paper.min_time` -- moves that are shortest, or best, under limits;

@@ -2,6 +2,8 @@
 
 * :mod:`bbtool.sim.fused` -- the fused evaluator: a ``control.interconnect`` loop
   evaluated in one pass, as one ``control.nlsys``.
+* :mod:`bbtool.sim.inplace` -- the same loop on a batch of members, in place: code
+  generated from its blocks' kernels (nothing restated, nothing checked at run time).
 * :mod:`bbtool.sim.batch` -- many closed loops integrated at once (Dormand-Prince 5(4)):
   :mod:`bbtool.sim.dopri` (the step, error norm, dense output), :mod:`bbtool.sim.grid`
   (the common verified step grid), :mod:`bbtool.sim.members` (each member's own steps).
