@@ -154,6 +154,8 @@ class _Tape:
         if any(isinstance(v, np.ndarray) and v.ndim for v in inputs):
             return None  # a row of the members: formed as it is
         rows = [isinstance(v, _Traced) and v.row for v in inputs]
+        if not any(rows):
+            return None  # floats known at call time: a scalar operation
         if ufunc in (np.add, np.subtract):
             return self._sum(inputs[0], inputs[1], 1 if ufunc is np.add else -1)
         if ufunc is np.negative:
