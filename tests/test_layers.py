@@ -25,17 +25,12 @@ ORDER = {name: rank for rank, (name, _title) in enumerate(bbtool.LAYERS)}
 #: test fails when one of them disappears, so that the list stays the list of what is left.
 KNOWN_UPWARD: dict[tuple[str, str], str] = {
     ("bbtool.loops.sampled", "bbtool.studies.scenarios"): "the sampled run takes a Scenario",
-    ("bbtool.sim.batch", "bbtool.loops.diagram"): "the engines read the loop's IO systems",
-    ("bbtool.sim.fixed_step", "bbtool.loops.diagram"): "the engines read the loop's IO systems",
     ("bbtool.sim.maneuver_batch", "bbtool.loops.diagram"): "it builds the loops it stacks",
     ("bbtool.sim.response", "bbtool.plots.closed_loop"): "LoopResponse.plot draws itself",
-    ("bbtool.sim.rig_rhs", "bbtool.loops.rig"): "the rig's equations restated for speed",
 }
 
 #: Circles that remain (sets of modules), each with the reason.
 KNOWN_CIRCLES: dict[frozenset[str], str] = {
-    frozenset({"bbtool.loops.diagram", "bbtool.loops.rig", "bbtool.sim.fixed_step",
-               "bbtool.sim.rig_rhs"}): "the engines import the loops back",
 }
 
 

@@ -49,7 +49,6 @@ __all__ = [
     "exogenous_inputs",
     "sensor_block",
     "actuator_block",
-    "RigDesign",
     "rig_loop",
     "saturated_fraction",
     "simulate_rig_run",
@@ -285,51 +284,46 @@ def exogenous_inputs(rig: Rig, t_end: float, index: int = 0) -> tuple[np.ndarray
 
 
 def sensor_block(name: str = "sensor"):
-    """The measured ball position r_measured = r + r_noise [m], a static IO system."""
-    import control as ct
+    """The measured ball position r_measured = r + r_noise [m], a static IO system
+    (:func:`bbtool.design.loop.measured_position`)."""
+    from ..design.loop import measured_position
+    from ..paper.systems import KernelSystem
+
+    def measured(t, x, u):
+        return (measured_position(u[0], u[1]),)
 
     def outfcn(t, x, u, params):
-        return u[0:1] + u[1:2]
+        return np.array(measured(t, x, u))
 
-    return ct.nlsys(
-        None, outfcn, inputs=["r", "r_noise"], outputs=["r_measured"], name=name
-    )
+    return KernelSystem(
+        None, outfcn, kernel=lambda params, tables: (measured, None), feedthrough=True,
+        inputs=["r", "r_noise"], outputs=["r_measured"], name=name,
+    )  # fmt: skip
 
 
 def actuator_block(tau_max: float | None, name: str = "actuator"):
-    """The actuator: tau_sat = clip(tau, -tau_max, tau_max), tau_applied = tau_sat + tau_dist.
+    """The actuator: tau_sat = clip(tau, -tau_max, tau_max), tau_applied = tau_sat + tau_dist
+    (:func:`bbtool.design.loop.saturated_torque`, :func:`~bbtool.design.loop.applied_torque`).
 
     Inputs ``tau`` (the controller's command) and ``tau_dist`` [N m]; outputs ``tau_sat``
     (what the controller knows it applied) and ``tau_applied`` (the torque on the beam).
     """
-    import control as ct
+    from ..design.loop import applied_torque, saturated_torque
+    from ..paper.systems import KernelSystem
 
-    limit = math.inf if tau_max is None else float(tau_max)
+    limit = None if tau_max is None else float(tau_max)
+
+    def torques(t, x, u):
+        tau_sat = saturated_torque(u[0], limit)
+        return (tau_sat, applied_torque(tau_sat, u[1]))
 
     def outfcn(t, x, u, params):
-        tau_sat = np.clip(u[0], -limit, limit)
-        return np.stack([tau_sat, tau_sat + u[1]])
+        return np.stack(torques(t, x, u))
 
-    return ct.nlsys(
-        None,
-        outfcn,
-        inputs=["tau", "tau_dist"],
-        outputs=["tau_sat", "tau_applied"],
-        name=name,
-    )
-
-
-@dataclass(frozen=True)
-class RigDesign:
-    """What a rig loop is built from: kept on the loop as ``loop.rig_design`` so that batch
-    integrators can evaluate it in place (:class:`bbtool.sim.rig_rhs.RigRHS`)."""
-
-    nominal: object
-    rig: Rig
-    controller: str
-    feedback: object
-    observer: object = None
-    integral: object = None
+    return KernelSystem(
+        None, outfcn, kernel=lambda params, tables: (torques, None), feedthrough=True,
+        inputs=["tau", "tau_dist"], outputs=["tau_sat", "tau_applied"], name=name,
+    )  # fmt: skip
 
 
 def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integral=None):
@@ -340,8 +334,9 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
     observer takes ``tau_sat`` and the plant ``tau_applied``.  Inputs
     :data:`EXOGENOUS_INPUTS`; outputs those of the ideal loop, then :data:`RIG_OUTPUTS`.
     ``integral`` (a :class:`bbtool.design.integral.IntegralFeedback`) replaces the controller by
-    the one with integral action; its state z comes last.  The loop keeps its pieces as
-    ``loop.rig_design`` (:class:`RigDesign`) for the in-place batch right-hand side.
+    the one with integral action; its state z comes last.  Returns a
+    :class:`bbtool.paper.systems.ClosedLoop` whose ``design``
+    (:class:`bbtool.design.loop.LoopDesign`) the batch right-hand side evaluates.
     """
     from ..base.validate import instance_of
     from ..paper.planning import NominalTrajectory
@@ -350,7 +345,9 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
     instance_of(rig, "rig", Rig, "a bbtool Rig")
     import control as ct
 
+    from ..design.loop import LoopDesign
     from ..paper.model import plant_system
+    from ..paper.systems import ClosedLoop
     from .blocks import HAT_SIGNALS, observer_block, planner_system, state_feedback_block
     from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
 
@@ -388,9 +385,9 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
         ignore_outputs=unused,
         name=f"{controller}_feedback_rig",
     )
-    loop.rig_design = RigDesign(nominal, rig, controller, feedback, observer, integral)
-    loop.beam_length = rig.plant(nominal.plant).beam_length  # the divergence criterion's
-    return loop
+    design = LoopDesign(nominal, rig, controller, feedback, observer, integral)
+    beam_length = rig.plant(nominal.plant).beam_length  # the divergence criterion's
+    return ClosedLoop(loop, design=design, beam_length=beam_length)
 
 
 def saturated_fraction(tau, tau_max: float | None) -> float | None:

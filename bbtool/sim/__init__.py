@@ -21,8 +21,9 @@ own nominal and gains) into one such batch, for the maneuver atlas.
 
 Runs with sampled inputs (noise, disturbances, a real rig, sampled-data control).
 :func:`bbtool.sim.fixed_step.simulate_on_grid` takes one classical RK4 step per input
-interval, for a batch of members each with its own inputs and plant; the rig's
-right-hand side is evaluated in place on the batch (:mod:`bbtool.sim.rig_rhs`).
+interval, for a batch of members each with its own inputs and plant.  On a batch, a
+loop's right-hand side is evaluated in place by code generated from its blocks' own
+equations (:mod:`bbtool.sim.inplace`: nothing restated, nothing checked at run time).
 
 Every engine stops a run by the one criterion of :mod:`bbtool.sim.divergence`: the ball
 left the beam, the beam reached vertical, or the state is not finite.

@@ -17,29 +17,28 @@ broadcast over a trailing axis (bbtool's blocks do; :mod:`bbtool.sim.batch` chec
 
 Direct feedthrough: a block without states always has it; a ``StateSpace`` block has
 it on the inputs with a nonzero column of D; a block with states and no output
-function has none; for other blocks with states it is found by probing the output
-function (perturbing one input at a time at two pseudo-random points).  A probe that
-fails or gives non-finite values counts as feedthrough on every input (the safe side).
-Pass ``feedthrough={block_name: inputs}`` to state it instead.  A probe can miss a
-dependence that shows only outside the probed range, so :func:`fast_system` (what
-:func:`bbtool.loops.diagram.simulate` uses) compares the fused system with the interconnection
-at the initial point and falls back to the interconnection if they differ.
+function has none; a :class:`bbtool.paper.systems.KernelSystem` (every block of bbtool)
+declares it; any other block with states counts as feedthrough on every input (the safe
+side: it can only make an order impossible, never wrong).  Pass
+``feedthrough={block_name: inputs}`` to state it instead.  :func:`fast_system` (what
+:func:`bbtool.loops.diagram.simulate` uses) falls back to the interconnection when the
+blocks cannot be ordered.
 
-Kernels.  A block may carry its equations on plain floats as ``block.kernel``: a function
-of the block's parameters (the dict its ``outfcn``/``updfcn`` receive) returning
-``(output, update)``, each a function ``f(t, x, u)`` of the time and sequences of the
-block's states and inputs that returns a sequence of its outputs or state derivatives
-(``output`` None: the outputs are the first states; ``update`` None: no states), bit for
-bit what ``outfcn``/``updfcn`` return; or None where it has no kernel for those
-parameters.  ``output`` also takes an array of times (N,) with rows of shape (N,) (the
-samples of one run) and then gives rows.  bbtool's blocks have kernels
-(:mod:`bbtool.loops.blocks`, :func:`bbtool.paper.model.plant_system`,
-:func:`bbtool.paper.planning.planner_system`); when every block of a loop has one, the plan
-evaluates the kernels on Python lists instead of the blocks' numpy functions: no small
-arrays, slices or ``tolist`` per block, the parameters resolved once per run.
+Kernels.  A :class:`bbtool.paper.systems.KernelSystem` carries its equations as
+``block.kernel``: a function of the block's parameters (the dict its
+``outfcn``/``updfcn`` receive) and its tables returning ``(output, update)``, each a
+function ``f(t, x, u)`` of the time and sequences of the block's states and inputs that
+returns a sequence of its outputs or state derivatives (``output`` None: the outputs are
+the first states; ``update`` None: no states), bit for bit what ``outfcn``/``updfcn``
+return; or None where it has no kernel for those parameters.  ``output`` also takes an
+array of times (N,) with rows of shape (N,) (the samples of one run) and then gives rows.
+When every block of a loop has one, the plan evaluates the kernels on Python lists
+(:class:`KernelPieces`) instead of the blocks' numpy functions: no small arrays, slices
+or ``tolist`` per block, the parameters resolved once per run; and the batch
+right-hand side of :mod:`bbtool.sim.inplace` is generated from the same kernels.
 
 Outputs.  ``control.input_output_response`` evaluates the outputs after integrating, one
-sample at a time.  :func:`input_output_response` (what :func:`bbtool.loops.diagram.simulate`
+sample at a time.  :func:`simulate_fused` (what :func:`bbtool.loops.diagram.simulate`
 calls) integrates the loop's states with ``control.input_output_response`` and then
 evaluates the outputs at all samples at once (:meth:`EvaluationPlan.sample_outputs`), with
 the same values.
@@ -59,15 +58,16 @@ import control as ct
 import numpy as np
 
 from ..base.errors import BBToolError
+from ..paper.systems import KernelSystem
 
 __all__ = [
     "AlgebraicLoopError",
     "EvaluationPlan",
+    "FusedSystem",
     "fuse",
     "fused",
-    "agrees",
     "fast_system",
-    "input_output_response",
+    "simulate_fused",
 ]
 
 
@@ -75,33 +75,23 @@ class AlgebraicLoopError(BBToolError):
     """The blocks cannot be ordered: their direct feedthrough forms a cycle."""
 
 
-def _probe_feedthrough(sys, params: dict, seed: int) -> np.ndarray:
-    """Which inputs of a block with states reach its outputs directly (bool per input)."""
+def _known_feedthrough(sys, dynamic: bool) -> np.ndarray:
+    """Which inputs of a block reach its outputs directly (bool per input), as far as its
+    kind says: all for a static block, none without an output function, the nonzero
+    columns of D for a ``StateSpace``, as declared by a
+    :class:`bbtool.paper.systems.KernelSystem`; all for any other block (the safe side)."""
     n_in = sys.ninputs
-    if sys.outfcn is None:
+    if n_in == 0 or (dynamic and sys.outfcn is None):
         return np.zeros(n_in, dtype=bool)
+    if not dynamic:
+        return np.ones(n_in, dtype=bool)
+    if isinstance(sys, KernelSystem) and sys.feedthrough is not None:
+        if isinstance(sys.feedthrough, bool):
+            return np.full(n_in, sys.feedthrough)
+        return np.array([label in sys.feedthrough for label in sys.input_labels])
     if isinstance(sys, ct.StateSpace) and not isinstance(sys, ct.InterconnectedSystem):
         return np.any(np.asarray(sys.D) != 0, axis=0)
-    rng = np.random.default_rng(seed)
-    depends = np.zeros(n_in, dtype=bool)
-    try:
-        for _ in range(2):
-            t = float(rng.uniform(0.0, 10.0))
-            x = rng.normal(0.0, 0.5, sys.nstates)
-            u = rng.normal(0.0, 0.5, n_in)
-            y0 = np.asarray(sys.outfcn(t, x, u, params), dtype=float).ravel()
-            if not np.isfinite(y0).all():
-                return np.ones(n_in, dtype=bool)
-            for j in range(n_in):
-                v = u.copy()
-                v[j] += 0.25 * (1.0 + abs(v[j]))
-                y1 = np.asarray(sys.outfcn(t, x, v, params), dtype=float).ravel()
-                if not np.isfinite(y1).all():
-                    return np.ones(n_in, dtype=bool)
-                depends[j] |= bool(np.any(y1 != y0))
-    except Exception:  # noqa: BLE001 - any failure: assume the worst (feedthrough)
-        return np.ones(n_in, dtype=bool)
-    return depends
+    return np.ones(n_in, dtype=bool)
 
 
 def _gather(rows: np.ndarray, external: np.ndarray):
@@ -133,36 +123,52 @@ def _list_getter(gather):
     return operator.itemgetter(*(int(i) for i in gather))
 
 
-def _kernel_functions(copies, outputs, updates, nsignals: int, nstates: int):
-    """The evaluation by kernels as two functions, ``signals(t, xs)`` and ``derivatives(t, x)``.
+class KernelPieces:
+    """The evaluation of a loop by its blocks' kernels, on lists of values.
 
     ``copies``: (states, signals) of the blocks whose outputs are their first states (they
     need no inputs, so they come first); ``outputs``: (kernel, states, gather, signals) of
     the other blocks in evaluation order; ``updates``: (kernel, states, gather) of the blocks
-    with states.  ``signals`` gives the signal list (floats, or rows for the samples of a
-    run); ``derivatives`` dx/dt as an array, or None if a kernel returned the wrong number
-    of values (the caller then takes the general path).
+    with states.  A gather reads the list of the signals followed by the loop's external
+    inputs.  The values may be floats (one state), rows of samples of one run, or the
+    traced rows of :mod:`bbtool.sim.inplace` (a batch): the kernels are plain arithmetic.
+
+    ``signals(t, xs, us)`` gives the signal list (then the inputs ``us``) for the states
+    ``xs``; ``rates(t, xs, us)`` (signals, dx/dt) as lists; ``derivatives(t, x, u)`` dx/dt
+    as an array, or None if a kernel returned the wrong number of values (the caller then
+    takes the general path).  They are closures: the evaluation of one run calls them at
+    every step.
     """
 
-    def signals(t, xs: list) -> list:
-        sig = [0.0] * nsignals
-        for states, where in copies:
-            sig[where] = xs[states]
-        for output, states, get, where in outputs:
-            sig[where] = output(t, xs[states], get(sig))
-        return sig
+    __slots__ = ("signals", "rates", "derivatives")
 
-    def derivatives(t, x: np.ndarray) -> np.ndarray | None:
-        xs = x.tolist()
-        sig = signals(t, xs)
-        xdot = [0.0] * nstates
-        for update, states, get in updates:
-            xdot[states] = update(t, xs[states], get(sig))
-        if len(sig) != nsignals or len(xdot) != nstates:
-            return None
-        return np.array(xdot)
+    def __init__(self, copies, outputs, updates, nsignals: int, nstates: int) -> None:
+        def signals(t, xs: list, us: list) -> list:
+            sig = [0.0] * nsignals + us
+            for states, where in copies:
+                sig[where] = xs[states]
+            for output, states, get, where in outputs:
+                sig[where] = output(t, xs[states], get(sig))
+            return sig
 
-    return signals, derivatives
+        def rates(t, xs: list, us: list) -> tuple[list, list]:
+            sig = signals(t, xs, us)
+            xdot = [0.0] * nstates
+            for update, states, get in updates:
+                xdot[states] = update(t, xs[states], get(sig))
+            return sig, xdot
+
+        def derivatives(t, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
+            xs = x.tolist()
+            sig = signals(t, xs, u.tolist() if u.size else [])
+            xdot = [0.0] * nstates  # rates(), without a call more: once per solver stage
+            for update, states, get in updates:
+                xdot[states] = update(t, xs[states], get(sig))
+            if len(sig) != nsignals + u.size or len(xdot) != nstates:
+                return None
+            return np.array(xdot)
+
+        self.signals, self.rates, self.derivatives = signals, rates, derivatives
 
 
 class _Block:
@@ -178,6 +184,7 @@ class _Block:
         "rows",
         "external",
         "gather",
+        "kernel_gather",
         "dynamic",
         "outfcn",
         "updfcn",
@@ -196,6 +203,9 @@ class _Block:
         self.rows = loop.connect_map[self.inputs]
         self.external = loop.input_map[self.inputs]
         self.gather = _gather(self.rows, self.external)
+        # the kernels read the list of the signals followed by the external inputs
+        both = np.hstack([self.rows, self.external])
+        self.kernel_gather = _gather(both, np.zeros((both.shape[0], 1)))
         self.dynamic = sys.nstates > 0
         self.outfcn = sys.outfcn
         self.updfcn = sys.updfcn
@@ -272,7 +282,7 @@ class EvaluationPlan:
         )
         # The kernels (see the module docstring), bound to the parameters of a run.
         self._kernel_ready = all(
-            b.gather is not None and getattr(b.sys, "kernel", None) is not None for b in order
+            b.kernel_gather is not None and isinstance(b.sys, KernelSystem) for b in order
         )
         self._output_get = None if out_gather is None else _list_getter(out_gather)
         self._bound_params: dict | None = None
@@ -289,12 +299,7 @@ class EvaluationPlan:
             if unknown:
                 raise ValueError(f"block {block.name!r} has no inputs {sorted(unknown)}")
             return np.array([label in names for label in sys.input_labels], dtype=bool)
-        if sys.ninputs == 0:
-            return np.zeros(0, dtype=bool)
-        if not block.dynamic:
-            return np.ones(sys.ninputs, dtype=bool)
-        local = {**sys.params, **self.loop.params}
-        return _probe_feedthrough(sys, local, seed=block.position)
+        return _known_feedthrough(sys, block.dynamic)
 
     # -- parameters -------------------------------------------------------------------
     def _locals(self, params: dict) -> list[dict]:
@@ -304,32 +309,37 @@ class EvaluationPlan:
             self._params_seen = params
         return self._local
 
-    def _bind(self, params: dict):
-        """The blocks' kernels for ``params``, or None (some block has no kernel for these
-        parameters): ``(signals, derivatives)`` of :func:`_kernel_functions`."""
+    def kernel_pieces(self, params: dict, tables=None) -> KernelPieces | None:
+        """The blocks' kernels for ``params`` (:class:`KernelPieces`), or None: some block has
+        no kernel (for these parameters).  ``tables(block)`` gives the tables a block's
+        kernel reads (default: its own, ``block.tables``)."""
+        if not self._kernel_ready:
+            return None
+        local = self._locals(params)
+        copies, outputs, updates = [], [], []
+        for k, b in enumerate(self.order):
+            pair = b.sys.kernel(local[k], b.sys.tables if tables is None else tables(b.sys))
+            if pair is None or (b.dynamic and pair[1] is None):
+                return None
+            output, update = pair
+            get = _list_getter(b.kernel_gather)
+            if output is None:
+                first = b.states.start
+                copies.append((slice(first, first + b.sys.noutputs), b.outputs))
+            else:
+                outputs.append((output, b.states, get, b.outputs))
+            if b.dynamic:
+                updates.append((update, b.states, get))
+        return KernelPieces(
+            tuple(copies), tuple(outputs), tuple(updates), self.nsignals, self.nstates
+        )
+
+    def _bind(self, params: dict) -> KernelPieces | None:
+        """:meth:`kernel_pieces` for the floats of one run (None for per-member parameters)."""
         if params is self._bound_params:
             return self._bound
-        bound = None
-        if self._kernel_ready:
-            local = self._locals(params)
-            copies, outputs, updates = [], [], []
-            for k, b in enumerate(self.order):
-                pair = b.sys.kernel(local[k])
-                if pair is None or (b.dynamic and pair[1] is None):
-                    break
-                output, update = pair
-                get = _list_getter(b.gather)
-                if output is None:
-                    first = b.states.start
-                    copies.append((slice(first, first + b.sys.noutputs), b.outputs))
-                else:
-                    outputs.append((output, b.states, get, b.outputs))
-                if b.dynamic:
-                    updates.append((update, b.states, get))
-            else:
-                bound = _kernel_functions(
-                    tuple(copies), tuple(outputs), tuple(updates), self.nsignals, self.nstates
-                )
+        per_member = any(isinstance(v, np.ndarray) and v.ndim for v in params.values())
+        bound = None if per_member else self.kernel_pieces(params)
         self._bound_params, self._bound = params, bound
         return bound
 
@@ -377,7 +387,7 @@ class EvaluationPlan:
         if x.ndim == 1 and self._kernel_ready:
             bound = self._bound if params is self._bound_params else self._bind(params)
             if bound is not None:
-                xdot = bound[1](t, x)
+                xdot = bound.derivatives(t, x, u)
                 if xdot is not None:  # else a kernel misbehaved: the general path decides
                     return xdot
         if self._steps is not None and x.ndim == 1:
@@ -413,8 +423,8 @@ class EvaluationPlan:
         if x.ndim == 1 and self._kernel_ready and self._output_get is not None:
             bound = self._bound if params is self._bound_params else self._bind(params)
             if bound is not None:
-                sig = bound[0](t, x.tolist())
-                if len(sig) == self.nsignals:  # else a kernel misbehaved: the general path
+                sig = bound.signals(t, x.tolist(), u.tolist() if self.ninputs else [])
+                if len(sig) == self.nsignals + self.ninputs:  # else a kernel misbehaved
                     return np.array(self._output_get(sig), dtype=float)
         g = self._output_gather
         if self._steps is not None and g is not None and x.ndim == 1:
@@ -442,9 +452,9 @@ class EvaluationPlan:
         x = np.asarray(x, dtype=float).reshape(self.nstates, t.size)
         u = np.asarray(u, dtype=float).reshape(self.ninputs, t.size)
         bound = self._bind(params) if self._output_get is not None else None
-        sig = None if bound is None else bound[0](t, list(x))
+        sig = None if bound is None else bound.signals(t, list(x), list(u))
         y = np.empty((self.loop.noutputs, t.size))
-        if sig is None or len(sig) != self.nsignals:  # one sample at a time
+        if sig is None or len(sig) != self.nsignals + self.ninputs:  # one sample at a time
             for n in range(t.size):
                 y[:, n] = self.output(t[n], x[:, n], u[:, n], params)
             return y
@@ -469,7 +479,38 @@ class EvaluationPlan:
         return self._states_only
 
 
-def fuse(loop, *, feedthrough=None, name: str | None = None) -> ct.NonlinearIOSystem:
+class FusedSystem(ct.NonlinearIOSystem):
+    """The ``control.NonlinearIOSystem`` of an :class:`EvaluationPlan`: its right-hand side
+    and outputs are the plan's; same signals, states and ``params`` as the plan's loop.
+
+    Attributes
+    ----------
+    plan : EvaluationPlan
+        How the loop's blocks are evaluated (``plan.order_names``: in which order).
+    beam_length : float or None
+        The loop's beam half-length [m] (of a :class:`bbtool.paper.systems.ClosedLoop`),
+        else None.
+    """
+
+    plan: EvaluationPlan
+    beam_length: float | None
+
+    def __init__(self, plan: EvaluationPlan, *, name: str) -> None:
+        loop = plan.loop
+        super().__init__(
+            plan.rhs,
+            plan.output,
+            inputs=list(loop.input_labels),
+            outputs=list(loop.output_labels),
+            states=list(loop.state_labels),
+            params=dict(loop.params),
+            name=name,
+        )
+        self.plan = plan
+        self.beam_length = getattr(loop, "beam_length", None)
+
+
+def fuse(loop, *, feedthrough=None, name: str | None = None) -> FusedSystem:
     """One ``control.NonlinearIOSystem`` equivalent to an interconnection, evaluated in one pass.
 
     Parameters
@@ -484,26 +525,14 @@ def fuse(loop, *, feedthrough=None, name: str | None = None) -> ct.NonlinearIOSy
 
     Returns
     -------
-    control.NonlinearIOSystem
-        Same state, input and output names and the same ``params`` as ``loop``; simulate
-        it with ``control.input_output_response`` like the loop itself.  Its
-        :class:`EvaluationPlan` is the attribute ``plan`` (``plan.order_names`` shows the
-        evaluation order).
+    FusedSystem
+        A ``control.NonlinearIOSystem`` with the same state, input and output names and
+        the same ``params`` as ``loop``; simulate it with
+        ``control.input_output_response`` like the loop itself.  Its
+        :class:`EvaluationPlan` is ``plan`` (``plan.order_names`` shows the evaluation
+        order).
     """
-    plan = EvaluationPlan(loop, feedthrough)
-    system = ct.nlsys(
-        plan.rhs,
-        plan.output,
-        inputs=list(loop.input_labels),
-        outputs=list(loop.output_labels),
-        states=list(loop.state_labels),
-        params=dict(loop.params),
-        name=name or loop.name,
-    )
-    system.plan = plan
-    if hasattr(loop, "beam_length"):  # the beam-end limit of bbtool.loops.diagram's loops
-        system.beam_length = loop.beam_length
-    return system
+    return FusedSystem(EvaluationPlan(loop, feedthrough), name=name or loop.name)
 
 
 _CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -517,38 +546,23 @@ def fused(loop) -> ct.NonlinearIOSystem:
     return system
 
 
-def agrees(loop, system, t: float, x, params: dict | None = None, rtol: float = 1e-12) -> bool:
-    """Whether ``system`` gives the right-hand side and outputs of ``loop`` at (t, x)."""
-    u = np.zeros(loop.ninputs)
-    x = np.asarray(x, dtype=float)
-    values = [
-        (sys.dynamics(t, x, u, params), sys.output(t, x, u, params)) for sys in (loop, system)
-    ]
-    return all(
-        a.shape == b.shape and np.allclose(a, b, rtol=rtol, atol=rtol * (1.0 + np.abs(a).max()))
-        for a, b in zip(values[0], values[1], strict=True)
-    )
-
-
 def fast_system(loop, t0: float, x0, params: dict | None = None):
     """The fastest system equivalent to ``loop`` at the start of a simulation.
 
-    The cached :func:`fuse` of an interconnection if it agrees with the interconnection
-    at (t0, x0) (right-hand side and outputs, relative 1e-12); otherwise -- a loop that
-    cannot be fused or ordered, or whose blocks fooled the feedthrough detection --
-    ``loop`` itself.
+    The cached :func:`fuse` of an interconnection; ``loop`` itself if it is no
+    interconnection or its blocks cannot be ordered (an algebraic loop, or one that only
+    the blocks of unknown feedthrough make).  ``t0``, ``x0`` and ``params`` are not used
+    (the fused system is the loop's own blocks: there is nothing to check).
     """
     if not isinstance(loop, ct.InterconnectedSystem):
         return loop
     try:
-        system = fused(loop)
-        ok = agrees(loop, system, float(t0), x0, params)
-    except Exception:  # noqa: BLE001 - any trouble: the interconnection is the reference
+        return fused(loop)
+    except AlgebraicLoopError:
         return loop
-    return system if ok else loop
 
 
-def input_output_response(
+def simulate_fused(
     system,
     timepts=None,
     inputs=0.0,
@@ -569,12 +583,12 @@ def input_output_response(
     of ``control.input_output_response``, bit for bit.  Any other system goes to
     ``control.input_output_response`` unchanged.  Arguments as there.
     """
-    plan = getattr(system, "plan", None)
-    if not isinstance(plan, EvaluationPlan) or not isinstance(system, ct.NonlinearIOSystem):
+    if not isinstance(system, FusedSystem):
         return ct.input_output_response(
             system, timepts, inputs, initial_state, params=params, transpose=transpose,
             return_states=return_states, squeeze=squeeze, **kwargs,
         )  # fmt: skip
+    plan = system.plan
     merged = {**system.params, **(params or {})}  # what the system's own run would use
     run = ct.input_output_response(
         plan.states_only(), timepts, inputs, initial_state, params=merged, **kwargs
