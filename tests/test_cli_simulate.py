@@ -25,7 +25,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from PIL import Image  # noqa: E402
 
 import bbtool.plots.closed_loop as loop_figures  # noqa: E402
-from bbtool.cli import REPRODUCE_FILES, SIMULATE_HELP_DEFAULTS, main  # noqa: E402
+from bbtool.cli import REPRODUCE_FILES, main  # noqa: E402
 from bbtool.paper.planning import NominalTrajectory  # noqa: E402
 from bbtool.plots.animation import frame_times  # noqa: E402
 from bbtool.studies.scenarios import (  # noqa: E402
@@ -204,7 +204,6 @@ def test_text_summary_without_outputs(capsys):
 
 
 def test_help_defaults_are_the_scenario_defaults(capsys):
-    assert SIMULATE_HELP_DEFAULTS == {"state": DEFAULT_DX0, "output": DEFAULT_OUTPUT_DX0}
     code, out, _ = run(capsys, "simulate", "--help")
     assert code == 0
     text = " ".join(out.split())

@@ -27,7 +27,7 @@ import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 import bbtool.files.io as bbio  # noqa: E402
-from bbtool.base.errors import SingularDesignError  # noqa: E402
+from bbtool.base.errors import ParameterError, SingularDesignError  # noqa: E402
 from bbtool.base.parameters import Maneuver, PlantParameters  # noqa: E402
 from bbtool.cli import MAX_SAMPLES, REPRODUCE_FILES, build_parser, main  # noqa: E402
 from bbtool.design.feedback import StateFeedback  # noqa: E402
@@ -124,9 +124,12 @@ def number_after(text: str, prefix: str) -> float:
                                          ("--JB", "J_B"), ("--g", "g"),
                                          ("--beam-length", "beam_length")])
 def test_plant_parameter_zero_or_negative(fails, subcommand, flag, field):
+    # the library names the field (PlantParameters.J_B), the command line the option
     for value in ("0", "-0.5"):
         fails(argv_for(subcommand, flag, value),
-              f"PlantParameters.{field} must be a positive finite number, got {float(value)!r}")
+              f"{flag} must be a positive finite number, got {float(value)!r}")
+    with pytest.raises(ParameterError, match=rf"^PlantParameters\.{field} must be a positive"):
+        PlantParameters(**{field: 0.0})
 
 
 @pytest.mark.parametrize("subcommand", ALL)
@@ -644,10 +647,10 @@ def test_lqr_weights_need_the_lqr_design(fails, subcommand):
 
 @pytest.mark.parametrize("subcommand", (*DESIGNS, "compare"))
 @pytest.mark.parametrize("defect, fragment", [
-    (["--lqr-r", "0"], "LQR input weight R (--lqr-r) must be a finite number > 0, got 0.0"),
-    (["--lqr-r", "-1"], "LQR input weight R (--lqr-r) must be a finite number > 0, got -1.0"),
+    (["--lqr-r", "0"], "--lqr-r (LQR input weight R) must be a positive finite number, got 0.0"),
+    (["--lqr-r", "-1"], "--lqr-r (LQR input weight R) must be a positive finite number, got -1.0"),
     (["--lqr-q", "1", "-1", "1", "1"],
-     "LQR state weight Q (--lqr-q): every entry must be a finite number >= 0, got -1.0"),
+     "--lqr-q (LQR state weight Q): every entry must be a finite number >= 0, got -1.0"),
     (["--lqr-q", "1", "nan", "1", "1"], "argument --lqr-q: must be a finite number, got 'nan'"),
     (["--lqr-q", "1", "1", "1"], "argument --lqr-q: expected 4 arguments"),
     (["--lqr-q", "0", "0", "0", "0"],
@@ -667,7 +670,7 @@ def test_bad_kalman_weights(fails, subcommand):
         base += ["--controller", "output"]
     design = [] if subcommand == "compare" else ["--design", "lqr"]
     fails([*base, *design, "--kalman-v", "0"],
-          "Kalman measurement noise V (--kalman-v) must be a finite number > 0, got 0.0")
+          "--kalman-v (Kalman measurement noise V) must be a positive finite number, got 0.0")
     fails([*base, *design, "--kalman-w", "0", "0", "0", "0"],
           "Kalman-Bucy observer design at t = 2 s: the weight W (--kalman-w) leaves the mode")
     fails([*base, *design, "--kalman-w", "1", "1", "1", "inf"],
@@ -696,7 +699,8 @@ MONTECARLO_BASE = ["montecarlo", "--runs", "2", "--samples", "5"]
 @pytest.mark.parametrize("defect, fragment", [
     (["--design", "lqr", "--integral", "-2"], "the lqr design places no poles"),
     (["--design", "lqr", "--lqr-qi", "0"],
-     "LQR weight Q_I of the integral of r - r* (--lqr-qi) must be a finite number > 0, got 0.0"),
+     "--lqr-qi (LQR weight Q_I of the integral of r - r*) must be a positive finite number, "
+     "got 0.0"),
     (["--design", "lqr", "--lqr-qi", "nan"], "argument --lqr-qi: must be a finite number"),
     (["--design", "paper", "--lqr-qi", "10"],
      "--lqr-qi weights the integral state of --design lqr; with --design paper integral "

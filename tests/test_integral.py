@@ -89,12 +89,12 @@ def _cli(argv):
     "argv, words",
     [
         (["simulate", "--controller", "state", "--design", "lqr", "--integral", "-2"],
-         "the lqr design places no poles: for integral action with --design lqr give the "
-         "weight of the integral state, --lqr-qi Q_I"),
+         "--integral places a fifth pole, but the lqr design places no poles: for integral "
+         "action with design 'lqr' give the weight of the integral state instead, --lqr-qi"),
         (["simulate", "--controller", "state", "--design", "paper", "--lqr-qi", "100"],
          "--lqr-qi weights the integral state of --design lqr; with --design paper"),
         (["simulate", "--controller", "state", "--design", "lqr", "--lqr-qi", "0"],
-         r"Q_I of the integral of r - r\* \(--lqr-qi\) must be a finite number > 0"),
+         r"--lqr-qi \(LQR weight Q_I of the integral of r - r\*\) must be a positive finite"),
         (["simulate", "--controller", "state", "--design", "ltv", "--integral", "-2"],
          "k_I reaches"),  # the paper's maneuver: the LTV gains jump at t_i (gain bound)
         (["montecarlo", "--runs", "2", "--design", "ltv", "--integral", "-2"],

@@ -39,8 +39,6 @@ KNOWN_CIRCLES: dict[frozenset[str], str] = {
         "RestToRest lives in planning, which takes Reference back",
     frozenset({"bbtool.loops.diagram", "bbtool.loops.rig", "bbtool.sim.fixed_step",
                "bbtool.sim.rig_rhs"}): "the engines import the loops back",
-    frozenset({"bbtool.design.lqr", "bbtool.design.observer", "bbtool.design.rig_observer"}):
-        "the rig observer's Kalman design and the observer designs share code both ways",
 }
 
 

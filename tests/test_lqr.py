@@ -273,10 +273,12 @@ def test_weights_need_the_lqr_design():
 @pytest.mark.parametrize("q, r, fragment", [
     ((1, 1, 1), 1.0, "must be 4 numbers"),
     ((1, -1, 1, 1), 1.0, "every entry must be a finite number >= 0, got -1.0"),
-    ((1, np.nan, 1, 1), 1.0, "every entry must be a finite number >= 0, got nan"),
-    ((1, 1, 1, 1), 0.0, "LQR input weight R (--lqr-r) must be a finite number > 0, got 0.0"),
-    ((1, 1, 1, 1), np.inf, "must be a finite number > 0, got inf"),
-    ((1, 1, 1, 1), "x", "must be a number"),
+    ((1, np.nan, 1, 1), 1.0, "every entry must be a finite number, got nan"),
+    ((1, 1, 1, 1), 0.0, "lqr_r (LQR input weight R) must be a positive finite number, got 0.0"),
+    ((1, 1, 1, 1), np.inf, "must be a positive finite number, got inf"),
+    ((1, 1, 1, 1), "x", "lqr_r (LQR input weight R) must be a positive finite number, got 'x'"),
+    ((True, 1, 1, 1), 1.0, "lqr_q (LQR state weight Q): every entry must be a finite number"),
+    (("1", 1, 1, 1), 1.0, "lqr_q (LQR state weight Q): every entry must be a finite number"),
 ])
 def test_bad_lqr_weights(q, r, fragment):
     with pytest.raises(ParameterError) as info:
@@ -285,20 +287,20 @@ def test_bad_lqr_weights(q, r, fragment):
 
 
 def test_bad_kalman_weights():
-    with pytest.raises(ParameterError, match=r"Kalman measurement noise V \(--kalman-v\)"):
+    with pytest.raises(ParameterError, match=r"^kalman_v \(Kalman measurement noise V\)"):
         KalmanWeights(v=-1.0)
-    with pytest.raises(ParameterError, match=r"Kalman process noise W \(--kalman-w\)"):
+    with pytest.raises(ParameterError, match=r"^kalman_w \(Kalman process noise W\)"):
         KalmanWeights(w=(0, 0, -1, 0))
 
 
 def test_weights_that_leave_the_rest_point_undetectable():
     # at rest A has eigenvalues +-(a23 a41)^(1/4) and +-i (a23 a41)^(1/4): with Q = 0
     # (or W = 0) the Riccati equation has no stabilizing solution
-    with pytest.raises(RiccatiError, match=r"LQR design at t = 5\.5 s: the weight Q \(--lqr-q\)"
+    with pytest.raises(RiccatiError, match=r"LQR design at t = 5\.5 s: the weight Q \(lqr_q\)"
                        r" leaves the mode with eigenvalue .*\(not detectable\)"):
         lqr_design(NOMINAL, LQRWeights(q=(0, 0, 0, 0)))
     with pytest.raises(RiccatiError, match=r"Kalman-Bucy observer design at t = 2 s: the weight"
-                       r" W \(--kalman-w\)"):
+                       r" W \(kalman_w\)"):
         kalman_design(NOMINAL, KalmanWeights(w=(0, 0, 0, 0)))
     # one weighted state is enough when it sees every mode (r'' = a23 theta, theta'' ~ a41 r)
     lqr_design(NOMINAL, LQRWeights(q=(0, 1, 0, 0)))
@@ -320,10 +322,3 @@ def test_loss_of_definiteness_and_blow_up_name_the_time():
         _check_steps(t, steps, 1.0, "LQR design")
 
 
-def test_the_cli_spells_out_the_default_weights_and_designs():
-    from bbtool.cli.common import DESIGN_CHOICES, KALMAN_DEFAULTS, LQR_DEFAULTS
-    from bbtool.design.feedback import DESIGNS
-
-    assert LQR_DEFAULTS == {"lqr_q": DEFAULT_LQR_Q, "lqr_r": DEFAULT_LQR_R}
-    assert KALMAN_DEFAULTS == {"kalman_w": DEFAULT_KALMAN_W, "kalman_v": DEFAULT_KALMAN_V}
-    assert DESIGN_CHOICES == DESIGNS

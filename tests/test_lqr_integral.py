@@ -135,17 +135,18 @@ def test_integral_feedback_serves_the_lqr_design(design):
 
 @pytest.mark.parametrize("qi", [0.0, -1.0, float("nan"), float("inf"), "x"])
 def test_bad_integral_weight(qi):
-    with pytest.raises(ParameterError, match=r"Q_I of the integral of r - r\* \(--lqr-qi\)"):
+    with pytest.raises(ParameterError, match=r"^lqr_qi \(LQR weight Q_I of the integral") as info:
         LQRWeights(qi=qi)
+    assert info.value.parameter == "lqr_qi"
 
 
 def test_a_pole_given_to_the_lqr_design_is_refused():
-    with pytest.raises(ParameterError, match="the lqr design places no poles.*--lqr-qi"):
+    with pytest.raises(ParameterError, match="the lqr design places no poles.*lqr_qi"):
         IntegralFeedback(NOMINAL, integral_pole=-2.0, design="lqr")
 
 
 def test_an_undetectable_weight_names_the_integral_weight():
     """Without weight on r and on z, the unstable ball mode is invisible at rest."""
     weights = LQRWeights(q=(0.0, 0.0, 1.0, 1.0), qi=1e-300)
-    with pytest.raises(RiccatiError, match=r"integral action.*Q, Q_I \(--lqr-q, --lqr-qi\)"):
+    with pytest.raises(RiccatiError, match=r"integral action.*Q, Q_I \(lqr_q, lqr_qi\)"):
         integral_lqr_design(NOMINAL, weights)

@@ -12,7 +12,6 @@ from bbtool.base.errors import BBToolError, InfeasibleManeuverError, ParameterEr
 from bbtool.base.parameters import Maneuver, PlantParameters
 from bbtool.paper.planning import NominalTrajectory, RestToRest
 from bbtool.paper.references import (
-    REFERENCE_NAMES,
     Harmonic,
     Reference,
     SampledReference,
@@ -40,12 +39,6 @@ def sympy_derivatives(expr, t, order):
 
 
 # -- the protocol -----------------------------------------------------------------------------
-def test_reference_names_agree_with_the_command_line():
-    from bbtool.cli.common import REFERENCE_CHOICES
-
-    assert tuple(REFERENCE_CHOICES) == tuple(REFERENCE_NAMES)
-
-
 def test_nominal_refuses_what_is_not_a_reference():
     with pytest.raises(ParameterError,
                        match="must be a bbtool Maneuver or a bbtool.paper.references"):

@@ -3,6 +3,10 @@
 Every error that bad input can cause is a :class:`BBToolError`, a subclass of
 :class:`ValueError`, whose message says what was wrong and what would be valid.
 The command line prints the message on one line and exits with status 2.
+
+An error about one argument names it as the API spells it (``period``, ``lqr_q``) and
+carries that name as :attr:`BBToolError.parameter`; the command line, whose options are
+spelled otherwise (``--period``, ``--lqr-q``), puts its own name in the message.
 """
 
 from __future__ import annotations
@@ -22,7 +26,16 @@ __all__ = [
 
 
 class BBToolError(ValueError):
-    """Base class of all bbtool input and feasibility errors."""
+    """Base class of all bbtool input and feasibility errors.
+
+    ``parameter`` (keyword only) is the name of the argument at fault, as the API spells
+    it, when the message is about one argument, or a tuple of the names a message gives
+    (each once); None otherwise.
+    """
+
+    def __init__(self, *args: object, parameter: str | None = None) -> None:
+        super().__init__(*args)
+        self.parameter = parameter
 
 
 class ParameterError(BBToolError):

@@ -18,11 +18,11 @@ __all__ = ["PlantParameters", "Maneuver", "PAPER_PLANT", "PAPER_MANEUVER"]
 
 
 def _positive_finite(owner: str, name: str, value: Any) -> float:
-    return real_number(value, f"{owner}.{name}", positive=True)
+    return real_number(value, f"{owner}.{name}", positive=True, parameter=name)
 
 
 def _finite(owner: str, name: str, value: Any) -> float:
-    return real_number(value, f"{owner}.{name}")
+    return real_number(value, f"{owner}.{name}", parameter=name)
 
 
 @dataclass(frozen=True)

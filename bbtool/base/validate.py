@@ -65,28 +65,34 @@ def real_number(
     *,
     positive: bool = False,
     error: type[BBToolError] = ParameterError,
+    parameter: str | None = None,
 ) -> float:
-    """``value`` as a finite float (> 0 if ``positive``), else ``error`` naming ``what``.
+    """``value`` as a finite float (> 0 if ``positive``), else ``error`` naming ``what``
+    (and carrying ``parameter``, the argument's name, see :class:`BBToolError`).
 
     Strings are refused (``'8'`` is a typing slip in an API call, not a number), as are
-    booleans, ``None``, NaN, infinities and integers beyond the range of a double.
+    booleans, ``None``, NaN, infinities and integers beyond the range of a double; Python
+    and numpy integers and floats are accepted alike.
     """
     expected = "a positive finite number" if positive else "a finite number"
+
+    def refused(text: str) -> BBToolError:
+        return error(f"{what} must be {expected}{text}", parameter=parameter)
+
     if isinstance(value, str | bytes | bool | np.bool_) or value is None:
-        raise error(f"{what} must be {expected}, got {_shown(value)}")
+        raise refused(f", got {_shown(value)}")
     if isinstance(value, complex | np.complexfloating):  # float() would drop the imaginary part
-        raise error(f"{what} must be {expected} (real), got the complex {_shown(value)}")
+        raise refused(f" (real), got the complex {_shown(value)}")
     try:
         number = float(value)
     except OverflowError:
-        raise error(
-            f"{what} must be {expected}; the integer given is too large for double precision "
-            "(above about 1.8e308)"
+        raise refused(
+            "; the integer given is too large for double precision (above about 1.8e308)"
         ) from None
     except (TypeError, ValueError):
-        raise error(f"{what} must be {expected}, got {_shown(value)}") from None
+        raise refused(f", got {_shown(value)}") from None
     if not math.isfinite(number) or (positive and number <= 0.0):
-        raise error(f"{what} must be {expected}, got {_shown(value)}")
+        raise refused(f", got {_shown(value)}")
     return number
 
 
@@ -98,7 +104,7 @@ def _float_array(value: Any, expected: str) -> np.ndarray:
         raw = np.asarray(value)
         if raw.dtype.kind == "c":  # float() would drop the imaginary parts
             raise ParameterError(f"{expected} (real), got complex values {_shown(value)}")
-        if raw.dtype.kind in "bUS" or _has_text(raw):  # booleans and text are no numbers
+        if raw.dtype.kind in "bUS" or _has_text(raw, value):  # booleans and text are no numbers
             raise ParameterError(f"{expected}, got {_shown(value)}")
         return np.asarray(raw, dtype=float)
     except (TypeError, ValueError, OverflowError) as exc:
@@ -107,10 +113,23 @@ def _float_array(value: Any, expected: str) -> np.ndarray:
         raise ParameterError(f"{expected}, got {_shown(value)}") from None
 
 
-def _has_text(array: np.ndarray) -> bool:
-    """Whether an object array holds strings, bytes or booleans (not numbers)."""
-    return array.dtype.kind == "O" and any(
-        isinstance(v, str | bytes | bool | np.bool_) for v in array.ravel().tolist()
+def _has_text(array: np.ndarray, value: Any) -> bool:
+    """Whether ``value`` (converted to ``array``) holds strings, bytes or booleans: in an
+    object array, or as entries of (nested) lists and tuples, which numpy would otherwise
+    turn into numbers (``[True, 0, 0, 0]`` becomes ``[1., 0., 0., 0.]``)."""
+    if array.dtype.kind == "O":
+        return any(isinstance(v, str | bytes | bool | np.bool_) for v in array.ravel().tolist())
+    return _nested_bool(value)
+
+
+def _nested_bool(value: Any) -> bool:
+    """Whether a (nested) list or tuple holds a bool or a numpy bool among its entries."""
+    if not isinstance(value, list | tuple):
+        return False
+    return any(
+        isinstance(v, bool | np.bool_) or (isinstance(v, np.ndarray) and v.dtype.kind == "b")
+        or _nested_bool(v)
+        for v in value
     )
 
 
@@ -139,12 +158,13 @@ def state_vector(value: Any, what: str, size: int, names: str) -> np.ndarray:
     return array
 
 
-def choice(value: Any, what: str, valid: Collection[str]) -> str:
-    """``value`` if it is one of the strings ``valid``, else a ParameterError listing them."""
+def choice(value: Any, what: str, valid: Collection[str], parameter: str | None = None) -> str:
+    """``value`` if it is one of the strings ``valid``, else a ParameterError listing them
+    (carrying ``parameter``)."""
     if not isinstance(value, str) or value not in valid:
         names = [repr(v) for v in valid]
         listed = " or ".join(names) if len(names) <= 2 else f"one of {', '.join(names)}"
-        raise ParameterError(f"{what} must be {listed}, got {_shown(value)}")
+        raise ParameterError(f"{what} must be {listed}, got {_shown(value)}", parameter=parameter)
     return value
 
 

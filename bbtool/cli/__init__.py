@@ -68,7 +68,6 @@ _LAZY = {
     "rank_summary": ("studies.tables", "rank_summary"),
     "rank_verdicts": ("studies.tables", "rank_verdicts"),
     "REPRODUCE_FILES": ("cli.reproduce", "REPRODUCE_FILES"),
-    "SIMULATE_HELP_DEFAULTS": ("cli.simulate", "SIMULATE_HELP_DEFAULTS"),
 }
 
 __getattr__ = lazy_getattr(__name__, globals(), _LAZY)
@@ -101,7 +100,6 @@ __all__ = [
     "EXIT_NOT_CONVERGED",
     "EXIT_DIVERGED",
     "REPRODUCE_FILES",
-    "SIMULATE_HELP_DEFAULTS",
     "rank_table",
     "rank_verdicts",
     "rank_summary",

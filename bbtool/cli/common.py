@@ -21,7 +21,7 @@ import math
 import os
 import re
 import sys
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from typing import Any, NoReturn
 
 import numpy as np
@@ -29,8 +29,19 @@ import numpy as np
 from ..base.convergence import CRITERION_TEXT, UNITS
 from ..base.errors import BBToolError
 from ..base.validate import parse_float, parse_int
+from ..design.weights import (
+    DEFAULT_KALMAN_V,
+    DEFAULT_KALMAN_W,
+    DEFAULT_LQR_Q,
+    DEFAULT_LQR_QI,
+    DEFAULT_LQR_R,
+    DESIGNS,
+    WEIGHT_PARAMETERS,
+)
 from ..files.config import OPTION_KEYS, Setup, default_values, resolve_parameters
 from ..files.io import OutputSet, check_writable, save_figure, to_json, write_stdout
+from ..paper.references import DEFAULT_AMPLITUDE, DEFAULT_PERIOD, OBJECTIVES, REFERENCE_NAMES
+from ..paper.specs import REFERENCE_PARAMETERS, references_taking
 from ..studies.tables import (  # noqa: F401  (the handlers' helpers, defined with the experiments)
     ensure_finite,
     sample_times,
@@ -56,6 +67,39 @@ _STATE_ARITY = re.compile(
 
 class UsageError(BBToolError):
     """The command line is malformed (reported by argparse or by bbtool itself)."""
+
+
+# -- the library's parameter names and the command line's options ----------------------------
+#: The options named otherwise than ``--`` + the parameter with '-' for '_' (``lqr_q`` is
+#: ``--lqr-q``, ``beam_length`` ``--beam-length``, ``m`` ``--m``).
+PARAMETER_FLAGS = {
+    "J_B": "--JB",
+    "integral_pole": "--integral",
+    "spreads": "--vary",
+    "noise_std": "--noise-std",
+}
+
+
+def option_flag(parameter: str) -> str:
+    """The command-line option of the API's ``parameter`` (``"lqr_q"`` -> ``"--lqr-q"``)."""
+    return PARAMETER_FLAGS.get(parameter, "--" + parameter.replace("_", "-"))
+
+
+def error_message(exc: BBToolError, options: Collection[str] | None = None) -> str:
+    """The message of a library error as the command line says it: the parameters it
+    names (:attr:`bbtool.base.errors.BBToolError.parameter`, written ``name`` or
+    ``Owner.name``) become their options (``--name``), where the command has that option
+    (``options``: its option strings; None: any).  A value from ``--config``, whose keys
+    are named like the options, is named by its option too."""
+    message = str(exc)
+    names = getattr(exc, "parameter", None) or ()
+    for name in (names,) if isinstance(names, str) else names:
+        flag = option_flag(name)
+        if options is not None and flag not in options:
+            continue
+        pattern = rf"(?<![\w.-])(?:[A-Z]\w*\.)?{re.escape(name)}(?![\w-])"
+        message = re.sub(pattern, flag, message, count=1)
+    return message
 
 
 def first_sentence(text: str | None, stop: str = ".") -> str | None:
@@ -565,7 +609,7 @@ def add_design_options(parser: argparse.ArgumentParser, observer: bool = True) -
     add_pole_options(parser, observer)
     parser.add_argument(
         "--design",
-        choices=DESIGN_CHOICES,
+        choices=DESIGNS,
         default="paper",
         metavar="NAME",
         help="paper (default)|ltv|lqr: the gain design.  paper: the paper's frozen-time "
@@ -592,16 +636,6 @@ def add_max_gain_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
-#: The gain designs of --design (bbtool.design.feedback.DESIGNS, spelled out for a light start-up).
-DESIGN_CHOICES = ("paper", "ltv", "lqr")
-
-#: Default weights of --design lqr (bbtool.design.lqr's defaults, spelled out: a test checks them).
-LQR_DEFAULTS = {"lqr_q": (100.0, 10.0, 10.0, 1.0), "lqr_r": 10.0}
-#: The suggested weight of the integral state (bbtool.design.lqr.DEFAULT_LQR_QI, spelled out).
-LQR_QI_DEFAULT = 1000.0
-KALMAN_DEFAULTS = {"kalman_w": (1.0, 1.0, 10.0, 10.0), "kalman_v": 3e-3}
-
-
 def add_weight_options(parser: argparse.ArgumentParser, observer: bool = True) -> None:
     """``--lqr-q Q1..Q4 --lqr-r R`` (and ``--kalman-w W1..W4 --kalman-v V``) of --design lqr."""
 
@@ -615,24 +649,24 @@ def add_weight_options(parser: argparse.ArgumentParser, observer: bool = True) -
     )
     group.add_argument(
         "--lqr-q", nargs=4, type=finite_float, metavar=("Q1", "Q2", "Q3", "Q4"), default=None,
-        help=f"diagonal of Q (default {shown(LQR_DEFAULTS['lqr_q'])}).  The LQR state "
+        help=f"diagonal of Q (default {shown(DEFAULT_LQR_Q)}).  The LQR state "
         "weight",
     )
     group.add_argument(
         "--lqr-r", type=finite_float, metavar="R", default=None,
-        help=f"weight of tau - tau* (default {shown(LQR_DEFAULTS['lqr_r'])}).  The LQR "
+        help=f"weight of tau - tau* (default {shown(DEFAULT_LQR_R)}).  The LQR "
         "input weight, in 1/(N m)^2",
     )
     if observer:
         group.add_argument(
             "--kalman-w", nargs=4, type=finite_float, metavar=("W1", "W2", "W3", "W4"),
             default=None,
-            help=f"diagonal of W (default {shown(KALMAN_DEFAULTS['kalman_w'])}).  The "
+            help=f"diagonal of W (default {shown(DEFAULT_KALMAN_W)}).  The "
             "Kalman-Bucy process-noise intensity",
         )
         group.add_argument(
             "--kalman-v", type=finite_float, nargs="+", metavar="V", default=None,
-            help=f"noise intensity V of r (default {shown(KALMAN_DEFAULTS['kalman_v'])}).  The "
+            help=f"noise intensity V of r (default {shown(DEFAULT_KALMAN_V)}).  The "
             "Kalman-Bucy measurement-noise intensity of r, in m^2 s; with --measure r theta one "
             "value per signal, V_R V_THETA (m^2 s, rad^2 s; default V_THETA 0.03)",
         )
@@ -646,61 +680,59 @@ def add_lqr_integral_option(parser: argparse.ArgumentParser) -> None:
         help="lqr integral action: weight Q_I (default none).  The LQR of "
         "the 5-state system augmented with z' = r - r*, Q_I > 0 the weight of z "
         "[1/(m^2 s^2)] in the cost (the LQR places no poles, so it takes no --integral P; "
-        f"{LQR_QI_DEFAULT:g} is the documented default of the API, "
+        f"{DEFAULT_LQR_QI:g} is the documented default of the API, "
         "bbtool.design.lqr.DEFAULT_LQR_QI)",
     )
 
 
 def design_weights(args: argparse.Namespace):
-    """(LQRWeights, KalmanWeights) of ``--design lqr``, or (None, None) for the others.
+    """(LQRWeights, KalmanWeights) of ``--design lqr``, or (None, None) for the others
+    (:func:`bbtool.design.weights.design_weights` of :func:`weight_values`)."""
+    from ..design.weights import design_weights as weights_of
+
+    observer = getattr(args, "controller", "output") != "state"
+    return weights_of(getattr(args, "design", "paper"), observer=observer,
+                      **weight_values(args))
+
+
+def weight_values(args: argparse.Namespace) -> dict[str, Any]:
+    """The weights of ``--design lqr`` given as options, by name (None: not given).
 
     The weights apply to --design lqr only, and poles do not apply to it: either mix is
     a UsageError rather than an option silently ignored.  The Kalman weights need an
     observer (--controller output where there is a --controller).
     """
-    given = {
-        flag: getattr(args, dest, None)
-        for flag, dest in (
-            ("--lqr-q", "lqr_q"), ("--lqr-r", "lqr_r"), ("--kalman-w", "kalman_w"),
-            ("--kalman-v", "kalman_v"),
-        )
-    }
+    given = {name: getattr(args, name, None)
+             for name in WEIGHT_PARAMETERS["lqr"] + WEIGHT_PARAMETERS["kalman"]}
     design = getattr(args, "design", "paper")
-    qi = getattr(args, "lqr_qi", None)
     if design != "lqr":
-        if qi is not None:
+        if given["lqr_qi"] is not None:
             raise UsageError(
                 f"--lqr-qi weights the integral state of --design lqr; with --design {design} "
                 "integral action takes its pole instead: --integral P"
             )
-        for flag, value in given.items():
-            if value is not None:
-                raise UsageError(f"{flag} applies to --design lqr only (got --design {design})")
-        return None, None
-    for flag, dest in (("--poles", "poles"), ("--observer-poles", "observer_poles")):
-        if getattr(args, dest, None) is not None:
-            raise UsageError(
-                f"{flag} does not apply to --design lqr (it places no poles: set its "
-                "weights --lqr-q, --lqr-r, --kalman-w, --kalman-v instead)"
-            )
-    if getattr(args, "controller", "output") == "state":
-        for flag in ("--kalman-w", "--kalman-v"):
-            if given[flag] is not None:
-                raise UsageError(f"{flag} applies to --controller output only")
-    from ..design.lqr import KalmanWeights, LQRWeights
-
-    def value(flag, defaults, key):
-        return given[flag] if given[flag] is not None else defaults[key]
-
-    lqr = LQRWeights(
-        value("--lqr-q", LQR_DEFAULTS, "lqr_q"), value("--lqr-r", LQR_DEFAULTS, "lqr_r"), qi
-    )
-    kalman = KalmanWeights(
-        value("--kalman-w", KALMAN_DEFAULTS, "kalman_w"),
-        value("--kalman-v", KALMAN_DEFAULTS, "kalman_v"),
-        getattr(args, "kalman_wd", None),
-    )
-    return lqr, kalman
+        for name, value in given.items():
+            if value is not None and name != "kalman_wd":
+                raise UsageError(
+                    f"{option_flag(name)} applies to --design lqr only (got --design {design})"
+                )
+    else:
+        for flag, dest in (("--poles", "poles"), ("--observer-poles", "observer_poles")):
+            if getattr(args, dest, None) is not None:
+                raise UsageError(
+                    f"{flag} does not apply to --design lqr (it places no poles: set its "
+                    "weights --lqr-q, --lqr-r, --kalman-w, --kalman-v instead)"
+                )
+    observer = getattr(args, "controller", "output") != "state"
+    if not observer:
+        for name in ("kalman_w", "kalman_v"):
+            if given[name] is not None:
+                raise UsageError(f"{option_flag(name)} applies to --controller output only")
+    if design != "lqr":
+        return {}
+    if not observer:  # --kalman-wd is the rig observer's option too
+        return {name: given[name] for name in WEIGHT_PARAMETERS["lqr"]}
+    return given
 
 
 def resolve_poles(values: Sequence[str] | None, default: Sequence[complex], what: str):
@@ -766,17 +798,14 @@ def add_initial_state_options(
     )
 
 
-#: The default initial deviations x(0) - x*(0) of bbtool.studies.scenarios (DEFAULT_DX0,
-#: DEFAULT_OUTPUT_DX0), as the help text shows them; spelled out here so that building the
-#: parser imports nothing heavy (a test checks that they agree).
-SIMULATE_HELP_DEFAULTS = {"state": (0.1, 0.0, 0.1, 0.0), "output": (0.05, 0.0, 0.05, 0.0)}
-
-
 def add_initial_states(parser: argparse.ArgumentParser, observer: bool = True) -> None:
     """``--x0`` | ``--dx0`` and (``observer``) ``--xhat0`` | ``--dxhat0``, with the same
-    help in every subcommand that simulates closed loops from one initial state."""
-    dx0_state = " ".join(f"{v:g}" for v in SIMULATE_HELP_DEFAULTS["state"])
-    dx0_output = " ".join(f"{v:g}" for v in SIMULATE_HELP_DEFAULTS["output"])
+    help in every subcommand that simulates closed loops from one initial state (the
+    defaults of :mod:`bbtool.studies.scenarios`, a light module)."""
+    from ..studies.scenarios import DEFAULT_DX0, DEFAULT_OUTPUT_DX0
+
+    dx0_state = " ".join(f"{v:g}" for v in DEFAULT_DX0)
+    dx0_output = " ".join(f"{v:g}" for v in DEFAULT_OUTPUT_DX0)
     add_initial_state_options(
         parser,
         "x0",
@@ -797,36 +826,33 @@ def add_initial_states(parser: argparse.ArgumentParser, observer: bool = True) -
 
 
 def scenario_from_args(args: argparse.Namespace, setup: Setup, controller: str):
-    """The :class:`bbtool.studies.scenarios.Scenario` of the options (poles, design, x0, ...)."""
+    """The :class:`bbtool.studies.scenarios.Scenario` of the options (poles, design, x0, ...):
+    :func:`bbtool.studies.scenarios.scenario_from_spec` of their values."""
     from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
-    from ..studies.scenarios import Scenario
+    from ..studies.scenarios import scenario_from_spec
 
-    poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
-    observer_poles = resolve_poles(
-        getattr(args, "observer_poles", None), DEFAULT_OBSERVER_POLES, "observer poles"
-    )
     def given(name):
         value = getattr(args, name, None)
         return None if value is None else tuple(value)
 
-    lqr_weights, kalman_weights = design_weights(args)
-    return Scenario(
-        controller=controller,
+    return scenario_from_spec(
+        controller,
+        reference=resolve_reference(args, setup),
+        design=args.design,
+        weights=weight_values(args),
         plant=setup.plant,
         maneuver=setup.maneuver,
-        reference=resolve_reference(args, setup),
         t_end=setup.t_end,
         samples=getattr(args, "samples", None) or DEFAULT_SAMPLES,
-        poles=poles,
-        observer_poles=observer_poles,
-        design=args.design,
+        poles=resolve_poles(args.poles, PAPER_POLES, "controller poles"),
+        observer_poles=resolve_poles(
+            getattr(args, "observer_poles", None), DEFAULT_OBSERVER_POLES, "observer poles"
+        ),
         max_gain=getattr(args, "max_gain", None),
         x0=given("x0"),
         xhat0=given("xhat0"),
         dx0=given("dx0"),
         dxhat0=given("dxhat0"),
-        lqr_weights=lqr_weights,
-        kalman_weights=kalman_weights if controller == "output" else None,
         exact=bool(getattr(args, "exact", False)),
     )
 
@@ -864,17 +890,6 @@ def convergence_message(resp, summary: Mapping[str, Any], scenario=None) -> str 
 
 
 # -- references (every subcommand that plans) -------------------------------------------------
-#: The ``--reference`` choices (bbtool.paper.references.REFERENCE_NAMES, spelled out so that
-#: building the parser imports nothing heavy; a test checks that they agree).
-REFERENCE_CHOICES = ("rest", "waypoints", "harmonic", "samples", "min-time")
-
-#: ``--objective`` choices of ``--reference min-time`` (bbtool.paper.min_time.OBJECTIVES).
-OBJECTIVE_CHOICES = ("min-time", "min-peak-angle", "min-effort")
-
-#: Defaults of ``--amplitude`` [m] and ``--period`` [s] of the harmonic reference.
-DEFAULT_AMPLITUDE, DEFAULT_PERIOD = 0.1, math.pi
-
-
 def positive_float(text: str) -> float:
     """argparse type: a finite number > 0."""
     value = finite_float(text)
@@ -920,7 +935,7 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--reference",
         type=reference_name,
-        choices=REFERENCE_CHOICES,
+        choices=REFERENCE_NAMES,
         default=None,
         metavar="NAME",
         help="rest (default)|waypoints|harmonic|samples|min-time.  "
@@ -992,7 +1007,7 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument(
         "--objective",
-        choices=OBJECTIVE_CHOICES,
+        choices=OBJECTIVES,
         default=None,
         metavar="NAME",
         help="min-time (default)|min-peak-angle|min-effort.  For --reference min-time; "
@@ -1038,16 +1053,6 @@ def add_tau_max_option(parser: argparse.ArgumentParser, group=None) -> None:
     )
 
 
-#: Options of each reference (besides the plant and maneuver options).
-_REFERENCE_OPTIONS = {
-    "rest": ("smoothness",),
-    "waypoints": ("smoothness", "waypoints"),
-    "harmonic": ("smoothness", "amplitude", "period"),
-    "samples": ("reference_file",),
-    "min-time": ("theta_max", "theta_dot_max", "tau_max", "r_dot_max", "objective"),
-}
-
-
 def resolve_reference(args: argparse.Namespace, setup: Setup):
     """The ball reference of the options (:mod:`bbtool.paper.references`), built and validated.
 
@@ -1064,70 +1069,48 @@ def resolve_reference(args: argparse.Namespace, setup: Setup):
 
 
 def _build_reference(args: argparse.Namespace, setup: Setup):
+    """:func:`bbtool.paper.specs.reference_from_spec` of the options (and of the [reference]
+    table of ``--config``, which the options win over)."""
     from ..files.config import reference_values
-    from ..paper.references import Harmonic, SampledReference, Waypoints
+    from ..paper.specs import reference_from_spec
 
-    in_file = reference_values(getattr(args, "config", None))  # options win over the file
+    in_file = reference_values(getattr(args, "config", None))
     name = getattr(args, "reference", None) or in_file.get("reference") or "rest"
-    given = {}
+    keys = REFERENCE_PARAMETERS[name]
+    values = {}
     for key in ("smoothness", "waypoints", "amplitude", "period", "reference_file",
                 "theta_max", "theta_dot_max", "r_dot_max", "objective"):
         value = getattr(args, key, None)
-        if value is not None and key not in _REFERENCE_OPTIONS[name]:
-            users = [n for n, keys in _REFERENCE_OPTIONS.items() if key in keys]
+        if value is not None and key not in keys:
             raise UsageError(
-                f"--{key.replace('_', '-')} applies to --reference {' or '.join(users)}, "
-                f"not to --reference {name}"
+                f"{option_flag(key)} applies to --reference "
+                f"{' or '.join(references_taking(key))}, not to --reference {name}"
             )
         # the file's entries for other references are left unused
-        from_file = in_file.get(key) if key in _REFERENCE_OPTIONS[name] else None
-        given[key] = from_file if value is None else value
-    mv = setup.maneuver
-    if given["smoothness"] is not None:
-        mv = mv.replace(smoothness=given["smoothness"])
-    if name == "rest":
-        from ..paper.planning import RestToRest
-
-        return RestToRest(mv)
+        if key in keys:
+            values[key] = in_file.get(key) if value is None else value
     if name == "waypoints":
-        values = given["waypoints"]
-        if values is None or len(values) < 4 or len(values) % 2:
-            count = "none" if values is None else len(values)
+        flat = values["waypoints"]
+        if flat is None or len(flat) < 4 or len(flat) % 2:
+            count = "none" if flat is None else len(flat)
             raise UsageError(
                 "--reference waypoints needs --waypoints T1 R1 T2 R2 ... (pairs of a time "
                 f"[s] and a position [m], at least two pairs), got {count} numbers"
             )
-        return Waypoints(list(zip(values[::2], values[1::2], strict=True)), mv.smoothness)
-    if name == "harmonic":
-        amplitude = DEFAULT_AMPLITUDE if given["amplitude"] is None else given["amplitude"]
-        period = DEFAULT_PERIOD if given["period"] is None else given["period"]
-        return Harmonic(mv.r_init, amplitude, period, mv.t_i, mv.t_f, mv.smoothness)
-    if name == "samples":
-        if given["reference_file"] is None:
-            raise UsageError("--reference samples needs --reference-file F.csv (columns t, r)")
-        reference = SampledReference.from_csv(given["reference_file"])
-        if reference.t_i > 0.0 or reference.t_f < setup.t_end:
+        values["waypoints"] = list(zip(flat[::2], flat[1::2], strict=True))
+    if name == "samples" and values["reference_file"] is None:
+        raise UsageError("--reference samples needs --reference-file F.csv (columns t, r)")
+    if name == "min-time":
+        t_f_given = getattr(args, "t_f", None) is not None
+        if (values["objective"] or "min-time") == "min-time" and t_f_given:
             raise UsageError(
-                f"{reference.source} covers [{reference.t_i:g}, {reference.t_f:g}] s, but "
-                f"the horizon is [0, {setup.t_end:g}] s; give samples over the whole "
-                "horizon or a shorter --t-end"
+                "--t-f does not apply to --reference min-time with the min-time objective (it "
+                "plans the duration); drop --t-f, or give --objective min-peak-angle or "
+                "min-effort for a move of duration --t-f - --t-i"
             )
-        return reference
-    # min-time
-    from ..paper.min_time import Limits, plan_move
-
-    objective = given["objective"] or "min-time"
-    t_f_given = getattr(args, "t_f", None) is not None
-    if objective == "min-time" and t_f_given:
-        raise UsageError(
-            "--t-f does not apply to --reference min-time with the min-time objective (it "
-            "plans the duration); drop --t-f, or give --objective min-peak-angle or "
-            "min-effort for a move of duration --t-f - --t-i"
-        )
-    limits = Limits(given["theta_max"], given["theta_dot_max"], getattr(args, "tau_max", None),
-                    given["r_dot_max"])
-    duration = None if objective == "min-time" else mv.duration
-    return plan_move(setup.plant, mv.r_init, mv.r_final, mv.t_i, limits, objective, duration)
+        values["tau_max"] = getattr(args, "tau_max", None)
+    return reference_from_spec(name, setup.maneuver, plant=setup.plant, t_end=setup.t_end,
+                               **values)
 
 
 # -- chunked runs on a cluster (sweep, montecarlo) ------------------------------------------

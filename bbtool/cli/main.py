@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..base.errors import BBToolError
-from .common import _COMMON_OPTIONS, PROG, UsageError, _common_parser, _Parser
+from .common import _COMMON_OPTIONS, PROG, UsageError, _common_parser, _Parser, error_message
 
 
 # -- registry and entry point ---------------------------------------------------------------
@@ -87,9 +87,20 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
+def _one_line(exc: BaseException, options=None) -> str:
+    """The message of ``exc`` on one line; a bbtool error's parameters named by their
+    options (:func:`bbtool.cli.common.error_message`, ``options`` the command's)."""
+    text = error_message(exc, options) if isinstance(exc, BBToolError) else str(exc)
+    text = " ".join(text.split())
     return text or type(exc).__name__
+
+
+def _command_options(parser: argparse.ArgumentParser, command: str | None) -> set[str]:
+    """The option strings of the subcommand ``command`` (none if there is no such command)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) and command in action.choices:
+            return set(action.choices[command]._option_string_actions)
+    return set()
 
 
 def _commands(parser: argparse.ArgumentParser) -> Iterable[str]:
@@ -186,6 +197,7 @@ def _interrupted_line() -> None:
 
 
 def _main(argv: Sequence[str] | None) -> int:
+    options: set[str] = set()  # the command's options, once it is known
     try:
         argv = list(sys.argv[1:] if argv is None else argv)
         _refuse_leading_common_option(argv)
@@ -196,6 +208,7 @@ def _main(argv: Sequence[str] | None) -> int:
             args = parser.parse_args(argv)
         except SystemExit as exc:  # --help and --version
             return exc.code if isinstance(exc.code, int) else 0
+        options = _command_options(parser, args.command)
         if args.command is None:
             raise UsageError(
                 f"no command given; choose one of {', '.join(_commands(parser))} "
@@ -207,7 +220,7 @@ def _main(argv: Sequence[str] | None) -> int:
         with np.errstate(all="ignore"):
             return int(args.handler(args))
     except BBToolError as exc:
-        sys.stderr.write(f"{PROG}: error: {_one_line(exc)}\n")
+        sys.stderr.write(f"{PROG}: error: {_one_line(exc, options)}\n")
         sys.stderr.flush()
         return 2
     except _Terminated:

@@ -13,7 +13,6 @@ from .common import (
     _EXIT_STATUS_TEXT,
     EXIT_DIVERGED,
     EXIT_NOT_CONVERGED,
-    SIMULATE_HELP_DEFAULTS,  # noqa: F401  (its older home)
     UsageError,
     add_controller_option,
     add_design_options,

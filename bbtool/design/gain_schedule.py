@@ -25,11 +25,10 @@ from ..paper.ltv import BallBeamLTV, linearization_series
 from ..paper.planning import NominalTrajectory
 from ..paper.silverman import uniform_rank
 from .gain_bound import DEFAULT_MAX_GAIN, check_gain_bound, validate_max_gain
+from .weights import DESIGNS  # the design names, defined in the light module
 
 __all__ = ["DESIGNS", "inverse_derivatives", "require_uniform_rank", "GainSchedule"]
 
-#: The gain designs: frozen-time closed forms, exact LTV placement, Riccati (LQR / Kalman-Bucy).
-DESIGNS = ("paper", "ltv", "lqr")
 
 
 def inverse_derivatives(M_d: np.ndarray) -> np.ndarray:

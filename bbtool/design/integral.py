@@ -40,7 +40,7 @@ import numpy as np
 from ..base.errors import ParameterError
 from ..base.poles import PAPER_POLES, characteristic_coefficients
 from ..base.schedule import Schedule
-from ..base.validate import instance_of
+from ..base.validate import choice, instance_of
 from ..paper.ltv import BallBeamLTV
 from ..paper.planning import NOMINAL_SIGNALS, NominalTrajectory
 from .feedback import DESIGNS, frozen_ackermann_gains, ltv_state_gains
@@ -77,18 +77,18 @@ def check_integral_design(design: str, integral_pole=None, lqr_integral: bool = 
     the integral state instead (``lqr_integral``: :class:`bbtool.design.lqr.LQRWeights` with
     ``qi``, ``--lqr-qi Q_I``), so a pole given to it is refused rather than ignored.
     """
-    if design not in DESIGNS:
-        raise ParameterError(f"design must be one of {', '.join(DESIGNS)}, got {design!r}")
+    choice(design, "design", DESIGNS)
     if design == "lqr" and integral_pole is not None:
         raise ParameterError(
-            "--integral P places a fifth pole, but the lqr design places no poles: for "
-            "integral action with --design lqr give the weight of the integral state, "
-            "--lqr-qi Q_I [1/(m^2 s^2)], instead of --integral"
+            "integral_pole places a fifth pole, but the lqr design places no poles: for "
+            "integral action with design 'lqr' give the weight of the integral state instead, "
+            "lqr_qi [1/(m^2 s^2)]", parameter=("integral_pole", "lqr_qi"),
         )
     if design != "lqr" and lqr_integral:
         raise ParameterError(
-            f"the weight Q_I of the integral state (--lqr-qi) is for design 'lqr'; with "
-            f"design {design!r} integral action takes its pole, --integral P"
+            f"lqr_qi, the weight Q_I of the integral state, is for design 'lqr'; with "
+            f"design {design!r} integral action takes its pole, integral_pole",
+            parameter=("lqr_qi", "integral_pole"),
         )
 
 

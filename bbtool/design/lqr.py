@@ -22,20 +22,19 @@ Both Riccati equations are integrated once, by :mod:`bbtool.design.riccati`, acr
 maneuver and on until P is back at the ARE solution of the other rest point; k(t) and
 H(t) are served by verified tables like the other designs' gains.
 
-Default weights (diagonal; units of (r, r_dot, theta, theta_dot) = (m, m/s, rad, rad/s)):
+Default weights (diagonal; units of (r, r_dot, theta, theta_dot) = (m, m/s, rad, rad/s)),
+defined with the weights' classes in the light :mod:`bbtool.design.weights`:
 see :data:`DEFAULT_LQR_Q`, :data:`DEFAULT_LQR_R`, :data:`DEFAULT_KALMAN_W`,
 :data:`DEFAULT_KALMAN_V` and :data:`WEIGHT_RATIONALE`.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
-from ..base.errors import ParameterError
+from ..base.errors import ParameterError, RiccatiError
 from ..base.schedule import Schedule
 from ..paper.ltv import _A_POSITIONS, ENTRY_NAMES, OUTPUT_ROW, linearization_schedule
 from ..paper.planning import NominalTrajectory
@@ -46,6 +45,15 @@ from .riccati import (
     riccati_rate,
     riccati_table,
     unpack,
+)
+from .weights import (
+    DEFAULT_KALMAN_V,
+    DEFAULT_KALMAN_W,
+    DEFAULT_LQR_Q,
+    DEFAULT_LQR_QI,
+    DEFAULT_LQR_R,
+    KalmanWeights,
+    LQRWeights,
 )
 
 __all__ = [
@@ -65,18 +73,6 @@ __all__ = [
     "kalman_residual",
 ]
 
-#: Diagonal of Q: weights of r [1/m^2], r_dot [s^2/m^2], theta [1/rad^2], theta_dot [s^2/rad^2].
-DEFAULT_LQR_Q = (100.0, 10.0, 10.0, 1.0)
-#: R: weight of u_delta = tau - tau* [1/(N m)^2].
-DEFAULT_LQR_R = 10.0
-#: Q_I: weight of the integral z of r - r* [1/(m^2 s^2)] with integral action
-#: (:func:`integral_lqr_design`; see :data:`WEIGHT_RATIONALE`).
-DEFAULT_LQR_QI = 1000.0
-#: Diagonal of W: process-noise intensities of (r, r_dot, theta, theta_dot) equations.
-DEFAULT_KALMAN_W = (1.0, 1.0, 10.0, 10.0)
-#: V: measurement-noise intensity of r [m^2 s].
-DEFAULT_KALMAN_V = 3e-3
-
 #: Why the defaults are what they are.
 WEIGHT_RATIONALE = """\
 LQR: Q = diag(100, 10, 10, 1), R = 10 (Bryson-like: 0.1 m of ball error costs what
@@ -92,117 +88,6 @@ paper's observer with poles at -5 (|h| <= 192 against 150); the Figure 5 scenari
 converges to within 1e-5.  Weaker filters (V = 0.01 converges only just; V >= 0.1, or
 noise on one equation only, diverge from the Figure 5 start).
 """
-
-
-def _diagonal(values, name: str, flag: str) -> tuple:
-    try:
-        values = tuple(float(v) for v in values)
-    except (TypeError, ValueError):
-        raise ParameterError(f"{name} ({flag}) must be 4 numbers, got {values!r}") from None
-    if len(values) != 4:
-        raise ParameterError(
-            f"{name} ({flag}) must be 4 numbers, one per state r, r_dot, theta, theta_dot; "
-            f"got {len(values)}"
-        )
-    for v in values:
-        if not (math.isfinite(v) and v >= 0.0):
-            raise ParameterError(
-                f"{name} ({flag}): every entry must be a finite number >= 0, got {v!r}"
-            )
-    return values
-
-
-def _positive(value, name: str, flag: str) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(f"{name} ({flag}) must be a number, got {value!r}") from None
-    if not (math.isfinite(value) and value > 0.0):
-        raise ParameterError(f"{name} ({flag}) must be a finite number > 0, got {value!r}")
-    return value
-
-
-@dataclass(frozen=True)
-class LQRWeights:
-    """Weights of the LQR cost integral (x_delta^T diag(q) x_delta + r u_delta^2) dt.
-
-    ``q``: 4 entries >= 0 in the units of (r, r_dot, theta, theta_dot)^-2; ``r`` > 0
-    [1/(N m)^2].  A zero entry leaves a state unweighted (allowed when the rest points
-    stay detectable).  ``qi`` > 0 [1/(m^2 s^2)] weights the integral z of r - r* and
-    asks for integral action (:func:`integral_lqr_design`, cost integral
-    (x_delta^T diag(q) x_delta + qi z^2 + r u_delta^2) dt); None (the default): none.
-    """
-
-    q: tuple = DEFAULT_LQR_Q
-    r: float = DEFAULT_LQR_R
-    qi: float | None = None
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "q", _diagonal(self.q, "LQR state weight Q", "--lqr-q"))
-        object.__setattr__(self, "r", _positive(self.r, "LQR input weight R", "--lqr-r"))
-        if self.qi is not None:
-            qi = _positive(self.qi, "LQR weight Q_I of the integral of r - r*", "--lqr-qi")
-            object.__setattr__(self, "qi", qi)
-
-    @property
-    def integral_diagonal(self) -> tuple:
-        """diag(Q, Q_I) of the 5-state LQR with integral action (Q_I default
-        :data:`DEFAULT_LQR_QI` when ``qi`` is None)."""
-        return (*self.q, DEFAULT_LQR_QI if self.qi is None else self.qi)
-
-
-@dataclass(frozen=True)
-class KalmanWeights:
-    """Noise intensities of the Kalman-Bucy filter: W = diag(w) (process), V = v (of r).
-
-    ``w``: 4 entries >= 0, intensities of white noise entering the equations of
-    (r, r_dot, theta, theta_dot); ``v`` > 0 [m^2 s], the intensity of the noise on the
-    measured ball position.
-    """
-
-    w: tuple = DEFAULT_KALMAN_W
-    v: float = DEFAULT_KALMAN_V
-    #: Intensity w_d of the disturbance's random walk [(N m)^2 / s] of the extended-state
-    #: observer (:mod:`bbtool.design.rig_observer`; None: its default).
-    wd: float | None = None
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "w", _diagonal(self.w, "Kalman process noise W", "--kalman-w"))
-        if np.ndim(self.v) == 0:
-            v = _positive(self.v, "Kalman measurement noise V", "--kalman-v")
-        else:  # one intensity per measured signal (r [m^2 s], theta [rad^2 s])
-            v = tuple(_positive(x, "Kalman measurement noise V", "--kalman-v") for x in self.v)
-            if len(v) not in (1, 2):
-                raise ParameterError(
-                    f"--kalman-v takes one value per measured signal (r, or r theta), got "
-                    f"{len(v)}"
-                )
-            v = v[0] if len(v) == 1 else v
-        object.__setattr__(self, "v", v)
-        if self.wd is not None:
-            object.__setattr__(self, "wd", _positive(
-                self.wd, "Kalman disturbance intensity w_d", "--kalman-wd"))
-
-    def channels(self, p: int) -> tuple:
-        """V's diagonal for ``p`` measured signals: (v_r,) or (v_r, v_theta) (v_theta
-        defaults to :data:`bbtool.design.rig_observer.DEFAULT_KALMAN_V_THETA`)."""
-        from .rig_observer import DEFAULT_KALMAN_V_THETA
-
-        v = (self.v,) if np.ndim(self.v) == 0 else tuple(self.v)
-        if p == 1:
-            if len(v) != 1:
-                raise ParameterError(
-                    f"--kalman-v: {len(v)} values for 1 measured signal (--measure r)"
-                )
-            return v
-        return v if len(v) == 2 else (v[0], DEFAULT_KALMAN_V_THETA)
-
-    @property
-    def disturbance_intensity(self) -> float:
-        """w_d, or its default :data:`bbtool.design.rig_observer.DEFAULT_KALMAN_WD`."""
-        from .rig_observer import DEFAULT_KALMAN_WD
-
-        return DEFAULT_KALMAN_WD if self.wd is None else self.wd
 
 
 def _weights(weights, kind):
@@ -372,7 +257,7 @@ def _resting_window(nominal: NominalTrajectory):
         raise ParameterError(
             "the lqr design needs a reference at rest before t_i and after t_f (it uses the "
             "algebraic Riccati solutions at rest outside [t_i, t_f]); this one keeps moving "
-            "(use --design paper or ltv for it)"
+            "(use design 'paper' or 'ltv' for it)", parameter="design",
         )
     return reference
 
@@ -413,15 +298,17 @@ def kalman_design(
     weights = _weights(weights, KalmanWeights)
     if np.ndim(weights.v) != 0:
         raise ParameterError(
-            "--kalman-v: two values (r and theta) need the two-output observer, --measure r theta"
+            "kalman_v: two values (r and theta) need the two-output observer, measure r theta",
+            parameter="kalman_v",
         )
     return _riccati_gains(nominal, weights, "filter", weights.v, weights.w)
 
 
-#: form -> (direction of (R) in t, design name, name of its weight Q in messages)
+#: form -> (direction of (R) in t, design name, name of its weight Q in messages, and the
+#: weights' parameter names)
 _FORMS = {
-    "lqr": (-1.0, "LQR design", "Q (--lqr-q)"),
-    "filter": (1.0, "Kalman-Bucy observer design", "W (--kalman-w)"),
+    "lqr": (-1.0, "LQR design", "Q (lqr_q)", ("lqr_q",)),
+    "filter": (1.0, "Kalman-Bucy observer design", "W (kalman_w)", ("kalman_w",)),
 }
 
 
@@ -430,24 +317,29 @@ def _riccati_gains(
 ) -> RiccatiGains:
     """Integrate (R) from the rest point where it starts: t_f backward (LQR), t_i forward
     (``integral``: the LQR of the augmented 5-state system)."""
-    direction, what, weight = _FORMS[form]
+    direction, what, weight, parameters = _FORMS[form]
     if integral:
-        what, weight = "LQR design with integral action", "Q, Q_I (--lqr-q, --lqr-qi)"
+        what, weight = "LQR design with integral action", "Q, Q_I (lqr_q, lqr_qi)"
+        parameters = ("lqr_q", "lqr_qi")
     mv = _resting_window(nominal)
     start, cross = (mv.t_f, mv.t_i) if direction < 0 else (mv.t_i, mv.t_f)
     coefficients = _coefficients(nominal, form, integral)
     Q = np.diag(diagonal)
-    riccati = integrate_riccati(
-        coefficients,
-        s_w,
-        Q,
-        start,
-        cross,
-        cross + direction,  # a time of the rest after the crossing
-        direction=direction,
-        what=what,
-        weight=weight,
-    )
+    try:
+        riccati = integrate_riccati(
+            coefficients,
+            s_w,
+            Q,
+            start,
+            cross,
+            cross + direction,  # a time of the rest after the crossing
+            direction=direction,
+            what=what,
+            weight=weight,
+        )
+    except RiccatiError as exc:  # the weights at fault, for the command line's names
+        exc.parameter = exc.parameter or parameters
+        raise
     return RiccatiGains(nominal, weights, form, riccati, s_w, coefficients, Q)
 
 

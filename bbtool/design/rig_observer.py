@@ -46,6 +46,7 @@ import numpy as np
 
 from ..base.errors import ParameterError, SingularDesignError
 from ..paper.ltv import BallBeamLTV
+from .weights import DEFAULT_KALMAN_V_THETA, DEFAULT_KALMAN_WD
 
 __all__ = [
     "MEASURED_SIGNALS",
@@ -70,11 +71,8 @@ MEASURED_SIGNALS = {"r": 0, "theta": 2}
 #: The fifth observer pole, of the disturbance state (designs paper and ltv) [1/s].
 DEFAULT_DISTURBANCE_POLE = -3.0
 
-#: Kalman-Bucy intensity of the disturbance's random walk, w_d [(N m)^2 / s].
-DEFAULT_KALMAN_WD = 1.0
-
-#: Kalman-Bucy measurement-noise intensity of the angle, v_theta [rad^2 s].
-DEFAULT_KALMAN_V_THETA = 3e-2
+# DEFAULT_KALMAN_WD (w_d [(N m)^2 / s]) and DEFAULT_KALMAN_V_THETA (v_theta [rad^2 s]) are
+# defined with the other weights, in bbtool.design.weights.
 
 
 def check_measure(measure) -> tuple:

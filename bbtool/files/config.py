@@ -36,7 +36,6 @@ defaults are the paper's values of section 3.1 and ``t_end = 8 s``) by
 from __future__ import annotations
 
 import difflib
-import math
 import os
 import sys
 from collections.abc import Mapping
@@ -340,26 +339,32 @@ def resolve_parameters(
         finite number after both 0 and t_i.
     """
     values = default_values()
+    from_file: set[str] = set()
     if config is not None:
-        values.update(config if isinstance(config, Mapping) else load_config(config))
+        loaded = config if isinstance(config, Mapping) else load_config(config)
+        values.update(loaded)
+        from_file = set(loaded)
     for key, value in (overrides or {}).items():
         if key not in values:
             raise TypeError(f"unknown parameter {key!r}; valid names are {', '.join(OPTION_KEYS)}")
         if value is not None:
             values[key] = value
+            from_file.discard(key)
 
-    plant = PlantParameters(**{name: values[key] for key, name in PLANT_KEYS.items()})
-    maneuver_fields = {f.name for f in fields(Maneuver)}
-    maneuver = Maneuver(
-        **{name: values[key] for key, name in MANEUVER_KEYS.items() if name in maneuver_fields}
-    )
-    t_end = values["t_end"]
     try:
-        t_end = float(t_end)
-    except (TypeError, ValueError):
-        raise ParameterError(f"t_end must be a finite number, got {t_end!r}") from None
-    if not math.isfinite(t_end):
-        raise ParameterError(f"t_end must be a finite number, got {t_end!r}")
+        plant = PlantParameters(**{name: values[key] for key, name in PLANT_KEYS.items()})
+        maneuver_fields = {f.name for f in fields(Maneuver)}
+        maneuver = Maneuver(
+            **{name: values[key] for key, name in MANEUVER_KEYS.items() if name in maneuver_fields}
+        )
+    except ParameterError as exc:
+        # a value of the file is named as the file names it, not by a command-line option
+        field_keys = {name: key for key, name in {**PLANT_KEYS, **MANEUVER_KEYS}.items()}
+        if field_keys.get(exc.parameter) in from_file:
+            exc.parameter = None
+        raise
+    t_end = real_number(values["t_end"], "t_end",
+                        parameter=None if "t_end" in from_file else "t_end")
     if t_end <= maneuver.t_i:
         raise ParameterError(
             f"t_end must be after t_i = {maneuver.t_i:g} s (the output horizon [0, t_end] has "

@@ -58,7 +58,7 @@ import numpy as np
 
 from ..base.errors import InfeasibleManeuverError, ParameterError
 from ..base.parameters import Maneuver, PlantParameters, _finite
-from .references import Reference
+from .references import OBJECTIVES, Reference
 
 __all__ = [
     "Limits",
@@ -118,10 +118,6 @@ LIMIT_RTOL = 1e-9
 
 #: Relative precision of the bisection of :func:`paper_duration`.
 PAPER_DURATION_RTOL = 1e-6
-
-#: The objectives: the shortest duration, or a given duration with the least peak angle
-#: or the least torque effort.
-OBJECTIVES = ("min-time", "min-peak-angle", "min-effort")
 
 #: Where no angle limit is given, eq. (6) is kept this far (in rad) from pi/2.
 _ANGLE_CAP = 1.5

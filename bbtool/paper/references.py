@@ -50,6 +50,9 @@ __all__ = [
     "Harmonic",
     "SampledReference",
     "REFERENCE_NAMES",
+    "OBJECTIVES",
+    "DEFAULT_AMPLITUDE",
+    "DEFAULT_PERIOD",
     "TRACKING_CONTINUITY",
     "require_continuity",
 ]
@@ -57,6 +60,14 @@ __all__ = [
 #: The built-in references, by their command-line name.
 #: (``optimal`` was the name of ``min-time`` and is refused with a pointer to it.)
 REFERENCE_NAMES = ("rest", "waypoints", "harmonic", "samples", "min-time")
+
+#: The objectives of the min-time reference (:func:`bbtool.paper.min_time.plan_move`): the
+#: shortest move within the limits, or over a given duration the least peak |theta*| or
+#: the least torque effort.
+OBJECTIVES = ("min-time", "min-peak-angle", "min-effort")
+
+#: Defaults of the harmonic reference: amplitude A [m] and period P [s].
+DEFAULT_AMPLITUDE, DEFAULT_PERIOD = 0.1, math.pi
 
 #: The continuity class every analysis and design of a nominal needs: r* in C^4, so that
 #: theta* (from r*''), theta*' (from r*''') and tau* (from r*'''', eq. (7)) -- the state
@@ -362,8 +373,8 @@ class Harmonic(Reference):
     def __init__(
         self,
         r_init: float = 0.5,
-        amplitude: float = 0.1,
-        period: float = math.pi,
+        amplitude: float = DEFAULT_AMPLITUDE,
+        period: float = DEFAULT_PERIOD,
         t_i: float = 2.0,
         t_f: float = 5.5,
         smoothness: int | None = None,
@@ -377,7 +388,7 @@ class Harmonic(Reference):
             raise ParameterError(
                 f"Harmonic.period must be a positive time of at least {HARMONIC_MIN_PERIOD:g} "
                 f"s, got {period:g} s (the derivatives of a shorter period overflow, and no ball "
-                "follows it)"
+                "follows it)", parameter="period",
             )
         self.period = period
         self.omega = 2.0 * math.pi / period

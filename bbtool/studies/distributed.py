@@ -263,7 +263,8 @@ def run_chunk(function, argument, start: int, stop: int) -> dict[str, np.ndarray
     try:
         columns = {k: np.asarray(v) for k, v in function(argument, start, stop).items()}
     except Exception as exc:  # noqa: BLE001 - reported with the chunk's run indices
-        raise ChunkError(_chunk_failure(start, stop, exc)) from exc
+        raise ChunkError(_chunk_failure(start, stop, exc),
+                         parameter=getattr(exc, "parameter", None)) from exc
     for name, values in columns.items():
         if values.shape[:1] != (stop - start,):
             raise ChunkError(

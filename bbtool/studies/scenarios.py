@@ -57,6 +57,7 @@ __all__ = [
     "DEFAULT_OUTPUT_DX0",
     "CONVERGENCE_TOLERANCE",
     "Scenario",
+    "scenario_from_spec",
     "run_scenario",
     "run_summary",
 ]
@@ -389,6 +390,43 @@ class Scenario:
         if self.controller == "state":
             return state_feedback_loop(nominal, feedback=feedback)
         return output_feedback_loop(nominal, feedback=feedback, observer=observer)
+
+
+def scenario_from_spec(controller: str = "state", *, reference=None, design: str = "paper",
+                       weights=None, **fields) -> Scenario:
+    """The :class:`Scenario` of a reference and a design given by name and values.
+
+    ``reference`` is a :class:`bbtool.paper.references.Reference`, None (the rest-to-rest
+    move of ``maneuver``) or a spec, a mapping with the reference's ``"name"`` and its
+    values (:func:`bbtool.paper.specs.reference_from_spec`, with the scenario's maneuver,
+    plant and horizon); ``weights`` maps the weights of ``design="lqr"`` by name
+    (``lqr_q``, ``lqr_r``, ``lqr_qi``, ``kalman_w``, ``kalman_v``, ``kalman_wd``:
+    :func:`bbtool.design.weights.design_weights`; the missing ones take their defaults,
+    and weights given to another design are refused).  ``fields`` are the other fields of
+    :class:`Scenario`; None stands for a field's default.
+
+    Examples
+    --------
+    >>> sc = scenario_from_spec("state", reference={"name": "harmonic", "period": 4.0},
+    ...                         design="lqr", weights={"lqr_r": 5.0}, samples=81)
+    >>> sc.reference.period, sc.lqr_weights.r, sc.lqr_weights.q
+    (4.0, 5.0, (100.0, 10.0, 10.0, 1.0))
+    """
+    from ..design.weights import design_weights
+
+    fields = {key: value for key, value in fields.items() if value is not None}
+    if isinstance(reference, dict):
+        from ..paper.specs import reference_from_spec
+
+        spec = dict(reference)
+        reference = reference_from_spec(
+            spec.pop("name", "rest"), fields.get("maneuver"), plant=fields.get("plant"),
+            t_end=fields.get("t_end", Scenario.t_end), **spec,
+        )
+    lqr, kalman = design_weights(design, observer=controller == "output", **(weights or {}))
+    return Scenario(controller=controller, reference=reference, design=design,
+                    lqr_weights=lqr, kalman_weights=kalman if controller == "output" else None,
+                    **fields)
 
 
 def _shifted(nominal_x0, deviation, name: str) -> tuple:
