@@ -432,7 +432,7 @@ def test_real_figure_3(tmp_path, capsys):
         (["plan", "--t-f", "2"], ["t_f must be greater than t_i"]),
         (["plan", "--m", "0"], ["m must be a positive finite number, got 0.0"]),
         (["plan", "--m", "-1"], ["m must be a positive finite number"]),
-        (["plan", "--JB", "-1e-5"], ["J_B must be a positive finite number"]),
+        (["plan", "--JB", "-1e-5"], ["--JB must be a positive finite number"]),
         (["plan", "--g", "0"], ["g must be a positive finite number"]),
         (["plan", "--t-end", "nan"], ["argument --t-end: must be a finite number, got 'nan'"]),
         (["plan", "--r-init", "inf"], ["argument --r-init: must be a finite number, got 'inf'"]),

@@ -12,7 +12,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 from .errors import ParameterError
-from .validate import real_number
+from .validate import count, real_number
 
 __all__ = ["PlantParameters", "Maneuver", "PAPER_PLANT", "PAPER_MANEUVER"]
 
@@ -138,10 +138,15 @@ class Maneuver:
                 f"t_i = {self.t_i:g} s and t_f = {self.t_f:g} s"
             )
         s = self.smoothness
-        if s is not None and (isinstance(s, bool) or not isinstance(s, int) or s < 1):
-            raise ParameterError(
-                f"Maneuver.smoothness must be None (eq. (5)) or an integer >= 1, got {s!r}"
-            )
+        if s is not None:
+            try:
+                s = count(s, "Maneuver.smoothness", 1)
+            except ParameterError:
+                raise ParameterError(
+                    f"Maneuver.smoothness must be None (eq. (5)) or an integer >= 1, got {s!r}",
+                    parameter="smoothness",
+                ) from None
+            object.__setattr__(self, "smoothness", s)
 
     @property
     def duration(self) -> float:

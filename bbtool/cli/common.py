@@ -71,12 +71,15 @@ class UsageError(BBToolError):
 
 # -- the library's parameter names and the command line's options ----------------------------
 #: The options named otherwise than ``--`` + the parameter with '-' for '_' (``lqr_q`` is
-#: ``--lqr-q``, ``beam_length`` ``--beam-length``, ``m`` ``--m``).
+#: ``--lqr-q``, ``beam_length`` ``--beam-length``, ``m`` ``--m``), and the API's phrases
+#: that are a flag on the command line.
 PARAMETER_FLAGS = {
     "J_B": "--JB",
     "integral_pole": "--integral",
     "spreads": "--vary",
-    "noise_std": "--noise-std",
+    "sweep=False": "--no-sweep",
+    "mismatch=False": "--no-mismatch",
+    "resume=True": "--resume",
 }
 
 

@@ -77,17 +77,19 @@ class GainPeak:
 
 
 def validate_max_gain(value) -> float:
-    """The bound as a float > 1 (``inf`` disables the check); ParameterError otherwise."""
-    try:
-        bound = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(
-            f"max_gain must be a number > 1 (a ratio to the gain at rest), got {value!r}"
-        ) from None
+    """The bound as a float > 1 (``inf`` disables the check); ParameterError otherwise
+    (strings and booleans are no numbers, as everywhere in bbtool)."""
+    if isinstance(value, str | bytes | bool | np.bool_) or np.iscomplexobj(value):
+        bound = math.nan
+    else:
+        try:
+            bound = float(value)
+        except (TypeError, ValueError):
+            bound = math.nan
     if math.isnan(bound) or bound <= 1.0:
         raise ParameterError(
             f"max_gain must be a number > 1 (a ratio to the gain at rest; inf disables the "
-            f"check), got {value!r}"
+            f"check), got {value!r}", parameter="max_gain",
         )
     return bound
 

@@ -220,7 +220,7 @@ class OutputSet:
     (KeyboardInterrupt, the SIGTERM of ``bbtool``, a full disk), so a failing command
     leaves no new or changed file behind::
 
-        outputs = OutputSet(inputs={"--config": args.config})
+        outputs = OutputSet(inputs={"configuration": config_path})
         outputs.check(args.out, args.plot)      # before the long computation
         ...
         with outputs:
@@ -235,10 +235,11 @@ class OutputSet:
     Parameters
     ----------
     inputs : mapping of str to path-like, optional
-        Files the command reads (``{"--config": path}``); naming one as an output is an
+        Files the command reads, by a label for the messages (``{"configuration": path}``;
+        the command line labels them by their options); naming one as an output is an
         OutputError.  ``None`` values are ignored.
     input_directories : mapping of str to path-like, optional
-        Directories the command reads (``{"--checkpoint": path}``): naming the directory
+        Directories the command reads (``{"checkpoint": path}``): naming the directory
         or any file inside it as an output is an OutputError.
     """
 

@@ -215,14 +215,15 @@ def compare_designs(
         if not scenario.t_end <= MAX_T_END:
             raise ParameterError(
                 f"t_end: the sweeps integrate every run to t_end, which must be at most "
-                f"{MAX_T_END:g} s; got {scenario.t_end:g} s (or skip them with --no-sweep)"
+                f"{MAX_T_END:g} s; got {scenario.t_end:g} s (or skip them with sweep=False)",
+                parameter=("t_end", "sweep=False"),
             )
     if mismatch and not scenario.t_end <= MISMATCH_MAX_T_END:
         raise ParameterError(
             f"t_end: the mismatch study integrates {MISMATCH_RUNS} runs with "
             f"{1e3 * MISMATCH_STEP:g} ms steps to t_end, which must be at most "
             f"{MISMATCH_MAX_T_END:g} s; got {scenario.t_end:g} s (or skip it with "
-            f"--no-mismatch)"
+            f"mismatch=False)", parameter=("t_end", "mismatch=False"),
         )
     nominal = scenario.nominal()
     rigged = sample_time is not None or scenario.integral_action or scenario.firmware or (

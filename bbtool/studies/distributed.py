@@ -360,8 +360,8 @@ class DaskExecutor:
             from distributed import Client, LocalCluster
         except ImportError:
             raise ClusterError(
-                "--workers and --scheduler need dask.distributed: "
-                "pip install 'bbtool[distributed]'"
+                "workers and scheduler need dask.distributed: "
+                "pip install 'bbtool[distributed]'", parameter=("workers", "scheduler"),
             ) from None
         logging.getLogger("distributed").setLevel(logging.ERROR)
         if self.scheduler is None:
@@ -575,8 +575,9 @@ class Checkpoint:
             )
         if existing and not resume:
             raise CheckpointError(
-                f"checkpoint directory {shown} already holds a checkpoint; pass --resume to "
-                "continue it, or give an empty or new directory"
+                f"checkpoint directory {shown} already holds a checkpoint; resume it "
+                "(resume=True) to continue it, or give an empty or new directory",
+                parameter=("resume=True",),
             )
         self.manifest = {
             "format": _FORMAT,
@@ -825,7 +826,8 @@ def iter_study(
     _check_study(study)
     size = _check_chunk_size(DEFAULT_CHUNK_SIZE if chunk_size is None else chunk_size)
     if resume and checkpoint is None:
-        raise CheckpointError("--resume needs --checkpoint DIR (the checkpoint to continue)")
+        raise CheckpointError("resume needs a checkpoint directory (the checkpoint to continue)",
+                              parameter=("resume", "checkpoint"))
     store = None if checkpoint is None else Checkpoint(checkpoint, study, resume=resume)
     done = store.finished() if store is not None else []
     for start, stop in done:  # every chunk on disk checked before any run is computed

@@ -9,12 +9,11 @@ sliders call it and the tests call it the same way.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
-from ..base.errors import ParameterError
 from ..base.parameters import Maneuver, PlantParameters
+from ..base.validate import real_number
 from .scenarios import Scenario
 
 __all__ = ["Exploration", "explore", "EXPLORE_SETTLING_TIME"]
@@ -106,10 +105,11 @@ def explore(
     >>> result.scenario.poles, round(result.scenario.x0[0], 12), result.summary["converged"]
     ((-3.0, -3.0, -3.0, -3.0), 0.85, True)
     """
-    for name, value in (("r_deviation", r_deviation), ("theta_deviation", theta_deviation),
-                        ("duration", duration)):
-        if not isinstance(value, int | float) or not math.isfinite(value):
-            raise ParameterError(f"{name} must be a finite number, got {value!r}")
+    r_deviation, theta_deviation, duration = (
+        real_number(value, name, parameter=name)
+        for name, value in (("r_deviation", r_deviation), ("theta_deviation", theta_deviation),
+                            ("duration", duration))
+    )
     from ..paper.planning import NominalTrajectory
     from ..plots.closed_loop import plot_tracking
     from .scenarios import run_scenario, run_summary

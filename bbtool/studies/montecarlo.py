@@ -88,18 +88,19 @@ class Spread:
     def __post_init__(self) -> None:
         if not isinstance(self.key, str) or self.key not in VARY_KEYS:
             raise ParameterError(
-                f"--vary: unknown parameter {self.key!r}; valid keys are "
-                f"{', '.join(VARY_KEYS)}"
+                f"spreads: unknown parameter {self.key!r}; valid keys are "
+                f"{', '.join(VARY_KEYS)}", parameter="spreads",
             )
         try:
-            amount = real_number(self.amount, f"--vary {self.key}: the spread")
+            amount = real_number(self.amount, f"spreads {self.key}: the spread")
         except ParameterError:
             amount = math.nan
         object.__setattr__(self, "amount", amount)
         object.__setattr__(self, "relative", bool(self.relative))
         if not amount >= 0.0:
             raise ParameterError(
-                f"--vary {self.key}: the spread must be a finite number >= 0, got {self.amount!r}"
+                f"spreads {self.key}: the spread must be a finite number >= 0, got "
+                f"{self.amount!r}", parameter="spreads",
             )
 
     @property
@@ -117,10 +118,10 @@ class Spread:
             unit = VARY_KEYS[self.key][1]
             shown = f"{100 * self.amount:g}%" if self.relative else f"{self.amount:g}"
             raise ParameterError(
-                f"--vary {self.key}={shown} lets {self.key} reach {low:g} {unit} (from "
+                f"spreads {self.key}={shown} lets {self.key} reach {low:g} {unit} (from "
                 f"{value:g} {unit}); a spread must keep it positive (below "
                 + ("100%" if self.relative else f"{value:g}")
-                + ")"
+                + ")", parameter="spreads",
             )
 
     def text(self) -> str:
@@ -135,7 +136,8 @@ def parse_spread(text: str) -> Spread:
     key = key.strip()
     if not sep:
         raise ParameterError(
-            f"--vary: expected KEY=SPREAD such as m=10% or m=0.005, got {text!r}"
+            f"spreads: expected KEY=SPREAD such as m=10% or m=0.005, got {text!r}",
+            parameter="spreads",
         )
     if key not in VARY_KEYS:
         Spread(key, 0.0, True)  # the error naming the valid keys
@@ -146,7 +148,8 @@ def parse_spread(text: str) -> Spread:
         number = parse_float(number_text)
     except ValueError:
         raise ParameterError(
-            f"--vary {key}: the spread must be a number or a percentage, got {value!r}"
+            f"spreads {key}: the spread must be a number or a percentage, got {value!r}",
+            parameter="spreads",
         ) from None
     return Spread(key, number / 100.0 if relative else number, relative)
 
@@ -194,7 +197,8 @@ class MonteCarlo:
         object.__setattr__(self, "spreads", tuple(spreads))
         keys = [s.key for s in self.spreads]
         if len(set(keys)) != len(keys):
-            raise ParameterError(f"--vary: each parameter at most once, got {' '.join(keys)}")
+            raise ParameterError(f"spreads: each parameter at most once, got {' '.join(keys)}",
+                                 parameter="spreads")
         centre = self.rig.plant(self.scenario.plant)
         for spread in self.spreads:
             spread.check(getattr(centre, spread.field))
