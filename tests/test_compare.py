@@ -115,7 +115,7 @@ def test_lqr_weights_reach_the_lqr_row_only():
 def test_horizons_the_studies_cannot_afford_are_refused_before_anything_runs():
     with pytest.raises(ParameterError, match=r"t_end: the mismatch study integrates 100 runs "
                        r"with 10 ms steps to t_end, which must be at most 100 s; got 500 s "
-                       r"\(or skip it with --no-mismatch\)"):
+                       r"\(or skip it with mismatch=False\)"):
         compare_designs(Scenario(t_end=500.0), sweep=False)
     with pytest.raises(ParameterError, match=r"t_end: the sweeps integrate every run to t_end, "
                        r"which must be at most 10000 s; got 20000 s"):

@@ -111,7 +111,7 @@ def test_checkpoints_refuse_what_they_cannot_continue(tmp_path):
     run_study(study(), checkpoint=directory)
     with pytest.raises(CheckpointError, match="another configuration .differs in seed"):
         run_study(study(seed=6), checkpoint=directory, resume=True)
-    with pytest.raises(CheckpointError, match="already holds a checkpoint; pass --resume"):
+    with pytest.raises(CheckpointError, match=r"holds a checkpoint; resume it \(resume=True\)"):
         run_study(study(), checkpoint=directory)
     afile = tmp_path / "afile"
     afile.write_text("x")

@@ -130,7 +130,10 @@ def characteristic_coefficients(poles: Iterable, n: int = 4, what: str = "poles"
     [2.0, 2.0]
     """
     try:
-        values = [complex(p) if not isinstance(p, str) else parse_pole(p) for p in poles]
+        entries = None if isinstance(poles, str | bytes) else list(poles)
+        if entries is None or any(isinstance(p, bool | np.bool_) for p in entries):
+            raise TypeError  # booleans are no numbers (nor is a string of poles)
+        values = [complex(p) if not isinstance(p, str) else parse_pole(p) for p in entries]
     except TypeError:
         raise PoleError(f"{what} must be numbers, got {poles!r}") from None
     except PoleError as exc:

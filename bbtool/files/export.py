@@ -360,7 +360,8 @@ def _check_measured(controller: str, measured, integral: bool) -> tuple:
         # The observer of section 4.2 measures r; other outputs need their H(t) design.
         raise ExportError(
             f"the observer of section 4.2 measures r only, got {' '.join(measured) or 'nothing'}"
-            " (for the angle too, export a scenario with measure r theta: --measure r theta)"
+            " (for the angle too, export a scenario with measure r theta)",
+            parameter="measure",
         )
     if integral and "r" not in measured:
         raise ExportError("integral action integrates r - r*: r must be measured")
@@ -451,7 +452,8 @@ def controller_export(
     if delay is not None and (isinstance(delay, bool) or not isinstance(delay, int)
                               or delay != rig_delay):
         raise ExportError(
-            f"delay must be the rig's delay of {rig_delay} samples (--delay), got {delay!r}"
+            f"delay must be the rig's delay of {rig_delay} samples, got {delay!r}",
+            parameter="delay",
         )
     delay = rig_delay
     reference = scenario.window if scenario.reference is not None else None
@@ -526,7 +528,8 @@ def _rest_observer_gains(scenario, law, t_rest: float) -> np.ndarray:
         P = solve_continuous_are(A.T, C.T, np.diag(w), np.diag(v))
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise ExportError(f"the observer has no stationary Kalman-Bucy filter at the final "
-                          f"rest point ({exc}); choose other --kalman-w/--kalman-v") from None
+                          f"rest point ({exc}); choose other kalman_w, kalman_v",
+                          parameter=("kalman_w", "kalman_v")) from None
     return P @ C.T @ np.diag(1.0 / v)
 
 
@@ -553,8 +556,8 @@ def _firmware_export(scenario, law, ts: float, measured,
 
     y_order = STATE_SIGNALS if not law.output else tuple(law.measure)
     if measured is not None and tuple(measured) != y_order:
-        raise ExportError(f"y of this controller is {' '.join(y_order)} (--measure), "
-                          f"got {' '.join(measured) or 'nothing'}")
+        raise ExportError(f"y of this controller is {' '.join(y_order)} (measure), "
+                          f"got {' '.join(measured) or 'nothing'}", parameter="measure")
     nominal_columns, gain_columns = _firmware_columns(law)
     nominal_indices = [NOMINAL_COLUMNS.index(c) for c in nominal_columns]
     columns = nominal_columns + gain_columns
@@ -781,7 +784,7 @@ def check_sample_time_holds(export: ControllerExport, entries: np.ndarray) -> fl
             f"loop (zero-order hold, forward-Euler observer and integral"
             f"{', delay' if export.delay else ''}) has a frozen-time "
             f"eigenvalue of modulus {worst:.4g} {where} (all must stay inside the unit "
-            f"circle); choose a shorter --sample-time"
+            f"circle); choose a shorter sample_time", parameter="sample_time"
         )
     return worst
 
@@ -1586,7 +1589,8 @@ def choose_form(scenario, export: ControllerExport, form: str = "auto",
         if form == "polynomial":
             raise ExportError(
                 "this controller has no polynomial form: the observer gains of the rig's "
-                "firmware exist at the ticks only; use --form table (or auto)"
+                "firmware exist at the ticks only; use form 'table' (or 'auto')",
+                parameter="form",
             )
         form = "table"
     if form == "auto":

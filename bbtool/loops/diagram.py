@@ -317,7 +317,7 @@ def initial_state(loop, nominal: NominalTrajectory, x0=None, xhat0=None, t0: flo
     if abs(x[0]) >= beam:
         raise ParameterError(
             f"x0: the ball must start on the beam, |r| below the beam half-length "
-            f"{beam:g} m (--beam-length), got r = {x[0]:g} m"
+            f"{beam:g} m (beam_length), got r = {x[0]:g} m", parameter="beam_length",
         )
     parts = [x]
     if loop.nstates > 4:

@@ -342,8 +342,8 @@ class NominalTrajectory:
             raise InfeasibleManeuverError(
                 f"{what} infeasible: it leaves the beam, |r*| reaches {farthest:.4g} m at "
                 f"t = {t_far:.4g} s, but the ball is on the beam only while |r| is below its "
-                f"half-length L = {plant.beam_length:g} m (--beam-length; margin "
-                f"{self.beam_margin:.4g} m)"
+                f"half-length L = {plant.beam_length:g} m (beam_length; margin "
+                f"{self.beam_margin:.4g} m)", parameter="beam_length",
             )
 
     def __repr__(self) -> str:

@@ -172,8 +172,8 @@ def require_continuity(reference, analysis: str, order: int = TRACKING_CONTINUIT
     raise ParameterError(
         f"{analysis} needs a reference r* of class C^{order} (theta*, theta*' and tau* "
         f"continuous), but this {getattr(reference, 'name', 'given')} reference is only "
-        f"C^{continuity}: {broken}; use a smoothness of at least {order} (--smoothness "
-        f"{order}) or eq. (5) itself"
+        f"C^{continuity}: {broken}; use a smoothness of at least {order} (smoothness "
+        f"{order}) or eq. (5) itself", parameter="smoothness",
     )
 
 
@@ -186,8 +186,8 @@ def rest_to_rest_maneuver(nominal) -> Maneuver:
     if nominal.maneuver is None:
         raise InfeasibleManeuverError(
             "the exact angle planning of eq. (4) is carried out for the rest-to-rest "
-            "maneuver of eq. (5) only (--reference rest, or two --waypoints), not for the "
-            f"'{nominal.reference.name}' reference"
+            "maneuver of eq. (5) only (reference rest, or two waypoints), not for the "
+            f"'{nominal.reference.name}' reference", parameter=("reference", "waypoints"),
         )
     return nominal.maneuver
 
@@ -252,18 +252,20 @@ class Waypoints(Reference):
         from .planning import RestToRest
 
         try:
-            pairs = [(float(t), float(r)) for t, r in points]
+            pairs = [(t, r) for t, r in points]
         except (TypeError, ValueError):
             raise ParameterError(
-                "waypoints must be pairs (T [s], R [m]) of numbers, e.g. [(2, 0.8), (5.5, 0.3)]"
+                "waypoints must be pairs (T [s], R [m]) of numbers, e.g. [(2, 0.8), (5.5, 0.3)]",
+                parameter="waypoints",
             ) from None
         if len(pairs) < 2:
             raise ParameterError(
-                f"waypoints need at least two (T, R) pairs (a start and an end), got {len(pairs)}"
+                f"waypoints need at least two (T, R) pairs (a start and an end), got {len(pairs)}",
+                parameter="waypoints",
             )
-        for k, (t, r) in enumerate(pairs, start=1):
-            _finite("Waypoints", f"T{k}", t)
-            _finite("Waypoints", f"R{k}", r)
+        # numbers by the one rule of real_number: no strings, no booleans
+        pairs = [(_finite("Waypoints", f"T{k}", t), _finite("Waypoints", f"R{k}", r))
+                 for k, (t, r) in enumerate(pairs, start=1)]
         for k in range(1, len(pairs)):
             if not pairs[k][0] > pairs[k - 1][0]:
                 raise ParameterError(

@@ -468,7 +468,7 @@ def run_atlas(
         raise InfeasibleManeuverError(
             f"every maneuver of the atlas starts off the beam: r_init = {maneuver.r_init:g} m, "
             f"but the ball is on the beam only while |r| is below its half-length L = "
-            f"{plant.beam_length:g} m (--beam-length)"
+            f"{plant.beam_length:g} m (beam_length)", parameter="beam_length",
         )
     r_final = _check_axis(r_final, "r_final", positive=False)
     duration = _check_axis(duration, "duration", positive=True)

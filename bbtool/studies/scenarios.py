@@ -209,6 +209,13 @@ class Scenario:
                 f"the disturbance observer's pole must be negative [1/s], got {pole!r}"
             )
         object.__setattr__(self, "disturbance_pole", pole)
+        if self.max_gain is not None:  # checked now, not when the design is first built
+            from ..design.gain_bound import validate_max_gain
+
+            object.__setattr__(self, "max_gain", validate_max_gain(self.max_gain))
+        if self.integral_pole is not None:
+            object.__setattr__(self, "integral_pole", real_number(
+                self.integral_pole, "integral_pole", parameter="integral_pole"))
         if self.integral_pole is not None or self._lqr_integral:
             from ..design.integral import check_integral_design
 
@@ -369,7 +376,7 @@ class Scenario:
             raise ParameterError(
                 "measure r theta, the disturbance observer, delay, angle noise and "
                 "quantization are settings of the sampled-data controller: give a sample "
-                "time (--sample-time TS)"
+                "time (sample_time)", parameter="sample_time",
             )
 
     def loop(self, nominal: NominalTrajectory | None = None, *, feedback=None, observer=None):

@@ -525,7 +525,7 @@ def run_sweep(
         if scenario.controller != "output":
             raise ParameterError(
                 "an initial estimation error needs the output-feedback controller "
-                "(--controller output)"
+                "(controller output)", parameter="controller"
             )
         estimation_error = tuple(float(v) for v in estimation_error)
         if len(estimation_error) != 2 or not all(map(math.isfinite, estimation_error)):
