@@ -29,6 +29,8 @@ MODULES = [
     "bbtool.loops.diagram",
     "bbtool.studies.scenarios",
     "bbtool.design.lqr",
+    "bbtool.design.weights",
+    "bbtool.paper.specs",
     "bbtool.studies.sweep",
 ]
 

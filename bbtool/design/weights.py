@@ -181,6 +181,14 @@ def design_weights(design: str = "paper", *, observer: bool = True, **values):
     other designs place poles and take no weights, so a weight given to them is a
     ParameterError rather than ignored, as is a Kalman weight without an ``observer``
     (state feedback).  ``lqr_qi`` asks for integral action.
+
+    Examples
+    --------
+    >>> lqr, kalman = design_weights("lqr", lqr_r=5.0)
+    >>> lqr.q, lqr.r, kalman.v
+    ((100.0, 10.0, 10.0, 1.0), 5.0, 0.003)
+    >>> design_weights("paper")
+    (None, None)
     """
     from ..base.validate import choice
 

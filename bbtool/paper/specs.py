@@ -73,6 +73,19 @@ def reference_from_spec(
     ------
     ParameterError
         An unknown name, a value the reference does not take, or a missing or bad value.
+
+    Examples
+    --------
+    >>> ref = reference_from_spec("harmonic", amplitude=0.05, period=2.0)
+    >>> ref.amplitude, ref.period, (ref.t_i, ref.t_f)     # the paper's window [2, 5.5] s
+    (0.05, 2.0, (2.0, 5.5))
+    >>> moves = reference_from_spec("waypoints", waypoints=[(2, 0.8), (5.5, 0.3)])
+    >>> [round(float(moves.derivatives(t, 0)[0]), 12) for t in (0.0, 8.0)]
+    [0.8, 0.3]
+    >>> reference_from_spec("rest", period=2.0)
+    Traceback (most recent call last):
+    ...
+    bbtool.base.errors.ParameterError: period applies to reference 'harmonic', not to ...
     """
     choice(name, "reference", REFERENCE_NAMES, parameter="reference")
     maneuver = Maneuver() if maneuver is None else instance_of(
