@@ -111,7 +111,7 @@ def test_checkpoints_refuse_what_they_cannot_continue(tmp_path):
     run_study(study(), checkpoint=directory)
     with pytest.raises(CheckpointError, match="another configuration .differs in seed"):
         run_study(study(seed=6), checkpoint=directory, resume=True)
-    with pytest.raises(CheckpointError, match=r"holds a checkpoint; resume it \(resume=True\)"):
+    with pytest.raises(CheckpointError, match="already holds a checkpoint; pass resume=True"):
         run_study(study(), checkpoint=directory)
     afile = tmp_path / "afile"
     afile.write_text("x")
@@ -122,7 +122,7 @@ def test_checkpoints_refuse_what_they_cannot_continue(tmp_path):
     (other / "notes.txt").write_text("mine")
     with pytest.raises(CheckpointError, match="not empty and holds no bbtool checkpoint"):
         run_study(study(), checkpoint=other)
-    with pytest.raises(CheckpointError, match="--resume needs --checkpoint"):
+    with pytest.raises(CheckpointError, match="resume needs a checkpoint directory"):
         run_study(study(), resume=True)
     assert Checkpoint(tmp_path / "new", study(), resume=False).exists is False
     assert not (tmp_path / "new").exists()  # nothing is written before the study starts

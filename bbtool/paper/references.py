@@ -263,9 +263,12 @@ class Waypoints(Reference):
                 f"waypoints need at least two (T, R) pairs (a start and an end), got {len(pairs)}",
                 parameter="waypoints",
             )
-        # numbers by the one rule of real_number: no strings, no booleans
-        pairs = [(_finite("Waypoints", f"T{k}", t), _finite("Waypoints", f"R{k}", r))
-                 for k, (t, r) in enumerate(pairs, start=1)]
+        try:  # numbers by the one rule of real_number: no strings, no booleans
+            pairs = [(_finite("Waypoints", f"T{k}", t), _finite("Waypoints", f"R{k}", r))
+                     for k, (t, r) in enumerate(pairs, start=1)]
+        except ParameterError as exc:
+            raise ParameterError(f"waypoints must be pairs (T [s], R [m]) of numbers: {exc}",
+                                 parameter="waypoints") from None
         for k in range(1, len(pairs)):
             if not pairs[k][0] > pairs[k - 1][0]:
                 raise ParameterError(

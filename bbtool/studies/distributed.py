@@ -575,8 +575,8 @@ class Checkpoint:
             )
         if existing and not resume:
             raise CheckpointError(
-                f"checkpoint directory {shown} already holds a checkpoint; resume it "
-                "(resume=True) to continue it, or give an empty or new directory",
+                f"checkpoint directory {shown} already holds a checkpoint; pass resume=True "
+                "to continue it, or give an empty or new directory",
                 parameter=("resume=True",),
             )
         self.manifest = {
