@@ -251,11 +251,3 @@ def test_explore_takes_numpy_numbers_and_refuses_bools():
 
     with pytest.raises(ParameterError, match="r_deviation must be a finite number, got True"):
         explore(r_deviation=True, samples=5)
-
-
-# -- an option that cannot take effect --------------------------------------------------------
-@pytest.mark.parametrize("command", [["simulate"], ["montecarlo", "--runs", "2"]])
-def test_a_noise_spacing_without_noise_is_refused(refused, command):
-    refused([*command, "--noise-dt", "1e-12", "--samples", "11"],
-            "--noise-dt is the spacing of the noise and disturbance samples, and none was "
-            "asked for")

@@ -153,7 +153,7 @@ def _cli(argv, capsys):
         (["--tau-max", "0"], "argument --tau-max: must be a positive number"),
         (["--runs", "0"], "--runs"),
         (["--seed", "-1"], "--seed"),
-        (["--noise-dt", "1e-12", "--noise-std", "1e-3"], "noise_dt"),
+        (["--noise-dt", "1e-12"], "noise_dt"),
         (["--actual-m", "-0.1"], "actual plant"),
         (["--xhat0", "0.8", "0", "0", "0"], "--controller output only"),
         (["--sample-time", "0"], "sample time must be positive"),

@@ -52,10 +52,9 @@ def add_rig_options(parser: argparse.ArgumentParser) -> None:
         help="std of the noise on the measured r [m] (default 0).  White noise, std >= 0",
     )
     group.add_argument(
-        "--noise-dt", type=finite_float, default=None, metavar="S",
+        "--noise-dt", type=finite_float, default=DEFAULT_NOISE_DT, metavar="S",
         help=f"spacing of the noise samples [s] (default {DEFAULT_NOISE_DT:g}).  Positive; the "
-        "samples are joined linearly, and a disturbance (--tau-dist) ramps in over one "
-        "spacing.  Only with noise or a disturbance",
+        "samples are joined linearly",
     )
     group.add_argument(
         "--seed", type=seed_value, default=0, metavar="N",
@@ -84,7 +83,7 @@ def rig_from_args(args: argparse.Namespace, setup):
         actual=actual,
         tau_max=args.tau_max,
         noise_std=args.noise_std,
-        noise_dt=noise_spacing(args),
+        noise_dt=args.noise_dt,
         seed=args.seed,
         tau_dist=args.tau_dist,
         tau_dist_time=args.tau_dist_time,
@@ -93,23 +92,6 @@ def rig_from_args(args: argparse.Namespace, setup):
         tau_resolution=getattr(args, "tau_resolution", 0.0),
         delay=getattr(args, "delay", 0),
     )
-
-
-def noise_spacing(args: argparse.Namespace) -> float:
-    """``--noise-dt``, or its default; a UsageError when nothing is sampled on that grid
-    (no noise and no disturbance), where it could not take effect."""
-    from ..loops.rig import DEFAULT_NOISE_DT
-
-    if args.noise_dt is None:
-        return DEFAULT_NOISE_DT
-    noisy = args.noise_std != 0.0 or getattr(args, "angle_noise_std", 0.0) != 0.0
-    if not noisy and args.tau_dist == 0.0:
-        angle = ", --angle-noise-std" if hasattr(args, "angle_noise_std") else ""
-        raise UsageError(
-            "--noise-dt is the spacing of the noise and disturbance samples, and none was "
-            f"asked for: give --noise-std{angle} or --tau-dist with it, or drop it"
-        )
-    return args.noise_dt
 
 
 def add_firmware_options(parser: argparse.ArgumentParser) -> None:
