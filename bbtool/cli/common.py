@@ -684,7 +684,7 @@ def add_lqr_integral_option(parser: argparse.ArgumentParser) -> None:
         "the 5-state system augmented with z' = r - r*, Q_I > 0 the weight of z "
         "[1/(m^2 s^2)] in the cost (the LQR places no poles, so it takes no --integral P; "
         f"{DEFAULT_LQR_QI:g} is the documented default of the API, "
-        "bbtool.design.lqr.DEFAULT_LQR_QI)",
+        "bbtool.design.weights.DEFAULT_LQR_QI)",
     )
 
 

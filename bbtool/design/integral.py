@@ -25,7 +25,7 @@ designs of :data:`bbtool.design.feedback.DESIGNS`, each the 4-state one with n =
     the whole horizon (:func:`bbtool.design.gain_schedule.require_uniform_rank`).
 ``"lqr"`` -- the time-varying LQR of the augmented system
     (:func:`bbtool.design.lqr.integral_lqr_design`) with the weight Q_I of z next to Q and R
-    (:class:`bbtool.design.lqr.LQRWeights` ``qi``); it places no poles, so P has no role.
+    (:class:`bbtool.design.weights.LQRWeights` ``qi``); it places no poles, so P has no role.
 
 The gains are tabulated like k(t) (:class:`bbtool.base.schedule.Schedule`, columns
 k1, k2, k3, k4, k_I), the table every simulation path reads.
@@ -74,7 +74,7 @@ def check_integral_design(design: str, integral_pole=None, lqr_integral: bool = 
 
     The pole-placement designs ``paper`` and ``ltv`` take the fifth pole P
     (``integral_pole``, ``--integral P``); the ``lqr`` design places no poles and weights
-    the integral state instead (``lqr_integral``: :class:`bbtool.design.lqr.LQRWeights` with
+    the integral state instead (``lqr_integral``: :class:`bbtool.design.weights.LQRWeights` with
     ``qi``, ``--lqr-qi Q_I``), so a pole given to it is refused rather than ignored.
     """
     choice(design, "design", DESIGNS)
@@ -175,8 +175,8 @@ class IntegralFeedback:
     design : {"paper", "ltv", "lqr"}
         Frozen-time placement, exact LTV placement or the LQR of the 5-state system
         (module docstring).
-    weights : bbtool.design.lqr.LQRWeights, optional
-        Q, R and Q_I of ``design="lqr"`` (Q_I default :data:`bbtool.design.lqr.DEFAULT_LQR_QI`).
+    weights : bbtool.design.weights.LQRWeights, optional
+        Q, R and Q_I of ``design="lqr"`` (Q_I default :data:`bbtool.design.weights.DEFAULT_LQR_QI`).
     max_gain : float, optional
         The bound of :mod:`bbtool.design.gain_bound` on every gain's peak relative to its value
         at rest (default 100).

@@ -24,8 +24,9 @@ H(t) are served by verified tables like the other designs' gains.
 
 Default weights (diagonal; units of (r, r_dot, theta, theta_dot) = (m, m/s, rad, rad/s)),
 defined with the weights' classes in the light :mod:`bbtool.design.weights`:
-see :data:`DEFAULT_LQR_Q`, :data:`DEFAULT_LQR_R`, :data:`DEFAULT_KALMAN_W`,
-:data:`DEFAULT_KALMAN_V` and :data:`WEIGHT_RATIONALE`.
+see :data:`~bbtool.design.weights.DEFAULT_LQR_Q`, :data:`~bbtool.design.weights.DEFAULT_LQR_R`,
+:data:`~bbtool.design.weights.DEFAULT_KALMAN_W`, :data:`~bbtool.design.weights.DEFAULT_KALMAN_V`
+and :data:`WEIGHT_RATIONALE`.
 """
 
 from __future__ import annotations

@@ -101,8 +101,8 @@ class Scenario:
     x*(0) + ``dxhat0``; with neither, at x*(0).
     ``reference`` is any ball reference of :mod:`bbtool.paper.references` to track instead of
     the rest-to-rest ``maneuver`` (which then only supplies t_i for the checks).
-    ``lqr_weights`` (:class:`bbtool.design.lqr.LQRWeights`) and ``kalman_weights``
-    (:class:`bbtool.design.lqr.KalmanWeights`) are for ``design="lqr"`` only; None means the
+    ``lqr_weights`` (:class:`bbtool.design.weights.LQRWeights`) and ``kalman_weights``
+    (:class:`bbtool.design.weights.KalmanWeights`) are for ``design="lqr"`` only; None means the
     documented defaults.
 
     Parameters
