@@ -12,7 +12,7 @@ import pytest
 
 from bbtool.base.errors import BBToolError, ParameterError, PoleError
 from bbtool.base.parameters import Maneuver, PlantParameters
-from bbtool.base.validate import real_number, state_vector
+from bbtool.base.validate import number_array, real_number, state_vector
 from bbtool.cli import main
 from bbtool.cli.common import error_message, option_flag
 from bbtool.design.gain_bound import validate_max_gain
@@ -251,3 +251,12 @@ def test_explore_takes_numpy_numbers_and_refuses_bools():
 
     with pytest.raises(ParameterError, match="r_deviation must be a finite number, got True"):
         explore(r_deviation=True, samples=5)
+
+
+def test_a_grid_is_numbers_by_the_same_rule():
+    np.testing.assert_array_equal(number_array([0.1, np.int64(2)], "r0"), [0.1, 2.0])
+    np.testing.assert_array_equal(number_array(0.5, "r0"), [0.5])
+    for bad in ([0.1, True], ["0.1"], [], [0.1, math.nan], [[0.1]], None):
+        with pytest.raises(ParameterError, match="r0 must be a") as info:
+            number_array(bad, "r0", parameter="r0")
+        assert info.value.parameter == "r0"

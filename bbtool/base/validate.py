@@ -20,7 +20,7 @@ from .errors import BBToolError, ParameterError
 
 __all__ = [
     "STATE_UNITS", "real_number", "parse_float", "parse_int", "instance_of", "time_response",
-    "finite_times", "state_vector", "choice", "count",
+    "finite_times", "state_vector", "number_array", "choice", "count",
 ]
 
 #: The entries of the ball-and-beam state x = (r, r_dot, theta, theta_dot), with units.
@@ -155,6 +155,20 @@ def state_vector(value: Any, what: str, size: int, names: str) -> np.ndarray:
     array = array.reshape(size)
     if not np.isfinite(array).all():
         raise ParameterError(f"{what} must be finite, got {array.tolist()}")
+    return array
+
+
+def number_array(value: Any, what: str, parameter: str | None = None) -> np.ndarray:
+    """A non-empty 1-D float array of finite numbers (a grid), by the rule of
+    :func:`real_number`: strings and booleans, also inside lists, are refused (numpy's
+    ``asarray(dtype=float)`` would read ``"0.1"`` and ``True`` as numbers)."""
+    try:
+        array = np.atleast_1d(_float_array(value, f"{what} must be a list of finite numbers"))
+    except ParameterError as exc:
+        raise ParameterError(str(exc), parameter=parameter) from None
+    if array.ndim != 1 or array.size == 0 or not np.isfinite(array).all():
+        raise ParameterError(f"{what} must be a non-empty list of finite numbers, got "
+                             f"{_shown(value)}", parameter=parameter)
     return array
 
 
