@@ -30,6 +30,8 @@ MODULES = [
     "bbtool.loops.diagram",
     "bbtool.studies.scenarios",
     "bbtool.design.lqr",
+    "bbtool.design.weights",
+    "bbtool.paper.specs",
     "bbtool.studies.sweep",
     # the package docstrings that show their layer's workflow
     "bbtool.base",

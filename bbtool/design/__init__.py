@@ -3,6 +3,8 @@
 * :mod:`~bbtool.design.gain_schedule` -- the base of every design: the design names, the
   verified gain table, the singularity check and the gain bound
   (:mod:`~bbtool.design.gain_bound`);
+* :mod:`~bbtool.design.weights` -- the design names and the LQR / Kalman-Bucy weights,
+  with their defaults (a light module: no scipy);
 * :mod:`~bbtool.design.feedback` -- k(t) of sec. 4.1: a closed loop whose characteristic
   polynomial has constant coefficients (the paper's closed forms, exact LTV Ackermann,
   LQR);

@@ -9,8 +9,11 @@ The workflow of the paper, in the order of its sections:
 2. :mod:`~bbtool.paper.references` -- what the ball should do: the rest-to-rest move of
    eq. (5), waypoints, harmonic and sampled references (sec. 5), and
    :mod:`~bbtool.paper.min_time` -- moves that are shortest, or best, under limits;
+   :mod:`~bbtool.paper.specs` -- a reference from its name and values (what the command
+   line and configuration files give);
 3. :mod:`~bbtool.paper.planning` -- the flat nominal of any reference: the approximate
-   angle of eq. (6) and the torque of eq. (7) (:class:`~bbtool.paper.planning.NominalTrajectory`);
+   angle of eq. (6) and the torque of eq. (7)
+   (:class:`~bbtool.paper.planning.NominalTrajectory`);
    :mod:`~bbtool.paper.exact` and :mod:`~bbtool.paper.exact_nominal` -- the exact angle of
    eq. (4);
 4. :mod:`~bbtool.paper.ltv` -- the linearization along the nominal, eq. (8);

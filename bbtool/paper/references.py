@@ -55,6 +55,9 @@ __all__ = [
     "Harmonic",
     "SampledReference",
     "REFERENCE_NAMES",
+    "OBJECTIVES",
+    "DEFAULT_AMPLITUDE",
+    "DEFAULT_PERIOD",
     "TRACKING_CONTINUITY",
     "require_continuity",
 ]
@@ -62,6 +65,14 @@ __all__ = [
 #: The built-in references, by their command-line name.
 #: (``optimal`` was the name of ``min-time`` and is refused with a pointer to it.)
 REFERENCE_NAMES = ("rest", "waypoints", "harmonic", "samples", "min-time")
+
+#: The objectives of the min-time reference (:func:`bbtool.paper.min_time.plan_move`): the
+#: shortest move within the limits, or over a given duration the least peak |theta*| or
+#: the least torque effort.
+OBJECTIVES = ("min-time", "min-peak-angle", "min-effort")
+
+#: Defaults of the harmonic reference: amplitude A [m] and period P [s].
+DEFAULT_AMPLITUDE, DEFAULT_PERIOD = 0.1, math.pi
 
 #: The continuity class every analysis and design of a nominal needs: r* in C^4, so that
 #: theta* (from r*''), theta*' (from r*''') and tau* (from r*'''', eq. (7)) -- the state
@@ -166,8 +177,8 @@ def require_continuity(reference, analysis: str, order: int = TRACKING_CONTINUIT
     raise ParameterError(
         f"{analysis} needs a reference r* of class C^{order} (theta*, theta*' and tau* "
         f"continuous), but this {getattr(reference, 'name', 'given')} reference is only "
-        f"C^{continuity}: {broken}; use a smoothness of at least {order} (--smoothness "
-        f"{order}) or eq. (5) itself"
+        f"C^{continuity}: {broken}; use a smoothness of at least {order} (smoothness "
+        f"{order}) or eq. (5) itself", parameter="smoothness",
     )
 
 
@@ -180,8 +191,8 @@ def rest_to_rest_maneuver(nominal) -> Maneuver:
     if nominal.maneuver is None:
         raise InfeasibleManeuverError(
             "the exact angle planning of eq. (4) is carried out for the rest-to-rest "
-            "maneuver of eq. (5) only (--reference rest, or two --waypoints), not for the "
-            f"'{nominal.reference.name}' reference"
+            "maneuver of eq. (5) only (reference rest, or two waypoints), not for the "
+            f"'{nominal.reference.name}' reference", parameter=("reference", "waypoints"),
         )
     return nominal.maneuver
 
@@ -439,18 +450,23 @@ class Waypoints(Reference):
     def __init__(self, points: Sequence[Sequence[float]], smoothness: int | None = None) -> None:
 
         try:
-            pairs = [(float(t), float(r)) for t, r in points]
+            pairs = [(t, r) for t, r in points]
         except (TypeError, ValueError):
             raise ParameterError(
-                "waypoints must be pairs (T [s], R [m]) of numbers, e.g. [(2, 0.8), (5.5, 0.3)]"
+                "waypoints must be pairs (T [s], R [m]) of numbers, e.g. [(2, 0.8), (5.5, 0.3)]",
+                parameter="waypoints",
             ) from None
         if len(pairs) < 2:
             raise ParameterError(
-                f"waypoints need at least two (T, R) pairs (a start and an end), got {len(pairs)}"
+                f"waypoints need at least two (T, R) pairs (a start and an end), got {len(pairs)}",
+                parameter="waypoints",
             )
-        for k, (t, r) in enumerate(pairs, start=1):
-            _finite("Waypoints", f"T{k}", t)
-            _finite("Waypoints", f"R{k}", r)
+        try:  # numbers by the one rule of real_number: no strings, no booleans
+            pairs = [(_finite("Waypoints", f"T{k}", t), _finite("Waypoints", f"R{k}", r))
+                     for k, (t, r) in enumerate(pairs, start=1)]
+        except ParameterError as exc:
+            raise ParameterError(f"waypoints must be pairs (T [s], R [m]) of numbers: {exc}",
+                                 parameter="waypoints") from None
         for k in range(1, len(pairs)):
             if not pairs[k][0] > pairs[k - 1][0]:
                 raise ParameterError(
@@ -559,8 +575,8 @@ class Harmonic(Reference):
     def __init__(
         self,
         r_init: float = 0.5,
-        amplitude: float = 0.1,
-        period: float = math.pi,
+        amplitude: float = DEFAULT_AMPLITUDE,
+        period: float = DEFAULT_PERIOD,
         t_i: float = 2.0,
         t_f: float = 5.5,
         smoothness: int | None = None,
@@ -573,7 +589,7 @@ class Harmonic(Reference):
             raise ParameterError(
                 f"Harmonic.period must be a positive time of at least {HARMONIC_MIN_PERIOD:g} "
                 f"s, got {period:g} s (the derivatives of a shorter period overflow, and no ball "
-                "follows it)"
+                "follows it)", parameter="period",
             )
         self.period = period
         self.omega = 2.0 * math.pi / period

@@ -238,7 +238,8 @@ class RunOptions:
         if not isinstance(self.resume, bool | np.bool_):
             raise BBToolError(f"resume must be True or False, got {self.resume!r}")
         if self.resume and self.checkpoint is None:
-            raise CheckpointError("--resume needs --checkpoint DIR (the checkpoint to continue)")
+            raise CheckpointError("resume needs a checkpoint directory (the checkpoint to "
+                                  "continue)", parameter=("resume", "checkpoint"))
         for name in ("progress", "on_chunk"):
             if getattr(self, name) is not None and not callable(getattr(self, name)):
                 raise BBToolError(f"{name} must be callable, got {getattr(self, name)!r}")
@@ -354,7 +355,8 @@ def run_chunk(function, argument, start: int, stop: int) -> dict[str, np.ndarray
     try:
         columns = {k: np.asarray(v) for k, v in function(argument, start, stop).items()}
     except Exception as exc:  # noqa: BLE001 - reported with the chunk's run indices
-        raise ChunkError(_chunk_failure(start, stop, exc)) from exc
+        raise ChunkError(_chunk_failure(start, stop, exc),
+                         parameter=getattr(exc, "parameter", None)) from exc
     for name, values in columns.items():
         if values.shape[:1] != (stop - start,):
             raise ChunkError(
@@ -464,8 +466,8 @@ class DaskExecutor(Executor):
             from distributed import Client, LocalCluster
         except ImportError:
             raise ClusterError(
-                "--workers and --scheduler need dask.distributed: "
-                "pip install 'bbtool[distributed]'"
+                "workers and scheduler need dask.distributed: "
+                "pip install 'bbtool[distributed]'", parameter=("workers", "scheduler"),
             ) from None
         logging.getLogger("distributed").setLevel(logging.ERROR)
         if self.scheduler is None:
@@ -632,8 +634,9 @@ class Checkpoint:
             )
         if existing and not resume:
             raise CheckpointError(
-                f"checkpoint directory {shown} already holds a checkpoint; pass --resume to "
-                "continue it, or give an empty or new directory"
+                f"checkpoint directory {shown} already holds a checkpoint; pass resume=True "
+                "to continue it, or give an empty or new directory",
+                parameter=("resume=True",),
             )
         self.manifest = {
             "format": _FORMAT,

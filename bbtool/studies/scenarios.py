@@ -57,6 +57,7 @@ __all__ = [
     "DEFAULT_OUTPUT_DX0",
     "CONVERGENCE_TOLERANCE",
     "Scenario",
+    "scenario_from_spec",
     "run_scenario",
     "run_summary",
 ]
@@ -95,8 +96,8 @@ class Scenario:
     x*(0) + ``dxhat0``; with neither, at x*(0).
     ``reference`` is any ball reference of :mod:`bbtool.paper.references` to track instead of
     the rest-to-rest ``maneuver`` (which then only supplies t_i for the checks).
-    ``lqr_weights`` (:class:`bbtool.design.lqr.LQRWeights`) and ``kalman_weights``
-    (:class:`bbtool.design.lqr.KalmanWeights`) are for ``design="lqr"`` only; None means the
+    ``lqr_weights`` (:class:`bbtool.design.weights.LQRWeights`) and ``kalman_weights``
+    (:class:`bbtool.design.weights.KalmanWeights`) are for ``design="lqr"`` only; None means the
     documented defaults.
 
     Parameters
@@ -203,6 +204,13 @@ class Scenario:
                 f"the disturbance observer's pole must be negative [1/s], got {pole!r}"
             )
         object.__setattr__(self, "disturbance_pole", pole)
+        if self.max_gain is not None:  # checked now, not when the design is first built
+            from ..design.gain_bound import validate_max_gain
+
+            object.__setattr__(self, "max_gain", validate_max_gain(self.max_gain))
+        if self.integral_pole is not None:
+            object.__setattr__(self, "integral_pole", real_number(
+                self.integral_pole, "integral_pole", parameter="integral_pole"))
         if self.integral_pole is not None or self._lqr_integral:
             from ..design.integral import check_integral_design
 
@@ -363,7 +371,7 @@ class Scenario:
             raise ParameterError(
                 "measure r theta, the disturbance observer, delay, angle noise and "
                 "quantization are settings of the sampled-data controller: give a sample "
-                "time (--sample-time TS)"
+                "time (sample_time)", parameter="sample_time",
             )
 
     def loop(self, nominal: NominalTrajectory | None = None, *, feedback=None, observer=None):
@@ -384,6 +392,43 @@ class Scenario:
         if self.controller == "state":
             return state_feedback_loop(nominal, feedback=feedback)
         return output_feedback_loop(nominal, feedback=feedback, observer=observer)
+
+
+def scenario_from_spec(controller: str = "state", *, reference=None, design: str = "paper",
+                       weights=None, **fields) -> Scenario:
+    """The :class:`Scenario` of a reference and a design given by name and values.
+
+    ``reference`` is a :class:`bbtool.paper.references.Reference`, None (the rest-to-rest
+    move of ``maneuver``) or a spec, a mapping with the reference's ``"name"`` and its
+    values (:func:`bbtool.paper.specs.reference_from_spec`, with the scenario's maneuver,
+    plant and horizon); ``weights`` maps the weights of ``design="lqr"`` by name
+    (``lqr_q``, ``lqr_r``, ``lqr_qi``, ``kalman_w``, ``kalman_v``, ``kalman_wd``:
+    :func:`bbtool.design.weights.design_weights`; the missing ones take their defaults,
+    and weights given to another design are refused).  ``fields`` are the other fields of
+    :class:`Scenario`; None stands for a field's default.
+
+    Examples
+    --------
+    >>> sc = scenario_from_spec("state", reference={"name": "harmonic", "period": 4.0},
+    ...                         design="lqr", weights={"lqr_r": 5.0}, samples=81)
+    >>> sc.reference.period, sc.lqr_weights.r, sc.lqr_weights.q
+    (4.0, 5.0, (100.0, 10.0, 10.0, 1.0))
+    """
+    from ..design.weights import design_weights
+
+    fields = {key: value for key, value in fields.items() if value is not None}
+    if isinstance(reference, dict):
+        from ..paper.specs import reference_from_spec
+
+        spec = dict(reference)
+        reference = reference_from_spec(
+            spec.pop("name", "rest"), fields.get("maneuver"), plant=fields.get("plant"),
+            t_end=fields.get("t_end", Scenario.t_end), **spec,
+        )
+    lqr, kalman = design_weights(design, observer=controller == "output", **(weights or {}))
+    return Scenario(controller=controller, reference=reference, design=design,
+                    lqr_weights=lqr, kalman_weights=kalman if controller == "output" else None,
+                    **fields)
 
 
 def _shifted(nominal_x0, deviation, name: str) -> tuple:
