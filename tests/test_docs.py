@@ -195,6 +195,21 @@ def test_no_page_contains_a_path_of_the_build_machine(build):
         assert not re.search(r"(?<![\w.])/(?:tmp|home|root|work)/\w", visible(html)), page
 
 
+def test_no_page_loads_a_script_from_another_host(site):
+    """MathJax (and every other script) is served by the site itself: it reads offline."""
+    pages = list(site.rglob("*.html"))
+    assert len(pages) > 20
+    for page in pages:
+        html = text(page)
+        for tag in re.findall(r"<script\b[^>]*>", html):
+            assert not re.search(r'src="(?:https?:)?//', tag), (page.relative_to(site), tag)
+    notebook = text(site / "notebooks" / "explore.html")
+    loaded = re.findall(r'<script[^>]*src="([^"]*mathjax[^"]*)"', notebook, flags=re.I)
+    assert loaded, "the notebook page loads MathJax"
+    for src in loaded:
+        assert (site / "notebooks" / src.split("?")[0]).resolve().is_file(), src
+
+
 def test_cli_page_lists_every_subcommand_and_option(site):
     from bbtool.cli.main import SUBCOMMANDS, build_parser, command_name
 

@@ -76,7 +76,20 @@ CRITERION_TEXT = (
 
 def settling_times(t0: float, t_end: float) -> np.ndarray:
     """The fine grid of the settling window: equally spaced times on [max(t0, t_end - W), t_end]
-    [s], at most :data:`SETTLING_SPACING` apart, both ends included."""
+    [s], at most :data:`SETTLING_SPACING` apart, both ends included.
+
+    Parameters
+    ----------
+    t0 : float
+        Start of the run [s]; the window does not begin before it.
+    t_end : float
+        End of the run [s], the end of the window.
+
+    Returns
+    -------
+    ndarray
+        The window's times [s], increasing, shape (M,) with M >= 2.
+    """
     start = max(float(t0), float(t_end) - SETTLING_WINDOW)
     n = max(2, int(math.ceil((float(t_end) - start) / SETTLING_SPACING - 1e-9)) + 1)
     return np.linspace(start, float(t_end), n)
@@ -84,7 +97,19 @@ def settling_times(t0: float, t_end: float) -> np.ndarray:
 
 def tracking_errors(outputs: Mapping[str, np.ndarray]) -> np.ndarray:
     """x - x*(t) from loop outputs keyed by signal name: shape (4, ...) in the order of
-    :data:`ERROR_QUANTITIES` (the trailing shape is that of the outputs)."""
+    :data:`ERROR_QUANTITIES` (the trailing shape is that of the outputs).
+
+    Parameters
+    ----------
+    outputs : mapping of str to ndarray
+        Loop outputs by signal name: each state and its nominal (``r`` and ``r_ref``, ...).
+
+    Returns
+    -------
+    ndarray
+        The errors r - r*, r' - r*', theta - theta*, theta' - theta*' [m, m/s, rad, rad/s],
+        shape (4, ...).
+    """
     return np.stack(
         [np.asarray(outputs[x]) - np.asarray(outputs[ref]) for x, ref in ERROR_QUANTITIES.items()]
     )
@@ -101,6 +126,16 @@ def window_ratios(errors) -> np.ndarray:
     at the M times of :func:`settling_times` (leading axes: batch members).  A run has
     converged (if it did not diverge) when every ratio is <= 1; a non-finite error gives
     an infinite ratio.
+
+    Parameters
+    ----------
+    errors : array_like
+        Tracking errors over the window, shape (..., 4, M) [m, m/s, rad, rad/s].
+
+    Returns
+    -------
+    ndarray
+        The largest |error| / tolerance of each quantity, shape (..., 4) (dimensionless).
     """
     errors = np.asarray(errors, dtype=float)
     with np.errstate(invalid="ignore"):

@@ -83,7 +83,22 @@ def signal_range(
 
 def sampled_peak(t, y) -> tuple[float, float]:
     """max |y| over samples ``y`` at increasing times ``t``, and its time [s], refined by
-    the parabola through the largest sample and its neighbours (a peak between samples)."""
+    the parabola through the largest sample and its neighbours (a peak between samples).
+
+    Parameters
+    ----------
+    t : array_like
+        Sample times [s], increasing, shape (N,).
+    y : array_like
+        The samples, shape (N,), in any unit.
+
+    Returns
+    -------
+    peak : float
+        The refined max |y| (the unit of ``y``).
+    time : float
+        Its time [s].
+    """
     t = np.asarray(t, dtype=float)
     a = np.abs(np.asarray(y, dtype=float))
     k = int(np.argmax(a))
@@ -109,6 +124,19 @@ def planning_extrema(nominal, t_end: float) -> dict[str, float]:
     (:attr:`bbtool.paper.planning.RestToRest.max_abs_acceleration`), when that time lies in
     the horizon.  ``tau_ref_min``, ``tau_ref_max`` [N m] (eq. (7)) and
     ``centripetal_force_max`` [N] come from :func:`signal_range`.
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The planned motion (eqs. (5)-(7)).
+    t_end : float
+        End of the horizon [s].
+
+    Returns
+    -------
+    dict of str to float
+        ``theta_ref_max_abs`` [rad], ``tau_ref_min``, ``tau_ref_max`` [N m] and
+        ``centripetal_force_max`` [N].
     """
     window = nominal.moving_window(0.0, t_end)
 

@@ -94,7 +94,18 @@ class PlantParameters:
         return 1.0 + self.J_B / (self.m * self.R**2)
 
     def replace(self, **changes: float) -> PlantParameters:
-        """A copy with some fields changed (validated again)."""
+        """A copy with some fields changed (validated again).
+
+        Parameters
+        ----------
+        **changes : float
+            New values of fields, by name (``m=0.12`` [kg], ...).
+
+        Returns
+        -------
+        PlantParameters
+            The copy.
+        """
         return replace(self, **changes)
 
 
@@ -159,7 +170,18 @@ class Maneuver:
         return self.r_final - self.r_init
 
     def replace(self, **changes: Any) -> Maneuver:
-        """A copy with some fields changed (validated again)."""
+        """A copy with some fields changed (validated again).
+
+        Parameters
+        ----------
+        **changes : float
+            New values of fields, by name (``t_f=6.0`` [s], ...).
+
+        Returns
+        -------
+        Maneuver
+            The copy.
+        """
         return replace(self, **changes)
 
 

@@ -37,7 +37,17 @@ DEFAULT_OBSERVER_POLES = (-5.0, -5.0, -5.0, -5.0)
 
 def refuse_poles_of_lqr(design, poles, observer_poles=DEFAULT_OBSERVER_POLES) -> None:
     """The LQR design places no poles: poles other than the defaults given with
-    ``design="lqr"`` cannot take effect, a :class:`PoleError` rather than ignored."""
+    ``design="lqr"`` cannot take effect, a :class:`PoleError` rather than ignored.
+
+    Parameters
+    ----------
+    design : str
+        The design's name (``"paper"``, ``"ltv"``, ``"lqr"``).
+    poles : sequence of complex
+        The controller poles given [1/s].
+    observer_poles : sequence of complex, optional
+        The observer poles given [1/s].
+    """
     if design != "lqr":
         return
     for name, given, default in (
@@ -63,7 +73,15 @@ MAX_SIMULATED_POLE = 1e4
 
 
 def check_simulation_poles(poles: Iterable, what: str = "poles") -> None:
-    """PoleError if a pole is too fast for the explicit solvers (|p| > MAX_SIMULATED_POLE)."""
+    """PoleError if a pole is too fast for the explicit solvers (|p| > MAX_SIMULATED_POLE).
+
+    Parameters
+    ----------
+    poles : iterable of complex
+        Closed-loop poles [1/s].
+    what : str, optional
+        What they are, for the error message.
+    """
     for p in poles:
         if abs(complex(p)) > MAX_SIMULATED_POLE:
             raise PoleError(
@@ -80,7 +98,15 @@ MAX_HORIZON_TIMES_POLE = 1e5
 
 
 def check_simulation_horizon(poles: Iterable, t_end: float) -> None:
-    """PoleError if the horizon [0, t_end] [s] is too long for the fastest of ``poles``."""
+    """PoleError if the horizon [0, t_end] [s] is too long for the fastest of ``poles``.
+
+    Parameters
+    ----------
+    poles : iterable of complex
+        Closed-loop poles [1/s].
+    t_end : float
+        End of the simulated horizon [s].
+    """
     fastest = max([abs(complex(p)) for p in poles] + [1.0])
     if t_end * fastest > MAX_HORIZON_TIMES_POLE:
         raise PoleError(
@@ -93,6 +119,16 @@ def check_simulation_horizon(poles: Iterable, t_end: float) -> None:
 
 def parse_pole(text: str) -> complex:
     """A pole from a string such as ``-2``, ``-2.5`` or ``-2+1j`` (Python's complex syntax).
+
+    Parameters
+    ----------
+    text : str
+        The pole as written on the command line [1/s].
+
+    Returns
+    -------
+    complex
+        The pole.
 
     Examples
     --------
@@ -112,6 +148,20 @@ def characteristic_coefficients(poles: Iterable, n: int = 4, what: str = "poles"
 
     The poles must be ``n`` finite numbers strictly in the open left half-plane, with
     complex ones in conjugate pairs (so that the coefficients are real).
+
+    Parameters
+    ----------
+    poles : iterable of complex or str
+        The ``n`` desired poles [1/s] (strings are read by :func:`parse_pole`).
+    n : int, optional
+        The order of the polynomial (4 for the ball and beam).
+    what : str, optional
+        What the poles are, for the error message.
+
+    Returns
+    -------
+    ndarray
+        The real coefficients (c_0, ..., c_{n-1}), shape (n,), c_k in [1/s^(n-k)].
 
     Raises
     ------
@@ -173,6 +223,16 @@ def characteristic_coefficients(poles: Iterable, n: int = 4, what: str = "poles"
 
 def format_pole(p) -> str:
     """A pole as the command line writes it: ``-2`` or ``-2+1j``.
+
+    Parameters
+    ----------
+    p : complex
+        A pole [1/s].
+
+    Returns
+    -------
+    str
+        The shortest text :func:`parse_pole` reads back as ``p``.
 
     Examples
     --------

@@ -38,6 +38,21 @@ def tabulation_window(window) -> tuple[tuple[float, ...], bool, bool, float | No
     ``period`` (one more edge at t_f + period, and the breakpoints before it), or defined
     on [t_i, t_f] only.  The table
     is smooth between consecutive edges.
+
+    Parameters
+    ----------
+    window : Maneuver or reference
+        A :class:`~bbtool.base.parameters.Maneuver` or a reference of
+        :mod:`bbtool.paper.references`.
+
+    Returns
+    -------
+    edges : tuple of float
+        The times [s] between which the table is smooth.
+    rest_before, rest_after : bool
+        Whether the reference rests before the first and after the last edge.
+    period : float or None
+        The period [s] after t_f of a periodic reference, else None.
     """
     rest_before = bool(getattr(window, "rest_before", True))
     rest_after = bool(getattr(window, "rest_after", True))
@@ -60,6 +75,23 @@ class Schedule:
     (``before``/``after``), periodic after the last edge (``period``), or, where the
     reference is undefined, continued by the end piece.  Use :meth:`build`; call the
     result with a float t to get a (m,) array, or use :meth:`values` on an array of times.
+
+    Parameters
+    ----------
+    edges : tuple of float
+        Times [s] between which the table is smooth (see :func:`tabulation_window`).
+    pieces : tuple of int
+        Number of uniform pieces between each pair of consecutive edges.
+    before, after : ndarray or None
+        The constant values, shape (m,), before the first and after the last edge where the
+        reference rests, else None.
+    coefficients : ndarray
+        The polynomial coefficients of every piece, one row per piece.
+    max_error : float
+        The tabulation's largest error between interpolation nodes, relative to the range
+        of each component.
+    period : float, optional
+        The period [s] after the last edge of a periodic reference.
     """
 
     def __init__(
@@ -109,6 +141,27 @@ class Schedule:
         :mod:`bbtool.paper.references` (see :func:`tabulation_window`).  Each interval between
         edges gets ``pieces`` pieces, doubled until the error between the interpolation
         nodes is below ``rtol`` of each component's range (or ``max_pieces`` is reached).
+
+        Parameters
+        ----------
+        f : callable
+            The function, vectorized: times (N,) [s] -> values (N, m).
+        maneuver : Maneuver or reference
+            What ``f`` follows (see :func:`tabulation_window`).
+        degree : int, optional
+            Polynomial degree of each piece.
+        pieces : int, optional
+            Initial number of pieces per interval between edges.
+        rtol : float, optional
+            Accepted error, relative to each component's range (None: the default of the
+            module).
+        max_pieces : int, optional
+            Upper bound on the pieces per interval.
+
+        Returns
+        -------
+        Schedule
+            The table.
         """
         if rtol is None:  # a reference may say how accurate its signals are (table_rtol)
             rtol = float(getattr(maneuver, "table_rtol", 1e-11))
@@ -203,6 +256,16 @@ class Schedule:
         n is exactly ``self(t[n])`` (the same power and dot product per time, unlike the
         Horner evaluation of :meth:`columns`): the samples of one run evaluated at once give
         the values the run saw.
+
+        Parameters
+        ----------
+        t : float or ndarray
+            A time or times of shape (N,) [s].
+
+        Returns
+        -------
+        list of float or ndarray
+            The ``m`` values at a float ``t``, or an (m, N) array.
         """
         if isinstance(t, np.ndarray) and t.ndim:
             return self._exact_columns(t)
@@ -240,6 +303,16 @@ class Schedule:
         table as in :meth:`values`, evaluated by Horner's rule element by element (no
         contraction whose summation order could depend on B), so each column depends on
         its own time only.
+
+        Parameters
+        ----------
+        t : ndarray
+            Times [s], shape (B,).
+
+        Returns
+        -------
+        ndarray
+            The values, shape (m, B).
         """
         t = np.asarray(t, dtype=float)
         wrapped = self._wrap(t) if self.period is not None else t
@@ -265,7 +338,18 @@ class Schedule:
         return self._power_tables
 
     def values(self, t) -> np.ndarray:
-        """Values at an array of times, shape (N, m)."""
+        """Values at an array of times, shape (N, m).
+
+        Parameters
+        ----------
+        t : array_like
+            Times [s], shape (N,).
+
+        Returns
+        -------
+        ndarray
+            The values, shape (N, m).
+        """
         t = np.atleast_1d(np.asarray(t, dtype=float))
         wrapped = self._wrap(t) if self.period is not None else t
         k = np.searchsorted(self._inner_edges, wrapped, side="right")
@@ -306,6 +390,24 @@ def check_nonsingular(nominal, quantity: Callable, label: str, what: str, sample
     the whole reference (see below); a sign change is located by root finding, and a value
     below 1e-9 of the largest magnitude counts as vanishing too (a ratio that constant
     changes of units do not affect, since they multiply a determinant by a constant).
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The nominal along which ``quantity`` is checked.
+    quantity : callable
+        Times (N,) [s] -> values (N,), e.g. a determinant of eq. (16).
+    label : str
+        The quantity's name, for the error message.
+    what : str
+        The design it belongs to, for the error message.
+    samples : int, optional
+        Number of points of the scan grid.
+
+    Raises
+    ------
+    SingularDesignError
+        The quantity vanishes or changes sign along the nominal.
     """
     edges, rest_before, _, _ = tabulation_window(nominal.reference)
     t_i, b = edges[0], edges[-1]

@@ -39,6 +39,11 @@ class Taylor:
 
     ``c[k] = f^(k)(t) / k!``.  Arithmetic with another series truncates to the lower
     order; arithmetic with a number or array treats it as a constant.
+
+    Parameters
+    ----------
+    coefficients : sequence of float or ndarray
+        c[0], ..., c[K], c[k] = f^(k)(t) / k! (arrays: one series per entry).
     """
 
     __slots__ = ("c",)
@@ -50,35 +55,97 @@ class Taylor:
     # -- construction and read-out -------------------------------------------------
     @classmethod
     def from_derivatives(cls, derivatives: Sequence) -> Taylor:
-        """Series from the values f, f', f'', ... at t."""
+        """Series from the values f, f', f'', ... at t.
+
+        Parameters
+        ----------
+        derivatives : sequence of float or ndarray
+            f(t), f'(t), ..., f^(K)(t).
+
+        Returns
+        -------
+        Taylor
+            The series of order K.
+        """
         return cls([d / math.factorial(k) for k, d in enumerate(derivatives)])
 
     @classmethod
     def constant(cls, value, order: int) -> Taylor:
+        """A constant series: ``value`` then ``order`` zero coefficients.
+
+        Parameters
+        ----------
+        value : float or ndarray
+            The constant.
+        order : int
+            Order K of the series.
+
+        Returns
+        -------
+        Taylor
+            The series.
+        """
         zero = 0.0 if _is_scalar(value) else np.zeros_like(value, dtype=float)
         return cls([value] + [zero] * order)
 
     @property
     def order(self) -> int:
+        """The order K of the series (its number of coefficients less one)."""
         return len(self.c) - 1
 
     @property
     def value(self):
+        """The value f(t), the coefficient c[0]."""
         return self.c[0]
 
     def derivative_values(self) -> list:
-        """[f(t), f'(t), ..., f^(K)(t)]."""
+        """[f(t), f'(t), ..., f^(K)(t)].
+
+        Returns
+        -------
+        list
+            The K + 1 derivatives, f^(k)(t) = k! c[k].
+        """
         return [ck * math.factorial(k) for k, ck in enumerate(self.c)]
 
     def derivative(self) -> Taylor:
-        """Series of f' (one order lower)."""
+        """Series of f' (one order lower).
+
+        Returns
+        -------
+        Taylor
+            The series of f', of order K - 1.
+        """
         return Taylor([k * self.c[k] for k in range(1, len(self.c))])
 
     def integral(self, constant) -> Taylor:
-        """Series of the antiderivative taking ``constant`` at t (one order higher)."""
+        """Series of the antiderivative taking ``constant`` at t (one order higher).
+
+        Parameters
+        ----------
+        constant : float or ndarray
+            The antiderivative's value at t.
+
+        Returns
+        -------
+        Taylor
+            The series of the antiderivative, of order K + 1.
+        """
         return Taylor([constant] + [ck / (k + 1) for k, ck in enumerate(self.c)])
 
     def truncate(self, order: int) -> Taylor:
+        """The series kept up to order ``order``.
+
+        Parameters
+        ----------
+        order : int
+            The new order (at most K).
+
+        Returns
+        -------
+        Taylor
+            The truncated series.
+        """
         return Taylor(self.c[: order + 1])
 
     # -- arithmetic ------------------------------------------------------------------
@@ -133,11 +200,24 @@ class Taylor:
         return Taylor.constant(other, self.order) / self
 
     def square(self) -> Taylor:
+        """The series of f^2 (the product of the series with itself).
+
+        Returns
+        -------
+        Taylor
+            The series of f^2, of order K.
+        """
         return self * self
 
     # -- elementary functions --------------------------------------------------------
     def sin_cos(self) -> tuple[Taylor, Taylor]:
-        """(sin f, cos f) by the coupled recurrences k s_k = sum j u_j c_{k-j}, ..."""
+        """(sin f, cos f) by the coupled recurrences k s_k = sum j u_j c_{k-j}, ...
+
+        Returns
+        -------
+        sin, cos : Taylor
+            The series of sin f and cos f, of order K.
+        """
         u = self.c
         if _is_scalar(u[0]):
             s, c = [math.sin(u[0])], [math.cos(u[0])]
@@ -151,13 +231,33 @@ class Taylor:
         return Taylor(s), Taylor(c)
 
     def sin(self) -> Taylor:
+        """The series of sin f (see :meth:`sin_cos`).
+
+        Returns
+        -------
+        Taylor
+            The series of sin f, of order K.
+        """
         return self.sin_cos()[0]
 
     def cos(self) -> Taylor:
+        """The series of cos f (see :meth:`sin_cos`).
+
+        Returns
+        -------
+        Taylor
+            The series of cos f, of order K.
+        """
         return self.sin_cos()[1]
 
     def sqrt(self) -> Taylor:
-        """Square root (the value at t must be positive)."""
+        """Square root (the value at t must be positive).
+
+        Returns
+        -------
+        Taylor
+            The series of sqrt(f), of order K.
+        """
         a = self.c
         w0 = math.sqrt(a[0]) if _is_scalar(a[0]) else np.sqrt(a[0])
         w = [w0]
@@ -169,7 +269,13 @@ class Taylor:
         return Taylor(w)
 
     def arcsin(self) -> Taylor:
-        """arcsin f, from (arcsin f)' = f' / sqrt(1 - f^2) (needs |f(t)| < 1)."""
+        """arcsin f, from (arcsin f)' = f' / sqrt(1 - f^2) (needs |f(t)| < 1).
+
+        Returns
+        -------
+        Taylor
+            The series of arcsin f, of order K.
+        """
         u0 = self.c[0]
         y0 = math.asin(u0) if _is_scalar(u0) else np.arcsin(u0)
         if self.order == 0:

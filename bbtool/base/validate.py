@@ -41,6 +41,16 @@ def parse_float(text: str) -> float:
 
     ``float`` alone accepts ``"1_000"``, ``" 0.11 "`` and Unicode digits; bbtool refuses
     them, so that a typing slip is an error rather than another number.
+
+    Parameters
+    ----------
+    text : str
+        The number as written (command line, reference file).
+
+    Returns
+    -------
+    float
+        The number.
     """
     if not isinstance(text, str) or not _NUMBER_TEXT.fullmatch(text):
         raise ValueError(f"not a number: {text!r}")
@@ -48,7 +58,18 @@ def parse_float(text: str) -> float:
 
 
 def parse_int(text: str) -> int:
-    """A decimal integer written in ``text`` (ASCII digits, optional sign); ValueError if not."""
+    """A decimal integer written in ``text`` (ASCII digits, optional sign); ValueError if not.
+
+    Parameters
+    ----------
+    text : str
+        The integer as written.
+
+    Returns
+    -------
+    int
+        The integer.
+    """
     if not isinstance(text, str) or not _INTEGER_TEXT.fullmatch(text):
         raise ValueError(f"not an integer: {text!r}")
     return int(text, 10)
@@ -70,6 +91,22 @@ def real_number(
 
     Strings are refused (``'8'`` is a typing slip in an API call, not a number), as are
     booleans, ``None``, NaN, infinities and integers beyond the range of a double.
+
+    Parameters
+    ----------
+    value : object
+        The argument given.
+    what : str
+        Its name, for the error message.
+    positive : bool, optional
+        Also require ``value > 0``.
+    error : type, optional
+        The :class:`~bbtool.base.errors.BBToolError` subclass raised.
+
+    Returns
+    -------
+    float
+        ``value`` as a finite float.
     """
     expected = "a positive finite number" if positive else "a finite number"
     if isinstance(value, str | bytes | bool | np.bool_) or value is None:
@@ -115,7 +152,20 @@ def _has_text(array: np.ndarray) -> bool:
 
 
 def finite_times(t: Any, what: str = "t") -> np.ndarray | float:
-    """Times [s] as a float or float array, refusing None, strings and NaN/inf entries."""
+    """Times [s] as a float or float array, refusing None, strings and NaN/inf entries.
+
+    Parameters
+    ----------
+    t : float or array_like
+        The times given [s].
+    what : str, optional
+        Their name, for the error message.
+
+    Returns
+    -------
+    float or ndarray
+        The times as float(s).
+    """
     if type(t) is float and math.isfinite(t):  # the common scalar case, cheaply
         return t
     array = _float_array(t, f"{what} must be a time in seconds or an array of times")
@@ -128,6 +178,22 @@ def state_vector(value: Any, what: str, size: int, names: str) -> np.ndarray:
     """Exactly ``size`` finite numbers as a 1-D float array (no broadcasting, no flattening).
 
     ``names`` lists the entries with their units, e.g. ``"r [m], r_dot [m/s], ..."``.
+
+    Parameters
+    ----------
+    value : array_like
+        The vector given.
+    what : str
+        Its name, for the error message.
+    size : int
+        The number of entries required.
+    names : str
+        The entries with their units, for the error message.
+
+    Returns
+    -------
+    ndarray
+        The vector, shape (size,), float.
     """
     array = _float_array(value, f"{what} must be {size} numbers ({names})")
     if array.ndim > 1 or array.size != size:
@@ -140,7 +206,22 @@ def state_vector(value: Any, what: str, size: int, names: str) -> np.ndarray:
 
 
 def choice(value: Any, what: str, valid: Collection[str]) -> str:
-    """``value`` if it is one of the strings ``valid``, else a ParameterError listing them."""
+    """``value`` if it is one of the strings ``valid``, else a ParameterError listing them.
+
+    Parameters
+    ----------
+    value : object
+        The argument given.
+    what : str
+        Its name, for the error message.
+    valid : collection of str
+        The accepted values.
+
+    Returns
+    -------
+    str
+        ``value``.
+    """
     if not isinstance(value, str) or value not in valid:
         names = [repr(v) for v in valid]
         listed = " or ".join(names) if len(names) <= 2 else f"one of {', '.join(names)}"
@@ -149,7 +230,22 @@ def choice(value: Any, what: str, valid: Collection[str]) -> str:
 
 
 def count(value: Any, what: str, minimum: int = 0) -> int:
-    """``value`` as an int >= ``minimum`` (bools, floats and strings are refused)."""
+    """``value`` as an int >= ``minimum`` (bools, floats and strings are refused).
+
+    Parameters
+    ----------
+    value : object
+        The argument given.
+    what : str
+        Its name, for the error message.
+    minimum : int, optional
+        The smallest accepted value.
+
+    Returns
+    -------
+    int
+        ``value`` as an int.
+    """
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
         raise ParameterError(f"{what} must be an integer >= {minimum}, got {_shown(value)}")
     return int(value)
@@ -157,7 +253,24 @@ def count(value: Any, what: str, minimum: int = 0) -> int:
 
 def instance_of(value: Any, what: str, kinds: type | tuple[type, ...], expected: str) -> Any:
     """``value`` if it is an instance of ``kinds``, else a ParameterError naming ``what``
-    and the ``expected`` kind (``"a bbtool Scenario"``) and showing the type given."""
+    and the ``expected`` kind (``"a bbtool Scenario"``) and showing the type given.
+
+    Parameters
+    ----------
+    value : object
+        The argument given.
+    what : str
+        Its name, for the error message.
+    kinds : type or tuple of type
+        The accepted types.
+    expected : str
+        The accepted kind in words, for the error message.
+
+    Returns
+    -------
+    object
+        ``value``.
+    """
     if not isinstance(value, kinds):
         raise ParameterError(f"{what} must be {expected}, got {type(value).__name__} "
                              f"({_shown(value)})")
@@ -166,7 +279,20 @@ def instance_of(value: Any, what: str, kinds: type | tuple[type, ...], expected:
 
 def time_response(value: Any, what: str = "resp") -> Any:
     """``value`` if it is a ``control.TimeResponseData`` with named outputs (a run of
-    :func:`bbtool.simulate`), else a ParameterError."""
+    :func:`bbtool.simulate`), else a ParameterError.
+
+    Parameters
+    ----------
+    value : object
+        The argument given.
+    what : str, optional
+        Its name, for the error message.
+
+    Returns
+    -------
+    TimeResponseData
+        ``value``.
+    """
     import control as ct
 
     return instance_of(

@@ -45,6 +45,20 @@ def half_window_ratios(time, errors, tolerances) -> tuple[np.ndarray, np.ndarray
 
     ``time`` (M,) the window's samples [s], ``errors`` (B, 4, M) the tracking errors there,
     ``tolerances`` (4,).  Non-finite errors give inf.
+
+    Parameters
+    ----------
+    time : ndarray
+        The window's samples [s], shape (M,).
+    errors : ndarray
+        The tracking errors there, shape (B, 4, M) [m, m/s, rad, rad/s].
+    tolerances : ndarray
+        The tolerance of each quantity, shape (4,), in the same units.
+
+    Returns
+    -------
+    first, second : ndarray
+        The ratios over the first and the second half of the window, shapes (B,).
     """
     time = np.asarray(time, dtype=float)
     errors = np.asarray(errors, dtype=float)
@@ -62,6 +76,20 @@ def decay_rates(time, errors, tolerances) -> np.ndarray:
     The envelope is E(t) = max over s >= t in the window of the largest |error| / tolerance
     (a suffix maximum, so an oscillating error is judged by its peaks); the rate is minus
     the least-squares slope of ln E(t).  NaN where the errors are not finite.
+
+    Parameters
+    ----------
+    time : ndarray
+        The window's samples [s], shape (M,).
+    errors : ndarray
+        The tracking errors there, shape (B, 4, M) [m, m/s, rad, rad/s].
+    tolerances : ndarray
+        The tolerance of each quantity, shape (4,), in the same units.
+
+    Returns
+    -------
+    ndarray
+        The decay rates [1/s], shape (B,).
     """
     time = np.asarray(time, dtype=float)
     ratio = np.abs(np.asarray(errors, dtype=float)) / np.asarray(
@@ -92,6 +120,20 @@ def classify(converged, diverged, divergence, first, second) -> np.ndarray:
 
     ``converged``, ``diverged`` (B,) booleans; ``divergence`` the divergence sentences
     (None where none); ``first``, ``second`` the :func:`half_window_ratios`.
+
+    Parameters
+    ----------
+    converged, diverged : ndarray of bool
+        Each run's convergence and divergence, shapes (B,).
+    divergence : sequence of str or None
+        Each run's divergence sentence, None where it did not diverge.
+    first, second : ndarray
+        The error ratios over the two halves of the window (:func:`half_window_ratios`).
+
+    Returns
+    -------
+    ndarray of int
+        The cause codes, shape (B,).
     """
     converged = np.asarray(converged, dtype=bool)
     diverged = np.asarray(diverged, dtype=bool)
@@ -105,7 +147,18 @@ def classify(converged, diverged, divergence, first, second) -> np.ndarray:
 
 
 def cause_counts(codes) -> dict[str, int]:
-    """How many runs had each cause, every cause named (zero counts included)."""
+    """How many runs had each cause, every cause named (zero counts included).
+
+    Parameters
+    ----------
+    codes : array_like of int
+        The cause codes of the runs (:func:`classify`).
+
+    Returns
+    -------
+    dict of str to int
+        The number of runs of each cause, by cause name.
+    """
     codes = np.asarray(codes, dtype=int)
     return {name: int(np.sum(codes == code)) for code, name in enumerate(CAUSES)}
 
@@ -117,6 +170,24 @@ def settling_horizon(t_end: float, codes, peak, rate, quantile: float = 95.0):
     A run whose window starts with the error ratio ``peak`` (the window's largest) and whose
     envelope decays at ``rate`` [1/s] (:func:`decay_rates`) is within tolerance over a
     window starting ln(peak) / rate later: the horizon t_end + ln(peak) / rate.
+
+    Parameters
+    ----------
+    t_end : float
+        End of the runs [s].
+    codes : array_like of int
+        The runs' cause codes (:func:`classify`).
+    peak : array_like
+        Each run's largest error ratio over the window (dimensionless).
+    rate : array_like
+        Each run's decay rate [1/s] (:func:`decay_rates`).
+    quantile : float, optional
+        The percentage of still-settling runs to cover.
+
+    Returns
+    -------
+    float or None
+        The horizon [s].
     """
     codes = np.asarray(codes, dtype=int)
     settling = (codes == CAUSE_CODES["still_settling"]) & (np.asarray(rate) > 0.0)
