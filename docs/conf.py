@@ -126,6 +126,9 @@ numpydoc_validation_exclude = {
     r"^bbtool\.design\.(lqr|riccati|integral|rig_observer)\b",
     r"^bbtool\.cli\b",
 }
+#: a record (a dataclass or named tuple the library returns) documents its fields as
+#: Attributes, which are also its constructor's parameters
+numpydoc_validation_overrides = {"PR01": [r"(?m)^\s*Attributes\n\s*-{3,}$"]}
 
 # -- intersphinx, offline: the inventories written by _inventories/generate.py ------------
 _INV = HERE / "_inventories"

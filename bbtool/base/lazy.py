@@ -30,10 +30,15 @@ def lazy_getattr(
         name -> module (the name is the same there) or (module, name there); a module
         is absolute (``"bbtool.studies.tables"``) or relative to ``bbtool`` (``"errors"``).
 
+    Returns
+    -------
+    callable
+        The ``__getattr__(name)`` of the module: the exported object, imported once.
+
     Examples
     --------
     >>> namespace = {}
-    >>> getter = lazy_getattr("demo", namespace, {"PlantParameters": "parameters"})
+    >>> getter = lazy_getattr("demo", namespace, {"PlantParameters": "base.parameters"})
     >>> getter("PlantParameters").__name__, "PlantParameters" in namespace
     ('PlantParameters', True)
     >>> getter("nothing")

@@ -258,6 +258,22 @@ def exact_angle_rate(plant: PlantParameters, maneuver: Maneuver, t, theta):
 
     -sign(F) sqrt(|F|) with F = (m g sin(theta) + (J_B/R^2 + m) r*''(t)) / (m r*(t)); for
     r* < 0 the sign is that of the numerator (see the module docstring).
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    maneuver : Maneuver
+        The rest-to-rest maneuver of eq. (5).
+    t : ndarray
+        Times [s].
+    theta : ndarray
+        Beam angles [rad] at those times.
+
+    Returns
+    -------
+    ndarray
+        theta*' [rad/s], the shape of ``t``.
     """
     if maneuver.reaches_origin:
         _check_maneuver(plant, maneuver)  # raises: eq. (4) divides by r*
@@ -551,6 +567,22 @@ def exact_angle(
     atol: float = DEFAULT_ATOL,
 ) -> np.ndarray:
     """theta*(t) of eq. (4) [rad] at the sorted times ``t`` [s]; see :func:`solve_exact_angle`.
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    maneuver : Maneuver
+        The rest-to-rest maneuver of eq. (5).
+    t : array_like
+        Sorted times [s].
+    rtol, atol : float, optional
+        Tolerances of the ODE solver of eq. (4) (relative, and absolute [rad]).
+
+    Returns
+    -------
+    ndarray
+        theta*(t) [rad], the shape of ``t``.
 
     Examples
     --------

@@ -125,6 +125,17 @@ class Piece:
 
     ``sigma`` is the sign of theta*' (that of theta_a*'; 0 where theta* = theta_a* is kept),
     ``degree`` the polynomial degree.
+
+    Attributes
+    ----------
+    a, b : float
+        The piece's interval [s].
+    poly : numpy.polynomial.Chebyshev
+        theta* [rad] on [a, b].
+    sigma : float
+        The sign of theta*' on the piece (-1, 0 or 1).
+    degree : int
+        The degree of ``poly``.
     """
 
     a: float
@@ -571,6 +582,18 @@ class ExactNominal(NominalTrajectory):
         from eq. (2a) itself (:meth:`_ode_series`), since differentiating a polynomial
         many times amplifies its rounding; on quiet stretches and at rest they are those
         of theta_a* (eq. (6), exact Taylor series).
+
+        Parameters
+        ----------
+        t : ndarray
+            Times [s].
+        order : int
+            The highest derivative wanted.
+
+        Returns
+        -------
+        list of ndarray
+            ``order + 1`` arrays of the shape of ``t``.
         """
         t = np.asarray(t, dtype=float)
         key = (t.tobytes(), t.shape, order)
@@ -672,7 +695,20 @@ class ExactNominal(NominalTrajectory):
         return [c[q] * math.factorial(q) for q in range(order + 1)]
 
     def series(self, t, order: int = 0) -> tuple[Taylor, Taylor, Taylor]:
-        """Taylor series (r*, theta*, tau*) at ``t``, each of the given order (eq. (2b))."""
+        """Taylor series (r*, theta*, tau*) at ``t``, each of the given order (eq. (2b)).
+
+        Parameters
+        ----------
+        t : float
+            The expansion time [s].
+        order : int, optional
+            The order of each series.
+
+        Returns
+        -------
+        r, theta, tau : Taylor
+            The series of r* [m], theta* [rad] and tau* [N m].
+        """
         t = finite_times(t)
         order = count(order, "order (the highest derivative)")
         scalar = isinstance(t, float | int)
@@ -710,6 +746,20 @@ def eq2_residuals(nominal, t) -> tuple[np.ndarray, np.ndarray]:
     (m r*^2 + J + J_B) theta*'' + 2 m r* r*' theta*' + m g r* cos theta* - tau* [N m]),
     from the nominal's own derivatives (works for the approximate nominal too: its first
     residual is minus the neglected centripetal force).
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory or ExactNominal
+        The nominal motion (r*, theta*, tau*).
+    t : array_like
+        Times [s].
+
+    Returns
+    -------
+    force : ndarray
+        The residual of the first row of eq. (2) [N].
+    torque : ndarray
+        The residual of the second row [N m].
     """
     p = nominal.plant
     (r, r1, r2), (th, th1, th2), (tau, *_) = nominal.derivatives(np.asarray(t, dtype=float), 2)
@@ -722,5 +772,18 @@ def eq2_residuals(nominal, t) -> tuple[np.ndarray, np.ndarray]:
 
 @lru_cache(maxsize=32)
 def exact_nominal(plant: PlantParameters, reference) -> ExactNominal:
-    """:class:`ExactNominal` of ``plant`` and ``reference``, built once per pair (cached)."""
+    """:class:`ExactNominal` of ``plant`` and ``reference``, built once per pair (cached).
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    reference : Reference or Maneuver
+        The ball's reference r*(t) (a rest-to-rest move, see the module docstring).
+
+    Returns
+    -------
+    ExactNominal
+        The exact nominal of eq. (2b) along ``reference``.
+    """
     return ExactNominal(plant, reference)

@@ -60,7 +60,22 @@ _A_POSITIONS = {
 
 
 def linearization_series(nominal: NominalTrajectory, t, order: int = 0) -> dict[str, Taylor]:
-    """Taylor series of a21 ... a44, b4 of eq. (8) at ``t`` (float or array), to ``order``."""
+    """Taylor series of a21 ... a44, b4 of eq. (8) at ``t`` (float or array), to ``order``.
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The nominal along which eq. (2) is linearized.
+    t : float or ndarray
+        Times [s].
+    order : int, optional
+        The order of each series.
+
+    Returns
+    -------
+    dict of str to Taylor
+        One series per entry name (:data:`ENTRY_NAMES`), SI units.
+    """
     p = nominal.plant
     m, g = p.m, p.g
     r_full, theta_full, tau = nominal.series(t, order + 1)
@@ -87,12 +102,36 @@ def linearization_series(nominal: NominalTrajectory, t, order: int = 0) -> dict[
 
 
 def linearization_entries(nominal: NominalTrajectory, t) -> dict[str, np.ndarray]:
-    """Values of a21 ... a44, b4 of eq. (8) at ``t`` (no derivatives)."""
+    """Values of a21 ... a44, b4 of eq. (8) at ``t`` (no derivatives).
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The nominal along which eq. (2) is linearized.
+    t : float or ndarray
+        Times [s].
+
+    Returns
+    -------
+    dict of str to ndarray
+        One array (the shape of ``t``) per entry name (:data:`ENTRY_NAMES`), SI units.
+    """
     return {k: v.value for k, v in linearization_series(nominal, t, 0).items()}
 
 
 def linearization_schedule(nominal: NominalTrajectory) -> Schedule:
-    """A verified table of the entries a21 ... a44, b4 of eq. (8) (in :data:`ENTRY_NAMES` order)."""
+    """A verified table of the entries a21 ... a44, b4 of eq. (8) (in :data:`ENTRY_NAMES` order).
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The nominal along which eq. (2) is linearized.
+
+    Returns
+    -------
+    Schedule
+        The table; its values at t are the entries of eq. (8).
+    """
 
     def entries(t):
         e = linearization_entries(nominal, t)
@@ -115,12 +154,38 @@ def _assemble(series: dict[str, Taylor], order: int, shape: tuple) -> tuple[np.n
 
 
 def state_matrix(nominal: NominalTrajectory, t) -> np.ndarray:
-    """A(t) of eq. (8): shape (4, 4) for a scalar t, (N, 4, 4) for N times."""
+    """A(t) of eq. (8): shape (4, 4) for a scalar t, (N, 4, 4) for N times.
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The nominal along which eq. (2) is linearized.
+    t : float or ndarray
+        Times [s].
+
+    Returns
+    -------
+    ndarray
+        A(t), shape (4, 4) or (N, 4, 4), SI units.
+    """
     return BallBeamLTV(nominal).A_derivatives(t, 0)[0]
 
 
 def input_vector(nominal: NominalTrajectory, t) -> np.ndarray:
-    """b(t) of eq. (8): shape (4,) for a scalar t, (N, 4) for N times."""
+    """b(t) of eq. (8): shape (4,) for a scalar t, (N, 4) for N times.
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The nominal along which eq. (2) is linearized.
+    t : float or ndarray
+        Times [s].
+
+    Returns
+    -------
+    ndarray
+        b(t), shape (4,) or (N, 4); its only nonzero entry is b4 [1/(kg m^2)].
+    """
     return BallBeamLTV(nominal).b_derivatives(t, 0)[0]
 
 
@@ -131,6 +196,11 @@ class BallBeamLTV:
     ``A_derivatives(t, order)`` -> (order+1, N, 4, 4), ``b_derivatives(t, order)`` ->
     (order+1, N, 4), ``c_derivatives(t, order)`` -> (order+1, N, 4), the stacks
     [X(t), X'(t), ..., X^(order)(t)] (without the N axis for a scalar t).
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The nominal along which eq. (2) is linearized.
     """
 
     n = 4
@@ -151,18 +221,75 @@ class BallBeamLTV:
         return tuple(sorted({float(reference.t_i), float(reference.t_f), *inner}))
 
     def derivatives(self, t, order: int) -> tuple[np.ndarray, np.ndarray]:
-        """(A stack, b stack) to ``order``, from one Taylor propagation."""
+        """(A stack, b stack) to ``order``, from one Taylor propagation.
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            The highest derivative wanted.
+
+        Returns
+        -------
+        A : ndarray
+            [A(t), ..., A^(order)(t)], shape (order+1, N, 4, 4) (no N axis for a float t).
+        b : ndarray
+            [b(t), ..., b^(order)(t)], shape (order+1, N, 4).
+        """
         shape = np.shape(t)
         t = t if shape else float(t)
         return _assemble(linearization_series(self.nominal, t, order), order, shape)
 
     def A_derivatives(self, t, order: int) -> np.ndarray:
+        """The stack [A(t), A'(t), ..., A^(order)(t)] of eq. (8).
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            The highest derivative wanted.
+
+        Returns
+        -------
+        ndarray
+            Shape (order+1, N, 4, 4) (no N axis for a float t).
+        """
         return self.derivatives(t, order)[0]
 
     def b_derivatives(self, t, order: int) -> np.ndarray:
+        """The stack [b(t), b'(t), ..., b^(order)(t)] of eq. (8).
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            The highest derivative wanted.
+
+        Returns
+        -------
+        ndarray
+            Shape (order+1, N, 4) (no N axis for a float t).
+        """
         return self.derivatives(t, order)[1]
 
     def c_derivatives(self, t, order: int) -> np.ndarray:
+        """The stack [c, 0, ..., 0] of the constant output row c = (1, 0, 0, 0) of eq. (8).
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            The highest derivative wanted.
+
+        Returns
+        -------
+        ndarray
+            Shape (order+1, N, 4) (no N axis for a float t).
+        """
         c = np.zeros((order + 1, *np.shape(t), 4))
         c[0, ..., 0] = 1.0
         return c

@@ -135,7 +135,19 @@ class NoMinimumError(InfeasibleManeuverError):
 class Limits:
     """Limits of a planned move, each optional: |theta*| <= theta_max [rad] (in (0, pi/2)),
     |theta*'| <= theta_dot_max [rad/s], |tau*| <= tau_max [N m] (the actuator limit),
-    |r*'| <= r_dot_max [m/s]."""
+    |r*'| <= r_dot_max [m/s].
+
+    Parameters
+    ----------
+    theta_max : float, optional
+        Bound on |theta*| [rad], in (0, pi/2).
+    theta_dot_max : float, optional
+        Bound on |theta*'| [rad/s].
+    tau_max : float, optional
+        Bound on |tau*| [N m].
+    r_dot_max : float, optional
+        Bound on |r*'| [m/s].
+    """
 
     theta_max: float | None = None
     theta_dot_max: float | None = None
@@ -159,7 +171,13 @@ class Limits:
                 object.__setattr__(self, name, number)
 
     def given(self) -> dict[str, float]:
-        """The limits that are set, by name (theta, theta_dot, tau, r_dot)."""
+        """The limits that are set, by name (theta, theta_dot, tau, r_dot).
+
+        Returns
+        -------
+        dict of str to float
+            The set limits [rad, rad/s, N m, m/s].
+        """
         pairs = (("theta", self.theta_max), ("theta_dot", self.theta_dot_max),
                  ("tau", self.tau_max), ("r_dot", self.r_dot_max))
         return {name: value for name, value in pairs if value is not None}
@@ -173,6 +191,22 @@ def flat_nominal(plant: PlantParameters, r, r1, r2, r3, r4):
     theta'^2 - rho r''''/g)/cos(theta), tau = m g r cos(theta) + 2 m r r' theta' + (m r^2 +
     J + J_B) theta'', rho = 1 + J_B/(m R^2).  Analytic in its arguments, so complex-step
     derivatives of it are exact.
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    r, r1, r2, r3, r4 : array_like
+        r* [m] and its first four derivatives [m/s, m/s^2, m/s^3, m/s^4].
+
+    Returns
+    -------
+    theta : ndarray
+        theta* [rad] (eq. (6)).
+    theta_dot : ndarray
+        theta*' [rad/s].
+    tau : ndarray
+        tau* [N m] (eq. (7)).
     """
     m, g, rho = plant.m, plant.g, plant.inertia_ratio
     u = rho * r2 / g
@@ -195,6 +229,20 @@ def bang_bang_bound(plant: PlantParameters, distance: float, limits: Limits) -> 
     """Infimum [s] of the durations with |r''| <= a_max (and |r'| <= r_dot_max).
 
     2 sqrt(d/a_max), or d/v + v/a_max when the ball reaches the speed limit v (d >= v^2/a).
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    distance : float
+        The length of the move |r_final - r_init| [m].
+    limits : Limits
+        The limits; theta_max sets a_max = g sin(theta_max) / rho.
+
+    Returns
+    -------
+    float
+        The infimum [s].
     """
     a = _acceleration_bound(plant, limits)
     d = abs(distance)
@@ -207,7 +255,34 @@ def bang_bang_bound(plant: PlantParameters, distance: float, limits: Limits) -> 
 # -- the planned move as a reference ------------------------------------------------------
 @dataclass(frozen=True)
 class SolverReport:
-    """How a move was planned: the solver's figures, for ``plan --json``."""
+    """How a move was planned: the solver's figures, for ``plan --json``.
+
+    Attributes
+    ----------
+    solver : str
+        The solver and the parametrization of r*.
+    objective : str
+        ``min-time``, ``min-peak-angle`` or ``min-effort``.
+    pieces : int
+        The number of spline pieces of r*.
+    iterations : int
+        The solver's iterations, over all its solves.
+    solves : int
+        How many programs were solved.
+    converged : bool
+        Whether the last solve succeeded.
+    message : str
+        The solver's last message.
+    seconds : float
+        Wall time of the planning [s].
+    durations : tuple of float
+        The duration [s] after each round of a minimum-time plan.
+    stretch : float
+        The planned duration over the solver's (> 1 when the move was slowed to meet the
+        limits at every checked sample).
+    fallback : bool
+        Whether the move is eq. (5)'s because the solver failed.
+    """
 
     solver: str
     objective: str
@@ -222,6 +297,13 @@ class SolverReport:
     fallback: bool = False
 
     def as_dict(self) -> dict:
+        """The figures by their ``plan --json`` key.
+
+        Returns
+        -------
+        dict
+            The fields, ``stretch`` as ``time_stretch``.
+        """
         return {
             "solver": self.solver,
             "objective": self.objective,
@@ -287,7 +369,20 @@ class MinTimeMove(Reference):
         return self._phis[k]
 
     def derivatives(self, t, order: int) -> list:
-        """[r*(t), r*'(t), ..., r*^(order)(t)] [m, m/s, ...]; ``t`` a float or an array [s]."""
+        """[r*(t), r*'(t), ..., r*^(order)(t)] [m, m/s, ...]; ``t`` a float or an array [s].
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            The highest derivative wanted.
+
+        Returns
+        -------
+        list
+            ``order + 1`` values (or arrays of the shape of ``t``).
+        """
         mv = self.move
         scalar = isinstance(t, float | int)
         tt = np.asarray(t, dtype=float)
@@ -302,12 +397,34 @@ class MinTimeMove(Reference):
 
     @property
     def reaches_origin(self) -> bool:
+        """True when r*(t) = 0 somewhere on :attr:`table_interval` (where eq. (4) is singular)."""
         return self.move.reaches_origin or super().reaches_origin
 
     def infeasibility_hint(self, plant, argument: float) -> str:
+        """What would make eq. (6) feasible: tighter limits.
+
+        Parameters
+        ----------
+        plant : PlantParameters
+            The plant (SI units).
+        argument : float
+            The peak (>= 1) of the arcsin of eq. (6).
+
+        Returns
+        -------
+        str
+            The hint, for an error message.
+        """
         return "the limits must be tighter (a smaller theta_max)"
 
     def describe(self) -> str:
+        """One line saying what this move is: its ends, times and objective (for the text output).
+
+        Returns
+        -------
+        str
+            The line.
+        """
         mv = self.move
         paper = (
             "" if self.paper_duration is None
@@ -333,6 +450,21 @@ def limit_maxima(plant: PlantParameters, reference, samples: int = CHECK_SAMPLES
     Computed on ``samples`` times of [t_i, t_f] from the nominal the controller tracks
     (:class:`bbtool.paper.planning.NominalTrajectory`, exact derivatives), the largest sample
     of each refined by a bounded scalar search between its neighbours.
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    reference : Reference
+        The planned r*(t).
+    samples : int, optional
+        Number of sample times on [t_i, t_f].
+
+    Returns
+    -------
+    dict of str to float
+        The maxima by limit name: ``theta`` [rad], ``theta_dot`` [rad/s], ``tau`` [N m],
+        ``r_dot`` [m/s].
     """
     from ..base.extrema import _refine
     from .planning import NominalTrajectory
@@ -383,6 +515,22 @@ def paper_duration(plant: PlantParameters, r_init: float, r_final: float, limits
     limits too; otherwise the bisection between D and a duration that meets them, to
     :data:`PAPER_DURATION_RTOL` relative, on :data:`CHECK_SAMPLES` samples (the result is
     confirmed by :func:`limit_maxima`).  A limit counts as met to :data:`LIMIT_RTOL`.
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    r_init, r_final : float
+        Start and end of the move [m].
+    limits : Limits
+        The limits to meet.
+    smoothness : int, optional
+        The member of the psi family (None: eq. (5) itself).
+
+    Returns
+    -------
+    float
+        The duration [s].
     """
     from .planning import RestToRest, psi_polynomial
 
@@ -806,6 +954,22 @@ def min_time_move(plant: PlantParameters, r_init: float, r_final: float, t_i: fl
     is eq. (5)'s (fitted by the spline) at its own shortest duration: a move is refused
     only when none meets the limits.
 
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    r_init, r_final : float
+        Start and end of the move [m].
+    t_i : float
+        Start time [s].
+    limits : Limits
+        The limits to meet; at least one of theta_dot_max and tau_max.
+
+    Returns
+    -------
+    MinTimeMove
+        The move, a reference of class C^4 at rest outside [t_i, t_f].
+
     Raises
     ------
     NoMinimumError
@@ -888,6 +1052,26 @@ def fixed_duration_move(plant: PlantParameters, r_init: float, r_final: float, t
 
     ``min-peak-angle``: the least max |theta*| [rad]; ``min-effort``: the least integral
     of (tau* - m g r*)^2 [N^2 m^2 s].  The limits hold at every checked sample.
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    r_init, r_final : float
+        Start and end of the move [m].
+    t_i : float
+        Start time [s].
+    duration : float
+        t_f - t_i [s].
+    limits : Limits
+        The limits to meet.
+    objective : {"min-peak-angle", "min-effort"}
+        What the move minimizes.
+
+    Returns
+    -------
+    MinTimeMove
+        The move.
 
     Raises
     ------
@@ -1010,7 +1194,28 @@ def fixed_duration_move(plant: PlantParameters, r_init: float, r_final: float, t
 def plan_move(plant: PlantParameters, r_init: float, r_final: float, t_i: float,
               limits: Limits, objective: str = "min-time",
               duration: float | None = None) -> MinTimeMove:
-    """:func:`min_time_move` (``duration`` must then be None) or :func:`fixed_duration_move`."""
+    """:func:`min_time_move` (``duration`` must then be None) or :func:`fixed_duration_move`.
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    r_init, r_final : float
+        Start and end of the move [m].
+    t_i : float
+        Start time [s].
+    limits : Limits
+        The limits to meet.
+    objective : {"min-time", "min-peak-angle", "min-effort"}, optional
+        What the move minimizes.
+    duration : float, optional
+        t_f - t_i [s], for the objectives other than ``min-time``.
+
+    Returns
+    -------
+    MinTimeMove
+        The move.
+    """
     if objective not in OBJECTIVES:
         raise ParameterError(f"objective must be one of {', '.join(OBJECTIVES)}, got "
                              f"{objective!r}")
@@ -1031,7 +1236,20 @@ ACTIVE_RTOL = 1e-3
 
 
 def active_limits(move: MinTimeMove, rtol: float = ACTIVE_RTOL) -> list[str]:
-    """The limits the move reaches (achieved maximum >= (1 - rtol) limit), by name."""
+    """The limits the move reaches (achieved maximum >= (1 - rtol) limit), by name.
+
+    Parameters
+    ----------
+    move : MinTimeMove
+        A planned move.
+    rtol : float, optional
+        How close to a limit its maximum must come.
+
+    Returns
+    -------
+    list of str
+        Names among ``theta``, ``theta_dot``, ``tau``, ``r_dot``.
+    """
     return [name for name, value in move.limits.given().items()
             if move.maxima.get(name, 0.0) >= (1.0 - rtol) * value]
 
@@ -1040,7 +1258,18 @@ def move_summary(move: MinTimeMove) -> dict:
     """The ``plan --json`` keys of a planned move: duration and eq. (5)'s [s], objective,
     the limits and the achieved maxima (theta [rad], theta_dot [rad/s], tau [N m], r_dot
     [m/s]) on the checked samples, the active limits, r*'s continuity class and the
-    solver's figures."""
+    solver's figures.
+
+    Parameters
+    ----------
+    move : MinTimeMove
+        A planned move.
+
+    Returns
+    -------
+    dict
+        The keys, SI units.
+    """
     return {
         "duration": float(move.duration),
         "paper_duration": None if move.paper_duration is None else float(move.paper_duration),

@@ -42,7 +42,20 @@ STATE_NAMES = ("r", "r_dot", "theta", "theta_dot")
 
 
 def inertia_matrix(q, plant: PlantParameters = PlantParameters()) -> np.ndarray:
-    """D(q) of eq. (2) [kg, kg m^2]."""
+    """D(q) of eq. (2) [kg, kg m^2].
+
+    Parameters
+    ----------
+    q : array_like
+        The configuration (r [m], theta [rad]).
+    plant : PlantParameters, optional
+        The plant (SI units).
+
+    Returns
+    -------
+    ndarray
+        D(q), shape (2, 2).
+    """
     r = q[0]
     return np.array(
         [[plant.translational_inertia, 0.0], [0.0, plant.m * r**2 + plant.J + plant.J_B]]
@@ -50,12 +63,42 @@ def inertia_matrix(q, plant: PlantParameters = PlantParameters()) -> np.ndarray:
 
 
 def inertia_matrix_rate(q, q_dot, plant: PlantParameters = PlantParameters()) -> np.ndarray:
-    """dD/dt along a motion: diag(0, 2 m r r_dot)."""
+    """dD/dt along a motion: diag(0, 2 m r r_dot).
+
+    Parameters
+    ----------
+    q : array_like
+        The configuration (r [m], theta [rad]).
+    q_dot : array_like
+        Its rate (r' [m/s], theta' [rad/s]).
+    plant : PlantParameters, optional
+        The plant (SI units).
+
+    Returns
+    -------
+    ndarray
+        dD/dt, shape (2, 2) [kg/s, kg m^2/s].
+    """
     return np.array([[0.0, 0.0], [0.0, 2.0 * plant.m * q[0] * q_dot[0]]])
 
 
 def coriolis_matrix(q, q_dot, plant: PlantParameters = PlantParameters()) -> np.ndarray:
-    """C(q, q') of eq. (2), with the misprinted (2,2) entry read as m r r_dot."""
+    """C(q, q') of eq. (2), with the misprinted (2,2) entry read as m r r_dot.
+
+    Parameters
+    ----------
+    q : array_like
+        The configuration (r [m], theta [rad]).
+    q_dot : array_like
+        Its rate (r' [m/s], theta' [rad/s]).
+    plant : PlantParameters, optional
+        The plant (SI units).
+
+    Returns
+    -------
+    ndarray
+        C(q, q'), shape (2, 2).
+    """
     r = q[0]
     r_dot, theta_dot = q_dot
     m = plant.m
@@ -63,19 +106,58 @@ def coriolis_matrix(q, q_dot, plant: PlantParameters = PlantParameters()) -> np.
 
 
 def gravity_vector(q, plant: PlantParameters = PlantParameters()) -> np.ndarray:
-    """K(q) = dV/dq of eq. (2) [N, N m], with V(q) = m g r sin(theta)."""
+    """K(q) = dV/dq of eq. (2) [N, N m], with V(q) = m g r sin(theta).
+
+    Parameters
+    ----------
+    q : array_like
+        The configuration (r [m], theta [rad]).
+    plant : PlantParameters, optional
+        The plant (SI units).
+
+    Returns
+    -------
+    ndarray
+        K(q) = (m g sin theta [N], m g r cos theta [N m]).
+    """
     r, theta = q
     mg = plant.m * plant.g
     return np.array([mg * math.sin(theta), mg * r * math.cos(theta)])
 
 
 def potential_energy(q, plant: PlantParameters = PlantParameters()):
-    """V(q) = m g r sin(theta) [J]."""
+    """V(q) = m g r sin(theta) [J].
+
+    Parameters
+    ----------
+    q : array_like
+        The configuration (r [m], theta [rad]), shape (2,) or (2, N).
+    plant : PlantParameters, optional
+        The plant (SI units).
+
+    Returns
+    -------
+    float or ndarray
+        V(q) [J].
+    """
     return plant.m * plant.g * q[0] * np.sin(q[1])
 
 
 def total_energy(x, plant: PlantParameters = PlantParameters()):
-    """H(q, q') = q'^T D(q) q' / 2 + V(q) [J] (Property 2).  ``x`` may be (4,) or (4, N)."""
+    """H(q, q') = q'^T D(q) q' / 2 + V(q) [J] (Property 2).  ``x`` may be (4,) or (4, N).
+
+    Parameters
+    ----------
+    x : array_like
+        The state (r, r', theta, theta') [m, m/s, rad, rad/s].
+    plant : PlantParameters, optional
+        The plant (SI units).
+
+    Returns
+    -------
+    float or ndarray
+        H [J] (shape (N,) for states (4, N)).
+    """
     r, r_dot, theta, theta_dot = x
     kinetic = 0.5 * (
         plant.translational_inertia * r_dot**2
@@ -94,6 +176,20 @@ def state_derivative(x, tau, plant: PlantParameters = PlantParameters()) -> tupl
     theta'' = (tau - 2 m r r_dot theta_dot - m g r cos theta) / (m r^2 + J + J_B)
 
     Works on floats (fast path) and on numpy arrays of states (vectorized).
+
+    Parameters
+    ----------
+    x : array_like
+        The state (r, r', theta, theta') [m, m/s, rad, rad/s], shape (4,) or (4, ...).
+    tau : float or array_like
+        The torque on the beam [N m].
+    plant : PlantParameters or PlantArrays, optional
+        The plant (SI units).
+
+    Returns
+    -------
+    tuple
+        (r', r'', theta', theta'') [m/s, m/s^2, rad/s, rad/s^2].
 
     Examples
     --------
@@ -139,6 +235,19 @@ class PlantArrays:
     What :func:`state_derivative` reads of a :class:`PlantParameters` (m, g, J, J_B and
     the translational inertia m + J_B/R^2), for a batch of plants (Monte Carlo runs).
     The values are validated by whoever draws them (see :mod:`bbtool.studies.montecarlo`).
+
+    Parameters
+    ----------
+    m : ndarray
+        Ball mass [kg].
+    R : ndarray
+        Ball radius [m].
+    J : ndarray
+        Beam moment of inertia [kg m^2].
+    J_B : ndarray
+        Ball moment of inertia [kg m^2].
+    g : ndarray
+        Gravitational acceleration [m/s^2].
     """
 
     __slots__ = ("m", "R", "J", "J_B", "g", "translational_inertia")
@@ -159,6 +268,18 @@ def plant_system(
     changed per simulation the python-control way::
 
         ct.input_output_response(sys, T, U, X0, params={"m": 0.2})
+
+    Parameters
+    ----------
+    plant : PlantParameters, optional
+        The plant, the system's default ``params`` (SI units).
+    name : str, optional
+        The system's name in interconnections.
+
+    Returns
+    -------
+    NonlinearIOSystem
+        The plant of eq. (2).
     """
     from ..base.validate import instance_of
 

@@ -67,6 +67,11 @@ def psi_polynomial(smoothness: int | None = None) -> Polynomial:
 
         psi_n(s) = s^(n+1) sum_{j=0}^{n} (-1)^j C(n+j, j) C(2n+1, n-j) s^j.
 
+    Parameters
+    ----------
+    smoothness : int, optional
+        n >= 1 for the member psi_n of the family; None for eq. (5).
+
     Examples
     --------
     >>> psi = psi_polynomial()
@@ -175,7 +180,20 @@ class RestToRest(Reference):
         return np.where(s <= 0.5, self._derivative_polys[k](s), self._end_polys[k](s - 1.0))
 
     def derivatives(self, t, order: int) -> list:
-        """[r*(t), r*'(t), ..., r*^(order)(t)] in [m], [m/s], ...; ``t`` a float or an array [s]."""
+        """[r*(t), r*'(t), ..., r*^(order)(t)] in [m], [m/s], ...; ``t`` a float or an array [s].
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            The highest derivative wanted.
+
+        Returns
+        -------
+        list
+            ``order + 1`` values (or arrays of the shape of ``t``).
+        """
         mv = self.move
         T, dr = mv.duration, mv.distance
         self._psi_derivative(order)
@@ -205,6 +223,7 @@ class RestToRest(Reference):
 
     @property
     def reaches_origin(self) -> bool:
+        """True when the move passes through r = 0 (where eq. (4) is singular)."""
         return self.move.reaches_origin
 
     def infeasibility_hint(self, plant: PlantParameters, argument: float) -> str:
@@ -236,6 +255,18 @@ def shortest_feasible_duration(plant: PlantParameters, maneuver: Maneuver) -> fl
 
     r*'' scales as (r_final - r_init)/(t_f - t_i)^2, so the bound is
     sqrt((1 + J_B/(m R^2)) |r_final - r_init| max|psi''| / g).
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    maneuver : Maneuver
+        The maneuver; its duration is not used, only its ends.
+
+    Returns
+    -------
+    float
+        The infimum [s].
     """
     unit = RestToRest(maneuver.replace(t_i=0.0, t_f=1.0))
     return math.sqrt(plant.inertia_ratio * unit.max_abs_acceleration[0] / plant.g)
@@ -245,6 +276,18 @@ def approximate_angle(plant: PlantParameters, r: Taylor) -> Taylor:
     """theta_a*(t) of eq. (6) [rad]: -arcsin((1 + J_B/(m R^2)) r*''(t) / g).
 
     Takes the Taylor series of r* of order K + 2 and returns that of theta_a* of order K.
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    r : Taylor
+        The series of r* [m], of order K + 2.
+
+    Returns
+    -------
+    Taylor
+        The series of theta_a* [rad], of order K.
     """
     # 0.0 - x rather than -x: the equilibrium angle is +0.0, not -0.0
     return 0.0 - (r.derivative().derivative() * (plant.inertia_ratio / plant.g)).arcsin()
@@ -256,6 +299,20 @@ def nominal_torque(plant: PlantParameters, r: Taylor, theta: Taylor) -> Taylor:
     tau* = m g r* cos(theta_a*) + 2 m r* r*' theta_a*' + (m r*^2 + J + J_B) theta_a*''.
 
     Takes series of r* and theta_a* of order K + 2; returns the series of tau* of order K.
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    r : Taylor
+        The series of r* [m], of order K + 2.
+    theta : Taylor
+        The series of theta_a* [rad], of order K + 2.
+
+    Returns
+    -------
+    Taylor
+        The series of tau* [N m], of order K.
     """
     m = plant.m
     order = theta.order - 2
@@ -268,7 +325,22 @@ def nominal_torque(plant: PlantParameters, r: Taylor, theta: Taylor) -> Taylor:
 
 
 def centripetal_force(plant: PlantParameters, r, theta_dot):
-    """Magnitude m r (theta')^2 [N] of the centripetal term neglected by eq. (6)."""
+    """Magnitude m r (theta')^2 [N] of the centripetal term neglected by eq. (6).
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    r : float or ndarray
+        Ball position [m].
+    theta_dot : float or ndarray
+        Beam angular velocity [rad/s].
+
+    Returns
+    -------
+    float or ndarray
+        m |r| theta'^2 [N].
+    """
     return plant.m * np.abs(r) * theta_dot**2
 
 
@@ -360,7 +432,20 @@ class NominalTrajectory:
 
     def moving_window(self, t0: float = 0.0, t_end: float = math.inf) -> tuple[float, float]:
         """The part of [t0, t_end] [s] where the nominal may change: [t_i, t_f] for a
-        reference at rest outside it, extended to t0 (t_end) where it does not rest."""
+        reference at rest outside it, extended to t0 (t_end) where it does not rest.
+
+        Parameters
+        ----------
+        t0 : float, optional
+            Start of the horizon [s].
+        t_end : float, optional
+            End of the horizon [s].
+
+        Returns
+        -------
+        tuple of float
+            The window (start, stop) [s].
+        """
         ref = self.reference
         lo = float(ref.t_i) if ref.rest_before else float(t0)
         hi = float(ref.t_f) if ref.rest_after else float(t_end)
@@ -369,7 +454,18 @@ class NominalTrajectory:
     def analysis_window(self, margin: float = 1.0) -> tuple[float, float]:
         """A finite interval [s] outside which the nominal repeats what happens inside it:
         [t_i - margin, t_f + margin] for a reference at rest outside [t_i, t_f], one more
-        period after t_f for a periodic one, and the reference's domain where it has one."""
+        period after t_f for a periodic one, and the reference's domain where it has one.
+
+        Parameters
+        ----------
+        margin : float, optional
+            Rest kept on each side of [t_i, t_f] [s].
+
+        Returns
+        -------
+        tuple of float
+            The interval (start, stop) [s].
+        """
         ref = self.reference
         lo, hi = float(ref.t_i) - margin, float(ref.t_f) + margin
         if not ref.rest_after and getattr(ref, "period", None):
@@ -379,7 +475,20 @@ class NominalTrajectory:
 
     # -- Taylor series -------------------------------------------------------------
     def series(self, t, order: int = 0) -> tuple[Taylor, Taylor, Taylor]:
-        """Taylor series (r*, theta_a*, tau*) at ``t``, each of the given order."""
+        """Taylor series (r*, theta_a*, tau*) at ``t``, each of the given order.
+
+        Parameters
+        ----------
+        t : float
+            The expansion time [s].
+        order : int, optional
+            The order of each series.
+
+        Returns
+        -------
+        r, theta, tau : Taylor
+            The series of r* [m], theta_a* [rad] and tau* [N m].
+        """
         t = finite_times(t)
         order = count(order, "order (the highest derivative)")
         r = self.ball.taylor(t, order + 4)
@@ -388,26 +497,84 @@ class NominalTrajectory:
         return r.truncate(order), theta.truncate(order), tau
 
     def derivatives(self, t, order: int = 0) -> tuple[list, list, list]:
-        """Derivatives 0..order of (r*, theta_a*, tau*) at ``t`` (float or array) [SI]."""
+        """Derivatives 0..order of (r*, theta_a*, tau*) at ``t`` (float or array) [SI].
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int, optional
+            The highest derivative wanted.
+
+        Returns
+        -------
+        r, theta, tau : list
+            ``order + 1`` derivatives each, of r* [m, m/s, ...], theta_a* [rad, rad/s, ...] and
+            tau* [N m, N m/s, ...].
+        """
         return tuple(s.derivative_values() for s in self.series(t, order))
 
     # -- plain values ----------------------------------------------------------------
     def state(self, t):
-        """Nominal state x*(t) = (r*, r*', theta_a*, theta_a*') as an array of shape (4, ...)."""
+        """Nominal state x*(t) = (r*, r*', theta_a*, theta_a*') as an array of shape (4, ...).
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+
+        Returns
+        -------
+        ndarray
+            x*(t) [m, m/s, rad, rad/s].
+        """
         r, theta, _ = self.derivatives(t, 1)
         return np.array([r[0], r[1], theta[0], theta[1]])
 
     def torque(self, t):
-        """Nominal torque tau*(t) of eq. (7) [N m]."""
+        """Nominal torque tau*(t) of eq. (7) [N m].
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+
+        Returns
+        -------
+        float or ndarray
+            tau*(t) [N m].
+        """
         return self.series(t, 0)[2].value
 
     def outputs(self, t: float) -> tuple[float, float, float, float, float]:
-        """(r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref) at a scalar time, on floats."""
+        """(r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref) at a scalar time, on floats.
+
+        Parameters
+        ----------
+        t : float
+            A time [s].
+
+        Returns
+        -------
+        tuple of float
+            The five outputs [m, m/s, rad, rad/s, N m].
+        """
         r, theta, tau = self.derivatives(float(t), 1)
         return r[0], r[1], theta[0], theta[1], tau[0]
 
     def output_array(self, t) -> np.ndarray:
-        """The planner's outputs (:data:`NOMINAL_SIGNALS`) at an array of times, shape (N, 5)."""
+        """The planner's outputs (:data:`NOMINAL_SIGNALS`) at an array of times, shape (N, 5).
+
+        Parameters
+        ----------
+        t : ndarray
+            Times [s], shape (N,).
+
+        Returns
+        -------
+        ndarray
+            The outputs [m, m/s, rad, rad/s, N m], shape (N, 5).
+        """
         r, theta, tau = self.derivatives(np.atleast_1d(np.asarray(t, dtype=float)), 1)
         return np.stack([r[0], r[1], theta[0], theta[1], tau[0]], axis=-1)
 
@@ -417,7 +584,18 @@ class NominalTrajectory:
         return Schedule.build(self.output_array, self.reference)
 
     def table(self, t) -> dict[str, np.ndarray]:
-        """The planning table of ``bbtool plan``: one array per column, ``t`` first."""
+        """The planning table of ``bbtool plan``: one array per column, ``t`` first.
+
+        Parameters
+        ----------
+        t : ndarray
+            Times [s].
+
+        Returns
+        -------
+        dict of str to ndarray
+            The columns (``t`` [s], then the nominal signals, SI units).
+        """
         t = np.asarray(t, dtype=float)
         r, theta, tau = self.derivatives(t, 2)
         return {
@@ -442,6 +620,20 @@ def planner_system(
     x*(t) and torque tau*(t) of eq. (5)-(7).  With ``tabulated=True`` (default) they are
     read from the verified table :attr:`NominalTrajectory.schedule`; with ``False`` the
     exact formulas are evaluated at every call (slower, same values to 1e-11).
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The planned motion.
+    name : str, optional
+        The system's name in interconnections.
+    tabulated : bool, optional
+        Read the outputs from the verified table (else evaluate the formulas).
+
+    Returns
+    -------
+    NonlinearIOSystem
+        The planner.
     """
     if not hasattr(nominal, "schedule" if tabulated else "outputs"):  # duck-typed stacks too
         instance_of(nominal, "nominal", NominalTrajectory, "a bbtool NominalTrajectory")

@@ -89,11 +89,37 @@ class Reference:
     domain: tuple[float, float] = (-math.inf, math.inf)
 
     def derivatives(self, t, order: int) -> list:
-        """[r*(t), r*'(t), ..., r*^(order)(t)] [m, m/s, ...]; ``t`` a float or an array [s]."""
+        """[r*(t), r*'(t), ..., r*^(order)(t)] [m, m/s, ...]; ``t`` a float or an array [s].
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            The highest derivative wanted.
+
+        Returns
+        -------
+        list
+            ``order + 1`` values (or arrays of the shape of ``t``).
+        """
         raise NotImplementedError
 
     def taylor(self, t, order: int) -> Taylor:
-        """Taylor series of r*(t + s) to the given order."""
+        """Taylor series of r*(t + s) to the given order.
+
+        Parameters
+        ----------
+        t : float
+            The expansion time [s].
+        order : int
+            The order of the series.
+
+        Returns
+        -------
+        Taylor
+            The series, coefficients r*^(k)(t) / k! [m/s^k].
+        """
         return Taylor.from_derivatives(self.derivatives(t, order))
 
     def __call__(self, t):
@@ -133,14 +159,33 @@ class Reference:
         return bool(r.min() <= 0.0 <= r.max())
 
     def infeasibility_hint(self, plant, argument: float) -> str:
-        """What would make eq. (6) feasible, given the peak ``argument`` (>= 1) of its arcsin."""
+        """What would make eq. (6) feasible, given the peak ``argument`` (>= 1) of its arcsin.
+
+        Parameters
+        ----------
+        plant : PlantParameters
+            The plant (SI units).
+        argument : float
+            The peak (>= 1) of the arcsin of eq. (6).
+
+        Returns
+        -------
+        str
+            The hint, for an error message.
+        """
         return (
             f"the reference must move more slowly or less far (its accelerations scaled by "
             f"less than {1.0 / argument:.4g} would do)"
         )
 
     def describe(self) -> str:
-        """One line saying what this reference is (for the command line's text output)."""
+        """One line saying what this reference is (for the command line's text output).
+
+        Returns
+        -------
+        str
+            The line.
+        """
         return f"{self.name} reference, moving during [{self.t_i:g}, {self.t_f:g}] s"
 
 
@@ -149,6 +194,15 @@ def require_continuity(reference, analysis: str, order: int = TRACKING_CONTINUIT
 
     ``analysis`` names what needs it (e.g. "the paper state-feedback design").  A
     reference whose ``continuity`` is None (a subclass that does not say) is accepted.
+
+    Parameters
+    ----------
+    reference : Reference
+        The reference checked.
+    analysis : str
+        What needs the continuity, for the error message.
+    order : int, optional
+        The continuity class required.
     """
     continuity = getattr(reference, "continuity", None)
     if continuity is None or continuity >= order:
@@ -171,6 +225,23 @@ def rest_to_rest_maneuver(nominal) -> Maneuver:
 
     eq. (4) is solved here for the rest-to-rest polynomial of eq. (5) (or its psi family)
     only: reference ``rest``, or ``waypoints`` with two waypoints.
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        A nominal.
+
+    Returns
+    -------
+    Maneuver
+        Its maneuver (ends [m], times [s], smoothness).
+
+    Examples
+    --------
+    >>> import bbtool as bb
+    >>> from bbtool.paper.references import rest_to_rest_maneuver
+    >>> rest_to_rest_maneuver(bb.NominalTrajectory()) == bb.Maneuver()
+    True
     """
     if nominal.maneuver is None:
         raise InfeasibleManeuverError(
@@ -206,7 +277,18 @@ def _peak(fun, a: float, b: float) -> tuple[float, float]:
 
 
 def as_reference(reference) -> Reference:
-    """A :class:`Reference` from a Reference or a :class:`~bbtool.base.parameters.Maneuver`."""
+    """A :class:`Reference` from a Reference or a :class:`~bbtool.base.parameters.Maneuver`.
+
+    Parameters
+    ----------
+    reference : Reference or Maneuver
+        A reference, or a maneuver (the rest-to-rest move of eq. (5)).
+
+    Returns
+    -------
+    Reference
+        ``reference`` itself, or the move of the maneuver.
+    """
     from .planning import RestToRest
 
     if isinstance(reference, Reference):
@@ -233,6 +315,18 @@ class Waypoints(Reference):
         At least two waypoints with strictly increasing times.
     smoothness : int or None
         The psi of every move (see :func:`bbtool.paper.planning.psi_polynomial`).
+
+    Examples
+    --------
+    Two waypoints are the paper's maneuver: rest at 0.8 m, eq. (5) during [2, 5.5] s, rest
+    at 0.3 m.  Half-way, r* = 0.8 - 0.5 psi(1/2) with psi(1/2) = 19.9375 / 32 from eq. (5):
+
+    >>> from bbtool.paper.references import Waypoints
+    >>> ref = Waypoints([(2, 0.8), (5.5, 0.3)])
+    >>> float(ref(0.0)), float(ref(3.75)), 0.8 - 0.5 * 19.9375 / 32, float(ref(8.0))
+    (0.8, 0.48847656250000004, 0.48847656250000004, 0.3)
+    >>> ref.describe()
+    'waypoints 0.8 m at 2 s, 0.3 m at 5.5 s'
     """
 
     name = "waypoints"
@@ -306,6 +400,7 @@ class Waypoints(Reference):
 
     @property
     def reaches_origin(self) -> bool:
+        """True when one of the moves passes through r = 0 (where eq. (4) is singular)."""
         return any(seg.reaches_origin for seg in self.segments)
 
     def infeasibility_hint(self, plant, argument: float) -> str:
@@ -354,6 +449,19 @@ class Harmonic(Reference):
         The blending window [s] (t_f > t_i).
     smoothness : int or None
         The envelope psi (see :func:`bbtool.paper.planning.psi_polynomial`).
+
+    Examples
+    --------
+    After t_f the reference is the sinusoid itself; with the default period pi s,
+    r*(6) = 0.5 + 0.1 sin(2 (6 - 2)):
+
+    >>> import math
+    >>> from bbtool.paper.references import Harmonic
+    >>> ref = Harmonic()
+    >>> round(float(ref(6.0)), 12) == round(0.5 + 0.1 * math.sin(8.0), 12)
+    True
+    >>> float(ref(1.0)), ref.rest_after, ref.period == math.pi
+    (0.5, False, True)
     """
 
     name = "harmonic"
@@ -431,6 +539,7 @@ class Harmonic(Reference):
 
     @property
     def reaches_origin(self) -> bool:
+        """True when the range r_init -/+ |A| contains r = 0 (where eq. (4) is singular)."""
         return self.r_init - abs(self.amplitude) <= 0.0 <= self.r_init + abs(self.amplitude)
 
     def infeasibility_hint(self, plant, argument: float) -> str:
@@ -484,6 +593,26 @@ class SampledReference(Reference):
         continuous).
     max_fit_error : float
         Largest accepted fit error [m] (default :data:`SAMPLES_MAX_FIT_ERROR`).
+    source : str
+        Where the samples come from, named in error messages (a file name).
+
+    Examples
+    --------
+    Samples of r(t) = 0.5 + 0.1 sin(t) without noise give the sinusoid back, derivatives
+    included (r*'(4) = 0.1 cos(4)):
+
+    >>> import math
+    >>> import numpy as np
+    >>> from bbtool.paper.references import SampledReference
+    >>> t = np.linspace(0.0, 8.0, 161)
+    >>> ref = SampledReference(t, 0.5 + 0.1 * np.sin(t))
+    >>> r, r_dot = ref.derivatives(4.0, 1)
+    >>> abs(float(r) - (0.5 + 0.1 * math.sin(4.0))) < 1e-9
+    True
+    >>> abs(float(r_dot) - 0.1 * math.cos(4.0)) < 1e-9
+    True
+    >>> ref.domain, ref.fit_error < 1e-9
+    ((0.0, 8.0), True)
     """
 
     name = "samples"
@@ -552,6 +681,18 @@ class SampledReference(Reference):
         once past that size.  Cells hold numbers written plainly (:func:`bbtool.base.validate.
         parse_float`; spaces around a cell are allowed, ``1_000`` and non-ASCII digits are
         not).  Errors name the file and the line, never its contents (it may be any file).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The CSV file.
+        **options
+            The keyword arguments of :class:`SampledReference` (``degree``, ``max_fit_error``).
+
+        Returns
+        -------
+        SampledReference
+            The reference, its ``source`` the file name.
         """
         name = os.fspath(path)
         try:

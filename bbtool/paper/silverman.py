@@ -337,6 +337,13 @@ def observability_matrix(A_d, c_d) -> np.ndarray:
     Rows ``o_{k+1} = o_k A + o_k'`` (see :func:`observability_rows`); for constant
     ``A, c`` it is Kalman's ``[c; c A; ...; c A^{n-1}]``.
 
+    Parameters
+    ----------
+    A_d : array_like
+        The stack [A, A', ..., A^(n-2)], shape (n-1, N, n, n) or (n-1, n, n).
+    c_d : array_like
+        The stack [c, c', ..., c^(n-1)], shape (n, N, n) or (n, n).
+
     Returns
     -------
     ndarray, shape (N, n, n) or (n, n)
@@ -410,6 +417,16 @@ def default_rtol(n: int) -> float:
     ``n * eps`` is the tolerance of ``numpy.linalg.matrix_rank`` for an n x n matrix; the
     factor 100 allows for the rounding of the recurrences that build the Silverman-Meadows
     matrices (each column is n levels of sums of products, often with cancellation).
+
+    Parameters
+    ----------
+    n : int
+        The matrix size.
+
+    Returns
+    -------
+    float
+        The relative tolerance.
     """
     return RTOL_SAFETY * n * float(np.finfo(float).eps)
 
@@ -495,6 +512,7 @@ class RankReport:
 
     @property
     def n(self) -> int:
+        """The matrix size n."""
         return int(self.row_scale.shape[-1])
 
     @property
@@ -546,6 +564,16 @@ class RankReport:
         adaptively and locates every rank loss; use this method to test a given grid only.
         ``threshold`` (default 0) is the caller's choice of how close to singular is too
         close.
+
+        Parameters
+        ----------
+        threshold : float, optional
+            The smallest accepted :attr:`margin`.
+
+        Returns
+        -------
+        bool
+            True when every grid time has full rank and the margin exceeds ``threshold``.
 
         Raises
         ------
@@ -723,15 +751,62 @@ class LTVModel(Protocol):
     ``A_derivatives(t, order)`` returns shape (order+1, N, n, n) for a 1-d array of N times
     and (order+1, n, n) for a scalar time; ``b_derivatives`` and ``c_derivatives`` return
     (order+1, N, n) / (order+1, n).
+
+    Attributes
+    ----------
+    n : int
+        The state dimension.
     """
 
     n: int
 
-    def A_derivatives(self, t, order: int) -> np.ndarray: ...
+    def A_derivatives(self, t, order: int) -> np.ndarray:
+        """The stack [A(t), A'(t), ..., A^(order)(t)].
 
-    def b_derivatives(self, t, order: int) -> np.ndarray: ...
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            The highest derivative wanted.
 
-    def c_derivatives(self, t, order: int) -> np.ndarray: ...
+        Returns
+        -------
+        ndarray
+            Shape (order+1, N, n, n), or (order+1, n, n) for a float t.
+        """
+
+    def b_derivatives(self, t, order: int) -> np.ndarray:
+        """The stack [b(t), b'(t), ..., b^(order)(t)].
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            The highest derivative wanted.
+
+        Returns
+        -------
+        ndarray
+            Shape (order+1, N, n), or (order+1, n) for a float t.
+        """
+
+    def c_derivatives(self, t, order: int) -> np.ndarray:
+        """The stack [c(t), c'(t), ..., c^(order)(t)].
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            The highest derivative wanted.
+
+        Returns
+        -------
+        ndarray
+            Shape (order+1, N, n), or (order+1, n) for a float t.
+        """
 
 
 class SympyLTV:
@@ -812,27 +887,91 @@ class SympyLTV:
         return out
 
     def A_derivatives(self, t, order: int) -> np.ndarray:
-        """``[A, A', ..., A^(order)]`` at t: shape (order+1, N, n, n), or (order+1, n, n)."""
+        """``[A, A', ..., A^(order)]`` at t: shape (order+1, N, n, n), or (order+1, n, n).
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times.
+        order : int
+            The highest derivative wanted.
+
+        Returns
+        -------
+        ndarray
+            Shape (order+1, N, n, n), or (order+1, n, n) for a float t.
+        """
         return self._stack("A", self._A, t, order, (self.n, self.n))
 
     def b_derivatives(self, t, order: int) -> np.ndarray:
-        """``[b, ..., b^(order)]`` at t: shape (order+1, N, n), or (order+1, n)."""
+        """``[b, ..., b^(order)]`` at t: shape (order+1, N, n), or (order+1, n).
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times.
+        order : int
+            The highest derivative wanted.
+
+        Returns
+        -------
+        ndarray
+            Shape (order+1, N, n), or (order+1, n) for a float t.
+        """
         return self._stack("b", self._b, t, order, (self.n,))
 
     def c_derivatives(self, t, order: int) -> np.ndarray:
-        """``[c, ..., c^(order)]`` at t: shape (order+1, N, n), or (order+1, n)."""
+        """``[c, ..., c^(order)]`` at t: shape (order+1, N, n), or (order+1, n).
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times.
+        order : int
+            The highest derivative wanted.
+
+        Returns
+        -------
+        ndarray
+            Shape (order+1, N, n), or (order+1, n) for a float t.
+        """
         if self._c is None:
             raise ParameterError("this SympyLTV was built without an output row c; pass c=...")
         return self._stack("c", self._c, t, order, (self.n,))
 
 
 def ltv_from_sympy(A, b, c, t) -> SympyLTV:
-    """Shorthand for ``SympyLTV(A, b, c, t)`` (``c`` may be None)."""
+    """Shorthand for ``SympyLTV(A, b, c, t)`` (``c`` may be None).
+
+    Parameters
+    ----------
+    A : sympy Matrix or nested sequence
+        A(t), n x n.
+    b : sympy Matrix or sequence
+        b(t), n entries.
+    c : sympy Matrix or sequence or None
+        c(t), n entries.
+    t : sympy Symbol
+        The time variable.
+
+    Returns
+    -------
+    SympyLTV
+        The model.
+    """
     return SympyLTV(A, b, c, t)
 
 
 class SilvermanMeadowsResult(NamedTuple):
-    """A Silverman-Meadows matrix on a grid and its :class:`RankReport`."""
+    """A Silverman-Meadows matrix on a grid and its :class:`RankReport`.
+
+    Attributes
+    ----------
+    matrix : ndarray
+        The matrix at each time, shape (N, n, n) (or (n, n)).
+    report : RankReport
+        Its numerical rank.
+    """
 
     matrix: np.ndarray
     report: RankReport
@@ -860,6 +999,18 @@ def controllability_report(
     magnitudes of the terms that built each column (the recurrence run on ``|A^(i)|``,
     ``|b^(j)|``) are passed to :func:`rank_report` as ``reference``, so columns that vanish
     by cancellation are recognized as zero rather than equilibrated up to size one.
+
+    Parameters
+    ----------
+    model : LTVModel
+        The system (A(t), b(t), c(t)) of eq. (8) or any other.
+    t : float or array_like
+        Times [s].
+    rtol : float, optional
+        Relative rank tolerance (default :func:`default_rtol`).
+    scaling : {"grid", "pointwise", "none"}, optional
+        How the matrices are equilibrated before their singular values are taken (see
+        :func:`rank_report`).
 
     Returns
     -------
@@ -965,6 +1116,18 @@ def continuous_pieces(start: float, stop: float, breakpoints=()) -> tuple[tuple[
     A model's coefficients may jump at its breakpoints (the ball and beam's nominal r* is
     only C^4 at t_i and C^5 at t_f, so the Silverman-Meadows matrices, which need up to
     r*^(7), jump there); on each piece they are continuous up to its ends.
+
+    Parameters
+    ----------
+    start, stop : float
+        The interval [s].
+    breakpoints : sequence of float, optional
+        Times where the coefficients may jump [s].
+
+    Returns
+    -------
+    tuple of (float, float)
+        The pieces, in order, covering [start, stop].
     """
     inner = sorted({float(b) for b in breakpoints if start < float(b) < stop})
     edges = [float(start), *inner, float(stop)]
@@ -1222,6 +1385,31 @@ def uniform_rank(
     ------
     ParameterError
         Bad horizon, kind or xtol, or a matrix that is not finite.
+
+    Examples
+    --------
+    The ball and beam linearized along the paper's nominal (eq. (8)) is uniformly
+    controllable and observable on [0, 8] s; the horizon is split at t_i = 2 s and
+    t_f = 5.5 s, where r*'''''' jumps:
+
+    >>> import bbtool as bb
+    >>> from bbtool.paper.silverman import uniform_rank
+    >>> model = bb.BallBeamLTV(bb.NominalTrajectory())
+    >>> verdict = uniform_rank(model, 0.0, 8.0)
+    >>> verdict.uniform, verdict.singular_times, verdict.pieces
+    (True, (), ((0.0, 2.0), (2.0, 5.5), (5.5, 8.0)))
+    >>> uniform_rank(model, 0.0, 8.0, "observability").uniform
+    True
+
+    A rank loss is located: with A = 0 and b(t) = (1, t^2), Q_c = [b, -b'] has
+    det Q_c = -2 t, singular at t = 0 only:
+
+    >>> import sympy
+    >>> from bbtool.paper.silverman import ltv_from_sympy
+    >>> s = sympy.Symbol("t")
+    >>> loss = uniform_rank(ltv_from_sympy(sympy.zeros(2, 2), [1, s**2], None, s), -1.0, 1.0)
+    >>> loss.uniform, len(loss.singular_times), abs(loss.singular_times[0]) < 1e-7
+    (False, 1, True)
     """
     start, stop, xtol = _scan_arguments(kind, start, stop, xtol)
     if breakpoints is None:
@@ -1304,6 +1492,11 @@ def verdict_curve(model: LTVModel, verdict: UniformRankVerdict, t) -> np.ndarray
         Its ``kind`` and ``pieces`` fix the matrix and the scaling.
     t : array_like
         Times [s] inside the verdict's horizon.
+
+    Returns
+    -------
+    ndarray
+        The signed distance to singularity s(t), the shape of ``t`` (dimensionless).
     """
     f = _SignedSigma(model, verdict.kind)
     f.calibrate(np.concatenate([_scan_grid(a, b) for a, b in verdict.pieces]))
@@ -1374,6 +1567,22 @@ def uniform_ranks(model: LTVModel, start: float, stop: float, *, breakpoints=Non
 
     The same verdicts as two calls of :func:`uniform_rank`; a model with a joint
     ``derivatives(t, order)`` is evaluated once for the times both scans visit.
+
+    Parameters
+    ----------
+    model : LTVModel
+        The system.
+    start, stop : float
+        The horizon [s].
+    breakpoints : sequence of float, optional
+        Times where the coefficients may jump [s].
+    xtol : float, optional
+        Accuracy of the located times [s].
+
+    Returns
+    -------
+    dict of str to UniformRankVerdict
+        The two verdicts, by kind.
     """
     if not hasattr(model, "derivatives"):
         return {kind: uniform_rank(model, start, stop, kind, breakpoints=breakpoints, xtol=xtol)
