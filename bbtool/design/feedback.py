@@ -45,6 +45,16 @@ def state_design_denominator(e: dict):
 
     It is, up to sign, the determinant of the frozen Kalman matrix [b, A b, A^2 b, A^3 b]
     divided by b4^3; where it vanishes the frozen pair (A(t), b(t)) loses controllability.
+
+    Parameters
+    ----------
+    e : dict
+        The entries ``a21 ... a44, b4`` of eq. (8) (numbers, arrays or Taylor series).
+
+    Returns
+    -------
+    float, ndarray or Taylor
+        The denominator, of the type of the entries.
     """
     return (e["a23"] * e["a23"] - e["a21"] * e["a24"] * e["a24"]) * e["b4"]
 
@@ -63,6 +73,19 @@ def paper_state_gains(e: dict, gamma) -> list:
               + a24^2 (gamma_1 - a43 a21)] / ((a23^2 - a21 a24^2) b4).
 
     k1, k2 and k4 are as printed.
+
+    Parameters
+    ----------
+    e : dict
+        The entries ``a21 ... a44, b4`` of eq. (8) (numbers, arrays or Taylor series).
+    gamma : sequence
+        gamma_1..gamma_4, the coefficients of p(lambda)
+        (:func:`bbtool.base.poles.characteristic_coefficients`).
+
+    Returns
+    -------
+    list
+        k1..k4, of the type of the entries (units: :data:`bbtool.design.gain_bound.GAIN_UNITS`).
     """
     g1, g2, g3, g4 = gamma
     a21, a23, a24 = e["a21"], e["a23"], e["a24"]
@@ -86,6 +109,20 @@ def frozen_ackermann_gains(A: np.ndarray, b: np.ndarray, gamma) -> np.ndarray:
 
     ``A`` of shape (..., n, n), ``b`` of shape (..., n); returns k of shape (..., n).
     An independent route to the same k(t) as :func:`paper_state_gains`.
+
+    Parameters
+    ----------
+    A : ndarray
+        State matrices, shape (..., n, n).
+    b : ndarray
+        Input vectors, shape (..., n).
+    gamma : sequence
+        gamma_1..gamma_n, the coefficients of p(lambda).
+
+    Returns
+    -------
+    ndarray
+        k, shape (..., n).
     """
     A = np.asarray(A, dtype=float)
     b = np.asarray(b, dtype=float)
@@ -112,6 +149,18 @@ def controller_canonical_rows(model, t) -> np.ndarray:
     q_{n-1}] takes x' = A x + b u to controller canonical form z_k' = z_{k+1} (k < n-1),
     z_{n-1}' = q_n x + u.  Needs A to order 2n-2 and b to order 2n-1 (all derivatives
     exact).
+
+    Parameters
+    ----------
+    model : LTVModel
+        The system (A(t), b(t)) with exact derivatives.
+    t : ndarray
+        Times [s], shape (N,).
+
+    Returns
+    -------
+    ndarray
+        The rows, shape (N, n+1, n).
     """
     n = model.n
     t = np.atleast_1d(np.asarray(t, dtype=float))
@@ -137,6 +186,20 @@ def ltv_state_gains(model, t, gamma) -> np.ndarray:
     makes T (A - b k^T) T^{-1} + T' T^{-1} the companion matrix of p(lambda): the closed
     loop is, for all t and not only frozen-time, equivalent to a constant system with
     characteristic polynomial p(lambda).
+
+    Parameters
+    ----------
+    model : LTVModel
+        The system (A(t), b(t)) with exact derivatives.
+    t : ndarray
+        Times [s], shape (N,).
+    gamma : sequence
+        gamma_1..gamma_n, the coefficients of p(lambda).
+
+    Returns
+    -------
+    ndarray
+        k(t), shape (N, n).
     """
     rows = controller_canonical_rows(model, t)
     n = model.n

@@ -77,7 +77,18 @@ class GainPeak:
 
 
 def validate_max_gain(value) -> float:
-    """The bound as a float > 1 (``inf`` disables the check); ParameterError otherwise."""
+    """The bound as a float > 1 (``inf`` disables the check); ParameterError otherwise.
+
+    Parameters
+    ----------
+    value : float
+        The bound given (a ratio, dimensionless).
+
+    Returns
+    -------
+    float
+        The bound.
+    """
     try:
         bound = float(value)
     except (TypeError, ValueError):
@@ -108,7 +119,20 @@ def _end_values(schedule) -> np.ndarray:
 
 def gain_peaks(schedule, names) -> tuple[GainPeak, ...]:
     """Peaks of the gains tabulated in a :class:`bbtool.base.schedule.Schedule` (or any table
-    with ``t_i``, ``t_f`` and ``values``), by name."""
+    with ``t_i``, ``t_f`` and ``values``), by name.
+
+    Parameters
+    ----------
+    schedule : Schedule
+        The gains' table.
+    names : sequence of str
+        The gains' names, in the table's column order.
+
+    Returns
+    -------
+    tuple of GainPeak
+        One peak per gain.
+    """
     t = np.linspace(schedule.t_i, schedule.t_f, PEAK_POINTS)
     values = schedule.values(t)
     at_rest = np.max(np.abs(_end_values(schedule)), axis=0)
@@ -134,6 +158,21 @@ def check_gain_bound(
     the bound, and says what helps (a smoother psi only where ``smoother_helps``: the
     5-state LTV placement needs more derivatives of r* than a smoother psi can make
     continuous at t_i before the augmented pair loses its uniform controllability).
+
+    Parameters
+    ----------
+    schedule : Schedule
+        The gains' table.
+    names : sequence of str
+        The gains' names, in the table's column order.
+    max_gain : float
+        The bound on the ratio of each gain's peak to its value at rest.
+    what : str
+        The gain schedule's name, for the message.
+    design : str
+        The design's name, for the message.
+    smoother_helps : bool, optional
+        Whether the message suggests a smoother psi.
     """
     bound = validate_max_gain(max_gain)
     worst = max(gain_peaks(schedule, names), key=lambda p: p.ratio)

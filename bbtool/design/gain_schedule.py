@@ -39,6 +39,16 @@ def inverse_derivatives(M_d: np.ndarray) -> np.ndarray:
     (K+1, ..., n, n) (M and its first K derivatives); the result has the same shape.
     The LTV Ackermann formulas need the last row of C(t)^{-1} (section 4.1) and the last
     column of O(t)^{-1} (section 4.2) with their derivatives.
+
+    Parameters
+    ----------
+    M_d : ndarray
+        [M, M', ..., M^(K)], shape (K+1, ..., n, n).
+
+    Returns
+    -------
+    ndarray
+        [W, W', ..., W^(K)], the same shape.
     """
     W = [np.linalg.inv(M_d[0])]
     for j in range(1, M_d.shape[0]):
@@ -56,6 +66,17 @@ def require_uniform_rank(model, kind: str, label: str, what: str) -> None:
     :meth:`bbtool.paper.planning.NominalTrajectory.analysis_window`), the same function that decides
     ``bbtool rank``: a maneuver that ``rank`` calls controllable (observable) has a
     regular LTV state-feedback (observer) design, and conversely.
+
+    Parameters
+    ----------
+    model : BallBeamLTV
+        The system of eq. (8) along the nominal.
+    kind : {"controllability", "observability"}
+        Which matrix the design divides by.
+    label : str
+        The determinant's name, for the message.
+    what : str
+        The design's name, for the message.
     """
     verdict = uniform_rank(model, *model.nominal.analysis_window(), kind)
     if verdict.uniform:
@@ -77,6 +98,20 @@ class GainSchedule:
     kind ``sm_kind`` for LTV placement; with their labels) and their Riccati design
     (``_riccati_design(nominal, weights)``, for ``design="lqr"``; the poles are then
     unused and ``riccati`` holds the solution).
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The planned motion the gains follow.
+    poles : sequence of complex
+        The desired poles [1/s] (unused by ``design="lqr"``).
+    design : {"paper", "ltv", "lqr"}, optional
+        The design (see the subclasses).
+    max_gain : float, optional
+        Bound on each gain's peak over its value at rest (None: the default of
+        :mod:`bbtool.design.gain_bound`).
+    weights : LQRWeights or KalmanWeights, optional
+        The Riccati design's weights (``design="lqr"`` only).
     """
 
     pole_label = "poles"
@@ -144,13 +179,30 @@ class GainSchedule:
 
     def check_gain_bound(self, max_gain: float) -> None:
         """Refuse (GainBoundError) gains whose peak exceeds ``max_gain`` times their value at
-        rest (see :mod:`bbtool.design.gain_bound`); applies to the schedule of any design."""
+        rest (see :mod:`bbtool.design.gain_bound`); applies to the schedule of any design.
+
+        Parameters
+        ----------
+        max_gain : float
+            The bound on the ratio of each gain's peak to its value at rest.
+        """
         name = "paper's" if self.design == "paper" else self.design.upper()
         what = f"the {name} {self.design_label}"
         check_gain_bound(self.schedule, self.gain_names, max_gain, what, self.design)
 
     def gains(self, t) -> np.ndarray:
-        """The four gains: shape (4,) for a scalar t, (N, 4) for an array of times."""
+        """The four gains: shape (4,) for a scalar t, (N, 4) for an array of times.
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+
+        Returns
+        -------
+        ndarray
+            The gains (SI units, :data:`bbtool.design.gain_bound.GAIN_UNITS`).
+        """
         t = finite_times(t)
         scalar = np.ndim(t) == 0
         tt = np.atleast_1d(np.asarray(t, dtype=float))

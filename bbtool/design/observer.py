@@ -39,6 +39,16 @@ def observer_design_denominator(e: dict):
     """a23^2 + a24 (a23 a44 - a24 a43): the denominator of h3, h4 in section 4.2.
 
     It equals the determinant of the frozen observability matrix [c; c A; c A^2; c A^3].
+
+    Parameters
+    ----------
+    e : dict
+        The entries ``a21 ... a44, b4`` of eq. (8) (numbers, arrays or Taylor series).
+
+    Returns
+    -------
+    float, ndarray or Taylor
+        The denominator, of the type of the entries.
     """
     return e["a23"] * e["a23"] + e["a24"] * (e["a23"] * e["a44"] - e["a24"] * e["a43"])
 
@@ -48,6 +58,18 @@ def paper_observer_gains(e: dict, beta) -> list:
 
     ``beta[i]`` is the coefficient of lambda^i of q(lambda) (``beta[0]`` = beta_1).
     The printed forms are correct (verified against det(lambda I - A + H c) = q(lambda)).
+
+    Parameters
+    ----------
+    e : dict
+        The entries ``a21 ... a44, b4`` of eq. (8) (numbers, arrays or Taylor series).
+    beta : sequence
+        beta_1..beta_4, the coefficients of q(lambda).
+
+    Returns
+    -------
+    list
+        h1..h4, of the type of the entries.
     """
     b1, b2, b3, b4 = beta
     a21, a23, a24 = e["a21"], e["a23"], e["a24"]
@@ -69,6 +91,18 @@ def observer_canonical_columns(model, t) -> np.ndarray:
     v_0 = O(t)^{-1} e_n with O the Silverman-Meadows observability matrix, and
     v_{k+1} = (A - d/dt) v_k.  e = S w with S = [v_{n-1}, ..., v_0] takes the estimation
     error to observer canonical form.  Needs A to order 2n-2 and c to order 2n-1.
+
+    Parameters
+    ----------
+    model : LTVModel
+        The system (A(t), c(t)) with exact derivatives.
+    t : ndarray
+        Times [s], shape (N,).
+
+    Returns
+    -------
+    ndarray
+        The columns, shape (N, n, n+1).
     """
     n = model.n
     t = np.atleast_1d(np.asarray(t, dtype=float))
@@ -90,6 +124,20 @@ def ltv_observer_gains(model, t, beta) -> np.ndarray:
     makes the estimation error, in the coordinates w = S^{-1} e, a constant system
     w' = G w with G the (left) companion matrix of q(lambda): G[i, 0] = -beta_{n-1-i},
     G[i, i+1] = 1.
+
+    Parameters
+    ----------
+    model : LTVModel
+        The system (A(t), c(t)) with exact derivatives.
+    t : ndarray
+        Times [s], shape (N,).
+    beta : sequence
+        beta_1..beta_n, the coefficients of q(lambda).
+
+    Returns
+    -------
+    ndarray
+        H(t), shape (N, n).
     """
     columns = observer_canonical_columns(model, t)
     n = model.n
@@ -119,6 +167,25 @@ class ObserverGains(GainSchedule):
     Notes
     -----
     ``beta`` holds beta_1..beta_4; ``schedule`` is the verified table of H(t).
+
+    Examples
+    --------
+    The paper's observer places the frozen-time poles of A(t) - H(t) c at -5 (the default):
+    det(lambda I - A + H c) = (lambda + 5)^4 = lambda^4 + 20 lambda^3 + 150 lambda^2 +
+    500 lambda + 625 during the maneuver, and h1 = 20, h2 = 150 at rest:
+
+    >>> import numpy as np
+    >>> from bbtool.paper.ltv import state_matrix
+    >>> from bbtool.paper.planning import NominalTrajectory
+    >>> nominal = NominalTrajectory()
+    >>> H = ObserverGains(nominal)
+    >>> H
+    ObserverGains(poles=(-5, -5, -5, -5), design='paper', nominal=<r* 0.8 -> 0.3 m on [2, 5.5] s>)
+    >>> c = np.array([1.0, 0.0, 0.0, 0.0])
+    >>> np.round(np.poly(state_matrix(nominal, 3.0) - np.outer(H.gains(3.0), c)), 6).tolist()
+    [1.0, 20.0, 150.0, 500.0, 625.0]
+    >>> np.round(H.gains(0.0)[:2], 9).tolist()
+    [20.0, 150.0]
     """
 
     pole_label = "observer poles"
