@@ -28,7 +28,20 @@ DEFAULT_FPS = 20
 
 
 def frame_times(t_start: float, t_stop: float, fps: float) -> np.ndarray:
-    """The frame times [s]: ``fps`` per second of simulated time, both ends included."""
+    """The frame times [s]: ``fps`` per second of simulated time, both ends included.
+
+    Parameters
+    ----------
+    t_start, t_stop : float
+        The animated span [s].
+    fps : float
+        Frames per second of simulated time [1/s].
+
+    Returns
+    -------
+    ndarray
+        The times [s], increasing.
+    """
     span = float(t_stop) - float(t_start)
     count = max(2, int(round(span * fps)) + 1)
     return np.linspace(float(t_start), float(t_stop), count)

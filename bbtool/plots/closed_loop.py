@@ -81,6 +81,18 @@ def maneuver_times(resp, maneuver=None) -> tuple[float, float] | None:
     Only for a response that carries neither are they read off the nominal velocity
     ``r_ref_dot``, which vanishes outside [t_i, t_f] (to within about one sample: r*' is
     tiny near t_i and t_f).  None if the run ended before the maneuver began.
+
+    Parameters
+    ----------
+    resp : TimeResponseData
+        A closed-loop run.
+    maneuver : Maneuver or Reference, optional
+        What the run followed, when the response does not say.
+
+    Returns
+    -------
+    tuple of float or None
+        (t_i, t_f) [s].
     """
     if maneuver is None:
         maneuver = getattr(resp, "reference", None)
@@ -346,6 +358,11 @@ def figure_4(resp, *, scenario=None, maneuver=None) -> Figure:
     maneuver : Maneuver, optional
         t_i and t_f [s] for the vertical lines (default: the scenario's, else read off the
         nominal velocity in ``resp``).
+
+    Returns
+    -------
+    Figure
+        The figure (three axes, SI units).
     """
     return _loop_figure(
         resp,
@@ -366,6 +383,23 @@ def figure_5(resp, *, scenario=None, maneuver=None, estimates: bool = True) -> F
     As :func:`figure_4`; with ``estimates=True`` the observer's estimates r_hat and
     theta_hat are drawn dotted.  ``resp`` must have the outputs of
     :data:`bbtool.loops.diagram.OUTPUT_LOOP_OUTPUTS` for the estimates.
+
+    Parameters
+    ----------
+    resp : TimeResponseData
+        A run of an output-feedback loop (e.g. :func:`bbtool.run_scenario` with
+        ``controller="output"``).
+    scenario : Scenario, optional
+        Its poles and initial states are stated under the axes; its maneuver gives t_i, t_f.
+    maneuver : Maneuver, optional
+        t_i and t_f when there is no scenario (else read from the run).
+    estimates : bool, optional
+        Draw the observer's estimates.
+
+    Returns
+    -------
+    Figure
+        The figure (three axes, SI units).
     """
     measured = "only $r$ measured"
     if scenario is not None and tuple(getattr(scenario, "measure", ("r",))) != ("r",):
@@ -467,6 +501,16 @@ def estimation_errors(resp) -> dict[str, np.ndarray]:
     """The estimation errors x_hat - x of an output-feedback run, keyed like the CSV of Figure 6.
 
     Keys ``r_error, r_dot_error, theta_error, theta_dot_error`` (SI units).
+
+    Parameters
+    ----------
+    resp : TimeResponseData
+        A run of an output-feedback loop.
+
+    Returns
+    -------
+    dict of str to ndarray
+        The errors [m, m/s, rad, rad/s], one array per key.
     """
     out = resp.outputs
     missing = [h for h in _HATS.values() if h not in resp.output_labels]
@@ -486,6 +530,20 @@ def figure_6(resp, *, scenario=None, maneuver=None) -> Figure:
 
     Four stacked axes, one per state (r, r_dot, theta, theta_dot), each with its zero line
     and dashed vertical lines at t_i and t_f.  ``resp`` is an output-feedback run.
+
+    Parameters
+    ----------
+    resp : TimeResponseData
+        A run of an output-feedback loop.
+    scenario : Scenario, optional
+        Its poles and initial states are stated under the axes; its maneuver gives t_i, t_f.
+    maneuver : Maneuver, optional
+        t_i and t_f when there is no scenario (else read from the run).
+
+    Returns
+    -------
+    Figure
+        The figure (four axes, SI units).
     """
     errors = estimation_errors(resp)
     t = np.asarray(resp.time, dtype=float)
@@ -517,6 +575,18 @@ def rank_margin_curve(report, t) -> np.ndarray:
     The sampled counterpart of the quantity :func:`bbtool.paper.silverman.uniform_rank` scans:
     unit-free, in [-1, 1], zero exactly where M(t) loses rank (its sign changes there,
     for a simple zero of det M).  NaN where the report is not finite.
+
+    Parameters
+    ----------
+    report : RankReport
+        The sampled rank report (:func:`bbtool.paper.silverman.rank_report`).
+    t : ndarray
+        Its sample times [s].
+
+    Returns
+    -------
+    ndarray
+        s(t), the shape of ``t`` (dimensionless).
     """
     shape = np.shape(t)
     sigma = _finite(np.broadcast_to(report.sigma_min, shape))
@@ -527,7 +597,20 @@ def rank_margin_curve(report, t) -> np.ndarray:
 
 
 def rank_verdict_text(verdict, label: str) -> str:
-    """"controllable (margin 0.0243)" or "not observable: rank lost at t = 2.027, 2.17 s"."""
+    """"controllable (margin 0.0243)" or "not observable: rank lost at t = 2.027, 2.17 s".
+
+    Parameters
+    ----------
+    verdict : UniformRankVerdict
+        The verdict of :func:`bbtool.paper.silverman.uniform_rank`.
+    label : str
+        The property's name (``"controllable"``, ``"observable"``).
+
+    Returns
+    -------
+    str
+        The verdict in words, with its margin or the rank-loss times [s].
+    """
     if verdict.uniform:
         return f"{label} (margin {verdict.margin:.3g})"
     times = ", ".join(f"{x:.4g}" for x in verdict.singular_times)
@@ -569,6 +652,11 @@ def figure_rank(
     curves : (array, array), optional
         s(t) of C and of O at ``t`` as the verdicts define it
         (:func:`bbtool.studies.tables.verdict_curves`).
+
+    Returns
+    -------
+    Figure
+        The figure (two axes).
     """
     t = np.asarray(t, dtype=float)
     times = None if maneuver is None else (float(maneuver.t_i), float(maneuver.t_f))
@@ -647,6 +735,20 @@ def figure_gains(
 
     ``columns`` is the table of :func:`bbtool.cli.gains_table` (``t``, ``k1``..``k4``,
     ``h1``..``h4``; either family may be absent).  Each gain has its own axis.
+
+    Parameters
+    ----------
+    columns : mapping of str to sequence of float
+        The gains table (``t`` [s], gains in SI units).
+    design : str, optional
+        The design's name, for the title.
+    maneuver : Maneuver, optional
+        When given, dashed vertical lines mark its t_i and t_f.
+
+    Returns
+    -------
+    Figure
+        The figure, one axis per gain.
     """
     t = np.asarray(columns["t"], dtype=float)
     families = [f for f in ("k", "h") if any(f"{f}{i}" in columns for i in range(1, 5))]

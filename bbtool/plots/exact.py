@@ -39,6 +39,11 @@ def figure_exact_tracking(
         Horizon [s].
     samples : int
         Samples of each curve.
+
+    Returns
+    -------
+    Figure
+        The figure.
     """
     import matplotlib.pyplot as plt
 

@@ -49,6 +49,11 @@ def min_time_figure(planned: Mapping, paper: Mapping, limits: Mapping[str, float
         [N m]; others are not drawn).
     labels : (str, str)
         Legend entries of the two moves.
+
+    Returns
+    -------
+    Figure
+        The figure (four axes, SI units).
     """
     fig = Figure(figsize=(8.0, 8.5))
     axes = fig.subplots(4, 1, sharex=True)

@@ -75,6 +75,11 @@ def figure_2(table: Mapping, maneuver: Maneuver | None = None) -> Figure:
     maneuver : Maneuver, optional
         When given, dotted vertical lines mark its t_i and t_f.
 
+    Returns
+    -------
+    Figure
+        The figure (two axes).
+
     Raises
     ------
     ParameterError
@@ -127,6 +132,11 @@ def figure_3(table: Mapping, maneuver: Maneuver | None = None) -> Figure:
         ``t`` [s], ``theta_ref`` and ``theta_exact`` [rad], ``centripetal_force`` [N].
     maneuver : Maneuver, optional
         As for :func:`figure_2`, which also raises the same errors.
+
+    Returns
+    -------
+    Figure
+        The figure (three axes).
     """
     t, theta_a, theta, force = _columns(table, FIGURE_3_COLUMNS, "Figure 3")
 

@@ -91,6 +91,18 @@ def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
     The cross marks the nominal initial state (zero deviation), the star the default
     initial state of the paper's Figure 4 (state feedback) or Figures 5-6 (output
     feedback) when it lies on the plot.
+
+    Parameters
+    ----------
+    result : SweepResult
+        The sweep (:func:`bbtool.studies.sweep.run_sweep`).
+    figsize : tuple of float, optional
+        Figure size [inch].
+
+    Returns
+    -------
+    Figure
+        The figure (two heat maps with their colour legends).
     """
     sc = result.scenario
     from matplotlib.colors import BoundaryNorm, ListedColormap
@@ -209,6 +221,20 @@ def figure_atlas(result: AtlasResult, *, paper=(0.3, 3.5), figsize=(7.5, 5.8)) -
 
     x: duration t_f - t_i [s], y: r_final [m]; the star marks the paper's maneuver
     (r 0.8 -> 0.3 m in 3.5 s) when it lies in the grid's range.
+
+    Parameters
+    ----------
+    result : AtlasResult
+        The atlas (:func:`bbtool.studies.atlas.run_atlas`).
+    paper : tuple of float, optional
+        (r_final [m], duration [s]) of the maneuver marked by the star.
+    figsize : tuple of float, optional
+        Figure size [inch].
+
+    Returns
+    -------
+    Figure
+        The region map.
     """
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.figure import Figure
@@ -259,6 +285,18 @@ def figure_compare(comparison: DesignComparison, *, figsize=None):
     Top row: r(t), theta(t) with the nominal dashed, and tau - tau*; one colour per
     design.  Bottom row (when the comparison has sweeps): each design's region of
     attraction on the default grid (green converged, amber not converged, red diverged).
+
+    Parameters
+    ----------
+    comparison : DesignComparison
+        The comparison (:func:`bbtool.studies.compare.compare_designs`).
+    figsize : tuple of float, optional
+        Figure size [inch] (None: scaled to the number of panels).
+
+    Returns
+    -------
+    Figure
+        The figure.
     """
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.figure import Figure
@@ -347,6 +385,16 @@ def figure_montecarlo(result: MonteCarloResult) -> Figure:
     converged, and did not converge), the final errors the JSON percentiles are taken
     from; the panel's title says how many runs diverged and are not drawn (a diverged run's
     error is that at its divergence time, see :meth:`MonteCarloResult.table`).
+
+    Parameters
+    ----------
+    result : MonteCarloResult
+        The Monte Carlo study (:func:`bbtool.studies.montecarlo.run_montecarlo`).
+
+    Returns
+    -------
+    Figure
+        The figure (band plot and histogram).
     """
     from matplotlib.figure import Figure
 

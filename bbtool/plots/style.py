@@ -88,7 +88,18 @@ def figure_style() -> Iterator[None]:
 
 
 def styled(function: F) -> F:
-    """Decorator: run a figure function inside :func:`figure_style`."""
+    """Decorator: run a figure function inside :func:`figure_style`.
+
+    Parameters
+    ----------
+    function : callable
+        A function that draws a figure.
+
+    Returns
+    -------
+    callable
+        The function, wrapped.
+    """
 
     @functools.wraps(function)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -99,7 +110,18 @@ def styled(function: F) -> F:
 
 
 def figure_formats(fig: Any) -> dict[str, str]:
-    """{extension: description} of the formats ``fig`` can be saved in on this machine."""
+    """{extension: description} of the formats ``fig`` can be saved in on this machine.
+
+    Parameters
+    ----------
+    fig : Figure
+        A figure.
+
+    Returns
+    -------
+    dict of str to str
+        Description by file extension (``"png"``, ``"pdf"``, ...).
+    """
     import matplotlib
 
     supported = dict(fig.canvas.get_supported_filetypes())
