@@ -114,7 +114,17 @@ OPTION_KEYS: tuple[str, ...] = tuple(PLANT_KEYS) + tuple(MANEUVER_KEYS)
 
 
 class Setup(NamedTuple):
-    """The resolved parameters of one run: ``plant, maneuver, t_end = setup``."""
+    """The resolved parameters of one run: ``plant, maneuver, t_end = setup``.
+
+    Attributes
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    maneuver : Maneuver
+        The maneuver.
+    t_end : float
+        End of the simulated horizon [s].
+    """
 
     plant: PlantParameters
     maneuver: Maneuver
@@ -295,14 +305,31 @@ def _reference_value(where: str, key: str, value: Any):
 
 
 def reference_values(config: os.PathLike | str | None) -> dict[str, Any]:
-    """The [reference] entries of a configuration file (empty without a file)."""
+    """The [reference] entries of a configuration file (empty without a file).
+
+    Parameters
+    ----------
+    config : str or os.PathLike or None
+        The configuration file (TOML).
+
+    Returns
+    -------
+    dict
+        The entries, by key.
+    """
     if config is None:
         return {}
     return {k: v for k, v in load_config(config).items() if k in REFERENCE_KEYS}
 
 
 def default_values() -> dict[str, float]:
-    """The defaults of every key: the paper's values (section 3.1) and t_end = 8 s."""
+    """The defaults of every key: the paper's values (section 3.1) and t_end = 8 s.
+
+    Returns
+    -------
+    dict of str to float
+        The default of each key (SI units).
+    """
     plant, maneuver = PlantParameters(), Maneuver()
     values = {key: getattr(plant, name) for key, name in PLANT_KEYS.items()}
     values.update({key: getattr(maneuver, key) for key in MANEUVER_KEYS if key != "t_end"})
@@ -382,6 +409,20 @@ def resolve_actual_plant(
     Each value defaults to the design plant's (``design``); ``overrides`` are keyed like
     :data:`PLANT_KEYS` (``m, R, J, JB, g``) and win over the file.  None when neither
     gives any value: the simulated plant is the design plant.
+
+    Parameters
+    ----------
+    design : PlantParameters
+        The plant the controller is designed for.
+    config : str or os.PathLike or mapping, optional
+        A configuration file, or its ``[actual]`` table.
+    overrides : mapping, optional
+        Values of the ``--actual-*`` options (None: not given).
+
+    Returns
+    -------
+    PlantParameters or None
+        The simulated plant.
     """
     values = {}
     if config is not None:

@@ -189,10 +189,12 @@ class ControllerExport:
 
     @property
     def output(self) -> bool:
+        """Whether the export is an output-feedback controller (with an observer)."""
         return self.controller == "output"
 
     @property
     def observer_states(self) -> int:
+        """The number of observer states (0: no observer; 5 with the disturbance estimate)."""
         if self.firmware:
             return (5 if self.disturbance else 4) if self.observed else 0
         return 4 if self.output else 0
@@ -206,7 +208,18 @@ class ControllerExport:
         return signals + len(self.observed)
 
     def row(self, k: int) -> np.ndarray:
-        """The row that tick k reads (rest row after the table)."""
+        """The row that tick k reads (rest row after the table).
+
+        Parameters
+        ----------
+        k : int
+            The tick (t_k = k Ts).
+
+        Returns
+        -------
+        ndarray
+            The row, shape (m,), entries named by :attr:`columns`.
+        """
         if k < self.first:
             return self.initial_row
         if k < self.first + self.table.shape[0]:
@@ -214,23 +227,68 @@ class ControllerExport:
         return self.rest_row
 
     def table_bytes(self, real_size: int = 8) -> int:
-        """Bytes of the constant tables (initial, moving and rest rows)."""
+        """Bytes of the constant tables (initial, moving and rest rows).
+
+        Parameters
+        ----------
+        real_size : int, optional
+            Bytes per real number (8: double, 4: float).
+
+        Returns
+        -------
+        int
+            The bytes.
+        """
         return (self.table.shape[0] + 2) * len(self.columns) * real_size
 
     def polynomial_bytes(self, real_size: int = 8) -> int:
         """Bytes of the polynomial form: coefficients, edges, scales, constants, rest row
-        (real numbers), piece counts and column indices (4-byte integers)."""
+        (real numbers), piece counts and column indices (4-byte integers).
+
+        Parameters
+        ----------
+        real_size : int, optional
+            Bytes per real number (8: double, 4: float).
+
+        Returns
+        -------
+        int
+            The bytes.
+        """
         reals = len(self.columns) + sum(p.real_count for p in self.polynomials)
         integers = sum(2 * p.pieces.size + len(p.columns) for p in self.polynomials)
         return reals * real_size + integers * 4
 
     def bytes(self, real_size: int = 8) -> int:
-        """Bytes of the constants of this export's form."""
+        """Bytes of the constants of this export's form.
+
+        Parameters
+        ----------
+        real_size : int, optional
+            Bytes per real number (8: double, 4: float).
+
+        Returns
+        -------
+        int
+            The bytes.
+        """
         if self.form == "polynomial":
             return self.polynomial_bytes(real_size)
         return self.table_bytes(real_size)
 
     def index(self, name: str) -> int:
+        """The position of the entry ``name`` in a row.
+
+        Parameters
+        ----------
+        name : str
+            An entry of :attr:`columns`.
+
+        Returns
+        -------
+        int
+            Its index.
+        """
         return self.columns.index(name)
 
 
@@ -242,6 +300,21 @@ class PolynomialTable:
     trunc(x) clamped to [0, pieces[s] - 1], u = x - j, and the column c is
     sum_d coefficients[first[s] + j, d, c] u^d (Horner's rule); ``before`` below
     edges[0], ``after`` above edges[-1] (constants of the rest points).
+
+    Attributes
+    ----------
+    columns : tuple of str
+        The names of the columns, as in the rows.
+    edges : ndarray
+        The segment edges [s].
+    scales : ndarray
+        Pieces per second of each segment [1/s].
+    pieces : ndarray
+        The number of pieces of each segment.
+    coefficients : ndarray
+        Shape (pieces, degree + 1, columns), in powers of u.
+    before, after : ndarray or None
+        The columns before the first and after the last edge.
     """
 
     columns: tuple
@@ -254,7 +327,22 @@ class PolynomialTable:
 
     @classmethod
     def of(cls, schedule, indices, columns) -> PolynomialTable:
-        """The columns ``indices`` of a Schedule, named ``columns`` in the rows."""
+        """The columns ``indices`` of a Schedule, named ``columns`` in the rows.
+
+        Parameters
+        ----------
+        schedule : Schedule
+            The table of the gains or the nominal.
+        indices : sequence of int
+            The components of the schedule kept.
+        columns : sequence of str
+            Their names in the rows.
+
+        Returns
+        -------
+        PolynomialTable
+            The columns as piecewise polynomials.
+        """
         if schedule.period is not None or schedule.after is None:
             raise ExportError("a schedule that does not come to rest has no polynomial form")
         indices = list(indices)
@@ -270,21 +358,37 @@ class PolynomialTable:
 
     @property
     def first(self) -> np.ndarray:
+        """The index of the first piece of each segment in :attr:`coefficients`."""
         return np.concatenate([[0], np.cumsum(self.pieces)[:-1]]).astype(int)
 
     @property
     def degree(self) -> int:
+        """The polynomials' degree."""
         return self.coefficients.shape[1] - 1
 
     @property
     def real_count(self) -> int:
+        """How many real numbers the table stores."""
         m = len(self.columns)
         return int(self.coefficients.size + self.edges.size + self.scales.size
                    + m * (1 if self.before is None else 2))
 
     def evaluate(self, t, cast) -> list:
         """The columns at t, every operation in the precision of ``cast`` (float or
-        numpy.float32), in the order of the C code."""
+        numpy.float32), in the order of the C code.
+
+        Parameters
+        ----------
+        t : float
+            A time [s].
+        cast : type
+            ``float`` or ``numpy.float32``.
+
+        Returns
+        -------
+        list
+            The columns' values at t.
+        """
         edges = [cast(e) for e in self.edges]
         if self.before is not None and t < edges[0]:
             return [cast(v) for v in self.before]
@@ -311,7 +415,20 @@ class PolynomialTable:
 
 def tick_times(sample_time: float, t_end: float) -> np.ndarray:
     """The ticks t_k [s] of :func:`bbtool.loops.sampled.simulate_sampled` on [0, t_end):
-    t_0 = 0, t_{k+1} = min((k + 1) Ts, t_end), while t_k < t_end - 1e-12."""
+    t_0 = 0, t_{k+1} = min((k + 1) Ts, t_end), while t_k < t_end - 1e-12.
+
+    Parameters
+    ----------
+    sample_time : float
+        Ts [s].
+    t_end : float
+        End of the horizon [s].
+
+    Returns
+    -------
+    ndarray
+        The ticks [s].
+    """
     times, t, k = [], 0.0, 0
     while t < t_end - 1e-12:
         times.append(t)
@@ -415,6 +532,10 @@ def controller_export(
 ) -> ControllerExport:
     """The tables of the sampled-data controller of a scenario at period Ts.
 
+    A scenario of the rig's firmware (``scenario.firmware``: two outputs, the disturbance
+    observer, delay or quantization) gives the export of
+    :meth:`bbtool.loops.sampled.SampledLaw.step`.
+
     Parameters
     ----------
     scenario : bbtool.studies.scenarios.Scenario
@@ -431,9 +552,10 @@ def controller_export(
         Refuse a Ts the design cannot hold (:func:`check_sample_time_holds`; for the
         firmware loop with its delay line and disturbance state, without the rounding).
 
-    A scenario of the rig's firmware (``scenario.firmware``: two outputs, the disturbance
-    observer, delay or quantization) gives the export of
-    :meth:`bbtool.loops.sampled.SampledLaw.step` (:func:`_firmware_export`).
+    Returns
+    -------
+    ControllerExport
+        The tables and constants.
 
     Raises
     ------
@@ -634,6 +756,20 @@ def frozen_loops(export: ControllerExport, rows: np.ndarray, entries: np.ndarray
     observer x_hat_delta + Ts (A x_hat_delta + b tau_delta + H C (x_delta - x_hat_delta))
     (C: the rows of the measured signals, H: one column h1..h4 per measured signal) and
     integrator z + Ts r_delta; states (x_delta, [x_hat_delta], [z]).
+
+    Parameters
+    ----------
+    export : ControllerExport
+        The export.
+    rows : ndarray
+        The rows, shape (n_rows, m).
+    entries : ndarray
+        a21 .. b4 at each row's time, shape (n_rows, 8).
+
+    Returns
+    -------
+    ndarray
+        The closed-loop transition matrices.
     """
     from scipy.linalg import expm
 
@@ -760,6 +896,18 @@ def check_sample_time_holds(export: ControllerExport, entries: np.ndarray) -> fl
     final rest point) the loop of :func:`frozen_loops` must have all its eigenvalues
     inside the unit circle.  ``entries`` holds a21 .. b4 of A(t), b(t) of those rows,
     shape (rows + 2, 8).  Returns the largest spectral radius.
+
+    Parameters
+    ----------
+    export : ControllerExport
+        The export.
+    entries : ndarray
+        a21 .. b4 at each distinct row, shape (rows + 2, 8).
+
+    Returns
+    -------
+    float
+        The largest spectral radius (< 1).
     """
     rows = np.vstack([export.initial_row[None], export.table, export.rest_row[None]])
     M = frozen_loops(export, rows, entries)
@@ -805,6 +953,11 @@ def _mul(a, b):
 
 def step_program(export: ControllerExport) -> tuple[list, list]:
     """One tick of the law as (statements, state updates), in SampledLaw.tick's order.
+
+    Parameters
+    ----------
+    export : ControllerExport
+        The export.
 
     Returns
     -------
@@ -958,7 +1111,18 @@ def step_flops(export: ControllerExport) -> tuple[int, int]:
     """(floating-point operations, floating-point comparisons) of one ``bb_step`` in the
     worst case: the law, the saturation and, in the polynomial form, the evaluation of
     the row (t = k Ts; per table x, u and Horner's rule on each column; the comparisons
-    with its edges)."""
+    with its edges).
+
+    Parameters
+    ----------
+    export : ControllerExport
+        The export.
+
+    Returns
+    -------
+    flops, comparisons : int
+        The counts.
+    """
     statements, updates = step_program(export)
     flops = sum(_count(e) for target, e in statements + updates
                 if target not in ("clamp", "fill", "quantize"))
@@ -1009,7 +1173,20 @@ def _render(expr, export: ControllerExport, parent: str = "", right: bool = Fals
 
 
 def c_source(export: ControllerExport, *, single: bool = False) -> tuple[str, str]:
-    """The C99 pair (header, source) of an export; ``single``: float instead of double."""
+    """The C99 pair (header, source) of an export; ``single``: float instead of double.
+
+    Parameters
+    ----------
+    export : ControllerExport
+        The export.
+    single : bool, optional
+        Single precision.
+
+    Returns
+    -------
+    header, source : str
+        The texts of ``bb_controller.h`` and ``bb_controller.c``.
+    """
     real = "float" if single else "double"
     precision = "single (float)" if single else "double"
     polynomial = export.form == "polynomial"
@@ -1325,6 +1502,13 @@ class ReferenceController:
     ``dtype`` float64 gives the Python sampled controller bit for bit; float32 gives the
     ``--float32`` C code (every operation rounded to single precision, as C does on an
     IEEE-754 target without fused multiply-adds).  :meth:`step` is ``bb_step``.
+
+    Parameters
+    ----------
+    export : ControllerExport
+        The export.
+    dtype : type, optional
+        ``numpy.float64`` or ``numpy.float32``.
     """
 
     def __init__(self, export: ControllerExport, dtype=np.float64) -> None:
@@ -1371,7 +1555,18 @@ class ReferenceController:
         return self._rest
 
     def step(self, y) -> float:
-        """``bb_step``: the saturated command [N m] for the measurements y."""
+        """``bb_step``: the saturated command [N m] for the measurements y.
+
+        Parameters
+        ----------
+        y : sequence of float
+            The measurements, in the order of ``export.measured`` (SI units).
+
+        Returns
+        -------
+        float
+            The command tau [N m].
+        """
         row = self._row()
         y = [self._cast(v) for v in y]
         local = dict(self.state)
@@ -1450,6 +1645,22 @@ def closed_loop(scenario, export: ControllerExport, controller, *, extra_samples
     [N m], ``x`` the plant state at the samples (shape (samples, 4)), ``x_end`` the state
     at t_end, ``diverged`` (bool).  ``extra_samples`` more samples after t_end (every Ts)
     exercise the rest row.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario; its rig gives the plant, the noise and the disturbance.
+    export : ControllerExport
+        The export run.
+    controller : object
+        With ``reset()`` and ``step(y)`` (e.g. :class:`ReferenceController`).
+    extra_samples : int, optional
+        Samples after t_end.
+
+    Returns
+    -------
+    dict
+        The run's arrays (SI units).
     """
     from ..loops.rig import Rig
     from ..loops.sampled import held_torque_step, sampled_criterion, sampled_inputs, substep_count
@@ -1511,7 +1722,20 @@ def float32_effect(scenario, export: ControllerExport) -> dict:
     """What single precision changes on the closed loop of the scenario: the largest
     torque difference [N m] between the float32 and double controllers over the
     maneuver, the largest |r32 - r64| [m] and the final tracking error of each [m] (None
-    for a run that diverged)."""
+    for a run that diverged).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+    export : ControllerExport
+        The export.
+
+    Returns
+    -------
+    dict
+        The differences (SI units).
+    """
     runs = {}
     for name, dtype in (("double", np.float64), ("single", np.float32)):
         runs[name] = closed_loop(scenario, export, ReferenceController(export, dtype))
@@ -1552,6 +1776,18 @@ def polynomial_alternative(scenario, export: ControllerExport) -> dict:
     ``table_bytes``, ``polynomial_bytes`` (double precision), ``max_abs_tau_difference``
     [N m], ``relative_tau_difference`` (to max |tau|) and ``max_abs_r_difference`` [m] of
     the polynomial form's run from the tables' run, and whether that run ``diverged``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+    export : ControllerExport
+        The export in table form.
+
+    Returns
+    -------
+    dict
+        The measurements (SI units).
     """
     table = dataclasses.replace(export, form="table")
     exact = closed_loop(scenario, table, ReferenceController(table))
@@ -1579,7 +1815,24 @@ def choose_form(scenario, export: ControllerExport, form: str = "auto",
     """The export in ``form``; "auto" takes the piecewise polynomials when they take fewer
     bytes and their torque stays within :data:`POLYNOMIAL_TOLERANCE` (relative) of the
     tables' over the scenario's closed loop (``measured``: :func:`polynomial_alternative`),
-    else the tables at Ts."""
+    else the tables at Ts.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+    export : ControllerExport
+        The export in table form.
+    form : {"auto", "table", "polynomial"}, optional
+        The form asked for.
+    measured : dict, optional
+        :func:`polynomial_alternative` of the export, if already computed.
+
+    Returns
+    -------
+    ControllerExport
+        The export in the chosen form.
+    """
     if form not in FORMS:
         raise ExportError(f"form must be one of {', '.join(FORMS)}, got {form!r}")
     if not export.polynomials:
@@ -1603,7 +1856,24 @@ def export_json(scenario, export: ControllerExport, *, single: bool = False,
     """The JSON export: the tables, the constants, the step's equations in words and the
     measurements and commands of the scenario's closed loop (``check``: run ``bb_init``,
     then ``bb_step`` on each ``y`` and compare with ``tau``; ``check_samples`` more
-    samples after the last one exercise the rest row)."""
+    samples after the last one exercise the rest row).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+    export : ControllerExport
+        The export.
+    single : bool, optional
+        Single precision.
+    check_samples : int, optional
+        Samples after the last one in the check.
+
+    Returns
+    -------
+    dict
+        The JSON document.
+    """
     dtype = np.float32 if single else np.float64
 
     def values(array):
@@ -1719,7 +1989,24 @@ def _step_text(export: ControllerExport) -> list:
 def export_files(scenario, export: ControllerExport, *, fmt: str = "c",
                  single: bool = False) -> dict:
     """The files of ``bbtool export``: {file name: text} for ``fmt`` "c" (the header and
-    the source) or "json"."""
+    the source) or "json".
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+    export : ControllerExport
+        The export.
+    fmt : {"c", "json"}, optional
+        The format.
+    single : bool, optional
+        Single precision.
+
+    Returns
+    -------
+    dict of str to str
+        Text by file name.
+    """
     if fmt == "c":
         header, source = c_source(export, single=single)
         return {C_HEADER: header, C_SOURCE: source}
@@ -1735,7 +2022,24 @@ def export_summary(scenario, export: ControllerExport, measured: dict, *,
     """The figures ``bbtool export`` prints: the form, the bytes of both forms and how
     far the polynomials' torque is from the tables' (``measured``:
     :func:`polynomial_alternative`), the worst-case operations of one step and, with
-    ``single``, :func:`float32_effect`."""
+    ``single``, :func:`float32_effect`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+    export : ControllerExport
+        The export.
+    measured : dict
+        :func:`polynomial_alternative` of the export.
+    single : bool, optional
+        Single precision.
+
+    Returns
+    -------
+    dict
+        The figures (SI units).
+    """
     flops, comparisons = step_flops(export)
     real = 4 if single else 8
     table = dataclasses.replace(export, form="table")

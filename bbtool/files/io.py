@@ -136,7 +136,18 @@ def _target(path: os.PathLike | str) -> tuple[str, str, bool]:
 
 def is_special_file(path: os.PathLike | str) -> bool:
     """Whether ``path`` is an existing special file (``/dev/null``, a named pipe, a
-    terminal; also through a symbolic link), which outputs write straight through."""
+    terminal; also through a symbolic link), which outputs write straight through.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A path.
+
+    Returns
+    -------
+    bool
+        True for a special file.
+    """
     try:
         mode = os.stat(path).st_mode
     except (OSError, TypeError, ValueError):
@@ -151,6 +162,11 @@ def check_writable(path: os.PathLike | str) -> None:
     or a read-only file, and that the directory is writable.  Call it for every output
     option before a long computation; the writers still report any failure that only
     shows itself when writing.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The output path.
     """
     shown, real, special = _target(path)
     if special:
@@ -281,6 +297,11 @@ class OutputSet:
         """Raise OutputError now for an output path that cannot be written later.
 
         ``None`` entries (options not given) are skipped; see :func:`check_writable`.
+
+        Parameters
+        ----------
+        *paths : str or os.PathLike or None
+            The output paths.
         """
         for path in paths:
             if path is None:
@@ -318,21 +339,57 @@ class OutputSet:
         self._staged.append(_Staged(shown, real, tmp=tmp))
 
     def text(self, path: os.PathLike | str, text: str) -> None:
-        """Stage a UTF-8 text file."""
+        """Stage a UTF-8 text file.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The output file.
+        text : str
+            The text.
+        """
         with self._staging(path, binary=False) as handle:
             handle.write(text)
 
     def csv(self, path: os.PathLike | str, columns: Mapping[str, Any]) -> None:
-        """Stage the CSV table of :func:`write_csv`."""
+        """Stage the CSV table of :func:`write_csv`.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The output file.
+        columns : mapping of str to array_like
+            The columns, ``t`` first.
+        """
         self.text(path, format_csv(columns))
 
     def json(self, path: os.PathLike | str, obj: Any, *, marker: bool = False) -> None:
-        """Stage :func:`to_json` of ``obj``; ``marker=True`` makes it the completion marker."""
+        """Stage :func:`to_json` of ``obj``; ``marker=True`` makes it the completion marker.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The output file.
+        obj : object
+            What :func:`to_json` accepts.
+        marker : bool, optional
+            Write it last, after every other file (its presence says the set is complete).
+        """
         self.text(path, to_json(obj))
         self._staged[-1].marker = marker
 
     def figure(self, path: os.PathLike | str, fig: Any, **savefig_kwargs: Any) -> None:
-        """Stage ``fig.savefig`` in the format of the file extension (PNG without one)."""
+        """Stage ``fig.savefig`` in the format of the file extension (PNG without one).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The output file; its extension gives the format.
+        fig : Figure
+            The figure.
+        **savefig_kwargs
+            Passed to ``fig.savefig``.
+        """
         fmt = _figure_format(_target(path)[0], fig)
         with self._staging(path, binary=True) as handle, figure_style():
             fig.savefig(handle, format=fmt, **savefig_kwargs)
@@ -342,6 +399,18 @@ class OutputSet:
 
         ``suffix`` ends the temporary name (e.g. ``.gif`` for writers that choose the
         format from the name).  Writing the file completely is the caller's job.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The final output file.
+        suffix : str, optional
+            The end of the temporary name.
+
+        Returns
+        -------
+        str
+            The temporary name to write.
         """
         shown, real, special = _target(path)
         self._refuse_inputs_and_repeats(shown, real)
@@ -357,7 +426,13 @@ class OutputSet:
         return tmp
 
     def stdout(self, text: str) -> None:
-        """Keep ``text`` for standard output; it is printed by :meth:`commit`."""
+        """Keep ``text`` for standard output; it is printed by :meth:`commit`.
+
+        Parameters
+        ----------
+        text : str
+            The text.
+        """
         self._stdout.append(text)
 
     # -- commit ---------------------------------------------------------------------------
@@ -461,6 +536,11 @@ def write_stdout(text: str) -> None:
     A closed standard output or one that cannot take the text (``> /dev/full``) raises
     OutputError ``cannot write standard output: ...``; a reader that went away
     (``| head``) raises BrokenPipeError as before.
+
+    Parameters
+    ----------
+    text : str
+        The text.
     """
     stream = sys.stdout
     if stream is None:
@@ -501,7 +581,18 @@ def _format_column(name: str, values: np.ndarray) -> list[str]:
 
 
 def format_csv(columns: Mapping[str, Any]) -> str:
-    """The CSV text of :func:`write_csv` (header row, ``t`` first, LF line ends)."""
+    """The CSV text of :func:`write_csv` (header row, ``t`` first, LF line ends).
+
+    Parameters
+    ----------
+    columns : mapping of str to array_like
+        The columns, ``t`` first, of equal length.
+
+    Returns
+    -------
+    str
+        The CSV text.
+    """
     if "t" not in columns:
         raise ValueError(f"a CSV table needs a 't' column first; got columns {list(columns)}")
     names = ["t"] + [name for name in columns if name != "t"]
@@ -584,19 +675,45 @@ def to_json(obj: Any) -> str:
 
     numpy scalars and arrays become numbers and lists.  NaN and infinities, which JSON
     cannot represent, raise OutputError naming the offending entry.
+
+    Parameters
+    ----------
+    obj : object
+        Dicts, lists, strings, numbers, numpy scalars and arrays.
+
+    Returns
+    -------
+    str
+        The JSON text.
     """
     return json.dumps(_jsonable(obj, ""), indent=2, allow_nan=False) + "\n"
 
 
 def write_json(path: os.PathLike | str, obj: Any) -> None:
-    """Write :func:`to_json` of ``obj`` to ``path`` atomically."""
+    """Write :func:`to_json` of ``obj`` to ``path`` atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The output file.
+    obj : object
+        What :func:`to_json` accepts.
+    """
     text = to_json(obj)
     with _atomic_open(path, binary=False) as handle:
         handle.write(text)
 
 
 def write_text(path: os.PathLike | str, text: str) -> None:
-    """Write ``text`` to ``path`` atomically (OutputError if it cannot be written)."""
+    """Write ``text`` to ``path`` atomically (OutputError if it cannot be written).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The output file.
+    text : str
+        The text (UTF-8).
+    """
     with _atomic_open(path, binary=False) as handle:
         handle.write(text)
 
@@ -619,14 +736,31 @@ def _figure_format(shown: str, fig: Any) -> str:
 
 
 def figure_style():
-    """The fixed matplotlib style of every saved figure (see :mod:`bbtool.plots.style`)."""
+    """The fixed matplotlib style of every saved figure (see :mod:`bbtool.plots.style`).
+
+    Returns
+    -------
+    contextlib.AbstractContextManager
+        A context in which matplotlib's default style holds.
+    """
     from ..plots.style import figure_style as style
 
     return style()
 
 
 def figure_formats(fig: Any) -> dict[str, str]:
-    """The figure formats that can be saved on this machine (see :mod:`bbtool.plots.style`)."""
+    """The figure formats that can be saved on this machine (see :mod:`bbtool.plots.style`).
+
+    Parameters
+    ----------
+    fig : Figure
+        A figure.
+
+    Returns
+    -------
+    dict of str to str
+        Description by file extension.
+    """
     from ..plots.style import figure_formats as formats
 
     return formats(fig)
@@ -637,6 +771,15 @@ def save_figure(path: os.PathLike | str, fig: Any, **savefig_kwargs: Any) -> Non
 
     The format follows the file extension (``.png``, ``.pdf``, ``.svg``, ...); a name
     without an extension gets PNG.  Extra keyword arguments go to ``savefig``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The output file; its extension gives the format.
+    fig : Figure
+        The figure.
+    **savefig_kwargs
+        Passed to ``fig.savefig``.
     """
     with OutputSet() as outputs:
         outputs.figure(path, fig, **savefig_kwargs)
