@@ -136,6 +136,15 @@ class Scenario:
     lqr_weights : LQRWeights, optional
     kalman_weights : KalmanWeights, optional
         Weights of ``design="lqr"``.
+    measure : tuple of str, optional
+        The signals the observer reads: ``("r",)`` (the paper) or ``("r", "theta")``.
+    disturbance_observer : bool, optional
+        Estimate a constant torque disturbance [N m] as a fifth observer state and feed
+        it forward (the sampled-data loop).
+    disturbance_pole : float, optional
+        The fifth observer pole [1/s].
+    exact : bool, optional
+        Track the exact nominal of eq. (2) instead of the approximate one of eqs. (6)-(7).
 
     Examples
     --------
@@ -299,9 +308,17 @@ class Scenario:
 
     @property
     def timepts(self) -> np.ndarray:
+        """The output times: ``samples`` equally spaced times on [0, t_end] [s]."""
         return np.linspace(0.0, self.t_end, self.samples)
 
     def nominal(self) -> NominalTrajectory:
+        """The nominal the loop tracks (eqs. (5)-(7), or the exact one with ``exact``).
+
+        Returns
+        -------
+        NominalTrajectory
+            The nominal of the reference (or the maneuver) for the design plant.
+        """
         reference = self.maneuver if self.reference is None else self.reference
         if self.exact:
             from ..paper.exact_nominal import exact_nominal
@@ -329,7 +346,18 @@ class Scenario:
 
     def integral_feedback(self, nominal: NominalTrajectory | None = None):
         """The :class:`bbtool.design.integral.IntegralFeedback` of this scenario's design (five
-        gains k1..k4, k_I), or None without integral action."""
+        gains k1..k4, k_I), or None without integral action.
+
+        Parameters
+        ----------
+        nominal : NominalTrajectory, optional
+            The nominal (default :meth:`nominal`).
+
+        Returns
+        -------
+        IntegralFeedback or None
+            The gains.
+        """
         if not self.integral_action:
             return None
         from ..design.integral import IntegralFeedback
@@ -340,7 +368,20 @@ class Scenario:
         )
 
     def gain_schedules(self, nominal: NominalTrajectory | None = None):
-        """(StateFeedback, ObserverGains or None) of this scenario's design."""
+        """(StateFeedback, ObserverGains or None) of this scenario's design.
+
+        Parameters
+        ----------
+        nominal : NominalTrajectory, optional
+            The nominal (default :meth:`nominal`).
+
+        Returns
+        -------
+        feedback : StateFeedback
+            The state-feedback gains k(t).
+        observer : ObserverGains or None
+            The observer gains H(t) (None for state feedback).
+        """
         from ..design.feedback import StateFeedback
         from ..design.observer import ObserverGains
 
@@ -363,7 +404,13 @@ class Scenario:
                 or (self.rig is not None and self.rig.firmware))
 
     def require_sampled(self, sample_time) -> None:
-        """ParameterError when the scenario needs the sampled-data loop but has no Ts."""
+        """ParameterError when the scenario needs the sampled-data loop but has no Ts.
+
+        Parameters
+        ----------
+        sample_time : float or None
+            Ts [s], or None for the continuous-time loop.
+        """
         if sample_time is None and self.firmware:
             raise ParameterError(
                 "measure r theta, the disturbance observer, delay, angle noise and "
@@ -372,7 +419,22 @@ class Scenario:
             )
 
     def loop(self, nominal: NominalTrajectory | None = None, *, feedback=None, observer=None):
-        """The interconnected closed loop of this scenario (gains built unless given)."""
+        """The interconnected closed loop of this scenario (gains built unless given).
+
+        Parameters
+        ----------
+        nominal : NominalTrajectory, optional
+            The nominal (default :meth:`nominal`).
+        feedback : StateFeedback, optional
+            The state-feedback gains, if already built.
+        observer : ObserverGains, optional
+            The observer gains, if already built.
+
+        Returns
+        -------
+        InterconnectedSystem
+            The closed loop.
+        """
         from ..loops.diagram import output_feedback_loop, state_feedback_loop
 
         self.require_sampled(None)

@@ -111,7 +111,20 @@ DEFAULT_T_END = 8.0
 
 # -- shared pieces ---------------------------------------------------------------------------
 def sample_times(t_end: float, samples: int) -> np.ndarray:
-    """The output grid: ``samples`` equally spaced times on [0, t_end] [s], both ends included."""
+    """The output grid: ``samples`` equally spaced times on [0, t_end] [s], both ends included.
+
+    Parameters
+    ----------
+    t_end : float
+        End of the horizon [s].
+    samples : int
+        Number of times (>= 2).
+
+    Returns
+    -------
+    ndarray
+        The times [s].
+    """
     return np.linspace(0.0, float(t_end), int(samples))
 
 
@@ -124,7 +137,15 @@ def _grid(t_end: Any, samples: Any) -> np.ndarray:
 
 
 def ensure_finite(columns: Mapping[str, Any], what: str) -> None:
-    """Raise BBToolError if a column holds NaN or infinity (never write a silent NaN)."""
+    """Raise BBToolError if a column holds NaN or infinity (never write a silent NaN).
+
+    Parameters
+    ----------
+    columns : mapping of str to array_like
+        The table's columns.
+    what : str
+        The table's name, for the message.
+    """
     t = np.asarray(columns.get("t", []))
     for name, values in columns.items():
         values = np.asarray(values, dtype=float)
@@ -185,7 +206,17 @@ def exact_nominal_columns(nominal, t: np.ndarray, t_end: float):
 
 
 def stage_figure(outputs: OutputSet, path: str | os.PathLike, fig: Any) -> None:
-    """Stage ``fig`` in ``outputs`` (saved in bbtool's fixed style) and release it."""
+    """Stage ``fig`` in ``outputs`` (saved in bbtool's fixed style) and release it.
+
+    Parameters
+    ----------
+    outputs : OutputSet
+        Where the file is staged.
+    path : str or os.PathLike
+        The output file; its extension gives the format.
+    fig : Figure
+        The figure.
+    """
     try:
         outputs.figure(path, fig)
     finally:
@@ -196,7 +227,13 @@ def stage_figure(outputs: OutputSet, path: str | os.PathLike, fig: Any) -> None:
 
 def check_directory(path: str) -> None:
     """Fail early (OutputError) if ``path`` cannot become a writable directory; creates
-    nothing."""
+    nothing.
+
+    Parameters
+    ----------
+    path : str
+        The output directory.
+    """
     if os.path.exists(path) and not os.path.isdir(path):
         raise OutputError(f"cannot write to '{path}': it exists and is not a directory")
     probe = os.path.abspath(path)
@@ -262,7 +299,13 @@ class Experiment:
         raise NotImplementedError
 
     def tables(self) -> dict[str, Mapping[str, np.ndarray]]:
-        """name -> CSV columns (``t`` first) of every table of the experiment."""
+        """name -> CSV columns (``t`` first) of every table of the experiment.
+
+        Returns
+        -------
+        dict
+            The tables, by name.
+        """
         return {self.name: self.table}
 
     @property
@@ -271,7 +314,18 @@ class Experiment:
         return tuple(self._drawers())
 
     def figure(self, name: str | None = None):
-        """Draw one figure (default: the one ``--plot`` saves); a matplotlib ``Figure``."""
+        """Draw one figure (default: the one ``--plot`` saves); a matplotlib ``Figure``.
+
+        Parameters
+        ----------
+        name : str, optional
+            One of :meth:`figure_names`.
+
+        Returns
+        -------
+        Figure
+            The figure.
+        """
         drawers = self._drawers()
         name = self.plot_name if name is None else name
         if name not in drawers:
@@ -281,11 +335,23 @@ class Experiment:
         return drawers[name]()
 
     def figures(self) -> dict:
-        """Every figure of the experiment: ``dict`` name -> matplotlib ``Figure``."""
+        """Every figure of the experiment: ``dict`` name -> matplotlib ``Figure``.
+
+        Returns
+        -------
+        dict of str to Figure
+            The figures, by name.
+        """
         return {name: draw() for name, draw in self._drawers().items()}
 
     def file_names(self) -> tuple[str, ...]:
-        """The files :meth:`to_files` writes, in order; ``summary.json`` last."""
+        """The files :meth:`to_files` writes, in order; ``summary.json`` last.
+
+        Returns
+        -------
+        tuple of str
+            The file names.
+        """
         tables, figures = self.tables(), self.figure_names
         names = []
         for stem in dict.fromkeys((*figures, *tables)):
@@ -297,6 +363,18 @@ class Experiment:
 
         The figures are drawn one at a time; ``summary.json`` is the set's completion
         marker (see :class:`bbtool.files.io.OutputSet`).  Returns the paths staged.
+
+        Parameters
+        ----------
+        outputs : OutputSet
+            Where the files are staged.
+        directory : str or os.PathLike
+            The output directory.
+
+        Returns
+        -------
+        list of str
+            The staged paths.
         """
         tables, drawers, paths = self.tables(), self._drawers(), []
         for name in self.file_names():
@@ -319,6 +397,18 @@ class Experiment:
         last), so a failure leaves the directory as it was.  ``outputs``: the
         :class:`bbtool.files.io.OutputSet` to stage into (it may already hold other outputs);
         it is committed here.  Returns the list of paths written.
+
+        Parameters
+        ----------
+        directory : str or os.PathLike
+            The output directory.
+        outputs : OutputSet, optional
+            A set to stage into (default: a new one).
+
+        Returns
+        -------
+        list of str
+            The paths written.
         """
         if not isinstance(directory, str | os.PathLike):
             raise OutputError(
@@ -351,7 +441,22 @@ class _AlongNominal(Experiment):
 def plan_summary(table: Mapping[str, np.ndarray], nominal=None, t_end=None) -> dict[str, float]:
     """The extrema of ``bbtool plan --json``: over the whole horizon [0, t_end] from the
     trajectory (:func:`bbtool.base.extrema.planning_extrema`) when ``nominal`` is given, else of
-    the table's samples."""
+    the table's samples.
+
+    Parameters
+    ----------
+    table : mapping of str to ndarray
+        The planning table (:meth:`bbtool.paper.planning.NominalTrajectory.table`).
+    nominal : NominalTrajectory, optional
+        The nominal, for the extrema over the whole horizon.
+    t_end : float, optional
+        End of the horizon [s] (with ``nominal``).
+
+    Returns
+    -------
+    dict of str to float
+        The extrema (SI units).
+    """
     if nominal is not None:
         from ..base.extrema import planning_extrema
 
@@ -370,7 +475,18 @@ def reference_summary(reference) -> dict[str, float]:
     """The reference-specific keys of ``plan --json``: ``duration``, ``paper_duration``
     [s] of a min-time move (with ``objective``, ``limits``, ``maxima``, ``active_limits``,
     ``continuity`` and ``solver``, see :func:`bbtool.paper.min_time.move_summary`), ``fit_error``
-    [m] of a sampled reference."""
+    [m] of a sampled reference.
+
+    Parameters
+    ----------
+    reference : Reference
+        The planned reference.
+
+    Returns
+    -------
+    dict
+        The keys (SI units; empty for a reference with none).
+    """
     summary = {}
     if getattr(reference, "name", None) == "min-time":
         from ..paper.min_time import move_summary
@@ -383,7 +499,20 @@ def reference_summary(reference) -> dict[str, float]:
 
 def exact_angle_column(nominal, t: np.ndarray) -> np.ndarray:
     """theta*(t) of the exact planning eq. (4) [rad] at ``t`` (rest-to-rest nominals only,
-    :func:`bbtool.paper.references.rest_to_rest_maneuver`)."""
+    :func:`bbtool.paper.references.rest_to_rest_maneuver`).
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        A rest-to-rest nominal.
+    t : ndarray
+        Times [s].
+
+    Returns
+    -------
+    ndarray
+        theta*(t) [rad].
+    """
     return exact_angle_over_horizon(nominal, t, None)[0]
 
 
@@ -396,6 +525,22 @@ def exact_angle_over_horizon(nominal, t: np.ndarray, t_end: float | None):
     difference therefore lies in [t_i, t_f] (t_f included): eq. (4) is solved once, at
     the samples and on :data:`bbtool.base.extrema.WINDOW_POINTS` points of that window, and the
     largest grid value is refined by :func:`bbtool.base.extrema.sampled_peak`.
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        A rest-to-rest nominal.
+    t : ndarray
+        The samples [s].
+    t_end : float or None
+        End of the horizon [s].
+
+    Returns
+    -------
+    theta : ndarray
+        theta*(t) [rad] at the samples.
+    difference : float or None
+        max |theta* - theta_a*| [rad] over [0, t_end].
     """
     from ..paper.exact import exact_angle
     from ..paper.references import rest_to_rest_maneuver
@@ -449,7 +594,18 @@ class PlanTable(_AlongNominal):
         return {"figure3": self._figure_3}
 
     def figure(self, name: str | None = None):
-        """The figure ``--plot`` saves: Figure 3, or for a min-time move ``min_time``."""
+        """The figure ``--plot`` saves: Figure 3, or for a min-time move ``min_time``.
+
+        Parameters
+        ----------
+        name : str, optional
+            One of :meth:`figure_names`.
+
+        Returns
+        -------
+        Figure
+            The figure.
+        """
         if name is None and "min_time" in self._drawers():
             name = "min_time"
         return super().figure(name)
@@ -553,7 +709,22 @@ def plan_table(
 # -- rank: the Silverman-Meadows tests of section 4 --------------------------------------
 def rank_columns(nominal, t: np.ndarray) -> tuple[dict[str, np.ndarray], Any, Any]:
     """(CSV columns of ``bbtool rank``, controllability report, observability report) of the
-    Silverman-Meadows matrices of eq. (8) along a nominal, at the times ``t`` [s]."""
+    Silverman-Meadows matrices of eq. (8) along a nominal, at the times ``t`` [s].
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The nominal along which eq. (2) is linearized (eq. (8)).
+    t : ndarray
+        Times [s].
+
+    Returns
+    -------
+    columns : dict of str to ndarray
+        The CSV columns.
+    ctrb, obsv : SilvermanMeadowsResult
+        The controllability and observability reports.
+    """
     from ..paper.ltv import BallBeamLTV, linearization_entries
     from ..paper.references import require_continuity
     from ..paper.silverman import controllability_report, observability_report
@@ -585,7 +756,20 @@ def rank_columns(nominal, t: np.ndarray) -> tuple[dict[str, np.ndarray], Any, An
 
 def rank_verdicts(nominal, t_end: float):
     """(controllability, observability) :class:`~bbtool.paper.silverman.UniformRankVerdict` on
-    [0, t_end]: the verdicts of ``bbtool rank``, independent of any output grid."""
+    [0, t_end]: the verdicts of ``bbtool rank``, independent of any output grid.
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The nominal along which eq. (2) is linearized (eq. (8)).
+    t_end : float
+        End of the horizon [s].
+
+    Returns
+    -------
+    ctrb, obsv : UniformRankVerdict
+        The verdicts.
+    """
     from ..paper.ltv import BallBeamLTV
     from ..paper.silverman import uniform_rank
 
@@ -610,6 +794,18 @@ def rank_summary(ctrb, obsv, ctrb_verdict, obsv_verdict) -> dict[str, Any]:
 
     ``*_rank_min`` is the smallest sampled rank, and at most n - 1 when a rank loss was
     located between the samples.
+
+    Parameters
+    ----------
+    ctrb, obsv : SilvermanMeadowsResult
+        The sampled controllability and observability reports (:func:`rank_columns`).
+    ctrb_verdict, obsv_verdict : UniformRankVerdict
+        The verdicts (:func:`rank_verdicts`).
+
+    Returns
+    -------
+    dict
+        The JSON document.
     """
     def rank_min(report, verdict):
         return min(report.min_rank, report.n - (0 if verdict.uniform else 1))
@@ -732,7 +928,30 @@ def design_schedules(
     kalman_weights=None,
 ):
     """(StateFeedback, ObserverGains) of a design (GainBoundError above ``max_gain``, see
-    :mod:`bbtool.design.gain_bound`; weights: ``design="lqr"`` only, None for defaults)."""
+    :mod:`bbtool.design.gain_bound`; weights: ``design="lqr"`` only, None for defaults).
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The nominal the gains follow.
+    poles, observer_poles : sequence of complex
+        Controller and observer poles [1/s].
+    design : {"paper", "ltv", "lqr"}
+        The design.
+    max_gain : float, optional
+        The gain bound.
+    lqr_weights : LQRWeights, optional
+        The TVLQR weights.
+    kalman_weights : KalmanWeights, optional
+        The Kalman-Bucy weights.
+
+    Returns
+    -------
+    feedback : StateFeedback
+        k(t).
+    observer : ObserverGains
+        H(t).
+    """
     from ..design.feedback import StateFeedback
     from ..design.observer import ObserverGains
 
@@ -755,7 +974,32 @@ def gain_columns(
     schedules=None,
 ) -> dict[str, np.ndarray]:
     """CSV columns of ``bbtool gains``: k1..k4, h1..h4 at ``t`` (``schedules``: the
-    :func:`design_schedules` of these arguments, when already built)."""
+    :func:`design_schedules` of these arguments, when already built).
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The nominal the gains follow.
+    t : ndarray
+        Times [s].
+    poles, observer_poles : sequence of complex
+        Controller and observer poles [1/s].
+    design : {"paper", "ltv", "lqr"}
+        The design.
+    max_gain : float, optional
+        The gain bound.
+    lqr_weights : LQRWeights, optional
+        The TVLQR weights.
+    kalman_weights : KalmanWeights, optional
+        The Kalman-Bucy weights.
+    schedules : tuple, optional
+        :func:`design_schedules` of these arguments.
+
+    Returns
+    -------
+    dict of str to ndarray
+        The columns (SI units, :data:`bbtool.design.gain_bound.GAIN_UNITS`).
+    """
     feedback, observer = schedules or design_schedules(
         nominal, poles, observer_poles, design, max_gain, lqr_weights, kalman_weights
     )
@@ -768,7 +1012,22 @@ def gain_columns(
 
 def gain_ranges(schedules, nominal, t_end: float) -> dict:
     """[min, max] of every gain over the whole horizon [0, t_end], from the gains themselves
-    (:func:`bbtool.base.extrema.signal_range`: they move only where the nominal moves)."""
+    (:func:`bbtool.base.extrema.signal_range`: they move only where the nominal moves).
+
+    Parameters
+    ----------
+    schedules : tuple
+        (StateFeedback, ObserverGains), :func:`design_schedules`.
+    nominal : NominalTrajectory
+        The nominal the gains follow.
+    t_end : float
+        End of the horizon [s].
+
+    Returns
+    -------
+    dict
+        [min, max] by gain name.
+    """
     from ..base.extrema import signal_range
 
     window = nominal.moving_window(0.0, t_end)
@@ -848,13 +1107,16 @@ def gains_table(
         As in :func:`plan_table`.
     poles, observer_poles : sequence of complex
         Closed-loop and observer poles [1/s] (not for ``design="lqr"``).
-    design : {"paper", "paper.ltv", "design.lqr"}
+    design : {"paper", "ltv", "lqr"}
         The paper's frozen-time closed forms, exact LTV pole placement, or TVLQR and
-        Kalman-Bucy (``lqr_weights``, ``kalman_weights``: :class:`bbtool.design.lqr.LQRWeights`,
-        :class:`bbtool.design.lqr.KalmanWeights`, None for the defaults).
+        Kalman-Bucy.
     max_gain : float, optional
         Refuse a design whose gains peak above this ratio of their values at rest
         (:mod:`bbtool.design.gain_bound`; None: the default bound).
+    lqr_weights : LQRWeights, optional
+        The TVLQR weights (``design="lqr"``; None: the defaults).
+    kalman_weights : KalmanWeights, optional
+        The Kalman-Bucy weights (``design="lqr"``; None: the defaults).
     exact : bool
         Along the exact nominal of eq. (2) (:mod:`bbtool.paper.exact_nominal`).
 
@@ -887,7 +1149,18 @@ def gains_table(
 
 # -- simulate: the closed loops of sections 4.1 and 4.2 -----------------------------------
 def simulation_columns(resp) -> dict[str, np.ndarray]:
-    """CSV columns of ``bbtool simulate``: ``t`` and every output of the loop, in order."""
+    """CSV columns of ``bbtool simulate``: ``t`` and every output of the loop, in order.
+
+    Parameters
+    ----------
+    resp : TimeResponseData
+        A closed-loop run.
+
+    Returns
+    -------
+    dict of str to ndarray
+        The columns (SI units).
+    """
     columns = {"t": np.asarray(resp.time, dtype=float)}
     columns.update({name: np.asarray(resp.outputs[name]) for name in resp.output_labels})
     return columns
@@ -1046,7 +1319,26 @@ def _weights_json(state, output) -> dict:
 
 
 def reproduce_summary(scenarios, nominal, planning, state_summary, output_summary, sm_summary):
-    """The document ``summary.json`` of ``bbtool reproduce``."""
+    """The document ``summary.json`` of ``bbtool reproduce``.
+
+    Parameters
+    ----------
+    scenarios : tuple of Scenario
+        The state-feedback and output-feedback scenarios.
+    nominal : NominalTrajectory
+        Their nominal.
+    planning : dict
+        :func:`plan_summary` (and the exact angle's largest difference).
+    state_summary, output_summary : dict
+        :func:`bbtool.studies.scenarios.run_summary` of the two runs.
+    sm_summary : dict
+        :func:`rank_summary`.
+
+    Returns
+    -------
+    dict
+        The JSON document.
+    """
     state, output = scenarios
     plant, maneuver = state.plant, nominal.maneuver or state.maneuver
     maneuver_doc = {
