@@ -978,6 +978,19 @@ def min_time_move(plant: PlantParameters, r_init: float, r_final: float, t_i: fl
         If no move satisfies the limits (tau_max at or below m g |r| at rest).
     ParameterError
         If r_final equals r_init or an argument is out of range.
+
+    Examples
+    --------
+    With the beam's rate limited to 0.5 rad/s the paper's move 0.8 m -> 0.3 m takes about
+    1.69 s, against 2.39 s for eq. (5) slowed down until it meets the same limit:
+
+    >>> from bbtool.base.parameters import PlantParameters
+    >>> from bbtool.paper.min_time import Limits, min_time_move
+    >>> move = min_time_move(PlantParameters(), 0.8, 0.3, 2.0, Limits(theta_dot_max=0.5))
+    >>> round(move.duration, 2), round(move.paper_duration, 2)
+    (1.69, 2.39)
+    >>> move.maxima["theta_dot"] <= 0.5 * (1 + 1e-6), float(move(2.0)), round(float(move(4.0)), 12)
+    (True, 0.8, 0.3)
     """
     start = time.perf_counter()
     r_init, r_final, t_i = _move_arguments(r_init, r_final, t_i, limits)
@@ -1078,6 +1091,22 @@ def fixed_duration_move(plant: PlantParameters, r_init: float, r_final: float, t
     InfeasibleManeuverError
         If no move of that duration meets the limits; the message names the shortest
         duration that does (:func:`min_time_move`).
+
+    Examples
+    --------
+    Over the paper's 3.5 s, the move that minimizes the peak beam angle tilts the beam by
+    less than half as much as eq. (5) does (0.0646 rad):
+
+    >>> import numpy as np
+    >>> from bbtool.base.parameters import Maneuver, PlantParameters
+    >>> from bbtool.paper.min_time import Limits, fixed_duration_move
+    >>> from bbtool.paper.planning import NominalTrajectory
+    >>> plant = PlantParameters()
+    >>> move = fixed_duration_move(plant, 0.8, 0.3, 2.0, 3.5, Limits(), "min-peak-angle")
+    >>> paper = NominalTrajectory(plant, Maneuver())
+    >>> paper_peak = np.abs(paper.state(np.linspace(2.0, 5.5, 3501))[2]).max()
+    >>> round(float(paper_peak), 4), bool(move.maxima["theta"] < paper_peak / 2), move.duration
+    (0.0646, True, 3.5)
     """
     start = time.perf_counter()
     r_init, r_final, t_i = _move_arguments(r_init, r_final, t_i, limits)
