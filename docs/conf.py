@@ -90,6 +90,9 @@ API_MODULES = bbtool_api.write_api_pages(HERE)
 autosummary_generate = False
 autodoc_default_options = {"member-order": "bysource"}
 autodoc_typehints = "none"  # the numpydoc "Parameters" sections say the types
+#: a method that overrides one without a docstring of its own is documented with its base
+#: class (not again, under the parent's text, on every subclass)
+autodoc_inherit_docstrings = False
 numpydoc_show_class_members = False
 numpydoc_xref_param_type = True  # the types of Parameters / Returns link ...
 numpydoc_xref_ignore = "all"  # ... when they are one of these (or a builtin type)

@@ -15,6 +15,8 @@ import pytest  # noqa: E402
 
 #: modules whose public functions and classes carry Examples sections
 MODULES = [
+    "bbtool.paper",
+    "bbtool.loops",
     "bbtool.base.poles",
     "bbtool.paper.model",
     "bbtool.paper.planning",

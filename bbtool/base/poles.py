@@ -37,7 +37,8 @@ DEFAULT_OBSERVER_POLES = (-5.0, -5.0, -5.0, -5.0)
 
 def refuse_poles_of_lqr(design, poles, observer_poles=DEFAULT_OBSERVER_POLES) -> None:
     """The LQR design places no poles: poles other than the defaults given with
-    ``design="lqr"`` cannot take effect, a :class:`PoleError` rather than ignored.
+    ``design="lqr"`` cannot take effect, a :class:`~bbtool.base.errors.PoleError` rather than
+    ignored.
 
     Parameters
     ----------

@@ -249,7 +249,7 @@ class Schedule:
         return np.power(x - j, self._powers) @ self._pieces[j]
 
     def at(self, t):
-        """The values at ``t`` as a sequence of ``m`` entries, bit for bit as :meth:`__call__`.
+        """The values at ``t`` as a sequence of ``m`` entries, bit for bit as ``self(t)``.
 
         A float ``t`` gives a list of floats (for arithmetic on plain floats, much faster than
         on numpy scalars); an array of times of shape (N,) gives an (m, N) array whose column
@@ -384,7 +384,8 @@ def _chebyshev_to_unit_monomials(degree: int) -> np.ndarray:
 
 
 def check_nonsingular(nominal, quantity: Callable, label: str, what: str, samples: int = 4001):
-    """Raise :class:`SingularDesignError` if ``quantity(t)`` vanishes along the nominal.
+    """Raise :class:`~bbtool.base.errors.SingularDesignError` if ``quantity(t)`` vanishes along the
+    nominal.
 
     ``quantity`` maps an array of times to values.  It is evaluated on a fine grid over
     the whole reference (see below); a sign change is located by root finding, and a value

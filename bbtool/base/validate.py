@@ -37,7 +37,7 @@ _INTEGER_TEXT = re.compile(r"[+-]?\d+", re.ASCII)
 
 
 def parse_float(text: str) -> float:
-    """A number written in ``text`` (strictly, see :data:`_NUMBER_TEXT`); ValueError if not.
+    """A number written in ``text`` (strictly, see ``_NUMBER_TEXT``); ValueError if not.
 
     ``float`` alone accepts ``"1_000"``, ``" 0.11 "`` and Unicode digits; bbtool refuses
     them, so that a typing slip is an error rather than another number.

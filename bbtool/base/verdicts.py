@@ -32,6 +32,7 @@ CAUSES = (
     "converged", "still_settling", "steady_offset", "diverged_beam_end",
     "diverged_angle_limit", "diverged_non_finite",
 )
+#: The code of each cause, by name: its position in :data:`CAUSES`.
 CAUSE_CODES = {name: code for code, name in enumerate(CAUSES)}
 
 #: A run is still settling when its error ratio's maximum over the second half of the

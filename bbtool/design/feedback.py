@@ -218,7 +218,7 @@ class StateFeedback(GainSchedule):
         Frozen-time closed forms of the paper, exact LTV pole placement, or the
         time-varying LQR (:func:`bbtool.design.lqr.lqr_design`; ``poles`` unused).
     weights : bbtool.design.lqr.LQRWeights, optional
-        Q and R of the LQR (``design="lqr"`` only; default :class:`LQRWeights`).
+        Q and R of the LQR (``design="lqr"`` only; default :class:`~bbtool.design.lqr.LQRWeights`).
     max_gain : float, optional
         Largest allowed peak of a gain along the nominal relative to its value at rest
         (:mod:`bbtool.design.gain_bound`; default 100, ``inf`` disables the check).

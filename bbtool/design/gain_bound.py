@@ -152,7 +152,8 @@ def gain_peaks(schedule, names) -> tuple[GainPeak, ...]:
 def check_gain_bound(
     schedule, names, max_gain: float, what: str, design: str, *, smoother_helps: bool = True
 ) -> None:
-    """Raise :class:`GainBoundError` if a gain's peak ratio exceeds ``max_gain``.
+    """Raise :class:`~bbtool.base.errors.GainBoundError` if a gain's peak ratio exceeds
+    ``max_gain``.
 
     The message names the gain, its peak value and time, its value at rest, the ratio and
     the bound, and says what helps (a smoother psi only where ``smoother_helps``: the

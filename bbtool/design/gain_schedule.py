@@ -58,8 +58,8 @@ def inverse_derivatives(M_d: np.ndarray) -> np.ndarray:
 
 
 def require_uniform_rank(model, kind: str, label: str, what: str) -> None:
-    """Raise :class:`SingularDesignError` where the LTV design's Silverman-Meadows matrix
-    loses rank: the LTV designs divide by its determinant.
+    """Raise :class:`~bbtool.base.errors.SingularDesignError` where the LTV design's
+    Silverman-Meadows matrix loses rank: the LTV designs divide by its determinant.
 
     The decision is :func:`bbtool.paper.silverman.uniform_rank` on the whole time axis (the
     matrices are constant outside [t_i - 1 s, t_f + 1 s] for a reference at rest there;

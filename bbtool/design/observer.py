@@ -158,7 +158,8 @@ class ObserverGains(GainSchedule):
     max_gain : float, optional
         As for :class:`bbtool.design.feedback.StateFeedback`.
     weights : bbtool.design.lqr.KalmanWeights, optional
-        W and V of the filter (``design="lqr"`` only; default :class:`KalmanWeights`).
+        W and V of the filter (``design="lqr"`` only; default
+        :class:`~bbtool.design.lqr.KalmanWeights`).
 
     Raises
     ------

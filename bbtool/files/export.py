@@ -26,7 +26,7 @@ same controller for a rig:
 * The rig's firmware loop (``scenario.firmware``: ``measure`` r theta, the disturbance
   observer, a delay of N samples, the actuator's resolution;
   :meth:`bbtool.loops.sampled.SampledLaw.step`) is exported the same way
-  (:func:`_firmware_export`, :func:`_firmware_program`): y holds the measured outputs in
+  (``_firmware_export``, ``_firmware_program``): y holds the measured outputs in
   the order of ``measure`` (or the state), the context a delay line of N slots, the
   observer a fifth state d_hat fed forward, and ``bb_step`` rounds the command to the
   actuator's resolution.  The angle encoder's resolution and noise are the sensor's: they
@@ -1771,8 +1771,8 @@ def polynomial_alternative(scenario, export: ControllerExport) -> dict:
 
     The tables hold the values of the Python sampled controller; the polynomial form
     evaluates the gains' own piecewise polynomials (the same numbers up to rounding) and
-    the nominal's verified table (:attr:`NominalTrajectory.schedule`, within 1e-11 of each
-    signal's range of the exact formulas the controller evaluates).  Returns
+    the nominal's verified table (:attr:`bbtool.paper.planning.NominalTrajectory.schedule`, within
+    1e-11 of each signal's range of the exact formulas the controller evaluates).  Returns
     ``table_bytes``, ``polynomial_bytes`` (double precision), ``max_abs_tau_difference``
     [N m], ``relative_tau_difference`` (to max |tau|) and ``max_abs_r_difference`` [m] of
     the polynomial form's run from the tables' run, and whether that run ``diverged``.

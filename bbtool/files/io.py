@@ -4,8 +4,8 @@ Every writer builds the file under a temporary name in the destination's own dir
 and moves it into place with :func:`os.replace` only once it is complete and flushed to
 disk.  So whatever goes wrong (an exception while formatting or drawing, a full disk,
 Ctrl-C), no half-written file is left behind and an existing file of the same name is
-kept byte for byte.  A path that cannot be written raises :class:`OutputError` (a
-:class:`bbtool.base.errors.BBToolError`) naming the path and the reason.
+kept byte for byte.  A path that cannot be written raises :class:`~bbtool.base.errors.OutputError`
+(a :class:`bbtool.base.errors.BBToolError`) naming the path and the reason.
 
 * :func:`write_csv` -- one header row, ``t`` first, one column per named signal.
 * :func:`write_json` / :func:`to_json` -- numpy scalars and arrays converted; strict JSON.
@@ -441,7 +441,7 @@ class OutputSet:
 
         A reader that goes away early (``--out /dev/stdout | head -1``) is not a failure:
         what it did not read is dropped, every other output is still written, and standard
-        output is silenced for the rest of the run (:func:`_reader_may_leave`).
+        output is silenced for the rest of the run (``_reader_may_leave``).
 
         Raises OutputError (and discards what is left) if any of it fails.
         """

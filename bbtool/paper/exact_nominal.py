@@ -73,7 +73,7 @@ its stable direction), with the boundary condition at the sub-interval's upstrea
 Stretches where m r* theta_a*'^2 stays below 1e-4 of the bound (a reference at rest,
 rounding ripples of a spline) keep theta* = theta_a*.  theta* is a piecewise polynomial;
 theta*, theta*' and theta*'' are the polynomials', the higher derivatives come from the
-Taylor expansion of eq. (2a) about each time (:meth:`ExactNominal._ode_series`).
+Taylor expansion of eq. (2a) about each time (``ExactNominal._ode_series``).
 Every sub-interval, and then the whole window on at least 20 001 points, is checked
 *densely*: the residual of (2a), computed from the polynomial theta* and its derivative
 (not from the collocation equations), is at most :data:`RESIDUAL_BOUND` (1e-9 N);
@@ -579,7 +579,7 @@ class ExactNominal(NominalTrajectory):
         """[theta*, theta*', ..., theta*^(order)] [rad, rad/s, ...] at the array ``t`` [s].
 
         theta* and theta*' are read from the piecewise polynomial; the higher derivatives
-        from eq. (2a) itself (:meth:`_ode_series`), since differentiating a polynomial
+        from eq. (2a) itself (``_ode_series``), since differentiating a polynomial
         many times amplifies its rounding; on quiet stretches and at rest they are those
         of theta_a* (eq. (6), exact Taylor series).
 

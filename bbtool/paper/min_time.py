@@ -397,7 +397,8 @@ class MinTimeMove(Reference):
 
     @property
     def reaches_origin(self) -> bool:
-        """True when r*(t) = 0 somewhere on :attr:`table_interval` (where eq. (4) is singular)."""
+        """True when r*(t) = 0 somewhere on
+        :attr:`~bbtool.paper.references.Reference.table_interval` (where eq. (4) is singular)."""
         return self.move.reaches_origin or super().reaches_origin
 
     def infeasibility_hint(self, plant, argument: float) -> str:

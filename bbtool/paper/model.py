@@ -219,8 +219,8 @@ def _plant_from_params(params: dict) -> PlantParameters:
 
 
 class _PlantConstants:
-    """What :func:`state_derivative` reads of a :class:`PlantParameters`, read once (its
-    property ``translational_inertia`` is not recomputed at every evaluation)."""
+    """What :func:`state_derivative` reads of a :class:`~bbtool.base.parameters.PlantParameters`,
+    read once (its property ``translational_inertia`` is not recomputed at every evaluation)."""
 
     __slots__ = ("m", "g", "J", "J_B", "translational_inertia")
 
@@ -232,8 +232,8 @@ class _PlantConstants:
 class PlantArrays:
     """Plant parameters that differ per member of a batch: arrays of shape (B,) [SI units].
 
-    What :func:`state_derivative` reads of a :class:`PlantParameters` (m, g, J, J_B and
-    the translational inertia m + J_B/R^2), for a batch of plants (Monte Carlo runs).
+    What :func:`state_derivative` reads of a :class:`~bbtool.base.parameters.PlantParameters` (m,
+    g, J, J_B and the translational inertia m + J_B/R^2), for a batch of plants (Monte Carlo runs).
     The values are validated by whoever draws them (see :mod:`bbtool.studies.montecarlo`).
 
     Parameters

@@ -349,8 +349,9 @@ class NominalTrajectory:
 
     Construction checks feasibility over the whole reference (not only its moving
     window): if |(1 + J_B/(m R^2)) r*''/g| reaches 1 the arcsin of eq. (6) is undefined
-    and :class:`InfeasibleManeuverError` is raised, naming the time where it happens and
-    what would be feasible (for a rest-to-rest maneuver, the shortest feasible duration).
+    and :class:`~bbtool.base.errors.InfeasibleManeuverError` is raised, naming the time where it
+    happens and what would be feasible (for a rest-to-rest maneuver, the shortest feasible
+    duration).
 
     Parameters
     ----------

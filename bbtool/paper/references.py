@@ -23,7 +23,8 @@ Built-ins (the ``--reference`` choices of the command line):
   limits on theta, theta', tau and r' (or one of a given duration with the least peak
   angle or torque effort).
 
-Write your own by subclassing :class:`Reference` and implementing :meth:`derivatives`.
+Write your own by subclassing :class:`Reference` and implementing
+:meth:`Reference.derivatives`.
 """
 
 from __future__ import annotations
@@ -134,8 +135,9 @@ class Reference:
     def max_abs_acceleration(self) -> tuple[float, float]:
         """(max |r*''| [m/s^2], time of the maximum [s]) over the whole time axis.
 
-        Searched on a fine grid over :attr:`table_interval` and refined by a bounded
-        scalar search around the best sample (a reference at rest has r*'' = 0 outside).
+        Searched on a fine grid over :attr:`~bbtool.paper.references.Reference.table_interval` and
+        refined by a bounded scalar search around the best sample (a reference at rest has r*'' = 0
+        outside).
         """
         a, b = self.table_interval
         return _peak(lambda t: self.derivatives(t, 2)[2], a, b)
@@ -153,7 +155,8 @@ class Reference:
 
     @property
     def reaches_origin(self) -> bool:
-        """True when r*(t) = 0 somewhere on :attr:`table_interval` (grid search)."""
+        """True when r*(t) = 0 somewhere on
+        :attr:`~bbtool.paper.references.Reference.table_interval` (grid search)."""
         a, b = self.table_interval
         r = np.asarray(self.derivatives(np.linspace(a, b, _PEAK_SEARCH_SAMPLES), 0)[0])
         return bool(r.min() <= 0.0 <= r.max())
@@ -580,8 +583,8 @@ class SampledReference(Reference):
     the estimate for normal noise, to which a smooth signal adds little); its fit error
     ``fit_error`` = max_k |r*(t_k) - r_k| [m] must not exceed ``max_fit_error``, else the
     samples are too rough for the derivatives the designs need and a
-    :class:`ParameterError` says so.  The reference is defined on [t_1, t_n] only
-    (``domain``): a simulation horizon must lie inside it.
+    :class:`~bbtool.base.errors.ParameterError` says so.  The reference is defined on [t_1, t_n]
+    only (``domain``): a simulation horizon must lie inside it.
 
     Parameters
     ----------
@@ -678,9 +681,10 @@ class SampledReference(Reference):
         The file is UTF-8 text (a leading byte-order mark, as spreadsheets write it, is
         skipped) of at most :data:`MAX_REFERENCE_BYTES` bytes and
         :data:`MAX_REFERENCE_ROWS` rows; a file that never ends (``/dev/zero``) is refused
-        once past that size.  Cells hold numbers written plainly (:func:`bbtool.base.validate.
-        parse_float`; spaces around a cell are allowed, ``1_000`` and non-ASCII digits are
-        not).  Errors name the file and the line, never its contents (it may be any file).
+        once past that size.  Cells hold numbers written plainly
+        (:func:`bbtool.base.validate.parse_float`; spaces around a cell are allowed, ``1_000`` and
+        non-ASCII digits are not).  Errors name the file and the line, never its contents (it may
+        be any file).
 
         Parameters
         ----------

@@ -643,7 +643,7 @@ def figure_rank(
     t : array
         The times [s] of the reports.
     ctrb_report, obsv_report : RankReport
-        As returned by :func:`bbtool.cli.rank_table` (either may be None to omit it).
+        As returned by :func:`bbtool.studies.tables.rank_table` (either may be None to omit it).
     maneuver : Maneuver or Reference, optional
         Draw t_i and t_f.
     verdicts : (UniformRankVerdict, UniformRankVerdict), optional
@@ -651,7 +651,7 @@ def figure_rank(
         :func:`bbtool.paper.silverman.uniform_rank`.
     curves : (array, array), optional
         s(t) of C and of O at ``t`` as the verdicts define it
-        (:func:`bbtool.studies.tables.verdict_curves`).
+        (``bbtool.studies.tables.verdict_curves``).
 
     Returns
     -------
@@ -733,7 +733,7 @@ def figure_gains(
 ) -> Figure:
     """The time-varying gains: k1..k4 of section 4.1 (left) and h1..h4 of section 4.2 (right).
 
-    ``columns`` is the table of :func:`bbtool.cli.gains_table` (``t``, ``k1``..``k4``,
+    ``columns`` is the table of :func:`bbtool.studies.tables.gains_table` (``t``, ``k1``..``k4``,
     ``h1``..``h4``; either family may be absent).  Each gain has its own axis.
 
     Parameters

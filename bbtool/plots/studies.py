@@ -377,14 +377,16 @@ def figure_montecarlo(result: MonteCarloResult) -> Figure:
     """Band plot of r(t) (median, 5-95 %) around r*(t), and a histogram of final r errors.
 
     The percentiles at each time are those of the runs that have not diverged by then
-    (:meth:`MonteCarloResult.r_band`); when some runs diverge, a dotted line on a right
-    axis shows that population (:meth:`MonteCarloResult.fraction_on_beam`), so that a jump
-    of the band where runs leave is read as what it is.
+    (:meth:`bbtool.studies.montecarlo.MonteCarloResult.r_band`); when some runs diverge, a dotted
+    line on a right axis shows that population
+    (:meth:`bbtool.studies.montecarlo.MonteCarloResult.fraction_on_beam`), so that a jump of the
+    band where runs leave is read as what it is.
 
     The histogram holds the runs that did not diverge (their r - r* at t_end, stacked:
     converged, and did not converge), the final errors the JSON percentiles are taken
     from; the panel's title says how many runs diverged and are not drawn (a diverged run's
-    error is that at its divergence time, see :meth:`MonteCarloResult.table`).
+    error is that at its divergence time, see
+    :meth:`bbtool.studies.montecarlo.MonteCarloResult.table`).
 
     Parameters
     ----------

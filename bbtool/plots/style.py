@@ -3,7 +3,7 @@
 matplotlib reads a ``matplotlibrc`` from the working directory, ``MATPLOTLIBRC`` and the
 user's configuration directory; any of them would change bbtool's figure size, resolution,
 fonts and colours.  :func:`figure_style` sets matplotlib's own defaults (those of
-:func:`matplotlib.rcdefaults`, the backend and other session settings left alone) for the
+``matplotlib.rcdefaults()``, the backend and other session settings left alone) for the
 duration of a ``with`` block; :func:`styled` wraps a figure function in it.  Everything
 else is the figure functions' own choice.
 

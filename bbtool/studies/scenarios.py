@@ -170,23 +170,23 @@ class Scenario:
     dx0: tuple | None = None
     dxhat0: tuple | None = None
     max_gain: float | None = None  # None: bbtool.design.gain_bound.DEFAULT_MAX_GAIN
-    #: How the simulated rig differs from the design (:class:`bbtool.loops.rig.Rig`); None: ideal.
+    # How the simulated rig differs from the design (:class:`bbtool.loops.rig.Rig`); None: ideal.
     rig: Rig | None = None
-    #: The extra pole P [1/s] of integral action (:mod:`bbtool.design.integral`); None: none.
+    # The extra pole P [1/s] of integral action (:mod:`bbtool.design.integral`); None: none.
     integral_pole: float | None = None
 
     lqr_weights: object | None = None
     kalman_weights: object | None = None
-    #: The signals the observer reads (:mod:`bbtool.design.rig_observer`): ("r",), the paper,
-    #: or ("r", "theta"), the ball position and the beam angle.
+    # The signals the observer reads (:mod:`bbtool.design.rig_observer`): ("r",), the paper,
+    # or ("r", "theta"), the ball position and the beam angle.
     measure: tuple = ("r",)
-    #: Estimate a constant torque disturbance as a fifth observer state and feed it
-    #: forward (:mod:`bbtool.design.rig_observer`; the sampled-data loop).
+    # Estimate a constant torque disturbance as a fifth observer state and feed it
+    # forward (:mod:`bbtool.design.rig_observer`; the sampled-data loop).
     disturbance_observer: bool = False
-    #: The fifth observer pole, of the disturbance state [1/s] (designs paper, ltv).
+    # The fifth observer pole, of the disturbance state [1/s] (designs paper, ltv).
     disturbance_pole: float = -3.0
-    #: Track the exact nominal of eq. (2) (:mod:`bbtool.paper.exact_nominal`) instead of the
-    #: approximate one of eq. (6)-(7).
+    # Track the exact nominal of eq. (2) (:mod:`bbtool.paper.exact_nominal`) instead of the
+    # approximate one of eq. (6)-(7).
     exact: bool = False
 
     def __post_init__(self) -> None:

@@ -286,10 +286,10 @@ class Experiment:
 
     Subclasses are frozen dataclasses with the fields ``table`` (the CSV columns of the
     subcommand, ``t`` first) and ``summary`` (its JSON document); they name their CSV
-    table (:attr:`name`) and draw their figures in :meth:`_drawers`.
+    table (:attr:`name`) and draw their figures in ``_drawers``.
     """
 
-    #: Stem of the table's file name in :meth:`to_files`.
+    #: Stem of the table's file name in :meth:`Experiment.to_files`.
     name: ClassVar[str] = "table"
     #: The figure that ``--plot`` of the subcommand saves.
     plot_name: ClassVar[str] = ""
@@ -345,7 +345,7 @@ class Experiment:
         return {name: draw() for name, draw in self._drawers().items()}
 
     def file_names(self) -> tuple[str, ...]:
-        """The files :meth:`to_files` writes, in order; ``summary.json`` last.
+        """The files :meth:`Experiment.to_files` writes, in order; ``summary.json`` last.
 
         Returns
         -------
@@ -670,7 +670,7 @@ def plan_table(
     exact : bool
         Also plan the exact nominal of eq. (2) for any reference (columns
         ``theta_exact_nominal``, ``theta_dot_exact_nominal``, ``tau_exact_nominal`` and the
-        keys of :func:`exact_nominal_columns`) and, for the rest-to-rest move of eq. (5),
+        keys of ``exact_nominal_columns``) and, for the rest-to-rest move of eq. (5),
         eq. (4) as printed: column ``theta_exact`` [rad] and the summary key
         ``theta_exact_max_abs_diff``.
 

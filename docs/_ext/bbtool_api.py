@@ -66,12 +66,17 @@ def _documented_data(modname: str) -> set[str]:
 def classify(modname: str) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
     """``(own, reexported)`` of a module: ``(name, directive)`` of the names it defines,
     in source order, and ``(name, qualified name of the definition)`` of the names it only
-    re-exports."""
+    re-exports.  Its names are those of ``__all__`` and its constants with a ``#:`` doc
+    comment."""
     module = importlib.import_module(modname)
     data_docs = _documented_data(modname)
     own: list[tuple[str, str]] = []
     reexported: list[tuple[str, str]] = []
-    for name in _public_names(module):
+    names = _public_names(module)
+    # a constant with a doc comment is documented (and can be referred to) even when the
+    # module's __all__ leaves it out
+    names += sorted(n for n in data_docs if n not in names and not n.startswith("_"))
+    for name in names:
         try:
             obj = getattr(module, name)
         except AttributeError:
