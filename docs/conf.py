@@ -202,8 +202,28 @@ def resolve_reexport(app, env, node, contnode):
                                              node["reftype"], home, node, contnode)
 
 
+def public_bases(app, name, obj, options, bases) -> None:
+    """Show a class's public bases: a private base (``_AlongNominal``) by its own bases,
+    and a base that its package re-exports (``control.timeresp.TimeResponseData``) by the
+    name it is documented under (``control.TimeResponseData``)."""
+    shown = []
+    for base in bases:
+        while base.__name__.startswith("_") and base.__bases__ != (object,):
+            base = base.__bases__[0]
+        shown.append(base)
+    bases[:] = shown
+    for i, base in enumerate(bases):
+        top = base.__module__.split(".")[0]
+        package = sys.modules.get(top)
+        if top in ("builtins", "bbtool") or "." not in base.__module__ or package is None:
+            continue  # builtins and bbtool's own classes are documented where defined
+        if getattr(package, base.__name__, None) is base:
+            bases[i] = f":py:class:`{package.__name__}.{base.__name__}`"
+
+
 def setup(app) -> None:
     app.connect("autodoc-process-docstring", escape_absolute_values)
+    app.connect("autodoc-process-bases", public_bases)
     app.connect("missing-reference", resolve_reexport)
 
 

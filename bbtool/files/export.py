@@ -218,7 +218,7 @@ class ControllerExport:
         Returns
         -------
         ndarray
-            The row, shape (m,), entries named by :attr:`columns`.
+            The row, shape (m,), entries named by ``columns``.
         """
         if k < self.first:
             return self.initial_row
@@ -282,7 +282,7 @@ class ControllerExport:
         Parameters
         ----------
         name : str
-            An entry of :attr:`columns`.
+            An entry of ``columns``.
 
         Returns
         -------
@@ -358,7 +358,7 @@ class PolynomialTable:
 
     @property
     def first(self) -> np.ndarray:
-        """The index of the first piece of each segment in :attr:`coefficients`."""
+        """The index of the first piece of each segment in ``coefficients``."""
         return np.concatenate([[0], np.cumsum(self.pieces)[:-1]]).astype(int)
 
     @property

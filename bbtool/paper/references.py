@@ -77,10 +77,15 @@ class Reference:
     Subclasses set ``t_i``, ``t_f`` (and ``rest_before``, ``rest_after``, ``period``,
     ``domain`` where the defaults, at rest outside [t_i, t_f] and defined everywhere, do
     not hold) and implement :meth:`derivatives`.
+
+    Attributes
+    ----------
+    continuity : int or None
+        r* is C^continuity on the whole time axis (None: not stated, not checked).
     """
 
     name = "reference"
-    #: r* is C^continuity on the whole time axis (None: not stated, not checked).
+    # r* is C^continuity on the whole time axis (None: not stated, not checked)
     continuity: int | None = None
     t_i: float
     t_f: float

@@ -25,7 +25,7 @@ EXPLORE_SETTLING_TIME = 2.5
 
 @dataclass(frozen=True)
 class Exploration:
-    """What :func:`explore` computed.
+    """What :func:`~bbtool.studies.explorer.explore` computed.
 
     Attributes
     ----------

@@ -319,7 +319,7 @@ class Experiment:
         Parameters
         ----------
         name : str, optional
-            One of :meth:`figure_names`.
+            One of :attr:`~bbtool.studies.tables.Experiment.figure_names`.
 
         Returns
         -------
@@ -566,7 +566,7 @@ def exact_angle_over_horizon(nominal, t: np.ndarray, t_end: float | None):
 
 @dataclass(frozen=True, repr=False)
 class PlanTable(_AlongNominal):
-    """The nominal trajectory of ``bbtool plan`` (:func:`plan_table`).
+    """The nominal trajectory of ``bbtool plan`` (:func:`~bbtool.studies.tables.plan_table`).
 
     Attributes
     ----------
@@ -599,7 +599,7 @@ class PlanTable(_AlongNominal):
         Parameters
         ----------
         name : str, optional
-            One of :meth:`figure_names`.
+            One of :attr:`~bbtool.studies.tables.Experiment.figure_names`.
 
         Returns
         -------
@@ -828,7 +828,7 @@ def rank_summary(ctrb, obsv, ctrb_verdict, obsv_verdict) -> dict[str, Any]:
 
 @dataclass(frozen=True, repr=False)
 class RankTable(_AlongNominal):
-    """The Silverman-Meadows tests of ``bbtool rank`` (:func:`rank_table`).
+    """The Silverman-Meadows tests of ``bbtool rank`` (:func:`~bbtool.studies.tables.rank_table`).
 
     Attributes
     ----------
@@ -1043,7 +1043,7 @@ def gain_ranges(schedules, nominal, t_end: float) -> dict:
 
 @dataclass(frozen=True, repr=False)
 class GainsTable(_AlongNominal):
-    """The gains of ``bbtool gains`` (:func:`gains_table`).
+    """The gains of ``bbtool gains`` (:func:`~bbtool.studies.tables.gains_table`).
 
     Attributes
     ----------
@@ -1168,7 +1168,7 @@ def simulation_columns(resp) -> dict[str, np.ndarray]:
 
 @dataclass(frozen=True, repr=False)
 class SimulationTable(Experiment):
-    """One closed loop of ``bbtool simulate`` (:func:`simulate_table`).
+    """One closed loop of ``bbtool simulate`` (:func:`~bbtool.studies.tables.simulate_table`).
 
     Attributes
     ----------
@@ -1388,7 +1388,8 @@ def reproduce_summary(scenarios, nominal, planning, state_summary, output_summar
 
 @dataclass(frozen=True, repr=False)
 class Reproduction(Experiment):
-    """Figures 2-6 of the paper, their data and ``summary.json``: :func:`reproduce`.
+    """Figures 2-6 of the paper, their data and ``summary.json``:
+    :func:`~bbtool.studies.tables.reproduce`.
 
     Attributes
     ----------
