@@ -1,5 +1,5 @@
 """Model mismatch with and without integral action (bbtool.loops.rig, bbtool.design.integral).
-==============================================================================
+===========================================================================================
 
 
     python examples/robustness.py [OUT_DIR]

@@ -1,5 +1,5 @@
 """The largest controller sample time that still converges (bbtool.loops.sampled).
-=========================================================================
+===============================================================================
 
 
     python examples/sampled_data.py [OUT_DIR]
