@@ -257,6 +257,9 @@ nb_execution_timeout = 300
 nb_execution_raise_on_error = True
 nb_execution_show_tb = True
 nb_merge_streams = True
+#: no widget scripts from a CDN: a static page has no kernel to move the explorer's sliders
+#: (they work in Jupyter), and the page shows the explorer's static fallback figure instead
+nb_ipywidgets_js: dict = {}
 _NOTEBOOKS = HERE / "notebooks"
 _NOTEBOOKS.mkdir(exist_ok=True)
 shutil.copyfile(ROOT / "examples" / "explore.ipynb", _NOTEBOOKS / "explore.ipynb")
