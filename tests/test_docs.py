@@ -82,7 +82,8 @@ def test_api_has_one_page_per_module_with_its_table(site):
         assert page.exists(), name
     sweep = text(site / "api" / "bbtool.studies.sweep.html")
     assert 'class="autosummary' in sweep  # the table of contents of the module
-    assert re.search(r'<a class="reference internal" href="#bbtool\.studies\.sweep\.run_sweep"', sweep)
+    link = r'<a class="reference internal" href="#bbtool\.studies\.sweep\.run_sweep"'
+    assert re.search(link, sweep)
     for name in ("bbtool.paper.exact.exact_angle", "bbtool.loops.diagram.simulate",
                  "bbtool.paper.planning.NominalTrajectory",
                  "bbtool.plots.closed_loop.plot_tracking",
