@@ -80,6 +80,11 @@ def test_api_has_one_page_per_module_with_its_table(site):
     for name in modules:
         page = site / "api" / f"{name}.html"
         assert page.exists(), name
+    index = visible(text(site / "api" / "index.html"))
+    for layer in ("Foundations", "The paper", "Designs", "Simulation engines", "Studies"):
+        assert layer in index, layer
+    # each module with the first sentence of its docstring
+    assert re.search(r"bbtool\.design\.observer\s+--?\s+Time-varying Luenberger observer", index)
     sweep = text(site / "api" / "bbtool.studies.sweep.html")
     assert 'class="autosummary' in sweep  # the table of contents of the module
     link = r'<a class="reference internal" href="#bbtool\.studies\.sweep\.run_sweep"'

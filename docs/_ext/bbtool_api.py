@@ -14,6 +14,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import pkgutil
+import re
 from pathlib import Path
 
 
@@ -133,22 +134,34 @@ def module_page(modname: str) -> str:
     return "\n".join(lines)
 
 
+def summary(modname: str) -> str:
+    """The first sentence of a module's docstring (its line in the API index)."""
+    doc = inspect.getdoc(importlib.import_module(modname)) or ""
+    first = " ".join(doc.split("\n\n", 1)[0].split())
+    sentence = re.split(r"(?<!\bsec)(?<!\beq)(?<!e\.g)(?<!i\.e)\.\s+(?=[A-Z])", first)[0]
+    return sentence.rstrip(".") + "." if sentence else ""
+
+
 def index_page(modules: list[str]) -> str:
+    """The reST of ``api/index.rst``: a section per layer, each module with its summary."""
     lines = ["API reference", "=============", "",
-             "One page per module, layer by layer (see :doc:`../architecture`); each page",
-             "opens with a table of its public names.  The names most scripts need are also",
-             "importable from ``bbtool`` itself (:doc:`bbtool`).  The command line has its",
-             "own page, :doc:`../cli`.", ""]
+             "One page per module, layer by layer from the bottom up (see",
+             ":doc:`../architecture`); each page opens with a table of its public names.  The",
+             "names most scripts need are also importable from ``bbtool`` itself",
+             "(:doc:`bbtool`).  The command line has its own page, :doc:`../cli`.", ""]
     placed = set()
-    for caption, names in layers():
-        present = [n for n in names if n in modules]
-        placed.update(present)
-        lines += [".. toctree::", "   :maxdepth: 1", f"   :caption: {caption}", ""]
-        lines += [f"   {n}" for n in present] + [""]
-    rest = [n for n in modules if n not in placed]
+    groups = [(caption, [n for n in names if n in modules]) for caption, names in layers()]
+    rest = [n for n in modules if n not in {m for _, names in groups for m in names}]
     if rest:
-        lines += [".. toctree::", "   :maxdepth: 1", "   :caption: Other modules", ""]
-        lines += [f"   {n}" for n in rest] + [""]
+        groups.append(("Other modules", rest))
+    for caption, present in groups:
+        placed.update(present)
+        lines += [caption, "-" * len(caption), "",
+                  ".. toctree::", "   :hidden:", "   :maxdepth: 1", f"   :caption: {caption}", ""]
+        lines += [f"   {n}" for n in present] + [""]
+        for name in present:
+            lines += [f"* :doc:`{name}` -- {summary(name)}"]
+        lines.append("")
     return "\n".join(lines)
 
 
