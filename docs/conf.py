@@ -29,6 +29,7 @@ import sys
 from pathlib import Path
 
 import matplotlib
+import sphinx.ext.autosummary as _autosummary
 
 matplotlib.use("Agg")
 
@@ -86,6 +87,8 @@ myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence"]
 myst_heading_anchors = 3
 
 # -- API reference -----------------------------------------------------------------------------
+# an autosummary line is a docstring's first sentence; "eq. (5)" and "sec. 3" do not end it
+_autosummary.WELL_KNOWN_ABBREVIATIONS += (" eq.", " eqs.", " Eq.", " sec.", "(eq.", "(sec.")
 API_MODULES = bbtool_api.write_api_pages(HERE)
 autosummary_generate = False
 autodoc_default_options = {"member-order": "bysource"}
