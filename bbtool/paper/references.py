@@ -311,7 +311,7 @@ def as_reference(reference) -> Reference:
 
 # -- waypoints -----------------------------------------------------------------------------
 class Waypoints(Reference):
-    """Rest at R_1 until T_1, then eq. (5) from R_k to R_(k+1) during [T_k, T_(k+1)], k = 1, 2, ...
+    """Rest at R_1 until T_1, then eq. (5) from R_k to R_(k+1) during [T_k, T_(k+1)] for each k.
 
     After the last waypoint the ball rests at R_n.  Each move is the paper's rest-to-rest
     spline psi (of the given ``smoothness``), so ``Waypoints([(2, 0.8), (5.5, 0.3)])`` is
