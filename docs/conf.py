@@ -12,12 +12,16 @@ executing the gallery's examples and the notebook).
 * CLI reference: sphinx-argparse on ``bbtool.cli.main.build_parser``;
 * gallery: sphinx-gallery executes every script of ``examples/`` and captures the bare
   matplotlib ``Figure`` objects bbtool draws (``_ext/bbtool_gallery.py``);
+* math: MathJax 3 is served from the site itself (``sphinx-mathjax-offline``), so a page
+  loads no script from another host;
+* numpydoc validation: every documented object passes ``numpydoc_validation_checks``;
 * notebook: ``examples/explore.ipynb`` is executed by myst-nb at every build (it is stored
   without outputs), with ``dollarmath`` for its ``$...$`` math.
 """
 
 from __future__ import annotations
 
+import importlib
 import os
 import re
 import shutil
@@ -25,6 +29,7 @@ import sys
 from pathlib import Path
 
 import matplotlib
+import sphinx.ext.autosummary as _autosummary
 
 matplotlib.use("Agg")
 
@@ -48,6 +53,7 @@ extensions = [
     "sphinx.ext.autosummary",
     "sphinx.ext.intersphinx",
     "sphinx.ext.mathjax",
+    "sphinx-mathjax-offline",  # MathJax 3 from the package, copied into _static/mathjax
     "numpydoc",
     "sphinx_gallery.gen_gallery",
     "myst_nb",
@@ -81,10 +87,15 @@ myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence"]
 myst_heading_anchors = 3
 
 # -- API reference -----------------------------------------------------------------------------
+# an autosummary line is a docstring's first sentence; "eq. (5)" and "sec. 3" do not end it
+_autosummary.WELL_KNOWN_ABBREVIATIONS += (" eq.", " eqs.", " Eq.", " sec.", "(eq.", "(sec.")
 API_MODULES = bbtool_api.write_api_pages(HERE)
 autosummary_generate = False
 autodoc_default_options = {"member-order": "bysource"}
 autodoc_typehints = "none"  # the numpydoc "Parameters" sections say the types
+#: a method that overrides one without a docstring of its own is documented with its base
+#: class (not again, under the parent's text, on every subclass)
+autodoc_inherit_docstrings = False
 numpydoc_show_class_members = False
 numpydoc_xref_param_type = True  # the types of Parameters / Returns link ...
 numpydoc_xref_ignore = "all"  # ... when they are one of these (or a builtin type)
@@ -108,7 +119,22 @@ numpydoc_xref_aliases = {
     "LQRWeights": "bbtool.design.lqr.LQRWeights",
     "KalmanWeights": "bbtool.design.lqr.KalmanWeights",
 }
-numpydoc_validation_checks: set[str] = set()
+#: the numpydoc checks every documented object passes: its docstring exists (GL08), each
+#: parameter is documented (PR01) and only real ones (PR02), and a function that returns
+#: something says what (RT01)
+numpydoc_validation_checks = {"GL08", "PR01", "PR02", "RT01"}
+#: modules being rewritten elsewhere at the time these checks were turned on; their
+#: docstrings are checked once they land (delete a line here to check that module)
+numpydoc_validation_exclude = {
+    r"^bbtool\.sim\.",
+    r"^bbtool\.loops\.",
+    r"^bbtool\.studies\.(sweep|atlas|montecarlo|compare|distributed)\b",
+    r"^bbtool\.design\.(lqr|riccati|integral|rig_observer)\b",
+    r"^bbtool\.cli\b",
+}
+#: a record (a dataclass or named tuple the library returns) documents its fields as
+#: Attributes, which are also its constructor's parameters
+numpydoc_validation_overrides = {"PR01": [r"(?m)^\s*Attributes\n\s*-{3,}$"]}
 
 # -- intersphinx, offline: the inventories written by _inventories/generate.py ------------
 _INV = HERE / "_inventories"
@@ -158,8 +184,50 @@ def escape_absolute_values(app, what, name, obj, options, lines) -> None:
         )
 
 
+def resolve_reexport(app, env, node, contnode):
+    """Resolve ``bbtool.simulate`` (a name a package re-exports) to where it is documented.
+
+    The API reference documents each object once, in the module that defines it; a
+    reference through a re-exporting package is sent there.
+    """
+    target = node.get("reftarget", "")
+    if node.get("refdomain") != "py" or not target.startswith("bbtool."):
+        return None
+    module_name, _, name = target.rpartition(".")
+    try:
+        obj = getattr(importlib.import_module(module_name), name)
+    except (ImportError, AttributeError, ValueError):
+        return None
+    home = f"{getattr(obj, '__module__', '')}.{getattr(obj, '__qualname__', '')}"
+    if home == target or not home.startswith("bbtool."):
+        return None
+    return env.get_domain("py").resolve_xref(env, node["refdoc"], app.builder,
+                                             node["reftype"], home, node, contnode)
+
+
+def public_bases(app, name, obj, options, bases) -> None:
+    """Show a class's public bases: a private base (``_AlongNominal``) by its own bases,
+    and a base that its package re-exports (``control.timeresp.TimeResponseData``) by the
+    name it is documented under (``control.TimeResponseData``)."""
+    shown = []
+    for base in bases:
+        while base.__name__.startswith("_") and base.__bases__ != (object,):
+            base = base.__bases__[0]
+        shown.append(base)
+    bases[:] = shown
+    for i, base in enumerate(bases):
+        top = base.__module__.split(".")[0]
+        package = sys.modules.get(top)
+        if top in ("builtins", "bbtool") or "." not in base.__module__ or package is None:
+            continue  # builtins and bbtool's own classes are documented where defined
+        if getattr(package, base.__name__, None) is base:
+            bases[i] = f":py:class:`{package.__name__}.{base.__name__}`"
+
+
 def setup(app) -> None:
     app.connect("autodoc-process-docstring", escape_absolute_values)
+    app.connect("autodoc-process-bases", public_bases)
+    app.connect("missing-reference", resolve_reexport)
 
 
 # -- gallery: every script of examples/ is executed; bbtool's bare Figures are captured --------
@@ -192,6 +260,9 @@ nb_execution_timeout = 300
 nb_execution_raise_on_error = True
 nb_execution_show_tb = True
 nb_merge_streams = True
+#: no widget scripts from a CDN: a static page has no kernel to move the explorer's sliders
+#: (they work in Jupyter), and the page shows the explorer's static fallback figure instead
+nb_ipywidgets_js: dict = {}
 _NOTEBOOKS = HERE / "notebooks"
 _NOTEBOOKS.mkdir(exist_ok=True)
 shutil.copyfile(ROOT / "examples" / "explore.ipynb", _NOTEBOOKS / "explore.ipynb")

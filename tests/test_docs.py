@@ -80,10 +80,15 @@ def test_api_has_one_page_per_module_with_its_table(site):
     for name in modules:
         page = site / "api" / f"{name}.html"
         assert page.exists(), name
+    index = visible(text(site / "api" / "index.html"))
+    for layer in ("Foundations", "The paper", "Designs", "Simulation engines", "Studies"):
+        assert layer in index, layer
+    # each module with the first sentence of its docstring
+    assert re.search(r"bbtool\.design\.observer\s+--?\s+Time-varying Luenberger observer", index)
     sweep = text(site / "api" / "bbtool.studies.sweep.html")
     assert 'class="autosummary' in sweep  # the table of contents of the module
-    assert re.search(
-        r'<a class="reference internal" href="#bbtool\.studies\.sweep\.run_sweep"', sweep)
+    link = r'<a class="reference internal" href="#bbtool\.studies\.sweep\.run_sweep"'
+    assert re.search(link, sweep)
     for name in ("bbtool.paper.exact.exact_angle", "bbtool.loops.diagram.simulate",
                  "bbtool.paper.planning.NominalTrajectory",
                  "bbtool.plots.closed_loop.plot_tracking",
@@ -194,6 +199,21 @@ def test_no_page_contains_a_path_of_the_build_machine(build):
         for path in machine:
             assert path not in html, (page.relative_to(site), path)
         assert not re.search(r"(?<![\w.])/(?:tmp|home|root|work)/\w", visible(html)), page
+
+
+def test_no_page_loads_a_script_from_another_host(site):
+    """MathJax (and every other script) is served by the site itself: it reads offline."""
+    pages = list(site.rglob("*.html"))
+    assert len(pages) > 20
+    for page in pages:
+        html = text(page)
+        for tag in re.findall(r"<script\b[^>]*>", html):
+            assert not re.search(r'src="(?:https?:)?//', tag), (page.relative_to(site), tag)
+    notebook = text(site / "notebooks" / "explore.html")
+    loaded = re.findall(r'<script[^>]*src="([^"]*mathjax[^"]*)"', notebook, flags=re.I)
+    assert loaded, "the notebook page loads MathJax"
+    for src in loaded:
+        assert (site / "notebooks" / src.split("?")[0]).resolve().is_file(), src
 
 
 def test_cli_page_lists_every_subcommand_and_option(site):

@@ -15,12 +15,16 @@ import pytest  # noqa: E402
 
 #: modules whose public functions and classes carry Examples sections
 MODULES = [
+    "bbtool.paper",
+    "bbtool.loops",
     "bbtool.base.poles",
     "bbtool.paper.model",
     "bbtool.paper.planning",
     "bbtool.paper.references",
+    "bbtool.paper.min_time",
     "bbtool.paper.exact",
     "bbtool.design.feedback",
+    "bbtool.design.observer",
     "bbtool.paper.silverman",
     "bbtool.plots.planning",
     "bbtool.plots.closed_loop",

@@ -31,6 +31,11 @@ def lazy_getattr(
         is absolute (``"bbtool.studies.tables"``) or relative to ``bbtool``
         (``"base.errors"``).
 
+    Returns
+    -------
+    callable
+        The ``__getattr__(name)`` of the module: the exported object, imported once.
+
     Examples
     --------
     >>> namespace = {}

@@ -37,10 +37,20 @@ _INTEGER_TEXT = re.compile(r"[+-]?\d+", re.ASCII)
 
 
 def parse_float(text: str) -> float:
-    """A number written in ``text`` (strictly, see :data:`_NUMBER_TEXT`); ValueError if not.
+    """A number written in ``text`` (strictly, see ``_NUMBER_TEXT``); ValueError if not.
 
     ``float`` alone accepts ``"1_000"``, ``" 0.11 "`` and Unicode digits; bbtool refuses
     them, so that a typing slip is an error rather than another number.
+
+    Parameters
+    ----------
+    text : str
+        The number as written (command line, reference file).
+
+    Returns
+    -------
+    float
+        The number.
     """
     if not isinstance(text, str) or not _NUMBER_TEXT.fullmatch(text):
         raise ValueError(f"not a number: {text!r}")
@@ -48,7 +58,18 @@ def parse_float(text: str) -> float:
 
 
 def parse_int(text: str) -> int:
-    """A decimal integer written in ``text`` (ASCII digits, optional sign); ValueError if not."""
+    """A decimal integer written in ``text`` (ASCII digits, optional sign); ValueError if not.
+
+    Parameters
+    ----------
+    text : str
+        The integer as written.
+
+    Returns
+    -------
+    int
+        The integer.
+    """
     if not isinstance(text, str) or not _INTEGER_TEXT.fullmatch(text):
         raise ValueError(f"not an integer: {text!r}")
     return int(text, 10)
@@ -73,6 +94,22 @@ def real_number(
     Strings are refused (``'8'`` is a typing slip in an API call, not a number), as are
     booleans, ``None``, NaN, infinities and integers beyond the range of a double; Python
     and numpy integers and floats are accepted alike.
+
+    Parameters
+    ----------
+    value : object
+        The argument given.
+    what : str
+        Its name, for the error message.
+    positive : bool, optional
+        Also require ``value > 0``.
+    error : type, optional
+        The :class:`~bbtool.base.errors.BBToolError` subclass raised.
+
+    Returns
+    -------
+    float
+        ``value`` as a finite float.
     """
     expected = "a positive finite number" if positive else "a finite number"
 
@@ -134,7 +171,20 @@ def _nested_bool(value: Any) -> bool:
 
 
 def finite_times(t: Any, what: str = "t") -> np.ndarray | float:
-    """Times [s] as a float or float array, refusing None, strings and NaN/inf entries."""
+    """Times [s] as a float or float array, refusing None, strings and NaN/inf entries.
+
+    Parameters
+    ----------
+    t : float or array_like
+        The times given [s].
+    what : str, optional
+        Their name, for the error message.
+
+    Returns
+    -------
+    float or ndarray
+        The times as float(s).
+    """
     if type(t) is float and math.isfinite(t):  # the common scalar case, cheaply
         return t
     array = _float_array(t, f"{what} must be a time in seconds or an array of times")
@@ -147,6 +197,22 @@ def state_vector(value: Any, what: str, size: int, names: str) -> np.ndarray:
     """Exactly ``size`` finite numbers as a 1-D float array (no broadcasting, no flattening).
 
     ``names`` lists the entries with their units, e.g. ``"r [m], r_dot [m/s], ..."``.
+
+    Parameters
+    ----------
+    value : array_like
+        The vector given.
+    what : str
+        Its name, for the error message.
+    size : int
+        The number of entries required.
+    names : str
+        The entries with their units, for the error message.
+
+    Returns
+    -------
+    ndarray
+        The vector, shape (size,), float.
     """
     array = _float_array(value, f"{what} must be {size} numbers ({names})")
     if array.ndim > 1 or array.size != size:
@@ -161,7 +227,22 @@ def state_vector(value: Any, what: str, size: int, names: str) -> np.ndarray:
 def number_array(value: Any, what: str, parameter: str | None = None) -> np.ndarray:
     """A non-empty 1-D float array of finite numbers (a grid), by the rule of
     :func:`real_number`: strings and booleans, also inside lists, are refused (numpy's
-    ``asarray(dtype=float)`` would read ``"0.1"`` and ``True`` as numbers)."""
+    ``asarray(dtype=float)`` would read ``"0.1"`` and ``True`` as numbers).
+
+    Parameters
+    ----------
+    value : array_like
+        The numbers given.
+    what : str
+        Their name, for the error message.
+    parameter : str, optional
+        The API parameter the error carries (the command line names its option).
+
+    Returns
+    -------
+    ndarray
+        ``value`` as a 1-D float array.
+    """
     try:
         array = np.atleast_1d(_float_array(value, f"{what} must be a list of finite numbers"))
     except ParameterError as exc:
@@ -174,7 +255,24 @@ def number_array(value: Any, what: str, parameter: str | None = None) -> np.ndar
 
 def choice(value: Any, what: str, valid: Collection[str], parameter: str | None = None) -> str:
     """``value`` if it is one of the strings ``valid``, else a ParameterError listing them
-    (carrying ``parameter``)."""
+    (carrying ``parameter``).
+
+    Parameters
+    ----------
+    value : object
+        The argument given.
+    what : str
+        Its name, for the error message.
+    valid : collection of str
+        The accepted values.
+    parameter : str, optional
+        The API parameter the error carries.
+
+    Returns
+    -------
+    str
+        ``value``.
+    """
     if not isinstance(value, str) or value not in valid:
         names = [repr(v) for v in valid]
         listed = " or ".join(names) if len(names) <= 2 else f"one of {', '.join(names)}"
@@ -183,7 +281,22 @@ def choice(value: Any, what: str, valid: Collection[str], parameter: str | None 
 
 
 def count(value: Any, what: str, minimum: int = 0) -> int:
-    """``value`` as an int >= ``minimum`` (bools, floats and strings are refused)."""
+    """``value`` as an int >= ``minimum`` (bools, floats and strings are refused).
+
+    Parameters
+    ----------
+    value : object
+        The argument given.
+    what : str
+        Its name, for the error message.
+    minimum : int, optional
+        The smallest accepted value.
+
+    Returns
+    -------
+    int
+        ``value`` as an int.
+    """
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
         raise ParameterError(f"{what} must be an integer >= {minimum}, got {_shown(value)}")
     return int(value)
@@ -191,7 +304,24 @@ def count(value: Any, what: str, minimum: int = 0) -> int:
 
 def instance_of(value: Any, what: str, kinds: type | tuple[type, ...], expected: str) -> Any:
     """``value`` if it is an instance of ``kinds``, else a ParameterError naming ``what``
-    and the ``expected`` kind (``"a bbtool Scenario"``) and showing the type given."""
+    and the ``expected`` kind (``"a bbtool Scenario"``) and showing the type given.
+
+    Parameters
+    ----------
+    value : object
+        The argument given.
+    what : str
+        Its name, for the error message.
+    kinds : type or tuple of type
+        The accepted types.
+    expected : str
+        The accepted kind in words, for the error message.
+
+    Returns
+    -------
+    object
+        ``value``.
+    """
     if not isinstance(value, kinds):
         raise ParameterError(f"{what} must be {expected}, got {type(value).__name__} "
                              f"({_shown(value)})")
@@ -200,7 +330,20 @@ def instance_of(value: Any, what: str, kinds: type | tuple[type, ...], expected:
 
 def time_response(value: Any, what: str = "resp") -> Any:
     """``value`` if it is a ``control.TimeResponseData`` with named outputs (a run of
-    :func:`bbtool.simulate`), else a ParameterError."""
+    :func:`bbtool.simulate`), else a ParameterError.
+
+    Parameters
+    ----------
+    value : object
+        The argument given.
+    what : str, optional
+        Its name, for the error message.
+
+    Returns
+    -------
+    TimeResponseData
+        ``value``.
+    """
     import control as ct
 
     return instance_of(

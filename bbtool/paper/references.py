@@ -23,7 +23,8 @@ Built-ins (the ``--reference`` choices of the command line):
   limits on theta, theta', tau and r' (or one of a given duration with the least peak
   angle or torque effort).
 
-Write your own by subclassing :class:`Reference` and implementing :meth:`derivatives`.
+Write your own by subclassing :class:`Reference` and implementing
+:meth:`Reference.derivatives`.
 """
 
 from __future__ import annotations
@@ -92,10 +93,15 @@ class Reference:
     Subclasses set ``t_i``, ``t_f`` (and ``rest_before``, ``rest_after``, ``period``,
     ``domain`` where the defaults, at rest outside [t_i, t_f] and defined everywhere, do
     not hold) and implement :meth:`derivatives`.
+
+    Attributes
+    ----------
+    continuity : int or None
+        r* is C^continuity on the whole time axis (None: not stated, not checked).
     """
 
     name = "reference"
-    #: r* is C^continuity on the whole time axis (None: not stated, not checked).
+    # r* is C^continuity on the whole time axis (None: not stated, not checked)
     continuity: int | None = None
     t_i: float
     t_f: float
@@ -105,11 +111,37 @@ class Reference:
     domain: tuple[float, float] = (-math.inf, math.inf)
 
     def derivatives(self, t, order: int) -> list:
-        """[r*(t), r*'(t), ..., r*^(order)(t)] [m, m/s, ...]; ``t`` a float or an array [s]."""
+        """[r*(t), r*'(t), ..., r*^(order)(t)] [m, m/s, ...]; ``t`` a float or an array [s].
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            The highest derivative wanted.
+
+        Returns
+        -------
+        list
+            ``order + 1`` values (or arrays of the shape of ``t``).
+        """
         raise NotImplementedError
 
     def taylor(self, t, order: int) -> Taylor:
-        """Taylor series of r*(t + s) to the given order."""
+        """Taylor series of r*(t + s) to the given order.
+
+        Parameters
+        ----------
+        t : float
+            The expansion time [s].
+        order : int
+            The order of the series.
+
+        Returns
+        -------
+        Taylor
+            The series, coefficients r*^(k)(t) / k! [m/s^k].
+        """
         return Taylor.from_derivatives(self.derivatives(t, order))
 
     def __call__(self, t):
@@ -124,7 +156,8 @@ class Reference:
     def max_abs_acceleration(self) -> tuple[float, float]:
         """(max |r*''| [m/s^2], time of the maximum [s]) over the whole time axis.
 
-        Searched over fine samples of :attr:`table_interval` and refined by a bounded
+        Searched over fine samples of
+        :attr:`~bbtool.paper.references.Reference.table_interval` and refined by a bounded
         scalar search around the best sample (a reference at rest has r*'' = 0 outside).
         """
         a, b = self.table_interval
@@ -143,20 +176,40 @@ class Reference:
 
     @property
     def reaches_origin(self) -> bool:
-        """True when r*(t) = 0 somewhere on :attr:`table_interval` (a search over samples)."""
+        """True when r*(t) = 0 somewhere on
+        :attr:`~bbtool.paper.references.Reference.table_interval` (a search over samples)."""
         a, b = self.table_interval
         r = np.asarray(self.derivatives(np.linspace(a, b, _PEAK_SEARCH_SAMPLES), 0)[0])
         return bool(r.min() <= 0.0 <= r.max())
 
     def infeasibility_hint(self, plant, argument: float) -> str:
-        """What would make eq. (6) feasible, given the peak ``argument`` (>= 1) of its arcsin."""
+        """What would make eq. (6) feasible, given the peak ``argument`` (>= 1) of its arcsin.
+
+        Parameters
+        ----------
+        plant : PlantParameters
+            The plant (SI units).
+        argument : float
+            The peak (>= 1) of the arcsin of eq. (6).
+
+        Returns
+        -------
+        str
+            The hint, for an error message.
+        """
         return (
             f"the reference must move more slowly or less far (its accelerations scaled by "
             f"less than {1.0 / argument:.4g} would do)"
         )
 
     def describe(self) -> str:
-        """One line saying what this reference is (for the command line's text output)."""
+        """One line saying what this reference is (for the command line's text output).
+
+        Returns
+        -------
+        str
+            The line.
+        """
         return f"{self.name} reference, moving during [{self.t_i:g}, {self.t_f:g}] s"
 
 
@@ -165,6 +218,15 @@ def require_continuity(reference, analysis: str, order: int = TRACKING_CONTINUIT
 
     ``analysis`` names what needs it (e.g. "the paper state-feedback design").  A
     reference whose ``continuity`` is None (a subclass that does not say) is accepted.
+
+    Parameters
+    ----------
+    reference : Reference
+        The reference checked.
+    analysis : str
+        What needs the continuity, for the error message.
+    order : int, optional
+        The continuity class required.
     """
     continuity = getattr(reference, "continuity", None)
     if continuity is None or continuity >= order:
@@ -187,6 +249,23 @@ def rest_to_rest_maneuver(nominal) -> Maneuver:
 
     eq. (4) is solved here for the rest-to-rest polynomial of eq. (5) (or its psi family)
     only: reference ``rest``, or ``waypoints`` with two waypoints.
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        A nominal.
+
+    Returns
+    -------
+    Maneuver
+        Its maneuver (ends [m], times [s], smoothness).
+
+    Examples
+    --------
+    >>> import bbtool as bb
+    >>> from bbtool.paper.references import rest_to_rest_maneuver
+    >>> rest_to_rest_maneuver(bb.NominalTrajectory()) == bb.Maneuver()
+    True
     """
     if nominal.maneuver is None:
         raise InfeasibleManeuverError(
@@ -223,7 +302,18 @@ def _peak(fun, a: float, b: float) -> tuple[float, float]:
 
 
 def as_reference(reference) -> Reference:
-    """A :class:`Reference` from a Reference or a :class:`~bbtool.base.parameters.Maneuver`."""
+    """A :class:`Reference` from a Reference or a :class:`~bbtool.base.parameters.Maneuver`.
+
+    Parameters
+    ----------
+    reference : Reference or Maneuver
+        A reference, or a maneuver (the rest-to-rest move of eq. (5)).
+
+    Returns
+    -------
+    Reference
+        ``reference`` itself, or the move of the maneuver.
+    """
 
     if isinstance(reference, Reference):
         return reference
@@ -253,6 +343,11 @@ def psi_polynomial(smoothness: int | None = None) -> Polynomial:
     the family, of degree 2n + 1, with derivatives 1..n vanishing at both ends:
 
         psi_n(s) = s^(n+1) sum_{j=0}^{n} (-1)^j C(n+j, j) C(2n+1, n-j) s^j.
+
+    Parameters
+    ----------
+    smoothness : int, optional
+        n >= 1 for the member psi_n of the family; None for eq. (5).
 
     Examples
     --------
@@ -362,7 +457,20 @@ class RestToRest(Reference):
         return np.where(s <= 0.5, self._derivative_polys[k](s), self._end_polys[k](s - 1.0))
 
     def derivatives(self, t, order: int) -> list:
-        """[r*(t), r*'(t), ..., r*^(order)(t)] in [m], [m/s], ...; ``t`` a float or an array [s]."""
+        """[r*(t), r*'(t), ..., r*^(order)(t)] in [m], [m/s], ...; ``t`` a float or an array [s].
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            The highest derivative wanted.
+
+        Returns
+        -------
+        list
+            ``order + 1`` values (or arrays of the shape of ``t``).
+        """
         mv = self.move
         T, dr = mv.duration, mv.distance
         self._psi_derivative(order)
@@ -392,6 +500,7 @@ class RestToRest(Reference):
 
     @property
     def reaches_origin(self) -> bool:
+        """True when the move passes through r = 0 (where eq. (4) is singular)."""
         return self.move.reaches_origin
 
     def infeasibility_hint(self, plant: PlantParameters, argument: float) -> str:
@@ -423,6 +532,18 @@ def shortest_feasible_duration(plant: PlantParameters, maneuver: Maneuver) -> fl
 
     r*'' scales as (r_final - r_init)/(t_f - t_i)^2, so the bound is
     sqrt((1 + J_B/(m R^2)) |r_final - r_init| max|psi''| / g).
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant (SI units).
+    maneuver : Maneuver
+        The maneuver; its duration is not used, only its ends.
+
+    Returns
+    -------
+    float
+        The infimum [s].
     """
     unit = RestToRest(maneuver.replace(t_i=0.0, t_f=1.0))
     return math.sqrt(plant.inertia_ratio * unit.max_abs_acceleration[0] / plant.g)
@@ -431,7 +552,7 @@ def shortest_feasible_duration(plant: PlantParameters, maneuver: Maneuver) -> fl
 
 # -- waypoints -----------------------------------------------------------------------------
 class Waypoints(Reference):
-    """Rest at R_1 until T_1, then eq. (5) from R_k to R_(k+1) during [T_k, T_(k+1)], ...
+    """Rest at R_1 until T_1, then eq. (5) from R_k to R_(k+1) during [T_k, T_(k+1)] for each k.
 
     After the last waypoint the ball rests at R_n.  Each move is the paper's rest-to-rest
     spline psi (of the given ``smoothness``), so ``Waypoints([(2, 0.8), (5.5, 0.3)])`` is
@@ -443,6 +564,18 @@ class Waypoints(Reference):
         At least two waypoints with strictly increasing times.
     smoothness : int or None
         The psi of every move (see :func:`psi_polynomial`).
+
+    Examples
+    --------
+    Two waypoints are the paper's maneuver: rest at 0.8 m, eq. (5) during [2, 5.5] s, rest
+    at 0.3 m.  Half-way, r* = 0.8 - 0.5 psi(1/2) with psi(1/2) = 19.9375 / 32 from eq. (5):
+
+    >>> from bbtool.paper.references import Waypoints
+    >>> ref = Waypoints([(2, 0.8), (5.5, 0.3)])
+    >>> float(ref(0.0)), float(ref(3.75)), 0.8 - 0.5 * 19.9375 / 32, float(ref(8.0))
+    (0.8, 0.48847656250000004, 0.48847656250000004, 0.3)
+    >>> ref.describe()
+    'waypoints 0.8 m at 2 s, 0.3 m at 5.5 s'
     """
 
     name = "waypoints"
@@ -520,6 +653,7 @@ class Waypoints(Reference):
 
     @property
     def reaches_origin(self) -> bool:
+        """True when one of the moves passes through r = 0 (where eq. (4) is singular)."""
         return any(seg.reaches_origin for seg in self.segments)
 
     def infeasibility_hint(self, plant, argument: float) -> str:
@@ -567,6 +701,19 @@ class Harmonic(Reference):
         The blending window [s] (t_f > t_i).
     smoothness : int or None
         The envelope psi (see :func:`psi_polynomial`).
+
+    Examples
+    --------
+    After t_f the reference is the sinusoid itself; with the default period pi s,
+    r*(6) = 0.5 + 0.1 sin(2 (6 - 2)):
+
+    >>> import math
+    >>> from bbtool.paper.references import Harmonic
+    >>> ref = Harmonic()
+    >>> round(float(ref(6.0)), 12) == round(0.5 + 0.1 * math.sin(8.0), 12)
+    True
+    >>> float(ref(1.0)), ref.rest_after, ref.period == math.pi
+    (0.5, False, True)
     """
 
     name = "harmonic"
@@ -643,6 +790,7 @@ class Harmonic(Reference):
 
     @property
     def reaches_origin(self) -> bool:
+        """True when the range r_init -/+ |A| contains r = 0 (where eq. (4) is singular)."""
         return self.r_init - abs(self.amplitude) <= 0.0 <= self.r_init + abs(self.amplitude)
 
     def infeasibility_hint(self, plant, argument: float) -> str:
@@ -683,8 +831,8 @@ class SampledReference(Reference):
     the estimate for normal noise, to which a smooth signal adds little); its fit error
     ``fit_error`` = max_k |r*(t_k) - r_k| [m] must not exceed ``max_fit_error``, else the
     samples are too rough for the derivatives the designs need and a
-    :class:`ParameterError` says so.  The reference is defined on [t_1, t_n] only
-    (``domain``): a simulation horizon must lie inside it.
+    :class:`~bbtool.base.errors.ParameterError` says so.  The reference is defined on [t_1, t_n]
+    only (``domain``): a simulation horizon must lie inside it.
 
     Parameters
     ----------
@@ -696,6 +844,26 @@ class SampledReference(Reference):
         continuous).
     max_fit_error : float
         Largest accepted fit error [m] (default :data:`SAMPLES_MAX_FIT_ERROR`).
+    source : str
+        Where the samples come from, named in error messages (a file name).
+
+    Examples
+    --------
+    Samples of r(t) = 0.5 + 0.1 sin(t) without noise give the sinusoid back, derivatives
+    included (r*'(4) = 0.1 cos(4)):
+
+    >>> import math
+    >>> import numpy as np
+    >>> from bbtool.paper.references import SampledReference
+    >>> t = np.linspace(0.0, 8.0, 161)
+    >>> ref = SampledReference(t, 0.5 + 0.1 * np.sin(t))
+    >>> r, r_dot = ref.derivatives(4.0, 1)
+    >>> abs(float(r) - (0.5 + 0.1 * math.sin(4.0))) < 1e-9
+    True
+    >>> abs(float(r_dot) - 0.1 * math.cos(4.0)) < 1e-9
+    True
+    >>> ref.domain, ref.fit_error < 1e-9
+    ((0.0, 8.0), True)
     """
 
     name = "samples"
@@ -761,9 +929,22 @@ class SampledReference(Reference):
         The file is UTF-8 text (a leading byte-order mark, as spreadsheets write it, is
         skipped) of at most :data:`MAX_REFERENCE_BYTES` bytes and
         :data:`MAX_REFERENCE_ROWS` rows; a file that never ends (``/dev/zero``) is refused
-        once past that size.  Cells hold numbers written plainly (:func:`bbtool.base.validate.
-        parse_float`; spaces around a cell are allowed, ``1_000`` and non-ASCII digits are
-        not).  Errors name the file and the line, never its contents (it may be any file).
+        once past that size.  Cells hold numbers written plainly
+        (:func:`bbtool.base.validate.parse_float`; spaces around a cell are allowed, ``1_000`` and
+        non-ASCII digits are not).  Errors name the file and the line, never its contents (it may
+        be any file).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The CSV file.
+        **options
+            The keyword arguments of :class:`SampledReference` (``degree``, ``max_fit_error``).
+
+        Returns
+        -------
+        SampledReference
+            The reference, its ``source`` the file name.
         """
         name = os.fspath(path)
         try:

@@ -84,6 +84,11 @@ def figure_exact_tracking(
     ------
     ParameterError
         If a run is not a ``TimeResponseData`` or lacks ``r`` or ``r_ref``.
+
+    Returns
+    -------
+    Figure
+        The figure.
     """
     from matplotlib.figure import Figure
 

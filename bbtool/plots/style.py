@@ -5,6 +5,11 @@ figure in it) sets matplotlib's own defaults, whatever the caller's ``matplotlib
 for the duration of a ``with`` block; :func:`styled` wraps a figure function in it.
 Everything else is the figure functions' own choice.  :func:`figure_formats` lists the
 file formats that can really be saved here.
+
+matplotlib reads a ``matplotlibrc`` from the working directory, ``MATPLOTLIBRC`` and the
+user's configuration directory; any of them would change bbtool's figure size, resolution,
+fonts and colours, hence the fixed style.  ``pgf`` needs a TeX installation (``xelatex``
+by default), which many machines lack, so :func:`figure_formats` leaves it out there.
 """
 
 from __future__ import annotations
@@ -36,7 +41,18 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 
 def styled(function: F) -> F:
-    """Decorator: run a figure function inside :func:`figure_style`."""
+    """Decorator: run a figure function inside :func:`figure_style`.
+
+    Parameters
+    ----------
+    function : callable
+        A function that draws a figure.
+
+    Returns
+    -------
+    callable
+        The function, wrapped.
+    """
 
     @functools.wraps(function)
     def wrapper(*args: Any, **kwargs: Any) -> Any:

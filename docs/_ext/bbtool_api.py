@@ -14,6 +14,7 @@ from __future__ import annotations
 import importlib
 import inspect
 import pkgutil
+import re
 from pathlib import Path
 
 
@@ -66,12 +67,17 @@ def _documented_data(modname: str) -> set[str]:
 def classify(modname: str) -> tuple[list[tuple[str, str]], list[tuple[str, str]]]:
     """``(own, reexported)`` of a module: ``(name, directive)`` of the names it defines,
     in source order, and ``(name, qualified name of the definition)`` of the names it only
-    re-exports."""
+    re-exports.  Its names are those of ``__all__`` and its constants with a ``#:`` doc
+    comment."""
     module = importlib.import_module(modname)
     data_docs = _documented_data(modname)
     own: list[tuple[str, str]] = []
     reexported: list[tuple[str, str]] = []
-    for name in _public_names(module):
+    names = _public_names(module)
+    # a constant with a doc comment is documented (and can be referred to) even when the
+    # module's __all__ leaves it out
+    names += sorted(n for n in data_docs if n not in names and not n.startswith("_"))
+    for name in names:
         try:
             obj = getattr(module, name)
         except AttributeError:
@@ -128,22 +134,34 @@ def module_page(modname: str) -> str:
     return "\n".join(lines)
 
 
+def summary(modname: str) -> str:
+    """The first sentence of a module's docstring (its line in the API index)."""
+    doc = inspect.getdoc(importlib.import_module(modname)) or ""
+    first = " ".join(doc.split("\n\n", 1)[0].split())
+    sentence = re.split(r"(?<!\bsec)(?<!\beq)(?<!e\.g)(?<!i\.e)\.\s+(?=[A-Z])", first)[0]
+    return sentence.rstrip(".") + "." if sentence else ""
+
+
 def index_page(modules: list[str]) -> str:
+    """The reST of ``api/index.rst``: a section per layer, each module with its summary."""
     lines = ["API reference", "=============", "",
-             "One page per module, layer by layer (see :doc:`../architecture`); each page",
-             "opens with a table of its public names.  The names most scripts need are also",
-             "importable from ``bbtool`` itself (:doc:`bbtool`).  The command line has its",
-             "own page, :doc:`../cli`.", ""]
+             "One page per module, layer by layer from the bottom up (see",
+             ":doc:`../architecture`); each page opens with a table of its public names.  The",
+             "names most scripts need are also importable from ``bbtool`` itself",
+             "(:doc:`bbtool`).  The command line has its own page, :doc:`../cli`.", ""]
     placed = set()
-    for caption, names in layers():
-        present = [n for n in names if n in modules]
-        placed.update(present)
-        lines += [".. toctree::", "   :maxdepth: 1", f"   :caption: {caption}", ""]
-        lines += [f"   {n}" for n in present] + [""]
-    rest = [n for n in modules if n not in placed]
+    groups = [(caption, [n for n in names if n in modules]) for caption, names in layers()]
+    rest = [n for n in modules if n not in {m for _, names in groups for m in names}]
     if rest:
-        lines += [".. toctree::", "   :maxdepth: 1", "   :caption: Other modules", ""]
-        lines += [f"   {n}" for n in rest] + [""]
+        groups.append(("Other modules", rest))
+    for caption, present in groups:
+        placed.update(present)
+        lines += [caption, "-" * len(caption), "",
+                  ".. toctree::", "   :hidden:", "   :maxdepth: 1", f"   :caption: {caption}", ""]
+        lines += [f"   {n}" for n in present] + [""]
+        for name in present:
+            lines += [f"* :doc:`{name}` -- {summary(name)}"]
+        lines.append("")
     return "\n".join(lines)
 
 
