@@ -3,6 +3,7 @@
 import subprocess
 import sys
 
+import mpmath
 import numpy as np
 import pytest
 import sympy as sp
@@ -20,18 +21,32 @@ M = sp.Matrix([
 ])
 
 
+def _numerical_inverse_derivatives(t0, order):
+    """d^j/dt^j M(t)^{-1} at t0, j = 0..order, by mpmath at 40 digits.
+
+    Each entry of M^{-1} is evaluated by inverting M at nearby times (mpmath's matrix
+    inverse) and differentiated by mpmath's high-precision finite differences: no use of the
+    derivatives of M, nor of the Leibniz rule under test.  It agrees with sympy's derivatives
+    of adj(M)/det(M) to about 1e-15 and costs a fraction of a second instead of a minute.
+    """
+    M_at = sp.lambdify(t, M, "mpmath")
+    out = np.zeros((order + 1, 3, 3))
+    with mpmath.workdps(40):
+        for i in range(3):
+            for j in range(3):
+                entry = lambda s, i=i, j=j: (mpmath.matrix(M_at(s)) ** -1)[i, j]  # noqa: E731
+                out[:, i, j] = [float(v) for v in mpmath.diffs(entry, mpmath.mpf(t0), order)]
+    return out
+
+
 @pytest.mark.parametrize("order", [0, 1, 4])
-def test_inverse_derivatives_are_those_of_the_symbolic_inverse(order):
-    """d^j/dt^j M^{-1} from the derivatives of M, against sympy's derivative of M^{-1}."""
+def test_inverse_derivatives_are_those_of_the_numerical_inverse(order):
+    """d^j/dt^j M^{-1} from the derivatives of M, against differences of inverses of M(t)."""
     t0 = 0.4
     M_d = np.array([
         np.array(sp.diff(M, t, j).subs(t, t0).evalf(), dtype=float) for j in range(order + 1)
     ])
-    inverse = M.inv()
-    expected = np.array([
-        np.array(sp.diff(inverse, t, j).subs(t, t0).evalf(), dtype=float)
-        for j in range(order + 1)
-    ])
+    expected = _numerical_inverse_derivatives(t0, order)
     got = inverse_derivatives(M_d)
     assert got.shape == M_d.shape
     np.testing.assert_allclose(got, expected, rtol=1e-10, atol=1e-12)
