@@ -5,12 +5,14 @@ commands that build IO systems (``simulate``, ``reproduce``, ``sweep``) may pay 
 Each command runs in-process through :func:`bbtool.cli.main`, in a fresh interpreter so
 that the test suite's own imports do not interfere, which then reports the modules
 loaded.  The same child checks that the command really did its work (its CSV exists).
+Each command's child runs once for all the tests that read it, beside the others.
 """
 
 import json
 import os
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -36,6 +38,9 @@ COMMANDS = [
     ["gains", "--design", "ltv"],
     ["gains", "--plot", "{tmp}/gains.png"],
 ]
+#: The commands the other tests run: one that builds IO systems, one with a config file.
+SIMULATE = ["simulate", "--controller", "state", "--samples", "41"]
+CONFIG = ["plan", "--config", "{tmp}/c.toml"]
 
 
 def _loaded_modules(argv, tmp_path):
@@ -52,30 +57,45 @@ def _loaded_modules(argv, tmp_path):
     return set(report["modules"])
 
 
+@pytest.fixture(scope="module")
+def children(tmp_path_factory):
+    """Each command once, in its own fresh interpreter and directory, one child per core at a
+    time; ``children(argv)`` is the set of modules that command's child loaded."""
+    directories = {}
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as pool:
+        futures = {}
+        for argv in [*COMMANDS, SIMULATE, CONFIG]:
+            directory = directories[tuple(argv)] = tmp_path_factory.mktemp("child")
+            if argv is CONFIG:
+                (directory / "c.toml").write_text("[maneuver]\nr_final = 0.4\n",
+                                                  encoding="utf-8")
+            futures[tuple(argv)] = pool.submit(_loaded_modules, argv, directory)
+        yield lambda argv: futures[tuple(argv)].result()
+
+
 @pytest.mark.parametrize("argv", COMMANDS, ids=" ".join)
-def test_analysis_commands_do_not_import_python_control(argv, tmp_path):
-    modules = _loaded_modules(argv, tmp_path)
+def test_analysis_commands_do_not_import_python_control(argv, children):
+    modules = children(argv)
     assert "control" not in modules
     assert "matplotlib.pyplot" not in modules  # figures are bare Figures, saved with Agg
 
 
-def test_rank_needs_no_scipy(tmp_path):
+def test_rank_needs_no_scipy(children):
     # scipy.optimize alone costs about 0.4 s; it is only needed to locate a sign change of
     # a design's denominator, which the paper's maneuver does not have.
-    assert not {m for m in _loaded_modules(["rank"], tmp_path) if m.startswith("scipy")}
+    assert not {m for m in children(["rank"]) if m.startswith("scipy")}
 
 
-def test_the_child_would_see_python_control(tmp_path):
+def test_the_child_would_see_python_control(children):
     # The check above can fail: simulate builds IO systems and so imports control.
-    assert "control" in _loaded_modules(["simulate", "--controller", "state",
-                                         "--samples", "41"], tmp_path)
+    assert "control" in children(SIMULATE)
 
 
-def test_a_command_builds_and_imports_its_own_subcommand_only(tmp_path):
+def test_a_command_builds_and_imports_its_own_subcommand_only(children):
     # the parser of the other subcommands, and the modules behind their defaults (the
     # sweep grids, the chunk size of bbtool.studies.distributed, the rig, the atlas grids), are
     # neither built nor imported; nor is the TOML parser without --config
-    modules = _loaded_modules(["plan", "--exact"], tmp_path)
+    modules = children(["plan", "--exact"])
     assert {m for m in modules if m.startswith("bbtool.cli.")} == {
         "bbtool.cli.common", "bbtool.cli.main", "bbtool.cli.plan"}
     skipped = {"bbtool.studies.sweep", "bbtool.studies.atlas", "bbtool.studies.distributed",
@@ -84,11 +104,9 @@ def test_a_command_builds_and_imports_its_own_subcommand_only(tmp_path):
     assert not modules & skipped
 
 
-def test_the_toml_parser_is_imported_for_a_config_file(tmp_path):
+def test_the_toml_parser_is_imported_for_a_config_file(children):
     # the check above can fail: --config needs tomllib
-    config = tmp_path / "c.toml"
-    config.write_text("[maneuver]\nr_final = 0.4\n", encoding="utf-8")
-    assert "tomllib" in _loaded_modules(["plan", "--config", str(config)], tmp_path)
+    assert "tomllib" in children(CONFIG)
 
 
 def test_one_subcommand_parser_or_all_of_them():
