@@ -11,7 +11,6 @@ import sys
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 import bbtool as bb
@@ -115,13 +114,24 @@ def test_two_output_ltv_placement_makes_the_error_the_companion_system():
     C = output_matrix(TWO, n)
     full = ObserverLTV(NOMINAL, True)
 
-    def rate(t, e):
-        H = rig_observer_gains(scenario, NOMINAL, np.array([t]))[0]
-        return (full.A_derivatives(t, 0)[0] - H @ C) @ e
-
     t0, t1 = 2.2, 2.9  # inside the maneuver [2, 5.5] s
     e0 = np.array([0.01, -0.02, 0.01, 0.03, 0.05])
-    sol = solve_ivp(rate, (t0, t1), e0, rtol=1e-9, atol=1e-12)
+    # classical RK4 on 700 steps, A_o - H C_o tabulated at every stage time in one call (it
+    # is within 2e-11 of DOP853 at rtol 1e-12; one call of the gains for one time costs more
+    # than the whole table)
+    steps = 700
+    h = (t1 - t0) / steps
+    stage_times = np.linspace(t0, t1, 2 * steps + 1)
+    closed = (full.A_derivatives(stage_times, 0)[0]
+              - rig_observer_gains(scenario, NOMINAL, stage_times) @ C)
+    e = e0
+    for k in range(steps):
+        start, middle, end = closed[2 * k], closed[2 * k + 1], closed[2 * k + 2]
+        k1 = start @ e
+        k2 = middle @ (e + h / 2 * k1)
+        k3 = middle @ (e + h / 2 * k2)
+        k4 = end @ (e + h * k3)
+        e = e + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     beta = np.real(np.poly(poles))[::-1]  # beta_0 .. beta_4, 1
     G = np.zeros((n, n))
     G[:, 0] = -beta[n - 1::-1]
@@ -132,7 +142,7 @@ def test_two_output_ltv_placement_makes_the_error_the_companion_system():
         return v[:, n - 1::-1]
 
     predicted = S(t1) @ expm(G * (t1 - t0)) @ np.linalg.solve(S(t0), e0)
-    np.testing.assert_allclose(sol.y[:, -1], predicted, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(e, predicted, rtol=1e-6, atol=1e-9)
 
 
 # -- the extended-state observer -------------------------------------------------------------
