@@ -156,17 +156,25 @@ def independent_matrices():
     return C, O, K, M / (m * g)
 
 
+@functools.lru_cache(maxsize=None)
+def reference_polynomial(t_f: float, K: int):
+    """r*(x) of eq. (5) for r 0.8 -> 0.3 on [2, t_f], expanded, with its derivatives 0..K
+    (exact rationals) and r*'' as an mpmath function; once per t_f for all the times."""
+    x = sympy.symbols("x")
+    s = (x - 2) / (sympy.Rational(str(t_f)) - 2)
+    psi = s**5 * (252 - 1050 * s + 1800 * s**2 - 1575 * s**3 + 700 * s**4 - 126 * s**5)
+    r = sympy.expand(sympy.Rational(8, 10) - sympy.Rational(5, 10) * psi)
+    derivatives = [sympy.diff(r, x, k) for k in range(K + 1)]
+    return x, derivatives, sympy.lambdify(x, derivatives[2], "mpmath")
+
+
 def independent_dets(t_f: float, t: float) -> tuple:
     """(det C(t), det O(t)) at 40 digits for r 0.8 -> 0.3 on [2, t_f] (eq. (5), (6))."""
     C, O, K, ratio = independent_matrices()
+    x, r_derivatives, r_dd = reference_polynomial(t_f, K)
     with mpmath.workdps(40):
-        x = sympy.symbols("x")
-        s = (x - 2) / (sympy.Rational(str(t_f)) - 2)
-        psi = s**5 * (252 - 1050 * s + 1800 * s**2 - 1575 * s**3 + 700 * s**4 - 126 * s**5)
-        r = sympy.Rational(8, 10) - sympy.Rational(5, 10) * psi
         at = mpmath.mpf(repr(t))
-        r_d = [sympy.diff(r, x, k).subs(x, sympy.Rational(repr(t))) for k in range(K + 1)]
-        r_dd = sympy.lambdify(x, sympy.diff(r, x, 2), "mpmath")
+        r_d = [d.subs(x, sympy.Rational(repr(t))) for d in r_derivatives]
         theta = mpmath.taylor(lambda s: -mpmath.asin(mpmath.mpf(ratio) * r_dd(s)), at, K)
         th_d = [c * mpmath.factorial(k) for k, c in enumerate(theta)]
         values = [mpmath.mpf(sympy.Float(v, 45)) for v in r_d] + th_d
