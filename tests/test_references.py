@@ -36,7 +36,12 @@ def move_expression(r0, r1, t0, t1):
 
 
 def sympy_derivatives(expr, t, order):
-    return [float(sp.diff(expr, T, k).subs(T, sp.Float(t, 30))) for k in range(order + 1)]
+    """[expr, expr', ...] at t, each derivative that of the one before (sympy's k-th
+    derivative of a product by the general Leibniz rule is many times slower)."""
+    derivatives = [expr]
+    for _ in range(order):
+        derivatives.append(sp.diff(derivatives[-1], T))
+    return [float(d.subs(T, sp.Float(t, 30))) for d in derivatives]
 
 
 # -- the protocol -----------------------------------------------------------------------------
