@@ -39,7 +39,9 @@ def paper_r_polynomial(mv: Maneuver) -> sp.Expr:
 
 @lru_cache(maxsize=None)
 def _derivative_expr(expr, k):
-    return sp.diff(expr, T_SYM, k) if k else expr
+    """d^k expr / dt^k as the derivative of the (k-1)-th, so each order is differentiated
+    once for all the times and orders asked."""
+    return sp.diff(_derivative_expr(expr, k - 1), T_SYM) if k else expr
 
 
 def _derivative_values(expr, order, substitutions):
