@@ -284,15 +284,18 @@ def test_cli_firmware_options_need_a_sample_time():
 TOLERANCE = {"r": 5e-3, "r_dot": 1e-2, "theta": 1e-2, "theta_dot": 2e-2}
 
 
-def test_csv_window_columns_recompute_every_verdict(tmp_path):
+def test_csv_window_columns_recompute_every_verdict(tmp_path, capsys):
+    from bbtool.cli import main
+
     out = tmp_path / "runs.csv"
-    proc = run_cli(
+    status = main([
         "montecarlo", "--controller", "output", "--design", "lqr", "--measure", "r", "theta",
         "--disturbance-observer", "--runs", "24", "--seed", "3", "--vary", "m=12%", "J=10%",
         "--noise-std", "1e-3", "--angle-resolution", "0.0015339808", "--sample-time", "0.01",
         "--delay", "1", "--t-end", "7", "--samples", "351", "--out", str(out), "--json",
-    )
-    assert proc.returncode == 0, proc.stderr
+    ])
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
     rows = list(csv.DictReader(out.open()))
     assert len(rows) == 24
     causes = set()
@@ -316,7 +319,7 @@ def test_csv_window_columns_recompute_every_verdict(tmp_path):
             assert cause == (1 if second < 0.8 * first else 2)
     import json
 
-    summary = json.loads(proc.stdout)
+    summary = json.loads(captured.out)
     counts = summary["causes"]
     assert sum(counts.values()) == 24
     assert counts["converged"] == sum(row["converged"] == "1" for row in rows)
