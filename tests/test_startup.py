@@ -5,14 +5,13 @@ commands that build IO systems (``simulate``, ``reproduce``, ``sweep``) may pay 
 Each command runs in-process through :func:`bbtool.cli.main`, in a fresh interpreter so
 that the test suite's own imports do not interfere, which then reports the modules
 loaded.  The same child checks that the command really did its work (its CSV exists).
-Each command's child runs once for all the tests that read it, beside the others.
+Each command's child runs once for all the tests that read it.
 """
 
 import json
 import os
 import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -59,18 +58,20 @@ def _loaded_modules(argv, tmp_path):
 
 @pytest.fixture(scope="module")
 def children(tmp_path_factory):
-    """Each command once, in its own fresh interpreter and directory, one child per core at a
-    time; ``children(argv)`` is the set of modules that command's child loaded."""
-    directories = {}
-    with ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as pool:
-        futures = {}
-        for argv in [*COMMANDS, SIMULATE, CONFIG]:
-            directory = directories[tuple(argv)] = tmp_path_factory.mktemp("child")
+    """``children(argv)``: the set of modules loaded by that command's child, run once (in its
+    own fresh interpreter and directory) for all the tests that read it."""
+    loaded = {}
+
+    def modules(argv):
+        if tuple(argv) not in loaded:
+            directory = tmp_path_factory.mktemp("child")
             if argv is CONFIG:
                 (directory / "c.toml").write_text("[maneuver]\nr_final = 0.4\n",
                                                   encoding="utf-8")
-            futures[tuple(argv)] = pool.submit(_loaded_modules, argv, directory)
-        yield lambda argv: futures[tuple(argv)].result()
+            loaded[tuple(argv)] = _loaded_modules(argv, directory)
+        return loaded[tuple(argv)]
+
+    return modules
 
 
 @pytest.mark.parametrize("argv", COMMANDS, ids=" ".join)
