@@ -113,11 +113,11 @@ def companion_observer(beta):
 
 def transition_matrix(closed_loop, t0, t1, steps=1000):
     """Phi(t1, t0) of x' = M(t) x by classical RK4 on ``steps`` steps; ``closed_loop`` maps
-    the (2 steps + 1,) stage times to M there, (2 steps + 1, 4, 4), in one call.  On the
+    the (2 steps + 1,) stage times to M there, (2 steps + 1, n, n), in one call.  On the
     cases here it is within 3e-11 (relative) of DOP853 at rtol 1e-11."""
     h = (t1 - t0) / steps
     M = closed_loop(np.linspace(t0, t1, 2 * steps + 1))
-    phi = np.eye(4)
+    phi = np.eye(M.shape[-1])
     for k in range(steps):
         start, middle, end = M[2 * k], M[2 * k + 1], M[2 * k + 2]
         k1 = start @ phi

@@ -27,6 +27,7 @@ from bbtool.design.rig_observer import (
 from bbtool.loops.rig import Rig
 from bbtool.loops.sampled import SampledLaw, simulate_sampled
 
+from .test_gains import transition_matrix
 from .test_sampled import held_torque_interval
 
 NOMINAL = bb.Scenario().nominal()
@@ -116,22 +117,14 @@ def test_two_output_ltv_placement_makes_the_error_the_companion_system():
 
     t0, t1 = 2.2, 2.9  # inside the maneuver [2, 5.5] s
     e0 = np.array([0.01, -0.02, 0.01, 0.03, 0.05])
-    # classical RK4 on 700 steps, A_o - H C_o tabulated at every stage time in one call (it
-    # is within 2e-11 of DOP853 at rtol 1e-12; one call of the gains for one time costs more
-    # than the whole table)
-    steps = 700
-    h = (t1 - t0) / steps
-    stage_times = np.linspace(t0, t1, 2 * steps + 1)
-    closed = (full.A_derivatives(stage_times, 0)[0]
-              - rig_observer_gains(scenario, NOMINAL, stage_times) @ C)
-    e = e0
-    for k in range(steps):
-        start, middle, end = closed[2 * k], closed[2 * k + 1], closed[2 * k + 2]
-        k1 = start @ e
-        k2 = middle @ (e + h / 2 * k1)
-        k3 = middle @ (e + h / 2 * k2)
-        k4 = end @ (e + h * k3)
-        e = e + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    # RK4 on 700 steps with A_o - H C_o tabulated at every stage time in one call: within
+    # 2e-11 of DOP853 at rtol 1e-12 (one call of the gains for one time costs more than the
+    # whole table)
+    def closed(times):
+        return (full.A_derivatives(times, 0)[0]
+                - rig_observer_gains(scenario, NOMINAL, times) @ C)
+
+    e = transition_matrix(closed, t0, t1, steps=700) @ e0
     beta = np.real(np.poly(poles))[::-1]  # beta_0 .. beta_4, 1
     G = np.zeros((n, n))
     G[:, 0] = -beta[n - 1::-1]
