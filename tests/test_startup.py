@@ -65,7 +65,7 @@ def children(tmp_path_factory):
     def modules(argv):
         if tuple(argv) not in loaded:
             directory = tmp_path_factory.mktemp("child")
-            if argv is CONFIG:
+            if argv == CONFIG:
                 (directory / "c.toml").write_text("[maneuver]\nr_final = 0.4\n",
                                                   encoding="utf-8")
             loaded[tuple(argv)] = _loaded_modules(argv, directory)
