@@ -11,7 +11,6 @@ import sys
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 import bbtool as bb
@@ -28,6 +27,7 @@ from bbtool.design.rig_observer import (
 from bbtool.loops.rig import Rig
 from bbtool.loops.sampled import SampledLaw, simulate_sampled
 
+from .test_gains import transition_matrix
 from .test_sampled import held_torque_interval
 
 NOMINAL = bb.Scenario().nominal()
@@ -115,13 +115,16 @@ def test_two_output_ltv_placement_makes_the_error_the_companion_system():
     C = output_matrix(TWO, n)
     full = ObserverLTV(NOMINAL, True)
 
-    def rate(t, e):
-        H = rig_observer_gains(scenario, NOMINAL, np.array([t]))[0]
-        return (full.A_derivatives(t, 0)[0] - H @ C) @ e
-
     t0, t1 = 2.2, 2.9  # inside the maneuver [2, 5.5] s
     e0 = np.array([0.01, -0.02, 0.01, 0.03, 0.05])
-    sol = solve_ivp(rate, (t0, t1), e0, rtol=1e-9, atol=1e-12)
+    # RK4 on 700 steps with A_o - H C_o tabulated at every stage time in one call: within
+    # 2e-11 of DOP853 at rtol 1e-12 (one call of the gains for one time costs more than the
+    # whole table)
+    def closed(times):
+        return (full.A_derivatives(times, 0)[0]
+                - rig_observer_gains(scenario, NOMINAL, times) @ C)
+
+    e = transition_matrix(closed, t0, t1, steps=700) @ e0
     beta = np.real(np.poly(poles))[::-1]  # beta_0 .. beta_4, 1
     G = np.zeros((n, n))
     G[:, 0] = -beta[n - 1::-1]
@@ -132,7 +135,7 @@ def test_two_output_ltv_placement_makes_the_error_the_companion_system():
         return v[:, n - 1::-1]
 
     predicted = S(t1) @ expm(G * (t1 - t0)) @ np.linalg.solve(S(t0), e0)
-    np.testing.assert_allclose(sol.y[:, -1], predicted, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(e, predicted, rtol=1e-6, atol=1e-9)
 
 
 # -- the extended-state observer -------------------------------------------------------------
@@ -274,15 +277,18 @@ def test_cli_firmware_options_need_a_sample_time():
 TOLERANCE = {"r": 5e-3, "r_dot": 1e-2, "theta": 1e-2, "theta_dot": 2e-2}
 
 
-def test_csv_window_columns_recompute_every_verdict(tmp_path):
+def test_csv_window_columns_recompute_every_verdict(tmp_path, capsys):
+    from bbtool.cli import main
+
     out = tmp_path / "runs.csv"
-    proc = run_cli(
+    status = main([
         "montecarlo", "--controller", "output", "--design", "lqr", "--measure", "r", "theta",
         "--disturbance-observer", "--runs", "24", "--seed", "3", "--vary", "m=12%", "J=10%",
         "--noise-std", "1e-3", "--angle-resolution", "0.0015339808", "--sample-time", "0.01",
         "--delay", "1", "--t-end", "7", "--samples", "351", "--out", str(out), "--json",
-    )
-    assert proc.returncode == 0, proc.stderr
+    ])
+    captured = capsys.readouterr()
+    assert status == 0, captured.err
     rows = list(csv.DictReader(out.open()))
     assert len(rows) == 24
     causes = set()
@@ -306,7 +312,7 @@ def test_csv_window_columns_recompute_every_verdict(tmp_path):
             assert cause == (1 if second < 0.8 * first else 2)
     import json
 
-    summary = json.loads(proc.stdout)
+    summary = json.loads(captured.out)
     counts = summary["causes"]
     assert sum(counts.values()) == 24
     assert counts["converged"] == sum(row["converged"] == "1" for row in rows)
