@@ -494,8 +494,6 @@ def _simulate_firmware(scenario, law: SampledLaw, ts: float, max_substep: float,
     """:func:`simulate_sampled` of the firmware loop: a batch of one run
     (:func:`simulate_sampled_batch`), cut at its divergence time; ``tau`` is the held,
     saturated command (``tau_sat`` of the batch)."""
-    import control as ct
-
     from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
     from .rig import Rig
 
@@ -512,16 +510,10 @@ def _simulate_firmware(scenario, law: SampledLaw, ts: float, max_substep: float,
         U.T[:, :, None], criterion=sampled_criterion(scenario), output_names=names,
         max_substep=max_substep,
     )
-    keep = res.time <= res.final_time[0]
-    resp = ct.TimeResponseData(
-        res.time[keep], res.outputs[0][:, keep], None, None, output_labels=labels,
-        sysname=f"sampled_{scenario.controller}_feedback", issiso=False,
-    )
-    resp.diverged = bool(res.diverged[0])
-    resp.diverged_at = float(res.diverged_at[0]) if resp.diverged else None
-    resp.divergence = res.divergence[0]
-    resp.sample_time = ts
-    return resp
+    res.output_labels = labels
+    res.sysname = f"sampled_{scenario.controller}_feedback"
+    reference = getattr(law.nominal, "reference", None)
+    return res.response(0, title=None, sample_time=ts, reference=reference)
 
 
 def _plant_dict(rig, scenario) -> dict:
@@ -625,13 +617,14 @@ def simulate_sampled_batch(
 
     Returns
     -------
-    bbtool.sim.fixed_step.GridResponse
+    bbtool.sim.result.BatchResponse
         A member that diverged has NaN samples from its divergence time on (the end of
         the step at which the criterion failed).
     """
     from ..paper.model import PlantArrays
     from ..sim.divergence import DivergenceCriterion, divergence_sentence
-    from ..sim.fixed_step import GridResponse, OutputRecord, _InputRows, _Inside, _interpolate
+    from ..sim.fixed_step import OutputRecord, _InputRows, _Inside, _interpolate
+    from ..sim.result import BatchResponse
 
     T = np.asarray(timepts, dtype=float)
     if T.ndim != 1 or T.size < 2 or T[0] != 0.0 or not np.all(np.diff(T) > 0):
@@ -668,7 +661,7 @@ def simulate_sampled_batch(
                   for k in ("m", "R", "J", "J_B", "g")}
     reference = law.nominal.output_array(T).T  # (5, N)
 
-    res = GridResponse.unfinished(T, names, nb, n)
+    res = BatchResponse.unfinished(T, names, nb, n)
     diverged, diverged_at, divergence = res.diverged, res.diverged_at, res.divergence
     final_time, final_states, final_outputs = res.final_time, res.final_states, res.final_outputs
 
@@ -772,5 +765,5 @@ def simulate_sampled_batch(
                 alive = np.ones(active.size, dtype=bool)
                 inside = _Inside(criterion, X[:4])
     res.outputs = record.outputs if full_record else None
-    res.nsteps = k * substeps
+    res.nsteps = np.full(nb, k * substeps)  # (the steps of the batch, not per member)
     return res

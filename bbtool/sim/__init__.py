@@ -9,5 +9,7 @@
   nominal and gains) as one batch of :mod:`bbtool.sim.batch` (the maneuver atlas).
 * :mod:`bbtool.sim.fixed_step` -- classical RK4 on the grid of sampled inputs (noise,
   sampled-data control).
+* :mod:`bbtool.sim.result` -- :class:`~bbtool.sim.result.BatchResponse`, the result of
+  every batch engine (member ``i`` as a single run: ``response(i)``).
 * :mod:`bbtool.sim.divergence` -- the one divergence criterion every engine applies.
 """

@@ -45,8 +45,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any
 
 import control as ct
 import numpy as np
@@ -56,128 +54,14 @@ from .divergence import THETA_LIMIT, DivergenceCriterion
 from .fused import EvaluationPlan, fused
 from .grid import cached_grid, default_pilots, on_grid, pilot_classes
 from .members import Members, Progress, Runs, own_steps
-from .response import LoopResponse, loop_response, reference_of
+from .response import reference_of
+from .result import BatchResponse
 from .rig_rhs import batch_rhs
 
 __all__ = ["BatchResponse", "STEP_MODES", "simulate_batch", "batch_initial_states", "step_grid"]
 
 #: The ways :func:`simulate_batch` chooses its steps.
 STEP_MODES = ("grid", "member")
-
-
-@dataclass
-class BatchResponse:
-    """The runs of :func:`simulate_batch`.
-
-    Attributes
-    ----------
-    time : ndarray, shape (N,)
-        Evaluation times [s].
-    states : ndarray, shape (B, nstates, N)
-        Each member's states at ``time``; NaN after a member diverged.
-    outputs : ndarray, shape (B, noutputs, N)
-        The loop's outputs likewise (computed from ``states`` on first access: for large
-        batches they are the bulk of the memory and of the post-processing).  Both are
-        views of arrays stored sample by sample, (N, n, B).
-    state_labels, output_labels : list of str
-    diverged : ndarray of bool, shape (B,)
-    diverged_at : ndarray, shape (B,)
-        Divergence time [s], NaN for members that did not diverge.
-    divergence : list of (str or None)
-        The sentence :func:`bbtool.loops.diagram.simulate` would give, or None.
-    final_time : ndarray, shape (B,)
-        Where each run ended: the last evaluation time, or the divergence time [s].
-    final_states, final_outputs : ndarray, shape (B, nstates) and (B, noutputs)
-        States and outputs at ``final_time`` (for a diverged member: at the divergence).
-    nsteps, nrejected : ndarray of int, shape (B,)
-        Each member's accepted and rejected steps (grid steps and its own; a grid step
-        whose error test it failed counts as rejected).
-    nfev : int
-        Right-hand-side evaluations, each for all members on the grid or on their own.
-    attempts : int
-        Rounds of steps: grid steps, the finer steps of members that failed one, and
-        rounds of members' own attempts.
-    grid : ndarray or None
-        The step grid [s] of the members that started outside the inner box
-        (:data:`bbtool.sim.grid.INNER_BOX`; with given ``pilots``: the one grid), the
-        last of ``grids`` (``steps="grid"``), else None.
-    grids : tuple of ndarray
-        Every step grid the members ran on: with the default pilots, the inner box's and
-        the default pilots' (those that some member used), in that order.
-    grid_index : ndarray of int, shape (B,)
-        Which of ``grids`` each member ran on (-1: none, its own steps throughout, or it
-        started beyond a limit).
-    left_grid : ndarray of bool, shape (B,)
-        The members that failed at least one grid step (and crossed it in finer steps).
-    """
-
-    time: np.ndarray
-    states: np.ndarray
-    state_labels: list
-    output_labels: list
-    diverged: np.ndarray
-    diverged_at: np.ndarray
-    divergence: list
-    final_time: np.ndarray
-    final_states: np.ndarray
-    final_outputs: np.ndarray
-    nsteps: np.ndarray | None = None
-    nrejected: np.ndarray | None = None
-    nfev: int = 0
-    attempts: int = 0
-    sysname: str = field(default="batch")
-    #: The ball reference the members track (:func:`bbtool.sim.response.reference_of` the
-    #: loop), or None.
-    reference: Any = field(default=None)
-    grid: np.ndarray | None = None
-    left_grid: np.ndarray | None = None
-    grids: tuple = ()
-    grid_index: np.ndarray | None = None
-    _evaluate_outputs: Callable | None = field(default=None, repr=False, compare=False)
-    _outputs: np.ndarray | None = field(default=None, repr=False, compare=False)
-
-    @property
-    def outputs(self) -> np.ndarray:
-        if self._outputs is None:
-            self._outputs = self._evaluate_outputs()
-        return self._outputs
-
-    def __len__(self) -> int:
-        return self.states.shape[0]
-
-    def output(self, name: str) -> np.ndarray:
-        """One output for every member, shape (B, N)."""
-        return self.outputs[:, self.output_labels.index(name), :]
-
-    def final_output(self, name: str) -> np.ndarray:
-        """One output at each member's ``final_time``, shape (B,)."""
-        return self.final_outputs[:, self.output_labels.index(name)]
-
-    def response(self, i: int) -> LoopResponse:
-        """Member ``i`` as :func:`bbtool.loops.diagram.simulate` returns a single run.
-
-        A diverged member is cut at its divergence time (samples up to it are kept), and
-        carries ``diverged``, ``diverged_at`` and ``divergence`` like a single run.
-        """
-        keep = self.time <= self.final_time[i] if self.diverged[i] else slice(None)
-        resp = ct.TimeResponseData(
-            self.time[keep],
-            self.outputs[i][:, keep],
-            self.states[i][:, keep],
-            np.zeros((0, np.size(self.time[keep]))),
-            output_labels=list(self.output_labels),
-            state_labels=list(self.state_labels),
-            sysname=self.sysname,
-            issiso=False,
-            title=f"Batch member {i} of {self.sysname}",
-        )
-        return loop_response(
-            resp,
-            diverged=bool(self.diverged[i]),
-            diverged_at=float(self.diverged_at[i]) if self.diverged[i] else None,
-            divergence=self.divergence[i],
-            reference=self.reference,
-        )
 
 
 def batch_initial_states(loop, nominal, x0, xhat0=None, t0: float = 0.0) -> np.ndarray:

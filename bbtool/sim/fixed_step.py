@@ -31,7 +31,6 @@ element by element, so a member's result does not depend on the rest of its batc
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import brentq
@@ -43,68 +42,9 @@ from .divergence import (
     divergence_sentence,
     first_exit_of_rows,
 )
+from .result import BatchResponse
 
-__all__ = ["GridResponse", "OutputRecord", "simulate_on_grid"]
-
-
-@dataclass
-class GridResponse:
-    """Result of :func:`simulate_on_grid`.
-
-    Attributes
-    ----------
-    time : ndarray, shape (N,)
-        Sample times [s].
-    outputs : ndarray, shape (B, len(output_names), N)
-        The requested outputs at the sample times (NaN after a member diverged).
-    output_names : tuple of str
-    diverged : ndarray of bool, shape (B,)
-    diverged_at : ndarray, shape (B,)
-        Divergence time [s], NaN if the member did not diverge.
-    divergence : list of (str or None)
-        A sentence like that of :func:`bbtool.loops.diagram.simulate`.
-    final_time : ndarray, shape (B,)
-        The last sample time, or the divergence time [s].
-    final_states : ndarray, shape (B, nstates)
-    final_outputs : ndarray, shape (B, len(output_names))
-        The requested outputs at ``final_time``.
-    nsteps : int
-    """
-
-    time: np.ndarray
-    outputs: np.ndarray
-    output_names: tuple
-    diverged: np.ndarray
-    diverged_at: np.ndarray
-    divergence: list
-    final_time: np.ndarray
-    final_states: np.ndarray
-    final_outputs: np.ndarray
-    nsteps: int = 0
-
-    @classmethod
-    def unfinished(cls, time: np.ndarray, output_names, nb: int, nstates: int) -> GridResponse:
-        """A batch before its integration: no member diverged, final time the last sample,
-        final states and outputs NaN, no outputs; the integrators fill it in."""
-        return cls(
-            time=time,
-            outputs=None,
-            output_names=tuple(output_names),
-            diverged=np.zeros(nb, dtype=bool),
-            diverged_at=np.full(nb, np.nan),
-            divergence=[None] * nb,
-            final_time=np.full(nb, float(time[-1])),
-            final_states=np.full((nb, nstates), np.nan),
-            final_outputs=np.full((nb, len(output_names)), np.nan),
-        )
-
-    def output(self, name: str) -> np.ndarray:
-        """One output for every member, shape (B, N)."""
-        return self.outputs[:, self.output_names.index(name), :]
-
-    def final_output(self, name: str) -> np.ndarray:
-        """One output at each member's final time, shape (B,)."""
-        return self.final_outputs[:, self.output_names.index(name)]
+__all__ = ["OutputRecord", "simulate_on_grid"]
 
 
 def _hermite(s: np.ndarray | float, h: float, y0, f0, y1, f1):
@@ -220,7 +160,7 @@ def simulate_on_grid(
     beam_length: float | None = None,
     r_limit: float | None = None,
     record=None,
-) -> GridResponse:
+) -> BatchResponse:
     """Integrate a batch of closed loops with RK4, one step per input interval.
 
     Parameters
@@ -281,7 +221,8 @@ def simulate_on_grid(
     steps = np.concatenate([[T[0]], inner, [T[-1]]])
     cells = np.clip(np.searchsorted(grid, steps[:-1], side="right") - 1, 0, grid.size - 2)
 
-    res = GridResponse.unfinished(T, names, nb, n)
+    res = BatchResponse.unfinished(T, names, nb, n)
+    res.sysname, res.state_labels = plan.loop.name, list(plan.loop.state_labels)
     diverged, diverged_at, divergence = res.diverged, res.diverged_at, res.divergence
     final_time, final_states, final_outputs = res.final_time, res.final_states, res.final_outputs
 
@@ -426,7 +367,7 @@ def simulate_on_grid(
             float(T[-1]), Y[:, alive], u_end[:, alive], params_of(active[alive])
         ).T
     res.outputs = record.outputs if full_record else None
-    res.nsteps = steps.size - 1
+    res.nsteps = np.searchsorted(steps, res.final_time, side="left")
     return res
 
 
