@@ -141,8 +141,8 @@ def test_cli_bad_input(capsys, tmp_path, defect, fragment):
 def maneuver_run(r_final, duration, controller="state"):
     from bbtool.design.feedback import StateFeedback
     from bbtool.design.observer import ObserverGains
+    from bbtool.loops.maneuvers import ManeuverRun
     from bbtool.paper.planning import NominalTrajectory
-    from bbtool.sim.maneuver_batch import ManeuverRun
     from bbtool.studies.atlas import _initial_state
 
     nominal = NominalTrajectory(PLANT, Maneuver(r_final=r_final, t_f=2.0 + duration))
@@ -152,7 +152,7 @@ def maneuver_run(r_final, duration, controller="state"):
 
 
 def test_stacked_tables_are_each_maneuvers_own_table_bit_for_bit():
-    from bbtool.sim.maneuver_batch import StackedSchedule, _Members
+    from bbtool.loops.maneuvers import StackedSchedule, _Members
 
     runs = [maneuver_run(0.3, 3.5), maneuver_run(0.6, 1.7), maneuver_run(0.1, 4.4)]
     members = _Members()
@@ -204,8 +204,8 @@ def test_batch_member_follows_its_own_single_run():
     """The states of a batch member equal those of its maneuver's own loop integrated
     alone (bbtool.sim.batch, rtol 1e-8, atol 1e-10) to the integration tolerance."""
     from bbtool.loops.diagram import state_feedback_loop
+    from bbtool.loops.maneuvers import simulate_maneuvers
     from bbtool.sim.batch import batch_initial_states, simulate_batch
-    from bbtool.sim.maneuver_batch import simulate_maneuvers
 
     runs = [maneuver_run(0.3, 3.5), maneuver_run(0.6, 2.0)]
     timepts = np.linspace(0.0, 8.0, 81)
@@ -229,8 +229,8 @@ def test_lqr_tables_are_evaluated_table_by_table_with_the_same_verdicts():
     """The LQR design's gains are joined tables (not one piece): the stacked evaluation
     falls back to each maneuver's own table, and the verdicts are run_sweep's."""
     from bbtool.design.feedback import StateFeedback
+    from bbtool.loops.maneuvers import ManeuverRun, StackedSchedule, _Members
     from bbtool.paper.planning import NominalTrajectory
-    from bbtool.sim.maneuver_batch import ManeuverRun, StackedSchedule, _Members
     from bbtool.studies.atlas import DEFAULT_DEVIATIONS, _initial_state, converged_runs
     from bbtool.studies.scenarios import Scenario
     from bbtool.studies.sweep import run_sweep

@@ -26,10 +26,6 @@ KNOWN_UPWARD: dict[tuple[str, str], str] = {
     ("bbtool.plots.studies", "bbtool.studies.compare"): "constants of the study",
     ("bbtool.plots.studies", "bbtool.studies.scenarios"): "the convergence tolerance",
     ("bbtool.plots.studies", "bbtool.studies.sweep"): "the sweep's outcome names",
-    ("bbtool.sim.batch", "bbtool.loops.diagram"): "the engines read the loop's IO systems",
-    ("bbtool.sim.fixed_step", "bbtool.loops.diagram"): "the engines read the loop's IO systems",
-    ("bbtool.sim.maneuver_batch", "bbtool.loops.diagram"): "it builds the loops it stacks",
-    ("bbtool.sim.response", "bbtool.plots.closed_loop"): "LoopResponse.plot draws itself",
     ("bbtool.sim.rig_rhs", "bbtool.loops.rig"): "the rig's equations restated for speed",
 }
 
@@ -38,7 +34,7 @@ KNOWN_CIRCLES: dict[frozenset[str], str] = {
     frozenset({"bbtool.paper.planning", "bbtool.paper.references"}):
         "RestToRest lives in planning, which takes Reference back",
     frozenset({"bbtool.loops.diagram", "bbtool.loops.rig", "bbtool.sim.fixed_step",
-               "bbtool.sim.rig_rhs"}): "the engines import the loops back",
+               "bbtool.sim.rig_rhs"}): "sim.rig_rhs reads the rig's design back",
     frozenset({"bbtool.design.lqr", "bbtool.design.observer", "bbtool.design.rig_observer"}):
         "the rig observer's Kalman design and the observer designs share code both ways",
 }

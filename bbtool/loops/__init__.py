@@ -10,7 +10,9 @@ evaluator of :mod:`bbtool.sim`):
 * :mod:`~bbtool.loops.rig` -- the real rig: a mismatched plant, saturation, noise, a
   disturbance torque (:func:`~bbtool.loops.rig.rig_loop`);
 * :mod:`~bbtool.loops.sampled` -- the sampled-data controller and observer (zero-order
-  hold), and the firmware's measurements.
+  hold), and the firmware's measurements;
+* :mod:`~bbtool.loops.maneuvers` -- the loops of many maneuvers stacked into one batch
+  (the maneuver atlas).
 
 >>> import bbtool as bb
 >>> loop = bb.state_feedback_loop()

@@ -5,8 +5,6 @@
 * :mod:`bbtool.sim.batch` -- many closed loops integrated at once (Dormand-Prince 5(4)):
   :mod:`bbtool.sim.dopri` (the step, error norm, dense output), :mod:`bbtool.sim.grid`
   (the common verified step grid), :mod:`bbtool.sim.members` (each member's own steps).
-* :mod:`bbtool.sim.maneuver_batch` -- the closed loops of many maneuvers (each its own
-  nominal and gains) as one batch of :mod:`bbtool.sim.batch` (the maneuver atlas).
 * :mod:`bbtool.sim.fixed_step` -- classical RK4 on the grid of sampled inputs (noise,
   sampled-data control).
 * :mod:`bbtool.sim.result` -- :class:`~bbtool.sim.result.BatchResponse`, the result of

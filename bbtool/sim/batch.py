@@ -50,7 +50,7 @@ import control as ct
 import numpy as np
 
 from ..base.errors import ParameterError
-from .divergence import THETA_LIMIT, DivergenceCriterion
+from .divergence import THETA_LIMIT, DivergenceCriterion, criterion_of
 from .fused import EvaluationPlan, fused
 from .grid import cached_grid, default_pilots, on_grid, pilot_classes
 from .members import Members, Progress, Runs, own_steps
@@ -389,11 +389,7 @@ class _MemberTimes:
 
 
 def _criterion(loop, beam_length, r_limit, theta_limit) -> DivergenceCriterion:
-    from ..loops.diagram import beam_length_of
-
-    return DivergenceCriterion(
-        beam_length_of(loop, r_limit if beam_length is None else beam_length), theta_limit
-    )
+    return criterion_of(loop, r_limit if beam_length is None else beam_length, theta_limit)
 
 
 def _checked_times(timepts) -> np.ndarray:

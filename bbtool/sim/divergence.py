@@ -34,6 +34,7 @@ __all__ = [
     "STEP_COLLAPSE",
     "DivergenceCriterion",
     "DivergenceEvent",
+    "criterion_of",
     "divergence_sentence",
     "polynomial_exits",
     "first_exit",
@@ -133,6 +134,16 @@ class DivergenceCriterion:
     def as_dict(self) -> dict[str, float]:
         """The criterion as JSON reports it."""
         return {"beam_length": self.beam_length, "theta_limit": self.theta_limit}
+
+
+def criterion_of(loop, beam_length: float | None = None,
+                 theta_limit: float = THETA_LIMIT) -> DivergenceCriterion:  # fmt: skip
+    """The criterion of a run of ``loop``: the beam half-length ``beam_length`` [m] if
+    given, else the one the loop carries (``loop.beam_length``, the plant's of the loops of
+    :mod:`bbtool.loops`), else :data:`DEFAULT_BEAM_LENGTH`; ``theta_limit`` [rad]."""
+    if beam_length is None:
+        beam_length = getattr(loop, "beam_length", DEFAULT_BEAM_LENGTH)
+    return DivergenceCriterion(beam_length, theta_limit)
 
 
 class DivergenceEvent:

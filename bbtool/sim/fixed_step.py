@@ -39,6 +39,7 @@ from ..base.errors import ParameterError
 from .divergence import (
     THETA_LIMIT,
     DivergenceCriterion,
+    criterion_of,
     divergence_sentence,
     first_exit_of_rows,
 )
@@ -190,7 +191,6 @@ def simulate_on_grid(
         Receives the samples (see :class:`OutputRecord`, the default, whose array is the
         result's ``outputs``); with another record ``outputs`` is None.
     """
-    from ..loops.diagram import beam_length_of
     from .fused import fused
 
     plan = fused(loop).plan
@@ -236,9 +236,7 @@ def simulate_on_grid(
     def weight(t: float, k: int) -> float:
         return float((t - grid[k]) / (grid[k + 1] - grid[k]))
 
-    criterion = DivergenceCriterion(
-        beam_length_of(loop, r_limit if beam_length is None else beam_length), theta_limit
-    )
+    criterion = criterion_of(loop, r_limit if beam_length is None else beam_length, theta_limit)
 
     def margin(Y: np.ndarray) -> np.ndarray:
         return np.where(np.isfinite(Y).all(axis=0), criterion.margin(Y), -np.inf)

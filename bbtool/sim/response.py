@@ -100,8 +100,13 @@ class LoopResponse(ct.TimeResponseData):
         return cplt
 
     def plot_tracking(self, **kwargs: Any):
-        """:func:`bbtool.plots.closed_loop.plot_tracking` of this run (a ``Figure``)."""
-        from ..plots.closed_loop import plot_tracking
+        """:func:`bbtool.plot_tracking` of this run (a ``Figure``).
+
+        The figure is the plots layer's (:mod:`bbtool.plots.closed_loop`), reached through
+        the package's public name, loaded on first use: the simulation layer does not
+        import the layers above it.
+        """
+        from .. import plot_tracking
 
         return plot_tracking(self, **kwargs)
 

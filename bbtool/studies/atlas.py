@@ -29,7 +29,7 @@ Speed.  The grid runs in chunks on the backend of :mod:`bbtool.studies.distribut
 on dask workers): :func:`atlas_chunk` decides criteria 1-4 maneuver by maneuver (both rank
 verdicts from one lockstep scan, :func:`bbtool.paper.silverman.uniform_ranks`) and then
 integrates the closed loops of all the chunk's maneuvers that get that far in one batch
-(:func:`converged_runs`, :mod:`bbtool.sim.maneuver_batch`), each classified on its own
+(:func:`converged_runs`, :mod:`bbtool.loops.maneuvers`), each classified on its own
 settling window and up to its own t_end.
 
 :class:`AtlasResult` gives the CSV table, the JSON summary (counts and, per r_final, the
@@ -190,13 +190,13 @@ def _static_criteria(plant, maneuver, controller, design, poles, observer_poles,
                      settle):
     """Criteria 1-4 of one maneuver, and the run of its closed loop if it is to be simulated.
 
-    Returns ``(verdicts, run)``: ``run`` is a :class:`bbtool.sim.maneuver_batch.ManeuverRun`
+    Returns ``(verdicts, run)``: ``run`` is a :class:`bbtool.loops.maneuvers.ManeuverRun`
     for a regular design with bounded gains, else None (``converged`` stays false).
     """
+    from ..loops.maneuvers import ManeuverRun
     from ..paper.ltv import BallBeamLTV
     from ..paper.planning import NominalTrajectory
     from ..paper.silverman import uniform_ranks
-    from ..sim.maneuver_batch import ManeuverRun
 
     out = dict.fromkeys(CRITERIA, False)
     try:
@@ -267,7 +267,7 @@ def converged_runs(plant, runs, t_ends, t_stop=None) -> np.ndarray:
     (:func:`bbtool.base.convergence.window_ratios`).  Every member takes its own steps to the
     common ``t_stop``, so its verdict does not depend on the other members of its batch.
     """
-    from ..sim.maneuver_batch import simulate_maneuvers
+    from ..loops.maneuvers import simulate_maneuvers
 
     t_ends = np.asarray(t_ends, dtype=float)
     out = np.zeros(len(runs), dtype=bool)

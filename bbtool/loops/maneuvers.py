@@ -173,8 +173,8 @@ def maneuver_loop(runs: Sequence[ManeuverRun], plant, *, name: str = "maneuver_b
     """
     import control as ct
 
-    from ..loops.diagram import output_feedback_loop, state_feedback_loop
-    from .fused import EvaluationPlan
+    from ..sim.fused import EvaluationPlan
+    from .diagram import output_feedback_loop, state_feedback_loop
 
     if not runs:
         raise ParameterError("maneuver_loop needs at least one run")
@@ -260,7 +260,7 @@ def simulate_maneuvers(runs: Sequence[ManeuverRun], plant, timepts, *, rtol: flo
     ManeuverBatch
         Member j is ``runs[j]``.
     """
-    from .batch import batch_initial_states, simulate_batch
+    from ..sim.batch import batch_initial_states, simulate_batch
 
     loop = maneuver_loop(runs, plant)
     n = loop.nstates - 1
