@@ -293,3 +293,81 @@ def test_scenario_refuses_both_forms():
     assert Scenario(dx0=(0, 0, 0, 0)).starts_on_nominal
     assert not Scenario().starts_on_nominal
     assert not Scenario(controller="output", dx0=(0,) * 4, dxhat0=(0.1, 0, 0, 0)).starts_on_nominal
+
+
+# -- "converged" holds between samples ----------------------------------------------------------
+#: A test loop whose ball position swings about the nominal with period 50 ms and amplitude
+#: 6 mm (above the 5 mm tolerance), zero at every multiple of 50 ms: r = A sin(omega t).
+SWING_PERIOD, SWING_AMPLITUDE = 0.05, 6e-3
+
+
+def _swinging_loop():
+    """r'' = -omega^2 r (r(0) = 0, r_dot(0) = A omega); the nominal velocity output is the
+    run's own r_dot, and theta, its nominal and their rates are zero: only |r - r*| can
+    exceed its tolerance, and only between samples 50 ms apart."""
+    import control as ct
+
+    omega = 2 * math.pi / SWING_PERIOD
+
+    def updfcn(t, x, u, params):
+        return np.array([x[1], -omega**2 * x[0], 0.0 * x[2], 0.0 * x[3]])
+
+    def outfcn(t, x, u, params):
+        zero = 0.0 * x[0]
+        return np.array([x[0], x[1], x[2], x[3], zero, zero, x[1], zero, zero, zero])
+
+    loop = ct.nlsys(updfcn, outfcn, inputs=0, states=["r", "r_dot", "theta", "theta_dot"],
+                    outputs=["r", "r_dot", "theta", "theta_dot", "tau", "r_ref", "r_ref_dot",
+                             "theta_ref", "theta_ref_dot", "tau_ref"], name="swing")
+    return loop, [0.0, SWING_AMPLITUDE * omega, 0.0, 0.0]
+
+
+@pytest.mark.parametrize("spacing", [5e-3, 50e-3])
+def test_an_error_beyond_tolerance_only_between_samples_is_not_converged(monkeypatch, spacing):
+    import bbtool.base.convergence as convergence
+    import bbtool.loops.diagram as diagram
+
+    # the run's internal samples (summary grid and settling grid) every `spacing` seconds
+    monkeypatch.setattr(convergence, "SETTLING_SPACING", spacing)
+    monkeypatch.setattr(diagram, "SUMMARY_SPACING", spacing)
+    loop, x0 = _swinging_loop()
+    resp = diagram.simulate(loop, np.linspace(0.0, 8.0, 161), x0)
+    window = resp.fine.time >= 7.0
+    sampled = np.abs(resp.fine.outputs["r"][window]).max()
+    if spacing == 50e-3:  # the samples alone see (almost) nothing of the swing
+        assert sampled < 1e-6
+    summary = run_summary(resp)
+    assert summary["converged"] is False
+    failed = {f["quantity"]: f for f in summary["convergence"]["failed"]}
+    assert set(failed) == {"r"}
+    # the largest error is the swing's amplitude, at a crest: a quarter period past a zero
+    # (above the samples' 0.95 A at 5 ms; the integration error of 140 periods is ~1e-5 A)
+    assert failed["r"]["max_abs_error"] == pytest.approx(SWING_AMPLITUDE, rel=1e-4)
+    phase = (failed["r"]["t"] / SWING_PERIOD) % 0.5
+    assert phase == pytest.approx(0.25, abs=1e-3)
+
+
+def test_window_peaks_of_a_known_polynomial_step():
+    """One step whose error e(t) = 1e-2 (1 - ((t - 7.3) / 0.1)^2) (a parabola peaking at
+    7.3 s between the step's nodes) gives exactly that peak, and no step: None."""
+    from bbtool.sim.window import NODES, window_peaks
+
+    labels = ["r", "r_dot", "theta", "theta_dot", "r_ref", "r_ref_dot", "theta_ref",
+              "theta_ref_dot"]
+
+    def dense(times):
+        r = 1e-2 * (1.0 - ((np.asarray(times) - 7.3) / 0.1) ** 2)
+        return np.vstack([r, 0 * r, 0 * r, 0 * r])
+
+    def outputs_at(times, states):
+        zero = np.zeros_like(times)
+        return np.vstack([*states, zero, zero, zero, zero])
+
+    for t_old, t in ((7.22, 7.37), (7.3 - 0.04 * 0.5, 7.37)):
+        peaks = window_peaks([(t_old, t, dense)], 7.0, outputs_at, labels)
+        assert peaks["max_abs_error"]["r"] == pytest.approx(1e-2, rel=1e-12)
+        assert peaks["t"]["r"] == pytest.approx(7.3, abs=1e-9)
+        assert peaks["max_abs_error"]["theta"] == 0.0
+    # a step that ends before the window starts is not in it
+    assert window_peaks([(6.0, 6.9, dense)], 7.0, outputs_at, labels) is None
+    assert NODES >= 5  # (the RK45 dense output, a quartic, is reproduced)

@@ -11,7 +11,10 @@ at every instant of the final settling window [t_end - W, t_end], W =
 enough: a lightly damped loop passes through small position and angle errors while its
 velocities are large, and drifts off again.  The errors are checked on a fine grid of
 the window (:func:`settling_times`, :data:`SETTLING_SPACING` = 5 ms apart), from the
-solver's dense output, whatever the output samples of the run are.
+solver's dense output, whatever the output samples of the run are; for the single runs of
+:func:`bbtool.loops.diagram.simulate` also between those samples, exactly, on every
+solver step (:func:`bbtool.sim.window.window_peaks`, the ``peaks`` of
+:func:`convergence_report`), so that the verdict does not depend on the sample spacing.
 
 :func:`window_ratios` is the one test, for single runs
 (:func:`bbtool.studies.scenarios.run_summary`) and for batches
@@ -116,7 +119,7 @@ def converged(ratios, diverged=False) -> np.ndarray | bool:
     return bool(result) if np.ndim(result) == 0 else result
 
 
-def convergence_report(times, errors, diverged: bool = False) -> dict:
+def convergence_report(times, errors, diverged: bool = False, peaks: dict | None = None) -> dict:
     """The convergence verdict of one run, as JSON reports it.
 
     Parameters
@@ -127,6 +130,10 @@ def convergence_report(times, errors, diverged: bool = False) -> dict:
         The tracking errors there (:func:`tracking_errors`).
     diverged : bool
         Whether the run diverged (then it has not converged, whatever the errors).
+    peaks : dict, optional
+        The errors between the samples: ``{"max_abs_error": {name: value}, "t": {name:
+        time}}`` over the window, step by step (:func:`bbtool.sim.window.window_peaks`);
+        where a peak exceeds the samples' largest error it is the run's.
 
     Returns
     -------
@@ -138,6 +145,9 @@ def convergence_report(times, errors, diverged: bool = False) -> dict:
     times = np.asarray(times, dtype=float)
     errors = np.asarray(errors, dtype=float)
     ratios = window_ratios(errors)
+    if peaks is not None:
+        between = np.array([peaks["max_abs_error"][k] for k in ERROR_QUANTITIES])
+        ratios = np.maximum(ratios, window_ratios(between[:, None]))
     report = {
         "converged": converged(ratios, diverged),
         "window": [float(times[0]), float(times[-1])],
@@ -150,6 +160,9 @@ def convergence_report(times, errors, diverged: bool = False) -> dict:
         finite = np.isfinite(magnitude)
         index = int(np.argmax(np.where(finite, magnitude, np.inf)))
         value = float(magnitude[index]) if finite.all() else math.inf
+        when = float(times[index])
+        if peaks is not None and not peaks["max_abs_error"][name] <= value:
+            value, when = float(peaks["max_abs_error"][name]), float(peaks["t"][name])
         report["max_abs_error"][name] = value
         if ratios[k] > 1.0:
             report["failed"].append(
@@ -158,7 +171,7 @@ def convergence_report(times, errors, diverged: bool = False) -> dict:
                     "max_abs_error": value,
                     "tolerance": TRACKING_TOLERANCE[name],
                     "ratio": float(ratios[k]),
-                    "t": float(times[index]),
+                    "t": when,
                 }
             )
     return report

@@ -464,9 +464,26 @@ def simulate(
         "divergence": detector.reason(),
         "reference": reference,
         "diverged_outputs": _outputs_at_divergence(loop, detector, params, fine),
+        "window_peaks": _window_peaks(loop, detector, params, fine),
     }
     fine = loop_response(fine, **status)
     return loop_response(_subset(fine, requested[requested < fine.t.size]), fine=fine, **status)
+
+
+def _window_peaks(loop, detector, params, fine) -> dict | None:
+    """The tracking errors between the samples of the settling window, step by step
+    (:func:`bbtool.sim.window.window_peaks`); None for a diverged run, a loop with inputs
+    or one without the nominal among its outputs."""
+    from ..base.convergence import ERROR_QUANTITIES, settling_times
+    from ..sim.window import outputs_function, window_peaks
+
+    outputs_at = outputs_function(loop, params)
+    if detector.time is not None or outputs_at is None or not fine.t.size:
+        return None
+    if not {*ERROR_QUANTITIES, *ERROR_QUANTITIES.values()} <= set(fine.output_labels):
+        return None
+    start = settling_times(fine.t[0], fine.t[-1])[0]
+    return window_peaks(detector.window_steps, start, outputs_at, fine.output_labels)
 
 
 def _outputs_at_divergence(loop, detector, params, fine) -> dict[str, float] | None:

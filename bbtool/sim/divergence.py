@@ -166,6 +166,9 @@ class DivergenceEvent:
         #: The loop's state at :attr:`time` (the dense output there, or the state at the
         #: earliest time the event found outside), None before a divergence.
         self.state: np.ndarray | None = None
+        #: The steps of :func:`watched_solver` that reach into the settling window
+        #: (:func:`bbtool.base.convergence.settling_times`): ``(t_old, t, dense_output)``.
+        self.window_steps: list = []
 
     def exit_at(self, t: float, cause: str, state=None) -> None:
         """The solver's dense output reached a limit first at ``t`` [s] (``cause``; the loop
@@ -347,9 +350,13 @@ def watched_solver(method: str, event: DivergenceEvent):
     (:func:`polynomial_exits`, :func:`first_exit`; the polynomial in the step's fraction
     is read off RK45's, RK23's and Radau's coefficients, or fitted exactly through
     :data:`_FIT_DEGREE` + 1 points for the others) and tells ``event``
-    (:meth:`DivergenceEvent.exit_at`), which then ends the run there.
+    (:meth:`DivergenceEvent.exit_at`), which then ends the run there.  The steps that
+    reach into the settling window are kept in ``event.window_steps`` (for the verdict
+    between samples, :func:`bbtool.sim.window.window_peaks`).
     """
     import scipy.integrate
+
+    from ..base.convergence import settling_times
 
     base = getattr(scipy.integrate, method)
     criterion = event.criterion
@@ -357,6 +364,10 @@ def watched_solver(method: str, event: DivergenceEvent):
 
     class Watched(base):
         _cached = None
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self._window_start = settling_times(self.t, self.t_bound)[0]
 
         def dense_output(self):
             key = (self.t_old, self.t)
@@ -368,6 +379,8 @@ def watched_solver(method: str, event: DivergenceEvent):
             message = super().step()
             if self.status != "failed" and event.exit_time is None and self.t_old != self.t:
                 self._check_step()
+                if self.t > self._window_start and event.exit_time is None:
+                    event.window_steps.append((self.t_old, self.t, self.dense_output()))
             return message
 
         def _check_step(self) -> None:

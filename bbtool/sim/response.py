@@ -58,6 +58,10 @@ class LoopResponse(ct.TimeResponseData):
     held_peaks : dict or None
         The peaks of held (zero-order-hold) signals, by name: the largest held value,
         not a curve through samples (``tau`` of a sampled-data run); None otherwise.
+    window_peaks : dict or None
+        max |x - x*(t)| of r, r_dot, theta, theta_dot over the settling window between
+        the samples too, step by step (:func:`bbtool.sim.window.window_peaks`), where the
+        simulator has its steps; None otherwise.
     """
 
     diverged: bool = False
@@ -68,6 +72,7 @@ class LoopResponse(ct.TimeResponseData):
     reference: Any = None
     diverged_outputs: dict[str, float] | None = None
     held_peaks: dict[str, float] | None = None
+    window_peaks: dict | None = None
 
     def plot(self, *args: Any, **kwargs: Any):
         """python-control's ``time_response_plot`` of this run, sized to its axes.
@@ -122,6 +127,7 @@ def loop_response(
     reference: Any = None,
     diverged_outputs: dict[str, float] | None = None,
     held_peaks: dict[str, float] | None = None,
+    window_peaks: dict | None = None,
 ) -> LoopResponse:
     """``resp`` as a :class:`LoopResponse` with these attributes (``resp`` is not changed).
 
@@ -130,7 +136,7 @@ def loop_response(
     resp : control.TimeResponseData
         A response of python-control (``input_output_response``) or built from arrays.
     diverged, diverged_at, divergence, fine, sample_time, reference, diverged_outputs, \
-held_peaks
+held_peaks, window_peaks
         See :class:`LoopResponse`; ``diverged_at`` and ``sample_time`` in seconds.
     """
     run = LoopResponse.__new__(LoopResponse)
@@ -144,6 +150,7 @@ held_peaks
     run.reference = reference
     run.diverged_outputs = diverged_outputs
     run.held_peaks = held_peaks
+    run.window_peaks = window_peaks
     return run
 
 

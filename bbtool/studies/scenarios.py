@@ -507,7 +507,8 @@ def run_summary(resp) -> dict:
     else:
         in_window = fine.time >= settling_times(fine.time[0], fine.time[-1])[0]
         errors = tracking_errors({k: fine.outputs[k][in_window] for k in (*names, *refs)})
-        convergence = convergence_report(fine.time[in_window], errors)
+        peaks = getattr(resp, "window_peaks", None)  # between the samples, step by step
+        convergence = convergence_report(fine.time[in_window], errors, peaks=peaks)
     held = getattr(resp, "held_peaks", None) or {}  # a sampled-data run: the held values' maximum
 
     def peak(name: str) -> float:

@@ -1,0 +1,127 @@
+"""The tracking errors of a run between its samples: their largest values over the settling
+window, step by step.
+
+The verdict "converged" (:mod:`bbtool.base.convergence`) bounds |x - x*(t)| over the whole
+settling window [t_end - W, t_end], not only at the samples of the run.  A solver step is
+a polynomial in the step's fraction s (its dense output); the nominal x*(t) is smooth (a
+verified piecewise polynomial, :mod:`bbtool.base.schedule`).  On each step that reaches
+into the window the error e(s) = x(s) - x*(s) of r, r_dot, theta and theta_dot is
+interpolated through :data:`NODES` Chebyshev-Lobatto points of the step's part in the
+window (a polynomial of degree ``NODES - 1``: the dense output's own, degree 4 for RK45, is
+reproduced exactly; the nominal's interpolation error over a step of at most 0.05 s is
+below 1e-9 of its size), and its maximum on the step is taken exactly at the end points
+and the roots of its derivative (:func:`bbtool.sim.divergence.polynomial_peak`), as the
+divergence test does for the limits.  So the verdict does not depend on the spacing of the
+samples.  A step whose bound sum_k |c_k| of the interpolant stays within the tolerance
+needs no roots.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..base.convergence import ERROR_QUANTITIES, TRACKING_TOLERANCE
+from .divergence import _critical_points
+
+__all__ = ["NODES", "step_nodes", "window_peaks", "outputs_function"]
+
+#: Interpolation points per step of the error's polynomial (its degree plus one).
+NODES = 9
+
+#: The points in [0, 1] (Chebyshev-Lobatto: both ends included).
+_S = 0.5 - 0.5 * np.cos(np.pi * np.arange(NODES) / (NODES - 1))
+
+
+def step_nodes(t_old: float, t: float, start: float) -> tuple[float, float, np.ndarray]:
+    """The part [a, t] of a step [t_old, t] in the window from ``start`` [s], and its
+    :data:`NODES` interpolation times (a = max(t_old, start))."""
+    a = max(float(t_old), float(start))
+    return a, float(t), a + _S * (float(t) - a)
+
+
+def window_peaks(steps, start: float, outputs_at, output_labels) -> dict | None:
+    """max |x - x*(t)| over the window from ``start`` [s], of each tracked quantity.
+
+    Parameters
+    ----------
+    steps : sequence of (t_old, t, dense)
+        The solver's steps that reach into the window; ``dense(times)`` gives the state
+        (n, K) at times (K,) within the step.
+    start : float
+        The window's start [s] (:func:`bbtool.base.convergence.settling_times`).
+    outputs_at : callable
+        ``outputs_at(times (K,), states (n, K))``: the loop's outputs (noutputs, K).
+    output_labels : sequence of str
+        Their names (the loop's outputs must include r, r_dot, theta, theta_dot and their
+        nominals r_ref, r_ref_dot, theta_ref, theta_ref_dot).
+
+    Returns
+    -------
+    dict or None
+        ``{"max_abs_error": {name: value}, "t": {name: time}}`` in the order of
+        :data:`bbtool.base.convergence.ERROR_QUANTITIES` [SI units, s]: exact on every step
+        whose interpolant may reach the tolerance; on the others (within tolerance) the
+        largest value at the nodes.  None without steps in the window.
+    """
+    inside = [step for step in steps if step[1] > start]
+    if not inside:
+        return None
+    parts = [step_nodes(t_old, t, start) for t_old, t, _ in inside]
+    times = np.concatenate([nodes for _, _, nodes in parts])
+    states = np.hstack([np.asarray(dense(nodes), dtype=float).reshape(-1, NODES)
+                        for (_, _, nodes), (_, _, dense) in zip(parts, inside, strict=True)])
+    labels = list(output_labels)
+    y = np.asarray(outputs_at(times, states), dtype=float)
+    errors = np.stack([y[labels.index(x)] - y[labels.index(ref)]
+                       for x, ref in ERROR_QUANTITIES.items()])  # fmt: skip (4, K)
+    count = len(parts)
+    by_step = errors.reshape(4, count, NODES)
+    # the interpolants of every step and quantity at once: coefficients (NODES, 4 * count)
+    c = np.polynomial.polynomial.polyfit(_S, by_step.reshape(4 * count, NODES).T, NODES - 1)
+    c = c.reshape(NODES, 4, count)
+    tolerances = np.array([TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
+    with np.errstate(invalid="ignore"):
+        bound = np.abs(c).sum(axis=0)  # (4, count)
+        node_peak = np.abs(by_step).max(axis=2)
+        node_index = np.abs(by_step).argmax(axis=2)
+    peak, where = node_peak.copy(), _S[node_index]
+    for q, j in zip(*np.nonzero(~(bound < tolerances[:, None])), strict=True):
+        if not np.isfinite(c[:, q, j]).all():
+            peak[q, j], where[q, j] = np.inf, 0.0
+            continue
+        points = _critical_points(c[:, q, j])
+        values = np.abs(np.polynomial.polynomial.polyval(points, c[:, q, j]))
+        k = int(np.argmax(values))
+        if values[k] > peak[q, j]:
+            peak[q, j], where[q, j] = float(values[k]), float(points[k])
+    best = np.argmax(np.where(np.isfinite(peak), peak, np.inf), axis=1)
+    out = {"max_abs_error": {}, "t": {}}
+    for q, name in enumerate(ERROR_QUANTITIES):
+        j = int(best[q])
+        a, b, _ = parts[j]
+        out["max_abs_error"][name] = float(peak[q, j])
+        out["t"][name] = float(a + where[q, j] * (b - a))
+    return out
+
+
+def outputs_function(system, params: dict | None = None):
+    """``outputs_at(times, states)`` of a system without inputs, for :func:`window_peaks`:
+    all samples at once for a fused system (:meth:`bbtool.sim.fused.EvaluationPlan.sample_outputs`),
+    else ``system.output`` sample by sample; None for a system with inputs."""
+    if system.ninputs:
+        return None
+    params = dict(params or {})
+    plan = getattr(system, "plan", None)
+    if plan is not None and hasattr(plan, "sample_outputs"):
+        merged = {**system.params, **params}
+
+        def at_once(times, states):
+            return plan.sample_outputs(times, states, np.zeros((0, times.size)), merged)
+
+        return at_once
+
+    def one_by_one(times, states):
+        return np.stack([np.asarray(system.output(t, x, np.zeros(0), params=params), dtype=float)
+                         for t, x in zip(times.tolist(), states.T, strict=True)], axis=1)
+
+    return one_by_one
