@@ -265,10 +265,10 @@ def test_streamed_inputs_are_asked_for_in_small_consecutive_blocks(design):
 
 
 def test_the_cheap_divergence_test_never_misses_a_column():
-    """bbtool.sim.fixed_step._Inside flags every column outside the criterion: on the
+    """bbtool.sim.fixed_step.StepBound flags every column outside the criterion: on the
     limits exactly, just beyond, with a non-finite state; and none well inside."""
     from bbtool.sim.divergence import DivergenceCriterion
-    from bbtool.sim.fixed_step import _Inside
+    from bbtool.sim.fixed_step import StepBound
 
     criterion = DivergenceCriterion(beam_length=0.7, theta_limit=1.2)
     Y = np.zeros((5, 8))
@@ -277,14 +277,14 @@ def test_the_cheap_divergence_test_never_misses_a_column():
     Y[4, 6], Y[3, 7] = np.nan, np.inf
     start = np.zeros((5, 8))
     with np.errstate(invalid="ignore"):  # as inside simulate_on_grid
-        flagged = _Inside(criterion, start).suspects(Y, 1e-3, np.ones(8, dtype=bool), True)
+        flagged = StepBound(criterion, start).suspects(Y, 1e-3, np.ones(8, dtype=bool), True)
     exact = np.flatnonzero(~criterion.inside(Y))
     np.testing.assert_array_equal(exact, [1, 2, 3, 4, 5, 6, 7])
     assert set(exact) <= set(flagged.tolist()) and 0 not in flagged
     dead = np.ones(8, dtype=bool)
     dead[1] = False  # a column that left the batch is never a suspect
     with np.errstate(invalid="ignore"):
-        assert 1 not in _Inside(criterion, start).suspects(Y, 1e-3, dead, False)
+        assert 1 not in StepBound(criterion, start).suspects(Y, 1e-3, dead, False)
 
 
 def test_the_cheap_test_flags_a_step_whose_interpolant_may_leave():
@@ -292,7 +292,7 @@ def test_the_cheap_test_flags_a_step_whose_interpolant_may_leave():
     beam end: the bound max(|y0|, |y1|) + (8/27) h max|v| must flag it, and the exact
     interpolant (sampled densely here) must stay within that bound."""
     from bbtool.sim.divergence import DivergenceCriterion
-    from bbtool.sim.fixed_step import _hermite, _Inside
+    from bbtool.sim.fixed_step import StepBound, _hermite
 
     criterion = DivergenceCriterion(beam_length=1.0)
     y0 = np.array([[0.99], [3.0], [0.0], [0.0]])  # r = 0.99 m, r_dot = 3 m/s
@@ -304,8 +304,8 @@ def test_the_cheap_test_flags_a_step_whose_interpolant_may_leave():
     assert peak > 1.0  # it leaves the beam within the step
     assert peak <= 0.99 + 8 / 27 * h * 3.0
     alive = np.ones(1, dtype=bool)
-    assert _Inside(criterion, y0).suspects(y1, h, alive, True).tolist() == [0]
-    assert _Inside(criterion, y0).suspects(y1, 0.0, alive, True).tolist() == []
+    assert StepBound(criterion, y0).suspects(y1, h, alive, True).tolist() == [0]
+    assert StepBound(criterion, y0).suspects(y1, 0.0, alive, True).tolist() == []
 
 
 def test_the_root_search_margin_is_the_hermite_margin_bit_for_bit():

@@ -623,7 +623,8 @@ def simulate_sampled_batch(
     """
     from ..paper.model import PlantArrays
     from ..sim.divergence import DivergenceCriterion, divergence_sentence
-    from ..sim.fixed_step import OutputRecord, _InputRows, _Inside, _interpolate
+    from ..sim.fixed_step import InputRows, OutputRecord, StepBound, interpolate_inputs
+    from ..sim.members import compaction_due
     from ..sim.result import BatchResponse
 
     T = np.asarray(timepts, dtype=float)
@@ -645,7 +646,7 @@ def simulate_sampled_batch(
     criterion = criterion or DivergenceCriterion()
     extended = law.extended
     angle_noise = extended and law.angle_noise_std > 0.0
-    rows_in = _InputRows(inputs, grid.size, 3 if angle_noise else 2, nb)
+    rows_in = InputRows(inputs, grid.size, 3 if angle_noise else 2, nb)
     if extended:
         H_table = law.observer_table(ts, t_end) if law.observing else None
         extras = [name for name in names if name in _EXTENDED]
@@ -674,7 +675,7 @@ def simulate_sampled_batch(
         cell = min(max(int(np.searchsorted(grid, t, side="right")) - 1, 0), grid.size - 2)
         lo, hi = rows_in.pair(cell)
         weight = float((t - grid[cell]) / (grid[cell + 1] - grid[cell]))
-        return _interpolate(lo[row], hi[row], weight, np.empty(lo.shape[1]))
+        return interpolate_inputs(lo[row], hi[row], weight, np.empty(lo.shape[1]))
 
     def leave(columns, t, held: _HeldSignals, x) -> None:
         """Members ``columns`` (of the batch) diverged at t with plant state x."""
@@ -690,7 +691,7 @@ def simulate_sampled_batch(
         n_alive -= len(columns)
 
     substeps = substep_count(ts, max_substep)
-    inside, n_alive = _Inside(criterion, X[:4]), nb
+    inside, n_alive = StepBound(criterion, X[:4]), nb
     next_sample, t, k = 0, 0.0, 0
     with np.errstate(all="ignore"):
         while t < t_end - 1e-12 and n_alive:
@@ -757,13 +758,13 @@ def simulate_sampled_batch(
                 if law.integral:
                     X[-1] = z_next
             t, k = t_next, k + 1
-            if (alive.size - n_alive) * 4 > alive.size:  # compact the batch
+            if compaction_due(alive.size - n_alive, alive.size):  # compact the batch
                 active, X = active[alive], X[:, alive]
                 rows_in.select(active)
                 plant = PlantArrays(**{key: getattr(plant, key)[alive]
                                        for key in ("m", "R", "J", "J_B", "g")})
                 alive = np.ones(active.size, dtype=bool)
-                inside = _Inside(criterion, X[:4])
+                inside = StepBound(criterion, X[:4])
     res.outputs = record.outputs if full_record else None
     res.nsteps = np.full(nb, k * substeps)  # (the steps of the batch, not per member)
     return res

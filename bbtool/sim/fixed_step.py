@@ -22,7 +22,8 @@ A step costs a few dozen numpy calls whatever the batch size, so large batches
 (thousands of Monte Carlo runs) amortize that per-step overhead: the stages work in
 buffers allocated once, a rig loop's right-hand side is evaluated in place
 (:class:`bbtool.sim.rig_rhs.RigRHS`, where it agrees with the blocks), a diverged
-member stays in its column (ignored) until a quarter of the batch has left, and the
+member stays in its column (ignored) until the batch compacts
+(:func:`bbtool.sim.members.compaction_due`), and the
 inputs may be streamed (a callable giving blocks of samples) and the samples handed to
 a ``record`` that keeps only what its caller needs.  Every operation on the batch is
 element by element, so a member's result does not depend on the rest of its batch.
@@ -43,9 +44,10 @@ from .divergence import (
     divergence_sentence,
     first_exit_of_rows,
 )
+from .members import compaction_due
 from .result import BatchResponse
 
-__all__ = ["OutputRecord", "simulate_on_grid"]
+__all__ = ["OutputRecord", "InputRows", "StepBound", "interpolate_inputs", "simulate_on_grid"]
 
 
 def _hermite(s: np.ndarray | float, h: float, y0, f0, y1, f1):
@@ -76,7 +78,7 @@ class OutputRecord:
         self.outputs[members, :, k] = values.T
 
 
-class _InputRows:
+class InputRows:
     """The input samples in increasing order: an array (M, ninputs, B), or a stream.
 
     A stream is a callable ``rows(k0, k1)`` giving the samples k0 .. k1 - 1, shape
@@ -132,7 +134,7 @@ class _InputRows:
         return self._rows[k - self._start]
 
 
-def _interpolate(lo: np.ndarray, hi: np.ndarray, w: float, out: np.ndarray) -> np.ndarray:
+def interpolate_inputs(lo: np.ndarray, hi: np.ndarray, w: float, out: np.ndarray) -> np.ndarray:
     """lo + w (hi - lo): the input joined linearly between two samples (w in [0, 1])."""
     if w == 0.0:
         return lo
@@ -206,7 +208,7 @@ def simulate_on_grid(
         raise ParameterError("input_times must be at least 2 increasing times")
     if grid[0] > T[0] or grid[-1] < T[-1]:
         raise ParameterError("input_times must span timepts")
-    rows_in = _InputRows(inputs, grid.size, plan.ninputs, nb)
+    rows_in = InputRows(inputs, grid.size, plan.ninputs, nb)
     labels = list(plan.loop.output_labels)
     names = tuple(labels if output_names is None else output_names)
     rows = [labels.index(name) for name in names]
@@ -244,12 +246,11 @@ def simulate_on_grid(
     cause = criterion.cause
 
     # Columns of the batch: member active[i]; a member that diverged stays in its column
-    # (alive False, its values ignored) until a quarter of the columns are such, then the
-    # batch is compacted.
+    # (alive False, its values ignored) until the batch is compacted (compaction_due).
     active = np.arange(nb)
     Y = X0.T.copy()
     lo, hi = rows_in.pair(int(cells[0]))
-    u0 = _interpolate(lo, hi, weight(T[0], int(cells[0])), np.empty(lo.shape))
+    u0 = interpolate_inputs(lo, hi, weight(T[0], int(cells[0])), np.empty(lo.shape))
     bad = ~(margin(Y) > 0)
     if bad.any():
         for j in np.flatnonzero(bad):
@@ -268,7 +269,7 @@ def simulate_on_grid(
     F = np.empty_like(Y)
     buffers = [np.empty_like(Y) for _ in range(5)]
     u_buffers = [np.empty((plan.ninputs, active.size)) for _ in range(3)]
-    inside = _Inside(criterion, Y)
+    inside = StepBound(criterion, Y)
     if active.size:
         f(T[0], Y, u0[:, active] if active.size < nb else u0, F)
     next_sample = 1
@@ -281,8 +282,8 @@ def simulate_on_grid(
                 break
             h = t_new - t
             lo, hi = rows_in.pair(k)
-            u_mid = _interpolate(lo, hi, weight(t + 0.5 * h, k), u_buffers[0])
-            u_end = _interpolate(lo, hi, weight(t_new, k), u_buffers[1])
+            u_mid = interpolate_inputs(lo, hi, weight(t + 0.5 * h, k), u_buffers[0])
+            u_end = interpolate_inputs(lo, hi, weight(t_new, k), u_buffers[1])
             S, K2, K3, K4, Y_new = buffers
             np.multiply(F, 0.5 * h, out=S)
             S += Y
@@ -319,7 +320,7 @@ def simulate_on_grid(
             everyone = n_alive == alive.size
             for j in range(next_sample, stop):
                 s = (T[j] - t) / h
-                u_j = _interpolate(lo, hi, weight(T[j], k), u_buffers[2])
+                u_j = interpolate_inputs(lo, hi, weight(T[j], k), u_buffers[2])
                 # at a step's end (s == 1, no crossing) the interpolant is the new state
                 state = Y_new if s == 1.0 and not crossing else _hermite(s, h, Y, F, Y_new, F_new)
                 values = outputs_at(T[j], state, u_j, local)
@@ -343,13 +344,14 @@ def simulate_on_grid(
                 at = Y[:, i] if not np.isfinite(Y[:, i]).all() else y  # (which limit)
                 divergence[j] = divergence_sentence(root, cause(at))
                 final_states[j] = y
-                u_root = _interpolate(lo[:, i], hi[:, i], weight(root, k), np.empty(plan.ninputs))
+                u_root = interpolate_inputs(lo[:, i], hi[:, i], weight(root, k),
+                                            np.empty(plan.ninputs))
                 final_outputs[j] = outputs_at(
                     root, y[:, None], u_root[:, None], params_of(active[[i]])
                 )[:, 0]
                 alive[i] = False
                 n_alive -= 1
-            if (alive.size - n_alive) * 4 > alive.size:  # compact the batch
+            if compaction_due(alive.size - n_alive, alive.size):  # compact the batch
                 keep = alive
                 active, Y, F, u_end = active[keep], Y[:, keep], F[:, keep], u_end[:, keep]
                 rows_in.select(active)
@@ -357,7 +359,7 @@ def simulate_on_grid(
                 f = f.select(keep, local)
                 buffers = [np.empty_like(Y) for _ in range(5)]
                 u_buffers = [np.empty((plan.ninputs, active.size)) for _ in range(3)]
-                inside = _Inside(criterion, Y)
+                inside = StepBound(criterion, Y)
                 alive = np.ones(active.size, dtype=bool)
     if n_alive:
         final_states[active[alive]] = Y[:, alive].T
@@ -369,7 +371,7 @@ def simulate_on_grid(
     return res
 
 
-class _Inside:
+class StepBound:
     """Which live columns may have left the domain of the divergence criterion during a
     step: a cheap test that never misses one, whose suspects :func:`simulate_on_grid`
     checks exactly.
@@ -427,7 +429,7 @@ class _Inside:
 
 
 #: 2 x 4/27, rounded up: the reach of the cubic Hermite interpolant beyond its ends, in
-#: units of h max(|f_0|, |f_1|) (see :class:`_Inside`).
+#: units of h max(|f_0|, |f_1|) (see :class:`StepBound`).
 _HERMITE_REACH = math.nextafter(8.0 / 27.0, math.inf) * (1.0 + 1e-12)
 
 

@@ -30,7 +30,15 @@ import numpy as np
 
 from . import dopri
 from .divergence import DivergenceCriterion
-from .members import Members, Progress, Runs, collapse_cause, dense_output_exits, finish_steps
+from .members import (
+    Members,
+    Progress,
+    Runs,
+    collapse_cause,
+    compaction_due,
+    dense_output_exits,
+    finish_steps,
+)
 
 __all__ = [
     "PILOT_DEVIATIONS",
@@ -72,9 +80,6 @@ _NOMINAL_OUTPUTS = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot")
 
 # The dense output of a step stays within h * _DENSE_REACH * max_s |K_s| of its start.
 _DENSE_REACH = math.fsum(dopri.dense_weight_bounds())
-
-# A batch compacts its arrays when this fraction of their columns has left the grid.
-_COMPACT_FRACTION = 0.125
 
 
 def default_pilots(plan, t0: float, params: dict, criterion: DivergenceCriterion,
@@ -353,7 +358,7 @@ class _GridBatch:
         self.Y, ws.y_new = self.Y_new, self.Y
         ws.advance()
         alive = self.alive
-        if (~alive).sum() > _COMPACT_FRACTION * alive.size:
+        if compaction_due(int((~alive).sum()), alive.size):
             self.runs.nsteps[self.index[~alive]] += self.taken[~alive]
             self.index, self.Y = self.index[alive], np.ascontiguousarray(self.Y[:, alive])
             self.taken, self.direct = self.taken[alive], False

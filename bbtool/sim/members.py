@@ -34,9 +34,20 @@ from .divergence import (
     polynomial_exits,
 )
 
-__all__ = ["Runs", "Members", "Progress", "own_steps", "finish_steps", "collapse_cause"]
+__all__ = ["Runs", "Members", "Progress", "own_steps", "finish_steps", "collapse_cause",
+           "COMPACT_FRACTION", "compaction_due"]
 
 _EPS = np.finfo(float).eps
+
+#: The one compaction rule of the batch engines: a batch drops the columns of its members
+#: gone (diverged, or left for finer steps) when more than this fraction of its columns
+#: are such.  Results do not depend on it (every operation is column by column).
+COMPACT_FRACTION = 0.125
+
+
+def compaction_due(gone: int, width: int) -> bool:
+    """Whether a batch of ``width`` columns, ``gone`` of them members gone, compacts now."""
+    return gone > COMPACT_FRACTION * width
 
 
 class Runs:
