@@ -302,9 +302,10 @@ SWING_PERIOD, SWING_AMPLITUDE = 0.05, 6e-3
 
 
 def _swinging_loop():
-    """r'' = -omega^2 r (r(0) = 0, r_dot(0) = A omega); the nominal velocity output is the
-    run's own r_dot, and theta, its nominal and their rates are zero: only |r - r*| can
-    exceed its tolerance, and only between samples 50 ms apart."""
+    """r'' = -omega^2 r (r(0) = 0, r_dot(0) = A omega, so r = A sin(omega t)); the nominal
+    r* = 0 with r*_dot(t) = A omega cos(omega t) (the run's own velocity, as a function of t
+    alone), and theta, its nominal and their rates zero: only |r - r*| can exceed its
+    tolerance, and only between samples 50 ms apart."""
     import control as ct
 
     omega = 2 * math.pi / SWING_PERIOD
@@ -314,7 +315,8 @@ def _swinging_loop():
 
     def outfcn(t, x, u, params):
         zero = 0.0 * x[0]
-        return np.array([x[0], x[1], x[2], x[3], zero, zero, x[1], zero, zero, zero])
+        r_ref_dot = zero + SWING_AMPLITUDE * omega * np.cos(omega * np.asarray(t))
+        return np.array([x[0], x[1], x[2], x[3], zero, zero, r_ref_dot, zero, zero, zero])
 
     loop = ct.nlsys(updfcn, outfcn, inputs=0, states=["r", "r_dot", "theta", "theta_dot"],
                     outputs=["r", "r_dot", "theta", "theta_dot", "tau", "r_ref", "r_ref_dot",
@@ -345,6 +347,28 @@ def test_an_error_beyond_tolerance_only_between_samples_is_not_converged(monkeyp
     assert failed["r"]["max_abs_error"] == pytest.approx(SWING_AMPLITUDE, rel=1e-4)
     phase = (failed["r"]["t"] / SWING_PERIOD) % 0.5
     assert phase == pytest.approx(0.25, abs=1e-3)
+
+
+@pytest.mark.parametrize("spacing", [5e-3, 50e-3])
+def test_a_batch_member_beyond_tolerance_only_between_samples_is_not_converged(spacing):
+    import control as ct
+
+    from bbtool.base.convergence import batch_window_ratios, converged
+    from bbtool.sim.batch import simulate_batch
+
+    block, x0 = _swinging_loop()
+    loop = ct.interconnect([block], inplist=[], outlist=list(block.output_labels),
+                           outputs=list(block.output_labels), name="swing")
+    timepts = np.concatenate([[0.0], np.arange(7.0, 8.0 + spacing / 2, spacing)])
+    res = simulate_batch(loop, timepts, [x0])
+    sampled_only = simulate_batch(loop, timepts, [x0], between_samples=False)
+    assert np.array_equal(res.states, sampled_only.states)  # (the same run)
+    if spacing == 50e-3:  # on the samples alone the swing is (almost) invisible
+        assert bool(converged(batch_window_ratios(sampled_only), sampled_only.diverged)[0])
+    ratios = batch_window_ratios(res)[0]
+    assert ratios[0] > 1.0 and (ratios[1:] <= 1.0).all()
+    assert bool(converged(batch_window_ratios(res), res.diverged)[0]) is False
+    assert TRACKING_TOLERANCE["r"] < res.window_peaks[0, 0] <= SWING_AMPLITUDE * (1 + 1e-4)
 
 
 def test_window_peaks_of_a_known_polynomial_step():

@@ -183,13 +183,18 @@ def batch_window_ratios(res) -> np.ndarray:
 
     ``res`` is a result of :func:`bbtool.sim.batch.simulate_batch` or
     :func:`bbtool.sim.fixed_step.simulate_on_grid`: ``time`` (T,), ``output(name)`` (B, T),
-    ``diverged`` (B,).  Sweeps and Monte Carlo studies classify with it, so batch runs and
-    single runs (:func:`convergence_report`) share one criterion.
+    ``diverged`` (B,), and, where the engine bounds the errors between samples,
+    ``window_peaks`` (B, 4) (:class:`bbtool.sim.window.WindowPeaks`).  Sweeps and Monte
+    Carlo studies classify with it, so batch runs and single runs
+    (:func:`convergence_report`) share one criterion.
     """
     time = np.asarray(res.time, dtype=float)
     window = time >= settling_times(time[0], time[-1])[0]
     signals = (*ERROR_QUANTITIES, *ERROR_QUANTITIES.values())
     errors = tracking_errors({k: res.output(k)[:, window] for k in signals})
     ratios = window_ratios(np.moveaxis(errors, 0, 1))
+    peaks = getattr(res, "window_peaks", None)  # between the samples, step by step
+    if peaks is not None:
+        ratios = np.maximum(ratios, window_ratios(np.asarray(peaks)[:, :, None]))
     ratios[np.asarray(res.diverged, dtype=bool)] = np.inf
     return ratios

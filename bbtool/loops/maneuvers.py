@@ -276,7 +276,7 @@ def simulate_maneuvers(runs: Sequence[ManeuverRun], plant, timepts, *, rtol: flo
     # 2.7 times slower); with the tolerances scaled for the index state, each member's
     # step decisions are those of its maneuver's single run.
     response = simulate_batch(loop, timepts, np.array(rows), rtol=rtol * shrink,
-                              atol=atol * shrink, steps="member",
+                              atol=atol * shrink, steps="member", between_samples=False,
                               beam_length=plant.beam_length if beam_length is None
                               else beam_length)
     return ManeuverBatch(response, loop.member_outputs)

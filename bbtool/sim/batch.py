@@ -49,6 +49,7 @@ from collections.abc import Callable
 import control as ct
 import numpy as np
 
+from ..base.convergence import ERROR_QUANTITIES, settling_times
 from ..base.errors import ParameterError
 from .divergence import THETA_LIMIT, DivergenceCriterion, criterion_of
 from .fused import EvaluationPlan, fused
@@ -57,6 +58,7 @@ from .members import Members, Progress, Runs, own_steps
 from .response import reference_of
 from .result import BatchResponse
 from .rig_rhs import batch_rhs
+from .window import WindowPeaks
 
 __all__ = ["BatchResponse", "STEP_MODES", "simulate_batch", "batch_initial_states", "step_grid"]
 
@@ -189,6 +191,7 @@ def simulate_batch(
     progress: Callable[[float], None] | None = None,
     steps: str = "grid",
     pilots=None,
+    between_samples: bool = True,
 ) -> BatchResponse:
     """Simulate a closed loop from many initial states at once.
 
@@ -229,6 +232,12 @@ def simulate_batch(
         :func:`bbtool.sim.grid.default_pilots` (x*(t0) and a few fixed deviations).  A
         study may pass the corners of its grid of initial states; they must not be
         chosen from the batch's members if results are to be independent of batching.
+    between_samples : bool
+        Bound the tracking errors over the settling window of ``timepts`` between the
+        samples too, on every step (:class:`bbtool.sim.window.WindowPeaks`; the result's
+        ``window_peaks``), for a loop whose outputs include the nominal (r_ref, r_ref_dot,
+        theta_ref, theta_ref_dot, depending on t alone).  False for a batch whose members
+        are judged on other windows.
 
     Returns
     -------
@@ -246,6 +255,8 @@ def simulate_batch(
     active = runs.start()
     report.done(X0.shape[0] - active.size)
     runner = _Runner(plan, current, X0, runs, report, (t0, t_end), (rtol, atol, max_step))
+    if between_samples:
+        runs.window = _window_peaks(plan, runner.by_member, T, X0.shape[0])
     grids, grid_index = [], np.full(X0.shape[0], -1)
     if steps == "grid" and active.size:
         classes = (
@@ -392,6 +403,20 @@ def _criterion(loop, beam_length, r_limit, theta_limit) -> DivergenceCriterion:
     return criterion_of(loop, r_limit if beam_length is None else beam_length, theta_limit)
 
 
+def _window_peaks(plan: EvaluationPlan, by_member, T: np.ndarray, nb: int):
+    """The running maxima of the tracking errors over the settling window of ``T``, or None
+    for a loop without the nominal among its outputs."""
+    labels = list(plan.loop.output_labels)
+    if not all(name in labels for name in (*ERROR_QUANTITIES, *ERROR_QUANTITIES.values())):
+        return None
+    rows = [labels.index(name) for name in ERROR_QUANTITIES.values()]
+
+    def nominal(times: np.ndarray) -> np.ndarray:
+        return by_member.output(times, np.zeros((plan.nstates, times.size)))[rows]
+
+    return WindowPeaks(nb, settling_times(T[0], T[-1])[0], nominal)
+
+
 def _checked_times(timepts) -> np.ndarray:
     T = np.asarray(timepts, dtype=float)
     if T.ndim != 1 or T.size < 2 or not np.all(np.diff(T) > 0):
@@ -473,6 +498,7 @@ def _response(plan, params, runs: Runs, runner, grids, grid_index) -> BatchRespo
         left_grid=runs.left_grid,
         grids=tuple(grids),
         grid_index=grid_index,
+        window_peaks=None if runs.window is None else runs.window.peak,
         _evaluate_outputs=lambda: _outputs(at_sample, runs.time, runs.samples),
     )
 

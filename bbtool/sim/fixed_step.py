@@ -192,6 +192,11 @@ def simulate_on_grid(
     record : object, optional
         Receives the samples (see :class:`OutputRecord`, the default, whose array is the
         result's ``outputs``); with another record ``outputs`` is None.
+
+    Returns
+    -------
+    bbtool.sim.result.BatchResponse
+        ``nsteps``: each member's steps up to its end (or divergence); no ``states``.
     """
     from .fused import fused
 

@@ -279,6 +279,10 @@ class _GridBatch:
         _sample_step(runs, None if self.direct else self.index, t, h, Y, ws.K, k0, k1, ws)
         self.taken += ok & self.alive  # (columns of members gone compute on, unread)
         grazing = self._exits_within(t, h, ok & inside)
+        if runs.window is not None:
+            going = self.alive & ok & inside
+            going[grazing] = False
+            runs.window.common_step(self.index, going, t, h, Y, ws.K, _DENSE_REACH)
         if grazing.size or not (ok & inside).all():
             crossed = np.flatnonzero(self.alive & ok & ~inside)
             if grazing.size:
@@ -428,6 +432,8 @@ def _cross(batch: _GridBatch, a: float, b: float, group: _Group) -> _Group:
     step = _dense_step(a, h, group.Y, ws.K, ended_inside)
     exits[ended_inside] = dense_output_exits(runs.criterion, step)
     inside &= ~exits  # (a member whose dense output left the limits within the step)
+    if runs.window is not None:
+        runs.window.common_step(group.index, ok & inside, a, h, group.Y, ws.K, _DENSE_REACH)
     going = np.flatnonzero(ok & inside)
     _sample_step(runs, group.index[going], a, h, group.Y[:, going],
                  [k[:, going] for k in ws.K], k0, k1, None)  # fmt: skip

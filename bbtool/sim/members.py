@@ -71,6 +71,9 @@ class Runs:
         self.nsteps = np.zeros(nb, dtype=int)
         self.nrejected = np.zeros(nb, dtype=int)
         self.left_grid = np.zeros(nb, dtype=bool)
+        #: The tracking errors over the settling window, step by step
+        #: (:class:`bbtool.sim.window.WindowPeaks`), or None.
+        self.window = None
 
     def blank_after_divergence(self) -> None:
         """NaN in every sample after each diverged member's divergence time (which were
@@ -243,6 +246,8 @@ def _attempt(fun, m: Members, runs: Runs, t_bound, rtol, atol, ws):
     m.next_sample[acc], crossed = finish_steps(
         runs, m.index[acc], m.next_sample[acc], step, Y_new[:, acc], t_new[acc]
     )
+    if runs.window is not None:
+        runs.window.own_steps(m.index[acc], *step)
     done[acc[crossed]] = True
     m.t = np.where(accepted, t_new, m.t)
     m.Y = np.where(accepted, Y_new, m.Y)

@@ -22,8 +22,9 @@ import numpy as np
 
 from ..base.convergence import ERROR_QUANTITIES, TRACKING_TOLERANCE
 from .divergence import _critical_points
+from .dopri import dense_coefficients as _dense_coefficients
 
-__all__ = ["NODES", "step_nodes", "window_peaks", "outputs_function"]
+__all__ = ["NODES", "step_nodes", "window_peaks", "outputs_function", "WindowPeaks"]
 
 #: Interpolation points per step of the error's polynomial (its degree plus one).
 NODES = 9
@@ -125,3 +126,104 @@ def outputs_function(system, params: dict | None = None):
                          for t, x in zip(times.tolist(), states.T, strict=True)], axis=1)
 
     return one_by_one
+
+
+class WindowPeaks:
+    """max |x - x*(t)| over the settling window of every member of a batch, step by step:
+    the batch engines' counterpart of :func:`window_peaks`.
+
+    Each accepted step that reaches into the window [``start``, t_end] gives, per member,
+    its dense output y(x) = y_old + h sum_k Q_k x^(k+1) (rows r, r_dot, theta, theta_dot)
+    and the nominal's interpolant through :data:`NODES` points of the step, so the error
+    e(x) = y(x) - x*(x) is one polynomial per member and quantity.  A member whose bound
+    |e(0)| + h sum_s W_s |K_s| + (the nominal's variation over the step) stays within the
+    tolerance is cleared without more work; for the others the error is taken at the
+    step's end and, where that is within tolerance, exactly at the critical points of e on
+    the step's part in the window.  A member already beyond a tolerance needs no more.
+
+    :attr:`peak` (B, 4) [SI units] is, per member, the largest error found that way: the
+    exact maximum over the window wherever it may exceed the tolerance (so the verdict
+    between samples is exact), a lower bound where it stays within.
+    """
+
+    def __init__(self, nb: int, start: float, nominal) -> None:
+        #: ``nominal(times (K,))``: x*(t) rows r, r_dot, theta, theta_dot, shape (4, K).
+        self.nominal, self.start = nominal, float(start)
+        self.peak = np.zeros((nb, 4))
+        self.tolerances = np.array([TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
+        self._limit = self.tolerances[:, None]
+
+    def common_step(self, index, going, t: float, h: float, Y, K, reach: float) -> None:
+        """A step (t, h) common to the columns of ``Y`` (n, M), the states at t, and of the
+        stage derivatives ``K``: members ``index`` (M,), those where ``going`` (M,) holds
+        accepted it; ``reach`` = sum_s W_s (:func:`bbtool.sim.dopri.dense_weight_bounds`)."""
+        if t + h <= self.start or not index.size:
+            return
+        nominal = self._nominal_coefficients(t + _S * h)  # (NODES, 4, 1)
+        with np.errstate(invalid="ignore", over="ignore"):
+            speed = np.abs(K[0][:4])
+            for k in K[1:]:
+                np.maximum(speed, np.abs(k[:4]), out=speed)
+            speed *= h * reach
+            speed += np.abs(Y[:4] - nominal[0])
+            speed += np.abs(nominal[1:]).sum(axis=0)  # (the bound of |e| over the step)
+            open_ = going & ~(speed < self._limit).all(axis=0)
+        columns = np.flatnonzero(open_)
+        if columns.size:
+            columns = columns[~self._failed(index[columns])]
+        if not columns.size:
+            return
+        Q = _dense_coefficients([k[:4, columns] for k in K])
+        self._exact(index[columns], t, h, Y[:4, columns], Q, nominal, speed[:, columns])
+
+    def own_steps(self, index, t_old, h, y_old, Q) -> None:
+        """Steps of their own (``t_old``, ``h`` (M,) [s], ``y_old`` (n, M), dense
+        coefficients ``Q`` (4, n, M)) of the members ``index``."""
+        keep = np.flatnonzero((t_old + h > self.start) & ~self._failed(index))
+        if not keep.size:
+            return
+        t_old, h, y_old, Q = t_old[keep], h[keep], y_old[:4, keep], Q[:, :4, keep]
+        nominal = self._nominal_coefficients(t_old + _S[:, None] * h)  # (NODES, 4, M)
+        with np.errstate(invalid="ignore", over="ignore"):
+            bound = (np.abs(y_old - nominal[0]) + h * np.abs(Q).sum(axis=0)
+                     + np.abs(nominal[1:]).sum(axis=0))  # fmt: skip
+            open_ = np.flatnonzero(~(bound < self._limit).all(axis=0))
+        if open_.size:
+            self._exact(index[keep[open_]], t_old[open_], h[open_], y_old[:, open_],
+                        Q[:, :, open_], nominal[:, :, open_], bound[:, open_])  # fmt: skip
+
+    def _failed(self, index) -> np.ndarray:
+        return (self.peak[index] > self.tolerances).any(axis=1)
+
+    def _nominal_coefficients(self, times: np.ndarray) -> np.ndarray:
+        """The nominal's interpolant through the nodes ``times`` (NODES,) of a common step
+        or (NODES, M) of each member's, in the step's fraction: monomial coefficients
+        (NODES, 4, 1) or (NODES, 4, M)."""
+        flat = np.asarray(times, dtype=float).reshape(NODES, -1)
+        values = np.asarray(self.nominal(flat.ravel()), dtype=float)  # (4, NODES * M)
+        by_node = values.reshape(4, NODES, -1).transpose(1, 0, 2)  # (NODES, 4, M)
+        c = np.polynomial.polynomial.polyfit(_S, by_node.reshape(NODES, -1), NODES - 1)
+        return c.reshape(NODES, 4, -1)
+
+    def _exact(self, index, t, h, y_old, Q, nominal, bound) -> None:
+        """The error polynomials of the members ``index`` on their steps (``t``, ``h``:
+        floats or (M,) [s]): their values at the steps' ends, and their exact maxima on the
+        window's part of the steps where the end is within tolerance and the ``bound``
+        (4, M) is not."""
+        c = -np.broadcast_to(nominal, (NODES, 4, index.size)).copy()  # (NODES, 4, M)
+        c[0] += y_old
+        c[1:5] += h * Q
+        with np.errstate(invalid="ignore", over="ignore"):
+            end = np.abs(c.sum(axis=0)).T  # (M, 4)
+            end[~np.isfinite(end)] = np.inf
+        peak = np.maximum(self.peak[index], end)
+        x_start = np.maximum(0.0, (self.start - np.broadcast_to(t, index.shape))
+                             / np.broadcast_to(h, index.shape))  # fmt: skip
+        open_ = (peak <= self.tolerances) & ~(bound.T < self.tolerances)
+        for m, q in zip(*np.nonzero(open_), strict=True):
+            coefficients = c[:, q, m]
+            points = _critical_points(coefficients)
+            points = np.concatenate(([x_start[m]], points[points >= x_start[m]]))
+            value = float(np.abs(np.polynomial.polynomial.polyval(points, coefficients)).max())
+            peak[m, q] = max(peak[m, q], value)
+        self.peak[index] = peak
