@@ -12,9 +12,12 @@ enough: a lightly damped loop passes through small position and angle errors whi
 velocities are large, and drifts off again.  The errors are checked on a fine grid of
 the window (:func:`settling_times`, :data:`SETTLING_SPACING` = 5 ms apart), from the
 solver's dense output, whatever the output samples of the run are; for the single runs of
-:func:`bbtool.loops.diagram.simulate` also between those samples, exactly, on every
-solver step (:func:`bbtool.sim.window.window_peaks`, the ``peaks`` of
-:func:`convergence_report`), so that the verdict does not depend on the sample spacing.
+:func:`bbtool.loops.diagram.simulate` and the batches of
+:func:`bbtool.sim.batch.simulate_batch` also between those samples, exactly, on every
+solver step (:mod:`bbtool.sim.window`: the ``peaks`` of :func:`convergence_report`, the
+``window_peaks`` read by :func:`batch_window_ratios`), so that the verdict does not depend
+on the sample spacing.  The fixed-step RK4 and sampled-data batches are still judged on
+their samples.
 
 :func:`window_ratios` is the one test, for single runs
 (:func:`bbtool.studies.scenarios.run_summary`) and for batches
