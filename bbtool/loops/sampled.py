@@ -624,7 +624,7 @@ def simulate_sampled_batch(
     from ..paper.model import PlantArrays
     from ..sim.divergence import DivergenceCriterion, divergence_sentence
     from ..sim.fixed_step import InputRows, OutputRecord, StepBound, interpolate_inputs
-    from ..sim.members import compaction_due
+    from ..sim.members import FIXED_STEP_COMPACT_FRACTION, compaction_due
     from ..sim.result import BatchResponse
 
     T = np.asarray(timepts, dtype=float)
@@ -758,7 +758,7 @@ def simulate_sampled_batch(
                 if law.integral:
                     X[-1] = z_next
             t, k = t_next, k + 1
-            if compaction_due(alive.size - n_alive, alive.size):  # compact the batch
+            if compaction_due(alive.size - n_alive, alive.size, FIXED_STEP_COMPACT_FRACTION):
                 active, X = active[alive], X[:, alive]
                 rows_in.select(active)
                 plant = PlantArrays(**{key: getattr(plant, key)[alive]

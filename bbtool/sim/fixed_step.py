@@ -44,7 +44,7 @@ from .divergence import (
     divergence_sentence,
     first_exit_of_rows,
 )
-from .members import compaction_due
+from .members import FIXED_STEP_COMPACT_FRACTION, compaction_due
 from .result import BatchResponse
 
 __all__ = ["OutputRecord", "InputRows", "StepBound", "interpolate_inputs", "simulate_on_grid"]
@@ -356,7 +356,7 @@ def simulate_on_grid(
                 )[:, 0]
                 alive[i] = False
                 n_alive -= 1
-            if compaction_due(alive.size - n_alive, alive.size):  # compact the batch
+            if compaction_due(alive.size - n_alive, alive.size, FIXED_STEP_COMPACT_FRACTION):
                 keep = alive
                 active, Y, F, u_end = active[keep], Y[:, keep], F[:, keep], u_end[:, keep]
                 rows_in.select(active)

@@ -35,19 +35,26 @@ from .divergence import (
 )
 
 __all__ = ["Runs", "Members", "Progress", "own_steps", "finish_steps", "collapse_cause",
-           "COMPACT_FRACTION", "compaction_due"]
+           "COMPACT_FRACTION", "FIXED_STEP_COMPACT_FRACTION", "compaction_due"]
 
 _EPS = np.finfo(float).eps
 
-#: The one compaction rule of the batch engines: a batch drops the columns of its members
-#: gone (diverged, or left for finer steps) when more than this fraction of its columns
-#: are such.  Results do not depend on it (every operation is column by column).
+#: The one compaction rule of the batch engines (:func:`compaction_due`): a batch drops
+#: the columns of its members gone (diverged, or left for finer steps) when more than a
+#: fraction of its columns are such -- for the adaptive batch this one, for the fixed-step
+#: engines (whose compaction also re-selects the right-hand side's per-member parameters
+#: and the input stream) :data:`FIXED_STEP_COMPACT_FRACTION`; both measured (a Monte Carlo
+#: of 1,000 noisy runs took about 15 % more CPU at 1/8 than at 1/4, the grid batch of
+#: 10,000 runs about 20 % or more at 1/4 than at 1/8).  Results do not depend on them
+#: (every operation is column by column).
 COMPACT_FRACTION = 0.125
+FIXED_STEP_COMPACT_FRACTION = 0.25
 
 
-def compaction_due(gone: int, width: int) -> bool:
-    """Whether a batch of ``width`` columns, ``gone`` of them members gone, compacts now."""
-    return gone > COMPACT_FRACTION * width
+def compaction_due(gone: int, width: int, fraction: float = COMPACT_FRACTION) -> bool:
+    """Whether a batch of ``width`` columns, ``gone`` of them members gone, compacts now
+    (more than ``fraction`` of the columns gone)."""
+    return gone > fraction * width
 
 
 class Runs:
