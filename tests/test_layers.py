@@ -25,8 +25,6 @@ ORDER = {name: rank for rank, (name, _title) in enumerate(bbtool.LAYERS)}
 #: test fails when one of them disappears, so that the list stays the list of what is left.
 KNOWN_UPWARD: dict[tuple[str, str], str] = {
     ("bbtool.loops.sampled", "bbtool.studies.scenarios"): "the sampled run takes a Scenario",
-    ("bbtool.sim.maneuver_batch", "bbtool.loops.diagram"): "it builds the loops it stacks",
-    ("bbtool.sim.response", "bbtool.plots.closed_loop"): "LoopResponse.plot draws itself",
 }
 
 #: Circles that remain (sets of modules), each with the reason.

@@ -11,7 +11,13 @@ at every instant of the final settling window [t_end - W, t_end], W =
 enough: a lightly damped loop passes through small position and angle errors while its
 velocities are large, and drifts off again.  The errors are checked at equally spaced
 times of the window (:func:`settling_times`, :data:`SETTLING_SPACING` = 5 ms apart), from the
-solver's dense output, whatever the output samples of the run are.
+solver's dense output, whatever the output samples of the run are; for the single runs of
+:func:`bbtool.loops.diagram.simulate` and the batches of
+:func:`bbtool.sim.batch.simulate_batch` also between those samples, exactly, on every
+solver step (:mod:`bbtool.sim.window`: the ``peaks`` of :func:`convergence_report`, the
+``window_peaks`` read by :func:`batch_window_ratios`), so that the verdict does not depend
+on the sample spacing.  The fixed-step RK4 and sampled-data batches are still judged on
+their samples.
 
 :func:`window_ratios` is the one test, for single runs
 (:func:`bbtool.studies.scenarios.run_summary`) and for batches
@@ -161,7 +167,7 @@ def converged(ratios, diverged=False) -> np.ndarray | bool:
     return bool(result) if np.ndim(result) == 0 else result
 
 
-def convergence_report(times, errors, diverged: bool = False) -> dict:
+def convergence_report(times, errors, diverged: bool = False, peaks: dict | None = None) -> dict:
     """The convergence verdict of one run, as JSON reports it.
 
     Parameters
@@ -172,6 +178,10 @@ def convergence_report(times, errors, diverged: bool = False) -> dict:
         The tracking errors there (:func:`tracking_errors`).
     diverged : bool
         Whether the run diverged (then it has not converged, whatever the errors).
+    peaks : dict, optional
+        The errors between the samples: ``{"max_abs_error": {name: value}, "t": {name:
+        time}}`` over the window, step by step (:func:`bbtool.sim.window.window_peaks`);
+        where a peak exceeds the samples' largest error it is the run's.
 
     Returns
     -------
@@ -183,6 +193,9 @@ def convergence_report(times, errors, diverged: bool = False) -> dict:
     times = np.asarray(times, dtype=float)
     errors = np.asarray(errors, dtype=float)
     ratios = window_ratios(errors)
+    if peaks is not None:
+        between = np.array([peaks["max_abs_error"][k] for k in ERROR_QUANTITIES])
+        ratios = np.maximum(ratios, window_ratios(between[:, None]))
     report = {
         "converged": converged(ratios, diverged),
         "window": [float(times[0]), float(times[-1])],
@@ -195,6 +208,9 @@ def convergence_report(times, errors, diverged: bool = False) -> dict:
         finite = np.isfinite(magnitude)
         index = int(np.argmax(np.where(finite, magnitude, np.inf)))
         value = float(magnitude[index]) if finite.all() else math.inf
+        when = float(times[index])
+        if peaks is not None and not peaks["max_abs_error"][name] <= value:
+            value, when = float(peaks["max_abs_error"][name]), float(peaks["t"][name])
         report["max_abs_error"][name] = value
         if ratios[k] > 1.0:
             report["failed"].append(
@@ -203,7 +219,7 @@ def convergence_report(times, errors, diverged: bool = False) -> dict:
                     "max_abs_error": value,
                     "tolerance": TRACKING_TOLERANCE[name],
                     "ratio": float(ratios[k]),
-                    "t": float(times[index]),
+                    "t": when,
                 }
             )
     return report
@@ -215,13 +231,18 @@ def batch_window_ratios(res) -> np.ndarray:
 
     ``res`` is a result of :func:`bbtool.sim.batch.simulate_batch` or
     :func:`bbtool.sim.fixed_step.simulate_on_grid`: ``time`` (T,), ``output(name)`` (B, T),
-    ``diverged`` (B,).  Sweeps and Monte Carlo studies classify with it, so batch runs and
-    single runs (:func:`convergence_report`) share one criterion.
+    ``diverged`` (B,), and, where the engine bounds the errors between samples,
+    ``window_peaks`` (B, 4) (:class:`bbtool.sim.window.WindowPeaks`).  Sweeps and Monte
+    Carlo studies classify with it, so batch runs and single runs
+    (:func:`convergence_report`) share one criterion.
     """
     time = np.asarray(res.time, dtype=float)
     window = time >= settling_times(time[0], time[-1])[0]
     signals = (*ERROR_QUANTITIES, *ERROR_QUANTITIES.values())
     errors = tracking_errors({k: res.output(k)[:, window] for k in signals})
     ratios = window_ratios(np.moveaxis(errors, 0, 1))
+    peaks = getattr(res, "window_peaks", None)  # between the samples, step by step
+    if peaks is not None:
+        ratios = np.maximum(ratios, window_ratios(np.asarray(peaks)[:, :, None]))
     ratios[np.asarray(res.diverged, dtype=bool)] = np.inf
     return ratios

@@ -494,9 +494,6 @@ def _simulate_firmware(scenario, law: SampledLaw, ts: float, max_substep: float,
     """:func:`simulate_sampled` of the firmware loop: a batch of one run
     (:func:`simulate_sampled_batch`), cut at its divergence time; ``tau`` is the held,
     saturated command (``tau_sat`` of the batch)."""
-    import control as ct
-
-    from ..sim.response import loop_response
     from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
     from .rig import Rig
 
@@ -513,16 +510,10 @@ def _simulate_firmware(scenario, law: SampledLaw, ts: float, max_substep: float,
         U.T[:, :, None], criterion=sampled_criterion(scenario), output_names=names,
         max_substep=max_substep,
     )
-    keep = res.time <= res.final_time[0]
-    resp = ct.TimeResponseData(
-        res.time[keep], res.outputs[0][:, keep], None, None, output_labels=labels,
-        sysname=f"sampled_{scenario.controller}_feedback", issiso=False,
-    )
-    diverged = bool(res.diverged[0])
-    return loop_response(
-        resp, diverged=diverged, diverged_at=float(res.diverged_at[0]) if diverged else None,
-        divergence=res.divergence[0], sample_time=ts,
-    )  # fmt: skip
+    res.output_labels = labels
+    res.sysname = f"sampled_{scenario.controller}_feedback"
+    reference = getattr(law.nominal, "reference", None)
+    return res.response(0, title=None, sample_time=ts, reference=reference)
 
 
 def _plant_dict(rig, scenario) -> dict:
@@ -626,13 +617,15 @@ def simulate_sampled_batch(
 
     Returns
     -------
-    bbtool.sim.fixed_step.GridResponse
+    bbtool.sim.result.BatchResponse
         A member that diverged has NaN samples from its divergence time on (the end of
         the step at which the criterion failed).
     """
     from ..paper.model import PlantArrays
     from ..sim.divergence import DivergenceCriterion, divergence_sentence
-    from ..sim.fixed_step import GridResponse, OutputRecord, _InputRows, _Inside, _interpolate
+    from ..sim.fixed_step import InputRows, OutputRecord, StepBound, interpolate_inputs
+    from ..sim.members import FIXED_STEP_COMPACT_FRACTION, compaction_due
+    from ..sim.result import BatchResponse
 
     T = np.asarray(timepts, dtype=float)
     if T.ndim != 1 or T.size < 2 or T[0] != 0.0 or not np.all(np.diff(T) > 0):
@@ -653,7 +646,7 @@ def simulate_sampled_batch(
     criterion = criterion or DivergenceCriterion()
     extended = law.extended
     angle_noise = extended and law.angle_noise_std > 0.0
-    rows_in = _InputRows(inputs, grid.size, 3 if angle_noise else 2, nb)
+    rows_in = InputRows(inputs, grid.size, 3 if angle_noise else 2, nb)
     if extended:
         H_table = law.observer_table(ts, t_end) if law.observing else None
         extras = [name for name in names if name in _EXTENDED]
@@ -669,7 +662,7 @@ def simulate_sampled_batch(
                   for k in ("m", "R", "J", "J_B", "g")}
     reference = law.nominal.output_array(T).T  # (5, N)
 
-    res = GridResponse.unfinished(T, names, nb, n)
+    res = BatchResponse.unfinished(T, names, nb, n)
     diverged, diverged_at, divergence = res.diverged, res.diverged_at, res.divergence
     final_time, final_states, final_outputs = res.final_time, res.final_states, res.final_outputs
 
@@ -682,7 +675,7 @@ def simulate_sampled_batch(
         cell = min(max(int(np.searchsorted(grid, t, side="right")) - 1, 0), grid.size - 2)
         lo, hi = rows_in.pair(cell)
         weight = float((t - grid[cell]) / (grid[cell + 1] - grid[cell]))
-        return _interpolate(lo[row], hi[row], weight, np.empty(lo.shape[1]))
+        return interpolate_inputs(lo[row], hi[row], weight, np.empty(lo.shape[1]))
 
     def leave(columns, t, held: _HeldSignals, x) -> None:
         """Members ``columns`` (of the batch) diverged at t with plant state x."""
@@ -698,7 +691,7 @@ def simulate_sampled_batch(
         n_alive -= len(columns)
 
     substeps = substep_count(ts, max_substep)
-    inside, n_alive = _Inside(criterion, X[:4]), nb
+    inside, n_alive = StepBound(criterion, X[:4]), nb
     next_sample, t, k = 0, 0.0, 0
     with np.errstate(all="ignore"):
         while t < t_end - 1e-12 and n_alive:
@@ -765,13 +758,13 @@ def simulate_sampled_batch(
                 if law.integral:
                     X[-1] = z_next
             t, k = t_next, k + 1
-            if (alive.size - n_alive) * 4 > alive.size:  # compact the batch
+            if compaction_due(alive.size - n_alive, alive.size, FIXED_STEP_COMPACT_FRACTION):
                 active, X = active[alive], X[:, alive]
                 rows_in.select(active)
                 plant = PlantArrays(**{key: getattr(plant, key)[alive]
                                        for key in ("m", "R", "J", "J_B", "g")})
                 alive = np.ones(active.size, dtype=bool)
-                inside = _Inside(criterion, X[:4])
+                inside = StepBound(criterion, X[:4])
     res.outputs = record.outputs if full_record else None
-    res.nsteps = k * substeps
+    res.nsteps = np.full(nb, k * substeps)  # (the steps of the batch, not per member)
     return res

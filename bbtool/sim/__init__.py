@@ -16,8 +16,13 @@ Many runs of one loop (sweeps, comparisons).
 with scipy's Dormand-Prince 5(4) pair (:mod:`bbtool.sim.dopri`), on a common verified
 step grid (:mod:`bbtool.sim.grid`) or with each member's own step control
 (:mod:`bbtool.sim.members`).  A member's result is the same bit for bit alone or in any
-batch.  :mod:`bbtool.sim.maneuver_batch` stacks the loops of many maneuvers (each its
-own nominal and gains) into one such batch, for the maneuver atlas.
+batch.  Every batch engine returns one result type,
+:class:`~bbtool.sim.result.BatchResponse` (:mod:`bbtool.sim.result`; member ``i`` as a
+single run: ``response(i)``).  The maneuver atlas stacks the loops of many maneuvers into
+one such batch (:mod:`bbtool.loops.maneuvers`, a layer up: it builds loops).
+
+The convergence verdict holds between output samples: :mod:`bbtool.sim.window` bounds the
+tracking error over every solver step of the settling window, exactly.
 
 Runs with sampled inputs (noise, disturbances, a real rig, sampled-data control).
 :func:`bbtool.sim.fixed_step.simulate_on_grid` takes one classical RK4 step per input

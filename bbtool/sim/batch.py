@@ -44,139 +44,25 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any
 
 import control as ct
 import numpy as np
 
+from ..base.convergence import ERROR_QUANTITIES, settling_times
 from ..base.errors import ParameterError
-from .divergence import THETA_LIMIT, DivergenceCriterion
+from .divergence import THETA_LIMIT, DivergenceCriterion, criterion_of
 from .fused import EvaluationPlan, fused
 from .grid import cached_grid, on_grid, pilot_classes
 from .inplace import batch_rhs
 from .members import Members, Progress, Runs, own_steps
-from .response import LoopResponse, loop_response, reference_of
+from .response import reference_of
+from .result import BatchResponse
+from .window import WindowPeaks
 
 __all__ = ["BatchResponse", "STEP_MODES", "simulate_batch", "batch_initial_states", "step_grid"]
 
 #: The ways :func:`simulate_batch` chooses its steps.
 STEP_MODES = ("grid", "member")
-
-
-@dataclass
-class BatchResponse:
-    """The runs of :func:`simulate_batch`.
-
-    Attributes
-    ----------
-    time : ndarray, shape (N,)
-        Evaluation times [s].
-    states : ndarray, shape (B, nstates, N)
-        Each member's states at ``time``; NaN after a member diverged.
-    outputs : ndarray, shape (B, noutputs, N)
-        The loop's outputs likewise (computed from ``states`` on first access: for large
-        batches they are the bulk of the memory and of the post-processing).  Both are
-        views of arrays stored sample by sample, (N, n, B).
-    state_labels, output_labels : list of str
-    diverged : ndarray of bool, shape (B,)
-    diverged_at : ndarray, shape (B,)
-        Divergence time [s], NaN for members that did not diverge.
-    divergence : list of (str or None)
-        The sentence :func:`bbtool.loops.diagram.simulate` would give, or None.
-    final_time : ndarray, shape (B,)
-        Where each run ended: the last evaluation time, or the divergence time [s].
-    final_states, final_outputs : ndarray, shape (B, nstates) and (B, noutputs)
-        States and outputs at ``final_time`` (for a diverged member: at the divergence).
-    nsteps, nrejected : ndarray of int, shape (B,)
-        Each member's accepted and rejected steps (grid steps and its own; a grid step
-        whose error test it failed counts as rejected).
-    nfev : int
-        Right-hand-side evaluations, each for all members on the grid or on their own.
-    attempts : int
-        Rounds of steps: grid steps, the finer steps of members that failed one, and
-        rounds of members' own attempts.
-    grid : ndarray or None
-        The step grid [s] of the members that started outside the inner box
-        (:data:`bbtool.sim.grid.INNER_BOX`; with given ``pilots``: the one grid), the
-        last of ``grids`` (``steps="grid"``), else None.
-    grids : tuple of ndarray
-        Every step grid the members ran on: with the default pilots, the inner box's and
-        the default pilots' (those that some member used), in that order.
-    grid_index : ndarray of int, shape (B,)
-        Which of ``grids`` each member ran on (-1: none, its own steps throughout, or it
-        started beyond a limit).
-    left_grid : ndarray of bool, shape (B,)
-        The members that failed at least one grid step (and crossed it in finer steps).
-    """
-
-    time: np.ndarray
-    states: np.ndarray
-    state_labels: list
-    output_labels: list
-    diverged: np.ndarray
-    diverged_at: np.ndarray
-    divergence: list
-    final_time: np.ndarray
-    final_states: np.ndarray
-    final_outputs: np.ndarray
-    nsteps: np.ndarray | None = None
-    nrejected: np.ndarray | None = None
-    nfev: int = 0
-    attempts: int = 0
-    sysname: str = field(default="batch")
-    #: The ball reference the members track (:func:`bbtool.sim.response.reference_of` the
-    #: loop), or None.
-    reference: Any = field(default=None)
-    grid: np.ndarray | None = None
-    left_grid: np.ndarray | None = None
-    grids: tuple = ()
-    grid_index: np.ndarray | None = None
-    _evaluate_outputs: Callable | None = field(default=None, repr=False, compare=False)
-    _outputs: np.ndarray | None = field(default=None, repr=False, compare=False)
-
-    @property
-    def outputs(self) -> np.ndarray:
-        if self._outputs is None:
-            self._outputs = self._evaluate_outputs()
-        return self._outputs
-
-    def __len__(self) -> int:
-        return self.states.shape[0]
-
-    def output(self, name: str) -> np.ndarray:
-        """One output for every member, shape (B, N)."""
-        return self.outputs[:, self.output_labels.index(name), :]
-
-    def final_output(self, name: str) -> np.ndarray:
-        """One output at each member's ``final_time``, shape (B,)."""
-        return self.final_outputs[:, self.output_labels.index(name)]
-
-    def response(self, i: int) -> LoopResponse:
-        """Member ``i`` as :func:`bbtool.loops.diagram.simulate` returns a single run.
-
-        A diverged member is cut at its divergence time (samples up to it are kept), and
-        carries ``diverged``, ``diverged_at`` and ``divergence`` like a single run.
-        """
-        keep = self.time <= self.final_time[i] if self.diverged[i] else slice(None)
-        resp = ct.TimeResponseData(
-            self.time[keep],
-            self.outputs[i][:, keep],
-            self.states[i][:, keep],
-            np.zeros((0, np.size(self.time[keep]))),
-            output_labels=list(self.output_labels),
-            state_labels=list(self.state_labels),
-            sysname=self.sysname,
-            issiso=False,
-            title=f"Batch member {i} of {self.sysname}",
-        )
-        return loop_response(
-            resp,
-            diverged=bool(self.diverged[i]),
-            diverged_at=float(self.diverged_at[i]) if self.diverged[i] else None,
-            divergence=self.divergence[i],
-            reference=self.reference,
-        )
 
 
 def batch_initial_states(loop, nominal, x0, xhat0=None, t0: float = 0.0) -> np.ndarray:
@@ -304,6 +190,7 @@ def simulate_batch(
     progress: Callable[[float], None] | None = None,
     steps: str = "grid",
     pilots=None,
+    between_samples: bool | None = None,
 ) -> BatchResponse:
     """Simulate a closed loop from many initial states at once.
 
@@ -344,6 +231,14 @@ def simulate_batch(
         :func:`bbtool.sim.grid.default_pilots` (x*(t0) and a few fixed deviations).  A
         study may pass the corners of its grid of initial states; they must not be
         chosen from the batch's members if results are to be independent of batching.
+    between_samples : bool, optional
+        Bound the tracking errors over the settling window of ``timepts`` between the
+        samples too, on every step (:class:`bbtool.sim.window.WindowPeaks`; the result's
+        ``window_peaks``), for a loop whose outputs include the nominal (r_ref, r_ref_dot,
+        theta_ref, theta_ref_dot, depending on t alone).  Default: with ``steps="grid"``
+        (about 2 % of its time), not with ``steps="member"`` (where the nominal at each
+        member's own times costs about a quarter more).  False for a batch whose members
+        are judged on other windows.
 
     Returns
     -------
@@ -361,6 +256,8 @@ def simulate_batch(
     active = runs.start()
     report.done(X0.shape[0] - active.size)
     runner = _Runner(plan, current, X0, runs, report, (t0, t_end), (rtol, atol, max_step))
+    if steps == "grid" if between_samples is None else between_samples:
+        runs.window = _window_peaks(plan, runner.by_member, T, X0.shape[0])
     grids, grid_index = [], np.full(X0.shape[0], -1)
     if steps == "grid" and active.size:
         classes = (
@@ -502,11 +399,21 @@ class _MemberTimes:
 
 
 def _criterion(loop, beam_length, r_limit, theta_limit) -> DivergenceCriterion:
-    from ..design.loop import beam_length_of
+    return criterion_of(loop, r_limit if beam_length is None else beam_length, theta_limit)
 
-    return DivergenceCriterion(
-        beam_length_of(loop, r_limit if beam_length is None else beam_length), theta_limit
-    )
+
+def _window_peaks(plan: EvaluationPlan, by_member, T: np.ndarray, nb: int):
+    """The running maxima of the tracking errors over the settling window of ``T``, or None
+    for a loop without the nominal among its outputs."""
+    labels = list(plan.loop.output_labels)
+    if not all(name in labels for name in (*ERROR_QUANTITIES, *ERROR_QUANTITIES.values())):
+        return None
+    rows = [labels.index(name) for name in ERROR_QUANTITIES.values()]
+
+    def nominal(times: np.ndarray) -> np.ndarray:
+        return by_member.output(times, np.zeros((plan.nstates, times.size)))[rows]
+
+    return WindowPeaks(nb, settling_times(T[0], T[-1])[0], nominal)
 
 
 def _checked_times(timepts) -> np.ndarray:
@@ -590,6 +497,7 @@ def _response(plan, params, runs: Runs, runner, grids, grid_index) -> BatchRespo
         left_grid=runs.left_grid,
         grids=tuple(grids),
         grid_index=grid_index,
+        window_peaks=None if runs.window is None else runs.window.peak,
         _evaluate_outputs=lambda: _outputs(at_sample, runs.time, runs.samples),
     )
 

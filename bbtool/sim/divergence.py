@@ -34,6 +34,7 @@ __all__ = [
     "STEP_COLLAPSE",
     "DivergenceCriterion",
     "DivergenceEvent",
+    "criterion_of",
     "divergence_sentence",
     "polynomial_exits",
     "first_exit",
@@ -135,6 +136,18 @@ class DivergenceCriterion:
         return {"beam_length": self.beam_length, "theta_limit": self.theta_limit}
 
 
+def criterion_of(loop, beam_length: float | None = None,
+                 theta_limit: float = THETA_LIMIT) -> DivergenceCriterion:  # fmt: skip
+    """The criterion of a run of ``loop``: the beam half-length ``beam_length`` [m] if
+    given, else the one the loop carries (``loop.beam_length``, the plant's of the loops of
+    :mod:`bbtool.loops`), else :data:`DEFAULT_BEAM_LENGTH`; ``theta_limit`` [rad]."""
+    if beam_length is None:
+        beam_length = getattr(loop, "beam_length", None)
+    if beam_length is None:
+        beam_length = DEFAULT_BEAM_LENGTH
+    return DivergenceCriterion(beam_length, theta_limit)
+
+
 class DivergenceEvent:
     """Terminal ``solve_ivp`` event of :func:`bbtool.loops.diagram.simulate`: the criterion's
     margin on the loop's state (r and theta are its first and third entries; every entry
@@ -155,6 +168,9 @@ class DivergenceEvent:
         #: The loop's state at :attr:`time` (the dense output there, or the state at the
         #: earliest time the event found outside), None before a divergence.
         self.state: np.ndarray | None = None
+        #: The steps of :func:`watched_solver` that reach into the settling window
+        #: (:func:`bbtool.base.convergence.settling_times`): ``(t_old, t, dense_output)``.
+        self.window_steps: list = []
 
     def exit_at(self, t: float, cause: str, state=None) -> None:
         """The solver's dense output reached a limit first at ``t`` [s] (``cause``; the loop
@@ -336,9 +352,13 @@ def watched_solver(method: str, event: DivergenceEvent):
     (:func:`polynomial_exits`, :func:`first_exit`; the polynomial in the step's fraction
     is read off RK45's, RK23's and Radau's coefficients, or fitted exactly through
     :data:`_FIT_DEGREE` + 1 points for the others) and tells ``event``
-    (:meth:`DivergenceEvent.exit_at`), which then ends the run there.
+    (:meth:`DivergenceEvent.exit_at`), which then ends the run there.  The steps that
+    reach into the settling window are kept in ``event.window_steps`` (for the verdict
+    between samples, :func:`bbtool.sim.window.window_peaks`).
     """
     import scipy.integrate
+
+    from ..base.convergence import settling_times
 
     base = getattr(scipy.integrate, method)
     criterion = event.criterion
@@ -346,6 +366,10 @@ def watched_solver(method: str, event: DivergenceEvent):
 
     class Watched(base):
         _cached = None
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self._window_start = settling_times(self.t, self.t_bound)[0]
 
         def dense_output(self):
             key = (self.t_old, self.t)
@@ -357,6 +381,8 @@ def watched_solver(method: str, event: DivergenceEvent):
             message = super().step()
             if self.status != "failed" and event.exit_time is None and self.t_old != self.t:
                 self._check_step()
+                if self.t > self._window_start and event.exit_time is None:
+                    event.window_steps.append((self.t_old, self.t, self.dense_output()))
             return message
 
         def _check_step(self) -> None:

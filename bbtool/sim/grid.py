@@ -30,7 +30,15 @@ import numpy as np
 
 from . import dopri
 from .divergence import DivergenceCriterion
-from .members import Members, Progress, Runs, collapse_cause, dense_output_exits, finish_steps
+from .members import (
+    Members,
+    Progress,
+    Runs,
+    collapse_cause,
+    compaction_due,
+    dense_output_exits,
+    finish_steps,
+)
 
 __all__ = [
     "PILOT_DEVIATIONS",
@@ -72,9 +80,6 @@ _NOMINAL_OUTPUTS = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot")
 
 # The dense output of a step stays within h * _DENSE_REACH * max_s |K_s| of its start.
 _DENSE_REACH = math.fsum(dopri.dense_weight_bounds())
-
-# A batch compacts its arrays when this fraction of their columns has left the grid.
-_COMPACT_FRACTION = 0.125
 
 
 def default_pilots(plan, t0: float, params: dict, criterion: DivergenceCriterion,
@@ -274,6 +279,10 @@ class _GridBatch:
         _sample_step(runs, None if self.direct else self.index, t, h, Y, ws.K, k0, k1, ws)
         self.taken += ok & self.alive  # (columns of members gone compute on, unread)
         grazing = self._exits_within(t, h, ok & inside)
+        if runs.window is not None:
+            going = self.alive & ok & inside
+            going[grazing] = False
+            runs.window.common_step(self.index, going, t, h, Y, ws.K, _DENSE_REACH)
         if grazing.size or not (ok & inside).all():
             crossed = np.flatnonzero(self.alive & ok & ~inside)
             if grazing.size:
@@ -353,7 +362,7 @@ class _GridBatch:
         self.Y, ws.y_new = self.Y_new, self.Y
         ws.advance()
         alive = self.alive
-        if (~alive).sum() > _COMPACT_FRACTION * alive.size:
+        if compaction_due(int((~alive).sum()), alive.size):
             self.runs.nsteps[self.index[~alive]] += self.taken[~alive]
             self.index, self.Y = self.index[alive], np.ascontiguousarray(self.Y[:, alive])
             self.taken, self.direct = self.taken[alive], False
@@ -423,6 +432,8 @@ def _cross(batch: _GridBatch, a: float, b: float, group: _Group) -> _Group:
     step = _dense_step(a, h, group.Y, ws.K, ended_inside)
     exits[ended_inside] = dense_output_exits(runs.criterion, step)
     inside &= ~exits  # (a member whose dense output left the limits within the step)
+    if runs.window is not None:
+        runs.window.common_step(group.index, ok & inside, a, h, group.Y, ws.K, _DENSE_REACH)
     going = np.flatnonzero(ok & inside)
     _sample_step(runs, group.index[going], a, h, group.Y[:, going],
                  [k[:, going] for k in ws.K], k0, k1, None)  # fmt: skip

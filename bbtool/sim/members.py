@@ -34,9 +34,27 @@ from .divergence import (
     polynomial_exits,
 )
 
-__all__ = ["Runs", "Members", "Progress", "own_steps", "finish_steps", "collapse_cause"]
+__all__ = ["Runs", "Members", "Progress", "own_steps", "finish_steps", "collapse_cause",
+           "COMPACT_FRACTION", "FIXED_STEP_COMPACT_FRACTION", "compaction_due"]
 
 _EPS = np.finfo(float).eps
+
+#: The one compaction rule of the batch engines (:func:`compaction_due`): a batch drops
+#: the columns of its members gone (diverged, or left for finer steps) when more than a
+#: fraction of its columns are such -- for the adaptive batch this one, for the fixed-step
+#: engines (whose compaction also re-selects the right-hand side's per-member parameters
+#: and the input stream) :data:`FIXED_STEP_COMPACT_FRACTION`; both measured (a Monte Carlo
+#: of 1,000 noisy runs took about 15 % more CPU at 1/8 than at 1/4, the grid batch of
+#: 10,000 runs about 20 % or more at 1/4 than at 1/8).  Results do not depend on them
+#: (every operation is column by column).
+COMPACT_FRACTION = 0.125
+FIXED_STEP_COMPACT_FRACTION = 0.25
+
+
+def compaction_due(gone: int, width: int, fraction: float = COMPACT_FRACTION) -> bool:
+    """Whether a batch of ``width`` columns, ``gone`` of them members gone, compacts now
+    (more than ``fraction`` of the columns gone)."""
+    return gone > fraction * width
 
 
 class Runs:
@@ -60,6 +78,9 @@ class Runs:
         self.nsteps = np.zeros(nb, dtype=int)
         self.nrejected = np.zeros(nb, dtype=int)
         self.left_grid = np.zeros(nb, dtype=bool)
+        #: The tracking errors over the settling window, step by step
+        #: (:class:`bbtool.sim.window.WindowPeaks`), or None.
+        self.window = None
 
     def blank_after_divergence(self) -> None:
         """NaN in every sample after each diverged member's divergence time (which were
@@ -232,6 +253,8 @@ def _attempt(fun, m: Members, runs: Runs, t_bound, rtol, atol, ws):
     m.next_sample[acc], crossed = finish_steps(
         runs, m.index[acc], m.next_sample[acc], step, Y_new[:, acc], t_new[acc]
     )
+    if runs.window is not None:
+        runs.window.own_steps(m.index[acc], *step)
     done[acc[crossed]] = True
     m.t = np.where(accepted, t_new, m.t)
     m.Y = np.where(accepted, Y_new, m.Y)

@@ -170,11 +170,19 @@ def maneuver_loop(runs: Sequence[ManeuverRun], plant, *, name: str = "maneuver_b
     when the runs have observers), built from :class:`StackedSchedule` tables, and one
     more state, ``maneuver``, carrying each column's maneuver index (see the module
     docstring).  All runs share the ``plant`` (the actual plant, :class:`PlantParameters`).
+
+    Returns
+    -------
+    tuple
+        ``(loop, member_outputs)``: the loop (a :class:`bbtool.paper.systems.ClosedLoop`
+        whose beam is the plant's), and ``member_outputs(t, X)``, the loop's outputs of
+        batch columns ``X`` (states with the maneuver index).
     """
     import control as ct
 
-    from ..loops.diagram import output_feedback_loop, state_feedback_loop
-    from .fused import EvaluationPlan
+    from ..paper.systems import ClosedLoop
+    from ..sim.fused import EvaluationPlan
+    from .diagram import output_feedback_loop, state_feedback_loop
 
     if not runs:
         raise ParameterError("maneuver_loop needs at least one run")
@@ -233,9 +241,7 @@ def maneuver_loop(runs: Sequence[ManeuverRun], plant, *, name: str = "maneuver_b
                      outputs=list(inner.output_labels), params=dict(inner.params), name=name)
     loop = ct.interconnect([block], inplist=[], outlist=list(inner.output_labels),
                            outputs=list(inner.output_labels), name=name)
-    loop.beam_length = plant.beam_length
-    loop.member_outputs = loop_outputs  # (t, states with the index) -> the loop's outputs
-    return loop
+    return ClosedLoop(loop, beam_length=plant.beam_length), loop_outputs
 
 
 def simulate_maneuvers(runs: Sequence[ManeuverRun], plant, timepts, *, rtol: float = 1e-8,
@@ -260,9 +266,9 @@ def simulate_maneuvers(runs: Sequence[ManeuverRun], plant, timepts, *, rtol: flo
     ManeuverBatch
         Member j is ``runs[j]``.
     """
-    from .batch import batch_initial_states, simulate_batch
+    from ..sim.batch import batch_initial_states, simulate_batch
 
-    loop = maneuver_loop(runs, plant)
+    loop, member_outputs = maneuver_loop(runs, plant)
     n = loop.nstates - 1
     rows = []
     for k, run in enumerate(runs):
@@ -276,10 +282,10 @@ def simulate_maneuvers(runs: Sequence[ManeuverRun], plant, timepts, *, rtol: flo
     # 2.7 times slower); with the tolerances scaled for the index state, each member's
     # step decisions are those of its maneuver's single run.
     response = simulate_batch(loop, timepts, np.array(rows), rtol=rtol * shrink,
-                              atol=atol * shrink, steps="member",
+                              atol=atol * shrink, steps="member", between_samples=False,
                               beam_length=plant.beam_length if beam_length is None
                               else beam_length)
-    return ManeuverBatch(response, loop.member_outputs)
+    return ManeuverBatch(response, member_outputs)
 
 
 @dataclass
