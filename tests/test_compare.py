@@ -222,7 +222,7 @@ def test_the_studies_run_on_any_executor_with_checkpoints_and_the_same_rows(monk
     assert sorted(os.listdir(directory)) == ["mismatch-paper", "sweep-paper"]
     assert all(isinstance(s, ChunkStatus) for s in seen)
     assert {s.runs_total for s in seen} == {6} and len(seen) == 2 * (1 + 3)
-    with pytest.raises(CheckpointError, match="already holds a checkpoint; pass --resume"):
+    with pytest.raises(CheckpointError, match="already holds a checkpoint; pass resume=True"):
         compare_designs(scenario, ("paper",), options=RunOptions(checkpoint=directory))
     resumed = compare_designs(
         scenario, ("paper",), options=RunOptions(checkpoint=directory, resume=True))

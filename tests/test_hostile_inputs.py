@@ -695,7 +695,7 @@ def test_bad_run_options_are_refused_before_anything_runs(no_chunk_runs, tmp_pat
     for options, message in [
         (dict(chunk_size=0), "chunk size must be an integer >= 1"),
         (dict(executor="dask"), "executor must be a concurrent.futures.Executor"),
-        (dict(resume=True), "--resume needs --checkpoint DIR"),
+        (dict(resume=True), "resume needs a checkpoint directory"),
         (dict(resume="yes", checkpoint=tmp_path), "resume must be True or False"),
         (dict(on_chunk=3), "on_chunk must be callable"),
     ]:

@@ -110,7 +110,15 @@ JSON_VERSION = 1
 
 class ExportError(BBToolError):
     """A controller that cannot be exported: a sample time the design cannot hold, a
-    design without a sampled form, an output path that cannot take the files."""
+    design without a sampled form, an output path that cannot take the files.
+
+    Parameters
+    ----------
+    *args : object
+        The message.
+    parameter : str, optional
+        The API parameter at fault (:attr:`bbtool.base.errors.BBToolError.parameter`).
+    """
 
 
 # -- the tables ---------------------------------------------------------------------------

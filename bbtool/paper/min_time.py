@@ -124,7 +124,15 @@ _ANGLE_CAP = 1.5
 
 
 class NoMinimumError(InfeasibleManeuverError):
-    """No shortest move exists for these limits (only an infimum, not attained)."""
+    """No shortest move exists for these limits (only an infimum, not attained).
+
+    Parameters
+    ----------
+    *args : object
+        The message.
+    parameter : str, optional
+        The API parameter at fault (:attr:`bbtool.base.errors.BBToolError.parameter`).
+    """
 
 
 @dataclass(frozen=True)

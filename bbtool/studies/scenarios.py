@@ -469,6 +469,24 @@ def scenario_from_spec(controller: str = "state", *, reference=None, design: str
     and weights given to another design are refused).  ``fields`` are the other fields of
     :class:`Scenario`; None stands for a field's default.
 
+    Parameters
+    ----------
+    controller : {"state", "output"}
+        State feedback (sec. 4.1) or output feedback through the observer (sec. 4.2).
+    reference : Reference, mapping or None
+        The reference, or its spec (``"name"`` and values), or None for eq. (5).
+    design : {"paper", "ltv", "lqr"}
+        The gain design.
+    weights : mapping, optional
+        The LQR / Kalman-Bucy weights by name (``design="lqr"`` only).
+    **fields
+        The other fields of :class:`Scenario`.
+
+    Returns
+    -------
+    Scenario
+        The scenario.
+
     Examples
     --------
     >>> sc = scenario_from_spec("state", reference={"name": "harmonic", "period": 4.0},
