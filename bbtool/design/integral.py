@@ -14,7 +14,7 @@ gives
     tau = tau*(t) - k(t)^T (x - x*(t)) - k_I(t) z,
 
 which removes constant errors of that kind: at rest, z' = 0 forces r = r*.  The three
-designs of :data:`bbtool.design.feedback.DESIGNS`, each the 4-state one with n = 5:
+designs of :data:`bbtool.design.weights.DESIGNS`, each the 4-state one with n = 5:
 
 ``"paper"`` -- frozen-time Ackermann (:func:`bbtool.design.feedback.frozen_ackermann_gains`, the
     route of the paper's closed forms in section 4.1): det(lambda I - A_a(t) + b_a(t)
@@ -261,8 +261,8 @@ def integral_feedback_block(feedback: IntegralFeedback, *, measured, name: str =
     """The controller with integral action as an IO system with the state z [m s].
 
     Inputs: the state it feeds back (``measured``: the plant's, or the observer's
-    estimate), the nominal :data:`NOMINAL_SIGNALS` and ``r_measured``; z' = r_measured
-    - r*, output tau = tau* - k^T (x - x*) - k_I z [N m].
+    estimate), the nominal :data:`~bbtool.paper.planning.NOMINAL_SIGNALS` and
+    ``r_measured``; z' = r_measured - r*, output tau = tau* - k^T (x - x*) - k_I z [N m].
     """
     from ..paper.systems import KernelSystem
     from .loop import feedback_torque, integral_rate

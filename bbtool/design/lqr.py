@@ -18,7 +18,7 @@ and :class:`bbtool.ObserverGains`), for the LTV system (A(t), b(t), c) of eq. (8
   the stationary filter of the rest before the maneuver (for t_i >= 0 the filter with
   P(0) = P_bar(0)).  W is the process-noise intensity, V that of the measurement of r.
 
-References that keep moving (:func:`_ends`):
+References that keep moving (``_ends``):
 
 * *periodic after t_f* (harmonic; t_f of the exact nominal is t_p, where theta* turns
   periodic): the LQR's terminal condition is the periodic solution P_per(t) = P_per(t + T)
@@ -256,7 +256,7 @@ def integral_lqr_design(
     """The time-varying LQR of the system augmented with z' = r - r* (n = 5).
 
     For the pair (A_a(t), b_a(t)) of :func:`bbtool.design.integral.augmented_pair` and the
-    weights diag(Q, Q_I) (:attr:`LQRWeights.integral_diagonal`) and R,
+    weights diag(Q, Q_I) (:attr:`~bbtool.design.weights.LQRWeights.integral_diagonal`) and R,
 
         -dP/dt = A_a^T P + P A_a - P b_a R^-1 b_a^T P + diag(Q, Q_I),
 

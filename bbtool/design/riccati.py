@@ -261,9 +261,9 @@ class PackedRate:
 def stabilizing_are(F, g, s_w: float, Q, what: str, weight: str = "Q") -> np.ndarray:
     """The stabilizing solution P_bar of 0 = F P + P F^T + Q - P g g^T P / s_w.
 
-    Raises :class:`RiccatiError` (naming ``what`` and the ``weight``) when it does not
-    exist: a mode of F^T on or right of the imaginary axis that ``weight`` does not see
-    (PBH test on (Q^(1/2), F^T)), or no stabilizing solution for another reason.
+    Raises :class:`~bbtool.base.errors.RiccatiError` (naming ``what`` and the ``weight``)
+    when it does not exist: a mode of F^T on or right of the imaginary axis that ``weight``
+    does not see (PBH test on (Q^(1/2), F^T)), or no stabilizing solution for another reason.
     """
     F = np.asarray(F, dtype=float)
     g = np.asarray(g, dtype=float).reshape(F.shape[0], 1)
@@ -333,9 +333,9 @@ def _check_detectable(a: np.ndarray, Q: np.ndarray, what: str, weight: str) -> N
 
 @dataclass(frozen=True)
 class Interval:
-    """[t_i, t_f] of a :class:`Schedule` [s], with ``breakpoints`` inside where the
-    tabulated function is not smooth: constant before t_i, and after t_f constant or,
-    with a ``period`` [s], periodic (tabulated one period further, to t_f + period)."""
+    """[t_i, t_f] of a :class:`~bbtool.base.schedule.Schedule` [s], with ``breakpoints``
+    inside where the tabulated function is not smooth: constant before t_i, and after t_f
+    constant or, with a ``period`` [s], periodic (tabulated one period further, to t_f + period)."""
 
     t_i: float
     t_f: float
@@ -350,11 +350,11 @@ class Interval:
 def riccati_table(f, edges, *, rtol: float, period: float | None = None) -> Schedule:
     """Tabulate ``f`` between the sorted ``edges`` [s] of a :class:`RiccatiSolution`.
 
-    One :class:`Schedule` with a segment between consecutive edges: the ends of the
-    maneuver (there the nominal's high derivatives switch on, and one polynomial per piece
-    across them would not converge) and the ends of the periods integrated.  ``f`` is
-    vectorized.  Constant before the first edge; after the last constant, or periodic with
-    ``period`` (the last segment is then that period).
+    One :class:`~bbtool.base.schedule.Schedule` with a segment between consecutive edges:
+    the ends of the maneuver (there the nominal's high derivatives switch on, and one
+    polynomial per piece across them would not converge) and the ends of the periods
+    integrated.  ``f`` is vectorized.  Constant before the first edge; after the last
+    constant, or periodic with ``period`` (the last segment is then that period).
     """
     edges = tuple(float(e) for e in edges)
     t_f = edges[-1] - (period or 0.0)
@@ -440,6 +440,7 @@ class RiccatiSolution:
 #: How (R) is continued beyond the ends of the maneuver (``start`` and ``finish`` of
 #: :func:`integrate_riccati`).
 STARTS = ("rest", "periodic")
+#: How (R) is continued beyond the end of the maneuver (see :data:`STARTS`).
 FINISHES = ("rest", "end", "periodic")
 
 
@@ -493,7 +494,7 @@ def integrate_riccati(
         ``t -> (F, g)`` at a scalar time: (n, n) and (n,) arrays (n = 4, or 5 with
         integral action), with the attributes ``entries``, ``F0``, ``F_entries``,
         ``column`` and ``gamma_entry`` of :class:`PackedRate` (see
-        :func:`bbtool.design.lqr._coefficients`).
+        ``bbtool.design.lqr._coefficients``).
     s_w : float
         The scalar weight of (R) (R or V).
     Q : ndarray (n, n)

@@ -15,7 +15,7 @@ and help texts from it without importing the designs themselves.
   the design cannot use.
 
 Errors name the argument as it is spelled here (``lqr_q``) and carry it as
-:attr:`bbtool.base.errors.BBToolError.parameter`.
+``BBToolError.parameter``.
 """
 
 from __future__ import annotations

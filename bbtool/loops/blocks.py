@@ -67,7 +67,7 @@ def state_feedback_block(
     tau = tau*(t) - k(t)^T (x - x*(t)) (:func:`bbtool.design.loop.feedback_torque`), with
     x read from the signals ``measured`` (the plant state by default, or the observer's
     :data:`HAT_SIGNALS` for output feedback) and x*, tau* from the planner's
-    :data:`NOMINAL_SIGNALS`.  Output ``tau`` [N m].
+    :data:`~bbtool.paper.planning.NOMINAL_SIGNALS`.  Output ``tau`` [N m].
     """
     gains = feedback.schedule
 

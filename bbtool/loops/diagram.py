@@ -131,10 +131,11 @@ def state_feedback_loop(
         The *actual* plant, if it differs from the one the nominal was planned for
         (robustness studies); default ``nominal.plant``.
     poles : sequence of 4 float
-        Closed-loop poles [1/s], passed to :class:`StateFeedback` unless ``feedback``
-        is given (default: all at -2, as in the paper).
+        Closed-loop poles [1/s], passed to :class:`~bbtool.design.feedback.StateFeedback`
+        unless ``feedback`` is given (default: all at -2, as in the paper).
     design : {"paper", "ltv", "lqr"}
-        The gain design, passed to :class:`StateFeedback` unless ``feedback`` is given.
+        The gain design, passed to :class:`~bbtool.design.feedback.StateFeedback` unless
+        ``feedback`` is given.
     feedback : StateFeedback, optional
         The gains k(t) to use (then ``poles`` and ``design`` are not used).
 
@@ -369,7 +370,7 @@ def simulate(
         A ``TimeResponseData`` at ``timepts`` (:class:`bbtool.sim.response.LoopResponse`)
         with ``diverged`` (bool), ``diverged_at`` (time [s] or None), ``divergence`` (a
         sentence, or None), ``reference`` (the r*(t) tracked) and ``fine``, the same
-        run at :func:`summary_times` (for summaries that must not depend on
+        run at ``summary_times`` (for summaries that must not depend on
         ``timepts``).  A diverged run is cut at the divergence time; its data up to then
         are valid.
         ``resp.plot()`` (python-control's ``time_response_plot``) draws every output

@@ -55,8 +55,9 @@ class StackedSchedule:
     Column j of an evaluation at times ``t`` (shape (B,)) is table ``members.index[j]`` at
     ``t[j]``.  Rest-to-rest tables of one smooth piece each ([t_i, t_f], constant before
     and after: the maneuvers of :class:`bbtool.base.parameters.Maneuver`) of the same degree
-    are evaluated all at once, with exactly the operations of :meth:`Schedule.columns`
-    (same bits); other tables (the joined tables of the LQR design) one by one.
+    are evaluated all at once, with exactly the operations of
+    :meth:`~bbtool.base.schedule.Schedule.columns` (same bits); other tables (the joined
+    tables of the LQR design) one by one.
     """
 
     def __init__(self, schedules: Sequence, members: _Members) -> None:
@@ -164,12 +165,14 @@ class _Stand:
 
 
 def maneuver_loop(runs: Sequence[ManeuverRun], plant, *, name: str = "maneuver_batch"):
-    """The closed loop of every run's maneuver as one system for :func:`simulate_batch`.
+    """The closed loop of every run's maneuver as one system for
+    :func:`~bbtool.sim.batch.simulate_batch`.
 
     The loop of :func:`bbtool.loops.diagram.state_feedback_loop` (or ``output_feedback_loop``
     when the runs have observers), built from :class:`StackedSchedule` tables, and one
     more state, ``maneuver``, carrying each column's maneuver index (see the module
-    docstring).  All runs share the ``plant`` (the actual plant, :class:`PlantParameters`).
+    docstring).  All runs share the ``plant`` (the actual plant,
+    :class:`~bbtool.base.parameters.PlantParameters`).
 
     Returns
     -------
@@ -246,7 +249,7 @@ def maneuver_loop(runs: Sequence[ManeuverRun], plant, *, name: str = "maneuver_b
 
 def simulate_maneuvers(runs: Sequence[ManeuverRun], plant, timepts, *, rtol: float = 1e-8,
                        atol: float = 1e-10, beam_length: float | None = None):
-    """Simulate every run's closed loop in one batch (:func:`simulate_batch`).
+    """Simulate every run's closed loop in one batch (:func:`~bbtool.sim.batch.simulate_batch`).
 
     Parameters
     ----------

@@ -5,13 +5,13 @@ command line takes its choices from here without importing the planning code.
 
 * :data:`REFERENCE_PARAMETERS` -- the values each built-in of
   :data:`bbtool.paper.references.REFERENCE_NAMES` takes, besides the maneuver;
-* :data:`OBJECTIVES` -- the objectives of the ``min-time`` reference
+* :data:`~bbtool.paper.references.OBJECTIVES` -- the objectives of the ``min-time`` reference
   (:func:`bbtool.paper.min_time.plan_move`);
 * :func:`reference_from_spec` -- the reference itself, e.g.
   ``reference_from_spec("harmonic", maneuver, amplitude=0.1, period=3.0)``.
 
 A value that the named reference does not take is a ParameterError naming it (and
-carrying it as :attr:`bbtool.base.errors.BBToolError.parameter`), not ignored.
+carrying it as ``BBToolError.parameter``), not ignored.
 """
 
 from __future__ import annotations
@@ -67,7 +67,8 @@ def reference_from_spec(
         :data:`bbtool.paper.references.DEFAULT_AMPLITUDE`, ``DEFAULT_PERIOD``),
         ``reference_file`` (CSV columns t [s], r [m]), ``theta_max`` [rad],
         ``theta_dot_max`` [rad/s], ``tau_max`` [N m], ``r_dot_max`` [m/s] and ``objective``
-        (:data:`OBJECTIVES`; other than ``min-time`` the move lasts t_f - t_i).
+        (:data:`~bbtool.paper.references.OBJECTIVES`; other than ``min-time`` the move lasts
+        t_f - t_i).
 
     Raises
     ------

@@ -2,7 +2,7 @@
 the state stopped being a number.
 
 The model of eq. (1)-(2) describes a ball rolling on a beam of half-length L (the beam
-extends from -L to L about the pivot, :attr:`bbtool.base.parameters.PlantParameters.beam_length`,
+extends from -L to L about the pivot, ``PlantParameters.beam_length``,
 default :data:`DEFAULT_BEAM_LENGTH` = 1 m).  A run has *diverged* at the first time t at
 which
 
@@ -153,8 +153,8 @@ class DivergenceEvent:
     margin on the loop's state (r and theta are its first and third entries; every entry
     must be finite).
 
-    After the run, :attr:`time` is the divergence time [s] (None if it did not diverge)
-    and :meth:`reason` the sentence of ``resp.divergence``.
+    After the run, ``time`` is the divergence time [s] (None if it did not diverge)
+    and ``reason()`` the sentence of ``resp.divergence``.
     """
 
     terminal = True
@@ -165,17 +165,17 @@ class DivergenceEvent:
         self.time: float | None = None
         self.cause = ""
         self.exit_time: float | None = None
-        #: The loop's state at :attr:`time` (the dense output there, or the state at the
+        #: The loop's state at ``time`` (the dense output there, or the state at the
         #: earliest time the event found outside), None before a divergence.
         self.state: np.ndarray | None = None
-        #: The steps of :func:`watched_solver` that reach into the settling window
+        #: The steps of ``watched_solver`` that reach into the settling window
         #: (:func:`bbtool.base.convergence.settling_times`): ``(t_old, t, dense_output)``.
         self.window_steps: list = []
 
     def exit_at(self, t: float, cause: str, state=None) -> None:
         """The solver's dense output reached a limit first at ``t`` [s] (``cause``; the loop
         ``state`` there), perhaps inside a step whose ends are both inside
-        (:func:`watched_solver`): from now on the event is ``t - time``, whose root the
+        (``watched_solver``): from now on the event is ``t - time``, whose root the
         solver locates."""
         if self.exit_time is None:
             self.exit_time, self.time, self.cause = float(t), float(t), cause
@@ -336,7 +336,7 @@ def polynomial_peak(c: np.ndarray) -> float:
     return float(np.abs(np.polynomial.polynomial.polyval(_critical_points(c), c)).max())
 
 
-#: Degree up to which :func:`watched_solver` recovers the dense output of one step of
+#: Degree up to which ``watched_solver`` recovers the dense output of one step of
 #: the solvers other than RK45, RK23 and Radau (DOP853: 7, BDF: at most 5, LSODA: at
 #: most 12) from as many Chebyshev points plus one.
 _FIT_DEGREE = 12

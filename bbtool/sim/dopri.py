@@ -130,7 +130,7 @@ def writing(fun):
 def increment(Y: np.ndarray, h, weights, K, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
     """``out = h sum_s weights[s] K[s] + Y`` (``h`` scalar or (M,)).
 
-    ``weights`` are floats, or a :class:`Chain` of them (``tmp`` is then not used).
+    ``weights`` are floats, or a ``Chain`` of them (``tmp`` is then not used).
     """
     chain = weights if isinstance(weights, Chain) else Chain(weights)
     chain.sum(h, K, out)
@@ -300,7 +300,7 @@ def sample(x: float, h: float, Y: np.ndarray, K, out: np.ndarray, tmp: np.ndarra
     """The dense output y(t_old + x h) = Y + sum_s w_s K_s of a step common to all members
     (:func:`dense_weights`), into ``out`` (``tmp`` a scratch array shaped like ``Y``).
 
-    The sum is taken in the nested form of :class:`Chain` when no nonzero weight is
+    The sum is taken in the nested form of ``Chain`` when no nonzero weight is
     below 1e-8 of the largest (the ratios then cannot overflow), else term by term.
     """
     weights = dense_weights(x, h)

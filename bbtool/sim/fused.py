@@ -33,7 +33,7 @@ the first states; ``update`` None: no states), bit for bit what ``outfcn``/``upd
 return; or None where it has no kernel for those parameters.  ``output`` also takes an
 array of times (N,) with rows of shape (N,) (the samples of one run) and then gives rows.
 When every block of a loop has one, the plan evaluates the kernels on Python lists
-(:class:`KernelPieces`) instead of the blocks' numpy functions: no small arrays, slices
+(``KernelPieces``) instead of the blocks' numpy functions: no small arrays, slices
 or ``tolist`` per block, the parameters resolved once per run; and the batch
 right-hand side of :mod:`bbtool.sim.inplace` is generated from the same kernels.
 
@@ -310,7 +310,7 @@ class EvaluationPlan:
         return self._local
 
     def kernel_pieces(self, params: dict, tables=None) -> KernelPieces | None:
-        """The blocks' kernels for ``params`` (:class:`KernelPieces`), or None: some block has
+        """The blocks' kernels for ``params`` (``KernelPieces``), or None: some block has
         no kernel (for these parameters).  ``tables(block)`` gives the tables a block's
         kernel reads (default: its own, ``block.tables``)."""
         if not self._kernel_ready:

@@ -70,6 +70,8 @@ PILOT_DEVIATIONS = (
 #: the inner grid has about 290 steps where the default pilots' has 355, and the members
 #: that fail one of its steps cross it in halves (see the README's measurements).
 INNER_BOX = (0.1, 0.1)
+#: The pilots (r - r*(t0) [m], theta - theta*(t0) [rad]) of the members that start in
+#: :data:`INNER_BOX`: x*(t0) and the box's corners.
 INNER_PILOT_DEVIATIONS = (
     (0.0, 0.0),
     (0.1, 0.1), (0.1, -0.1), (-0.1, 0.1), (-0.1, -0.1),
@@ -234,7 +236,7 @@ def on_grid(rhs, grid: np.ndarray, runs: Runs, index: np.ndarray, Y: np.ndarray,
 
     ``rhs(t, Y, out)`` writes the loop's dx/dt at the scalar time t (the protocol of
     :func:`bbtool.sim.dopri.step`).  A member that fails a grid step crosses it in
-    halves, each halved again where it fails (:func:`_refine`), and goes on with the grid
+    halves, each halved again where it fails (``_refine``), and goes on with the grid
     at the step's end: every step is taken at times common to a group of members, so the
     schedules are always evaluated at scalar times.  A member whose step crossed a
     divergence limit is stopped there (the crossing located on the step's dense output).

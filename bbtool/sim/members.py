@@ -48,6 +48,7 @@ _EPS = np.finfo(float).eps
 #: 10,000 runs about 20 % or more at 1/4 than at 1/8).  Results do not depend on them
 #: (every operation is column by column).
 COMPACT_FRACTION = 0.125
+#: The compaction fraction of the fixed-step engines (see :data:`COMPACT_FRACTION`).
 FIXED_STEP_COMPACT_FRACTION = 0.25
 
 
@@ -91,7 +92,7 @@ class Runs:
             self.samples[k:, :, stopped[after == k]] = np.nan
 
     def states(self) -> np.ndarray:
-        """All samples as (B, n, N) (a view of :attr:`samples`)."""
+        """All samples as (B, n, N) (a view of ``samples``)."""
         return self.samples.transpose(2, 1, 0)
 
     def stop(self, j: int, when: float, what: str, y: np.ndarray) -> None:

@@ -25,6 +25,7 @@ __all__ = ["LoopResponse", "loop_response", "AXIS_HEIGHT", "FIGURE_WIDTH"]
 #: (python-control draws every signal on an axes of its own; 640 x 480 pixels for 14 of
 #: them leaves each a strip a few pixels high).
 AXIS_HEIGHT = 1.35
+#: Width [in] of one column of axes of :meth:`LoopResponse.plot` (see :data:`AXIS_HEIGHT`).
 FIGURE_WIDTH = 7.5
 
 
@@ -44,7 +45,7 @@ class LoopResponse(ct.TimeResponseData):
     divergence : str or None
         The sentence that says how it diverged, or None.
     fine : LoopResponse or None
-        The same run on the fine grid of :func:`bbtool.loops.diagram.summary_times` (for
+        The same run on the fine grid of ``bbtool.loops.diagram.summary_times`` (for
         summaries that do not depend on the evaluation times), when the simulator has it.
     sample_time : float or None
         The period [s] of a sampled-data controller (:mod:`bbtool.loops.sampled`), None for a

@@ -141,7 +141,7 @@ class WindowPeaks:
     step's end and, where that is within tolerance, exactly at the critical points of e on
     the step's part in the window.  A member already beyond a tolerance needs no more.
 
-    :attr:`peak` (B, 4) [SI units] is, per member, the largest error found that way: the
+    ``peak`` (B, 4) [SI units] is, per member, the largest error found that way: the
     exact maximum over the window wherever it may exceed the tolerance (so the verdict
     between samples is exact), a lower bound where it stays within.
     """

@@ -78,6 +78,7 @@ ATLAS_COLUMNS = ("r_final", "duration") + CRITERIA
 
 #: Default grids (MIN, MAX, N): final positions [m] and durations t_f - t_i [s].
 DEFAULT_R_FINAL = (0.1, 1.0, 10)
+#: Default grid (MIN, MAX, N) of the durations t_f - t_i [s].
 DEFAULT_DURATION = (0.5, 5.0, 10)
 
 #: Time [s] simulated after t_f (the paper's figures: t_end - t_f = 8 - 5.5 s).
@@ -275,12 +276,13 @@ def _batches(t_ends: np.ndarray) -> list[np.ndarray]:
 def converged_runs(plant, runs, t_ends, t_stop=None) -> np.ndarray:
     """Whether each run's closed loop converges on [0, its t_end], in few batches.
 
-    The runs are integrated together (:func:`simulate_maneuvers`, batches of at most
-    :data:`MAX_BATCH_SAMPLES` samples) to ``t_stop`` (default the latest t_end) and each
-    is classified as a run to its own t_end would be (:func:`bbtool.studies.sweep.run_sweep`):
-    not diverged by its t_end, and within tolerance over its own settling window
-    (:func:`bbtool.base.convergence.window_ratios`).  Every member takes its own steps to the
-    common ``t_stop``, so its verdict does not depend on the other members of its batch.
+    The runs are integrated together (:func:`~bbtool.loops.maneuvers.simulate_maneuvers`,
+    batches of at most :data:`MAX_BATCH_SAMPLES` samples) to ``t_stop`` (default the latest
+    t_end) and each is classified as a run to its own t_end would be
+    (:func:`bbtool.studies.sweep.run_sweep`): not diverged by its t_end, and within tolerance
+    over its own settling window (:func:`bbtool.base.convergence.window_ratios`).  Every member
+    takes its own steps to the common ``t_stop``, so its verdict does not depend on the other
+    members of its batch.
     """
     from ..loops.maneuvers import simulate_maneuvers
 

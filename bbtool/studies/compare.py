@@ -93,7 +93,7 @@ class DesignComparison:
     Attributes
     ----------
     scenarios : dict
-        Design name -> the :class:`Scenario` run.
+        Design name -> the :class:`~bbtool.studies.scenarios.Scenario` run.
     responses : dict
         Design name -> its ``TimeResponseData`` (:func:`bbtool.loops.diagram.simulate`).
     sweeps : dict
@@ -152,7 +152,7 @@ def compare_designs(
     sample_time: float | None = None,
     options: RunOptions | None = None,
 ) -> DesignComparison:
-    """Run ``scenario`` with each design; figures of merit in :attr:`DesignComparison.rows`.
+    """Run ``scenario`` with each design; figures of merit in ``DesignComparison.rows``.
 
     Parameters
     ----------

@@ -145,7 +145,7 @@ class Study:
     config : mapping
         JSON-able full configuration; its hash identifies the study's checkpoints.
     chunk_size : int
-        Runs per chunk unless :attr:`RunOptions.chunk_size` says otherwise.
+        Runs per chunk unless ``RunOptions.chunk_size`` says otherwise.
     """
 
     name: str
@@ -247,7 +247,7 @@ class RunOptions:
 
     def part(self, name: str) -> RunOptions:
         """These options for the study ``name`` of a command that runs several: its
-        checkpoint is the subdirectory ``name`` of :attr:`checkpoint` (created now, with
+        checkpoint is the subdirectory ``name`` of ``checkpoint`` (created now, with
         the directory, if missing)."""
         if self.checkpoint is None:
             return self

@@ -500,8 +500,9 @@ class MonteCarloResult:
 
         The errors of a diverged run are those at its divergence time (the ball at the
         beam's end, the beam vertical), not final errors: the summary's
-        ``final_error_percentiles`` and the histogram of :func:`figure_montecarlo` leave
-        those runs out (see :meth:`final_errors`)."""
+        ``final_error_percentiles`` and the histogram of
+        :func:`~bbtool.plots.studies.figure_montecarlo` leave those runs out (see
+        :meth:`final_errors`)."""
         c = self.columns
         keys = ["run", *(f for f, _ in VARY_KEYS.values()), "converged", "diverged",
                 "r_error", "theta_error", "peak_tau"]
@@ -630,8 +631,8 @@ def _worst_run(c: dict) -> int:
 
 
 def run_montecarlo(study: MonteCarlo, options: RunOptions | None = None) -> MonteCarloResult:
-    """All runs of a study, in chunks (see :func:`run_range`): the rows are the same bits
-    however they are chunked and wherever they run.
+    """All runs of a study, in chunks (see :func:`bbtool.studies.montecarlo.run_range`): the
+    rows are the same bits however they are chunked and wherever they run.
 
     Parameters
     ----------
