@@ -76,7 +76,7 @@ CRITERIA = ("feasible", "design_regular", "controllable", "observable", "gains_b
 #: CSV columns of ``bbtool atlas``.
 ATLAS_COLUMNS = ("r_final", "duration") + CRITERIA
 
-#: Default grids (MIN, MAX, N): final positions [m] and durations t_f - t_i [s].
+#: Default grid (MIN, MAX, N) of the final positions [m].
 DEFAULT_R_FINAL = (0.1, 1.0, 10)
 #: Default grid (MIN, MAX, N) of the durations t_f - t_i [s].
 DEFAULT_DURATION = (0.5, 5.0, 10)
