@@ -68,6 +68,22 @@ def state_feedback_block(
     x read from the signals ``measured`` (the plant state by default, or the observer's
     :data:`HAT_SIGNALS` for output feedback) and x*, tau* from the planner's
     :data:`~bbtool.paper.planning.NOMINAL_SIGNALS`.  Output ``tau`` [N m].
+
+    Parameters
+    ----------
+    feedback : StateFeedback
+        The gain schedule k(t) of eq. (18) (any design of :mod:`bbtool.design.feedback`).
+    measured : sequence of 4 str
+        The input signals read as x (default the plant's states r, r_dot, theta, theta_dot
+        [m, m/s, rad, rad/s]).
+    name : str
+        The system's name in an interconnection.
+
+    Returns
+    -------
+    KernelSystem
+        A static IO system (no states) with inputs ``measured`` and the nominal signals and
+        one output, ``tau`` [N m].
     """
     gains = feedback.schedule
 
@@ -107,6 +123,23 @@ def observer_block(
     estimation offset x_hat(0) - x*(0) (zero for an estimate that starts on the nominal).
     ``measured`` and ``torque`` name the input signals of r and tau (e.g. a noisy
     ``r_measured`` and a saturated ``tau_sat``, see :mod:`bbtool.loops.rig`).
+
+    Parameters
+    ----------
+    observer : ObserverGains
+        The observer gains H(t) and the linearization A(t), b(t) they were designed on.
+    measured : str
+        Name of the input signal of the measured ball position [m].
+    torque : str
+        Name of the input signal of the applied torque [N m].
+    name : str
+        The system's name in an interconnection.
+
+    Returns
+    -------
+    KernelSystem
+        An IO system with the four states :data:`OBSERVER_STATES` and the four outputs
+        :data:`HAT_SIGNALS` [m, m/s, rad, rad/s].
     """
     tables = (observer.linearization, observer.schedule)
 

@@ -351,6 +351,8 @@ def simulate(
         (``loop.beam_length`` of a :class:`bbtool.paper.systems.ClosedLoop`), else 1 m.
     r_limit : float, optional
         Older name of ``beam_length`` (used when ``beam_length`` is not given).
+    params : dict, optional
+        Parameters of the loop's systems, as ``control.input_output_response`` takes them.
     fast : bool
         Simulate :func:`bbtool.sim.fused.fuse` of an interconnected loop, the same blocks
         evaluated in one pass per right-hand side (about 2.5 times faster), unless they

@@ -58,6 +58,14 @@ class StackedSchedule:
     are evaluated all at once, with exactly the operations of
     :meth:`~bbtool.base.schedule.Schedule.columns` (same bits); other tables (the joined
     tables of the LQR design) one by one.
+
+    Parameters
+    ----------
+    schedules : sequence of Schedule
+        One verified table per maneuver (at least one).
+    members : object
+        Holds ``index``, the maneuver index of each column of the batch being evaluated; the
+        loop sets it before each evaluation.
     """
 
     def __init__(self, schedules: Sequence, members: _Members) -> None:
@@ -180,6 +188,15 @@ def maneuver_loop(runs: Sequence[ManeuverRun], plant, *, name: str = "maneuver_b
         ``(loop, member_outputs)``: the loop (a :class:`bbtool.paper.systems.ClosedLoop`
         whose beam is the plant's), and ``member_outputs(t, X)``, the loop's outputs of
         batch columns ``X`` (states with the maneuver index).
+
+    Parameters
+    ----------
+    runs : sequence of ManeuverRun
+        One run per maneuver: its nominal, gains and (optionally) observer.
+    plant : PlantParameters
+        The actual plant every run drives.
+    name : str
+        The loop's name.
     """
     import control as ct
 
@@ -309,7 +326,20 @@ class ManeuverBatch:
 
     def outputs_at(self, members, samples) -> np.ndarray:
         """The loop's outputs of the given members at the given sample indices, shape
-        (noutputs, len(members), len(samples)); NaN where a member had diverged."""
+        (noutputs, len(members), len(samples)); NaN where a member had diverged.
+
+        Parameters
+        ----------
+        members : array_like of int
+            Indices of the batch's members.
+        samples : array_like of int
+            Indices into the batch's sample times.
+
+        Returns
+        -------
+        ndarray
+            Shape (noutputs, len(members), len(samples)), in the loop's output units.
+        """
         res = self.response
         members, samples = np.asarray(members), np.asarray(samples)
         X = res.states[members][:, :, samples]  # (B, n + 1, M)

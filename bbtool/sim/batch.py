@@ -67,10 +67,26 @@ STEP_MODES = ("grid", "member")
 
 def batch_initial_states(loop, nominal, x0, xhat0=None, t0: float = 0.0) -> np.ndarray:
     """Initial states of a batch, shape (B, nstates):
-    :func:`bbtool.loops.diagram.initial_state` row-wise.
+    :func:`bbtool.loops.diagram.initial_state` row-wise (``xhat0`` is used when the loop
+    has an observer).
 
-    ``x0`` of shape (B, 4): plant initial states; ``xhat0`` of shape (B, 4) or None: the
-    observer's initial estimates (default x*(t0)), used when the loop has an observer.
+    Parameters
+    ----------
+    loop : InterconnectedSystem
+        The closed loop (a plant's four states first, then an observer's if it has one).
+    nominal : NominalTrajectory
+        The nominal x*(t) the observer's initial offset is taken from.
+    x0 : array_like, shape (B, 4)
+        Plant initial states (r [m], r_dot [m/s], theta [rad], theta_dot [rad/s]).
+    xhat0 : array_like, shape (B, 4), optional
+        The observer's initial estimates, same units (default x*(t0)).
+    t0 : float
+        Initial time [s].
+
+    Returns
+    -------
+    ndarray, shape (B, nstates)
+        One loop state per row.
     """
     nominal_x0 = np.asarray(nominal.state(float(t0)), dtype=float)
     x = _rows(x0, "x0")
@@ -333,6 +349,30 @@ def step_grid(
     once and cached per loop.  The default pilots (:func:`bbtool.sim.grid.default_pilots`)
     give the grid of the members that start outside :data:`bbtool.sim.grid.INNER_BOX`;
     ``BatchResponse.grids`` lists every grid a batch ran on.
+
+    Parameters
+    ----------
+    loop : InterconnectedSystem
+        The closed loop, as for :func:`simulate_batch`.
+    timepts : array_like
+        Evaluation times [s]; the grid spans the first to the last.
+    pilots : array_like, shape (P, nstates), optional
+        The pilot initial states (default :func:`bbtool.sim.grid.default_pilots`).
+    rtol, atol : float
+        The step control's tolerances.
+    max_step : float
+        Largest step [s].
+    params : dict, optional
+        The loop's parameters.
+    beam_length : float, optional
+        Half-length L of the beam [m]: a pilot with |r| >= L has diverged (default the loop's).
+    theta_limit : float
+        A pilot with |theta| >= theta_limit [rad] has diverged.
+
+    Returns
+    -------
+    ndarray
+        The grid's times [s], increasing, from the first to the last of ``timepts``.
     """
     criterion = _criterion(loop, beam_length, None, theta_limit)
     plan, defaults = _plan_of(loop)

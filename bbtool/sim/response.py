@@ -89,6 +89,11 @@ class LoopResponse(ct.TimeResponseData):
         -------
         control.ControlPlot
             As ``TimeResponseData.plot``.
+
+        Parameters
+        ----------
+        *args, **kwargs
+            Passed to :func:`control.time_response_plot`.
         """
         cplt = super().plot(*args, **kwargs)
         if kwargs.get("ax") is None:
@@ -111,6 +116,16 @@ class LoopResponse(ct.TimeResponseData):
         The figure is the plots layer's (:mod:`bbtool.plots.closed_loop`), reached through
         the package's public name, loaded on first use: the simulation layer does not
         import the layers above it.
+
+        Parameters
+        ----------
+        **kwargs
+            Passed to :func:`bbtool.plots.closed_loop.plot_tracking`.
+
+        Returns
+        -------
+        Figure
+            The tracking figure.
         """
         from .. import plot_tracking
 
@@ -139,6 +154,12 @@ def loop_response(
     diverged, diverged_at, divergence, fine, sample_time, reference, diverged_outputs, \
 held_peaks, window_peaks
         See :class:`LoopResponse`; ``diverged_at`` and ``sample_time`` in seconds.
+
+
+    Returns
+    -------
+    LoopResponse
+        A copy of ``resp`` with the given attributes.
     """
     run = LoopResponse.__new__(LoopResponse)
     run.__dict__.update(vars(resp))

@@ -106,7 +106,24 @@ class BatchResponse:
     @classmethod
     def unfinished(cls, time: np.ndarray, output_labels, nb: int, nstates: int) -> BatchResponse:
         """A batch before its integration: no member diverged, final time the last sample,
-        final states and outputs NaN, no outputs; the integrators fill it in."""
+        final states and outputs NaN, no outputs; the integrators fill it in.
+
+        Parameters
+        ----------
+        time : ndarray, shape (N,)
+            Evaluation times [s].
+        output_labels : list of str
+            Names of the loop's outputs.
+        nb : int
+            Number of members B.
+        nstates : int
+            Number of the loop's states.
+
+        Returns
+        -------
+        BatchResponse
+            The batch, to be filled in.
+        """
         return cls(
             time=time,
             output_labels=list(output_labels),
@@ -120,6 +137,7 @@ class BatchResponse:
 
     @property
     def outputs(self) -> np.ndarray | None:
+        """The outputs at ``time``, shape (B, noutputs, N), or None (see the class)."""
         if self._outputs is None and self._evaluate_outputs is not None:
             self._outputs = self._evaluate_outputs()
         return self._outputs
@@ -137,11 +155,33 @@ class BatchResponse:
         return self.diverged.shape[0]
 
     def output(self, name: str) -> np.ndarray:
-        """One output for every member, shape (B, N)."""
+        """One output for every member, shape (B, N).
+
+        Parameters
+        ----------
+        name : str
+            One of ``output_labels``.
+
+        Returns
+        -------
+        ndarray, shape (B, N)
+            The output in its own units (NaN after a member diverged).
+        """
         return self.outputs[:, self.output_labels.index(name), :]
 
     def final_output(self, name: str) -> np.ndarray:
-        """One output at each member's ``final_time``, shape (B,)."""
+        """One output at each member's ``final_time``, shape (B,).
+
+        Parameters
+        ----------
+        name : str
+            One of ``output_labels``.
+
+        Returns
+        -------
+        ndarray, shape (B,)
+            The output at ``final_time``, in its own units.
+        """
         return self.final_outputs[:, self.output_labels.index(name)]
 
     def response(self, i: int, **attributes: Any) -> LoopResponse:
@@ -151,6 +191,18 @@ class BatchResponse:
         carries ``diverged``, ``diverged_at`` and ``divergence`` like a single run; the
         other ``attributes`` (``title``, ``sample_time``, ...) go to
         :func:`bbtool.sim.response.loop_response`.
+
+        Parameters
+        ----------
+        i : int
+            Index of the member.
+        **attributes
+            Further attributes of the response (:func:`bbtool.sim.response.loop_response`).
+
+        Returns
+        -------
+        LoopResponse
+            The member's run.
         """
         keep = self.time <= self.final_time[i] if self.diverged[i] else slice(None)
         time = self.time[keep]
