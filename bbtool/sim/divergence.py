@@ -57,7 +57,21 @@ STEP_COLLAPSE = "the step size collapsed below the spacing of floating-point tim
 
 
 def divergence_sentence(t: float, cause: str) -> str:
-    """``"diverged at t = <time> s: <cause>"``, the sentence of ``resp.divergence``."""
+    """``"diverged at t = <time> s: <cause>"``, the sentence of ``resp.divergence``.
+
+
+    Parameters
+    ----------
+    t : float
+        Divergence time [s].
+    cause : str
+        The limit reached, as :meth:`DivergenceCriterion.cause` phrases it.
+
+    Returns
+    -------
+    str
+        The sentence, the time to four decimals.
+    """
     return f"diverged at t = {t:.4g} s: {cause}"
 
 
@@ -97,6 +111,17 @@ class DivergenceCriterion:
         column per batch member).  Positive inside, 0 on a limit, negative beyond; a
         non-finite r or theta gives NaN (test with ``not margin > 0``).  Continuous in
         the state, so a root finder can locate the crossing.
+
+
+        Parameters
+        ----------
+        x : array_like
+            States along axis 0: r [m] first, theta [rad] third.
+
+        Returns
+        -------
+        float or ndarray
+            The margin [m or rad], one per column of ``x``.
         """
         x = np.asarray(x, dtype=float)
         with np.errstate(invalid="ignore"):
@@ -104,7 +129,21 @@ class DivergenceCriterion:
 
     def margin_into(self, x: np.ndarray, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
         """:meth:`margin` of a batch of states ``x`` (n, M), written into ``out`` (M,)
-        (``tmp`` (M,) is scratch): the same values, without allocating."""
+        (``tmp`` (M,) is scratch): the same values, without allocating.
+
+
+        Parameters
+        ----------
+        x : ndarray, shape (n, M)
+            States, r [m] in row 0 and theta [rad] in row 2.
+        out, tmp : ndarray, shape (M,)
+            The result and scratch space.
+
+        Returns
+        -------
+        ndarray
+            ``out``.
+        """
         with np.errstate(invalid="ignore"):
             np.abs(x[0], out=out)
             np.subtract(self.beam_length, out, out=out)
@@ -113,7 +152,19 @@ class DivergenceCriterion:
             return np.minimum(out, tmp, out=out)
 
     def inside(self, x) -> bool | np.ndarray:
-        """True where ``x`` is a meaningful state: finite and strictly within both limits."""
+        """True where ``x`` is a meaningful state: finite and strictly within both limits.
+
+
+        Parameters
+        ----------
+        x : array_like
+            States along axis 0: r [m] first, theta [rad] third.
+
+        Returns
+        -------
+        bool or ndarray of bool
+            One per column of ``x``.
+        """
         x = np.asarray(x, dtype=float)
         finite = np.all(np.isfinite(x), axis=0)
         with np.errstate(invalid="ignore"):
@@ -121,7 +172,19 @@ class DivergenceCriterion:
 
     def cause(self, x) -> str:
         """Why the state ``x`` (shape (n,)) is not :meth:`inside`, as a phrase (for a state
-        on a limit, within rounding: the limit it is nearer to)."""
+        on a limit, within rounding: the limit it is nearer to).
+
+
+        Parameters
+        ----------
+        x : array_like, shape (n,)
+            A state outside, r [m] first, theta [rad] third.
+
+        Returns
+        -------
+        str
+            E.g. ``"|r| reached the beam-end limit 1 m (the ball left the beam)"``.
+        """
         x = np.asarray(x, dtype=float)
         if not np.all(np.isfinite(x)):
             return NON_FINITE
@@ -132,7 +195,14 @@ class DivergenceCriterion:
         return f"|theta| reached {self.theta_limit:.4g} rad"
 
     def as_dict(self) -> dict[str, float]:
-        """The criterion as JSON reports it."""
+        """The criterion as JSON reports it.
+
+
+        Returns
+        -------
+        dict
+            ``beam_length`` [m] and ``theta_limit`` [rad].
+        """
         return {"beam_length": self.beam_length, "theta_limit": self.theta_limit}
 
 
@@ -140,7 +210,23 @@ def criterion_of(loop, beam_length: float | None = None,
                  theta_limit: float = THETA_LIMIT) -> DivergenceCriterion:  # fmt: skip
     """The criterion of a run of ``loop``: the beam half-length ``beam_length`` [m] if
     given, else the one the loop carries (``loop.beam_length``, the plant's of the loops of
-    :mod:`bbtool.loops`), else :data:`DEFAULT_BEAM_LENGTH`; ``theta_limit`` [rad]."""
+    :mod:`bbtool.loops`), else :data:`DEFAULT_BEAM_LENGTH`; ``theta_limit`` [rad].
+
+
+    Parameters
+    ----------
+    loop : InterconnectedSystem
+        The loop simulated.
+    beam_length : float, optional
+        Half-length L of the beam [m].
+    theta_limit : float
+        Limit of |theta| [rad].
+
+    Returns
+    -------
+    DivergenceCriterion
+        The limits of the run.
+    """
     if beam_length is None:
         beam_length = getattr(loop, "beam_length", None)
     if beam_length is None:
@@ -155,6 +241,12 @@ class DivergenceEvent:
 
     After the run, ``time`` is the divergence time [s] (None if it did not diverge)
     and ``reason()`` the sentence of ``resp.divergence``.
+
+
+    Parameters
+    ----------
+    criterion : DivergenceCriterion
+        The limits watched.
     """
 
     terminal = True
@@ -176,7 +268,18 @@ class DivergenceEvent:
         """The solver's dense output reached a limit first at ``t`` [s] (``cause``; the loop
         ``state`` there), perhaps inside a step whose ends are both inside
         (``watched_solver``): from now on the event is ``t - time``, whose root the
-        solver locates."""
+        solver locates.
+
+
+        Parameters
+        ----------
+        t : float
+            Time of the first exit [s].
+        cause : str
+            The limit reached (:meth:`DivergenceCriterion.cause`).
+        state : array_like, optional
+            The loop's state at ``t``.
+        """
         if self.exit_time is None:
             self.exit_time, self.time, self.cause = float(t), float(t), cause
             self.state = None if state is None else np.array(state, dtype=float)
@@ -204,6 +307,13 @@ class DivergenceEvent:
         return -1.0
 
     def reason(self) -> str | None:
+        """The sentence of ``resp.divergence``.
+
+        Returns
+        -------
+        str or None
+            :func:`divergence_sentence` of the divergence, or None before one.
+        """
         if self.time is None:
             return None
         return divergence_sentence(self.time, self.cause)
@@ -219,6 +329,19 @@ def polynomial_exits(coefficients: np.ndarray, limit: float) -> np.ndarray:
     at the real roots of p' in (0, 1), so a trajectory that leaves the band and comes
     back within one step is found as well as one that ends outside it.  Columns whose
     bound |c_0| + sum |c_k| stays below ``limit`` are decided without roots.
+
+
+    Parameters
+    ----------
+    coefficients : ndarray, shape (d + 1, M)
+        Coefficients, lowest degree first, one polynomial per column.
+    limit : float or ndarray, shape (M,)
+        The band's half-width, in the polynomials' units.
+
+    Returns
+    -------
+    ndarray of bool, shape (M,)
+        True for the polynomials that reach the limit on [0, 1].
     """
     c = np.asarray(coefficients, dtype=float)
     limits = np.broadcast_to(np.asarray(limit, dtype=float), c.shape[1:])
@@ -234,7 +357,21 @@ def first_exit(coefficients: np.ndarray, limit: float) -> float:
     """The first x in [0, 1] at which |p(x)| reaches ``limit`` for one polynomial
     (``coefficients`` (d + 1,), as :func:`polynomial_exits`), or NaN if none: the first
     critical point or end where |p| >= limit, bracketed by the one before it (|p| is
-    monotone in between)."""
+    monotone in between).
+
+
+    Parameters
+    ----------
+    coefficients : ndarray, shape (d + 1,)
+        Coefficients, lowest degree first.
+    limit : float
+        The band's half-width, in the polynomial's units.
+
+    Returns
+    -------
+    float
+        The fraction x in [0, 1], or NaN.
+    """
     c = np.asarray(coefficients, dtype=float)
     points = _critical_points(c)
     values = np.abs(np.polynomial.polynomial.polyval(points, c))
@@ -256,7 +393,21 @@ def first_exit_of_rows(coefficients: np.ndarray, limits) -> tuple[float, int]:
     """The first fraction x in [0, 1] at which any column of ``coefficients`` (d + 1, K)
     (one polynomial per column, as :func:`polynomial_exits`; for a step: rows r and theta)
     reaches its limit in ``limits`` (K,), and that column: (NaN, -1) if none does, or if
-    the coefficients are not numbers."""
+    the coefficients are not numbers.
+
+
+    Parameters
+    ----------
+    coefficients : ndarray, shape (d + 1, K)
+        Coefficients, lowest degree first, one polynomial per column.
+    limits : array_like, shape (K,)
+        Each column's band half-width, in its units.
+
+    Returns
+    -------
+    tuple of (float, int)
+        The fraction x in [0, 1] and the column, or (NaN, -1).
+    """
     c = np.asarray(coefficients, dtype=float)
     best, which = math.nan, -1
     if not np.isfinite(c).all():
@@ -332,7 +483,19 @@ def _cubic_roots_in_unit_interval(d: list) -> list:
 
 def polynomial_peak(c: np.ndarray) -> float:
     """max |p(x)| over [0, 1] of one polynomial (coefficients (d + 1,), as
-    :func:`polynomial_exits`)."""
+    :func:`polynomial_exits`).
+
+
+    Parameters
+    ----------
+    c : ndarray, shape (d + 1,)
+        Coefficients, lowest degree first.
+
+    Returns
+    -------
+    float
+        The peak of |p| on [0, 1], in the polynomial's units.
+    """
     return float(np.abs(np.polynomial.polynomial.polyval(_critical_points(c), c)).max())
 
 
