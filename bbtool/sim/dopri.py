@@ -68,6 +68,14 @@ class Workspace:
     start into ``K[0]``, do not rebind it: :meth:`advance` swaps it with ``K[STAGES]``,
     which the next step overwrites).  :meth:`advance` makes the end of a step the start
     of the next without copying.
+
+
+    Parameters
+    ----------
+    n : int
+        Number of states.
+    width : int
+        Number of members M.
     """
 
     __slots__ = ("K", "buffer", "stage", "y_new", "tmp", "scale", "row", "width")
@@ -83,7 +91,14 @@ class Workspace:
         self.row = np.empty(width)
 
     def keep(self, columns: np.ndarray) -> None:
-        """Keep only ``columns`` (indices or a mask) of every array."""
+        """Keep only ``columns`` (indices or a mask) of every array.
+
+
+        Parameters
+        ----------
+        columns : ndarray of int or bool
+            The members kept, as indices or a mask of shape (M,).
+        """
         kept = [k[:, columns] for k in self.K]
         self._allocate(kept[0].shape[0], kept[0].shape[1])
         for k, values in zip(self.K, kept, strict=True):
@@ -101,6 +116,21 @@ def combine(weights, K, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
     ``weights`` are floats, or arrays of shape (M,) (one weight per member, none
     skipped); ``K`` a sequence of arrays shaped like ``out``; ``tmp`` a scratch array of
     that shape.
+
+
+    Parameters
+    ----------
+    weights : sequence of float or of ndarray
+        One weight per stage.
+    K : sequence of ndarray
+        The stage derivatives.
+    out, tmp : ndarray
+        The result and scratch space, shaped like ``K[0]``.
+
+    Returns
+    -------
+    ndarray
+        ``out``.
     """
     first = True
     for w, k in zip(weights, K, strict=False):
@@ -119,7 +149,19 @@ def combine(weights, K, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
 
 def writing(fun):
     """A right-hand side ``fun(t, Y)`` that returns dx/dt as one that writes it,
-    ``f(t, Y, out)``: what :func:`step` calls."""
+    ``f(t, Y, out)``: what :func:`step` calls.
+
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(t, Y)`` returning dx/dt, shape (n, M).
+
+    Returns
+    -------
+    callable
+        ``f(t, Y, out)``, writing dx/dt into ``out``.
+    """
 
     def into(t, Y, out):
         out[...] = fun(t, Y)
@@ -131,6 +173,25 @@ def increment(Y: np.ndarray, h, weights, K, out: np.ndarray, tmp: np.ndarray) ->
     """``out = h sum_s weights[s] K[s] + Y`` (``h`` scalar or (M,)).
 
     ``weights`` are floats, or a ``Chain`` of them (``tmp`` is then not used).
+
+
+    Parameters
+    ----------
+    Y : ndarray, shape (n, M)
+        The step's start.
+    h : float or ndarray, shape (M,)
+        Step size [s].
+    weights : sequence of float, or Chain
+        One weight per stage.
+    K : sequence of ndarray
+        The stage derivatives, shaped like ``Y``.
+    out, tmp : ndarray
+        The result and scratch space, shaped like ``Y``.
+
+    Returns
+    -------
+    ndarray
+        ``out``.
     """
     chain = weights if isinstance(weights, Chain) else Chain(weights)
     chain.sum(h, K, out)
@@ -139,7 +200,19 @@ def increment(Y: np.ndarray, h, weights, K, out: np.ndarray, tmp: np.ndarray) ->
 
 
 def terms(weights) -> tuple[list, list]:
-    """The nonzero ``weights`` and the indices of their stages."""
+    """The nonzero ``weights`` and the indices of their stages.
+
+
+    Parameters
+    ----------
+    weights : sequence of float
+        One weight per stage.
+
+    Returns
+    -------
+    tuple of (list, list)
+        The nonzero weights and their stage indices.
+    """
     pairs = [(w, s) for s, w in enumerate(weights) if w != 0.0]
     return [w for w, _ in pairs], [s for _, s in pairs]
 
@@ -193,6 +266,25 @@ def step(fun, t, h, Y: np.ndarray, ws: Workspace) -> np.ndarray:
         K_s = f(t + C_s h, Y + h sum_{j<s} A_sj K_j),  y_new = Y + h sum_s B_s K_s.
 
     Every stage is written into the workspace: no array is allocated (for scalar h).
+
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(t, Y, out)``, writing dx/dt.
+    t : float or ndarray, shape (M,)
+        The step's start [s].
+    h : float or ndarray, shape (M,)
+        Step size [s].
+    Y : ndarray, shape (n, M)
+        The states at ``t``.
+    ws : Workspace
+        The preallocated arrays, ``ws.K[0]`` dx/dt at (t, Y).
+
+    Returns
+    -------
+    ndarray, shape (n, M)
+        The 5th-order solution at t + h (``ws.y_new``).
     """
     K, z = ws.K, ws.stage
     for s in range(1, STAGES):
@@ -210,6 +302,23 @@ def error_norm(h, Y: np.ndarray, y_new: np.ndarray, rtol: float, atol: float,
     step passes the error test where the norm is below 1.  Computed in the workspace
     (``ws.row`` holds the result) as (sum_s (h E_s / rtol) K_s) / (max(|Y|, |y_new|) +
     atol / rtol), the same ratio with one pass less.
+
+
+    Parameters
+    ----------
+    h : float or ndarray, shape (M,)
+        Step size [s].
+    Y, y_new : ndarray, shape (n, M)
+        The states at the step's start and end.
+    rtol, atol : float
+        The relative and absolute tolerances.
+    ws : Workspace
+        The workspace of the step (its stages ``K``).
+
+    Returns
+    -------
+    ndarray, shape (M,)
+        The error norms (``ws.row``).
     """
     err, scale, other = ws.tmp, ws.scale, ws.stage
     _E_CHAIN.sum(h / rtol, ws.K, err)
@@ -227,6 +336,21 @@ def rms_norm(values: np.ndarray, out: np.ndarray | None = None,
 
     ``out`` (M,) receives the norms; ``squares``, shaped like ``values``, the squares (it
     may be ``values`` itself, then overwritten); both new arrays by default.
+
+
+    Parameters
+    ----------
+    values : ndarray, shape (n, M)
+        One column per member.
+    out : ndarray, shape (M,), optional
+        Receives the norms.
+    squares : ndarray, shape (n, M), optional
+        Receives the squares.
+
+    Returns
+    -------
+    ndarray, shape (M,)
+        The norms.
     """
     squares = np.square(values, out=squares)
     total = np.empty(values.shape[1:]) if out is None else out
@@ -247,6 +371,19 @@ def step_factor(e: np.ndarray, rejected: np.ndarray) -> np.ndarray:
 
     Accepted (e < 1): grow by min(10, 0.9 e^(-1/5)) (at most 1 right after a rejection);
     rejected: shrink by max(0.2, 0.9 e^(-1/5)).
+
+
+    Parameters
+    ----------
+    e : ndarray, shape (M,)
+        Error norms of the steps just taken.
+    rejected : ndarray of bool, shape (M,)
+        The members whose previous step was rejected.
+
+    Returns
+    -------
+    ndarray, shape (M,)
+        The factors of the next step sizes.
     """
     with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
         proposal = SAFETY * e**_ERROR_EXPONENT
@@ -257,7 +394,19 @@ def step_factor(e: np.ndarray, rejected: np.ndarray) -> np.ndarray:
 
 
 def dense_coefficients(K) -> np.ndarray:
-    """Q[k] = sum_s P[s, k] K[s] of scipy's RK45 dense output: shape (4, n, M)."""
+    """Q[k] = sum_s P[s, k] K[s] of scipy's RK45 dense output: shape (4, n, M).
+
+
+    Parameters
+    ----------
+    K : sequence of ndarray, shape (n, M)
+        The stage derivatives of a step.
+
+    Returns
+    -------
+    ndarray, shape (4, n, M)
+        The coefficients Q.
+    """
     Q = np.empty((P.shape[1], *K[0].shape))
     tmp = np.empty(K[0].shape)
     for k in range(P.shape[1]):
@@ -270,6 +419,25 @@ def dense(t, t_old, h, y_old: np.ndarray, Q: np.ndarray) -> np.ndarray:
 
     ``t, t_old, h`` of shape (M,), ``y_old`` (n, M), ``Q`` (4, n, M); returns (n, M).
     Also on plain floats: one member's entry ``y_old`` and its four coefficients ``Q``.
+
+
+    Parameters
+    ----------
+    t : float or ndarray, shape (M,)
+        Times [s] inside the steps.
+    t_old : float or ndarray, shape (M,)
+        The steps' starts [s].
+    h : float or ndarray, shape (M,)
+        Step sizes [s].
+    y_old : ndarray, shape (n, M)
+        The states at ``t_old``.
+    Q : ndarray, shape (4, n, M)
+        :func:`dense_coefficients` of the steps.
+
+    Returns
+    -------
+    ndarray, shape (n, M)
+        The states at ``t``.
     """
     x = (t - t_old) / h
     power = x
@@ -283,14 +451,35 @@ def dense(t, t_old, h, y_old: np.ndarray, Q: np.ndarray) -> np.ndarray:
 def dense_weights(x: float, h: float) -> list[float]:
     """Weights w_s of the dense output y(t_old + x h) = y_old + sum_s w_s K_s, for a step
     common to all members: w_s = h sum_k P[s, k] x^(k+1) (the interpolant of
-    :func:`dense`, summed in the other order)."""
+    :func:`dense`, summed in the other order).
+
+
+    Parameters
+    ----------
+    x : float
+        Fraction of the step, 0 <= x <= 1.
+    h : float
+        Step size [s].
+
+    Returns
+    -------
+    list of float
+        One weight per stage.
+    """
     p1, p2, p3, p4 = (x ** (k + 1) for k in range(P.shape[1]))
     return [h * math.fsum((a * p1, b * p2, c * p3, d * p4)) for a, b, c, d in _P]
 
 
 def dense_weight_bounds() -> list[float]:
     """W_s = max over 0 <= x <= 1 of |sum_k P[s, k] x^(k+1)|: the dense output of a step
-    stays within |y(t_old + x h) - y_old| <= h sum_s W_s |K_s| (row by row)."""
+    stays within |y(t_old + x h) - y_old| <= h sum_s W_s |K_s| (row by row).
+
+
+    Returns
+    -------
+    list of float
+        One bound W_s per stage.
+    """
     from .divergence import polynomial_peak
 
     return [polynomial_peak(np.concatenate(([0.0], row))) for row in P]
@@ -302,6 +491,25 @@ def sample(x: float, h: float, Y: np.ndarray, K, out: np.ndarray, tmp: np.ndarra
 
     The sum is taken in the nested form of ``Chain`` when no nonzero weight is
     below 1e-8 of the largest (the ratios then cannot overflow), else term by term.
+
+
+    Parameters
+    ----------
+    x : float
+        Fraction of the step, 0 <= x <= 1.
+    h : float
+        Step size [s].
+    Y : ndarray, shape (n, M)
+        The states at the step's start.
+    K : sequence of ndarray
+        The stage derivatives, shaped like ``Y``.
+    out, tmp : ndarray
+        The result and scratch space, shaped like ``Y``.
+
+    Returns
+    -------
+    ndarray
+        ``out``.
     """
     weights = dense_weights(x, h)
     sizes = [abs(w) for w in weights if w != 0.0]
@@ -313,7 +521,29 @@ def sample(x: float, h: float, Y: np.ndarray, K, out: np.ndarray, tmp: np.ndarra
 
 
 def initial_step(fun, t0, Y, F, t_bound, max_step, rtol, atol) -> np.ndarray:
-    """scipy's select_initial_step, for each member (times ``t0`` scalar or of shape (M,))."""
+    """scipy's select_initial_step, for each member (times ``t0`` scalar or of shape (M,)).
+
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(t, Y)`` returning dx/dt, shape (n, M).
+    t0 : float or ndarray, shape (M,)
+        Initial times [s].
+    Y, F : ndarray, shape (n, M)
+        The initial states and their derivatives.
+    t_bound : float
+        The end of the integration [s].
+    max_step : float
+        Largest step [s].
+    rtol, atol : float
+        The relative and absolute tolerances.
+
+    Returns
+    -------
+    ndarray, shape (M,)
+        The initial step sizes [s].
+    """
     span = t_bound - t0
     scale = atol + np.abs(Y) * rtol
     d0, d1 = rms_norm(Y / scale), rms_norm(F / scale)
