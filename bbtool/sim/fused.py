@@ -312,7 +312,21 @@ class EvaluationPlan:
     def kernel_pieces(self, params: dict, tables=None) -> KernelPieces | None:
         """The blocks' kernels for ``params`` (``KernelPieces``), or None: some block has
         no kernel (for these parameters).  ``tables(block)`` gives the tables a block's
-        kernel reads (default: its own, ``block.tables``)."""
+        kernel reads (default: its own, ``block.tables``).
+
+
+        Parameters
+        ----------
+        params : dict
+            The loop's parameters.
+        tables : callable, optional
+            ``tables(block)``: the tables a block's kernel reads.
+
+        Returns
+        -------
+        KernelPieces or None
+            The kernels, or None.
+        """
         if not self._kernel_ready:
             return None
         local = self._locals(params)
@@ -357,6 +371,23 @@ class EvaluationPlan:
         ``x`` of shape (nstates,) or (nstates, B); the signal vector has the same trailing
         shape.  An input that a block does not feed through directly may not be known yet
         when that block is evaluated; it is passed as 0, as in python-control's first pass.
+
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Time [s].
+        x : ndarray, shape (nstates,) or (nstates, B)
+            The loop's states.
+        u : ndarray
+            The loop's external inputs.
+        params : dict
+            The loop's parameters.
+
+        Returns
+        -------
+        ndarray
+            The signal vector, shape (nsignals,) or (nsignals, B).
         """
         local = self._locals(params)
         batch = x.ndim == 2
@@ -383,7 +414,25 @@ class EvaluationPlan:
         return sig
 
     def rhs(self, t, x, u, params: dict) -> np.ndarray:
-        """dx/dt of the whole loop, shape like ``x``."""
+        """dx/dt of the whole loop, shape like ``x``.
+
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Time [s].
+        x : ndarray, shape (nstates,) or (nstates, B)
+            The loop's states.
+        u : ndarray
+            The loop's external inputs.
+        params : dict
+            The loop's parameters.
+
+        Returns
+        -------
+        ndarray
+            dx/dt, shaped like ``x``.
+        """
         if x.ndim == 1 and self._kernel_ready:
             bound = self._bound if params is self._bound_params else self._bind(params)
             if bound is not None:
@@ -419,7 +468,25 @@ class EvaluationPlan:
         return xdot
 
     def output(self, t, x, u, params: dict) -> np.ndarray:
-        """The loop's outputs, shape (noutputs,) or (noutputs, B)."""
+        """The loop's outputs, shape (noutputs,) or (noutputs, B).
+
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Time [s].
+        x : ndarray, shape (nstates,) or (nstates, B)
+            The loop's states.
+        u : ndarray
+            The loop's external inputs.
+        params : dict
+            The loop's parameters.
+
+        Returns
+        -------
+        ndarray
+            The outputs, in the loop's output units.
+        """
         if x.ndim == 1 and self._kernel_ready and self._output_get is not None:
             bound = self._bound if params is self._bound_params else self._bind(params)
             if bound is not None:
@@ -447,6 +514,23 @@ class EvaluationPlan:
         bit ``output(t[n], x[:, n], u[:, n], params)``, what ``control.input_output_response``
         computes sample by sample: the output kernels are evaluated on rows of samples, or,
         for blocks without kernels, the samples are evaluated one at a time.
+
+
+        Parameters
+        ----------
+        t : ndarray, shape (N,)
+            Sample times [s].
+        x : ndarray, shape (nstates, N)
+            The states at the samples.
+        u : ndarray, shape (ninputs, N)
+            The inputs at the samples.
+        params : dict
+            The loop's parameters.
+
+        Returns
+        -------
+        ndarray, shape (noutputs, N)
+            The outputs at the samples.
         """
         t = np.asarray(t, dtype=float)
         x = np.asarray(x, dtype=float).reshape(self.nstates, t.size)
@@ -464,7 +548,14 @@ class EvaluationPlan:
 
     def states_only(self) -> ct.NonlinearIOSystem:
         """The loop's dynamics as a ``control`` system without outputs (its response holds
-        the states and inputs, for :meth:`sample_outputs`)."""
+        the states and inputs, for :meth:`sample_outputs`).
+
+
+        Returns
+        -------
+        control.NonlinearIOSystem
+            The loop's states and inputs, no outputs.
+        """
         if self._states_only is None:
             loop = self.loop
             self._states_only = ct.nlsys(
@@ -539,7 +630,19 @@ _CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def fused(loop) -> ct.NonlinearIOSystem:
-    """:func:`fuse` of ``loop``, built once per loop object and then reused."""
+    """:func:`fuse` of ``loop``, built once per loop object and then reused.
+
+
+    Parameters
+    ----------
+    loop : InterconnectedSystem
+        The interconnection.
+
+    Returns
+    -------
+    NonlinearIOSystem
+        The fused system (cached on ``loop``).
+    """
     system = _CACHE.get(loop)
     if system is None:
         system = _CACHE[loop] = fuse(loop)
@@ -553,6 +656,23 @@ def fast_system(loop, t0: float, x0, params: dict | None = None):
     interconnection or its blocks cannot be ordered (an algebraic loop, or one that only
     the blocks of unknown feedthrough make).  ``t0``, ``x0`` and ``params`` are not used
     (the fused system is the loop's own blocks: there is nothing to check).
+
+
+    Parameters
+    ----------
+    loop : NonlinearIOSystem
+        The loop to simulate.
+    t0 : float
+        Initial time [s] (not used).
+    x0 : array_like
+        Initial state (not used).
+    params : dict, optional
+        The loop's parameters (not used).
+
+    Returns
+    -------
+    NonlinearIOSystem
+        :func:`fused` of ``loop``, or ``loop``.
     """
     if not isinstance(loop, ct.InterconnectedSystem):
         return loop
@@ -582,6 +702,29 @@ def simulate_fused(
     :meth:`EvaluationPlan.sample_outputs`: the same values as the sample-by-sample loop
     of ``control.input_output_response``, bit for bit.  Any other system goes to
     ``control.input_output_response`` unchanged.  Arguments as there.
+
+
+    Parameters
+    ----------
+    system : NonlinearIOSystem
+        The system simulated, fused or not.
+    timepts : array_like
+        Evaluation times [s].
+    inputs : float or array_like
+        The system's inputs at ``timepts``.
+    initial_state : float or array_like
+        The initial state.
+    params : dict, optional
+        The system's parameters.
+    transpose, return_states, squeeze
+        As ``control.input_output_response``.
+    **kwargs
+        Passed to ``control.input_output_response`` (e.g. ``solve_ivp_method``).
+
+    Returns
+    -------
+    TimeResponseData
+        The response, as ``control.input_output_response`` returns it.
     """
     if not isinstance(system, FusedSystem):
         return ct.input_output_response(
