@@ -91,6 +91,25 @@ def default_pilots(plan, t0: float, params: dict, criterion: DivergenceCriterion
 
     x*(t0) is read from the loop's outputs ``r_ref, r_ref_dot, theta_ref, theta_ref_dot``
     (bbtool's loops have them); a loop without them gets the zero state as its base.
+
+
+    Parameters
+    ----------
+    plan : EvaluationPlan
+        The loop's evaluation plan (:class:`bbtool.sim.fused.EvaluationPlan`).
+    t0 : float
+        Initial time [s].
+    params : dict
+        The loop's parameters.
+    criterion : DivergenceCriterion
+        The limits: a pilot beyond them is left out.
+    deviations : sequence of (float, float)
+        Deviations (r [m], theta [rad]) from x*(t0).
+
+    Returns
+    -------
+    ndarray, shape (P, nstates)
+        The pilots' initial states.
     """
     base = nominal_start(plan, t0, params)
     pilots = np.tile(base, (len(deviations), 1))
@@ -100,7 +119,23 @@ def default_pilots(plan, t0: float, params: dict, criterion: DivergenceCriterion
 
 def nominal_start(plan, t0: float, params: dict) -> np.ndarray:
     """x*(t0) from the loop's outputs (the loop's other states zero; all zero for a loop
-    without the outputs ``r_ref, r_ref_dot, theta_ref, theta_ref_dot``)."""
+    without the outputs ``r_ref, r_ref_dot, theta_ref, theta_ref_dot``).
+
+
+    Parameters
+    ----------
+    plan : EvaluationPlan
+        The loop's evaluation plan.
+    t0 : float
+        Initial time [s].
+    params : dict
+        The loop's parameters.
+
+    Returns
+    -------
+    ndarray, shape (nstates,)
+        The loop state on the nominal at ``t0``.
+    """
     n = plan.nstates
     base = np.zeros(n)
     labels = list(plan.loop.output_labels)
@@ -119,6 +154,27 @@ def pilot_classes(plan, t0: float, params: dict, criterion: DivergenceCriterion,
     gets the pilots of :data:`INNER_PILOT_DEVIATIONS`; the others those of
     :data:`PILOT_DEVIATIONS`.  The class is a function of the member's own initial state,
     so its result still does not depend on the batch.
+
+
+    Parameters
+    ----------
+    plan : EvaluationPlan
+        The loop's evaluation plan.
+    t0 : float
+        Initial time [s].
+    params : dict
+        The loop's parameters.
+    criterion : DivergenceCriterion
+        The limits of the pilots.
+    X0 : ndarray, shape (B, nstates)
+        The members' initial states.
+    members : ndarray of int
+        Positions in ``X0`` of the members to classify.
+
+    Returns
+    -------
+    list of (ndarray, ndarray)
+        ``(members, pilots)`` per class.
     """
     base = nominal_start(plan, t0, params)
     deviation = np.abs(X0[members][:, [0, 2]] - base[[0, 2]])
@@ -141,6 +197,27 @@ def common_steps(rhs, t0: float, t_end: float, pilots: np.ndarray, rtol: float, 
     the step size below the spacing of floating-point times, is dropped; the grid ends
     early (before ``t_end``) if no pilot is left.  Returns the times t_0 = ``t0`` < t_1 <
     ... [s].
+
+
+    Parameters
+    ----------
+    rhs : callable
+        ``rhs(t, Y, out)`` writing dx/dt of a batch (:func:`bbtool.sim.dopri.step`).
+    t0, t_end : float
+        The span [s].
+    pilots : ndarray, shape (P, nstates)
+        The pilots' initial states.
+    rtol, atol : float
+        The step control's tolerances.
+    max_step : float
+        Largest step [s].
+    criterion : DivergenceCriterion
+        The limits that drop a pilot.
+
+    Returns
+    -------
+    ndarray
+        The grid's times [s].
     """
     Y = np.ascontiguousarray(pilots.T, dtype=float)
     if not Y.shape[1]:
@@ -203,7 +280,31 @@ _GRIDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 def cached_grid(plan, params: dict, pilots, t0, t_end, rtol, atol, max_step,
                 criterion: DivergenceCriterion) -> np.ndarray:  # fmt: skip
     """:func:`common_steps` of a loop's plan (pilots default: :func:`default_pilots`),
-    computed once per plan, parameters, pilots, span, tolerances and criterion."""
+    computed once per plan, parameters, pilots, span, tolerances and criterion.
+
+
+    Parameters
+    ----------
+    plan : EvaluationPlan
+        The loop's evaluation plan.
+    params : dict
+        The loop's parameters.
+    pilots : ndarray, shape (P, nstates), or None
+        The pilots (None: :func:`default_pilots`).
+    t0, t_end : float
+        The span [s].
+    rtol, atol : float
+        The step control's tolerances.
+    max_step : float
+        Largest step [s].
+    criterion : DivergenceCriterion
+        The limits that drop a pilot.
+
+    Returns
+    -------
+    ndarray
+        The grid's times [s].
+    """
     if pilots is None:
         pilots = default_pilots(plan, t0, params, criterion)
     pilots = pilots[criterion.margin(pilots.T) > 0]  # pilots beyond a limit cannot lead
@@ -242,6 +343,29 @@ def on_grid(rhs, grid: np.ndarray, runs: Runs, index: np.ndarray, Y: np.ndarray,
     divergence limit is stopped there (the crossing located on the step's dense output).
     Fills ``runs``; returns the members still going if the grid ends before the last
     sample time (else none), and the number of finer steps taken.
+
+
+    Parameters
+    ----------
+    rhs : callable
+        ``rhs(t, Y, out)`` writing dx/dt.
+    grid : ndarray
+        The grid's times [s].
+    runs : Runs
+        The batch's record (:class:`bbtool.sim.members.Runs`).
+    index : ndarray of int, shape (M,)
+        The members advanced.
+    Y : ndarray, shape (n, M)
+        Their states at ``grid[0]``.
+    tolerances : tuple
+        ``(rtol, atol)`` of the error test.
+    progress : Progress
+        The batch's progress reports.
+
+    Returns
+    -------
+    tuple of (Members, int)
+        The members still going and the number of finer steps.
     """
     batch = _GridBatch(rhs, runs, index, Y, tolerances, progress)
     rhs(float(grid[0]), batch.Y, batch.ws.K[0])

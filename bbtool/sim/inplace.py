@@ -364,6 +364,18 @@ class InPlaceRHS:
 
     Generated from the kernels of the loop's blocks (see the module docstring); build it
     with :func:`in_place_rhs`.  ``source`` is the generated code.
+
+
+    Parameters
+    ----------
+    tape : object
+        The recorded operations of the blocks' kernels.
+    xs, us : sequence
+        The tape's variables of the loop's states and inputs.
+    xdot : sequence
+        The tape's values of dx/dt.
+    width : int
+        Number of members B.
     """
 
     def __init__(self, tape: _Tape, xs, us, xdot, width: int) -> None:
@@ -380,7 +392,14 @@ class InPlaceRHS:
         self._work = np.empty((self._rows, width))
 
     def select(self, keep: np.ndarray) -> None:
-        """Keep only the members ``keep`` (a boolean mask or indices of the current batch)."""
+        """Keep only the members ``keep`` (a boolean mask or indices of the current batch).
+
+
+        Parameters
+        ----------
+        keep : ndarray of bool or int
+            The members kept.
+        """
         for name in self._member_constants:
             self._namespace[name] = self._namespace[name][keep]
 
@@ -397,14 +416,44 @@ class InPlaceRHS:
 def in_place_rhs(plan, params: dict, width: int) -> InPlaceRHS | None:
     """The :class:`InPlaceRHS` of ``plan``'s loop (:class:`bbtool.sim.fused.EvaluationPlan`)
     for ``params`` (the plant's m, R, J, J_B, g: floats, or rows of shape (B,), one plant
-    per member) and ``width`` members; None if some block has no kernel."""
+    per member) and ``width`` members; None if some block has no kernel.
+
+
+    Parameters
+    ----------
+    plan : EvaluationPlan
+        The loop's evaluation plan.
+    params : dict
+        The loop's parameters.
+    width : int
+        Number of members B.
+
+    Returns
+    -------
+    InPlaceRHS or None
+        The right-hand side, or None.
+    """
     traced = _trace(plan, params)
     return None if traced is None else InPlaceRHS(*traced, width)
 
 
 def batch_rhs(plan, params: dict):
     """The in-place right-hand side ``f(t, Y, out)`` of a loop without inputs and with one
-    plant for all members (any batch width), or None (evaluate the plan)."""
+    plant for all members (any batch width), or None (evaluate the plan).
+
+
+    Parameters
+    ----------
+    plan : EvaluationPlan
+        The loop's evaluation plan.
+    params : dict
+        The loop's parameters.
+
+    Returns
+    -------
+    callable or None
+        ``f(t, Y, out)``, or None.
+    """
     if plan.ninputs or any(isinstance(v, np.ndarray) and v.ndim for v in params.values()):
         return None
     kernel = in_place_rhs(plan, params, 1)
