@@ -54,7 +54,23 @@ FIXED_STEP_COMPACT_FRACTION = 0.25
 
 def compaction_due(gone: int, width: int, fraction: float = COMPACT_FRACTION) -> bool:
     """Whether a batch of ``width`` columns, ``gone`` of them members gone, compacts now
-    (more than ``fraction`` of the columns gone)."""
+    (more than ``fraction`` of the columns gone).
+
+
+    Parameters
+    ----------
+    gone : int
+        Columns of members gone.
+    width : int
+        Columns of the batch.
+    fraction : float
+        The threshold, 0 to 1 (:data:`COMPACT_FRACTION`).
+
+    Returns
+    -------
+    bool
+        True if ``gone > fraction * width``.
+    """
     return gone > fraction * width
 
 
@@ -64,6 +80,16 @@ class Runs:
     ``samples[k]`` (shape (n, B)) holds every member's state at ``time[k]`` (NaN after a
     divergence, once :meth:`blank_after_divergence` has run); :meth:`states` is the
     (B, n, N) view of the response.
+
+
+    Parameters
+    ----------
+    X0 : ndarray, shape (B, n)
+        The members' initial states.
+    time : ndarray, shape (N,)
+        The sample times [s].
+    criterion : DivergenceCriterion
+        The limits of a meaningful run.
     """
 
     def __init__(self, X0: np.ndarray, time: np.ndarray, criterion: DivergenceCriterion):
@@ -92,18 +118,45 @@ class Runs:
             self.samples[k:, :, stopped[after == k]] = np.nan
 
     def states(self) -> np.ndarray:
-        """All samples as (B, n, N) (a view of ``samples``)."""
+        """All samples as (B, n, N) (a view of ``samples``).
+
+
+        Returns
+        -------
+        ndarray, shape (B, n, N)
+            A view of ``samples``.
+        """
         return self.samples.transpose(2, 1, 0)
 
     def stop(self, j: int, when: float, what: str, y: np.ndarray) -> None:
-        """Member ``j`` diverged at ``when`` [s] (cause ``what``) in the state ``y``."""
+        """Member ``j`` diverged at ``when`` [s] (cause ``what``) in the state ``y``.
+
+
+        Parameters
+        ----------
+        j : int
+            Position of the member in the batch.
+        when : float
+            Divergence time [s].
+        what : str
+            The cause (:meth:`bbtool.sim.divergence.DivergenceCriterion.cause`).
+        y : ndarray, shape (n,)
+            The state at ``when``.
+        """
         self.diverged[j], self.diverged_at[j], self.final_time[j] = True, when, when
         self.divergence[j] = divergence_sentence(when, what)
         self.final_states[j] = y
 
     def start(self) -> np.ndarray:
         """Stop the members that start beyond a limit (as the single-run event does);
-        the indices of the others."""
+        the indices of the others.
+
+
+        Returns
+        -------
+        ndarray of int
+            The positions of the members that start inside the limits.
+        """
         X0 = self.samples[0]
         bad = ~(self.criterion.margin(X0) > 0)
         for j in np.flatnonzero(bad):
@@ -116,7 +169,26 @@ class Members:
     """Integrator state of members on their own: batch positions ``index`` (M,), times
     ``t`` (M,) [s], states ``Y`` and derivatives ``F`` (n, M), next step sizes ``h_abs``
     (M,) [s], whether the last attempt was rejected, whether the step is a new one (its
-    size still to be clamped), and the next sample to fill."""
+    size still to be clamped), and the next sample to fill.
+
+
+    Attributes
+    ----------
+    index : ndarray of int, shape (M,)
+        Positions in the batch.
+    t : ndarray, shape (M,)
+        Times [s].
+    Y, F : ndarray, shape (n, M)
+        States and their derivatives.
+    h_abs : ndarray, shape (M,)
+        Next step sizes [s].
+    rejected : ndarray of bool, shape (M,)
+        Whether the last attempt was rejected.
+    fresh : ndarray of bool, shape (M,)
+        Whether the step is a new one.
+    next_sample : ndarray of int, shape (M,)
+        The next sample to fill.
+    """
 
     index: np.ndarray
     t: np.ndarray
@@ -129,14 +201,41 @@ class Members:
 
     @property
     def size(self) -> int:
+        """Number of members M."""
         return self.index.size
 
     def keep(self, mask: np.ndarray) -> Members:
-        """The members where ``mask`` holds."""
+        """The members where ``mask`` holds.
+
+
+        Parameters
+        ----------
+        mask : ndarray of bool, shape (M,)
+            The members kept.
+
+        Returns
+        -------
+        Members
+            A new record of those members.
+        """
         return Members(*(v[..., mask] for v in self.__dict__.values()))
 
     @classmethod
     def concatenate(cls, parts: list[Members], n: int) -> Members:
+        """The members of all ``parts``, in order.
+
+        Parameters
+        ----------
+        parts : list of Members
+            The records joined (may be empty).
+        n : int
+            Number of states (for an empty result).
+
+        Returns
+        -------
+        Members
+            One record.
+        """
         if not parts:
             empty = np.zeros(0)
             return cls(empty.astype(int), empty, np.zeros((n, 0)), np.zeros((n, 0)), empty,
@@ -146,7 +245,31 @@ class Members:
 
     @classmethod
     def starting(cls, fun, index, t0, Y, t_end, max_step, rtol, atol) -> Members:
-        """Members at their initial states ``Y`` (n, M) at ``t0``, with scipy's initial step."""
+        """Members at their initial states ``Y`` (n, M) at ``t0``, with scipy's initial step.
+
+
+        Parameters
+        ----------
+        fun : callable
+            ``fun(t, Y)`` returning dx/dt, shape (n, M).
+        index : ndarray of int, shape (M,)
+            Positions in the batch.
+        t0 : float
+            Initial time [s].
+        Y : ndarray, shape (n, M)
+            Initial states.
+        t_end : float
+            The end of the integration [s].
+        max_step : float
+            Largest step [s].
+        rtol, atol : float
+            The step control's tolerances.
+
+        Returns
+        -------
+        Members
+            The members, ready for :func:`own_steps`.
+        """
         t = np.full(index.size, float(t0))
         F = fun(t, Y)
         h_abs = dopri.initial_step(fun, t, Y, F, t_end, max_step, rtol, atol)
@@ -155,18 +278,43 @@ class Members:
 
 
 class Progress:
-    """Reports the mean over members of the fraction of the time span done (0 to 1)."""
+    """Reports the mean over members of the fraction of the time span done (0 to 1).
+
+
+    Parameters
+    ----------
+    callback : callable or None
+        ``callback(fraction)``, called with the fraction done (None: no reports).
+    runs : int
+        Number of members.
+    t0, t_end : float
+        The time span [s].
+    """
 
     def __init__(self, callback: Callable[[float], None] | None, runs: int, t0, t_end):
         self.callback, self.runs, self.t0, self.span = callback, runs, t0, t_end - t0
         self.finished = 0.0  # time spans done by members that stopped or arrived
 
     def done(self, count: int) -> None:
-        """``count`` more members arrived at the end or stopped (diverged)."""
+        """``count`` more members arrived at the end or stopped (diverged).
+
+
+        Parameters
+        ----------
+        count : int
+            Members that finished.
+        """
         self.finished += count * self.span
 
     def report(self, moving_total: float) -> None:
-        """``moving_total``: the sum over moving members of their time since t0 [s]."""
+        """``moving_total``: the sum over moving members of their time since t0 [s].
+
+
+        Parameters
+        ----------
+        moving_total : float
+            Sum over the moving members of their time since t0 [s].
+        """
         if self.callback is not None:
             self.callback(min(1.0, (self.finished + moving_total) / (self.runs * self.span)))
 
@@ -186,6 +334,29 @@ def own_steps(
 
     Returns the members that arrived at ``t_bound`` (their states and derivatives there)
     and the rounds of attempts taken.
+
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(t, Y)`` returning dx/dt, shape (n, M), at times of shape (M,).
+    members : Members
+        The members advanced.
+    runs : Runs
+        The batch's record.
+    t_bound : float
+        The time to reach [s].
+    rtol, atol : float
+        The step control's tolerances.
+    max_step : float
+        Largest step [s].
+    progress : Progress, optional
+        The batch's progress reports.
+
+    Returns
+    -------
+    tuple of (Members, int)
+        The members at ``t_bound`` and the rounds of attempts.
     """
     attempts, arrived, n = 0, [], members.Y.shape[0]
     ws = dopri.Workspace(n, members.size)
@@ -209,7 +380,19 @@ def own_steps(
 
 
 def collapse_cause(Y: np.ndarray, F: np.ndarray) -> str:
-    """Why a member's step size collapsed: its state (or derivative) is not finite, or not."""
+    """Why a member's step size collapsed: its state (or derivative) is not finite, or not.
+
+
+    Parameters
+    ----------
+    Y, F : ndarray, shape (n,)
+        The member's state and derivative.
+
+    Returns
+    -------
+    str
+        :data:`bbtool.sim.divergence.NON_FINITE` or :data:`bbtool.sim.divergence.STEP_COLLAPSE`.
+    """
     return NON_FINITE if not (np.isfinite(Y).all() and np.isfinite(F).all()) else STEP_COLLAPSE
 
 
@@ -345,7 +528,29 @@ def finish_steps(runs: Runs, index, next_sample, step, Y_new, t_new):
     """Accepted steps ``step`` = (t_old, h, y_old, Q) of the members ``index`` (one per
     member, dense output coefficients Q), ending at ``t_new`` in ``Y_new``: fill their
     samples, up to the crossing for members that crossed a divergence limit, and stop
-    those.  Returns the next samples to fill and the positions of the members stopped."""
+    those.  Returns the next samples to fill and the positions of the members stopped.
+
+
+    Parameters
+    ----------
+    runs : Runs
+        The batch's record.
+    index : ndarray of int, shape (M,)
+        Positions of the members in the batch.
+    next_sample : ndarray of int, shape (M,)
+        Their next samples to fill.
+    step : tuple
+        ``(t_old, h, y_old, Q)`` of the steps [s, s, state, coefficients].
+    Y_new : ndarray, shape (n, M)
+        The states at the steps' ends.
+    t_new : ndarray, shape (M,)
+        The steps' ends [s].
+
+    Returns
+    -------
+    tuple of (ndarray, ndarray)
+        The next samples to fill and the positions (into ``index``) of the members stopped.
+    """
     last, crossed = _crossings(runs.criterion, step, Y_new, t_new)
     next_sample = _sample_steps(runs, index, next_sample, step, last)
     for c in crossed:
