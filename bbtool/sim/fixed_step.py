@@ -69,12 +69,33 @@ class OutputRecord:
     ``values`` of shape (len(output_names), len(members)) for the members ``members`` (indices
     into the batch) at ``timepts[k]``; pass another object with that method to keep less
     (e.g. running maxima) and stream the rest.
+
+
+    Parameters
+    ----------
+    nb : int
+        Number of members B.
+    nout : int
+        Number of outputs.
+    nsamples : int
+        Number of sample times.
     """
 
     def __init__(self, nb: int, nout: int, nsamples: int) -> None:
         self.outputs = np.full((nb, nout, nsamples), np.nan)
 
     def sample(self, k: int, members: np.ndarray, values: np.ndarray) -> None:
+        """Keep the outputs of ``members`` at sample ``k``.
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+        members : ndarray of int
+            Positions of the members in the batch.
+        values : ndarray, shape (noutputs, len(members))
+            Their outputs, in the loop's output units.
+        """
         self.outputs[members, :, k] = values.T
 
 
@@ -85,6 +106,20 @@ class InputRows:
     (k1 - k0, ninputs, B); it is asked for consecutive blocks of at most ``block`` rows,
     so that only one block is held at a time.  :meth:`select` keeps only some members'
     columns, once per block rather than at every step.
+
+
+    Parameters
+    ----------
+    inputs : ndarray or callable
+        The samples (M, ninputs, B), or a stream ``rows(k0, k1)``.
+    count : int
+        Number of samples M.
+    ninputs : int
+        Number of inputs.
+    nb : int
+        Number of members B.
+    block : int
+        Rows asked of a stream at a time.
     """
 
     def __init__(self, inputs, count: int, ninputs: int, nb: int, block: int = 256) -> None:
@@ -104,7 +139,14 @@ class InputRows:
         self._source, self._rows, self._start, self._end = None, U, 0, count
 
     def select(self, columns: np.ndarray) -> None:
-        """From now on give only the columns ``columns`` (indices into the B members)."""
+        """From now on give only the columns ``columns`` (indices into the B members).
+
+
+        Parameters
+        ----------
+        columns : ndarray of int
+            The members kept.
+        """
         if self._rows is not None:
             keep = columns if self._columns is None else np.searchsorted(self._columns, columns)
             self._rows = self._rows[:, :, keep]
@@ -113,7 +155,19 @@ class InputRows:
         self._columns = np.asarray(columns)
 
     def pair(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Samples k and k + 1, each of shape (ninputs, members); k never decreases."""
+        """Samples k and k + 1, each of shape (ninputs, members); k never decreases.
+
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+
+        Returns
+        -------
+        tuple of (ndarray, ndarray)
+            Samples k and k + 1.
+        """
         while k + 1 >= self._end:
             stop = min(self._end + self.block, self.count)
             fresh = np.asarray(self._source(self._end, stop), dtype=float)
@@ -135,7 +189,23 @@ class InputRows:
 
 
 def interpolate_inputs(lo: np.ndarray, hi: np.ndarray, w: float, out: np.ndarray) -> np.ndarray:
-    """lo + w (hi - lo): the input joined linearly between two samples (w in [0, 1])."""
+    """lo + w (hi - lo): the input joined linearly between two samples (w in [0, 1]).
+
+
+    Parameters
+    ----------
+    lo, hi : ndarray
+        The samples before and after.
+    w : float
+        The weight of ``hi``, 0 to 1.
+    out : ndarray
+        The result, shaped like ``lo``.
+
+    Returns
+    -------
+    ndarray
+        ``out``.
+    """
     if w == 0.0:
         return lo
     if w == 1.0:
@@ -387,6 +457,14 @@ class StepBound:
     with max(m_0, m_1) + (8/27) h max(w_0, w_1) < L stays inside over the whole step, where
     m = max(|r|, c |theta|), w = max(|r_dot|, c |theta_dot|) at either end, c = L /
     theta_limit rounded up (and the column's sum of states finite).
+
+
+    Parameters
+    ----------
+    criterion : DivergenceCriterion
+        The limits.
+    Y : ndarray, shape (n, B)
+        The states at the first step's start.
     """
 
     def __init__(self, criterion: DivergenceCriterion, Y: np.ndarray) -> None:
@@ -414,7 +492,25 @@ class StepBound:
 
     def suspects(self, Y: np.ndarray, h: float, alive: np.ndarray, everyone: bool) -> np.ndarray:
         """The columns that may have left during the step of size ``h`` [s] that ends in
-        the states ``Y`` (the step's start: the previous call's end)."""
+        the states ``Y`` (the step's start: the previous call's end).
+
+
+        Parameters
+        ----------
+        Y : ndarray, shape (n, B)
+            The states at the step's end.
+        h : float
+            Step size [s].
+        alive : ndarray of bool, shape (B,)
+            The columns still going.
+        everyone : bool
+            Test every column (else only those ``alive``).
+
+        Returns
+        -------
+        ndarray of int
+            The suspect columns.
+        """
         m, w, b, ok = self._m_new, self._w_new, self._b, self._ok
         self._ends(Y, m, w)
         np.maximum(w, self._w, out=self._w)

@@ -35,7 +35,21 @@ _S = 0.5 - 0.5 * np.cos(np.pi * np.arange(NODES) / (NODES - 1))
 
 def step_nodes(t_old: float, t: float, start: float) -> tuple[float, float, np.ndarray]:
     """The part [a, t] of a step [t_old, t] in the window from ``start`` [s], and its
-    :data:`NODES` interpolation times (a = max(t_old, start))."""
+    :data:`NODES` interpolation times (a = max(t_old, start)).
+
+
+    Parameters
+    ----------
+    t_old, t : float
+        The step's ends [s].
+    start : float
+        The window's start [s].
+
+    Returns
+    -------
+    tuple of (float, float, ndarray)
+        ``(a, t, nodes)``: the part's ends [s] and its interpolation times [s].
+    """
     a = max(float(t_old), float(start))
     return a, float(t), a + _S * (float(t) - a)
 
@@ -108,7 +122,21 @@ def window_peaks(steps, start: float, outputs_at, output_labels) -> dict | None:
 def outputs_function(system, params: dict | None = None):
     """``outputs_at(times, states)`` of a system without inputs, for :func:`window_peaks`:
     all samples at once for a fused system (:meth:`bbtool.sim.fused.EvaluationPlan.sample_outputs`),
-    else ``system.output`` sample by sample; None for a system with inputs."""
+    else ``system.output`` sample by sample; None for a system with inputs.
+
+
+    Parameters
+    ----------
+    system : NonlinearIOSystem
+        The loop.
+    params : dict, optional
+        Its parameters.
+
+    Returns
+    -------
+    callable or None
+        ``outputs_at(times (K,), states (n, K))`` returning the outputs (noutputs, K).
+    """
     if system.ninputs:
         return None
     params = dict(params or {})
@@ -144,6 +172,16 @@ class WindowPeaks:
     ``peak`` (B, 4) [SI units] is, per member, the largest error found that way: the
     exact maximum over the window wherever it may exceed the tolerance (so the verdict
     between samples is exact), a lower bound where it stays within.
+
+
+    Parameters
+    ----------
+    nb : int
+        Number of members B.
+    start : float
+        The window's start [s].
+    nominal : callable
+        ``nominal(times (K,))``: x*(t), rows r, r_dot, theta, theta_dot, shape (4, K).
     """
 
     def __init__(self, nb: int, start: float, nominal) -> None:
@@ -156,7 +194,26 @@ class WindowPeaks:
     def common_step(self, index, going, t: float, h: float, Y, K, reach: float) -> None:
         """A step (t, h) common to the columns of ``Y`` (n, M), the states at t, and of the
         stage derivatives ``K``: members ``index`` (M,), those where ``going`` (M,) holds
-        accepted it; ``reach`` = sum_s W_s (:func:`bbtool.sim.dopri.dense_weight_bounds`)."""
+        accepted it; ``reach`` = sum_s W_s (:func:`bbtool.sim.dopri.dense_weight_bounds`).
+
+
+        Parameters
+        ----------
+        index : ndarray of int, shape (M,)
+            Positions of the columns in the batch.
+        going : ndarray of bool, shape (M,)
+            The columns that accepted the step.
+        t : float
+            The step's start [s].
+        h : float
+            Step size [s].
+        Y : ndarray, shape (n, M)
+            The states at ``t``.
+        K : sequence of ndarray, shape (n, M)
+            The stage derivatives.
+        reach : float
+            sum_s W_s of the dense output's weights.
+        """
         if t + h <= self.start or not index.size:
             return
         nominal = self._nominal_coefficients(t + _S * h)  # (NODES, 4, 1)
@@ -178,7 +235,20 @@ class WindowPeaks:
 
     def own_steps(self, index, t_old, h, y_old, Q) -> None:
         """Steps of their own (``t_old``, ``h`` (M,) [s], ``y_old`` (n, M), dense
-        coefficients ``Q`` (4, n, M)) of the members ``index``."""
+        coefficients ``Q`` (4, n, M)) of the members ``index``.
+
+
+        Parameters
+        ----------
+        index : ndarray of int, shape (M,)
+            Positions of the members in the batch.
+        t_old, h : ndarray, shape (M,)
+            The steps' starts and sizes [s].
+        y_old : ndarray, shape (n, M)
+            The states at ``t_old``.
+        Q : ndarray, shape (4, n, M)
+            The dense output's coefficients.
+        """
         keep = np.flatnonzero((t_old + h > self.start) & ~self._failed(index))
         if not keep.size:
             return
