@@ -102,6 +102,16 @@ class Rig:
         Constant torque disturbance [N m].
     tau_dist_time : float
         Time the disturbance starts [s] (>= 0).
+    angle_noise_std : float
+        Standard deviation of the noise on the measured beam angle [rad] (>= 0; sampled
+        loop only).
+    angle_resolution : float
+        Resolution of the angle encoder [rad] (>= 0, 0: none; sampled loop only).
+    tau_resolution : float
+        Resolution of the actuator's command [N m] (>= 0, 0: none; sampled loop only).
+    delay : int
+        Samples between a measurement and the torque computed from it (0 to
+        :data:`MAX_DELAY`; sampled loop only).
     """
 
     actual: PlantParameters | None = None
@@ -181,11 +191,35 @@ class Rig:
                 and not self.firmware)
 
     def plant(self, design: PlantParameters) -> PlantParameters:
-        """The simulated plant: ``actual``, or the design plant."""
+        """The simulated plant: ``actual``, or the design plant.
+
+
+        Parameters
+        ----------
+        design : PlantParameters
+            The plant the controller was designed for.
+
+        Returns
+        -------
+        PlantParameters
+            The plant simulated.
+        """
         return self.actual or design
 
     def summary(self, design: PlantParameters) -> dict:
-        """The rig's settings for a JSON document (``actual_plant`` in SI units)."""
+        """The rig's settings for a JSON document (``actual_plant`` in SI units).
+
+
+        Parameters
+        ----------
+        design : PlantParameters
+            The plant the controller was designed for.
+
+        Returns
+        -------
+        dict
+            The settings, JSON-serializable.
+        """
         actual = self.plant(design)
         return {
             "actual_plant": {k: getattr(actual, k) for k in ("m", "R", "J", "J_B", "g")},
@@ -207,7 +241,21 @@ MAX_INPUT_SAMPLES = 1_000_000
 
 
 def input_grid(t_end: float, noise_dt: float) -> np.ndarray:
-    """Times of the input samples [s]: 0, noise_dt, 2 noise_dt, ... up to and past t_end."""
+    """Times of the input samples [s]: 0, noise_dt, 2 noise_dt, ... up to and past t_end.
+
+
+    Parameters
+    ----------
+    t_end : float
+        The end of the simulation [s].
+    noise_dt : float
+        Spacing of the samples [s].
+
+    Returns
+    -------
+    ndarray
+        The times [s].
+    """
     steps = float(t_end) / noise_dt
     if not steps < MAX_INPUT_SAMPLES:
         raise ParameterError(
@@ -220,7 +268,27 @@ def input_grid(t_end: float, noise_dt: float) -> np.ndarray:
 
 def noise_samples(seed: int, index: int, count: int, std: float, stream=()) -> np.ndarray:
     """The ``count`` noise samples of run ``index`` [m]: N(0, std^2), from (seed, index) alone
-    (``stream=(ANGLE_NOISE_STREAM,)``: the angle's noise [rad], from (seed, index, 2))."""
+    (``stream=(ANGLE_NOISE_STREAM,)``: the angle's noise [rad], from (seed, index, 2)).
+
+
+    Parameters
+    ----------
+    seed : int
+        The study's seed.
+    index : int
+        The run's index.
+    count : int
+        Number of samples.
+    std : float
+        Standard deviation [m, or rad for the angle].
+    stream : tuple of int
+        Further words of the generator's seed.
+
+    Returns
+    -------
+    ndarray, shape (count,)
+        The samples.
+    """
     if std == 0.0:
         return np.zeros(count)
     key = [int(seed), int(index), *stream]
@@ -233,6 +301,18 @@ class NoiseStream:
     ``rows(k0, k1)`` gives samples k0 .. k1 - 1 of every run, shape (k1 - k0, runs) [m],
     asked for in order from k0 = 0: the same numbers as :func:`noise_samples` of each
     run (one generator per run, drawn in pieces), without holding all of them.
+
+
+    Parameters
+    ----------
+    seed : int
+        The study's seed.
+    indices : sequence of int
+        The runs' indices.
+    std : float
+        Standard deviation [m, or rad for the angle].
+    stream : tuple of int
+        Further words of each generator's seed (as :func:`noise_samples`).
     """
 
     def __init__(self, seed: int, indices, std: float, stream=()) -> None:
@@ -245,13 +325,34 @@ class NoiseStream:
     TRANSPOSE_RUNS = 128
 
     def rows(self, k0: int, k1: int) -> np.ndarray:
-        """Samples k0 .. k1 - 1 of every run, shape (k1 - k0, runs) [m]."""
+        """Samples k0 .. k1 - 1 of every run, shape (k1 - k0, runs) [m].
+
+
+        Parameters
+        ----------
+        k0, k1 : int
+            The first and one past the last sample.
+
+        Returns
+        -------
+        ndarray, shape (k1 - k0, runs)
+            The samples.
+        """
         out = np.empty((k1 - k0, len(self._generators)))
         self.fill(k0, k1, out)
         return out
 
     def fill(self, k0: int, k1: int, out: np.ndarray) -> None:
-        """:meth:`rows` written into ``out`` (shape (k1 - k0, runs), any strides)."""
+        """:meth:`rows` written into ``out`` (shape (k1 - k0, runs), any strides).
+
+
+        Parameters
+        ----------
+        k0, k1 : int
+            The first and one past the last sample.
+        out : ndarray, shape (k1 - k0, runs)
+            The result.
+        """
         if k0 != self._next:
             raise ParameterError(
                 f"noise rows are drawn in order: expected row {self._next}, got {k0}"
@@ -272,7 +373,24 @@ def disturbance_samples(rig: Rig, times: np.ndarray) -> np.ndarray:
 
 
 def exogenous_inputs(rig: Rig, t_end: float, index: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """The input grid and the array U (rows :data:`EXOGENOUS_INPUTS`) of run ``index``."""
+    """The input grid and the array U (rows :data:`EXOGENOUS_INPUTS`) of run ``index``.
+
+
+    Parameters
+    ----------
+    rig : Rig
+        The rig (noise and disturbance).
+    t_end : float
+        The end of the simulation [s].
+    index : int
+        The run's index (its noise).
+
+    Returns
+    -------
+    tuple of (ndarray, ndarray)
+        The times [s] (:func:`input_grid`) and U, shape (2, len(times)): r_noise [m] and
+        tau_dist [N m].
+    """
     times = input_grid(t_end, rig.noise_dt)
     U = np.stack(
         [
@@ -285,7 +403,19 @@ def exogenous_inputs(rig: Rig, t_end: float, index: int = 0) -> tuple[np.ndarray
 
 def sensor_block(name: str = "sensor"):
     """The measured ball position r_measured = r + r_noise [m], a static IO system
-    (:func:`bbtool.design.loop.measured_position`)."""
+    (:func:`bbtool.design.loop.measured_position`).
+
+
+    Parameters
+    ----------
+    name : str
+        The system's name.
+
+    Returns
+    -------
+    KernelSystem
+        Inputs ``r``, ``r_noise``; output ``r_measured``.
+    """
     from ..design.loop import measured_position
     from ..paper.systems import KernelSystem
 
@@ -307,6 +437,19 @@ def actuator_block(tau_max: float | None, name: str = "actuator"):
 
     Inputs ``tau`` (the controller's command) and ``tau_dist`` [N m]; outputs ``tau_sat``
     (what the controller knows it applied) and ``tau_applied`` (the torque on the beam).
+
+
+    Parameters
+    ----------
+    tau_max : float or None
+        Limit on |tau| [N m]; None: no saturation.
+    name : str
+        The system's name.
+
+    Returns
+    -------
+    KernelSystem
+        The actuator.
     """
     from ..design.loop import applied_torque, saturated_torque
     from ..paper.systems import KernelSystem
@@ -337,6 +480,27 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
     the one with integral action; its state z comes last.  Returns a
     :class:`bbtool.paper.systems.ClosedLoop` whose ``design``
     (:class:`bbtool.design.loop.LoopDesign`) the batch right-hand side evaluates.
+
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The planned maneuver x*(t), tau*(t) (eqs. (8)-(9)).
+    rig : Rig
+        How the simulated loop differs from the design.
+    controller : {"state", "output"}
+        State feedback (section 4.1) or the observer-based controller (section 4.2).
+    feedback : StateFeedback
+        The gains k(t).
+    observer : ObserverGains, optional
+        The observer gains H(t) (``controller="output"``).
+    integral : IntegralFeedback, optional
+        Gains with integral action.
+
+    Returns
+    -------
+    ClosedLoop
+        The loop (:class:`bbtool.paper.systems.ClosedLoop`).
     """
     from ..base.validate import instance_of
     from ..paper.planning import NominalTrajectory
@@ -391,7 +555,21 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
 
 
 def saturated_fraction(tau, tau_max: float | None) -> float | None:
-    """Fraction of the samples at which the command |tau| exceeds ``tau_max`` (None: no limit)."""
+    """Fraction of the samples at which the command |tau| exceeds ``tau_max`` (None: no limit).
+
+
+    Parameters
+    ----------
+    tau : array_like
+        The command [N m] at the samples.
+    tau_max : float or None
+        The limit [N m].
+
+    Returns
+    -------
+    float or None
+        The fraction, 0 to 1; None without a limit.
+    """
     if tau_max is None:
         return None
     tau = np.asarray(tau, dtype=float)
@@ -401,7 +579,27 @@ def saturated_fraction(tau, tau_max: float | None) -> float | None:
 def simulate_rig_run(loop, timepts, initial_state, input_times, inputs):
     """One run of a rig loop by :func:`bbtool.sim.fixed_step.simulate_on_grid`, as a
     ``TimeResponseData`` with ``diverged``, ``diverged_at`` and ``divergence`` like
-    :func:`bbtool.loops.diagram.simulate` (a diverged run cut at its divergence time)."""
+    :func:`bbtool.loops.diagram.simulate` (a diverged run cut at its divergence time).
+
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        A loop of :func:`rig_loop`.
+    timepts : array_like
+        Evaluation times [s].
+    initial_state : array_like
+        The loop's initial state (:func:`loop_initial_state`).
+    input_times : ndarray
+        Times of the input samples [s].
+    inputs : ndarray
+        The inputs :data:`EXOGENOUS_INPUTS` at ``input_times``.
+
+    Returns
+    -------
+    TimeResponseData
+        The run.
+    """
     import control as ct
 
     from ..sim.fixed_step import simulate_on_grid
@@ -432,7 +630,25 @@ def simulate_rig_run(loop, timepts, initial_state, input_times, inputs):
 
 
 def loop_initial_state(loop, nominal, x0=None, xhat0=None) -> np.ndarray:
-    """:func:`bbtool.loops.diagram.initial_state` of a rig loop; an integrator starts at z = 0."""
+    """:func:`bbtool.loops.diagram.initial_state` of a rig loop; an integrator starts at z = 0.
+
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        A loop of :func:`rig_loop`.
+    nominal : NominalTrajectory
+        The nominal (the default initial states).
+    x0 : array_like, optional
+        The plant's initial state (r [m], r_dot [m/s], theta [rad], theta_dot [rad/s]).
+    xhat0 : array_like, optional
+        The observer's initial estimate, same units.
+
+    Returns
+    -------
+    ndarray
+        The loop's initial state.
+    """
     from types import SimpleNamespace
 
     from ..design.integral import INTEGRAL_STATE
