@@ -71,7 +71,26 @@ MAX_SUBSTEP = 1e-3
 
 
 def check_sample_time(sample_time, t_end: float) -> float:
-    """Ts [s] must be positive, finite and smaller than the horizon t_end."""
+    """Ts [s] must be positive, finite and smaller than the horizon t_end.
+
+
+    Parameters
+    ----------
+    sample_time : float
+        Ts [s].
+    t_end : float
+        The horizon [s].
+
+    Returns
+    -------
+    float
+        Ts [s].
+
+    Raises
+    ------
+    ParameterError
+        If Ts is not a number, not in (0, t_end), or gives more than 10^6 samples.
+    """
     try:
         ts = float(sample_time)
     except (TypeError, ValueError):
@@ -90,7 +109,21 @@ def check_sample_time(sample_time, t_end: float) -> float:
 
 
 def substep_count(ts: float, max_substep: float = MAX_SUBSTEP) -> int:
-    """RK4 steps of the plant per sample interval: ceil(Ts / max_substep), at least one."""
+    """RK4 steps of the plant per sample interval: ceil(Ts / max_substep), at least one.
+
+
+    Parameters
+    ----------
+    ts : float
+        Ts [s].
+    max_substep : float
+        Longest step [s].
+
+    Returns
+    -------
+    int
+        The number of steps.
+    """
     return max(1, int(math.ceil(ts / max_substep - 1e-9)))
 
 
@@ -133,6 +166,14 @@ class SampledLaw:
     The discrete states are stored after the plant's, in the order x_hat_delta (4, or 5
     with d_hat), z, then the FIFO (oldest first, each entry v (4) then c (p)).  With N = 0,
     no quantization and one output this is :meth:`tick` (the same numbers).
+
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The design and the rig (:class:`bbtool.studies.scenarios.Scenario`).
+    nominal : NominalTrajectory, optional
+        The scenario's nominal, if already planned.
     """
 
     def __init__(self, scenario, nominal=None) -> None:
@@ -198,7 +239,21 @@ class SampledLaw:
 
     def observer_table(self, ts: float, t_end: float) -> np.ndarray:
         """H(t_k) at the ticks t_k = k Ts < t_end, shape (K, n, p)
-        (:func:`bbtool.design.rig_observer.rig_observer_gains`; computed once per Ts)."""
+        (:func:`bbtool.design.rig_observer.rig_observer_gains`; computed once per Ts).
+
+
+        Parameters
+        ----------
+        ts : float
+            Ts [s].
+        t_end : float
+            The horizon [s].
+
+        Returns
+        -------
+        ndarray, shape (K, n, p)
+            The gains at the ticks.
+        """
         key = (float(ts), float(t_end))
         if key not in self._tables:
             from ..design.rig_observer import rig_observer_gains
@@ -214,6 +269,29 @@ class SampledLaw:
         Returns (tau_command, tau_sat, discrete, measured): the command and the saturated,
         quantized torque held on [t_k, t_k + Ts), the discrete states at t_k + Ts (the rows
         X[4:] of the next tick) and the measured (r_k, theta_k).
+
+
+        Parameters
+        ----------
+        k : int
+            The tick's index.
+        t : float
+            t_k [s].
+        ts : float
+            Ts [s].
+        X : ndarray, shape (nstates, B)
+            Plant and discrete states at t_k.
+        noise : float or ndarray, shape (B,)
+            Noise on the measured r at t_k [m].
+        angle_noise : float or ndarray, shape (B,)
+            Noise on the measured theta at t_k [rad].
+        H : ndarray, shape (n, p), optional
+            The observer gains H(t_k), row k of :meth:`observer_table` (with an observer).
+
+        Returns
+        -------
+        tuple
+            ``(tau_command, tau_sat, discrete, measured)`` as above.
         """
         from ..design.rig_observer import quantize
 
@@ -332,6 +410,23 @@ def held_torque_step(x: np.ndarray, tau_applied, h: float, plant) -> np.ndarray:
 
     ``x`` is a state of shape (4,) (plain floats are used inside) or a batch of shape
     (4, B) with ``plant`` a :class:`bbtool.paper.model.PlantArrays` and ``tau_applied`` (B,).
+
+
+    Parameters
+    ----------
+    x : ndarray, shape (4,) or (4, B)
+        The plant's state (r [m], r_dot [m/s], theta [rad], theta_dot [rad/s]).
+    tau_applied : float or ndarray, shape (B,)
+        The torque [N m].
+    h : float
+        Step size [s].
+    plant : PlantParameters or PlantArrays
+        The plant.
+
+    Returns
+    -------
+    ndarray
+        The state after the step, shaped like ``x``.
     """
 
     if x.ndim == 1:
@@ -350,7 +445,21 @@ def held_torque_step(x: np.ndarray, tau_applied, h: float, plant) -> np.ndarray:
 
 def sampled_initial_state(scenario, law: SampledLaw) -> np.ndarray:
     """Plant state, observer's x_hat_delta (output feedback) and z = 0 (integral action) at
-    t = 0, as :func:`bbtool.loops.diagram.initial_state` gives them for the continuous loop."""
+    t = 0, as :func:`bbtool.loops.diagram.initial_state` gives them for the continuous loop.
+
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its initial state and estimate.
+    law : SampledLaw
+        The discrete blocks.
+
+    Returns
+    -------
+    ndarray, shape (law.nstates,)
+        The loop's state at t = 0.
+    """
     from .diagram import initial_state
 
     if law.extended:  # x, x_hat_delta (and d_hat = 0), z = 0, an empty delay buffer
@@ -367,7 +476,19 @@ def sampled_initial_state(scenario, law: SampledLaw) -> np.ndarray:
 
 
 def sampled_criterion(scenario):
-    """The divergence criterion of a scenario's run: the simulated plant's beam half-length."""
+    """The divergence criterion of a scenario's run: the simulated plant's beam half-length.
+
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+
+    Returns
+    -------
+    DivergenceCriterion
+        The limits of its runs.
+    """
     from ..sim.divergence import DivergenceCriterion
     from .rig import Rig
 
@@ -386,6 +507,23 @@ def simulate_sampled(
     (``r, r_dot, theta, theta_dot, tau, r_ref, ...``, + ``r_hat, ...`` for output
     feedback) and ``diverged``, ``diverged_at``, ``divergence`` like
     :func:`bbtool.loops.diagram.simulate`.  ``tau`` is the held, saturated command.
+
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The design, rig, initial state and horizon.
+    sample_time : float
+        Ts [s].
+    max_substep : float
+        Longest RK4 step of the plant between two ticks [s].
+    index : int
+        The run whose noise is used.
+
+    Returns
+    -------
+    TimeResponseData
+        As above.
     """
     from ..base.validate import instance_of
     from ..studies.scenarios import Scenario
@@ -614,6 +752,8 @@ def simulate_sampled_batch(
         ``tau_applied`` the saturated command plus the disturbance of the step).
     record : object, optional
         Receives the samples (:class:`bbtool.sim.fixed_step.OutputRecord` by default).
+    max_substep : float
+        Longest RK4 step of the plant between two ticks [s] (:func:`substep_count`).
 
     Returns
     -------
