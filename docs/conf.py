@@ -123,14 +123,12 @@ numpydoc_xref_aliases = {
 #: parameter is documented (PR01) and only real ones (PR02), and a function that returns
 #: something says what (RT01)
 numpydoc_validation_checks = {"GL08", "PR01", "PR02", "RT01"}
-#: modules being rewritten elsewhere at the time these checks were turned on; their
-#: docstrings are checked once they land (delete a line here to check that module)
+#: not checked: the command line (its page comes from the parsers), and the exceptions
+#: derived from BBToolError, whose constructor (message, ``parameter=``) is documented once,
+#: on BBToolError
 numpydoc_validation_exclude = {
-    r"^bbtool\.sim\.",
-    r"^bbtool\.loops\.",
-    r"^bbtool\.studies\.(sweep|atlas|montecarlo|compare|distributed)\b",
-    r"^bbtool\.design\.(lqr|riccati|integral|rig_observer)\b",
     r"^bbtool\.cli\b",
+    r"^bbtool\..*\.(?!BBToolError$)[A-Za-z]+Error$",
 }
 #: a record (a dataclass or named tuple the library returns) documents its fields as
 #: Attributes, which are also its constructor's parameters

@@ -30,7 +30,14 @@ class BBToolError(ValueError):
 
     ``parameter`` (keyword only) is the name of the argument at fault, as the API spells
     it, when the message is about one argument, or a tuple of the names a message gives
-    (each once); None otherwise.
+    (each once); None otherwise.  Every subclass takes the same arguments.
+
+    Parameters
+    ----------
+    *args : object
+        The message (one sentence), as for ``ValueError``.
+    parameter : str or tuple of str, optional
+        The argument(s) at fault; kept as the attribute ``parameter``.
     """
 
     def __init__(self, *args: object, parameter: str | None = None) -> None:

@@ -82,7 +82,21 @@ class LoopDesign:
 def beam_length_of(loop, beam_length: float | None = None) -> float:
     """The beam half-length [m] of a run: ``beam_length`` if given, else the loop's own
     (``beam_length`` of a :class:`bbtool.paper.systems.ClosedLoop` or its fused system),
-    else the default plant's."""
+    else the default plant's.
+
+
+    Parameters
+    ----------
+    loop : NonlinearIOSystem
+        The loop simulated.
+    beam_length : float, optional
+        Half-length L of the beam [m].
+
+    Returns
+    -------
+    float
+        L [m].
+    """
     if beam_length is None:
         beam_length = getattr(loop, "beam_length", None)
     return PlantParameters().beam_length if beam_length is None else beam_length
@@ -95,6 +109,21 @@ def feedback_torque(k, u, z=None):
     theta_dot: the plant's, the measured or the estimate), then the nominal (r_ref,
     r_ref_dot, theta_ref, theta_ref_dot, tau_ref); ``z``: the integrator's state [m s]
     (integral action, :mod:`bbtool.design.integral`), or None.
+
+
+    Parameters
+    ----------
+    k : sequence of float or of ndarray
+        The gains at t.
+    u : sequence of float or of ndarray
+        The fed-back state, then the nominal, in SI units.
+    z : float or ndarray, optional
+        The integrator's state [m s].
+
+    Returns
+    -------
+    float or ndarray
+        tau [N m].
     """
     tau = (
         u[8]
@@ -107,7 +136,21 @@ def feedback_torque(k, u, z=None):
 
 
 def integral_rate(r_measured, r_ref):
-    """z' = r_m - r*(t) [m]: the integral of the measured tracking error."""
+    """z' = r_m - r*(t) [m]: the integral of the measured tracking error.
+
+
+    Parameters
+    ----------
+    r_measured : float or ndarray
+        The measured ball position [m].
+    r_ref : float or ndarray
+        r*(t) [m].
+
+    Returns
+    -------
+    float or ndarray
+        z' [m].
+    """
     return r_measured - r_ref
 
 
@@ -119,6 +162,23 @@ def observer_rate(a, h, x, u):
     ``a``: the entries (a21, a23, a24, a41, a42, a43, a44, b4) of A(t), b(t); ``h``: H(t);
     ``x``: x_hat_delta; ``u``: the measured r [m], the torque tau [N m] the controller
     applied, then the nominal (r_ref ... tau_ref).
+
+
+    Parameters
+    ----------
+    a : sequence of float
+        The entries of A(t), b(t) at t.
+    h : sequence of 4 float
+        H(t).
+    x : sequence of 4 float
+        x_hat_delta (m, m/s, rad, rad/s).
+    u : sequence of float
+        The measured r [m], the torque [N m], then the nominal.
+
+    Returns
+    -------
+    tuple of 4 float
+        x_hat_delta' (m/s, m/s^2, rad/s, rad/s^2).
     """
     a21, a23, a24, a41, a42, a43, a44, b4 = a
     h1, h2, h3, h4 = h
@@ -135,20 +195,76 @@ def observer_rate(a, h, x, u):
 
 def observer_estimate(x, u):
     """x_hat = x*(t) + x_hat_delta: the observer's estimate of the full state (``u`` as for
-    :func:`observer_rate`)."""
+    :func:`observer_rate`).
+
+
+    Parameters
+    ----------
+    x : sequence of 4 float
+        x_hat_delta (m, m/s, rad, rad/s).
+    u : sequence of float
+        As for :func:`observer_rate`.
+
+    Returns
+    -------
+    tuple of 4 float
+        x_hat (m, m/s, rad, rad/s).
+    """
     return (u[2] + x[0], u[3] + x[1], u[4] + x[2], u[5] + x[3])
 
 
 def measured_position(r, noise):
-    """r_m = r + n [m]: the ball position the sensor reports."""
+    """r_m = r + n [m]: the ball position the sensor reports.
+
+
+    Parameters
+    ----------
+    r : float or ndarray
+        The ball position [m].
+    noise : float or ndarray
+        The sensor's noise [m].
+
+    Returns
+    -------
+    float or ndarray
+        r_m [m].
+    """
     return r + noise
 
 
 def saturated_torque(tau, tau_max):
-    """tau_sat = clip(tau, -tau_max, tau_max) [N m] (``tau_max`` None: no limit)."""
+    """tau_sat = clip(tau, -tau_max, tau_max) [N m] (``tau_max`` None: no limit).
+
+
+    Parameters
+    ----------
+    tau : float or ndarray
+        The command [N m].
+    tau_max : float or None
+        The limit [N m].
+
+    Returns
+    -------
+    float or ndarray
+        tau_sat [N m].
+    """
     return tau if tau_max is None else np.clip(tau, -tau_max, tau_max)
 
 
 def applied_torque(tau_sat, disturbance):
-    """tau_applied = tau_sat + d [N m]: the torque on the beam."""
+    """tau_applied = tau_sat + d [N m]: the torque on the beam.
+
+
+    Parameters
+    ----------
+    tau_sat : float or ndarray
+        The saturated command [N m].
+    disturbance : float or ndarray
+        The torque disturbance d [N m].
+
+    Returns
+    -------
+    float or ndarray
+        tau_applied [N m].
+    """
     return tau_sat + disturbance

@@ -95,11 +95,25 @@ def _positive(value, parameter: str, name: str) -> float:
 class LQRWeights:
     """Weights of the LQR cost integral (x_delta^T diag(q) x_delta + r u_delta^2) dt.
 
-    ``q``: 4 entries >= 0 in the units of (r, r_dot, theta, theta_dot)^-2; ``r`` > 0
-    [1/(N m)^2].  A zero entry leaves a state unweighted (allowed when the rest points
-    stay detectable).  ``qi`` > 0 [1/(m^2 s^2)] weights the integral z of r - r* and
-    asks for integral action (:func:`bbtool.design.lqr.integral_lqr_design`, cost integral
-    (x_delta^T diag(q) x_delta + qi z^2 + r u_delta^2) dt); None (the default): none.
+    Parameters
+    ----------
+    q : sequence of 4 float
+        Diagonal of Q, entries >= 0 in the units of (r, r_dot, theta, theta_dot)^-2
+        [1/m^2, s^2/m^2, 1/rad^2, s^2/rad^2].  A zero entry leaves a state unweighted
+        (allowed when the rest points stay detectable).  Default :data:`DEFAULT_LQR_Q`.
+    r : float
+        R > 0, the weight of u_delta = tau - tau* [1/(N m)^2] (default
+        :data:`DEFAULT_LQR_R`).
+    qi : float, optional
+        Q_I > 0 [1/(m^2 s^2)], the weight of the integral z of r - r*: asks for integral
+        action (:func:`bbtool.design.lqr.integral_lqr_design`, cost integral
+        (x_delta^T diag(q) x_delta + qi z^2 + r u_delta^2) dt); None (the default): none.
+
+    Raises
+    ------
+    ParameterError
+        A weight that is not a finite number in its range (naming ``lqr_q``, ``lqr_r`` or
+        ``lqr_qi``).
     """
 
     q: tuple = DEFAULT_LQR_Q
@@ -124,16 +138,29 @@ class LQRWeights:
 class KalmanWeights:
     """Noise intensities of the Kalman-Bucy filter: W = diag(w) (process), V = v (of r).
 
-    ``w``: 4 entries >= 0, intensities of white noise entering the equations of
-    (r, r_dot, theta, theta_dot); ``v`` > 0 [m^2 s], the intensity of the noise on the
-    measured ball position (or two, of r [m^2 s] and theta [rad^2 s], for the observer
-    that reads both).
+    Parameters
+    ----------
+    w : sequence of 4 float
+        Entries >= 0, intensities of white noise entering the equations of
+        (r, r_dot, theta, theta_dot) (default :data:`DEFAULT_KALMAN_W`).
+    v : float or sequence of 2 float
+        > 0 [m^2 s], the intensity of the noise on the measured ball position (or two, of
+        r [m^2 s] and theta [rad^2 s], for the observer that reads both; default
+        :data:`DEFAULT_KALMAN_V`).
+    wd : float, optional
+        Intensity w_d > 0 of the disturbance's random walk [(N m)^2 / s] of the
+        extended-state observer (:mod:`bbtool.design.rig_observer`; None: its default,
+        :data:`DEFAULT_KALMAN_WD`).
+
+    Raises
+    ------
+    ParameterError
+        A weight that is not a finite number in its range (naming ``kalman_w``,
+        ``kalman_v`` or ``kalman_wd``).
     """
 
     w: tuple = DEFAULT_KALMAN_W
     v: float = DEFAULT_KALMAN_V
-    #: Intensity w_d of the disturbance's random walk [(N m)^2 / s] of the extended-state
-    #: observer (:mod:`bbtool.design.rig_observer`; None: its default).
     wd: float | None = None
 
     def __post_init__(self) -> None:
@@ -156,7 +183,18 @@ class KalmanWeights:
 
     def channels(self, p: int) -> tuple:
         """V's diagonal for ``p`` measured signals: (v_r,) or (v_r, v_theta) (v_theta
-        defaults to :data:`DEFAULT_KALMAN_V_THETA`)."""
+        defaults to :data:`DEFAULT_KALMAN_V_THETA`).
+
+        Parameters
+        ----------
+        p : {1, 2}
+            Number of measured signals (r, or r and theta).
+
+        Returns
+        -------
+        tuple of float
+            The intensities [m^2 s, rad^2 s].
+        """
         v = (self.v,) if np.ndim(self.v) == 0 else tuple(self.v)
         if p == 1:
             if len(v) != 1:
@@ -181,6 +219,26 @@ def design_weights(design: str = "paper", *, observer: bool = True, **values):
     other designs place poles and take no weights, so a weight given to them is a
     ParameterError rather than ignored, as is a Kalman weight without an ``observer``
     (state feedback).  ``lqr_qi`` asks for integral action.
+
+    Parameters
+    ----------
+    design : {"paper", "ltv", "lqr"}
+        The gain design (:data:`DESIGNS`).
+    observer : bool
+        Whether the loop has an observer (a Kalman weight is refused without one).
+    **values
+        ``lqr_q``, ``lqr_r``, ``lqr_qi``, ``kalman_w``, ``kalman_v``, ``kalman_wd`` (see
+        :class:`LQRWeights`, :class:`KalmanWeights`); None: not given.
+
+    Returns
+    -------
+    tuple
+        ``(LQRWeights, KalmanWeights)`` for ``"lqr"``, else ``(None, None)``.
+
+    Raises
+    ------
+    ParameterError
+        An unknown weight name, a weight the design cannot use, or a bad value.
 
     Examples
     --------

@@ -36,7 +36,23 @@ REFERENCE_PARAMETERS = {
 
 
 def references_taking(parameter: str) -> tuple[str, ...]:
-    """The names of the built-in references that take ``parameter``."""
+    """The names of the built-in references that take ``parameter``.
+
+    Parameters
+    ----------
+    parameter : str
+        A reference's value, e.g. ``"period"`` (:data:`REFERENCE_PARAMETERS`).
+
+    Returns
+    -------
+    tuple of str
+        Names among :data:`bbtool.paper.references.REFERENCE_NAMES`.
+
+    Examples
+    --------
+    >>> references_taking("period")
+    ('harmonic',)
+    """
     return tuple(n for n, keys in REFERENCE_PARAMETERS.items() if parameter in keys)
 
 
@@ -69,6 +85,11 @@ def reference_from_spec(
         ``theta_dot_max`` [rad/s], ``tau_max`` [N m], ``r_dot_max`` [m/s] and ``objective``
         (:data:`~bbtool.paper.references.OBJECTIVES`; other than ``min-time`` the move lasts
         t_f - t_i).
+
+    Returns
+    -------
+    Reference
+        The reference r*(t) [m] (a :class:`bbtool.paper.references.Reference`).
 
     Raises
     ------

@@ -24,7 +24,7 @@ import control as ct
 
 __all__ = ["KernelSystem", "ClosedLoop"]
 
-#: A block's kernel: (its parameters, its tables) -> (output, update), or None.
+# A block's kernel: (its parameters, its tables) -> (output, update), or None.
 Kernel = Callable[[dict, tuple], Any]
 
 
