@@ -105,6 +105,8 @@ def real_number(
         Also require ``value > 0``.
     error : type, optional
         The :class:`~bbtool.base.errors.BBToolError` subclass raised.
+    parameter : str, optional
+        The argument's name as the API spells it, carried by the error.
 
     Returns
     -------

@@ -469,6 +469,24 @@ def scenario_from_spec(controller: str = "state", *, reference=None, design: str
     and weights given to another design are refused).  ``fields`` are the other fields of
     :class:`Scenario`; None stands for a field's default.
 
+    Parameters
+    ----------
+    controller : {"state", "output"}
+        State feedback (section 4.1) or the observer-based controller (section 4.2).
+    reference : Reference or mapping, optional
+        The ball reference, or its spec (``"name"`` and values).
+    design : {"paper", "ltv", "lqr"}
+        The gain design.
+    weights : mapping, optional
+        The weights of ``design="lqr"`` by name.
+    **fields
+        The other fields of :class:`Scenario`.
+
+    Returns
+    -------
+    Scenario
+        The scenario.
+
     Examples
     --------
     >>> sc = scenario_from_spec("state", reference={"name": "harmonic", "period": 4.0},
