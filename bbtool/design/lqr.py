@@ -197,7 +197,19 @@ class RiccatiGains:
         self.schedule = riccati_table(self.gains, r.edges, rtol=TABLE_RTOL, period=r.period)
 
     def g(self, t) -> np.ndarray:
-        """b(t) (LQR) or c^T (filter) at an array of times, shape (N, n)."""
+        """b(t) (LQR) or c^T (filter) at an array of times, shape (N, n).
+
+
+        Parameters
+        ----------
+        t : ndarray, shape (N,)
+            Times [s].
+
+        Returns
+        -------
+        ndarray, shape (N, n)
+            g(t).
+        """
         t = np.atleast_1d(np.asarray(t, dtype=float))
         if self.form == "filter":
             return np.tile(OUTPUT_ROW, (t.size, 1))
@@ -207,7 +219,19 @@ class RiccatiGains:
 
     def gains(self, t) -> np.ndarray:
         """P(t) g(t) / s_w, P from the integrator's dense output: shape (n,) for a scalar t,
-        (N, n) for an array of times."""
+        (N, n) for an array of times.
+
+
+        Parameters
+        ----------
+        t : float or ndarray, shape (N,)
+            Times [s].
+
+        Returns
+        -------
+        ndarray
+            The gains k(t) [SI units of tau per state] (LQR) or H(t) (filter).
+        """
         scalar = np.ndim(t) == 0
         tt = np.atleast_1d(np.asarray(t, dtype=float))
         k = np.einsum("nij,nj->ni", unpack(self.riccati.dense(tt)), self.g(tt)) / self.s_w
@@ -263,6 +287,19 @@ def integral_lqr_design(
     on the 15 packed entries of P, from the ARE solution of the augmented pair at rest
     after the maneuver (as :func:`lqr_design`); the gains are
     (k1, k2, k3, k4, k_I) = R^-1 b_a^T P, tau = tau* - k^T (x - x*) - k_I z.
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The planned maneuver x*(t), tau*(t).
+    weights : LQRWeights, optional
+        Q, R and Q_I (default :class:`~bbtool.design.weights.LQRWeights`, Q_I
+        :data:`~bbtool.design.weights.DEFAULT_LQR_QI`).
+
+    Returns
+    -------
+    RiccatiGains
+        The 5-state gains (k1, k2, k3, k4, k_I).
 
     Raises
     ------
@@ -411,10 +448,38 @@ def _table_derivative(table: Schedule, t: np.ndarray) -> np.ndarray:
 
 def lqr_residual(design: RiccatiGains, t) -> np.ndarray:
     """Relative residual of -dP/dt = A^T P + P A - P b R^-1 b^T P + Q along the table
-    (of the augmented pair and diag(Q, Q_I) for :func:`integral_lqr_design`)."""
+    (of the augmented pair and diag(Q, Q_I) for :func:`integral_lqr_design`).
+
+
+    Parameters
+    ----------
+    design : RiccatiGains
+        An LQR design.
+    t : array_like
+        Times [s].
+
+    Returns
+    -------
+    ndarray
+        max |residual| / (max |Q| + max |P|) at each time (dimensionless), shape (N,).
+    """
     return _residual(design, t, -1.0, design.Q)
 
 
 def kalman_residual(design: RiccatiGains, t) -> np.ndarray:
-    """Relative residual of dP/dt = A P + P A^T + W - P c^T V^-1 c P along the table."""
+    """Relative residual of dP/dt = A P + P A^T + W - P c^T V^-1 c P along the table.
+
+
+    Parameters
+    ----------
+    design : RiccatiGains
+        A Kalman-Bucy design.
+    t : array_like
+        Times [s].
+
+    Returns
+    -------
+    ndarray
+        max |residual| / (max |Q| + max |P|) at each time (dimensionless), shape (N,).
+    """
     return _residual(design, t, 1.0, design.Q)
