@@ -118,6 +118,17 @@ def packing(n: int) -> SimpleNamespace:
     entry), ``duplication`` (n^2 x m: vec of the matrix from the packed entries, vec
     column-major) and ``elimination`` (m x n^2: back), with m = n (n + 1) / 2 (10 for the
     4-state system of eq. (8), 15 with integral action).
+
+
+    Parameters
+    ----------
+    n : int
+        The matrix size.
+
+    Returns
+    -------
+    types.SimpleNamespace
+        The tables ``upper``, ``flat``, ``unpack``, ``duplication``, ``elimination``.
     """
     upper = np.triu_indices(n)
     m = upper[0].size
@@ -144,14 +155,38 @@ def _order_of_packed(m: int) -> int:
 
 
 def pack(P: np.ndarray) -> np.ndarray:
-    """The n (n + 1) / 2 unique entries (upper triangle, row by row) of symmetric P (..., n, n)."""
+    """The n (n + 1) / 2 unique entries (upper triangle, row by row) of symmetric P (..., n, n).
+
+
+    Parameters
+    ----------
+    P : ndarray, shape (..., n, n)
+        Symmetric matrices.
+
+    Returns
+    -------
+    ndarray, shape (..., n (n + 1) / 2)
+        Their packed entries.
+    """
     P = np.asarray(P)
     n = P.shape[-1]
     return P.reshape(*P.shape[:-2], n * n)[..., packing(n).flat]
 
 
 def unpack(p: np.ndarray) -> np.ndarray:
-    """The symmetric matrices (..., n, n) of packed entries p (..., n (n + 1) / 2)."""
+    """The symmetric matrices (..., n, n) of packed entries p (..., n (n + 1) / 2).
+
+
+    Parameters
+    ----------
+    p : ndarray, shape (..., n (n + 1) / 2)
+        Packed entries.
+
+    Returns
+    -------
+    ndarray, shape (..., n, n)
+        The symmetric matrices.
+    """
     p = np.asarray(p, dtype=float)
     return p[..., packing(_order_of_packed(p.shape[-1])).unpack]
 
@@ -167,6 +202,12 @@ def riccati_rate(P, F, g, s_w: float, Q):
         b(t) (control form) or c^T (filter form).
     s_w : float
         R [1/(N m)^2 in the cost] or V [m^2 s] (the scalar weight of u or y).
+
+
+    Returns
+    -------
+    ndarray (n, n)
+        The rate, symmetric (dP/dt, or -dP/dt in the control form).
     """
     Pg = P @ g
     FP = F @ P
@@ -175,7 +216,19 @@ def riccati_rate(P, F, g, s_w: float, Q):
 
 def lyapunov_operator(F) -> np.ndarray:
     """The (m, m) matrix of D -> F D + D F^T on packed symmetric D (linear in F), with
-    m = n (n + 1) / 2 for F of shape (n, n)."""
+    m = n (n + 1) / 2 for F of shape (n, n).
+
+
+    Parameters
+    ----------
+    F : ndarray (n, n)
+        The system matrix.
+
+    Returns
+    -------
+    ndarray (m, m)
+        The operator on packed matrices.
+    """
     k = packing(np.shape(F)[-1])
     return k.elimination @ (np.kron(k.eye, F) + np.kron(F, k.eye)) @ k.duplication
 
@@ -185,6 +238,21 @@ def riccati_jacobian(P, F, g, s_w: float) -> np.ndarray:
 
     The derivative of (R) in the direction D is F_cl D + D F_cl^T with
     F_cl = F - P g g^T / s_w.
+
+
+    Parameters
+    ----------
+    P, F : ndarray (n, n)
+        The solution and the system matrix.
+    g : ndarray (n,)
+        b(t) or c^T.
+    s_w : float
+        R or V of (R).
+
+    Returns
+    -------
+    ndarray (m, m)
+        The Jacobian on packed matrices.
     """
     return lyapunov_operator(F - np.outer(P @ g, g) / s_w)
 
@@ -242,7 +310,19 @@ class PackedRate:
 
     def linear(self, e) -> np.ndarray:
         """sign (L_0 + sum_k e_k L_k): the (10, 10) linear part at table entries e
-        ((15, 15) with integral action)."""
+        ((15, 15) with integral action).
+
+
+        Parameters
+        ----------
+        e : ndarray (8,)
+            The table entries at a time.
+
+        Returns
+        -------
+        ndarray (m, m)
+            The linear part.
+        """
         return self._L0 + (e @ self._Lk_flat).reshape(self._size, self._size)
 
     def __call__(self, t, p) -> np.ndarray:
@@ -250,7 +330,21 @@ class PackedRate:
         return self.linear(e) @ p + self._q - self._factor(e) * (p[self._wi] * p[self._wj])
 
     def jacobian(self, t, p) -> np.ndarray:
-        """d(rate)/dp (10, 10): the linear part minus that of the quadratic term."""
+        """d(rate)/dp (10, 10): the linear part minus that of the quadratic term.
+
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+        p : ndarray (m,)
+            Packed P.
+
+        Returns
+        -------
+        ndarray (m, m)
+            The Jacobian.
+        """
         e = self.entries(t)
         quadratic = np.zeros((self._size, self._size))
         np.add.at(quadratic, (self._rows, self._wi), p[self._wj])
@@ -264,6 +358,25 @@ def stabilizing_are(F, g, s_w: float, Q, what: str, weight: str = "Q") -> np.nda
     Raises :class:`~bbtool.base.errors.RiccatiError` (naming ``what`` and the ``weight``)
     when it does not exist: a mode of F^T on or right of the imaginary axis that ``weight``
     does not see (PBH test on (Q^(1/2), F^T)), or no stabilizing solution for another reason.
+
+
+    Parameters
+    ----------
+    F, Q : ndarray (n, n)
+        The (frozen) system matrix and the weight.
+    g : ndarray (n,)
+        b or c^T.
+    s_w : float
+        R or V of (R).
+    what : str
+        The design, for error messages.
+    weight : str
+        The weight's name, for error messages.
+
+    Returns
+    -------
+    ndarray (n, n)
+        P_bar, symmetric positive semidefinite.
     """
     F = np.asarray(F, dtype=float)
     g = np.asarray(g, dtype=float).reshape(F.shape[0], 1)
@@ -335,7 +448,18 @@ def _check_detectable(a: np.ndarray, Q: np.ndarray, what: str, weight: str) -> N
 class Interval:
     """[t_i, t_f] of a :class:`~bbtool.base.schedule.Schedule` [s], with ``breakpoints``
     inside where the tabulated function is not smooth: constant before t_i, and after t_f
-    constant or, with a ``period`` [s], periodic (tabulated one period further, to t_f + period)."""
+    constant or, with a ``period`` [s], periodic (tabulated one period further, to t_f + period).
+
+
+    Attributes
+    ----------
+    t_i, t_f : float
+        The table's ends [s].
+    breakpoints : tuple of float
+        Times [s] inside where the function is not smooth.
+    period : float, optional
+        The period [s] after t_f; None: constant after t_f.
+    """
 
     t_i: float
     t_f: float
@@ -344,6 +468,7 @@ class Interval:
 
     @property
     def rest_after(self) -> bool:
+        """Whether the table is constant after t_f (no ``period``)."""
         return self.period is None
 
 
@@ -355,6 +480,23 @@ def riccati_table(f, edges, *, rtol: float, period: float | None = None) -> Sche
     polynomial per piece across them would not converge) and the ends of the periods
     integrated.  ``f`` is vectorized.  Constant before the first edge; after the last
     constant, or periodic with ``period`` (the last segment is then that period).
+
+
+    Parameters
+    ----------
+    f : callable
+        ``f(t)`` of an array of times (N,) [s], shape (N, ...).
+    edges : sequence of float
+        The segments' ends [s], sorted.
+    rtol : float
+        Relative tolerance of the table against ``f``.
+    period : float, optional
+        Period [s] after the last edge.
+
+    Returns
+    -------
+    Schedule
+        The verified table.
     """
     edges = tuple(float(e) for e in edges)
     t_f = edges[-1] - (period or 0.0)
@@ -411,7 +553,19 @@ class RiccatiSolution:
     def dense(self, t) -> np.ndarray:
         """The packed P (N, 10) (or (N, 15) with integral action) at times t (N,) from the
         integrator's dense output (constant before the first edge, and after the last one
-        constant or periodic)."""
+        constant or periodic).
+
+
+        Parameters
+        ----------
+        t : array_like, shape (N,)
+            Times [s].
+
+        Returns
+        -------
+        ndarray, shape (N, m)
+            Packed P at ``t``.
+        """
         edges = self.edges
         t = np.atleast_1d(np.asarray(t, dtype=float))
         if self.period is not None:
@@ -514,6 +668,18 @@ def integrate_riccati(
         See above (:data:`STARTS`, :data:`FINISHES`).
     period : float, optional
         T [s] of a ``"periodic"`` start or finish.
+
+
+    Returns
+    -------
+    RiccatiSolution
+        P(t) on the whole time axis.
+
+    Raises
+    ------
+    RiccatiError
+        No stabilizing ARE solution (undetectable weights), loss of definiteness, a blow-up,
+        or a tail or periodic solution that does not settle within ``tail_limit``.
     """
     if start not in STARTS or finish not in FINISHES:
         raise ValueError(f"start must be one of {STARTS}, finish one of {FINISHES}")
