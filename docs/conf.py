@@ -205,8 +205,9 @@ def resolve_reexport(app, env, node, contnode):
 
 def public_bases(app, name, obj, options, bases) -> None:
     """Show a class's public bases: a private base (``_AlongNominal``) by its own bases,
-    and a base that its package re-exports (``control.timeresp.TimeResponseData``) by the
-    name it is documented under (``control.TimeResponseData``)."""
+    and a base that a package re-exports (``control.timeresp.TimeResponseData``,
+    ``concurrent.futures._base.Executor``) by the name it is documented under
+    (``control.TimeResponseData``, ``concurrent.futures.Executor``)."""
     shown = []
     for base in bases:
         while base.__name__.startswith("_") and base.__bases__ != (object,):
@@ -214,12 +215,14 @@ def public_bases(app, name, obj, options, bases) -> None:
         shown.append(base)
     bases[:] = shown
     for i, base in enumerate(bases):
-        top = base.__module__.split(".")[0]
-        package = sys.modules.get(top)
-        if top in ("builtins", "bbtool") or "." not in base.__module__ or package is None:
+        parts = base.__module__.split(".")
+        if parts[0] in ("builtins", "bbtool"):
             continue  # builtins and bbtool's own classes are documented where defined
-        if getattr(package, base.__name__, None) is base:
-            bases[i] = f":py:class:`{package.__name__}.{base.__name__}`"
+        for k in range(1, len(parts)):  # the shortest package that re-exports it
+            package = sys.modules.get(".".join(parts[:k]))
+            if package is not None and getattr(package, base.__name__, None) is base:
+                bases[i] = f":py:class:`{package.__name__}.{base.__name__}`"
+                break
 
 
 def setup(app) -> None:

@@ -1,4 +1,4 @@
-"""The one result type of bbtool's batch simulators: :class:`BatchResponse`.
+"""The one result type of bbtool's batch simulators: :class:`bbtool.sim.result.BatchResponse`.
 
 Every batch engine returns it -- the adaptive Dormand-Prince batch
 (:func:`bbtool.sim.batch.simulate_batch`), the fixed-step RK4 of the rig
