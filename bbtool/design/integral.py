@@ -76,6 +76,22 @@ def check_integral_design(design: str, integral_pole=None, lqr_integral: bool = 
     (``integral_pole``, ``--integral P``); the ``lqr`` design places no poles and weights
     the integral state instead (``lqr_integral``: :class:`bbtool.design.weights.LQRWeights` with
     ``qi``, ``--lqr-qi Q_I``), so a pole given to it is refused rather than ignored.
+
+
+    Parameters
+    ----------
+    design : {"paper", "ltv", "lqr"}
+        The gain design.
+    integral_pole : float, optional
+        The fifth pole P [1/s] asked for.
+    lqr_integral : bool
+        Whether the LQR weights ask for integral action (``qi`` given).
+
+    Raises
+    ------
+    ParameterError
+        An unknown design, a pole given to ``lqr``, or LQR integral weights given to another
+        design.
     """
     choice(design, "design", DESIGNS)
     if design == "lqr" and integral_pole is not None:
@@ -98,6 +114,19 @@ def augmented_stacks(A_d: np.ndarray, b_d: np.ndarray) -> tuple[np.ndarray, np.n
     ``A_d`` (K+1, ..., 4, 4) and ``b_d`` (K+1, ..., 4) -> (K+1, ..., 5, 5) and
     (K+1, ..., 5): A_a = [[A, 0], [e_1^T, 0]] (the 1 is constant: it appears in the
     value only, not in the derivatives), b_a = [b; 0].
+
+
+    Parameters
+    ----------
+    A_d : ndarray, shape (K+1, ..., 4, 4)
+        Derivatives of A(t), order 0 to K.
+    b_d : ndarray, shape (K+1, ..., 4)
+        Derivatives of b(t).
+
+    Returns
+    -------
+    tuple of (ndarray, ndarray)
+        The stacks of A_a and b_a.
     """
     A_a = np.zeros((*A_d.shape[:-2], 5, 5))
     A_a[..., :4, :4] = A_d
@@ -114,6 +143,12 @@ class AugmentedLTV(BallBeamLTV):
     :class:`bbtool.paper.ltv.BallBeamLTV`, whose exact derivatives (and breakpoints) it extends,
     so the Silverman-Meadows machinery, :func:`bbtool.paper.silverman.uniform_rank` and the LTV
     Ackermann formula apply unchanged; c_a = e_1^T (the measured ball position).
+
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The nominal along which eq. (2) is linearized.
     """
 
     n = 5
@@ -122,10 +157,38 @@ class AugmentedLTV(BallBeamLTV):
         return f"AugmentedLTV(nominal=<{self.nominal.description}>)"
 
     def derivatives(self, t, order: int) -> tuple[np.ndarray, np.ndarray]:
-        """(A_a stack, b_a stack) to ``order``, from one Taylor propagation of eq. (8)."""
+        """(A_a stack, b_a stack) to ``order``, from one Taylor propagation of eq. (8).
+
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            Highest derivative.
+
+        Returns
+        -------
+        tuple of (ndarray, ndarray)
+            Shapes (order+1, ..., 5, 5) and (order+1, ..., 5).
+        """
         return augmented_stacks(*super().derivatives(t, order))
 
     def c_derivatives(self, t, order: int) -> np.ndarray:
+        """Derivatives of c_a = e_1^T to ``order`` (constant: only the value is nonzero).
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            Highest derivative.
+
+        Returns
+        -------
+        ndarray, shape (order+1, ..., 5)
+            The stack.
+        """
         c = np.zeros((order + 1, *np.shape(t), 5))
         c[0, ..., 0] = 1.0
         return c
@@ -135,6 +198,19 @@ def augmented_pair(model, t) -> tuple[np.ndarray, np.ndarray]:
     """(A_a(t), b_a(t)) of the system augmented with z' = r - r*: shapes (..., 5, 5), (..., 5).
 
     ``model`` is an :class:`AugmentedLTV` or the :class:`bbtool.paper.ltv.BallBeamLTV` it extends.
+
+
+    Parameters
+    ----------
+    model : AugmentedLTV or BallBeamLTV
+        The linearization along the nominal.
+    t : float or ndarray
+        Times [s].
+
+    Returns
+    -------
+    tuple of (ndarray, ndarray)
+        A_a(t) and b_a(t).
     """
     if not isinstance(model, AugmentedLTV):
         model = AugmentedLTV(model.nominal)
@@ -246,7 +322,19 @@ class IntegralFeedback:
         )
 
     def gains(self, t) -> np.ndarray:
-        """(k1, k2, k3, k4, k_I): shape (5,) for a scalar t, (N, 5) for N times."""
+        """(k1, k2, k3, k4, k_I): shape (5,) for a scalar t, (N, 5) for N times.
+
+
+        Parameters
+        ----------
+        t : float or array_like
+            Time(s) [s].
+
+        Returns
+        -------
+        ndarray
+            The gains [N m per unit of each state; N/s for k_I].
+        """
         if self.design == "lqr":
             return self.riccati.gains(t)
         if self.design == "paper":
@@ -263,6 +351,21 @@ def integral_feedback_block(feedback: IntegralFeedback, *, measured, name: str =
     Inputs: the state it feeds back (``measured``: the plant's, or the observer's
     estimate), the nominal :data:`~bbtool.paper.planning.NOMINAL_SIGNALS` and
     ``r_measured``; z' = r_measured - r*, output tau = tau* - k^T (x - x*) - k_I z [N m].
+
+
+    Parameters
+    ----------
+    feedback : IntegralFeedback
+        The gains k_a(t).
+    measured : sequence of 4 str
+        The input signals read as x.
+    name : str
+        The system's name.
+
+    Returns
+    -------
+    KernelSystem
+        One state z [m s], output ``tau`` [N m].
     """
     from ..paper.systems import KernelSystem
     from .loop import feedback_torque, integral_rate
