@@ -77,7 +77,19 @@ DEFAULT_DISTURBANCE_POLE = -3.0
 
 def check_measure(measure) -> tuple:
     """The measured signals as a tuple: ``("r",)`` or ``("r", "theta")``; ParameterError
-    otherwise (r must be measured: without it the ball's position is not observable)."""
+    otherwise (r must be measured: without it the ball's position is not observable).
+
+
+    Parameters
+    ----------
+    measure : str or sequence of str
+        ``"r"`` or ``("r", "theta")``.
+
+    Returns
+    -------
+    tuple of str
+        The measured signals.
+    """
     if isinstance(measure, str):
         measure = (measure,)
     try:
@@ -93,7 +105,21 @@ def check_measure(measure) -> tuple:
 
 
 def output_matrix(measure, n: int = 4) -> np.ndarray:
-    """C_o (p, n): the rows of the measured signals (zero in the disturbance column)."""
+    """C_o (p, n): the rows of the measured signals (zero in the disturbance column).
+
+
+    Parameters
+    ----------
+    measure : tuple of str
+        The measured signals.
+    n : int
+        The observer's order (4, or 5 with the disturbance).
+
+    Returns
+    -------
+    ndarray, shape (p, n)
+        C_o.
+    """
     names = check_measure(measure)
     C = np.zeros((len(names), n))
     for i, name in enumerate(names):
@@ -108,6 +134,16 @@ class ObserverLTV(BallBeamLTV):
     constant column H_theta (n,) of the angle's innovation, or None.  Implements the
     ``LTVModel`` protocol of :mod:`bbtool.paper.silverman` (exact derivatives from
     :class:`bbtool.paper.ltv.BallBeamLTV`; H_theta is constant, so it enters the value only).
+
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The nominal along which eq. (2) is linearized.
+    disturbance : bool
+        Whether the observer estimates a torque disturbance (n = 5).
+    theta_gain : ndarray, shape (n,), optional
+        H_theta [1/s, 1/s^2 per rad].
     """
 
     def __init__(self, nominal, disturbance: bool = False, theta_gain=None) -> None:
@@ -121,6 +157,20 @@ class ObserverLTV(BallBeamLTV):
                 f"disturbance={self.disturbance})")
 
     def derivatives(self, t, order: int) -> tuple[np.ndarray, np.ndarray]:
+        """(A_o stack, b_o stack) to ``order``, from those of eq. (8).
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            Highest derivative.
+
+        Returns
+        -------
+        tuple of (ndarray, ndarray)
+            Shapes (order+1, ..., n, n) and (order+1, ..., n).
+        """
         A_d, b_d = super().derivatives(t, order)
         n = self.n
         A_o = np.zeros((*A_d.shape[:-2], n, n))
@@ -134,6 +184,20 @@ class ObserverLTV(BallBeamLTV):
         return A_o, b_o
 
     def c_derivatives(self, t, order: int) -> np.ndarray:
+        """Derivatives of c = e_1^T to ``order`` (constant: only the value is nonzero).
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times [s].
+        order : int
+            Highest derivative.
+
+        Returns
+        -------
+        ndarray, shape (order+1, ..., n)
+            The stack.
+        """
         c = np.zeros((order + 1, *np.shape(t), self.n))
         c[0, ..., 0] = 1.0
         return c
@@ -141,7 +205,21 @@ class ObserverLTV(BallBeamLTV):
 
 def observer_pair(entries: np.ndarray, disturbance: bool) -> tuple[np.ndarray, np.ndarray]:
     """(A_o, b_o) at N times from the entries a21 ... a44, b4 of eq. (8), shape (N, 8):
-    shapes (N, n, n) and (N, n)."""
+    shapes (N, n, n) and (N, n).
+
+
+    Parameters
+    ----------
+    entries : ndarray, shape (N, 8)
+        a21, a23, a24, a41, a42, a43, a44, b4.
+    disturbance : bool
+        Whether A_o has the disturbance state (n = 5).
+
+    Returns
+    -------
+    tuple of (ndarray, ndarray)
+        A_o and b_o.
+    """
     from ..paper.ltv import _A_POSITIONS, ENTRY_NAMES
 
     e = np.atleast_2d(entries)
@@ -159,7 +237,21 @@ def observer_pair(entries: np.ndarray, disturbance: bool) -> tuple[np.ndarray, n
 
 def theta_column(poles, n: int) -> np.ndarray:
     """H_theta of the placement designs: (0, 0, l3, l4[, 0]), l3 = -(p3 + p4), l4 = p3 p4
-    from the last two of the 4 observer poles (a conjugate pair gives real l3, l4)."""
+    from the last two of the 4 observer poles (a conjugate pair gives real l3, l4).
+
+
+    Parameters
+    ----------
+    poles : sequence of 4 complex
+        The observer's poles [1/s].
+    n : int
+        The observer's order (4 or 5).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        H_theta.
+    """
     p3, p4 = complex(poles[2]), complex(poles[3])
     column = np.zeros(n)
     column[2] = -(p3 + p4).real
@@ -178,6 +270,21 @@ def frozen_observer_gains(A: np.ndarray, poles, theta_gain=None) -> np.ndarray:
 
     ``A`` has shape (N, n, n) and ``poles`` n entries; returns (N, n).  Raises
     SingularDesignError where O' is singular (the pair is not observable from r).
+
+
+    Parameters
+    ----------
+    A : ndarray, shape (N, n, n)
+        A_o at N times.
+    poles : sequence of n complex
+        The observer's poles [1/s].
+    theta_gain : ndarray, shape (n,), optional
+        H_theta.
+
+    Returns
+    -------
+    ndarray, shape (N, n)
+        H_r at the N times.
     """
     A = np.array(A, dtype=float)
     N, n, _ = A.shape
@@ -210,7 +317,29 @@ def frozen_observer_gains(A: np.ndarray, poles, theta_gain=None) -> np.ndarray:
 def kalman_observer_gains(nominal, times, measure, disturbance: bool, w, v) -> np.ndarray:
     """The Kalman-Bucy gains H(t) = P C_o^T V^{-1} at ``times`` (module docstring), shape
     (N, n, p).  ``w``: the n process-noise intensities (W diagonal), ``v``: the p
-    measurement-noise intensities (V diagonal)."""
+    measurement-noise intensities (V diagonal).
+
+
+    Parameters
+    ----------
+    nominal : NominalTrajectory
+        The nominal.
+    times : array_like, shape (N,)
+        Times [s].
+    measure : tuple of str
+        The measured signals (:func:`check_measure`).
+    disturbance : bool
+        Whether the observer estimates a torque disturbance.
+    w : sequence of float
+        W's diagonal.
+    v : sequence of float
+        V's diagonal.
+
+    Returns
+    -------
+    ndarray, shape (N, n, p)
+        H(t).
+    """
     from scipy.integrate import solve_ivp
     from scipy.linalg import solve_continuous_are
 
@@ -263,7 +392,23 @@ def kalman_observer_gains(nominal, times, measure, disturbance: bool, w, v) -> n
 
 def rig_observer_gains(scenario, nominal, times) -> np.ndarray:
     """H(t) (N, n, p) of a scenario's rig observer at ``times`` [s] (module docstring):
-    n = 5 with ``scenario.disturbance_observer``, p the measured signals."""
+    n = 5 with ``scenario.disturbance_observer``, p the measured signals.
+
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The observer's design.
+    nominal : NominalTrajectory
+        The scenario's nominal.
+    times : array_like, shape (N,)
+        Times [s].
+
+    Returns
+    -------
+    ndarray, shape (N, n, p)
+        H(t).
+    """
     from ..base.poles import check_simulation_poles
 
     times = np.asarray(times, dtype=float)
@@ -310,6 +455,14 @@ def check_observer_observability(scenario, nominal) -> None:
     where r alone loses rank, the stacked rows of both outputs must have rank n there.
 
     Raises SingularDesignError naming the located rank losses.
+
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The observer's design (measured signals, disturbance) and horizon.
+    nominal : NominalTrajectory
+        The nominal of the scenario.
     """
     from ..paper.silverman import observability_rows, uniform_rank
 
@@ -345,7 +498,21 @@ def _theta_rows(n: int, order: int) -> np.ndarray:
 
 def quantize(value, resolution: float):
     """``value`` rounded to the nearest multiple of ``resolution`` (ties to even, as
-    ``numpy.round``); unchanged when ``resolution`` is 0."""
+    ``numpy.round``); unchanged when ``resolution`` is 0.
+
+
+    Parameters
+    ----------
+    value : float or ndarray
+        The value, in any unit.
+    resolution : float
+        The step, in the same unit (>= 0).
+
+    Returns
+    -------
+    float or ndarray
+        The quantized value.
+    """
     if resolution == 0.0:
         return value
     return resolution * np.round(np.asarray(value) / resolution)
