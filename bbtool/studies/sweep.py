@@ -120,7 +120,23 @@ MAX_T_END = 1.0e4
 
 
 def grid_axis(lo: float, hi: float, n: int, name: str) -> np.ndarray:
-    """``n`` equally spaced values on [lo, hi] (``n`` = 1 gives ``lo``, which must equal ``hi``)."""
+    """``n`` equally spaced values on [lo, hi] (``n`` = 1 gives ``lo``, which must equal ``hi``).
+
+
+    Parameters
+    ----------
+    lo, hi : float
+        The axis' ends.
+    n : int
+        Number of values (>= 1).
+    name : str
+        The axis' name, for error messages.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The values.
+    """
     try:
         lo, hi = float(lo), float(hi)
     except (TypeError, ValueError):
@@ -200,18 +216,33 @@ class SweepResult:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """The grid's shape (n_theta0, n_r0)."""
         return (self.theta0.size, self.r0.size)
 
     @property
     def converged(self) -> np.ndarray:
+        """Per run: converged (``outcome == 2``)."""
         return self.outcome == 2
 
     @property
     def diverged(self) -> np.ndarray:
+        """Per run: diverged (``outcome == 0``)."""
         return self.outcome == 0
 
     def grid(self, values) -> np.ndarray:
-        """Per-run values as a (n_theta0, n_r0) grid."""
+        """Per-run values as a (n_theta0, n_r0) grid.
+
+
+        Parameters
+        ----------
+        values : array_like, shape (n_theta0 * n_r0,)
+            One value per run, in run order.
+
+        Returns
+        -------
+        ndarray, shape (n_theta0, n_r0)
+            The values on the grid (rows theta0, columns r0).
+        """
         return np.asarray(values).reshape(self.shape)
 
     @property
@@ -224,7 +255,14 @@ class SweepResult:
         return np.maximum(np.abs(self.r_error) / tol_r, np.abs(self.theta_error) / tol_theta)
 
     def table(self) -> dict[str, np.ndarray]:
-        """One column per quantity, one row per run; ``t`` is the time of the row's errors."""
+        """One column per quantity, one row per run; ``t`` is the time of the row's errors.
+
+
+        Returns
+        -------
+        dict of str to ndarray
+            The columns, in SI units.
+        """
         r_dev = np.tile(self.r0, self.theta0.size)
         theta_dev = np.repeat(self.theta0, self.r0.size)
         columns = {
@@ -269,7 +307,15 @@ class SweepResult:
         return {"min": float(values[lo]), "max": float(values[hi])}
 
     def summary(self) -> dict:
-        """The ``bbtool sweep --json`` document."""
+        """The ``bbtool sweep --json`` document.
+
+
+        Returns
+        -------
+        dict
+            The controller, the grid, the criterion and the counts of the outcomes
+        (JSON-serializable).
+        """
         conv = self.converged
         sc = self.scenario
 
@@ -324,6 +370,20 @@ class ProgressBar:
     updates are at most every 0.25 s.  ``enabled=None`` (default) shows the bar only
     when the stream is a terminal: a bar redrawn with carriage returns is noise in a log
     or a pipe, and scripts reading stderr see nothing but errors.
+
+
+    Parameters
+    ----------
+    label : str
+        Printed before the bar.
+    stream : file-like, optional
+        Where the bar is drawn (default ``sys.stderr``).
+    delay : float
+        Seconds of silence before the bar first shows [s].
+    width : int
+        The bar's width in characters.
+    enabled : bool, optional
+        Draw the bar (None: only on a terminal).
     """
 
     def __init__(
@@ -357,6 +417,7 @@ class ProgressBar:
         self.stream.flush()
 
     def close(self) -> None:
+        """Finish the bar at 100 % and end its line (if it was shown)."""
         if self.shown:
             self.last = -math.inf
             self.delay = 0.0
@@ -367,7 +428,27 @@ class ProgressBar:
 
 def initial_conditions(scenario: Scenario, nominal, r0, theta0, estimation_error, runs=None):
     """x(0) (and x_hat(0)) of the grid runs ``runs`` (default all): run k starts at
-    x*(0) + (r0[k % n_r0], 0, theta0[k // n_r0], 0)."""
+    x*(0) + (r0[k % n_r0], 0, theta0[k // n_r0], 0).
+
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The loop (state or output feedback).
+    nominal : NominalTrajectory
+        Its nominal.
+    r0, theta0 : array_like
+        The grid axes [m], [rad].
+    estimation_error : array_like of 4 float or None
+        x_hat(0) - x(0) (output feedback).
+    runs : array_like of int, optional
+        The runs (default all).
+
+    Returns
+    -------
+    ndarray, shape (len(runs), nstates)
+        The loop's initial states.
+    """
     x_star = np.asarray(nominal.state(0.0), dtype=float)
     k = np.arange(r0.size * theta0.size) if runs is None else np.asarray(runs)
     dr = r0[k % r0.size]
@@ -391,6 +472,20 @@ class SweepTask:
 
     ``r0``, ``theta0`` are the grid axes [m], [rad] as tuples; run k has r0[k % n_r0],
     theta0[k // n_r0].
+
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The loop and its design.
+    r0 : tuple of float
+        Offsets of the initial ball position from r*(0) [m].
+    theta0 : tuple of float
+        Offsets of the initial beam angle from theta*(0) [rad].
+    estimation_error : tuple of 4 float, optional
+        x_hat(0) - x(0) of output feedback (m, m/s, rad, rad/s).
+    r_limit : float, optional
+        Half-length of the beam [m] (default the plant's).
     """
 
     scenario: Scenario
@@ -401,10 +496,18 @@ class SweepTask:
 
     @property
     def runs(self) -> int:
+        """Number of runs, n_r0 n_theta0."""
         return len(self.r0) * len(self.theta0)
 
     def study(self):
-        """This sweep as a :class:`bbtool.studies.distributed.Study` of :func:`sweep_chunk`."""
+        """This sweep as a :class:`bbtool.studies.distributed.Study` of :func:`sweep_chunk`.
+
+
+        Returns
+        -------
+        Study
+            The study, for :func:`bbtool.studies.distributed.run_study`.
+        """
         from .distributed import Study, describe
 
         return Study("sweep", self.runs, sweep_chunk, self, describe(self))
@@ -422,6 +525,19 @@ def sweep_chunk(task: SweepTask, start: int, stop: int) -> dict[str, np.ndarray]
 
     Each run's row depends on its own initial state only (bbtool.sim.batch integrates every
     member with its own step size), so any chunking gives the same bits.
+
+
+    Parameters
+    ----------
+    task : SweepTask
+        The sweep.
+    start, stop : int
+        The runs ``start`` to ``stop - 1``.
+
+    Returns
+    -------
+    dict of str to ndarray
+        The rows of those runs (:func:`classify_runs`).
     """
     from ..sim.batch import batch_initial_states
 
@@ -514,7 +630,25 @@ def run_sweep(
 
 def sweep_task(scenario: Scenario, r0, theta0, estimation_error=None, r_limit=None) -> SweepTask:
     """The checked :class:`SweepTask` of :func:`run_sweep`'s arguments (ParameterError for
-    a bad grid, estimation error or horizon)."""
+    a bad grid, estimation error or horizon).
+
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The loop and its design.
+    r0, theta0 : array_like
+        The grid axes [m], [rad].
+    estimation_error : array_like of 4 float, optional
+        x_hat(0) - x(0) of output feedback.
+    r_limit : float, optional
+        Half-length of the beam [m].
+
+    Returns
+    -------
+    SweepTask
+        The checked task.
+    """
     instance_of(scenario, "scenario", Scenario, "a bbtool Scenario")
     if not scenario.t_end <= MAX_T_END:
         raise ParameterError(
@@ -579,7 +713,27 @@ def classify_runs(loop, X0, timepts, progress, r_limit=None) -> dict[str, np.nda
     """Simulate a batch from the initial states ``X0`` (B, nstates) and classify each run
     by the criterion of :func:`bbtool.studies.scenarios.run_summary`: outcome 0 diverged, 1 not
     converged, 2 converged; the divergence and stop times [s], the final errors in r [m]
-    and theta [rad] and the settling-window ratios (B, 4)."""
+    and theta [rad] and the settling-window ratios (B, 4).
+
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The closed loop.
+    X0 : ndarray, shape (B, nstates)
+        Initial states.
+    timepts : ndarray
+        Evaluation times [s].
+    progress : callable or None
+        ``progress(fraction)``, called as the batch advances.
+    r_limit : float, optional
+        Half-length of the beam [m] (default the loop's).
+
+    Returns
+    -------
+    dict of str to ndarray
+        One entry per quantity, one row per run.
+    """
     from ..sim.batch import simulate_batch
 
     res = simulate_batch(loop, timepts, X0, progress=progress, beam_length=r_limit)
