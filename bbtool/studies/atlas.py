@@ -95,7 +95,28 @@ DEFAULT_DEVIATIONS = {
 @dataclass
 class AtlasResult:
     """The verdicts of an atlas; every criterion is a bool array of shape (n_r_final,
-    n_duration)."""
+    n_duration).
+
+
+    Attributes
+    ----------
+    r_final : ndarray
+        The grid's final positions [m].
+    duration : ndarray
+        The grid's durations t_f - t_i [s].
+    verdicts : dict of str to ndarray of bool
+        One array (n_r_final, n_duration) per criterion of :data:`CRITERIA`.
+    controller : {"state", "output"}
+        The controller of the closed loops.
+    design : {"paper", "ltv", "lqr"}
+        The gain design.
+    max_gain : float
+        The gain bound (:mod:`bbtool.design.gain_bound`).
+    maneuver : Maneuver
+        The maneuver the grid varies (its r_init, t_i and smoothness).
+    elapsed : float
+        Wall time of the atlas [s].
+    """
 
     r_final: np.ndarray
     duration: np.ndarray
@@ -121,7 +142,14 @@ class AtlasResult:
         return np.where(out == CRITERIA.index("observable"), CRITERIA.index("controllable"), out)
 
     def table(self) -> dict[str, np.ndarray]:
-        """CSV columns: one row per grid point, r_final outer, duration inner."""
+        """CSV columns: one row per grid point, r_final outer, duration inner.
+
+
+        Returns
+        -------
+        dict of str to ndarray
+            The columns :data:`ATLAS_COLUMNS`.
+        """
         rf, du = np.meshgrid(self.r_final, self.duration, indexing="ij")
         columns = {"r_final": rf.ravel(), "duration": du.ravel()}
         columns.update({c: self.verdicts[c].ravel() for c in CRITERIA})
@@ -129,7 +157,14 @@ class AtlasResult:
 
     def csv_text(self) -> str:
         """The CSV of ``bbtool atlas``: header row, numbers with ``repr``, booleans as
-        ``true``/``false``."""
+        ``true``/``false``.
+
+
+        Returns
+        -------
+        str
+            The CSV (columns :data:`ATLAS_COLUMNS`).
+        """
         columns = self.table()
         lines = [",".join(columns)]
         for row in zip(*columns.values(), strict=True):
@@ -140,7 +175,14 @@ class AtlasResult:
         return "\n".join(lines) + "\n"
 
     def shortest_passing_duration(self) -> list[dict]:
-        """Per r_final, the shortest duration of the grid that passes everything (or None)."""
+        """Per r_final, the shortest duration of the grid that passes everything (or None).
+
+
+        Returns
+        -------
+        list of dict
+            ``{"r_final": [m], "shortest_duration": [s] or None}`` per final position.
+        """
         out = []
         for i, rf in enumerate(self.r_final):
             ok = np.nonzero(self.passes[i])[0]
@@ -151,7 +193,14 @@ class AtlasResult:
         return out
 
     def summary(self) -> dict:
-        """The JSON of ``bbtool atlas``."""
+        """The JSON of ``bbtool atlas``.
+
+
+        Returns
+        -------
+        dict
+            The grid, the design and the counts per criterion (JSON-serializable).
+        """
         return {
             "controller": self.controller,
             "design": self.design,
@@ -239,7 +288,21 @@ def _static_criteria(plant, maneuver, controller, design, poles, observer_poles,
 def convergence_times(t_ends, t_stop=None) -> np.ndarray:
     """Sample times [s] of one batch of maneuvers followed to different ``t_ends``: 0,
     every maneuver's settling window (:func:`bbtool.base.convergence.settling_times`) and the
-    end of the integration ``t_stop`` (default the latest t_end)."""
+    end of the integration ``t_stop`` (default the latest t_end).
+
+
+    Parameters
+    ----------
+    t_ends : array_like
+        Each maneuver's end [s].
+    t_stop : float, optional
+        The end of the integration [s].
+
+    Returns
+    -------
+    ndarray
+        The sample times [s], sorted.
+    """
     from ..base.convergence import settling_times
 
     t_ends = np.asarray(t_ends, dtype=float)
@@ -283,6 +346,23 @@ def converged_runs(plant, runs, t_ends, t_stop=None) -> np.ndarray:
     over its own settling window (:func:`bbtool.base.convergence.window_ratios`).  Every member
     takes its own steps to the common ``t_stop``, so its verdict does not depend on the other
     members of its batch.
+
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant of every run.
+    runs : sequence of ManeuverRun
+        One closed loop per maneuver (:class:`bbtool.loops.maneuvers.ManeuverRun`).
+    t_ends : array_like
+        Each run's end [s].
+    t_stop : float, optional
+        The end of the integration [s].
+
+    Returns
+    -------
+    ndarray of bool
+        One verdict per run.
     """
     from ..loops.maneuvers import simulate_maneuvers
 
@@ -322,7 +402,31 @@ def _classify(batch, t_ends: np.ndarray) -> np.ndarray:
 def evaluate_maneuver(plant, maneuver, *, controller="state", design="paper",
                       poles=PAPER_POLES, observer_poles=DEFAULT_OBSERVER_POLES,
                       max_gain=DEFAULT_MAX_GAIN, settle=DEFAULT_SETTLE) -> dict[str, bool]:
-    """The six criteria of one maneuver (see the module docstring)."""
+    """The six criteria of one maneuver (see the module docstring).
+
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant.
+    maneuver : Maneuver
+        The maneuver.
+    controller : {"state", "output"}
+        The controller.
+    design : {"paper", "ltv", "lqr"}
+        The gain design.
+    poles, observer_poles : sequence of complex
+        Closed-loop and observer poles [1/s].
+    max_gain : float
+        The gain bound.
+    settle : float
+        Time simulated after t_f [s].
+
+    Returns
+    -------
+    dict of str to bool
+        The verdict of each criterion of :data:`CRITERIA`.
+    """
     out, run = _static_criteria(plant, maneuver, controller, design, poles, observer_poles,
                                 max_gain, settle)
     if run is not None:
@@ -344,6 +448,28 @@ class AtlasTask:
     """Everything the atlas's rows depend on (picklable): the argument of :func:`atlas_chunk`.
 
     Row k is the maneuver ``r_final[k // len(duration)]`` in ``duration[k % len(duration)]``.
+
+
+    Attributes
+    ----------
+    plant : PlantParameters
+        The plant.
+    maneuver : Maneuver
+        The maneuver the grid varies.
+    r_final : tuple of float
+        Final positions [m].
+    duration : tuple of float
+        Durations t_f - t_i [s].
+    controller : {"state", "output"}
+        The controller.
+    design : {"paper", "ltv", "lqr"}
+        The gain design.
+    poles, observer_poles : tuple of complex
+        Closed-loop and observer poles [1/s].
+    max_gain : float
+        The gain bound.
+    settle : float
+        Time simulated after t_f [s].
     """
 
     plant: PlantParameters
@@ -359,10 +485,23 @@ class AtlasTask:
 
     @property
     def runs(self) -> int:
+        """Number of rows, n_r_final n_duration."""
         return len(self.r_final) * len(self.duration)
 
     def maneuver_at(self, k: int) -> Maneuver:
-        """The maneuver of row k (ParameterError if the grid point is not one)."""
+        """The maneuver of row k (ParameterError if the grid point is not one).
+
+
+        Parameters
+        ----------
+        k : int
+            The row.
+
+        Returns
+        -------
+        Maneuver
+            Its maneuver.
+        """
         rf, T = self.r_final[k // len(self.duration)], self.duration[k % len(self.duration)]
         try:
             return self.maneuver.replace(r_final=float(rf), t_f=self.maneuver.t_i + float(T))
@@ -370,11 +509,30 @@ class AtlasTask:
             raise ParameterError(f"r_final {rf:g} m, duration {T:g} s: {exc}") from None
 
     def t_end(self, T: float) -> float:
-        """The end [s] of the run of a maneuver of duration T: t_f + settle."""
+        """The end [s] of the run of a maneuver of duration T: t_f + settle.
+
+
+        Parameters
+        ----------
+        T : float
+            The duration t_f - t_i [s].
+
+        Returns
+        -------
+        float
+            t_end [s].
+        """
         return self.maneuver.t_i + float(T) + self.settle
 
     def study(self):
-        """The atlas as a :class:`bbtool.studies.distributed.Study` of :func:`atlas_chunk`."""
+        """The atlas as a :class:`bbtool.studies.distributed.Study` of :func:`atlas_chunk`.
+
+
+        Returns
+        -------
+        Study
+            The study, for :func:`bbtool.studies.distributed.run_study`.
+        """
         from .distributed import Study, describe
 
         return Study("atlas", self.runs, atlas_chunk, self, describe(self), ATLAS_CHUNK_SIZE)
@@ -386,6 +544,19 @@ def atlas_chunk(task: AtlasTask, start: int, stop: int) -> dict[str, np.ndarray]
     Criteria 1-4 maneuver by maneuver, then one batch (:func:`converged_runs`) for the
     closed loops of all maneuvers of the chunk that get that far, integrated to the end of
     the grid's longest maneuver: a row does not depend on the chunk.
+
+
+    Parameters
+    ----------
+    task : AtlasTask
+        The atlas.
+    start, stop : int
+        The rows ``start`` to ``stop - 1``.
+
+    Returns
+    -------
+    dict of str to ndarray
+        One bool column per criterion.
     """
     rows = {c: np.zeros(stop - start, dtype=bool) for c in CRITERIA}
     runs, members, t_ends = [], [], []
