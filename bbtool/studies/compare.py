@@ -118,11 +118,25 @@ class DesignComparison:
     timings: dict = field(default_factory=dict)
 
     def table(self) -> dict[str, list]:
-        """The rows as columns (:data:`COLUMNS`)."""
+        """The rows as columns (:data:`COLUMNS`).
+
+
+        Returns
+        -------
+        dict of str to list
+            One list per column, one entry per design.
+        """
         return {name: [row[name] for row in self.rows] for name in COLUMNS}
 
     def csv_text(self) -> str:
-        """The table as CSV: one header row, one row per design (empty cell for None)."""
+        """The table as CSV: one header row, one row per design (empty cell for None).
+
+
+        Returns
+        -------
+        str
+            The CSV.
+        """
         out = io.StringIO()
         writer = csv.writer(out, lineterminator="\n")
         writer.writerow(COLUMNS)
@@ -154,6 +168,11 @@ def compare_designs(
 ) -> DesignComparison:
     """Run ``scenario`` with each design; figures of merit in ``DesignComparison.rows``.
 
+    A scenario on a rig (``scenario.rig``), with integral action or with a sample time runs
+    as ``bbtool simulate`` runs it; its mismatch study keeps the rig (noise, saturation,
+    firmware) and the integral action, and the region-of-attraction sweep (of the ideal
+    continuous loop) is skipped (``fraction_converged`` None).
+
     Parameters
     ----------
     scenario : Scenario
@@ -174,11 +193,6 @@ def compare_designs(
     options : bbtool.studies.distributed.RunOptions, optional
         How the sweeps and mismatch studies run (executor, chunks, progress); with a
         checkpoint, each study has its subdirectory ``sweep-DESIGN``, ``mismatch-DESIGN``.
-
-    A scenario on a rig (``scenario.rig``), with integral action or with a sample time runs
-    as ``bbtool simulate`` runs it; its mismatch study keeps the rig (noise, saturation,
-    firmware) and the integral action, and the region-of-attraction sweep (of the ideal
-    continuous loop) is skipped (``fraction_converged`` None).
 
     Returns
     -------
@@ -338,6 +352,21 @@ def mismatch_study(scenario: Scenario, sample_time: float | None = None,
     is its ``MISMATCH_STEP``.  One chunk: one batch.
     With ``keep_rig`` the scenario's rig (centred on the design plant), integral action
     and ``sample_time`` are kept.
+
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The design, initial state and horizon.
+    sample_time : float, optional
+        Ts [s] of a sampled-data controller (with ``keep_rig``).
+    keep_rig : bool
+        Keep the scenario's rig, integral action and ``sample_time``.
+
+    Returns
+    -------
+    MonteCarlo
+        The study (:class:`bbtool.studies.montecarlo.MonteCarlo`).
     """
     from ..loops.rig import Rig
     from .montecarlo import MonteCarlo, parse_spread
