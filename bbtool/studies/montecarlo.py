@@ -85,6 +85,16 @@ class Spread:
 
     ``key`` is a :data:`VARY_KEYS` key; ``amount`` a fraction of the value (``relative``)
     or an amount in the parameter's unit.
+
+
+    Attributes
+    ----------
+    key : str
+        The parameter (a :data:`VARY_KEYS` key).
+    amount : float
+        The half-width: a fraction (``relative``) or an amount in the parameter's SI unit.
+    relative : bool
+        Whether ``amount`` is a fraction of the value.
     """
 
     key: str
@@ -111,14 +121,39 @@ class Spread:
 
     @property
     def field(self) -> str:
+        """The :class:`~bbtool.base.parameters.PlantParameters` field varied."""
         return VARY_KEYS[self.key][0]
 
     def half_width(self, value: float) -> float:
-        """Half-width of the interval around ``value`` [the parameter's unit]."""
+        """Half-width of the interval around ``value`` [the parameter's unit].
+
+
+        Parameters
+        ----------
+        value : float
+            The centre of the interval [the parameter's unit].
+
+        Returns
+        -------
+        float
+            The half-width.
+        """
         return self.amount * value if self.relative else self.amount
 
     def check(self, value: float) -> None:
-        """The interval must stay positive: ParameterError otherwise."""
+        """The interval must stay positive: ParameterError otherwise.
+
+
+        Parameters
+        ----------
+        value : float
+            The centre of the interval [the parameter's unit].
+
+        Raises
+        ------
+        ParameterError
+            If the interval reaches zero or below.
+        """
         low = value - self.half_width(value)
         if not low > 0.0:
             unit = VARY_KEYS[self.key][1]
@@ -131,13 +166,42 @@ class Spread:
             )
 
     def text(self) -> str:
+        """The spread as :func:`parse_spread` reads it.
+
+        Returns
+        -------
+        str
+            ``KEY=P%`` or ``KEY=A``.
+        """
         if self.relative:
             return f"{self.key}={100 * self.amount:g}%"
         return f"{self.key}={self.amount:g}"
 
 
 def parse_spread(text: str) -> Spread:
-    """``KEY=P%`` (relative) or ``KEY=A`` (absolute, in the parameter's SI unit)."""
+    """``KEY=P%`` (relative) or ``KEY=A`` (absolute, in the parameter's SI unit).
+
+
+    Parameters
+    ----------
+    text : str
+        E.g. ``"m=10%"`` or ``"R=0.001"``.
+
+    Returns
+    -------
+    Spread
+        The spread.
+
+    Raises
+    ------
+    ParameterError
+        An unknown key, or an amount that is not a number.
+
+    Examples
+    --------
+    >>> parse_spread("m=10%")
+    Spread(key='m', amount=0.1, relative=True)
+    """
     key, sep, value = str(text).partition("=")
     key = key.strip()
     if not sep:
@@ -166,6 +230,23 @@ class MonteCarlo:
 
     ``scenario.rig`` is the base rig (its ``actual`` plant is the centre of the spreads,
     its ``seed`` is ignored: the study's ``seed`` is used).
+
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The design, the base rig, the initial state and the horizon.
+    runs : int
+        Number of runs (>= 1).
+    spreads : tuple of Spread
+        The plant parameters varied (:func:`parse_spread`).
+    seed : int
+        Seed of the plants and the noise (>= 0).
+    chunk_size : int
+        Runs per chunk (:data:`CHUNK_SIZE`); the results do not depend on it.
+    sample_time : float, optional
+        Period Ts [s] of a sampled-data controller (:mod:`bbtool.loops.sampled`); None:
+        continuous.
     """
 
     scenario: Scenario
@@ -173,7 +254,6 @@ class MonteCarlo:
     spreads: tuple = ()
     seed: int = 0
     chunk_size: int = CHUNK_SIZE
-    #: Period Ts [s] of a sampled-data controller (:mod:`bbtool.loops.sampled`); None: continuous.
     sample_time: float | None = None
 
     def __post_init__(self) -> None:
@@ -217,20 +297,40 @@ class MonteCarlo:
 
     @property
     def rig(self) -> Rig:
+        """The base rig with the study's ``seed``."""
         rig = self.scenario.rig or Rig()
         return replace(rig, seed=self.seed)
 
     def study(self):
         """This study as a :class:`bbtool.studies.distributed.Study` of :func:`run_range`
         (chunks of ``chunk_size`` runs by default; its configuration leaves the chunking out,
-        which changes nothing)."""
+        which changes nothing).
+
+
+        Returns
+        -------
+        Study
+            The study, for :func:`bbtool.studies.distributed.run_study`.
+        """
         from .distributed import Study, describe
 
         config = describe(replace(self, chunk_size=1))
         return Study("montecarlo", self.runs, run_range, self, config, self.chunk_size)
 
     def plants(self, indices: np.ndarray) -> dict[str, np.ndarray]:
-        """The plant parameters of runs ``indices``: {field: array} [SI units]."""
+        """The plant parameters of runs ``indices``: {field: array} [SI units].
+
+
+        Parameters
+        ----------
+        indices : ndarray of int
+            Run indices.
+
+        Returns
+        -------
+        dict of str to ndarray
+            ``m, R, J, J_B, g``, one entry per run.
+        """
         centre = self.rig.plant(self.scenario.plant)
         values = {f: np.full(indices.size, getattr(centre, f)) for f, _ in VARY_KEYS.values()}
         if not self.spreads:
@@ -259,6 +359,19 @@ def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]
     block as the integration needs it, and of the sampled outputs only r(t), the samples
     in the settling window and the running peak and saturation counts are kept
     (:class:`StudyRecord`).
+
+
+    Parameters
+    ----------
+    study : MonteCarlo
+        The study.
+    start, stop : int
+        The runs ``start`` to ``stop - 1``.
+
+    Returns
+    -------
+    dict of str to ndarray
+        The columns.
     """
     if not (0 <= start < stop <= study.runs):
         raise ParameterError(f"run range must satisfy 0 <= start < stop <= {study.runs}")
@@ -361,7 +474,21 @@ class StudyRecord:
     """What a study keeps of a batch's samples (a record of
     :func:`bbtool.sim.fixed_step.simulate_on_grid`): r(t) at every sample, the tracking
     signals at the samples in the settling window (for the convergence criterion), the
-    peak |tau_applied| and, with a torque limit, how many samples saturated."""
+    peak |tau_applied| and, with a torque limit, how many samples saturated.
+
+
+    Parameters
+    ----------
+    nb : int
+        Number of members B.
+    names : sequence of str
+        The sampled outputs' names (``r``, ``tau``, ``tau_applied`` and the tracking signals
+        among them).
+    timepts : ndarray, shape (N,)
+        The sample times [s].
+    tau_max : float or None
+        The torque limit [N m].
+    """
 
     def __init__(self, nb: int, names, timepts: np.ndarray, tau_max: float | None) -> None:
         from ..base.convergence import ERROR_QUANTITIES, settling_times
@@ -383,6 +510,17 @@ class StudyRecord:
         self.valid = np.zeros(nb)
 
     def sample(self, k: int, members: np.ndarray, values: np.ndarray) -> None:
+        """Keep what the study needs of the outputs of ``members`` at sample ``k``.
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+        members : ndarray of int
+            Positions of the members in the batch.
+        values : ndarray, shape (len(names), len(members))
+            Their outputs, in SI units.
+        """
         where = slice(None) if members.size == self.r.shape[1] else members
         self.r[k, where] = values[self._r]
         row = self._window_row.get(k)
@@ -398,7 +536,19 @@ class StudyRecord:
                 self.valid[where] += np.isfinite(tau)
 
     def output(self, name: str) -> np.ndarray:
-        """A tracking signal at the samples in the settling window, shape (B, samples)."""
+        """A tracking signal at the samples in the settling window, shape (B, samples).
+
+
+        Parameters
+        ----------
+        name : str
+            A tracking signal.
+
+        Returns
+        -------
+        ndarray, shape (B, samples)
+            Its values, in its SI unit.
+        """
         return self.window[:, self.window_signals.index(name), :].T
 
 
@@ -458,7 +608,31 @@ def _reduce(res, record: StudyRecord, indices: np.ndarray, plants: dict) -> dict
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (95 % for the default z)."""
+    """Wilson score interval of a binomial proportion (95 % for the default z).
+
+
+    Parameters
+    ----------
+    successes : int
+        Number of successes.
+    n : int
+        Number of trials.
+    z : float
+        The normal quantile of the confidence level.
+
+    Returns
+    -------
+    tuple of (float, float)
+        The interval's ends, 0 to 1.
+
+    Examples
+    --------
+    With no failures in 10 trials the interval is [n / (n + z^2), 1]:
+
+    >>> low, high = wilson_interval(10, 10)
+    >>> round(low, 4), round(10 / (10 + 1.959963984540054**2), 4), high
+    (0.7225, 0.7225, 1.0)
+    """
     if n <= 0:
         raise ParameterError("the Wilson interval needs at least one run")
     p = successes / n
@@ -484,7 +658,22 @@ WINDOW_COLUMNS = (
 
 @dataclass
 class MonteCarloResult:
-    """The rows of a study (:func:`run_range` columns) and its summary."""
+    """The rows of a study (:func:`run_range` columns) and its summary.
+
+
+    Attributes
+    ----------
+    study : MonteCarlo
+        The study.
+    columns : dict of str to ndarray
+        The rows of every run (:func:`run_range`).
+    time : ndarray, shape (N,)
+        The sample times [s].
+    r_ref : ndarray, shape (N,)
+        r*(t) at ``time`` [m].
+    elapsed : float
+        Wall time of the study [s].
+    """
 
     study: MonteCarlo
     columns: dict
@@ -502,7 +691,14 @@ class MonteCarloResult:
         beam's end, the beam vertical), not final errors: the summary's
         ``final_error_percentiles`` and the histogram of
         :func:`~bbtool.plots.studies.figure_montecarlo` leave those runs out (see
-        :meth:`final_errors`)."""
+        :meth:`final_errors`).
+
+
+        Returns
+        -------
+        dict of str to ndarray
+            The columns.
+        """
         c = self.columns
         keys = ["run", *(f for f, _ in VARY_KEYS.values()), "converged", "diverged",
                 "r_error", "theta_error", "peak_tau"]
@@ -514,7 +710,19 @@ class MonteCarloResult:
     def r_band(self, percentiles=(5.0, 50.0, 95.0)) -> np.ndarray:
         """Percentiles of r(t) [m] over the runs at each of ``time``: shape
         (len(percentiles), N); runs that diverged count until they diverged, and a time
-        after every run diverged is NaN."""
+        after every run diverged is NaN.
+
+
+        Parameters
+        ----------
+        percentiles : sequence of float
+            Percentiles, 0 to 100.
+
+        Returns
+        -------
+        ndarray, shape (len(percentiles), N)
+            r(t) [m].
+        """
         import warnings
 
         with np.errstate(invalid="ignore"), warnings.catch_warnings():
@@ -523,17 +731,38 @@ class MonteCarloResult:
 
     def fraction_on_beam(self) -> np.ndarray:
         """The fraction of the runs that have not diverged by each of ``time``, shape (N,):
-        the population :meth:`r_band` takes its percentiles over."""
+        the population :meth:`r_band` takes its percentiles over.
+
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            Fractions, 0 to 1.
+        """
         return np.mean(np.isfinite(self.columns["r_trace"]), axis=0)
 
     def final_errors(self) -> np.ndarray:
-        """r - r* at t_end [m] of the runs that did not diverge (in run order)."""
+        """r - r* at t_end [m] of the runs that did not diverge (in run order).
+
+
+        Returns
+        -------
+        ndarray
+            The errors [m].
+        """
         c = self.columns
         return c["r_error"][~np.asarray(c["diverged"], dtype=bool)]
 
     def outcome_counts(self) -> dict[str, int]:
         """How many runs ``converged``, ``did_not_converge`` (reached t_end outside the
-        settling criterion) and ``diverged``."""
+        settling criterion) and ``diverged``.
+
+
+        Returns
+        -------
+        dict of str to int
+            The three counts.
+        """
         converged_ = np.asarray(self.columns["converged"], dtype=bool)
         diverged = np.asarray(self.columns["diverged"], dtype=bool)
         return {
@@ -549,6 +778,12 @@ class MonteCarloResult:
         not diverge (None if every run diverged; ``did_not_converge`` of them may be
         outside the tolerance); ``peak_tau_percentiles`` over every run, up to its
         divergence time for a diverged one.
+
+
+        Returns
+        -------
+        dict
+            The document (JSON-serializable).
         """
         c, study = self.columns, self.study
         n = int(c["run"].size)
@@ -598,7 +833,14 @@ class MonteCarloResult:
     def verdicts(self) -> dict:
         """``causes`` (counts per cause, :mod:`bbtool.base.verdicts`), and when most runs that
         did not converge are still settling, ``settling_note`` and ``settling_horizon_s``
-        (the horizon by which 95 % of those would settle)."""
+        (the horizon by which 95 % of those would settle).
+
+
+        Returns
+        -------
+        dict
+            ``causes`` and, where it applies, ``settling_note`` and ``settling_horizon_s`` [s].
+        """
         from ..base.verdicts import cause_counts, settling_horizon
 
         c = self.columns
