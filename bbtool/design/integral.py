@@ -77,7 +77,6 @@ def check_integral_design(design: str, integral_pole=None, lqr_integral: bool = 
     the integral state instead (``lqr_integral``: :class:`bbtool.design.weights.LQRWeights` with
     ``qi``, ``--lqr-qi Q_I``), so a pole given to it is refused rather than ignored.
 
-
     Parameters
     ----------
     design : {"paper", "ltv", "lqr"}
@@ -115,7 +114,6 @@ def augmented_stacks(A_d: np.ndarray, b_d: np.ndarray) -> tuple[np.ndarray, np.n
     (K+1, ..., 5): A_a = [[A, 0], [e_1^T, 0]] (the 1 is constant: it appears in the
     value only, not in the derivatives), b_a = [b; 0].
 
-
     Parameters
     ----------
     A_d : ndarray, shape (K+1, ..., 4, 4)
@@ -144,7 +142,6 @@ class AugmentedLTV(BallBeamLTV):
     so the Silverman-Meadows machinery, :func:`bbtool.paper.silverman.uniform_rank` and the LTV
     Ackermann formula apply unchanged; c_a = e_1^T (the measured ball position).
 
-
     Parameters
     ----------
     nominal : NominalTrajectory
@@ -158,7 +155,6 @@ class AugmentedLTV(BallBeamLTV):
 
     def derivatives(self, t, order: int) -> tuple[np.ndarray, np.ndarray]:
         """(A_a stack, b_a stack) to ``order``, from one Taylor propagation of eq. (8).
-
 
         Parameters
         ----------
@@ -198,7 +194,6 @@ def augmented_pair(model, t) -> tuple[np.ndarray, np.ndarray]:
     """(A_a(t), b_a(t)) of the system augmented with z' = r - r*: shapes (..., 5, 5), (..., 5).
 
     ``model`` is an :class:`AugmentedLTV` or the :class:`bbtool.paper.ltv.BallBeamLTV` it extends.
-
 
     Parameters
     ----------
@@ -324,7 +319,6 @@ class IntegralFeedback:
     def gains(self, t) -> np.ndarray:
         """(k1, k2, k3, k4, k_I): shape (5,) for a scalar t, (N, 5) for N times.
 
-
         Parameters
         ----------
         t : float or array_like
@@ -351,7 +345,6 @@ def integral_feedback_block(feedback: IntegralFeedback, *, measured, name: str =
     Inputs: the state it feeds back (``measured``: the plant's, or the observer's
     estimate), the nominal :data:`~bbtool.paper.planning.NOMINAL_SIGNALS` and
     ``r_measured``; z' = r_measured - r*, output tau = tau* - k^T (x - x*) - k_I z [N m].
-
 
     Parameters
     ----------

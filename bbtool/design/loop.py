@@ -84,7 +84,6 @@ def beam_length_of(loop, beam_length: float | None = None) -> float:
     (``beam_length`` of a :class:`bbtool.paper.systems.ClosedLoop` or its fused system),
     else the default plant's.
 
-
     Parameters
     ----------
     loop : NonlinearIOSystem
@@ -109,7 +108,6 @@ def feedback_torque(k, u, z=None):
     theta_dot: the plant's, the measured or the estimate), then the nominal (r_ref,
     r_ref_dot, theta_ref, theta_ref_dot, tau_ref); ``z``: the integrator's state [m s]
     (integral action, :mod:`bbtool.design.integral`), or None.
-
 
     Parameters
     ----------
@@ -138,7 +136,6 @@ def feedback_torque(k, u, z=None):
 def integral_rate(r_measured, r_ref):
     """z' = r_m - r*(t) [m]: the integral of the measured tracking error.
 
-
     Parameters
     ----------
     r_measured : float or ndarray
@@ -162,7 +159,6 @@ def observer_rate(a, h, x, u):
     ``a``: the entries (a21, a23, a24, a41, a42, a43, a44, b4) of A(t), b(t); ``h``: H(t);
     ``x``: x_hat_delta; ``u``: the measured r [m], the torque tau [N m] the controller
     applied, then the nominal (r_ref ... tau_ref).
-
 
     Parameters
     ----------
@@ -197,7 +193,6 @@ def observer_estimate(x, u):
     """x_hat = x*(t) + x_hat_delta: the observer's estimate of the full state (``u`` as for
     :func:`observer_rate`).
 
-
     Parameters
     ----------
     x : sequence of 4 float
@@ -215,7 +210,6 @@ def observer_estimate(x, u):
 
 def measured_position(r, noise):
     """r_m = r + n [m]: the ball position the sensor reports.
-
 
     Parameters
     ----------
@@ -235,7 +229,6 @@ def measured_position(r, noise):
 def saturated_torque(tau, tau_max):
     """tau_sat = clip(tau, -tau_max, tau_max) [N m] (``tau_max`` None: no limit).
 
-
     Parameters
     ----------
     tau : float or ndarray
@@ -253,7 +246,6 @@ def saturated_torque(tau, tau_max):
 
 def applied_torque(tau_sat, disturbance):
     """tau_applied = tau_sat + d [N m]: the torque on the beam.
-
 
     Parameters
     ----------

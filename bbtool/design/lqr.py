@@ -199,7 +199,6 @@ class RiccatiGains:
     def g(self, t) -> np.ndarray:
         """b(t) (LQR) or c^T (filter) at an array of times, shape (N, n).
 
-
         Parameters
         ----------
         t : ndarray, shape (N,)
@@ -220,7 +219,6 @@ class RiccatiGains:
     def gains(self, t) -> np.ndarray:
         """P(t) g(t) / s_w, P from the integrator's dense output: shape (n,) for a scalar t,
         (N, n) for an array of times.
-
 
         Parameters
         ----------
@@ -450,7 +448,6 @@ def lqr_residual(design: RiccatiGains, t) -> np.ndarray:
     """Relative residual of -dP/dt = A^T P + P A - P b R^-1 b^T P + Q along the table
     (of the augmented pair and diag(Q, Q_I) for :func:`integral_lqr_design`).
 
-
     Parameters
     ----------
     design : RiccatiGains
@@ -468,7 +465,6 @@ def lqr_residual(design: RiccatiGains, t) -> np.ndarray:
 
 def kalman_residual(design: RiccatiGains, t) -> np.ndarray:
     """Relative residual of dP/dt = A P + P A^T + W - P c^T V^-1 c P along the table.
-
 
     Parameters
     ----------

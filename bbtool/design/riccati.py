@@ -119,7 +119,6 @@ def packing(n: int) -> SimpleNamespace:
     column-major) and ``elimination`` (m x n^2: back), with m = n (n + 1) / 2 (10 for the
     4-state system of eq. (8), 15 with integral action).
 
-
     Parameters
     ----------
     n : int
@@ -157,7 +156,6 @@ def _order_of_packed(m: int) -> int:
 def pack(P: np.ndarray) -> np.ndarray:
     """The n (n + 1) / 2 unique entries (upper triangle, row by row) of symmetric P (..., n, n).
 
-
     Parameters
     ----------
     P : ndarray, shape (..., n, n)
@@ -175,7 +173,6 @@ def pack(P: np.ndarray) -> np.ndarray:
 
 def unpack(p: np.ndarray) -> np.ndarray:
     """The symmetric matrices (..., n, n) of packed entries p (..., n (n + 1) / 2).
-
 
     Parameters
     ----------
@@ -203,7 +200,6 @@ def riccati_rate(P, F, g, s_w: float, Q):
     s_w : float
         R [1/(N m)^2 in the cost] or V [m^2 s] (the scalar weight of u or y).
 
-
     Returns
     -------
     ndarray (n, n)
@@ -217,7 +213,6 @@ def riccati_rate(P, F, g, s_w: float, Q):
 def lyapunov_operator(F) -> np.ndarray:
     """The (m, m) matrix of D -> F D + D F^T on packed symmetric D (linear in F), with
     m = n (n + 1) / 2 for F of shape (n, n).
-
 
     Parameters
     ----------
@@ -238,7 +233,6 @@ def riccati_jacobian(P, F, g, s_w: float) -> np.ndarray:
 
     The derivative of (R) in the direction D is F_cl D + D F_cl^T with
     F_cl = F - P g g^T / s_w.
-
 
     Parameters
     ----------
@@ -312,7 +306,6 @@ class PackedRate:
         """sign (L_0 + sum_k e_k L_k): the (10, 10) linear part at table entries e
         ((15, 15) with integral action).
 
-
         Parameters
         ----------
         e : ndarray (8,)
@@ -331,7 +324,6 @@ class PackedRate:
 
     def jacobian(self, t, p) -> np.ndarray:
         """d(rate)/dp (10, 10): the linear part minus that of the quadratic term.
-
 
         Parameters
         ----------
@@ -358,7 +350,6 @@ def stabilizing_are(F, g, s_w: float, Q, what: str, weight: str = "Q") -> np.nda
     Raises :class:`~bbtool.base.errors.RiccatiError` (naming ``what`` and the ``weight``)
     when it does not exist: a mode of F^T on or right of the imaginary axis that ``weight``
     does not see (PBH test on (Q^(1/2), F^T)), or no stabilizing solution for another reason.
-
 
     Parameters
     ----------
@@ -450,7 +441,6 @@ class Interval:
     inside where the tabulated function is not smooth: constant before t_i, and after t_f
     constant or, with a ``period`` [s], periodic (tabulated one period further, to t_f + period).
 
-
     Attributes
     ----------
     t_i, t_f : float
@@ -480,7 +470,6 @@ def riccati_table(f, edges, *, rtol: float, period: float | None = None) -> Sche
     polynomial per piece across them would not converge) and the ends of the periods
     integrated.  ``f`` is vectorized.  Constant before the first edge; after the last
     constant, or periodic with ``period`` (the last segment is then that period).
-
 
     Parameters
     ----------
@@ -554,7 +543,6 @@ class RiccatiSolution:
         """The packed P (N, 10) (or (N, 15) with integral action) at times t (N,) from the
         integrator's dense output (constant before the first edge, and after the last one
         constant or periodic).
-
 
         Parameters
         ----------
@@ -668,7 +656,6 @@ def integrate_riccati(
         See above (:data:`STARTS`, :data:`FINISHES`).
     period : float, optional
         T [s] of a ``"periodic"`` start or finish.
-
 
     Returns
     -------

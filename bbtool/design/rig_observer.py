@@ -79,7 +79,6 @@ def check_measure(measure) -> tuple:
     """The measured signals as a tuple: ``("r",)`` or ``("r", "theta")``; ParameterError
     otherwise (r must be measured: without it the ball's position is not observable).
 
-
     Parameters
     ----------
     measure : str or sequence of str
@@ -107,7 +106,6 @@ def check_measure(measure) -> tuple:
 def output_matrix(measure, n: int = 4) -> np.ndarray:
     """C_o (p, n): the rows of the measured signals (zero in the disturbance column).
 
-
     Parameters
     ----------
     measure : tuple of str
@@ -134,7 +132,6 @@ class ObserverLTV(BallBeamLTV):
     constant column H_theta (n,) of the angle's innovation, or None.  Implements the
     ``LTVModel`` protocol of :mod:`bbtool.paper.silverman` (exact derivatives from
     :class:`bbtool.paper.ltv.BallBeamLTV`; H_theta is constant, so it enters the value only).
-
 
     Parameters
     ----------
@@ -207,7 +204,6 @@ def observer_pair(entries: np.ndarray, disturbance: bool) -> tuple[np.ndarray, n
     """(A_o, b_o) at N times from the entries a21 ... a44, b4 of eq. (8), shape (N, 8):
     shapes (N, n, n) and (N, n).
 
-
     Parameters
     ----------
     entries : ndarray, shape (N, 8)
@@ -239,7 +235,6 @@ def theta_column(poles, n: int) -> np.ndarray:
     """H_theta of the placement designs: (0, 0, l3, l4[, 0]), l3 = -(p3 + p4), l4 = p3 p4
     from the last two of the 4 observer poles (a conjugate pair gives real l3, l4).
 
-
     Parameters
     ----------
     poles : sequence of 4 complex
@@ -270,7 +265,6 @@ def frozen_observer_gains(A: np.ndarray, poles, theta_gain=None) -> np.ndarray:
 
     ``A`` has shape (N, n, n) and ``poles`` n entries; returns (N, n).  Raises
     SingularDesignError where O' is singular (the pair is not observable from r).
-
 
     Parameters
     ----------
@@ -318,7 +312,6 @@ def kalman_observer_gains(nominal, times, measure, disturbance: bool, w, v) -> n
     """The Kalman-Bucy gains H(t) = P C_o^T V^{-1} at ``times`` (module docstring), shape
     (N, n, p).  ``w``: the n process-noise intensities (W diagonal), ``v``: the p
     measurement-noise intensities (V diagonal).
-
 
     Parameters
     ----------
@@ -394,7 +387,6 @@ def rig_observer_gains(scenario, nominal, times) -> np.ndarray:
     """H(t) (N, n, p) of a scenario's rig observer at ``times`` [s] (module docstring):
     n = 5 with ``scenario.disturbance_observer``, p the measured signals.
 
-
     Parameters
     ----------
     scenario : Scenario
@@ -456,7 +448,6 @@ def check_observer_observability(scenario, nominal) -> None:
 
     Raises SingularDesignError naming the located rank losses.
 
-
     Parameters
     ----------
     scenario : Scenario
@@ -499,7 +490,6 @@ def _theta_rows(n: int, order: int) -> np.ndarray:
 def quantize(value, resolution: float):
     """``value`` rounded to the nearest multiple of ``resolution`` (ties to even, as
     ``numpy.round``); unchanged when ``resolution`` is 0.
-
 
     Parameters
     ----------

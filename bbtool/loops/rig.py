@@ -193,7 +193,6 @@ class Rig:
     def plant(self, design: PlantParameters) -> PlantParameters:
         """The simulated plant: ``actual``, or the design plant.
 
-
         Parameters
         ----------
         design : PlantParameters
@@ -208,7 +207,6 @@ class Rig:
 
     def summary(self, design: PlantParameters) -> dict:
         """The rig's settings for a JSON document (``actual_plant`` in SI units).
-
 
         Parameters
         ----------
@@ -243,7 +241,6 @@ MAX_INPUT_SAMPLES = 1_000_000
 def input_grid(t_end: float, noise_dt: float) -> np.ndarray:
     """Times of the input samples [s]: 0, noise_dt, 2 noise_dt, ... up to and past t_end.
 
-
     Parameters
     ----------
     t_end : float
@@ -269,7 +266,6 @@ def input_grid(t_end: float, noise_dt: float) -> np.ndarray:
 def noise_samples(seed: int, index: int, count: int, std: float, stream=()) -> np.ndarray:
     """The ``count`` noise samples of run ``index`` [m]: N(0, std^2), from (seed, index) alone
     (``stream=(ANGLE_NOISE_STREAM,)``: the angle's noise [rad], from (seed, index, 2)).
-
 
     Parameters
     ----------
@@ -302,7 +298,6 @@ class NoiseStream:
     asked for in order from k0 = 0: the same numbers as :func:`noise_samples` of each
     run (one generator per run, drawn in pieces), without holding all of them.
 
-
     Parameters
     ----------
     seed : int
@@ -327,7 +322,6 @@ class NoiseStream:
     def rows(self, k0: int, k1: int) -> np.ndarray:
         """Samples k0 .. k1 - 1 of every run, shape (k1 - k0, runs) [m].
 
-
         Parameters
         ----------
         k0, k1 : int
@@ -344,7 +338,6 @@ class NoiseStream:
 
     def fill(self, k0: int, k1: int, out: np.ndarray) -> None:
         """:meth:`rows` written into ``out`` (shape (k1 - k0, runs), any strides).
-
 
         Parameters
         ----------
@@ -375,7 +368,6 @@ def disturbance_samples(rig: Rig, times: np.ndarray) -> np.ndarray:
 def exogenous_inputs(rig: Rig, t_end: float, index: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """The input grid and the array U (rows :data:`EXOGENOUS_INPUTS`) of run ``index``.
 
-
     Parameters
     ----------
     rig : Rig
@@ -404,7 +396,6 @@ def exogenous_inputs(rig: Rig, t_end: float, index: int = 0) -> tuple[np.ndarray
 def sensor_block(name: str = "sensor"):
     """The measured ball position r_measured = r + r_noise [m], a static IO system
     (:func:`bbtool.design.loop.measured_position`).
-
 
     Parameters
     ----------
@@ -437,7 +428,6 @@ def actuator_block(tau_max: float | None, name: str = "actuator"):
 
     Inputs ``tau`` (the controller's command) and ``tau_dist`` [N m]; outputs ``tau_sat``
     (what the controller knows it applied) and ``tau_applied`` (the torque on the beam).
-
 
     Parameters
     ----------
@@ -480,7 +470,6 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
     the one with integral action; its state z comes last.  Returns a
     :class:`bbtool.paper.systems.ClosedLoop` whose ``design``
     (:class:`bbtool.design.loop.LoopDesign`) the batch right-hand side evaluates.
-
 
     Parameters
     ----------
@@ -557,7 +546,6 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
 def saturated_fraction(tau, tau_max: float | None) -> float | None:
     """Fraction of the samples at which the command |tau| exceeds ``tau_max`` (None: no limit).
 
-
     Parameters
     ----------
     tau : array_like
@@ -580,7 +568,6 @@ def simulate_rig_run(loop, timepts, initial_state, input_times, inputs):
     """One run of a rig loop by :func:`bbtool.sim.fixed_step.simulate_on_grid`, as a
     ``TimeResponseData`` with ``diverged``, ``diverged_at`` and ``divergence`` like
     :func:`bbtool.loops.diagram.simulate` (a diverged run cut at its divergence time).
-
 
     Parameters
     ----------
@@ -631,7 +618,6 @@ def simulate_rig_run(loop, timepts, initial_state, input_times, inputs):
 
 def loop_initial_state(loop, nominal, x0=None, xhat0=None) -> np.ndarray:
     """:func:`bbtool.loops.diagram.initial_state` of a rig loop; an integrator starts at z = 0.
-
 
     Parameters
     ----------

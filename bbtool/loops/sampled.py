@@ -73,7 +73,6 @@ MAX_SUBSTEP = 1e-3
 def check_sample_time(sample_time, t_end: float) -> float:
     """Ts [s] must be positive, finite and smaller than the horizon t_end.
 
-
     Parameters
     ----------
     sample_time : float
@@ -110,7 +109,6 @@ def check_sample_time(sample_time, t_end: float) -> float:
 
 def substep_count(ts: float, max_substep: float = MAX_SUBSTEP) -> int:
     """RK4 steps of the plant per sample interval: ceil(Ts / max_substep), at least one.
-
 
     Parameters
     ----------
@@ -166,7 +164,6 @@ class SampledLaw:
     The discrete states are stored after the plant's, in the order x_hat_delta (4, or 5
     with d_hat), z, then the FIFO (oldest first, each entry v (4) then c (p)).  With N = 0,
     no quantization and one output this is :meth:`tick` (the same numbers).
-
 
     Parameters
     ----------
@@ -241,7 +238,6 @@ class SampledLaw:
         """H(t_k) at the ticks t_k = k Ts < t_end, shape (K, n, p)
         (:func:`bbtool.design.rig_observer.rig_observer_gains`; computed once per Ts).
 
-
         Parameters
         ----------
         ts : float
@@ -269,7 +265,6 @@ class SampledLaw:
         Returns (tau_command, tau_sat, discrete, measured): the command and the saturated,
         quantized torque held on [t_k, t_k + Ts), the discrete states at t_k + Ts (the rows
         X[4:] of the next tick) and the measured (r_k, theta_k).
-
 
         Parameters
         ----------
@@ -411,7 +406,6 @@ def held_torque_step(x: np.ndarray, tau_applied, h: float, plant) -> np.ndarray:
     ``x`` is a state of shape (4,) (plain floats are used inside) or a batch of shape
     (4, B) with ``plant`` a :class:`bbtool.paper.model.PlantArrays` and ``tau_applied`` (B,).
 
-
     Parameters
     ----------
     x : ndarray, shape (4,) or (4, B)
@@ -447,7 +441,6 @@ def sampled_initial_state(scenario, law: SampledLaw) -> np.ndarray:
     """Plant state, observer's x_hat_delta (output feedback) and z = 0 (integral action) at
     t = 0, as :func:`bbtool.loops.diagram.initial_state` gives them for the continuous loop.
 
-
     Parameters
     ----------
     scenario : Scenario
@@ -478,7 +471,6 @@ def sampled_initial_state(scenario, law: SampledLaw) -> np.ndarray:
 def sampled_criterion(scenario):
     """The divergence criterion of a scenario's run: the simulated plant's beam half-length.
 
-
     Parameters
     ----------
     scenario : Scenario
@@ -507,7 +499,6 @@ def simulate_sampled(
     (``r, r_dot, theta, theta_dot, tau, r_ref, ...``, + ``r_hat, ...`` for output
     feedback) and ``diverged``, ``diverged_at``, ``divergence`` like
     :func:`bbtool.loops.diagram.simulate`.  ``tau`` is the held, saturated command.
-
 
     Parameters
     ----------

@@ -59,7 +59,6 @@ STEP_COLLAPSE = "the step size collapsed below the spacing of floating-point tim
 def divergence_sentence(t: float, cause: str) -> str:
     """``"diverged at t = <time> s: <cause>"``, the sentence of ``resp.divergence``.
 
-
     Parameters
     ----------
     t : float
@@ -112,7 +111,6 @@ class DivergenceCriterion:
         non-finite r or theta gives NaN (test with ``not margin > 0``).  Continuous in
         the state, so a root finder can locate the crossing.
 
-
         Parameters
         ----------
         x : array_like
@@ -130,7 +128,6 @@ class DivergenceCriterion:
     def margin_into(self, x: np.ndarray, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
         """:meth:`margin` of a batch of states ``x`` (n, M), written into ``out`` (M,)
         (``tmp`` (M,) is scratch): the same values, without allocating.
-
 
         Parameters
         ----------
@@ -154,7 +151,6 @@ class DivergenceCriterion:
     def inside(self, x) -> bool | np.ndarray:
         """True where ``x`` is a meaningful state: finite and strictly within both limits.
 
-
         Parameters
         ----------
         x : array_like
@@ -173,7 +169,6 @@ class DivergenceCriterion:
     def cause(self, x) -> str:
         """Why the state ``x`` (shape (n,)) is not :meth:`inside`, as a phrase (for a state
         on a limit, within rounding: the limit it is nearer to).
-
 
         Parameters
         ----------
@@ -197,7 +192,6 @@ class DivergenceCriterion:
     def as_dict(self) -> dict[str, float]:
         """The criterion as JSON reports it.
 
-
         Returns
         -------
         dict
@@ -211,7 +205,6 @@ def criterion_of(loop, beam_length: float | None = None,
     """The criterion of a run of ``loop``: the beam half-length ``beam_length`` [m] if
     given, else the one the loop carries (``loop.beam_length``, the plant's of the loops of
     :mod:`bbtool.loops`), else :data:`DEFAULT_BEAM_LENGTH`; ``theta_limit`` [rad].
-
 
     Parameters
     ----------
@@ -242,7 +235,6 @@ class DivergenceEvent:
     After the run, ``time`` is the divergence time [s] (None if it did not diverge)
     and ``reason()`` the sentence of ``resp.divergence``.
 
-
     Parameters
     ----------
     criterion : DivergenceCriterion
@@ -269,7 +261,6 @@ class DivergenceEvent:
         ``state`` there), perhaps inside a step whose ends are both inside
         (``watched_solver``): from now on the event is ``t - time``, whose root the
         solver locates.
-
 
         Parameters
         ----------
@@ -330,7 +321,6 @@ def polynomial_exits(coefficients: np.ndarray, limit: float) -> np.ndarray:
     back within one step is found as well as one that ends outside it.  Columns whose
     bound |c_0| + sum |c_k| stays below ``limit`` are decided without roots.
 
-
     Parameters
     ----------
     coefficients : ndarray, shape (d + 1, M)
@@ -358,7 +348,6 @@ def first_exit(coefficients: np.ndarray, limit: float) -> float:
     (``coefficients`` (d + 1,), as :func:`polynomial_exits`), or NaN if none: the first
     critical point or end where |p| >= limit, bracketed by the one before it (|p| is
     monotone in between).
-
 
     Parameters
     ----------
@@ -394,7 +383,6 @@ def first_exit_of_rows(coefficients: np.ndarray, limits) -> tuple[float, int]:
     (one polynomial per column, as :func:`polynomial_exits`; for a step: rows r and theta)
     reaches its limit in ``limits`` (K,), and that column: (NaN, -1) if none does, or if
     the coefficients are not numbers.
-
 
     Parameters
     ----------
@@ -484,7 +472,6 @@ def _cubic_roots_in_unit_interval(d: list) -> list:
 def polynomial_peak(c: np.ndarray) -> float:
     """max |p(x)| over [0, 1] of one polynomial (coefficients (d + 1,), as
     :func:`polynomial_exits`).
-
 
     Parameters
     ----------

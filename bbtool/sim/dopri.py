@@ -69,7 +69,6 @@ class Workspace:
     which the next step overwrites).  :meth:`advance` makes the end of a step the start
     of the next without copying.
 
-
     Parameters
     ----------
     n : int
@@ -93,7 +92,6 @@ class Workspace:
     def keep(self, columns: np.ndarray) -> None:
         """Keep only ``columns`` (indices or a mask) of every array.
 
-
         Parameters
         ----------
         columns : ndarray of int or bool
@@ -116,7 +114,6 @@ def combine(weights, K, out: np.ndarray, tmp: np.ndarray) -> np.ndarray:
     ``weights`` are floats, or arrays of shape (M,) (one weight per member, none
     skipped); ``K`` a sequence of arrays shaped like ``out``; ``tmp`` a scratch array of
     that shape.
-
 
     Parameters
     ----------
@@ -151,7 +148,6 @@ def writing(fun):
     """A right-hand side ``fun(t, Y)`` that returns dx/dt as one that writes it,
     ``f(t, Y, out)``: what :func:`step` calls.
 
-
     Parameters
     ----------
     fun : callable
@@ -173,7 +169,6 @@ def increment(Y: np.ndarray, h, weights, K, out: np.ndarray, tmp: np.ndarray) ->
     """``out = h sum_s weights[s] K[s] + Y`` (``h`` scalar or (M,)).
 
     ``weights`` are floats, or a ``Chain`` of them (``tmp`` is then not used).
-
 
     Parameters
     ----------
@@ -201,7 +196,6 @@ def increment(Y: np.ndarray, h, weights, K, out: np.ndarray, tmp: np.ndarray) ->
 
 def terms(weights) -> tuple[list, list]:
     """The nonzero ``weights`` and the indices of their stages.
-
 
     Parameters
     ----------
@@ -267,7 +261,6 @@ def step(fun, t, h, Y: np.ndarray, ws: Workspace) -> np.ndarray:
 
     Every stage is written into the workspace: no array is allocated (for scalar h).
 
-
     Parameters
     ----------
     fun : callable
@@ -303,7 +296,6 @@ def error_norm(h, Y: np.ndarray, y_new: np.ndarray, rtol: float, atol: float,
     (``ws.row`` holds the result) as (sum_s (h E_s / rtol) K_s) / (max(|Y|, |y_new|) +
     atol / rtol), the same ratio with one pass less.
 
-
     Parameters
     ----------
     h : float or ndarray, shape (M,)
@@ -336,7 +328,6 @@ def rms_norm(values: np.ndarray, out: np.ndarray | None = None,
 
     ``out`` (M,) receives the norms; ``squares``, shaped like ``values``, the squares (it
     may be ``values`` itself, then overwritten); both new arrays by default.
-
 
     Parameters
     ----------
@@ -372,7 +363,6 @@ def step_factor(e: np.ndarray, rejected: np.ndarray) -> np.ndarray:
     Accepted (e < 1): grow by min(10, 0.9 e^(-1/5)) (at most 1 right after a rejection);
     rejected: shrink by max(0.2, 0.9 e^(-1/5)).
 
-
     Parameters
     ----------
     e : ndarray, shape (M,)
@@ -396,7 +386,6 @@ def step_factor(e: np.ndarray, rejected: np.ndarray) -> np.ndarray:
 def dense_coefficients(K) -> np.ndarray:
     """Q[k] = sum_s P[s, k] K[s] of scipy's RK45 dense output: shape (4, n, M).
 
-
     Parameters
     ----------
     K : sequence of ndarray, shape (n, M)
@@ -419,7 +408,6 @@ def dense(t, t_old, h, y_old: np.ndarray, Q: np.ndarray) -> np.ndarray:
 
     ``t, t_old, h`` of shape (M,), ``y_old`` (n, M), ``Q`` (4, n, M); returns (n, M).
     Also on plain floats: one member's entry ``y_old`` and its four coefficients ``Q``.
-
 
     Parameters
     ----------
@@ -453,7 +441,6 @@ def dense_weights(x: float, h: float) -> list[float]:
     common to all members: w_s = h sum_k P[s, k] x^(k+1) (the interpolant of
     :func:`dense`, summed in the other order).
 
-
     Parameters
     ----------
     x : float
@@ -474,7 +461,6 @@ def dense_weight_bounds() -> list[float]:
     """W_s = max over 0 <= x <= 1 of |sum_k P[s, k] x^(k+1)|: the dense output of a step
     stays within |y(t_old + x h) - y_old| <= h sum_s W_s |K_s| (row by row).
 
-
     Returns
     -------
     list of float
@@ -491,7 +477,6 @@ def sample(x: float, h: float, Y: np.ndarray, K, out: np.ndarray, tmp: np.ndarra
 
     The sum is taken in the nested form of ``Chain`` when no nonzero weight is
     below 1e-8 of the largest (the ratios then cannot overflow), else term by term.
-
 
     Parameters
     ----------
@@ -522,7 +507,6 @@ def sample(x: float, h: float, Y: np.ndarray, K, out: np.ndarray, tmp: np.ndarra
 
 def initial_step(fun, t0, Y, F, t_bound, max_step, rtol, atol) -> np.ndarray:
     """scipy's select_initial_step, for each member (times ``t0`` scalar or of shape (M,)).
-
 
     Parameters
     ----------

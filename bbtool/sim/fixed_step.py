@@ -70,7 +70,6 @@ class OutputRecord:
     into the batch) at ``timepts[k]``; pass another object with that method to keep less
     (e.g. running maxima) and stream the rest.
 
-
     Parameters
     ----------
     nb : int
@@ -107,7 +106,6 @@ class InputRows:
     so that only one block is held at a time.  :meth:`select` keeps only some members'
     columns, once per block rather than at every step.
 
-
     Parameters
     ----------
     inputs : ndarray or callable
@@ -141,7 +139,6 @@ class InputRows:
     def select(self, columns: np.ndarray) -> None:
         """From now on give only the columns ``columns`` (indices into the B members).
 
-
         Parameters
         ----------
         columns : ndarray of int
@@ -156,7 +153,6 @@ class InputRows:
 
     def pair(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Samples k and k + 1, each of shape (ninputs, members); k never decreases.
-
 
         Parameters
         ----------
@@ -190,7 +186,6 @@ class InputRows:
 
 def interpolate_inputs(lo: np.ndarray, hi: np.ndarray, w: float, out: np.ndarray) -> np.ndarray:
     """lo + w (hi - lo): the input joined linearly between two samples (w in [0, 1]).
-
 
     Parameters
     ----------
@@ -458,7 +453,6 @@ class StepBound:
     m = max(|r|, c |theta|), w = max(|r_dot|, c |theta_dot|) at either end, c = L /
     theta_limit rounded up (and the column's sum of states finite).
 
-
     Parameters
     ----------
     criterion : DivergenceCriterion
@@ -493,7 +487,6 @@ class StepBound:
     def suspects(self, Y: np.ndarray, h: float, alive: np.ndarray, everyone: bool) -> np.ndarray:
         """The columns that may have left during the step of size ``h`` [s] that ends in
         the states ``Y`` (the step's start: the previous call's end).
-
 
         Parameters
         ----------

@@ -314,7 +314,6 @@ class EvaluationPlan:
         no kernel (for these parameters).  ``tables(block)`` gives the tables a block's
         kernel reads (default: its own, ``block.tables``).
 
-
         Parameters
         ----------
         params : dict
@@ -372,7 +371,6 @@ class EvaluationPlan:
         shape.  An input that a block does not feed through directly may not be known yet
         when that block is evaluated; it is passed as 0, as in python-control's first pass.
 
-
         Parameters
         ----------
         t : float or ndarray
@@ -415,7 +413,6 @@ class EvaluationPlan:
 
     def rhs(self, t, x, u, params: dict) -> np.ndarray:
         """dx/dt of the whole loop, shape like ``x``.
-
 
         Parameters
         ----------
@@ -470,7 +467,6 @@ class EvaluationPlan:
     def output(self, t, x, u, params: dict) -> np.ndarray:
         """The loop's outputs, shape (noutputs,) or (noutputs, B).
 
-
         Parameters
         ----------
         t : float or ndarray
@@ -515,7 +511,6 @@ class EvaluationPlan:
         computes sample by sample: the output kernels are evaluated on rows of samples, or,
         for blocks without kernels, the samples are evaluated one at a time.
 
-
         Parameters
         ----------
         t : ndarray, shape (N,)
@@ -549,7 +544,6 @@ class EvaluationPlan:
     def states_only(self) -> ct.NonlinearIOSystem:
         """The loop's dynamics as a ``control`` system without outputs (its response holds
         the states and inputs, for :meth:`sample_outputs`).
-
 
         Returns
         -------
@@ -632,7 +626,6 @@ _CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 def fused(loop) -> ct.NonlinearIOSystem:
     """:func:`fuse` of ``loop``, built once per loop object and then reused.
 
-
     Parameters
     ----------
     loop : InterconnectedSystem
@@ -656,7 +649,6 @@ def fast_system(loop, t0: float, x0, params: dict | None = None):
     interconnection or its blocks cannot be ordered (an algebraic loop, or one that only
     the blocks of unknown feedthrough make).  ``t0``, ``x0`` and ``params`` are not used
     (the fused system is the loop's own blocks: there is nothing to check).
-
 
     Parameters
     ----------
@@ -702,7 +694,6 @@ def simulate_fused(
     :meth:`EvaluationPlan.sample_outputs`: the same values as the sample-by-sample loop
     of ``control.input_output_response``, bit for bit.  Any other system goes to
     ``control.input_output_response`` unchanged.  Arguments as there.
-
 
     Parameters
     ----------

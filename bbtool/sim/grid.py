@@ -92,7 +92,6 @@ def default_pilots(plan, t0: float, params: dict, criterion: DivergenceCriterion
     x*(t0) is read from the loop's outputs ``r_ref, r_ref_dot, theta_ref, theta_ref_dot``
     (bbtool's loops have them); a loop without them gets the zero state as its base.
 
-
     Parameters
     ----------
     plan : EvaluationPlan
@@ -120,7 +119,6 @@ def default_pilots(plan, t0: float, params: dict, criterion: DivergenceCriterion
 def nominal_start(plan, t0: float, params: dict) -> np.ndarray:
     """x*(t0) from the loop's outputs (the loop's other states zero; all zero for a loop
     without the outputs ``r_ref, r_ref_dot, theta_ref, theta_ref_dot``).
-
 
     Parameters
     ----------
@@ -154,7 +152,6 @@ def pilot_classes(plan, t0: float, params: dict, criterion: DivergenceCriterion,
     gets the pilots of :data:`INNER_PILOT_DEVIATIONS`; the others those of
     :data:`PILOT_DEVIATIONS`.  The class is a function of the member's own initial state,
     so its result still does not depend on the batch.
-
 
     Parameters
     ----------
@@ -197,7 +194,6 @@ def common_steps(rhs, t0: float, t_end: float, pilots: np.ndarray, rtol: float, 
     the step size below the spacing of floating-point times, is dropped; the grid ends
     early (before ``t_end``) if no pilot is left.  Returns the times t_0 = ``t0`` < t_1 <
     ... [s].
-
 
     Parameters
     ----------
@@ -282,7 +278,6 @@ def cached_grid(plan, params: dict, pilots, t0, t_end, rtol, atol, max_step,
     """:func:`common_steps` of a loop's plan (pilots default: :func:`default_pilots`),
     computed once per plan, parameters, pilots, span, tolerances and criterion.
 
-
     Parameters
     ----------
     plan : EvaluationPlan
@@ -343,7 +338,6 @@ def on_grid(rhs, grid: np.ndarray, runs: Runs, index: np.ndarray, Y: np.ndarray,
     divergence limit is stopped there (the crossing located on the step's dense output).
     Fills ``runs``; returns the members still going if the grid ends before the last
     sample time (else none), and the number of finer steps taken.
-
 
     Parameters
     ----------

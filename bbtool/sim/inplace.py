@@ -365,7 +365,6 @@ class InPlaceRHS:
     Generated from the kernels of the loop's blocks (see the module docstring); build it
     with :func:`in_place_rhs`.  ``source`` is the generated code.
 
-
     Parameters
     ----------
     tape : object
@@ -394,7 +393,6 @@ class InPlaceRHS:
     def select(self, keep: np.ndarray) -> None:
         """Keep only the members ``keep`` (a boolean mask or indices of the current batch).
 
-
         Parameters
         ----------
         keep : ndarray of bool or int
@@ -418,7 +416,6 @@ def in_place_rhs(plan, params: dict, width: int) -> InPlaceRHS | None:
     for ``params`` (the plant's m, R, J, J_B, g: floats, or rows of shape (B,), one plant
     per member) and ``width`` members; None if some block has no kernel.
 
-
     Parameters
     ----------
     plan : EvaluationPlan
@@ -440,7 +437,6 @@ def in_place_rhs(plan, params: dict, width: int) -> InPlaceRHS | None:
 def batch_rhs(plan, params: dict):
     """The in-place right-hand side ``f(t, Y, out)`` of a loop without inputs and with one
     plant for all members (any batch width), or None (evaluate the plan).
-
 
     Parameters
     ----------

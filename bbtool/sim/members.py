@@ -56,7 +56,6 @@ def compaction_due(gone: int, width: int, fraction: float = COMPACT_FRACTION) ->
     """Whether a batch of ``width`` columns, ``gone`` of them members gone, compacts now
     (more than ``fraction`` of the columns gone).
 
-
     Parameters
     ----------
     gone : int
@@ -80,7 +79,6 @@ class Runs:
     ``samples[k]`` (shape (n, B)) holds every member's state at ``time[k]`` (NaN after a
     divergence, once :meth:`blank_after_divergence` has run); :meth:`states` is the
     (B, n, N) view of the response.
-
 
     Parameters
     ----------
@@ -120,7 +118,6 @@ class Runs:
     def states(self) -> np.ndarray:
         """All samples as (B, n, N) (a view of ``samples``).
 
-
         Returns
         -------
         ndarray, shape (B, n, N)
@@ -130,7 +127,6 @@ class Runs:
 
     def stop(self, j: int, when: float, what: str, y: np.ndarray) -> None:
         """Member ``j`` diverged at ``when`` [s] (cause ``what``) in the state ``y``.
-
 
         Parameters
         ----------
@@ -151,7 +147,6 @@ class Runs:
         """Stop the members that start beyond a limit (as the single-run event does);
         the indices of the others.
 
-
         Returns
         -------
         ndarray of int
@@ -170,7 +165,6 @@ class Members:
     ``t`` (M,) [s], states ``Y`` and derivatives ``F`` (n, M), next step sizes ``h_abs``
     (M,) [s], whether the last attempt was rejected, whether the step is a new one (its
     size still to be clamped), and the next sample to fill.
-
 
     Attributes
     ----------
@@ -206,7 +200,6 @@ class Members:
 
     def keep(self, mask: np.ndarray) -> Members:
         """The members where ``mask`` holds.
-
 
         Parameters
         ----------
@@ -247,7 +240,6 @@ class Members:
     def starting(cls, fun, index, t0, Y, t_end, max_step, rtol, atol) -> Members:
         """Members at their initial states ``Y`` (n, M) at ``t0``, with scipy's initial step.
 
-
         Parameters
         ----------
         fun : callable
@@ -280,7 +272,6 @@ class Members:
 class Progress:
     """Reports the mean over members of the fraction of the time span done (0 to 1).
 
-
     Parameters
     ----------
     callback : callable or None
@@ -298,7 +289,6 @@ class Progress:
     def done(self, count: int) -> None:
         """``count`` more members arrived at the end or stopped (diverged).
 
-
         Parameters
         ----------
         count : int
@@ -308,7 +298,6 @@ class Progress:
 
     def report(self, moving_total: float) -> None:
         """``moving_total``: the sum over moving members of their time since t0 [s].
-
 
         Parameters
         ----------
@@ -334,7 +323,6 @@ def own_steps(
 
     Returns the members that arrived at ``t_bound`` (their states and derivatives there)
     and the rounds of attempts taken.
-
 
     Parameters
     ----------
@@ -381,7 +369,6 @@ def own_steps(
 
 def collapse_cause(Y: np.ndarray, F: np.ndarray) -> str:
     """Why a member's step size collapsed: its state (or derivative) is not finite, or not.
-
 
     Parameters
     ----------
@@ -529,7 +516,6 @@ def finish_steps(runs: Runs, index, next_sample, step, Y_new, t_new):
     member, dense output coefficients Q), ending at ``t_new`` in ``Y_new``: fill their
     samples, up to the crossing for members that crossed a divergence limit, and stop
     those.  Returns the next samples to fill and the positions of the members stopped.
-
 
     Parameters
     ----------

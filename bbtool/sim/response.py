@@ -155,7 +155,6 @@ def loop_response(
 held_peaks, window_peaks
         See :class:`LoopResponse`; ``diverged_at`` and ``sample_time`` in seconds.
 
-
     Returns
     -------
     LoopResponse

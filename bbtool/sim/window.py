@@ -37,7 +37,6 @@ def step_nodes(t_old: float, t: float, start: float) -> tuple[float, float, np.n
     """The part [a, t] of a step [t_old, t] in the window from ``start`` [s], and its
     :data:`NODES` interpolation times (a = max(t_old, start)).
 
-
     Parameters
     ----------
     t_old, t : float
@@ -124,7 +123,6 @@ def outputs_function(system, params: dict | None = None):
     all samples at once for a fused system (:meth:`bbtool.sim.fused.EvaluationPlan.sample_outputs`),
     else ``system.output`` sample by sample; None for a system with inputs.
 
-
     Parameters
     ----------
     system : NonlinearIOSystem
@@ -173,7 +171,6 @@ class WindowPeaks:
     exact maximum over the window wherever it may exceed the tolerance (so the verdict
     between samples is exact), a lower bound where it stays within.
 
-
     Parameters
     ----------
     nb : int
@@ -195,7 +192,6 @@ class WindowPeaks:
         """A step (t, h) common to the columns of ``Y`` (n, M), the states at t, and of the
         stage derivatives ``K``: members ``index`` (M,), those where ``going`` (M,) holds
         accepted it; ``reach`` = sum_s W_s (:func:`bbtool.sim.dopri.dense_weight_bounds`).
-
 
         Parameters
         ----------
@@ -236,7 +232,6 @@ class WindowPeaks:
     def own_steps(self, index, t_old, h, y_old, Q) -> None:
         """Steps of their own (``t_old``, ``h`` (M,) [s], ``y_old`` (n, M), dense
         coefficients ``Q`` (4, n, M)) of the members ``index``.
-
 
         Parameters
         ----------

@@ -97,7 +97,6 @@ class AtlasResult:
     """The verdicts of an atlas; every criterion is a bool array of shape (n_r_final,
     n_duration).
 
-
     Attributes
     ----------
     r_final : ndarray
@@ -144,7 +143,6 @@ class AtlasResult:
     def table(self) -> dict[str, np.ndarray]:
         """CSV columns: one row per grid point, r_final outer, duration inner.
 
-
         Returns
         -------
         dict of str to ndarray
@@ -158,7 +156,6 @@ class AtlasResult:
     def csv_text(self) -> str:
         """The CSV of ``bbtool atlas``: header row, numbers with ``repr``, booleans as
         ``true``/``false``.
-
 
         Returns
         -------
@@ -177,7 +174,6 @@ class AtlasResult:
     def shortest_passing_duration(self) -> list[dict]:
         """Per r_final, the shortest duration of the grid that passes everything (or None).
 
-
         Returns
         -------
         list of dict
@@ -194,7 +190,6 @@ class AtlasResult:
 
     def summary(self) -> dict:
         """The JSON of ``bbtool atlas``.
-
 
         Returns
         -------
@@ -290,7 +285,6 @@ def convergence_times(t_ends, t_stop=None) -> np.ndarray:
     every maneuver's settling window (:func:`bbtool.base.convergence.settling_times`) and the
     end of the integration ``t_stop`` (default the latest t_end).
 
-
     Parameters
     ----------
     t_ends : array_like
@@ -346,7 +340,6 @@ def converged_runs(plant, runs, t_ends, t_stop=None) -> np.ndarray:
     over its own settling window (:func:`bbtool.base.convergence.window_ratios`).  Every member
     takes its own steps to the common ``t_stop``, so its verdict does not depend on the other
     members of its batch.
-
 
     Parameters
     ----------
@@ -404,7 +397,6 @@ def evaluate_maneuver(plant, maneuver, *, controller="state", design="paper",
                       max_gain=DEFAULT_MAX_GAIN, settle=DEFAULT_SETTLE) -> dict[str, bool]:
     """The six criteria of one maneuver (see the module docstring).
 
-
     Parameters
     ----------
     plant : PlantParameters
@@ -449,7 +441,6 @@ class AtlasTask:
 
     Row k is the maneuver ``r_final[k // len(duration)]`` in ``duration[k % len(duration)]``.
 
-
     Attributes
     ----------
     plant : PlantParameters
@@ -491,7 +482,6 @@ class AtlasTask:
     def maneuver_at(self, k: int) -> Maneuver:
         """The maneuver of row k (ParameterError if the grid point is not one).
 
-
         Parameters
         ----------
         k : int
@@ -511,7 +501,6 @@ class AtlasTask:
     def t_end(self, T: float) -> float:
         """The end [s] of the run of a maneuver of duration T: t_f + settle.
 
-
         Parameters
         ----------
         T : float
@@ -526,7 +515,6 @@ class AtlasTask:
 
     def study(self):
         """The atlas as a :class:`bbtool.studies.distributed.Study` of :func:`atlas_chunk`.
-
 
         Returns
         -------
@@ -544,7 +532,6 @@ def atlas_chunk(task: AtlasTask, start: int, stop: int) -> dict[str, np.ndarray]
     Criteria 1-4 maneuver by maneuver, then one batch (:func:`converged_runs`) for the
     closed loops of all maneuvers of the chunk that get that far, integrated to the end of
     the grid's longest maneuver: a row does not depend on the chunk.
-
 
     Parameters
     ----------

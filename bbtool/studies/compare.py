@@ -120,7 +120,6 @@ class DesignComparison:
     def table(self) -> dict[str, list]:
         """The rows as columns (:data:`COLUMNS`).
 
-
         Returns
         -------
         dict of str to list
@@ -130,7 +129,6 @@ class DesignComparison:
 
     def csv_text(self) -> str:
         """The table as CSV: one header row, one row per design (empty cell for None).
-
 
         Returns
         -------
@@ -352,7 +350,6 @@ def mismatch_study(scenario: Scenario, sample_time: float | None = None,
     is its ``MISMATCH_STEP``.  One chunk: one batch.
     With ``keep_rig`` the scenario's rig (centred on the design plant), integral action
     and ``sample_time`` are kept.
-
 
     Parameters
     ----------

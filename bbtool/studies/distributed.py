@@ -171,7 +171,19 @@ class Study:
 
 @dataclass(frozen=True)
 class ChunkStatus:
-    """Progress of a study, after each chunk: what a progress display needs."""
+    """Progress of a study, after each chunk: what a progress display needs.
+
+    Attributes
+    ----------
+    chunks_done, chunks_total : int
+        Chunks finished (resumed included) and in all.
+    runs_done, runs_total : int
+        Runs finished (resumed included) and in all.
+    runs_resumed : int
+        Runs read from the checkpoint.
+    elapsed : float
+        Wall time since the study started [s].
+    """
 
     chunks_done: int
     chunks_total: int
@@ -248,7 +260,18 @@ class RunOptions:
     def part(self, name: str) -> RunOptions:
         """These options for the study ``name`` of a command that runs several: its
         checkpoint is the subdirectory ``name`` of ``checkpoint`` (created now, with
-        the directory, if missing)."""
+        the directory, if missing).
+
+        Parameters
+        ----------
+        name : str
+            The study's name, e.g. ``"sweep-lqr"``.
+
+        Returns
+        -------
+        RunOptions
+            The options, with the study's checkpoint directory.
+        """
         if self.checkpoint is None:
             return self
         try:
@@ -277,7 +300,18 @@ def _options(options: RunOptions | None) -> RunOptions:
 # -- configuration ---------------------------------------------------------------------------
 def describe(obj: Any) -> Any:
     """A JSON-able description of a configuration object: dataclasses by their fields,
-    complex numbers as [real, imag], tuples and arrays as lists, floats exact."""
+    complex numbers as [real, imag], tuples and arrays as lists, floats exact.
+
+    Parameters
+    ----------
+    obj : object
+        A configuration: dataclasses, numbers, strings, sequences, mappings, arrays.
+
+    Returns
+    -------
+    object
+        Its JSON-able description.
+    """
     if is_dataclass(obj) and not isinstance(obj, type):
         return {f.name: describe(getattr(obj, f.name)) for f in fields(obj)}
     if isinstance(obj, Mapping):
@@ -319,13 +353,44 @@ def _version() -> str:
 
 
 def config_hash(config: Any) -> str:
-    """SHA-256 (hex) of the canonical JSON of ``config``."""
+    """SHA-256 (hex) of the canonical JSON of ``config``.
+
+    Parameters
+    ----------
+    config : object
+        A JSON-able configuration (:func:`describe`).
+
+    Returns
+    -------
+    str
+        64 hexadecimal digits.
+    """
     return hashlib.sha256(_canonical(config).encode()).hexdigest()
 
 
 def chunk_ranges(runs: int, chunk_size: int, done: Iterable[tuple[int, int]] = ()):
     """The (start, stop) chunks of runs 0 .. runs-1 not covered by ``done``: every gap
-    between finished ranges cut into pieces of at most ``chunk_size``."""
+    between finished ranges cut into pieces of at most ``chunk_size``.
+
+    Parameters
+    ----------
+    runs : int
+        Number of runs.
+    chunk_size : int
+        Largest chunk.
+    done : iterable of (int, int)
+        The (start, stop) ranges already finished.
+
+    Returns
+    -------
+    list of (int, int)
+        The ranges still to run, in order.
+
+    Examples
+    --------
+    >>> chunk_ranges(10, 4, done=[(4, 6)])
+    [(0, 4), (6, 10)]
+    """
     ranges, position = [], 0
     for start, stop in sorted(done) + [(runs, runs)]:
         while position < start:
@@ -376,7 +441,20 @@ class SerialExecutor(Executor):
     it is submitted (the default executor of a study)."""
 
     def submit(self, fn, /, *args, **kwargs) -> Future:
-        """Call ``fn`` with the arguments now; a finished Future of its result or error."""
+        """Call ``fn`` with the arguments now; a finished Future of its result or error.
+
+        Parameters
+        ----------
+        fn : callable
+            The function.
+        *args, **kwargs
+            Its arguments.
+
+        Returns
+        -------
+        concurrent.futures.Future
+            A finished future.
+        """
         future: Future = Future()
         try:
             future.set_result(fn(*args, **kwargs))
@@ -449,13 +527,33 @@ class DaskExecutor(Executor):
         return self
 
     def submit(self, fn, /, *args, **kwargs) -> Future:
-        """Run ``fn`` with the arguments on the cluster (connected: inside ``with``)."""
+        """Run ``fn`` with the arguments on the cluster (connected: inside ``with``).
+
+        Parameters
+        ----------
+        fn : callable
+            A picklable function.
+        *args, **kwargs
+            Its arguments (picklable).
+
+        Returns
+        -------
+        concurrent.futures.Future
+            The future of its result.
+        """
         if self._executor is None:
             raise ClusterError("a DaskExecutor runs tasks once connected: use it in a with block")
         return self._executor.submit(fn, *args, **kwargs)
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
-        """Close the client and the local cluster (the tasks still running are lost)."""
+        """Close the client and the local cluster (the tasks still running are lost).
+
+        Parameters
+        ----------
+        wait, cancel_futures : bool
+            Not used: as ``concurrent.futures.Executor.shutdown`` takes them, but the close
+            always waits for the client and cancels what still runs.
+        """
         self._depth = 0
         self._close()
 
@@ -608,7 +706,23 @@ def _probe_scheduler(address: str, timeout: float) -> None:
 
 # -- checkpoints ------------------------------------------------------------------------------
 class Checkpoint:
-    """A directory of finished chunks and the manifest of the study that wrote them."""
+    """A directory of finished chunks and the manifest of the study that wrote them.
+
+    Parameters
+    ----------
+    directory : path
+        The checkpoint directory (created if missing).
+    study : Study
+        The study whose chunks it holds.
+    resume : bool
+        Reuse the chunks of a directory written by the same study (else the directory must
+        hold none).
+
+    Raises
+    ------
+    CheckpointError
+        A directory of another study, or chunks found without ``resume``.
+    """
 
     def __init__(self, directory: os.PathLike | str, study: Study, *, resume: bool) -> None:
         _check_study(study)
@@ -697,7 +811,13 @@ class Checkpoint:
             )
 
     def finished(self) -> list[tuple[int, int]]:
-        """The (start, stop) ranges of the chunks on disk, checked not to overlap."""
+        """The (start, stop) ranges of the chunks on disk, checked not to overlap.
+
+        Returns
+        -------
+        list of (int, int)
+            The ranges, sorted.
+        """
         ranges = []
         for name in os.listdir(self.directory) if self.exists else ():
             match = _CHUNK_FILE.match(name)
@@ -718,7 +838,15 @@ class Checkpoint:
         return os.path.join(self.directory, f"runs-{start:012d}-{stop:012d}.npz")
 
     def write(self, start: int, stop: int, columns: Mapping[str, np.ndarray]) -> None:
-        """Write one chunk atomically (a temporary file moved into place)."""
+        """Write one chunk atomically (a temporary file moved into place).
+
+        Parameters
+        ----------
+        start, stop : int
+            The chunk's runs ``start`` to ``stop - 1``.
+        columns : mapping of str to ndarray
+            The chunk's columns, ``stop - start`` rows each.
+        """
         from ..files.io import _atomic_open
 
         with _atomic_open(self._path(start, stop), binary=True) as handle:
@@ -731,7 +859,18 @@ class Checkpoint:
     def read(self, start: int, stop: int) -> dict[str, np.ndarray]:
         """The columns of one chunk, checked: a readable archive that names the runs of its
         file name and holds ``stop - start`` rows in every column, else CheckpointError
-        (a truncated, corrupt, renamed or foreign file is refused, never merged)."""
+        (a truncated, corrupt, renamed or foreign file is refused, never merged).
+
+        Parameters
+        ----------
+        start, stop : int
+            The chunk's runs ``start`` to ``stop - 1``.
+
+        Returns
+        -------
+        dict of str to ndarray
+            The chunk's columns.
+        """
         path = self._path(start, stop)
         try:
             with np.load(path, allow_pickle=False) as data:
@@ -780,6 +919,15 @@ class ChunkProgress:
 
     Both go to ``stream`` (stderr) and only when it is a terminal (``enabled=None``), as
     :class:`bbtool.studies.sweep.ProgressBar` does: stdout and piped stderr stay clean.
+
+    Parameters
+    ----------
+    label : str
+        Printed at the start of the line.
+    stream : file-like, optional
+        Where the line is written (default ``sys.stderr``).
+    enabled : bool, optional
+        Write the line (None: only on a terminal).
     """
 
     def __init__(self, label: str, stream=None, enabled: bool | None = None) -> None:
@@ -816,6 +964,7 @@ class ChunkProgress:
             self.stream.flush()
 
     def close(self) -> None:
+        """Write the closing throughput line (runs, resumed runs, time, runs/s)."""
         status = self.status
         if not self.enabled or status is None:
             return
@@ -1005,6 +1154,19 @@ def iter_study(
 
 
 def run_study(study: Study, options: RunOptions | None = None) -> dict[str, np.ndarray]:
-    """The columns of all runs in index order (see :func:`iter_study`)."""
+    """The columns of all runs in index order (see :func:`iter_study`).
+
+    Parameters
+    ----------
+    study : Study
+        The study.
+    options : RunOptions, optional
+        How it runs (default :class:`RunOptions`).
+
+    Returns
+    -------
+    dict of str to ndarray
+        The columns, one row per run.
+    """
     pieces = [columns for _, _, columns in iter_study(study, options)]
     return {name: np.concatenate([p[name] for p in pieces]) for name in pieces[0]}

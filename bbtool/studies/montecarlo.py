@@ -86,7 +86,6 @@ class Spread:
     ``key`` is a :data:`VARY_KEYS` key; ``amount`` a fraction of the value (``relative``)
     or an amount in the parameter's unit.
 
-
     Attributes
     ----------
     key : str
@@ -127,7 +126,6 @@ class Spread:
     def half_width(self, value: float) -> float:
         """Half-width of the interval around ``value`` [the parameter's unit].
 
-
         Parameters
         ----------
         value : float
@@ -142,7 +140,6 @@ class Spread:
 
     def check(self, value: float) -> None:
         """The interval must stay positive: ParameterError otherwise.
-
 
         Parameters
         ----------
@@ -180,7 +177,6 @@ class Spread:
 
 def parse_spread(text: str) -> Spread:
     """``KEY=P%`` (relative) or ``KEY=A`` (absolute, in the parameter's SI unit).
-
 
     Parameters
     ----------
@@ -230,7 +226,6 @@ class MonteCarlo:
 
     ``scenario.rig`` is the base rig (its ``actual`` plant is the centre of the spreads,
     its ``seed`` is ignored: the study's ``seed`` is used).
-
 
     Attributes
     ----------
@@ -306,7 +301,6 @@ class MonteCarlo:
         (chunks of ``chunk_size`` runs by default; its configuration leaves the chunking out,
         which changes nothing).
 
-
         Returns
         -------
         Study
@@ -319,7 +313,6 @@ class MonteCarlo:
 
     def plants(self, indices: np.ndarray) -> dict[str, np.ndarray]:
         """The plant parameters of runs ``indices``: {field: array} [SI units].
-
 
         Parameters
         ----------
@@ -359,7 +352,6 @@ def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]
     block as the integration needs it, and of the sampled outputs only r(t), the samples
     in the settling window and the running peak and saturation counts are kept
     (:class:`StudyRecord`).
-
 
     Parameters
     ----------
@@ -476,7 +468,6 @@ class StudyRecord:
     signals at the samples in the settling window (for the convergence criterion), the
     peak |tau_applied| and, with a torque limit, how many samples saturated.
 
-
     Parameters
     ----------
     nb : int
@@ -537,7 +528,6 @@ class StudyRecord:
 
     def output(self, name: str) -> np.ndarray:
         """A tracking signal at the samples in the settling window, shape (B, samples).
-
 
         Parameters
         ----------
@@ -610,7 +600,6 @@ def _reduce(res, record: StudyRecord, indices: np.ndarray, plants: dict) -> dict
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
     """Wilson score interval of a binomial proportion (95 % for the default z).
 
-
     Parameters
     ----------
     successes : int
@@ -660,7 +649,6 @@ WINDOW_COLUMNS = (
 class MonteCarloResult:
     """The rows of a study (:func:`run_range` columns) and its summary.
 
-
     Attributes
     ----------
     study : MonteCarlo
@@ -693,7 +681,6 @@ class MonteCarloResult:
         :func:`~bbtool.plots.studies.figure_montecarlo` leave those runs out (see
         :meth:`final_errors`).
 
-
         Returns
         -------
         dict of str to ndarray
@@ -711,7 +698,6 @@ class MonteCarloResult:
         """Percentiles of r(t) [m] over the runs at each of ``time``: shape
         (len(percentiles), N); runs that diverged count until they diverged, and a time
         after every run diverged is NaN.
-
 
         Parameters
         ----------
@@ -733,7 +719,6 @@ class MonteCarloResult:
         """The fraction of the runs that have not diverged by each of ``time``, shape (N,):
         the population :meth:`r_band` takes its percentiles over.
 
-
         Returns
         -------
         ndarray, shape (N,)
@@ -743,7 +728,6 @@ class MonteCarloResult:
 
     def final_errors(self) -> np.ndarray:
         """r - r* at t_end [m] of the runs that did not diverge (in run order).
-
 
         Returns
         -------
@@ -756,7 +740,6 @@ class MonteCarloResult:
     def outcome_counts(self) -> dict[str, int]:
         """How many runs ``converged``, ``did_not_converge`` (reached t_end outside the
         settling criterion) and ``diverged``.
-
 
         Returns
         -------
@@ -778,7 +761,6 @@ class MonteCarloResult:
         not diverge (None if every run diverged; ``did_not_converge`` of them may be
         outside the tolerance); ``peak_tau_percentiles`` over every run, up to its
         divergence time for a diverged one.
-
 
         Returns
         -------
@@ -834,7 +816,6 @@ class MonteCarloResult:
         """``causes`` (counts per cause, :mod:`bbtool.base.verdicts`), and when most runs that
         did not converge are still settling, ``settling_note`` and ``settling_horizon_s``
         (the horizon by which 95 % of those would settle).
-
 
         Returns
         -------

@@ -122,7 +122,6 @@ MAX_T_END = 1.0e4
 def grid_axis(lo: float, hi: float, n: int, name: str) -> np.ndarray:
     """``n`` equally spaced values on [lo, hi] (``n`` = 1 gives ``lo``, which must equal ``hi``).
 
-
     Parameters
     ----------
     lo, hi : float
@@ -232,7 +231,6 @@ class SweepResult:
     def grid(self, values) -> np.ndarray:
         """Per-run values as a (n_theta0, n_r0) grid.
 
-
         Parameters
         ----------
         values : array_like, shape (n_theta0 * n_r0,)
@@ -256,7 +254,6 @@ class SweepResult:
 
     def table(self) -> dict[str, np.ndarray]:
         """One column per quantity, one row per run; ``t`` is the time of the row's errors.
-
 
         Returns
         -------
@@ -308,7 +305,6 @@ class SweepResult:
 
     def summary(self) -> dict:
         """The ``bbtool sweep --json`` document.
-
 
         Returns
         -------
@@ -371,7 +367,6 @@ class ProgressBar:
     when the stream is a terminal: a bar redrawn with carriage returns is noise in a log
     or a pipe, and scripts reading stderr see nothing but errors.
 
-
     Parameters
     ----------
     label : str
@@ -430,7 +425,6 @@ def initial_conditions(scenario: Scenario, nominal, r0, theta0, estimation_error
     """x(0) (and x_hat(0)) of the grid runs ``runs`` (default all): run k starts at
     x*(0) + (r0[k % n_r0], 0, theta0[k // n_r0], 0).
 
-
     Parameters
     ----------
     scenario : Scenario
@@ -473,7 +467,6 @@ class SweepTask:
     ``r0``, ``theta0`` are the grid axes [m], [rad] as tuples; run k has r0[k % n_r0],
     theta0[k // n_r0].
 
-
     Attributes
     ----------
     scenario : Scenario
@@ -502,7 +495,6 @@ class SweepTask:
     def study(self):
         """This sweep as a :class:`bbtool.studies.distributed.Study` of :func:`sweep_chunk`.
 
-
         Returns
         -------
         Study
@@ -525,7 +517,6 @@ def sweep_chunk(task: SweepTask, start: int, stop: int) -> dict[str, np.ndarray]
 
     Each run's row depends on its own initial state only (bbtool.sim.batch integrates every
     member with its own step size), so any chunking gives the same bits.
-
 
     Parameters
     ----------
@@ -632,7 +623,6 @@ def sweep_task(scenario: Scenario, r0, theta0, estimation_error=None, r_limit=No
     """The checked :class:`SweepTask` of :func:`run_sweep`'s arguments (ParameterError for
     a bad grid, estimation error or horizon).
 
-
     Parameters
     ----------
     scenario : Scenario
@@ -714,7 +704,6 @@ def classify_runs(loop, X0, timepts, progress, r_limit=None) -> dict[str, np.nda
     by the criterion of :func:`bbtool.studies.scenarios.run_summary`: outcome 0 diverged, 1 not
     converged, 2 converged; the divergence and stop times [s], the final errors in r [m]
     and theta [rad] and the settling-window ratios (B, 4).
-
 
     Parameters
     ----------
