@@ -260,6 +260,19 @@ class IntegralFeedback:
         ``ltv``: the Silverman-Meadows matrix of (A_a, b_a) loses rank on the horizon.
     RiccatiError, GainBoundError
         As for :class:`bbtool.design.feedback.StateFeedback`.
+
+
+    Examples
+    --------
+    At rest the frozen-time placement is exact: the characteristic polynomial of
+    A_a - b_a k_a^T is that of the poles, here all five at -2, (s + 2)^5:
+
+    >>> import bbtool as bb
+    >>> nominal = bb.NominalTrajectory()
+    >>> k = IntegralFeedback(nominal, integral_pole=-2.0).gains(0.0)
+    >>> A, b = augmented_pair(AugmentedLTV(nominal), 0.0)
+    >>> np.poly(A - np.outer(b, k)).round(6).tolist()
+    [1.0, 10.0, 40.0, 80.0, 80.0, 32.0]
     """
 
     def __init__(

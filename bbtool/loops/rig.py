@@ -112,6 +112,18 @@ class Rig:
     delay : int
         Samples between a measurement and the torque computed from it (0 to
         :data:`MAX_DELAY`; sampled loop only).
+
+
+    Examples
+    --------
+    >>> from bbtool.base.parameters import PAPER_PLANT
+    >>> rig = Rig(tau_max=0.5, noise_std=1e-3)
+    >>> rig.plant(PAPER_PLANT) == PAPER_PLANT     # no actual plant: the design's is simulated
+    True
+    >>> Rig(noise_std=-1e-3)
+    Traceback (most recent call last):
+    ...
+    bbtool.base.errors.ParameterError: noise_std must be a finite number >= 0 [m], got -0.001
     """
 
     actual: PlantParameters | None = None
@@ -490,6 +502,27 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
     -------
     ClosedLoop
         The loop (:class:`bbtool.paper.systems.ClosedLoop`).
+
+
+    Examples
+    --------
+    A rig without noise, torque limit or disturbance is the ideal loop of
+    :func:`bbtool.loops.diagram.state_feedback_loop`; with a limit, the torque on the beam
+    stays within it:
+
+    >>> import numpy as np
+    >>> import bbtool as bb
+    >>> from bbtool.design.feedback import StateFeedback
+    >>> nominal = bb.NominalTrajectory()
+    >>> feedback = StateFeedback(nominal)
+    >>> times, x0 = np.linspace(0, 8, 81), [0.9, 0, 0.1, 0]
+    >>> ideal = bb.simulate(bb.state_feedback_loop(nominal, feedback=feedback), times, x0)
+    >>> quiet = bb.simulate(rig_loop(nominal, Rig(), "state", feedback), times, x0)
+    >>> float(np.abs(quiet.outputs["r"] - ideal.outputs["r"]).max())
+    0.0
+    >>> limited = bb.simulate(rig_loop(nominal, Rig(tau_max=0.5), "state", feedback), times, x0)
+    >>> bool(np.abs(limited.outputs["tau_applied"]).max() <= 0.5)
+    True
     """
     from ..base.validate import instance_of
     from ..paper.planning import NominalTrajectory

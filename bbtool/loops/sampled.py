@@ -515,6 +515,21 @@ def simulate_sampled(
     -------
     TimeResponseData
         As above.
+
+
+    Examples
+    --------
+    The sampled-data loop approaches the continuous one to first order in Ts: halving Ts
+    halves the largest difference in r(t) (RK4 steps of 5 ms for the plant suffice here):
+
+    >>> import numpy as np
+    >>> from bbtool.studies.scenarios import Scenario, run_scenario
+    >>> scenario = Scenario()
+    >>> r = run_scenario(scenario).outputs["r"]
+    >>> gaps = [np.abs(simulate_sampled(scenario, ts, max_substep=0.005).outputs["r"] - r).max()
+    ...         for ts in (0.02, 0.01)]
+    >>> round(float(gaps[1] / gaps[0]), 2), bool(gaps[1] < 0.02)
+    (0.5, True)
     """
     from ..base.validate import instance_of
     from ..studies.scenarios import Scenario

@@ -259,6 +259,25 @@ def simulate_batch(
     Returns
     -------
     BatchResponse
+
+
+    Examples
+    --------
+    Each member is the run :func:`bbtool.loops.diagram.simulate` gives from its initial
+    state, to the integration tolerance:
+
+    >>> import numpy as np
+    >>> import bbtool as bb
+    >>> nominal = bb.NominalTrajectory()
+    >>> loop = bb.state_feedback_loop(nominal)
+    >>> times = np.linspace(0, 8, 81)
+    >>> X0 = batch_initial_states(loop, nominal, [[0.9, 0, 0.1, 0], [0.7, 0, -0.1, 0]])
+    >>> batch = simulate_batch(loop, times, X0)
+    >>> single = bb.simulate(loop, times, X0[1])
+    >>> batch.diverged.tolist()
+    [False, False]
+    >>> bool(np.abs(batch.output("r")[1] - single.outputs["r"]).max() < 1e-6)
+    True
     """
     criterion = _criterion(loop, beam_length, r_limit, theta_limit)
     plan, defaults = _plan_of(loop)

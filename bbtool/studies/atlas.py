@@ -615,6 +615,24 @@ def run_atlas(
     ParameterError
         Bad grids, controller, bound or settle time; a grid point that is not a maneuver
         (r_final = r_init, or r_final <= 0).
+
+
+    Examples
+    --------
+    A move of 0.3 m (the paper's r_init = 0.8 m to 0.5 m) in 0.3 s is not feasible, in
+    3.5 s it passes every criterion:
+
+    >>> result = run_atlas(r_final=[0.5], duration=[0.3, 3.5])
+    >>> result.verdicts["feasible"].tolist(), result.passes.tolist()
+    ([[False, True]], [[False, True]])
+
+    The planner refuses the short move as well (the arcsin argument of eq. (6) exceeds 1):
+
+    >>> from bbtool.paper.planning import NominalTrajectory
+    >>> NominalTrajectory(maneuver=Maneuver(r_final=0.5, t_f=2.3))
+    Traceback (most recent call last):
+    ...
+    bbtool.base.errors.InfeasibleManeuverError: maneuver infeasible: ...
     """
     import time
 

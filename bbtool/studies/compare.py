@@ -200,6 +200,30 @@ def compare_designs(
         the peak gains, ``fraction_converged`` and ``fraction_converged_mismatch``, None
         where skipped), ``responses`` (each design's run) and ``sweeps``, what
         :func:`bbtool.plots.studies.figure_compare` draws.
+
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from bbtool.studies.scenarios import Scenario
+    >>> result = compare_designs(Scenario(), designs=("paper", "ltv"), sweep=False,
+    ...                          mismatch=False)
+    >>> [(row["design"], row["converged"]) for row in result.rows]
+    [('paper', True), ('ltv', False)]
+
+    Each row is the run :func:`bbtool.studies.scenarios.run_scenario` gives with that
+    design (the ``ltv`` loop is still settling at t_end = 8 s):
+
+    >>> from bbtool.studies.scenarios import run_scenario, run_summary
+    >>> run_summary(run_scenario(Scenario(design="ltv")))["converged"]
+    False
+
+    ``ise_r`` is the integral of (r - r*)^2 over the run [m^2 s]:
+
+    >>> run = result.responses["paper"]
+    >>> error = run.outputs["r"] - run.outputs["r_ref"]
+    >>> bool(np.isclose(result.rows[0]["ise_r"], np.trapezoid(error**2, run.time)))
+    True
     """
     from ..base.validate import instance_of
     from .distributed import _options

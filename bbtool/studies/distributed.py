@@ -230,6 +230,20 @@ class RunOptions:
         Called with the fraction of the runs done, from 0 to 1, after each chunk.
     on_chunk : callable, optional
         Called with a :class:`ChunkStatus` after each chunk (e.g. a :class:`ChunkProgress`).
+
+
+    Examples
+    --------
+    The rows do not depend on the chunking:
+
+    >>> import numpy as np
+    >>> from bbtool.studies.scenarios import Scenario
+    >>> from bbtool.studies.sweep import run_sweep
+    >>> grid = dict(r0=[-0.1, 0.1], theta0=[0.1])
+    >>> whole = run_sweep(Scenario(), **grid).table()
+    >>> parts = run_sweep(Scenario(), **grid, options=RunOptions(chunk_size=1)).table()
+    >>> all(np.array_equal(whole[k], parts[k], equal_nan=True) for k in whole)
+    True
     """
 
     chunk_size: int | None = None

@@ -242,6 +242,20 @@ class MonteCarlo:
     sample_time : float, optional
         Period Ts [s] of a sampled-data controller (:mod:`bbtool.loops.sampled`); None:
         continuous.
+
+
+    Examples
+    --------
+    The plants of the runs lie in the spread about the design plant, and run i's plant
+    depends on (seed, i) alone:
+
+    >>> from bbtool.studies.scenarios import Scenario
+    >>> study = MonteCarlo(Scenario(), runs=4, spreads=(parse_spread("m=10%"),), seed=1)
+    >>> m = study.plants(np.arange(4))["m"]
+    >>> bool(np.all(np.abs(m - 0.11) <= 0.011))
+    True
+    >>> bool(np.array_equal(study.plants(np.arange(2, 4))["m"], m[2:]))
+    True
     """
 
     scenario: Scenario
@@ -877,6 +891,22 @@ def run_montecarlo(study: MonteCarlo, options: RunOptions | None = None) -> Mont
     ParameterError
         An infeasible reference or a design that cannot be made (before any run).
     bbtool.studies.distributed.ChunkError, CheckpointError, ClusterError
+
+
+    Examples
+    --------
+    >>> from bbtool.loops.rig import Rig
+    >>> from bbtool.studies.scenarios import Scenario
+    >>> study = MonteCarlo(Scenario(samples=81, rig=Rig(noise_dt=0.005)), runs=8,
+    ...                    spreads=(parse_spread("m=2%"),), seed=1)
+    >>> summary = run_montecarlo(study).summary()
+    >>> summary["converged"] + summary["did_not_converge"] + summary["diverged"]
+    8
+
+    The success interval is the Wilson interval of the converged runs:
+
+    >>> summary["success_ci95"] == list(wilson_interval(summary["converged"], 8))
+    True
     """
     instance_of(study, "study", MonteCarlo, "a bbtool MonteCarlo study")
     from .distributed import _options, run_study
