@@ -5,7 +5,7 @@ Every error that bad input can cause is a :class:`BBToolError`, a subclass of
 The command line prints the message on one line and exits with status 2.
 
 An error about one argument names it as the API spells it (``period``, ``lqr_q``) and
-carries that name as :attr:`BBToolError.parameter`; the command line, whose options are
+carries that name as ``BBToolError.parameter``; the command line, whose options are
 spelled otherwise (``--period``, ``--lqr-q``), puts its own name in the message.
 """
 

@@ -89,7 +89,7 @@ def real_number(
     parameter: str | None = None,
 ) -> float:
     """``value`` as a finite float (> 0 if ``positive``), else ``error`` naming ``what``
-    (and carrying ``parameter``, the argument's name, see :class:`BBToolError`).
+    (and carrying ``parameter``, the argument's name, see :class:`~bbtool.base.errors.BBToolError`).
 
     Strings are refused (``'8'`` is a typing slip in an API call, not a number), as are
     booleans, ``None``, NaN, infinities and integers beyond the range of a double; Python
