@@ -2,7 +2,7 @@
 
 k(t) of the state feedback (:class:`bbtool.design.feedback.StateFeedback`) and H(t) of the
 observer (:class:`bbtool.design.observer.ObserverGains`) are both placed by one of
-:data:`DESIGNS`: the paper's frozen-time closed forms, exact LTV placement (an
+:data:`bbtool.design.weights.DESIGNS`: the paper's frozen-time closed forms, exact LTV placement (an
 Ackermann formula on the Silverman-Meadows matrix, which needs
 :func:`inverse_derivatives` and is refused by :func:`require_uniform_rank` where that
 matrix loses rank), or a Riccati design of :mod:`bbtool.design.lqr`.  :class:`GainSchedule`

@@ -757,7 +757,7 @@ def figure_style() -> Iterator[None]:
     matplotlib reads a ``matplotlibrc`` from the working directory, ``MATPLOTLIBRC`` and
     the user's configuration directory; any of them would change a figure's size,
     resolution, fonts and colours.  Inside the block matplotlib's own defaults hold (those
-    of :func:`matplotlib.rcdefaults`; the backend and other session settings are left
+    of :func:`matplotlib.pyplot.rcdefaults`; the backend and other session settings are left
     alone).  Every figure is drawn (:func:`bbtool.plots.style.styled`) and saved
     (:meth:`OutputSet.figure`) in it.
 

@@ -327,7 +327,7 @@ class MinTimeMove(Reference):
     limits : Limits
         The limits it was planned for.
     objective : str
-        One of :data:`OBJECTIVES`.
+        One of :data:`~bbtool.paper.references.OBJECTIVES`.
     paper_duration : float or None
         The shortest duration of eq. (5) under the same limits [s].
     report : SolverReport or None

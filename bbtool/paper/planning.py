@@ -152,7 +152,8 @@ class NominalTrajectory:
     Attributes
     ----------
     reference : Reference
-        The ball reference r*(t) (a :class:`RestToRest` for a ``Maneuver``).
+        The ball reference r*(t) (a :class:`~bbtool.paper.references.RestToRest` for a
+        ``Maneuver``).
     ball : Reference
         The same object (the older name).
     maneuver : Maneuver or None

@@ -1,15 +1,17 @@
 """One fixed matplotlib style for every figure bbtool draws, and the colours of categories.
 
-:func:`figure_style` (defined with the writers in :mod:`bbtool.files.io`, which save every
-figure in it) sets matplotlib's own defaults, whatever the caller's ``matplotlibrc`` says,
-for the duration of a ``with`` block; :func:`styled` wraps a figure function in it.
-Everything else is the figure functions' own choice.  :func:`figure_formats` lists the
-file formats that can really be saved here.
+:func:`~bbtool.files.io.figure_style` (defined with the writers in :mod:`bbtool.files.io`,
+which save every figure in it) sets matplotlib's own defaults, whatever the caller's
+``matplotlibrc`` says, for the duration of a ``with`` block; :func:`styled` wraps a figure
+function in it.  Everything else is the figure functions' own choice.
+:func:`~bbtool.files.io.figure_formats` lists the file formats that can really be saved
+here.
 
 matplotlib reads a ``matplotlibrc`` from the working directory, ``MATPLOTLIBRC`` and the
 user's configuration directory; any of them would change bbtool's figure size, resolution,
 fonts and colours, hence the fixed style.  ``pgf`` needs a TeX installation (``xelatex``
-by default), which many machines lack, so :func:`figure_formats` leaves it out there.
+by default), which many machines lack, so :func:`~bbtool.files.io.figure_formats` leaves it
+out there.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 
 def styled(function: F) -> F:
-    """Decorator: run a figure function inside :func:`figure_style`.
+    """Decorator: run a figure function inside :func:`~bbtool.files.io.figure_style`.
 
     Parameters
     ----------
