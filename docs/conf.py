@@ -123,14 +123,12 @@ numpydoc_xref_aliases = {
 #: parameter is documented (PR01) and only real ones (PR02), and a function that returns
 #: something says what (RT01)
 numpydoc_validation_checks = {"GL08", "PR01", "PR02", "RT01"}
-#: modules being rewritten elsewhere at the time these checks were turned on; their
-#: docstrings are checked once they land (delete a line here to check that module)
+#: not checked: the command line (its page comes from the parsers), and the exceptions
+#: derived from BBToolError, whose constructor (message, ``parameter=``) is documented once,
+#: on BBToolError
 numpydoc_validation_exclude = {
-    r"^bbtool\.sim\.",
-    r"^bbtool\.loops\.",
-    r"^bbtool\.studies\.(sweep|atlas|montecarlo|compare|distributed)\b",
-    r"^bbtool\.design\.(lqr|riccati|integral|rig_observer)\b",
     r"^bbtool\.cli\b",
+    r"^bbtool\..*\.(?!BBToolError$)[A-Za-z]+Error$",
 }
 #: a record (a dataclass or named tuple the library returns) documents its fields as
 #: Attributes, which are also its constructor's parameters
@@ -207,8 +205,9 @@ def resolve_reexport(app, env, node, contnode):
 
 def public_bases(app, name, obj, options, bases) -> None:
     """Show a class's public bases: a private base (``_AlongNominal``) by its own bases,
-    and a base that its package re-exports (``control.timeresp.TimeResponseData``) by the
-    name it is documented under (``control.TimeResponseData``)."""
+    and a base that a package re-exports (``control.timeresp.TimeResponseData``,
+    ``concurrent.futures._base.Executor``) by the name it is documented under
+    (``control.TimeResponseData``, ``concurrent.futures.Executor``)."""
     shown = []
     for base in bases:
         while base.__name__.startswith("_") and base.__bases__ != (object,):
@@ -216,12 +215,14 @@ def public_bases(app, name, obj, options, bases) -> None:
         shown.append(base)
     bases[:] = shown
     for i, base in enumerate(bases):
-        top = base.__module__.split(".")[0]
-        package = sys.modules.get(top)
-        if top in ("builtins", "bbtool") or "." not in base.__module__ or package is None:
+        parts = base.__module__.split(".")
+        if parts[0] in ("builtins", "bbtool"):
             continue  # builtins and bbtool's own classes are documented where defined
-        if getattr(package, base.__name__, None) is base:
-            bases[i] = f":py:class:`{package.__name__}.{base.__name__}`"
+        for k in range(1, len(parts)):  # the shortest package that re-exports it
+            package = sys.modules.get(".".join(parts[:k]))
+            if package is not None and getattr(package, base.__name__, None) is base:
+                bases[i] = f":py:class:`{package.__name__}.{base.__name__}`"
+                break
 
 
 def setup(app) -> None:

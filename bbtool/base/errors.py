@@ -5,7 +5,7 @@ Every error that bad input can cause is a :class:`BBToolError`, a subclass of
 The command line prints the message on one line and exits with status 2.
 
 An error about one argument names it as the API spells it (``period``, ``lqr_q``) and
-carries that name as :attr:`BBToolError.parameter`; the command line, whose options are
+carries that name as ``BBToolError.parameter``; the command line, whose options are
 spelled otherwise (``--period``, ``--lqr-q``), puts its own name in the message.
 """
 
@@ -30,7 +30,14 @@ class BBToolError(ValueError):
 
     ``parameter`` (keyword only) is the name of the argument at fault, as the API spells
     it, when the message is about one argument, or a tuple of the names a message gives
-    (each once); None otherwise.
+    (each once); None otherwise.  Every subclass takes the same arguments.
+
+    Parameters
+    ----------
+    *args : object
+        The message (one sentence), as for ``ValueError``.
+    parameter : str or tuple of str, optional
+        The argument(s) at fault; kept as the attribute ``parameter``.
     """
 
     def __init__(self, *args: object, parameter: str | None = None) -> None:

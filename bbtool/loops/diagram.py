@@ -131,10 +131,11 @@ def state_feedback_loop(
         The *actual* plant, if it differs from the one the nominal was planned for
         (robustness studies); default ``nominal.plant``.
     poles : sequence of 4 float
-        Closed-loop poles [1/s], passed to :class:`StateFeedback` unless ``feedback``
-        is given (default: all at -2, as in the paper).
+        Closed-loop poles [1/s], passed to :class:`~bbtool.design.feedback.StateFeedback`
+        unless ``feedback`` is given (default: all at -2, as in the paper).
     design : {"paper", "ltv", "lqr"}
-        The gain design, passed to :class:`StateFeedback` unless ``feedback`` is given.
+        The gain design, passed to :class:`~bbtool.design.feedback.StateFeedback` unless
+        ``feedback`` is given.
     feedback : StateFeedback, optional
         The gains k(t) to use (then ``poles`` and ``design`` are not used).
 
@@ -350,6 +351,8 @@ def simulate(
         (``loop.beam_length`` of a :class:`bbtool.paper.systems.ClosedLoop`), else 1 m.
     r_limit : float, optional
         Older name of ``beam_length`` (used when ``beam_length`` is not given).
+    params : dict, optional
+        Parameters of the loop's systems, as ``control.input_output_response`` takes them.
     fast : bool
         Simulate :func:`bbtool.sim.fused.fuse` of an interconnected loop, the same blocks
         evaluated in one pass per right-hand side (about 2.5 times faster), unless they
@@ -369,7 +372,7 @@ def simulate(
         A ``TimeResponseData`` at ``timepts`` (:class:`bbtool.sim.response.LoopResponse`)
         with ``diverged`` (bool), ``diverged_at`` (time [s] or None), ``divergence`` (a
         sentence, or None), ``reference`` (the r*(t) tracked) and ``fine``, the same
-        run at :func:`summary_times` (for summaries that must not depend on
+        run at ``summary_times`` (for summaries that must not depend on
         ``timepts``).  A diverged run is cut at the divergence time; its data up to then
         are valid.
         ``resp.plot()`` (python-control's ``time_response_plot``) draws every output

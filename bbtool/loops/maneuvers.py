@@ -55,8 +55,17 @@ class StackedSchedule:
     Column j of an evaluation at times ``t`` (shape (B,)) is table ``members.index[j]`` at
     ``t[j]``.  Rest-to-rest tables of one smooth piece each ([t_i, t_f], constant before
     and after: the maneuvers of :class:`bbtool.base.parameters.Maneuver`) of the same degree
-    are evaluated all at once, with exactly the operations of :meth:`Schedule.columns`
-    (same bits); other tables (the joined tables of the LQR design) one by one.
+    are evaluated all at once, with exactly the operations of
+    :meth:`~bbtool.base.schedule.Schedule.columns` (same bits); other tables (the joined
+    tables of the LQR design) one by one.
+
+    Parameters
+    ----------
+    schedules : sequence of Schedule
+        One verified table per maneuver (at least one).
+    members : object
+        Holds ``index``, the maneuver index of each column of the batch being evaluated; the
+        loop sets it before each evaluation.
     """
 
     def __init__(self, schedules: Sequence, members: _Members) -> None:
@@ -164,12 +173,14 @@ class _Stand:
 
 
 def maneuver_loop(runs: Sequence[ManeuverRun], plant, *, name: str = "maneuver_batch"):
-    """The closed loop of every run's maneuver as one system for :func:`simulate_batch`.
+    """The closed loop of every run's maneuver as one system for
+    :func:`~bbtool.sim.batch.simulate_batch`.
 
     The loop of :func:`bbtool.loops.diagram.state_feedback_loop` (or ``output_feedback_loop``
     when the runs have observers), built from :class:`StackedSchedule` tables, and one
     more state, ``maneuver``, carrying each column's maneuver index (see the module
-    docstring).  All runs share the ``plant`` (the actual plant, :class:`PlantParameters`).
+    docstring).  All runs share the ``plant`` (the actual plant,
+    :class:`~bbtool.base.parameters.PlantParameters`).
 
     Returns
     -------
@@ -177,6 +188,15 @@ def maneuver_loop(runs: Sequence[ManeuverRun], plant, *, name: str = "maneuver_b
         ``(loop, member_outputs)``: the loop (a :class:`bbtool.paper.systems.ClosedLoop`
         whose beam is the plant's), and ``member_outputs(t, X)``, the loop's outputs of
         batch columns ``X`` (states with the maneuver index).
+
+    Parameters
+    ----------
+    runs : sequence of ManeuverRun
+        One run per maneuver: its nominal, gains and (optionally) observer.
+    plant : PlantParameters
+        The actual plant every run drives.
+    name : str
+        The loop's name.
     """
     import control as ct
 
@@ -246,7 +266,7 @@ def maneuver_loop(runs: Sequence[ManeuverRun], plant, *, name: str = "maneuver_b
 
 def simulate_maneuvers(runs: Sequence[ManeuverRun], plant, timepts, *, rtol: float = 1e-8,
                        atol: float = 1e-10, beam_length: float | None = None):
-    """Simulate every run's closed loop in one batch (:func:`simulate_batch`).
+    """Simulate every run's closed loop in one batch (:func:`~bbtool.sim.batch.simulate_batch`).
 
     Parameters
     ----------
@@ -306,7 +326,20 @@ class ManeuverBatch:
 
     def outputs_at(self, members, samples) -> np.ndarray:
         """The loop's outputs of the given members at the given sample indices, shape
-        (noutputs, len(members), len(samples)); NaN where a member had diverged."""
+        (noutputs, len(members), len(samples)); NaN where a member had diverged.
+
+        Parameters
+        ----------
+        members : array_like of int
+            Indices of the batch's members.
+        samples : array_like of int
+            Indices into the batch's sample times.
+
+        Returns
+        -------
+        ndarray
+            Shape (noutputs, len(members), len(samples)), in the loop's output units.
+        """
         res = self.response
         members, samples = np.asarray(members), np.asarray(samples)
         X = res.states[members][:, :, samples]  # (B, n + 1, M)

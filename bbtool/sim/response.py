@@ -25,6 +25,7 @@ __all__ = ["LoopResponse", "loop_response", "AXIS_HEIGHT", "FIGURE_WIDTH"]
 #: (python-control draws every signal on an axes of its own; 640 x 480 pixels for 14 of
 #: them leaves each a strip a few pixels high).
 AXIS_HEIGHT = 1.35
+#: Width [in] of one column of axes of :meth:`LoopResponse.plot` (see :data:`AXIS_HEIGHT`).
 FIGURE_WIDTH = 7.5
 
 
@@ -44,7 +45,7 @@ class LoopResponse(ct.TimeResponseData):
     divergence : str or None
         The sentence that says how it diverged, or None.
     fine : LoopResponse or None
-        The same run on the fine grid of :func:`bbtool.loops.diagram.summary_times` (for
+        The same run on the fine grid of ``bbtool.loops.diagram.summary_times`` (for
         summaries that do not depend on the evaluation times), when the simulator has it.
     sample_time : float or None
         The period [s] of a sampled-data controller (:mod:`bbtool.loops.sampled`), None for a
@@ -88,6 +89,11 @@ class LoopResponse(ct.TimeResponseData):
         -------
         control.ControlPlot
             As ``TimeResponseData.plot``.
+
+        Parameters
+        ----------
+        *args, **kwargs
+            Passed to :func:`control.time_response_plot`.
         """
         cplt = super().plot(*args, **kwargs)
         if kwargs.get("ax") is None:
@@ -110,6 +116,16 @@ class LoopResponse(ct.TimeResponseData):
         The figure is the plots layer's (:mod:`bbtool.plots.closed_loop`), reached through
         the package's public name, loaded on first use: the simulation layer does not
         import the layers above it.
+
+        Parameters
+        ----------
+        **kwargs
+            Passed to :func:`bbtool.plots.closed_loop.plot_tracking`.
+
+        Returns
+        -------
+        Figure
+            The tracking figure.
         """
         from .. import plot_tracking
 
@@ -138,6 +154,11 @@ def loop_response(
     diverged, diverged_at, divergence, fine, sample_time, reference, diverged_outputs, \
 held_peaks, window_peaks
         See :class:`LoopResponse`; ``diverged_at`` and ``sample_time`` in seconds.
+
+    Returns
+    -------
+    LoopResponse
+        A copy of ``resp`` with the given attributes.
     """
     run = LoopResponse.__new__(LoopResponse)
     run.__dict__.update(vars(resp))

@@ -76,8 +76,9 @@ CRITERIA = ("feasible", "design_regular", "controllable", "observable", "gains_b
 #: CSV columns of ``bbtool atlas``.
 ATLAS_COLUMNS = ("r_final", "duration") + CRITERIA
 
-#: Default grids (MIN, MAX, N): final positions [m] and durations t_f - t_i [s].
+#: Default grid (MIN, MAX, N) of the final positions [m].
 DEFAULT_R_FINAL = (0.1, 1.0, 10)
+#: Default grid (MIN, MAX, N) of the durations t_f - t_i [s].
 DEFAULT_DURATION = (0.5, 5.0, 10)
 
 #: Time [s] simulated after t_f (the paper's figures: t_end - t_f = 8 - 5.5 s).
@@ -94,7 +95,27 @@ DEFAULT_DEVIATIONS = {
 @dataclass
 class AtlasResult:
     """The verdicts of an atlas; every criterion is a bool array of shape (n_r_final,
-    n_duration)."""
+    n_duration).
+
+    Attributes
+    ----------
+    r_final : ndarray
+        The grid's final positions [m].
+    duration : ndarray
+        The grid's durations t_f - t_i [s].
+    verdicts : dict of str to ndarray of bool
+        One array (n_r_final, n_duration) per criterion of :data:`CRITERIA`.
+    controller : {"state", "output"}
+        The controller of the closed loops.
+    design : {"paper", "ltv", "lqr"}
+        The gain design.
+    max_gain : float
+        The gain bound (:mod:`bbtool.design.gain_bound`).
+    maneuver : Maneuver
+        The maneuver the grid varies (its r_init, t_i and smoothness).
+    elapsed : float
+        Wall time of the atlas [s].
+    """
 
     r_final: np.ndarray
     duration: np.ndarray
@@ -120,7 +141,13 @@ class AtlasResult:
         return np.where(out == CRITERIA.index("observable"), CRITERIA.index("controllable"), out)
 
     def table(self) -> dict[str, np.ndarray]:
-        """CSV columns: one row per grid point, r_final outer, duration inner."""
+        """CSV columns: one row per grid point, r_final outer, duration inner.
+
+        Returns
+        -------
+        dict of str to ndarray
+            The columns :data:`ATLAS_COLUMNS`.
+        """
         rf, du = np.meshgrid(self.r_final, self.duration, indexing="ij")
         columns = {"r_final": rf.ravel(), "duration": du.ravel()}
         columns.update({c: self.verdicts[c].ravel() for c in CRITERIA})
@@ -128,7 +155,13 @@ class AtlasResult:
 
     def csv_text(self) -> str:
         """The CSV of ``bbtool atlas``: header row, numbers with ``repr``, booleans as
-        ``true``/``false``."""
+        ``true``/``false``.
+
+        Returns
+        -------
+        str
+            The CSV (columns :data:`ATLAS_COLUMNS`).
+        """
         columns = self.table()
         lines = [",".join(columns)]
         for row in zip(*columns.values(), strict=True):
@@ -139,7 +172,13 @@ class AtlasResult:
         return "\n".join(lines) + "\n"
 
     def shortest_passing_duration(self) -> list[dict]:
-        """Per r_final, the shortest duration of the grid that passes everything (or None)."""
+        """Per r_final, the shortest duration of the grid that passes everything (or None).
+
+        Returns
+        -------
+        list of dict
+            ``{"r_final": [m], "shortest_duration": [s] or None}`` per final position.
+        """
         out = []
         for i, rf in enumerate(self.r_final):
             ok = np.nonzero(self.passes[i])[0]
@@ -150,7 +189,13 @@ class AtlasResult:
         return out
 
     def summary(self) -> dict:
-        """The JSON of ``bbtool atlas``."""
+        """The JSON of ``bbtool atlas``.
+
+        Returns
+        -------
+        dict
+            The grid, the design and the counts per criterion (JSON-serializable).
+        """
         return {
             "controller": self.controller,
             "design": self.design,
@@ -238,7 +283,20 @@ def _static_criteria(plant, maneuver, controller, design, poles, observer_poles,
 def convergence_times(t_ends, t_stop=None) -> np.ndarray:
     """Sample times [s] of one batch of maneuvers followed to different ``t_ends``: 0,
     every maneuver's settling window (:func:`bbtool.base.convergence.settling_times`) and the
-    end of the integration ``t_stop`` (default the latest t_end)."""
+    end of the integration ``t_stop`` (default the latest t_end).
+
+    Parameters
+    ----------
+    t_ends : array_like
+        Each maneuver's end [s].
+    t_stop : float, optional
+        The end of the integration [s].
+
+    Returns
+    -------
+    ndarray
+        The sample times [s], sorted.
+    """
     from ..base.convergence import settling_times
 
     t_ends = np.asarray(t_ends, dtype=float)
@@ -275,12 +333,29 @@ def _batches(t_ends: np.ndarray) -> list[np.ndarray]:
 def converged_runs(plant, runs, t_ends, t_stop=None) -> np.ndarray:
     """Whether each run's closed loop converges on [0, its t_end], in few batches.
 
-    The runs are integrated together (:func:`simulate_maneuvers`, batches of at most
-    :data:`MAX_BATCH_SAMPLES` samples) to ``t_stop`` (default the latest t_end) and each
-    is classified as a run to its own t_end would be (:func:`bbtool.studies.sweep.run_sweep`):
-    not diverged by its t_end, and within tolerance over its own settling window
-    (:func:`bbtool.base.convergence.window_ratios`).  Every member takes its own steps to the
-    common ``t_stop``, so its verdict does not depend on the other members of its batch.
+    The runs are integrated together (:func:`~bbtool.loops.maneuvers.simulate_maneuvers`,
+    batches of at most :data:`MAX_BATCH_SAMPLES` samples) to ``t_stop`` (default the latest
+    t_end) and each is classified as a run to its own t_end would be
+    (:func:`bbtool.studies.sweep.run_sweep`): not diverged by its t_end, and within tolerance
+    over its own settling window (:func:`bbtool.base.convergence.window_ratios`).  Every member
+    takes its own steps to the common ``t_stop``, so its verdict does not depend on the other
+    members of its batch.
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant of every run.
+    runs : sequence of ManeuverRun
+        One closed loop per maneuver (:class:`bbtool.loops.maneuvers.ManeuverRun`).
+    t_ends : array_like
+        Each run's end [s].
+    t_stop : float, optional
+        The end of the integration [s].
+
+    Returns
+    -------
+    ndarray of bool
+        One verdict per run.
     """
     from ..loops.maneuvers import simulate_maneuvers
 
@@ -320,7 +395,30 @@ def _classify(batch, t_ends: np.ndarray) -> np.ndarray:
 def evaluate_maneuver(plant, maneuver, *, controller="state", design="paper",
                       poles=PAPER_POLES, observer_poles=DEFAULT_OBSERVER_POLES,
                       max_gain=DEFAULT_MAX_GAIN, settle=DEFAULT_SETTLE) -> dict[str, bool]:
-    """The six criteria of one maneuver (see the module docstring)."""
+    """The six criteria of one maneuver (see the module docstring).
+
+    Parameters
+    ----------
+    plant : PlantParameters
+        The plant.
+    maneuver : Maneuver
+        The maneuver.
+    controller : {"state", "output"}
+        The controller.
+    design : {"paper", "ltv", "lqr"}
+        The gain design.
+    poles, observer_poles : sequence of complex
+        Closed-loop and observer poles [1/s].
+    max_gain : float
+        The gain bound.
+    settle : float
+        Time simulated after t_f [s].
+
+    Returns
+    -------
+    dict of str to bool
+        The verdict of each criterion of :data:`CRITERIA`.
+    """
     out, run = _static_criteria(plant, maneuver, controller, design, poles, observer_poles,
                                 max_gain, settle)
     if run is not None:
@@ -342,6 +440,27 @@ class AtlasTask:
     """Everything the atlas's rows depend on (picklable): the argument of :func:`atlas_chunk`.
 
     Row k is the maneuver ``r_final[k // len(duration)]`` in ``duration[k % len(duration)]``.
+
+    Attributes
+    ----------
+    plant : PlantParameters
+        The plant.
+    maneuver : Maneuver
+        The maneuver the grid varies.
+    r_final : tuple of float
+        Final positions [m].
+    duration : tuple of float
+        Durations t_f - t_i [s].
+    controller : {"state", "output"}
+        The controller.
+    design : {"paper", "ltv", "lqr"}
+        The gain design.
+    poles, observer_poles : tuple of complex
+        Closed-loop and observer poles [1/s].
+    max_gain : float
+        The gain bound.
+    settle : float
+        Time simulated after t_f [s].
     """
 
     plant: PlantParameters
@@ -357,10 +476,22 @@ class AtlasTask:
 
     @property
     def runs(self) -> int:
+        """Number of rows, n_r_final n_duration."""
         return len(self.r_final) * len(self.duration)
 
     def maneuver_at(self, k: int) -> Maneuver:
-        """The maneuver of row k (ParameterError if the grid point is not one)."""
+        """The maneuver of row k (ParameterError if the grid point is not one).
+
+        Parameters
+        ----------
+        k : int
+            The row.
+
+        Returns
+        -------
+        Maneuver
+            Its maneuver.
+        """
         rf, T = self.r_final[k // len(self.duration)], self.duration[k % len(self.duration)]
         try:
             return self.maneuver.replace(r_final=float(rf), t_f=self.maneuver.t_i + float(T))
@@ -368,11 +499,28 @@ class AtlasTask:
             raise ParameterError(f"r_final {rf:g} m, duration {T:g} s: {exc}") from None
 
     def t_end(self, T: float) -> float:
-        """The end [s] of the run of a maneuver of duration T: t_f + settle."""
+        """The end [s] of the run of a maneuver of duration T: t_f + settle.
+
+        Parameters
+        ----------
+        T : float
+            The duration t_f - t_i [s].
+
+        Returns
+        -------
+        float
+            t_end [s].
+        """
         return self.maneuver.t_i + float(T) + self.settle
 
     def study(self):
-        """The atlas as a :class:`bbtool.studies.distributed.Study` of :func:`atlas_chunk`."""
+        """The atlas as a :class:`bbtool.studies.distributed.Study` of :func:`atlas_chunk`.
+
+        Returns
+        -------
+        Study
+            The study, for :func:`bbtool.studies.distributed.run_study`.
+        """
         from .distributed import Study, describe
 
         return Study("atlas", self.runs, atlas_chunk, self, describe(self), ATLAS_CHUNK_SIZE)
@@ -384,6 +532,18 @@ def atlas_chunk(task: AtlasTask, start: int, stop: int) -> dict[str, np.ndarray]
     Criteria 1-4 maneuver by maneuver, then one batch (:func:`converged_runs`) for the
     closed loops of all maneuvers of the chunk that get that far, integrated to the end of
     the grid's longest maneuver: a row does not depend on the chunk.
+
+    Parameters
+    ----------
+    task : AtlasTask
+        The atlas.
+    start, stop : int
+        The rows ``start`` to ``stop - 1``.
+
+    Returns
+    -------
+    dict of str to ndarray
+        One bool column per criterion.
     """
     rows = {c: np.zeros(stop - start, dtype=bool) for c in CRITERIA}
     runs, members, t_ends = [], [], []
@@ -455,6 +615,24 @@ def run_atlas(
     ParameterError
         Bad grids, controller, bound or settle time; a grid point that is not a maneuver
         (r_final = r_init, or r_final <= 0).
+
+
+    Examples
+    --------
+    A move of 0.3 m (the paper's r_init = 0.8 m to 0.5 m) in 0.3 s is not feasible, in
+    3.5 s it passes every criterion:
+
+    >>> result = run_atlas(r_final=[0.5], duration=[0.3, 3.5])
+    >>> result.verdicts["feasible"].tolist(), result.passes.tolist()
+    ([[False, True]], [[False, True]])
+
+    The planner refuses the short move as well (the arcsin argument of eq. (6) exceeds 1):
+
+    >>> from bbtool.paper.planning import NominalTrajectory
+    >>> NominalTrajectory(maneuver=Maneuver(r_final=0.5, t_f=2.3))
+    Traceback (most recent call last):
+    ...
+    bbtool.base.errors.InfeasibleManeuverError: maneuver infeasible: ...
     """
     import time
 

@@ -93,7 +93,7 @@ class DesignComparison:
     Attributes
     ----------
     scenarios : dict
-        Design name -> the :class:`Scenario` run.
+        Design name -> the :class:`~bbtool.studies.scenarios.Scenario` run.
     responses : dict
         Design name -> its ``TimeResponseData`` (:func:`bbtool.loops.diagram.simulate`).
     sweeps : dict
@@ -118,11 +118,23 @@ class DesignComparison:
     timings: dict = field(default_factory=dict)
 
     def table(self) -> dict[str, list]:
-        """The rows as columns (:data:`COLUMNS`)."""
+        """The rows as columns (:data:`COLUMNS`).
+
+        Returns
+        -------
+        dict of str to list
+            One list per column, one entry per design.
+        """
         return {name: [row[name] for row in self.rows] for name in COLUMNS}
 
     def csv_text(self) -> str:
-        """The table as CSV: one header row, one row per design (empty cell for None)."""
+        """The table as CSV: one header row, one row per design (empty cell for None).
+
+        Returns
+        -------
+        str
+            The CSV.
+        """
         out = io.StringIO()
         writer = csv.writer(out, lineterminator="\n")
         writer.writerow(COLUMNS)
@@ -152,7 +164,12 @@ def compare_designs(
     sample_time: float | None = None,
     options: RunOptions | None = None,
 ) -> DesignComparison:
-    """Run ``scenario`` with each design; figures of merit in :attr:`DesignComparison.rows`.
+    """Run ``scenario`` with each design; figures of merit in ``DesignComparison.rows``.
+
+    A scenario on a rig (``scenario.rig``), with integral action or with a sample time runs
+    as ``bbtool simulate`` runs it; its mismatch study keeps the rig (noise, saturation,
+    firmware) and the integral action, and the region-of-attraction sweep (of the ideal
+    continuous loop) is skipped (``fraction_converged`` None).
 
     Parameters
     ----------
@@ -175,11 +192,6 @@ def compare_designs(
         How the sweeps and mismatch studies run (executor, chunks, progress); with a
         checkpoint, each study has its subdirectory ``sweep-DESIGN``, ``mismatch-DESIGN``.
 
-    A scenario on a rig (``scenario.rig``), with integral action or with a sample time runs
-    as ``bbtool simulate`` runs it; its mismatch study keeps the rig (noise, saturation,
-    firmware) and the integral action, and the region-of-attraction sweep (of the ideal
-    continuous loop) is skipped (``fraction_converged`` None).
-
     Returns
     -------
     DesignComparison
@@ -188,6 +200,30 @@ def compare_designs(
         the peak gains, ``fraction_converged`` and ``fraction_converged_mismatch``, None
         where skipped), ``responses`` (each design's run) and ``sweeps``, what
         :func:`bbtool.plots.studies.figure_compare` draws.
+
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from bbtool.studies.scenarios import Scenario
+    >>> result = compare_designs(Scenario(), designs=("paper", "ltv"), sweep=False,
+    ...                          mismatch=False)
+    >>> [(row["design"], row["converged"]) for row in result.rows]
+    [('paper', True), ('ltv', False)]
+
+    Each row is the run :func:`bbtool.studies.scenarios.run_scenario` gives with that
+    design (the ``ltv`` loop is still settling at t_end = 8 s):
+
+    >>> from bbtool.studies.scenarios import run_scenario, run_summary
+    >>> run_summary(run_scenario(Scenario(design="ltv")))["converged"]
+    False
+
+    ``ise_r`` is the integral of (r - r*)^2 over the run [m^2 s]:
+
+    >>> run = result.responses["paper"]
+    >>> error = run.outputs["r"] - run.outputs["r_ref"]
+    >>> bool(np.isclose(result.rows[0]["ise_r"], np.trapezoid(error**2, run.time)))
+    True
     """
     from ..base.validate import instance_of
     from .distributed import _options
@@ -338,6 +374,20 @@ def mismatch_study(scenario: Scenario, sample_time: float | None = None,
     is its ``MISMATCH_STEP``.  One chunk: one batch.
     With ``keep_rig`` the scenario's rig (centred on the design plant), integral action
     and ``sample_time`` are kept.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The design, initial state and horizon.
+    sample_time : float, optional
+        Ts [s] of a sampled-data controller (with ``keep_rig``).
+    keep_rig : bool
+        Keep the scenario's rig, integral action and ``sample_time``.
+
+    Returns
+    -------
+    MonteCarlo
+        The study (:class:`bbtool.studies.montecarlo.MonteCarlo`).
     """
     from ..loops.rig import Rig
     from .montecarlo import MonteCarlo, parse_spread

@@ -472,13 +472,13 @@ def scenario_from_spec(controller: str = "state", *, reference=None, design: str
     Parameters
     ----------
     controller : {"state", "output"}
-        State feedback (sec. 4.1) or output feedback through the observer (sec. 4.2).
-    reference : Reference, mapping or None
-        The reference, or its spec (``"name"`` and values), or None for eq. (5).
+        State feedback (section 4.1) or the observer-based controller (section 4.2).
+    reference : Reference or mapping, optional
+        The ball reference, or its spec (``"name"`` and values).
     design : {"paper", "ltv", "lqr"}
         The gain design.
     weights : mapping, optional
-        The LQR / Kalman-Bucy weights by name (``design="lqr"`` only).
+        The weights of ``design="lqr"`` by name.
     **fields
         The other fields of :class:`Scenario`.
 
