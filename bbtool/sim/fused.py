@@ -159,9 +159,14 @@ class KernelPieces:
             return sig, xdot
 
         def derivatives(t, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
+            # rates() without its two calls: this runs once per solver stage
             xs = x.tolist()
-            sig = signals(t, xs, u.tolist() if u.size else [])
-            xdot = [0.0] * nstates  # rates(), without a call more: once per solver stage
+            sig = ([0.0] * nsignals + u.tolist()) if u.size else [0.0] * nsignals
+            for states, where in copies:
+                sig[where] = xs[states]
+            for output, states, get, where in outputs:
+                sig[where] = output(t, xs[states], get(sig))
+            xdot = [0.0] * nstates
             for update, states, get in updates:
                 xdot[states] = update(t, xs[states], get(sig))
             if len(sig) != nsignals + u.size or len(xdot) != nstates:
