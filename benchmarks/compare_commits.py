@@ -32,6 +32,9 @@ Cases (``--only``):
   the worker, medians, and fused / floor (target <= 1.15).
 * ``rhs``: one right-hand side of the fused loop (``plan.states_only()``'s update function),
   state and output feedback, against run.py's hand-written one, in microseconds.
+* ``opcodes``: the bytecodes and Python calls of one such right-hand side (the table's
+  "wall" and "CPU" columns hold them), counted by ``sys.settrace``: a measure of work that
+  the machine's load does not change.
 * ``startup``: ``bbtool plan``, ``bbtool rank`` and ``bbtool gains`` as new processes, and
   ``python -c "import numpy, scipy.integrate"`` for scale.
 """
@@ -63,7 +66,7 @@ MC_CLI = {
     "bbtool montecarlo --runs 10000": [*MC_COMMAND, "--runs", "10000"],
     "bbtool montecarlo --runs 2000": [*MC_COMMAND, "--runs", "2000"],
 }
-WORKER_CASES = ("batch", "mc", "simulate", "rhs")
+WORKER_CASES = ("batch", "mc", "simulate", "rhs", "opcodes")
 CASES = (*WORKER_CASES, "mc_cli", "startup")
 
 
@@ -216,13 +219,44 @@ def _rhs(out: dict, loops: int = 20000) -> None:
             )
 
 
+def _opcodes(out: dict, calls: int = 500) -> None:
+    """Bytecodes and Python calls per right-hand side of the fused loop (as in ``rhs``),
+    counted by a tracer: the same on a busy machine as on an idle one."""
+    import numpy as np
+
+    from bbtool.sim.fused import fused
+
+    for controller in ("state", "output"):
+        loop, _, x0, _, _ = _loop_and_baseline(controller)
+        system = fused(loop).plan.states_only()
+        params, u, x = dict(system.params), np.zeros(system.ninputs), np.asarray(x0, float)
+        system.updfcn(0.5, x, u, params)
+        counts = {"opcode": 0, "call": 0}
+
+        def tracer(frame, event, arg, counts=counts):
+            frame.f_trace_opcodes = True
+            if event in counts:
+                counts[event] += 1
+            return tracer
+
+        times = np.linspace(0.01, 7.99, calls).tolist()
+        sys.settrace(tracer)
+        for t in times:
+            system.updfcn(t, x, u, params)
+        sys.settrace(None)
+        out[f"{controller}: bytecodes, Python calls per right-hand side"] = (
+            counts["opcode"] / calls,
+            counts["call"] / calls,
+        )
+
+
 def worker(case: str, tree: Path) -> None:
     sys.path.insert(1, str(HERE))  # run.py, after the tree on PYTHONPATH
     import bbtool
 
     _check_tree(tree)
     out: dict = {}
-    {"batch": _batch, "mc": _mc, "simulate": _simulate, "rhs": _rhs}[case](out)
+    {"batch": _batch, "mc": _mc, "simulate": _simulate, "rhs": _rhs, "opcodes": _opcodes}[case](out)
     _check_tree(tree)
     out["_file"] = (bbtool.__file__, "")
     print(json.dumps(out))
