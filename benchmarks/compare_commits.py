@@ -305,9 +305,11 @@ def measure(case: str, tree: Path) -> dict:
     return _in_worker(case, tree)
 
 
-def _table(results: dict, trees: dict) -> str:
+def _table(results: dict, trees) -> str:
+    """Medians per tree, their ratio head / base, and the median of the ratios of the
+    rounds (head / base CPU within one round: the pairs ran side by side)."""
     lines = [f"{'measure':58s} {'base wall':>10s} {'head wall':>10s} {'ratio':>6s}   "
-             f"{'base CPU':>10s} {'head CPU':>10s} {'ratio':>6s}  n"]  # fmt: skip
+             f"{'base CPU':>10s} {'head CPU':>10s} {'ratio':>6s} {'paired':>6s}  n"]  # fmt: skip
     for key in results["base"]:
         if key.startswith("_"):
             continue
@@ -317,9 +319,11 @@ def _table(results: dict, trees: dict) -> str:
             med[side] = [statistics.median(v[i] for v in values) for i in (0, 1)]
         ratio = [med["head"][i] / med["base"][i] if med["base"][i] else float("nan")
                  for i in (0, 1)]  # fmt: skip
+        pairs = zip(results["base"][key], results["head"][key], strict=True)
+        paired = statistics.median(h[1] / b[1] if b[1] else float("nan") for b, h in pairs)
         lines.append(
             f"{key:58s} {med['base'][0]:10.4g} {med['head'][0]:10.4g} {ratio[0]:6.2f}   "
-            f"{med['base'][1]:10.4g} {med['head'][1]:10.4g} {ratio[1]:6.2f}  "
+            f"{med['base'][1]:10.4g} {med['head'][1]:10.4g} {ratio[1]:6.2f} {paired:6.2f}  "
             f"{len(results['base'][key])}"
         )
     return "\n".join(lines)
@@ -332,11 +336,17 @@ def main(argv=None) -> int:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--only", nargs="+", choices=CASES, default=list(CASES))
     parser.add_argument("--json", type=Path, help="also write every sample to this file")
+    parser.add_argument("--from-json", type=Path, help="print the tables of a --json file")
     parser.add_argument("--worker", choices=WORKER_CASES, help=argparse.SUPPRESS)
     parser.add_argument("--tree", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
         worker(args.worker, args.tree.resolve())
+        return 0
+    if args.from_json:
+        for case, results in json.loads(args.from_json.read_text()).items():
+            print(f"\n== {case}")
+            print(_table(results, ("base", "head")))
         return 0
     if args.base is None:
         parser.error("--base is required")
