@@ -11,7 +11,11 @@ round every case runs once on each tree, base first in even rounds and head firs
 ones, so that a machine whose load changes during the run (the 2 cores are shared)
 affects both alike.  Printed per case: the median over the rounds of the wall-clock and
 CPU (``time.process_time`` of the worker, or the children's user + system time of a
-command) time for each tree and the ratio head / base.
+command) time for each tree, the ratio head / base of the medians, the median of each
+round's head / base CPU ratio (``paired``) and the ratio of the least CPU times
+(``least``).  On this shared virtual machine even the CPU time of a process grows with
+the load (by up to 2x), so read the three ratios together; ``opcodes`` does not depend on
+the load at all.
 
 Cases (``--only``):
 
@@ -306,10 +310,12 @@ def measure(case: str, tree: Path) -> dict:
 
 
 def _table(results: dict, trees) -> str:
-    """Medians per tree, their ratio head / base, and the median of the ratios of the
-    rounds (head / base CPU within one round: the pairs ran side by side)."""
+    """Medians per tree, their ratio head / base, the median of the ratios of the rounds
+    (head / base CPU within one round: the pairs ran side by side) and the ratio of the
+    least CPU times (the rounds least disturbed by the machine's other jobs)."""
     lines = [f"{'measure':58s} {'base wall':>10s} {'head wall':>10s} {'ratio':>6s}   "
-             f"{'base CPU':>10s} {'head CPU':>10s} {'ratio':>6s} {'paired':>6s}  n"]  # fmt: skip
+             f"{'base CPU':>10s} {'head CPU':>10s} {'ratio':>6s} {'paired':>6s} "
+             f"{'least':>6s}  n"]  # fmt: skip
     for key in results["base"]:
         if key.startswith("_"):
             continue
@@ -321,10 +327,11 @@ def _table(results: dict, trees) -> str:
                  for i in (0, 1)]  # fmt: skip
         pairs = zip(results["base"][key], results["head"][key], strict=True)
         paired = statistics.median(h[1] / b[1] if b[1] else float("nan") for b, h in pairs)
+        least = min(v[1] for v in results["head"][key]) / min(v[1] for v in results["base"][key])
         lines.append(
             f"{key:58s} {med['base'][0]:10.4g} {med['head'][0]:10.4g} {ratio[0]:6.2f}   "
-            f"{med['base'][1]:10.4g} {med['head'][1]:10.4g} {ratio[1]:6.2f} {paired:6.2f}  "
-            f"{len(results['base'][key])}"
+            f"{med['base'][1]:10.4g} {med['head'][1]:10.4g} {ratio[1]:6.2f} {paired:6.2f} "
+            f"{least:6.2f}  {len(results['base'][key])}"
         )
     return "\n".join(lines)
 
