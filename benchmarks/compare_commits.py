@@ -6,7 +6,8 @@ Run from anywhere::
     python benchmarks/compare_commits.py --base B --head H --only batch startup --rounds 3
 
 Every measurement is a new Python process whose ``PYTHONPATH`` is the tree measured (the
-worker checks that every ``bbtool`` module it imported comes from that tree).  In each
+worker checks that every ``bbtool`` module it imported comes from that tree), with
+``MPLBACKEND=Agg`` and, unless set already, ``OMP_NUM_THREADS=1``.  In each
 round every case runs once on each tree, base first in even rounds and head first in odd
 ones, so that a machine whose load changes during the run (the 2 cores are shared)
 affects both alike.  Printed per case: the median over the rounds of the wall-clock and
