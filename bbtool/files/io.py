@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import io
 import json
-import logging
 import math
 import os
 import secrets
@@ -766,6 +765,8 @@ def figure_style() -> Iterator[None]:
     contextlib.AbstractContextManager
         The block in which matplotlib's defaults hold.
     """
+    import logging  # here: the commands that draw nothing do not import it
+
     import matplotlib
 
     defaults = {
