@@ -395,3 +395,60 @@ def test_window_peaks_of_a_known_polynomial_step():
     # a step that ends before the window starts is not in it
     assert window_peaks([(6.0, 6.9, dense)], 7.0, outputs_at, labels) is None
     assert NODES >= 5  # (the RK45 dense output, a quartic, is reproduced)
+
+
+def _swinging_batch_loop():
+    import control as ct
+
+    block, x0 = _swinging_loop()
+    loop = ct.interconnect([block], inplist=[], outlist=list(block.output_labels),
+                           outputs=list(block.output_labels), name="swing")
+    return loop, x0
+
+
+@pytest.mark.parametrize("spacing", [5e-3, 50e-3])
+def test_an_rk4_member_beyond_tolerance_only_between_samples_is_not_converged(spacing):
+    """The fixed-step RK4 batch (the Monte Carlo's engine, 1 ms steps) bounds the error on
+    every step's cubic Hermite interpolant: the verdict is the same at 5 and 50 ms."""
+    from bbtool.base.convergence import batch_window_ratios, converged
+    from bbtool.sim.fixed_step import simulate_on_grid
+
+    loop, x0 = _swinging_batch_loop()
+    timepts = np.arange(0.0, 8.0 + spacing / 2, spacing)
+    grid = np.linspace(0.0, 8.0, 8001)
+    res = simulate_on_grid(loop, timepts, [x0], grid, np.zeros((grid.size, 0)))
+    in_window = res.time >= 7.0
+    sampled = np.abs(res.output("r")[0, in_window]).max()
+    if spacing == 50e-3:  # the samples alone see (almost) nothing of the swing
+        assert sampled < 1e-4
+    ratios = batch_window_ratios(res)[0]
+    assert ratios[0] > 1.0 and (ratios[1:] <= 1.0).all()
+    assert bool(converged(batch_window_ratios(res), res.diverged)[0]) is False
+    # beyond the tolerance (the search stops there), within the swing's amplitude, at a
+    # time where the swing reaches that value
+    peak, when = res.window_peaks[0, 0], res.window_peak_times[0, 0]
+    assert TRACKING_TOLERANCE["r"] < peak <= SWING_AMPLITUDE * (1 + 1e-3)
+    swing = abs(SWING_AMPLITUDE * math.sin(2 * math.pi * when / SWING_PERIOD))
+    assert swing == pytest.approx(peak, rel=1e-2)
+    # the single run of the member carries the same peaks for its report
+    resp = res.response(0)
+    assert resp.window_peaks["max_abs_error"]["r"] == res.window_peaks[0, 0]
+
+
+def test_hermite_step_peak_against_a_dense_evaluation():
+    """One step whose ends sit on the nominal (error 0) but whose slopes make the cubic
+    Hermite interpolant bulge: the peak is the bulge, h v sqrt(3) / 18, at
+    s = (3 - sqrt(3)) / 6, against 10^6 points of the interpolant."""
+    from bbtool.sim.window import WindowPeaks
+
+    h, v = 0.01, 12.0
+    peaks = WindowPeaks(1, 0.0, lambda times: np.zeros((4, np.size(times))))
+    zero = np.zeros((4, 1))
+    slope = np.array([[v], [0.0], [0.0], [0.0]])
+    peaks.hermite_step(np.arange(1), np.ones(1, dtype=bool), 3.0, h, (zero, slope, zero, slope))
+    s = np.linspace(0.0, 1.0, 1_000_001)
+    dense = np.abs(h * v * (s - 3 * s**2 + 2 * s**3)).max()
+    assert peaks.peak[0, 0] == pytest.approx(dense, rel=1e-9)
+    assert peaks.peak[0, 0] == pytest.approx(h * v * math.sqrt(3) / 18, rel=1e-12)
+    assert peaks.when[0, 0] == pytest.approx(3.0 + h * (3 - math.sqrt(3)) / 6, abs=1e-12)
+    assert (peaks.peak[0, 1:] == 0.0).all()

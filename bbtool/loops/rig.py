@@ -428,6 +428,7 @@ def simulate_rig_run(loop, timepts, initial_state, input_times, inputs):
         diverged_at=float(res.diverged_at[0]) if diverged else None,
         divergence=res.divergence[0],
         reference=reference_of(loop),
+        window_peaks=res.window_report(0),
     )
 
 

@@ -275,14 +275,17 @@ def simulate_on_grid(
     buffers = [np.empty_like(Y) for _ in range(5)]
     u_buffers = [np.empty((plan.ninputs, active.size)) for _ in range(3)]
     inside = StepBound(criterion, Y)
+    window, nominal = _window_peaks(plan, {**plan.loop.params, **{
+        k: v for k, v in params.items() if k not in per_member}}, T, nb, steps)
+    first_in_window = steps.size - 1 - (0 if nominal is None else nominal.shape[2])
     if active.size:
         f(T[0], Y, u0[:, active] if active.size < nb else u0, F)
     next_sample = 1
     stops = np.searchsorted(T, steps[1:], side="right").tolist()  # samples up to each step
     with np.errstate(all="ignore"):
-        for t, t_new, k, stop in zip(
+        for step, (t, t_new, k, stop) in enumerate(zip(
             steps[:-1].tolist(), steps[1:].tolist(), cells.tolist(), stops, strict=True
-        ):
+        )):
             if not n_alive:
                 break
             h = t_new - t
@@ -322,6 +325,10 @@ def simulate_on_grid(
                     crossing[i] = brentq(g, t, end, xtol=1e-12)
                 else:  # the polynomial's root, a few ulp inside by rounding
                     crossing[i] = end
+            if step >= first_in_window:  # the errors between the samples, on the interpolant
+                column = step - first_in_window
+                window.hermite_step(active, alive, t, h, (Y, F, Y_new, F_new),
+                                    nominal[:, :, column : column + 1])  # fmt: skip
             everyone = n_alive == alive.size
             for j in range(next_sample, stop):
                 s = (T[j] - t) / h
@@ -373,7 +380,31 @@ def simulate_on_grid(
         ).T
     res.outputs = record.outputs if full_record else None
     res.nsteps = np.searchsorted(steps, res.final_time, side="left")
+    if window is not None:
+        res.window_peaks, res.window_peak_times = window.peak, window.when
     return res
+
+
+def _window_peaks(plan, params: dict, T: np.ndarray, nb: int, steps: np.ndarray):
+    """The running maxima of the tracking errors over the settling window of ``T``
+    (:class:`bbtool.sim.window.WindowPeaks`) and the nominal's interpolants on the steps
+    that reach into it; (None, None) for a loop without the nominal among its outputs."""
+    from ..base.convergence import ERROR_QUANTITIES, settling_times
+    from .window import WindowPeaks
+
+    labels = list(plan.loop.output_labels)
+    if not all(name in labels for name in (*ERROR_QUANTITIES, *ERROR_QUANTITIES.values())):
+        return None, None
+    rows = [labels.index(name) for name in ERROR_QUANTITIES.values()]
+
+    def nominal(times: np.ndarray) -> np.ndarray:
+        zeros = np.zeros((plan.nstates, times.size)), np.zeros((plan.ninputs, times.size))
+        return plan.sample_outputs(times, *zeros, params)[rows]
+
+    window = WindowPeaks(nb, settling_times(T[0], T[-1])[0], nominal)
+    first = max(int(np.searchsorted(steps, window.start, side="right")) - 1, 0)
+    table = window.nominal_table(steps[first:-1], np.diff(steps[first:]))
+    return window, table
 
 
 class StepBound:

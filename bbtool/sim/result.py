@@ -77,6 +77,8 @@ class BatchResponse:
         max |x - x*(t)| over the settling window, between samples included, of r, r_dot,
         theta, theta_dot [m, m/s, rad, rad/s] (:mod:`bbtool.base.convergence`), where the
         engine bounds it on every step (else the verdict reads the samples).
+    window_peak_times : ndarray, shape (B, 4), or None
+        The times [s] of those errors (NaN where no step needed the exact maximum).
     """
 
     time: np.ndarray
@@ -100,6 +102,7 @@ class BatchResponse:
     grids: tuple = ()
     grid_index: np.ndarray | None = None
     window_peaks: np.ndarray | None = None
+    window_peak_times: np.ndarray | None = None
     _evaluate_outputs: Callable | None = field(default=None, repr=False, compare=False)
     _outputs: np.ndarray | None = field(default=None, repr=False, compare=False)
 
@@ -144,6 +147,18 @@ class BatchResponse:
         """One output at each member's ``final_time``, shape (B,)."""
         return self.final_outputs[:, self.output_labels.index(name)]
 
+    def window_report(self, i: int) -> dict | None:
+        """Member ``i``'s ``window_peaks`` as a single run carries them
+        (:func:`bbtool.sim.window.window_peaks`), or None."""
+        if self.window_peaks is None or self.window_peak_times is None:
+            return None
+        from ..base.convergence import ERROR_QUANTITIES
+
+        return {
+            "max_abs_error": dict(zip(ERROR_QUANTITIES, self.window_peaks[i].tolist())),
+            "t": dict(zip(ERROR_QUANTITIES, self.window_peak_times[i].tolist())),
+        }
+
     def response(self, i: int, **attributes: Any) -> LoopResponse:
         """Member ``i`` as :func:`bbtool.loops.diagram.simulate` returns a single run.
 
@@ -172,5 +187,6 @@ class BatchResponse:
             diverged_at=float(self.diverged_at[i]) if self.diverged[i] else None,
             divergence=self.divergence[i],
             reference=attributes.pop("reference", self.reference),
+            window_peaks=attributes.pop("window_peaks", self.window_report(i)),
             **attributes,
         )

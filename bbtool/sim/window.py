@@ -24,7 +24,14 @@ from ..base.convergence import ERROR_QUANTITIES, TRACKING_TOLERANCE
 from .divergence import _critical_points
 from .dopri import dense_coefficients as _dense_coefficients
 
-__all__ = ["NODES", "step_nodes", "window_peaks", "outputs_function", "WindowPeaks"]
+__all__ = [
+    "NODES",
+    "step_nodes",
+    "window_peaks",
+    "outputs_function",
+    "hermite_coefficients",
+    "WindowPeaks",
+]
 
 #: Interpolation points per step of the error's polynomial (its degree plus one).
 NODES = 9
@@ -128,6 +135,19 @@ def outputs_function(system, params: dict | None = None):
     return one_by_one
 
 
+def hermite_coefficients(h, y0, f0, y1, f1) -> np.ndarray:
+    """The cubic Hermite interpolant of a step of size ``h`` [s] (states ``y0``, ``y1`` and
+    derivatives ``f0``, ``f1`` at its ends, (n, M)) in the form of a dense output,
+    y(x) = y0 + h sum_k Q_k x^(k+1): ``Q`` (4, n, M), Q_3 = 0."""
+    Q = np.zeros((4, *np.shape(y0)))
+    with np.errstate(invalid="ignore", over="ignore"):
+        slope = (y1 - y0) / h
+        Q[0] = f0
+        Q[1] = 3.0 * slope - 2.0 * f0 - f1
+        Q[2] = f0 + f1 - 2.0 * slope
+    return Q
+
+
 class WindowPeaks:
     """max |x - x*(t)| over the settling window of every member of a batch, step by step:
     the batch engines' counterpart of :func:`window_peaks`.
@@ -141,15 +161,21 @@ class WindowPeaks:
     step's end and, where that is within tolerance, exactly at the critical points of e on
     the step's part in the window.  A member already beyond a tolerance needs no more.
 
+    The fixed-step engines (:func:`bbtool.sim.fixed_step.simulate_on_grid`, the sampled
+    loop's plant steps) give their steps' cubic Hermite interpolants the same way
+    (:meth:`hermite_step`, :func:`hermite_coefficients`).
+
     :attr:`peak` (B, 4) [SI units] is, per member, the largest error found that way: the
     exact maximum over the window wherever it may exceed the tolerance (so the verdict
-    between samples is exact), a lower bound where it stays within.
+    between samples is exact), a lower bound where it stays within; :attr:`when` (B, 4)
+    [s] the time of that error (NaN while none was taken).
     """
 
     def __init__(self, nb: int, start: float, nominal) -> None:
         #: ``nominal(times (K,))``: x*(t) rows r, r_dot, theta, theta_dot, shape (4, K).
         self.nominal, self.start = nominal, float(start)
         self.peak = np.zeros((nb, 4))
+        self.when = np.full((nb, 4), np.nan)
         self.tolerances = np.array([TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
         self._limit = self.tolerances[:, None]
 
@@ -175,6 +201,37 @@ class WindowPeaks:
             return
         Q = _dense_coefficients([k[:4, columns] for k in K])
         self._exact(index[columns], t, h, Y[:4, columns], Q, nominal, speed[:, columns])
+
+    def nominal_table(self, t_old, h) -> np.ndarray:
+        """The nominal's interpolants on steps (``t_old``, ``h``: (S,) [s]) known in
+        advance, for :meth:`hermite_step`: (NODES, 4, S)."""
+        t_old, h = np.asarray(t_old, dtype=float), np.asarray(h, dtype=float)
+        return self._nominal_coefficients(t_old + _S[:, None] * h)
+
+    def hermite_step(self, index, alive, t: float, h: float, ends, nominal=None) -> None:
+        """A step (t, h) [s] of a fixed-step engine common to the columns of its ``ends``
+        (y0, f0, y1, f1): the states (n, M) at t and t + h and their derivatives, whose
+        cubic Hermite interpolant is the step's dense output; members ``index`` (M,), those
+        where ``alive`` (M,) holds are still running.  ``nominal``: the step's column of
+        :meth:`nominal_table` (NODES, 4, 1), computed here if not given."""
+        if t + h <= self.start or not index.size:
+            return
+        if nominal is None:
+            nominal = self._nominal_coefficients(t + _S * h)
+        y0, f0, y1, f1 = (np.asarray(a)[:4] for a in ends)
+        Q = hermite_coefficients(h, y0, f0, y1, f1)
+        with np.errstate(invalid="ignore", over="ignore"):
+            bound = np.abs(y0 - nominal[0])
+            for k in range(3):
+                bound += np.abs(h * Q[k] - nominal[k + 1])
+            bound += np.abs(nominal[4:]).sum(axis=0)  # (the bound of |e| over the step)
+            open_ = alive & ~(bound < self._limit).all(axis=0)
+        columns = np.flatnonzero(open_)
+        if columns.size:
+            columns = columns[~self._failed(index[columns])]
+        if columns.size:
+            self._exact(index[columns], t, h, y0[:, columns], Q[:, :, columns], nominal,
+                        bound[:, columns])  # fmt: skip
 
     def own_steps(self, index, t_old, h, y_old, Q) -> None:
         """Steps of their own (``t_old``, ``h`` (M,) [s], ``y_old`` (n, M), dense
@@ -216,7 +273,12 @@ class WindowPeaks:
         with np.errstate(invalid="ignore", over="ignore"):
             end = np.abs(c.sum(axis=0)).T  # (M, 4)
             end[~np.isfinite(end)] = np.inf
-        peak = np.maximum(self.peak[index], end)
+        t_all = np.broadcast_to(t, index.shape)
+        h_all = np.broadcast_to(h, index.shape)
+        peak, when = self.peak[index], self.when[index]
+        later = ~(end <= peak)
+        when[later] = np.broadcast_to((t_all + h_all)[:, None], end.shape)[later]
+        peak = np.where(later, end, peak)
         x_start = np.maximum(0.0, (self.start - np.broadcast_to(t, index.shape))
                              / np.broadcast_to(h, index.shape))  # fmt: skip
         open_ = (peak <= self.tolerances) & ~(bound.T < self.tolerances)
@@ -224,6 +286,9 @@ class WindowPeaks:
             coefficients = c[:, q, m]
             points = _critical_points(coefficients)
             points = np.concatenate(([x_start[m]], points[points >= x_start[m]]))
-            value = float(np.abs(np.polynomial.polynomial.polyval(points, coefficients)).max())
-            peak[m, q] = max(peak[m, q], value)
-        self.peak[index] = peak
+            values = np.abs(np.polynomial.polynomial.polyval(points, coefficients))
+            best = int(np.argmax(values))
+            if values[best] > peak[m, q]:
+                peak[m, q] = float(values[best])
+                when[m, q] = float(t_all[m] + points[best] * h_all[m])
+        self.peak[index], self.when[index] = peak, when

@@ -413,7 +413,8 @@ def _reduce(res, record: StudyRecord, indices: np.ndarray, plants: dict) -> dict
 
     er = res.final_output("r") - res.final_output("r_ref")
     eth = res.final_output("theta") - res.final_output("theta_ref")
-    window = SimpleNamespace(time=record.window_time, output=record.output, diverged=res.diverged)
+    window = SimpleNamespace(time=record.window_time, output=record.output, diverged=res.diverged,
+                             window_peaks=res.window_peaks)  # (between the samples)
     ratios = batch_window_ratios(window)  # the criterion of single runs and sweeps
     with np.errstate(invalid="ignore"):
         peak = np.fmax(record.peak_tau, np.abs(res.final_output("tau_applied")))
