@@ -176,6 +176,7 @@ class WindowPeaks:
         self.nominal, self.start = nominal, float(start)
         self.peak = np.zeros((nb, 4))
         self.when = np.full((nb, 4), np.nan)
+        self._done = np.zeros(nb, dtype=bool)  # (members beyond a tolerance)
         self.tolerances = np.array([TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
         self._limit = self.tolerances[:, None]
 
@@ -218,20 +219,33 @@ class WindowPeaks:
             return
         if nominal is None:
             nominal = self._nominal_coefficients(t + _S * h)
-        y0, f0, y1, f1 = (np.asarray(a)[:4] for a in ends)
-        Q = hermite_coefficients(h, y0, f0, y1, f1)
+        y0, f0, y1, f1 = (a[:4] for a in ends)
         with np.errstate(invalid="ignore", over="ignore"):
+            # the error's coefficients in the step's fraction, the cubic's and the nominal's
+            hf0, hf1, rise = h * f0, h * f1, y1 - y0
             bound = np.abs(y0 - nominal[0])
-            for k in range(3):
-                bound += np.abs(h * Q[k] - nominal[k + 1])
+            bound += np.abs(hf0 - nominal[1])
+            part = 3.0 * rise
+            part -= hf0
+            part -= hf0
+            part -= hf1
+            part -= nominal[2]
+            bound += np.abs(part, out=part)
+            part = hf0 + hf1
+            part -= rise
+            part -= rise
+            part -= nominal[3]
+            bound += np.abs(part, out=part)
             bound += np.abs(nominal[4:]).sum(axis=0)  # (the bound of |e| over the step)
-            open_ = alive & ~(bound < self._limit).all(axis=0)
+            open_ = ~(bound < self._limit).all(axis=0)
+            open_ &= alive
         columns = np.flatnonzero(open_)
         if columns.size:
-            columns = columns[~self._failed(index[columns])]
+            columns = columns[~self._done[index[columns]]]
         if columns.size:
-            self._exact(index[columns], t, h, y0[:, columns], Q[:, :, columns], nominal,
-                        bound[:, columns])  # fmt: skip
+            Q = hermite_coefficients(h, y0[:, columns], f0[:, columns], y1[:, columns],
+                                     f1[:, columns])  # fmt: skip
+            self._exact(index[columns], t, h, y0[:, columns], Q, nominal, bound[:, columns])
 
     def own_steps(self, index, t_old, h, y_old, Q) -> None:
         """Steps of their own (``t_old``, ``h`` (M,) [s], ``y_old`` (n, M), dense
@@ -250,7 +264,7 @@ class WindowPeaks:
                         Q[:, :, open_], nominal[:, :, open_], bound[:, open_])  # fmt: skip
 
     def _failed(self, index) -> np.ndarray:
-        return (self.peak[index] > self.tolerances).any(axis=1)
+        return self._done[index]
 
     def _nominal_coefficients(self, times: np.ndarray) -> np.ndarray:
         """The nominal's interpolant through the nodes ``times`` (NODES,) of a common step
@@ -292,3 +306,4 @@ class WindowPeaks:
                 peak[m, q] = float(values[best])
                 when[m, q] = float(t_all[m] + points[best] * h_all[m])
         self.peak[index], self.when[index] = peak, when
+        self._done[index] = (peak > self.tolerances).any(axis=1)
