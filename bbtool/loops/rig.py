@@ -37,6 +37,7 @@ import numpy as np
 
 from ..base.errors import ParameterError
 from ..base.parameters import PlantParameters
+from ..base.validate import real_number
 
 __all__ = [
     "EXOGENOUS_INPUTS",
@@ -46,6 +47,7 @@ __all__ = [
     "noise_samples",
     "NoiseStream",
     "input_grid",
+    "check_input_grid",
     "exogenous_inputs",
     "sensor_block",
     "actuator_block",
@@ -73,13 +75,17 @@ ANGLE_NOISE_STREAM = 2
 
 
 def _nonnegative(name: str, value, unit: str) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(f"{name} must be a number >= 0 [{unit}], got {value!r}") from None
-    if not math.isfinite(number) or number < 0.0:
-        raise ParameterError(f"{name} must be a finite number >= 0 [{unit}], got {value!r}")
+    """``value`` as a finite float >= 0, by the rule of
+    :func:`bbtool.base.validate.real_number` (numpy numbers yes, strings and booleans no)."""
+    number = _finite(name, value, unit)
+    if number < 0.0:
+        raise ParameterError(f"{name} must be a finite number >= 0 [{unit}], got {value!r}",
+                             parameter=name)  # fmt: skip
     return number
+
+
+def _finite(name: str, value, unit: str) -> float:
+    return real_number(value, f"{name} [{unit}]", parameter=name)
 
 
 @dataclass(frozen=True)
@@ -139,13 +145,7 @@ class Rig:
             self.seed < 0
         ):
             raise ParameterError(f"seed must be an integer >= 0, got {self.seed!r}")
-        try:
-            dist = float(self.tau_dist)
-        except (TypeError, ValueError):
-            dist = math.nan
-        if not math.isfinite(dist):
-            raise ParameterError(f"tau_dist must be a finite number [N m], got {self.tau_dist!r}")
-        object.__setattr__(self, "tau_dist", dist)
+        object.__setattr__(self, "tau_dist", _finite("tau_dist", self.tau_dist, "N m"))
         object.__setattr__(
             self, "tau_dist_time", _nonnegative("tau_dist_time", self.tau_dist_time, "s")
         )
@@ -206,16 +206,25 @@ class Rig:
 MAX_INPUT_SAMPLES = 1_000_000
 
 
-def input_grid(t_end: float, noise_dt: float) -> np.ndarray:
-    """Times of the input samples [s]: 0, noise_dt, 2 noise_dt, ... up to and past t_end."""
+def check_input_grid(t_end: float, noise_dt: float) -> int:
+    """The number of input samples on [0, ``t_end``] [s] ``noise_dt`` [s] apart, at most
+    :data:`MAX_INPUT_SAMPLES`: ``noise_dt`` is also the integration step of a run with
+    inputs (:mod:`bbtool.sim.fixed_step`, RK4 on the input grid), so a study checks it
+    before any run."""
     steps = float(t_end) / noise_dt
     if not steps < MAX_INPUT_SAMPLES:
         raise ParameterError(
-            f"noise_dt = {noise_dt:g} s gives more than {MAX_INPUT_SAMPLES} input samples on "
-            f"[0, {t_end:g}] s; choose noise_dt >= {t_end / MAX_INPUT_SAMPLES:g} s"
+            f"noise_dt = {noise_dt:g} s, the integration step (RK4 on the input grid), gives "
+            f"more than {MAX_INPUT_SAMPLES} steps on [0, {t_end:g}] s; choose noise_dt >= "
+            f"{t_end / MAX_INPUT_SAMPLES:g} s", parameter="noise_dt",
         )
-    count = int(math.ceil(steps - 1e-9)) + 1
-    return np.arange(count) * noise_dt
+    return int(math.ceil(steps - 1e-9)) + 1
+
+
+def input_grid(t_end: float, noise_dt: float) -> np.ndarray:
+    """Times of the input samples [s]: 0, noise_dt, 2 noise_dt, ... up to and past t_end
+    (:func:`check_input_grid`)."""
+    return np.arange(check_input_grid(t_end, noise_dt)) * noise_dt
 
 
 def noise_samples(seed: int, index: int, count: int, std: float, stream=()) -> np.ndarray:

@@ -277,7 +277,7 @@ def simulate_on_grid(
     inside = StepBound(criterion, Y)
     window, nominal = _window_peaks(plan, {**plan.loop.params, **{
         k: v for k, v in params.items() if k not in per_member}}, T, nb, steps)
-    first_in_window = steps.size - 1 - (0 if nominal is None else nominal.shape[2])
+    first_in_window = steps.size - 1 - (0 if nominal is None else nominal[0].shape[2])
     if active.size:
         f(T[0], Y, u0[:, active] if active.size < nb else u0, F)
     next_sample = 1
@@ -328,7 +328,7 @@ def simulate_on_grid(
             if step >= first_in_window:  # the errors between the samples, on the interpolant
                 column = step - first_in_window
                 window.hermite_step(active, alive, t, h, (Y, F, Y_new, F_new),
-                                    nominal[:, :, column : column + 1])  # fmt: skip
+                                    [a[..., column : column + 1] for a in nominal])
             everyone = n_alive == alive.size
             for j in range(next_sample, stop):
                 s = (T[j] - t) / h

@@ -155,8 +155,9 @@ class BatchResponse:
         from ..base.convergence import ERROR_QUANTITIES
 
         return {
-            "max_abs_error": dict(zip(ERROR_QUANTITIES, self.window_peaks[i].tolist())),
-            "t": dict(zip(ERROR_QUANTITIES, self.window_peak_times[i].tolist())),
+            "max_abs_error": dict(zip(ERROR_QUANTITIES, self.window_peaks[i].tolist(),
+                                      strict=True)),
+            "t": dict(zip(ERROR_QUANTITIES, self.window_peak_times[i].tolist(), strict=True)),
         }
 
     def response(self, i: int, **attributes: Any) -> LoopResponse:

@@ -148,6 +148,24 @@ def hermite_coefficients(h, y0, f0, y1, f1) -> np.ndarray:
     return Q
 
 
+#: 4/27 rounded up: the largest weight of an end's slope in a cubic Hermite interpolant.
+_HERMITE_WEIGHT = (4.0 / 27.0) * (1.0 + 1e-12)
+
+
+def _hermite_nominal(c: np.ndarray) -> tuple:
+    """The nominal's interpolants ``c`` (NODES, 4, S) in a step's fraction, their values
+    and slopes at the steps' ends, and a bound of |H_n - n| over each step, H_n the cubic
+    Hermite interpolant of n from those ends (sum of the sizes of the difference's
+    monomial coefficients): the parts of :meth:`WindowPeaks.hermite_step`'s bound that do
+    not depend on the members."""
+    at_end = c.sum(axis=0)
+    slope_end = (np.arange(NODES)[:, None, None] * c).sum(axis=0)
+    residual = np.abs(c[4:]).sum(axis=0)
+    residual += np.abs(3.0 * (at_end - c[0]) - 2.0 * c[1] - slope_end - c[2])
+    residual += np.abs(2.0 * (c[0] - at_end) + c[1] + slope_end - c[3])
+    return c, at_end, slope_end, residual * (1.0 + 1e-12)
+
+
 class WindowPeaks:
     """max |x - x*(t)| over the settling window of every member of a batch, step by step:
     the batch engines' counterpart of :func:`window_peaks`.
@@ -177,6 +195,7 @@ class WindowPeaks:
         self.peak = np.zeros((nb, 4))
         self.when = np.full((nb, 4), np.nan)
         self._done = np.zeros(nb, dtype=bool)  # (members beyond a tolerance)
+        self._carry = None  # (the end of the last fixed step: time, |e|, |d|, its size)
         self.tolerances = np.array([TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
         self._limit = self.tolerances[:, None]
 
@@ -203,40 +222,39 @@ class WindowPeaks:
         Q = _dense_coefficients([k[:4, columns] for k in K])
         self._exact(index[columns], t, h, Y[:4, columns], Q, nominal, speed[:, columns])
 
-    def nominal_table(self, t_old, h) -> np.ndarray:
-        """The nominal's interpolants on steps (``t_old``, ``h``: (S,) [s]) known in
-        advance, for :meth:`hermite_step`: (NODES, 4, S)."""
+    def nominal_table(self, t_old, h) -> tuple:
+        """The nominal on steps (``t_old``, ``h``: (S,) [s]) known in advance, for
+        :meth:`hermite_step`: its interpolants (NODES, 4, S), and their values, slopes and
+        Hermite residual bounds (4, S) (:func:`_hermite_nominal`)."""
         t_old, h = np.asarray(t_old, dtype=float), np.asarray(h, dtype=float)
-        return self._nominal_coefficients(t_old + _S[:, None] * h)
+        return _hermite_nominal(self._nominal_coefficients(t_old + _S[:, None] * h))
 
     def hermite_step(self, index, alive, t: float, h: float, ends, nominal=None) -> None:
         """A step (t, h) [s] of a fixed-step engine common to the columns of its ``ends``
         (y0, f0, y1, f1): the states (n, M) at t and t + h and their derivatives, whose
         cubic Hermite interpolant is the step's dense output; members ``index`` (M,), those
         where ``alive`` (M,) holds are still running.  ``nominal``: the step's column of
-        :meth:`nominal_table` (NODES, 4, 1), computed here if not given."""
+        :meth:`nominal_table` (each array's last axis of length 1), computed if not given."""
         if t + h <= self.start or not index.size:
             return
         if nominal is None:
-            nominal = self._nominal_coefficients(t + _S * h)
+            nominal = _hermite_nominal(self._nominal_coefficients(t + _S * h))
+        coefficients, at_end, slope_end, residual = nominal
         y0, f0, y1, f1 = (a[:4] for a in ends)
+        # e(s) = H(s) + (H_n(s) - n(s)): H the Hermite cubic of the errors e and slopes d at
+        # the ends, |H| <= max(|e_0|, |e_1|) + 4/27 (|d_0| + |d_1|) (the weights of e_0, e_1
+        # are >= 0 and sum to 1, those of d_0, d_1 at most 4/27); H_n - n within ``residual``
         with np.errstate(invalid="ignore", over="ignore"):
-            # the error's coefficients in the step's fraction, the cubic's and the nominal's
-            hf0, hf1, rise = h * f0, h * f1, y1 - y0
-            bound = np.abs(y0 - nominal[0])
-            bound += np.abs(hf0 - nominal[1])
-            part = 3.0 * rise
-            part -= hf0
-            part -= hf0
-            part -= hf1
-            part -= nominal[2]
-            bound += np.abs(part, out=part)
-            part = hf0 + hf1
-            part -= rise
-            part -= rise
-            part -= nominal[3]
-            bound += np.abs(part, out=part)
-            bound += np.abs(nominal[4:]).sum(axis=0)  # (the bound of |e| over the step)
+            e0, d0 = self._start_of(t, y0, f0, h, coefficients)
+            e1 = np.abs(y1 - at_end)
+            d1 = h * f1
+            d1 -= slope_end
+            np.abs(d1, out=d1)
+            bound = d0 + d1
+            bound *= _HERMITE_WEIGHT
+            bound += np.maximum(e0, e1)
+            bound += residual  # (the bound of |e| over the step)
+            self._carry = (t + h, e1, d1, h)
             open_ = ~(bound < self._limit).all(axis=0)
             open_ &= alive
         columns = np.flatnonzero(open_)
@@ -245,7 +263,19 @@ class WindowPeaks:
         if columns.size:
             Q = hermite_coefficients(h, y0[:, columns], f0[:, columns], y1[:, columns],
                                      f1[:, columns])  # fmt: skip
-            self._exact(index[columns], t, h, y0[:, columns], Q, nominal, bound[:, columns])
+            self._exact(index[columns], t, h, y0[:, columns], Q, coefficients,
+                        bound[:, columns])  # fmt: skip
+
+    def _start_of(self, t: float, y0, f0, h: float, nominal):
+        """|e| and |d| = |h (f - n')| at a step's start: the previous step's end when it
+        ended at t with the same columns, else from the states ``y0`` and slopes ``f0``."""
+        carry = self._carry
+        if carry is not None and carry[1].shape == y0.shape and abs(carry[0] - t) <= 1e-12 * (
+            1.0 + abs(t)
+        ):
+            _, e, d, h_then = carry
+            return e, (d if h == h_then else d * (h / h_then))
+        return np.abs(y0 - nominal[0]), np.abs(h * f0 - nominal[1])
 
     def own_steps(self, index, t_old, h, y_old, Q) -> None:
         """Steps of their own (``t_old``, ``h`` (M,) [s], ``y_old`` (n, M), dense

@@ -48,6 +48,7 @@ import numpy as np
 from ..base.errors import BBToolError, InfeasibleManeuverError, ParameterError, SingularDesignError
 from ..base.parameters import Maneuver, PlantParameters
 from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+from ..base.validate import number_array, real_number
 from ..design.gain_bound import DEFAULT_MAX_GAIN, gain_peaks, validate_max_gain
 from .scenarios import CONTROLLERS, DEFAULT_OUTPUT_X0, DEFAULT_X0
 
@@ -329,9 +330,7 @@ def evaluate_maneuver(plant, maneuver, *, controller="state", design="paper",
 
 
 def _check_axis(values, name: str, positive: bool) -> np.ndarray:
-    values = np.atleast_1d(np.asarray(values, dtype=float))
-    if values.ndim != 1 or values.size == 0 or not np.isfinite(values).all():
-        raise ParameterError(f"{name}: the grid must be a non-empty list of finite numbers")
+    values = number_array(values, f"{name}: the grid", parameter=name)
     if positive and np.any(values <= 0.0):
         raise ParameterError(f"{name}: durations must be positive [s], got {values.min():g}")
     return values
@@ -465,8 +464,7 @@ def run_atlas(
         raise ParameterError(f"controller must be 'state' or 'output', got {controller!r}")
     max_gain = validate_max_gain(max_gain)
     _check_design(controller, design, poles, observer_poles)
-    if not (math.isfinite(settle) and settle > 0.0):
-        raise ParameterError(f"settle must be a positive time [s], got {settle!r}")
+    settle = real_number(settle, "settle [s]", positive=True, parameter="settle")
     if r_final is None:
         r_final = np.linspace(*DEFAULT_R_FINAL[:2], DEFAULT_R_FINAL[2])
     if duration is None:

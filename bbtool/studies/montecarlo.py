@@ -205,6 +205,9 @@ class MonteCarlo:
         if len(set(keys)) != len(keys):
             raise ParameterError(f"spreads: each parameter at most once, got {' '.join(keys)}",
                                  parameter="spreads")
+        from ..loops.rig import check_input_grid
+
+        check_input_grid(self.scenario.t_end, self.rig.noise_dt)  # (before any chunk)
         centre = self.rig.plant(self.scenario.plant)
         for spread in self.spreads:
             spread.check(getattr(centre, spread.field))

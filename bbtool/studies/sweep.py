@@ -43,7 +43,7 @@ from ..base.convergence import (
     settling_times,
 )
 from ..base.errors import ParameterError
-from ..base.validate import instance_of
+from ..base.validate import instance_of, number_array, real_number
 from .scenarios import Scenario
 
 if TYPE_CHECKING:
@@ -121,12 +121,8 @@ MAX_T_END = 1.0e4
 
 def grid_axis(lo: float, hi: float, n: int, name: str) -> np.ndarray:
     """``n`` equally spaced values on [lo, hi] (``n`` = 1 gives ``lo``, which must equal ``hi``)."""
-    try:
-        lo, hi = float(lo), float(hi)
-    except (TypeError, ValueError):
-        raise ParameterError(f"{name}: MIN and MAX must be numbers, got {lo!r}, {hi!r}") from None
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        raise ParameterError(f"{name}: MIN and MAX must be finite, got {lo!r}, {hi!r}")
+    lo = real_number(lo, f"{name}: MIN", parameter=name)
+    hi = real_number(hi, f"{name}: MAX", parameter=name)
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or not 1 <= n <= MAX_RUNS:
         raise ParameterError(f"{name}: N must be an integer from 1 to {MAX_RUNS}, got {n!r}")
     if hi < lo:
@@ -521,12 +517,9 @@ def sweep_task(scenario: Scenario, r0, theta0, estimation_error=None, r_limit=No
             f"t_end: a sweep integrates every run to t_end, which must be at most "
             f"{MAX_T_END:g} s; got {scenario.t_end:g} s"
         )
-    r0 = np.atleast_1d(np.asarray(r0, dtype=float))
-    theta0 = np.atleast_1d(np.asarray(theta0, dtype=float))
+    r0 = number_array(r0, "r0: the grid", parameter="r0")
+    theta0 = number_array(theta0, "theta0: the grid", parameter="theta0")
     check_sweep_size(r0.size, theta0.size)
-    for name, axis in (("r0", r0), ("theta0", theta0)):
-        if axis.ndim != 1 or axis.size == 0 or not np.isfinite(axis).all():
-            raise ParameterError(f"{name}: the grid must be a non-empty list of finite numbers")
     if estimation_error is not None:
         estimation_error = _estimation_error(scenario, estimation_error)
     _check_angles(scenario, theta0, estimation_error)
@@ -543,13 +536,12 @@ def _estimation_error(scenario: Scenario, estimation_error) -> tuple[float, floa
             "an initial estimation error needs the output-feedback controller "
             "(controller output)", parameter="controller"
         )
-    estimation_error = tuple(float(v) for v in estimation_error)
-    if len(estimation_error) != 2 or not all(map(math.isfinite, estimation_error)):
-        raise ParameterError(
-            f"estimation_error must be two finite numbers (e_r [m], e_theta [rad]), "
-            f"got {estimation_error!r}"
-        )
-    return estimation_error
+    what = "estimation_error (e_r [m], e_theta [rad])"
+    values = number_array(estimation_error, what, parameter="estimation_error")
+    if values.size != 2:
+        raise ParameterError(f"estimation_error must be two finite numbers (e_r [m], e_theta "
+                             f"[rad]), got {estimation_error!r}", parameter="estimation_error")
+    return tuple(values.tolist())
 
 
 def _check_angles(scenario: Scenario, theta0: np.ndarray, estimation_error) -> None:
