@@ -703,3 +703,66 @@ def test_bad_run_options_are_refused_before_anything_runs(no_chunk_runs, tmp_pat
             RunOptions(**options)
     with pytest.raises(BBToolError, match="options must be a bbtool.studies.distributed.Run"):
         run_sweep(Scenario(), [0.0], [0.0], options={"chunk_size": 2})
+
+
+# -- numbers by one rule in the study grids, the rig and the input grid ---------------------------
+
+
+@pytest.mark.parametrize(
+    "call, fragment",
+    [
+        (lambda: sweep_module.run_sweep(Scenario(), [True, 0.01], [0.0]), "r0: the grid"),
+        (lambda: sweep_module.run_sweep(Scenario(), [0.0], ["0.1"]), "theta0: the grid"),
+        (lambda: sweep_module.run_sweep(Scenario(controller="output"), [0.0], [0.0],
+                                        estimation_error=("0.01", 0.0)), "estimation_error"),
+        (lambda: sweep_module.run_sweep(Scenario(controller="output"), [0.0], [0.0],
+                                        estimation_error=(True, 0.0)), "estimation_error"),
+        (lambda: sweep_module.grid_axis("0", 1.0, 3, "r0"), "r0: MIN"),
+        (lambda: sweep_module.grid_axis(0.0, True, 3, "r0"), "r0: MAX"),
+    ],
+)
+def test_sweep_grids_follow_the_one_rule_for_numbers(call, fragment):
+    with pytest.raises(ParameterError, match=fragment):
+        call()
+
+
+def test_atlas_grids_follow_the_one_rule_for_numbers():
+    from bbtool.studies.atlas import run_atlas
+
+    for kwargs, fragment in (({"r_final": ["0.5"]}, "r_final: the grid"),
+                             ({"r_final": [True]}, "r_final: the grid"),
+                             ({"duration": [True, 3.0]}, "duration: the grid"),
+                             ({"settle": True}, "settle")):
+        with pytest.raises(ParameterError, match=fragment) as e:
+            run_atlas(**{"r_final": [0.5], "duration": [3.0], **kwargs})
+        assert e.value.parameter in kwargs
+    # numpy numbers are numbers
+    with pytest.raises(ParameterError, match="durations must be positive"):
+        run_atlas(r_final=np.array([0.5], dtype=np.float32), duration=[np.int64(0)])
+
+
+@pytest.mark.parametrize("kwargs", [{"noise_std": "1e-3"}, {"noise_std": True},
+                                    {"tau_max": True}, {"tau_dist": "0.1"}])
+def test_rig_numbers_follow_the_one_rule(kwargs):
+    from bbtool.loops.rig import Rig
+
+    with pytest.raises(ParameterError, match=next(iter(kwargs))):
+        Rig(**kwargs)
+
+
+@pytest.mark.parametrize("noise", [["--noise-std", "1e-3"], []])
+def test_a_too_fine_noise_grid_is_refused_before_any_chunk(refused, noise):
+    """--noise-dt is the RK4 integration step (with or without noise): refused as such, by
+    the study's own check, not from inside a chunk."""
+    err = refused(["montecarlo", "--runs", "3", *noise, "--noise-dt", "1e-12", "--out",
+                   "mc.json"], "--noise-dt = 1e-12 s, the integration step", "at least 8e-06 s")
+    assert "chunk" not in err
+
+
+def test_a_too_fine_noise_grid_is_refused_by_the_study():
+    from bbtool.loops.rig import Rig
+    from bbtool.studies.montecarlo import MonteCarlo
+
+    with pytest.raises(ParameterError, match="the integration step") as e:
+        MonteCarlo(Scenario(rig=Rig(noise_dt=1e-12)), runs=2)
+    assert e.value.parameter == "noise_dt"

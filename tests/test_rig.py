@@ -142,6 +142,19 @@ def test_noise_depends_on_seed_and_run_index_only():
     assert abs(np.std(noise_samples(1, 0, 100_000, 2e-3)) - 2e-3) < 5e-5
 
 
+def test_numpy_numbers_are_rig_values():
+    rig = Rig(noise_std=np.float32(1e-3), tau_max=np.int64(2), noise_dt=np.float64(2e-3))
+    assert (rig.noise_std, rig.tau_max, rig.noise_dt) == (float(np.float32(1e-3)), 2.0, 2e-3)
+    assert all(type(v) is float for v in (rig.noise_std, rig.tau_max, rig.noise_dt))
+
+
+def test_a_grid_too_fine_is_refused_as_the_integration_step():
+    with pytest.raises(ParameterError, match=r"noise_dt = 1e-12 s, the integration step") as e:
+        input_grid(8.0, 1e-12)
+    assert e.value.parameter == "noise_dt"
+    assert input_grid(8.0, 1e-5).size == 800_001
+
+
 def test_input_grid_spans_the_horizon():
     grid = input_grid(8.0, 3e-3)
     assert grid[0] == 0.0 and grid[-1] >= 8.0 and grid[-2] < 8.0
@@ -159,6 +172,13 @@ def test_input_grid_spans_the_horizon():
         ({"seed": -1}, "seed"),
         ({"tau_dist": math.inf}, "tau_dist"),
         ({"tau_dist_time": -1.0}, "tau_dist_time"),
+        # one rule for numbers (bbtool.base.validate.real_number): no strings, no booleans
+        ({"noise_std": "1e-3"}, "noise_std .* got '1e-3'"),
+        ({"noise_std": True}, "noise_std .* got True"),
+        ({"tau_max": True}, "tau_max .* got True"),
+        ({"noise_dt": np.bool_(True)}, "noise_dt"),
+        ({"tau_dist": "1"}, "tau_dist"),
+        ({"angle_noise_std": 1j}, "angle_noise_std"),
     ],
 )
 def test_bad_rig_values_are_refused(kwargs, words):

@@ -215,7 +215,7 @@ def check_input_grid(t_end: float, noise_dt: float) -> int:
     if not steps < MAX_INPUT_SAMPLES:
         raise ParameterError(
             f"noise_dt = {noise_dt:g} s, the integration step (RK4 on the input grid), gives "
-            f"more than {MAX_INPUT_SAMPLES} steps on [0, {t_end:g}] s; choose noise_dt >= "
+            f"more than {MAX_INPUT_SAMPLES} steps on [0, {t_end:g}] s; choose a step of at least "
             f"{t_end / MAX_INPUT_SAMPLES:g} s", parameter="noise_dt",
         )
     return int(math.ceil(steps - 1e-9)) + 1

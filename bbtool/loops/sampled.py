@@ -621,11 +621,13 @@ def simulate_sampled_batch(
         A member that diverged has NaN samples from its divergence time on (the end of
         the step at which the criterion failed).
     """
+    from ..base.convergence import settling_times
     from ..paper.model import PlantArrays
     from ..sim.divergence import DivergenceCriterion, divergence_sentence
     from ..sim.fixed_step import InputRows, OutputRecord, StepBound, interpolate_inputs
     from ..sim.members import FIXED_STEP_COMPACT_FRACTION, compaction_due
     from ..sim.result import BatchResponse
+    from ..sim.window import WindowPeaks
 
     T = np.asarray(timepts, dtype=float)
     if T.ndim != 1 or T.size < 2 or T[0] != 0.0 or not np.all(np.diff(T) > 0):
@@ -691,6 +693,8 @@ def simulate_sampled_batch(
         n_alive -= len(columns)
 
     substeps = substep_count(ts, max_substep)
+    window = WindowPeaks(nb, settling_times(0.0, t_end)[0],
+                         lambda times: law.nominal.output_array(times).T[:4])  # fmt: skip
     inside, n_alive = StepBound(criterion, X[:4]), nb
     next_sample, t, k = 0, 0.0, 0
     with np.errstate(all="ignore"):
@@ -725,6 +729,10 @@ def simulate_sampled_batch(
                 x = X[:4]
                 x_new = held_torque_step(x, tau_applied, h, plant)
                 s_new = s + h
+                if s_new > window.start:  # the errors between the samples, on the interpolant
+                    f0 = np.array(state_derivative(x, tau_applied, plant))
+                    f1 = np.array(state_derivative(x_new, tau_applied, plant))
+                    window.hermite_step(active, alive, s, h, (x, f0, x_new, f1), carry=False)
                 side = "right" if last_interval and j == substeps - 1 else "left"
                 stop = int(np.searchsorted(T, s_new, side=side))
                 columns = np.flatnonzero(alive) if stop > next_sample else None
@@ -767,4 +775,5 @@ def simulate_sampled_batch(
                 inside = StepBound(criterion, X[:4])
     res.outputs = record.outputs if full_record else None
     res.nsteps = np.full(nb, k * substeps)  # (the steps of the batch, not per member)
+    res.window_peaks, res.window_peak_times = window.peak, window.when
     return res

@@ -229,12 +229,15 @@ class WindowPeaks:
         t_old, h = np.asarray(t_old, dtype=float), np.asarray(h, dtype=float)
         return _hermite_nominal(self._nominal_coefficients(t_old + _S[:, None] * h))
 
-    def hermite_step(self, index, alive, t: float, h: float, ends, nominal=None) -> None:
+    def hermite_step(self, index, alive, t: float, h: float, ends, nominal=None,
+                     carry: bool = True) -> None:
         """A step (t, h) [s] of a fixed-step engine common to the columns of its ``ends``
         (y0, f0, y1, f1): the states (n, M) at t and t + h and their derivatives, whose
         cubic Hermite interpolant is the step's dense output; members ``index`` (M,), those
         where ``alive`` (M,) holds are still running.  ``nominal``: the step's column of
-        :meth:`nominal_table` (each array's last axis of length 1), computed if not given."""
+        :meth:`nominal_table` (each array's last axis of length 1), computed if not given.
+        ``carry``: the step's start is the previous step's end, state and slope (False
+        where the right-hand side changes there, a held torque)."""
         if t + h <= self.start or not index.size:
             return
         if nominal is None:
@@ -245,6 +248,8 @@ class WindowPeaks:
         # the ends, |H| <= max(|e_0|, |e_1|) + 4/27 (|d_0| + |d_1|) (the weights of e_0, e_1
         # are >= 0 and sum to 1, those of d_0, d_1 at most 4/27); H_n - n within ``residual``
         with np.errstate(invalid="ignore", over="ignore"):
+            if not carry:
+                self._carry = None
             e0, d0 = self._start_of(t, y0, f0, h, coefficients)
             e1 = np.abs(y1 - at_end)
             d1 = h * f1
