@@ -9,15 +9,15 @@ stays within its tolerance (:data:`TRACKING_TOLERANCE`: 5 mm, 1 cm/s, 0.01 rad, 
 at every instant of the final settling window [t_end - W, t_end], W =
 :data:`SETTLING_WINDOW` = 1 s (the whole run when it is shorter).  One instant is not
 enough: a lightly damped loop passes through small position and angle errors while its
-velocities are large, and drifts off again.  The errors are checked at equally spaced
-times of the window (:func:`settling_times`, :data:`SETTLING_SPACING` = 5 ms apart), from the
-solver's dense output, whatever the output samples of the run are; for the single runs of
-:func:`bbtool.loops.diagram.simulate` and the batches of
-:func:`bbtool.sim.batch.simulate_batch` also between those samples, exactly, on every
-solver step (:mod:`bbtool.sim.window`: the ``peaks`` of :func:`convergence_report`, the
-``window_peaks`` read by :func:`batch_window_ratios`), so that the verdict does not depend
-on the sample spacing.  The fixed-step RK4 and sampled-data batches are still judged on
-their samples.
+velocities are large, and drifts off again.  The errors are checked at the samples of
+the window (for single runs at equally spaced times, :func:`settling_times`,
+:data:`SETTLING_SPACING` = 5 ms apart, from the solver's dense output) and between them,
+exactly, on every integration step (:mod:`bbtool.sim.window`: the ``peaks`` of
+:func:`convergence_report`, the ``window_peaks`` read by :func:`batch_window_ratios`): the
+dense output of :func:`bbtool.loops.diagram.simulate` and
+:func:`bbtool.sim.batch.simulate_batch`, the cubic Hermite interpolant of each step of
+the RK4 and sampled-data engines (:mod:`bbtool.sim.fixed_step`,
+:mod:`bbtool.loops.sampled`), so that the verdict does not depend on the sample spacing.
 
 :func:`window_ratios` is the one test, for single runs
 (:func:`bbtool.studies.scenarios.run_summary`) and for batches
@@ -84,8 +84,9 @@ SETTLING_SPACING = 5e-3
 #: The criterion in words (``--help`` texts and the README say the same).
 CRITERION_TEXT = (
     "converged: not diverged, and over the final settling window [t_end - 1 s, t_end] "
-    "(checked every 5 ms) |r - r*| <= 5 mm, |r_dot - r*_dot| <= 1 cm/s, |theta - theta*| "
-    "<= 0.01 rad and |theta_dot - theta*_dot| <= 0.02 rad/s; diverged: the ball left the "
+    "(checked between samples, on every integration step) |r - r*| <= 5 mm, "
+    "|r_dot - r*_dot| <= 1 cm/s, |theta - theta*| <= 0.01 rad and "
+    "|theta_dot - theta*_dot| <= 0.02 rad/s; diverged: the ball left the "
     "beam (|r| >= --beam-length), |theta| reached pi/2, or the state became non-finite"
 )
 

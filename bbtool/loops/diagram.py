@@ -452,20 +452,29 @@ def simulate(
         "divergence": detector.reason(),
         "reference": reference,
         "diverged_outputs": _outputs_at_divergence(loop, detector, params, fine),
-        "window_peaks": _window_peaks(loop, detector, params, fine),
+        "window_peaks": _window_peaks(loop, detector, params, fine,
+                                      _inputs_function(loop, input_times, inputs)),
     }
     fine = loop_response(fine, **status)
     return loop_response(_subset(fine, requested[requested < fine.t.size]), fine=fine, **status)
 
 
-def _window_peaks(loop, detector, params, fine) -> dict | None:
+def _inputs_function(loop, input_times, inputs):
+    """``inputs_at(times)``: the loop's inputs joined linearly between their samples, as
+    ``input_output_response`` applies them (zero without inputs), shape (ninputs, K)."""
+    if np.isscalar(inputs):
+        return lambda times: np.full((loop.ninputs, np.size(times)), float(inputs))
+    return lambda times: np.stack([np.interp(times, input_times, row) for row in inputs])
+
+
+def _window_peaks(loop, detector, params, fine, inputs_at) -> dict | None:
     """The tracking errors between the samples of the settling window, step by step
-    (:func:`bbtool.sim.window.window_peaks`); None for a diverged run, a loop with inputs
-    or one without the nominal among its outputs."""
+    (:func:`bbtool.sim.window.window_peaks`); None for a diverged run or one without the
+    nominal among its outputs."""
     from ..base.convergence import ERROR_QUANTITIES, settling_times
     from ..sim.window import outputs_function, window_peaks
 
-    outputs_at = outputs_function(loop, params)
+    outputs_at = outputs_function(loop, params, inputs_at)
     if detector.time is not None or outputs_at is None or not fine.t.size:
         return None
     if not {*ERROR_QUANTITIES, *ERROR_QUANTITIES.values()} <= set(fine.output_labels):

@@ -412,10 +412,11 @@ def simulate_sampled(
     z = 0.0 if law.integral else None
 
     substeps = substep_count(ts, max_substep)
+    t_end = float(scenario.t_end)
+    window = _window_of(law, t_end, 1)
     times, states, taus, hats = [0.0], [x.copy()], [], []
     diverged_at, cause = None, ""
     t, k = 0.0, 0
-    t_end = float(scenario.t_end)
 
     while t < t_end - 1e-12 and diverged_at is None:
         t_next = min((k + 1) * ts, t_end)
@@ -427,7 +428,8 @@ def simulate_sampled(
         for j in range(substeps):
             s = t + j * h_step
             d = float(np.interp(s + 0.5 * h_step, input_times, U[1]))  # torque disturbance
-            x = held_torque_step(x, tau + d, h_step, plant)
+            x_old, x = x, held_torque_step(x, tau + d, h_step, plant)
+            _window_step(window, s, h_step, x_old[:, None], x[:, None], tau + d, plant)
             times.append(s + h_step)
             states.append(x.copy())
             taus.append(tau)
@@ -473,7 +475,40 @@ def simulate_sampled(
         reference=getattr(nominal, "reference", None),
         # tau is held: its peak is the largest command applied, not a curve through samples
         held_peaks={"tau": float(np.max(np.abs(taus)))},
+        window_peaks=None if diverged_at is not None else _window_report(window),
     )
+
+
+def _window_of(law: SampledLaw, t_end: float, nb: int):
+    """The running maxima of the tracking errors over the settling window of [0, t_end]
+    (:class:`bbtool.sim.window.WindowPeaks`) of ``nb`` runs of the law's nominal."""
+    from ..base.convergence import settling_times
+    from ..sim.window import WindowPeaks
+
+    return WindowPeaks(nb, settling_times(0.0, t_end)[0],
+                       lambda times: law.nominal.output_array(times).T[:4])  # fmt: skip
+
+
+def _window_step(window, s: float, h: float, x, x_new, tau_applied, plant, index=None,
+                 alive=None) -> None:
+    """One plant substep [s, s + h] [s] of states ``x`` -> ``x_new`` (4, M) under the
+    torque ``tau_applied`` [N m]: its cubic Hermite interpolant (the slopes of eq. (2) at
+    both ends, the torque held) in the window's bound (members ``index``, default all)."""
+    if s + h <= window.start:
+        return
+    f0 = np.array(state_derivative(x, tau_applied, plant), dtype=float).reshape(x.shape)
+    f1 = np.array(state_derivative(x_new, tau_applied, plant), dtype=float).reshape(x.shape)
+    index = np.arange(x.shape[1]) if index is None else index
+    alive = np.ones(x.shape[1], dtype=bool) if alive is None else alive
+    window.hermite_step(index, alive, s, h, (x, f0, x_new, f1), carry=False)
+
+
+def _window_report(window) -> dict:
+    """Run 0's peaks as :func:`bbtool.sim.window.window_peaks` gives them."""
+    from ..base.convergence import ERROR_QUANTITIES
+
+    return {"max_abs_error": dict(zip(ERROR_QUANTITIES, window.peak[0].tolist(), strict=True)),
+            "t": dict(zip(ERROR_QUANTITIES, window.when[0].tolist(), strict=True))}
 
 
 def sampled_inputs(rig, t_end: float, index: int = 0):
@@ -621,13 +656,11 @@ def simulate_sampled_batch(
         A member that diverged has NaN samples from its divergence time on (the end of
         the step at which the criterion failed).
     """
-    from ..base.convergence import settling_times
     from ..paper.model import PlantArrays
     from ..sim.divergence import DivergenceCriterion, divergence_sentence
     from ..sim.fixed_step import InputRows, OutputRecord, StepBound, interpolate_inputs
     from ..sim.members import FIXED_STEP_COMPACT_FRACTION, compaction_due
     from ..sim.result import BatchResponse
-    from ..sim.window import WindowPeaks
 
     T = np.asarray(timepts, dtype=float)
     if T.ndim != 1 or T.size < 2 or T[0] != 0.0 or not np.all(np.diff(T) > 0):
@@ -693,8 +726,7 @@ def simulate_sampled_batch(
         n_alive -= len(columns)
 
     substeps = substep_count(ts, max_substep)
-    window = WindowPeaks(nb, settling_times(0.0, t_end)[0],
-                         lambda times: law.nominal.output_array(times).T[:4])  # fmt: skip
+    window = _window_of(law, t_end, nb)
     inside, n_alive = StepBound(criterion, X[:4]), nb
     next_sample, t, k = 0, 0.0, 0
     with np.errstate(all="ignore"):
@@ -729,10 +761,8 @@ def simulate_sampled_batch(
                 x = X[:4]
                 x_new = held_torque_step(x, tau_applied, h, plant)
                 s_new = s + h
-                if s_new > window.start:  # the errors between the samples, on the interpolant
-                    f0 = np.array(state_derivative(x, tau_applied, plant))
-                    f1 = np.array(state_derivative(x_new, tau_applied, plant))
-                    window.hermite_step(active, alive, s, h, (x, f0, x_new, f1), carry=False)
+                # the errors between the samples, on the step's interpolant
+                _window_step(window, s, h, x, x_new, tau_applied, plant, active, alive)
                 side = "right" if last_interval and j == substeps - 1 else "left"
                 stop = int(np.searchsorted(T, s_new, side=side))
                 columns = np.flatnonzero(alive) if stop > next_sample else None

@@ -112,25 +112,32 @@ def window_peaks(steps, start: float, outputs_at, output_labels) -> dict | None:
     return out
 
 
-def outputs_function(system, params: dict | None = None):
-    """``outputs_at(times, states)`` of a system without inputs, for :func:`window_peaks`:
-    all samples at once for a fused system (:meth:`bbtool.sim.fused.EvaluationPlan.sample_outputs`),
-    else ``system.output`` sample by sample; None for a system with inputs."""
-    if system.ninputs:
+def outputs_function(system, params: dict | None = None, inputs_at=None):
+    """``outputs_at(times, states)`` of a system, for :func:`window_peaks`: all samples at
+    once for a fused system (:meth:`bbtool.sim.fused.EvaluationPlan.sample_outputs`),
+    else ``system.output`` sample by sample; for a system with inputs ``inputs_at(times)``
+    gives them (ninputs, K) (None without it)."""
+    if system.ninputs and inputs_at is None:
         return None
     params = dict(params or {})
+
+    def inputs(times):
+        return inputs_at(times) if system.ninputs else np.zeros((0, times.size))
+
     plan = getattr(system, "plan", None)
     if plan is not None and hasattr(plan, "sample_outputs"):
         merged = {**system.params, **params}
 
         def at_once(times, states):
-            return plan.sample_outputs(times, states, np.zeros((0, times.size)), merged)
+            return plan.sample_outputs(times, states, inputs(times), merged)
 
         return at_once
 
     def one_by_one(times, states):
-        return np.stack([np.asarray(system.output(t, x, np.zeros(0), params=params), dtype=float)
-                         for t, x in zip(times.tolist(), states.T, strict=True)], axis=1)
+        u = inputs(times)
+        return np.stack([np.asarray(system.output(t, x, u[:, k], params=params), dtype=float)
+                         for k, (t, x) in enumerate(zip(times.tolist(), states.T, strict=True))],
+                        axis=1)  # fmt: skip
 
     return one_by_one
 
