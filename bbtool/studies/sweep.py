@@ -14,7 +14,7 @@ A run is classified by the criteria of single runs (:func:`bbtool.studies.scenar
 * ``converged`` (:func:`bbtool.base.convergence.window_ratios`): it did not diverge and all
   four tracking errors stayed within their tolerances (5 mm, 1 cm/s, 0.01 rad,
   0.02 rad/s) over the final settling window [t_end - 1 s, t_end], sampled every 5 ms
-  on the batch integrator's dense output;
+  and bounded between the samples on every step of the batch integrator;
 * otherwise ``not converged``.
 
 :func:`run_sweep` returns a :class:`SweepResult` (table, JSON summary) and
