@@ -72,11 +72,10 @@ MAX_SUBSTEP = 1e-3
 
 def check_sample_time(sample_time, t_end: float) -> float:
     """Ts [s] must be positive, finite and smaller than the horizon t_end."""
-    try:
-        ts = float(sample_time)
-    except (TypeError, ValueError):
-        raise ParameterError(f"sample time must be a number [s], got {sample_time!r}") from None
-    if not (math.isfinite(ts) and 0.0 < ts < t_end):
+    from ..base.validate import real_number
+
+    ts = real_number(sample_time, "sample time [s]", parameter="sample_time")
+    if not 0.0 < ts < t_end:
         raise ParameterError(
             f"sample time must be positive and smaller than the horizon t_end = {t_end:g} s, "
             f"got {sample_time!r}"
@@ -656,18 +655,19 @@ def simulate_sampled_batch(
         A member that diverged has NaN samples from its divergence time on (the end of
         the step at which the criterion failed).
     """
+    from ..base.validate import number_array
     from ..paper.model import PlantArrays
     from ..sim.divergence import DivergenceCriterion, divergence_sentence
     from ..sim.fixed_step import InputRows, OutputRecord, StepBound, interpolate_inputs
     from ..sim.members import FIXED_STEP_COMPACT_FRACTION, compaction_due
     from ..sim.result import BatchResponse
 
-    T = np.asarray(timepts, dtype=float)
+    T = number_array(timepts, "timepts", parameter="timepts")
     if T.ndim != 1 or T.size < 2 or T[0] != 0.0 or not np.all(np.diff(T) > 0):
         raise ParameterError("timepts must be at least 2 increasing times from 0")
     t_end = float(T[-1])
     ts = check_sample_time(sample_time, t_end)
-    grid = np.asarray(input_times, dtype=float)
+    grid = number_array(input_times, "input_times", parameter="input_times")
     if grid.ndim != 1 or grid.size < 2 or grid[0] > 0.0 or grid[-1] < t_end:
         raise ParameterError("input_times must be at least 2 times spanning timepts")
     X = np.array(initial_states, dtype=float, ndmin=2).T.copy()  # (nstates, B)

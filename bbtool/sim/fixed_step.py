@@ -37,6 +37,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from ..base.errors import ParameterError
+from ..base.validate import number_array
 from .divergence import (
     THETA_LIMIT,
     DivergenceCriterion,
@@ -201,8 +202,8 @@ def simulate_on_grid(
     from .fused import fused
 
     plan = fused(loop).plan
-    T = np.asarray(timepts, dtype=float)
-    grid = np.asarray(input_times, dtype=float)
+    T = number_array(timepts, "timepts", parameter="timepts")
+    grid = number_array(input_times, "input_times", parameter="input_times")
     X0 = np.array(initial_states, dtype=float, ndmin=2)
     nb, n = X0.shape
     if n != plan.nstates:
