@@ -308,7 +308,9 @@ def test_csv_window_columns_recompute_every_verdict(tmp_path, capsys):
             assert cause >= 3
         else:
             first, second = float(row["ratio_first_half"]), float(row["ratio_second_half"])
-            assert max(first, second) == pytest.approx(max(ratios), rel=1e-12)
+            # the halves read the samples; the window's ratios also the errors between them
+            # (bbtool.sim.window), never below the samples'
+            assert max(first, second) <= max(ratios) * (1 + 1e-12)
             assert cause == (1 if second < 0.8 * first else 2)
     import json
 
