@@ -325,3 +325,23 @@ def test_cli_sample_time_in_the_json(capsys):
     assert json.loads(out)["sample_time_s"] == 0.02
     code, out, err = _cli(argv, capsys)
     assert code == 0 and json.loads(out)["sample_time_s"] is None
+
+
+@pytest.mark.parametrize("sample_time", [None, 0.02])
+def test_verdicts_do_not_depend_on_the_sample_spacing(sample_time):
+    """The same runs sampled every 50 ms and every 5 ms: the errors between the samples are
+    bounded on every integration step, so each run's verdict is the same."""
+    verdicts = {}
+    for samples in (161, 1601):
+        scenario = bb.Scenario(samples=samples, rig=Rig(noise_std=1e-4, noise_dt=0.005))
+        result = run_montecarlo(MonteCarlo(scenario, runs=8, spreads=(parse_spread("m=0.3%"),),
+                                           seed=5, sample_time=sample_time))  # fmt: skip
+        verdicts[samples] = np.asarray(result.columns["converged"], dtype=bool)
+        ratios = np.stack([result.columns[f"ratio_{q}"] for q in ("r", "r_dot", "theta",
+                                                                  "theta_dot")], axis=1)
+        finite = ~np.asarray(result.columns["diverged"], dtype=bool)
+        # the verdict is the window's ratios (between the samples included) <= 1
+        assert np.array_equal(verdicts[samples][finite], (ratios[finite] <= 1.0).all(axis=1))
+    assert np.array_equal(verdicts[161], verdicts[1601])
+    if sample_time is None:  # (runs on both sides of the tolerance)
+        assert 0 < verdicts[161].sum() < verdicts[161].size
