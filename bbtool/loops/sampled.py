@@ -504,10 +504,9 @@ def _window_step(window, s: float, h: float, x, x_new, tau_applied, plant, index
 
 def _window_report(window) -> dict:
     """Run 0's peaks as :func:`bbtool.sim.window.window_peaks` gives them."""
-    from ..base.convergence import ERROR_QUANTITIES
+    from ..sim.window import peaks_report
 
-    return {"max_abs_error": dict(zip(ERROR_QUANTITIES, window.peak[0].tolist(), strict=True)),
-            "t": dict(zip(ERROR_QUANTITIES, window.when[0].tolist(), strict=True))}
+    return peaks_report(window.peak[0], window.when[0])
 
 
 def sampled_inputs(rig, t_end: float, index: int = 0):

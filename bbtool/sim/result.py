@@ -152,13 +152,9 @@ class BatchResponse:
         (:func:`bbtool.sim.window.window_peaks`), or None."""
         if self.window_peaks is None or self.window_peak_times is None:
             return None
-        from ..base.convergence import ERROR_QUANTITIES
+        from .window import peaks_report
 
-        return {
-            "max_abs_error": dict(zip(ERROR_QUANTITIES, self.window_peaks[i].tolist(),
-                                      strict=True)),
-            "t": dict(zip(ERROR_QUANTITIES, self.window_peak_times[i].tolist(), strict=True)),
-        }
+        return peaks_report(self.window_peaks[i], self.window_peak_times[i])
 
     def response(self, i: int, **attributes: Any) -> LoopResponse:
         """Member ``i`` as :func:`bbtool.loops.diagram.simulate` returns a single run.

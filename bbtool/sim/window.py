@@ -30,6 +30,7 @@ __all__ = [
     "window_peaks",
     "outputs_function",
     "hermite_coefficients",
+    "peaks_report",
     "WindowPeaks",
 ]
 
@@ -140,6 +141,14 @@ def outputs_function(system, params: dict | None = None, inputs_at=None):
                         axis=1)  # fmt: skip
 
     return one_by_one
+
+
+def peaks_report(peak, when) -> dict:
+    """One run's row of :attr:`WindowPeaks.peak` and :attr:`WindowPeaks.when` (4,) as
+    :func:`window_peaks` gives them: ``{"max_abs_error": {name: value}, "t": {name:
+    time}}`` [SI units, s]."""
+    return {"max_abs_error": dict(zip(ERROR_QUANTITIES, np.asarray(peak).tolist(), strict=True)),
+            "t": dict(zip(ERROR_QUANTITIES, np.asarray(when).tolist(), strict=True))}
 
 
 def hermite_coefficients(h, y0, f0, y1, f1) -> np.ndarray:
