@@ -242,10 +242,18 @@ def convergence_times(t_ends, t_stop=None) -> np.ndarray:
     end of the integration ``t_stop`` (default the latest t_end)."""
     from ..base.convergence import settling_times
 
-    t_ends = np.asarray(t_ends, dtype=float)
-    t_stop = float(t_ends.max()) if t_stop is None else float(t_stop)
+    t_ends, t_stop = _ends_and_stop(t_ends, t_stop)
     windows = [settling_times(0.0, t) for t in np.unique(t_ends)]
     return np.unique(np.concatenate([[0.0, t_stop], *windows]))
+
+
+def _ends_and_stop(t_ends, t_stop) -> tuple[np.ndarray, float]:
+    """The checked ``t_ends`` [s] (numbers by the rule of
+    :func:`bbtool.base.validate.number_array`) and ``t_stop`` [s] (default their latest)."""
+    t_ends = number_array(t_ends, "t_ends", parameter="t_ends")
+    if t_stop is None:
+        return t_ends, float(t_ends.max())
+    return t_ends, real_number(t_stop, "t_stop [s]", parameter="t_stop")
 
 
 #: Most (member, sample) pairs of one batch integration of :func:`converged_runs`: its
@@ -285,11 +293,10 @@ def converged_runs(plant, runs, t_ends, t_stop=None) -> np.ndarray:
     """
     from ..loops.maneuvers import simulate_maneuvers
 
-    t_ends = np.asarray(t_ends, dtype=float)
     out = np.zeros(len(runs), dtype=bool)
     if not runs:
         return out
-    t_stop = float(t_ends.max()) if t_stop is None else float(t_stop)
+    t_ends, t_stop = _ends_and_stop(t_ends, t_stop)
     for members in _batches(t_ends):
         timepts = convergence_times(t_ends[members], t_stop)
         batch = simulate_maneuvers([runs[k] for k in members], plant, timepts)
