@@ -778,3 +778,12 @@ def test_atlas_batch_helpers_follow_the_one_rule_for_numbers():
             convergence_times(**kwargs)
     times = convergence_times(np.array([4, 5], dtype=np.int64), np.float32(6.0))
     assert times[0] == 0.0 and times[-1] == 6.0
+
+
+def test_a_spread_is_relative_or_not_by_a_bool():
+    from bbtool.studies.montecarlo import Spread
+
+    assert Spread("m", 0.1, np.True_).relative is True
+    for relative in ("no", 1, None):
+        with pytest.raises(ParameterError, match="relative must be True or False"):
+            Spread("m", 0.1, relative)

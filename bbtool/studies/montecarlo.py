@@ -102,6 +102,9 @@ class Spread:
         except ParameterError:
             amount = math.nan
         object.__setattr__(self, "amount", amount)
+        if not isinstance(self.relative, bool | np.bool_):  # (bool("no") is True)
+            raise ParameterError(f"spreads {self.key}: relative must be True or False, got "
+                                 f"{self.relative!r}", parameter="spreads")
         object.__setattr__(self, "relative", bool(self.relative))
         if not amount >= 0.0:
             raise ParameterError(
