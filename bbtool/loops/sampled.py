@@ -498,7 +498,6 @@ def _window_step(window, s: float, h: float, x, x_new, tau_applied, plant, index
     f0 = np.array(state_derivative(x, tau_applied, plant), dtype=float).reshape(x.shape)
     f1 = np.array(state_derivative(x_new, tau_applied, plant), dtype=float).reshape(x.shape)
     index = np.arange(x.shape[1]) if index is None else index
-    alive = np.ones(x.shape[1], dtype=bool) if alive is None else alive
     window.hermite_step(index, alive, s, h, (x, f0, x_new, f1), carry=False)
 
 

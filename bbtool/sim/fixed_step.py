@@ -328,7 +328,8 @@ def simulate_on_grid(
                     crossing[i] = end
             if step >= first_in_window:  # the errors between the samples, on the interpolant
                 column = step - first_in_window
-                window.hermite_step(active, alive, t, h, (Y, F, Y_new, F_new),
+                window.hermite_step(active, None if n_alive == alive.size else alive, t, h,
+                                    (Y, F, Y_new, F_new),
                                     [a[..., column : column + 1] for a in nominal])
             everyone = n_alive == alive.size
             for j in range(next_sample, stop):

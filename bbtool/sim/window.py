@@ -211,7 +211,8 @@ class WindowPeaks:
         self.peak = np.zeros((nb, 4))
         self.when = np.full((nb, 4), np.nan)
         self._done = np.zeros(nb, dtype=bool)  # (members beyond a tolerance)
-        self._carry = None  # (the end of the last fixed step: time, |e|, |d|, its size)
+        self._carry = None  # (the end of the last fixed step and its size [s])
+        self._buffers = None
         self.tolerances = np.array([TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
         self._limit = self.tolerances[:, None]
 
@@ -250,7 +251,7 @@ class WindowPeaks:
         """A step (t, h) [s] of a fixed-step engine common to the columns of its ``ends``
         (y0, f0, y1, f1): the states (n, M) at t and t + h and their derivatives, whose
         cubic Hermite interpolant is the step's dense output; members ``index`` (M,), those
-        where ``alive`` (M,) holds are still running.  ``nominal``: the step's column of
+        where ``alive`` (M,) holds are still running (None: all).  ``nominal``: the step's column of
         :meth:`nominal_table` (each array's last axis of length 1), computed if not given.
         ``carry``: the step's start is the previous step's end, state and slope (False
         where the right-hand side changes there, a held torque)."""
@@ -263,40 +264,60 @@ class WindowPeaks:
         # e(s) = H(s) + (H_n(s) - n(s)): H the Hermite cubic of the errors e and slopes d at
         # the ends, |H| <= max(|e_0|, |e_1|) + 4/27 (|d_0| + |d_1|) (the weights of e_0, e_1
         # are >= 0 and sum to 1, those of d_0, d_1 at most 4/27); H_n - n within ``residual``
+        # (the slopes' terms are kept times 4/27, in buffers reused from step to step)
+        buffers = self._buffers_of(y0.shape)
+        e1, d1, bound = buffers["e"][1], buffers["d"][1], buffers["bound"]
         with np.errstate(invalid="ignore", over="ignore"):
-            if not carry:
-                self._carry = None
-            e0, d0 = self._start_of(t, y0, f0, h, coefficients)
-            e1 = np.abs(y1 - at_end)
-            d1 = h * f1
-            d1 -= slope_end
+            e0, d0 = self._start_of(t, y0, f0, h, coefficients, buffers, carry)
+            np.subtract(y1, at_end, out=e1)
+            np.abs(e1, out=e1)
+            np.multiply(f1, h * _HERMITE_WEIGHT, out=d1)
+            d1 -= slope_end * _HERMITE_WEIGHT
             np.abs(d1, out=d1)
-            bound = d0 + d1
-            bound *= _HERMITE_WEIGHT
-            bound += np.maximum(e0, e1)
-            bound += residual  # (the bound of |e| over the step)
-            self._carry = (t + h, e1, d1, h)
-            open_ = ~(bound < self._limit).all(axis=0)
-            open_ &= alive
-        columns = np.flatnonzero(open_)
+            np.add(d0, d1, out=bound)
+            np.maximum(e0, e1, out=buffers["ends"])
+            bound += buffers["ends"]  # (the bound of |e| over the step, but the residual)
+            inside = np.less(bound, self._limit - residual, out=buffers["inside"]).all(axis=0)
+        self._carry = (t + h, h)
+        buffers["e"].reverse()
+        buffers["d"].reverse()
+        if alive is not None:
+            inside |= ~alive
+        columns = np.flatnonzero(~inside)
         if columns.size:
             columns = columns[~self._done[index[columns]]]
         if columns.size:
             Q = hermite_coefficients(h, y0[:, columns], f0[:, columns], y1[:, columns],
                                      f1[:, columns])  # fmt: skip
             self._exact(index[columns], t, h, y0[:, columns], Q, coefficients,
-                        bound[:, columns])  # fmt: skip
+                        bound[:, columns] + residual)  # fmt: skip
 
-    def _start_of(self, t: float, y0, f0, h: float, nominal):
-        """|e| and |d| = |h (f - n')| at a step's start: the previous step's end when it
-        ended at t with the same columns, else from the states ``y0`` and slopes ``f0``."""
-        carry = self._carry
-        if carry is not None and carry[1].shape == y0.shape and abs(carry[0] - t) <= 1e-12 * (
-            1.0 + abs(t)
-        ):
-            _, e, d, h_then = carry
-            return e, (d if h == h_then else d * (h / h_then))
-        return np.abs(y0 - nominal[0]), np.abs(h * f0 - nominal[1])
+    def _buffers_of(self, shape) -> dict:
+        """The work arrays of :meth:`hermite_step` for columns of ``shape`` (4, M)."""
+        if self._buffers is None or self._buffers["bound"].shape != shape:
+            self._buffers = {"e": [np.empty(shape), np.empty(shape)],
+                             "d": [np.empty(shape), np.empty(shape)],
+                             "bound": np.empty(shape), "ends": np.empty(shape),
+                             "inside": np.empty(shape, dtype=bool)}  # fmt: skip
+            self._carry = None
+        return self._buffers
+
+    def _start_of(self, t: float, y0, f0, h: float, nominal, buffers, carry: bool):
+        """|e| and 4/27 |d|, d = h (f - n'), at a step's start: the previous step's end when
+        it ended at t with the same columns (and ``carry``), else from the states ``y0`` and
+        slopes ``f0``."""
+        e, d = buffers["e"][0], buffers["d"][0]
+        last = self._carry
+        if carry and last is not None and abs(last[0] - t) <= 1e-12 * (1.0 + abs(t)):
+            if h != last[1]:
+                d *= h / last[1]
+            return e, d
+        np.subtract(y0, nominal[0], out=e)
+        np.abs(e, out=e)
+        np.multiply(f0, h * _HERMITE_WEIGHT, out=d)
+        d -= nominal[1] * _HERMITE_WEIGHT
+        np.abs(d, out=d)
+        return e, d
 
     def own_steps(self, index, t_old, h, y_old, Q) -> None:
         """Steps of their own (``t_old``, ``h`` (M,) [s], ``y_old`` (n, M), dense
