@@ -412,7 +412,7 @@ def simulate_sampled(
 
     substeps = substep_count(ts, max_substep)
     t_end = float(scenario.t_end)
-    window = _window_of(law, t_end, 1)
+    window = _window_of(law, t_end, 1, ts, substeps)
     times, states, taus, hats = [0.0], [x.copy()], [], []
     diverged_at, cause = None, ""
     t, k = 0.0, 0
@@ -478,14 +478,29 @@ def simulate_sampled(
     )
 
 
-def _window_of(law: SampledLaw, t_end: float, nb: int):
+def _window_of(law: SampledLaw, t_end: float, nb: int, ts: float, substeps: int):
     """The running maxima of the tracking errors over the settling window of [0, t_end]
-    (:class:`bbtool.sim.window.WindowPeaks`) of ``nb`` runs of the law's nominal."""
+    (:class:`bbtool.sim.window.WindowPeaks`) of ``nb`` runs of the law's nominal, with the
+    nominal's interpolants on the plant substeps in the window computed at once
+    (``window.substeps``: the column of each substep's start [s] in ``window.table``)."""
     from ..base.convergence import settling_times
     from ..sim.window import WindowPeaks
 
-    return WindowPeaks(nb, settling_times(0.0, t_end)[0],
-                       lambda times: law.nominal.output_array(times).T[:4])  # fmt: skip
+    window = WindowPeaks(nb, settling_times(0.0, t_end)[0],
+                         lambda times: law.nominal.output_array(times).T[:4])  # fmt: skip
+    starts, sizes = [], []
+    t, k = 0.0, 0
+    while t < t_end - 1e-12:  # the substeps of the loops, by the same operations
+        t_next = min((k + 1) * ts, t_end)
+        h = (t_next - t) / substeps
+        for j in range(substeps):
+            if t + j * h + h > window.start:
+                starts.append(t + j * h)
+                sizes.append(h)
+        t, k = t_next, k + 1
+    window.substeps = {start: column for column, start in enumerate(starts)}
+    window.table = window.nominal_table(starts, sizes) if starts else None
+    return window
 
 
 def _window_step(window, s: float, h: float, x, x_new, tau_applied, plant, index=None,
@@ -498,7 +513,9 @@ def _window_step(window, s: float, h: float, x, x_new, tau_applied, plant, index
     f0 = np.array(state_derivative(x, tau_applied, plant), dtype=float).reshape(x.shape)
     f1 = np.array(state_derivative(x_new, tau_applied, plant), dtype=float).reshape(x.shape)
     index = np.arange(x.shape[1]) if index is None else index
-    window.hermite_step(index, alive, s, h, (x, f0, x_new, f1), carry=False)
+    column = window.substeps.get(s)
+    nominal = None if column is None else [a[..., column : column + 1] for a in window.table]
+    window.hermite_step(index, alive, s, h, (x, f0, x_new, f1), nominal, carry=False)
 
 
 def _window_report(window) -> dict:
@@ -724,7 +741,7 @@ def simulate_sampled_batch(
         n_alive -= len(columns)
 
     substeps = substep_count(ts, max_substep)
-    window = _window_of(law, t_end, nb)
+    window = _window_of(law, t_end, nb, ts, substeps)
     inside, n_alive = StepBound(criterion, X[:4]), nb
     next_sample, t, k = 0, 0.0, 0
     with np.errstate(all="ignore"):
