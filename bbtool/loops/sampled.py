@@ -90,11 +90,10 @@ def check_sample_time(sample_time, t_end: float) -> float:
     ParameterError
         If Ts is not a number, not in (0, t_end), or gives more than 10^6 samples.
     """
-    try:
-        ts = float(sample_time)
-    except (TypeError, ValueError):
-        raise ParameterError(f"sample time must be a number [s], got {sample_time!r}") from None
-    if not (math.isfinite(ts) and 0.0 < ts < t_end):
+    from ..base.validate import real_number
+
+    ts = real_number(sample_time, "sample time [s]", parameter="sample_time")
+    if not 0.0 < ts < t_end:
         raise ParameterError(
             f"sample time must be positive and smaller than the horizon t_end = {t_end:g} s, "
             f"got {sample_time!r}"
@@ -556,10 +555,11 @@ def simulate_sampled(
     z = 0.0 if law.integral else None
 
     substeps = substep_count(ts, max_substep)
+    t_end = float(scenario.t_end)
+    window = _window_of(law, t_end, 1, ts, substeps)
     times, states, taus, hats = [0.0], [x.copy()], [], []
     diverged_at, cause = None, ""
     t, k = 0.0, 0
-    t_end = float(scenario.t_end)
 
     while t < t_end - 1e-12 and diverged_at is None:
         t_next = min((k + 1) * ts, t_end)
@@ -571,7 +571,8 @@ def simulate_sampled(
         for j in range(substeps):
             s = t + j * h_step
             d = float(np.interp(s + 0.5 * h_step, input_times, U[1]))  # torque disturbance
-            x = held_torque_step(x, tau + d, h_step, plant)
+            x_old, x = x, held_torque_step(x, tau + d, h_step, plant)
+            _window_step(window, s, h_step, x_old[:, None], x[:, None], tau + d, plant)
             times.append(s + h_step)
             states.append(x.copy())
             taus.append(tau)
@@ -617,7 +618,55 @@ def simulate_sampled(
         reference=getattr(nominal, "reference", None),
         # tau is held: its peak is the largest command applied, not a curve through samples
         held_peaks={"tau": float(np.max(np.abs(taus)))},
+        window_peaks=None if diverged_at is not None else _window_report(window),
     )
+
+
+def _window_of(law: SampledLaw, t_end: float, nb: int, ts: float, substeps: int):
+    """The running maxima of the tracking errors over the settling window of [0, t_end]
+    (:class:`bbtool.sim.window.WindowPeaks`) of ``nb`` runs of the law's nominal, with the
+    nominal's interpolants on the plant substeps in the window computed at once
+    (``window.substeps``: the column of each substep's start [s] in ``window.table``)."""
+    from ..base.convergence import settling_times
+    from ..sim.window import WindowPeaks
+
+    window = WindowPeaks(nb, settling_times(0.0, t_end)[0],
+                         lambda times: law.nominal.output_array(times).T[:4])  # fmt: skip
+    starts, sizes = [], []
+    t, k = 0.0, 0
+    while t < t_end - 1e-12:  # the substeps of the loops, by the same operations
+        t_next = min((k + 1) * ts, t_end)
+        h = (t_next - t) / substeps
+        for j in range(substeps):
+            if t + j * h + h > window.start:
+                starts.append(t + j * h)
+                sizes.append(h)
+        t, k = t_next, k + 1
+    window.substeps = {start: column for column, start in enumerate(starts)}
+    window.table = window.nominal_table(starts, sizes) if starts else None
+    return window
+
+
+def _window_step(window, s: float, h: float, x, x_new, tau_applied, plant, index=None,
+                 alive=None) -> None:
+    """One plant substep [s, s + h] [s] of states ``x`` -> ``x_new`` (4, M) under the
+    torque ``tau_applied`` [N m]: its cubic Hermite interpolant (the slopes of eq. (2) at
+    both ends, the torque held) in the window's bound (members ``index``, default all)."""
+    if s + h <= window.start:
+        return
+    f0 = np.array(state_derivative(x, tau_applied, plant), dtype=float).reshape(x.shape)
+    f1 = np.array(state_derivative(x_new, tau_applied, plant), dtype=float).reshape(x.shape)
+    index = np.arange(x.shape[1]) if index is None else index
+    column = window.substeps.get(s)
+    nominal = None if column is None else [a[..., column : column + 1] for a in window.table]
+    window.hermite_step(index, alive, s, h, (x, f0, x_new, f1), nominal, carry=False)
+
+
+def _window_report(window) -> dict:
+    """Run 0's peaks as :func:`bbtool.sim.window.window_peaks` gives them."""
+    from ..sim.window import peaks_report
+
+    return peaks_report(window.peak[0], window.when[0])
 
 
 def sampled_inputs(rig, t_end: float, index: int = 0):
@@ -767,18 +816,19 @@ def simulate_sampled_batch(
         A member that diverged has NaN samples from its divergence time on (the end of
         the step at which the criterion failed).
     """
+    from ..base.validate import number_array
     from ..paper.model import PlantArrays
     from ..sim.divergence import DivergenceCriterion, divergence_sentence
     from ..sim.fixed_step import InputRows, OutputRecord, StepBound, interpolate_inputs
     from ..sim.members import FIXED_STEP_COMPACT_FRACTION, compaction_due
     from ..sim.result import BatchResponse
 
-    T = np.asarray(timepts, dtype=float)
+    T = number_array(timepts, "timepts", parameter="timepts")
     if T.ndim != 1 or T.size < 2 or T[0] != 0.0 or not np.all(np.diff(T) > 0):
         raise ParameterError("timepts must be at least 2 increasing times from 0")
     t_end = float(T[-1])
     ts = check_sample_time(sample_time, t_end)
-    grid = np.asarray(input_times, dtype=float)
+    grid = number_array(input_times, "input_times", parameter="input_times")
     if grid.ndim != 1 or grid.size < 2 or grid[0] > 0.0 or grid[-1] < t_end:
         raise ParameterError("input_times must be at least 2 times spanning timepts")
     X = np.array(initial_states, dtype=float, ndmin=2).T.copy()  # (nstates, B)
@@ -837,6 +887,7 @@ def simulate_sampled_batch(
         n_alive -= len(columns)
 
     substeps = substep_count(ts, max_substep)
+    window = _window_of(law, t_end, nb, ts, substeps)
     inside, n_alive = StepBound(criterion, X[:4]), nb
     next_sample, t, k = 0, 0.0, 0
     with np.errstate(all="ignore"):
@@ -871,6 +922,8 @@ def simulate_sampled_batch(
                 x = X[:4]
                 x_new = held_torque_step(x, tau_applied, h, plant)
                 s_new = s + h
+                # the errors between the samples, on the step's interpolant
+                _window_step(window, s, h, x, x_new, tau_applied, plant, active, alive)
                 side = "right" if last_interval and j == substeps - 1 else "left"
                 stop = int(np.searchsorted(T, s_new, side=side))
                 columns = np.flatnonzero(alive) if stop > next_sample else None
@@ -913,4 +966,5 @@ def simulate_sampled_batch(
                 inside = StepBound(criterion, X[:4])
     res.outputs = record.outputs if full_record else None
     res.nsteps = np.full(nb, k * substeps)  # (the steps of the batch, not per member)
+    res.window_peaks, res.window_peak_times = window.peak, window.when
     return res

@@ -24,7 +24,15 @@ from ..base.convergence import ERROR_QUANTITIES, TRACKING_TOLERANCE
 from .divergence import _critical_points
 from .dopri import dense_coefficients as _dense_coefficients
 
-__all__ = ["NODES", "step_nodes", "window_peaks", "outputs_function", "WindowPeaks"]
+__all__ = [
+    "NODES",
+    "step_nodes",
+    "window_peaks",
+    "outputs_function",
+    "hermite_coefficients",
+    "peaks_report",
+    "WindowPeaks",
+]
 
 #: Interpolation points per step of the error's polynomial (its degree plus one).
 NODES = 9
@@ -118,10 +126,11 @@ def window_peaks(steps, start: float, outputs_at, output_labels) -> dict | None:
     return out
 
 
-def outputs_function(system, params: dict | None = None):
-    """``outputs_at(times, states)`` of a system without inputs, for :func:`window_peaks`:
-    all samples at once for a fused system (:meth:`bbtool.sim.fused.EvaluationPlan.sample_outputs`),
-    else ``system.output`` sample by sample; None for a system with inputs.
+def outputs_function(system, params: dict | None = None, inputs_at=None):
+    """``outputs_at(times, states)`` of a system, for :func:`window_peaks`: all samples at
+    once for a fused system (:meth:`bbtool.sim.fused.EvaluationPlan.sample_outputs`),
+    else ``system.output`` sample by sample; for a system with inputs ``inputs_at(times)``
+    gives them (ninputs, K) (None without it).
 
     Parameters
     ----------
@@ -129,29 +138,104 @@ def outputs_function(system, params: dict | None = None):
         The loop.
     params : dict, optional
         Its parameters.
+    inputs_at : callable, optional
+        ``inputs_at(times (K,))``: the loop's inputs (ninputs, K), for a loop with inputs.
 
     Returns
     -------
     callable or None
         ``outputs_at(times (K,), states (n, K))`` returning the outputs (noutputs, K).
     """
-    if system.ninputs:
+    if system.ninputs and inputs_at is None:
         return None
     params = dict(params or {})
+
+    def inputs(times):
+        return inputs_at(times) if system.ninputs else np.zeros((0, times.size))
+
     plan = getattr(system, "plan", None)
     if plan is not None and hasattr(plan, "sample_outputs"):
         merged = {**system.params, **params}
 
         def at_once(times, states):
-            return plan.sample_outputs(times, states, np.zeros((0, times.size)), merged)
+            return plan.sample_outputs(times, states, inputs(times), merged)
 
         return at_once
 
     def one_by_one(times, states):
-        return np.stack([np.asarray(system.output(t, x, np.zeros(0), params=params), dtype=float)
-                         for t, x in zip(times.tolist(), states.T, strict=True)], axis=1)
+        u = inputs(times)
+        return np.stack([np.asarray(system.output(t, x, u[:, k], params=params), dtype=float)
+                         for k, (t, x) in enumerate(zip(times.tolist(), states.T, strict=True))],
+                        axis=1)  # fmt: skip
 
     return one_by_one
+
+
+def peaks_report(peak, when) -> dict:
+    """One run's row of :attr:`WindowPeaks.peak` and :attr:`WindowPeaks.when` (4,) as
+    :func:`window_peaks` gives them: ``{"max_abs_error": {name: value}, "t": {name:
+    time}}`` [SI units, s].
+
+    Parameters
+    ----------
+    peak : array_like, shape (4,)
+        The largest errors found (r [m], r_dot [m/s], theta [rad], theta_dot [rad/s]).
+    when : array_like, shape (4,)
+        Their times [s] (NaN where none was taken).
+
+    Returns
+    -------
+    dict
+        ``{"max_abs_error": {...}, "t": {...}}`` by quantity name.
+    """
+    return {"max_abs_error": dict(zip(ERROR_QUANTITIES, np.asarray(peak).tolist(), strict=True)),
+            "t": dict(zip(ERROR_QUANTITIES, np.asarray(when).tolist(), strict=True))}
+
+
+def hermite_coefficients(h, y0, f0, y1, f1) -> np.ndarray:
+    """The cubic Hermite interpolant of a step of size ``h`` [s] (states ``y0``, ``y1`` and
+    derivatives ``f0``, ``f1`` at its ends, (n, M)) in the form of a dense output,
+    y(x) = y0 + h sum_k Q_k x^(k+1): ``Q`` (4, n, M), Q_3 = 0.
+
+    Parameters
+    ----------
+    h : float or ndarray
+        The step size [s].
+    y0, f0 : ndarray, shape (n, M)
+        The states and their derivatives at the step's start.
+    y1, f1 : ndarray, shape (n, M)
+        The states and their derivatives at its end.
+
+    Returns
+    -------
+    ndarray, shape (4, n, M)
+        The coefficients Q_k.
+    """
+    Q = np.zeros((4, *np.shape(y0)))
+    with np.errstate(invalid="ignore", over="ignore"):
+        slope = (y1 - y0) / h
+        Q[0] = f0
+        Q[1] = 3.0 * slope - 2.0 * f0 - f1
+        Q[2] = f0 + f1 - 2.0 * slope
+    return Q
+
+
+#: 4/27 rounded up: the largest weight of an end's slope in a cubic Hermite interpolant.
+_HERMITE_WEIGHT = (4.0 / 27.0) * (1.0 + 1e-12)
+
+
+def _hermite_nominal(c: np.ndarray) -> tuple:
+    """The nominal's interpolants ``c`` (NODES, 4, S) in a step's fraction, their values
+    and slopes at the steps' ends, and a bound of |H_n - n| over each step, H_n the cubic
+    Hermite interpolant of n from those ends (sum of the sizes of the difference's
+    monomial coefficients): the parts of :meth:`WindowPeaks.hermite_step`'s bound that do
+    not depend on the members."""
+    at_end = c.sum(axis=0)
+    slope_end = (np.arange(NODES)[:, None, None] * c).sum(axis=0)
+    residual = np.abs(c[4:]).sum(axis=0)
+    residual += np.abs(3.0 * (at_end - c[0]) - 2.0 * c[1] - slope_end - c[2])
+    residual += np.abs(2.0 * (c[0] - at_end) + c[1] + slope_end - c[3])
+    return c, at_end, slope_end, residual * (1.0 + 1e-12)
 
 
 class WindowPeaks:
@@ -167,9 +251,14 @@ class WindowPeaks:
     step's end and, where that is within tolerance, exactly at the critical points of e on
     the step's part in the window.  A member already beyond a tolerance needs no more.
 
-    ``peak`` (B, 4) [SI units] is, per member, the largest error found that way: the
+    The fixed-step engines (:func:`bbtool.sim.fixed_step.simulate_on_grid`, the sampled
+    loop's plant steps) give their steps' cubic Hermite interpolants the same way
+    (:meth:`hermite_step`, :func:`hermite_coefficients`).
+
+    :attr:`peak` (B, 4) [SI units] is, per member, the largest error found that way: the
     exact maximum over the window wherever it may exceed the tolerance (so the verdict
-    between samples is exact), a lower bound where it stays within.
+    between samples is exact), a lower bound where it stays within; :attr:`when` (B, 4)
+    [s] the time of that error (NaN while none was taken).
 
     Parameters
     ----------
@@ -185,6 +274,10 @@ class WindowPeaks:
         #: ``nominal(times (K,))``: x*(t) rows r, r_dot, theta, theta_dot, shape (4, K).
         self.nominal, self.start = nominal, float(start)
         self.peak = np.zeros((nb, 4))
+        self.when = np.full((nb, 4), np.nan)
+        self._done = np.zeros(nb, dtype=bool)  # (members beyond a tolerance)
+        self._carry = None  # (the end of the last fixed step and its size [s])
+        self._buffers = None
         self.tolerances = np.array([TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
         self._limit = self.tolerances[:, None]
 
@@ -229,6 +322,115 @@ class WindowPeaks:
         Q = _dense_coefficients([k[:4, columns] for k in K])
         self._exact(index[columns], t, h, Y[:4, columns], Q, nominal, speed[:, columns])
 
+    def nominal_table(self, t_old, h) -> tuple:
+        """The nominal on steps (``t_old``, ``h``: (S,) [s]) known in advance, for
+        :meth:`hermite_step`: its interpolants (NODES, 4, S), and their values, slopes and
+        Hermite residual bounds (4, S) (:func:`_hermite_nominal`).
+
+        Parameters
+        ----------
+        t_old : array_like, shape (S,)
+            The steps' starts [s].
+        h : array_like, shape (S,)
+            Their sizes [s].
+
+        Returns
+        -------
+        tuple
+            ``(coefficients, at_end, slope_end, residual)``.
+        """
+        t_old, h = np.asarray(t_old, dtype=float), np.asarray(h, dtype=float)
+        return _hermite_nominal(self._nominal_coefficients(t_old + _S[:, None] * h))
+
+    def hermite_step(self, index, alive, t: float, h: float, ends, nominal=None,
+                     carry: bool = True) -> None:
+        """A step (t, h) [s] of a fixed-step engine common to the columns of its ``ends``
+        (y0, f0, y1, f1): the states (n, M) at t and t + h and their derivatives, whose
+        cubic Hermite interpolant is the step's dense output; members ``index`` (M,), those
+        where ``alive`` (M,) holds are still running (None: all).  ``nominal``: the step's column of
+        :meth:`nominal_table` (each array's last axis of length 1), computed if not given.
+        ``carry``: the step's start is the previous step's end, state and slope (False
+        where the right-hand side changes there, a held torque).
+
+        Parameters
+        ----------
+        index : ndarray of int, shape (M,)
+            The members of the columns.
+        alive : ndarray of bool, shape (M,), or None
+            The members still running (None: all).
+        t, h : float
+            The step's start and size [s].
+        ends : tuple of ndarray
+            ``(y0, f0, y1, f1)``, each (n, M).
+        nominal : tuple, optional
+            The step's column of :meth:`nominal_table`.
+        carry : bool, optional
+            Whether the step starts where the previous one ended.
+        """
+        if t + h <= self.start or not index.size:
+            return
+        if nominal is None:
+            nominal = _hermite_nominal(self._nominal_coefficients(t + _S * h))
+        coefficients, at_end, slope_end, residual = nominal
+        y0, f0, y1, f1 = (a[:4] for a in ends)
+        # e(s) = H(s) + (H_n(s) - n(s)): H the Hermite cubic of the errors e and slopes d at
+        # the ends, |H| <= max(|e_0|, |e_1|) + 4/27 (|d_0| + |d_1|) (the weights of e_0, e_1
+        # are >= 0 and sum to 1, those of d_0, d_1 at most 4/27); H_n - n within ``residual``
+        # (the slopes' terms are kept times 4/27, in buffers reused from step to step)
+        buffers = self._buffers_of(y0.shape)
+        e1, d1, bound = buffers["e"][1], buffers["d"][1], buffers["bound"]
+        with np.errstate(invalid="ignore", over="ignore"):
+            e0, d0 = self._start_of(t, y0, f0, h, coefficients, buffers, carry)
+            np.subtract(y1, at_end, out=e1)
+            np.abs(e1, out=e1)
+            np.multiply(f1, h * _HERMITE_WEIGHT, out=d1)
+            d1 -= slope_end * _HERMITE_WEIGHT
+            np.abs(d1, out=d1)
+            np.add(d0, d1, out=bound)
+            np.maximum(e0, e1, out=buffers["ends"])
+            bound += buffers["ends"]  # (the bound of |e| over the step, but the residual)
+            inside = np.less(bound, self._limit - residual, out=buffers["inside"]).all(axis=0)
+        self._carry = (t + h, h)
+        buffers["e"].reverse()
+        buffers["d"].reverse()
+        if alive is not None:
+            inside |= ~alive
+        columns = np.flatnonzero(~inside)
+        if columns.size:
+            columns = columns[~self._done[index[columns]]]
+        if columns.size:
+            Q = hermite_coefficients(h, y0[:, columns], f0[:, columns], y1[:, columns],
+                                     f1[:, columns])  # fmt: skip
+            self._exact(index[columns], t, h, y0[:, columns], Q, coefficients,
+                        bound[:, columns] + residual)  # fmt: skip
+
+    def _buffers_of(self, shape) -> dict:
+        """The work arrays of :meth:`hermite_step` for columns of ``shape`` (4, M)."""
+        if self._buffers is None or self._buffers["bound"].shape != shape:
+            self._buffers = {"e": [np.empty(shape), np.empty(shape)],
+                             "d": [np.empty(shape), np.empty(shape)],
+                             "bound": np.empty(shape), "ends": np.empty(shape),
+                             "inside": np.empty(shape, dtype=bool)}  # fmt: skip
+            self._carry = None
+        return self._buffers
+
+    def _start_of(self, t: float, y0, f0, h: float, nominal, buffers, carry: bool):
+        """|e| and 4/27 |d|, d = h (f - n'), at a step's start: the previous step's end when
+        it ended at t with the same columns (and ``carry``), else from the states ``y0`` and
+        slopes ``f0``."""
+        e, d = buffers["e"][0], buffers["d"][0]
+        last = self._carry
+        if carry and last is not None and abs(last[0] - t) <= 1e-12 * (1.0 + abs(t)):
+            if h != last[1]:
+                d *= h / last[1]
+            return e, d
+        np.subtract(y0, nominal[0], out=e)
+        np.abs(e, out=e)
+        np.multiply(f0, h * _HERMITE_WEIGHT, out=d)
+        d -= nominal[1] * _HERMITE_WEIGHT
+        np.abs(d, out=d)
+        return e, d
+
     def own_steps(self, index, t_old, h, y_old, Q) -> None:
         """Steps of their own (``t_old``, ``h`` (M,) [s], ``y_old`` (n, M), dense
         coefficients ``Q`` (4, n, M)) of the members ``index``.
@@ -258,7 +460,7 @@ class WindowPeaks:
                         Q[:, :, open_], nominal[:, :, open_], bound[:, open_])  # fmt: skip
 
     def _failed(self, index) -> np.ndarray:
-        return (self.peak[index] > self.tolerances).any(axis=1)
+        return self._done[index]
 
     def _nominal_coefficients(self, times: np.ndarray) -> np.ndarray:
         """The nominal's interpolant through the nodes ``times`` (NODES,) of a common step
@@ -281,7 +483,12 @@ class WindowPeaks:
         with np.errstate(invalid="ignore", over="ignore"):
             end = np.abs(c.sum(axis=0)).T  # (M, 4)
             end[~np.isfinite(end)] = np.inf
-        peak = np.maximum(self.peak[index], end)
+        t_all = np.broadcast_to(t, index.shape)
+        h_all = np.broadcast_to(h, index.shape)
+        peak, when = self.peak[index], self.when[index]
+        later = ~(end <= peak)
+        when[later] = np.broadcast_to((t_all + h_all)[:, None], end.shape)[later]
+        peak = np.where(later, end, peak)
         x_start = np.maximum(0.0, (self.start - np.broadcast_to(t, index.shape))
                              / np.broadcast_to(h, index.shape))  # fmt: skip
         open_ = (peak <= self.tolerances) & ~(bound.T < self.tolerances)
@@ -289,6 +496,10 @@ class WindowPeaks:
             coefficients = c[:, q, m]
             points = _critical_points(coefficients)
             points = np.concatenate(([x_start[m]], points[points >= x_start[m]]))
-            value = float(np.abs(np.polynomial.polynomial.polyval(points, coefficients)).max())
-            peak[m, q] = max(peak[m, q], value)
-        self.peak[index] = peak
+            values = np.abs(np.polynomial.polynomial.polyval(points, coefficients))
+            best = int(np.argmax(values))
+            if values[best] > peak[m, q]:
+                peak[m, q] = float(values[best])
+                when[m, q] = float(t_all[m] + points[best] * h_all[m])
+        self.peak[index], self.when[index] = peak, when
+        self._done[index] = (peak > self.tolerances).any(axis=1)

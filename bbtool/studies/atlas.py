@@ -48,6 +48,7 @@ import numpy as np
 from ..base.errors import BBToolError, InfeasibleManeuverError, ParameterError, SingularDesignError
 from ..base.parameters import Maneuver, PlantParameters
 from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
+from ..base.validate import number_array, real_number
 from ..design.gain_bound import DEFAULT_MAX_GAIN, gain_peaks, validate_max_gain
 from .scenarios import CONTROLLERS, DEFAULT_OUTPUT_X0, DEFAULT_X0
 
@@ -299,10 +300,18 @@ def convergence_times(t_ends, t_stop=None) -> np.ndarray:
     """
     from ..base.convergence import settling_times
 
-    t_ends = np.asarray(t_ends, dtype=float)
-    t_stop = float(t_ends.max()) if t_stop is None else float(t_stop)
+    t_ends, t_stop = _ends_and_stop(t_ends, t_stop)
     windows = [settling_times(0.0, t) for t in np.unique(t_ends)]
     return np.unique(np.concatenate([[0.0, t_stop], *windows]))
+
+
+def _ends_and_stop(t_ends, t_stop) -> tuple[np.ndarray, float]:
+    """The checked ``t_ends`` [s] (numbers by the rule of
+    :func:`bbtool.base.validate.number_array`) and ``t_stop`` [s] (default their latest)."""
+    t_ends = number_array(t_ends, "t_ends", parameter="t_ends")
+    if t_stop is None:
+        return t_ends, float(t_ends.max())
+    return t_ends, real_number(t_stop, "t_stop [s]", parameter="t_stop")
 
 
 #: Most (member, sample) pairs of one batch integration of :func:`converged_runs`: its
@@ -359,11 +368,10 @@ def converged_runs(plant, runs, t_ends, t_stop=None) -> np.ndarray:
     """
     from ..loops.maneuvers import simulate_maneuvers
 
-    t_ends = np.asarray(t_ends, dtype=float)
     out = np.zeros(len(runs), dtype=bool)
     if not runs:
         return out
-    t_stop = float(t_ends.max()) if t_stop is None else float(t_stop)
+    t_ends, t_stop = _ends_and_stop(t_ends, t_stop)
     for members in _batches(t_ends):
         timepts = convergence_times(t_ends[members], t_stop)
         batch = simulate_maneuvers([runs[k] for k in members], plant, timepts)
@@ -427,9 +435,7 @@ def evaluate_maneuver(plant, maneuver, *, controller="state", design="paper",
 
 
 def _check_axis(values, name: str, positive: bool) -> np.ndarray:
-    values = np.atleast_1d(np.asarray(values, dtype=float))
-    if values.ndim != 1 or values.size == 0 or not np.isfinite(values).all():
-        raise ParameterError(f"{name}: the grid must be a non-empty list of finite numbers")
+    values = number_array(values, f"{name}: the grid", parameter=name)
     if positive and np.any(values <= 0.0):
         raise ParameterError(f"{name}: durations must be positive [s], got {values.min():g}")
     return values
@@ -643,8 +649,7 @@ def run_atlas(
         raise ParameterError(f"controller must be 'state' or 'output', got {controller!r}")
     max_gain = validate_max_gain(max_gain)
     _check_design(controller, design, poles, observer_poles)
-    if not (math.isfinite(settle) and settle > 0.0):
-        raise ParameterError(f"settle must be a positive time [s], got {settle!r}")
+    settle = real_number(settle, "settle [s]", positive=True, parameter="settle")
     if r_final is None:
         r_final = np.linspace(*DEFAULT_R_FINAL[:2], DEFAULT_R_FINAL[2])
     if duration is None:

@@ -111,6 +111,9 @@ class Spread:
         except ParameterError:
             amount = math.nan
         object.__setattr__(self, "amount", amount)
+        if not isinstance(self.relative, bool | np.bool_):  # (bool("no") is True)
+            raise ParameterError(f"spreads {self.key}: relative must be True or False, got "
+                                 f"{self.relative!r}", parameter="spreads")
         object.__setattr__(self, "relative", bool(self.relative))
         if not amount >= 0.0:
             raise ParameterError(
@@ -294,6 +297,9 @@ class MonteCarlo:
         if len(set(keys)) != len(keys):
             raise ParameterError(f"spreads: each parameter at most once, got {' '.join(keys)}",
                                  parameter="spreads")
+        from ..loops.rig import check_input_grid
+
+        check_input_grid(self.scenario.t_end, self.rig.noise_dt)  # (before any chunk)
         centre = self.rig.plant(self.scenario.plant)
         for spread in self.spreads:
             spread.check(getattr(centre, spread.field))
@@ -567,7 +573,8 @@ def _reduce(res, record: StudyRecord, indices: np.ndarray, plants: dict) -> dict
 
     er = res.final_output("r") - res.final_output("r_ref")
     eth = res.final_output("theta") - res.final_output("theta_ref")
-    window = SimpleNamespace(time=record.window_time, output=record.output, diverged=res.diverged)
+    window = SimpleNamespace(time=record.window_time, output=record.output, diverged=res.diverged,
+                             window_peaks=res.window_peaks)  # (between the samples)
     ratios = batch_window_ratios(window)  # the criterion of single runs and sweeps
     with np.errstate(invalid="ignore"):
         peak = np.fmax(record.peak_tau, np.abs(res.final_output("tau_applied")))
