@@ -187,10 +187,13 @@ def test_scenario_needs_at_least_two_samples(samples):
     "timepts, message",
     [
         ([0.0], "timepts must be at least 2 increasing times"),
-        ([], "timepts must be at least 2 increasing times"),
+        ([], "timepts must be a non-empty list of finite numbers"),
         ([0.0, 1.0, 1.0], "timepts must be at least 2 increasing times"),
         ([1.0, 0.0], "timepts must be at least 2 increasing times"),
-        ([0.0, 1.0, math.inf], "timepts must be finite"),
+        ([0.0, 1.0, math.inf], "timepts must be a non-empty list of finite numbers"),
+        # strings and booleans are no times (numpy would read "1" and True as 1.0)
+        (["0", "1"], "timepts must be a list of finite numbers"),
+        ([0.0, True], "timepts must be a list of finite numbers"),
     ],
 )
 def test_simulate_needs_two_increasing_finite_times(paper_nominal, timepts, message):

@@ -787,3 +787,13 @@ def test_a_spread_is_relative_or_not_by_a_bool():
     for relative in ("no", 1, None):
         with pytest.raises(ParameterError, match="relative must be True or False"):
             Spread("m", 0.1, relative)
+
+
+@pytest.mark.parametrize("pole", ["-3", True, math.inf])
+def test_the_integral_pole_follows_the_number_rule(pole):
+    """A string or a bool is no pole (float() would read "-3" and True as numbers)."""
+    from bbtool.design.integral import IntegralFeedback
+    from bbtool.paper.planning import NominalTrajectory
+
+    with pytest.raises(ParameterError, match="the integral pole"):
+        IntegralFeedback(NominalTrajectory(), integral_pole=pole)

@@ -33,14 +33,12 @@ k1, k2, k3, k4, k_I), the table every simulation path reads.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..base.errors import ParameterError
 from ..base.poles import PAPER_POLES, characteristic_coefficients
 from ..base.schedule import Schedule
-from ..base.validate import choice, instance_of
+from ..base.validate import choice, instance_of, real_number
 from ..paper.ltv import BallBeamLTV
 from ..paper.planning import NOMINAL_SIGNALS, NominalTrajectory
 from .feedback import DESIGNS, frozen_ackermann_gains, ltv_state_gains
@@ -217,13 +215,8 @@ def _integral_pole(integral_pole) -> float:
     """P as a float < 0 [1/s] (None: :data:`DEFAULT_INTEGRAL_POLE`); ParameterError otherwise."""
     if integral_pole is None:
         return DEFAULT_INTEGRAL_POLE
-    try:
-        pole = float(integral_pole)
-    except (TypeError, ValueError):
-        raise ParameterError(
-            f"the integral pole must be a negative real number, got {integral_pole!r}"
-        ) from None
-    if not (math.isfinite(pole) and pole < 0.0):
+    pole = real_number(integral_pole, "the integral pole [1/s]", parameter="integral_pole")
+    if not pole < 0.0:
         raise ParameterError(
             f"the integral pole must be a negative real number [1/s], got {integral_pole!r}"
         )

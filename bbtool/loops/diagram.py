@@ -30,7 +30,14 @@ import numpy as np
 from ..base.errors import ParameterError, SimulationError
 from ..base.parameters import PlantParameters
 from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
-from ..base.validate import STATE_UNITS, choice, instance_of, real_number, state_vector
+from ..base.validate import (
+    STATE_UNITS,
+    choice,
+    instance_of,
+    number_array,
+    real_number,
+    state_vector,
+)
 from ..design.feedback import StateFeedback
 from ..design.loop import LoopDesign, beam_length_of
 from ..design.observer import ObserverGains
@@ -410,11 +417,9 @@ def simulate(
         initial_state, "initial_state", size, f"{', '.join(labels)}; see initial_state()"
     )
     _check_magnitude(initial_state, "initial_state", labels or [str(i) for i in range(size)])
-    timepts = np.asarray(timepts, dtype=float)
-    if timepts.ndim != 1 or timepts.size < 2 or not np.all(np.diff(timepts) > 0):
-        raise ParameterError("timepts must be at least 2 increasing times")
-    if not np.isfinite(timepts).all():
-        raise ParameterError("timepts must be finite")
+    timepts = number_array(timepts, "timepts", parameter="timepts")
+    if timepts.size < 2 or not np.all(np.diff(timepts) > 0):
+        raise ParameterError("timepts must be at least 2 increasing times", parameter="timepts")
     criterion = DivergenceCriterion(
         beam_length_of(loop, r_limit if beam_length is None else beam_length), theta_limit
     )
