@@ -43,7 +43,12 @@ from ..design.loop import LoopDesign, beam_length_of
 from ..design.observer import ObserverGains
 from ..paper.planning import NominalTrajectory
 from ..paper.systems import ClosedLoop
-from ..sim.divergence import THETA_LIMIT, DivergenceCriterion, DivergenceEvent, watched_solver
+from ..sim.divergence import (
+    THETA_LIMIT,
+    DivergenceEvent,
+    criterion_of,
+    watched_solver,
+)
 from ..sim.response import LoopResponse, loop_response, reference_of
 from .blocks import (
     HAT_SIGNALS,
@@ -420,9 +425,7 @@ def simulate(
     timepts = number_array(timepts, "timepts", parameter="timepts")
     if timepts.size < 2 or not np.all(np.diff(timepts) > 0):
         raise ParameterError("timepts must be at least 2 increasing times", parameter="timepts")
-    criterion = DivergenceCriterion(
-        beam_length_of(loop, r_limit if beam_length is None else beam_length), theta_limit
-    )
+    criterion = criterion_of(loop, r_limit if beam_length is None else beam_length, theta_limit)
     start = np.asarray(initial_state, dtype=float).ravel()
     if start.size >= 4 and not criterion.inside(start):
         raise ParameterError(

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..base.errors import ParameterError
+from ..base.parameters import PlantParameters
+from ..design.loop import beam_length_of
 
 __all__ = [
     "DEFAULT_BEAM_LENGTH",
@@ -42,9 +44,10 @@ __all__ = [
     "polynomial_peak",
 ]
 
-#: Default half-length of the beam [m]: it holds every scenario of the paper (whose
-#: printed L = 0.5 m contradicts its own r_init = 0.8 m).
-DEFAULT_BEAM_LENGTH = 1.0
+#: Default half-length of the beam [m], the default plant's
+#: (:attr:`bbtool.base.parameters.PlantParameters.beam_length`): it holds every scenario of
+#: the paper (whose printed L = 0.5 m contradicts its own r_init = 0.8 m).
+DEFAULT_BEAM_LENGTH: float = PlantParameters.beam_length
 
 #: Largest beam angle [rad] before a run counts as diverged (the beam is vertical).
 THETA_LIMIT = math.pi / 2
@@ -220,11 +223,7 @@ def criterion_of(loop, beam_length: float | None = None,
     DivergenceCriterion
         The limits of the run.
     """
-    if beam_length is None:
-        beam_length = getattr(loop, "beam_length", None)
-    if beam_length is None:
-        beam_length = DEFAULT_BEAM_LENGTH
-    return DivergenceCriterion(beam_length, theta_limit)
+    return DivergenceCriterion(beam_length_of(loop, beam_length), theta_limit)
 
 
 class DivergenceEvent:
