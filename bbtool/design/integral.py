@@ -39,7 +39,7 @@ from ..base.errors import ParameterError
 from ..base.poles import PAPER_POLES, characteristic_coefficients
 from ..base.schedule import Schedule
 from ..base.validate import choice, instance_of, real_number
-from ..paper.ltv import BallBeamLTV
+from ..paper.ltv import BallBeamLTV, padded_stacks
 from ..paper.planning import NOMINAL_SIGNALS, NominalTrajectory
 from .feedback import DESIGNS, frozen_ackermann_gains, ltv_state_gains
 from .gain_bound import DEFAULT_MAX_GAIN, check_gain_bound, validate_max_gain
@@ -124,11 +124,8 @@ def augmented_stacks(A_d: np.ndarray, b_d: np.ndarray) -> tuple[np.ndarray, np.n
     tuple of (ndarray, ndarray)
         The stacks of A_a and b_a.
     """
-    A_a = np.zeros((*A_d.shape[:-2], 5, 5))
-    A_a[..., :4, :4] = A_d
+    A_a, b_a = padded_stacks(A_d, b_d, 5)
     A_a[0, ..., 4, 0] = 1.0
-    b_a = np.zeros((*b_d.shape[:-1], 5))
-    b_a[..., :4] = b_d
     return A_a, b_a
 
 
@@ -167,25 +164,6 @@ class AugmentedLTV(BallBeamLTV):
             Shapes (order+1, ..., 5, 5) and (order+1, ..., 5).
         """
         return augmented_stacks(*super().derivatives(t, order))
-
-    def c_derivatives(self, t, order: int) -> np.ndarray:
-        """Derivatives of c_a = e_1^T to ``order`` (constant: only the value is nonzero).
-
-        Parameters
-        ----------
-        t : float or ndarray
-            Times [s].
-        order : int
-            Highest derivative.
-
-        Returns
-        -------
-        ndarray, shape (order+1, ..., 5)
-            The stack.
-        """
-        c = np.zeros((order + 1, *np.shape(t), 5))
-        c[0, ..., 0] = 1.0
-        return c
 
 
 def augmented_pair(model, t) -> tuple[np.ndarray, np.ndarray]:

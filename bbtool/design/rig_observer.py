@@ -45,7 +45,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..base.errors import ParameterError, SingularDesignError
-from ..paper.ltv import BallBeamLTV
+from ..paper.ltv import BallBeamLTV, padded_stacks, unit_stack
 from .weights import DEFAULT_KALMAN_V_THETA, DEFAULT_KALMAN_WD, KalmanWeights
 
 __all__ = [
@@ -169,35 +169,12 @@ class ObserverLTV(BallBeamLTV):
             Shapes (order+1, ..., n, n) and (order+1, ..., n).
         """
         A_d, b_d = super().derivatives(t, order)
-        n = self.n
-        A_o = np.zeros((*A_d.shape[:-2], n, n))
-        A_o[..., :4, :4] = A_d
-        b_o = np.zeros((*b_d.shape[:-1], n))
-        b_o[..., :4] = b_d
+        A_o, b_o = padded_stacks(A_d, b_d, self.n)
         if self.disturbance:
             A_o[..., :4, 4] = b_d  # the disturbance enters where the torque does
         if self.theta_gain is not None:
             A_o[0, ..., :, 2] -= self.theta_gain
         return A_o, b_o
-
-    def c_derivatives(self, t, order: int) -> np.ndarray:
-        """Derivatives of c = e_1^T to ``order`` (constant: only the value is nonzero).
-
-        Parameters
-        ----------
-        t : float or ndarray
-            Times [s].
-        order : int
-            Highest derivative.
-
-        Returns
-        -------
-        ndarray, shape (order+1, ..., n)
-            The stack.
-        """
-        c = np.zeros((order + 1, *np.shape(t), self.n))
-        c[0, ..., 0] = 1.0
-        return c
 
 
 def observer_pair(entries: np.ndarray, disturbance: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -468,7 +445,7 @@ def check_observer_observability(scenario, nominal) -> None:
         remaining = []
         for t in losses:  # the rows of the angle too: rank of the 2n x n stack
             rows = [observability_rows(model.A_derivatives(t, n - 1), c_d, count=n)[0]
-                    for c_d in (model.c_derivatives(t, n - 1), _theta_rows(n, n - 1))]
+                    for c_d in (model.c_derivatives(t, n - 1), unit_stack(t, n - 1, n, 2))]
             if np.linalg.matrix_rank(np.vstack(rows)) < n:
                 remaining.append(t)
         losses = remaining
@@ -479,12 +456,6 @@ def check_observer_observability(scenario, nominal) -> None:
             f"{what} is not observable along the nominal (Silverman-Meadows rank loss at "
             f"t = {shown} s); measure theta too, or change the maneuver"
         )
-
-
-def _theta_rows(n: int, order: int) -> np.ndarray:
-    c = np.zeros((order + 1, n))
-    c[0, 2] = 1.0
-    return c
 
 
 def quantize(value, resolution: float):

@@ -39,6 +39,8 @@ __all__ = [
     "input_vector",
     "BallBeamLTV",
     "OUTPUT_ROW",
+    "padded_stacks",
+    "unit_stack",
 ]
 
 #: The non-trivial entries of A(t) and b(t) in eq. (8).
@@ -151,6 +153,54 @@ def _assemble(series: dict[str, Taylor], order: int, shape: tuple) -> tuple[np.n
     for k, value in enumerate(series["b4"].derivative_values()):
         b[k, ..., 3] = value
     return A, b
+
+
+def padded_stacks(A_d: np.ndarray, b_d: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Derivative stacks of (A, b) of eq. (8) zero-padded to n >= 4 states.
+
+    Parameters
+    ----------
+    A_d : ndarray, shape (K+1, ..., 4, 4)
+        Derivatives of A(t), order 0 to K.
+    b_d : ndarray, shape (K+1, ..., 4)
+        Derivatives of b(t).
+    n : int
+        The state dimension of the extended system.
+
+    Returns
+    -------
+    tuple of (ndarray, ndarray)
+        Shapes (K+1, ..., n, n) and (K+1, ..., n), A and b in the leading block.
+    """
+    A = np.zeros((*A_d.shape[:-2], n, n))
+    A[..., :4, :4] = A_d
+    b = np.zeros((*b_d.shape[:-1], n))
+    b[..., :4] = b_d
+    return A, b
+
+
+def unit_stack(t, order: int, n: int, index: int) -> np.ndarray:
+    """The derivative stack [e_index^T, 0, ..., 0] of a constant unit row of length n.
+
+    Parameters
+    ----------
+    t : float or ndarray
+        Times [s] (only their shape is used).
+    order : int
+        The highest derivative wanted.
+    n : int
+        The length of the row.
+    index : int
+        The position of its 1.
+
+    Returns
+    -------
+    ndarray
+        Shape (order+1, N, n) (no N axis for a float t).
+    """
+    c = np.zeros((order + 1, *np.shape(t), n))
+    c[0, ..., index] = 1.0
+    return c
 
 
 def state_matrix(nominal: NominalTrajectory, t) -> np.ndarray:
@@ -276,7 +326,7 @@ class BallBeamLTV:
         return self.derivatives(t, order)[1]
 
     def c_derivatives(self, t, order: int) -> np.ndarray:
-        """The stack [c, 0, ..., 0] of the constant output row c = (1, 0, 0, 0) of eq. (8).
+        """The stack [c, 0, ..., 0] of the constant output row c = e_1^T of eq. (8) (length n).
 
         Parameters
         ----------
@@ -288,8 +338,6 @@ class BallBeamLTV:
         Returns
         -------
         ndarray
-            Shape (order+1, N, 4) (no N axis for a float t).
+            Shape (order+1, N, n) (no N axis for a float t).
         """
-        c = np.zeros((order + 1, *np.shape(t), 4))
-        c[0, ..., 0] = 1.0
-        return c
+        return unit_stack(t, order, self.n, 0)
