@@ -22,7 +22,7 @@ import numpy as np
 
 from ..base.poles import PAPER_POLES
 from ..paper.planning import NominalTrajectory
-from ..paper.silverman import controllability_columns, observability_rows
+from ..paper.silverman import controllability_columns, frozen_kalman_matrix, observability_rows
 
 # DESIGNS, GainSchedule and require_uniform_rank live in the base module of both gain
 # designs; they stay importable from here.
@@ -124,13 +124,9 @@ def frozen_ackermann_gains(A: np.ndarray, b: np.ndarray, gamma) -> np.ndarray:
     ndarray
         k, shape (..., n).
     """
+    kalman = frozen_kalman_matrix(A, b)
     A = np.asarray(A, dtype=float)
-    b = np.asarray(b, dtype=float)
     n = A.shape[-1]
-    columns = [b]
-    for _ in range(n - 1):
-        columns.append(np.einsum("...ij,...j->...i", A, columns[-1]))
-    kalman = np.stack(columns, axis=-1)
     p_of_A = np.linalg.matrix_power(A, n)
     power = np.broadcast_to(np.eye(n), A.shape)
     for i in range(n):

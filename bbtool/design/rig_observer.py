@@ -46,6 +46,7 @@ import numpy as np
 
 from ..base.errors import ParameterError, SingularDesignError
 from ..paper.ltv import BallBeamLTV, padded_stacks, unit_stack
+from ..paper.silverman import frozen_observability_matrix
 from .weights import DEFAULT_KALMAN_V_THETA, DEFAULT_KALMAN_WD, KalmanWeights
 
 __all__ = [
@@ -261,12 +262,7 @@ def frozen_observer_gains(A: np.ndarray, poles, theta_gain=None) -> np.ndarray:
     N, n, _ = A.shape
     if theta_gain is not None:
         A[:, :, 2] -= theta_gain
-    c = np.zeros(n)
-    c[0] = 1.0
-    rows = [np.broadcast_to(c, (N, n))]
-    for _ in range(n - 1):
-        rows.append(np.einsum("ni,nij->nj", rows[-1], A))
-    O = np.stack(rows, axis=1)  # (N, n, n)
+    O = frozen_observability_matrix(A, np.broadcast_to(np.eye(n)[0], (N, n)))  # (N, n, n)
     det = np.linalg.det(O)
     if not np.all(np.abs(det) > 1e-12 * np.max(np.abs(O), axis=(1, 2)) ** n):
         bad = int(np.argmin(np.abs(det)))

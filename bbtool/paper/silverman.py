@@ -207,25 +207,20 @@ def _propagate(
     return out, out_mu
 
 
-def _columns(A_d, b_d, count, derivatives, magnitude):
-    A_d, b_d = _check_stacks(A_d, b_d, "b")
-    n = A_d.shape[-1]
-    count = n if count is None else _nonnegative_int(count, "count", 1)
+def _stack(A_d, v_d, kind: str, count, derivatives, magnitude):
+    """Columns ``p_k`` (controllability) or rows ``o_k`` (observability), checked, with the
+    magnitude bounds of :func:`_propagate` when ``magnitude``."""
+    v_name, what = ("b", "controllability_columns") if kind == "controllability" else (
+        "c", "observability_rows")
+    A_d, v_d = _check_stacks(A_d, v_d, v_name)
+    count = A_d.shape[-1] if count is None else _nonnegative_int(count, "count", 1)
     derivatives = _nonnegative_int(derivatives, "derivatives")
-    _needed_levels(A_d, b_d, "b", count, derivatives, "controllability_columns")
-    return _propagate(A_d, b_d, count, derivatives, -1.0, magnitude)
-
-
-def _rows(A_d, c_d, count, derivatives, magnitude):
-    A_d, c_d = _check_stacks(A_d, c_d, "c")
-    n = A_d.shape[-1]
-    count = n if count is None else _nonnegative_int(count, "count", 1)
-    derivatives = _nonnegative_int(derivatives, "derivatives")
-    _needed_levels(A_d, c_d, "c", count, derivatives, "observability_rows")
+    _needed_levels(A_d, v_d, v_name, count, derivatives, what)
+    if kind == "controllability":
+        return _propagate(A_d, v_d, count, derivatives, -1.0, magnitude)
     # o_{k+1}^T = A^T o_k^T + (o_k^T)': the column recurrence on A^T with sign +.
-    cols, mu = _propagate(np.swapaxes(A_d, -1, -2), c_d, count, derivatives, 1.0, magnitude)
-    rows = np.swapaxes(cols, -1, -2)
-    return rows, (None if mu is None else np.swapaxes(mu, -1, -2))
+    cols, mu = _propagate(np.swapaxes(A_d, -1, -2), v_d, count, derivatives, 1.0, magnitude)
+    return np.swapaxes(cols, -1, -2), (None if mu is None else np.swapaxes(mu, -1, -2))
 
 
 def controllability_columns(A_d, b_d, count: int | None = None, derivatives: int = 0) -> np.ndarray:
@@ -264,7 +259,7 @@ def controllability_columns(A_d, b_d, count: int | None = None, derivatives: int
         ``b^(count - 1 + derivatives)`` and ``A`` up to ``A^(count - 2 + derivatives)``.
         Extra levels are ignored.
     """
-    return _columns(A_d, b_d, count, derivatives, magnitude=False)[0]
+    return _stack(A_d, b_d, "controllability", count, derivatives, magnitude=False)[0]
 
 
 def controllability_matrix(A_d, b_d) -> np.ndarray:
@@ -328,7 +323,7 @@ def observability_rows(A_d, c_d, count: int | None = None, derivatives: int = 0)
         Malformed stacks, or too few levels: ``c`` is needed up to
         ``c^(count - 1 + derivatives)`` and ``A`` up to ``A^(count - 2 + derivatives)``.
     """
-    return _rows(A_d, c_d, count, derivatives, magnitude=False)[0]
+    return _stack(A_d, c_d, "observability", count, derivatives, magnitude=False)[0]
 
 
 def observability_matrix(A_d, c_d) -> np.ndarray:
@@ -1030,12 +1025,7 @@ def controllability_report(
     >>> result.matrix.shape, result.report.min_rank, bool(result.report.full_rank.all())
     ((101, 4, 4), 4, True)
     """
-    n = _model_n(model)
-    A_d = model.A_derivatives(t, max(n - 2, 0))
-    b_d = model.b_derivatives(t, n - 1)
-    cols, mu = _columns(A_d, b_d, None, 0, magnitude=True)
-    report = rank_report(cols[0], rtol=rtol, scaling=scaling, reference=mu[0])
-    return SilvermanMeadowsResult(cols[0], report)
+    return _sm_report(model, "controllability", t, rtol, scaling)
 
 
 def observability_report(
@@ -1077,12 +1067,13 @@ def observability_report(
     >>> observability_report(model, np.linspace(0, 8, 101)).report.min_rank
     4
     """
-    n = _model_n(model)
-    A_d = model.A_derivatives(t, max(n - 2, 0))
-    c_d = model.c_derivatives(t, n - 1)
-    rows, mu = _rows(A_d, c_d, None, 0, magnitude=True)
-    report = rank_report(rows[0], rtol=rtol, scaling=scaling, reference=mu[0])
-    return SilvermanMeadowsResult(rows[0], report)
+    return _sm_report(model, "observability", t, rtol, scaling)
+
+
+def _sm_report(model, kind: str, t, rtol, scaling) -> SilvermanMeadowsResult:
+    matrix, mu = _sm_matrix(model, kind, t)
+    return SilvermanMeadowsResult(matrix, rank_report(matrix, rtol=rtol, scaling=scaling,
+                                                      reference=mu))
 
 
 # -- uniform rank over a horizon ------------------------------------------------------------
@@ -1149,15 +1140,13 @@ def _scan_grid(a: float, b: float) -> np.ndarray:
 def _sm_matrix(model, kind: str, t):
     """(Q(t), entrywise magnitude bounds) of the Silverman-Meadows matrix of ``kind``."""
     n = _model_n(model)
-    if kind == "controllability":
-        if hasattr(model, "derivatives"):  # A and b from one evaluation (BallBeamLTV)
-            A_d, b_d = model.derivatives(t, n - 1)
-        else:
-            A_d, b_d = model.A_derivatives(t, max(n - 2, 0)), model.b_derivatives(t, n - 1)
-        matrix, mu = _columns(A_d, b_d, None, 0, magnitude=True)
+    if kind == "observability":
+        A_d, v_d = model.A_derivatives(t, max(n - 2, 0)), model.c_derivatives(t, n - 1)
+    elif hasattr(model, "derivatives"):  # A and b from one evaluation (BallBeamLTV)
+        A_d, v_d = model.derivatives(t, n - 1)
     else:
-        A_d = model.A_derivatives(t, max(n - 2, 0))
-        matrix, mu = _rows(A_d, model.c_derivatives(t, n - 1), None, 0, magnitude=True)
+        A_d, v_d = model.A_derivatives(t, max(n - 2, 0)), model.b_derivatives(t, n - 1)
+    matrix, mu = _stack(A_d, v_d, kind, None, 0, magnitude=True)
     return matrix[0], mu[0]
 
 
