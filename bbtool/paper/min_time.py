@@ -308,19 +308,9 @@ class SolverReport:
         dict
             The fields, ``stretch`` as ``time_stretch``.
         """
-        return {
-            "solver": self.solver,
-            "objective": self.objective,
-            "pieces": self.pieces,
-            "iterations": self.iterations,
-            "solves": self.solves,
-            "converged": self.converged,
-            "message": self.message,
-            "seconds": self.seconds,
-            "durations": list(self.durations),
-            "time_stretch": self.stretch,
-            "fallback_to_eq5": self.fallback,
-        }
+        renamed = {"stretch": "time_stretch", "fallback": "fallback_to_eq5"}
+        return {renamed.get(key, key): list(value) if key == "durations" else value
+                for key, value in vars(self).items()}
 
 
 class MinTimeMove(Reference):
@@ -571,12 +561,7 @@ def paper_duration(plant: PlantParameters, r_init: float, r_final: float, limits
             raise InfeasibleManeuverError(
                 f"no duration of eq. (5) up to {high:.4g} s meets the limits"
             )
-    while high - low > PAPER_DURATION_RTOL * high:
-        middle = 0.5 * (low + high)
-        if check.worst(middle) <= 1.0:
-            high = middle
-        else:
-            low = middle
+    high = check.bisect(low, high, PAPER_DURATION_RTOL)
     while not confirmed(high):  # a peak between the samples: a little longer
         high *= 1.0 + PAPER_DURATION_RTOL
     return high
@@ -786,6 +771,13 @@ def _slsqp(fun, x0, constraints, bounds=None, maxiter=SLSQP_MAXITER):
                         bounds=bounds, options={"maxiter": maxiter, "ftol": SLSQP_FTOL})
 
 
+def _last_variable(x):
+    """The objective x[-1] (a duration, or a bound on the peak) and its gradient."""
+    grad = np.zeros_like(x)
+    grad[-1] = 1.0
+    return x[-1], grad
+
+
 def _solve_min_time(program: _Program, c0, duration0):
     """SLSQP on (c, D): minimize D under the limits; (c, D, iterations, result, worst).
 
@@ -796,11 +788,6 @@ def _solve_min_time(program: _Program, c0, duration0):
     scale = duration0
     columns = np.max(np.abs(program.jacobian(c0, duration0, False)), axis=0)
     unit = 1.0 / np.where(columns > 0.0, columns, 1.0)
-
-    def fun(x):
-        grad = np.zeros_like(x)
-        grad[-1] = 1.0
-        return x[-1], grad
 
     x = np.concatenate([c0 / unit, [1.0]])
     bounds = [(None, None)] * program.free + [(1e-3, None)]
@@ -823,7 +810,8 @@ def _solve_min_time(program: _Program, c0, duration0):
             full[:, -1] *= scale
             return full
 
-        result = _slsqp(fun, x, [{"type": "ineq", "fun": cons, "jac": jac}], bounds)
+        result = _slsqp(_last_variable, x, [{"type": "ineq", "fun": cons, "jac": jac}],
+                        bounds)
         iterations += int(result.nit)
         with np.errstate(invalid="ignore"):
             values = program.constraints(result.x[:-1] * unit, result.x[-1] * scale)
@@ -875,6 +863,16 @@ class _DenseCheck:
         worst = max((float(np.max(v)) for v in ratios.values()), default=0.0)
         return worst if math.isfinite(worst) else math.inf
 
+    def bisect(self, low: float, high: float, rtol: float) -> float:
+        """The least duration in [low, high] meeting the limits (high does), to ``rtol``."""
+        while high - low > rtol * high:
+            middle = 0.5 * (low + high)
+            if self.worst(middle) <= 1.0:
+                high = middle
+            else:
+                low = middle
+        return high
+
     def peaks(self, duration: float, above: float = 0.98) -> np.ndarray:
         """Normalized times s of the local maxima of |signal|/limit above ``above``."""
         s = np.linspace(0.0, 1.0, CHECK_SAMPLES)
@@ -907,12 +905,7 @@ def _stretch(plant, r_init, r_final, t_i, phi, duration, limits):
             low, high = high, high * 1.05
             if high > 100.0 * duration:
                 return None, None
-        while high - low > 1e-9 * high:
-            middle = 0.5 * (low + high)
-            if check.worst(middle) <= 1.0:
-                high = middle
-            else:
-                low = middle
+        high = check.bisect(low, high, 1e-9)
     for _attempt in range(20):
         maxima = _dense_maxima(plant, r_init, r_final, t_i, phi, high, limits)
         worst = math.inf if maxima is None else _worst_ratio(maxima, limits)
@@ -1136,11 +1129,7 @@ def fixed_duration_move(plant: PlantParameters, r_init: float, r_final: float, t
             if objective == "min-peak-angle":
                 x0 = np.concatenate([c0, [1.0]])
                 scale = float(np.max(np.abs(program.flag(c0, duration)[2]))) or 1.0
-
-                def fun(x):
-                    grad = np.zeros_like(x)
-                    grad[-1] = 1.0
-                    return x[-1], grad
+                fun = _last_variable
 
                 def cons(x, m=margin, sc=scale, program=program):
                     acc = program.flag(x[:-1], duration)[2] / sc
