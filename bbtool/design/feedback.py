@@ -266,6 +266,7 @@ class StateFeedback(GainSchedule):
     gain_names = ("k1", "k2", "k3", "k4")
     _paper_gains = staticmethod(paper_state_gains)
     _paper_denominator = staticmethod(state_design_denominator)
+    riccati_design = "lqr_design"
     _ltv_gains = staticmethod(ltv_state_gains)
 
     def __init__(
@@ -277,12 +278,6 @@ class StateFeedback(GainSchedule):
         weights=None,
     ) -> None:
         super().__init__(nominal, poles, design, max_gain, weights)
-
-    @staticmethod
-    def _riccati_design(nominal, weights):
-        from .lqr import lqr_design
-
-        return lqr_design(nominal, weights)
 
     @property
     def gamma(self) -> np.ndarray:

@@ -95,7 +95,8 @@ class GainSchedule:
     pole-placement designs (``_paper_gains``, ``_ltv_gains``), what each divides by (the
     paper's ``_paper_denominator``; the determinant of the Silverman-Meadows matrix of
     kind ``sm_kind`` for LTV placement; with their labels) and their Riccati design
-    (``_riccati_design(nominal, weights)``, for ``design="lqr"``; the poles are then
+    (``riccati_design``, the name of its function in :mod:`bbtool.design.lqr`, called
+    with the nominal and the weights for ``design="lqr"``; the poles are then
     unused and ``riccati`` holds the solution).
 
     Parameters
@@ -119,6 +120,7 @@ class GainSchedule:
     ltv_determinant_label = ""
 
     gain_names: tuple[str, ...] = ()
+    riccati_design = ""
 
     def __init__(
         self,
@@ -150,7 +152,9 @@ class GainSchedule:
         self.design = design
         self.model = BallBeamLTV(nominal)
         if design == "lqr":
-            self.riccati = self._riccati_design(nominal, weights)
+            from . import lqr
+
+            self.riccati = getattr(lqr, self.riccati_design)(nominal, weights)
             self.weights = self.riccati.weights
             self.schedule = self.riccati.schedule
             self.check_gain_bound(self.max_gain)

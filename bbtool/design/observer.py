@@ -199,6 +199,7 @@ class ObserverGains(GainSchedule):
     gain_names = ("h1", "h2", "h3", "h4")
     _paper_gains = staticmethod(paper_observer_gains)
     _paper_denominator = staticmethod(observer_design_denominator)
+    riccati_design = "kalman_design"
     _ltv_gains = staticmethod(ltv_observer_gains)
 
     def __init__(
@@ -210,12 +211,6 @@ class ObserverGains(GainSchedule):
         weights=None,
     ) -> None:
         super().__init__(nominal, poles, design, max_gain, weights)
-
-    @staticmethod
-    def _riccati_design(nominal, weights):
-        from .lqr import kalman_design
-
-        return kalman_design(nominal, weights)
 
     @cached_property
     def linearization(self):

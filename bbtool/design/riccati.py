@@ -65,7 +65,6 @@ from ..base.schedule import Schedule
 __all__ = [
     "SETTLED",
     "PERIODIC",
-    "UPPER",
     "packing",
     "pack",
     "unpack",
@@ -82,10 +81,6 @@ __all__ = [
 
 #: Relative distance ||P - P_bar|| / ||P_bar|| below which a tail counts as settled.
 SETTLED = 1e-9
-
-#: Indices of the 10 unique (upper-triangle) entries of a symmetric 4x4 matrix
-#: (:func:`packing` gives them for any n).
-UPPER = np.triu_indices(4)
 
 #: Relative tolerance of the integration and of the table (the table reproduces the
 #: integrated solution to this fraction of each entry's range).

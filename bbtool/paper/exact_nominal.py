@@ -553,8 +553,7 @@ class ExactNominal(NominalTrajectory):
         t = np.linspace(a, b, 2 * _CHECKS_PER_SUBINTERVAL + 1)  # ends, nodes' gaps
         theta, rate = poly(t), poly.deriv(1)(t)
         r = self._ball.derivatives(t, 2)
-        p = self.plant
-        res = p.translational_inertia * r[2] - p.m * r[0] * rate**2 + p.m * p.g * np.sin(theta)
+        res = _force_residual(self.plant, r[0], r[2], theta, rate)
         bad = np.abs(np.sin(theta)) >= 1.0
         if np.any(bad):
             raise InfeasibleManeuverError(
@@ -567,11 +566,8 @@ class ExactNominal(NominalTrajectory):
         a, b = self.window
         t = np.linspace(a, b, max(20001, 40 * len(self.pieces) + 1))
         theta, rate = self.angle_derivatives(t, 1)  # the polynomial theta* and its derivative
-        r = self.source_reference.derivatives(t, 2) if hasattr(self, "source_reference") \
-            else self.reference.derivatives(t, 2)
-        p = self.plant
-        residual = (p.translational_inertia * r[2] - p.m * r[0] * rate**2
-                    + p.m * p.g * np.sin(theta))
+        r = self.reference.derivatives(t, 2)  # the reference's own (the window forwards)
+        residual = _force_residual(self.plant, r[0], r[2], theta, rate)
         worst = float(np.max(np.abs(residual)))
         if not worst <= RESIDUAL_BOUND:
             at = float(t[np.argmax(np.abs(residual))])
@@ -754,6 +750,12 @@ def _interpolant(x: np.ndarray, values: np.ndarray, a: float, b: float) -> Cheby
     return Chebyshev(coef, domain=[a, b])
 
 
+def _force_residual(plant, r, r_ddot, theta, theta_dot):
+    """(m + J_B/R^2) r'' - m r theta'^2 + m g sin(theta) [N]: the first row of eq. (2)."""
+    return (plant.translational_inertia * r_ddot - plant.m * r * theta_dot**2
+            + plant.m * plant.g * np.sin(theta))
+
+
 def eq2_residuals(nominal, t) -> tuple[np.ndarray, np.ndarray]:
     """Residuals of the two rows of eq. (2) along a nominal at the times ``t`` [s].
 
@@ -778,7 +780,7 @@ def eq2_residuals(nominal, t) -> tuple[np.ndarray, np.ndarray]:
     """
     p = nominal.plant
     (r, r1, r2), (th, th1, th2), (tau, *_) = nominal.derivatives(np.asarray(t, dtype=float), 2)
-    first = p.translational_inertia * r2 - p.m * r * th1**2 + p.m * p.g * np.sin(th)
+    first = _force_residual(p, r, r2, th, th1)
     second = (p.m * r * r + p.J + p.J_B) * th2 + 2 * p.m * r * r1 * th1 + p.m * p.g * r * np.cos(
         th
     ) - tau

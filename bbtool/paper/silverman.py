@@ -53,13 +53,13 @@ References
 from __future__ import annotations
 
 import math
-import operator
 from dataclasses import dataclass
 from typing import Literal, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
 from ..base.errors import ParameterError
+from ..base.validate import count
 
 __all__ = [
     "controllability_columns",
@@ -102,18 +102,6 @@ def _real_array(value, name: str) -> np.ndarray:
         raise ParameterError(
             f"{name} must be a real numeric array, got {type(value).__name__}"
         ) from None
-
-
-def _nonnegative_int(value, name: str, minimum: int = 0) -> int:
-    if isinstance(value, bool):
-        raise ParameterError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    try:
-        number = operator.index(value)
-    except TypeError:
-        raise ParameterError(f"{name} must be an integer >= {minimum}, got {value!r}") from None
-    if number < minimum:
-        raise ParameterError(f"{name} must be an integer >= {minimum}, got {number}")
-    return number
 
 
 def _check_stacks(A_d, v_d, v_name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -207,19 +195,19 @@ def _propagate(
     return out, out_mu
 
 
-def _stack(A_d, v_d, kind: str, count, derivatives, magnitude):
+def _stack(A_d, v_d, kind: str, number, derivatives, magnitude):
     """Columns ``p_k`` (controllability) or rows ``o_k`` (observability), checked, with the
     magnitude bounds of :func:`_propagate` when ``magnitude``."""
     v_name, what = ("b", "controllability_columns") if kind == "controllability" else (
         "c", "observability_rows")
     A_d, v_d = _check_stacks(A_d, v_d, v_name)
-    count = A_d.shape[-1] if count is None else _nonnegative_int(count, "count", 1)
-    derivatives = _nonnegative_int(derivatives, "derivatives")
-    _needed_levels(A_d, v_d, v_name, count, derivatives, what)
+    number = A_d.shape[-1] if number is None else count(number, "count", 1)
+    derivatives = count(derivatives, "derivatives")
+    _needed_levels(A_d, v_d, v_name, number, derivatives, what)
     if kind == "controllability":
-        return _propagate(A_d, v_d, count, derivatives, -1.0, magnitude)
+        return _propagate(A_d, v_d, number, derivatives, -1.0, magnitude)
     # o_{k+1}^T = A^T o_k^T + (o_k^T)': the column recurrence on A^T with sign +.
-    cols, mu = _propagate(np.swapaxes(A_d, -1, -2), v_d, count, derivatives, 1.0, magnitude)
+    cols, mu = _propagate(np.swapaxes(A_d, -1, -2), v_d, number, derivatives, 1.0, magnitude)
     return np.swapaxes(cols, -1, -2), (None if mu is None else np.swapaxes(mu, -1, -2))
 
 
@@ -868,7 +856,7 @@ class SympyLTV:
         return self._cache[key]
 
     def _stack(self, name: str, expr, t, order: int, shape: tuple[int, ...]) -> np.ndarray:
-        order = _nonnegative_int(order, "order")
+        order = count(order, "order")
         times = _real_array(t, "t")
         if times.ndim > 1:
             raise ParameterError(
@@ -978,7 +966,7 @@ class SilvermanMeadowsResult(NamedTuple):
 
 def _model_n(model) -> int:
     n = getattr(model, "n", None)
-    return _nonnegative_int(n, "model.n", 1)
+    return count(n, "model.n", 1)
 
 
 def controllability_report(
