@@ -132,11 +132,7 @@ class GainSchedule:
     ) -> None:
         if design not in DESIGNS:
             raise ParameterError(f"design must be one of {', '.join(DESIGNS)}, got {design!r}")
-        if weights is not None and design != "lqr":
-            raise ParameterError(
-                f"weights are for design 'lqr' only (the {design} design places poles), "
-                f"got design {design!r}"
-            )
+        self._check_weights(design, weights)
         if not isinstance(nominal, NominalTrajectory):
             raise ParameterError(f"nominal must be a bbtool NominalTrajectory, got {nominal!r}")
         from ..paper.references import require_continuity
@@ -173,6 +169,15 @@ class GainSchedule:
         self.schedule = Schedule.build(self.gains, nominal.reference)
         self.check_gain_bound(self.max_gain)
 
+    @staticmethod
+    def _check_weights(design: str, weights) -> None:
+        """Refuse weights given to a pole-placement design (ParameterError)."""
+        if weights is not None and design != "lqr":
+            raise ParameterError(
+                f"weights are for design 'lqr' only (the {design} design places poles), "
+                f"got design {design!r}"
+            )
+
     def __repr__(self) -> str:
         poles = ", ".join(format_pole(p) for p in self.poles)
         return (
@@ -191,7 +196,13 @@ class GainSchedule:
         """
         name = "paper's" if self.design == "paper" else self.design.upper()
         what = f"the {name} {self.design_label}"
-        check_gain_bound(self.schedule, self.gain_names, max_gain, what, self.design)
+        check_gain_bound(self.schedule, self.gain_names, max_gain, what, self.design,
+                         smoother_helps=self.smoother_helps)
+
+    @property
+    def smoother_helps(self) -> bool:
+        """Whether a smoother psi can lower the gains' peaks (for the bound's message)."""
+        return True
 
     def gains(self, t) -> np.ndarray:
         """The four gains: shape (4,) for a scalar t, (N, 4) for an array of times.
@@ -212,8 +223,12 @@ class GainSchedule:
         if self.design == "lqr":
             return self.riccati.gains(t)
         if self.design == "paper":
-            entries = {k: v.value for k, v in linearization_series(self.nominal, tt, 0).items()}
-            g = np.stack(self._paper_gains(entries, self.coefficients), axis=-1)
+            g = self._frozen_gains(tt)
         else:
             g = self._ltv_gains(self.model, tt, self.coefficients)
         return g[0] if scalar else g
+
+    def _frozen_gains(self, t: np.ndarray) -> np.ndarray:
+        """The paper's frozen-time gains at the times ``t`` (N,), shape (N, 4)."""
+        entries = {k: v.value for k, v in linearization_series(self.nominal, t, 0).items()}
+        return np.stack(self._paper_gains(entries, self.coefficients), axis=-1)

@@ -42,8 +42,8 @@ from ..base.validate import choice, instance_of, real_number
 from ..paper.ltv import BallBeamLTV, padded_stacks
 from ..paper.planning import NOMINAL_SIGNALS, NominalTrajectory
 from .feedback import DESIGNS, frozen_ackermann_gains, ltv_state_gains
-from .gain_bound import DEFAULT_MAX_GAIN, check_gain_bound, validate_max_gain
-from .gain_schedule import require_uniform_rank
+from .gain_bound import DEFAULT_MAX_GAIN, validate_max_gain
+from .gain_schedule import GainSchedule, require_uniform_rank
 
 __all__ = [
     "INTEGRAL_STATE",
@@ -201,7 +201,7 @@ def _integral_pole(integral_pole) -> float:
     return pole
 
 
-class IntegralFeedback:
+class IntegralFeedback(GainSchedule):
     """The gains k_a(t) = (k1..k4, k_I) of the augmented design along a nominal.
 
     Parameters
@@ -246,6 +246,10 @@ class IntegralFeedback:
     [1.0, 10.0, 40.0, 80.0, 80.0, 32.0]
     """
 
+    design_label = "state-feedback design with integral action"
+    gain_names = INTEGRAL_GAIN_NAMES
+    _ltv_gains = staticmethod(ltv_state_gains)
+
     def __init__(
         self,
         nominal: NominalTrajectory,
@@ -257,11 +261,7 @@ class IntegralFeedback:
     ):
         check_integral_design(design, integral_pole if design == "lqr" else None)
         instance_of(nominal, "nominal", NominalTrajectory, "a bbtool NominalTrajectory")
-        if weights is not None and design != "lqr":
-            raise ParameterError(
-                f"weights are for design 'lqr' only (the {design} design places poles), "
-                f"got design {design!r}"
-            )
+        self._check_weights(design, weights)
         self.nominal, self.design = nominal, design
         self.max_gain = validate_max_gain(DEFAULT_MAX_GAIN if max_gain is None else max_gain)
         self.model = AugmentedLTV(nominal)
@@ -286,12 +286,7 @@ class IntegralFeedback:
                     "LTV state-feedback design with integral action",
                 )
             self.schedule = Schedule.build(self.gains, nominal.reference)
-        name = "paper's" if design == "paper" else design.upper()
-        check_gain_bound(
-            self.schedule, INTEGRAL_GAIN_NAMES, self.max_gain,
-            f"the {name} state-feedback design with integral action", design,
-            smoother_helps=design != "ltv",
-        )
+        self.check_gain_bound(self.max_gain)
 
     def __repr__(self) -> str:
         pole = "" if self.integral_pole is None else f"integral_pole={self.integral_pole:g}, "
@@ -300,27 +295,16 @@ class IntegralFeedback:
             f"nominal=<{self.nominal.description}>)"
         )
 
-    def gains(self, t) -> np.ndarray:
-        """(k1, k2, k3, k4, k_I): shape (5,) for a scalar t, (N, 5) for N times.
+    @property
+    def smoother_helps(self) -> bool:
+        """Whether a smoother psi can lower the gains' peaks: not for the 5-state LTV
+        placement, which needs more derivatives of r* than a smoother psi makes continuous
+        at t_i before the augmented pair loses its uniform controllability."""
+        return self.design != "ltv"
 
-        Parameters
-        ----------
-        t : float or array_like
-            Time(s) [s].
-
-        Returns
-        -------
-        ndarray
-            The gains [N m per unit of each state; N/s for k_I].
-        """
-        if self.design == "lqr":
-            return self.riccati.gains(t)
-        if self.design == "paper":
-            A_a, b_a = augmented_pair(self.model, t)
-            return frozen_ackermann_gains(A_a, b_a, self.coefficients)
-        g = ltv_state_gains(self.model, np.atleast_1d(np.asarray(t, dtype=float)),
-                            self.coefficients)
-        return g[0] if np.ndim(t) == 0 else g
+    def _frozen_gains(self, t: np.ndarray) -> np.ndarray:
+        """Frozen-time Ackermann on (A_a, b_a) at the times ``t`` (N,), shape (N, 5)."""
+        return frozen_ackermann_gains(*augmented_pair(self.model, t), self.coefficients)
 
 
 def integral_feedback_block(feedback: IntegralFeedback, *, measured, name: str = "controller"):

@@ -47,6 +47,7 @@ import numpy as np
 from ..base.errors import ParameterError, SingularDesignError
 from ..paper.ltv import BallBeamLTV, padded_stacks, unit_stack
 from ..paper.silverman import frozen_observability_matrix
+from .feedback import frozen_ackermann_gains
 from .weights import DEFAULT_KALMAN_V_THETA, DEFAULT_KALMAN_WD, KalmanWeights
 
 __all__ = [
@@ -270,15 +271,9 @@ def frozen_observer_gains(A: np.ndarray, poles, theta_gain=None) -> np.ndarray:
             f"frozen-time observer design: the pair (A, e_1) is not observable from r at "
             f"sample {bad} (det of the observability matrix {det[bad]:.3g})"
         )
-    coefficients = _coefficients(poles)
-    qA = np.zeros_like(A)
-    power = np.broadcast_to(np.eye(n), A.shape).copy()
-    for coefficient in coefficients[::-1]:  # beta_0 I + beta_1 A + ... + A^n
-        qA += coefficient * power
-        power = power @ A
-    e_n = np.zeros((N, n))
-    e_n[:, -1] = 1.0
-    return np.einsum("nij,nj->ni", qA, np.linalg.solve(O, e_n[..., None])[..., 0])
+    # the dual of the state feedback's Ackermann formula: H_r = k of the pair (A'^T, e_1)
+    beta = _coefficients(poles)[::-1][:-1]  # beta_0 .. beta_{n-1}
+    return frozen_ackermann_gains(np.swapaxes(A, -1, -2), O[:, 0], beta)
 
 
 def kalman_observer_gains(nominal, times, measure, disturbance: bool, w, v) -> np.ndarray:
