@@ -205,7 +205,7 @@ class GainSchedule:
         return True
 
     def gains(self, t) -> np.ndarray:
-        """The four gains: shape (4,) for a scalar t, (N, 4) for an array of times.
+        """The gains (``gain_names``, m of them): shape (m,) for a scalar t, (N, m) for N times.
 
         Parameters
         ----------
@@ -229,6 +229,6 @@ class GainSchedule:
         return g[0] if scalar else g
 
     def _frozen_gains(self, t: np.ndarray) -> np.ndarray:
-        """The paper's frozen-time gains at the times ``t`` (N,), shape (N, 4)."""
+        """The frozen-time gains of the paper's closed forms at the times ``t`` (N,), (N, 4)."""
         entries = {k: v.value for k, v in linearization_series(self.nominal, t, 0).items()}
         return np.stack(self._paper_gains(entries, self.coefficients), axis=-1)
