@@ -160,10 +160,10 @@ def padded_stacks(A_d: np.ndarray, b_d: np.ndarray, n: int) -> tuple[np.ndarray,
 
     Parameters
     ----------
-    A_d : ndarray, shape (K+1, ..., 4, 4)
-        Derivatives of A(t), order 0 to K.
-    b_d : ndarray, shape (K+1, ..., 4)
-        Derivatives of b(t).
+    A_d : ndarray
+        The stack [A, A', ..., A^(K)] of eq. (8), shape (K+1, ..., 4, 4).
+    b_d : ndarray
+        The stack [b, b', ..., b^(K)], shape (K+1, ..., 4).
     n : int
         The state dimension of the extended system.
 
