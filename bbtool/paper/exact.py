@@ -195,13 +195,13 @@ def _check_maneuver(plant: PlantParameters, maneuver: Maneuver) -> None:
 class _Spline:
     """Derivatives of r*(t) of eq. (5) with full accuracy on the whole of [t_i, t_f].
 
-    :class:`bbtool.paper.references.RestToRest` evaluates psi(s) about s = 0, where the large
-    coefficients of psi'' (up to ~8e4 for eq. (5)) cancel near s = 1: there r*'' comes
-    out as ~1e-13 m/s^2 instead of O((1 - s)^4), which is noise in theta_a* and its
-    derivatives and, through the square root of eq. (4), ~1e-6 rad/s of noise in theta*'.
-    Here psi is expanded about s = 0 for s <= 1/2 and about s = 1 for s > 1/2 (psi(1 - x)
-    has integer coefficients, computed exactly), so every derivative keeps its relative
-    accuracy.
+    Evaluated about s = 0, the large coefficients of psi'' (up to ~8e4 for eq. (5)) cancel
+    near s = 1: there r*'' would come out as ~1e-13 m/s^2 instead of O((1 - s)^4), noise
+    that the square root of eq. (4) turns into ~1e-6 rad/s in theta*'.  As in
+    :class:`bbtool.paper.references.RestToRest`, psi is expanded about s = 0 for s <= 1/2
+    and about s = 1 for s > 1/2 (psi(1 - x) has integer coefficients, computed exactly);
+    here the coefficients carry the factor (r_final - r_init)/T^k, and r* and r*'' have a
+    plain-float path for the scalar right-hand side of eq. (4).
     """
 
     def __init__(self, maneuver: Maneuver, order: int) -> None:
