@@ -313,15 +313,12 @@ class ExactNominal(NominalTrajectory):
         """Extrema (t [s], 'max' or 'min') of theta_a* inside (a, b): sign changes of r*'''."""
         n = max(int(_ROOT_GRID_PER_SECOND * (b - a)), 200)
         t = np.linspace(a, b, n + 1)
-        slope = self._sin_approximate(t)[1]
+        s, slope, _ = self._sin_approximate(t)
         scale = float(np.abs(slope).max())
         if scale == 0.0:
             return []
         sign = np.where(np.abs(slope) <= 1e-13 * scale, 0.0, np.sign(slope))
-        s = self._sin_approximate(t)[0]
-        rate = slope / np.sqrt(np.maximum(1.0 - s * s, 1e-300))  # theta_a*' [rad/s]
-        # m r* theta_a*'^2 [N] on the grid, for _is_quiet
-        self._grid = (t, self.plant.m * self._ball.derivatives(t, 0)[0] * rate**2)
+        self._grid = (t, self._centripetal(t))  # for _is_quiet
         found, last, last_t, last_j = [], 0.0, a, 0
         for j in range(1, n + 1):
             if sign[j] == 0.0:
@@ -372,11 +369,13 @@ class ExactNominal(NominalTrajectory):
         inside = (grid_t >= lo) & (grid_t <= hi)
         if np.count_nonzero(inside) >= 16:
             return bool(np.max(force[inside]) <= 1e-4 * RESIDUAL_BOUND)
-        t = np.linspace(lo, hi, 17)
-        s, s1, _ = self._sin_approximate(t)
-        rate = s1 / np.sqrt(np.maximum(1.0 - s * s, 1e-300))
-        r = self._ball.derivatives(t, 0)[0]
-        return bool(np.max(self.plant.m * r * rate**2) <= 1e-4 * RESIDUAL_BOUND)
+        return bool(np.max(self._centripetal(np.linspace(lo, hi, 17))) <= 1e-4 * RESIDUAL_BOUND)
+
+    def _centripetal(self, t: np.ndarray) -> np.ndarray:
+        """m r* theta_a*'^2 [N] at the times ``t``: what theta* = theta_a* misses eq. (2) by."""
+        s, slope, _ = self._sin_approximate(t)
+        rate = slope / np.sqrt(np.maximum(1.0 - s * s, 1e-300))  # theta_a*' [rad/s]
+        return self.plant.m * self._ball.derivatives(t, 0)[0] * rate**2
 
     def _follow_approximate(self, lo: float, hi: float) -> list[Piece]:
         """theta* = theta_a* (interpolated) on a quiet stretch [lo, hi]."""
