@@ -95,7 +95,8 @@ class GainSchedule:
     pole-placement designs (``_paper_gains``, ``_ltv_gains``), what each divides by (the
     paper's ``_paper_denominator``; the determinant of the Silverman-Meadows matrix of
     kind ``sm_kind`` for LTV placement; with their labels) and their Riccati design
-    (``_riccati_design(nominal, weights)``, for ``design="lqr"``; the poles are then
+    (``riccati_design``, the name of its function in :mod:`bbtool.design.lqr`, called
+    with the nominal and the weights for ``design="lqr"``; the poles are then
     unused and ``riccati`` holds the solution).
 
     Parameters
@@ -119,6 +120,7 @@ class GainSchedule:
     ltv_determinant_label = ""
 
     gain_names: tuple[str, ...] = ()
+    riccati_design = ""
 
     def __init__(
         self,
@@ -130,11 +132,7 @@ class GainSchedule:
     ) -> None:
         if design not in DESIGNS:
             raise ParameterError(f"design must be one of {', '.join(DESIGNS)}, got {design!r}")
-        if weights is not None and design != "lqr":
-            raise ParameterError(
-                f"weights are for design 'lqr' only (the {design} design places poles), "
-                f"got design {design!r}"
-            )
+        self._check_weights(design, weights)
         if not isinstance(nominal, NominalTrajectory):
             raise ParameterError(f"nominal must be a bbtool NominalTrajectory, got {nominal!r}")
         from ..paper.references import require_continuity
@@ -150,7 +148,9 @@ class GainSchedule:
         self.design = design
         self.model = BallBeamLTV(nominal)
         if design == "lqr":
-            self.riccati = self._riccati_design(nominal, weights)
+            from . import lqr
+
+            self.riccati = getattr(lqr, self.riccati_design)(nominal, weights)
             self.weights = self.riccati.weights
             self.schedule = self.riccati.schedule
             self.check_gain_bound(self.max_gain)
@@ -168,6 +168,15 @@ class GainSchedule:
             )
         self.schedule = Schedule.build(self.gains, nominal.reference)
         self.check_gain_bound(self.max_gain)
+
+    @staticmethod
+    def _check_weights(design: str, weights) -> None:
+        """Refuse weights given to a pole-placement design (ParameterError)."""
+        if weights is not None and design != "lqr":
+            raise ParameterError(
+                f"weights are for design 'lqr' only (the {design} design places poles), "
+                f"got design {design!r}"
+            )
 
     def __repr__(self) -> str:
         poles = ", ".join(format_pole(p) for p in self.poles)
@@ -187,10 +196,16 @@ class GainSchedule:
         """
         name = "paper's" if self.design == "paper" else self.design.upper()
         what = f"the {name} {self.design_label}"
-        check_gain_bound(self.schedule, self.gain_names, max_gain, what, self.design)
+        check_gain_bound(self.schedule, self.gain_names, max_gain, what, self.design,
+                         smoother_helps=self.smoother_helps)
+
+    @property
+    def smoother_helps(self) -> bool:
+        """Whether a smoother psi can lower the gains' peaks (for the bound's message)."""
+        return True
 
     def gains(self, t) -> np.ndarray:
-        """The four gains: shape (4,) for a scalar t, (N, 4) for an array of times.
+        """The gains (``gain_names``, m of them): shape (m,) for a scalar t, (N, m) for N times.
 
         Parameters
         ----------
@@ -208,8 +223,12 @@ class GainSchedule:
         if self.design == "lqr":
             return self.riccati.gains(t)
         if self.design == "paper":
-            entries = {k: v.value for k, v in linearization_series(self.nominal, tt, 0).items()}
-            g = np.stack(self._paper_gains(entries, self.coefficients), axis=-1)
+            g = self._frozen_gains(tt)
         else:
             g = self._ltv_gains(self.model, tt, self.coefficients)
         return g[0] if scalar else g
+
+    def _frozen_gains(self, t: np.ndarray) -> np.ndarray:
+        """The frozen-time gains of the paper's closed forms at the times ``t`` (N,), (N, 4)."""
+        entries = {k: v.value for k, v in linearization_series(self.nominal, t, 0).items()}
+        return np.stack(self._paper_gains(entries, self.coefficients), axis=-1)

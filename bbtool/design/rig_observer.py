@@ -45,7 +45,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..base.errors import ParameterError, SingularDesignError
-from ..paper.ltv import BallBeamLTV
+from ..paper.ltv import BallBeamLTV, padded_stacks, unit_stack
+from ..paper.silverman import frozen_observability_matrix
+from .feedback import frozen_ackermann_gains
 from .weights import DEFAULT_KALMAN_V_THETA, DEFAULT_KALMAN_WD, KalmanWeights
 
 __all__ = [
@@ -169,35 +171,12 @@ class ObserverLTV(BallBeamLTV):
             Shapes (order+1, ..., n, n) and (order+1, ..., n).
         """
         A_d, b_d = super().derivatives(t, order)
-        n = self.n
-        A_o = np.zeros((*A_d.shape[:-2], n, n))
-        A_o[..., :4, :4] = A_d
-        b_o = np.zeros((*b_d.shape[:-1], n))
-        b_o[..., :4] = b_d
+        A_o, b_o = padded_stacks(A_d, b_d, self.n)
         if self.disturbance:
             A_o[..., :4, 4] = b_d  # the disturbance enters where the torque does
         if self.theta_gain is not None:
             A_o[0, ..., :, 2] -= self.theta_gain
         return A_o, b_o
-
-    def c_derivatives(self, t, order: int) -> np.ndarray:
-        """Derivatives of c = e_1^T to ``order`` (constant: only the value is nonzero).
-
-        Parameters
-        ----------
-        t : float or ndarray
-            Times [s].
-        order : int
-            Highest derivative.
-
-        Returns
-        -------
-        ndarray, shape (order+1, ..., n)
-            The stack.
-        """
-        c = np.zeros((order + 1, *np.shape(t), self.n))
-        c[0, ..., 0] = 1.0
-        return c
 
 
 def observer_pair(entries: np.ndarray, disturbance: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -284,12 +263,7 @@ def frozen_observer_gains(A: np.ndarray, poles, theta_gain=None) -> np.ndarray:
     N, n, _ = A.shape
     if theta_gain is not None:
         A[:, :, 2] -= theta_gain
-    c = np.zeros(n)
-    c[0] = 1.0
-    rows = [np.broadcast_to(c, (N, n))]
-    for _ in range(n - 1):
-        rows.append(np.einsum("ni,nij->nj", rows[-1], A))
-    O = np.stack(rows, axis=1)  # (N, n, n)
+    O = frozen_observability_matrix(A, np.broadcast_to(np.eye(n)[0], (N, n)))  # (N, n, n)
     det = np.linalg.det(O)
     if not np.all(np.abs(det) > 1e-12 * np.max(np.abs(O), axis=(1, 2)) ** n):
         bad = int(np.argmin(np.abs(det)))
@@ -297,15 +271,9 @@ def frozen_observer_gains(A: np.ndarray, poles, theta_gain=None) -> np.ndarray:
             f"frozen-time observer design: the pair (A, e_1) is not observable from r at "
             f"sample {bad} (det of the observability matrix {det[bad]:.3g})"
         )
-    coefficients = _coefficients(poles)
-    qA = np.zeros_like(A)
-    power = np.broadcast_to(np.eye(n), A.shape).copy()
-    for coefficient in coefficients[::-1]:  # beta_0 I + beta_1 A + ... + A^n
-        qA += coefficient * power
-        power = power @ A
-    e_n = np.zeros((N, n))
-    e_n[:, -1] = 1.0
-    return np.einsum("nij,nj->ni", qA, np.linalg.solve(O, e_n[..., None])[..., 0])
+    # the dual of the state feedback's Ackermann formula: H_r = k of the pair (A'^T, e_1)
+    beta = _coefficients(poles)[::-1][:-1]  # beta_0 .. beta_{n-1}
+    return frozen_ackermann_gains(np.swapaxes(A, -1, -2), O[:, 0], beta)
 
 
 def kalman_observer_gains(nominal, times, measure, disturbance: bool, w, v) -> np.ndarray:
@@ -468,7 +436,7 @@ def check_observer_observability(scenario, nominal) -> None:
         remaining = []
         for t in losses:  # the rows of the angle too: rank of the 2n x n stack
             rows = [observability_rows(model.A_derivatives(t, n - 1), c_d, count=n)[0]
-                    for c_d in (model.c_derivatives(t, n - 1), _theta_rows(n, n - 1))]
+                    for c_d in (model.c_derivatives(t, n - 1), unit_stack(t, n - 1, n, 2))]
             if np.linalg.matrix_rank(np.vstack(rows)) < n:
                 remaining.append(t)
         losses = remaining
@@ -479,12 +447,6 @@ def check_observer_observability(scenario, nominal) -> None:
             f"{what} is not observable along the nominal (Silverman-Meadows rank loss at "
             f"t = {shown} s); measure theta too, or change the maneuver"
         )
-
-
-def _theta_rows(n: int, order: int) -> np.ndarray:
-    c = np.zeros((order + 1, n))
-    c[0, 2] = 1.0
-    return c
 
 
 def quantize(value, resolution: float):
