@@ -252,19 +252,3 @@ def test_lqr_tables_are_evaluated_table_by_table_with_the_same_verdicts():
     # the maneuver twice in one batch: both columns evaluate its joined tables
     got = converged_runs(PLANT, runs * 2, [2.0 + T + 2.5 for _, T in grid] * 2)
     assert got.tolist() == expected * 2 and expected[0]
-
-
-def test_batches_cover_every_member_once_within_the_sample_budget():
-    """Members grouped by t_end: each batch holds at most MAX_BATCH_SAMPLES (member,
-    settling-window sample) pairs, counted by hand: 201 samples per distinct t_end + 2."""
-    from bbtool.studies.atlas import MAX_BATCH_SAMPLES, _batches
-
-    t_ends = np.repeat(np.linspace(3.0, 9.5, 40), 30)[::-1]  # 1200 members, 40 horizons
-    groups = _batches(t_ends)
-    members = np.sort(np.concatenate(groups))
-    np.testing.assert_array_equal(members, np.arange(t_ends.size))
-    for group in groups:
-        distinct = np.unique(t_ends[group]).size
-        assert group.size * (201 * distinct + 2) <= MAX_BATCH_SAMPLES
-    assert len(groups) > 1
-    assert len(_batches(np.full(50, 8.0))) == 1

@@ -769,15 +769,16 @@ def test_a_too_fine_noise_grid_is_refused_by_the_study():
 
 
 def test_atlas_batch_helpers_follow_the_one_rule_for_numbers():
-    from bbtool.studies.atlas import convergence_times
+    from bbtool.studies.atlas import converged_runs
 
     for kwargs, fragment in (({"t_ends": [True, 4.0]}, "t_ends"),
                              ({"t_ends": ["4.0"]}, "t_ends"),
-                             ({"t_ends": [4.0], "t_stop": "5"}, "t_stop")):
+                             ({"t_ends": [4.0], "t_stop": "5"}, "t_stop"),
+                             ({"t_ends": [4.0], "t_stop": 3.0}, "t_stop")):
         with pytest.raises(ParameterError, match=fragment):
-            convergence_times(**kwargs)
-    times = convergence_times(np.array([4, 5], dtype=np.int64), np.float32(6.0))
-    assert times[0] == 0.0 and times[-1] == 6.0
+            converged_runs(PlantParameters(), [], **kwargs)
+    got = converged_runs(PlantParameters(), [], np.array([4, 5], dtype=np.int64), np.float32(6.0))
+    assert got.size == 0
 
 
 def test_a_spread_is_relative_or_not_by_a_bool():

@@ -265,8 +265,14 @@ def maneuver_loop(runs: Sequence[ManeuverRun], plant, *, name: str = "maneuver_b
 
 
 def simulate_maneuvers(runs: Sequence[ManeuverRun], plant, timepts, *, rtol: float = 1e-8,
-                       atol: float = 1e-10, beam_length: float | None = None):
+                       atol: float = 1e-10, beam_length: float | None = None, t_ends=None):
     """Simulate every run's closed loop in one batch (:func:`~bbtool.sim.batch.simulate_batch`).
+
+    With ``t_ends``, each member's tracking errors are bounded between the samples over its
+    own settling window [max(t0, t_end - W), t_end] (:func:`bbtool.base.convergence.settling_times`)
+    against its own nominal, on every step (:class:`bbtool.sim.window.WindowPeaks`): the
+    result's ``window_peaks`` (B, 4), from which the verdict of a run to its own t_end
+    follows whatever the samples (:func:`bbtool.base.convergence.window_ratios`).
 
     Parameters
     ----------
@@ -280,6 +286,8 @@ def simulate_maneuvers(runs: Sequence[ManeuverRun], plant, timepts, *, rtol: flo
         The tolerances a single run of the loop would use (see the module docstring).
     beam_length : float, optional
         Beam half-length [m] (default the plant's).
+    t_ends : array_like, shape (B,), optional
+        Each run's end [s], within ``timepts`` (default: no bound between the samples).
 
     Returns
     -------
@@ -301,11 +309,39 @@ def simulate_maneuvers(runs: Sequence[ManeuverRun], plant, timepts, *, rtol: flo
     # pilot states fits them all (on the common grid most members refine most steps,
     # 2.7 times slower); with the tolerances scaled for the index state, each member's
     # step decisions are those of its maneuver's single run.
+    window = False if t_ends is None else _member_windows(loop, member_outputs, timepts, t_ends,
+                                                          len(runs))  # fmt: skip
     response = simulate_batch(loop, timepts, np.array(rows), rtol=rtol * shrink,
-                              atol=atol * shrink, steps="member", between_samples=False,
+                              atol=atol * shrink, steps="member", between_samples=window,
                               beam_length=plant.beam_length if beam_length is None
                               else beam_length)
     return ManeuverBatch(response, member_outputs)
+
+
+def _member_windows(loop, member_outputs, timepts, t_ends, count: int):
+    """The running maxima (:class:`bbtool.sim.window.WindowPeaks`) of the tracking errors
+    of each member over its own settling window, to its t_end [s], against its own nominal
+    (the loop's outputs r_ref, ... at the member's maneuver index)."""
+    from ..base.convergence import ERROR_QUANTITIES, SETTLING_WINDOW
+    from ..base.validate import number_array
+    from ..sim.window import WindowPeaks
+
+    n = loop.nstates - 1
+    t0 = float(np.asarray(timepts, dtype=float)[0])
+    t_ends = number_array(t_ends, "t_ends", parameter="t_ends")
+    if t_ends.size != count:
+        raise ParameterError(f"t_ends: one end per run ({count}), got {t_ends.size}",
+                             parameter="t_ends")
+    rows = [list(loop.output_labels).index(name) for name in ERROR_QUANTITIES.values()]
+
+    def nominal(times, members):
+        states = np.zeros((n + 1, times.size))
+        states[n] = members * INDEX_SCALE
+        return member_outputs(times, states)[rows]
+
+    # the start as settling_times computes it: max(t0, t_end - W)
+    return WindowPeaks(t_ends.size, np.maximum(t0, t_ends - SETTLING_WINDOW), nominal,
+                       end=t_ends, by_member=True)
 
 
 @dataclass
@@ -316,41 +352,14 @@ class ManeuverBatch:
     ----------
     response : BatchResponse
         Of :func:`bbtool.sim.batch.simulate_batch`; each member's states end with its
-        maneuver index state.
+        maneuver index state (and, with ``t_ends``, ``window_peaks``: the largest tracking
+        errors over its own settling window).
     outputs : callable
         ``outputs(t, states)``: the loop's outputs of states (with the index) at times t.
     """
 
     response: object
     outputs: object
-
-    def outputs_at(self, members, samples) -> np.ndarray:
-        """The loop's outputs of the given members at the given sample indices, shape
-        (noutputs, len(members), len(samples)); NaN where a member had diverged.
-
-        Parameters
-        ----------
-        members : array_like of int
-            Indices of the batch's members.
-        samples : array_like of int
-            Indices into the batch's sample times.
-
-        Returns
-        -------
-        ndarray
-            Shape (noutputs, len(members), len(samples)), in the loop's output units.
-        """
-        res = self.response
-        members, samples = np.asarray(members), np.asarray(samples)
-        X = res.states[members][:, :, samples]  # (B, n + 1, M)
-        B, width, M = X.shape
-        flat = np.moveaxis(X, 1, 0).reshape(width, B * M)
-        times = np.tile(res.time[samples], B)
-        out = np.full((len(res.output_labels), B * M), np.nan)
-        alive = np.isfinite(flat).all(axis=0)
-        if alive.any():
-            out[:, alive] = self.outputs(times[alive], flat[:, alive])
-        return out.reshape(-1, B, M)
 
 
 class _Width:

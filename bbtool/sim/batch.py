@@ -206,7 +206,7 @@ def simulate_batch(
     progress: Callable[[float], None] | None = None,
     steps: str = "grid",
     pilots=None,
-    between_samples: bool | None = None,
+    between_samples: bool | WindowPeaks | None = None,
 ) -> BatchResponse:
     """Simulate a closed loop from many initial states at once.
 
@@ -247,14 +247,15 @@ def simulate_batch(
         :func:`bbtool.sim.grid.default_pilots` (x*(t0) and a few fixed deviations).  A
         study may pass the corners of its grid of initial states; they must not be
         chosen from the batch's members if results are to be independent of batching.
-    between_samples : bool, optional
+    between_samples : bool or WindowPeaks, optional
         Bound the tracking errors over the settling window of ``timepts`` between the
         samples too, on every step (:class:`bbtool.sim.window.WindowPeaks`; the result's
         ``window_peaks``), for a loop whose outputs include the nominal (r_ref, r_ref_dot,
         theta_ref, theta_ref_dot, depending on t alone).  Default: with ``steps="grid"``
         (about 2 % of its time), not with ``steps="member"`` (where the nominal at each
-        member's own times costs about a quarter more).  False for a batch whose members
-        are judged on other windows.
+        member's own times costs about a quarter more).  A ``WindowPeaks`` of the batch's
+        members bounds them over the windows, and from the nominals, it holds (each
+        member's own: :func:`bbtool.loops.maneuvers.simulate_maneuvers`).
 
     Returns
     -------
@@ -291,7 +292,9 @@ def simulate_batch(
     active = runs.start()
     report.done(X0.shape[0] - active.size)
     runner = _Runner(plan, current, X0, runs, report, (t0, t_end), (rtol, atol, max_step))
-    if steps == "grid" if between_samples is None else between_samples:
+    if isinstance(between_samples, WindowPeaks):
+        runs.window = between_samples
+    elif steps == "grid" if between_samples is None else between_samples:
         runs.window = _window_peaks(plan, runner.by_member, T, X0.shape[0])
     grids, grid_index = [], np.full(X0.shape[0], -1)
     if steps == "grid" and active.size:

@@ -18,6 +18,8 @@ needs no roots.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..base.convergence import ERROR_QUANTITIES, TRACKING_TOLERANCE
@@ -238,6 +240,24 @@ def _hermite_nominal(c: np.ndarray) -> tuple:
     return c, at_end, slope_end, residual * (1.0 + 1e-12)
 
 
+def _take(a: np.ndarray, columns) -> np.ndarray:
+    """The ``columns`` of a nominal's array (last axis), or the array itself if it is one
+    column for all members."""
+    return a if a.shape[-1] == 1 else a[..., columns]
+
+
+def _values_at(c: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The polynomials ``c`` (NODES, 4, M) at each column's ``x`` (M,): (4, M) (at x = 1,
+    the sum of the coefficients)."""
+    if (x >= 1.0).all():
+        return c.sum(axis=0)
+    out = c[-1].copy()
+    for k in c[-2::-1]:  # Horner's rule
+        out *= x
+        out += k
+    return np.where(x >= 1.0, c.sum(axis=0), out)
+
+
 class WindowPeaks:
     """max |x - x*(t)| over the settling window of every member of a batch, step by step:
     the batch engines' counterpart of :func:`window_peaks`.
@@ -255,24 +275,42 @@ class WindowPeaks:
     loop's plant steps) give their steps' cubic Hermite interpolants the same way
     (:meth:`hermite_step`, :func:`hermite_coefficients`).
 
+    Each member may have a window of its own, [``start[i]``, ``end[i]``], and a nominal of
+    its own (``by_member``): the members of one batch of different maneuvers
+    (:func:`bbtool.loops.maneuvers.simulate_maneuvers`), each judged as its own run would be.
+
     :attr:`peak` (B, 4) [SI units] is, per member, the largest error found that way: the
     exact maximum over the window wherever it may exceed the tolerance (so the verdict
-    between samples is exact), a lower bound where it stays within; :attr:`when` (B, 4)
+    between samples is exact), a lower bound where it stays within, and, for a member
+    beyond a tolerance, the largest error up to the step where it first went beyond (a
+    lower bound of the window's maximum: the verdict needs no more); :attr:`when` (B, 4)
     [s] the time of that error (NaN while none was taken).
 
     Parameters
     ----------
     nb : int
         Number of members B.
-    start : float
-        The window's start [s].
+    start : float or array_like, shape (B,)
+        The window's start [s], of every member or of each.
     nominal : callable
-        ``nominal(times (K,))``: x*(t), rows r, r_dot, theta, theta_dot, shape (4, K).
+        ``nominal(times (K,))``: x*(t), rows r, r_dot, theta, theta_dot, shape (4, K); with
+        ``by_member``, ``nominal(times (K,), members (K,))``: each member's own.
+    end : float or array_like, shape (B,), optional
+        The window's end [s] (default: the end of the integration).
+    by_member : bool, optional
+        Whether each member has a nominal of its own (:meth:`common_step` and
+        :meth:`own_steps`; the fixed-step :meth:`hermite_step` takes one nominal for all).
     """
 
-    def __init__(self, nb: int, start: float, nominal) -> None:
+    def __init__(self, nb: int, start, nominal, *, end=None, by_member: bool = False) -> None:
         #: ``nominal(times (K,))``: x*(t) rows r, r_dot, theta, theta_dot, shape (4, K).
-        self.nominal, self.start = nominal, float(start)
+        self.nominal, self.by_member = nominal, bool(by_member)
+        #: Each member's window [s], shapes (B,).
+        self.starts = np.broadcast_to(np.asarray(start, dtype=float), (nb,)).copy()
+        self.ends = np.broadcast_to(np.asarray(math.inf if end is None else end, dtype=float),
+                                    (nb,)).copy()  # fmt: skip
+        #: The earliest start [s]: no step ending before it reaches a window.
+        self.start = float(self.starts.min()) if nb else float(np.min(start))
         self.peak = np.zeros((nb, 4))
         self.when = np.full((nb, 4), np.nan)
         self._done = np.zeros(nb, dtype=bool)  # (members beyond a tolerance)
@@ -305,7 +343,8 @@ class WindowPeaks:
         """
         if t + h <= self.start or not index.size:
             return
-        nominal = self._nominal_coefficients(t + _S * h)  # (NODES, 4, 1)
+        going = going & self._in_window(index, t, h)
+        nominal = self._nominal_coefficients(t + _S * h, index)  # (NODES, 4, 1 or M)
         with np.errstate(invalid="ignore", over="ignore"):
             speed = np.abs(K[0][:4])
             for k in K[1:]:
@@ -320,12 +359,13 @@ class WindowPeaks:
         if not columns.size:
             return
         Q = _dense_coefficients([k[:4, columns] for k in K])
-        self._exact(index[columns], t, h, Y[:4, columns], Q, nominal, speed[:, columns])
+        self._exact(index[columns], t, h, Y[:4, columns], Q, _take(nominal, columns),
+                    speed[:, columns])  # fmt: skip
 
     def nominal_table(self, t_old, h) -> tuple:
-        """The nominal on steps (``t_old``, ``h``: (S,) [s]) known in advance, for
-        :meth:`hermite_step`: its interpolants (NODES, 4, S), and their values, slopes and
-        Hermite residual bounds (4, S) (:func:`_hermite_nominal`).
+        """The nominal (one for all members) on steps (``t_old``, ``h``: (S,) [s]) known in
+        advance, for :meth:`hermite_step`: its interpolants (NODES, 4, S), and their values,
+        slopes and Hermite residual bounds (4, S) (:func:`_hermite_nominal`).
 
         Parameters
         ----------
@@ -340,7 +380,7 @@ class WindowPeaks:
             ``(coefficients, at_end, slope_end, residual)``.
         """
         t_old, h = np.asarray(t_old, dtype=float), np.asarray(h, dtype=float)
-        return _hermite_nominal(self._nominal_coefficients(t_old + _S[:, None] * h))
+        return _hermite_nominal(self._nominal_coefficients(t_old + _S[:, None] * h, None))
 
     def hermite_step(self, index, alive, t: float, h: float, ends, nominal=None,
                      carry: bool = True) -> None:
@@ -370,7 +410,7 @@ class WindowPeaks:
         if t + h <= self.start or not index.size:
             return
         if nominal is None:
-            nominal = _hermite_nominal(self._nominal_coefficients(t + _S * h))
+            nominal = _hermite_nominal(self._nominal_coefficients(t + _S * h, index))
         coefficients, at_end, slope_end, residual = nominal
         y0, f0, y1, f1 = (a[:4] for a in ends)
         # e(s) = H(s) + (H_n(s) - n(s)): H the Hermite cubic of the errors e and slopes d at
@@ -395,14 +435,15 @@ class WindowPeaks:
         buffers["d"].reverse()
         if alive is not None:
             inside |= ~alive
+        inside |= ~self._in_window(index, t, h)
         columns = np.flatnonzero(~inside)
         if columns.size:
             columns = columns[~self._done[index[columns]]]
         if columns.size:
             Q = hermite_coefficients(h, y0[:, columns], f0[:, columns], y1[:, columns],
                                      f1[:, columns])  # fmt: skip
-            self._exact(index[columns], t, h, y0[:, columns], Q, coefficients,
-                        bound[:, columns] + residual)  # fmt: skip
+            self._exact(index[columns], t, h, y0[:, columns], Q, _take(coefficients, columns),
+                        bound[:, columns] + _take(residual, columns))  # fmt: skip
 
     def _buffers_of(self, shape) -> dict:
         """The work arrays of :meth:`hermite_step` for columns of ``shape`` (4, M)."""
@@ -446,11 +487,11 @@ class WindowPeaks:
         Q : ndarray, shape (4, n, M)
             The dense output's coefficients.
         """
-        keep = np.flatnonzero((t_old + h > self.start) & ~self._failed(index))
+        keep = np.flatnonzero(self._in_window(index, t_old, h) & ~self._failed(index))
         if not keep.size:
             return
         t_old, h, y_old, Q = t_old[keep], h[keep], y_old[:4, keep], Q[:, :4, keep]
-        nominal = self._nominal_coefficients(t_old + _S[:, None] * h)  # (NODES, 4, M)
+        nominal = self._nominal_coefficients(t_old + _S[:, None] * h, index[keep])
         with np.errstate(invalid="ignore", over="ignore"):
             bound = (np.abs(y_old - nominal[0]) + h * np.abs(Q).sum(axis=0)
                      + np.abs(nominal[1:]).sum(axis=0))  # fmt: skip
@@ -462,12 +503,21 @@ class WindowPeaks:
     def _failed(self, index) -> np.ndarray:
         return self._done[index]
 
-    def _nominal_coefficients(self, times: np.ndarray) -> np.ndarray:
+    def _in_window(self, index, t_old, h) -> np.ndarray:
+        """Which steps [t_old, t_old + h] of the members ``index`` reach into their windows."""
+        return (t_old + h > self.starts[index]) & (t_old < self.ends[index])
+
+    def _nominal_coefficients(self, times: np.ndarray, index) -> np.ndarray:
         """The nominal's interpolant through the nodes ``times`` (NODES,) of a common step
         or (NODES, M) of each member's, in the step's fraction: monomial coefficients
-        (NODES, 4, 1) or (NODES, 4, M)."""
+        (NODES, 4, 1) or (NODES, 4, M) (of each of the members ``index`` with a nominal by
+        member)."""
         flat = np.asarray(times, dtype=float).reshape(NODES, -1)
-        values = np.asarray(self.nominal(flat.ravel()), dtype=float)  # (4, NODES * M)
+        if self.by_member:
+            flat = np.broadcast_to(flat, (NODES, len(index)))
+            values = np.asarray(self.nominal(flat.ravel(), np.tile(index, NODES)), dtype=float)
+        else:
+            values = np.asarray(self.nominal(flat.ravel()), dtype=float)  # (4, NODES * M)
         by_node = values.reshape(4, NODES, -1).transpose(1, 0, 2)  # (NODES, 4, M)
         c = np.polynomial.polynomial.polyfit(_S, by_node.reshape(NODES, -1), NODES - 1)
         return c.reshape(NODES, 4, -1)
@@ -480,22 +530,23 @@ class WindowPeaks:
         c = -np.broadcast_to(nominal, (NODES, 4, index.size)).copy()  # (NODES, 4, M)
         c[0] += y_old
         c[1:5] += h * Q
-        with np.errstate(invalid="ignore", over="ignore"):
-            end = np.abs(c.sum(axis=0)).T  # (M, 4)
-            end[~np.isfinite(end)] = np.inf
         t_all = np.broadcast_to(t, index.shape)
         h_all = np.broadcast_to(h, index.shape)
+        x_start = np.maximum(0.0, (self.starts[index] - t_all) / h_all)
+        x_end = np.minimum(1.0, (self.ends[index] - t_all) / h_all)
+        with np.errstate(invalid="ignore", over="ignore"):
+            end = np.abs(_values_at(c, x_end)).T  # (M, 4)
+            end[~np.isfinite(end)] = np.inf
         peak, when = self.peak[index], self.when[index]
         later = ~(end <= peak)
-        when[later] = np.broadcast_to((t_all + h_all)[:, None], end.shape)[later]
+        when[later] = np.broadcast_to((t_all + x_end * h_all)[:, None], end.shape)[later]
         peak = np.where(later, end, peak)
-        x_start = np.maximum(0.0, (self.start - np.broadcast_to(t, index.shape))
-                             / np.broadcast_to(h, index.shape))  # fmt: skip
         open_ = (peak <= self.tolerances) & ~(bound.T < self.tolerances)
         for m, q in zip(*np.nonzero(open_), strict=True):
             coefficients = c[:, q, m]
             points = _critical_points(coefficients)
-            points = np.concatenate(([x_start[m]], points[points >= x_start[m]]))
+            inner = points[(points >= x_start[m]) & (points <= x_end[m])]
+            points = np.concatenate(([x_start[m]], inner, [x_end[m]]))
             values = np.abs(np.polynomial.polynomial.polyval(points, coefficients))
             best = int(np.argmax(values))
             if values[best] > peak[m, q]:

@@ -65,7 +65,6 @@ __all__ = [
     "AtlasTask",
     "atlas_chunk",
     "converged_runs",
-    "convergence_times",
     "evaluate_maneuver",
     "run_atlas",
 ]
@@ -281,74 +280,31 @@ def _static_criteria(plant, maneuver, controller, design, poles, observer_poles,
     return out, ManeuverRun(nominal, schedules[0], observer, tuple(x0.tolist()))
 
 
-def convergence_times(t_ends, t_stop=None) -> np.ndarray:
-    """Sample times [s] of one batch of maneuvers followed to different ``t_ends``: 0,
-    every maneuver's settling window (:func:`bbtool.base.convergence.settling_times`) and the
-    end of the integration ``t_stop`` (default the latest t_end).
-
-    Parameters
-    ----------
-    t_ends : array_like
-        Each maneuver's end [s].
-    t_stop : float, optional
-        The end of the integration [s].
-
-    Returns
-    -------
-    ndarray
-        The sample times [s], sorted.
-    """
-    from ..base.convergence import settling_times
-
-    t_ends, t_stop = _ends_and_stop(t_ends, t_stop)
-    windows = [settling_times(0.0, t) for t in np.unique(t_ends)]
-    return np.unique(np.concatenate([[0.0, t_stop], *windows]))
-
-
 def _ends_and_stop(t_ends, t_stop) -> tuple[np.ndarray, float]:
     """The checked ``t_ends`` [s] (numbers by the rule of
-    :func:`bbtool.base.validate.number_array`) and ``t_stop`` [s] (default their latest)."""
+    :func:`bbtool.base.validate.number_array`) and ``t_stop`` [s] (default their latest; not
+    before it)."""
     t_ends = number_array(t_ends, "t_ends", parameter="t_ends")
     if t_stop is None:
         return t_ends, float(t_ends.max())
-    return t_ends, real_number(t_stop, "t_stop [s]", parameter="t_stop")
-
-
-#: Most (member, sample) pairs of one batch integration of :func:`converged_runs`: its
-#: states take (loop states + 1) * 8 bytes a pair (under 40 MB).
-MAX_BATCH_SAMPLES = 500_000
-
-
-def _batches(t_ends: np.ndarray) -> list[np.ndarray]:
-    """Members (indices into ``t_ends``) grouped by t_end into batches of at most
-    :data:`MAX_BATCH_SAMPLES` (member, sample) pairs (at least one member each)."""
-    from ..base.convergence import settling_times
-
-    window = settling_times(0.0, 10.0).size  # samples of one settling window
-    order = np.argsort(t_ends, kind="stable")
-    groups, current, ends = [], [], set()
-    for k in order:
-        grown = ends | {float(t_ends[k])}
-        if current and (len(current) + 1) * (window * len(grown) + 2) > MAX_BATCH_SAMPLES:
-            groups.append(np.array(current))
-            current, grown = [], {float(t_ends[k])}
-        current.append(int(k))
-        ends = grown
-    if current:
-        groups.append(np.array(current))
-    return groups
+    t_stop = real_number(t_stop, "t_stop [s]", parameter="t_stop")
+    if not t_stop >= t_ends.max():
+        raise ParameterError(f"t_stop [s] must not come before the latest t_end "
+                             f"({t_ends.max():g} s), got {t_stop:g}", parameter="t_stop")
+    return t_ends, t_stop
 
 
 def converged_runs(plant, runs, t_ends, t_stop=None) -> np.ndarray:
-    """Whether each run's closed loop converges on [0, its t_end], in few batches.
+    """Whether each run's closed loop converges on [0, its t_end], in one batch.
 
-    The runs are integrated together (:func:`~bbtool.loops.maneuvers.simulate_maneuvers`,
-    batches of at most :data:`MAX_BATCH_SAMPLES` samples) to ``t_stop`` (default the latest
-    t_end) and each is classified as a run to its own t_end would be
-    (:func:`bbtool.studies.sweep.run_sweep`): not diverged by its t_end, and within tolerance
-    over its own settling window (:func:`bbtool.base.convergence.window_ratios`).  Every member
-    takes its own steps to the common ``t_stop``, so its verdict does not depend on the other
-    members of its batch.
+    The runs are integrated together (:func:`~bbtool.loops.maneuvers.simulate_maneuvers`)
+    to ``t_stop`` (default the latest t_end) and each is classified as a run to its own
+    t_end would be (:func:`bbtool.studies.sweep.run_sweep`): not diverged by its t_end, and
+    within tolerance over its own settling window against its own nominal, bounded between
+    the samples on every step (the batch's ``window_peaks``,
+    :func:`bbtool.base.convergence.window_ratios`), so the verdict does not depend on any
+    sample spacing.  Every member takes its own steps to the common ``t_stop``, so its
+    verdict does not depend on the other members of its batch.
 
     Parameters
     ----------
@@ -359,45 +315,24 @@ def converged_runs(plant, runs, t_ends, t_stop=None) -> np.ndarray:
     t_ends : array_like
         Each run's end [s].
     t_stop : float, optional
-        The end of the integration [s].
+        The end of the integration [s], not before the latest t_end.
 
     Returns
     -------
     ndarray of bool
         One verdict per run.
     """
+    from ..base.convergence import converged, window_ratios
     from ..loops.maneuvers import simulate_maneuvers
 
-    out = np.zeros(len(runs), dtype=bool)
-    if not runs:
-        return out
+    if not runs and np.size(t_ends) == 0:
+        return np.zeros(0, dtype=bool)
     t_ends, t_stop = _ends_and_stop(t_ends, t_stop)
-    for members in _batches(t_ends):
-        timepts = convergence_times(t_ends[members], t_stop)
-        batch = simulate_maneuvers([runs[k] for k in members], plant, timepts)
-        out[members] = _classify(batch, t_ends[members])
-    return out
-
-
-def _classify(batch, t_ends: np.ndarray) -> np.ndarray:
-    """The verdict of :func:`bbtool.studies.sweep.run_sweep` for members followed to ``t_ends``."""
-    from types import SimpleNamespace
-
-    from ..base.convergence import batch_window_ratios, converged, settling_times
-
-    res = batch.response
-    timepts = res.time
+    if not runs:
+        return np.zeros(0, dtype=bool)
+    res = simulate_maneuvers(runs, plant, [0.0, t_stop], t_ends=t_ends).response
     diverged = res.diverged & (res.diverged_at <= t_ends)
-    out = np.zeros(t_ends.size, dtype=bool)
-    for t_end in np.unique(t_ends):
-        members = np.flatnonzero(t_ends == t_end)
-        window = settling_times(0.0, t_end)
-        samples = np.searchsorted(timepts, window)
-        outputs = batch.outputs_at(members, samples)
-        view = SimpleNamespace(time=window, diverged=diverged[members],
-                               output=lambda name, o=outputs: o[res.output_labels.index(name)])
-        out[members] = converged(batch_window_ratios(view), diverged[members])
-    return out
+    return converged(window_ratios(res.window_peaks[:, :, None]), diverged)
 
 
 def evaluate_maneuver(plant, maneuver, *, controller="state", design="paper",
@@ -570,7 +505,7 @@ def atlas_chunk(task: AtlasTask, start: int, stop: int) -> dict[str, np.ndarray]
 
 
 #: Maneuvers per chunk of :func:`run_atlas` (a task of the backend; their closed loops are
-#: integrated in as few batches as :data:`MAX_BATCH_SAMPLES` allows).
+#: integrated in one batch, :func:`converged_runs`).
 ATLAS_CHUNK_SIZE = 256
 
 
