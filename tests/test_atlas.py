@@ -252,3 +252,97 @@ def test_lqr_tables_are_evaluated_table_by_table_with_the_same_verdicts():
     # the maneuver twice in one batch: both columns evaluate its joined tables
     got = converged_runs(PLANT, runs * 2, [2.0 + T + 2.5 for _, T in grid] * 2)
     assert got.tolist() == expected * 2 and expected[0]
+
+
+#: A lightly damped loop (poles -0.4 +- 14j, -2, -2.5 [1/s]) started 1 cm and 0.01 rad off
+#: the nominal of the 3.5 s maneuver to 0.3 m, judged on [2, 3] s, during the maneuver:
+#: its theta_dot error swings there at about 14 rad/s, with crests between samples.
+LIGHT_POLES = (-0.4 + 14j, -0.4 - 14j, -2.0, -2.5)
+
+
+def _light_run():
+    from bbtool.design.feedback import StateFeedback
+    from bbtool.loops.maneuvers import ManeuverRun
+    from bbtool.paper.planning import NominalTrajectory
+
+    nominal = NominalTrajectory(PLANT, Maneuver(r_final=0.3, t_f=5.5))
+    feedback = StateFeedback(nominal, poles=LIGHT_POLES, max_gain=math.inf)
+    x0 = nominal.state(0.0) + np.array([0.01, 0.0, 0.01, 0.0])
+    return ManeuverRun(nominal, feedback, None, tuple(x0.tolist()))
+
+
+def _dense_theta_dot_error(run, t_end):
+    """|theta_dot - theta_dot*| on [t_end - 1, t_end] every 0.05 ms, from the loop's own
+    single run (scipy's dense output, bbtool.loops.diagram.simulate), and its times."""
+    from bbtool.loops.diagram import simulate, state_feedback_loop
+
+    loop = state_feedback_loop(run.nominal, feedback=run.feedback)
+    window = np.linspace(t_end - 1.0, t_end, 20001)
+    resp = simulate(loop, np.concatenate([np.linspace(0.0, t_end - 1.0, 41)[:-1], window]),
+                    run.x0)
+    inside = resp.time >= t_end - 1.0
+    error = np.abs(resp.outputs["theta_dot"] - resp.outputs["theta_ref_dot"])[inside]
+    return resp.time[inside], error
+
+
+def _only_theta_dot(monkeypatch, tolerance):
+    """The criterion with theta_dot's tolerance alone binding (the others 1 in their units)."""
+    from bbtool.base.convergence import TRACKING_TOLERANCE
+
+    for name in ("r", "r_dot", "theta"):
+        monkeypatch.setitem(TRACKING_TOLERANCE, name, 1.0)
+    monkeypatch.setitem(TRACKING_TOLERANCE, "theta_dot", tolerance)
+
+
+def test_a_maneuver_beyond_tolerance_only_between_samples_is_not_converged(monkeypatch):
+    """The tolerance of theta_dot set between the largest error at 5 ms samples of the
+    window and the largest between them (an independent dense run): the atlas says "not
+    converged"; just above the dense maximum, "converged".  In the same batch, the same
+    maneuver judged on [7, 8] s and another maneuver on [8.5, 9.5] s converge, each on its
+    own window against its own nominal."""
+    from bbtool.studies.atlas import converged_runs
+
+    light = _light_run()
+    _, error = _dense_theta_dot_error(light, 3.0)
+    dense, sampled = error.max(), error[::100].max()  # (every 5 ms)
+    assert dense - sampled > 1e-5  # the crest falls between the samples
+    other = maneuver_run(0.55, 5.0)
+    runs, t_ends = [light, light, other], [3.0, 8.0, 9.5]
+    _only_theta_dot(monkeypatch, 0.5 * (dense + sampled))
+    assert converged_runs(PLANT, runs, t_ends).tolist() == [False, True, True]
+    _only_theta_dot(monkeypatch, dense * (1.0 + 1e-5))
+    assert converged_runs(PLANT, runs, t_ends).tolist() == [True, True, True]
+
+
+@pytest.mark.parametrize("spacing", [5e-3, 50e-3])
+def test_maneuver_window_peaks_do_not_depend_on_the_samples(monkeypatch, spacing):
+    """The members' bounds between samples are the same bits at 5 and 50 ms sampling of
+    the window; at 50 ms the samples alone miss the excess.  The largest error found is
+    beyond the tolerance, within the dense maximum, and it is the dense run's error at
+    the time it is reported."""
+    from bbtool.base.convergence import batch_window_ratios, converged, window_ratios
+    from bbtool.loops.maneuvers import simulate_maneuvers
+
+    light = _light_run()
+    times, error = _dense_theta_dot_error(light, 3.0)
+    dense = error.max()
+    tolerance = 0.98 * dense
+    _only_theta_dot(monkeypatch, tolerance)
+    runs, t_ends = [light, maneuver_run(0.55, 5.0)], np.array([3.0, 9.5])
+    timepts = np.unique(np.concatenate([[0.0, 9.5], np.arange(2.0, 3.0 + spacing / 2, spacing)]))
+    res = simulate_maneuvers(runs, PLANT, timepts, t_ends=t_ends).response
+    again = simulate_maneuvers(runs, PLANT, [0.0, 9.5], t_ends=t_ends).response
+    np.testing.assert_array_equal(res.window_peaks, again.window_peaks)
+    assert converged(window_ratios(res.window_peaks[:, :, None]), res.diverged).tolist() == [
+        False, True]
+    peak, when = res.window_peaks[0, 3], res.window_peak_times[0, 3]
+    assert tolerance < peak <= dense * (1.0 + 1e-6)
+    assert 2.0 <= when <= 3.0
+    assert peak == pytest.approx(np.interp(when, times, error), rel=1e-5)
+    if spacing == 50e-3:  # the samples of the window alone see no excess
+        from types import SimpleNamespace
+
+        inside = (res.time >= 2.0) & (res.time <= 3.0)
+        sampled = SimpleNamespace(time=res.time[inside], diverged=res.diverged[:1],
+                                  output=lambda name: res.output(name)[:1, inside])
+        assert bool(converged(batch_window_ratios(sampled), res.diverged[:1])[0])

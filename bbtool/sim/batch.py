@@ -560,6 +560,7 @@ def _response(plan, params, runs: Runs, runner, grids, grid_index) -> BatchRespo
         grids=tuple(grids),
         grid_index=grid_index,
         window_peaks=None if runs.window is None else runs.window.peak,
+        window_peak_times=None if runs.window is None else runs.window.when,
         _evaluate_outputs=lambda: _outputs(at_sample, runs.time, runs.samples),
     )
 
