@@ -317,9 +317,8 @@ def test_a_maneuver_beyond_tolerance_only_between_samples_is_not_converged(monke
 @pytest.mark.parametrize("spacing", [5e-3, 50e-3])
 def test_maneuver_window_peaks_do_not_depend_on_the_samples(monkeypatch, spacing):
     """The members' bounds between samples are the same bits at 5 and 50 ms sampling of
-    the window; at 50 ms the samples alone miss the excess.  The largest error found is
-    beyond the tolerance, within the dense maximum, and it is the dense run's error at
-    the time it is reported."""
+    the window; at 50 ms the samples alone miss the excess.  The largest error beyond the
+    tolerance is the dense run's largest, at its time."""
     from bbtool.base.convergence import batch_window_ratios, converged, window_ratios
     from bbtool.loops.maneuvers import simulate_maneuvers
 
@@ -336,9 +335,8 @@ def test_maneuver_window_peaks_do_not_depend_on_the_samples(monkeypatch, spacing
     assert converged(window_ratios(res.window_peaks[:, :, None]), res.diverged).tolist() == [
         False, True]
     peak, when = res.window_peaks[0, 3], res.window_peak_times[0, 3]
-    assert tolerance < peak <= dense * (1.0 + 1e-6)
-    assert 2.0 <= when <= 3.0
-    assert peak == pytest.approx(np.interp(when, times, error), rel=1e-5)
+    assert peak == pytest.approx(dense, rel=1e-5)
+    assert when == pytest.approx(times[np.argmax(error)], abs=1e-3)
     if spacing == 50e-3:  # the samples of the window alone see no excess
         from types import SimpleNamespace
 

@@ -368,7 +368,7 @@ def test_a_batch_member_beyond_tolerance_only_between_samples_is_not_converged(s
     ratios = batch_window_ratios(res)[0]
     assert ratios[0] > 1.0 and (ratios[1:] <= 1.0).all()
     assert bool(converged(batch_window_ratios(res), res.diverged)[0]) is False
-    assert TRACKING_TOLERANCE["r"] < res.window_peaks[0, 0] <= SWING_AMPLITUDE * (1 + 1e-4)
+    assert res.window_peaks[0, 0] == pytest.approx(SWING_AMPLITUDE, rel=1e-4)  # (exact)
 
 
 def test_window_peaks_of_a_known_polynomial_step():
@@ -424,12 +424,11 @@ def test_an_rk4_member_beyond_tolerance_only_between_samples_is_not_converged(sp
     ratios = batch_window_ratios(res)[0]
     assert ratios[0] > 1.0 and (ratios[1:] <= 1.0).all()
     assert bool(converged(batch_window_ratios(res), res.diverged)[0]) is False
-    # beyond the tolerance (the search stops there), within the swing's amplitude, at a
-    # time where the swing reaches that value
+    # beyond the tolerance, the window's largest error is the swing's amplitude (the RK4
+    # steps and their Hermite interpolants within 1e-3 of it), at a crest
     peak, when = res.window_peaks[0, 0], res.window_peak_times[0, 0]
-    assert TRACKING_TOLERANCE["r"] < peak <= SWING_AMPLITUDE * (1 + 1e-3)
-    swing = abs(SWING_AMPLITUDE * math.sin(2 * math.pi * when / SWING_PERIOD))
-    assert swing == pytest.approx(peak, rel=1e-2)
+    assert peak == pytest.approx(SWING_AMPLITUDE, rel=1e-3)
+    assert (when / SWING_PERIOD) % 0.5 == pytest.approx(0.25, abs=1e-2)
     # the single run of the member carries the same peaks for its report
     resp = res.response(0)
     assert resp.window_peaks["max_abs_error"]["r"] == res.window_peaks[0, 0]

@@ -345,3 +345,21 @@ def test_verdicts_do_not_depend_on_the_sample_spacing(sample_time):
     assert np.array_equal(verdicts[161], verdicts[1601])
     if sample_time is None:  # (runs on both sides of the tolerance)
         assert 0 < verdicts[161].sum() < verdicts[161].size
+
+
+def test_the_settling_horizon_starts_from_the_window_ratio_between_samples():
+    """A run still settling whose samples stay within tolerance in both halves of the
+    window (0.9, then 0.6 of it) but whose theta error reaches 1.5 times the tolerance
+    between them: its horizon is t_end + ln(1.5) / rate, not t_end."""
+    from bbtool.base.verdicts import CAUSE_CODES
+    from bbtool.studies.montecarlo import MonteCarloResult
+
+    columns = {"run": np.array([0]), "cause": np.array([CAUSE_CODES["still_settling"]]),
+               "ratio_first_half": np.array([0.9]), "ratio_second_half": np.array([0.6]),
+               "decay_rate": np.array([2.0]), "ratio_r": np.array([0.9]),
+               "ratio_r_dot": np.array([0.2]), "ratio_theta": np.array([1.5]),
+               "ratio_theta_dot": np.array([0.1])}
+    result = MonteCarloResult(study(runs=1), columns, np.zeros(2), np.zeros(2))
+    verdicts = result.verdicts()
+    assert verdicts["settling_horizon_s"] == pytest.approx(6.0 + math.log(1.5) / 2.0,
+                                                           rel=1e-12)

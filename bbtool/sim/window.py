@@ -266,10 +266,10 @@ class WindowPeaks:
     its dense output y(x) = y_old + h sum_k Q_k x^(k+1) (rows r, r_dot, theta, theta_dot)
     and the nominal's interpolant through :data:`NODES` points of the step, so the error
     e(x) = y(x) - x*(x) is one polynomial per member and quantity.  A member whose bound
-    |e(0)| + h sum_s W_s |K_s| + (the nominal's variation over the step) stays within the
-    tolerance is cleared without more work; for the others the error is taken at the
-    step's end and, where that is within tolerance, exactly at the critical points of e on
-    the step's part in the window.  A member already beyond a tolerance needs no more.
+    |e(0)| + h sum_s W_s |K_s| + (the nominal's variation over the step) stays below both
+    the tolerance and its largest error so far is cleared without more work; for the
+    others the error is taken at the step's end and exactly at the critical points of e on
+    the step's part in the window.
 
     The fixed-step engines (:func:`bbtool.sim.fixed_step.simulate_on_grid`, the sampled
     loop's plant steps) give their steps' cubic Hermite interpolants the same way
@@ -281,10 +281,9 @@ class WindowPeaks:
 
     :attr:`peak` (B, 4) [SI units] is, per member, the largest error found that way: the
     exact maximum over the window wherever it may exceed the tolerance (so the verdict
-    between samples is exact), a lower bound where it stays within, and, for a member
-    beyond a tolerance, the largest error up to the step where it first went beyond (a
-    lower bound of the window's maximum: the verdict needs no more); :attr:`when` (B, 4)
-    [s] the time of that error (NaN while none was taken).
+    between samples is exact, and a run beyond a tolerance reports by how much), a lower
+    bound where it stays within; :attr:`when` (B, 4) [s] the time of that error (NaN while
+    none was taken).
 
     Parameters
     ----------
@@ -313,11 +312,12 @@ class WindowPeaks:
         self.start = float(self.starts.min()) if nb else float(np.min(start))
         self.peak = np.zeros((nb, 4))
         self.when = np.full((nb, 4), np.nan)
-        self._done = np.zeros(nb, dtype=bool)  # (members beyond a tolerance)
         self._carry = None  # (the end of the last fixed step and its size [s])
         self._buffers = None
         self.tolerances = np.array([TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
-        self._limit = self.tolerances[:, None]
+        # max(tolerance, peak) of every member (4, B): a step whose bound stays below it
+        # changes nothing
+        self._limits = np.repeat(self.tolerances[:, None], nb, axis=1)
 
     def common_step(self, index, going, t: float, h: float, Y, K, reach: float) -> None:
         """A step (t, h) common to the columns of ``Y`` (n, M), the states at t, and of the
@@ -352,10 +352,8 @@ class WindowPeaks:
             speed *= h * reach
             speed += np.abs(Y[:4] - nominal[0])
             speed += np.abs(nominal[1:]).sum(axis=0)  # (the bound of |e| over the step)
-            open_ = going & ~(speed < self._limit).all(axis=0)
+            open_ = going & ~(speed < self._limits[:, index]).all(axis=0)
         columns = np.flatnonzero(open_)
-        if columns.size:
-            columns = columns[~self._failed(index[columns])]
         if not columns.size:
             return
         Q = _dense_coefficients([k[:4, columns] for k in K])
@@ -429,7 +427,8 @@ class WindowPeaks:
             np.add(d0, d1, out=bound)
             np.maximum(e0, e1, out=buffers["ends"])
             bound += buffers["ends"]  # (the bound of |e| over the step, but the residual)
-            inside = np.less(bound, self._limit - residual, out=buffers["inside"]).all(axis=0)
+            inside = np.less(bound, self._limits[:, index] - residual,
+                             out=buffers["inside"]).all(axis=0)  # fmt: skip
         self._carry = (t + h, h)
         buffers["e"].reverse()
         buffers["d"].reverse()
@@ -437,8 +436,6 @@ class WindowPeaks:
             inside |= ~alive
         inside |= ~self._in_window(index, t, h)
         columns = np.flatnonzero(~inside)
-        if columns.size:
-            columns = columns[~self._done[index[columns]]]
         if columns.size:
             Q = hermite_coefficients(h, y0[:, columns], f0[:, columns], y1[:, columns],
                                      f1[:, columns])  # fmt: skip
@@ -487,7 +484,7 @@ class WindowPeaks:
         Q : ndarray, shape (4, n, M)
             The dense output's coefficients.
         """
-        keep = np.flatnonzero(self._in_window(index, t_old, h) & ~self._failed(index))
+        keep = np.flatnonzero(self._in_window(index, t_old, h))
         if not keep.size:
             return
         t_old, h, y_old, Q = t_old[keep], h[keep], y_old[:4, keep], Q[:, :4, keep]
@@ -495,13 +492,10 @@ class WindowPeaks:
         with np.errstate(invalid="ignore", over="ignore"):
             bound = (np.abs(y_old - nominal[0]) + h * np.abs(Q).sum(axis=0)
                      + np.abs(nominal[1:]).sum(axis=0))  # fmt: skip
-            open_ = np.flatnonzero(~(bound < self._limit).all(axis=0))
+            open_ = np.flatnonzero(~(bound < self._limits[:, index[keep]]).all(axis=0))
         if open_.size:
             self._exact(index[keep[open_]], t_old[open_], h[open_], y_old[:, open_],
                         Q[:, :, open_], nominal[:, :, open_], bound[:, open_])  # fmt: skip
-
-    def _failed(self, index) -> np.ndarray:
-        return self._done[index]
 
     def _in_window(self, index, t_old, h) -> np.ndarray:
         """Which steps [t_old, t_old + h] of the members ``index`` reach into their windows."""
@@ -524,9 +518,9 @@ class WindowPeaks:
 
     def _exact(self, index, t, h, y_old, Q, nominal, bound) -> None:
         """The error polynomials of the members ``index`` on their steps (``t``, ``h``:
-        floats or (M,) [s]): their values at the steps' ends, and their exact maxima on the
-        window's part of the steps where the end is within tolerance and the ``bound``
-        (4, M) is not."""
+        floats or (M,) [s]): their values at the ends of the steps' parts in the windows, and
+        their exact maxima on those parts where the ``bound`` (4, M) of the step reaches
+        max(tolerance, the largest error found so far)."""
         c = -np.broadcast_to(nominal, (NODES, 4, index.size)).copy()  # (NODES, 4, M)
         c[0] += y_old
         c[1:5] += h * Q
@@ -541,7 +535,7 @@ class WindowPeaks:
         later = ~(end <= peak)
         when[later] = np.broadcast_to((t_all + x_end * h_all)[:, None], end.shape)[later]
         peak = np.where(later, end, peak)
-        open_ = (peak <= self.tolerances) & ~(bound.T < self.tolerances)
+        open_ = np.isfinite(peak) & ~(bound.T < np.maximum(self.tolerances, peak))
         for m, q in zip(*np.nonzero(open_), strict=True):
             coefficients = c[:, q, m]
             points = _critical_points(coefficients)
@@ -553,4 +547,4 @@ class WindowPeaks:
                 peak[m, q] = float(values[best])
                 when[m, q] = float(t_all[m] + points[best] * h_all[m])
         self.peak[index], self.when[index] = peak, when
-        self._done[index] = (peak > self.tolerances).any(axis=1)
+        self._limits[:, index] = np.maximum(self.tolerances, peak).T

@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..base.convergence import CRITERION_TEXT, batch_window_ratios, converged
+from ..base.convergence import CRITERION_TEXT, ERROR_QUANTITIES, batch_window_ratios, converged
 from ..base.errors import ParameterError
 from ..base.validate import count, instance_of, parse_float, real_number
 from ..loops.rig import Rig
@@ -502,7 +502,7 @@ class StudyRecord:
     """
 
     def __init__(self, nb: int, names, timepts: np.ndarray, tau_max: float | None) -> None:
-        from ..base.convergence import ERROR_QUANTITIES, settling_times
+        from ..base.convergence import settling_times
 
         self.names = tuple(names)
         self.time = np.asarray(timepts, dtype=float)
@@ -582,7 +582,7 @@ def _reduce(res, record: StudyRecord, indices: np.ndarray, plants: dict) -> dict
             saturated = np.full(indices.size, np.nan)
         else:
             saturated = record.saturated / np.maximum(record.valid, 1)
-    from ..base.convergence import ERROR_QUANTITIES, TRACKING_TOLERANCE
+    from ..base.convergence import TRACKING_TOLERANCE
     from ..base.verdicts import classify, decay_rates, half_window_ratios
 
     window_columns = {}
@@ -655,10 +655,15 @@ def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> tup
 
 
 #: The CSV's settling-window columns: max |error| over the window of r [m], r_dot [m/s],
-#: theta [rad], theta_dot [rad/s], the ratios to the tolerances (a run converged when it
-#: did not diverge and every ratio is <= 1), the largest ratio of each half of the window,
-#: the decay rate of the error envelope [1/s] (:func:`bbtool.base.verdicts.decay_rates`),
-#: and the cause code of :data:`bbtool.base.verdicts.CAUSES` (NaN ratios for a diverged run).
+#: theta [rad], theta_dot [rad/s] and the ratios to the tolerances, between the samples
+#: (:class:`bbtool.sim.window.WindowPeaks`: a run converged when it did not diverge and
+#: every ratio is <= 1; beyond a tolerance, the value is the largest found up to the step
+#: where the error first went beyond: at least the largest at the samples, a lower bound
+#: of the window's maximum); then sample statistics that feed no verdict, the largest
+#: ratio at the samples of each half of the window and the decay rate of the samples' error
+#: envelope [1/s] (:func:`bbtool.base.verdicts.decay_rates`), which tell the runs that did
+#: not converge still settling from a steady offset; and the cause code of
+#: :data:`bbtool.base.verdicts.CAUSES` (NaN ratios for a diverged run).
 WINDOW_COLUMNS = (
     "window_r", "window_r_dot", "window_theta", "window_theta_dot", "ratio_r",
     "ratio_r_dot", "ratio_theta", "ratio_theta_dot", "ratio_first_half",
@@ -853,7 +858,9 @@ class MonteCarloResult:
         out = {"causes": counts}
         if failed and counts["still_settling"] * 2 > failed:
             t_end = float(self.study.scenario.t_end)
-            peak = np.fmax(c["ratio_first_half"], c["ratio_second_half"])
+            # the window's largest ratio, between the samples (the samples' halves may
+            # both be within tolerance where the run failed only between them)
+            peak = np.max([c[f"ratio_{name}"] for name in ERROR_QUANTITIES], axis=0)
             horizon = settling_horizon(t_end, c["cause"], peak, c["decay_rate"])
             out["settling_horizon_s"] = horizon
             out["settling_note"] = (
