@@ -110,22 +110,23 @@ def window_peaks(steps, start: float, outputs_at, output_labels) -> dict | None:
         node_index = np.abs(by_step).argmax(axis=2)
     peak, where = node_peak.copy(), _S[node_index]
     for q, j in zip(*np.nonzero(~(bound < tolerances[:, None])), strict=True):
-        if not np.isfinite(c[:, q, j]).all():
-            peak[q, j], where[q, j] = np.inf, 0.0
-            continue
-        points = _critical_points(c[:, q, j])
-        values = np.abs(np.polynomial.polynomial.polyval(points, c[:, q, j]))
-        k = int(np.argmax(values))
-        if values[k] > peak[q, j]:
-            peak[q, j], where[q, j] = float(values[k]), float(points[k])
+        value, x = _largest(c[:, q, j]) if np.isfinite(c[:, q, j]).all() else (np.inf, 0.0)
+        if value > peak[q, j]:
+            peak[q, j], where[q, j] = value, x
     best = np.argmax(np.where(np.isfinite(peak), peak, np.inf), axis=1)
-    out = {"max_abs_error": {}, "t": {}}
-    for q, name in enumerate(ERROR_QUANTITIES):
-        j = int(best[q])
-        a, b, _ = parts[j]
-        out["max_abs_error"][name] = float(peak[q, j])
-        out["t"][name] = float(a + where[q, j] * (b - a))
-    return out
+    ends = np.array([parts[j][:2] for j in best])  # (4, 2): the best steps' parts
+    when = ends[:, 0] + where[np.arange(4), best] * (ends[:, 1] - ends[:, 0])
+    return peaks_report(peak[np.arange(4), best], when)
+
+
+def _largest(c: np.ndarray, lo: float = 0.0, hi: float = 1.0) -> tuple[float, float]:
+    """max |p(x)| over [lo, hi] of a polynomial ``c`` (coefficients, lowest degree first),
+    exactly: at the ends and the critical points between; and where it is taken."""
+    points = _critical_points(c)
+    points = np.concatenate(([lo], points[(points >= lo) & (points <= hi)], [hi]))
+    values = np.abs(np.polynomial.polynomial.polyval(points, c))
+    k = int(np.argmax(values))
+    return float(values[k]), float(points[k])
 
 
 def outputs_function(system, params: dict | None = None, inputs_at=None):
@@ -537,14 +538,8 @@ class WindowPeaks:
         peak = np.where(later, end, peak)
         open_ = np.isfinite(peak) & ~(bound.T < np.maximum(self.tolerances, peak))
         for m, q in zip(*np.nonzero(open_), strict=True):
-            coefficients = c[:, q, m]
-            points = _critical_points(coefficients)
-            inner = points[(points >= x_start[m]) & (points <= x_end[m])]
-            points = np.concatenate(([x_start[m]], inner, [x_end[m]]))
-            values = np.abs(np.polynomial.polynomial.polyval(points, coefficients))
-            best = int(np.argmax(values))
-            if values[best] > peak[m, q]:
-                peak[m, q] = float(values[best])
-                when[m, q] = float(t_all[m] + points[best] * h_all[m])
+            value, x = _largest(c[:, q, m], x_start[m], x_end[m])
+            if value > peak[m, q]:
+                peak[m, q], when[m, q] = value, float(t_all[m] + x * h_all[m])
         self.peak[index], self.when[index] = peak, when
         self._limits[:, index] = np.maximum(self.tolerances, peak).T
