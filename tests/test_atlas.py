@@ -210,7 +210,7 @@ def test_batch_member_follows_its_own_single_run():
 
     runs = [maneuver_run(0.3, 3.5), maneuver_run(0.6, 2.0)]
     timepts = np.linspace(0.0, 8.0, 81)
-    batch = simulate_maneuvers(runs, PLANT, timepts).response
+    batch = simulate_maneuvers(runs, PLANT, timepts)
     for k, run in enumerate(runs):
         loop = state_feedback_loop(run.nominal, feedback=run.feedback)
         alone = simulate_batch(loop, timepts, batch_initial_states(loop, run.nominal, [run.x0]))
@@ -329,8 +329,8 @@ def test_maneuver_window_peaks_do_not_depend_on_the_samples(monkeypatch, spacing
     _only_theta_dot(monkeypatch, tolerance)
     runs, t_ends = [light, maneuver_run(0.55, 5.0)], np.array([3.0, 9.5])
     timepts = np.unique(np.concatenate([[0.0, 9.5], np.arange(2.0, 3.0 + spacing / 2, spacing)]))
-    res = simulate_maneuvers(runs, PLANT, timepts, t_ends=t_ends).response
-    again = simulate_maneuvers(runs, PLANT, [0.0, 9.5], t_ends=t_ends).response
+    res = simulate_maneuvers(runs, PLANT, timepts, t_ends=t_ends)
+    again = simulate_maneuvers(runs, PLANT, [0.0, 9.5], t_ends=t_ends)
     np.testing.assert_array_equal(res.window_peaks, again.window_peaks)
     assert converged(window_ratios(res.window_peaks[:, :, None]), res.diverged).tolist() == [
         False, True]

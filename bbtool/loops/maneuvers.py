@@ -32,8 +32,7 @@ import numpy as np
 
 from ..base.errors import ParameterError
 
-__all__ = ["INDEX_SCALE", "StackedSchedule", "ManeuverRun", "ManeuverBatch", "maneuver_loop",
-           "simulate_maneuvers"]
+__all__ = ["INDEX_SCALE", "StackedSchedule", "ManeuverRun", "maneuver_loop", "simulate_maneuvers"]
 
 #: The index state of member j is ``INDEX_SCALE * maneuver(j)``: exact (a power of two),
 #: and negligible against any ``atol`` in the integrator's error norms.
@@ -287,12 +286,15 @@ def simulate_maneuvers(runs: Sequence[ManeuverRun], plant, timepts, *, rtol: flo
     beam_length : float, optional
         Beam half-length [m] (default the plant's).
     t_ends : array_like, shape (B,), optional
-        Each run's end [s], within ``timepts`` (default: no bound between the samples).
+        Each run's end [s], not after the last of ``timepts`` (default: no bound between
+        the samples).
 
     Returns
     -------
-    ManeuverBatch
-        Member j is ``runs[j]``.
+    BatchResponse
+        Of :func:`bbtool.sim.batch.simulate_batch`: member j is ``runs[j]``, its states end
+        with its maneuver index state (and, with ``t_ends``, ``window_peaks``: the largest
+        tracking errors over its own settling window).
     """
     from ..sim.batch import batch_initial_states, simulate_batch
 
@@ -311,11 +313,9 @@ def simulate_maneuvers(runs: Sequence[ManeuverRun], plant, timepts, *, rtol: flo
     # step decisions are those of its maneuver's single run.
     window = False if t_ends is None else _member_windows(loop, member_outputs, timepts, t_ends,
                                                           len(runs))  # fmt: skip
-    response = simulate_batch(loop, timepts, np.array(rows), rtol=rtol * shrink,
-                              atol=atol * shrink, steps="member", between_samples=window,
-                              beam_length=plant.beam_length if beam_length is None
-                              else beam_length)
-    return ManeuverBatch(response, member_outputs)
+    return simulate_batch(loop, timepts, np.array(rows), rtol=rtol * shrink,
+                          atol=atol * shrink, steps="member", between_samples=window,
+                          beam_length=plant.beam_length if beam_length is None else beam_length)
 
 
 def _member_windows(loop, member_outputs, timepts, t_ends, count: int):
@@ -342,24 +342,6 @@ def _member_windows(loop, member_outputs, timepts, t_ends, count: int):
     # the start as settling_times computes it: max(t0, t_end - W)
     return WindowPeaks(t_ends.size, np.maximum(t0, t_ends - SETTLING_WINDOW), nominal,
                        end=t_ends, by_member=True)
-
-
-@dataclass
-class ManeuverBatch:
-    """The result of :func:`simulate_maneuvers`.
-
-    Attributes
-    ----------
-    response : BatchResponse
-        Of :func:`bbtool.sim.batch.simulate_batch`; each member's states end with its
-        maneuver index state (and, with ``t_ends``, ``window_peaks``: the largest tracking
-        errors over its own settling window).
-    outputs : callable
-        ``outputs(t, states)``: the loop's outputs of states (with the index) at times t.
-    """
-
-    response: object
-    outputs: object
 
 
 class _Width:

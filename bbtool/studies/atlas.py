@@ -330,7 +330,7 @@ def converged_runs(plant, runs, t_ends, t_stop=None) -> np.ndarray:
     t_ends, t_stop = _ends_and_stop(t_ends, t_stop)
     if not runs:
         return np.zeros(0, dtype=bool)
-    res = simulate_maneuvers(runs, plant, [0.0, t_stop], t_ends=t_ends).response
+    res = simulate_maneuvers(runs, plant, [0.0, t_stop], t_ends=t_ends)
     diverged = res.diverged & (res.diverged_at <= t_ends)
     return converged(window_ratios(res.window_peaks[:, :, None]), diverged)
 
