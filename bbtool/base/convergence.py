@@ -15,9 +15,12 @@ the window (for single runs at equally spaced times, :func:`settling_times`,
 exactly, on every integration step (:mod:`bbtool.sim.window`: the ``peaks`` of
 :func:`convergence_report`, the ``window_peaks`` read by :func:`batch_window_ratios`): the
 dense output of :func:`bbtool.loops.diagram.simulate` and
-:func:`bbtool.sim.batch.simulate_batch`, the cubic Hermite interpolant of each step of
-the RK4 and sampled-data engines (:mod:`bbtool.sim.fixed_step`,
-:mod:`bbtool.loops.sampled`), so that the verdict does not depend on the sample spacing.
+:func:`bbtool.sim.batch.simulate_batch` (for the atlas's batch of maneuvers, each member
+on its own window against its own nominal, :func:`bbtool.loops.maneuvers.simulate_maneuvers`),
+the cubic Hermite interpolant of each step of the RK4 and sampled-data engines
+(:mod:`bbtool.sim.fixed_step`, :mod:`bbtool.loops.sampled`), so that the verdict does not
+depend on the sample spacing.  Beyond a tolerance the largest error is exact too (the JSON
+reports and the Monte Carlo CSV say by how much a run failed, not a sample's value).
 
 :func:`window_ratios` is the one test, for single runs
 (:func:`bbtool.studies.scenarios.run_summary`) and for batches
