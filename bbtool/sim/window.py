@@ -18,6 +18,8 @@ needs no roots.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..base.convergence import ERROR_QUANTITIES, TRACKING_TOLERANCE
@@ -108,22 +110,23 @@ def window_peaks(steps, start: float, outputs_at, output_labels) -> dict | None:
         node_index = np.abs(by_step).argmax(axis=2)
     peak, where = node_peak.copy(), _S[node_index]
     for q, j in zip(*np.nonzero(~(bound < tolerances[:, None])), strict=True):
-        if not np.isfinite(c[:, q, j]).all():
-            peak[q, j], where[q, j] = np.inf, 0.0
-            continue
-        points = _critical_points(c[:, q, j])
-        values = np.abs(np.polynomial.polynomial.polyval(points, c[:, q, j]))
-        k = int(np.argmax(values))
-        if values[k] > peak[q, j]:
-            peak[q, j], where[q, j] = float(values[k]), float(points[k])
+        value, x = _largest(c[:, q, j]) if np.isfinite(c[:, q, j]).all() else (np.inf, 0.0)
+        if value > peak[q, j]:
+            peak[q, j], where[q, j] = value, x
     best = np.argmax(np.where(np.isfinite(peak), peak, np.inf), axis=1)
-    out = {"max_abs_error": {}, "t": {}}
-    for q, name in enumerate(ERROR_QUANTITIES):
-        j = int(best[q])
-        a, b, _ = parts[j]
-        out["max_abs_error"][name] = float(peak[q, j])
-        out["t"][name] = float(a + where[q, j] * (b - a))
-    return out
+    ends = np.array([parts[j][:2] for j in best])  # (4, 2): the best steps' parts
+    when = ends[:, 0] + where[np.arange(4), best] * (ends[:, 1] - ends[:, 0])
+    return peaks_report(peak[np.arange(4), best], when)
+
+
+def _largest(c: np.ndarray, lo: float = 0.0, hi: float = 1.0) -> tuple[float, float]:
+    """max |p(x)| over [lo, hi] of a polynomial ``c`` (coefficients, lowest degree first),
+    exactly: at the ends and the critical points between; and where it is taken."""
+    points = _critical_points(c)
+    points = np.concatenate(([lo], points[(points >= lo) & (points <= hi)], [hi]))
+    values = np.abs(np.polynomial.polynomial.polyval(points, c))
+    k = int(np.argmax(values))
+    return float(values[k]), float(points[k])
 
 
 def outputs_function(system, params: dict | None = None, inputs_at=None):
@@ -238,6 +241,24 @@ def _hermite_nominal(c: np.ndarray) -> tuple:
     return c, at_end, slope_end, residual * (1.0 + 1e-12)
 
 
+def _take(a: np.ndarray, columns) -> np.ndarray:
+    """The ``columns`` of a nominal's array (last axis), or the array itself if it is one
+    column for all members."""
+    return a if a.shape[-1] == 1 else a[..., columns]
+
+
+def _values_at(c: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The polynomials ``c`` (NODES, 4, M) at each column's ``x`` (M,): (4, M) (at x = 1,
+    the sum of the coefficients)."""
+    if (x >= 1.0).all():
+        return c.sum(axis=0)
+    out = c[-1].copy()
+    for k in c[-2::-1]:  # Horner's rule
+        out *= x
+        out += k
+    return np.where(x >= 1.0, c.sum(axis=0), out)
+
+
 class WindowPeaks:
     """max |x - x*(t)| over the settling window of every member of a batch, step by step:
     the batch engines' counterpart of :func:`window_peaks`.
@@ -246,40 +267,58 @@ class WindowPeaks:
     its dense output y(x) = y_old + h sum_k Q_k x^(k+1) (rows r, r_dot, theta, theta_dot)
     and the nominal's interpolant through :data:`NODES` points of the step, so the error
     e(x) = y(x) - x*(x) is one polynomial per member and quantity.  A member whose bound
-    |e(0)| + h sum_s W_s |K_s| + (the nominal's variation over the step) stays within the
-    tolerance is cleared without more work; for the others the error is taken at the
-    step's end and, where that is within tolerance, exactly at the critical points of e on
-    the step's part in the window.  A member already beyond a tolerance needs no more.
+    |e(0)| + h sum_s W_s |K_s| + (the nominal's variation over the step) stays below both
+    the tolerance and its largest error so far is cleared without more work; for the
+    others the error is taken at the step's end and exactly at the critical points of e on
+    the step's part in the window.
 
     The fixed-step engines (:func:`bbtool.sim.fixed_step.simulate_on_grid`, the sampled
     loop's plant steps) give their steps' cubic Hermite interpolants the same way
     (:meth:`hermite_step`, :func:`hermite_coefficients`).
 
+    Each member may have a window of its own, [``start[i]``, ``end[i]``], and a nominal of
+    its own (``by_member``): the members of one batch of different maneuvers
+    (:func:`bbtool.loops.maneuvers.simulate_maneuvers`), each judged as its own run would be.
+
     :attr:`peak` (B, 4) [SI units] is, per member, the largest error found that way: the
     exact maximum over the window wherever it may exceed the tolerance (so the verdict
-    between samples is exact), a lower bound where it stays within; :attr:`when` (B, 4)
-    [s] the time of that error (NaN while none was taken).
+    between samples is exact, and a run beyond a tolerance reports by how much), a lower
+    bound where it stays within; :attr:`when` (B, 4) [s] the time of that error (NaN while
+    none was taken).
 
     Parameters
     ----------
     nb : int
         Number of members B.
-    start : float
-        The window's start [s].
+    start : float or array_like, shape (B,)
+        The window's start [s], of every member or of each.
     nominal : callable
-        ``nominal(times (K,))``: x*(t), rows r, r_dot, theta, theta_dot, shape (4, K).
+        ``nominal(times (K,))``: x*(t), rows r, r_dot, theta, theta_dot, shape (4, K); with
+        ``by_member``, ``nominal(times (K,), members (K,))``: each member's own.
+    end : float or array_like, shape (B,), optional
+        The window's end [s] (default: the end of the integration).
+    by_member : bool, optional
+        Whether each member has a nominal of its own (:meth:`common_step` and
+        :meth:`own_steps`; the fixed-step :meth:`hermite_step` takes one nominal for all).
     """
 
-    def __init__(self, nb: int, start: float, nominal) -> None:
+    def __init__(self, nb: int, start, nominal, *, end=None, by_member: bool = False) -> None:
         #: ``nominal(times (K,))``: x*(t) rows r, r_dot, theta, theta_dot, shape (4, K).
-        self.nominal, self.start = nominal, float(start)
+        self.nominal, self.by_member = nominal, bool(by_member)
+        #: Each member's window [s], shapes (B,).
+        self.starts = np.broadcast_to(np.asarray(start, dtype=float), (nb,)).copy()
+        self.ends = np.broadcast_to(np.asarray(math.inf if end is None else end, dtype=float),
+                                    (nb,)).copy()  # fmt: skip
+        #: The earliest start [s]: no step ending before it reaches a window.
+        self.start = float(self.starts.min()) if nb else float(np.min(start))
         self.peak = np.zeros((nb, 4))
         self.when = np.full((nb, 4), np.nan)
-        self._done = np.zeros(nb, dtype=bool)  # (members beyond a tolerance)
         self._carry = None  # (the end of the last fixed step and its size [s])
         self._buffers = None
         self.tolerances = np.array([TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
-        self._limit = self.tolerances[:, None]
+        # max(tolerance, peak) of every member (4, B): a step whose bound stays below it
+        # changes nothing
+        self._limits = np.repeat(self.tolerances[:, None], nb, axis=1)
 
     def common_step(self, index, going, t: float, h: float, Y, K, reach: float) -> None:
         """A step (t, h) common to the columns of ``Y`` (n, M), the states at t, and of the
@@ -305,7 +344,8 @@ class WindowPeaks:
         """
         if t + h <= self.start or not index.size:
             return
-        nominal = self._nominal_coefficients(t + _S * h)  # (NODES, 4, 1)
+        going = going & self._in_window(index, t, h)
+        nominal = self._nominal_coefficients(t + _S * h, index)  # (NODES, 4, 1 or M)
         with np.errstate(invalid="ignore", over="ignore"):
             speed = np.abs(K[0][:4])
             for k in K[1:]:
@@ -313,19 +353,18 @@ class WindowPeaks:
             speed *= h * reach
             speed += np.abs(Y[:4] - nominal[0])
             speed += np.abs(nominal[1:]).sum(axis=0)  # (the bound of |e| over the step)
-            open_ = going & ~(speed < self._limit).all(axis=0)
+            open_ = going & ~(speed < self._limits[:, index]).all(axis=0)
         columns = np.flatnonzero(open_)
-        if columns.size:
-            columns = columns[~self._failed(index[columns])]
         if not columns.size:
             return
         Q = _dense_coefficients([k[:4, columns] for k in K])
-        self._exact(index[columns], t, h, Y[:4, columns], Q, nominal, speed[:, columns])
+        self._exact(index[columns], t, h, Y[:4, columns], Q, _take(nominal, columns),
+                    speed[:, columns])  # fmt: skip
 
     def nominal_table(self, t_old, h) -> tuple:
-        """The nominal on steps (``t_old``, ``h``: (S,) [s]) known in advance, for
-        :meth:`hermite_step`: its interpolants (NODES, 4, S), and their values, slopes and
-        Hermite residual bounds (4, S) (:func:`_hermite_nominal`).
+        """The nominal (one for all members) on steps (``t_old``, ``h``: (S,) [s]) known in
+        advance, for :meth:`hermite_step`: its interpolants (NODES, 4, S), and their values,
+        slopes and Hermite residual bounds (4, S) (:func:`_hermite_nominal`).
 
         Parameters
         ----------
@@ -340,7 +379,7 @@ class WindowPeaks:
             ``(coefficients, at_end, slope_end, residual)``.
         """
         t_old, h = np.asarray(t_old, dtype=float), np.asarray(h, dtype=float)
-        return _hermite_nominal(self._nominal_coefficients(t_old + _S[:, None] * h))
+        return _hermite_nominal(self._nominal_coefficients(t_old + _S[:, None] * h, None))
 
     def hermite_step(self, index, alive, t: float, h: float, ends, nominal=None,
                      carry: bool = True) -> None:
@@ -370,7 +409,7 @@ class WindowPeaks:
         if t + h <= self.start or not index.size:
             return
         if nominal is None:
-            nominal = _hermite_nominal(self._nominal_coefficients(t + _S * h))
+            nominal = _hermite_nominal(self._nominal_coefficients(t + _S * h, index))
         coefficients, at_end, slope_end, residual = nominal
         y0, f0, y1, f1 = (a[:4] for a in ends)
         # e(s) = H(s) + (H_n(s) - n(s)): H the Hermite cubic of the errors e and slopes d at
@@ -389,20 +428,20 @@ class WindowPeaks:
             np.add(d0, d1, out=bound)
             np.maximum(e0, e1, out=buffers["ends"])
             bound += buffers["ends"]  # (the bound of |e| over the step, but the residual)
-            inside = np.less(bound, self._limit - residual, out=buffers["inside"]).all(axis=0)
+            inside = np.less(bound, self._limits[:, index] - residual,
+                             out=buffers["inside"]).all(axis=0)  # fmt: skip
         self._carry = (t + h, h)
         buffers["e"].reverse()
         buffers["d"].reverse()
         if alive is not None:
             inside |= ~alive
+        inside |= ~self._in_window(index, t, h)
         columns = np.flatnonzero(~inside)
-        if columns.size:
-            columns = columns[~self._done[index[columns]]]
         if columns.size:
             Q = hermite_coefficients(h, y0[:, columns], f0[:, columns], y1[:, columns],
                                      f1[:, columns])  # fmt: skip
-            self._exact(index[columns], t, h, y0[:, columns], Q, coefficients,
-                        bound[:, columns] + residual)  # fmt: skip
+            self._exact(index[columns], t, h, y0[:, columns], Q, _take(coefficients, columns),
+                        bound[:, columns] + _take(residual, columns))  # fmt: skip
 
     def _buffers_of(self, shape) -> dict:
         """The work arrays of :meth:`hermite_step` for columns of ``shape`` (4, M)."""
@@ -446,60 +485,61 @@ class WindowPeaks:
         Q : ndarray, shape (4, n, M)
             The dense output's coefficients.
         """
-        keep = np.flatnonzero((t_old + h > self.start) & ~self._failed(index))
+        keep = np.flatnonzero(self._in_window(index, t_old, h))
         if not keep.size:
             return
         t_old, h, y_old, Q = t_old[keep], h[keep], y_old[:4, keep], Q[:, :4, keep]
-        nominal = self._nominal_coefficients(t_old + _S[:, None] * h)  # (NODES, 4, M)
+        nominal = self._nominal_coefficients(t_old + _S[:, None] * h, index[keep])
         with np.errstate(invalid="ignore", over="ignore"):
             bound = (np.abs(y_old - nominal[0]) + h * np.abs(Q).sum(axis=0)
                      + np.abs(nominal[1:]).sum(axis=0))  # fmt: skip
-            open_ = np.flatnonzero(~(bound < self._limit).all(axis=0))
+            open_ = np.flatnonzero(~(bound < self._limits[:, index[keep]]).all(axis=0))
         if open_.size:
             self._exact(index[keep[open_]], t_old[open_], h[open_], y_old[:, open_],
                         Q[:, :, open_], nominal[:, :, open_], bound[:, open_])  # fmt: skip
 
-    def _failed(self, index) -> np.ndarray:
-        return self._done[index]
+    def _in_window(self, index, t_old, h) -> np.ndarray:
+        """Which steps [t_old, t_old + h] of the members ``index`` reach into their windows."""
+        return (t_old + h > self.starts[index]) & (t_old < self.ends[index])
 
-    def _nominal_coefficients(self, times: np.ndarray) -> np.ndarray:
+    def _nominal_coefficients(self, times: np.ndarray, index) -> np.ndarray:
         """The nominal's interpolant through the nodes ``times`` (NODES,) of a common step
         or (NODES, M) of each member's, in the step's fraction: monomial coefficients
-        (NODES, 4, 1) or (NODES, 4, M)."""
+        (NODES, 4, 1) or (NODES, 4, M) (of each of the members ``index`` with a nominal by
+        member)."""
         flat = np.asarray(times, dtype=float).reshape(NODES, -1)
-        values = np.asarray(self.nominal(flat.ravel()), dtype=float)  # (4, NODES * M)
+        if self.by_member:
+            flat = np.broadcast_to(flat, (NODES, len(index)))
+            values = np.asarray(self.nominal(flat.ravel(), np.tile(index, NODES)), dtype=float)
+        else:
+            values = np.asarray(self.nominal(flat.ravel()), dtype=float)  # (4, NODES * M)
         by_node = values.reshape(4, NODES, -1).transpose(1, 0, 2)  # (NODES, 4, M)
         c = np.polynomial.polynomial.polyfit(_S, by_node.reshape(NODES, -1), NODES - 1)
         return c.reshape(NODES, 4, -1)
 
     def _exact(self, index, t, h, y_old, Q, nominal, bound) -> None:
         """The error polynomials of the members ``index`` on their steps (``t``, ``h``:
-        floats or (M,) [s]): their values at the steps' ends, and their exact maxima on the
-        window's part of the steps where the end is within tolerance and the ``bound``
-        (4, M) is not."""
+        floats or (M,) [s]): their values at the ends of the steps' parts in the windows, and
+        their exact maxima on those parts where the ``bound`` (4, M) of the step reaches
+        max(tolerance, the largest error found so far)."""
         c = -np.broadcast_to(nominal, (NODES, 4, index.size)).copy()  # (NODES, 4, M)
         c[0] += y_old
         c[1:5] += h * Q
-        with np.errstate(invalid="ignore", over="ignore"):
-            end = np.abs(c.sum(axis=0)).T  # (M, 4)
-            end[~np.isfinite(end)] = np.inf
         t_all = np.broadcast_to(t, index.shape)
         h_all = np.broadcast_to(h, index.shape)
+        x_start = np.maximum(0.0, (self.starts[index] - t_all) / h_all)
+        x_end = np.minimum(1.0, (self.ends[index] - t_all) / h_all)
+        with np.errstate(invalid="ignore", over="ignore"):
+            end = np.abs(_values_at(c, x_end)).T  # (M, 4)
+            end[~np.isfinite(end)] = np.inf
         peak, when = self.peak[index], self.when[index]
         later = ~(end <= peak)
-        when[later] = np.broadcast_to((t_all + h_all)[:, None], end.shape)[later]
+        when[later] = np.broadcast_to((t_all + x_end * h_all)[:, None], end.shape)[later]
         peak = np.where(later, end, peak)
-        x_start = np.maximum(0.0, (self.start - np.broadcast_to(t, index.shape))
-                             / np.broadcast_to(h, index.shape))  # fmt: skip
-        open_ = (peak <= self.tolerances) & ~(bound.T < self.tolerances)
+        open_ = np.isfinite(peak) & ~(bound.T < np.maximum(self.tolerances, peak))
         for m, q in zip(*np.nonzero(open_), strict=True):
-            coefficients = c[:, q, m]
-            points = _critical_points(coefficients)
-            points = np.concatenate(([x_start[m]], points[points >= x_start[m]]))
-            values = np.abs(np.polynomial.polynomial.polyval(points, coefficients))
-            best = int(np.argmax(values))
-            if values[best] > peak[m, q]:
-                peak[m, q] = float(values[best])
-                when[m, q] = float(t_all[m] + points[best] * h_all[m])
+            value, x = _largest(c[:, q, m], x_start[m], x_end[m])
+            if value > peak[m, q]:
+                peak[m, q], when[m, q] = value, float(t_all[m] + x * h_all[m])
         self.peak[index], self.when[index] = peak, when
-        self._done[index] = (peak > self.tolerances).any(axis=1)
+        self._limits[:, index] = np.maximum(self.tolerances, peak).T
