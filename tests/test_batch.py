@@ -6,7 +6,7 @@ import control as ct
 import numpy as np
 import pytest
 
-from bbtool.base.errors import ParameterError
+from bbtool.base.errors import ParameterError, SimulationError
 from bbtool.design.feedback import StateFeedback
 from bbtool.loops.diagram import initial_state, output_feedback_loop, simulate, state_feedback_loop
 from bbtool.sim.batch import batch_initial_states, simulate_batch
@@ -152,8 +152,9 @@ def test_blocks_that_do_not_broadcast_are_refused():
         lambda t, x, u, p: np.array([-float(v) for v in x]), None, inputs=0, states=names
     )
     loop = ct.interconnect([scalar_only], inplist=[], outlist=names, outputs=names)
-    with pytest.raises(ParameterError, match="broadcast"):
-        simulate_batch(loop, [0.0, 1.0], [[1.0, 0, 0, 0], [2.0, 0, 0, 0]])
+    for steps in ("grid", "member"):  # at the first evaluation on a batch, with its cause
+        with pytest.raises(ParameterError, match=r"must broadcast over a batch.*\(TypeError: "):
+            simulate_batch(loop, [0.0, 1.0], [[0.1, 0, 0, 0], [0.2, 0, 0, 0]], steps=steps)
     one_state = ct.nlsys(lambda t, x, u, p: -x, None, inputs=0, states=["a"], name="s")
     loop = ct.interconnect([one_state], inplist=[], outlist=["a"], outputs=["a"])
     with pytest.raises(ParameterError, match="first four states"):
@@ -397,6 +398,28 @@ def test_blocks_that_take_scalar_times_only_run_on_the_grid():
     X0 = np.array([[0.5, 0.0, 0.0, 0.0], [-0.2, 0.0, 0.0, 0.0]])
     res = simulate_batch(loop, T, X0, pilots=X0[:1])
     assert np.allclose(res.states[:, 0], X0[:, :1] * np.exp(-0.5 * T**2), rtol=1e-7, atol=1e-10)
+
+
+def test_blocks_that_take_scalar_times_only_cannot_step_on_their_own():
+    """Own step control evaluates one time per member: a block that refuses them gets the
+    rule; an error of bbtool's own raised by a block passes unchanged."""
+    names = ["r", "r_dot", "theta", "theta_dot"]
+
+    def updfcn(t, x, u, p):
+        if np.ndim(t):
+            raise ValueError("one time at a time")
+        if x[1].max() > 0.0:
+            raise SimulationError("r_dot became positive")
+        return np.array([-t * x[0], 0.0 * x[1], 0.0 * x[2], 0.0 * x[3]])
+
+    block = ct.nlsys(updfcn, None, inputs=0, states=names, name="scalar_time")
+    loop = ct.interconnect([block], inplist=[], outlist=names, outputs=names)
+    X0 = np.array([[0.5, 0.0, 0.0, 0.0], [-0.2, 0.0, 0.0, 0.0]])
+    with pytest.raises(ParameterError, match=r"times of shape \(B,\).*one time at a time"):
+        simulate_batch(loop, [0.0, 1.0], X0, steps="member")
+    with pytest.raises(SimulationError, match="r_dot became positive") as caught:
+        simulate_batch(loop, [0.0, 1.0], X0 + [0.0, 1.0, 0.0, 0.0], pilots=X0[:1])
+    assert type(caught.value) is SimulationError
 
 
 def test_members_near_the_nominal_run_on_the_inner_boxs_grid(setup):

@@ -6,7 +6,8 @@ evaluation computes the schedules once and the rest on arrays of shape (nstates,
 No equation is restated here: the right-hand side is the loop's own blocks, evaluated in
 one pass by :class:`bbtool.sim.fused.EvaluationPlan` on a batch of states (the plant's
 :func:`bbtool.paper.model.state_derivative`, the controller and the observer broadcast over
-the batch; this is checked against one-at-a-time evaluation before integrating).  On the
+the batch; nothing is checked at run time: a block that fails on arrays raises a
+``ParameterError`` stating :data:`bbtool.sim.members.BROADCAST_RULE`).  On the
 common step grid, the ideal loops of :mod:`bbtool.loops.diagram` (state and output feedback)
 are evaluated in place instead (:func:`bbtool.sim.inplace.batch_rhs`: code generated from
 the blocks' kernels, preallocated buffers, the stage derivatives written into the
@@ -50,11 +51,12 @@ import numpy as np
 
 from ..base.convergence import ERROR_QUANTITIES, settling_times
 from ..base.errors import ParameterError
+from . import dopri
 from .divergence import THETA_LIMIT, DivergenceCriterion, criterion_of
 from .fused import EvaluationPlan, fused
 from .grid import cached_grid, on_grid, pilot_classes
 from .inplace import batch_rhs
-from .members import Members, Progress, Runs, own_steps
+from .members import Members, Progress, Runs, batch_function, own_steps
 from .response import reference_of
 from .result import BatchResponse
 from .window import WindowPeaks
@@ -127,68 +129,6 @@ def _plan_of(loop) -> tuple[EvaluationPlan, dict]:
         "bbtool.loops.diagram.state_feedback_loop) or its bbtool.sim.fused.fuse, got "
         f"{type(loop).__name__}"
     )
-
-
-def _check_broadcasting(plan: EvaluationPlan, t0: float, X: np.ndarray, params: dict) -> None:
-    """The batch evaluation must give, column by column, what single evaluations give."""
-    u = np.zeros(plan.ninputs)
-    columns = X[:, [0, -1]] if X.shape[1] > 1 else np.repeat(X, 2, axis=1)
-    advice = (
-        "the loop's blocks do not broadcast over a batch of states (their functions must "
-        "work elementwise on arrays of shape (n, B)); simulate the runs one at a time with "
-        "bbtool.loops.diagram.simulate"
-    )
-    for evaluate in (plan.rhs, plan.output):
-        single = np.stack([evaluate(t0, c.copy(), u, params) for c in columns.T], axis=1)
-        try:
-            batch = np.asarray(evaluate(t0, columns, u, params), dtype=float)
-        except Exception as exc:  # noqa: BLE001 - any failure means: not vectorizable
-            raise ParameterError(f"{advice} ({type(exc).__name__}: {exc})") from None
-        if not _agree(batch, single):
-            raise ParameterError(advice)
-
-
-def _agree(batch: np.ndarray, single: np.ndarray) -> bool:
-    return batch.shape == single.shape and bool(
-        np.allclose(batch, single, rtol=1e-12, atol=1e-12 * (1.0 + np.abs(single).max()))
-    )
-
-
-def _takes_member_times(plan: EvaluationPlan, t0: float, t1: float, X: np.ndarray, params):
-    """Whether the blocks accept one time per member (t of shape (B,)) and give, column by
-    column, what scalar times give (bbtool's blocks do; a user's block may not)."""
-    u = np.zeros(plan.ninputs)
-    columns = np.repeat(X[:, :1], 2, axis=1)
-    times = np.array([t0, t1])
-    for evaluate in (plan.rhs, plan.output):
-        single = np.stack([evaluate(float(s), columns[:, 0].copy(), u, params) for s in times], 1)
-        try:
-            with np.errstate(all="ignore"):
-                batch = np.asarray(evaluate(times, columns, u, params), dtype=float)
-        except Exception:  # noqa: BLE001 - any failure means: evaluate time by time
-            return False
-        if not _agree(batch, single):
-            return False
-    return True
-
-
-def _at_member_times(evaluate, u, params, vectorized: bool):
-    """``evaluate(t, Y)`` with one time per column of Y: in one call when the blocks take
-    a time per member, else once per distinct time (correct for any block, slower)."""
-    if vectorized:
-        return lambda t, Y: evaluate(t, Y, u, params)
-
-    def by_time(t, Y):
-        out = None
-        for value in np.unique(t):
-            cols = np.flatnonzero(t == value)
-            part = np.asarray(evaluate(float(value), Y[:, cols], u, params), dtype=float)
-            if out is None:
-                out = np.empty((part.shape[0], Y.shape[1]))
-            out[:, cols] = part
-        return out
-
-    return by_time
 
 
 def simulate_batch(
@@ -285,14 +225,13 @@ def simulate_batch(
     _check_options(rtol, atol, max_step, steps)
     current = {**defaults, **(params or {})}
     t0, t_end = float(T[0]), float(T[-1])
-    _check_broadcasting(plan, t0, X0.T.copy(), current)
     P = None if pilots is None else _checked_pilots(plan, pilots)
     runs, report = Runs(X0, T, criterion), Progress(progress, X0.shape[0], t0, t_end)
     active = runs.start()
     report.done(X0.shape[0] - active.size)
     runner = _Runner(plan, current, X0, runs, report, (t0, t_end), (rtol, atol, max_step))
     if steps == "grid" if between_samples is None else between_samples:
-        runs.window = _window_peaks(plan, runner.by_member, T, X0.shape[0])
+        runs.window = _window_peaks(plan, runner.outputs, T, X0.shape[0])
     grids, grid_index = [], np.full(X0.shape[0], -1)
     if steps == "grid" and active.size:
         classes = (
@@ -319,8 +258,9 @@ class _Runner:
     def __init__(self, plan, params, X0, runs: Runs, progress: Progress, span, tolerances):
         self.plan, self.params, self.X0, self.runs, self.progress = plan, params, X0, runs, progress
         self.span, self.tolerances = span, tolerances
-        self.rhs = _Counted(None)
-        self.by_member = _MemberTimes(plan, params, X0, *span)
+        self.rhs = _Counted(None)  # at scalar times, in place (on a grid)
+        self.by_member = _Counted(batch_function(plan.rhs, params))  # one time per member
+        self.outputs = batch_function(plan.output, params)
         self.attempts = 0
 
     @property
@@ -338,11 +278,11 @@ class _Runner:
                                       self.progress)  # fmt: skip
             self.attempts += substeps + grid.size - 1
         else:  # each member on its own (also where no pilot could make a grid)
-            going = Members.starting(self.by_member.rhs, members, t0, Y, t_end, max_step, rtol,
+            going = Members.starting(self.by_member, members, t0, Y, t_end, max_step, rtol,
                                      atol)  # fmt: skip
             runs.left_grid[members] = grid is not None
         if going.size:
-            arrived, rounds = own_steps(self.by_member.rhs, going, runs, t_end, rtol, atol,
+            arrived, rounds = own_steps(self.by_member, going, runs, t_end, rtol, atol,
                                         max_step, self.progress)  # fmt: skip
             runs.final_states[arrived.index] = arrived.Y.T
             self.attempts += rounds
@@ -395,6 +335,7 @@ def step_grid(
     """
     criterion = _criterion(loop, beam_length, None, theta_limit)
     plan, defaults = _plan_of(loop)
+    _check_closed(plan)
     T = _checked_times(timepts)
     _check_options(rtol, atol, max_step, "grid")
     current = {**defaults, **(params or {})}
@@ -409,59 +350,25 @@ def _scalar_time_rhs(plan: EvaluationPlan, params: dict, t0: float, criterion):
     (:func:`bbtool.sim.inplace.batch_rhs`, generated from the loop's blocks), else the
     plan."""
     kernel = batch_rhs(plan, params)
-    if kernel is not None:
-        return kernel
-    u = np.zeros(0)
-
-    def evaluate(t, Y, out):
-        out[...] = plan.rhs(t, Y, u, params)
-
-    return evaluate
+    return kernel if kernel is not None else dopri.writing(batch_function(plan.rhs, params))
 
 
 class _Counted:
-    """A right-hand side ``f(t, Y, out)`` that counts its calls."""
+    """A right-hand side (``f(t, Y, out)`` or ``f(t, Y)``) that counts its calls."""
 
     def __init__(self, evaluate) -> None:
         self.evaluate, self.calls = evaluate, 0
 
-    def __call__(self, t, Y, out):
+    def __call__(self, *args):
         self.calls += 1
-        self.evaluate(t, Y, out)
-
-
-class _MemberTimes:
-    """The loop's right-hand side and outputs with one time per member, checked once
-    (on first use) to give what scalar times give."""
-
-    def __init__(self, plan: EvaluationPlan, params: dict, X0, t0: float, t_end: float):
-        self.plan, self.params, self.X0, self.span = plan, params, X0, (t0, t_end)
-        self.calls = 0
-        self._functions = None
-
-    def _get(self):
-        if self._functions is None:
-            plan, params, (t0, t_end) = self.plan, self.params, self.span
-            u = np.zeros(0)
-            vectorized = _takes_member_times(plan, t0, 0.5 * (t0 + t_end), self.X0.T, params)
-            self._functions = tuple(
-                _at_member_times(f, u, params, vectorized) for f in (plan.rhs, plan.output)
-            )
-        return self._functions
-
-    def rhs(self, t, Y):
-        self.calls += 1
-        return self._get()[0](t, Y)
-
-    def output(self, t, Y):
-        return self._get()[1](t, Y)
+        return self.evaluate(*args)
 
 
 def _criterion(loop, beam_length, r_limit, theta_limit) -> DivergenceCriterion:
     return criterion_of(loop, r_limit if beam_length is None else beam_length, theta_limit)
 
 
-def _window_peaks(plan: EvaluationPlan, by_member, T: np.ndarray, nb: int):
+def _window_peaks(plan: EvaluationPlan, outputs, T: np.ndarray, nb: int):
     """The running maxima of the tracking errors over the settling window of ``T``, or None
     for a loop without the nominal among its outputs."""
     labels = list(plan.loop.output_labels)
@@ -470,7 +377,7 @@ def _window_peaks(plan: EvaluationPlan, by_member, T: np.ndarray, nb: int):
     rows = [labels.index(name) for name in ERROR_QUANTITIES.values()]
 
     def nominal(times: np.ndarray) -> np.ndarray:
-        return by_member.output(times, np.zeros((plan.nstates, times.size)))[rows]
+        return outputs(times, np.zeros((plan.nstates, times.size)))[rows]
 
     return WindowPeaks(nb, settling_times(T[0], T[-1])[0], nominal)
 
@@ -484,12 +391,16 @@ def _checked_times(timepts) -> np.ndarray:
     return T
 
 
-def _checked_states(plan: EvaluationPlan, initial_states) -> np.ndarray:
+def _check_closed(plan: EvaluationPlan) -> None:
     if plan.ninputs:
         raise ParameterError(
             f"simulate_batch simulates closed loops without external inputs; this loop has "
             f"{plan.ninputs}"
         )
+
+
+def _checked_states(plan: EvaluationPlan, initial_states) -> np.ndarray:
+    _check_closed(plan)
     X0 = np.array(initial_states, dtype=float, ndmin=2)
     n = plan.nstates
     if X0.ndim != 2 or X0.shape[1] != n:
@@ -530,10 +441,8 @@ def _check_options(rtol, atol, max_step, steps) -> None:
 
 
 def _response(plan, params, runs: Runs, runner, grids, grid_index) -> BatchResponse:
-    u = np.zeros(0)
-
     def at_sample(t, Y):
-        return plan.output(float(t), Y, u, params)
+        return runner.outputs(float(t), Y)
 
     return BatchResponse(
         time=runs.time,
@@ -545,7 +454,7 @@ def _response(plan, params, runs: Runs, runner, grids, grid_index) -> BatchRespo
         divergence=runs.divergence,
         final_time=runs.final_time,
         final_states=runs.final_states,
-        final_outputs=_final_outputs(at_sample, runner.by_member, runs),
+        final_outputs=_final_outputs(at_sample, runner.outputs, runs),
         nsteps=runs.nsteps,
         nrejected=runs.nrejected,
         nfev=runner.nfev,
@@ -561,7 +470,7 @@ def _response(plan, params, runs: Runs, runner, grids, grid_index) -> BatchRespo
     )
 
 
-def _final_outputs(at_sample, by_member, runs: Runs) -> np.ndarray:
+def _final_outputs(at_sample, outputs, runs: Runs) -> np.ndarray:
     """Outputs at each member's final time: at the last sample time for those that got
     there (one evaluation), at their own times for the others."""
     t_end = runs.time[-1]
@@ -572,7 +481,7 @@ def _final_outputs(at_sample, by_member, runs: Runs) -> np.ndarray:
             values[0] = at_sample(t_end, runs.final_states[arrived].T).T
         if not arrived.all():
             others = runs.final_time[~arrived], runs.final_states[~arrived].T
-            values[1] = by_member.output(*others).T
+            values[1] = outputs(*others).T
     width = next(v.shape[1] for v in values if v is not None)
     out = np.full((runs.final_time.size, width), np.nan)
     for where, v in zip((arrived, ~arrived), values, strict=True):

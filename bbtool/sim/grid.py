@@ -34,6 +34,7 @@ from .members import (
     Members,
     Progress,
     Runs,
+    batch_function,
     collapse_cause,
     compaction_due,
     dense_output_exits,
@@ -311,11 +312,7 @@ def cached_grid(plan, params: dict, pilots, t0, t_end, rtol, atol, max_step,
         key = None
     grids = _GRIDS.setdefault(plan, {})
     if key is None or key not in grids:
-        u = np.zeros(plan.ninputs)
-
-        def rhs(t, Y):
-            return plan.rhs(t, Y, u, params)
-
+        rhs = batch_function(plan.rhs, params)
         grid = common_steps(rhs, t0, t_end, pilots, rtol, atol, max_step, criterion)
         grid.setflags(write=False)
         if key is None:

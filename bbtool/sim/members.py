@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
+from ..base.errors import BBToolError, ParameterError
 from . import dopri
 from .divergence import (
     NON_FINITE,
@@ -35,7 +36,8 @@ from .divergence import (
 )
 
 __all__ = ["Runs", "Members", "Progress", "own_steps", "finish_steps", "collapse_cause",
-           "COMPACT_FRACTION", "FIXED_STEP_COMPACT_FRACTION", "compaction_due"]
+           "COMPACT_FRACTION", "FIXED_STEP_COMPACT_FRACTION", "compaction_due",
+           "BROADCAST_RULE", "batch_function"]
 
 _EPS = np.finfo(float).eps
 
@@ -71,6 +73,48 @@ def compaction_due(gone: int, width: int, fraction: float = COMPACT_FRACTION) ->
         True if ``gone > fraction * width``.
     """
     return gone > fraction * width
+
+
+#: What a loop's blocks must do to run in a batch (the message of the error otherwise).
+BROADCAST_RULE = (
+    "the loop's blocks must broadcast over a batch: take states of shape (n, B) (and, where "
+    "members step on their own, times of shape (B,)) and work on them elementwise, as "
+    "bbtool's blocks do; simulate the runs one at a time with bbtool.loops.diagram.simulate"
+)
+
+
+def batch_function(evaluate, params: dict):
+    """``f(t, Y)`` = ``evaluate(t, Y, u, params)`` without inputs, on a batch of states.
+
+    ``evaluate`` is :meth:`bbtool.sim.fused.EvaluationPlan.rhs` or ``.output``; ``t`` a
+    scalar time [s] or one per member, shape (M,); ``Y`` the states (n, M).  Nothing is
+    checked beforehand: a block that fails on arrays (``TypeError``, ``ValueError``,
+    ``IndexError``) raises a :class:`~bbtool.base.errors.ParameterError` stating
+    :data:`BROADCAST_RULE`; bbtool's own errors pass unchanged.
+
+    Parameters
+    ----------
+    evaluate : callable
+        ``evaluate(t, x, u, params)`` of a loop's plan.
+    params : dict
+        The loop's parameters.
+
+    Returns
+    -------
+    callable
+        ``f(t, Y)``, the values for every column of ``Y``.
+    """
+    u = np.zeros(0)
+
+    def f(t, Y):
+        try:
+            return evaluate(t, Y, u, params)
+        except BBToolError:
+            raise
+        except (TypeError, ValueError, IndexError) as exc:
+            raise ParameterError(f"{BROADCAST_RULE} ({type(exc).__name__}: {exc})") from exc
+
+    return f
 
 
 class Runs:
