@@ -14,17 +14,18 @@ with scipy's test (RMS norm of err / (atol + rtol max(|y|, |y_new|)) below 1,
 :func:`bbtool.sim.dopri.error_norm`).  A member that fails it crosses that step in two
 halves, at times common to all members that failed it, each half halved again where a
 member fails it (down to the spacing of floating-point times, where the member's step
-size has collapsed), and goes on with the grid at the step's end.  A member whose
-accepted step crosses a divergence limit stops there: the crossing is located on the
-step's dense output, as for a single run.  Either way its trajectory depends on its own
-initial state and the grid only.
+size has collapsed), and goes on with the grid at the step's end: the members that
+failed a step are a batch of their own on the grid of its two halves, taken by the same
+code as the whole batch (``_GridBatch``).  A member whose accepted step crosses a
+divergence limit stops there: the crossing is located on the step's dense output, as for
+a single run (:func:`bbtool.sim.members.finish_steps`).  Either way its trajectory
+depends on its own initial state and the grid only.
 """
 
 from __future__ import annotations
 
 import math
 import weakref
-from typing import NamedTuple
 
 import numpy as np
 
@@ -35,9 +36,9 @@ from .members import (
     Progress,
     Runs,
     batch_function,
-    collapse_cause,
     compaction_due,
     dense_output_exits,
+    dense_step,
     finish_steps,
 )
 
@@ -329,7 +330,8 @@ def on_grid(rhs, grid: np.ndarray, runs: Runs, index: np.ndarray, Y: np.ndarray,
 
     ``rhs(t, Y, out)`` writes the loop's dx/dt at the scalar time t (the protocol of
     :func:`bbtool.sim.dopri.step`).  A member that fails a grid step crosses it in
-    halves, each halved again where it fails (``_refine``), and goes on with the grid
+    halves (a batch of its own on those two steps, halved again where it fails), and
+    goes on with the grid
     at the step's end: every step is taken at times common to a group of members, so the
     schedules are always evaluated at scalar times.  A member whose step crossed a
     divergence limit is stopped there (the crossing located on the step's dense output).
@@ -405,8 +407,10 @@ class _GridBatch:
             if grazing.size:
                 crossed = np.union1d(crossed, grazing)
             if crossed.size:
-                _stop_crossed(runs, self.index[crossed], t, h, Y, ws.K, crossed,
-                              self.Y_new[:, crossed], k0)  # fmt: skip
+                m = crossed.size
+                finish_steps(runs, self.index[crossed], np.full(m, k0),
+                             dense_step(t, h, Y, ws.K, crossed), self.Y_new[:, crossed],
+                             np.full(m, t + h))  # fmt: skip
                 self.alive[crossed] = False
                 self.progress.done(crossed.size)
             failed = np.flatnonzero(self.alive & ~ok)
@@ -445,7 +449,7 @@ class _GridBatch:
         columns = np.flatnonzero(candidates & ended_inside & self.alive)
         if not columns.size:
             return columns
-        return columns[dense_output_exits(criterion, _dense_step(t, h, Y, ws.K, columns))]
+        return columns[dense_output_exits(criterion, dense_step(t, h, Y, ws.K, columns))]
 
     def _park_gone(self) -> None:
         """The columns of members gone compute on unread: give them a copy of a member
@@ -460,18 +464,35 @@ class _GridBatch:
         self.ws.K[dopri.STAGES][:, gone] = self.ws.K[dopri.STAGES][:, source : source + 1]
 
     def _refine(self, t: float, t_next: float, failed: np.ndarray) -> None:
-        """The columns ``failed`` cross the step in halves; they take their places again
-        at its end, or stop (diverged)."""
-        group = _Group(self.index[failed], self.Y[:, failed], self.ws.K[0][:, failed])
-        self.runs.nrejected[group.index] += 1
-        self.runs.left_grid[group.index] = True
-        arrived = _refine(self, t, t_next, group)
-        columns = np.searchsorted(self.index, arrived.index)
-        self.Y_new[:, columns] = arrived.Y
-        self.ws.K[dopri.STAGES][:, columns] = arrived.F
-        stopped = np.setdiff1d(failed, columns, assume_unique=True)
-        self.alive[stopped] = False
-        self.progress.done(stopped.size)
+        """The columns ``failed`` cross the step in two halves, as a batch of their own on
+        the grid (t, middle, t_next) (refined again where they fail); they take their
+        places again at its end, or stop: their step size collapsed, or they diverged."""
+        runs, index = self.runs, self.index[failed]
+        runs.nrejected[index] += 1
+        runs.left_grid[index] = True
+        middle = 0.5 * (t + t_next)
+        if middle - t < 10.0 * abs(math.nextafter(t, math.inf) - t):  # the step collapsed
+            runs.stop_collapsed(index, t, self.Y[:, failed], self.ws.K[0][:, failed])
+            self.alive[failed] = False
+            self.progress.done(failed.size)
+            return
+        halves = _GridBatch(self.rhs, runs, index, self.Y[:, failed], (self.rtol, self.atol),
+                            self.progress)  # fmt: skip
+        halves.ws.K[0][...] = self.ws.K[0][:, failed]
+        ends = (t, middle, t_next)
+        first = np.searchsorted(runs.time, ends, side="right")
+        for j in range(2):
+            if halves.alive.any():
+                halves.substeps += 1
+                halves.step(ends[j], ends[j + 1], first[j], first[j + 1])
+                halves.advance()
+        self.substeps += halves.substeps
+        runs.nsteps[halves.index] += halves.taken
+        arrived = np.flatnonzero(halves.alive)
+        columns = np.searchsorted(self.index, halves.index[arrived])
+        self.Y_new[:, columns] = halves.Y[:, arrived]
+        self.ws.K[dopri.STAGES][:, columns] = halves.ws.K[0][:, arrived]
+        self.alive[np.setdiff1d(failed, columns, assume_unique=True)] = False
 
     def advance(self) -> None:
         """To the end of the step; drop the columns of members gone when they are many."""
@@ -501,86 +522,6 @@ class _GridBatch:
         return Members(index[i], np.full(i.size, float(grid[-1])), self.Y[:, i],
                        self.ws.K[0][:, i], np.full(i.size, self.h), flags, ~flags,
                        np.full(i.size, next_sample))  # fmt: skip
-
-
-class _Group(NamedTuple):
-    """Members crossing a grid step in finer steps: batch positions, states, derivatives."""
-
-    index: np.ndarray
-    Y: np.ndarray
-    F: np.ndarray
-
-    def take(self, which) -> _Group:
-        return _Group(self.index[which], self.Y[:, which], self.F[:, which])
-
-    def join(self, other: _Group) -> _Group:
-        return _Group(*(np.concatenate(pair, axis=-1) for pair in zip(self, other, strict=True)))
-
-
-def _refine(batch: _GridBatch, a: float, b: float, group: _Group) -> _Group:
-    """``group`` failed the step [a, b]: cross its halves in turn; returns the members
-    that arrive at b (states and derivatives there)."""
-    middle = 0.5 * (a + b)
-    if middle - a < 10.0 * abs(math.nextafter(a, math.inf) - a):  # the step collapsed
-        for c in range(group.index.size):
-            Y = group.Y[:, c]
-            batch.runs.stop(group.index[c], a, collapse_cause(Y, group.F[:, c]), Y)
-        return group.take(np.zeros(group.index.size, dtype=bool))
-    return _cross(batch, middle, b, _cross(batch, a, middle, group))
-
-
-def _cross(batch: _GridBatch, a: float, b: float, group: _Group) -> _Group:
-    """One step [a, b] for ``group`` (common times), refined where a member fails it;
-    returns the members that arrive at b."""
-    if not group.index.size:
-        return group
-    runs, h = batch.runs, b - a
-    batch.substeps += 1
-    ws = dopri.Workspace(group.Y.shape[0], group.index.size)
-    ws.K[0][...] = group.F
-    Y_new = dopri.step(batch.rhs, a, h, group.Y, ws)
-    ok = dopri.error_norm(h, group.Y, Y_new, batch.rtol, batch.atol, ws) < 1.0
-    inside = runs.criterion.margin(Y_new) > 0
-    runs.nsteps[group.index[ok]] += 1
-    runs.nrejected[group.index[~ok]] += 1
-    k0, k1 = np.searchsorted(runs.time, [a, b], side="right")
-    ended_inside = np.flatnonzero(ok & inside)
-    exits = np.zeros(ok.size, dtype=bool)
-    step = _dense_step(a, h, group.Y, ws.K, ended_inside)
-    exits[ended_inside] = dense_output_exits(runs.criterion, step)
-    inside &= ~exits  # (a member whose dense output left the limits within the step)
-    if runs.window is not None:
-        runs.window.common_step(group.index, ok & inside, a, h, group.Y, ws.K, _DENSE_REACH)
-    going = np.flatnonzero(ok & inside)
-    _sample_step(runs, group.index[going], a, h, group.Y[:, going],
-                 [k[:, going] for k in ws.K], k0, k1, None)  # fmt: skip
-    crossed = np.flatnonzero(ok & ~inside)
-    if crossed.size:
-        _stop_crossed(runs, group.index[crossed], a, h, group.Y, ws.K, crossed,
-                      Y_new[:, crossed], k0)  # fmt: skip
-    arrived = _Group(group.index[going], Y_new[:, going], ws.K[dopri.STAGES][:, going])
-    failed = ~ok
-    if failed.any():
-        arrived = arrived.join(_refine(batch, a, b, group.take(failed)))
-    return arrived
-
-
-def _stop_crossed(runs: Runs, index, t, h, Y, K, columns, Y_new, next_sample) -> None:
-    """Members ``index`` (the ``columns`` of the states ``Y`` and stage derivatives K)
-    whose step (t, h) crossed a divergence limit: locate the crossing, sample up to it,
-    stop."""
-    m = index.size
-    step = _dense_step(t, h, Y, K, columns)
-    finish_steps(runs, index, np.full(m, next_sample), step, Y_new, np.full(m, t + h))
-
-
-def _dense_step(t: float, h: float, Y: np.ndarray, K, columns: np.ndarray) -> tuple:
-    """(t_old, h, y_old, Q) of a common step (t, h) for the ``columns`` of the states
-    ``Y`` at its start and of its stage derivatives K: what :func:`bbtool.sim.dopri.dense`
-    and :func:`bbtool.sim.members.finish_steps` take."""
-    m = columns.size
-    Q = dopri.dense_coefficients([k[:, columns] for k in K])
-    return np.full(m, t), np.full(m, h), Y[:, columns], Q
 
 
 def _sample_step(runs: Runs, index, t: float, h: float, Y, K, k0: int, k1: int, ws) -> None:

@@ -11,8 +11,17 @@ them, each at its own time, so the blocks get one time per member (t of shape (M
 A member diverges by the criterion of :mod:`bbtool.sim.divergence`: its crossing of a
 limit is located on the dense output of the step that crossed it (as ``solve_ivp``
 locates the terminal event of a single run), or its step size collapses below the
-spacing of floating-point times.  Every operation is element by element
-(:mod:`bbtool.sim.dopri`), so a member's result depends on its own trajectory only.
+spacing of floating-point times.  This bookkeeping is the one of both ways through the
+batch -- the members' own steps here and the common grid of :mod:`bbtool.sim.grid`:
+:func:`dense_step` (a set of members' steps with their dense outputs),
+:func:`reached_limits` (which of them reached a limit), :func:`finish_steps` (sample
+them, locate the crossings, stop those members) and :meth:`Runs.stop_collapsed`.  Every
+operation is element by element (:mod:`bbtool.sim.dopri`), so a member's result depends
+on its own trajectory only.
+
+The loop's blocks are evaluated on a batch of states as they are (:func:`batch_function`):
+nothing is probed or compared at run time; a block that fails on arrays raises a
+``ParameterError`` stating :data:`BROADCAST_RULE`.
 """
 
 from __future__ import annotations
@@ -35,9 +44,9 @@ from .divergence import (
     polynomial_exits,
 )
 
-__all__ = ["Runs", "Members", "Progress", "own_steps", "finish_steps", "collapse_cause",
+__all__ = ["Runs", "Members", "Progress", "own_steps", "finish_steps", "reached_limits",
            "COMPACT_FRACTION", "FIXED_STEP_COMPACT_FRACTION", "compaction_due",
-           "BROADCAST_RULE", "batch_function"]
+           "BROADCAST_RULE", "batch_function", "dense_step"]
 
 _EPS = np.finfo(float).eps
 
@@ -186,6 +195,26 @@ class Runs:
         self.diverged[j], self.diverged_at[j], self.final_time[j] = True, when, when
         self.divergence[j] = divergence_sentence(when, what)
         self.final_states[j] = y
+
+    def stop_collapsed(self, index: np.ndarray, t, Y: np.ndarray, F: np.ndarray) -> None:
+        """Members ``index`` (M,) whose step size collapsed at the times ``t`` [s] (scalar
+        or (M,)), in the states ``Y`` with derivatives ``F`` (n, M): diverged there,
+        :data:`~bbtool.sim.divergence.NON_FINITE` where ``Y`` or ``F`` is not finite, else
+        :data:`~bbtool.sim.divergence.STEP_COLLAPSE`.
+
+        Parameters
+        ----------
+        index : ndarray of int, shape (M,)
+            Positions of the members in the batch.
+        t : float or ndarray, shape (M,)
+            Where their step size collapsed [s].
+        Y, F : ndarray, shape (n, M)
+            Their states and derivatives there.
+        """
+        times = np.broadcast_to(t, index.shape)
+        for c, j in enumerate(index):
+            finite = np.isfinite(Y[:, c]).all() and np.isfinite(F[:, c]).all()
+            self.stop(j, float(times[c]), STEP_COLLAPSE if finite else NON_FINITE, Y[:, c])
 
     def start(self) -> np.ndarray:
         """Stop the members that start beyond a limit (as the single-run event does);
@@ -411,22 +440,6 @@ def own_steps(
     return Members.concatenate(arrived, n), attempts
 
 
-def collapse_cause(Y: np.ndarray, F: np.ndarray) -> str:
-    """Why a member's step size collapsed: its state (or derivative) is not finite, or not.
-
-    Parameters
-    ----------
-    Y, F : ndarray, shape (n,)
-        The member's state and derivative.
-
-    Returns
-    -------
-    str
-        :data:`bbtool.sim.divergence.NON_FINITE` or :data:`bbtool.sim.divergence.STEP_COLLAPSE`.
-    """
-    return NON_FINITE if not (np.isfinite(Y).all() and np.isfinite(F).all()) else STEP_COLLAPSE
-
-
 def _drop_collapsed(members: Members, runs: Runs, max_step: float, ws, progress):
     """Clamp new steps to [min_step, max_step]; members whose step size fell below the
     spacing of floating-point times cannot go on: they diverged."""
@@ -438,9 +451,8 @@ def _drop_collapsed(members: Members, runs: Runs, max_step: float, ws, progress)
     collapsed = members.h_abs < min_step
     if not collapsed.any():
         return members, ws
-    for i in np.flatnonzero(collapsed):
-        Y = members.Y[:, i]
-        runs.stop(members.index[i], float(t[i]), collapse_cause(Y, members.F[:, i]), Y)
+    gone = members.keep(collapsed)
+    runs.stop_collapsed(gone.index, gone.t, gone.Y, gone.F)
     if progress is not None:
         progress.done(int(collapsed.sum()))
     ws.keep(~collapsed)
@@ -464,7 +476,7 @@ def _attempt(fun, m: Members, runs: Runs, t_bound, rtol, atol, ws):
     if not acc.size:
         return done, done
     runs.nsteps[m.index[acc]] += 1
-    step = (m.t[acc], h[acc], m.Y[:, acc], dopri.dense_coefficients([k[:, acc] for k in ws.K]))
+    step = dense_step(m.t, h, m.Y, ws.K, acc)
     m.next_sample[acc], crossed = finish_steps(
         runs, m.index[acc], m.next_sample[acc], step, Y_new[:, acc], t_new[acc]
     )
@@ -487,12 +499,7 @@ def _crossings(criterion: DivergenceCriterion, step, Y_new, t_new):
     """
     t_old, h = step[0], step[1]
     last = t_new.copy()
-    reached = ~(criterion.margin(Y_new) > 0)
-    ends_inside = np.flatnonzero(~reached)
-    if ends_inside.size:  # (those that end inside: did they leave within the step?)
-        within = tuple(np.asarray(v)[..., ends_inside] for v in step)
-        reached[ends_inside] = dense_output_exits(criterion, within)
-    crossed = np.flatnonzero(reached)
+    crossed = np.flatnonzero(reached_limits(criterion, step, Y_new))
     for c in crossed:
         g = _margin_on_dense_output(criterion, step, c)
         if not g(t_old[c]) > 0:
@@ -507,6 +514,60 @@ def _crossings(criterion: DivergenceCriterion, step, Y_new, t_new):
         # a few ulp above 0 there, the polynomial's root is the crossing
         last[c] = brentq(g, t_old[c], end, xtol=4 * _EPS, rtol=4 * _EPS) if g(end) <= 0 else end
     return last, crossed
+
+
+def reached_limits(criterion: DivergenceCriterion, step, Y_new: np.ndarray) -> np.ndarray:
+    """Which members' accepted steps ``step`` = (t_old, h, y_old, Q), ending in ``Y_new``
+    (n, M), reached a divergence limit: at their end, or within them on their dense output
+    (:func:`dense_output_exits`, for those that end inside).
+
+    Parameters
+    ----------
+    criterion : DivergenceCriterion
+        The limits.
+    step : tuple
+        ``(t_old, h, y_old, Q)`` of the steps [s, s, state, coefficients].
+    Y_new : ndarray, shape (n, M)
+        The states at the steps' ends.
+
+    Returns
+    -------
+    ndarray of bool, shape (M,)
+        True for the members that reached a limit.
+    """
+    reached = ~(criterion.margin(Y_new) > 0)
+    ends_inside = np.flatnonzero(~reached)
+    if ends_inside.size:
+        within = tuple(np.asarray(v)[..., ends_inside] for v in step)
+        reached[ends_inside] = dense_output_exits(criterion, within)
+    return reached
+
+
+def dense_step(t, h, Y: np.ndarray, K, columns: np.ndarray) -> tuple:
+    """``(t_old, h, y_old, Q)`` of the ``columns`` (M,) of steps from the times ``t`` of
+    size ``h`` [s] (floats: a step common to all columns; else one per column), from the
+    states ``Y`` with stage derivatives ``K``: the steps :func:`finish_steps` and
+    :func:`bbtool.sim.dopri.dense` take (Q: :func:`bbtool.sim.dopri.dense_coefficients`).
+
+    Parameters
+    ----------
+    t, h : float or ndarray
+        The steps' starts and sizes [s].
+    Y : ndarray, shape (n, width)
+        The states at the steps' starts.
+    K : sequence of ndarray, shape (n, width)
+        The stage derivatives.
+    columns : ndarray of int, shape (M,)
+        The columns taken.
+
+    Returns
+    -------
+    tuple
+        ``(t_old, h, y_old, Q)``, shapes (M,), (M,), (n, M), (4, n, M).
+    """
+    m = columns.size
+    t_old, size = (np.full(m, t), np.full(m, h)) if np.ndim(t) == 0 else (t[columns], h[columns])
+    return t_old, size, Y[:, columns], dopri.dense_coefficients([k[:, columns] for k in K])
 
 
 def dense_output_coefficients(step, row: int) -> np.ndarray:
