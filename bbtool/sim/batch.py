@@ -273,7 +273,7 @@ class _Runner:
         runs, Y = self.runs, np.ascontiguousarray(self.X0[members].T)
         if grid is not None and grid.size > 1:
             if self.rhs.evaluate is None:
-                self.rhs.evaluate = _scalar_time_rhs(self.plan, self.params, t0, runs.criterion)
+                self.rhs.evaluate = _scalar_time_rhs(self.plan, self.params)
             going, substeps = on_grid(self.rhs, grid, runs, members, Y, (rtol, atol),
                                       self.progress)  # fmt: skip
             self.attempts += substeps + grid.size - 1
@@ -344,7 +344,7 @@ def step_grid(
                        criterion)  # fmt: skip
 
 
-def _scalar_time_rhs(plan: EvaluationPlan, params: dict, t0: float, criterion):
+def _scalar_time_rhs(plan: EvaluationPlan, params: dict):
     """The loop's dx/dt at a scalar time for a batch of states, written in place
     (``f(t, Y, out)``): the in-place right-hand side of an ideal loop
     (:func:`bbtool.sim.inplace.batch_rhs`, generated from the loop's blocks), else the
