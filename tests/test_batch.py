@@ -400,6 +400,29 @@ def test_blocks_that_take_scalar_times_only_run_on_the_grid():
     assert np.allclose(res.states[:, 0], X0[:, :1] * np.exp(-0.5 * T**2), rtol=1e-7, atol=1e-10)
 
 
+@pytest.mark.parametrize("which", [1, 2])
+def test_bbtools_loops_broadcast_over_states_and_member_times(setup, which):
+    """What the batch relies on without checking it at run time: the blocks of bbtool's
+    loops give, column by column, what single evaluations at scalar times give."""
+    from bbtool.sim.fused import fused
+
+    nominal, loop = setup[0], setup[which]
+    system = fused(loop)
+    plan, params, u = system.plan, dict(system.params), np.zeros(0)
+    rng = np.random.default_rng(3)
+    X = np.tile(initial_state(loop, nominal, nominal.state(0.0)), (5, 1)).T
+    X += rng.uniform(-0.2, 0.2, X.shape)
+    times = np.array([0.0, 1.3, 2.0, 4.7, 8.0])
+    for evaluate in (plan.rhs, plan.output):
+        single = np.stack([evaluate(float(t), X[:, j].copy(), u, params)
+                           for j, t in enumerate(times)], axis=1)  # fmt: skip
+        np.testing.assert_allclose(evaluate(times, X, u, params), single, rtol=1e-12, atol=1e-12)
+        at_once = evaluate(2.3, X, u, params)
+        for j in range(X.shape[1]):
+            np.testing.assert_allclose(at_once[:, j], evaluate(2.3, X[:, j].copy(), u, params),
+                                       rtol=1e-12, atol=1e-12)  # fmt: skip
+
+
 def test_blocks_that_take_scalar_times_only_cannot_step_on_their_own():
     """Own step control evaluates one time per member: a block that refuses them gets the
     rule; an error of bbtool's own raised by a block passes unchanged."""
