@@ -18,19 +18,19 @@ same controller for a rig:
 * :func:`step_program` writes one tick of the law as a short list of assignments, in the
   order of the operations of :meth:`bbtool.loops.sampled.SampledLaw.tick`; :func:`c_source`
   renders it as C99 (no dynamic memory, no header beyond ``<stddef.h>``, no mutable
-  global) and :class:`ReferenceController` interprets it in numpy, in double precision
+  global) by filling in the C templates ``bbtool/files/c/*.c.in`` and ``*.h.in``, and
+  :class:`ReferenceController` interprets it in numpy, in double precision
   (bit for bit the Python sampled controller) or in single precision (bit for bit the
   ``--float32`` C code on an IEEE-754 target that does not fuse multiply-adds).
 * :func:`export_json` gives the same tables and constants for other languages, with the
   measurements and commands of one closed-loop run to check a port against.
 * The rig's firmware loop (``scenario.firmware``: ``measure`` r theta, the disturbance
   observer, a delay of N samples, the actuator's resolution;
-  :meth:`bbtool.loops.sampled.SampledLaw.step`) is exported the same way
-  (``_firmware_export``, ``_firmware_program``): y holds the measured outputs in
-  the order of ``measure`` (or the state), the context a delay line of N slots, the
-  observer a fifth state d_hat fed forward, and ``bb_step`` rounds the command to the
-  actuator's resolution.  The angle encoder's resolution and noise are the sensor's: they
-  are in y before ``bb_step`` reads it, not in the code.
+  :meth:`bbtool.loops.sampled.SampledLaw.step`) is exported by the same functions: y
+  holds the measured outputs in the order of ``measure`` (or the state), the context a
+  delay line of N slots, the observer a fifth state d_hat fed forward, and ``bb_step``
+  rounds the command to the actuator's resolution.  The angle encoder's resolution and
+  noise are the sensor's: they are in y before ``bb_step`` reads it, not in the code.
 
 Two forms hold the rows.  Tables at Ts are the numbers themselves (bit for bit the
 Python sampled controller's), their size grows as 1/Ts.  Piecewise polynomials of t
@@ -213,7 +213,14 @@ class ControllerExport:
         (the state's four for state feedback, the measured outputs' for output feedback)
         and the observer's predicted outputs C x_hat_delta."""
         signals = len(STATE_SIGNALS) if not self.output else len(self.measured)
-        return signals + len(self.observed)
+        return signals + len(self.observer_outputs)
+
+    @property
+    def observer_outputs(self) -> tuple:
+        """The outputs the observer reads (empty: no observer)."""
+        if self.firmware:
+            return self.observed
+        return self.measured if self.output else ()
 
     def row(self, k: int) -> np.ndarray:
         """The row that tick k reads (rest row after the table).
@@ -445,76 +452,50 @@ def tick_times(sample_time: float, t_end: float) -> np.ndarray:
     return np.array(times)
 
 
-def _gain_columns(law, measured) -> tuple:
-    names = ["k1", "k2", "k3", "k4"] + (["k_I"] if law.integral else [])
+def _check_measured(law, measured) -> tuple:
+    """y of the controller: the state for state feedback, the measured outputs for output
+    feedback (the paper's observer of section 4.2 measures r only)."""
+    y_order = STATE_SIGNALS if not law.output else law.measure
+    if measured is None or tuple(measured) == y_order:
+        return y_order
+    got = " ".join(measured) or "nothing"
+    if law.extended:
+        raise ExportError(f"y of this controller is {' '.join(y_order)} (measure), got {got}",
+                          parameter="measure")
+    if not law.output:
+        raise ExportError(f"state feedback measures the whole state "
+                          f"{' '.join(STATE_SIGNALS)}, got {got}")
+    raise ExportError(f"the observer of section 4.2 measures r only, got {got} (for the angle "
+                      "too, export a scenario with measure r theta)", parameter="measure")
+
+
+def _columns(law, observed, n_observer: int) -> tuple:
+    """The columns of a row: the nominal the law reads, the gains k1..k4 (k_I), H(t_k) (one
+    column per observer state and observed output, :func:`_h_column`) and A(t), b(t)."""
+    nominal = NOMINAL_COLUMNS
     if law.output:
-        for name in measured:
-            suffix = "" if len(measured) == 1 else f"_{name}"
-            names += [f"h{i}{suffix}" for i in range(1, 5)]
-        names += list(ENTRY_COLUMNS)
-    return tuple(names)
+        nominal = tuple(REFERENCE_OF[name] for name in law.measure) + ("tau_ref",)
+    names = ["k1", "k2", "k3", "k4"] + (["k_I"] if law.integral else [])
+    for name in observed:
+        names += [_h_column(law.extended, observed, i, name) for i in range(1, n_observer + 1)]
+    return nominal + tuple(names) + (ENTRY_COLUMNS if observed else ())
 
 
-def _nominal_columns(output: bool, measured) -> tuple:
-    if not output:
-        return NOMINAL_COLUMNS
-    return tuple(REFERENCE_OF[name] for name in measured) + ("tau_ref",)
+def _h_column(firmware: bool, observed, i: int, name: str) -> str:
+    """The column of the observer gain h_i on the output ``name`` of ``observed``: h<i>
+    in the paper's loop on one output, else h<i>_<name>."""
+    return f"h{i}_{name}" if firmware or len(observed) > 1 else f"h{i}"
 
 
-def _law_row(law, t: float, nominal_indices) -> list:
-    """The numbers the sampled law reads at t, by the functions it calls (SampledLaw.tick)."""
+def _row(law, t: float, nominal_indices, H) -> list:
+    """The numbers the sampled law reads at t (H: the observer gains there, or None)."""
     nominal = law.nominal.outputs(t)
     row = [float(nominal[i]) for i in nominal_indices]
     row += law.gains(t).tolist()
-    if law.output:
-        row += law.observer_gains(t).tolist()
+    if H is not None:
+        row += np.asarray(H, dtype=float).T.ravel().tolist()  # column by column
         row += law.entries(t).tolist()
     return row
-
-
-def _check_measured(controller: str, measured, integral: bool) -> tuple:
-    if controller == "state":
-        if measured is not None and tuple(measured) != STATE_SIGNALS:
-            raise ExportError(
-                f"state feedback measures the whole state {' '.join(STATE_SIGNALS)}, "
-                f"got {' '.join(measured)}"
-            )
-        return STATE_SIGNALS
-    measured = ("r",) if measured is None else tuple(measured)
-    if measured != ("r",):
-        # The observer of section 4.2 measures r; other outputs need their H(t) design.
-        raise ExportError(
-            f"the observer of section 4.2 measures r only, got {' '.join(measured) or 'nothing'}"
-            " (for the angle too, export a scenario with measure r theta)",
-            parameter="measure",
-        )
-    if integral and "r" not in measured:
-        raise ExportError("integral action integrates r - r*: r must be measured")
-    return measured
-
-
-def _table_export(scenario, ts: float, times: np.ndarray, rows: np.ndarray,
-                  rest: np.ndarray, first: int, last: int, columns, estimate,
-                  **fields) -> ControllerExport:
-    """The :class:`ControllerExport` of a scenario's rows at the ticks ``times`` (moving in
-    [first, last), then ``rest``), with the fields that differ between the two laws."""
-    from ..loops.rig import Rig
-
-    rig = scenario.rig or Rig()
-    return ControllerExport(
-        controller=scenario.controller,
-        sample_time=ts,
-        ticks=int(times.size),
-        tau_max=None if rig.tau_max is None else float(rig.tau_max),
-        columns=columns,
-        first=first,
-        initial_row=rows[0].copy(),
-        table=rows[first:last].copy(),
-        rest_row=rest,
-        initial_estimate=np.asarray(estimate, dtype=float),
-        description=_describe(scenario, ts),
-        **fields,
-    )
 
 
 def _moving_rows(rows: np.ndarray, rest: np.ndarray, later: np.ndarray) -> tuple[int, int]:
@@ -543,7 +524,11 @@ def controller_export(
 
     A scenario of the rig's firmware (``scenario.firmware``: two outputs, the disturbance
     observer, delay or quantization) gives the export of
-    :meth:`bbtool.loops.sampled.SampledLaw.step`.
+    :meth:`bbtool.loops.sampled.SampledLaw.step`: y = the state (state feedback) or the
+    measured outputs in the order of ``scenario.measure``, the delay line, the observer of
+    :mod:`bbtool.design.rig_observer` (its gains at the ticks, the very table the Python
+    loop reads), the disturbance estimate and the actuator's quantization.  The encoder's
+    quantization and the angle noise belong to the sensor: they are in y already.
 
     Parameters
     ----------
@@ -576,16 +561,16 @@ def controller_export(
     """
     from ..loops.rig import Rig
     from ..loops.sampled import SampledLaw, check_sample_time, sampled_initial_state
+    from ..paper.ltv import linearization_schedule
 
     ts = check_sample_time(sample_time, scenario.t_end)
-    rig_delay = (scenario.rig or Rig()).delay
+    rig = scenario.rig or Rig()
     if delay is not None and (isinstance(delay, bool) or not isinstance(delay, int)
-                              or delay != rig_delay):
+                              or delay != rig.delay):
         raise ExportError(
-            f"delay must be the rig's delay of {rig_delay} samples, got {delay!r}",
+            f"delay must be the rig's delay of {rig.delay} samples, got {delay!r}",
             parameter="delay",
         )
-    delay = rig_delay
     reference = scenario.window if scenario.reference is not None else None
     if reference is not None and not getattr(reference, "rest_after", True):
         raise ExportError(
@@ -594,64 +579,66 @@ def controller_export(
             "(use a reference at rest after t_f: rest, waypoints, samples or min-time)"
         )
     law = SampledLaw(scenario)
-    if law.extended:
-        return _firmware_export(scenario, law, ts, measured, check_holds)
-    measured = _check_measured(scenario.controller, measured, law.integral)
-    nominal_columns = _nominal_columns(law.output, measured)
-    nominal_indices = [NOMINAL_COLUMNS.index(c) for c in nominal_columns]
-    columns = nominal_columns + _gain_columns(law, measured)
+    firmware = law.extended
+    y_order = _check_measured(law, measured)
+    n_observer = law.n_observer if firmware else (4 if law.output else 0)
+    observed = law.measure if n_observer else ()
+    columns = _columns(law, observed, n_observer)
+    nominal_indices = [NOMINAL_COLUMNS.index(c) for c in columns if c in NOMINAL_COLUMNS]
     times = tick_times(ts, scenario.t_end)
-    rows = np.array([_law_row(law, float(t), nominal_indices) for t in times])
     t_rest = max(float(scenario.t_end), float(scenario.window.t_f)) + 1.0
-    rest = np.array(_law_row(law, t_rest, nominal_indices))
-    later = np.array(_law_row(law, t_rest + 100.0, nominal_indices))
+    H, h_rest, h_later = _observer_gains(scenario, law, ts, times, t_rest, observed)
+    rows = np.array([_row(law, float(t), nominal_indices, h)
+                     for t, h in zip(times, H, strict=True)])
+    rest = np.array(_row(law, t_rest, nominal_indices, h_rest))
+    later = np.array(_row(law, t_rest + 100.0, nominal_indices, h_later))
     first, last = _moving_rows(rows, rest, later)
-    estimate = sampled_initial_state(scenario, law)[4:8] if law.output else np.zeros(0)
-    export = _table_export(
-        scenario, ts, times, rows, rest, first, last, columns, estimate,
-        measured=measured, delay=delay, integral=law.integral,
-        polynomials=_polynomials(law, nominal_indices, columns),
+    export = ControllerExport(
+        controller=scenario.controller, sample_time=ts, ticks=int(times.size),
+        measured=y_order, delay=rig.delay, integral=law.integral,
+        tau_max=None if rig.tau_max is None else float(rig.tau_max), columns=columns,
+        first=first, initial_row=rows[0].copy(), table=rows[first:last].copy(), rest_row=rest,
+        initial_estimate=np.asarray(
+            sampled_initial_state(scenario, law)[4:4 + n_observer], dtype=float),
+        description=_describe(scenario, ts),
+        # the gains' and nominal's schedules; the firmware's H(t_k) is a table at the ticks
+        polynomials=() if firmware and observed else _polynomials(law, nominal_indices,
+                                                                   columns),
+        firmware=firmware, observed=observed if firmware else (),
+        disturbance=law.disturbance,
+        tau_resolution=float(law.tau_resolution) if firmware else 0.0,
     )
     if check_holds:
-        from ..paper.ltv import linearization_schedule
-
-        entries = law.entries if law.output else linearization_schedule(law.nominal)
+        entries = law.entries if observed else linearization_schedule(law.nominal)
         at = [0.0, *times[first:last].tolist(), t_rest]
         check_sample_time_holds(export, np.array([entries(float(t)) for t in at]))
     return export
 
 
-def _firmware_columns(law) -> tuple:
-    """The columns of a firmware row: the nominal the law reads, the gains, H(t_k) (one
-    column h<i>_<name> per observer state i and measured output) and A(t), b(t)."""
-    if law.output:
-        nominal = tuple(REFERENCE_OF[name] for name in law.measure) + ("tau_ref",)
-    else:
-        nominal = NOMINAL_COLUMNS
-    names = ["k1", "k2", "k3", "k4"] + (["k_I"] if law.integral else [])
-    if law.observing:
-        for name in law.measure:
-            names += [f"h{i}_{name}" for i in range(1, law.n_observer + 1)]
-        names += list(ENTRY_COLUMNS)
-    return nominal, tuple(names)
-
-
-def _rest_observer_gains(scenario, law, t_rest: float) -> np.ndarray:
-    """H (n, p) of the firmware's observer at the final rest point: the frozen-time
-    placement there (designs paper, ltv) or the stationary Kalman-Bucy filter of the rest
-    (lqr: H = P C_o^T V^{-1}, P of the algebraic Riccati equation with A_o at rest)."""
+def _observer_gains(scenario, law, ts: float, times, t_rest: float, observed) -> tuple:
+    """H at the ticks, at the final rest point and 100 s after it (None without an
+    observer): the paper's observer by its schedule; the firmware's by its table at the
+    ticks and, at rest, the frozen-time placement (designs paper, ltv) or the stationary
+    Kalman-Bucy filter (lqr: H = P C_o^T V^{-1}, P of the algebraic Riccati equation with
+    A_o at rest)."""
+    if not observed:
+        return [None] * times.size, None, None
+    if not law.extended:
+        return ([law.observer_gains(float(t)) for t in times], law.observer_gains(t_rest),
+                law.observer_gains(t_rest + 100.0))
+    table = law.observer_table(ts, scenario.t_end)
     from ..design.rig_observer import observer_pair, output_matrix, rig_observer_gains
 
     if scenario.design != "lqr":
-        return rig_observer_gains(scenario, law.nominal, np.array([t_rest]))[0]
+        h_rest = rig_observer_gains(scenario, law.nominal, np.array([t_rest]))[0]
+        return table, h_rest, h_rest
     from scipy.linalg import solve_continuous_are
 
     from ..design.lqr import KalmanWeights
 
     weights = scenario.kalman_weights or KalmanWeights()
-    p = len(law.measure)
     w = tuple(weights.w) + ((weights.disturbance_intensity,) if law.disturbance else ())
-    v = np.asarray(weights.channels(p), dtype=float)
+    v = np.asarray(weights.channels(len(law.measure)), dtype=float)
     A = observer_pair(law.entries(t_rest), law.disturbance)[0][0]
     C = output_matrix(law.measure, law.n_observer)
     try:
@@ -660,67 +647,8 @@ def _rest_observer_gains(scenario, law, t_rest: float) -> np.ndarray:
         raise ExportError(f"the observer has no stationary Kalman-Bucy filter at the final "
                           f"rest point ({exc}); choose other kalman_w, kalman_v",
                           parameter=("kalman_w", "kalman_v")) from None
-    return P @ C.T @ np.diag(1.0 / v)
-
-
-def _firmware_row(law, t: float, nominal_indices, H) -> list:
-    """The numbers SampledLaw.step reads at t (H: the observer gains of that tick)."""
-    nominal = law.nominal.outputs(t)
-    row = [float(nominal[i]) for i in nominal_indices]
-    row += law.gains(t).tolist()
-    if law.observing:
-        row += np.asarray(H, dtype=float).T.ravel().tolist()  # column by column
-        row += law.entries(t).tolist()
-    return row
-
-
-def _firmware_export(scenario, law, ts: float, measured,
-                     check_holds: bool = True) -> ControllerExport:
-    """The export of the rig's firmware loop (:meth:`bbtool.loops.sampled.SampledLaw.step`):
-    y = the state (state feedback) or the measured outputs in the order of
-    ``scenario.measure`` (output feedback), the delay line, the observer of
-    :mod:`bbtool.design.rig_observer` (its gains at the ticks, the very table the Python loop
-    reads), the disturbance estimate and the actuator's quantization.  The encoder's
-    quantization and the angle noise belong to the sensor: they are in y already."""
-    from ..loops.sampled import sampled_initial_state
-
-    y_order = STATE_SIGNALS if not law.output else tuple(law.measure)
-    if measured is not None and tuple(measured) != y_order:
-        raise ExportError(f"y of this controller is {' '.join(y_order)} (measure), "
-                          f"got {' '.join(measured) or 'nothing'}", parameter="measure")
-    nominal_columns, gain_columns = _firmware_columns(law)
-    nominal_indices = [NOMINAL_COLUMNS.index(c) for c in nominal_columns]
-    columns = nominal_columns + gain_columns
-    times = tick_times(ts, scenario.t_end)
-    table_h = law.observer_table(ts, scenario.t_end) if law.observing else None
-    if table_h is not None and table_h.shape[0] != times.size:
-        raise ExportError("the observer's gain table does not cover the ticks")  # pragma: no cover
-    rows = np.array([_firmware_row(law, float(t), nominal_indices,
-                                   None if table_h is None else table_h[k])
-                     for k, t in enumerate(times)])
-    t_rest = max(float(scenario.t_end), float(scenario.window.t_f)) + 1.0
-    h_rest = _rest_observer_gains(scenario, law, t_rest) if law.observing else None
-    rest = np.array(_firmware_row(law, t_rest, nominal_indices, h_rest))
-    later = np.array(_firmware_row(law, t_rest + 100.0, nominal_indices, h_rest))
-    first, last = _moving_rows(rows, rest, later)
-    estimate = sampled_initial_state(scenario, law)[4:4 + law.n_observer]
-    export = _table_export(
-        scenario, ts, times, rows, rest, first, last, columns, estimate,
-        measured=y_order, delay=int(law.delay), integral=law.integral,
-        # the gains' and nominal's schedules; an observer's H(t_k) is a table at the ticks
-        polynomials=() if law.observing else _polynomials(law, nominal_indices, columns),
-        firmware=True,
-        observed=tuple(law.measure) if law.observing else (),
-        disturbance=law.disturbance,
-        tau_resolution=float(law.tau_resolution),
-    )
-    if check_holds:
-        from ..paper.ltv import linearization_schedule
-
-        entries = law.entries if law.observing else linearization_schedule(law.nominal)
-        at = [0.0, *times[first:last].tolist(), t_rest]
-        check_sample_time_holds(export, np.array([entries(float(t)) for t in at]))
-    return export
+    h_rest = P @ C.T @ np.diag(1.0 / v)
+    return table, h_rest, h_rest
 
 
 def _polynomials(law, nominal_indices, columns) -> tuple:
@@ -753,20 +681,18 @@ def _describe(scenario, ts: float) -> str:
 
 
 # -- can the design hold this sample time? -------------------------------------------------
-#: (row, column) in A of eq. (8) of the entries a21 .. a44.
-_A_POSITIONS = {"a21": (1, 0), "a23": (1, 2), "a24": (1, 3), "a41": (3, 0), "a42": (3, 1),
-                "a43": (3, 2), "a44": (3, 3)}
-
-
 def frozen_loops(export: ControllerExport, rows: np.ndarray, entries: np.ndarray) -> np.ndarray:
     """The frozen-time discrete closed loops of rows of an export, shape (n_rows, n, n).
 
     Each is the linearization of eq. (8) at the row's nominal (``entries``: a21 .. b4,
     shape (n_rows, 8)) sampled with a zero-order hold (exact, by the matrix exponential),
-    closed by the row's law tau_delta = -k^T x_delta (- k_I z), with the forward-Euler
-    observer x_hat_delta + Ts (A x_hat_delta + b tau_delta + H C (x_delta - x_hat_delta))
-    (C: the rows of the measured signals, H: one column h1..h4 per measured signal) and
-    integrator z + Ts r_delta; states (x_delta, [x_hat_delta], [z]).
+    closed by the row's law tau_delta = -k^T x_delta (- k_I z) (- d_hat), with the
+    forward-Euler observer x_hat_delta + Ts (A x_hat_delta + b tau_delta + H C (x_delta -
+    x_hat_delta)) (C: the rows of the observed outputs, H: one column per observed
+    output), the integrator z + Ts r_delta and the delay line of N samples (the law reads
+    the measurement of N samples before; no rounding, no saturation, no disturbance);
+    states (x_delta, [x_hat_delta (5 with d_hat)], [z], [the delay line's slots, oldest
+    first]).
 
     Parameters
     ----------
@@ -782,85 +708,21 @@ def frozen_loops(export: ControllerExport, rows: np.ndarray, entries: np.ndarray
     ndarray
         The closed-loop transition matrices.
     """
-    from scipy.linalg import expm
-
-    if export.firmware:
-        return _firmware_frozen_loops(export, rows, entries)
-    count, ts = rows.shape[0], export.sample_time
-    A = np.zeros((count, 4, 4))
-    A[:, 0, 1] = A[:, 2, 3] = 1.0
-    for name, (i, j) in _A_POSITIONS.items():
-        A[:, i, j] = entries[:, ENTRY_COLUMNS.index(name)]
-    b = np.zeros((count, 4))
-    b[:, 3] = entries[:, ENTRY_COLUMNS.index("b4")]
-    block = np.zeros((count, 5, 5))
-    block[:, :4, :4], block[:, :4, 4] = A * ts, b * ts
-    zoh = expm(block)
-    phi, gamma = zoh[:, :4, :4], zoh[:, :4, 4]
-    k = rows[:, [export.index(c) for c in ("k1", "k2", "k3", "k4")]]
-    n = 4 + export.observer_states + (1 if export.integral else 0)
-    M = np.zeros((count, n, n))
-    r_row = np.array([1.0, 0.0, 0.0, 0.0])  # the integral's r
-    if not export.output:
-        M[:, :4, :4] = phi - gamma[:, :, None] * k[:, None, :]
-    else:
-        # the measured outputs y = C x (rows of the identity, in the order of y) and H
-        C = np.eye(4)[[STATE_SIGNALS.index(name) for name in export.measured]]
-        suffixes = [""] if len(export.measured) == 1 else [f"_{m}" for m in export.measured]
-        H = np.stack([rows[:, [export.index(f"h{i}{sfx}") for i in range(1, 5)]]
-                      for sfx in suffixes], axis=-1)  # (count, 4, p)
-        HC = H @ C
-        M[:, :4, :4] = phi
-        M[:, :4, 4:8] = -gamma[:, :, None] * k[:, None, :]
-        M[:, 4:8, :4] = ts * HC
-        M[:, 4:8, 4:8] = np.eye(4) + ts * (A - b[:, :, None] * k[:, None, :] - HC)
-    if export.integral:
-        k_i = rows[:, export.index("k_I")]
-        M[:, :4, -1] = -gamma * k_i[:, None]
-        if export.output:
-            M[:, 4:8, -1] = -ts * b * k_i[:, None]
-        M[:, -1, :4] = ts * r_row
-        M[:, -1, -1] = 1.0
-    return M
-
-
-def _zoh(entries: np.ndarray, ts: float) -> tuple:
-    """A(t), b(t) of eq. (8) from the entries (n_rows, 8) and their zero-order-hold
-    samples (Phi, Gamma) at Ts (by the matrix exponential)."""
-    from scipy.linalg import expm
-
-    count = entries.shape[0]
-    A = np.zeros((count, 4, 4))
-    A[:, 0, 1] = A[:, 2, 3] = 1.0
-    for name, (i, j) in _A_POSITIONS.items():
-        A[:, i, j] = entries[:, ENTRY_COLUMNS.index(name)]
-    b = np.zeros((count, 4))
-    b[:, 3] = entries[:, ENTRY_COLUMNS.index("b4")]
-    block = np.zeros((count, 5, 5))
-    block[:, :4, :4], block[:, :4, 4] = A * ts, b * ts
-    zoh = expm(block)
-    return A, b, zoh[:, :4, :4], zoh[:, :4, 4]
-
-
-def _firmware_frozen_loops(export: ControllerExport, rows: np.ndarray,
-                           entries: np.ndarray) -> np.ndarray:
-    """The frozen-time loops of the firmware (:func:`frozen_loops`): states (x_delta,
-    x_hat_delta [5 with d_hat], [z], the delay line's slots oldest first), the law on the
-    measurement of N samples before, without rounding and saturation (d = 0)."""
     from ..design.rig_observer import MEASURED_SIGNALS
 
     count, ts = rows.shape[0], export.sample_time
     A, b, phi, gamma = _zoh(entries, ts)
-    n_o, N, W = export.observer_states, export.delay, export.delay_width
+    observed, n_o, N = export.observer_outputs, export.observer_states, export.delay
     o, zi = 4, 4 + n_o
     first_slot = zi + (1 if export.integral else 0)
-    n = first_slot + N * W
     signals = STATE_SIGNALS if not export.output else export.measured
+    W = len(signals) + len(observed)
+    n = first_slot + N * W
     # this sample's slot entries as rows over the state: v = x_delta rows, c = C x_hat_delta
     current = np.zeros((W, n))
     for i, name in enumerate(signals):
         current[i, STATE_SIGNALS.index(name)] = 1.0
-    for j, name in enumerate(export.observed):
+    for j, name in enumerate(observed):
         current[len(signals) + j, o + MEASURED_SIGNALS[name]] = 1.0
     delayed = current if N == 0 else np.eye(n)[first_slot:first_slot + W]
     deviation = {name: delayed[i] for i, name in enumerate(signals)}
@@ -880,9 +742,10 @@ def _firmware_frozen_loops(export: ControllerExport, rows: np.ndarray,
     M[:, :4, :] += gamma[:, :, None] * law[:, None, :]
     if n_o:
         innovation = np.array([deviation[name] - delayed[len(signals) + j]
-                               for j, name in enumerate(export.observed)])  # (p, n)
-        H = np.stack([rows[:, [export.index(f"h{i}_{name}") for i in range(1, n_o + 1)]]
-                      for name in export.observed], axis=-1)  # (count, n_o, p)
+                               for j, name in enumerate(observed)])  # (p, n)
+        H = np.stack([rows[:, [export.index(_h_column(export.firmware, observed, i, name))
+                               for i in range(1, n_o + 1)]]
+                      for name in observed], axis=-1)  # (count, n_o, p)
         rate = np.zeros((count, n_o, n))
         rate[:, :4, o:o + 4] = A
         du = law.copy()
@@ -898,6 +761,29 @@ def _firmware_frozen_loops(export: ControllerExport, rows: np.ndarray,
         source = np.eye(n)[start + W:start + 2 * W] if slot + 1 < N else current
         M[:, start:start + W, :] = source
     return M
+
+
+#: (row, column) in A of eq. (8) of the entries a21 .. a44.
+_A_POSITIONS = {"a21": (1, 0), "a23": (1, 2), "a24": (1, 3), "a41": (3, 0), "a42": (3, 1),
+                "a43": (3, 2), "a44": (3, 3)}
+
+
+def _zoh(entries: np.ndarray, ts: float) -> tuple:
+    """A(t), b(t) of eq. (8) from the entries (n_rows, 8) and their zero-order-hold
+    samples (Phi, Gamma) at Ts (by the matrix exponential)."""
+    from scipy.linalg import expm
+
+    count = entries.shape[0]
+    A = np.zeros((count, 4, 4))
+    A[:, 0, 1] = A[:, 2, 3] = 1.0
+    for name, (i, j) in _A_POSITIONS.items():
+        A[:, i, j] = entries[:, ENTRY_COLUMNS.index(name)]
+    b = np.zeros((count, 4))
+    b[:, 3] = entries[:, ENTRY_COLUMNS.index("b4")]
+    block = np.zeros((count, 5, 5))
+    block[:, :4, :4], block[:, :4, 4] = A * ts, b * ts
+    zoh = expm(block)
+    return A, b, zoh[:, :4, :4], zoh[:, :4, 4]
 
 
 def check_sample_time_holds(export: ControllerExport, entries: np.ndarray) -> float:
@@ -963,7 +849,16 @@ def _mul(a, b):
 
 
 def step_program(export: ControllerExport) -> tuple[list, list]:
-    """One tick of the law as (statements, state updates), in SampledLaw.tick's order.
+    """One tick of the law as (statements, state updates), in the order of the operations
+    of :meth:`bbtool.loops.sampled.SampledLaw.tick` (the paper's loop) or
+    :meth:`~bbtool.loops.sampled.SampledLaw.step` (the firmware's).
+
+    The firmware's program has, besides: ``("fill", None)`` fills every slot of the delay
+    line with this sample's entries at the first call (before the first measurement
+    reaches the law it sees that measurement), ``("quantize", "tau")`` rounds the command
+    to the actuator's resolution (ties to even).  The delay line's slots are the states
+    ``dl<slot>_<entry>`` (oldest first); the law reads slot 0 and the line shifts by one
+    at each sample.
 
     Parameters
     ----------
@@ -973,86 +868,25 @@ def step_program(export: ControllerExport) -> tuple[list, list]:
     Returns
     -------
     statements : list of (name, expression) or ("clamp", name)
-        Locals, the last one ``tau`` (the saturated command).
+        Locals, the last one ``tau`` (the saturated command) or the observer's rates.
     updates : list of (state, expression)
-        The next discrete states (``z``, ``xd0``..``xd3``), from this tick's values.
-    """
-    if export.firmware:
-        return _firmware_program(export)
-    col = {name: ("row", name) for name in export.columns}
-    statements: list = []
-    updates: list = []
-    if not export.output:
-        errors = []
-        for i, name in enumerate(STATE_SIGNALS):
-            statements.append((f"e{i}", ("-", ("y", i), col[REFERENCE_OF[name]])))
-            errors.append(("var", f"e{i}"))
-        r_error = ("var", "e0")
-    else:
-        innovations = []
-        for i, name in enumerate(export.measured):
-            j = STATE_SIGNALS.index(name)
-            statements.append((f"y_error{i}", ("-", ("y", i), col[REFERENCE_OF[name]])))
-            statements.append((f"innovation{i}", ("-", ("var", f"y_error{i}"),
-                                                  ("var", f"xd{j}"))))
-            innovations.append(("var", f"innovation{i}"))
-        r_error = ("var", f"y_error{export.measured.index('r')}") if (
-            "r" in export.measured) else None
-        errors = [("var", f"xd{j}") for j in range(4)]
-    terms = [_mul(col[f"k{i + 1}"], errors[i]) for i in range(4)]
-    if export.integral:
-        terms.append(_mul(col["k_I"], ("var", "z")))
-    statements.append(("correction", _sum(terms)))
-    statements.append(("tau", ("-", col["tau_ref"], ("var", "correction"))))
-    if export.tau_max is not None:
-        statements.append(("clamp", "tau"))
-    if export.integral:
-        updates.append(("z", ("+", ("var", "z"), _mul(("const", "TS"), r_error))))
-    if export.output:
-        statements.append(("du", ("-", ("var", "tau"), col["tau_ref"])))
-        suffixes = [""] if len(export.measured) == 1 else [f"_{m}" for m in export.measured]
-
-        def gain_terms(i):
-            return [_mul(col[f"h{i}{s}"], innov) for s, innov in
-                    zip(suffixes, innovations, strict=True)]
-
-        xd = [("var", f"xd{j}") for j in range(4)]
-        rates = [
-            [xd[1], *gain_terms(1)],
-            [_mul(col["a21"], xd[0]), _mul(col["a23"], xd[2]), _mul(col["a24"], xd[3]),
-             *gain_terms(2)],
-            [xd[3], *gain_terms(3)],
-            [_mul(col["a41"], xd[0]), _mul(col["a42"], xd[1]), _mul(col["a43"], xd[2]),
-             _mul(col["a44"], xd[3]), _mul(col["b4"], ("var", "du")), *gain_terms(4)],
-        ]
-        for j, terms in enumerate(rates):
-            statements.append((f"rate{j}", _sum(terms)))
-        for j in range(4):
-            updates.append((f"xd{j}", ("+", xd[j], _mul(("const", "TS"), ("var", f"rate{j}")))))
-    return statements, updates
-
-
-def _firmware_program(export: ControllerExport) -> tuple[list, list]:
-    """One tick of :meth:`bbtool.loops.sampled.SampledLaw.step` as (statements, updates).
-
-    Besides the statements of :func:`step_program`: ``("fill", None)`` fills every slot
-    of the delay line with this sample's entries at the first call (before the first
-    measurement reaches the law it sees that measurement), ``("quantize", "tau")`` rounds
-    the command to the actuator's resolution (ties to even).  The delay line's slots are
-    the states ``dl<slot>_<entry>`` (oldest first); the law reads slot 0 and the line
-    shifts by one at each sample.
+        The next discrete states (``z``, ``xd0``.., ``dl<slot>_<entry>``), from this tick's
+        values.
     """
     from ..design.rig_observer import MEASURED_SIGNALS
 
     col = {name: ("row", name) for name in export.columns}
+    paper = not export.firmware  # the paper's loop names and orders its steps its own way
+    observed = export.observer_outputs
+    signals = STATE_SIGNALS if not export.output else export.measured
+    prefix = "v" if not paper else "y_error" if export.output else "e"
     statements: list = []
     updates: list = []
-    signals = STATE_SIGNALS if not export.output else export.measured
     current = []  # this sample's entries, in the order of a delay slot
     for i, name in enumerate(signals):
-        statements.append((f"v{i}", ("-", ("y", i), col[REFERENCE_OF[name]])))
-        current.append(("var", f"v{i}"))
-    current += [("var", f"xd{MEASURED_SIGNALS[name]}") for name in export.observed]
+        statements.append((f"{prefix}{i}", ("-", ("y", i), col[REFERENCE_OF[name]])))
+        current.append(("var", f"{prefix}{i}"))
+    current += [("var", f"xd{MEASURED_SIGNALS[name]}") for name in observed]
     width, n = len(current), export.delay
     if n:
         statements.append(("fill", None))
@@ -1060,6 +894,10 @@ def _firmware_program(export: ControllerExport) -> tuple[list, list]:
     else:
         delayed = current
     deviation = {name: delayed[i] for i, name in enumerate(signals)}
+    innovations = [(f"innovation{j}", ("-", deviation[name], delayed[len(signals) + j]))
+                   for j, name in enumerate(observed)]
+    if paper:
+        statements += innovations
     if export.output:
         errors = [("var", f"xd{j}") for j in range(4)]
     else:
@@ -1075,18 +913,19 @@ def _firmware_program(export: ControllerExport) -> tuple[list, list]:
         statements.append(("quantize", "tau"))
     if export.tau_max is not None:
         statements.append(("clamp", "tau"))
-    if export.observed:
-        innovations = []
-        for j, name in enumerate(export.observed):
-            statements.append((f"innovation{j}", ("-", deviation[name],
-                                                  delayed[len(signals) + j])))
-            innovations.append(("var", f"innovation{j}"))
+    # forward Euler on r_{k-N} - r*(t_{k-N})
+    integral = [("z", ("+", ("var", "z"), _mul(("const", "TS"), deviation["r"])))]
+    if paper and export.integral:
+        updates += integral
+    if observed:
+        if not paper:
+            statements += innovations
         du = ("-", ("var", "tau"), col["tau_ref"])
         statements.append(("du", ("+", du, ("var", "xd4")) if export.disturbance else du))
 
         def gain_terms(i):
-            return [_mul(col[f"h{i}_{name}"], nu)
-                    for name, nu in zip(export.observed, innovations, strict=True)]
+            return [_mul(col[_h_column(export.firmware, observed, i, name)], ("var", nu))
+                    for name, (nu, _) in zip(observed, innovations, strict=True)]
 
         xd = [("var", f"xd{j}") for j in range(export.observer_states)]
         rates = [
@@ -1103,8 +942,8 @@ def _firmware_program(export: ControllerExport) -> tuple[list, list]:
             statements.append((f"rate{j}", _sum(terms)))
         for j in range(len(rates)):
             updates.append((f"xd{j}", ("+", xd[j], _mul(("const", "TS"), ("var", f"rate{j}")))))
-    if export.integral:  # forward Euler on r_{k-N} - r*(t_{k-N})
-        updates.append(("z", ("+", ("var", "z"), _mul(("const", "TS"), deviation["r"]))))
+    if not paper and export.integral:
+        updates += integral
     for slot in range(n):
         for j in range(width):
             source = ("var", f"dl{slot + 1}_{j}") if slot + 1 < n else current[j]
@@ -1161,30 +1000,62 @@ def _literal(value: float, single: bool) -> str:
     return text + ("f" if single else "")
 
 
-def _render(expr, export: ControllerExport, parent: str = "", right: bool = False) -> str:
-    kind = expr[0]
+def _render(expr, leaf) -> str:
+    """An expression of :func:`step_program` as text: its leaves named by ``leaf(kind,
+    value)``, a sum or difference in parentheses as a right operand or as a factor."""
+    if expr[0] not in ("+", "-", "*"):
+        return leaf(*expr)
+    left, right = _render(expr[1], leaf), _render(expr[2], leaf)
+    if expr[2][0] in ("+", "-"):
+        right = f"({right})"
+    if expr[0] == "*" and expr[1][0] in ("+", "-"):
+        left = f"({left})"
+    return f"{left} {expr[0]} {right}"
+
+
+def _c_name(kind: str, value) -> str:
+    """A leaf of the step program in C: a row entry, y, a constant or the context's state."""
     if kind == "row":
-        return f"row[BB_{expr[1].upper()}]"
+        return f"row[BB_{value.upper()}]"
     if kind == "y":
-        return f"y[{expr[1]}]"
-    if kind == "var":
-        name = expr[1]
-        if name.startswith("xd") or name == "z":
-            return f"s->{name[:2]}[{name[2]}]" if name.startswith("xd") else "s->z"
-        if name.startswith("dl"):  # a slot of the delay line
-            slot, entry = name[2:].split("_")
-            return f"s->line[{slot}][{entry}]"
-        return name
+        return f"y[{value}]"
     if kind == "const":
-        return f"BB_{expr[1]}"
-    text = (f"{_render(expr[1], export, kind)} {kind} "
-            f"{_render(expr[2], export, kind, right=True)}")
-    needs = (kind in "+-" and parent == "*") or (kind in "+-" and parent in "+-" and right)
-    return f"({text})" if needs else text
+        return f"BB_{value}"
+    if value.startswith("xd"):
+        return f"s->xd[{value[2:]}]"
+    if value.startswith("dl"):  # a slot of the delay line
+        slot, entry = value[2:].split("_")
+        return f"s->line[{slot}][{entry}]"
+    return "s->z" if value == "z" else value
+
+
+def _template(name: str) -> str:
+    """The text of the C template ``bbtool/files/c/<name>.in`` (package data)."""
+    from importlib.resources import files
+
+    return files(__package__).joinpath("c", f"{name}.in").read_text(encoding="utf-8")
+
+
+def _fill(name: str, **values) -> list:
+    """The lines of the C template ``name`` filled in: a list of lines replaces a line that
+    holds only its ``${key}`` (an empty list removes the line), any other value goes into
+    the text as ``string.Template`` puts it."""
+    from string import Template
+
+    lines = []
+    for line in _template(name).splitlines():
+        block = values.get(line[2:-1]) if line.startswith("${") and line.endswith("}") else None
+        lines += block if isinstance(block, list) else [Template(line).substitute(values)]
+    return lines
 
 
 def c_source(export: ControllerExport, *, single: bool = False) -> tuple[str, str]:
     """The C99 pair (header, source) of an export; ``single``: float instead of double.
+
+    The texts are the templates ``bbtool/files/c/controller.h.in`` and ``controller.c.in``
+    filled in with the export's constants, its rows (``row_table.c.in`` or, in the
+    polynomial form, ``row_polynomial.c.in`` and ``polynomial.c.in``) and the statements
+    of :func:`step_program`.
 
     Parameters
     ----------
@@ -1198,166 +1069,88 @@ def c_source(export: ControllerExport, *, single: bool = False) -> tuple[str, st
     header, source : str
         The texts of ``bb_controller.h`` and ``bb_controller.c``.
     """
-    real = "float" if single else "double"
-    precision = "single (float)" if single else "double"
+    def real(value):
+        return _literal(value, single)
+
     polynomial = export.form == "polynomial"
-    form_text = "piecewise polynomials of t" if polynomial else "tables at Ts"
     flops, comparisons = step_flops(export)
-    m = len(export.columns)
-    rows = max(export.table.shape[0], 1)
     words = 1 + export.observer_states + (1 if export.integral else 0)
     words += export.delay * export.delay_width + (1 if export.firmware else 0)
-    y_text = ", ".join(export.measured)
     statements, updates = step_program(export)
     quantizes = any(target == "quantize" for target, _ in statements)
-    firmware_text = _firmware_header_text(export)
-    header = f"""/* {C_HEADER}: the sampled-data controller of bbtool, exported by 'bbtool export'.
- *
- * {export.description}
- * Precision: {precision}; nominal and gains as {form_text}.
- * Call bb_step once per sample, at t_k = k Ts from k = 0.
- */
-#ifndef BBTOOL_CONTROLLER_H
-#define BBTOOL_CONTROLLER_H
-
-#include <stddef.h>
-
-/* Sample time Ts [s] and samples of the maneuver (after them: the final rest point). */
-#define BB_SAMPLE_TIME {_literal(export.sample_time, False)}
-#define BB_SAMPLES {export.ticks}UL
-/* Entries of y, in this order: {y_text} [SI units: m, m/s, rad, rad/s]. */
-#define BB_MEASUREMENTS {len(export.measured)}
-{firmware_text}/* A context fits in BB_CONTEXT_DOUBLES doubles (a static buffer of that many
- * doubles is suitably aligned); bb_controller_size() gives its exact size in bytes. */
-#define BB_CONTEXT_DOUBLES {words + 1}
-
-typedef {real} bb_real;
-
-/* Size [bytes] of a controller context. */
-size_t bb_controller_size(void);
-/* Start a controller at sample 0 (the observer's initial estimate, integral 0). */
-void bb_init(void *c);
-/* One sample: y = the measurements of this sample; returns the torque command [N m],
- * saturated, to hold until the next sample. */
-bb_real bb_step(void *c, const bb_real *y);
-
-#endif
-"""
-    lines = [
-        f"/* {C_SOURCE}: tables and law of the controller of {C_HEADER} (C99, no dynamic",
-        " * memory, no mutable global).  Generated by 'bbtool export'; do not edit. */",
-        f'#include "{C_HEADER}"',
-        *(["#include <math.h>"] if quantizes else []),
-        "",
-        f"#define BB_TS {_literal(export.sample_time, single)}",
-    ]
-    if quantizes:
-        lines.append(f"#define BB_TAU_RESOLUTION {_literal(export.tau_resolution, single)}")
-    if export.tau_max is not None:
-        lines.append(f"#define BB_TAU_MAX {_literal(export.tau_max, single)}")
-    lines.append(f"#define BB_COLUMNS {m}")
+    header = _fill(
+        "controller.h", header=C_HEADER, description=export.description,
+        precision="single (float)" if single else "double",
+        form="piecewise polynomials of t" if polynomial else "tables at Ts",
+        sample_time=_literal(export.sample_time, False), samples=export.ticks,
+        y_names=", ".join(export.measured), measurements=len(export.measured),
+        firmware=_firmware_header(export), context_doubles=words + 1,
+        real="float" if single else "double",
+    )
+    defines = ([f"#define BB_TAU_RESOLUTION {real(export.tau_resolution)}"] if quantizes
+               else []) + ([f"#define BB_TAU_MAX {real(export.tau_max)}"]
+                           if export.tau_max is not None else [])
+    defines.append(f"#define BB_COLUMNS {len(export.columns)}")
     if not polynomial:
-        lines += [
-            f"#define BB_FIRST {export.first}UL  /* samples that read bb_initial */",
-            f"#define BB_ROWS {rows}UL  /* then one row of bb_table each */",
-        ]
-    lines += [
-        "",
-        "/* The columns of a row. */",
-        "enum {",
-        *[f"    BB_{name.upper()} = {i}," for i, name in enumerate(export.columns)],
-        "    BB_COLUMN_COUNT",
-        "};",
-        "",
-        "struct bb_controller {",
-        "    unsigned long k;  /* the sample (counted up to the rest row) */",
-    ]
+        defines += [f"#define BB_FIRST {export.first}UL  /* samples that read bb_initial */",
+                    f"#define BB_ROWS {max(export.table.shape[0], 1)}UL  /* then one row of "
+                    "bb_table each */"]
+    fields, init = [], []
     if export.observer_states:
-        lines.append(f"    bb_real xd[{export.observer_states}];  /* observer estimate minus "
-                     "the nominal" + (", then d_hat [N m]" if export.disturbance else "")
-                     + " */")
+        fields.append(f"    bb_real xd[{export.observer_states}];  /* observer estimate minus "
+                      "the nominal" + (", then d_hat [N m]" if export.disturbance else "")
+                      + " */")
+        init += [f"    s->xd[{j}] = {real(v)};" for j, v in enumerate(export.initial_estimate)]
     if export.integral:
-        lines.append("    bb_real z;  /* integral of r - r* [m s] */")
+        fields.append("    bb_real z;  /* integral of r - r* [m s] */")
+        init.append(f"    s->z = {real(0.0)};")
     if export.delay:
-        lines.append(f"    bb_real line[{export.delay}][{export.delay_width}];  /* delay line, "
-                     "oldest first: y - y*, then C xd, of the last samples */")
+        fields.append(f"    bb_real line[{export.delay}][{export.delay_width}];  /* delay line, "
+                      "oldest first: y - y*, then C xd, of the last samples */")
+        init += [f"    s->line[{i}][{j}] = {real(0.0)};"
+                 for i in range(export.delay) for j in range(export.delay_width)]
     if export.firmware:
-        lines.append("    int primed;  /* the delay line holds measurements */")
-    lines += [
-        "};",
-        "",
-        "typedef char bb_context_fits[(sizeof(struct bb_controller) <= "
-        "BB_CONTEXT_DOUBLES * sizeof(double)) ? 1 : -1];",
-        "",
-        f"static const bb_real bb_rest[BB_COLUMNS] = {{{_row_text(export.rest_row, single)}}};",
-        "",
-        *_row_lookup(export, single),
-        "size_t bb_controller_size(void)",
-        "{",
-        "    return sizeof(struct bb_controller);",
-        "}",
-        "",
-        "void bb_init(void *c)",
-        "{",
-        "    struct bb_controller *s = (struct bb_controller *)c;",
-        "    s->k = 0UL;",
-    ]
-    if export.observer_states:
-        lines += [f"    s->xd[{j}] = {_literal(v, single)};"
-                  for j, v in enumerate(export.initial_estimate)]
-    if export.integral:
-        lines.append(f"    s->z = {_literal(0.0, single)};")
-    if export.delay:
-        lines += [f"    s->line[{i}][{j}] = {_literal(0.0, single)};"
-                  for i in range(export.delay) for j in range(export.delay_width)]
-    if export.firmware:
-        lines.append("    s->primed = 0;")
-    lines += [
-        "}",
-        "",
-        f"/* {flops} floating-point operations and {comparisons} comparisons per call. */",
-        "bb_real bb_step(void *c, const bb_real *y)",
-        "{",
-        "    struct bb_controller *s = (struct bb_controller *)c;",
-        *(["    bb_real buffer[BB_COLUMNS];", "    const bb_real *row = bb_row(s->k, buffer);"]
-          if polynomial else ["    const bb_real *row = bb_row(s->k);"]),
-    ]
+        fields.append("    int primed;  /* the delay line holds measurements */")
+        init.append("    s->primed = 0;")
+    source = _fill(
+        "controller.c", source=C_SOURCE, header=C_HEADER,
+        includes=["#include <math.h>"] if quantizes else [], ts=real(export.sample_time),
+        defines=defines, fields=fields, init=init, rest=_row_text(export.rest_row, single),
+        enum=[f"    BB_{name.upper()} = {i}," for i, name in enumerate(export.columns)],
+        row_lookup=_row_lookup(export, single), flops=flops, comparisons=comparisons,
+        row=(["    bb_real buffer[BB_COLUMNS];", "    const bb_real *row = bb_row(s->k, buffer);"]
+             if polynomial else ["    const bb_real *row = bb_row(s->k);"]),
+        law=_law_lines(export, statements, updates, single),
+        last="BB_SAMPLES" if polynomial else "BB_FIRST + BB_ROWS",
+    )
+    return "\n".join(header) + "\n", "\n".join(source) + "\n"
+
+
+def _law_lines(export: ControllerExport, statements, updates, single: bool) -> list:
+    """The C statements of one step (:func:`step_program`), the next states computed from
+    this sample's values before any is stored."""
+    lines = []
     for target, expr in statements:
         if target == "fill":
             lines += ["    if (!s->primed) {  /* the first sample: the law sees it N times */",
                       "        int slot;",
                       f"        for (slot = 0; slot < {export.delay}; slot++) {{"]
-            for j, entry in enumerate(_delay_entries(export, _Names())):
-                lines.append(f"            s->line[slot][{j}] = {_render(entry, export)};")
+            lines += [f"            s->line[slot][{j}] = {_render(entry, _c_name)};"
+                      for j, entry in enumerate(_delay_entries(export, _Names()))]
             lines += ["        }", "        s->primed = 1;", "    }"]
         elif target == "quantize":
             rint = "rintf" if single else "rint"
             lines.append(f"    {expr} = BB_TAU_RESOLUTION * {rint}({expr} / BB_TAU_RESOLUTION);"
                          "  /* ties to even */")
         elif target == "clamp":
-            lines += [
-                f"    if ({expr} > BB_TAU_MAX) {{",
-                f"        {expr} = BB_TAU_MAX;",
-                f"    }} else if ({expr} < -BB_TAU_MAX) {{",
-                f"        {expr} = -BB_TAU_MAX;",
-                "    }",
-            ]
+            lines += [f"    if ({expr} > BB_TAU_MAX) {{", f"        {expr} = BB_TAU_MAX;",
+                      f"    }} else if ({expr} < -BB_TAU_MAX) {{", f"        {expr} = -BB_TAU_MAX;",
+                      "    }"]
         else:
-            lines.append(f"    bb_real {target} = {_render(expr, export)};")
-    # the next states, from this sample's values: compute all, then store
-    for target, expr in updates:
-        lines.append(f"    bb_real next_{target} = {_render(expr, export)};")
-    for target, _ in updates:
-        lines.append(f"    {_render(('var', target), export)} = next_{target};")
-    lines += [
-        f"    if (s->k < {'BB_SAMPLES' if polynomial else 'BB_FIRST + BB_ROWS'}) {{",
-        "        s->k++;",
-        "    }",
-        "    return tau;",
-        "}",
-        "",
-    ]
-    return header, "\n".join(lines)
+            lines.append(f"    bb_real {target} = {_render(expr, _c_name)};")
+    lines += [f"    bb_real next_{target} = {_render(expr, _c_name)};" for target, expr in updates]
+    return lines + [f"    {_c_name('var', target)} = next_{target};"
+                    for target, _ in updates]
 
 
 class _Names(dict):
@@ -1367,139 +1160,59 @@ class _Names(dict):
         return ("var", name)
 
 
-def _firmware_header_text(export: ControllerExport) -> str:
+def _firmware_header(export: ControllerExport) -> list:
     """The header's lines on the firmware loop: the delay, the actuator's quantization
     and what the sensor code must do before bb_step."""
     if not export.firmware:
-        return ""
+        return []
     lines = [f"/* Delay: the command of sample k is computed from the y of sample k - "
-             f"{export.delay} (held at the first). */",
-             f"#define BB_DELAY {export.delay}"]
+             f"{export.delay} (held at the first). */", f"#define BB_DELAY {export.delay}"]
     if export.tau_resolution > 0.0:
-        lines.append("/* bb_step rounds the command to the actuator's resolution (ties to "
-                     "even) before\n * the saturation, as the observer assumes. */")
-    lines.append("/* y holds the sensor's values as read: the encoder's quantization of theta "
-                 "is the\n * sensor's, not applied here. */")
-    return "\n".join(lines) + "\n"
+        lines += ["/* bb_step rounds the command to the actuator's resolution (ties to even) "
+                  "before", " * the saturation, as the observer assumes. */"]
+    return lines + ["/* y holds the sensor's values as read: the encoder's quantization of "
+                    "theta is the", " * sensor's, not applied here. */"]
 
 
 def _row_lookup(export: ControllerExport, single: bool) -> list:
     """The constants of the rows and ``bb_row``: tables at Ts or piecewise polynomials."""
     if export.form == "polynomial":
-        lines = []
+        blocks = []
         for number, table in enumerate(export.polynomials):
-            lines += _polynomial_c(table, number, export, single)
-        return lines + [
-            "static const bb_real *bb_row(unsigned long k, bb_real *buffer)",
-            "{",
-            "    bb_real t;",
-            "    if (k >= BB_SAMPLES) {",
-            "        return bb_rest;",
-            "    }",
-            "    t = (bb_real)k * BB_TS;",
-            *[f"    bb_polynomial{n}(t, buffer);" for n in range(len(export.polynomials))],
-            "    return buffer;",
-            "}",
-            "",
-        ]
+            blocks += _polynomial_c(table, number, single) + [""]
+        calls = [f"    bb_polynomial{n}(t, buffer);" for n in range(len(export.polynomials))]
+        return _fill("row_polynomial.c", polynomials=blocks, calls=calls)
     table = export.table if export.table.shape[0] else export.rest_row[None]
-    return [
-        "static const bb_real bb_initial[BB_COLUMNS] = "
-        f"{{{_row_text(export.initial_row, single)}}};",
-        "static const bb_real bb_table[BB_ROWS][BB_COLUMNS] = {",
-        *[f"    {{{_row_text(r, single)}}}," for r in table],
-        "};",
-        "",
-        "static const bb_real *bb_row(unsigned long k)",
-        "{",
-        "    if (k < BB_FIRST) {",
-        "        return bb_initial;",
-        "    }",
-        "    if (k - BB_FIRST < BB_ROWS) {" if export.table.shape[0] else "    if (0) {",
-        "        return bb_table[k - BB_FIRST];",
-        "    }",
-        "    return bb_rest;",
-        "}",
-        "",
-    ]
+    return _fill("row_table.c", initial=_row_text(export.initial_row, single),
+                 table=[f"    {{{_row_text(r, single)}}}," for r in table],
+                 in_table="k - BB_FIRST < BB_ROWS" if export.table.shape[0] else "0")
 
 
-def _polynomial_c(table: PolynomialTable, number: int, export: ControllerExport,
-                  single: bool) -> list:
+def _polynomial_c(table: PolynomialTable, number: int, single: bool) -> list:
     """A C function ``bb_polynomial<number>(t, row)`` filling the table's columns."""
     def reals(values):
         return ", ".join(_literal(v, single) for v in values)
 
-    m, segments = len(table.columns), table.pieces.size
-    pieces = table.coefficients
-    lines = [
-        f"/* {', '.join(table.columns)}: {pieces.shape[0]} pieces of degree {table.degree} */",
-        f"static const bb_real bb_coefficients{number}[{pieces.shape[0]}]"
-        f"[{table.degree + 1}][{m}] = {{",
-    ]
-    for piece in pieces:
-        lines.append("    {" + ", ".join("{" + reals(d) + "}" for d in piece) + "},")
-    lines += [
-        "};",
-        f"static const bb_real bb_edges{number}[{table.edges.size}] = {{{reals(table.edges)}}};",
-        f"static const bb_real bb_scales{number}[{segments}] = {{{reals(table.scales)}}};",
-        f"static const int bb_pieces{number}[{segments}] = "
-        f"{{{', '.join(str(int(v)) for v in table.pieces)}}};",
-        f"static const int bb_first{number}[{segments}] = "
-        f"{{{', '.join(str(int(v)) for v in table.first)}}};",
-        f"static const bb_real bb_after{number}[{m}] = {{{reals(table.after)}}};",
-    ]
-    if table.before is not None:
-        lines.append(f"static const bb_real bb_before{number}[{m}] = {{{reals(table.before)}}};")
-    index = ", ".join(f"BB_{c.upper()}" for c in table.columns)
-    lines += [
-        f"static const int bb_columns{number}[{m}] = {{{index}}};",
-        "",
-        f"static void bb_polynomial{number}(bb_real t, bb_real *row)",
-        "{",
-        "    const bb_real (*piece)[" + str(m) + "];",
-        "    const bb_real *constant = 0;",
-        "    long segment = 0, j;",
-        "    bb_real x, u;",
-        "    int i, d;",
-    ]
-    if table.before is not None:
-        lines += [f"    if (t < bb_edges{number}[0]) {{",
-                  f"        constant = bb_before{number};",
-                  "    } else"]
-    lines += [
-        f"    if (t > bb_edges{number}[{table.edges.size - 1}]) {{",
-        f"        constant = bb_after{number};",
-        "    }",
-        "    if (constant) {",
-        f"        for (i = 0; i < {m}; i++) {{",
-        f"            row[bb_columns{number}[i]] = constant[i];",
-        "        }",
-        "        return;",
-        "    }",
-        f"    while (segment < {segments - 1} && bb_edges{number}[segment + 1] <= t) {{",
-        "        segment++;",
-        "    }",
-        f"    x = (t - bb_edges{number}[segment]) * bb_scales{number}[segment];",
-        "    j = (long)x;",
-        "    if (j < 0) {",
-        "        j = 0;",
-        f"    }} else if (j > bb_pieces{number}[segment] - 1) {{",
-        f"        j = bb_pieces{number}[segment] - 1;",
-        "    }",
-        "    u = x - (bb_real)j;",
-        f"    piece = bb_coefficients{number}[bb_first{number}[segment] + j];",
-        f"    for (i = 0; i < {m}; i++) {{",
-        f"        bb_real value = piece[{table.degree}][i];",
-        f"        for (d = {table.degree - 1}; d >= 0; d--) {{",
-        "            value = value * u + piece[d][i];",
-        "        }",
-        f"        row[bb_columns{number}[i]] = value;",
-        "    }",
-        "}",
-        "",
-    ]
-    return lines
+    def integers(values):
+        return ", ".join(str(int(v)) for v in values)
+
+    n, before = number, table.before is not None
+    return _fill(
+        "polynomial.c", n=n, names=", ".join(table.columns), m=len(table.columns),
+        pieces=table.coefficients.shape[0], degree=table.degree, order=table.degree + 1,
+        below=table.degree - 1, coefficients=[
+            "    {" + ", ".join("{" + reals(d) + "}" for d in piece) + "},"
+            for piece in table.coefficients],
+        edge_count=table.edges.size, last_edge=table.edges.size - 1, edges=reals(table.edges),
+        segments=table.pieces.size, last_segment=table.pieces.size - 1,
+        scales=reals(table.scales), piece_counts=integers(table.pieces),
+        first=integers(table.first), after=reals(table.after),
+        indices=", ".join(f"BB_{c.upper()}" for c in table.columns),
+        before_table=[f"static const bb_real bb_before{n}[{len(table.columns)}] = "
+                      f"{{{reals(table.before)}}};"] if before else [],
+        before_test=[f"    if (t < bb_edges{n}[0]) {{", f"        constant = bb_before{n};",
+                     "    } else"] if before else [],
+    )
 
 
 def _row_text(row, single: bool) -> str:
@@ -1956,22 +1669,8 @@ def _step_text(export: ControllerExport) -> list:
     """The step program in words (C syntax on named columns), for a port."""
     statements, updates = step_program(export)
 
-    def text(expr):
-        kind = expr[0]
-        if kind == "row":
-            return expr[1]
-        if kind == "y":
-            return f"y[{expr[1]}]"
-        if kind == "const":
-            return "sample_time_s"
-        if kind == "var":
-            return expr[1]
-        left, right = text(expr[1]), text(expr[2])
-        if expr[2][0] in ("+", "-"):
-            right = f"({right})"
-        if kind == "*" and expr[1][0] in ("+", "-"):
-            left = f"({left})"
-        return f"{left} {kind} {right}"
+    def name(kind, value):
+        return f"y[{value}]" if kind == "y" else "sample_time_s" if kind == "const" else value
 
     lines = []
     for target, expr in statements:
@@ -1984,8 +1683,8 @@ def _step_text(export: ControllerExport) -> list:
         elif target == "clamp":
             lines.append(f"{expr} = min(max({expr}, -tau_max_Nm), tau_max_Nm)")
         else:
-            lines.append(f"{target} = {text(expr)}")
-    lines += [f"next {target} = {text(expr)}" for target, expr in updates]
+            lines.append(f"{target} = {_render(expr, name)}")
+    lines += [f"next {target} = {_render(expr, name)}" for target, expr in updates]
     lines.append("return tau")
     n = export.observer_states
     state = ([f"xd0..xd{n - 1}: the observer's estimate minus the nominal"
