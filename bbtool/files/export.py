@@ -853,12 +853,12 @@ def step_program(export: ControllerExport) -> tuple[list, list]:
     of :meth:`bbtool.loops.sampled.SampledLaw.tick` (the paper's loop) or
     :meth:`~bbtool.loops.sampled.SampledLaw.step` (the firmware's).
 
-    The firmware's program has, besides: ``("fill", None)`` fills every slot of the delay
-    line with this sample's entries at the first call (before the first measurement
-    reaches the law it sees that measurement), ``("quantize", "tau")`` rounds the command
-    to the actuator's resolution (ties to even).  The delay line's slots are the states
-    ``dl<slot>_<entry>`` (oldest first); the law reads slot 0 and the line shifts by one
-    at each sample.
+    The firmware's program has, besides: ``("fill", entries)`` fills every slot of the
+    delay line with this sample's entries (expressions) at the first call (before the
+    first measurement reaches the law it sees that measurement), ``("quantize", "tau")``
+    rounds the command to the actuator's resolution (ties to even).  The delay line's
+    slots are the states ``dl<slot>_<entry>`` (oldest first); the law reads slot 0 and
+    the line shifts by one at each sample.
 
     Parameters
     ----------
@@ -867,8 +867,8 @@ def step_program(export: ControllerExport) -> tuple[list, list]:
 
     Returns
     -------
-    statements : list of (name, expression) or ("clamp", name)
-        Locals, the last one ``tau`` (the saturated command) or the observer's rates.
+    statements : list of (name, expression), ("clamp"|"quantize", name), ("fill", entries)
+        Locals: the command ``tau`` (saturated), then the observer's rates.
     updates : list of (state, expression)
         The next discrete states (``z``, ``xd0``.., ``dl<slot>_<entry>``), from this tick's
         values.
@@ -889,7 +889,7 @@ def step_program(export: ControllerExport) -> tuple[list, list]:
     current += [("var", f"xd{MEASURED_SIGNALS[name]}") for name in observed]
     width, n = len(current), export.delay
     if n:
-        statements.append(("fill", None))
+        statements.append(("fill", current))
         delayed = [("var", f"dl0_{j}") for j in range(width)]
     else:
         delayed = current
@@ -1136,7 +1136,7 @@ def _law_lines(export: ControllerExport, statements, updates, single: bool) -> l
                       "        int slot;",
                       f"        for (slot = 0; slot < {export.delay}; slot++) {{"]
             lines += [f"            s->line[slot][{j}] = {_render(entry, _c_name)};"
-                      for j, entry in enumerate(_delay_entries(export, _Names()))]
+                      for j, entry in enumerate(expr)]
             lines += ["        }", "        s->primed = 1;", "    }"]
         elif target == "quantize":
             rint = "rintf" if single else "rint"
@@ -1151,13 +1151,6 @@ def _law_lines(export: ControllerExport, statements, updates, single: bool) -> l
     lines += [f"    bb_real next_{target} = {_render(expr, _c_name)};" for target, expr in updates]
     return lines + [f"    {_c_name('var', target)} = next_{target};"
                     for target, _ in updates]
-
-
-class _Names(dict):
-    """The variables of a step by name (``_delay_entries`` on expressions)."""
-
-    def __missing__(self, name):
-        return ("var", name)
 
 
 def _firmware_header(export: ControllerExport) -> list:
@@ -1239,44 +1232,36 @@ class ReferenceController:
         self.export = export
         self.dtype = np.dtype(dtype).type
         self.single = self.dtype is np.float32
-        cast = self.dtype if self.single else float
-        self._cast = cast
-        self._initial = [cast(v) for v in export.initial_row]
-        self._rest = [cast(v) for v in export.rest_row]
-        self._table = [[cast(v) for v in r] for r in export.table]
+        self._cast = cast = self.dtype if self.single else float
         self._index = {name: i for i, name in enumerate(export.columns)}
         self._ts = cast(export.sample_time)
         self._limit = None if export.tau_max is None else cast(export.tau_max)
+        self._resolution = cast(export.tau_resolution)
+        self._last = (export.ticks if export.form == "polynomial"
+                      else export.first + export.table.shape[0])  # bb_step counts k up to it
         self.statements, self.updates = step_program(export)
         self.reset()
 
     def reset(self) -> None:
         """``bb_init``."""
+        e, cast = self.export, self._cast
         self.k = 0
-        self.state = {f"xd{j}": self._cast(v) for j, v in enumerate(self.export.initial_estimate)}
-        if self.export.integral:
-            self.state["z"] = self._cast(0.0)
+        self.state = {f"xd{j}": cast(v) for j, v in enumerate(e.initial_estimate)}
+        if e.integral:
+            self.state["z"] = cast(0.0)
+        self.state.update({f"dl{i}_{j}": cast(0.0) for i in range(e.delay)
+                           for j in range(e.delay_width)})
         self.primed = False  # the delay line holds measurements
-        if self.export.firmware:
-            self._resolution = self._cast(self.export.tau_resolution)
-            self.state.update({f"dl{i}_{j}": self._cast(0.0) for i in range(self.export.delay)
-                               for j in range(self.export.delay_width)})
 
     def _row(self):
         e = self.export
-        if e.form == "polynomial":
-            if self.k >= e.ticks:
-                return self._rest
+        if e.form == "polynomial" and self.k < e.ticks:
             t = self._cast(self.k) * self._ts
             row = {}
             for table in e.polynomials:
                 row.update(zip(table.columns, table.evaluate(t, self._cast), strict=True))
             return [row[name] for name in e.columns]
-        if self.k < e.first:
-            return self._initial
-        if self.k - e.first < len(self._table):
-            return self._table[self.k - e.first]
-        return self._rest
+        return [self._cast(v) for v in e.row(self.k)]
 
     def step(self, y) -> float:
         """``bb_step``: the saturated command [N m] for the measurements y.
@@ -1311,7 +1296,7 @@ class ReferenceController:
         for target, expr in self.statements:
             if target == "fill":
                 if not self.primed:
-                    entries = _delay_entries(self.export, local)
+                    entries = [value(entry) for entry in expr]
                     for i in range(self.export.delay):
                         for j, v in enumerate(entries):
                             local[f"dl{i}_{j}"] = v
@@ -1327,22 +1312,10 @@ class ReferenceController:
                     local[expr] = -self._limit
             else:
                 local[target] = value(expr)
-        nxt = {target: value(expr) for target, expr in self.updates}
-        self.state.update(nxt)
-        last = self.export.ticks if self.export.form == "polynomial" else (
-            self.export.first + len(self._table))
-        if self.k < last:
+        self.state.update({target: value(expr) for target, expr in self.updates})
+        if self.k < self._last:
             self.k += 1
         return float(local["tau"])
-
-
-def _delay_entries(export: ControllerExport, local: dict) -> list:
-    """This sample's entries of a delay slot (the deviations v, then C x_hat_delta)."""
-    from ..design.rig_observer import MEASURED_SIGNALS
-
-    signals = len(STATE_SIGNALS) if not export.output else len(export.measured)
-    return ([local[f"v{i}"] for i in range(signals)]
-            + [local[f"xd{MEASURED_SIGNALS[name]}"] for name in export.observed])
 
 
 # -- the closed loop on bbtool's plant ------------------------------------------------------
@@ -1432,14 +1405,12 @@ def _joined(grid: np.ndarray, values: np.ndarray, t: float) -> float:
     :func:`bbtool.loops.sampled.simulate_sampled_batch` (lo + w (hi - lo); lo, hi or their mean
     at w = 0, 1, 1/2), so that a run with the actuator's or the encoder's rounding takes
     the same rounding steps as ``simulate --sample-time``."""
+    from ..sim.fixed_step import interpolate_inputs
+
     cell = min(max(int(np.searchsorted(grid, t, side="right")) - 1, 0), grid.size - 2)
-    lo, hi = float(values[cell]), float(values[cell + 1])
     w = float((t - grid[cell]) / (grid[cell + 1] - grid[cell]))
-    if w == 0.0:
-        return lo
-    if w == 1.0:
-        return hi
-    return (lo + hi) * 0.5 if w == 0.5 else (hi - lo) * w + lo
+    lo, hi = np.asarray(values[cell:cell + 1], float), np.asarray(values[cell + 1:cell + 2], float)
+    return float(interpolate_inputs(lo, hi, w, np.empty(1))[0])
 
 
 def float32_effect(scenario, export: ControllerExport) -> dict:
@@ -1463,17 +1434,23 @@ def float32_effect(scenario, export: ControllerExport) -> dict:
     runs = {}
     for name, dtype in (("double", np.float64), ("single", np.float32)):
         runs[name] = closed_loop(scenario, export, ReferenceController(export, dtype))
-    n = min(runs["double"]["tau"].size, runs["single"]["tau"].size)
+    tau, r = _differences(runs["single"], runs["double"])
     r_final = float(scenario.nominal().outputs(float(scenario.t_end))[0])
     return {
-        "max_abs_tau_difference": float(np.max(np.abs(
-            runs["single"]["tau"][:n] - runs["double"]["tau"][:n]))),
-        "max_abs_r_difference": float(np.max(np.abs(
-            runs["single"]["x"][:n, 0] - runs["double"]["x"][:n, 0]))),
+        "max_abs_tau_difference": tau,
+        "max_abs_r_difference": r,
         "final_r_error_double": _final_error(runs["double"], r_final),
         "final_r_error_single": _final_error(runs["single"], r_final),
         "diverged_single": bool(runs["single"]["diverged"]),
     }
+
+
+def _differences(run, other) -> tuple[float, float]:
+    """The largest |tau - tau_other| [N m] and |r - r_other| [m] of two closed-loop runs
+    (:func:`closed_loop`) over the samples both have."""
+    n = min(run["tau"].size, other["tau"].size)
+    return (float(np.max(np.abs(run["tau"][:n] - other["tau"][:n]))),
+            float(np.max(np.abs(run["x"][:n, 0] - other["x"][:n, 0]))))
 
 
 def _final_error(run, r_final: float) -> float | None:
@@ -1521,15 +1498,13 @@ def polynomial_alternative(scenario, export: ControllerExport) -> dict:
                 "max_abs_r_difference": None, "diverged": bool(exact["diverged"])}
     poly = dataclasses.replace(export, form="polynomial")
     approximate = closed_loop(scenario, poly, ReferenceController(poly))
-    n = min(exact["tau"].size, approximate["tau"].size)
-    difference = float(np.max(np.abs(approximate["tau"][:n] - exact["tau"][:n])))
+    difference, r_difference = _differences(approximate, exact)
     return {
         "table_bytes": table.table_bytes(),
         "polynomial_bytes": poly.polynomial_bytes(),
         "max_abs_tau_difference": difference,
         "relative_tau_difference": difference / max(float(np.max(np.abs(exact["tau"]))), 1e-300),
-        "max_abs_r_difference": float(np.max(np.abs(
-            approximate["x"][:n, 0] - exact["x"][:n, 0]))),
+        "max_abs_r_difference": r_difference,
         "diverged": bool(exact["diverged"]),
     }
 

@@ -637,9 +637,8 @@ def write_csv(path: os.PathLike | str, columns: Mapping[str, Any]) -> None:
     OutputError
         If the file cannot be written; an existing file is then left unchanged.
     """
-    text = format_csv(columns)
-    with _atomic_open(path, binary=False) as handle:
-        handle.write(text)
+    with OutputSet() as outputs:
+        outputs.csv(path, columns)
 
 
 # -- JSON ------------------------------------------------------------------------------------
@@ -703,9 +702,8 @@ def write_json(path: os.PathLike | str, obj: Any) -> None:
     obj : object
         What :func:`to_json` accepts.
     """
-    text = to_json(obj)
-    with _atomic_open(path, binary=False) as handle:
-        handle.write(text)
+    with OutputSet() as outputs:
+        outputs.json(path, obj)
 
 
 def write_text(path: os.PathLike | str, text: str) -> None:
@@ -718,8 +716,8 @@ def write_text(path: os.PathLike | str, text: str) -> None:
     text : str
         The text (UTF-8).
     """
-    with _atomic_open(path, binary=False) as handle:
-        handle.write(text)
+    with OutputSet() as outputs:
+        outputs.text(path, text)
 
 
 # -- figures ---------------------------------------------------------------------------------

@@ -393,18 +393,14 @@ def mismatch_study(scenario: Scenario, sample_time: float | None = None,
     from .montecarlo import MonteCarlo, parse_spread
 
     if keep_rig:
-        rig = replace(scenario.rig or Rig(), actual=None)
-        return MonteCarlo(
-            replace(scenario, rig=rig), runs=MISMATCH_RUNS,
-            spreads=tuple(parse_spread(text) for text in MISMATCH_SPREADS),
-            seed=MISMATCH_SEED, chunk_size=MISMATCH_RUNS, sample_time=sample_time,
-        )
+        scenario = replace(scenario, rig=replace(scenario.rig or Rig(), actual=None))
+    else:
+        scenario = replace(scenario, rig=Rig(noise_dt=MISMATCH_STEP), integral_pole=None)
+        sample_time = None
     return MonteCarlo(
-        replace(scenario, rig=Rig(noise_dt=MISMATCH_STEP), integral_pole=None),
-        runs=MISMATCH_RUNS,
+        scenario, runs=MISMATCH_RUNS,
         spreads=tuple(parse_spread(text) for text in MISMATCH_SPREADS),
-        seed=MISMATCH_SEED,
-        chunk_size=MISMATCH_RUNS,
+        seed=MISMATCH_SEED, chunk_size=MISMATCH_RUNS, sample_time=sample_time,
     )
 
 

@@ -288,12 +288,7 @@ class RunOptions:
         """
         if self.checkpoint is None:
             return self
-        try:
-            parent = os.fspath(self.checkpoint)
-        except TypeError:
-            raise CheckpointError(
-                f"checkpoint must be a directory name, got {self.checkpoint!r}"
-            ) from None
+        parent = _directory_name(self.checkpoint)
         if not os.path.exists(parent) and os.path.isdir(os.path.dirname(os.path.abspath(parent))):
             os.mkdir(parent)
         return RunOptions(self.chunk_size, self.executor, os.path.join(parent, name),
@@ -740,12 +735,7 @@ class Checkpoint:
 
     def __init__(self, directory: os.PathLike | str, study: Study, *, resume: bool) -> None:
         _check_study(study)
-        try:
-            self.directory = os.fspath(directory)
-        except TypeError:
-            raise CheckpointError(
-                f"checkpoint must be a directory name, got {directory!r}"
-            ) from None
+        self.directory = _directory_name(directory)
         self.study = study
         shown = self.directory
         if os.path.exists(self.directory) and not os.path.isdir(self.directory):
@@ -915,6 +905,13 @@ class Checkpoint:
                     f"not {stop - start}; delete that file to compute its runs again"
                 )
         return columns
+
+
+def _directory_name(directory) -> str:
+    try:
+        return os.fspath(directory)
+    except TypeError:
+        raise CheckpointError(f"checkpoint must be a directory name, got {directory!r}") from None
 
 
 def _differences(a: Any, b: Any, prefix: str = "") -> list[str]:
