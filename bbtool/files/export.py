@@ -686,13 +686,12 @@ def frozen_loops(export: ControllerExport, rows: np.ndarray, entries: np.ndarray
 
     Each is the linearization of eq. (8) at the row's nominal (``entries``: a21 .. b4,
     shape (n_rows, 8)) sampled with a zero-order hold (exact, by the matrix exponential),
-    closed by the row's law tau_delta = -k^T x_delta (- k_I z) (- d_hat), with the
-    forward-Euler observer x_hat_delta + Ts (A x_hat_delta + b tau_delta + H C (x_delta -
-    x_hat_delta)) (C: the rows of the observed outputs, H: one column per observed
-    output), the integrator z + Ts r_delta and the delay line of N samples (the law reads
-    the measurement of N samples before; no rounding, no saturation, no disturbance);
-    states (x_delta, [x_hat_delta (5 with d_hat)], [z], [the delay line's slots, oldest
-    first]).
+    closed by the exported law itself: :func:`step_program` evaluated on linear forms of
+    the state (the deviations y - y* of the measurements, the observer's estimate minus
+    the nominal (5 with d_hat), the integral z, the delay line's slots), the nominal's
+    columns of the row at zero, without rounding and saturation (and without the first
+    sample's filling of the delay line, an initial state).  States (x_delta,
+    [x_hat_delta], [z], [the delay line's slots, oldest first]).
 
     Parameters
     ----------
@@ -708,59 +707,42 @@ def frozen_loops(export: ControllerExport, rows: np.ndarray, entries: np.ndarray
     ndarray
         The closed-loop transition matrices.
     """
-    from ..design.rig_observer import MEASURED_SIGNALS
-
-    count, ts = rows.shape[0], export.sample_time
-    A, b, phi, gamma = _zoh(entries, ts)
-    observed, n_o, N = export.observer_outputs, export.observer_states, export.delay
-    o, zi = 4, 4 + n_o
-    first_slot = zi + (1 if export.integral else 0)
-    signals = STATE_SIGNALS if not export.output else export.measured
-    W = len(signals) + len(observed)
-    n = first_slot + N * W
-    # this sample's slot entries as rows over the state: v = x_delta rows, c = C x_hat_delta
-    current = np.zeros((W, n))
-    for i, name in enumerate(signals):
-        current[i, STATE_SIGNALS.index(name)] = 1.0
-    for j, name in enumerate(observed):
-        current[len(signals) + j, o + MEASURED_SIGNALS[name]] = 1.0
-    delayed = current if N == 0 else np.eye(n)[first_slot:first_slot + W]
-    deviation = {name: delayed[i] for i, name in enumerate(signals)}
-    k = rows[:, [export.index(c) for c in ("k1", "k2", "k3", "k4")]]
-    # u_delta = -(k^T e + k_I z + d_hat) as a row over the state, per row
-    law = np.zeros((count, n))
-    if export.output:
-        law[:, o:o + 4] = -k
-    else:
-        law -= k @ np.array([deviation[name] for name in STATE_SIGNALS])
-    if export.integral:
-        law[:, zi] -= rows[:, export.index("k_I")]
-    if export.disturbance:
-        law[:, o + 4] -= 1.0
-    M = np.zeros((count, n, n))
+    statements, updates = step_program(export)
+    updates = dict(updates)  # the controller's states: the estimate, z, the delay line
+    names = sorted(updates, key=lambda t: ("xd", "z", "dl").index("z" if t == "z" else t[:2]))
+    n = 4 + len(names)
+    basis = np.eye(n)[None]  # (1, n, n): the linear forms of the states
+    local = {name: basis[:, 4 + i] for i, name in enumerate(names)}
+    y = [basis[:, STATE_SIGNALS.index(name)] for name in export.measured]
+    row = {name: 0.0 if name in NOMINAL_COLUMNS else rows[:, [i]]
+           for i, name in enumerate(export.columns)}
+    for target, expr in statements:
+        if target not in ("fill", "quantize", "clamp"):
+            local[target] = _value(expr, row, y, local, export.sample_time)
+    phi, gamma = _zoh(entries, export.sample_time)
+    M = np.zeros((rows.shape[0], n, n))
     M[:, :4, :4] = phi
-    M[:, :4, :] += gamma[:, :, None] * law[:, None, :]
-    if n_o:
-        innovation = np.array([deviation[name] - delayed[len(signals) + j]
-                               for j, name in enumerate(observed)])  # (p, n)
-        H = np.stack([rows[:, [export.index(_h_column(export.firmware, observed, i, name))
-                               for i in range(1, n_o + 1)]]
-                      for name in observed], axis=-1)  # (count, n_o, p)
-        rate = np.zeros((count, n_o, n))
-        rate[:, :4, o:o + 4] = A
-        du = law.copy()
-        if export.disturbance:
-            du[:, o + 4] += 1.0  # the model's torque: the command plus d_hat
-        rate[:, :4, :] += b[:, :, None] * du[:, None, :]
-        rate += H @ innovation
-        M[:, o:o + n_o, :] = np.eye(n)[o:o + n_o] + ts * rate
-    if export.integral:
-        M[:, zi, :] = np.eye(n)[zi] + ts * deviation["r"]
-    for slot in range(N):
-        start = first_slot + slot * W
-        source = np.eye(n)[start + W:start + 2 * W] if slot + 1 < N else current
-        M[:, start:start + W, :] = source
+    M[:, :4, :] += gamma[:, :, None] * local["tau"][:, None, :]
+    for i, name in enumerate(names):
+        M[:, 4 + i, :] = _value(updates[name], row, y, local, export.sample_time)
     return M
+
+
+def _value(expr, row: dict, y, local: dict, ts):
+    """The value of an expression of :func:`step_program`: ``row`` the row's entries by
+    name, ``y`` the measurements, ``local`` the variables, ``ts`` the sample time (numbers
+    or arrays)."""
+    kind = expr[0]
+    if kind == "row":
+        return row[expr[1]]
+    if kind == "y":
+        return y[expr[1]]
+    if kind == "var":
+        return local[expr[1]]
+    if kind == "const":
+        return ts
+    a, b = _value(expr[1], row, y, local, ts), _value(expr[2], row, y, local, ts)
+    return a + b if kind == "+" else a - b if kind == "-" else a * b
 
 
 #: (row, column) in A of eq. (8) of the entries a21 .. a44.
@@ -769,21 +751,18 @@ _A_POSITIONS = {"a21": (1, 0), "a23": (1, 2), "a24": (1, 3), "a41": (3, 0), "a42
 
 
 def _zoh(entries: np.ndarray, ts: float) -> tuple:
-    """A(t), b(t) of eq. (8) from the entries (n_rows, 8) and their zero-order-hold
-    samples (Phi, Gamma) at Ts (by the matrix exponential)."""
+    """The zero-order-hold samples (Phi, Gamma) at Ts of A(t), b(t) of eq. (8) with the
+    entries (n_rows, 8), by the matrix exponential."""
     from scipy.linalg import expm
 
     count = entries.shape[0]
-    A = np.zeros((count, 4, 4))
-    A[:, 0, 1] = A[:, 2, 3] = 1.0
-    for name, (i, j) in _A_POSITIONS.items():
-        A[:, i, j] = entries[:, ENTRY_COLUMNS.index(name)]
-    b = np.zeros((count, 4))
-    b[:, 3] = entries[:, ENTRY_COLUMNS.index("b4")]
     block = np.zeros((count, 5, 5))
-    block[:, :4, :4], block[:, :4, 4] = A * ts, b * ts
+    block[:, 0, 1] = block[:, 2, 3] = ts
+    for name, (i, j) in _A_POSITIONS.items():
+        block[:, i, j] = entries[:, ENTRY_COLUMNS.index(name)] * ts
+    block[:, 3, 4] = entries[:, ENTRY_COLUMNS.index("b4")] * ts
     zoh = expm(block)
-    return A, b, zoh[:, :4, :4], zoh[:, :4, 4]
+    return zoh[:, :4, :4], zoh[:, :4, 4]
 
 
 def check_sample_time_holds(export: ControllerExport, entries: np.ndarray) -> float:
@@ -928,16 +907,12 @@ def step_program(export: ControllerExport) -> tuple[list, list]:
                     for name, (nu, _) in zip(observed, innovations, strict=True)]
 
         xd = [("var", f"xd{j}") for j in range(export.observer_states)]
-        rates = [
-            [xd[1], *gain_terms(1)],
-            [_mul(col["a21"], xd[0]), _mul(col["a23"], xd[2]), _mul(col["a24"], xd[3]),
-             *gain_terms(2)],
-            [xd[3], *gain_terms(3)],
-            [_mul(col["a41"], xd[0]), _mul(col["a42"], xd[1]), _mul(col["a43"], xd[2]),
-             _mul(col["a44"], xd[3]), _mul(col["b4"], ("var", "du")), *gain_terms(4)],
-        ]
-        if export.disturbance:
-            rates.append(gain_terms(5))  # d' = 0 plus the correction
+        model = [[xd[1]], [], [xd[3]], [], []]  # A x_hat_delta + b du of eq. (8); d' = 0
+        for name, (i, j) in _A_POSITIONS.items():
+            model[i].append(_mul(col[name], xd[j]))
+        model[3].append(_mul(col["b4"], ("var", "du")))
+        rates = [terms + gain_terms(i + 1)
+                 for i, terms in enumerate(model[:export.observer_states])]
         for j, terms in enumerate(rates):
             statements.append((f"rate{j}", _sum(terms)))
         for j in range(len(rates)):
@@ -1233,7 +1208,6 @@ class ReferenceController:
         self.dtype = np.dtype(dtype).type
         self.single = self.dtype is np.float32
         self._cast = cast = self.dtype if self.single else float
-        self._index = {name: i for i, name in enumerate(export.columns)}
         self._ts = cast(export.sample_time)
         self._limit = None if export.tau_max is None else cast(export.tau_max)
         self._resolution = cast(export.tau_resolution)
@@ -1276,22 +1250,12 @@ class ReferenceController:
         float
             The command tau [N m].
         """
-        row = self._row()
+        row = dict(zip(self.export.columns, self._row(), strict=True))
         y = [self._cast(v) for v in y]
         local = dict(self.state)
 
         def value(expr):
-            kind = expr[0]
-            if kind == "row":
-                return row[self._index[expr[1]]]
-            if kind == "y":
-                return y[expr[1]]
-            if kind == "var":
-                return local[expr[1]]
-            if kind == "const":
-                return self._ts
-            a, b = value(expr[1]), value(expr[2])
-            return a + b if kind == "+" else a - b if kind == "-" else a * b
+            return _value(expr, row, y, local, self._ts)
 
         for target, expr in self.statements:
             if target == "fill":
@@ -1728,7 +1692,6 @@ def export_summary(scenario, export: ControllerExport, measured: dict, *,
     """
     flops, comparisons = step_flops(export)
     real = 4 if single else 8
-    table = dataclasses.replace(export, form="table")
     summary = {
         "description": export.description,
         "precision": "float32" if single else "float64",
@@ -1738,8 +1701,8 @@ def export_summary(scenario, export: ControllerExport, measured: dict, *,
         "measured": list(export.measured),
         "table_rows": int(export.table.shape[0]),
         "table_columns": len(export.columns),
-        "table_bytes": table.table_bytes(real),
-        "polynomial_bytes": table.polynomial_bytes(real) if export.polynomials else None,
+        "table_bytes": export.table_bytes(real),
+        "polynomial_bytes": export.polynomial_bytes(real) if export.polynomials else None,
         "polynomial_max_abs_tau_difference": measured["max_abs_tau_difference"],
         "polynomial_relative_tau_difference": measured["relative_tau_difference"],
         "polynomial_max_abs_r_difference": measured["max_abs_r_difference"],

@@ -267,16 +267,11 @@ class OutputSet:
         inputs: Mapping[str, Any] | None = None,
         input_directories: Mapping[str, Any] | None = None,
     ) -> None:
-        self._inputs = {
-            os.path.realpath(os.fspath(path)): label
-            for label, path in (inputs or {}).items()
-            if path is not None
-        }
-        self._input_directories = {
-            os.path.realpath(os.fspath(path)): label
-            for label, path in (input_directories or {}).items()
-            if path is not None
-        }
+        self._inputs, self._input_directories = (
+            {os.path.realpath(os.fspath(path)): label
+             for label, path in (paths or {}).items() if path is not None}
+            for paths in (inputs, input_directories)
+        )
         self._staged: list[_Staged] = []
         self._stdout: list[str] = []
 

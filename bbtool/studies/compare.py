@@ -303,13 +303,9 @@ def compare_designs(
         else:
             resp = _run(sc, nominal, loop)
         clock.lap("run")
-        row = {"design": design, **_figures_of_merit(resp)}
-        t = sc.timepts
-        row["peak_gain_k"] = float(np.abs(feedback.values(t)[:, :4]).max())
+        row = {**dict.fromkeys(COLUMNS), "design": design, **_figures_of_merit(resp)}
+        row["peak_gain_k"] = float(np.abs(feedback.values(sc.timepts)[:, :4]).max())
         row["peak_gain_h"] = None if observer is None else float(observer)
-        row["fraction_converged"] = row["fraction_converged_mismatch"] = None
-        for key in ("mismatch_still_settling", "mismatch_steady_offset", "mismatch_diverged"):
-            row[key] = None
         if sweep and not rigged:
             result = _default_sweep(sc, options.part(f"sweep-{design}"))
             out.sweeps[design] = result
@@ -329,7 +325,7 @@ def compare_designs(
             row["mismatch_diverged"] = int(np.sum(columns["diverged"]))
             clock.lap("mismatch")
         out.scenarios[design], out.responses[design] = sc, resp
-        out.rows.append({name: row[name] for name in COLUMNS})
+        out.rows.append(row)
         out.timings[design] = clock.laps
     return out
 

@@ -876,34 +876,30 @@ class Checkpoint:
             The chunk's columns.
         """
         path = self._path(start, stop)
+
+        def refused(what: str) -> CheckpointError:
+            return CheckpointError(f"{what}; delete that file to compute its runs again")
+
         try:
             with np.load(path, allow_pickle=False) as data:
                 columns = {name: data[name] for name in data.files}
         except Exception as exc:  # noqa: BLE001 - BadZipFile, EOFError, zlib.error, ...
             reason = " ".join(str(exc).split()) or type(exc).__name__
-            raise CheckpointError(
-                f"cannot read checkpoint chunk {path} ({type(exc).__name__}: {reason[:120]}); "
-                "delete that file to compute its runs again"
-            ) from None
+            raise refused(f"cannot read checkpoint chunk {path} ({type(exc).__name__}: "
+                          f"{reason[:120]})") from None
         runs = columns.pop(_RUNS_KEY, None)
         study = columns.pop(_HASH_KEY, None)
         if study is None or study.shape != () or str(study) != self.study.hash:
-            raise CheckpointError(
-                f"checkpoint chunk {path} was not written for this checkpoint's configuration "
-                "(another study's chunk?); delete that file to compute its runs again"
-            )
+            raise refused(f"checkpoint chunk {path} was not written for this checkpoint's "
+                          "configuration (another study's chunk?)")
         if runs is None or runs.shape != (2,) or runs.tolist() != [start, stop]:
             found = "no run range" if runs is None else f"runs {runs.ravel().tolist()[:2]}"
-            raise CheckpointError(
-                f"checkpoint chunk {path} holds {found}, not runs {start}..{stop - 1} as its "
-                "name says; delete that file to compute its runs again"
-            )
+            raise refused(f"checkpoint chunk {path} holds {found}, not runs {start}..{stop - 1} "
+                          "as its name says")
         for name, values in columns.items():
             if values.shape[:1] != (stop - start,):
-                raise CheckpointError(
-                    f"checkpoint chunk {path}: column {name!r} has {values.shape[:1]} rows, "
-                    f"not {stop - start}; delete that file to compute its runs again"
-                )
+                raise refused(f"checkpoint chunk {path}: column {name!r} has "
+                              f"{values.shape[:1]} rows, not {stop - start}")
         return columns
 
 
