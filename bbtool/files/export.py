@@ -203,9 +203,7 @@ class ControllerExport:
     @property
     def observer_states(self) -> int:
         """The number of observer states (0: no observer; 5 with the disturbance estimate)."""
-        if self.firmware:
-            return (5 if self.disturbance else 4) if self.observed else 0
-        return 4 if self.output else 0
+        return (5 if self.disturbance else 4) if self.observer_outputs else 0
 
     @property
     def delay_width(self) -> int:

@@ -63,7 +63,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import FIRST_COMPLETED, CancelledError, Executor, Future, wait
 from contextlib import contextmanager, nullcontext
-from dataclasses import dataclass, fields, is_dataclass
+from dataclasses import dataclass, fields, is_dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -291,8 +291,7 @@ class RunOptions:
         parent = _directory_name(self.checkpoint)
         if not os.path.exists(parent) and os.path.isdir(os.path.dirname(os.path.abspath(parent))):
             os.mkdir(parent)
-        return RunOptions(self.chunk_size, self.executor, os.path.join(parent, name),
-                          self.resume, self.progress, self.on_chunk)  # fmt: skip
+        return replace(self, checkpoint=os.path.join(parent, name))
 
 
 def _options(options: RunOptions | None) -> RunOptions:
