@@ -268,14 +268,8 @@ class SweepResult:
         if self.xhat0 is not None:
             columns["r_hat0"] = self.xhat0[:, 0]
             columns["theta_hat0"] = self.xhat0[:, 2]
-        columns.update(
-            {
-                "converged": self.converged,
-                "diverged": self.diverged,
-                "r_error": self.r_error,
-                "theta_error": self.theta_error,
-            }
-        )
+        columns.update(converged=self.converged, diverged=self.diverged, r_error=self.r_error,
+                       theta_error=self.theta_error)
         if self.window_ratio is not None:
             columns["window_error_ratio"] = self.normalized_error
         return columns
