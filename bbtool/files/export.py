@@ -1367,12 +1367,12 @@ def _joined(grid: np.ndarray, values: np.ndarray, t: float) -> float:
     :func:`bbtool.loops.sampled.simulate_sampled_batch` (lo + w (hi - lo); lo, hi or their mean
     at w = 0, 1, 1/2), so that a run with the actuator's or the encoder's rounding takes
     the same rounding steps as ``simulate --sample-time``."""
-    from ..sim.fixed_step import interpolate_inputs
-
     cell = min(max(int(np.searchsorted(grid, t, side="right")) - 1, 0), grid.size - 2)
+    lo, hi = float(values[cell]), float(values[cell + 1])
     w = float((t - grid[cell]) / (grid[cell + 1] - grid[cell]))
-    lo, hi = np.asarray(values[cell:cell + 1], float), np.asarray(values[cell + 1:cell + 2], float)
-    return float(interpolate_inputs(lo, hi, w, np.empty(1))[0])
+    if w in (0.0, 1.0):
+        return lo if w == 0.0 else hi
+    return (lo + hi) * 0.5 if w == 0.5 else (hi - lo) * w + lo
 
 
 def float32_effect(scenario, export: ControllerExport) -> dict:
