@@ -13,7 +13,10 @@ sits above this layer and uses it).
 
 A controller for a rig's firmware (:mod:`~bbtool.files.export`): the sampled-data law of
 sec. 4.1 / 4.2 (:mod:`bbtool.loops.sampled`) as C99 source or JSON tables -- per tick the
-nominal of eq. (5)-(7), the gains and the entries of A(t), b(t) of eq. (8).
+nominal of eq. (5)-(7), the gains and the entries of A(t), b(t) of eq. (8).  One step of
+the law is written once, as a short program (:func:`~bbtool.files.export.step_program`):
+the C templates of ``bbtool/files/c`` are filled in with it, a numpy interpreter runs it
+bit for bit, and the frozen-time loops of the sample-time check are derived from it.
 
 >>> import numpy as np
 >>> from bbtool.files.io import format_csv, to_json
