@@ -267,16 +267,11 @@ class OutputSet:
         inputs: Mapping[str, Any] | None = None,
         input_directories: Mapping[str, Any] | None = None,
     ) -> None:
-        self._inputs = {
-            os.path.realpath(os.fspath(path)): label
-            for label, path in (inputs or {}).items()
-            if path is not None
-        }
-        self._input_directories = {
-            os.path.realpath(os.fspath(path)): label
-            for label, path in (input_directories or {}).items()
-            if path is not None
-        }
+        self._inputs, self._input_directories = (
+            {os.path.realpath(os.fspath(path)): label
+             for label, path in (paths or {}).items() if path is not None}
+            for paths in (inputs, input_directories)
+        )
         self._staged: list[_Staged] = []
         self._stdout: list[str] = []
 
@@ -637,9 +632,8 @@ def write_csv(path: os.PathLike | str, columns: Mapping[str, Any]) -> None:
     OutputError
         If the file cannot be written; an existing file is then left unchanged.
     """
-    text = format_csv(columns)
-    with _atomic_open(path, binary=False) as handle:
-        handle.write(text)
+    with OutputSet() as outputs:
+        outputs.csv(path, columns)
 
 
 # -- JSON ------------------------------------------------------------------------------------
@@ -703,9 +697,8 @@ def write_json(path: os.PathLike | str, obj: Any) -> None:
     obj : object
         What :func:`to_json` accepts.
     """
-    text = to_json(obj)
-    with _atomic_open(path, binary=False) as handle:
-        handle.write(text)
+    with OutputSet() as outputs:
+        outputs.json(path, obj)
 
 
 def write_text(path: os.PathLike | str, text: str) -> None:
@@ -718,8 +711,8 @@ def write_text(path: os.PathLike | str, text: str) -> None:
     text : str
         The text (UTF-8).
     """
-    with _atomic_open(path, binary=False) as handle:
-        handle.write(text)
+    with OutputSet() as outputs:
+        outputs.text(path, text)
 
 
 # -- figures ---------------------------------------------------------------------------------

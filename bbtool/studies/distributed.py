@@ -63,7 +63,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import FIRST_COMPLETED, CancelledError, Executor, Future, wait
 from contextlib import contextmanager, nullcontext
-from dataclasses import dataclass, fields, is_dataclass
+from dataclasses import dataclass, fields, is_dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -288,16 +288,10 @@ class RunOptions:
         """
         if self.checkpoint is None:
             return self
-        try:
-            parent = os.fspath(self.checkpoint)
-        except TypeError:
-            raise CheckpointError(
-                f"checkpoint must be a directory name, got {self.checkpoint!r}"
-            ) from None
+        parent = _directory_name(self.checkpoint)
         if not os.path.exists(parent) and os.path.isdir(os.path.dirname(os.path.abspath(parent))):
             os.mkdir(parent)
-        return RunOptions(self.chunk_size, self.executor, os.path.join(parent, name),
-                          self.resume, self.progress, self.on_chunk)  # fmt: skip
+        return replace(self, checkpoint=os.path.join(parent, name))
 
 
 def _options(options: RunOptions | None) -> RunOptions:
@@ -740,12 +734,7 @@ class Checkpoint:
 
     def __init__(self, directory: os.PathLike | str, study: Study, *, resume: bool) -> None:
         _check_study(study)
-        try:
-            self.directory = os.fspath(directory)
-        except TypeError:
-            raise CheckpointError(
-                f"checkpoint must be a directory name, got {directory!r}"
-            ) from None
+        self.directory = _directory_name(directory)
         self.study = study
         shown = self.directory
         if os.path.exists(self.directory) and not os.path.isdir(self.directory):
@@ -886,35 +875,38 @@ class Checkpoint:
             The chunk's columns.
         """
         path = self._path(start, stop)
+
+        def refused(what: str) -> CheckpointError:
+            return CheckpointError(f"{what}; delete that file to compute its runs again")
+
         try:
             with np.load(path, allow_pickle=False) as data:
                 columns = {name: data[name] for name in data.files}
         except Exception as exc:  # noqa: BLE001 - BadZipFile, EOFError, zlib.error, ...
             reason = " ".join(str(exc).split()) or type(exc).__name__
-            raise CheckpointError(
-                f"cannot read checkpoint chunk {path} ({type(exc).__name__}: {reason[:120]}); "
-                "delete that file to compute its runs again"
-            ) from None
+            raise refused(f"cannot read checkpoint chunk {path} ({type(exc).__name__}: "
+                          f"{reason[:120]})") from None
         runs = columns.pop(_RUNS_KEY, None)
         study = columns.pop(_HASH_KEY, None)
         if study is None or study.shape != () or str(study) != self.study.hash:
-            raise CheckpointError(
-                f"checkpoint chunk {path} was not written for this checkpoint's configuration "
-                "(another study's chunk?); delete that file to compute its runs again"
-            )
+            raise refused(f"checkpoint chunk {path} was not written for this checkpoint's "
+                          "configuration (another study's chunk?)")
         if runs is None or runs.shape != (2,) or runs.tolist() != [start, stop]:
             found = "no run range" if runs is None else f"runs {runs.ravel().tolist()[:2]}"
-            raise CheckpointError(
-                f"checkpoint chunk {path} holds {found}, not runs {start}..{stop - 1} as its "
-                "name says; delete that file to compute its runs again"
-            )
+            raise refused(f"checkpoint chunk {path} holds {found}, not runs {start}..{stop - 1} "
+                          "as its name says")
         for name, values in columns.items():
             if values.shape[:1] != (stop - start,):
-                raise CheckpointError(
-                    f"checkpoint chunk {path}: column {name!r} has {values.shape[:1]} rows, "
-                    f"not {stop - start}; delete that file to compute its runs again"
-                )
+                raise refused(f"checkpoint chunk {path}: column {name!r} has "
+                              f"{values.shape[:1]} rows, not {stop - start}")
         return columns
+
+
+def _directory_name(directory) -> str:
+    try:
+        return os.fspath(directory)
+    except TypeError:
+        raise CheckpointError(f"checkpoint must be a directory name, got {directory!r}") from None
 
 
 def _differences(a: Any, b: Any, prefix: str = "") -> list[str]:
