@@ -21,6 +21,10 @@ floats (one run), rows of samples (the outputs of one run) or the traced rows of
 * :func:`observer_rate`, :func:`observer_estimate` -- the Luenberger observer of sec. 4.2;
 * :func:`measured_position`, :func:`saturated_torque`, :func:`applied_torque` -- the rig's
   sensor (r + n), actuator limit (clip to +-tau_max) and disturbance (tau_sat + d).
+
+Which signal joins which block is written once too: :func:`wiring` reads it off a
+:class:`LoopDesign` (state or output feedback, ideal or on the rig), and
+:func:`bbtool.loops.diagram.loop_system` builds the python-control loop from it.
 """
 
 from __future__ import annotations
@@ -31,10 +35,17 @@ from typing import Any
 import numpy as np
 
 from ..base.parameters import PlantParameters
+from ..paper.model import STATE_NAMES
+from ..paper.planning import NOMINAL_SIGNALS
 
 __all__ = [
     "CONTROLLERS",
+    "HAT_SIGNALS",
+    "EXOGENOUS_INPUTS",
+    "RIG_OUTPUTS",
     "LoopDesign",
+    "Wiring",
+    "wiring",
     "beam_length_of",
     "feedback_torque",
     "integral_rate",
@@ -47,6 +58,15 @@ __all__ = [
 
 #: The control laws: state feedback (sec. 4.1) or output feedback through the observer.
 CONTROLLERS = ("state", "output")
+
+#: The observer's estimate of the full state, x_hat = x*(t) + x_hat_delta (sec. 4.2).
+HAT_SIGNALS = ("r_hat", "r_dot_hat", "theta_hat", "theta_dot_hat")
+
+#: Named exogenous inputs of a rig loop: measurement noise on r [m], torque disturbance [N m].
+EXOGENOUS_INPUTS = ("r_noise", "tau_dist")
+
+#: Extra outputs of a rig loop: the measured position [m], the torque on the beam [N m].
+RIG_OUTPUTS = ("r_measured", "tau_applied")
 
 
 @dataclass(frozen=True)
@@ -77,6 +97,73 @@ class LoopDesign:
     feedback: Any
     observer: Any = None
     integral: Any = None
+
+
+@dataclass(frozen=True)
+class Wiring:
+    """The signals that join the blocks of a closed loop (``control.interconnect`` joins
+    the blocks by these names).
+
+    Parameters
+    ----------
+    inputs : tuple of str
+        The loop's external inputs (the rig's :data:`EXOGENOUS_INPUTS`, or none).
+    outputs : tuple of str
+        The loop's outputs, in order.
+    position : str
+        The ball position [m] the observer and the integrator read: ``r``, or the
+        sensor's ``r_measured`` on the rig.
+    torque : str
+        The plant's input [N m]: ``tau``, or the actuator's ``tau_applied`` on the rig.
+    known_torque : str
+        The torque [N m] the observer is told of: ``tau``, or ``tau_sat`` on the rig.
+    fed_back : tuple of str
+        The four signals the control law reads as x (m, m/s, rad, rad/s).
+    unused : tuple of str
+        Block outputs no block reads (``block.signal``).
+    """
+
+    inputs: tuple
+    outputs: tuple
+    position: str
+    torque: str
+    known_torque: str
+    fed_back: tuple
+    unused: tuple
+
+
+def wiring(design: LoopDesign) -> Wiring:
+    """The signals of the loop ``design`` describes.
+
+    The blocks are the plant (eq. (2)), the planner (x*, tau*), on the rig the sensor
+    (r + n) and the actuator (limit, disturbance), for output feedback the observer of
+    sec. 4.2, and the control law; the ideal loop's law reads the plant's state (sec. 4.1)
+    or the estimate, the rig's reads the measured r in place of r.
+
+    Parameters
+    ----------
+    design : LoopDesign
+        The loop.
+
+    Returns
+    -------
+    Wiring
+        Its signals.
+    """
+    rig = design.rig is not None
+    observed = design.controller == "output"
+    position = "r_measured" if rig else "r"
+    outputs = (*STATE_NAMES, "tau", *NOMINAL_SIGNALS, *(HAT_SIGNALS if observed else ()),
+               *(RIG_OUTPUTS if rig else ()))  # fmt: skip
+    return Wiring(
+        inputs=EXOGENOUS_INPUTS if rig else (),
+        outputs=outputs,
+        position=position,
+        torque="tau_applied" if rig else "tau",
+        known_torque="tau_sat" if rig else "tau",
+        fed_back=HAT_SIGNALS if observed else (position, *STATE_NAMES[1:]),
+        unused=("actuator.tau_sat",) if rig and not observed else (),
+    )
 
 
 def beam_length_of(loop, beam_length: float | None = None) -> float:

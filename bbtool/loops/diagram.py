@@ -39,7 +39,7 @@ from ..base.validate import (
     state_vector,
 )
 from ..design.feedback import StateFeedback
-from ..design.loop import LoopDesign, beam_length_of
+from ..design.loop import LoopDesign, beam_length_of, wiring
 from ..design.observer import ObserverGains
 from ..paper.planning import NominalTrajectory
 from ..paper.systems import ClosedLoop
@@ -54,9 +54,11 @@ from .blocks import (
     HAT_SIGNALS,
     NOMINAL_SIGNALS,
     STATE_NAMES,
+    actuator_block,
     observer_block,
     planner_system,
     plant_system,
+    sensor_block,
     state_feedback_block,
 )
 
@@ -64,6 +66,7 @@ __all__ = [
     "STATE_LOOP_OUTPUTS",
     "OUTPUT_LOOP_OUTPUTS",
     "closed_loop",
+    "loop_system",
     "state_feedback_loop",
     "output_feedback_loop",
     "initial_state",
@@ -77,8 +80,15 @@ STATE_LOOP_OUTPUTS = (*STATE_NAMES, "tau", *NOMINAL_SIGNALS)
 OUTPUT_LOOP_OUTPUTS = (*STATE_LOOP_OUTPUTS, *HAT_SIGNALS)
 
 
-def closed_loop(blocks: Sequence, outputs: Sequence[str], name: str = "closed_loop"):
-    """Join IO systems by signal name into a closed loop without external inputs.
+def closed_loop(
+    blocks: Sequence,
+    outputs: Sequence[str],
+    name: str = "closed_loop",
+    *,
+    inputs: Sequence[str] = (),
+    unused: Sequence[str] = (),
+):
+    """Join IO systems by signal name into a closed loop.
 
     Parameters
     ----------
@@ -90,12 +100,16 @@ def closed_loop(blocks: Sequence, outputs: Sequence[str], name: str = "closed_lo
         The signals the loop outputs, in order (e.g. ``r``, ``r_dot``, ``theta``, ...).
     name : str
         The name of the interconnected system.
+    inputs : sequence of str
+        The loop's external inputs (signals no block outputs; default none).
+    unused : sequence of str
+        Block outputs (``block.signal``) that no block reads.
 
     Returns
     -------
     InterconnectedSystem
-        ``control.interconnect(blocks, inplist=[], outlist=outputs)``: no inputs, the
-        states of the blocks in their order.
+        ``control.interconnect(blocks, inplist=inputs, outlist=outputs)``: the states of
+        the blocks in their order.
 
     Examples
     --------
@@ -121,8 +135,48 @@ def closed_loop(blocks: Sequence, outputs: Sequence[str], name: str = "closed_lo
     ):
         raise ParameterError(f"outputs must be a sequence of signal names, got {outputs!r}")
     return ct.interconnect(
-        list(blocks), inplist=[], outlist=list(outputs), outputs=list(outputs), name=name
-    )
+        blocks, inplist=list(inputs), inputs=list(inputs), outlist=list(outputs),
+        outputs=list(outputs), ignore_outputs=list(unused), name=name,
+    )  # fmt: skip
+
+
+def loop_system(design: LoopDesign, *, plant: PlantParameters | None = None,
+                name: str = "closed_loop") -> ClosedLoop:
+    """The closed loop ``design`` describes, its blocks joined by signal name.
+
+    The blocks of :mod:`bbtool.loops.blocks` -- plant, planner, on the rig the sensor and
+    the actuator, for output feedback the observer, and the control law (with integral
+    action if ``design.integral``) -- joined by :func:`closed_loop` along the signals of
+    :func:`bbtool.design.loop.wiring`.
+
+    Parameters
+    ----------
+    design : LoopDesign
+        The loop.
+    plant : PlantParameters, optional
+        The simulated plant (default: the rig's, else the design's).
+    name : str
+        The loop's name.
+
+    Returns
+    -------
+    ClosedLoop
+        The loop, with ``design`` and the plant's ``beam_length`` [m].
+    """
+    nominal, rig, signals = design.nominal, design.rig, wiring(design)
+    plant = plant or (nominal.plant if rig is None else rig.plant(nominal.plant))
+    blocks = [plant_system(plant), planner_system(nominal)]
+    blocks[0].set_inputs([signals.torque])
+    if rig is not None:
+        blocks += [sensor_block(), actuator_block(rig.tau_max)]
+    if design.controller == "output":
+        blocks.append(observer_block(design.observer, measured=signals.position,
+                                     torque=signals.known_torque))  # fmt: skip
+    blocks.append(state_feedback_block(design.integral or design.feedback,
+                                       measured=signals.fed_back, position=signals.position))
+    loop = closed_loop(blocks, signals.outputs, name, inputs=signals.inputs,
+                       unused=signals.unused)  # fmt: skip
+    return ClosedLoop(loop, design=design, beam_length=plant.beam_length)
 
 
 def state_feedback_loop(
@@ -174,11 +228,8 @@ def state_feedback_loop(
     """
     nominal = nominal or NominalTrajectory()
     feedback = feedback or StateFeedback(nominal, poles, design)
-    plant = plant or nominal.plant
-    blocks = [plant_system(plant), planner_system(nominal), state_feedback_block(feedback)]
-    loop = closed_loop(blocks, STATE_LOOP_OUTPUTS, name="state_feedback_loop")
     design = LoopDesign(nominal, None, "state", feedback)
-    return ClosedLoop(loop, design=design, beam_length=plant.beam_length)
+    return loop_system(design, plant=plant, name="state_feedback_loop")
 
 
 def output_feedback_loop(
@@ -234,16 +285,8 @@ def output_feedback_loop(
     nominal = nominal or NominalTrajectory()
     feedback = feedback or StateFeedback(nominal, poles, design)
     observer = observer or ObserverGains(nominal, observer_poles, design)
-    plant = plant or nominal.plant
-    blocks = [
-        plant_system(plant),
-        planner_system(nominal),
-        observer_block(observer),
-        state_feedback_block(feedback, measured=HAT_SIGNALS),
-    ]
-    loop = closed_loop(blocks, OUTPUT_LOOP_OUTPUTS, name="output_feedback_loop")
     design = LoopDesign(nominal, None, "output", feedback, observer)
-    return ClosedLoop(loop, design=design, beam_length=plant.beam_length)
+    return loop_system(design, plant=plant, name="output_feedback_loop")
 
 
 #: Largest magnitude of an initial state entry [SI units]: far beyond any beam, and small

@@ -38,6 +38,7 @@ import numpy as np
 from ..base.errors import ParameterError
 from ..base.parameters import PlantParameters
 from ..base.validate import real_number
+from ..design.loop import EXOGENOUS_INPUTS, RIG_OUTPUTS
 
 __all__ = [
     "EXOGENOUS_INPUTS",
@@ -49,19 +50,11 @@ __all__ = [
     "input_grid",
     "check_input_grid",
     "exogenous_inputs",
-    "sensor_block",
-    "actuator_block",
     "rig_loop",
     "saturated_fraction",
     "simulate_rig_run",
     "loop_initial_state",
 ]
-
-#: Named exogenous inputs of a rig loop: measurement noise on r [m], torque disturbance [N m].
-EXOGENOUS_INPUTS = ("r_noise", "tau_dist")
-
-#: Extra outputs of a rig loop: the measured position [m], the torque on the beam [N m].
-RIG_OUTPUTS = ("r_measured", "tau_applied")
 
 #: Default spacing of the noise samples [s].
 DEFAULT_NOISE_DT = 1e-3
@@ -427,72 +420,6 @@ def exogenous_inputs(rig: Rig, t_end: float, index: int = 0) -> tuple[np.ndarray
     return times, U
 
 
-def sensor_block(name: str = "sensor"):
-    """The measured ball position r_measured = r + r_noise [m], a static IO system
-    (:func:`bbtool.design.loop.measured_position`).
-
-    Parameters
-    ----------
-    name : str
-        The system's name.
-
-    Returns
-    -------
-    KernelSystem
-        Inputs ``r``, ``r_noise``; output ``r_measured``.
-    """
-    from ..design.loop import measured_position
-    from ..paper.systems import KernelSystem
-
-    def measured(t, x, u):
-        return (measured_position(u[0], u[1]),)
-
-    def outfcn(t, x, u, params):
-        return np.array(measured(t, x, u))
-
-    return KernelSystem(
-        None, outfcn, kernel=lambda params, tables: (measured, None), feedthrough=True,
-        inputs=["r", "r_noise"], outputs=["r_measured"], name=name,
-    )  # fmt: skip
-
-
-def actuator_block(tau_max: float | None, name: str = "actuator"):
-    """The actuator: tau_sat = clip(tau, -tau_max, tau_max), tau_applied = tau_sat + tau_dist
-    (:func:`bbtool.design.loop.saturated_torque`, :func:`~bbtool.design.loop.applied_torque`).
-
-    Inputs ``tau`` (the controller's command) and ``tau_dist`` [N m]; outputs ``tau_sat``
-    (what the controller knows it applied) and ``tau_applied`` (the torque on the beam).
-
-    Parameters
-    ----------
-    tau_max : float or None
-        Limit on |tau| [N m]; None: no saturation.
-    name : str
-        The system's name.
-
-    Returns
-    -------
-    KernelSystem
-        The actuator.
-    """
-    from ..design.loop import applied_torque, saturated_torque
-    from ..paper.systems import KernelSystem
-
-    limit = None if tau_max is None else float(tau_max)
-
-    def torques(t, x, u):
-        tau_sat = saturated_torque(u[0], limit)
-        return (tau_sat, applied_torque(tau_sat, u[1]))
-
-    def outfcn(t, x, u, params):
-        return np.stack(torques(t, x, u))
-
-    return KernelSystem(
-        None, outfcn, kernel=lambda params, tables: (torques, None), feedthrough=True,
-        inputs=["tau", "tau_dist"], outputs=["tau_sat", "tau_applied"], name=name,
-    )  # fmt: skip
-
-
 def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integral=None):
     """The closed loop of section 4.1 (``controller="state"``) or 4.2 on the rig.
 
@@ -547,55 +474,14 @@ def rig_loop(nominal, rig: Rig, controller: str, feedback, observer=None, integr
     True
     """
     from ..base.validate import instance_of
+    from ..design.loop import LoopDesign
     from ..paper.planning import NominalTrajectory
+    from .diagram import loop_system
 
     instance_of(nominal, "nominal", NominalTrajectory, "a bbtool NominalTrajectory")
     instance_of(rig, "rig", Rig, "a bbtool Rig")
-    import control as ct
-
-    from ..design.loop import LoopDesign
-    from ..paper.model import plant_system
-    from ..paper.systems import ClosedLoop
-    from .blocks import HAT_SIGNALS, observer_block, planner_system, state_feedback_block
-    from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
-
-    plant = plant_system(rig.plant(nominal.plant))
-    plant.set_inputs(["tau_applied"])
-    blocks = [
-        plant,
-        planner_system(nominal),
-        sensor_block(),
-        actuator_block(rig.tau_max),
-    ]
-
-    def control_law(measured):
-        if integral is None:
-            return state_feedback_block(feedback, measured=measured)
-        from ..design.integral import integral_feedback_block
-
-        return integral_feedback_block(integral, measured=measured)
-
-    if controller == "state":
-        blocks.append(control_law(("r_measured", "r_dot", "theta", "theta_dot")))
-        outputs = (*STATE_LOOP_OUTPUTS, *RIG_OUTPUTS)
-        unused = ["actuator.tau_sat"]  # only an observer needs it
-    else:
-        blocks.append(observer_block(observer, measured="r_measured", torque="tau_sat"))
-        blocks.append(control_law(HAT_SIGNALS))
-        outputs = (*OUTPUT_LOOP_OUTPUTS, *RIG_OUTPUTS)
-        unused = []
-    loop = ct.interconnect(
-        blocks,
-        inplist=list(EXOGENOUS_INPUTS),
-        inputs=list(EXOGENOUS_INPUTS),
-        outlist=list(outputs),
-        outputs=list(outputs),
-        ignore_outputs=unused,
-        name=f"{controller}_feedback_rig",
-    )
     design = LoopDesign(nominal, rig, controller, feedback, observer, integral)
-    beam_length = rig.plant(nominal.plant).beam_length  # the divergence criterion's
-    return ClosedLoop(loop, design=design, beam_length=beam_length)
+    return loop_system(design, name=f"{controller}_feedback_rig")
 
 
 def saturated_fraction(tau, tau_max: float | None) -> float | None:
