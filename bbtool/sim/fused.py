@@ -50,7 +50,6 @@ kernels, about 56 us interconnected); see ``benchmarks/run.py`` for whole simula
 
 from __future__ import annotations
 
-import operator
 import weakref
 from collections.abc import Iterable, Mapping
 
@@ -114,66 +113,86 @@ def _gather(rows: np.ndarray, external: np.ndarray):
     return index
 
 
-def _list_getter(gather):
-    """The gather of :func:`_gather` (slice or indices) as a function of a list of signals."""
+def _indices(gather) -> range | list[int]:
+    """The gather of :func:`_gather` (slice or indices) as a sequence of indices."""
     if isinstance(gather, slice):
-        return operator.itemgetter(gather)
-    if len(gather) == 1:
-        return operator.itemgetter(slice(int(gather[0]), int(gather[0]) + 1))
-    return operator.itemgetter(*(int(i) for i in gather))
+        return range(gather.start, gather.stop)
+    return [int(i) for i in gather]
+
+
+def _store(target: np.ndarray, where: slice, value, batch: bool) -> None:
+    """``target[where] = value``, a block's outputs or derivatives in whatever shape its
+    function returned them (a batch's: (n,), (n, B) or any shape with n * B entries)."""
+    if batch:
+        value = np.asarray(value, dtype=float)
+        n = where.stop - where.start
+        target[where] = value[:, None] if value.ndim == 1 else value.reshape(n, -1)
+        return
+    try:
+        target[where] = value
+    except ValueError:
+        target[where] = np.asarray(value, dtype=float).reshape(-1)
 
 
 class KernelPieces:
-    """The evaluation of a loop by its blocks' kernels, on lists of values.
+    """The evaluation of a loop by its blocks' kernels: straight-line code on plain values.
 
     ``copies``: (states, signals) of the blocks whose outputs are their first states (they
     need no inputs, so they come first); ``outputs``: (kernel, states, gather, signals) of
     the other blocks in evaluation order; ``updates``: (kernel, states, gather) of the blocks
-    with states.  A gather reads the list of the signals followed by the loop's external
-    inputs.  The values may be floats (one state), rows of samples of one run, or the
-    traced rows of :mod:`bbtool.sim.inplace` (a batch): the kernels are plain arithmetic.
-
-    ``signals(t, xs, us)`` gives the signal list (then the inputs ``us``) for the states
-    ``xs``; ``rates(t, xs, us)`` (signals, dx/dt) as lists; ``derivatives(t, x, u)`` dx/dt
-    as an array, or None if a kernel returned the wrong number of values (the caller then
-    takes the general path).  They are closures: the evaluation of one run calls them at
-    every step.
+    with states.  A gather selects from the signals followed by the loop's external inputs.
+    From them one function body is written (``source``), each block's kernel called once
+    on the values it reads: ``signals(t, xs, us)`` returns the list of the signals followed
+    by the inputs ``us``, ``rates(t, xs, us)`` the list dx/dt, for the states ``xs``.  The
+    values may be floats (one state), rows of samples of one run, or the traced rows of
+    :mod:`bbtool.sim.inplace` (a batch): the kernels are plain arithmetic.  A kernel that
+    returns the wrong number of values raises ``ValueError``.
     """
 
-    __slots__ = ("signals", "rates", "derivatives")
+    __slots__ = ("signals", "rates", "source")
 
-    def __init__(self, copies, outputs, updates, nsignals: int, nstates: int) -> None:
-        def signals(t, xs: list, us: list) -> list:
-            sig = [0.0] * nsignals + us
-            for states, where in copies:
-                sig[where] = xs[states]
-            for output, states, get, where in outputs:
-                sig[where] = output(t, xs[states], get(sig))
-            return sig
+    def __init__(self, copies, outputs, updates, nsignals: int, nstates: int,
+                 ninputs: int) -> None:  # fmt: skip
+        names = [f"s{i}" for i in range(nsignals)] + [f"u{j}" for j in range(ninputs)]
+        known = set(range(nsignals, nsignals + ninputs))
 
-        def rates(t, xs: list, us: list) -> tuple[list, list]:
-            sig = signals(t, xs, us)
-            xdot = [0.0] * nstates
-            for update, states, get in updates:
-                xdot[states] = update(t, xs[states], get(sig))
-            return sig, xdot
+        def read(where) -> str:  # a signal not computed yet is 0, as in the first pass
+            return "".join(f"{names[i] if i in known else '0.0'}, " for i in where)
 
-        def derivatives(t, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
-            # rates() without its two calls: this runs once per solver stage
-            xs = x.tolist()
-            sig = ([0.0] * nsignals + u.tolist()) if u.size else [0.0] * nsignals
-            for states, where in copies:
-                sig[where] = xs[states]
-            for output, states, get, where in outputs:
-                sig[where] = output(t, xs[states], get(sig))
-            xdot = [0.0] * nstates
-            for update, states, get in updates:
-                xdot[states] = update(t, xs[states], get(sig))
-            if len(sig) != nsignals + u.size or len(xdot) != nstates:
-                return None
-            return np.array(xdot)
+        def states(where: slice, prefix: str = "x") -> str:
+            return "".join(f"{prefix}{i}, " for i in range(where.start, where.stop))
 
-        self.signals, self.rates, self.derivatives = signals, rates, derivatives
+        def call(name: str, where: slice, gather) -> str:
+            return f"{name}(t, ({states(where)}), ({read(gather)}))"
+
+        def assign(where: slice, value: str) -> str:
+            known.update(range(where.start, where.stop))
+            targets = "".join(f"{names[i]}, " for i in range(where.start, where.stop))
+            return f"    {targets}= {value}"
+
+        body = [f"    {states(slice(0, nstates))}= xs"] if nstates else []
+        body += [f"    {states(slice(0, ninputs), 'u')}= us"] if ninputs else []
+        scope: dict = {}
+        for first, where in copies:  # the states themselves
+            for i, j in zip(range(where.start, where.stop), range(first.start, first.stop),
+                            strict=True):  # fmt: skip
+                names[i] = f"x{j}"
+            known.update(range(where.start, where.stop))
+        for k, (output, block_states, gather, where) in enumerate(outputs):
+            scope[f"out{k}"] = output
+            body.append(assign(where, call(f"out{k}", block_states, gather)))
+        rates = []
+        for k, (update, block_states, gather) in enumerate(updates):
+            scope[f"update{k}"] = update
+            value = call(f"update{k}", block_states, gather)
+            rates.append(f"    {states(block_states, 'd')}= {value}")
+        self.source = "\n".join([
+            "def signals(t, xs, us):", *body, f"    return [{', '.join(names)}]", "",
+            "def rates(t, xs, us):", *body, *rates,
+            f"    return [{states(slice(0, nstates), 'd')}]", "",
+        ])  # fmt: skip
+        exec(compile(self.source, "<fused loop>", "exec"), scope)  # noqa: S102 - our own code
+        self.signals, self.rates = scope["signals"], scope["rates"]
 
 
 class _Block:
@@ -274,22 +293,10 @@ class EvaluationPlan:
         self._output_gather = out_gather
         self._params_seen: dict | None = None
         self._local: list[dict] = []
-        # The common case, evaluated by a tight loop: every block's inputs are a plain
-        # selection of signals and every block has an output function.
-        simple = all(b.gather is not None and b.outfcn is not None for b in order)
-        self._steps = (
-            tuple((b.outfcn, b.states, b.gather, b.outputs, k) for k, b in enumerate(order))
-            if simple
-            else None
-        )
-        self._updates = tuple(
-            (b.updfcn, b.states, b.gather, k) for k, b in enumerate(order) if b.dynamic
-        )
         # The kernels (see the module docstring), bound to the parameters of a run.
         self._kernel_ready = all(
             b.kernel_gather is not None and isinstance(b.sys, KernelSystem) for b in order
         )
-        self._output_get = None if out_gather is None else _list_getter(out_gather)
         self._bound_params: dict | None = None
         self._bound = None
         self._states_only = None
@@ -340,7 +347,7 @@ class EvaluationPlan:
             if pair is None or (b.dynamic and pair[1] is None):
                 return None
             output, update = pair
-            get = _list_getter(b.kernel_gather)
+            get = _indices(b.kernel_gather)
             if output is None:
                 first = b.states.start
                 copies.append((slice(first, first + b.sys.noutputs), b.outputs))
@@ -348,9 +355,7 @@ class EvaluationPlan:
                 outputs.append((output, b.states, get, b.outputs))
             if b.dynamic:
                 updates.append((update, b.states, get))
-        return KernelPieces(
-            tuple(copies), tuple(outputs), tuple(updates), self.nsignals, self.nstates
-        )
+        return KernelPieces(copies, outputs, updates, self.nsignals, self.nstates, self.ninputs)
 
     def _bind(self, params: dict) -> KernelPieces | None:
         """:meth:`kernel_pieces` for the floats of one run (None for per-member parameters)."""
@@ -368,6 +373,39 @@ class EvaluationPlan:
             return sig[g]
         ext = b.external @ u  # u of shape (ninputs,) or, for a batch, (ninputs, B)
         return b.rows @ sig + (ext[:, None] if sig.ndim > ext.ndim else ext)
+
+    def _evaluate(self, t, x, u, params: dict, rates: bool) -> np.ndarray:
+        """dx/dt (``rates``) or the signal vector: each block evaluated once, in order.
+
+        One state by the kernels (:class:`KernelPieces`) where every block has one; else,
+        and for a batch (``x`` of shape (nstates, B)), by the blocks' own functions.
+        """
+        if x.ndim == 1 and self._kernel_ready:
+            kernels = self._bound if params is self._bound_params else self._bind(params)
+            if kernels is not None:
+                try:
+                    if rates:
+                        return np.array(kernels.rates(t, x.tolist(), u.tolist()))
+                    return np.array(kernels.signals(t, x.tolist(), u.tolist())[: self.nsignals])
+                except ValueError:  # a kernel gave the wrong number of values: the blocks decide
+                    pass
+        local = self._locals(params)
+        batch = x.ndim == 2
+        sig = np.zeros((self.nsignals, *x.shape[1:]))
+        for k, b in enumerate(self.order):
+            if b.outfcn is None:
+                y = x[b.states][: b.sys.noutputs]
+            else:
+                y = b.outfcn(t, x[b.states], self._inputs(b, sig, u), local[k])
+            _store(sig, b.outputs, y, batch)
+        if not rates:
+            return sig
+        xdot = np.empty(x.shape)
+        for k, b in enumerate(self.order):
+            if b.dynamic:
+                f = b.updfcn(t, x[b.states], self._inputs(b, sig, u), local[k])
+                _store(xdot, b.states, f, batch)
+        return xdot
 
     def signals(self, t, x, u, params: dict) -> np.ndarray:
         """All block outputs (the signal vector), each block evaluated once, in order.
@@ -392,29 +430,7 @@ class EvaluationPlan:
         ndarray
             The signal vector, shape (nsignals,) or (nsignals, B).
         """
-        local = self._locals(params)
-        batch = x.ndim == 2
-        sig = np.zeros((self.nsignals, *x.shape[1:]))
-        for k, b in enumerate(self.order):
-            if b.outfcn is None:
-                y = x[b.states][: b.sys.noutputs]
-            else:
-                y = b.outfcn(t, x[b.states], self._inputs(b, sig, u), local[k])
-            if batch:
-                y = np.asarray(y, dtype=float)
-                sig[b.outputs] = y[:, None] if y.ndim == 1 else y.reshape(b.sys.noutputs, -1)
-            else:
-                try:
-                    sig[b.outputs] = y
-                except ValueError:
-                    sig[b.outputs] = np.asarray(y, dtype=float).reshape(-1)
-        return sig
-
-    def _fast_signals(self, t, x, local) -> np.ndarray:
-        sig = np.zeros(self.nsignals)
-        for fn, xs, g, ys, k in self._steps:
-            sig[ys] = fn(t, x[xs], sig[g], local[k])
-        return sig
+        return self._evaluate(t, x, u, params, rates=False)
 
     def rhs(self, t, x, u, params: dict) -> np.ndarray:
         """dx/dt of the whole loop, shape like ``x``.
@@ -435,39 +451,7 @@ class EvaluationPlan:
         ndarray
             dx/dt, shaped like ``x``.
         """
-        if x.ndim == 1 and self._kernel_ready:
-            bound = self._bound if params is self._bound_params else self._bind(params)
-            if bound is not None:
-                xdot = bound.derivatives(t, x, u)
-                if xdot is not None:  # else a kernel misbehaved: the general path decides
-                    return xdot
-        if self._steps is not None and x.ndim == 1:
-            local = self._local if params is self._params_seen else self._locals(params)
-            try:
-                sig = self._fast_signals(t, x, local)
-                xdot = np.empty(self.nstates)
-                for fn, xs, g, k in self._updates:
-                    xdot[xs] = fn(t, x[xs], sig[g], local[k])
-                return xdot
-            except ValueError:  # a block returned an unusual shape: the general path copes
-                pass
-        sig = self.signals(t, x, u, params)
-        local = self._local
-        xdot = np.empty(x.shape)
-        batch = x.ndim == 2
-        for k, b in enumerate(self.order):
-            if not b.dynamic:
-                continue
-            f = b.updfcn(t, x[b.states], self._inputs(b, sig, u), local[k])
-            if batch:
-                f = np.asarray(f, dtype=float)
-                xdot[b.states] = f[:, None] if f.ndim == 1 else f.reshape(b.sys.nstates, -1)
-            else:
-                try:
-                    xdot[b.states] = f
-                except ValueError:
-                    xdot[b.states] = np.asarray(f, dtype=float).reshape(-1)
-        return xdot
+        return self._evaluate(t, x, u, params, rates=True)
 
     def output(self, t, x, u, params: dict) -> np.ndarray:
         """The loop's outputs, shape (noutputs,) or (noutputs, B).
@@ -488,22 +472,9 @@ class EvaluationPlan:
         ndarray
             The outputs, in the loop's output units.
         """
-        if x.ndim == 1 and self._kernel_ready and self._output_get is not None:
-            bound = self._bound if params is self._bound_params else self._bind(params)
-            if bound is not None:
-                sig = bound.signals(t, x.tolist(), u.tolist() if self.ninputs else [])
-                if len(sig) == self.nsignals + self.ninputs:  # else a kernel misbehaved
-                    return np.array(self._output_get(sig), dtype=float)
-        g = self._output_gather
-        if self._steps is not None and g is not None and x.ndim == 1:
-            local = self._local if params is self._params_seen else self._locals(params)
-            try:
-                return self._fast_signals(t, x, local)[g]
-            except ValueError:
-                pass
-        sig = self.signals(t, x, u, params)
-        if g is not None:
-            return sig[g]
+        sig = self._evaluate(t, x, u, params, rates=False)
+        if self._output_gather is not None:
+            return sig[self._output_gather]
         blocks = sorted(self.order, key=lambda b: b.position)
         ulist = [self._inputs(b, sig, u) for b in blocks]
         return self.loop.output_map @ np.concatenate([sig, *ulist], axis=0)
@@ -513,8 +484,8 @@ class EvaluationPlan:
 
         ``t`` of shape (N,), ``x`` (nstates, N), ``u`` (ninputs, N).  Column n is bit for
         bit ``output(t[n], x[:, n], u[:, n], params)``, what ``control.input_output_response``
-        computes sample by sample: the output kernels are evaluated on rows of samples, or,
-        for blocks without kernels, the samples are evaluated one at a time.
+        computes sample by sample: the kernels are evaluated on rows of samples, or, for
+        blocks without kernels, the samples are evaluated one at a time.
 
         Parameters
         ----------
@@ -535,15 +506,18 @@ class EvaluationPlan:
         t = np.asarray(t, dtype=float)
         x = np.asarray(x, dtype=float).reshape(self.nstates, t.size)
         u = np.asarray(u, dtype=float).reshape(self.ninputs, t.size)
-        bound = self._bind(params) if self._output_get is not None else None
-        sig = None if bound is None else bound.signals(t, list(x), list(u))
+        kernels = self._bind(params) if self._output_gather is not None else None
         y = np.empty((self.loop.noutputs, t.size))
-        if sig is None or len(sig) != self.nsignals + self.ninputs:  # one sample at a time
+        try:
+            rows = None if kernels is None else kernels.signals(t, list(x), list(u))
+        except ValueError:
+            rows = None
+        if rows is None:  # one sample at a time
             for n in range(t.size):
                 y[:, n] = self.output(t[n], x[:, n], u[:, n], params)
             return y
-        for i, row in enumerate(self._output_get(sig)):
-            y[i] = row
+        for i, j in enumerate(_indices(self._output_gather)):
+            y[i] = rows[j]
         return y
 
     def states_only(self) -> ct.NonlinearIOSystem:

@@ -263,8 +263,8 @@ def _trace(plan, params: dict):
     us = [tape._new(True) for _ in range(plan.ninputs)]
     try:
         with np.errstate(all="ignore"):
-            _, xdot = pieces.rates(None, list(xs), list(us))
-    except TypeError:  # a kernel that does not only do arithmetic
+            xdot = pieces.rates(None, list(xs), list(us))
+    except (TypeError, ValueError):  # a kernel that does not only do arithmetic (or miscounts)
         return None
     if len(xdot) != plan.nstates:
         return None
