@@ -185,3 +185,34 @@ def test_bad_xhat0_is_refused(paper_nominal):
     loop = output_feedback_loop(paper_nominal)
     with pytest.raises(ParameterError, match="xhat0 must have 4 entries"):
         initial_state(loop, paper_nominal, None, [1, 2])
+
+
+@pytest.mark.parametrize("controller", ["state", "output"])
+@pytest.mark.parametrize("integral", [False, True])
+def test_each_loop_is_wired_from_its_description(paper_nominal, controller, integral):
+    """The ideal loop and the quiet rig built from one description: every block input is
+    driven, the states are the plant's, the observer's and the integrator's, and the two
+    loops have the same dynamics at the same state (the rig's sensor and actuator add
+    nothing without noise, limit or disturbance)."""
+    from bbtool.design.integral import IntegralFeedback
+    from bbtool.design.loop import LoopDesign, wiring
+    from bbtool.loops.diagram import loop_system
+    from bbtool.loops.rig import Rig
+
+    gains = StateFeedback(paper_nominal)
+    observer = ObserverGains(paper_nominal) if controller == "output" else None
+    law = IntegralFeedback(paper_nominal) if integral else None
+    ideal, quiet = (
+        loop_system(LoopDesign(paper_nominal, rig, controller, gains, observer, law))
+        for rig in (None, Rig())
+    )
+    assert ideal.ninputs == 0 and quiet.input_labels == ["r_noise", "tau_dist"]
+    for loop in (ideal, quiet):
+        driven = np.any(loop.connect_map != 0, axis=1) | np.any(loop.input_map != 0, axis=1)
+        assert driven.all(), [loop.syslist, driven]
+        assert loop.output_labels == list(wiring(loop.design).outputs)
+        assert loop.nstates == 4 + 4 * (controller == "output") + integral
+    assert quiet.output_labels[-2:] == ["r_measured", "tau_applied"]
+    x = np.linspace(0.1, 0.3, ideal.nstates)
+    for t in (0.5, 3.0):
+        np.testing.assert_array_equal(ideal.dynamics(t, x, []), quiet.dynamics(t, x, [0, 0]))

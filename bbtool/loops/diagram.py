@@ -317,12 +317,13 @@ def _state_vector(value, name: str, default) -> np.ndarray:
 
 
 def initial_state(loop, nominal: NominalTrajectory, x0=None, xhat0=None, t0: float = 0.0):
-    """The initial state vector of a loop built by this module.
+    """The initial state vector of a loop built by this module (:func:`loop_system`).
 
     Parameters
     ----------
     loop : InterconnectedSystem
-        A loop of :func:`state_feedback_loop` or :func:`output_feedback_loop`.
+        A loop of :func:`state_feedback_loop`, :func:`output_feedback_loop` or
+        :func:`bbtool.loops.rig.rig_loop` (whose integrator, if any, starts at z = 0).
     nominal : NominalTrajectory
         The nominal the loop was built on.
     x0 : sequence of 4 float, optional
@@ -338,7 +339,7 @@ def initial_state(loop, nominal: NominalTrajectory, x0=None, xhat0=None, t0: flo
     -------
     ndarray
         The loop's initial state: x0, then (for output feedback) the observer's
-        incremental estimate xhat0 - x*(t0).
+        incremental estimate xhat0 - x*(t0), then zeros (the integrator's z [m s]).
 
     Examples
     --------
@@ -363,9 +364,11 @@ def initial_state(loop, nominal: NominalTrajectory, x0=None, xhat0=None, t0: flo
             f"x0: the ball must start on the beam, |r| below the beam half-length "
             f"{beam:g} m (beam_length), got r = {x[0]:g} m", parameter="beam_length",
         )
+    design = getattr(loop, "design", None)
     parts = [x]
-    if loop.nstates > 4:
+    if (loop.nstates > 4) if design is None else design.controller == "output":
         parts.append(_state_vector(xhat0, "xhat0", nominal_x0) - nominal_x0)
+    parts.append(np.zeros(max(0, loop.nstates - 4 * len(parts))))
     return np.concatenate(parts)
 
 

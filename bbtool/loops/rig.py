@@ -559,7 +559,7 @@ def simulate_rig_run(loop, timepts, initial_state, input_times, inputs):
 
 
 def loop_initial_state(loop, nominal, x0=None, xhat0=None) -> np.ndarray:
-    """:func:`bbtool.loops.diagram.initial_state` of a rig loop; an integrator starts at z = 0.
+    """:func:`bbtool.loops.diagram.initial_state` of a rig loop (an integrator starts at z = 0).
 
     Parameters
     ----------
@@ -567,21 +567,15 @@ def loop_initial_state(loop, nominal, x0=None, xhat0=None) -> np.ndarray:
         A loop of :func:`rig_loop`.
     nominal : NominalTrajectory
         The nominal (the default initial states).
-    x0 : array_like, optional
-        The plant's initial state (r [m], r_dot [m/s], theta [rad], theta_dot [rad/s]).
-    xhat0 : array_like, optional
-        The observer's initial estimate, same units.
+    x0, xhat0 : array_like, optional
+        The plant's initial state and the observer's initial estimate (r [m], r_dot [m/s],
+        theta [rad], theta_dot [rad/s]).
 
     Returns
     -------
     ndarray
         The loop's initial state.
     """
-    from types import SimpleNamespace
-
-    from ..design.integral import INTEGRAL_STATE
     from .diagram import initial_state
 
-    extra = sum(1 for label in loop.state_labels if label.endswith(INTEGRAL_STATE))
-    base = initial_state(SimpleNamespace(nstates=loop.nstates - extra), nominal, x0, xhat0)
-    return np.concatenate([base, np.zeros(extra)])
+    return initial_state(loop, nominal, x0, xhat0)

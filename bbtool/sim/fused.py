@@ -416,14 +416,8 @@ class EvaluationPlan:
 
         Parameters
         ----------
-        t : float or ndarray
-            Time [s].
-        x : ndarray, shape (nstates,) or (nstates, B)
-            The loop's states.
-        u : ndarray
-            The loop's external inputs.
-        params : dict
-            The loop's parameters.
+        t, x, u, params
+            As for :meth:`rhs`.
 
         Returns
         -------
@@ -458,14 +452,8 @@ class EvaluationPlan:
 
         Parameters
         ----------
-        t : float or ndarray
-            Time [s].
-        x : ndarray, shape (nstates,) or (nstates, B)
-            The loop's states.
-        u : ndarray
-            The loop's external inputs.
-        params : dict
-            The loop's parameters.
+        t, x, u, params
+            As for :meth:`rhs`.
 
         Returns
         -------
