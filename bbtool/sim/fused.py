@@ -50,6 +50,7 @@ kernels, about 56 us interconnected); see ``benchmarks/run.py`` for whole simula
 
 from __future__ import annotations
 
+import bisect
 import weakref
 from collections.abc import Iterable, Mapping
 
@@ -643,62 +644,104 @@ def fast_system(loop, t0: float, x0, params: dict | None = None):
 
 def simulate_fused(
     system,
-    timepts=None,
+    timepts,
     inputs=0.0,
     initial_state=0.0,
     *,
     params: dict | None = None,
+    evaluation_times="T",
+    solve_ivp_method: str = "RK45",
+    solve_ivp_kwargs: dict | None = None,
     transpose: bool = False,
     return_states: bool = False,
     squeeze=None,
-    **kwargs,
 ) -> ct.TimeResponseData:
-    """``control.input_output_response``, with the outputs of a fused system vectorized.
+    """``control.input_output_response`` of a fused system, without its per-call overhead.
 
     For a system made by :func:`fuse`, the states are integrated by
-    ``control.input_output_response`` (same solver, same steps, same states) and the
-    outputs are then evaluated at all samples at once by
-    :meth:`EvaluationPlan.sample_outputs`: the same values as the sample-by-sample loop
-    of ``control.input_output_response``, bit for bit.  Any other system goes to
-    ``control.input_output_response`` unchanged.  Arguments as there.
+    ``scipy.integrate.solve_ivp`` called as ``control.input_output_response`` calls it
+    (the same arguments, the same right-hand side, the inputs joined linearly between
+    ``timepts`` by the same formula: the same steps and states, bit for bit), without its
+    input interpolation by numpy at every call and its loop over the samples; the outputs
+    are then evaluated at all samples at once by :meth:`EvaluationPlan.sample_outputs`,
+    the values of that loop.  Any other system goes to ``control.input_output_response``.
 
     Parameters
     ----------
     system : NonlinearIOSystem
         The system simulated, fused or not.
     timepts : array_like
-        Evaluation times [s].
+        The times [s] of the columns of ``inputs``; the run goes from the first to the last.
     inputs : float or array_like
-        The system's inputs at ``timepts``.
+        The system's inputs at ``timepts``, shape (ninputs, len(timepts)), or one number.
     initial_state : float or array_like
         The initial state.
     params : dict, optional
         The system's parameters.
+    evaluation_times : array_like or "T"
+        The times [s] of the response ("T": ``timepts``).
+    solve_ivp_method : str or OdeSolver
+        The ``solve_ivp`` method.
+    solve_ivp_kwargs : dict, optional
+        Further ``solve_ivp`` arguments (``rtol``, ``atol``, ``events``, ...).
     transpose, return_states, squeeze
         As ``control.input_output_response``.
-    **kwargs
-        Passed to ``control.input_output_response`` (e.g. ``solve_ivp_method``).
 
     Returns
     -------
     TimeResponseData
         The response, as ``control.input_output_response`` returns it.
     """
+    options = {"transpose": transpose, "return_states": return_states, "squeeze": squeeze}
     if not isinstance(system, FusedSystem):
         return ct.input_output_response(
-            system, timepts, inputs, initial_state, params=params, transpose=transpose,
-            return_states=return_states, squeeze=squeeze, **kwargs,
+            system, timepts, inputs, initial_state, params=params,
+            evaluation_times=evaluation_times, solve_ivp_method=solve_ivp_method,
+            solve_ivp_kwargs=solve_ivp_kwargs, **options,
         )  # fmt: skip
+    import scipy.integrate
+
     plan = system.plan
     merged = {**system.params, **(params or {})}  # what the system's own run would use
-    run = ct.input_output_response(
-        plan.states_only(), timepts, inputs, initial_state, params=merged, **kwargs
+    T = np.asarray(timepts, dtype=float)
+    U = np.zeros((plan.ninputs, T.size)) + np.asarray(inputs, dtype=float).reshape(
+        (plan.ninputs, T.size) if np.ndim(inputs) else ()
     )
-    outputs = plan.sample_outputs(run.t, run.x, run.u, merged)
+    rhs = _input_interpolation(plan, T, U, merged)
+    solution = scipy.integrate.solve_ivp(
+        rhs, (T[0], T[-1]), np.asarray(initial_state, dtype=float).reshape(-1),
+        t_eval=T if isinstance(evaluation_times, str) else evaluation_times,
+        vectorized=False, method=solve_ivp_method, **(solve_ivp_kwargs or {}),
+    )  # fmt: skip
+    if not solution.success:
+        raise RuntimeError("solve_ivp failed: " + solution.message)
+    t = solution.t
+    i = np.clip(np.searchsorted(T, t, side="left"), 1, T.size - 1)
+    dt = (t - T[i - 1]) / (T[i] - T[i - 1])
+    u = U[:, i - 1] * (1.0 - dt) + U[:, i] * dt  # input_output_response's, sample by sample
+    outputs = plan.sample_outputs(t, solution.y, u, merged)
     return ct.TimeResponseData(
-        run.t, outputs, run.x, run.u, params=params, issiso=system.issiso(),
+        t, outputs, solution.y, u, params=params, issiso=system.issiso(),
         output_labels=system.output_labels, input_labels=system.input_labels,
         state_labels=system.state_labels, sysname=system.name,
-        title="Input/output response for " + system.name, transpose=transpose,
-        return_x=return_states, squeeze=squeeze, success=run.success, message=run.message,
+        title="Input/output response for " + system.name, return_x=return_states,
+        transpose=transpose, squeeze=squeeze, success=True, message=None,
     )  # fmt: skip
+
+
+def _input_interpolation(plan: EvaluationPlan, T: np.ndarray, U: np.ndarray, params: dict):
+    """``f(t, x)``: dx/dt with the inputs at t joined linearly between the columns of ``U``
+    at the times ``T``, by the arithmetic of ``control.input_output_response`` (the index by
+    bisection of the times as floats: the same numbers, at a fraction of the cost)."""
+    rhs = plan.rhs
+    if not plan.ninputs:
+        none = np.zeros(0)
+        return lambda t, x: rhs(t, x, none, params)
+    times, last = T.tolist(), T.size - 1
+
+    def f(t, x):
+        i = min(max(bisect.bisect_left(times, t), 1), last)
+        dt = (t - times[i - 1]) / (times[i] - times[i - 1])
+        return rhs(t, x, U[:, i - 1] * (1.0 - dt) + U[:, i] * dt, params)
+
+    return f
