@@ -32,20 +32,22 @@ returns a sequence of its outputs or state derivatives (``output`` None: the out
 the first states; ``update`` None: no states), bit for bit what ``outfcn``/``updfcn``
 return; or None where it has no kernel for those parameters.  ``output`` also takes an
 array of times (N,) with rows of shape (N,) (the samples of one run) and then gives rows.
-When every block of a loop has one, the plan evaluates the kernels on Python lists
-(``KernelPieces``) instead of the blocks' numpy functions: no small arrays, slices
-or ``tolist`` per block, the parameters resolved once per run; and the batch
-right-hand side of :mod:`bbtool.sim.inplace` is generated from the same kernels.
+When every block of a loop has one, the plan writes the loop's evaluation once as
+straight-line Python (:class:`KernelPieces`: each block's kernel called once, on plain
+values, no small arrays, slices or ``tolist`` per block, the parameters resolved once per
+run); the batch right-hand side of :mod:`bbtool.sim.inplace` is traced from the same code.
 
-Outputs.  ``control.input_output_response`` evaluates the outputs after integrating, one
-sample at a time.  :func:`simulate_fused` (what :func:`bbtool.loops.diagram.simulate`
-calls) integrates the loop's states with ``control.input_output_response`` and then
-evaluates the outputs at all samples at once (:meth:`EvaluationPlan.sample_outputs`), with
-the same values.
+Running.  ``control.input_output_response`` interpolates the inputs by numpy at every
+right-hand side (about 8 us, more than the fused right-hand side itself) and evaluates
+the outputs one sample at a time after integrating.  :func:`simulate_fused` (what
+:func:`bbtool.loops.diagram.simulate` calls) makes its ``solve_ivp`` call itself, with the
+same arguments and the inputs joined by the same arithmetic (the same steps and states,
+bit for bit), and then evaluates the outputs at all samples at once
+(:meth:`EvaluationPlan.sample_outputs`), with the same values.
 
-For the loop of Figure 4 one right-hand side costs about 1.5 times a hand-written
-plain-float one (7 us against 4.6 us on the shared 2-core machine; 13 us before the
-kernels, about 56 us interconnected); see ``benchmarks/run.py`` for whole simulations.
+For the loop of Figure 4 one right-hand side costs about 1.15 times a hand-written
+plain-float one (3.9 us against 3.4 us on the shared 2-core machine; about 56 us
+interconnected); see ``benchmarks/run.py`` for whole simulations.
 """
 
 from __future__ import annotations
