@@ -177,7 +177,7 @@ def test_a_dynamic_block_of_unknown_feedthrough_counts_as_feedthrough():
     )
     x0, u = np.array([0.0, 1.0]), np.zeros(0)
     expected = (loop.dynamics(0.0, x0, u), loop.output(0.0, x0, u))
-    for system in (fuse(loop), fast_system(loop, 0.0, x0)):
+    for system in (fuse(loop), fast_system(loop)):
         order = system.plan.order_names
         assert order.index("source") < order.index("sneaky")
         assert np.array_equal(system.dynamics(0.0, x0, u), expected[0])
@@ -191,14 +191,14 @@ def test_a_dynamic_block_of_unknown_feedthrough_counts_as_feedthrough():
         ct.nlsys(lambda t, x, u, p: -x, lambda t, x, u, p: x + 0 * u, inputs="a", outputs="b",
                  states="q", name="Q"),
     ], inplist=[], outlist=["a"], outputs=["a"])  # fmt: skip
-    assert fast_system(two_way, 0.0, [1.0, 1.0]) is two_way  # simulate runs the loop itself
+    assert fast_system(two_way) is two_way  # simulate runs the loop itself
 
 
 def test_fused_is_cached_per_loop(loops):
     _, _, loop, _ = loops
     assert fused(loop) is fused(loop)
     assert (
-        fast_system(ct.nlsys(lambda t, x, u, p: -x, None, states=1, inputs=0), 0, [1.0]) is not None
+        fast_system(ct.nlsys(lambda t, x, u, p: -x, None, states=1, inputs=0)) is not None
     )
 
 

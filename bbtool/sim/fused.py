@@ -612,24 +612,15 @@ def fused(loop) -> ct.NonlinearIOSystem:
     return system
 
 
-def fast_system(loop, t0: float, x0, params: dict | None = None):
-    """The fastest system equivalent to ``loop`` at the start of a simulation.
-
-    The cached :func:`fuse` of an interconnection; ``loop`` itself if it is no
-    interconnection or its blocks cannot be ordered (an algebraic loop, or one that only
-    the blocks of unknown feedthrough make).  ``t0``, ``x0`` and ``params`` are not used
-    (the fused system is the loop's own blocks: there is nothing to check).
+def fast_system(loop):
+    """The fastest system equivalent to ``loop``: the cached :func:`fuse` of an
+    interconnection; ``loop`` itself if it is no interconnection or its blocks cannot be
+    ordered (an algebraic loop, or one that only the blocks of unknown feedthrough make).
 
     Parameters
     ----------
     loop : NonlinearIOSystem
         The loop to simulate.
-    t0 : float
-        Initial time [s] (not used).
-    x0 : array_like
-        Initial state (not used).
-    params : dict, optional
-        The loop's parameters (not used).
 
     Returns
     -------
