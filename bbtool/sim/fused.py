@@ -96,13 +96,12 @@ def _known_feedthrough(sys, dynamic: bool) -> np.ndarray:
     return np.ones(n_in, dtype=bool)
 
 
-def _gather(rows: np.ndarray, external: np.ndarray):
-    """A cheap way to form a block's inputs from the signal vector: slice, indices or None.
-
-    ``None`` means the general linear combination (gains, sums, external inputs).
-    """
+def _gather(rows: np.ndarray, external: np.ndarray) -> range | list[int] | None:
+    """Which signals form a block's inputs, when they are a plain selection of them: the
+    indices (a range where they follow each other), or None for the general linear
+    combination (gains, sums, external inputs)."""
     if rows.shape[0] == 0:
-        return slice(0, 0)
+        return range(0)
     if np.any(external != 0):
         return None
     nonzero = rows != 0
@@ -112,15 +111,8 @@ def _gather(rows: np.ndarray, external: np.ndarray):
     if not np.all(rows[np.arange(rows.shape[0]), index] == 1.0):
         return None
     if np.all(np.diff(index) == 1):
-        return slice(int(index[0]), int(index[-1]) + 1)
-    return index
-
-
-def _indices(gather) -> range | list[int]:
-    """The gather of :func:`_gather` (slice or indices) as a sequence of indices."""
-    if isinstance(gather, slice):
-        return range(gather.start, gather.stop)
-    return [int(i) for i in gather]
+        return range(int(index[0]), int(index[-1]) + 1)
+    return index.tolist()
 
 
 def _store(target: np.ndarray, where: slice, value, batch: bool) -> None:
@@ -229,7 +221,8 @@ class _Block:
         self.inputs = slice(i0, i0 + sys.ninputs)
         self.rows = loop.connect_map[self.inputs]
         self.external = loop.input_map[self.inputs]
-        self.gather = _gather(self.rows, self.external)
+        gather = _gather(self.rows, self.external)  # (a slice: a view of the signals)
+        self.gather = slice(gather.start, gather.stop) if isinstance(gather, range) else gather
         # the kernels read the list of the signals followed by the external inputs
         both = np.hstack([self.rows, self.external])
         self.kernel_gather = _gather(both, np.zeros((both.shape[0], 1)))
@@ -350,7 +343,7 @@ class EvaluationPlan:
             if pair is None or (b.dynamic and pair[1] is None):
                 return None
             output, update = pair
-            get = _indices(b.kernel_gather)
+            get = b.kernel_gather
             if output is None:
                 first = b.states.start
                 copies.append((slice(first, first + b.sys.noutputs), b.outputs))
@@ -507,7 +500,7 @@ class EvaluationPlan:
             for n in range(t.size):
                 y[:, n] = self.output(t[n], x[:, n], u[:, n], params)
             return y
-        for i, j in enumerate(_indices(self._output_gather)):
+        for i, j in enumerate(self._output_gather):
             y[i] = rows[j]
         return y
 
