@@ -339,3 +339,26 @@ def test_divergence_event_margin_on_floats(rng):
     assert event(2.0, np.array([0.2, 0.0, 1.6, 0.0])) == -1.0  # |theta| > pi/2
     assert event(1.5, np.array([np.nan, 0.0, 0.0, 0.0])) == -1.0
     assert event.time == 1.5 and "non-finite" in event.reason()
+
+
+def test_inputs_are_joined_as_python_control_joins_them():
+    """A rig loop with noise and a disturbance as input arrays on their own grid: the fused
+    run's states, inputs and outputs are python-control's, bit for bit (its interpolation
+    of the inputs at every right-hand side, done without numpy)."""
+    from bbtool.design.observer import ObserverGains
+    from bbtool.loops.rig import Rig, exogenous_inputs, rig_loop
+    from bbtool.paper.planning import NominalTrajectory
+    from bbtool.sim.fused import simulate_fused
+
+    nominal = NominalTrajectory()
+    rig = Rig(noise_std=1e-3, noise_dt=0.02, tau_dist=0.05, tau_dist_time=2.0, seed=3)
+    system = fuse(rig_loop(nominal, rig, "output", StateFeedback(nominal), ObserverGains(nominal)))
+    times, U = exogenous_inputs(rig, 4.0)
+    x0 = np.concatenate([[0.85, 0.0, 0.05, 0.0], np.zeros(4)])
+    options = dict(evaluation_times=np.linspace(0.0, 4.0, 57), solve_ivp_method="RK45",
+                   solve_ivp_kwargs={"rtol": 1e-8, "atol": 1e-10})  # fmt: skip
+    ours = simulate_fused(system, times, U, x0, **options)
+    theirs = ct.input_output_response(system, times, U, x0, **options)
+    for name in ("t", "x", "y", "u"):
+        assert np.array_equal(getattr(ours, name), getattr(theirs, name)), name
+    assert np.ptp(ours.u[0]) > 1e-3 and ours.u[1, -1] == 0.05  # the inputs did vary
