@@ -62,32 +62,21 @@ class _Traced:
             return NotImplemented
         return self.tape.clip(self, low, high)
 
-    def __add__(self, other):
-        return self.tape.apply(np.add, (self, other))
-
-    def __radd__(self, other):
-        return self.tape.apply(np.add, (other, self))
-
-    def __sub__(self, other):
-        return self.tape.apply(np.subtract, (self, other))
-
-    def __rsub__(self, other):
-        return self.tape.apply(np.subtract, (other, self))
-
-    def __mul__(self, other):
-        return self.tape.apply(np.multiply, (self, other))
-
-    def __rmul__(self, other):
-        return self.tape.apply(np.multiply, (other, self))
-
-    def __truediv__(self, other):
-        return self.tape.apply(np.true_divide, (self, other))
-
-    def __rtruediv__(self, other):
-        return self.tape.apply(np.true_divide, (other, self))
-
     def __neg__(self):
         return self.tape.apply(np.negative, (self,))
+
+
+def _operators(ufunc):
+    """``a op b`` and ``b op a`` of a traced value ``a``: ``ufunc`` on the tape."""
+    return (lambda self, other: self.tape.apply(ufunc, (self, other)),
+            lambda self, other: self.tape.apply(ufunc, (other, self)))  # fmt: skip
+
+
+for _name, _ufunc in (("add", np.add), ("sub", np.subtract), ("mul", np.multiply),
+                      ("truediv", np.true_divide)):  # fmt: skip
+    _forward, _reflected = _operators(_ufunc)
+    setattr(_Traced, f"__{_name}__", _forward)
+    setattr(_Traced, f"__r{_name}__", _reflected)
 
 
 class _Lookup:
