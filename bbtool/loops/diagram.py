@@ -49,7 +49,7 @@ from ..sim.divergence import (
     criterion_of,
     watched_solver,
 )
-from ..sim.fused import fast_system, simulate_fused
+from ..sim.fused import fast_system, joined_inputs, simulate_fused
 from ..sim.response import LoopResponse, loop_response, reference_of
 from .blocks import (
     HAT_SIGNALS,
@@ -518,7 +518,7 @@ def _inputs_function(loop, input_times, inputs):
     ``input_output_response`` applies them (zero without inputs), shape (ninputs, K)."""
     if np.isscalar(inputs):
         return lambda times: np.full((loop.ninputs, np.size(times)), float(inputs))
-    return lambda times: np.stack([np.interp(times, input_times, row) for row in inputs])
+    return lambda times: joined_inputs(input_times, inputs, times)
 
 
 def _window_peaks(loop, detector, params, fine, inputs_at) -> dict | None:

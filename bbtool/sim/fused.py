@@ -70,6 +70,7 @@ __all__ = [
     "fused",
     "fast_system",
     "simulate_fused",
+    "joined_inputs",
 ]
 
 
@@ -702,9 +703,7 @@ def simulate_fused(
     if not solution.success:
         raise RuntimeError("solve_ivp failed: " + solution.message)
     t = solution.t
-    i = np.clip(np.searchsorted(T, t, side="left"), 1, T.size - 1)
-    dt = (t - T[i - 1]) / (T[i] - T[i - 1])
-    u = U[:, i - 1] * (1.0 - dt) + U[:, i] * dt  # input_output_response's, sample by sample
+    u = joined_inputs(T, U, t)
     outputs = plan.sample_outputs(t, solution.y, u, merged)
     return ct.TimeResponseData(
         t, outputs, solution.y, u, params=params, issiso=system.issiso(),
@@ -713,6 +712,29 @@ def simulate_fused(
         title="Input/output response for " + system.name, return_x=return_states,
         transpose=transpose, squeeze=squeeze, success=True, message=None,
     )  # fmt: skip
+
+
+def joined_inputs(timepts: np.ndarray, inputs: np.ndarray, times) -> np.ndarray:
+    """The inputs at ``times``: the columns of ``inputs`` at ``timepts`` joined linearly, by
+    the arithmetic of ``control.input_output_response`` (which a run applies).
+
+    Parameters
+    ----------
+    timepts : ndarray, shape (N,)
+        The times of the columns [s], increasing.
+    inputs : ndarray, shape (ninputs, N)
+        The inputs there.
+    times : ndarray, shape (K,)
+        Where they are wanted [s].
+
+    Returns
+    -------
+    ndarray, shape (ninputs, K)
+        The inputs at ``times``.
+    """
+    i = np.clip(np.searchsorted(timepts, times, side="left"), 1, timepts.size - 1)
+    dt = (times - timepts[i - 1]) / (timepts[i] - timepts[i - 1])
+    return inputs[:, i - 1] * (1.0 - dt) + inputs[:, i] * dt
 
 
 def _input_interpolation(plan: EvaluationPlan, T: np.ndarray, U: np.ndarray, params: dict):
