@@ -177,7 +177,7 @@ def test_a_dynamic_block_of_unknown_feedthrough_counts_as_feedthrough():
     )
     x0, u = np.array([0.0, 1.0]), np.zeros(0)
     expected = (loop.dynamics(0.0, x0, u), loop.output(0.0, x0, u))
-    for system in (fuse(loop), fast_system(loop, 0.0, x0)):
+    for system in (fuse(loop), fast_system(loop)):
         order = system.plan.order_names
         assert order.index("source") < order.index("sneaky")
         assert np.array_equal(system.dynamics(0.0, x0, u), expected[0])
@@ -191,14 +191,14 @@ def test_a_dynamic_block_of_unknown_feedthrough_counts_as_feedthrough():
         ct.nlsys(lambda t, x, u, p: -x, lambda t, x, u, p: x + 0 * u, inputs="a", outputs="b",
                  states="q", name="Q"),
     ], inplist=[], outlist=["a"], outputs=["a"])  # fmt: skip
-    assert fast_system(two_way, 0.0, [1.0, 1.0]) is two_way  # simulate runs the loop itself
+    assert fast_system(two_way) is two_way  # simulate runs the loop itself
 
 
 def test_fused_is_cached_per_loop(loops):
     _, _, loop, _ = loops
     assert fused(loop) is fused(loop)
     assert (
-        fast_system(ct.nlsys(lambda t, x, u, p: -x, None, states=1, inputs=0), 0, [1.0]) is not None
+        fast_system(ct.nlsys(lambda t, x, u, p: -x, None, states=1, inputs=0)) is not None
     )
 
 
@@ -339,3 +339,26 @@ def test_divergence_event_margin_on_floats(rng):
     assert event(2.0, np.array([0.2, 0.0, 1.6, 0.0])) == -1.0  # |theta| > pi/2
     assert event(1.5, np.array([np.nan, 0.0, 0.0, 0.0])) == -1.0
     assert event.time == 1.5 and "non-finite" in event.reason()
+
+
+def test_inputs_are_joined_as_python_control_joins_them():
+    """A rig loop with noise and a disturbance as input arrays on their own grid: the fused
+    run's states, inputs and outputs are python-control's, bit for bit (its interpolation
+    of the inputs at every right-hand side, done without numpy)."""
+    from bbtool.design.observer import ObserverGains
+    from bbtool.loops.rig import Rig, exogenous_inputs, rig_loop
+    from bbtool.paper.planning import NominalTrajectory
+    from bbtool.sim.fused import simulate_fused
+
+    nominal = NominalTrajectory()
+    rig = Rig(noise_std=1e-3, noise_dt=0.02, tau_dist=0.05, tau_dist_time=2.0, seed=3)
+    system = fuse(rig_loop(nominal, rig, "output", StateFeedback(nominal), ObserverGains(nominal)))
+    times, U = exogenous_inputs(rig, 4.0)
+    x0 = np.concatenate([[0.85, 0.0, 0.05, 0.0], np.zeros(4)])
+    options = dict(evaluation_times=np.linspace(0.0, 4.0, 57), solve_ivp_method="RK45",
+                   solve_ivp_kwargs={"rtol": 1e-8, "atol": 1e-10})  # fmt: skip
+    ours = simulate_fused(system, times, U, x0, **options)
+    theirs = ct.input_output_response(system, times, U, x0, **options)
+    for name in ("t", "x", "y", "u"):
+        assert np.array_equal(getattr(ours, name), getattr(theirs, name)), name
+    assert np.ptp(ours.u[0]) > 1e-3 and ours.u[1, -1] == 0.05  # the inputs did vary

@@ -39,7 +39,7 @@ from ..base.validate import (
     state_vector,
 )
 from ..design.feedback import StateFeedback
-from ..design.loop import LoopDesign, beam_length_of
+from ..design.loop import LoopDesign, beam_length_of, wiring
 from ..design.observer import ObserverGains
 from ..paper.planning import NominalTrajectory
 from ..paper.systems import ClosedLoop
@@ -49,14 +49,17 @@ from ..sim.divergence import (
     criterion_of,
     watched_solver,
 )
+from ..sim.fused import fast_system, joined_inputs, simulate_fused
 from ..sim.response import LoopResponse, loop_response, reference_of
 from .blocks import (
     HAT_SIGNALS,
     NOMINAL_SIGNALS,
     STATE_NAMES,
+    actuator_block,
     observer_block,
     planner_system,
     plant_system,
+    sensor_block,
     state_feedback_block,
 )
 
@@ -64,6 +67,7 @@ __all__ = [
     "STATE_LOOP_OUTPUTS",
     "OUTPUT_LOOP_OUTPUTS",
     "closed_loop",
+    "loop_system",
     "state_feedback_loop",
     "output_feedback_loop",
     "initial_state",
@@ -77,8 +81,15 @@ STATE_LOOP_OUTPUTS = (*STATE_NAMES, "tau", *NOMINAL_SIGNALS)
 OUTPUT_LOOP_OUTPUTS = (*STATE_LOOP_OUTPUTS, *HAT_SIGNALS)
 
 
-def closed_loop(blocks: Sequence, outputs: Sequence[str], name: str = "closed_loop"):
-    """Join IO systems by signal name into a closed loop without external inputs.
+def closed_loop(
+    blocks: Sequence,
+    outputs: Sequence[str],
+    name: str = "closed_loop",
+    *,
+    inputs: Sequence[str] = (),
+    unused: Sequence[str] = (),
+):
+    """Join IO systems by signal name into a closed loop.
 
     Parameters
     ----------
@@ -90,12 +101,16 @@ def closed_loop(blocks: Sequence, outputs: Sequence[str], name: str = "closed_lo
         The signals the loop outputs, in order (e.g. ``r``, ``r_dot``, ``theta``, ...).
     name : str
         The name of the interconnected system.
+    inputs : sequence of str
+        The loop's external inputs (signals no block outputs; default none).
+    unused : sequence of str
+        Block outputs (``block.signal``) that no block reads.
 
     Returns
     -------
     InterconnectedSystem
-        ``control.interconnect(blocks, inplist=[], outlist=outputs)``: no inputs, the
-        states of the blocks in their order.
+        ``control.interconnect(blocks, inplist=inputs, outlist=outputs)``: the states of
+        the blocks in their order.
 
     Examples
     --------
@@ -121,8 +136,48 @@ def closed_loop(blocks: Sequence, outputs: Sequence[str], name: str = "closed_lo
     ):
         raise ParameterError(f"outputs must be a sequence of signal names, got {outputs!r}")
     return ct.interconnect(
-        list(blocks), inplist=[], outlist=list(outputs), outputs=list(outputs), name=name
-    )
+        blocks, inplist=list(inputs), inputs=list(inputs), outlist=list(outputs),
+        outputs=list(outputs), ignore_outputs=list(unused), name=name,
+    )  # fmt: skip
+
+
+def loop_system(design: LoopDesign, *, plant: PlantParameters | None = None,
+                name: str = "closed_loop") -> ClosedLoop:
+    """The closed loop ``design`` describes, its blocks joined by signal name.
+
+    The blocks of :mod:`bbtool.loops.blocks` -- plant, planner, on the rig the sensor and
+    the actuator, for output feedback the observer, and the control law (with integral
+    action if ``design.integral``) -- joined by :func:`closed_loop` along the signals of
+    :func:`bbtool.design.loop.wiring`.
+
+    Parameters
+    ----------
+    design : LoopDesign
+        The loop.
+    plant : PlantParameters, optional
+        The simulated plant (default: the rig's, else the design's).
+    name : str
+        The loop's name.
+
+    Returns
+    -------
+    ClosedLoop
+        The loop, with ``design`` and the plant's ``beam_length`` [m].
+    """
+    nominal, rig, signals = design.nominal, design.rig, wiring(design)
+    plant = plant or (nominal.plant if rig is None else rig.plant(nominal.plant))
+    blocks = [plant_system(plant), planner_system(nominal)]
+    blocks[0].set_inputs([signals.torque])
+    if rig is not None:
+        blocks += [sensor_block(), actuator_block(rig.tau_max)]
+    if design.controller == "output":
+        blocks.append(observer_block(design.observer, measured=signals.position,
+                                     torque=signals.known_torque))  # fmt: skip
+    blocks.append(state_feedback_block(design.integral or design.feedback,
+                                       measured=signals.fed_back, position=signals.position))
+    loop = closed_loop(blocks, signals.outputs, name, inputs=signals.inputs,
+                       unused=signals.unused)  # fmt: skip
+    return ClosedLoop(loop, design=design, beam_length=plant.beam_length)
 
 
 def state_feedback_loop(
@@ -174,11 +229,8 @@ def state_feedback_loop(
     """
     nominal = nominal or NominalTrajectory()
     feedback = feedback or StateFeedback(nominal, poles, design)
-    plant = plant or nominal.plant
-    blocks = [plant_system(plant), planner_system(nominal), state_feedback_block(feedback)]
-    loop = closed_loop(blocks, STATE_LOOP_OUTPUTS, name="state_feedback_loop")
     design = LoopDesign(nominal, None, "state", feedback)
-    return ClosedLoop(loop, design=design, beam_length=plant.beam_length)
+    return loop_system(design, plant=plant, name="state_feedback_loop")
 
 
 def output_feedback_loop(
@@ -234,16 +286,8 @@ def output_feedback_loop(
     nominal = nominal or NominalTrajectory()
     feedback = feedback or StateFeedback(nominal, poles, design)
     observer = observer or ObserverGains(nominal, observer_poles, design)
-    plant = plant or nominal.plant
-    blocks = [
-        plant_system(plant),
-        planner_system(nominal),
-        observer_block(observer),
-        state_feedback_block(feedback, measured=HAT_SIGNALS),
-    ]
-    loop = closed_loop(blocks, OUTPUT_LOOP_OUTPUTS, name="output_feedback_loop")
     design = LoopDesign(nominal, None, "output", feedback, observer)
-    return ClosedLoop(loop, design=design, beam_length=plant.beam_length)
+    return loop_system(design, plant=plant, name="output_feedback_loop")
 
 
 #: Largest magnitude of an initial state entry [SI units]: far beyond any beam, and small
@@ -274,12 +318,13 @@ def _state_vector(value, name: str, default) -> np.ndarray:
 
 
 def initial_state(loop, nominal: NominalTrajectory, x0=None, xhat0=None, t0: float = 0.0):
-    """The initial state vector of a loop built by this module.
+    """The initial state vector of a loop built by this module (:func:`loop_system`).
 
     Parameters
     ----------
     loop : InterconnectedSystem
-        A loop of :func:`state_feedback_loop` or :func:`output_feedback_loop`.
+        A loop of :func:`state_feedback_loop`, :func:`output_feedback_loop` or
+        :func:`bbtool.loops.rig.rig_loop` (whose integrator, if any, starts at z = 0).
     nominal : NominalTrajectory
         The nominal the loop was built on.
     x0 : sequence of 4 float, optional
@@ -295,7 +340,7 @@ def initial_state(loop, nominal: NominalTrajectory, x0=None, xhat0=None, t0: flo
     -------
     ndarray
         The loop's initial state: x0, then (for output feedback) the observer's
-        incremental estimate xhat0 - x*(t0).
+        incremental estimate xhat0 - x*(t0), then zeros (the integrator's z [m s]).
 
     Examples
     --------
@@ -320,9 +365,11 @@ def initial_state(loop, nominal: NominalTrajectory, x0=None, xhat0=None, t0: flo
             f"x0: the ball must start on the beam, |r| below the beam half-length "
             f"{beam:g} m (beam_length), got r = {x[0]:g} m", parameter="beam_length",
         )
+    design = getattr(loop, "design", None)
     parts = [x]
-    if loop.nstates > 4:
+    if (loop.nstates > 4) if design is None else design.controller == "output":
         parts.append(_state_vector(xhat0, "xhat0", nominal_x0) - nominal_x0)
+    parts.append(np.zeros(max(0, loop.nstates - 4 * len(parts))))
     return np.concatenate(parts)
 
 
@@ -367,7 +414,7 @@ def simulate(
         Parameters of the loop's systems, as ``control.input_output_response`` takes them.
     fast : bool
         Simulate :func:`bbtool.sim.fused.fuse` of an interconnected loop, the same blocks
-        evaluated in one pass per right-hand side (about 2.5 times faster), unless they
+        evaluated in one pass per right-hand side (about 3 times faster), unless they
         cannot be ordered (:func:`bbtool.sim.fused.fast_system`); ``False`` simulates the
         interconnection itself.
     inputs : array_like, optional
@@ -436,15 +483,11 @@ def simulate(
     detector = DivergenceEvent(criterion)
     reference = reference_of(loop)
     input_times, inputs = _external_inputs(loop, timepts, inputs, input_times)
-    respond = ct.input_output_response
     if fast:  # the fused system, its outputs evaluated at all samples at once
-        from ..sim.fused import fast_system
-        from ..sim.fused import simulate_fused as respond
-
-        loop = fast_system(loop, timepts[0], initial_state, params)
+        loop = fast_system(loop)
     internal = summary_times(timepts)
     try:
-        fine = respond(
+        fine = simulate_fused(
             loop,
             internal if np.isscalar(inputs) else input_times,
             inputs,
@@ -475,7 +518,7 @@ def _inputs_function(loop, input_times, inputs):
     ``input_output_response`` applies them (zero without inputs), shape (ninputs, K)."""
     if np.isscalar(inputs):
         return lambda times: np.full((loop.ninputs, np.size(times)), float(inputs))
-    return lambda times: np.stack([np.interp(times, input_times, row) for row in inputs])
+    return lambda times: joined_inputs(input_times, inputs, times)
 
 
 def _window_peaks(loop, detector, params, fine, inputs_at) -> dict | None:

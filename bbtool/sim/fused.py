@@ -32,25 +32,27 @@ returns a sequence of its outputs or state derivatives (``output`` None: the out
 the first states; ``update`` None: no states), bit for bit what ``outfcn``/``updfcn``
 return; or None where it has no kernel for those parameters.  ``output`` also takes an
 array of times (N,) with rows of shape (N,) (the samples of one run) and then gives rows.
-When every block of a loop has one, the plan evaluates the kernels on Python lists
-(``KernelPieces``) instead of the blocks' numpy functions: no small arrays, slices
-or ``tolist`` per block, the parameters resolved once per run; and the batch
-right-hand side of :mod:`bbtool.sim.inplace` is generated from the same kernels.
+When every block of a loop has one, the plan writes the loop's evaluation once as
+straight-line Python (:class:`KernelPieces`: each block's kernel called once, on plain
+values, no small arrays, slices or ``tolist`` per block, the parameters resolved once per
+run); the batch right-hand side of :mod:`bbtool.sim.inplace` is traced from the same code.
 
-Outputs.  ``control.input_output_response`` evaluates the outputs after integrating, one
-sample at a time.  :func:`simulate_fused` (what :func:`bbtool.loops.diagram.simulate`
-calls) integrates the loop's states with ``control.input_output_response`` and then
-evaluates the outputs at all samples at once (:meth:`EvaluationPlan.sample_outputs`), with
-the same values.
+Running.  ``control.input_output_response`` interpolates the inputs by numpy at every
+right-hand side (about 8 us, more than the fused right-hand side itself) and evaluates
+the outputs one sample at a time after integrating.  :func:`simulate_fused` (what
+:func:`bbtool.loops.diagram.simulate` calls) makes its ``solve_ivp`` call itself, with the
+same arguments and the inputs joined by the same arithmetic (the same steps and states,
+bit for bit), and then evaluates the outputs at all samples at once
+(:meth:`EvaluationPlan.sample_outputs`), with the same values.
 
-For the loop of Figure 4 one right-hand side costs about 1.5 times a hand-written
-plain-float one (7 us against 4.6 us on the shared 2-core machine; 13 us before the
-kernels, about 56 us interconnected); see ``benchmarks/run.py`` for whole simulations.
+For the loop of Figure 4 one right-hand side costs about 1.15 times a hand-written
+plain-float one (3.9 us against 3.4 us on the shared 2-core machine; about 56 us
+interconnected); see ``benchmarks/run.py`` for whole simulations.
 """
 
 from __future__ import annotations
 
-import operator
+import bisect
 import weakref
 from collections.abc import Iterable, Mapping
 
@@ -68,6 +70,7 @@ __all__ = [
     "fused",
     "fast_system",
     "simulate_fused",
+    "joined_inputs",
 ]
 
 
@@ -94,13 +97,12 @@ def _known_feedthrough(sys, dynamic: bool) -> np.ndarray:
     return np.ones(n_in, dtype=bool)
 
 
-def _gather(rows: np.ndarray, external: np.ndarray):
-    """A cheap way to form a block's inputs from the signal vector: slice, indices or None.
-
-    ``None`` means the general linear combination (gains, sums, external inputs).
-    """
+def _gather(rows: np.ndarray, external: np.ndarray) -> range | list[int] | None:
+    """Which signals form a block's inputs, when they are a plain selection of them: the
+    indices (a range where they follow each other), or None for the general linear
+    combination (gains, sums, external inputs)."""
     if rows.shape[0] == 0:
-        return slice(0, 0)
+        return range(0)
     if np.any(external != 0):
         return None
     nonzero = rows != 0
@@ -110,70 +112,83 @@ def _gather(rows: np.ndarray, external: np.ndarray):
     if not np.all(rows[np.arange(rows.shape[0]), index] == 1.0):
         return None
     if np.all(np.diff(index) == 1):
-        return slice(int(index[0]), int(index[-1]) + 1)
-    return index
+        return range(int(index[0]), int(index[-1]) + 1)
+    return index.tolist()
 
 
-def _list_getter(gather):
-    """The gather of :func:`_gather` (slice or indices) as a function of a list of signals."""
-    if isinstance(gather, slice):
-        return operator.itemgetter(gather)
-    if len(gather) == 1:
-        return operator.itemgetter(slice(int(gather[0]), int(gather[0]) + 1))
-    return operator.itemgetter(*(int(i) for i in gather))
+def _store(target: np.ndarray, where: slice, value, batch: bool) -> None:
+    """``target[where] = value``, a block's outputs or derivatives in whatever shape its
+    function returned them (a batch's: (n,), (n, B) or any shape with n * B entries)."""
+    if batch:
+        value = np.asarray(value, dtype=float)
+        n = where.stop - where.start
+        target[where] = value[:, None] if value.ndim == 1 else value.reshape(n, -1)
+        return
+    try:
+        target[where] = value
+    except ValueError:
+        target[where] = np.asarray(value, dtype=float).reshape(-1)
 
 
 class KernelPieces:
-    """The evaluation of a loop by its blocks' kernels, on lists of values.
+    """The evaluation of a loop by its blocks' kernels: straight-line code on plain values.
 
     ``copies``: (states, signals) of the blocks whose outputs are their first states (they
     need no inputs, so they come first); ``outputs``: (kernel, states, gather, signals) of
     the other blocks in evaluation order; ``updates``: (kernel, states, gather) of the blocks
-    with states.  A gather reads the list of the signals followed by the loop's external
-    inputs.  The values may be floats (one state), rows of samples of one run, or the
-    traced rows of :mod:`bbtool.sim.inplace` (a batch): the kernels are plain arithmetic.
-
-    ``signals(t, xs, us)`` gives the signal list (then the inputs ``us``) for the states
-    ``xs``; ``rates(t, xs, us)`` (signals, dx/dt) as lists; ``derivatives(t, x, u)`` dx/dt
-    as an array, or None if a kernel returned the wrong number of values (the caller then
-    takes the general path).  They are closures: the evaluation of one run calls them at
-    every step.
+    with states.  A gather selects from the signals followed by the loop's external inputs.
+    From them one function body is written (``source``), each block's kernel called once
+    on the values it reads: ``signals(t, xs, us)`` returns the list of the signals followed
+    by the inputs ``us``, ``rates(t, xs, us)`` the list dx/dt, for the states ``xs``.  The
+    values may be floats (one state), rows of samples of one run, or the traced rows of
+    :mod:`bbtool.sim.inplace` (a batch): the kernels are plain arithmetic.  A kernel that
+    returns the wrong number of values raises ``ValueError``.
     """
 
-    __slots__ = ("signals", "rates", "derivatives")
+    __slots__ = ("signals", "rates", "source")
 
-    def __init__(self, copies, outputs, updates, nsignals: int, nstates: int) -> None:
-        def signals(t, xs: list, us: list) -> list:
-            sig = [0.0] * nsignals + us
-            for states, where in copies:
-                sig[where] = xs[states]
-            for output, states, get, where in outputs:
-                sig[where] = output(t, xs[states], get(sig))
-            return sig
+    def __init__(self, copies, outputs, updates, nsignals: int, nstates: int,
+                 ninputs: int) -> None:  # fmt: skip
+        names = [f"s{i}" for i in range(nsignals)] + [f"u{j}" for j in range(ninputs)]
+        known = set(range(nsignals, nsignals + ninputs))
 
-        def rates(t, xs: list, us: list) -> tuple[list, list]:
-            sig = signals(t, xs, us)
-            xdot = [0.0] * nstates
-            for update, states, get in updates:
-                xdot[states] = update(t, xs[states], get(sig))
-            return sig, xdot
+        def read(where) -> str:  # a signal not computed yet is 0, as in the first pass
+            return "".join(f"{names[i] if i in known else '0.0'}, " for i in where)
 
-        def derivatives(t, x: np.ndarray, u: np.ndarray) -> np.ndarray | None:
-            # rates() without its two calls: this runs once per solver stage
-            xs = x.tolist()
-            sig = ([0.0] * nsignals + u.tolist()) if u.size else [0.0] * nsignals
-            for states, where in copies:
-                sig[where] = xs[states]
-            for output, states, get, where in outputs:
-                sig[where] = output(t, xs[states], get(sig))
-            xdot = [0.0] * nstates
-            for update, states, get in updates:
-                xdot[states] = update(t, xs[states], get(sig))
-            if len(sig) != nsignals + u.size or len(xdot) != nstates:
-                return None
-            return np.array(xdot)
+        def states(where: slice, prefix: str = "x") -> str:
+            return "".join(f"{prefix}{i}, " for i in range(where.start, where.stop))
 
-        self.signals, self.rates, self.derivatives = signals, rates, derivatives
+        def call(name: str, where: slice, gather) -> str:
+            return f"{name}(t, ({states(where)}), ({read(gather)}))"
+
+        def assign(where: slice, value: str) -> str:
+            known.update(range(where.start, where.stop))
+            targets = "".join(f"{names[i]}, " for i in range(where.start, where.stop))
+            return f"    {targets}= {value}"
+
+        body = [f"    {states(slice(0, nstates))}= xs"] if nstates else []
+        body += [f"    {states(slice(0, ninputs), 'u')}= us"] if ninputs else []
+        scope: dict = {}
+        for first, where in copies:  # the states themselves
+            for i, j in zip(range(where.start, where.stop), range(first.start, first.stop),
+                            strict=True):  # fmt: skip
+                names[i] = f"x{j}"
+            known.update(range(where.start, where.stop))
+        for k, (output, block_states, gather, where) in enumerate(outputs):
+            scope[f"out{k}"] = output
+            body.append(assign(where, call(f"out{k}", block_states, gather)))
+        rates = []
+        for k, (update, block_states, gather) in enumerate(updates):
+            scope[f"update{k}"] = update
+            value = call(f"update{k}", block_states, gather)
+            rates.append(f"    {states(block_states, 'd')}= {value}")
+        self.source = "\n".join([
+            "def signals(t, xs, us):", *body, f"    return [{', '.join(names)}]", "",
+            "def rates(t, xs, us):", *body, *rates,
+            f"    return [{states(slice(0, nstates), 'd')}]", "",
+        ])  # fmt: skip
+        exec(compile(self.source, "<fused loop>", "exec"), scope)  # noqa: S102 - our own code
+        self.signals, self.rates = scope["signals"], scope["rates"]
 
 
 class _Block:
@@ -207,7 +222,8 @@ class _Block:
         self.inputs = slice(i0, i0 + sys.ninputs)
         self.rows = loop.connect_map[self.inputs]
         self.external = loop.input_map[self.inputs]
-        self.gather = _gather(self.rows, self.external)
+        gather = _gather(self.rows, self.external)  # (a slice: a view of the signals)
+        self.gather = slice(gather.start, gather.stop) if isinstance(gather, range) else gather
         # the kernels read the list of the signals followed by the external inputs
         both = np.hstack([self.rows, self.external])
         self.kernel_gather = _gather(both, np.zeros((both.shape[0], 1)))
@@ -274,22 +290,10 @@ class EvaluationPlan:
         self._output_gather = out_gather
         self._params_seen: dict | None = None
         self._local: list[dict] = []
-        # The common case, evaluated by a tight loop: every block's inputs are a plain
-        # selection of signals and every block has an output function.
-        simple = all(b.gather is not None and b.outfcn is not None for b in order)
-        self._steps = (
-            tuple((b.outfcn, b.states, b.gather, b.outputs, k) for k, b in enumerate(order))
-            if simple
-            else None
-        )
-        self._updates = tuple(
-            (b.updfcn, b.states, b.gather, k) for k, b in enumerate(order) if b.dynamic
-        )
         # The kernels (see the module docstring), bound to the parameters of a run.
         self._kernel_ready = all(
             b.kernel_gather is not None and isinstance(b.sys, KernelSystem) for b in order
         )
-        self._output_get = None if out_gather is None else _list_getter(out_gather)
         self._bound_params: dict | None = None
         self._bound = None
         self._states_only = None
@@ -340,7 +344,7 @@ class EvaluationPlan:
             if pair is None or (b.dynamic and pair[1] is None):
                 return None
             output, update = pair
-            get = _list_getter(b.kernel_gather)
+            get = b.kernel_gather
             if output is None:
                 first = b.states.start
                 copies.append((slice(first, first + b.sys.noutputs), b.outputs))
@@ -348,9 +352,7 @@ class EvaluationPlan:
                 outputs.append((output, b.states, get, b.outputs))
             if b.dynamic:
                 updates.append((update, b.states, get))
-        return KernelPieces(
-            tuple(copies), tuple(outputs), tuple(updates), self.nsignals, self.nstates
-        )
+        return KernelPieces(copies, outputs, updates, self.nsignals, self.nstates, self.ninputs)
 
     def _bind(self, params: dict) -> KernelPieces | None:
         """:meth:`kernel_pieces` for the floats of one run (None for per-member parameters)."""
@@ -369,6 +371,39 @@ class EvaluationPlan:
         ext = b.external @ u  # u of shape (ninputs,) or, for a batch, (ninputs, B)
         return b.rows @ sig + (ext[:, None] if sig.ndim > ext.ndim else ext)
 
+    def _evaluate(self, t, x, u, params: dict, rates: bool) -> np.ndarray:
+        """dx/dt (``rates``) or the signal vector: each block evaluated once, in order.
+
+        One state by the kernels (:class:`KernelPieces`) where every block has one; else,
+        and for a batch (``x`` of shape (nstates, B)), by the blocks' own functions.
+        """
+        if x.ndim == 1 and self._kernel_ready:
+            kernels = self._bound if params is self._bound_params else self._bind(params)
+            if kernels is not None:
+                try:
+                    if rates:
+                        return np.array(kernels.rates(t, x.tolist(), u.tolist()))
+                    return np.array(kernels.signals(t, x.tolist(), u.tolist())[: self.nsignals])
+                except ValueError:  # a kernel gave the wrong number of values: the blocks decide
+                    pass
+        local = self._locals(params)
+        batch = x.ndim == 2
+        sig = np.zeros((self.nsignals, *x.shape[1:]))
+        for k, b in enumerate(self.order):
+            if b.outfcn is None:
+                y = x[b.states][: b.sys.noutputs]
+            else:
+                y = b.outfcn(t, x[b.states], self._inputs(b, sig, u), local[k])
+            _store(sig, b.outputs, y, batch)
+        if not rates:
+            return sig
+        xdot = np.empty(x.shape)
+        for k, b in enumerate(self.order):
+            if b.dynamic:
+                f = b.updfcn(t, x[b.states], self._inputs(b, sig, u), local[k])
+                _store(xdot, b.states, f, batch)
+        return xdot
+
     def signals(self, t, x, u, params: dict) -> np.ndarray:
         """All block outputs (the signal vector), each block evaluated once, in order.
 
@@ -378,43 +413,15 @@ class EvaluationPlan:
 
         Parameters
         ----------
-        t : float or ndarray
-            Time [s].
-        x : ndarray, shape (nstates,) or (nstates, B)
-            The loop's states.
-        u : ndarray
-            The loop's external inputs.
-        params : dict
-            The loop's parameters.
+        t, x, u, params
+            As for :meth:`rhs`.
 
         Returns
         -------
         ndarray
             The signal vector, shape (nsignals,) or (nsignals, B).
         """
-        local = self._locals(params)
-        batch = x.ndim == 2
-        sig = np.zeros((self.nsignals, *x.shape[1:]))
-        for k, b in enumerate(self.order):
-            if b.outfcn is None:
-                y = x[b.states][: b.sys.noutputs]
-            else:
-                y = b.outfcn(t, x[b.states], self._inputs(b, sig, u), local[k])
-            if batch:
-                y = np.asarray(y, dtype=float)
-                sig[b.outputs] = y[:, None] if y.ndim == 1 else y.reshape(b.sys.noutputs, -1)
-            else:
-                try:
-                    sig[b.outputs] = y
-                except ValueError:
-                    sig[b.outputs] = np.asarray(y, dtype=float).reshape(-1)
-        return sig
-
-    def _fast_signals(self, t, x, local) -> np.ndarray:
-        sig = np.zeros(self.nsignals)
-        for fn, xs, g, ys, k in self._steps:
-            sig[ys] = fn(t, x[xs], sig[g], local[k])
-        return sig
+        return self._evaluate(t, x, u, params, rates=False)
 
     def rhs(self, t, x, u, params: dict) -> np.ndarray:
         """dx/dt of the whole loop, shape like ``x``.
@@ -435,75 +442,24 @@ class EvaluationPlan:
         ndarray
             dx/dt, shaped like ``x``.
         """
-        if x.ndim == 1 and self._kernel_ready:
-            bound = self._bound if params is self._bound_params else self._bind(params)
-            if bound is not None:
-                xdot = bound.derivatives(t, x, u)
-                if xdot is not None:  # else a kernel misbehaved: the general path decides
-                    return xdot
-        if self._steps is not None and x.ndim == 1:
-            local = self._local if params is self._params_seen else self._locals(params)
-            try:
-                sig = self._fast_signals(t, x, local)
-                xdot = np.empty(self.nstates)
-                for fn, xs, g, k in self._updates:
-                    xdot[xs] = fn(t, x[xs], sig[g], local[k])
-                return xdot
-            except ValueError:  # a block returned an unusual shape: the general path copes
-                pass
-        sig = self.signals(t, x, u, params)
-        local = self._local
-        xdot = np.empty(x.shape)
-        batch = x.ndim == 2
-        for k, b in enumerate(self.order):
-            if not b.dynamic:
-                continue
-            f = b.updfcn(t, x[b.states], self._inputs(b, sig, u), local[k])
-            if batch:
-                f = np.asarray(f, dtype=float)
-                xdot[b.states] = f[:, None] if f.ndim == 1 else f.reshape(b.sys.nstates, -1)
-            else:
-                try:
-                    xdot[b.states] = f
-                except ValueError:
-                    xdot[b.states] = np.asarray(f, dtype=float).reshape(-1)
-        return xdot
+        return self._evaluate(t, x, u, params, rates=True)
 
     def output(self, t, x, u, params: dict) -> np.ndarray:
         """The loop's outputs, shape (noutputs,) or (noutputs, B).
 
         Parameters
         ----------
-        t : float or ndarray
-            Time [s].
-        x : ndarray, shape (nstates,) or (nstates, B)
-            The loop's states.
-        u : ndarray
-            The loop's external inputs.
-        params : dict
-            The loop's parameters.
+        t, x, u, params
+            As for :meth:`rhs`.
 
         Returns
         -------
         ndarray
             The outputs, in the loop's output units.
         """
-        if x.ndim == 1 and self._kernel_ready and self._output_get is not None:
-            bound = self._bound if params is self._bound_params else self._bind(params)
-            if bound is not None:
-                sig = bound.signals(t, x.tolist(), u.tolist() if self.ninputs else [])
-                if len(sig) == self.nsignals + self.ninputs:  # else a kernel misbehaved
-                    return np.array(self._output_get(sig), dtype=float)
-        g = self._output_gather
-        if self._steps is not None and g is not None and x.ndim == 1:
-            local = self._local if params is self._params_seen else self._locals(params)
-            try:
-                return self._fast_signals(t, x, local)[g]
-            except ValueError:
-                pass
-        sig = self.signals(t, x, u, params)
-        if g is not None:
-            return sig[g]
+        sig = self._evaluate(t, x, u, params, rates=False)
+        if self._output_gather is not None:
+            return sig[self._output_gather]
         blocks = sorted(self.order, key=lambda b: b.position)
         ulist = [self._inputs(b, sig, u) for b in blocks]
         return self.loop.output_map @ np.concatenate([sig, *ulist], axis=0)
@@ -513,8 +469,8 @@ class EvaluationPlan:
 
         ``t`` of shape (N,), ``x`` (nstates, N), ``u`` (ninputs, N).  Column n is bit for
         bit ``output(t[n], x[:, n], u[:, n], params)``, what ``control.input_output_response``
-        computes sample by sample: the output kernels are evaluated on rows of samples, or,
-        for blocks without kernels, the samples are evaluated one at a time.
+        computes sample by sample: the kernels are evaluated on rows of samples, or, for
+        blocks without kernels, the samples are evaluated one at a time.
 
         Parameters
         ----------
@@ -535,15 +491,18 @@ class EvaluationPlan:
         t = np.asarray(t, dtype=float)
         x = np.asarray(x, dtype=float).reshape(self.nstates, t.size)
         u = np.asarray(u, dtype=float).reshape(self.ninputs, t.size)
-        bound = self._bind(params) if self._output_get is not None else None
-        sig = None if bound is None else bound.signals(t, list(x), list(u))
+        kernels = self._bind(params) if self._output_gather is not None else None
         y = np.empty((self.loop.noutputs, t.size))
-        if sig is None or len(sig) != self.nsignals + self.ninputs:  # one sample at a time
+        try:
+            rows = None if kernels is None else kernels.signals(t, list(x), list(u))
+        except ValueError:
+            rows = None
+        if rows is None:  # one sample at a time
             for n in range(t.size):
                 y[:, n] = self.output(t[n], x[:, n], u[:, n], params)
             return y
-        for i, row in enumerate(self._output_get(sig)):
-            y[i] = row
+        for i, j in enumerate(self._output_gather):
+            y[i] = rows[j]
         return y
 
     def states_only(self) -> ct.NonlinearIOSystem:
@@ -647,24 +606,15 @@ def fused(loop) -> ct.NonlinearIOSystem:
     return system
 
 
-def fast_system(loop, t0: float, x0, params: dict | None = None):
-    """The fastest system equivalent to ``loop`` at the start of a simulation.
-
-    The cached :func:`fuse` of an interconnection; ``loop`` itself if it is no
-    interconnection or its blocks cannot be ordered (an algebraic loop, or one that only
-    the blocks of unknown feedthrough make).  ``t0``, ``x0`` and ``params`` are not used
-    (the fused system is the loop's own blocks: there is nothing to check).
+def fast_system(loop):
+    """The fastest system equivalent to ``loop``: the cached :func:`fuse` of an
+    interconnection; ``loop`` itself if it is no interconnection or its blocks cannot be
+    ordered (an algebraic loop, or one that only the blocks of unknown feedthrough make).
 
     Parameters
     ----------
     loop : NonlinearIOSystem
         The loop to simulate.
-    t0 : float
-        Initial time [s] (not used).
-    x0 : array_like
-        Initial state (not used).
-    params : dict, optional
-        The loop's parameters (not used).
 
     Returns
     -------
@@ -681,62 +631,125 @@ def fast_system(loop, t0: float, x0, params: dict | None = None):
 
 def simulate_fused(
     system,
-    timepts=None,
+    timepts,
     inputs=0.0,
     initial_state=0.0,
     *,
     params: dict | None = None,
+    evaluation_times="T",
+    solve_ivp_method: str = "RK45",
+    solve_ivp_kwargs: dict | None = None,
     transpose: bool = False,
     return_states: bool = False,
     squeeze=None,
-    **kwargs,
 ) -> ct.TimeResponseData:
-    """``control.input_output_response``, with the outputs of a fused system vectorized.
+    """``control.input_output_response`` of a fused system, without its per-call overhead.
 
     For a system made by :func:`fuse`, the states are integrated by
-    ``control.input_output_response`` (same solver, same steps, same states) and the
-    outputs are then evaluated at all samples at once by
-    :meth:`EvaluationPlan.sample_outputs`: the same values as the sample-by-sample loop
-    of ``control.input_output_response``, bit for bit.  Any other system goes to
-    ``control.input_output_response`` unchanged.  Arguments as there.
+    ``scipy.integrate.solve_ivp`` called as ``control.input_output_response`` calls it
+    (the same arguments, the same right-hand side, the inputs joined linearly between
+    ``timepts`` by the same formula: the same steps and states, bit for bit), without its
+    input interpolation by numpy at every call and its loop over the samples; the outputs
+    are then evaluated at all samples at once by :meth:`EvaluationPlan.sample_outputs`,
+    the values of that loop.  Any other system goes to ``control.input_output_response``.
 
     Parameters
     ----------
     system : NonlinearIOSystem
         The system simulated, fused or not.
     timepts : array_like
-        Evaluation times [s].
+        The times [s] of the columns of ``inputs``; the run goes from the first to the last.
     inputs : float or array_like
-        The system's inputs at ``timepts``.
+        The system's inputs at ``timepts``, shape (ninputs, len(timepts)), or one number.
     initial_state : float or array_like
         The initial state.
     params : dict, optional
         The system's parameters.
+    evaluation_times : array_like or "T"
+        The times [s] of the response ("T": ``timepts``).
+    solve_ivp_method : str or OdeSolver
+        The ``solve_ivp`` method.
+    solve_ivp_kwargs : dict, optional
+        Further ``solve_ivp`` arguments (``rtol``, ``atol``, ``events``, ...).
     transpose, return_states, squeeze
         As ``control.input_output_response``.
-    **kwargs
-        Passed to ``control.input_output_response`` (e.g. ``solve_ivp_method``).
 
     Returns
     -------
     TimeResponseData
         The response, as ``control.input_output_response`` returns it.
     """
+    options = {"transpose": transpose, "return_states": return_states, "squeeze": squeeze}
     if not isinstance(system, FusedSystem):
         return ct.input_output_response(
-            system, timepts, inputs, initial_state, params=params, transpose=transpose,
-            return_states=return_states, squeeze=squeeze, **kwargs,
+            system, timepts, inputs, initial_state, params=params,
+            evaluation_times=evaluation_times, solve_ivp_method=solve_ivp_method,
+            solve_ivp_kwargs=solve_ivp_kwargs, **options,
         )  # fmt: skip
+    import scipy.integrate
+
     plan = system.plan
     merged = {**system.params, **(params or {})}  # what the system's own run would use
-    run = ct.input_output_response(
-        plan.states_only(), timepts, inputs, initial_state, params=merged, **kwargs
+    T = np.asarray(timepts, dtype=float)
+    U = np.zeros((plan.ninputs, T.size)) + np.asarray(inputs, dtype=float).reshape(
+        (plan.ninputs, T.size) if np.ndim(inputs) else ()
     )
-    outputs = plan.sample_outputs(run.t, run.x, run.u, merged)
+    rhs = _input_interpolation(plan, T, U, merged)
+    solution = scipy.integrate.solve_ivp(
+        rhs, (T[0], T[-1]), np.asarray(initial_state, dtype=float).reshape(-1),
+        t_eval=T if isinstance(evaluation_times, str) else evaluation_times,
+        vectorized=False, method=solve_ivp_method, **(solve_ivp_kwargs or {}),
+    )  # fmt: skip
+    if not solution.success:
+        raise RuntimeError("solve_ivp failed: " + solution.message)
+    t = solution.t
+    u = joined_inputs(T, U, t)
+    outputs = plan.sample_outputs(t, solution.y, u, merged)
     return ct.TimeResponseData(
-        run.t, outputs, run.x, run.u, params=params, issiso=system.issiso(),
+        t, outputs, solution.y, u, params=params, issiso=system.issiso(),
         output_labels=system.output_labels, input_labels=system.input_labels,
         state_labels=system.state_labels, sysname=system.name,
-        title="Input/output response for " + system.name, transpose=transpose,
-        return_x=return_states, squeeze=squeeze, success=run.success, message=run.message,
+        title="Input/output response for " + system.name, return_x=return_states,
+        transpose=transpose, squeeze=squeeze, success=True, message=None,
     )  # fmt: skip
+
+
+def joined_inputs(timepts: np.ndarray, inputs: np.ndarray, times) -> np.ndarray:
+    """The inputs at ``times``: the columns of ``inputs`` at ``timepts`` joined linearly, by
+    the arithmetic of ``control.input_output_response`` (which a run applies).
+
+    Parameters
+    ----------
+    timepts : ndarray, shape (N,)
+        The times of the columns [s], increasing.
+    inputs : ndarray, shape (ninputs, N)
+        The inputs there.
+    times : ndarray, shape (K,)
+        Where they are wanted [s].
+
+    Returns
+    -------
+    ndarray, shape (ninputs, K)
+        The inputs at ``times``.
+    """
+    i = np.clip(np.searchsorted(timepts, times, side="left"), 1, timepts.size - 1)
+    dt = (times - timepts[i - 1]) / (timepts[i] - timepts[i - 1])
+    return inputs[:, i - 1] * (1.0 - dt) + inputs[:, i] * dt
+
+
+def _input_interpolation(plan: EvaluationPlan, T: np.ndarray, U: np.ndarray, params: dict):
+    """``f(t, x)``: dx/dt with the inputs at t joined linearly between the columns of ``U``
+    at the times ``T``, by the arithmetic of ``control.input_output_response`` (the index by
+    bisection of the times as floats: the same numbers, at a fraction of the cost)."""
+    rhs = plan.rhs
+    if not plan.ninputs:
+        none = np.zeros(0)
+        return lambda t, x: rhs(t, x, none, params)
+    times, last = T.tolist(), T.size - 1
+
+    def f(t, x):
+        i = min(max(bisect.bisect_left(times, t), 1), last)
+        dt = (t - times[i - 1]) / (times[i] - times[i - 1])
+        return rhs(t, x, U[:, i - 1] * (1.0 - dt) + U[:, i] * dt, params)
+
+    return f
