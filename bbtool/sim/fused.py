@@ -37,12 +37,10 @@ straight-line Python (:class:`KernelPieces`: each block's kernel called once, on
 values, no small arrays, slices or ``tolist`` per block, the parameters resolved once per
 run); the batch right-hand side of :mod:`bbtool.sim.inplace` is traced from the same code.
 
-Running.  ``control.input_output_response`` interpolates the inputs by numpy at every
-right-hand side (about 8 us, more than the fused right-hand side itself) and evaluates
-the outputs one sample at a time after integrating.  :func:`simulate_fused` (what
-:func:`bbtool.loops.diagram.simulate` calls) makes its ``solve_ivp`` call itself, with the
-same arguments and the inputs joined by the same arithmetic (the same steps and states,
-bit for bit), and then evaluates the outputs at all samples at once
+Running.  ``control.input_output_response`` evaluates the outputs one sample at a time
+after integrating.  :func:`simulate_fused` (what :func:`bbtool.loops.diagram.simulate`
+calls) integrates the states with ``control.input_output_response`` (the same steps and
+states, bit for bit), and then evaluates the outputs at all samples at once
 (:meth:`EvaluationPlan.sample_outputs`), with the same values.
 
 For the loop of Figure 4 one right-hand side costs about 1.15 times a hand-written
@@ -52,7 +50,6 @@ interconnected); see ``benchmarks/run.py`` for whole simulations.
 
 from __future__ import annotations
 
-import bisect
 import weakref
 from collections.abc import Iterable, Mapping
 
@@ -631,86 +628,64 @@ def fast_system(loop):
 
 def simulate_fused(
     system,
-    timepts,
+    timepts=None,
     inputs=0.0,
     initial_state=0.0,
     *,
     params: dict | None = None,
-    evaluation_times="T",
-    solve_ivp_method: str = "RK45",
-    solve_ivp_kwargs: dict | None = None,
     transpose: bool = False,
     return_states: bool = False,
     squeeze=None,
+    **kwargs,
 ) -> ct.TimeResponseData:
-    """``control.input_output_response`` of a fused system, without its per-call overhead.
+    """``control.input_output_response``, with the outputs of a fused system vectorized.
 
     For a system made by :func:`fuse`, the states are integrated by
-    ``scipy.integrate.solve_ivp`` called as ``control.input_output_response`` calls it
-    (the same arguments, the same right-hand side, the inputs joined linearly between
-    ``timepts`` by the same formula: the same steps and states, bit for bit), without its
-    input interpolation by numpy at every call and its loop over the samples; the outputs
-    are then evaluated at all samples at once by :meth:`EvaluationPlan.sample_outputs`,
-    the values of that loop.  Any other system goes to ``control.input_output_response``.
+    ``control.input_output_response`` (same solver, same steps, same states) and the
+    outputs are then evaluated at all samples at once by
+    :meth:`EvaluationPlan.sample_outputs`: the same values as the sample-by-sample loop
+    of ``control.input_output_response``, bit for bit.  Any other system goes to
+    ``control.input_output_response`` unchanged.  Arguments as there.
 
     Parameters
     ----------
     system : NonlinearIOSystem
         The system simulated, fused or not.
     timepts : array_like
-        The times [s] of the columns of ``inputs``; the run goes from the first to the last.
+        Evaluation times [s].
     inputs : float or array_like
-        The system's inputs at ``timepts``, shape (ninputs, len(timepts)), or one number.
+        The system's inputs at ``timepts``.
     initial_state : float or array_like
         The initial state.
     params : dict, optional
         The system's parameters.
-    evaluation_times : array_like or "T"
-        The times [s] of the response ("T": ``timepts``).
-    solve_ivp_method : str or OdeSolver
-        The ``solve_ivp`` method.
-    solve_ivp_kwargs : dict, optional
-        Further ``solve_ivp`` arguments (``rtol``, ``atol``, ``events``, ...).
     transpose, return_states, squeeze
         As ``control.input_output_response``.
+    **kwargs
+        Passed to ``control.input_output_response`` (e.g. ``solve_ivp_method``).
 
     Returns
     -------
     TimeResponseData
         The response, as ``control.input_output_response`` returns it.
     """
-    options = {"transpose": transpose, "return_states": return_states, "squeeze": squeeze}
     if not isinstance(system, FusedSystem):
         return ct.input_output_response(
-            system, timepts, inputs, initial_state, params=params,
-            evaluation_times=evaluation_times, solve_ivp_method=solve_ivp_method,
-            solve_ivp_kwargs=solve_ivp_kwargs, **options,
+            system, timepts, inputs, initial_state, params=params, transpose=transpose,
+            return_states=return_states, squeeze=squeeze, **kwargs,
         )  # fmt: skip
-    import scipy.integrate
-
     plan = system.plan
     merged = {**system.params, **(params or {})}  # what the system's own run would use
-    T = np.asarray(timepts, dtype=float)
-    U = np.zeros((plan.ninputs, T.size)) + np.asarray(inputs, dtype=float).reshape(
-        (plan.ninputs, T.size) if np.ndim(inputs) else ()
+    run = ct.input_output_response(
+        plan.states_only(), timepts, inputs, initial_state, params=merged, **kwargs
     )
-    rhs = _input_interpolation(plan, T, U, merged)
-    solution = scipy.integrate.solve_ivp(
-        rhs, (T[0], T[-1]), np.asarray(initial_state, dtype=float).reshape(-1),
-        t_eval=T if isinstance(evaluation_times, str) else evaluation_times,
-        vectorized=False, method=solve_ivp_method, **(solve_ivp_kwargs or {}),
-    )  # fmt: skip
-    if not solution.success:
-        raise RuntimeError("solve_ivp failed: " + solution.message)
-    t = solution.t
-    u = joined_inputs(T, U, t)
-    outputs = plan.sample_outputs(t, solution.y, u, merged)
+    outputs = plan.sample_outputs(run.t, run.x, run.u, merged)
     return ct.TimeResponseData(
-        t, outputs, solution.y, u, params=params, issiso=system.issiso(),
+        run.t, outputs, run.x, run.u, params=params, issiso=system.issiso(),
         output_labels=system.output_labels, input_labels=system.input_labels,
         state_labels=system.state_labels, sysname=system.name,
-        title="Input/output response for " + system.name, return_x=return_states,
-        transpose=transpose, squeeze=squeeze, success=True, message=None,
+        title="Input/output response for " + system.name, transpose=transpose,
+        return_x=return_states, squeeze=squeeze, success=run.success, message=run.message,
     )  # fmt: skip
 
 
@@ -736,20 +711,3 @@ def joined_inputs(timepts: np.ndarray, inputs: np.ndarray, times) -> np.ndarray:
     dt = (times - timepts[i - 1]) / (timepts[i] - timepts[i - 1])
     return inputs[:, i - 1] * (1.0 - dt) + inputs[:, i] * dt
 
-
-def _input_interpolation(plan: EvaluationPlan, T: np.ndarray, U: np.ndarray, params: dict):
-    """``f(t, x)``: dx/dt with the inputs at t joined linearly between the columns of ``U``
-    at the times ``T``, by the arithmetic of ``control.input_output_response`` (the index by
-    bisection of the times as floats: the same numbers, at a fraction of the cost)."""
-    rhs = plan.rhs
-    if not plan.ninputs:
-        none = np.zeros(0)
-        return lambda t, x: rhs(t, x, none, params)
-    times, last = T.tolist(), T.size - 1
-
-    def f(t, x):
-        i = min(max(bisect.bisect_left(times, t), 1), last)
-        dt = (t - times[i - 1]) / (times[i] - times[i - 1])
-        return rhs(t, x, U[:, i - 1] * (1.0 - dt) + U[:, i] * dt, params)
-
-    return f
