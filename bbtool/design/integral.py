@@ -40,7 +40,7 @@ from ..base.poles import PAPER_POLES, characteristic_coefficients
 from ..base.schedule import Schedule
 from ..base.validate import choice, instance_of, real_number
 from ..paper.ltv import BallBeamLTV, padded_stacks
-from ..paper.planning import NOMINAL_SIGNALS, NominalTrajectory
+from ..paper.planning import NominalTrajectory
 from .feedback import DESIGNS, frozen_ackermann_gains, ltv_state_gains
 from .gain_bound import DEFAULT_MAX_GAIN, validate_max_gain
 from .gain_schedule import GainSchedule, require_uniform_rank
@@ -54,7 +54,6 @@ __all__ = [
     "augmented_pair",
     "augmented_stacks",
     "check_integral_design",
-    "integral_feedback_block",
 ]
 
 #: Name of the integrator's state, the integral of r_measured - r* [m s].
@@ -305,60 +304,3 @@ class IntegralFeedback(GainSchedule):
     def _frozen_gains(self, t: np.ndarray) -> np.ndarray:
         """Frozen-time Ackermann on (A_a, b_a) at the times ``t`` (N,), shape (N, 5)."""
         return frozen_ackermann_gains(*augmented_pair(self.model, t), self.coefficients)
-
-
-def integral_feedback_block(feedback: IntegralFeedback, *, measured, name: str = "controller"):
-    """The controller with integral action as an IO system with the state z [m s].
-
-    Inputs: the state it feeds back (``measured``: the plant's, or the observer's
-    estimate), the nominal :data:`~bbtool.paper.planning.NOMINAL_SIGNALS` and
-    ``r_measured``; z' = r_measured - r*, output tau = tau* - k^T (x - x*) - k_I z [N m].
-
-    Parameters
-    ----------
-    feedback : IntegralFeedback
-        The gains k_a(t).
-    measured : sequence of 4 str
-        The input signals read as x.
-    name : str
-        The system's name.
-
-    Returns
-    -------
-    KernelSystem
-        One state z [m s], output ``tau`` [N m].
-    """
-    from ..paper.systems import KernelSystem
-    from .loop import feedback_torque, integral_rate
-
-    gains = feedback.schedule
-    measured = tuple(measured)
-    extra = [] if "r_measured" in measured else ["r_measured"]
-    i = measured.index("r_measured") if not extra else 9
-
-    def kernel(params, tables):
-        (k,) = tables
-        return (
-            lambda t, x, u: (feedback_torque(k.at(t), u, x[0]),),
-            lambda t, x, u: (integral_rate(u[i], u[4]),),
-        )
-
-    def updfcn(t, x, u, params):
-        return integral_rate(u[i : i + 1], u[4:5])
-
-    def outfcn(t, x, u, params):
-        k = gains(t).tolist() if np.ndim(t) == 0 else np.reshape(gains(t), (5, -1))
-        tau = feedback_torque(k, u, x[0])
-        return np.asarray(tau, dtype=float).reshape(1, *np.shape(tau))
-
-    return KernelSystem(
-        updfcn,
-        outfcn,
-        kernel=kernel,
-        tables=(gains,),
-        feedthrough=True,
-        inputs=[*measured, *NOMINAL_SIGNALS, *extra],
-        outputs=["tau"],
-        states=[INTEGRAL_STATE],
-        name=name,
-    )
