@@ -95,6 +95,10 @@ _EXPORTS = {
     "Reproduction": "studies.tables",
     "run_sweep": "studies.sweep",
     "run_atlas": "studies.atlas",
+    # how a study's runs are executed (every study's ``options=``)
+    "RunOptions": "studies.distributed",
+    "SerialExecutor": "studies.distributed",
+    "DaskExecutor": "studies.distributed",
 }
 
 __all__ = sorted(_EXPORTS)

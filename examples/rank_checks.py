@@ -38,7 +38,6 @@ import numpy as np  # noqa: E402
 import sympy as sp  # noqa: E402
 
 import bbtool as bb  # noqa: E402
-from bbtool.cli import rank_table, rank_verdicts  # noqa: E402
 from bbtool.paper.silverman import (  # noqa: E402
     SympyLTV,
     controllability_report,
@@ -48,6 +47,7 @@ from bbtool.paper.silverman import (  # noqa: E402
     uniform_rank,
 )
 from bbtool.plots.closed_loop import figure_rank  # noqa: E402
+from bbtool.studies.tables import rank_columns, rank_verdicts  # noqa: E402
 
 
 def output_directory() -> str:
@@ -145,7 +145,7 @@ def main() -> int:
         f"observable: {ball_beam['observable']}"
     )
 
-    _, ctrb, obsv = rank_table(nominal, t_grid)
+    _, ctrb, obsv = rank_columns(nominal, t_grid)
     fig = figure_rank(t_grid, ctrb, obsv, maneuver=nominal.maneuver,
                       verdicts=rank_verdicts(nominal, t_grid[-1]))
     path = os.path.join(out, "rank_checks.png")

@@ -39,12 +39,12 @@ import numpy as np  # noqa: E402
 
 import bbtool as bb  # noqa: E402
 from bbtool.base.errors import InfeasibleManeuverError  # noqa: E402
-from bbtool.cli import rank_table  # noqa: E402
 from bbtool.files.io import save_figure  # noqa: E402
 from bbtool.paper.exact import exact_angle  # noqa: E402
 from bbtool.paper.references import Waypoints  # noqa: E402
 from bbtool.plots.closed_loop import plot_tracking  # noqa: E402
 from bbtool.studies.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
+from bbtool.studies.tables import rank_columns  # noqa: E402
 
 
 def output_directory() -> str:
@@ -71,7 +71,7 @@ def main() -> None:
     crossing = bb.Maneuver(r_final=-0.3)
 
     nominal = bb.NominalTrajectory(plant, crossing)
-    _, ctrb, obsv = rank_table(nominal, np.linspace(0.0, 8.0, 801))
+    _, ctrb, obsv = rank_columns(nominal, np.linspace(0.0, 8.0, 801))
     print(
         f"r* 0.8 m -> -0.3 m: Silverman-Meadows min rank ctrb {ctrb.min_rank}, "
         f"obsv {obsv.min_rank} (uniformly controllable and observable)"

@@ -25,13 +25,13 @@ from bbtool.base.errors import ParameterError  # noqa: E402
 from bbtool.base.extrema import planning_extrema, sampled_peak, signal_range  # noqa: E402
 from bbtool.base.parameters import Maneuver, PlantParameters  # noqa: E402
 from bbtool.cli import main  # noqa: E402
-from bbtool.cli.gains import design_schedules, gain_ranges  # noqa: E402
 from bbtool.design.feedback import StateFeedback  # noqa: E402
 from bbtool.design.observer import ObserverGains  # noqa: E402
 from bbtool.paper.model import state_derivative  # noqa: E402
 from bbtool.paper.planning import NominalTrajectory  # noqa: E402
 from bbtool.sim.divergence import DivergenceCriterion  # noqa: E402
 from bbtool.studies.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
+from bbtool.studies.tables import design_schedules, gain_ranges  # noqa: E402
 
 #: The lightly damped loop of the issue: converged "at t_end = 8.83 s" by position and angle.
 SLOW_POLES = (-0.02 + 3j, -0.02 - 3j, -0.02 + 2j, -0.02 - 2j)

@@ -23,7 +23,6 @@ from PIL import Image  # noqa: E402
 from bbtool.base.errors import OutputError, ParameterError  # noqa: E402
 from bbtool.base.parameters import Maneuver  # noqa: E402
 from bbtool.base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES  # noqa: E402
-from bbtool.cli import gains_table, rank_table  # noqa: E402
 from bbtool.paper.references import Harmonic  # noqa: E402
 from bbtool.plots.animation import animate, frame_times  # noqa: E402
 from bbtool.plots.closed_loop import (  # noqa: E402
@@ -37,6 +36,7 @@ from bbtool.plots.closed_loop import (  # noqa: E402
     plot_tracking,
 )
 from bbtool.studies.scenarios import Scenario, run_scenario  # noqa: E402
+from bbtool.studies.tables import gain_columns, rank_columns  # noqa: E402
 
 SAMPLES = 201
 STATES = ("r", "r_dot", "theta", "theta_dot")
@@ -231,7 +231,7 @@ def test_figure_6_refuses_a_state_feedback_run(state_run):
 def test_figure_rank_draws_the_reports(paper_nominal):
     """Without verdicts: C and O on their own axes, s(t) of each report (computed here)."""
     t = np.linspace(0.0, 8.0, 300)
-    _, ctrb, obsv = rank_table(paper_nominal, t)
+    _, ctrb, obsv = rank_columns(paper_nominal, t)
     fig = figure_rank(t, ctrb, obsv, maneuver=paper_nominal.maneuver)
     top, bottom = fig.get_axes()
     assert top.get_yscale() == "linear" and bottom.get_yscale() == "linear"
@@ -249,7 +249,7 @@ def test_figure_rank_draws_the_reports(paper_nominal):
 
 def test_figure_gains_draws_every_gain(paper_nominal):
     t = np.linspace(0.0, 8.0, 161)
-    columns = gains_table(paper_nominal, t, PAPER_POLES, DEFAULT_OBSERVER_POLES, "ltv")
+    columns = gain_columns(paper_nominal, t, PAPER_POLES, DEFAULT_OBSERVER_POLES, "ltv")
     fig = figure_gains(columns, design="ltv")
     axes = fig.get_axes()
     assert len(axes) == 8

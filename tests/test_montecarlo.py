@@ -214,10 +214,10 @@ def test_rows_with_divergences_do_not_depend_on_chunking(sample_time):
 
 
 def test_cli_chunk_size_default_is_the_library_one():
-    from bbtool.cli.montecarlo import CHUNK_SIZE as CLI_CHUNK_SIZE
+    from bbtool.cli import build_parser
     from bbtool.studies.montecarlo import CHUNK_SIZE
 
-    assert CLI_CHUNK_SIZE == CHUNK_SIZE
+    assert build_parser("montecarlo").parse_args(["montecarlo"]).chunk_size == CHUNK_SIZE
 
 
 def test_r_band_is_the_percentile_of_the_runs_that_have_not_diverged():

@@ -14,7 +14,10 @@ from typing import Any
 from .errors import ParameterError
 from .validate import count, real_number
 
-__all__ = ["PlantParameters", "Maneuver", "PAPER_PLANT", "PAPER_MANEUVER"]
+__all__ = [
+    "PlantParameters", "Maneuver", "PAPER_PLANT", "PAPER_MANEUVER", "DEFAULT_T_END",
+    "DEFAULT_SAMPLES",
+]
 
 
 def _positive_finite(owner: str, name: str, value: Any) -> float:
@@ -189,6 +192,12 @@ class Maneuver:
         """
         return replace(self, **changes)
 
+
+#: Default end of the output horizon [0, t_end] [s] (the paper's figures span 0..8 s).
+DEFAULT_T_END = 8.0
+
+#: Default number of output samples on [0, t_end] (0.01 s apart for t_end = 8 s).
+DEFAULT_SAMPLES = 801
 
 PAPER_PLANT = PlantParameters()
 PAPER_MANEUVER = Maneuver()

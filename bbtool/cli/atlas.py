@@ -30,6 +30,7 @@ from .common import (
 
 def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
     from ..studies.atlas import DEFAULT_DURATION, DEFAULT_R_FINAL
+    from ..studies.distributed import DEFAULT_CHUNK_SIZE
 
     def grid(values) -> str:
         return " ".join(f"{v:g}" for v in values)
@@ -76,7 +77,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     )
     add_plot_option(parser, "save the region map (the paper's maneuver marked)")
     add_reference_options(parser)
-    add_backend_options(parser)
+    add_backend_options(parser, DEFAULT_CHUNK_SIZE)
     parser.set_defaults(handler=run)
 
 
@@ -108,7 +109,6 @@ def _atlas_maneuver(args: argparse.Namespace, setup):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
     from ..studies.atlas import DEFAULT_DURATION, DEFAULT_R_FINAL, run_atlas
 
     setup = resolve_setup(args)
@@ -123,8 +123,7 @@ def run(args: argparse.Namespace) -> int:
             f"--t-end ({setup.t_end:g} s) must come after --t-f ({setup.maneuver.t_f:g} s): "
             "their difference is the time each maneuver is followed after its t_f"
         )
-    poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
-    observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES, "observer poles")
+    poles, observer_poles = resolve_poles(args)
     maneuver = _atlas_maneuver(args, setup)
     result = run_on_backend(
         args,

@@ -28,18 +28,18 @@ import numpy as np
 
 from ..base.convergence import CRITERION_TEXT, UNITS
 from ..base.errors import BBToolError
+from ..base.parameters import DEFAULT_SAMPLES
 from ..base.validate import parse_float, parse_int
 from ..design.weights import (
     DEFAULT_KALMAN_V,
     DEFAULT_KALMAN_W,
     DEFAULT_LQR_Q,
-    DEFAULT_LQR_QI,
     DEFAULT_LQR_R,
     DESIGNS,
     WEIGHT_PARAMETERS,
 )
 from ..files.config import OPTION_KEYS, Setup, default_values, resolve_parameters
-from ..files.io import OutputSet, check_writable, save_figure, to_json, write_stdout
+from ..files.io import OutputSet, check_writable, to_json
 from ..paper.references import DEFAULT_AMPLITUDE, DEFAULT_PERIOD, OBJECTIVES, REFERENCE_NAMES
 from ..paper.specs import REFERENCE_PARAMETERS, references_taking
 from ..studies.tables import (  # noqa: F401  (the handlers' helpers, defined with the experiments)
@@ -50,9 +50,6 @@ from ..studies.tables import (  # noqa: F401  (the handlers' helpers, defined wi
 )
 
 PROG = "bbtool"
-
-#: Default number of output samples on [0, t_end] (0.01 s apart for t_end = 8 s).
-DEFAULT_SAMPLES = 801
 
 # argparse (3.11) takes "-1e-3", "-2+1j" or "-inf" for option names, so "--r-init -1e-3"
 # would fail with "expected one argument".  No bbtool option starts with "-<digit>", so
@@ -279,23 +276,47 @@ def finite_float(text: str) -> float:
     return value
 
 
+def integer_at_least(lower: int, upper: int | None = None) -> Callable[[str], int]:
+    """An argparse type: an integer >= ``lower`` (and at most ``upper``), decimal digits only.
+
+    Parameters
+    ----------
+    lower : int
+        The smallest value.
+    upper : int, optional
+        The largest value (default: no limit).
+
+    Returns
+    -------
+    callable
+        The type: text -> int, ``argparse.ArgumentTypeError`` for other text.
+    """
+
+    def parse(text: str) -> int:
+        try:
+            value = parse_int(text)
+        except ValueError:
+            value = None
+        if value is None or value < lower:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {lower}, got {text!r}")
+        if upper is not None and value > upper:
+            raise argparse.ArgumentTypeError(
+                f"must be an integer from {lower} to {upper}, got {text!r}"
+            )
+        return value
+
+    parse.__name__ = f"integer >= {lower}"
+    return parse
+
+
 #: Upper limit of ``--samples`` (a table of 10^6 rows already takes about 1.5 GB to build).
 MAX_SAMPLES = 1_000_000
 
+#: argparse type of ``--samples``: an integer from 2 to :data:`MAX_SAMPLES`.
+sample_count = integer_at_least(2, MAX_SAMPLES)
 
-def sample_count(text: str) -> int:
-    """argparse type: an integer >= 2 (and at most :data:`MAX_SAMPLES`)."""
-    try:
-        value = parse_int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 2, got {text!r}") from None
-    if value < 2:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 2, got {text!r}")
-    if value > MAX_SAMPLES:
-        raise argparse.ArgumentTypeError(
-            f"must be an integer from 2 to {MAX_SAMPLES}, got {text!r}"
-        )
-    return value
+#: argparse type: an integer >= 1 (chunk sizes).
+positive_int = integer_at_least(1)
 
 
 def gain_ratio(text: str) -> float:
@@ -524,11 +545,6 @@ def write_experiment(
     )
 
 
-def print_json(obj: Any) -> None:
-    """Print ``obj`` as strict JSON on stdout (numpy values converted)."""
-    write_stdout(to_json(obj))
-
-
 def use_agg_backend() -> None:
     """Select matplotlib's non-interactive Agg backend unless pyplot is already in use."""
     if "matplotlib.pyplot" not in sys.modules:
@@ -537,36 +553,11 @@ def use_agg_backend() -> None:
         matplotlib.use("Agg")
 
 
-def save_figure_and_close(path: str | os.PathLike, fig: Any) -> None:
-    """Save ``fig`` atomically (:func:`bbtool.files.io.save_figure`) and release it."""
-    try:
-        save_figure(path, fig)
-    finally:
-        pyplot = sys.modules.get("matplotlib.pyplot")
-        if pyplot is not None:
-            pyplot.close(fig)
-
-
-def _import_from(module: str, name: str, needed_for: str) -> Any:
-    """``from bbtool.<module> import <name>``, as a clear error if the module is absent."""
-    import importlib
-
-    full = f"bbtool.{module}"
-    try:
-        loaded = importlib.import_module(full)
-    except ModuleNotFoundError as exc:
-        if exc.name != full:
-            raise
-        raise BBToolError(f"{needed_for} needs {full}, which is not available") from None
-    try:
-        return getattr(loaded, name)
-    except AttributeError:
-        raise BBToolError(f"{needed_for} needs {full}.{name}, which is not available") from None
-
-
 def study_figure(name: str, result: Any) -> Any:
     """The figure ``bbtool.plots.studies.<name>(result)`` (imported only when drawn)."""
-    return _import_from("plots.studies", name, "--plot")(result)
+    from ..plots import studies
+
+    return getattr(studies, name)(result)
 
 
 # -- poles and designs (shared by gains, simulate, sweep) ------------------------------------
@@ -675,19 +666,6 @@ def add_weight_options(parser: argparse.ArgumentParser, observer: bool = True) -
         )
 
 
-def add_lqr_integral_option(parser: argparse.ArgumentParser) -> None:
-    """``--lqr-qi Q_I``: integral action for --design lqr, with the weight of the integral
-    state (bbtool.design.integral, bbtool.design.lqr.integral_lqr_design)."""
-    parser.add_argument(
-        "--lqr-qi", type=finite_float, metavar="Q_I", default=None,
-        help="lqr integral action: weight Q_I (default none).  The LQR of "
-        "the 5-state system augmented with z' = r - r*, Q_I > 0 the weight of z "
-        "[1/(m^2 s^2)] in the cost (the LQR places no poles, so it takes no --integral P; "
-        f"{DEFAULT_LQR_QI:g} is the documented default of the API, "
-        "bbtool.design.weights.DEFAULT_LQR_QI)",
-    )
-
-
 def design_weights(args: argparse.Namespace):
     """(LQRWeights, KalmanWeights) of ``--design lqr``, or (None, None) for the others
     (:func:`bbtool.design.weights.design_weights` of :func:`weight_values`)."""
@@ -738,18 +716,41 @@ def weight_values(args: argparse.Namespace) -> dict[str, Any]:
     return given
 
 
-def resolve_poles(values: Sequence[str] | None, default: Sequence[complex], what: str):
-    """Poles from the command line (validated later by the designs), or the default."""
-    from ..base.poles import characteristic_coefficients, parse_pole
+def resolve_poles(args: argparse.Namespace) -> tuple[tuple, tuple]:
+    """(controller, observer) poles of ``--poles`` and ``--observer-poles`` (validated later
+    by the designs), or the defaults.
 
-    if values is None:
-        return tuple(default)
-    try:
-        poles = tuple(parse_pole(v) for v in values)
-    except BBToolError as exc:  # say which option: --poles or --observer-poles
-        raise type(exc)(f"{what}: {exc}") from None
-    characteristic_coefficients(poles, 4, what)  # PoleError with a clear message
-    return tuple(p.real if p.imag == 0 else p for p in poles)
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed options.
+
+    Returns
+    -------
+    poles, observer_poles : tuple of complex
+        The poles [1/s]; real ones as floats.
+    """
+    from ..base.poles import (
+        DEFAULT_OBSERVER_POLES,
+        PAPER_POLES,
+        characteristic_coefficients,
+        parse_pole,
+    )
+
+    resolved = []
+    for values, default, what in ((args.poles, PAPER_POLES, "controller poles"),
+                                  (getattr(args, "observer_poles", None),
+                                   DEFAULT_OBSERVER_POLES, "observer poles")):
+        if values is None:
+            resolved.append(tuple(default))
+            continue
+        try:
+            poles = tuple(parse_pole(v) for v in values)
+        except BBToolError as exc:  # say which option: --poles or --observer-poles
+            raise type(exc)(f"{what}: {exc}") from None
+        characteristic_coefficients(poles, 4, what)  # PoleError with a clear message
+        resolved.append(tuple(p.real if p.imag == 0 else p for p in poles))
+    return resolved[0], resolved[1]
 
 
 # -- simulate --------------------------------------------------------------------------------
@@ -831,26 +832,25 @@ def add_initial_states(parser: argparse.ArgumentParser, observer: bool = True) -
 def scenario_from_args(args: argparse.Namespace, setup: Setup, controller: str):
     """The :class:`bbtool.studies.scenarios.Scenario` of the options (poles, design, x0, ...):
     :func:`bbtool.studies.scenarios.scenario_from_spec` of their values."""
-    from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
     from ..studies.scenarios import scenario_from_spec
 
     def given(name):
         value = getattr(args, name, None)
         return None if value is None else tuple(value)
 
+    reference, weights = resolve_reference(args, setup), weight_values(args)
+    poles, observer_poles = resolve_poles(args)
     return scenario_from_spec(
         controller,
-        reference=resolve_reference(args, setup),
+        reference=reference,
         design=args.design,
-        weights=weight_values(args),
+        weights=weights,
         plant=setup.plant,
         maneuver=setup.maneuver,
         t_end=setup.t_end,
         samples=getattr(args, "samples", None) or DEFAULT_SAMPLES,
-        poles=resolve_poles(args.poles, PAPER_POLES, "controller poles"),
-        observer_poles=resolve_poles(
-            getattr(args, "observer_poles", None), DEFAULT_OBSERVER_POLES, "observer poles"
-        ),
+        poles=poles,
+        observer_poles=observer_poles,
         max_gain=getattr(args, "max_gain", None),
         x0=given("x0"),
         xhat0=given("xhat0"),
@@ -901,15 +901,8 @@ def positive_float(text: str) -> float:
     return value
 
 
-def smoothness_value(text: str) -> int:
-    """argparse type: an integer >= 1 (the member of the psi family of eq. (5))."""
-    try:
-        value = parse_int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
-    if not 1 <= value <= 50:
-        raise argparse.ArgumentTypeError(f"must be an integer from 1 to 50, got {text!r}")
-    return value
+#: argparse type of ``--smoothness``: the member N of the psi family of eq. (5), 1 to 50.
+smoothness_value = integer_at_least(1, 50)
 
 
 def reference_name(text: str) -> str:
@@ -1116,46 +1109,28 @@ def _build_reference(args: argparse.Namespace, setup: Setup):
                                **values)
 
 
-# -- chunked runs on a cluster (sweep, montecarlo) ------------------------------------------
-def integer_at_least(lower: int):
-    """An argparse type: an integer >= ``lower`` (decimal digits only)."""
-
-    def parse(text: str) -> int:
-        try:
-            value = parse_int(text)
-        except ValueError:
-            value = None
-        if value is None or value < lower:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {lower}, got {text!r}")
-        return value
-
-    parse.__name__ = f"integer >= {lower}"
-    return parse
-
-
-#: argparse type: an integer >= 1 (workers, chunk sizes).
-positive_int = integer_at_least(1)
-
-
-def worker_count(text: str) -> int:
-    """argparse type of ``--workers``: an integer from 1 to
-    :data:`bbtool.studies.distributed.MAX_WORKERS` (64, spelled out: a test checks they agree)."""
-    value = positive_int(text)
-    if value > MAX_WORKERS:
-        raise argparse.ArgumentTypeError(
-            f"must be an integer from 1 to {MAX_WORKERS}, got {text!r}"
-        )
-    return value
-
-
-#: bbtool.studies.distributed.MAX_WORKERS, spelled out so that building the parser stays light.
-MAX_WORKERS = 64
-
-
+# -- chunked runs on a cluster (sweep, atlas, montecarlo, compare) ----------------------------
 def run_on_backend(args: argparse.Namespace, label: str, run: Callable, *positional):
     """``run(*positional, options=RunOptions(...))`` with the options of
     :func:`add_backend_options`, a progress line on a terminal and SIGTERM treated like
-    Ctrl-C (sweep, atlas, montecarlo)."""
+    Ctrl-C (sweep, atlas, montecarlo, compare).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed options.
+    label : str
+        The subcommand, for the progress line.
+    run : callable
+        The study.
+    *positional
+        Its positional arguments.
+
+    Returns
+    -------
+    object
+        What ``run`` returns.
+    """
     from ..studies.distributed import (
         ChunkProgress,
         DaskExecutor,
@@ -1184,19 +1159,27 @@ def run_on_backend(args: argparse.Namespace, label: str, run: Callable, *positio
     return result
 
 
-def add_backend_options(parser: argparse.ArgumentParser, chunk_size: int | None = None) -> None:
-    """--workers, --scheduler, --chunk-size, --checkpoint, --resume (bbtool.studies.distributed);
-    ``chunk_size`` is the default of --chunk-size (None: DEFAULT_CHUNK_SIZE)."""
-    from ..studies.distributed import DEFAULT_CHUNK_SIZE
+def add_backend_options(parser: argparse.ArgumentParser, chunk_size: int | None) -> None:
+    """--workers, --scheduler, --chunk-size, --checkpoint, --resume: the
+    :class:`bbtool.studies.distributed.RunOptions` of :func:`run_on_backend`.
 
-    chunk_size = DEFAULT_CHUNK_SIZE if chunk_size is None else chunk_size
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The subcommand's parser.
+    chunk_size : int or None
+        The default of --chunk-size (None: each study's own).
+    """
+    from ..studies.distributed import MAX_WORKERS
+
+    shown = "each study's own" if chunk_size is None else chunk_size
     group = parser.add_argument_group(
         "running the runs in chunks (the same results whichever way)"
     )
     where = group.add_mutually_exclusive_group()
     where.add_argument(
         "--workers",
-        type=worker_count,
+        type=integer_at_least(1, MAX_WORKERS),
         metavar="N",
         help=f"N local dask workers, 1 to {MAX_WORKERS} (default: serially here).  A dask "
         "LocalCluster of N worker processes on this machine (needs bbtool[distributed])",
@@ -1212,7 +1195,7 @@ def add_backend_options(parser: argparse.ArgumentParser, chunk_size: int | None 
         type=positive_int,
         metavar="N",
         default=chunk_size,
-        help="runs per chunk (default %(default)s).  One chunk is one batch integration "
+        help=f"runs per chunk (default {shown}).  One chunk is one batch integration "
         "and one task",
     )
     group.add_argument(

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import functools
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 from ..studies.compare import MISMATCH_RUNS, MISMATCH_SEED, MISMATCH_SPREADS, MISMATCH_STEP
@@ -11,6 +13,7 @@ from .common import (
     CRITERIA_EPILOG,
     EXIT_STATUS_TEXT,
     UsageError,
+    add_backend_options,
     add_controller_option,
     add_exact_option,
     add_initial_states,
@@ -23,19 +26,12 @@ from .common import (
     add_weight_options,
     resolve_poles,
     resolve_setup,
-    scenario_from_args,
+    run_on_backend,
     start_outputs,
     study_figure,
     write_outputs,
 )
-from .rig_options import (
-    add_firmware_options,
-    add_integral_option,
-    add_rig_options,
-    add_sample_time_option,
-    firmware_fields,
-    rig_from_args,
-)
+from .rig_options import add_loop_options, loop_scenario, refuse_observer_options
 
 
 def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
@@ -89,16 +85,14 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "is left empty",
     )
     add_weight_options(parser)
-    add_integral_option(parser)
-    add_rig_options(parser)
-    add_sample_time_option(parser)
-    add_firmware_options(parser)
+    add_loop_options(parser)
     add_exact_option(parser)
     add_samples_option(parser)
     add_out_option(parser, help="write the table as CSV.  One row per design")
     add_json_option(parser, "the rows of the table as a JSON list")
     add_plot_option(parser, "save the responses and the regions of attraction")
     add_reference_options(parser)
+    add_backend_options(parser, None)
     parser.set_defaults(handler=run, design="lqr")
 
 
@@ -115,31 +109,21 @@ def run(args: argparse.Namespace) -> int:
                     f"{flag} weights the lqr design, which --designs {' '.join(designs)} "
                     "does not run; add lqr to --designs or drop the weights"
                 )
-    from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
-
-    if args.controller == "state" and args.observer_poles is not None:
-        raise UsageError("--observer-poles applies to --controller output only")
-    poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
-    observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES,
-                                   "observer poles")
+    refuse_observer_options(args)
+    poles, observer_poles = resolve_poles(args)
     args.poles = args.observer_poles = None  # (the weights of the lqr design are read next)
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
-    base = scenario_from_args(args, setup, args.controller)
-    from dataclasses import replace
-
-    rig = rig_from_args(args, setup)
-    base = replace(base, poles=poles, observer_poles=observer_poles,
-                   rig=None if rig.ideal else rig, integral_pole=args.integral,
-                   **firmware_fields(args))
-    comparison = compare_designs(
+    base = replace(loop_scenario(args, setup), poles=poles, observer_poles=observer_poles)
+    comparison = run_on_backend(
+        args, "compare",
+        functools.partial(
+            compare_designs, designs=designs,
+            lqr_weights=base.lqr_weights if "lqr" in designs else None,
+            kalman_weights=base.kalman_weights if "lqr" in designs else None,
+            sweep=not args.no_sweep, mismatch=not args.no_mismatch, sample_time=args.sample_time,
+        ),
         replace(base, design="paper", lqr_weights=None, kalman_weights=None),
-        designs,
-        lqr_weights=base.lqr_weights if "lqr" in designs else None,
-        kalman_weights=base.kalman_weights if "lqr" in designs else None,
-        sweep=not args.no_sweep,
-        mismatch=not args.no_mismatch,
-        sample_time=args.sample_time,
     )
     write_outputs(
         args, outputs, figure=lambda: study_figure("figure_compare", comparison),

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 from collections.abc import Sequence
 from typing import Any
@@ -18,17 +17,9 @@ from .common import (
     add_reference_options,
     add_samples_option,
     resolve_setup,
-    scenario_from_args,
     stage_json,
 )
-from .rig_options import (
-    add_firmware_options,
-    add_integral_option,
-    add_rig_options,
-    add_sample_time_option,
-    firmware_fields,
-    rig_from_args,
-)
+from .rig_options import add_loop_options, loop_scenario, refuse_observer_options
 
 
 def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
@@ -68,14 +59,11 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_controller_option(parser)
     add_initial_states(parser)  # the closed-loop run behind the figures and the JSON check
     add_design_options(parser)
-    add_integral_option(parser)
-    add_sample_time_option(parser)
+    add_loop_options(parser)
     for action in parser._actions:  # the same option as simulate's, required here
         if action.dest == "sample_time":
             action.help = ("period [s] of the exported controller (required).  As in "
                            "simulate --sample-time; 0 < period < t_end")
-    add_rig_options(parser)
-    add_firmware_options(parser)
     add_samples_option(parser)
     add_json_option(parser, "print the reported figures as JSON")
     add_reference_options(parser)
@@ -154,26 +142,14 @@ def run(args: argparse.Namespace) -> int:
     )
     from ..files.io import OutputSet
 
-    if args.controller == "state":
-        for flag, value in (("--xhat0", args.xhat0), ("--dxhat0", args.dxhat0),
-                            ("--observer-poles", args.observer_poles)):
-            if value is not None:
-                raise UsageError(f"{flag} applies to --controller output only")
+    refuse_observer_options(args)
     if args.out is None:
         raise UsageError("--out DIR is required: the directory of the exported files")
     if args.sample_time is None:
         raise UsageError("--sample-time TS is required: the period of the exported controller")
     directory, create = _output_directory(args.out)
     setup = resolve_setup(args)
-    scenario = scenario_from_args(args, setup, args.controller)
-    rig = rig_from_args(args, setup)
-    if not rig.ideal:
-        scenario = dataclasses.replace(scenario, rig=rig)
-    if args.integral is not None:
-        scenario = dataclasses.replace(scenario, integral_pole=args.integral)
-    fields = firmware_fields(args)
-    if fields != firmware_fields(argparse.Namespace()):
-        scenario = dataclasses.replace(scenario, **fields)
+    scenario = loop_scenario(args, setup)
     export = controller_export(scenario, args.sample_time)
     measured = polynomial_alternative(scenario, export)
     export = choose_form(scenario, export, args.form, measured)

@@ -6,7 +6,6 @@ import argparse
 from collections.abc import Sequence
 from typing import Any
 
-from ..studies.tables import design_schedules, gain_ranges  # noqa: F401  (their older home)
 from .common import (
     EXIT_STATUS_TEXT,
     add_design_options,
@@ -48,13 +47,11 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
     from ..studies.tables import gains_table
 
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
-    poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
-    observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES, "observer poles")
+    poles, observer_poles = resolve_poles(args)
     lqr_weights, kalman_weights = design_weights(args)
     reference = resolve_reference(args, setup)
     gains = gains_table(

@@ -3,15 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
-from ..base.validate import parse_int
 from .common import (
     CRITERIA_EPILOG,
     EXIT_STATUS_TEXT,
-    UsageError,
     add_backend_options,
     add_controller_option,
     add_design_options,
@@ -22,42 +19,24 @@ from .common import (
     add_plot_option,
     add_reference_options,
     add_samples_option,
+    integer_at_least,
     resolve_setup,
     run_on_backend,
-    scenario_from_args,
     start_outputs,
     study_figure,
     write_outputs,
 )
-from .rig_options import (
-    add_firmware_options,
-    add_integral_option,
-    add_rig_options,
-    add_sample_time_option,
-    firmware_fields,
-    rig_from_args,
-)
-
-#: Default --chunk-size, :data:`bbtool.studies.montecarlo.CHUNK_SIZE` (not imported here, to keep
-#: building the parser light; a test checks they agree).
-CHUNK_SIZE = 5000
+from .rig_options import add_loop_options, loop_scenario, refuse_observer_options
 
 #: Upper limit of --runs (memory: r(t) of every run is kept for the band plot).
 MAX_RUNS = 1_000_000
 
 
-def run_count(text: str) -> int:
-    """argparse type: an integer from 1 to :data:`MAX_RUNS`."""
-    try:
-        value = parse_int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
-    if not 1 <= value <= MAX_RUNS:
-        raise argparse.ArgumentTypeError(f"must be an integer from 1 to {MAX_RUNS}, got {text!r}")
-    return value
 
 
 def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
+    from ..studies.montecarlo import CHUNK_SIZE
+
     parser = subparsers.add_parser(
         "montecarlo",
         parents=parents,
@@ -70,9 +49,8 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         epilog=CRITERIA_EPILOG + "  " + EXIT_STATUS_TEXT,
     )
     add_controller_option(parser)
-    parser.add_argument(
-        "--runs", type=run_count, default=100, metavar="N", help="number of runs (default 100)"
-    )
+    parser.add_argument("--runs", type=integer_at_least(1, MAX_RUNS), default=100, metavar="N",
+                        help="number of runs (default 100)")
     parser.add_argument(
         "--vary", nargs="+", default=(), metavar="KEY=SPREAD",
         help="uniform spreads, e.g. m=10%% J=0.002 (default none).  Spreads of the actual "
@@ -82,10 +60,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_initial_states(parser)
     add_design_options(parser)
     add_exact_option(parser)
-    add_integral_option(parser)
-    add_rig_options(parser)
-    add_sample_time_option(parser)
-    add_firmware_options(parser)
+    add_loop_options(parser)
     add_samples_option(parser)
     add_out_option(parser, help="write one row per run as CSV.  Its parameters and outcome")
     add_json_option(
@@ -102,20 +77,10 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
 def run(args: argparse.Namespace) -> int:
     from ..studies.montecarlo import MonteCarlo, parse_spread, run_montecarlo
 
-    if args.controller == "state":
-        for flag, value in (
-            ("--xhat0", args.xhat0),
-            ("--dxhat0", args.dxhat0),
-            ("--observer-poles", args.observer_poles),
-        ):
-            if value is not None:
-                raise UsageError(f"{flag} applies to --controller output only")
+    refuse_observer_options(args)
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
-    scenario = scenario_from_args(args, setup, args.controller)
-    rig = rig_from_args(args, setup)
-    scenario = dataclasses.replace(scenario, rig=rig, integral_pole=args.integral,
-                                   **firmware_fields(args))
+    scenario = loop_scenario(args, setup, keep_ideal_rig=True)
     scenario.require_sampled(args.sample_time)
     study = MonteCarlo(
         scenario,

@@ -9,7 +9,6 @@ from typing import Any
 from ..files.config import Setup
 from .common import (
     EXIT_STATUS_TEXT,
-    _import_from,
     add_json_option,
     add_out_option,
     add_plot_option,
@@ -18,7 +17,6 @@ from .common import (
     resolve_reference,
     resolve_setup,
     start_outputs,
-    use_agg_backend,
     write_experiment,
 )
 
@@ -97,16 +95,6 @@ def run(args: argparse.Namespace) -> int:
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
     reference = resolve_reference(args, setup)
-    rest_to_rest = getattr(reference, "maneuver", None) is not None
-    planned_move = getattr(reference, "name", None) == "min-time"
-    if (args.exact and rest_to_rest) or (args.plot is not None and not planned_move):
-        _import_from("paper.exact", "exact_angle", "--exact" if args.exact else "--plot")
-    if args.plot is not None:
-        use_agg_backend()  # before bbtool.plots.planning can import pyplot
-        if planned_move:  # the min-time move beside eq. (5), instead of Figure 3
-            _import_from("plots.min_time", "figure_min_time", "--plot")
-        else:
-            _import_from("plots.planning", "figure_3", "--plot")
     plan = plan_table(
         setup.plant, reference, t_end=setup.t_end, samples=args.samples, exact=args.exact
     )

@@ -14,7 +14,6 @@ from ..studies.tables import REPRODUCE_FILES
 from .common import (
     EXIT_DIVERGED,
     EXIT_NOT_CONVERGED,
-    _import_from,
     add_design_options,
     add_quiet_option,
     add_reference_options,
@@ -71,9 +70,6 @@ def run(args: argparse.Namespace) -> int:
     state = scenario_from_args(args, setup, "state")
     output = scenario_from_args(args, setup, "output")
     use_agg_backend()  # before bbtool.plots can import pyplot
-    for module, name in (("plots.planning", "figure_2"), ("plots.planning", "figure_3"),
-                         ("paper.exact", "exact_angle")):
-        _import_from(module, name, "reproduce")
     figures = reproduce(state, output)  # everything is computed before anything is written
     if not args.quiet:
         outputs.stdout(_reproduce_text(figures, directory))

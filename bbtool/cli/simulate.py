@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import sys
 from collections.abc import Mapping, Sequence
@@ -24,19 +23,11 @@ from .common import (
     add_samples_option,
     convergence_message,
     resolve_setup,
-    scenario_from_args,
     start_outputs,
     use_agg_backend,
     write_experiment,
 )
-from .rig_options import (
-    add_firmware_options,
-    add_integral_option,
-    add_rig_options,
-    add_sample_time_option,
-    firmware_fields,
-    rig_from_args,
-)
+from .rig_options import add_loop_options, loop_scenario, refuse_observer_options
 
 
 def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
@@ -55,10 +46,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_controller_option(parser)
     add_initial_states(parser)
     add_design_options(parser)
-    add_integral_option(parser)
-    add_sample_time_option(parser)
-    add_rig_options(parser)
-    add_firmware_options(parser)
+    add_loop_options(parser)
     add_samples_option(parser)
     add_out_option(parser)
     add_plot_option(parser, "save Figure 4 (state) or Figure 5 (output feedback)")
@@ -136,26 +124,11 @@ def _simulate_text(scenario, summary: Mapping[str, Any]) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..studies.tables import simulate_table
 
-    if args.controller == "state":
-        for flag, value in (
-            ("--xhat0", args.xhat0),
-            ("--dxhat0", args.dxhat0),
-            ("--observer-poles", args.observer_poles),
-        ):
-            if value is not None:
-                raise UsageError(f"{flag} applies to --controller output only")
+    refuse_observer_options(args)
     setup = resolve_setup(args)
     _check_gif_path(args.animate)
     outputs = start_outputs(args, args.out, args.plot, args.animate)
-    scenario = scenario_from_args(args, setup, args.controller)
-    rig = rig_from_args(args, setup)
-    if not rig.ideal:
-        scenario = dataclasses.replace(scenario, rig=rig)
-    if args.integral is not None:
-        scenario = dataclasses.replace(scenario, integral_pole=args.integral)
-    fields = firmware_fields(args)
-    if fields != firmware_fields(argparse.Namespace()):
-        scenario = dataclasses.replace(scenario, **fields)
+    scenario = loop_scenario(args, setup)
     scenario.require_sampled(args.sample_time)
     run = simulate_table(scenario, sample_time=args.sample_time)
     write_experiment(

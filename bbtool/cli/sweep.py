@@ -32,6 +32,7 @@ from .common import (
 
 # -- sweep -----------------------------------------------------------------------------------
 def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
+    from ..studies.distributed import DEFAULT_CHUNK_SIZE
     from ..studies.sweep import DEFAULT_GRIDS
 
     def grid_help(axis: int, unit: str, what: str) -> str:
@@ -89,7 +90,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     )
     add_plot_option(parser, "save the heat maps of outcomes and final errors")
     add_reference_options(parser)
-    add_backend_options(parser)
+    add_backend_options(parser, DEFAULT_CHUNK_SIZE)
     parser.set_defaults(handler=run)
 
 

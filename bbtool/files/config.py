@@ -43,7 +43,7 @@ from dataclasses import fields
 from typing import Any, NamedTuple
 
 from ..base.errors import ConfigError, ParameterError
-from ..base.parameters import Maneuver, PlantParameters
+from ..base.parameters import DEFAULT_T_END, Maneuver, PlantParameters
 from ..base.validate import real_number
 
 __all__ = [
@@ -61,8 +61,6 @@ __all__ = [
     "resolve_parameters",
 ]
 
-#: Default end of the output horizon [s] (the paper's figures span 0..8 s).
-DEFAULT_T_END = 8.0
 
 #: Keys of [plant] (= dest names of the CLI options) -> PlantParameters field names.
 PLANT_KEYS: dict[str, str] = {

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..base.convergence import CONVERGENCE_TOLERANCE, TRACKING_TOLERANCE
 from ..base.errors import ParameterError
-from ..base.parameters import Maneuver, PlantParameters
+from ..base.parameters import DEFAULT_SAMPLES, DEFAULT_T_END, Maneuver, PlantParameters
 from ..base.poles import (
     DEFAULT_OBSERVER_POLES,
     PAPER_POLES,
@@ -155,8 +155,8 @@ class Scenario:
     controller: str = "state"
     plant: PlantParameters = field(default_factory=PlantParameters)
     maneuver: Maneuver = field(default_factory=Maneuver)
-    t_end: float = 8.0
-    samples: int = 801
+    t_end: float = DEFAULT_T_END
+    samples: int = DEFAULT_SAMPLES
     poles: tuple = PAPER_POLES
     observer_poles: tuple = DEFAULT_OBSERVER_POLES
     design: str = "paper"

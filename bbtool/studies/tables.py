@@ -44,7 +44,7 @@ import numpy as np
 
 from ..base.errors import BBToolError, OutputError, ParameterError
 from ..base.lazy import lazy_getattr
-from ..base.parameters import Maneuver, PlantParameters
+from ..base.parameters import DEFAULT_SAMPLES, DEFAULT_T_END, Maneuver, PlantParameters
 from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 from ..base.validate import count, real_number
 from ..files.io import OutputSet
@@ -100,13 +100,6 @@ _REEXPORTS = {
 
 
 __getattr__ = lazy_getattr(__name__, globals(), _REEXPORTS)
-
-
-#: Default number of output samples on [0, t_end] (0.01 s apart for t_end = 8 s).
-DEFAULT_SAMPLES = 801
-
-#: Default end of the output horizon [0, t_end] [s].
-DEFAULT_T_END = 8.0
 
 
 # -- shared pieces ---------------------------------------------------------------------------
