@@ -14,10 +14,7 @@ from .common import (
     add_backend_options,
     add_controller_option,
     add_design_options,
-    add_json_option,
-    add_out_option,
-    add_plot_option,
-    add_reference_options,
+    add_outputs,
     resolve_poles,
     resolve_reference,
     resolve_setup,
@@ -69,14 +66,14 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     )
     add_controller_option(parser)
     add_design_options(parser)
-    add_out_option(parser, help="write one row per maneuver as CSV")
-    add_json_option(
+    add_outputs(
         parser,
         "the grid, the count of maneuvers passing each criterion, passes_all and, per "
         "r_final, the shortest duration that passes everything",
+        "save the region map (the paper's maneuver marked)",
+        out="write one row per maneuver as CSV",
+        samples=None,
     )
-    add_plot_option(parser, "save the region map (the paper's maneuver marked)")
-    add_reference_options(parser)
     add_backend_options(parser, DEFAULT_CHUNK_SIZE)
     parser.set_defaults(handler=run)
 

@@ -364,18 +364,10 @@ def _common_parser() -> argparse.ArgumentParser:
         "defaults are the paper's values (section 3.1) and t_end = 8 s",
     )
     for flag, dest, metavar, text in _COMMON_OPTIONS:
-        group.add_argument(
-            flag,
-            dest=dest,
-            type=finite_float,
-            default=None,
-            metavar=metavar,
-            help=f"{text} (default {defaults[dest]:g})",
-        )
+        group.add_argument(flag, dest=dest, type=finite_float, metavar=metavar,
+                           help=f"{text} (default {defaults[dest]:g})")
     group.add_argument(
-        "--config",
-        metavar="FILE.toml",
-        default=None,
+        "--config", metavar="FILE.toml",
         help="TOML file of [plant] and [maneuver] (options win).  Its keys are "
         "named like the options, '_' for '-'; options given on the command line win over "
         "the file",
@@ -384,50 +376,96 @@ def _common_parser() -> argparse.ArgumentParser:
 
 
 def add_samples_option(parser: argparse.ArgumentParser, default: int = DEFAULT_SAMPLES) -> None:
-    """``--samples N``: number of output samples on [0, t_end]."""
+    """``--samples N``: number of output samples on [0, t_end].
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The subcommand's parser.
+    default : int
+        The default number of samples.
+    """
     parser.add_argument(
-        "--samples",
-        type=sample_count,
-        default=default,
-        metavar="N",
+        "--samples", type=sample_count, default=default, metavar="N",
         help="output samples on [0, t_end] (default %(default)s).  An integer "
         f">= 2 (at most {MAX_SAMPLES})",
     )
 
 
-def add_out_option(
-    parser: argparse.ArgumentParser, metavar: str = "F.csv", help: str = "write the table as CSV"
-) -> None:
-    """``--out PATH`` (dest ``out``)."""
-    parser.add_argument("--out", metavar=metavar, default=None, help=help)
+def add_json_option(parser: argparse.ArgumentParser, help: str) -> None:  # noqa: A002
+    """``--json`` (dest ``json``): a JSON object on stdout instead of the text summary;
+    mutually exclusive with ``--quiet`` (dest ``quiet``: no text summary).
 
-
-def add_json_option(parser: argparse.ArgumentParser, help: str = "the key figures") -> None:
-    """``--json`` flag (dest ``json``): print a JSON object on stdout instead of the text
-    summary; with ``--quiet`` (:func:`add_quiet_option`), mutually exclusive with it."""
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The subcommand's parser.
+    help : str
+        What the JSON object has.
+    """
     group = parser.add_mutually_exclusive_group()
-    group.add_argument(
-        "--json", action="store_true", help=f"print a JSON summary on stdout.  It has {help}"
-    )
+    group.add_argument("--json", action="store_true",
+                       help=f"print a JSON summary on stdout.  It has {help}")
     add_quiet_option(group)
 
 
 def add_quiet_option(parser: argparse.ArgumentParser) -> None:
-    """``--quiet`` flag (dest ``quiet``): no text summary on stdout."""
+    """``--quiet`` flag (dest ``quiet``): no text summary on stdout.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The subcommand's parser (or a mutually exclusive group of it).
+    """
     parser.add_argument(
-        "--quiet",
-        action="store_true",
+        "--quiet", action="store_true",
         help="print no summary on stdout.  Without it the text summary is printed, whether "
         "or not --out writes a file",
     )
 
 
-def add_plot_option(parser: argparse.ArgumentParser, help: str = "save a figure") -> None:
-    """``--plot F.png`` (dest ``plot``)."""
+def add_plot_option(parser: argparse.ArgumentParser, help: str) -> None:  # noqa: A002
+    """``--plot F.png`` (dest ``plot``).
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The subcommand's parser.
+    help : str
+        What the figure shows.
+    """
     parser.add_argument(
-        "--plot", metavar="F.png", default=None,
+        "--plot", metavar="F.png",
         help=f"{help}.  The format follows the extension (.png, .pdf, .svg, ...)"
     )
+
+
+def add_outputs(parser: argparse.ArgumentParser, json: str, plot: str, *,
+                out: str = "write the table as CSV",
+                samples: int | None = DEFAULT_SAMPLES) -> None:
+    """The outputs of a subcommand that writes a table, and its reference: ``--samples``
+    (unless ``samples`` is None), ``--out F.csv``, ``--json`` | ``--quiet``, ``--plot`` and
+    :func:`add_reference_options`, in that order.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The subcommand's parser.
+    json : str
+        What the JSON summary has.
+    plot : str
+        What ``--plot`` saves.
+    out : str
+        The help of ``--out``.
+    samples : int or None
+        The default of ``--samples``; None: no ``--samples``.
+    """
+    if samples is not None:
+        add_samples_option(parser, samples)
+    parser.add_argument("--out", metavar="F.csv", help=out)
+    add_json_option(parser, json)
+    add_plot_option(parser, plot)
+    add_reference_options(parser)
 
 
 # -- helpers for handlers --------------------------------------------------------------------
@@ -562,76 +600,80 @@ def study_figure(name: str, result: Any) -> Any:
 
 # -- poles and designs (shared by gains, simulate, sweep) ------------------------------------
 def add_controller_option(parser: argparse.ArgumentParser) -> None:
-    """``--controller state|output``: the loop of section 4.1 or 4.2 (default state)."""
+    """``--controller state|output``: the loop of section 4.1 or 4.2 (default state).
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The subcommand's parser.
+    """
     parser.add_argument(
-        "--controller",
-        choices=("state", "output"),
-        default="state",
-        metavar="NAME",
+        "--controller", choices=("state", "output"), default="state", metavar="NAME",
         help="state (default)|output: the loop of 4.1 or 4.2.  state: the "
         "state-feedback loop of section 4.1 (Figure 4); output: the same law on the estimate "
         "of the time-varying observer of section 4.2, which measures r (Figures 5-6)",
     )
 
 
-def add_pole_options(parser: argparse.ArgumentParser, observer: bool = True) -> None:
-    """``--poles P P P P`` and (with ``observer``) ``--observer-poles P P P P``."""
+def add_pole_options(parser: argparse.ArgumentParser) -> None:
+    """``--poles P P P P`` and ``--observer-poles P P P P``.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The subcommand's parser.
+    """
     from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 
     parser.add_argument(
-        "--poles",
-        nargs="+",
-        metavar="P",
-        default=None,
+        "--poles", nargs="+", metavar="P",
         help=f"4 controller poles (default {' '.join(f'{p:g}' for p in PAPER_POLES)}).  "
         "Real (-2) or complex in conjugate pairs (-2+1j -2-1j); the default is the paper's",
     )
-    if observer:
-        parser.add_argument(
-            "--observer-poles",
-            nargs="+",
-            metavar="P",
-            default=None,
-            help="4 observer poles (default "
-            f"{' '.join(f'{p:g}' for p in DEFAULT_OBSERVER_POLES)}).  Written like --poles",
-        )
-
-
-def add_design_options(parser: argparse.ArgumentParser, observer: bool = True) -> None:
-    """``--poles P P P P``, ``--observer-poles P P P P``, ``--design paper|ltv|lqr`` and
-    the weights of ``--design lqr`` (:func:`add_weight_options`)."""
-    add_pole_options(parser, observer)
     parser.add_argument(
-        "--design",
-        choices=DESIGNS,
-        default="paper",
-        metavar="NAME",
+        "--observer-poles", nargs="+", metavar="P",
+        help=f"4 observer poles (default {' '.join(f'{p:g}' for p in DEFAULT_OBSERVER_POLES)})."
+        "  Written like --poles",
+    )
+
+
+def add_design_options(parser: argparse.ArgumentParser) -> None:
+    """``--poles``, ``--observer-poles``, ``--design paper|ltv|lqr``, ``--max-gain`` (the
+    bound of :mod:`bbtool.design.gain_bound`) and the weights of ``--design lqr``
+    (:func:`add_weight_options`).
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The subcommand's parser.
+    """
+    from ..design.gain_bound import DEFAULT_MAX_GAIN
+
+    add_pole_options(parser)
+    parser.add_argument(
+        "--design", choices=DESIGNS, default="paper", metavar="NAME",
         help="paper (default)|ltv|lqr: the gain design.  paper: the paper's frozen-time "
         "closed forms; ltv: exact LTV pole placement; lqr: the time-varying LQR and "
         "Kalman-Bucy filter (weights --lqr-q, --lqr-r, --kalman-w, --kalman-v instead of poles)",
     )
-    add_max_gain_option(parser)
-    add_weight_options(parser, observer)
-
-
-def add_max_gain_option(parser: argparse.ArgumentParser) -> None:
-    """``--max-gain RATIO``: the bound of :mod:`bbtool.design.gain_bound` on every design."""
-    from ..design.gain_bound import DEFAULT_MAX_GAIN
-
     parser.add_argument(
-        "--max-gain",
-        type=gain_ratio,
-        default=DEFAULT_MAX_GAIN,
-        metavar="RATIO",
+        "--max-gain", type=gain_ratio, default=DEFAULT_MAX_GAIN, metavar="RATIO",
         help="refuse gains above RATIO x at rest (default %(default)g).  "
         "A unit-free ratio, for any design, peaks along the nominal; inf: no bound.  The "
         "paper's design of the paper's maneuver peaks at 1.4, the LTV design of r 0.3 -> 0.7 "
         "m in 2 s at 1130",
     )
+    add_weight_options(parser)
 
 
-def add_weight_options(parser: argparse.ArgumentParser, observer: bool = True) -> None:
-    """``--lqr-q Q1..Q4 --lqr-r R`` (and ``--kalman-w W1..W4 --kalman-v V``) of --design lqr."""
+def add_weight_options(parser: argparse.ArgumentParser) -> None:
+    """``--lqr-q Q1..Q4 --lqr-r R --kalman-w W1..W4 --kalman-v V`` of --design lqr.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The subcommand's parser.
+    """
 
     def shown(values) -> str:
         return " ".join(f"{v:g}" for v in np.atleast_1d(values))
@@ -642,28 +684,25 @@ def add_weight_options(parser: argparse.ArgumentParser, observer: bool = True) -
         "rad/s) and tau (N m); entries >= 0, R and V > 0",
     )
     group.add_argument(
-        "--lqr-q", nargs=4, type=finite_float, metavar=("Q1", "Q2", "Q3", "Q4"), default=None,
-        help=f"diagonal of Q (default {shown(DEFAULT_LQR_Q)}).  The LQR state "
-        "weight",
+        "--lqr-q", nargs=4, type=finite_float, metavar=("Q1", "Q2", "Q3", "Q4"),
+        help=f"diagonal of Q (default {shown(DEFAULT_LQR_Q)}).  The LQR state weight",
     )
     group.add_argument(
-        "--lqr-r", type=finite_float, metavar="R", default=None,
+        "--lqr-r", type=finite_float, metavar="R",
         help=f"weight of tau - tau* (default {shown(DEFAULT_LQR_R)}).  The LQR "
         "input weight, in 1/(N m)^2",
     )
-    if observer:
-        group.add_argument(
-            "--kalman-w", nargs=4, type=finite_float, metavar=("W1", "W2", "W3", "W4"),
-            default=None,
-            help=f"diagonal of W (default {shown(DEFAULT_KALMAN_W)}).  The "
-            "Kalman-Bucy process-noise intensity",
-        )
-        group.add_argument(
-            "--kalman-v", type=finite_float, nargs="+", metavar="V", default=None,
-            help=f"noise intensity V of r (default {shown(DEFAULT_KALMAN_V)}).  The "
-            "Kalman-Bucy measurement-noise intensity of r, in m^2 s; with --measure r theta one "
-            "value per signal, V_R V_THETA (m^2 s, rad^2 s; default V_THETA 0.03)",
-        )
+    group.add_argument(
+        "--kalman-w", nargs=4, type=finite_float, metavar=("W1", "W2", "W3", "W4"),
+        help=f"diagonal of W (default {shown(DEFAULT_KALMAN_W)}).  The "
+        "Kalman-Bucy process-noise intensity",
+    )
+    group.add_argument(
+        "--kalman-v", type=finite_float, nargs="+", metavar="V",
+        help=f"noise intensity V of r (default {shown(DEFAULT_KALMAN_V)}).  The "
+        "Kalman-Bucy measurement-noise intensity of r, in m^2 s; with --measure r theta one "
+        "value per signal, V_R V_THETA (m^2 s, rad^2 s; default V_THETA 0.03)",
+    )
 
 
 def design_weights(args: argparse.Namespace):
@@ -778,55 +817,42 @@ EXIT_STATUS_TEXT = (
 )
 
 
-def add_state_option(parser, flag: str, help: str, metavar=("R", "RD", "TH", "THD")) -> None:
-    """A 4-number state option (``--x0 R RD TH THD``): finite floats in SI units."""
-    parser.add_argument(
-        flag,
-        nargs=4,
-        type=finite_float,
-        metavar=metavar,
-        default=None,
-        help=f"{help}.  Four numbers: r [m], r_dot [m/s], theta [rad], theta_dot [rad/s]",
-    )
-
-
-def add_initial_state_options(
-    parser: argparse.ArgumentParser, which: str, absolute_help: str, deviation_help: str
-) -> None:
-    """``--x0`` / ``--dx0`` (``which`` = "x0") or ``--xhat0`` / ``--dxhat0`` ("xhat0"): an
-    absolute state or a deviation from the nominal x*(0), mutually exclusive."""
-    group = parser.add_mutually_exclusive_group()
-    add_state_option(group, f"--{which}", absolute_help)
-    add_state_option(
-        group, f"--d{which}", deviation_help, metavar=("DR", "DRD", "DTH", "DTHD")
-    )
-
-
 def add_initial_states(parser: argparse.ArgumentParser, observer: bool = True) -> None:
-    """``--x0`` | ``--dx0`` and (``observer``) ``--xhat0`` | ``--dxhat0``, with the same
-    help in every subcommand that simulates closed loops from one initial state (the
-    defaults of :mod:`bbtool.studies.scenarios`, a light module)."""
+    """``--x0`` | ``--dx0`` and (``observer``) ``--xhat0`` | ``--dxhat0``: absolute states
+    or deviations from the nominal x*(0), each pair mutually exclusive, with the same help
+    in every subcommand that simulates closed loops from one initial state (the defaults
+    of :mod:`bbtool.studies.scenarios`, a light module).
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The subcommand's parser.
+    observer : bool
+        Also the observer's initial estimate.
+    """
     from ..studies.scenarios import DEFAULT_DX0, DEFAULT_OUTPUT_DX0
 
     dx0_state = " ".join(f"{v:g}" for v in DEFAULT_DX0)
     dx0_output = " ".join(f"{v:g}" for v in DEFAULT_OUTPUT_DX0)
-    add_initial_state_options(
-        parser,
-        "x0",
-        "plant initial state x(0) (default x*(0) + --dx0)",
-        f"x(0) - x*(0) (default {dx0_state}; output {dx0_output}).  The plant's initial "
-        "state as a deviation from the nominal initial state x*(0), so that every "
-        "maneuver starts as far from its own nominal; not with --x0",
-    )
+    states = [("x0", "plant initial state x(0) (default x*(0) + --dx0)",
+               f"x(0) - x*(0) (default {dx0_state}; output {dx0_output}).  The plant's initial "
+               "state as a deviation from the nominal initial state x*(0), so that every "
+               "maneuver starts as far from its own nominal; not with --x0")]
     if observer:
-        add_initial_state_options(
-            parser,
-            "xhat0",
-            "observer's initial estimate (default x*(0)).  Output feedback only; the "
-            "default is the nominal initial state",
-            "x_hat(0) - x*(0) (default 0 0 0 0).  The observer's initial estimate as a "
-            "deviation from the nominal initial state; output feedback only; not with --xhat0",
-        )
+        states.append(("xhat0", "observer's initial estimate (default x*(0)).  Output feedback "
+                       "only; the default is the nominal initial state",
+                       "x_hat(0) - x*(0) (default 0 0 0 0).  The observer's initial estimate "
+                       "as a deviation from the nominal initial state; output feedback only; "
+                       "not with --xhat0"))
+    for which, absolute, deviation in states:
+        group = parser.add_mutually_exclusive_group()
+        for flag, text, metavar in ((f"--{which}", absolute, ("R", "RD", "TH", "THD")),
+                                    (f"--d{which}", deviation, ("DR", "DRD", "DTH", "DTHD"))):
+            group.add_argument(
+                flag, nargs=4, type=finite_float, metavar=metavar,
+                help=f"{text}.  Four numbers: r [m], r_dot [m/s], theta [rad], theta_dot "
+                "[rad/s]",
+            )
 
 
 def scenario_from_args(args: argparse.Namespace, setup: Setup, controller: str):
@@ -929,11 +955,7 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
         "move of eq. (5) from --r-init to --r-final during [--t-i, --t-f].",
     )
     group.add_argument(
-        "--reference",
-        type=reference_name,
-        choices=REFERENCE_NAMES,
-        default=None,
-        metavar="NAME",
+        "--reference", type=reference_name, choices=REFERENCE_NAMES, metavar="NAME",
         help="rest (default)|waypoints|harmonic|samples|min-time.  "
         "rest: eq. (5); waypoints: eq. (5) moves through --waypoints; harmonic: "
         "r_init + A sin(2 pi (t - t_i)/P), blended in during [t_i, t_f]; samples: a "
@@ -942,111 +964,76 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
         "duration), or with --objective the best move of duration --t-f - --t-i "
         "(also the [reference] table of --config)",
     )
-    group.add_argument(
-        "--smoothness",
-        type=smoothness_value,
-        default=None,
-        metavar="N",
-        help="psi of degree 2N+1 instead of eq. (5).  Its derivatives 1..N vanish at both "
-        "ends (rest, waypoints, harmonic)",
-    )
-    group.add_argument(
-        "--waypoints",
-        nargs="+",
-        type=finite_float,
-        default=None,
-        metavar="T R",
-        help="waypoints T1 R1 T2 R2 ... [s m], times increasing.  Rest at R1 until T1, "
-        "then eq. (5) moves to R2 at T2, ...; '--waypoints 2 0.8 5.5 0.3' is the paper's",
-    )
-    group.add_argument(
-        "--amplitude",
-        type=finite_float,
-        default=None,
-        metavar="M",
-        help=f"harmonic amplitude A [m] (default {DEFAULT_AMPLITUDE:g})",
-    )
-    group.add_argument(
-        "--period",
-        type=positive_float,
-        default=None,
-        metavar="S",
-        help=f"harmonic period P [s] (default pi = {DEFAULT_PERIOD:.4g})",
-    )
-    group.add_argument(
-        "--reference-file",
-        default=None,
-        metavar="F.csv",
-        help="samples of r*(t), CSV columns t [s], r [m].  A header row, and samples "
-        "covering [0, t_end]",
-    )
-    group.add_argument(
-        "--theta-max",
-        type=positive_float,
-        default=None,
-        metavar="RAD",
-        help="min-time: limit on |theta*| [rad].  Below pi/2",
-    )
-    group.add_argument(
-        "--theta-dot-max",
-        type=positive_float,
-        default=None,
-        metavar="RAD_S",
-        help="min-time: limit on |theta*'| [rad/s]",
-    )
-    group.add_argument(
-        "--r-dot-max",
-        type=positive_float,
-        default=None,
-        metavar="M_S",
-        help="min-time: limit on the ball's speed |r*'| [m/s]",
-    )
-    group.add_argument(
-        "--objective",
-        choices=OBJECTIVES,
-        default=None,
-        metavar="NAME",
-        help="min-time (default)|min-peak-angle|min-effort.  For --reference min-time; "
-        "min-time: the duration is planned (--t-f refused); min-peak-angle: least max "
-        "|theta*|, min-effort: least integral of (tau* - m g r*)^2, over the duration "
-        "--t-f - --t-i, within the limits",
-    )
-    add_tau_max_option(parser, group)
-    add_exact_option(parser, group)
+    for flag, keywords in (
+        ("--smoothness", dict(
+            type=smoothness_value, metavar="N",
+            help="psi of degree 2N+1 instead of eq. (5).  Its derivatives 1..N vanish at both "
+            "ends (rest, waypoints, harmonic)")),
+        ("--waypoints", dict(
+            nargs="+", type=finite_float, metavar="T R",
+            help="waypoints T1 R1 T2 R2 ... [s m], times increasing.  Rest at R1 until T1, "
+            "then eq. (5) moves to R2 at T2, ...; '--waypoints 2 0.8 5.5 0.3' is the paper's")),
+        ("--amplitude", dict(
+            type=finite_float, metavar="M",
+            help=f"harmonic amplitude A [m] (default {DEFAULT_AMPLITUDE:g})")),
+        ("--period", dict(
+            type=positive_float, metavar="S",
+            help=f"harmonic period P [s] (default pi = {DEFAULT_PERIOD:.4g})")),
+        ("--reference-file", dict(
+            metavar="F.csv",
+            help="samples of r*(t), CSV columns t [s], r [m].  A header row, and samples "
+            "covering [0, t_end]")),
+        ("--theta-max", dict(
+            type=positive_float, metavar="RAD",
+            help="min-time: limit on |theta*| [rad].  Below pi/2")),
+        ("--theta-dot-max", dict(
+            type=positive_float, metavar="RAD_S", help="min-time: limit on |theta*'| [rad/s]")),
+        ("--r-dot-max", dict(
+            type=positive_float, metavar="M_S",
+            help="min-time: limit on the ball's speed |r*'| [m/s]")),
+        ("--objective", dict(
+            choices=OBJECTIVES, metavar="NAME",
+            help="min-time (default)|min-peak-angle|min-effort.  For --reference min-time; "
+            "min-time: the duration is planned (--t-f refused); min-peak-angle: least max "
+            "|theta*|, min-effort: least integral of (tau* - m g r*)^2, over the duration "
+            "--t-f - --t-i, within the limits")),
+    ):
+        group.add_argument(flag, **keywords)
+    add_shared_option(parser, "--tau-max", group)
+    add_shared_option(parser, "--exact", group)
 
 
-def add_exact_option(parser: argparse.ArgumentParser, group=None) -> None:
-    """``--exact``: along the exact nominal of eq. (2) (dest ``exact``; once per parser)."""
-    if "--exact" in parser._option_string_actions:
-        return
-    (group or parser).add_argument(
-        "--exact",
-        action="store_true",
-        help="along the exact nominal of eq. (2).  Plan, linearize, design and simulate "
-        "along it (theta* with the centripetal term, tau* from the second row; any "
-        "reference) instead of the approximate one of eq. (6)-(7)",
-    )
+def add_shared_option(parser: argparse.ArgumentParser, flag: str, group=None) -> None:
+    """An option that several option groups of a subcommand take, added once, by whichever
+    group asks first: ``--exact`` (along the exact nominal of eq. (2)) or ``--tau-max``
+    (the one actuator limit on |tau| [N m]: a simulated actuator saturates there, and the
+    min-time reference keeps the planned torque within it).
 
-
-def add_tau_max_option(parser: argparse.ArgumentParser, group=None) -> None:
-    """``--tau-max N_M``: the one actuator limit on |tau| [N m] (dest ``tau_max``).
-
-    A simulated actuator saturates there (``simulate``, ``montecarlo``) and the min-time
-    reference keeps the planned torque within it, |tau*(t)| <= tau_max.  Added once per
-    parser, by whichever option group asks first.
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The subcommand's parser.
+    flag : {"--exact", "--tau-max"}
+        The option.
+    group : argparse group, optional
+        The group that lists it (default: the parser's options).
     """
-    if "--tau-max" in parser._option_string_actions:
+    if flag in parser._option_string_actions:
         return
-    (group or parser).add_argument(
-        "--tau-max",
-        dest="tau_max",
-        type=positive_float,
-        default=None,
-        metavar="N_M",
-        help="actuator limit on |tau| [N m] (default none).  A simulated actuator "
-        "saturates there, and --reference min-time keeps the planned torque within it, "
-        "|tau*(t)| <= tau_max",
-    )
+    if flag == "--exact":
+        (group or parser).add_argument(
+            "--exact", action="store_true",
+            help="along the exact nominal of eq. (2).  Plan, linearize, design and simulate "
+            "along it (theta* with the centripetal term, tau* from the second row; any "
+            "reference) instead of the approximate one of eq. (6)-(7)",
+        )
+    else:
+        (group or parser).add_argument(
+            "--tau-max", type=positive_float, metavar="N_M",
+            help="actuator limit on |tau| [N m] (default none).  A simulated actuator "
+            "saturates there, and --reference min-time keeps the planned torque within it, "
+            "|tau*(t)| <= tau_max",
+        )
 
 
 def resolve_reference(args: argparse.Namespace, setup: Setup):
@@ -1173,40 +1160,30 @@ def add_backend_options(parser: argparse.ArgumentParser, chunk_size: int | None)
     from ..studies.distributed import MAX_WORKERS
 
     shown = "each study's own" if chunk_size is None else chunk_size
-    group = parser.add_argument_group(
-        "running the runs in chunks (the same results whichever way)"
-    )
+    group = parser.add_argument_group("running the runs in chunks (the same results whichever way)")
     where = group.add_mutually_exclusive_group()
     where.add_argument(
-        "--workers",
-        type=integer_at_least(1, MAX_WORKERS),
-        metavar="N",
+        "--workers", type=integer_at_least(1, MAX_WORKERS), metavar="N",
         help=f"N local dask workers, 1 to {MAX_WORKERS} (default: serially here).  A dask "
         "LocalCluster of N worker processes on this machine (needs bbtool[distributed])",
     )
     where.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
+        "--scheduler", metavar="ADDRESS",
         help="the dask scheduler at tcp://HOST:PORT.  Runs the chunks on that running "
         "scheduler (needs bbtool[distributed])",
     )
     group.add_argument(
-        "--chunk-size",
-        type=positive_int,
-        metavar="N",
-        default=chunk_size,
-        help=f"runs per chunk (default {shown}).  One chunk is one batch integration "
-        "and one task",
+        "--chunk-size", type=positive_int, metavar="N", default=chunk_size,
+        help=f"runs per chunk (default {shown}).  One chunk is one batch integration and one "
+        "task",
     )
     group.add_argument(
-        "--checkpoint",
-        metavar="DIR",
+        "--checkpoint", metavar="DIR",
         help="write every finished chunk to DIR.  DIR is new or empty; a manifest of the "
         "configuration is written with the chunks",
     )
     group.add_argument(
-        "--resume",
-        action="store_true",
+        "--resume", action="store_true",
         help="continue the --checkpoint DIR, skipping its chunks.  Refused for a checkpoint "
         "of another configuration",
     )

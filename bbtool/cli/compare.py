@@ -15,14 +15,10 @@ from .common import (
     UsageError,
     add_backend_options,
     add_controller_option,
-    add_exact_option,
     add_initial_states,
-    add_json_option,
-    add_out_option,
-    add_plot_option,
+    add_outputs,
     add_pole_options,
-    add_reference_options,
-    add_samples_option,
+    add_shared_option,
     add_weight_options,
     resolve_poles,
     resolve_setup,
@@ -86,12 +82,13 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     )
     add_weight_options(parser)
     add_loop_options(parser)
-    add_exact_option(parser)
-    add_samples_option(parser)
-    add_out_option(parser, help="write the table as CSV.  One row per design")
-    add_json_option(parser, "the rows of the table as a JSON list")
-    add_plot_option(parser, "save the responses and the regions of attraction")
-    add_reference_options(parser)
+    add_shared_option(parser, "--exact")
+    add_outputs(
+        parser,
+        "the rows of the table as a JSON list",
+        "save the responses and the regions of attraction",
+        out="write the table as CSV.  One row per design",
+    )
     add_backend_options(parser, None)
     parser.set_defaults(handler=run, design="lqr")
 

@@ -9,11 +9,7 @@ from typing import Any
 from .common import (
     EXIT_STATUS_TEXT,
     add_design_options,
-    add_json_option,
-    add_out_option,
-    add_plot_option,
-    add_reference_options,
-    add_samples_option,
+    add_outputs,
     design_weights,
     resolve_poles,
     resolve_reference,
@@ -34,15 +30,12 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         epilog=EXIT_STATUS_TEXT,
     )
     add_design_options(parser)
-    add_samples_option(parser)
-    add_out_option(parser)
-    add_json_option(
+    add_outputs(
         parser,
         "the range [min, max] of every gain over the whole horizon [0, t_end], "
         "whatever --samples is",
+        "save the figure of the gains",
     )
-    add_plot_option(parser, "save the figure of the gains")
-    add_reference_options(parser)
     parser.set_defaults(handler=run)
 
 

@@ -12,13 +12,9 @@ from .common import (
     add_backend_options,
     add_controller_option,
     add_design_options,
-    add_exact_option,
     add_initial_states,
-    add_json_option,
-    add_out_option,
-    add_plot_option,
-    add_reference_options,
-    add_samples_option,
+    add_outputs,
+    add_shared_option,
     integer_at_least,
     resolve_setup,
     run_on_backend,
@@ -59,17 +55,15 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     )
     add_initial_states(parser)
     add_design_options(parser)
-    add_exact_option(parser)
+    add_shared_option(parser, "--exact")
     add_loop_options(parser)
-    add_samples_option(parser)
-    add_out_option(parser, help="write one row per run as CSV.  Its parameters and outcome")
-    add_json_option(
+    add_outputs(
         parser,
         "success_fraction, success_ci95 (Wilson), percentiles of the final error and "
         "of the peak torque, the worst run",
+        "save the band of r(t) and a histogram of errors",
+        out="write one row per run as CSV.  Its parameters and outcome",
     )
-    add_plot_option(parser, "save the band of r(t) and a histogram of errors")
-    add_reference_options(parser)
     add_backend_options(parser, chunk_size=CHUNK_SIZE)
     parser.set_defaults(handler=run)
 

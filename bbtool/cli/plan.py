@@ -9,11 +9,7 @@ from typing import Any
 from ..files.config import Setup
 from .common import (
     EXIT_STATUS_TEXT,
-    add_json_option,
-    add_out_option,
-    add_plot_option,
-    add_reference_options,
-    add_samples_option,
+    add_outputs,
     resolve_reference,
     resolve_setup,
     start_outputs,
@@ -40,9 +36,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "theta_exact_nominal, theta_dot_exact_nominal, tau_exact_nominal) and, for the "
         "rest-to-rest move, theta_exact of eq. (4) as printed",
     )
-    add_samples_option(parser)
-    add_out_option(parser)
-    add_json_option(
+    add_outputs(
         parser,
         "theta_ref_max_abs, tau_ref_min, tau_ref_max, centripetal_force_max (extrema "
         "over the whole horizon [0, t_end], whatever --samples is) (+ "
@@ -50,11 +44,10 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "--reference min-time, with limits: the achieved maxima on the checked samples, the "
         "active limits, objective and solver figures; + fit_error [m] for --reference "
         "samples)",
+        "save Figure 3 (approximate vs exact angle); for --reference "
+        "min-time: r*, theta*, theta*', tau* beside eq. (5) under the same "
+        "limits, limits as bands, active arcs marked",
     )
-    add_plot_option(parser, "save Figure 3 (approximate vs exact angle); for --reference "
-                    "min-time: r*, theta*, theta*', tau* beside eq. (5) under the same "
-                    "limits, limits as bands, active arcs marked")
-    add_reference_options(parser)
     parser.set_defaults(handler=run)
 
 

@@ -8,11 +8,7 @@ from typing import Any
 
 from .common import (
     EXIT_STATUS_TEXT,
-    add_json_option,
-    add_out_option,
-    add_plot_option,
-    add_reference_options,
-    add_samples_option,
+    add_outputs,
     resolve_reference,
     resolve_setup,
     start_outputs,
@@ -35,19 +31,15 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "rank loss makes the verdict false, whatever --samples is.",
         epilog=EXIT_STATUS_TEXT,
     )
-    add_samples_option(parser, default=1000)
-    add_out_option(parser)
-    add_json_option(
+    add_outputs(
         parser,
         "controllable, observable, ctrb_singular_times, obsv_singular_times [s], "
         "ctrb_rank_min, obsv_rank_min, ctrb_margin, obsv_margin (min sigma_min / max "
         "sigma_max over the horizon, unit-, sample- and horizon-independent), and the "
         "sampled minima of |det| and maxima of the condition numbers",
+        "save the figure of the scaled smallest singular values, rank losses marked",
+        samples=1000,
     )
-    add_plot_option(
-        parser, "save the figure of the scaled smallest singular values, rank losses marked"
-    )
-    add_reference_options(parser)
     parser.set_defaults(handler=run)
 
 

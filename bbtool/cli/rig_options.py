@@ -10,7 +10,7 @@ import dataclasses
 from ..design.weights import DEFAULT_LQR_QI
 from .common import (
     UsageError,
-    add_tau_max_option,
+    add_shared_option,
     finite_float,
     integer_at_least,
     scenario_from_args,
@@ -71,7 +71,7 @@ def add_loop_options(parser: argparse.ArgumentParser) -> None:
     for flag, dest, metavar, text in ACTUAL_OPTIONS:
         group.add_argument(flag, dest=dest, type=finite_float, default=None, metavar=metavar,
                            help=text)
-    add_tau_max_option(parser, group)
+    add_shared_option(parser, "--tau-max", group)
     for flag, keywords in (
         ("--noise-std", dict(
             type=finite_float, default=0.0, metavar="M",

@@ -17,7 +17,6 @@ from .common import (
     add_design_options,
     add_initial_states,
     add_json_option,
-    add_out_option,
     add_plot_option,
     add_reference_options,
     add_samples_option,
@@ -48,7 +47,7 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
     add_design_options(parser)
     add_loop_options(parser)
     add_samples_option(parser)
-    add_out_option(parser)
+    parser.add_argument("--out", metavar="F.csv", help="write the table as CSV")
     add_plot_option(parser, "save Figure 4 (state) or Figure 5 (output feedback)")
     parser.add_argument(
         "--animate",

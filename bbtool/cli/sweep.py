@@ -16,10 +16,7 @@ from .common import (
     add_backend_options,
     add_controller_option,
     add_design_options,
-    add_json_option,
-    add_out_option,
-    add_plot_option,
-    add_reference_options,
+    add_outputs,
     finite_float,
     resolve_setup,
     run_on_backend,
@@ -82,14 +79,14 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "only: every observer starts there instead of on the nominal x*(0)",
     )
     add_design_options(parser)
-    add_out_option(parser, help="write one row per run as CSV")
-    add_json_option(
+    add_outputs(
         parser,
         "grid, runs, fraction_converged, largest_converged_deviation (and the counts, "
         "the criterion, converged_reach_on_axis)",
+        "save the heat maps of outcomes and final errors",
+        out="write one row per run as CSV",
+        samples=None,
     )
-    add_plot_option(parser, "save the heat maps of outcomes and final errors")
-    add_reference_options(parser)
     add_backend_options(parser, DEFAULT_CHUNK_SIZE)
     parser.set_defaults(handler=run)
 
