@@ -57,11 +57,11 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "gains_bounded, converged.",
     )
     parser.add_argument(
-        "--r-final", dest="r_final_grid", nargs=3, metavar=("MIN", "MAX", "N"), default=None,
+        "--r-final", dest="r_final_grid", nargs=3, metavar=("MIN", "MAX", "N"),
         help=f"grid of final positions [m] (default {grid(DEFAULT_R_FINAL)})",
     )
     parser.add_argument(
-        "--duration", nargs=3, metavar=("MIN", "MAX", "N"), default=None,
+        "--duration", nargs=3, metavar=("MIN", "MAX", "N"),
         help=f"grid of durations t_f - t_i [s] (default {grid(DEFAULT_DURATION)})",
     )
     add_controller_option(parser)
@@ -122,19 +122,12 @@ def run(args: argparse.Namespace) -> int:
         )
     poles, observer_poles = resolve_poles(args)
     maneuver = _atlas_maneuver(args, setup)
-    result = run_on_backend(
-        args,
-        "atlas",
-        functools.partial(
-            run_atlas, controller=args.controller, design=args.design, poles=poles,
-            observer_poles=observer_poles, max_gain=args.max_gain, settle=settle,
-        ),
-        setup.plant,
-        maneuver,
-        r_final,
-        duration,
-    )
+    result = run_on_backend(args, "atlas", functools.partial(
+        run_atlas, controller=args.controller, design=args.design, poles=poles,
+        observer_poles=observer_poles, max_gain=args.max_gain, settle=settle,
+    ), setup.plant, maneuver, r_final, duration)
     summary = result.summary()
+
     def text() -> str:
         lines = [f"atlas ({args.controller} feedback, {args.design} design): "
                  f"{summary['maneuvers']} maneuvers from r_init = "

@@ -59,24 +59,16 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         epilog=CRITERIA_EPILOG + "  " + EXIT_STATUS_TEXT,
     )
     add_controller_option(parser)
-    parser.add_argument(
-        "--designs",
-        nargs="+",
-        choices=("paper", "ltv", "lqr"),
-        default=None,
-        metavar="DESIGN",
-        help="among paper, ltv, lqr (default all three).  The designs to compare",
-    )
+    parser.add_argument("--designs", nargs="+", choices=("paper", "ltv", "lqr"), metavar="DESIGN",
+                        help="among paper, ltv, lqr (default all three).  The designs to compare")
     add_initial_states(parser, observer=False)
     add_pole_options(parser)
     parser.add_argument(
-        "--no-sweep",
-        action="store_true",
+        "--no-sweep", action="store_true",
         help="skip the region-of-attraction sweeps.  fraction_converged is left empty",
     )
     parser.add_argument(
-        "--no-mismatch",
-        action="store_true",
+        "--no-mismatch", action="store_true",
         help="skip the parameter-mismatch Monte Carlo study.  fraction_converged_mismatch "
         "is left empty",
     )

@@ -76,18 +76,11 @@ def run(args: argparse.Namespace) -> int:
     outputs = start_outputs(args, args.out, args.plot)
     scenario = loop_scenario(args, setup, keep_ideal_rig=True)
     scenario.require_sampled(args.sample_time)
-    study = MonteCarlo(
-        scenario,
-        runs=args.runs,
-        spreads=tuple(parse_spread(text) for text in args.vary),
-        seed=args.seed,
-        chunk_size=args.chunk_size,
-        sample_time=args.sample_time,
-    )
+    study = MonteCarlo(scenario, runs=args.runs, seed=args.seed, chunk_size=args.chunk_size,
+                       spreads=tuple(parse_spread(text) for text in args.vary),
+                       sample_time=args.sample_time)
     result = run_on_backend(args, "montecarlo", run_montecarlo, study)
     summary = result.summary()
-    def figure():
-        return study_figure("figure_montecarlo", result)
 
     def text() -> str:
         low, high = summary["success_ci95"]
@@ -110,9 +103,8 @@ def run(args: argparse.Namespace) -> int:
             )
         )
 
-    write_outputs(
-        args, outputs, figure=figure, table=result.table, summary=summary, text=text
-    )
+    write_outputs(args, outputs, figure=lambda: study_figure("figure_montecarlo", result),
+                  table=result.table, summary=summary, text=text)
     return 0
 
 

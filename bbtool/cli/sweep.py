@@ -59,22 +59,12 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         epilog=CRITERIA_EPILOG + "  " + EXIT_STATUS_TEXT,
     )
     add_controller_option(parser)
+    for axis, (flag, unit, what) in enumerate((("--r0", "m", "r(0)"),
+                                               ("--theta0", "rad", "theta(0)"))):
+        parser.add_argument(flag, nargs=3, metavar=("MIN", "MAX", "N"),
+                            help=grid_help(axis, unit, what))
     parser.add_argument(
-        "--r0", nargs=3, metavar=("MIN", "MAX", "N"), default=None, help=grid_help(0, "m", "r(0)")
-    )
-    parser.add_argument(
-        "--theta0",
-        nargs=3,
-        metavar=("MIN", "MAX", "N"),
-        default=None,
-        help=grid_help(1, "rad", "theta(0)"),
-    )
-    parser.add_argument(
-        "--estimation-error",
-        nargs=2,
-        type=finite_float,
-        metavar=("E_R", "E_THETA"),
-        default=None,
+        "--estimation-error", nargs=2, type=finite_float, metavar=("E_R", "E_THETA"),
         help="observers start at x(0) + (E_R, 0, E_THETA, 0) [m, rad].  Output feedback "
         "only: every observer starts there instead of on the nominal x*(0)",
     )
@@ -124,18 +114,9 @@ def run(args: argparse.Namespace) -> int:
     r0 = _sweep_grid(args.r0, r_default, "--r0")
     theta0 = _sweep_grid(args.theta0, theta_default, "--theta0")
     check_sweep_size(r0.size, theta0.size)
-    result = run_on_backend(
-        args,
-        "sweep",
-        functools.partial(run_sweep, estimation_error=args.estimation_error),
-        scenario,
-        r0,
-        theta0,
-    )
+    result = run_on_backend(args, "sweep", functools.partial(
+        run_sweep, estimation_error=args.estimation_error), scenario, r0, theta0)
     summary = result.summary()
-
-    def figure():
-        return study_figure("figure_sweep", result)
 
     def text() -> str:
         reach = summary["largest_converged_deviation"]
@@ -151,7 +132,6 @@ def run(args: argparse.Namespace) -> int:
             f"theta0 {shown['theta0']} rad\n"
         )
 
-    write_outputs(
-        args, outputs, figure=figure, table=result.table, summary=summary, text=text
-    )
+    write_outputs(args, outputs, figure=lambda: study_figure("figure_sweep", result),
+                  table=result.table, summary=summary, text=text)
     return 0

@@ -84,7 +84,6 @@ __all__ = [
     "gain_ranges",
     "simulation_columns",
     "reproduce_summary",
-    "exact_angle_column",
     "exact_angle_over_horizon",
     "check_directory",
     "stage_figure",
@@ -490,25 +489,6 @@ def reference_summary(reference) -> dict[str, float]:
     return summary
 
 
-def exact_angle_column(nominal, t: np.ndarray) -> np.ndarray:
-    """theta*(t) of the exact planning eq. (4) [rad] at ``t`` (rest-to-rest nominals only,
-    :func:`bbtool.paper.references.rest_to_rest_maneuver`).
-
-    Parameters
-    ----------
-    nominal : NominalTrajectory
-        A rest-to-rest nominal.
-    t : ndarray
-        Times [s].
-
-    Returns
-    -------
-    ndarray
-        theta*(t) [rad].
-    """
-    return exact_angle_over_horizon(nominal, t, None)[0]
-
-
 def exact_angle_over_horizon(nominal, t: np.ndarray, t_end: float | None):
     """theta*(t) of eq. (4) [rad] at the samples ``t``, and max |theta* - theta_a*| [rad]
     over the whole horizon [0, t_end] (``None`` when ``t_end`` is ``None``).
@@ -574,7 +554,11 @@ class PlanTable(_AlongNominal):
     """
 
     name: ClassVar[str] = "plan"
-    plot_name: ClassVar[str] = "figure3"
+
+    @property
+    def plot_name(self) -> str:
+        """The figure ``--plot`` saves: Figure 3, or for a min-time move ``min_time``."""
+        return self.figure_names[0]
 
     @property
     def exact(self) -> bool:
@@ -585,23 +569,6 @@ class PlanTable(_AlongNominal):
         if getattr(self.nominal.reference, "name", None) == "min-time":
             return {"min_time": self._min_time_figure}
         return {"figure3": self._figure_3}
-
-    def figure(self, name: str | None = None):
-        """The figure ``--plot`` saves: Figure 3, or for a min-time move ``min_time``.
-
-        Parameters
-        ----------
-        name : str, optional
-            One of :attr:`~bbtool.studies.tables.Experiment.figure_names`.
-
-        Returns
-        -------
-        Figure
-            The figure.
-        """
-        if name is None and "min_time" in self._drawers():
-            name = "min_time"
-        return super().figure(name)
 
     def _min_time_figure(self):
         """The planned move beside eq. (5) at its shortest duration under the same limits."""
@@ -1332,28 +1299,15 @@ def reproduce_summary(scenarios, nominal, planning, state_summary, output_summar
     dict
         The JSON document.
     """
+    from dataclasses import asdict
+
     state, output = scenarios
-    plant, maneuver = state.plant, nominal.maneuver or state.maneuver
-    maneuver_doc = {
-        "r_init": maneuver.r_init,
-        "r_final": maneuver.r_final,
-        "t_i": maneuver.t_i,
-        "t_f": maneuver.t_f,
-    }
-    if maneuver.smoothness is not None:
-        maneuver_doc["smoothness"] = maneuver.smoothness
+    maneuver = asdict(nominal.maneuver or state.maneuver)
     xhat0 = output.observer_xhat0
     return {
         "scenario": {
-            "plant": {
-                "m": plant.m,
-                "R": plant.R,
-                "J": plant.J,
-                "J_B": plant.J_B,
-                "g": plant.g,
-                "beam_length": plant.beam_length,
-            },
-            "maneuver": maneuver_doc,
+            "plant": asdict(state.plant),
+            "maneuver": {k: v for k, v in maneuver.items() if v is not None},
             "t_end": state.t_end,
             "samples": state.samples,
             "poles": [_pole_json(p) for p in state.poles],
