@@ -525,11 +525,6 @@ def command_inputs(args: argparse.Namespace) -> dict[str, Any]:
     return {"--config": config, "--reference-file": reference_file}
 
 
-def stage_json(outputs: OutputSet, obj: Any) -> None:
-    """Stage ``obj`` as strict JSON for standard output (printed when ``outputs`` commits)."""
-    outputs.stdout(to_json(obj))
-
-
 def write_outputs(
     args: argparse.Namespace,
     outputs: OutputSet,
@@ -562,7 +557,7 @@ def write_outputs(
             else:
                 outputs.csv(args.out, table)
         if args.json:
-            stage_json(outputs, summary)
+            outputs.stdout(to_json(summary))
         elif not getattr(args, "quiet", False):
             outputs.stdout(text())
 

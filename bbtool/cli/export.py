@@ -17,7 +17,6 @@ from .common import (
     add_reference_options,
     add_samples_option,
     resolve_setup,
-    stage_json,
 )
 from .rig_options import add_loop_options, loop_scenario, refuse_observer_options
 
@@ -140,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
         export_summary,
         polynomial_alternative,
     )
-    from ..files.io import OutputSet
+    from ..files.io import OutputSet, to_json
 
     refuse_observer_options(args)
     if args.out is None:
@@ -169,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
             for path, text in zip(paths, files.values(), strict=True):
                 outputs.text(path, text)
             if args.json:
-                stage_json(outputs, summary)
+                outputs.stdout(to_json(summary))
             else:
                 outputs.stdout(_text(summary, paths, args.format))
     except BaseException:

@@ -7,7 +7,7 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from importlib import import_module
 from typing import Any
 
@@ -95,18 +95,10 @@ def _one_line(exc: BaseException, options=None) -> str:
     return text or type(exc).__name__
 
 
-def _command_options(parser: argparse.ArgumentParser, command: str | None) -> set[str]:
-    """The option strings of the subcommand ``command`` (none if there is no such command)."""
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction) and command in action.choices:
-            return set(action.choices[command]._option_string_actions)
-    return set()
-
-
-def _commands(parser: argparse.ArgumentParser) -> Iterable[str]:
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            yield from action.choices
+def _subcommands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    """The parser of every subcommand of ``parser``, by name."""
+    (action,) = (a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return action.choices
 
 
 def _refuse_leading_common_option(argv: Sequence[str]) -> None:
@@ -208,10 +200,12 @@ def _main(argv: Sequence[str] | None) -> int:
             args = parser.parse_args(argv)
         except SystemExit as exc:  # --help and --version
             return exc.code if isinstance(exc.code, int) else 0
-        options = _command_options(parser, args.command)
+        commands = _subcommands(parser)
+        if args.command in commands:
+            options = set(commands[args.command]._option_string_actions)
         if args.command is None:
             raise UsageError(
-                f"no command given; choose one of {', '.join(_commands(parser))} "
+                f"no command given; choose one of {', '.join(commands)} "
                 f"(see '{PROG} --help')"
             )
         # Floating-point trouble from extreme inputs surfaces as a one-line error (the

@@ -238,16 +238,12 @@ def check_directory(path: str) -> None:
 
 
 def _prepare_directory(path: str) -> list[str]:
-    """Create ``path`` (and parents) unless it is a directory; OutputError if impossible.
+    """Create ``path`` (and parents) unless it is a directory; OutputError if impossible
+    (:func:`check_directory`).
 
     Returns the directories created, innermost first (for :func:`_remove_directories`).
     """
-    if os.path.isdir(path):
-        if not os.access(path, os.W_OK | os.X_OK):
-            raise OutputError(f"cannot write to '{path}': permission denied")
-        return []
-    if os.path.exists(path):
-        raise OutputError(f"cannot write to '{path}': it exists and is not a directory")
+    check_directory(path)
     missing, probe = [], os.path.abspath(path)
     while not os.path.exists(probe):
         missing.append(probe)
@@ -407,7 +403,6 @@ class Experiment:
                 f"directory must be a path (str or os.PathLike), got {type(directory).__name__}"
             )
         directory = os.fspath(directory)
-        check_directory(directory)
         created = _prepare_directory(directory)
         outputs = OutputSet() if outputs is None else outputs
         try:
