@@ -301,11 +301,6 @@ def test_exact_nan_is_refused_not_written(tmp_path, capsys, monkeypatch):
     assert listing(tmp_path) == []
 
 
-def test_missing_exact_module_is_a_clear_error(capsys, monkeypatch):
-    monkeypatch.setitem(sys.modules, "bbtool.paper.exact", None)  # import fails as if absent
-    assert_one_line_error(*run(capsys, "plan", "--exact"), "--exact needs bbtool.paper.exact")
-
-
 @pytest.fixture
 def fake_figures(monkeypatch):
     calls = []

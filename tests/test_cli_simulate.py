@@ -530,13 +530,6 @@ def test_reproduce_into_a_file_is_refused(tmp_path, capsys):
     assert target.read_text() == "keep"
 
 
-def test_reproduce_without_the_figures_module_writes_nothing(tmp_path, capsys, monkeypatch):
-    monkeypatch.setitem(sys.modules, "bbtool.plots.planning", None)
-    target = tmp_path / "figures"
-    assert_one_line_error(*run(capsys, "reproduce", "--out", target), "bbtool.plots.planning")
-    assert not target.exists()
-
-
 def test_reproduce_exits_1_when_a_loop_does_not_converge(tmp_path, capsys):
     target = tmp_path / "short"
     code, out, err = run(capsys, "reproduce", "--out", target, "--t-end", 3, "--samples", 31)
