@@ -17,6 +17,7 @@ at all.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
 import re
@@ -276,7 +277,10 @@ def finite_float(text: str) -> float:
     return value
 
 
-def integer_at_least(lower: int, upper: int | None = None) -> Callable[[str], int]:
+@functools.cache  # one function per range: an option is the same in every subcommand
+def integer_at_least(
+    lower: int, upper: int | None = None, *, range_below: bool = False
+) -> Callable[[str], int]:
     """An argparse type: an integer >= ``lower`` (and at most ``upper``), decimal digits only.
 
     Parameters
@@ -285,6 +289,8 @@ def integer_at_least(lower: int, upper: int | None = None) -> Callable[[str], in
         The smallest value.
     upper : int, optional
         The largest value (default: no limit).
+    range_below : bool
+        Name the whole range, not only the lower limit, for a value below it.
 
     Returns
     -------
@@ -297,9 +303,9 @@ def integer_at_least(lower: int, upper: int | None = None) -> Callable[[str], in
             value = parse_int(text)
         except ValueError:
             value = None
-        if value is None or value < lower:
+        if value is None or (value < lower and not range_below):
             raise argparse.ArgumentTypeError(f"must be an integer >= {lower}, got {text!r}")
-        if upper is not None and value > upper:
+        if value < lower or (upper is not None and value > upper):
             raise argparse.ArgumentTypeError(
                 f"must be an integer from {lower} to {upper}, got {text!r}"
             )
@@ -923,7 +929,7 @@ def positive_float(text: str) -> float:
 
 
 #: argparse type of ``--smoothness``: the member N of the psi family of eq. (5), 1 to 50.
-smoothness_value = integer_at_least(1, 50)
+smoothness_value = integer_at_least(1, 50, range_below=True)
 
 
 def reference_name(text: str) -> str:

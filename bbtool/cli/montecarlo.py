@@ -45,8 +45,8 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         epilog=CRITERIA_EPILOG + "  " + EXIT_STATUS_TEXT,
     )
     add_controller_option(parser)
-    parser.add_argument("--runs", type=integer_at_least(1, MAX_RUNS), default=100, metavar="N",
-                        help="number of runs (default 100)")
+    parser.add_argument("--runs", type=integer_at_least(1, MAX_RUNS, range_below=True),
+                        default=100, metavar="N", help="number of runs (default 100)")
     parser.add_argument(
         "--vary", nargs="+", default=(), metavar="KEY=SPREAD",
         help="uniform spreads, e.g. m=10%% J=0.002 (default none).  Spreads of the actual "
