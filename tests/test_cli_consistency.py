@@ -23,7 +23,8 @@ CRITERION_MARK = "|r - r*| <= 5 mm"
 #: plan's --exact, which adds the exact columns to the plan rather than planning along it,
 #: and export's --sample-time, required there.
 PER_COMMAND = {"--out", "--json", "--plot", "-h"}
-REDEFINED = {("atlas", "--r-final"), ("plan", "--exact"), ("export", "--sample-time")}
+REDEFINED = {("atlas", "--r-final"), ("plan", "--exact"), ("export", "--sample-time"),
+             ("compare", "--chunk-size")}  # each study's own chunks by default
 
 #: The closed-loop subcommands, whose help states the convergence criterion (once).
 CLOSED_LOOP = {"simulate", "reproduce", "sweep", "atlas", "montecarlo", "compare"}

@@ -1160,7 +1160,7 @@ def add_backend_options(parser: argparse.ArgumentParser, chunk_size: int | None)
     """
     from ..studies.distributed import MAX_WORKERS
 
-    shown = "each study's own" if chunk_size is None else chunk_size
+    shown = "each study's own" if chunk_size is None else "%(default)s"
     group = parser.add_argument_group("running the runs in chunks (the same results whichever way)")
     where = group.add_mutually_exclusive_group()
     where.add_argument(

@@ -134,12 +134,10 @@ def _text(comparison) -> str:
     rows = comparison.rows
     header = [
         ("design", "design"), ("converged", "converged"), ("diverged", "diverged"),
-        ("r_error_final", "r err [m]"),
-        ("theta_error_final", "th err [rad]"), ("ise_r", "ISE r"), ("ise_theta", "ISE th"),
-        ("peak_torque_correction", "max|dtau|"), ("ise_torque", "ISE dtau"),
-        ("peak_gain_k", "max|k|"), ("peak_gain_h", "max|h|"),
-        ("fraction_converged", "swept conv."),
-        ("fraction_converged_mismatch", "mismatch conv."),
+        ("r_error_final", "r err [m]"), ("theta_error_final", "th err [rad]"),
+        ("ise_r", "ISE r"), ("ise_theta", "ISE th"), ("peak_torque_correction", "max|dtau|"),
+        ("ise_torque", "ISE dtau"), ("peak_gain_k", "max|k|"), ("peak_gain_h", "max|h|"),
+        ("fraction_converged", "swept conv."), ("fraction_converged_mismatch", "mismatch conv."),
         ("mismatch_still_settling", "settling"), ("mismatch_steady_offset", "offset"),
         ("mismatch_diverged", "diverged"),
     ]

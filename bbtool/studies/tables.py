@@ -916,20 +916,8 @@ def design_schedules(
     )
 
 
-def gain_columns(
-    nominal,
-    t,
-    poles,
-    observer_poles,
-    design: str,
-    max_gain: float | None = None,
-    lqr_weights=None,
-    kalman_weights=None,
-    *,
-    schedules=None,
-) -> dict[str, np.ndarray]:
-    """CSV columns of ``bbtool gains``: k1..k4, h1..h4 at ``t`` (``schedules``: the
-    :func:`design_schedules` of these arguments, when already built).
+def gain_columns(nominal, t, *design, schedules=None) -> dict[str, np.ndarray]:
+    """CSV columns of ``bbtool gains``: k1..k4, h1..h4 at ``t``.
 
     Parameters
     ----------
@@ -937,27 +925,18 @@ def gain_columns(
         The nominal the gains follow.
     t : ndarray
         Times [s].
-    poles, observer_poles : sequence of complex
-        Controller and observer poles [1/s].
-    design : {"paper", "ltv", "lqr"}
-        The design.
-    max_gain : float, optional
-        The gain bound.
-    lqr_weights : LQRWeights, optional
-        The TVLQR weights.
-    kalman_weights : KalmanWeights, optional
-        The Kalman-Bucy weights.
+    *design
+        The arguments of :func:`design_schedules` after ``nominal``: poles,
+        observer_poles, design, max_gain, lqr_weights, kalman_weights.
     schedules : tuple, optional
-        :func:`design_schedules` of these arguments.
+        :func:`design_schedules` of these arguments, when already built.
 
     Returns
     -------
     dict of str to ndarray
         The columns (SI units, :data:`bbtool.design.gain_bound.GAIN_UNITS`).
     """
-    feedback, observer = schedules or design_schedules(
-        nominal, poles, observer_poles, design, max_gain, lqr_weights, kalman_weights
-    )
+    feedback, observer = schedules or design_schedules(nominal, *design)
     k, h = feedback.gains(t), observer.gains(t)
     columns = {"t": t}
     columns.update({f"k{i + 1}": k[:, i] for i in range(4)})
@@ -1095,7 +1074,7 @@ def gains_table(
     schedules = design_schedules(
         nominal, poles, observer_poles, design, max_gain, lqr_weights, kalman_weights
     )
-    columns = gain_columns(nominal, t, poles, observer_poles, design, schedules=schedules)
+    columns = gain_columns(nominal, t, schedules=schedules)
     ensure_finite(columns, "gains")
     ranges = gain_ranges(schedules, nominal, float(t_end))
     summary = {"design": design, "ranges": ranges}
