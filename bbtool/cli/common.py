@@ -858,7 +858,22 @@ def add_initial_states(parser: argparse.ArgumentParser, observer: bool = True) -
 
 def scenario_from_args(args: argparse.Namespace, setup: Setup, controller: str):
     """The :class:`bbtool.studies.scenarios.Scenario` of the options (poles, design, x0, ...):
-    :func:`bbtool.studies.scenarios.scenario_from_spec` of their values."""
+    :func:`bbtool.studies.scenarios.scenario_from_spec` of their values.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed options.
+    setup : bbtool.files.config.Setup
+        Plant, maneuver and horizon.
+    controller : {"state", "output"}
+        The loop of section 4.1 or 4.2.
+
+    Returns
+    -------
+    Scenario
+        The scenario (no rig, no integral action: :func:`bbtool.cli.rig_options.loop_scenario`).
+    """
     from ..studies.scenarios import scenario_from_spec
 
     def given(name):
@@ -948,7 +963,12 @@ def add_reference_options(parser: argparse.ArgumentParser) -> None:
     ``--reference rest|waypoints|harmonic|samples|min-time`` (default ``rest``, the paper's
     eq. (5)), ``--smoothness``, ``--waypoints``, ``--amplitude``, ``--period``,
     ``--reference-file``, ``--theta-max``, ``--theta-dot-max``, ``--tau-max``,
-    ``--r-dot-max``, ``--objective``.
+    ``--r-dot-max``, ``--objective`` (and ``--exact``).
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The subcommand's parser.
     """
     group = parser.add_argument_group(
         "reference r*(t) (default: eq. (5) from --r-init to --r-final)",

@@ -178,7 +178,13 @@ _FIRMWARE_OPTIONS = (
 def add_firmware_options(parser: argparse.ArgumentParser) -> None:
     """The sampled-data firmware of a real rig (bbtool.loops.sampled, bbtool.design.rig_observer):
     ``--measure``, ``--disturbance-observer``, ``--disturbance-pole``, ``--kalman-wd``,
-    ``--angle-noise-std``, ``--angle-resolution``, ``--tau-resolution``, ``--delay``."""
+    ``--angle-noise-std``, ``--angle-resolution``, ``--tau-resolution``, ``--delay``.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The subcommand's parser.
+    """
     group = parser.add_argument_group(
         "rig firmware (with --sample-time)",
         "what the sampled-data controller measures and estimates, and its delay and "
