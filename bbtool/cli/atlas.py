@@ -14,10 +14,7 @@ from .common import (
     add_backend_options,
     add_controller_option,
     add_design_options,
-    add_json_option,
-    add_out_option,
-    add_plot_option,
-    add_reference_options,
+    add_outputs,
     resolve_poles,
     resolve_reference,
     resolve_setup,
@@ -30,6 +27,7 @@ from .common import (
 
 def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
     from ..studies.atlas import DEFAULT_DURATION, DEFAULT_R_FINAL
+    from ..studies.distributed import DEFAULT_CHUNK_SIZE
 
     def grid(values) -> str:
         return " ".join(f"{v:g}" for v in values)
@@ -59,24 +57,24 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         "gains_bounded, converged.",
     )
     parser.add_argument(
-        "--r-final", dest="r_final_grid", nargs=3, metavar=("MIN", "MAX", "N"), default=None,
+        "--r-final", dest="r_final_grid", nargs=3, metavar=("MIN", "MAX", "N"),
         help=f"grid of final positions [m] (default {grid(DEFAULT_R_FINAL)})",
     )
     parser.add_argument(
-        "--duration", nargs=3, metavar=("MIN", "MAX", "N"), default=None,
+        "--duration", nargs=3, metavar=("MIN", "MAX", "N"),
         help=f"grid of durations t_f - t_i [s] (default {grid(DEFAULT_DURATION)})",
     )
     add_controller_option(parser)
     add_design_options(parser)
-    add_out_option(parser, help="write one row per maneuver as CSV")
-    add_json_option(
+    add_outputs(
         parser,
         "the grid, the count of maneuvers passing each criterion, passes_all and, per "
         "r_final, the shortest duration that passes everything",
+        "save the region map (the paper's maneuver marked)",
+        out="write one row per maneuver as CSV",
+        samples=None,
     )
-    add_plot_option(parser, "save the region map (the paper's maneuver marked)")
-    add_reference_options(parser)
-    add_backend_options(parser)
+    add_backend_options(parser, DEFAULT_CHUNK_SIZE)
     parser.set_defaults(handler=run)
 
 
@@ -108,7 +106,6 @@ def _atlas_maneuver(args: argparse.Namespace, setup):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
     from ..studies.atlas import DEFAULT_DURATION, DEFAULT_R_FINAL, run_atlas
 
     setup = resolve_setup(args)
@@ -123,22 +120,14 @@ def run(args: argparse.Namespace) -> int:
             f"--t-end ({setup.t_end:g} s) must come after --t-f ({setup.maneuver.t_f:g} s): "
             "their difference is the time each maneuver is followed after its t_f"
         )
-    poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
-    observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES, "observer poles")
+    poles, observer_poles = resolve_poles(args)
     maneuver = _atlas_maneuver(args, setup)
-    result = run_on_backend(
-        args,
-        "atlas",
-        functools.partial(
-            run_atlas, controller=args.controller, design=args.design, poles=poles,
-            observer_poles=observer_poles, max_gain=args.max_gain, settle=settle,
-        ),
-        setup.plant,
-        maneuver,
-        r_final,
-        duration,
-    )
+    result = run_on_backend(args, "atlas", functools.partial(
+        run_atlas, controller=args.controller, design=args.design, poles=poles,
+        observer_poles=observer_poles, max_gain=args.max_gain, settle=settle,
+    ), setup.plant, maneuver, r_final, duration)
     summary = result.summary()
+
     def text() -> str:
         lines = [f"atlas ({args.controller} feedback, {args.design} design): "
                  f"{summary['maneuvers']} maneuvers from r_init = "

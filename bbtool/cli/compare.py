@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import functools
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 from ..studies.compare import MISMATCH_RUNS, MISMATCH_SEED, MISMATCH_SPREADS, MISMATCH_STEP
@@ -11,31 +13,21 @@ from .common import (
     CRITERIA_EPILOG,
     EXIT_STATUS_TEXT,
     UsageError,
+    add_backend_options,
     add_controller_option,
-    add_exact_option,
     add_initial_states,
-    add_json_option,
-    add_out_option,
-    add_plot_option,
+    add_outputs,
     add_pole_options,
-    add_reference_options,
-    add_samples_option,
+    add_shared_option,
     add_weight_options,
     resolve_poles,
     resolve_setup,
-    scenario_from_args,
+    run_on_backend,
     start_outputs,
     study_figure,
     write_outputs,
 )
-from .rig_options import (
-    add_firmware_options,
-    add_integral_option,
-    add_rig_options,
-    add_sample_time_option,
-    firmware_fields,
-    rig_from_args,
-)
+from .rig_options import add_loop_options, loop_scenario, refuse_observer_options
 
 
 def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
@@ -67,38 +59,29 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         epilog=CRITERIA_EPILOG + "  " + EXIT_STATUS_TEXT,
     )
     add_controller_option(parser)
-    parser.add_argument(
-        "--designs",
-        nargs="+",
-        choices=("paper", "ltv", "lqr"),
-        default=None,
-        metavar="DESIGN",
-        help="among paper, ltv, lqr (default all three).  The designs to compare",
-    )
+    parser.add_argument("--designs", nargs="+", choices=("paper", "ltv", "lqr"), metavar="DESIGN",
+                        help="among paper, ltv, lqr (default all three).  The designs to compare")
     add_initial_states(parser, observer=False)
     add_pole_options(parser)
     parser.add_argument(
-        "--no-sweep",
-        action="store_true",
+        "--no-sweep", action="store_true",
         help="skip the region-of-attraction sweeps.  fraction_converged is left empty",
     )
     parser.add_argument(
-        "--no-mismatch",
-        action="store_true",
+        "--no-mismatch", action="store_true",
         help="skip the parameter-mismatch Monte Carlo study.  fraction_converged_mismatch "
         "is left empty",
     )
     add_weight_options(parser)
-    add_integral_option(parser)
-    add_rig_options(parser)
-    add_sample_time_option(parser)
-    add_firmware_options(parser)
-    add_exact_option(parser)
-    add_samples_option(parser)
-    add_out_option(parser, help="write the table as CSV.  One row per design")
-    add_json_option(parser, "the rows of the table as a JSON list")
-    add_plot_option(parser, "save the responses and the regions of attraction")
-    add_reference_options(parser)
+    add_loop_options(parser)
+    add_shared_option(parser, "--exact")
+    add_outputs(
+        parser,
+        "the rows of the table as a JSON list",
+        "save the responses and the regions of attraction",
+        out="write the table as CSV.  One row per design",
+    )
+    add_backend_options(parser, None)
     parser.set_defaults(handler=run, design="lqr")
 
 
@@ -115,31 +98,21 @@ def run(args: argparse.Namespace) -> int:
                     f"{flag} weights the lqr design, which --designs {' '.join(designs)} "
                     "does not run; add lqr to --designs or drop the weights"
                 )
-    from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
-
-    if args.controller == "state" and args.observer_poles is not None:
-        raise UsageError("--observer-poles applies to --controller output only")
-    poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
-    observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES,
-                                   "observer poles")
+    refuse_observer_options(args)
+    poles, observer_poles = resolve_poles(args)
     args.poles = args.observer_poles = None  # (the weights of the lqr design are read next)
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
-    base = scenario_from_args(args, setup, args.controller)
-    from dataclasses import replace
-
-    rig = rig_from_args(args, setup)
-    base = replace(base, poles=poles, observer_poles=observer_poles,
-                   rig=None if rig.ideal else rig, integral_pole=args.integral,
-                   **firmware_fields(args))
-    comparison = compare_designs(
+    base = replace(loop_scenario(args, setup), poles=poles, observer_poles=observer_poles)
+    comparison = run_on_backend(
+        args, "compare",
+        functools.partial(
+            compare_designs, designs=designs,
+            lqr_weights=base.lqr_weights if "lqr" in designs else None,
+            kalman_weights=base.kalman_weights if "lqr" in designs else None,
+            sweep=not args.no_sweep, mismatch=not args.no_mismatch, sample_time=args.sample_time,
+        ),
         replace(base, design="paper", lqr_weights=None, kalman_weights=None),
-        designs,
-        lqr_weights=base.lqr_weights if "lqr" in designs else None,
-        kalman_weights=base.kalman_weights if "lqr" in designs else None,
-        sweep=not args.no_sweep,
-        mismatch=not args.no_mismatch,
-        sample_time=args.sample_time,
     )
     write_outputs(
         args, outputs, figure=lambda: study_figure("figure_compare", comparison),
@@ -161,12 +134,10 @@ def _text(comparison) -> str:
     rows = comparison.rows
     header = [
         ("design", "design"), ("converged", "converged"), ("diverged", "diverged"),
-        ("r_error_final", "r err [m]"),
-        ("theta_error_final", "th err [rad]"), ("ise_r", "ISE r"), ("ise_theta", "ISE th"),
-        ("peak_torque_correction", "max|dtau|"), ("ise_torque", "ISE dtau"),
-        ("peak_gain_k", "max|k|"), ("peak_gain_h", "max|h|"),
-        ("fraction_converged", "swept conv."),
-        ("fraction_converged_mismatch", "mismatch conv."),
+        ("r_error_final", "r err [m]"), ("theta_error_final", "th err [rad]"),
+        ("ise_r", "ISE r"), ("ise_theta", "ISE th"), ("peak_torque_correction", "max|dtau|"),
+        ("ise_torque", "ISE dtau"), ("peak_gain_k", "max|k|"), ("peak_gain_h", "max|h|"),
+        ("fraction_converged", "swept conv."), ("fraction_converged_mismatch", "mismatch conv."),
         ("mismatch_still_settling", "settling"), ("mismatch_steady_offset", "offset"),
         ("mismatch_diverged", "diverged"),
     ]

@@ -6,15 +6,10 @@ import argparse
 from collections.abc import Sequence
 from typing import Any
 
-from ..studies.tables import design_schedules, gain_ranges  # noqa: F401  (their older home)
 from .common import (
     EXIT_STATUS_TEXT,
     add_design_options,
-    add_json_option,
-    add_out_option,
-    add_plot_option,
-    add_reference_options,
-    add_samples_option,
+    add_outputs,
     design_weights,
     resolve_poles,
     resolve_reference,
@@ -35,26 +30,21 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         epilog=EXIT_STATUS_TEXT,
     )
     add_design_options(parser)
-    add_samples_option(parser)
-    add_out_option(parser)
-    add_json_option(
+    add_outputs(
         parser,
         "the range [min, max] of every gain over the whole horizon [0, t_end], "
         "whatever --samples is",
+        "save the figure of the gains",
     )
-    add_plot_option(parser, "save the figure of the gains")
-    add_reference_options(parser)
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
     from ..studies.tables import gains_table
 
     setup = resolve_setup(args)
     outputs = start_outputs(args, args.out, args.plot)
-    poles = resolve_poles(args.poles, PAPER_POLES, "controller poles")
-    observer_poles = resolve_poles(args.observer_poles, DEFAULT_OBSERVER_POLES, "observer poles")
+    poles, observer_poles = resolve_poles(args)
     lqr_weights, kalman_weights = design_weights(args)
     reference = resolve_reference(args, setup)
     gains = gains_table(

@@ -16,10 +16,7 @@ from .common import (
     add_backend_options,
     add_controller_option,
     add_design_options,
-    add_json_option,
-    add_out_option,
-    add_plot_option,
-    add_reference_options,
+    add_outputs,
     finite_float,
     resolve_setup,
     run_on_backend,
@@ -32,6 +29,7 @@ from .common import (
 
 # -- sweep -----------------------------------------------------------------------------------
 def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> None:
+    from ..studies.distributed import DEFAULT_CHUNK_SIZE
     from ..studies.sweep import DEFAULT_GRIDS
 
     def grid_help(axis: int, unit: str, what: str) -> str:
@@ -61,35 +59,25 @@ def add_parser(subparsers: Any, parents: Sequence[argparse.ArgumentParser]) -> N
         epilog=CRITERIA_EPILOG + "  " + EXIT_STATUS_TEXT,
     )
     add_controller_option(parser)
+    for axis, (flag, unit, what) in enumerate((("--r0", "m", "r(0)"),
+                                               ("--theta0", "rad", "theta(0)"))):
+        parser.add_argument(flag, nargs=3, metavar=("MIN", "MAX", "N"),
+                            help=grid_help(axis, unit, what))
     parser.add_argument(
-        "--r0", nargs=3, metavar=("MIN", "MAX", "N"), default=None, help=grid_help(0, "m", "r(0)")
-    )
-    parser.add_argument(
-        "--theta0",
-        nargs=3,
-        metavar=("MIN", "MAX", "N"),
-        default=None,
-        help=grid_help(1, "rad", "theta(0)"),
-    )
-    parser.add_argument(
-        "--estimation-error",
-        nargs=2,
-        type=finite_float,
-        metavar=("E_R", "E_THETA"),
-        default=None,
+        "--estimation-error", nargs=2, type=finite_float, metavar=("E_R", "E_THETA"),
         help="observers start at x(0) + (E_R, 0, E_THETA, 0) [m, rad].  Output feedback "
         "only: every observer starts there instead of on the nominal x*(0)",
     )
     add_design_options(parser)
-    add_out_option(parser, help="write one row per run as CSV")
-    add_json_option(
+    add_outputs(
         parser,
         "grid, runs, fraction_converged, largest_converged_deviation (and the counts, "
         "the criterion, converged_reach_on_axis)",
+        "save the heat maps of outcomes and final errors",
+        out="write one row per run as CSV",
+        samples=None,
     )
-    add_plot_option(parser, "save the heat maps of outcomes and final errors")
-    add_reference_options(parser)
-    add_backend_options(parser)
+    add_backend_options(parser, DEFAULT_CHUNK_SIZE)
     parser.set_defaults(handler=run)
 
 
@@ -126,18 +114,9 @@ def run(args: argparse.Namespace) -> int:
     r0 = _sweep_grid(args.r0, r_default, "--r0")
     theta0 = _sweep_grid(args.theta0, theta_default, "--theta0")
     check_sweep_size(r0.size, theta0.size)
-    result = run_on_backend(
-        args,
-        "sweep",
-        functools.partial(run_sweep, estimation_error=args.estimation_error),
-        scenario,
-        r0,
-        theta0,
-    )
+    result = run_on_backend(args, "sweep", functools.partial(
+        run_sweep, estimation_error=args.estimation_error), scenario, r0, theta0)
     summary = result.summary()
-
-    def figure():
-        return study_figure("figure_sweep", result)
 
     def text() -> str:
         reach = summary["largest_converged_deviation"]
@@ -153,7 +132,6 @@ def run(args: argparse.Namespace) -> int:
             f"theta0 {shown['theta0']} rad\n"
         )
 
-    write_outputs(
-        args, outputs, figure=figure, table=result.table, summary=summary, text=text
-    )
+    write_outputs(args, outputs, figure=lambda: study_figure("figure_sweep", result),
+                  table=result.table, summary=summary, text=text)
     return 0

@@ -44,7 +44,7 @@ import numpy as np
 
 from ..base.errors import BBToolError, OutputError, ParameterError
 from ..base.lazy import lazy_getattr
-from ..base.parameters import Maneuver, PlantParameters
+from ..base.parameters import DEFAULT_SAMPLES, DEFAULT_T_END, Maneuver, PlantParameters
 from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
 from ..base.validate import count, real_number
 from ..files.io import OutputSet
@@ -84,7 +84,6 @@ __all__ = [
     "gain_ranges",
     "simulation_columns",
     "reproduce_summary",
-    "exact_angle_column",
     "exact_angle_over_horizon",
     "check_directory",
     "stage_figure",
@@ -100,13 +99,6 @@ _REEXPORTS = {
 
 
 __getattr__ = lazy_getattr(__name__, globals(), _REEXPORTS)
-
-
-#: Default number of output samples on [0, t_end] (0.01 s apart for t_end = 8 s).
-DEFAULT_SAMPLES = 801
-
-#: Default end of the output horizon [0, t_end] [s].
-DEFAULT_T_END = 8.0
 
 
 # -- shared pieces ---------------------------------------------------------------------------
@@ -246,16 +238,12 @@ def check_directory(path: str) -> None:
 
 
 def _prepare_directory(path: str) -> list[str]:
-    """Create ``path`` (and parents) unless it is a directory; OutputError if impossible.
+    """Create ``path`` (and parents) unless it is a directory; OutputError if impossible
+    (:func:`check_directory`).
 
     Returns the directories created, innermost first (for :func:`_remove_directories`).
     """
-    if os.path.isdir(path):
-        if not os.access(path, os.W_OK | os.X_OK):
-            raise OutputError(f"cannot write to '{path}': permission denied")
-        return []
-    if os.path.exists(path):
-        raise OutputError(f"cannot write to '{path}': it exists and is not a directory")
+    check_directory(path)
     missing, probe = [], os.path.abspath(path)
     while not os.path.exists(probe):
         missing.append(probe)
@@ -415,7 +403,6 @@ class Experiment:
                 f"directory must be a path (str or os.PathLike), got {type(directory).__name__}"
             )
         directory = os.fspath(directory)
-        check_directory(directory)
         created = _prepare_directory(directory)
         outputs = OutputSet() if outputs is None else outputs
         try:
@@ -497,25 +484,6 @@ def reference_summary(reference) -> dict[str, float]:
     return summary
 
 
-def exact_angle_column(nominal, t: np.ndarray) -> np.ndarray:
-    """theta*(t) of the exact planning eq. (4) [rad] at ``t`` (rest-to-rest nominals only,
-    :func:`bbtool.paper.references.rest_to_rest_maneuver`).
-
-    Parameters
-    ----------
-    nominal : NominalTrajectory
-        A rest-to-rest nominal.
-    t : ndarray
-        Times [s].
-
-    Returns
-    -------
-    ndarray
-        theta*(t) [rad].
-    """
-    return exact_angle_over_horizon(nominal, t, None)[0]
-
-
 def exact_angle_over_horizon(nominal, t: np.ndarray, t_end: float | None):
     """theta*(t) of eq. (4) [rad] at the samples ``t``, and max |theta* - theta_a*| [rad]
     over the whole horizon [0, t_end] (``None`` when ``t_end`` is ``None``).
@@ -581,7 +549,11 @@ class PlanTable(_AlongNominal):
     """
 
     name: ClassVar[str] = "plan"
-    plot_name: ClassVar[str] = "figure3"
+
+    @property
+    def plot_name(self) -> str:
+        """The figure ``--plot`` saves: Figure 3, or for a min-time move ``min_time``."""
+        return self.figure_names[0]
 
     @property
     def exact(self) -> bool:
@@ -592,23 +564,6 @@ class PlanTable(_AlongNominal):
         if getattr(self.nominal.reference, "name", None) == "min-time":
             return {"min_time": self._min_time_figure}
         return {"figure3": self._figure_3}
-
-    def figure(self, name: str | None = None):
-        """The figure ``--plot`` saves: Figure 3, or for a min-time move ``min_time``.
-
-        Parameters
-        ----------
-        name : str, optional
-            One of :attr:`~bbtool.studies.tables.Experiment.figure_names`.
-
-        Returns
-        -------
-        Figure
-            The figure.
-        """
-        if name is None and "min_time" in self._drawers():
-            name = "min_time"
-        return super().figure(name)
 
     def _min_time_figure(self):
         """The planned move beside eq. (5) at its shortest duration under the same limits."""
@@ -961,20 +916,8 @@ def design_schedules(
     )
 
 
-def gain_columns(
-    nominal,
-    t,
-    poles,
-    observer_poles,
-    design: str,
-    max_gain: float | None = None,
-    lqr_weights=None,
-    kalman_weights=None,
-    *,
-    schedules=None,
-) -> dict[str, np.ndarray]:
-    """CSV columns of ``bbtool gains``: k1..k4, h1..h4 at ``t`` (``schedules``: the
-    :func:`design_schedules` of these arguments, when already built).
+def gain_columns(nominal, t, *design, schedules=None) -> dict[str, np.ndarray]:
+    """CSV columns of ``bbtool gains``: k1..k4, h1..h4 at ``t``.
 
     Parameters
     ----------
@@ -982,27 +925,18 @@ def gain_columns(
         The nominal the gains follow.
     t : ndarray
         Times [s].
-    poles, observer_poles : sequence of complex
-        Controller and observer poles [1/s].
-    design : {"paper", "ltv", "lqr"}
-        The design.
-    max_gain : float, optional
-        The gain bound.
-    lqr_weights : LQRWeights, optional
-        The TVLQR weights.
-    kalman_weights : KalmanWeights, optional
-        The Kalman-Bucy weights.
+    *design
+        The arguments of :func:`design_schedules` after ``nominal``: poles,
+        observer_poles, design, max_gain, lqr_weights, kalman_weights.
     schedules : tuple, optional
-        :func:`design_schedules` of these arguments.
+        :func:`design_schedules` of these arguments, when already built.
 
     Returns
     -------
     dict of str to ndarray
         The columns (SI units, :data:`bbtool.design.gain_bound.GAIN_UNITS`).
     """
-    feedback, observer = schedules or design_schedules(
-        nominal, poles, observer_poles, design, max_gain, lqr_weights, kalman_weights
-    )
+    feedback, observer = schedules or design_schedules(nominal, *design)
     k, h = feedback.gains(t), observer.gains(t)
     columns = {"t": t}
     columns.update({f"k{i + 1}": k[:, i] for i in range(4)})
@@ -1140,7 +1074,7 @@ def gains_table(
     schedules = design_schedules(
         nominal, poles, observer_poles, design, max_gain, lqr_weights, kalman_weights
     )
-    columns = gain_columns(nominal, t, poles, observer_poles, design, schedules=schedules)
+    columns = gain_columns(nominal, t, schedules=schedules)
     ensure_finite(columns, "gains")
     ranges = gain_ranges(schedules, nominal, float(t_end))
     summary = {"design": design, "ranges": ranges}
@@ -1339,28 +1273,15 @@ def reproduce_summary(scenarios, nominal, planning, state_summary, output_summar
     dict
         The JSON document.
     """
+    from dataclasses import asdict
+
     state, output = scenarios
-    plant, maneuver = state.plant, nominal.maneuver or state.maneuver
-    maneuver_doc = {
-        "r_init": maneuver.r_init,
-        "r_final": maneuver.r_final,
-        "t_i": maneuver.t_i,
-        "t_f": maneuver.t_f,
-    }
-    if maneuver.smoothness is not None:
-        maneuver_doc["smoothness"] = maneuver.smoothness
+    maneuver = asdict(nominal.maneuver or state.maneuver)
     xhat0 = output.observer_xhat0
     return {
         "scenario": {
-            "plant": {
-                "m": plant.m,
-                "R": plant.R,
-                "J": plant.J,
-                "J_B": plant.J_B,
-                "g": plant.g,
-                "beam_length": plant.beam_length,
-            },
-            "maneuver": maneuver_doc,
+            "plant": asdict(state.plant),
+            "maneuver": {k: v for k, v in maneuver.items() if v is not None},
             "t_end": state.t_end,
             "samples": state.samples,
             "poles": [_pole_json(p) for p in state.poles],
