@@ -48,7 +48,12 @@ from ..base.errors import ParameterError, SingularDesignError
 from ..paper.ltv import BallBeamLTV, padded_stacks, unit_stack
 from ..paper.silverman import frozen_observability_matrix
 from .feedback import frozen_ackermann_gains
-from .weights import DEFAULT_KALMAN_V_THETA, DEFAULT_KALMAN_WD, KalmanWeights
+from .weights import (
+    DEFAULT_DISTURBANCE_POLE,
+    DEFAULT_KALMAN_V_THETA,
+    DEFAULT_KALMAN_WD,
+    KalmanWeights,
+)
 
 __all__ = [
     "MEASURED_SIGNALS",
@@ -70,11 +75,8 @@ __all__ = [
 #: The signals a rig can measure, and their rows of the state (r, r_dot, theta, theta_dot).
 MEASURED_SIGNALS = {"r": 0, "theta": 2}
 
-#: The fifth observer pole, of the disturbance state (designs paper and ltv) [1/s].
-DEFAULT_DISTURBANCE_POLE = -3.0
-
-# DEFAULT_KALMAN_WD (w_d [(N m)^2 / s]) and DEFAULT_KALMAN_V_THETA (v_theta [rad^2 s]) are
-# defined with the other weights, in bbtool.design.weights.
+# DEFAULT_DISTURBANCE_POLE, DEFAULT_KALMAN_WD (w_d [(N m)^2 / s]) and DEFAULT_KALMAN_V_THETA
+# (v_theta [rad^2 s]) are defined with the other weights, in bbtool.design.weights.
 
 
 def check_measure(measure) -> tuple:

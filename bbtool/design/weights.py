@@ -36,11 +36,15 @@ __all__ = [
     "DEFAULT_KALMAN_V",
     "DEFAULT_KALMAN_V_THETA",
     "DEFAULT_KALMAN_WD",
+    "DEFAULT_DISTURBANCE_POLE",
     "WEIGHT_PARAMETERS",
     "LQRWeights",
     "KalmanWeights",
     "design_weights",
 ]
+
+#: The fifth observer pole, of the disturbance state (designs paper and ltv) [1/s].
+DEFAULT_DISTURBANCE_POLE = -3.0
 
 #: The gain designs: the paper's frozen-time closed forms, exact LTV placement, the LQR.
 DESIGNS = ("paper", "ltv", "lqr")

@@ -44,6 +44,7 @@ from ..base.poles import (
     refuse_poles_of_lqr,
 )
 from ..base.validate import STATE_UNITS, choice, count, instance_of, real_number, state_vector
+from ..design.weights import DEFAULT_DISTURBANCE_POLE
 from ..loops.rig import Rig
 
 if TYPE_CHECKING:  # the numerical modules are imported on use (a light CLI start-up)
@@ -180,7 +181,7 @@ class Scenario:
     # forward (:mod:`bbtool.design.rig_observer`; the sampled-data loop).
     disturbance_observer: bool = False
     # The fifth observer pole, of the disturbance state [1/s] (designs paper, ltv).
-    disturbance_pole: float = -3.0
+    disturbance_pole: float = DEFAULT_DISTURBANCE_POLE
     # Track the exact nominal of eq. (2) (:mod:`bbtool.paper.exact_nominal`) instead of the
     # approximate one of eq. (6)-(7).
     exact: bool = False
