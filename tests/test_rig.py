@@ -286,10 +286,10 @@ def test_streamed_inputs_are_asked_for_in_small_consecutive_blocks(design):
 
 
 def test_the_cheap_divergence_test_never_misses_a_column():
-    """bbtool.sim.fixed_step.StepBound flags every column outside the criterion: on the
+    """bbtool.sim.stepper.StepBound flags every column outside the criterion: on the
     limits exactly, just beyond, with a non-finite state; and none well inside."""
     from bbtool.sim.divergence import DivergenceCriterion
-    from bbtool.sim.fixed_step import StepBound
+    from bbtool.sim.stepper import StepBound
 
     criterion = DivergenceCriterion(beam_length=0.7, theta_limit=1.2)
     Y = np.zeros((5, 8))
@@ -297,7 +297,7 @@ def test_the_cheap_divergence_test_never_misses_a_column():
     Y[2] = [0.1, 0.0, 0.0, 0.0, 1.2, -np.nextafter(1.2, 2), 0.1, 0.1]
     Y[4, 6], Y[3, 7] = np.nan, np.inf
     start = np.zeros((5, 8))
-    with np.errstate(invalid="ignore"):  # as inside simulate_on_grid
+    with np.errstate(invalid="ignore"):  # as inside run_fixed_steps
         flagged = StepBound(criterion, start).suspects(Y, 1e-3, np.ones(8, dtype=bool), True)
     exact = np.flatnonzero(~criterion.inside(Y))
     np.testing.assert_array_equal(exact, [1, 2, 3, 4, 5, 6, 7])
@@ -313,7 +313,7 @@ def test_the_cheap_test_flags_a_step_whose_interpolant_may_leave():
     beam end: the bound max(|y0|, |y1|) + (8/27) h max|v| must flag it, and the exact
     interpolant (sampled densely here) must stay within that bound."""
     from bbtool.sim.divergence import DivergenceCriterion
-    from bbtool.sim.fixed_step import StepBound, _hermite
+    from bbtool.sim.stepper import StepBound, hermite
 
     criterion = DivergenceCriterion(beam_length=1.0)
     y0 = np.array([[0.99], [3.0], [0.0], [0.0]])  # r = 0.99 m, r_dot = 3 m/s
@@ -321,7 +321,7 @@ def test_the_cheap_test_flags_a_step_whose_interpolant_may_leave():
     h = 0.02
     s = np.linspace(0.0, 1.0, 10001)
     f0, f1 = np.array([3.0, 0.0, 0.0, 0.0]), np.array([-3.0, 0.0, 0.0, 0.0])  # r' = r_dot
-    peak = max(abs(_hermite(x, h, y0[:, 0], f0, y1[:, 0], f1)[0]) for x in s)
+    peak = max(abs(hermite(x, h, y0[:, 0], f0, y1[:, 0], f1)[0]) for x in s)
     assert peak > 1.0  # it leaves the beam within the step
     assert peak <= 0.99 + 8 / 27 * h * 3.0
     alive = np.ones(1, dtype=bool)
@@ -331,14 +331,14 @@ def test_the_cheap_test_flags_a_step_whose_interpolant_may_leave():
 
 def test_the_root_search_margin_is_the_hermite_margin_bit_for_bit():
     from bbtool.sim.divergence import DivergenceCriterion
-    from bbtool.sim.fixed_step import _hermite, _StepMargin
+    from bbtool.sim.stepper import _StepMargin, hermite
 
     rng = np.random.default_rng(3)
     criterion = DivergenceCriterion()
     y0, f0, y1, f1 = rng.normal(0, 0.5, (4, 6))
     g = _StepMargin(criterion, 1.25, 1e-3, y0, f0, y1, f1)
     for t in 1.25 + 1e-3 * rng.uniform(0, 1, 50):
-        y = _hermite((t - 1.25) / 1e-3, 1e-3, y0, f0, y1, f1)
+        y = hermite((t - 1.25) / 1e-3, 1e-3, y0, f0, y1, f1)
         assert g(t) == float(criterion.margin(y))
     f1[4] = np.inf  # a derivative beyond the step's end: no margin there
     g = _StepMargin(criterion, 1.25, 1e-3, y0, f0, y1, f1)
@@ -346,8 +346,8 @@ def test_the_root_search_margin_is_the_hermite_margin_bit_for_bit():
 
 
 def margin_or_inf(criterion, y0, f0, y1, f1):
-    from bbtool.sim.fixed_step import _hermite
+    from bbtool.sim.stepper import hermite
 
     with np.errstate(invalid="ignore"):
-        y = _hermite((1.25 + 1e-3 - 1.25) / 1e-3, 1e-3, y0, f0, y1, f1)
+        y = hermite((1.25 + 1e-3 - 1.25) / 1e-3, 1e-3, y0, f0, y1, f1)
     return criterion.margin(y) if np.isfinite(y).all() else -np.inf

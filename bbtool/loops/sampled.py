@@ -819,7 +819,7 @@ def simulate_sampled_batch(
     from ..base.validate import number_array
     from ..paper.model import PlantArrays
     from ..sim.divergence import DivergenceCriterion, divergence_sentence
-    from ..sim.fixed_step import InputRows, OutputRecord, StepBound, interpolate_inputs
+    from ..sim.stepper import InputRows, OutputRecord, StepBound, interpolate_inputs
     from ..sim.members import FIXED_STEP_COMPACT_FRACTION, compaction_due
     from ..sim.result import BatchResponse
 
@@ -959,7 +959,7 @@ def simulate_sampled_batch(
             t, k = t_next, k + 1
             if compaction_due(alive.size - n_alive, alive.size, FIXED_STEP_COMPACT_FRACTION):
                 active, X = active[alive], X[:, alive]
-                rows_in.select(active)
+                rows_in.select(alive)
                 plant = PlantArrays(**{key: getattr(plant, key)[alive]
                                        for key in ("m", "R", "J", "J_B", "g")})
                 alive = np.ones(active.size, dtype=bool)
