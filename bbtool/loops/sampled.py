@@ -52,7 +52,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from ..base.errors import ParameterError
-from ..paper.model import state_derivative
+from ..paper.model import PlantArrays, state_derivative
 
 __all__ = [
     "MAX_SUBSTEP",
@@ -422,18 +422,19 @@ def held_torque_step(x: np.ndarray, tau_applied, h: float, plant) -> np.ndarray:
         The state after the step, shaped like ``x``.
     """
 
-    if x.ndim == 1:
-        def f(state):
-            return np.array(state_derivative(state.tolist(), tau_applied, plant))
-    else:
-        def f(state):
-            return np.array(state_derivative(state, tau_applied, plant))
+    from ..sim.stepper import rk4_step
 
-    k1 = f(x)
-    k2 = f(x + 0.5 * h * k1)
-    k3 = f(x + 0.5 * h * k2)
-    k4 = f(x + h * k3)
-    return x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    x = np.asarray(x, dtype=float)
+    if x.ndim == 1:
+        def f(state, out):
+            out[:] = state_derivative(state.tolist(), tau_applied, plant)
+    else:
+        def f(state, out):
+            out[...] = state_derivative(state, tau_applied, plant)
+
+    f0 = np.empty_like(x)
+    f(x, f0)
+    return rk4_step(f, f, h, x, f0, [np.empty_like(x) for _ in range(4)], np.empty_like(x))
 
 
 def sampled_initial_state(scenario, law: SampledLaw) -> np.ndarray:
@@ -738,12 +739,13 @@ class _Extra:
 
 
 class _HeldSignals:
-    """The signals of a batch at one time: interpolated plant state, held command and
-    estimate, the nominal; ``values(names, columns)`` stacks the requested ones."""
+    """The signals of a batch at one time: the plant states ``x`` of some columns, the
+    held command and estimate and the nominal of all columns; ``values(names, columns)``
+    stacks the requested ones for those columns (None: all)."""
 
     def __init__(self, reference, x, tau_command, tau_sat, tau_applied, xd) -> None:
+        self.x = dict(zip(("r", "r_dot", "theta", "theta_dot"), x, strict=True))
         self.signals = {
-            **dict(zip(("r", "r_dot", "theta", "theta_dot"), x, strict=True)),
             **dict(zip(_REFERENCE, reference, strict=True)),
             "tau": tau_command, "tau_sat": tau_sat, "tau_applied": tau_applied,
         }
@@ -755,11 +757,14 @@ class _HeldSignals:
                 {hat: reference[i] + xd[i] for i, hat in enumerate(_HATS)}
             )
 
-    def values(self, names, columns) -> np.ndarray:
-        out = np.empty((len(names), columns.size))
+    def values(self, names, columns, width: int) -> np.ndarray:
+        out = np.empty((len(names), width))
         for row, name in enumerate(names):
+            if name in self.x:
+                out[row] = self.x[name]
+                continue
             value = self.signals[name]
-            out[row] = value[columns] if np.ndim(value) else value
+            out[row] = value[columns] if columns is not None and np.ndim(value) else value
         return out
 
 
@@ -816,12 +821,12 @@ def simulate_sampled_batch(
         A member that diverged has NaN samples from its divergence time on (the end of
         the step at which the criterion failed).
     """
+    from ..base.convergence import settling_times
     from ..base.validate import number_array
-    from ..paper.model import PlantArrays
-    from ..sim.divergence import DivergenceCriterion, divergence_sentence
-    from ..sim.stepper import InputRows, OutputRecord, StepBound, interpolate_inputs
-    from ..sim.members import FIXED_STEP_COMPACT_FRACTION, compaction_due
+    from ..sim.divergence import DivergenceCriterion
     from ..sim.result import BatchResponse
+    from ..sim.stepper import InputRows, OutputRecord, run_fixed_steps
+    from ..sim.window import WindowPeaks
 
     T = number_array(timepts, "timepts", parameter="timepts")
     if T.ndim != 1 or T.size < 2 or T[0] != 0.0 or not np.all(np.diff(T) > 0):
@@ -839,132 +844,257 @@ def simulate_sampled_batch(
     unknown = [name for name in names if name not in SAMPLED_OUTPUTS]
     if unknown or (not law.output and set(names) & set(_HATS)):
         raise ParameterError(f"unknown outputs {unknown or names}; valid: {SAMPLED_OUTPUTS}")
-    criterion = criterion or DivergenceCriterion()
-    extended = law.extended
-    angle_noise = extended and law.angle_noise_std > 0.0
-    rows_in = InputRows(inputs, grid.size, 3 if angle_noise else 2, nb)
-    if extended:
-        H_table = law.observer_table(ts, t_end) if law.observing else None
-        extras = [name for name in names if name in _EXTENDED]
-        if "d_hat" in extras and not law.disturbance:
+    if law.extended:
+        if "d_hat" in names and not law.disturbance:
             raise ParameterError("output d_hat needs the disturbance observer")
     elif set(names) & set(_EXTENDED):
         raise ParameterError(f"outputs {sorted(set(names) & set(_EXTENDED))} need the rig's "
                              "firmware loop (a measured angle, delay or disturbance observer)")
+    angle_noise = law.extended and law.angle_noise_std > 0.0
     full_record = record is None
     if full_record:
         record = OutputRecord(nb, len(names), T.size)
-    per_member = {k: np.broadcast_to(np.asarray(plants[k], dtype=float), (nb,)).copy()
-                  for k in ("m", "R", "J", "J_B", "g")}
-    reference = law.nominal.output_array(T).T  # (5, N)
-
+    plant = PlantArrays(**{k: np.broadcast_to(np.asarray(plants[k], dtype=float), (nb,)).copy()
+                           for k in _PLANT_KEYS})
+    substeps = substep_count(ts, max_substep)
+    starts, ends, sizes = _substeps(ts, t_end, substeps)
+    stepper = HeldTorqueStepper(law, ts, t_end, substeps, X, plant,
+                                InputRows(inputs, grid.size, 3 if angle_noise else 2, nb), grid,
+                                names, law.nominal.output_array(T).T)  # fmt: skip
     res = BatchResponse.unfinished(T, names, nb, n)
-    diverged, diverged_at, divergence = res.diverged, res.diverged_at, res.divergence
-    final_time, final_states, final_outputs = res.final_time, res.final_states, res.final_outputs
+    window = WindowPeaks(nb, settling_times(0.0, t_end)[0],
+                         lambda times: law.nominal.output_array(times).T[:4])  # fmt: skip
+    run_fixed_steps(stepper, res, starts, ends, criterion or DivergenceCriterion(), record, window,
+                    sizes)
+    res.outputs = record.outputs if full_record else None
+    return res
 
-    active = np.arange(nb)
-    alive = np.ones(nb, dtype=bool)
-    plant = PlantArrays(**per_member)
 
-    def input_at(t: float, row: int) -> np.ndarray:
-        """Input ``row`` (0 r_noise, 1 tau_dist) of the batch at t, joined linearly."""
+_PLANT_KEYS = ("m", "R", "J", "J_B", "g")
+
+
+def _substeps(ts: float, t_end: float, substeps: int) -> tuple[np.ndarray, ...]:
+    """The starts, ends and sizes [s] of the plant's steps: ``substeps`` equal steps per
+    sample interval [k Ts, (k + 1) Ts] (the last one ending at t_end)."""
+    starts, ends, sizes = [], [], []
+    t, k = 0.0, 0
+    while t < t_end - 1e-12:
+        t_next = min((k + 1) * ts, t_end)
+        h = (t_next - t) / substeps
+        for j in range(substeps):
+            s = t + j * h
+            starts.append(s)
+            ends.append(s + h)
+            sizes.append(h)
+        t, k = t_next, k + 1
+    return np.array(starts), np.array(ends), np.array(sizes)
+
+
+class HeldTorqueStepper:
+    """A batch of sampled-data loops (the :class:`bbtool.sim.stepper.Stepper` of
+    :func:`simulate_sampled_batch`): at the first step of each sample interval the discrete
+    blocks (:class:`SampledLaw`) read the plant and set the held torque and the discrete
+    states of the next tick, then the plant (eq. (2)) takes one classical RK4 step per
+    substep under the held torque plus the disturbance at the substep's midpoint.  The
+    dense output is the plant state's cubic Hermite interpolant on each substep (its
+    slopes under that substep's torque); a member leaves at the end of the first substep
+    whose end fails the criterion.
+
+    Parameters
+    ----------
+    law : SampledLaw
+        The discrete blocks.
+    ts : float
+        Ts [s].
+    t_end : float
+        The horizon [s].
+    substeps : int
+        Plant steps per sample interval.
+    X : ndarray, shape (law.nstates, B)
+        The loop's states at t = 0.
+    plant : PlantArrays
+        The members' plants.
+    inputs : InputRows
+        The inputs (r_noise [m], tau_dist [N m][, theta_noise [rad]]).
+    grid : ndarray, shape (M,)
+        The input grid [s].
+    names : tuple of str
+        The outputs sampled (:data:`SAMPLED_OUTPUTS`).
+    reference : ndarray, shape (5, N)
+        The nominal at the sample times.
+    """
+
+    exact_exit = False
+    carry = False
+
+    def __init__(self, law, ts, t_end, substeps, X, plant, inputs, grid, names,
+                 reference) -> None:
+        self.law, self.ts, self.substeps, self.X, self.plant = law, ts, substeps, X, plant
+        self.inputs, self.grid, self.names, self.reference = inputs, grid, names, reference
+        self.H_table = (law.observer_table(ts, t_end) if law.extended and law.observing
+                        else None)  # fmt: skip
+        self.y0 = self.y1 = X[:4]
+        self._f1 = None
+        self.work = None
+        self._tick(0, 0.0)
+        self.tau_applied = self.tau_sat
+
+    def _input_at(self, t: float, row: int) -> np.ndarray:
+        """Input ``row`` of the batch at t, joined linearly between its samples."""
+        from ..sim.stepper import interpolate_inputs
+
+        grid = self.grid
         cell = min(max(int(np.searchsorted(grid, t, side="right")) - 1, 0), grid.size - 2)
-        lo, hi = rows_in.pair(cell)
+        lo, hi = self.inputs.pair(cell)
         weight = float((t - grid[cell]) / (grid[cell + 1] - grid[cell]))
         return interpolate_inputs(lo[row], hi[row], weight, np.empty(lo.shape[1]))
 
-    def leave(columns, t, held: _HeldSignals, x) -> None:
-        """Members ``columns`` (of the batch) diverged at t with plant state x."""
-        outputs = held.values(names, columns)
-        for c, i in enumerate(columns):
-            j = active[i]
-            diverged[j], diverged_at[j], final_time[j] = True, t, t
-            divergence[j] = divergence_sentence(t, criterion.cause(x[:, i]))
-            final_states[j] = np.concatenate([x[:, i], X[4:, i]])
-            final_outputs[j] = outputs[:, c]
-            alive[i] = False
-        nonlocal n_alive
-        n_alive -= len(columns)
+    def _tick(self, k: int, t: float) -> None:
+        """The discrete blocks at the tick t_k = ``t`` [s]."""
+        law, X = self.law, self.X
+        xd = X[4:8] if law.output else None
+        if law.extended:
+            angle = self._input_at(t, 2) if law.angle_noise_std > 0.0 else 0.0
+            H = None if self.H_table is None else self.H_table[k]
+            tau_command, tau_sat, self._next, measured = law.step(
+                k, t, self.ts, X, self._input_at(t, 0), angle, H)
+            signals = {"r_measured": measured[0], "theta_measured": measured[1]}
+            if law.disturbance:
+                signals["d_hat"] = X[8]
+            xd = _Extra(xd, signals)
+        else:
+            z = X[-1] if law.integral else None
+            tau_command, tau_sat, xd_next, z_next = law.tick(t, self.ts, X[:4], xd, z,
+                                                             self._input_at(t, 0))
+            self._next = (xd_next, z_next)
+        self.tau_command, self.tau_sat, self.xd = tau_command, tau_sat, xd
 
-    substeps = substep_count(ts, max_substep)
-    window = _window_of(law, t_end, nb, ts, substeps)
-    inside, n_alive = StepBound(criterion, X[:4]), nb
-    next_sample, t, k = 0, 0.0, 0
-    with np.errstate(all="ignore"):
-        while t < t_end - 1e-12 and n_alive:
-            t_next = min((k + 1) * ts, t_end)
-            xd = X[4:8] if law.output else None
-            if extended:
-                tau_command, tau_sat, discrete, measured = law.step(
-                    k, t, ts, X, input_at(t, 0), input_at(t, 2) if angle_noise else 0.0,
-                    None if H_table is None else H_table[k],
-                )
-                signals = {"r_measured": measured[0], "theta_measured": measured[1]}
-                if law.disturbance:
-                    signals["d_hat"] = X[8]
-                xd = _Extra(xd, signals)
-            else:
-                z = X[-1] if law.integral else None
-                tau_command, tau_sat, xd_next, z_next = law.tick(
-                    t, ts, X[:4], xd, z, input_at(t, 0)
-                )
-            if k == 0:  # an initial state outside the criterion: diverged at 0
-                bad = np.flatnonzero(~criterion.inside(X[:4]))
-                if bad.size:
-                    ref0 = law.nominal.outputs(0.0)
-                    leave(bad, 0.0, _HeldSignals(ref0, X[:4], tau_command, tau_sat,
-                                                 tau_sat, xd), X[:4])
-            h = (t_next - t) / substeps
-            last_interval = t_next >= t_end - 1e-12
-            for j in range(substeps):
-                s = t + j * h
-                tau_applied = tau_sat + input_at(s + 0.5 * h, 1)
-                x = X[:4]
-                x_new = held_torque_step(x, tau_applied, h, plant)
-                s_new = s + h
-                # the errors between the samples, on the step's interpolant
-                _window_step(window, s, h, x, x_new, tau_applied, plant, active, alive)
-                side = "right" if last_interval and j == substeps - 1 else "left"
-                stop = int(np.searchsorted(T, s_new, side=side))
-                columns = np.flatnonzero(alive) if stop > next_sample else None
-                for sample in range(next_sample, stop):
-                    w = (T[sample] - s) / h
-                    held = _HeldSignals(reference[:, sample], x + w * (x_new - x),
-                                        tau_command, tau_sat, tau_applied, xd)
-                    record.sample(sample, active[columns], held.values(names, columns))
-                next_sample = max(next_sample, stop)
-                X[:4] = x_new
-                # (h = 0: between substeps the run is the straight line of its samples)
-                suspects = inside.suspects(x_new, 0.0, alive, n_alive == alive.size)
-                bad = suspects[~criterion.inside(x_new[:, suspects])] if suspects.size else suspects
-                if bad.size:
-                    held = _HeldSignals(law.nominal.outputs(s_new), x_new, tau_command,
-                                        tau_sat, tau_applied, xd)
-                    leave(bad, s_new, held, x_new)
-                    if not n_alive:
-                        break
-            if last_interval and n_alive:  # the members that reached t_end
-                held = _HeldSignals(reference[:, -1], X[:4], tau_command, tau_sat,
-                                    tau_applied, xd)
-                columns = np.flatnonzero(alive)
-                final_states[active[columns]] = X[:, columns].T
-                final_outputs[active[columns]] = held.values(names, columns).T
-            if extended:
-                X[4:] = discrete
-            else:
-                if law.output:
-                    X[4:8] = np.array(xd_next)
-                if law.integral:
-                    X[-1] = z_next
-            t, k = t_next, k + 1
-            if compaction_due(alive.size - n_alive, alive.size, FIXED_STEP_COMPACT_FRACTION):
-                active, X = active[alive], X[:, alive]
-                rows_in.select(alive)
-                plant = PlantArrays(**{key: getattr(plant, key)[alive]
-                                       for key in ("m", "R", "J", "J_B", "g")})
-                alive = np.ones(active.size, dtype=bool)
-                inside = StepBound(criterion, X[:4])
-    res.outputs = record.outputs if full_record else None
-    res.nsteps = np.full(nb, k * substeps)  # (the steps of the batch, not per member)
-    res.window_peaks, res.window_peak_times = window.peak, window.when
-    return res
+    def _update(self) -> None:
+        """The discrete states of the next tick."""
+        law, X = self.law, self.X
+        if law.extended:
+            X[4:] = self._next
+        else:
+            xd_next, z_next = self._next
+            if law.output:
+                X[4:8] = np.array(xd_next)
+            if law.integral:
+                X[-1] = z_next
+
+    def step(self, j: int, t: float, h: float, t_new: float) -> None:
+        """One plant step from ``t`` to ``t_new`` [s], after the tick if it starts one.
+
+        Parameters
+        ----------
+        j : int
+            The step's index.
+        t, h, t_new : float
+            Its start, size and end [s].
+        """
+        from ..sim.stepper import rk4_step
+
+        if j and j % self.substeps == 0:
+            self._update()
+            self._tick(j // self.substeps, t)
+        x = self.X[:4]
+        if self.work is None or self.work[0].shape != x.shape:
+            self.work = [np.empty_like(x) for _ in range(5)]
+        tau, plant = self.tau_sat + self._input_at(t + 0.5 * h, 1), self.plant
+
+        def f(state, out):
+            out[...] = state_derivative(state, tau, plant)
+
+        self.tau_applied, self._f = tau, f
+        self.y0 = x.copy()
+        self.f0, self._f1 = self.work[4], None
+        f(x, self.f0)
+        rk4_step(f, f, h, self.y0, self.f0, self.work[:4], x)
+        self.y1 = x
+
+    def slopes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The plant's derivatives at the last step's ends under its torque.
+
+        Returns
+        -------
+        tuple of ndarray
+            ``(f0, f1)``, each (4, M).
+        """
+        if self._f1 is None:
+            self._f1 = np.empty_like(self.y1)
+            self._f(self.y1, self._f1)
+        return self.f0, self._f1
+
+    def outputs(self, t: float, y: np.ndarray, columns, sample) -> np.ndarray:
+        """The sampled outputs at ``t`` [s]: the plant states ``y`` of ``columns`` (None:
+        all), the held command and estimate, the nominal.
+
+        Parameters
+        ----------
+        t : float
+            The time [s].
+        y : ndarray, shape (4, K)
+            The plant's states.
+        columns : ndarray of int or None
+            Their columns.
+        sample : int or None
+            The index of ``t`` among the sample times (the nominal is then looked up).
+
+        Returns
+        -------
+        ndarray, shape (noutputs, K)
+            The outputs.
+        """
+        reference = self.law.nominal.outputs(t) if sample is None else self.reference[:, sample]
+        held = _HeldSignals(reference, y, self.tau_command, self.tau_sat, self.tau_applied,
+                            self.xd)
+        return held.values(self.names, columns, y.shape[1])
+
+    def state(self, columns: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The loop's states of ``columns``: the plant's ``y``, the discrete states of the
+        current tick.
+
+        Parameters
+        ----------
+        columns : ndarray of int
+            The columns.
+        y : ndarray, shape (4, K)
+            Their plant states.
+
+        Returns
+        -------
+        ndarray, shape (nstates, K)
+            The states.
+        """
+        return np.concatenate([y, self.X[4:, columns]])
+
+    def select(self, keep: np.ndarray) -> None:
+        """Keep the columns where ``keep`` holds.
+
+        Parameters
+        ----------
+        keep : ndarray of bool, shape (M,)
+            The columns kept.
+        """
+        self.inputs.select(keep)
+        self.X = self.X[:, keep]
+        self.plant = PlantArrays(**{k: getattr(self.plant, k)[keep] for k in _PLANT_KEYS})
+        self.y1 = self.X[:4]
+        if self._f1 is not None:
+            self._f1 = self._f1[:, keep]
+        self.tau_command, self.tau_sat, self.tau_applied = (
+            _columns(v, keep) for v in (self.tau_command, self.tau_sat, self.tau_applied))
+        self._next = _columns(self._next, keep)
+        self.xd = _columns(self.xd, keep)
+
+
+def _columns(value, keep):
+    """``value`` (an array whose last axis is the batch's, a number, None, or a sequence or
+    :class:`_Extra` of those) at the columns ``keep``."""
+    if isinstance(value, _Extra):
+        return _Extra(_columns(value.estimate, keep),
+                      {k: _columns(v, keep) for k, v in value.signals.items()})
+    if isinstance(value, (list, tuple)):
+        return type(value)(_columns(v, keep) for v in value)
+    if value is None or np.ndim(value) == 0:
+        return value
+    return np.asarray(value)[..., keep]

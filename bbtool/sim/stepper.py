@@ -308,10 +308,11 @@ def run_fixed_steps(
     criterion: DivergenceCriterion,
     record,
     window=None,
+    sizes: np.ndarray | None = None,
 ) -> BatchResponse:
     """Run a batch through its steps: samples, exits, stops, window bounds, compaction.
 
-    Step j goes from ``starts[j]`` to ``ends[j]``, h = ends[j] - starts[j]; a sample time
+    Step j goes from ``starts[j]`` to ``ends[j]``, of size ``sizes[j]``; a sample time
     falls in the step where starts[j] <= t < ends[j] (the last step also takes the samples
     at or after its end) and is taken on the step's cubic Hermite interpolant (its ends
     exactly at the step's ends).  A member that stops exactly at a sample time not yet
@@ -331,6 +332,9 @@ def run_fixed_steps(
         Receives the samples (:class:`OutputRecord`).
     window : WindowPeaks, optional
         The settling window's running maxima (:class:`bbtool.sim.window.WindowPeaks`).
+    sizes : ndarray, shape (S,), optional
+        The steps' sizes [s] (default ends - starts; steps given by their size end at
+        start + size, within rounding of ``ends``).
 
     Returns
     -------
@@ -350,7 +354,7 @@ def run_fixed_steps(
               stepper.y1[:, columns], 0)
         active = active[~bad]
         stepper.select(~bad)
-    sizes = ends - starts
+    sizes = ends - starts if sizes is None else sizes
     first_window = ends.size
     if window is not None:  # the nominal on the steps that reach into the window
         first_window = int(np.searchsorted(ends, window.start, side="right"))
@@ -362,11 +366,10 @@ def run_fixed_steps(
     bound = StepBound(criterion, stepper.y1)
     next_sample = 0
     with np.errstate(all="ignore"):
-        for j, (t, t_new, stop) in enumerate(zip(starts.tolist(), ends.tolist(), stops.tolist(),
-                                                 strict=True)):
+        for j, (t, t_new, h, stop) in enumerate(zip(starts.tolist(), ends.tolist(),
+                                                    sizes.tolist(), stops.tolist(), strict=True)):
             if not n_alive:
                 break
-            h = t_new - t
             stepper.step(j, t, h, t_new)
             y0, y1 = stepper.y0, stepper.y1
             everyone = n_alive == alive.size
