@@ -531,143 +531,50 @@ def simulate_sampled(
     >>> round(float(gaps[1] / gaps[0]), 2), bool(gaps[1] < 0.02)
     (0.5, True)
     """
-    from ..base.validate import instance_of
-    from ..studies.scenarios import Scenario
-
-    instance_of(scenario, "scenario", Scenario, "a bbtool Scenario")
-    import control as ct
-
-    from ..sim.divergence import divergence_sentence
     from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
-    from .rig import Rig, exogenous_inputs
+    from .rig import Rig
 
+    _check_scenario(scenario)
     ts = check_sample_time(sample_time, scenario.t_end)
-    rig = scenario.rig or Rig()
     law = SampledLaw(scenario)
+    rig = scenario.rig or Rig()
+    times, U = sampled_inputs(rig, scenario.t_end, index)
+    labels = list(OUTPUT_LOOP_OUTPUTS if law.output else STATE_LOOP_OUTPUTS)
     if law.extended:
-        return _simulate_firmware(scenario, law, ts, max_substep, index)
-    nominal, output = law.nominal, law.output
-    plant = rig.plant(scenario.plant)
-    criterion = sampled_criterion(scenario)
-    input_times, U = exogenous_inputs(rig, scenario.t_end, index)
+        labels += ["tau_applied", "r_measured", "theta_measured"]
+        if law.disturbance:
+            labels.append("d_hat")
+    names = ["tau_sat" if name == "tau" else name for name in labels]
     x0 = sampled_initial_state(scenario, law)
-    x = x0[:4].copy()
-    xd = x0[4:8].tolist() if output else None
-    z = 0.0 if law.integral else None
-
-    substeps = substep_count(ts, max_substep)
-    t_end = float(scenario.t_end)
-    window = _window_of(law, t_end, 1, ts, substeps)
-    times, states, taus, hats = [0.0], [x.copy()], [], []
-    diverged_at, cause = None, ""
-    t, k = 0.0, 0
-
-    while t < t_end - 1e-12 and diverged_at is None:
-        t_next = min((k + 1) * ts, t_end)
-        noise = float(np.interp(t, input_times, U[0]))
-        hats.append((t, list(xd) if output else None))
-        _, tau, xd, z = law.tick(t, ts, x.tolist(), xd, z, noise)
-        tau = float(tau)
-        h_step = (t_next - t) / substeps
-        for j in range(substeps):
-            s = t + j * h_step
-            d = float(np.interp(s + 0.5 * h_step, input_times, U[1]))  # torque disturbance
-            x_old, x = x, held_torque_step(x, tau + d, h_step, plant)
-            _window_step(window, s, h_step, x_old[:, None], x[:, None], tau + d, plant)
-            times.append(s + h_step)
-            states.append(x.copy())
-            taus.append(tau)
-            if not criterion.inside(x):
-                diverged_at, cause = s + h_step, criterion.cause(x)
-                break
-        t, k = t_next, k + 1
-
-    times = np.array(times)
-    states = np.array(states).T
-    taus = np.array([taus[0], *taus]) if taus else np.zeros(1)
-    T = scenario.timepts
-    if diverged_at is not None:
-        T = T[T <= diverged_at]
-    columns = {name: np.interp(T, times, states[i]) for i, name in enumerate(
-        ("r", "r_dot", "theta", "theta_dot"))}
-    # the held command: the value of the interval each time falls in
-    index = np.clip(np.searchsorted(times, T, side="right") - 1, 0, taus.size - 1)
-    columns["tau"] = taus[np.minimum(index + 1, taus.size - 1)]
-    ref = np.array([nominal.outputs(float(s)) for s in T]).T
-    for i, name in enumerate(("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot", "tau_ref")):
-        columns[name] = ref[i]
-    labels = list(STATE_LOOP_OUTPUTS)
-    if output:
-        tick = np.array([h[0] for h in hats])
-        deltas = np.array([h[1] for h in hats]).T
-        held = np.clip(np.searchsorted(tick, T, side="right") - 1, 0, tick.size - 1)
-        for i, name in enumerate(("r_hat", "r_dot_hat", "theta_hat", "theta_dot_hat")):
-            columns[name] = ref[i] + deltas[i][held]
-        labels = list(OUTPUT_LOOP_OUTPUTS)
-    resp = ct.TimeResponseData(
-        T, np.array([columns[n] for n in labels]), None, None,
-        output_labels=labels, sysname=f"sampled_{scenario.controller}_feedback", issiso=False,
+    res = simulate_sampled_batch(
+        law, ts, scenario.timepts, x0[None], _plant_dict(rig, scenario), times,
+        U.T[:, :, None], criterion=sampled_criterion(scenario),
+        output_names=[*names, "tau_peak"], max_substep=max_substep,
     )
-    from ..sim.response import loop_response
-
-    return loop_response(
-        resp,
-        diverged=diverged_at is not None,
-        diverged_at=diverged_at,
-        divergence=None if diverged_at is None else divergence_sentence(diverged_at, cause),
-        sample_time=ts,
-        reference=getattr(nominal, "reference", None),
-        # tau is held: its peak is the largest command applied, not a curve through samples
-        held_peaks={"tau": float(np.max(np.abs(taus)))},
-        window_peaks=None if diverged_at is not None else _window_report(window),
+    # tau is held: its peak is the largest command applied, not a curve through samples
+    held_peaks = {"tau": float(res.final_outputs[0, -1])}
+    res.outputs, res.final_outputs = res.outputs[:, :-1], res.final_outputs[:, :-1]
+    res.output_labels = labels
+    res.sysname = f"sampled_{scenario.controller}_feedback"
+    return res.response(
+        0, title=None, sample_time=ts, reference=getattr(law.nominal, "reference", None),
+        held_peaks=None if law.extended else held_peaks,
+        window_peaks=None if res.diverged[0] else res.window_report(0),
     )
 
 
-def _window_of(law: SampledLaw, t_end: float, nb: int, ts: float, substeps: int):
-    """The running maxima of the tracking errors over the settling window of [0, t_end]
-    (:class:`bbtool.sim.window.WindowPeaks`) of ``nb`` runs of the law's nominal, with the
-    nominal's interpolants on the plant substeps in the window computed at once
-    (``window.substeps``: the column of each substep's start [s] in ``window.table``)."""
-    from ..base.convergence import settling_times
-    from ..sim.window import WindowPeaks
-
-    window = WindowPeaks(nb, settling_times(0.0, t_end)[0],
-                         lambda times: law.nominal.output_array(times).T[:4])  # fmt: skip
-    starts, sizes = [], []
-    t, k = 0.0, 0
-    while t < t_end - 1e-12:  # the substeps of the loops, by the same operations
-        t_next = min((k + 1) * ts, t_end)
-        h = (t_next - t) / substeps
-        for j in range(substeps):
-            if t + j * h + h > window.start:
-                starts.append(t + j * h)
-                sizes.append(h)
-        t, k = t_next, k + 1
-    window.substeps = {start: column for column, start in enumerate(starts)}
-    window.table = window.nominal_table(starts, sizes) if starts else None
-    return window
+#: What :func:`simulate_sampled` reads of its scenario
+#: (a :class:`bbtool.studies.scenarios.Scenario`).
+_SCENARIO_FIELDS = ("nominal", "rig", "plant", "controller", "t_end", "timepts", "plant_x0",
+                    "observer_xhat0", "measure", "firmware", "integral_action")
 
 
-def _window_step(window, s: float, h: float, x, x_new, tau_applied, plant, index=None,
-                 alive=None) -> None:
-    """One plant substep [s, s + h] [s] of states ``x`` -> ``x_new`` (4, M) under the
-    torque ``tau_applied`` [N m]: its cubic Hermite interpolant (the slopes of eq. (2) at
-    both ends, the torque held) in the window's bound (members ``index``, default all)."""
-    if s + h <= window.start:
-        return
-    f0 = np.array(state_derivative(x, tau_applied, plant), dtype=float).reshape(x.shape)
-    f1 = np.array(state_derivative(x_new, tau_applied, plant), dtype=float).reshape(x.shape)
-    index = np.arange(x.shape[1]) if index is None else index
-    column = window.substeps.get(s)
-    nominal = None if column is None else [a[..., column : column + 1] for a in window.table]
-    window.hermite_step(index, alive, s, h, (x, f0, x_new, f1), nominal, carry=False)
+def _check_scenario(scenario) -> None:
+    """A ParameterError unless ``scenario`` has the fields of a bbtool Scenario."""
+    if not all(hasattr(scenario, name) for name in _SCENARIO_FIELDS):
+        from ..base.validate import instance_of
 
-
-def _window_report(window) -> dict:
-    """Run 0's peaks as :func:`bbtool.sim.window.window_peaks` gives them."""
-    from ..sim.window import peaks_report
-
-    return peaks_report(window.peak[0], window.when[0])
+        instance_of(scenario, "scenario", (), "a bbtool Scenario")
 
 
 def sampled_inputs(rig, t_end: float, index: int = 0):
@@ -684,43 +591,18 @@ def sampled_inputs(rig, t_end: float, index: int = 0):
     return times, U
 
 
-def _simulate_firmware(scenario, law: SampledLaw, ts: float, max_substep: float, index: int):
-    """:func:`simulate_sampled` of the firmware loop: a batch of one run
-    (:func:`simulate_sampled_batch`), cut at its divergence time; ``tau`` is the held,
-    saturated command (``tau_sat`` of the batch)."""
-    from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
-    from .rig import Rig
-
-    rig = scenario.rig or Rig()
-    times, U = sampled_inputs(rig, scenario.t_end, index)
-    labels = list(OUTPUT_LOOP_OUTPUTS if law.output else STATE_LOOP_OUTPUTS)
-    labels += ["tau_applied", "r_measured", "theta_measured"]
-    if law.disturbance:
-        labels.append("d_hat")
-    names = ["tau_sat" if name == "tau" else name for name in labels]
-    x0 = sampled_initial_state(scenario, law)
-    res = simulate_sampled_batch(
-        law, ts, scenario.timepts, x0[None], _plant_dict(rig, scenario), times,
-        U.T[:, :, None], criterion=sampled_criterion(scenario), output_names=names,
-        max_substep=max_substep,
-    )
-    res.output_labels = labels
-    res.sysname = f"sampled_{scenario.controller}_feedback"
-    reference = getattr(law.nominal, "reference", None)
-    return res.response(0, title=None, sample_time=ts, reference=reference)
-
-
 def _plant_dict(rig, scenario) -> dict:
     plant = rig.plant(scenario.plant)
     return {key: getattr(plant, key) for key in ("m", "R", "J", "J_B", "g")}
 
 
 #: Outputs :func:`simulate_sampled_batch` can sample: the plant's state, the nominal, the
-#: held command before and after saturation, the torque on the beam, the observer's estimate.
+#: held command before and after saturation, the torque on the beam, the observer's estimate,
+#: the largest |tau_sat| [N m] of the ticks so far.
 SAMPLED_OUTPUTS = (
     "r", "r_dot", "theta", "theta_dot", "r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot",
     "tau_ref", "tau", "tau_sat", "tau_applied", "r_hat", "r_dot_hat", "theta_hat",
-    "theta_dot_hat", "r_measured", "theta_measured", "d_hat",
+    "theta_dot_hat", "r_measured", "theta_measured", "d_hat", "tau_peak",
 )
 
 _REFERENCE = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot", "tau_ref")
@@ -743,11 +625,12 @@ class _HeldSignals:
     held command and estimate and the nominal of all columns; ``values(names, columns)``
     stacks the requested ones for those columns (None: all)."""
 
-    def __init__(self, reference, x, tau_command, tau_sat, tau_applied, xd) -> None:
+    def __init__(self, reference, x, tau_command, tau_sat, tau_applied, tau_peak, xd) -> None:
         self.x = dict(zip(("r", "r_dot", "theta", "theta_dot"), x, strict=True))
         self.signals = {
             **dict(zip(_REFERENCE, reference, strict=True)),
             "tau": tau_command, "tau_sat": tau_sat, "tau_applied": tau_applied,
+            "tau_peak": tau_peak,
         }
         if isinstance(xd, _Extra):  # the firmware loop's measured signals and d_hat
             self.signals.update(xd.signals)
@@ -875,19 +758,18 @@ _PLANT_KEYS = ("m", "R", "J", "J_B", "g")
 
 def _substeps(ts: float, t_end: float, substeps: int) -> tuple[np.ndarray, ...]:
     """The starts, ends and sizes [s] of the plant's steps: ``substeps`` equal steps per
-    sample interval [k Ts, (k + 1) Ts] (the last one ending at t_end)."""
-    starts, ends, sizes = [], [], []
+    sample interval [k Ts, (k + 1) Ts] (the last one ending at t_end).  A step ends where the
+    next one starts (a tick at t_k exactly), within rounding of its start plus its size."""
+    starts, sizes = [], []
     t, k = 0.0, 0
     while t < t_end - 1e-12:
         t_next = min((k + 1) * ts, t_end)
         h = (t_next - t) / substeps
         for j in range(substeps):
-            s = t + j * h
-            starts.append(s)
-            ends.append(s + h)
+            starts.append(t + j * h)
             sizes.append(h)
         t, k = t_next, k + 1
-    return np.array(starts), np.array(ends), np.array(sizes)
+    return np.array(starts), np.array([*starts[1:], t_end]), np.array(sizes)
 
 
 class HeldTorqueStepper:
@@ -930,21 +812,26 @@ class HeldTorqueStepper:
     def __init__(self, law, ts, t_end, substeps, X, plant, inputs, grid, names,
                  reference) -> None:
         self.law, self.ts, self.substeps, self.X, self.plant = law, ts, substeps, X, plant
-        self.inputs, self.grid, self.names, self.reference = inputs, grid, names, reference
+        self.inputs, self.names, self.reference = inputs, names, reference
+        self.grid, self.cell = grid.tolist(), 0
         self.H_table = (law.observer_table(ts, t_end) if law.extended and law.observing
                         else None)  # fmt: skip
         self.y0 = self.y1 = X[:4]
         self._f1 = None
         self.work = None
+        self.tau_peak = np.zeros(X.shape[1])
         self._tick(0, 0.0)
         self.tau_applied = self.tau_sat
 
     def _input_at(self, t: float, row: int) -> np.ndarray:
-        """Input ``row`` of the batch at t, joined linearly between its samples."""
+        """Input ``row`` of the batch at t [s] (never decreasing from call to call), joined
+        linearly between its samples."""
         from ..sim.stepper import interpolate_inputs
 
-        grid = self.grid
-        cell = min(max(int(np.searchsorted(grid, t, side="right")) - 1, 0), grid.size - 2)
+        grid, cell = self.grid, self.cell
+        while cell < len(grid) - 2 and grid[cell + 1] <= t:  # the last sample at or before t
+            cell += 1
+        self.cell = cell
         lo, hi = self.inputs.pair(cell)
         weight = float((t - grid[cell]) / (grid[cell + 1] - grid[cell]))
         return interpolate_inputs(lo[row], hi[row], weight, np.empty(lo.shape[1]))
@@ -968,6 +855,7 @@ class HeldTorqueStepper:
                                                              self._input_at(t, 0))
             self._next = (xd_next, z_next)
         self.tau_command, self.tau_sat, self.xd = tau_command, tau_sat, xd
+        self.tau_peak = np.maximum(self.tau_peak, np.abs(tau_sat))
 
     def _update(self) -> None:
         """The discrete states of the next tick."""
@@ -1046,7 +934,7 @@ class HeldTorqueStepper:
         """
         reference = self.law.nominal.outputs(t) if sample is None else self.reference[:, sample]
         held = _HeldSignals(reference, y, self.tau_command, self.tau_sat, self.tau_applied,
-                            self.xd)
+                            self.tau_peak, self.xd)
         return held.values(self.names, columns, y.shape[1])
 
     def state(self, columns: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -1081,8 +969,9 @@ class HeldTorqueStepper:
         self.y1 = self.X[:4]
         if self._f1 is not None:
             self._f1 = self._f1[:, keep]
-        self.tau_command, self.tau_sat, self.tau_applied = (
-            _columns(v, keep) for v in (self.tau_command, self.tau_sat, self.tau_applied))
+        self.tau_command, self.tau_sat, self.tau_applied, self.tau_peak = (
+            _columns(v, keep)
+            for v in (self.tau_command, self.tau_sat, self.tau_applied, self.tau_peak))
         self._next = _columns(self._next, keep)
         self.xd = _columns(self.xd, keep)
 
