@@ -24,7 +24,6 @@ ORDER = {name: rank for rank, (name, _title) in enumerate(bbtool.LAYERS)}
 #: Imports that still run against the layer order, each with the reason it is there.  The
 #: test fails when one of them disappears, so that the list stays the list of what is left.
 KNOWN_UPWARD: dict[tuple[str, str], str] = {
-    ("bbtool.loops.sampled", "bbtool.studies.scenarios"): "the sampled run takes a Scenario",
 }
 
 #: Circles that remain (sets of modules), each with the reason.

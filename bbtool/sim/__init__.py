@@ -26,7 +26,10 @@ tracking error over every solver step of the settling window, exactly.
 
 Runs with sampled inputs (noise, disturbances, a real rig, sampled-data control).
 :func:`bbtool.sim.fixed_step.simulate_on_grid` takes one classical RK4 step per input
-interval, for a batch of members each with its own inputs and plant.  On a batch, a
+interval, for a batch of members each with its own inputs and plant; it is one stepper
+of the fixed-step driver :func:`bbtool.sim.stepper.run_fixed_steps` (:mod:`bbtool.sim.stepper`:
+samples on each step's cubic Hermite interpolant, exits, stops, window bounds, compaction),
+whose other stepper is the sampled-data loop of :mod:`bbtool.loops.sampled`.  On a batch, a
 loop's right-hand side is evaluated in place by code generated from its blocks' own
 equations (:mod:`bbtool.sim.inplace`: nothing restated, nothing checked at run time).
 
