@@ -128,7 +128,10 @@ class SampledLaw:
     """The discrete-time blocks of a sampled-data loop at one tick t_k (module docstring):
     the state feedback of section 4.1 (or the observer-based one of section 4.2) evaluated
     at t_k and held, the observer's eq. of section 4.2 and the integral of r - r* stepped by
-    forward Euler.
+    forward Euler.  The equations are those of the continuous loop's blocks
+    (:mod:`bbtool.design.loop`: :func:`~bbtool.design.loop.feedback_torque`,
+    :func:`~bbtool.design.loop.observer_rate`, :func:`~bbtool.design.loop.integral_rate`,
+    the sensor and the actuator limit), evaluated at the tick.
 
     Built from a scenario's design (nominal, gains k(t) or the 5-state gains of integral
     action, observer gains H(t) and the entries of A(t), b(t)) and the rig's torque limit.
@@ -287,6 +290,7 @@ class SampledLaw:
         tuple
             ``(tau_command, tau_sat, discrete, measured)`` as above.
         """
+        from ..design.loop import feedback_torque
         from ..design.rig_observer import quantize
 
         r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = self.nominal.outputs(t)
@@ -311,13 +315,11 @@ class SampledLaw:
         else:
             delayed = current
         error = xd[:4] if self.output else delayed[:4]
-        correction = (gains[0] * error[0] + gains[1] * error[1] + gains[2] * error[2]
-                      + gains[3] * error[3])
-        if self.integral:
-            correction = correction + gains[4] * X[z_row]
+        # the law of sec. 4.1 on the deviation e (the nominal's part already taken out)
+        tau_command = feedback_torque(gains, (*error, 0.0, 0.0, 0.0, 0.0, tau_ref),
+                                      X[z_row] if self.integral else None)
         if self.disturbance:
-            correction = correction + xd[4]  # the estimated disturbance, fed forward
-        tau_command = tau_ref - correction
+            tau_command = tau_command - xd[4]  # the estimated disturbance, fed forward
         tau_sat = np.clip(quantize(tau_command, self.tau_resolution), -self.limit, self.limit)
         rows = []
         if self.observing:
@@ -367,36 +369,30 @@ class SampledLaw:
             The command tau_k [N m], saturated (held on [t_k, t_k + Ts)), and
             x_hat_delta_{k+1}, z_{k+1} (None where there is none).
         """
-        r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = self.nominal.outputs(t)
-        k = self.gains(t).tolist()
-        r_error = x[0] + noise - r_ref  # r_k - r*(t_k), the measured tracking error
-        if self.output:
-            e = xd
-        else:
-            e = (r_error, x[1] - r_ref_dot, x[2] - theta_ref, x[3] - theta_ref_dot)
-        correction = k[0] * e[0] + k[1] * e[1] + k[2] * e[2] + k[3] * e[3]
-        if self.integral:
-            correction = correction + k[4] * z
-        tau_command = tau_ref - correction
-        tau_sat = np.clip(tau_command, -self.limit, self.limit)
-        z_next = z + ts * r_error if self.integral else None  # forward Euler
-        xd_next = (
-            self._observer_step(t, ts, xd, r_error, tau_sat - tau_ref) if self.output else None
+        from ..design.loop import (
+            feedback_torque,
+            integral_rate,
+            measured_position,
+            observer_estimate,
+            observer_rate,
+            saturated_torque,
         )
-        return tau_command, tau_sat, xd_next, z_next
 
-    def _observer_step(self, t, ts, xd, r_error, du):
-        """Forward Euler: x_hat_delta + Ts [A x_hat_delta + b du + H (r_k - r* - x_hat_delta_1)]."""
-        a21, a23, a24, a41, a42, a43, a44, b4 = self.entries(t).tolist()
-        h1, h2, h3, h4 = self.observer_gains(t).tolist()
-        innovation = r_error - xd[0]
-        rates = (
-            xd[1] + h1 * innovation,
-            a21 * xd[0] + a23 * xd[2] + a24 * xd[3] + h2 * innovation,
-            xd[3] + h3 * innovation,
-            a41 * xd[0] + a42 * xd[1] + a43 * xd[2] + a44 * xd[3] + b4 * du + h4 * innovation,
-        )
-        return [row + ts * rate for row, rate in zip(xd, rates, strict=True)]
+        nominal = tuple(self.nominal.outputs(t))  # r_ref, r_ref_dot, theta_ref, ..., tau_ref
+        r_measured = measured_position(x[0], noise)
+        if self.output:
+            fed = observer_estimate(xd, (r_measured, None, *nominal))
+        else:
+            fed = (r_measured, x[1], x[2], x[3])
+        tau_command = feedback_torque(self.gains(t).tolist(), (*fed, *nominal), z)
+        tau_sat = saturated_torque(tau_command, self.limit)
+        z_next = z + ts * integral_rate(r_measured, nominal[0]) if self.integral else None
+        xd_next = None
+        if self.output:  # forward Euler on the observer of sec. 4.2
+            rates = observer_rate(self.entries(t).tolist(), self.observer_gains(t).tolist(), xd,
+                                  (r_measured, tau_sat, *nominal))  # fmt: skip
+            xd_next = [row + ts * rate for row, rate in zip(xd, rates, strict=True)]
+        return tau_command, tau_sat, xd_next, z_next
 
 
 def held_torque_step(x: np.ndarray, tau_applied, h: float, plant) -> np.ndarray:
