@@ -259,10 +259,8 @@ SAMPLED_CASES = {
 @pytest.mark.parametrize("case", SAMPLED_CASES)
 def test_each_sampled_run_is_the_single_sampled_run_on_its_plant(case):
     """Every run of a batch against bbtool.loops.sampled on its own plant and its own noise
-    (run index i), to 1e-12 m: the same discrete law and RK4 steps in the same order, the
-    batch differing only in rounding (np.sin on arrays vs math.sin, the noise joined by
-    lo + w (hi - lo) vs np.interp), a few ulp that the stable loop does not amplify;
-    a diverged run diverges at the same step end."""
+    (run index i), bit for bit: a single run is a batch of one, and every operation on a
+    batch is element by element; a diverged run diverges at the same step end."""
     from dataclasses import replace
 
     from bbtool.loops.sampled import simulate_sampled
@@ -282,12 +280,12 @@ def test_each_sampled_run_is_the_single_sampled_run_on_its_plant(case):
         assert bool(c["diverged"][i]) == single.diverged
         n = single.time.size
         if single.diverged:
-            assert c["diverged_at"][i] == pytest.approx(single.diverged_at, abs=1e-12)
+            assert c["diverged_at"][i] == single.diverged_at
             n = int(np.sum(scenario.timepts < single.diverged_at))  # the batch's samples
         else:
-            assert c["theta_error"][i] == pytest.approx(
-                single.outputs["theta"][-1] - single.outputs["theta_ref"][-1], abs=1e-12)
-        np.testing.assert_allclose(c["r_trace"][i][:n], single.outputs["r"][:n], rtol=0, atol=1e-12)
+            assert c["theta_error"][i] == (
+                single.outputs["theta"][-1] - single.outputs["theta_ref"][-1])
+        np.testing.assert_array_equal(c["r_trace"][i][:n], single.outputs["r"][:n])
         assert np.isnan(c["r_trace"][i][single.time.size:]).all()
 
 

@@ -30,15 +30,18 @@ N samples, encoder and actuator quantization and angle noise (:class:`bbtool.loo
 The plant (eq. (1)-(2), the rig's actual parameters) is integrated by classical RK4 on
 ``ceil(Ts / 1 ms)`` equal steps per interval (:func:`substep_count`), the held torque plus
 the disturbance at each step's midpoint (the disturbance is sampled on the rig's input grid,
-:mod:`bbtool.loops.rig`); outputs at the requested times are interpolated linearly between those
-steps (an error below h^2/8 max|r''| ~ 1e-7 m for h = 1 ms).  A run diverges at the end of
-the first step at which the criterion of :mod:`bbtool.sim.divergence` fails (|r| reaches
-the beam half-length, |theta| reaches pi/2, or the state is non-finite).
+:mod:`bbtool.loops.rig`); outputs at the requested times are taken on each step's cubic
+Hermite interpolant (the slopes of eq. (2) at its ends under the step's torque), the held
+signals of the tick the time falls in ([t_k, t_k + Ts)).  A run diverges at the end of the
+first step at which the criterion of :mod:`bbtool.sim.divergence` fails (|r| reaches the
+beam half-length, |theta| reaches pi/2, or the state is non-finite).
 
-:class:`SampledLaw` is the discrete controller, observer and integrator of one tick, the
-same code for one run (:func:`simulate_sampled`, a loop over plain floats) and for a batch
-of runs (:func:`simulate_sampled_batch`, each member with its own plant and noise: the
-Monte Carlo studies of :mod:`bbtool.studies.montecarlo` with ``sample_time``).  The noise enters
+:class:`SampledLaw` is the discrete controller, observer and integrator of one tick;
+:class:`HeldTorqueStepper` steps a batch of such loops, one stepper of the fixed-step
+driver :func:`bbtool.sim.stepper.run_fixed_steps`.  One run (:func:`simulate_sampled`) is
+a batch of one of :func:`simulate_sampled_batch` (each member with its own plant and noise:
+the Monte Carlo studies of :mod:`bbtool.studies.montecarlo` with ``sample_time``), the
+same bits as inside any batch.  The noise enters
 the loop only at the ticks, so the batch steps on the sample intervals' substeps, not on
 the noise grid: any Ts is accepted, the noise at a tick is the rig's noise joined linearly
 between its samples (its own sample when Ts is a multiple of ``noise_dt``).

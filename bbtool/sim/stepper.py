@@ -392,7 +392,7 @@ def run_fixed_steps(
                 s = (T[k] - t) / h
                 if s == 0.0:
                     y = y0
-                elif s == 1.0 and not crossing:  # at a step's end the interpolant is its end
+                elif (s == 1.0 or T[k] == t_new) and not crossing:  # the step's end itself
                     y = y1
                 else:
                     f0, f1 = stepper.slopes()
