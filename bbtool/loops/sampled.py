@@ -604,50 +604,13 @@ SAMPLED_OUTPUTS = (
     "theta_dot_hat", "r_measured", "theta_measured", "d_hat", "tau_peak",
 )
 
+_STATE = ("r", "r_dot", "theta", "theta_dot")
 _REFERENCE = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot", "tau_ref")
 _HATS = ("r_hat", "r_dot_hat", "theta_hat", "theta_dot_hat")
 
 #: Outputs of the firmware loop only (:attr:`SampledLaw.extended`): the measured ball
 #: position [m] and beam angle [rad] at the last tick, and the disturbance estimate [N m].
 _EXTENDED = ("r_measured", "theta_measured", "d_hat")
-
-
-class _Extra:
-    """The estimate rows (or None) with the firmware loop's signals at one tick."""
-
-    def __init__(self, estimate, signals: dict) -> None:
-        self.estimate, self.signals = estimate, signals
-
-
-class _HeldSignals:
-    """The signals of a batch at one time: the plant states ``x`` of some columns, the
-    held command and estimate and the nominal of all columns; ``values(names, columns)``
-    stacks the requested ones for those columns (None: all)."""
-
-    def __init__(self, reference, x, tau_command, tau_sat, tau_applied, tau_peak, xd) -> None:
-        self.x = dict(zip(("r", "r_dot", "theta", "theta_dot"), x, strict=True))
-        self.signals = {
-            **dict(zip(_REFERENCE, reference, strict=True)),
-            "tau": tau_command, "tau_sat": tau_sat, "tau_applied": tau_applied,
-            "tau_peak": tau_peak,
-        }
-        if isinstance(xd, _Extra):  # the firmware loop's measured signals and d_hat
-            self.signals.update(xd.signals)
-            xd = xd.estimate
-        if xd is not None:
-            self.signals.update(
-                {hat: reference[i] + xd[i] for i, hat in enumerate(_HATS)}
-            )
-
-    def values(self, names, columns, width: int) -> np.ndarray:
-        out = np.empty((len(names), width))
-        for row, name in enumerate(names):
-            if name in self.x:
-                out[row] = self.x[name]
-                continue
-            value = self.signals[name]
-            out[row] = value[columns] if columns is not None and np.ndim(value) else value
-        return out
 
 
 def simulate_sampled_batch(
@@ -820,7 +783,7 @@ class HeldTorqueStepper:
         self.work = None
         self.tau_peak = np.zeros(X.shape[1])
         self._tick(0, 0.0)
-        self.tau_applied = self.tau_sat
+        self.held["tau_applied"] = self.held["tau_sat"]
 
     def _input_at(self, t: float, row: int) -> np.ndarray:
         """Input ``row`` of the batch at t [s] (never decreasing from call to call), joined
@@ -836,37 +799,28 @@ class HeldTorqueStepper:
         return interpolate_inputs(lo[row], hi[row], weight, np.empty(lo.shape[1]))
 
     def _tick(self, k: int, t: float) -> None:
-        """The discrete blocks at the tick t_k = ``t`` [s]."""
+        """The discrete blocks at the tick t_k = ``t`` [s]: the held signals and the
+        discrete states of the next tick."""
         law, X = self.law, self.X
-        xd = X[4:8] if law.output else None
+        held = {}
         if law.extended:
             angle = self._input_at(t, 2) if law.angle_noise_std > 0.0 else 0.0
             H = None if self.H_table is None else self.H_table[k]
             tau_command, tau_sat, self._next, measured = law.step(
                 k, t, self.ts, X, self._input_at(t, 0), angle, H)
-            signals = {"r_measured": measured[0], "theta_measured": measured[1]}
+            held = {"r_measured": measured[0], "theta_measured": measured[1]}
             if law.disturbance:
-                signals["d_hat"] = X[8]
-            xd = _Extra(xd, signals)
+                held["d_hat"] = X[8]
         else:
-            z = X[-1] if law.integral else None
-            tau_command, tau_sat, xd_next, z_next = law.tick(t, self.ts, X[:4], xd, z,
-                                                             self._input_at(t, 0))
-            self._next = (xd_next, z_next)
-        self.tau_command, self.tau_sat, self.xd = tau_command, tau_sat, xd
+            tau_command, tau_sat, xd_next, z_next = law.tick(
+                t, self.ts, X[:4], X[4:8] if law.output else None,
+                X[-1] if law.integral else None, self._input_at(t, 0))
+            rows = [*(xd_next or ()), *([z_next] if law.integral else [])]
+            self._next = np.array(rows).reshape(len(rows), X.shape[1])
+        if law.output:  # the estimate x_hat_delta_k, held on the interval
+            held.update({f"delta_{name}": X[4 + i] for i, name in enumerate(_HATS)})
         self.tau_peak = np.maximum(self.tau_peak, np.abs(tau_sat))
-
-    def _update(self) -> None:
-        """The discrete states of the next tick."""
-        law, X = self.law, self.X
-        if law.extended:
-            X[4:] = self._next
-        else:
-            xd_next, z_next = self._next
-            if law.output:
-                X[4:8] = np.array(xd_next)
-            if law.integral:
-                X[-1] = z_next
+        self.held = {**held, "tau": tau_command, "tau_sat": tau_sat, "tau_peak": self.tau_peak}
 
     def step(self, j: int, t: float, h: float, t_new: float) -> None:
         """One plant step from ``t`` to ``t_new`` [s], after the tick if it starts one.
@@ -880,18 +834,18 @@ class HeldTorqueStepper:
         """
         from ..sim.stepper import rk4_step
 
-        if j and j % self.substeps == 0:
-            self._update()
+        if j and j % self.substeps == 0:  # a tick: the discrete states are those of t_k
+            self.X[4:] = self._next
             self._tick(j // self.substeps, t)
         x = self.X[:4]
         if self.work is None or self.work[0].shape != x.shape:
             self.work = [np.empty_like(x) for _ in range(5)]
-        tau, plant = self.tau_sat + self._input_at(t + 0.5 * h, 1), self.plant
+        tau, plant = self.held["tau_sat"] + self._input_at(t + 0.5 * h, 1), self.plant
 
         def f(state, out):
             out[...] = state_derivative(state, tau, plant)
 
-        self.tau_applied, self._f = tau, f
+        self.held["tau_applied"], self._f = tau, f
         self.y0 = x.copy()
         self.f0, self._f1 = self.work[4], None
         f(x, self.f0)
@@ -932,9 +886,17 @@ class HeldTorqueStepper:
             The outputs.
         """
         reference = self.law.nominal.outputs(t) if sample is None else self.reference[:, sample]
-        held = _HeldSignals(reference, y, self.tau_command, self.tau_sat, self.tau_applied,
-                            self.tau_peak, self.xd)
-        return held.values(self.names, columns, y.shape[1])
+        out = np.empty((len(self.names), y.shape[1]))
+        for row, name in enumerate(self.names):
+            if name in _STATE:
+                out[row] = y[_STATE.index(name)]
+            elif name in _REFERENCE:
+                out[row] = reference[_REFERENCE.index(name)]
+            else:
+                value = (reference[_HATS.index(name)] + self.held[f"delta_{name}"]
+                         if name in _HATS else self.held[name])  # fmt: skip
+                out[row] = value[columns] if columns is not None and np.ndim(value) else value
+        return out
 
     def state(self, columns: np.ndarray, y: np.ndarray) -> np.ndarray:
         """The loop's states of ``columns``: the plant's ``y``, the discrete states of the
@@ -968,21 +930,6 @@ class HeldTorqueStepper:
         self.y1 = self.X[:4]
         if self._f1 is not None:
             self._f1 = self._f1[:, keep]
-        self.tau_command, self.tau_sat, self.tau_applied, self.tau_peak = (
-            _columns(v, keep)
-            for v in (self.tau_command, self.tau_sat, self.tau_applied, self.tau_peak))
-        self._next = _columns(self._next, keep)
-        self.xd = _columns(self.xd, keep)
-
-
-def _columns(value, keep):
-    """``value`` (an array whose last axis is the batch's, a number, None, or a sequence or
-    :class:`_Extra` of those) at the columns ``keep``."""
-    if isinstance(value, _Extra):
-        return _Extra(_columns(value.estimate, keep),
-                      {k: _columns(v, keep) for k, v in value.signals.items()})
-    if isinstance(value, (list, tuple)):
-        return type(value)(_columns(v, keep) for v in value)
-    if value is None or np.ndim(value) == 0:
-        return value
-    return np.asarray(value)[..., keep]
+        self.held = {k: v[keep] if np.ndim(v) else v for k, v in self.held.items()}
+        self.tau_peak = self.held["tau_peak"]
+        self._next = self._next[:, keep]
