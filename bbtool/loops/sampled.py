@@ -454,17 +454,11 @@ def sampled_initial_state(scenario, law: SampledLaw) -> np.ndarray:
     """
     from .diagram import initial_state
 
-    if law.extended:  # x, x_hat_delta (and d_hat = 0), z = 0, an empty delay buffer
-        base = initial_state(
-            SimpleNamespace(nstates=8 if law.observing else 4), law.nominal,
-            scenario.plant_x0, scenario.observer_xhat0,
-        )
-        return np.concatenate([base, np.zeros(law.nstates - base.size)])
-    base = initial_state(
-        SimpleNamespace(nstates=8 if law.output else 4), law.nominal, scenario.plant_x0,
-        scenario.observer_xhat0,
-    )
-    return np.concatenate([base, np.zeros(1 if law.integral else 0)])
+    # x, x_hat_delta (and d_hat = 0), z = 0, an empty delay buffer
+    observer = law.observing if law.extended else law.output
+    base = initial_state(SimpleNamespace(nstates=8 if observer else 4), law.nominal,
+                         scenario.plant_x0, scenario.observer_xhat0)
+    return np.concatenate([base, np.zeros(law.nstates - base.size)])
 
 
 def sampled_criterion(scenario):

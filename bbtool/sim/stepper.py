@@ -351,7 +351,7 @@ def run_fixed_steps(
     if bad.any():
         columns = np.flatnonzero(bad)
         _stop(res, stepper, criterion, active, columns, t0, stepper.y1[:, columns],
-              stepper.y1[:, columns], 0)
+              stepper.y1[:, columns])
         active = active[~bad]
         stepper.select(~bad)
     sizes = ends - starts if sizes is None else sizes
@@ -408,25 +408,17 @@ def run_fixed_steps(
             next_sample = max(next_sample, stop)
             if not crossing:
                 continue
-            columns = np.array(sorted(crossing))
-            roots = [crossing[i] for i in columns]
-            f0, f1 = stepper.slopes() if stepper.exact_exit else (None, None)
-            y = np.empty((y1.shape[0], columns.size))
-            at = np.empty_like(y)
-            for c, (i, root) in enumerate(zip(columns.tolist(), roots, strict=True)):
-                if stepper.exact_exit:
-                    y[:, c] = hermite((root - t) / h, h, y0[:, i], f0[:, i], y1[:, i], f1[:, i])
-                    at[:, c] = y1[:, i] if not np.isfinite(y1[:, i]).all() else y[:, c]
-                else:
-                    y[:, c] = at[:, c] = y1[:, i]
-            for c, (i, root) in enumerate(zip(columns.tolist(), roots, strict=True)):
-                outputs = _stop(res, stepper, criterion, active, columns[c : c + 1], root,
-                                y[:, c : c + 1], at[:, c : c + 1], stop)
-                k = next_sample
-                if k < T.size and T[k] == root:  # the sample at the stop: its final outputs
-                    record.sample(k, active[[i]], outputs)
-            alive[columns] = False
-            n_alive -= columns.size
+            for i, root in sorted(crossing.items()):
+                y = at = y1[:, i : i + 1]
+                if stepper.exact_exit:  # on the interpolant (why: the end, if not finite)
+                    f0, f1 = stepper.slopes()
+                    y = hermite((root - t) / h, h, y0[:, i], f0[:, i], y1[:, i], f1[:, i])[:, None]
+                    at = at if not np.isfinite(at).all() else y
+                outputs = _stop(res, stepper, criterion, active, np.array([i]), root, y, at)
+                if next_sample < T.size and T[next_sample] == root:  # a sample at the stop
+                    record.sample(next_sample, active[[i]], outputs)
+            alive[list(crossing)] = False
+            n_alive -= len(crossing)
             if compaction_due(alive.size - n_alive, alive.size, FIXED_STEP_COMPACT_FRACTION):
                 active = active[alive]
                 stepper.select(alive)
@@ -445,7 +437,7 @@ def run_fixed_steps(
     return res
 
 
-def _stop(res, stepper, criterion, active, columns, t, y, at, sample) -> np.ndarray:
+def _stop(res, stepper, criterion, active, columns, t, y, at) -> np.ndarray:
     """Members ``active[columns]`` stop at ``t`` [s] in the states ``y`` (watched rows, one
     column each; ``at``: the states that say why); their outputs there are returned."""
     outputs = stepper.outputs(t, y, columns, None)
