@@ -62,6 +62,7 @@ __all__ = [
     "check_sample_time",
     "substep_count",
     "SampledLaw",
+    "HeldTorqueStepper",
     "held_torque_step",
     "sampled_initial_state",
     "sampled_criterion",

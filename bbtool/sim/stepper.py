@@ -119,10 +119,15 @@ def rk4_step(f_mid, f_end, h: float, y, f0, work, out):
 class Stepper(Protocol):
     """What :func:`run_fixed_steps` asks of a stepper (columns: the members still in the batch).
 
-    ``exact_exit``: whether a member leaves at the crossing on the step's interpolant
-    (else at the end of the step whose end fails the criterion); ``carry``: whether a step
-    starts with the previous step's end and slope (for the window's bound); ``y0``, ``y1``
-    (n, M): the last step's ends.
+    Attributes
+    ----------
+    exact_exit : bool
+        Whether a member leaves at the crossing on the step's interpolant (else at the end
+        of the step whose end fails the criterion).
+    carry : bool
+        Whether a step starts with the previous step's end and slope (the window's bound).
+    y0, y1 : ndarray, shape (n, M)
+        The last step's ends (before the first step, ``y1``: the states at the start).
     """
 
     exact_exit: bool
@@ -131,21 +136,69 @@ class Stepper(Protocol):
     y1: np.ndarray
 
     def step(self, j: int, t: float, h: float, t_new: float) -> None:
-        """Take every column over step ``j``, from ``t`` to ``t_new`` = t + h [s]."""
+        """Take every column over step ``j``.
+
+        Parameters
+        ----------
+        j : int
+            The step's index.
+        t, h, t_new : float
+            Its start, size and end [s].
+        """
 
     def slopes(self) -> tuple[np.ndarray, np.ndarray]:
-        """The time derivatives (n, M) of ``y0`` and ``y1`` on the last step."""
+        """The time derivatives of ``y0`` and ``y1`` on the last step.
+
+        Returns
+        -------
+        tuple of ndarray
+            ``(f0, f1)``, each (n, M).
+        """
 
     def outputs(self, t: float, y: np.ndarray, columns, sample) -> np.ndarray:
-        """The outputs (noutputs, K) at ``t`` [s] of the columns ``columns`` (None: all)
-        whose states are ``y`` (n, K); ``sample``: the index of ``t`` among the sample
-        times, or None."""
+        """The outputs at ``t`` of some columns in the states ``y``.
+
+        Parameters
+        ----------
+        t : float
+            The time [s], within the last step (or its start before the first).
+        y : ndarray, shape (n, K)
+            The states of the columns.
+        columns : ndarray of int or None
+            The columns (None: all).
+        sample : int or None
+            The index of ``t`` among the sample times, if it is one.
+
+        Returns
+        -------
+        ndarray, shape (noutputs, K)
+            The outputs.
+        """
 
     def state(self, columns: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """The full states (nstates, K) of ``columns`` whose watched rows are ``y``."""
+        """The full states of ``columns`` whose watched rows are ``y``.
+
+        Parameters
+        ----------
+        columns : ndarray of int
+            The columns.
+        y : ndarray, shape (n, K)
+            Their watched rows.
+
+        Returns
+        -------
+        ndarray, shape (nstates, K)
+            Their states.
+        """
 
     def select(self, keep: np.ndarray) -> None:
-        """Keep the columns where ``keep`` (M,) holds."""
+        """Keep the columns where ``keep`` holds.
+
+        Parameters
+        ----------
+        keep : ndarray of bool, shape (M,)
+            The columns kept.
+        """
 
 
 class OutputRecord:
