@@ -30,15 +30,18 @@ N samples, encoder and actuator quantization and angle noise (:class:`bbtool.loo
 The plant (eq. (1)-(2), the rig's actual parameters) is integrated by classical RK4 on
 ``ceil(Ts / 1 ms)`` equal steps per interval (:func:`substep_count`), the held torque plus
 the disturbance at each step's midpoint (the disturbance is sampled on the rig's input grid,
-:mod:`bbtool.loops.rig`); outputs at the requested times are interpolated linearly between those
-steps (an error below h^2/8 max|r''| ~ 1e-7 m for h = 1 ms).  A run diverges at the end of
-the first step at which the criterion of :mod:`bbtool.sim.divergence` fails (|r| reaches
-the beam half-length, |theta| reaches pi/2, or the state is non-finite).
+:mod:`bbtool.loops.rig`); outputs at the requested times are taken on each step's cubic
+Hermite interpolant (the slopes of eq. (2) at its ends under the step's torque), the held
+signals of the tick the time falls in ([t_k, t_k + Ts)).  A run diverges at the end of the
+first step at which the criterion of :mod:`bbtool.sim.divergence` fails (|r| reaches the
+beam half-length, |theta| reaches pi/2, or the state is non-finite).
 
-:class:`SampledLaw` is the discrete controller, observer and integrator of one tick, the
-same code for one run (:func:`simulate_sampled`, a loop over plain floats) and for a batch
-of runs (:func:`simulate_sampled_batch`, each member with its own plant and noise: the
-Monte Carlo studies of :mod:`bbtool.studies.montecarlo` with ``sample_time``).  The noise enters
+:class:`SampledLaw` is the discrete controller, observer and integrator of one tick;
+:class:`HeldTorqueStepper` steps a batch of such loops, one stepper of the fixed-step
+driver :func:`bbtool.sim.stepper.run_fixed_steps`.  One run (:func:`simulate_sampled`) is
+a batch of one of :func:`simulate_sampled_batch` (each member with its own plant and noise:
+the Monte Carlo studies of :mod:`bbtool.studies.montecarlo` with ``sample_time``), the
+same bits as inside any batch.  The noise enters
 the loop only at the ticks, so the batch steps on the sample intervals' substeps, not on
 the noise grid: any Ts is accepted, the noise at a tick is the rig's noise joined linearly
 between its samples (its own sample when Ts is a multiple of ``noise_dt``).
@@ -52,13 +55,14 @@ from types import SimpleNamespace
 import numpy as np
 
 from ..base.errors import ParameterError
-from ..paper.model import state_derivative
+from ..paper.model import PlantArrays, state_derivative
 
 __all__ = [
     "MAX_SUBSTEP",
     "check_sample_time",
     "substep_count",
     "SampledLaw",
+    "HeldTorqueStepper",
     "held_torque_step",
     "sampled_initial_state",
     "sampled_criterion",
@@ -128,7 +132,10 @@ class SampledLaw:
     """The discrete-time blocks of a sampled-data loop at one tick t_k (module docstring):
     the state feedback of section 4.1 (or the observer-based one of section 4.2) evaluated
     at t_k and held, the observer's eq. of section 4.2 and the integral of r - r* stepped by
-    forward Euler.
+    forward Euler.  The equations are those of the continuous loop's blocks
+    (:mod:`bbtool.design.loop`: :func:`~bbtool.design.loop.feedback_torque`,
+    :func:`~bbtool.design.loop.observer_rate`, :func:`~bbtool.design.loop.integral_rate`,
+    the sensor and the actuator limit), evaluated at the tick.
 
     Built from a scenario's design (nominal, gains k(t) or the 5-state gains of integral
     action, observer gains H(t) and the entries of A(t), b(t)) and the rig's torque limit.
@@ -287,6 +294,7 @@ class SampledLaw:
         tuple
             ``(tau_command, tau_sat, discrete, measured)`` as above.
         """
+        from ..design.loop import feedback_torque
         from ..design.rig_observer import quantize
 
         r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = self.nominal.outputs(t)
@@ -311,13 +319,11 @@ class SampledLaw:
         else:
             delayed = current
         error = xd[:4] if self.output else delayed[:4]
-        correction = (gains[0] * error[0] + gains[1] * error[1] + gains[2] * error[2]
-                      + gains[3] * error[3])
-        if self.integral:
-            correction = correction + gains[4] * X[z_row]
+        # the law of sec. 4.1 on the deviation e (the nominal's part already taken out)
+        tau_command = feedback_torque(gains, (*error, 0.0, 0.0, 0.0, 0.0, tau_ref),
+                                      X[z_row] if self.integral else None)
         if self.disturbance:
-            correction = correction + xd[4]  # the estimated disturbance, fed forward
-        tau_command = tau_ref - correction
+            tau_command = tau_command - xd[4]  # the estimated disturbance, fed forward
         tau_sat = np.clip(quantize(tau_command, self.tau_resolution), -self.limit, self.limit)
         rows = []
         if self.observing:
@@ -367,36 +373,30 @@ class SampledLaw:
             The command tau_k [N m], saturated (held on [t_k, t_k + Ts)), and
             x_hat_delta_{k+1}, z_{k+1} (None where there is none).
         """
-        r_ref, r_ref_dot, theta_ref, theta_ref_dot, tau_ref = self.nominal.outputs(t)
-        k = self.gains(t).tolist()
-        r_error = x[0] + noise - r_ref  # r_k - r*(t_k), the measured tracking error
-        if self.output:
-            e = xd
-        else:
-            e = (r_error, x[1] - r_ref_dot, x[2] - theta_ref, x[3] - theta_ref_dot)
-        correction = k[0] * e[0] + k[1] * e[1] + k[2] * e[2] + k[3] * e[3]
-        if self.integral:
-            correction = correction + k[4] * z
-        tau_command = tau_ref - correction
-        tau_sat = np.clip(tau_command, -self.limit, self.limit)
-        z_next = z + ts * r_error if self.integral else None  # forward Euler
-        xd_next = (
-            self._observer_step(t, ts, xd, r_error, tau_sat - tau_ref) if self.output else None
+        from ..design.loop import (
+            feedback_torque,
+            integral_rate,
+            measured_position,
+            observer_estimate,
+            observer_rate,
+            saturated_torque,
         )
-        return tau_command, tau_sat, xd_next, z_next
 
-    def _observer_step(self, t, ts, xd, r_error, du):
-        """Forward Euler: x_hat_delta + Ts [A x_hat_delta + b du + H (r_k - r* - x_hat_delta_1)]."""
-        a21, a23, a24, a41, a42, a43, a44, b4 = self.entries(t).tolist()
-        h1, h2, h3, h4 = self.observer_gains(t).tolist()
-        innovation = r_error - xd[0]
-        rates = (
-            xd[1] + h1 * innovation,
-            a21 * xd[0] + a23 * xd[2] + a24 * xd[3] + h2 * innovation,
-            xd[3] + h3 * innovation,
-            a41 * xd[0] + a42 * xd[1] + a43 * xd[2] + a44 * xd[3] + b4 * du + h4 * innovation,
-        )
-        return [row + ts * rate for row, rate in zip(xd, rates, strict=True)]
+        nominal = tuple(self.nominal.outputs(t))  # r_ref, r_ref_dot, theta_ref, ..., tau_ref
+        r_measured = measured_position(x[0], noise)
+        if self.output:
+            fed = observer_estimate(xd, (r_measured, None, *nominal))
+        else:
+            fed = (r_measured, x[1], x[2], x[3])
+        tau_command = feedback_torque(self.gains(t).tolist(), (*fed, *nominal), z)
+        tau_sat = saturated_torque(tau_command, self.limit)
+        z_next = z + ts * integral_rate(r_measured, nominal[0]) if self.integral else None
+        xd_next = None
+        if self.output:  # forward Euler on the observer of sec. 4.2
+            rates = observer_rate(self.entries(t).tolist(), self.observer_gains(t).tolist(), xd,
+                                  (r_measured, tau_sat, *nominal))  # fmt: skip
+            xd_next = [row + ts * rate for row, rate in zip(xd, rates, strict=True)]
+        return tau_command, tau_sat, xd_next, z_next
 
 
 def held_torque_step(x: np.ndarray, tau_applied, h: float, plant) -> np.ndarray:
@@ -422,18 +422,19 @@ def held_torque_step(x: np.ndarray, tau_applied, h: float, plant) -> np.ndarray:
         The state after the step, shaped like ``x``.
     """
 
-    if x.ndim == 1:
-        def f(state):
-            return np.array(state_derivative(state.tolist(), tau_applied, plant))
-    else:
-        def f(state):
-            return np.array(state_derivative(state, tau_applied, plant))
+    from ..sim.stepper import rk4_step
 
-    k1 = f(x)
-    k2 = f(x + 0.5 * h * k1)
-    k3 = f(x + 0.5 * h * k2)
-    k4 = f(x + h * k3)
-    return x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    x = np.asarray(x, dtype=float)
+    if x.ndim == 1:
+        def f(state, out):
+            out[:] = state_derivative(state.tolist(), tau_applied, plant)
+    else:
+        def f(state, out):
+            out[...] = state_derivative(state, tau_applied, plant)
+
+    f0 = np.empty_like(x)
+    f(x, f0)
+    return rk4_step(f, f, h, x, f0, [np.empty_like(x) for _ in range(4)], np.empty_like(x))
 
 
 def sampled_initial_state(scenario, law: SampledLaw) -> np.ndarray:
@@ -454,17 +455,11 @@ def sampled_initial_state(scenario, law: SampledLaw) -> np.ndarray:
     """
     from .diagram import initial_state
 
-    if law.extended:  # x, x_hat_delta (and d_hat = 0), z = 0, an empty delay buffer
-        base = initial_state(
-            SimpleNamespace(nstates=8 if law.observing else 4), law.nominal,
-            scenario.plant_x0, scenario.observer_xhat0,
-        )
-        return np.concatenate([base, np.zeros(law.nstates - base.size)])
-    base = initial_state(
-        SimpleNamespace(nstates=8 if law.output else 4), law.nominal, scenario.plant_x0,
-        scenario.observer_xhat0,
-    )
-    return np.concatenate([base, np.zeros(1 if law.integral else 0)])
+    # x, x_hat_delta (and d_hat = 0), z = 0, an empty delay buffer
+    observer = law.observing if law.extended else law.output
+    base = initial_state(SimpleNamespace(nstates=8 if observer else 4), law.nominal,
+                         scenario.plant_x0, scenario.observer_xhat0)
+    return np.concatenate([base, np.zeros(law.nstates - base.size)])
 
 
 def sampled_criterion(scenario):
@@ -530,143 +525,50 @@ def simulate_sampled(
     >>> round(float(gaps[1] / gaps[0]), 2), bool(gaps[1] < 0.02)
     (0.5, True)
     """
-    from ..base.validate import instance_of
-    from ..studies.scenarios import Scenario
-
-    instance_of(scenario, "scenario", Scenario, "a bbtool Scenario")
-    import control as ct
-
-    from ..sim.divergence import divergence_sentence
     from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
-    from .rig import Rig, exogenous_inputs
+    from .rig import Rig
 
+    _check_scenario(scenario)
     ts = check_sample_time(sample_time, scenario.t_end)
-    rig = scenario.rig or Rig()
     law = SampledLaw(scenario)
+    rig = scenario.rig or Rig()
+    times, U = sampled_inputs(rig, scenario.t_end, index)
+    labels = list(OUTPUT_LOOP_OUTPUTS if law.output else STATE_LOOP_OUTPUTS)
     if law.extended:
-        return _simulate_firmware(scenario, law, ts, max_substep, index)
-    nominal, output = law.nominal, law.output
-    plant = rig.plant(scenario.plant)
-    criterion = sampled_criterion(scenario)
-    input_times, U = exogenous_inputs(rig, scenario.t_end, index)
+        labels += ["tau_applied", "r_measured", "theta_measured"]
+        if law.disturbance:
+            labels.append("d_hat")
+    names = ["tau_sat" if name == "tau" else name for name in labels]
     x0 = sampled_initial_state(scenario, law)
-    x = x0[:4].copy()
-    xd = x0[4:8].tolist() if output else None
-    z = 0.0 if law.integral else None
-
-    substeps = substep_count(ts, max_substep)
-    t_end = float(scenario.t_end)
-    window = _window_of(law, t_end, 1, ts, substeps)
-    times, states, taus, hats = [0.0], [x.copy()], [], []
-    diverged_at, cause = None, ""
-    t, k = 0.0, 0
-
-    while t < t_end - 1e-12 and diverged_at is None:
-        t_next = min((k + 1) * ts, t_end)
-        noise = float(np.interp(t, input_times, U[0]))
-        hats.append((t, list(xd) if output else None))
-        _, tau, xd, z = law.tick(t, ts, x.tolist(), xd, z, noise)
-        tau = float(tau)
-        h_step = (t_next - t) / substeps
-        for j in range(substeps):
-            s = t + j * h_step
-            d = float(np.interp(s + 0.5 * h_step, input_times, U[1]))  # torque disturbance
-            x_old, x = x, held_torque_step(x, tau + d, h_step, plant)
-            _window_step(window, s, h_step, x_old[:, None], x[:, None], tau + d, plant)
-            times.append(s + h_step)
-            states.append(x.copy())
-            taus.append(tau)
-            if not criterion.inside(x):
-                diverged_at, cause = s + h_step, criterion.cause(x)
-                break
-        t, k = t_next, k + 1
-
-    times = np.array(times)
-    states = np.array(states).T
-    taus = np.array([taus[0], *taus]) if taus else np.zeros(1)
-    T = scenario.timepts
-    if diverged_at is not None:
-        T = T[T <= diverged_at]
-    columns = {name: np.interp(T, times, states[i]) for i, name in enumerate(
-        ("r", "r_dot", "theta", "theta_dot"))}
-    # the held command: the value of the interval each time falls in
-    index = np.clip(np.searchsorted(times, T, side="right") - 1, 0, taus.size - 1)
-    columns["tau"] = taus[np.minimum(index + 1, taus.size - 1)]
-    ref = np.array([nominal.outputs(float(s)) for s in T]).T
-    for i, name in enumerate(("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot", "tau_ref")):
-        columns[name] = ref[i]
-    labels = list(STATE_LOOP_OUTPUTS)
-    if output:
-        tick = np.array([h[0] for h in hats])
-        deltas = np.array([h[1] for h in hats]).T
-        held = np.clip(np.searchsorted(tick, T, side="right") - 1, 0, tick.size - 1)
-        for i, name in enumerate(("r_hat", "r_dot_hat", "theta_hat", "theta_dot_hat")):
-            columns[name] = ref[i] + deltas[i][held]
-        labels = list(OUTPUT_LOOP_OUTPUTS)
-    resp = ct.TimeResponseData(
-        T, np.array([columns[n] for n in labels]), None, None,
-        output_labels=labels, sysname=f"sampled_{scenario.controller}_feedback", issiso=False,
+    res = simulate_sampled_batch(
+        law, ts, scenario.timepts, x0[None], _plant_dict(rig, scenario), times,
+        U.T[:, :, None], criterion=sampled_criterion(scenario),
+        output_names=[*names, "tau_peak"], max_substep=max_substep,
     )
-    from ..sim.response import loop_response
-
-    return loop_response(
-        resp,
-        diverged=diverged_at is not None,
-        diverged_at=diverged_at,
-        divergence=None if diverged_at is None else divergence_sentence(diverged_at, cause),
-        sample_time=ts,
-        reference=getattr(nominal, "reference", None),
-        # tau is held: its peak is the largest command applied, not a curve through samples
-        held_peaks={"tau": float(np.max(np.abs(taus)))},
-        window_peaks=None if diverged_at is not None else _window_report(window),
+    # tau is held: its peak is the largest command applied, not a curve through samples
+    held_peaks = {"tau": float(res.final_outputs[0, -1])}
+    res.outputs, res.final_outputs = res.outputs[:, :-1], res.final_outputs[:, :-1]
+    res.output_labels = labels
+    res.sysname = f"sampled_{scenario.controller}_feedback"
+    return res.response(
+        0, title=None, sample_time=ts, reference=getattr(law.nominal, "reference", None),
+        held_peaks=None if law.extended else held_peaks,
+        window_peaks=None if res.diverged[0] else res.window_report(0),
     )
 
 
-def _window_of(law: SampledLaw, t_end: float, nb: int, ts: float, substeps: int):
-    """The running maxima of the tracking errors over the settling window of [0, t_end]
-    (:class:`bbtool.sim.window.WindowPeaks`) of ``nb`` runs of the law's nominal, with the
-    nominal's interpolants on the plant substeps in the window computed at once
-    (``window.substeps``: the column of each substep's start [s] in ``window.table``)."""
-    from ..base.convergence import settling_times
-    from ..sim.window import WindowPeaks
-
-    window = WindowPeaks(nb, settling_times(0.0, t_end)[0],
-                         lambda times: law.nominal.output_array(times).T[:4])  # fmt: skip
-    starts, sizes = [], []
-    t, k = 0.0, 0
-    while t < t_end - 1e-12:  # the substeps of the loops, by the same operations
-        t_next = min((k + 1) * ts, t_end)
-        h = (t_next - t) / substeps
-        for j in range(substeps):
-            if t + j * h + h > window.start:
-                starts.append(t + j * h)
-                sizes.append(h)
-        t, k = t_next, k + 1
-    window.substeps = {start: column for column, start in enumerate(starts)}
-    window.table = window.nominal_table(starts, sizes) if starts else None
-    return window
+#: What :func:`simulate_sampled` reads of its scenario
+#: (a :class:`bbtool.studies.scenarios.Scenario`).
+_SCENARIO_FIELDS = ("nominal", "rig", "plant", "controller", "t_end", "timepts", "plant_x0",
+                    "observer_xhat0", "measure", "firmware", "integral_action")
 
 
-def _window_step(window, s: float, h: float, x, x_new, tau_applied, plant, index=None,
-                 alive=None) -> None:
-    """One plant substep [s, s + h] [s] of states ``x`` -> ``x_new`` (4, M) under the
-    torque ``tau_applied`` [N m]: its cubic Hermite interpolant (the slopes of eq. (2) at
-    both ends, the torque held) in the window's bound (members ``index``, default all)."""
-    if s + h <= window.start:
-        return
-    f0 = np.array(state_derivative(x, tau_applied, plant), dtype=float).reshape(x.shape)
-    f1 = np.array(state_derivative(x_new, tau_applied, plant), dtype=float).reshape(x.shape)
-    index = np.arange(x.shape[1]) if index is None else index
-    column = window.substeps.get(s)
-    nominal = None if column is None else [a[..., column : column + 1] for a in window.table]
-    window.hermite_step(index, alive, s, h, (x, f0, x_new, f1), nominal, carry=False)
+def _check_scenario(scenario) -> None:
+    """A ParameterError unless ``scenario`` has the fields of a bbtool Scenario."""
+    if not all(hasattr(scenario, name) for name in _SCENARIO_FIELDS):
+        from ..base.validate import instance_of
 
-
-def _window_report(window) -> dict:
-    """Run 0's peaks as :func:`bbtool.sim.window.window_peaks` gives them."""
-    from ..sim.window import peaks_report
-
-    return peaks_report(window.peak[0], window.when[0])
+        instance_of(scenario, "scenario", (), "a bbtool Scenario")
 
 
 def sampled_inputs(rig, t_end: float, index: int = 0):
@@ -683,84 +585,27 @@ def sampled_inputs(rig, t_end: float, index: int = 0):
     return times, U
 
 
-def _simulate_firmware(scenario, law: SampledLaw, ts: float, max_substep: float, index: int):
-    """:func:`simulate_sampled` of the firmware loop: a batch of one run
-    (:func:`simulate_sampled_batch`), cut at its divergence time; ``tau`` is the held,
-    saturated command (``tau_sat`` of the batch)."""
-    from .diagram import OUTPUT_LOOP_OUTPUTS, STATE_LOOP_OUTPUTS
-    from .rig import Rig
-
-    rig = scenario.rig or Rig()
-    times, U = sampled_inputs(rig, scenario.t_end, index)
-    labels = list(OUTPUT_LOOP_OUTPUTS if law.output else STATE_LOOP_OUTPUTS)
-    labels += ["tau_applied", "r_measured", "theta_measured"]
-    if law.disturbance:
-        labels.append("d_hat")
-    names = ["tau_sat" if name == "tau" else name for name in labels]
-    x0 = sampled_initial_state(scenario, law)
-    res = simulate_sampled_batch(
-        law, ts, scenario.timepts, x0[None], _plant_dict(rig, scenario), times,
-        U.T[:, :, None], criterion=sampled_criterion(scenario), output_names=names,
-        max_substep=max_substep,
-    )
-    res.output_labels = labels
-    res.sysname = f"sampled_{scenario.controller}_feedback"
-    reference = getattr(law.nominal, "reference", None)
-    return res.response(0, title=None, sample_time=ts, reference=reference)
-
-
 def _plant_dict(rig, scenario) -> dict:
     plant = rig.plant(scenario.plant)
     return {key: getattr(plant, key) for key in ("m", "R", "J", "J_B", "g")}
 
 
 #: Outputs :func:`simulate_sampled_batch` can sample: the plant's state, the nominal, the
-#: held command before and after saturation, the torque on the beam, the observer's estimate.
+#: held command before and after saturation, the torque on the beam, the observer's estimate,
+#: the largest |tau_sat| [N m] of the ticks so far.
 SAMPLED_OUTPUTS = (
     "r", "r_dot", "theta", "theta_dot", "r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot",
     "tau_ref", "tau", "tau_sat", "tau_applied", "r_hat", "r_dot_hat", "theta_hat",
-    "theta_dot_hat", "r_measured", "theta_measured", "d_hat",
+    "theta_dot_hat", "r_measured", "theta_measured", "d_hat", "tau_peak",
 )
 
+_STATE = ("r", "r_dot", "theta", "theta_dot")
 _REFERENCE = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot", "tau_ref")
 _HATS = ("r_hat", "r_dot_hat", "theta_hat", "theta_dot_hat")
 
 #: Outputs of the firmware loop only (:attr:`SampledLaw.extended`): the measured ball
 #: position [m] and beam angle [rad] at the last tick, and the disturbance estimate [N m].
 _EXTENDED = ("r_measured", "theta_measured", "d_hat")
-
-
-class _Extra:
-    """The estimate rows (or None) with the firmware loop's signals at one tick."""
-
-    def __init__(self, estimate, signals: dict) -> None:
-        self.estimate, self.signals = estimate, signals
-
-
-class _HeldSignals:
-    """The signals of a batch at one time: interpolated plant state, held command and
-    estimate, the nominal; ``values(names, columns)`` stacks the requested ones."""
-
-    def __init__(self, reference, x, tau_command, tau_sat, tau_applied, xd) -> None:
-        self.signals = {
-            **dict(zip(("r", "r_dot", "theta", "theta_dot"), x, strict=True)),
-            **dict(zip(_REFERENCE, reference, strict=True)),
-            "tau": tau_command, "tau_sat": tau_sat, "tau_applied": tau_applied,
-        }
-        if isinstance(xd, _Extra):  # the firmware loop's measured signals and d_hat
-            self.signals.update(xd.signals)
-            xd = xd.estimate
-        if xd is not None:
-            self.signals.update(
-                {hat: reference[i] + xd[i] for i, hat in enumerate(_HATS)}
-            )
-
-    def values(self, names, columns) -> np.ndarray:
-        out = np.empty((len(names), columns.size))
-        for row, name in enumerate(names):
-            value = self.signals[name]
-            out[row] = value[columns] if np.ndim(value) else value
-        return out
 
 
 def simulate_sampled_batch(
@@ -816,12 +661,12 @@ def simulate_sampled_batch(
         A member that diverged has NaN samples from its divergence time on (the end of
         the step at which the criterion failed).
     """
+    from ..base.convergence import settling_times
     from ..base.validate import number_array
-    from ..paper.model import PlantArrays
-    from ..sim.divergence import DivergenceCriterion, divergence_sentence
-    from ..sim.fixed_step import InputRows, OutputRecord, StepBound, interpolate_inputs
-    from ..sim.members import FIXED_STEP_COMPACT_FRACTION, compaction_due
+    from ..sim.divergence import DivergenceCriterion
     from ..sim.result import BatchResponse
+    from ..sim.stepper import InputRows, OutputRecord, run_fixed_steps
+    from ..sim.window import WindowPeaks
 
     T = number_array(timepts, "timepts", parameter="timepts")
     if T.ndim != 1 or T.size < 2 or T[0] != 0.0 or not np.all(np.diff(T) > 0):
@@ -839,132 +684,247 @@ def simulate_sampled_batch(
     unknown = [name for name in names if name not in SAMPLED_OUTPUTS]
     if unknown or (not law.output and set(names) & set(_HATS)):
         raise ParameterError(f"unknown outputs {unknown or names}; valid: {SAMPLED_OUTPUTS}")
-    criterion = criterion or DivergenceCriterion()
-    extended = law.extended
-    angle_noise = extended and law.angle_noise_std > 0.0
-    rows_in = InputRows(inputs, grid.size, 3 if angle_noise else 2, nb)
-    if extended:
-        H_table = law.observer_table(ts, t_end) if law.observing else None
-        extras = [name for name in names if name in _EXTENDED]
-        if "d_hat" in extras and not law.disturbance:
+    if law.extended:
+        if "d_hat" in names and not law.disturbance:
             raise ParameterError("output d_hat needs the disturbance observer")
     elif set(names) & set(_EXTENDED):
         raise ParameterError(f"outputs {sorted(set(names) & set(_EXTENDED))} need the rig's "
                              "firmware loop (a measured angle, delay or disturbance observer)")
+    angle_noise = law.extended and law.angle_noise_std > 0.0
     full_record = record is None
     if full_record:
         record = OutputRecord(nb, len(names), T.size)
-    per_member = {k: np.broadcast_to(np.asarray(plants[k], dtype=float), (nb,)).copy()
-                  for k in ("m", "R", "J", "J_B", "g")}
-    reference = law.nominal.output_array(T).T  # (5, N)
-
+    plant = PlantArrays(**{k: np.broadcast_to(np.asarray(plants[k], dtype=float), (nb,)).copy()
+                           for k in _PLANT_KEYS})
+    substeps = substep_count(ts, max_substep)
+    starts, ends, sizes = _substeps(ts, t_end, substeps)
+    stepper = HeldTorqueStepper(law, ts, t_end, substeps, X, plant,
+                                InputRows(inputs, grid.size, 3 if angle_noise else 2, nb), grid,
+                                names, law.nominal.output_array(T).T)  # fmt: skip
     res = BatchResponse.unfinished(T, names, nb, n)
-    diverged, diverged_at, divergence = res.diverged, res.diverged_at, res.divergence
-    final_time, final_states, final_outputs = res.final_time, res.final_states, res.final_outputs
+    window = WindowPeaks(nb, settling_times(0.0, t_end)[0],
+                         lambda times: law.nominal.output_array(times).T[:4])  # fmt: skip
+    run_fixed_steps(stepper, res, starts, ends, criterion or DivergenceCriterion(), record, window,
+                    sizes)
+    res.outputs = record.outputs if full_record else None
+    return res
 
-    active = np.arange(nb)
-    alive = np.ones(nb, dtype=bool)
-    plant = PlantArrays(**per_member)
 
-    def input_at(t: float, row: int) -> np.ndarray:
-        """Input ``row`` (0 r_noise, 1 tau_dist) of the batch at t, joined linearly."""
-        cell = min(max(int(np.searchsorted(grid, t, side="right")) - 1, 0), grid.size - 2)
-        lo, hi = rows_in.pair(cell)
+_PLANT_KEYS = ("m", "R", "J", "J_B", "g")
+
+
+def _substeps(ts: float, t_end: float, substeps: int) -> tuple[np.ndarray, ...]:
+    """The starts, ends and sizes [s] of the plant's steps: ``substeps`` equal steps per
+    sample interval [k Ts, (k + 1) Ts] (the last one ending at t_end).  A step ends where the
+    next one starts (a tick at t_k exactly), within rounding of its start plus its size."""
+    starts, sizes = [], []
+    t, k = 0.0, 0
+    while t < t_end - 1e-12:
+        t_next = min((k + 1) * ts, t_end)
+        h = (t_next - t) / substeps
+        for j in range(substeps):
+            starts.append(t + j * h)
+            sizes.append(h)
+        t, k = t_next, k + 1
+    return np.array(starts), np.array([*starts[1:], t_end]), np.array(sizes)
+
+
+class HeldTorqueStepper:
+    """A batch of sampled-data loops (the :class:`bbtool.sim.stepper.Stepper` of
+    :func:`simulate_sampled_batch`): at the first step of each sample interval the discrete
+    blocks (:class:`SampledLaw`) read the plant and set the held torque and the discrete
+    states of the next tick, then the plant (eq. (2)) takes one classical RK4 step per
+    substep under the held torque plus the disturbance at the substep's midpoint.  The
+    dense output is the plant state's cubic Hermite interpolant on each substep (its
+    slopes under that substep's torque); a member leaves at the end of the first substep
+    whose end fails the criterion.
+
+    Parameters
+    ----------
+    law : SampledLaw
+        The discrete blocks.
+    ts : float
+        Ts [s].
+    t_end : float
+        The horizon [s].
+    substeps : int
+        Plant steps per sample interval.
+    X : ndarray, shape (law.nstates, B)
+        The loop's states at t = 0.
+    plant : PlantArrays
+        The members' plants.
+    inputs : InputRows
+        The inputs (r_noise [m], tau_dist [N m][, theta_noise [rad]]).
+    grid : ndarray, shape (M,)
+        The input grid [s].
+    names : tuple of str
+        The outputs sampled (:data:`SAMPLED_OUTPUTS`).
+    reference : ndarray, shape (5, N)
+        The nominal at the sample times.
+    """
+
+    exact_exit = False
+    carry = False
+
+    def __init__(self, law, ts, t_end, substeps, X, plant, inputs, grid, names,
+                 reference) -> None:
+        self.law, self.ts, self.substeps, self.X, self.plant = law, ts, substeps, X, plant
+        self.inputs, self.names, self.reference = inputs, names, reference
+        self.grid, self.cell = grid.tolist(), 0
+        self.H_table = (law.observer_table(ts, t_end) if law.extended and law.observing
+                        else None)  # fmt: skip
+        self.y0 = self.y1 = X[:4]
+        self._f1 = None
+        self.work = None
+        self.tau_peak = np.zeros(X.shape[1])
+        self._tick(0, 0.0)
+        self.held["tau_applied"] = self.held["tau_sat"]
+
+    def _input_at(self, t: float, row: int) -> np.ndarray:
+        """Input ``row`` of the batch at t [s] (never decreasing from call to call), joined
+        linearly between its samples."""
+        from ..sim.stepper import interpolate_inputs
+
+        grid, cell = self.grid, self.cell
+        while cell < len(grid) - 2 and grid[cell + 1] <= t:  # the last sample at or before t
+            cell += 1
+        self.cell = cell
+        lo, hi = self.inputs.pair(cell)
         weight = float((t - grid[cell]) / (grid[cell + 1] - grid[cell]))
         return interpolate_inputs(lo[row], hi[row], weight, np.empty(lo.shape[1]))
 
-    def leave(columns, t, held: _HeldSignals, x) -> None:
-        """Members ``columns`` (of the batch) diverged at t with plant state x."""
-        outputs = held.values(names, columns)
-        for c, i in enumerate(columns):
-            j = active[i]
-            diverged[j], diverged_at[j], final_time[j] = True, t, t
-            divergence[j] = divergence_sentence(t, criterion.cause(x[:, i]))
-            final_states[j] = np.concatenate([x[:, i], X[4:, i]])
-            final_outputs[j] = outputs[:, c]
-            alive[i] = False
-        nonlocal n_alive
-        n_alive -= len(columns)
+    def _tick(self, k: int, t: float) -> None:
+        """The discrete blocks at the tick t_k = ``t`` [s]: the held signals and the
+        discrete states of the next tick."""
+        law, X = self.law, self.X
+        held = {}
+        if law.extended:
+            angle = self._input_at(t, 2) if law.angle_noise_std > 0.0 else 0.0
+            H = None if self.H_table is None else self.H_table[k]
+            tau_command, tau_sat, self._next, measured = law.step(
+                k, t, self.ts, X, self._input_at(t, 0), angle, H)
+            held = {"r_measured": measured[0], "theta_measured": measured[1]}
+            if law.disturbance:
+                held["d_hat"] = X[8]
+        else:
+            tau_command, tau_sat, xd_next, z_next = law.tick(
+                t, self.ts, X[:4], X[4:8] if law.output else None,
+                X[-1] if law.integral else None, self._input_at(t, 0))
+            rows = [*(xd_next or ()), *([z_next] if law.integral else [])]
+            self._next = np.array(rows).reshape(len(rows), X.shape[1])
+        if law.output:  # the estimate x_hat_delta_k, held on the interval
+            held.update({f"delta_{name}": X[4 + i] for i, name in enumerate(_HATS)})
+        self.tau_peak = np.maximum(self.tau_peak, np.abs(tau_sat))
+        self.held = {**held, "tau": tau_command, "tau_sat": tau_sat, "tau_peak": self.tau_peak}
 
-    substeps = substep_count(ts, max_substep)
-    window = _window_of(law, t_end, nb, ts, substeps)
-    inside, n_alive = StepBound(criterion, X[:4]), nb
-    next_sample, t, k = 0, 0.0, 0
-    with np.errstate(all="ignore"):
-        while t < t_end - 1e-12 and n_alive:
-            t_next = min((k + 1) * ts, t_end)
-            xd = X[4:8] if law.output else None
-            if extended:
-                tau_command, tau_sat, discrete, measured = law.step(
-                    k, t, ts, X, input_at(t, 0), input_at(t, 2) if angle_noise else 0.0,
-                    None if H_table is None else H_table[k],
-                )
-                signals = {"r_measured": measured[0], "theta_measured": measured[1]}
-                if law.disturbance:
-                    signals["d_hat"] = X[8]
-                xd = _Extra(xd, signals)
+    def step(self, j: int, t: float, h: float, t_new: float) -> None:
+        """One plant step from ``t`` to ``t_new`` [s], after the tick if it starts one.
+
+        Parameters
+        ----------
+        j : int
+            The step's index.
+        t, h, t_new : float
+            Its start, size and end [s].
+        """
+        from ..sim.stepper import rk4_step
+
+        if j and j % self.substeps == 0:  # a tick: the discrete states are those of t_k
+            self.X[4:] = self._next
+            self._tick(j // self.substeps, t)
+        x = self.X[:4]
+        if self.work is None or self.work[0].shape != x.shape:
+            self.work = [np.empty_like(x) for _ in range(5)]
+        tau, plant = self.held["tau_sat"] + self._input_at(t + 0.5 * h, 1), self.plant
+
+        def f(state, out):
+            out[...] = state_derivative(state, tau, plant)
+
+        self.held["tau_applied"], self._f = tau, f
+        self.y0 = x.copy()
+        self.f0, self._f1 = self.work[4], None
+        f(x, self.f0)
+        rk4_step(f, f, h, self.y0, self.f0, self.work[:4], x)
+        self.y1 = x
+
+    def slopes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The plant's derivatives at the last step's ends under its torque.
+
+        Returns
+        -------
+        tuple of ndarray
+            ``(f0, f1)``, each (4, M).
+        """
+        if self._f1 is None:
+            self._f1 = np.empty_like(self.y1)
+            self._f(self.y1, self._f1)
+        return self.f0, self._f1
+
+    def outputs(self, t: float, y: np.ndarray, columns, sample) -> np.ndarray:
+        """The sampled outputs at ``t`` [s]: the plant states ``y`` of ``columns`` (None:
+        all), the held command and estimate, the nominal.
+
+        Parameters
+        ----------
+        t : float
+            The time [s].
+        y : ndarray, shape (4, K)
+            The plant's states.
+        columns : ndarray of int or None
+            Their columns.
+        sample : int or None
+            The index of ``t`` among the sample times (the nominal is then looked up).
+
+        Returns
+        -------
+        ndarray, shape (noutputs, K)
+            The outputs.
+        """
+        reference = self.law.nominal.outputs(t) if sample is None else self.reference[:, sample]
+        out = np.empty((len(self.names), y.shape[1]))
+        for row, name in enumerate(self.names):
+            if name in _STATE:
+                out[row] = y[_STATE.index(name)]
+            elif name in _REFERENCE:
+                out[row] = reference[_REFERENCE.index(name)]
             else:
-                z = X[-1] if law.integral else None
-                tau_command, tau_sat, xd_next, z_next = law.tick(
-                    t, ts, X[:4], xd, z, input_at(t, 0)
-                )
-            if k == 0:  # an initial state outside the criterion: diverged at 0
-                bad = np.flatnonzero(~criterion.inside(X[:4]))
-                if bad.size:
-                    ref0 = law.nominal.outputs(0.0)
-                    leave(bad, 0.0, _HeldSignals(ref0, X[:4], tau_command, tau_sat,
-                                                 tau_sat, xd), X[:4])
-            h = (t_next - t) / substeps
-            last_interval = t_next >= t_end - 1e-12
-            for j in range(substeps):
-                s = t + j * h
-                tau_applied = tau_sat + input_at(s + 0.5 * h, 1)
-                x = X[:4]
-                x_new = held_torque_step(x, tau_applied, h, plant)
-                s_new = s + h
-                # the errors between the samples, on the step's interpolant
-                _window_step(window, s, h, x, x_new, tau_applied, plant, active, alive)
-                side = "right" if last_interval and j == substeps - 1 else "left"
-                stop = int(np.searchsorted(T, s_new, side=side))
-                columns = np.flatnonzero(alive) if stop > next_sample else None
-                for sample in range(next_sample, stop):
-                    w = (T[sample] - s) / h
-                    held = _HeldSignals(reference[:, sample], x + w * (x_new - x),
-                                        tau_command, tau_sat, tau_applied, xd)
-                    record.sample(sample, active[columns], held.values(names, columns))
-                next_sample = max(next_sample, stop)
-                X[:4] = x_new
-                # (h = 0: between substeps the run is the straight line of its samples)
-                suspects = inside.suspects(x_new, 0.0, alive, n_alive == alive.size)
-                bad = suspects[~criterion.inside(x_new[:, suspects])] if suspects.size else suspects
-                if bad.size:
-                    held = _HeldSignals(law.nominal.outputs(s_new), x_new, tau_command,
-                                        tau_sat, tau_applied, xd)
-                    leave(bad, s_new, held, x_new)
-                    if not n_alive:
-                        break
-            if last_interval and n_alive:  # the members that reached t_end
-                held = _HeldSignals(reference[:, -1], X[:4], tau_command, tau_sat,
-                                    tau_applied, xd)
-                columns = np.flatnonzero(alive)
-                final_states[active[columns]] = X[:, columns].T
-                final_outputs[active[columns]] = held.values(names, columns).T
-            if extended:
-                X[4:] = discrete
-            else:
-                if law.output:
-                    X[4:8] = np.array(xd_next)
-                if law.integral:
-                    X[-1] = z_next
-            t, k = t_next, k + 1
-            if compaction_due(alive.size - n_alive, alive.size, FIXED_STEP_COMPACT_FRACTION):
-                active, X = active[alive], X[:, alive]
-                rows_in.select(active)
-                plant = PlantArrays(**{key: getattr(plant, key)[alive]
-                                       for key in ("m", "R", "J", "J_B", "g")})
-                alive = np.ones(active.size, dtype=bool)
-                inside = StepBound(criterion, X[:4])
-    res.outputs = record.outputs if full_record else None
-    res.nsteps = np.full(nb, k * substeps)  # (the steps of the batch, not per member)
-    res.window_peaks, res.window_peak_times = window.peak, window.when
-    return res
+                value = (reference[_HATS.index(name)] + self.held[f"delta_{name}"]
+                         if name in _HATS else self.held[name])  # fmt: skip
+                out[row] = value[columns] if columns is not None and np.ndim(value) else value
+        return out
+
+    def state(self, columns: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The loop's states of ``columns``: the plant's ``y``, the discrete states of the
+        current tick.
+
+        Parameters
+        ----------
+        columns : ndarray of int
+            The columns.
+        y : ndarray, shape (4, K)
+            Their plant states.
+
+        Returns
+        -------
+        ndarray, shape (nstates, K)
+            The states.
+        """
+        return np.concatenate([y, self.X[4:, columns]])
+
+    def select(self, keep: np.ndarray) -> None:
+        """Keep the columns where ``keep`` holds.
+
+        Parameters
+        ----------
+        keep : ndarray of bool, shape (M,)
+            The columns kept.
+        """
+        self.inputs.select(keep)
+        self.X = self.X[:, keep]
+        self.plant = PlantArrays(**{k: getattr(self.plant, k)[keep] for k in _PLANT_KEYS})
+        self.y1 = self.X[:4]
+        if self._f1 is not None:
+            self._f1 = self._f1[:, keep]
+        self.held = {k: v[keep] if np.ndim(v) else v for k, v in self.held.items()}
+        self.tau_peak = self.held["tau_peak"]
+        self._next = self._next[:, keep]
