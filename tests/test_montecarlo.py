@@ -253,6 +253,12 @@ SAMPLED_CASES = {
     "integral": (bb.Scenario(t_end=6.0, samples=61, integral_pole=-3.0,
                              rig=Rig(noise_std=5e-4, noise_dt=0.004)),
                  ("m=8%",), 0.014, 4),
+    # the rig's firmware: the angle measured with its own noise stream, delay one sample
+    "angle noise": (bb.Scenario(controller="output", t_end=6.0, samples=61,
+                                measure=("r", "theta"),
+                                rig=Rig(noise_std=2e-4, noise_dt=0.01, angle_noise_std=1e-3,
+                                        delay=1)),
+                    ("J=10%",), 0.01, 4),
 }
 
 

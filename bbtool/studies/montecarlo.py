@@ -461,21 +461,26 @@ def _cached_simulator(study: MonteCarlo) -> Callable:
 
 
 def _input_stream(rig: Rig, t_end: float, indices: np.ndarray):
-    """The input grid and a stream of the inputs (r_noise, tau_dist) of runs ``indices``:
-    ``rows(k0, k1)`` of shape (k1 - k0, 2, runs), the noise of
-    :func:`bbtool.loops.rig.noise_samples`."""
-    from ..loops.rig import NoiseStream, disturbance_samples, input_grid
+    """The input grid and a stream of the inputs of runs ``indices``: ``rows(k0, k1)`` of
+    shape (k1 - k0, rows, runs), rows r_noise [m] and tau_dist [N m] (the noise of
+    :func:`bbtool.loops.rig.noise_samples`), and theta_noise [rad] (its own stream,
+    :data:`bbtool.loops.rig.ANGLE_NOISE_STREAM`) when the rig's angle is noisy: the rows
+    of :func:`bbtool.loops.sampled.sampled_inputs` of each run."""
+    from ..loops.rig import ANGLE_NOISE_STREAM, NoiseStream, disturbance_samples, input_grid
 
     times = input_grid(t_end, rig.noise_dt)
     disturbance = disturbance_samples(rig, times)
-    noise = NoiseStream(rig.seed, indices, rig.noise_std) if rig.noise_std > 0.0 else None
+    noises = {0: NoiseStream(rig.seed, indices, rig.noise_std) if rig.noise_std > 0.0 else None}
+    if rig.angle_noise_std > 0.0:
+        noises[2] = NoiseStream(rig.seed, indices, rig.angle_noise_std, (ANGLE_NOISE_STREAM,))
 
     def rows(k0: int, k1: int) -> np.ndarray:
-        block = np.empty((k1 - k0, 2, indices.size))
-        if noise is None:
-            block[:, 0, :] = 0.0
-        else:
-            noise.fill(k0, k1, block[:, 0, :])
+        block = np.empty((k1 - k0, len(noises) + 1, indices.size))
+        for row, noise in noises.items():
+            if noise is None:
+                block[:, row, :] = 0.0
+            else:
+                noise.fill(k0, k1, block[:, row, :])
         block[:, 1, :] = disturbance[k0:k1, None]
         return block
 
