@@ -11,8 +11,6 @@ import csv
 import io
 import json
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -22,6 +20,7 @@ import bbtool.studies.sweep
 from bbtool.base.convergence import TRACKING_TOLERANCE
 from bbtool.base.errors import ParameterError
 from bbtool.base.parameters import PlantParameters
+from bbtool.cli import main
 from bbtool.design.lqr import LQRWeights
 from bbtool.loops.diagram import initial_state, simulate
 from bbtool.loops.rig import Rig
@@ -161,17 +160,18 @@ def test_the_mismatch_column_counts_single_runs_on_the_drawn_plants(monkeypatch)
     assert lqr["fraction_converged_mismatch"] > paper["fraction_converged_mismatch"]
 
 
-def run_cli(*args, cwd):
-    env = {**os.environ, "MPLBACKEND": "Agg"}
-    return subprocess.run([sys.executable, "-m", "bbtool", "compare", *args], capture_output=True,
-                          text=True, cwd=cwd, env=env, timeout=300)
+def run_cli(capsys, *args):
+    """``bbtool compare *args`` in-process: (exit status, standard output, standard error)."""
+    code = main(["compare", *args])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
 
 
-def test_cli_output_feedback_csv_json_and_plot(tmp_path, monkeypatch):
-    monkeypatch.setenv("PYTHONPATH", os.getcwd())
-    proc = run_cli("--controller", "output", "--no-sweep", "--no-mismatch", "--samples", "401",
-                   "--out", "c.csv", "--plot", "c.png", cwd=tmp_path)
-    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+def test_cli_output_feedback_csv_json_and_plot(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run_cli(capsys, "--controller", "output", "--no-sweep", "--no-mismatch",
+                           "--samples", "401", "--out", "c.csv", "--plot", "c.png")
+    assert code == 0 and err == "", err
     rows = list(csv.DictReader(io.StringIO((tmp_path / "c.csv").read_text())))
     assert [r["design"] for r in rows] == ["paper", "ltv", "lqr"]
     assert list(rows[0]) == list(COLUMNS)
@@ -179,9 +179,9 @@ def test_cli_output_feedback_csv_json_and_plot(tmp_path, monkeypatch):
     assert all(r["fraction_converged_mismatch"] == "" for r in rows)
     assert all(float(r["peak_gain_h"]) > 0 for r in rows)
     assert (tmp_path / "c.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    proc = run_cli("--controller", "output", "--no-sweep", "--no-mismatch", "--samples", "401",
-                   "--json", "--designs", "lqr", "paper", cwd=tmp_path)
-    data = json.loads(proc.stdout)
+    code, out, _ = run_cli(capsys, "--controller", "output", "--no-sweep", "--no-mismatch",
+                           "--samples", "401", "--json", "--designs", "lqr", "paper")
+    data = json.loads(out)
     assert [d["design"] for d in data] == ["lqr", "paper"]
     by_design = {r["design"]: r for r in rows}
     for d in data:  # the same runs: the CSV holds the same numbers (repr round trip)
@@ -189,16 +189,17 @@ def test_cli_output_feedback_csv_json_and_plot(tmp_path, monkeypatch):
         assert d["converged"] == (by_design[d["design"]]["converged"] == "1")
 
 
-def test_cli_fills_the_mismatch_column(tmp_path, monkeypatch):
-    monkeypatch.setenv("PYTHONPATH", os.getcwd())
-    proc = run_cli("--no-sweep", "--designs", "lqr", "--samples", "201", "--json", cwd=tmp_path)
-    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
-    (row,) = json.loads(proc.stdout)
+def test_cli_fills_the_mismatch_column(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    # one study: the table on standard output, the figures in the CSV (repr round trip)
+    code, text, err = run_cli(capsys, "--no-sweep", "--designs", "lqr", "--samples", "201",
+                              "--out", "m.csv")
+    assert code == 0 and err == "", err
+    (row,) = csv.DictReader(io.StringIO((tmp_path / "m.csv").read_text()))
+    fraction = float(row["fraction_converged_mismatch"])
     # a fraction of the 100 plants of the study, and some of them converge (the LQR row)
-    assert 0.0 < row["fraction_converged_mismatch"] <= 1.0
-    assert 100 * row["fraction_converged_mismatch"] == pytest.approx(
-        round(100 * row["fraction_converged_mismatch"]), abs=1e-9)
-    text = run_cli("--no-sweep", "--designs", "lqr", "--samples", "201", cwd=tmp_path).stdout
+    assert 0.0 < fraction <= 1.0
+    assert 100 * fraction == pytest.approx(round(100 * fraction), abs=1e-9)
     assert "mismatch conv." in text and "100 plants with m=10% J=10% JB=10% R=5%" in text
 
 

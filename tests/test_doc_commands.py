@@ -6,17 +6,17 @@ status N.  Every number written after ``# exit N`` and in the comment lines that
 the command (``# bbtool: error: ... 3.169 s ...``) must be printed by the command, to the
 precision it is written with: a figure the command no longer gives fails the test.
 Commands without an ``# exit`` comment are shown, not checked (keep the checked ones
-cheap: they run in CI).
+cheap: they run in CI).  The commands run in-process through :func:`bbtool.cli.main` (the
+``bbtool`` script is ``sys.exit(main())``; ``tests/test_cli.py`` runs the real entry points).
 """
 
-import os
 import re
 import shlex
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+
+from bbtool.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")),
@@ -103,14 +103,13 @@ def test_the_pages_state_commands():
     ("path", "command", "status", "numbers"), CASES,
     ids=[f"{path.name}:{command[7:40]}" for path, command, *_ in CASES],
 )
-def test_stated_exit_status_and_figures(path, command, status, numbers, tmp_path):
-    env = dict(os.environ, MPLBACKEND="Agg")
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
-    argv = shlex.split(command)
-    done = subprocess.run([sys.executable, "-m", "bbtool", *argv[1:]], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=300)
-    output = done.stdout + done.stderr
+def test_stated_exit_status_and_figures(path, command, status, numbers, tmp_path, capsys,
+                                        monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code = main(shlex.split(command)[1:])
+    captured = capsys.readouterr()
+    output = captured.out + captured.err
     where = f"{path.relative_to(ROOT)}: {command}"
-    assert done.returncode == status, f"{where}: exit {done.returncode}\n{output[-2000:]}"
+    assert code == status, f"{where}: exit {code}\n{output[-2000:]}"
     missing = [n for n in numbers if not printed(n, output)]
     assert not missing, f"{where}: does not print {missing}\n{output[-3000:]}"
