@@ -15,6 +15,9 @@ import pytest
 
 pytest.importorskip("distributed", reason="needs the 'distributed' extra")
 
+#: one worker starts the one cluster for all the tests (pytest -n 2 --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("dask")
+
 from bbtool.cli import main  # noqa: E402
 from bbtool.studies.distributed import DaskExecutor, RunOptions, Study, run_study  # noqa: E402
 from bbtool.studies.scenarios import Scenario  # noqa: E402

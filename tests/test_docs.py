@@ -25,6 +25,9 @@ for module in ("sphinx", "numpydoc", "sphinx_gallery", "myst_nb", "sphinxarg",
                "pydata_sphinx_theme"):
     pytest.importorskip(module, reason="needs the 'docs' extra")
 
+#: one worker builds the site once for all the tests (pytest -n 2 --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("docs")
+
 
 @pytest.fixture(scope="session")
 def build(tmp_path_factory):

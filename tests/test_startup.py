@@ -17,6 +17,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+#: one worker runs each command's child once for all the tests (pytest -n 2 --dist loadgroup)
+pytestmark = pytest.mark.xdist_group("startup")
 
 CHILD = """
 import contextlib, io, json, sys
