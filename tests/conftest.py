@@ -1,5 +1,9 @@
 """Shared fixtures and independent symbolic references.
 
+:func:`docs_build` builds the documentation site once per test session (in the pytest-xdist
+group ``docs``): ``tests/test_docs.py`` reads its pages, ``tests/test_examples.py`` what the
+gallery's examples printed and wrote while the build executed them.
+
 The references apply the chain rule symbolically (sympy) to eq. (5)-(8) written with
 placeholder functions R(t), U(t) = R''(t), Theta(t), Tau(t), and substitute the exact
 derivatives of the polynomial r*(t) only at the end.  They share no code with bbtool's
@@ -7,7 +11,11 @@ Taylor-series propagation, and they are fast.
 """
 
 import os
+import shutil
+import subprocess
+import sys
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,6 +30,10 @@ from bbtool.paper.planning import NominalTrajectory
 settings.register_profile("derandomized", derandomize=True, database=None)
 settings.register_profile("explore")
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "derandomized"))
+
+ROOT = Path(__file__).resolve().parents[1]
+#: what a build generates in the documentation's source tree
+DOCS_GENERATED = ("_build", "auto_examples", "notebooks", "sg_execution_times.rst", "api")
 
 T_SYM = sp.symbols("t", real=True)
 _R, _U, _TH, _TAU = (sp.Function(name)(T_SYM) for name in ("R", "U", "Theta", "Tau"))
@@ -106,3 +118,33 @@ def paper_nominal():
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def docs_build(tmp_path_factory):
+    """``(html directory, temporary source tree)`` of one build of the documentation site.
+
+    ``sphinx -W`` runs in a subprocess on a copy of ``docs/`` and ``examples/`` (the API
+    pages, the gallery and the notebook copy are generated into the source tree, which must
+    stay clean); it executes every example and the notebook.  The tests that use it carry
+    ``pytest.mark.xdist_group("docs")``, so that one worker builds the site once.
+    """
+    for module in ("sphinx", "numpydoc", "sphinx_gallery", "myst_nb", "sphinxarg",
+                   "pydata_sphinx_theme"):
+        pytest.importorskip(module, reason="needs the 'docs' extra")
+    work = tmp_path_factory.mktemp("docs")
+    shutil.copytree(ROOT / "docs", work / "docs",
+                    ignore=shutil.ignore_patterns(*DOCS_GENERATED))
+    shutil.copytree(ROOT / "examples", work / "examples")
+    env = dict(os.environ, MPLBACKEND="Agg")
+    env.pop("BBTOOL_DOCS_FAST", None)
+    env.pop("BBTOOL_EXAMPLES_OUT", None)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    html = work / "html"
+    done = subprocess.run(
+        [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
+         str(work / "docs"), str(html)],
+        env=env, capture_output=True, text=True, timeout=1800,  # a loaded machine
+    )
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    return html, work

@@ -1,57 +1,27 @@
 """The documentation site builds with warnings as errors, and says what it should.
 
-``sphinx -W`` runs once per test session, in a subprocess, on a copy of ``docs/`` and
-``examples/`` in a temporary directory (the API pages, the gallery and the notebook copy
-are generated into the source tree, which must stay clean).  The build executes every
-example and the notebook (about a minute and a half on one core).  The assertions read
-the HTML.
+``sphinx -W`` runs once per test session (the fixture ``docs_build`` of ``conftest.py``),
+in a subprocess, on a copy of ``docs/`` and ``examples/`` in a temporary directory.  The
+build executes every example and the notebook (about a minute and a half on one core).
+The assertions read the HTML.
 """
 
 import argparse
 import importlib.util
-import os
 import re
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-GENERATED = ("_build", "auto_examples", "notebooks", "sg_execution_times.rst", "api")
-
-for module in ("sphinx", "numpydoc", "sphinx_gallery", "myst_nb", "sphinxarg",
-               "pydata_sphinx_theme"):
-    pytest.importorskip(module, reason="needs the 'docs' extra")
-
 #: one worker builds the site once for all the tests (pytest -n 2 --dist loadgroup)
 pytestmark = pytest.mark.xdist_group("docs")
 
 
 @pytest.fixture(scope="session")
-def build(tmp_path_factory):
-    """``(html directory, temporary source tree)`` of one build of the site."""
-    work = tmp_path_factory.mktemp("docs")
-    shutil.copytree(ROOT / "docs", work / "docs", ignore=shutil.ignore_patterns(*GENERATED))
-    shutil.copytree(ROOT / "examples", work / "examples")
-    env = dict(os.environ, MPLBACKEND="Agg")
-    env.pop("BBTOOL_DOCS_FAST", None)
-    env.pop("BBTOOL_EXAMPLES_OUT", None)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
-    html = work / "html"
-    done = subprocess.run(
-        [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
-         str(work / "docs"), str(html)],
-        env=env, capture_output=True, text=True, timeout=1800,  # a loaded machine
-    )
-    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    return html, work
-
-
-@pytest.fixture(scope="session")
-def site(build):
-    return build[0]
+def site(docs_build):
+    return docs_build[0]
 
 
 def text(path: Path) -> str:
@@ -194,8 +164,8 @@ def test_notebook_page_is_executed_with_math_and_images(site):
         assert (site / "notebooks" / src).resolve().exists(), src
 
 
-def test_no_page_contains_a_path_of_the_build_machine(build):
-    site, work = build
+def test_no_page_contains_a_path_of_the_build_machine(docs_build):
+    site, work = docs_build
     machine = [str(work), str(ROOT), str(Path.home()), str(Path(sys.executable).parent)]
     for page in site.rglob("*.html"):
         html = text(page)

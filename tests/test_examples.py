@@ -1,7 +1,12 @@
 """Every example script and notebook runs headless and produces what it says.
 
-Scripts run in a subprocess (MPLBACKEND=Agg) with an output directory; notebooks run with
-nbclient on the python3 kernel.  The assertions are on what they print and write.
+The documentation build executes every script (sphinx-gallery, MPLBACKEND=Agg, with an
+output directory as its argument, and an error fails the build): the tests read what each
+printed from the gallery's generated page and the files it wrote from that directory, so
+the scripts run once for the site and for their tests (the fixture ``docs_build`` of
+``conftest.py``).  One script also runs in a subprocess, as a user runs it.  Notebooks run
+with nbclient on the python3 kernel, with a probe cell appended.  The assertions are on
+what they print and write.
 """
 
 import json
@@ -16,6 +21,33 @@ import pytest
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 SCRIPTS = sorted(EXAMPLES.glob("*.py"))
 NOTEBOOKS = sorted(EXAMPLES.glob("*.ipynb"))
+
+
+#: the tests that read the documentation build run in its worker (pytest --dist loadgroup)
+GALLERY = pytest.mark.xdist_group("docs")
+PNG = b"\x89PNG\r\n\x1a\n"
+#: a block of printed output on a page sphinx-gallery generates (reST, indented 4 spaces)
+OUTPUT_BLOCK = re.compile(
+    r"^\.\. rst-class:: sphx-glr-script-out\n\n \.\. code-block:: none\n\n((?:    .*\n|\n)*)",
+    re.M,
+)
+
+
+@pytest.fixture(scope="module")
+def gallery(docs_build):
+    """``gallery(name)``: (what ``examples/<name>.py`` printed, the directory it wrote to)
+    when the documentation build executed it."""
+    work = docs_build[1]
+
+    def run(name):
+        page = (work / "docs" / "auto_examples" / f"{name}.rst").read_text(encoding="utf-8")
+        blocks = OUTPUT_BLOCK.findall(page)
+        assert blocks, f"the gallery page of {name} shows no output"
+        printed = ["\n".join(line[4:] for line in block.rstrip("\n").splitlines()) + "\n"
+                   for block in blocks]
+        return "".join(printed), work / "docs" / "_build" / "gallery_out"
+
+    return run
 
 
 def run_script(path, out_dir):
@@ -38,8 +70,9 @@ def test_the_examples_are_there():
     assert {"block_diagram.py", "rank_checks.py", "explore.ipynb"} <= names
 
 
-def test_block_diagram(tmp_path):
-    out = run_script(EXAMPLES / "block_diagram.py", tmp_path)
+@GALLERY
+def test_block_diagram(gallery):
+    out, written = gallery("block_diagram")
     # the loops built by hand are bbtool's loops
     for kind in ("state", "output"):
         match = re.search(rf"{kind} loop by hand .*max \|difference\| = (\S+)", out)
@@ -63,11 +96,10 @@ def test_block_diagram(tmp_path):
         "saturated correction": "True",
         "degree-9 planner": "True",
     }, out
-    png = tmp_path / "block_diagram.png"
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (written / "block_diagram.png").read_bytes()[:8] == PNG
 
 
-def test_rank_checks(tmp_path):
+def test_rank_checks_run_as_a_user_runs_it(tmp_path):
     out = run_script(EXAMPLES / "rank_checks.py", tmp_path)
     assert "frozen-time test and Silverman-Meadows disagree as expected: True" in out
     assert re.search(
@@ -80,11 +112,12 @@ def test_rank_checks(tmp_path):
     )
     assert "ball and beam uniformly controllable: True, observable: True" in out
     assert "control.ctrb rank of the frozen pair at t = 3 s: 4" in out
-    assert (tmp_path / "rank_checks.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "rank_checks.png").read_bytes()[:8] == PNG
 
 
-def test_compare_designs(tmp_path):
-    out = run_script(EXAMPLES / "compare_designs.py", tmp_path)
+@GALLERY
+def test_compare_designs(gallery):
+    out, written = gallery("compare_designs")
     match = re.search(r"vs control\.lqr: max \|difference\| = (\S+)", out)
     assert match and float(match.group(1)) < 1e-8, out
     rows = dict(re.findall(r"^  (paper|ltv|lqr) +converged (True|False)\s+ISE r", out, re.M))
@@ -98,7 +131,7 @@ def test_compare_designs(tmp_path):
     assert all(0 <= f <= 1 for f in fractions.values())
     best = max(fractions, key=fractions.get)
     assert f"largest region of attraction (output feedback): {best}" in out
-    assert (tmp_path / "compare_designs.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (written / "compare_designs.png").read_bytes()[:8] == PNG
 
 
 def test_every_script_has_a_test():
@@ -199,31 +232,33 @@ def check_explore(probe, outputs, out_dir):
     assert errors == sorted(errors) and torques == sorted(torques, reverse=True)
 
 
-def test_tracking(tmp_path):
-    out = run_script(EXAMPLES / "tracking.py", tmp_path)
+@GALLERY
+def test_tracking(gallery):
+    out, written = gallery("tracking")
     assert len(re.findall(r"^  (?:state|output) feedback .*converged True", out, re.M)) == 2, out
     for name in ("harmonic", "waypoints"):
-        png = tmp_path / f"tracking_{name}.png"
-        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (written / f"tracking_{name}.png").read_bytes()[:8] == PNG
     match = re.search(r"in (\S+) s \(max \|theta\*\| = (\S+) rad\); eq\. \(5\) needs (\S+) s", out)
     assert match, out
     duration, peak, paper = map(float, match.groups())
     assert peak <= 0.1 and duration < 0.85 * paper
 
 
-def test_through_origin(tmp_path):
-    out = run_script(EXAMPLES / "through_origin.py", tmp_path)
+@GALLERY
+def test_through_origin(gallery):
+    out, written = gallery("through_origin")
     assert "min rank ctrb 4, obsv 4" in out and "eq. (4) refuses it" in out
     assert "state feedback, default x(0): converged True" in out
     assert re.search(r"default \(t_end 8 s\), r_final -0.3 m: .*converged False", out)
     assert re.search(r"t_end 11 s, r_final -0.3 m: .*converged True", out)
     assert re.search(r"observer poles -8, r_final -0.3 m: .*converged True", out)
     assert re.search(r"to rest at r = 0 .*converged True", out)
-    assert (tmp_path / "through_origin.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (written / "through_origin.png").read_bytes()[:8] == PNG
 
 
-def test_robustness(tmp_path):
-    out = run_script(EXAMPLES / "robustness.py", tmp_path)
+@GALLERY
+def test_robustness(gallery):
+    out, written = gallery("robustness")
     rows = re.findall(r"actual m = (\S+) kg, (without|integral)[^:]*: r\(15 s\) = (\S+) m, "
                       r"converged (True|False)", out)
     assert {(m, kind): converged for m, kind, _, converged in rows} == {
@@ -232,11 +267,12 @@ def test_robustness(tmp_path):
         ("0.12", "without"): "False",
         ("0.12", "integral"): "True",
     }, out
-    assert (tmp_path / "integral_action.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (written / "integral_action.png").read_bytes()[:8] == PNG
 
 
-def test_sampled_data(tmp_path):
-    out = run_script(EXAMPLES / "sampled_data.py", tmp_path)
+@GALLERY
+def test_sampled_data(gallery):
+    out, _ = gallery("sampled_data")
     # the state feedback settles (all four errors over the last second) when sampled
     # every 10 ms, not every 20 ms
     assert "largest converging sample time, state feedback: 0.01 s" in out, out
