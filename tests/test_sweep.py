@@ -14,8 +14,10 @@ import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from bbtool.base.errors import ParameterError  # noqa: E402
+from bbtool.base.parameters import PlantParameters  # noqa: E402
 from bbtool.cli import main  # noqa: E402
 from bbtool.files.io import save_figure  # noqa: E402
+from bbtool.loops.rig import Rig  # noqa: E402
 from bbtool.plots.studies import figure_sweep  # noqa: E402
 from bbtool.studies.scenarios import Scenario, run_scenario, run_summary  # noqa: E402
 from bbtool.studies.sweep import (  # noqa: E402
@@ -256,3 +258,26 @@ def test_a_horizon_beyond_the_limit_is_refused_at_once(capsys):
     assert MAX_T_END == 1e4
     assert main(["sweep", "--t-end", "2e4", "--r0", "0", "0", "1", "--theta0", "0", "0", "1"]) == 2
     assert "t_end: a sweep integrates every run to t_end" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra", [
+    {"integral_pole": -3.0},
+    {"rig": Rig(tau_max=1.0)},
+    {"rig": Rig(noise_std=1e-3)},
+    {"rig": Rig(actual=PlantParameters(m=0.06))},
+])
+def test_a_sweep_refuses_a_loop_with_external_inputs_before_any_run(extra):
+    """A sweep simulates the ideal loop (simulate_batch: no external inputs); a rig or
+    integral action is refused with the API's parameter named, not in a failing chunk."""
+    scenario = Scenario(samples=41, **extra)
+    with pytest.raises(ParameterError, match="ideal loop of section 4") as info:
+        run_sweep(scenario, [0.8, 0.9], [0.0, 0.1])
+    assert info.value.parameter == "scenario"
+
+
+def test_an_ideal_rig_sweeps_as_no_rig():
+    """Rig() (nothing to simulate) is the ideal loop: the same rows as rig=None."""
+    plain = run_sweep(Scenario(samples=41), [0.8, 0.9], [0.0, 0.1])
+    rigged = run_sweep(Scenario(samples=41, rig=Rig()), [0.8, 0.9], [0.0, 0.1])
+    np.testing.assert_array_equal(plain.r_error, rigged.r_error)
+    np.testing.assert_array_equal(plain.theta_error, rigged.theta_error)

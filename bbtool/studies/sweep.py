@@ -630,6 +630,19 @@ def sweep_task(scenario: Scenario, r0, theta0, estimation_error=None, r_limit=No
         The checked task.
     """
     instance_of(scenario, "scenario", Scenario, "a bbtool Scenario")
+    extras = [what for what, present in (
+        ("integral action", scenario.integral_action),
+        ("the rig's firmware", scenario.firmware),
+        ("a rig (mismatch, saturation, noise or disturbance)",
+         scenario.rig is not None and not scenario.rig.ideal),
+    ) if present]  # fmt: skip
+    if extras:
+        raise ParameterError(
+            f"scenario: a sweep runs the ideal loop of section 4 (state or output feedback) "
+            f"from a grid of initial states; this one has {' and '.join(extras)}: study it "
+            f"with run_montecarlo or compare_designs, or sweep Scenario(rig=None)",
+            parameter="scenario",
+        )
     if not scenario.t_end <= MAX_T_END:
         raise ParameterError(
             f"t_end: a sweep integrates every run to t_end, which must be at most "
