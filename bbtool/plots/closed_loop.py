@@ -110,54 +110,29 @@ def maneuver_times(resp, maneuver=None) -> tuple[float, float] | None:
     return float(t_i), float(t_f)
 
 
+def _mark_time(ax, at: float, text, text_color, align: str, **line) -> None:
+    """A vertical line at ``at`` [s], and ``text`` (when not empty) at the top beside it."""
+    ax.axvline(at, **line)
+    if text:
+        ax.annotate(text, xy=(at, 1.0), xycoords=("data", "axes fraction"),
+                    xytext=(3 if align == "left" else -3, -3), textcoords="offset points",
+                    ha=align, va="top", fontsize=8, color=text_color)
+
+
 def _mark_maneuver(ax, times, label: bool) -> None:
     if times is None:
         return
     lo, hi = ax.get_xlim()
     for value, name in zip(times, ("$t_i$", "$t_f$"), strict=True):
         if lo <= value <= hi:
-            ax.axvline(value, color="0.45", linestyle="--", linewidth=0.9, zorder=0)
-            if label:
-                ax.annotate(
-                    f"{name} = {value:g} s",
-                    xy=(value, 1.0),
-                    xycoords=("data", "axes fraction"),
-                    xytext=(3, -3),
-                    textcoords="offset points",
-                    ha="left",
-                    va="top",
-                    fontsize=8,
-                    color="0.3",
-                )
+            _mark_time(ax, value, label and f"{name} = {value:g} s", "0.3", "left",
+                       color="0.45", linestyle="--", linewidth=0.9, zorder=0)
 
 
 def _mark_divergence(ax, resp, label: bool = False) -> None:
     if getattr(resp, "diverged", False) and resp.diverged_at is not None:
-        ax.axvline(resp.diverged_at, color=_DIVERGED, linewidth=1.5)
-        if label:
-            ax.annotate(
-                "diverged",
-                xy=(resp.diverged_at, 1.0),
-                xycoords=("data", "axes fraction"),
-                xytext=(-3, -3),
-                textcoords="offset points",
-                ha="right",
-                va="top",
-                fontsize=8,
-                color=_DIVERGED,
-            )
-
-
-def _diverged(resp) -> bool:
-    return bool(getattr(resp, "diverged", False))
-
-
-def _title(base: str, resp=None) -> str:
-    if resp is not None and getattr(resp, "diverged", False):
-        reason = resp.divergence or f"diverged at t = {resp.diverged_at:.4g} s"
-        reason = reason.replace("|theta|", r"$|\theta|$")
-        return f"{base}\n{reason}\n(red line; data shown up to then)"
-    return base
+        _mark_time(ax, resp.diverged_at, label and "diverged", _DIVERGED, "right",
+                   color=_DIVERGED, linewidth=1.5)
 
 
 def _scenario_note(scenario) -> str:
@@ -232,7 +207,13 @@ def _rig_note(scenario) -> str:
     return "; ".join(parts)
 
 
-def _finish(fig: Figure, title: str, note: str = "", diverged: bool = False) -> Figure:
+def _finish(fig: Figure, title: str, note: str = "", resp=None) -> Figure:
+    """Title (with the divergence of ``resp``, in red), footer ``note`` and layout."""
+    diverged = bool(getattr(resp, "diverged", False))
+    if diverged:
+        reason = resp.divergence or f"diverged at t = {resp.diverged_at:.4g} s"
+        reason = reason.replace("|theta|", r"$|\theta|$")
+        title = f"{title}\n{reason}\n(red line; data shown up to then)"
     fig.suptitle(title, fontsize=10.5, color=_DIVERGED if diverged else "black")
     if note:
         fig.text(0.5, 0.005, note, ha="center", va="bottom", fontsize=7.5, color="0.3")
@@ -253,18 +234,15 @@ def _time_axis(ax, t, resp=None) -> None:
             ax.set_xlim(float(t[0]), end)
 
 
-# -- Figures 4 and 5 -------------------------------------------------------------------------
-def _check_tracking_outputs(resp) -> None:
-    needed = [name for panel in _LOOP_PANELS for name in panel[:2]]
-    missing = [name for name in needed if name not in resp.output_labels]
+# -- Figures 4 to 6 -------------------------------------------------------------------------
+def _require(resp, names, needs: str) -> None:
+    """Raise ParameterError when ``resp`` lacks an output of ``names`` (``{}`` in ``needs``)."""
+    missing = [name for name in names if name not in resp.output_labels]
     if missing:
         from ..base.errors import ParameterError
 
-        raise ParameterError(
-            f"a tracking plot needs a closed-loop response with the outputs "
-            f"{', '.join(needed)} (e.g. from bbtool.simulate); this one lacks "
-            f"{', '.join(missing)}"
-        )
+        raise ParameterError(f"{needs.format(', '.join(names))}; this one lacks "
+                             f"{', '.join(missing)}")
 
 
 #: (signal, nominal, colour, axis label) of the tracking-error panels, one unit per axis.
@@ -274,70 +252,54 @@ _ERROR_AXES = (
 )
 
 
-def _error_panel(ax, t, out, name: str, ref: str, color: str, label: str) -> None:
-    """One tracking error (r - r* [m] or theta - theta_a* [rad]) with its zero line."""
-    ax.axhline(0.0, color="0.6", linewidth=0.8)
-    symbol = label.split(" ", 1)[1].rsplit(" ", 1)[0]
-    ax.plot(t, _finite(np.asarray(out[name]) - out[ref]), color=color, linewidth=1.4,
-            label=symbol)
-    ax.set_ylabel(label)
-
-
-def _loop_figure(
-    resp, base_title: str, estimates: bool, scenario, maneuver, errors: bool = False
-) -> Figure:
-    _check_tracking_outputs(resp)
-    t = np.asarray(resp.time, dtype=float)
-    out = resp.outputs
+def _stack(resp, scenario, maneuver, rows: int, figsize):
+    """(figure, its ``rows`` axes sharing t, t [s], (t_i, t_f) or None) of a run."""
     if maneuver is None and scenario is not None:
         maneuver = getattr(scenario, "window", scenario.maneuver)
-    times = maneuver_times(resp, maneuver)
-    panels = len(_LOOP_PANELS) + (len(_ERROR_AXES) if errors else 0)
-    fig = Figure(figsize=(8.0, 10.0 if errors else 7.0))
-    axes = fig.subplots(panels, 1, sharex=True)
-    if errors:
-        for ax, spec in zip(axes[len(_LOOP_PANELS):], _ERROR_AXES, strict=True):
-            _error_panel(ax, t, out, *spec)
-    for i, (ax, (name, ref, label)) in enumerate(zip(axes, _LOOP_PANELS, strict=False)):
-        ax.plot(
-            t,
-            _finite(out[ref]),
-            color=_NOMINAL,
-            linestyle="--",
-            linewidth=1.2,
-            label=f"nominal {_NOMINAL_SYMBOLS[name]}",
-        )
-        ax.plot(
-            t,
-            _finite(out[name]),
-            color=_ACTUAL,
-            linewidth=1.6,
-            label=f"closed loop {_SYMBOLS[name]}",
-        )
-        if estimates and name in _HAT_SYMBOLS and _HATS[name] in resp.output_labels:
-            ax.plot(
-                t,
-                _finite(out[_HATS[name]]),
-                color=_ESTIMATE,
-                linestyle=":",
-                linewidth=1.6,
-                label=f"estimate {_HAT_SYMBOLS[name]}",
-            )
-        ax.set_ylabel(label)
-        _dress(ax, t, resp, times, first=i == 0)
-    for ax in axes[len(_LOOP_PANELS):]:
-        _dress(ax, t, resp, times, first=False)
-    axes[-1].set_xlabel("time t [s]")
-    return _finish(fig, _title(base_title, resp), _scenario_note(scenario), _diverged(resp))
+    fig = Figure(figsize=figsize)
+    axes = fig.subplots(rows, 1, sharex=True)
+    return fig, axes, np.asarray(resp.time, dtype=float), maneuver_times(resp, maneuver)
 
 
-def _dress(ax, t, resp, times, first: bool) -> None:
+def _dress(ax, t, resp, times, first: bool, legend: bool = True) -> None:
     """Grid, time axis, t_i/t_f and divergence marks (labelled on the ``first`` axes), legend."""
     ax.grid(True, alpha=0.3)
     _time_axis(ax, t, resp)
     _mark_maneuver(ax, times, label=first)
     _mark_divergence(ax, resp, label=first)
-    ax.legend(loc="best", fontsize=8)
+    if legend:
+        ax.legend(loc="best", fontsize=8)
+
+
+def _loop_figure(
+    resp, base_title: str, estimates: bool, scenario, maneuver, errors: bool = False
+) -> Figure:
+    _require(resp, [name for panel in _LOOP_PANELS for name in panel[:2]],
+             "a tracking plot needs a closed-loop response with the outputs {} "
+             "(e.g. from bbtool.simulate)")
+    out = resp.outputs
+    panels = len(_LOOP_PANELS) + (len(_ERROR_AXES) if errors else 0)
+    fig, axes, t, times = _stack(resp, scenario, maneuver, panels, (8.0, 10.0 if errors else 7.0))
+    for ax, (name, ref, color, label) in zip(axes[len(_LOOP_PANELS):], _ERROR_AXES,
+                                             strict=errors):
+        ax.axhline(0.0, color="0.6", linewidth=0.8)
+        symbol = label.split(" ", 1)[1].rsplit(" ", 1)[0]
+        ax.plot(t, _finite(np.asarray(out[name]) - out[ref]), color=color, linewidth=1.4,
+                label=symbol)
+        ax.set_ylabel(label)
+        _dress(ax, t, resp, times, first=False)
+    for i, (ax, (name, ref, label)) in enumerate(zip(axes, _LOOP_PANELS, strict=False)):
+        lines = [(ref, _NOMINAL, "--", 1.2, f"nominal {_NOMINAL_SYMBOLS[name]}"),
+                 (name, _ACTUAL, "-", 1.6, f"closed loop {_SYMBOLS[name]}")]
+        if estimates and name in _HAT_SYMBOLS and _HATS[name] in resp.output_labels:
+            lines.append((_HATS[name], _ESTIMATE, ":", 1.6, f"estimate {_HAT_SYMBOLS[name]}"))
+        for signal, color, style, width, legend in lines:
+            ax.plot(t, _finite(out[signal]), color=color, linestyle=style, linewidth=width,
+                    label=legend)
+        ax.set_ylabel(label)
+        _dress(ax, t, resp, times, first=i == 0)
+    axes[-1].set_xlabel("time t [s]")
+    return _finish(fig, base_title, _scenario_note(scenario), resp)
 
 
 @styled
@@ -512,15 +474,8 @@ def estimation_errors(resp) -> dict[str, np.ndarray]:
     dict of str to ndarray
         The errors [m, m/s, rad, rad/s], one array per key.
     """
+    _require(resp, _HATS.values(), "Figure 6 needs an output-feedback run (outputs {})")
     out = resp.outputs
-    missing = [h for h in _HATS.values() if h not in resp.output_labels]
-    if missing:
-        from ..base.errors import ParameterError
-
-        raise ParameterError(
-            f"Figure 6 needs an output-feedback run (outputs {', '.join(_HATS.values())}); "
-            f"this response lacks {', '.join(missing)}"
-        )
     return {f"{k}_error": np.asarray(out[h]) - np.asarray(out[k]) for k, h in _HATS.items()}
 
 
@@ -546,26 +501,18 @@ def figure_6(resp, *, scenario=None, maneuver=None) -> Figure:
         The figure (four axes, SI units).
     """
     errors = estimation_errors(resp)
-    t = np.asarray(resp.time, dtype=float)
-    if maneuver is None and scenario is not None:
-        maneuver = getattr(scenario, "window", scenario.maneuver)
-    times = maneuver_times(resp, maneuver)
-    fig = Figure(figsize=(8.0, 7.5))
-    axes = fig.subplots(4, 1, sharex=True)
+    fig, axes, t, times = _stack(resp, scenario, maneuver, 4, (8.0, 7.5))
     for i, (ax, (name, label)) in enumerate(zip(axes, _ERROR_PANELS, strict=True)):
         ax.axhline(0.0, color="0.6", linewidth=0.8)
         ax.plot(t, _finite(errors[f"{name}_error"]), color=_ESTIMATE, linewidth=1.5)
         ax.set_ylabel(label)
-        ax.grid(True, alpha=0.3)
-        _time_axis(ax, t, resp)
-        _mark_maneuver(ax, times, label=i == 0)
-        _mark_divergence(ax, resp, label=i == 0)
+        _dress(ax, t, resp, times, first=i == 0, legend=False)
     axes[-1].set_xlabel("time t [s]")
     title = (
         "Figure 6. Estimator generated state tracking errors\n"
         r"$\hat{x} - x$ of the time-varying Luenberger observer, section 4.2"
     )
-    return _finish(fig, _title(title, resp), _scenario_note(scenario), _diverged(resp))
+    return _finish(fig, title, _scenario_note(scenario), resp)
 
 
 # -- analysis figures ------------------------------------------------------------------------
