@@ -39,15 +39,32 @@ __all__ = ["figure_sweep", "figure_atlas", "figure_compare", "figure_montecarlo"
 _OUTCOME_COLORS = (OKABE_ITO["vermillion"], OKABE_ITO["yellow"], OKABE_ITO["bluish green"])
 
 
-def _outcome_handles(counts=None) -> list:
-    """Legend patches of the three outcomes (converged first), with counts if given."""
+def _patches(labelled) -> list:
+    """Legend patches of (label, colour) pairs."""
     from matplotlib.patches import Patch
 
-    return [
-        Patch(color=_OUTCOME_COLORS[code], label=OUTCOMES[code]
-              + ("" if counts is None else f" ({counts[code]})"))
-        for code in (2, 1, 0)
-    ]
+    return [Patch(color=color, label=label) for label, color in labelled]
+
+
+def _outcome_handles(counts=None) -> list:
+    """Legend patches of the three outcomes (converged first), with counts if given."""
+    return _patches((OUTCOMES[code] + ("" if counts is None else f" ({counts[code]})"),
+                     _OUTCOME_COLORS[code]) for code in (2, 1, 0))
+
+
+def _outcome_map(ax, result: SweepResult) -> None:
+    """The outcome of each run of a sweep over its grid of initial deviations."""
+    _category_map(ax, result.r0, result.theta0, result.grid(result.outcome), _OUTCOME_COLORS)
+
+
+def _category_map(ax, x, y, codes, colors) -> None:
+    """The cells of the grid ``x``, ``y`` coloured by their category code 0, 1, ... ."""
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    cmap = ListedColormap(colors)
+    norm = BoundaryNorm(np.arange(len(colors) + 1) - 0.5, cmap.N)
+    ax.pcolormesh(_edges(x), _edges(y), codes, cmap=cmap, norm=norm)
+
 
 
 def _conditions(scenario, spreads=()) -> str:
@@ -104,16 +121,13 @@ def figure_sweep(result: SweepResult, *, figsize=(11.0, 5.2)) -> Figure:
         The figure (two heat maps with their colour legends).
     """
     sc = result.scenario
-    from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
     fig = Figure(figsize=figsize, layout="constrained")
     ax_outcome, ax_error = fig.subplots(1, 2, sharey=True)
     xe, ye = _edges(result.r0), _edges(result.theta0)
-    cmap = ListedColormap(_OUTCOME_COLORS)
-    norm = BoundaryNorm([-0.5, 0.5, 1.5, 2.5], cmap.N)
-    ax_outcome.pcolormesh(xe, ye, result.grid(result.outcome), cmap=cmap, norm=norm)
+    _outcome_map(ax_outcome, result)
     counts = {code: int(np.sum(result.outcome == code)) for code in OUTCOMES}
     handles = _outcome_handles(counts)
     default = _default_deviation(result, xe, ye)
@@ -235,23 +249,15 @@ def figure_atlas(result: AtlasResult, *, paper=(0.3, 3.5), figsize=(7.5, 5.8)) -
     Figure
         The region map.
     """
-    from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
 
     fig = Figure(figsize=figsize, layout="constrained")
     ax = fig.subplots()
     codes = result.first_failure
-    colors = [c or "#ffffff" for _, c in _REGIONS]
-    cmap = ListedColormap(colors)
-    norm = BoundaryNorm(np.arange(len(colors) + 1) - 0.5, cmap.N)
-    ax.pcolormesh(_edges(result.duration), _edges(result.r_final), codes, cmap=cmap, norm=norm)
-    handles = [
-        Patch(color=color, label=f"{label} ({int(np.sum(codes == k))})")
-        for k, (label, color) in enumerate(_REGIONS)
-        if label is not None
-    ]
+    _category_map(ax, result.duration, result.r_final, codes, [c or "#ffffff" for _, c in _REGIONS])
+    handles = _patches((f"{label} ({int(np.sum(codes == k))})", color)
+                       for k, (label, color) in enumerate(_REGIONS) if label is not None)
     in_range = (result.duration.min() <= paper[1] <= result.duration.max()
                 and result.r_final.min() <= paper[0] <= result.r_final.max())
     if in_range and result.maneuver.r_init == Maneuver().r_init:
@@ -297,7 +303,6 @@ def figure_compare(comparison: DesignComparison, *, figsize=None):
     Figure
         The figure.
     """
-    from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.figure import Figure
 
     designs = [row["design"] for row in comparison.rows]
@@ -323,15 +328,10 @@ def figure_compare(comparison: DesignComparison, *, figsize=None):
         ax.grid(True, alpha=0.3)
     ax_r.legend(fontsize=8)
     if with_sweeps:
-        cmap = ListedColormap(_OUTCOME_COLORS)
-        norm = BoundaryNorm([-0.5, 0.5, 1.5, 2.5], cmap.N)
         for i, design in enumerate(designs):
             result = comparison.sweeps[design]
             ax = fig.add_subplot(panels[1, i])
-            ax.pcolormesh(
-                _edges(result.r0), _edges(result.theta0), result.grid(result.outcome),
-                cmap=cmap, norm=norm,
-            )
+            _outcome_map(ax, result)
             ax.plot([0.0], [0.0], marker="+", color="k", markersize=10, mew=2)
             ax.set_title(
                 f"{design}: {100 * result.converged.mean():.1f}% converged", fontsize=10
