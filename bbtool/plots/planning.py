@@ -53,11 +53,27 @@ def _columns(table: Mapping, names: tuple[str, ...], figure: str) -> list[np.nda
     return columns
 
 
-def _mark_maneuver(ax, maneuver: Maneuver | None) -> None:
-    """Dotted verticals at t_i and t_f."""
-    if maneuver is not None:
-        for t in (maneuver.t_i, maneuver.t_f):
-            ax.axvline(t, color="0.6", linestyle=":", linewidth=1.0)
+def _stacked(t, panels, maneuver: Maneuver | None, height: float, title: str) -> Figure:
+    """Axes stacked over t [s], one per panel: (y label, zero line?, curves (y, label, style)).
+
+    Dotted verticals mark t_i and t_f of ``maneuver`` when given.
+    """
+    fig = Figure(figsize=(7.0, height), layout="constrained")
+    axes = fig.subplots(len(panels), 1, sharex=True)
+    for ax, (ylabel, zero, curves) in zip(axes, panels, strict=True):
+        for values, label, style in curves:
+            ax.plot(t, values, label=label, **style)
+        if zero:
+            ax.axhline(0.0, color="0.8", linewidth=0.8)
+        ax.set_ylabel(ylabel)
+        for at in () if maneuver is None else (maneuver.t_i, maneuver.t_f):
+            ax.axvline(at, color="0.6", linestyle=":", linewidth=1.0)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best")
+    axes[-1].set_xlabel("time t [s]")
+    axes[-1].set_xlim(t[0], t[-1])
+    fig.suptitle(title)
+    return fig
 
 
 @styled
@@ -97,22 +113,10 @@ def figure_2(table: Mapping, maneuver: Maneuver | None = None) -> Figure:
     ['ball position r* [m]', 'beam angle θ* [rad]']
     """
     t, r, theta = _columns(table, FIGURE_2_COLUMNS, "Figure 2")
-
-    fig = Figure(figsize=(7.0, 5.5), layout="constrained")
-    ax_r, ax_theta = fig.subplots(2, 1, sharex=True)
-    ax_r.plot(t, r, label="r*(t), eq. (5)", **_EXACT_STYLE)
-    ax_r.set_ylabel("ball position r* [m]")
-    ax_theta.plot(t, theta, label="θ*(t), exact, eq. (4)", **_EXACT_STYLE)
-    ax_theta.axhline(0.0, color="0.8", linewidth=0.8)
-    ax_theta.set_ylabel("beam angle θ* [rad]")
-    ax_theta.set_xlabel("time t [s]")
-    for ax in (ax_r, ax_theta):
-        _mark_maneuver(ax, maneuver)
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="best")
-    ax_theta.set_xlim(t[0], t[-1])
-    fig.suptitle("Figure 2: off-line trajectory planning, θ* from eq. (4) for r* of eq. (5)")
-    return fig
+    return _stacked(t, [
+        ("ball position r* [m]", False, [(r, "r*(t), eq. (5)", _EXACT_STYLE)]),
+        ("beam angle θ* [rad]", True, [(theta, "θ*(t), exact, eq. (4)", _EXACT_STYLE)]),
+    ], maneuver, 5.5, "Figure 2: off-line trajectory planning, θ* from eq. (4) for r* of eq. (5)")
 
 
 @styled
@@ -139,25 +143,12 @@ def figure_3(table: Mapping, maneuver: Maneuver | None = None) -> Figure:
         The figure (three axes).
     """
     t, theta_a, theta, force = _columns(table, FIGURE_3_COLUMNS, "Figure 3")
-
-    fig = Figure(figsize=(7.0, 7.0), layout="constrained")
-    ax_theta, ax_diff, ax_force = fig.subplots(3, 1, sharex=True)
-    ax_theta.plot(t, theta, label="θ*(t), exact, eq. (4)", **_EXACT_STYLE)
-    ax_theta.plot(t, theta_a, label="θ_a*(t), approximate, eq. (6)", **_APPROXIMATE_STYLE)
-    ax_theta.set_ylabel("beam angle [rad]")
-    ax_diff.plot(t, 1e3 * (theta - theta_a), color="C2", label="θ* − θ_a*")
-    ax_diff.axhline(0.0, color="0.8", linewidth=0.8)
-    ax_diff.set_ylabel("θ* − θ_a* [mrad]")
-    ax_force.plot(t, force, color="C3", label="m r* (θ_a*')², neglected in eq. (6)")
-    ax_force.set_ylabel("centripetal force [N]")
-    ax_force.set_xlabel("time t [s]")
-    for ax in (ax_theta, ax_diff, ax_force):
-        _mark_maneuver(ax, maneuver)
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="best")
-    ax_force.set_xlim(t[0], t[-1])
-    fig.suptitle(
-        "Figure 3: approximate planning θ_a* (eq. (6)) vs exact θ* (eq. (4)),\n"
-        "and the centripetal force magnitude"
-    )
-    return fig
+    return _stacked(t, [
+        ("beam angle [rad]", False, [(theta, "θ*(t), exact, eq. (4)", _EXACT_STYLE),
+                                     (theta_a, "θ_a*(t), approximate, eq. (6)",
+                                      _APPROXIMATE_STYLE)]),
+        ("θ* − θ_a* [mrad]", True, [(1e3 * (theta - theta_a), "θ* − θ_a*", {"color": "C2"})]),
+        ("centripetal force [N]", False,
+         [(force, "m r* (θ_a*')², neglected in eq. (6)", {"color": "C3"})]),
+    ], maneuver, 7.0, "Figure 3: approximate planning θ_a* (eq. (6)) vs exact θ* (eq. (4)),\n"
+       "and the centripetal force magnitude")
