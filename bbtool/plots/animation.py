@@ -149,14 +149,14 @@ def animate(
     ax.set_ylim(-0.45 * half, 0.45 * half)
     ax.axis("off")
     ax.plot([0], [0], marker="^", color="0.2", markersize=9, zorder=5)  # the pivot
-    (ghost_beam,) = ax.plot([], [], color="0.7", linewidth=3, zorder=1, label="nominal")
-    ghost_ball = Circle(
-        (0, 0), ball, facecolor="none", edgecolor="0.55", linewidth=1.2, linestyle="--", zorder=2
-    )
-    (beam,) = ax.plot([], [], color="tab:blue", linewidth=3, zorder=3, label="closed loop")
-    ball_patch = Circle((0, 0), ball, color="tab:red", zorder=4)
-    ax.add_patch(ghost_ball)
-    ax.add_patch(ball_patch)
+
+    def beam_and_ball(zorder: int, beam_color: str, label: str, **disc):
+        (line,) = ax.plot([], [], color=beam_color, linewidth=3, zorder=zorder, label=label)
+        return line, ax.add_patch(Circle((0, 0), ball, zorder=zorder + 1, **disc))
+
+    ghost_beam, ghost_ball = beam_and_ball(1, "0.7", "nominal", facecolor="none",
+                                           edgecolor="0.55", linewidth=1.2, linestyle="--")
+    beam, ball_patch = beam_and_ball(3, "tab:blue", "closed loop", color="tab:red")
     ghost_ball.set_visible(r_ref is not None)
     ghost_beam.set_visible(r_ref is not None)
     ax.legend(loc="lower left", fontsize=7, frameon=False)

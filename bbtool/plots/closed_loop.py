@@ -646,10 +646,7 @@ def figure_rank(
             f"{'controllability' if name == 'C' else 'observability'} matrix {name}(t)",
             fontsize=9.5, loc="left",
         )
-        ax.grid(True, alpha=0.3)
-        _time_axis(ax, t)
-        _mark_maneuver(ax, times, label=ax is axes[0])
-        ax.legend(loc="best", fontsize=8)
+        _dress(ax, t, None, times, first=ax is axes[0])
     axes[-1].set_xlabel("time t [s]")
     verdict_text = (
         "full rank at every t <=> uniformly controllable / observable"
@@ -671,6 +668,12 @@ _GAIN_UNITS = {
     "h2": "h2 [1/s$^2$]",
     "h3": "h3 [rad/(m s)]",
     "h4": "h4 [rad/(m s$^2$)]",
+}
+
+#: Title and colour of the columns of :func:`figure_gains`, by gain family.
+_GAIN_FAMILIES = {
+    "k": ("state feedback k(t), section 4.1", "tab:blue"),
+    "h": ("observer H(t), section 4.2", "tab:green"),
 }
 
 
@@ -702,22 +705,16 @@ def figure_gains(
     times = None if maneuver is None else (float(maneuver.t_i), float(maneuver.t_f))
     fig = Figure(figsize=(8.0 if len(families) > 1 else 5.0, 7.0))
     axes = np.asarray(fig.subplots(4, max(len(families), 1), sharex=True, squeeze=False))
-    heads = {
-        "k": "state feedback k(t), section 4.1",
-        "h": "observer H(t), section 4.2",
-    }
-    colors = {"k": "tab:blue", "h": "tab:green"}
     for j, family in enumerate(families):
-        axes[0, j].set_title(heads[family], fontsize=10)
+        head, color = _GAIN_FAMILIES[family]
+        axes[0, j].set_title(head, fontsize=10)
         for i in range(4):
             ax, name = axes[i, j], f"{family}{i + 1}"
             if name in columns:
-                ax.plot(t, _finite(columns[name]), color=colors[family], linewidth=1.4)
+                ax.plot(t, _finite(columns[name]), color=color, linewidth=1.4)
             ax.set_ylabel(_GAIN_UNITS[name], fontsize=9)
-            ax.grid(True, alpha=0.3)
             ax.ticklabel_format(axis="y", useOffset=False)
-            _time_axis(ax, t)
-            _mark_maneuver(ax, times, label=False)
+            _dress(ax, t, None, times, first=False, legend=False)
         axes[-1, j].set_xlabel("time t [s]")
     return _finish(
         fig,

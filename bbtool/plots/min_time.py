@@ -79,13 +79,11 @@ def figure_min_time(planned: Mapping, paper: Mapping, limits: Mapping[str, float
         ax.set_ylabel(ylabel)
         ax.set_xlim(0.0, t_max)
         ax.grid(True, alpha=0.3)
-    handles, names = [], []
+    legend = {}  # each label once, with its first handle
     for ax in axes:
-        for h, n in zip(*ax.get_legend_handles_labels(), strict=True):
-            if n not in names:
-                handles.append(h)
-                names.append(n)
-    axes[0].legend(handles, names, loc="best")
+        for handle, name in zip(*ax.get_legend_handles_labels(), strict=True):
+            legend.setdefault(name, handle)
+    axes[0].legend(list(legend.values()), list(legend), loc="best")
     axes[-1].set_xlabel("t - t_i [s]")
     axes[0].set_title("Shortest move under the limits (shaded: beyond a limit) and eq. (5)")
     return fig
