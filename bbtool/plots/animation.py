@@ -18,7 +18,9 @@ import os
 import numpy as np
 
 from ..base.errors import OutputError, ParameterError
+from ..base.validate import real_number
 from ..files.io import OutputSet, check_writable, is_special_file
+from .closed_loop import _require
 from .style import styled
 
 __all__ = ["animate", "DEFAULT_FPS", "frame_times"]
@@ -111,16 +113,11 @@ def animate(
     from matplotlib.patches import Circle
 
     shown = _check_path(path)
-    try:
-        fps = float(fps)
-    except (TypeError, ValueError):
-        raise ParameterError(f"fps must be a number in (0, 50], got {fps!r}") from None
-    if not 0.0 < fps <= 50.0:
-        raise ParameterError(f"fps must be a number in (0, 50], got {fps!r}")
+    fps = real_number(fps, "fps", positive=True, parameter="fps")
+    if fps > 50.0:
+        raise ParameterError(f"fps must be at most 50 (frames per second), got {fps:g}")
+    _require(resp, ("r", "theta"), "an animation needs the outputs {}")
     labels = list(resp.output_labels)
-    for name in ("r", "theta"):
-        if name not in labels:
-            raise ParameterError(f"the response has no output {name!r} to animate")
 
     t = np.asarray(resp.time, dtype=float)
     frames = frame_times(t[0], t[-1], fps)

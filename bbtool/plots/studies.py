@@ -82,11 +82,6 @@ def _conditions(scenario, spreads=()) -> str:
     return "; ".join(parts)
 
 
-def _design_text(scenario) -> str:
-    """ "state feedback, paper design" (the controller and the gain design)."""
-    return f"{scenario.controller} feedback, {scenario.design} design"
-
-
 def _edges(values: np.ndarray) -> np.ndarray:
     """Cell edges for pcolormesh around grid values (unit width for a single value)."""
     if values.size == 1:
@@ -426,7 +421,7 @@ def figure_montecarlo(result: MonteCarloResult) -> Figure:
     sc = study.scenario
     sampled = "" if study.sample_time is None else f", sampled at {study.sample_time:g} s"
     fig.suptitle(
-        f"Monte Carlo: {_design_text(sc)}{sampled}; seed {study.seed}\n"
+        f"Monte Carlo: {sc.controller} feedback, {sc.design} design{sampled}; seed {study.seed}\n"
         f"{_conditions(sc, tuple(summary['vary']))}",
         fontsize=10,
     )
