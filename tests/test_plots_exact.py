@@ -79,7 +79,8 @@ def test_the_error_panel_draws_the_given_runs(nominals):
 def test_a_run_without_the_reference_output_is_refused_by_name(nominals):
     time = np.linspace(0.0, 1.0, 3)
     bad = _run(time, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], labels=("r", "theta"))
-    with pytest.raises(ParameterError, match="the run 'mine' has no output 'r_ref'"):
+    lacks = "the run 'mine' needs the outputs r, r_ref; this one lacks r_ref$"
+    with pytest.raises(ParameterError, match=lacks):
         figure_exact_tracking(*nominals, {"mine": bad})
     with pytest.raises(ParameterError, match="the run 'list'"):
         figure_exact_tracking(*nominals, {"list": [0.0, 1.0]})

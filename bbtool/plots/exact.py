@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from .closed_loop import _require
 from .style import styled
 
 __all__ = ["figure_exact_tracking"]
@@ -38,15 +39,10 @@ ERROR_FLOOR = 1e-16
 
 def _tracking_error(resp: Any, label: str) -> tuple[np.ndarray, np.ndarray]:
     """(t [s], |r - r*| [m]) of one run, with the missing outputs named."""
-    from ..base.errors import ParameterError
     from ..base.validate import time_response
 
     resp = time_response(resp, f"the run {label!r}")
-    missing = [name for name in ("r", "r_ref") if name not in resp.output_labels]
-    if missing:
-        raise ParameterError(
-            f"the run {label!r} has no output {missing[0]!r} (it needs r and r_ref)"
-        )
+    _require(resp, ("r", "r_ref"), f"the run {label!r} needs the outputs {{}}")
     error = np.abs(np.asarray(resp.outputs["r"]) - np.asarray(resp.outputs["r_ref"]))
     return np.asarray(resp.time), np.maximum(error, ERROR_FLOOR)
 
