@@ -402,9 +402,10 @@ def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]
     return {key: np.concatenate(values) for key, values in columns.items()}
 
 
-def _batch_simulator(study: MonteCarlo) -> Callable:
+def _simulator_of(study: MonteCarlo) -> Callable:
     """``simulate(B, plants, input_times, inputs, record)``: a batch of the study's runs,
-    built once per process for the runs of every chunk (:func:`_simulator_of`).
+    built once per process for the runs of every chunk (its design, loop and initial state
+    depend neither on the number of runs nor on the chunk).
 
     Continuous control: the rig loop (:func:`bbtool.loops.rig.rig_loop`) by
     :func:`bbtool.sim.fixed_step.simulate_on_grid`, RK4 on the noise grid.  With a
@@ -412,6 +413,11 @@ def _batch_simulator(study: MonteCarlo) -> Callable:
     at the ticks and RK4 on at most 1 ms substeps of each sample interval (the noise is read
     at the ticks only, so any Ts is accepted, a multiple of ``noise_dt`` or not).
     """
+    return _batch_simulator(replace(study, runs=1, chunk_size=1))
+
+
+@functools.lru_cache(maxsize=4)
+def _batch_simulator(study: MonteCarlo) -> Callable:
     scenario = replace(study.scenario, rig=study.rig)
     nominal = scenario.nominal()
     if study.sample_time is not None:
@@ -434,11 +440,13 @@ def _batch_simulator(study: MonteCarlo) -> Callable:
             )
 
         return sampled
-    from ..loops.rig import loop_initial_state, rig_loop
+    from ..loops.diagram import initial_state
+    from ..loops.rig import rig_loop
     from ..sim.fixed_step import simulate_on_grid
 
-    loop = rig_loop(nominal, study.rig, scenario.controller, *_designs(scenario, nominal))
-    x0 = loop_initial_state(loop, nominal, scenario.plant_x0, scenario.observer_xhat0)
+    loop = rig_loop(nominal, study.rig, scenario.controller, *scenario.gain_schedules(nominal),
+                    scenario.integral_feedback(nominal))
+    x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.observer_xhat0)
 
     def continuous(nb, plants, times, inputs, record):
         return simulate_on_grid(
@@ -447,17 +455,6 @@ def _batch_simulator(study: MonteCarlo) -> Callable:
         )
 
     return continuous
-
-
-def _simulator_of(study: MonteCarlo) -> Callable:
-    """:func:`_batch_simulator` of the study, cached: its design, loop and initial state
-    depend neither on the number of runs nor on the chunk."""
-    return _cached_simulator(replace(study, runs=1, chunk_size=1))
-
-
-@functools.lru_cache(maxsize=4)
-def _cached_simulator(study: MonteCarlo) -> Callable:
-    return _batch_simulator(study)
 
 
 def _input_stream(rig: Rig, t_end: float, indices: np.ndarray):
@@ -567,56 +564,45 @@ class StudyRecord:
         return self.window[:, self.window_signals.index(name), :].T
 
 
-def _designs(scenario: Scenario, nominal):
-    feedback, observer = scenario.gain_schedules(nominal)  # any design, its gain bound
-    return feedback, observer, scenario.integral_feedback(nominal)  # None without it
-
-
 def _reduce(res, record: StudyRecord, indices: np.ndarray, plants: dict) -> dict[str, np.ndarray]:
     """Per-run figures of a batch: final errors, peak torque, saturation, r(t)."""
     from types import SimpleNamespace
 
-    er = res.final_output("r") - res.final_output("r_ref")
-    eth = res.final_output("theta") - res.final_output("theta_ref")
+    from ..base.convergence import TRACKING_TOLERANCE
+    from ..base.verdicts import classify, decay_rates, half_window_ratios
+
     window = SimpleNamespace(time=record.window_time, output=record.output, diverged=res.diverged,
                              window_peaks=res.window_peaks)  # (between the samples)
     ratios = batch_window_ratios(window)  # the criterion of single runs and sweeps
     with np.errstate(invalid="ignore"):
         peak = np.fmax(record.peak_tau, np.abs(res.final_output("tau_applied")))
-        if record.tau_max is None:
-            saturated = np.full(indices.size, np.nan)
-        else:
-            saturated = record.saturated / np.maximum(record.valid, 1)
-    from ..base.convergence import TRACKING_TOLERANCE
-    from ..base.verdicts import classify, decay_rates, half_window_ratios
-
-    window_columns = {}
-    for q, name in enumerate(ERROR_QUANTITIES):  # the settling window's max |error|, ratio
-        ratio = np.where(res.diverged, np.nan, ratios[:, q])
-        window_columns[f"window_{name}"] = ratio * TRACKING_TOLERANCE[name]
-        window_columns[f"ratio_{name}"] = ratio
+        saturated = (np.full(indices.size, np.nan) if record.tau_max is None
+                     else record.saturated / np.maximum(record.valid, 1))
     errors = np.stack([record.output(x) - record.output(ref)
                        for x, ref in ERROR_QUANTITIES.items()], axis=1)
-    first, second = half_window_ratios(
-        record.window_time, errors, [TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
-    first = np.where(res.diverged, np.nan, first)
-    second = np.where(res.diverged, np.nan, second)
-    window_columns["ratio_first_half"], window_columns["ratio_second_half"] = first, second
-    rate = decay_rates(record.window_time, errors,
-                       [TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
-    window_columns["decay_rate"] = np.where(res.diverged, np.nan, rate)
-    window_columns["cause"] = classify(
-        converged(ratios, res.diverged), res.diverged, res.divergence, first, second)
+    tolerances = [TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES]
+    first, second = half_window_ratios(record.window_time, errors, tolerances)
+    ok = converged(ratios, res.diverged)
+    window_columns = {}
+    for q, name in enumerate(ERROR_QUANTITIES):  # the settling window's max |error|, ratio
+        window_columns[f"window_{name}"] = ratios[:, q] * TRACKING_TOLERANCE[name]
+        window_columns[f"ratio_{name}"] = ratios[:, q]
+    window_columns.update(ratio_first_half=first, ratio_second_half=second,
+                          decay_rate=decay_rates(record.window_time, errors, tolerances))
+    window_columns = {k: np.where(res.diverged, np.nan, v) for k, v in window_columns.items()}
+    window_columns["cause"] = classify(ok, res.diverged, res.divergence,
+                                       window_columns["ratio_first_half"],
+                                       window_columns["ratio_second_half"])
     return {
         "run": indices,
         **{k: np.asarray(v, dtype=float) for k, v in plants.items()},
         **window_columns,
-        "converged": converged(ratios, res.diverged),
+        "converged": ok,
         "diverged": res.diverged.copy(),
         "diverged_at": res.diverged_at,
         "t_stop": res.final_time,
-        "r_error": er,
-        "theta_error": eth,
+        "r_error": res.final_output("r") - res.final_output("r_ref"),
+        "theta_error": res.final_output("theta") - res.final_output("theta_ref"),
         "peak_tau": peak,
         "saturated_fraction": saturated,
         "r_trace": np.ascontiguousarray(record.r.T),

@@ -547,12 +547,7 @@ def run_scenario(scenario: Scenario, **simulate_options):
 
     nominal = scenario.nominal()
     loop = scenario.loop(nominal)
-    if not scenario.integral_action:
-        x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.observer_xhat0)
-    else:
-        from ..loops.rig import loop_initial_state
-
-        x0 = loop_initial_state(loop, nominal, scenario.plant_x0, scenario.observer_xhat0)
+    x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.observer_xhat0)
     rig = scenario.rig
     if rig is None or not rig.has_inputs:
         return simulate(loop, scenario.timepts, x0, **simulate_options)
