@@ -48,7 +48,7 @@ import numpy as np
 from ..base.errors import BBToolError, InfeasibleManeuverError, ParameterError, SingularDesignError
 from ..base.parameters import Maneuver, PlantParameters
 from ..base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
-from ..base.validate import number_array, real_number
+from ..base.validate import choice, number_array, real_number
 from ..design.gain_bound import DEFAULT_MAX_GAIN, gain_peaks, validate_max_gain
 from .scenarios import CONTROLLERS, DEFAULT_OUTPUT_X0, DEFAULT_X0
 
@@ -233,21 +233,13 @@ def _check_design(controller: str, design: str, poles, observer_poles) -> None:
         characteristic_coefficients(observer_poles, what="observer poles")
 
 
-def _bounded(schedules, max_gain: float) -> bool:
-    return all(
-        max(p.ratio for p in gain_peaks(s.schedule, s.gain_names)) <= max_gain
-        for s in schedules
-    )
-
-
 def _initial_state(nominal, controller) -> np.ndarray:
     """x(0) = x*(0) + the default deviation of the paper's scenarios (Fig. 4, Figs. 5-6)."""
     dr, dtheta = DEFAULT_DEVIATIONS[controller]
     return np.asarray(nominal.state(0.0), dtype=float) + np.array([dr, 0.0, dtheta, 0.0])
 
 
-def _static_criteria(plant, maneuver, controller, design, poles, observer_poles, max_gain,
-                     settle):
+def _static_criteria(task: AtlasTask, maneuver: Maneuver):
     """Criteria 1-4 of one maneuver, and the run of its closed loop if it is to be simulated.
 
     Returns ``(verdicts, run)``: ``run`` is a :class:`bbtool.loops.maneuvers.ManeuverRun`
@@ -260,23 +252,27 @@ def _static_criteria(plant, maneuver, controller, design, poles, observer_poles,
 
     out = dict.fromkeys(CRITERIA, False)
     try:
-        nominal = NominalTrajectory(plant, maneuver)
+        nominal = NominalTrajectory(task.plant, maneuver)
     except InfeasibleManeuverError:
         return out, None
     out["feasible"] = True
-    verdicts = uniform_ranks(BallBeamLTV(nominal), 0.0, maneuver.t_f + settle)
+    verdicts = uniform_ranks(BallBeamLTV(nominal), 0.0, maneuver.t_f + task.settle)
     out["controllable"] = verdicts["controllability"].uniform
     out["observable"] = verdicts["observability"].uniform
     try:
-        schedules = _designs(nominal, controller, design, poles, observer_poles)
+        schedules = _designs(nominal, task.controller, task.design, task.poles,
+                             task.observer_poles)
     except SingularDesignError:
         return out, None
     out["design_regular"] = True
-    out["gains_bounded"] = _bounded(schedules, max_gain)
+    out["gains_bounded"] = all(
+        max(p.ratio for p in gain_peaks(s.schedule, s.gain_names)) <= task.max_gain
+        for s in schedules
+    )
     if not out["gains_bounded"]:
         return out, None
-    observer = schedules[1] if controller == "output" else None
-    x0 = _initial_state(nominal, controller)
+    x0 = _initial_state(nominal, task.controller)
+    observer = schedules[1] if task.controller == "output" else None
     return out, ManeuverRun(nominal, schedules[0], observer, tuple(x0.tolist()))
 
 
@@ -362,8 +358,9 @@ def evaluate_maneuver(plant, maneuver, *, controller="state", design="paper",
     dict of str to bool
         The verdict of each criterion of :data:`CRITERIA`.
     """
-    out, run = _static_criteria(plant, maneuver, controller, design, poles, observer_poles,
-                                max_gain, settle)
+    task = AtlasTask(plant, maneuver, (), (), controller, design, poles, observer_poles,
+                     max_gain, settle)
+    out, run = _static_criteria(task, maneuver)
     if run is not None:
         out["converged"] = bool(converged_runs(plant, [run], [maneuver.t_f + settle])[0])
     return out
@@ -439,21 +436,6 @@ class AtlasTask:
         except BBToolError as exc:
             raise ParameterError(f"r_final {rf:g} m, duration {T:g} s: {exc}") from None
 
-    def t_end(self, T: float) -> float:
-        """The end [s] of the run of a maneuver of duration T: t_f + settle.
-
-        Parameters
-        ----------
-        T : float
-            The duration t_f - t_i [s].
-
-        Returns
-        -------
-        float
-            t_end [s].
-        """
-        return self.maneuver.t_i + float(T) + self.settle
-
     def study(self):
         """The atlas as a :class:`bbtool.studies.distributed.Study` of :func:`atlas_chunk`.
 
@@ -490,16 +472,14 @@ def atlas_chunk(task: AtlasTask, start: int, stop: int) -> dict[str, np.ndarray]
     runs, members, t_ends = [], [], []
     for k in range(start, stop):
         mv = task.maneuver_at(k)
-        verdicts, run = _static_criteria(task.plant, mv, task.controller, task.design,
-                                         task.poles, task.observer_poles, task.max_gain,
-                                         task.settle)
+        verdicts, run = _static_criteria(task, mv)
         for c in CRITERIA:
             rows[c][k - start] = verdicts[c]
         if run is not None:
             runs.append(run)
             members.append(k - start)
             t_ends.append(mv.t_f + task.settle)
-    t_stop = max(task.t_end(T) for T in task.duration)
+    t_stop = max(task.maneuver.t_i + float(T) + task.settle for T in task.duration)
     rows["converged"][members] = converged_runs(task.plant, runs, t_ends, t_stop)
     return rows
 
@@ -580,8 +560,7 @@ def run_atlas(
     from .distributed import _options, run_study
 
     options = _options(options)
-    if controller not in CONTROLLERS:
-        raise ParameterError(f"controller must be 'state' or 'output', got {controller!r}")
+    choice(controller, "controller", CONTROLLERS)
     max_gain = validate_max_gain(max_gain)
     _check_design(controller, design, poles, observer_poles)
     settle = real_number(settle, "settle [s]", positive=True, parameter="settle")

@@ -212,9 +212,8 @@ def parse_spread(text: str) -> Spread:
         Spread(key, 0.0, True)  # the error naming the valid keys
     value = value.strip()
     relative = value.endswith("%")
-    number_text = value[:-1] if relative else value
     try:
-        number = parse_float(number_text)
+        number = parse_float(value[:-1] if relative else value)
     except ValueError:
         raise ParameterError(
             f"spreads {key}: the spread must be a number or a percentage, got {value!r}",
@@ -282,17 +281,14 @@ class MonteCarlo:
                 "MonteCarlo.spreads must be a sequence of spreads ('m=10%' or Spread), got "
                 f"{self.spreads!r}"
             )
-        spreads = []
-        for spread in self.spreads:
-            if isinstance(spread, str):
-                spread = parse_spread(spread)
-            elif not isinstance(spread, Spread):
+        spreads = tuple(parse_spread(s) if isinstance(s, str) else s for s in self.spreads)
+        for spread in spreads:
+            if not isinstance(spread, Spread):
                 raise ParameterError(
                     "each spread must be a text such as 'm=10%' or a Spread, got "
                     f"{type(spread).__name__} ({spread!r})"
                 )
-            spreads.append(spread)
-        object.__setattr__(self, "spreads", tuple(spreads))
+        object.__setattr__(self, "spreads", spreads)
         keys = [s.key for s in self.spreads]
         if len(set(keys)) != len(keys):
             raise ParameterError(f"spreads: each parameter at most once, got {' '.join(keys)}",
@@ -313,8 +309,7 @@ class MonteCarlo:
     @property
     def rig(self) -> Rig:
         """The base rig with the study's ``seed``."""
-        rig = self.scenario.rig or Rig()
-        return replace(rig, seed=self.seed)
+        return replace(self.scenario.rig or Rig(), seed=self.seed)
 
     def study(self):
         """This study as a :class:`bbtool.studies.distributed.Study` of :func:`run_range`
@@ -789,7 +784,6 @@ class MonteCarloResult:
         ok = int(np.sum(c["converged"]))
         low, high = wilson_interval(ok, n)
         error = np.abs(self.final_errors())
-        finite_peak = c["peak_tau"][np.isfinite(c["peak_tau"])]
 
         def percentiles(values):
             values = values[np.isfinite(values)]
@@ -813,7 +807,7 @@ class MonteCarloResult:
             "success_ci95": [low, high],
             **self.outcome_counts(),
             "final_error_percentiles": percentiles(error),
-            "peak_tau_percentiles": percentiles(finite_peak),
+            "peak_tau_percentiles": percentiles(c["peak_tau"]),
             "saturated_fraction_mean": (
                 None if rig.tau_max is None else float(np.mean(c["saturated_fraction"]))
             ),

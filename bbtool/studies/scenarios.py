@@ -27,12 +27,13 @@ tracking error stays within tolerance over the final settling window
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..base.convergence import CONVERGENCE_TOLERANCE, TRACKING_TOLERANCE
+from ..base.convergence import CONVERGENCE_TOLERANCE, ERROR_QUANTITIES, TRACKING_TOLERANCE
 from ..base.errors import ParameterError
 from ..base.parameters import DEFAULT_SAMPLES, DEFAULT_T_END, Maneuver, PlantParameters
 from ..base.poles import (
@@ -65,14 +66,6 @@ __all__ = [
 
 CONTROLLERS = ("state", "output")
 
-
-
-def _iterable(value) -> bool:
-    try:
-        iter(value)
-    except TypeError:
-        return False
-    return not isinstance(value, str | bytes)
 
 #: Plant initial deviation x(0) - x*(0) of Figure 4 (state feedback) [m, m/s, rad, rad/s].
 DEFAULT_DX0 = (0.1, 0.0, 0.1, 0.0)
@@ -248,16 +241,15 @@ class Scenario:
             )
         object.__setattr__(self, "t_end", t_end)
         for name, label in (("poles", "controller poles"), ("observer_poles", "observer poles")):
-            poles = tuple(getattr(self, name)) if _iterable(getattr(self, name)) else None
-            if poles is None:
-                raise ParameterError(f"{name} must be 4 numbers, got {getattr(self, name)!r}")
+            poles = getattr(self, name)
+            if isinstance(poles, str | bytes) or not isinstance(poles, Iterable):
+                raise ParameterError(f"{name} must be 4 numbers, got {poles!r}")
+            poles = tuple(poles)
             characteristic_coefficients(poles, 4, label)  # PoleError for bad poles
             check_simulation_poles(poles, label)
         refuse_poles_of_lqr(self.design, self.poles, self.observer_poles)
-        simulated = tuple(self.poles) + (
-            tuple(self.observer_poles) if self.controller == "output" else ()
-        )
-        check_simulation_horizon(tuple(simulated), t_end)
+        observed = tuple(self.observer_poles) if self.controller == "output" else ()
+        check_simulation_horizon(tuple(self.poles) + observed, t_end)
         for name in ("x0", "xhat0", "dx0", "dxhat0"):
             value = getattr(self, name)
             if value is not None:
@@ -604,8 +596,7 @@ def run_summary(resp) -> dict:
     out = resp.outputs
     fine = getattr(resp, "fine", None)
     fine = resp if fine is None else fine  # None: the simulator has no finer grid
-    names = ("r", "r_dot", "theta", "theta_dot")
-    refs = ("r_ref", "r_ref_dot", "theta_ref", "theta_ref_dot")
+    names, refs = tuple(ERROR_QUANTITIES), tuple(ERROR_QUANTITIES.values())
     # a diverged run: its end is the divergence time, where the limit was crossed
     end = getattr(resp, "diverged_outputs", None) if resp.diverged else None
     if end is None:
