@@ -73,7 +73,7 @@ def main(argv=None) -> int:
     from bbtool.base.poles import DEFAULT_OBSERVER_POLES, PAPER_POLES
     from bbtool.paper.ltv import BallBeamLTV
     from bbtool.paper.silverman import uniform_ranks
-    from bbtool.studies.atlas import _designs, converged_runs, evaluate_maneuver, run_atlas
+    from bbtool.studies.atlas import _designs, converged_runs, run_atlas
 
     plant, mv = bb.PlantParameters(), bb.Maneuver()
     nominal = bb.NominalTrajectory(plant, mv)
@@ -92,9 +92,9 @@ def main(argv=None) -> int:
             lambda: converged_runs(plant, batch[:1], batch_ends[:1]),
         f"convergence, per maneuver of a batch of {len(batch)}":
             lambda: converged_runs(plant, batch, batch_ends),
-        "one feasible maneuver, all criteria (alone)": lambda: evaluate_maneuver(plant, mv),
-        "one infeasible maneuver (0.3 s)":
-            lambda: evaluate_maneuver(plant, mv.replace(t_f=mv.t_i + 0.3)),
+        "one feasible maneuver, all criteria (alone)":
+            lambda: run_atlas(plant, mv, [mv.r_final], [mv.t_f - mv.t_i]),
+        "one infeasible maneuver (0.3 s)": lambda: run_atlas(plant, mv, [mv.r_final], [0.3]),
     }
     per_member = {f"convergence, per maneuver of a batch of {len(batch)}": len(batch)}
     rows = []

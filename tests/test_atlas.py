@@ -19,7 +19,7 @@ from bbtool.base.errors import ParameterError
 from bbtool.base.parameters import Maneuver, PlantParameters
 from bbtool.cli import main
 from bbtool.plots.studies import figure_atlas
-from bbtool.studies.atlas import CRITERIA, AtlasResult, evaluate_maneuver, run_atlas
+from bbtool.studies.atlas import CRITERIA, AtlasResult, run_atlas
 from bbtool.studies.distributed import RunOptions
 
 PLANT = PlantParameters()
@@ -37,14 +37,14 @@ def shortest_feasible_duration(distance: float) -> float:
 
 def test_infeasible_below_the_closed_form_bound_and_nothing_else_is_decided():
     T = shortest_feasible_duration(0.5)
-    out = evaluate_maneuver(PLANT, Maneuver(t_f=2.0 + 0.98 * T))
-    assert out == dict.fromkeys(CRITERIA, False)
-    assert evaluate_maneuver(PLANT, Maneuver(t_f=2.0 + 1.02 * T))["feasible"]
+    result = run_atlas(PLANT, Maneuver(), [0.3], [0.98 * T, 1.02 * T])
+    assert {c: result.verdicts[c][0, 0] for c in CRITERIA} == dict.fromkeys(CRITERIA, False)
+    assert result.verdicts["feasible"][0, 1]
 
 
 def test_one_second_maneuver_fails_the_rank_criteria():
     """Audited: det C has two zeros and det O six for t_f - t_i = 1 s (r 0.8 -> 0.3)."""
-    out = evaluate_maneuver(PLANT, Maneuver(t_f=3.0))
+    out = {c: v[0, 0] for c, v in run_atlas(PLANT, Maneuver(), [0.3], [1.0]).verdicts.items()}
     assert out["feasible"] and not out["controllable"] and not out["observable"]
     assert not out["converged"]
 

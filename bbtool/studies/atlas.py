@@ -65,7 +65,6 @@ __all__ = [
     "AtlasTask",
     "atlas_chunk",
     "converged_runs",
-    "evaluate_maneuver",
     "run_atlas",
 ]
 
@@ -329,41 +328,6 @@ def converged_runs(plant, runs, t_ends, t_stop=None) -> np.ndarray:
     res = simulate_maneuvers(runs, plant, [0.0, t_stop], t_ends=t_ends)
     diverged = res.diverged & (res.diverged_at <= t_ends)
     return converged(window_ratios(res.window_peaks[:, :, None]), diverged)
-
-
-def evaluate_maneuver(plant, maneuver, *, controller="state", design="paper",
-                      poles=PAPER_POLES, observer_poles=DEFAULT_OBSERVER_POLES,
-                      max_gain=DEFAULT_MAX_GAIN, settle=DEFAULT_SETTLE) -> dict[str, bool]:
-    """The six criteria of one maneuver (see the module docstring).
-
-    Parameters
-    ----------
-    plant : PlantParameters
-        The plant.
-    maneuver : Maneuver
-        The maneuver.
-    controller : {"state", "output"}
-        The controller.
-    design : {"paper", "ltv", "lqr"}
-        The gain design.
-    poles, observer_poles : sequence of complex
-        Closed-loop and observer poles [1/s].
-    max_gain : float
-        The gain bound.
-    settle : float
-        Time simulated after t_f [s].
-
-    Returns
-    -------
-    dict of str to bool
-        The verdict of each criterion of :data:`CRITERIA`.
-    """
-    task = AtlasTask(plant, maneuver, (), (), controller, design, poles, observer_poles,
-                     max_gain, settle)
-    out, run = _static_criteria(task, maneuver)
-    if run is not None:
-        out["converged"] = bool(converged_runs(plant, [run], [maneuver.t_f + settle])[0])
-    return out
 
 
 def _check_axis(values, name: str, positive: bool) -> np.ndarray:

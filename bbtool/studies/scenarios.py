@@ -315,14 +315,13 @@ class Scenario:
         NominalTrajectory
             The nominal of the reference (or the maneuver) for the design plant.
         """
-        reference = self.maneuver if self.reference is None else self.reference
         if self.exact:
             from ..paper.exact_nominal import exact_nominal
 
-            return exact_nominal(self.plant, reference)
+            return exact_nominal(self.plant, self.window)
         from ..paper.planning import NominalTrajectory
 
-        return NominalTrajectory(self.plant, reference)
+        return NominalTrajectory(self.plant, self.window)
 
     @property
     def window(self):
