@@ -330,13 +330,6 @@ def converged_runs(plant, runs, t_ends, t_stop=None) -> np.ndarray:
     return converged(window_ratios(res.window_peaks[:, :, None]), diverged)
 
 
-def _check_axis(values, name: str, positive: bool) -> np.ndarray:
-    values = number_array(values, f"{name}: the grid", parameter=name)
-    if positive and np.any(values <= 0.0):
-        raise ParameterError(f"{name}: durations must be positive [s], got {values.min():g}")
-    return values
-
-
 @dataclass(frozen=True)
 class AtlasTask:
     """Everything the atlas's rows depend on (picklable): the argument of :func:`atlas_chunk`.
@@ -528,18 +521,20 @@ def run_atlas(
     max_gain = validate_max_gain(max_gain)
     _check_design(controller, design, poles, observer_poles)
     settle = real_number(settle, "settle [s]", positive=True, parameter="settle")
-    if r_final is None:
-        r_final = np.linspace(*DEFAULT_R_FINAL[:2], DEFAULT_R_FINAL[2])
-    if duration is None:
-        duration = np.linspace(*DEFAULT_DURATION[:2], DEFAULT_DURATION[2])
     if not abs(maneuver.r_init) < plant.beam_length:  # as simulate, plan, montecarlo do
         raise InfeasibleManeuverError(
             f"every maneuver of the atlas starts off the beam: r_init = {maneuver.r_init:g} m, "
             f"but the ball is on the beam only while |r| is below its half-length L = "
             f"{plant.beam_length:g} m (beam_length)", parameter="beam_length",
         )
-    r_final = _check_axis(r_final, "r_final", positive=False)
-    duration = _check_axis(duration, "duration", positive=True)
+    r_final, duration = (
+        number_array(np.linspace(*default) if values is None else values, f"{name}: the grid",
+                     parameter=name)
+        for name, values, default in (("r_final", r_final, DEFAULT_R_FINAL),
+                                      ("duration", duration, DEFAULT_DURATION))
+    )
+    if np.any(duration <= 0.0):
+        raise ParameterError(f"duration: durations must be positive [s], got {duration.min():g}")
     task = AtlasTask(plant, maneuver, tuple(r_final.tolist()), tuple(duration.tolist()),
                      controller, design, tuple(poles), tuple(observer_poles), max_gain,
                      float(settle))

@@ -35,7 +35,7 @@ import functools
 import math
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -462,17 +462,14 @@ def _input_stream(rig: Rig, t_end: float, indices: np.ndarray):
 
     times = input_grid(t_end, rig.noise_dt)
     disturbance = disturbance_samples(rig, times)
-    noises = {0: NoiseStream(rig.seed, indices, rig.noise_std) if rig.noise_std > 0.0 else None}
-    if rig.angle_noise_std > 0.0:
-        noises[2] = NoiseStream(rig.seed, indices, rig.angle_noise_std, (ANGLE_NOISE_STREAM,))
+    noises = {row: NoiseStream(rig.seed, indices, std, stream) for row, std, stream in
+              ((0, rig.noise_std, ()), (2, rig.angle_noise_std, (ANGLE_NOISE_STREAM,))) if std > 0}
+    nrows = 3 if rig.angle_noise_std > 0.0 else 2
 
     def rows(k0: int, k1: int) -> np.ndarray:
-        block = np.empty((k1 - k0, len(noises) + 1, indices.size))
+        block = np.zeros((k1 - k0, nrows, indices.size))
         for row, noise in noises.items():
-            if noise is None:
-                block[:, row, :] = 0.0
-            else:
-                noise.fill(k0, k1, block[:, row, :])
+            noise.fill(k0, k1, block[:, row, :])
         block[:, 1, :] = disturbance[k0:k1, None]
         return block
 
@@ -680,7 +677,6 @@ class MonteCarloResult:
     time: np.ndarray
     r_ref: np.ndarray
     elapsed: float = 0.0
-    _summary: dict | None = field(default=None, repr=False)
 
     def table(self) -> dict[str, np.ndarray]:
         """CSV columns, one row per run: ``t`` (t_end, or the divergence time), ``run``, the
@@ -703,8 +699,7 @@ class MonteCarloResult:
                 "r_error", "theta_error", "peak_tau"]
         if self.study.rig.tau_max is not None:
             keys.append("saturated_fraction")
-        keys += [k for k in WINDOW_COLUMNS if k in c]
-        return {"t": c["t_stop"], **{k: c[k] for k in keys}}
+        return {"t": c["t_stop"], **{k: c[k] for k in (*keys, *WINDOW_COLUMNS)}}
 
     def r_band(self, percentiles=(5.0, 50.0, 95.0)) -> np.ndarray:
         """Percentiles of r(t) [m] over the runs at each of ``time``: shape
@@ -836,8 +831,6 @@ class MonteCarloResult:
         from ..base.verdicts import cause_counts, settling_horizon
 
         c = self.columns
-        if "cause" not in c:
-            return {}
         counts = cause_counts(c["cause"])
         failed = int(c["run"].size) - counts["converged"]
         out = {"causes": counts}
