@@ -268,11 +268,8 @@ class MonteCarlo:
     sample_time: float | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.scenario, Scenario):
-            raise ParameterError(
-                f"MonteCarlo.scenario must be a bbtool.studies.scenarios.Scenario, got "
-                f"{type(self.scenario).__name__}"
-            )
+        instance_of(self.scenario, "MonteCarlo.scenario", Scenario,
+                    "a bbtool.studies.scenarios.Scenario")
         object.__setattr__(self, "runs", count(self.runs, "runs", 1))
         object.__setattr__(self, "seed", count(self.seed, "seed", 0))
         object.__setattr__(self, "chunk_size", count(self.chunk_size, "chunk_size", 1))
