@@ -157,9 +157,8 @@ class Spread:
         low = value - self.half_width(value)
         if not low > 0.0:
             unit = VARY_KEYS[self.key][1]
-            shown = f"{100 * self.amount:g}%" if self.relative else f"{self.amount:g}"
             raise ParameterError(
-                f"spreads {self.key}={shown} lets {self.key} reach {low:g} {unit} (from "
+                f"spreads {self.text()} lets {self.key} reach {low:g} {unit} (from "
                 f"{value:g} {unit}); a spread must keep it positive (below "
                 + ("100%" if self.relative else f"{value:g}")
                 + ")", parameter="spreads",
