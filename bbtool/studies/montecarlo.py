@@ -35,7 +35,7 @@ import functools
 import math
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -157,9 +157,8 @@ class Spread:
         low = value - self.half_width(value)
         if not low > 0.0:
             unit = VARY_KEYS[self.key][1]
-            shown = f"{100 * self.amount:g}%" if self.relative else f"{self.amount:g}"
             raise ParameterError(
-                f"spreads {self.key}={shown} lets {self.key} reach {low:g} {unit} (from "
+                f"spreads {self.text()} lets {self.key} reach {low:g} {unit} (from "
                 f"{value:g} {unit}); a spread must keep it positive (below "
                 + ("100%" if self.relative else f"{value:g}")
                 + ")", parameter="spreads",
@@ -212,9 +211,8 @@ def parse_spread(text: str) -> Spread:
         Spread(key, 0.0, True)  # the error naming the valid keys
     value = value.strip()
     relative = value.endswith("%")
-    number_text = value[:-1] if relative else value
     try:
-        number = parse_float(number_text)
+        number = parse_float(value[:-1] if relative else value)
     except ValueError:
         raise ParameterError(
             f"spreads {key}: the spread must be a number or a percentage, got {value!r}",
@@ -269,11 +267,8 @@ class MonteCarlo:
     sample_time: float | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.scenario, Scenario):
-            raise ParameterError(
-                f"MonteCarlo.scenario must be a bbtool.studies.scenarios.Scenario, got "
-                f"{type(self.scenario).__name__}"
-            )
+        instance_of(self.scenario, "MonteCarlo.scenario", Scenario,
+                    "a bbtool.studies.scenarios.Scenario")
         object.__setattr__(self, "runs", count(self.runs, "runs", 1))
         object.__setattr__(self, "seed", count(self.seed, "seed", 0))
         object.__setattr__(self, "chunk_size", count(self.chunk_size, "chunk_size", 1))
@@ -282,17 +277,14 @@ class MonteCarlo:
                 "MonteCarlo.spreads must be a sequence of spreads ('m=10%' or Spread), got "
                 f"{self.spreads!r}"
             )
-        spreads = []
-        for spread in self.spreads:
-            if isinstance(spread, str):
-                spread = parse_spread(spread)
-            elif not isinstance(spread, Spread):
+        spreads = tuple(parse_spread(s) if isinstance(s, str) else s for s in self.spreads)
+        for spread in spreads:
+            if not isinstance(spread, Spread):
                 raise ParameterError(
                     "each spread must be a text such as 'm=10%' or a Spread, got "
                     f"{type(spread).__name__} ({spread!r})"
                 )
-            spreads.append(spread)
-        object.__setattr__(self, "spreads", tuple(spreads))
+        object.__setattr__(self, "spreads", spreads)
         keys = [s.key for s in self.spreads]
         if len(set(keys)) != len(keys):
             raise ParameterError(f"spreads: each parameter at most once, got {' '.join(keys)}",
@@ -313,8 +305,7 @@ class MonteCarlo:
     @property
     def rig(self) -> Rig:
         """The base rig with the study's ``seed``."""
-        rig = self.scenario.rig or Rig()
-        return replace(rig, seed=self.seed)
+        return replace(self.scenario.rig or Rig(), seed=self.seed)
 
     def study(self):
         """This study as a :class:`bbtool.studies.distributed.Study` of :func:`run_range`
@@ -402,9 +393,10 @@ def run_range(study: MonteCarlo, start: int, stop: int) -> dict[str, np.ndarray]
     return {key: np.concatenate(values) for key, values in columns.items()}
 
 
-def _batch_simulator(study: MonteCarlo) -> Callable:
+def _simulator_of(study: MonteCarlo) -> Callable:
     """``simulate(B, plants, input_times, inputs, record)``: a batch of the study's runs,
-    built once per process for the runs of every chunk (:func:`_simulator_of`).
+    built once per process for the runs of every chunk (its design, loop and initial state
+    depend neither on the number of runs nor on the chunk).
 
     Continuous control: the rig loop (:func:`bbtool.loops.rig.rig_loop`) by
     :func:`bbtool.sim.fixed_step.simulate_on_grid`, RK4 on the noise grid.  With a
@@ -412,6 +404,11 @@ def _batch_simulator(study: MonteCarlo) -> Callable:
     at the ticks and RK4 on at most 1 ms substeps of each sample interval (the noise is read
     at the ticks only, so any Ts is accepted, a multiple of ``noise_dt`` or not).
     """
+    return _batch_simulator(replace(study, runs=1, chunk_size=1))
+
+
+@functools.lru_cache(maxsize=4)
+def _batch_simulator(study: MonteCarlo) -> Callable:
     scenario = replace(study.scenario, rig=study.rig)
     nominal = scenario.nominal()
     if study.sample_time is not None:
@@ -434,11 +431,13 @@ def _batch_simulator(study: MonteCarlo) -> Callable:
             )
 
         return sampled
-    from ..loops.rig import loop_initial_state, rig_loop
+    from ..loops.diagram import initial_state
+    from ..loops.rig import rig_loop
     from ..sim.fixed_step import simulate_on_grid
 
-    loop = rig_loop(nominal, study.rig, scenario.controller, *_designs(scenario, nominal))
-    x0 = loop_initial_state(loop, nominal, scenario.plant_x0, scenario.observer_xhat0)
+    loop = rig_loop(nominal, study.rig, scenario.controller, *scenario.gain_schedules(nominal),
+                    scenario.integral_feedback(nominal))
+    x0 = initial_state(loop, nominal, scenario.plant_x0, scenario.observer_xhat0)
 
     def continuous(nb, plants, times, inputs, record):
         return simulate_on_grid(
@@ -447,17 +446,6 @@ def _batch_simulator(study: MonteCarlo) -> Callable:
         )
 
     return continuous
-
-
-def _simulator_of(study: MonteCarlo) -> Callable:
-    """:func:`_batch_simulator` of the study, cached: its design, loop and initial state
-    depend neither on the number of runs nor on the chunk."""
-    return _cached_simulator(replace(study, runs=1, chunk_size=1))
-
-
-@functools.lru_cache(maxsize=4)
-def _cached_simulator(study: MonteCarlo) -> Callable:
-    return _batch_simulator(study)
 
 
 def _input_stream(rig: Rig, t_end: float, indices: np.ndarray):
@@ -470,17 +458,14 @@ def _input_stream(rig: Rig, t_end: float, indices: np.ndarray):
 
     times = input_grid(t_end, rig.noise_dt)
     disturbance = disturbance_samples(rig, times)
-    noises = {0: NoiseStream(rig.seed, indices, rig.noise_std) if rig.noise_std > 0.0 else None}
-    if rig.angle_noise_std > 0.0:
-        noises[2] = NoiseStream(rig.seed, indices, rig.angle_noise_std, (ANGLE_NOISE_STREAM,))
+    noises = {row: NoiseStream(rig.seed, indices, std, stream) for row, std, stream in
+              ((0, rig.noise_std, ()), (2, rig.angle_noise_std, (ANGLE_NOISE_STREAM,))) if std > 0}
+    nrows = 3 if rig.angle_noise_std > 0.0 else 2
 
     def rows(k0: int, k1: int) -> np.ndarray:
-        block = np.empty((k1 - k0, len(noises) + 1, indices.size))
+        block = np.zeros((k1 - k0, nrows, indices.size))
         for row, noise in noises.items():
-            if noise is None:
-                block[:, row, :] = 0.0
-            else:
-                noise.fill(k0, k1, block[:, row, :])
+            noise.fill(k0, k1, block[:, row, :])
         block[:, 1, :] = disturbance[k0:k1, None]
         return block
 
@@ -567,56 +552,45 @@ class StudyRecord:
         return self.window[:, self.window_signals.index(name), :].T
 
 
-def _designs(scenario: Scenario, nominal):
-    feedback, observer = scenario.gain_schedules(nominal)  # any design, its gain bound
-    return feedback, observer, scenario.integral_feedback(nominal)  # None without it
-
-
 def _reduce(res, record: StudyRecord, indices: np.ndarray, plants: dict) -> dict[str, np.ndarray]:
     """Per-run figures of a batch: final errors, peak torque, saturation, r(t)."""
     from types import SimpleNamespace
 
-    er = res.final_output("r") - res.final_output("r_ref")
-    eth = res.final_output("theta") - res.final_output("theta_ref")
+    from ..base.convergence import TRACKING_TOLERANCE
+    from ..base.verdicts import classify, decay_rates, half_window_ratios
+
     window = SimpleNamespace(time=record.window_time, output=record.output, diverged=res.diverged,
                              window_peaks=res.window_peaks)  # (between the samples)
     ratios = batch_window_ratios(window)  # the criterion of single runs and sweeps
     with np.errstate(invalid="ignore"):
         peak = np.fmax(record.peak_tau, np.abs(res.final_output("tau_applied")))
-        if record.tau_max is None:
-            saturated = np.full(indices.size, np.nan)
-        else:
-            saturated = record.saturated / np.maximum(record.valid, 1)
-    from ..base.convergence import TRACKING_TOLERANCE
-    from ..base.verdicts import classify, decay_rates, half_window_ratios
-
-    window_columns = {}
-    for q, name in enumerate(ERROR_QUANTITIES):  # the settling window's max |error|, ratio
-        ratio = np.where(res.diverged, np.nan, ratios[:, q])
-        window_columns[f"window_{name}"] = ratio * TRACKING_TOLERANCE[name]
-        window_columns[f"ratio_{name}"] = ratio
+        saturated = (np.full(indices.size, np.nan) if record.tau_max is None
+                     else record.saturated / np.maximum(record.valid, 1))
     errors = np.stack([record.output(x) - record.output(ref)
                        for x, ref in ERROR_QUANTITIES.items()], axis=1)
-    first, second = half_window_ratios(
-        record.window_time, errors, [TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
-    first = np.where(res.diverged, np.nan, first)
-    second = np.where(res.diverged, np.nan, second)
-    window_columns["ratio_first_half"], window_columns["ratio_second_half"] = first, second
-    rate = decay_rates(record.window_time, errors,
-                       [TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES])
-    window_columns["decay_rate"] = np.where(res.diverged, np.nan, rate)
-    window_columns["cause"] = classify(
-        converged(ratios, res.diverged), res.diverged, res.divergence, first, second)
+    tolerances = [TRACKING_TOLERANCE[k] for k in ERROR_QUANTITIES]
+    first, second = half_window_ratios(record.window_time, errors, tolerances)
+    ok = converged(ratios, res.diverged)
+    window_columns = {}
+    for q, name in enumerate(ERROR_QUANTITIES):  # the settling window's max |error|, ratio
+        window_columns[f"window_{name}"] = ratios[:, q] * TRACKING_TOLERANCE[name]
+        window_columns[f"ratio_{name}"] = ratios[:, q]
+    window_columns.update(ratio_first_half=first, ratio_second_half=second,
+                          decay_rate=decay_rates(record.window_time, errors, tolerances))
+    window_columns = {k: np.where(res.diverged, np.nan, v) for k, v in window_columns.items()}
+    window_columns["cause"] = classify(ok, res.diverged, res.divergence,
+                                       window_columns["ratio_first_half"],
+                                       window_columns["ratio_second_half"])
     return {
         "run": indices,
         **{k: np.asarray(v, dtype=float) for k, v in plants.items()},
         **window_columns,
-        "converged": converged(ratios, res.diverged),
+        "converged": ok,
         "diverged": res.diverged.copy(),
         "diverged_at": res.diverged_at,
         "t_stop": res.final_time,
-        "r_error": er,
-        "theta_error": eth,
+        "r_error": res.final_output("r") - res.final_output("r_ref"),
+        "theta_error": res.final_output("theta") - res.final_output("theta_ref"),
         "peak_tau": peak,
         "saturated_fraction": saturated,
         "r_trace": np.ascontiguousarray(record.r.T),
@@ -699,7 +673,6 @@ class MonteCarloResult:
     time: np.ndarray
     r_ref: np.ndarray
     elapsed: float = 0.0
-    _summary: dict | None = field(default=None, repr=False)
 
     def table(self) -> dict[str, np.ndarray]:
         """CSV columns, one row per run: ``t`` (t_end, or the divergence time), ``run``, the
@@ -722,8 +695,7 @@ class MonteCarloResult:
                 "r_error", "theta_error", "peak_tau"]
         if self.study.rig.tau_max is not None:
             keys.append("saturated_fraction")
-        keys += [k for k in WINDOW_COLUMNS if k in c]
-        return {"t": c["t_stop"], **{k: c[k] for k in keys}}
+        return {"t": c["t_stop"], **{k: c[k] for k in (*keys, *WINDOW_COLUMNS)}}
 
     def r_band(self, percentiles=(5.0, 50.0, 95.0)) -> np.ndarray:
         """Percentiles of r(t) [m] over the runs at each of ``time``: shape
@@ -803,7 +775,6 @@ class MonteCarloResult:
         ok = int(np.sum(c["converged"]))
         low, high = wilson_interval(ok, n)
         error = np.abs(self.final_errors())
-        finite_peak = c["peak_tau"][np.isfinite(c["peak_tau"])]
 
         def percentiles(values):
             values = values[np.isfinite(values)]
@@ -827,7 +798,7 @@ class MonteCarloResult:
             "success_ci95": [low, high],
             **self.outcome_counts(),
             "final_error_percentiles": percentiles(error),
-            "peak_tau_percentiles": percentiles(finite_peak),
+            "peak_tau_percentiles": percentiles(c["peak_tau"]),
             "saturated_fraction_mean": (
                 None if rig.tau_max is None else float(np.mean(c["saturated_fraction"]))
             ),
@@ -856,8 +827,6 @@ class MonteCarloResult:
         from ..base.verdicts import cause_counts, settling_horizon
 
         c = self.columns
-        if "cause" not in c:
-            return {}
         counts = cause_counts(c["cause"])
         failed = int(c["run"].size) - counts["converged"]
         out = {"causes": counts}
