@@ -93,7 +93,8 @@ def main(argv=None) -> int:
         )
 
     def rhs_floor():
-        from bbtool.loops.rig import loop_initial_state, rig_loop
+        from bbtool.loops.diagram import initial_state
+        from bbtool.loops.rig import rig_loop
         from bbtool.sim.fused import fused
         from bbtool.sim.inplace import in_place_rhs
         from bbtool.studies.montecarlo import _designs
@@ -103,7 +104,7 @@ def main(argv=None) -> int:
         rig = rig_loop(rig_nominal, study.rig, "state", *_designs(scenario, rig_nominal))
         plan = fused(rig).plan
         params = plan.loop.params
-        state = loop_initial_state(rig, rig_nominal, scenario.plant_x0)
+        state = initial_state(rig, rig_nominal, scenario.plant_x0)
         steps = int(round(8.0 / args.noise_dt))
         for lo in range(0, args.runs, chunk):
             size = min(chunk, args.runs - lo)

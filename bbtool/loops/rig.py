@@ -53,7 +53,6 @@ __all__ = [
     "rig_loop",
     "saturated_fraction",
     "simulate_rig_run",
-    "loop_initial_state",
 ]
 
 #: Default spacing of the noise samples [s].
@@ -517,7 +516,7 @@ def simulate_rig_run(loop, timepts, initial_state, input_times, inputs):
     timepts : array_like
         Evaluation times [s].
     initial_state : array_like
-        The loop's initial state (:func:`loop_initial_state`).
+        The loop's initial state (:func:`bbtool.loops.diagram.initial_state`).
     input_times : ndarray
         Times of the input samples [s].
     inputs : ndarray
@@ -556,26 +555,3 @@ def simulate_rig_run(loop, timepts, initial_state, input_times, inputs):
         reference=reference_of(loop),
         window_peaks=res.window_report(0),
     )
-
-
-def loop_initial_state(loop, nominal, x0=None, xhat0=None) -> np.ndarray:
-    """:func:`bbtool.loops.diagram.initial_state` of a rig loop (an integrator starts at z = 0).
-
-    Parameters
-    ----------
-    loop : ClosedLoop
-        A loop of :func:`rig_loop`.
-    nominal : NominalTrajectory
-        The nominal (the default initial states).
-    x0, xhat0 : array_like, optional
-        The plant's initial state and the observer's initial estimate (r [m], r_dot [m/s],
-        theta [rad], theta_dot [rad/s]).
-
-    Returns
-    -------
-    ndarray
-        The loop's initial state.
-    """
-    from .diagram import initial_state
-
-    return initial_state(loop, nominal, x0, xhat0)
