@@ -129,6 +129,69 @@ def _largest(c: np.ndarray, lo: float = 0.0, hi: float = 1.0) -> tuple[float, fl
     return float(values[k]), float(points[k])
 
 
+#: max over [0, 1] of s - s^k, k = 0 .. NODES - 1 (0 for k < 2): the chord bound's weights.
+_CHORD_WEIGHTS = np.array([0.0, 0.0, *((k - 1) * k ** (-k / (k - 1)) for k in range(2, NODES))])
+
+
+def _chord_bound(c: np.ndarray) -> np.ndarray:
+    """An upper bound of max |p(s)| over [0, 1] of polynomials ``c`` (NODES, ...) (monomial
+    coefficients in s, lowest first), tight where they are nearly straight: p is its chord
+    p(0) (1 - s) + p(1) s plus sum_{k >= 2} c_k (s^k - s), and 0 <= s - s^k <= the weight
+    of k.  Enlarged by a few ulp for the rounding of the sums."""
+    ends = np.maximum(np.abs(c[0]), np.abs(c.sum(axis=0)))
+    bend = np.tensordot(_CHORD_WEIGHTS, np.abs(c), axes=1)
+    bound = ends + bend
+    return bound * (1.0 + 1e-12) + 1e-300
+
+
+def _monotone(c: np.ndarray) -> np.ndarray:
+    """Whether polynomials ``c`` (NODES, ...) are monotone on [0, 1], certified by
+    |p'(s)| >= |c_1| - sum_{k >= 2} k |c_k| > 0 (with a margin for rounding)."""
+    k = np.arange(2, c.shape[0]).reshape(-1, *([1] * (c.ndim - 1)))
+    return np.abs(c[1]) > (k * np.abs(c[2:])).sum(axis=0) * (1.0 + 1e-12) + 1e-300
+
+
+def _largest_of_many(c: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple:
+    """:func:`_largest` of many polynomials at once, bit for bit: ``c`` (d + 1, K), ``lo``,
+    ``hi`` (K,); returns the maxima and where they are taken, each (K,).
+
+    The critical points are the eigenvalues of the same companion matrices ``numpy.roots``
+    builds, computed as one stack; a polynomial whose derivative has a zero leading or
+    constant coefficient (where ``numpy.roots`` trims) goes through :func:`_largest`."""
+    degree = c.shape[0] - 1
+    d = np.arange(1, degree + 1)[:, None] * c[1:]  # p' lowest degree first, (d, K)
+    value, where = np.empty(c.shape[1]), np.empty(c.shape[1])
+    plain = (d[-1] != 0.0) & (d[0] != 0.0) & np.isfinite(c).all(axis=0)
+    for k in np.flatnonzero(~plain):
+        value[k], where[k] = _largest(c[:, k], lo[k], hi[k])
+    k = np.flatnonzero(plain)
+    if not k.size:
+        return value, where
+    p = d[::-1, k].T  # highest degree first, (M, d)
+    n = degree - 1
+    A = np.zeros((k.size, n, n))
+    A[:, 1:, :-1] = np.eye(n - 1)
+    A[:, 0, :] = -p[:, 1:] / p[:, :1]
+    found = np.linalg.eigvals(A)  # (M, n)
+    scale = np.maximum(1.0, np.abs(found).max(axis=1, keepdims=True))
+    roots = found.real
+    inner = (np.abs(found.imag) <= 1e-6 * scale) & (roots > 0.0) & (roots < 1.0)
+    roots = np.sort(np.where(inner, roots, np.inf), axis=1)
+    l, h = lo[k][:, None], hi[k][:, None]
+    points = np.concatenate([l, np.zeros_like(l), roots, np.ones_like(l), h], axis=1)
+    keep = (points >= l) & (points <= h)
+    keep[:, 0] = keep[:, -1] = True
+    x = np.where(keep, points, 0.0)
+    values = c[-1, k][:, None] + x * 0
+    for i in range(2, degree + 2):  # Horner, as numpy.polynomial.polynomial.polyval
+        values = c[-i, k][:, None] + values * x
+    values = np.where(keep, np.abs(values), -np.inf)
+    best = np.argmax(values, axis=1)
+    rows = np.arange(k.size)
+    value[k], where[k] = values[rows, best], x[rows, best]
+    return value, where
+
+
 def outputs_function(system, params: dict | None = None, inputs_at=None):
     """``outputs_at(times, states)`` of a system, for :func:`window_peaks`: all samples at
     once for a fused system (:meth:`bbtool.sim.fused.EvaluationPlan.sample_outputs`),
@@ -536,10 +599,18 @@ class WindowPeaks:
         later = ~(end <= peak)
         when[later] = np.broadcast_to((t_all + x_end * h_all)[:, None], end.shape)[later]
         peak = np.where(later, end, peak)
-        open_ = np.isfinite(peak) & ~(bound.T < np.maximum(self.tolerances, peak))
-        for m, q in zip(*np.nonzero(open_), strict=True):
-            value, x = _largest(c[:, q, m], x_start[m], x_end[m])
-            if value > peak[m, q]:
-                peak[m, q], when[m, q] = value, float(t_all[m] + x * h_all[m])
+        limit = np.maximum(self.tolerances, peak)
+        with np.errstate(invalid="ignore", over="ignore"):
+            tight = _chord_bound(c).T  # (M, 4)
+            start = np.abs(_values_at(c, x_start)).T
+            # a monotone error takes its largest |value| at the part's ends, both <= peak
+            settled = _monotone(c).T & (start <= peak)
+        open_ = np.isfinite(peak) & ~(bound.T < limit) & ~(tight < limit) & ~settled
+        m, q = np.nonzero(open_)
+        if m.size:
+            value, x = _largest_of_many(c[:, q, m], x_start[m], x_end[m])
+            higher = value > peak[m, q]
+            m, q, value, x = m[higher], q[higher], value[higher], x[higher]
+            peak[m, q], when[m, q] = value, t_all[m] + x * h_all[m]
         self.peak[index], self.when[index] = peak, when
         self._limits[:, index] = np.maximum(self.tolerances, peak).T
