@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
-from ..design.weights import DEFAULT_LQR_QI
+from ..design.weights import DEFAULT_DISTURBANCE_POLE, DEFAULT_LQR_QI
 from .common import (
     UsageError,
     add_shared_option,
@@ -150,8 +150,8 @@ _FIRMWARE_OPTIONS = (
         "either --measure")),
     ("--disturbance-pole", dict(
         type=finite_float, default=None, metavar="P",
-        help="disturbance state's observer pole [1/s] (default -3).  Negative; --design "
-        "paper, ltv")),
+        help=f"disturbance state's observer pole [1/s] (default {DEFAULT_DISTURBANCE_POLE:g}).  "
+        "Negative; --design paper, ltv")),
     ("--kalman-wd", dict(
         type=finite_float, default=None, metavar="WD",
         help="lqr: disturbance random-walk intensity (default 1).  In the Kalman-Bucy "

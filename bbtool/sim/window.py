@@ -109,10 +109,14 @@ def window_peaks(steps, start: float, outputs_at, output_labels) -> dict | None:
         node_peak = np.abs(by_step).max(axis=2)
         node_index = np.abs(by_step).argmax(axis=2)
     peak, where = node_peak.copy(), _S[node_index]
-    for q, j in zip(*np.nonzero(~(bound < tolerances[:, None])), strict=True):
-        value, x = _largest(c[:, q, j]) if np.isfinite(c[:, q, j]).all() else (np.inf, 0.0)
-        if value > peak[q, j]:
-            peak[q, j], where[q, j] = value, x
+    q, j = np.nonzero(~(bound < tolerances[:, None]))
+    if q.size:
+        finite = np.isfinite(c[:, q, j]).all(axis=0)
+        value, x = np.full(q.size, np.inf), np.zeros(q.size)
+        ones = np.ones(int(finite.sum()))
+        value[finite], x[finite] = _largest_of_many(c[:, q[finite], j[finite]], np.zeros_like(ones), ones)
+        higher = value > peak[q, j]
+        peak[q[higher], j[higher]], where[q[higher], j[higher]] = value[higher], x[higher]
     best = np.argmax(np.where(np.isfinite(peak), peak, np.inf), axis=1)
     ends = np.array([parts[j][:2] for j in best])  # (4, 2): the best steps' parts
     when = ends[:, 0] + where[np.arange(4), best] * (ends[:, 1] - ends[:, 0])
