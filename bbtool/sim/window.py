@@ -114,7 +114,8 @@ def window_peaks(steps, start: float, outputs_at, output_labels) -> dict | None:
         finite = np.isfinite(c[:, q, j]).all(axis=0)
         value, x = np.full(q.size, np.inf), np.zeros(q.size)
         ones = np.ones(int(finite.sum()))
-        value[finite], x[finite] = _largest_of_many(c[:, q[finite], j[finite]], np.zeros_like(ones), ones)
+        part = c[:, q[finite], j[finite]]
+        value[finite], x[finite] = _largest_of_many(part, np.zeros_like(ones), ones)
         higher = value > peak[q, j]
         peak[q[higher], j[higher]], where[q[higher], j[higher]] = value[higher], x[higher]
     best = np.argmax(np.where(np.isfinite(peak), peak, np.inf), axis=1)
